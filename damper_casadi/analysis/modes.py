@@ -1,0 +1,214 @@
+"""Undamped natural frequencies and mode shapes (thesis Eq. 4.12-4.14).
+
+``K u = omega^2 M u`` is solved as a symmetric-definite generalised eigenproblem. Shapes
+are normalised so that the largest component is +1 (the first of equal-magnitude
+components, to make the sign deterministic; the thesis prints some modes with the
+opposite overall sign, which describes the same mode). Each mode is labelled by its
+primary motion from how its kinetic energy ``M_jj u_j^2`` splits between the body
+coordinates (heave, roll, pitch) and the wheels.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg
+
+from damper_casadi.errors import AnalysisError
+
+
+@dataclass(frozen=True)
+class Mode:
+    """One undamped mode.
+
+    Attributes
+    ----------
+    omega_sq : float
+        Eigenvalue ``omega^2`` [rad^2/s^2].
+    omega : float
+        Natural frequency [rad/s].
+    freq_hz : float
+        Natural frequency [Hz].
+    shape : dict of str to float
+        Mode shape by coordinate name, largest component +1.
+    label : str
+        Primary motion.
+    energy : dict of str to float
+        Fraction of the mode's kinetic energy in each coordinate.
+    """
+
+    omega_sq: float
+    omega: float
+    freq_hz: float
+    shape: dict
+    label: str
+    energy: dict
+
+    def to_dict(self) -> dict:
+        return {
+            "omega_rad_s": self.omega,
+            "freq_hz": self.freq_hz,
+            "omega_sq": self.omega_sq,
+            "shape": dict(self.shape),
+            "label": self.label,
+        }
+
+
+@dataclass(frozen=True)
+class ModalResult:
+    """All modes of a model, sorted by frequency.
+
+    ``raw_units`` is True for a parameter set in the thesis's unit-inconsistent raw
+    convention: its frequencies are not physical rad/s.
+    """
+
+    modes: tuple
+    coordinates: tuple
+    raw_units: bool = False
+
+    @property
+    def omegas(self) -> np.ndarray:
+        return np.array([m.omega for m in self.modes])
+
+    @property
+    def shapes(self) -> np.ndarray:
+        """Shapes as columns, in coordinate order."""
+        names = [c.name for c in self.coordinates]
+        return np.array([[m.shape[n] for m in self.modes] for n in names])
+
+    def to_list(self) -> list[dict]:
+        return [m.to_dict() for m in self.modes]
+
+    def format_table(self) -> str:
+        names = [c.name for c in self.coordinates]
+        unit = "rad/s (raw units)" if self.raw_units else "rad/s"
+        head = f"{'i':>2}  {'omega [' + unit + ']':>22}  {'f [Hz]':>9}  {'label':<46}  shape {{{', '.join(names)}}}"
+        lines = [head, "-" * len(head)]
+        for i, m in enumerate(self.modes, 1):
+            shape = ", ".join(f"{m.shape[n]:+.4f}" for n in names)
+            lines.append(f"{i:>2}  {m.omega:>22.4f}  {m.freq_hz:>9.4f}  {m.label:<46}  {{{shape}}}")
+        if self.raw_units:
+            lines.append(
+                "note: raw thesis units (slug, lbf/in, lb*in^2 mixed) -- these frequencies are not physical"
+            )
+        return "\n".join(lines)
+
+
+def normalise_shape(u: np.ndarray, rtol: float = 1e-6) -> np.ndarray:
+    """Scale so the largest-magnitude component is +1 (first of ties)."""
+    a = np.abs(u)
+    top = a.max()
+    if top == 0:
+        return u
+    j = int(np.nonzero(a >= top * (1 - rtol))[0][0])
+    return u / u[j]
+
+
+def label_mode(shape: np.ndarray, M: np.ndarray, coordinates) -> tuple[str, dict]:
+    """Label a mode by its primary motion; returns (label, kinetic-energy fractions)."""
+    e = np.diag(M) * shape**2
+    total = e.sum()
+    frac = e / total if total > 0 else e
+    energy = {c.name: float(f) for c, f in zip(coordinates, frac)}
+    body_roles = ("heave", "roll", "pitch")
+    body = {}
+    for c, f in zip(coordinates, frac):
+        if c.role in body_roles:
+            body[c.role] = body.get(c.role, 0.0) + f
+    wheel_idx = [j for j, c in enumerate(coordinates) if c.role == "wheel"]
+    wheel_e = sum(frac[j] for j in wheel_idx)
+    other_e = 1.0 - wheel_e - sum(body.values())
+    if body and sum(body.values()) >= max(wheel_e, other_e):
+        ranked = sorted(body.items(), key=lambda kv: -kv[1])
+        parts = [ranked[0][0]] + [r for r, f in ranked[1:] if f >= 0.25 * ranked[0][1]]
+        return " + ".join(parts), energy
+    if not wheel_idx or other_e > wheel_e:
+        j = int(np.argmax(frac))
+        return f"{coordinates[j].name}", energy
+    amps = np.array([shape[j] for j in wheel_idx])
+    top = np.abs(amps).max()
+    active = [(coordinates[j], shape[j]) for j in wheel_idx if abs(shape[j]) >= 0.25 * top]
+    if len(wheel_idx) == 1:
+        return "wheel hop", energy
+    if len(active) == 1:
+        c = active[0][0]
+        where = " ".join(x for x in (c.side, c.axle) if x) or c.name
+        return f"{where} wheel hop", energy
+    signs = {c.name: np.sign(v) for c, v in active}
+    axles = {c.axle for c, _ in active}
+    sides = {c.side for c, _ in active}
+    if len(axles) == 1 and len(active) == 2:
+        axle = next(iter(axles))
+        prefix = f"{axle} wheel hop" if axle else "wheel hop"
+        same = len(set(signs.values())) == 1
+        return (f"{prefix}, in phase" if same else f"{prefix}, out of phase (left vs right)"), energy
+    if len(active) == 2 and len(sides) == 1:
+        side = next(iter(sides))
+        same = len(set(signs.values())) == 1
+        return (f"{side} wheel hop, " + ("in phase" if same else "front vs rear")), energy
+    if len(set(signs.values())) == 1:
+        return "wheel hop, all in phase", energy
+
+    def group_sign(key, val):
+        s = [np.sign(v) for c, v in active if getattr(c, key) == val]
+        return s[0] if s and len(set(s)) == 1 else 0
+
+    if {c.axle for c, _ in active} == {"front", "rear"} and group_sign("axle", "front") * group_sign("axle", "rear") < 0:
+        return "wheel hop, front vs rear", energy
+    if {c.side for c, _ in active} == {"left", "right"} and group_sign("side", "left") * group_sign("side", "right") < 0:
+        return "wheel hop, left vs right", energy
+    return "wheel hop, diagonal (warp)", energy
+
+
+def modal_analysis(M, K, coordinates, raw_units: bool = False) -> ModalResult:
+    """Natural frequencies and mode shapes of ``M qdd + K q = 0``.
+
+    Parameters
+    ----------
+    M, K : array_like
+        Mass and stiffness matrices about static equilibrium (n x n).
+    coordinates : sequence of Coordinate
+        For names and roles, in matrix order.
+    raw_units : bool
+        Flag results from the thesis's raw, unit-inconsistent parameter set.
+
+    Raises
+    ------
+    AnalysisError
+        When ``M`` is not symmetric positive definite (a massless coordinate) or the
+        sizes disagree.
+    """
+    M = np.asarray(M, dtype=float)
+    K = np.asarray(K, dtype=float)
+    n = len(coordinates)
+    if M.shape != (n, n) or K.shape != (n, n):
+        raise AnalysisError(f"M {M.shape} and K {K.shape} must both be {n} x {n}")
+    massless = [c.name for c, d in zip(coordinates, np.diag(M)) if not d > 0]
+    if massless:
+        raise AnalysisError(
+            f"mass matrix has no positive mass on coordinate(s) {', '.join(massless)}"
+        )
+    Ms = (M + M.T) / 2
+    Ks = (K + K.T) / 2
+    try:
+        w2, V = scipy.linalg.eigh(Ks, Ms)
+    except np.linalg.LinAlgError as e:
+        raise AnalysisError(f"mass matrix is not positive definite: {e}") from None
+    modes = []
+    for i in range(n):
+        u = normalise_shape(V[:, i])
+        label, energy = label_mode(u, Ms, coordinates)
+        om2 = float(w2[i])
+        om = float(np.sqrt(om2)) if om2 > 0 else 0.0
+        modes.append(
+            Mode(
+                omega_sq=om2,
+                omega=om,
+                freq_hz=om / (2 * np.pi),
+                shape={c.name: float(x) for c, x in zip(coordinates, u)},
+                label=label,
+                energy=energy,
+            )
+        )
+    return ModalResult(tuple(modes), tuple(coordinates), raw_units)

@@ -1,0 +1,40 @@
+"""Exceptions raised by damper_casadi.
+
+Every error a user can cause by their input derives from :class:`DamperCasadiError`,
+so scripts and the command line can catch one class and report the message.
+"""
+
+from __future__ import annotations
+
+
+class DamperCasadiError(Exception):
+    """Base class of all errors raised for bad input or failed work."""
+
+
+class TopologyError(DamperCasadiError):
+    """A topology is malformed; the message lists every problem found."""
+
+    def __init__(self, topology_name: str, problems: list[str]):
+        self.topology_name = topology_name
+        self.problems = list(problems)
+        lines = "\n".join(f"  - {p}" for p in self.problems)
+        n = len(self.problems)
+        super().__init__(
+            f"topology '{topology_name}' has {n} problem{'s' if n != 1 else ''}:\n{lines}"
+        )
+
+
+class ParameterError(DamperCasadiError):
+    """A parameter file or value is missing, unknown, badly united or non-physical."""
+
+
+class EmissionError(DamperCasadiError):
+    """A SymPy expression cannot be converted to CasADi."""
+
+
+class UnknownNameError(DamperCasadiError):
+    """A model, parameter set or problem name is not known."""
+
+
+class AnalysisError(DamperCasadiError):
+    """A numerical analysis cannot be carried out on the given model."""

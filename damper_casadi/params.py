@@ -1,0 +1,339 @@
+"""Car parameter sets: TOML files with unit strings, parsed by pint, checked, in SI.
+
+A parameter file looks like::
+
+    [set]
+    name = "my_car"
+    base = "unm_fsae_2007"      # optional: a bundled set name or a path; override a subset
+    convention = "si"           # "si" (default) converts to SI; "raw" keeps magnitudes as
+                                # written (the thesis's unit-inconsistent code, see below)
+    description = "..."
+
+    [full_car_7dof]             # one table per model
+    kf = "160 lbf/in"
+    Mb = "235 kg"
+
+Values are strings ``"<number or arithmetic> <unit>"`` (``"(650 - 62 - 70) lb"`` works);
+plain numbers are accepted for dimensionless parameters only. Every value is checked for
+its dimension (a stiffness must be a force per length) and its sign.
+
+The ``raw`` convention exists to reproduce the thesis's Tables 4.2-4.5: its code mixes
+slug masses with lbf/in stiffnesses and lb*in^2 inertias. Raw values are still checked
+for dimension, but their magnitudes are used as written, unconverted, exactly as the
+thesis's Matlab did. Results from a raw set are not in physical units.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Mapping
+
+from damper_casadi.errors import ParameterError
+
+#: quantity kinds: (pint dimensionality, SI unit shown in reports, an example unit)
+KINDS: dict[str, tuple[str, str, str]] = {
+    "mass": ("[mass]", "kg", "'kg' or 'lb' or 'slug'"),
+    "inertance": ("[mass]", "kg", "'kg' or 'slug'"),
+    "inertia": ("[mass]*[length]**2", "kg*m^2", "'kg*m^2' or 'lb*in^2'"),
+    "length": ("[length]", "m", "'m' or 'in'"),
+    "stiffness": ("[force]/[length]", "N/m", "'N/m' or 'lbf/in'"),
+    "damping": ("[force]*[time]/[length]", "N*s/m", "'N*s/m' or 'lbf*s/in'"),
+    "velocity": ("[length]/[time]", "m/s", "'m/s' or 'in/s'"),
+    "acceleration": ("[length]/[time]**2", "m/s^2", "'m/s^2' or 'ft/s^2'"),
+    "force": ("[force]", "N", "'N' or 'lbf'"),
+    "dimensionless": ("", "1", "a plain number"),
+}
+
+BOUNDS = ("positive", "nonnegative", "any")
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """What a model expects of one parameter.
+
+    Parameters
+    ----------
+    name : str
+    kind : str
+        One of :data:`KINDS` (mass, stiffness, damping, ...).
+    description : str
+    bound : {"positive", "nonnegative", "any"}
+    """
+
+    name: str
+    kind: str
+    description: str
+    bound: str = "positive"
+
+    def __post_init__(self) -> None:
+        if self.kind not in KINDS:
+            raise ValueError(f"unknown parameter kind {self.kind!r}; allowed: {', '.join(KINDS)}")
+        if self.bound not in BOUNDS:
+            raise ValueError(f"unknown bound {self.bound!r}; allowed: {', '.join(BOUNDS)}")
+
+    @property
+    def si_unit(self) -> str:
+        return KINDS[self.kind][1]
+
+    @property
+    def expected(self) -> str:
+        dim, unit, example = KINDS[self.kind]
+        if self.kind == "dimensionless":
+            return "a dimensionless number"
+        return f"a {self.kind} ({dim}), e.g. {example}"
+
+
+@functools.lru_cache(maxsize=1)
+def unit_registry():
+    """The pint registry (built once per process; building it costs a few tenths of a second)."""
+    import pint
+
+    return pint.UnitRegistry()
+
+
+@dataclass(frozen=True)
+class ParameterSet:
+    """Checked parameter values of one model, in SI (or raw, see the module docstring).
+
+    Attributes
+    ----------
+    name : str
+        Set name (``[set] name``, or the file stem).
+    model : str
+    convention : {"si", "raw"}
+    values : dict of str to float
+        Magnitudes in SI units (``si``) or as written (``raw``).
+    written : dict of str to str
+        The strings as written in the file that gave each value.
+    origin : dict of str to str
+        The file each value came from.
+    description : str
+    unconverted : tuple of str
+        Under ``raw``: the parameters whose magnitude as written differs from SI.
+    """
+
+    name: str
+    model: str
+    convention: str
+    values: Mapping[str, float]
+    written: Mapping[str, str] = field(default_factory=dict)
+    origin: Mapping[str, str] = field(default_factory=dict)
+    description: str = ""
+    unconverted: tuple = ()
+
+    @property
+    def is_raw(self) -> bool:
+        return self.convention == "raw"
+
+    @property
+    def is_si(self) -> bool:
+        """True when every value is an SI magnitude (always for ``si``; for ``raw`` when
+        nothing needed converting, e.g. the thesis's quarter car, which is SI already)."""
+        return not self.unconverted
+
+    def with_values(self, **overrides: float) -> "ParameterSet":
+        """A copy with some values replaced (same convention)."""
+        unknown = [k for k in overrides if k not in self.values]
+        if unknown:
+            raise ParameterError(
+                f"parameter set '{self.name}' for model '{self.model}' has no parameter(s) "
+                f"{', '.join(unknown)}; known: {', '.join(self.values)}"
+            )
+        vals = dict(self.values)
+        vals.update({k: float(v) for k, v in overrides.items()})
+        written = dict(self.written)
+        origin = dict(self.origin)
+        for k in overrides:
+            written[k] = repr(float(overrides[k]))
+            origin[k] = "<override>"
+        return ParameterSet(
+            self.name, self.model, self.convention, vals, written, origin, self.description, self.unconverted
+        )
+
+
+def _read_toml(path: Path) -> dict:
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ParameterError(f"parameter file '{path}' does not exist") from None
+    except (IsADirectoryError, PermissionError, UnicodeDecodeError) as e:
+        raise ParameterError(f"parameter file '{path}' cannot be read: {e}") from None
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise ParameterError(f"parameter file '{path}' is not valid TOML: {e}") from None
+
+
+def parse_value(path: Path, section: str, key: str, raw, spec: ParamSpec, convention: str) -> tuple[float, float]:
+    """Parse one value, check dimension and bound; return (value used, SI magnitude).
+
+    The value used is the SI magnitude, or under ``raw`` the magnitude as written.
+    """
+    where = f"{path}: [{section}] {key} = {raw!r}"
+    if isinstance(raw, bool) or not isinstance(raw, (str, int, float)):
+        raise ParameterError(f"{where}: expected a string '<value> <unit>' giving {spec.expected}")
+    if isinstance(raw, (int, float)):
+        if spec.kind != "dimensionless":
+            raise ParameterError(
+                f"{where}: a bare number has no unit; write it as a string with a unit, {spec.expected}"
+            )
+        value = si = float(raw)
+    else:
+        ureg = unit_registry()
+        import pint
+
+        try:
+            qty = ureg.Quantity(raw)
+        except (pint.errors.UndefinedUnitError, pint.errors.DefinitionSyntaxError) as e:
+            raise ParameterError(f"{where}: cannot parse the unit ({e}); expected {spec.expected}") from None
+        except Exception as e:  # pint raises assorted errors on malformed expressions
+            raise ParameterError(f"{where}: cannot parse '{raw}' ({type(e).__name__}: {e}); "
+                                 f"expected {spec.expected}") from None
+        if not isinstance(qty, ureg.Quantity):
+            qty = ureg.Quantity(float(qty), "")
+        dim = KINDS[spec.kind][0]
+        if spec.kind == "dimensionless":
+            if not qty.dimensionless:
+                raise ParameterError(f"{where}: has dimension {qty.dimensionality}; expected {spec.expected}")
+            value = si = float(qty.to("").magnitude)
+        else:
+            if not qty.check(dim):
+                got = qty.dimensionality
+                got_s = "dimensionless" if qty.dimensionless else str(got)
+                raise ParameterError(f"{where}: has dimension {got_s}; expected {spec.expected}")
+            si = float(qty.to(_si_unit_for_pint(spec.kind)).magnitude)
+            value = float(qty.magnitude) if convention == "raw" else si
+    if not math.isfinite(value):
+        raise ParameterError(f"{where}: is not a finite number")
+    if spec.bound == "positive" and not value > 0:
+        raise ParameterError(f"{where}: {spec.name} ({spec.description}) must be positive")
+    if spec.bound == "nonnegative" and value < 0:
+        raise ParameterError(f"{where}: {spec.name} ({spec.description}) must not be negative")
+    return value, si
+
+
+def _si_unit_for_pint(kind: str) -> str:
+    return {
+        "mass": "kg",
+        "inertance": "kg",
+        "inertia": "kg*m**2",
+        "length": "m",
+        "stiffness": "N/m",
+        "damping": "N*s/m",
+        "velocity": "m/s",
+        "acceleration": "m/s**2",
+        "force": "N",
+    }[kind]
+
+
+def load_parameter_file(
+    path: Path,
+    model: str,
+    specs_by_model: Mapping[str, Mapping[str, ParamSpec]],
+    required: list[str],
+    resolve_name,
+    _seen: tuple = (),
+) -> ParameterSet:
+    """Load the values of ``model`` from a parameter file (following ``base``).
+
+    Parameters
+    ----------
+    path : Path
+    model : str
+        The model whose table is wanted.
+    specs_by_model : mapping
+        The parameter specs of every known model (to reject unknown tables and keys).
+    required : list of str
+        The parameters the model needs with its chosen options.
+    resolve_name : callable
+        Maps a bundled set name to its path (for ``base``).
+    """
+    path = Path(path)
+    if path.resolve() in _seen:
+        raise ParameterError(f"parameter file '{path}': 'base' chain loops back to itself")
+    data = _read_toml(path)
+    meta = data.get("set", {})
+    if not isinstance(meta, dict):
+        raise ParameterError(f"{path}: 'set' must be a table ([set])")
+    allowed_meta = {"name", "description", "convention", "base", "source"}
+    bad = sorted(set(meta) - allowed_meta)
+    if bad:
+        raise ParameterError(f"{path}: [set] has unknown key(s) {', '.join(bad)}; allowed: "
+                             f"{', '.join(sorted(allowed_meta))}")
+    convention = meta.get("convention")
+    base_set: ParameterSet | None = None
+    if "base" in meta:
+        base_ref = meta["base"]
+        if not isinstance(base_ref, str):
+            raise ParameterError(f"{path}: [set] base must be a string (a set name or a path)")
+        if base_ref.endswith(".toml"):
+            bp = Path(base_ref)
+            if not bp.is_absolute():
+                bp = path.parent / bp
+        else:
+            bp = resolve_name(base_ref)
+        base_set = load_parameter_file(
+            bp, model, specs_by_model, [], resolve_name, _seen + (path.resolve(),)
+        )
+        if convention is None:
+            convention = base_set.convention
+        elif convention != base_set.convention:
+            raise ParameterError(
+                f"{path}: [set] convention = {convention!r} differs from its base's "
+                f"{base_set.convention!r}; a set and its base must share one convention"
+            )
+    convention = convention or "si"
+    if convention not in ("si", "raw"):
+        raise ParameterError(f"{path}: [set] convention = {convention!r}; allowed: 'si', 'raw'")
+
+    for section, table in data.items():
+        if section == "set":
+            continue
+        if section not in specs_by_model:
+            raise ParameterError(
+                f"{path}: unknown table [{section}]; allowed: [set] and one table per model: "
+                f"{', '.join('[' + m + ']' for m in specs_by_model)}"
+            )
+        if not isinstance(table, dict):
+            raise ParameterError(f"{path}: '{section}' must be a table ([{section}])")
+        specs = specs_by_model[section]
+        unknown = sorted(set(table) - set(specs))
+        if unknown:
+            raise ParameterError(
+                f"{path}: [{section}] has unknown parameter(s) {', '.join(unknown)}; "
+                f"known: {', '.join(specs)}"
+            )
+
+    values: dict[str, float] = dict(base_set.values) if base_set else {}
+    written: dict[str, str] = dict(base_set.written) if base_set else {}
+    origin: dict[str, str] = dict(base_set.origin) if base_set else {}
+    table = data.get(model, {})
+    specs = specs_by_model[model]
+    unconverted = set(base_set.unconverted) if base_set else set()
+    for key, raw in table.items():
+        values[key], si = parse_value(path, model, key, raw, specs[key], convention)
+        written[key] = str(raw)
+        origin[key] = str(path)
+        if not math.isclose(values[key], si, rel_tol=1e-12, abs_tol=0.0):
+            unconverted.add(key)
+        else:
+            unconverted.discard(key)
+    missing = [k for k in required if k not in values]
+    if missing:
+        detail = "; ".join(f"{k} ({specs[k].description}: {specs[k].expected})" for k in missing)
+        raise ParameterError(f"{path}: [{model}] is missing {len(missing)} value(s): {detail}")
+    name = meta.get("name") or path.stem
+    return ParameterSet(
+        name=str(name),
+        model=model,
+        convention=convention,
+        values=values,
+        written=written,
+        origin=origin,
+        description=str(meta.get("description", base_set.description if base_set else "")),
+        unconverted=tuple(sorted(k for k in unconverted if k in required or not required)),
+    )

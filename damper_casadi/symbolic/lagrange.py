@@ -1,0 +1,364 @@
+"""Lagrangian derivation: Topology -> EquationsOfMotion ``M(q, p) qdd = F(q, qd, u, p)``.
+
+With ``T = 1/2 qd^T M(q) qd`` (bodies and inerters), ``V`` (springs and gravity) and
+generalised forces ``Q`` (dampers, tyres, external forces and moments), Lagrange's
+equations give
+
+    M(q) qdd = Q - dV/dq - (sum_k d(M qd)/dq_k qd_k - dT/dq)
+
+The last bracket (Coriolis and centrifugal terms) vanishes for small-angle models. The
+mass matrix and forcing are kept apart and unsolved: solving ``M qdd = F`` symbolically
+swells expressions for seven or more coordinates.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Mapping
+
+import numpy as np
+import sympy as sp
+
+from damper_casadi.errors import AnalysisError, TopologyError
+from damper_casadi.symbolic.elements import (
+    Damper,
+    Force,
+    Inerter,
+    Moment,
+    Output,
+    Spring,
+    Tyre,
+)
+from damper_casadi.symbolic.topology import Topology
+
+
+@dataclass(frozen=True)
+class LinearModel:
+    """``M qdd + C qd + K q = B u`` about a static equilibrium ``q0`` (with ``u0``).
+
+    Matrices are SymPy matrices when linearised symbolically and NumPy arrays when
+    linearised at numeric parameter values.
+    """
+
+    coordinates: tuple
+    inputs: tuple
+    M: object
+    C: object
+    K: object
+    B: object
+    q0: object
+    u0: object
+
+
+@dataclass(frozen=True)
+class EquationsOfMotion:
+    """Equations of motion ``M(q, p) qdd = F(q, qd, u, p)`` with named outputs.
+
+    Attributes
+    ----------
+    topology : Topology
+    q, qd, qdd, u, p : tuple of sympy.Symbol
+        Coordinates, velocities, accelerations, inputs and parameters (vector orders).
+    M : sympy.ImmutableMatrix
+        Mass matrix, inerters included.
+    F : sympy.ImmutableMatrix
+        Forcing vector.
+    T, V : sympy.Expr
+        Kinetic and potential energy.
+    outputs : tuple of Output
+        Named outputs; they may use ``qdd`` (inerter forces), which callers obtain from
+        ``M qdd = F``.
+    """
+
+    topology: Topology
+    q: tuple
+    qd: tuple
+    qdd: tuple
+    u: tuple
+    p: tuple
+    M: sp.ImmutableMatrix
+    F: sp.ImmutableMatrix
+    T: sp.Expr
+    V: sp.Expr
+    outputs: tuple
+
+    # --- access -----------------------------------------------------------------------
+
+    @property
+    def n(self) -> int:
+        return len(self.q)
+
+    @property
+    def output_names(self) -> tuple[str, ...]:
+        return tuple(o.name for o in self.outputs)
+
+    def output(self, name: str) -> Output:
+        for o in self.outputs:
+            if o.name == name:
+                return o
+        raise KeyError(
+            f"model '{self.topology.name}' has no output '{name}'; outputs: {', '.join(self.output_names)}"
+        )
+
+    def parameter_vector(self, values: Mapping) -> np.ndarray:
+        """The parameter vector in ``p`` order from a mapping keyed by symbol or name."""
+        by_name = {str(k): float(v) for k, v in values.items()}
+        missing = [s.name for s in self.p if s.name not in by_name]
+        if missing:
+            raise AnalysisError(
+                f"model '{self.topology.name}' needs values for parameter(s) {', '.join(missing)}"
+            )
+        return np.array([by_name[s.name] for s in self.p], dtype=float)
+
+    def _subs_params(self, values: Mapping) -> dict:
+        pv = self.parameter_vector(values)
+        return dict(zip(self.p, (sp.Float(v, 17) for v in pv)))
+
+    # --- static equilibrium -------------------------------------------------------------
+
+    def static_equilibrium(
+        self,
+        values: Mapping,
+        inputs: Mapping | None = None,
+        tol: float = 1e-10,
+        max_iter: int = 50,
+    ) -> np.ndarray:
+        """Coordinates at rest under gravity and constant inputs (zero by default).
+
+        Newton's method on ``F(q, 0, u, p) = 0`` from ``q = 0``, with the exact Jacobian.
+
+        Raises
+        ------
+        AnalysisError
+            If the stiffness at the iterate is singular or Newton does not converge.
+        """
+        pv = self.parameter_vector(values)
+        uv = np.zeros(len(self.u))
+        if inputs:
+            names = [s.name for s in self.u]
+            for k, v in inputs.items():
+                if str(k) not in names:
+                    raise AnalysisError(f"model '{self.topology.name}' has no input '{k}'")
+                uv[names.index(str(k))] = float(v)
+        zero_qd = {s: 0 for s in self.qd}
+        F0 = self.F.subs(zero_qd)
+        f = sp.lambdify([self.q, self.u, self.p], F0, "numpy")
+        J = sp.lambdify([self.q, self.u, self.p], F0.jacobian(self.q), "numpy")
+        x = np.zeros(self.n)
+        scale = 1.0
+        for it in range(max_iter):
+            r = np.asarray(f(x, uv, pv), dtype=float).ravel()
+            if it == 0:
+                scale = max(1.0, float(np.max(np.abs(r))))
+            if np.max(np.abs(r)) <= tol * scale:
+                return x
+            Jx = np.asarray(J(x, uv, pv), dtype=float)
+            try:
+                dx = np.linalg.solve(Jx, -r)
+            except np.linalg.LinAlgError:
+                raise AnalysisError(
+                    f"model '{self.topology.name}': the stiffness matrix is singular at the "
+                    "static-equilibrium iterate (a coordinate without a spring path to ground?)"
+                ) from None
+            x = x + dx
+        raise AnalysisError(
+            f"model '{self.topology.name}': static equilibrium did not converge in {max_iter} "
+            f"Newton steps (residual {np.max(np.abs(r)):.3g})"
+        )
+
+    # --- linearisation ------------------------------------------------------------------
+
+    def _jacobians(self):
+        zero_qd = {s: 0 for s in self.qd}
+        Fq = self.F.jacobian(self.q)
+        Fqd = self.F.jacobian(self.qd)
+        Fu = self.F.jacobian(self.u) if self.u else sp.zeros(self.n, 0)
+        return (
+            (-Fq).subs(zero_qd),
+            (-Fqd).subs(zero_qd),
+            Fu.subs(zero_qd),
+        )
+
+    def linearise(self, values: Mapping | None = None) -> LinearModel:
+        """Linearise about static equilibrium with zero inputs.
+
+        Parameters
+        ----------
+        values : mapping, optional
+            Parameter values (by symbol or name). Without them the result is symbolic,
+            which requires the Jacobians not to depend on the coordinates (true for linear
+            springs, tyres without lift-off and small angles); otherwise give values.
+        """
+        Kx, Cx, Bx = self._jacobians()
+        zero_u = {s: 0 for s in self.u}
+        if values is None:
+            dep = (Kx.free_symbols | Cx.free_symbols | Bx.free_symbols | self.M.free_symbols) & set(
+                self.q
+            )
+            if dep:
+                raise AnalysisError(
+                    f"model '{self.topology.name}' is nonlinear in {', '.join(sorted(map(str, dep)))}: "
+                    "give parameter values to linearise about the numeric static equilibrium"
+                )
+            return LinearModel(
+                coordinates=self.topology.coordinates,
+                inputs=self.topology.inputs,
+                M=sp.ImmutableMatrix(self.M.subs(zero_u)),
+                C=sp.ImmutableMatrix(Cx.subs(zero_u)),
+                K=sp.ImmutableMatrix(Kx.subs(zero_u)),
+                B=sp.ImmutableMatrix(Bx.subs(zero_u)),
+                q0=None,
+                u0=None,
+            )
+        q0 = self.static_equilibrium(values)
+        pv = self.parameter_vector(values)
+        uv = np.zeros(len(self.u))
+        args = [self.q, self.u, self.p]
+
+        def ev(mat):
+            return np.asarray(sp.lambdify(args, mat, "numpy")(q0, uv, pv), dtype=float).reshape(
+                mat.shape
+            )
+
+        return LinearModel(
+            coordinates=self.topology.coordinates,
+            inputs=self.topology.inputs,
+            M=ev(self.M),
+            C=ev(Cx),
+            K=ev(Kx),
+            B=ev(Bx),
+            q0=q0,
+            u0=uv,
+        )
+
+
+def _grad(expr: sp.Expr, q: tuple) -> list[sp.Expr]:
+    return [sp.diff(expr, s) for s in q]
+
+
+def _rate(expr: sp.Expr, q: tuple, qd: tuple) -> sp.Expr:
+    return sp.Add(*[sp.diff(expr, s) * v for s, v in zip(q, qd)])
+
+
+def derive(topology: Topology, simplify: bool = True) -> EquationsOfMotion:
+    """Derive the equations of motion of a validated topology by Lagrange's method.
+
+    Parameters
+    ----------
+    topology : Topology
+    simplify : bool
+        Expand and collect the mass matrix and forcing (cheap for these models; keeps
+        the expressions comparable term by term with hand derivations).
+
+    Raises
+    ------
+    TopologyError
+        Listing every problem of the topology.
+    """
+    topology.validate()
+    q, qd, qdd, u = topology.q, topology.qd, topology.qdd, topology.u
+    p = topology.parameter_symbols
+    n = len(q)
+
+    # kinetic energy: bodies and inerters
+    T = sp.Integer(0)
+    for b in topology.bodies:
+        T += b.mass * _rate(b.z, q, qd) ** 2 / 2
+        for a, inertia in b.rotations:
+            T += inertia * _rate(a, q, qd) ** 2 / 2
+    for e in topology.elements:
+        if isinstance(e, Inerter):
+            T += e.inertance * _rate(e.extension, q, qd) ** 2 / 2
+
+    # potential energy: springs and gravity
+    V = sp.Integer(0)
+    for e in topology.elements:
+        if isinstance(e, Spring):
+            V += e.potential()
+    if topology.gravity is not None:
+        for b in topology.bodies:
+            V += b.mass * topology.gravity.g * b.z
+
+    # generalised forces
+    Q = [sp.Integer(0)] * n
+    for e in topology.elements:
+        if isinstance(e, Damper):
+            v = _rate(e.extension, q, qd)
+            f = e.law.force(v)
+            for i, d in enumerate(_grad(e.extension, q)):
+                Q[i] -= f * d
+        elif isinstance(e, Tyre):
+            f = e.load()
+            for i, d in enumerate(_grad(e.point, q)):
+                Q[i] += f * d
+        elif isinstance(e, Force):
+            for i, d in enumerate(_grad(e.at, q)):
+                Q[i] += e.value * d
+        elif isinstance(e, Moment):
+            for i, d in enumerate(_grad(e.angle, q)):
+                Q[i] += e.value * d
+
+    M = sp.Matrix(n, n, lambda i, j: sp.diff(T, qd[i], qd[j]))
+    Mqd = M * sp.Matrix(qd)
+    gyro = sp.zeros(n, 1)
+    if any(M[i, j].free_symbols & set(q) for i in range(n) for j in range(n)):
+        dT = _grad(T, q)
+        for i in range(n):
+            gyro[i] = sum(sp.diff(Mqd[i], q[k]) * qd[k] for k in range(n)) - dT[i]
+    dV = _grad(V, q)
+    F = sp.Matrix([Q[i] - dV[i] - gyro[i] for i in range(n)])
+    if simplify:
+        M = M.applyfunc(lambda x: sp.collect(sp.expand(x), list(p)))
+        F = F.applyfunc(sp.expand)
+
+    # massless nodes cannot slip through (validate checks structure; this checks algebra)
+    for i, c in enumerate(topology.coordinates):
+        if M[i, i] == 0:
+            raise TopologyError(
+                topology.name,
+                [f"coordinate '{c.name}' has neither mass nor inertance (a massless node)"],
+            )
+
+    outputs = list(_automatic_outputs(topology)) + list(topology.outputs)
+    names = [o.name for o in outputs]
+    clash = sorted({x for x in names if names.count(x) > 1})
+    if clash:
+        raise TopologyError(
+            topology.name,
+            [f"output name '{c}' is used more than once (automatic outputs: <element>.load, "
+             "<element>.deflection, <element>.velocity, <element>.force)" for c in clash],
+        )
+    return EquationsOfMotion(
+        topology=topology,
+        q=q,
+        qd=qd,
+        qdd=qdd,
+        u=u,
+        p=p,
+        M=sp.ImmutableMatrix(M),
+        F=sp.ImmutableMatrix(F),
+        T=T,
+        V=V,
+        outputs=tuple(outputs),
+    )
+
+
+def _automatic_outputs(topology: Topology):
+    q, qd, qdd = topology.q, topology.qd, topology.qdd
+    for e in topology.elements:
+        if isinstance(e, Tyre):
+            yield Output(f"{e.name}.load", e.load(), "N", "vertical tyre load (compression positive)")
+            yield Output(f"{e.name}.deflection", e.deflection, "m", "tyre deflection (compression positive)")
+        elif isinstance(e, Damper):
+            v = _rate(e.extension, q, qd)
+            yield Output(f"{e.name}.velocity", v, "m/s", "damper extension velocity (rebound positive)")
+            yield Output(f"{e.name}.force", e.law.force(v), "N", "damper force (resists extension)")
+        elif isinstance(e, Spring):
+            yield Output(f"{e.name}.deflection", e.extension, "m", "spring extension from free length")
+            yield Output(f"{e.name}.force", e.force(), "N", "spring tension")
+        elif isinstance(e, Inerter):
+            acc = _rate(e.extension, q, qd)
+            acc2 = sum(sp.diff(acc, s) * v for s, v in zip(q, qd)) + sum(
+                sp.diff(e.extension, s) * a for s, a in zip(q, qdd)
+            )
+            yield Output(f"{e.name}.force", e.inertance * sp.expand(acc2), "N", "inerter force")

@@ -1,0 +1,330 @@
+"""A suspension topology: coordinates, bodies, elements, inputs and outputs.
+
+A :class:`Topology` is a frozen description. :meth:`Topology.validate` collects every
+problem it can find and raises one :class:`~damper_casadi.errors.TopologyError` listing
+them all; :func:`damper_casadi.symbolic.derive` validates before deriving.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import dataclass
+
+import sympy as sp
+
+from damper_casadi.errors import TopologyError
+from damper_casadi.symbolic.elements import (
+    AXLES,
+    COORDINATE_ROLES,
+    SIDES,
+    Body,
+    Coordinate,
+    Damper,
+    Element,
+    Force,
+    Gravity,
+    Inerter,
+    Moment,
+    Output,
+    Spring,
+    Tyre,
+    symbol,
+)
+
+
+@dataclass(frozen=True)
+class Input:
+    """A named time-varying input (a road height [m], an acceleration [m/s^2], ...)."""
+
+    name: str
+    unit: str = ""
+    description: str = ""
+
+    @property
+    def symbol(self) -> sp.Symbol:
+        return symbol(self.name)
+
+    def _sympy_(self) -> sp.Symbol:
+        return self.symbol
+
+
+def rate_symbol(c: Coordinate) -> sp.Symbol:
+    """The symbol of a coordinate's velocity, ``<name>_dot``."""
+    return symbol(f"{c.name}_dot")
+
+
+def accel_symbol(c: Coordinate) -> sp.Symbol:
+    """The symbol of a coordinate's acceleration, ``<name>_ddot``."""
+    return symbol(f"{c.name}_ddot")
+
+
+def _free(expr) -> set[sp.Symbol]:
+    return set(sp.sympify(expr).free_symbols)
+
+
+@dataclass(frozen=True)
+class Topology:
+    """A suspension topology.
+
+    Parameters
+    ----------
+    name : str
+        Model name used in messages and reports.
+    coordinates : tuple of Coordinate
+        Generalised coordinates, in state order.
+    bodies : tuple of Body
+        Masses and inertias.
+    elements : tuple
+        Springs, dampers, inerters, tyres, forces and moments.
+    inputs : tuple of Input or str
+        Time-varying inputs in input-vector order.
+    gravity : Gravity or None
+        Gravity acting on every body.
+    outputs : tuple of Output
+        Extra named outputs (tyre loads, damper velocities and forces, spring
+        deflections are added automatically).
+    parameters : tuple of sympy.Symbol or None
+        Parameter-vector order. ``None`` collects every other symbol, sorted by name;
+        given explicitly, any undeclared symbol is reported by :meth:`validate`.
+    description : str
+        Free text.
+    """
+
+    name: str
+    coordinates: tuple
+    bodies: tuple = ()
+    elements: tuple = ()
+    inputs: tuple = ()
+    gravity: Gravity | None = None
+    outputs: tuple = ()
+    parameters: tuple | None = None
+    description: str = ""
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "coordinates", tuple(self.coordinates))
+        object.__setattr__(self, "bodies", tuple(self.bodies))
+        object.__setattr__(self, "elements", tuple(self.elements))
+        object.__setattr__(
+            self,
+            "inputs",
+            tuple(i if isinstance(i, Input) else Input(str(i)) for i in self.inputs),
+        )
+        object.__setattr__(self, "outputs", tuple(self.outputs))
+        if self.parameters is not None:
+            object.__setattr__(self, "parameters", tuple(self.parameters))
+
+    # --- symbol sets ---------------------------------------------------------------
+
+    @property
+    def q(self) -> tuple[sp.Symbol, ...]:
+        return tuple(c.symbol for c in self.coordinates)
+
+    @property
+    def qd(self) -> tuple[sp.Symbol, ...]:
+        return tuple(rate_symbol(c) for c in self.coordinates)
+
+    @property
+    def qdd(self) -> tuple[sp.Symbol, ...]:
+        return tuple(accel_symbol(c) for c in self.coordinates)
+
+    @property
+    def u(self) -> tuple[sp.Symbol, ...]:
+        return tuple(i.symbol for i in self.inputs)
+
+    def _model_expressions(self) -> list[tuple[str, sp.Expr]]:
+        """(owner description, expression) for every expression of the model proper."""
+        out: list[tuple[str, sp.Expr]] = []
+        for b in self.bodies:
+            out.append((f"body '{b.name}'", b.mass))
+            out.append((f"body '{b.name}'", b.z))
+            for a, i in b.rotations:
+                out.append((f"body '{b.name}'", a))
+                out.append((f"body '{b.name}'", i))
+        for e in self.elements:
+            d = f"{type(e).__name__.lower()} '{e.name}'"
+            if isinstance(e, (Spring,)):
+                out += [(d, e.a), (d, e.b), (d, e.k), (d, e.free_extension)]
+            elif isinstance(e, Damper):
+                out += [(d, e.a), (d, e.b)] + [(d, p) for p in e.law.parameters]
+            elif isinstance(e, Inerter):
+                out += [(d, e.a), (d, e.b), (d, e.inertance)]
+            elif isinstance(e, Tyre):
+                out += [(d, e.point), (d, e.road), (d, e.k_t)]
+                if e.liftoff_width is not None:
+                    out.append((d, e.liftoff_width))
+            elif isinstance(e, Force):
+                out += [(d, e.at), (d, e.value)]
+            elif isinstance(e, Moment):
+                out += [(d, e.angle), (d, e.value)]
+        if self.gravity is not None:
+            out.append(("gravity", self.gravity.g))
+        return out
+
+    @property
+    def parameter_symbols(self) -> tuple[sp.Symbol, ...]:
+        """Parameter-vector order (declared, or every other symbol sorted by name)."""
+        if self.parameters is not None:
+            return tuple(self.parameters)
+        known = set(self.q) | set(self.qd) | set(self.qdd) | set(self.u)
+        found: set[sp.Symbol] = set()
+        for _, e in self._model_expressions():
+            found |= _free(e) - known
+        for o in self.outputs:
+            found |= _free(o.expr) - known
+        return tuple(sorted(found, key=lambda s: s.name))
+
+    # --- validation -------------------------------------------------------------------
+
+    def problems(self) -> list[str]:
+        """Every problem found, as sentences; empty when the topology is valid."""
+        probs: list[str] = []
+        if not self.coordinates:
+            probs.append("it has no coordinates")
+        for c in self.coordinates:
+            if not isinstance(c, Coordinate):
+                probs.append(f"coordinate {c!r} is not a Coordinate")
+        coords = [c for c in self.coordinates if isinstance(c, Coordinate)]
+        for c in coords:
+            if c.kind not in ("translation", "rotation"):
+                probs.append(
+                    f"coordinate '{c.name}' has kind {c.kind!r}; allowed: 'translation', 'rotation'"
+                )
+            if c.role not in COORDINATE_ROLES:
+                probs.append(
+                    f"coordinate '{c.name}' has role {c.role!r}; allowed: {', '.join(COORDINATE_ROLES)}"
+                )
+            if c.side not in SIDES:
+                probs.append(f"coordinate '{c.name}' has side {c.side!r}; allowed: 'left', 'right', None")
+            if c.axle not in AXLES:
+                probs.append(f"coordinate '{c.name}' has axle {c.axle!r}; allowed: 'front', 'rear', None")
+
+        # duplicate names
+        def dups(kind: str, names: list[str]) -> None:
+            for n, k in Counter(names).items():
+                if k > 1:
+                    probs.append(f"{kind} name '{n}' is used {k} times")
+
+        dups("coordinate", [c.name for c in coords])
+        dups("input", [i.name for i in self.inputs])
+        dups("body/element", [b.name for b in self.bodies] + [e.name for e in self.elements])
+        dups("output", [o.name for o in self.outputs])
+        sym_names = [c.name for c in coords] + [i.name for i in self.inputs]
+        sym_names += [f"{c.name}_dot" for c in coords] + [f"{c.name}_ddot" for c in coords]
+        dups("symbol (coordinate, its _dot/_ddot, or input)", sym_names)
+
+        for b in self.bodies:
+            if not isinstance(b, Body):
+                probs.append(f"{b!r} in bodies is not a Body")
+        for e in self.elements:
+            if not isinstance(e, (Spring, Damper, Inerter, Tyre, Force, Moment)):
+                probs.append(
+                    f"{e!r} in elements is not a Spring, Damper, Inerter, Tyre, Force or Moment"
+                )
+        for o in self.outputs:
+            if not isinstance(o, Output):
+                probs.append(f"{o!r} in outputs is not an Output")
+        if probs:
+            return probs  # structural problems make the checks below meaningless
+
+        q = set(self.q)
+        u = set(self.u)
+        rates = set(self.qd) | set(self.qdd)
+        params = set(self.parameter_symbols)
+
+        # symbols: positions and parameters must not use velocities; undeclared symbols
+        for owner, expr in self._model_expressions():
+            fs = _free(expr)
+            bad = fs & rates
+            if bad:
+                probs.append(
+                    f"{owner} uses velocity/acceleration symbol(s) {_names(bad)}; "
+                    "positions and parameters depend on coordinates, inputs and parameters only"
+                )
+            unknown = fs - q - u - rates - params
+            if unknown:
+                probs.append(
+                    f"{owner} uses {_names(unknown)}, which is not a coordinate, input or "
+                    "declared parameter of this topology"
+                )
+        for o in self.outputs:
+            unknown = _free(o.expr) - q - u - rates - params
+            if unknown:
+                probs.append(
+                    f"output '{o.name}' uses {_names(unknown)}, which is not a coordinate, "
+                    "velocity, acceleration, input or declared parameter"
+                )
+
+        # positions that should move with the coordinates
+        for b in self.bodies:
+            if not (_free(b.z) & q) and not any(_free(a) & q for a, _ in b.rotations):
+                probs.append(f"body '{b.name}' does not move with any coordinate")
+            if (_free(b.z) | set().union(*[_free(a) for a, _ in b.rotations])) & u:
+                probs.append(
+                    f"body '{b.name}' position depends on an input; a body moves with coordinates only"
+                )
+        for e in self.elements:
+            if isinstance(e, (Spring, Damper, Inerter)):
+                moving = (_free(e.a) | _free(e.b)) & q
+                if not moving:
+                    probs.append(
+                        f"{type(e).__name__.lower()} '{e.name}' is dangling: neither end moves "
+                        "with a coordinate"
+                    )
+            if isinstance(e, (Damper, Inerter)):
+                if (_free(e.a) | _free(e.b)) & u:
+                    probs.append(
+                        f"{type(e).__name__.lower()} '{e.name}' has an end that moves with an "
+                        "input; its velocity would need the input's rate, which is not an input: "
+                        "connect dampers and inerters between bodies, or to fixed ground"
+                    )
+            if isinstance(e, Tyre):
+                if not (_free(e.point) & q):
+                    probs.append(f"tyre '{e.name}' is dangling: its point does not move with a coordinate")
+                road_syms = _free(e.road) - params
+                if isinstance(e.road, sp.Symbol) and e.road not in u:
+                    probs.append(
+                        f"tyre '{e.name}' road '{e.road}' is not a declared input "
+                        f"(inputs: {', '.join(i.name for i in self.inputs) or 'none'})"
+                    )
+                elif road_syms - u:
+                    probs.append(
+                        f"tyre '{e.name}' road depends on {_names(road_syms - u)}, which is not an input"
+                    )
+            if isinstance(e, Force) and not (_free(e.at) & q):
+                probs.append(f"force '{e.name}' acts at a point that does not move with a coordinate")
+            if isinstance(e, Moment) and not (_free(e.angle) & q):
+                probs.append(f"moment '{e.name}' acts about an angle that is not a coordinate expression")
+
+        # every coordinate needs mass or inertance
+        for c in coords:
+            s = c.symbol
+            has = any(
+                sp.diff(b.z, s) != 0 or any(sp.diff(a, s) != 0 for a, _ in b.rotations)
+                for b in self.bodies
+            )
+            has = has or any(
+                isinstance(e, Inerter) and sp.diff(e.extension, s) != 0 for e in self.elements
+            )
+            if not has:
+                probs.append(
+                    f"coordinate '{c.name}' has neither mass nor inertance (a massless node): "
+                    "attach a Body to it or an Inerter across it; the mass matrix would be singular"
+                )
+        return probs
+
+    def validate(self) -> "Topology":
+        """Raise :class:`TopologyError` listing every problem; return self when valid."""
+        probs = self.problems()
+        if probs:
+            raise TopologyError(self.name, probs)
+        return self
+
+    def coordinate(self, name: str) -> Coordinate:
+        for c in self.coordinates:
+            if c.name == name:
+                return c
+        raise KeyError(name)
+
+
+def _names(syms) -> str:
+    return ", ".join(f"'{s}'" for s in sorted(syms, key=str))

@@ -1,0 +1,167 @@
+"""7DOF full-car model (thesis section 4.2.4, Eq. 4.8 and the Appendix A code).
+
+::
+
+               left (y = +tf/2, +tr/2)            right (y = -tf/2, -tr/2)
+     front  zlf o---[kf, cf, bf]---+                +---[kf, cf, bf]---o zrf
+   (x = +Lf)    |                  |                |                  |
+               kt                  +---[ Mb, Ixx, Iyy ]---+           kt
+                |                  |   Z, roll, pitch      |            |
+     rear   zlr o---[kr, cr, br]---+                +---[kr, cr, br]---o zrr
+   (x = -Lr)   kt                                                     kt
+
+A body corner at ``x`` forward and ``y`` left of the CG is at ``Z + y*roll - x*pitch``:
+positive roll lifts the left side, positive pitch lowers the nose (as in the thesis's
+``K`` of Appendix A). State order (Eq. 4.9): ``zlf, zlr, zrr, zrf, Z, roll, pitch``.
+
+Inputs: road heights at each tyre, lateral ``ay`` (to the left) and longitudinal ``ax``
+(forward) acceleration, and vertical acceleration ``az``. The roll and pitch moments are
+``-m_total*h*ay`` and ``-m_total*h*ax`` (the thesis's weight times CG height); ``az`` acts
+as an extra ``-Mb*az`` on the body.
+"""
+
+from __future__ import annotations
+
+from ._common import (
+    CG_HEIGHT,
+    GRAVITY,
+    LIFTOFF,
+    check_options,
+    damper_law,
+    damper_names,
+    damper_specs,
+)
+
+from damper_casadi.params import ParamSpec
+from damper_casadi.symbolic import (
+    Body,
+    Coordinate,
+    Damper,
+    Force,
+    Gravity,
+    Inerter,
+    Input,
+    Moment,
+    Output,
+    Spring,
+    Topology,
+    Tyre,
+    body_point,
+    symbol,
+)
+
+NAME = "full_car_7dof"
+DESCRIPTION = "7DOF full car: body heave, roll, pitch and four wheels with tyres (Eq. 4.8)"
+
+CORNERS = ("lf", "lr", "rr", "rf")
+
+PARAMETERS = {
+    "Mb": ParamSpec("Mb", "mass", "sprung (body) mass"),
+    "mf": ParamSpec("mf", "mass", "front corner unsprung mass"),
+    "mr": ParamSpec("mr", "mass", "rear corner unsprung mass"),
+    "Ixx": ParamSpec("Ixx", "inertia", "body roll moment of inertia"),
+    "Iyy": ParamSpec("Iyy", "inertia", "body pitch moment of inertia"),
+    "kf": ParamSpec("kf", "stiffness", "front wheel rate"),
+    "kr": ParamSpec("kr", "stiffness", "rear wheel rate"),
+    "kt": ParamSpec("kt", "stiffness", "tyre stiffness"),
+    "tf": ParamSpec("tf", "length", "front track"),
+    "tr": ParamSpec("tr", "length", "rear track"),
+    "Lf": ParamSpec("Lf", "length", "CG to front axle"),
+    "Lr": ParamSpec("Lr", "length", "CG to rear axle"),
+    **damper_specs("f", "front"),
+    **damper_specs("r", "rear"),
+    "bf": ParamSpec("bf", "inertance", "front inerter inertance", "nonnegative"),
+    "br": ParamSpec("br", "inertance", "rear inerter inertance", "nonnegative"),
+    "h": CG_HEIGHT,
+    "g": GRAVITY,
+    "liftoff_width": LIFTOFF,
+}
+
+
+def required_parameters(damper: str = "linear", inerters: bool = True, tyre_liftoff: bool = False) -> list[str]:
+    names = ["Mb", "mf", "mr", "Ixx", "Iyy", "kf", "kr", "kt", "tf", "tr", "Lf", "Lr"]
+    names += damper_names(damper, "f") + damper_names(damper, "r") + ["h", "g"]
+    if inerters:
+        names += ["bf", "br"]
+    if tyre_liftoff:
+        names.append("liftoff_width")
+    return names
+
+
+def build(
+    damper: str = "linear",
+    inerters: bool = True,
+    tyre_liftoff: bool = False,
+    exact_angles: bool = False,
+) -> Topology:
+    """Build the full car.
+
+    Parameters
+    ----------
+    damper : {"linear", "knee"}
+        ``cf``, ``cr`` [N*s/m]; or the knee ``c1f, c2f, vtf, c1r, c2r, vtr``.
+    inerters : bool
+        Corner inerters ``bf``, ``br`` [kg] (zero reproduces the thesis's damper fits).
+    tyre_liftoff : bool
+        Tyres that cannot pull, smoothed over ``liftoff_width`` [N].
+    exact_angles : bool
+        Body corner heights with ``sin`` of roll and pitch.
+    """
+    check_options(NAME, damper)
+    wheels = {
+        "lf": Coordinate("zlf", role="wheel", side="left", axle="front", description="left-front wheel"),
+        "lr": Coordinate("zlr", role="wheel", side="left", axle="rear", description="left-rear wheel"),
+        "rr": Coordinate("zrr", role="wheel", side="right", axle="rear", description="right-rear wheel"),
+        "rf": Coordinate("zrf", role="wheel", side="right", axle="front", description="right-front wheel"),
+    }
+    Z = Coordinate("Z", role="heave", description="body heave")
+    roll = Coordinate("roll", kind="rotation", role="roll", description="body roll (left side up)")
+    pitch = Coordinate("pitch", kind="rotation", role="pitch", description="body pitch (nose down)")
+    roads = {c: Input(f"road_{c}", "m", f"road height under the {c} tyre") for c in CORNERS}
+    ay = Input("ay", "m/s^2", "lateral acceleration (to the left)")
+    ax = Input("ax", "m/s^2", "longitudinal acceleration (forward)")
+    az = Input("az", "m/s^2", "vertical acceleration load on the body (up)")
+    s = {n: symbol(n) for n in PARAMETERS}
+    width = s["liftoff_width"] if tyre_liftoff else None
+    geometry = {
+        "lf": (s["Lf"], s["tf"] / 2, "f"),
+        "lr": (-s["Lr"], s["tr"] / 2, "r"),
+        "rr": (-s["Lr"], -s["tr"] / 2, "r"),
+        "rf": (s["Lf"], -s["tf"] / 2, "f"),
+    }
+    elements = []
+    tyres = {}
+    for c in CORNERS:
+        x, y, axle = geometry[c]
+        corner = body_point(f"corner_{c}", Z, roll=roll, pitch=pitch, x=x, y=y, exact=exact_angles)
+        w = wheels[c]
+        elements.append(Spring(f"spring_{c}", corner, w, s[f"k{axle}"]))
+        elements.append(Damper(f"damper_{c}", corner, w, damper_law(damper, axle)))
+        if inerters:
+            elements.append(Inerter(f"inerter_{c}", corner, w, s[f"b{axle}"]))
+        tyres[c] = Tyre(f"tyre_{c}", w, roads[c].symbol, s["kt"], width)
+        elements.append(tyres[c])
+    m_total = s["Mb"] + 2 * s["mf"] + 2 * s["mr"]
+    elements.append(Moment("roll_moment", roll, -m_total * s["h"] * ay.symbol))
+    elements.append(Moment("pitch_moment", pitch, -m_total * s["h"] * ax.symbol))
+    elements.append(Force("heave_load", Z, -s["Mb"] * az.symbol))
+    F_left = tyres["lf"].load() + tyres["lr"].load()
+    F_right = tyres["rf"].load() + tyres["rr"].load()
+    outputs = (
+        Output("F_left", F_left, "N", "sum of left tyre loads"),
+        Output("F_right", F_right, "N", "sum of right tyre loads"),
+        Output("dW", F_right - F_left, "N", "lateral load transfer F_right - F_left"),
+    )
+    return Topology(
+        name=NAME,
+        coordinates=(wheels["lf"], wheels["lr"], wheels["rr"], wheels["rf"], Z, roll, pitch),
+        bodies=(
+            Body("body", s["Mb"], Z, rotations=((roll, s["Ixx"]), (pitch, s["Iyy"]))),
+            *(Body(f"wheel_{c}", s["mf"] if geometry[c][2] == "f" else s["mr"], wheels[c]) for c in CORNERS),
+        ),
+        elements=tuple(elements),
+        inputs=(*roads.values(), ay, ax, az),
+        gravity=Gravity(s["g"]),
+        outputs=outputs,
+        description=DESCRIPTION,
+    )
