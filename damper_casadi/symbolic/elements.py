@@ -319,7 +319,9 @@ class Tyre:
         if self.liftoff_width is None:
             return f
         w = self.liftoff_width
-        return (f + sp.sqrt(f**2 + w**2)) / 2
+        s = sp.sqrt(f**2 + w**2)
+        # (f + s)/2 == w^2/(2 (s - f)); each branch is free of cancellation on its side
+        return sp.Piecewise(((f + s) / 2, f >= 0), (w**2 / (2 * (s - f)), True))
 
 
 @dataclass(frozen=True)

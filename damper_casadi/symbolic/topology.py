@@ -223,8 +223,14 @@ class Topology:
         for o in self.outputs:
             if not isinstance(o, Output):
                 probs.append(f"{o!r} in outputs is not an Output")
-        if probs:
-            return probs  # structural problems make the checks below meaningless
+        wrong_type = (
+            any(not isinstance(c, Coordinate) for c in self.coordinates)
+            or any(not isinstance(b, Body) for b in self.bodies)
+            or any(not isinstance(e, (Spring, Damper, Inerter, Tyre, Force, Moment)) for e in self.elements)
+            or any(not isinstance(o, Output) for o in self.outputs)
+        )
+        if wrong_type:
+            return probs  # objects of the wrong type make the checks below meaningless
 
         q = set(self.q)
         u = set(self.u)
