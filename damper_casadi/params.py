@@ -84,7 +84,8 @@ class ParamSpec:
         dim, unit, example = KINDS[self.kind]
         if self.kind == "dimensionless":
             return "a dimensionless number"
-        return f"a {self.kind} ({dim}), e.g. {example}"
+        article = "an" if self.kind[0] in "aeiou" else "a"
+        return f"{article} {self.kind} ({dim}), e.g. {example}"
 
 
 @functools.lru_cache(maxsize=1)
@@ -202,9 +203,7 @@ def parse_value(path: Path, section: str, key: str, raw, spec: ParamSpec, conven
             value = si = float(qty.to("").magnitude)
         else:
             if not qty.check(dim):
-                got = qty.dimensionality
-                got_s = "dimensionless" if qty.dimensionless else str(got)
-                raise ParameterError(f"{where}: has dimension {got_s}; expected {spec.expected}")
+                raise ParameterError(f"{where}: is {_describe_dimension(qty)}; expected {spec.expected}")
             si = float(qty.to(_si_unit_for_pint(spec.kind)).magnitude)
             value = float(qty.magnitude) if convention == "raw" else si
     if not math.isfinite(value):
@@ -214,6 +213,16 @@ def parse_value(path: Path, section: str, key: str, raw, spec: ParamSpec, conven
     if spec.bound == "nonnegative" and value < 0:
         raise ParameterError(f"{where}: {spec.name} ({spec.description}) must not be negative")
     return value, si
+
+
+def _describe_dimension(qty) -> str:
+    """'a force', 'dimensionless', or the raw dimensionality of a pint quantity."""
+    if qty.dimensionless:
+        return "dimensionless"
+    for kind, (dim, _, _) in KINDS.items():
+        if dim and kind != "inertance" and qty.check(dim):
+            return f"{'an' if kind[0] in 'aeiou' else 'a'} {kind}"
+    return f"of dimension {qty.dimensionality}"
 
 
 def _si_unit_for_pint(kind: str) -> str:
