@@ -106,6 +106,10 @@ class Model:
                 f"model '{name}' has no option(s) {', '.join(bad)}; options: "
                 + ", ".join(f"{k}={v!r}" for k, v in allowed.items())
             )
+        for k, v in options.items():
+            default = allowed[k]
+            if isinstance(default, bool) and not isinstance(v, bool):
+                raise DamperCasadiError(f"model '{name}': option {k}={v!r} must be true or false")
         topology = mod.build(**options)
         pset = load_parameters(name, params, **options)
         return cls(name, topology, pset, options)

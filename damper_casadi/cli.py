@@ -61,16 +61,30 @@ def _cmd_models(args) -> int:
     return 0
 
 
+def _parse_options(pairs: list[str] | None) -> dict:
+    """``--option key=value`` pairs; true/false become booleans."""
+    opts: dict = {}
+    for pair in pairs or []:
+        if "=" not in pair:
+            raise DamperCasadiError(f"--option {pair!r}: expected KEY=VALUE, e.g. damper=knee or inerters=false")
+        k, v = pair.split("=", 1)
+        low = v.strip().lower()
+        opts[k.strip()] = True if low == "true" else False if low == "false" else v.strip()
+    return opts
+
+
 def _cmd_modes(args) -> int:
     from damper_casadi.catalog import Model
 
-    model = Model.load(args.model, params=args.params)
+    model = Model.load(args.model, params=args.params, **_parse_options(args.option))
     result = model.modes()
     if args.json:
         out = {
             "model": args.model,
             "params": model.parameters.name,
             "convention": model.parameters.convention,
+            "units_consistent": model.parameters.is_si,
+            "options": model.options,
             "coordinates": [c.name for c in model.topology.coordinates],
             "modes": result.to_list(),
         }
@@ -102,6 +116,10 @@ def build_parser() -> argparse.ArgumentParser:
     sp_modes.add_argument(
         "--params", default="unm_fsae_2007", metavar="NAME_OR_PATH",
         help="parameter set name or TOML path (default: unm_fsae_2007)",
+    )
+    sp_modes.add_argument(
+        "--option", action="append", metavar="KEY=VALUE",
+        help="model build option, repeatable (e.g. inerters=false, exact_angles=true)",
     )
     sp_modes.add_argument("--json", action="store_true", help="print JSON")
     sp_modes.set_defaults(func=_cmd_modes)
