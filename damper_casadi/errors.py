@@ -38,3 +38,7 @@ class UnknownNameError(DamperCasadiError):
 
 class AnalysisError(DamperCasadiError):
     """A numerical analysis cannot be carried out on the given model."""
+
+
+class InputDataError(DamperCasadiError):
+    """A lap, log, track map or road description is missing data or malformed."""

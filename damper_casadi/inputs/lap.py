@@ -1,0 +1,302 @@
+"""The Lap: accelerations and speed on a uniform time grid, with CSV input and output.
+
+Sign conventions (ISO 8855, vehicle axes): ``ay`` is the lateral acceleration,
+positive to the left (a left turn); ``ax`` longitudinal, positive forward; ``az``
+vertical, positive up, *excluding* gravity (zero on a flat track). The models turn them
+into the thesis's inputs: roll moment ``m*ay*h``, pitch moment ``m*ax*h`` and heave load.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+import os
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from damper_casadi.errors import InputDataError
+from damper_casadi.inputs.units import to_si
+
+G0 = 9.80665  # standard gravity [m/s^2]
+
+#: CSV columns: (name, SI unit written in the header, channel kind, required)
+COLUMNS = (
+    ("time", "s", "time", True),
+    ("ay", "m/s^2", "acceleration", True),
+    ("ax", "m/s^2", "acceleration", True),
+    ("az", "m/s^2", "acceleration", True),
+    ("speed", "m/s", "speed", True),
+    ("distance", "m", "distance", False),
+    ("curvature", "1/m", "curvature", False),
+    ("x", "m", "length", False),
+    ("y", "m", "length", False),
+)
+FORMAT_LINE = "# damper_casadi lap v1"
+
+
+def _frozen(a) -> np.ndarray | None:
+    if a is None:
+        return None
+    arr = np.array(a, dtype=float)
+    arr.setflags(write=False)
+    return arr
+
+
+@dataclass(frozen=True)
+class Lap:
+    """A validated time series on a uniform grid.
+
+    Parameters
+    ----------
+    t : array
+        Time [s], uniform, strictly increasing.
+    ay, ax, az : array
+        Lateral (left +), longitudinal (forward +) and vertical (up +, without
+        gravity) acceleration [m/s^2].
+    speed : array
+        Speed [m/s], not negative.
+    distance, curvature, x, y : array, optional
+        Distance travelled [m], path curvature [1/m] (left turn +), and the position
+        on the track map [m] for plots.
+    name, source : str
+        What the lap is and where it came from.
+    lap_time : float, optional
+        Time of one lap [s] when the series holds several laps of a track.
+    """
+
+    t: np.ndarray
+    ay: np.ndarray
+    ax: np.ndarray
+    az: np.ndarray
+    speed: np.ndarray
+    distance: np.ndarray | None = None
+    curvature: np.ndarray | None = None
+    x: np.ndarray | None = None
+    y: np.ndarray | None = None
+    name: str = "lap"
+    source: str = ""
+    lap_time: float | None = None
+    meta: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        for f in ("t", "ay", "ax", "az", "speed", "distance", "curvature", "x", "y"):
+            object.__setattr__(self, f, _frozen(getattr(self, f)))
+        n = self.t.size
+        where = f"lap '{self.name}'"
+        if self.t.ndim != 1 or n < 2:
+            raise InputDataError(f"{where}: needs at least 2 samples of time, got {n}")
+        for f in ("ay", "ax", "az", "speed", "distance", "curvature", "x", "y"):
+            a = getattr(self, f)
+            if a is None:
+                continue
+            if a.shape != (n,):
+                raise InputDataError(f"{where}: channel '{f}' has {a.size} samples, time has {n}")
+        for f in ("t", "ay", "ax", "az", "speed", "distance", "curvature", "x", "y"):
+            a = getattr(self, f)
+            if a is not None and not np.all(np.isfinite(a)):
+                i = int(np.nonzero(~np.isfinite(a))[0][0])
+                raise InputDataError(f"{where}: channel '{f}' is not finite at sample {i}")
+        d = np.diff(self.t)
+        if np.any(d <= 0):
+            i = int(np.nonzero(d <= 0)[0][0]) + 1
+            raise InputDataError(f"{where}: time does not increase at sample {i} (t = {self.t[i]:g} s)")
+        if np.max(np.abs(d - d.mean())) > 1e-6 * d.mean() + 1e-12:
+            raise InputDataError(f"{where}: time is not on a uniform grid (steps from {d.min():g} to {d.max():g} s); resample it")
+        if np.any(self.speed < 0):
+            i = int(np.nonzero(self.speed < 0)[0][0])
+            raise InputDataError(f"{where}: speed is negative at sample {i}")
+
+    # --- properties -------------------------------------------------------------------
+
+    @property
+    def n(self) -> int:
+        return int(self.t.size)
+
+    @property
+    def dt(self) -> float:
+        return float((self.t[-1] - self.t[0]) / (self.n - 1))
+
+    @property
+    def duration(self) -> float:
+        return float(self.t[-1] - self.t[0])
+
+    @property
+    def travelled(self) -> np.ndarray:
+        """Distance travelled [m]: the distance channel, or the integral of speed."""
+        if self.distance is not None:
+            return np.asarray(self.distance)
+        s = np.concatenate([[0.0], np.cumsum(0.5 * (self.speed[1:] + self.speed[:-1]) * np.diff(self.t))])
+        return s
+
+    def summary(self) -> dict:
+        """The figures ``damper-casadi lap ... --json`` prints."""
+        s = self.travelled
+        return {
+            "name": self.name,
+            "duration_s": self.duration,
+            "lap_time_s": float(self.lap_time) if self.lap_time is not None else self.duration,
+            "max_ay_g": float(np.max(np.abs(self.ay)) / G0),
+            "max_ax_g": float(np.max(self.ax) / G0),
+            "min_ax_g": float(np.min(self.ax) / G0),
+            "distance_m": float(s[-1] - s[0]),
+            "mean_speed_m_s": float((s[-1] - s[0]) / self.duration),
+            "max_speed_m_s": float(np.max(self.speed)),
+            "samples": self.n,
+            "dt_s": self.dt,
+        }
+
+    # --- transformations ----------------------------------------------------------------
+
+    def resample(self, dt: float) -> "Lap":
+        """The same lap on a new uniform grid of step ``dt`` [s] (linear interpolation)."""
+        if not dt > 0:
+            raise InputDataError(f"lap '{self.name}': dt must be positive, got {dt}")
+        n = int(math.floor(self.duration / dt + 1e-9)) + 1
+        if n < 2:
+            raise InputDataError(f"lap '{self.name}': dt = {dt} s is longer than the lap ({self.duration} s)")
+        t = self.t[0] + dt * np.arange(n)
+
+        def r(a):
+            return None if a is None else np.interp(t, self.t, a)
+
+        return Lap(
+            t, r(self.ay), r(self.ax), r(self.az), r(self.speed), r(self.distance), r(self.curvature),
+            r(self.x), r(self.y), self.name, self.source, self.lap_time, dict(self.meta),
+        )
+
+    def window(self, t0: float, t1: float) -> "Lap":
+        """The samples with ``t0 <= t <= t1``, time restarting at zero."""
+        k = (self.t >= t0 - 1e-12) & (self.t <= t1 + 1e-12)
+        if k.sum() < 2:
+            raise InputDataError(f"lap '{self.name}': window [{t0}, {t1}] s holds fewer than 2 samples")
+
+        def c(a):
+            return None if a is None else a[k]
+
+        t = self.t[k] - self.t[k][0]
+        dist = None if self.distance is None else self.distance[k] - self.distance[k][0]
+        return Lap(t, c(self.ay), c(self.ax), c(self.az), c(self.speed), dist, c(self.curvature), c(self.x),
+                   c(self.y), f"{self.name} [{t0:g}-{t1:g} s]", self.source, None, dict(self.meta))
+
+    def moments(self, mass: float, cg_height: float) -> dict[str, np.ndarray]:
+        """The thesis's inputs: roll moment ``m*ay*h`` and pitch moment ``m*ax*h`` [N*m],
+        and the heave load ``m*az`` [N] (section 4.3.1)."""
+        return {
+            "roll_moment": mass * cg_height * np.asarray(self.ay),
+            "pitch_moment": mass * cg_height * np.asarray(self.ax),
+            "heave_load": mass * np.asarray(self.az),
+        }
+
+    # --- CSV ------------------------------------------------------------------------------
+
+    def to_csv(self, path: str | Path) -> Path:
+        """Write the lap as CSV with a units header; written to a temporary file first, so a
+        failure never leaves a half-written file."""
+        path = Path(path)
+        cols = [(n, u) for n, u, _, req in COLUMNS if req or getattr(self, n) is not None]
+        buf = io.StringIO()
+        buf.write(f"{FORMAT_LINE}\n# name: {self.name}\n")
+        if self.source:
+            buf.write(f"# source: {self.source}\n")
+        if self.lap_time is not None:
+            buf.write(f"# lap_time_s: {self.lap_time!r}\n")
+        w = csv.writer(buf, lineterminator="\n")
+        w.writerow([f"{n} [{u}]" for n, u in cols])
+        data = np.column_stack([np.asarray(getattr(self, "t" if n == "time" else n)) for n, _ in cols])
+        for row in data:
+            w.writerow([repr(float(v)) for v in row])
+        write_atomic(path, buf.getvalue())
+        return path
+
+    @classmethod
+    def from_csv(cls, path: str | Path) -> "Lap":
+        """Read a lap CSV (the format of :meth:`to_csv`; header units may be any unit of
+        the right kind, e.g. ``ay [g]`` or ``speed [km/h]``)."""
+        path = Path(path)
+        try:
+            text = path.read_text(encoding="utf-8")
+        except FileNotFoundError:
+            raise InputDataError(f"lap file '{path}' does not exist") from None
+        except (IsADirectoryError, UnicodeDecodeError, PermissionError) as e:
+            raise InputDataError(f"lap file '{path}' cannot be read: {e}") from None
+        meta: dict[str, str] = {}
+        lines = text.splitlines()
+        body_start = 0
+        for i, line in enumerate(lines):
+            if line.startswith("#"):
+                if ":" in line:
+                    k, v = line[1:].split(":", 1)
+                    meta[k.strip()] = v.strip()
+                body_start = i + 1
+            else:
+                break
+        rows = list(csv.reader(lines[body_start:]))
+        if not rows:
+            raise InputDataError(f"lap file '{path}': no header row")
+        header = [h.strip() for h in rows[0]]
+        parsed = {}
+        for j, h in enumerate(header):
+            if "[" in h and h.endswith("]"):
+                name, unit = h[:-1].split("[", 1)
+                parsed[name.strip()] = (j, unit.strip())
+            else:
+                parsed[h] = (j, "")
+        kinds = {n: (k, req) for n, _, k, req in COLUMNS}
+        missing = [n for n, (k, req) in kinds.items() if req and n not in parsed]
+        if missing:
+            raise InputDataError(
+                f"lap file '{path}': missing column(s) {', '.join(missing)}; columns found: {', '.join(header)}"
+            )
+        data = rows[1:]
+        channels = {}
+        for name, (j, unit) in parsed.items():
+            if name not in kinds:
+                continue
+            vals = np.empty(len(data))
+            for r, row in enumerate(data):
+                line_no = body_start + 2 + r
+                try:
+                    vals[r] = float(row[j])
+                except (ValueError, IndexError):
+                    cell = row[j] if j < len(row) else "<missing>"
+                    raise InputDataError(
+                        f"lap file '{path}': column '{name}' row {line_no}: {cell!r} is not a number"
+                    ) from None
+                if not math.isfinite(vals[r]):
+                    raise InputDataError(f"lap file '{path}': column '{name}' row {line_no}: {row[j]!r} is not finite")
+            channels[name] = to_si(vals, unit or dict((n, u) for n, u, _, _ in COLUMNS)[name], kinds[name][0],
+                                   f"lap file '{path}': column '{name}'")
+        t = channels.pop("time")
+        d = np.diff(t)
+        if np.any(d <= 0):
+            r = int(np.nonzero(d <= 0)[0][0]) + 1
+            raise InputDataError(f"lap file '{path}': column 'time' row {body_start + 2 + r}: time does not increase")
+        lap_time = float(meta["lap_time_s"]) if "lap_time_s" in meta else None
+        try:
+            return cls(t=t, name=meta.get("name", path.stem), source=meta.get("source", str(path)),
+                       lap_time=lap_time, **channels)
+        except InputDataError as e:
+            raise InputDataError(f"lap file '{path}': {e}") from None
+
+
+def write_atomic(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` through a temporary file in the same folder."""
+    path = Path(path)
+    if path.exists() and path.is_dir():
+        raise InputDataError(f"output '{path}' is a directory")
+    parent = path.parent if str(path.parent) else Path(".")
+    if not parent.exists():
+        raise InputDataError(f"output folder '{parent}' does not exist")
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            f.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise

@@ -1,0 +1,315 @@
+"""Quasi-steady-state lap simulation of a point mass on a track's centreline.
+
+The centreline is fitted with a smoothing periodic spline and sampled every ``ds``
+metres; its curvature caps the cornering speed at the lateral grip. A forward pass
+accelerates as hard as traction, power and the friction ellipse allow, a backward pass
+brakes as hard as the brakes and the ellipse allow, and the lap takes the lower speed
+of the two at every point. Each step solves the combined-grip condition *at the faster
+end of the step* (with drag at the speed that needs the most tyre force), so every step,
+and every sample of the resulting lap, stays inside the friction ellipse::
+
+    (a_tyre / ax_max)^2 + (ay / ay_max)^2 <= 1,    a_tyre = ax + drag/m
+
+with ``ax_max`` the traction limit when accelerating and the braking limit when braking.
+A closed track is solved as three laps back to back and the middle one kept, so the lap
+is periodic (a flying lap); an open track (an acceleration run) starts from rest.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+import scipy.interpolate
+
+from damper_casadi.errors import InputDataError
+from damper_casadi.inputs.lap import G0, Lap
+from damper_casadi.inputs.tracks import Track
+
+
+@dataclass(frozen=True)
+class CarLimits:
+    """Performance envelope of the car for the lap simulation (FSAE defaults).
+
+    Parameters
+    ----------
+    mass : float
+        Car and driver [kg]; 295 kg is the thesis's 650 lb (Table 4.1).
+    ay_max_g : float
+        Lateral grip [g]; the 2007 UNM car reached about 1.5 g (thesis section 4.5.1).
+    ax_traction_g : float
+        Longitudinal traction limit when accelerating [g] (rear-wheel drive).
+    ax_brake_g : float
+        Braking limit [g].
+    power_w : float
+        Power at the wheels [W] (a restricted 600 cc FSAE engine).
+    cda_m2 : float
+        Drag area [m^2] (no aerodynamic package, as the thesis's car).
+    rho : float
+        Air density [kg/m^3].
+    v_max : float
+        Top speed [m/s] (gearing or rev limit).
+    """
+
+    mass: float = 295.0
+    ay_max_g: float = 1.5
+    ax_traction_g: float = 1.0
+    ax_brake_g: float = 1.5
+    power_w: float = 50_000.0
+    cda_m2: float = 1.0
+    rho: float = 1.2
+    v_max: float = 30.0
+
+    def __post_init__(self) -> None:
+        for k, v in asdict(self).items():
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise InputDataError(f"car limit {k} = {v!r} must be a positive number")
+
+    @property
+    def drag_per_mass(self) -> float:
+        """``c_d`` with drag acceleration ``c_d * v^2`` [1/m]."""
+        return 0.5 * self.rho * self.cda_m2 / self.mass
+
+
+@dataclass(frozen=True)
+class Path:
+    """A smoothed centreline sampled every ``ds``: arc length, position, curvature."""
+
+    s: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+    kappa: np.ndarray
+    closed: bool
+    length: float
+
+
+def smooth_path(track: Track, ds: float = 0.25, smoothing: float = 0.1) -> Path:
+    """Fit a smoothing spline through the centreline and sample it every ``ds`` metres.
+
+    Parameters
+    ----------
+    smoothing : float
+        RMS distance [m] the spline may stay from the centreline points (SciPy's
+        ``s = n * smoothing^2``): cone midpoints are noisy at about 0.1 m.
+    """
+    if not ds > 0:
+        raise InputDataError(f"path step ds = {ds} must be positive")
+    x, y = track.x, track.y
+    n = x.size
+    k = 3 if n > 3 else n - 1
+    try:
+        tck, _ = scipy.interpolate.splprep([x, y], s=n * smoothing**2, per=1 if track.closed else 0, k=k)
+    except Exception as e:  # scipy raises several types for degenerate input
+        raise InputDataError(f"track '{track.name}': cannot fit a centreline spline ({e})") from None
+    uu = np.linspace(0.0, 1.0, 20 * n + 1)
+    xs, ys = scipy.interpolate.splev(uu, tck)
+    seg = np.hypot(np.diff(xs), np.diff(ys))
+    sd = np.concatenate([[0.0], np.cumsum(seg)])
+    length = float(sd[-1])
+    m = max(int(round(length / ds)), 8)
+    s = np.linspace(0.0, length, m + 1)
+    u = np.interp(s, sd, uu)
+    if track.closed:
+        s, u = s[:-1], u[:-1]
+    px, py = scipy.interpolate.splev(u, tck)
+    dx, dy = scipy.interpolate.splev(u, tck, der=1)
+    ddx, ddy = scipy.interpolate.splev(u, tck, der=2)
+    kappa = (dx * ddy - dy * ddx) / np.maximum((dx * dx + dy * dy) ** 1.5, 1e-300)
+    return Path(s=s, x=np.asarray(px), y=np.asarray(py), kappa=np.asarray(kappa), closed=track.closed, length=length)
+
+
+def _max_feasible(alpha: float, beta: float, k: float, ay: float, axt: float, axb: float) -> float | None:
+    """The largest ``u >= 0`` whose tyre acceleration ``f = alpha*u + beta`` and lateral
+    acceleration ``u*k`` lie inside the friction ellipse (traction limit ``axt`` where
+    ``f >= 0``, braking limit ``axb`` where ``f < 0``); None when no ``u`` is feasible."""
+    best = None
+    u_star = -beta / alpha  # where f changes sign
+    for lim, want_pos in ((axt, True), (axb, False)):
+        qa = alpha * alpha / lim**2 + k * k / ay**2
+        qb = 2 * alpha * beta / lim**2
+        qc = beta * beta / lim**2 - 1.0
+        disc = qb * qb - 4 * qa * qc
+        if disc < 0:
+            continue
+        r = math.sqrt(disc)
+        lo, hi = (-qb - r) / (2 * qa), (-qb + r) / (2 * qa)
+        # the half-line where f has the wanted sign
+        if (alpha > 0) == want_pos:
+            lo = max(lo, u_star)
+        else:
+            hi = min(hi, u_star)
+        lo = max(lo, 0.0)
+        if hi >= lo and (best is None or hi > best):
+            best = hi
+    return best
+
+
+def speed_profile(kappa: np.ndarray, ds: float, car: CarLimits, v_start: float | None, v_end: float | None):
+    """Node speeds [m/s] along ``len(kappa)`` nodes ``ds`` apart.
+
+    Each step is checked against the larger |curvature| of its two end nodes, so the
+    lateral acceleration at both ends is covered, with drag at the step's faster end
+    when accelerating and at its slower end when braking (the more demanding choice).
+    ``v_start``/``v_end``: speed fixed at the first/last node (None: free).
+    """
+    kn = np.abs(np.asarray(kappa, dtype=float))
+    m = kn.size - 1
+    k_step = np.maximum(kn[1:], kn[:-1])
+    ay = car.ay_max_g * G0
+    axt = car.ax_traction_g * G0
+    axb = car.ax_brake_g * G0
+    cd = car.drag_per_mass
+    # steady cornering: drag must be overcome too, (cd u/axt)^2 + (u k/ay)^2 <= 1
+    u_corner = np.minimum(1.0 / np.sqrt((cd / axt) ** 2 + (kn / ay) ** 2), car.v_max**2)
+
+    # forward: u1 = v_{i+1}^2 from u0; f = (u1 - u0)/(2 ds) + cd*u1, power limit at v_i
+    fwd = np.empty(m + 1)
+    fwd[0] = u_corner[0] if v_start is None else min(v_start**2, u_corner[0])
+    A = 1.0 / (2 * ds) + cd
+    for i in range(m):
+        u0 = fwd[i]
+        B = -u0 / (2 * ds)
+        u1 = _max_feasible(A, B, k_step[i], ay, axt, axb)
+        if u1 is None:  # too fast to make the next node: the backward pass brakes for it
+            u1 = min(u0, u_corner[i + 1])
+        if u0 > 0:
+            u1 = min(u1, (car.power_w / (car.mass * math.sqrt(u0)) - B) / A)
+        fwd[i + 1] = max(min(u1, u_corner[i + 1]), 0.0)
+
+    # backward: u0 = v_i^2 from u1; f = (u1 - u0)/(2 ds) + cd*u1
+    bwd = np.empty(m + 1)
+    bwd[m] = u_corner[m] if v_end is None else min(v_end**2, u_corner[m])
+    alpha = -1.0 / (2 * ds)
+    for i in range(m - 1, -1, -1):
+        u1 = bwd[i + 1]
+        u0 = _max_feasible(alpha, u1 / (2 * ds) + cd * u1, k_step[i], ay, axt, axb)
+        bwd[i] = max(min(u1 if u0 is None else u0, u_corner[i]), 0.0)
+    return np.sqrt(np.minimum(fwd, bwd))
+
+
+@dataclass(frozen=True)
+class LapSimResult:
+    """A simulated lap: the Lap (time series) and the per-node solution of one lap."""
+
+    lap: Lap
+    lap_time: float
+    laps: int
+    s: np.ndarray
+    v: np.ndarray
+    ax: np.ndarray
+    ay: np.ndarray
+    ax_tyre: np.ndarray
+    kappa: np.ndarray
+    car: CarLimits
+
+    def ellipse_usage(self) -> np.ndarray:
+        """``(a_tyre/ax_max)^2 + (ay/ay_max)^2`` at every node (<= 1 by construction)."""
+        lim = np.where(self.ax_tyre >= 0, self.car.ax_traction_g, self.car.ax_brake_g) * G0
+        return (self.ax_tyre / lim) ** 2 + (self.ay / (self.car.ay_max_g * G0)) ** 2
+
+
+def simulate_lap(
+    track: Track,
+    car: CarLimits | None = None,
+    laps: int = 1,
+    dt: float = 0.005,
+    ds: float = 0.25,
+    smoothing: float = 0.1,
+) -> LapSimResult:
+    """Simulate ``laps`` flying laps of a closed track (or one run of an open track).
+
+    Parameters
+    ----------
+    track : Track
+    car : CarLimits
+    laps : int
+        Laps back to back (closed tracks only).
+    dt : float
+        Time step of the returned :class:`Lap` [s].
+    ds : float
+        Path step [m].
+    smoothing : float
+        Centreline smoothing [m], see :func:`smooth_path`.
+    """
+    car = car or CarLimits()
+    if not (isinstance(laps, int) and laps >= 1):
+        raise InputDataError(f"laps = {laps!r} must be a positive integer")
+    if not track.closed and laps != 1:
+        raise InputDataError(f"track '{track.name}' is open (not a circuit): only laps = 1 is possible")
+    path = smooth_path(track, ds=ds, smoothing=smoothing)
+    dss = path.length / (path.s.size if path.closed else path.s.size - 1)
+    if path.closed:
+        m = path.s.size
+        kap = np.append(path.kappa, path.kappa[0])
+        v3 = speed_profile(np.concatenate([path.kappa] * 3 + [path.kappa[:1]]), dss, car, v_start=0.0, v_end=0.0)
+        v = v3[m : 2 * m + 1]  # the middle lap, m + 1 nodes (last = first of the next lap)
+        xs, ys = np.append(path.x, path.x[0]), np.append(path.y, path.y[0])
+        s = np.append(path.s, path.length)
+    else:
+        kap, xs, ys, s = path.kappa, path.x, path.y, path.s
+        v = speed_profile(kap, dss, car, v_start=0.0, v_end=None)
+    if np.any(v[1:-1] <= 0) or v.max() <= 0:
+        raise InputDataError(f"track '{track.name}': the car cannot move (check the car limits)")
+    u = v * v
+    ax_seg = np.diff(u) / (2 * dss)
+    ax = np.empty_like(v)
+    ax[1:-1] = 0.5 * (ax_seg[1:] + ax_seg[:-1])
+    if path.closed:
+        ax[0] = ax[-1] = 0.5 * (ax_seg[0] + ax_seg[-1])
+    else:
+        ax[0], ax[-1] = ax_seg[0], ax_seg[-1]
+    ay = u * kap
+    ax_tyre = ax + car.drag_per_mass * u
+    t_seg = 2 * dss / np.maximum(v[1:] + v[:-1], 1e-12)
+    t = np.concatenate([[0.0], np.cumsum(t_seg)])
+    lap_time = float(t[-1])
+
+    # laps back to back, then onto the uniform grid
+    if laps > 1:
+        tt = np.concatenate([t[:-1] + i * lap_time for i in range(laps)] + [[laps * lap_time]])
+
+        def rep(a):
+            return np.concatenate([a[:-1]] * laps + [a[-1:]])
+
+        ss = np.concatenate([s[:-1] + i * path.length for i in range(laps)] + [[laps * path.length]])
+        chan = {k: rep(a) for k, a in (("v", v), ("ax", ax), ("ay", ay), ("k", kap), ("x", xs), ("y", ys))}
+    else:
+        tt, ss = t, s
+        chan = {"v": v, "ax": ax, "ay": ay, "k": kap, "x": xs, "y": ys}
+    n = int(math.floor(tt[-1] / dt + 1e-9)) + 1
+    tg = dt * np.arange(n)
+
+    def on_grid(a):
+        return np.interp(tg, tt, a)
+
+    lap = Lap(
+        t=tg,
+        ay=on_grid(chan["ay"]),
+        ax=on_grid(chan["ax"]),
+        az=np.zeros(n),
+        speed=on_grid(chan["v"]),
+        distance=on_grid(ss),
+        curvature=on_grid(chan["k"]),
+        x=on_grid(chan["x"]),
+        y=on_grid(chan["y"]),
+        name=f"{track.name} x{laps}" if laps > 1 else track.name,
+        source=f"quasi-steady-state lap simulation of {track.source or track.name}",
+        lap_time=lap_time,
+        meta={"car": asdict(car), "track_length_m": path.length, "laps": laps},
+    )
+    return LapSimResult(lap, lap_time, laps, s, v, ax, ay, ax_tyre, kap, car)
+
+
+#: the default lap length of the method: the thesis's Mid-Ohio lap ran 79.785 s
+DEFAULT_DURATION = 80.0
+
+
+def default_lap(dt: float = 0.005, car: CarLimits | None = None) -> Lap:
+    """The built-in lap: back-to-back flying laps of the bundled FSG map, about 80 s."""
+    from damper_casadi.inputs.tracks import load_track
+
+    track = load_track("FSG")
+    one = simulate_lap(track, car=car, laps=1, dt=dt)
+    laps = max(1, int(round(DEFAULT_DURATION / one.lap_time)))
+    return simulate_lap(track, car=car, laps=laps, dt=dt).lap
