@@ -1,0 +1,159 @@
+"""Quasi-steady-state lap simulation: closed forms, the friction ellipse, real tracks."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from damper_casadi import InputDataError
+from damper_casadi.inputs import CarLimits, Track, default_lap, load_track, simulate_lap
+from damper_casadi.inputs.lap import G0
+
+SHARED = Path(__file__).resolve().parents[2] / "shared" / "data" / "tracks"
+SHARED_TRACKS = [SHARED / "amz_fssim" / f for f in ("FSG.yaml", "FSI.yaml", "acceleration.yaml")] + [
+    SHARED / "tumftm" / f for f in ("Norisring.csv", "BrandsHatch.csv", "Spa.csv")
+]
+
+
+def circle(radius, n=400):
+    a = np.linspace(0, 2 * np.pi, n, endpoint=False)
+    return Track(radius * np.cos(a), radius * np.sin(a), closed=True, name=f"circle R{radius}")
+
+
+@pytest.mark.parametrize("radius", [9.125, 25.0])
+def test_circle_runs_at_the_grip_limit_steadily(radius):
+    car = CarLimits(cda_m2=1e-9)  # no drag: the car corners at exactly ay_max
+    r = simulate_lap(circle(radius), car=car, smoothing=0.0)
+    lap = r.lap
+    v = np.sqrt(car.ay_max_g * G0 * radius)
+    # the spline through a 400-gon has curvature ripple of ~1e-4
+    np.testing.assert_allclose(lap.speed, v, rtol=2e-4)
+    assert np.std(lap.speed) / np.mean(lap.speed) < 1e-4  # steady
+    np.testing.assert_allclose(np.abs(lap.ay), v**2 / radius, rtol=4e-4)
+    np.testing.assert_allclose(lap.ax, 0, atol=0.005 * G0)  # ripple of the fitted curvature
+    assert r.lap_time == pytest.approx(2 * np.pi * radius / v, rel=1e-4)
+
+
+def test_circle_with_drag_spends_grip_on_drag():
+    car = CarLimits()
+    r = simulate_lap(circle(25.0), car=car, smoothing=0.0)
+    u = r.v**2
+    # steady: tyre force c_d v^2 forward and v^2/R sideways exactly on the ellipse
+    expect = 1.0 / np.sqrt((car.drag_per_mass / (car.ax_traction_g * G0)) ** 2 + (1 / 25.0 / (car.ay_max_g * G0)) ** 2)
+    np.testing.assert_allclose(u, expect, rtol=4e-4)
+    assert r.ellipse_usage().max() <= 1 + 1e-9
+    np.testing.assert_allclose(r.ellipse_usage(), 1.0, atol=1e-3)
+
+
+def test_straight_is_traction_then_power_limited():
+    x = np.linspace(0, 300, 301)
+    car = CarLimits()
+    r = simulate_lap(Track(x, 0 * x, closed=False, name="straight"), car=car, smoothing=0.0, ds=0.1)
+    v, ax = r.v[1:-1], r.ax[1:-1]
+    tyre = np.minimum(car.ax_traction_g * G0, car.power_w / (car.mass * np.maximum(v, 1e-9)))
+    expect = tyre - car.drag_per_mass * v**2
+    expect = np.where(v >= car.v_max - 1e-9, 0.0, expect)
+    mask = (v > 2.0) & (v < car.v_max - 0.5)
+    np.testing.assert_allclose(ax[mask], expect[mask], rtol=0.01, atol=0.02)
+    assert np.any(expect[mask] < car.ax_traction_g * G0 * 0.9)  # the power limit is reached
+    assert r.lap.speed[0] == 0.0
+    assert np.max(r.v) == pytest.approx(car.v_max, rel=1e-9)
+
+
+def _tracks():
+    return [("FSG", load_track("FSG")), ("skidpad", load_track("skidpad"))] + [
+        (p.name, load_track(p)) for p in SHARED_TRACKS
+    ]
+
+
+@pytest.mark.parametrize("name,track", _tracks(), ids=[n for n, _ in _tracks()])
+def test_friction_ellipse_is_never_exceeded(name, track):
+    car = CarLimits()
+    r = simulate_lap(track, car=car)
+    assert r.ellipse_usage().max() <= 1 + 1e-9
+    lap = r.lap
+    tyre = lap.ax + car.drag_per_mass * lap.speed**2
+    lim = np.where(tyre >= 0, car.ax_traction_g, car.ax_brake_g) * G0
+    usage = (tyre / lim) ** 2 + (lap.ay / (car.ay_max_g * G0)) ** 2
+    assert usage.max() <= 1 + 1e-9
+    assert r.lap_time > 0 and np.all(lap.speed >= 0)
+    if track.closed:  # a flying lap is periodic
+        assert r.v[0] == pytest.approx(r.v[-1], rel=1e-6)
+
+
+def test_tumftm_tracks_end_to_end():
+    for p in SHARED_TRACKS[3:]:
+        r = simulate_lap(load_track(p), laps=2, dt=0.01)
+        lap = r.lap
+        assert lap.duration == pytest.approx(2 * r.lap_time, abs=0.011)
+        # the uniform grid stops within one step of the end
+        assert lap.distance[-1] == pytest.approx(2 * lap.meta["track_length_m"], abs=0.01 * lap.speed.max())
+        assert 60 / 3.6 < lap.summary()["mean_speed_m_s"] < 30
+
+
+def test_fsg_lap_time_is_plausible():
+    """A Formula Student car on a ~308 m trackdrive lap: 21.8 s, 51 km/h on average.
+
+    Judged against Formula Student autocross and trackdrive average speeds, 45-60 km/h
+    for cars without aero on tight cone tracks; the minimum speed ~29 km/h in the 4 m
+    hairpin matches sqrt(1.5 g * 4.3 m).
+    """
+    r = simulate_lap(load_track("FSG"))
+    s = r.lap.summary()
+    assert 18.0 < r.lap_time < 28.0
+    assert 40.0 < s["mean_speed_m_s"] * 3.6 < 60.0
+    assert s["max_ay_g"] == pytest.approx(1.5, abs=1e-3)
+    assert np.min(r.v) == pytest.approx(np.sqrt(1.5 * G0 / np.max(np.abs(r.kappa))), rel=0.02)
+
+
+def test_default_lap_is_about_80_s_of_fsg():
+    lap = default_lap(dt=0.01)
+    assert 65.0 <= lap.duration <= 95.0
+    assert lap.meta["laps"] >= 3
+    assert lap.name.startswith("FSG")
+
+
+def test_skidpad_cone_map_is_refused_clearly():
+    with pytest.raises(InputDataError, match=r"skidpad.yaml': the cones do not bound a single track.*built-in 'skidpad'"):
+        load_track(SHARED / "amz_fssim" / "skidpad.yaml")
+
+
+def test_builtin_skidpad_time():
+    r = simulate_lap(load_track("skidpad"))
+    # two circles of 9.125 m at 1.5 g: 2 * 2 pi R / sqrt(1.5 g R) = 10.1 s (about 5 s a circle)
+    assert r.lap_time == pytest.approx(2 * 2 * np.pi * 9.125 / np.sqrt(1.5 * G0 * 9.125), rel=0.03)
+
+
+@pytest.mark.parametrize(
+    "ref,fragment",
+    [
+        ("nowhere.yaml", "is neither a bundled map (FSG, skidpad) nor an existing file"),
+        ("FSGX", "is neither a bundled map"),
+    ],
+)
+def test_bad_track_names(ref, fragment):
+    import re
+
+    with pytest.raises(InputDataError, match=re.escape(fragment)):
+        load_track(ref)
+
+
+def test_bad_track_files(tmp_path):
+    f = tmp_path / "t.yaml"
+    f.write_text("cones: []\n")
+    with pytest.raises(InputDataError, match="expected 'cones_left' and 'cones_right'"):
+        load_track(f)
+    g = tmp_path / "t.csv"
+    g.write_text("x,y\n0,0\n1,0\nfoo,1\n")
+    with pytest.raises(InputDataError, match=r"t.csv' row 4: .* is not numeric"):
+        load_track(g)
+    h = tmp_path / "t.txt"
+    h.write_text("0 0\n")
+    with pytest.raises(InputDataError, match="unknown format '.txt'"):
+        load_track(h)
+    with pytest.raises(InputDataError, match="laps = 0 must be a positive integer"):
+        simulate_lap(load_track("FSG"), laps=0)
+    with pytest.raises(InputDataError, match="car limit power_w = -1"):
+        CarLimits(power_w=-1)
+    with pytest.raises(InputDataError, match="is open"):
+        simulate_lap(load_track(SHARED / "amz_fssim" / "acceleration.yaml"), laps=2)
