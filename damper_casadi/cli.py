@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from pathlib import Path
 
 from damper_casadi import __version__
 from damper_casadi.errors import DamperCasadiError
@@ -193,6 +194,83 @@ def _cmd_lap_show(args) -> int:
     return _lap_outputs(args, lap)
 
 
+def _cmd_tire_optimum(args) -> int:
+    from damper_casadi.nlp.tire import plot_tire_objective, tire_optimum
+
+    opt = tire_optimum()
+    if args.plot:
+        plot_tire_objective(opt, args.plot)
+    if args.json:
+        print(json.dumps(opt.to_dict(), indent=2))
+    else:
+        print("Objective identification (thesis Eq. 4.10, Figure 4.11), Pacejka '94, Goodyear tyres:")
+        print(f"  maximum lateral acceleration {opt.lateral_g:.4f} g")
+        print(f"  front slip angle {opt.alpha_f_deg:.2f} deg, rear slip angle {opt.alpha_r_deg:.2f} deg")
+        print(f"  load transfer front {opt.dW_front_N:.3g} N, rear {opt.dW_rear_N:.3g} N "
+              "(equal tyre loads give the most grip)")
+        print(f"  Ipopt: {opt.status}, {opt.iterations} iterations")
+        if args.plot:
+            print(f"wrote {args.plot}")
+    return 0
+
+
+def _say(msg: str) -> None:
+    print(msg, file=sys.stderr, flush=True)
+
+
+def _cmd_solve(args) -> int:
+    from damper_casadi.nlp.pipeline import stage_table
+    from damper_casadi.nlp.problems import build_problem, load_problem_spec
+
+    spec = load_problem_spec(args.problem)
+    problem = build_problem(spec, lap_file=args.lap, quick=args.quick)
+    out = Path(args.out) if args.out else None
+    if out is not None:
+        if out.exists() and not out.is_dir():
+            raise DamperCasadiError(f"--out '{out}' exists and is not a directory")
+    say = (lambda m: None) if args.json else _say
+    say(f"{spec.name}: {spec.description}")
+    say(f"lap {problem.lap.name}: {problem.lap.duration:.1f} s at {problem.lap.dt * 1000:.3g} ms; "
+        f"free {', '.join(f.name for f in problem.free)}")
+    res = problem.solve(progress=None if args.json else (lambda m: _say("  " + m)))
+    if out is not None:
+        from damper_casadi.inputs.lap import write_atomic
+
+        out.mkdir(parents=True, exist_ok=True)
+        write_atomic(out / f"{spec.name}.json", json.dumps(res.to_dict(), indent=2))
+        res.plot(out / f"{spec.name}.png")
+    if args.json:
+        print(json.dumps(res.to_dict(), indent=2))
+    else:
+        print(stage_table(res))
+        if out is not None:
+            print(f"wrote {out / (spec.name + '.json')} and {out / (spec.name + '.png')}")
+    if not res.success:
+        print(f"damper-casadi: error: {spec.name}: Ipopt did not converge ({res.status}); the last iterate is "
+              "shown above, not a result", file=sys.stderr)
+        return 1
+    return 0
+
+
+def _cmd_run(args) -> int:
+    from damper_casadi.nlp.pipeline import run_pipeline
+
+    say = (lambda m: None) if args.json else _say
+    out = run_pipeline(out_dir=args.out, quick=args.quick, lap_file=args.lap, progress=say)
+    rows = out["stages"]
+    if args.json:
+        print(json.dumps({"stages": rows}, indent=2))
+    else:
+        print(f"{'stage':<16} {'status':<18} {'||dW|| [N]':>14} {'iter':>5} {'wall [s]':>9}  parameters")
+        for r in rows:
+            params = ", ".join(f"{k}={v:.4g}" for k, v in r["params"].items())
+            dw = f"{r['objective_dW_N']:.6g}" if r["name"] != "tire_objective" else f"{r['lateral_g']:.4f} g"
+            print(f"{r['name']:<16} {r['status']:<18} {dw:>14} {r['iterations']:>5} {r['wall_s']:>9.1f}  {params}")
+        if args.out:
+            print(f"wrote {args.out}/report.json and one plot per stage")
+    return 0 if all(r["success"] for r in rows) else 1
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="damper-casadi",
@@ -220,6 +298,26 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sp_modes.add_argument("--json", action="store_true", help="print JSON")
     sp_modes.set_defaults(func=_cmd_modes)
+
+    sp_run = sub.add_parser("run", help="the main job: the thesis's method end to end on the built-in default")
+    sp_run.add_argument("--out", metavar="DIR", help="write report.json and plots here")
+    sp_run.add_argument("--quick", action="store_true", help="a short lap (3 s at 10 ms): for CI and first impressions")
+    sp_run.add_argument("--lap", metavar="LAP.csv", help="drive every fit with this lap instead of the built-in one")
+    sp_run.add_argument("--json", action="store_true", help="print JSON")
+    sp_run.set_defaults(func=_cmd_run)
+
+    sp_solve = sub.add_parser("solve", help="solve one fit problem (bundled name or a .toml path)")
+    sp_solve.add_argument("problem", help="problem name (roll2_linear, full7_knee4, ...) or a problem .toml")
+    sp_solve.add_argument("--lap", metavar="LAP.csv", help="drive the fit with this lap")
+    sp_solve.add_argument("--quick", action="store_true", help="a short lap (3 s at 10 ms)")
+    sp_solve.add_argument("--out", metavar="DIR", help="write <problem>.json and <problem>.png here")
+    sp_solve.add_argument("--json", action="store_true", help="print JSON")
+    sp_solve.set_defaults(func=_cmd_solve)
+
+    sp_tire = sub.add_parser("tire-optimum", help="objective identification: max lateral g of the Pacejka tyres")
+    sp_tire.add_argument("--plot", metavar="FIG.png", help="plot lateral g against load transfer")
+    sp_tire.add_argument("--json", action="store_true", help="print JSON")
+    sp_tire.set_defaults(func=_cmd_tire_optimum)
 
     sp_lap = sub.add_parser("lap", help="make, import and inspect laps (the inputs that drive the models)")
     lap_sub = sp_lap.add_subparsers(dest="lap_command", metavar="LAP_COMMAND")

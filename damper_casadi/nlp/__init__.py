@@ -1,0 +1,1 @@
+"""The optimal damper and inerter NLP: tyre objective, FitProblem, results."""

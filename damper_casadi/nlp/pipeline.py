@@ -1,0 +1,126 @@
+"""The main job: the thesis's method end to end (``damper-casadi run``).
+
+Stages, in the thesis's order, each warm-started from the previous:
+
+1. ``tire_objective``: Eq. 4.10 maximised (equal tyre loads give the most grip);
+2. ``roll2_linear``: 2DOF roll model, linear damper, slalom (5.1.1);
+3. ``half4_linear``: 4DOF half car, linear damper, lap and road (5.1.2);
+4. ``full7_linear``: 7DOF car, linear dampers front and rear (5.1.3);
+5. ``full7_knee6``: knee dampers, six parameters, from the linear optimum (c1 = c2 = c) (5.2.1);
+6. ``full7_knee4``: knee dampers, vt fixed, from the six-parameter optimum (5.2.2);
+7. ``full7_inerter``: inerters on the four-parameter knee optimum (5.3).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+from typing import Callable
+
+from damper_casadi.errors import DamperCasadiError
+
+STAGES = ("tire_objective", "roll2_linear", "half4_linear", "full7_linear", "full7_knee6", "full7_knee4",
+          "full7_inerter")
+
+
+def _warm_start(stage: str, results: dict) -> tuple[dict, dict]:
+    """(start values, extra fixed values) for a stage from the results so far."""
+    warm: dict = {}
+    fixed: dict = {}
+    lin = results.get("full7_linear")
+    if stage == "full7_knee6" and lin is not None and lin.success:
+        warm = {"c1f": lin.params["cf"], "c2f": lin.params["cf"], "c1r": lin.params["cr"], "c2r": lin.params["cr"]}
+    if stage == "full7_knee4":
+        k6 = results.get("full7_knee6")
+        if k6 is not None and k6.success:
+            warm = {k: k6.params[k] for k in ("c1f", "c2f", "c1r", "c2r")}
+        elif lin is not None and lin.success:
+            warm = {"c1f": lin.params["cf"], "c2f": lin.params["cf"], "c1r": lin.params["cr"], "c2r": lin.params["cr"]}
+    if stage == "full7_inerter":
+        k4 = results.get("full7_knee4")
+        if k4 is not None and k4.success:
+            fixed = dict(k4.params)
+            fixed.update({k: v for k, v in k4.fixed.items() if k.startswith("vt")})
+    return warm, fixed
+
+
+def stage_table(result) -> str:
+    """A results table like the thesis's Tables 5.1-5.5: initial, optimal, ||dW||."""
+    from damper_casadi.nlp.problem import display_value
+
+    names = list(result.params)
+    lines = [f"{'parameter':<10} {'initial':>12} {'optimal':>12}  unit"]
+    for n in names:
+        a, unit = display_value(n, result.initial_params[n])
+        b, _ = display_value(n, result.params[n])
+        lines.append(f"{n:<10} {a:>12.4g} {b:>12.4g}  {unit}")
+    lines.append(f"{'||dW||':<10} {result.initial_objective_dW_N:>12.6g} {result.objective_dW_N:>12.6g}  N")
+    lines.append(f"status {result.status}, {result.iterations} iterations, {result.wall_s:.1f} s")
+    return "\n".join(lines)
+
+
+def run_pipeline(
+    out_dir: str | Path | None = None,
+    quick: bool = False,
+    lap_file: str | Path | None = None,
+    progress: Callable[[str], None] | None = None,
+    stages: tuple = STAGES,
+    jit: bool = False,
+) -> dict:
+    """Run the method; returns ``{"stages": [...], "results": {name: FitResult}, "tire": TireOptimum}``.
+
+    With ``out_dir``, writes ``report.json`` and one plot per stage there (through
+    temporary files, so an interrupted run leaves no half-written file).
+    """
+    from damper_casadi.nlp.problems import build_problem, load_problem_spec
+    from damper_casadi.nlp.tire import plot_tire_objective, tire_optimum
+
+    say = progress or (lambda s: None)
+    out = Path(out_dir) if out_dir is not None else None
+    if out is not None:
+        if out.exists() and not out.is_dir():
+            raise DamperCasadiError(f"output '{out}' exists and is not a directory")
+        out.mkdir(parents=True, exist_ok=True)
+    bad = [s for s in stages if s not in STAGES]
+    if bad:
+        raise DamperCasadiError(f"unknown stage(s) {', '.join(bad)}; stages: {', '.join(STAGES)}")
+    rows = []
+    results: dict = {}
+    tire = None
+    for i, stage in enumerate(stages, 1):
+        t0 = time.perf_counter()
+        say(f"[{i}/{len(stages)}] {stage} ...")
+        if stage == "tire_objective":
+            tire = tire_optimum()
+            wall = time.perf_counter() - t0
+            rows.append({"name": stage, "success": tire.success, "status": tire.status,
+                         "objective_dW_N": 0.0, "lateral_g": tire.lateral_g,
+                         "params": {"alpha_f_deg": tire.alpha_f_deg, "alpha_r_deg": tire.alpha_r_deg,
+                                    "dW_front_N": tire.dW_front_N, "dW_rear_N": tire.dW_rear_N},
+                         "iterations": tire.iterations, "wall_s": wall})
+            say(f"    {tire.lateral_g:.4f} g at alpha_f {tire.alpha_f_deg:.2f} deg, alpha_r {tire.alpha_r_deg:.2f} deg, "
+                f"load transfer {tire.dW_front_N:.3g} / {tire.dW_rear_N:.3g} N")
+            if out is not None:
+                plot_tire_objective(tire, out / "tire_objective.png")
+            continue
+        spec = load_problem_spec(stage)
+        warm, fixed = _warm_start(stage, results)
+        problem = build_problem(spec, lap_file=lap_file, quick=quick, warm=warm, fixed_extra=fixed, jit=jit)
+        say(f"    {spec.description}; lap {problem.lap.name}, {problem.lap.duration:.1f} s at "
+            f"{problem.lap.dt * 1000:.3g} ms")
+        res = problem.solve(progress=None)
+        results[stage] = res
+        rows.append({"name": stage, "success": res.success, "status": res.status,
+                     "objective_dW_N": res.objective_dW_N, "initial_objective_dW_N": res.initial_objective_dW_N,
+                     "params": dict(res.params), "iterations": res.iterations, "wall_s": res.wall_s})
+        for line in stage_table(res).splitlines():
+            say("    " + line)
+        if out is not None:
+            res.plot(out / f"{stage}.png")
+    report = {"stages": rows, "quick": quick, "lap_file": str(lap_file) if lap_file else None}
+    if out is not None:
+        from damper_casadi.inputs.lap import write_atomic
+
+        write_atomic(out / "report.json", json.dumps(report, indent=2))
+    return {"stages": rows, "results": results, "tire": tire, "report": report}

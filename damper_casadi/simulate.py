@@ -1,0 +1,128 @@
+"""Simulation of a model over a lap and road: fixed-step RK4 (the NLP's integrator) and
+CVODES (the accuracy reference), from static equilibrium.
+
+The input is held constant over each step (zero-order hold of the lap's samples).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Mapping
+
+import casadi as ca
+import numpy as np
+
+from damper_casadi.errors import AnalysisError, InputDataError
+from damper_casadi.inputs.lap import Lap
+from damper_casadi.inputs.roads import WheelRoads, input_matrix
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    """States and outputs at every sample of a lap.
+
+    Attributes
+    ----------
+    t : array (N,)
+    x : array (N, nx)
+        States ``[q; qd]``.
+    y : array (N, ny)
+        Outputs in ``output_names`` order.
+    u : array (N, nu)
+    """
+
+    t: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+    u: np.ndarray
+    state_names: tuple
+    output_names: tuple
+    input_names: tuple
+    method: str
+
+    def state(self, name: str) -> np.ndarray:
+        return self.x[:, self.state_names.index(name)]
+
+    def output(self, name: str) -> np.ndarray:
+        try:
+            return self.y[:, self.output_names.index(name)]
+        except ValueError:
+            raise KeyError(f"no output '{name}'; outputs: {', '.join(self.output_names)}") from None
+
+    @property
+    def dW_norm(self) -> float:
+        """The thesis's weight-transfer norm ``||dW|| = sqrt(sum dW_i^2)`` [N] (Eq. 4.11)."""
+        return float(np.linalg.norm(self.output("dW")))
+
+
+def drive_inputs(model, lap: Lap, roads: WheelRoads | None) -> np.ndarray:
+    """The (samples x inputs) matrix of a model's inputs from a lap and roads."""
+    return input_matrix(model.dynamics.input_names, lap, roads)
+
+
+def initial_state(model, values: Mapping | None = None) -> np.ndarray:
+    """Static equilibrium with zero velocities."""
+    vals = dict(model.values)
+    vals.update(values or {})
+    q0 = model.eom.static_equilibrium(vals)
+    return np.concatenate([q0, np.zeros_like(q0)])
+
+
+def simulate(
+    model,
+    lap: Lap,
+    roads: WheelRoads | None = None,
+    values: Mapping | None = None,
+    method: str = "rk4",
+    x0: np.ndarray | None = None,
+) -> Trajectory:
+    """Simulate ``model`` over ``lap`` (its time grid is the step) and ``roads``.
+
+    Parameters
+    ----------
+    model : damper_casadi.catalog.Model
+    values : mapping, optional
+        Parameter values overriding the model's set (SI).
+    method : {"rk4", "cvodes"}
+        Fixed-step RK4 (as in the NLP) or CVODES with tight tolerances (reference).
+    x0 : array, optional
+        Initial state; static equilibrium by default.
+    """
+    dyn = model.dynamics
+    vals = dict(model.values)
+    if values:
+        unknown = [k for k in values if k not in dyn.param_names]
+        if unknown:
+            raise InputDataError(
+                f"model '{model.name}' has no parameter(s) {', '.join(unknown)}; parameters: {', '.join(dyn.param_names)}"
+            )
+        vals.update({k: float(v) for k, v in values.items()})
+    p = dyn.parameter_vector(vals)
+    U = drive_inputs(model, lap, roads)
+    n = lap.n
+    h = lap.dt
+    if x0 is None:
+        x0 = initial_state(model, vals)
+    if method == "rk4":
+        F = dyn.rk4_step.mapaccum("rk4_sim", n - 1)
+        X = np.array(F(x0, U[:-1].T, p, h))  # nx x (n-1)
+        X = np.column_stack([x0, X])
+    elif method == "cvodes":
+        x = ca.SX.sym("x", dyn.nx)
+        u = ca.SX.sym("u", len(dyn.input_names))
+        ps = ca.SX.sym("p", len(p))
+        dae = {"x": x, "p": ca.vertcat(u, ps), "ode": dyn.rhs(x, u, ps)}
+        integ = ca.integrator("cvodes_step", "cvodes", dae, 0.0, h, {"abstol": 1e-10, "reltol": 1e-10})
+        F = integ.mapaccum("cvodes_sim", n - 1)
+        res = F(x0=x0, p=np.vstack([U[:-1].T, np.tile(p[:, None], (1, n - 1))]))
+        X = np.column_stack([x0, np.array(res["xf"])])
+    else:
+        raise AnalysisError(f"simulation method {method!r}: allowed 'rk4', 'cvodes'")
+    if not np.all(np.isfinite(X)):
+        k = int(np.nonzero(~np.all(np.isfinite(X), axis=0))[0][0])
+        raise AnalysisError(f"simulation of '{model.name}' diverged at t = {lap.t[k]:.3f} s (step {h} s too long?)")
+    Y = np.array(dyn.outputs.map(n)(X, U.T, p))
+    return Trajectory(
+        t=np.asarray(lap.t), x=X.T, y=Y.T, u=U, state_names=dyn.state_names,
+        output_names=dyn.output_names, input_names=dyn.input_names, method=method,
+    )
