@@ -82,6 +82,11 @@ def load_parameters(model: str, params: str | Path = DEFAULT_PARAMS, **options) 
     )
 
 
+@functools.lru_cache(maxsize=32)
+def _cached_model(name: str, params: str, options: tuple) -> "Model":
+    return Model.load(name, params=params, **dict(options))
+
+
 class Model:
     """A bundled model with checked parameters: topology, equations, CasADi functions.
 
@@ -113,6 +118,13 @@ class Model:
         topology = mod.build(**options)
         pset = load_parameters(name, params, **options)
         return cls(name, topology, pset, options)
+
+    @classmethod
+    def cached(cls, name: str, params: str | Path = DEFAULT_PARAMS, **options) -> "Model":
+        """:meth:`load`, kept per process for a bundled set (a file's set is re-read, it may change)."""
+        if str(params) not in parameter_set_names():
+            return cls.load(name, params=params, **options)
+        return _cached_model(name, str(params), tuple(sorted(options.items())))
 
     @property
     def values(self) -> dict[str, float]:

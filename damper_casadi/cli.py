@@ -301,7 +301,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     sp_run = sub.add_parser("run", help="the main job: the thesis's method end to end on the built-in default")
     sp_run.add_argument("--out", metavar="DIR", help="write report.json and plots here")
-    sp_run.add_argument("--quick", action="store_true", help="a short lap (3 s at 10 ms): for CI and first impressions")
+    sp_run.add_argument("--quick", action="store_true", help="a short lap (1 s at 5 ms): for CI and first impressions")
     sp_run.add_argument("--lap", metavar="LAP.csv", help="drive every fit with this lap instead of the built-in one")
     sp_run.add_argument("--json", action="store_true", help="print JSON")
     sp_run.set_defaults(func=_cmd_run)
@@ -309,7 +309,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp_solve = sub.add_parser("solve", help="solve one fit problem (bundled name or a .toml path)")
     sp_solve.add_argument("problem", help="problem name (roll2_linear, full7_knee4, ...) or a problem .toml")
     sp_solve.add_argument("--lap", metavar="LAP.csv", help="drive the fit with this lap")
-    sp_solve.add_argument("--quick", action="store_true", help="a short lap (3 s at 10 ms)")
+    sp_solve.add_argument("--quick", action="store_true", help="a short lap (1 s at 5 ms)")
     sp_solve.add_argument("--out", metavar="DIR", help="write <problem>.json and <problem>.png here")
     sp_solve.add_argument("--json", action="store_true", help="print JSON")
     sp_solve.set_defaults(func=_cmd_solve)

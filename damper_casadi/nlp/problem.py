@@ -476,6 +476,7 @@ class Transcription:
                 "max_iter": prob.max_iter,
                 "tol": prob.tol,
                 "hessian_approximation": prob.hessian,
+                "honor_original_bounds": "yes",
                 "sb": "yes",
             },
             "print_time": False,

@@ -50,7 +50,7 @@ from damper_casadi.params import ParamSpec, unit_registry
 
 LAP_SOURCES = ("default", "quick", "slalom")
 ROAD_KINDS = ("iso8608", "uniform", "none")
-QUICK_DURATION = 2.0
+QUICK_DURATION = 1.0
 QUICK_DT = 0.005
 
 
@@ -301,7 +301,7 @@ def build_problem(spec: ProblemSpec, lap_file=None, quick: bool = False, warm: d
     from damper_casadi.catalog import Model
     from damper_casadi.nlp.problem import FitProblem, FreeParameter
 
-    model = Model.load(spec.model, params=spec.params, **spec.options)
+    model = Model.cached(spec.model, params=spec.params, **spec.options)
     lap = make_lap(spec.lap_source, spec.dt, lap_file, quick)
     roads = make_roads(spec.road, lap, model)
     fixed = dict(spec.fixed)

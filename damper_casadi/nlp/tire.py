@@ -123,7 +123,7 @@ def tire_optimum(car: TireCar | None = None, start=(2.0, 2.0, 109.0, 156.0)) -> 
     ub = [25.0, 25.0, car.static_front - 1.0, car.static_rear - 1.0]
     x0 = np.clip(np.asarray(start, dtype=float), lb, ub)
     solver = ca.nlpsol("tire_optimum", "ipopt", {"x": x, "f": -ny},
-                       {"ipopt": {"print_level": 0, "tol": 1e-12, "max_iter": 500}, "print_time": False})
+                       {"ipopt": {"print_level": 0, "sb": "yes", "tol": 1e-12, "max_iter": 500}, "print_time": False})
     res = solver(x0=x0, lbx=lb, ubx=ub)
     st = solver.stats()
     v = np.array(res["x"]).ravel()
@@ -154,7 +154,7 @@ def plot_tire_objective(opt: TireOptimum, path=None, car: TireCar | None = None)
     dwr = np.linspace(0, car.static_rear - 1, 200)
     axes[0].plot(dwf * N_PER_LBF, lateral_g(car, opt.alpha_f_deg, opt.alpha_r_deg, dwf, 0.0), label="front transfer only")
     axes[0].plot(dwr * N_PER_LBF, lateral_g(car, opt.alpha_f_deg, opt.alpha_r_deg, 0.0, dwr), label="rear transfer only")
-    both = np.linspace(0, 1, 200)
+    both = np.linspace(0, 0.99, 200)  # up to (not onto) the inner tyres lifting
     axes[0].plot(both * (car.static_front + car.static_rear) * N_PER_LBF,
                  lateral_g(car, opt.alpha_f_deg, opt.alpha_r_deg, both * car.static_front, both * car.static_rear),
                  label="both, in proportion")

@@ -1,0 +1,87 @@
+"""damper-casadi tire-optimum / solve / run: JSON shapes, outputs, one-line errors."""
+
+import json
+
+import pytest
+
+from damper_casadi.cli import main
+
+STAGES = ["tire_objective", "roll2_linear", "half4_linear", "full7_linear", "full7_knee6", "full7_knee4",
+          "full7_inerter"]
+
+
+def run(capsys, *argv):
+    rc = main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    return rc, out, err
+
+
+def test_tire_optimum_json_and_plot(capsys, tmp_path):
+    rc, out, _ = run(capsys, "tire-optimum", "--json", "--plot", tmp_path / "t.png")
+    d = json.loads(out)
+    assert rc == 0 and {"lateral_g", "alpha_f_deg", "alpha_r_deg", "dW_front_N", "dW_rear_N"} <= set(d)
+    assert round(d["lateral_g"], 4) == 1.6168
+    assert (tmp_path / "t.png").stat().st_size > 10_000
+
+
+def test_solve_writes_report_and_plot(capsys, tmp_path):
+    rc, out, err = run(capsys, "solve", "roll2_linear", "--quick", "--out", tmp_path)
+    assert rc == 0, err
+    assert "||dW||" in out and "lbf*s/in" in out
+    d = json.loads((tmp_path / "roll2_linear.json").read_text())
+    assert d["success"] and d["status"] == "Solve_Succeeded"
+    assert (tmp_path / "roll2_linear.png").exists()
+
+
+def test_run_quick_json(capsys, tmp_path):
+    rc, out, err = run(capsys, "run", "--quick", "--json", "--out", tmp_path)
+    assert rc == 0, err
+    d = json.loads(out)
+    assert [s["name"] for s in d["stages"]] == STAGES
+    for s in d["stages"]:
+        assert {"name", "success", "status", "objective_dW_N", "params", "iterations", "wall_s"} <= set(s)
+        assert s["success"] and s["status"] == "Solve_Succeeded"
+    knee4 = next(s for s in d["stages"] if s["name"] == "full7_knee4")
+    assert set(knee4["params"]) == {"c1f", "c2f", "c1r", "c2r"}
+    report = json.loads((tmp_path / "report.json").read_text())
+    assert [s["name"] for s in report["stages"]] == STAGES
+    assert sorted(p.name for p in tmp_path.glob("*.png")) == sorted(f"{s}.png" for s in STAGES)
+
+
+def test_run_with_a_lap_file(capsys, tmp_path):
+    lap = tmp_path / "lap.csv"
+    assert run(capsys, "lap", "from-track", "skidpad", "--laps", "1", "--out", lap)[0] == 0
+    rc, out, err = run(capsys, "solve", "full7_linear", "--lap", lap, "--quick", "--json")
+    assert rc == 0, err
+    assert json.loads(out)["success"]
+
+
+@pytest.mark.parametrize(
+    "body,fragment",
+    [
+        ('[problem]\nmodel = "full_car_7dof"\n[free]\ncx = { lower = "0 N*s/m" }\n', "model 'full_car_7dof' has no parameter 'cx'"),
+        ('[problem]\nmodel = "warp_drive"\n[free]\nc = {}\n', "unknown model 'warp_drive'"),
+        ('[problem]\nmodel = "roll_2dof"\n[free]\nc = { lower = "0 kg" }\n', "[free.c] lower = '0 kg': is a mass; expected a damping"),
+        ('[problem]\nmodel = "roll_2dof"\n[free]\nc = { lower = "9 N*s/m", upper = "1 N*s/m" }\n', "lower bound 9 exceeds upper bound 1"),
+        ('[problem]\nmodel = "roll_2dof"\n[lap]\nsource = "monza"\n[free]\nc = {}\n', "[lap] source = 'monza'; allowed"),
+        ('[problem]\nmodel = "roll_2dof"\n', "[free] lists no parameter to fit"),
+        ('[problem\n', "is not valid TOML"),
+        ('[problem]\nmodel = "roll_2dof"\n[free]\nc = {}\n[sovler]\n', "unknown table(s) sovler"),
+    ],
+)
+def test_bad_problem_files_exit_2(capsys, tmp_path, body, fragment):
+    f = tmp_path / "p.toml"
+    f.write_text(body)
+    rc, out, err = run(capsys, "solve", f)
+    assert rc == 2 and out == "" and fragment in err and err.count("\n") == 1
+
+
+def test_bad_names_and_laps_exit_2(capsys, tmp_path):
+    rc, _, err = run(capsys, "solve", "full7_knee5")
+    assert rc == 2 and "unknown problem 'full7_knee5'; bundled problems:" in err
+    bad = tmp_path / "lap.csv"
+    bad.write_text("time [s],ay [g],speed [m/s]\n0,0,1\n1,0,1\n")
+    rc, _, err = run(capsys, "solve", "full7_linear", "--lap", bad)
+    assert rc == 2 and "missing column(s) ax, az" in err
+    rc, _, err = run(capsys, "run", "--quick", "--lap", tmp_path / "none.csv")
+    assert rc == 2 and "does not exist" in err

@@ -1,0 +1,115 @@
+"""The damper NLP: exact gradients, multiple shooting against simulation, convergence,
+local optimality, the tyre objective, RK4 against CVODES."""
+
+import numpy as np
+import pytest
+
+from damper_casadi import DamperCasadiError
+from damper_casadi.nlp.problems import build_problem, load_problem_spec
+from damper_casadi.nlp.tire import tire_optimum
+
+
+@pytest.fixture(scope="module")
+def knee4():
+    return build_problem(load_problem_spec("full7_knee4"), quick=True)
+
+
+@pytest.fixture(scope="module")
+def knee4_result(knee4):
+    return knee4.solve()
+
+
+def test_tire_objective_reproduces_figure_4_11():
+    t = tire_optimum()
+    assert t.success
+    assert round(t.lateral_g, 4) == 1.6168
+    assert round(t.alpha_f_deg, 2) == 8.02
+    assert round(t.alpha_r_deg, 2) == 7.69
+    assert abs(t.dW_front_N) < 1e-6 and abs(t.dW_rear_N) < 1e-6
+
+
+def test_ad_gradient_matches_central_differences(knee4):
+    tr = knee4.transcribe()
+    from damper_casadi.simulate import initial_state
+
+    x0 = initial_state(knee4.model, knee4.start_values())
+    pval = tr.parameters(x0, 1e8)
+    rng = np.random.default_rng(0)
+    for _ in range(3):
+        z = tr.z0 * rng.uniform(0.7, 1.3, tr.z0.size)
+        X = tr.initial_guess(z, x0) * (1 + 1e-3 * rng.normal(size=(tr.nx, tr.K)))
+        w = np.concatenate([z, X.T.ravel()])
+        g = np.array(tr.gradient_fn(w, pval)).ravel()
+        for i in list(range(z.size)) + [int(z.size + 5), int(z.size + 3 * tr.nx + 2)]:
+            e = np.zeros_like(w)
+            step = 1e-6 * max(1.0, abs(w[i]))
+            e[i] = step
+            fd = (float(tr.objective_fn(w + e, pval)) - float(tr.objective_fn(w - e, pval))) / (2 * step)
+            assert g[i] == pytest.approx(fd, rel=1e-6, abs=1e-9 * max(1.0, abs(g).max()))
+
+
+def test_converges_and_multiple_shooting_equals_simulation(knee4, knee4_result):
+    r = knee4_result
+    assert r.success and r.status == "Solve_Succeeded"
+    assert r.multiple_shooting_dW_N == pytest.approx(r.objective_dW_N, rel=1e-9)
+    assert r.objective_dW_N < r.initial_objective_dW_N
+    # the fitted parameters in SI, within their bounds
+    for f in knee4.free:
+        assert f.lower - 1e-9 <= r.params[f.name] <= f.upper + 1e-9
+
+
+def test_optimum_is_a_local_minimum(knee4, knee4_result):
+    r = knee4_result
+    best = knee4.objective(r.params)
+    for f in knee4.free:
+        for rel in (-0.02, 0.02):
+            v = dict(r.params)
+            v[f.name] = min(max(v[f.name] * (1 + rel), f.lower), f.upper)
+            if v[f.name] == r.params[f.name]:
+                continue  # on a bound: only the feasible side is checked
+            assert knee4.objective(v) >= best * (1 - 1e-9), (f.name, rel)
+
+
+def test_rk4_matches_cvodes_on_the_fit_lap(knee4, knee4_result):
+    from damper_casadi.simulate import simulate
+
+    lap, roads = knee4.fit_inputs()
+    vals = knee4.start_values()
+    vals.update(knee4_result.params)
+    a = simulate(knee4.model, lap, roads, vals, method="rk4")
+    b = simulate(knee4.model, lap, roads, vals, method="cvodes")
+    assert a.dW_norm == pytest.approx(b.dW_norm, rel=2e-3)
+
+
+@pytest.mark.parametrize("name", ["roll2_linear", "half4_linear", "full7_linear", "full7_inerter"])
+def test_bundled_stages_converge_from_their_starting_values(name):
+    p = build_problem(load_problem_spec(name), quick=True)
+    r = p.solve()
+    assert r.status == "Solve_Succeeded", r.status
+    assert r.objective_dW_N <= r.initial_objective_dW_N * (1 + 1e-9)
+
+
+def test_infeasible_bounds_are_refused_before_solving(knee4):
+    from damper_casadi.nlp.problem import FitProblem, FreeParameter
+
+    with pytest.raises(DamperCasadiError, match="bounds of c1f are infeasible"):
+        FitProblem("bad", knee4.model, (FreeParameter("c1f", 10.0, 5.0),), knee4.lap, knee4.roads)
+    with pytest.raises(DamperCasadiError, match="start value of c1f = 9000 lies outside its bounds"):
+        FitProblem("bad", knee4.model, (FreeParameter("c1f", 10.0, 3000.0, 9000.0),), knee4.lap, knee4.roads)
+    with pytest.raises(DamperCasadiError, match="has no parameter\\(s\\) cx"):
+        FitProblem("bad", knee4.model, (FreeParameter("cx", 0, 1),), knee4.lap, knee4.roads)
+    with pytest.raises(DamperCasadiError, match="too fast for the RK4 step"):
+        FitProblem("bad", knee4.model, (FreeParameter("c1f", 10.0, 20000.0),), knee4.lap, knee4.roads)
+
+
+def test_a_solve_that_stops_early_is_reported_as_failed(knee4):
+    import dataclasses
+
+    from damper_casadi.nlp.problem import SolveError
+
+    p = dataclasses.replace(knee4, max_iter=2)
+    r = p.solve()
+    assert not r.success and r.status == "Maximum_Iterations_Exceeded"
+    assert set(r.params) == {f.name for f in knee4.free}  # the last iterate is kept
+    with pytest.raises(SolveError, match="did not converge \\(Maximum_Iterations_Exceeded\\)"):
+        p.solve(raise_on_failure=True)
