@@ -157,12 +157,9 @@ class ParameterSet:
 
 
 def _read_toml(path: Path) -> dict:
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ParameterError(f"parameter file '{path}' does not exist") from None
-    except (IsADirectoryError, PermissionError, UnicodeDecodeError) as e:
-        raise ParameterError(f"parameter file '{path}' cannot be read: {e}") from None
+    from damper_casadi.textfile import read_text
+
+    text = read_text(path, "parameter file", ParameterError)
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:

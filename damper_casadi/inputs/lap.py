@@ -216,13 +216,10 @@ class Lap:
     def from_csv(cls, path: str | Path) -> "Lap":
         """Read a lap CSV (the format of :meth:`to_csv`; header units may be any unit of
         the right kind, e.g. ``ay [g]`` or ``speed [km/h]``)."""
+        from damper_casadi.textfile import read_text
+
         path = Path(path)
-        try:
-            text = path.read_text(encoding="utf-8")
-        except FileNotFoundError:
-            raise InputDataError(f"lap file '{path}' does not exist") from None
-        except (IsADirectoryError, UnicodeDecodeError, PermissionError) as e:
-            raise InputDataError(f"lap file '{path}' cannot be read: {e}") from None
+        text = read_text(path, "lap file", InputDataError)
         meta: dict[str, str] = {}
         lines = text.splitlines()
         body_start = 0

@@ -74,13 +74,9 @@ def parse_column_map(spec: str) -> dict:
 
 
 def _read_rows(path: Path):
-    try:
-        text = path.read_text(encoding="utf-8-sig")
-    except FileNotFoundError:
-        raise InputDataError(f"log file '{path}' does not exist") from None
-    except (IsADirectoryError, UnicodeDecodeError, PermissionError) as e:
-        raise InputDataError(f"log file '{path}' cannot be read: {e}") from None
-    return list(csv.reader(text.splitlines()))
+    from damper_casadi.textfile import read_text
+
+    return list(csv.reader(read_text(path, "log file", InputDataError, encoding="utf-8-sig").splitlines()))
 
 
 def import_log(

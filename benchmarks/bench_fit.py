@@ -1,0 +1,167 @@
+"""Benchmark: the four-parameter knee-damper fit (full7_knee4) three ways, in one process.
+
+1. ours: the multiple-shooting NLP, Ipopt, CasADi's exact first derivatives;
+2. fd: ``scipy.optimize.least_squares`` (trust-region reflective, the lsqnonlin way) with
+   finite-difference Jacobians, driving the same CasADi RK4 simulator from the same start;
+3. numpy: the same least-squares fit driving a plain NumPy right-hand side (SymPy's
+   lambdified M and F) under ``scipy.integrate.solve_ivp``.
+
+Times are wall-clock seconds on this machine; the ratios are baseline / ours (how many
+times faster the NLP is). Objectives are ||dW|| [N] re-simulated with the same RK4
+simulator at each method's optimum, so they compare like with like.
+
+    python benchmarks/bench_fit.py --json                 # the 80 s lap (slow)
+    python benchmarks/bench_fit.py --duration 10 --json   # a 10 s window of it
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+
+import numpy as np
+
+
+def build(duration: float):
+    from damper_casadi.nlp.problems import build_problem, load_problem_spec
+
+    spec = load_problem_spec("full7_knee4")
+    prob = build_problem(spec)
+    if duration < prob.lap.duration:
+        import dataclasses
+
+        from damper_casadi.inputs.roads import WheelRoads
+
+        lap = prob.lap.window(0.0, duration)
+        roads = WheelRoads(prob.roads.t[: lap.n], {k: np.asarray(v)[: lap.n] for k, v in prob.roads.heights.items()},
+                           prob.roads.description)
+        prob = dataclasses.replace(prob, lap=lap, roads=roads)
+    return prob
+
+
+def ours(prob):
+    t = time.perf_counter()
+    r = prob.solve()
+    return time.perf_counter() - t, r.objective_dW_N, r.params, r.status, r.iterations
+
+
+def casadi_residuals(prob):
+    from damper_casadi.simulate import drive_inputs, initial_state
+
+    lap, roads = prob.fit_inputs()
+    dyn = prob.model.dynamics
+    U = drive_inputs(prob.model, lap, roads)
+    sim = dyn.rk4_step.mapaccum("sim", lap.n - 1)
+    outs = dyn.outputs.map(lap.n)
+    iw = dyn.output_index("dW")
+    names = list(dyn.param_names)
+    free = [f.name for f in prob.free]
+    idx = [names.index(n) for n in free]
+    base = dyn.parameter_vector(prob.start_values())
+    x0 = initial_state(prob.model, prob.start_values())
+
+    def res(v):
+        p = base.copy()
+        p[idx] = v
+        X = np.column_stack([x0, np.array(sim(x0, U[:-1].T, p, lap.dt))])
+        return np.array(outs(X, U.T, p))[iw]
+
+    return res, free
+
+
+def fd(prob):
+    import scipy.optimize
+
+    res, free = casadi_residuals(prob)
+    v0 = np.array([prob.start_value(f) for f in prob.free])
+    lb = np.array([f.lower for f in prob.free])
+    ub = np.array([f.upper for f in prob.free])
+    t = time.perf_counter()
+    out = scipy.optimize.least_squares(res, v0, bounds=(lb, ub), x_scale=v0, method="trf", jac="2-point")
+    wall = time.perf_counter() - t
+    return wall, float(np.linalg.norm(res(out.x))), dict(zip(free, out.x)), out.status, out.nfev
+
+
+def numpy_fit(prob, max_nfev: int):
+    import scipy.integrate
+    import scipy.optimize
+    import sympy as sp
+
+    from damper_casadi.simulate import drive_inputs, initial_state
+
+    eom = prob.model.eom
+    lap, roads = prob.fit_inputs()
+    U = drive_inputs(prob.model, lap, roads)
+    Mf = sp.lambdify([eom.q, eom.p], eom.M, "numpy")
+    Ff = sp.lambdify([eom.q, eom.qd, eom.u, eom.p], eom.F, "numpy")
+    dWf = sp.lambdify([eom.q, eom.qd, eom.u, eom.p], eom.output("dW").expr, "numpy")
+    names = [s.name for s in eom.p]
+    free = [f.name for f in prob.free]
+    idx = [names.index(n) for n in free]
+    base = eom.parameter_vector(prob.start_values())
+    x0 = initial_state(prob.model, prob.start_values())
+    n = eom.n
+    t_grid = np.asarray(lap.t)
+
+    def res(v):
+        p = base.copy()
+        p[idx] = v
+
+        def rhs(t, x):
+            k = min(int(t / lap.dt + 1e-9), len(U) - 1)
+            q, qd = x[:n], x[n:]
+            qdd = np.linalg.solve(np.asarray(Mf(q, p), float), np.asarray(Ff(q, qd, U[k], p), float).ravel())
+            return np.concatenate([qd, qdd])
+
+        sol = scipy.integrate.solve_ivp(rhs, (t_grid[0], t_grid[-1]), x0, t_eval=t_grid, rtol=1e-6, atol=1e-9,
+                                        max_step=lap.dt)
+        X = sol.y
+        return np.array([float(dWf(X[:n, i], X[n:, i], U[i], p)) for i in range(X.shape[1])])
+
+    v0 = np.array([prob.start_value(f) for f in prob.free])
+    lb = np.array([f.lower for f in prob.free])
+    ub = np.array([f.upper for f in prob.free])
+    t = time.perf_counter()
+    out = scipy.optimize.least_squares(res, v0, bounds=(lb, ub), x_scale=v0, method="trf", jac="2-point",
+                                       max_nfev=max_nfev)
+    wall = time.perf_counter() - t
+    rk4_res, _ = casadi_residuals(prob)
+    return wall, float(np.linalg.norm(rk4_res(out.x))), dict(zip(free, out.x)), out.status, out.nfev
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--duration", type=float, default=80.0, help="lap length [s] (default 80)")
+    ap.add_argument("--numpy-max-nfev", type=int, default=40, help="cap on the NumPy baseline's simulations")
+    ap.add_argument("--skip-numpy", action="store_true")
+    ap.add_argument("--json", action="store_true")
+    a = ap.parse_args(argv)
+    prob = build(a.duration)
+    lap = prob.fit_inputs()[0]
+    log = (lambda m: print(m, file=sys.stderr, flush=True))
+    log(f"full7_knee4 on {lap.duration:.1f} s ({lap.n} samples at {lap.dt * 1000:.3g} ms)")
+    o = ours(prob)
+    log(f"ours : {o[0]:8.2f} s  ||dW|| {o[1]:.7g} N  {o[3]}, {o[4]} iterations")
+    f = fd(prob)
+    log(f"fd   : {f[0]:8.2f} s  ||dW|| {f[1]:.7g} N  status {f[3]}, {f[4]} simulations")
+    if a.skip_numpy:
+        nm = (float("nan"), float("nan"), {}, None, 0)
+    else:
+        nm = numpy_fit(prob, a.numpy_max_nfev)
+        log(f"numpy: {nm[0]:8.2f} s  ||dW|| {nm[1]:.7g} N  status {nm[3]}, {nm[4]} simulations (cap {a.numpy_max_nfev})")
+    out = {
+        "ours_s": o[0], "fd_s": f[0], "numpy_s": nm[0],
+        "ratio_fd": f[0] / o[0], "ratio_numpy": nm[0] / o[0],
+        "objective_ours": o[1], "objective_fd": f[1], "objective_numpy": nm[1],
+        "params_ours": o[2], "params_fd": f[2], "params_numpy": nm[2],
+        "iterations_ours": o[4], "simulations_fd": f[4], "simulations_numpy": nm[4],
+        "duration_s": lap.duration, "samples": lap.n,
+    }
+    print(json.dumps(out, indent=2) if a.json else "\n".join(f"{k}: {v}" for k, v in out.items()))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
