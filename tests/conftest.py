@@ -5,8 +5,22 @@ from __future__ import annotations
 
 import functools
 import os
+from pathlib import Path
 
 import pytest
+
+
+def _find_shared() -> Path:
+    """The project's shared/ folder (beside the checkout, or above it)."""
+    here = Path(__file__).resolve()
+    for parent in here.parents:
+        cand = parent / "shared" / "data"
+        if cand.is_dir():
+            return cand
+    raise RuntimeError(f"shared/data not found above {here}; the tests read the shared reference data")
+
+
+SHARED_DATA = _find_shared()
 
 
 @functools.lru_cache(maxsize=None)

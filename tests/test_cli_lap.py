@@ -5,9 +5,11 @@ from pathlib import Path
 
 import pytest
 
+from conftest import SHARED_DATA
+
 from damper_casadi.cli import main
 
-PORTARIA = Path(__file__).resolve().parents[2] / "shared" / "data" / "telemetry" / "openlap" / "Portaria_Data.csv"
+PORTARIA = SHARED_DATA / "telemetry" / "openlap" / "Portaria_Data.csv"
 KEYS = {"duration_s", "lap_time_s", "max_ay_g", "max_ax_g", "min_ax_g", "distance_m", "samples", "dt_s"}
 
 

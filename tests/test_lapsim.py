@@ -5,11 +5,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from conftest import SHARED_DATA
+
 from damper_casadi import InputDataError
 from damper_casadi.inputs import CarLimits, Track, default_lap, load_track, simulate_lap
 from damper_casadi.inputs.lap import G0
 
-SHARED = Path(__file__).resolve().parents[2] / "shared" / "data" / "tracks"
+SHARED = SHARED_DATA / "tracks"
 SHARED_TRACKS = [SHARED / "amz_fssim" / f for f in ("FSG.yaml", "FSI.yaml", "acceleration.yaml")] + [
     SHARED / "tumftm" / f for f in ("Norisring.csv", "BrandsHatch.csv", "Spa.csv")
 ]

@@ -5,11 +5,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from conftest import SHARED_DATA
+
 from damper_casadi import InputDataError
 from damper_casadi.inputs.lap import G0
 from damper_casadi.inputs.telemetry import import_log, parse_column_map
 
-PORTARIA = Path(__file__).resolve().parents[2] / "shared" / "data" / "telemetry" / "openlap" / "Portaria_Data.csv"
+PORTARIA = SHARED_DATA / "telemetry" / "openlap" / "Portaria_Data.csv"
 
 
 @pytest.fixture(scope="module")
