@@ -1,6 +1,7 @@
 """Benchmark: the four-parameter knee-damper fit (full7_knee4) three ways, in one process.
 
-1. ours: the multiple-shooting NLP, Ipopt, CasADi's exact first derivatives;
+1. ours: Ipopt with CasADi's exact first derivatives, single shooting (the bundled
+   problems' setting; ``ours_multiple_shooting_s`` times the multiple-shooting NLP too);
 2. fd: ``scipy.optimize.least_squares`` (trust-region reflective, the lsqnonlin way) with
    finite-difference Jacobians, driving the same CasADi RK4 simulator from the same start;
 3. numpy: the same least-squares fit driving a plain NumPy right-hand side (SymPy's
@@ -41,7 +42,11 @@ def build(duration: float):
     return prob
 
 
-def ours(prob):
+def ours(prob, transcription=None):
+    import dataclasses
+
+    if transcription is not None:
+        prob = dataclasses.replace(prob, transcription=transcription)
     t = time.perf_counter()
     r = prob.solve()
     return time.perf_counter() - t, r.objective_dW_N, r.params, r.status, r.iterations
@@ -142,8 +147,10 @@ def main(argv=None) -> int:
     lap = prob.fit_inputs()[0]
     log = (lambda m: print(m, file=sys.stderr, flush=True))
     log(f"full7_knee4 on {lap.duration:.1f} s ({lap.n} samples at {lap.dt * 1000:.3g} ms)")
-    o = ours(prob)
-    log(f"ours : {o[0]:8.2f} s  ||dW|| {o[1]:.7g} N  {o[3]}, {o[4]} iterations")
+    o = ours(prob, "single_shooting")
+    log(f"ours : {o[0]:8.2f} s  ||dW|| {o[1]:.7g} N  {o[3]}, {o[4]} iterations (single shooting, the default)")
+    ms = ours(prob, "multiple_shooting")
+    log(f"ours (multiple shooting): {ms[0]:8.2f} s  ||dW|| {ms[1]:.7g} N  {ms[3]}, {ms[4]} iterations")
     f = fd(prob)
     log(f"fd   : {f[0]:8.2f} s  ||dW|| {f[1]:.7g} N  status {f[3]}, {f[4]} simulations")
     if a.skip_numpy:
@@ -157,6 +164,8 @@ def main(argv=None) -> int:
         "objective_ours": o[1], "objective_fd": f[1], "objective_numpy": nm[1],
         "params_ours": o[2], "params_fd": f[2], "params_numpy": nm[2],
         "iterations_ours": o[4], "simulations_fd": f[4], "simulations_numpy": nm[4],
+        "ours_multiple_shooting_s": ms[0], "objective_ours_multiple_shooting": ms[1],
+        "iterations_ours_multiple_shooting": ms[4],
         "duration_s": lap.duration, "samples": lap.n,
     }
     print(json.dumps(out, indent=2) if a.json else "\n".join(f"{k}: {v}" for k, v in out.items()))

@@ -15,6 +15,13 @@ def knee4():
 
 
 @pytest.fixture(scope="module")
+def knee4_ms(knee4):
+    import dataclasses
+
+    return dataclasses.replace(knee4, transcription="multiple_shooting")
+
+
+@pytest.fixture(scope="module")
 def knee4_result(knee4):
     return knee4.solve()
 
@@ -28,24 +35,42 @@ def test_tire_objective_reproduces_figure_4_11():
     assert abs(t.dW_front_N) < 1e-6 and abs(t.dW_rear_N) < 1e-6
 
 
-def test_ad_gradient_matches_central_differences(knee4):
-    tr = knee4.transcribe()
+@pytest.mark.parametrize("transcription", ["multiple_shooting", "single_shooting"])
+def test_ad_gradient_matches_central_differences(knee4, transcription):
+    import dataclasses
+
     from damper_casadi.simulate import initial_state
 
-    x0 = initial_state(knee4.model, knee4.start_values())
+    prob = dataclasses.replace(knee4, transcription=transcription)
+    tr = prob.transcribe()
+    x0 = initial_state(prob.model, prob.start_values())
     pval = tr.parameters(x0, 1e8)
     rng = np.random.default_rng(0)
     for _ in range(3):
         z = tr.z0 * rng.uniform(0.7, 1.3, tr.z0.size)
-        X = tr.initial_guess(z, x0) * (1 + 1e-3 * rng.normal(size=(tr.nx, tr.K)))
-        w = np.concatenate([z, X.T.ravel()])
+        if tr.single:
+            w = z
+            extra = []
+        else:
+            X = tr.initial_guess(z, x0) * (1 + 1e-3 * rng.normal(size=(tr.nx, tr.K)))
+            w = np.concatenate([z, X.T.ravel()])
+            extra = [int(z.size + 5), int(z.size + 3 * tr.nx + 2)]
         g = np.array(tr.gradient_fn(w, pval)).ravel()
-        for i in list(range(z.size)) + [int(z.size + 5), int(z.size + 3 * tr.nx + 2)]:
+        for i in list(range(z.size)) + extra:
             e = np.zeros_like(w)
             step = 1e-6 * max(1.0, abs(w[i]))
             e[i] = step
             fd = (float(tr.objective_fn(w + e, pval)) - float(tr.objective_fn(w - e, pval))) / (2 * step)
             assert g[i] == pytest.approx(fd, rel=1e-6, abs=1e-9 * max(1.0, abs(g).max()))
+
+
+def test_multiple_and_single_shooting_reach_the_same_optimum(knee4_ms, knee4_result):
+    r = knee4_ms.solve()
+    assert r.success
+    assert r.multiple_shooting_dW_N == pytest.approx(r.objective_dW_N, rel=1e-9)  # continuity holds
+    assert r.objective_dW_N == pytest.approx(knee4_result.objective_dW_N, rel=1e-6)
+    for k, v in r.params.items():
+        assert v == pytest.approx(knee4_result.params[k], rel=1e-3, abs=1e-3)
 
 
 def test_converges_and_multiple_shooting_equals_simulation(knee4, knee4_result):

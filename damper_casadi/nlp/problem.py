@@ -146,6 +146,9 @@ class FitProblem:
     wheel_travel : float or None
         Bound on every spring's deflection from static [m] at every sample (FSAE: 1 in).
     hessian : {"limited-memory", "exact"}
+    transcription : {"multiple_shooting", "single_shooting"}
+        Multiple shooting (interval start states are decision variables) or the reduced
+        problem in the free parameters alone, one RK4 sweep with its exact adjoint gradient.
     jit : bool
         Compile the RK4 step and its derivatives with the system C compiler (in a private
         temporary folder). A compiled step evaluates about five times faster than in
@@ -167,6 +170,7 @@ class FitProblem:
     c2_le_c1: bool = False
     wheel_travel: float | None = None
     hessian: str = "limited-memory"
+    transcription: str = "multiple_shooting"
     jit: bool = False
     max_iter: int = 200
     tol: float = 1e-8
@@ -204,6 +208,10 @@ class FitProblem:
                             f"problem '{self.name}': c2 <= c1 cannot hold: {c1} = {self.value(c1):g} is fixed below "
                             f"the lower bound of {f.name} ({f.lower:g})"
                         )
+        if self.transcription not in ("multiple_shooting", "single_shooting"):
+            raise DamperCasadiError(
+                f"problem '{self.name}': transcription={self.transcription!r}; allowed: multiple_shooting, single_shooting"
+            )
         if self.hessian not in ("limited-memory", "exact"):
             raise DamperCasadiError(f"problem '{self.name}': hessian={self.hessian!r}; allowed: limited-memory, exact")
         self.check_step()
@@ -350,6 +358,7 @@ class Transcription:
         from damper_casadi.simulate import drive_inputs
 
         lap = problem.lap
+        self.single = problem.transcription == "single_shooting"
         M = problem.steps_per_interval
         K = (lap.n - 1) // M
         self.M, self.K, self.N = M, K, K * M
@@ -384,21 +393,27 @@ class Transcription:
         intervals = interval.map(K, "thread", 2)
 
         z = ca.MX.sym("z", len(self.free_names))
-        Xs = ca.MX.sym("X", nx, K)
+        Xs = ca.MX.sym("X", nx, 0 if self.single else K)
         Upar = ca.MX.sym("U", nu, self.N)
         x0par = ca.MX.sym("x0", nx)
         Jpar = ca.MX.sym("J0")
         pfull = ca.MX(ca.DM(self.p_base))
         for k, i in enumerate(self.free_idx):
             pfull[i] = self.scale[k] * z[k]
-        starts = ca.horzcat(x0par, Xs[:, : K - 1])
-        Xend, Y = intervals(starts, Upar, pfull, self.h)
-        g = [ca.vec(Xend - Xs)]
-        lbg = [np.zeros(nx * K)]
-        ubg = [np.zeros(nx * K)]
+        if self.single:
+            Xall, Y = step.mapaccum("sweep", self.N)(x0par, Upar, pfull, self.h)
+            x_final = Xall[:, self.N - 1]
+            g, lbg, ubg = [], [], []
+        else:
+            starts = ca.horzcat(x0par, Xs[:, : K - 1])
+            Xend, Y = intervals(starts, Upar, pfull, self.h)
+            x_final = Xs[:, K - 1]
+            g = [ca.vec(Xend - Xs)]
+            lbg = [np.zeros(nx * K)]
+            ubg = [np.zeros(nx * K)]
         # the last sample's load transfer, from the final shooting state and the last input
         ulast = ca.MX.sym("ulast", nu)
-        dW_last = dyn.outputs(Xs[:, K - 1], ulast, pfull)[dyn.output_index("dW")]
+        dW_last = dyn.outputs(x_final, ulast, pfull)[dyn.output_index("dW")]
         dW = ca.horzcat(Y[0, :], dW_last)
         J = ca.sumsqr(dW) / Jpar
         self.constraint_names = ["continuity"]
@@ -427,11 +442,11 @@ class Transcription:
         self.nlp = {
             "x": ca.vertcat(z, ca.vec(Xs)),
             "f": J,
-            "g": ca.vertcat(*g),
+            "g": ca.vertcat(*g) if g else ca.MX(0, 1),
             "p": ca.vertcat(ca.vec(Upar), ulast, x0par, Jpar),
         }
-        self.lbg = np.concatenate([np.asarray(a, dtype=float).ravel() for a in lbg])
-        self.ubg = np.concatenate([np.asarray(a, dtype=float).ravel() for a in ubg])
+        self.lbg = np.concatenate([np.asarray(a, dtype=float).ravel() for a in lbg] or [np.zeros(0)])
+        self.ubg = np.concatenate([np.asarray(a, dtype=float).ravel() for a in ubg] or [np.zeros(0)])
         self.nx, self.nu = nx, nu
         self.objective_fn = ca.Function("objective", [self.nlp["x"], self.nlp["p"]], [J])
         self.gradient_fn = ca.Function("gradient", [self.nlp["x"], self.nlp["p"]], [ca.gradient(J, self.nlp["x"])])
@@ -465,10 +480,11 @@ class Transcription:
         x0 = initial_state(prob.model, prob.start_values())
         init_traj = prob.simulate()
         J0 = max(init_traj.dW_norm ** 2, 1e-12)
-        X0 = self.initial_guess(self.z0, x0)
+        nX = 0 if self.single else self.nx * self.K
+        X0 = np.zeros((self.nx, 0)) if self.single else self.initial_guess(self.z0, x0)
         w0 = np.concatenate([self.z0, X0.T.ravel()])
-        lbx = np.concatenate([self.lbz, -np.inf * np.ones(self.nx * self.K)])
-        ubx = np.concatenate([self.ubz, np.inf * np.ones(self.nx * self.K)])
+        lbx = np.concatenate([self.lbz, -np.inf * np.ones(nX)])
+        ubx = np.concatenate([self.ubz, np.inf * np.ones(nX)])
         iters = []
         opts = {
             "ipopt": {
@@ -522,7 +538,8 @@ class Transcription:
             multiple_shooting_dW_N=ms_dW,
             timings={"build": self.build_s, "setup": t1 - t_start, "ipopt": t2 - t1,
                      "per_iteration": (t2 - t1) / max(int(st.get("iter_count", 0)), 1)},
-            options={"hessian": prob.hessian, "steps_per_interval": self.M, "intervals": self.K,
+            options={"hessian": prob.hessian, "transcription": prob.transcription,
+                     "steps_per_interval": self.M, "intervals": self.K,
                      "dt": self.h, "samples": self.N + 1},
         )
         if not success and raise_on_failure:

@@ -33,6 +33,7 @@
     steps_per_interval = 50
     hessian = "limited-memory"
     max_iter = 200
+    transcription = "single_shooting"   # or "multiple_shooting" (the default when absent)
 """
 
 from __future__ import annotations
@@ -94,6 +95,7 @@ class ProblemSpec:
     steps_per_interval: int
     hessian: str
     max_iter: int
+    transcription: str = "multiple_shooting"
 
 
 def _quantity(path, where, raw, spec: ParamSpec) -> float:
@@ -201,7 +203,7 @@ def load_problem_spec(ref: str | Path) -> ProblemSpec:
     travel = _parse_si(path, "constraints", "wheel_travel", cons["wheel_travel"], "length", "positive") \
         if "wheel_travel" in cons else None
     sol = data.get("solver", {})
-    bad = sorted(set(sol) - {"steps_per_interval", "hessian", "max_iter"})
+    bad = sorted(set(sol) - {"steps_per_interval", "hessian", "max_iter", "transcription"})
     if bad:
         raise ParameterError(f"problem file '{path}': [solver] has unknown key(s) {', '.join(bad)}")
     return ProblemSpec(
@@ -221,6 +223,7 @@ def load_problem_spec(ref: str | Path) -> ProblemSpec:
         steps_per_interval=int(sol.get("steps_per_interval", 50)),
         hessian=str(sol.get("hessian", "limited-memory")),
         max_iter=int(sol.get("max_iter", 200)),
+        transcription=str(sol.get("transcription", "multiple_shooting")),
     )
 
 
@@ -327,6 +330,7 @@ def build_problem(spec: ProblemSpec, lap_file=None, quick: bool = False, warm: d
         wheel_travel=spec.wheel_travel,
         hessian=spec.hessian,
         max_iter=spec.max_iter,
+        transcription=spec.transcription,
         jit=jit,
         description=spec.description,
     )
