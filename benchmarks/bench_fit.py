@@ -141,6 +141,7 @@ def main(argv=None) -> int:
     ap.add_argument("--duration", type=float, default=80.0, help="lap length [s] (default 80)")
     ap.add_argument("--numpy-max-nfev", type=int, default=40, help="cap on the NumPy baseline's simulations")
     ap.add_argument("--skip-numpy", action="store_true")
+    ap.add_argument("--skip-multiple-shooting", action="store_true", help="skip timing the multiple-shooting NLP")
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args(argv)
     prob = build(a.duration)
@@ -149,8 +150,11 @@ def main(argv=None) -> int:
     log(f"full7_knee4 on {lap.duration:.1f} s ({lap.n} samples at {lap.dt * 1000:.3g} ms)")
     o = ours(prob, "single_shooting")
     log(f"ours : {o[0]:8.2f} s  ||dW|| {o[1]:.7g} N  {o[3]}, {o[4]} iterations (single shooting, the default)")
-    ms = ours(prob, "multiple_shooting")
-    log(f"ours (multiple shooting): {ms[0]:8.2f} s  ||dW|| {ms[1]:.7g} N  {ms[3]}, {ms[4]} iterations")
+    if a.skip_multiple_shooting:
+        ms = (float("nan"), float("nan"), {}, None, 0)
+    else:
+        ms = ours(prob, "multiple_shooting")
+        log(f"ours (multiple shooting): {ms[0]:8.2f} s  ||dW|| {ms[1]:.7g} N  {ms[3]}, {ms[4]} iterations")
     f = fd(prob)
     log(f"fd   : {f[0]:8.2f} s  ||dW|| {f[1]:.7g} N  status {f[3]}, {f[4]} simulations")
     if a.skip_numpy:
