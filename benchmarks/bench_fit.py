@@ -172,6 +172,7 @@ def main(argv=None) -> int:
         "iterations_ours_multiple_shooting": ms[4],
         "duration_s": lap.duration, "samples": lap.n,
     }
+    out = {k: (None if isinstance(v, float) and v != v else v) for k, v in out.items()}  # NaN -> null
     print(json.dumps(out, indent=2) if a.json else "\n".join(f"{k}: {v}" for k, v in out.items()))
     return 0
 
