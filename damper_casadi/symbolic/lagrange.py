@@ -13,6 +13,7 @@ swells expressions for seven or more coordinates.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import Mapping
 
@@ -140,10 +141,7 @@ class EquationsOfMotion:
                 if str(k) not in names:
                     raise AnalysisError(f"model '{self.topology.name}' has no input '{k}'")
                 uv[names.index(str(k))] = float(v)
-        zero_qd = {s: 0 for s in self.qd}
-        F0 = self.F.subs(zero_qd)
-        f = sp.lambdify([self.q, self.u, self.p], F0, "numpy")
-        J = sp.lambdify([self.q, self.u, self.p], F0.jacobian(self.q), "numpy")
+        f, J = self._static_functions
         x = np.zeros(self.n)
         scale = 1.0
         for it in range(max_iter):
@@ -166,8 +164,23 @@ class EquationsOfMotion:
             f"Newton steps (residual {np.max(np.abs(r)):.3g})"
         )
 
+    @functools.cached_property
+    def _static_functions(self):
+        """Lambdified ``F(q, 0, u, p)`` and its Jacobian in q (built once: lambdify is slow)."""
+        zero_qd = {s: 0 for s in self.qd}
+        F0 = self.F.subs(zero_qd)
+        args = [self.q, self.u, self.p]
+        return sp.lambdify(args, F0, "numpy"), sp.lambdify(args, F0.jacobian(self.q), "numpy")
+
     # --- linearisation ------------------------------------------------------------------
 
+    @functools.cached_property
+    def _linear_functions(self):
+        """Lambdified M, C, K, B of ``(q, u, p)`` (built once)."""
+        Kx, Cx, Bx = self._jacobians
+        return sp.lambdify([self.q, self.u, self.p], [self.M, Cx, Kx, Bx], "numpy")
+
+    @functools.cached_property
     def _jacobians(self):
         zero_qd = {s: 0 for s in self.qd}
         Fq = self.F.jacobian(self.q)
@@ -189,7 +202,7 @@ class EquationsOfMotion:
             which requires the Jacobians not to depend on the coordinates (true for linear
             springs, tyres without lift-off and small angles); otherwise give values.
         """
-        Kx, Cx, Bx = self._jacobians()
+        Kx, Cx, Bx = self._jacobians
         zero_u = {s: 0 for s in self.u}
         if values is None:
             dep = (Kx.free_symbols | Cx.free_symbols | Bx.free_symbols | self.M.free_symbols) & set(
@@ -213,20 +226,15 @@ class EquationsOfMotion:
         q0 = self.static_equilibrium(values)
         pv = self.parameter_vector(values)
         uv = np.zeros(len(self.u))
-        args = [self.q, self.u, self.p]
-
-        def ev(mat):
-            return np.asarray(sp.lambdify(args, mat, "numpy")(q0, uv, pv), dtype=float).reshape(
-                mat.shape
-            )
-
+        M, C, K, B = (np.asarray(a, dtype=float).reshape(m.shape)
+                      for a, m in zip(self._linear_functions(q0, uv, pv), (self.M, Cx, Kx, Bx)))
         return LinearModel(
             coordinates=self.topology.coordinates,
             inputs=self.topology.inputs,
-            M=ev(self.M),
-            C=ev(Cx),
-            K=ev(Kx),
-            B=ev(Bx),
+            M=M,
+            C=C,
+            K=K,
+            B=B,
             q0=q0,
             u0=uv,
         )
