@@ -78,14 +78,13 @@ class FitResult:
     multiple_shooting_dW_N: float | None = None
     timings: dict = field(default_factory=dict)
     options: dict = field(default_factory=dict)
-    sensitivity: dict = field(default_factory=dict)
 
     @property
     def params_display(self) -> dict:
         """Values in the thesis's units: damping in lbf*s/in, knee velocity in in/s, inertance in kg."""
         return {k: display_value(k, v) for k, v in self.params.items()}
 
-    def to_dict(self, trajectories: bool = False) -> dict:
+    def to_dict(self) -> dict:
         d = {
             "name": self.problem,
             "model": self.model,
@@ -104,8 +103,6 @@ class FitResult:
         }
         if self.multiple_shooting_dW_N is not None:
             d["multiple_shooting_dW_N"] = self.multiple_shooting_dW_N
-        if self.sensitivity:
-            d["sensitivity"] = dict(self.sensitivity)
         return d
 
     def plot(self, path=None):
@@ -336,7 +333,7 @@ def jit_options(tag: str) -> dict:
 
 
 class Transcription:
-    """The multiple-shooting NLP of a FitProblem (built once, solvable many times)."""
+    """The NLP of a FitProblem, multiple or single shooting (built once, solvable many times)."""
 
     def __init__(self, problem: FitProblem):
         t0 = time.perf_counter()
@@ -383,14 +380,6 @@ class Transcription:
                     extra.append(y[dyn.output_index(nm)])
         step = ca.Function("step", [x, u, p, h], [dyn.rk4_step(x, u, p, h), ca.vertcat(*extra)],
                            jit_options(problem.name) if problem.jit else {})
-        acc = step.mapaccum("interval_steps", M)
-        xm = ca.MX.sym("x", nx)
-        um = ca.MX.sym("u", nu, M)
-        pm = ca.MX.sym("p", npar)
-        hm = ca.MX.sym("h")
-        Xa, Ya = acc(xm, um, pm, hm)
-        interval = ca.Function("interval", [xm, um, pm, hm], [Xa[:, -1], Ya])
-        intervals = interval.map(K, "thread", 2)
 
         z = ca.MX.sym("z", len(self.free_names))
         Xs = ca.MX.sym("X", nx, 0 if self.single else K)
@@ -405,8 +394,12 @@ class Transcription:
             x_final = Xall[:, self.N - 1]
             g, lbg, ubg = [], [], []
         else:
+            # M steps composed inside an interval, the K intervals mapped over two threads
+            xm, um, pm, hm = ca.MX.sym("x", nx), ca.MX.sym("u", nu, M), ca.MX.sym("p", npar), ca.MX.sym("h")
+            Xa, Ya = step.mapaccum("interval_steps", M)(xm, um, pm, hm)
+            interval = ca.Function("interval", [xm, um, pm, hm], [Xa[:, -1], Ya])
             starts = ca.horzcat(x0par, Xs[:, : K - 1])
-            Xend, Y = intervals(starts, Upar, pfull, self.h)
+            Xend, Y = interval.map(K, "thread", 2)(starts, Upar, pfull, self.h)
             x_final = Xs[:, K - 1]
             g = [ca.vec(Xend - Xs)]
             lbg = [np.zeros(nx * K)]
@@ -416,7 +409,6 @@ class Transcription:
         dW_last = dyn.outputs(x_final, ulast, pfull)[dyn.output_index("dW")]
         dW = ca.horzcat(Y[0, :], dW_last)
         J = ca.sumsqr(dW) / Jpar
-        self.constraint_names = ["continuity"]
         if problem.c2_le_c1:
             for k, n in enumerate(self.free_names):
                 if n.startswith("c2"):
@@ -426,14 +418,12 @@ class Transcription:
                     g.append(self.scale[k] * z[k] - c1v)
                     lbg.append([-np.inf])
                     ubg.append([0.0])
-        self.static = None
         if self.travel_names:
             from damper_casadi.simulate import initial_state
 
             xs0 = initial_state(model, problem.start_values())
             y0 = np.array(dyn.outputs(xs0, np.zeros(nu), self.p_base)).ravel()
             stat = np.array([y0[dyn.output_index(nm)] for nm in self.travel_names])
-            self.static = stat
             T = Y[1:, :] - ca.repmat(ca.DM(stat), 1, self.N)
             g.append(ca.vec(T))
             lim = float(problem.wheel_travel)
