@@ -33,12 +33,8 @@ def build(duration: float):
     if duration < prob.lap.duration:
         import dataclasses
 
-        from damper_casadi.inputs.roads import WheelRoads
-
         lap = prob.lap.window(0.0, duration)
-        roads = WheelRoads(prob.roads.t[: lap.n], {k: np.asarray(v)[: lap.n] for k, v in prob.roads.heights.items()},
-                           prob.roads.description)
-        prob = dataclasses.replace(prob, lap=lap, roads=roads)
+        prob = dataclasses.replace(prob, lap=lap, roads=prob.roads.head(lap.n))
     return prob
 
 

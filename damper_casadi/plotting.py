@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -24,22 +23,11 @@ def _plt():
 
 def save_figure(fig, path: str | Path, dpi: int = 120) -> Path:
     """Save through a temporary file in the target folder, so no half-written image is left."""
-    path = Path(path)
-    parent = path.parent if str(path.parent) else Path(".")
-    if path.is_dir():
-        raise DamperCasadiError(f"plot output '{path}' is a directory")
-    if not parent.exists():
-        raise DamperCasadiError(f"plot output folder '{parent}' does not exist")
-    suffix = path.suffix or ".png"
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=suffix, dir=parent)
-    os.close(fd)
-    try:
+    from damper_casadi.textfile import atomic_output
+
+    with atomic_output(path, "plot output", DamperCasadiError) as tmp:
         fig.savefig(tmp, dpi=dpi)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-    return path
+    return Path(path)
 
 
 def plot_lap(lap, path: str | Path | None = None, car=None):

@@ -1,7 +1,10 @@
-"""Reading a user's text file with one clear error when it cannot be read."""
+"""User files: reading with one clear error, and writing atomically (never half-written)."""
 
 from __future__ import annotations
 
+import contextlib
+import os
+import tempfile
 from pathlib import Path
 
 from damper_casadi.errors import DamperCasadiError
@@ -16,3 +19,23 @@ def read_text(path: str | Path, what: str, error: type[DamperCasadiError], encod
         raise error(f"{what} '{path}' does not exist") from None
     except (IsADirectoryError, UnicodeDecodeError, PermissionError) as e:
         raise error(f"{what} '{path}' cannot be read: {e}") from None
+
+
+@contextlib.contextmanager
+def atomic_output(path: str | Path, what: str, error: type[DamperCasadiError]):
+    """Yield a temporary path beside ``path`` (same suffix); on success it replaces ``path``,
+    on any failure it is removed, so ``path`` is never left half-written."""
+    path = Path(path)
+    if path.is_dir():
+        raise error(f"{what} '{path}' is a directory")
+    parent = path.parent if str(path.parent) else Path(".")
+    if not parent.exists():
+        raise error(f"{what} folder '{parent}' does not exist")
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix, dir=parent)
+    os.close(fd)
+    try:
+        yield Path(tmp)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)

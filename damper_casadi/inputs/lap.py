@@ -11,8 +11,6 @@ from __future__ import annotations
 import csv
 import io
 import math
-import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -282,18 +280,7 @@ class Lap:
 
 def write_atomic(path: Path, text: str) -> None:
     """Write ``text`` to ``path`` through a temporary file in the same folder."""
-    path = Path(path)
-    if path.exists() and path.is_dir():
-        raise InputDataError(f"output '{path}' is a directory")
-    parent = path.parent if str(path.parent) else Path(".")
-    if not parent.exists():
-        raise InputDataError(f"output folder '{parent}' does not exist")
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    from damper_casadi.textfile import atomic_output
+
+    with atomic_output(path, "output", InputDataError) as tmp:
+        tmp.write_text(text, encoding="utf-8")

@@ -160,6 +160,10 @@ class WheelRoads:
     def __getitem__(self, corner: str) -> np.ndarray:
         return self.heights[corner]
 
+    def head(self, n: int) -> "WheelRoads":
+        """The first ``n`` samples (to go with ``Lap.window`` from the start)."""
+        return WheelRoads(self.t[:n], {k: np.asarray(v)[:n] for k, v in self.heights.items()}, self.description)
+
 
 def wheel_roads(lap: Lap, profile: RoadProfile, wheelbase: float) -> WheelRoads:
     """Road heights under the four wheels: the front wheels at the distance travelled,

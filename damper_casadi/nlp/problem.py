@@ -288,11 +288,7 @@ class FitProblem:
         if n == self.lap.n:
             return self.lap, self.roads
         lap = self.lap.window(0.0, self.lap.t[n - 1])
-        roads = None
-        if self.roads is not None:
-            roads = WheelRoads(self.roads.t[:n], {k: np.asarray(v)[:n] for k, v in self.roads.heights.items()},
-                               self.roads.description)
-        return lap, roads
+        return lap, None if self.roads is None else self.roads.head(n)
 
     def objective(self, values: dict | None = None) -> float:
         """||dW|| [N] by plain simulation."""
