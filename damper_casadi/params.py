@@ -45,6 +45,7 @@ KINDS: dict[str, tuple[str, str, str]] = {
     "velocity": ("[length]/[time]", "m/s", "'m/s' or 'in/s'"),
     "acceleration": ("[length]/[time]**2", "m/s^2", "'m/s^2' or 'ft/s^2'"),
     "force": ("[force]", "N", "'N' or 'lbf'"),
+    "time": ("[time]", "s", "'s' or 'ms'"),
     "dimensionless": ("", "1", "a plain number"),
 }
 
@@ -233,6 +234,7 @@ def _si_unit_for_pint(kind: str) -> str:
         "velocity": "m/s",
         "acceleration": "m/s**2",
         "force": "N",
+        "time": "s",
     }[kind]
 
 

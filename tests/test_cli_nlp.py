@@ -65,6 +65,7 @@ def test_run_with_a_lap_file(capsys, tmp_path):
         ('[problem]\nmodel = "roll_2dof"\n[free]\nc = { lower = "9 N*s/m", upper = "1 N*s/m" }\n', "lower bound 9 exceeds upper bound 1"),
         ('[problem]\nmodel = "roll_2dof"\n[lap]\nsource = "monza"\n[free]\nc = {}\n', "[lap] source = 'monza'; allowed"),
         ('[problem]\nmodel = "roll_2dof"\n', "[free] lists no parameter to fit"),
+        ('[problem]\nmodel = "roll_2dof"\n[lap]\ndt = "5 kg"\n[free]\nc = {}\n', "[lap] dt = '5 kg': is a mass; expected a time"),
         ('[problem\n', "is not valid TOML"),
         ('[problem]\nmodel = "roll_2dof"\n[free]\nc = {}\n[sovler]\n', "unknown table(s) sovler"),
     ],

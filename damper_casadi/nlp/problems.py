@@ -47,7 +47,7 @@ from pathlib import Path
 import numpy as np
 
 from damper_casadi.errors import ParameterError, UnknownNameError
-from damper_casadi.params import ParamSpec, unit_registry
+from damper_casadi.params import ParamSpec
 
 LAP_SOURCES = ("default", "quick", "slalom")
 ROAD_KINDS = ("iso8608", "uniform", "none")
@@ -98,15 +98,15 @@ class ProblemSpec:
     transcription: str = "multiple_shooting"
 
 
-def _quantity(path, where, raw, spec: ParamSpec) -> float:
+def _si(path: Path, table: str, key: str, raw, spec: ParamSpec) -> float:
+    """One value with its unit, checked and in SI (errors name the file, table and key)."""
     from damper_casadi.params import parse_value
 
-    v, _ = parse_value(path, where[0], where[1], raw, spec, "si")
-    return v
+    return parse_value(path, table, key, raw, spec, "si")[0]
 
 
-def _parse_si(path: Path, table: str, key: str, raw, kind: str, bound: str = "any") -> float:
-    return _quantity(path, (table, key), raw, ParamSpec(key, kind, key, bound))
+def _spec(key: str, kind: str, description: str, bound: str = "any") -> ParamSpec:
+    return ParamSpec(key, kind, description, bound)
 
 
 def load_problem_spec(ref: str | Path) -> ProblemSpec:
@@ -157,7 +157,7 @@ def load_problem_spec(ref: str | Path) -> ProblemSpec:
         )
     if source.endswith(".csv") and not Path(source).is_absolute():
         source = str(path.parent / source)
-    dt = _time(path, lap.get("dt", "0.005 s"))
+    dt = _si(path, "lap", "dt", lap.get("dt", "0.005 s"), _spec("dt", "time", "RK4 time step", "positive"))
 
     road = dict(data.get("road", {"kind": "iso8608"}))
     kind = road.get("kind", "iso8608")
@@ -167,7 +167,8 @@ def load_problem_spec(ref: str | Path) -> ProblemSpec:
     if bad:
         raise ParameterError(f"problem file '{path}': [road] has unknown key(s) {', '.join(bad)}")
     if "amplitude" in road:
-        road["amplitude"] = _parse_si(path, "road", "amplitude", road["amplitude"], "length", "positive")
+        road["amplitude"] = _si(path, "road", "amplitude", road["amplitude"],
+                                _spec("amplitude", "length", "road noise amplitude", "positive"))
 
     free_t = data.get("free", {})
     if not free_t:
@@ -185,9 +186,12 @@ def load_problem_spec(ref: str | Path) -> ProblemSpec:
         if bad:
             raise ParameterError(f"problem file '{path}': [free] {name} has unknown key(s) {', '.join(bad)}")
         k = specs[name].kind
-        lo = _parse_si(path, f"free.{name}", "lower", spec["lower"], k) if "lower" in spec else 0.0
-        hi = _parse_si(path, f"free.{name}", "upper", spec["upper"], k) if "upper" in spec else math.inf
-        ini = _parse_si(path, f"free.{name}", "initial", spec["initial"], k) if "initial" in spec else None
+        got = {}
+        for key, default, what in (("lower", 0.0, "lower bound"), ("upper", math.inf, "upper bound"),
+                                   ("initial", None, "start value")):
+            got[key] = _si(path, f"free.{name}", key, spec[key], _spec(key, k, f"{what} of {name}")) \
+                if key in spec else default
+        lo, hi, ini = got["lower"], got["upper"], got["initial"]
         if lo > hi:
             raise ParameterError(f"problem file '{path}': [free] {name}: lower bound {lo:g} exceeds upper bound {hi:g}")
         free[name] = (lo, hi, ini)
@@ -195,13 +199,15 @@ def load_problem_spec(ref: str | Path) -> ProblemSpec:
     for name, raw in data.get("fixed", {}).items():
         if name not in specs:
             raise ParameterError(f"problem file '{path}': [fixed] model '{model}' has no parameter '{name}'")
-        fixed[name] = _quantity(path, ("fixed", name), raw, specs[name])
+        fixed[name] = _si(path, "fixed", name, raw, specs[name])
     cons = data.get("constraints", {})
     bad = sorted(set(cons) - {"c2_le_c1", "wheel_travel"})
     if bad:
         raise ParameterError(f"problem file '{path}': [constraints] has unknown key(s) {', '.join(bad)}")
-    travel = _parse_si(path, "constraints", "wheel_travel", cons["wheel_travel"], "length", "positive") \
-        if "wheel_travel" in cons else None
+    travel = None
+    if "wheel_travel" in cons:
+        travel = _si(path, "constraints", "wheel_travel", cons["wheel_travel"],
+                     _spec("wheel_travel", "length", "wheel travel limit", "positive"))
     sol = data.get("solver", {})
     bad = sorted(set(sol) - {"steps_per_interval", "hessian", "max_iter", "transcription"})
     if bad:
@@ -225,24 +231,6 @@ def load_problem_spec(ref: str | Path) -> ProblemSpec:
         max_iter=int(sol.get("max_iter", 200)),
         transcription=str(sol.get("transcription", "multiple_shooting")),
     )
-
-
-def _time(path, raw) -> float:
-    import pint
-
-    ureg = unit_registry()
-    if not isinstance(raw, str):
-        raise ParameterError(f"problem file '{path}': [lap] dt = {raw!r}: give a time with its unit, e.g. '0.005 s'")
-    try:
-        q = ureg.Quantity(raw)
-        if not q.check("[time]"):
-            raise ParameterError(f"problem file '{path}': [lap] dt = {raw!r} is not a time")
-        v = float(q.to("s").magnitude)
-    except (pint.errors.UndefinedUnitError, pint.errors.DefinitionSyntaxError, AttributeError, ValueError) as e:
-        raise ParameterError(f"problem file '{path}': [lap] dt = {raw!r}: {e}") from None
-    if not v > 0:
-        raise ParameterError(f"problem file '{path}': [lap] dt must be positive")
-    return v
 
 
 # --- building -----------------------------------------------------------------------------
