@@ -43,22 +43,28 @@ def parameter_set_names() -> tuple[str, ...]:
     return tuple(sorted(p.stem for p in params_dir().glob("*.toml")))
 
 
-def parameter_set_path(name_or_path: str | Path) -> Path:
-    """Path of a bundled set (by name) or of a user's file (by path)."""
-    s = str(name_or_path)
-    if s in parameter_set_names():
-        return params_dir() / f"{s}.toml"
+def bundled_or_file(ref: str | Path, folder: Path, names: tuple, file_word: str, name_word: str,
+                    bundled_word: str) -> Path:
+    """A bundled ``<folder>/<ref>.toml`` by name, or a user's file by path; one clear error otherwise."""
+    s = str(ref)
+    if s in names:
+        return folder / f"{s}.toml"
     p = Path(s)
     if p.suffix == ".toml" or p.exists() or "/" in s or "\\" in s:
         if not p.exists():
-            raise UnknownNameError(f"parameter file '{p}' does not exist")
+            raise UnknownNameError(f"{file_word} '{p}' does not exist")
         if p.is_dir():
-            raise UnknownNameError(f"parameter file '{p}' is a directory, not a TOML file")
+            raise UnknownNameError(f"{file_word} '{p}' is a directory, not a TOML file")
         return p
     raise UnknownNameError(
-        f"unknown parameter set '{s}'; bundled sets: {', '.join(parameter_set_names())} "
-        "(or give a path to a .toml file)"
+        f"unknown {name_word} '{s}'; {bundled_word}: {', '.join(names)} (or give a path to a .toml file)"
     )
+
+
+def parameter_set_path(name_or_path: str | Path) -> Path:
+    """Path of a bundled set (by name) or of a user's file (by path)."""
+    return bundled_or_file(name_or_path, params_dir(), parameter_set_names(), "parameter file", "parameter set",
+                           "bundled sets")
 
 
 @functools.lru_cache(maxsize=None)

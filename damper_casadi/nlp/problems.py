@@ -64,15 +64,10 @@ def problem_names() -> tuple[str, ...]:
 
 
 def problem_path(ref: str | Path) -> Path:
-    s = str(ref)
-    if s in problem_names():
-        return problems_dir() / f"{s}.toml"
-    p = Path(s)
-    if p.exists() and p.is_file():
-        return p
-    if p.suffix == ".toml" or "/" in s:
-        raise UnknownNameError(f"problem file '{s}' does not exist")
-    raise UnknownNameError(f"unknown problem '{s}'; bundled problems: {', '.join(problem_names())} (or a .toml path)")
+    """Path of a bundled problem (by name) or of a user's file (by path)."""
+    from damper_casadi.catalog import bundled_or_file
+
+    return bundled_or_file(ref, problems_dir(), problem_names(), "problem file", "problem", "bundled problems")
 
 
 @dataclass(frozen=True)
