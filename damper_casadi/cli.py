@@ -189,9 +189,7 @@ def _cmd_lap_import(args) -> int:
 def _cmd_lap_show(args) -> int:
     from damper_casadi.inputs.lap import Lap
 
-    lap = Lap.from_csv(args.lap)
-    args.out = None
-    return _lap_outputs(args, lap)
+    return _lap_outputs(args, Lap.from_csv(args.lap))
 
 
 def _cmd_tire_optimum(args) -> int:
@@ -271,6 +269,14 @@ def _cmd_run(args) -> int:
     return 0 if all(r["success"] for r in rows) else 1
 
 
+def _lap_output_arguments(parser: argparse.ArgumentParser, csv: bool = True) -> None:
+    """--out (the lap as CSV), --plot and --json, shared by the lap subcommands."""
+    if csv:
+        parser.add_argument("--out", metavar="LAP.csv", help="write the lap as CSV")
+    parser.add_argument("--plot", metavar="LAP.png", help="write a plot of the lap")
+    parser.add_argument("--json", action="store_true", help="print JSON")
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="damper-casadi",
@@ -334,9 +340,7 @@ def build_parser() -> argparse.ArgumentParser:
     ft.add_argument("--power", type=float, default=50.0, help="power at the wheels [kW] (default 50)")
     ft.add_argument("--cda", type=float, default=1.0, help="drag area [m^2] (default 1.0)")
     ft.add_argument("--v-max", type=float, default=108.0, help="top speed [km/h] (default 108)")
-    ft.add_argument("--out", metavar="LAP.csv", help="write the lap as CSV")
-    ft.add_argument("--plot", metavar="LAP.png", help="write a plot of the lap")
-    ft.add_argument("--json", action="store_true", help="print JSON")
+    _lap_output_arguments(ft)
     ft.set_defaults(func=_cmd_lap_from_track)
 
     im = lap_sub.add_parser("import", help="a logged run (CSV) -> lap")
@@ -349,15 +353,12 @@ def build_parser() -> argparse.ArgumentParser:
     im.add_argument("--dt", type=float, help="resample to this step [s]")
     im.add_argument("--lowpass", type=float, metavar="HZ", help="zero-phase low-pass filter cutoff [Hz]")
     im.add_argument("--scale-g", type=float, metavar="G", help="scale a_y and a_x to this peak lateral grip [g]")
-    im.add_argument("--out", metavar="LAP.csv", help="write the lap as CSV")
-    im.add_argument("--plot", metavar="LAP.png", help="write a plot of the lap")
-    im.add_argument("--json", action="store_true", help="print JSON")
+    _lap_output_arguments(im)
     im.set_defaults(func=_cmd_lap_import)
 
     sh = lap_sub.add_parser("show", help="summary (and plot) of a lap CSV")
     sh.add_argument("lap", help="a lap CSV written by 'lap from-track' or 'lap import'")
-    sh.add_argument("--plot", metavar="LAP.png", help="write a plot of the lap")
-    sh.add_argument("--json", action="store_true", help="print JSON")
+    _lap_output_arguments(sh, csv=False)
     sh.set_defaults(func=_cmd_lap_show)
     return p
 
