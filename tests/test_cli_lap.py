@@ -1,8 +1,6 @@
 """damper-casadi lap from-track / import / show."""
 
 import json
-from pathlib import Path
-
 import pytest
 
 from conftest import SHARED_DATA

@@ -1,7 +1,5 @@
 """Quasi-steady-state lap simulation: closed forms, the friction ellipse, real tracks."""
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 

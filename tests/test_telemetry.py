@@ -1,7 +1,5 @@
 """Logged telemetry: the OpenLAP Portaria run, column maps, units and bad input."""
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 

@@ -6,9 +6,6 @@ import numpy as np
 
 from damper_casadi.plotting import _plt, save_figure
 
-LBF = 4.4482216152605
-IN = 0.0254
-
 
 def damper_force(values: dict, axle: str, v: np.ndarray) -> np.ndarray:
     """Force [N] of a corner's damper law at extension velocity ``v`` [m/s]."""

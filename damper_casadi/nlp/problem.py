@@ -24,10 +24,9 @@ import numpy as np
 
 from damper_casadi.errors import DamperCasadiError
 from damper_casadi.inputs.lap import Lap
-from damper_casadi.inputs.roads import WheelRoads
+from damper_casadi.inputs.roads import INCH, WheelRoads
 
-LBF_S_PER_IN = 4.4482216152605 / 0.0254  # N*s/m in one lbf*s/in
-IN = 0.0254
+LBF_S_PER_IN = 4.4482216152605 / INCH  # N*s/m in one lbf*s/in
 
 
 class SolveError(DamperCasadiError):
@@ -115,7 +114,7 @@ def display_value(name: str, v: float) -> tuple[float, str]:
     if name.startswith("c"):
         return v / LBF_S_PER_IN, "lbf*s/in"
     if name.startswith("vt"):
-        return v / IN, "in/s"
+        return v / INCH, "in/s"
     if name.startswith("b"):
         return v, "kg"
     return v, "SI"

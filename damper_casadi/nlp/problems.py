@@ -269,7 +269,9 @@ def make_roads(road: dict, lap, model):
     if kind == "none":
         return flat(lap)
     if kind == "uniform":
-        return uniform_noise(lap, amplitude=float(road.get("amplitude", 0.005 * 0.0254)), seed=seed)
+        if "amplitude" in road:
+            return uniform_noise(lap, amplitude=float(road["amplitude"]), seed=seed)
+        return uniform_noise(lap, seed=seed)  # the thesis's +/- 0.005 in
     v = model.values
     wheelbase = v.get("Lf", 0.78) + v.get("Lr", 0.74)
     width = (v["tf"] + v["tr"]) / 2 if "tf" in v else 2 * v.get("L", 0.62)

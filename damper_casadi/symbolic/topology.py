@@ -20,7 +20,6 @@ from damper_casadi.symbolic.elements import (
     Body,
     Coordinate,
     Damper,
-    Element,
     Force,
     Gravity,
     Inerter,
