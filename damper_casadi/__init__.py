@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from damper_casadi.errors import (
     AnalysisError,
+    CodegenError,
     DamperCasadiError,
     EmissionError,
     InputDataError,
@@ -23,6 +24,7 @@ __version__ = "0.1.0"
 
 __all__ = [
     "AnalysisError",
+    "CodegenError",
     "DamperCasadiError",
     "EmissionError",
     "InputDataError",

@@ -72,6 +72,11 @@ def _specs_by_model() -> dict[str, dict[str, ParamSpec]]:
     return {name: dict(model_module(name).PARAMETERS) for name in model_names()}
 
 
+def parameter_specs(name: str) -> dict[str, ParamSpec]:
+    """What a bundled model expects of each parameter ({} for a model that is not bundled)."""
+    return dict(_specs_by_model().get(name, {}))
+
+
 def model_options(name: str) -> dict[str, object]:
     """The keyword options of a model's ``build`` with their defaults."""
     sig = inspect.signature(model_module(name).build)

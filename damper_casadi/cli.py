@@ -269,6 +269,42 @@ def _cmd_run(args) -> int:
     return 0 if all(r["success"] for r in rows) else 1
 
 
+def _cmd_export_c(args) -> int:
+    from damper_casadi.codegen import export_c
+
+    say = (lambda m: None) if args.json else _say
+    summary = export_c(args.model, args.out, params=args.params, problem=args.problem, lap_file=args.lap,
+                       options=_parse_options(args.option), fitted=args.fitted, check=args.check, quick=args.quick,
+                       progress=say)
+    check = summary.get("check")
+    if args.json:
+        print(json.dumps({"out": summary["out"], "library": str(Path(summary["out"]) / summary["library"]),
+                          "header": summary["header"], "functions": [f["name"] for f in summary["functions"]],
+                          "cache_hit": summary["build"]["cache_hit"], "wall_s": summary["wall_s"],
+                          "check": check}, indent=2))
+    else:
+        print(f"wrote {summary['out']}/: {summary['sources'][0]}, {summary['header']}, {summary['library']}, "
+              "example_main.c (+ example), example_inputs.txt, Makefile, manifest.json")
+        for f in summary["functions"]:
+            ins = ", ".join(f"{p['name']}[{p['shape'][0]}x{p['shape'][1]}]" for p in f["inputs"])
+            outs = ", ".join(f"{p['name']}[{p['shape'][0]}x{p['shape'][1]}]" for p in f["outputs"])
+            print(f"  {f['name']}({ins}) -> {outs}")
+        if check:
+            print("check (relative error against CasADi in process; pass <= 1e-12):")
+            for name, r in check.items():
+                if name == "example_main":
+                    print(f"  {'example_main':<20} {'PASS' if r['pass'] else 'FAIL'}  final state max abs error "
+                          f"{r['max_abs_err']}")
+                else:
+                    print(f"  {name:<20} {'PASS' if r['pass'] else 'FAIL'}  casadi.external {r['external_rel_err']:.1e}"
+                          f"  ctypes {r['ctypes_rel_err']:.1e}")
+    if check and not all(r["pass"] for r in check.values()):
+        failed = [k for k, r in check.items() if not r["pass"]]
+        print(f"damper-casadi: error: generated code does not match CasADi: {', '.join(failed)}", file=sys.stderr)
+        return 1
+    return 0
+
+
 def _lap_output_arguments(parser: argparse.ArgumentParser, csv: bool = True) -> None:
     """--out (the lap as CSV), --plot and --json, shared by the lap subcommands."""
     if csv:
@@ -319,6 +355,24 @@ def build_parser() -> argparse.ArgumentParser:
     sp_solve.add_argument("--out", metavar="DIR", help="write <problem>.json and <problem>.png here")
     sp_solve.add_argument("--json", action="store_true", help="print JSON")
     sp_solve.set_defaults(func=_cmd_solve)
+
+    sp_ex = sub.add_parser("export-c", help="generated C of a model (and a problem's objective): sources, "
+                                            "library, manifest, example")
+    sp_ex.add_argument("model", help="model name (see 'damper-casadi models')")
+    sp_ex.add_argument("--params", metavar="NAME_OR_PATH", help="parameter set name or TOML path "
+                                                                "(default: unm_fsae_2007, or the problem's)")
+    sp_ex.add_argument("--problem", metavar="PROBLEM", help="also export this fit's objective and its gradient")
+    sp_ex.add_argument("--fitted", metavar="RESULT.json", help="fix the parameters to a fitted result (the JSON "
+                                                                "of 'solve --out'); the functions then take no p")
+    sp_ex.add_argument("--option", action="append", metavar="KEY=VALUE", help="model build option, repeatable")
+    sp_ex.add_argument("--lap", metavar="LAP.csv", help="the lap the whole-lap simulation is sized for "
+                                                        "(default: the built-in lap, or the problem's)")
+    sp_ex.add_argument("--quick", action="store_true", help="size the functions for the short lap (1 s at 5 ms)")
+    sp_ex.add_argument("--out", required=True, metavar="DIR", help="write the export here")
+    sp_ex.add_argument("--check", action="store_true", help="compile, load through casadi.external and ctypes, "
+                                                            "compare every function with CasADi; exit 1 on mismatch")
+    sp_ex.add_argument("--json", action="store_true", help="print JSON")
+    sp_ex.set_defaults(func=_cmd_export_c)
 
     sp_tire = sub.add_parser("tire-optimum", help="objective identification: max lateral g of the Pacejka tyres")
     sp_tire.add_argument("--plot", metavar="FIG.png", help="plot lateral g against load transfer")

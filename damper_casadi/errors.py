@@ -42,3 +42,7 @@ class AnalysisError(DamperCasadiError):
 
 class InputDataError(DamperCasadiError):
     """A lap, log, track map or road description is missing data or malformed."""
+
+
+class CodegenError(DamperCasadiError):
+    """Generated C cannot be written, compiled, loaded or does not match CasADi."""

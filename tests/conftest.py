@@ -34,3 +34,15 @@ def load_model(name: str, params: str = "unm_fsae_2007", **options):
 def _private_cwd(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     os.environ.setdefault("MPLBACKEND", "Agg")
+
+
+@pytest.fixture(autouse=True, scope="session")
+def _private_build_cache(tmp_path_factory):
+    """Compiled libraries go to a per-session cache, not the user's."""
+    old = os.environ.get("DAMPER_CASADI_CACHE")
+    os.environ["DAMPER_CASADI_CACHE"] = str(tmp_path_factory.mktemp("build_cache"))
+    yield
+    if old is None:
+        os.environ.pop("DAMPER_CASADI_CACHE", None)
+    else:
+        os.environ["DAMPER_CASADI_CACHE"] = old

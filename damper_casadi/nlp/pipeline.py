@@ -66,7 +66,7 @@ def run_pipeline(
     lap_file: str | Path | None = None,
     progress: Callable[[str], None] | None = None,
     stages: tuple = STAGES,
-    jit: bool = False,
+    compiled: bool = False,
 ) -> dict:
     """Run the method; returns ``{"stages": [...], "results": {name: FitResult}, "tire": TireOptimum}``.
 
@@ -106,7 +106,7 @@ def run_pipeline(
             continue
         spec = load_problem_spec(stage)
         warm, fixed = _warm_start(stage, results)
-        problem = build_problem(spec, lap_file=lap_file, quick=quick, warm=warm, fixed_extra=fixed, jit=jit)
+        problem = build_problem(spec, lap_file=lap_file, quick=quick, warm=warm, fixed_extra=fixed, compiled=compiled)
         say(f"    {spec.description}; lap {problem.lap.name}, {problem.lap.duration:.1f} s at "
             f"{problem.lap.dt * 1000:.3g} ms")
         res = problem.solve(progress=None)

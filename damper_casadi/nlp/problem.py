@@ -145,12 +145,11 @@ class FitProblem:
     transcription : {"multiple_shooting", "single_shooting"}
         Multiple shooting (interval start states are decision variables) or the reduced
         problem in the free parameters alone, one RK4 sweep with its exact adjoint gradient.
-    jit : bool
-        Compile the RK4 step and its derivatives with the system C compiler (in a private
-        temporary folder). A compiled step evaluates about five times faster than in
-        CasADi's virtual machine, but every solver build compiles its derivative functions
-        again, which costs more than it saves on the short laps measured so far: off by
-        default (see benchmarks/bench_fit.py).
+    compiled : bool
+        Evaluate the RK4 step and its first derivatives as generated C, compiled once with
+        the system compiler and kept in the build cache (:mod:`damper_casadi.codegen`);
+        the first solve of a model pays the compilation (about 10 s for the 7DOF car),
+        later ones load the cached library (see benchmarks/bench_fit.py).
     max_iter : int
     tol : float
         Ipopt's tolerance on the scaled NLP.
@@ -167,7 +166,7 @@ class FitProblem:
     wheel_travel: float | None = None
     hessian: str = "limited-memory"
     transcription: str = "multiple_shooting"
-    jit: bool = False
+    compiled: bool = False
     max_iter: int = 200
     tol: float = 1e-8
     description: str = ""
@@ -306,25 +305,21 @@ class FitProblem:
         return tr.solve(progress=progress, raise_on_failure=raise_on_failure)
 
 
-def have_compiler() -> bool:
-    import shutil
-
-    return shutil.which("gcc") is not None or shutil.which("cc") is not None
-
-
-def jit_options(tag: str) -> dict:
-    """CasADi JIT options: the system compiler, its files in a private temporary folder,
-    applied to the function and to the derivative functions made from it."""
-    import tempfile
-
-    if not have_compiler():
-        return {}
-    d = tempfile.mkdtemp(prefix=f"damper_casadi_jit_{tag}_")
-    base = {"jit": True, "compiler": "shell",
-            "jit_options": {"flags": ["-O1"], "verbose": False, "directory": d + "/", "cleanup": True}}
-    opts = dict(base)
-    opts["der_options"] = dict(base)
-    return opts
+def load_transfer_sweep(problem: FitProblem, theta, x0, U, u_last):
+    """The load transfer dW [N] at every sample (1 x N+1) of one RK4 sweep over the
+    problem's lap, as a CasADi MX expression of the free parameters ``theta`` [SI], the
+    initial state ``x0``, the inputs of each step ``U`` (nu x N) and the last input."""
+    dyn = problem.model.dynamics
+    names = list(dyn.param_names)
+    nx, nu, npar = dyn.nx, len(dyn.input_names), len(names)
+    pfull = ca.MX(ca.DM(dyn.parameter_vector(problem.base_values())))
+    for k, f in enumerate(problem.free):
+        pfull[names.index(f.name)] = theta[k]
+    x, u, p, h = ca.SX.sym("x", nx), ca.SX.sym("u", nu), ca.SX.sym("p", npar), ca.SX.sym("h")
+    idx = dyn.output_index("dW")
+    step = ca.Function("dW_step", [x, u, p, h], [dyn.rk4_step(x, u, p, h), dyn.outputs(x, u, p)[idx]])
+    X, Y = step.mapaccum("sweep", U.shape[1])(x0, U, pfull, problem.lap.dt)
+    return ca.horzcat(Y, dyn.outputs(X[:, -1], u_last, pfull)[idx])
 
 
 class Transcription:
@@ -373,8 +368,11 @@ class Transcription:
                 if nm.startswith("spring_") and nm.endswith(".deflection"):
                     self.travel_names.append(nm)
                     extra.append(y[dyn.output_index(nm)])
-        step = ca.Function("step", [x, u, p, h], [dyn.rk4_step(x, u, p, h), ca.vertcat(*extra)],
-                           jit_options(problem.name) if problem.jit else {})
+        step = ca.Function("step", [x, u, p, h], [dyn.rk4_step(x, u, p, h), ca.vertcat(*extra)])
+        if problem.compiled:
+            from damper_casadi.codegen.build import compiled
+
+            step = compiled(step)
 
         z = ca.MX.sym("z", len(self.free_names))
         Xs = ca.MX.sym("X", nx, 0 if self.single else K)

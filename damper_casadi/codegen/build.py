@@ -1,0 +1,165 @@
+"""C sources from CasADi functions, compiled with the system compiler, cached by content.
+
+The generated code compiles with ``-O2 -Wall -Wextra -Werror``: CasADi's generator leaves
+some parameters of its C functions unused (``iw``, ``w``, ``mem``), which ``-Wextra``
+reports, so :func:`generate_sources` marks every parameter of every generated function
+used (``(void)name;``) instead of silencing the warning with a flag.
+
+Compiled libraries live in the user cache directory (``$DAMPER_CASADI_CACHE``, else
+``$XDG_CACHE_HOME/damper_casadi``, else ``~/.cache/damper_casadi``) under a name made of a
+SHA-256 hash of the functions' serialisation, the CasADi version, the compiler and its
+flags: the same functions are compiled once per machine, and a changed function never
+reuses a stale library (CasADi silently keeps the first library loaded from one path).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import re
+import shutil
+import subprocess
+import tempfile
+from pathlib import Path
+
+import casadi as ca
+
+from damper_casadi.errors import CodegenError
+
+CFLAGS = ("-O2", "-Wall", "-Wextra", "-Werror")
+SHARED_FLAGS = ("-fPIC", "-shared")
+
+_DEF = re.compile(
+    r"^((?:static |CASADI_SYMBOL_EXPORT )?[A-Za-z_][\w \*]*?\b([A-Za-z_]\w*)\(([^;()]*)\)) \{$", re.M
+)
+
+
+def cache_dir() -> Path:
+    """The folder of compiled libraries (created on first use)."""
+    env = os.environ.get("DAMPER_CASADI_CACHE")
+    if env:
+        base = Path(env)
+    else:
+        xdg = os.environ.get("XDG_CACHE_HOME")
+        base = (Path(xdg) if xdg else Path.home() / ".cache") / "damper_casadi"
+    d = base / "build"
+    try:
+        d.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise CodegenError(f"build cache folder '{d}' cannot be created: {e} (set DAMPER_CASADI_CACHE)") from None
+    return d
+
+
+def compiler() -> str:
+    """Path of the C compiler: ``$CC`` if set, else ``cc`` or ``gcc`` on the PATH."""
+    cc = os.environ.get("CC")
+    if cc:
+        path = shutil.which(cc)
+        if path is None:
+            raise CodegenError(f"C compiler '{cc}' (from $CC) not found; install a C compiler or unset CC")
+        return path
+    for name in ("cc", "gcc", "clang"):
+        path = shutil.which(name)
+        if path is not None:
+            return path
+    raise CodegenError("no C compiler found (tried cc, gcc, clang on the PATH); install one or set CC")
+
+
+def have_compiler() -> bool:
+    try:
+        compiler()
+    except CodegenError:
+        return False
+    return True
+
+
+def _mark_parameters_used(src: str) -> str:
+    """Insert ``(void)p;`` for every named parameter at the top of every function body."""
+
+    def fix(m: re.Match) -> str:
+        params = m.group(3).strip()
+        if not params or params == "void":
+            return m.group(0)
+        names = []
+        for decl in params.split(","):
+            tok = re.findall(r"[A-Za-z_]\w*", decl)
+            if tok:
+                names.append(tok[-1])
+        casts = " ".join(f"(void){n};" for n in names)
+        return f"{m.group(1)} {{\n  {casts}"
+
+    return _DEF.sub(fix, src)
+
+
+def generate_sources(functions: list[ca.Function], name: str, directory: str | Path) -> tuple[Path, Path]:
+    """Write ``<name>.c`` and ``<name>.h`` with every function (and nothing else) into ``directory``."""
+    directory = Path(directory)
+    cg = ca.CodeGenerator(f"{name}.c", {"with_header": True, "casadi_int": "long long int"})
+    for f in functions:
+        cg.add(f)
+    cg.generate(str(directory) + os.sep)
+    c_path, h_path = directory / f"{name}.c", directory / f"{name}.h"
+    c_path.write_text(_mark_parameters_used(c_path.read_text()))
+    return c_path, h_path
+
+
+def compile_files(sources: list[Path], output: Path, shared: bool = True, extra: tuple = (),
+                  libs: tuple = ()) -> None:
+    """Compile ``sources`` to ``output`` with :data:`CFLAGS` (then ``extra``; ``libs`` after
+    the sources); the compiler's message on failure."""
+    cmd = [compiler(), *CFLAGS, *(SHARED_FLAGS if shared else ()), *extra, *map(str, sources), "-o", str(output),
+           *libs, "-lm"]
+    try:
+        r = subprocess.run(cmd, capture_output=True, text=True)
+    except OSError as e:
+        raise CodegenError(f"the C compiler could not be run ({' '.join(cmd[:1])}): {e}") from None
+    if r.returncode != 0:
+        msg = (r.stderr or r.stdout).strip().splitlines()
+        head = "\n".join(msg[:20])
+        raise CodegenError(f"compiling {', '.join(s.name for s in sources)} failed:\n{head}")
+
+
+def library_key(functions: list[ca.Function], name: str, extra: tuple = ()) -> str:
+    h = hashlib.sha256()
+    for part in (ca.__version__, compiler(), " ".join(CFLAGS + SHARED_FLAGS + tuple(extra)), name):
+        h.update(part.encode())
+        h.update(b"\0")
+    for f in functions:
+        h.update(f.serialize().encode())
+        h.update(b"\0")
+    return h.hexdigest()[:20]
+
+
+def build_library(functions: list[ca.Function], name: str, extra: tuple = ()) -> tuple[Path, bool]:
+    """The compiled library of ``functions`` from the cache, building it on a miss.
+
+    Returns the library's path and whether it came from the cache. The sources, generated
+    and compiled in a private temporary folder, are kept beside the library as
+    ``<library>.c`` / ``.h`` for export.
+    """
+    key = library_key(functions, name, extra)
+    d = cache_dir()
+    lib = d / f"{name}_{key}.so"
+    if lib.exists() and lib.with_suffix(".c").exists() and lib.with_suffix(".h").exists():
+        return lib, True
+    with tempfile.TemporaryDirectory(prefix=f".{name}_", dir=d) as tmp:
+        c_path, h_path = generate_sources(functions, name, tmp)
+        out = Path(tmp) / "lib.so"
+        compile_files([c_path], out, extra=extra)
+        os.replace(c_path, lib.with_suffix(".c"))
+        os.replace(h_path, lib.with_suffix(".h"))
+        os.replace(out, lib)
+    return lib, False
+
+
+def compiled(function: ca.Function, derivatives: int = 1) -> ca.Function:
+    """``function`` replaced by its cached compiled library, with its first derivatives
+    (forward and reverse, one direction each) compiled too, so CasADi's AD through it uses C.
+
+    The returned external function evaluates exactly what ``function`` does.
+    """
+    fns = [function]
+    if derivatives >= 1:
+        fns += [function.forward(1), function.reverse(1)]
+    lib, _ = build_library(fns, f"dc_{function.name()}")
+    return ca.external(function.name(), str(lib))

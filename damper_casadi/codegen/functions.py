@@ -1,0 +1,214 @@
+"""Which functions of a model (and of a fit problem) are exported as C, with their ports.
+
+Every function is a CasADi function with dense inputs and outputs; its :class:`Port`
+descriptions (names, shapes, units, element names) become the export's ``manifest.json``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+from damper_casadi.emit.convert import to_casadi
+from damper_casadi.symbolic.elements import Damper, symbol
+
+
+@dataclass(frozen=True)
+class Port:
+    """One input or output of an exported function.
+
+    ``rows x cols`` column-major doubles; ``elements`` names the rows (states, inputs,
+    parameters, outputs) and ``units`` their units, one per row.
+    """
+
+    name: str
+    rows: int
+    cols: int
+    description: str
+    elements: tuple = ()
+    units: tuple = ()
+
+    def to_dict(self) -> dict:
+        d = {"name": self.name, "shape": [self.rows, self.cols], "description": self.description}
+        if self.elements:
+            d["elements"] = list(self.elements)
+        if self.units:
+            d["units"] = list(self.units)
+        return d
+
+
+@dataclass(frozen=True)
+class Exported:
+    """A function to export and what its ports mean."""
+
+    function: ca.Function
+    description: str
+    inputs: tuple
+    outputs: tuple
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def name(self) -> str:
+        return self.function.name()
+
+    def to_dict(self) -> dict:
+        d = {
+            "name": self.name,
+            "description": self.description,
+            "inputs": [p.to_dict() for p in self.inputs],
+            "outputs": [p.to_dict() for p in self.outputs],
+        }
+        d.update(self.extra)
+        return d
+
+
+def parameter_units(model) -> tuple[str, ...]:
+    """SI unit of each parameter in the emitted order ('' when the model does not say)."""
+    from damper_casadi.catalog import parameter_specs
+
+    specs = parameter_specs(model.name)
+    return tuple(specs[n].si_unit if n in specs else "" for n in model.dynamics.param_names)
+
+
+def state_units(model) -> tuple[str, ...]:
+    u = [c.unit for c in model.topology.coordinates]
+    return tuple(u + [f"{x}/s" for x in u])
+
+
+def input_units(model) -> tuple[str, ...]:
+    return tuple(i.unit for i in model.topology.inputs)
+
+
+def dampers(model) -> list[Damper]:
+    return [e for e in model.topology.elements if isinstance(e, Damper)]
+
+
+def _ports(model, fixed: bool):
+    dyn = model.dynamics
+    nx, nu, npar = dyn.nx, len(dyn.input_names), len(dyn.param_names)
+    X = Port("x", nx, 1, "state [q; qd]", dyn.state_names, state_units(model))
+    U = Port("u", nu, 1, "inputs, held over the step", dyn.input_names, input_units(model))
+    P = Port("p", npar, 1, "model parameters", dyn.param_names, parameter_units(model))
+    return X, U, (None if fixed else P)
+
+
+def model_functions(model, steps: int, fixed_values: dict | None = None) -> list[Exported]:
+    """The model's ODE right-hand side, RK4 step, outputs, damper force law and a whole-lap
+    simulation of ``steps`` RK4 steps.
+
+    With ``fixed_values`` (a full parameter set in SI, e.g. the model's with a fitted
+    damper) the parameters are constants in the code and no function takes ``p``.
+    """
+    dyn = model.dynamics
+    nx, nu, npar, ny = dyn.nx, len(dyn.input_names), len(dyn.param_names), len(dyn.output_names)
+    fixed = fixed_values is not None
+    Xp, Up, Pp = _ports(model, fixed)
+    x, u, h = ca.SX.sym("x", nx), ca.SX.sym("u", nu), ca.SX.sym("h")
+    p_sym = ca.SX.sym("p", npar)
+    p = ca.DM(dyn.parameter_vector(fixed_values)) if fixed else p_sym
+    pin = [] if fixed else [p_sym]
+    pnames = [] if fixed else ["p"]
+    pports = () if fixed else (Pp,)
+    H = Port("h", 1, 1, "step", ("h",), ("s",))
+    Y = Port("y", ny, 1, "outputs (spring deflections/forces, damper velocities/forces, tyre loads, load transfer)",
+             dyn.output_names, dyn.output_units)
+    XD = Port("xdot", nx, 1, "state derivative", dyn.state_names, tuple(f"({s})/s" for s in state_units(model)))
+
+    def fn(name, ins, in_names, outs, out_names):
+        return ca.Function(name, ins, [ca.densify(o) for o in outs], in_names, out_names)
+
+    out = []
+    rhs = fn("rhs", [x, u, *pin], ["x", "u", *pnames], [dyn.rhs(x, u, p)], ["xdot"])
+    out.append(Exported(rhs, "ODE right-hand side xdot = f(x, u, p)", (Xp, Up, *pports), (XD,)))
+    step = fn("rk4_step", [x, u, *pin, h], ["x", "u", *pnames, "h"], [dyn.rk4_step(x, u, p, h)], ["x_next"])
+    out.append(Exported(step, "one classical RK4 step of h seconds, input held constant",
+                        (Xp, Up, *pports, H), (Port("x_next", nx, 1, "state after the step", dyn.state_names,
+                                                    state_units(model)),)))
+    outputs = fn("outputs", [x, u, *pin], ["x", "u", *pnames], [dyn.outputs(x, u, p)], ["y"])
+    out.append(Exported(outputs, "outputs at a state and input", (Xp, Up, *pports), (Y,)))
+
+    ds = dampers(model)
+    if ds:
+        v = ca.SX.sym("v", len(ds))
+        mapping = {s: p[i] for i, s in enumerate(model.eom.p)}
+        forces = []
+        vsym = symbol("damper_velocity")
+        for i, d in enumerate(ds):
+            forces.append(to_casadi(d.law.force(vsym), {**mapping, vsym: v[i]}))
+        names = tuple(d.name for d in ds)
+        dfn = fn("damper_force", [v, *pin], ["v", *pnames], [ca.vertcat(*forces)], ["f"])
+        out.append(Exported(dfn, "damper force law of each damper at its extension velocity (positive in rebound)",
+                            (Port("v", len(ds), 1, "damper extension velocities", names, ("m/s",) * len(ds)),
+                             *pports),
+                            (Port("f", len(ds), 1, "damper forces", names, ("N",) * len(ds)),),
+                            {"laws": {d.name: type(d.law).__name__ for d in ds}}))
+
+    # whole lap: the step and the outputs at each step's start, accumulated over N steps
+    so = ca.Function("step_outputs", [x, u, p_sym, h], [dyn.rk4_step(x, u, p_sym, h), dyn.outputs(x, u, p_sym)])
+    acc = so.mapaccum("lap", steps)
+    x0 = ca.MX.sym("x0", nx)
+    Um = ca.MX.sym("U", nu, steps)
+    pm = ca.MX.sym("p", npar)
+    hm = ca.MX.sym("h")
+    Xs, Ys = acc(x0, Um, ca.MX(p) if fixed else pm, hm)
+    sim = ca.Function("simulate", [x0, Um, *([] if fixed else [pm]), hm], [Xs, Ys],
+                      ["x0", "U", *pnames, "h"], ["X", "Y"])
+    out.append(Exported(
+        sim, f"whole-lap RK4 simulation of {steps} steps: X[:, k] is the state after step k, Y[:, k] the outputs "
+             "at the start of step k",
+        (Port("x0", nx, 1, "initial state (static equilibrium in the example)", dyn.state_names, state_units(model)),
+         Port("U", nu, steps, "inputs of each step (one column per step)", dyn.input_names, input_units(model)),
+         *pports, H),
+        (Port("X", nx, steps, "states after each step", dyn.state_names, state_units(model)),
+         Port("Y", ny, steps, "outputs at the start of each step", dyn.output_names, dyn.output_units)),
+        {"steps": steps}))
+    return out
+
+
+def problem_functions(problem) -> list[Exported]:
+    """The fit's objective ||dW|| (Eq. 4.11) over the problem's lap and its exact gradient
+    with respect to the free parameters, the other parameters fixed at the problem's values."""
+    from damper_casadi.nlp.problem import load_transfer_sweep
+
+    dyn = problem.model.dynamics
+    lap, _ = problem.fit_inputs()
+    N = lap.n - 1
+    nx, nu = dyn.nx, len(dyn.input_names)
+    names = tuple(f.name for f in problem.free)
+    theta = ca.MX.sym("theta", len(names))
+    U = ca.MX.sym("U", nu, N)
+    ulast = ca.MX.sym("u_last", nu)
+    x0 = ca.MX.sym("x0", nx)
+    dW = load_transfer_sweep(problem, theta, x0, U, ulast)
+    norm = ca.sqrt(ca.sumsqr(dW))
+    units = tuple(dict(zip(dyn.param_names, parameter_units(problem.model)))[n] for n in names)
+    ins = (Port("theta", len(names), 1, "free parameters", names, units),
+           Port("U", nu, N, "inputs of each step (the problem's lap and road)", dyn.input_names,
+                input_units(problem.model)),
+           Port("u_last", nu, 1, "inputs at the last sample", dyn.input_names, input_units(problem.model)),
+           Port("x0", nx, 1, "initial state (static equilibrium)", dyn.state_names, state_units(problem.model)))
+    in_names = ["theta", "U", "u_last", "x0"]
+    obj = ca.Function("objective", [theta, U, ulast, x0], [norm], in_names, ["dW_norm"])
+    grad = ca.Function("objective_gradient", [theta, U, ulast, x0], [norm, ca.densify(ca.gradient(norm, theta))],
+                       in_names, ["dW_norm", "gradient"])
+    extra = {"problem": problem.name, "steps": N, "dt_s": lap.dt,
+             "fixed": {k: v for k, v in problem.base_values().items() if k not in names}}
+    J = Port("dW_norm", 1, 1, "weight-transfer norm sqrt(sum dW_i^2) over the N+1 samples", ("dW_norm",), ("N",))
+    G = Port("gradient", len(names), 1, "d||dW||/dtheta", names, tuple(f"N/({u})" for u in units))
+    return [Exported(obj, "the fit's objective ||dW|| (thesis Eq. 4.11)", ins, (J,), extra),
+            Exported(grad, "the objective and its exact (adjoint) gradient in the free parameters", ins, (J, G),
+                     extra)]
+
+
+def problem_inputs(problem, values: dict | None = None) -> dict:
+    """Numerical values of the problem functions' inputs at ``values`` (start values by default)."""
+    from damper_casadi.simulate import drive_inputs, initial_state
+
+    lap, roads = problem.fit_inputs()
+    vals = problem.start_values()
+    vals.update(values or {})
+    Uall = drive_inputs(problem.model, lap, roads)
+    theta = np.array([vals[f.name] for f in problem.free])
+    return {"theta": theta, "U": Uall[:-1].T, "u_last": Uall[-1], "x0": initial_state(problem.model, vals)}
