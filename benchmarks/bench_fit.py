@@ -1,9 +1,11 @@
 """Benchmark: the four-parameter knee-damper fit (full7_knee4) three ways, in one process.
 
 1. ours: Ipopt with CasADi's exact first derivatives, single shooting (the bundled
-   problems' setting; ``ours_multiple_shooting_s`` times the multiple-shooting NLP too);
+   problems' setting) with the RK4 step compiled from the build cache (``ours_vm_s``: the
+   same in CasADi's virtual machine; ``ours_multiple_shooting_s``: the multiple-shooting NLP);
 2. fd: ``scipy.optimize.least_squares`` (trust-region reflective, the lsqnonlin way) with
-   finite-difference Jacobians, driving the same CasADi RK4 simulator from the same start;
+   finite-difference Jacobians, driving the same compiled RK4 simulator from the same start
+   (``fd_vm_s``: driving the virtual-machine simulator);
 3. numpy: the same least-squares fit driving a plain NumPy right-hand side (SymPy's
    lambdified M and F) under ``scipy.integrate.solve_ivp``.
 
@@ -38,24 +40,30 @@ def build(duration: float):
     return prob
 
 
-def ours(prob, transcription=None):
+def ours(prob, transcription=None, compiled=None):
     import dataclasses
 
     if transcription is not None:
         prob = dataclasses.replace(prob, transcription=transcription)
+    prob = dataclasses.replace(prob, compiled=compiled)
+    if compiled:
+        prob.transcribe()  # the library is compiled once per machine (build cache): not part of a solve
     t = time.perf_counter()
     r = prob.solve()
     return time.perf_counter() - t, r.objective_dW_N, r.params, r.status, r.iterations
 
 
-def casadi_residuals(prob):
+def casadi_residuals(prob, compiled=False):
+    from damper_casadi.codegen.build import compiled as compile_fn
     from damper_casadi.simulate import drive_inputs, initial_state
 
     lap, roads = prob.fit_inputs()
     dyn = prob.model.dynamics
     U = drive_inputs(prob.model, lap, roads)
-    sim = dyn.rk4_step.mapaccum("sim", lap.n - 1)
-    outs = dyn.outputs.map(lap.n)
+    step, outputs = (compile_fn(dyn.rk4_step, 0), compile_fn(dyn.outputs, 0)) if compiled else \
+        (dyn.rk4_step, dyn.outputs)
+    sim = step.mapaccum("sim", lap.n - 1)
+    outs = outputs.map(lap.n)
     iw = dyn.output_index("dW")
     names = list(dyn.param_names)
     free = [f.name for f in prob.free]
@@ -72,17 +80,18 @@ def casadi_residuals(prob):
     return res, free
 
 
-def fd(prob):
+def fd(prob, compiled=False):
     import scipy.optimize
 
-    res, free = casadi_residuals(prob)
+    res, free = casadi_residuals(prob, compiled)
     v0 = np.array([prob.start_value(f) for f in prob.free])
     lb = np.array([f.lower for f in prob.free])
     ub = np.array([f.upper for f in prob.free])
     t = time.perf_counter()
     out = scipy.optimize.least_squares(res, v0, bounds=(lb, ub), x_scale=v0, method="trf", jac="2-point")
     wall = time.perf_counter() - t
-    return wall, float(np.linalg.norm(res(out.x))), dict(zip(free, out.x)), out.status, out.nfev
+    sims = out.nfev + len(v0) * (out.njev or 0)  # nfev leaves out the Jacobians' simulations
+    return wall, float(np.linalg.norm(res(out.x))), dict(zip(free, out.x)), out.status, sims
 
 
 def numpy_fit(prob, max_nfev: int):
@@ -126,16 +135,17 @@ def numpy_fit(prob, max_nfev: int):
     ub = np.array([f.upper for f in prob.free])
     t = time.perf_counter()
     out = scipy.optimize.least_squares(res, v0, bounds=(lb, ub), x_scale=v0, method="trf", jac="2-point",
-                                       max_nfev=max_nfev)
+                                       max_nfev=max_nfev // (len(v0) + 1))
     wall = time.perf_counter() - t
     rk4_res, _ = casadi_residuals(prob)
-    return wall, float(np.linalg.norm(rk4_res(out.x))), dict(zip(free, out.x)), out.status, out.nfev
+    sims = out.nfev + len(v0) * (out.njev or 0)
+    return wall, float(np.linalg.norm(rk4_res(out.x))), dict(zip(free, out.x)), out.status, sims
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--duration", type=float, default=80.0, help="lap length [s] (default 80)")
-    ap.add_argument("--numpy-max-nfev", type=int, default=40, help="cap on the NumPy baseline's simulations")
+    ap.add_argument("--numpy-max-nfev", type=int, default=40, help="cap on the NumPy baseline's simulations (Jacobians included)")
     ap.add_argument("--skip-numpy", action="store_true")
     ap.add_argument("--skip-multiple-shooting", action="store_true", help="skip timing the multiple-shooting NLP")
     ap.add_argument("--json", action="store_true")
@@ -144,15 +154,19 @@ def main(argv=None) -> int:
     lap = prob.fit_inputs()[0]
     log = (lambda m: print(m, file=sys.stderr, flush=True))
     log(f"full7_knee4 on {lap.duration:.1f} s ({lap.n} samples at {lap.dt * 1000:.3g} ms)")
-    o = ours(prob, "single_shooting")
-    log(f"ours : {o[0]:8.2f} s  ||dW|| {o[1]:.7g} N  {o[3]}, {o[4]} iterations (single shooting, the default)")
+    o = ours(prob, "single_shooting", compiled=True)
+    log(f"ours : {o[0]:8.2f} s  ||dW|| {o[1]:.7g} N  {o[3]}, {o[4]} iterations (single shooting, compiled step)")
+    ovm = ours(prob, "single_shooting", compiled=False)
+    log(f"ours (CasADi VM): {ovm[0]:8.2f} s  ||dW|| {ovm[1]:.7g} N  {ovm[3]}, {ovm[4]} iterations")
     if a.skip_multiple_shooting:
         ms = (float("nan"), float("nan"), {}, None, 0)
     else:
         ms = ours(prob, "multiple_shooting")
         log(f"ours (multiple shooting): {ms[0]:8.2f} s  ||dW|| {ms[1]:.7g} N  {ms[3]}, {ms[4]} iterations")
-    f = fd(prob)
-    log(f"fd   : {f[0]:8.2f} s  ||dW|| {f[1]:.7g} N  status {f[3]}, {f[4]} simulations")
+    f = fd(prob, compiled=True)
+    log(f"fd   : {f[0]:8.2f} s  ||dW|| {f[1]:.7g} N  status {f[3]}, {f[4]} simulations (compiled simulator)")
+    fvm = fd(prob, compiled=False)
+    log(f"fd (CasADi VM): {fvm[0]:8.2f} s  ||dW|| {fvm[1]:.7g} N  status {fvm[3]}, {fvm[4]} simulations")
     if a.skip_numpy:
         nm = (float("nan"), float("nan"), {}, None, 0)
     else:
@@ -164,6 +178,8 @@ def main(argv=None) -> int:
         "objective_ours": o[1], "objective_fd": f[1], "objective_numpy": nm[1],
         "params_ours": o[2], "params_fd": f[2], "params_numpy": nm[2],
         "iterations_ours": o[4], "simulations_fd": f[4], "simulations_numpy": nm[4],
+        "ours_vm_s": ovm[0], "objective_ours_vm": ovm[1], "iterations_ours_vm": ovm[4],
+        "fd_vm_s": fvm[0], "objective_fd_vm": fvm[1], "ratio_fd_vm_over_ours_vm": fvm[0] / ovm[0],
         "ours_multiple_shooting_s": ms[0], "objective_ours_multiple_shooting": ms[1],
         "iterations_ours_multiple_shooting": ms[4],
         "duration_s": lap.duration, "samples": lap.n,

@@ -71,13 +71,18 @@ class CFunction:
             checkout.restype = ctypes.c_int
         if self._release is not None:
             self._release.argtypes = [ctypes.c_int]
+        self._arg = (_real_p * max(self.sz_arg, 1))()
+        self._res = (_real_p * max(self.sz_res, 1))()
+        self._iw = (_int * max(self.sz_iw, 1))()
+        self._w = np.zeros(max(self.sz_w, 1))
+        self._w_p = self._w.ctypes.data_as(_real_p)
 
     def __call__(self, *inputs) -> list[np.ndarray]:
         """Evaluate at dense ``inputs`` (arrays of the input shapes); dense outputs."""
         if len(inputs) != self.n_in:
             raise CodegenError(f"{self.name} takes {self.n_in} inputs, got {len(inputs)}")
         keep = []
-        arg = (_real_p * max(self.sz_arg, 1))()
+        arg = self._arg
         for i, (x, (nr, nc, colind, row)) in enumerate(zip(inputs, self.sp_in)):
             a = np.asarray(x, dtype=float)
             if a.size != nr * nc:
@@ -89,18 +94,16 @@ class CFunction:
                 data = np.array([a[row[k], j] for j in range(nc) for k in range(colind[j], colind[j + 1])])
             keep.append(data)
             arg[i] = data.ctypes.data_as(_real_p)
-        res = (_real_p * max(self.sz_res, 1))()
+        res = self._res
         outs = []
         for i, (nr, nc, colind, _row) in enumerate(self.sp_out):
             nnz = nr * nc if colind is None else int(colind[-1])
             buf = np.zeros(nnz)
             outs.append(buf)
             res[i] = buf.ctypes.data_as(_real_p)
-        iw = (_int * max(self.sz_iw, 1))()
-        w = np.zeros(max(self.sz_w, 1))
         mem = self._checkout() if self._checkout is not None else 0
         try:
-            flag = self._f(arg, res, iw, w.ctypes.data_as(_real_p), mem)
+            flag = self._f(arg, res, self._iw, self._w_p, mem)
         finally:
             if self._release is not None:
                 self._release(mem)

@@ -41,6 +41,8 @@ def _fitted_values(path: Path, model) -> dict:
     for key in ("fixed", "params"):
         for k, v in (d.get(key) or {}).items():
             if k not in model.dynamics.param_names:
+                if key == "fixed":
+                    continue  # the set's values of parameters this build of the model does not use
                 raise CodegenError(f"fitted-result file '{path}': {key}.{k} is not a parameter of model "
                                    f"'{model.name}'; parameters: {', '.join(model.dynamics.param_names)}")
             if not isinstance(v, (int, float)) or not np.isfinite(v):

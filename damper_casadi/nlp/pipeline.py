@@ -66,7 +66,7 @@ def run_pipeline(
     lap_file: str | Path | None = None,
     progress: Callable[[str], None] | None = None,
     stages: tuple = STAGES,
-    compiled: bool = False,
+    compiled: bool | None = None,
 ) -> dict:
     """Run the method; returns ``{"stages": [...], "results": {name: FitResult}, "tire": TireOptimum}``.
 

@@ -145,11 +145,13 @@ class FitProblem:
     transcription : {"multiple_shooting", "single_shooting"}
         Multiple shooting (interval start states are decision variables) or the reduced
         problem in the free parameters alone, one RK4 sweep with its exact adjoint gradient.
-    compiled : bool
+    compiled : bool or None
         Evaluate the RK4 step and its first derivatives as generated C, compiled once with
-        the system compiler and kept in the build cache (:mod:`damper_casadi.codegen`);
-        the first solve of a model pays the compilation (about 10 s for the 7DOF car),
-        later ones load the cached library (see benchmarks/bench_fit.py).
+        the system compiler and kept in the build cache (:mod:`damper_casadi.codegen`):
+        about 8 times faster per Ipopt iteration than CasADi's virtual machine. The first
+        solve of a model pays the compilation (about 7 s for the 7DOF car), later ones load
+        the cached library. ``None`` (the default) compiles when a C compiler is found and
+        the lap has at least :attr:`COMPILE_FROM_STEPS` steps (see benchmarks/bench_fit.py).
     max_iter : int
     tol : float
         Ipopt's tolerance on the scaled NLP.
@@ -166,7 +168,7 @@ class FitProblem:
     wheel_travel: float | None = None
     hessian: str = "limited-memory"
     transcription: str = "multiple_shooting"
-    compiled: bool = False
+    compiled: bool | None = None
     max_iter: int = 200
     tol: float = 1e-8
     description: str = ""
@@ -215,6 +217,9 @@ class FitProblem:
                 f"problem '{self.name}': the lap has {self.lap.n} samples, fewer than one interval "
                 f"of {self.steps_per_interval} steps"
             )
+
+    #: laps of at least this many RK4 steps are solved with the compiled step by default
+    COMPILE_FROM_STEPS = 4000
 
     #: RK4 keeps every mode qualitatively right (decaying, |R(h lambda)| < 0.3) for
     #: |lambda| h <= 1.5; near 2.8 it stops damping at all, and an optimiser then exploits
@@ -369,7 +374,12 @@ class Transcription:
                     self.travel_names.append(nm)
                     extra.append(y[dyn.output_index(nm)])
         step = ca.Function("step", [x, u, p, h], [dyn.rk4_step(x, u, p, h), ca.vertcat(*extra)])
-        if problem.compiled:
+        self.compiled = problem.compiled
+        if self.compiled is None:
+            from damper_casadi.codegen.build import have_compiler
+
+            self.compiled = self.N >= problem.COMPILE_FROM_STEPS and have_compiler()
+        if self.compiled:
             from damper_casadi.codegen.build import compiled
 
             step = compiled(step)
@@ -521,7 +531,7 @@ class Transcription:
             multiple_shooting_dW_N=ms_dW,
             timings={"build": self.build_s, "setup": t1 - t_start, "ipopt": t2 - t1,
                      "per_iteration": (t2 - t1) / max(int(st.get("iter_count", 0)), 1)},
-            options={"hessian": prob.hessian, "transcription": prob.transcription,
+            options={"hessian": prob.hessian, "transcription": prob.transcription, "compiled": bool(self.compiled),
                      "steps_per_interval": self.M, "intervals": self.K,
                      "dt": self.h, "samples": self.N + 1},
         )

@@ -284,7 +284,7 @@ def make_roads(road: dict, lap, model):
 
 
 def build_problem(spec: ProblemSpec, lap_file=None, quick: bool = False, warm: dict | None = None,
-                  fixed_extra: dict | None = None, compiled: bool = False):
+                  fixed_extra: dict | None = None, compiled: bool | None = None):
     """A :class:`FitProblem` from a spec; ``warm`` gives start values, ``fixed_extra`` fixes more."""
     from damper_casadi.catalog import Model
     from damper_casadi.nlp.problem import FitProblem, FreeParameter
