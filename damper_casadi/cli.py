@@ -305,6 +305,74 @@ def _cmd_export_c(args) -> int:
     return 0
 
 
+def _model_from_args(args):
+    from damper_casadi.catalog import Model
+
+    return Model.load(args.model, params=args.params, **_parse_options(args.option))
+
+
+def _cmd_root_locus(args) -> int:
+    from damper_casadi.analysis.rootlocus import root_locus
+
+    model = _model_from_args(args)
+    rl = root_locus(model, gain=args.gain, to=args.to, start=args.start)
+    if args.out:
+        rl.plot(args.out)
+    if args.json:
+        print(json.dumps(rl.to_dict(), indent=2))
+    else:
+        print(f"root locus of {model.name} ({model.parameters.name}): {rl.gain} moves {', '.join(rl.parameters)}, "
+              f"{len(rl.gains)} steps")
+        print(rl.format_table(0))
+        print(rl.format_table(-1))
+        if args.out:
+            print(f"wrote {args.out}")
+    return 0
+
+
+def _cmd_rms(args) -> int:
+    from damper_casadi.analysis.random_road import frequency_response, optimal_damping, rms_response, road_intensity
+
+    model = _model_from_args(args)
+    if args.road_intensity is not None:
+        W, road_class = float(args.road_intensity), None
+    else:
+        road_class = args.road_class
+        W = road_intensity(road_class, args.speed)
+    res = rms_response(model, W, speed=args.speed, road_class=road_class, road_model=args.road_model)
+    d = res.to_dict()
+    optima = {}
+    if args.optimal:
+        dp = [n for n in model.dynamics.param_names if n == "c" or n == "c1"]
+        if not dp:
+            raise DamperCasadiError(f"--optimal needs a model with one damping parameter c (a quarter car); "
+                                    f"'{model.name}' has {', '.join(model.dynamics.param_names)}")
+        for out in res.rms:
+            optima[out] = optimal_damping(model, out, W, parameter=dp[0], speed=args.speed, road_class=road_class,
+                                          road_model=args.road_model)
+        d["optimal_damping_N_s_m"] = optima
+    if args.bode:
+        frequency_response(model).plot(args.bode)
+    if args.json:
+        print(json.dumps(d, indent=2))
+    else:
+        print(res.format_table())
+        for out, o in optima.items():
+            tail = " (at the bound: more damping always lowers it)" if o["at_bound"] else ""
+            print(f"  minimum of {out}: c = {o['value']:.5g} N*s/m -> {o['rms']:.5g} {res.units[out]}{tail}")
+        if args.bode:
+            print(f"wrote {args.bode}")
+    return 0
+
+
+def _model_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("model", help="model name (see 'damper-casadi models')")
+    parser.add_argument("--params", default="unm_fsae_2007", metavar="NAME_OR_PATH",
+                        help="parameter set name or TOML path (default: unm_fsae_2007)")
+    parser.add_argument("--option", action="append", metavar="KEY=VALUE",
+                        help="model build option, repeatable (e.g. damper=knee, inerters=false)")
+
+
 def _lap_output_arguments(parser: argparse.ArgumentParser, csv: bool = True) -> None:
     """--out (the lap as CSV), --plot and --json, shared by the lap subcommands."""
     if csv:
@@ -355,6 +423,34 @@ def build_parser() -> argparse.ArgumentParser:
     sp_solve.add_argument("--out", metavar="DIR", help="write <problem>.json and <problem>.png here")
     sp_solve.add_argument("--json", action="store_true", help="print JSON")
     sp_solve.set_defaults(func=_cmd_solve)
+
+    sp_rl = sub.add_parser("root-locus", help="poles against a damping gain swept from zero (thesis section 4.6)")
+    _model_arguments(sp_rl)
+    sp_rl.add_argument("--gain", default="all", metavar="NAME",
+                       help="all (mean damping, dampers in proportion; the thesis's gain), front, rear, or any "
+                            "parameter name (default: all)")
+    sp_rl.add_argument("--to", type=float, metavar="VALUE", help="end of the sweep, SI (default: the current value)")
+    sp_rl.add_argument("--start", type=float, default=0.0, metavar="VALUE", help="start of the sweep (default 0)")
+    sp_rl.add_argument("--out", metavar="FIG.png", help="write the s-plane plot")
+    sp_rl.add_argument("--json", action="store_true", help="print JSON (initial and final poles)")
+    sp_rl.set_defaults(func=_cmd_root_locus)
+
+    sp_rms = sub.add_parser("rms", help="RMS travel, dynamic tyre load and body acceleration on a random road")
+    _model_arguments(sp_rms)
+    g = sp_rms.add_mutually_exclusive_group()
+    g.add_argument("--road-class", default="B", metavar="A-H", help="ISO 8608 class (default B)")
+    g.add_argument("--road-intensity", type=float, metavar="W",
+                   help="two-sided white-noise intensity of road velocity [m^2/s] instead of a class")
+    sp_rms.add_argument("--speed", type=float, default=20.0, metavar="V", help="speed [m/s] (default 20)")
+    sp_rms.add_argument("--road-model", choices=["independent", "tracks"],
+                        help="one white track per road input, or left/right coherent tracks with the rear delayed "
+                             "(default: tracks on a four-wheel car)")
+    sp_rms.add_argument("--optimal", action="store_true",
+                        help="also the damping that minimises each RMS (a model with one damping parameter c)")
+    sp_rms.add_argument("--bode", metavar="FIG.png", help="write the frequency response of tyre loads and body "
+                                                          "accelerations to each road input")
+    sp_rms.add_argument("--json", action="store_true", help="print JSON (RMS per output, SI)")
+    sp_rms.set_defaults(func=_cmd_rms)
 
     sp_ex = sub.add_parser("export-c", help="generated C of a model (and a problem's objective): sources, "
                                             "library, manifest, example")
@@ -429,6 +525,11 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("damper-casadi: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # output piped into e.g. head, which stopped reading
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
 
 
 if __name__ == "__main__":

@@ -1,0 +1,82 @@
+"""State-space linearisation of any model about its static equilibrium.
+
+``xdot = A x + B u``, ``y = Cy x + Dy u`` with ``x = [q; qd]`` (deviations from
+equilibrium), from CasADi's exact Jacobians of the emitted right-hand side and outputs at
+``(x0, u = 0, p)``. Inerters are in the mass matrix, so they are in ``A``; outputs that use
+accelerations (inerter forces) are linearised through the solved accelerations.
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from damper_casadi.errors import AnalysisError
+
+
+@dataclass(frozen=True)
+class StateSpace:
+    """A model linearised about static equilibrium (SI, or the set's raw units)."""
+
+    A: np.ndarray
+    B: np.ndarray
+    Cy: np.ndarray
+    Dy: np.ndarray
+    x0: np.ndarray
+    state_names: tuple
+    input_names: tuple
+    output_names: tuple
+    output_units: tuple
+    coordinates: tuple
+
+    @property
+    def n(self) -> int:
+        return len(self.coordinates)
+
+    def input_index(self, name: str) -> int:
+        try:
+            return self.input_names.index(name)
+        except ValueError:
+            raise AnalysisError(f"no input '{name}'; inputs: {', '.join(self.input_names)}") from None
+
+    def output_index(self, name: str) -> int:
+        try:
+            return self.output_names.index(name)
+        except ValueError:
+            raise AnalysisError(f"no output '{name}'; outputs: {', '.join(self.output_names)}") from None
+
+
+@functools.lru_cache(maxsize=16)
+def _jacobian_function(dyn) -> ca.Function:
+    x = ca.SX.sym("x", dyn.nx)
+    u = ca.SX.sym("u", len(dyn.input_names))
+    p = ca.SX.sym("p", len(dyn.param_names))
+    f = dyn.rhs(x, u, p)
+    y = dyn.outputs(x, u, p)
+    return ca.Function("linearise", [x, u, p],
+                       [ca.jacobian(f, x), ca.jacobian(f, u), ca.jacobian(y, x), ca.jacobian(y, u)])
+
+
+def jacobian_function(model) -> ca.Function:
+    """``(x, u, p) -> (A, B, Cy, Dy)`` of a model (built once per model)."""
+    return _jacobian_function(model.dynamics)
+
+
+def state_space(model, values: dict | None = None, x0: np.ndarray | None = None) -> StateSpace:
+    """Linearise ``model`` about static equilibrium at ``values`` (the set's by default)."""
+    from damper_casadi.simulate import initial_state
+
+    dyn = model.dynamics
+    vals = dict(model.values)
+    vals.update(values or {})
+    if x0 is None:
+        x0 = initial_state(model, vals)
+    p = dyn.parameter_vector(vals)
+    A, B, Cy, Dy = (np.array(m) for m in jacobian_function(model)(x0, np.zeros(len(dyn.input_names)), p))
+    if not np.all(np.isfinite(A)):
+        raise AnalysisError(f"model '{model.name}': the linearisation is not finite at these parameters")
+    return StateSpace(A, B, Cy, Dy, np.asarray(x0), dyn.state_names, dyn.input_names, dyn.output_names,
+                      dyn.output_units, tuple(model.topology.coordinates))
