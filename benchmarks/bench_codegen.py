@@ -42,7 +42,6 @@ def main(argv=None) -> int:
     ap.add_argument("--calls", type=int, default=20000, help="right-hand-side calls timed per route")
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args(argv)
-    import casadi as ca
     import sympy as sp
 
     from damper_casadi.catalog import Model

@@ -5,7 +5,8 @@
    same in CasADi's virtual machine; ``ours_multiple_shooting_s``: the multiple-shooting NLP);
 2. fd: ``scipy.optimize.least_squares`` (trust-region reflective, the lsqnonlin way) with
    finite-difference Jacobians, driving the same compiled RK4 simulator from the same start
-   (``fd_vm_s``: driving the virtual-machine simulator);
+   (``fd_vm_s``: driving the virtual-machine simulator; ``fd_c_loop_s``: driving one compiled
+   call per simulation, the whole RK4 loop in C, the fastest simulator we have);
 3. numpy: the same least-squares fit driving a plain NumPy right-hand side (SymPy's
    lambdified M and F) under ``scipy.integrate.solve_ivp``.
 
@@ -80,10 +81,48 @@ def casadi_residuals(prob, compiled=False):
     return res, free
 
 
-def fd(prob, compiled=False):
+def c_loop_residuals(prob):
+    """Residuals from one call of a compiled whole-lap function (the RK4 loop itself in C)."""
+    import casadi as ca
+
+    from damper_casadi.codegen.build import build_library
+    from damper_casadi.simulate import drive_inputs, initial_state
+
+    lap, roads = prob.fit_inputs()
+    dyn = prob.model.dynamics
+    U = drive_inputs(prob.model, lap, roads)
+    N = lap.n - 1
+    iw = dyn.output_index("dW")
+    x, u = ca.SX.sym("x", dyn.nx), ca.SX.sym("u", len(dyn.input_names))
+    p, h = ca.SX.sym("p", len(dyn.param_names)), ca.SX.sym("h")
+    step = ca.Function("dw_step", [x, u, p, h], [dyn.rk4_step(x, u, p, h), dyn.outputs(x, u, p)[iw]])
+    x0m, Um, pm, hm = ca.MX.sym("x0", dyn.nx), ca.MX.sym("U", len(dyn.input_names), N), ca.MX.sym("p", p.numel()), \
+        ca.MX.sym("h")
+    X, Y = step.mapaccum("lap", N)(x0m, Um, pm, hm)
+    lap_fn = ca.Function("dw_lap", [x0m, Um, pm, hm], [X[:, -1], Y])
+    lib, _ = build_library([lap_fn], "bench_dw_lap")
+    ext = ca.external("dw_lap", str(lib))
+    names = list(dyn.param_names)
+    free = [f.name for f in prob.free]
+    idx = [names.index(n) for n in free]
+    base = dyn.parameter_vector(prob.start_values())
+    x0 = initial_state(prob.model, prob.start_values())
+    Ut = U[:-1].T
+
+    def res(v):
+        pv = base.copy()
+        pv[idx] = v
+        xl, y = ext(x0, Ut, pv, lap.dt)
+        last = float(dyn.outputs(xl, U[-1], pv)[iw])
+        return np.append(np.array(y).ravel(), last)
+
+    return res, free
+
+
+def fd(prob, compiled=False, c_loop=False):
     import scipy.optimize
 
-    res, free = casadi_residuals(prob, compiled)
+    res, free = c_loop_residuals(prob) if c_loop else casadi_residuals(prob, compiled)
     v0 = np.array([prob.start_value(f) for f in prob.free])
     lb = np.array([f.lower for f in prob.free])
     ub = np.array([f.upper for f in prob.free])
@@ -148,6 +187,7 @@ def main(argv=None) -> int:
     ap.add_argument("--numpy-max-nfev", type=int, default=40, help="cap on the NumPy baseline's simulations (Jacobians included)")
     ap.add_argument("--skip-numpy", action="store_true")
     ap.add_argument("--skip-multiple-shooting", action="store_true", help="skip timing the multiple-shooting NLP")
+    ap.add_argument("--skip-vm", action="store_true", help="skip the virtual-machine variants (ours and fd)")
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args(argv)
     prob = build(a.duration)
@@ -156,8 +196,9 @@ def main(argv=None) -> int:
     log(f"full7_knee4 on {lap.duration:.1f} s ({lap.n} samples at {lap.dt * 1000:.3g} ms)")
     o = ours(prob, "single_shooting", compiled=True)
     log(f"ours : {o[0]:8.2f} s  ||dW|| {o[1]:.7g} N  {o[3]}, {o[4]} iterations (single shooting, compiled step)")
-    ovm = ours(prob, "single_shooting", compiled=False)
-    log(f"ours (CasADi VM): {ovm[0]:8.2f} s  ||dW|| {ovm[1]:.7g} N  {ovm[3]}, {ovm[4]} iterations")
+    if not a.skip_vm:
+        ovm = ours(prob, "single_shooting", compiled=False)
+        log(f"ours (CasADi VM): {ovm[0]:8.2f} s  ||dW|| {ovm[1]:.7g} N  {ovm[3]}, {ovm[4]} iterations")
     if a.skip_multiple_shooting:
         ms = (float("nan"), float("nan"), {}, None, 0)
     else:
@@ -165,8 +206,13 @@ def main(argv=None) -> int:
         log(f"ours (multiple shooting): {ms[0]:8.2f} s  ||dW|| {ms[1]:.7g} N  {ms[3]}, {ms[4]} iterations")
     f = fd(prob, compiled=True)
     log(f"fd   : {f[0]:8.2f} s  ||dW|| {f[1]:.7g} N  status {f[3]}, {f[4]} simulations (compiled simulator)")
-    fvm = fd(prob, compiled=False)
-    log(f"fd (CasADi VM): {fvm[0]:8.2f} s  ||dW|| {fvm[1]:.7g} N  status {fvm[3]}, {fvm[4]} simulations")
+    fc = fd(prob, c_loop=True)
+    log(f"fd (whole lap in C): {fc[0]:8.2f} s  ||dW|| {fc[1]:.7g} N  status {fc[3]}, {fc[4]} simulations")
+    if a.skip_vm:
+        ovm = fvm = (float("nan"), float("nan"), {}, None, 0)
+    else:
+        fvm = fd(prob, compiled=False)
+        log(f"fd (CasADi VM): {fvm[0]:8.2f} s  ||dW|| {fvm[1]:.7g} N  status {fvm[3]}, {fvm[4]} simulations")
     if a.skip_numpy:
         nm = (float("nan"), float("nan"), {}, None, 0)
     else:
@@ -179,6 +225,7 @@ def main(argv=None) -> int:
         "params_ours": o[2], "params_fd": f[2], "params_numpy": nm[2],
         "iterations_ours": o[4], "simulations_fd": f[4], "simulations_numpy": nm[4],
         "ours_vm_s": ovm[0], "objective_ours_vm": ovm[1], "iterations_ours_vm": ovm[4],
+        "fd_c_loop_s": fc[0], "objective_fd_c_loop": fc[1], "ratio_fd_c_loop": fc[0] / o[0],
         "fd_vm_s": fvm[0], "objective_fd_vm": fvm[1], "ratio_fd_vm_over_ours_vm": fvm[0] / ovm[0],
         "ours_multiple_shooting_s": ms[0], "objective_ours_multiple_shooting": ms[1],
         "iterations_ours_multiple_shooting": ms[4],
