@@ -216,10 +216,71 @@ def _say(msg: str) -> None:
     print(msg, file=sys.stderr, flush=True)
 
 
+def _backend(args) -> tuple[str, str | None]:
+    if getattr(args, "dask", None):
+        return "dask", args.dask
+    return ("serial" if getattr(args, "serial", False) else "processes"), None
+
+
+def _cmd_multistart(args) -> int:
+    from damper_casadi.nlp.batch import ProblemRecipe
+    from damper_casadi.nlp.multistart import multistart
+
+    say = (lambda m: None) if args.json else _say
+    recipe = ProblemRecipe(str(args.problem), lap_file=args.lap, quick=args.quick)
+    backend, address = _backend(args)
+    say(f"{args.problem}: {args.starts} Sobol starts (seed {args.seed}) and the problem's own start, on {backend}"
+        + (f" ({address})" if address else ""))
+    res = multistart(recipe, args.starts, seed=args.seed, backend=backend, workers=args.workers,
+                     dask_address=address, progress=say)
+    d = res.to_dict()
+    if args.out:
+        from damper_casadi.inputs.lap import write_atomic
+
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        write_atomic(out / f"{res.problem}_multistart.json", json.dumps(d, indent=2))
+    if args.json:
+        print(json.dumps(d, indent=2))
+    else:
+        print(res.format_table())
+    if res.best is None:
+        print(f"damper-casadi: error: {res.problem}: no start converged", file=sys.stderr)
+        return 1
+    return 0
+
+
+def _cmd_sweep(args) -> int:
+    from damper_casadi.nlp.sweep import load_sweep, run_sweep
+
+    spec = load_sweep(args.sweep)
+    say = (lambda m: None) if args.json else _say
+    backend, address = _backend(args)
+    out = args.out or f"sweep_{spec.name}"
+    summary = run_sweep(spec, out, backend=backend, workers=args.workers, dask_address=address, resume=args.resume,
+                        progress=say)
+    if args.json:
+        print(json.dumps(summary, indent=2, default=str))
+    else:
+        print(f"sweep {spec.name}: {summary['succeeded']}/{summary['points']} points solved; wrote "
+              f"{', '.join(str(Path(out) / f) for f in summary['files'])}")
+        for r in summary["rows"]:
+            inputs = ", ".join(f"{k}={r[k]:.5g}" if isinstance(r[k], float) else f"{k}={r[k]}"
+                               for k in list(r)[1:1 + len(spec.dimensions)])
+            print(f"  {r['point']:>3}  {inputs:<40} {r['status']:<18} ||dW|| = {r['objective_dW_N']:.6g} N")
+    if summary["failed"]:
+        print(f"damper-casadi: error: {summary['failed']} of {summary['points']} points failed or are missing; "
+              "see the status column, then re-run with --resume", file=sys.stderr)
+        return 1
+    return 0
+
+
 def _cmd_solve(args) -> int:
     from damper_casadi.nlp.pipeline import stage_table
     from damper_casadi.nlp.problems import build_problem, load_problem_spec
 
+    if args.starts is not None:
+        return _cmd_multistart(args)
     spec = load_problem_spec(args.problem)
     problem = build_problem(spec, lap_file=args.lap, quick=args.quick)
     out = Path(args.out) if args.out else None
@@ -373,6 +434,14 @@ def _model_arguments(parser: argparse.ArgumentParser) -> None:
                         help="model build option, repeatable (e.g. damper=knee, inerters=false)")
 
 
+def _backend_arguments(parser: argparse.ArgumentParser) -> None:
+    g = parser.add_mutually_exclusive_group()
+    g.add_argument("--dask", metavar="local|ADDRESS", help="run on a Dask cluster: a local one, or the scheduler "
+                                                           "at ADDRESS (tcp://host:8786)")
+    g.add_argument("--serial", action="store_true", help="run in this process (default: local processes)")
+    parser.add_argument("--workers", type=int, metavar="N", help="worker processes (default: all cores)")
+
+
 def _lap_output_arguments(parser: argparse.ArgumentParser, csv: bool = True) -> None:
     """--out (the lap as CSV), --plot and --json, shared by the lap subcommands."""
     if csv:
@@ -421,8 +490,21 @@ def build_parser() -> argparse.ArgumentParser:
     sp_solve.add_argument("--lap", metavar="LAP.csv", help="drive the fit with this lap")
     sp_solve.add_argument("--quick", action="store_true", help="a short lap (1 s at 5 ms)")
     sp_solve.add_argument("--out", metavar="DIR", help="write <problem>.json and <problem>.png here")
+    sp_solve.add_argument("--starts", type=int, metavar="N", help="multi-start: N Sobol starts inside the bounds "
+                                                                  "(plus the problem's own); distinct optima")
+    sp_solve.add_argument("--seed", type=int, default=0, help="seed of the Sobol starts (default 0)")
+    _backend_arguments(sp_solve)
     sp_solve.add_argument("--json", action="store_true", help="print JSON")
     sp_solve.set_defaults(func=_cmd_solve)
+
+    sp_sweep = sub.add_parser("sweep", help="a design sweep: the optimal damper over a grid or sample of cars, "
+                                            "laps and roads")
+    sp_sweep.add_argument("sweep", help="sweep file (.toml); see damper_casadi/nlp/sweep.py")
+    sp_sweep.add_argument("--out", metavar="DIR", help="output folder (default sweep_<name>)")
+    sp_sweep.add_argument("--resume", action="store_true", help="solve only the points missing or failed in DIR")
+    _backend_arguments(sp_sweep)
+    sp_sweep.add_argument("--json", action="store_true", help="print JSON")
+    sp_sweep.set_defaults(func=_cmd_sweep)
 
     sp_rl = sub.add_parser("root-locus", help="poles against a damping gain swept from zero (thesis section 4.6)")
     _model_arguments(sp_rl)

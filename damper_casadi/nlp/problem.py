@@ -302,6 +302,15 @@ class FitProblem:
     def transcribe(self) -> "Transcription":
         return Transcription(self)
 
+    def multistart(self, n: int, seed: int = 0, progress: Callable[[str], None] | None = None):
+        """Solve from ``n`` Sobol starting points inside the bounds (and from the problem's own
+        start), serially in this process; distinct local optima with basin counts
+        (:class:`~damper_casadi.nlp.multistart.MultiStartResult`). For local processes or Dask,
+        use :func:`damper_casadi.nlp.multistart.multistart` with a recipe."""
+        from damper_casadi.nlp.multistart import multistart_problem
+
+        return multistart_problem(self, n, seed, progress)
+
     def solve(self, progress: Callable[[str], None] | None = None, raise_on_failure: bool = False) -> FitResult:
         """Solve with Ipopt. A solve that does not reach Solve_Succeeded gives
         ``success=False`` with Ipopt's status and the last iterate (or raises

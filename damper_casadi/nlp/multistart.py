@@ -1,0 +1,204 @@
+"""Multi-start: Sobol starting points inside the bounds, each solved, local optima clustered.
+
+The thesis found that "local minima are abundant" and restarted lsqnonlin by hand (Tables
+5.1-5.5). Here the starts are a scrambled Sobol sequence in the box of the free parameters'
+bounds (reproducible for a seed); two converged solves belong to the same local optimum when
+their parameters, normalised by the bounds' widths, agree within :data:`SAME_OPTIMUM` (max
+norm). Each optimum is reported with how many starts reached it (its basin count).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from damper_casadi.errors import DamperCasadiError
+
+SAME_OPTIMUM = 2e-3
+#: two optima whose objectives agree this closely (relative) and whose midpoint is no higher
+#: are one optimum along a flat valley: e.g. a knee damper with c1 = c2, whose knee velocity
+#: then has no effect on anything
+SAME_OBJECTIVE = 1e-7
+
+
+def sobol_starts(free, n: int, seed: int = 0) -> list[dict]:
+    """``n`` starting points (SI) inside the bounds of ``free`` (FreeParameter)."""
+    import warnings
+
+    import scipy.stats.qmc as qmc
+
+    if n < 1:
+        raise DamperCasadiError(f"--starts must be at least 1, got {n}")
+    lo = np.array([f.lower for f in free], float)
+    hi = np.array([f.upper for f in free], float)
+    bad = [f.name for f, a, b in zip(free, lo, hi) if not (math.isfinite(a) and math.isfinite(b))]
+    if bad:
+        raise DamperCasadiError(f"multi-start needs finite bounds; {', '.join(bad)} has an infinite bound")
+    eng = qmc.Sobol(d=len(free), scramble=True, seed=seed)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # "balance properties" for n not a power of two
+        u = eng.random(n)
+    x = lo + u * (hi - lo)
+    return [{f.name: float(v) for f, v in zip(free, row)} for row in x]
+
+
+def cluster(rows: list[dict], free, objective=None) -> list[dict]:
+    """Distinct local optima among successful rows, best first, with basin counts.
+
+    ``objective(params) -> ||dW||`` (optional) merges optima joined by a flat valley (equal
+    objectives within :data:`SAME_OBJECTIVE`, the midpoint no higher)."""
+    lo = np.array([f.lower for f in free], float)
+    width = np.array([f.upper - f.lower for f in free], float)
+    width[width <= 0] = 1.0
+    names = [f.name for f in free]
+    ok = sorted((r for r in rows if r.get("success")), key=lambda r: r["objective_dW_N"])
+    optima: list[dict] = []
+    for r in ok:
+        u = (np.array([r["params"][n] for n in names]) - lo) / width
+        for o in optima:
+            if np.max(np.abs(u - o["_u"])) < SAME_OPTIMUM:
+                o["count"] += 1
+                break
+        else:
+            optima.append({"objective_dW_N": r["objective_dW_N"], "params": dict(r["params"]), "count": 1, "_u": u})
+    if objective is not None:
+        merged: list[dict] = []
+        for o in optima:
+            for m in merged:
+                if flat_between(m, o, objective):
+                    m["count"] += o["count"]
+                    break
+            else:
+                merged.append(o)
+        optima = merged
+    for o in optima:
+        o.pop("_u")
+    return optima
+
+
+def flat_between(a: dict, b: dict, objective) -> bool:
+    """Equal objectives and a midpoint no higher: the same optimum along a flat valley."""
+    fa, fb = a["objective_dW_N"], b["objective_dW_N"]
+    if abs(fa - fb) > SAME_OBJECTIVE * max(abs(fa), abs(fb)):
+        return False
+    mid = {k: 0.5 * (a["params"][k] + b["params"][k]) for k in a["params"]}
+    try:
+        fm = objective(mid)
+    except DamperCasadiError:
+        return False
+    return fm <= max(fa, fb) * (1 + SAME_OBJECTIVE)
+
+
+@dataclass
+class MultiStartResult:
+    """Local optima with basin counts, the best, and the solve from the problem's own start."""
+
+    problem: str
+    seed: int
+    free: tuple = field(default=(), repr=False)       # the FreeParameters (bounds)
+    initial_reaches_best: bool = False
+    starts: list = field(default_factory=list)        # one row per start
+    optima: list = field(default_factory=list)
+    from_initial: dict = field(default_factory=dict)
+
+    @property
+    def best(self) -> dict | None:
+        return self.optima[0] if self.optima else None
+
+    @property
+    def failed(self) -> int:
+        return sum(1 for r in self.starts if not r.get("success"))
+
+    def to_dict(self) -> dict:
+        b = self.best
+        return {
+            "problem": self.problem, "seed": self.seed, "n_starts": len(self.starts), "failed": self.failed,
+            "best": {"objective_dW_N": b["objective_dW_N"], "params": b["params"]} if b else None,
+            "optima": self.optima,
+            "from_initial": {k: self.from_initial.get(k) for k in ("objective_dW_N", "params", "status")},
+            "from_initial_reaches_best": self.initial_reaches_best,
+            "starts": [{k: r.get(k) for k in ("initial_params", "params", "objective_dW_N", "status", "iterations",
+                                              "wall_s", "error")} for r in self.starts],
+        }
+
+    def format_table(self) -> str:
+        lines = [f"{self.problem}: {len(self.starts)} Sobol starts (seed {self.seed}), {len(self.optima)} distinct "
+                 f"local optima, {self.failed} failed"]
+        for i, o in enumerate(self.optima, 1):
+            params = ", ".join(f"{k}={v:.5g}" for k, v in o["params"].items())
+            lines.append(f"  {i:>2}. ||dW|| = {o['objective_dW_N']:.8g} N   reached by {o['count']:>3}   {params}")
+        fi = self.from_initial
+        if fi:
+            params = ", ".join(f"{k}={v:.5g}" for k, v in (fi.get("params") or {}).items())
+            same = ""
+            if self.best and fi.get("success"):
+                same = "  (the best optimum)" if self.initial_reaches_best else "  (NOT the best optimum)"
+            lines.append(f"  from the problem's own start: ||dW|| = {fi.get('objective_dW_N', float('nan')):.8g} N "
+                         f"[{fi.get('status')}]  {params}{same}")
+        return "\n".join(lines)
+
+
+def _same(a: dict, b: dict, free, objective=None) -> bool:
+    close = all(abs(a["params"][f.name] - b["params"][f.name]) / ((f.upper - f.lower) or 1.0) < SAME_OPTIMUM
+                for f in free)
+    return close or (objective is not None and flat_between(a, b, objective))
+
+
+def reaches_best(result: MultiStartResult, row: dict, objective=None) -> bool:
+    """Whether a solve's optimum is the multi-start's best (the same parameters within
+    :data:`SAME_OPTIMUM`, or joined to it by a flat valley of ``objective``)."""
+    return bool(result.best and row.get("success") and _same(row, result.best, result.free, objective))
+
+
+def multistart(recipe, n: int, seed: int = 0, backend: str = "processes", workers: int | None = None,
+               dask_address: str | None = None, progress=None) -> MultiStartResult:
+    """Solve ``recipe``'s problem from ``n`` Sobol starts and from its own start (the problem is
+    also built here, to cluster the optima with its objective)."""
+    from damper_casadi.nlp.batch import Task, run_tasks
+
+    prob = recipe.build()
+    free = prob.free
+    starts = sobol_starts(free, n, seed)
+    tasks = [Task("initial", recipe)]
+    tasks += [Task(f"start_{i:03d}", recipe.with_starts(s)) for i, s in enumerate(starts)]
+    count = [0]
+
+    def on_row(row):
+        count[0] += 1
+        if progress is not None:
+            progress(f"[{count[0]}/{len(tasks)}] {row['key']}: {row['status']}, ||dW|| = "
+                     f"{row['objective_dW_N']:.8g} N")
+
+    rows = run_tasks(tasks, backend=backend, workers=workers, dask_address=dask_address, on_row=on_row)
+    return _result(prob, seed, rows)
+
+
+def _result(prob, seed, rows) -> MultiStartResult:
+    def objective(params):
+        return prob.objective(params)
+
+    res = MultiStartResult(prob.name, seed, free=tuple(prob.free), starts=rows[1:],
+                           optima=cluster(rows[1:], prob.free, objective), from_initial=rows[0])
+    res.initial_reaches_best = reaches_best(res, rows[0], objective)
+    return res
+
+
+def multistart_problem(problem, n: int, seed: int = 0, progress=None) -> MultiStartResult:
+    """:func:`multistart` of an already built FitProblem, serially in this process."""
+    import dataclasses
+
+    from damper_casadi.nlp.batch import _row_of
+    from damper_casadi.nlp.problem import FreeParameter
+
+    starts = sobol_starts(problem.free, n, seed)
+    rows = []
+    for i, s in enumerate([None] + starts):
+        p = problem if s is None else dataclasses.replace(
+            problem, free=tuple(FreeParameter(f.name, f.lower, f.upper, s[f.name]) for f in problem.free))
+        row = _row_of("initial" if s is None else f"start_{i - 1:03d}", p)
+        rows.append(row)
+        if progress is not None:
+            progress(f"[{i + 1}/{n + 1}] {row['key']}: {row['status']}, ||dW|| = {row['objective_dW_N']:.8g} N")
+    return _result(problem, seed, rows)

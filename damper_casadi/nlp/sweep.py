@@ -1,0 +1,355 @@
+"""Design sweeps: the optimal damper across many cars, laps and roads.
+
+A sweep file (TOML) names a problem and a grid, or a sample, over car parameters (any model
+parameter, with units), laps and roads; every point builds its model and solves its damper
+problem (optionally multi-start)::
+
+    [sweep]
+    name = "spring_rate"
+    problem = "full7_linear"          # bundled name or a path (relative to this file)
+    quick = false                     # the 1 s lap
+    duration = "10 s"                 # optional: the first 10 s of the problem's lap
+    starts = 1                        # > 1: multi-start at each point (Sobol, seed below)
+    seed = 0
+
+    [grid]                            # every combination
+    kf = ["20 kN/m", "30 kN/m", "40 kN/m"]
+    "road.class" = ["A", "B"]         # road table keys; "lap" = [lap CSV paths]
+
+    # or, instead of [grid]:
+    [sample]                          # n Sobol points in the ranges
+    n = 8
+    seed = 1
+    h = { lower = "0.25 m", upper = "0.35 m" }
+
+Each finished point is appended to ``rows.jsonl`` in the output folder as it completes (so a
+dead worker or an interrupted run loses no finished row); ``--resume`` solves only the points
+missing from it or failed in it. The table ``sweep.csv`` (and ``sweep.parquet`` when pyarrow is
+installed) has one row per point: inputs, optimal parameters, ||dW||, status, wall time.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import itertools
+import json
+import os
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from damper_casadi.errors import DamperCasadiError, ParameterError
+from damper_casadi.textfile import read_text
+
+ROAD_KEYS = ("road.class", "road.seed", "road.kind", "road.amplitude")
+
+
+@dataclass(frozen=True)
+class SweepSpec:
+    path: Path
+    name: str
+    problem: str
+    quick: bool
+    duration: float | None
+    starts: int
+    seed: int
+    points: tuple  # tuple of dicts: {dimension: value}
+    dimensions: tuple
+    units: dict
+    kind: str = "grid"  # or "sample"
+
+
+def _parameter_spec(problem: str, key: str, path: Path):
+    from damper_casadi.catalog import parameter_specs
+    from damper_casadi.nlp.problems import load_problem_spec
+
+    spec = load_problem_spec(problem)
+    specs = parameter_specs(spec.model)
+    if key not in specs:
+        raise ParameterError(f"sweep file '{path}': '{key}' is not a parameter of model '{spec.model}' nor one of "
+                             f"lap, {', '.join(ROAD_KEYS)}; parameters: {', '.join(sorted(specs))}")
+    return specs[key]
+
+
+def _value(path: Path, problem: str, table: str, key: str, raw):
+    """A grid value in SI (a parameter), a road setting, or a lap path."""
+    from damper_casadi.params import parse_value
+
+    if key == "lap":
+        p = Path(str(raw))
+        p = p if p.is_absolute() else (path.parent / p)
+        if not p.exists():
+            raise ParameterError(f"sweep file '{path}': [{table}] lap '{raw}' does not exist")
+        return str(p)
+    if key in ROAD_KEYS:
+        if key == "road.seed":
+            if not isinstance(raw, int):
+                raise ParameterError(f"sweep file '{path}': [{table}] {key} = {raw!r} must be an integer")
+        return raw
+    spec = _parameter_spec(problem, key, path)
+    return parse_value(path, table, key, raw, spec, "si")[0]
+
+
+def load_sweep(ref: str | Path) -> SweepSpec:
+    """Read and check a sweep file; one clear error naming the file and key otherwise."""
+    from damper_casadi.nlp.multistart import sobol_starts
+    from damper_casadi.nlp.problem import FreeParameter
+    from damper_casadi.nlp.problems import load_problem_spec
+
+    path = Path(ref)
+    text = read_text(path, "sweep file", ParameterError)
+    try:
+        d = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise ParameterError(f"sweep file '{path}' is not valid TOML: {e}") from None
+    unknown = sorted(set(d) - {"sweep", "grid", "sample"})
+    if unknown:
+        raise ParameterError(f"sweep file '{path}': unknown table(s) {', '.join(unknown)}; allowed: sweep, grid, sample")
+    sw = d.get("sweep")
+    if not isinstance(sw, dict) or "problem" not in sw:
+        raise ParameterError(f"sweep file '{path}': needs a [sweep] table with problem = \"...\"")
+    bad = sorted(set(sw) - {"name", "problem", "quick", "duration", "starts", "seed"})
+    if bad:
+        raise ParameterError(f"sweep file '{path}': [sweep] has unknown key(s) {', '.join(bad)}; allowed: name, "
+                             "problem, quick, duration, starts, seed")
+    problem = str(sw["problem"])
+    if problem.endswith(".toml") and not Path(problem).is_absolute():
+        problem = str(path.parent / problem)
+    load_problem_spec(problem)  # fails early with the problem file's own message
+    duration = None
+    if "duration" in sw:
+        from damper_casadi.params import ParamSpec, parse_value
+
+        duration = parse_value(path, "sweep", "duration", sw["duration"], ParamSpec("duration", "time", "", "positive"),
+                               "si")[0]
+    starts = sw.get("starts", 1)
+    if not isinstance(starts, int) or starts < 1:
+        raise ParameterError(f"sweep file '{path}': [sweep] starts = {starts!r} must be a positive integer")
+    if ("grid" in d) == ("sample" in d):
+        raise ParameterError(f"sweep file '{path}': give exactly one of [grid] or [sample]")
+    units = {}
+    if "grid" in d:
+        grid = d["grid"]
+        if not grid:
+            raise ParameterError(f"sweep file '{path}': [grid] is empty")
+        dims, values = [], []
+        for k, vs in grid.items():
+            if not isinstance(vs, list) or not vs:
+                raise ParameterError(f"sweep file '{path}': [grid] {k} must be a non-empty list")
+            dims.append(k)
+            values.append([_value(path, problem, "grid", k, v) for v in vs])
+            if k not in ROAD_KEYS and k != "lap":
+                units[k] = _parameter_spec(problem, k, path).si_unit
+        points = tuple(dict(zip(dims, combo)) for combo in itertools.product(*values))
+    else:
+        sm = dict(d["sample"])
+        n = sm.pop("n", None)
+        sseed = sm.pop("seed", 0)
+        if not isinstance(n, int) or n < 1:
+            raise ParameterError(f"sweep file '{path}': [sample] n must be a positive integer")
+        if not sm:
+            raise ParameterError(f"sweep file '{path}': [sample] names no ranges (e.g. h = {{ lower = \"0.25 m\", "
+                                 "upper = \"0.35 m\" }})")
+        free = []
+        for k, rng in sm.items():
+            if not isinstance(rng, dict) or set(rng) != {"lower", "upper"}:
+                raise ParameterError(f"sweep file '{path}': [sample] {k} must be {{ lower = ..., upper = ... }}")
+            lo = _value(path, problem, "sample", k, rng["lower"])
+            hi = _value(path, problem, "sample", k, rng["upper"])
+            if not lo < hi:
+                raise ParameterError(f"sweep file '{path}': [sample] {k}: lower {lo:g} must be below upper {hi:g}")
+            free.append(FreeParameter(k, lo, hi))
+            units[k] = _parameter_spec(problem, k, path).si_unit
+        dims = [f.name for f in free]
+        points = tuple(sobol_starts(free, n, sseed))
+    return SweepSpec(path, str(sw.get("name", path.stem)), problem, bool(sw.get("quick", False)), duration, starts,
+                     int(sw.get("seed", 0)), points, tuple(dims), units, "grid" if "grid" in d else "sample")
+
+
+def point_key(point: dict) -> str:
+    return json.dumps(point, sort_keys=True)
+
+
+def recipe_of(spec: SweepSpec, point: dict):
+    from damper_casadi.nlp.batch import ProblemRecipe
+
+    fixed = tuple(sorted((k, float(v)) for k, v in point.items() if k != "lap" and k not in ROAD_KEYS))
+    road = tuple(sorted((k.split(".", 1)[1], v) for k, v in point.items() if k in ROAD_KEYS))
+    return ProblemRecipe(spec.problem, lap_file=point.get("lap"), quick=spec.quick, duration=spec.duration,
+                         fixed=fixed, road=road)
+
+
+def read_journal(path: Path) -> dict:
+    """Finished rows by point key (the last row of a key wins); a torn last line is skipped."""
+    rows = {}
+    if not path.exists():
+        return rows
+    for line in path.read_text().splitlines():
+        try:
+            r = json.loads(line)
+        except json.JSONDecodeError:
+            continue
+        rows[r["key"]] = r
+    return rows
+
+
+def _append(path: Path, row: dict) -> None:
+    with open(path, "a") as f:
+        f.write(json.dumps(row) + "\n")
+        f.flush()
+        os.fsync(f.fileno())
+
+
+def run_sweep(spec: SweepSpec, out_dir: str | Path, backend: str = "processes", workers: int | None = None,
+              dask_address: str | None = None, resume: bool = False, progress=None) -> dict:
+    """Solve every point (or, with ``resume``, the missing and failed ones); write the table and plot."""
+    from damper_casadi.nlp.batch import MultiStartTask, Task, run_tasks, solve_multistart_task
+
+    out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise DamperCasadiError(f"--out '{out}' exists and is not a directory")
+    out.mkdir(parents=True, exist_ok=True)
+    journal = out / "rows.jsonl"
+    if journal.exists() and not resume:
+        old = read_journal(journal)
+        if old:
+            raise DamperCasadiError(f"'{out}' already holds a sweep ({len(old)} rows in {journal.name}); use --resume "
+                                    "to finish it, or another --out")
+    have = read_journal(journal) if resume else {}
+    todo = []
+    for i, pt in enumerate(spec.points):
+        k = point_key(pt)
+        if k in have and have[k].get("success"):
+            continue
+        echo = {"point": i, "inputs": pt}
+        todo.append((k, recipe_of(spec, pt), echo))
+    say = progress or (lambda m: None)
+    say(f"sweep {spec.name}: {len(spec.points)} points of {spec.problem} over {', '.join(spec.dimensions)}; "
+        f"{len(todo)} to solve" + (f" ({len(spec.points) - len(todo)} already done)" if resume else "")
+        + f" on {backend}")
+    count = [0]
+
+    def on_row(row):
+        count[0] += 1
+        _append(journal, row)
+        say(f"[{count[0]}/{len(todo)}] point {row.get('point')}: {row['status']}, ||dW|| = "
+            f"{row['objective_dW_N']:.6g} N ({row['wall_s']:.1f} s)")
+
+    if spec.starts > 1:
+        run_tasks([MultiStartTask(k, r, tuple(e.items()), spec.starts, spec.seed) for k, r, e in todo],
+                  backend=backend, workers=workers, dask_address=dask_address, on_row=on_row,
+                  fn=solve_multistart_task)
+    else:
+        run_tasks([Task(k, r, tuple(e.items())) for k, r, e in todo], backend=backend, workers=workers,
+                  dask_address=dask_address, on_row=on_row)
+    rows = read_journal(journal)
+    table = [rows.get(point_key(pt)) for pt in spec.points]
+    return write_outputs(spec, out, table)
+
+
+def table_rows(spec: SweepSpec, rows: list) -> tuple[list[str], list[list]]:
+    """Header and rows of the sweep table (a missing point appears with status 'missing')."""
+    free = []
+    for r in rows:
+        for k in (r or {}).get("params", {}):
+            if k not in free:
+                free.append(k)
+    from damper_casadi.catalog import parameter_specs
+    from damper_casadi.nlp.problems import load_problem_spec
+
+    pspecs = parameter_specs(load_problem_spec(spec.problem).model)
+    dims = list(spec.dimensions)
+    head = ["point"] + [f"{d} [{spec.units[d]}]" if d in spec.units else d for d in dims] + \
+        [f"{k} [{pspecs[k].si_unit if k in pspecs else 'SI'}]" for k in free] + \
+        ["objective_dW_N", "success", "status", "iterations", "wall_s", "error"]
+    out = []
+    for i, (pt, r) in enumerate(zip(spec.points, rows)):
+        r = r or {"status": "missing", "success": False, "params": {}, "objective_dW_N": float("nan"),
+                  "iterations": 0, "wall_s": float("nan"), "error": "not solved (run again with --resume)"}
+        out.append([i] + [pt[d] for d in dims] + [r["params"].get(k, float("nan")) for k in free] +
+                   [r["objective_dW_N"], r["success"], r["status"], r.get("iterations", 0), r.get("wall_s"),
+                    r.get("error", "")])
+    return head, out
+
+
+def write_outputs(spec: SweepSpec, out: Path, rows: list) -> dict:
+    from damper_casadi.inputs.lap import write_atomic
+
+    head, table = table_rows(spec, rows)
+    buf = io.StringIO()
+    w = csv.writer(buf)
+    w.writerow(head)
+    w.writerows(table)
+    write_atomic(out / "sweep.csv", buf.getvalue())
+    files = ["sweep.csv"]
+    try:
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+    except ImportError:
+        pass
+    else:
+        cols = {h: [r[i] for r in table] for i, h in enumerate(head)}
+        tmp = out / ".sweep.parquet.tmp"
+        pq.write_table(pa.table({k: [str(x) if isinstance(x, (dict, list)) else x for x in v]
+                                 for k, v in cols.items()}), tmp)
+        os.replace(tmp, out / "sweep.parquet")
+        files.append("sweep.parquet")
+    plot_sweep(spec, head, table, out / "sweep.png")
+    files.append("sweep.png")
+    ok = sum(1 for r in rows if r and r.get("success"))
+    summary = {"name": spec.name, "problem": spec.problem, "points": len(spec.points), "succeeded": ok,
+               "failed": len(spec.points) - ok, "dimensions": list(spec.dimensions), "out": str(out),
+               "files": files, "rows": [dict(zip(head, r)) for r in table]}
+    write_atomic(out / "sweep.json", json.dumps(summary, indent=2, default=str))
+    return summary
+
+
+def plot_sweep(spec: SweepSpec, head: list, table: list, path: Path) -> None:
+    """Optimal parameters and ||dW|| against one swept input, or a heat map of ||dW|| for two."""
+    from damper_casadi.plotting import _plt, save_figure
+
+    plt = _plt()
+    dims = list(spec.dimensions)
+    i_obj = head.index("objective_dW_N")
+    first_free = 1 + len(dims)
+    free_cols = list(range(first_free, head.index("objective_dW_N")))
+    numeric = [d for d in dims if all(isinstance(pt[d], (int, float)) for pt in spec.points)]
+    ok = [r for r in table if r[head.index("success")] is True]
+    if len(dims) == 2 and len(numeric) == 2 and spec.kind == "grid" and ok:
+        xs = sorted({pt[dims[0]] for pt in spec.points})
+        ys = sorted({pt[dims[1]] for pt in spec.points})
+        Z = np.full((len(ys), len(xs)), np.nan)
+        for r in table:
+            if r[head.index("success")] is True:
+                Z[ys.index(r[2]), xs.index(r[1])] = r[i_obj]
+        fig, axes = plt.subplots(1, 1 + len(free_cols), figsize=(5 * (1 + len(free_cols)), 4), constrained_layout=True)
+        axes = np.atleast_1d(axes)
+        for ax, col, title in [(axes[0], i_obj, "||dW|| [N]")] + [(axes[k + 1], c, head[c])
+                                                                   for k, c in enumerate(free_cols)]:
+            if col != i_obj:
+                Z = np.full((len(ys), len(xs)), np.nan)
+                for r in ok:
+                    Z[ys.index(r[2]), xs.index(r[1])] = r[col]
+            im = ax.pcolormesh(xs, ys, Z, shading="nearest")
+            fig.colorbar(im, ax=ax)
+            ax.set(xlabel=head[1], ylabel=head[2], title=title)
+    else:
+        x_dim = numeric[0] if numeric else None
+        fig, axes = plt.subplots(2, 1, figsize=(8, 7), sharex=True, constrained_layout=True)
+        xs = [r[1 + dims.index(x_dim)] if x_dim else r[0] for r in table]
+        order = np.argsort(xs)
+        for c in free_cols:
+            axes[0].plot(np.array(xs)[order], [table[k][c] for k in order], "o-", label=head[c])
+        axes[0].set_ylabel("optimal value")
+        axes[0].legend()
+        axes[1].plot(np.array(xs)[order], [table[k][i_obj] for k in order], "o-")
+        axes[1].set(ylabel="||dW|| [N]", xlabel=head[1 + dims.index(x_dim)] if x_dim else "point")
+        for ax in axes:
+            ax.grid(True, alpha=0.3)
+    fig.suptitle(f"sweep {spec.name}: {spec.problem}")
+    save_figure(fig, path)
+    plt.close(fig)
+

@@ -1,0 +1,194 @@
+"""Multi-start, design sweeps and their backends (serial, local processes, Dask), resume."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from damper_casadi.cli import main
+from damper_casadi.nlp.batch import ProblemRecipe
+from damper_casadi.nlp.multistart import SAME_OPTIMUM, cluster, multistart, reaches_best, sobol_starts
+from damper_casadi.nlp.problem import FreeParameter
+from damper_casadi.nlp.sweep import load_sweep, run_sweep
+
+
+def _cli(capsys, *argv):
+    rc = main([str(a) for a in argv])
+    return rc, *capsys.readouterr()
+
+
+def test_sobol_starts_inside_bounds_and_reproducible():
+    free = (FreeParameter("a", 10.0, 3000.0), FreeParameter("b", 0.01, 0.5))
+    s1, s2, s3 = sobol_starts(free, 16, 7), sobol_starts(free, 16, 7), sobol_starts(free, 16, 8)
+    assert s1 == s2 != s3
+    x = np.array([[s["a"], s["b"]] for s in s1])
+    assert np.all(x[:, 0] > 10) and np.all(x[:, 0] < 3000) and np.all(x[:, 1] > 0.01) and np.all(x[:, 1] < 0.5)
+    # low discrepancy: every quarter of each axis gets a quarter of the points
+    for j, (lo, hi) in enumerate([(10, 3000), (0.01, 0.5)]):
+        counts = np.histogram(x[:, j], bins=4, range=(lo, hi))[0]
+        assert list(counts) == [4, 4, 4, 4]
+
+
+def test_cluster_counts_basins_and_merges_flat_valleys():
+    free = (FreeParameter("c1", 0.0, 100.0), FreeParameter("vt", 0.0, 1.0))
+    rows = [
+        {"success": True, "objective_dW_N": 5.0, "params": {"c1": 50.0, "vt": 0.2}},
+        {"success": True, "objective_dW_N": 5.0, "params": {"c1": 50.0, "vt": 0.2 + SAME_OPTIMUM / 4}},
+        {"success": True, "objective_dW_N": 5.0, "params": {"c1": 50.0, "vt": 0.8}},  # flat along vt
+        {"success": True, "objective_dW_N": 7.0, "params": {"c1": 10.0, "vt": 0.5}},  # another optimum
+        {"success": False, "objective_dW_N": float("nan"), "params": {}},
+    ]
+    plain = cluster(rows, free)
+    assert [o["count"] for o in plain] == [2, 1, 1]
+
+    def objective(p):  # flat in vt, a ridge between c1 = 10 and c1 = 50
+        return 5.0 if p["c1"] == 50.0 else 9.0
+
+    merged = cluster(rows, free, objective)
+    assert [(o["objective_dW_N"], o["count"]) for o in merged] == [(5.0, 3), (7.0, 1)]
+
+
+def test_multistart_8_finds_the_32_start_optimum_and_so_does_the_thesis_start():
+    """The 6-parameter knee problem (Table 5.3) on the short lap, in local processes."""
+    recipe = ProblemRecipe("full7_knee6", quick=True)
+    m8 = multistart(recipe, 8, seed=0, workers=2)
+    m32 = multistart(recipe, 32, seed=1, workers=2)
+    assert m8.failed == 0 and m32.failed == 0
+    assert sum(o["count"] for o in m32.optima) == 32
+    b8, b32 = m8.best, m32.best
+    assert b8["objective_dW_N"] == pytest.approx(b32["objective_dW_N"], rel=1e-7)
+    prob = recipe.build()
+    assert reaches_best(m32, {"success": True, **b8}, prob.objective)
+    assert m8.initial_reaches_best and m32.initial_reaches_best
+    assert m8.from_initial["status"] == "Solve_Succeeded"
+
+
+def test_problem_multistart_method_serial():
+    from damper_casadi.nlp.problems import build_problem, load_problem_spec
+
+    prob = build_problem(load_problem_spec("half4_linear"), quick=True)
+    res = prob.multistart(3, seed=2)
+    assert len(res.starts) == 3 and len(res.optima) == 1 and res.optima[0]["count"] == 3
+    assert res.initial_reaches_best
+    d = res.to_dict()
+    assert set(d["best"]) == {"objective_dW_N", "params"} and set(d["from_initial"]) == {"objective_dW_N", "params",
+                                                                                          "status"}
+
+
+def test_cli_solve_starts_json(capsys):
+    rc, out, err = _cli(capsys, "solve", "half4_linear", "--quick", "--starts", "3", "--seed", "4", "--serial",
+                        "--json")
+    assert rc == 0, err
+    d = json.loads(out)
+    assert {"best", "optima", "from_initial"} <= set(d)
+    assert d["optima"][0]["count"] == 3 and set(d["best"]["params"]) == {"c"}
+
+
+SWEEP = """
+[sweep]
+name = "k"
+problem = "half4_linear"
+quick = true
+
+[grid]
+k = ["20 kN/m", "30 kN/m", "40 kN/m", "50 kN/m"]
+"""
+
+
+def _rows(summary):
+    return [(r["point"], r["c [N*s/m]"], r["objective_dW_N"], r["status"]) for r in summary["rows"]]
+
+
+def test_sweep_rows_identical_serial_processes_and_dask(tmp_path):
+    f = tmp_path / "k.toml"
+    f.write_text(SWEEP)
+    spec = load_sweep(f)
+    serial = run_sweep(spec, tmp_path / "s", backend="serial")
+    procs = run_sweep(spec, tmp_path / "p", backend="processes", workers=2)
+    dask = run_sweep(spec, tmp_path / "d", backend="dask", workers=2)
+    assert serial["succeeded"] == 4
+    for other in (procs, dask):
+        for a, b in zip(_rows(serial), _rows(other)):
+            assert a[0] == b[0] and a[3] == b[3] == "Solve_Succeeded"
+            assert b[1] == pytest.approx(a[1], rel=1e-9) and b[2] == pytest.approx(a[2], rel=1e-12)
+    assert (tmp_path / "s" / "sweep.csv").read_text().splitlines()[0].startswith("point,k [N/m],c [N*s/m]")
+    assert (tmp_path / "s" / "sweep.png").stat().st_size > 10_000
+    # the optimum moves with the spring rate: a real sweep, not four copies
+    assert len({round(r[1], 3) for r in _rows(serial)}) == 4
+
+
+def test_killed_worker_loses_no_finished_rows_and_resume_completes(tmp_path):
+    f = tmp_path / "k.toml"
+    f.write_text(SWEEP.replace('problem = "half4_linear"', 'problem = "full7_linear"').replace(
+        'k = ["20 kN/m", "30 kN/m", "40 kN/m", "50 kN/m"]',
+        'kf = ["20 kN/m", "24 kN/m", "28 kN/m", "32 kN/m", "36 kN/m", "40 kN/m", "44 kN/m", "48 kN/m"]'))
+    out = tmp_path / "o"
+    cmd = [sys.executable, "-m", "damper_casadi.cli", "sweep", str(f), "--out", str(out), "--workers", "2"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    journal = out / "rows.jsonl"
+    deadline = time.time() + 240
+    first = None
+    while time.time() < deadline and proc.poll() is None:
+        if journal.exists() and journal.read_text().strip():
+            first = json.loads(journal.read_text().splitlines()[0])
+            break
+        time.sleep(0.05)
+    assert first is not None, "no row finished"
+    os.kill(first["worker_pid"], signal.SIGKILL)  # that worker is busy with its next point
+    stdout, stderr = proc.communicate(timeout=240)
+    before = [json.loads(x) for x in journal.read_text().splitlines()]
+    finished = {r["key"]: r for r in before if r["success"]}
+    assert proc.returncode == 1, stderr
+    assert first["key"] in finished
+    assert any(r["status"] == "worker_died" for r in before), stderr
+    assert len(finished) < 8
+    r = subprocess.run(cmd + ["--resume", "--json"], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    d = json.loads(r.stdout)
+    assert d["succeeded"] == 8
+    rows = [json.loads(x) for x in journal.read_text().splitlines()]
+    solved_again = rows[len(before):]
+    # resume solved only the points that had not finished, and left the finished rows as they were
+    assert {x["key"] for x in solved_again}.isdisjoint(finished)
+    assert len(solved_again) == 8 - len(finished)
+    for x in d["rows"]:
+        assert x["success"] is True
+
+
+@pytest.mark.parametrize("text, message", [
+    ('[sweep]\nproblem = "half4_linear"\n[grid]\nzz = ["1 m"]\n', "'zz' is not a parameter of model"),
+    ('[sweep]\nproblem = "half4_linear"\n[grid]\nk = ["1 m"]\n', "[grid] k = '1 m'"),
+    ('[sweep]\nproblem = "half4_linear"\n', "exactly one of [grid] or [sample]"),
+    ('[sweep]\nproblem = "nosuch"\n[grid]\nk = ["1 N/m"]\n', "unknown problem 'nosuch'"),
+    ('[sweep]\nproblem = "half4_linear"\nstarts = 0\n[grid]\nk = ["1 N/m"]\n', "starts = 0"),
+    ('[sweep]\nproblem = "half4_linear"\n[sample]\nn = 4\nk = { lower = "3 N/m", upper = "1 N/m" }\n',
+     "lower 3 must be below upper 1"),
+])
+def test_bad_sweep_files(capsys, tmp_path, text, message):
+    f = tmp_path / "bad.toml"
+    f.write_text(text)
+    rc, out, err = _cli(capsys, "sweep", f, "--out", tmp_path / "o")
+    assert rc == 2 and message in err and len(err.strip().splitlines()) == 1, err
+    assert not (tmp_path / "o").exists()
+
+
+def test_sample_sweep_and_existing_output_refused(capsys, tmp_path):
+    f = tmp_path / "s.toml"
+    f.write_text('[sweep]\nname = "h"\nproblem = "half4_linear"\nquick = true\n'
+                 '[sample]\nn = 3\nseed = 5\nh = { lower = "0.25 m", upper = "0.35 m" }\n')
+    spec = load_sweep(f)
+    hs = [p["h"] for p in spec.points]
+    assert len(hs) == 3 and all(0.25 < h < 0.35 for h in hs) and hs == [p["h"] for p in load_sweep(f).points]
+    rc, out, err = _cli(capsys, "sweep", f, "--out", tmp_path / "o", "--serial", "--json")
+    assert rc == 0, err
+    assert json.loads(out)["succeeded"] == 3
+    rc, out, err = _cli(capsys, "sweep", f, "--out", tmp_path / "o", "--serial")
+    assert rc == 2 and "--resume" in err
