@@ -8,7 +8,10 @@
    (``fd_vm_s``: driving the virtual-machine simulator; ``fd_c_loop_s``: driving one compiled
    call per simulation, the whole RK4 loop in C, the fastest simulator we have);
 3. numpy: the same least-squares fit driving a plain NumPy right-hand side (SymPy's
-   lambdified M and F) under ``scipy.integrate.solve_ivp``.
+   lambdified M and F) under ``scipy.integrate.solve_ivp``. It takes about 10 s per second of
+   lap per simulation (RK45 with the lap's step as its largest step), so the whole fit would
+   take days: by default one simulation of a 1 s window is timed and scaled to the lap and to
+   the finite-difference fit's simulations (``--numpy-fit N`` runs the capped fit itself).
 
 Times are wall-clock seconds on this machine; the ratios are baseline / ours (how many
 times faster the NLP is). Objectives are ||dW|| [N] re-simulated with the same RK4
@@ -133,9 +136,10 @@ def fd(prob, compiled=False, c_loop=False):
     return wall, float(np.linalg.norm(res(out.x))), dict(zip(free, out.x)), out.status, sims
 
 
-def numpy_fit(prob, max_nfev: int):
+def numpy_simulator(prob):
+    """``res(v)``: the load transfer from a plain NumPy right-hand side (SymPy's lambdified M
+    and F, ``numpy.linalg.solve``) under ``scipy.integrate.solve_ivp`` (RK45, rtol 1e-6)."""
     import scipy.integrate
-    import scipy.optimize
     import sympy as sp
 
     from damper_casadi.simulate import drive_inputs, initial_state
@@ -169,22 +173,51 @@ def numpy_fit(prob, max_nfev: int):
         X = sol.y
         return np.array([float(dWf(X[:n, i], X[n:, i], U[i], p)) for i in range(X.shape[1])])
 
+    return res
+
+
+def numpy_fit(prob, max_nfev: int):
+    """The finite-difference fit on the NumPy simulator, capped at ``max_nfev`` simulations."""
+    import scipy.optimize
+
+    res = numpy_simulator(prob)
+    free = [f.name for f in prob.free]
     v0 = np.array([prob.start_value(f) for f in prob.free])
     lb = np.array([f.lower for f in prob.free])
     ub = np.array([f.upper for f in prob.free])
     t = time.perf_counter()
     out = scipy.optimize.least_squares(res, v0, bounds=(lb, ub), x_scale=v0, method="trf", jac="2-point",
-                                       max_nfev=max_nfev // (len(v0) + 1))
+                                       max_nfev=max(max_nfev // (len(v0) + 1), 1))
     wall = time.perf_counter() - t
     rk4_res, _ = casadi_residuals(prob)
     sims = out.nfev + len(v0) * (out.njev or 0)
     return wall, float(np.linalg.norm(rk4_res(out.x))), dict(zip(free, out.x)), out.status, sims
 
 
+def numpy_estimate(prob, window: float, sims: int):
+    """Seconds the finite-difference fit would take on the NumPy simulator: one simulation of a
+    ``window``-second head of the lap, timed, scaled to the lap's length and to ``sims``
+    simulations (cost is linear in both). Returns (estimate, one window's seconds)."""
+    import dataclasses
+
+    lap = prob.fit_inputs()[0]
+    w = min(window, lap.duration)
+    short = dataclasses.replace(prob, lap=prob.lap.window(0.0, w), roads=prob.roads.head(prob.lap.window(0.0, w).n))
+    res = numpy_simulator(short)
+    v0 = np.array([prob.start_value(f) for f in prob.free])
+    t = time.perf_counter()
+    res(v0)
+    one = time.perf_counter() - t
+    return one * (lap.duration / w) * sims, one
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--duration", type=float, default=80.0, help="lap length [s] (default 80)")
-    ap.add_argument("--numpy-max-nfev", type=int, default=40, help="cap on the NumPy baseline's simulations (Jacobians included)")
+    ap.add_argument("--numpy-window", type=float, default=1.0,
+                    help="time one NumPy simulation of this many seconds and scale it to the whole fit (default 1)")
+    ap.add_argument("--numpy-fit", type=int, metavar="MAX_SIMS",
+                    help="instead run the NumPy fit itself, capped at MAX_SIMS simulations (short laps only)")
     ap.add_argument("--skip-numpy", action="store_true")
     ap.add_argument("--skip-multiple-shooting", action="store_true", help="skip timing the multiple-shooting NLP")
     ap.add_argument("--skip-vm", action="store_true", help="skip the virtual-machine variants (ours and fd)")
@@ -213,11 +246,19 @@ def main(argv=None) -> int:
     else:
         fvm = fd(prob, compiled=False)
         log(f"fd (CasADi VM): {fvm[0]:8.2f} s  ||dW|| {fvm[1]:.7g} N  status {fvm[3]}, {fvm[4]} simulations")
+    numpy_note = None
     if a.skip_numpy:
         nm = (float("nan"), float("nan"), {}, None, 0)
+    elif a.numpy_fit:
+        nm = numpy_fit(prob, a.numpy_fit)
+        numpy_note = f"the NumPy fit itself, capped at {a.numpy_fit} simulations"
+        log(f"numpy: {nm[0]:8.2f} s  ||dW|| {nm[1]:.7g} N  status {nm[3]}, {nm[4]} simulations (cap {a.numpy_fit})")
     else:
-        nm = numpy_fit(prob, a.numpy_max_nfev)
-        log(f"numpy: {nm[0]:8.2f} s  ||dW|| {nm[1]:.7g} N  status {nm[3]}, {nm[4]} simulations (cap {a.numpy_max_nfev})")
+        est, one = numpy_estimate(prob, a.numpy_window, f[4])
+        nm = (est, float("nan"), {}, None, f[4])
+        numpy_note = (f"estimated: one solve_ivp simulation of {min(a.numpy_window, lap.duration):g} s took {one:.2f} s, "
+                      f"scaled to the {lap.duration:g} s lap and the finite-difference fit's {f[4]} simulations")
+        log(f"numpy: {est:8.1f} s  ({numpy_note})")
     out = {
         "ours_s": o[0], "fd_s": f[0], "numpy_s": nm[0],
         "ratio_fd": f[0] / o[0], "ratio_numpy": nm[0] / o[0],
@@ -229,6 +270,7 @@ def main(argv=None) -> int:
         "fd_vm_s": fvm[0], "objective_fd_vm": fvm[1], "ratio_fd_vm_over_ours_vm": fvm[0] / ovm[0],
         "ours_multiple_shooting_s": ms[0], "objective_ours_multiple_shooting": ms[1],
         "iterations_ours_multiple_shooting": ms[4],
+        "numpy_note": numpy_note,
         "duration_s": lap.duration, "samples": lap.n,
     }
     out = {k: (None if isinstance(v, float) and v != v else v) for k, v in out.items()}  # NaN -> null
