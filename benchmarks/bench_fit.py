@@ -89,6 +89,7 @@ def c_loop_residuals(prob):
     import casadi as ca
 
     from damper_casadi.codegen.build import build_library
+    from damper_casadi.emit.dynamics import SX_OPTIONS
     from damper_casadi.simulate import drive_inputs, initial_state
 
     lap, roads = prob.fit_inputs()
@@ -98,7 +99,7 @@ def c_loop_residuals(prob):
     iw = dyn.output_index("dW")
     x, u = ca.SX.sym("x", dyn.nx), ca.SX.sym("u", len(dyn.input_names))
     p, h = ca.SX.sym("p", len(dyn.param_names)), ca.SX.sym("h")
-    step = ca.Function("dw_step", [x, u, p, h], [dyn.rk4_step(x, u, p, h), dyn.outputs(x, u, p)[iw]])
+    step = ca.Function("dw_step", [x, u, p, h], [dyn.rk4_step(x, u, p, h), dyn.outputs(x, u, p)[iw]], SX_OPTIONS)
     x0m, Um, pm, hm = ca.MX.sym("x0", dyn.nx), ca.MX.sym("U", len(dyn.input_names), N), ca.MX.sym("p", p.numel()), \
         ca.MX.sym("h")
     X, Y = step.mapaccum("lap", N)(x0m, Um, pm, hm)

@@ -12,6 +12,7 @@ import casadi as ca
 import numpy as np
 
 from damper_casadi.emit.convert import to_casadi
+from damper_casadi.emit.dynamics import SX_OPTIONS
 from damper_casadi.symbolic.elements import Damper, symbol
 
 
@@ -117,7 +118,7 @@ def model_functions(model, steps: int, fixed_values: dict | None = None) -> list
     XD = Port("xdot", nx, 1, "state derivative", dyn.state_names, tuple(f"({s})/s" for s in state_units(model)))
 
     def fn(name, ins, in_names, outs, out_names):
-        return ca.Function(name, ins, [ca.densify(o) for o in outs], in_names, out_names)
+        return ca.Function(name, ins, [ca.densify(o) for o in outs], in_names, out_names, SX_OPTIONS)
 
     out = []
     rhs = fn("rhs", [x, u, *pin], ["x", "u", *pnames], [dyn.rhs(x, u, p)], ["xdot"])
@@ -146,7 +147,8 @@ def model_functions(model, steps: int, fixed_values: dict | None = None) -> list
                             {"laws": {d.name: type(d.law).__name__ for d in ds}}))
 
     # whole lap: the step and the outputs at each step's start, accumulated over N steps
-    so = ca.Function("step_outputs", [x, u, p_sym, h], [dyn.rk4_step(x, u, p_sym, h), dyn.outputs(x, u, p_sym)])
+    so = ca.Function("step_outputs", [x, u, p_sym, h], [dyn.rk4_step(x, u, p_sym, h), dyn.outputs(x, u, p_sym)],
+                     SX_OPTIONS)
     acc = so.mapaccum("lap", steps)
     x0 = ca.MX.sym("x0", nx)
     Um = ca.MX.sym("U", nu, steps)

@@ -22,6 +22,7 @@ from typing import Callable
 import casadi as ca
 import numpy as np
 
+from damper_casadi.emit.dynamics import SX_OPTIONS
 from damper_casadi.errors import DamperCasadiError
 from damper_casadi.inputs.lap import Lap
 from damper_casadi.inputs.roads import INCH, WheelRoads
@@ -331,7 +332,7 @@ def load_transfer_sweep(problem: FitProblem, theta, x0, U, u_last):
         pfull[names.index(f.name)] = theta[k]
     x, u, p, h = ca.SX.sym("x", nx), ca.SX.sym("u", nu), ca.SX.sym("p", npar), ca.SX.sym("h")
     idx = dyn.output_index("dW")
-    step = ca.Function("dW_step", [x, u, p, h], [dyn.rk4_step(x, u, p, h), dyn.outputs(x, u, p)[idx]])
+    step = ca.Function("dW_step", [x, u, p, h], [dyn.rk4_step(x, u, p, h), dyn.outputs(x, u, p)[idx]], SX_OPTIONS)
     X, Y = step.mapaccum("sweep", U.shape[1])(x0, U, pfull, problem.lap.dt)
     return ca.horzcat(Y, dyn.outputs(X[:, -1], u_last, pfull)[idx])
 
@@ -382,7 +383,7 @@ class Transcription:
                 if nm.startswith("spring_") and nm.endswith(".deflection"):
                     self.travel_names.append(nm)
                     extra.append(y[dyn.output_index(nm)])
-        step = ca.Function("step", [x, u, p, h], [dyn.rk4_step(x, u, p, h), ca.vertcat(*extra)])
+        step = ca.Function("step", [x, u, p, h], [dyn.rk4_step(x, u, p, h), ca.vertcat(*extra)], SX_OPTIONS)
         self.compiled = problem.compiled
         if self.compiled is None:
             from damper_casadi.codegen.build import have_compiler
