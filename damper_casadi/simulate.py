@@ -75,6 +75,7 @@ def simulate(
     values: Mapping | None = None,
     method: str = "rk4",
     x0: np.ndarray | None = None,
+    compiled: bool = False,
 ) -> Trajectory:
     """Simulate ``model`` over ``lap`` (its time grid is the step) and ``roads``.
 
@@ -87,6 +88,9 @@ def simulate(
         Fixed-step RK4 (as in the NLP) or CVODES with tight tolerances (reference).
     x0 : array, optional
         Initial state; static equilibrium by default.
+    compiled : bool
+        Take the RK4 step (and the outputs) as generated C from the build cache
+        (:func:`damper_casadi.codegen.build.compiled`); same numbers, several times faster.
     """
     dyn = model.dynamics
     vals = dict(model.values)
@@ -103,8 +107,13 @@ def simulate(
     h = lap.dt
     if x0 is None:
         x0 = initial_state(model, vals)
+    step, outputs = dyn.rk4_step, dyn.outputs
+    if compiled:
+        from damper_casadi.codegen.build import compiled as compile_fn
+
+        step, outputs = compile_fn(step, 0), compile_fn(outputs, 0)
     if method == "rk4":
-        F = dyn.rk4_step.mapaccum("rk4_sim", n - 1)
+        F = step.mapaccum("rk4_sim", n - 1)
         X = np.array(F(x0, U[:-1].T, p, h))  # nx x (n-1)
         X = np.column_stack([x0, X])
     elif method == "cvodes":
@@ -121,7 +130,7 @@ def simulate(
     if not np.all(np.isfinite(X)):
         k = int(np.nonzero(~np.all(np.isfinite(X), axis=0))[0][0])
         raise AnalysisError(f"simulation of '{model.name}' diverged at t = {lap.t[k]:.3f} s (step {h} s too long?)")
-    Y = np.array(dyn.outputs.map(n)(X, U.T, p))
+    Y = np.array(outputs.map(n)(X, U.T, p))
     return Trajectory(
         t=np.asarray(lap.t), x=X.T, y=Y.T, u=U, state_names=dyn.state_names,
         output_names=dyn.output_names, input_names=dyn.input_names, method=method,

@@ -283,7 +283,15 @@ class FitProblem:
         vals = self.start_values()
         vals.update(values or {})
         lap, roads = self.fit_inputs()
-        return simulate(self.model, lap, roads, vals)
+        return simulate(self.model, lap, roads, vals, compiled=self.use_compiled())
+
+    def use_compiled(self) -> bool:
+        """Whether the RK4 step runs as compiled C (see ``compiled``)."""
+        if self.compiled is not None:
+            return bool(self.compiled)
+        from damper_casadi.codegen.build import have_compiler
+
+        return self.lap.n - 1 >= self.COMPILE_FROM_STEPS and have_compiler()
 
     def fit_inputs(self):
         """The lap (and roads) cut to a whole number of shooting intervals: what the NLP sees."""
@@ -384,11 +392,7 @@ class Transcription:
                     self.travel_names.append(nm)
                     extra.append(y[dyn.output_index(nm)])
         step = ca.Function("step", [x, u, p, h], [dyn.rk4_step(x, u, p, h), ca.vertcat(*extra)], SX_OPTIONS)
-        self.compiled = problem.compiled
-        if self.compiled is None:
-            from damper_casadi.codegen.build import have_compiler
-
-            self.compiled = self.N >= problem.COMPILE_FROM_STEPS and have_compiler()
+        self.compiled = problem.use_compiled()
         if self.compiled:
             from damper_casadi.codegen.build import compiled
 
