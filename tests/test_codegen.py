@@ -256,3 +256,25 @@ def test_fitted_file_with_unknown_parameter(capsys, tmp_path):
     (tmp_path / "fit.json").write_text(json.dumps({"params": {"c9": 1.0}}))
     rc, out, err = _cli(capsys, "export-c", "full_car_7dof", "--fitted", "fit.json", "--out", "o")
     assert rc == 2 and "params.c9 is not a parameter of model 'full_car_7dof'" in err
+
+
+def test_automatic_compilation_falls_back_when_the_cache_cannot_be_written(tmp_path, monkeypatch):
+    """compiled=None (the default) compiles long laps; if that cannot be done, the fit still runs
+    in CasADi's virtual machine and says why; compiled=True raises instead."""
+    import dataclasses
+
+    from damper_casadi.errors import CodegenError
+    from damper_casadi.nlp.problems import build_problem, load_problem_spec
+
+    blocker = tmp_path / "file"
+    blocker.write_text("not a folder")
+    monkeypatch.setenv("DAMPER_CASADI_CACHE", str(blocker))
+    auto = build_problem(load_problem_spec("half4_linear"), quick=True)
+    monkeypatch.setattr(type(auto), "COMPILE_FROM_STEPS", 10)  # make the short lap "long"
+    assert auto.compiled is None and auto.use_compiled()
+    tr = auto.transcribe()
+    assert tr.compiled is False and "cannot be created" in tr.compile_error
+    res = auto.solve()
+    assert res.success and res.options["compiled"] is False and "compile_error" in res.options
+    with pytest.raises(CodegenError, match="cannot be created"):
+        dataclasses.replace(auto, compiled=True).transcribe()

@@ -23,7 +23,7 @@ import casadi as ca
 import numpy as np
 
 from damper_casadi.emit.dynamics import SX_OPTIONS
-from damper_casadi.errors import DamperCasadiError
+from damper_casadi.errors import CodegenError, DamperCasadiError
 from damper_casadi.inputs.lap import Lap
 from damper_casadi.inputs.roads import INCH, WheelRoads
 
@@ -283,7 +283,13 @@ class FitProblem:
         vals = self.start_values()
         vals.update(values or {})
         lap, roads = self.fit_inputs()
-        return simulate(self.model, lap, roads, vals, compiled=self.use_compiled())
+        compiled = self.use_compiled()
+        try:
+            return simulate(self.model, lap, roads, vals, compiled=compiled)
+        except CodegenError:
+            if self.compiled:  # asked for explicitly: say why it cannot be had
+                raise
+            return simulate(self.model, lap, roads, vals)  # automatic: the virtual machine does the same
 
     def use_compiled(self) -> bool:
         """Whether the RK4 step runs as compiled C (see ``compiled``)."""
@@ -393,10 +399,18 @@ class Transcription:
                     extra.append(y[dyn.output_index(nm)])
         step = ca.Function("step", [x, u, p, h], [dyn.rk4_step(x, u, p, h), ca.vertcat(*extra)], SX_OPTIONS)
         self.compiled = problem.use_compiled()
+        self.compile_error = None
         if self.compiled:
             from damper_casadi.codegen.build import compiled
 
-            step = compiled(step)
+            try:
+                step = compiled(step)
+            except CodegenError as e:
+                if problem.compiled:  # asked for explicitly
+                    raise
+                # automatic: a compiler that fails, or a cache folder that cannot be written,
+                # costs speed, not the fit
+                self.compiled, self.compile_error = False, str(e)
 
         z = ca.MX.sym("z", len(self.free_names))
         Xs = ca.MX.sym("X", nx, 0 if self.single else K)
@@ -546,6 +560,7 @@ class Transcription:
             timings={"build": self.build_s, "setup": t1 - t_start, "ipopt": t2 - t1,
                      "per_iteration": (t2 - t1) / max(int(st.get("iter_count", 0)), 1)},
             options={"hessian": prob.hessian, "transcription": prob.transcription, "compiled": bool(self.compiled),
+                     **({"compile_error": self.compile_error} if self.compile_error else {}),
                      "steps_per_interval": self.M, "intervals": self.K,
                      "dt": self.h, "samples": self.N + 1},
         )
