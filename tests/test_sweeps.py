@@ -191,3 +191,24 @@ def test_sample_sweep_and_existing_output_refused(capsys, tmp_path):
     assert json.loads(out)["succeeded"] == 3
     rc, out, err = _cli(capsys, "sweep", f, "--out", tmp_path / "o", "--serial")
     assert rc == 2 and "--resume" in err
+
+
+def test_linked_grid_dimension_sets_inputs_together(tmp_path, capsys):
+    f = tmp_path / "l.toml"
+    f.write_text('[sweep]\nname = "springs"\nproblem = "full7_linear"\nquick = true\n[grid]\n'
+                 'springs = [{ kf = "20 kN/m", kr = "22 kN/m" }, { kf = "30 kN/m", kr = "33 kN/m" }]\n'
+                 '"road.class" = ["A", "C"]\n')
+    spec = load_sweep(f)
+    assert spec.axes == (("kf", "kr"), ("road.class",)) and len(spec.points) == 4
+    assert spec.points[0] == {"kf": 20000.0, "kr": 22000.0, "road.class": "A"}
+    summary = run_sweep(spec, tmp_path / "o", backend="serial")
+    assert summary["succeeded"] == 4
+    rows = summary["rows"]
+    assert [r["kr [N/m]"] for r in rows] == [22000.0, 22000.0, 33000.0, 33000.0]
+    # a rougher road loads the tyres more
+    assert rows[1]["objective_dW_N"] > rows[0]["objective_dW_N"]
+    bad = tmp_path / "b.toml"
+    bad.write_text('[sweep]\nproblem = "full7_linear"\n[grid]\nkf = ["1 N/m"]\n'
+                   's = [{ kf = "2 N/m", kr = "3 N/m" }]\n')
+    rc, out, err = _cli(capsys, "sweep", bad, "--out", tmp_path / "o2")
+    assert rc == 2 and "kf is swept twice" in err

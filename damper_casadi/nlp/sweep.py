@@ -15,6 +15,9 @@ problem (optionally multi-start)::
     [grid]                            # every combination
     kf = ["20 kN/m", "30 kN/m", "40 kN/m"]
     "road.class" = ["A", "B"]         # road table keys; "lap" = [lap CSV paths]
+    # a linked dimension: each table sets several inputs together (here 3 points, not 9)
+    springs = [{ kf = "20 kN/m", kr = "22 kN/m" }, { kf = "30 kN/m", kr = "33 kN/m" },
+               { kf = "40 kN/m", kr = "44 kN/m" }]
 
     # or, instead of [grid]:
     [sample]                          # n Sobol points in the ranges
@@ -60,6 +63,7 @@ class SweepSpec:
     dimensions: tuple
     units: dict
     kind: str = "grid"  # or "sample"
+    axes: tuple = ()    # the grid's independent axes, each the inputs it sets (linked: several)
 
 
 def _parameter_spec(problem: str, key: str, path: Path):
@@ -135,15 +139,36 @@ def load_sweep(ref: str | Path) -> SweepSpec:
         grid = d["grid"]
         if not grid:
             raise ParameterError(f"sweep file '{path}': [grid] is empty")
-        dims, values = [], []
+        dims, values, axes = [], [], []
         for k, vs in grid.items():
             if not isinstance(vs, list) or not vs:
                 raise ParameterError(f"sweep file '{path}': [grid] {k} must be a non-empty list")
+            if all(isinstance(v, dict) for v in vs):
+                # a linked dimension: each value sets several inputs together
+                keys = list(vs[0])
+                if not keys or any(list(v) != keys for v in vs):
+                    raise ParameterError(f"sweep file '{path}': [grid] {k}: every table must set the same keys "
+                                         f"({', '.join(keys) or 'none'}) in the same order")
+                for key in keys:
+                    if key in dims:
+                        raise ParameterError(f"sweep file '{path}': [grid] {key} is swept twice")
+                    dims.append(key)
+                    if key not in ROAD_KEYS and key != "lap":
+                        units[key] = _parameter_spec(problem, key, path).si_unit
+                values.append([{key: _value(path, problem, "grid", key, v[key]) for key in keys} for v in vs])
+                axes.append(tuple(keys))
+                continue
+            if any(isinstance(v, dict) for v in vs):
+                raise ParameterError(f"sweep file '{path}': [grid] {k} mixes tables and values")
+            if k in dims:
+                raise ParameterError(f"sweep file '{path}': [grid] {k} is swept twice")
             dims.append(k)
-            values.append([_value(path, problem, "grid", k, v) for v in vs])
+            axes.append((k,))
+            values.append([{k: _value(path, problem, "grid", k, v)} for v in vs])
             if k not in ROAD_KEYS and k != "lap":
                 units[k] = _parameter_spec(problem, k, path).si_unit
-        points = tuple(dict(zip(dims, combo)) for combo in itertools.product(*values))
+        points = tuple({key: val for part in combo for key, val in part.items()}
+                       for combo in itertools.product(*values))
     else:
         sm = dict(d["sample"])
         n = sm.pop("n", None)
@@ -164,9 +189,11 @@ def load_sweep(ref: str | Path) -> SweepSpec:
             free.append(FreeParameter(k, lo, hi))
             units[k] = _parameter_spec(problem, k, path).si_unit
         dims = [f.name for f in free]
+        axes = [tuple(dims)]
         points = tuple(sobol_starts(free, n, sseed))
     return SweepSpec(path, str(sw.get("name", path.stem)), problem, bool(sw.get("quick", False)), duration, starts,
-                     int(sw.get("seed", 0)), points, tuple(dims), units, "grid" if "grid" in d else "sample")
+                     int(sw.get("seed", 0)), points, tuple(dims), units, "grid" if "grid" in d else "sample",
+                     tuple(axes))
 
 
 def point_key(point: dict) -> str:
@@ -318,7 +345,8 @@ def plot_sweep(spec: SweepSpec, head: list, table: list, path: Path) -> None:
     free_cols = list(range(first_free, head.index("objective_dW_N")))
     numeric = [d for d in dims if all(isinstance(pt[d], (int, float)) for pt in spec.points)]
     ok = [r for r in table if r[head.index("success")] is True]
-    if len(dims) == 2 and len(numeric) == 2 and spec.kind == "grid" and ok:
+    heat = spec.kind == "grid" and len(spec.axes) == 2 and all(len(a) == 1 for a in spec.axes)
+    if heat and len(numeric) == 2 and ok:
         xs = sorted({pt[dims[0]] for pt in spec.points})
         ys = sorted({pt[dims[1]] for pt in spec.points})
         Z = np.full((len(ys), len(xs)), np.nan)
