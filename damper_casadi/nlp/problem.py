@@ -229,15 +229,9 @@ class FitProblem:
 
     def fastest_mode(self, values: dict) -> float:
         """|lambda|max [1/s] of the model linearised about static equilibrium at ``values``."""
-        from damper_casadi.simulate import initial_state
+        from damper_casadi.analysis.linear import state_space
 
-        dyn = self.model.dynamics
-        x = ca.SX.sym("x", dyn.nx)
-        nu = len(dyn.input_names)
-        p = dyn.parameter_vector(values)
-        A = ca.Function("A", [x], [ca.jacobian(dyn.rhs(x, np.zeros(nu), p), x)])
-        x0 = initial_state(self.model, values)
-        return float(np.max(np.abs(np.linalg.eigvals(np.array(A(x0))))))
+        return float(np.max(np.abs(np.linalg.eigvals(state_space(self.model, values).A))))
 
     def check_step(self) -> None:
         """Refuse bounds under which the RK4 step would misrepresent the fastest mode."""
