@@ -33,8 +33,8 @@ import scipy.optimize
 import sympy as sp
 
 from damper_casadi.errors import AnalysisError
+from damper_casadi.inputs.roads import N0, class_coherence, class_gd_n0
 
-N0 = 0.1  # ISO 8608 reference spatial frequency [cycles/m]
 PADE_ORDER = 6
 ROAD_MODELS = ("independent", "tracks")
 
@@ -42,8 +42,6 @@ ROAD_MODELS = ("independent", "tracks")
 def road_intensity(road_class: str | None = "B", speed: float = 20.0, gd_n0: float | None = None) -> float:
     """Two-sided white-noise intensity ``W`` [m^2/s] of the road's vertical velocity at
     ``speed`` [m/s] on ISO 8608 class ``road_class`` (or ``Gd(n0) = gd_n0`` [m^3])."""
-    from damper_casadi.inputs.roads import class_gd_n0
-
     if not (np.isfinite(speed) and speed > 0):
         raise AnalysisError(f"speed must be positive [m/s], got {speed}")
     g0 = class_gd_n0(road_class) if gd_n0 is None else float(gd_n0)
@@ -219,8 +217,6 @@ def coherence_rate(road_class: str | None, track_width: float, speed: float) -> 
     """``alpha`` [rad/s] of the first-order left/right coherence ``xi = 1 / (1 + (omega/alpha)^2)``
     fitted to the ISO-class coherence ``(1 + (Omega B / omega_p)^2)^-p`` at its half-coherence
     point, and the class its parameters came from (class B where ``road_class`` has none)."""
-    from damper_casadi.inputs.roads import class_coherence
-
     used = str(road_class).upper() if road_class else "B"
     coh = class_coherence(used)
     if coh is None:
