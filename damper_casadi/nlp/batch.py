@@ -88,34 +88,42 @@ def solve_task(task: Task) -> dict:
     return _row_of(task.key, task.recipe, dict(task.echo))
 
 
-def _row_of(key: str, problem_or_recipe, echo: dict | None = None) -> dict:
+def _failure(status: str, reason: str) -> dict:
+    """The fields of a row that has no result."""
+    return {"success": False, "status": status, "objective_dW_N": float("nan"), "params": {}, "initial_params": {},
+            "iterations": 0, "error": reason}
+
+
+def _timed_row(key: str, echo: dict, work: Callable[[], dict]) -> dict:
+    """``{"key", **echo, **work()}`` with the wall time and worker; an error becomes a failed row."""
     t0 = time.perf_counter()
-    row = {"key": key, **(echo or {})}
+    row = {"key": key, **echo}
     try:
-        prob = problem_or_recipe.build() if isinstance(problem_or_recipe, ProblemRecipe) else problem_or_recipe
-        res = prob.solve()
-        row.update({
-            "success": bool(res.success), "status": res.status, "objective_dW_N": float(res.objective_dW_N),
-            "params": {k: float(v) for k, v in res.params.items()},
-            "initial_params": {k: float(v) for k, v in res.initial_params.items()},
-            "iterations": int(res.iterations), "error": "",
-        })
+        row.update(work())
     except DamperCasadiError as e:
-        row.update({"success": False, "status": "error", "objective_dW_N": float("nan"), "params": {},
-                    "initial_params": {}, "iterations": 0, "error": str(e).replace("\n", " ")})
+        row.update(_failure("error", str(e).replace("\n", " ")))
     except Exception as e:  # a bug or a solver crash: keep the sweep going, record why
-        tb = traceback.format_exception_only(type(e), e)[-1].strip()
-        row.update({"success": False, "status": "error", "objective_dW_N": float("nan"), "params": {},
-                    "initial_params": {}, "iterations": 0, "error": tb})
+        row.update(_failure("error", traceback.format_exception_only(type(e), e)[-1].strip()))
     row["wall_s"] = time.perf_counter() - t0
     row["worker_pid"] = os.getpid()
     return row
 
 
-def _failed_row(task: Task, status: str, reason: str) -> dict:
-    return {"key": task.key, **dict(task.echo), "success": False, "status": status,
-            "objective_dW_N": float("nan"), "params": {}, "initial_params": {}, "iterations": 0,
-            "error": reason, "wall_s": float("nan"), "worker_pid": None}
+def _row_of(key: str, problem_or_recipe, echo: dict | None = None) -> dict:
+    def work():
+        prob = problem_or_recipe.build() if isinstance(problem_or_recipe, ProblemRecipe) else problem_or_recipe
+        res = prob.solve()
+        return {"success": bool(res.success), "status": res.status, "objective_dW_N": float(res.objective_dW_N),
+                "params": {k: float(v) for k, v in res.params.items()},
+                "initial_params": {k: float(v) for k, v in res.initial_params.items()},
+                "iterations": int(res.iterations), "error": ""}
+
+    return _timed_row(key, echo or {}, work)
+
+
+def _failed_row(task, status: str, reason: str) -> dict:
+    return {"key": task.key, **dict(task.echo), **_failure(status, reason), "wall_s": float("nan"),
+            "worker_pid": None}
 
 
 @dataclass(frozen=True)
@@ -132,22 +140,16 @@ class MultiStartTask:
 def solve_multistart_task(task: MultiStartTask) -> dict:
     from damper_casadi.nlp.multistart import multistart_problem
 
-    t0 = time.perf_counter()
-    row = {"key": task.key, **dict(task.echo)}
-    try:
+    def work():
         ms = multistart_problem(task.recipe.build(), task.starts, task.seed)
         best = ms.best
-        row.update({"success": best is not None, "status": "Solve_Succeeded" if best else "all_starts_failed",
-                    "objective_dW_N": best["objective_dW_N"] if best else float("nan"),
-                    "params": dict(best["params"]) if best else {}, "initial_params": {},
-                    "iterations": sum(int(r.get("iterations", 0)) for r in ms.starts), "optima": len(ms.optima),
-                    "error": ""})
-    except DamperCasadiError as e:
-        row.update({"success": False, "status": "error", "objective_dW_N": float("nan"), "params": {},
-                    "initial_params": {}, "iterations": 0, "error": str(e).replace("\n", " ")})
-    row["wall_s"] = time.perf_counter() - t0
-    row["worker_pid"] = os.getpid()
-    return row
+        return {"success": best is not None, "status": "Solve_Succeeded" if best else "all_starts_failed",
+                "objective_dW_N": best["objective_dW_N"] if best else float("nan"),
+                "params": dict(best["params"]) if best else {}, "initial_params": {},
+                "iterations": sum(int(r.get("iterations", 0)) for r in ms.starts), "optima": len(ms.optima),
+                "error": ""}
+
+    return _timed_row(task.key, dict(task.echo), work)
 
 
 def run_tasks(tasks: Iterable, backend: str = "processes", workers: int | None = None,
