@@ -66,6 +66,11 @@ class SweepSpec:
     axes: tuple = ()    # the grid's independent axes, each the inputs it sets (linked: several)
 
 
+def _is_parameter(key: str) -> bool:
+    """A swept input that is a model parameter (not a lap or a road setting)."""
+    return key != "lap" and key not in ROAD_KEYS
+
+
 def _parameter_spec(problem: str, key: str, path: Path):
     from damper_casadi.catalog import parameter_specs
     from damper_casadi.nlp.problems import load_problem_spec
@@ -143,30 +148,23 @@ def load_sweep(ref: str | Path) -> SweepSpec:
         for k, vs in grid.items():
             if not isinstance(vs, list) or not vs:
                 raise ParameterError(f"sweep file '{path}': [grid] {k} must be a non-empty list")
-            if all(isinstance(v, dict) for v in vs):
-                # a linked dimension: each value sets several inputs together
-                keys = list(vs[0])
-                if not keys or any(list(v) != keys for v in vs):
-                    raise ParameterError(f"sweep file '{path}': [grid] {k}: every table must set the same keys "
-                                         f"({', '.join(keys) or 'none'}) in the same order")
-                for key in keys:
-                    if key in dims:
-                        raise ParameterError(f"sweep file '{path}': [grid] {key} is swept twice")
-                    dims.append(key)
-                    if key not in ROAD_KEYS and key != "lap":
-                        units[key] = _parameter_spec(problem, key, path).si_unit
-                values.append([{key: _value(path, problem, "grid", key, v[key]) for key in keys} for v in vs])
-                axes.append(tuple(keys))
-                continue
-            if any(isinstance(v, dict) for v in vs):
+            linked = [isinstance(v, dict) for v in vs]
+            if any(linked) and not all(linked):
                 raise ParameterError(f"sweep file '{path}': [grid] {k} mixes tables and values")
-            if k in dims:
-                raise ParameterError(f"sweep file '{path}': [grid] {k} is swept twice")
-            dims.append(k)
-            axes.append((k,))
-            values.append([{k: _value(path, problem, "grid", k, v)} for v in vs])
-            if k not in ROAD_KEYS and k != "lap":
-                units[k] = _parameter_spec(problem, k, path).si_unit
+            # a linked axis (tables) sets several inputs together; a plain one sets input k
+            tables = vs if all(linked) else [{k: v} for v in vs]
+            keys = list(tables[0])
+            if not keys or any(list(t) != keys for t in tables):
+                raise ParameterError(f"sweep file '{path}': [grid] {k}: every table must set the same keys "
+                                     f"({', '.join(keys) or 'none'}) in the same order")
+            for key in keys:
+                if key in dims:
+                    raise ParameterError(f"sweep file '{path}': [grid] {key} is swept twice")
+                dims.append(key)
+                if _is_parameter(key):
+                    units[key] = _parameter_spec(problem, key, path).si_unit
+            values.append([{key: _value(path, problem, "grid", key, t[key]) for key in keys} for t in tables])
+            axes.append(tuple(keys))
         points = tuple({key: val for part in combo for key, val in part.items()}
                        for combo in itertools.product(*values))
     else:
@@ -203,7 +201,7 @@ def point_key(point: dict) -> str:
 def recipe_of(spec: SweepSpec, point: dict):
     from damper_casadi.nlp.batch import ProblemRecipe
 
-    fixed = tuple(sorted((k, float(v)) for k, v in point.items() if k != "lap" and k not in ROAD_KEYS))
+    fixed = tuple(sorted((k, float(v)) for k, v in point.items() if _is_parameter(k)))
     road = tuple(sorted((k.split(".", 1)[1], v) for k, v in point.items() if k in ROAD_KEYS))
     return ProblemRecipe(spec.problem, lap_file=point.get("lap"), quick=spec.quick, duration=spec.duration,
                          fixed=fixed, road=road)
@@ -349,18 +347,13 @@ def plot_sweep(spec: SweepSpec, head: list, table: list, path: Path) -> None:
     if heat and len(numeric) == 2 and ok:
         xs = sorted({pt[dims[0]] for pt in spec.points})
         ys = sorted({pt[dims[1]] for pt in spec.points})
-        Z = np.full((len(ys), len(xs)), np.nan)
-        for r in table:
-            if r[head.index("success")] is True:
-                Z[ys.index(r[2]), xs.index(r[1])] = r[i_obj]
         fig, axes = plt.subplots(1, 1 + len(free_cols), figsize=(5 * (1 + len(free_cols)), 4), constrained_layout=True)
         axes = np.atleast_1d(axes)
         for ax, col, title in [(axes[0], i_obj, "||dW|| [N]")] + [(axes[k + 1], c, head[c])
                                                                    for k, c in enumerate(free_cols)]:
-            if col != i_obj:
-                Z = np.full((len(ys), len(xs)), np.nan)
-                for r in ok:
-                    Z[ys.index(r[2]), xs.index(r[1])] = r[col]
+            Z = np.full((len(ys), len(xs)), np.nan)
+            for r in ok:
+                Z[ys.index(r[2]), xs.index(r[1])] = r[col]
             im = ax.pcolormesh(xs, ys, Z, shading="nearest")
             fig.colorbar(im, ax=ax)
             ax.set(xlabel=head[1], ylabel=head[2], title=title)
