@@ -75,9 +75,7 @@ def _parse_options(pairs: list[str] | None) -> dict:
 
 
 def _cmd_modes(args) -> int:
-    from damper_casadi.catalog import Model
-
-    model = Model.load(args.model, params=args.params, **_parse_options(args.option))
+    model = _model_from_args(args)
     result = model.modes()
     if args.json:
         out = {
@@ -431,7 +429,7 @@ def _model_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--params", default="unm_fsae_2007", metavar="NAME_OR_PATH",
                         help="parameter set name or TOML path (default: unm_fsae_2007)")
     parser.add_argument("--option", action="append", metavar="KEY=VALUE",
-                        help="model build option, repeatable (e.g. damper=knee, inerters=false)")
+                        help="model build option, repeatable (e.g. damper=knee, inerters=false, exact_angles=true)")
 
 
 def _backend_arguments(parser: argparse.ArgumentParser) -> None:
@@ -466,15 +464,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp_modes = sub.add_parser(
         "modes", help="undamped natural frequencies and mode shapes of a model (thesis section 4.6)"
     )
-    sp_modes.add_argument("model", help="model name (see 'damper-casadi models')")
-    sp_modes.add_argument(
-        "--params", default="unm_fsae_2007", metavar="NAME_OR_PATH",
-        help="parameter set name or TOML path (default: unm_fsae_2007)",
-    )
-    sp_modes.add_argument(
-        "--option", action="append", metavar="KEY=VALUE",
-        help="model build option, repeatable (e.g. inerters=false, exact_angles=true)",
-    )
+    _model_arguments(sp_modes)
     sp_modes.add_argument("--json", action="store_true", help="print JSON")
     sp_modes.set_defaults(func=_cmd_modes)
 
