@@ -20,7 +20,7 @@ import numpy as np
 from damper_casadi import __version__
 from damper_casadi.codegen.build import CFLAGS, SHARED_FLAGS, build_library, compile_files, compiler
 from damper_casadi.codegen.functions import (
-    input_units, model_functions, parameter_units, problem_functions, problem_inputs, state_units,
+    input_units, model_functions, parameter_units, problem_functions, state_units,
 )
 from damper_casadi.errors import CodegenError
 from damper_casadi.textfile import read_text
@@ -313,9 +313,9 @@ def export_c(model_name: str, out: str | Path, params=None, problem=None, lap_fi
     U = drive_inputs(model, lap, roads)[:-1].T
     base = {"x": x0, "x0": x0, "p": p, "h": np.array([lap.dt]), "U": U,
             "u": np.zeros(len(model.dynamics.input_names)), "u_last": np.zeros(len(model.dynamics.input_names))}
-    if prob is not None:
-        pin = problem_inputs(prob, fixed)
-        base.update({"theta": pin["theta"]})
+    if prob is not None:  # the free parameters at the problem's start (or the fitted values)
+        start = {**prob.start_values(), **(fixed or {})}
+        base["theta"] = np.array([start[f.name] for f in prob.free])
 
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
     try:

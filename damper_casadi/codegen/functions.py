@@ -185,7 +185,8 @@ def problem_functions(problem) -> list[Exported]:
     x0 = ca.MX.sym("x0", nx)
     dW = load_transfer_sweep(problem, theta, x0, U, ulast)
     norm = ca.sqrt(ca.sumsqr(dW))
-    units = tuple(dict(zip(dyn.param_names, parameter_units(problem.model)))[n] for n in names)
+    unit_of = dict(zip(dyn.param_names, parameter_units(problem.model)))
+    units = tuple(unit_of[n] for n in names)
     ins = (Port("theta", len(names), 1, "free parameters", names, units),
            Port("U", nu, N, "inputs of each step (the problem's lap and road)", dyn.input_names,
                 input_units(problem.model)),
