@@ -134,6 +134,21 @@ def damping_parameters(model) -> list[tuple[str, str]]:
     return out
 
 
+def rate_parameters(model) -> set[str]:
+    """Parameters of damper laws and inerters: their forces vanish at rest, so changing them
+    leaves the static equilibrium where it is."""
+    from damper_casadi.symbolic.elements import Damper, Inerter
+
+    out = set()
+    for e in model.topology.elements:
+        if isinstance(e, Damper):
+            for expr in e.law.parameters:
+                out |= {s.name for s in expr.free_symbols}
+        elif isinstance(e, Inerter):
+            out |= {s.name for s in e.inertance.free_symbols}
+    return out
+
+
 def _axle_of(damper: str) -> str | None:
     tail = damper.rsplit("_", 1)[-1]
     return {"lf": "front", "rf": "front", "lr": "rear", "rr": "rear"}.get(tail)
@@ -207,7 +222,7 @@ def root_locus(model, gain: str = "all", to: float | None = None, start: float =
                             + (" (the model's current value is 0: give --to)" if g_base == 0 else ""))
     jac = jacobian_function(model)
     nu = len(dyn.input_names)
-    moves_equilibrium = gain not in ("all", "front", "rear") and not gain.startswith(("c", "b"))
+    moves_equilibrium = not set(moved) <= rate_parameters(model)
     x0_fixed = initial_state(model, vals)
 
     def values_at(g: float) -> dict:
@@ -275,7 +290,4 @@ def _branch_labels(model, vals, v0, A0, p0) -> tuple:
 def damped_modes(model, values: dict | None = None) -> list[Pole]:
     """Poles of the damped model at ``values`` with the undamped mode each comes from
     (followed by a root locus of all dampers from zero to their values)."""
-    vals = dict(model.values)
-    vals.update(values or {})
-    rl = root_locus(model, "all", values=vals)
-    return rl.table(-1)
+    return root_locus(model, "all", values=values).table(-1)
