@@ -264,16 +264,17 @@ def root_locus(model, gain: str = "all", to: float | None = None, start: float =
             new_p.append(_track(new_p[-1], b) if changed else b)
         gains, poles = new_g, new_p
     P = np.array(poles)
-    labels = _branch_labels(model, vals, values_at(gains[0]), A_at(gains[0]), P[0])
+    labels = _branch_labels(model, values_at(gains[0]), A_at(gains[0]), P[0])
     return RootLocus(model.name, np.array(gains), P, labels, gain, unit, tuple(moved),
                      raw_units=not model.parameters.is_si)
 
 
-def _branch_labels(model, vals, v0, A0, p0) -> tuple:
-    """Label each branch by the undamped mode its eigenvector's position part projects on most."""
+def _branch_labels(model, v0, A0, p0) -> tuple:
+    """Label each branch by the undamped mode (at the first gain's parameters ``v0``) its
+    eigenvector's position part projects on most."""
     from damper_casadi.analysis.modes import modal_analysis
 
-    lm = model.eom.linearise(vals)
+    lm = model.eom.linearise(v0)
     modes = modal_analysis(lm.M, lm.K, model.topology.coordinates, raw_units=not model.parameters.is_si)
     Phi = modes.shapes
     w, V = np.linalg.eig(A0)
