@@ -202,7 +202,7 @@ def parse_value(path: Path, section: str, key: str, raw, spec: ParamSpec, conven
         else:
             if not qty.check(dim):
                 raise ParameterError(f"{where}: is {_describe_dimension(qty)}; expected {spec.expected}")
-            si = float(qty.to(_si_unit_for_pint(spec.kind)).magnitude)
+            si = float(qty.to(spec.si_unit).magnitude)
             value = float(qty.magnitude) if convention == "raw" else si
     if not math.isfinite(value):
         raise ParameterError(f"{where}: is not a finite number")
@@ -221,21 +221,6 @@ def _describe_dimension(qty) -> str:
         if dim and kind != "inertance" and qty.check(dim):
             return f"{'an' if kind[0] in 'aeiou' else 'a'} {kind}"
     return f"of dimension {qty.dimensionality}"
-
-
-def _si_unit_for_pint(kind: str) -> str:
-    return {
-        "mass": "kg",
-        "inertance": "kg",
-        "inertia": "kg*m**2",
-        "length": "m",
-        "stiffness": "N/m",
-        "damping": "N*s/m",
-        "velocity": "m/s",
-        "acceleration": "m/s**2",
-        "force": "N",
-        "time": "s",
-    }[kind]
 
 
 def load_parameter_file(
