@@ -75,7 +75,7 @@ def simulate(
     values: Mapping | None = None,
     method: str = "rk4",
     x0: np.ndarray | None = None,
-    compiled: bool = False,
+    compiled: bool | None = False,
 ) -> Trajectory:
     """Simulate ``model`` over ``lap`` (its time grid is the step) and ``roads``.
 
@@ -88,9 +88,10 @@ def simulate(
         Fixed-step RK4 (as in the NLP) or CVODES with tight tolerances (reference).
     x0 : array, optional
         Initial state; static equilibrium by default.
-    compiled : bool
+    compiled : bool or None
         Take the RK4 step (and the outputs) as generated C from the build cache
         (:func:`damper_casadi.codegen.build.compiled`); same numbers, several times faster.
+        ``None``: compiled when that can be done, else in CasADi's virtual machine.
     """
     dyn = model.dynamics
     vals = dict(model.values)
@@ -108,10 +109,12 @@ def simulate(
     if x0 is None:
         x0 = initial_state(model, vals)
     step, outputs = dyn.rk4_step, dyn.outputs
-    if compiled:
-        from damper_casadi.codegen.build import compiled as compile_fn
+    if compiled is not False:
+        from damper_casadi.codegen.build import maybe_compiled
 
-        step, outputs = compile_fn(step, 0), compile_fn(outputs, 0)
+        step, error = maybe_compiled(step, required=compiled is True, derivatives=0)
+        if error is None:
+            outputs, _ = maybe_compiled(outputs, required=compiled is True, derivatives=0)
     if method == "rk4":
         F = step.mapaccum("rk4_sim", n - 1)
         X = np.array(F(x0, U[:-1].T, p, h))  # nx x (n-1)

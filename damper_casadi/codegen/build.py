@@ -163,3 +163,15 @@ def compiled(function: ca.Function, derivatives: int = 1) -> ca.Function:
         fns += [function.forward(1), function.reverse(1)]
     lib, _ = build_library(fns, f"dc_{function.name()}")
     return ca.external(function.name(), str(lib))
+
+
+def maybe_compiled(function: ca.Function, required: bool, derivatives: int = 1) -> tuple[ca.Function, str | None]:
+    """:func:`compiled`, or, when that fails and is not ``required``, ``function`` itself and
+    the reason (a compiler that fails or a cache folder that cannot be written costs speed,
+    not the result)."""
+    try:
+        return compiled(function, derivatives), None
+    except CodegenError as e:
+        if required:
+            raise
+        return function, str(e)

@@ -23,7 +23,7 @@ import casadi as ca
 import numpy as np
 
 from damper_casadi.emit.dynamics import SX_OPTIONS
-from damper_casadi.errors import CodegenError, DamperCasadiError
+from damper_casadi.errors import DamperCasadiError
 from damper_casadi.inputs.lap import Lap
 from damper_casadi.inputs.roads import INCH, WheelRoads
 
@@ -277,21 +277,21 @@ class FitProblem:
         vals = self.start_values()
         vals.update(values or {})
         lap, roads = self.fit_inputs()
-        compiled = self.use_compiled()
-        try:
-            return simulate(self.model, lap, roads, vals, compiled=compiled)
-        except CodegenError:
-            if self.compiled:  # asked for explicitly: say why it cannot be had
-                raise
-            return simulate(self.model, lap, roads, vals)  # automatic: the virtual machine does the same
+        return simulate(self.model, lap, roads, vals, compiled=self.compile_mode())
 
-    def use_compiled(self) -> bool:
-        """Whether the RK4 step runs as compiled C (see ``compiled``)."""
+    def compile_mode(self) -> bool | None:
+        """``True``: the RK4 step runs as compiled C, failures raise; ``None``: compiled when
+        that can be done (the automatic choice for a long lap); ``False``: CasADi's virtual
+        machine (see ``compiled``)."""
         if self.compiled is not None:
             return bool(self.compiled)
         from damper_casadi.codegen.build import have_compiler
 
-        return self.lap.n - 1 >= self.COMPILE_FROM_STEPS and have_compiler()
+        return None if self.lap.n - 1 >= self.COMPILE_FROM_STEPS and have_compiler() else False
+
+    def use_compiled(self) -> bool:
+        """Whether the RK4 step is to run as compiled C (see ``compiled``)."""
+        return self.compile_mode() is not False
 
     def fit_inputs(self):
         """The lap (and roads) cut to a whole number of shooting intervals: what the NLP sees."""
@@ -392,19 +392,13 @@ class Transcription:
                     self.travel_names.append(nm)
                     extra.append(y[dyn.output_index(nm)])
         step = ca.Function("step", [x, u, p, h], [dyn.rk4_step(x, u, p, h), ca.vertcat(*extra)], SX_OPTIONS)
-        self.compiled = problem.use_compiled()
         self.compile_error = None
-        if self.compiled:
-            from damper_casadi.codegen.build import compiled
+        mode = problem.compile_mode()
+        if mode is not False:
+            from damper_casadi.codegen.build import maybe_compiled
 
-            try:
-                step = compiled(step)
-            except CodegenError as e:
-                if problem.compiled:  # asked for explicitly
-                    raise
-                # automatic: a compiler that fails, or a cache folder that cannot be written,
-                # costs speed, not the fit
-                self.compiled, self.compile_error = False, str(e)
+            step, self.compile_error = maybe_compiled(step, required=mode is True)
+        self.compiled = mode is not False and self.compile_error is None
 
         z = ca.MX.sym("z", len(self.free_names))
         Xs = ca.MX.sym("X", nx, 0 if self.single else K)
