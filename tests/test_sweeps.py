@@ -160,6 +160,9 @@ def test_killed_worker_loses_no_finished_rows_and_resume_completes(tmp_path):
     assert len(solved_again) == 8 - len(finished)
     for x in d["rows"]:
         assert x["success"] is True
+    by_point = {x["point"]: x for x in d["rows"]}
+    for r in finished.values():
+        assert by_point[r["point"]]["objective_dW_N"] == r["objective_dW_N"]
 
 
 @pytest.mark.parametrize("text, message", [
