@@ -10,17 +10,21 @@ from pathlib import Path
 import pytest
 
 
-def _find_shared() -> Path:
-    """The project's shared/ folder (beside the checkout, or above it)."""
-    here = Path(__file__).resolve()
-    for parent in here.parents:
-        cand = parent / "shared" / "data"
-        if cand.is_dir():
-            return cand
-    raise RuntimeError(f"shared/data not found above {here}; the tests read the shared reference data")
+@pytest.fixture(scope="session")
+def opentrack_log(tmp_path_factory):
+    """A generated OpenTRACK export (see fixtures_data.write_opentrack_log)."""
+    from fixtures_data import write_opentrack_log
+
+    return write_opentrack_log(tmp_path_factory.mktemp("logs") / "Synthetic_Data.csv")
 
 
-SHARED_DATA = _find_shared()
+@pytest.fixture(scope="session")
+def circuit_csv(tmp_path_factory):
+    """A generated circuit in the TUMFTM CSV format, at three sizes."""
+    from fixtures_data import write_tumftm_csv
+
+    d = tmp_path_factory.mktemp("tracks")
+    return [write_tumftm_csv(d / f"circuit_{s}.csv", scale=s) for s in (0.6, 1.0, 1.6)]
 
 
 @functools.lru_cache(maxsize=None)

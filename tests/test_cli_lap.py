@@ -3,11 +3,8 @@
 import json
 import pytest
 
-from conftest import SHARED_DATA
-
 from damper_casadi.cli import main
 
-PORTARIA = SHARED_DATA / "telemetry" / "openlap" / "Portaria_Data.csv"
 KEYS = {"duration_s", "lap_time_s", "max_ay_g", "max_ax_g", "min_ax_g", "distance_m", "samples", "dt_s"}
 
 
@@ -43,16 +40,16 @@ def test_from_track_grip_option_changes_the_lap(capsys):
     assert json.loads(stdout)["max_ay_g"] == pytest.approx(1.2, abs=1e-3)
 
 
-def test_import_openlap_preset(capsys, tmp_path):
-    out = tmp_path / "portaria.csv"
-    rc, stdout, _ = run(capsys, "lap", "import", PORTARIA, "--preset", "openlap", "--out", out, "--json")
+def test_import_openlap_preset(capsys, tmp_path, opentrack_log):
+    out = tmp_path / "hillclimb.csv"
+    rc, stdout, _ = run(capsys, "lap", "import", opentrack_log.path, "--preset", "openlap", "--out", out, "--json")
     assert rc == 0
     data = json.loads(stdout)
     assert KEYS <= set(data)
-    assert data["samples"] == 1137 and data["distance_m"] == pytest.approx(3008)
+    assert data["samples"] == opentrack_log.samples and data["distance_m"] == pytest.approx(opentrack_log.distance_m)
     assert data["ay_vs_speed_x_yaw_rate"]["correlation"] > 0.99
     rc, stdout, _ = run(capsys, "lap", "show", out)
-    assert "Portaria" in stdout and "km/h" in stdout
+    assert "Synthetic Hillclimb" in stdout and "km/h" in stdout
 
 
 def test_import_with_a_map(capsys, tmp_path):

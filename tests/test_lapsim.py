@@ -3,16 +3,13 @@
 import numpy as np
 import pytest
 
-from conftest import SHARED_DATA
+from fixtures_data import FSSIM, write_tumftm_csv
 
 from damper_casadi import InputDataError
 from damper_casadi.inputs import CarLimits, Track, default_lap, load_track, simulate_lap
 from damper_casadi.inputs.lap import G0
 
-SHARED = SHARED_DATA / "tracks"
-SHARED_TRACKS = [SHARED / "amz_fssim" / f for f in ("FSG.yaml", "FSI.yaml", "acceleration.yaml")] + [
-    SHARED / "tumftm" / f for f in ("Norisring.csv", "BrandsHatch.csv", "Spa.csv")
-]
+FSSIM_TRACKS = [FSSIM / f for f in ("FSI.yaml", "acceleration.yaml")]
 
 
 def circle(radius, n=400):
@@ -61,8 +58,13 @@ def test_straight_is_traction_then_power_limited():
 
 
 def _tracks():
-    return [("FSG", load_track("FSG")), ("skidpad", load_track("skidpad"))] + [
-        (p.name, load_track(p)) for p in SHARED_TRACKS
+    import tempfile
+    from pathlib import Path
+
+    with tempfile.TemporaryDirectory() as d:
+        circuit = load_track(write_tumftm_csv(Path(d) / "circuit.csv"))
+    return [("FSG", load_track("FSG")), ("skidpad", load_track("skidpad")), ("circuit", circuit)] + [
+        (p.name, load_track(p)) for p in FSSIM_TRACKS
     ]
 
 
@@ -81,9 +83,11 @@ def test_friction_ellipse_is_never_exceeded(name, track):
         assert r.v[0] == pytest.approx(r.v[-1], rel=1e-6)
 
 
-def test_tumftm_tracks_end_to_end():
-    for p in SHARED_TRACKS[3:]:
-        r = simulate_lap(load_track(p), laps=2, dt=0.01)
+def test_tumftm_format_circuits_end_to_end(circuit_csv):
+    for p in circuit_csv:
+        track = load_track(p)
+        assert track.closed and track.name == p.stem
+        r = simulate_lap(track, laps=2, dt=0.01)
         lap = r.lap
         assert lap.duration == pytest.approx(2 * r.lap_time, abs=0.011)
         # the uniform grid stops within one step of the end
@@ -115,7 +119,7 @@ def test_default_lap_is_about_80_s_of_fsg():
 
 def test_skidpad_cone_map_is_refused_clearly():
     with pytest.raises(InputDataError, match=r"skidpad.yaml': the cones do not bound a single track.*built-in 'skidpad'"):
-        load_track(SHARED / "amz_fssim" / "skidpad.yaml")
+        load_track(FSSIM / "skidpad.yaml")
 
 
 def test_builtin_skidpad_time():
@@ -156,4 +160,4 @@ def test_bad_track_files(tmp_path):
     with pytest.raises(InputDataError, match="car limit power_w = -1"):
         CarLimits(power_w=-1)
     with pytest.raises(InputDataError, match="is open"):
-        simulate_lap(load_track(SHARED / "amz_fssim" / "acceleration.yaml"), laps=2)
+        simulate_lap(load_track(FSSIM / "acceleration.yaml"), laps=2)

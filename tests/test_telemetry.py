@@ -1,53 +1,65 @@
-"""Logged telemetry: the OpenLAP Portaria run, column maps, units and bad input."""
+"""Logged telemetry: an OpenTRACK export (generated, with known truth), column maps, units
+and bad input."""
 
 import numpy as np
 import pytest
-
-from conftest import SHARED_DATA
 
 from damper_casadi import InputDataError
 from damper_casadi.inputs.lap import G0
 from damper_casadi.inputs.telemetry import import_log, parse_column_map
 
-PORTARIA = SHARED_DATA / "telemetry" / "openlap" / "Portaria_Data.csv"
-
-
 @pytest.fixture(scope="module")
-def portaria():
-    return import_log(PORTARIA, preset="openlap")
+def portaria(opentrack_log):
+    return import_log(opentrack_log.path, preset="openlap")
 
 
-def test_portaria_imports_with_one_line_preset(portaria):
+@pytest.fixture
+def PORTARIA(opentrack_log):
+    return opentrack_log.path
+
+
+def test_opentrack_export_imports_with_one_line_preset(portaria, opentrack_log):
+    truth = opentrack_log
     lap = portaria.lap
-    assert lap.n == 1137
-    assert lap.summary()["distance_m"] == pytest.approx(3008.0)
-    assert lap.name == "Portaria"
-    # no time column: the rate that makes distance equal the integral of speed
-    assert 1 / lap.dt == pytest.approx(9.715, abs=0.01)
-    assert np.trapezoid(lap.speed, lap.t) == pytest.approx(3008.0, rel=1e-9)
+    assert lap.n == truth.samples
+    assert lap.summary()["distance_m"] == pytest.approx(truth.distance_m)
+    assert lap.name == "Synthetic Hillclimb"
+    # no time column: the rate that makes distance equal the integral of speed recovers the
+    # true 10 Hz (to the 1 m resolution of the Distance column), not the header's 20 Hz
+    assert 1 / lap.dt == pytest.approx(truth.true_rate_hz, rel=1e-3)
+    assert np.trapezoid(lap.speed, lap.t) == pytest.approx(truth.distance_m, rel=1e-9)
     assert any("Export Frequency of 20 Hz does not" in d for d in portaria.derived)
     assert any("ax from the derivative of speed" in d for d in portaria.derived)
+    # km/h -> m/s, G -> m/s^2
+    np.testing.assert_allclose(lap.speed, truth.speed, atol=0.01 / 3.6)
+    np.testing.assert_allclose(lap.ay, truth.ay, atol=1e-5 * G0)
+    # ax from the smoothed derivative of speed follows the true acceleration
+    ax_true = np.interp(lap.t, truth.t, truth.ax)
+    assert np.max(np.abs(lap.ax - ax_true)) < 0.03 * G0
     s = lap.summary()
-    assert 1.0 < s["max_ax_g"] < 1.3 and -1.1 < s["min_ax_g"] < -0.7  # a plausible car
+    assert s["max_ax_g"] == pytest.approx(truth.ax.max() / G0, abs=0.01)
+    assert s["min_ax_g"] == pytest.approx(truth.ax.min() / G0, abs=0.01)
 
 
-def test_portaria_ay_agrees_with_speed_times_yaw_rate(portaria):
+def test_opentrack_ay_agrees_with_speed_times_yaw_rate(portaria, opentrack_log):
     lap = portaria.lap
     m = lap.speed > 5.0
     vr = lap.speed[m] * portaria.yaw_rate[m]
     ay = lap.ay[m]
     assert np.corrcoef(vr, ay)[0, 1] > 0.99
-    assert np.sqrt(np.mean((vr - ay) ** 2)) / G0 < 0.1  # against an RMS a_y of 0.77 g
+    # deg/s -> rad/s and G -> m/s^2 agree to within the accelerometer's noise
+    assert np.sqrt(np.mean((vr - ay) ** 2)) / G0 < 1.2 * opentrack_log.ay_noise_g
     slope = np.polyfit(vr, ay, 1)[0]
     assert slope == pytest.approx(1.0, abs=0.1)
 
 
-def test_lowpass_and_scaling(portaria):
+def test_lowpass_and_scaling(portaria, PORTARIA):
     lp = import_log(PORTARIA, preset="openlap", lowpass_hz=1.0, scale_to_g=1.5)
     assert np.max(np.abs(lp.lap.ay)) / G0 == pytest.approx(1.5, rel=1e-12)
     # a 1 Hz low-pass removes the high-frequency content
     hf = lambda x: np.std(np.diff(x, 2))  # noqa: E731
-    assert hf(lp.lap.ay) < 0.8 * hf(portaria.lap.ay) * (1.5 / 1.9255)
+    peak = np.max(np.abs(portaria.lap.ay)) / G0
+    assert hf(lp.lap.ay) < 0.8 * hf(portaria.lap.ay) * (1.5 / peak)
     r = import_log(PORTARIA, preset="openlap", dt=0.01)
     assert r.lap.dt == pytest.approx(0.01)
 
@@ -114,7 +126,7 @@ def test_bad_logs_name_file_column_and_row(tmp_path, text, spec, fragment):
     assert str(p) in str(err.value)
 
 
-def test_bad_maps_and_presets(tmp_path):
+def test_bad_maps_and_presets(tmp_path, PORTARIA):
     with pytest.raises(InputDataError, match="unknown channel 'lat'"):
         parse_column_map("lat=Lat:g")
     with pytest.raises(InputDataError, match="expected CHANNEL=COLUMN"):
