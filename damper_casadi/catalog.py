@@ -1,22 +1,54 @@
-"""Bundled models and parameter sets, found by name or path; the :class:`Model` bundle.
+"""Models and parameter sets, found by name (bundled) or by path (your own); the
+:class:`Model` bundle.
+
+A *model reference* is a bundled model's name (``"full_car_7dof"``) or the path of a
+Python file that defines what a bundled model module defines:
+
+``NAME``
+    the model's name (a Python identifier: it names the model's table in parameter files
+    and the generated C functions);
+``PARAMETERS``
+    a dict ``name -> ParamSpec`` (kind, description, sign) of every parameter;
+``build(**options) -> Topology``
+    the factory; its keyword arguments' defaults are the model's options;
+``required_parameters(**options)`` (optional)
+    the parameters a parameter set must give (default: every parameter the topology
+    uses);
+``DESCRIPTION`` (optional)
+    one line.
+
+**Loading a model file executes it**, like importing any Python module: load only files
+you trust. :func:`resolve_model` is the one door: the CLI, problem files, sweeps and
+:func:`damper_casadi.codegen.export.export_c` all go through it.
 
 ``Model.load("full_car_7dof", params="unm_fsae_2007", damper="knee")`` builds the
 topology, loads and checks the parameters it needs, and derives, emits and linearises
-on demand.
+on demand; ``Model.from_topology(topology, values)`` does the same for a topology built
+in Python.
 """
 
 from __future__ import annotations
 
 import functools
+import hashlib
 import importlib
+import importlib.util
 import inspect
+import keyword
+import sys
+from dataclasses import dataclass, field
 from pathlib import Path
 from types import ModuleType
+from typing import Callable, Mapping
 
-from damper_casadi.errors import DamperCasadiError, UnknownNameError
-from damper_casadi.params import ParameterSet, ParamSpec, load_parameter_file
+from damper_casadi.errors import DamperCasadiError, ParameterError, UnknownNameError
+from damper_casadi.params import KINDS, ParameterSet, ParamSpec, load_parameter_file
 
 DEFAULT_PARAMS = "unm_fsae_2007"
+
+
+class ModelFileError(UnknownNameError):
+    """A model file cannot be loaded or does not define a model."""
 
 
 def _models_package() -> ModuleType:
@@ -31,8 +63,194 @@ def model_names() -> tuple[str, ...]:
 def model_module(name: str) -> ModuleType:
     """The factory module of a bundled model."""
     if name not in model_names():
-        raise UnknownNameError(f"unknown model '{name}'; bundled models: {', '.join(model_names())}")
+        raise UnknownNameError(f"unknown model '{name}'; bundled models: {', '.join(model_names())} "
+                               f"(or give a path to a model .py file)")
     return importlib.import_module(f"damper_casadi.models.{name}")
+
+
+@dataclass(frozen=True)
+class ModelSource:
+    """Where a model comes from: a bundled module or a user's model file.
+
+    Attributes
+    ----------
+    name : str
+        ``NAME``.
+    ref : str
+        What rebuilds it anywhere: the bundled name, or the model file's absolute path.
+    path : Path or None
+        The model file (None for bundled models).
+    parameters : dict of str to ParamSpec
+    build : callable
+    description : str
+    required_parameters : callable or None
+    """
+
+    name: str
+    ref: str
+    path: Path | None
+    parameters: Mapping[str, ParamSpec]
+    build: Callable
+    description: str = ""
+    required_parameters: Callable | None = None
+    module: ModuleType | None = field(default=None, compare=False, repr=False)
+
+    @property
+    def bundled(self) -> bool:
+        return self.path is None
+
+    @property
+    def where(self) -> str:
+        """'model file '/x/my_car.py'' or 'model 'full_car_7dof'' for messages."""
+        return f"model file '{self.path}'" if self.path else f"model '{self.name}'"
+
+    def options(self) -> dict[str, object]:
+        """The keyword options of ``build`` with their defaults."""
+        sig = inspect.signature(self.build)
+        return {k: v.default for k, v in sig.parameters.items()
+                if v.kind in (v.POSITIONAL_OR_KEYWORD, v.KEYWORD_ONLY) and v.default is not v.empty}
+
+    def check_options(self, options: Mapping) -> None:
+        allowed = self.options()
+        bad = sorted(set(options) - set(allowed))
+        if bad:
+            raise DamperCasadiError(
+                f"{self.where} has no option(s) {', '.join(bad)}; options: "
+                + (", ".join(f"{k}={v!r}" for k, v in allowed.items()) or "none")
+            )
+        for k, v in options.items():
+            default = allowed[k]
+            if isinstance(default, bool) and not isinstance(v, bool):
+                raise DamperCasadiError(f"{self.where}: option {k}={v!r} must be true or false")
+
+    def make_topology(self, **options):
+        """``build(**options)``, checked: a model file's exceptions become one clear error."""
+        from damper_casadi.symbolic import Topology
+
+        self.check_options(options)
+        if self.bundled:
+            top = self.build(**options)
+        else:
+            try:
+                top = self.build(**options)
+            except DamperCasadiError as e:
+                raise ModelFileError(f"{self.where}: build({_call(options)}) failed: {e}") from None
+            except Exception as e:  # a user's code: report what it raised, in one line
+                raise ModelFileError(
+                    f"{self.where}: build({_call(options)}) raised {type(e).__name__}: {_one_line(e)}"
+                ) from None
+        if not isinstance(top, Topology):
+            raise ModelFileError(
+                f"{self.where}: build({_call(options)}) returned {type(top).__name__}, not a "
+                f"damper_casadi.symbolic.Topology"
+            )
+        return top
+
+    def required(self, topology, **options) -> list[str]:
+        """The parameters a set must give for ``options``."""
+        if self.required_parameters is None:
+            return [s.name for s in topology.parameter_symbols]
+        fn = self.required_parameters
+        sig = inspect.signature(fn).parameters
+        return list(fn(**{k: v for k, v in options.items() if k in sig}))
+
+
+def _call(options: Mapping) -> str:
+    return ", ".join(f"{k}={v!r}" for k, v in options.items())
+
+
+def _one_line(e: BaseException) -> str:
+    return " ".join(str(e).split()) or "(no message)"
+
+
+def is_model_file(ref: str | Path) -> bool:
+    """Whether ``ref`` names a file rather than a bundled model."""
+    s = str(ref)
+    return s.endswith(".py") or "/" in s or "\\" in s
+
+
+def resolve_model(ref, relative_to: Path | None = None) -> ModelSource:
+    """The model a reference names: a bundled name, or a path to a model file (relative to
+    ``relative_to`` when given, e.g. the TOML file that names it). A :class:`ModelSource`
+    or a :class:`Model` passes through (as its source)."""
+    if isinstance(ref, ModelSource):
+        return ref
+    if isinstance(ref, Model):
+        return ref.source
+    s = str(ref)
+    if not is_model_file(s):
+        mod = model_module(s)
+        return _bundled_source(s, mod)
+    p = Path(s).expanduser()
+    if not p.is_absolute() and relative_to is not None:
+        p = Path(relative_to) / p
+    if not p.exists():
+        raise ModelFileError(f"model file '{p}' does not exist")
+    if p.is_dir():
+        raise ModelFileError(f"model file '{p}' is a directory, not a Python file")
+    if p.suffix != ".py":
+        raise ModelFileError(f"model file '{p}' is not a .py file")
+    p = p.resolve()
+    st = p.stat()
+    return _load_model_file(str(p), st.st_mtime_ns, st.st_size)
+
+
+def _bundled_source(name: str, mod: ModuleType) -> ModelSource:
+    return ModelSource(name=mod.NAME, ref=name, path=None, parameters=dict(mod.PARAMETERS), build=mod.build,
+                       description=getattr(mod, "DESCRIPTION", ""),
+                       required_parameters=getattr(mod, "required_parameters", None), module=mod)
+
+
+@functools.lru_cache(maxsize=64)
+def _load_model_file(path: str, mtime_ns: int, size: int) -> ModelSource:
+    """Execute a model file (once per content version) and check what it defines."""
+    p = Path(path)
+    where = f"model file '{p}'"
+    digest = hashlib.sha256(f"{path}:{mtime_ns}:{size}".encode()).hexdigest()[:12]
+    modname = f"damper_casadi_user_model_{digest}"
+    spec = importlib.util.spec_from_file_location(modname, p)
+    if spec is None or spec.loader is None:
+        raise ModelFileError(f"{where} cannot be loaded as a Python module")
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[modname] = mod  # dataclasses and pickling look modules up by name
+    try:
+        spec.loader.exec_module(mod)
+    except SyntaxError as e:
+        sys.modules.pop(modname, None)
+        raise ModelFileError(f"{where} has a syntax error at line {e.lineno}: {e.msg}") from None
+    except Exception as e:
+        sys.modules.pop(modname, None)
+        raise ModelFileError(f"{where} raised {type(e).__name__} while loading: {_one_line(e)}") from None
+    missing = [k for k in ("NAME", "PARAMETERS", "build") if not hasattr(mod, k)]
+    if missing:
+        raise ModelFileError(
+            f"{where} does not define {', '.join(missing)}; a model file defines NAME (a str), "
+            f"PARAMETERS (a dict of ParamSpec) and build(**options) -> Topology"
+        )
+    name = mod.NAME
+    if not (isinstance(name, str) and name.isidentifier() and not keyword.iskeyword(name)):
+        raise ModelFileError(f"{where}: NAME = {name!r} must be a Python identifier (letters, digits, _)")
+    if name in model_names():
+        raise ModelFileError(f"{where}: NAME = {name!r} is a bundled model's name; choose another")
+    params = mod.PARAMETERS
+    if not isinstance(params, Mapping):
+        raise ModelFileError(f"{where}: PARAMETERS must be a dict of name -> ParamSpec, got {type(params).__name__}")
+    for k, v in params.items():
+        if not isinstance(v, ParamSpec):
+            raise ModelFileError(f"{where}: PARAMETERS[{k!r}] is {type(v).__name__}, not a ParamSpec")
+        if v.name != k:
+            raise ModelFileError(f"{where}: PARAMETERS[{k!r}] is named {v.name!r}; the key and the name must agree")
+    if not callable(mod.build):
+        raise ModelFileError(f"{where}: build is not a function")
+    req = getattr(mod, "required_parameters", None)
+    if req is not None and not callable(req):
+        raise ModelFileError(f"{where}: required_parameters is not a function")
+    desc = getattr(mod, "DESCRIPTION", "") or (mod.__doc__ or "").strip().split("\n")[0]
+    return ModelSource(name=name, ref=str(p), path=p, parameters=dict(params), build=mod.build,
+                       description=str(desc), required_parameters=req, module=mod)
+
+
+# --- parameter sets ---------------------------------------------------------------------
 
 
 def params_dir() -> Path:
@@ -68,74 +286,174 @@ def parameter_set_path(name_or_path: str | Path) -> Path:
 
 
 @functools.lru_cache(maxsize=None)
-def _specs_by_model() -> dict[str, dict[str, ParamSpec]]:
+def _bundled_specs() -> dict[str, dict[str, ParamSpec]]:
     return {name: dict(model_module(name).PARAMETERS) for name in model_names()}
 
 
-def parameter_specs(name: str) -> dict[str, ParamSpec]:
-    """What a bundled model expects of each parameter ({} for a model that is not bundled)."""
-    return dict(_specs_by_model().get(name, {}))
+def parameter_specs(model) -> dict[str, ParamSpec]:
+    """What a model (a reference or a :class:`Model`) expects of each parameter."""
+    if isinstance(model, Model):
+        return model.specs
+    return dict(resolve_model(model).parameters)
 
 
-def model_options(name: str) -> dict[str, object]:
+def model_options(model) -> dict[str, object]:
     """The keyword options of a model's ``build`` with their defaults."""
-    sig = inspect.signature(model_module(name).build)
-    return {k: v.default for k, v in sig.parameters.items()}
+    return resolve_model(model).options()
 
 
-def load_parameters(model: str, params: str | Path = DEFAULT_PARAMS, **options) -> ParameterSet:
-    """Load and check the parameters ``model`` needs with ``options``."""
-    mod = model_module(model)
-    req_opts = {k: v for k, v in options.items() if k in inspect.signature(mod.required_parameters).parameters}
-    required = mod.required_parameters(**req_opts)
-    return load_parameter_file(
-        parameter_set_path(params), model, _specs_by_model(), required, parameter_set_path
-    )
+def load_parameters(model, params: str | Path = DEFAULT_PARAMS, **options) -> ParameterSet:
+    """Load and check the parameters ``model`` (a reference) needs with ``options``."""
+    src = resolve_model(model)
+    top = src.make_topology(**options)
+    return _load_set(src, params, src.required(top, **options))
+
+
+def _load_set(src: ModelSource, params, required: list[str]) -> ParameterSet:
+    specs = dict(_bundled_specs())
+    specs[src.name] = dict(src.parameters)
+    return load_parameter_file(parameter_set_path(params), src.name, specs, required, parameter_set_path)
 
 
 @functools.lru_cache(maxsize=32)
-def _cached_model(name: str, params: str, options: tuple) -> "Model":
-    return Model.load(name, params=params, **dict(options))
+def _cached_model(ref: str, params: str, options: tuple) -> "Model":
+    return Model.load(ref, params=params, **dict(options))
 
 
 class Model:
-    """A bundled model with checked parameters: topology, equations, CasADi functions.
+    """A model with checked parameters: topology, equations, CasADi functions.
 
-    Use :meth:`load`. Attributes ``eom``, ``dynamics`` and ``linear`` are computed on
+    Use :meth:`load` (a bundled name or a model file) or :meth:`from_topology` (a topology
+    built in Python). Attributes ``eom``, ``dynamics`` and ``linear`` are computed on
     first use and kept.
+
+    Attributes
+    ----------
+    name : str
+    topology : Topology
+    parameters : ParameterSet
+    options : dict
+    source : ModelSource
     """
 
-    def __init__(self, name: str, topology, parameters: ParameterSet, options: dict):
+    def __init__(self, name: str, topology, parameters: ParameterSet, options: dict,
+                 source: ModelSource | None = None):
         self.name = name
         self.topology = topology
         self.parameters = parameters
         self.options = dict(options)
+        self.source = source or ModelSource(name=name, ref=name, path=None, parameters={},
+                                            build=lambda: topology)
 
     @classmethod
-    def load(cls, name: str, params: str | Path = DEFAULT_PARAMS, **options) -> "Model":
-        """Build model ``name`` with ``options`` and parameter set ``params`` (name or path)."""
-        mod = model_module(name)
-        allowed = model_options(name)
-        bad = sorted(set(options) - set(allowed))
+    def load(cls, model, params: str | Path = DEFAULT_PARAMS, **options) -> "Model":
+        """Build ``model`` (a bundled name or a model file's path) with ``options`` and the
+        parameter set ``params`` (a bundled set's name or a TOML file's path)."""
+        src = resolve_model(model)
+        topology = src.make_topology(**options)
+        pset = _load_set(src, params, src.required(topology, **options))
+        return cls(src.name, topology, pset, options, src)
+
+    @classmethod
+    def cached(cls, model, params: str | Path = DEFAULT_PARAMS, **options) -> "Model":
+        """:meth:`load`, kept per process for a bundled model and set (files are re-read,
+        they may change)."""
+        if str(params) not in parameter_set_names() or is_model_file(model):
+            return cls.load(model, params=params, **options)
+        return _cached_model(str(model), str(params), tuple(sorted(options.items())))
+
+    @classmethod
+    def from_topology(cls, topology, values: Mapping, name: str | None = None,
+                      specs: Mapping[str, ParamSpec] | None = None) -> "Model":
+        """A model of a topology built in Python, ready for ``modes()``, :class:`FitProblem`,
+        root loci, random roads and :func:`~damper_casadi.codegen.export.export_c`.
+
+        Parameters
+        ----------
+        topology : Topology
+        values : mapping of str to float or str
+            Every parameter's value: an SI number, or a string with a unit
+            (``"25 kN/m"``) checked against its kind.
+        name : str, optional
+            The model's name (default: the topology's); a Python identifier.
+        specs : mapping of str to ParamSpec, optional
+            Kinds, descriptions and signs. Without a spec a parameter's kind is read from
+            where it appears (:meth:`Topology.parameter_roles`); a string value then
+            needs that kind, a number is taken as SI.
+        """
+        from damper_casadi.params import parse_value
+        from damper_casadi.symbolic import Topology
+
+        if not isinstance(topology, Topology):
+            raise DamperCasadiError(f"Model.from_topology: expected a Topology, got {type(topology).__name__}")
+        topology.validate()
+        name = name or topology.name
+        if not (isinstance(name, str) and name.isidentifier()):
+            raise DamperCasadiError(f"Model.from_topology: name {name!r} must be a Python identifier")
+        specs = dict(specs or {})
+        bad = [k for k, v in specs.items() if not isinstance(v, ParamSpec)]
         if bad:
-            raise DamperCasadiError(
-                f"model '{name}' has no option(s) {', '.join(bad)}; options: "
-                + ", ".join(f"{k}={v!r}" for k, v in allowed.items())
-            )
-        for k, v in options.items():
-            default = allowed[k]
-            if isinstance(default, bool) and not isinstance(v, bool):
-                raise DamperCasadiError(f"model '{name}': option {k}={v!r} must be true or false")
-        topology = mod.build(**options)
-        pset = load_parameters(name, params, **options)
-        return cls(name, topology, pset, options)
+            raise DamperCasadiError(f"Model.from_topology: specs[{bad[0]!r}] is not a ParamSpec")
+        used = [s.name for s in topology.parameter_symbols]
+        unknown = sorted(set(values) - set(used))
+        if unknown:
+            raise ParameterError(f"model '{name}' has no parameter(s) {', '.join(unknown)}; "
+                                 f"parameters: {', '.join(used)}")
+        missing = [k for k in used if k not in values]
+        if missing:
+            raise ParameterError(f"model '{name}': no value for parameter(s) {', '.join(missing)}")
+        roles = topology.parameter_roles()
+        full_specs = {}
+        vals: dict[str, float] = {}
+        written: dict[str, str] = {}
+        for k in used:
+            spec = specs.get(k) or ParamSpec(k, roles.get(k, "unspecified"), f"{k} (kind read from the topology)",
+                                             "nonnegative" if roles.get(k) in ("damping", "inertance") else "any")
+            full_specs[k] = spec
+            raw = values[k]
+            where = Path(f"<{name} values>")
+            if isinstance(raw, str) or spec.kind in ("dimensionless", "unspecified"):
+                vals[k] = parse_value(where, name, k, raw, spec, "si")[0]
+            elif isinstance(raw, (int, float)) and not isinstance(raw, bool):
+                # a number is SI: checked like a file's value, in its kind's SI unit
+                vals[k] = parse_value(where, name, k, f"{float(raw)!r} {spec.si_unit}", spec, "si")[0]
+            else:
+                raise ParameterError(f"{where}: {k} = {raw!r}: expected an SI number or a string with a unit")
+            written[k] = str(raw)
+        pset = ParameterSet(name=f"{name}_values", model=name, convention="si", values=vals, written=written,
+                            origin={k: "<from_topology>" for k in vals})
+        src = ModelSource(name=name, ref=name, path=None, parameters=full_specs, build=lambda: topology,
+                          description=topology.description)
+        return cls(name, topology, pset, {}, src)
 
-    @classmethod
-    def cached(cls, name: str, params: str | Path = DEFAULT_PARAMS, **options) -> "Model":
-        """:meth:`load`, kept per process for a bundled set (a file's set is re-read, it may change)."""
-        if str(params) not in parameter_set_names():
-            return cls.load(name, params=params, **options)
-        return _cached_model(name, str(params), tuple(sorted(options.items())))
+    # --- what each parameter is -------------------------------------------------------
+
+    @functools.cached_property
+    def specs(self) -> dict[str, ParamSpec]:
+        """A :class:`ParamSpec` for every parameter the topology uses: the model's own, else
+        one whose kind is read from the topology (:meth:`Topology.parameter_roles`)."""
+        roles = self.topology.parameter_roles()
+        own = dict(self.source.parameters)
+        out = {}
+        for s in self.topology.parameter_symbols:
+            k = s.name
+            out[k] = own.get(k) or ParamSpec(k, roles.get(k, "unspecified"), f"{k} (kind read from the topology)",
+                                             "any")
+        return out
+
+    def kind(self, name: str) -> str:
+        """The quantity kind of parameter ``name`` (damping, inertance, velocity, ...)."""
+        try:
+            return self.specs[name].kind
+        except KeyError:
+            raise ParameterError(f"model '{self.name}' has no parameter '{name}'; parameters: "
+                                 f"{', '.join(self.specs)}") from None
+
+    def unit(self, name: str) -> str:
+        """The SI unit of parameter ``name``."""
+        return KINDS[self.kind(name)][1]
+
+    # --- derived objects ----------------------------------------------------------------
 
     @property
     def values(self) -> dict[str, float]:
@@ -163,9 +481,18 @@ class Model:
     def modes(self):
         """Undamped natural frequencies and mode shapes (see :mod:`damper_casadi.analysis.modes`)."""
         from damper_casadi.analysis.modes import modal_analysis
+        from damper_casadi.errors import AnalysisError
 
         lm = self.linear
-        return modal_analysis(lm.M, lm.K, self.topology.coordinates, raw_units=not self.parameters.is_si)
+        try:
+            return modal_analysis(lm.M, lm.K, self.topology.coordinates, raw_units=not self.parameters.is_si)
+        except AnalysisError:
+            from damper_casadi.analysis.linear import mass_matrix_problem
+
+            why = mass_matrix_problem(self, self.values, lm.q0)
+            if why:
+                raise AnalysisError(why) from None
+            raise
 
     def p(self):
         """Parameter vector in the emitted functions' order."""

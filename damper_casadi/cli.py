@@ -17,20 +17,62 @@ from damper_casadi.errors import DamperCasadiError
 EXIT_BAD_INPUT = 2
 
 
+def _model_info(src) -> dict:
+    top = src.make_topology()
+    return {
+        "name": src.name,
+        "source": str(src.path) if src.path else "bundled",
+        "description": src.description,
+        "coordinates": [c.name for c in top.coordinates],
+        "inputs": [{"name": i.name, "unit": i.unit, "description": i.description} for i in top.inputs],
+        "outputs": [o for o in _output_names(top)],
+        "options": dict(src.options()),
+        "parameters": [{"name": k, "kind": v.kind, "unit": v.si_unit, "bound": v.bound, "description": v.description}
+                       for k, v in src.parameters.items()],
+    }
+
+
+def _output_names(top) -> list[str]:
+    from damper_casadi.symbolic import derive
+
+    return list(derive(top).output_names)
+
+
 def _cmd_models(args) -> int:
     from damper_casadi import catalog
 
+    if args.model:
+        src = catalog.resolve_model(args.model)
+        info = _model_info(src)
+        if args.json:
+            print(json.dumps(info, indent=2))
+            return 0
+        print(f"Model {info['name']} ({info['source']})")
+        if info["description"]:
+            print(f"  {info['description']}")
+        print(f"  coordinates: {', '.join(info['coordinates'])}")
+        print("  inputs:      " + ", ".join(f"{i['name']} [{i['unit']}]" if i["unit"] else i["name"]
+                                            for i in info["inputs"]))
+        print(f"  options:     {', '.join(f'{k}={v!r}' for k, v in info['options'].items()) or 'none'}")
+        print(f"  outputs:     {', '.join(info['outputs'])}")
+        print("  parameters:")
+        for prm in info["parameters"]:
+            print(f"    {prm['name']:<14} {prm['kind']:<13} [{prm['unit']}]  {prm['description']}"
+                  + ("" if prm["bound"] == "any" else f" ({prm['bound']})"))
+        return 0
+    from damper_casadi.nlp.problems import load_problem_spec, problem_names
+
     models = []
     for name in catalog.model_names():
-        mod = catalog.model_module(name)
-        top = mod.build()
+        src = catalog.resolve_model(name)
+        top = src.make_topology()
         models.append(
             {
                 "name": name,
-                "description": mod.DESCRIPTION,
+                "description": src.description,
                 "coordinates": [c.name for c in top.coordinates],
                 "inputs": [i.name for i in top.inputs],
-                "options": {k: v for k, v in catalog.model_options(name).items()},
+                "options": dict(src.options()),
             }
         )
     sets = []
@@ -46,10 +88,15 @@ def _cmd_models(args) -> int:
                 "path": str(catalog.parameter_set_path(s)),
             }
         )
+    problems = []
+    for n in problem_names():
+        spec = load_problem_spec(n)
+        problems.append({"name": n, "model": spec.model, "free": list(spec.free), "description": spec.description})
     if args.json:
-        print(json.dumps({"models": models, "parameter_sets": sets, "default_parameter_set": catalog.DEFAULT_PARAMS}, indent=2))
+        print(json.dumps({"models": models, "parameter_sets": sets, "default_parameter_set": catalog.DEFAULT_PARAMS,
+                          "problems": problems}, indent=2))
         return 0
-    print("Models:")
+    print("Models (or a model file of your own: damper-casadi models my_car.py):")
     for m in models:
         print(f"  {m['name']:<18} {m['description']}")
         print(f"  {'':<18} coordinates: {', '.join(m['coordinates'])}")
@@ -59,6 +106,11 @@ def _cmd_models(args) -> int:
     for s in sets:
         default = "  (default)" if s["name"] == catalog.DEFAULT_PARAMS else ""
         print(f"  {s['name']:<18} [{s['convention']}] {s['description']}{default}")
+    print("\nProblems (damper-casadi solve NAME, or a path to your own TOML):")
+    for pr in problems:
+        print(f"  {pr['name']:<22} {pr['model']:<16} free: {', '.join(pr['free'])}")
+        if pr["description"]:
+            print(f"  {'':<22} {pr['description']}")
     return 0
 
 
@@ -249,6 +301,7 @@ def _cmd_multistart(args) -> int:
 
 
 def _cmd_sweep(args) -> int:
+    from damper_casadi.nlp.batch import row_objective
     from damper_casadi.nlp.sweep import load_sweep, run_sweep
 
     spec = load_sweep(args.sweep)
@@ -265,7 +318,7 @@ def _cmd_sweep(args) -> int:
         for r in summary["rows"]:
             inputs = ", ".join(f"{k}={r[k]:.5g}" if isinstance(r[k], float) else f"{k}={r[k]}"
                                for k in list(r)[1:1 + len(spec.dimensions)])
-            print(f"  {r['point']:>3}  {inputs:<40} {r['status']:<18} ||dW|| = {r['objective_dW_N']:.6g} N")
+            print(f"  {r['point']:>3}  {inputs:<40} {r['status']:<18} {row_objective(r)}")
     if summary["failed"]:
         print(f"damper-casadi: error: {summary['failed']} of {summary['points']} points failed or are missing; "
               "see the status column, then re-run with --resume", file=sys.stderr)
@@ -337,7 +390,7 @@ def _cmd_export_c(args) -> int:
                        progress=say)
     check = summary.get("check")
     if args.json:
-        print(json.dumps({"out": summary["out"], "library": str(Path(summary["out"]) / summary["library"]),
+        print(json.dumps({"model": summary["model"], "out": summary["out"], "library": str(Path(summary["out"]) / summary["library"]),
                           "header": summary["header"], "functions": [f["name"] for f in summary["functions"]],
                           "cache_hit": summary["build"]["cache_hit"], "wall_s": summary["wall_s"],
                           "check": check}, indent=2))
@@ -425,7 +478,8 @@ def _cmd_rms(args) -> int:
 
 
 def _model_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("model", help="model name (see 'damper-casadi models')")
+    parser.add_argument("model", help="a bundled model's name (see 'damper-casadi models') or the path of a model "
+                                      ".py file (executed when loaded)")
     parser.add_argument("--params", default="unm_fsae_2007", metavar="NAME_OR_PATH",
                         help="parameter set name or TOML path (default: unm_fsae_2007)")
     parser.add_argument("--option", action="append", metavar="KEY=VALUE",
@@ -457,7 +511,10 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
 
-    sp_models = sub.add_parser("models", help="list the bundled models and parameter sets")
+    sp_models = sub.add_parser("models", help="list the bundled models, parameter sets and problems, or show one "
+                                              "model (a bundled name or your model file)")
+    sp_models.add_argument("model", nargs="?", help="a bundled model or a model .py file: show its parameters "
+                                                   "(kind, unit, description), inputs, outputs and options")
     sp_models.add_argument("--json", action="store_true", help="print JSON")
     sp_models.set_defaults(func=_cmd_models)
 
@@ -526,7 +583,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     sp_ex = sub.add_parser("export-c", help="generated C of a model (and a problem's objective): sources, "
                                             "library, manifest, example")
-    sp_ex.add_argument("model", help="model name (see 'damper-casadi models')")
+    sp_ex.add_argument("model", help="a bundled model's name (see 'damper-casadi models') or the path of a model "
+                                     ".py file (executed when loaded)")
     sp_ex.add_argument("--params", metavar="NAME_OR_PATH", help="parameter set name or TOML path "
                                                                 "(default: unm_fsae_2007, or the problem's)")
     sp_ex.add_argument("--problem", metavar="PROBLEM", help="also export this fit's objective and its gradient")

@@ -5,6 +5,8 @@ A parameter file looks like::
     [set]
     name = "my_car"
     base = "unm_fsae_2007"      # optional: a bundled set name or a path; override a subset
+    base_model = "half_car_4dof"  # optional: start from this model's table of the base
+                                  # (a model of your own borrowing a bundled car's values)
     convention = "si"           # "si" (default) converts to SI; "raw" keeps magnitudes as
                                 # written (the thesis's unit-inconsistent code, see below)
     description = "..."
@@ -47,6 +49,9 @@ KINDS: dict[str, tuple[str, str, str]] = {
     "force": ("[force]", "N", "'N' or 'lbf'"),
     "time": ("[time]", "s", "'s' or 'ms'"),
     "dimensionless": ("", "1", "a plain number"),
+    # a parameter of a user's topology without a ParamSpec whose role the topology does not
+    # tell (e.g. a length inside a point's position): any unit, converted to SI base units
+    "unspecified": ("", "SI", "any value with a unit, or a plain SI number"),
 }
 
 BOUNDS = ("positive", "nonnegative", "any")
@@ -85,6 +90,8 @@ class ParamSpec:
         dim, unit, example = KINDS[self.kind]
         if self.kind == "dimensionless":
             return "a dimensionless number"
+        if self.kind == "unspecified":
+            return "a value with any unit (converted to SI base units) or a plain SI number"
         article = "an" if self.kind[0] in "aeiou" else "a"
         return f"{article} {self.kind} ({dim}), e.g. {example}"
 
@@ -176,7 +183,7 @@ def parse_value(path: Path, section: str, key: str, raw, spec: ParamSpec, conven
     if isinstance(raw, bool) or not isinstance(raw, (str, int, float)):
         raise ParameterError(f"{where}: expected a string '<value> <unit>' giving {spec.expected}")
     if isinstance(raw, (int, float)):
-        if spec.kind != "dimensionless":
+        if spec.kind not in ("dimensionless", "unspecified"):
             raise ParameterError(
                 f"{where}: a bare number has no unit; write it as a string with a unit, {spec.expected}"
             )
@@ -195,7 +202,9 @@ def parse_value(path: Path, section: str, key: str, raw, spec: ParamSpec, conven
         if not isinstance(qty, ureg.Quantity):
             qty = ureg.Quantity(float(qty), "")
         dim = KINDS[spec.kind][0]
-        if spec.kind == "dimensionless":
+        if spec.kind == "unspecified":
+            value = si = float(qty.to_base_units().magnitude)
+        elif spec.kind == "dimensionless":
             if not qty.dimensionless:
                 raise ParameterError(f"{where}: has dimension {qty.dimensionality}; expected {spec.expected}")
             value = si = float(qty.to("").magnitude)
@@ -252,7 +261,7 @@ def load_parameter_file(
     meta = data.get("set", {})
     if not isinstance(meta, dict):
         raise ParameterError(f"{path}: 'set' must be a table ([set])")
-    allowed_meta = {"name", "description", "convention", "base", "source"}
+    allowed_meta = {"name", "description", "convention", "base", "base_model", "source"}
     bad = sorted(set(meta) - allowed_meta)
     if bad:
         raise ParameterError(f"{path}: [set] has unknown key(s) {', '.join(bad)}; allowed: "
@@ -269,9 +278,24 @@ def load_parameter_file(
                 bp = path.parent / bp
         else:
             bp = resolve_name(base_ref)
+        base_model = meta.get("base_model", model)
+        if not isinstance(base_model, str) or base_model not in specs_by_model:
+            raise ParameterError(
+                f"{path}: [set] base_model = {base_model!r}: the model whose table of the base set to start "
+                f"from; allowed: {', '.join(specs_by_model)}"
+            )
         base_set = load_parameter_file(
-            bp, model, specs_by_model, [], resolve_name, _seen + (path.resolve(),)
+            bp, base_model, specs_by_model, [], resolve_name, _seen + (path.resolve(),)
         )
+        if base_model != model:  # a user model borrowing a bundled model's values by name
+            mine = specs_by_model[model]
+            keep = [k for k in base_set.values if k in mine]
+            base_set = ParameterSet(
+                base_set.name, model, base_set.convention, {k: base_set.values[k] for k in keep},
+                {k: base_set.written[k] for k in keep if k in base_set.written},
+                {k: f"{base_set.origin.get(k, bp)} [{base_model}]" for k in keep}, base_set.description,
+                tuple(k for k in base_set.unconverted if k in keep),
+            )
         if convention is None:
             convention = base_set.convention
         elif convention != base_set.convention:
@@ -279,6 +303,9 @@ def load_parameter_file(
                 f"{path}: [set] convention = {convention!r} differs from its base's "
                 f"{base_set.convention!r}; a set and its base must share one convention"
             )
+    if "base_model" in meta and "base" not in meta:
+        raise ParameterError(f"{path}: [set] base_model needs a base (the set whose [{meta['base_model']}] table "
+                             f"to start from)")
     convention = convention or "si"
     if convention not in ("si", "raw"):
         raise ParameterError(f"{path}: [set] convention = {convention!r}; allowed: 'si', 'raw'")
@@ -301,6 +328,13 @@ def load_parameter_file(
                 f"known: {', '.join(specs)}"
             )
 
+    if model not in data and base_set is None and required:
+        tables = [t for t in data if t != "set"]
+        raise ParameterError(
+            f"{path}: no [{model}] table (the parameters of model '{model}'); the file has "
+            + (", ".join(f"[{t}]" for t in tables) if tables else "no model table")
+            + f". Add [{model}] with its values, or [set] base = ... to start from another set"
+        )
     values: dict[str, float] = dict(base_set.values) if base_set else {}
     written: dict[str, str] = dict(base_set.written) if base_set else {}
     origin: dict[str, str] = dict(base_set.origin) if base_set else {}

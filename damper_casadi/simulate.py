@@ -14,7 +14,7 @@ import numpy as np
 
 from damper_casadi.errors import AnalysisError, InputDataError
 from damper_casadi.inputs.lap import Lap
-from damper_casadi.inputs.roads import WheelRoads, input_matrix
+from damper_casadi.inputs.roads import WheelRoads
 
 
 @dataclass(frozen=True)
@@ -39,6 +39,8 @@ class Trajectory:
     output_names: tuple
     input_names: tuple
     method: str
+    coordinate_roles: tuple = ()  # each coordinate's role (heave, roll, pitch, wheel, other)
+    coordinate_kinds: tuple = ()  # each coordinate's kind (translation, rotation)
 
     def state(self, name: str) -> np.ndarray:
         return self.x[:, self.state_names.index(name)]
@@ -49,15 +51,24 @@ class Trajectory:
         except ValueError:
             raise KeyError(f"no output '{name}'; outputs: {', '.join(self.output_names)}") from None
 
+    def norm(self, name: str = "dW") -> float:
+        """``sqrt(sum y_i^2)`` of output ``name`` over the samples (in the output's unit)."""
+        return float(np.linalg.norm(self.output(name)))
+
     @property
     def dW_norm(self) -> float:
         """The thesis's weight-transfer norm ``||dW|| = sqrt(sum dW_i^2)`` [N] (Eq. 4.11)."""
         return float(np.linalg.norm(self.output("dW")))
 
 
-def drive_inputs(model, lap: Lap, roads: WheelRoads | None) -> np.ndarray:
-    """The (samples x inputs) matrix of a model's inputs from a lap and roads."""
-    return input_matrix(model.dynamics.input_names, lap, roads)
+def drive_inputs(model, lap: Lap, roads: WheelRoads | None, inputs: Mapping | None = None) -> np.ndarray:
+    """The (samples x inputs) matrix of a model's inputs from a lap and roads; ``inputs``
+    maps inputs that do not follow the naming convention
+    (:mod:`damper_casadi.inputs.inputmap`)."""
+    from damper_casadi.inputs import inputmap
+
+    sources = inputmap.resolve_sources(model.topology.inputs, inputs, model.name)
+    return inputmap.input_matrix(sources, lap, roads)
 
 
 def initial_state(model, values: Mapping | None = None) -> np.ndarray:
@@ -76,6 +87,7 @@ def simulate(
     method: str = "rk4",
     x0: np.ndarray | None = None,
     compiled: bool | None = False,
+    inputs: Mapping | None = None,
 ) -> Trajectory:
     """Simulate ``model`` over ``lap`` (its time grid is the step) and ``roads``.
 
@@ -92,6 +104,9 @@ def simulate(
         Take the RK4 step (and the outputs) as generated C from the build cache
         (:func:`damper_casadi.codegen.build.compiled`); same numbers, several times faster.
         ``None``: compiled when that can be done, else in CasADi's virtual machine.
+    inputs : mapping, optional
+        Input name -> source (``"lap.ay"``, ``"road.lf"``, ``"0 m"``) for inputs that do
+        not follow the naming convention (:mod:`damper_casadi.inputs.inputmap`).
     """
     dyn = model.dynamics
     vals = dict(model.values)
@@ -103,7 +118,7 @@ def simulate(
             )
         vals.update({k: float(v) for k, v in values.items()})
     p = dyn.parameter_vector(vals)
-    U = drive_inputs(model, lap, roads)
+    U = drive_inputs(model, lap, roads, inputs)
     n = lap.n
     h = lap.dt
     if x0 is None:
@@ -137,4 +152,6 @@ def simulate(
     return Trajectory(
         t=np.asarray(lap.t), x=X.T, y=Y.T, u=U, state_names=dyn.state_names,
         output_names=dyn.output_names, input_names=dyn.input_names, method=method,
+        coordinate_roles=tuple(c.role for c in model.topology.coordinates),
+        coordinate_kinds=tuple(c.kind for c in model.topology.coordinates),
     )

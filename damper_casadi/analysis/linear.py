@@ -75,8 +75,40 @@ def state_space(model, values: dict | None = None, x0: np.ndarray | None = None)
     if x0 is None:
         x0 = initial_state(model, vals)
     p = dyn.parameter_vector(vals)
+    problem = mass_matrix_problem(model, vals, np.asarray(x0)[: len(model.topology.coordinates)])
+    if problem:
+        raise AnalysisError(problem)
     A, B, Cy, Dy = (np.array(m) for m in jacobian_function(model)(x0, np.zeros(len(dyn.input_names)), p))
     if not np.all(np.isfinite(A)):
         raise AnalysisError(f"model '{model.name}': the linearisation is not finite at these parameters")
     return StateSpace(A, B, Cy, Dy, np.asarray(x0), dyn.state_names, dyn.input_names, dyn.output_names,
                       dyn.output_units, tuple(model.topology.coordinates))
+
+
+def mass_matrix_problem(model, values: dict, q: np.ndarray | None = None) -> str | None:
+    """Why the mass matrix is singular at ``values`` (and coordinates ``q``), or None.
+
+    Names each coordinate whose mass-matrix row vanishes and the parameters that vanish
+    with it (a massless node whose inerter was given ``b = 0``), with what to do about it.
+    """
+    dyn = model.dynamics
+    coords = model.topology.coordinates
+    q = np.zeros(len(coords)) if q is None else np.asarray(q, dtype=float)
+    M = np.array(dyn.mass_matrix(q, dyn.parameter_vector(values)))
+    scale = max(float(np.max(np.abs(np.diag(M)))), 1e-300)
+    if np.all(np.isfinite(M)) and np.linalg.cond(M) < 1e12:
+        return None
+    eom = model.eom
+    parts = []
+    for i, c in enumerate(coords):
+        if np.max(np.abs(M[i])) > 1e-12 * scale:
+            continue
+        syms = sorted(eom.M[i, i].free_symbols - set(eom.q), key=lambda s: s.name)
+        zero = [f"{s.name} = {values[s.name]:g}" for s in syms if s.name in values and values[s.name] == 0]
+        why = f" with {' and '.join(zero)}" if zero else ""
+        parts.append(f"coordinate '{c.name}' has no mass and no inertance{why}")
+    if not parts:
+        return (f"model '{model.name}': the mass matrix is singular at these parameters (condition number "
+                f"{np.linalg.cond(M):.3g}): some combination of coordinates carries no mass or inertance")
+    return (f"model '{model.name}': the mass matrix is singular: " + "; ".join(parts)
+            + ". Give such a node a small mass, or bound its inertance above 0")

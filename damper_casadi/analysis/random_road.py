@@ -59,8 +59,20 @@ class ResponseOutputs:
     road_inputs: tuple
 
 
-def road_inputs_of(ss, model_name: str = "the model") -> tuple:
-    names = tuple(n for n in ss.input_names if n.startswith("road") or n == "y")
+def road_inputs_of(ss, model=None) -> tuple:
+    """The inputs that are road heights: those a tyre's road depends on (read from the
+    topology; the naming convention ``road_<corner>``/``y`` without a model)."""
+    model_name = getattr(model, "name", model) or "the model"
+    if hasattr(model, "topology"):
+        from damper_casadi.symbolic.elements import Tyre
+
+        used = set()
+        for e in model.topology.elements:
+            if isinstance(e, Tyre):
+                used |= {str(s) for s in e.road.free_symbols}
+        names = tuple(n for n in ss.input_names if n in used)
+    else:
+        names = tuple(n for n in ss.input_names if n.startswith("road_") or n == "y")
     if not names:
         raise AnalysisError(f"model '{model_name}' has no road inputs (inputs: {', '.join(ss.input_names)}): "
                             "a random-road response needs a model driven by the road")
@@ -70,16 +82,18 @@ def road_inputs_of(ss, model_name: str = "the model") -> tuple:
 def response_outputs(model, ss, values: dict) -> ResponseOutputs:
     """Suspension travel (spring deflections), dynamic tyre loads and the body's vertical
     acceleration above each spring (plus the body coordinates' accelerations)."""
-    from damper_casadi.symbolic.elements import Spring
+    from damper_casadi.symbolic.elements import Spring, Tyre
 
-    road = road_inputs_of(ss, model.name)
+    road = road_inputs_of(ss, model)
     ridx = [ss.input_index(r) for r in road]
     n = ss.n
+    springs = {f"{e.name}.deflection" for e in model.topology.elements if isinstance(e, Spring)}
+    tyres = {f"{e.name}.load" for e in model.topology.elements if isinstance(e, Tyre)}
     names, units, C, D = [], [], [], []
     for i, (nm, un) in enumerate(zip(ss.output_names, ss.output_units)):
-        if nm.endswith(".deflection") and nm.startswith("spring"):
+        if nm in springs:
             names.append(nm.replace(".deflection", ".travel"))
-        elif nm.endswith(".load") and nm.startswith("tyre"):
+        elif nm in tyres:
             names.append(nm.replace(".load", ".dynamic_load"))
         else:
             continue

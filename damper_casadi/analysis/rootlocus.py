@@ -156,8 +156,6 @@ def _axle_of(damper: str) -> str | None:
 
 def gain_parameters(model, gain: str) -> tuple[list[str], list[str], str]:
     """The parameters a gain moves, the per-damper parameter list its value averages, and its unit."""
-    from damper_casadi.catalog import parameter_specs
-
     names = model.dynamics.param_names
     if gain in ("all", "front", "rear"):
         dp = damping_parameters(model)
@@ -173,8 +171,8 @@ def gain_parameters(model, gain: str) -> tuple[list[str], list[str], str]:
     if gain not in names:
         raise AnalysisError(f"unknown gain '{gain}' for model '{model.name}'; use all, front, rear or a parameter: "
                             f"{', '.join(names)}")
-    spec = parameter_specs(model.name).get(gain)
-    return [gain], [gain], spec.si_unit if spec else ""
+    spec = model.specs.get(gain)
+    return [gain], [gain], spec.si_unit if spec and spec.kind != "unspecified" else ""
 
 
 # --- sweep ------------------------------------------------------------------------------

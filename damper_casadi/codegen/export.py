@@ -51,16 +51,24 @@ def _fitted_values(path: Path, model) -> dict:
     return vals
 
 
-def _setup(model_name, params, problem, lap_file, options, fitted, quick):
+def _setup(model_ref, params, problem, lap_file, options, fitted, quick, inputs=None):
     """The model, the problem (or None), the lap and roads of the simulation, fixed values."""
-    from damper_casadi.catalog import DEFAULT_PARAMS, Model
+    from damper_casadi.catalog import DEFAULT_PARAMS, Model, resolve_model
+    from damper_casadi.nlp.problem import FitProblem
     from damper_casadi.nlp.problems import build_problem, load_problem_spec, make_lap, make_roads
 
     prob = None
-    if problem is not None:
+    if isinstance(problem, FitProblem):
+        if isinstance(model_ref, Model) and problem.model is not model_ref:
+            raise CodegenError(f"problem '{problem.name}' is a fit of another Model object than the one given")
+        prob = problem
+        model = prob.model
+        lap, roads = prob.fit_inputs()
+    elif problem is not None:
         spec = load_problem_spec(problem)
-        if spec.model != model_name:
-            raise CodegenError(f"problem '{spec.name}' is a fit of model '{spec.model}', not '{model_name}'")
+        mine = model_ref.source.ref if isinstance(model_ref, Model) else resolve_model(model_ref).ref
+        if spec.model != mine:
+            raise CodegenError(f"problem '{spec.name}' is a fit of model '{spec.model}', not '{mine}'")
         if params is not None and str(params) != spec.params:
             raise CodegenError(f"--params {params} conflicts with problem '{spec.name}', whose parameter set is "
                                f"'{spec.params}' (leave --params out)")
@@ -70,9 +78,14 @@ def _setup(model_name, params, problem, lap_file, options, fitted, quick):
         model = prob.model
         lap, roads = prob.fit_inputs()
     else:
-        model = Model.load(model_name, params=params or DEFAULT_PARAMS, **(options or {}))
+        if isinstance(model_ref, Model):
+            if params is not None or options:
+                raise CodegenError("params and options come with the Model object; give them to Model.load instead")
+            model = model_ref
+        else:
+            model = Model.load(model_ref, params=params or DEFAULT_PARAMS, **(options or {}))
         lap = make_lap("default", 0.005, lap_file, quick=quick)
-        roads = make_roads({}, lap, model)
+        roads = make_roads({}, lap, model, inputs)
     fixed = None
     if fitted is not None:
         fixed = dict(model.values)
@@ -275,12 +288,16 @@ def _place(tmp: Path, out: Path) -> None:
     tmp.rmdir()
 
 
-def export_c(model_name: str, out: str | Path, params=None, problem=None, lap_file=None, options=None,
-             fitted=None, check: bool = False, quick: bool = False, progress=None) -> dict:
+def export_c(model, out: str | Path, params=None, problem=None, lap_file=None, options=None,
+             fitted=None, check: bool = False, quick: bool = False, progress=None, inputs=None) -> dict:
     """Export a model (and a problem's objective) as C into ``out``; see the module docstring.
 
+    ``model`` is a bundled model's name, a model file's path, or a
+    :class:`~damper_casadi.catalog.Model` (e.g. from ``Model.from_topology``); ``problem`` a
+    problem name or file, or a :class:`~damper_casadi.nlp.problem.FitProblem` of that model.
     ``quick`` sizes the whole-lap simulation (and a problem's objective) for the short lap
-    of ``run --quick`` (1 s) instead of the built-in lap.
+    of ``run --quick`` (1 s) instead of the built-in lap. ``inputs`` maps the model's inputs
+    that do not follow the naming convention for the example's lap (without a problem).
 
     Returns the export's summary (the manifest plus the check report when ``check``).
     """
@@ -292,7 +309,9 @@ def export_c(model_name: str, out: str | Path, params=None, problem=None, lap_fi
         raise CodegenError(f"the folder of --out '{out}' ('{out.parent}') does not exist")
     cc = compiler()
     t0 = time.perf_counter()
-    model, prob, lap, roads, fixed = _setup(model_name, params, problem, lap_file, options, fitted, quick)
+    model, prob, lap, roads, fixed = _setup(model, params, problem, lap_file, options, fitted, quick, inputs)
+    inputs = prob.inputs if prob is not None else inputs
+    from damper_casadi.catalog import model_names
     from damper_casadi.simulate import drive_inputs, initial_state
 
     steps = lap.n - 1
@@ -310,7 +329,7 @@ def export_c(model_name: str, out: str | Path, params=None, problem=None, lap_fi
     vals = dict(fixed) if fixed is not None else dict(prob.base_values() if prob else model.values)
     x0 = initial_state(model, vals)
     p = model.dynamics.parameter_vector(vals)
-    U = drive_inputs(model, lap, roads)[:-1].T
+    U = drive_inputs(model, lap, roads, inputs)[:-1].T
     base = {"x": x0, "x0": x0, "p": p, "h": np.array([lap.dt]), "U": U,
             "u": np.zeros(len(model.dynamics.input_names)), "u_last": np.zeros(len(model.dynamics.input_names))}
     if prob is not None:  # the free parameters at the problem's start (or the fitted values)
@@ -341,8 +360,11 @@ def export_c(model_name: str, out: str | Path, params=None, problem=None, lap_fi
             "problem": prob.name if prob is not None else None,
             "state_order": [{"name": n, "unit": u} for n, u in zip(dyn.state_names, state_units(model))],
             "input_order": [{"name": n, "unit": u} for n, u in zip(dyn.input_names, input_units(model))],
-            "parameter_order": [{"name": n, "unit": u, "value": float(v)}
+            "parameter_order": [{"name": n, "unit": u, "value": float(v), "kind": model.specs[n].kind,
+                                 "description": model.specs[n].description}
                                 for n, u, v in zip(dyn.param_names, parameter_units(model), p)],
+            "model_source": str(model.source.path) if model.source.path else (
+                "bundled" if model.source.bundled and model.name in model_names() else "Model.from_topology"),
             "output_order": [{"name": n, "unit": u} for n, u in zip(dyn.output_names, dyn.output_units)],
             "lap": {"name": lap.name, "dt_s": lap.dt, "steps": steps},
             "library": f"lib{lib}.so",

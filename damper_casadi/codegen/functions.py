@@ -67,10 +67,9 @@ class Exported:
 
 def parameter_units(model) -> tuple[str, ...]:
     """SI unit of each parameter in the emitted order ('' when the model does not say)."""
-    from damper_casadi.catalog import parameter_specs
-
-    specs = parameter_specs(model.name)
-    return tuple(specs[n].si_unit if n in specs else "" for n in model.dynamics.param_names)
+    specs = model.specs
+    return tuple(specs[n].si_unit if n in specs and specs[n].kind != "unspecified" else ""
+                 for n in model.dynamics.param_names)
 
 
 def state_units(model) -> tuple[str, ...]:
@@ -198,9 +197,14 @@ def problem_functions(problem) -> list[Exported]:
                        in_names, ["dW_norm", "gradient"])
     extra = {"problem": problem.name, "steps": N, "dt_s": lap.dt,
              "fixed": {k: v for k, v in problem.base_values().items() if k not in names}}
-    J = Port("dW_norm", 1, 1, "weight-transfer norm sqrt(sum dW_i^2) over the N+1 samples", ("dW_norm",), ("N",))
-    G = Port("gradient", len(names), 1, "d||dW||/dtheta", names, tuple(f"N/({u})" for u in units))
-    return [Exported(obj, "the fit's objective ||dW|| (thesis Eq. 4.11)", ins, (J,), extra),
+    y = problem.objective_output
+    yu = dyn.output_units[dyn.output_index(y)] or "1"
+    what = "weight-transfer norm" if y == "dW" else f"norm of output '{y}'"
+    J = Port("dW_norm", 1, 1, f"{what} sqrt(sum {y}_i^2) over the N+1 samples", ("dW_norm",), (yu,))
+    G = Port("gradient", len(names), 1, f"d||{y}||/dtheta", names, tuple(f"{yu}/({u})" for u in units))
+    extra["objective_output"] = y
+    return [Exported(obj, f"the fit's objective ||{y}||" + (" (thesis Eq. 4.11)" if y == "dW" else ""), ins, (J,),
+                     extra),
             Exported(grad, "the objective and its exact (adjoint) gradient in the free parameters", ins, (J, G),
                      extra)]
 
@@ -212,6 +216,6 @@ def problem_inputs(problem, values: dict | None = None) -> dict:
     lap, roads = problem.fit_inputs()
     vals = problem.start_values()
     vals.update(values or {})
-    Uall = drive_inputs(problem.model, lap, roads)
+    Uall = drive_inputs(problem.model, lap, roads, problem.inputs)
     theta = np.array([vals[f.name] for f in problem.free])
     return {"theta": theta, "U": Uall[:-1].T, "u_last": Uall[-1], "x0": initial_state(problem.model, vals)}

@@ -214,29 +214,13 @@ def slalom_lap(
                source=f"thesis section 4.4.1: {amplitude_g} g sin({omega} t)")
 
 
-#: how the lap's channels and the wheel roads map onto model input names
-_LAP_INPUTS = {"ay": "ay", "ax": "ax", "az": "az"}
-
-
-def input_matrix(input_names, lap: Lap, roads: WheelRoads | None) -> np.ndarray:
+def input_matrix(input_names, lap: Lap, roads: WheelRoads | None, mapping=None) -> np.ndarray:
     """The model input matrix (samples x inputs) in ``input_names`` order.
 
     ``ay``, ``ax``, ``az`` come from the lap; ``road_<corner>`` and ``y`` (the quarter
-    car's road) from the wheel roads.
+    car's road) from the wheel roads; ``mapping`` maps any input explicitly (see
+    :mod:`damper_casadi.inputs.inputmap`).
     """
-    cols = []
-    for name in input_names:
-        if name in _LAP_INPUTS:
-            cols.append(np.asarray(getattr(lap, _LAP_INPUTS[name])))
-        elif name.startswith("road_") or name == "y":
-            if roads is None:
-                raise InputDataError(f"model input '{name}' needs a road (got none)")
-            corner = "lf" if name == "y" else name[len("road_"):]
-            if corner not in roads.heights:
-                raise InputDataError(f"model input '{name}': no road for corner '{corner}'")
-            cols.append(np.asarray(roads[corner]))
-        else:
-            raise InputDataError(
-                f"model input '{name}' is neither a lap channel (ay, ax, az) nor a road (road_<corner>, y)"
-            )
-    return np.column_stack(cols) if cols else np.zeros((lap.n, 0))
+    from damper_casadi.inputs import inputmap
+
+    return inputmap.input_matrix(inputmap.resolve_sources(input_names, mapping), lap, roads)

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from damper_casadi.errors import DamperCasadiError
+from damper_casadi.nlp.batch import row_objective
 
 SAME_OPTIMUM = 2e-3
 #: two optima whose objectives agree this closely (relative) and whose midpoint is no higher
@@ -168,8 +169,7 @@ def multistart(recipe, n: int, seed: int = 0, backend: str = "processes", worker
     def on_row(row):
         count[0] += 1
         if progress is not None:
-            progress(f"[{count[0]}/{len(tasks)}] {row['key']}: {row['status']}, ||dW|| = "
-                     f"{row['objective_dW_N']:.8g} N")
+            progress(f"[{count[0]}/{len(tasks)}] {row['key']}: {row['status']}, {row_objective(row, 8)}")
 
     rows = run_tasks(tasks, backend=backend, workers=workers, dask_address=dask_address, on_row=on_row)
     return _result(prob, seed, rows)
@@ -200,5 +200,5 @@ def multistart_problem(problem, n: int, seed: int = 0, progress=None) -> MultiSt
         row = _row_of("initial" if s is None else f"start_{i - 1:03d}", p)
         rows.append(row)
         if progress is not None:
-            progress(f"[{i + 1}/{n + 1}] {row['key']}: {row['status']}, ||dW|| = {row['objective_dW_N']:.8g} N")
+            progress(f"[{i + 1}/{n + 1}] {row['key']}: {row['status']}, {row_objective(row, 8)}")
     return _result(problem, seed, rows)

@@ -41,7 +41,10 @@ def _warm_start(stage: str, results: dict) -> tuple[dict, dict]:
         k4 = results.get("full7_knee4")
         if k4 is not None and k4.success:
             fixed = dict(k4.params)
-            fixed.update({k: v for k, v in k4.fixed.items() if k.startswith("vt")})
+            from damper_casadi.catalog import parameter_specs
+
+            specs = parameter_specs(k4.model)
+            fixed.update({k: v for k, v in k4.fixed.items() if k in specs and specs[k].kind == "velocity"})
     return warm, fixed
 
 
@@ -52,10 +55,13 @@ def stage_table(result) -> str:
     names = list(result.params)
     lines = [f"{'parameter':<10} {'initial':>12} {'optimal':>12}  unit"]
     for n in names:
-        a, unit = display_value(n, result.initial_params[n])
-        b, _ = display_value(n, result.params[n])
+        kind = result.kinds.get(n, "unspecified")
+        a, unit = display_value(kind, result.initial_params[n])
+        b, _ = display_value(kind, result.params[n])
         lines.append(f"{n:<10} {a:>12.4g} {b:>12.4g}  {unit}")
-    lines.append(f"{'||dW||':<10} {result.initial_objective_dW_N:>12.6g} {result.objective_dW_N:>12.6g}  N")
+    label = f"||{result.objective_output}||"
+    lines.append(f"{label:<10} {result.initial_objective_dW_N:>12.6g} {result.objective_dW_N:>12.6g}  "
+                 f"{result.objective_unit}")
     lines.append(f"status {result.status}, {result.iterations} iterations, {result.wall_s:.1f} s")
     return "\n".join(lines)
 

@@ -8,12 +8,34 @@ from damper_casadi.plotting import _plt, save_figure
 
 
 def damper_force(values: dict, axle: str, v: np.ndarray) -> np.ndarray:
-    """Force [N] of a corner's damper law at extension velocity ``v`` [m/s]."""
+    """Force [N] of a bundled car's corner damper law at extension velocity ``v`` [m/s]
+    (``c`` or ``c1, c2, vt`` with the axle's suffix)."""
     suf = {"front": "f", "rear": "r", "": ""}[axle]
     if f"c1{suf}" in values and f"vt{suf}" in values:
         c1, c2, vt = values[f"c1{suf}"], values[f"c2{suf}"], values[f"vt{suf}"]
         return c2 * v + (c1 - c2) * vt * np.tanh(v / vt)
     return values[f"c{suf}"] * v
+
+
+def damper_curves(tr) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Each damper's (velocity, force) over the lap, sorted by velocity, from a trajectory's
+    ``<damper>.velocity`` and ``<damper>.force`` outputs; dampers with identical curves
+    (the two corners of an axle) are drawn once, under the first name."""
+    out: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    for name in tr.output_names:
+        if not name.endswith(".velocity"):
+            continue
+        d = name[: -len(".velocity")]
+        if f"{d}.force" not in tr.output_names:
+            continue
+        v, f = tr.output(name), tr.output(f"{d}.force")
+        k = np.argsort(v)
+        v, f = v[k], f[k]
+        same = any(np.allclose(np.interp(v, v2, f2), f, rtol=1e-9, atol=1e-9 * max(np.max(np.abs(f)), 1.0))
+                   for v2, f2 in out.values())
+        if not same:
+            out[d] = (v, f)
+    return out
 
 
 def plot_fit(result, path=None, compare: dict | None = None):
@@ -26,60 +48,74 @@ def plot_fit(result, path=None, compare: dict | None = None):
     t = tr.t
     # chassis (Figure 5.13)
     a = fig.add_subplot(gs[0, 0])
-    for name, scale, unit in (("Z", 1000, "mm"), ("roll", 180 / np.pi, "deg"), ("pitch", 180 / np.pi, "deg")):
-        if name in tr.state_names:
-            a.plot(t, tr.state(name) * scale, lw=0.7, label=f"{name} [{unit}]")
+    n = len(tr.coordinate_roles)
+    coords = list(zip(tr.state_names[:n], tr.coordinate_roles, tr.coordinate_kinds))
+    body = [(s, k) for s, r, k in coords if r in ("heave", "roll", "pitch", "other")]
+    lin = [s for s, k in body if k == "translation"]
+    rot = [s for s, k in body if k == "rotation"]
+    for s in lin:
+        a.plot(t, tr.state(s) * 1000, lw=0.7, label=s)
+    a.set_ylabel("displacement [mm]")
+    if rot:
+        a2 = a.twinx()
+        for i, s in enumerate(rot):
+            a2.plot(t, np.degrees(tr.state(s)), lw=0.7, ls="--", color=f"C{len(lin) + i}", label=s)
+        a2.set_ylabel("angle [deg] (dashed)")
+        a2.legend(fontsize=8, loc="lower right")
     a.set_title("chassis motion (optimal)")
     a.set_xlabel("time [s]")
-    a.legend(fontsize=8)
+    if lin:
+        a.legend(fontsize=8, loc="upper right")
     a.grid(alpha=0.3)
     # wheels (Figure 5.14)
     b = fig.add_subplot(gs[0, 1], sharex=a)
-    wheel = [s for s in tr.state_names if s.startswith("z") and not s.endswith("_dot") and s != "Z"]
+    wheel = [s for s, r, _ in coords if r == "wheel"]
     for s in wheel:
         b.plot(t, tr.state(s) * 1000, lw=0.6, label=s)
-    b.set_title("wheel motion [mm] (optimal)")
+    b.set_title("wheel motion (optimal)" if wheel else "no wheel coordinates in this model")
+    b.set_ylabel("displacement [mm]")
     b.set_xlabel("time [s]")
     if wheel:
         b.legend(fontsize=8, ncol=4)
     b.grid(alpha=0.3)
     # tyre loads and transfer (Figure 5.15)
     c = fig.add_subplot(gs[1, :], sharex=a)
-    if "F_left" in tr.output_names:
+    if "F_left" in tr.output_names and "F_right" in tr.output_names:
         c.plot(t, tr.output("F_left"), lw=0.6, label="left")
         c.plot(t, tr.output("F_right"), lw=0.6, label="right")
+        c.set_title("left and right tyre loads (optimal)")
+    else:  # each tyre's load output
+        for name in tr.output_names:
+            if name.endswith(".load"):
+                c.plot(t, tr.output(name), lw=0.6, label=name[: -len(".load")])
+        c.set_title("tyre loads (optimal)")
     c.set_ylabel("vertical load [N]")
-    c.set_title("left and right tyre loads (optimal)")
     c.legend(fontsize=8)
     c.grid(alpha=0.3)
     d = fig.add_subplot(gs[2, 0], sharex=a)
-    d.plot(t, tr0.output("dW"), lw=0.6, color="0.6", label=f"initial, ||dW|| = {result.initial_objective_dW_N:.6g} N")
-    d.plot(t, tr.output("dW"), lw=0.6, color="C3", label=f"optimal, ||dW|| = {result.objective_dW_N:.6g} N")
+    y = result.objective_output
+    unit = f" {result.objective_unit}" if result.objective_unit else ""
+    d.plot(t, tr0.output(y), lw=0.6, color="0.6", label=f"initial, ||{y}|| = {result.initial_objective_dW_N:.6g}{unit}")
+    d.plot(t, tr.output(y), lw=0.6, color="C3", label=f"optimal, ||{y}|| = {result.objective_dW_N:.6g}{unit}")
     d.set_xlabel("time [s]")
     d.set_ylabel("F_right - F_left [N]")
-    d.set_title("lateral load transfer")
+    d.set_title("lateral load transfer" if y == "dW" else f"objective output {y}")
     d.legend(fontsize=8)
     d.grid(alpha=0.3)
-    # force-velocity
+    # force-velocity: each damper's law over the velocities the lap produced
     e = fig.add_subplot(gs[2, 1])
-    vals_opt = dict(result.fixed)
-    vals_opt.update(result.params)
-    vals_ini = dict(result.fixed)
-    vals_ini.update(result.initial_params)
-    v = np.linspace(-0.3, 0.3, 301)
-    axles = ["front", "rear"] if any(k.endswith("f") for k in vals_opt if k.startswith("c")) else [""]
     drawn = False
-    for ax_name in axles:
-        try:
-            e.plot(v, damper_force(vals_ini, ax_name, v), ls=":", lw=1, label=f"initial {ax_name}".strip())
-            e.plot(v, damper_force(vals_opt, ax_name, v), lw=1.2, label=f"optimal {ax_name}".strip())
-            drawn = True
-        except KeyError:
-            pass
-    for label, vals in (compare or {}).items():
-        for ax_name in axles:
+    ini = damper_curves(tr0)
+    for i, (dname, (v, f)) in enumerate(damper_curves(tr).items()):
+        if dname in ini:
+            e.plot(*ini[dname], ls=":", lw=1, color=f"C{i}", label=f"initial {dname}")
+        e.plot(v, f, lw=1.2, color=f"C{i}", label=f"optimal {dname}")
+        drawn = True
+    for j, (label, vals) in enumerate((compare or {}).items()):
+        for ax_name in ("front", "rear", ""):
             try:
-                e.plot(v, damper_force(vals, ax_name, v), ls="--", lw=0.9, label=f"{label} {ax_name}".strip())
+                vv = np.linspace(-0.3, 0.3, 301)
+                e.plot(vv, damper_force(vals, ax_name, vv), ls="--", lw=0.9, label=f"{label} {ax_name}".strip())
             except KeyError:
                 pass
     if drawn:

@@ -78,11 +78,15 @@ class FitResult:
     multiple_shooting_dW_N: float | None = None
     timings: dict = field(default_factory=dict)
     options: dict = field(default_factory=dict)
+    kinds: dict = field(default_factory=dict)  # parameter name -> quantity kind (damping, ...)
+    objective_output: str = "dW"
+    objective_unit: str = "N"
 
     @property
     def params_display(self) -> dict:
-        """Values in the thesis's units: damping in lbf*s/in, knee velocity in in/s, inertance in kg."""
-        return {k: display_value(k, v) for k, v in self.params.items()}
+        """Values in the thesis's units: damping in lbf*s/in, knee velocity in in/s, inertance
+        in kg, others in SI (by each parameter's kind, see :func:`display_value`)."""
+        return {k: display_value(self.kinds.get(k, "unspecified"), v) for k, v in self.params.items()}
 
     def to_dict(self) -> dict:
         d = {
@@ -92,7 +96,10 @@ class FitResult:
             "status": self.status,
             "objective_dW_N": self.objective_dW_N,
             "initial_objective_dW_N": self.initial_objective_dW_N,
+            "objective_output": self.objective_output,
+            "objective_unit": self.objective_unit,
             "params": dict(self.params),
+            "kinds": dict(self.kinds),
             "initial_params": dict(self.initial_params),
             "params_display": {k: {"value": v[0], "unit": v[1]} for k, v in self.params_display.items()},
             "fixed": dict(self.fixed),
@@ -111,14 +118,16 @@ class FitResult:
         return plot_fit(self, path)
 
 
-def display_value(name: str, v: float) -> tuple[float, str]:
-    if name.startswith("c"):
+def display_value(kind: str, v: float) -> tuple[float, str]:
+    """A value [SI] of a parameter of quantity ``kind`` in the thesis's units: damping in
+    lbf*s/in, velocities in in/s, others in their SI unit."""
+    from damper_casadi.params import KINDS
+
+    if kind == "damping":
         return v / LBF_S_PER_IN, "lbf*s/in"
-    if name.startswith("vt"):
+    if kind == "velocity":
         return v / INCH, "in/s"
-    if name.startswith("b"):
-        return v, "kg"
-    return v, "SI"
+    return v, KINDS.get(kind, ("", "SI", ""))[1]
 
 
 @dataclass(frozen=True)
@@ -142,6 +151,12 @@ class FitProblem:
         Constrain each knee damper's high-speed slope below its low-speed slope.
     wheel_travel : float or None
         Bound on every spring's deflection from static [m] at every sample (FSAE: 1 in).
+    inputs : dict
+        Input name -> source (``"lap.ay"``, ``"road.lf"``, ``"0 m"``) for the inputs that do
+        not follow the naming convention (:mod:`damper_casadi.inputs.inputmap`).
+    objective_output : str
+        The model output whose sum of squares is minimised (``dW``, the thesis's lateral
+        load transfer, by default).
     hessian : {"limited-memory", "exact"}
     transcription : {"multiple_shooting", "single_shooting"}
         Multiple shooting (interval start states are decision variables) or the reduced
@@ -173,8 +188,18 @@ class FitProblem:
     max_iter: int = 200
     tol: float = 1e-8
     description: str = ""
+    inputs: dict = field(default_factory=dict)
+    objective_output: str = "dW"
 
     def __post_init__(self) -> None:
+        from damper_casadi.inputs.inputmap import resolve_sources
+
+        resolve_sources(self.model.topology.inputs, self.inputs, self.model.name)  # every input has a source
+        if self.objective_output not in self.model.dynamics.output_names:
+            raise DamperCasadiError(
+                f"problem '{self.name}': model '{self.model.name}' has no output '{self.objective_output}' to "
+                f"minimise; outputs: {', '.join(self.model.dynamics.output_names)}"
+            )
         dyn_params = set(self.model.dynamics.param_names)
         bad = [f.name for f in self.free if f.name not in dyn_params]
         bad += [k for k in self.fixed if k not in dyn_params]
@@ -198,14 +223,12 @@ class FitProblem:
                     f"[{f.lower:g}, {f.upper:g}]"
                 )
         if self.c2_le_c1:
-            for f in self.free:
-                if f.name.startswith("c2"):
-                    c1 = "c1" + f.name[2:]
-                    if self.value(c1) < f.lower and c1 not in names:
-                        raise DamperCasadiError(
-                            f"problem '{self.name}': c2 <= c1 cannot hold: {c1} = {self.value(c1):g} is fixed below "
-                            f"the lower bound of {f.name} ({f.lower:g})"
-                        )
+            for lo, hi in self.ordered_pairs():
+                if lo in names and hi not in names and self.value(hi) < self.free[names.index(lo)].lower:
+                    raise DamperCasadiError(
+                        f"problem '{self.name}': {lo} <= {hi} cannot hold: {hi} = {self.value(hi):g} is fixed below "
+                        f"the lower bound of {lo} ({self.free[names.index(lo)].lower:g})"
+                    )
         if self.transcription not in ("multiple_shooting", "single_shooting"):
             raise DamperCasadiError(
                 f"problem '{self.name}': transcription={self.transcription!r}; allowed: multiple_shooting, single_shooting"
@@ -227,6 +250,12 @@ class FitProblem:
     #: the integration error (a 2DOF roll fit once "found" a 500-fold lower ||dW|| there).
     MAX_LAMBDA_H = 1.5
 
+    def ordered_pairs(self) -> list[tuple[str, str]]:
+        """The ``(lo, hi)`` pairs of ``c2_le_c1`` (each knee law's ``(c2, c1)``, read from the
+        topology's damper laws) in which at least one side is free."""
+        names = {f.name for f in self.free}
+        return [(lo, hi) for lo, hi in self.model.topology.ordered_parameter_pairs() if lo in names or hi in names]
+
     def fastest_mode(self, values: dict) -> float:
         """|lambda|max [1/s] of the model linearised about static equilibrium at ``values``."""
         from damper_casadi.analysis.linear import state_space
@@ -236,10 +265,12 @@ class FitProblem:
     def check_step(self) -> None:
         """Refuse bounds under which the RK4 step would misrepresent the fastest mode."""
         vals = self.start_values()
-        for f in self.free:
-            if f.name.startswith("c") or f.name.startswith("b"):
-                if math.isfinite(f.upper):
-                    vals[f.name] = f.upper if f.name.startswith("c") else f.lower
+        for f in self.free:  # the stiffest corner of the box: most damping, least inertance
+            kind = self.model.kind(f.name)
+            if kind == "damping" and math.isfinite(f.upper):
+                vals[f.name] = f.upper
+            elif kind == "inertance":
+                vals[f.name] = f.lower
         lam = self.fastest_mode(vals)
         h = self.lap.dt
         if lam * h > self.MAX_LAMBDA_H:
@@ -277,7 +308,7 @@ class FitProblem:
         vals = self.start_values()
         vals.update(values or {})
         lap, roads = self.fit_inputs()
-        return simulate(self.model, lap, roads, vals, compiled=self.compile_mode())
+        return simulate(self.model, lap, roads, vals, compiled=self.compile_mode(), inputs=self.inputs)
 
     def compile_mode(self) -> bool | None:
         """``True``: the RK4 step runs as compiled C, failures raise; ``None``: compiled when
@@ -303,8 +334,8 @@ class FitProblem:
         return lap, None if self.roads is None else self.roads.head(n)
 
     def objective(self, values: dict | None = None) -> float:
-        """||dW|| [N] by plain simulation."""
-        return self.simulate(values).dW_norm
+        """The norm of the objective output (||dW|| [N] by default) by plain simulation."""
+        return self.simulate(values).norm(self.objective_output)
 
     # --- transcription ----------------------------------------------------------------
 
@@ -339,7 +370,7 @@ def load_transfer_sweep(problem: FitProblem, theta, x0, U, u_last):
     for k, f in enumerate(problem.free):
         pfull[names.index(f.name)] = theta[k]
     x, u, p, h = ca.SX.sym("x", nx), ca.SX.sym("u", nu), ca.SX.sym("p", npar), ca.SX.sym("h")
-    idx = dyn.output_index("dW")
+    idx = dyn.output_index(problem.objective_output)
     step = ca.Function("dW_step", [x, u, p, h], [dyn.rk4_step(x, u, p, h), dyn.outputs(x, u, p)[idx]], SX_OPTIONS)
     X, Y = step.mapaccum("sweep", U.shape[1])(x0, U, pfull, problem.lap.dt)
     return ca.horzcat(Y, dyn.outputs(X[:, -1], u_last, pfull)[idx])
@@ -372,7 +403,7 @@ class Transcription:
         M = problem.steps_per_interval
         K = (lap.n - 1) // M
         self.M, self.K, self.N = M, K, K * M
-        Uall = drive_inputs(model, lap, problem.roads)
+        Uall = drive_inputs(model, lap, problem.roads, problem.inputs)
         self.U = Uall[: self.N]  # N x nu (inputs of each step)
         self.u_last = Uall[self.N]
         self.h = lap.dt
@@ -384,13 +415,15 @@ class Transcription:
         p = ca.SX.sym("p", npar)
         h = ca.SX.sym("h")
         y = dyn.outputs(x, u, p)
-        extra = [y[dyn.output_index("dW")]]
+        extra = [y[dyn.output_index(problem.objective_output)]]
         self.travel_names = []
         if problem.wheel_travel is not None:
-            for nm in dyn.output_names:
-                if nm.startswith("spring_") and nm.endswith(".deflection"):
-                    self.travel_names.append(nm)
-                    extra.append(y[dyn.output_index(nm)])
+            from damper_casadi.symbolic import Spring
+
+            for e in model.topology.elements:
+                if isinstance(e, Spring):
+                    self.travel_names.append(f"{e.name}.deflection")
+                    extra.append(y[dyn.output_index(f"{e.name}.deflection")])
         step = ca.Function("step", [x, u, p, h], [dyn.rk4_step(x, u, p, h), ca.vertcat(*extra)], SX_OPTIONS)
         self.compile_error = None
         mode = problem.compile_mode()
@@ -425,18 +458,20 @@ class Transcription:
             ubg = [np.zeros(nx * K)]
         # the last sample's load transfer, from the final shooting state and the last input
         ulast = ca.MX.sym("ulast", nu)
-        dW_last = dyn.outputs(x_final, ulast, pfull)[dyn.output_index("dW")]
+        dW_last = dyn.outputs(x_final, ulast, pfull)[dyn.output_index(problem.objective_output)]
         dW = ca.horzcat(Y[0, :], dW_last)
         J = ca.sumsqr(dW) / Jpar
         if problem.c2_le_c1:
-            for k, n in enumerate(self.free_names):
-                if n.startswith("c2"):
-                    c1 = "c1" + n[2:]
-                    c1v = self.scale[self.free_names.index(c1)] * z[self.free_names.index(c1)] if c1 in self.free_names \
-                        else self.p_base[names.index(c1)]
-                    g.append(self.scale[k] * z[k] - c1v)
-                    lbg.append([-np.inf])
-                    ubg.append([0.0])
+            def value(n):  # a free parameter's scaled variable, or a fixed value
+                if n in self.free_names:
+                    k = self.free_names.index(n)
+                    return self.scale[k] * z[k]
+                return self.p_base[names.index(n)]
+
+            for lo, hi in problem.ordered_pairs():
+                g.append(value(lo) - value(hi))
+                lbg.append([-np.inf])
+                ubg.append([0.0])
         if self.travel_names:
             from damper_casadi.simulate import initial_state
 
@@ -488,7 +523,7 @@ class Transcription:
         t_start = time.perf_counter()
         x0 = initial_state(prob.model, prob.start_values())
         init_traj = prob.simulate()
-        J0 = max(init_traj.dW_norm ** 2, 1e-12)
+        J0 = max(init_traj.norm(prob.objective_output) ** 2, 1e-12)
         nX = 0 if self.single else self.nx * self.K
         X0 = np.zeros((self.nx, 0)) if self.single else self.initial_guess(self.z0, x0)
         w0 = np.concatenate([self.z0, X0.T.ravel()])
@@ -539,8 +574,8 @@ class Transcription:
             wall_s=time.perf_counter() - t_start + self.build_s,
             params={n: vals[n] for n in self.free_names},
             initial_params={f.name: prob.start_value(f) for f in prob.free},
-            objective_dW_N=traj.dW_norm if traj is not None else float("nan"),
-            initial_objective_dW_N=init_traj.dW_norm,
+            objective_dW_N=traj.norm(prob.objective_output) if traj is not None else float("nan"),
+            initial_objective_dW_N=init_traj.norm(prob.objective_output),
             fixed={k: v for k, v in prob.base_values().items() if k not in self.free_names},
             trajectory=traj,
             initial_trajectory=init_traj,
@@ -551,6 +586,9 @@ class Transcription:
                      **({"compile_error": self.compile_error} if self.compile_error else {}),
                      "steps_per_interval": self.M, "intervals": self.K,
                      "dt": self.h, "samples": self.N + 1},
+            kinds={f.name: prob.model.kind(f.name) for f in prob.free},
+            objective_output=prob.objective_output,
+            objective_unit=self.dyn.output_units[self.dyn.output_index(prob.objective_output)],
         )
         if not success and raise_on_failure:
             raise SolveError(

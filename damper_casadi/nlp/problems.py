@@ -5,8 +5,9 @@
     [problem]
     name = "full7_knee4"
     description = "..."
-    model = "full_car_7dof"
+    model = "full_car_7dof"             # a bundled model, or a model file: "my_car.py"
     params = "unm_fsae_2007"            # a bundled set or a path
+                                        # (paths are relative to this file)
     options = { damper = "knee", tyre_liftoff = true, inerters = false }
 
     [lap]
@@ -17,6 +18,8 @@
     kind = "iso8608"                    # iso8608 | uniform | none
     class = "B"
     seed = 1
+    wheelbase = "1.524 m"               # optional: the rear wheels' delay and the track
+    track = "1.24 m"                    # width (default: the model's Lf + Lr, tf/tr or L)
 
     [free]                              # bounds and optional start values, with units
     c1f = { lower = "0 N*s/m", upper = "50000 N*s/m" }
@@ -29,6 +32,13 @@
     c2_le_c1 = false
     wheel_travel = "1 in"               # optional
 
+    [inputs]                            # optional: inputs outside the naming convention
+    my_road = "road.lf"                 # lap.ay | lap.ax | lap.az | lap.speed | road.<corner> |
+    lat = "lap.ay"                      # a constant with a unit ("0 m")
+
+    [objective]
+    output = "dW"                       # the model output whose sum of squares is minimised
+
     [solver]
     steps_per_interval = 50
     hessian = "limited-memory"
@@ -40,7 +50,7 @@ from __future__ import annotations
 
 import math
 import tomllib
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 
@@ -91,6 +101,8 @@ class ProblemSpec:
     hessian: str
     max_iter: int
     transcription: str = "multiple_shooting"
+    inputs: dict = field(default_factory=dict)  # input name -> source string
+    objective_output: str = "dW"
 
 
 def _si(path: Path, table: str, key: str, raw, spec: ParamSpec) -> float:
@@ -113,7 +125,7 @@ def load_problem_spec(ref: str | Path) -> ProblemSpec:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as e:
         raise ParameterError(f"problem file '{path}' is not valid TOML: {e}") from None
-    allowed = {"problem", "lap", "road", "free", "fixed", "constraints", "solver"}
+    allowed = {"problem", "lap", "road", "free", "fixed", "constraints", "solver", "inputs", "objective"}
     bad = sorted(set(data) - allowed)
     if bad:
         raise ParameterError(f"problem file '{path}': unknown table(s) {', '.join(bad)}; allowed: {', '.join(sorted(allowed))}")
@@ -126,20 +138,32 @@ def load_problem_spec(ref: str | Path) -> ProblemSpec:
     unknown = sorted(set(pr) - {"name", "description", "model", "params", "options"})
     if unknown:
         raise ParameterError(f"problem file '{path}': [problem] has unknown key(s) {', '.join(unknown)}")
-    model = pr["model"]
+    if not isinstance(pr["model"], str):
+        raise ParameterError(f"problem file '{path}': [problem] model must be a string (a bundled model's "
+                             f"name or a path to a model .py file)")
     try:
-        mod = catalog.model_module(model)
+        src = catalog.resolve_model(pr["model"], relative_to=path.parent)
     except UnknownNameError as e:
         raise UnknownNameError(f"problem file '{path}': [problem] model: {e}") from None
-    options = dict(pr.get("options", {}))
-    allowed_opts = catalog.model_options(model)
+    model = src.ref
+    options = pr.get("options", {})
+    if not isinstance(options, dict):
+        raise ParameterError(f"problem file '{path}': [problem] options must be a table, e.g. "
+                             f"options = {{ damper = \"knee\" }}")
+    options = dict(options)
+    allowed_opts = src.options()
     bad = sorted(set(options) - set(allowed_opts))
     if bad:
         raise ParameterError(
-            f"problem file '{path}': [problem] options has unknown option(s) {', '.join(bad)} for model '{model}'; "
-            f"options: {', '.join(allowed_opts)}"
+            f"problem file '{path}': [problem] options has unknown option(s) {', '.join(bad)} for model "
+            f"'{src.name}'; options: {', '.join(allowed_opts) or 'none'}"
         )
-    specs = mod.PARAMETERS
+    specs = src.parameters
+    params = pr.get("params", catalog.DEFAULT_PARAMS)
+    if not isinstance(params, str):
+        raise ParameterError(f"problem file '{path}': [problem] params must be a string (a set name or a path)")
+    if params not in catalog.parameter_set_names() and not Path(params).is_absolute():
+        params = str(path.parent / params)
 
     lap = data.get("lap", {})
     bad = sorted(set(lap) - {"source", "dt"})
@@ -158,12 +182,15 @@ def load_problem_spec(ref: str | Path) -> ProblemSpec:
     kind = road.get("kind", "iso8608")
     if kind not in ROAD_KINDS:
         raise ParameterError(f"problem file '{path}': [road] kind = {kind!r}; allowed: {', '.join(ROAD_KINDS)}")
-    bad = sorted(set(road) - {"kind", "class", "seed", "amplitude"})
+    bad = sorted(set(road) - {"kind", "class", "seed", "amplitude", "wheelbase", "track"})
     if bad:
-        raise ParameterError(f"problem file '{path}': [road] has unknown key(s) {', '.join(bad)}")
-    if "amplitude" in road:
-        road["amplitude"] = _si(path, "road", "amplitude", road["amplitude"],
-                                _spec("amplitude", "length", "road noise amplitude", "positive"))
+        raise ParameterError(f"problem file '{path}': [road] has unknown key(s) {', '.join(bad)}; allowed: "
+                             f"kind, class, seed, amplitude, wheelbase, track")
+    for key, what in (("amplitude", "road noise amplitude"), ("wheelbase", "distance from the front to the rear "
+                                                                          "wheels' road"),
+                      ("track", "distance between the left and right wheels' road tracks")):
+        if key in road:
+            road[key] = _si(path, "road", key, road[key], _spec(key, "length", what, "positive"))
 
     free_t = data.get("free", {})
     if not free_t:
@@ -203,6 +230,22 @@ def load_problem_spec(ref: str | Path) -> ProblemSpec:
     if "wheel_travel" in cons:
         travel = _si(path, "constraints", "wheel_travel", cons["wheel_travel"],
                      _spec("wheel_travel", "length", "wheel travel limit", "positive"))
+    inputs = data.get("inputs", {})
+    if not isinstance(inputs, dict):
+        raise ParameterError(f"problem file '{path}': 'inputs' must be a table ([inputs])")
+    from damper_casadi.inputs.inputmap import parse_source
+
+    for key, raw in inputs.items():
+        parse_source(raw, f"problem file '{path}': [inputs] {key}")  # checked again against the model's inputs
+    obj = data.get("objective", {})
+    if not isinstance(obj, dict):
+        raise ParameterError(f"problem file '{path}': 'objective' must be a table ([objective])")
+    bad = sorted(set(obj) - {"output"})
+    if bad:
+        raise ParameterError(f"problem file '{path}': [objective] has unknown key(s) {', '.join(bad)}; allowed: output")
+    output = obj.get("output", "dW")
+    if not isinstance(output, str) or not output:
+        raise ParameterError(f"problem file '{path}': [objective] output = {output!r} must name a model output")
     sol = data.get("solver", {})
     bad = sorted(set(sol) - {"steps_per_interval", "hessian", "max_iter", "transcription"})
     if bad:
@@ -212,7 +255,7 @@ def load_problem_spec(ref: str | Path) -> ProblemSpec:
         name=str(pr.get("name", path.stem)),
         description=str(pr.get("description", "")),
         model=model,
-        params=str(pr.get("params", catalog.DEFAULT_PARAMS)),
+        params=str(params),
         options=options,
         lap_source=source,
         dt=float(dt),
@@ -225,6 +268,8 @@ def load_problem_spec(ref: str | Path) -> ProblemSpec:
         hessian=str(sol.get("hessian", "limited-memory")),
         max_iter=int(sol.get("max_iter", 200)),
         transcription=str(sol.get("transcription", "multiple_shooting")),
+        inputs=dict(inputs),
+        objective_output=output,
     )
 
 
@@ -257,12 +302,33 @@ def make_lap(source: str, dt: float, lap_file: str | Path | None = None, quick: 
     return lap
 
 
-def make_roads(road: dict, lap, model):
-    """Wheel roads for a model from a problem's [road] table."""
+#: the road geometry of a model that gives neither [road] wheelbase/track nor the bundled
+#: cars' geometry parameters (about the FSAE car's: 1.52 m, 1.24 m)
+DEFAULT_WHEELBASE = 0.78 + 0.74
+DEFAULT_TRACK = 2 * 0.62
+
+
+def road_geometry(road: dict, model) -> tuple[float, float]:
+    """(wheelbase, track width) [m] of the wheel roads: the [road] table's ``wheelbase`` and
+    ``track``, else the bundled cars' geometry parameters (``Lf + Lr``; ``(tf + tr)/2`` or
+    ``2 L``), else the defaults above."""
+    v = model.values
+    wheelbase = road.get("wheelbase")
+    if wheelbase is None:
+        wheelbase = v["Lf"] + v["Lr"] if "Lf" in v and "Lr" in v else DEFAULT_WHEELBASE
+    width = road.get("track")
+    if width is None:
+        width = (v["tf"] + v["tr"]) / 2 if "tf" in v and "tr" in v else 2 * v["L"] if "L" in v else DEFAULT_TRACK
+    return float(wheelbase), float(width)
+
+
+def make_roads(road: dict, lap, model, inputs: dict | None = None):
+    """Wheel roads for a model from a problem's [road] table (None when no input is a road)."""
     from damper_casadi.inputs.roads import flat, iso8608_profile, uniform_noise, wheel_roads
 
-    names = model.dynamics.input_names
-    if not any(n.startswith("road_") or n == "y" for n in names):
+    from damper_casadi.inputs.inputmap import needs_roads, resolve_sources
+
+    if not needs_roads(resolve_sources(model.topology.inputs, inputs, model.name)):
         return None
     kind = road.get("kind", "iso8608")
     seed = int(road.get("seed", 1))
@@ -272,9 +338,7 @@ def make_roads(road: dict, lap, model):
         if "amplitude" in road:
             return uniform_noise(lap, amplitude=float(road["amplitude"]), seed=seed)
         return uniform_noise(lap, seed=seed)  # the thesis's +/- 0.005 in
-    v = model.values
-    wheelbase = v.get("Lf", 0.78) + v.get("Lr", 0.74)
-    width = (v["tf"] + v["tr"]) / 2 if "tf" in v else 2 * v.get("L", 0.62)
+    wheelbase, width = road_geometry(road, model)
     length = lap.meta.get("track_length_m") or float(lap.travelled[-1] + wheelbase + 1.0)
     # the road's band stops well below the spatial Nyquist of the lap's samples
     n_max = min(3.0, 1.0 / (4.0 * max(float(np.max(lap.speed)), 1.0) * lap.dt))
@@ -291,7 +355,7 @@ def build_problem(spec: ProblemSpec, lap_file=None, quick: bool = False, warm: d
 
     model = Model.cached(spec.model, params=spec.params, **spec.options)
     lap = make_lap(spec.lap_source, spec.dt, lap_file, quick)
-    roads = make_roads(spec.road, lap, model)
+    roads = make_roads(spec.road, lap, model, spec.inputs)
     fixed = dict(spec.fixed)
     fixed.update(fixed_extra or {})
     free = []
@@ -318,5 +382,7 @@ def build_problem(spec: ProblemSpec, lap_file=None, quick: bool = False, warm: d
         transcription=spec.transcription,
         compiled=compiled,
         description=spec.description,
+        inputs=dict(spec.inputs),
+        objective_output=spec.objective_output,
     )
 

@@ -45,6 +45,7 @@ from pathlib import Path
 import numpy as np
 
 from damper_casadi.errors import DamperCasadiError, ParameterError
+from damper_casadi.nlp.batch import objective_label, row_objective
 from damper_casadi.textfile import read_text
 
 ROAD_KEYS = ("road.class", "road.seed", "road.kind", "road.amplitude")
@@ -260,8 +261,8 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, backend: str = "processes", 
     def on_row(row):
         count[0] += 1
         _append(journal, row)
-        say(f"[{count[0]}/{len(todo)}] point {row.get('point')}: {row['status']}, ||dW|| = "
-            f"{row['objective_dW_N']:.6g} N ({row['wall_s']:.1f} s)")
+        say(f"[{count[0]}/{len(todo)}] point {row.get('point')}: {row['status']}, {row_objective(row)} "
+            f"({row['wall_s']:.1f} s)")
 
     if spec.starts > 1:
         run_tasks([MultiStartTask(k, r, tuple(e.items()), spec.starts, spec.seed) for k, r, e in todo],
@@ -322,18 +323,21 @@ def write_outputs(spec: SweepSpec, out: Path, rows: list) -> dict:
                                  for k, v in cols.items()}), tmp)
         os.replace(tmp, out / "sweep.parquet")
         files.append("sweep.parquet")
-    plot_sweep(spec, head, table, out / "sweep.png")
+    label = next((r.get("objective_label") for r in rows if r and r.get("objective_label")), objective_label())
+    plot_sweep(spec, head, table, out / "sweep.png", label)
     files.append("sweep.png")
     ok = sum(1 for r in rows if r and r.get("success"))
     summary = {"name": spec.name, "problem": spec.problem, "points": len(spec.points), "succeeded": ok,
                "failed": len(spec.points) - ok, "dimensions": list(spec.dimensions), "out": str(out),
-               "files": files, "rows": [dict(zip(head, r)) for r in table]}
+               "files": files, "objective_label": label,
+               "rows": [{**dict(zip(head, r)), "objective_label": label} for r in table]}
     write_atomic(out / "sweep.json", json.dumps(summary, indent=2, default=str))
     return summary
 
 
-def plot_sweep(spec: SweepSpec, head: list, table: list, path: Path) -> None:
-    """Optimal parameters and ||dW|| against one swept input, or a heat map of ||dW|| for two."""
+def plot_sweep(spec: SweepSpec, head: list, table: list, path: Path, label: str = "||dW|| [N]") -> None:
+    """Optimal parameters and the objective (``label``) against one swept input, or a heat
+    map of the objective for two."""
     from damper_casadi.plotting import _plt, save_figure
 
     plt = _plt()
@@ -349,7 +353,7 @@ def plot_sweep(spec: SweepSpec, head: list, table: list, path: Path) -> None:
         ys = sorted({pt[dims[1]] for pt in spec.points})
         fig, axes = plt.subplots(1, 1 + len(free_cols), figsize=(5 * (1 + len(free_cols)), 4), constrained_layout=True)
         axes = np.atleast_1d(axes)
-        for ax, col, title in [(axes[0], i_obj, "||dW|| [N]")] + [(axes[k + 1], c, head[c])
+        for ax, col, title in [(axes[0], i_obj, label)] + [(axes[k + 1], c, head[c])
                                                                    for k, c in enumerate(free_cols)]:
             Z = np.full((len(ys), len(xs)), np.nan)
             for r in ok:
@@ -367,7 +371,7 @@ def plot_sweep(spec: SweepSpec, head: list, table: list, path: Path) -> None:
         axes[0].set_ylabel("optimal value")
         axes[0].legend()
         axes[1].plot(np.array(xs)[order], [table[k][i_obj] for k in order], "o-")
-        axes[1].set(ylabel="||dW|| [N]", xlabel=head[1 + dims.index(x_dim)] if x_dim else "point")
+        axes[1].set(ylabel=label, xlabel=head[1 + dims.index(x_dim)] if x_dim else "point")
         for ax in axes:
             ax.grid(True, alpha=0.3)
     fig.suptitle(f"sweep {spec.name}: {spec.problem}")

@@ -187,6 +187,14 @@ class LinearDamperLaw:
     def parameters(self) -> tuple[Expr, ...]:
         return (self.c,)
 
+    #: the quantity kind of each entry of :attr:`parameters` (see ``damper_casadi.params.KINDS``)
+    parameter_kinds = ("damping",)
+
+    @property
+    def ordered_pairs(self) -> tuple[tuple[Expr, Expr], ...]:
+        """Pairs ``(lo, hi)`` of parameters a physical damper keeps ``lo <= hi`` (none here)."""
+        return ()
+
 
 @dataclass(frozen=True)
 class KneeDamperLaw:
@@ -211,6 +219,14 @@ class KneeDamperLaw:
     @property
     def parameters(self) -> tuple[Expr, ...]:
         return (self.c1, self.c2, self.vt)
+
+    parameter_kinds = ("damping", "damping", "velocity")
+
+    @property
+    def ordered_pairs(self) -> tuple[tuple[Expr, Expr], ...]:
+        """``(c2, c1)``: a digressive knee keeps its high-speed slope below its low-speed one
+        (the problem files' ``c2_le_c1`` constraint)."""
+        return ((self.c2, self.c1),)
 
 
 DamperLaw = Union[LinearDamperLaw, KneeDamperLaw]

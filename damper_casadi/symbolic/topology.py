@@ -172,6 +172,52 @@ class Topology:
             found |= _free(o.expr) - known
         return tuple(sorted(found, key=lambda s: s.name))
 
+    def parameter_roles(self) -> dict[str, str]:
+        """The quantity kind each parameter plays, read from where it appears (not from its
+        name): ``damping`` and ``velocity`` from damper laws' own parameter lists,
+        ``inertance`` from inerters, ``stiffness`` from springs and tyres, ``mass`` and
+        ``inertia`` from bodies, ``force`` from tyre lift-off widths, ``acceleration`` from
+        gravity. A parameter that appears only inside other expressions (a track width in a
+        point's position, a CG height in a moment) gets no role here; give it a
+        ``ParamSpec``. A parameter playing two roles keeps the first found, in the order
+        above.
+
+        An entry counts when the element's expression is the symbol or a constant
+        multiple of it (``2*c`` for two merged corners); the symbols of compound
+        expressions (``c*(1 + r)``) are not assigned.
+        """
+        found: list[tuple[sp.Expr, str]] = []
+        for e in self.elements:
+            if isinstance(e, Damper):
+                found += list(zip(e.law.parameters, e.law.parameter_kinds))
+        found += [(e.inertance, "inertance") for e in self.elements if isinstance(e, Inerter)]
+        found += [(e.k, "stiffness") for e in self.elements if isinstance(e, Spring)]
+        found += [(e.k_t, "stiffness") for e in self.elements if isinstance(e, Tyre)]
+        for b in self.bodies:
+            found.append((b.mass, "mass"))
+            found += [(i, "inertia") for _, i in b.rotations]
+        found += [(e.liftoff_width, "force") for e in self.elements if isinstance(e, Tyre) and e.liftoff_width is not None]
+        if self.gravity is not None:
+            found.append((self.gravity.g, "acceleration"))
+        roles: dict[str, str] = {}
+        for expr, kind in found:
+            sym = _scaled_symbol(expr)
+            if sym is not None and sym.name not in roles:
+                roles[sym.name] = kind
+        return roles
+
+    def ordered_parameter_pairs(self) -> tuple[tuple[str, str], ...]:
+        """``(lo, hi)`` parameter-name pairs that the damper laws keep ``lo <= hi``
+        (a knee's ``c2 <= c1``), each pair once."""
+        pairs: list[tuple[str, str]] = []
+        for e in self.elements:
+            if isinstance(e, Damper):
+                for lo, hi in e.law.ordered_pairs:
+                    a, b = _scaled_symbol(lo), _scaled_symbol(hi)
+                    if a is not None and b is not None and (a.name, b.name) not in pairs:
+                        pairs.append((a.name, b.name))
+        return tuple(pairs)
+
     # --- validation -------------------------------------------------------------------
 
     def problems(self) -> list[str]:
@@ -329,6 +375,17 @@ class Topology:
             if c.name == name:
                 return c
         raise KeyError(name)
+
+
+def _scaled_symbol(expr) -> sp.Symbol | None:
+    """The symbol of ``expr`` when it is a symbol or a positive constant times one."""
+    if isinstance(expr, sp.Symbol):
+        return expr
+    if isinstance(expr, sp.Mul):
+        coeff, rest = expr.as_coeff_Mul()
+        if isinstance(rest, sp.Symbol) and coeff.is_number and coeff > 0:
+            return rest
+    return None
 
 
 def _names(syms) -> str:
