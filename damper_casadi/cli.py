@@ -131,7 +131,7 @@ def _cmd_modes(args) -> int:
     result = model.modes()
     if args.json:
         out = {
-            "model": args.model,
+            "model": model.name, "model_source": str(model.source.path or model.name),
             "params": model.parameters.name,
             "convention": model.parameters.convention,
             "units_consistent": model.parameters.is_si,
@@ -141,7 +141,7 @@ def _cmd_modes(args) -> int:
         }
         print(json.dumps(out, indent=2))
         return 0
-    print(f"Undamped modes of {args.model} with parameter set '{model.parameters.name}' "
+    print(f"Undamped modes of {model.name} with parameter set '{model.parameters.name}' "
           f"({model.parameters.convention}):")
     print(result.format_table())
     return 0
@@ -339,7 +339,7 @@ def _cmd_solve(args) -> int:
         if out.exists() and not out.is_dir():
             raise DamperCasadiError(f"--out '{out}' exists and is not a directory")
     say = (lambda m: None) if args.json else _say
-    say(f"{spec.name}: {spec.description}")
+    say(f"{spec.name}: {spec.description}" if spec.description else spec.name)
     say(f"lap {problem.lap.name}: {problem.lap.duration:.1f} s at {problem.lap.dt * 1000:.3g} ms; "
         f"free {', '.join(f.name for f in problem.free)}")
     res = problem.solve(progress=None if args.json else (lambda m: _say("  " + m)))

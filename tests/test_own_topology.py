@@ -14,96 +14,20 @@ import scipy.linalg
 
 from damper_casadi.cli import main
 
-#: the README's example model: a quarter car whose damper and inerter sit in series with a
-#: spring (Smith & Wang's layout S); the node between them has inertance only
-MODEL = '''
-from damper_casadi.params import ParamSpec
-from damper_casadi.symbolic import (Body, Coordinate, Damper, Gravity, Inerter, Input,
-    LinearDamperLaw, Output, Spring, Topology, Tyre, accel_symbol, symbols)
-
-NAME = "my_quarter"
-DESCRIPTION = "quarter car, damper and inerter in series with a spring (layout S)"
-PARAMETERS = {
-    "ms": ParamSpec("ms", "mass", "sprung mass"),
-    "mu": ParamSpec("mu", "mass", "unsprung mass"),
-    "k": ParamSpec("k", "stiffness", "main spring (wheel rate)"),
-    "ks": ParamSpec("ks", "stiffness", "spring in series with the damper and inerter"),
-    "d": ParamSpec("d", "damping", "damper", "nonnegative"),
-    "b": ParamSpec("b", "inertance", "inerter", "nonnegative"),
-    "kt": ParamSpec("kt", "stiffness", "tyre"),
-    "g": ParamSpec("g", "acceleration", "gravity"),
-}
+README = (Path(__file__).resolve().parent.parent / "README.md").read_text()
 
 
-def build(layout: str = "series") -> Topology:
-    if layout not in ("series", "parallel"):
-        raise ValueError(f"layout={layout!r}: allowed 'series', 'parallel'")
-    ms, mu, k, ks, d, b, kt, g = symbols("ms mu k ks d b kt g")
-    zs, zu = Coordinate("zs", role="heave"), Coordinate("zu", role="wheel")
-    road = Input("road", "m", "road height under the tyre")
-    coords = [zs, zu]
-    elements = [Spring("spring", zs, zu, k), Tyre("tyre", zu, road.symbol, kt)]
-    if layout == "series":
-        zn = Coordinate("zn", role="other", description="node between the series spring and the damper")
-        coords.insert(1, zn)
-        elements += [Spring("series_spring", zs, zn, ks), Damper("damper", zn, zu, LinearDamperLaw(d)),
-                     Inerter("inerter", zn, zu, b)]
-    else:
-        elements += [Damper("damper", zs, zu, LinearDamperLaw(d)), Inerter("inerter", zs, zu, b)]
-    return Topology(NAME, coordinates=tuple(coords), inputs=(road,),
-                    bodies=(Body("sprung", ms, zs), Body("unsprung", mu, zu)),
-                    elements=tuple(elements), gravity=Gravity(g),
-                    outputs=(Output("body_acc", accel_symbol(zs), "m/s^2", "sprung-mass acceleration"),))
+def readme_file(name: str) -> str:
+    """The contents of a file the README's "Your own topology" section shows."""
+    m = re.search(r"File `" + re.escape(name) + r"`:\n\n```\w+\n(.*?)\n```", README, re.S)
+    assert m, f"README shows no file {name}"
+    return m.group(1) + "\n"
 
 
-def required_parameters(layout: str = "series") -> list[str]:
-    return ["ms", "mu", "k", "d", "b", "kt", "g"] + (["ks"] if layout == "series" else [])
-'''
-
-PARAMS = '''
-[set]
-name = "my_quarter_car"
-base = "unm_fsae_2007"          # g from the bundled set's quarter car table
-base_model = "quarter_car_2dof"
-
-[my_quarter]
-ms = "56 kg"
-mu = "14 kg"
-k = "20 kN/m"
-ks = "60 kN/m"
-d = "1500 N*s/m"
-b = "20 kg"
-kt = "96 kN/m"
-'''
-
-PROBLEM = '''
-[problem]
-name = "my_quarter_comfort"
-model = "my_quarter.py"          # relative to this file
-params = "my_quarter.toml"
-
-[inputs]
-road = "road.lf"
-
-[objective]
-output = "body_acc"
-
-[free]
-d = { lower = "100 N*s/m", upper = "5000 N*s/m" }
-
-[solver]
-transcription = "single_shooting"
-'''
-
-SWEEP = '''
-[sweep]
-name = "series_spring"
-problem = "my_quarter_fit.toml"
-quick = true
-
-[grid]
-ks = ["40 kN/m", "80 kN/m"]
-'''
+#: the README's example: a quarter car whose damper and inerter sit in series with a spring
+#: (Smith & Wang's layout S); the node between them has inertance only
+MODEL, PARAMS, PROBLEM, SWEEP = (readme_file(n) for n in ("my_quarter.py", "my_quarter.toml",
+                                                            "my_quarter_fit.toml", "sweep_ks.toml"))
 
 VALUES = {"ms": 56.0, "mu": 14.0, "k": 20e3, "ks": 60e3, "d": 1500.0, "b": 20.0, "kt": 96e3, "g": 9.80665}
 

@@ -33,3 +33,45 @@ def test_side_by_side_table_is_what_the_code_computes():
         for text, value in zip(cols, computed):
             v, tol = printed(text)
             assert value == pytest.approx(v, abs=tol), (label, text, value)
+
+
+def _section(title: str) -> str:
+    start = README.index(f"## {title}")
+    end = README.find("\n## ", start + 3)
+    return README[start:end if end > 0 else None]
+
+
+def test_your_own_topology_section_runs_as_written(tmp_path, monkeypatch, capsys):
+    """The section's files, its commands (through the CLI's main) and its Python, verbatim."""
+    import json
+    import shlex
+
+    from damper_casadi.cli import main
+
+    sec = _section("Your own topology")
+    files = re.findall(r"File `([\w.]+)`:\n\n```\w+\n(.*?)\n```", sec, re.S)
+    assert [f for f, _ in files] == ["my_quarter.py", "my_quarter.toml", "my_quarter_fit.toml", "sweep_ks.toml"]
+    monkeypatch.chdir(tmp_path)
+    for name, text in files:
+        (tmp_path / name).write_text(text + "\n")
+    commands = re.findall(r"```bash\n(.*?)\n```", sec, re.S)
+    assert len(commands) == 1
+    for line in commands[0].splitlines():
+        argv = shlex.split(line.split("#")[0])
+        assert argv[0] == "damper-casadi"
+        assert main(argv[1:]) == 0, line
+    assert "||body_acc||" in capsys.readouterr().out  # solve's table names the objective output
+    # the frequencies the modes comment promises
+    freqs = re.search(r"modes my_quarter.py .*# ([\d.]+), ([\d.]+) and ([\d.]+) Hz", commands[0]).groups()
+    rc = main(["modes", "my_quarter.py", "--params", "my_quarter.toml", "--json"])
+    got = sorted(m["freq_hz"] for m in json.loads(capsys.readouterr().out)["modes"])
+    assert rc == 0 and got == pytest.approx([float(f) for f in freqs], abs=0.005)
+    assert (tmp_path / "my_quarter_c" / "check.json").exists()
+    assert json.loads((tmp_path / "my_results" / "my_quarter_comfort.json").read_text())["status"] == "Solve_Succeeded"
+    python = re.findall(r"```python\n(.*?)\n```", sec, re.S)
+    assert len(python) == 2  # the model file and the Python door
+    ns: dict = {}
+    exec(compile(python[1], "README: Your own topology", "exec"), ns)
+    assert ns["result"].success and ns["model"].kind("c") == "damping"
+    assert json.loads((tmp_path / "quarter_inerter_c" / "check.json").read_text())["simulate"]["pass"]
+    assert "Solve_Succeeded" in capsys.readouterr().out  # the snippet prints the status

@@ -50,7 +50,7 @@ def plot_fit(result, path=None, compare: dict | None = None):
     a = fig.add_subplot(gs[0, 0])
     n = len(tr.coordinate_roles)
     coords = list(zip(tr.state_names[:n], tr.coordinate_roles, tr.coordinate_kinds))
-    body = [(s, k) for s, r, k in coords if r in ("heave", "roll", "pitch", "other")]
+    body = [(s, k) for s, r, k in coords if r in ("heave", "roll", "pitch")]
     lin = [s for s, k in body if k == "translation"]
     rot = [s for s, k in body if k == "rotation"]
     for s in lin:
@@ -69,10 +69,12 @@ def plot_fit(result, path=None, compare: dict | None = None):
     a.grid(alpha=0.3)
     # wheels (Figure 5.14)
     b = fig.add_subplot(gs[0, 1], sharex=a)
-    wheel = [s for s, r, _ in coords if r == "wheel"]
+    wheel = [s for s, r, k in coords if r == "wheel" or (r == "other" and k == "translation")]
     for s in wheel:
         b.plot(t, tr.state(s) * 1000, lw=0.6, label=s)
-    b.set_title("wheel motion (optimal)" if wheel else "no wheel coordinates in this model")
+    others = any(r == "other" for _, r, _ in coords)
+    b.set_title(("wheel and other coordinates (optimal)" if others else "wheel motion (optimal)") if wheel
+                else "no wheel coordinates in this model")
     b.set_ylabel("displacement [mm]")
     b.set_xlabel("time [s]")
     if wheel:
@@ -98,7 +100,7 @@ def plot_fit(result, path=None, compare: dict | None = None):
     d.plot(t, tr0.output(y), lw=0.6, color="0.6", label=f"initial, ||{y}|| = {result.initial_objective_dW_N:.6g}{unit}")
     d.plot(t, tr.output(y), lw=0.6, color="C3", label=f"optimal, ||{y}|| = {result.objective_dW_N:.6g}{unit}")
     d.set_xlabel("time [s]")
-    d.set_ylabel("F_right - F_left [N]")
+    d.set_ylabel("F_right - F_left [N]" if y == "dW" else f"{y} [{result.objective_unit}]")
     d.set_title("lateral load transfer" if y == "dW" else f"objective output {y}")
     d.legend(fontsize=8)
     d.grid(alpha=0.3)
