@@ -33,7 +33,16 @@ from damper_casadi.symbolic.elements import (
 
 @dataclass(frozen=True)
 class Input:
-    """A named time-varying input (a road height [m], an acceleration [m/s^2], ...)."""
+    """A named time-varying input (a road height [m], an acceleration [m/s^2], ...).
+
+    The name says what drives it in a simulation or a fit: ``ay``, ``ax``, ``az`` are the
+    lap's lateral (to the left), longitudinal (forward) and vertical accelerations
+    [m/s^2]; ``road_<corner>`` (``lf``, ``lr``, ``rr``, ``rf``, ``l``, ``r``) and ``y`` the
+    road height [m] under that wheel (``y``: ``lf``). Any other name is mapped explicitly:
+    a problem file's ``[inputs] my_road = "road.lf"`` (or ``"lap.ay"``, or a constant such
+    as ``"0 m"``), ``inputs=`` in Python; see :mod:`damper_casadi.inputs.inputmap`. The
+    ``unit`` is checked against a constant's unit.
+    """
 
     name: str
     unit: str = ""
