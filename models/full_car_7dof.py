@@ -46,6 +46,7 @@ from damper_casadi.symbolic import (
     Spring,
     Topology,
     Tyre,
+    accel_symbol,
     body_point,
     symbol,
 )
@@ -151,6 +152,9 @@ def build(
         Output("F_left", F_left, "N", "sum of left tyre loads"),
         Output("F_right", F_right, "N", "sum of right tyre loads"),
         Output("dW", F_right - F_left, "N", "lateral load transfer F_right - F_left"),
+        Output("dW_front", tyres["rf"].load() - tyres["lf"].load(), "N", "front axle's lateral load transfer"),
+        Output("dW_rear", tyres["rr"].load() - tyres["lr"].load(), "N", "rear axle's lateral load transfer"),
+        Output("body_acc", accel_symbol(Z), "m/s^2", "vertical acceleration of the body at the CG"),
     )
     return Topology(
         name=NAME,

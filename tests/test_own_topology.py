@@ -74,7 +74,7 @@ def test_solve_export_and_sweep_through_the_cli(files, capsys, tmp_path):
     assert rc == 0, err
     res = json.loads(out)
     assert res["status"] == "Solve_Succeeded" and res["model"] == "my_quarter"
-    assert res["objective_output"] == "body_acc" and res["objective_unit"] == "m/s^2"
+    assert res["objective"] == "||body_acc||" and res["objective_unit"] == "m/s^2"
     assert res["kinds"] == {"d": "damping"}
     assert res["params_display"]["d"]["unit"] == "lbf*s/in"
     d_opt = res["params"]["d"]
@@ -249,7 +249,7 @@ def test_bad_model_files(tmp_path, capsys, name, command):
         (("my_quarter_fit.toml", 'road = "road.lf"', 'road = "lap.yaw"'), "unknown lap channel 'yaw'"),
         (("my_quarter_fit.toml", 'road = "road.lf"', 'rood = "road.lf"'), "has no input(s) rood"),
         (("my_quarter_fit.toml", 'road = "road.lf"', 'road = "3 kg"'), "the input is in m"),
-        (("my_quarter_fit.toml", 'output = "body_acc"', 'output = "comfort"'), "has no output 'comfort'"),
+        (("my_quarter_fit.toml", 'output = "body_acc"', 'output = "comfort"'), "needs output(s) comfort, which model 'my_quarter' does not have"),
         (("my_quarter_fit.toml", 'model = "my_quarter.py"', 'model = "nope.py"'), "nope.py' does not exist"),
     ],
 )

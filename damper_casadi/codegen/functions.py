@@ -169,9 +169,12 @@ def model_functions(model, steps: int, fixed_values: dict | None = None) -> list
 
 
 def problem_functions(problem) -> list[Exported]:
-    """The fit's objective ||dW|| (Eq. 4.11) over the problem's lap and its exact gradient
-    with respect to the free parameters, the other parameters fixed at the problem's values."""
-    from damper_casadi.nlp.problem import load_transfer_sweep
+    """The fit's objective over the problem's lap (the thesis's ||dW||, Eq. 4.11, by
+    default; any objective's reported value otherwise) and its exact gradient with respect
+    to the free parameters, the other parameters fixed at the problem's values. The
+    objective terms' per-sample data (demand weights, quasi-static loads) are constants of
+    the generated code."""
+    from damper_casadi.nlp.transcription import objective_sweep
 
     dyn = problem.model.dynamics
     lap, _ = problem.fit_inputs()
@@ -182,8 +185,15 @@ def problem_functions(problem) -> list[Exported]:
     U = ca.MX.sym("U", nu, N)
     ulast = ca.MX.sym("u_last", nu)
     x0 = ca.MX.sym("x0", nx)
-    dW = load_transfer_sweep(problem, theta, x0, U, ulast)
-    norm = ca.sqrt(ca.sumsqr(dW))
+    bound, _, values = objective_sweep(problem, theta, x0, U, ulast)
+    nt = len(bound.terms)
+    if nt == 1:
+        value = values[0]
+    else:
+        scales = problem.start_scales()[:nt]
+        value = bound.nlp_objective(values[:nt], scales, ca)
+    thesis = problem.objective_terms.is_thesis()
+    out_name = "dW_norm" if thesis else "objective"
     unit_of = dict(zip(dyn.param_names, parameter_units(problem.model)))
     units = tuple(unit_of[n] for n in names)
     ins = (Port("theta", len(names), 1, "free parameters", names, units),
@@ -192,19 +202,19 @@ def problem_functions(problem) -> list[Exported]:
            Port("u_last", nu, 1, "inputs at the last sample", dyn.input_names, input_units(problem.model)),
            Port("x0", nx, 1, "initial state (static equilibrium)", dyn.state_names, state_units(problem.model)))
     in_names = ["theta", "U", "u_last", "x0"]
-    obj = ca.Function("objective", [theta, U, ulast, x0], [norm], in_names, ["dW_norm"])
-    grad = ca.Function("objective_gradient", [theta, U, ulast, x0], [norm, ca.densify(ca.gradient(norm, theta))],
-                       in_names, ["dW_norm", "gradient"])
-    extra = {"problem": problem.name, "steps": N, "dt_s": lap.dt,
+    obj = ca.Function("objective", [theta, U, ulast, x0], [value], in_names, [out_name])
+    grad = ca.Function("objective_gradient", [theta, U, ulast, x0], [value, ca.densify(ca.gradient(value, theta))],
+                       in_names, [out_name, "gradient"])
+    extra = {"problem": problem.name, "steps": N, "dt_s": lap.dt, "objective": bound.label,
+             "objective_sense": "min" if bound.sense > 0 else "max",
              "fixed": {k: v for k, v in problem.base_values().items() if k not in names}}
-    y = problem.objective_output
-    yu = dyn.output_units[dyn.output_index(y)] or "1"
-    what = "weight-transfer norm" if y == "dW" else f"norm of output '{y}'"
-    J = Port("dW_norm", 1, 1, f"{what} sqrt(sum {y}_i^2) over the N+1 samples", ("dW_norm",), (yu,))
-    G = Port("gradient", len(names), 1, f"d||{y}||/dtheta", names, tuple(f"{yu}/({u})" for u in units))
-    extra["objective_output"] = y
-    return [Exported(obj, f"the fit's objective ||{y}||" + (" (thesis Eq. 4.11)" if y == "dW" else ""), ins, (J,),
-                     extra),
+    yu = bound.unit or "1"
+    what = "weight-transfer norm sqrt(sum dW_i^2) over the N+1 samples" if thesis else \
+        f"{bound.label} over the N+1 samples" + (" (weighted terms relative to their start values)" if nt > 1 else "")
+    J = Port(out_name, 1, 1, what, (out_name,), (yu,))
+    G = Port("gradient", len(names), 1, f"d({bound.label})/dtheta", names, tuple(f"{yu}/({u})" for u in units))
+    return [Exported(obj, f"the fit's objective {bound.label}" + (" (thesis Eq. 4.11)" if thesis else ""), ins,
+                     (J,), extra),
             Exported(grad, "the objective and its exact (adjoint) gradient in the free parameters", ins, (J, G),
                      extra)]
 

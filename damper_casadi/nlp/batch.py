@@ -88,15 +88,15 @@ def solve_task(task: Task) -> dict:
     return _row_of(task.key, task.recipe, dict(task.echo))
 
 
-def objective_label(output: str = "dW", unit: str = "N") -> str:
+def objective_label(label: str = "||dW||", unit: str = "N") -> str:
     """``||dW|| [N]``: how a row's objective is shown."""
-    return f"||{output}||" + (f" [{unit}]" if unit else "")
+    return label + (f" [{unit}]" if unit else "")
 
 
 def row_objective(row: dict, digits: int = 6) -> str:
     """``||dW|| = 1234.5 N`` of a row (the thesis's objective when the row does not say)."""
     label = row.get("objective_label") or objective_label()
-    name, _, unit = label.partition(" [")
+    name, _, unit = label.rpartition(" [") if label.endswith("]") else (label, "", "")
     return f"{name} = {row['objective_dW_N']:.{digits}g}" + (f" {unit[:-1]}" if unit else "")
 
 
@@ -127,6 +127,7 @@ def _row_of(key: str, problem_or_recipe, echo: dict | None = None) -> dict:
         res = prob.solve()
         return {"success": bool(res.success), "status": res.status, "objective_dW_N": float(res.objective_dW_N),
                 "objective_label": objective_label(res.objective_output, res.objective_unit),
+                "objective_sense": int(res.objective_sense),
                 "params": {k: float(v) for k, v in res.params.items()},
                 "initial_params": {k: float(v) for k, v in res.initial_params.items()},
                 "iterations": int(res.iterations), "error": ""}

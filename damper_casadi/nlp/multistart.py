@@ -54,7 +54,8 @@ def cluster(rows: list[dict], free, objective=None) -> list[dict]:
     width = np.array([f.upper - f.lower for f in free], float)
     width[width <= 0] = 1.0
     names = [f.name for f in free]
-    ok = sorted((r for r in rows if r.get("success")), key=lambda r: r["objective_dW_N"])
+    ok = sorted((r for r in rows if r.get("success")),
+                key=lambda r: r.get("objective_sense", 1) * r["objective_dW_N"])  # best first, min or max
     optima: list[dict] = []
     for r in ok:
         u = (np.array([r["params"][n] for n in names]) - lo) / width
@@ -63,7 +64,8 @@ def cluster(rows: list[dict], free, objective=None) -> list[dict]:
                 o["count"] += 1
                 break
         else:
-            optima.append({"objective_dW_N": r["objective_dW_N"], "params": dict(r["params"]), "count": 1, "_u": u})
+            optima.append({"objective_dW_N": r["objective_dW_N"], "params": dict(r["params"]), "count": 1, "_u": u,
+                           "objective_sense": r.get("objective_sense", 1)})
     if objective is not None:
         merged: list[dict] = []
         for o in optima:
@@ -89,7 +91,8 @@ def flat_between(a: dict, b: dict, objective) -> bool:
         fm = objective(mid)
     except DamperCasadiError:
         return False
-    return fm <= max(fa, fb) * (1 + SAME_OBJECTIVE)
+    sense = a.get("objective_sense", 1)  # a term to maximise: the midpoint no lower
+    return sense * fm <= max(sense * fa, sense * fb) + SAME_OBJECTIVE * max(abs(fa), abs(fb))
 
 
 @dataclass

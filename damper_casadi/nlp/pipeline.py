@@ -59,7 +59,7 @@ def stage_table(result) -> str:
         a, unit = display_value(kind, result.initial_params[n])
         b, _ = display_value(kind, result.params[n])
         lines.append(f"{n:<10} {a:>12.4g} {b:>12.4g}  {unit}")
-    label = f"||{result.objective_output}||"
+    label = result.objective_output
     lines.append(f"{label:<10} {result.initial_objective_dW_N:>12.6g} {result.objective_dW_N:>12.6g}  "
                  f"{result.objective_unit}")
     lines.append(f"status {result.status}, {result.iterations} iterations, {result.wall_s:.1f} s")

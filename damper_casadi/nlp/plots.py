@@ -95,13 +95,23 @@ def plot_fit(result, path=None, compare: dict | None = None):
     c.legend(fontsize=8)
     c.grid(alpha=0.3)
     d = fig.add_subplot(gs[2, 0], sharex=a)
-    y = result.objective_output
     unit = f" {result.objective_unit}" if result.objective_unit else ""
-    d.plot(t, tr0.output(y), lw=0.6, color="0.6", label=f"initial, ||{y}|| = {result.initial_objective_dW_N:.6g}{unit}")
-    d.plot(t, tr.output(y), lw=0.6, color="C3", label=f"optimal, ||{y}|| = {result.objective_dW_N:.6g}{unit}")
+    name = result.objective_output
+    sig = result.term_signals or {}
+    if sig:  # the objective's own signal: dW, capacity, dynamic tyre load, acceleration, ...
+        first_label, first = next(iter(sig.items()))
+        su = f" [{first['unit']}]" if first["unit"] else ""
+        d.plot(t, first["initial"], lw=0.6, color="0.6",
+               label=f"initial, {name} = {result.initial_objective_dW_N:.6g}{unit}")
+        if first["optimal"] is not None:
+            d.plot(t, first["optimal"], lw=0.6, color="C3",
+                   label=f"optimal, {name} = {result.objective_dW_N:.6g}{unit}")
+        d.set_ylabel(f"{first['label']}{su}")
+        title = first_label if len(sig) == 1 else "; ".join(
+            f"{k}: {result.initial_terms.get(k, float('nan')):.4g} -> {result.terms.get(k, float('nan')):.4g}"
+            f" {result.term_units.get(k, '')}".rstrip() for k in sig)
+        d.set_title(title, fontsize=9 if len(sig) > 1 else None)
     d.set_xlabel("time [s]")
-    d.set_ylabel("F_right - F_left [N]" if y == "dW" else f"{y} [{result.objective_unit}]")
-    d.set_title("lateral load transfer" if y == "dW" else f"objective output {y}")
     d.legend(fontsize=8)
     d.grid(alpha=0.3)
     # force-velocity: each damper's law over the velocities the lap produced

@@ -1,41 +1,20 @@
-"""FitProblem: the optimal damper/inerter fit as one multiple-shooting NLP solved by Ipopt.
-
-Transcription: the lap's N steps of RK4 (step ``dt``, inputs held over each step) are cut
-into K intervals of M steps. The state at the start of each interval (after the first,
-which is the static equilibrium) is a decision variable; the continuity of the RK4
-trajectory between intervals is an equality constraint; the free parameters are scaled
-to O(1) by their starting values. The objective is the thesis's weight-transfer norm
-(Eq. 4.11) squared, ``sum_i dW(t_i)^2``, divided by its starting value. CasADi gives
-exact first derivatives (and, with ``hessian="exact"``, the exact Hessian of the
-Lagrangian); one SX RK4 step is composed with ``mapaccum`` inside an interval and the
-intervals with ``map`` (two threads); the lap and road enter as NLP parameters, never as
-constants, so the graph does not grow with their values.
+"""FitProblem: the optimal damper/inerter fit (what is asked, checked); its NLP is built by
+:mod:`damper_casadi.nlp.transcription`, its objective terms live in
+:mod:`damper_casadi.nlp.objectives`, its outcome in :mod:`damper_casadi.nlp.result`.
 """
 
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import dataclass, field
 from typing import Callable
 
-import casadi as ca
 import numpy as np
 
-from damper_casadi.emit.dynamics import SX_OPTIONS
 from damper_casadi.errors import DamperCasadiError
 from damper_casadi.inputs.lap import Lap
-from damper_casadi.inputs.roads import INCH, WheelRoads
-
-LBF_S_PER_IN = 4.4482216152605 / INCH  # N*s/m in one lbf*s/in
-
-
-class SolveError(DamperCasadiError):
-    """Ipopt did not converge; carries the status and the last iterate."""
-
-    def __init__(self, message: str, result: "FitResult"):
-        super().__init__(message)
-        self.result = result
+from damper_casadi.inputs.roads import WheelRoads
+from damper_casadi.nlp.result import LBF_S_PER_IN, FitResult, SolveError, display_value  # noqa: F401 (re-exported)
 
 
 @dataclass(frozen=True)
@@ -57,77 +36,6 @@ class FreeParameter:
     upper: float = math.inf
     initial: float | None = None
 
-
-@dataclass
-class FitResult:
-    """Outcome of a fit: parameters in SI, objective, Ipopt's status, trajectories."""
-
-    problem: str
-    model: str
-    success: bool
-    status: str
-    iterations: int
-    wall_s: float
-    params: dict
-    initial_params: dict
-    objective_dW_N: float
-    initial_objective_dW_N: float
-    fixed: dict = field(default_factory=dict)
-    trajectory: object = None
-    initial_trajectory: object = None
-    multiple_shooting_dW_N: float | None = None
-    timings: dict = field(default_factory=dict)
-    options: dict = field(default_factory=dict)
-    kinds: dict = field(default_factory=dict)  # parameter name -> quantity kind (damping, ...)
-    objective_output: str = "dW"
-    objective_unit: str = "N"
-
-    @property
-    def params_display(self) -> dict:
-        """Values in the thesis's units: damping in lbf*s/in, knee velocity in in/s, inertance
-        in kg, others in SI (by each parameter's kind, see :func:`display_value`)."""
-        return {k: display_value(self.kinds.get(k, "unspecified"), v) for k, v in self.params.items()}
-
-    def to_dict(self) -> dict:
-        d = {
-            "name": self.problem,
-            "model": self.model,
-            "success": self.success,
-            "status": self.status,
-            "objective_dW_N": self.objective_dW_N,
-            "initial_objective_dW_N": self.initial_objective_dW_N,
-            "objective_output": self.objective_output,
-            "objective_unit": self.objective_unit,
-            "params": dict(self.params),
-            "kinds": dict(self.kinds),
-            "initial_params": dict(self.initial_params),
-            "params_display": {k: {"value": v[0], "unit": v[1]} for k, v in self.params_display.items()},
-            "fixed": dict(self.fixed),
-            "iterations": self.iterations,
-            "wall_s": self.wall_s,
-            "timings_s": dict(self.timings),
-            "options": dict(self.options),
-        }
-        if self.multiple_shooting_dW_N is not None:
-            d["multiple_shooting_dW_N"] = self.multiple_shooting_dW_N
-        return d
-
-    def plot(self, path=None):
-        from damper_casadi.nlp.plots import plot_fit
-
-        return plot_fit(self, path)
-
-
-def display_value(kind: str, v: float) -> tuple[float, str]:
-    """A value [SI] of a parameter of quantity ``kind`` in the thesis's units: damping in
-    lbf*s/in, velocities in in/s, others in their SI unit."""
-    from damper_casadi.params import KINDS
-
-    if kind == "damping":
-        return v / LBF_S_PER_IN, "lbf*s/in"
-    if kind == "velocity":
-        return v / INCH, "in/s"
-    return v, KINDS.get(kind, ("", "SI", ""))[1]
 
 
 @dataclass(frozen=True)
@@ -154,9 +62,14 @@ class FitProblem:
     inputs : dict
         Input name -> source (``"lap.ay"``, ``"road.lf"``, ``"0 m"``) for the inputs that do
         not follow the naming convention (:mod:`damper_casadi.inputs.inputmap`).
-    objective_output : str
-        The model output whose sum of squares is minimised (``dW``, the thesis's lateral
-        load transfer, by default).
+    objective_terms : Objective, Term, list of Term or str, optional
+        What the fit minimises (:mod:`damper_casadi.nlp.objectives`): by default the
+        thesis's ``||dW||``; an output's name minimises that output's sum of squares.
+    objective_output : str, optional
+        Shorthand for ``objective_terms=SumOfSquares(output=...)``.
+    term_bounds : tuple of (Term, lower, upper)
+        Terms held within bounds (in their units) as constraints: the epsilon constraints
+        of a Pareto front.
     hessian : {"limited-memory", "exact"}
     transcription : {"multiple_shooting", "single_shooting"}
         Multiple shooting (interval start states are decision variables) or the reduced
@@ -189,17 +102,24 @@ class FitProblem:
     tol: float = 1e-8
     description: str = ""
     inputs: dict = field(default_factory=dict)
-    objective_output: str = "dW"
+    objective_terms: object = None
+    objective_output: str | None = None
+    term_bounds: tuple = ()
+    _cache: dict = field(default_factory=dict, compare=False, repr=False)
 
     def __post_init__(self) -> None:
         from damper_casadi.inputs.inputmap import resolve_sources
+        from damper_casadi.nlp.objectives import Objective, SumOfSquares, Term
 
         resolve_sources(self.model.topology.inputs, self.inputs, self.model.name)  # every input has a source
-        if self.objective_output not in self.model.dynamics.output_names:
-            raise DamperCasadiError(
-                f"problem '{self.name}': model '{self.model.name}' has no output '{self.objective_output}' to "
-                f"minimise; outputs: {', '.join(self.model.dynamics.output_names)}"
-            )
+        if self.objective_output is not None:
+            if self.objective_terms is not None:
+                raise DamperCasadiError(f"problem '{self.name}': give objective_terms or objective_output, not both")
+            object.__setattr__(self, "objective_terms", SumOfSquares(output=self.objective_output))
+        object.__setattr__(self, "objective_terms", Objective.of(self.objective_terms))
+        for tb in self.term_bounds:
+            if not (isinstance(tb, tuple) and len(tb) == 3 and isinstance(tb[0], Term)):
+                raise DamperCasadiError(f"problem '{self.name}': term_bounds entries are (Term, lower, upper)")
         dyn_params = set(self.model.dynamics.param_names)
         bad = [f.name for f in self.free if f.name not in dyn_params]
         bad += [k for k in self.fixed if k not in dyn_params]
@@ -241,6 +161,7 @@ class FitProblem:
                 f"problem '{self.name}': the lap has {self.lap.n} samples, fewer than one interval "
                 f"of {self.steps_per_interval} steps"
             )
+        self.bound_objective()  # every term finds what it needs (outputs, tyres, a static reference) now
 
     #: laps of at least this many RK4 steps are solved with the compiled step by default
     COMPILE_FROM_STEPS = 4000
@@ -334,12 +255,50 @@ class FitProblem:
         return lap, None if self.roads is None else self.roads.head(n)
 
     def objective(self, values: dict | None = None) -> float:
-        """The norm of the objective output (||dW|| [N] by default) by plain simulation."""
-        return self.simulate(values).norm(self.objective_output)
+        """The objective by plain simulation (see :meth:`objective_value`)."""
+        return self.objective_value(values)
+
+    @property
+    def n_samples(self) -> int:
+        """Samples the NLP sees (the lap cut to whole shooting intervals)."""
+        return self.fit_inputs()[0].n
+
+    def bound_objective(self):
+        """The objective terms bound to this problem (built once, see
+        :class:`~damper_casadi.nlp.objectives.BoundObjective`)."""
+        if "bound" not in self._cache:
+            from damper_casadi.nlp.objectives import BoundObjective
+
+            self._cache["bound"] = BoundObjective(self, [t for t, _, _ in self.term_bounds])
+        return self._cache["bound"]
+
+    def term_values(self, values: dict | None = None, trajectory=None) -> dict[str, float]:
+        """Each objective term's value (label -> value in its unit) by plain simulation."""
+        bo = self.bound_objective()
+        vals = self.start_values()
+        vals.update(values or {})
+        tr = trajectory if trajectory is not None else self.simulate(values)
+        return {b.label: v for b, v in zip(bo.all, bo.evaluate(tr, vals))}
+
+    def start_scales(self) -> list[float]:
+        """Each objective term's value at the start: its natural scale in a weighted sum."""
+        if "scales" not in self._cache:
+            v = list(self.term_values().values())
+            self._cache["scales"] = [max(abs(x), 1e-300) for x in v]
+        return self._cache["scales"]
+
+    def objective_value(self, values: dict | None = None) -> float:
+        """The objective by plain simulation: one term's value (``||dW||`` [N] by default),
+        or the weighted sum of several relative to their start values."""
+        bo = self.bound_objective()
+        v = list(self.term_values(values).values())
+        return bo.reported(v[: len(bo.terms)], self.start_scales())
 
     # --- transcription ----------------------------------------------------------------
 
-    def transcribe(self) -> "Transcription":
+    def transcribe(self):
+        from damper_casadi.nlp.transcription import Transcription
+
         return Transcription(self)
 
     def multistart(self, n: int, seed: int = 0, progress: Callable[[str], None] | None = None):
@@ -359,280 +318,3 @@ class FitProblem:
         return tr.solve(progress=progress, raise_on_failure=raise_on_failure)
 
 
-def load_transfer_sweep(problem: FitProblem, theta, x0, U, u_last):
-    """The load transfer dW [N] at every sample (1 x N+1) of one RK4 sweep over the
-    problem's lap, as a CasADi MX expression of the free parameters ``theta`` [SI], the
-    initial state ``x0``, the inputs of each step ``U`` (nu x N) and the last input."""
-    dyn = problem.model.dynamics
-    names = list(dyn.param_names)
-    nx, nu, npar = dyn.nx, len(dyn.input_names), len(names)
-    pfull = ca.MX(ca.DM(dyn.parameter_vector(problem.base_values())))
-    for k, f in enumerate(problem.free):
-        pfull[names.index(f.name)] = theta[k]
-    x, u, p, h = ca.SX.sym("x", nx), ca.SX.sym("u", nu), ca.SX.sym("p", npar), ca.SX.sym("h")
-    idx = dyn.output_index(problem.objective_output)
-    step = ca.Function("dW_step", [x, u, p, h], [dyn.rk4_step(x, u, p, h), dyn.outputs(x, u, p)[idx]], SX_OPTIONS)
-    X, Y = step.mapaccum("sweep", U.shape[1])(x0, U, pfull, problem.lap.dt)
-    return ca.horzcat(Y, dyn.outputs(X[:, -1], u_last, pfull)[idx])
-
-
-class Transcription:
-    """The NLP of a FitProblem, multiple or single shooting (built once, solvable many times)."""
-
-    def __init__(self, problem: FitProblem):
-        t0 = time.perf_counter()
-        self.problem = problem
-        model = problem.model
-        dyn = model.dynamics
-        self.dyn = dyn
-        self.free_names = [f.name for f in problem.free]
-        names = list(dyn.param_names)
-        self.free_idx = [names.index(n) for n in self.free_names]
-        self.p_base = dyn.parameter_vector(problem.base_values())
-        start = np.array([problem.start_value(f) for f in problem.free])
-        self.scale = np.where(np.abs(start) > 0, np.abs(start),
-                              np.array([max(abs(f.upper) if math.isfinite(f.upper) else 1.0, 1.0) * 0.1
-                                        for f in problem.free]))
-        self.z0 = start / self.scale
-        self.lbz = np.array([f.lower for f in problem.free]) / self.scale
-        self.ubz = np.array([f.upper for f in problem.free]) / self.scale
-        from damper_casadi.simulate import drive_inputs
-
-        lap = problem.lap
-        self.single = problem.transcription == "single_shooting"
-        M = problem.steps_per_interval
-        K = (lap.n - 1) // M
-        self.M, self.K, self.N = M, K, K * M
-        Uall = drive_inputs(model, lap, problem.roads, problem.inputs)
-        self.U = Uall[: self.N]  # N x nu (inputs of each step)
-        self.u_last = Uall[self.N]
-        self.h = lap.dt
-        nx, nu, npar = dyn.nx, len(dyn.input_names), len(self.p_base)
-
-        # one SX step returning the next state and the outputs the NLP needs at the step's start
-        x = ca.SX.sym("x", nx)
-        u = ca.SX.sym("u", nu)
-        p = ca.SX.sym("p", npar)
-        h = ca.SX.sym("h")
-        y = dyn.outputs(x, u, p)
-        extra = [y[dyn.output_index(problem.objective_output)]]
-        self.travel_names = []
-        if problem.wheel_travel is not None:
-            from damper_casadi.symbolic import Spring
-
-            for e in model.topology.elements:
-                if isinstance(e, Spring):
-                    self.travel_names.append(f"{e.name}.deflection")
-                    extra.append(y[dyn.output_index(f"{e.name}.deflection")])
-        step = ca.Function("step", [x, u, p, h], [dyn.rk4_step(x, u, p, h), ca.vertcat(*extra)], SX_OPTIONS)
-        self.compile_error = None
-        mode = problem.compile_mode()
-        if mode is not False:
-            from damper_casadi.codegen.build import maybe_compiled
-
-            step, self.compile_error = maybe_compiled(step, required=mode is True)
-        self.compiled = mode is not False and self.compile_error is None
-
-        z = ca.MX.sym("z", len(self.free_names))
-        Xs = ca.MX.sym("X", nx, 0 if self.single else K)
-        Upar = ca.MX.sym("U", nu, self.N)
-        x0par = ca.MX.sym("x0", nx)
-        Jpar = ca.MX.sym("J0")
-        pfull = ca.MX(ca.DM(self.p_base))
-        for k, i in enumerate(self.free_idx):
-            pfull[i] = self.scale[k] * z[k]
-        if self.single:
-            Xall, Y = step.mapaccum("sweep", self.N)(x0par, Upar, pfull, self.h)
-            x_final = Xall[:, self.N - 1]
-            g, lbg, ubg = [], [], []
-        else:
-            # M steps composed inside an interval, the K intervals mapped over two threads
-            xm, um, pm, hm = ca.MX.sym("x", nx), ca.MX.sym("u", nu, M), ca.MX.sym("p", npar), ca.MX.sym("h")
-            Xa, Ya = step.mapaccum("interval_steps", M)(xm, um, pm, hm)
-            interval = ca.Function("interval", [xm, um, pm, hm], [Xa[:, -1], Ya])
-            starts = ca.horzcat(x0par, Xs[:, : K - 1])
-            Xend, Y = interval.map(K, "thread", 2)(starts, Upar, pfull, self.h)
-            x_final = Xs[:, K - 1]
-            g = [ca.vec(Xend - Xs)]
-            lbg = [np.zeros(nx * K)]
-            ubg = [np.zeros(nx * K)]
-        # the last sample's load transfer, from the final shooting state and the last input
-        ulast = ca.MX.sym("ulast", nu)
-        dW_last = dyn.outputs(x_final, ulast, pfull)[dyn.output_index(problem.objective_output)]
-        dW = ca.horzcat(Y[0, :], dW_last)
-        J = ca.sumsqr(dW) / Jpar
-        if problem.c2_le_c1:
-            def value(n):  # a free parameter's scaled variable, or a fixed value
-                if n in self.free_names:
-                    k = self.free_names.index(n)
-                    return self.scale[k] * z[k]
-                return self.p_base[names.index(n)]
-
-            for lo, hi in problem.ordered_pairs():
-                g.append(value(lo) - value(hi))
-                lbg.append([-np.inf])
-                ubg.append([0.0])
-        if self.travel_names:
-            from damper_casadi.simulate import initial_state
-
-            xs0 = initial_state(model, problem.start_values())
-            y0 = np.array(dyn.outputs(xs0, np.zeros(nu), self.p_base)).ravel()
-            stat = np.array([y0[dyn.output_index(nm)] for nm in self.travel_names])
-            T = Y[1:, :] - ca.repmat(ca.DM(stat), 1, self.N)
-            g.append(ca.vec(T))
-            lim = float(problem.wheel_travel)
-            lbg.append(-lim * np.ones(len(stat) * self.N))
-            ubg.append(lim * np.ones(len(stat) * self.N))
-        self.nlp = {
-            "x": ca.vertcat(z, ca.vec(Xs)),
-            "f": J,
-            "g": ca.vertcat(*g) if g else ca.MX(0, 1),
-            "p": ca.vertcat(ca.vec(Upar), ulast, x0par, Jpar),
-        }
-        self.lbg = np.concatenate([np.asarray(a, dtype=float).ravel() for a in lbg] or [np.zeros(0)])
-        self.ubg = np.concatenate([np.asarray(a, dtype=float).ravel() for a in ubg] or [np.zeros(0)])
-        self.nx, self.nu = nx, nu
-        self.objective_fn = ca.Function("objective", [self.nlp["x"], self.nlp["p"]], [J])
-        self.gradient_fn = ca.Function("gradient", [self.nlp["x"], self.nlp["p"]], [ca.gradient(J, self.nlp["x"])])
-        self.build_s = time.perf_counter() - t0
-
-    # --- helpers --------------------------------------------------------------------------
-
-    def values_of(self, z) -> dict:
-        vals = dict(self.problem.base_values())
-        for k, n in enumerate(self.free_names):
-            vals[n] = float(self.scale[k] * z[k])
-        return vals
-
-    def initial_guess(self, z, x0):
-        """Shooting states from a simulation at ``z``."""
-        p = self.p_base.copy()
-        p[self.free_idx] = self.scale * np.asarray(z)
-        sim = np.array(self.dyn.rk4_step.mapaccum(self.N)(x0, self.U.T, p, self.h))
-        return sim[:, self.M - 1 :: self.M]
-
-    def parameters(self, x0, J0) -> np.ndarray:
-        return np.concatenate([self.U.T.ravel(order="F"), self.u_last, x0, [J0]])
-
-    # --- solve ------------------------------------------------------------------------------
-
-    def solve(self, progress=None, raise_on_failure=False) -> FitResult:
-        from damper_casadi.simulate import initial_state
-
-        prob = self.problem
-        t_start = time.perf_counter()
-        x0 = initial_state(prob.model, prob.start_values())
-        init_traj = prob.simulate()
-        J0 = max(init_traj.norm(prob.objective_output) ** 2, 1e-12)
-        nX = 0 if self.single else self.nx * self.K
-        X0 = np.zeros((self.nx, 0)) if self.single else self.initial_guess(self.z0, x0)
-        w0 = np.concatenate([self.z0, X0.T.ravel()])
-        lbx = np.concatenate([self.lbz, -np.inf * np.ones(nX)])
-        ubx = np.concatenate([self.ubz, np.inf * np.ones(nX)])
-        iters = []
-        opts = {
-            "ipopt": {
-                "print_level": 0,
-                "max_iter": prob.max_iter,
-                "tol": prob.tol,
-                "hessian_approximation": prob.hessian,
-                "honor_original_bounds": "yes",
-                "sb": "yes",
-            },
-            "print_time": False,
-        }
-        if progress is not None:
-            opts["iteration_callback"] = _IterationReporter(
-                "progress", self.nlp["x"].numel(), self.nlp["g"].numel(), self.nlp["p"].numel(), progress, iters
-            )
-        t1 = time.perf_counter()
-        solver = ca.nlpsol(f"fit_{prob.name}", "ipopt", self.nlp, opts)
-        pval = self.parameters(x0, J0)
-        res = solver(x0=w0, lbx=lbx, ubx=ubx, lbg=self.lbg, ubg=self.ubg, p=pval)
-        t2 = time.perf_counter()
-        st = solver.stats()
-        status = st.get("return_status", "unknown")
-        w = np.array(res["x"]).ravel()
-        z = w[: len(self.free_names)]
-        vals = self.values_of(z)
-        ms_dW = math.sqrt(max(float(res["f"]), 0.0) * J0)
-        finite = np.all(np.isfinite(w))
-        if not finite or status == "Invalid_Number_Detected":
-            status = "Invalid_Number_Detected"
-        traj = None
-        try:
-            traj = prob.simulate(vals) if finite else None
-        except DamperCasadiError:
-            traj = None
-        success = status == "Solve_Succeeded"
-        result = FitResult(
-            problem=prob.name,
-            model=prob.model.name,
-            success=success,
-            status=status,
-            iterations=int(st.get("iter_count", 0)),
-            wall_s=time.perf_counter() - t_start + self.build_s,
-            params={n: vals[n] for n in self.free_names},
-            initial_params={f.name: prob.start_value(f) for f in prob.free},
-            objective_dW_N=traj.norm(prob.objective_output) if traj is not None else float("nan"),
-            initial_objective_dW_N=init_traj.norm(prob.objective_output),
-            fixed={k: v for k, v in prob.base_values().items() if k not in self.free_names},
-            trajectory=traj,
-            initial_trajectory=init_traj,
-            multiple_shooting_dW_N=ms_dW,
-            timings={"build": self.build_s, "setup": t1 - t_start, "ipopt": t2 - t1,
-                     "per_iteration": (t2 - t1) / max(int(st.get("iter_count", 0)), 1)},
-            options={"hessian": prob.hessian, "transcription": prob.transcription, "compiled": bool(self.compiled),
-                     **({"compile_error": self.compile_error} if self.compile_error else {}),
-                     "steps_per_interval": self.M, "intervals": self.K,
-                     "dt": self.h, "samples": self.N + 1},
-            kinds={f.name: prob.model.kind(f.name) for f in prob.free},
-            objective_output=prob.objective_output,
-            objective_unit=self.dyn.output_units[self.dyn.output_index(prob.objective_output)],
-        )
-        if not success and raise_on_failure:
-            raise SolveError(
-                f"problem '{prob.name}': Ipopt did not converge ({status}) after {result.iterations} iterations; "
-                f"last iterate {result.params}", result)
-        return result
-
-
-class _IterationReporter(ca.Callback):
-    """Ipopt iteration callback: reports the objective each iteration."""
-
-    def __init__(self, name, nx, ng, np_, report, store):
-        ca.Callback.__init__(self)
-        self.nx_, self.ng_, self.np_ = nx, ng, np_
-        self.report = report
-        self.store = store
-        self.construct(name, {})
-
-    def get_n_in(self):
-        return ca.nlpsol_n_out()
-
-    def get_n_out(self):
-        return 1
-
-    def get_name_in(self, i):
-        return ca.nlpsol_out(i)
-
-    def get_name_out(self, i):
-        return "ret"
-
-    def get_sparsity_in(self, i):
-        n = ca.nlpsol_out(i)
-        if n in ("f",):
-            return ca.Sparsity.scalar()
-        if n in ("x", "lam_x"):
-            return ca.Sparsity.dense(self.nx_)
-        if n in ("g", "lam_g"):
-            return ca.Sparsity.dense(self.ng_)
-        if n == "lam_p":
-            return ca.Sparsity.dense(self.np_)
-        return ca.Sparsity(0, 0)
-
-    def eval(self, arg):
-        f = float(arg[1]) if len(arg) > 1 else float("nan")
-        self.store.append(f)
-        self.report(f"iteration {len(self.store):3d}: objective {f:.6g} (scaled)")
-        return [0]

@@ -36,8 +36,10 @@
     my_road = "road.lf"                 # lap.ay | lap.ax | lap.az | lap.speed | road.<corner> |
     lat = "lap.ay"                      # a constant with a unit ("0 m")
 
-    [objective]
-    output = "dW"                       # the model output whose sum of squares is minimised
+    [objective]                         # default: the thesis's ||dW|| (load_transfer)
+    output = "dW"                       # a model output whose sum of squares is minimised, or
+    # kind = "grip"                     # one term (damper_casadi.nlp.objectives), or
+    # terms = [{ kind = "grip", weight = 1.0 }, { kind = "comfort", weight = 0.2 }]
 
     [solver]
     steps_per_interval = 50
@@ -102,7 +104,7 @@ class ProblemSpec:
     max_iter: int
     transcription: str = "multiple_shooting"
     inputs: dict = field(default_factory=dict)  # input name -> source string
-    objective_output: str = "dW"
+    objective: object = None  # an objectives.Objective (None: the thesis's ||dW||)
 
 
 def _si(path: Path, table: str, key: str, raw, spec: ParamSpec) -> float:
@@ -237,15 +239,9 @@ def load_problem_spec(ref: str | Path) -> ProblemSpec:
 
     for key, raw in inputs.items():
         parse_source(raw, f"problem file '{path}': [inputs] {key}")  # checked again against the model's inputs
-    obj = data.get("objective", {})
-    if not isinstance(obj, dict):
-        raise ParameterError(f"problem file '{path}': 'objective' must be a table ([objective])")
-    bad = sorted(set(obj) - {"output"})
-    if bad:
-        raise ParameterError(f"problem file '{path}': [objective] has unknown key(s) {', '.join(bad)}; allowed: output")
-    output = obj.get("output", "dW")
-    if not isinstance(output, str) or not output:
-        raise ParameterError(f"problem file '{path}': [objective] output = {output!r} must name a model output")
+    from damper_casadi.nlp.objectives import parse_objective
+
+    objective = parse_objective(data.get("objective", {}), f"problem file '{path}'", path.parent)
     sol = data.get("solver", {})
     bad = sorted(set(sol) - {"steps_per_interval", "hessian", "max_iter", "transcription"})
     if bad:
@@ -269,7 +265,7 @@ def load_problem_spec(ref: str | Path) -> ProblemSpec:
         max_iter=int(sol.get("max_iter", 200)),
         transcription=str(sol.get("transcription", "multiple_shooting")),
         inputs=dict(inputs),
-        objective_output=output,
+        objective=objective,
     )
 
 
@@ -383,6 +379,6 @@ def build_problem(spec: ProblemSpec, lap_file=None, quick: bool = False, warm: d
         compiled=compiled,
         description=spec.description,
         inputs=dict(spec.inputs),
-        objective_output=spec.objective_output,
+        objective_terms=spec.objective,
     )
 

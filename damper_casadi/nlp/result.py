@@ -1,0 +1,106 @@
+"""The outcome of a fit: :class:`FitResult` (parameters, objective terms, Ipopt's status,
+trajectories) and :class:`SolveError`."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from damper_casadi.errors import DamperCasadiError
+from damper_casadi.inputs.roads import INCH
+
+LBF_S_PER_IN = 4.4482216152605 / INCH  # N*s/m in one lbf*s/in
+
+
+class SolveError(DamperCasadiError):
+    """Ipopt did not converge; carries the status and the last iterate."""
+
+    def __init__(self, message: str, result: "FitResult"):
+        super().__init__(message)
+        self.result = result
+
+
+@dataclass
+class FitResult:
+    """Outcome of a fit: parameters in SI, objective, Ipopt's status, trajectories."""
+
+    problem: str
+    model: str
+    success: bool
+    status: str
+    iterations: int
+    wall_s: float
+    params: dict
+    initial_params: dict
+    objective_dW_N: float
+    initial_objective_dW_N: float
+    fixed: dict = field(default_factory=dict)
+    trajectory: object = None
+    initial_trajectory: object = None
+    multiple_shooting_dW_N: float | None = None
+    timings: dict = field(default_factory=dict)
+    options: dict = field(default_factory=dict)
+    kinds: dict = field(default_factory=dict)  # parameter name -> quantity kind (damping, ...)
+    objective_output: str = "||dW||"  # the objective's label
+    objective_unit: str = "N"
+    objective_sense: int = 1  # +1: lower is better; -1: higher is (one term to maximise)
+    terms: dict = field(default_factory=dict)  # each objective term's value at the optimum
+    initial_terms: dict = field(default_factory=dict)
+    term_units: dict = field(default_factory=dict)
+    term_signals: dict = field(default_factory=dict, repr=False)
+
+    @property
+    def objective(self) -> float:
+        """The objective's value at the optimum (``||dW||`` [N] for the thesis's problems)."""
+        return self.objective_dW_N
+
+    @property
+    def params_display(self) -> dict:
+        """Values in the thesis's units: damping in lbf*s/in, knee velocity in in/s, inertance
+        in kg, others in SI (by each parameter's kind, see :func:`display_value`)."""
+        return {k: display_value(self.kinds.get(k, "unspecified"), v) for k, v in self.params.items()}
+
+    def to_dict(self) -> dict:
+        d = {
+            "name": self.problem,
+            "model": self.model,
+            "success": self.success,
+            "status": self.status,
+            "objective_dW_N": self.objective_dW_N,
+            "initial_objective_dW_N": self.initial_objective_dW_N,
+            "objective": self.objective_output,
+            "objective_unit": self.objective_unit,
+            "objective_sense": "min" if self.objective_sense > 0 else "max",
+            "terms": {k: {"initial": self.initial_terms.get(k), "optimal": v, "unit": self.term_units.get(k, "")}
+                      for k, v in self.terms.items()},
+            "params": dict(self.params),
+            "kinds": dict(self.kinds),
+            "initial_params": dict(self.initial_params),
+            "params_display": {k: {"value": v[0], "unit": v[1]} for k, v in self.params_display.items()},
+            "fixed": dict(self.fixed),
+            "iterations": self.iterations,
+            "wall_s": self.wall_s,
+            "timings_s": dict(self.timings),
+            "options": dict(self.options),
+        }
+        if self.multiple_shooting_dW_N is not None:
+            d["multiple_shooting_dW_N"] = self.multiple_shooting_dW_N
+        return d
+
+    def plot(self, path=None):
+        from damper_casadi.nlp.plots import plot_fit
+
+        return plot_fit(self, path)
+
+
+def display_value(kind: str, v: float) -> tuple[float, str]:
+    """A value [SI] of a parameter of quantity ``kind`` in the thesis's units: damping in
+    lbf*s/in, velocities in in/s, others in their SI unit."""
+    from damper_casadi.params import KINDS
+
+    if kind == "damping":
+        return v / LBF_S_PER_IN, "lbf*s/in"
+    if kind == "velocity":
+        return v / INCH, "in/s"
+    return v, KINDS.get(kind, ("", "SI", ""))[1]
+
+

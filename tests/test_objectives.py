@@ -1,0 +1,332 @@
+"""Objective terms: each term's value against an independent NumPy evaluation on a simulated
+trajectory, its exact gradient against central differences, the grip capacity against the
+thesis's tyre optimum, the thesis problems' optima unchanged, and bad input."""
+
+from __future__ import annotations
+
+import functools
+
+import casadi as ca
+import numpy as np
+import pytest
+import sympy as sp
+
+from damper_casadi import DamperCasadiError
+from damper_casadi.inputs.lap import G0
+from damper_casadi.nlp import objectives as ob
+from damper_casadi.nlp.tire import GOODYEAR_20x6_5_13, GOODYEAR_20x8_0_13, TireCar, pacejka94_fy, tire_optimum
+
+FREE = ("c1f", "c2f", "c1r", "c2r")
+
+
+@functools.lru_cache(maxsize=None)
+def _car():
+    from damper_casadi.catalog import Model
+
+    # linear tyres: the quasi-static loads are then exactly linear in the accelerations
+    return Model.load("full_car_7dof", damper="knee", inerters=False, tyre_liftoff=False)
+
+
+@functools.lru_cache(maxsize=None)
+def _inputs():
+    from damper_casadi.nlp.problems import make_lap, make_roads
+
+    lap = make_lap("default", 0.005, quick=True)
+    return lap, make_roads({"kind": "iso8608", "class": "B", "seed": 1}, lap, _car())
+
+
+def problem(term):
+    from damper_casadi.nlp.problem import FitProblem, FreeParameter
+
+    lap, roads = _inputs()
+    free = tuple(FreeParameter(n, 10.0, 3000.0) for n in FREE)
+    return FitProblem("t", _car(), free, lap, roads, objective_terms=term, transcription="single_shooting")
+
+
+# --- independent NumPy evaluations ---------------------------------------------------------
+
+
+def _peak(coeffs, fz):
+    """Peak lateral force by brute force over the slip angle (the thesis's formula)."""
+    alpha = np.linspace(0.0, 25.0, 25001)
+    return np.array([pacejka94_fy(coeffs, f / 4.44822162, alpha).max() for f in np.atleast_1d(fz)])
+
+
+@functools.lru_cache(maxsize=None)
+def _accelerations_fn():
+    eom = _car().eom
+    return sp.lambdify([eom.q, eom.qd, eom.u, eom.p], [eom.M, eom.F], "numpy")
+
+
+def numpy_value(prob, term, tr, vals):
+    y = tr.output
+    N = tr.t.size
+    if isinstance(term, ob.LoadTransfer):
+        return np.sqrt(np.sum(y("dW") ** 2))
+    if isinstance(term, ob.SumOfSquares):
+        return np.sqrt(np.sum(y(term.output) ** 2))
+    if isinstance(term, ob.AxleLoadTransfer):
+        return np.sqrt(np.sum(y("dW_front") ** 2 + y("dW_rear") ** 2))
+    if isinstance(term, ob.Grip):
+        # static loads from the car's masses and geometry (statics, not the model)
+        v = prob.start_values()
+        m = v["Mb"] + 2 * v["mf"] + 2 * v["mr"]
+        W = m * v["g"]
+        front_static = (v["Mb"] * v["g"] * v["Lr"] / (v["Lf"] + v["Lr"]) + 2 * v["mf"] * v["g"])
+        share = front_static / W
+        ff = sum(_fast_peak(GOODYEAR_20x6_5_13, y(f"tyre_{c}.load")) for c in ("lf", "rf")) / (share * W)
+        fr = sum(_fast_peak(GOODYEAR_20x8_0_13, y(f"tyre_{c}.load")) for c in ("lr", "rr")) / ((1 - share) * W)
+        cap = 0.5 * (ff + fr) - np.sqrt(0.25 * (ff - fr) ** 2 + term.smoothing_g**2)
+        lap, _ = prob.fit_inputs()
+        w = (lap.ay / np.max(np.abs(lap.ay))) ** 2
+        return np.sum(w * cap) / np.sum(w)
+    if isinstance(term, ob.RoadHolding):
+        # quasi-static loads: the static equilibrium under each sample's accelerations alone
+        model = prob.model
+        dyn = model.dynamics
+        p = dyn.parameter_vector(vals)
+        res = []
+        for i in range(N):
+            u = dict(zip(dyn.input_names, tr.u[i]))
+            acc = {k: u[k] for k in ("ay", "ax", "az")}
+            q = model.eom.static_equilibrium(vals, inputs=acc)
+            uu = np.array([acc.get(k, 0.0) for k in dyn.input_names])
+            yq = np.array(dyn.outputs(np.concatenate([q, 0 * q]), uu, p)).ravel()
+            for c in ("lf", "lr", "rr", "rf"):
+                j = dyn.output_index(f"tyre_{c}.load")
+                res.append(tr.y[i, j] - yq[j])
+        return np.sqrt(np.mean(np.square(res)))
+    if isinstance(term, ob.Comfort):
+        f = _accelerations_fn()
+        pv = [vals[s.name] for s in prob.model.eom.p]
+        n = len(prob.model.topology.coordinates)
+        acc = []
+        for i in range(N):
+            M, F = f(tr.x[i, :n], tr.x[i, n:], tr.u[i], pv)
+            qdd = np.linalg.solve(np.array(M, float), np.array(F, float).ravel())
+            names = tr.state_names[:n]
+            acc.append(qdd[names.index("Z")] + term.y * qdd[names.index("roll")] - term.x * qdd[names.index("pitch")])
+        return np.sqrt(np.mean(np.square(acc)))
+    if isinstance(term, ob.Travel):
+        from damper_casadi.simulate import initial_state
+
+        dyn = prob.model.dynamics
+        x0 = initial_state(prob.model, vals)
+        y0 = np.array(dyn.outputs(x0, np.zeros(len(dyn.input_names)), dyn.parameter_vector(vals))).ravel()
+        s = np.array([y(f"spring_{c}.deflection") - y0[dyn.output_index(f"spring_{c}.deflection")]
+                      for c in ("lf", "lr", "rr", "rf")])
+        if term.measure == "rms":
+            return np.sqrt(np.mean(s**2))
+        return np.mean(s**16) ** (1 / 16)
+    if isinstance(term, ob.CallableTerm):
+        r = y("tyre_lf.load") - y("tyre_rf.load")
+        return np.sqrt(np.mean(r**2))
+    raise AssertionError(term)
+
+
+def _fast_peak(coeffs, fz):
+    """The peak by brute force on a load grid, interpolated by a cubic (the peak is a
+    quadratic in the load: Pacejka '94's D and Sv)."""
+    grid = np.linspace(100.0, 3000.0, 7)
+    c = np.polyfit(grid, _peak(coeffs, grid), 2)
+    return np.polyval(c, fz)
+
+
+TERMS = [
+    ob.LoadTransfer(),
+    ob.SumOfSquares(output="F_left"),
+    ob.AxleLoadTransfer(),
+    ob.Grip(),
+    ob.RoadHolding(),
+    ob.Comfort(),
+    ob.Comfort(x=0.1, y=0.2),
+    ob.Travel(),
+    ob.Travel(measure="peak"),
+    ob.CallableTerm(fn=lambda y: y["tyre_lf.load"] - y["tyre_rf.load"], outputs=("tyre_lf.load", "tyre_rf.load"),
+                    name="front_split", unit_="N"),
+]
+
+
+@pytest.mark.parametrize("term", TERMS, ids=[f"{t.kind}-{i}" for i, t in enumerate(TERMS)])
+def test_term_value_and_gradient(term):
+    from damper_casadi.nlp.transcription import objective_sweep
+    from damper_casadi.simulate import drive_inputs, initial_state
+
+    prob = problem(term)
+    vals = prob.start_values()
+    vals.update({"c1f": 1800.0, "c2f": 700.0, "c1r": 1500.0, "c2r": 600.0})
+    tr = prob.simulate(vals)
+    got = prob.term_values(vals, trajectory=tr)
+    (label, value), = got.items()
+    ref = numpy_value(prob, term, tr, vals)
+    rtol = 1e-6 if isinstance(term, ob.Grip) else 1e-9  # grip: the brute-force peak fit to 1e-8
+    assert value == pytest.approx(ref, rel=rtol), (label, value, ref)
+
+    # exact gradient (CasADi, through the whole RK4 sweep) against central differences
+    lap, roads = prob.fit_inputs()
+    U = drive_inputs(prob.model, lap, roads)
+    theta = ca.MX.sym("theta", len(FREE))
+    x0 = ca.MX.sym("x0", prob.model.dynamics.nx)
+    Us = ca.MX.sym("U", U.shape[1], U.shape[0] - 1)
+    ul = ca.MX.sym("ul", U.shape[1])
+    _, _, values = objective_sweep(prob, theta, x0, Us, ul)
+    f = ca.Function("f", [theta, x0, Us, ul], [values[0], ca.gradient(values[0], theta)])
+    th = np.array([vals[n] for n in FREE])
+    xs = initial_state(prob.model, vals)
+    v_ad, g_ad = f(th, xs, U[:-1].T, U[-1])
+    assert float(v_ad) == pytest.approx(value, rel=1e-12)
+    g_ad = np.array(g_ad).ravel()
+    for k, n in enumerate(FREE):
+        h = 1e-4 * th[k]
+        up, dn = dict(vals), dict(vals)
+        up[n] += h
+        dn[n] -= h
+        fd = (list(prob.term_values(up).values())[0] - list(prob.term_values(dn).values())[0]) / (2 * h)
+        assert g_ad[k] == pytest.approx(fd, rel=1e-6, abs=1e-9 * abs(value) / th[k]), (n, g_ad[k], fd)
+
+
+def test_peak_lateral_force_closed_form():
+    """The grip term's closed-form peak (-(D + Sv)) is the brute-force maximum over slip."""
+    t = ob.bundled_tyres()
+    for name, coeffs in (("goodyear_20x6.5-13", GOODYEAR_20x6_5_13), ("goodyear_20x8.0-13", GOODYEAR_20x8_0_13)):
+        loads = np.array([200.0, 700.0, 1200.0, 2500.0])
+        np.testing.assert_allclose(t[name].peak(loads), _peak(coeffs, loads), rtol=1e-9)
+
+
+def test_grip_capacity_at_the_thesis_static_loads():
+    """With the thesis's car (680 lb, 48 % front) at zero load transfer, the axle capacities'
+    weight-weighted mean is Eq. 4.10's maximum, the tyre optimum's 1.6168 g (Figure 4.11); the
+    hard minimum is the rear axle's limit, 1.6108 g: the thesis's optimum has the front axle
+    0.6 % stronger than the rear, which a car in steady cornering cannot use."""
+    car = TireCar()
+    g = ob.Grip()
+    n = 4.44822162
+    front = [car.static_front * n] * 2
+    rear = [car.static_rear * n] * 2
+    W = car.weight_lbf * n
+    hard = g.capacity(front, rear, car.front_fraction, W, hard=True)
+    ft, rt = ob.bundled_tyres()["goodyear_20x6.5-13"], ob.bundled_tyres()["goodyear_20x8.0-13"]
+    af = 2 * ft.peak(front[0]) / (car.front_fraction * W)
+    ar = 2 * rt.peak(rear[0]) / ((1 - car.front_fraction) * W)
+    opt = tire_optimum()
+    assert car.front_fraction * af + (1 - car.front_fraction) * ar == pytest.approx(opt.lateral_g, rel=1e-7)
+    assert opt.lateral_g == pytest.approx(1.6168, abs=1e-4)
+    assert hard == pytest.approx(min(af, ar), rel=1e-12) and hard == pytest.approx(1.6108, abs=1e-4)
+    smooth = g.capacity(front, rear, car.front_fraction, W)
+    assert hard - g.smoothing_g <= smooth <= hard
+
+
+# --- thesis problems: the same optima ------------------------------------------------------
+
+#: the quick-lap optima of the bundled problems before objective terms existed (ce04b4a)
+BEFORE = {
+    "roll2_linear": (21757.354756848414, {"c": 10000.0}),
+    "half4_linear": (12421.172838550056, {"c": 1207.2644475596535}),
+    "full7_linear": (11331.532865473915, {"cf": 3000.0, "cr": 1233.6356119410189}),
+    "full7_knee4": (11272.364020567175, {"c1f": 3000.0, "c2f": 3000.0, "c1r": 3000.0, "c2r": 127.03249452656408}),
+}
+
+
+@pytest.mark.parametrize("name", list(BEFORE))
+def test_thesis_problems_keep_their_optima(name):
+    from damper_casadi.nlp.problems import build_problem, load_problem_spec
+
+    r = build_problem(load_problem_spec(name), quick=True).solve()
+    obj, params = BEFORE[name]
+    assert r.success and r.objective_dW_N == pytest.approx(obj, rel=1e-6)
+    assert r.objective_output == "||dW||" and r.objective_unit == "N"
+
+
+# --- combining, parsing, bad input ---------------------------------------------------------
+
+
+def test_weighted_sum_is_relative_to_the_start():
+    prob = problem([ob.Grip(weight=1.0), ob.Comfort(weight=0.5)])
+    scales = prob.start_scales()
+    v = list(prob.term_values().values())
+    assert prob.objective_value() == pytest.approx((-1.0 * v[0] / scales[0] + 0.5 * v[1] / scales[1]) / 1.5)
+    assert prob.objective_value() == pytest.approx((-1 + 0.5) / 1.5)
+
+
+def test_parse_objective_tables(tmp_path):
+    w = "problem file 'p.toml'"
+    assert ob.parse_objective({}, w).is_thesis()
+    assert ob.parse_objective({"output": "dW"}, w).is_thesis()
+    o = ob.parse_objective({"kind": "grip", "smoothing_g": 0.02}, w)
+    assert isinstance(o.terms[0], ob.Grip) and o.terms[0].smoothing_g == 0.02
+    o = ob.parse_objective({"terms": [{"kind": "grip", "weight": 1.0}, {"kind": "comfort", "weight": 0.2,
+                                                                        "x": "10 cm"}]}, w)
+    assert [t.kind for t in o.terms] == ["grip", "comfort"] and o.terms[1].x == pytest.approx(0.1)
+
+
+@pytest.mark.parametrize(
+    "table,fragment",
+    [
+        ({"kind": "speed"}, "kind = 'speed'; allowed:"),
+        ({"terms": [{"kind": "grip", "weight": -1}]}, "weight = -1 must be a positive finite number"),
+        ({"terms": [{"kind": "grip", "weight": float("nan")}]}, "weight = nan must be a positive"),
+        ({"kind": "grip", "front_tyre": "nope"}, "neither a bundled tyre"),
+        ({"kind": "travel", "measure": "max"}, "measure = 'max'; allowed: rms, peak"),
+        ({"kind": "grip", "wheels": 4}, "grip has no option(s) wheels"),
+        ({"kind": "comfort", "x": "3 kg"}, "expected a length"),
+        ({"kind": "grip", "smoothing_g": "a"}, "smoothing_g = 'a' must be a number"),
+        ({"output": "dW", "kind": "grip"}, "grip has no option(s) output"),
+        ({"weight": 2}, "needs output = NAME, kind = KIND or terms"),
+    ],
+)
+def test_bad_objective_tables(table, fragment):
+    with pytest.raises(DamperCasadiError) as e:
+        ob.parse_objective(table, "problem file 'p.toml'")
+    assert fragment in str(e.value) and "\n" not in str(e.value)
+
+
+def test_terms_refuse_what_they_cannot_measure():
+    from damper_casadi.nlp.problem import FitProblem, FreeParameter
+
+    lap, roads = _inputs()
+    with pytest.raises(DamperCasadiError, match="would move; free only damper-law parameters and inertances"):
+        FitProblem("t", _car(), (FreeParameter("kf", 1e4, 5e4),), lap, roads, objective_terms=ob.RoadHolding())
+    with pytest.raises(DamperCasadiError, match="needs output.s. nothere"):
+        problem(ob.SumOfSquares(output="nothere"))
+
+
+TIR = """[MDI_HEADER]
+FILE_TYPE = 'tir'
+$ a tyre written for this test
+[VERTICAL]
+FNOMIN = 1000 $ N
+[SCALING_COEFFICIENTS]
+LFZO = 1
+LMUY = 1
+[LATERAL_COEFFICIENTS]
+PDY1 = 1.5
+PDY2 = -0.1
+PVY1 = 0.01
+PVY2 = 0.0
+"""
+
+
+def test_tir_file_peak(tmp_path):
+    p = tmp_path / "t.tir"
+    p.write_text(TIR)
+    t = ob.tyre_model(str(p))
+    # mu = PDY1 + PDY2 dfz, dfz = (Fz - 1000)/1000; peak = mu Fz + Fz (PVY1 + PVY2 dfz)
+    for fz in (500.0, 1000.0, 2000.0):
+        dfz = (fz - 1000.0) / 1000.0
+        assert t.peak(fz) == pytest.approx((1.5 - 0.1 * dfz) * fz + 0.01 * fz, rel=1e-12)
+
+
+@pytest.mark.parametrize(
+    "edit,fragment",
+    [
+        (("PDY1 = 1.5\n", ""), "missing coefficient(s) PDY1"),
+        (("PDY2 = -0.1", "PDY2 = lots"), "line 11: PDY2 = 'lots' is not a number"),
+        (("FNOMIN = 1000", "FNOMIN = -5"), "FNOMIN = -5 must be a positive load"),
+    ],
+)
+def test_bad_tir_files(tmp_path, edit, fragment):
+    p = tmp_path / "t.tir"
+    p.write_text(TIR.replace(*edit))
+    with pytest.raises(DamperCasadiError) as e:
+        ob.Grip(front_tyre=str(p))
+    assert fragment in str(e.value) and str(p) in str(e.value)
