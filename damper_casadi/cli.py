@@ -272,6 +272,36 @@ def _backend(args) -> tuple[str, str | None]:
     return ("serial" if getattr(args, "serial", False) else "processes"), None
 
 
+def _cmd_pareto(args) -> int:
+    from damper_casadi.nlp.pareto import ParetoSpec, run_pareto
+
+    objectives = tuple(x.strip() for x in args.objectives.split(",") if x.strip())
+    spec = ParetoSpec(str(args.problem), objectives, points=args.points, quick=args.quick, lap_file=args.lap)
+    say = (lambda m: None) if args.json else _say
+    backend, address = _backend(args)
+    out = args.out or f"pareto_{Path(str(args.problem)).stem}"
+    summary = run_pareto(spec, out, backend=backend, workers=args.workers, dask_address=address,
+                         resume=args.resume, progress=say)
+    if args.json:
+        print(json.dumps(summary, indent=2, default=float))
+    else:
+        la, lb = summary["labels"]
+        ua, ub = summary["units"]
+        print(f"pareto front: {summary['converged']}/{summary['points']} points converged, "
+              f"{summary['non_dominated']} non-dominated; wrote "
+              f"{', '.join(str(Path(out) / f) for f in summary['files'])}")
+        print(f"  {'point':>5}  {la + ' [' + ua + ']':>22}  {lb + ' [' + ub + ']':>24}  status")
+        for r in summary["rows"]:
+            mark = "  (dominated)" if r["dominated"] else ""
+            print(f"  {r['point']:>5}  {r[la]:>22.6g}  {r[lb]:>24.6g}  {r['status']}{mark}")
+    bad = summary["points"] - summary["converged"]
+    if bad:
+        print(f"damper-casadi: error: {bad} of {summary['points']} points failed; see the status column, then "
+              "re-run with --resume", file=sys.stderr)
+        return 1
+    return 0
+
+
 def _cmd_multistart(args) -> int:
     from damper_casadi.nlp.batch import ProblemRecipe
     from damper_casadi.nlp.multistart import multistart
@@ -371,11 +401,14 @@ def _cmd_run(args) -> int:
     if args.json:
         print(json.dumps({"stages": rows}, indent=2))
     else:
-        print(f"{'stage':<16} {'status':<18} {'||dW|| [N]':>14} {'iter':>5} {'wall [s]':>9}  parameters")
+        print(f"{'stage':<18} {'status':<18} {'objective':>22} {'iter':>5} {'wall [s]':>9}  parameters")
         for r in rows:
             params = ", ".join(f"{k}={v:.4g}" for k, v in r["params"].items())
-            dw = f"{r['objective_dW_N']:.6g}" if r["name"] != "tire_objective" else f"{r['lateral_g']:.4f} g"
-            print(f"{r['name']:<16} {r['status']:<18} {dw:>14} {r['iterations']:>5} {r['wall_s']:>9.1f}  {params}")
+            if r["name"] == "tire_objective":
+                dw = f"{r['lateral_g']:.4f} g"
+            else:
+                dw = f"{r.get('objective', '||dW||')} {r['objective_dW_N']:.6g} {r.get('objective_unit', 'N')}"
+            print(f"{r['name']:<18} {r['status']:<18} {dw:>22} {r['iterations']:>5} {r['wall_s']:>9.1f}  {params}")
         if args.out:
             print(f"wrote {args.out}/report.json and one plot per stage")
     return 0 if all(r["success"] for r in rows) else 1
@@ -552,6 +585,20 @@ def build_parser() -> argparse.ArgumentParser:
     _backend_arguments(sp_sweep)
     sp_sweep.add_argument("--json", action="store_true", help="print JSON")
     sp_sweep.set_defaults(func=_cmd_sweep)
+
+    sp_pa = sub.add_parser("pareto", help="the trade-off front between two objective terms (epsilon constraints)")
+    sp_pa.add_argument("problem", help="problem name or .toml (its model, free parameters, lap and road)")
+    sp_pa.add_argument("--objectives", required=True, metavar="A,B",
+                       help="two terms: load_transfer, axle_load_transfer, grip, road_holding, comfort, travel "
+                            "(A is optimised, B held at each epsilon)")
+    sp_pa.add_argument("--points", type=int, default=7, help="points on the front, the two ends included (default 7)")
+    sp_pa.add_argument("--quick", action="store_true", help="the short lap (1 s at 5 ms)")
+    sp_pa.add_argument("--lap", metavar="LAP.csv", help="drive the fits with this lap")
+    sp_pa.add_argument("--out", metavar="DIR", help="output folder (default pareto_<problem>)")
+    sp_pa.add_argument("--resume", action="store_true", help="solve only the points missing, failed or stale in DIR")
+    _backend_arguments(sp_pa)
+    sp_pa.add_argument("--json", action="store_true", help="print JSON")
+    sp_pa.set_defaults(func=_cmd_pareto)
 
     sp_rl = sub.add_parser("root-locus", help="poles against a damping gain swept from zero (thesis section 4.6)")
     _model_arguments(sp_rl)

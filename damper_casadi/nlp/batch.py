@@ -46,6 +46,11 @@ class ProblemRecipe:
         Start values [SI] of free parameters (clipped into the bounds).
     compiled : bool or None
         The FitProblem's ``compiled`` option.
+    objective : tuple of term descriptions
+        Replace the problem's objective: each term as a sorted tuple of ``(key, value)``
+        pairs of a problem file's term table (``kind``, ``weight``, options).
+    term_bounds : tuple of (term description, lower, upper)
+        Terms held within bounds (epsilon constraints).
     """
 
     problem: str
@@ -56,6 +61,8 @@ class ProblemRecipe:
     road: tuple = ()
     starts: tuple = ()
     compiled: bool | None = None
+    objective: tuple = ()
+    term_bounds: tuple = ()
 
     def build(self):
         from damper_casadi.nlp.problems import build_problem, load_problem_spec
@@ -68,6 +75,13 @@ class ProblemRecipe:
         if self.duration is not None and self.duration < prob.lap.duration:
             lap = prob.lap.window(0.0, float(self.duration))
             prob = dataclasses.replace(prob, lap=lap, roads=None if prob.roads is None else prob.roads.head(lap.n))
+        if self.objective or self.term_bounds:
+            from damper_casadi.nlp.objectives import Objective, term_from_dict
+
+            objective = Objective(tuple(term_from_dict(dict(t)) for t in self.objective)) if self.objective \
+                else prob.objective_terms
+            bounds = tuple((term_from_dict(dict(t)), lo, hi) for t, lo, hi in self.term_bounds)
+            prob = dataclasses.replace(prob, objective_terms=objective, objective_output=None, term_bounds=bounds)
         return prob
 
     def with_starts(self, starts: dict) -> "ProblemRecipe":
@@ -128,6 +142,7 @@ def _row_of(key: str, problem_or_recipe, echo: dict | None = None) -> dict:
         return {"success": bool(res.success), "status": res.status, "objective_dW_N": float(res.objective_dW_N),
                 "objective_label": objective_label(res.objective_output, res.objective_unit),
                 "objective_sense": int(res.objective_sense),
+                "terms": {k: float(v) for k, v in res.terms.items()},
                 "params": {k: float(v) for k, v in res.params.items()},
                 "initial_params": {k: float(v) for k, v in res.initial_params.items()},
                 "iterations": int(res.iterations), "error": ""}

@@ -8,7 +8,11 @@ Stages, in the thesis's order, each warm-started from the previous:
 4. ``full7_linear``: 7DOF car, linear dampers front and rear (5.1.3);
 5. ``full7_knee6``: knee dampers, six parameters, from the linear optimum (c1 = c2 = c) (5.2.1);
 6. ``full7_knee4``: knee dampers, vt fixed, from the six-parameter optimum (5.2.2);
-7. ``full7_inerter``: inerters on the four-parameter knee optimum (5.3).
+7. ``full7_inerter``: inerters on the four-parameter knee optimum (5.3);
+8. ``full7_grip_knee4``: the four-parameter knee fit re-solved for lateral grip capacity
+   (:class:`~damper_casadi.nlp.objectives.Grip`), from the load-transfer optimum: the
+   objective that the tyre study of stage 1 argues for, where total load transfer is
+   nearly blind to the dampers.
 """
 
 from __future__ import annotations
@@ -21,7 +25,7 @@ from typing import Callable
 from damper_casadi.errors import DamperCasadiError
 
 STAGES = ("tire_objective", "roll2_linear", "half4_linear", "full7_linear", "full7_knee6", "full7_knee4",
-          "full7_inerter")
+          "full7_inerter", "full7_grip_knee4")
 
 
 def _warm_start(stage: str, results: dict) -> tuple[dict, dict]:
@@ -37,6 +41,10 @@ def _warm_start(stage: str, results: dict) -> tuple[dict, dict]:
             warm = {k: k6.params[k] for k in ("c1f", "c2f", "c1r", "c2r")}
         elif lin is not None and lin.success:
             warm = {"c1f": lin.params["cf"], "c2f": lin.params["cf"], "c1r": lin.params["cr"], "c2r": lin.params["cr"]}
+    if stage == "full7_grip_knee4":
+        k4 = results.get("full7_knee4")
+        if k4 is not None and k4.success:
+            warm = dict(k4.params)
     if stage == "full7_inerter":
         k4 = results.get("full7_knee4")
         if k4 is not None and k4.success:
@@ -61,7 +69,12 @@ def stage_table(result) -> str:
         lines.append(f"{n:<10} {a:>12.4g} {b:>12.4g}  {unit}")
     label = result.objective_output
     lines.append(f"{label:<10} {result.initial_objective_dW_N:>12.6g} {result.objective_dW_N:>12.6g}  "
-                 f"{result.objective_unit}")
+                 f"{result.objective_unit}" + ("  (maximised)" if result.objective_sense < 0 else ""))
+    shown = {label}
+    for k, v in result.terms.items():  # the terms of a weighted objective, and constrained ones
+        if k not in shown:
+            lines.append(f"{k:<10} {result.initial_terms.get(k, float('nan')):>12.6g} {v:>12.6g}  "
+                         f"{result.term_units.get(k, '')}")
     lines.append(f"status {result.status}, {result.iterations} iterations, {result.wall_s:.1f} s")
     return "\n".join(lines)
 
@@ -119,6 +132,8 @@ def run_pipeline(
         results[stage] = res
         rows.append({"name": stage, "success": res.success, "status": res.status,
                      "objective_dW_N": res.objective_dW_N, "initial_objective_dW_N": res.initial_objective_dW_N,
+                     "objective": res.objective_output, "objective_unit": res.objective_unit,
+                     "terms": dict(res.terms), "initial_terms": dict(res.initial_terms),
                      "params": dict(res.params), "iterations": res.iterations, "wall_s": res.wall_s})
         for line in stage_table(res).splitlines():
             say("    " + line)

@@ -31,9 +31,16 @@ def damper_curves(tr) -> dict[str, tuple[np.ndarray, np.ndarray]]:
         v, f = tr.output(name), tr.output(f"{d}.force")
         k = np.argsort(v)
         v, f = v[k], f[k]
-        same = any(np.allclose(np.interp(v, v2, f2), f, rtol=1e-9, atol=1e-9 * max(np.max(np.abs(f)), 1.0))
-                   for v2, f2 in out.values())
-        if not same:
+        for key, (v2, f2) in out.items():
+            lo, hi = max(v[0], v2[0]), min(v[-1], v2[-1])
+            m = (v >= lo) & (v <= hi)
+            if hi > lo and m.sum() >= 3 and np.allclose(np.interp(v[m], v2, f2), f[m], rtol=0,
+                                                         atol=1e-3 * max(np.max(np.abs(f)), 1.0)):
+                vv, ff = np.concatenate([v2, v]), np.concatenate([f2, f])  # one law: the union of both ranges
+                j = np.argsort(vv)
+                out[key] = (vv[j], ff[j])
+                break
+        else:
             out[d] = (v, f)
     return out
 

@@ -105,7 +105,7 @@ class FitProblem:
     objective_terms: object = None
     objective_output: str | None = None
     term_bounds: tuple = ()
-    _cache: dict = field(default_factory=dict, compare=False, repr=False)
+    _cache: dict = field(default_factory=dict, init=False, compare=False, repr=False)
 
     def __post_init__(self) -> None:
         from damper_casadi.inputs.inputmap import resolve_sources

@@ -210,23 +210,16 @@ def recipe_of(spec: SweepSpec, point: dict):
 
 def read_journal(path: Path) -> dict:
     """Finished rows by point key (the last row of a key wins); a torn last line is skipped."""
-    rows = {}
-    if not path.exists():
-        return rows
-    for line in path.read_text().splitlines():
-        try:
-            r = json.loads(line)
-        except json.JSONDecodeError:
-            continue
-        rows[r["key"]] = r
-    return rows
+    from damper_casadi.nlp.journal import read_rows
+
+    return read_rows(path)
 
 
 def _append(path: Path, row: dict) -> None:
-    with open(path, "a") as f:
-        f.write(json.dumps(row) + "\n")
-        f.flush()
-        os.fsync(f.fileno())
+    from damper_casadi.nlp.journal import append, repair
+
+    repair(path)  # a torn tail from a killed run must not swallow this row
+    append(path, row)
 
 
 def run_sweep(spec: SweepSpec, out_dir: str | Path, backend: str = "processes", workers: int | None = None,

@@ -150,6 +150,8 @@ class Transcription:
         self.values_fn = ca.Function("term_values", [z, ca.vec(Xs), Upar, ulast, x0par],
                                      [ca.vertcat(*values)] if values else [ca.MX(0, 1)])
         for k, (term, lo, hi) in enumerate(problem.term_bounds):  # epsilon constraints
+            if lo is None and hi is None:
+                continue  # evaluated and reported only
             g.append(values[len(bo.terms) + k])
             lbg.append([-np.inf if lo is None else float(lo)])
             ubg.append([np.inf if hi is None else float(hi)])

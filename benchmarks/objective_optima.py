@@ -1,0 +1,88 @@
+"""The optima of the full car under each objective term, on the default car, lap and road.
+
+    python benchmarks/objective_optima.py [--quick] [--json]
+
+For every term kind: the four-parameter knee fit (full7_knee4's model, bounds, lap and
+road, its objective replaced), and for grip and road holding also the linear dampers
+(full7_linear) and the inerters on that term's knee optimum (full7_inerter's free bf, br).
+Prints a table (the README's "Objectives" table) and, for each optimum, the value of every
+other term there, so the distances between optima are visible. Not a timing benchmark: the
+wall times are printed for orientation only.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import time
+
+KINDS = ("load_transfer", "axle_load_transfer", "grip", "road_holding", "comfort", "travel")
+
+
+def solve(name: str, term, quick: bool, warm=None, fixed=None):
+    from damper_casadi.nlp.objectives import Objective, TERM_KINDS
+    from damper_casadi.nlp.problems import build_problem, load_problem_spec
+
+    spec = load_problem_spec(name)
+    prob = build_problem(spec, quick=quick, warm=warm, fixed_extra=fixed)
+    others = tuple((TERM_KINDS[k](), None, None) for k in KINDS if k != term)
+    prob = dataclasses.replace(prob, objective_terms=Objective((TERM_KINDS[term](),)), objective_output=None,
+                               term_bounds=others)
+    t0 = time.perf_counter()
+    r = prob.solve()
+    return r, time.perf_counter() - t0, prob
+
+
+def at_bound(prob, params, rtol=1e-3) -> list[str]:
+    out = []
+    for f in prob.free:
+        v = params[f.name]
+        span = f.upper - f.lower
+        if abs(v - f.lower) <= rtol * span or abs(v - f.upper) <= rtol * span:
+            out.append(f.name)
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--quick", action="store_true", help="the 1 s lap")
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args(argv)
+    rows = []
+    knee = {}
+    for kind in KINDS:
+        r, wall, prob = solve("full7_knee4", kind, args.quick)
+        knee[kind] = r
+        rows.append(("knee4", kind, r, wall, at_bound(prob, r.params)))
+    for kind in ("grip", "road_holding"):
+        r, wall, prob = solve("full7_linear", kind, args.quick)
+        rows.append(("linear", kind, r, wall, at_bound(prob, r.params)))
+        k = knee[kind]
+        fixed = dict(k.params)
+        r, wall, prob = solve("full7_inerter", kind, args.quick, fixed=fixed)
+        rows.append(("knee4 + inerter", kind, r, wall, at_bound(prob, r.params)))
+    out = []
+    for law, kind, r, wall, bound in rows:
+        out.append({"law": law, "objective": kind, "status": r.status, "params": r.params,
+                    "value": r.objective_dW_N, "initial": r.initial_objective_dW_N, "unit": r.objective_unit,
+                    "terms": r.terms, "at_bounds": bound, "wall_s": wall})
+    if args.json:
+        print(json.dumps(out, indent=2, default=float))
+        return 0
+    print(f"{'dampers':<16} {'objective':<19} {'start':>10} {'optimum':>10} {'unit':<6} {'status':<16} "
+          f"on bounds  parameters")
+    for o in out:
+        params = ", ".join(f"{k}={v:.0f}" if v > 10 else f"{k}={v:.3g}" for k, v in o["params"].items())
+        print(f"{o['law']:<16} {o['objective']:<19} {o['initial']:>10.5g} {o['value']:>10.5g} {o['unit']:<6} "
+              f"{o['status']:<16} {','.join(o['at_bounds']) or '-':<9}  {params}")
+    print("\nevery term at each knee4 optimum (rows: the objective optimised):")
+    labels = list(out[0]["terms"])
+    print(f"{'optimised':<19} " + " ".join(f"{k:>22}" for k in labels))
+    for o in out[: len(KINDS)]:
+        print(f"{o['objective']:<19} " + " ".join(f"{o['terms'][k]:>22.6g}" for k in labels))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
