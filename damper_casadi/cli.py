@@ -277,7 +277,7 @@ def _cmd_pareto(args) -> int:
 
     objectives = tuple(x.strip() for x in args.objectives.split(",") if x.strip())
     spec = ParetoSpec(str(args.problem), objectives, points=args.points, quick=args.quick, lap_file=args.lap)
-    say = (lambda m: None) if args.json else _say
+    say = _say  # progress on stderr, also with --json (its JSON is on stdout)
     backend, address = _backend(args)
     out = args.out or f"pareto_{Path(str(args.problem)).stem}"
     summary = run_pareto(spec, out, backend=backend, workers=args.workers, dask_address=address,

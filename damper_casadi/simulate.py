@@ -71,12 +71,34 @@ def drive_inputs(model, lap: Lap, roads: WheelRoads | None, inputs: Mapping | No
     return inputmap.input_matrix(sources, lap, roads)
 
 
-def initial_state(model, values: Mapping | None = None) -> np.ndarray:
-    """Static equilibrium with zero velocities."""
+def initial_state(model, values: Mapping | None = None, u0=None) -> np.ndarray:
+    """Static equilibrium with zero velocities: at rest with zero inputs, or, given the
+    first sample's inputs ``u0`` (in the model's input order), the equilibrium under them --
+    the quasi-static roll, pitch and wheel positions at the lap's initial accelerations and
+    road heights."""
     vals = dict(model.values)
     vals.update(values or {})
-    q0 = model.eom.static_equilibrium(vals)
+    inputs = None
+    if u0 is not None:
+        names = model.dynamics.input_names
+        u0 = np.asarray(u0, dtype=float).ravel()
+        if u0.size != len(names):
+            raise AnalysisError(f"model '{model.name}': {u0.size} initial inputs for {len(names)} inputs")
+        inputs = dict(zip(names, u0))
+    q0 = model.eom.static_equilibrium(vals, inputs=inputs)
     return np.concatenate([q0, np.zeros_like(q0)])
+
+
+INITIAL_STATES = ("equilibrium", "rest")
+
+
+def start_state(model, values: Mapping, U: np.ndarray, how: str = "equilibrium") -> np.ndarray:
+    """The initial state of a simulation driven by the input matrix ``U`` (samples x inputs):
+    ``"equilibrium"`` under the first sample's inputs, or ``"rest"`` (zero inputs, the
+    thesis's start)."""
+    if how not in INITIAL_STATES:
+        raise AnalysisError(f"initial_state = {how!r}; allowed: {', '.join(INITIAL_STATES)}")
+    return initial_state(model, values, U[0] if how == "equilibrium" and U.shape[0] else None)
 
 
 def simulate(
@@ -88,6 +110,8 @@ def simulate(
     x0: np.ndarray | None = None,
     compiled: bool | None = False,
     inputs: Mapping | None = None,
+    newton: int = 3,
+    initial: str = "rest",
 ) -> Trajectory:
     """Simulate ``model`` over ``lap`` (its time grid is the step) and ``roads``.
 
@@ -96,10 +120,16 @@ def simulate(
     model : damper_casadi.catalog.Model
     values : mapping, optional
         Parameter values overriding the model's set (SI).
-    method : {"rk4", "cvodes"}
-        Fixed-step RK4 (as in the NLP) or CVODES with tight tolerances (reference).
+    method : {"rk4", "radau2", "sdirk2", "cvodes"}
+        A fixed-step integrator of the NLP (:mod:`damper_casadi.emit.integrators`), or CVODES
+        with tight tolerances (the reference).
     x0 : array, optional
-        Initial state; static equilibrium by default.
+        Initial state; else ``initial``.
+    initial : {"rest", "equilibrium"}
+        Start at rest in static equilibrium with zero inputs (the thesis), or in the
+        equilibrium under the first sample's inputs.
+    newton : int
+        Newton iterations per step of an implicit method.
     compiled : bool or None
         Take the RK4 step (and the outputs) as generated C from the build cache
         (:func:`damper_casadi.codegen.build.compiled`); same numbers, several times faster.
@@ -122,16 +152,21 @@ def simulate(
     n = lap.n
     h = lap.dt
     if x0 is None:
-        x0 = initial_state(model, vals)
-    step, outputs = dyn.rk4_step, dyn.outputs
+        x0 = start_state(model, vals, U, initial)
+    from damper_casadi.emit.integrators import INTEGRATORS, step_function
+
+    if method not in (*INTEGRATORS, "cvodes"):
+        raise AnalysisError(f"simulation method {method!r}: allowed {', '.join((*INTEGRATORS, 'cvodes'))}")
+    step = step_function(dyn, method, newton) if method != "cvodes" else dyn.rk4_step
+    outputs = dyn.outputs
     if compiled is not False:
         from damper_casadi.codegen.build import maybe_compiled
 
         step, error = maybe_compiled(step, required=compiled is True, derivatives=0)
         if error is None:
             outputs, _ = maybe_compiled(outputs, required=compiled is True, derivatives=0)
-    if method == "rk4":
-        F = step.mapaccum("rk4_sim", n - 1)
+    if method in INTEGRATORS:
+        F = step.mapaccum(f"{method}_sim", n - 1)
         X = np.array(F(x0, U[:-1].T, p, h))  # nx x (n-1)
         X = np.column_stack([x0, X])
     elif method == "cvodes":
@@ -143,8 +178,6 @@ def simulate(
         F = integ.mapaccum("cvodes_sim", n - 1)
         res = F(x0=x0, p=np.vstack([U[:-1].T, np.tile(p[:, None], (1, n - 1))]))
         X = np.column_stack([x0, np.array(res["xf"])])
-    else:
-        raise AnalysisError(f"simulation method {method!r}: allowed 'rk4', 'cvodes'")
     if not np.all(np.isfinite(X)):
         k = int(np.nonzero(~np.all(np.isfinite(X), axis=0))[0][0])
         raise AnalysisError(f"simulation of '{model.name}' diverged at t = {lap.t[k]:.3f} s (step {h} s too long?)")

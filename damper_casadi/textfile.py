@@ -21,6 +21,12 @@ def read_text(path: str | Path, what: str, error: type[DamperCasadiError], encod
         raise error(f"{what} '{path}' cannot be read: {e}") from None
 
 
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
 @contextlib.contextmanager
 def atomic_output(path: str | Path, what: str, error: type[DamperCasadiError]):
     """Yield a temporary path beside ``path`` (same suffix); on success it replaces ``path``,
@@ -31,10 +37,14 @@ def atomic_output(path: str | Path, what: str, error: type[DamperCasadiError]):
     parent = path.parent if str(path.parent) else Path(".")
     if not parent.exists():
         raise error(f"{what} folder '{parent}' does not exist")
+    if path.exists() and not path.is_file():
+        raise error(f"{what} '{path}' exists and is not a regular file (a device or a socket?); "
+                    "give a file path")
     fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix, dir=parent)
     os.close(fd)
     try:
         yield Path(tmp)
+        os.chmod(tmp, 0o666 & ~_umask())  # as any other tool's output (mkstemp makes it 0600)
         os.replace(tmp, path)
     finally:
         if os.path.exists(tmp):

@@ -50,3 +50,17 @@ def _private_build_cache(tmp_path_factory):
         os.environ.pop("DAMPER_CASADI_CACHE", None)
     else:
         os.environ["DAMPER_CASADI_CACHE"] = old
+
+
+def thesis_settings_problem(name: str, folder: Path) -> Path:
+    """A copy of bundled problem ``name`` with the thesis's numerics -- RK4, the start at rest,
+    corner damping bounded at 3000 N*s/m -- for tests of machinery (multi-start, sweeps) whose
+    expected behaviour was established with them."""
+    from damper_casadi.nlp.problems import problem_path
+
+    text = problem_path(name).read_text()
+    text = text.replace('integrator = "radau2"', 'integrator = "rk4"\ninitial_state = "rest"')
+    text = text.replace('upper = "12000 N*s/m"', 'upper = "3000 N*s/m"')
+    out = Path(folder) / f"{name}_thesis.toml"
+    out.write_text(text)
+    return out

@@ -7,7 +7,7 @@ import pytest
 from damper_casadi.cli import main
 
 STAGES = ["tire_objective", "roll2_linear", "half4_linear", "full7_linear", "full7_knee6", "full7_knee4",
-          "full7_inerter"]
+          "full7_inerter", "full7_grip_knee4"]
 
 
 def run(capsys, *argv):
@@ -43,6 +43,9 @@ def test_run_quick_json(capsys, tmp_path):
         assert s["success"] and s["status"] == "Solve_Succeeded"
     knee4 = next(s for s in d["stages"] if s["name"] == "full7_knee4")
     assert set(knee4["params"]) == {"c1f", "c2f", "c1r", "c2r"}
+    grip = next(s for s in d["stages"] if s["name"] == "full7_grip_knee4")
+    assert grip["objective"] == "grip" and grip["objective_unit"] == "g"
+    assert grip["objective_dW_N"] > grip["initial_objective_dW_N"]  # maximised, from the load-transfer optimum
     report = json.loads((tmp_path / "report.json").read_text())
     assert [s["name"] for s in report["stages"]] == STAGES
     assert sorted(p.name for p in tmp_path.glob("*.png")) == sorted(f"{s}.png" for s in STAGES)

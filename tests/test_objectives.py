@@ -150,7 +150,7 @@ TERMS = [
 @pytest.mark.parametrize("term", TERMS, ids=[f"{t.kind}-{i}" for i, t in enumerate(TERMS)])
 def test_term_value_and_gradient(term):
     from damper_casadi.nlp.transcription import objective_sweep
-    from damper_casadi.simulate import drive_inputs, initial_state
+    from damper_casadi.simulate import drive_inputs
 
     prob = problem(term)
     vals = prob.start_values()
@@ -172,7 +172,7 @@ def test_term_value_and_gradient(term):
     _, _, values = objective_sweep(prob, theta, x0, Us, ul)
     f = ca.Function("f", [theta, x0, Us, ul], [values[0], ca.gradient(values[0], theta)])
     th = np.array([vals[n] for n in FREE])
-    xs = initial_state(prob.model, vals)
+    xs = prob.start_state(vals)
     v_ad, g_ad = f(th, xs, U[:-1].T, U[-1])
     assert float(v_ad) == pytest.approx(value, rel=1e-12)
     g_ad = np.array(g_ad).ravel()
@@ -229,9 +229,17 @@ BEFORE = {
 
 @pytest.mark.parametrize("name", list(BEFORE))
 def test_thesis_problems_keep_their_optima(name):
+    """With the thesis's start at rest, RK4 and the 3000 N*s/m damping cap (the bundled full-car
+    problems now start in equilibrium and use radau2 with 12 kN*s/m), the load-transfer
+    objective term reproduces the optima from before the objective terms existed."""
+    import dataclasses
+
     from damper_casadi.nlp.problems import build_problem, load_problem_spec
 
-    r = build_problem(load_problem_spec(name), quick=True).solve()
+    spec = load_problem_spec(name)
+    free = {k: (lo, 3000.0 if hi == 12000.0 else hi, ini) for k, (lo, hi, ini) in spec.free.items()}
+    spec = dataclasses.replace(spec, integrator="rk4", initial_state="rest", free=free)
+    r = build_problem(spec, quick=True).solve()
     obj, params = BEFORE[name]
     assert r.success and r.objective_dW_N == pytest.approx(obj, rel=1e-6)
     assert r.objective_output == "||dW||" and r.objective_unit == "N"
@@ -330,3 +338,86 @@ def test_bad_tir_files(tmp_path, edit, fragment):
     with pytest.raises(DamperCasadiError) as e:
         ob.Grip(front_tyre=str(p))
     assert fragment in str(e.value) and str(p) in str(e.value)
+
+
+# --- the command line ----------------------------------------------------------------------
+
+
+def _cli(capsys, *argv):
+    from damper_casadi.cli import main
+
+    rc = main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    return rc, out, err
+
+
+def test_pareto_quick_front(tmp_path, capsys):
+    import json
+
+    out = tmp_path / "front"
+    rc, stdout, err = _cli(capsys, "pareto", "full7_knee4", "--objectives", "grip,comfort", "--points", "7",
+                           "--quick", "--out", out, "--json")
+    assert rc == 0, err
+    s = json.loads(stdout)
+    rows = s["rows"]
+    assert s["converged"] == 7 and s["non_dominated"] == 7 and len(rows) == 7
+    grip = [r["grip"] for r in rows]
+    comfort = [r["comfort"] for r in rows]
+    # a monotone trade-off: from the grip end to the comfort end, both fall
+    assert all(a >= b - 1e-9 for a, b in zip(grip, grip[1:]))
+    assert all(a >= b - 1e-9 for a, b in zip(comfort, comfort[1:]))
+    assert grip[0] > grip[-1] and comfort[0] > comfort[-1]
+    # each interior point sits on its epsilon (the constraint is active), or is the grip optimum
+    # itself when that already satisfies it
+    for r in rows[1:-1]:
+        assert r["comfort"] == pytest.approx(r["epsilon"], rel=1e-6) or \
+            (r["comfort"] < r["epsilon"] and r["grip"] == pytest.approx(grip[0], rel=1e-6))
+    assert sorted(p.name for p in out.iterdir()) == ["pareto.csv", "pareto.json", "pareto.png", "rows.jsonl"]
+    # resume: nothing to solve again; a torn journal tail is cut, not glued onto
+    with open(out / "rows.jsonl", "a") as f:
+        f.write('{"key": "eps_00')
+    rc, stdout, err = _cli(capsys, "pareto", "full7_knee4", "--objectives", "grip,comfort", "--points", "7",
+                           "--quick", "--out", out, "--resume", "--json")
+    assert rc == 0 and json.loads(stdout)["converged"] == 7
+    lines = (out / "rows.jsonl").read_text().splitlines()
+    assert len(lines) >= 7 and all(json.loads(x) for x in lines)  # re-solved points append rows
+    # a changed definition (points) is not mixed with the old rows
+    rc, stdout, err = _cli(capsys, "pareto", "full7_knee4", "--objectives", "grip,comfort", "--points", "3",
+                           "--quick", "--out", out, "--resume", "--json", "--serial")
+    assert rc == 0 and "belong to another definition" in err
+    assert json.loads(stdout)["points"] == 3
+
+
+def test_mark_dominated():
+    from damper_casadi.nlp.pareto import mark_dominated
+
+    rows = [{"success": True, "a": 1.0, "b": 1.0}, {"success": True, "a": 2.0, "b": 2.0},
+            {"success": True, "a": 0.5, "b": 3.0}, {"success": False, "a": float("nan"), "b": float("nan")}]
+    mark_dominated(rows, ("a", "b"), (1, 1))  # both minimised
+    assert [r["dominated"] for r in rows] == [False, True, False, None]
+    mark_dominated(rows, ("a", "b"), (-1, 1))  # a maximised
+    assert [r["dominated"] for r in rows] == [False, False, True, None]
+
+
+@pytest.mark.parametrize(
+    "objective,fragment",
+    [
+        ('kind = "speed"', "kind = 'speed'; allowed:"),
+        ('terms = [{ kind = "grip", weight = -2.0 }]', "weight = -2.0 must be a positive finite number"),
+        ('terms = [{ kind = "grip", weight = nan }]', "weight = nan must be a positive"),
+        ('kind = "axle_load_transfer"', "needs output(s) dW_front, dW_rear"),
+        ('kind = "grip"\nfront_tyre = "bad.tir"', "bad.tir"),
+    ],
+)
+def test_bad_objectives_on_the_command_line(tmp_path, capsys, objective, fragment):
+    (tmp_path / "bad.tir").write_text("[VERTICAL]\nFNOMIN = 1000\n[LATERAL_COEFFICIENTS]\nPDY1 = x\n")
+    model = "half_car_4dof" if "axle" in objective else "full_car_7dof"
+    free = 'c = { lower = "100 N*s/m", upper = "3000 N*s/m" }' if "axle" in objective else \
+        'c1f = { lower = "100 N*s/m", upper = "3000 N*s/m" }'
+    opts = '{ damper = "linear", inerters = false }' if "axle" in objective else '{ damper = "knee", inerters = false }'
+    p = tmp_path / "p.toml"
+    p.write_text(f'[problem]\nmodel = "{model}"\noptions = {opts}\n[free]\n{free}\n[objective]\n{objective}\n')
+    rc, out, err = _cli(capsys, "solve", p, "--quick", "--out", tmp_path / "res")
+    assert rc == 2 and err.count("\n") == 1, err
+    assert fragment in err
+    assert not (tmp_path / "res").exists()

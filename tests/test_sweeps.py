@@ -55,9 +55,12 @@ def test_cluster_counts_basins_and_merges_flat_valleys():
     assert [(o["objective_dW_N"], o["count"]) for o in merged] == [(5.0, 3), (7.0, 1)]
 
 
-def test_multistart_8_finds_the_32_start_optimum_and_so_does_the_thesis_start():
-    """The 6-parameter knee problem (Table 5.3) on the short lap, in local processes."""
-    recipe = ProblemRecipe("full7_knee6", quick=True)
+def test_multistart_8_finds_the_32_start_optimum_and_so_does_the_thesis_start(tmp_path):
+    """The 6-parameter knee problem (Table 5.3) with the thesis's numerics on the short lap, in
+    local processes."""
+    from conftest import thesis_settings_problem
+
+    recipe = ProblemRecipe(str(thesis_settings_problem("full7_knee6", tmp_path)), quick=True)
     m8 = multistart(recipe, 8, seed=0, workers=2)
     m32 = multistart(recipe, 32, seed=1, workers=2)
     assert m8.failed == 0 and m32.failed == 0

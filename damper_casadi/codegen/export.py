@@ -316,7 +316,8 @@ def export_c(model, out: str | Path, params=None, problem=None, lap_file=None, o
 
     steps = lap.n - 1
     say(f"{model.name}: functions for {steps} steps of {lap.dt * 1000:.3g} ms ({lap.name})")
-    exported = model_functions(model, steps, fixed)
+    integrator = prob.integrator if prob is not None else "rk4"
+    exported = model_functions(model, steps, fixed, integrator, prob.newton_iterations if prob is not None else 3)
     if prob is not None:
         exported += problem_functions(prob)
     lib = f"damper_{model.name}"
@@ -327,7 +328,7 @@ def export_c(model, out: str | Path, params=None, problem=None, lap_file=None, o
     say(f"library {'from the build cache' if hit else 'compiled'} in {t_build:.1f} s")
 
     vals = dict(fixed) if fixed is not None else dict(prob.base_values() if prob else model.values)
-    x0 = initial_state(model, vals)
+    x0 = prob.start_state(vals) if prob is not None else initial_state(model, vals)
     p = model.dynamics.parameter_vector(vals)
     U = drive_inputs(model, lap, roads, inputs)[:-1].T
     base = {"x": x0, "x0": x0, "p": p, "h": np.array([lap.dt]), "U": U,

@@ -94,7 +94,8 @@ def _ports(model, fixed: bool):
     return X, U, (None if fixed else P)
 
 
-def model_functions(model, steps: int, fixed_values: dict | None = None) -> list[Exported]:
+def model_functions(model, steps: int, fixed_values: dict | None = None, integrator: str = "rk4",
+                    newton: int = 3) -> list[Exported]:
     """The model's ODE right-hand side, RK4 step, outputs, damper force law and a whole-lap
     simulation of ``steps`` RK4 steps.
 
@@ -126,6 +127,16 @@ def model_functions(model, steps: int, fixed_values: dict | None = None) -> list
     out.append(Exported(step, "one classical RK4 step of h seconds, input held constant",
                         (Xp, Up, *pports, H), (Port("x_next", nx, 1, "state after the step", dyn.state_names,
                                                     state_units(model)),)))
+    from damper_casadi.emit.integrators import step_function
+
+    advance = step_function(dyn, integrator, newton)
+    if integrator != "rk4":
+        istep = fn(f"{integrator}_step", [x, u, *pin, h], ["x", "u", *pnames, "h"], [advance(x, u, p, h)],
+                   ["x_next"])
+        out.append(Exported(istep, f"one step of the implicit {integrator} method (L-stable, {newton} simplified "
+                                   f"Newton iterations), input held constant",
+                            (Xp, Up, *pports, H), (Port("x_next", nx, 1, "state after the step", dyn.state_names,
+                                                        state_units(model)),), {"newton_iterations": newton}))
     outputs = fn("outputs", [x, u, *pin], ["x", "u", *pnames], [dyn.outputs(x, u, p)], ["y"])
     out.append(Exported(outputs, "outputs at a state and input", (Xp, Up, *pports), (Y,)))
 
@@ -146,7 +157,7 @@ def model_functions(model, steps: int, fixed_values: dict | None = None) -> list
                             {"laws": {d.name: type(d.law).__name__ for d in ds}}))
 
     # whole lap: the step and the outputs at each step's start, accumulated over N steps
-    so = ca.Function("step_outputs", [x, u, p_sym, h], [dyn.rk4_step(x, u, p_sym, h), dyn.outputs(x, u, p_sym)],
+    so = ca.Function("step_outputs", [x, u, p_sym, h], [advance(x, u, p_sym, h), dyn.outputs(x, u, p_sym)],
                      SX_OPTIONS)
     acc = so.mapaccum("lap", steps)
     x0 = ca.MX.sym("x0", nx)
@@ -157,14 +168,14 @@ def model_functions(model, steps: int, fixed_values: dict | None = None) -> list
     sim = ca.Function("simulate", [x0, Um, *([] if fixed else [pm]), hm], [Xs, Ys],
                       ["x0", "U", *pnames, "h"], ["X", "Y"])
     out.append(Exported(
-        sim, f"whole-lap RK4 simulation of {steps} steps: X[:, k] is the state after step k, Y[:, k] the outputs "
-             "at the start of step k",
+        sim, f"whole-lap {integrator} simulation of {steps} steps: X[:, k] is the state after step k, Y[:, k] "
+             "the outputs at the start of step k",
         (Port("x0", nx, 1, "initial state (static equilibrium in the example)", dyn.state_names, state_units(model)),
          Port("U", nu, steps, "inputs of each step (one column per step)", dyn.input_names, input_units(model)),
          *pports, H),
         (Port("X", nx, steps, "states after each step", dyn.state_names, state_units(model)),
          Port("Y", ny, steps, "outputs at the start of each step", dyn.output_names, dyn.output_units)),
-        {"steps": steps}))
+        {"steps": steps, "integrator": integrator}))
     return out
 
 
@@ -221,11 +232,11 @@ def problem_functions(problem) -> list[Exported]:
 
 def problem_inputs(problem, values: dict | None = None) -> dict:
     """Numerical values of the problem functions' inputs at ``values`` (start values by default)."""
-    from damper_casadi.simulate import drive_inputs, initial_state
+    from damper_casadi.simulate import drive_inputs
 
     lap, roads = problem.fit_inputs()
     vals = problem.start_values()
     vals.update(values or {})
     Uall = drive_inputs(problem.model, lap, roads, problem.inputs)
     theta = np.array([vals[f.name] for f in problem.free])
-    return {"theta": theta, "U": Uall[:-1].T, "u_last": Uall[-1], "x0": initial_state(problem.model, vals)}
+    return {"theta": theta, "U": Uall[:-1].T, "u_last": Uall[-1], "x0": problem.start_state(vals)}

@@ -63,6 +63,7 @@ class ProblemRecipe:
     compiled: bool | None = None
     objective: tuple = ()
     term_bounds: tuple = ()
+    ipopt_options: tuple = ()
 
     def build(self):
         from damper_casadi.nlp.problems import build_problem, load_problem_spec
@@ -82,6 +83,8 @@ class ProblemRecipe:
                 else prob.objective_terms
             bounds = tuple((term_from_dict(dict(t)), lo, hi) for t, lo, hi in self.term_bounds)
             prob = dataclasses.replace(prob, objective_terms=objective, objective_output=None, term_bounds=bounds)
+        if self.ipopt_options:
+            prob = dataclasses.replace(prob, ipopt_options=tuple(self.ipopt_options))
         return prob
 
     def with_starts(self, starts: dict) -> "ProblemRecipe":

@@ -432,7 +432,7 @@ class Grip(Term):
         amax = float(np.max(np.abs(ay)))
         if not amax > 0:
             raise ObjectiveError("objective term 'grip': the lap has no lateral acceleration to weight the samples by")
-        w = (ay / amax) ** 2
+        w = (ay / amax) ** 2 * problem.objective_mask()
         wsum = float(np.sum(w))
 
         def contributions(ctx):
@@ -846,7 +846,10 @@ class BoundObjective:
         self.terms = [t.bind(problem) for t in self.objective.terms]
         self.extra = [t.bind(problem) for t in extra]
         self.all = self.terms + self.extra
-        rows = [b.data for b in self.all]
+        mask = problem.objective_mask()
+        self.masked = bool(np.any(mask == 0))  # a settling window: contributions there count zero
+        self.n_counted = int(mask.sum())
+        rows = [b.data for b in self.all] + ([mask[None, :]] if self.masked else [])
         self.data = np.vstack(rows) if any(r.shape[0] for r in rows) else np.zeros((0, self.n_samples))
         for b in self.all:
             if b.data.shape[1] != self.n_samples:
@@ -863,7 +866,7 @@ class BoundObjective:
         for b in self.all:
             ctx = SampleContext(x, u, p, d[k:k + b.data.shape[0]], problem.model)
             c, s = b.contributions(ctx)
-            cs.append(c)
+            cs.append(c * d[self.nd - 1] if self.masked else c)
             sig.append(s)
             k += b.data.shape[0]
         self.sample = ca.Function("objective_sample", [x, u, d, p], [ca.vertcat(*cs), ca.vertcat(*sig)],
@@ -874,7 +877,7 @@ class BoundObjective:
 
     def values(self, S, m=np) -> list:
         """Every bound term's value from the sums ``S`` of the contributions over the samples."""
-        return [b.value([S[i]], self.n_samples, m) for i, b in enumerate(self.all)]
+        return [b.value([S[i]], self.n_counted, m) for i, b in enumerate(self.all)]
 
     def nlp_objective(self, values, scales, m=np):
         """The quantity minimised (before normalisation): one term in its own form, several

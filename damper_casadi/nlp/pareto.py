@@ -34,6 +34,10 @@ import numpy as np
 from damper_casadi.errors import DamperCasadiError
 
 
+#: passes that re-solve dominated points from the points that dominate them
+MAX_RETRY_ROUNDS = 3
+
+
 def _term_desc(kind: str) -> tuple:
     return (("kind", kind),)
 
@@ -81,8 +85,13 @@ def _recipe(spec: ParetoSpec, optimise: str, bound: tuple | None, starts: dict |
     rb = ()
     if bound is not None:
         rb = ((_term_desc(bound[0]), bound[1], bound[2]),)
+    # a start from a neighbour's optimum is already good: an interior-point method started with
+    # the default barrier and bound push would first walk away from it (and, on these
+    # multi-modal fronts, into another basin)
+    warm = (("mu_strategy", "monotone"), ("mu_init", 1e-6), ("bound_push", 1e-6), ("bound_frac", 1e-6)) \
+        if starts else ()
     r = ProblemRecipe(problem=spec.problem, lap_file=spec.lap_file, quick=spec.quick,
-                      objective=(_term_desc(optimise),), term_bounds=rb)
+                      objective=(_term_desc(optimise),), term_bounds=rb, ipopt_options=warm)
     return r.with_starts(starts) if starts else r
 
 
@@ -217,6 +226,42 @@ def run_pareto(spec: ParetoSpec, out_dir, backend: str = "processes", workers: i
             prev_r = r if r and r.get("success") else prev_r
 
     keys = ["end_a"] + [f"eps_{k:03d}" for k in range(n_in)] + ["end_b"]
+    bounds = {"end_a": (b_kind, None, None), "end_b": (a_kind, None, None),
+              **{f"eps_{k:03d}": bound_of(eps[k]) for k in range(n_in)}}
+    optimise = {k: (b_kind if k == "end_b" else a_kind) for k in keys}
+
+    # a local optimum that another point dominates is re-solved from that point's parameters
+    # (the front's problems are multi-modal); the better of the two is kept, up to
+    # MAX_RETRY_ROUNDS passes
+    for _round in range(MAX_RETRY_ROUNDS):
+        rows = _rows(keys, have, eps, labels, free, spec)
+        mark_dominated(rows, labels, sense)
+        improved = False
+        for r in rows:
+            if not r["dominated"]:
+                continue
+            better = [q for q in rows if q["success"] and q is not r
+                      and sense[0] * q[labels[0]] <= sense[0] * r[labels[0]]
+                      and sense[1] * q[labels[1]] <= sense[1] * r[labels[1]]]
+            if not better:
+                continue
+            key = r["key"]
+            q = min(better, key=lambda q: sense[0] * q[labels[0]])
+            say(f"  {key} is dominated by {q['key']}: solving it again from there")
+            row = solve_point(ParetoTask(key, spec, optimise[key], bounds[key], {n: q[n] for n in free}))
+            i = 0 if optimise[key] == a_kind else 1
+            if row.get("success") and sense[i] * _values(row, spec, labels)[i] < sense[i] * r[labels[i]] - 1e-12:
+                record(row)
+                improved = True
+        if not improved:
+            break
+
+    rows = _rows(keys, have, eps, labels, free, spec)
+    mark_dominated(rows, labels, sense)
+    return _write(out, spec, rows, labels, units, sense, free)
+
+
+def _rows(keys, have, eps, labels, free, spec) -> list[dict]:
     rows = []
     for i, key in enumerate(keys):
         r = have.get(key) or {"status": "missing", "success": False, "params": {}, "terms": {}}
@@ -225,8 +270,7 @@ def run_pareto(spec: ParetoSpec, out_dir, backend: str = "processes", workers: i
                      labels[0]: va, labels[1]: vb, **{n: r.get("params", {}).get(n, math.nan) for n in free},
                      "status": r.get("status"), "success": bool(r.get("success")), "error": r.get("error", ""),
                      "wall_s": r.get("wall_s")})
-    mark_dominated(rows, labels, sense)
-    return _write(out, spec, rows, labels, units, sense, free)
+    return rows
 
 
 def mark_dominated(rows: list[dict], labels, sense, rtol: float = 1e-6) -> None:

@@ -70,6 +70,21 @@ class FitProblem:
     term_bounds : tuple of (Term, lower, upper)
         Terms held within bounds (in their units) as constraints: the epsilon constraints
         of a Pareto front.
+    integrator : {"rk4", "radau2", "sdirk2"}
+        The fixed-step integrator of the lap (:mod:`damper_casadi.emit.integrators`): RK4,
+        whose stability bounds the damping, or an L-stable implicit method whose step is
+        checked for accuracy instead.
+    newton_iterations : int
+        Newton iterations per step of an implicit integrator.
+    initial_state : {"equilibrium", "rest"}
+        Start in the equilibrium under the lap's first inputs (its initial cornering,
+        braking and road heights), or at rest with zero inputs as the thesis did, so that
+        the first half second is a step response no car on track sees.
+    settle : float
+        The objective skips the lap's first ``settle`` seconds [s].
+    ipopt_options : tuple of (name, value)
+        Extra Ipopt options (e.g. a small ``mu_init`` and ``bound_push`` for a start that is
+        already near an optimum, as the Pareto chains use).
     hessian : {"limited-memory", "exact"}
     transcription : {"multiple_shooting", "single_shooting"}
         Multiple shooting (interval start states are decision variables) or the reduced
@@ -105,6 +120,11 @@ class FitProblem:
     objective_terms: object = None
     objective_output: str | None = None
     term_bounds: tuple = ()
+    integrator: str = "rk4"
+    newton_iterations: int = 3
+    initial_state: str = "equilibrium"
+    settle: float = 0.0
+    ipopt_options: tuple = ()
     _cache: dict = field(default_factory=dict, init=False, compare=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -153,6 +173,19 @@ class FitProblem:
             raise DamperCasadiError(
                 f"problem '{self.name}': transcription={self.transcription!r}; allowed: multiple_shooting, single_shooting"
             )
+        from damper_casadi.emit.integrators import check_integrator
+        from damper_casadi.simulate import INITIAL_STATES
+
+        check_integrator(self.integrator, self.newton_iterations, f"problem '{self.name}': integrator")
+        if self.initial_state not in INITIAL_STATES:
+            raise DamperCasadiError(f"problem '{self.name}': initial_state = {self.initial_state!r}; allowed: "
+                                    f"{', '.join(INITIAL_STATES)}")
+        if isinstance(self.settle, bool) or not isinstance(self.settle, (int, float)) or not math.isfinite(self.settle) \
+                or self.settle < 0:
+            raise DamperCasadiError(f"problem '{self.name}': settle = {self.settle!r} s must be a number >= 0")
+        if self.settle >= self.lap.duration:
+            raise DamperCasadiError(f"problem '{self.name}': the settling window of {self.settle:g} s is not shorter "
+                                    f"than the lap ({self.lap.duration:g} s): nothing would be left to optimise")
         if self.hessian not in ("limited-memory", "exact"):
             raise DamperCasadiError(f"problem '{self.name}': hessian={self.hessian!r}; allowed: limited-memory, exact")
         self.check_step()
@@ -183,15 +216,33 @@ class FitProblem:
 
         return float(np.max(np.abs(np.linalg.eigvals(state_space(self.model, values).A))))
 
-    def check_step(self) -> None:
-        """Refuse bounds under which the RK4 step would misrepresent the fastest mode."""
+    #: an implicit step must resolve every oscillatory mode: |lambda| h below this for each
+    #: pole whose damping ratio is under 0.9 (over-damped poles the L-stable step damps out,
+    #: as the physics does, whatever their speed)
+    MAX_OSCILLATORY_LAMBDA_H = 1.0
+    #: ... and the norm of the objective's output over a short window at h and h/2 must agree
+    #: to this (relative)
+    STEP_HALVING_RTOL = 1e-3
+
+    def stiffest_values(self) -> dict:
+        """The start values with every free damping at its upper bound and every free
+        inertance at its lower bound: the stiffest corner of the box."""
         vals = self.start_values()
-        for f in self.free:  # the stiffest corner of the box: most damping, least inertance
+        for f in self.free:
             kind = self.model.kind(f.name)
             if kind == "damping" and math.isfinite(f.upper):
                 vals[f.name] = f.upper
             elif kind == "inertance":
                 vals[f.name] = f.lower
+        return vals
+
+    def check_step(self) -> None:
+        """Refuse bounds under which the step would misrepresent the dynamics: for RK4 its
+        stability at the fastest mode; for an implicit method its accuracy on the oscillatory
+        modes, and a window of the lap integrated at h and h/2."""
+        if self.integrator != "rk4":
+            return self._check_implicit_step()
+        vals = self.stiffest_values()
         lam = self.fastest_mode(vals)
         h = self.lap.dt
         if lam * h > self.MAX_LAMBDA_H:
@@ -200,6 +251,66 @@ class FitProblem:
                 f"too fast for the RK4 step of {h * 1000:.3g} ms (|lambda| h = {lam * h:.2f} > {self.MAX_LAMBDA_H}); "
                 f"lower the damping bounds or use dt <= {self.MAX_LAMBDA_H / lam * 1000:.3g} ms"
             )
+
+    def _check_implicit_step(self) -> None:
+        from damper_casadi.analysis.linear import state_space
+        from damper_casadi.simulate import simulate
+
+        vals = self.stiffest_values()
+        lam = np.linalg.eigvals(state_space(self.model, vals).A)
+        h = self.lap.dt
+        zeta = -lam.real / np.maximum(np.abs(lam), 1e-300)
+        osc = lam[(zeta < 0.9) & (np.abs(lam.imag) > 0)]
+        if osc.size and np.max(np.abs(osc)) * h > self.MAX_OSCILLATORY_LAMBDA_H:
+            w = float(np.max(np.abs(osc)))
+            raise DamperCasadiError(
+                f"problem '{self.name}': at the stiffest bounds a mode oscillates at {w / (2 * np.pi):.3g} Hz "
+                f"(|lambda| = {w:.4g} 1/s), too fast for a {h * 1000:.3g} ms step of {self.integrator} to follow "
+                f"(|lambda| h = {w * h:.2f} > {self.MAX_OSCILLATORY_LAMBDA_H}); use dt <= "
+                f"{self.MAX_OSCILLATORY_LAMBDA_H / w * 1000:.3g} ms"
+            )
+        # one window at h and at h/2
+        lap, roads = self.fit_inputs()
+        t_end = min(lap.duration, 1.0)
+        n = int(round(t_end / h)) + 1
+        win = lap.window(0.0, lap.t[n - 1])
+        r_win = None if roads is None else roads.head(n)
+        half, r_half = _halved(win, r_win)
+        out = self.objective_output or "dW"
+        if out not in self.model.dynamics.output_names:
+            out = self.model.dynamics.output_names[0]
+        kw = dict(method=self.integrator, newton=self.newton_iterations, inputs=self.inputs, initial=self.initial_state)
+        try:
+            a = simulate(self.model, win, r_win, vals, **kw).output(out)
+            b = simulate(self.model, half, r_half, vals, **kw).output(out)[::2][: a.size]
+        except DamperCasadiError as e:
+            raise DamperCasadiError(f"problem '{self.name}': the {self.integrator} step of {h * 1000:.3g} ms fails "
+                                    f"at the stiffest bounds: {e}") from None
+        # the objective's measure: the output's norm over the window (the states may differ more
+        # where they matter less, e.g. a wheel's phase in a road bump)
+        rel = float(abs(np.linalg.norm(a) - np.linalg.norm(b)) / max(np.linalg.norm(b), 1e-300))
+        if not rel <= self.STEP_HALVING_RTOL:
+            raise DamperCasadiError(
+                f"problem '{self.name}': the {self.integrator} step of {h * 1000:.3g} ms is not accurate at the stiffest "
+                f"bounds: the first {t_end:g} s at h and h/2 differ by {rel:.2g} (relative, ||{out}||; allowed "
+                f"{self.STEP_HALVING_RTOL:g}); use a shorter dt"
+            )
+
+    def start_state(self, values: dict | None = None):
+        """The initial state at ``values`` (start values by default): the equilibrium under the
+        lap's first inputs, or at rest (``initial_state``)."""
+        from damper_casadi.simulate import drive_inputs, start_state
+
+        vals = self.start_values()
+        vals.update(values or {})
+        lap, roads = self.fit_inputs()
+        U = drive_inputs(self.model, lap, roads, self.inputs)
+        return start_state(self.model, vals, U[:1], self.initial_state)
+
+    def objective_mask(self) -> np.ndarray:
+        """1 at the samples the objective counts, 0 in the settling window."""
+        lap, _ = self.fit_inputs()
+        return (np.asarray(lap.t) >= lap.t[0] + self.settle - 1e-12).astype(float)
 
     # --- values ---------------------------------------------------------------------
 
@@ -229,7 +340,8 @@ class FitProblem:
         vals = self.start_values()
         vals.update(values or {})
         lap, roads = self.fit_inputs()
-        return simulate(self.model, lap, roads, vals, compiled=self.compile_mode(), inputs=self.inputs)
+        return simulate(self.model, lap, roads, vals, method=self.integrator, compiled=self.compile_mode(),
+                        inputs=self.inputs, newton=self.newton_iterations, initial=self.initial_state)
 
     def compile_mode(self) -> bool | None:
         """``True``: the RK4 step runs as compiled C, failures raise; ``None``: compiled when
@@ -318,3 +430,20 @@ class FitProblem:
         return tr.solve(progress=progress, raise_on_failure=raise_on_failure)
 
 
+
+
+def _halved(lap, roads):
+    """The lap (and roads) on a grid of half the step, each input held over both half steps:
+    the same zero-order-hold input, so a difference between the two runs is the step's error."""
+    from damper_casadi.inputs.roads import WheelRoads
+
+    n = lap.n
+    t = lap.t[0] + 0.5 * lap.dt * np.arange(2 * n - 1)
+
+    def hold(a):
+        return None if a is None else np.repeat(np.asarray(a, dtype=float), 2)[: 2 * n - 1]
+
+    half = Lap(t, hold(lap.ay), hold(lap.ax), hold(lap.az), hold(lap.speed), hold(lap.distance), hold(lap.curvature),
+               hold(lap.x), hold(lap.y), lap.name, lap.source, lap.lap_time, dict(lap.meta))
+    r = None if roads is None else WheelRoads(t, {k: hold(v) for k, v in roads.heights.items()}, roads.description)
+    return half, r

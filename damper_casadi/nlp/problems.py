@@ -13,6 +13,7 @@
     [lap]
     source = "default"                  # default | quick | slalom | a lap CSV path
     dt = "0.005 s"
+    settle = "0.5 s"                    # optional: the objective skips the first 0.5 s
 
     [road]
     kind = "iso8608"                    # iso8608 | uniform | none
@@ -46,6 +47,9 @@
     hessian = "limited-memory"
     max_iter = 200
     transcription = "single_shooting"   # or "multiple_shooting" (the default when absent)
+    integrator = "radau2"               # rk4 (default) | radau2 | sdirk2 (damper_casadi.emit.integrators)
+    newton_iterations = 3               # per step of an implicit integrator
+    initial_state = "equilibrium"       # under the lap's first inputs (default), or "rest" (the thesis)
 """
 
 from __future__ import annotations
@@ -105,6 +109,10 @@ class ProblemSpec:
     transcription: str = "multiple_shooting"
     inputs: dict = field(default_factory=dict)  # input name -> source string
     objective: object = None  # an objectives.Objective (None: the thesis's ||dW||)
+    integrator: str = "rk4"
+    newton_iterations: int = 3
+    initial_state: str = "equilibrium"
+    settle: float = 0.0
 
 
 def _si(path: Path, table: str, key: str, raw, spec: ParamSpec) -> float:
@@ -168,9 +176,9 @@ def load_problem_spec(ref: str | Path) -> ProblemSpec:
         params = str(path.parent / params)
 
     lap = data.get("lap", {})
-    bad = sorted(set(lap) - {"source", "dt"})
+    bad = sorted(set(lap) - {"source", "dt", "settle"})
     if bad:
-        raise ParameterError(f"problem file '{path}': [lap] has unknown key(s) {', '.join(bad)}; allowed: source, dt")
+        raise ParameterError(f"problem file '{path}': [lap] has unknown key(s) {', '.join(bad)}; allowed: source, dt, settle")
     source = str(lap.get("source", "default"))
     if source not in LAP_SOURCES and not source.endswith(".csv"):
         raise ParameterError(
@@ -178,7 +186,9 @@ def load_problem_spec(ref: str | Path) -> ProblemSpec:
         )
     if source.endswith(".csv") and not Path(source).is_absolute():
         source = str(path.parent / source)
-    dt = _si(path, "lap", "dt", lap.get("dt", "0.005 s"), _spec("dt", "time", "RK4 time step", "positive"))
+    dt = _si(path, "lap", "dt", lap.get("dt", "0.005 s"), _spec("dt", "time", "integration time step", "positive"))
+    settle = _si(path, "lap", "settle", lap["settle"], _spec("settle", "time", "settling window the objective skips",
+                                                              "nonnegative")) if "settle" in lap else 0.0
 
     road = dict(data.get("road", {"kind": "iso8608"}))
     kind = road.get("kind", "iso8608")
@@ -243,9 +253,30 @@ def load_problem_spec(ref: str | Path) -> ProblemSpec:
 
     objective = parse_objective(data.get("objective", {}), f"problem file '{path}'", path.parent)
     sol = data.get("solver", {})
-    bad = sorted(set(sol) - {"steps_per_interval", "hessian", "max_iter", "transcription"})
+    if not isinstance(sol, dict):
+        raise ParameterError(f"problem file '{path}': 'solver' must be a table ([solver])")
+    solver_keys = {"steps_per_interval": int, "hessian": str, "max_iter": int, "transcription": str,
+                   "integrator": str, "newton_iterations": int, "initial_state": str}
+    for key, typ in solver_keys.items():
+        if key in sol and (isinstance(sol[key], bool) or not isinstance(sol[key], typ)):
+            raise ParameterError(f"problem file '{path}': [solver] {key} = {sol[key]!r} must be "
+                                 f"{'an integer' if typ is int else 'a string'}")
+    for key in ("steps_per_interval", "max_iter", "newton_iterations"):
+        if key in sol and sol[key] < 1:
+            raise ParameterError(f"problem file '{path}': [solver] {key} = {sol[key]} must be at least 1")
+    from damper_casadi.emit.integrators import INTEGRATORS
+    from damper_casadi.simulate import INITIAL_STATES
+
+    for key, allowed_values in (("integrator", INTEGRATORS), ("initial_state", INITIAL_STATES),
+                                ("hessian", ("limited-memory", "exact")),
+                                ("transcription", ("multiple_shooting", "single_shooting"))):
+        if key in sol and sol[key] not in allowed_values:
+            raise ParameterError(f"problem file '{path}': [solver] {key} = {sol[key]!r}; allowed: "
+                                 f"{', '.join(allowed_values)}")
+    bad = sorted(set(sol) - set(solver_keys))
     if bad:
-        raise ParameterError(f"problem file '{path}': [solver] has unknown key(s) {', '.join(bad)}")
+        raise ParameterError(f"problem file '{path}': [solver] has unknown key(s) {', '.join(bad)}; allowed: "
+                             f"{', '.join(solver_keys)}")
     return ProblemSpec(
         path=path,
         name=str(pr.get("name", path.stem)),
@@ -264,6 +295,10 @@ def load_problem_spec(ref: str | Path) -> ProblemSpec:
         hessian=str(sol.get("hessian", "limited-memory")),
         max_iter=int(sol.get("max_iter", 200)),
         transcription=str(sol.get("transcription", "multiple_shooting")),
+        integrator=str(sol.get("integrator", "rk4")),
+        newton_iterations=int(sol.get("newton_iterations", 3)),
+        initial_state=str(sol.get("initial_state", "equilibrium")),
+        settle=float(settle),
         inputs=dict(inputs),
         objective=objective,
     )
@@ -380,5 +415,9 @@ def build_problem(spec: ProblemSpec, lap_file=None, quick: bool = False, warm: d
         description=spec.description,
         inputs=dict(spec.inputs),
         objective_terms=spec.objective,
+        integrator=spec.integrator,
+        newton_iterations=spec.newton_iterations,
+        initial_state=spec.initial_state,
+        settle=spec.settle,
     )
 

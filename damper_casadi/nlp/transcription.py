@@ -46,7 +46,10 @@ def _step_function(problem, bound, extra_outputs=()):
     c, _ = bound.sample(x, u, d, p)
     y = dyn.outputs(x, u, p)
     extra = [y[dyn.output_index(n)] for n in extra_outputs]
-    return ca.Function("step", [x, ue, p, h], [dyn.rk4_step(x, u, p, h), ca.vertcat(c, *extra)], SX_OPTIONS)
+    from damper_casadi.emit.integrators import step_function
+
+    advance = step_function(dyn, problem.integrator, problem.newton_iterations)
+    return ca.Function("step", [x, ue, p, h], [advance(x, u, p, h), ca.vertcat(c, *extra)], SX_OPTIONS)
 
 
 def objective_sweep(problem, theta, x0, U, u_last):
@@ -200,9 +203,12 @@ class Transcription:
 
     def initial_guess(self, z, x0):
         """Shooting states from a simulation at ``z``."""
+        from damper_casadi.emit.integrators import step_function
+
         p = self.p_base.copy()
         p[self.free_idx] = self.scale * np.asarray(z)
-        sim = np.array(self.dyn.rk4_step.mapaccum(self.N)(x0, self.U.T, p, self.h))
+        step = step_function(self.dyn, self.problem.integrator, self.problem.newton_iterations)
+        sim = np.array(step.mapaccum(self.N)(x0, self.U.T, p, self.h))
         return sim[:, self.M - 1 :: self.M]
 
     def inputs_with_data(self) -> tuple[np.ndarray, np.ndarray]:
@@ -222,7 +228,7 @@ class Transcription:
 
         prob = self.problem
         t_start = time.perf_counter()
-        x0 = initial_state(prob.model, prob.start_values())
+        x0 = prob.start_state()
         init_traj = prob.simulate()
         bo = self.bound
         nt = len(bo.terms)
@@ -247,6 +253,7 @@ class Transcription:
                 "hessian_approximation": prob.hessian,
                 "honor_original_bounds": "yes",
                 "sb": "yes",
+                **dict(prob.ipopt_options),
             },
             "print_time": False,
         }
@@ -298,7 +305,9 @@ class Transcription:
             options={"hessian": prob.hessian, "transcription": prob.transcription, "compiled": bool(self.compiled),
                      **({"compile_error": self.compile_error} if self.compile_error else {}),
                      "steps_per_interval": self.M, "intervals": self.K,
-                     "dt": self.h, "samples": self.N + 1},
+                     "dt": self.h, "samples": self.N + 1, "integrator": prob.integrator,
+                     "newton_iterations": prob.newton_iterations, "initial_state": prob.initial_state,
+                     "settle_s": prob.settle},
             kinds={f.name: prob.model.kind(f.name) for f in prob.free},
             objective_output=bo.label,
             objective_unit=bo.unit,

@@ -1,0 +1,138 @@
+"""Fixed-step integrators of a model's ODE as CasADi SX functions ``(x, u, p, h) -> x_next``
+(the input held constant over the step), all differentiable and code-generable.
+
+``rk4``
+    the classical explicit Runge-Kutta method, order 4. Cheap and accurate, but only
+    conditionally stable: the fits refuse damping bounds that put ``|lambda| h`` past 1.5.
+``radau2``
+    the two-stage Radau IIA collocation method: order 3, A- and L-stable and stiffly accurate
+    (the step ends on its last stage, so a very stiff mode is damped out in one step, as the
+    physics does, instead of ringing). Its stage equations (2 nx unknowns) are solved by a fixed
+    number of simplified Newton iterations with the Jacobian at the step's start, so the step
+    is one fixed SX graph with exact derivatives through the iterations.
+``sdirk2``
+    Alexander's two-stage singly diagonally implicit method: order 2, L-stable, stiffly
+    accurate; two nx-sized solves with one matrix per step, cheaper than ``radau2`` and one
+    order less accurate.
+
+Why ``radau2`` is the implicit default: at 2-10 ms its error on the car's 14 Hz wheel hop is
+an order of magnitude below ``sdirk2``'s (order 3 against 2) for about 1.5 times the cost
+(``benchmarks/bench_integrators.py``); the trapezoidal rule is A- but not L-stable (a stiff
+over-damped node rings at -1 per step) and BDF2 needs a start-up step and past states, which
+multiple shooting cuts. Both implicit methods see the smooth tyre lift-off and the tanh
+knee as ordinary smooth nonlinearities: the simplified Newton iteration contracts by a
+factor of 20-60 per iteration at 5 ms on the full car (even at 12 kN*s/m per corner), so the
+default three iterations leave a collocation residual near 1e-7 of the state, far below the
+method's own error (the lap's ``||dW||`` does not change in its sixth digit between 2, 3 and 4
+iterations; tested).
+
+Each Newton system is reduced before it is solved: with ``x = [q; v]`` the Jacobian is
+``[[0, I], [Jq, Jv]]``, so eliminating the position increments leaves the velocity increments
+alone (half the unknowns, an eighth of the elimination work).
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+
+import casadi as ca
+
+from damper_casadi.errors import DamperCasadiError
+
+INTEGRATORS = ("rk4", "radau2", "sdirk2")
+IMPLICIT = ("radau2", "sdirk2")
+#: simplified Newton iterations per step of an implicit method
+DEFAULT_NEWTON = 3
+
+
+def check_integrator(method: str, newton: int = DEFAULT_NEWTON, where: str = "integrator") -> None:
+    if method not in INTEGRATORS:
+        raise DamperCasadiError(f"{where} = {method!r}; allowed: {', '.join(INTEGRATORS)}")
+    if isinstance(newton, bool) or not isinstance(newton, int) or newton < 1:
+        raise DamperCasadiError(f"newton_iterations = {newton!r} must be an integer of at least 1")
+
+
+def step_function(dyn, method: str = "rk4", newton: int = DEFAULT_NEWTON) -> ca.Function:
+    """The step of ``method`` for a model's :class:`~damper_casadi.emit.dynamics.Dynamics`."""
+    check_integrator(method, newton)
+    if method == "rk4":
+        return dyn.rk4_step
+    return _implicit_step(dyn, method, int(newton))
+
+
+@functools.lru_cache(maxsize=32)
+def _implicit_step(dyn, method: str, newton: int) -> ca.Function:
+    from damper_casadi.emit.dynamics import SX_OPTIONS
+
+    nx = dyn.nx
+    x = ca.SX.sym("x", nx)
+    u = ca.SX.sym("u", len(dyn.input_names))
+    p = ca.SX.sym("p", len(dyn.param_names))
+    h = ca.SX.sym("h")
+
+    n = nx // 2
+
+    def f(z):
+        return dyn.rhs(z, u, p)
+
+    # x = [q; v], f = [v; a(q, v)]: Newton systems reduced to the velocity increments
+    f0 = f(x)
+    Ja = ca.jacobian(f0[n:], x)
+    Jq, Jv = Ja[:, :n], Ja[:, n:]
+    eye = ca.SX.eye(n)
+    if method == "radau2":
+        A = ((5.0 / 12.0, -1.0 / 12.0), (3.0 / 4.0, 1.0 / 4.0))
+        A2 = tuple(tuple(sum(A[i][k] * A[k][j] for k in range(2)) for j in range(2)) for i in range(2))
+        W = ca.vertcat(*[ca.horzcat(*[(eye if i == j else 0) - h * A[i][j] * Jv - h * h * A2[i][j] * Jq
+                                      for j in range(2)]) for i in range(2)])
+        Z = [h * (1.0 / 3.0) * f0, h * f0]  # stage increments, started on the explicit Euler line
+        for _ in range(newton):
+            F = [f(x + Z[0]), f(x + Z[1])]
+            r = [Z[i] - h * (A[i][0] * F[0] + A[i][1] * F[1]) for i in range(2)]
+            rq, rv = [ri[:n] for ri in r], [ri[n:] for ri in r]
+            rhs_v = ca.vertcat(*[-rv[i] - h * Jq @ (A[i][0] * rq[0] + A[i][1] * rq[1]) for i in range(2)])
+            dv = ca.solve(W, rhs_v)
+            dv = [dv[:n], dv[n:]]
+            dq = [h * (A[i][0] * dv[0] + A[i][1] * dv[1]) - rq[i] for i in range(2)]
+            Z = [Z[i] + ca.vertcat(dq[i], dv[i]) for i in range(2)]
+        x_next = x + Z[1]  # stiffly accurate: b equals the last row of A
+    else:  # sdirk2
+        g = 1.0 - math.sqrt(2.0) / 2.0
+        W = eye - h * g * Jv - (h * g) ** 2 * Jq
+
+        def newton_stage(Z, explicit):
+            for _ in range(newton):
+                r = Z - explicit - h * g * f(x + Z)
+                rq, rv = r[:n], r[n:]
+                dv = ca.solve(W, -rv - h * g * Jq @ rq)
+                Z = Z + ca.vertcat(h * g * dv - rq, dv)
+            return Z
+
+        Z1 = newton_stage(h * g * f0, 0)
+        F1 = f(x + Z1)
+        Z2 = newton_stage(h * F1, h * (1.0 - g) * F1)
+        x_next = x + Z2
+    return ca.Function(f"{method}_step", [x, u, p, h], [x_next], ["x", "u", "p", "h"], ["x_next"], SX_OPTIONS)
+
+
+@functools.lru_cache(maxsize=32)
+def stage_residual_function(dyn, method: str, newton: int) -> ca.Function:
+    """``(x, u, p, h) -> |residual|`` of the implicit step's own equations at its result: how
+    far the fixed Newton iterations are from the exact implicit solution (for tests)."""
+    nx = dyn.nx
+    x = ca.SX.sym("x", nx)
+    u = ca.SX.sym("u", len(dyn.input_names))
+    p = ca.SX.sym("p", len(dyn.param_names))
+    h = ca.SX.sym("h")
+    xn = _implicit_step(dyn, method, newton)(x, u, p, h)
+    if method == "radau2":
+        # with the end state known, the first stage solves a linear-in-F condition; measure the
+        # collocation residual at the end point: x_next = x + h (3/4 F1 + 1/4 F2), F2 = f(x_next),
+        # Z1 = h (5/12 F1 - 1/12 F2): eliminate F1
+        F2 = dyn.rhs(xn, u, p)
+        F1 = ((xn - x) / h - 0.25 * F2) / 0.75
+        Z1 = h * (5.0 / 12.0 * F1 - 1.0 / 12.0 * F2)
+        res = F1 - dyn.rhs(x + Z1, u, p)
+        return ca.Function("radau2_residual", [x, u, p, h], [ca.norm_inf(res) * h])
+    raise DamperCasadiError("stage_residual_function: radau2 only")
