@@ -302,6 +302,37 @@ def _cmd_pareto(args) -> int:
     return 0
 
 
+def _cmd_damper_table(args) -> int:
+    from damper_casadi.nlp import dyno
+
+    d, curves = dyno.load_curves(args.result)
+    speeds = dyno.parse_velocities(args.velocities)
+    mr = args.motion_ratio
+    head, rows = dyno.table(curves, speeds, args.units, mr)
+    if args.out:
+        dyno.write_table(curves, speeds, Path(args.out), args.units, mr)
+    if args.plot:
+        dyno.plot(curves, speeds, args.plot, stroke=args.stroke, frequency=args.frequency, motion_ratio=mr,
+                  title=f"{d.get('name', '')}: {d.get('status', '')}")
+    where = f"at the damper (motion ratio {mr:g})" if mr != 1 else "at the wheel (a wheel-rate model)"
+    if args.json:
+        print(json.dumps({"result": str(args.result), "problem": d.get("name"), "status": d.get("status"),
+                          "where": where, "columns": head, "rows": rows,
+                          "dampers": {c.name: {"law": c.law, "dampers": list(c.dampers), "values": c.values}
+                                      for c in curves}}, indent=2))
+        return 0
+    print(f"damper dyno table of {d.get('name', args.result)} ({d.get('status', '')}), {where}; "
+          "bump negative, rebound positive")
+    for c in curves:
+        print(f"  {c.name}: {c.law}, for {', '.join(c.dampers)}")
+    print("  " + "  ".join(f"{h:>16}" for h in head))
+    for r in rows:
+        print("  " + "  ".join(f"{x:>16.5g}" for x in r))
+    if args.out or args.plot:
+        print("wrote " + ", ".join(str(x) for x in (args.out, args.plot) if x))
+    return 0
+
+
 def _cmd_multistart(args) -> int:
     from damper_casadi.nlp.batch import ProblemRecipe
     from damper_casadi.nlp.multistart import multistart
@@ -379,12 +410,16 @@ def _cmd_solve(args) -> int:
         out.mkdir(parents=True, exist_ok=True)
         write_atomic(out / f"{spec.name}.json", json.dumps(res.to_dict(), indent=2))
         res.plot(out / f"{spec.name}.png")
+        from damper_casadi.nlp.dyno import write_result_table
+
+        write_result_table(res, out / f"{spec.name}_dampers.csv")
     if args.json:
         print(json.dumps(res.to_dict(), indent=2))
     else:
         print(stage_table(res))
         if out is not None:
-            print(f"wrote {out / (spec.name + '.json')} and {out / (spec.name + '.png')}")
+            print(f"wrote {out / (spec.name + '.json')}, {out / (spec.name + '.png')} and the dyno table "
+                  f"{out / (spec.name + '_dampers.csv')}")
     if not res.success:
         print(f"damper-casadi: error: {spec.name}: Ipopt did not converge ({res.status}); the last iterate is "
               "shown above, not a result", file=sys.stderr)
@@ -599,6 +634,22 @@ def build_parser() -> argparse.ArgumentParser:
     _backend_arguments(sp_pa)
     sp_pa.add_argument("--json", action="store_true", help="print JSON")
     sp_pa.set_defaults(func=_cmd_pareto)
+
+    sp_dt = sub.add_parser("damper-table", help="a fit's damper curves as a dyno table: force at piston velocities, "
+                                               "bump and rebound, a force-velocity plot and a dyno loop")
+    sp_dt.add_argument("result", help="a fit's result file (<problem>.json from solve --out or run --out)")
+    sp_dt.add_argument("--velocities", default="0.5,1,2,3,5,8,10 in/s", metavar="LIST UNIT",
+                       help="piston speeds, one unit for the list (default: '0.5,1,2,3,5,8,10 in/s')")
+    sp_dt.add_argument("--units", default="both", choices=["si", "us", "both"], help="table units (default both)")
+    sp_dt.add_argument("--motion-ratio", type=float, default=1.0, metavar="MR",
+                       help="damper travel per wheel travel: convert the wheel-rate model's curve to the damper's "
+                            "(default 1: the table is at the wheel)")
+    sp_dt.add_argument("--stroke", type=float, default=0.025, metavar="M", help="dyno test stroke [m] (default 0.025)")
+    sp_dt.add_argument("--frequency", type=float, default=2.0, metavar="HZ", help="dyno test frequency (default 2)")
+    sp_dt.add_argument("--out", metavar="TABLE.csv", help="write the table as CSV")
+    sp_dt.add_argument("--plot", metavar="CURVE.png", help="write the force-velocity plot and the dyno loop")
+    sp_dt.add_argument("--json", action="store_true", help="print JSON")
+    sp_dt.set_defaults(func=_cmd_damper_table)
 
     sp_rl = sub.add_parser("root-locus", help="poles against a damping gain swept from zero (thesis section 4.6)")
     _model_arguments(sp_rl)

@@ -4,9 +4,12 @@ from __future__ import annotations
 
 from damper_casadi.errors import DamperCasadiError
 from damper_casadi.params import ParamSpec
-from damper_casadi.symbolic import KneeDamperLaw, LinearDamperLaw, symbol
+from damper_casadi.symbolic import AsymmetricKneeLaw, KneeDamperLaw, LinearDamperLaw, MultiKneeLaw, SplineDamperLaw, symbol
 
-DAMPER_LAWS = ("linear", "knee")
+DAMPER_LAWS = ("linear", "knee", "asymmetric_knee", "multi_knee", "spline")
+
+#: the knee velocities of the multi-knee law (two knees) and the spline law's velocity points
+MULTI_KNEES = 2
 
 
 def check_options(model: str, damper: str, tyre_liftoff: bool | None = None) -> None:
@@ -16,28 +19,76 @@ def check_options(model: str, damper: str, tyre_liftoff: bool | None = None) -> 
         )
 
 
-def damper_specs(suffix: str = "", where: str = "") -> dict[str, ParamSpec]:
-    """Specs of the linear (c) and knee (c1, c2, vt) damper parameters."""
+def _law_specs(damper: str, suffix: str, where: str) -> dict[str, tuple[str, str, str]]:
+    """name -> (kind, description, bound) of one law's parameters."""
     w = f" ({where})" if where else ""
-    return {
-        f"c{suffix}": ParamSpec(f"c{suffix}", "damping", f"linear damping{w}", "nonnegative"),
-        f"c1{suffix}": ParamSpec(f"c1{suffix}", "damping", f"knee damper low-speed slope{w}", "nonnegative"),
-        f"c2{suffix}": ParamSpec(f"c2{suffix}", "damping", f"knee damper high-speed slope{w}", "nonnegative"),
-        f"vt{suffix}": ParamSpec(f"vt{suffix}", "velocity", f"knee damper knee velocity{w}", "positive"),
-    }
+    s = suffix
+    if damper == "linear":
+        return {f"c{s}": ("damping", f"linear damping{w}", "nonnegative")}
+    if damper == "knee":
+        return {f"c1{s}": ("damping", f"knee damper low-speed slope{w}", "nonnegative"),
+                f"c2{s}": ("damping", f"knee damper high-speed slope{w}", "nonnegative"),
+                f"vt{s}": ("velocity", f"knee damper knee velocity{w}", "positive")}
+    if damper == "asymmetric_knee":
+        out = {}
+        for side, word in (("bump", "bump (compression)"), ("reb", "rebound (extension)")):
+            out[f"c1{s}_{side}"] = ("damping", f"{word} low-speed slope{w}", "nonnegative")
+            out[f"c2{s}_{side}"] = ("damping", f"{word} high-speed slope{w}", "nonnegative")
+            out[f"vt{s}_{side}"] = ("velocity", f"{word} knee velocity{w}", "positive")
+        return out
+    if damper == "multi_knee":
+        out = {f"c{s}_{i}": ("damping", f"multi-knee slope {i} (0: below the first knee){w}", "nonnegative")
+               for i in range(MULTI_KNEES + 1)}
+        out.update({f"vk{s}_{i}": ("velocity", f"multi-knee knee velocity {i}{w}", "positive")
+                    for i in range(1, MULTI_KNEES + 1)})
+        return out
+    if damper == "spline":
+        from damper_casadi.symbolic.elements import SPLINE_VELOCITIES
+
+        out = {}
+        for side, word in (("reb", "rebound"), ("bump", "bump")):
+            for i, v in enumerate(SPLINE_VELOCITIES, 1):
+                out[f"F{s}_{side}_{i}"] = ("force", f"{word} force at {v * 1000:g} mm/s{w}", "nonnegative")
+        return out
+    raise DamperCasadiError(f"unknown damper law {damper!r}; allowed: {', '.join(DAMPER_LAWS)}")
+
+
+def damper_specs(suffix: str = "", where: str = "") -> dict[str, ParamSpec]:
+    """Specs of every damper law's parameters (linear ``c``; knee ``c1, c2, vt``; asymmetric
+    knee ``c1_bump ... vt_reb``; multi-knee ``c_0 .. c_2, vk_1, vk_2``; spline
+    ``F_reb_1 .. F_bump_5``), with ``suffix`` after the letter (``c1f``, ``c1f_bump``)."""
+    out = {}
+    for law in DAMPER_LAWS:
+        for name, (kind, desc, bound) in _law_specs(law, suffix, where).items():
+            out[name] = ParamSpec(name, kind, desc, bound)
+    return out
 
 
 def damper_names(damper: str, suffix: str = "") -> list[str]:
-    return [f"c{suffix}"] if damper == "linear" else [f"c1{suffix}", f"c2{suffix}", f"vt{suffix}"]
+    return list(_law_specs(damper, suffix, ""))
 
 
 def damper_law(damper: str, suffix: str = "", scale=1):
     """The law with parameter symbols; ``scale`` multiplies the force (merged corners)."""
+    from damper_casadi.symbolic.elements import SPLINE_VELOCITIES
+
+    n = {k: symbol(k) for k in damper_names(damper, suffix)}
+    s = suffix
     if damper == "linear":
-        return LinearDamperLaw(scale * symbol(f"c{suffix}"))
-    return KneeDamperLaw(
-        scale * symbol(f"c1{suffix}"), scale * symbol(f"c2{suffix}"), symbol(f"vt{suffix}")
-    )
+        return LinearDamperLaw(scale * n[f"c{s}"])
+    if damper == "knee":
+        return KneeDamperLaw(scale * n[f"c1{s}"], scale * n[f"c2{s}"], n[f"vt{s}"])
+    if damper == "asymmetric_knee":
+        return AsymmetricKneeLaw(scale * n[f"c1{s}_bump"], scale * n[f"c2{s}_bump"], n[f"vt{s}_bump"],
+                                 scale * n[f"c1{s}_reb"], scale * n[f"c2{s}_reb"], n[f"vt{s}_reb"])
+    if damper == "multi_knee":
+        return MultiKneeLaw(tuple(scale * n[f"c{s}_{i}"] for i in range(MULTI_KNEES + 1)),
+                            tuple(n[f"vk{s}_{i}"] for i in range(1, MULTI_KNEES + 1)))
+    if damper == "spline":
+        k = len(SPLINE_VELOCITIES)
+        return SplineDamperLaw(SPLINE_VELOCITIES, tuple(scale * n[f"F{s}_reb_{i}"] for i in range(1, k + 1)),
+                               tuple(scale * n[f"F{s}_bump_{i}"] for i in range(1, k + 1)))
+    raise DamperCasadiError(f"unknown damper law {damper!r}; allowed: {', '.join(DAMPER_LAWS)}")
 
 
 GRAVITY = ParamSpec("g", "acceleration", "gravitational acceleration")

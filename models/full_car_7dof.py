@@ -99,8 +99,10 @@ def build(
 
     Parameters
     ----------
-    damper : {"linear", "knee"}
-        ``cf``, ``cr`` [N*s/m]; or the knee ``c1f, c2f, vtf, c1r, c2r, vtr``.
+    damper : {"linear", "knee", "asymmetric_knee", "multi_knee", "spline"}
+        ``cf``, ``cr`` [N*s/m]; the knee ``c1f, c2f, vtf, c1r, c2r, vtr``; the asymmetric knee
+        ``c1f_bump, c2f_bump, vtf_bump, c1f_reb, ...``; the multi-knee ``cf_0, cf_1, cf_2, vkf_1, vkf_2``;
+        the spline ``Ff_reb_1 .. Ff_bump_5`` (forces at 25-400 mm/s), front (f) and rear (r).
     inerters : bool
         Corner inerters ``bf``, ``br`` [kg] (zero reproduces the thesis's damper fits).
     tyre_liftoff : bool

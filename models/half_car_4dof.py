@@ -89,7 +89,7 @@ def build(
 
     Parameters
     ----------
-    damper : {"linear", "knee"}
+    damper : {"linear", "knee", "asymmetric_knee", "multi_knee", "spline"}
     inerters : bool
         Corner inerters ``b`` [kg] (zero reproduces the thesis).
     tyre_liftoff : bool

@@ -71,7 +71,7 @@ def build(damper: str = "linear", inerters: bool = False, tyre_liftoff: bool = F
 
     Parameters
     ----------
-    damper : {"linear", "knee"}
+    damper : {"linear", "knee", "asymmetric_knee", "multi_knee", "spline"}
         Damper law: ``c`` [N*s/m], or the knee ``c1``, ``c2`` [N*s/m], ``vt`` [m/s].
     inerters : bool
         Add an inerter ``b`` [kg] in parallel with spring and damper (not in the thesis).

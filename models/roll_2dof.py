@@ -72,7 +72,7 @@ def build(damper: str = "linear", inerters: bool = True, exact_angles: bool = Fa
 
     Parameters
     ----------
-    damper : {"linear", "knee"}
+    damper : {"linear", "knee", "asymmetric_knee", "multi_knee", "spline"}
     inerters : bool
         Inerters ``b`` [kg] at each corner (zero inertance reproduces the thesis).
     exact_angles : bool

@@ -139,6 +139,9 @@ def run_pipeline(
             say("    " + line)
         if out is not None:
             res.plot(out / f"{stage}.png")
+            from damper_casadi.nlp.dyno import write_result_table
+
+            write_result_table(res, out / f"{stage}_dampers.csv")
     report = {"stages": rows, "quick": quick, "lap_file": str(lap_file) if lap_file else None}
     if out is not None:
         from damper_casadi.inputs.lap import write_atomic

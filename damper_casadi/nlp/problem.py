@@ -82,6 +82,9 @@ class FitProblem:
         the first half second is a step response no car on track sees.
     settle : float
         The objective skips the lap's first ``settle`` seconds [s].
+    damper_constraints : DamperConstraints, optional
+        What a real damper can do, imposed on every damper law
+        (:mod:`damper_casadi.nlp.damper_constraints`).
     ipopt_options : tuple of (name, value)
         Extra Ipopt options (e.g. a small ``mu_init`` and ``bound_push`` for a start that is
         already near an optimum, as the Pareto chains use).
@@ -125,6 +128,7 @@ class FitProblem:
     initial_state: str = "equilibrium"
     settle: float = 0.0
     ipopt_options: tuple = ()
+    damper_constraints: object = None
     _cache: dict = field(default_factory=dict, init=False, compare=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -177,6 +181,10 @@ class FitProblem:
         from damper_casadi.simulate import INITIAL_STATES
 
         check_integrator(self.integrator, self.newton_iterations, f"problem '{self.name}': integrator")
+        from damper_casadi.nlp.damper_constraints import DamperConstraints
+
+        if self.damper_constraints is not None and not isinstance(self.damper_constraints, DamperConstraints):
+            raise DamperCasadiError(f"problem '{self.name}': damper_constraints must be a DamperConstraints")
         if self.initial_state not in INITIAL_STATES:
             raise DamperCasadiError(f"problem '{self.name}': initial_state = {self.initial_state!r}; allowed: "
                                     f"{', '.join(INITIAL_STATES)}")
@@ -227,10 +235,14 @@ class FitProblem:
     def stiffest_values(self) -> dict:
         """The start values with every free damping at its upper bound and every free
         inertance at its lower bound: the stiffest corner of the box."""
+        from damper_casadi.analysis.rootlocus import rate_parameters
+
+        law = rate_parameters(self.model)
         vals = self.start_values()
         for f in self.free:
             kind = self.model.kind(f.name)
-            if kind == "damping" and math.isfinite(f.upper):
+            # a damper law's slopes, and its forces (a free-form curve), at their most
+            if (kind == "damping" or (kind == "force" and f.name in law)) and math.isfinite(f.upper):
                 vals[f.name] = f.upper
             elif kind == "inertance":
                 vals[f.name] = f.lower

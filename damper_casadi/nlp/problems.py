@@ -30,8 +30,13 @@
     vtf = "0.05 m/s"
 
     [constraints]
-    c2_le_c1 = false
+    c2_le_c1 = false                    # each law's ordered pairs (a knee's c2 <= c1)
     wheel_travel = "1 in"               # optional
+    dissipative = true                  # optional, what a real damper does
+    monotone = true                     # (damper_casadi.nlp.damper_constraints)
+    max_slope = "20 kN*s/m"
+    max_force = "4 kN"
+    rebound_ge_bump = true
 
     [inputs]                            # optional: inputs outside the naming convention
     my_road = "road.lf"                 # lap.ay | lap.ax | lap.az | lap.speed | road.<corner> |
@@ -46,6 +51,7 @@
     steps_per_interval = 50
     hessian = "limited-memory"
     max_iter = 200
+    tol = 1e-8                          # Ipopt's tolerance on the scaled NLP
     transcription = "single_shooting"   # or "multiple_shooting" (the default when absent)
     integrator = "radau2"               # rk4 (default) | radau2 | sdirk2 (damper_casadi.emit.integrators)
     newton_iterations = 3               # per step of an implicit integrator
@@ -113,6 +119,8 @@ class ProblemSpec:
     newton_iterations: int = 3
     initial_state: str = "equilibrium"
     settle: float = 0.0
+    damper_constraints: object = None
+    tol: float = 1e-8
 
 
 def _si(path: Path, table: str, key: str, raw, spec: ParamSpec) -> float:
@@ -235,9 +243,27 @@ def load_problem_spec(ref: str | Path) -> ProblemSpec:
             raise ParameterError(f"problem file '{path}': [fixed] model '{model}' has no parameter '{name}'")
         fixed[name] = _si(path, "fixed", name, raw, specs[name])
     cons = data.get("constraints", {})
-    bad = sorted(set(cons) - {"c2_le_c1", "wheel_travel"})
+    if not isinstance(cons, dict):
+        raise ParameterError(f"problem file '{path}': 'constraints' must be a table ([constraints])")
+    allowed_cons = ("c2_le_c1", "wheel_travel", "dissipative", "monotone", "max_slope", "max_force",
+                    "rebound_ge_bump")
+    bad = sorted(set(cons) - set(allowed_cons))
     if bad:
-        raise ParameterError(f"problem file '{path}': [constraints] has unknown key(s) {', '.join(bad)}")
+        raise ParameterError(f"problem file '{path}': [constraints] has unknown key(s) {', '.join(bad)}; allowed: "
+                             f"{', '.join(allowed_cons)}")
+    for key in ("c2_le_c1", "dissipative", "monotone", "rebound_ge_bump"):
+        if key in cons and not isinstance(cons[key], bool):
+            raise ParameterError(f"problem file '{path}': [constraints] {key} = {cons[key]!r} must be true or false "
+                                 f"(a TOML boolean, not a string)")
+    from damper_casadi.nlp.damper_constraints import DamperConstraints
+
+    limits = {}
+    for key, kind, what in (("max_slope", "damping", "largest damper slope"), ("max_force", "force",
+                                                                                "largest damper force")):
+        if key in cons:
+            limits[key] = _si(path, "constraints", key, cons[key], _spec(key, kind, what, "positive"))
+    damper_cons = DamperConstraints(dissipative=cons.get("dissipative", False), monotone=cons.get("monotone", False),
+                                    rebound_ge_bump=cons.get("rebound_ge_bump", False), **limits)
     travel = None
     if "wheel_travel" in cons:
         travel = _si(path, "constraints", "wheel_travel", cons["wheel_travel"],
@@ -256,11 +282,13 @@ def load_problem_spec(ref: str | Path) -> ProblemSpec:
     if not isinstance(sol, dict):
         raise ParameterError(f"problem file '{path}': 'solver' must be a table ([solver])")
     solver_keys = {"steps_per_interval": int, "hessian": str, "max_iter": int, "transcription": str,
-                   "integrator": str, "newton_iterations": int, "initial_state": str}
+                   "integrator": str, "newton_iterations": int, "initial_state": str, "tol": float}
     for key, typ in solver_keys.items():
-        if key in sol and (isinstance(sol[key], bool) or not isinstance(sol[key], typ)):
+        if key in sol and (isinstance(sol[key], bool) or not isinstance(sol[key], (int, float) if typ is float else typ)):
             raise ParameterError(f"problem file '{path}': [solver] {key} = {sol[key]!r} must be "
-                                 f"{'an integer' if typ is int else 'a string'}")
+                                 f"{'an integer' if typ is int else 'a number' if typ is float else 'a string'}")
+    if "tol" in sol and not (math.isfinite(sol["tol"]) and 0 < sol["tol"] < 1):
+        raise ParameterError(f"problem file '{path}': [solver] tol = {sol['tol']!r} must lie between 0 and 1")
     for key in ("steps_per_interval", "max_iter", "newton_iterations"):
         if key in sol and sol[key] < 1:
             raise ParameterError(f"problem file '{path}': [solver] {key} = {sol[key]} must be at least 1")
@@ -299,6 +327,8 @@ def load_problem_spec(ref: str | Path) -> ProblemSpec:
         newton_iterations=int(sol.get("newton_iterations", 3)),
         initial_state=str(sol.get("initial_state", "equilibrium")),
         settle=float(settle),
+        tol=float(sol.get("tol", 1e-8)),
+        damper_constraints=damper_cons if damper_cons.active else None,
         inputs=dict(inputs),
         objective=objective,
     )
@@ -419,5 +449,7 @@ def build_problem(spec: ProblemSpec, lap_file=None, quick: bool = False, warm: d
         newton_iterations=spec.newton_iterations,
         initial_state=spec.initial_state,
         settle=spec.settle,
+        damper_constraints=spec.damper_constraints,
+        tol=spec.tol,
     )
 

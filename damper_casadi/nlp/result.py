@@ -47,6 +47,7 @@ class FitResult:
     initial_terms: dict = field(default_factory=dict)
     term_units: dict = field(default_factory=dict)
     term_signals: dict = field(default_factory=dict, repr=False)
+    dampers: dict = field(default_factory=dict)  # damper_constraints.law_descriptions of the model
 
     @property
     def objective(self) -> float:
@@ -74,6 +75,7 @@ class FitResult:
                       for k, v in self.terms.items()},
             "params": dict(self.params),
             "kinds": dict(self.kinds),
+            "dampers": dict(self.dampers),
             "initial_params": dict(self.initial_params),
             "params_display": {k: {"value": v[0], "unit": v[1]} for k, v in self.params_display.items()},
             "fixed": dict(self.fixed),

@@ -23,6 +23,7 @@ import numpy as np
 
 from damper_casadi.emit.dynamics import SX_OPTIONS
 from damper_casadi.errors import DamperCasadiError
+from damper_casadi.nlp.damper_constraints import law_descriptions
 from damper_casadi.nlp.result import FitResult, SolveError
 
 def _full_parameters(problem, theta):
@@ -169,6 +170,12 @@ class Transcription:
                 g.append(value(lo) - value(hi))
                 lbg.append([-np.inf])
                 ubg.append([0.0])
+        dc = problem.damper_constraints
+        if dc is not None and dc.active:
+            for gexpr, lo, hi, _what in dc.expressions(model, pfull):
+                g.append(gexpr)
+                lbg.append(np.full(gexpr.numel(), lo))
+                ubg.append(np.full(gexpr.numel(), hi))
         if self.travel_names:
             from damper_casadi.simulate import initial_state
 
@@ -316,6 +323,7 @@ class Transcription:
             initial_terms=init_terms,
             term_units={b.label: b.unit for b in bo.all},
             term_signals=self._signals(bo, traj, init_traj, vals),
+            dampers=law_descriptions(prob.model),
         )
         if not success and raise_on_failure:
             raise SolveError(

@@ -15,6 +15,7 @@ Example: a quarter car in a few lines::
 """
 
 from damper_casadi.symbolic.elements import (
+    AsymmetricKneeLaw,
     Body,
     Coordinate,
     Damper,
@@ -24,8 +25,10 @@ from damper_casadi.symbolic.elements import (
     KneeDamperLaw,
     LinearDamperLaw,
     Moment,
+    MultiKneeLaw,
     Output,
     Point,
+    SplineDamperLaw,
     Spring,
     Tyre,
     as_expr,
@@ -37,6 +40,7 @@ from damper_casadi.symbolic.lagrange import EquationsOfMotion, LinearModel, deri
 from damper_casadi.symbolic.topology import Input, Topology, accel_symbol, rate_symbol
 
 __all__ = [
+    "AsymmetricKneeLaw",
     "Body",
     "Coordinate",
     "Damper",
@@ -49,8 +53,10 @@ __all__ = [
     "LinearDamperLaw",
     "LinearModel",
     "Moment",
+    "MultiKneeLaw",
     "Output",
     "Point",
+    "SplineDamperLaw",
     "Spring",
     "Topology",
     "Tyre",

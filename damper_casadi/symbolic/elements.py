@@ -229,7 +229,190 @@ class KneeDamperLaw:
         return ((self.c2, self.c1),)
 
 
-DamperLaw = Union[LinearDamperLaw, KneeDamperLaw]
+def _knee(c1, c2, vt, v):
+    """The smooth bilinear knee: slope ``c1`` below ``vt``, ``c2`` above."""
+    return c2 * v + (c1 - c2) * vt * sp.tanh(v / vt)
+
+
+def _blend(bump, rebound, v, width):
+    """``bump`` for v < 0 and ``rebound`` for v > 0, joined smoothly across zero over
+    ``width`` [m/s]: ``bump + s(v) (rebound - bump)`` with ``s = (1 + tanh(v/width))/2``. Both
+    sides vanish at zero, so the force does; its slope there is the mean of the two."""
+    return bump + (1 + sp.tanh(v / width)) / 2 * (rebound - bump)
+
+
+#: the width [m/s] of the blend across zero velocity of the asymmetric laws: a fifth of a
+#: typical knee velocity (0.05 m/s), so each side keeps its own low-speed slope beyond about
+#: twice it, and wide enough that a large bump/rebound difference does not make a kink the
+#: integrator and the optimiser must resolve
+BLEND_WIDTH = 0.01
+
+
+@dataclass(frozen=True)
+class AsymmetricKneeLaw:
+    """A four-way damper: separate low-speed slope, high-speed slope and knee velocity in
+    bump (compression, extension velocity ``v < 0``) and in rebound (``v > 0``),
+
+    ``F = Fb(v) + s(v) (Fr(v) - Fb(v))``, ``Fx = c2x v + (c1x - c2x) vtx tanh(v/vtx)``,
+    ``s = (1 + tanh(v/w))/2`` with the blend width ``w`` [m/s] (:data:`BLEND_WIDTH`).
+
+    Smooth everywhere (so Ipopt sees true derivatives), zero at zero velocity, and
+    dissipative (``F v >= 0``) for non-negative slopes: both sides have the sign of ``v`` and
+    the blend is a convex combination of them.
+    """
+
+    c1_bump: Expr
+    c2_bump: Expr
+    vt_bump: Expr
+    c1_rebound: Expr
+    c2_rebound: Expr
+    vt_rebound: Expr
+    blend: float = BLEND_WIDTH
+
+    def __post_init__(self) -> None:
+        for k in ("c1_bump", "c2_bump", "vt_bump", "c1_rebound", "c2_rebound", "vt_rebound"):
+            object.__setattr__(self, k, sp.sympify(getattr(self, k)))
+
+    def force(self, v: Expr) -> Expr:
+        fb = _knee(self.c1_bump, self.c2_bump, self.vt_bump, v)
+        fr = _knee(self.c1_rebound, self.c2_rebound, self.vt_rebound, v)
+        return _blend(fb, fr, v, self.blend)
+
+    @property
+    def parameters(self) -> tuple[Expr, ...]:
+        return (self.c1_bump, self.c2_bump, self.vt_bump, self.c1_rebound, self.c2_rebound, self.vt_rebound)
+
+    parameter_kinds = ("damping", "damping", "velocity", "damping", "damping", "velocity")
+
+    @property
+    def ordered_pairs(self) -> tuple[tuple[Expr, Expr], ...]:
+        """Digressive on both sides: ``c2 <= c1`` in bump and in rebound."""
+        return ((self.c2_bump, self.c1_bump), (self.c2_rebound, self.c1_rebound))
+
+
+@dataclass(frozen=True)
+class MultiKneeLaw:
+    """A symmetric damper with ``N`` knees: ``F = cN v + sum_k (c(k-1) - ck) vk tanh(v/vk)``.
+
+    The slope is ``c0`` at zero velocity and ``cN`` at high speed; with knees a few times
+    apart it is close to ``ck`` between ``vk`` and ``v(k+1)`` -- digressive when the slopes
+    fall, progressive when they rise.
+
+    Parameters
+    ----------
+    slopes : tuple
+        ``c0 .. cN`` [N*s/m].
+    knees : tuple
+        ``v1 < .. < vN`` [m/s].
+    """
+
+    slopes: tuple
+    knees: tuple
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "slopes", tuple(sp.sympify(c) for c in self.slopes))
+        object.__setattr__(self, "knees", tuple(sp.sympify(v) for v in self.knees))
+        if len(self.knees) < 1 or len(self.slopes) != len(self.knees) + 1:
+            raise ValueError(f"MultiKneeLaw: {len(self.knees)} knee(s) need {len(self.knees) + 1} slopes, "
+                             f"got {len(self.slopes)}")
+
+    def force(self, v: Expr) -> Expr:
+        c, k = self.slopes, self.knees
+        return c[-1] * v + sp.Add(*[(c[i] - c[i + 1]) * k[i] * sp.tanh(v / k[i]) for i in range(len(k))])
+
+    @property
+    def parameters(self) -> tuple[Expr, ...]:
+        return (*self.slopes, *self.knees)
+
+    @property
+    def parameter_kinds(self) -> tuple[str, ...]:
+        return ("damping",) * len(self.slopes) + ("velocity",) * len(self.knees)
+
+    @property
+    def ordered_pairs(self) -> tuple[tuple[Expr, Expr], ...]:
+        """Digressive: each slope at most the one before it; the knees in order."""
+        c, k = self.slopes, self.knees
+        return tuple((c[i + 1], c[i]) for i in range(len(c) - 1)) + tuple((k[i], k[i + 1]) for i in range(len(k) - 1))
+
+
+def _smooth_ramp(x, eps):
+    """``max(0, x)`` smoothed over ``eps``: ``(x + sqrt(x^2 + eps^2))/2`` (``eps/2`` at 0)."""
+    return (x + sp.sqrt(x**2 + eps**2)) / 2
+
+
+#: the piston velocities [m/s] of the spline law's default force points (each side)
+SPLINE_VELOCITIES = (0.025, 0.05, 0.1, 0.2, 0.4)
+
+
+@dataclass(frozen=True)
+class SplineDamperLaw:
+    """A free-form curve: the forces at fixed velocity points are the parameters.
+
+    On each side (rebound ``v > 0``, bump ``v < 0``, forces given as magnitudes) the curve is
+    the piecewise-linear interpolant of ``(0, 0)`` and the points, its corners rounded over
+    ``rounding`` times the spacing of the knots around them, extended beyond the last point
+    with the last segment's slope; the two sides are blended across zero as in
+    :class:`AsymmetricKneeLaw`. Rounding a corner is a convex combination of the slopes on
+    either side of it, so the curve is monotone wherever the points are (shape-preserving);
+    it passes within ``rounding/2`` of a knot spacing times the change of slope of each point
+    (about 1 % of the force with the default rounding) and every derivative is smooth.
+
+    Parameters
+    ----------
+    velocities : tuple of float
+        ``0 < v1 < .. < vm`` [m/s], the same on both sides.
+    rebound, bump : tuple
+        The force magnitudes [N] at those velocities.
+    rounding : float
+        Corner rounding as a fraction of the knot spacing.
+    """
+
+    velocities: tuple
+    rebound: tuple
+    bump: tuple
+    rounding: float = 0.1
+    blend: float = BLEND_WIDTH
+
+    def __post_init__(self) -> None:
+        v = tuple(float(x) for x in self.velocities)
+        if len(v) < 1 or v[0] <= 0 or any(b <= a for a, b in zip(v, v[1:])):
+            raise ValueError(f"SplineDamperLaw: velocities {v} must be positive and increasing")
+        if len(self.rebound) != len(v) or len(self.bump) != len(v):
+            raise ValueError(f"SplineDamperLaw: {len(v)} velocities need {len(v)} rebound and bump forces")
+        object.__setattr__(self, "velocities", v)
+        object.__setattr__(self, "rebound", tuple(sp.sympify(f) for f in self.rebound))
+        object.__setattr__(self, "bump", tuple(sp.sympify(f) for f in self.bump))
+
+    def _side(self, forces, v):
+        knots = (0.0, *self.velocities)
+        f = (0, *forces)
+        slopes = [(f[i + 1] - f[i]) / (knots[i + 1] - knots[i]) for i in range(len(knots) - 1)]
+        out = slopes[0] * v
+        for i in range(1, len(slopes)):
+            eps = self.rounding * min(knots[i] - knots[i - 1], knots[i + 1] - knots[i])
+            # minus its value at v = 0, so that the force vanishes there exactly
+            out += (slopes[i] - slopes[i - 1]) * (_smooth_ramp(v - knots[i], eps) - _smooth_ramp(-knots[i], eps))
+        return out
+
+    def force(self, v: Expr) -> Expr:
+        rebound = self._side(self.rebound, v)
+        bump = -self._side(self.bump, -v)
+        return _blend(bump, rebound, v, self.blend)
+
+    @property
+    def parameters(self) -> tuple[Expr, ...]:
+        return (*self.rebound, *self.bump)
+
+    @property
+    def parameter_kinds(self) -> tuple[str, ...]:
+        return ("force",) * (2 * len(self.velocities))
+
+    @property
+    def ordered_pairs(self) -> tuple[tuple[Expr, Expr], ...]:
+        return ()
+
+
+DamperLaw = Union[LinearDamperLaw, KneeDamperLaw, AsymmetricKneeLaw, MultiKneeLaw, SplineDamperLaw]
 
 
 # --- two-point elements ----------------------------------------------------------------
