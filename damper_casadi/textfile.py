@@ -21,6 +21,19 @@ def read_text(path: str | Path, what: str, error: type[DamperCasadiError], encod
         raise error(f"{what} '{path}' cannot be read: {e}") from None
 
 
+def finite_number(text, where: str, error: type[DamperCasadiError]) -> float:
+    """``float(text)``, finite; else ``error`` with ``where`` (naming the file, line or column)."""
+    import math
+
+    try:
+        v = float(text)
+    except (TypeError, ValueError):
+        raise error(f"{where}: {text!r} is not a number") from None
+    if not math.isfinite(v):
+        raise error(f"{where}: value is {text} (not finite)")
+    return v
+
+
 def _umask() -> int:
     mask = os.umask(0)
     os.umask(mask)

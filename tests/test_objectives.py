@@ -328,7 +328,7 @@ def test_tir_file_peak(tmp_path):
     "edit,fragment",
     [
         (("PDY1 = 1.5\n", ""), "missing coefficient(s) PDY1"),
-        (("PDY2 = -0.1", "PDY2 = lots"), "line 11: PDY2 = 'lots' is not a number"),
+        (("PDY2 = -0.1", "PDY2 = lots"), "line 11: PDY2: 'lots' is not a number"),
         (("FNOMIN = 1000", "FNOMIN = -5"), "FNOMIN = -5 must be a positive load"),
     ],
 )

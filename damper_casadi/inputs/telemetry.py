@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from damper_casadi.errors import InputDataError
+from damper_casadi.textfile import finite_number
 from damper_casadi.inputs.lap import G0, Lap
 from damper_casadi.inputs.units import to_si
 
@@ -185,13 +186,7 @@ def import_log(
         vals = np.empty(len(data))
         for k, (line_no, r) in enumerate(data):
             cell = r[j].strip() if j < len(r) else ""
-            try:
-                v = float(cell)
-            except ValueError:
-                raise InputDataError(f"log file '{path}': column '{col}' row {line_no}: {cell!r} is not a number") from None
-            if not math.isfinite(v):
-                raise InputDataError(f"log file '{path}': column '{col}' row {line_no}: value is {cell} (not finite)")
-            vals[k] = v
+            vals[k] = finite_number(cell, f"log file '{path}': column '{col}' row {line_no}", InputDataError)
         raw[ch] = to_si(vals, u or "", CHANNELS[ch], f"log file '{path}': column '{col}' ({ch})")
 
     lines = [ln for ln, _ in data]

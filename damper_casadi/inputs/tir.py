@@ -10,7 +10,6 @@ number, is an error naming the file, the line and the key.
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 from damper_casadi.errors import InputDataError
@@ -21,7 +20,7 @@ OPTIONAL = {"PDY2": 0.0, "PVY1": 0.0, "PVY2": 0.0, "LFZO": 1.0, "LMUY": 1.0, "LV
 
 def read_tir(path: str | Path) -> dict[str, float]:
     """The coefficients of a ``.tir`` file that the lateral peak needs, as floats."""
-    from damper_casadi.textfile import read_text
+    from damper_casadi.textfile import finite_number, read_text
 
     p = Path(path)
     text = read_text(p, "tyre file", InputDataError, encoding="utf-8-sig")
@@ -46,13 +45,7 @@ def read_tir(path: str | Path) -> dict[str, float]:
             out[key] = OPTIONAL[key]
             continue
         value, n = found[key]
-        try:
-            v = float(value)
-        except ValueError:
-            raise InputDataError(f"tyre file '{p}' line {n}: {key} = {value!r} is not a number") from None
-        if not math.isfinite(v):
-            raise InputDataError(f"tyre file '{p}' line {n}: {key} = {value!r} is not finite")
-        out[key] = v
+        out[key] = finite_number(value, f"tyre file '{p}' line {n}: {key}", InputDataError)
     if out["FNOMIN"] <= 0:
         raise InputDataError(f"tyre file '{p}': FNOMIN = {out['FNOMIN']:g} must be a positive load [N]")
     return out
