@@ -71,6 +71,16 @@ def test_run_with_a_lap_file(capsys, tmp_path):
         ('[problem]\nmodel = "roll_2dof"\n[lap]\ndt = "5 kg"\n[free]\nc = {}\n', "[lap] dt = '5 kg': is a mass; expected a time"),
         ('[problem\n', "is not valid TOML"),
         ('[problem]\nmodel = "roll_2dof"\n[free]\nc = {}\n[sovler]\n', "unknown table(s) sovler"),
+        ('[problem]\nmodel = "roll_2dof"\n[free]\nc = { lower = "-5 N*s/m", initial = "-1 N*s/m" }\n',
+         "lower bound -5 lets c (linear damping) go negative; it must be nonnegative"),
+        ('[problem]\nmodel = "roll_2dof"\n[free]\nc = { lower = "10 N*s/m", upper = "100 N*s/m", '
+         'initial = "500 N*s/m" }\n', "initial = 500 lies outside its bounds [10, 100]"),
+        ('[problem]\nmodel = "roll_2dof"\n[free]\nc = {}\n[solver]\nsteps_per_interval = 0\n',
+         "steps_per_interval = 0 must be at least 1"),
+        ('[problem]\nmodel = "roll_2dof"\n[free]\nc = {}\n[solver]\nmax_iter = "many"\n',
+         "max_iter = 'many' must be an integer"),
+        ('[problem]\nmodel = "full_car_7dof"\noptions = { damper = "knee" }\n[free]\nvtf = { upper = "1 m/s" }\n',
+         "[free] vtf must be positive: give it a lower bound above 0"),
     ],
 )
 def test_bad_problem_files_exit_2(capsys, tmp_path, body, fragment):
@@ -89,3 +99,12 @@ def test_bad_names_and_laps_exit_2(capsys, tmp_path):
     assert rc == 2 and "missing column(s) ax, az" in err
     rc, _, err = run(capsys, "run", "--quick", "--lap", tmp_path / "none.csv")
     assert rc == 2 and "does not exist" in err
+
+
+def test_a_problem_name_casadi_would_reject_still_solves(capsys, tmp_path):
+    f = tmp_path / "p.toml"
+    f.write_text('[problem]\nname = "my-fit 1"\nmodel = "roll_2dof"\n[lap]\nsource = "slalom"\n'
+                 '[free]\nc = { lower = "10 N*s/m", upper = "10000 N*s/m" }\n')
+    rc, out, err = run(capsys, "solve", f, "--quick", "--json")
+    assert rc == 0, err
+    assert json.loads(out)["name"] == "my-fit 1"

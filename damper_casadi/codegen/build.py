@@ -154,13 +154,16 @@ def build_library(functions: list[ca.Function], name: str, extra: tuple = ()) ->
 
 def compiled(function: ca.Function, derivatives: int = 1) -> ca.Function:
     """``function`` replaced by its cached compiled library, with its first derivatives
-    (forward and reverse, one direction each) compiled too, so CasADi's AD through it uses C.
+    (forward and reverse, one direction each) compiled too, so CasADi's AD through it uses C;
+    ``derivatives=2`` adds forward-over-reverse (an exact Hessian).
 
     The returned external function evaluates exactly what ``function`` does.
     """
     fns = [function]
     if derivatives >= 1:
         fns += [function.forward(1), function.reverse(1)]
+    if derivatives >= 2:  # forward over reverse: what an exact Hessian of the NLP needs
+        fns += [function.reverse(1).forward(1)]
     lib, _ = build_library(fns, f"dc_{function.name()}")
     return ca.external(function.name(), str(lib))
 

@@ -236,6 +236,17 @@ def load_problem_spec(ref: str | Path) -> ProblemSpec:
         lo, hi, ini = got["lower"], got["upper"], got["initial"]
         if lo > hi:
             raise ParameterError(f"problem file '{path}': [free] {name}: lower bound {lo:g} exceeds upper bound {hi:g}")
+        sign = specs[name].bound
+        if (sign == "nonnegative" and lo < 0) or (sign == "positive" and lo <= 0 and "lower" in spec):
+            raise ParameterError(f"problem file '{path}': [free] {name}: lower bound {lo:g} lets {name} "
+                                 f"({specs[name].description}) go {'negative' if sign == 'nonnegative' else 'to zero'}; "
+                                 f"it must be {sign}")
+        if sign == "positive" and "lower" not in spec:
+            raise ParameterError(f"problem file '{path}': [free] {name} must be positive: give it a lower bound "
+                                 f"above 0")
+        if ini is not None and not lo <= ini <= hi:
+            raise ParameterError(f"problem file '{path}': [free] {name}: initial = {ini:g} lies outside its bounds "
+                                 f"[{lo:g}, {hi:g}]")
         free[name] = (lo, hi, ini)
     fixed = {}
     for name, raw in data.get("fixed", {}).items():
@@ -421,9 +432,9 @@ def build_problem(spec: ProblemSpec, lap_file=None, quick: bool = False, warm: d
     fixed.update(fixed_extra or {})
     free = []
     for name, (lo, hi, ini) in spec.free.items():
-        start = (warm or {}).get(name, ini)
-        if start is not None:
-            start = min(max(float(start), lo), hi)
+        start = ini
+        if warm and name in warm:  # a previous stage's or a neighbour's optimum: into these bounds
+            start = min(max(float(warm[name]), lo), hi)
         free.append(FreeParameter(name, lo, hi, start))
     for k in list(fixed):
         if k in spec.free:

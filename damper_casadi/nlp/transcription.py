@@ -118,7 +118,8 @@ class Transcription:
         if mode is not False:
             from damper_casadi.codegen.build import maybe_compiled
 
-            step, self.compile_error = maybe_compiled(step, required=mode is True)
+            step, self.compile_error = maybe_compiled(step, required=mode is True,
+                                                      derivatives=2 if problem.hessian == "exact" else 1)
         self.compiled = mode is not False and self.compile_error is None
 
         z = ca.MX.sym("z", len(self.free_names))
@@ -269,7 +270,9 @@ class Transcription:
                 "progress", self.nlp["x"].numel(), self.nlp["g"].numel(), self.nlp["p"].numel(), progress, iters
             )
         t1 = time.perf_counter()
-        solver = ca.nlpsol(f"fit_{prob.name}", "ipopt", self.nlp, opts)
+        import re
+
+        solver = ca.nlpsol("fit_" + re.sub(r"\W", "_", prob.name), "ipopt", self.nlp, opts)
         pval = self.parameters(x0, J0, scales)
         res = solver(x0=w0, lbx=lbx, ubx=ubx, lbg=self.lbg, ubg=self.ubg, p=pval)
         t2 = time.perf_counter()
