@@ -184,6 +184,7 @@ def plot(curves, speeds, path, stroke: float = 0.025, frequency: float = 2.0, mo
     b.grid(alpha=0.3)
     b.legend(fontsize=7)
     save_figure(fig, path)
+    plt.close(fig)  # written, not returned: free it
 
 
 def write_result_table(result, path: Path) -> None:

@@ -348,3 +348,4 @@ def plot_front(rows, labels, units, free, path, spec) -> None:
     b.grid(alpha=0.3)
     b.legend(fontsize=8, ncol=2)
     save_figure(fig, path)
+    plt.close(fig)  # written, not returned: free it
