@@ -409,7 +409,9 @@ def _cmd_solve(args) -> int:
 
         out.mkdir(parents=True, exist_ok=True)
         write_atomic(out / f"{spec.name}.json", json.dumps(res.to_dict(), indent=2))
-        res.plot(out / f"{spec.name}.png")
+        from damper_casadi.plotting import _plt
+
+        _plt().close(res.plot(out / f"{spec.name}.png"))
         from damper_casadi.nlp.dyno import write_result_table
 
         write_result_table(res, out / f"{spec.name}_dampers.csv")

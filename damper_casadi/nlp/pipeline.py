@@ -138,7 +138,9 @@ def run_pipeline(
         for line in stage_table(res).splitlines():
             say("    " + line)
         if out is not None:
-            res.plot(out / f"{stage}.png")
+            from damper_casadi.plotting import _plt
+
+            _plt().close(res.plot(out / f"{stage}.png"))
             from damper_casadi.nlp.dyno import write_result_table
 
             write_result_table(res, out / f"{stage}_dampers.csv")
