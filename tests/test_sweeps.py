@@ -218,3 +218,28 @@ def test_linked_grid_dimension_sets_inputs_together(tmp_path, capsys):
                    's = [{ kf = "2 N/m", kr = "3 N/m" }]\n')
     rc, out, err = _cli(capsys, "sweep", bad, "--out", tmp_path / "o2")
     assert rc == 2 and "kf is swept twice" in err
+
+
+def test_resume_does_not_trust_rows_of_another_definition(tmp_path, capsys):
+    """A resumed sweep whose problem changed (its bounds) re-solves the points instead of
+    reusing rows solved for the old problem; a torn journal tail is cut, not glued onto."""
+    prob = tmp_path / "p.toml"
+    prob.write_text('[problem]\nname = "p"\nmodel = "half_car_4dof"\n[free]\n'
+                    'c = { lower = "100 N*s/m", upper = "3000 N*s/m" }\n')
+    sw = tmp_path / "s.toml"
+    sw.write_text('[sweep]\nname = "s"\nproblem = "p.toml"\nquick = true\n[grid]\nk = ["20 kN/m", "30 kN/m"]\n')
+    spec = load_sweep(sw)
+    first = run_sweep(spec, tmp_path / "o", backend="serial")
+    assert first["succeeded"] == 2
+    opt = [r["c [N*s/m]"] for r in first["rows"]]
+    # a tighter upper bound below both optima: the old rows must not come back
+    prob.write_text(prob.read_text().replace('upper = "3000 N*s/m"', 'upper = "900 N*s/m", initial = "600 N*s/m"'))
+    with open(tmp_path / "o" / "rows.jsonl", "a") as f:
+        f.write('{"key": "torn')
+    msgs = []
+    again = run_sweep(load_sweep(sw), tmp_path / "o", backend="serial", resume=True, progress=msgs.append)
+    assert any("another definition" in m for m in msgs)
+    assert again["succeeded"] == 2
+    assert all(r["c [N*s/m]"] <= 900 * (1 + 1e-9) for r in again["rows"]) and min(opt) > 900
+    lines = (tmp_path / "o" / "rows.jsonl").read_text().splitlines()
+    assert all(json.loads(x) for x in lines) and len(lines) == 4

@@ -237,7 +237,9 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, backend: str = "processes", 
         if old:
             raise DamperCasadiError(f"'{out}' already holds a sweep ({len(old)} rows in {journal.name}); use --resume "
                                     "to finish it, or another --out")
-    have = read_journal(journal) if resume else {}
+    digest = definition_hash(spec)
+    have = {k: r for k, r in read_journal(journal).items() if r.get("definition") == digest} if resume else {}
+    stale = len(read_journal(journal)) - len(have) if resume else 0
     todo = []
     for i, pt in enumerate(spec.points):
         k = point_key(pt)
@@ -249,10 +251,14 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, backend: str = "processes", 
     say(f"sweep {spec.name}: {len(spec.points)} points of {spec.problem} over {', '.join(spec.dimensions)}; "
         f"{len(todo)} to solve" + (f" ({len(spec.points) - len(todo)} already done)" if resume else "")
         + f" on {backend}")
+    if stale:
+        say(f"{stale} journal row(s) were solved for another definition (the sweep or problem file, the model, "
+            f"its parameters or a lap changed): solving those points again")
     count = [0]
 
     def on_row(row):
         count[0] += 1
+        row["definition"] = digest
         _append(journal, row)
         say(f"[{count[0]}/{len(todo)}] point {row.get('point')}: {row['status']}, {row_objective(row)} "
             f"({row['wall_s']:.1f} s)")
@@ -264,9 +270,40 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, backend: str = "processes", 
     else:
         run_tasks([Task(k, r, tuple(e.items())) for k, r, e in todo], backend=backend, workers=workers,
                   dask_address=dask_address, on_row=on_row)
-    rows = read_journal(journal)
+    rows = {k: r for k, r in read_journal(journal).items() if r.get("definition") == digest}
     table = [rows.get(point_key(pt)) for pt in spec.points]
     return write_outputs(spec, out, table)
+
+
+def definition_hash(spec: SweepSpec) -> str:
+    """A hash of everything a sweep's rows depend on: the sweep file, the problem file, a model
+    file and a parameter file it names, the laps it sweeps, and the package version -- so a
+    resumed sweep never reuses a row solved for another definition."""
+    import hashlib
+
+    from damper_casadi import __version__
+    from damper_casadi.catalog import is_model_file, parameter_set_names
+    from damper_casadi.nlp.problems import load_problem_spec, problem_path
+
+    h = hashlib.sha256()
+
+    def add(b: bytes) -> None:
+        h.update(b)
+        h.update(b"\0")
+
+    add(Path(spec.path).read_bytes())
+    add(problem_path(spec.problem).read_bytes())
+    pspec = load_problem_spec(spec.problem)
+    if is_model_file(pspec.model):
+        add(Path(pspec.model).read_bytes())
+    if pspec.params not in parameter_set_names() and Path(pspec.params).exists():
+        add(Path(pspec.params).read_bytes())
+    for pt in spec.points:
+        lap = pt.get("lap")
+        if isinstance(lap, str) and Path(lap).exists():
+            add(Path(lap).read_bytes())
+    add(__version__.encode())
+    return h.hexdigest()[:16]
 
 
 def table_rows(spec: SweepSpec, rows: list) -> tuple[list[str], list[list]]:
