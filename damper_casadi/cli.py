@@ -17,6 +17,28 @@ from damper_casadi.errors import DamperCasadiError
 EXIT_BAD_INPUT = 2
 
 
+def _finite(obj):
+    """NaN and infinities as null (JSON has no NaN: a script's parser would choke on it)."""
+    import math
+
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: _finite(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_finite(v) for v in obj]
+    if hasattr(obj, "tolist"):  # numpy arrays and scalars
+        return _finite(obj.tolist())
+    return obj
+
+
+def _json_text(obj, **kw) -> str:
+    """``json.dumps`` of ``obj`` with non-finite numbers as null: always valid JSON."""
+    kw.pop("default", None)
+    return json.dumps(_finite(obj), allow_nan=False, default=lambda o: _finite(float(o)) if isinstance(o, (int, float))
+                      else str(o), **kw)
+
+
 def _model_info(src) -> dict:
     top = src.make_topology()
     return {
@@ -45,7 +67,7 @@ def _cmd_models(args) -> int:
         src = catalog.resolve_model(args.model)
         info = _model_info(src)
         if args.json:
-            print(json.dumps(info, indent=2))
+            print(_json_text(info, indent=2))
             return 0
         print(f"Model {info['name']} ({info['source']})")
         if info["description"]:
@@ -93,7 +115,7 @@ def _cmd_models(args) -> int:
         spec = load_problem_spec(n)
         problems.append({"name": n, "model": spec.model, "free": list(spec.free), "description": spec.description})
     if args.json:
-        print(json.dumps({"models": models, "parameter_sets": sets, "default_parameter_set": catalog.DEFAULT_PARAMS,
+        print(_json_text({"models": models, "parameter_sets": sets, "default_parameter_set": catalog.DEFAULT_PARAMS,
                           "problems": problems}, indent=2))
         return 0
     print("Models (or a model file of your own: damper-casadi models my_car.py):")
@@ -139,7 +161,7 @@ def _cmd_modes(args) -> int:
             "coordinates": [c.name for c in model.topology.coordinates],
             "modes": result.to_list(),
         }
-        print(json.dumps(out, indent=2))
+        print(_json_text(out, indent=2))
         return 0
     print(f"Undamped modes of {model.name} with parameter set '{model.parameters.name}' "
           f"({model.parameters.convention}):")
@@ -175,7 +197,7 @@ def _lap_outputs(args, lap, car=None, extra=None) -> int:
             out["out"] = str(args.out)
         if getattr(args, "plot", None):
             out["plot"] = str(args.plot)
-        print(json.dumps(out, indent=2))
+        print(_json_text(out, indent=2))
     else:
         _print_lap_summary(lap, extra)
         if getattr(args, "out", None):
@@ -249,7 +271,7 @@ def _cmd_tire_optimum(args) -> int:
     if args.plot:
         plot_tire_objective(opt, args.plot)
     if args.json:
-        print(json.dumps(opt.to_dict(), indent=2))
+        print(_json_text(opt.to_dict(), indent=2))
     else:
         print("Objective identification (thesis Eq. 4.10, Figure 4.11), Pacejka '94, Goodyear tyres:")
         print(f"  maximum lateral acceleration {opt.lateral_g:.4f} g")
@@ -283,7 +305,7 @@ def _cmd_pareto(args) -> int:
     summary = run_pareto(spec, out, backend=backend, workers=args.workers, dask_address=address,
                          resume=args.resume, progress=say)
     if args.json:
-        print(json.dumps(summary, indent=2, default=float))
+        print(_json_text(summary, indent=2, default=float))
     else:
         la, lb = summary["labels"]
         ua, ub = summary["units"]
@@ -316,7 +338,7 @@ def _cmd_damper_table(args) -> int:
                   title=f"{d.get('name', '')}: {d.get('status', '')}")
     where = f"at the damper (motion ratio {mr:g})" if mr != 1 else "at the wheel (a wheel-rate model)"
     if args.json:
-        print(json.dumps({"result": str(args.result), "problem": d.get("name"), "status": d.get("status"),
+        print(_json_text({"result": str(args.result), "problem": d.get("name"), "status": d.get("status"),
                           "where": where, "columns": head, "rows": rows,
                           "dampers": {c.name: {"law": c.law, "dampers": list(c.dampers), "values": c.values}
                                       for c in curves}}, indent=2))
@@ -352,7 +374,7 @@ def _cmd_multistart(args) -> int:
         out.mkdir(parents=True, exist_ok=True)
         write_atomic(out / f"{res.problem}_multistart.json", json.dumps(d, indent=2))
     if args.json:
-        print(json.dumps(d, indent=2))
+        print(_json_text(d, indent=2))
     else:
         print(res.format_table())
     if res.best is None:
@@ -372,7 +394,7 @@ def _cmd_sweep(args) -> int:
     summary = run_sweep(spec, out, backend=backend, workers=args.workers, dask_address=address, resume=args.resume,
                         progress=say)
     if args.json:
-        print(json.dumps(summary, indent=2, default=str))
+        print(_json_text(summary, indent=2, default=str))
     else:
         print(f"sweep {spec.name}: {summary['succeeded']}/{summary['points']} points solved; wrote "
               f"{', '.join(str(Path(out) / f) for f in summary['files'])}")
@@ -416,7 +438,7 @@ def _cmd_solve(args) -> int:
 
         write_result_table(res, out / f"{spec.name}_dampers.csv")
     if args.json:
-        print(json.dumps(res.to_dict(), indent=2))
+        print(_json_text(res.to_dict(), indent=2))
     else:
         print(stage_table(res))
         if out is not None:
@@ -436,7 +458,7 @@ def _cmd_run(args) -> int:
     out = run_pipeline(out_dir=args.out, quick=args.quick, lap_file=args.lap, progress=say)
     rows = out["stages"]
     if args.json:
-        print(json.dumps({"stages": rows}, indent=2))
+        print(_json_text({"stages": rows}, indent=2))
     else:
         print(f"{'stage':<18} {'status':<18} {'objective':>22} {'iter':>5} {'wall [s]':>9}  parameters")
         for r in rows:
@@ -460,7 +482,7 @@ def _cmd_export_c(args) -> int:
                        progress=say)
     check = summary.get("check")
     if args.json:
-        print(json.dumps({"model": summary["model"], "out": summary["out"], "library": str(Path(summary["out"]) / summary["library"]),
+        print(_json_text({"model": summary["model"], "out": summary["out"], "library": str(Path(summary["out"]) / summary["library"]),
                           "header": summary["header"], "functions": [f["name"] for f in summary["functions"]],
                           "cache_hit": summary["build"]["cache_hit"], "wall_s": summary["wall_s"],
                           "check": check}, indent=2))
@@ -501,7 +523,7 @@ def _cmd_root_locus(args) -> int:
     if args.out:
         rl.plot(args.out)
     if args.json:
-        print(json.dumps(rl.to_dict(), indent=2))
+        print(_json_text(rl.to_dict(), indent=2))
     else:
         print(f"root locus of {model.name} ({model.parameters.name}): {rl.gain} moves {', '.join(rl.parameters)}, "
               f"{len(rl.gains)} steps")
@@ -536,7 +558,7 @@ def _cmd_rms(args) -> int:
     if args.bode:
         frequency_response(model).plot(args.bode)
     if args.json:
-        print(json.dumps(d, indent=2))
+        print(_json_text(d, indent=2))
     else:
         print(res.format_table())
         for out, o in optima.items():

@@ -93,3 +93,17 @@ def test_console_script_is_installed():
     assert r.returncode == 2 and "unknown model 'nope'" in r.stderr
     r = subprocess.run([exe, "--help"], capture_output=True, text=True)
     assert r.returncode == 0 and "modes" in r.stdout
+
+
+def test_json_output_is_always_valid_json():
+    """NaN and infinities (a lap's missing metadata, a failed row) print as null, never as NaN."""
+    import json as _json
+
+    import numpy as np
+
+    from damper_casadi.cli import _json_text
+
+    text = _json_text({"a": float("nan"), "b": [np.inf, 1.5, np.float64(2.0)], "c": np.array([np.nan, 3.0]),
+                       "d": {"e": -np.inf}})
+    assert "NaN" not in text and "Infinity" not in text
+    assert _json.loads(text) == {"a": None, "b": [None, 1.5, 2.0], "c": [None, 3.0], "d": {"e": None}}
