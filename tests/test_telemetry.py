@@ -140,3 +140,22 @@ def test_bad_maps_and_presets(tmp_path, PORTARIA):
         import_log(tmp_path / "none.csv", preset="openlap")
     with pytest.raises(InputDataError, match="low-pass cutoff 100 Hz must lie between 0 and"):
         import_log(PORTARIA, preset="openlap", lowpass_hz=100)
+
+
+def test_the_files_units_row_wins_over_a_preset(tmp_path, opentrack_log):
+    """An OpenTRACK export whose Distance column is in m (not the preset's km) and speeds in m/s."""
+    text = opentrack_log.path.read_text().splitlines()
+    head = next(i for i, line in enumerate(text) if line.startswith("Distance,"))
+    assert text[head + 1].startswith("km,km/h")
+    rows = [line.split(",") for line in text[head + 3:]]
+    conv = [",".join([f"{float(r[0]) * 1000:.0f}", f"{float(r[1]) / 3.6:.4f}", *r[2:]]) for r in rows]
+    p = tmp_path / "m.csv"
+    p.write_text("\n".join(text[:head + 1] + ["m,m/s,deg/s,G,m,deg,,", text[head + 2]] + conv) + "\n")
+    ref = import_log(opentrack_log.path, preset="openlap")
+    got = import_log(p, preset="openlap")
+    assert got.lap.summary()["distance_m"] == pytest.approx(ref.lap.summary()["distance_m"], rel=1e-9)
+    assert got.lap.duration == pytest.approx(ref.lap.duration, rel=1e-3)
+    np.testing.assert_allclose(got.lap.speed, ref.lap.speed, atol=1e-3)
+    assert any("as its units row says" in d for d in got.derived)
+    with pytest.raises(InputDataError, match=r"is in 'm' by the file's units row, but the column map says 'km'"):
+        import_log(p, preset="openlap", columns={"distance": ("Distance", "km")})

@@ -176,10 +176,29 @@ def import_log(
     if len(data) < 2:
         raise InputDataError(f"log file '{path}': fewer than 2 data rows")
 
+    derived = []
+    # whose unit: the file's own units row wins over a preset's assumption; a unit given
+    # explicitly in the column map must agree with the file's row, or it is an error
+    explicit = {ch: (v[1] if isinstance(v, tuple) else None) for ch, v in (columns or {}).items()}
     raw = {}
     for ch, (col, unit) in spec.items():
         j = header.index(col)
-        u = unit if unit is not None else file_units.get(col, "")
+        fu = file_units.get(col, "")
+        if fu:
+            mine = explicit.get(ch)
+            if mine:
+                a = to_si(np.ones(1), mine, CHANNELS[ch], f"column map {ch}={col}:{mine}")
+                b = to_si(np.ones(1), fu, CHANNELS[ch], f"log file '{path}': column '{col}' ({ch}), units row")
+                if not np.allclose(a, b, rtol=1e-9):
+                    raise InputDataError(
+                        f"log file '{path}': column '{col}' ({ch}) is in '{fu}' by the file's units row, but the "
+                        f"column map says '{mine}'; drop the map's unit or correct it"
+                    )
+            elif unit and unit != fu:
+                derived.append(f"column '{col}' ({ch}) read in '{fu}' as its units row says (the preset assumes "
+                               f"'{unit}')")
+            unit = fu
+        u = unit if unit is not None else fu
         if u is None or u == "":
             if CHANNELS[ch] not in ("angular_rate",) and not file_units:
                 raise InputDataError(f"log file '{path}': column '{col}' ({ch}) has no unit; give one as {ch}={col}:UNIT")
@@ -190,7 +209,6 @@ def import_log(
         raw[ch] = to_si(vals, u or "", CHANNELS[ch], f"log file '{path}': column '{col}' ({ch})")
 
     lines = [ln for ln, _ in data]
-    derived = []
     speed = raw["speed"]
     if np.any(speed < 0):
         k = int(np.nonzero(speed < 0)[0][0])
