@@ -34,7 +34,13 @@ import numpy as np
 def build(duration: float):
     from damper_casadi.nlp.problems import build_problem, load_problem_spec
 
+    import dataclasses
+
+    # the numerics the baselines below implement: RK4, the start at rest and the 3000 N*s/m cap
+    # RK4 needs at 5 ms (the bundled problem now uses radau2 with 12 kN*s/m and starts in equilibrium)
     spec = load_problem_spec("full7_knee4")
+    spec = dataclasses.replace(spec, integrator="rk4", initial_state="rest",
+                               free={k: (lo, min(hi, 3000.0), ini) for k, (lo, hi, ini) in spec.free.items()})
     prob = build_problem(spec)
     if duration < prob.lap.duration:
         import dataclasses
