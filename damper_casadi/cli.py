@@ -458,7 +458,7 @@ def _cmd_run(args) -> int:
     out = run_pipeline(out_dir=args.out, quick=args.quick, lap_file=args.lap, progress=say)
     rows = out["stages"]
     if args.json:
-        print(_json_text({"stages": rows}, indent=2))
+        print(_json_text(out["report"], indent=2))  # what report.json holds: stages, quick, lap_file
     else:
         print(f"{'stage':<18} {'status':<18} {'objective':>22} {'iter':>5} {'wall [s]':>9}  parameters")
         for r in rows:

@@ -37,6 +37,7 @@ def test_run_quick_json(capsys, tmp_path):
     rc, out, err = run(capsys, "run", "--quick", "--json", "--out", tmp_path)
     assert rc == 0, err
     d = json.loads(out)
+    assert d["quick"] is True and d["lap_file"] is None  # as report.json has them
     assert [s["name"] for s in d["stages"]] == STAGES
     for s in d["stages"]:
         assert {"name", "success", "status", "objective_dW_N", "params", "iterations", "wall_s"} <= set(s)
