@@ -128,7 +128,7 @@ def test_fitted_parameters_are_fixed_in_the_code(tmp_path):
 
     fit = tmp_path / "fit.json"
     fit.write_text(json.dumps({"params": {"c1f": 2500.0, "c2f": 900.0, "c1r": 1800.0, "c2r": 700.0},
-                               "fixed": {"vtf": 0.05, "vtr": 0.05}}))
+                               "fixed": {"vtf": 0.05, "vtr": 0.05}, "success": True}))
     s = export_c("full_car_7dof", tmp_path / "f", options={"damper": "knee"}, fitted=fit, quick=True, check=True)
     assert all(r["pass"] for r in s["check"].values())
     assert s["parameters_fixed"]
@@ -253,9 +253,17 @@ def test_cli_missing_compiler_exit_2(capsys, tmp_path, monkeypatch):
 
 
 def test_fitted_file_with_unknown_parameter(capsys, tmp_path):
-    (tmp_path / "fit.json").write_text(json.dumps({"params": {"c9": 1.0}}))
+    (tmp_path / "fit.json").write_text(json.dumps({"params": {"c9": 1.0}, "success": True}))
     rc, out, err = _cli(capsys, "export-c", "full_car_7dof", "--fitted", "fit.json", "--out", "o")
     assert rc == 2 and "params.c9 is not a parameter of model 'full_car_7dof'" in err
+
+
+def test_a_fit_that_did_not_converge_is_not_exported(capsys, tmp_path):
+    (tmp_path / "fit.json").write_text(json.dumps({"params": {"cf": 1000.0}, "success": False,
+                                                   "status": "Maximum_Iterations_Exceeded"}))
+    rc, out, err = _cli(capsys, "export-c", "full_car_7dof", "--fitted", "fit.json", "--out", "o")
+    assert rc == 2 and "did not converge (status Maximum_Iterations_Exceeded)" in err
+    assert not (tmp_path / "o").exists()
 
 
 def test_automatic_compilation_falls_back_when_the_cache_cannot_be_written(tmp_path, monkeypatch):

@@ -37,6 +37,10 @@ def _fitted_values(path: Path, model) -> dict:
     if not isinstance(d, dict) or not isinstance(d.get("params"), dict):
         raise CodegenError(f"fitted-result file '{path}' has no 'params' object (write one with "
                            "'damper-casadi solve PROBLEM --out DIR')")
+    if d.get("success") is not True:
+        raise CodegenError(f"fitted-result file '{path}': the fit did not converge (status "
+                           f"{d.get('status', 'unknown')}); its parameters are a last iterate, not a result: "
+                           f"solve it again before exporting it")
     vals = {}
     for key in ("fixed", "params"):
         for k, v in (d.get(key) or {}).items():
