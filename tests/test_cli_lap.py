@@ -68,6 +68,9 @@ def test_import_with_a_map(capsys, tmp_path):
         (["lap", "import", "x.csv"], "give --preset openlap or --map"),
         (["lap", "import", "x.csv", "--preset", "openlap"], "log file 'x.csv' does not exist"),
         (["lap", "show", "x.csv"], "lap file 'x.csv' does not exist"),
+        (["lap", "from-track", "FSG", "--dt=0"], "dt = 0.0 must be a positive number of seconds"),
+        (["lap", "from-track", "FSG", "--dt=-1"], "dt = -1.0 must be a positive number of seconds"),
+        (["lap", "from-track", "FSG", "--dt=nan"], "dt = nan must be a positive number of seconds"),
     ],
 )
 def test_bad_input_exit_2(capsys, argv, fragment):
@@ -79,3 +82,15 @@ def test_bad_output_path_writes_nothing(capsys, tmp_path):
     rc, out, err = run(capsys, "lap", "from-track", "FSG", "--laps", "1", "--out", tmp_path / "no" / "lap.csv")
     assert rc == 2 and "does not exist" in err
     assert list(tmp_path.iterdir()) == []
+
+
+def test_lap_csv_with_a_bom_and_with_a_duplicated_column(capsys, tmp_path):
+    bom = tmp_path / "bom.csv"
+    bom.write_bytes("\ufefftime [s],ay [m/s^2],ax [m/s^2],az [m/s^2],speed [m/s]\n0,0,0,0,10\n0.1,1,0,0,10\n"
+                    .encode("utf-8"))
+    rc, out, _ = run(capsys, "lap", "show", bom, "--json")
+    assert rc == 0 and json.loads(out)["samples"] == 2
+    dup = tmp_path / "dup.csv"
+    dup.write_text("time [s],ay [m/s^2],ay [g],ax [m/s^2],az [m/s^2],speed [m/s]\n0,0,5,0,0,10\n0.1,1,5,0,0,10\n")
+    rc, out, err = run(capsys, "lap", "show", dup)
+    assert rc == 2 and "column 'ay' appears twice (columns 2 and 3)" in err and err.count("\n") == 1

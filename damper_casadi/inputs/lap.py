@@ -217,7 +217,7 @@ class Lap:
         from damper_casadi.textfile import read_text
 
         path = Path(path)
-        text = read_text(path, "lap file", InputDataError)
+        text = read_text(path, "lap file", InputDataError, encoding="utf-8-sig")  # a spreadsheet's BOM
         meta: dict[str, str] = {}
         lines = text.splitlines()
         body_start = 0
@@ -237,9 +237,13 @@ class Lap:
         for j, h in enumerate(header):
             if "[" in h and h.endswith("]"):
                 name, unit = h[:-1].split("[", 1)
-                parsed[name.strip()] = (j, unit.strip())
+                name, unit = name.strip(), unit.strip()
             else:
-                parsed[h] = (j, "")
+                name, unit = h, ""
+            if name in parsed:
+                raise InputDataError(f"lap file '{path}': column '{name}' appears twice (columns {parsed[name][0] + 1} "
+                                     f"and {j + 1}); which one is meant?")
+            parsed[name] = (j, unit)
         kinds = {n: (k, req) for n, _, k, req in COLUMNS}
         missing = [n for n, (k, req) in kinds.items() if req and n not in parsed]
         if missing:

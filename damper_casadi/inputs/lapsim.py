@@ -233,6 +233,12 @@ def simulate_lap(
         Centreline smoothing [m], see :func:`smooth_path`.
     """
     car = car or CarLimits()
+    for name, v in (("dt", dt), ("ds", ds)):
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+            raise InputDataError(f"lap simulation: {name} = {v!r} must be a positive number of "
+                                 f"{'seconds' if name == 'dt' else 'metres'}")
+    if not (isinstance(smoothing, (int, float)) and math.isfinite(smoothing) and smoothing >= 0):
+        raise InputDataError(f"lap simulation: smoothing = {smoothing!r} must be a length >= 0 [m]")
     if not (isinstance(laps, int) and laps >= 1):
         raise InputDataError(f"laps = {laps!r} must be a positive integer")
     if not track.closed and laps != 1:

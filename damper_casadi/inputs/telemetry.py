@@ -119,6 +119,9 @@ def import_log(
         non-monotonic time or distance, or a unit of the wrong kind.
     """
     path = Path(path)
+    for name, v in (("dt", dt), ("rate_hz", rate_hz), ("lowpass_hz", lowpass_hz), ("scale_to_g", scale_to_g)):
+        if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0):
+            raise InputDataError(f"log import: {name} = {v!r} must be a positive number")
     spec: dict = {}
     units_row = False
     rate_key = None
