@@ -144,3 +144,18 @@ def test_duplicate_output_names_are_rejected():
     )
     with pytest.raises(TopologyError, match="output name 's.force'"):
         derive(top)
+
+
+def test_a_string_element_and_a_self_joined_spring_are_topology_errors():
+    from damper_casadi.errors import TopologyError
+    from damper_casadi.symbolic import Body, Coordinate, Damper, LinearDamperLaw, Spring, Topology, symbols
+
+    m, k, c = symbols("m k c")
+    z = Coordinate("z")
+    with pytest.raises(TopologyError, match="'spring' in elements is not a Spring"):
+        Topology("t", (z,), bodies=(Body("b", m, z),), elements=("spring",)).validate()
+    with pytest.raises(TopologyError, match="spring 's' joins a point to itself"):
+        Topology("t", (z,), bodies=(Body("b", m, z),), elements=(Spring("s", z, z, k),)).validate()
+    with pytest.raises(TopologyError, match="damper 'd' joins a point to itself"):
+        Topology("t", (z,), bodies=(Body("b", m, z),),
+                 elements=(Spring("s", z, 0, k), Damper("d", 2 * z.symbol, z.symbol + z.symbol, LinearDamperLaw(c)))).validate()

@@ -260,8 +260,9 @@ class Topology:
 
         dups("coordinate", [c.name for c in coords])
         dups("input", [i.name for i in self.inputs])
-        dups("body/element", [b.name for b in self.bodies] + [e.name for e in self.elements])
-        dups("output", [o.name for o in self.outputs])
+        dups("body/element", [getattr(b, "name", repr(b)) for b in self.bodies]
+             + [getattr(e, "name", repr(e)) for e in self.elements])
+        dups("output", [getattr(o, "name", repr(o)) for o in self.outputs])
         sym_names = [c.name for c in coords] + [i.name for i in self.inputs]
         sym_names += [f"{c.name}_dot" for c in coords] + [f"{c.name}_ddot" for c in coords]
         dups("symbol (coordinate, its _dot/_ddot, or input)", sym_names)
@@ -329,6 +330,11 @@ class Topology:
                     probs.append(
                         f"{type(e).__name__.lower()} '{e.name}' is dangling: neither end moves "
                         "with a coordinate"
+                    )
+                elif sp.expand(sp.sympify(e.a) - sp.sympify(e.b)) == 0:
+                    probs.append(
+                        f"{type(e).__name__.lower()} '{e.name}' joins a point to itself: its two ends are the "
+                        f"same ({e.a}), so it never stretches"
                     )
             if isinstance(e, (Damper, Inerter)):
                 if (_free(e.a) | _free(e.b)) & u:
