@@ -30,13 +30,12 @@ def main(argv=None) -> int:
     from damper_casadi.codegen.build import compiled
     from damper_casadi.emit.integrators import INTEGRATORS, step_function
     from damper_casadi.nlp.problems import make_lap, make_roads
-    from damper_casadi.simulate import drive_inputs, simulate, start_state
+    from damper_casadi.simulate import simulate, start_state
 
     model = Model.load("full_car_7dof", damper="linear", inerters=False, tyre_liftoff=True)
     dyn = model.dynamics
     rows = []
     cost = {}
-    x = np.zeros(dyn.nx)
     u = np.zeros(len(dyn.input_names))
     for m in INTEGRATORS:  # cost of one compiled step, best of 5 batches of 2000 calls inside one mapaccum
         f = compiled(step_function(dyn, m), derivatives=0).mapaccum(2000)

@@ -12,7 +12,6 @@ import pytest
 import sympy as sp
 
 from damper_casadi import DamperCasadiError
-from damper_casadi.inputs.lap import G0
 from damper_casadi.nlp import objectives as ob
 from damper_casadi.nlp.tire import GOODYEAR_20x6_5_13, GOODYEAR_20x8_0_13, TireCar, pacejka94_fy, tire_optimum
 

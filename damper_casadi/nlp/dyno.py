@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from damper_casadi.errors import DamperCasadiError, InputDataError
+from damper_casadi.errors import InputDataError
 
 IN = 0.0254
 LBF = 4.4482216152605

@@ -53,7 +53,6 @@ import casadi as ca
 import numpy as np
 
 from damper_casadi.errors import DamperCasadiError
-from damper_casadi.inputs.lap import G0
 
 #: kind -> Term class
 TERM_KINDS: dict[str, type] = {}
@@ -110,7 +109,6 @@ class BoundTerm:
     value : callable(S, n_samples, m) -> value
         ``m`` is ``numpy`` or ``casadi``.
     signal_label, signal_unit : str
-    details : callable(S_per_sample) -> dict, optional
     """
 
     term: "Term"
@@ -123,9 +121,8 @@ class BoundTerm:
     value: Callable
     signal_label: str = ""
     signal_unit: str = ""
-    n_contributions: int = 1
 
-    def nlp_form(self, v, m):
+    def nlp_form(self, v):
         """The quantity minimised when this term is the only one."""
         if self.least_squares:
             return v * v
@@ -158,9 +155,6 @@ class Term:
 
     def bind(self, problem) -> BoundTerm:  # pragma: no cover - abstract
         raise NotImplementedError
-
-    def describe(self) -> str:
-        return self.label
 
 
 def _need_outputs(problem, names, term: str) -> None:
@@ -441,10 +435,8 @@ class Grip(Term):
             cap = self.capacity(lf, lr, share, weight, m=ca)
             return ctx.d[0] * cap, cap
 
-        bt = BoundTerm(self, "grip", "g", -1, False, w[None, :], contributions, lambda S, n, m: S[0] / wsum,
-                       "capacity", "g")
-        bt.info = {"front": front, "rear": rear, "share_front": share, "weight_N": weight, "ay_max": amax}
-        return bt
+        return BoundTerm(self, "grip", "g", -1, False, w[None, :], contributions, lambda S, n, m: S[0] / wsum,
+                         "capacity", "g")
 
 
 # --- road holding, comfort, travel ---------------------------------------------------------
@@ -526,10 +518,8 @@ class RoadHolding(Term):
             c = sum(x * x for x in r) / nt
             return c, ca.sqrt(c)
 
-        bt = BoundTerm(self, "road holding", "N", +1, True, qs, contributions, lambda S, n, m: m.sqrt(S[0] / n),
-                       "RMS dynamic tyre load", "N")
-        bt.info = {"tyres": tyres}
-        return bt
+        return BoundTerm(self, "road holding", "N", +1, True, qs, contributions, lambda S, n, m: m.sqrt(S[0] / n),
+                         "RMS dynamic tyre load", "N")
 
 
 @register
@@ -585,10 +575,8 @@ class Comfort(Term):
             return a * a, a
 
         where = self.coordinate or ("CG" if not (self.x or self.y) else f"x={self.x:g} m, y={self.y:g} m")
-        bt = BoundTerm(self, "comfort", "m/s^2", +1, True, np.zeros((0, problem.n_samples)), contributions,
-                       lambda S, n, m: m.sqrt(S[0] / n), f"body acceleration ({where})", "m/s^2")
-        bt.info = {"coefficients": coef.tolist()}
-        return bt
+        return BoundTerm(self, "comfort", "m/s^2", +1, True, np.zeros((0, problem.n_samples)), contributions,
+                         lambda S, n, m: m.sqrt(S[0] / n), f"body acceleration ({where})", "m/s^2")
 
 
 @register
@@ -647,10 +635,8 @@ class Travel(Term):
             value = lambda S, n, m: m.sqrt(S[0] / n)  # noqa: E731
         else:
             value = lambda S, n, m: (S[0] / n) ** (1.0 / P)  # noqa: E731
-        bt = BoundTerm(self, self.label, "m", +1, self.measure == "rms", data, contributions, value,
-                       "travel from static", "m")
-        bt.info = {"springs": names}
-        return bt
+        return BoundTerm(self, self.label, "m", +1, self.measure == "rms", data, contributions, value,
+                         "travel from static", "m")
 
 
 @dataclass(frozen=True)
@@ -734,11 +720,6 @@ class Objective:
     @property
     def single(self) -> bool:
         return len(self.terms) == 1
-
-    def describe(self) -> str:
-        if self.single:
-            return self.terms[0].label
-        return " + ".join(f"{t.weight:g} {t.label}" for t in self.terms)
 
     def is_thesis(self) -> bool:
         return self.single and isinstance(self.terms[0], SumOfSquares) and self.terms[0].output == "dW"
@@ -883,7 +864,7 @@ class BoundObjective:
         """The quantity minimised (before normalisation): one term in its own form, several
         as ``sum w s v / |v(start)|`` over the sum of the weights."""
         if len(self.terms) == 1:
-            return self.terms[0].nlp_form(values[0], m)
+            return self.terms[0].nlp_form(values[0])
         wsum = sum(b.term.weight for b in self.terms)
         return sum(b.term.weight * b.sense * values[i] / scales[i] for i, b in enumerate(self.terms)) / wsum
 

@@ -29,8 +29,6 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
-
 from damper_casadi.errors import DamperCasadiError
 
 

@@ -232,8 +232,6 @@ class Transcription:
     # --- solve ------------------------------------------------------------------------------
 
     def solve(self, progress=None, raise_on_failure=False) -> FitResult:
-        from damper_casadi.simulate import initial_state
-
         prob = self.problem
         t_start = time.perf_counter()
         x0 = prob.start_state()
