@@ -404,10 +404,11 @@ class FitProblem:
         tr = trajectory if trajectory is not None else self.simulate(values)
         return {b.label: v for b, v in zip(bo.all, bo.evaluate(tr, vals))}
 
-    def start_scales(self) -> list[float]:
-        """Each objective term's value at the start: its natural scale in a weighted sum."""
+    def start_scales(self, start_terms: dict | None = None) -> list[float]:
+        """Each objective term's value at the start: its natural scale in a weighted sum
+        (``start_terms``: those values when the caller has simulated the start already)."""
         if "scales" not in self._cache:
-            v = list(self.term_values().values())
+            v = list((start_terms if start_terms is not None else self.term_values()).values())
             self._cache["scales"] = [max(abs(x), 1e-300) for x in v]
         return self._cache["scales"]
 

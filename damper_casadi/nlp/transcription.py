@@ -239,7 +239,7 @@ class Transcription:
         bo = self.bound
         nt = len(bo.terms)
         init_terms = prob.term_values(trajectory=init_traj)
-        scales = prob.start_scales()[:nt]
+        scales = prob.start_scales(init_terms)[:nt]  # the start is simulated once
         v0 = list(init_terms.values())[:nt]
         if not all(np.isfinite(v0)):
             raise DamperCasadiError(f"problem '{prob.name}': the objective is not finite at the start values "
