@@ -662,8 +662,10 @@ def build_parser() -> argparse.ArgumentParser:
     sp_dt = sub.add_parser("damper-table", help="a fit's damper curves as a dyno table: force at piston velocities, "
                                                "bump and rebound, a force-velocity plot and a dyno loop")
     sp_dt.add_argument("result", help="a fit's result file (<problem>.json from solve --out or run --out)")
-    sp_dt.add_argument("--velocities", default="0.5,1,2,3,5,8,10 in/s", metavar="LIST UNIT",
-                       help="piston speeds, one unit for the list (default: '0.5,1,2,3,5,8,10 in/s')")
+    from damper_casadi.nlp.dyno import DEFAULT_VELOCITIES
+
+    sp_dt.add_argument("--velocities", default=DEFAULT_VELOCITIES, metavar="LIST UNIT",
+                       help=f"piston speeds, one unit for the list (default: '{DEFAULT_VELOCITIES}')")
     sp_dt.add_argument("--units", default="both", choices=["si", "us", "both"], help="table units (default both)")
     sp_dt.add_argument("--motion-ratio", type=float, default=1.0, metavar="MR",
                        help="damper travel per wheel travel: convert the wheel-rate model's curve to the damper's "

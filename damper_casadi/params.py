@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import functools
 import math
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Mapping
@@ -165,13 +164,9 @@ class ParameterSet:
 
 
 def _read_toml(path: Path) -> dict:
-    from damper_casadi.textfile import read_text
+    from damper_casadi.textfile import read_toml
 
-    text = read_text(path, "parameter file", ParameterError)
-    try:
-        return tomllib.loads(text)
-    except tomllib.TOMLDecodeError as e:
-        raise ParameterError(f"parameter file '{path}' is not valid TOML: {e}") from None
+    return read_toml(path, "parameter file", ParameterError)
 
 
 def parse_value(path: Path, section: str, key: str, raw, spec: ParamSpec, convention: str) -> tuple[float, float]:

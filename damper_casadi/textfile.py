@@ -21,6 +21,28 @@ def read_text(path: str | Path, what: str, error: type[DamperCasadiError], encod
         raise error(f"{what} '{path}' cannot be read: {e}") from None
 
 
+def read_toml(path: str | Path, what: str, error: type[DamperCasadiError]) -> dict:
+    """A TOML file's tables; ``error`` naming ``what`` and the path when it is missing,
+    unreadable or not TOML."""
+    import tomllib
+
+    try:
+        return tomllib.loads(read_text(path, what, error))
+    except tomllib.TOMLDecodeError as e:
+        raise error(f"{what} '{path}' is not valid TOML: {e}") from None
+
+
+def read_json(path: str | Path, what: str, error: type[DamperCasadiError]):
+    """A JSON file's value; ``error`` naming ``what`` and the path when it is missing,
+    unreadable or not JSON."""
+    import json
+
+    try:
+        return json.loads(read_text(path, what, error))
+    except json.JSONDecodeError as e:
+        raise error(f"{what} '{path}' is not JSON: {e}") from None
+
+
 def finite_number(text, where: str, error: type[DamperCasadiError]) -> float:
     """``float(text)``, finite; else ``error`` with ``where`` (naming the file, line or column)."""
     import math

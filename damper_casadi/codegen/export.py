@@ -23,17 +23,14 @@ from damper_casadi.codegen.functions import (
     input_units, model_functions, parameter_units, problem_functions, state_units,
 )
 from damper_casadi.errors import CodegenError
-from damper_casadi.textfile import read_text
+from damper_casadi.textfile import read_json
 
 CHECK_RTOL = 1e-12
 
 
 def _fitted_values(path: Path, model) -> dict:
     """Parameter values from a fit's JSON (``solve --out``): its ``fixed`` and ``params``."""
-    try:
-        d = json.loads(read_text(path, "fitted-result file", CodegenError))
-    except json.JSONDecodeError as e:
-        raise CodegenError(f"fitted-result file '{path}' is not JSON: {e}") from None
+    d = read_json(path, "fitted-result file", CodegenError)
     if not isinstance(d, dict) or not isinstance(d.get("params"), dict):
         raise CodegenError(f"fitted-result file '{path}' has no 'params' object (write one with "
                            "'damper-casadi solve PROBLEM --out DIR')")

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import csv
 import io
-import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -50,14 +49,10 @@ class DamperCurve:
 
 def load_curves(path: str | Path) -> tuple[dict, list[DamperCurve]]:
     """The result file's summary and its damper curves (fitted and fixed values)."""
-    from damper_casadi.textfile import read_text
+    from damper_casadi.textfile import read_json
 
     p = Path(path)
-    text = read_text(p, "result file", InputDataError)
-    try:
-        d = json.loads(text)
-    except json.JSONDecodeError as e:
-        raise InputDataError(f"result file '{p}' is not JSON: {e}") from None
+    d = read_json(p, "result file", InputDataError)
     if not isinstance(d, dict) or "dampers" not in d or not isinstance(d["dampers"], dict):
         raise InputDataError(f"result file '{p}' has no 'dampers' section: write it with 'damper-casadi solve "
                              f"--out' or 'run --out' (this version)")

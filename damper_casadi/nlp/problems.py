@@ -61,7 +61,6 @@
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -138,11 +137,10 @@ def load_problem_spec(ref: str | Path) -> ProblemSpec:
     """Read and check a problem file; errors name the file, table and key."""
     from damper_casadi import catalog
 
+    from damper_casadi.textfile import read_toml
+
     path = problem_path(ref)
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except tomllib.TOMLDecodeError as e:
-        raise ParameterError(f"problem file '{path}' is not valid TOML: {e}") from None
+    data = read_toml(path, "problem file", ParameterError)
     allowed = {"problem", "lap", "road", "free", "fixed", "constraints", "solver", "inputs", "objective"}
     bad = sorted(set(data) - allowed)
     if bad:

@@ -38,7 +38,6 @@ import io
 import itertools
 import json
 import os
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -46,7 +45,7 @@ import numpy as np
 
 from damper_casadi.errors import DamperCasadiError, ParameterError
 from damper_casadi.nlp.batch import objective_label, row_objective
-from damper_casadi.textfile import read_text
+from damper_casadi.textfile import read_toml
 
 ROAD_KEYS = ("road.class", "road.seed", "road.kind", "road.amplitude")
 
@@ -110,11 +109,7 @@ def load_sweep(ref: str | Path) -> SweepSpec:
     from damper_casadi.nlp.problems import load_problem_spec
 
     path = Path(ref)
-    text = read_text(path, "sweep file", ParameterError)
-    try:
-        d = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as e:
-        raise ParameterError(f"sweep file '{path}' is not valid TOML: {e}") from None
+    d = read_toml(path, "sweep file", ParameterError)
     unknown = sorted(set(d) - {"sweep", "grid", "sample"})
     if unknown:
         raise ParameterError(f"sweep file '{path}': unknown table(s) {', '.join(unknown)}; allowed: sweep, grid, sample")
