@@ -157,6 +157,16 @@ def simulate(
 
     if method not in (*INTEGRATORS, "cvodes"):
         raise AnalysisError(f"simulation method {method!r}: allowed {', '.join((*INTEGRATORS, 'cvodes'))}")
+    if method in INTEGRATORS and compiled is not False:
+        sweep, error = _compiled_simulation(dyn, method, newton, required=compiled is True)
+        if sweep is not None:
+            X, _, Yk = sweep.forward(x0, U[:-1].T, p, h, store=True)
+            if not np.all(np.isfinite(X)):
+                k = int(np.nonzero(~np.all(np.isfinite(X), axis=0))[0][0])
+                raise AnalysisError(f"simulation of '{model.name}' diverged at t = {lap.t[k]:.3f} s "
+                                    f"(step {h} s too long?)")
+            y_last = np.array(dyn.outputs(X[:, -1], U[-1], p)).ravel()
+            return _trajectory(model, lap, X, np.column_stack([Yk, y_last]), U, method)
     step = step_function(dyn, method, newton) if method != "cvodes" else dyn.rk4_step
     outputs = dyn.outputs
     if compiled is not False:
@@ -182,9 +192,44 @@ def simulate(
         k = int(np.nonzero(~np.all(np.isfinite(X), axis=0))[0][0])
         raise AnalysisError(f"simulation of '{model.name}' diverged at t = {lap.t[k]:.3f} s (step {h} s too long?)")
     Y = np.array(outputs.map(n)(X, U.T, p))
+    return _trajectory(model, lap, X, Y, U, method)
+
+
+def _trajectory(model, lap, X, Y, U, method) -> Trajectory:
+    dyn = model.dynamics
     return Trajectory(
         t=np.asarray(lap.t), x=X.T, y=Y.T, u=U, state_names=dyn.state_names,
         output_names=dyn.output_names, input_names=dyn.input_names, method=method,
         coordinate_roles=tuple(c.role for c in model.topology.coordinates),
         coordinate_kinds=tuple(c.kind for c in model.topology.coordinates),
     )
+
+
+_SIM_STEPS: dict = {}
+
+
+def _compiled_simulation(dyn, method: str, newton: int, required: bool):
+    """The whole simulation as one C loop (:mod:`damper_casadi.codegen.sweep`): each step's
+    next state and its outputs at the step's start; ``(sweep, None)``, or ``(None, reason)``
+    when it cannot be compiled and is not ``required``."""
+    from damper_casadi.codegen.sweep import compiled_sweep
+    from damper_casadi.emit.integrators import step_function
+    from damper_casadi.errors import CodegenError
+
+    key = (id(dyn), method, newton)
+    hit = _SIM_STEPS.get(key)
+    if hit is None or hit[0] is not dyn:
+        from damper_casadi.emit.dynamics import SX_OPTIONS
+
+        advance = step_function(dyn, method, newton)
+        x, u = ca.SX.sym("x", dyn.nx), ca.SX.sym("u", len(dyn.input_names))
+        ps, hs = ca.SX.sym("p", len(dyn.param_names)), ca.SX.sym("h")
+        fn = ca.Function(f"sim_{method}", [x, u, ps, hs], [advance(x, u, ps, hs), dyn.outputs(x, u, ps)],
+                         SX_OPTIONS)
+        hit = _SIM_STEPS[key] = (dyn, fn)
+    try:
+        return compiled_sweep(hit[1], "dc_sim", adjoint=False), None
+    except CodegenError as e:
+        if required:
+            raise
+        return None, str(e)

@@ -119,33 +119,42 @@ def compile_files(sources: list[Path], output: Path, shared: bool = True, extra:
         raise CodegenError(f"compiling {', '.join(s.name for s in sources)} failed:\n{head}")
 
 
-def library_key(functions: list[ca.Function], name: str, extra: tuple = ()) -> str:
+def library_key(functions: list[ca.Function], name: str, extra: tuple = (),
+                extra_sources: dict | None = None) -> str:
     h = hashlib.sha256()
     for part in (ca.__version__, compiler(), " ".join(CFLAGS + SHARED_FLAGS + tuple(extra)), name):
         h.update(part.encode())
         h.update(b"\0")
+    for fname, text in sorted((extra_sources or {}).items()):
+        h.update(fname.encode() + b"\0" + text.encode() + b"\0")
     for f in functions:
         h.update(f.serialize().encode())
         h.update(b"\0")
     return h.hexdigest()[:20]
 
 
-def build_library(functions: list[ca.Function], name: str, extra: tuple = ()) -> tuple[Path, bool]:
+def build_library(functions: list[ca.Function], name: str, extra: tuple = (),
+                  extra_sources: dict | None = None) -> tuple[Path, bool]:
     """The compiled library of ``functions`` from the cache, building it on a miss.
 
     Returns the library's path and whether it came from the cache. The sources, generated
     and compiled in a private temporary folder, are kept beside the library as
-    ``<library>.c`` / ``.h`` for export.
+    ``<library>.c`` / ``.h`` for export. ``extra_sources`` (file name -> C text) are compiled
+    with them (they may include the generated ``<name>.h``).
     """
-    key = library_key(functions, name, extra)
+    key = library_key(functions, name, extra, extra_sources)
     d = cache_dir()
     lib = d / f"{name}_{key}.so"
     if lib.exists() and lib.with_suffix(".c").exists() and lib.with_suffix(".h").exists():
         return lib, True
     with tempfile.TemporaryDirectory(prefix=f".{name}_", dir=d) as tmp:
         c_path, h_path = generate_sources(functions, name, tmp)
+        others = []
+        for fname, text in (extra_sources or {}).items():
+            others.append(Path(tmp) / fname)
+            others[-1].write_text(text)
         out = Path(tmp) / "lib.so"
-        compile_files([c_path], out, extra=extra)
+        compile_files([c_path, *others], out, extra=extra)
         os.replace(c_path, lib.with_suffix(".c"))
         os.replace(h_path, lib.with_suffix(".h"))
         os.replace(out, lib)

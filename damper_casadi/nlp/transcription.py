@@ -115,7 +115,20 @@ class Transcription:
         step = _step_function(problem, bo, self.travel_names)
         self.compile_error = None
         mode = problem.compile_mode()
-        if mode is not False:
+        # the whole lap and its adjoint as one C call each (codegen/sweep.py): single shooting
+        # with first derivatives, no per-sample constraint outputs
+        self.sweep = None
+        if mode is not False and self.single and not self.travel_names and problem.hessian != "exact":
+            from damper_casadi.codegen.sweep import CompiledSweep, SweepCallback
+            from damper_casadi.errors import CodegenError
+
+            try:
+                self.sweep = SweepCallback(CompiledSweep(step, "dc_sweep"), self.inputs_with_data()[0], self.h)
+            except CodegenError as e:
+                if mode is True:
+                    raise
+                self.compile_error = str(e)
+        if mode is not False and self.sweep is None and self.compile_error is None:
             from damper_casadi.codegen.build import maybe_compiled
 
             step, self.compile_error = maybe_compiled(step, required=mode is True,
@@ -131,7 +144,11 @@ class Transcription:
         pfull = ca.MX(ca.DM(self.p_base))
         for k, i in enumerate(self.free_idx):
             pfull[i] = self.scale[k] * z[k]
-        if self.single:
+        if self.sweep is not None:
+            S_steps, x_final = self.sweep(pfull, x0par)
+            Y = S_steps  # the sums over the steps (one column)
+            g, lbg, ubg = [], [], []
+        elif self.single:
             Xall, Y = step.mapaccum("sweep", self.N)(x0par, Upar, pfull, self.h)
             x_final = Xall[:, self.N - 1]
             g, lbg, ubg = [], [], []

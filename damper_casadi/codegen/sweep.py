@@ -1,0 +1,299 @@
+"""The whole lap and its exact adjoint, each as one compiled C call.
+
+A single-shooting fit evaluates, at every Ipopt iteration, the objective terms' sums over
+the lap's N steps and their gradient. Composed in CasADi's virtual machine (``mapaccum``
+over a compiled step), each of the N steps is one call from the virtual machine, and the
+reverse sweep re-runs the forward sweep to recover the states. Here both sweeps are plain C
+loops around two generated functions:
+
+``sweep_step(x, ue, p, h) -> (x_next, c)``
+    one step of the integrator and the terms' per-sample contributions ``c`` at its start;
+``sweep_vjp(x, ue, p, h, lam, w) -> (lam_prev, g)``
+    its vector-Jacobian product: ``lam_prev = (dx_next/dx)' lam + (dc/dx)' w`` and
+    ``g = (dx_next/dp)' lam + (dc/dp)' w`` (SX reverse mode, so the step's own forward
+    evaluation inside it is the only repetition);
+
+and a hand-written driver (:data:`DRIVER`, compiled with them into one library):
+
+``sweep_forward``
+    runs the N steps from ``x0`` and stores every state (``nx (N+1)`` doubles, 1.8 MB for the
+    7DOF car on an 80 s lap at 5 ms) and the contributions' sums;
+``sweep_adjoint``
+    runs the adjoint recursion backwards over the stored states: ``lam_N`` seeded by the
+    caller (the last sample's term depends on ``x_N``), ``lam_k = vjp_x(x_k, lam_{k+1}, w)``,
+    the parameter gradient summed on the way.
+
+The gradient therefore costs one forward sweep (shared with the objective Ipopt evaluated at
+the same point) and one adjoint sweep, with no call from Python or the virtual machine per
+step. The library depends on the model, the integrator and the objective terms, not on the
+lap's length: it is compiled once per machine into the build cache
+(:mod:`damper_casadi.codegen.build`).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import threading
+
+import casadi as ca
+import numpy as np
+
+from damper_casadi.codegen.build import build_library
+from damper_casadi.emit.dynamics import SX_OPTIONS
+from damper_casadi.errors import CodegenError
+
+DRIVER = r"""
+#include <stdlib.h>
+#include <string.h>
+#include "%(header)s"
+
+typedef long long int ll;
+
+static int work_of(int (*work)(ll*, ll*, ll*, ll*), ll* n) {
+  return work(n, n + 1, n + 2, n + 3);
+}
+
+/* x0[nx], U[nue*N] (column-major, one column per step), p[np], h;
+   X[nx*(N+1)]: every state; S[nc]: the contributions' sums over steps 0..N-1;
+   C[nc*N] (if not NULL): every step's contributions. */
+int sweep_forward(const double* x0, const double* U, const double* p, double h, ll N,
+                  double* X, double* S, double* C) {
+  const ll nx = %(nx)d, nue = %(nue)d, nc = %(nc)d;
+  ll sz[4];
+  if (work_of(sweep_step_work, sz)) return 1;
+  const double** arg = (const double**)malloc(sizeof(double*) * (sz[0] > 4 ? sz[0] : 4));
+  double** res = (double**)malloc(sizeof(double*) * (sz[1] > 2 ? sz[1] : 2));
+  ll* iw = (ll*)malloc(sizeof(ll) * (sz[2] > 1 ? sz[2] : 1));
+  double* w = (double*)malloc(sizeof(double) * (sz[3] > 1 ? sz[3] : 1));
+  double c[%(nc)d];
+  int flag = 0;
+  if (!arg || !res || !iw || !w) { flag = 2; goto done; }
+  memcpy(X, x0, sizeof(double) * nx);
+  for (ll j = 0; j < nc; ++j) S[j] = 0.0;
+  for (ll k = 0; k < N; ++k) {
+    arg[0] = X + k * nx; arg[1] = U + k * nue; arg[2] = p; arg[3] = &h;
+    res[0] = X + (k + 1) * nx; res[1] = c;
+    if (sweep_step(arg, res, iw, w, 0)) { flag = 3; goto done; }
+    for (ll j = 0; j < nc; ++j) S[j] += c[j];
+    if (C) memcpy(C + k * nc, c, sizeof(double) * nc);
+  }
+done:
+  free(arg); free(res); free(iw); free(w);
+  return flag;
+}
+
+"""
+
+DRIVER_ADJOINT = r"""
+/* The adjoint sweep over the states X of sweep_forward: seeds w[nc] on the sums and lamN[nx]
+   on x_N; lam0[nx] = dS/dx0' w + dxN/dx0' lamN, gp[np] the same for p. */
+int sweep_adjoint(const double* X, const double* U, const double* p, double h, ll N,
+                  const double* wS, const double* lamN, double* lam0, double* gp) {
+  const ll nx = %(nx)d, nue = %(nue)d, np_ = %(np)d;
+  ll sz[4];
+  if (work_of(sweep_vjp_work, sz)) return 1;
+  const double** arg = (const double**)malloc(sizeof(double*) * (sz[0] > 6 ? sz[0] : 6));
+  double** res = (double**)malloc(sizeof(double*) * (sz[1] > 2 ? sz[1] : 2));
+  ll* iw = (ll*)malloc(sizeof(ll) * (sz[2] > 1 ? sz[2] : 1));
+  double* w = (double*)malloc(sizeof(double) * (sz[3] > 1 ? sz[3] : 1));
+  double lam[%(nx)d], prev[%(nx)d], g[%(np)d];
+  int flag = 0;
+  if (!arg || !res || !iw || !w) { flag = 2; goto done; }
+  memcpy(lam, lamN, sizeof(double) * nx);
+  for (ll j = 0; j < np_; ++j) gp[j] = 0.0;
+  for (ll k = N - 1; k >= 0; --k) {
+    arg[0] = X + k * nx; arg[1] = U + k * nue; arg[2] = p; arg[3] = &h; arg[4] = lam; arg[5] = wS;
+    res[0] = prev; res[1] = g;
+    if (sweep_vjp(arg, res, iw, w, 0)) { flag = 3; goto done; }
+    memcpy(lam, prev, sizeof(double) * nx);
+    for (ll j = 0; j < np_; ++j) gp[j] += g[j];
+  }
+  memcpy(lam0, lam, sizeof(double) * nx);
+done:
+  free(arg); free(res); free(iw); free(w);
+  return flag;
+}
+"""
+
+_dp = ctypes.POINTER(ctypes.c_double)
+
+
+def _ptr(a: np.ndarray):
+    return a.ctypes.data_as(_dp)
+
+
+class CompiledSweep:
+    """The forward (and, with ``adjoint``, the adjoint) sweep of a step function
+    ``(x, ue, p, h) -> (x_next, c)`` (SX, or any function CasADi can differentiate), compiled
+    into one cached library. Use :func:`compiled_sweep` to share one per process."""
+
+    def __init__(self, step: ca.Function, name: str = "sweep", adjoint: bool = True):
+        if step.n_in() != 4 or step.n_out() != 2:
+            raise CodegenError("a sweep step takes (x, ue, p, h) and returns (x_next, c)")
+        self.nx, self.nue, self.np, self.nc = (step.size1_in(0), step.size1_in(1), step.size1_in(2),
+                                               step.size1_out(1))
+        self.has_adjoint = adjoint
+        x, ue = ca.SX.sym("x", self.nx), ca.SX.sym("ue", self.nue)
+        p, h = ca.SX.sym("p", self.np), ca.SX.sym("h")
+        xn, c = step(x, ue, p, h)
+        fns = [ca.Function("sweep_step", [x, ue, p, h], [xn, c], SX_OPTIONS)]
+        text = DRIVER
+        if adjoint:
+            lam, w = ca.SX.sym("lam", self.nx), ca.SX.sym("w", self.nc)
+            vjp = ca.jtimes(ca.vertcat(xn, c), ca.vertcat(x, p), ca.vertcat(lam, w), True)
+            fns.append(ca.Function("sweep_vjp", [x, ue, p, h, lam, w], [vjp[: self.nx], vjp[self.nx:]],
+                                   SX_OPTIONS))
+            text += DRIVER_ADJOINT
+        driver = text % {"header": f"{name}.h", "nx": self.nx, "nue": self.nue, "nc": max(self.nc, 1),
+                         "np": self.np}
+        self.library, self.cached = build_library(fns, name, extra_sources={"sweep_driver.c": driver})
+        try:
+            lib = ctypes.CDLL(str(self.library))
+        except OSError as e:
+            raise CodegenError(f"library '{self.library}' cannot be loaded: {e}; remove it to rebuild") from None
+        self._fwd = lib.sweep_forward
+        self._fwd.argtypes = [_dp, _dp, _dp, ctypes.c_double, ctypes.c_longlong, _dp, _dp, _dp]
+        self._fwd.restype = ctypes.c_int
+        if adjoint:
+            self._adj = lib.sweep_adjoint
+            self._adj.argtypes = [_dp, _dp, _dp, ctypes.c_double, ctypes.c_longlong, _dp, _dp, _dp, _dp]
+            self._adj.restype = ctypes.c_int
+        self._lib = lib
+
+    def forward(self, x0, U, p, h: float, store: bool = False):
+        """Every state ``X`` (nx x N+1) and the contributions' sums over the N steps of ``U``
+        (nue x N); with ``store`` also every step's contributions (nc x N)."""
+        U = np.asfortranarray(U, dtype=float)
+        N = U.shape[1]
+        x0 = np.ascontiguousarray(x0, dtype=float)
+        p = np.ascontiguousarray(p, dtype=float)
+        if U.shape[0] != self.nue or x0.size != self.nx or p.size != self.np:
+            raise CodegenError(f"sweep: inputs {U.shape[0]}x{N}, x0 {x0.size}, p {p.size}; expected {self.nue} "
+                               f"rows, {self.nx} states, {self.np} parameters")
+        X = np.empty((self.nx, N + 1), order="F")
+        S = np.zeros(max(self.nc, 1))
+        C = np.empty((self.nc, N), order="F") if store else None
+        if self._fwd(_ptr(x0), _ptr(U), _ptr(p), float(h), N, _ptr(X), _ptr(S),
+                     _ptr(C) if store else None) != 0:
+            raise CodegenError("sweep_forward failed (out of memory or a step's error flag)")
+        return (X, S[: self.nc], C) if store else (X, S[: self.nc])
+
+    def adjoint(self, X, U, p, h: float, w, lamN) -> tuple[np.ndarray, np.ndarray]:
+        """``(d/dx0, d/dp)`` of ``w' S + lamN' x_N`` over the states ``X`` of :meth:`forward`."""
+        if not self.has_adjoint:
+            raise CodegenError("this sweep was compiled without its adjoint")
+        U = np.asfortranarray(U, dtype=float)
+        N = U.shape[1]
+        X = np.asfortranarray(X, dtype=float)
+        p = np.ascontiguousarray(p, dtype=float)
+        w = np.ascontiguousarray(np.resize(np.asarray(w, dtype=float), max(self.nc, 1)))
+        lamN = np.ascontiguousarray(lamN, dtype=float)
+        lam0, gp = np.empty(self.nx), np.empty(self.np)
+        if self._adj(_ptr(X), _ptr(U), _ptr(p), float(h), N, _ptr(w), _ptr(lamN), _ptr(lam0), _ptr(gp)) != 0:
+            raise CodegenError("sweep_adjoint failed (out of memory or a step's error flag)")
+        return lam0, gp
+
+
+_SWEEPS: dict = {}
+
+
+def compiled_sweep(step: ca.Function, name: str = "dc_sweep", adjoint: bool = True) -> CompiledSweep:
+    """One :class:`CompiledSweep` per step function, name and adjoint flag in this process
+    (the step is kept alive with it, so its identity stays unique)."""
+    key = (id(step), name, adjoint)
+    hit = _SWEEPS.get(key)
+    if hit is None or hit[0] is not step:
+        hit = _SWEEPS[key] = (step, CompiledSweep(step, name, adjoint))
+    return hit[1]
+
+
+class SweepCallback(ca.Callback):
+    """``(p, x0) -> (S, x_N)`` of a fixed input sequence as a CasADi function with an exact
+    reverse derivative, both evaluated by :class:`CompiledSweep` (the states of the last
+    forward sweep are kept, so the gradient at the point Ipopt just evaluated costs one
+    adjoint sweep)."""
+
+    def __init__(self, sweep: CompiledSweep, U, h: float, name: str = "lap_sweep"):
+        ca.Callback.__init__(self)
+        self.sweep, self.U, self.h = sweep, np.asfortranarray(U, dtype=float), float(h)
+        self._key = None
+        self._X = self._S = None
+        self._lock = threading.Lock()
+        self.forward_calls = self.adjoint_calls = 0
+        self._rev = None
+        self.construct(name, {"enable_fd": False})
+
+    def get_n_in(self):
+        return 2
+
+    def get_n_out(self):
+        return 2
+
+    def get_sparsity_in(self, i):
+        return ca.Sparsity.dense(self.sweep.np if i == 0 else self.sweep.nx, 1)
+
+    def get_sparsity_out(self, i):
+        return ca.Sparsity.dense(self.sweep.nc if i == 0 else self.sweep.nx, 1)
+
+    def states(self, p, x0):
+        """(X, S) at ``(p, x0)``, from the last sweep when it was at the same point."""
+        p = np.asarray(p, dtype=float).ravel()
+        x0 = np.asarray(x0, dtype=float).ravel()
+        key = p.tobytes() + x0.tobytes()
+        with self._lock:
+            if key != self._key:
+                self._X, self._S = self.sweep.forward(x0, self.U, p, self.h)
+                self._key = key
+                self.forward_calls += 1
+            return self._X, self._S
+
+    def eval(self, arg):
+        X, S = self.states(arg[0], arg[1])
+        return [ca.DM(S), ca.DM(X[:, -1])]
+
+    def has_reverse(self, nadj):
+        return True
+
+    def get_reverse(self, nadj, name, inames, onames, opts):
+        self._rev = _SweepReverse(self, nadj, name)
+        return self._rev
+
+
+class _SweepReverse(ca.Callback):
+    """The reverse derivative of :class:`SweepCallback`: inputs (p, x0, S, x_N, adj_S, adj_x_N),
+    outputs (adj_p, adj_x0); ``nadj`` directions side by side."""
+
+    def __init__(self, parent: SweepCallback, nadj: int, name: str):
+        ca.Callback.__init__(self)
+        self.parent, self.nadj = parent, nadj
+        self.construct(name, {"enable_fd": False})
+
+    def get_n_in(self):
+        return 6
+
+    def get_n_out(self):
+        return 2
+
+    def get_sparsity_in(self, i):
+        sw = self.parent.sweep
+        rows = [sw.np, sw.nx, sw.nc, sw.nx, sw.nc, sw.nx][i]
+        return ca.Sparsity.dense(rows, 1 if i < 4 else self.nadj)
+
+    def get_sparsity_out(self, i):
+        sw = self.parent.sweep
+        return ca.Sparsity.dense(sw.np if i == 0 else sw.nx, self.nadj)
+
+    def eval(self, arg):
+        par = self.parent
+        X, _ = par.states(arg[0], arg[1])
+        p = np.asarray(arg[0], dtype=float).ravel()
+        wS = np.asarray(arg[4], dtype=float).reshape(par.sweep.nc, self.nadj)
+        lN = np.asarray(arg[5], dtype=float).reshape(par.sweep.nx, self.nadj)
+        gp = np.zeros((par.sweep.np, self.nadj))
+        gx = np.zeros((par.sweep.nx, self.nadj))
+        for j in range(self.nadj):
+            if not (wS[:, j].any() or lN[:, j].any()):
+                continue
+            gx[:, j], gp[:, j] = par.sweep.adjoint(X, par.U, p, par.h, wS[:, j], lN[:, j])
+            par.adjoint_calls += 1
+        return [ca.DM(gp), ca.DM(gx)]

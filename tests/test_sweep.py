@@ -1,0 +1,78 @@
+"""The whole lap and its adjoint as one compiled C call (damper_casadi/codegen/sweep.py):
+the same objective, gradient, trajectory and optimum as CasADi's own graph."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from damper_casadi.codegen.build import have_compiler
+from damper_casadi.nlp.problems import build_problem, load_problem_spec
+
+pytestmark = pytest.mark.skipif(not have_compiler(), reason="needs a C compiler")  # CI has one (.ci/run checks)
+
+
+@pytest.fixture(scope="module", params=["rk4", "radau2"])
+def pair(request):
+    """full7_knee4 on a short lap: the compiled whole-lap sweep and CasADi's virtual machine."""
+    spec = load_problem_spec("full7_knee4")
+    if request.param == "rk4":
+        spec = dataclasses.replace(spec, integrator="rk4", initial_state="rest",
+                                   free={k: (lo, min(hi, 3000.0), ini) for k, (lo, hi, ini) in spec.free.items()})
+    prob = build_problem(spec, quick=True)
+    return dataclasses.replace(prob, compiled=True), dataclasses.replace(prob, compiled=False)
+
+
+def test_the_compiled_sweep_is_used_and_gives_casadis_objective_and_gradient(pair):
+    fast, vm = pair
+    tf, tv = fast.transcribe(), vm.transcribe()
+    assert tf.sweep is not None and tv.sweep is None
+    x0 = fast.start_state()
+    pval = tf.parameters(x0, 1e8)
+    rng = np.random.default_rng(3)
+    for _ in range(3):
+        z = tf.z0 * rng.uniform(0.6, 1.4, tf.z0.size)
+        f_fast, f_vm = float(tf.objective_fn(z, pval)), float(tv.objective_fn(z, pval))
+        assert f_fast == pytest.approx(f_vm, rel=1e-12)
+        g_fast = np.array(tf.gradient_fn(z, pval)).ravel()
+        g_vm = np.array(tv.gradient_fn(z, pval)).ravel()
+        np.testing.assert_allclose(g_fast, g_vm, rtol=1e-9, atol=1e-12 * np.abs(g_vm).max())
+
+
+def test_the_compiled_simulation_equals_the_virtual_machines(pair):
+    fast, vm = pair
+    vals = {f.name: 0.8 * fast.start_value(f) for f in fast.free}
+    a, b = fast.simulate(vals), vm.simulate(vals)
+    np.testing.assert_allclose(a.x, b.x, rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(a.y, b.y, rtol=1e-10, atol=1e-9)
+
+
+def test_the_compiled_fit_reaches_the_virtual_machines_optimum(pair):
+    fast, vm = pair
+    rf, rv = fast.solve(), vm.solve()
+    assert rf.success and rv.success
+    assert rf.options["compiled"] is True
+    assert rf.objective_dW_N == pytest.approx(rv.objective_dW_N, rel=1e-8)
+    for k in rv.params:
+        assert rf.params[k] == pytest.approx(rv.params[k], rel=1e-4)
+
+
+def test_epsilon_constraints_get_their_jacobian_from_the_adjoint():
+    """A term held within bounds is a constraint on the sweep's sums: its Jacobian comes from
+    the compiled adjoint and the fit lands where the virtual machine's does."""
+    from damper_casadi.nlp.objectives import Comfort
+
+    prob = build_problem(load_problem_spec("full7_grip_knee4"), quick=True)
+    comfort = Comfort()
+    probe = dataclasses.replace(prob, term_bounds=((comfort, None, None),))
+    label = probe.bound_objective().all[-1].label
+    cmax = 0.95 * probe.term_values()[label]  # 5 % less body acceleration than at the start
+    fast = dataclasses.replace(prob, term_bounds=((comfort, None, cmax),), compiled=True)
+    vm = dataclasses.replace(fast, compiled=False)
+    assert fast.transcribe().sweep is not None
+    rf, rv = fast.solve(), vm.solve()
+    assert rf.success and rv.success
+    assert rf.terms[label] <= cmax * (1 + 1e-6)
+    assert rf.objective_dW_N == pytest.approx(rv.objective_dW_N, rel=1e-6)
+    for k in rv.params:
+        assert rf.params[k] == pytest.approx(rv.params[k], rel=1e-3)
