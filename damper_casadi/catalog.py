@@ -458,8 +458,12 @@ class Model:
     @property
     def values(self) -> dict[str, float]:
         """Parameter values keyed by name (only those the topology uses)."""
-        used = {s.name for s in self.topology.parameter_symbols}
+        used = self._used_parameter_names
         return {k: v for k, v in self.parameters.values.items() if k in used}
+
+    @functools.cached_property
+    def _used_parameter_names(self) -> frozenset:
+        return frozenset(s.name for s in self.topology.parameter_symbols)
 
     @functools.cached_property
     def eom(self):

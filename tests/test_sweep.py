@@ -76,3 +76,23 @@ def test_epsilon_constraints_get_their_jacobian_from_the_adjoint():
     assert rf.objective_dW_N == pytest.approx(rv.objective_dW_N, rel=1e-6)
     for k in rv.params:
         assert rf.params[k] == pytest.approx(rv.params[k], rel=1e-3)
+
+
+def test_the_exact_hessian_from_forward_over_adjoint_sweeps_equals_casadis():
+    """hessian = "exact": one tangent and one second-order adjoint sweep per free parameter
+    (codegen/sweep.py) give CasADi's own Hessian of the reduced problem."""
+    import casadi as ca
+
+    spec = load_problem_spec("full7_knee4")
+    spec = dataclasses.replace(spec, integrator="rk4", initial_state="rest",
+                               free={k: (lo, min(hi, 3000.0), ini) for k, (lo, hi, ini) in spec.free.items()})
+    prob = dataclasses.replace(build_problem(spec, quick=True), hessian="exact")
+    fast, vm = dataclasses.replace(prob, compiled=True).transcribe(), dataclasses.replace(prob, compiled=False).transcribe()
+    assert fast.sweep is not None and fast.sweep.sweep.second_order
+    pval = fast.parameters(prob.start_state(), 1e8)
+    hess = [ca.Function("H", [t.nlp["x"], t.nlp["p"]], [ca.hessian(t.nlp["f"], t.nlp["x"])[0]]) for t in (fast, vm)]
+    z = fast.z0 * np.array([0.8, 1.1, 1.3, 0.9])
+    Hf, Hv = (np.array(h(z, pval)) for h in hess)
+    np.testing.assert_allclose(Hf, Hv, rtol=1e-8, atol=1e-10 * np.abs(Hv).max())
+    np.testing.assert_allclose(Hf, Hf.T, rtol=1e-10, atol=1e-12 * np.abs(Hf).max())
+    assert fast.sweep.second_order_calls == z.size  # one direction per free parameter

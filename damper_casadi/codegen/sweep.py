@@ -115,11 +115,72 @@ done:
 }
 """
 
-_dp = ctypes.POINTER(ctypes.c_double)
+DRIVER_SECOND_ORDER = r"""
+/* The tangent sweep along (x0d, pd) over the states X: Xd[nx*(N+1)], Sd[nc]. */
+int sweep_tangent(const double* X, const double* U, const double* p, double h, ll N,
+                  const double* x0d, const double* pd, double* Xd, double* Sd) {
+  const ll nx = %(nx)d, nue = %(nue)d, nc = %(nc)d;
+  ll sz[4];
+  if (work_of(sweep_jvp_work, sz)) return 1;
+  const double** arg = (const double**)malloc(sizeof(double*) * (sz[0] > 6 ? sz[0] : 6));
+  double** res = (double**)malloc(sizeof(double*) * (sz[1] > 2 ? sz[1] : 2));
+  ll* iw = (ll*)malloc(sizeof(ll) * (sz[2] > 1 ? sz[2] : 1));
+  double* w = (double*)malloc(sizeof(double) * (sz[3] > 1 ? sz[3] : 1));
+  double cd[%(nc)d];
+  int flag = 0;
+  if (!arg || !res || !iw || !w) { flag = 2; goto done; }
+  memcpy(Xd, x0d, sizeof(double) * nx);
+  for (ll j = 0; j < nc; ++j) Sd[j] = 0.0;
+  for (ll k = 0; k < N; ++k) {
+    arg[0] = X + k * nx; arg[1] = U + k * nue; arg[2] = p; arg[3] = &h; arg[4] = Xd + k * nx; arg[5] = pd;
+    res[0] = Xd + (k + 1) * nx; res[1] = cd;
+    if (sweep_jvp(arg, res, iw, w, 0)) { flag = 3; goto done; }
+    for (ll j = 0; j < nc; ++j) Sd[j] += cd[j];
+  }
+done:
+  free(arg); free(res); free(iw); free(w);
+  return flag;
+}
+
+/* Forward over adjoint: the derivative of sweep_adjoint's (lam0, gp) along the tangent Xd of
+   (x0d, pd) and the seeds' own tangents (wSd, lamNd): lam0d[nx], gpd[np]. */
+int sweep_adjoint_tangent(const double* X, const double* Xd, const double* U, const double* p, double h,
+                          ll N, const double* wS, const double* lamN, const double* pd, const double* wSd,
+                          const double* lamNd, double* lam0d, double* gpd) {
+  const ll nx = %(nx)d, nue = %(nue)d, np_ = %(np)d;
+  ll sz[4];
+  if (work_of(sweep_vjp2_work, sz)) return 1;
+  const double** arg = (const double**)malloc(sizeof(double*) * (sz[0] > 10 ? sz[0] : 10));
+  double** res = (double**)malloc(sizeof(double*) * (sz[1] > 3 ? sz[1] : 3));
+  ll* iw = (ll*)malloc(sizeof(ll) * (sz[2] > 1 ? sz[2] : 1));
+  double* w = (double*)malloc(sizeof(double) * (sz[3] > 1 ? sz[3] : 1));
+  double lam[%(nx)d], lamd[%(nx)d], prev[%(nx)d], prevd[%(nx)d], gd[%(np)d];
+  int flag = 0;
+  if (!arg || !res || !iw || !w) { flag = 2; goto done; }
+  memcpy(lam, lamN, sizeof(double) * nx);
+  memcpy(lamd, lamNd, sizeof(double) * nx);
+  for (ll j = 0; j < np_; ++j) gpd[j] = 0.0;
+  for (ll k = N - 1; k >= 0; --k) {
+    arg[0] = X + k * nx; arg[1] = U + k * nue; arg[2] = p; arg[3] = &h; arg[4] = lam; arg[5] = wS;
+    arg[6] = Xd + k * nx; arg[7] = pd; arg[8] = lamd; arg[9] = wSd;
+    res[0] = prev; res[1] = prevd; res[2] = gd;
+    if (sweep_vjp2(arg, res, iw, w, 0)) { flag = 3; goto done; }
+    memcpy(lam, prev, sizeof(double) * nx);
+    memcpy(lamd, prevd, sizeof(double) * nx);
+    for (ll j = 0; j < np_; ++j) gpd[j] += gd[j];
+  }
+  memcpy(lam0d, lamd, sizeof(double) * nx);
+done:
+  free(arg); free(res); free(iw); free(w);
+  return flag;
+}
+"""
+
+_dp = ctypes.c_void_p  # a double array's address
 
 
-def _ptr(a: np.ndarray):
-    return a.ctypes.data_as(_dp)
+def _ptr(a: np.ndarray) -> int:
+    return a.ctypes.data
 
 
 class CompiledSweep:
@@ -127,12 +188,14 @@ class CompiledSweep:
     ``(x, ue, p, h) -> (x_next, c)`` (SX, or any function CasADi can differentiate), compiled
     into one cached library. Use :func:`compiled_sweep` to share one per process."""
 
-    def __init__(self, step: ca.Function, name: str = "sweep", adjoint: bool = True):
+    def __init__(self, step: ca.Function, name: str = "sweep", adjoint: bool = True, second_order: bool = False):
         if step.n_in() != 4 or step.n_out() != 2:
             raise CodegenError("a sweep step takes (x, ue, p, h) and returns (x_next, c)")
         self.nx, self.nue, self.np, self.nc = (step.size1_in(0), step.size1_in(1), step.size1_in(2),
                                                step.size1_out(1))
-        self.has_adjoint = adjoint
+        self.has_adjoint = adjoint or second_order
+        self.second_order = second_order
+        adjoint = self.has_adjoint
         x, ue = ca.SX.sym("x", self.nx), ca.SX.sym("ue", self.nue)
         p, h = ca.SX.sym("p", self.np), ca.SX.sym("h")
         xn, c = step(x, ue, p, h)
@@ -144,6 +207,16 @@ class CompiledSweep:
             fns.append(ca.Function("sweep_vjp", [x, ue, p, h, lam, w], [vjp[: self.nx], vjp[self.nx:]],
                                    SX_OPTIONS))
             text += DRIVER_ADJOINT
+            if second_order:
+                xd, pd = ca.SX.sym("xd", self.nx), ca.SX.sym("pd", self.np)
+                lamd, wd = ca.SX.sym("lamd", self.nx), ca.SX.sym("wd", self.nc)
+                jvp = ca.jtimes(ca.vertcat(xn, c), ca.vertcat(x, p), ca.vertcat(xd, pd))
+                fns.append(ca.Function("sweep_jvp", [x, ue, p, h, xd, pd], [jvp[: self.nx], jvp[self.nx:]],
+                                       SX_OPTIONS))
+                vjp_d = ca.jtimes(vjp, ca.vertcat(x, p, lam, w), ca.vertcat(xd, pd, lamd, wd))
+                fns.append(ca.Function("sweep_vjp2", [x, ue, p, h, lam, w, xd, pd, lamd, wd],
+                                       [vjp[: self.nx], vjp_d[: self.nx], vjp_d[self.nx:]], SX_OPTIONS))
+                text += DRIVER_SECOND_ORDER
         driver = text % {"header": f"{name}.h", "nx": self.nx, "nue": self.nue, "nc": max(self.nc, 1),
                          "np": self.np}
         self.library, self.cached = build_library(fns, name, extra_sources={"sweep_driver.c": driver})
@@ -158,6 +231,12 @@ class CompiledSweep:
             self._adj = lib.sweep_adjoint
             self._adj.argtypes = [_dp, _dp, _dp, ctypes.c_double, ctypes.c_longlong, _dp, _dp, _dp, _dp]
             self._adj.restype = ctypes.c_int
+        if second_order:
+            self._tan, self._adjt = lib.sweep_tangent, lib.sweep_adjoint_tangent
+            self._tan.argtypes = [_dp, _dp, _dp, ctypes.c_double, ctypes.c_longlong, _dp, _dp, _dp, _dp]
+            self._adjt.argtypes = [_dp, _dp, _dp, _dp, ctypes.c_double, ctypes.c_longlong, _dp, _dp, _dp, _dp, _dp,
+                                   _dp, _dp]
+            self._tan.restype = self._adjt.restype = ctypes.c_int
         self._lib = lib
 
     def forward(self, x0, U, p, h: float, store: bool = False):
@@ -193,34 +272,73 @@ class CompiledSweep:
             raise CodegenError("sweep_adjoint failed (out of memory or a step's error flag)")
         return lam0, gp
 
+    def tangent(self, X, U, p, h: float, x0d, pd) -> tuple[np.ndarray, np.ndarray]:
+        """The states' tangents ``Xd`` (nx x N+1) and the sums' tangent along ``(x0d, pd)``."""
+        self._need_second_order()
+        U, X, p = np.asfortranarray(U, dtype=float), np.asfortranarray(X, dtype=float), np.ascontiguousarray(p, float)
+        N = U.shape[1]
+        x0d, pd = np.ascontiguousarray(x0d, dtype=float), np.ascontiguousarray(pd, dtype=float)
+        Xd = np.empty((self.nx, N + 1), order="F")
+        Sd = np.zeros(max(self.nc, 1))
+        if self._tan(_ptr(X), _ptr(U), _ptr(p), float(h), N, _ptr(x0d), _ptr(pd), _ptr(Xd), _ptr(Sd)) != 0:
+            raise CodegenError("sweep_tangent failed (out of memory or a step's error flag)")
+        return Xd, Sd[: self.nc]
+
+    def adjoint_tangent(self, X, Xd, U, p, h: float, w, lamN, pd, wd, lamNd) -> tuple[np.ndarray, np.ndarray]:
+        """Forward over adjoint: the tangent of :meth:`adjoint`'s ``(d/dx0, d/dp)`` along the
+        states' tangent ``Xd`` (of ``pd``) and the seeds' tangents ``(wd, lamNd)``."""
+        self._need_second_order()
+        U, X, Xd = (np.asfortranarray(a, dtype=float) for a in (U, X, Xd))
+        N = U.shape[1]
+        p, pd, lamN, lamNd = (np.ascontiguousarray(a, dtype=float) for a in (p, pd, lamN, lamNd))
+        w = np.ascontiguousarray(np.resize(np.asarray(w, dtype=float), max(self.nc, 1)))
+        wd = np.ascontiguousarray(np.resize(np.asarray(wd, dtype=float), max(self.nc, 1)))
+        lam0d, gpd = np.empty(self.nx), np.empty(self.np)
+        if self._adjt(_ptr(X), _ptr(Xd), _ptr(U), _ptr(p), float(h), N, _ptr(w), _ptr(lamN), _ptr(pd), _ptr(wd),
+                      _ptr(lamNd), _ptr(lam0d), _ptr(gpd)) != 0:
+            raise CodegenError("sweep_adjoint_tangent failed (out of memory or a step's error flag)")
+        return lam0d, gpd
+
+    def _need_second_order(self):
+        if not self.second_order:
+            raise CodegenError("this sweep was compiled without its second-order derivatives")
+
 
 _SWEEPS: dict = {}
 
 
-def compiled_sweep(step: ca.Function, name: str = "dc_sweep", adjoint: bool = True) -> CompiledSweep:
-    """One :class:`CompiledSweep` per step function, name and adjoint flag in this process
-    (the step is kept alive with it, so its identity stays unique)."""
-    key = (id(step), name, adjoint)
+def compiled_sweep(step: ca.Function, name: str = "dc_sweep", adjoint: bool = True,
+                   second_order: bool = False) -> CompiledSweep:
+    """One :class:`CompiledSweep` per step function, name and derivative order in this
+    process (the step is kept alive with it, so its identity stays unique)."""
+    key = (id(step), name, adjoint, second_order)
     hit = _SWEEPS.get(key)
     if hit is None or hit[0] is not step:
-        hit = _SWEEPS[key] = (step, CompiledSweep(step, name, adjoint))
+        hit = _SWEEPS[key] = (step, CompiledSweep(step, name, adjoint, second_order))
     return hit[1]
 
 
 class SweepCallback(ca.Callback):
-    """``(p, x0) -> (S, x_N)`` of a fixed input sequence as a CasADi function with an exact
-    reverse derivative, both evaluated by :class:`CompiledSweep` (the states of the last
-    forward sweep are kept, so the gradient at the point Ipopt just evaluated costs one
-    adjoint sweep)."""
+    """``(p, x0) -> (S, x_N)`` of a fixed input sequence as a CasADi function with exact
+    derivatives evaluated by :class:`CompiledSweep`: reverse (one adjoint sweep per
+    direction), and, when the sweep has its second-order functions, forward (one tangent
+    sweep per direction) and forward over reverse, which is how CasADi builds the exact
+    Hessian of the NLP (one tangent and one second-order adjoint sweep per free parameter,
+    the directions shared between two threads: ``ctypes`` releases the GIL during a sweep).
 
-    def __init__(self, sweep: CompiledSweep, U, h: float, name: str = "lap_sweep"):
+    The states of the last forward sweep are kept, so the gradient at the point Ipopt just
+    evaluated costs one adjoint sweep."""
+
+    def __init__(self, sweep: CompiledSweep, U, h: float, name: str = "lap_sweep", threads: int = 2):
         ca.Callback.__init__(self)
         self.sweep, self.U, self.h = sweep, np.asfortranarray(U, dtype=float), float(h)
+        self.threads = max(int(threads), 1)
         self._key = None
         self._X = self._S = None
+        self._tangents: dict = {}
         self._lock = threading.Lock()
-        self.forward_calls = self.adjoint_calls = 0
-        self._rev = None
+        self.forward_calls = self.adjoint_calls = self.tangent_calls = self.second_order_calls = 0
+        self._derivatives = []  # the derivative callbacks CasADi asked for, kept alive
         self.construct(name, {"enable_fd": False})
 
     def get_n_in(self):
@@ -235,17 +353,43 @@ class SweepCallback(ca.Callback):
     def get_sparsity_out(self, i):
         return ca.Sparsity.dense(self.sweep.nc if i == 0 else self.sweep.nx, 1)
 
+    @staticmethod
+    def _key_of(*arrays) -> bytes:
+        return b"|".join(np.asarray(a, dtype=float).tobytes() for a in arrays)
+
     def states(self, p, x0):
         """(X, S) at ``(p, x0)``, from the last sweep when it was at the same point."""
         p = np.asarray(p, dtype=float).ravel()
         x0 = np.asarray(x0, dtype=float).ravel()
-        key = p.tobytes() + x0.tobytes()
+        key = self._key_of(p, x0)
         with self._lock:
             if key != self._key:
                 self._X, self._S = self.sweep.forward(x0, self.U, p, self.h)
                 self._key = key
+                self._tangents = {}
                 self.forward_calls += 1
             return self._X, self._S
+
+    def tangent(self, p, x0, pd, x0d):
+        """(Xd, Sd) along one direction, kept for the forward-over-reverse call that follows."""
+        X, _ = self.states(p, x0)
+        key = self._key_of(pd, x0d)
+        hit = self._tangents.get(key)
+        if hit is None:
+            hit = self.sweep.tangent(X, self.U, p, self.h, x0d, pd)
+            with self._lock:
+                self._tangents[key] = hit
+                self.tangent_calls += 1
+        return hit
+
+    def map_directions(self, fn, n: int) -> list:
+        """``[fn(j) for j in range(n)]``, on :attr:`threads` threads when there are several."""
+        if n <= 1 or self.threads <= 1:
+            return [fn(j) for j in range(n)]
+        from concurrent.futures import ThreadPoolExecutor
+
+        with ThreadPoolExecutor(max_workers=min(self.threads, n)) as ex:
+            return list(ex.map(fn, range(n)))
 
     def eval(self, arg):
         X, S = self.states(arg[0], arg[1])
@@ -255,8 +399,56 @@ class SweepCallback(ca.Callback):
         return True
 
     def get_reverse(self, nadj, name, inames, onames, opts):
-        self._rev = _SweepReverse(self, nadj, name)
-        return self._rev
+        cb = _SweepReverse(self, nadj, name)
+        self._derivatives.append(cb)
+        return cb
+
+    def has_forward(self, nfwd):
+        return self.sweep.second_order
+
+    def get_forward(self, nfwd, name, inames, onames, opts):
+        cb = _SweepForward(self, nfwd, name)
+        self._derivatives.append(cb)
+        return cb
+
+
+def _columns(a, rows: int, cols: int) -> np.ndarray:
+    return np.asarray(a, dtype=float).reshape((rows, cols), order="F")
+
+
+class _SweepForward(ca.Callback):
+    """The forward derivative of :class:`SweepCallback`: inputs (p, x0, S, x_N, dp, dx0),
+    outputs (dS, dx_N); ``nfwd`` directions side by side."""
+
+    def __init__(self, parent: SweepCallback, nfwd: int, name: str):
+        ca.Callback.__init__(self)
+        self.parent, self.nfwd = parent, nfwd
+        self.construct(name, {"enable_fd": False})
+
+    def get_n_in(self):
+        return 6
+
+    def get_n_out(self):
+        return 2
+
+    def get_sparsity_in(self, i):
+        sw = self.parent.sweep
+        rows = [sw.np, sw.nx, sw.nc, sw.nx, sw.np, sw.nx][i]
+        return ca.Sparsity.dense(rows, 1 if i < 4 else self.nfwd)
+
+    def get_sparsity_out(self, i):
+        sw = self.parent.sweep
+        return ca.Sparsity.dense(sw.nc if i == 0 else sw.nx, self.nfwd)
+
+    def eval(self, arg):
+        par, sw = self.parent, self.parent.sweep
+        p, x0 = np.asarray(arg[0], float).ravel(), np.asarray(arg[1], float).ravel()
+        pd, x0d = _columns(arg[4], sw.np, self.nfwd), _columns(arg[5], sw.nx, self.nfwd)
+        par.states(p, x0)
+        out = par.map_directions(lambda j: par.tangent(p, x0, pd[:, j], x0d[:, j]), self.nfwd)
+        Sd = np.column_stack([o[1] for o in out]) if out else np.zeros((sw.nc, 0))
+        xNd = np.column_stack([o[0][:, -1] for o in out]) if out else np.zeros((sw.nx, 0))
+        return [ca.DM(Sd), ca.DM(xNd)]
 
 
 class _SweepReverse(ca.Callback):
@@ -284,16 +476,77 @@ class _SweepReverse(ca.Callback):
         return ca.Sparsity.dense(sw.np if i == 0 else sw.nx, self.nadj)
 
     def eval(self, arg):
-        par = self.parent
+        par, sw = self.parent, self.parent.sweep
         X, _ = par.states(arg[0], arg[1])
         p = np.asarray(arg[0], dtype=float).ravel()
-        wS = np.asarray(arg[4], dtype=float).reshape(par.sweep.nc, self.nadj)
-        lN = np.asarray(arg[5], dtype=float).reshape(par.sweep.nx, self.nadj)
-        gp = np.zeros((par.sweep.np, self.nadj))
-        gx = np.zeros((par.sweep.nx, self.nadj))
-        for j in range(self.nadj):
+        wS, lN = _columns(arg[4], sw.nc, self.nadj), _columns(arg[5], sw.nx, self.nadj)
+        gp = np.zeros((sw.np, self.nadj))
+        gx = np.zeros((sw.nx, self.nadj))
+
+        def one(j):
             if not (wS[:, j].any() or lN[:, j].any()):
-                continue
-            gx[:, j], gp[:, j] = par.sweep.adjoint(X, par.U, p, par.h, wS[:, j], lN[:, j])
-            par.adjoint_calls += 1
+                return None
+            return sw.adjoint(X, par.U, p, par.h, wS[:, j], lN[:, j])
+
+        for j, r in enumerate(par.map_directions(one, self.nadj)):
+            if r is not None:
+                gx[:, j], gp[:, j] = r
+                par.adjoint_calls += 1
         return [ca.DM(gp), ca.DM(gx)]
+
+    def has_forward(self, nfwd):
+        return self.parent.sweep.second_order
+
+    def get_forward(self, nfwd, name, inames, onames, opts):
+        cb = _SweepReverseForward(self.parent, self.nadj, nfwd, name)
+        self.parent._derivatives.append(cb)
+        return cb
+
+
+class _SweepReverseForward(ca.Callback):
+    """Forward over reverse of :class:`SweepCallback` (Hessian-vector products): inputs the
+    reverse function's six inputs, its two outputs and a forward seed of each input; outputs
+    the forward derivatives of (adj_p, adj_x0). ``nadj`` reverse and ``nfwd`` forward
+    directions."""
+
+    def __init__(self, parent: SweepCallback, nadj: int, nfwd: int, name: str):
+        ca.Callback.__init__(self)
+        self.parent, self.nadj, self.nfwd = parent, nadj, nfwd
+        self.construct(name, {"enable_fd": False})
+
+    def get_n_in(self):
+        return 14
+
+    def get_n_out(self):
+        return 2
+
+    def get_sparsity_in(self, i):
+        sw, a, f = self.parent.sweep, self.nadj, self.nfwd
+        rows = [sw.np, sw.nx, sw.nc, sw.nx, sw.nc, sw.nx,  # nominal inputs
+                sw.np, sw.nx,  # nominal outputs
+                sw.np, sw.nx, sw.nc, sw.nx, sw.nc, sw.nx][i]  # forward seeds
+        cols = [1, 1, 1, 1, a, a, a, a, f, f, f, f, a * f, a * f][i]
+        return ca.Sparsity.dense(rows, cols)
+
+    def get_sparsity_out(self, i):
+        sw = self.parent.sweep
+        return ca.Sparsity.dense(sw.np if i == 0 else sw.nx, self.nadj * self.nfwd)
+
+    def eval(self, arg):
+        par, sw, a, f = self.parent, self.parent.sweep, self.nadj, self.nfwd
+        p, x0 = np.asarray(arg[0], float).ravel(), np.asarray(arg[1], float).ravel()
+        X, _ = par.states(p, x0)
+        wS, lN = _columns(arg[4], sw.nc, a), _columns(arg[5], sw.nx, a)
+        pd, x0d = _columns(arg[8], sw.np, f), _columns(arg[9], sw.nx, f)
+        wSd, lNd = _columns(arg[12], sw.nc, a * f), _columns(arg[13], sw.nx, a * f)
+
+        def one(k):
+            j, i = divmod(k, a)  # forward direction j, reverse direction i: column j * a + i
+            Xd, _ = par.tangent(p, x0, pd[:, j], x0d[:, j])
+            return sw.adjoint_tangent(X, Xd, par.U, p, par.h, wS[:, i], lN[:, i], pd[:, j], wSd[:, k], lNd[:, k])
+
+        out = par.map_directions(one, a * f)
+        par.second_order_calls += len(out)
+        gpd = np.column_stack([o[1] for o in out]) if out else np.zeros((sw.np, 0))
+        gxd = np.column_stack([o[0] for o in out]) if out else np.zeros((sw.nx, 0))
+        return [ca.DM(gpd), ca.DM(gxd)]

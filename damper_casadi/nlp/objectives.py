@@ -893,16 +893,31 @@ class BoundObjective:
 
     # --- numeric evaluation ---------------------------------------------------------------------
 
+    def _samples(self, X: np.ndarray, U: np.ndarray, p: np.ndarray):
+        """(contributions, signals) at every sample of a trajectory; the mapped function is
+        built once per length and the last trajectory's values are kept (a solve asks for
+        both of the start's and of the optimum's)."""
+        key = (id(X), id(U), X.shape, np.asarray(p, dtype=float).tobytes())
+        last = self.__dict__.get("_last_samples")
+        if last is not None and last[0] == key and last[1] is X and last[2] is U:
+            return last[3]
+        maps = self.__dict__.setdefault("_maps", {})
+        n = X.shape[0]
+        if n not in maps:
+            maps[n] = self.sample.map(n)
+        C, Sg = maps[n](X.T, U.T, self.data, p)
+        out = (np.asarray(C), np.asarray(Sg))
+        self.__dict__["_last_samples"] = (key, X, U, out)
+        return out
+
     def sums(self, X: np.ndarray, U: np.ndarray, p: np.ndarray) -> np.ndarray:
         """The sums of the contributions over a trajectory (``X``: samples x nx, ``U``:
         samples x nu)."""
-        C, _ = self.sample.map(X.shape[0])(X.T, U.T, self.data, p)
-        return np.asarray(C).sum(axis=1)
+        return self._samples(X, U, p)[0].sum(axis=1)
 
     def signals(self, X: np.ndarray, U: np.ndarray, p: np.ndarray) -> np.ndarray:
         """(terms, samples): each bound term's per-sample signal (what its plot shows)."""
-        _, Sg = self.sample.map(X.shape[0])(X.T, U.T, self.data, p)
-        return np.asarray(Sg)
+        return self._samples(X, U, p)[1]
 
     def evaluate(self, trajectory, values: dict) -> list[float]:
         """Every bound term's value on a simulated trajectory at parameter ``values``."""

@@ -115,15 +115,17 @@ class Transcription:
         step = _step_function(problem, bo, self.travel_names)
         self.compile_error = None
         mode = problem.compile_mode()
-        # the whole lap and its adjoint as one C call each (codegen/sweep.py): single shooting
-        # with first derivatives, no per-sample constraint outputs
+        # the whole lap and its derivatives as one C call each (codegen/sweep.py): single
+        # shooting without per-sample constraint outputs; second order for the exact Hessian
         self.sweep = None
-        if mode is not False and self.single and not self.travel_names and problem.hessian != "exact":
+        if mode is not False and self.single and not self.travel_names:
             from damper_casadi.codegen.sweep import CompiledSweep, SweepCallback
             from damper_casadi.errors import CodegenError
 
             try:
-                self.sweep = SweepCallback(CompiledSweep(step, "dc_sweep"), self.inputs_with_data()[0], self.h)
+                exact = problem.hessian == "exact"
+                self.sweep = SweepCallback(CompiledSweep(step, "dc_sweep2" if exact else "dc_sweep",
+                                                         second_order=exact), self.inputs_with_data()[0], self.h)
             except CodegenError as e:
                 if mode is True:
                     raise
