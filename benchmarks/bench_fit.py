@@ -50,17 +50,42 @@ def build(duration: float):
     return prob
 
 
-def ours(prob, transcription=None, compiled=None):
+def ours(prob, transcription=None, compiled=None, result=None, **changes):
     import dataclasses
 
     if transcription is not None:
         prob = dataclasses.replace(prob, transcription=transcription)
-    prob = dataclasses.replace(prob, compiled=compiled)
+    prob = dataclasses.replace(prob, compiled=compiled, **changes)
     if compiled:
         prob.transcribe()  # the library is compiled once per machine (build cache): not part of a solve
     t = time.perf_counter()
     r = prob.solve()
+    if result is not None:
+        result.append(r)
     return time.perf_counter() - t, r.objective_dW_N, r.params, r.status, r.iterations
+
+
+def cold_compile_s(prob) -> float:
+    """Seconds to build the fit's compiled libraries on an empty build cache (a fresh
+    machine's first solve), in a temporary cache folder."""
+    import dataclasses
+    import os
+    import tempfile
+
+    old = os.environ.get("DAMPER_CASADI_CACHE")
+    with tempfile.TemporaryDirectory() as tmp:
+        os.environ["DAMPER_CASADI_CACHE"] = tmp
+        try:
+            p = dataclasses.replace(prob, compiled=True, transcription="single_shooting")
+            t = time.perf_counter()
+            p.transcribe()
+            p.simulate()
+            return time.perf_counter() - t
+        finally:
+            if old is None:
+                os.environ.pop("DAMPER_CASADI_CACHE", None)
+            else:
+                os.environ["DAMPER_CASADI_CACHE"] = old
 
 
 def casadi_residuals(prob, compiled=False):
@@ -129,17 +154,64 @@ def c_loop_residuals(prob):
     return res, free
 
 
-def fd(prob, compiled=False, c_loop=False):
+def sweep_residuals(prob):
+    """Residuals from our own whole-lap C loop (damper_casadi/codegen/sweep.py, the loop the fit
+    itself runs): the fastest simulator we have, so the strongest finite-difference baseline."""
+    import casadi as ca
+
+    from damper_casadi.codegen.sweep import CompiledSweep
+    from damper_casadi.emit.dynamics import SX_OPTIONS
+    from damper_casadi.simulate import drive_inputs, initial_state
+
+    lap, roads = prob.fit_inputs()
+    dyn = prob.model.dynamics
+    U = drive_inputs(prob.model, lap, roads)
+    iw = dyn.output_index("dW")
+    x, u = ca.SX.sym("x", dyn.nx), ca.SX.sym("u", len(dyn.input_names))
+    p, h = ca.SX.sym("p", len(dyn.param_names)), ca.SX.sym("h")
+    step = ca.Function("dw_step", [x, u, p, h], [dyn.rk4_step(x, u, p, h), dyn.outputs(x, u, p)[iw]], SX_OPTIONS)
+    sweep = CompiledSweep(step, "bench_dw_sweep", adjoint=False)
+    names = list(dyn.param_names)
+    free = [f.name for f in prob.free]
+    idx = [names.index(n) for n in free]
+    base = dyn.parameter_vector(prob.start_values())
+    x0 = initial_state(prob.model, prob.start_values())
+    Ut = np.asfortranarray(U[:-1].T)
+
+    def res(v):
+        pv = base.copy()
+        pv[idx] = v
+        X, _, C = sweep.forward(x0, Ut, pv, lap.dt, store=True)
+        return np.append(C.ravel(), float(dyn.outputs(X[:, -1], U[-1], pv)[iw]))
+
+    return res, free
+
+
+def fd(prob, compiled=False, c_loop=False, sweep=False, profile=None):
     import scipy.optimize
 
-    res, free = c_loop_residuals(prob) if c_loop else casadi_residuals(prob, compiled)
+    if sweep:
+        res, free = sweep_residuals(prob)
+    else:
+        res, free = c_loop_residuals(prob) if c_loop else casadi_residuals(prob, compiled)
+    spent = [0.0]
+
+    def timed(v):
+        t0 = time.perf_counter()
+        r = res(v)
+        spent[0] += time.perf_counter() - t0
+        return r
+
     v0 = np.array([prob.start_value(f) for f in prob.free])
     lb = np.array([f.lower for f in prob.free])
     ub = np.array([f.upper for f in prob.free])
     t = time.perf_counter()
-    out = scipy.optimize.least_squares(res, v0, bounds=(lb, ub), x_scale=v0, method="trf", jac="2-point")
+    out = scipy.optimize.least_squares(timed, v0, bounds=(lb, ub), x_scale=v0, method="trf", jac="2-point")
     wall = time.perf_counter() - t
     sims = out.nfev + len(v0) * (out.njev or 0)  # nfev leaves out the Jacobians' simulations
+    if profile is not None:
+        profile.update({"wall": wall, "simulations_s": spent[0], "scipy_own_s": wall - spent[0],
+                        "jacobians": int(out.njev or 0), "simulations": int(sims)})
     return wall, float(np.linalg.norm(res(out.x))), dict(zip(free, out.x)), out.status, sims
 
 
@@ -228,14 +300,22 @@ def main(argv=None) -> int:
     ap.add_argument("--skip-numpy", action="store_true")
     ap.add_argument("--skip-multiple-shooting", action="store_true", help="skip timing the multiple-shooting NLP")
     ap.add_argument("--skip-vm", action="store_true", help="skip the virtual-machine variants (ours and fd)")
+    ap.add_argument("--profile", action="store_true",
+                    help="print where the time goes: functions, Ipopt's own work, Python, compilation (cold cache)")
+    ap.add_argument("--two-intervals", action="store_true",
+                    help="also time the lap as two multiple-shooting intervals on two threads (both cores)")
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args(argv)
     prob = build(a.duration)
     lap = prob.fit_inputs()[0]
     log = (lambda m: print(m, file=sys.stderr, flush=True))
     log(f"full7_knee4 on {lap.duration:.1f} s ({lap.n} samples at {lap.dt * 1000:.3g} ms)")
-    o = ours(prob, "single_shooting", compiled=True)
-    log(f"ours : {o[0]:8.2f} s  ||dW|| {o[1]:.7g} N  {o[3]}, {o[4]} iterations (single shooting, compiled step)")
+    compile_s = cold_compile_s(prob) if a.profile else float("nan")
+    if a.profile:
+        log(f"compilation on an empty build cache (a fresh machine's first solve): {compile_s:.2f} s")
+    results = []
+    o = ours(prob, "single_shooting", compiled=True, result=results)
+    log(f"ours : {o[0]:8.2f} s  ||dW|| {o[1]:.7g} N  {o[3]}, {o[4]} iterations (single shooting, compiled sweeps)")
     if not a.skip_vm:
         ovm = ours(prob, "single_shooting", compiled=False)
         log(f"ours (CasADi VM): {ovm[0]:8.2f} s  ||dW|| {ovm[1]:.7g} N  {ovm[3]}, {ovm[4]} iterations")
@@ -248,6 +328,14 @@ def main(argv=None) -> int:
     log(f"fd   : {f[0]:8.2f} s  ||dW|| {f[1]:.7g} N  status {f[3]}, {f[4]} simulations (compiled simulator)")
     fc = fd(prob, c_loop=True)
     log(f"fd (whole lap in C): {fc[0]:8.2f} s  ||dW|| {fc[1]:.7g} N  status {fc[3]}, {fc[4]} simulations")
+    fd_profile = {}
+    fs = fd(prob, sweep=True, profile=fd_profile)
+    log(f"fd (our C sweep): {fs[0]:8.2f} s  ||dW|| {fs[1]:.7g} N  status {fs[3]}, {fs[4]} simulations, "
+        f"{fd_profile['jacobians']} Jacobians")
+    two = (float("nan"), float("nan"), {}, None, 0)
+    if a.two_intervals:
+        two = ours(prob, "multiple_shooting", compiled=True, steps_per_interval=(lap.n - 1) // 2)
+        log(f"ours (two intervals, two threads): {two[0]:8.2f} s  ||dW|| {two[1]:.7g} N  {two[3]}, {two[4]} iterations")
     if a.skip_vm:
         ovm = fvm = (float("nan"), float("nan"), {}, None, 0)
     else:
@@ -277,9 +365,28 @@ def main(argv=None) -> int:
         "fd_vm_s": fvm[0], "objective_fd_vm": fvm[1], "ratio_fd_vm_over_ours_vm": fvm[0] / ovm[0],
         "ours_multiple_shooting_s": ms[0], "objective_ours_multiple_shooting": ms[1],
         "iterations_ours_multiple_shooting": ms[4],
+        "fd_sweep_s": fs[0], "objective_fd_sweep": fs[1], "ratio_fd_sweep": fs[0] / o[0],
+        "jacobians_fd_sweep": fd_profile["jacobians"],
+        "ours_two_intervals_s": two[0], "objective_ours_two_intervals": two[1], "iterations_ours_two_intervals": two[4],
         "numpy_note": numpy_note,
         "duration_s": lap.duration, "samples": lap.n,
     }
+    if a.profile:
+        t = results[0].timings
+        funcs = sum(v for k, v in t.items() if k.startswith("nlp_"))
+        out["profile_ours"] = {
+            "solve_s": o[0], "functions_s": funcs, "ipopt_own_s": t["ipopt"] - funcs,
+            "python_s": o[0] - t["ipopt"], "setup_s": t["setup"], "post_s": t["post"], "build_s": t["build"],
+            **{f"{k}_s": v for k, v in t.items() if k.startswith("nlp_")},
+            "calls": dict(results[0].calls), "compile_cold_cache_s": compile_s}
+        out["profile_fd_sweep"] = fd_profile
+        pr = out["profile_ours"]
+        log(f"ours: {pr['solve_s']:.2f} s = functions {funcs:.2f} s ("
+            + ", ".join(f"{k[4:]} {v:.2f} s x{results[0].calls.get(k, 0)}" for k, v in t.items() if k.startswith("nlp_"))
+            + f") + Ipopt's own {pr['ipopt_own_s']:.2f} s + Python {pr['python_s']:.2f} s (setup {t['setup']:.2f}, "
+              f"after the solve {t['post']:.2f}, transcription {t['build']:.2f}); compilation {compile_s:.2f} s apart")
+        log(f"fd (our C sweep): {fd_profile['wall']:.2f} s = simulations {fd_profile['simulations_s']:.2f} s "
+            f"x{fd_profile['simulations']} + SciPy's own {fd_profile['scipy_own_s']:.2f} s")
     out = {k: (None if isinstance(v, float) and v != v else v) for k, v in out.items()}  # NaN -> null
     print(json.dumps(out, indent=2) if a.json else "\n".join(f"{k}: {v}" for k, v in out.items()))
     return 0

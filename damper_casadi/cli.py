@@ -359,7 +359,7 @@ def _cmd_multistart(args) -> int:
     from damper_casadi.nlp.batch import ProblemRecipe
     from damper_casadi.nlp.multistart import multistart
 
-    say = (lambda m: None) if args.json else _say
+    say = _say  # progress on stderr, also with --json (its JSON is on stdout)
     recipe = ProblemRecipe(str(args.problem), lap_file=args.lap, quick=args.quick)
     backend, address = _backend(args)
     say(f"{args.problem}: {args.starts} Sobol starts (seed {args.seed}) and the problem's own start, on {backend}"
@@ -388,7 +388,7 @@ def _cmd_sweep(args) -> int:
     from damper_casadi.nlp.sweep import load_sweep, run_sweep
 
     spec = load_sweep(args.sweep)
-    say = (lambda m: None) if args.json else _say
+    say = _say  # progress on stderr, also with --json (its JSON is on stdout)
     backend, address = _backend(args)
     out = args.out or f"sweep_{spec.name}"
     summary = run_sweep(spec, out, backend=backend, workers=args.workers, dask_address=address, resume=args.resume,
@@ -421,7 +421,7 @@ def _cmd_solve(args) -> int:
     if out is not None:
         if out.exists() and not out.is_dir():
             raise DamperCasadiError(f"--out '{out}' exists and is not a directory")
-    say = (lambda m: None) if args.json else _say
+    say = _say  # progress on stderr, also with --json (its JSON is on stdout)
     say(f"{spec.name}: {spec.description}" if spec.description else spec.name)
     say(f"lap {problem.lap.name}: {problem.lap.duration:.1f} s at {problem.lap.dt * 1000:.3g} ms; "
         f"free {', '.join(f.name for f in problem.free)}")
@@ -454,7 +454,7 @@ def _cmd_solve(args) -> int:
 def _cmd_run(args) -> int:
     from damper_casadi.nlp.pipeline import run_pipeline
 
-    say = (lambda m: None) if args.json else _say
+    say = _say  # progress on stderr, also with --json (its JSON is on stdout)
     out = run_pipeline(out_dir=args.out, quick=args.quick, lap_file=args.lap, progress=say)
     rows = out["stages"]
     if args.json:
@@ -476,7 +476,7 @@ def _cmd_run(args) -> int:
 def _cmd_export_c(args) -> int:
     from damper_casadi.codegen import export_c
 
-    say = (lambda m: None) if args.json else _say
+    say = _say  # progress on stderr, also with --json (its JSON is on stdout)
     summary = export_c(args.model, args.out, params=args.params, problem=args.problem, lap_file=args.lap,
                        options=_parse_options(args.option), fitted=args.fitted, check=args.check, quick=args.quick,
                        progress=say)
@@ -770,8 +770,17 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    import os
+
+    empty = [f"--{k.replace('_', '-')}" for k in ("out", "plot", "lap", "params", "problem", "model", "fitted")
+             if getattr(args, k, None) == ""]
+    if empty:
+        print(f"damper-casadi: error: {', '.join(empty)} is empty: give a path", file=sys.stderr)
+        return EXIT_BAD_INPUT
     try:
-        return int(args.func(args) or 0)
+        code = int(args.func(args) or 0)
+        sys.stdout.flush()  # a full device shows here, while the error can still be reported
+        return code
     except DamperCasadiError as e:
         msg = str(e).replace("\n", " ")
         print(f"damper-casadi: error: {msg}", file=sys.stderr)
@@ -780,10 +789,17 @@ def main(argv: list[str] | None = None) -> int:
         print("damper-casadi: interrupted", file=sys.stderr)
         return 130
     except BrokenPipeError:  # output piped into e.g. head, which stopped reading
-        import os
-
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
+    except OSError as e:  # a read-only folder, a full disk, a full stdout
+        where = f" '{e.filename}'" if getattr(e, "filename", None) else " (standard output)" \
+            if e.errno in (28, 5) else ""
+        print(f"damper-casadi: error: cannot write{where}: {e.strerror or e}", file=sys.stderr)
+        try:
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # nothing more to a full stdout
+        except OSError:
+            pass
+        return EXIT_BAD_INPUT
 
 
 if __name__ == "__main__":

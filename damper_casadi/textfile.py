@@ -75,12 +75,20 @@ def atomic_output(path: str | Path, what: str, error: type[DamperCasadiError]):
     if path.exists() and not path.is_file():
         raise error(f"{what} '{path}' exists and is not a regular file (a device or a socket?); "
                     "give a file path")
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix, dir=parent)
+    if not parent.is_dir():
+        raise error(f"{what} '{path}': '{parent}' is not a folder")
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix, dir=parent)
+    except OSError as e:
+        raise error(f"cannot write {what} '{path}': {e.strerror or e}") from None
     os.close(fd)
     try:
-        yield Path(tmp)
-        os.chmod(tmp, 0o666 & ~_umask())  # as any other tool's output (mkstemp makes it 0600)
-        os.replace(tmp, path)
+        try:
+            yield Path(tmp)
+            os.chmod(tmp, 0o666 & ~_umask())  # as any other tool's output (mkstemp makes it 0600)
+            os.replace(tmp, path)
+        except OSError as e:  # a full disk, a folder that went read-only
+            raise error(f"cannot write {what} '{path}': {e.strerror or e}; nothing was written") from None
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)

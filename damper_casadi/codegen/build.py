@@ -115,8 +115,12 @@ def compile_files(sources: list[Path], output: Path, shared: bool = True, extra:
         raise CodegenError(f"the C compiler could not be run ({' '.join(cmd[:1])}): {e}") from None
     if r.returncode != 0:
         msg = (r.stderr or r.stdout).strip().splitlines()
-        head = "\n".join(msg[:20])
-        raise CodegenError(f"compiling {', '.join(s.name for s in sources)} failed:\n{head}")
+        head = "\n".join(msg[:20]) or "(no message)"
+        raise CodegenError(f"compiling {', '.join(s.name for s in sources)} with {cmd[0]} failed "
+                           f"(exit {r.returncode}):\n{head}")
+    if not output.is_file() or output.stat().st_size == 0:
+        raise CodegenError(f"the C compiler {cmd[0]} exited 0 but wrote no output '{output.name}' (is $CC a "
+                           f"C compiler?)")
 
 
 def library_key(functions: list[ca.Function], name: str, extra: tuple = (),
@@ -161,6 +165,29 @@ def build_library(functions: list[ca.Function], name: str, extra: tuple = (),
     return lib, False
 
 
+def open_library(functions: list[ca.Function], name: str, opener, extra: tuple = (),
+                 extra_sources: dict | None = None):
+    """``opener(path)`` of the library of ``functions`` (:func:`build_library`). A cached
+    library that cannot be opened (truncated, corrupted, built for another machine) is removed
+    and built again once; returns ``(opened, path, cached)``."""
+    lib, cached = build_library(functions, name, extra, extra_sources)
+    try:
+        return opener(lib), lib, cached
+    except (OSError, RuntimeError) as e:
+        if not cached:
+            raise CodegenError(f"the library '{lib}' just built cannot be loaded: {e}") from None
+    for path in (lib, lib.with_suffix(".c"), lib.with_suffix(".h")):
+        try:
+            path.unlink()
+        except OSError:
+            pass
+    lib, cached = build_library(functions, name, extra, extra_sources)
+    try:
+        return opener(lib), lib, cached
+    except (OSError, RuntimeError) as e:
+        raise CodegenError(f"the library '{lib}' cannot be loaded even after rebuilding it: {e}") from None
+
+
 def compiled(function: ca.Function, derivatives: int = 1) -> ca.Function:
     """``function`` replaced by its cached compiled library, with its first derivatives
     (forward and reverse, one direction each) compiled too, so CasADi's AD through it uses C;
@@ -173,8 +200,8 @@ def compiled(function: ca.Function, derivatives: int = 1) -> ca.Function:
         fns += [function.forward(1), function.reverse(1)]
     if derivatives >= 2:  # forward over reverse: what an exact Hessian of the NLP needs
         fns += [function.reverse(1).forward(1)]
-    lib, _ = build_library(fns, f"dc_{function.name()}")
-    return ca.external(function.name(), str(lib))
+    fn, _, _ = open_library(fns, f"dc_{function.name()}", lambda lib: ca.external(function.name(), str(lib)))
+    return fn
 
 
 def maybe_compiled(function: ca.Function, required: bool, derivatives: int = 1) -> tuple[ca.Function, str | None]:

@@ -18,7 +18,7 @@ import casadi as ca
 import numpy as np
 
 from damper_casadi import __version__
-from damper_casadi.codegen.build import CFLAGS, SHARED_FLAGS, build_library, compile_files, compiler
+from damper_casadi.codegen.build import CFLAGS, SHARED_FLAGS, compile_files, compiler, open_library
 from damper_casadi.codegen.functions import (
     input_units, model_functions, parameter_units, problem_functions, state_units,
 )
@@ -284,7 +284,16 @@ def _place(tmp: Path, out: Path) -> None:
     if not out.exists():
         os.replace(tmp, out)
         return
-    for f in tmp.iterdir():
+    files = sorted(tmp.iterdir())
+    # every obstacle is found before anything is replaced: an export is placed whole or not at all
+    blocked = [out / f.name for f in files if (out / f.name).exists() and not (out / f.name).is_file()]
+    if blocked:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise CodegenError(f"cannot export into '{out}': {', '.join(str(b) for b in blocked)} "
+                           f"{'is not a regular file' if len(blocked) == 1 else 'are not regular files'} "
+                           f"(the export writes {', '.join(f.name for f in files)}); remove "
+                           f"{'it' if len(blocked) == 1 else 'them'} or export elsewhere")
+    for f in files:
         os.replace(f, out / f.name)
     tmp.rmdir()
 
@@ -324,7 +333,9 @@ def export_c(model, out: str | Path, params=None, problem=None, lap_file=None, o
     lib = f"damper_{model.name}"
     say(f"generating and compiling {len(exported)} functions ({cc} {' '.join(CFLAGS)})")
     t1 = time.perf_counter()
-    cached_lib, hit = build_library([e.function for e in exported], lib)
+    import ctypes
+
+    _, cached_lib, hit = open_library([e.function for e in exported], lib, lambda path: ctypes.CDLL(str(path)))
     t_build = time.perf_counter() - t1
     say(f"library {'from the build cache' if hit else 'compiled'} in {t_build:.1f} s")
 

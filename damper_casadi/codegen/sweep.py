@@ -38,7 +38,7 @@ import threading
 import casadi as ca
 import numpy as np
 
-from damper_casadi.codegen.build import build_library
+from damper_casadi.codegen.build import open_library
 from damper_casadi.emit.dynamics import SX_OPTIONS
 from damper_casadi.errors import CodegenError
 
@@ -219,11 +219,8 @@ class CompiledSweep:
                 text += DRIVER_SECOND_ORDER
         driver = text % {"header": f"{name}.h", "nx": self.nx, "nue": self.nue, "nc": max(self.nc, 1),
                          "np": self.np}
-        self.library, self.cached = build_library(fns, name, extra_sources={"sweep_driver.c": driver})
-        try:
-            lib = ctypes.CDLL(str(self.library))
-        except OSError as e:
-            raise CodegenError(f"library '{self.library}' cannot be loaded: {e}; remove it to rebuild") from None
+        lib, self.library, self.cached = open_library(fns, name, lambda path: ctypes.CDLL(str(path)),
+                                                      extra_sources={"sweep_driver.c": driver})
         self._fwd = lib.sweep_forward
         self._fwd.argtypes = [_dp, _dp, _dp, ctypes.c_double, ctypes.c_longlong, _dp, _dp, _dp]
         self._fwd.restype = ctypes.c_int

@@ -44,6 +44,23 @@ def _frozen(a) -> np.ndarray | None:
     return arr
 
 
+#: the most samples a lap may have on its uniform grid (about 28 hours at 5 ms; each
+#: channel of such a lap is 160 MB, and a fit keeps several per state)
+MAX_SAMPLES = 20_000_000
+
+
+def grid_samples(duration: float, dt: float, what: str) -> int:
+    """The samples of a uniform grid of step ``dt`` over ``duration`` [s], refused with the
+    number before anything is allocated when it exceeds :data:`MAX_SAMPLES`."""
+    n = math.floor(duration / dt + 1e-9) + 1 if math.isfinite(duration / dt) else math.inf
+    if not n <= MAX_SAMPLES:
+        raise InputDataError(
+            f"{what}: {duration:g} s at a step of {dt:g} s is {n:,.0f} samples (about "
+            f"{8 * 10 * n / 1e9:,.1f} GB for ten channels); at most {MAX_SAMPLES:,} samples are allowed "
+            f"({MAX_SAMPLES * dt:,.0f} s at this step): use a longer step or a shorter lap")
+    return int(n)
+
+
 @dataclass(frozen=True)
 class Lap:
     """A validated time series on a uniform grid.
@@ -107,6 +124,10 @@ class Lap:
         if np.any(self.speed < 0):
             i = int(np.nonzero(self.speed < 0)[0][0])
             raise InputDataError(f"{where}: speed is negative at sample {i}")
+        if self.lap_time is not None and (isinstance(self.lap_time, bool) or not isinstance(self.lap_time, (int, float))
+                                          or not math.isfinite(self.lap_time) or self.lap_time <= 0):
+            raise InputDataError(f"{where}: lap_time = {self.lap_time!r} must be a number of seconds > 0 "
+                                 f"(the time of one lap)")
 
     # --- properties -------------------------------------------------------------------
 
@@ -149,11 +170,13 @@ class Lap:
 
     # --- transformations ----------------------------------------------------------------
 
-    def resample(self, dt: float) -> "Lap":
-        """The same lap on a new uniform grid of step ``dt`` [s] (linear interpolation)."""
+    def resample(self, dt: float, duration: float | None = None) -> "Lap":
+        """The same lap on a new uniform grid of step ``dt`` [s] (linear interpolation), over
+        its first ``duration`` seconds when given."""
         if not dt > 0:
             raise InputDataError(f"lap '{self.name}': dt must be positive, got {dt}")
-        n = int(math.floor(self.duration / dt + 1e-9)) + 1
+        span = self.duration if duration is None else min(float(duration), self.duration)
+        n = grid_samples(span, dt, f"lap '{self.name}'")
         if n < 2:
             raise InputDataError(f"lap '{self.name}': dt = {dt} s is longer than the lap ({self.duration} s)")
         t = self.t[0] + dt * np.arange(n)
@@ -274,7 +297,13 @@ class Lap:
         if np.any(d <= 0):
             r = int(np.nonzero(d <= 0)[0][0]) + 1
             raise InputDataError(f"lap file '{path}': column 'time' row {body_start + 2 + r}: time does not increase")
-        lap_time = float(meta["lap_time_s"]) if "lap_time_s" in meta else None
+        lap_time = None
+        if "lap_time_s" in meta:
+            try:
+                lap_time = float(meta["lap_time_s"])
+            except ValueError:
+                raise InputDataError(f"lap file '{path}': metadata lap_time_s = {meta['lap_time_s']!r} is not a number "
+                                     f"(the time of one lap [s], > 0)") from None
         try:
             return cls(t=t, name=meta.get("name", path.stem), source=meta.get("source", str(path)),
                        lap_time=lap_time, **channels)

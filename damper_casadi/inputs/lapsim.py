@@ -271,7 +271,10 @@ def simulate_lap(
     t = np.concatenate([[0.0], np.cumsum(t_seg)])
     lap_time = float(t[-1])
 
-    # laps back to back, then onto the uniform grid
+    # laps back to back, then onto the uniform grid (its size checked before anything is built)
+    from damper_casadi.inputs.lap import grid_samples
+
+    grid_samples(laps * lap_time, dt, f"track '{track.name}', {laps} laps")
     if laps > 1:
         tt = np.concatenate([t[:-1] + i * lap_time for i in range(laps)] + [[laps * lap_time]])
 

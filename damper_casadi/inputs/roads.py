@@ -206,7 +206,9 @@ def slalom_lap(
     height (13,056 lb*in for the thesis's 680 lb, 12 in car)."""
     if not (duration > 0 and dt > 0 and dt < duration):
         raise InputDataError(f"slalom: need 0 < dt < duration (got dt={dt}, duration={duration})")
-    n = int(np.floor(duration / dt + 1e-9)) + 1
+    from damper_casadi.inputs.lap import grid_samples
+
+    n = grid_samples(duration, dt, "slalom")
     t = dt * np.arange(n)
     ay = amplitude_g * G0 * np.sin(omega * t)
     z = np.zeros(n)

@@ -276,7 +276,9 @@ def import_log(
 
     # onto a uniform grid
     step = dt if dt is not None else (1.0 / rate_hz if rate_hz else float(np.median(np.diff(t))))
-    n = int(math.floor((t[-1] - t[0]) / step + 1e-9)) + 1
+    from damper_casadi.inputs.lap import grid_samples
+
+    n = grid_samples(float(t[-1] - t[0]), step, f"log file '{path}'")
     tg = t[0] + step * np.arange(n)
 
     def grid(a):

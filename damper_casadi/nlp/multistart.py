@@ -119,6 +119,7 @@ class MultiStartResult:
         b = self.best
         return {
             "problem": self.problem, "seed": self.seed, "n_starts": len(self.starts), "failed": self.failed,
+            "failed_by_status": self.failures(),
             "best": {"objective_dW_N": b["objective_dW_N"], "params": b["params"]} if b else None,
             "optima": self.optima,
             "from_initial": {k: self.from_initial.get(k) for k in ("objective_dW_N", "params", "status")},
@@ -127,9 +128,21 @@ class MultiStartResult:
                                               "wall_s", "error")} for r in self.starts],
         }
 
+    def failures(self) -> dict:
+        """Ipopt status (or error) -> how many starts ended so; an optimum is only counted from
+        a start that reached Solve_Succeeded (``Solved_To_Acceptable_Level`` is not a converged
+        point)."""
+        out: dict = {}
+        for r in self.starts:
+            if not r.get("success"):
+                out[r.get("status", "unknown")] = out.get(r.get("status", "unknown"), 0) + 1
+        return out
+
     def format_table(self) -> str:
+        why = ", ".join(f"{v} {k}" for k, v in sorted(self.failures().items()))
         lines = [f"{self.problem}: {len(self.starts)} Sobol starts (seed {self.seed}), {len(self.optima)} distinct "
-                 f"local optima, {self.failed} failed"]
+                 f"local optima, {self.failed} failed" + (f" ({why}; only Solve_Succeeded starts count as optima)"
+                                                          if why else "")]
         for i, o in enumerate(self.optima, 1):
             params = ", ".join(f"{k}={v:.5g}" for k, v in o["params"].items())
             lines.append(f"  {i:>2}. ||dW|| = {o['objective_dW_N']:.8g} N   reached by {o['count']:>3}   {params}")
@@ -165,6 +178,10 @@ def multistart(recipe, n: int, seed: int = 0, backend: str = "processes", worker
     prob = recipe.build()
     free = prob.free
     starts = sobol_starts(free, n, seed)
+    if backend != "serial":
+        # the compiled libraries are built here once, into the build cache the workers load from
+        # (otherwise every worker compiles the same library on a cold cache)
+        prob.transcribe()
     tasks = [Task("initial", recipe)]
     tasks += [Task(f"start_{i:03d}", recipe.with_starts(s)) for i, s in enumerate(starts)]
     count = [0]

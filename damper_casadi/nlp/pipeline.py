@@ -89,21 +89,62 @@ def run_pipeline(
 ) -> dict:
     """Run the method; returns ``{"stages": [...], "results": {name: FitResult}, "tire": TireOptimum}``.
 
-    With ``out_dir``, writes ``report.json`` and one plot per stage there (through
-    temporary files, so an interrupted run leaves no half-written file).
+    With ``out_dir``, writes ``report.json``, one plot and one damper table per stage there,
+    all at once when the run is done (an interrupted or failed run changes nothing there).
     """
-    from damper_casadi.nlp.problems import build_problem, load_problem_spec
-    from damper_casadi.nlp.tire import plot_tire_objective, tire_optimum
-
     say = progress or (lambda s: None)
-    out = Path(out_dir) if out_dir is not None else None
-    if out is not None:
-        if out.exists() and not out.is_dir():
-            raise DamperCasadiError(f"output '{out}' exists and is not a directory")
-        out.mkdir(parents=True, exist_ok=True)
+    final = Path(out_dir) if out_dir is not None else None
+    if final is not None and final.exists() and not final.is_dir():
+        raise DamperCasadiError(f"output '{final}' exists and is not a directory")
     bad = [s for s in stages if s not in STAGES]
     if bad:
         raise DamperCasadiError(f"unknown stage(s) {', '.join(bad)}; stages: {', '.join(STAGES)}")
+    if lap_file is not None:  # a bad lap is refused before any stage runs or writes
+        from damper_casadi.inputs import Lap
+
+        Lap.from_csv(lap_file)
+    if final is None:
+        return _run_stages(None, quick, lap_file, say, stages, compiled)
+    import shutil
+    import tempfile
+
+    final.mkdir(parents=True, exist_ok=True)
+    # every output is written into a staging folder and moved into place when the run is done:
+    # an interrupted or failed run leaves the folder as it was (no old report beside new plots)
+    stage_dir = Path(tempfile.mkdtemp(prefix=".run_", dir=final))
+    try:
+        result = _run_stages(stage_dir, quick, lap_file, say, stages, compiled)
+        import os
+
+        os.chmod(stage_dir, 0o755)
+        for f in sorted(stage_dir.iterdir()):
+            target = final / f.name
+            if target.exists() and not target.is_file():
+                raise DamperCasadiError(f"cannot write '{target}': it exists and is not a regular file")
+        for f in sorted(stage_dir.iterdir()):
+            os.replace(f, final / f.name)
+    finally:
+        shutil.rmtree(stage_dir, ignore_errors=True)
+    return result
+
+
+def _throttled(say: Callable[[str], None], every_s: float = 2.0) -> Callable[[str], None]:
+    """``say`` at most once per ``every_s`` seconds (Ipopt's iterations during a long stage)."""
+    last = [time.perf_counter()]
+
+    def report(msg: str) -> None:
+        now = time.perf_counter()
+        if now - last[0] >= every_s:
+            last[0] = now
+            say("      " + msg)
+
+    return report
+
+
+def _run_stages(out, quick, lap_file, say, stages, compiled) -> dict:
+    from damper_casadi.nlp.problems import build_problem, load_problem_spec
+    from damper_casadi.nlp.tire import plot_tire_objective, tire_optimum
+
     rows = []
     results: dict = {}
     tire = None
@@ -128,7 +169,7 @@ def run_pipeline(
         problem = build_problem(spec, lap_file=lap_file, quick=quick, warm=warm, fixed_extra=fixed, compiled=compiled)
         say(f"    {spec.description}; lap {problem.lap.name}, {problem.lap.duration:.1f} s at "
             f"{problem.lap.dt * 1000:.3g} ms")
-        res = problem.solve(progress=None)
+        res = problem.solve(progress=_throttled(say))
         results[stage] = res
         rows.append({"name": stage, "success": res.success, "status": res.status,
                      "objective_dW_N": res.objective_dW_N, "initial_objective_dW_N": res.initial_objective_dW_N,

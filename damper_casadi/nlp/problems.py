@@ -353,10 +353,15 @@ def make_lap(source: str, dt: float, lap_file: str | Path | None = None, quick: 
 
     if quick:
         dt = max(dt, QUICK_DT)
+
+    def from_file(path):
+        lap = Lap.from_csv(path)
+        if abs(lap.dt - dt) > 1e-9 * dt:  # quick: only the head is resampled
+            lap = lap.resample(dt, QUICK_DURATION if quick else None)
+        return lap
+
     if lap_file is not None:
-        lap = Lap.from_csv(lap_file)
-        if abs(lap.dt - dt) > 1e-9 * dt:
-            lap = lap.resample(dt)
+        lap = from_file(lap_file)
     elif source == "slalom":
         lap = slalom_lap(duration=QUICK_DURATION * 2 if quick else 20.0, dt=dt)
     elif source in ("default", "quick"):
@@ -364,9 +369,7 @@ def make_lap(source: str, dt: float, lap_file: str | Path | None = None, quick: 
         if source == "quick":
             quick = True
     else:
-        lap = Lap.from_csv(source)
-        if abs(lap.dt - dt) > 1e-9 * dt:
-            lap = lap.resample(dt)
+        lap = from_file(source)
     if quick and lap.duration > QUICK_DURATION:
         lap = lap.window(0.0, QUICK_DURATION)
     return lap

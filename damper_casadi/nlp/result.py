@@ -38,6 +38,7 @@ class FitResult:
     initial_trajectory: object = None
     multiple_shooting_dW_N: float | None = None
     timings: dict = field(default_factory=dict)
+    calls: dict = field(default_factory=dict)  # how often Ipopt called each NLP function
     options: dict = field(default_factory=dict)
     kinds: dict = field(default_factory=dict)  # parameter name -> quantity kind (damping, ...)
     objective_output: str = "||dW||"  # the objective's label
@@ -82,6 +83,7 @@ class FitResult:
             "iterations": self.iterations,
             "wall_s": self.wall_s,
             "timings_s": dict(self.timings),
+            "function_calls": dict(self.calls),
             "options": dict(self.options),
         }
         if self.multiple_shooting_dW_N is not None:

@@ -312,6 +312,7 @@ class Transcription:
         final_terms = prob.term_values(vals, trajectory=traj) if traj is not None else \
             {k: float("nan") for k in init_terms}
         success = status == "Solve_Succeeded"
+        signals = self._signals(bo, traj, init_traj, vals)
         result = FitResult(
             problem=prob.name,
             model=prob.model.name,
@@ -328,7 +329,11 @@ class Transcription:
             initial_trajectory=init_traj,
             multiple_shooting_dW_N=ms_value,
             timings={"build": self.build_s, "setup": t1 - t_start, "ipopt": t2 - t1,
-                     "per_iteration": (t2 - t1) / max(int(st.get("iter_count", 0)), 1)},
+                     "per_iteration": (t2 - t1) / max(int(st.get("iter_count", 0)), 1),
+                     # inside Ipopt: the time in each of the NLP's functions, the rest is Ipopt's own
+                     **{k[7:]: float(v) for k, v in st.items() if k.startswith("t_wall_nlp_")},
+                     "post": time.perf_counter() - t2},
+            calls={k[7:]: int(v) for k, v in st.items() if k.startswith("n_call_nlp_")},
             options={"hessian": prob.hessian, "transcription": prob.transcription, "compiled": bool(self.compiled),
                      **({"compile_error": self.compile_error} if self.compile_error else {}),
                      "steps_per_interval": self.M, "intervals": self.K,
@@ -342,7 +347,7 @@ class Transcription:
             terms=final_terms,
             initial_terms=init_terms,
             term_units={b.label: b.unit for b in bo.all},
-            term_signals=self._signals(bo, traj, init_traj, vals),
+            term_signals=signals,
             dampers=law_descriptions(prob.model),
         )
         if not success and raise_on_failure:
