@@ -187,13 +187,16 @@ def parse_value(path: Path, section: str, key: str, raw, spec: ParamSpec, conven
         ureg = unit_registry()
         import pint
 
+        if not raw.strip():
+            raise ParameterError(f"{where}: is empty; expected {spec.expected}")
         try:
             qty = ureg.Quantity(raw)
         except (pint.errors.UndefinedUnitError, pint.errors.DefinitionSyntaxError) as e:
-            raise ParameterError(f"{where}: cannot parse the unit ({e}); expected {spec.expected}") from None
-        except Exception as e:  # pint raises assorted errors on malformed expressions
-            raise ParameterError(f"{where}: cannot parse '{raw}' ({type(e).__name__}: {e}); "
+            raise ParameterError(f"{where}: cannot parse the unit ({' '.join(str(e).split())}); "
                                  f"expected {spec.expected}") from None
+        except Exception as e:  # pint raises assorted errors on malformed expressions
+            detail = " ".join(f"{type(e).__name__}: {e}".split())
+            raise ParameterError(f"{where}: cannot parse {raw!r} ({detail}); expected {spec.expected}") from None
         if not isinstance(qty, ureg.Quantity):
             qty = ureg.Quantity(float(qty), "")
         dim = KINDS[spec.kind][0]

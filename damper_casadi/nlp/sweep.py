@@ -120,7 +120,17 @@ def load_sweep(ref: str | Path) -> SweepSpec:
     if bad:
         raise ParameterError(f"sweep file '{path}': [sweep] has unknown key(s) {', '.join(bad)}; allowed: name, "
                              "problem, quick, duration, starts, seed")
-    problem = str(sw["problem"])
+    def typed(table: dict, key: str, kind: type, default, what: str, tname: str = "sweep"):
+        v = table.get(key, default)
+        ok = isinstance(v, kind) and not (kind is int and isinstance(v, bool))
+        if not ok:
+            raise ParameterError(f"sweep file '{path}': [{tname}] {key} = {v!r} must be {what}")
+        return v
+
+    problem = typed(sw, "problem", str, None, "a problem name or file (a string)")
+    name = typed(sw, "name", str, path.stem, "a string")
+    quick = typed(sw, "quick", bool, False, "true or false")
+    seed = typed(sw, "seed", int, 0, "an integer")
     if problem.endswith(".toml") and not Path(problem).is_absolute():
         problem = str(path.parent / problem)
     load_problem_spec(problem)  # fails early with the problem file's own message
@@ -131,10 +141,13 @@ def load_sweep(ref: str | Path) -> SweepSpec:
         duration = parse_value(path, "sweep", "duration", sw["duration"], ParamSpec("duration", "time", "", "positive"),
                                "si")[0]
     starts = sw.get("starts", 1)
-    if not isinstance(starts, int) or starts < 1:
+    if isinstance(starts, bool) or not isinstance(starts, int) or starts < 1:
         raise ParameterError(f"sweep file '{path}': [sweep] starts = {starts!r} must be a positive integer")
     if ("grid" in d) == ("sample" in d):
         raise ParameterError(f"sweep file '{path}': give exactly one of [grid] or [sample]")
+    for t in ("grid", "sample"):
+        if t in d and not isinstance(d[t], dict):
+            raise ParameterError(f"sweep file '{path}': '{t}' must be a table ([{t}])")
     units = {}
     if "grid" in d:
         grid = d["grid"]
@@ -167,7 +180,9 @@ def load_sweep(ref: str | Path) -> SweepSpec:
         sm = dict(d["sample"])
         n = sm.pop("n", None)
         sseed = sm.pop("seed", 0)
-        if not isinstance(n, int) or n < 1:
+        if isinstance(sseed, bool) or not isinstance(sseed, int):
+            raise ParameterError(f"sweep file '{path}': [sample] seed = {sseed!r} must be an integer")
+        if isinstance(n, bool) or not isinstance(n, int) or n < 1:
             raise ParameterError(f"sweep file '{path}': [sample] n must be a positive integer")
         if not sm:
             raise ParameterError(f"sweep file '{path}': [sample] names no ranges (e.g. h = {{ lower = \"0.25 m\", "
@@ -185,9 +200,8 @@ def load_sweep(ref: str | Path) -> SweepSpec:
         dims = [f.name for f in free]
         axes = [tuple(dims)]
         points = tuple(sobol_starts(free, n, sseed))
-    return SweepSpec(path, str(sw.get("name", path.stem)), problem, bool(sw.get("quick", False)), duration, starts,
-                     int(sw.get("seed", 0)), points, tuple(dims), units, "grid" if "grid" in d else "sample",
-                     tuple(axes))
+    return SweepSpec(path, name, problem, quick, duration, starts, seed, points, tuple(dims), units,
+                     "grid" if "grid" in d else "sample", tuple(axes))
 
 
 def point_key(point: dict) -> str:

@@ -1,0 +1,281 @@
+"""Property-based tests of the parsers (Hypothesis): whatever a user feeds them -- values with
+units, parameter files, problem and sweep files, lap CSVs, logs with units rows -- the outcome
+is a result or a DamperCasadiError with a one-line message, never another exception.
+
+The budget is fixed (``max_examples`` per test, derandomised: the same examples on every run,
+so CI is reproducible) and small enough to keep these tests to seconds.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import tomllib
+from pathlib import Path
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from damper_casadi import DamperCasadiError
+
+# DC_HYPOTHESIS_EXAMPLES=2000 DC_HYPOTHESIS_RANDOM=1 explores further (fresh examples each run)
+BUDGET = settings(max_examples=int(os.environ.get("DC_HYPOTHESIS_EXAMPLES", 60)), deadline=None,
+                  derandomize=not os.environ.get("DC_HYPOTHESIS_RANDOM"), database=None,
+                  suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+
+UNITS = ["N*s/m", "lbf*s/in", "N/m", "kN/m", "lbf/in", "kg", "lb", "m", "mm", "in", "s", "ms", "m/s", "km/h", "g",
+         "m/s^2", "deg", "rad", "N", "kN", "Hz", "kg*m^2", "", "furlong", "N*s/m/m", "1/s", "%", "m**2", "s^-1"]
+numbers = st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.integers(-10**12, 10**12))
+unit_text = st.builds(lambda v, sep, u: f"{v}{sep}{u}", numbers, st.sampled_from(["", " ", "  "]),
+                      st.sampled_from(UNITS))
+junk_text = st.text(alphabet=st.characters(codec="utf-8", exclude_categories=("Cs",)), max_size=30)
+scalars = st.one_of(unit_text, junk_text, numbers, st.booleans())
+toml_values = st.recursive(scalars, lambda inner: st.one_of(st.lists(inner, max_size=4),
+                                                            st.dictionaries(st.sampled_from(
+                                                                ["lower", "upper", "initial", "kind", "weight", "x"]),
+                                                                inner, max_size=3)), max_leaves=6)
+
+
+def one_line(e: DamperCasadiError) -> None:
+    msg = str(e)
+    assert msg.strip(), f"empty message from {type(e).__name__}"
+    assert "\n" not in msg.strip(), f"multi-line message: {msg!r}"
+
+
+# --- a small TOML writer (the test needs to write what it generates) ----------------------------
+
+def _toml_value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        return "nan" if math.isnan(v) else ("inf" if v > 0 else "-inf") if math.isinf(v) else repr(v)
+    if isinstance(v, str):
+        return json.dumps(v)  # JSON's escapes are TOML's
+    if isinstance(v, list):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    if isinstance(v, dict):
+        return "{ " + ", ".join(f"{json.dumps(k)} = {_toml_value(x)}" for k, x in v.items()) + " }"
+    raise TypeError(v)
+
+
+def toml_text(data: dict) -> str:
+    lines = []
+    for table, body in data.items():
+        if not isinstance(body, dict):
+            lines.append(f"{json.dumps(table)} = {_toml_value(body)}")
+            continue
+        lines.append(f"[{json.dumps(table)}]")
+        lines += [f"{json.dumps(k)} = {_toml_value(v)}" for k, v in body.items()]
+    return "\n".join(lines) + "\n"
+
+
+@st.composite
+def mutated(draw, base: dict) -> dict:
+    """``base`` with a few keys replaced, removed or added."""
+    data = json.loads(json.dumps(base))  # a deep copy
+    for _ in range(draw(st.integers(1, 3))):
+        tables = [t for t in data if isinstance(data[t], dict)]
+        action = draw(st.sampled_from(["replace", "remove", "add", "table"]))
+        if action == "table" or not tables:
+            data[draw(st.sampled_from(tables + ["extra", "solver", "free"]))] = draw(toml_values)
+            continue
+        table = draw(st.sampled_from(tables))
+        keys = list(data[table])
+        if action == "replace" and keys:
+            data[table][draw(st.sampled_from(keys))] = draw(toml_values)
+        elif action == "remove" and keys:
+            del data[table][draw(st.sampled_from(keys))]
+        else:
+            data[table][draw(st.sampled_from(keys + ["zz", "lower", "quick", "seed"]))] = draw(toml_values)
+    return data
+
+
+def _bundled(rel: str) -> dict:
+    root = Path(__file__).resolve().parents[1]
+    return tomllib.loads((root / rel).read_text())
+
+
+# --- values with units ---------------------------------------------------------------------------
+
+@BUDGET
+@given(raw=scalars, kind=st.sampled_from(["damping", "stiffness", "mass", "length", "time", "velocity",
+                                          "inertance", "dimensionless", "unspecified", "force"]),
+       bound=st.sampled_from(["any", "positive", "nonnegative"]))
+def test_a_value_with_units_parses_or_is_refused_in_one_line(raw, kind, bound):
+    from damper_casadi.params import KINDS, ParamSpec, parse_value
+
+    if kind not in KINDS:
+        pytest.skip(f"no kind {kind}")  # never: every kind above is one of the package's
+    spec = ParamSpec("x", kind, "a value", bound)
+    try:
+        value, si = parse_value(Path("f.toml"), "set", "x", raw, spec, "si")
+    except DamperCasadiError as e:
+        one_line(e)
+        return
+    assert math.isfinite(value) and math.isfinite(si)
+    assert bound != "positive" or value > 0
+
+
+# --- parameter, problem and sweep files ----------------------------------------------------------
+
+PARAMS = _bundled("models/params/unm_fsae_2007.toml")
+
+
+@BUDGET
+@given(data=mutated({"set": PARAMS.get("set", {}), "quarter_car_2dof": PARAMS["quarter_car_2dof"]}))
+def test_a_parameter_file_loads_or_is_refused_in_one_line(tmp_path_factory, data):
+    from damper_casadi.catalog import Model
+
+    f = tmp_path_factory.mktemp("params") / "car.toml"
+    f.write_text(toml_text(data))
+    try:
+        m = Model.load("quarter_car_2dof", f)
+    except DamperCasadiError as e:
+        one_line(e)
+        return
+    assert all(math.isfinite(v) for v in m.values.values())
+
+
+PROBLEM = _bundled("problems/half4_linear.toml")
+
+
+@BUDGET
+@given(data=mutated(PROBLEM))
+def test_a_problem_file_loads_or_is_refused_in_one_line(tmp_path_factory, data):
+    from damper_casadi.nlp.problems import load_problem_spec
+
+    f = tmp_path_factory.mktemp("problem") / "p.toml"
+    f.write_text(toml_text(data))
+    try:
+        spec = load_problem_spec(f)
+    except DamperCasadiError as e:
+        one_line(e)
+        return
+    for name, (lo, hi, ini) in spec.free.items():
+        assert lo <= hi, name
+
+
+SWEEP = {"sweep": {"name": "k", "problem": "half4_linear", "quick": True, "starts": 1},
+         "grid": {"k": ["20 kN/m", "30 kN/m"]}}
+
+
+@BUDGET
+@given(data=mutated(SWEEP))
+def test_a_sweep_file_loads_or_is_refused_in_one_line(tmp_path_factory, data):
+    from damper_casadi.nlp.sweep import load_sweep
+
+    f = tmp_path_factory.mktemp("sweep") / "s.toml"
+    f.write_text(toml_text(data))
+    try:
+        load_sweep(f)
+    except DamperCasadiError as e:
+        one_line(e)
+
+
+@BUDGET
+@given(text=st.text(max_size=200))
+def test_any_text_as_a_problem_file_is_refused_in_one_line_or_loads(tmp_path_factory, text):
+    from damper_casadi.nlp.problems import load_problem_spec
+
+    f = tmp_path_factory.mktemp("text") / "p.toml"
+    f.write_text(text, encoding="utf-8", errors="surrogatepass")
+    try:
+        load_problem_spec(f)
+    except DamperCasadiError as e:
+        one_line(e)
+
+
+# --- lap CSVs and logs ---------------------------------------------------------------------------
+
+LAP_COLUMNS = ["time", "ay", "ax", "az", "speed", "distance", "curvature", "x", "y", "zz"]
+LAP_UNITS = ["s", "ms", "m/s^2", "g", "m/s", "km/h", "m", "1/m", "deg", "", "N"]
+cells = st.one_of(st.floats(allow_nan=True, allow_infinity=True, width=32).map(repr),
+                  st.integers(-5, 1000).map(str), st.sampled_from(["", "abc", " 1 ", "1e999", "-0", "nan"]))
+
+
+@st.composite
+def lap_csv(draw) -> str:
+    cols = draw(st.lists(st.sampled_from(LAP_COLUMNS), min_size=1, max_size=7))
+    if draw(st.booleans()):  # usually a usable lap: the required columns first
+        cols = ["time", "ay", "ax", "az", "speed"] + cols
+    head = [c + (f" [{draw(st.sampled_from(LAP_UNITS))}]" if draw(st.booleans()) else "") for c in cols]
+    n = draw(st.integers(0, 8))
+    regular = draw(st.booleans())
+    rows = []
+    for i in range(n):
+        row = [draw(cells) for _ in cols]
+        if regular and cols[0] == "time":
+            row[0] = repr(0.005 * i)
+        if draw(st.integers(0, 9)) == 0:
+            row = row[: draw(st.integers(0, len(row)))]  # a short row
+        rows.append(",".join(row))
+    meta = draw(st.sampled_from(["", "# name: lap\n", "# lap_time_s: abc\n", "# lap_time_s: -1\n",
+                                 "# lap_time_s: nan\n", "# lap_time_s: 20\n"]))
+    bom = "\ufeff" if draw(st.booleans()) else ""
+    return bom + meta + ",".join(head) + "\n" + "\n".join(rows) + "\n"
+
+
+@BUDGET
+@given(text=lap_csv())
+def test_a_lap_csv_reads_or_is_refused_in_one_line(tmp_path_factory, text):
+    from damper_casadi.inputs import Lap
+
+    f = tmp_path_factory.mktemp("lap") / "lap.csv"
+    f.write_text(text, encoding="utf-8")
+    try:
+        lap = Lap.from_csv(f)
+    except DamperCasadiError as e:
+        one_line(e)
+        return
+    assert lap.n >= 2 and math.isfinite(lap.duration) and lap.duration > 0
+
+
+LOG_UNITS = ["s", "ms", "m", "km", "m/s", "km/h", "mph", "g", "m/s^2", "deg/s", "rad/s", "deg", "", "bananas"]
+
+
+@st.composite
+def log_csv(draw) -> tuple[str, str | None, str | None]:
+    names = ["Time", "Distance", "Speed", "LatAcc", "YawRate", "LonAcc"]
+    cols = draw(st.lists(st.sampled_from(names), min_size=1, max_size=6, unique=True))
+    units = [draw(st.sampled_from(LOG_UNITS)) for _ in cols]
+    n = draw(st.integers(0, 30))
+    rows = []
+    for i in range(n):
+        row = []
+        for c in cols:
+            if c in ("Time", "Distance") and draw(st.integers(0, 5)):
+                row.append(repr(0.1 * i if c == "Time" else 2.0 * i))
+            else:
+                row.append(draw(cells))
+        rows.append(",".join(row))
+    text = ",".join(cols) + "\n" + (",".join(units) + "\n" if draw(st.booleans()) else "") + "\n".join(rows) + "\n"
+    mapping = None
+    if draw(st.booleans()):
+        chans = ["time", "distance", "speed", "ay", "yaw_rate", "ax", "zz"]
+        parts = [f"{draw(st.sampled_from(chans))}={draw(st.sampled_from(names))}"
+                 + (f":{draw(st.sampled_from(LOG_UNITS))}" if draw(st.booleans()) else "")
+                 for _ in range(draw(st.integers(1, 4)))]
+        mapping = ",".join(parts)
+    preset = draw(st.sampled_from([None, "openlap", "nosuch"]))
+    return text, mapping, preset
+
+
+@BUDGET
+@given(case=log_csv(), dt=st.one_of(st.none(), st.sampled_from([0.005, 0.0, -1.0, float("nan"), 1e-9])))
+def test_a_logged_run_imports_or_is_refused_in_one_line(tmp_path_factory, case, dt):
+    from damper_casadi.inputs.telemetry import import_log, parse_column_map
+
+    text, mapping, preset = case
+    f = tmp_path_factory.mktemp("log") / "log.csv"
+    f.write_text(text, encoding="utf-8")
+    try:
+        columns = parse_column_map(mapping) if mapping else None
+        log = import_log(f, columns=columns, preset=preset, dt=dt)
+    except DamperCasadiError as e:
+        one_line(e)
+        return
+    assert log.lap.n >= 2
