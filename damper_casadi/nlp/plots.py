@@ -80,12 +80,17 @@ def plot_fit(result, path=None, compare: dict | None = None):
     for s in wheel:
         b.plot(t, tr.state(s) * 1000, lw=0.6, label=s)
     others = any(r == "other" for _, r, _ in coords)
-    b.set_title(("wheel and other coordinates (optimal)" if others else "wheel motion (optimal)") if wheel
-                else "no wheel coordinates in this model")
-    b.set_ylabel("displacement [mm]")
-    b.set_xlabel("time [s]")
     if wheel:
+        b.set_title("wheel and other coordinates (optimal)" if others else "wheel motion (optimal)")
+        b.set_ylabel("displacement [mm]")
         b.legend(fontsize=8, ncol=4)
+    else:  # a model without wheels (the 2DOF roll model): what drives it instead
+        for j, name in enumerate(tr.input_names):
+            b.plot(t, tr.u[:, j], lw=0.7, label=name)
+        b.set_title("inputs (no wheel coordinates in this model)")
+        b.set_ylabel("input [SI: N*m, N, m/s^2, m]")
+        b.legend(fontsize=8)
+    b.set_xlabel("time [s]")
     b.grid(alpha=0.3)
     # tyre loads and transfer (Figure 5.15)
     c = fig.add_subplot(gs[1, :], sharex=a)
@@ -141,10 +146,23 @@ def plot_fit(result, path=None, compare: dict | None = None):
         e.set_title("damper force-velocity")
         e.set_xlabel("extension velocity [m/s] (rebound +)")
         e.set_ylabel("force [N]")
-        e.legend(fontsize=7)
+        e.legend(fontsize=7, loc="lower right")
         e.grid(alpha=0.3)
     else:
         e.axis("off")
+    # the free parameters, start and optimum, in display units (an inerter stage's inertances too)
+    from damper_casadi.nlp.result import display_value
+
+    lines = []
+    for k, v in result.params.items():
+        kind = result.kinds.get(k, "unspecified")
+        a0, unit = display_value(kind, result.initial_params.get(k, float("nan")))
+        a1, _ = display_value(kind, v)
+        lines.append(f"{k}: {a0:.4g} -> {a1:.4g} {unit}".rstrip())
+    if lines:
+        e.text(0.02, 0.98, "free parameters (start -> optimum)\n" + "\n".join(lines), transform=e.transAxes,
+               va="top", ha="left", fontsize=7, family="monospace",
+               bbox={"boxstyle": "round", "facecolor": "white", "alpha": 0.85, "edgecolor": "0.7"})
     fig.suptitle(f"{result.problem}: {result.status}, {result.iterations} iterations, {result.wall_s:.1f} s")
     if path is not None:
         save_figure(fig, path)

@@ -224,7 +224,8 @@ def load_problem_spec(ref: str | Path) -> ProblemSpec:
             raise ParameterError(f"problem file '{path}': [free] {name} must be a table {{ lower = ..., upper = ... }}")
         bad = sorted(set(spec) - {"lower", "upper", "initial"})
         if bad:
-            raise ParameterError(f"problem file '{path}': [free] {name} has unknown key(s) {', '.join(bad)}")
+            raise ParameterError(f"problem file '{path}': [free] {name} has unknown key(s) {', '.join(bad)}; "
+                                 f"allowed: lower, upper, initial (the start value)")
         k = specs[name].kind
         got = {}
         for key, default, what in (("lower", 0.0, "lower bound"), ("upper", math.inf, "upper bound"),
