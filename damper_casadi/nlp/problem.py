@@ -93,10 +93,13 @@ class FitProblem:
         Multiple shooting (interval start states are decision variables) or the reduced
         problem in the free parameters alone, one RK4 sweep with its exact adjoint gradient.
     compiled : bool or None
-        Evaluate the RK4 step and its first derivatives as generated C, compiled once with
-        the system compiler and kept in the build cache (:mod:`damper_casadi.codegen`):
-        about 8 times faster per Ipopt iteration than CasADi's virtual machine. The first
-        solve of a model pays the compilation (about 7 s for the 7DOF car), later ones load
+        Evaluate the lap as generated C, compiled once with the system compiler and kept in
+        the build cache (:mod:`damper_casadi.codegen`). Single shooting without per-sample
+        constraints runs the whole lap, its adjoint gradient (and for ``hessian="exact"`` its
+        tangent and second-order adjoint sweeps) as one C call each
+        (:mod:`damper_casadi.codegen.sweep`); otherwise the step and its derivatives are
+        compiled and composed by CasADi. The first solve of a model pays the compilation
+        (seconds for RK4, a minute or two for radau2's second derivatives), later ones load
         the cached library. ``None`` (the default) compiles when a C compiler is found and
         the lap has at least :attr:`COMPILE_FROM_STEPS` steps (see benchmarks/bench_fit.py).
     max_iter : int
