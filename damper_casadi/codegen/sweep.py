@@ -413,29 +413,45 @@ def _columns(a, rows: int, cols: int) -> np.ndarray:
     return np.asarray(a, dtype=float).reshape((rows, cols), order="F")
 
 
-class _SweepForward(ca.Callback):
+class _Derivative(ca.Callback):
+    """A derivative of :class:`SweepCallback` as a CasADi function: dense inputs and outputs
+    of the shapes :meth:`shapes` gives ((rows, columns) each)."""
+
+    def __init__(self, parent: SweepCallback, name: str, **directions):
+        ca.Callback.__init__(self)
+        self.parent = parent
+        for k, v in directions.items():
+            setattr(self, k, v)
+        self._in, self._out = self.shapes(parent.sweep)
+        self.construct(name, {"enable_fd": False})
+
+    def shapes(self, sw) -> tuple[list, list]:
+        raise NotImplementedError
+
+    def get_n_in(self):
+        return len(self._in)
+
+    def get_n_out(self):
+        return len(self._out)
+
+    def get_sparsity_in(self, i):
+        return ca.Sparsity.dense(*self._in[i])
+
+    def get_sparsity_out(self, i):
+        return ca.Sparsity.dense(*self._out[i])
+
+
+class _SweepForward(_Derivative):
     """The forward derivative of :class:`SweepCallback`: inputs (p, x0, S, x_N, dp, dx0),
     outputs (dS, dx_N); ``nfwd`` directions side by side."""
 
     def __init__(self, parent: SweepCallback, nfwd: int, name: str):
-        ca.Callback.__init__(self)
-        self.parent, self.nfwd = parent, nfwd
-        self.construct(name, {"enable_fd": False})
+        super().__init__(parent, name, nfwd=nfwd)
 
-    def get_n_in(self):
-        return 6
-
-    def get_n_out(self):
-        return 2
-
-    def get_sparsity_in(self, i):
-        sw = self.parent.sweep
-        rows = [sw.np, sw.nx, sw.nc, sw.nx, sw.np, sw.nx][i]
-        return ca.Sparsity.dense(rows, 1 if i < 4 else self.nfwd)
-
-    def get_sparsity_out(self, i):
-        sw = self.parent.sweep
-        return ca.Sparsity.dense(sw.nc if i == 0 else sw.nx, self.nfwd)
+    def shapes(self, sw):
+        f = self.nfwd
+        return ([(sw.np, 1), (sw.nx, 1), (sw.nc, 1), (sw.nx, 1), (sw.np, f), (sw.nx, f)],
+                [(sw.nc, f), (sw.nx, f)])
 
     def eval(self, arg):
         par, sw = self.parent, self.parent.sweep
@@ -448,29 +464,16 @@ class _SweepForward(ca.Callback):
         return [ca.DM(Sd), ca.DM(xNd)]
 
 
-class _SweepReverse(ca.Callback):
+class _SweepReverse(_Derivative):
     """The reverse derivative of :class:`SweepCallback`: inputs (p, x0, S, x_N, adj_S, adj_x_N),
     outputs (adj_p, adj_x0); ``nadj`` directions side by side."""
 
     def __init__(self, parent: SweepCallback, nadj: int, name: str):
-        ca.Callback.__init__(self)
-        self.parent, self.nadj = parent, nadj
-        self.construct(name, {"enable_fd": False})
+        super().__init__(parent, name, nadj=nadj)
 
-    def get_n_in(self):
-        return 6
-
-    def get_n_out(self):
-        return 2
-
-    def get_sparsity_in(self, i):
-        sw = self.parent.sweep
-        rows = [sw.np, sw.nx, sw.nc, sw.nx, sw.nc, sw.nx][i]
-        return ca.Sparsity.dense(rows, 1 if i < 4 else self.nadj)
-
-    def get_sparsity_out(self, i):
-        sw = self.parent.sweep
-        return ca.Sparsity.dense(sw.np if i == 0 else sw.nx, self.nadj)
+    def shapes(self, sw):
+        a = self.nadj
+        return ([(sw.np, 1), (sw.nx, 1), (sw.nc, 1), (sw.nx, 1), (sw.nc, a), (sw.nx, a)], [(sw.np, a), (sw.nx, a)])
 
     def eval(self, arg):
         par, sw = self.parent, self.parent.sweep
@@ -500,34 +503,21 @@ class _SweepReverse(ca.Callback):
         return cb
 
 
-class _SweepReverseForward(ca.Callback):
+class _SweepReverseForward(_Derivative):
     """Forward over reverse of :class:`SweepCallback` (Hessian-vector products): inputs the
     reverse function's six inputs, its two outputs and a forward seed of each input; outputs
     the forward derivatives of (adj_p, adj_x0). ``nadj`` reverse and ``nfwd`` forward
     directions."""
 
     def __init__(self, parent: SweepCallback, nadj: int, nfwd: int, name: str):
-        ca.Callback.__init__(self)
-        self.parent, self.nadj, self.nfwd = parent, nadj, nfwd
-        self.construct(name, {"enable_fd": False})
+        super().__init__(parent, name, nadj=nadj, nfwd=nfwd)
 
-    def get_n_in(self):
-        return 14
-
-    def get_n_out(self):
-        return 2
-
-    def get_sparsity_in(self, i):
-        sw, a, f = self.parent.sweep, self.nadj, self.nfwd
-        rows = [sw.np, sw.nx, sw.nc, sw.nx, sw.nc, sw.nx,  # nominal inputs
-                sw.np, sw.nx,  # nominal outputs
-                sw.np, sw.nx, sw.nc, sw.nx, sw.nc, sw.nx][i]  # forward seeds
-        cols = [1, 1, 1, 1, a, a, a, a, f, f, f, f, a * f, a * f][i]
-        return ca.Sparsity.dense(rows, cols)
-
-    def get_sparsity_out(self, i):
-        sw = self.parent.sweep
-        return ca.Sparsity.dense(sw.np if i == 0 else sw.nx, self.nadj * self.nfwd)
+    def shapes(self, sw):
+        a, f = self.nadj, self.nfwd
+        nominal = [(sw.np, 1), (sw.nx, 1), (sw.nc, 1), (sw.nx, 1), (sw.nc, a), (sw.nx, a)]
+        outputs = [(sw.np, a), (sw.nx, a)]
+        seeds = [(sw.np, f), (sw.nx, f), (sw.nc, f), (sw.nx, f), (sw.nc, a * f), (sw.nx, a * f)]
+        return nominal + outputs + seeds, [(sw.np, a * f), (sw.nx, a * f)]
 
     def eval(self, arg):
         par, sw, a, f = self.parent, self.parent.sweep, self.nadj, self.nfwd
