@@ -96,3 +96,30 @@ def test_the_exact_hessian_from_forward_over_adjoint_sweeps_equals_casadis():
     np.testing.assert_allclose(Hf, Hv, rtol=1e-8, atol=1e-10 * np.abs(Hv).max())
     np.testing.assert_allclose(Hf, Hf.T, rtol=1e-10, atol=1e-12 * np.abs(Hf).max())
     assert fast.sweep.second_order_calls == z.size  # one direction per free parameter
+
+
+def test_wheel_travel_constraints_take_their_jacobian_from_tangent_sweeps(pair):
+    """Per-sample constraint outputs (every spring's deflection at every sample) are kept by the
+    forward sweep and their Jacobian comes from one tangent sweep per free parameter: the same
+    constraints, Jacobian and optimum as CasADi's graph."""
+    import casadi as ca
+
+    fast, vm = pair
+    probe = dataclasses.replace(fast, wheel_travel=1.0).transcribe()  # 1 m: only to read the travel
+    g_fn = ca.Function("g", [probe.nlp["x"], probe.nlp["p"]], [probe.nlp["g"]])
+    g0 = np.array(g_fn(probe.z0, probe.parameters(fast.start_state(), 1e8))).ravel()
+    travel0 = g0[-len(probe.travel_names) * probe.N:]  # the travel block comes last
+    limit = 0.98 * float(np.max(np.abs(travel0)))  # the start's largest travel about static, a little less
+    tf = dataclasses.replace(fast, wheel_travel=limit).transcribe()
+    tv = dataclasses.replace(vm, wheel_travel=limit).transcribe()
+    assert tf.travel is not None and tv.travel is None
+    pval = tf.parameters(fast.start_state(), 1e8)
+    z = tf.z0 * 1.1
+    jac = [ca.Function("J", [t.nlp["x"], t.nlp["p"]], [t.nlp["g"], ca.jacobian(t.nlp["g"], t.nlp["x"])]) for t in (tf, tv)]
+    (gf, Jf), (gv, Jv) = [(np.array(a), np.array(b)) for a, b in (j(z, pval) for j in jac)]
+    np.testing.assert_allclose(gf, gv, rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(Jf, Jv, rtol=1e-8, atol=1e-10 * np.abs(Jv).max())
+    rf = dataclasses.replace(fast, wheel_travel=limit).solve()
+    rv = dataclasses.replace(vm, wheel_travel=limit).solve()
+    assert rf.success and rv.success
+    assert rf.objective_dW_N == pytest.approx(rv.objective_dW_N, rel=1e-7)

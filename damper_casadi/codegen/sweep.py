@@ -115,10 +115,11 @@ done:
 }
 """
 
-DRIVER_SECOND_ORDER = r"""
-/* The tangent sweep along (x0d, pd) over the states X: Xd[nx*(N+1)], Sd[nc]. */
+DRIVER_TANGENT = r"""
+/* The tangent sweep along (x0d, pd) over the states X: Xd[nx*(N+1)], Sd[nc];
+   Cd[nc*N] (if not NULL): every step's contributions' tangents. */
 int sweep_tangent(const double* X, const double* U, const double* p, double h, ll N,
-                  const double* x0d, const double* pd, double* Xd, double* Sd) {
+                  const double* x0d, const double* pd, double* Xd, double* Sd, double* Cd) {
   const ll nx = %(nx)d, nue = %(nue)d, nc = %(nc)d;
   ll sz[4];
   if (work_of(sweep_jvp_work, sz)) return 1;
@@ -136,12 +137,16 @@ int sweep_tangent(const double* X, const double* U, const double* p, double h, l
     res[0] = Xd + (k + 1) * nx; res[1] = cd;
     if (sweep_jvp(arg, res, iw, w, 0)) { flag = 3; goto done; }
     for (ll j = 0; j < nc; ++j) Sd[j] += cd[j];
+    if (Cd) memcpy(Cd + k * nc, cd, sizeof(double) * nc);
   }
 done:
   free(arg); free(res); free(iw); free(w);
   return flag;
 }
 
+"""
+
+DRIVER_ADJOINT_TANGENT = r"""
 /* Forward over adjoint: the derivative of sweep_adjoint's (lam0, gp) along the tangent Xd of
    (x0d, pd) and the seeds' own tangents (wSd, lamNd): lam0d[nx], gpd[np]. */
 int sweep_adjoint_tangent(const double* X, const double* Xd, const double* U, const double* p, double h,
@@ -188,13 +193,15 @@ class CompiledSweep:
     ``(x, ue, p, h) -> (x_next, c)`` (SX, or any function CasADi can differentiate), compiled
     into one cached library. Use :func:`compiled_sweep` to share one per process."""
 
-    def __init__(self, step: ca.Function, name: str = "sweep", adjoint: bool = True, second_order: bool = False):
+    def __init__(self, step: ca.Function, name: str = "sweep", adjoint: bool = True, second_order: bool = False,
+                 tangent: bool = False):
         if step.n_in() != 4 or step.n_out() != 2:
             raise CodegenError("a sweep step takes (x, ue, p, h) and returns (x_next, c)")
         self.nx, self.nue, self.np, self.nc = (step.size1_in(0), step.size1_in(1), step.size1_in(2),
                                                step.size1_out(1))
         self.has_adjoint = adjoint or second_order
         self.second_order = second_order
+        self.has_tangent = tangent or second_order
         adjoint = self.has_adjoint
         x, ue = ca.SX.sym("x", self.nx), ca.SX.sym("ue", self.nue)
         p, h = ca.SX.sym("p", self.np), ca.SX.sym("h")
@@ -207,16 +214,18 @@ class CompiledSweep:
             fns.append(ca.Function("sweep_vjp", [x, ue, p, h, lam, w], [vjp[: self.nx], vjp[self.nx:]],
                                    SX_OPTIONS))
             text += DRIVER_ADJOINT
-            if second_order:
+            if self.has_tangent:
                 xd, pd = ca.SX.sym("xd", self.nx), ca.SX.sym("pd", self.np)
-                lamd, wd = ca.SX.sym("lamd", self.nx), ca.SX.sym("wd", self.nc)
                 jvp = ca.jtimes(ca.vertcat(xn, c), ca.vertcat(x, p), ca.vertcat(xd, pd))
                 fns.append(ca.Function("sweep_jvp", [x, ue, p, h, xd, pd], [jvp[: self.nx], jvp[self.nx:]],
                                        SX_OPTIONS))
+                text += DRIVER_TANGENT
+            if second_order:
+                lamd, wd = ca.SX.sym("lamd", self.nx), ca.SX.sym("wd", self.nc)
                 vjp_d = ca.jtimes(vjp, ca.vertcat(x, p, lam, w), ca.vertcat(xd, pd, lamd, wd))
                 fns.append(ca.Function("sweep_vjp2", [x, ue, p, h, lam, w, xd, pd, lamd, wd],
                                        [vjp[: self.nx], vjp_d[: self.nx], vjp_d[self.nx:]], SX_OPTIONS))
-                text += DRIVER_SECOND_ORDER
+                text += DRIVER_ADJOINT_TANGENT
         driver = text % {"header": f"{name}.h", "nx": self.nx, "nue": self.nue, "nc": max(self.nc, 1),
                          "np": self.np}
         lib, self.library, self.cached = open_library(fns, name, lambda path: ctypes.CDLL(str(path)),
@@ -228,12 +237,15 @@ class CompiledSweep:
             self._adj = lib.sweep_adjoint
             self._adj.argtypes = [_dp, _dp, _dp, ctypes.c_double, ctypes.c_longlong, _dp, _dp, _dp, _dp]
             self._adj.restype = ctypes.c_int
+        if self.has_tangent:
+            self._tan = lib.sweep_tangent
+            self._tan.argtypes = [_dp, _dp, _dp, ctypes.c_double, ctypes.c_longlong, _dp, _dp, _dp, _dp, _dp]
+            self._tan.restype = ctypes.c_int
         if second_order:
-            self._tan, self._adjt = lib.sweep_tangent, lib.sweep_adjoint_tangent
-            self._tan.argtypes = [_dp, _dp, _dp, ctypes.c_double, ctypes.c_longlong, _dp, _dp, _dp, _dp]
+            self._adjt = lib.sweep_adjoint_tangent
             self._adjt.argtypes = [_dp, _dp, _dp, _dp, ctypes.c_double, ctypes.c_longlong, _dp, _dp, _dp, _dp, _dp,
                                    _dp, _dp]
-            self._tan.restype = self._adjt.restype = ctypes.c_int
+            self._adjt.restype = ctypes.c_int
         self._lib = lib
 
     def forward(self, x0, U, p, h: float, store: bool = False):
@@ -269,17 +281,21 @@ class CompiledSweep:
             raise CodegenError("sweep_adjoint failed (out of memory or a step's error flag)")
         return lam0, gp
 
-    def tangent(self, X, U, p, h: float, x0d, pd) -> tuple[np.ndarray, np.ndarray]:
-        """The states' tangents ``Xd`` (nx x N+1) and the sums' tangent along ``(x0d, pd)``."""
-        self._need_second_order()
+    def tangent(self, X, U, p, h: float, x0d, pd, store: bool = False):
+        """The states' tangents ``Xd`` (nx x N+1) and the sums' tangent along ``(x0d, pd)``;
+        with ``store`` also every step's contributions' tangents (nc x N)."""
+        if not self.has_tangent:
+            raise CodegenError("this sweep was compiled without its tangent sweep")
         U, X, p = np.asfortranarray(U, dtype=float), np.asfortranarray(X, dtype=float), np.ascontiguousarray(p, float)
         N = U.shape[1]
         x0d, pd = np.ascontiguousarray(x0d, dtype=float), np.ascontiguousarray(pd, dtype=float)
         Xd = np.empty((self.nx, N + 1), order="F")
         Sd = np.zeros(max(self.nc, 1))
-        if self._tan(_ptr(X), _ptr(U), _ptr(p), float(h), N, _ptr(x0d), _ptr(pd), _ptr(Xd), _ptr(Sd)) != 0:
+        Cd = np.empty((self.nc, N), order="F") if store else None
+        if self._tan(_ptr(X), _ptr(U), _ptr(p), float(h), N, _ptr(x0d), _ptr(pd), _ptr(Xd), _ptr(Sd),
+                     _ptr(Cd) if store else None) != 0:
             raise CodegenError("sweep_tangent failed (out of memory or a step's error flag)")
-        return Xd, Sd[: self.nc]
+        return (Xd, Sd[: self.nc], Cd) if store else (Xd, Sd[: self.nc])
 
     def adjoint_tangent(self, X, Xd, U, p, h: float, w, lamN, pd, wd, lamNd) -> tuple[np.ndarray, np.ndarray]:
         """Forward over adjoint: the tangent of :meth:`adjoint`'s ``(d/dx0, d/dp)`` along the
@@ -326,9 +342,12 @@ class SweepCallback(ca.Callback):
     The states of the last forward sweep are kept, so the gradient at the point Ipopt just
     evaluated costs one adjoint sweep."""
 
-    def __init__(self, sweep: CompiledSweep, U, h: float, name: str = "lap_sweep", threads: int = 2):
+    def __init__(self, sweep: CompiledSweep, U, h: float, name: str = "lap_sweep", threads: int = 2,
+                 store: bool = False):
         ca.Callback.__init__(self)
         self.sweep, self.U, self.h = sweep, np.asfortranarray(U, dtype=float), float(h)
+        self.store = store  # keep every step's outputs (and their tangents): see :meth:`stored`
+        self._C = None
         self.threads = max(int(threads), 1)
         self._key = None
         self._X = self._S = None
@@ -361,7 +380,9 @@ class SweepCallback(ca.Callback):
         key = self._key_of(p, x0)
         with self._lock:
             if key != self._key:
-                self._X, self._S = self.sweep.forward(x0, self.U, p, self.h)
+                out = self.sweep.forward(x0, self.U, p, self.h, store=self.store)
+                self._X, self._S = out[0], out[1]
+                self._C = out[2] if self.store else None
                 self._key = key
                 self._tangents = {}
                 self.forward_calls += 1
@@ -373,7 +394,7 @@ class SweepCallback(ca.Callback):
         key = self._key_of(pd, x0d)
         hit = self._tangents.get(key)
         if hit is None:
-            hit = self.sweep.tangent(X, self.U, p, self.h, x0d, pd)
+            hit = self.sweep.tangent(X, self.U, p, self.h, x0d, pd, store=self.store)
             with self._lock:
                 self._tangents[key] = hit
                 self.tangent_calls += 1
@@ -399,6 +420,11 @@ class SweepCallback(ca.Callback):
         cb = _SweepReverse(self, nadj, name)
         self._derivatives.append(cb)
         return cb
+
+    def stored(self, p, x0) -> np.ndarray:
+        """Every step's outputs (nc x N) at ``(p, x0)`` (``store`` sweeps)."""
+        self.states(p, x0)
+        return self._C
 
     def has_forward(self, nfwd):
         return self.sweep.second_order
@@ -529,7 +555,7 @@ class _SweepReverseForward(_Derivative):
 
         def one(k):
             j, i = divmod(k, a)  # forward direction j, reverse direction i: column j * a + i
-            Xd, _ = par.tangent(p, x0, pd[:, j], x0d[:, j])
+            Xd = par.tangent(p, x0, pd[:, j], x0d[:, j])[0]
             return sw.adjoint_tangent(X, Xd, par.U, p, par.h, wS[:, i], lN[:, i], pd[:, j], wSd[:, k], lNd[:, k])
 
         out = par.map_directions(one, a * f)
@@ -537,3 +563,65 @@ class _SweepReverseForward(_Derivative):
         gpd = np.column_stack([o[1] for o in out]) if out else np.zeros((sw.np, 0))
         gxd = np.column_stack([o[0] for o in out]) if out else np.zeros((sw.nx, 0))
         return [ca.DM(gpd), ca.DM(gxd)]
+
+
+class StoredOutputs(ca.Callback):
+    """``(p, x0) -> Y``: rows ``rows`` of every step's outputs of a ``store`` :class:`SweepCallback`
+    (per-sample constraint outputs such as the springs' deflections), with a forward derivative
+    from the tangent sweeps (one per direction: CasADi takes the Jacobian of ``len(rows) * N``
+    rows in a few free parameters in forward mode)."""
+
+    def __init__(self, parent: SweepCallback, rows, name: str = "lap_outputs"):
+        ca.Callback.__init__(self)
+        if not (parent.store and parent.sweep.has_tangent):
+            raise CodegenError("stored outputs need a sweep that keeps them and has its tangent sweep")
+        self.parent, self.rows = parent, list(rows)
+        self.N = parent.U.shape[1]
+        self._derivatives = []
+        self.construct(name, {"enable_fd": False})
+
+    def get_n_in(self):
+        return 2
+
+    def get_n_out(self):
+        return 1
+
+    def get_sparsity_in(self, i):
+        return ca.Sparsity.dense(self.parent.sweep.np if i == 0 else self.parent.sweep.nx, 1)
+
+    def get_sparsity_out(self, i):
+        return ca.Sparsity.dense(len(self.rows), self.N)
+
+    def eval(self, arg):
+        return [ca.DM(self.parent.stored(arg[0], arg[1])[self.rows, :])]
+
+    def has_forward(self, nfwd):
+        return True
+
+    def get_forward(self, nfwd, name, inames, onames, opts):
+        cb = _StoredForward(self, nfwd, name)
+        self._derivatives.append(cb)
+        return cb
+
+
+class _StoredForward(_Derivative):
+    """The forward derivative of :class:`StoredOutputs`: inputs (p, x0, Y, dp, dx0), output dY
+    (``nfwd`` directions side by side)."""
+
+    def __init__(self, outputs: StoredOutputs, nfwd: int, name: str):
+        self.outputs = outputs
+        super().__init__(outputs.parent, name, nfwd=nfwd)
+
+    def shapes(self, sw):
+        f, r, N = self.nfwd, len(self.outputs.rows), self.outputs.N
+        return [(sw.np, 1), (sw.nx, 1), (r, N), (sw.np, f), (sw.nx, f)], [(r, N * f)]
+
+    def eval(self, arg):
+        par, sw = self.parent, self.parent.sweep
+        p, x0 = np.asarray(arg[0], float).ravel(), np.asarray(arg[1], float).ravel()
+        pd, x0d = _columns(arg[3], sw.np, self.nfwd), _columns(arg[4], sw.nx, self.nfwd)
+        par.states(p, x0)
+        out = par.map_directions(lambda j: par.tangent(p, x0, pd[:, j], x0d[:, j]), self.nfwd)
+        rows = self.outputs.rows
+        Yd = np.hstack([o[2][rows, :] for o in out]) if out else np.zeros((len(rows), 0))
+        return [ca.DM(Yd)]

@@ -117,15 +117,19 @@ class Transcription:
         mode = problem.compile_mode()
         # the whole lap and its derivatives as one C call each (codegen/sweep.py): single
         # shooting without per-sample constraint outputs; second order for the exact Hessian
-        self.sweep = None
-        if mode is not False and self.single and not self.travel_names:
-            from damper_casadi.codegen.sweep import CompiledSweep, SweepCallback
+        self.sweep = self.travel = None
+        exact = problem.hessian == "exact"
+        if mode is not False and self.single and not (self.travel_names and exact):
+            from damper_casadi.codegen.sweep import CompiledSweep, StoredOutputs, SweepCallback
             from damper_casadi.errors import CodegenError
 
             try:
-                exact = problem.hessian == "exact"
-                self.sweep = SweepCallback(CompiledSweep(step, "dc_sweep2" if exact else "dc_sweep",
-                                                         second_order=exact), self.inputs_with_data()[0], self.h)
+                travel = bool(self.travel_names)  # per-sample outputs: kept, Jacobian by tangent sweeps
+                name = "dc_sweep2" if exact else "dc_sweep_t" if travel else "dc_sweep"
+                self.sweep = SweepCallback(CompiledSweep(step, name, second_order=exact, tangent=travel),
+                                           self.inputs_with_data()[0], self.h, store=travel)
+                if travel:
+                    self.travel = StoredOutputs(self.sweep, range(bo.nc, bo.nc + len(self.travel_names)))
             except CodegenError as e:
                 if mode is True:
                     raise
@@ -202,7 +206,8 @@ class Transcription:
             xs0 = initial_state(model, problem.start_values())
             y0 = np.array(dyn.outputs(xs0, np.zeros(nu), self.p_base)).ravel()
             stat = np.array([y0[dyn.output_index(nm)] for nm in self.travel_names])
-            T = Y[nc:, :] - ca.repmat(ca.DM(stat), 1, self.N)
+            T = (self.travel(pfull, x0par) if self.travel is not None else Y[nc:, :]) - \
+                ca.repmat(ca.DM(stat), 1, self.N)
             g.append(ca.vec(T))
             lim = float(problem.wheel_travel)
             lbg.append(-lim * np.ones(len(stat) * self.N))
