@@ -44,6 +44,18 @@ def one_line(e: DamperCasadiError) -> None:
     assert "\n" not in msg.strip(), f"multi-line message: {msg!r}"
 
 
+def outcome(factory, name: str, text: str, load):
+    """``load(path)`` of ``text`` written to a fresh file: its result, or None after checking
+    that the refusal is a DamperCasadiError of one line (any other exception fails the test)."""
+    f = factory.mktemp("case") / name
+    f.write_text(text, encoding="utf-8", errors="surrogatepass")
+    try:
+        return load(f)
+    except DamperCasadiError as e:
+        one_line(e)
+        return None
+
+
 # --- a small TOML writer (the test needs to write what it generates) ----------------------------
 
 def _toml_value(v) -> str:
@@ -130,14 +142,8 @@ PARAMS = _bundled("models/params/unm_fsae_2007.toml")
 def test_a_parameter_file_loads_or_is_refused_in_one_line(tmp_path_factory, data):
     from damper_casadi.catalog import Model
 
-    f = tmp_path_factory.mktemp("params") / "car.toml"
-    f.write_text(toml_text(data))
-    try:
-        m = Model.load("quarter_car_2dof", f)
-    except DamperCasadiError as e:
-        one_line(e)
-        return
-    assert all(math.isfinite(v) for v in m.values.values())
+    m = outcome(tmp_path_factory, "car.toml", toml_text(data), lambda f: Model.load("quarter_car_2dof", f))
+    assert m is None or all(math.isfinite(v) for v in m.values.values())
 
 
 PROBLEM = _bundled("problems/half4_linear.toml")
@@ -148,14 +154,8 @@ PROBLEM = _bundled("problems/half4_linear.toml")
 def test_a_problem_file_loads_or_is_refused_in_one_line(tmp_path_factory, data):
     from damper_casadi.nlp.problems import load_problem_spec
 
-    f = tmp_path_factory.mktemp("problem") / "p.toml"
-    f.write_text(toml_text(data))
-    try:
-        spec = load_problem_spec(f)
-    except DamperCasadiError as e:
-        one_line(e)
-        return
-    for name, (lo, hi, ini) in spec.free.items():
+    spec = outcome(tmp_path_factory, "p.toml", toml_text(data), load_problem_spec)
+    for name, (lo, hi, ini) in (spec.free.items() if spec is not None else ()):
         assert lo <= hi, name
 
 
@@ -168,12 +168,7 @@ SWEEP = {"sweep": {"name": "k", "problem": "half4_linear", "quick": True, "start
 def test_a_sweep_file_loads_or_is_refused_in_one_line(tmp_path_factory, data):
     from damper_casadi.nlp.sweep import load_sweep
 
-    f = tmp_path_factory.mktemp("sweep") / "s.toml"
-    f.write_text(toml_text(data))
-    try:
-        load_sweep(f)
-    except DamperCasadiError as e:
-        one_line(e)
+    outcome(tmp_path_factory, "s.toml", toml_text(data), load_sweep)
 
 
 @BUDGET
@@ -181,12 +176,7 @@ def test_a_sweep_file_loads_or_is_refused_in_one_line(tmp_path_factory, data):
 def test_any_text_as_a_problem_file_is_refused_in_one_line_or_loads(tmp_path_factory, text):
     from damper_casadi.nlp.problems import load_problem_spec
 
-    f = tmp_path_factory.mktemp("text") / "p.toml"
-    f.write_text(text, encoding="utf-8", errors="surrogatepass")
-    try:
-        load_problem_spec(f)
-    except DamperCasadiError as e:
-        one_line(e)
+    outcome(tmp_path_factory, "p.toml", text, load_problem_spec)
 
 
 # --- lap CSVs and logs ---------------------------------------------------------------------------
@@ -224,14 +214,8 @@ def lap_csv(draw) -> str:
 def test_a_lap_csv_reads_or_is_refused_in_one_line(tmp_path_factory, text):
     from damper_casadi.inputs import Lap
 
-    f = tmp_path_factory.mktemp("lap") / "lap.csv"
-    f.write_text(text, encoding="utf-8")
-    try:
-        lap = Lap.from_csv(f)
-    except DamperCasadiError as e:
-        one_line(e)
-        return
-    assert lap.n >= 2 and math.isfinite(lap.duration) and lap.duration > 0
+    lap = outcome(tmp_path_factory, "lap.csv", text, Lap.from_csv)
+    assert lap is None or (lap.n >= 2 and math.isfinite(lap.duration) and lap.duration > 0)
 
 
 LOG_UNITS = ["s", "ms", "m", "km", "m/s", "km/h", "mph", "g", "m/s^2", "deg/s", "rad/s", "deg", "", "bananas"]
@@ -270,12 +254,9 @@ def test_a_logged_run_imports_or_is_refused_in_one_line(tmp_path_factory, case, 
     from damper_casadi.inputs.telemetry import import_log, parse_column_map
 
     text, mapping, preset = case
-    f = tmp_path_factory.mktemp("log") / "log.csv"
-    f.write_text(text, encoding="utf-8")
-    try:
-        columns = parse_column_map(mapping) if mapping else None
-        log = import_log(f, columns=columns, preset=preset, dt=dt)
-    except DamperCasadiError as e:
-        one_line(e)
-        return
-    assert log.lap.n >= 2
+
+    def load(f):
+        return import_log(f, columns=parse_column_map(mapping) if mapping else None, preset=preset, dt=dt)
+
+    log = outcome(tmp_path_factory, "log.csv", text, load)
+    assert log is None or log.lap.n >= 2
