@@ -12,15 +12,26 @@ from damper_casadi.nlp.problems import build_problem, load_problem_spec
 pytestmark = pytest.mark.skipif(not have_compiler(), reason="needs a C compiler")  # CI has one (.ci/run checks)
 
 
-@pytest.fixture(scope="module", params=["rk4", "radau2"])
-def pair(request):
+def _pair(integrator: str):
     """full7_knee4 on a short lap: the compiled whole-lap sweep and CasADi's virtual machine."""
     spec = load_problem_spec("full7_knee4")
-    if request.param == "rk4":
+    if integrator == "rk4":
         spec = dataclasses.replace(spec, integrator="rk4", initial_state="rest",
                                    free={k: (lo, min(hi, 3000.0), ini) for k, (lo, hi, ini) in spec.free.items()})
     prob = build_problem(spec, quick=True)
     return dataclasses.replace(prob, compiled=True), dataclasses.replace(prob, compiled=False)
+
+
+@pytest.fixture(scope="module", params=["rk4", "radau2"])
+def pair(request):
+    return _pair(request.param)
+
+
+@pytest.fixture(scope="module")
+def rk4_pair():
+    """(the tangent sweeps are one driver for every integrator; RK4 keeps the graph's own
+    Jacobian, the reference, quick to build)"""
+    return _pair("rk4")
 
 
 def test_the_compiled_sweep_is_used_and_gives_casadis_objective_and_gradient(pair):
@@ -98,13 +109,13 @@ def test_the_exact_hessian_from_forward_over_adjoint_sweeps_equals_casadis():
     assert fast.sweep.second_order_calls == z.size  # one direction per free parameter
 
 
-def test_wheel_travel_constraints_take_their_jacobian_from_tangent_sweeps(pair):
+def test_wheel_travel_constraints_take_their_jacobian_from_tangent_sweeps(rk4_pair):
     """Per-sample constraint outputs (every spring's deflection at every sample) are kept by the
     forward sweep and their Jacobian comes from one tangent sweep per free parameter: the same
     constraints, Jacobian and optimum as CasADi's graph."""
     import casadi as ca
 
-    fast, vm = pair
+    fast, vm = rk4_pair
     probe = dataclasses.replace(fast, wheel_travel=1.0).transcribe()  # 1 m: only to read the travel
     g_fn = ca.Function("g", [probe.nlp["x"], probe.nlp["p"]], [probe.nlp["g"]])
     g0 = np.array(g_fn(probe.z0, probe.parameters(fast.start_state(), 1e8))).ravel()
