@@ -134,3 +134,30 @@ def test_wheel_travel_constraints_take_their_jacobian_from_tangent_sweeps(rk4_pa
     rv = dataclasses.replace(vm, wheel_travel=limit).solve()
     assert rf.success and rv.success
     assert rf.objective_dW_N == pytest.approx(rv.objective_dW_N, rel=1e-7)
+
+
+def test_the_tangent_sweep_of_radau2_matches_finite_differences_of_its_forward_sweep():
+    """radau2's tangent sweep (what per-sample constraints' Jacobians and the exact Hessian
+    use; RK4's is checked against CasADi's graph above) against central differences of its own
+    forward sweep."""
+    from damper_casadi.codegen.sweep import CompiledSweep
+    from damper_casadi.nlp.transcription import _step_function
+
+    fast, _ = _pair("radau2")
+    assert fast.integrator == "radau2"
+    tr = fast.transcribe()
+    sw = CompiledSweep(_step_function(fast, fast.bound_objective()), "dc_sweep_tangent_check", tangent=True)
+    U = tr.inputs_with_data()[0]
+    p = tr.p_base.copy()
+    p[tr.free_idx] = tr.scale * tr.z0
+    x0 = fast.start_state()
+    X, S = sw.forward(x0, U, p, tr.h)
+    pd = np.zeros_like(p)
+    pd[tr.free_idx[0]] = 1.0
+    Xd, Sd = sw.tangent(X, U, p, tr.h, np.zeros(sw.nx), pd)
+    eps = 1e-4 * abs(p[tr.free_idx[0]])
+    Xp, Sp = sw.forward(x0, U, p + eps * pd, tr.h)
+    Xm, Sm = sw.forward(x0, U, p - eps * pd, tr.h)
+    np.testing.assert_allclose(Sd, (Sp - Sm) / (2 * eps), rtol=1e-6)
+    fd = (Xp - Xm) / (2 * eps)
+    assert np.max(np.abs(Xd - fd)) <= 1e-6 * np.max(np.abs(fd))
