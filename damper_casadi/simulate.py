@@ -158,13 +158,12 @@ def simulate(
     if method not in (*INTEGRATORS, "cvodes"):
         raise AnalysisError(f"simulation method {method!r}: allowed {', '.join((*INTEGRATORS, 'cvodes'))}")
     if method in INTEGRATORS and compiled is not False:
-        sweep, error = _compiled_simulation(dyn, method, newton, required=compiled is True)
-        if sweep is not None:
+        sweep, _ = _compiled_simulation(dyn, method, newton, required=compiled is True)
+        if sweep is None:  # no compiler (or a failing one): the same failure would follow for the step
+            compiled = False
+        else:
             X, _, Yk = sweep.forward(x0, U[:-1].T, p, h, store=True)
-            if not np.all(np.isfinite(X)):
-                k = int(np.nonzero(~np.all(np.isfinite(X), axis=0))[0][0])
-                raise AnalysisError(f"simulation of '{model.name}' diverged at t = {lap.t[k]:.3f} s "
-                                    f"(step {h} s too long?)")
+            _check_finite(X, model, lap, h)
             y_last = np.array(dyn.outputs(X[:, -1], U[-1], p)).ravel()
             return _trajectory(model, lap, X, np.column_stack([Yk, y_last]), U, method)
     step = step_function(dyn, method, newton) if method != "cvodes" else dyn.rk4_step
@@ -188,11 +187,15 @@ def simulate(
         F = integ.mapaccum("cvodes_sim", n - 1)
         res = F(x0=x0, p=np.vstack([U[:-1].T, np.tile(p[:, None], (1, n - 1))]))
         X = np.column_stack([x0, np.array(res["xf"])])
+    _check_finite(X, model, lap, h)
+    Y = np.array(outputs.map(n)(X, U.T, p))
+    return _trajectory(model, lap, X, Y, U, method)
+
+
+def _check_finite(X, model, lap, h) -> None:
     if not np.all(np.isfinite(X)):
         k = int(np.nonzero(~np.all(np.isfinite(X), axis=0))[0][0])
         raise AnalysisError(f"simulation of '{model.name}' diverged at t = {lap.t[k]:.3f} s (step {h} s too long?)")
-    Y = np.array(outputs.map(n)(X, U.T, p))
-    return _trajectory(model, lap, X, Y, U, method)
 
 
 def _trajectory(model, lap, X, Y, U, method) -> Trajectory:

@@ -92,3 +92,22 @@ def atomic_output(path: str | Path, what: str, error: type[DamperCasadiError]):
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)
+
+
+def place_staged(staged: Path, out: Path, what: str, error: type[DamperCasadiError]) -> None:
+    """Move the files of a finished staging folder into ``out`` (the folder itself becomes
+    ``out`` when that does not exist yet). Every obstacle (a directory or device where a file
+    goes) is found before anything is replaced, so ``out`` gets all the files or none."""
+    staged, out = Path(staged), Path(out)
+    if not out.exists():
+        os.replace(staged, out)
+        return
+    files = sorted(staged.iterdir())
+    blocked = [out / f.name for f in files if (out / f.name).exists() and not (out / f.name).is_file()]
+    if blocked:
+        one = len(blocked) == 1
+        raise error(f"cannot write {what} into '{out}': {', '.join(str(b) for b in blocked)} "
+                    f"{'is not a regular file' if one else 'are not regular files'} (the {what} writes "
+                    f"{', '.join(f.name for f in files)}); remove {'it' if one else 'them'} or write elsewhere")
+    for f in files:
+        os.replace(f, out / f.name)

@@ -23,7 +23,7 @@ from damper_casadi.codegen.functions import (
     input_units, model_functions, parameter_units, problem_functions, state_units,
 )
 from damper_casadi.errors import CodegenError
-from damper_casadi.textfile import read_json
+from damper_casadi.textfile import place_staged, read_json
 
 CHECK_RTOL = 1e-12
 
@@ -279,25 +279,6 @@ def check_library(lib_path: Path, exported: list, base: dict, seed: int = 0) -> 
     return report
 
 
-def _place(tmp: Path, out: Path) -> None:
-    """Move the finished export into ``out`` (created, or its files replaced)."""
-    if not out.exists():
-        os.replace(tmp, out)
-        return
-    files = sorted(tmp.iterdir())
-    # every obstacle is found before anything is replaced: an export is placed whole or not at all
-    blocked = [out / f.name for f in files if (out / f.name).exists() and not (out / f.name).is_file()]
-    if blocked:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise CodegenError(f"cannot export into '{out}': {', '.join(str(b) for b in blocked)} "
-                           f"{'is not a regular file' if len(blocked) == 1 else 'are not regular files'} "
-                           f"(the export writes {', '.join(f.name for f in files)}); remove "
-                           f"{'it' if len(blocked) == 1 else 'them'} or export elsewhere")
-    for f in files:
-        os.replace(f, out / f.name)
-    tmp.rmdir()
-
-
 def export_c(model, out: str | Path, params=None, problem=None, lap_file=None, options=None,
              fitted=None, check: bool = False, quick: bool = False, progress=None, inputs=None) -> dict:
     """Export a model (and a problem's objective) as C into ``out``; see the module docstring.
@@ -409,7 +390,9 @@ def export_c(model, out: str | Path, params=None, problem=None, lap_file=None, o
                                    "max_abs_err": float(np.max(np.abs(final - ref))) if final is not None else None}
             (tmp / "check.json").write_text(json.dumps(rep, indent=2) + "\n")
             summary["check"] = rep
-        _place(tmp, out)
+        place_staged(tmp, out, "export", CodegenError)
+        if tmp.exists():
+            tmp.rmdir()
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise

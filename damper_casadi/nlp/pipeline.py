@@ -114,15 +114,9 @@ def run_pipeline(
     stage_dir = Path(tempfile.mkdtemp(prefix=".run_", dir=final))
     try:
         result = _run_stages(stage_dir, quick, lap_file, say, stages, compiled)
-        import os
+        from damper_casadi.textfile import place_staged
 
-        os.chmod(stage_dir, 0o755)
-        for f in sorted(stage_dir.iterdir()):
-            target = final / f.name
-            if target.exists() and not target.is_file():
-                raise DamperCasadiError(f"cannot write '{target}': it exists and is not a regular file")
-        for f in sorted(stage_dir.iterdir()):
-            os.replace(f, final / f.name)
+        place_staged(stage_dir, final, "run", DamperCasadiError)
     finally:
         shutil.rmtree(stage_dir, ignore_errors=True)
     return result

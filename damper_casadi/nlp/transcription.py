@@ -115,8 +115,9 @@ class Transcription:
         step = _step_function(problem, bo, self.travel_names)
         self.compile_error = None
         mode = problem.compile_mode()
-        # the whole lap and its derivatives as one C call each (codegen/sweep.py): single
-        # shooting without per-sample constraint outputs; second order for the exact Hessian
+        # the whole lap and its derivatives as one C call each (codegen/sweep.py) in single
+        # shooting: tangent sweeps for per-sample constraints, second order for the exact
+        # Hessian (both together keep CasADi's graph over the compiled step)
         self.sweep = self.travel = None
         exact = problem.hessian == "exact"
         if mode is not False and self.single and not (self.travel_names and exact):
