@@ -69,7 +69,10 @@ def main(argv=None) -> int:
         s = export_c("full_car_7dof", Path(tmp) / "c", options={"damper": "knee"}, lap_file=lapfile)
         log(f"export-c: {time.perf_counter() - t:.1f} s (library {'cached' if s['build']['cache_hit'] else 'built'})")
         clib = CLibrary(Path(tmp) / "c" / s["library"])
-        c_rhs, c_sim = clib.function("rhs"), clib.function("simulate")
+        c_rhs, c_sim = clib.function("damper_full_car_7dof_rhs"), clib.function("damper_full_car_7dof_simulate")
+        from damper_casadi.codegen.functions import export_parameter_vector
+
+        p_c = export_parameter_vector(model, model.values)  # the export's p: the PARAMETERS order
 
         # --- one right-hand side, called from Python ------------------------------------
         x = x0 + 1e-3
@@ -83,19 +86,19 @@ def main(argv=None) -> int:
             return np.concatenate([xv[n:], qdd])
 
         ref = np.array(dyn.rhs(x, u, p)).ravel()
-        np.testing.assert_allclose(c_rhs(x, u, p)[0].ravel(), ref, rtol=1e-12)
+        np.testing.assert_allclose(c_rhs(x, u, p_c)[0].ravel(), ref, rtol=1e-12)
         np.testing.assert_allclose(np_rhs(x, u), ref, rtol=1e-9, atol=1e-9)
         k = a.calls
-        rhs_c = best_of(lambda: [c_rhs(x, u, p) for _ in range(k)], 3) / k
+        rhs_c = best_of(lambda: [c_rhs(x, u, p_c) for _ in range(k)], 3) / k
         rhs_vm = best_of(lambda: [dyn.rhs(x, u, p) for _ in range(k)], 3) / k
         rhs_np = best_of(lambda: [np_rhs(x, u) for _ in range(k // 10)], 3) / (k // 10)
         log(f"rhs call from Python: C {rhs_c * 1e6:.2f} us, CasADi VM {rhs_vm * 1e6:.2f} us, NumPy {rhs_np * 1e6:.2f} us")
 
         # --- the whole lap ---------------------------------------------------------------
         sim_vm_fn = dyn.rk4_step.mapaccum("sim", N)
-        sim_c = best_of(lambda: c_sim(x0, U, p, h), 3)
+        sim_c = best_of(lambda: c_sim(x0, U, p_c, h), 3)
         sim_vm = best_of(lambda: sim_vm_fn(x0, U, p, h), 3)
-        Xc = c_sim(x0, U, p, h)[0]
+        Xc = c_sim(x0, U, p_c, h)[0]
         Xvm = np.array(sim_vm_fn(x0, U, p, h))
 
         def np_sim():

@@ -342,6 +342,7 @@ class Model:
         self.topology = topology
         self.parameters = parameters
         self.options = dict(options)
+        self.params_ref = parameters.name  # Model.load: the set's name or file path it was loaded from
         self.source = source or ModelSource(name=name, ref=name, path=None, parameters={},
                                             build=lambda: topology)
 
@@ -352,7 +353,11 @@ class Model:
         src = resolve_model(model)
         topology = src.make_topology(**options)
         pset = _load_set(src, params, src.required(topology, **options))
-        return cls(src.name, topology, pset, options, src)
+        m = cls(src.name, topology, pset, options, src)
+        ref = Path(str(params))
+        # how to load this set again: a bundled set's name, or a file's absolute path
+        m.params_ref = str(ref.resolve()) if str(params) not in parameter_set_names() and ref.is_file() else str(params)
+        return m
 
     @classmethod
     def cached(cls, model, params: str | Path = DEFAULT_PARAMS, **options) -> "Model":

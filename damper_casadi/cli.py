@@ -425,7 +425,7 @@ def _cmd_solve(args) -> int:
     say(f"{spec.name}: {spec.description}" if spec.description else spec.name)
     say(f"lap {problem.lap.name}: {problem.lap.duration:.1f} s at {problem.lap.dt * 1000:.3g} ms; "
         f"free {', '.join(f.name for f in problem.free)}")
-    res = problem.solve(progress=None if args.json else (lambda m: _say("  " + m)))
+    res = problem.solve(progress=lambda m: _say("  " + m))  # on stderr, also with --json
     if out is not None:
         from damper_casadi.inputs.lap import write_atomic
 
@@ -460,17 +460,39 @@ def _cmd_run(args) -> int:
     if args.json:
         print(_json_text(out["report"], indent=2))  # what report.json holds: stages, quick, lap_file
     else:
-        print(f"{'stage':<18} {'status':<18} {'objective':>22} {'iter':>5} {'wall [s]':>9}  parameters")
-        for r in rows:
-            params = ", ".join(f"{k}={v:.4g}" for k, v in r["params"].items())
-            if r["name"] == "tire_objective":
-                dw = f"{r['lateral_g']:.4f} g"
-            else:
-                dw = f"{r.get('objective', '||dW||')} {r['objective_dW_N']:.6g} {r.get('objective_unit', 'N')}"
-            print(f"{r['name']:<18} {r['status']:<18} {dw:>22} {r['iterations']:>5} {r['wall_s']:>9.1f}  {params}")
+        print(_run_table(rows))
         if args.out:
-            print(f"wrote {args.out}/report.json and one plot per stage")
-    return 0 if all(r["success"] for r in rows) else 1
+            print(f"wrote {args.out}/: report.json and, per stage, its result file <stage>.json (what 'solve "
+                  "--out' writes), a plot and a dyno table")
+    failed = [r for r in rows if not r["success"]]
+    if failed:
+        print("damper-casadi: error: " + "; ".join(f"stage {r['name']} did not converge ({r['status']})"
+                                                   for r in failed), file=sys.stderr)
+        return 1
+    return 0
+
+
+def _run_table(rows: list) -> str:
+    """The summary of ``run``: one line per stage, columns as wide as their widest entry (Ipopt's
+    longest status is 34 characters), parameters in their display units."""
+    def objective(r):
+        if r["name"] == "tire_objective":
+            return f"{r['lateral_g']:.4f} g"
+        return f"{r.get('objective', '||dW||')} {r.get('objective_value', r.get('objective_dW_N')):.6g} " \
+               f"{r.get('objective_unit', 'N')}"
+
+    def params(r):
+        disp = r.get("params_display")
+        if disp:
+            return ", ".join(f"{k}={v['value']:.4g} {v['unit']}" for k, v in disp.items())
+        return ", ".join(f"{k}={v:.4g}" for k, v in r["params"].items())
+
+    cells = [(r["name"], r["status"] + (" (polished)" if r.get("polished") else ""), objective(r),
+              str(r["iterations"]), f"{r['wall_s']:.1f}", params(r)) for r in rows]
+    head = ("stage", "status", "objective", "iter", "wall [s]", "parameters")
+    w = [max(len(head[i]), *(len(c[i]) for c in cells)) for i in range(5)]
+    fmt = lambda c: f"{c[0]:<{w[0]}}  {c[1]:<{w[1]}}  {c[2]:>{w[2]}}  {c[3]:>{w[3]}}  {c[4]:>{w[4]}}  {c[5]}"
+    return "\n".join([fmt(head)] + [fmt(c) for c in cells])
 
 
 def _cmd_export_c(args) -> int:
@@ -479,7 +501,7 @@ def _cmd_export_c(args) -> int:
     say = _say  # progress on stderr, also with --json (its JSON is on stdout)
     summary = export_c(args.model, args.out, params=args.params, problem=args.problem, lap_file=args.lap,
                        options=_parse_options(args.option), fitted=args.fitted, check=args.check, quick=args.quick,
-                       progress=say)
+                       progress=say, integrator=args.integrator)
     check = summary.get("check")
     if args.json:
         print(_json_text({"model": summary["model"], "out": summary["out"], "library": str(Path(summary["out"]) / summary["library"]),
@@ -496,7 +518,15 @@ def _cmd_export_c(args) -> int:
         if check:
             print("check (relative error against CasADi in process; pass <= 1e-12):")
             for name, r in check.items():
-                if name == "example_main":
+                if name == "reference":
+                    if "error" in r:
+                        print(f"  {'reference':<20} FAIL  {r['error']}")
+                        continue
+                    what = f"RMS error {r['max_rel_err']:.1e} of the RMS ({r['worst_state']}) over {r['window_s']:g} s" \
+                        if r["finite"] else f"the states are not finite from t = {r['first_non_finite_t_s']:.3f} s"
+                    print(f"  {'reference':<20} {'PASS' if r['pass'] else 'FAIL'}  {r['integrator']} simulation "
+                          f"against {r['reference']}: {what} (pass <= {r['rtol']:g}, finite over the lap)")
+                elif name == "example_main":
                     print(f"  {'example_main':<20} {'PASS' if r['pass'] else 'FAIL'}  final state max abs error "
                           f"{r['max_abs_err']}")
                 else:
@@ -504,7 +534,17 @@ def _cmd_export_c(args) -> int:
                           f"  ctypes {r['ctypes_rel_err']:.1e}")
     if check and not all(r["pass"] for r in check.values()):
         failed = [k for k, r in check.items() if not r["pass"]]
-        print(f"damper-casadi: error: generated code does not match CasADi: {', '.join(failed)}", file=sys.stderr)
+        if "reference" in failed:
+            r = check["reference"]
+            fix = "export the L-stable step (--integrator radau2) or drive it with a shorter step (--lap)" \
+                if r.get("integrator") == "rk4" else \
+                f"{r.get('integrator')}'s simplified Newton iterations do not converge at every step here (a knee " \
+                "damper with c2 far from c1 crossing its knee inside a step); drive it with a shorter step (--lap)"
+            print(f"damper-casadi: error: the exported simulation does not follow the reference (CVODES): {fix}",
+                  file=sys.stderr)
+        others = [k for k in failed if k != "reference"]
+        if others:
+            print(f"damper-casadi: error: generated code does not match CasADi: {', '.join(others)}", file=sys.stderr)
         return 1
     return 0
 
@@ -707,20 +747,27 @@ def build_parser() -> argparse.ArgumentParser:
 
     sp_ex = sub.add_parser("export-c", help="generated C of a model (and a problem's objective): sources, "
                                             "library, manifest, example")
-    sp_ex.add_argument("model", help="a bundled model's name (see 'damper-casadi models') or the path of a model "
-                                     ".py file (executed when loaded)")
+    sp_ex.add_argument("model", nargs="?", help="a bundled model's name (see 'damper-casadi models') or the path of a model "
+                                     ".py file (executed when loaded); optional with --problem, or with --fitted "
+                                     "(the result records its model)")
     sp_ex.add_argument("--params", metavar="NAME_OR_PATH", help="parameter set name or TOML path "
                                                                 "(default: unm_fsae_2007, or the problem's)")
     sp_ex.add_argument("--problem", metavar="PROBLEM", help="also export this fit's objective and its gradient")
-    sp_ex.add_argument("--fitted", metavar="RESULT.json", help="fix the parameters to a fitted result (the JSON "
-                                                                "of 'solve --out'); the functions then take no p")
+    sp_ex.add_argument("--fitted", metavar="RESULT.json", help="fix the parameters to a fitted result (<stage>.json "
+                                                                "of 'solve --out' or 'run --out'; it also gives the "
+                                                                "model, set, options, integrator and lap); the "
+                                                                "functions then take no p")
+    sp_ex.add_argument("--integrator", choices=["rk4", "radau2", "sdirk2"],
+                       help="the step of the exported simulation (default: the fit's or problem's, else rk4); "
+                            "checked at the exported values, refused where it would diverge")
     sp_ex.add_argument("--option", action="append", metavar="KEY=VALUE", help="model build option, repeatable")
     sp_ex.add_argument("--lap", metavar="LAP.csv", help="the lap the whole-lap simulation is sized for "
                                                         "(default: the built-in lap, or the problem's)")
     sp_ex.add_argument("--quick", action="store_true", help="size the functions for the short lap (1 s at 5 ms)")
     sp_ex.add_argument("--out", required=True, metavar="DIR", help="write the export here")
     sp_ex.add_argument("--check", action="store_true", help="compile, load through casadi.external and ctypes, "
-                                                            "compare every function with CasADi; exit 1 on mismatch")
+                                                            "compare every function with CasADi and the simulation "
+                                                            "with CVODES; exit 1 on mismatch")
     sp_ex.add_argument("--json", action="store_true", help="print JSON")
     sp_ex.set_defaults(func=_cmd_export_c)
 

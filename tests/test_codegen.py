@@ -37,11 +37,14 @@ def exports(tmp_path_factory):
 def test_round_trip_every_function(exports, name):
     s = exports[name]
     names = [f["name"] for f in s["functions"]]
-    assert names[:3] == ["rhs", "rk4_step", "outputs"] and "simulate" in names and "damper_force" in names
+    pre = f"damper_{name}_"  # every C symbol carries the model's name: two cars link into one program
+    assert names[:3] == [pre + "rhs", pre + "rk4_step", pre + "outputs"]
+    assert pre + "simulate" in names and pre + "damper_force" in names
     for fn, r in s["check"].items():
         assert r["pass"], (fn, r)
-    # each function was compared through both loaders
-    assert set(s["check"]) == set(names) | {"example_main"}
+    # each function was compared through both loaders, the simulation against CVODES too
+    assert set(s["check"]) == set(names) | {"example_main", "reference"}
+    assert s["check"]["reference"]["finite"] and s["check"]["reference"]["max_rel_err"] < 1e-2
 
 
 @pytest.mark.parametrize("name", list(MODELS))
@@ -71,7 +74,7 @@ def test_standalone_example_matches_python_simulation(exports, name):
 
 def test_manifest_names_shapes_and_units(exports):
     m = json.loads((Path(exports["full_car_7dof"]["out"]) / "manifest.json").read_text())
-    fns = {f["name"]: f for f in m["functions"]}
+    fns = {f["name"].removeprefix("damper_full_car_7dof_"): f for f in m["functions"]}
     rhs = fns["rhs"]
     assert [p["name"] for p in rhs["inputs"]] == ["x", "u", "p"]
     assert rhs["inputs"][0]["shape"] == [14, 1] and rhs["inputs"][0]["units"][:1] == ["m"]
@@ -92,7 +95,7 @@ def test_damper_force_law_in_c_matches_closed_form(exports):
     p = np.array([q["value"] for q in m["parameter_order"]])
     names = [q["name"] for q in m["parameter_order"]]
     v = np.array([-0.5, -0.02, 0.03, 0.4])
-    f = CLibrary(out / m["library"]).function("damper_force")(v, p)[0].ravel()
+    f = CLibrary(out / m["library"]).function("damper_full_car_7dof_damper_force")(v, p)[0].ravel()
     val = dict(zip(names, p))
     for i, axle in enumerate("frrf"):  # dampers lf, lr, rr, rf
         c1, c2, vt = val[f"c1{axle}"], val[f"c2{axle}"], val[f"vt{axle}"]
@@ -109,11 +112,11 @@ def test_problem_objective_and_gradient_in_c(tmp_path):
     inp = problem_inputs(prob)
     lib = CLibrary(tmp_path / "p" / s["library"])
     args = [inp[k] for k in ("theta", "U", "u_last", "x0")]
-    J = lib.function("objective")(*args)[0].item()
+    J = lib.function("damper_full_car_7dof_objective")(*args)[0].item()
     assert J == pytest.approx(prob.objective(), rel=1e-12)
-    J2, g = lib.function("objective_gradient")(*args)
+    J2, g = lib.function("damper_full_car_7dof_objective_gradient")(*args)
     assert J2.item() == pytest.approx(J, rel=1e-15)
-    obj = lib.function("objective")
+    obj = lib.function("damper_full_car_7dof_objective")
     for k, th in enumerate(inp["theta"]):
         d = 1e-5 * th
         up, dn = inp["theta"].copy(), inp["theta"].copy()
@@ -132,14 +135,14 @@ def test_fitted_parameters_are_fixed_in_the_code(tmp_path):
     s = export_c("full_car_7dof", tmp_path / "f", options={"damper": "knee"}, fitted=fit, quick=True, check=True)
     assert all(r["pass"] for r in s["check"].values())
     assert s["parameters_fixed"]
-    fns = {f["name"]: f for f in s["functions"]}
+    fns = {f["name"].removeprefix("damper_full_car_7dof_"): f for f in s["functions"]}
     assert [p["name"] for p in fns["rhs"]["inputs"]] == ["x", "u"]
     model = Model.load("full_car_7dof", damper="knee")
     vals = dict(model.values, c1f=2500.0, c2f=900.0, c1r=1800.0, c2r=700.0, vtf=0.05, vtr=0.05)
     x = np.linspace(-0.01, 0.01, 14)
     u = np.array([0.001, 0.0, -0.001, 0.002, 5.0, 1.0, 0.0])
     ref = np.array(model.dynamics.rhs(x, u, model.dynamics.parameter_vector(vals))).ravel()
-    got = CLibrary(tmp_path / "f" / s["library"]).function("rhs")(x, u)[0].ravel()
+    got = CLibrary(tmp_path / "f" / s["library"]).function("damper_full_car_7dof_rhs")(x, u)[0].ravel()
     np.testing.assert_allclose(got, ref, rtol=1e-13, atol=1e-12)
 
 

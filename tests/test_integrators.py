@@ -161,9 +161,11 @@ def test_export_c_of_an_implicit_problem(tmp_path):
     prob = _problem()
     s = export_c(prob.model, tmp_path / "c", problem=prob, check=True)
     names = [f["name"] for f in s["functions"]]
-    assert "radau2_step" in names and "rk4_step" in names
-    assert all(v["pass"] for v in s["check"].values())
-    sim = next(f for f in s["functions"] if f["name"] == "simulate")
+    pre = f"damper_{prob.model.name}_"
+    assert pre + "radau2_step" in names and pre + "rk4_step" in names
+    assert all(v["pass"] for v in s["check"].values()), s["check"]
+    assert s["check"]["reference"]["integrator"] == "radau2"  # against CVODES
+    sim = next(f for f in s["functions"] if f["name"] == pre + "simulate")
     assert sim["integrator"] == "radau2"
 
 

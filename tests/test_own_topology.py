@@ -93,7 +93,8 @@ def test_solve_export_and_sweep_through_the_cli(files, capsys, tmp_path):
     summary = json.loads(out)
     assert summary["model"] == "my_quarter"
     assert all(v["pass"] for v in summary["check"].values()), summary["check"]
-    assert set(summary["functions"]) >= {"rhs", "rk4_step", "simulate", "objective", "objective_gradient"}
+    assert set(summary["functions"]) >= {f"damper_my_quarter_{f}" for f in
+                                         ("rhs", "rk4_step", "simulate", "objective", "objective_gradient")}
     manifest = json.loads((tmp_path / "c" / "manifest.json").read_text())
     units = {p["name"]: p["unit"] for p in manifest["parameter_order"]}
     assert units["d"] == "N*s/m" and units["b"] == "kg"

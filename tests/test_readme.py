@@ -73,5 +73,5 @@ def test_your_own_topology_section_runs_as_written(tmp_path, monkeypatch, capsys
     ns: dict = {}
     exec(compile(python[1], "README: Your own topology", "exec"), ns)
     assert ns["result"].success and ns["model"].kind("c") == "damping"
-    assert json.loads((tmp_path / "quarter_inerter_c" / "check.json").read_text())["simulate"]["pass"]
+    assert json.loads((tmp_path / "quarter_inerter_c" / "check.json").read_text())["damper_quarter_inerter_simulate"]["pass"]
     assert "Solve_Succeeded" in capsys.readouterr().out  # the snippet prints the status

@@ -20,12 +20,26 @@ import numpy as np
 from damper_casadi import __version__
 from damper_casadi.codegen.build import CFLAGS, SHARED_FLAGS, compile_files, compiler, open_library
 from damper_casadi.codegen.functions import (
-    input_units, model_functions, parameter_units, problem_functions, state_units,
+    export_parameter_vector, input_units, model_functions, parameter_order, parameter_units, problem_functions,
+    state_units,
 )
 from damper_casadi.errors import CodegenError
 from damper_casadi.textfile import place_staged, read_json
 
 CHECK_RTOL = 1e-12
+#: the exported simulation against CVODES (rtol 1e-10) over the lap's first seconds: each
+#: state's RMS difference relative to that state's RMS. A step that diverges or follows the
+#: wrong dynamics is off by 1 or more; a stable step's integration error stays well inside
+#: (5 ms: 0.8 % for the bundled knee fit, 7 % for a massless node's velocity behind an inerter)
+REFERENCE_RTOL = 0.1
+REFERENCE_SECONDS = 2.0
+
+
+def _c_name(name: str) -> str:
+    """``name`` as part of a C identifier."""
+    import re
+
+    return re.sub(r"\W", "_", name)
 
 
 def _fitted_values(path: Path, model) -> dict:
@@ -52,13 +66,74 @@ def _fitted_values(path: Path, model) -> dict:
     return vals
 
 
+def fitted_provenance(path: Path) -> dict | None:
+    """What a result file records of the fit's car (``provenance``: model, set, options,
+    integrator, step, lap, problem file), or None for a result written before it did."""
+    d = read_json(path, "fitted-result file", CodegenError)
+    prov = d.get("provenance") if isinstance(d, dict) else None
+    if prov is None:
+        return None
+    if not isinstance(prov, dict) or not isinstance(prov.get("model"), str) or not isinstance(prov.get("params"), str) \
+            or not isinstance(prov.get("options", {}), dict):
+        raise CodegenError(f"fitted-result file '{path}': 'provenance' must be a table with the strings 'model' and "
+                           "'params' and the table 'options' (as 'damper-casadi solve --out' writes it)")
+    return prov
+
+
+def _from_provenance(model_ref, params, problem, lap_file, options, quick, fitted: Path):
+    """(model, params, problem, lap_file, options, quick, the fit's problem for the car's
+    integrator and inputs) completed from the fitted result's provenance; a flag that
+    contradicts it is an error naming both."""
+    prov = fitted_provenance(fitted)
+    if prov is None:
+        if model_ref is None:
+            raise CodegenError(f"fitted-result file '{fitted}' does not record its model (written by an older "
+                               "version): name the model, e.g. 'export-c full_car_7dof --problem PROBLEM --fitted "
+                               f"{fitted}', or solve it again")
+        return model_ref, params, problem, lap_file, options, quick, None
+    from damper_casadi.catalog import Model, resolve_model
+
+    where = f"fitted-result file '{fitted}'"
+    if model_ref is not None and not isinstance(model_ref, Model):
+        mine = resolve_model(model_ref)
+        theirs = resolve_model(prov["model"])
+        if mine.ref != theirs.ref and str(getattr(mine, "path", "") or "") != str(getattr(theirs, "path", "") or ""):
+            raise CodegenError(f"model '{model_ref}' conflicts with {where}, a fit of model '{prov['model']}' "
+                               "(leave the model out)")
+    if params is not None and str(params) != prov["params"] and \
+            str(Path(str(params)).resolve()) != prov["params"]:
+        raise CodegenError(f"--params {params} conflicts with {where}, fitted with the parameter set "
+                           f"'{prov['params']}' (leave --params out)")
+    rec = dict(prov.get("options") or {})
+    for k, v in (options or {}).items():
+        if k in rec and rec[k] != v:
+            raise CodegenError(f"--option {k}={v} conflicts with {where}, fitted with {k}={rec[k]!r} "
+                               "(leave --option out)")
+    fit_problem = None
+    pf = prov.get("problem_file")
+    if problem is None and isinstance(pf, str) and Path(pf).is_file():
+        fit_problem = pf
+    return (prov["model"] if not isinstance(model_ref, Model) else model_ref), None, problem, \
+        lap_file if lap_file is not None else prov.get("lap_file"), ({} if isinstance(model_ref, Model) else rec), \
+        quick or bool(prov.get("quick")), fit_problem
+
+
 def _setup(model_ref, params, problem, lap_file, options, fitted, quick, inputs=None):
-    """The model, the problem (or None), the lap and roads of the simulation, fixed values."""
+    """The model, the problem (or None), the lap and roads of the simulation, fixed values,
+    and the problem whose car and inputs the export rebuilds (a fitted result's own)."""
     from damper_casadi.catalog import DEFAULT_PARAMS, Model, resolve_model
     from damper_casadi.nlp.problem import FitProblem
     from damper_casadi.nlp.problems import build_problem, load_problem_spec, make_lap, make_roads
 
     prob = None
+    car_problem = None
+    if fitted is not None:
+        model_ref, params, problem, lap_file, options, quick, own = _from_provenance(
+            model_ref, params, problem, lap_file, options, quick, Path(fitted))
+        if own is not None:  # the fit's own problem gives the integrator, lap and roads (not exported)
+            car_problem = build_problem(load_problem_spec(own), lap_file=lap_file, quick=quick)
+    if model_ref is None and problem is None:
+        raise CodegenError("name a model (or give --problem, or --fitted with a result file that records its model)")
     if isinstance(problem, FitProblem):
         if isinstance(model_ref, Model) and problem.model is not model_ref:
             raise CodegenError(f"problem '{problem.name}' is a fit of another Model object than the one given")
@@ -67,8 +142,10 @@ def _setup(model_ref, params, problem, lap_file, options, fitted, quick, inputs=
         lap, roads = prob.fit_inputs()
     elif problem is not None:
         spec = load_problem_spec(problem)
+        if model_ref is None:
+            model_ref = spec.model
         mine = model_ref.source.ref if isinstance(model_ref, Model) else resolve_model(model_ref).ref
-        if spec.model != mine:
+        if resolve_model(spec.model).ref != mine:
             raise CodegenError(f"problem '{spec.name}' is a fit of model '{spec.model}', not '{mine}'")
         if params is not None and str(params) != spec.params:
             raise CodegenError(f"--params {params} conflicts with problem '{spec.name}', whose parameter set is "
@@ -78,6 +155,9 @@ def _setup(model_ref, params, problem, lap_file, options, fitted, quick, inputs=
         prob = build_problem(spec, lap_file=lap_file, quick=quick)
         model = prob.model
         lap, roads = prob.fit_inputs()
+    elif car_problem is not None:
+        model = car_problem.model
+        lap, roads = car_problem.fit_inputs()
     else:
         if isinstance(model_ref, Model):
             if params is not None or options:
@@ -90,13 +170,14 @@ def _setup(model_ref, params, problem, lap_file, options, fitted, quick, inputs=
     fixed = None
     if fitted is not None:
         fixed = dict(model.values)
-        if prob is not None:
-            fixed.update(prob.base_values())
+        for p in (prob, car_problem):
+            if p is not None:
+                fixed.update(p.base_values())
         fixed.update(_fitted_values(Path(fitted), model))
-    return model, prob, lap, roads, fixed
+    return model, prob, lap, roads, fixed, (prob or car_problem)
 
 
-def _example_source(lib: str, model, steps: int, fixed: bool) -> str:
+def _example_source(lib: str, model, steps: int, fixed: bool, integrator: str = "rk4") -> str:
     dyn = model.dynamics
     nx, nu, npar = dyn.nx, len(dyn.input_names), len(dyn.param_names)
     names = ", ".join(f'"{n}"' for n in dyn.state_names)
@@ -104,12 +185,14 @@ def _example_source(lib: str, model, steps: int, fixed: bool) -> str:
     p_decl = "" if fixed else f"  double p[{npar}];\n"
     p_read = "" if fixed else "  if (read_values(f, p, NP) != 0) return fail(path, \"p\");\n"
     args = "x0, U, p, &h" if not fixed else "x0, U, &h"
-    return f"""/* Generated by damper_casadi {__version__}: a whole-lap RK4 simulation of model '{model.name}'
- * ({steps} steps) through the generated function `simulate` of {lib}.h.
+    sim = f"{lib}_simulate"
+    return f"""/* Generated by damper_casadi {__version__}: a whole-lap {integrator} simulation of model '{model.name}'
+ * ({steps} steps) through the generated function `{sim}` of {lib}.h.
  *
  * Reads, from example_inputs.txt (or the file named on the command line), after any
- * leading '#' comment lines: x0 ({nx} values), {'' if fixed else f'p ({npar} values), '}h (1 value),
- * then U ({nu} values per step, one step per line, {steps} lines). Prints the final state.
+ * leading '#' comment lines: x0 ({nx} values), {'' if fixed else f'p ({npar} values, the PARAMETERS order), '}h (1 value),
+ * then U ({nu} values per step, one step per line, {steps} lines); what follows (u_last, theta
+ * for the objective functions) is not read here. Prints the final state.
  *
  *   cc -O2 example_main.c -L. -l{lib} -Wl,-rpath,'$ORIGIN' -lm -o example && ./example
  */
@@ -169,7 +252,7 @@ int main(int argc, char **argv) {{
   if (read_values(f, U, NU * NSTEPS) != 0) return fail(path, "U");
   fclose(f);
 
-  if (simulate_work(&sz_arg, &sz_res, &sz_iw, &sz_w) != 0) return 1;
+  if ({sim}_work(&sz_arg, &sz_res, &sz_iw, &sz_w) != 0) return 1;
   arg = malloc(sizeof(*arg) * (size_t)sz_arg);
   res = malloc(sizeof(*res) * (size_t)sz_res);
   iw = malloc(sizeof(casadi_int) * (size_t)(sz_iw > 0 ? sz_iw : 1));
@@ -180,13 +263,13 @@ int main(int argc, char **argv) {{
   }}
   res[0] = X;
   res[1] = Y;
-  simulate_incref();
-  mem = simulate_checkout();
-  flag = simulate(arg, res, iw, w, mem);
-  simulate_release(mem);
-  simulate_decref();
+  {sim}_incref();
+  mem = {sim}_checkout();
+  flag = {sim}(arg, res, iw, w, mem);
+  {sim}_release(mem);
+  {sim}_decref();
   if (flag != 0) {{
-    fprintf(stderr, "example: simulate returned %d\\n", flag);
+    fprintf(stderr, "example: {sim} returned %d\\n", flag);
     return 1;
   }}
   printf("final state after %ld steps of %g s:\\n", NSTEPS, h);
@@ -197,19 +280,61 @@ int main(int argc, char **argv) {{
 """
 
 
-def _write_example_inputs(path: Path, model, x0, p, h, U, fixed: bool) -> None:
+def _write_example_inputs(path: Path, model, x0, p, h, U, fixed: bool, u_last=None, theta=None,
+                          theta_names=()) -> None:
+    """Every input the exported functions take, in the order the example reads them: x0, p
+    (unless fixed), h, U; then u_last and, with a problem, theta (the objective's)."""
     dyn = model.dynamics
     lines = [f"# damper_casadi example inputs for model '{model.name}'",
              f"# x0 ({dyn.nx}): {' '.join(dyn.state_names)}"]
     if not fixed:
-        lines.append(f"# p ({len(p)}): {' '.join(dyn.param_names)}")
+        lines.append(f"# p ({len(p)}, the model's PARAMETERS order): {' '.join(parameter_order(model))}")
     lines += ["# h [s]", f"# U: {U.shape[1]} lines of {' '.join(dyn.input_names)}"]
+    if u_last is not None:
+        lines.append(f"# u_last (1 line): the inputs at the last sample, {' '.join(dyn.input_names)}")
+    if theta is not None:
+        lines.append(f"# theta (1 line): the free parameters of the objective functions, {' '.join(theta_names)}")
     body = [" ".join(f"{v:.17g}" for v in x0)]
     if not fixed:
         body.append(" ".join(f"{v:.17g}" for v in p))
     body.append(f"{h:.17g}")
     body += [" ".join(f"{v:.17g}" for v in col) for col in U.T]
+    if u_last is not None:
+        body.append(" ".join(f"{v:.17g}" for v in u_last))
+    if theta is not None:
+        body.append(" ".join(f"{v:.17g}" for v in theta))
     path.write_text("\n".join(lines + body) + "\n")
+
+
+#: a function whose work arrays exceed this many bytes is marked in the header: allocate them
+#: on the heap (as example_main.c does), not on a stack
+STACK_BYTES = 64 * 1024
+
+
+def header_comment(lib: str, exported: list) -> str:
+    """A comment for the top of ``<lib>.h``: per function, each argument's name, shape,
+    elements with their units in order, and the work-array sizes."""
+    lines = [f"/* {lib}.h -- generated by damper_casadi {__version__} (CasADi {ca.__version__}).",
+             " *",
+             " * Every function: int f(const casadi_real** arg, casadi_real** res, casadi_int* iw,",
+             " * casadi_real* w, int mem); arguments dense, column-major, SI units. Per function:", " *"]
+    for e in exported:
+        f = e.function
+        w_bytes = 8 * int(f.sz_w()) + 8 * int(f.sz_iw())
+        lines.append(f" * {e.name}: {e.description}")
+        for kind, ports in (("arg", e.inputs), ("res", e.outputs)):
+            for i, pt in enumerate(ports):
+                els = ""
+                if pt.elements:
+                    pairs = [f"{n} [{u}]" if u else n for n, u in zip(pt.elements, pt.units or ("",) * len(pt.elements))]
+                    els = ": " + ", ".join(pairs)
+                lines.append(f" *   {kind}[{i}] {pt.name} ({pt.rows}x{pt.cols}) {pt.description}{els}")
+        note = f" -- more than {STACK_BYTES // 1024} KiB: allocate on the heap" if w_bytes > STACK_BYTES else ""
+        lines.append(f" *   work: {e.name}_work gives sz_w = {int(f.sz_w())} doubles, sz_iw = {int(f.sz_iw())} "
+                     f"integers ({w_bytes} bytes){note}")
+        lines.append(" *")
+    lines.append(" */")
+    return "\n".join(lines) + "\n"
 
 
 def _makefile(lib: str) -> str:
@@ -280,7 +405,8 @@ def check_library(lib_path: Path, exported: list, base: dict, seed: int = 0) -> 
 
 
 def export_c(model, out: str | Path, params=None, problem=None, lap_file=None, options=None,
-             fitted=None, check: bool = False, quick: bool = False, progress=None, inputs=None) -> dict:
+             fitted=None, check: bool = False, quick: bool = False, progress=None, inputs=None,
+             integrator: str | None = None) -> dict:
     """Export a model (and a problem's objective) as C into ``out``; see the module docstring.
 
     ``model`` is a bundled model's name, a model file's path, or a
@@ -289,6 +415,11 @@ def export_c(model, out: str | Path, params=None, problem=None, lap_file=None, o
     ``quick`` sizes the whole-lap simulation (and a problem's objective) for the short lap
     of ``run --quick`` (1 s) instead of the built-in lap. ``inputs`` maps the model's inputs
     that do not follow the naming convention for the example's lap (without a problem).
+    ``fitted`` (a result file) fixes the parameters to the fit's and, where the result records
+    its provenance, rebuilds the fit's car: model, set, options, integrator, lap. ``integrator``
+    overrides the step of the exported simulation (default: the fit's or problem's, else RK4).
+    The step is checked at the exported values first (RK4's stability, an implicit step's
+    accuracy): an export that would diverge is refused with the fix named.
 
     Returns the export's summary (the manifest plus the check report when ``check``).
     """
@@ -300,18 +431,34 @@ def export_c(model, out: str | Path, params=None, problem=None, lap_file=None, o
         raise CodegenError(f"the folder of --out '{out}' ('{out.parent}') does not exist")
     cc = compiler()
     t0 = time.perf_counter()
-    model, prob, lap, roads, fixed = _setup(model, params, problem, lap_file, options, fitted, quick, inputs)
-    inputs = prob.inputs if prob is not None else inputs
+    model, prob, lap, roads, fixed, car = _setup(model, params, problem, lap_file, options, fitted, quick, inputs)
+    inputs = car.inputs if car is not None else inputs
     from damper_casadi.catalog import model_names
     from damper_casadi.simulate import drive_inputs, initial_state
 
     steps = lap.n - 1
-    say(f"{model.name}: functions for {steps} steps of {lap.dt * 1000:.3g} ms ({lap.name})")
-    integrator = prob.integrator if prob is not None else "rk4"
-    exported = model_functions(model, steps, fixed, integrator, prob.newton_iterations if prob is not None else 3)
+    if integrator is None:
+        integrator = car.integrator if car is not None else "rk4"
+    from damper_casadi.emit.integrators import INTEGRATORS
+
+    if integrator not in INTEGRATORS:
+        raise CodegenError(f"integrator {integrator!r}; allowed: {', '.join(INTEGRATORS)}")
+    newton = car.newton_iterations if car is not None else 3
+    how = car.initial_state if car is not None else "rest"
+    vals = dict(fixed) if fixed is not None else dict(car.base_values() if car else model.values)
+    # what the exported whole-lap simulation will do at these values: refused if it diverges
+    from damper_casadi.nlp.problem import check_step_at
+
+    say(f"checking the {integrator} step of {lap.dt * 1000:.3g} ms at the exported values")
+    check_step_at(model, vals, integrator, lap, roads, inputs=inputs, newton=newton, initial_state=how,
+                  what=f"export of model '{model.name}'", where="at the exported parameter values",
+                  rk4_fix="export the L-stable step instead (--integrator radau2, what the bundled fits use), "
+                          "or drive it with a lap of dt <= {dt}")
+    say(f"{model.name}: functions for {steps} steps of {lap.dt * 1000:.3g} ms ({lap.name}), {integrator}")
+    lib = f"damper_{_c_name(model.name)}"
+    exported = model_functions(model, steps, fixed, integrator, newton, prefix=f"{lib}_")
     if prob is not None:
-        exported += problem_functions(prob)
-    lib = f"damper_{model.name}"
+        exported += problem_functions(prob, prefix=f"{lib}_")
     say(f"generating and compiling {len(exported)} functions ({cc} {' '.join(CFLAGS)})")
     t1 = time.perf_counter()
     import ctypes
@@ -320,12 +467,13 @@ def export_c(model, out: str | Path, params=None, problem=None, lap_file=None, o
     t_build = time.perf_counter() - t1
     say(f"library {'from the build cache' if hit else 'compiled'} in {t_build:.1f} s")
 
-    vals = dict(fixed) if fixed is not None else dict(prob.base_values() if prob else model.values)
-    x0 = prob.start_state(vals) if prob is not None else initial_state(model, vals)
-    p = model.dynamics.parameter_vector(vals)
-    U = drive_inputs(model, lap, roads, inputs)[:-1].T
+    x0 = car.start_state(vals) if car is not None else initial_state(model, vals)
+    p = export_parameter_vector(model, vals)
+    Uall = drive_inputs(model, lap, roads, inputs)
+    U = Uall[:-1].T
+    nu = len(model.dynamics.input_names)
     base = {"x": x0, "x0": x0, "p": p, "h": np.array([lap.dt]), "U": U,
-            "u": np.zeros(len(model.dynamics.input_names)), "u_last": np.zeros(len(model.dynamics.input_names))}
+            "u": Uall[0] if Uall.shape[0] else np.zeros(nu), "u_last": Uall[-1]}
     if prob is not None:  # the free parameters at the problem's start (or the fitted values)
         start = {**prob.start_values(), **(fixed or {})}
         base["theta"] = np.array([start[f.name] for f in prob.free])
@@ -334,10 +482,12 @@ def export_c(model, out: str | Path, params=None, problem=None, lap_file=None, o
     try:
         os.chmod(tmp, 0o755)
         shutil.copyfile(cached_lib.with_suffix(".c"), tmp / f"{lib}.c")
-        shutil.copyfile(cached_lib.with_suffix(".h"), tmp / f"{lib}.h")
+        (tmp / f"{lib}.h").write_text(header_comment(lib, exported) + cached_lib.with_suffix(".h").read_text())
         shutil.copyfile(cached_lib, tmp / f"lib{lib}.so")
-        (tmp / "example_main.c").write_text(_example_source(lib, model, steps, fixed is not None))
-        _write_example_inputs(tmp / "example_inputs.txt", model, x0, p, lap.dt, U, fixed is not None)
+        (tmp / "example_main.c").write_text(_example_source(lib, model, steps, fixed is not None, integrator))
+        _write_example_inputs(tmp / "example_inputs.txt", model, x0, p, lap.dt, U, fixed is not None,
+                              u_last=base["u_last"], theta=base.get("theta"),
+                              theta_names=[f.name for f in prob.free] if prob is not None else ())
         (tmp / "Makefile").write_text(_makefile(lib))
         compile_files([tmp / "example_main.c"], tmp / "example", shared=False,
                       libs=(f"-L{tmp}", f"-l{lib}", "-Wl,-rpath,$ORIGIN"))
@@ -352,11 +502,14 @@ def export_c(model, out: str | Path, params=None, problem=None, lap_file=None, o
             "parameters_fixed": fixed is not None,
             "fitted_result": str(fitted) if fitted is not None else None,
             "problem": prob.name if prob is not None else None,
+            "integrator": integrator,
+            "newton_iterations": newton if integrator != "rk4" else None,
+            "symbol_prefix": f"{lib}_",
             "state_order": [{"name": n, "unit": u} for n, u in zip(dyn.state_names, state_units(model))],
             "input_order": [{"name": n, "unit": u} for n, u in zip(dyn.input_names, input_units(model))],
             "parameter_order": [{"name": n, "unit": u, "value": float(v), "kind": model.specs[n].kind,
                                  "description": model.specs[n].description}
-                                for n, u, v in zip(dyn.param_names, parameter_units(model), p)],
+                                for n, u, v in zip(parameter_order(model), parameter_units(model), p)],
             "model_source": str(model.source.path) if model.source.path else (
                 "bundled" if model.source.bundled and model.name in model_names() else "Model.from_topology"),
             "output_order": [{"name": n, "unit": u} for n, u in zip(dyn.output_names, dyn.output_units)],
@@ -382,12 +535,16 @@ def export_c(model, out: str | Path, params=None, problem=None, lap_file=None, o
             run = subprocess.run([str(tmp / "example"), str(tmp / "example_inputs.txt")], capture_output=True,
                                  text=True, cwd=tmp)
             final = _example_final_state(run.stdout)
-            sim = [e for e in exported if e.name == "simulate"][0]
-            ref = np.array(sim.function.call([ca.DM(base[pt.name]) for pt in sim.inputs])[0])[:, -1]
+            sim = [e for e in exported if e.name == f"{lib}_simulate"][0]
+            X_all = np.array(sim.function.call([ca.DM(base[pt.name]) for pt in sim.inputs])[0])
+            ref = X_all[:, -1]
             ok = run.returncode == 0 and final is not None and \
                 float(np.max(np.abs(final - ref))) <= CHECK_RTOL * max(float(np.max(np.abs(ref))), 1e-300)
             rep["example_main"] = {"returncode": run.returncode, "pass": bool(ok),
                                    "max_abs_err": float(np.max(np.abs(final - ref))) if final is not None else None}
+            say(f"checking the exported simulation against CVODES (rtol 1e-10) over the first "
+                f"{min(REFERENCE_SECONDS, lap.duration):g} s, and its whole lap for finite states")
+            rep["reference"] = reference_check(model, lap, roads, vals, x0, X_all, inputs, integrator)
             (tmp / "check.json").write_text(json.dumps(rep, indent=2) + "\n")
             summary["check"] = rep
         place_staged(tmp, out, "export", CodegenError)
@@ -399,6 +556,37 @@ def export_c(model, out: str | Path, params=None, problem=None, lap_file=None, o
     summary["out"] = str(out)
     summary["wall_s"] = time.perf_counter() - t0
     return summary
+
+
+def reference_check(model, lap, roads, values: dict, x0, X, inputs, integrator: str) -> dict:
+    """The exported whole-lap simulation's states ``X`` (nx x steps) against an independent
+    reference: finite over the whole lap, and within :data:`REFERENCE_RTOL` of CVODES (rtol
+    1e-10) over the first :data:`REFERENCE_SECONDS` (each state's RMS difference over that
+    state's RMS)."""
+    from damper_casadi.errors import DamperCasadiError
+    from damper_casadi.simulate import simulate
+
+    finite = bool(np.all(np.isfinite(X)))
+    first_bad = None
+    if not finite:
+        k = int(np.nonzero(~np.all(np.isfinite(X), axis=0))[0][0])
+        first_bad = float(lap.t[k + 1])
+    n = min(int(round(REFERENCE_SECONDS / lap.dt)) + 1, lap.n)
+    win = lap.window(0.0, lap.t[n - 1])
+    try:
+        cv = simulate(model, win, None if roads is None else roads.head(n), values, method="cvodes", x0=x0,
+                      inputs=inputs).x[1:].T  # the states after each step, as X
+    except DamperCasadiError as e:
+        return {"finite": finite, "pass": False, "error": str(e), "integrator": integrator}
+    ours = X[:, : cv.shape[1]]
+    scale = np.maximum(np.linalg.norm(cv, axis=1), 1e-12)
+    err = np.linalg.norm(ours - cv, axis=1) / scale if finite else np.full(cv.shape[0], np.inf)
+    worst = int(np.argmax(err))
+    rel = float(err[worst])
+    return {"finite": finite, "first_non_finite_t_s": first_bad, "window_s": float(win.duration),
+            "integrator": integrator, "reference": "cvodes rtol 1e-10", "max_rel_err": rel,
+            "worst_state": model.dynamics.state_names[worst], "rtol": REFERENCE_RTOL,
+            "pass": bool(finite and rel <= REFERENCE_RTOL)}
 
 
 def _example_final_state(stdout: str) -> np.ndarray | None:

@@ -65,11 +65,27 @@ class Exported:
         return d
 
 
+def parameter_order(model) -> tuple[str, ...]:
+    """The order of the exported parameter vector ``p``: the model's ``PARAMETERS`` (as its
+    file lists them), then any others the equations use; the equations' own order is
+    alphabetical, which no user reads a table in."""
+    used = set(model.dynamics.param_names)
+    declared = [n for n in getattr(model.source, "parameters", {}) if n in used]
+    return tuple(declared + [n for n in model.dynamics.param_names if n not in declared])
+
+
+def export_parameter_vector(model, values: dict) -> np.ndarray:
+    """``values`` (SI, by name) as the exported ``p``, in :func:`parameter_order`."""
+    vals = dict(model.values)
+    vals.update(values)
+    return np.array([float(vals[n]) for n in parameter_order(model)])
+
+
 def parameter_units(model) -> tuple[str, ...]:
-    """SI unit of each parameter in the emitted order ('' when the model does not say)."""
+    """SI unit of each parameter in the exported order ('' when the model does not say)."""
     specs = model.specs
     return tuple(specs[n].si_unit if n in specs and specs[n].kind != "unspecified" else ""
-                 for n in model.dynamics.param_names)
+                 for n in parameter_order(model))
 
 
 def state_units(model) -> tuple[str, ...]:
@@ -90,25 +106,30 @@ def _ports(model, fixed: bool):
     nx, nu, npar = dyn.nx, len(dyn.input_names), len(dyn.param_names)
     X = Port("x", nx, 1, "state [q; qd]", dyn.state_names, state_units(model))
     U = Port("u", nu, 1, "inputs, held over the step", dyn.input_names, input_units(model))
-    P = Port("p", npar, 1, "model parameters", dyn.param_names, parameter_units(model))
+    P = Port("p", npar, 1, "model parameters (the model's PARAMETERS order)", parameter_order(model),
+             parameter_units(model))
     return X, U, (None if fixed else P)
 
 
 def model_functions(model, steps: int, fixed_values: dict | None = None, integrator: str = "rk4",
-                    newton: int = 3) -> list[Exported]:
-    """The model's ODE right-hand side, RK4 step, outputs, damper force law and a whole-lap
-    simulation of ``steps`` RK4 steps.
+                    newton: int = 3, prefix: str = "") -> list[Exported]:
+    """The model's ODE right-hand side, RK4 step (and the implicit step when ``integrator``
+    is one), outputs, damper force law and a whole-lap simulation of ``steps`` steps.
 
     With ``fixed_values`` (a full parameter set in SI, e.g. the model's with a fitted
-    damper) the parameters are constants in the code and no function takes ``p``.
+    damper) the parameters are constants in the code and no function takes ``p``; otherwise
+    ``p`` is in :func:`parameter_order`. Every function's C name starts with ``prefix`` (the
+    export uses ``damper_<model>_``, so two exported cars link into one program).
     """
     dyn = model.dynamics
     nx, nu, npar, ny = dyn.nx, len(dyn.input_names), len(dyn.param_names), len(dyn.output_names)
     fixed = fixed_values is not None
     Xp, Up, Pp = _ports(model, fixed)
     x, u, h = ca.SX.sym("x", nx), ca.SX.sym("u", nu), ca.SX.sym("h")
-    p_sym = ca.SX.sym("p", npar)
-    p = ca.DM(dyn.parameter_vector(fixed_values)) if fixed else p_sym
+    p_sym = ca.SX.sym("p", npar)  # in parameter_order; the equations take dyn.param_names' order
+    order = parameter_order(model)
+    p_eq = ca.vertcat(*[p_sym[order.index(n)] for n in dyn.param_names])
+    p = ca.DM(dyn.parameter_vector(fixed_values)) if fixed else p_eq
     pin = [] if fixed else [p_sym]
     pnames = [] if fixed else ["p"]
     pports = () if fixed else (Pp,)
@@ -118,7 +139,7 @@ def model_functions(model, steps: int, fixed_values: dict | None = None, integra
     XD = Port("xdot", nx, 1, "state derivative", dyn.state_names, tuple(f"({s})/s" for s in state_units(model)))
 
     def fn(name, ins, in_names, outs, out_names):
-        return ca.Function(name, ins, [ca.densify(o) for o in outs], in_names, out_names, SX_OPTIONS)
+        return ca.Function(prefix + name, ins, [ca.densify(o) for o in outs], in_names, out_names, SX_OPTIONS)
 
     out = []
     rhs = fn("rhs", [x, u, *pin], ["x", "u", *pnames], [dyn.rhs(x, u, p)], ["xdot"])
@@ -157,15 +178,16 @@ def model_functions(model, steps: int, fixed_values: dict | None = None, integra
                             {"laws": {d.name: type(d.law).__name__ for d in ds}}))
 
     # whole lap: the step and the outputs at each step's start, accumulated over N steps
-    so = ca.Function("step_outputs", [x, u, p_sym, h], [advance(x, u, p_sym, h), dyn.outputs(x, u, p_sym)],
+    so = ca.Function("step_outputs", [x, u, p_sym, h], [advance(x, u, p_eq, h), dyn.outputs(x, u, p_eq)],
                      SX_OPTIONS)
     acc = so.mapaccum("lap", steps)
     x0 = ca.MX.sym("x0", nx)
     Um = ca.MX.sym("U", nu, steps)
     pm = ca.MX.sym("p", npar)
     hm = ca.MX.sym("h")
-    Xs, Ys = acc(x0, Um, ca.MX(p) if fixed else pm, hm)
-    sim = ca.Function("simulate", [x0, Um, *([] if fixed else [pm]), hm], [Xs, Ys],
+    p_fixed = ca.DM(export_parameter_vector(model, fixed_values)) if fixed else None
+    Xs, Ys = acc(x0, Um, ca.MX(p_fixed) if fixed else pm, hm)
+    sim = ca.Function(prefix + "simulate", [x0, Um, *([] if fixed else [pm]), hm], [Xs, Ys],
                       ["x0", "U", *pnames, "h"], ["X", "Y"])
     out.append(Exported(
         sim, f"whole-lap {integrator} simulation of {steps} steps: X[:, k] is the state after step k, Y[:, k] "
@@ -179,7 +201,7 @@ def model_functions(model, steps: int, fixed_values: dict | None = None, integra
     return out
 
 
-def problem_functions(problem) -> list[Exported]:
+def problem_functions(problem, prefix: str = "") -> list[Exported]:
     """The fit's objective over the problem's lap (the thesis's ||dW||, Eq. 4.11, by
     default; any objective's reported value otherwise) and its exact gradient with respect
     to the free parameters, the other parameters fixed at the problem's values. The
@@ -213,8 +235,8 @@ def problem_functions(problem) -> list[Exported]:
            Port("u_last", nu, 1, "inputs at the last sample", dyn.input_names, input_units(problem.model)),
            Port("x0", nx, 1, "initial state (static equilibrium)", dyn.state_names, state_units(problem.model)))
     in_names = ["theta", "U", "u_last", "x0"]
-    obj = ca.Function("objective", [theta, U, ulast, x0], [value], in_names, [out_name])
-    grad = ca.Function("objective_gradient", [theta, U, ulast, x0], [value, ca.densify(ca.gradient(value, theta))],
+    obj = ca.Function(prefix + "objective", [theta, U, ulast, x0], [value], in_names, [out_name])
+    grad = ca.Function(prefix + "objective_gradient", [theta, U, ulast, x0], [value, ca.densify(ca.gradient(value, theta))],
                        in_names, [out_name, "gradient"])
     extra = {"problem": problem.name, "steps": N, "dt_s": lap.dt, "objective": bound.label,
              "objective_sense": "min" if bound.sense > 0 else "max",

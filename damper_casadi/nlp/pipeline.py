@@ -89,7 +89,8 @@ def run_pipeline(
 ) -> dict:
     """Run the method; returns ``{"stages": [...], "results": {name: FitResult}, "tire": TireOptimum}``.
 
-    With ``out_dir``, writes ``report.json``, one plot and one damper table per stage there,
+    With ``out_dir``, writes ``report.json`` and, per stage, its result file ``<stage>.json``
+    (what ``solve --out`` writes), a plot and a damper table there,
     all at once when the run is done (an interrupted or failed run changes nothing there).
     """
     say = progress or (lambda s: None)
@@ -169,12 +170,19 @@ def _run_stages(out, quick, lap_file, say, stages, compiled) -> dict:
                      "objective_dW_N": res.objective_dW_N, "initial_objective_dW_N": res.initial_objective_dW_N,
                      "objective": res.objective_output, "objective_unit": res.objective_unit,
                      "terms": dict(res.terms), "initial_terms": dict(res.initial_terms),
-                     "params": dict(res.params), "iterations": res.iterations, "wall_s": res.wall_s})
+                     "params": dict(res.params),
+                     "params_display": {k: {"value": v[0], "unit": v[1]} for k, v in res.params_display.items()},
+                     "polished": "polish" in res.options,
+                     "iterations": res.iterations, "wall_s": res.wall_s})
         for line in stage_table(res).splitlines():
             say("    " + line)
         if out is not None:
+            from damper_casadi.inputs.lap import write_atomic
             from damper_casadi.plotting import _plt
 
+            # the stage's result file, as 'solve --out' writes it: what damper-table and
+            # export-c --fitted read
+            write_atomic(out / f"{stage}.json", json.dumps(res.to_dict(), indent=2))
             _plt().close(res.plot(out / f"{stage}.png"))
             from damper_casadi.nlp.dyno import write_result_table
 

@@ -17,6 +17,13 @@ from damper_casadi.inputs.roads import WheelRoads
 from damper_casadi.nlp.result import LBF_S_PER_IN, FitResult, SolveError, display_value  # noqa: F401 (re-exported)
 
 
+#: Ipopt statuses after which an L-BFGS solve is polished with the exact Hessian (``polish``):
+#: stops near an optimum that a Newton step finishes, not failures of the problem itself
+POLISH_STATUSES = ("Solved_To_Acceptable_Level", "Maximum_Iterations_Exceeded", "Search_Direction_Becomes_Too_Small",
+                   "Restoration_Failed", "Error_In_Step_Computation", "Maximum_CpuTime_Exceeded",
+                   "Maximum_WallTime_Exceeded")
+
+
 @dataclass(frozen=True)
 class FreeParameter:
     """A parameter the fit chooses.
@@ -105,6 +112,19 @@ class FitProblem:
     max_iter : int
     tol : float
         Ipopt's tolerance on the scaled NLP.
+    polish : bool
+        When an L-BFGS solve stops short of ``Solve_Succeeded`` (at Ipopt's acceptable level,
+        out of iterations, a search direction too small), re-solve from its last iterate with
+        the exact Hessian (:data:`POLISH_STATUSES`): L-BFGS's stop on a short lap depends on
+        the last bits of the arithmetic, Newton's from near the optimum does not. The result
+        says so (``options["polish"]``).
+    origin : dict
+        Where the problem came from (set by the problem-file reader: ``problem``,
+        ``problem_file``, ``lap_file``, ``quick``); recorded in results with
+        :meth:`provenance`.
+    threads : int
+        Threads for the directions of a compiled sweep's derivatives (the exact Hessian's one
+        per free parameter, an epsilon constraint's rows); 1 or 2 give the same numbers.
     """
 
     name: str
@@ -132,6 +152,9 @@ class FitProblem:
     settle: float = 0.0
     ipopt_options: tuple = ()
     damper_constraints: object = None
+    polish: bool = True
+    threads: int = 2
+    origin: dict = field(default_factory=dict)
     _cache: dict = field(default_factory=dict, init=False, compare=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -199,6 +222,8 @@ class FitProblem:
                                     f"than the lap ({self.lap.duration:g} s): nothing would be left to optimise")
         if self.hessian not in ("limited-memory", "exact"):
             raise DamperCasadiError(f"problem '{self.name}': hessian={self.hessian!r}; allowed: limited-memory, exact")
+        if isinstance(self.threads, bool) or not isinstance(self.threads, int) or self.threads < 1:
+            raise DamperCasadiError(f"problem '{self.name}': threads = {self.threads!r} must be a whole number >= 1")
         self.check_step()
         if self.lap.n <= self.steps_per_interval:
             raise DamperCasadiError(
@@ -209,11 +234,6 @@ class FitProblem:
 
     #: laps of at least this many RK4 steps are solved with the compiled step by default
     COMPILE_FROM_STEPS = 4000
-
-    #: RK4 keeps every mode qualitatively right (decaying, |R(h lambda)| < 0.3) for
-    #: |lambda| h <= 1.5; near 2.8 it stops damping at all, and an optimiser then exploits
-    #: the integration error (a 2DOF roll fit once "found" a 500-fold lower ||dW|| there).
-    MAX_LAMBDA_H = 1.5
 
     def ordered_pairs(self) -> list[tuple[str, str]]:
         """The ``(lo, hi)`` pairs of ``c2_le_c1`` (each knee law's ``(c2, c1)``, read from the
@@ -226,14 +246,6 @@ class FitProblem:
         from damper_casadi.analysis.linear import state_space
 
         return float(np.max(np.abs(np.linalg.eigvals(state_space(self.model, values).A))))
-
-    #: an implicit step must resolve every oscillatory mode: |lambda| h below this for each
-    #: pole whose damping ratio is under 0.9 (over-damped poles the L-stable step damps out,
-    #: as the physics does, whatever their speed)
-    MAX_OSCILLATORY_LAMBDA_H = 1.0
-    #: ... and the norm of the objective's output over a short window at h and h/2 must agree
-    #: to this (relative)
-    STEP_HALVING_RTOL = 1e-3
 
     def stiffest_values(self) -> dict:
         """The start values with every free damping at its upper bound and every free
@@ -254,62 +266,14 @@ class FitProblem:
     def check_step(self) -> None:
         """Refuse bounds under which the step would misrepresent the dynamics: for RK4 its
         stability at the fastest mode; for an implicit method its accuracy on the oscillatory
-        modes, and a window of the lap integrated at h and h/2."""
-        if self.integrator != "rk4":
-            return self._check_implicit_step()
-        vals = self.stiffest_values()
-        lam = self.fastest_mode(vals)
-        h = self.lap.dt
-        if lam * h > self.MAX_LAMBDA_H:
-            raise DamperCasadiError(
-                f"problem '{self.name}': at the upper damping bounds the fastest mode has |lambda| = {lam:.4g} 1/s, "
-                f"too fast for the RK4 step of {h * 1000:.3g} ms (|lambda| h = {lam * h:.2f} > {self.MAX_LAMBDA_H}); "
-                f"lower the damping bounds or use dt <= {self.MAX_LAMBDA_H / lam * 1000:.3g} ms"
-            )
-
-    def _check_implicit_step(self) -> None:
-        from damper_casadi.analysis.linear import state_space
-        from damper_casadi.simulate import simulate
-
-        vals = self.stiffest_values()
-        lam = np.linalg.eigvals(state_space(self.model, vals).A)
-        h = self.lap.dt
-        zeta = -lam.real / np.maximum(np.abs(lam), 1e-300)
-        osc = lam[(zeta < 0.9) & (np.abs(lam.imag) > 0)]
-        if osc.size and np.max(np.abs(osc)) * h > self.MAX_OSCILLATORY_LAMBDA_H:
-            w = float(np.max(np.abs(osc)))
-            raise DamperCasadiError(
-                f"problem '{self.name}': at the stiffest bounds a mode oscillates at {w / (2 * np.pi):.3g} Hz "
-                f"(|lambda| = {w:.4g} 1/s), too fast for a {h * 1000:.3g} ms step of {self.integrator} to follow "
-                f"(|lambda| h = {w * h:.2f} > {self.MAX_OSCILLATORY_LAMBDA_H}); use dt <= "
-                f"{self.MAX_OSCILLATORY_LAMBDA_H / w * 1000:.3g} ms"
-            )
-        # one window at h and at h/2
-        lap, roads = self.fit_inputs()
-        t_end = min(lap.duration, 1.0)
-        n = int(round(t_end / h)) + 1
-        win = lap.window(0.0, lap.t[n - 1])
-        r_win = None if roads is None else roads.head(n)
-        half, r_half = _halved(win, r_win)
-        out = self.objective_output or "dW"
-        if out not in self.model.dynamics.output_names:
-            out = self.model.dynamics.output_names[0]
-        kw = dict(method=self.integrator, newton=self.newton_iterations, inputs=self.inputs, initial=self.initial_state)
-        try:
-            a = simulate(self.model, win, r_win, vals, **kw).output(out)
-            b = simulate(self.model, half, r_half, vals, **kw).output(out)[::2][: a.size]
-        except DamperCasadiError as e:
-            raise DamperCasadiError(f"problem '{self.name}': the {self.integrator} step of {h * 1000:.3g} ms fails "
-                                    f"at the stiffest bounds: {e}") from None
-        # the objective's measure: the output's norm over the window (the states may differ more
-        # where they matter less, e.g. a wheel's phase in a road bump)
-        rel = float(abs(np.linalg.norm(a) - np.linalg.norm(b)) / max(np.linalg.norm(b), 1e-300))
-        if not rel <= self.STEP_HALVING_RTOL:
-            raise DamperCasadiError(
-                f"problem '{self.name}': the {self.integrator} step of {h * 1000:.3g} ms is not accurate at the stiffest "
-                f"bounds: the first {t_end:g} s at h and h/2 differ by {rel:.2g} (relative, ||{out}||; allowed "
-                f"{self.STEP_HALVING_RTOL:g}); use a shorter dt"
-            )
+        modes, and a window of the lap integrated at h and h/2 (:func:`check_step_at`)."""
+        # (a lap shorter than one interval is refused after this check, by name)
+        lap, roads = self.fit_inputs() if self.lap.n > self.steps_per_interval else (self.lap, self.roads)
+        check_step_at(self.model, self.stiffest_values(), self.integrator, lap, roads, inputs=self.inputs,
+                      newton=self.newton_iterations, initial_state=self.initial_state,
+                      output=self.objective_output, what=f"problem '{self.name}'", where="at the upper damping bounds",
+                      rk4_fix="use the L-stable integrator (integrator = \"radau2\" in [solver], the default of problem "
+                              "files), lower the damping bounds, or use dt <= {dt}")
 
     def start_state(self, values: dict | None = None):
         """The initial state at ``values`` (start values by default): the equilibrium under the
@@ -357,6 +321,22 @@ class FitProblem:
         lap, roads = self.fit_inputs()
         return simulate(self.model, lap, roads, vals, method=self.integrator, compiled=self.compile_mode(),
                         inputs=self.inputs, newton=self.newton_iterations, initial=self.initial_state)
+
+    def provenance(self) -> dict:
+        """What rebuilds this fit's car and inputs: the model reference, parameter set and
+        build options, integrator, step, start, lap and the problem file (a result file records
+        it, so ``export-c --fitted RESULT.json`` needs nothing else)."""
+        from pathlib import Path
+
+        m = self.model
+        lap, _ = self.fit_inputs()
+        ref = str(Path(m.source.path).resolve()) if getattr(m.source, "path", None) else m.source.ref
+        return {"model": ref, "params": getattr(m, "params_ref", m.parameters.name), "options": dict(m.options),
+                "integrator": self.integrator, "newton_iterations": self.newton_iterations, "dt_s": lap.dt,
+                "initial_state": self.initial_state,
+                "lap": {"name": lap.name, "source": lap.source, "duration_s": lap.duration, "samples": lap.n},
+                "problem": self.origin.get("problem", self.name), "problem_file": self.origin.get("problem_file"),
+                "lap_file": self.origin.get("lap_file"), "quick": bool(self.origin.get("quick", False))}
 
     def compile_mode(self) -> bool | None:
         """``True``: the RK4 step runs as compiled C, failures raise; ``None``: compiled when
@@ -443,9 +423,120 @@ class FitProblem:
         ``success=False`` with Ipopt's status and the last iterate (or raises
         :class:`SolveError` with ``raise_on_failure``)."""
         tr = self.transcribe()
-        return tr.solve(progress=progress, raise_on_failure=raise_on_failure)
+        res = tr.solve(progress=progress, raise_on_failure=False)
+        if self.polish and self.hessian != "exact" and res.status in POLISH_STATUSES and \
+                all(math.isfinite(v) for v in res.params.values()):
+            res = self._polish(res, progress)
+        if not res.success and raise_on_failure:
+            raise SolveError(f"problem '{self.name}': Ipopt did not converge ({res.status}) after {res.iterations} "
+                             f"iterations; last iterate {res.params}", res)
+        return res
+
+    def _polish(self, first: FitResult, progress) -> FitResult:
+        """The exact-Hessian re-solve from an L-BFGS stop's last iterate (see ``polish``): the
+        same objective (its terms' scales are the original start's), the start moved to the
+        last iterate; the result keeps the original start and counts both solves."""
+        import dataclasses
+
+        if progress is not None:
+            progress(f"L-BFGS stopped with {first.status} after {first.iterations} iterations: "
+                     "polishing from its last iterate with the exact Hessian")
+        free = tuple(dataclasses.replace(f, initial=min(max(first.params[f.name], f.lower), f.upper))
+                     for f in self.free)
+        # a start already near the optimum: a small barrier parameter and bound push keep the
+        # interior point from first walking away from it
+        opts = dict(self.ipopt_options)
+        opts.setdefault("mu_init", 1e-6)
+        opts.setdefault("bound_push", 1e-8)
+        opts.setdefault("bound_frac", 1e-8)
+        second = dataclasses.replace(self, free=free, hessian="exact", polish=False, ipopt_options=tuple(opts.items()))
+        second._cache["scales"] = list(self.start_scales())  # the same weighted objective
+        res = second.transcribe().solve(progress=progress, raise_on_failure=False)
+        res.initial_params = dict(first.initial_params)
+        res.initial_objective_dW_N = first.initial_objective_dW_N
+        res.initial_terms = dict(first.initial_terms)
+        res.initial_trajectory = first.initial_trajectory
+        for label, sig in res.term_signals.items():
+            if label in first.term_signals:
+                sig["initial"] = first.term_signals[label]["initial"]
+        res.options["polish"] = {"first_hessian": self.hessian, "first_status": first.status,
+                                 "first_iterations": first.iterations, "first_objective": first.objective_dW_N,
+                                 "polish_iterations": res.iterations, "polish_status": res.status}
+        res.options["hessian"] = f"{self.hessian}, polished exact"
+        res.iterations += first.iterations
+        res.wall_s += first.wall_s
+        res.timings = {**{f"first_{k}": v for k, v in first.timings.items()}, **res.timings}
+        return res
 
 
+
+
+#: RK4 keeps every mode qualitatively right (decaying, |R(h lambda)| < 0.3) for |lambda| h <=
+#: 1.5; near 2.8 it stops damping at all, and an optimiser then exploits the integration error
+#: (a 2DOF roll fit once "found" a 500-fold lower ||dW|| there)
+MAX_LAMBDA_H = 1.5
+#: an implicit step must resolve every oscillatory mode: |lambda| h below this for each pole
+#: whose damping ratio is under 0.9 (over-damped poles the L-stable step damps out, as the
+#: physics does, whatever their speed)
+MAX_OSCILLATORY_LAMBDA_H = 1.0
+#: ... and the norm of the objective's output over a short window at h and h/2 must agree to
+#: this (relative)
+STEP_HALVING_RTOL = 1e-3
+
+
+def check_step_at(model, values: dict, integrator: str, lap, roads, inputs=None, newton: int = 3,
+                  initial_state: str = "rest", output: str | None = None, what: str = "the model",
+                  where: str = "at these values", rk4_fix: str = "use dt <= {dt}") -> None:
+    """Refuse a step that misrepresents the dynamics of ``model`` at ``values``: RK4 past its
+    stability (|lambda| h > :data:`MAX_LAMBDA_H` at the fastest mode; ``rk4_fix`` names the
+    way out, ``{dt}`` the longest stable step); an implicit step that cannot follow an
+    oscillatory mode, or whose first second at h and h/2 disagrees (:data:`STEP_HALVING_RTOL`,
+    on ``output``'s norm). Raises DamperCasadiError naming ``what`` and ``where``."""
+    from damper_casadi.analysis.linear import state_space
+    from damper_casadi.simulate import simulate
+
+    lam = np.linalg.eigvals(state_space(model, values).A)
+    h = lap.dt
+    if integrator == "rk4":
+        fast = float(np.max(np.abs(lam)))
+        if fast * h > MAX_LAMBDA_H:
+            raise DamperCasadiError(
+                f"{what}: {where} the fastest mode has |lambda| = {fast:.4g} 1/s, too fast for the RK4 step of "
+                f"{h * 1000:.3g} ms (|lambda| h = {fast * h:.2f} > {MAX_LAMBDA_H}): it would diverge; "
+                + rk4_fix.format(dt=f"{MAX_LAMBDA_H / fast * 1000:.3g} ms"))
+        return
+    zeta = -lam.real / np.maximum(np.abs(lam), 1e-300)
+    osc = lam[(zeta < 0.9) & (np.abs(lam.imag) > 0)]
+    if osc.size and np.max(np.abs(osc)) * h > MAX_OSCILLATORY_LAMBDA_H:
+        w = float(np.max(np.abs(osc)))
+        raise DamperCasadiError(
+            f"{what}: {where} a mode oscillates at {w / (2 * np.pi):.3g} Hz (|lambda| = {w:.4g} 1/s), too fast for "
+            f"a {h * 1000:.3g} ms step of {integrator} to follow (|lambda| h = {w * h:.2f} > "
+            f"{MAX_OSCILLATORY_LAMBDA_H}); use dt <= {MAX_OSCILLATORY_LAMBDA_H / w * 1000:.3g} ms"
+        )
+    # one window at h and at h/2
+    t_end = min(lap.duration, 1.0)
+    n = int(round(t_end / h)) + 1
+    win = lap.window(0.0, lap.t[n - 1])
+    r_win = None if roads is None else roads.head(n)
+    half, r_half = _halved(win, r_win)
+    out = output or "dW"
+    if out not in model.dynamics.output_names:
+        out = model.dynamics.output_names[0]
+    kw = dict(method=integrator, newton=newton, inputs=inputs or {}, initial=initial_state)
+    try:
+        a = simulate(model, win, r_win, values, **kw).output(out)
+        b = simulate(model, half, r_half, values, **kw).output(out)[::2][: a.size]
+    except DamperCasadiError as e:
+        raise DamperCasadiError(f"{what}: the {integrator} step of {h * 1000:.3g} ms fails {where}: {e}") from None
+    # the objective's measure: the output's norm over the window (the states may differ more
+    # where they matter less, e.g. a wheel's phase in a road bump)
+    rel = float(abs(np.linalg.norm(a) - np.linalg.norm(b)) / max(np.linalg.norm(b), 1e-300))
+    if not rel <= STEP_HALVING_RTOL:
+        raise DamperCasadiError(
+            f"{what}: the {integrator} step of {h * 1000:.3g} ms is not accurate {where}: the first {t_end:g} s at "
+            f"h and h/2 differ by {rel:.2g} (relative, ||{out}||; allowed {STEP_HALVING_RTOL:g}); use a shorter dt"
+        )
 
 
 def _halved(lap, roads):

@@ -52,8 +52,10 @@
     hessian = "limited-memory"
     max_iter = 200
     tol = 1e-8                          # Ipopt's tolerance on the scaled NLP
-    transcription = "single_shooting"   # or "multiple_shooting" (the default when absent)
-    integrator = "radau2"               # rk4 (default) | radau2 | sdirk2 (damper_casadi.emit.integrators)
+    transcription = "single_shooting"   # (the default) or "multiple_shooting"
+    integrator = "radau2"               # radau2 (default) | rk4 | sdirk2 (damper_casadi.emit.integrators)
+    polish = true                       # an L-BFGS stop short of success re-solved with the exact Hessian
+    threads = 2                         # threads for a compiled sweep's derivative directions
     newton_iterations = 3               # per step of an implicit integrator
     initial_state = "equilibrium"       # under the lap's first inputs (default), or "rest" (the thesis)
 """
@@ -71,6 +73,11 @@ from damper_casadi.errors import ParameterError, UnknownNameError
 from damper_casadi.params import ParamSpec
 
 LAP_SOURCES = ("default", "quick", "slalom")
+#: what a problem file gets without [solver] transcription / integrator: what the bundled
+#: problems use (the whole lap and its adjoint as compiled C calls; an L-stable step, so the
+#: damping bounds are what a damper can do, not RK4's stability limit)
+DEFAULT_TRANSCRIPTION = "single_shooting"
+DEFAULT_INTEGRATOR = "radau2"
 ROAD_KINDS = ("iso8608", "uniform", "none")
 QUICK_DURATION = 1.0
 QUICK_DT = 0.005
@@ -120,6 +127,8 @@ class ProblemSpec:
     settle: float = 0.0
     damper_constraints: object = None
     tol: float = 1e-8
+    polish: bool = True
+    threads: int = 2
 
 
 def _si(path: Path, table: str, key: str, raw, spec: ParamSpec) -> float:
@@ -292,14 +301,16 @@ def load_problem_spec(ref: str | Path) -> ProblemSpec:
     if not isinstance(sol, dict):
         raise ParameterError(f"problem file '{path}': 'solver' must be a table ([solver])")
     solver_keys = {"steps_per_interval": int, "hessian": str, "max_iter": int, "transcription": str,
-                   "integrator": str, "newton_iterations": int, "initial_state": str, "tol": float}
+                   "integrator": str, "newton_iterations": int, "initial_state": str, "tol": float,
+                   "polish": bool, "threads": int}
     for key, typ in solver_keys.items():
-        if key in sol and (isinstance(sol[key], bool) or not isinstance(sol[key], (int, float) if typ is float else typ)):
+        if key in sol and (not isinstance(sol[key], bool) if typ is bool else (
+                isinstance(sol[key], bool) or not isinstance(sol[key], (int, float) if typ is float else typ))):
             raise ParameterError(f"problem file '{path}': [solver] {key} = {sol[key]!r} must be "
-                                 f"{'an integer' if typ is int else 'a number' if typ is float else 'a string'}")
+                                 f"{'an integer' if typ is int else 'a number' if typ is float else 'true or false' if typ is bool else 'a string'}")
     if "tol" in sol and not (math.isfinite(sol["tol"]) and 0 < sol["tol"] < 1):
         raise ParameterError(f"problem file '{path}': [solver] tol = {sol['tol']!r} must lie between 0 and 1")
-    for key in ("steps_per_interval", "max_iter", "newton_iterations"):
+    for key in ("steps_per_interval", "max_iter", "newton_iterations", "threads"):
         if key in sol and sol[key] < 1:
             raise ParameterError(f"problem file '{path}': [solver] {key} = {sol[key]} must be at least 1")
     from damper_casadi.emit.integrators import INTEGRATORS
@@ -332,8 +343,10 @@ def load_problem_spec(ref: str | Path) -> ProblemSpec:
         steps_per_interval=int(sol.get("steps_per_interval", 50)),
         hessian=str(sol.get("hessian", "limited-memory")),
         max_iter=int(sol.get("max_iter", 200)),
-        transcription=str(sol.get("transcription", "multiple_shooting")),
-        integrator=str(sol.get("integrator", "rk4")),
+        transcription=str(sol.get("transcription", DEFAULT_TRANSCRIPTION)),
+        integrator=str(sol.get("integrator", DEFAULT_INTEGRATOR)),
+        polish=bool(sol.get("polish", True)),
+        threads=int(sol.get("threads", 2)),
         newton_iterations=int(sol.get("newton_iterations", 3)),
         initial_state=str(sol.get("initial_state", "equilibrium")),
         settle=float(settle),
@@ -464,5 +477,9 @@ def build_problem(spec: ProblemSpec, lap_file=None, quick: bool = False, warm: d
         settle=spec.settle,
         damper_constraints=spec.damper_constraints,
         tol=spec.tol,
+        polish=spec.polish,
+        threads=spec.threads,
+        origin={"problem": spec.name, "problem_file": str(Path(spec.path).resolve()),
+                "lap_file": str(Path(lap_file).resolve()) if lap_file is not None else None, "quick": bool(quick)},
     )
 

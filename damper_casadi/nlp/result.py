@@ -49,6 +49,7 @@ class FitResult:
     term_units: dict = field(default_factory=dict)
     term_signals: dict = field(default_factory=dict, repr=False)
     dampers: dict = field(default_factory=dict)  # damper_constraints.law_descriptions of the model
+    provenance: dict = field(default_factory=dict)  # FitProblem.provenance: what rebuilds the car
 
     @property
     def objective(self) -> float:
@@ -85,6 +86,7 @@ class FitResult:
             "timings_s": dict(self.timings),
             "function_calls": dict(self.calls),
             "options": dict(self.options),
+            "provenance": dict(self.provenance),
         }
         if self.multiple_shooting_dW_N is not None:
             d["multiple_shooting_dW_N"] = self.multiple_shooting_dW_N

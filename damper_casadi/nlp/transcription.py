@@ -128,7 +128,8 @@ class Transcription:
                 travel = bool(self.travel_names)  # per-sample outputs: kept, Jacobian by tangent sweeps
                 name = "dc_sweep2" if exact else "dc_sweep_t" if travel else "dc_sweep"
                 self.sweep = SweepCallback(CompiledSweep(step, name, second_order=exact, tangent=travel),
-                                           self.inputs_with_data()[0], self.h, store=travel)
+                                           self.inputs_with_data()[0], self.h, store=travel,
+                                           threads=problem.threads)
                 if travel:
                     self.travel = StoredOutputs(self.sweep, range(bo.nc, bo.nc + len(self.travel_names)))
             except CodegenError as e:
@@ -355,6 +356,7 @@ class Transcription:
             term_units={b.label: b.unit for b in bo.all},
             term_signals=signals,
             dampers=law_descriptions(prob.model),
+            provenance=prob.provenance(),
         )
         if not success and raise_on_failure:
             raise SolveError(

@@ -1,0 +1,79 @@
+"""Every bundled problem converges whatever the last bits of the arithmetic: its quick variant
+reaches Solve_Succeeded from its own start and from starts perturbed by a relative 1e-6 and
+1e-3, with the same objective to 1e-6 (an L-BFGS stop short of success is polished with the
+exact Hessian, FitProblem.polish); a compiled fit gives the same on one thread and on two.
+
+The 1 s lap's L-BFGS stop was knife-edge: on other machines full7_knee6 ended
+Solved_To_Acceptable_Level after 90 iterations where it succeeded on the developer's, and
+from a start moved by 1e-3 it does so here too."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from damper_casadi.codegen.build import have_compiler
+from damper_casadi.nlp.problems import build_problem, load_problem_spec, problem_names
+
+PERTURBATIONS = (0.0, 1e-6, 1e-3)
+
+
+def _perturbed(problem, rel: float, seed: int = 7):
+    """The problem with every free parameter's start moved by up to ``rel`` (relative), kept
+    inside its bounds."""
+    if rel == 0.0:
+        return problem
+    rng = np.random.default_rng(seed)
+    free = tuple(dataclasses.replace(f, initial=float(np.clip(problem.start_value(f) * (1 + rel * rng.uniform(-1, 1)),
+                                                              f.lower, f.upper)))
+                 for f in problem.free)
+    return dataclasses.replace(problem, free=free)
+
+
+@pytest.mark.parametrize("name", problem_names())
+def test_every_bundled_problem_converges_from_perturbed_starts(name):
+    base = build_problem(load_problem_spec(name), quick=True)
+    objectives = []
+    for rel in PERTURBATIONS:
+        res = _perturbed(base, rel).solve()
+        assert res.status == "Solve_Succeeded", (name, rel, res.status, res.iterations, res.options.get("polish"))
+        assert np.isfinite(res.objective)
+        objectives.append(res.objective)
+    np.testing.assert_allclose(objectives, objectives[0], rtol=1e-6, err_msg=name)
+
+
+def test_an_lbfgs_stop_short_of_success_is_polished_with_the_exact_hessian():
+    """full7_knee6 from a start moved by 1e-3: L-BFGS alone stops at Ipopt's acceptable level
+    here; the polish from its last iterate finishes in a few Newton iterations and says so."""
+    base = _perturbed(build_problem(load_problem_spec("full7_knee6"), quick=True), 1e-3)
+    raw = dataclasses.replace(base, polish=False).solve()
+    res = base.solve()
+    assert res.status == "Solve_Succeeded"
+    if raw.status != "Solve_Succeeded":  # the case the polish exists for (seen on this and other machines)
+        pol = res.options["polish"]
+        assert pol["first_status"] == raw.status and pol["first_iterations"] == raw.iterations
+        assert pol["polish_status"] == "Solve_Succeeded" and 0 < pol["polish_iterations"] <= 15
+        assert res.iterations == raw.iterations + pol["polish_iterations"]
+        assert res.objective <= raw.objective * (1 + 1e-9)
+        assert res.initial_params == raw.initial_params  # the result keeps the original start
+    else:
+        assert "polish" not in res.options
+    with pytest.raises(Exception, match="threads"):
+        dataclasses.replace(base, threads=0)
+
+
+@pytest.mark.skipif(not have_compiler(), reason="needs a C compiler")  # CI has one
+def test_a_compiled_exact_hessian_fit_is_the_same_on_one_and_two_threads():
+    """The exact Hessian's directions (one per free parameter) run on ``threads`` threads:
+    the numbers, the status and the iterations do not depend on it (the RK4 numerics of
+    tests/test_sweep.py, whose compiled library the session's cache already holds)."""
+    spec = load_problem_spec("full7_knee4")
+    spec = dataclasses.replace(spec, integrator="rk4", initial_state="rest",
+                               free={k: (lo, min(hi, 3000.0), ini) for k, (lo, hi, ini) in spec.free.items()})
+    prob = dataclasses.replace(build_problem(spec, quick=True), hessian="exact", compiled=True)
+    for rel in PERTURBATIONS:
+        runs = [_perturbed(dataclasses.replace(prob, threads=n), rel).solve() for n in (1, 2)]
+        assert [r.status for r in runs] == ["Solve_Succeeded"] * 2, rel
+        assert runs[0].options["compiled"] and runs[1].options["compiled"]
+        assert runs[0].objective == pytest.approx(runs[1].objective, rel=1e-12)
+        assert runs[0].iterations == runs[1].iterations
