@@ -33,10 +33,50 @@ def test_solve_writes_report_and_plot(capsys, tmp_path):
     assert (tmp_path / "roll2_linear.png").exists()
 
 
+def _readme_command(prefix: str) -> list[str]:
+    """The README's command line that starts with ``prefix``, as argv (comments dropped)."""
+    import re
+    import shlex
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parent.parent / "README.md").read_text()
+    lines = [m.group(1) for m in re.finditer(r"^(damper-casadi .*?)$", text, re.M)]
+    line = next(ln for ln in lines if ln.startswith(prefix))
+    return shlex.split(line.split("  #")[0])[1:]
+
+
 def test_run_quick_json(capsys, tmp_path):
-    rc, out, err = run(capsys, "run", "--quick", "--json", "--out", tmp_path)
+    """The README's first command, then its follow-up commands verbatim, in that order, on
+    what the first one wrote (results/<stage>.json)."""
+    rc, run_out, err = run(capsys, "run", "--quick", "--json", "--out", "results")
     assert rc == 0, err
-    d = json.loads(out)
+    tmp_path = tmp_path / "results"
+    for stage in STAGES[1:]:  # each stage's result file, as solve --out writes it
+        d = json.loads((tmp_path / f"{stage}.json").read_text())
+        assert d["status"] == "Solve_Succeeded" and d["provenance"]["quick"] is True
+        assert d["provenance"]["problem"] == stage and d["provenance"]["integrator"] in ("rk4", "radau2")
+    rc, out, err = run(capsys, *_readme_command("damper-casadi damper-table results/full7_knee4.json"))
+    assert rc == 0, err
+    assert "full7_knee4" in out and "Solve_Succeeded" in out
+    rc, out, err = run(capsys, *_readme_command("damper-casadi export-c full_car_7dof --problem full7_knee4 --fitted"))
+    assert rc == 0, err
+    manifest = json.loads((tmp_path.parent / "c_fit" / "manifest.json").read_text())
+    assert manifest["parameters_fixed"] and manifest["integrator"] == "radau2"
+    assert manifest["lap"]["steps"] == 200  # the fitted (quick) lap, from the result's provenance
+    # the grip optimum (12 kN*s/m front low-speed slope): the result alone rebuilds the car, the
+    # step is checked at those values (RK4 is refused), and the export is checked against CVODES
+    rc, out, err = run(capsys, "export-c", "--fitted", "results/full7_grip_knee4.json", "--integrator", "rk4",
+                       "--out", "c_grip")
+    assert rc == 2 and "it would diverge" in err and "--integrator radau2" in err
+    rc, out, err = run(capsys, "export-c", "--fitted", "results/full7_grip_knee4.json", "--check", "--json",
+                       "--out", "c_grip")
+    assert rc == 0, err
+    ref = json.loads(out)["check"]["reference"]
+    assert ref["pass"] and ref["finite"] and ref["integrator"] == "radau2"
+    rc, out, err = run(capsys, "export-c", "quarter_car_2dof", "--fitted", "results/full7_grip_knee4.json",
+                       "--out", "c_bad")
+    assert rc == 2 and "conflicts with fitted-result file" in err and err.count("\n") == 1
+    d = json.loads(run_out)
     assert d["quick"] is True and d["lap_file"] is None  # as report.json has them
     assert [s["name"] for s in d["stages"]] == STAGES
     for s in d["stages"]:

@@ -126,6 +126,69 @@ def test_problem_objective_and_gradient_in_c(tmp_path):
         assert g.ravel()[k] == pytest.approx(fd, rel=1e-6, abs=1e-9 * abs(J) / th)
 
 
+def test_two_exported_cars_link_into_one_program(exports, tmp_path):
+    """Each export's symbols carry its model's name, so a program links the quarter car and
+    the full car together and calls both right-hand sides (a clash would not link, or would
+    silently call one car's function for both)."""
+    from damper_casadi.catalog import Model
+    from damper_casadi.codegen.functions import export_parameter_vector
+
+    cars = ("quarter_car_2dof", "full_car_7dof")
+    models = {n: Model.load(n, **MODELS[n]) for n in cars}
+    calls, includes, libs = [], [], []
+    for n in cars:
+        out = Path(exports[n]["out"])
+        includes.append(f'#include "{out}/damper_{n}.h"')
+        libs += [f"-L{out}", f"-ldamper_{n}", f"-Wl,-rpath,{out}"]
+        dyn = models[n].dynamics
+        x = ", ".join(f"{0.001 * (i + 1):.17g}" for i in range(dyn.nx))
+        u = ", ".join(f"{0.002 * (i + 1):.17g}" for i in range(len(dyn.input_names)))
+        p = ", ".join(f"{v:.17g}" for v in export_parameter_vector(models[n], models[n].values))
+        f = f"damper_{n}_rhs"
+        calls.append(f"""  {{
+    double x[] = {{{x}}}, u[] = {{{u}}}, p[] = {{{p}}}, xd[{dyn.nx}], w[4096];
+    long long iw[256];
+    const double *arg[8] = {{x, u, p}};
+    double *res[4] = {{xd}};
+    casadi_int a, r, i_, ww;
+    int k;
+    if ({f}_work(&a, &r, &i_, &ww) || ww > 4096 || i_ > 256 || {f}(arg, res, iw, w, 0)) return 1;
+    for (k = 0; k < {dyn.nx}; ++k) printf("{n} %.17g\\n", xd[k]);
+  }}""")
+    src = "#include <stdio.h>\n" + "\n".join(includes) + "\nint main(void) {\n" + "\n".join(calls) + \
+        "\n  return 0;\n}\n"
+    (tmp_path / "both.c").write_text(src)
+    r = subprocess.run([compiler(), "-Wall", "-Werror", "both.c", "-o", "both", *libs, "-lm"], cwd=tmp_path,
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    run = subprocess.run([str(tmp_path / "both")], capture_output=True, text=True)
+    assert run.returncode == 0, run.stderr
+    for n in cars:
+        got = np.array([float(ln.split()[1]) for ln in run.stdout.splitlines() if ln.split()[0] == n])
+        dyn = models[n].dynamics
+        x = 0.001 * np.arange(1, dyn.nx + 1)
+        u = 0.002 * np.arange(1, len(dyn.input_names) + 1)
+        ref = np.array(dyn.rhs(x, u, dyn.parameter_vector(models[n].values))).ravel()
+        np.testing.assert_allclose(got, ref, rtol=1e-13, atol=1e-12)
+
+
+def test_the_header_documents_every_argument_in_parameters_order(exports):
+    out = Path(exports["full_car_7dof"]["out"])
+    head = (out / "damper_full_car_7dof.h").read_text()
+    m = json.loads((out / "manifest.json").read_text())
+    order = [q["name"] for q in m["parameter_order"]]
+    from damper_casadi.catalog import Model
+
+    model = Model.load("full_car_7dof", damper="knee")
+    declared = [n for n in model.source.parameters if n in model.dynamics.param_names]
+    assert order[: len(declared)] == declared and order != sorted(order)  # the model file's order
+    line = next(ln for ln in head.splitlines() if ln.startswith(" *   arg[2] p (") and "rhs" not in ln)
+    assert line.index(f"{order[0]} [") < line.index(f"{order[1]} [")
+    assert "damper_full_car_7dof_simulate_work gives sz_w" in head
+    inputs = (out / "example_inputs.txt").read_text().splitlines()
+    assert any(ln.startswith("# u_last") for ln in inputs)
+
+
 def test_fitted_parameters_are_fixed_in_the_code(tmp_path):
     from damper_casadi.catalog import Model
 

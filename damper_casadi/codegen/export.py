@@ -97,7 +97,9 @@ def _from_provenance(model_ref, params, problem, lap_file, options, quick, fitte
     if model_ref is not None and not isinstance(model_ref, Model):
         mine = resolve_model(model_ref)
         theirs = resolve_model(prov["model"])
-        if mine.ref != theirs.ref and str(getattr(mine, "path", "") or "") != str(getattr(theirs, "path", "") or ""):
+        same_file = mine.path is not None and theirs.path is not None and \
+            Path(mine.path).resolve() == Path(theirs.path).resolve()
+        if mine.ref != theirs.ref and not same_file:
             raise CodegenError(f"model '{model_ref}' conflicts with {where}, a fit of model '{prov['model']}' "
                                "(leave the model out)")
     if params is not None and str(params) != prov["params"] and \
@@ -113,9 +115,10 @@ def _from_provenance(model_ref, params, problem, lap_file, options, quick, fitte
     pf = prov.get("problem_file")
     if problem is None and isinstance(pf, str) and Path(pf).is_file():
         fit_problem = pf
+    # with --problem, the problem file gives the options (checked against the model there)
+    opts = options if problem is not None or isinstance(model_ref, Model) else rec
     return (prov["model"] if not isinstance(model_ref, Model) else model_ref), None, problem, \
-        lap_file if lap_file is not None else prov.get("lap_file"), ({} if isinstance(model_ref, Model) else rec), \
-        quick or bool(prov.get("quick")), fit_problem
+        lap_file if lap_file is not None else prov.get("lap_file"), opts, quick or bool(prov.get("quick")), fit_problem
 
 
 def _setup(model_ref, params, problem, lap_file, options, fitted, quick, inputs=None):
