@@ -440,7 +440,7 @@ def _cmd_solve(args) -> int:
     if args.json:
         print(_json_text(res.to_dict(), indent=2))
     else:
-        print(stage_table(res))
+        print(stage_table(res, args.units))
         if out is not None:
             print(f"wrote {out / (spec.name + '.json')}, {out / (spec.name + '.png')} and the dyno table "
                   f"{out / (spec.name + '_dampers.csv')}")
@@ -460,7 +460,7 @@ def _cmd_run(args) -> int:
     if args.json:
         print(_json_text(out["report"], indent=2))  # what report.json holds: stages, quick, lap_file
     else:
-        print(_run_table(rows))
+        print(_run_table(rows, args.units))
         if args.out:
             print(f"wrote {args.out}/: report.json and, per stage, its result file <stage>.json (what 'solve "
                   "--out' writes), a plot and a dyno table")
@@ -472,9 +472,11 @@ def _cmd_run(args) -> int:
     return 0
 
 
-def _run_table(rows: list) -> str:
+def _run_table(rows: list, units: str | None = None) -> str:
     """The summary of ``run``: one line per stage, columns as wide as their widest entry (Ipopt's
-    longest status is 34 characters), parameters in their display units."""
+    longest status is 34 characters), parameters with their units in one system (``units``;
+    default SI, US for the thesis's raw set), a parameter on a bound marked with ``*``."""
+    from damper_casadi.nlp.result import display_value
     def objective(r):
         if r["name"] == "tire_objective":
             return f"{r['lateral_g']:.4f} g"
@@ -482,17 +484,27 @@ def _run_table(rows: list) -> str:
                f"{r.get('objective_unit', 'N')}"
 
     def params(r):
-        disp = r.get("params_display")
-        if disp:
-            return ", ".join(f"{k}={v['value']:.4g} {v['unit']}" for k, v in disp.items())
-        return ", ".join(f"{k}={v:.4g}" for k, v in r["params"].items())
+        kinds = r.get("kinds")
+        if kinds is None:
+            return ", ".join(f"{k}={v:.4g}" for k, v in r["params"].items())
+        u = units or ("us" if r.get("convention") == "raw" else "si")
+        marks = r.get("on_bounds") or {}
+        return ", ".join("{}={:.4g} {}{}".format(k, *display_value(kinds.get(k, "unspecified"), v, u),
+                                                 "*" if k in marks else "")
+                         for k, v in r["params"].items())
 
     cells = [(r["name"], r["status"] + (" (polished)" if r.get("polished") else ""), objective(r),
               str(r["iterations"]), f"{r['wall_s']:.1f}", params(r)) for r in rows]
     head = ("stage", "status", "objective", "iter", "wall [s]", "parameters")
     w = [max(len(head[i]), *(len(c[i]) for c in cells)) for i in range(5)]
-    fmt = lambda c: f"{c[0]:<{w[0]}}  {c[1]:<{w[1]}}  {c[2]:>{w[2]}}  {c[3]:>{w[3]}}  {c[4]:>{w[4]}}  {c[5]}"
-    return "\n".join([fmt(head)] + [fmt(c) for c in cells])
+
+    def fmt(c):
+        return f"{c[0]:<{w[0]}}  {c[1]:<{w[1]}}  {c[2]:>{w[2]}}  {c[3]:>{w[3]}}  {c[4]:>{w[4]}}  {c[5]}"
+
+    lines = [fmt(head)] + [fmt(c) for c in cells]
+    if any(r.get("on_bounds") for r in rows):
+        lines.append("* on (or within 0.1 % of) a bound: the optimum there is the bound's; see each stage's table")
+    return "\n".join(lines)
 
 
 def _cmd_export_c(args) -> int:
@@ -662,6 +674,8 @@ def build_parser() -> argparse.ArgumentParser:
     sp_run.add_argument("--quick", action="store_true", help="a short lap (1 s at 5 ms): for CI and first impressions")
     sp_run.add_argument("--lap", metavar="LAP.csv", help="drive every fit with this lap instead of the built-in one")
     sp_run.add_argument("--json", action="store_true", help="print JSON")
+    sp_run.add_argument("--units", choices=["si", "us"], help="units of the printed parameters (default: SI; "
+                                                              "US customary for the thesis's raw parameter set)")
     sp_run.set_defaults(func=_cmd_run)
 
     sp_solve = sub.add_parser("solve", help="solve one fit problem (bundled name or a .toml path)")
@@ -674,6 +688,8 @@ def build_parser() -> argparse.ArgumentParser:
     sp_solve.add_argument("--seed", type=int, default=0, help="seed of the Sobol starts (default 0)")
     _backend_arguments(sp_solve)
     sp_solve.add_argument("--json", action="store_true", help="print JSON")
+    sp_solve.add_argument("--units", choices=["si", "us"], help="units of the printed table (default: SI; US "
+                                                                "customary for the thesis's raw parameter set)")
     sp_solve.set_defaults(func=_cmd_solve)
 
     sp_sweep = sub.add_parser("sweep", help="a design sweep: the optimal damper over a grid or sample of cars, "

@@ -56,17 +56,23 @@ def _warm_start(stage: str, results: dict) -> tuple[dict, dict]:
     return warm, fixed
 
 
-def stage_table(result) -> str:
-    """A results table like the thesis's Tables 5.1-5.5: initial, optimal, ||dW||."""
+def stage_table(result, units: str | None = None) -> str:
+    """A results table like the thesis's Tables 5.1-5.5: initial, optimal, the objective, in
+    one unit system (``units``: "si" or "us"; default SI, US for the thesis's raw set), a
+    parameter on or within 0.1 % of a bound marked."""
     from damper_casadi.nlp.problem import display_value
+    from damper_casadi.nlp.result import default_units
 
+    units = units or default_units(result)
     names = list(result.params)
     lines = [f"{'parameter':<10} {'initial':>12} {'optimal':>12}  unit"]
+    marks = getattr(result, "on_bounds", {}) or {}
     for n in names:
         kind = result.kinds.get(n, "unspecified")
-        a, unit = display_value(kind, result.initial_params[n])
-        b, _ = display_value(kind, result.params[n])
-        lines.append(f"{n:<10} {a:>12.4g} {b:>12.4g}  {unit}")
+        a, unit = display_value(kind, result.initial_params[n], units)
+        b, _ = display_value(kind, result.params[n], units)
+        mark = f"  (at its {marks[n]} bound)" if n in marks else ""
+        lines.append(f"{n:<10} {a:>12.4g} {b:>12.4g}  {unit}{mark}")
     label = result.objective_output
     lines.append(f"{label:<10} {result.initial_objective_dW_N:>12.6g} {result.objective_dW_N:>12.6g}  "
                  f"{result.objective_unit}" + ("  (maximised)" if result.objective_sense < 0 else ""))
@@ -172,7 +178,8 @@ def _run_stages(out, quick, lap_file, say, stages, compiled) -> dict:
                      "terms": dict(res.terms), "initial_terms": dict(res.initial_terms),
                      "params": dict(res.params),
                      "params_display": {k: {"value": v[0], "unit": v[1]} for k, v in res.params_display.items()},
-                     "polished": "polish" in res.options,
+                     "polished": "polish" in res.options, "kinds": dict(res.kinds),
+                     "on_bounds": dict(res.on_bounds), "convention": res.provenance.get("convention"),
                      "iterations": res.iterations, "wall_s": res.wall_s})
         for line in stage_table(res).splitlines():
             say("    " + line)

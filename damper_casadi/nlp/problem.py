@@ -332,6 +332,7 @@ class FitProblem:
         lap, _ = self.fit_inputs()
         ref = str(Path(m.source.path).resolve()) if getattr(m.source, "path", None) else m.source.ref
         return {"model": ref, "params": getattr(m, "params_ref", m.parameters.name), "options": dict(m.options),
+                "convention": m.parameters.convention,
                 "integrator": self.integrator, "newton_iterations": self.newton_iterations, "dt_s": lap.dt,
                 "initial_state": self.initial_state,
                 "lap": {"name": lap.name, "source": lap.source, "duration_s": lap.duration, "samples": lap.n},

@@ -3,6 +3,7 @@ trajectories) and :class:`SolveError`."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 from damper_casadi.errors import DamperCasadiError
@@ -50,6 +51,26 @@ class FitResult:
     term_signals: dict = field(default_factory=dict, repr=False)
     dampers: dict = field(default_factory=dict)  # damper_constraints.law_descriptions of the model
     provenance: dict = field(default_factory=dict)  # FitProblem.provenance: what rebuilds the car
+    bounds: dict = field(default_factory=dict)  # free parameter -> (lower, upper) [SI]
+
+    #: a parameter within this fraction of a bound is reported as on it
+    BOUND_RTOL = 1e-3
+
+    @property
+    def on_bounds(self) -> dict:
+        """Free parameters on, or within 0.1 % of, a bound: name -> "lower" or "upper" (an
+        optimum there is the bound's, not the car's: widen it or say why it holds)."""
+        out = {}
+        for k, v in self.params.items():
+            lo, hi = self.bounds.get(k, (None, None))
+            for side, b in (("lower", lo), ("upper", hi)):
+                if b is None or not math.isfinite(b):
+                    continue
+                span = (hi - lo) if lo is not None and hi is not None and math.isfinite(hi - lo) else 0.0
+                tol = self.BOUND_RTOL * (abs(b) if b != 0 else span)
+                if abs(v - b) <= tol:
+                    out[k] = side
+        return out
 
     @property
     def objective(self) -> float:
@@ -87,6 +108,8 @@ class FitResult:
             "function_calls": dict(self.calls),
             "options": dict(self.options),
             "provenance": dict(self.provenance),
+            "bounds": {k: list(v) for k, v in self.bounds.items()},
+            "on_bounds": self.on_bounds,
         }
         if self.multiple_shooting_dW_N is not None:
             d["multiple_shooting_dW_N"] = self.multiple_shooting_dW_N
@@ -98,15 +121,30 @@ class FitResult:
         return plot_fit(self, path)
 
 
-def display_value(kind: str, v: float) -> tuple[float, str]:
-    """A value [SI] of a parameter of quantity ``kind`` in the thesis's units: damping in
-    lbf*s/in, velocities in in/s, others in their SI unit."""
+UNIT_SYSTEMS = ("si", "us")
+
+
+def display_value(kind: str, v: float, units: str = "us") -> tuple[float, str]:
+    """A value [SI] of a parameter of quantity ``kind`` for display: ``units="us"`` the
+    thesis's units (damping in lbf*s/in, velocities in in/s, others in their SI unit),
+    ``"si"`` its SI unit."""
     from damper_casadi.params import KINDS
 
-    if kind == "damping":
-        return v / LBF_S_PER_IN, "lbf*s/in"
-    if kind == "velocity":
-        return v / INCH, "in/s"
+    if units not in UNIT_SYSTEMS:
+        raise DamperCasadiError(f"units {units!r}; allowed: {', '.join(UNIT_SYSTEMS)}")
+    if units == "us":
+        if kind == "damping":
+            return v / LBF_S_PER_IN, "lbf*s/in"
+        if kind == "velocity":
+            return v / INCH, "in/s"
     return v, KINDS.get(kind, ("", "SI", ""))[1]
+
+
+def default_units(result) -> str:
+    """The unit system a result is shown in unless asked: SI, but the thesis's raw parameter
+    set (its Tables 5.1-5.5) keeps US customary."""
+    conv = (getattr(result, "provenance", None) or {}).get("convention") if not isinstance(result, dict) else \
+        (result.get("provenance") or {}).get("convention", result.get("convention"))
+    return "us" if conv == "raw" else "si"
 
 

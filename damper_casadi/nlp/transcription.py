@@ -357,6 +357,7 @@ class Transcription:
             term_signals=signals,
             dampers=law_descriptions(prob.model),
             provenance=prob.provenance(),
+            bounds={f.name: (f.lower, f.upper) for f in prob.free},
         )
         if not success and raise_on_failure:
             raise SolveError(
