@@ -42,6 +42,9 @@ KINDS: dict[str, tuple[str, str, str]] = {
     "inertia": ("[mass]*[length]**2", "kg*m^2", "'kg*m^2' or 'lb*in^2'"),
     "length": ("[length]", "m", "'m' or 'in'"),
     "stiffness": ("[force]/[length]", "N/m", "'N/m' or 'lbf/in'"),
+    # a spring between two angles (an anti-roll bar): N*m per radian; pint reads
+    # "300 N*m/deg" as 17,189 N*m/rad
+    "torsional_stiffness": ("[force]*[length]", "N*m/rad", "'N*m/rad' or 'N*m/deg' or 'lbf*ft/deg'"),
     "damping": ("[force]*[time]/[length]", "N*s/m", "'N*s/m' or 'lbf*s/in'"),
     "velocity": ("[length]/[time]", "m/s", "'m/s' or 'in/s'"),
     "acceleration": ("[length]/[time]**2", "m/s^2", "'m/s^2' or 'ft/s^2'"),

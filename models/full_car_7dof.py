@@ -73,19 +73,24 @@ PARAMETERS = {
     **damper_specs("r", "rear"),
     "bf": ParamSpec("bf", "inertance", "front inerter inertance", "nonnegative"),
     "br": ParamSpec("br", "inertance", "rear inerter inertance", "nonnegative"),
+    "karb_f": ParamSpec("karb_f", "torsional_stiffness", "front anti-roll bar (roll stiffness it adds)", "nonnegative"),
+    "karb_r": ParamSpec("karb_r", "torsional_stiffness", "rear anti-roll bar (roll stiffness it adds)", "nonnegative"),
     "h": CG_HEIGHT,
     "g": GRAVITY,
     "liftoff_width": LIFTOFF,
 }
 
 
-def required_parameters(damper: str = "linear", inerters: bool = True, tyre_liftoff: bool = False) -> list[str]:
+def required_parameters(damper: str = "linear", inerters: bool = True, tyre_liftoff: bool = False,
+                        anti_roll_bars: bool = False) -> list[str]:
     names = ["Mb", "mf", "mr", "Ixx", "Iyy", "kf", "kr", "kt", "tf", "tr", "Lf", "Lr"]
     names += damper_names(damper, "f") + damper_names(damper, "r") + ["h", "g"]
     if inerters:
         names += ["bf", "br"]
     if tyre_liftoff:
         names.append("liftoff_width")
+    if anti_roll_bars:
+        names += ["karb_f", "karb_r"]
     return names
 
 
@@ -94,6 +99,7 @@ def build(
     inerters: bool = True,
     tyre_liftoff: bool = False,
     exact_angles: bool = False,
+    anti_roll_bars: bool = False,
 ) -> Topology:
     """Build the full car.
 
@@ -109,6 +115,11 @@ def build(
         Tyres that cannot pull, smoothed over ``liftoff_width`` [N].
     exact_angles : bool
         Body corner heights with ``sin`` of roll and pitch.
+    anti_roll_bars : bool
+        An anti-roll bar per axle, ``karb_f``, ``karb_r`` [N*m/rad]: a torsional spring
+        between the body's roll and the axle's wheel-pair angle ``(z_left - z_right)/t``, so it
+        twists only when the suspension rolls (heave and roll stiffness set apart). Off by
+        default: the thesis's car has none.
     """
     check_options(NAME, damper)
     wheels = {
@@ -144,6 +155,10 @@ def build(
             elements.append(Inerter(f"inerter_{c}", corner, w, s[f"b{axle}"]))
         tyres[c] = Tyre(f"tyre_{c}", w, roads[c].symbol, s["kt"], width)
         elements.append(tyres[c])
+    if anti_roll_bars:
+        # the bar twists by the body's roll less the wheel pair's angle (small angles)
+        elements.append(Spring("arb_f", roll, (wheels["lf"] - wheels["rf"]) / s["tf"], s["karb_f"], angular=True))
+        elements.append(Spring("arb_r", roll, (wheels["lr"] - wheels["rr"]) / s["tr"], s["karb_r"], angular=True))
     m_total = s["Mb"] + 2 * s["mf"] + 2 * s["mr"]
     elements.append(Moment("roll_moment", roll, -m_total * s["h"] * ay.symbol))
     elements.append(Moment("pitch_moment", pitch, -m_total * s["h"] * ax.symbol))

@@ -105,21 +105,33 @@ def response_outputs(model, ss, values: dict) -> ResponseOutputs:
     q = [c.symbol for c in model.topology.coordinates]
     subs = {s: values[s.name] for s in model.eom.p}
     subs.update({qi: float(v) for qi, v in zip(q, ss.x0[:n])})
+    seen_tops = set()
     for e in model.topology.elements:
-        if isinstance(e, Spring):
+        # the vertical acceleration of each translational spring's upper end, named after a
+        # real point: the bundled cars' body corners, else the coordinate it is, else the
+        # spring's upper end (a torsional spring's end is an angle, not a point)
+        if isinstance(e, Spring) and not e.angular:
             a = sp.sympify(e.a)
             grad = np.array([float(sp.diff(a, qi).subs(subs)) for qi in q])
-            if not np.any(grad):
+            if not np.any(grad) or a in seen_tops:
                 continue
-            corner = e.name[len("spring_"):] if e.name.startswith("spring_") else e.name
-            names.append(f"body_{corner}.acceleration" if corner != "spring" else "body.acceleration")
+            seen_tops.add(a)
+            if e.name.startswith("spring_"):
+                name = f"body_{e.name[len('spring_'):]}.acceleration"
+            elif e.name == "spring":
+                name = "body.acceleration"
+            elif isinstance(a, sp.Symbol):
+                name = f"{a.name}.acceleration"
+            else:
+                name = f"{e.name}.upper_end.acceleration"
+            names.append(name)
             units.append("m/s^2")
             C.append(grad @ Aacc)
             D.append(grad @ Bacc)
     coords = model.topology.coordinates
     rotating = any(c.role in ("roll", "pitch") for c in coords)  # else the corner accelerations say it all
     for j, c in enumerate(coords):
-        if rotating and c.role in ("heave", "roll", "pitch"):
+        if rotating and c.role in ("heave", "roll", "pitch") and f"{c.name}.acceleration" not in names:
             names.append(f"{c.name}.acceleration")
             units.append(f"{c.unit}/s^2")
             C.append(Aacc[j])

@@ -395,17 +395,36 @@ DEFAULT_WHEELBASE = 0.78 + 0.74
 DEFAULT_TRACK = 2 * 0.62
 
 
-def road_geometry(road: dict, model) -> tuple[float, float]:
+def road_geometry(road: dict, model, inputs: dict | None = None) -> tuple[float, float]:
     """(wheelbase, track width) [m] of the wheel roads: the [road] table's ``wheelbase`` and
     ``track``, else the bundled cars' geometry parameters (``Lf + Lr``; ``(tf + tr)/2`` or
-    ``2 L``), else the defaults above."""
+    ``2 L``). A model that has neither gets the defaults above only where the number cannot
+    matter (its roads on one side, or one axle); where it does, it is an error naming the key
+    to set, not a silent FSAE car's 1.24 m track."""
     v = model.values
+    from damper_casadi.inputs.inputmap import resolve_sources
+
+    keys = {s.key for s in resolve_sources(model.topology.inputs, inputs, model.name).values() if s.kind == "road"}
     wheelbase = road.get("wheelbase")
     if wheelbase is None:
-        wheelbase = v["Lf"] + v["Lr"] if "Lf" in v and "Lr" in v else DEFAULT_WHEELBASE
+        if "Lf" in v and "Lr" in v:
+            wheelbase = v["Lf"] + v["Lr"]
+        elif {k[1] for k in keys if len(k) == 2} >= {"f", "r"}:
+            raise ParameterError(f"model '{model.name}' has front and rear road inputs but no parameters Lf and Lr: "
+                                 "give the wheelbase in the problem's [road] table (wheelbase = \"1.52 m\")")
+        else:
+            wheelbase = DEFAULT_WHEELBASE
     width = road.get("track")
     if width is None:
-        width = (v["tf"] + v["tr"]) / 2 if "tf" in v and "tr" in v else 2 * v["L"] if "L" in v else DEFAULT_TRACK
+        if "tf" in v and "tr" in v:
+            width = (v["tf"] + v["tr"]) / 2
+        elif "L" in v:
+            width = 2 * v["L"]
+        elif {k[0] for k in keys if k} >= {"l", "r"}:
+            raise ParameterError(f"model '{model.name}' has left and right road inputs but no parameters tf and tr "
+                                 "(or L): give the track width in the problem's [road] table (track = \"1.24 m\")")
+        else:
+            width = DEFAULT_TRACK
     return float(wheelbase), float(width)
 
 
@@ -425,7 +444,7 @@ def make_roads(road: dict, lap, model, inputs: dict | None = None):
         if "amplitude" in road:
             return uniform_noise(lap, amplitude=float(road["amplitude"]), seed=seed)
         return uniform_noise(lap, seed=seed)  # the thesis's +/- 0.005 in
-    wheelbase, width = road_geometry(road, model)
+    wheelbase, width = road_geometry(road, model, inputs)
     length = lap.meta.get("track_length_m") or float(lap.travelled[-1] + wheelbase + 1.0)
     # the road's band stops well below the spatial Nyquist of the lap's samples
     n_max = min(3.0, 1.0 / (4.0 * max(float(np.max(lap.speed)), 1.0) * lap.dt))

@@ -78,6 +78,41 @@ class Coordinate:
     def _sympy_(self) -> sp.Symbol:  # lets sympify() and arithmetic accept a Coordinate
         return self.symbol
 
+    # arithmetic with numbers, expressions and other coordinates gives SymPy expressions in
+    # the coordinates' symbols (``roll - (zlf - zrf) / tf``)
+    def __add__(self, other):
+        return self.symbol + as_expr(other)
+
+    def __radd__(self, other):
+        return as_expr(other) + self.symbol
+
+    def __sub__(self, other):
+        return self.symbol - as_expr(other)
+
+    def __rsub__(self, other):
+        return as_expr(other) - self.symbol
+
+    def __mul__(self, other):
+        return self.symbol * as_expr(other)
+
+    def __rmul__(self, other):
+        return as_expr(other) * self.symbol
+
+    def __truediv__(self, other):
+        return self.symbol / as_expr(other)
+
+    def __rtruediv__(self, other):
+        return as_expr(other) / self.symbol
+
+    def __pow__(self, other):
+        return self.symbol ** as_expr(other)
+
+    def __neg__(self):
+        return -self.symbol
+
+    def __pos__(self):
+        return self.symbol
+
     def __repr__(self) -> str:
         extra = "".join(
             f", {k}={getattr(self, k)!r}"
@@ -102,6 +137,15 @@ class Point:
 
     def _sympy_(self) -> Expr:
         return self.z
+
+
+def _rotation_only(x) -> bool:
+    """True for a rotation Coordinate, or a point/expression built of such coordinates only
+    (at least one); expressions lose the coordinates' kinds, so only a Coordinate itself or
+    a Point of one tells."""
+    if isinstance(x, Coordinate):
+        return x.kind == "rotation"
+    return False
 
 
 def as_expr(x: ExprLike) -> Expr:
@@ -420,20 +464,41 @@ DamperLaw = Union[LinearDamperLaw, KneeDamperLaw, AsymmetricKneeLaw, MultiKneeLa
 
 @dataclass(frozen=True)
 class Spring:
-    """Linear spring between ``a`` (upper) and ``b`` (lower), stiffness ``k`` [N/m]
-    (or [N*m/rad] between two angles)."""
+    """Linear spring between ``a`` (upper) and ``b`` (lower), stiffness ``k`` [N/m], or a
+    torsional spring between two angles [rad] (``angular``), stiffness ``k`` [N*m/rad]: an
+    anti-roll bar is ``Spring("arb", roll, (zl - zr) / t, karb, angular=True)``.
+
+    ``angular=None`` (the default) infers it: angular when both ends are rotation
+    coordinates (or expressions of rotation coordinates only). Its outputs are then a
+    deflection in rad and a torque in N*m, and its stiffness has the kind
+    ``torsional_stiffness``.
+    """
 
     name: str
     a: Expr
     b: Expr
     k: Expr
     free_extension: Expr = sp.Integer(0)
+    angular: bool | None = None
 
     def __post_init__(self) -> None:
+        rot = _rotation_only(self.a) and _rotation_only(self.b)
         object.__setattr__(self, "a", as_expr(self.a))
         object.__setattr__(self, "b", as_expr(self.b))
         object.__setattr__(self, "k", sp.sympify(self.k))
         object.__setattr__(self, "free_extension", sp.sympify(self.free_extension))
+        if self.angular is None:
+            object.__setattr__(self, "angular", bool(rot))
+        elif not isinstance(self.angular, bool):
+            raise TypeError(f"Spring '{self.name}': angular must be True, False or None, not {self.angular!r}")
+
+    @property
+    def deflection_unit(self) -> str:
+        return "rad" if self.angular else "m"
+
+    @property
+    def force_unit(self) -> str:
+        return "N*m" if self.angular else "N"
 
     @property
     def extension(self) -> Expr:

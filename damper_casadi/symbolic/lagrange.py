@@ -362,8 +362,12 @@ def _automatic_outputs(topology: Topology):
             yield Output(f"{e.name}.velocity", v, "m/s", "damper extension velocity (rebound positive)")
             yield Output(f"{e.name}.force", e.law.force(v), "N", "damper force (resists extension)")
         elif isinstance(e, Spring):
-            yield Output(f"{e.name}.deflection", e.extension, "m", "spring extension from free length")
-            yield Output(f"{e.name}.force", e.force(), "N", "spring tension")
+            if e.angular:
+                yield Output(f"{e.name}.deflection", e.extension, "rad", "torsional spring's twist")
+                yield Output(f"{e.name}.force", e.force(), "N*m", "torsional spring's torque")
+            else:
+                yield Output(f"{e.name}.deflection", e.extension, "m", "spring extension from free length")
+                yield Output(f"{e.name}.force", e.force(), "N", "spring tension")
         elif isinstance(e, Inerter):
             acc = _rate(e.extension, q, qd)
             acc2 = sum(sp.diff(acc, s) * v for s, v in zip(q, qd)) + sum(

@@ -200,7 +200,8 @@ class Topology:
             if isinstance(e, Damper):
                 found += list(zip(e.law.parameters, e.law.parameter_kinds))
         found += [(e.inertance, "inertance") for e in self.elements if isinstance(e, Inerter)]
-        found += [(e.k, "stiffness") for e in self.elements if isinstance(e, Spring)]
+        found += [(e.k, "torsional_stiffness" if e.angular else "stiffness") for e in self.elements
+                  if isinstance(e, Spring)]
         found += [(e.k_t, "stiffness") for e in self.elements if isinstance(e, Tyre)]
         for b in self.bodies:
             found.append((b.mass, "mass"))
