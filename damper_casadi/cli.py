@@ -314,7 +314,8 @@ def _cmd_pareto(args) -> int:
               f"{', '.join(str(Path(out) / f) for f in summary['files'])}")
         print(f"  {'point':>5}  {la + ' [' + ua + ']':>22}  {lb + ' [' + ub + ']':>24}  status")
         for r in summary["rows"]:
-            mark = "  (dominated)" if r["dominated"] else ""
+            mark = f"  (the design of point {r['duplicate_of']})" if r.get("duplicate_of") is not None else \
+                "  (dominated)" if r["dominated"] else ""
             print(f"  {r['point']:>5}  {r[la]:>22.6g}  {r[lb]:>24.6g}  {r['status']}{mark}")
     bad = summary["points"] - summary["converged"]
     if bad:

@@ -359,7 +359,14 @@ def test_pareto_quick_front(tmp_path, capsys):
     assert rc == 0, err
     s = json.loads(stdout)
     rows = s["rows"]
-    assert s["converged"] == 7 and s["non_dominated"] == 7 and len(rows) == 7
+    assert s["converged"] == 7 and len(rows) == 7
+    # one design is one point: a repeat is marked with the point whose design it is, and not
+    # counted or drawn twice
+    distinct = [r for r in rows if r["duplicate_of"] is None]
+    assert s["distinct_designs"] == len(distinct) and s["non_dominated"] == len(distinct) >= 5
+    for i, r in enumerate(distinct):
+        for q in distinct[:i]:
+            assert any(abs(r[n] - q[n]) > 1e-6 * max(abs(q[n]), 1e-300) for n in ("c1f", "c2f", "c1r", "c2r"))
     grip = [r["grip"] for r in rows]
     comfort = [r["comfort"] for r in rows]
     # a monotone trade-off: from the grip end to the comfort end, both fall
@@ -385,6 +392,15 @@ def test_pareto_quick_front(tmp_path, capsys):
                            "--quick", "--out", out, "--resume", "--json", "--serial")
     assert rc == 0 and "belong to another definition" in err
     assert json.loads(stdout)["points"] == 3
+
+
+def test_mark_duplicates():
+    from damper_casadi.nlp.pareto import mark_duplicates
+
+    rows = [{"point": 0, "success": True, "c": 1.0, "d": 2.0}, {"point": 1, "success": True, "c": 1.0 + 1e-9, "d": 2.0},
+            {"point": 2, "success": True, "c": 1.1, "d": 2.0}, {"point": 3, "success": False, "c": 1.0, "d": 2.0}]
+    mark_duplicates(rows, ("c", "d"))
+    assert [r["duplicate_of"] for r in rows] == [None, 0, None, None]
 
 
 def test_mark_dominated():

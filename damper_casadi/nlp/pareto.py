@@ -195,6 +195,24 @@ def run_pareto(spec: ParetoSpec, out_dir, backend: str = "processes", workers: i
         raise DamperCasadiError(f"pareto: the end point(s) {', '.join(bad)} did not converge "
                                 f"({'; '.join(str((have.get(k) or {}).get('status')) for k in bad)}); "
                                 f"no front without its ends (see {jpath})")
+    # the ends are final before the epsilon grid is laid between them: an end that the other
+    # end beats in its own term is a local optimum, solved again from the other end
+    for _round in range(MAX_RETRY_ROUNDS):
+        improved = False
+        for key, i, other in (("end_a", 0, "end_b"), ("end_b", 1, "end_a")):
+            mine, theirs = have[key], have[other]
+            vm, vt = _values(mine, spec, labels)[i], _values(theirs, spec, labels)[i]
+            if not sense[i] * vt < sense[i] * vm - 1e-9 * max(abs(vm), 1e-300):
+                continue
+            say(f"  {key} is beaten in its own term by {other}: solving it again from there")
+            row = solve_point(ParetoTask(key, spec, spec.objectives[i], (spec.objectives[1 - i], None, None),
+                                         dict(theirs.get("params") or {})))
+            if row.get("success") and sense[i] * _values(row, spec, labels)[i] < sense[i] * vm:
+                record(row)
+                improved = True
+        if not improved:
+            break
+    ea, eb = have["end_a"], have["end_b"]
     b_at_a = _values(ea, spec, labels)[1]
     b_best = _values(eb, spec, labels)[1]
     n_in = spec.points - 2
@@ -256,7 +274,25 @@ def run_pareto(spec: ParetoSpec, out_dir, backend: str = "processes", workers: i
 
     rows = _rows(keys, have, eps, labels, free, spec)
     mark_dominated(rows, labels, sense)
+    mark_duplicates(rows, free)
     return _write(out, spec, rows, labels, units, sense, free)
+
+
+def mark_duplicates(rows: list[dict], free, rtol: float = 1e-6) -> None:
+    """Set ``duplicate_of`` on each converged row whose design (every free parameter, to
+    ``rtol``) is an earlier converged row's: the same design is one point of the front, not
+    two (an epsilon constraint inactive at a neighbour's optimum gives it again)."""
+    seen = []
+    for r in rows:
+        r["duplicate_of"] = None
+        if not r["success"]:
+            continue
+        for q in seen:
+            if all(abs(r[n] - q[n]) <= rtol * max(abs(q[n]), abs(r[n]), 1e-300) for n in free):
+                r["duplicate_of"] = q["point"]
+                break
+        else:
+            seen.append(r)
 
 
 def _rows(keys, have, eps, labels, free, spec) -> list[dict]:
@@ -298,19 +334,21 @@ def _write(out: Path, spec, rows, labels, units, sense, free) -> dict:
     from damper_casadi.inputs.lap import write_atomic
 
     head = ["point", "key", "epsilon", f"{labels[0]} [{units[0]}]", f"{labels[1]} [{units[1]}]",
-            *free, "status", "dominated", "error"]
+            *free, "status", "dominated", "duplicate_of", "error"]
     buf = io.StringIO()
     w = csv.writer(buf)
     w.writerow(head)
     for r in rows:
         w.writerow([r["point"], r["key"], r["epsilon"], r[labels[0]], r[labels[1]], *[r[n] for n in free],
-                    r["status"], r["dominated"], r["error"]])
+                    r["status"], r["dominated"], r.get("duplicate_of"), r["error"]])
     write_atomic(out / "pareto.csv", buf.getvalue())
     converged = sum(1 for r in rows if r["success"])
     summary = {"problem": spec.problem, "objectives": list(spec.objectives), "labels": list(labels),
                "units": list(units), "senses": ["min" if s > 0 else "max" for s in sense],
                "points": len(rows), "converged": converged,
-               "non_dominated": sum(1 for r in rows if r["success"] and not r["dominated"]),
+               "non_dominated": sum(1 for r in rows if r["success"] and not r["dominated"]
+                                    and r.get("duplicate_of") is None),
+               "distinct_designs": sum(1 for r in rows if r["success"] and r.get("duplicate_of") is None),
                "quick": spec.quick, "rows": rows, "files": ["pareto.csv", "pareto.json", "pareto.png"],
                "out": str(out)}
     write_atomic(out / "pareto.json", json.dumps(summary, indent=2, default=float))
@@ -323,7 +361,7 @@ def plot_front(rows, labels, units, free, path, spec) -> None:
 
     plt = _plt()
     fig, (a, b) = plt.subplots(1, 2, figsize=(12, 4.8), constrained_layout=True)
-    ok = [r for r in rows if r["success"] and not r["dominated"]]
+    ok = [r for r in rows if r["success"] and not r["dominated"] and r.get("duplicate_of") is None]
     dom = [r for r in rows if r["success"] and r["dominated"]]
     x = [r[labels[1]] for r in ok]
     y = [r[labels[0]] for r in ok]
