@@ -481,8 +481,8 @@ def _run_table(rows: list, units: str | None = None) -> str:
     def objective(r):
         if r["name"] == "tire_objective":
             return f"{r['lateral_g']:.4f} g"
-        return f"{r.get('objective', '||dW||')} {r.get('objective_value', r.get('objective_dW_N')):.6g} " \
-               f"{r.get('objective_unit', 'N')}"
+        value = r["objective"] if isinstance(r.get("objective"), (int, float)) else r.get("objective_dW_N")
+        return f"{r.get('objective_label', '||dW||')} {value:.6g} {r.get('objective_unit', 'N')}"
 
     def params(r):
         kinds = r.get("kinds")

@@ -88,7 +88,8 @@ def test_run_quick_json(capsys, tmp_path):
     knee4 = next(s for s in d["stages"] if s["name"] == "full7_knee4")
     assert set(knee4["params"]) == {"c1f", "c2f", "c1r", "c2r"}
     grip = next(s for s in d["stages"] if s["name"] == "full7_grip_knee4")
-    assert grip["objective"] == "grip" and grip["objective_unit"] == "g"
+    assert grip["objective_label"] == "grip" and grip["objective_unit"] == "g"
+    assert grip["objective"] == grip["objective_dW_N"]  # the value; the old key still written
     assert grip["objective_dW_N"] > grip["initial_objective_dW_N"]  # maximised, from the load-transfer optimum
     report = json.loads((tmp_path / "report.json").read_text())
     assert [s["name"] for s in report["stages"]] == STAGES

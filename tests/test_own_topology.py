@@ -74,7 +74,7 @@ def test_solve_export_and_sweep_through_the_cli(files, capsys, tmp_path):
     assert rc == 0, err
     res = json.loads(out)
     assert res["status"] == "Solve_Succeeded" and res["model"] == "my_quarter"
-    assert res["objective"] == "||body_acc||" and res["objective_unit"] == "m/s^2"
+    assert res["objective_label"] == "||body_acc||" and res["objective_unit"] == "m/s^2"
     assert res["kinds"] == {"d": "damping"}
     assert res["params_display"]["d"]["unit"] == "lbf*s/in"
     d_opt = res["params"]["d"]

@@ -173,8 +173,9 @@ def _run_stages(out, quick, lap_file, say, stages, compiled) -> dict:
         res = problem.solve(progress=_throttled(say))
         results[stage] = res
         rows.append({"name": stage, "success": res.success, "status": res.status,
+                     "objective": res.objective_dW_N, "objective_label": res.objective_output,
+                     "objective_unit": res.objective_unit, "initial_objective": res.initial_objective_dW_N,
                      "objective_dW_N": res.objective_dW_N, "initial_objective_dW_N": res.initial_objective_dW_N,
-                     "objective": res.objective_output, "objective_unit": res.objective_unit,
                      "terms": dict(res.terms), "initial_terms": dict(res.initial_terms),
                      "params": dict(res.params),
                      "params_display": {k: {"value": v[0], "unit": v[1]} for k, v in res.params_display.items()},

@@ -89,10 +89,14 @@ class FitResult:
             "model": self.model,
             "success": self.success,
             "status": self.status,
+            # the objective's value in objective_unit (objective_dW_N: its old name, still
+            # written and read for files and scripts from before; it is not always newtons)
+            "objective": self.objective_dW_N,
+            "objective_label": self.objective_output,
+            "objective_unit": self.objective_unit,
+            "initial_objective": self.initial_objective_dW_N,
             "objective_dW_N": self.objective_dW_N,
             "initial_objective_dW_N": self.initial_objective_dW_N,
-            "objective": self.objective_output,
-            "objective_unit": self.objective_unit,
             "objective_sense": "min" if self.objective_sense > 0 else "max",
             "terms": {k: {"initial": self.initial_terms.get(k), "optimal": v, "unit": self.term_units.get(k, "")}
                       for k, v in self.terms.items()},
