@@ -434,7 +434,7 @@ def _cmd_solve(args) -> int:
         write_atomic(out / f"{spec.name}.json", json.dumps(res.to_dict(), indent=2))
         from damper_casadi.plotting import _plt
 
-        _plt().close(res.plot(out / f"{spec.name}.png"))
+        _plt().close(res.plot(out / f"{spec.name}.png", units=args.units))
         from damper_casadi.nlp.dyno import write_result_table
 
         write_result_table(res, out / f"{spec.name}_dampers.csv")
@@ -456,7 +456,7 @@ def _cmd_run(args) -> int:
     from damper_casadi.nlp.pipeline import run_pipeline
 
     say = _say  # progress on stderr, also with --json (its JSON is on stdout)
-    out = run_pipeline(out_dir=args.out, quick=args.quick, lap_file=args.lap, progress=say)
+    out = run_pipeline(out_dir=args.out, quick=args.quick, lap_file=args.lap, progress=say, units=args.units)
     rows = out["stages"]
     if args.json:
         print(_json_text(out["report"], indent=2))  # what report.json holds: stages, quick, lap_file

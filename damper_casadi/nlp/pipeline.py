@@ -92,6 +92,7 @@ def run_pipeline(
     progress: Callable[[str], None] | None = None,
     stages: tuple = STAGES,
     compiled: bool | None = None,
+    units: str | None = None,
 ) -> dict:
     """Run the method; returns ``{"stages": [...], "results": {name: FitResult}, "tire": TireOptimum}``.
 
@@ -111,7 +112,7 @@ def run_pipeline(
 
         Lap.from_csv(lap_file)
     if final is None:
-        return _run_stages(None, quick, lap_file, say, stages, compiled)
+        return _run_stages(None, quick, lap_file, say, stages, compiled, units)
     import shutil
     import tempfile
 
@@ -120,7 +121,7 @@ def run_pipeline(
     # an interrupted or failed run leaves the folder as it was (no old report beside new plots)
     stage_dir = Path(tempfile.mkdtemp(prefix=".run_", dir=final))
     try:
-        result = _run_stages(stage_dir, quick, lap_file, say, stages, compiled)
+        result = _run_stages(stage_dir, quick, lap_file, say, stages, compiled, units)
         from damper_casadi.textfile import place_staged
 
         place_staged(stage_dir, final, "run", DamperCasadiError)
@@ -142,7 +143,7 @@ def _throttled(say: Callable[[str], None], every_s: float = 2.0) -> Callable[[st
     return report
 
 
-def _run_stages(out, quick, lap_file, say, stages, compiled) -> dict:
+def _run_stages(out, quick, lap_file, say, stages, compiled, units=None) -> dict:
     from damper_casadi.nlp.problems import build_problem, load_problem_spec
     from damper_casadi.nlp.tire import plot_tire_objective, tire_optimum
 
@@ -182,7 +183,7 @@ def _run_stages(out, quick, lap_file, say, stages, compiled) -> dict:
                      "polished": "polish" in res.options, "kinds": dict(res.kinds),
                      "on_bounds": dict(res.on_bounds), "convention": res.provenance.get("convention"),
                      "iterations": res.iterations, "wall_s": res.wall_s})
-        for line in stage_table(res).splitlines():
+        for line in stage_table(res, units).splitlines():
             say("    " + line)
         if out is not None:
             from damper_casadi.inputs.lap import write_atomic
@@ -191,7 +192,7 @@ def _run_stages(out, quick, lap_file, say, stages, compiled) -> dict:
             # the stage's result file, as 'solve --out' writes it: what damper-table and
             # export-c --fitted read
             write_atomic(out / f"{stage}.json", json.dumps(res.to_dict(), indent=2))
-            _plt().close(res.plot(out / f"{stage}.png"))
+            _plt().close(res.plot(out / f"{stage}.png", units=units))
             from damper_casadi.nlp.dyno import write_result_table
 
             write_result_table(res, out / f"{stage}_dampers.csv")

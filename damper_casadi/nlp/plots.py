@@ -45,9 +45,11 @@ def damper_curves(tr) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     return out
 
 
-def plot_fit(result, path=None, compare: dict | None = None):
+def plot_fit(result, path=None, compare: dict | None = None, units: str | None = None):
     """Chassis motions, wheel motions, left/right tyre loads and their difference, and the
-    damper force-velocity curves (initial and optimal; ``compare`` adds other curves)."""
+    damper force-velocity curves (initial and optimal; ``compare`` adds other curves). The
+    axes are SI; the free-parameter box follows ``units`` ("si" or "us"; default SI, US for
+    the thesis's raw set), and says so when it is not SI."""
     plt = _plt()
     tr, tr0 = result.trajectory, result.initial_trajectory
     fig = plt.figure(figsize=(13, 9), constrained_layout=True)
@@ -151,16 +153,18 @@ def plot_fit(result, path=None, compare: dict | None = None):
     else:
         e.axis("off")
     # the free parameters, start and optimum, in display units (an inerter stage's inertances too)
-    from damper_casadi.nlp.result import display_value
+    from damper_casadi.nlp.result import default_units, display_value
 
+    units = units or default_units(result)
     lines = []
     for k, v in result.params.items():
         kind = result.kinds.get(k, "unspecified")
-        a0, unit = display_value(kind, result.initial_params.get(k, float("nan")))
-        a1, _ = display_value(kind, v)
+        a0, unit = display_value(kind, result.initial_params.get(k, float("nan")), units)
+        a1, _ = display_value(kind, v, units)
         lines.append(f"{k}: {a0:.4g} -> {a1:.4g} {unit}".rstrip())
     if lines:
-        e.text(0.02, 0.98, "free parameters (start -> optimum)\n" + "\n".join(lines), transform=e.transAxes,
+        head = "free parameters (start -> optimum)" + ("" if units == "si" else ", US customary")
+        e.text(0.02, 0.98, head + "\n" + "\n".join(lines), transform=e.transAxes,
                va="top", ha="left", fontsize=7, family="monospace",
                bbox={"boxstyle": "round", "facecolor": "white", "alpha": 0.85, "edgecolor": "0.7"})
     fig.suptitle(f"{result.problem}: {result.status}, {result.iterations} iterations, {result.wall_s:.1f} s")

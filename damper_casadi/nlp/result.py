@@ -119,10 +119,11 @@ class FitResult:
             d["multiple_shooting_dW_N"] = self.multiple_shooting_dW_N
         return d
 
-    def plot(self, path=None):
+    def plot(self, path=None, units: str | None = None):
+        """The fit's figure (:func:`~damper_casadi.nlp.plots.plot_fit`), written to ``path``."""
         from damper_casadi.nlp.plots import plot_fit
 
-        return plot_fit(self, path)
+        return plot_fit(self, path, units=units)
 
 
 UNIT_SYSTEMS = ("si", "us")
