@@ -241,12 +241,6 @@ class FitProblem:
         names = {f.name for f in self.free}
         return [(lo, hi) for lo, hi in self.model.topology.ordered_parameter_pairs() if lo in names or hi in names]
 
-    def fastest_mode(self, values: dict) -> float:
-        """|lambda|max [1/s] of the model linearised about static equilibrium at ``values``."""
-        from damper_casadi.analysis.linear import state_space
-
-        return float(np.max(np.abs(np.linalg.eigvals(state_space(self.model, values).A))))
-
     def stiffest_values(self) -> dict:
         """The start values with every free damping at its upper bound and every free
         inertance at its lower bound: the stiffest corner of the box."""
@@ -331,7 +325,7 @@ class FitProblem:
         m = self.model
         lap, _ = self.fit_inputs()
         ref = str(Path(m.source.path).resolve()) if getattr(m.source, "path", None) else m.source.ref
-        return {"model": ref, "params": getattr(m, "params_ref", m.parameters.name), "options": dict(m.options),
+        return {"model": ref, "params": m.params_ref, "options": dict(m.options),
                 "convention": m.parameters.convention,
                 "integrator": self.integrator, "newton_iterations": self.newton_iterations, "dt_s": lap.dt,
                 "initial_state": self.initial_state,
@@ -468,8 +462,6 @@ class FitProblem:
         res.wall_s += first.wall_s
         res.timings = {**{f"first_{k}": v for k, v in first.timings.items()}, **res.timings}
         return res
-
-
 
 
 #: RK4 keeps every mode qualitatively right (decaying, |R(h lambda)| < 0.3) for |lambda| h <=
