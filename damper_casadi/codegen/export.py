@@ -42,9 +42,9 @@ def _c_name(name: str) -> str:
     return re.sub(r"\W", "_", name)
 
 
-def _fitted_values(path: Path, model) -> dict:
-    """Parameter values from a fit's JSON (``solve --out``): its ``fixed`` and ``params``."""
-    d = read_json(path, "fitted-result file", CodegenError)
+def _fitted_values(d, path: Path, model) -> dict:
+    """Parameter values from a fit's result ``d`` (the JSON of ``solve --out``, read from
+    ``path``): its ``fixed`` and ``params``."""
     if not isinstance(d, dict) or not isinstance(d.get("params"), dict):
         raise CodegenError(f"fitted-result file '{path}' has no 'params' object (write one with "
                            "'damper-casadi solve PROBLEM --out DIR')")
@@ -66,10 +66,10 @@ def _fitted_values(path: Path, model) -> dict:
     return vals
 
 
-def fitted_provenance(path: Path) -> dict | None:
-    """What a result file records of the fit's car (``provenance``: model, set, options,
-    integrator, step, lap, problem file), or None for a result written before it did."""
-    d = read_json(path, "fitted-result file", CodegenError)
+def fitted_provenance(d, path: Path) -> dict | None:
+    """What a fit's result ``d`` (read from ``path``) records of the fit's car
+    (``provenance``: model, set, options, integrator, step, lap, problem file), or None for
+    a result written before it did."""
     prov = d.get("provenance") if isinstance(d, dict) else None
     if prov is None:
         return None
@@ -80,11 +80,11 @@ def fitted_provenance(path: Path) -> dict | None:
     return prov
 
 
-def _from_provenance(model_ref, params, problem, lap_file, options, quick, fitted: Path):
+def _from_provenance(model_ref, params, problem, lap_file, options, quick, d, fitted: Path):
     """(model, params, problem, lap_file, options, quick, the fit's problem for the car's
-    integrator and inputs) completed from the fitted result's provenance; a flag that
+    integrator and inputs) completed from the fitted result ``d``'s provenance; a flag that
     contradicts it is an error naming both."""
-    prov = fitted_provenance(fitted)
+    prov = fitted_provenance(d, fitted)
     if prov is None:
         if model_ref is None:
             raise CodegenError(f"fitted-result file '{fitted}' does not record its model (written by an older "
@@ -130,9 +130,10 @@ def _setup(model_ref, params, problem, lap_file, options, fitted, quick, inputs=
 
     prob = None
     car_problem = None
+    fit = read_json(Path(fitted), "fitted-result file", CodegenError) if fitted is not None else None
     if fitted is not None:
         model_ref, params, problem, lap_file, options, quick, own = _from_provenance(
-            model_ref, params, problem, lap_file, options, quick, Path(fitted))
+            model_ref, params, problem, lap_file, options, quick, fit, Path(fitted))
         if own is not None:  # the fit's own problem gives the integrator, lap and roads (not exported)
             car_problem = build_problem(load_problem_spec(own), lap_file=lap_file, quick=quick)
     if model_ref is None and problem is None:
@@ -176,7 +177,7 @@ def _setup(model_ref, params, problem, lap_file, options, fitted, quick, inputs=
         for p in (prob, car_problem):
             if p is not None:
                 fixed.update(p.base_values())
-        fixed.update(_fitted_values(Path(fitted), model))
+        fixed.update(_fitted_values(fit, Path(fitted), model))
     return model, prob, lap, roads, fixed, (prob or car_problem)
 
 
