@@ -475,9 +475,7 @@ def export_c(model, out: str | Path, params=None, problem=None, lap_file=None, o
     p = export_parameter_vector(model, vals)
     Uall = drive_inputs(model, lap, roads, inputs)
     U = Uall[:-1].T
-    nu = len(model.dynamics.input_names)
-    base = {"x": x0, "x0": x0, "p": p, "h": np.array([lap.dt]), "U": U,
-            "u": Uall[0] if Uall.shape[0] else np.zeros(nu), "u_last": Uall[-1]}
+    base = {"x": x0, "x0": x0, "p": p, "h": np.array([lap.dt]), "U": U, "u": Uall[0], "u_last": Uall[-1]}
     if prob is not None:  # the free parameters at the problem's start (or the fitted values)
         start = {**prob.start_values(), **(fixed or {})}
         base["theta"] = np.array([start[f.name] for f in prob.free])
