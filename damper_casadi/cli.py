@@ -477,18 +477,18 @@ def _run_table(rows: list, units: str | None = None) -> str:
     """The summary of ``run``: one line per stage, columns as wide as their widest entry (Ipopt's
     longest status is 34 characters), parameters with their units in one system (``units``;
     default SI, US for the thesis's raw set), a parameter on a bound marked with ``*``."""
-    from damper_casadi.nlp.result import display_value
+    from damper_casadi.nlp.result import default_units, display_value
+
     def objective(r):
         if r["name"] == "tire_objective":
             return f"{r['lateral_g']:.4f} g"
-        value = r["objective"] if isinstance(r.get("objective"), (int, float)) else r.get("objective_dW_N")
-        return f"{r.get('objective_label', '||dW||')} {value:.6g} {r.get('objective_unit', 'N')}"
+        return f"{r['objective_label']} {r['objective']:.6g} {r['objective_unit']}"
 
     def params(r):
         kinds = r.get("kinds")
         if kinds is None:
             return ", ".join(f"{k}={v:.4g}" for k, v in r["params"].items())
-        u = units or ("us" if r.get("convention") == "raw" else "si")
+        u = units or default_units(r)
         marks = r.get("on_bounds") or {}
         return ", ".join("{}={:.4g} {}{}".format(k, *display_value(kinds.get(k, "unspecified"), v, u),
                                                  "*" if k in marks else "")

@@ -146,10 +146,10 @@ def display_value(kind: str, v: float, units: str = "us") -> tuple[float, str]:
 
 
 def default_units(result) -> str:
-    """The unit system a result is shown in unless asked: SI, but the thesis's raw parameter
-    set (its Tables 5.1-5.5) keeps US customary."""
-    conv = (getattr(result, "provenance", None) or {}).get("convention") if not isinstance(result, dict) else \
-        (result.get("provenance") or {}).get("convention", result.get("convention"))
+    """The unit system a result (a FitResult, or a row of ``run`` with its ``convention``) is
+    shown in unless asked: SI, but the thesis's raw parameter set (its Tables 5.1-5.5) keeps
+    US customary."""
+    conv = result.get("convention") if isinstance(result, dict) else result.provenance.get("convention")
     return "us" if conv == "raw" else "si"
 
 
