@@ -395,16 +395,15 @@ DEFAULT_WHEELBASE = 0.78 + 0.74
 DEFAULT_TRACK = 2 * 0.62
 
 
-def road_geometry(road: dict, model, inputs: dict | None = None) -> tuple[float, float]:
+def road_geometry(road: dict, model, road_keys=frozenset()) -> tuple[float, float]:
     """(wheelbase, track width) [m] of the wheel roads: the [road] table's ``wheelbase`` and
     ``track``, else the bundled cars' geometry parameters (``Lf + Lr``; ``(tf + tr)/2`` or
     ``2 L``). A model that has neither gets the defaults above only where the number cannot
     matter (its roads on one side, or one axle); where it does, it is an error naming the key
-    to set, not a silent FSAE car's 1.24 m track."""
+    to set, not a silent FSAE car's 1.24 m track. ``road_keys``: the corners the model's
+    inputs read (``lf``, ``rr``, ``l``, ...)."""
     v = model.values
-    from damper_casadi.inputs.inputmap import resolve_sources
-
-    keys = {s.key for s in resolve_sources(model.topology.inputs, inputs, model.name).values() if s.kind == "road"}
+    keys = set(road_keys)
     wheelbase = road.get("wheelbase")
     if wheelbase is None:
         if "Lf" in v and "Lr" in v:
@@ -434,7 +433,8 @@ def make_roads(road: dict, lap, model, inputs: dict | None = None):
 
     from damper_casadi.inputs.inputmap import needs_roads, resolve_sources
 
-    if not needs_roads(resolve_sources(model.topology.inputs, inputs, model.name)):
+    sources = resolve_sources(model.topology.inputs, inputs, model.name)
+    if not needs_roads(sources):
         return None
     kind = road.get("kind", "iso8608")
     seed = int(road.get("seed", 1))
@@ -444,7 +444,7 @@ def make_roads(road: dict, lap, model, inputs: dict | None = None):
         if "amplitude" in road:
             return uniform_noise(lap, amplitude=float(road["amplitude"]), seed=seed)
         return uniform_noise(lap, seed=seed)  # the thesis's +/- 0.005 in
-    wheelbase, width = road_geometry(road, model, inputs)
+    wheelbase, width = road_geometry(road, model, {s.key for s in sources.values() if s.kind == "road"})
     length = lap.meta.get("track_length_m") or float(lap.travelled[-1] + wheelbase + 1.0)
     # the road's band stops well below the spatial Nyquist of the lap's samples
     n_max = min(3.0, 1.0 / (4.0 * max(float(np.max(lap.speed)), 1.0) * lap.dt))
