@@ -139,15 +139,6 @@ class Point:
         return self.z
 
 
-def _rotation_only(x) -> bool:
-    """True for a rotation Coordinate, or a point/expression built of such coordinates only
-    (at least one); expressions lose the coordinates' kinds, so only a Coordinate itself or
-    a Point of one tells."""
-    if isinstance(x, Coordinate):
-        return x.kind == "rotation"
-    return False
-
-
 def as_expr(x: ExprLike) -> Expr:
     """The vertical-position (or value) expression of a coordinate, point or expression."""
     if isinstance(x, Coordinate):
@@ -469,7 +460,8 @@ class Spring:
     anti-roll bar is ``Spring("arb", roll, (zl - zr) / t, karb, angular=True)``.
 
     ``angular=None`` (the default) infers it: angular when both ends are rotation
-    coordinates (or expressions of rotation coordinates only). Its outputs are then a
+    coordinates themselves (an expression does not carry its coordinates' kinds, so a
+    spring to an expression of angles says ``angular=True``). Its outputs are then a
     deflection in rad and a torque in N*m, and its stiffness has the kind
     ``torsional_stiffness``.
     """
@@ -482,7 +474,8 @@ class Spring:
     angular: bool | None = None
 
     def __post_init__(self) -> None:
-        rot = _rotation_only(self.a) and _rotation_only(self.b)
+        # (only a Coordinate still knows its kind: an expression has lost it)
+        rot = all(isinstance(e, Coordinate) and e.kind == "rotation" for e in (self.a, self.b))
         object.__setattr__(self, "a", as_expr(self.a))
         object.__setattr__(self, "b", as_expr(self.b))
         object.__setattr__(self, "k", sp.sympify(self.k))
