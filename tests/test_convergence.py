@@ -52,21 +52,25 @@ def test_every_bundled_problem_converges_from_perturbed_starts(name):
 
 
 def test_an_lbfgs_stop_short_of_success_is_polished_with_the_exact_hessian():
-    """full7_knee6 from a start moved by 1e-3: L-BFGS alone stops at Ipopt's acceptable level
-    here; the polish from its last iterate finishes in a few Newton iterations and says so."""
-    base = _perturbed(build_problem(load_problem_spec("full7_knee6"), quick=True), 1e-3)
+    """full7_knee6 on the 1 s lap with L-BFGS held to 30 iterations (it needs 57-86, and from
+    a start moved by 1e-3 it stops at Ipopt's acceptable level instead): the stop is
+    Maximum_Iterations_Exceeded on every machine, the polish from its last iterate finishes in
+    a few Newton iterations at the optimum a full solve reaches, and the result says so."""
+    full = build_problem(load_problem_spec("full7_knee6"), quick=True)
+    base = dataclasses.replace(full, max_iter=30)
     raw = dataclasses.replace(base, polish=False).solve()
+    assert raw.status == "Maximum_Iterations_Exceeded" and raw.iterations == 30 and not raw.success
     res = base.solve()
-    assert res.status == "Solve_Succeeded"
-    if raw.status != "Solve_Succeeded":  # the case the polish exists for (seen on this and other machines)
-        pol = res.options["polish"]
-        assert pol["first_status"] == raw.status and pol["first_iterations"] == raw.iterations
-        assert pol["polish_status"] == "Solve_Succeeded" and 0 < pol["polish_iterations"] <= 15
-        assert res.iterations == raw.iterations + pol["polish_iterations"]
-        assert res.objective <= raw.objective * (1 + 1e-9)
-        assert res.initial_params == raw.initial_params  # the result keeps the original start
-    else:
-        assert "polish" not in res.options
+    assert res.status == "Solve_Succeeded" and res.success
+    pol = res.options["polish"]
+    assert pol["first_status"] == raw.status and pol["first_iterations"] == raw.iterations
+    assert pol["first_objective"] == pytest.approx(raw.objective, rel=1e-12)
+    assert pol["polish_status"] == "Solve_Succeeded" and 0 < pol["polish_iterations"] <= 15
+    assert res.iterations == raw.iterations + pol["polish_iterations"]
+    assert res.objective < raw.objective  # the stop was not the optimum
+    assert res.objective == pytest.approx(full.solve().objective, rel=1e-6)
+    assert res.initial_params == raw.initial_params  # the result keeps the original start
+    assert "polish" not in raw.options  # polish = False keeps L-BFGS's own stop, reported as failed
     with pytest.raises(Exception, match="threads"):
         dataclasses.replace(base, threads=0)
 
