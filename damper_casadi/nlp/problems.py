@@ -303,11 +303,15 @@ def load_problem_spec(ref: str | Path) -> ProblemSpec:
     solver_keys = {"steps_per_interval": int, "hessian": str, "max_iter": int, "transcription": str,
                    "integrator": str, "newton_iterations": int, "initial_state": str, "tol": float,
                    "polish": bool, "threads": int}
+    def wrong_type(v, typ) -> bool:  # TOML's true/false are Python bools, which are also ints
+        if typ is bool or isinstance(v, bool):
+            return not (typ is bool and isinstance(v, bool))
+        return not isinstance(v, (int, float) if typ is float else typ)
+
+    expected = {int: "an integer", float: "a number", bool: "true or false", str: "a string"}
     for key, typ in solver_keys.items():
-        if key in sol and (not isinstance(sol[key], bool) if typ is bool else (
-                isinstance(sol[key], bool) or not isinstance(sol[key], (int, float) if typ is float else typ))):
-            raise ParameterError(f"problem file '{path}': [solver] {key} = {sol[key]!r} must be "
-                                 f"{'an integer' if typ is int else 'a number' if typ is float else 'true or false' if typ is bool else 'a string'}")
+        if key in sol and wrong_type(sol[key], typ):
+            raise ParameterError(f"problem file '{path}': [solver] {key} = {sol[key]!r} must be {expected[typ]}")
     if "tol" in sol and not (math.isfinite(sol["tol"]) and 0 < sol["tol"] < 1):
         raise ParameterError(f"problem file '{path}': [solver] tol = {sol['tol']!r} must lie between 0 and 1")
     for key in ("steps_per_interval", "max_iter", "newton_iterations", "threads"):
