@@ -178,9 +178,7 @@ def _run_stages(out, quick, lap_file, say, stages, compiled, units=None) -> dict
                      "objective_unit": res.objective_unit, "initial_objective": res.initial_objective_dW_N,
                      "objective_dW_N": res.objective_dW_N, "initial_objective_dW_N": res.initial_objective_dW_N,
                      "terms": dict(res.terms), "initial_terms": dict(res.initial_terms),
-                     "params": dict(res.params),
-                     "params_display": {k: {"value": v[0], "unit": v[1]} for k, v in res.params_display.items()},
-                     "polished": "polish" in res.options, "kinds": dict(res.kinds),
+                     "params": dict(res.params), "polished": "polish" in res.options, "kinds": dict(res.kinds),
                      "on_bounds": dict(res.on_bounds), "convention": res.provenance.get("convention"),
                      "iterations": res.iterations, "wall_s": res.wall_s})
         for line in stage_table(res, units).splitlines():
