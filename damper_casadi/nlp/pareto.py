@@ -195,21 +195,27 @@ def run_pareto(spec: ParetoSpec, out_dir, backend: str = "processes", workers: i
         raise DamperCasadiError(f"pareto: the end point(s) {', '.join(bad)} did not converge "
                                 f"({'; '.join(str((have.get(k) or {}).get('status')) for k in bad)}); "
                                 f"no front without its ends (see {jpath})")
+    def solve_again(key, optimise_kind, bound, start, current, tol=0.0) -> bool:
+        """Point ``key`` solved again from the parameters ``start``; the new row is kept when it
+        beats ``current`` in the point's own term by more than ``tol``."""
+        i = 0 if optimise_kind == a_kind else 1
+        row = solve_point(ParetoTask(key, spec, optimise_kind, bound, start))
+        if row.get("success") and sense[i] * _values(row, spec, labels)[i] < sense[i] * current - tol:
+            record(row)
+            return True
+        return False
+
     # the ends are final before the epsilon grid is laid between them: an end that the other
     # end beats in its own term is a local optimum, solved again from the other end
     for _round in range(MAX_RETRY_ROUNDS):
         improved = False
         for key, i, other in (("end_a", 0, "end_b"), ("end_b", 1, "end_a")):
-            mine, theirs = have[key], have[other]
-            vm, vt = _values(mine, spec, labels)[i], _values(theirs, spec, labels)[i]
+            vm, vt = _values(have[key], spec, labels)[i], _values(have[other], spec, labels)[i]
             if not sense[i] * vt < sense[i] * vm - 1e-9 * max(abs(vm), 1e-300):
                 continue
             say(f"  {key} is beaten in its own term by {other}: solving it again from there")
-            row = solve_point(ParetoTask(key, spec, spec.objectives[i], (spec.objectives[1 - i], None, None),
-                                         dict(theirs.get("params") or {})))
-            if row.get("success") and sense[i] * _values(row, spec, labels)[i] < sense[i] * vm:
-                record(row)
-                improved = True
+            improved |= solve_again(key, spec.objectives[i], (spec.objectives[1 - i], None, None),
+                                    dict(have[other].get("params") or {}), vm)
         if not improved:
             break
     ea, eb = have["end_a"], have["end_b"]
@@ -264,11 +270,8 @@ def run_pareto(spec: ParetoSpec, out_dir, backend: str = "processes", workers: i
             key = r["key"]
             q = min(better, key=lambda q: sense[0] * q[labels[0]])
             say(f"  {key} is dominated by {q['key']}: solving it again from there")
-            row = solve_point(ParetoTask(key, spec, optimise[key], bounds[key], {n: q[n] for n in free}))
             i = 0 if optimise[key] == a_kind else 1
-            if row.get("success") and sense[i] * _values(row, spec, labels)[i] < sense[i] * r[labels[i]] - 1e-12:
-                record(row)
-                improved = True
+            improved |= solve_again(key, optimise[key], bounds[key], {n: q[n] for n in free}, r[labels[i]], 1e-12)
         if not improved:
             break
 
