@@ -45,9 +45,9 @@ def main(argv=None) -> int:
     import sympy as sp
 
     from damper_casadi.catalog import Model
-    from damper_casadi.codegen.clib import CLibrary
+    from damper_casadi.compiled.clib import CLibrary
     from damper_casadi.codegen.export import export_c
-    from damper_casadi.nlp.problems import make_lap, make_roads
+    from damper_casadi.fit.problem_file import make_lap, make_roads
     from damper_casadi.simulate import drive_inputs, initial_state
 
     log = (lambda m: print(m, file=sys.stderr, flush=True))

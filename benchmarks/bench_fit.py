@@ -32,7 +32,7 @@ import numpy as np
 
 
 def build(duration: float):
-    from damper_casadi.nlp.problems import build_problem, load_problem_spec
+    from damper_casadi.fit.problem_file import build_problem, load_problem_spec
 
     import dataclasses
 
@@ -89,7 +89,7 @@ def cold_compile_s(prob) -> float:
 
 
 def casadi_residuals(prob, compiled=False):
-    from damper_casadi.codegen.build import compiled as compile_fn
+    from damper_casadi.compiled.build import compiled as compile_fn
     from damper_casadi.simulate import drive_inputs, initial_state
 
     lap, roads = prob.fit_inputs()
@@ -119,7 +119,7 @@ def c_loop_residuals(prob):
     """Residuals from one call of a compiled whole-lap function (the RK4 loop itself in C)."""
     import casadi as ca
 
-    from damper_casadi.codegen.build import build_library
+    from damper_casadi.compiled.build import build_library
     from damper_casadi.emit.dynamics import SX_OPTIONS
     from damper_casadi.simulate import drive_inputs, initial_state
 
@@ -155,11 +155,11 @@ def c_loop_residuals(prob):
 
 
 def sweep_residuals(prob):
-    """Residuals from our own whole-lap C loop (damper_casadi/codegen/sweep.py, the loop the fit
+    """Residuals from our own whole-lap C loop (damper_casadi/compiled/lap_sweep.py, the loop the fit
     itself runs): the fastest simulator we have, so the strongest finite-difference baseline."""
     import casadi as ca
 
-    from damper_casadi.codegen.sweep import CompiledSweep
+    from damper_casadi.compiled.lap_sweep import CompiledSweep
     from damper_casadi.emit.dynamics import SX_OPTIONS
     from damper_casadi.simulate import drive_inputs, initial_state
 

@@ -27,9 +27,9 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
 
     from damper_casadi.catalog import Model
-    from damper_casadi.codegen.build import compiled
+    from damper_casadi.compiled.build import compiled
     from damper_casadi.emit.integrators import INTEGRATORS, step_function
-    from damper_casadi.nlp.problems import make_lap, make_roads
+    from damper_casadi.fit.problem_file import make_lap, make_roads
     from damper_casadi.simulate import simulate, start_state
 
     model = Model.load("full_car_7dof", damper="linear", inerters=False, tyre_liftoff=True)

@@ -38,8 +38,8 @@ def main(argv=None) -> int:
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args(argv)
 
-    from damper_casadi.nlp.batch import ProblemRecipe
-    from damper_casadi.nlp.multistart import multistart
+    from damper_casadi.studies.batch import ProblemRecipe
+    from damper_casadi.studies.multistart import multistart
 
     log = (lambda m: print(m, file=sys.stderr, flush=True))
     recipe = ProblemRecipe(a.problem, quick=a.quick)

@@ -1,7 +1,7 @@
 """Benchmark: L-BFGS against the exact Hessian of the reduced problem, per problem size.
 
 Each bundled problem is solved twice on its lap (the full lap unless ``--quick``), both with
-the compiled whole-lap sweeps (damper_casadi/codegen/sweep.py): Ipopt with
+the compiled whole-lap sweeps (damper_casadi/compiled/lap_sweep.py): Ipopt with
 ``hessian_approximation = limited-memory`` (one forward and one adjoint sweep per gradient),
 and with the exact Hessian (plus one tangent and one second-order adjoint sweep per free
 parameter and iteration). Compilation is done first and reported apart. Printed: seconds,
@@ -27,7 +27,7 @@ PROBLEMS = ("full7_linear", "full7_knee4", "full7_knee6", "full7_asym_knee")
 
 
 def run(name: str, quick: bool, max_iter: int) -> dict:
-    from damper_casadi.nlp.problems import build_problem, load_problem_spec
+    from damper_casadi.fit.problem_file import build_problem, load_problem_spec
 
     base = build_problem(load_problem_spec(name), quick=quick)
     row = {"problem": name, "free": len(base.free), "samples": base.n_samples, "bundled_hessian": base.hessian}

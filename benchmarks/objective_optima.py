@@ -21,8 +21,8 @@ KINDS = ("load_transfer", "axle_load_transfer", "grip", "road_holding", "comfort
 
 
 def solve(name: str, term, quick: bool, warm=None, fixed=None):
-    from damper_casadi.nlp.objectives import Objective, TERM_KINDS
-    from damper_casadi.nlp.problems import build_problem, load_problem_spec
+    from damper_casadi.fit.objectives import Objective, TERM_KINDS
+    from damper_casadi.fit.problem_file import build_problem, load_problem_spec
 
     spec = load_problem_spec(name)
     prob = build_problem(spec, quick=quick, warm=warm, fixed_extra=fixed)

@@ -1,14 +1,28 @@
 """damper_casadi: symbolic suspension models -> CasADi -> optimal dampers and inerters.
 
-The pipeline (imports point down only)::
+The front door: everything a script or notebook needs, importable from here::
 
-    symbolic (SymPy)  ->  emit (CasADi)  ->  analysis / nlp / codegen / cli
+    from damper_casadi import Model, load_problem, simulate, export_c, multistart
 
-``damper_casadi.symbolic`` never imports CasADi; the numeric layers do.
+    problem = load_problem("full7_knee4", quick=True)   # a bundled problem (or a .toml path)
+    result = problem.solve()                           # Ipopt, exact gradients
+    print(result.status, result.params)
+
+The names load on first use (``import damper_casadi`` itself imports no CasADi, SymPy or
+matplotlib). The layers beneath, and who may import whom (imports point down only)::
+
+    symbolic (SymPy) -> emit (SymPy -> CasADi) -> compiled (C build cache, compiled lap sweeps)
+      -> simulate, analysis, catalog -> fit (one fit) -> studies (many fits), pipeline
+      -> codegen (C export) -> cli
+
+``damper_casadi.symbolic`` never imports CasADi; ``tests/test_layers.py`` enforces the direction.
 """
 
 from __future__ import annotations
 
+import importlib
+
+from damper_casadi._version import __version__
 from damper_casadi.errors import (
     AnalysisError,
     CodegenError,
@@ -20,7 +34,46 @@ from damper_casadi.errors import (
     UnknownNameError,
 )
 
-__version__ = "0.1.0"
+#: front-door name -> the module that defines it (imported on first use)
+_EXPORTS = {
+    # models: symbolic topologies, bundled and user model files, parameter sets
+    "Model": "damper_casadi.catalog",
+    "resolve_model": "damper_casadi.catalog",
+    "load_parameters": "damper_casadi.catalog",
+    "Topology": "damper_casadi.symbolic.topology",
+    "derive": "damper_casadi.symbolic.lagrange",
+    # inputs
+    "Lap": "damper_casadi.inputs.lap",
+    "simulate_lap": "damper_casadi.inputs.lapsim",
+    "load_track": "damper_casadi.inputs.tracks",
+    # simulation and linear analysis
+    "simulate": "damper_casadi.simulate",
+    "Trajectory": "damper_casadi.simulate",
+    "modal_analysis": "damper_casadi.analysis.modes",
+    # one fit
+    "FitProblem": "damper_casadi.fit.problem",
+    "FreeParameter": "damper_casadi.fit.problem",
+    "FitResult": "damper_casadi.fit.result",
+    "SolveError": "damper_casadi.fit.result",
+    "load_problem": "damper_casadi.fit.problem_file",
+    "load_problem_spec": "damper_casadi.fit.problem_file",
+    "build_problem": "damper_casadi.fit.problem_file",
+    "make_lap": "damper_casadi.fit.problem_file",
+    "make_roads": "damper_casadi.fit.problem_file",
+    "Objective": "damper_casadi.fit.objectives",
+    "CallableTerm": "damper_casadi.fit.objectives",
+    "tire_optimum": "damper_casadi.fit.tire",
+    # studies: many fits
+    "multistart": "damper_casadi.studies.multistart",
+    "ProblemRecipe": "damper_casadi.studies.batch",
+    "load_sweep": "damper_casadi.studies.design_sweep",
+    "run_sweep": "damper_casadi.studies.design_sweep",
+    "ParetoSpec": "damper_casadi.studies.pareto",
+    "run_pareto": "damper_casadi.studies.pareto",
+    # the thesis's main job, deliverables
+    "run_pipeline": "damper_casadi.pipeline",
+    "export_c": "damper_casadi.codegen.export",
+}
 
 __all__ = [
     "AnalysisError",
@@ -32,4 +85,17 @@ __all__ = [
     "TopologyError",
     "UnknownNameError",
     "__version__",
+    *_EXPORTS,
 ]
+
+
+def __getattr__(name: str):
+    if name in _EXPORTS:
+        value = getattr(importlib.import_module(_EXPORTS[name]), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'damper_casadi' has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_EXPORTS))

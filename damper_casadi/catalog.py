@@ -170,9 +170,20 @@ def is_model_file(ref: str | Path) -> bool:
 
 
 def resolve_model(ref, relative_to: Path | None = None) -> ModelSource:
-    """The model a reference names: a bundled name, or a path to a model file (relative to
-    ``relative_to`` when given, e.g. the TOML file that names it). A :class:`ModelSource`
-    or a :class:`Model` passes through (as its source)."""
+    """The model a reference names: a bundled name, or a path to a model file.
+
+    Parameters
+    ----------
+    ref : str, Path, ModelSource or Model
+        A bundled model name (``damper-casadi models`` lists them), or the path of a model
+        file (a Python file with ``NAME`` and ``build()``). A :class:`ModelSource` or a
+        :class:`Model` passes through (as its source).
+    relative_to : Path, optional
+        The folder a relative path is read from (e.g. that of the TOML file naming it).
+
+    Returns
+    -------
+    ModelSource"""
     if isinstance(ref, ModelSource):
         return ref
     if isinstance(ref, Model):
@@ -303,7 +314,22 @@ def model_options(model) -> dict[str, object]:
 
 
 def load_parameters(model, params: str | Path = DEFAULT_PARAMS, **options) -> ParameterSet:
-    """Load and check the parameters ``model`` (a reference) needs with ``options``."""
+    """Load and check the parameters a model needs.
+
+    Parameters
+    ----------
+    model : str, Path or ModelSource
+        The model (as :func:`resolve_model` takes it).
+    params : str or Path
+        A bundled parameter set (``unm_fsae_2007`` by default) or a parameter TOML file.
+    **options
+        The model's options (``damper="knee"``, ``inerters=True``, ...), which decide the
+        parameters it needs.
+
+    Returns
+    -------
+    ParameterSet
+        Values in SI, checked against each parameter's quantity kind."""
     src = resolve_model(model)
     top = src.make_topology(**options)
     return _load_set(src, params, src.required(top, **options))

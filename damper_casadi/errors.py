@@ -12,7 +12,14 @@ class DamperCasadiError(Exception):
 
 
 class TopologyError(DamperCasadiError):
-    """A topology is malformed; the message lists every problem found."""
+    """A topology is malformed; the message lists every problem found.
+
+    Parameters
+    ----------
+    topology_name : str
+    problems : list of str
+        Every problem found, one line each.
+    """
 
     def __init__(self, topology_name: str, problems: list[str]):
         self.topology_name = topology_name

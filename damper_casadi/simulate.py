@@ -1,5 +1,6 @@
-"""Simulation of a model over a lap and road: fixed-step RK4 (the NLP's integrator) and
-CVODES (the accuracy reference), from static equilibrium.
+"""Simulation of a model over a lap and road, from static equilibrium: the fixed steps the fits
+use (``rk4``, and the implicit ``radau2`` and ``sdirk2``; compiled where a compiler is present)
+and CVODES (the accuracy reference).
 
 The input is held constant over each step (zero-order hold of the lap's samples).
 """
@@ -24,6 +25,7 @@ class Trajectory:
     Attributes
     ----------
     t : array (N,)
+        Time [s].
     x : array (N, nx)
         States ``[q; qd]``.
     y : array (N, ny)
@@ -132,7 +134,7 @@ def simulate(
         Newton iterations per step of an implicit method.
     compiled : bool or None
         Take the RK4 step (and the outputs) as generated C from the build cache
-        (:func:`damper_casadi.codegen.build.compiled`); same numbers, several times faster.
+        (:func:`damper_casadi.compiled.build.compiled`); same numbers, several times faster.
         ``None``: compiled when that can be done, else in CasADi's virtual machine.
     inputs : mapping, optional
         Input name -> source (``"lap.ay"``, ``"road.lf"``, ``"0 m"``) for inputs that do
@@ -169,7 +171,7 @@ def simulate(
     step = step_function(dyn, method, newton) if method != "cvodes" else dyn.rk4_step
     outputs = dyn.outputs
     if compiled is not False:
-        from damper_casadi.codegen.build import maybe_compiled
+        from damper_casadi.compiled.build import maybe_compiled
 
         step, error = maybe_compiled(step, required=compiled is True, derivatives=0)
         if error is None:
@@ -212,10 +214,10 @@ _SIM_STEPS: dict = {}
 
 
 def _compiled_simulation(dyn, method: str, newton: int, required: bool):
-    """The whole simulation as one C loop (:mod:`damper_casadi.codegen.sweep`): each step's
+    """The whole simulation as one C loop (:mod:`damper_casadi.compiled.lap_sweep`): each step's
     next state and its outputs at the step's start; ``(sweep, None)``, or ``(None, reason)``
     when it cannot be compiled and is not ``required``."""
-    from damper_casadi.codegen.sweep import compiled_sweep
+    from damper_casadi.compiled.lap_sweep import compiled_sweep
     from damper_casadi.emit.integrators import step_function
     from damper_casadi.errors import CodegenError
 

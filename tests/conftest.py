@@ -56,7 +56,7 @@ def thesis_settings_problem(name: str, folder: Path) -> Path:
     """A copy of bundled problem ``name`` with the thesis's numerics -- RK4, the start at rest,
     corner damping bounded at 3000 N*s/m -- for tests of machinery (multi-start, sweeps) whose
     expected behaviour was established with them."""
-    from damper_casadi.nlp.problems import problem_path
+    from damper_casadi.fit.problem_file import problem_path
 
     text = problem_path(name).read_text()
     text = text.replace('integrator = "radau2"', 'integrator = "rk4"\ninitial_state = "rest"')

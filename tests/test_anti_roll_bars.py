@@ -100,7 +100,7 @@ def test_a_model_without_a_track_must_say_its_road_track(tmp_path):
     """Left and right road inputs and no tf/tr/L parameters: the road's track is asked for,
     not silently 1.24 m; a [road] track settles it."""
     from damper_casadi.errors import ParameterError
-    from damper_casadi.nlp.problems import make_lap, make_roads
+    from damper_casadi.fit.problem_file import make_lap, make_roads
 
     zl, zr = Coordinate("zl"), Coordinate("zr")
     s = {n: symbol(n) for n in ("m", "kt")}

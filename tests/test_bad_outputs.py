@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from damper_casadi.cli import main
-from damper_casadi.codegen.build import have_compiler
+from damper_casadi.compiled.build import have_compiler
 
 
 def _cli(capsys, *argv):
@@ -45,7 +45,7 @@ def test_resampling_to_a_tiny_step_is_refused_with_the_number(tmp_path):
 
 
 def test_a_quick_fit_on_a_huge_lap_file_resamples_only_its_head(tmp_path):
-    from damper_casadi.nlp.problems import make_lap
+    from damper_casadi.fit.problem_file import make_lap
 
     f = tmp_path / "long.csv"
     f.write_text("time [s],ay [m/s^2],ax [m/s^2],az [m/s^2],speed [m/s]\n0,1,0,0,20\n1000000,1,0,0,20\n")
@@ -80,7 +80,7 @@ def test_a_compiler_that_writes_nothing_is_a_clear_error(capsys, tmp_path, monke
 def test_a_corrupt_library_in_the_build_cache_is_rebuilt(tmp_path, monkeypatch):
     import casadi as ca
 
-    from damper_casadi.codegen.build import build_library, compiled
+    from damper_casadi.compiled.build import build_library, compiled
 
     monkeypatch.setenv("DAMPER_CASADI_CACHE", str(tmp_path / "cache"))
     x = ca.SX.sym("x")
@@ -120,8 +120,8 @@ def test_run_with_a_bad_lap_writes_nothing(capsys, tmp_path):
 
 
 def test_an_interrupted_run_leaves_the_old_outputs_alone(tmp_path, monkeypatch):
-    import damper_casadi.nlp.problems as problems
-    from damper_casadi.nlp.pipeline import run_pipeline
+    import damper_casadi.fit.problem_file as problems
+    from damper_casadi.pipeline import run_pipeline
 
     res = tmp_path / "res"
     res.mkdir()
@@ -164,8 +164,8 @@ def test_an_empty_path_is_refused(capsys, argv):
 # --- multi-start says why starts failed -----------------------------------------------------------
 
 def test_multistart_names_the_statuses_of_failed_starts():
-    from damper_casadi.nlp.multistart import MultiStartResult
-    from damper_casadi.nlp.problem import FreeParameter
+    from damper_casadi.studies.multistart import MultiStartResult
+    from damper_casadi.fit.problem import FreeParameter
 
     rows = [{"success": True, "status": "Solve_Succeeded", "objective_dW_N": 1.0, "params": {"c": 1.0}},
             {"success": False, "status": "Solved_To_Acceptable_Level", "objective_dW_N": 1.0, "params": {"c": 1.0}},

@@ -13,8 +13,8 @@ import pytest
 
 from damper_casadi.cli import main
 from damper_casadi.codegen import export_c
-from damper_casadi.codegen.build import build_library, compiler
-from damper_casadi.codegen.clib import CLibrary
+from damper_casadi.compiled.build import build_library, compiler
+from damper_casadi.compiled.clib import CLibrary
 
 MODELS = {
     "quarter_car_2dof": {},
@@ -50,7 +50,7 @@ def test_round_trip_every_function(exports, name):
 @pytest.mark.parametrize("name", list(MODELS))
 def test_standalone_example_matches_python_simulation(exports, name):
     from damper_casadi.catalog import Model
-    from damper_casadi.nlp.problems import make_lap, make_roads
+    from damper_casadi.fit.problem_file import make_lap, make_roads
     from damper_casadi.simulate import simulate
 
     out = Path(exports[name]["out"])
@@ -104,7 +104,7 @@ def test_damper_force_law_in_c_matches_closed_form(exports):
 
 def test_problem_objective_and_gradient_in_c(tmp_path):
     from damper_casadi.codegen.functions import problem_inputs
-    from damper_casadi.nlp.problems import build_problem, load_problem_spec
+    from damper_casadi.fit.problem_file import build_problem, load_problem_spec
 
     s = export_c("full_car_7dof", tmp_path / "p", problem="full7_knee4", check=True, quick=True)
     assert all(r["pass"] for r in s["check"].values()), s["check"]
@@ -338,7 +338,7 @@ def test_automatic_compilation_falls_back_when_the_cache_cannot_be_written(tmp_p
     import dataclasses
 
     from damper_casadi.errors import CodegenError
-    from damper_casadi.nlp.problems import build_problem, load_problem_spec
+    from damper_casadi.fit.problem_file import build_problem, load_problem_spec
 
     blocker = tmp_path / "file"
     blocker.write_text("not a folder")

@@ -12,8 +12,8 @@ import dataclasses
 import numpy as np
 import pytest
 
-from damper_casadi.codegen.build import have_compiler
-from damper_casadi.nlp.problems import build_problem, load_problem_spec, problem_names
+from damper_casadi.compiled.build import have_compiler
+from damper_casadi.fit.problem_file import build_problem, load_problem_spec, problem_names
 
 PERTURBATIONS = (0.0, 1e-6, 1e-3)
 

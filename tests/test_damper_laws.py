@@ -88,7 +88,7 @@ def test_roles_of_the_new_laws():
 def test_emitted_law_equals_sympy(damper):
     """The emitted CasADi force (in the C export's damper_force) equals the SymPy law."""
     from damper_casadi.catalog import Model
-    from damper_casadi.nlp.damper_constraints import law_functions
+    from damper_casadi.fit.damper_constraints import law_functions
     from damper_casadi.symbolic import Damper
 
     m = Model.load("quarter_car_2dof", damper=damper)
@@ -103,8 +103,8 @@ def test_emitted_law_equals_sympy(damper):
 def _quick_asym(**constraints):
     import dataclasses
 
-    from damper_casadi.nlp.damper_constraints import DamperConstraints
-    from damper_casadi.nlp.problems import build_problem, load_problem_spec
+    from damper_casadi.fit.damper_constraints import DamperConstraints
+    from damper_casadi.fit.problem_file import build_problem, load_problem_spec
 
     spec = load_problem_spec("full7_asym_knee")
     spec = dataclasses.replace(spec, integrator="rk4", hessian="limited-memory", max_iter=60,
@@ -114,7 +114,7 @@ def _quick_asym(**constraints):
 
 
 def test_rebound_ge_bump_holds_at_the_optimum():
-    from damper_casadi.nlp.damper_constraints import law_functions
+    from damper_casadi.fit.damper_constraints import law_functions
 
     prob = _quick_asym(rebound_ge_bump=True, max_force=1500.0)
     r = prob.solve()

@@ -24,7 +24,7 @@ def _car():
 
 @functools.lru_cache(maxsize=None)
 def _ten_seconds():
-    from damper_casadi.nlp.problems import make_lap, make_roads
+    from damper_casadi.fit.problem_file import make_lap, make_roads
 
     lap = make_lap("default", 0.005).window(0.0, 10.0)
     return lap, make_roads({"kind": "iso8608", "class": "B", "seed": 1}, lap, _car())
@@ -83,7 +83,7 @@ def test_implicit_steps_are_l_stable(method):
 
 
 def _problem(integrator="radau2", cap=12000.0, dt=0.005, initial="equilibrium", quick=True):
-    from damper_casadi.nlp.problems import build_problem, load_problem_spec
+    from damper_casadi.fit.problem_file import build_problem, load_problem_spec
 
     spec = load_problem_spec("full7_linear")
     spec = dataclasses.replace(spec, integrator=integrator, initial_state=initial, dt=dt,
@@ -94,7 +94,7 @@ def _problem(integrator="radau2", cap=12000.0, dt=0.005, initial="equilibrium", 
 def test_gradient_through_the_implicit_step():
     import casadi as ca
 
-    from damper_casadi.nlp.transcription import objective_sweep
+    from damper_casadi.fit.transcription import objective_sweep
     from damper_casadi.simulate import drive_inputs
 
     prob = _problem()

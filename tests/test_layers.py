@@ -28,3 +28,175 @@ def test_emit_does_not_import_matplotlib():
     mods = _modules_after("import damper_casadi.emit")
     assert "casadi" in mods
     assert "matplotlib" not in mods
+
+
+# --- the import graph, read from the source (every import, also those inside functions) --------
+
+import ast  # noqa: E402
+import re  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+PACKAGE = Path(__file__).resolve().parents[1] / "damper_casadi"
+
+#: (rank, module prefixes): a module may import modules of its own rank or below, never above.
+#: symbolic -> emit -> compiled -> (simulate, analysis, catalog) -> fit -> studies -> codegen -> cli
+LAYERS = [
+    (0, ("errors", "textfile", "_moved", "_version")),
+    (1, ("symbolic",)),
+    (2, ("params", "inputs")),
+    (3, ("emit",)),
+    (4, ("compiled",)),
+    (5, ("simulate", "analysis", "plotting", "catalog")),
+    (6, ("fit", "dyno")),
+    (7, ("studies", "pipeline")),
+    (8, ("codegen",)),
+    (9, ("cli", "__main__", "")),  # "" is the package itself: the front door, above everything
+]
+#: old paths kept for one version (DeprecationWarning aliases): nothing in the package imports them
+DEPRECATED = ("nlp", "codegen.build", "codegen.clib", "codegen.sweep")
+
+
+def _name(path: Path) -> str:
+    rel = path.relative_to(PACKAGE).with_suffix("")
+    parts = list(rel.parts)
+    if parts[-1] == "__init__":
+        parts = parts[:-1]
+    return ".".join(parts)
+
+
+def _full(mod: str) -> str:
+    return f"damper_casadi.{mod}" if mod else "damper_casadi"
+
+
+def _is(mod: str, prefix: str) -> bool:
+    return mod == prefix or mod.startswith(prefix + ".")
+
+
+def _rank(mod: str) -> int:
+    for rank, prefixes in LAYERS:
+        if any(p and _is(mod, p) for p in prefixes):
+            return rank
+    if mod == "":
+        return 9
+    raise AssertionError(f"damper_casadi.{mod} is in no layer of tests/test_layers.py: add it to LAYERS")
+
+
+def _modules() -> dict[str, Path]:
+    return {_name(p): p for p in sorted(PACKAGE.rglob("*.py"))}
+
+
+def _imports(path: Path, known: set[str]) -> set[str]:
+    """The package modules ``path`` imports (``from a.b import c`` counts as ``a.b.c`` where ``c``
+    is a module, else as ``a.b``)."""
+    out = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+            prefix = node.module[len("damper_casadi."):] + "." if node.module != "damper_casadi" else ""
+            names = [f"{node.module}.{a.name}" if f"{prefix}{a.name}" in known else node.module
+                     for a in node.names]
+        elif isinstance(node, ast.Import):
+            names = [a.name for a in node.names]
+        else:
+            continue
+        for full in names:
+            if full == "damper_casadi" or full.startswith("damper_casadi."):
+                mod = full[len("damper_casadi."):] if full != "damper_casadi" else ""
+                if mod in known:
+                    out.add(mod)
+    return out
+
+
+def _graph() -> dict[str, set[str]]:
+    mods = _modules()
+    live = {m: p for m, p in mods.items() if not any(_is(m, d) for d in DEPRECATED)}
+    return {m: _imports(p, set(mods)) - {m} for m, p in live.items()}
+
+
+def test_imports_point_down():
+    bad = []
+    for mod, deps in _graph().items():
+        if _is(mod, "models"):
+            continue
+        for dep in deps:
+            if any(_is(dep, d) for d in DEPRECATED):
+                bad.append(f"damper_casadi.{mod} imports the deprecated damper_casadi.{dep}")
+            elif _rank(dep) > _rank(mod):
+                bad.append(f"{_full(mod)} (layer {_rank(mod)}) imports {_full(dep)} (layer {_rank(dep)})")
+    assert not bad, "\n".join(sorted(bad))
+
+
+def _cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """Strongly connected components of more than one module (Tarjan)."""
+    index, low, stack, on, out = {}, {}, [], set(), []
+
+    def visit(v):
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on.add(v)
+        for w in graph.get(v, ()):
+            if w not in graph:
+                continue
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                out.append(sorted(comp))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return out
+
+
+def test_no_import_circles():
+    graph = _graph()
+    # a package's __init__ importing its own modules is how a package presents them, not a circle
+    graph = {m: {d for d in deps if not (m == "" or _is(d, m) and d != m and m in _packages())}
+             for m, deps in graph.items()}
+    assert _cycles(graph) == []
+
+
+def _packages() -> set[str]:
+    return {_name(p) for p in PACKAGE.rglob("__init__.py")}
+
+
+def test_cycle_finder_finds_a_circle():
+    assert _cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
+    assert _cycles({"a": {"b"}, "b": set()}) == []
+
+
+def test_old_paths_warn_and_alias_the_new_module():
+    code = ("import warnings; warnings.simplefilter('error', DeprecationWarning)\n"
+            "try:\n    import damper_casadi.nlp.problem\nexcept DeprecationWarning as e:\n    print(e)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert "damper_casadi.nlp.problem moved to damper_casadi.fit.problem" in out
+    code = ("import warnings; warnings.simplefilter('ignore')\n"
+            "from damper_casadi.nlp.problems import load_problem_spec as a\n"
+            "from damper_casadi.fit.problem_file import load_problem_spec as b\n"
+            "import damper_casadi.codegen.sweep as s, damper_casadi.compiled.lap_sweep as t\n"
+            "print(a is b, s is t)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.split() == ["True", "True"]
+
+
+def test_tests_benchmarks_and_notebooks_use_the_new_paths():
+    root = PACKAGE.parent
+    old = [f"damper_casadi.{d}" for d in DEPRECATED]
+    bad = []
+    for path in [*root.glob("tests/*.py"), *root.glob("benchmarks/*.py"), *root.glob("notebooks/*.ipynb"),
+                 root / "README.md"]:
+        if path.name == "test_layers.py":
+            continue
+        text = path.read_text()
+        bad += [f"{path.name}: {o}" for o in old if re.search(re.escape(o) + r"(\.[a-z_]|\s|\"|$)", text, re.M)]
+    assert not bad, bad

@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 from damper_casadi import DamperCasadiError
-from damper_casadi.nlp.problems import build_problem, load_problem_spec
-from damper_casadi.nlp.tire import tire_optimum
+from damper_casadi.fit.problem_file import build_problem, load_problem_spec
+from damper_casadi.fit.tire import tire_optimum
 
 
 @pytest.fixture(scope="module")
@@ -115,7 +115,7 @@ def test_bundled_stages_converge_from_their_starting_values(name):
 
 
 def test_infeasible_bounds_are_refused_before_solving(knee4):
-    from damper_casadi.nlp.problem import FitProblem, FreeParameter
+    from damper_casadi.fit.problem import FitProblem, FreeParameter
 
     with pytest.raises(DamperCasadiError, match="bounds of c1f are infeasible"):
         FitProblem("bad", knee4.model, (FreeParameter("c1f", 10.0, 5.0),), knee4.lap, knee4.roads)
@@ -130,7 +130,7 @@ def test_infeasible_bounds_are_refused_before_solving(knee4):
 def test_a_solve_that_stops_early_is_reported_as_failed(knee4):
     import dataclasses
 
-    from damper_casadi.nlp.problem import SolveError
+    from damper_casadi.fit.problem import SolveError
 
     p = dataclasses.replace(knee4, max_iter=2)
     r = p.solve()

@@ -12,8 +12,8 @@ import pytest
 import sympy as sp
 
 from damper_casadi import DamperCasadiError
-from damper_casadi.nlp import objectives as ob
-from damper_casadi.nlp.tire import GOODYEAR_20x6_5_13, GOODYEAR_20x8_0_13, TireCar, pacejka94_fy, tire_optimum
+from damper_casadi.fit import objectives as ob
+from damper_casadi.fit.tire import GOODYEAR_20x6_5_13, GOODYEAR_20x8_0_13, TireCar, pacejka94_fy, tire_optimum
 
 FREE = ("c1f", "c2f", "c1r", "c2r")
 
@@ -28,14 +28,14 @@ def _car():
 
 @functools.lru_cache(maxsize=None)
 def _inputs():
-    from damper_casadi.nlp.problems import make_lap, make_roads
+    from damper_casadi.fit.problem_file import make_lap, make_roads
 
     lap = make_lap("default", 0.005, quick=True)
     return lap, make_roads({"kind": "iso8608", "class": "B", "seed": 1}, lap, _car())
 
 
 def problem(term):
-    from damper_casadi.nlp.problem import FitProblem, FreeParameter
+    from damper_casadi.fit.problem import FitProblem, FreeParameter
 
     lap, roads = _inputs()
     free = tuple(FreeParameter(n, 10.0, 3000.0) for n in FREE)
@@ -148,7 +148,7 @@ TERMS = [
 
 @pytest.mark.parametrize("term", TERMS, ids=[f"{t.kind}-{i}" for i, t in enumerate(TERMS)])
 def test_term_value_and_gradient(term):
-    from damper_casadi.nlp.transcription import objective_sweep
+    from damper_casadi.fit.transcription import objective_sweep
     from damper_casadi.simulate import drive_inputs
 
     prob = problem(term)
@@ -233,7 +233,7 @@ def test_thesis_problems_keep_their_optima(name):
     objective term reproduces the optima from before the objective terms existed."""
     import dataclasses
 
-    from damper_casadi.nlp.problems import build_problem, load_problem_spec
+    from damper_casadi.fit.problem_file import build_problem, load_problem_spec
 
     spec = load_problem_spec(name)
     free = {k: (lo, 3000.0 if hi == 12000.0 else hi, ini) for k, (lo, hi, ini) in spec.free.items()}
@@ -288,7 +288,7 @@ def test_bad_objective_tables(table, fragment):
 
 
 def test_terms_refuse_what_they_cannot_measure():
-    from damper_casadi.nlp.problem import FitProblem, FreeParameter
+    from damper_casadi.fit.problem import FitProblem, FreeParameter
 
     lap, roads = _inputs()
     with pytest.raises(DamperCasadiError, match="would move; free only damper-law parameters and inertances"):
@@ -395,7 +395,7 @@ def test_pareto_quick_front(tmp_path, capsys):
 
 
 def test_mark_duplicates():
-    from damper_casadi.nlp.pareto import mark_duplicates
+    from damper_casadi.studies.pareto import mark_duplicates
 
     rows = [{"point": 0, "success": True, "c": 1.0, "d": 2.0}, {"point": 1, "success": True, "c": 1.0 + 1e-9, "d": 2.0},
             {"point": 2, "success": True, "c": 1.1, "d": 2.0}, {"point": 3, "success": False, "c": 1.0, "d": 2.0}]
@@ -404,7 +404,7 @@ def test_mark_duplicates():
 
 
 def test_mark_dominated():
-    from damper_casadi.nlp.pareto import mark_dominated
+    from damper_casadi.studies.pareto import mark_dominated
 
     rows = [{"success": True, "a": 1.0, "b": 1.0}, {"success": True, "a": 2.0, "b": 2.0},
             {"success": True, "a": 0.5, "b": 3.0}, {"success": False, "a": float("nan"), "b": float("nan")}]

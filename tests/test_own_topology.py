@@ -67,7 +67,7 @@ def test_modes_of_a_model_file_equal_the_hand_derivation(files, capsys):
 
 
 def test_solve_export_and_sweep_through_the_cli(files, capsys, tmp_path):
-    from damper_casadi.nlp.problems import build_problem, load_problem_spec
+    from damper_casadi.fit.problem_file import build_problem, load_problem_spec
 
     prob_file = files / "my_quarter_fit.toml"
     rc, out, err = run(capsys, "solve", prob_file, "--quick", "--json", "--out", tmp_path / "res")
@@ -128,8 +128,8 @@ def test_from_topology_fit_and_export(tmp_path):
 
     from damper_casadi.catalog import Model
     from damper_casadi.codegen.export import export_c
-    from damper_casadi.nlp.problem import FitProblem, FreeParameter
-    from damper_casadi.nlp.problems import make_lap, make_roads
+    from damper_casadi.fit.problem import FitProblem, FreeParameter
+    from damper_casadi.fit.problem_file import make_lap, make_roads
 
     (tmp_path / "mq.py").write_text(MODEL)
     spec = importlib.util.spec_from_file_location("mq_test_module", tmp_path / "mq.py")
@@ -164,8 +164,8 @@ def test_from_topology_fit_and_export(tmp_path):
 def test_a_damping_not_named_c_is_bounded_by_the_step_check(files):
     from damper_casadi import DamperCasadiError
     from damper_casadi.catalog import Model
-    from damper_casadi.nlp.problem import FitProblem, FreeParameter
-    from damper_casadi.nlp.problems import make_lap, make_roads
+    from damper_casadi.fit.problem import FitProblem, FreeParameter
+    from damper_casadi.fit.problem_file import make_lap, make_roads
 
     m = Model.load(files / "my_quarter.py", params=files / "my_quarter.toml")
     assert m.kind("d") == "damping"

@@ -152,7 +152,7 @@ PROBLEM = _bundled("problems/half4_linear.toml")
 @BUDGET
 @given(data=mutated(PROBLEM))
 def test_a_problem_file_loads_or_is_refused_in_one_line(tmp_path_factory, data):
-    from damper_casadi.nlp.problems import load_problem_spec
+    from damper_casadi.fit.problem_file import load_problem_spec
 
     spec = outcome(tmp_path_factory, "p.toml", toml_text(data), load_problem_spec)
     for name, (lo, hi, ini) in (spec.free.items() if spec is not None else ()):
@@ -166,7 +166,7 @@ SWEEP = {"sweep": {"name": "k", "problem": "half4_linear", "quick": True, "start
 @BUDGET
 @given(data=mutated(SWEEP))
 def test_a_sweep_file_loads_or_is_refused_in_one_line(tmp_path_factory, data):
-    from damper_casadi.nlp.sweep import load_sweep
+    from damper_casadi.studies.design_sweep import load_sweep
 
     outcome(tmp_path_factory, "s.toml", toml_text(data), load_sweep)
 
@@ -174,7 +174,7 @@ def test_a_sweep_file_loads_or_is_refused_in_one_line(tmp_path_factory, data):
 @BUDGET
 @given(text=st.text(max_size=200))
 def test_any_text_as_a_problem_file_is_refused_in_one_line_or_loads(tmp_path_factory, text):
-    from damper_casadi.nlp.problems import load_problem_spec
+    from damper_casadi.fit.problem_file import load_problem_spec
 
     outcome(tmp_path_factory, "p.toml", text, load_problem_spec)
 

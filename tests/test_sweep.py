@@ -1,4 +1,4 @@
-"""The whole lap and its adjoint as one compiled C call (damper_casadi/codegen/sweep.py):
+"""The whole lap and its adjoint as one compiled C call (damper_casadi/compiled/lap_sweep.py):
 the same objective, gradient, trajectory and optimum as CasADi's own graph."""
 
 import dataclasses
@@ -6,8 +6,8 @@ import dataclasses
 import numpy as np
 import pytest
 
-from damper_casadi.codegen.build import have_compiler
-from damper_casadi.nlp.problems import build_problem, load_problem_spec
+from damper_casadi.compiled.build import have_compiler
+from damper_casadi.fit.problem_file import build_problem, load_problem_spec
 
 pytestmark = pytest.mark.skipif(not have_compiler(), reason="needs a C compiler")  # CI has one (.ci/run checks)
 
@@ -71,7 +71,7 @@ def test_the_compiled_fit_reaches_the_virtual_machines_optimum(pair):
 def test_epsilon_constraints_get_their_jacobian_from_the_adjoint():
     """A term held within bounds is a constraint on the sweep's sums: its Jacobian comes from
     the compiled adjoint and the fit lands where the virtual machine's does."""
-    from damper_casadi.nlp.objectives import Comfort
+    from damper_casadi.fit.objectives import Comfort
 
     prob = build_problem(load_problem_spec("full7_grip_knee4"), quick=True)
     comfort = Comfort()
@@ -91,7 +91,7 @@ def test_epsilon_constraints_get_their_jacobian_from_the_adjoint():
 
 def test_the_exact_hessian_from_forward_over_adjoint_sweeps_equals_casadis():
     """hessian = "exact": one tangent and one second-order adjoint sweep per free parameter
-    (codegen/sweep.py) give CasADi's own Hessian of the reduced problem."""
+    (compiled/lap_sweep.py) give CasADi's own Hessian of the reduced problem."""
     import casadi as ca
 
     spec = load_problem_spec("full7_knee4")
@@ -140,8 +140,8 @@ def test_the_tangent_sweep_of_radau2_matches_finite_differences_of_its_forward_s
     """radau2's tangent sweep (what per-sample constraints' Jacobians and the exact Hessian
     use; RK4's is checked against CasADi's graph above) against central differences of its own
     forward sweep."""
-    from damper_casadi.codegen.sweep import CompiledSweep
-    from damper_casadi.nlp.transcription import _step_function
+    from damper_casadi.compiled.lap_sweep import CompiledSweep
+    from damper_casadi.fit.transcription import _step_function
 
     fast, _ = _pair("radau2")
     assert fast.integrator == "radau2"

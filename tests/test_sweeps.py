@@ -13,10 +13,10 @@ import numpy as np
 import pytest
 
 from damper_casadi.cli import main
-from damper_casadi.nlp.batch import ProblemRecipe
-from damper_casadi.nlp.multistart import SAME_OPTIMUM, cluster, multistart, reaches_best, sobol_starts
-from damper_casadi.nlp.problem import FreeParameter
-from damper_casadi.nlp.sweep import load_sweep, run_sweep
+from damper_casadi.studies.batch import ProblemRecipe
+from damper_casadi.studies.multistart import SAME_OPTIMUM, cluster, multistart, reaches_best, sobol_starts
+from damper_casadi.fit.problem import FreeParameter
+from damper_casadi.studies.design_sweep import load_sweep, run_sweep
 
 
 def _cli(capsys, *argv):
@@ -73,11 +73,13 @@ def test_multistart_8_finds_the_32_start_optimum_and_so_does_the_thesis_start(tm
     assert m8.from_initial["status"] == "Solve_Succeeded"
 
 
-def test_problem_multistart_method_serial():
-    from damper_casadi.nlp.problems import build_problem, load_problem_spec
+def test_multistart_of_a_built_problem_runs_serially():
+    from damper_casadi import load_problem
 
-    prob = build_problem(load_problem_spec("half4_linear"), quick=True)
-    res = prob.multistart(3, seed=2)
+    prob = load_problem("half4_linear", quick=True)
+    with pytest.raises(Exception, match="solved serially"):
+        multistart(prob, 3, backend="processes")
+    res = multistart(prob, 3, seed=2)
     assert len(res.starts) == 3 and len(res.optima) == 1 and res.optima[0]["count"] == 3
     assert res.initial_reaches_best
     d = res.to_dict()

@@ -17,8 +17,8 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from damper_casadi import __version__
-from damper_casadi.codegen.build import CFLAGS, SHARED_FLAGS, compile_files, compiler, open_library
+from damper_casadi._version import __version__
+from damper_casadi.compiled.build import CFLAGS, SHARED_FLAGS, compile_files, compiler, open_library
 from damper_casadi.codegen.functions import (
     export_parameter_vector, input_units, model_functions, parameter_order, parameter_units, problem_functions,
     state_units,
@@ -125,8 +125,8 @@ def _setup(model_ref, params, problem, lap_file, options, fitted, quick, inputs=
     """The model, the problem (or None), the lap and roads of the simulation, fixed values,
     and the problem whose car and inputs the export rebuilds (a fitted result's own)."""
     from damper_casadi.catalog import DEFAULT_PARAMS, Model, resolve_model
-    from damper_casadi.nlp.problem import FitProblem
-    from damper_casadi.nlp.problems import build_problem, load_problem_spec, make_lap, make_roads
+    from damper_casadi.fit.problem import FitProblem
+    from damper_casadi.fit.problem_file import build_problem, load_problem_spec, make_lap, make_roads
 
     prob = None
     car_problem = None
@@ -381,7 +381,7 @@ def _random_inputs(port, base: dict, rng) -> np.ndarray:
 def check_library(lib_path: Path, exported: list, base: dict, seed: int = 0) -> dict:
     """Evaluate every function of the library through ``casadi.external`` and through
     ``ctypes`` on random inputs and compare with the in-process CasADi evaluation."""
-    from damper_casadi.codegen.clib import CLibrary
+    from damper_casadi.compiled.clib import CLibrary
 
     rng = np.random.default_rng(seed)
     clib = CLibrary(lib_path)
@@ -413,19 +413,42 @@ def export_c(model, out: str | Path, params=None, problem=None, lap_file=None, o
              integrator: str | None = None) -> dict:
     """Export a model (and a problem's objective) as C into ``out``; see the module docstring.
 
-    ``model`` is a bundled model's name, a model file's path, or a
-    :class:`~damper_casadi.catalog.Model` (e.g. from ``Model.from_topology``); ``problem`` a
-    problem name or file, or a :class:`~damper_casadi.nlp.problem.FitProblem` of that model.
-    ``quick`` sizes the whole-lap simulation (and a problem's objective) for the short lap
-    of ``run --quick`` (1 s) instead of the built-in lap. ``inputs`` maps the model's inputs
-    that do not follow the naming convention for the example's lap (without a problem).
-    ``fitted`` (a result file) fixes the parameters to the fit's and, where the result records
-    its provenance, rebuilds the fit's car: model, set, options, integrator, lap. ``integrator``
-    overrides the step of the exported simulation (default: the fit's or problem's, else RK4).
     The step is checked at the exported values first (RK4's stability, an implicit step's
     accuracy): an export that would diverge is refused with the fix named.
 
-    Returns the export's summary (the manifest plus the check report when ``check``).
+    Parameters
+    ----------
+    model : str, Path or Model
+        A bundled model's name, a model file's path, or a :class:`~damper_casadi.catalog.Model`
+        (e.g. from ``Model.from_topology``); may be None with ``fitted`` or ``problem``.
+    out : str or Path
+        The export folder (written whole, or not at all).
+    params : str or Path, optional
+        The parameter set (default: the problem's, else ``unm_fsae_2007``).
+    problem : str, Path or FitProblem, optional
+        A problem of that model: its objective is exported too.
+    lap_file : str or Path, optional
+        The lap of the example inputs and of the check.
+    options : dict, optional
+        The model's options (``damper="knee"``, ...).
+    fitted : str or Path, optional
+        A result file: fixes the parameters to the fit's and, where the result records its
+        provenance, rebuilds the fit's car (model, set, options, integrator, lap).
+    check : bool
+        Compile, call every function against CasADi, and compare the exported ``simulate``
+        with an independent CVODES reference.
+    quick : bool
+        Size the whole-lap simulation (and the objective) for the short lap of ``run --quick``.
+    progress : callable, optional
+    inputs : dict, optional
+        Maps the model's inputs that do not follow the naming convention (without a problem).
+    integrator : str, optional
+        The exported simulation's step (default: the fit's or problem's, else RK4).
+
+    Returns
+    -------
+    dict
+        The export's summary (the manifest, plus the check report with ``check``).
     """
     say = progress or (lambda m: None)
     out = Path(out).absolute()
@@ -451,7 +474,7 @@ def export_c(model, out: str | Path, params=None, problem=None, lap_file=None, o
     how = car.initial_state if car is not None else "rest"
     vals = dict(fixed) if fixed is not None else dict(car.base_values() if car else model.values)
     # what the exported whole-lap simulation will do at these values: refused if it diverges
-    from damper_casadi.nlp.problem import check_step_at
+    from damper_casadi.fit.problem import check_step_at
 
     say(f"checking the {integrator} step of {lap.dt * 1000:.3g} ms at the exported values")
     check_step_at(model, vals, integrator, lap, roads, inputs=inputs, newton=newton, initial_state=how,

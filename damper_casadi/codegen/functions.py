@@ -207,7 +207,7 @@ def problem_functions(problem, prefix: str = "") -> list[Exported]:
     to the free parameters, the other parameters fixed at the problem's values. The
     objective terms' per-sample data (demand weights, quasi-static loads) are constants of
     the generated code."""
-    from damper_casadi.nlp.transcription import objective_sweep
+    from damper_casadi.fit.transcription import objective_sweep
 
     dyn = problem.model.dynamics
     lap, _ = problem.fit_inputs()

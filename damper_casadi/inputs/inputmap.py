@@ -9,7 +9,7 @@ By convention a model input named
 
 Any other name needs an entry in a map ``input -> source`` (a problem file's
 ``[inputs]`` table, or ``inputs=`` of :func:`damper_casadi.simulate.simulate` and
-:class:`~damper_casadi.nlp.problem.FitProblem`), where a source is
+:class:`~damper_casadi.fit.problem.FitProblem`), where a source is
 
 - ``"lap.ay"``, ``"lap.ax"``, ``"lap.az"`` or ``"lap.speed"``: a lap channel (SI);
 - ``"road.<corner>"``: a wheel road (``lf``, ``lr``, ``rr``, ``rf``, ``l``, ``r``, or

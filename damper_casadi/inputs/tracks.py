@@ -225,8 +225,17 @@ def skidpad(radius: float = 9.125, spacing: float = 0.25) -> Track:
 
 
 def load_track(ref: str | Path) -> Track:
-    """A bundled map by name (``FSG``, ``skidpad``) or a file: ``.yaml`` cone map, or
-    ``.csv`` (TUMFTM when its header names ``x_m``/``w_tr``, plain x,y otherwise)."""
+    """A track map, bundled or from a file.
+
+    Parameters
+    ----------
+    ref : str or Path
+        A bundled map by name (``FSG``, ``skidpad``) or a file: a ``.yaml`` cone map, or a
+        ``.csv`` (TUMFTM when its header names ``x_m``/``w_tr``, plain x,y [m] otherwise).
+
+    Returns
+    -------
+    Track"""
     s = str(ref)
     if s in BUNDLED_TRACKS:
         return load_fssim_yaml(bundled_track_path(s), name=s)

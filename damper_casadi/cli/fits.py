@@ -1,0 +1,248 @@
+"""Commands that fit: ``run`` (the thesis's method end to end), ``solve`` (one problem, or a multi-start),
+``sweep`` (design sweeps) and ``pareto`` (trade-off fronts)."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+from damper_casadi.errors import DamperCasadiError
+from damper_casadi.cli.common import (
+    _json_text,
+    _say,
+    _backend,
+    _backend_arguments,
+)
+
+
+def _cmd_run(args) -> int:
+    from damper_casadi.pipeline import run_pipeline
+
+    say = _say  # progress on stderr, also with --json (its JSON is on stdout)
+    out = run_pipeline(out_dir=args.out, quick=args.quick, lap_file=args.lap, progress=say, units=args.units)
+    rows = out["stages"]
+    if args.json:
+        print(_json_text(out["report"], indent=2))  # what report.json holds: stages, quick, lap_file
+    else:
+        print(_run_table(rows, args.units))
+        if args.out:
+            print(f"wrote {args.out}/: report.json and, per stage, its result file <stage>.json (what 'solve "
+                  "--out' writes), a plot and a dyno table")
+    failed = [r for r in rows if not r["success"]]
+    if failed:
+        print("damper-casadi: error: " + "; ".join(f"stage {r['name']} did not converge ({r['status']})"
+                                                   for r in failed), file=sys.stderr)
+        return 1
+    return 0
+
+
+def _run_table(rows: list, units: str | None = None) -> str:
+    """The summary of ``run``: one line per stage, columns as wide as their widest entry (Ipopt's
+    longest status is 34 characters), parameters with their units in one system (``units``;
+    default SI, US for the thesis's raw set), a parameter on a bound marked with ``*``."""
+    from damper_casadi.fit.display import default_units, display_value
+
+    def objective(r):
+        if r["name"] == "tire_objective":
+            return f"{r['lateral_g']:.4f} g"
+        return f"{r['objective_label']} {r['objective']:.6g} {r['objective_unit']}"
+
+    def params(r):
+        kinds = r.get("kinds")
+        if kinds is None:
+            return ", ".join(f"{k}={v:.4g}" for k, v in r["params"].items())
+        u = units or default_units(r)
+        marks = r.get("on_bounds") or {}
+        return ", ".join("{}={:.4g} {}{}".format(k, *display_value(kinds.get(k, "unspecified"), v, u),
+                                                 "*" if k in marks else "")
+                         for k, v in r["params"].items())
+
+    cells = [(r["name"], r["status"] + (" (polished)" if r.get("polished") else ""), objective(r),
+              str(r["iterations"]), f"{r['wall_s']:.1f}", params(r)) for r in rows]
+    head = ("stage", "status", "objective", "iter", "wall [s]", "parameters")
+    w = [max(len(head[i]), *(len(c[i]) for c in cells)) for i in range(5)]
+
+    def fmt(c):
+        return f"{c[0]:<{w[0]}}  {c[1]:<{w[1]}}  {c[2]:>{w[2]}}  {c[3]:>{w[3]}}  {c[4]:>{w[4]}}  {c[5]}"
+
+    lines = [fmt(head)] + [fmt(c) for c in cells]
+    if any(r.get("on_bounds") for r in rows):
+        lines.append("* on (or within 0.1 % of) a bound: the optimum there is the bound's; see each stage's table")
+    return "\n".join(lines)
+
+
+def _cmd_solve(args) -> int:
+    from damper_casadi.pipeline import stage_table
+    from damper_casadi.fit.problem_file import build_problem, load_problem_spec
+
+    if args.starts is not None:
+        return _cmd_multistart(args)
+    spec = load_problem_spec(args.problem)
+    problem = build_problem(spec, lap_file=args.lap, quick=args.quick)
+    out = Path(args.out) if args.out else None
+    if out is not None:
+        if out.exists() and not out.is_dir():
+            raise DamperCasadiError(f"--out '{out}' exists and is not a directory")
+    say = _say  # progress on stderr, also with --json (its JSON is on stdout)
+    say(f"{spec.name}: {spec.description}" if spec.description else spec.name)
+    say(f"lap {problem.lap.name}: {problem.lap.duration:.1f} s at {problem.lap.dt * 1000:.3g} ms; "
+        f"free {', '.join(f.name for f in problem.free)}")
+    res = problem.solve(progress=lambda m: _say("  " + m))  # on stderr, also with --json
+    if out is not None:
+        from damper_casadi.inputs.lap import write_atomic
+
+        out.mkdir(parents=True, exist_ok=True)
+        write_atomic(out / f"{spec.name}.json", json.dumps(res.to_dict(), indent=2))
+        from damper_casadi.plotting import _plt
+
+        _plt().close(res.plot(out / f"{spec.name}.png", units=args.units))
+        from damper_casadi.dyno import write_result_table
+
+        write_result_table(res, out / f"{spec.name}_dampers.csv")
+    if args.json:
+        print(_json_text(res.to_dict(), indent=2))
+    else:
+        print(stage_table(res, args.units))
+        if out is not None:
+            print(f"wrote {out / (spec.name + '.json')}, {out / (spec.name + '.png')} and the dyno table "
+                  f"{out / (spec.name + '_dampers.csv')}")
+    if not res.success:
+        print(f"damper-casadi: error: {spec.name}: Ipopt did not converge ({res.status}); the last iterate is "
+              "shown above, not a result", file=sys.stderr)
+        return 1
+    return 0
+
+
+def _cmd_multistart(args) -> int:
+    from damper_casadi.studies.batch import ProblemRecipe
+    from damper_casadi.studies.multistart import multistart
+
+    say = _say  # progress on stderr, also with --json (its JSON is on stdout)
+    recipe = ProblemRecipe(str(args.problem), lap_file=args.lap, quick=args.quick)
+    backend, address = _backend(args)
+    say(f"{args.problem}: {args.starts} Sobol starts (seed {args.seed}) and the problem's own start, on {backend}"
+        + (f" ({address})" if address else ""))
+    res = multistart(recipe, args.starts, seed=args.seed, backend=backend, workers=args.workers,
+                     dask_address=address, progress=say)
+    d = res.to_dict()
+    if args.out:
+        from damper_casadi.inputs.lap import write_atomic
+
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        write_atomic(out / f"{res.problem}_multistart.json", json.dumps(d, indent=2))
+    if args.json:
+        print(_json_text(d, indent=2))
+    else:
+        print(res.format_table())
+    if res.best is None:
+        print(f"damper-casadi: error: {res.problem}: no start converged", file=sys.stderr)
+        return 1
+    return 0
+
+
+def _cmd_sweep(args) -> int:
+    from damper_casadi.studies.batch import row_objective
+    from damper_casadi.studies.design_sweep import load_sweep, run_sweep
+
+    spec = load_sweep(args.sweep)
+    say = _say  # progress on stderr, also with --json (its JSON is on stdout)
+    backend, address = _backend(args)
+    out = args.out or f"sweep_{spec.name}"
+    summary = run_sweep(spec, out, backend=backend, workers=args.workers, dask_address=address, resume=args.resume,
+                        progress=say)
+    if args.json:
+        print(_json_text(summary, indent=2, default=str))
+    else:
+        print(f"sweep {spec.name}: {summary['succeeded']}/{summary['points']} points solved; wrote "
+              f"{', '.join(str(Path(out) / f) for f in summary['files'])}")
+        for r in summary["rows"]:
+            inputs = ", ".join(f"{k}={r[k]:.5g}" if isinstance(r[k], float) else f"{k}={r[k]}"
+                               for k in list(r)[1:1 + len(spec.dimensions)])
+            print(f"  {r['point']:>3}  {inputs:<40} {r['status']:<18} {row_objective(r)}")
+    if summary["failed"]:
+        print(f"damper-casadi: error: {summary['failed']} of {summary['points']} points failed or are missing; "
+              "see the status column, then re-run with --resume", file=sys.stderr)
+        return 1
+    return 0
+
+
+def _cmd_pareto(args) -> int:
+    from damper_casadi.studies.pareto import ParetoSpec, run_pareto
+
+    objectives = tuple(x.strip() for x in args.objectives.split(",") if x.strip())
+    spec = ParetoSpec(str(args.problem), objectives, points=args.points, quick=args.quick, lap_file=args.lap)
+    say = _say  # progress on stderr, also with --json (its JSON is on stdout)
+    backend, address = _backend(args)
+    out = args.out or f"pareto_{Path(str(args.problem)).stem}"
+    summary = run_pareto(spec, out, backend=backend, workers=args.workers, dask_address=address,
+                         resume=args.resume, progress=say)
+    if args.json:
+        print(_json_text(summary, indent=2, default=float))
+    else:
+        la, lb = summary["labels"]
+        ua, ub = summary["units"]
+        print(f"pareto front: {summary['converged']}/{summary['points']} points converged, "
+              f"{summary['non_dominated']} non-dominated; wrote "
+              f"{', '.join(str(Path(out) / f) for f in summary['files'])}")
+        print(f"  {'point':>5}  {la + ' [' + ua + ']':>22}  {lb + ' [' + ub + ']':>24}  status")
+        for r in summary["rows"]:
+            mark = f"  (the design of point {r['duplicate_of']})" if r.get("duplicate_of") is not None else \
+                "  (dominated)" if r["dominated"] else ""
+            print(f"  {r['point']:>5}  {r[la]:>22.6g}  {r[lb]:>24.6g}  {r['status']}{mark}")
+    bad = summary["points"] - summary["converged"]
+    if bad:
+        print(f"damper-casadi: error: {bad} of {summary['points']} points failed; see the status column, then "
+              "re-run with --resume", file=sys.stderr)
+        return 1
+    return 0
+
+
+def add_commands(sub) -> None:
+    """Add this family's subcommands to the ``damper-casadi`` parser."""
+    sp_run = sub.add_parser("run", help="the main job: the thesis's method end to end on the built-in default")
+    sp_run.add_argument("--out", metavar="DIR", help="write report.json and plots here")
+    sp_run.add_argument("--quick", action="store_true", help="a short lap (1 s at 5 ms): for CI and first impressions")
+    sp_run.add_argument("--lap", metavar="LAP.csv", help="drive every fit with this lap instead of the built-in one")
+    sp_run.add_argument("--json", action="store_true", help="print JSON")
+    sp_run.add_argument("--units", choices=["si", "us"], help="units of the printed parameters (default: SI; "
+                                                              "US customary for the thesis's raw parameter set)")
+    sp_run.set_defaults(func=_cmd_run)
+
+    sp_solve = sub.add_parser("solve", help="solve one fit problem (bundled name or a .toml path)")
+    sp_solve.add_argument("problem", help="problem name (roll2_linear, full7_knee4, ...) or a problem .toml")
+    sp_solve.add_argument("--lap", metavar="LAP.csv", help="drive the fit with this lap")
+    sp_solve.add_argument("--quick", action="store_true", help="a short lap (1 s at 5 ms)")
+    sp_solve.add_argument("--out", metavar="DIR", help="write <problem>.json and <problem>.png here")
+    sp_solve.add_argument("--starts", type=int, metavar="N", help="multi-start: N Sobol starts inside the bounds "
+                                                                  "(plus the problem's own); distinct optima")
+    sp_solve.add_argument("--seed", type=int, default=0, help="seed of the Sobol starts (default 0)")
+    _backend_arguments(sp_solve)
+    sp_solve.add_argument("--json", action="store_true", help="print JSON")
+    sp_solve.add_argument("--units", choices=["si", "us"], help="units of the printed table (default: SI; US "
+                                                                "customary for the thesis's raw parameter set)")
+    sp_solve.set_defaults(func=_cmd_solve)
+
+    sp_sweep = sub.add_parser("sweep", help="a design sweep: the optimal damper over a grid or sample of cars, "
+                                            "laps and roads")
+    sp_sweep.add_argument("sweep", help="sweep file (.toml); see damper_casadi/studies/design_sweep.py")
+    sp_sweep.add_argument("--out", metavar="DIR", help="output folder (default sweep_<name>)")
+    sp_sweep.add_argument("--resume", action="store_true", help="solve only the points missing or failed in DIR")
+    _backend_arguments(sp_sweep)
+    sp_sweep.add_argument("--json", action="store_true", help="print JSON")
+    sp_sweep.set_defaults(func=_cmd_sweep)
+
+    sp_pa = sub.add_parser("pareto", help="the trade-off front between two objective terms (epsilon constraints)")
+    sp_pa.add_argument("problem", help="problem name or .toml (its model, free parameters, lap and road)")
+    sp_pa.add_argument("--objectives", required=True, metavar="A,B",
+                       help="two terms: load_transfer, axle_load_transfer, grip, road_holding, comfort, travel "
+                            "(A is optimised, B held at each epsilon)")
+    sp_pa.add_argument("--points", type=int, default=7, help="points on the front, the two ends included (default 7)")
+    sp_pa.add_argument("--quick", action="store_true", help="the short lap (1 s at 5 ms)")
+    sp_pa.add_argument("--lap", metavar="LAP.csv", help="drive the fits with this lap")
+    sp_pa.add_argument("--out", metavar="DIR", help="output folder (default pareto_<problem>)")
+    sp_pa.add_argument("--resume", action="store_true", help="solve only the points missing, failed or stale in DIR")
+    _backend_arguments(sp_pa)
+    sp_pa.add_argument("--json", action="store_true", help="print JSON")
+    sp_pa.set_defaults(func=_cmd_pareto)

@@ -1,0 +1,216 @@
+"""C sources from CasADi functions, compiled with the system compiler, cached by content.
+
+The generated code compiles with ``-O2 -Wall -Wextra -Werror``: CasADi's generator leaves
+some parameters of its C functions unused (``iw``, ``w``, ``mem``), which ``-Wextra``
+reports, so :func:`generate_sources` marks every parameter of every generated function
+used (``(void)name;``) instead of silencing the warning with a flag.
+
+Compiled libraries live in the user cache directory (``$DAMPER_CASADI_CACHE``, else
+``$XDG_CACHE_HOME/damper_casadi``, else ``~/.cache/damper_casadi``) under a name made of a
+SHA-256 hash of the functions' serialisation, the CasADi version, the compiler and its
+flags: the same functions are compiled once per machine, and a changed function never
+reuses a stale library (CasADi silently keeps the first library loaded from one path).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import re
+import shutil
+import subprocess
+import tempfile
+from pathlib import Path
+
+import casadi as ca
+
+from damper_casadi.errors import CodegenError
+
+CFLAGS = ("-O2", "-Wall", "-Wextra", "-Werror")
+SHARED_FLAGS = ("-fPIC", "-shared")
+
+_DEF = re.compile(
+    r"^((?:static |CASADI_SYMBOL_EXPORT )?[A-Za-z_][\w \*]*?\b([A-Za-z_]\w*)\(([^;()]*)\)) \{$", re.M
+)
+
+
+def cache_dir() -> Path:
+    """The folder of compiled libraries (created on first use)."""
+    env = os.environ.get("DAMPER_CASADI_CACHE")
+    if env:
+        base = Path(env)
+    else:
+        xdg = os.environ.get("XDG_CACHE_HOME")
+        base = (Path(xdg) if xdg else Path.home() / ".cache") / "damper_casadi"
+    d = base / "build"
+    try:
+        d.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise CodegenError(f"build cache folder '{d}' cannot be created: {e} (set DAMPER_CASADI_CACHE)") from None
+    return d
+
+
+def compiler() -> str:
+    """Path of the C compiler: ``$CC`` if set, else ``cc`` or ``gcc`` on the PATH."""
+    cc = os.environ.get("CC")
+    if cc:
+        path = shutil.which(cc)
+        if path is None:
+            raise CodegenError(f"C compiler '{cc}' (from $CC) not found; install a C compiler or unset CC")
+        return path
+    for name in ("cc", "gcc", "clang"):
+        path = shutil.which(name)
+        if path is not None:
+            return path
+    raise CodegenError("no C compiler found (tried cc, gcc, clang on the PATH); install one or set CC")
+
+
+def have_compiler() -> bool:
+    try:
+        compiler()
+    except CodegenError:
+        return False
+    return True
+
+
+def _mark_parameters_used(src: str) -> str:
+    """Insert ``(void)p;`` for every named parameter at the top of every function body."""
+
+    def fix(m: re.Match) -> str:
+        params = m.group(3).strip()
+        if not params or params == "void":
+            return m.group(0)
+        names = []
+        for decl in params.split(","):
+            tok = re.findall(r"[A-Za-z_]\w*", decl)
+            if tok:
+                names.append(tok[-1])
+        casts = " ".join(f"(void){n};" for n in names)
+        return f"{m.group(1)} {{\n  {casts}"
+
+    return _DEF.sub(fix, src)
+
+
+def generate_sources(functions: list[ca.Function], name: str, directory: str | Path) -> tuple[Path, Path]:
+    """Write ``<name>.c`` and ``<name>.h`` with every function (and nothing else) into ``directory``."""
+    directory = Path(directory)
+    cg = ca.CodeGenerator(f"{name}.c", {"with_header": True, "casadi_int": "long long int"})
+    for f in functions:
+        cg.add(f)
+    cg.generate(str(directory) + os.sep)
+    c_path, h_path = directory / f"{name}.c", directory / f"{name}.h"
+    c_path.write_text(_mark_parameters_used(c_path.read_text()))
+    return c_path, h_path
+
+
+def compile_files(sources: list[Path], output: Path, shared: bool = True, extra: tuple = (),
+                  libs: tuple = ()) -> None:
+    """Compile ``sources`` to ``output`` with :data:`CFLAGS` (then ``extra``; ``libs`` after
+    the sources); the compiler's message on failure."""
+    cmd = [compiler(), *CFLAGS, *(SHARED_FLAGS if shared else ()), *extra, *map(str, sources), "-o", str(output),
+           *libs, "-lm"]
+    try:
+        r = subprocess.run(cmd, capture_output=True, text=True)
+    except OSError as e:
+        raise CodegenError(f"the C compiler could not be run ({' '.join(cmd[:1])}): {e}") from None
+    if r.returncode != 0:
+        msg = (r.stderr or r.stdout).strip().splitlines()
+        head = "\n".join(msg[:20]) or "(no message)"
+        raise CodegenError(f"compiling {', '.join(s.name for s in sources)} with {cmd[0]} failed "
+                           f"(exit {r.returncode}):\n{head}")
+    if not output.is_file() or output.stat().st_size == 0:
+        raise CodegenError(f"the C compiler {cmd[0]} exited 0 but wrote no output '{output.name}' (is $CC a "
+                           f"C compiler?)")
+
+
+def library_key(functions: list[ca.Function], name: str, extra: tuple = (),
+                extra_sources: dict | None = None) -> str:
+    h = hashlib.sha256()
+    for part in (ca.__version__, compiler(), " ".join(CFLAGS + SHARED_FLAGS + tuple(extra)), name):
+        h.update(part.encode())
+        h.update(b"\0")
+    for fname, text in sorted((extra_sources or {}).items()):
+        h.update(fname.encode() + b"\0" + text.encode() + b"\0")
+    for f in functions:
+        h.update(f.serialize().encode())
+        h.update(b"\0")
+    return h.hexdigest()[:20]
+
+
+def build_library(functions: list[ca.Function], name: str, extra: tuple = (),
+                  extra_sources: dict | None = None) -> tuple[Path, bool]:
+    """The compiled library of ``functions`` from the cache, building it on a miss.
+
+    Returns the library's path and whether it came from the cache. The sources, generated
+    and compiled in a private temporary folder, are kept beside the library as
+    ``<library>.c`` / ``.h`` for export. ``extra_sources`` (file name -> C text) are compiled
+    with them (they may include the generated ``<name>.h``).
+    """
+    key = library_key(functions, name, extra, extra_sources)
+    d = cache_dir()
+    lib = d / f"{name}_{key}.so"
+    if lib.exists() and lib.with_suffix(".c").exists() and lib.with_suffix(".h").exists():
+        return lib, True
+    with tempfile.TemporaryDirectory(prefix=f".{name}_", dir=d) as tmp:
+        c_path, h_path = generate_sources(functions, name, tmp)
+        others = []
+        for fname, text in (extra_sources or {}).items():
+            others.append(Path(tmp) / fname)
+            others[-1].write_text(text)
+        out = Path(tmp) / "lib.so"
+        compile_files([c_path, *others], out, extra=extra)
+        os.replace(c_path, lib.with_suffix(".c"))
+        os.replace(h_path, lib.with_suffix(".h"))
+        os.replace(out, lib)
+    return lib, False
+
+
+def open_library(functions: list[ca.Function], name: str, opener, extra: tuple = (),
+                 extra_sources: dict | None = None):
+    """``opener(path)`` of the library of ``functions`` (:func:`build_library`). A cached
+    library that cannot be opened (truncated, corrupted, built for another machine) is removed
+    and built again once; returns ``(opened, path, cached)``."""
+    lib, cached = build_library(functions, name, extra, extra_sources)
+    try:
+        return opener(lib), lib, cached
+    except (OSError, RuntimeError) as e:
+        if not cached:
+            raise CodegenError(f"the library '{lib}' just built cannot be loaded: {e}") from None
+    for path in (lib, lib.with_suffix(".c"), lib.with_suffix(".h")):
+        try:
+            path.unlink()
+        except OSError:
+            pass
+    lib, cached = build_library(functions, name, extra, extra_sources)
+    try:
+        return opener(lib), lib, cached
+    except (OSError, RuntimeError) as e:
+        raise CodegenError(f"the library '{lib}' cannot be loaded even after rebuilding it: {e}") from None
+
+
+def compiled(function: ca.Function, derivatives: int = 1) -> ca.Function:
+    """``function`` replaced by its cached compiled library, with its first derivatives
+    (forward and reverse, one direction each) compiled too, so CasADi's AD through it uses C;
+    ``derivatives=2`` adds forward-over-reverse (an exact Hessian).
+
+    The returned external function evaluates exactly what ``function`` does.
+    """
+    fns = [function]
+    if derivatives >= 1:
+        fns += [function.forward(1), function.reverse(1)]
+    if derivatives >= 2:  # forward over reverse: what an exact Hessian of the NLP needs
+        fns += [function.reverse(1).forward(1)]
+    fn, _, _ = open_library(fns, f"dc_{function.name()}", lambda lib: ca.external(function.name(), str(lib)))
+    return fn
+
+
+def maybe_compiled(function: ca.Function, required: bool, derivatives: int = 1) -> tuple[ca.Function, str | None]:
+    """:func:`compiled`, or, when that fails and is not ``required``, ``function`` itself and
+    the reason (a compiler that fails or a cache folder that cannot be written costs speed,
+    not the result)."""
+    try:
+        return compiled(function, derivatives), None
+    except CodegenError as e:
+        if required:
+            raise
+        return function, str(e)

@@ -1,0 +1,627 @@
+"""The whole lap and its exact adjoint, each as one compiled C call.
+
+A single-shooting fit evaluates, at every Ipopt iteration, the objective terms' sums over
+the lap's N steps and their gradient. Composed in CasADi's virtual machine (``mapaccum``
+over a compiled step), each of the N steps is one call from the virtual machine, and the
+reverse sweep re-runs the forward sweep to recover the states. Here both sweeps are plain C
+loops around two generated functions:
+
+``sweep_step(x, ue, p, h) -> (x_next, c)``
+    one step of the integrator and the terms' per-sample contributions ``c`` at its start;
+``sweep_vjp(x, ue, p, h, lam, w) -> (lam_prev, g)``
+    its vector-Jacobian product: ``lam_prev = (dx_next/dx)' lam + (dc/dx)' w`` and
+    ``g = (dx_next/dp)' lam + (dc/dp)' w`` (SX reverse mode, so the step's own forward
+    evaluation inside it is the only repetition);
+
+and a hand-written driver (:data:`DRIVER`, compiled with them into one library):
+
+``sweep_forward``
+    runs the N steps from ``x0`` and stores every state (``nx (N+1)`` doubles, 1.8 MB for the
+    7DOF car on an 80 s lap at 5 ms) and the contributions' sums;
+``sweep_adjoint``
+    runs the adjoint recursion backwards over the stored states: ``lam_N`` seeded by the
+    caller (the last sample's term depends on ``x_N``), ``lam_k = vjp_x(x_k, lam_{k+1}, w)``,
+    the parameter gradient summed on the way.
+
+The gradient therefore costs one forward sweep (shared with the objective Ipopt evaluated at
+the same point) and one adjoint sweep, with no call from Python or the virtual machine per
+step. The library depends on the model, the integrator and the objective terms, not on the
+lap's length: it is compiled once per machine into the build cache
+(:mod:`damper_casadi.compiled.build`).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import threading
+
+import casadi as ca
+import numpy as np
+
+from damper_casadi.compiled.build import open_library
+from damper_casadi.emit.dynamics import SX_OPTIONS
+from damper_casadi.errors import CodegenError
+
+DRIVER = r"""
+#include <stdlib.h>
+#include <string.h>
+#include "%(header)s"
+
+typedef long long int ll;
+
+static int work_of(int (*work)(ll*, ll*, ll*, ll*), ll* n) {
+  return work(n, n + 1, n + 2, n + 3);
+}
+
+/* x0[nx], U[nue*N] (column-major, one column per step), p[np], h;
+   X[nx*(N+1)]: every state; S[nc]: the contributions' sums over steps 0..N-1;
+   C[nc*N] (if not NULL): every step's contributions. */
+int sweep_forward(const double* x0, const double* U, const double* p, double h, ll N,
+                  double* X, double* S, double* C) {
+  const ll nx = %(nx)d, nue = %(nue)d, nc = %(nc)d;
+  ll sz[4];
+  if (work_of(sweep_step_work, sz)) return 1;
+  const double** arg = (const double**)malloc(sizeof(double*) * (sz[0] > 4 ? sz[0] : 4));
+  double** res = (double**)malloc(sizeof(double*) * (sz[1] > 2 ? sz[1] : 2));
+  ll* iw = (ll*)malloc(sizeof(ll) * (sz[2] > 1 ? sz[2] : 1));
+  double* w = (double*)malloc(sizeof(double) * (sz[3] > 1 ? sz[3] : 1));
+  double c[%(nc)d];
+  int flag = 0;
+  if (!arg || !res || !iw || !w) { flag = 2; goto done; }
+  memcpy(X, x0, sizeof(double) * nx);
+  for (ll j = 0; j < nc; ++j) S[j] = 0.0;
+  for (ll k = 0; k < N; ++k) {
+    arg[0] = X + k * nx; arg[1] = U + k * nue; arg[2] = p; arg[3] = &h;
+    res[0] = X + (k + 1) * nx; res[1] = c;
+    if (sweep_step(arg, res, iw, w, 0)) { flag = 3; goto done; }
+    for (ll j = 0; j < nc; ++j) S[j] += c[j];
+    if (C) memcpy(C + k * nc, c, sizeof(double) * nc);
+  }
+done:
+  free(arg); free(res); free(iw); free(w);
+  return flag;
+}
+
+"""
+
+DRIVER_ADJOINT = r"""
+/* The adjoint sweep over the states X of sweep_forward: seeds w[nc] on the sums and lamN[nx]
+   on x_N; lam0[nx] = dS/dx0' w + dxN/dx0' lamN, gp[np] the same for p. */
+int sweep_adjoint(const double* X, const double* U, const double* p, double h, ll N,
+                  const double* wS, const double* lamN, double* lam0, double* gp) {
+  const ll nx = %(nx)d, nue = %(nue)d, np_ = %(np)d;
+  ll sz[4];
+  if (work_of(sweep_vjp_work, sz)) return 1;
+  const double** arg = (const double**)malloc(sizeof(double*) * (sz[0] > 6 ? sz[0] : 6));
+  double** res = (double**)malloc(sizeof(double*) * (sz[1] > 2 ? sz[1] : 2));
+  ll* iw = (ll*)malloc(sizeof(ll) * (sz[2] > 1 ? sz[2] : 1));
+  double* w = (double*)malloc(sizeof(double) * (sz[3] > 1 ? sz[3] : 1));
+  double lam[%(nx)d], prev[%(nx)d], g[%(np)d];
+  int flag = 0;
+  if (!arg || !res || !iw || !w) { flag = 2; goto done; }
+  memcpy(lam, lamN, sizeof(double) * nx);
+  for (ll j = 0; j < np_; ++j) gp[j] = 0.0;
+  for (ll k = N - 1; k >= 0; --k) {
+    arg[0] = X + k * nx; arg[1] = U + k * nue; arg[2] = p; arg[3] = &h; arg[4] = lam; arg[5] = wS;
+    res[0] = prev; res[1] = g;
+    if (sweep_vjp(arg, res, iw, w, 0)) { flag = 3; goto done; }
+    memcpy(lam, prev, sizeof(double) * nx);
+    for (ll j = 0; j < np_; ++j) gp[j] += g[j];
+  }
+  memcpy(lam0, lam, sizeof(double) * nx);
+done:
+  free(arg); free(res); free(iw); free(w);
+  return flag;
+}
+"""
+
+DRIVER_TANGENT = r"""
+/* The tangent sweep along (x0d, pd) over the states X: Xd[nx*(N+1)], Sd[nc];
+   Cd[nc*N] (if not NULL): every step's contributions' tangents. */
+int sweep_tangent(const double* X, const double* U, const double* p, double h, ll N,
+                  const double* x0d, const double* pd, double* Xd, double* Sd, double* Cd) {
+  const ll nx = %(nx)d, nue = %(nue)d, nc = %(nc)d;
+  ll sz[4];
+  if (work_of(sweep_jvp_work, sz)) return 1;
+  const double** arg = (const double**)malloc(sizeof(double*) * (sz[0] > 6 ? sz[0] : 6));
+  double** res = (double**)malloc(sizeof(double*) * (sz[1] > 2 ? sz[1] : 2));
+  ll* iw = (ll*)malloc(sizeof(ll) * (sz[2] > 1 ? sz[2] : 1));
+  double* w = (double*)malloc(sizeof(double) * (sz[3] > 1 ? sz[3] : 1));
+  double cd[%(nc)d];
+  int flag = 0;
+  if (!arg || !res || !iw || !w) { flag = 2; goto done; }
+  memcpy(Xd, x0d, sizeof(double) * nx);
+  for (ll j = 0; j < nc; ++j) Sd[j] = 0.0;
+  for (ll k = 0; k < N; ++k) {
+    arg[0] = X + k * nx; arg[1] = U + k * nue; arg[2] = p; arg[3] = &h; arg[4] = Xd + k * nx; arg[5] = pd;
+    res[0] = Xd + (k + 1) * nx; res[1] = cd;
+    if (sweep_jvp(arg, res, iw, w, 0)) { flag = 3; goto done; }
+    for (ll j = 0; j < nc; ++j) Sd[j] += cd[j];
+    if (Cd) memcpy(Cd + k * nc, cd, sizeof(double) * nc);
+  }
+done:
+  free(arg); free(res); free(iw); free(w);
+  return flag;
+}
+
+"""
+
+DRIVER_ADJOINT_TANGENT = r"""
+/* Forward over adjoint: the derivative of sweep_adjoint's (lam0, gp) along the tangent Xd of
+   (x0d, pd) and the seeds' own tangents (wSd, lamNd): lam0d[nx], gpd[np]. */
+int sweep_adjoint_tangent(const double* X, const double* Xd, const double* U, const double* p, double h,
+                          ll N, const double* wS, const double* lamN, const double* pd, const double* wSd,
+                          const double* lamNd, double* lam0d, double* gpd) {
+  const ll nx = %(nx)d, nue = %(nue)d, np_ = %(np)d;
+  ll sz[4];
+  if (work_of(sweep_vjp2_work, sz)) return 1;
+  const double** arg = (const double**)malloc(sizeof(double*) * (sz[0] > 10 ? sz[0] : 10));
+  double** res = (double**)malloc(sizeof(double*) * (sz[1] > 3 ? sz[1] : 3));
+  ll* iw = (ll*)malloc(sizeof(ll) * (sz[2] > 1 ? sz[2] : 1));
+  double* w = (double*)malloc(sizeof(double) * (sz[3] > 1 ? sz[3] : 1));
+  double lam[%(nx)d], lamd[%(nx)d], prev[%(nx)d], prevd[%(nx)d], gd[%(np)d];
+  int flag = 0;
+  if (!arg || !res || !iw || !w) { flag = 2; goto done; }
+  memcpy(lam, lamN, sizeof(double) * nx);
+  memcpy(lamd, lamNd, sizeof(double) * nx);
+  for (ll j = 0; j < np_; ++j) gpd[j] = 0.0;
+  for (ll k = N - 1; k >= 0; --k) {
+    arg[0] = X + k * nx; arg[1] = U + k * nue; arg[2] = p; arg[3] = &h; arg[4] = lam; arg[5] = wS;
+    arg[6] = Xd + k * nx; arg[7] = pd; arg[8] = lamd; arg[9] = wSd;
+    res[0] = prev; res[1] = prevd; res[2] = gd;
+    if (sweep_vjp2(arg, res, iw, w, 0)) { flag = 3; goto done; }
+    memcpy(lam, prev, sizeof(double) * nx);
+    memcpy(lamd, prevd, sizeof(double) * nx);
+    for (ll j = 0; j < np_; ++j) gpd[j] += gd[j];
+  }
+  memcpy(lam0d, lamd, sizeof(double) * nx);
+done:
+  free(arg); free(res); free(iw); free(w);
+  return flag;
+}
+"""
+
+_dp = ctypes.c_void_p  # a double array's address
+
+
+def _ptr(a: np.ndarray) -> int:
+    return a.ctypes.data
+
+
+class CompiledSweep:
+    """The forward (and, with ``adjoint``, the adjoint) sweep of a step function
+    ``(x, ue, p, h) -> (x_next, c)`` (SX, or any function CasADi can differentiate), compiled
+    into one cached library. Use :func:`compiled_sweep` to share one per process."""
+
+    def __init__(self, step: ca.Function, name: str = "sweep", adjoint: bool = True, second_order: bool = False,
+                 tangent: bool = False):
+        if step.n_in() != 4 or step.n_out() != 2:
+            raise CodegenError("a sweep step takes (x, ue, p, h) and returns (x_next, c)")
+        self.nx, self.nue, self.np, self.nc = (step.size1_in(0), step.size1_in(1), step.size1_in(2),
+                                               step.size1_out(1))
+        self.has_adjoint = adjoint or second_order
+        self.second_order = second_order
+        self.has_tangent = tangent or second_order
+        adjoint = self.has_adjoint
+        x, ue = ca.SX.sym("x", self.nx), ca.SX.sym("ue", self.nue)
+        p, h = ca.SX.sym("p", self.np), ca.SX.sym("h")
+        xn, c = step(x, ue, p, h)
+        fns = [ca.Function("sweep_step", [x, ue, p, h], [xn, c], SX_OPTIONS)]
+        text = DRIVER
+        if adjoint:
+            lam, w = ca.SX.sym("lam", self.nx), ca.SX.sym("w", self.nc)
+            vjp = ca.jtimes(ca.vertcat(xn, c), ca.vertcat(x, p), ca.vertcat(lam, w), True)
+            fns.append(ca.Function("sweep_vjp", [x, ue, p, h, lam, w], [vjp[: self.nx], vjp[self.nx:]],
+                                   SX_OPTIONS))
+            text += DRIVER_ADJOINT
+            if self.has_tangent:
+                xd, pd = ca.SX.sym("xd", self.nx), ca.SX.sym("pd", self.np)
+                jvp = ca.jtimes(ca.vertcat(xn, c), ca.vertcat(x, p), ca.vertcat(xd, pd))
+                fns.append(ca.Function("sweep_jvp", [x, ue, p, h, xd, pd], [jvp[: self.nx], jvp[self.nx:]],
+                                       SX_OPTIONS))
+                text += DRIVER_TANGENT
+            if second_order:
+                lamd, wd = ca.SX.sym("lamd", self.nx), ca.SX.sym("wd", self.nc)
+                vjp_d = ca.jtimes(vjp, ca.vertcat(x, p, lam, w), ca.vertcat(xd, pd, lamd, wd))
+                fns.append(ca.Function("sweep_vjp2", [x, ue, p, h, lam, w, xd, pd, lamd, wd],
+                                       [vjp[: self.nx], vjp_d[: self.nx], vjp_d[self.nx:]], SX_OPTIONS))
+                text += DRIVER_ADJOINT_TANGENT
+        driver = text % {"header": f"{name}.h", "nx": self.nx, "nue": self.nue, "nc": max(self.nc, 1),
+                         "np": self.np}
+        lib, self.library, self.cached = open_library(fns, name, lambda path: ctypes.CDLL(str(path)),
+                                                      extra_sources={"sweep_driver.c": driver})
+        self._fwd = lib.sweep_forward
+        self._fwd.argtypes = [_dp, _dp, _dp, ctypes.c_double, ctypes.c_longlong, _dp, _dp, _dp]
+        self._fwd.restype = ctypes.c_int
+        if adjoint:
+            self._adj = lib.sweep_adjoint
+            self._adj.argtypes = [_dp, _dp, _dp, ctypes.c_double, ctypes.c_longlong, _dp, _dp, _dp, _dp]
+            self._adj.restype = ctypes.c_int
+        if self.has_tangent:
+            self._tan = lib.sweep_tangent
+            self._tan.argtypes = [_dp, _dp, _dp, ctypes.c_double, ctypes.c_longlong, _dp, _dp, _dp, _dp, _dp]
+            self._tan.restype = ctypes.c_int
+        if second_order:
+            self._adjt = lib.sweep_adjoint_tangent
+            self._adjt.argtypes = [_dp, _dp, _dp, _dp, ctypes.c_double, ctypes.c_longlong, _dp, _dp, _dp, _dp, _dp,
+                                   _dp, _dp]
+            self._adjt.restype = ctypes.c_int
+        self._lib = lib
+
+    def forward(self, x0, U, p, h: float, store: bool = False):
+        """Every state ``X`` (nx x N+1) and the contributions' sums over the N steps of ``U``
+        (nue x N); with ``store`` also every step's contributions (nc x N)."""
+        U = np.asfortranarray(U, dtype=float)
+        N = U.shape[1]
+        x0 = np.ascontiguousarray(x0, dtype=float)
+        p = np.ascontiguousarray(p, dtype=float)
+        if U.shape[0] != self.nue or x0.size != self.nx or p.size != self.np:
+            raise CodegenError(f"sweep: inputs {U.shape[0]}x{N}, x0 {x0.size}, p {p.size}; expected {self.nue} "
+                               f"rows, {self.nx} states, {self.np} parameters")
+        X = np.empty((self.nx, N + 1), order="F")
+        S = np.zeros(max(self.nc, 1))
+        C = np.empty((self.nc, N), order="F") if store else None
+        if self._fwd(_ptr(x0), _ptr(U), _ptr(p), float(h), N, _ptr(X), _ptr(S),
+                     _ptr(C) if store else None) != 0:
+            raise CodegenError("sweep_forward failed (out of memory or a step's error flag)")
+        return (X, S[: self.nc], C) if store else (X, S[: self.nc])
+
+    def adjoint(self, X, U, p, h: float, w, lamN) -> tuple[np.ndarray, np.ndarray]:
+        """``(d/dx0, d/dp)`` of ``w' S + lamN' x_N`` over the states ``X`` of :meth:`forward`."""
+        if not self.has_adjoint:
+            raise CodegenError("this sweep was compiled without its adjoint")
+        U = np.asfortranarray(U, dtype=float)
+        N = U.shape[1]
+        X = np.asfortranarray(X, dtype=float)
+        p = np.ascontiguousarray(p, dtype=float)
+        w = np.ascontiguousarray(np.resize(np.asarray(w, dtype=float), max(self.nc, 1)))
+        lamN = np.ascontiguousarray(lamN, dtype=float)
+        lam0, gp = np.empty(self.nx), np.empty(self.np)
+        if self._adj(_ptr(X), _ptr(U), _ptr(p), float(h), N, _ptr(w), _ptr(lamN), _ptr(lam0), _ptr(gp)) != 0:
+            raise CodegenError("sweep_adjoint failed (out of memory or a step's error flag)")
+        return lam0, gp
+
+    def tangent(self, X, U, p, h: float, x0d, pd, store: bool = False):
+        """The states' tangents ``Xd`` (nx x N+1) and the sums' tangent along ``(x0d, pd)``;
+        with ``store`` also every step's contributions' tangents (nc x N)."""
+        if not self.has_tangent:
+            raise CodegenError("this sweep was compiled without its tangent sweep")
+        U, X, p = np.asfortranarray(U, dtype=float), np.asfortranarray(X, dtype=float), np.ascontiguousarray(p, float)
+        N = U.shape[1]
+        x0d, pd = np.ascontiguousarray(x0d, dtype=float), np.ascontiguousarray(pd, dtype=float)
+        Xd = np.empty((self.nx, N + 1), order="F")
+        Sd = np.zeros(max(self.nc, 1))
+        Cd = np.empty((self.nc, N), order="F") if store else None
+        if self._tan(_ptr(X), _ptr(U), _ptr(p), float(h), N, _ptr(x0d), _ptr(pd), _ptr(Xd), _ptr(Sd),
+                     _ptr(Cd) if store else None) != 0:
+            raise CodegenError("sweep_tangent failed (out of memory or a step's error flag)")
+        return (Xd, Sd[: self.nc], Cd) if store else (Xd, Sd[: self.nc])
+
+    def adjoint_tangent(self, X, Xd, U, p, h: float, w, lamN, pd, wd, lamNd) -> tuple[np.ndarray, np.ndarray]:
+        """Forward over adjoint: the tangent of :meth:`adjoint`'s ``(d/dx0, d/dp)`` along the
+        states' tangent ``Xd`` (of ``pd``) and the seeds' tangents ``(wd, lamNd)``."""
+        self._need_second_order()
+        U, X, Xd = (np.asfortranarray(a, dtype=float) for a in (U, X, Xd))
+        N = U.shape[1]
+        p, pd, lamN, lamNd = (np.ascontiguousarray(a, dtype=float) for a in (p, pd, lamN, lamNd))
+        w = np.ascontiguousarray(np.resize(np.asarray(w, dtype=float), max(self.nc, 1)))
+        wd = np.ascontiguousarray(np.resize(np.asarray(wd, dtype=float), max(self.nc, 1)))
+        lam0d, gpd = np.empty(self.nx), np.empty(self.np)
+        if self._adjt(_ptr(X), _ptr(Xd), _ptr(U), _ptr(p), float(h), N, _ptr(w), _ptr(lamN), _ptr(pd), _ptr(wd),
+                      _ptr(lamNd), _ptr(lam0d), _ptr(gpd)) != 0:
+            raise CodegenError("sweep_adjoint_tangent failed (out of memory or a step's error flag)")
+        return lam0d, gpd
+
+    def _need_second_order(self):
+        if not self.second_order:
+            raise CodegenError("this sweep was compiled without its second-order derivatives")
+
+
+_SWEEPS: dict = {}
+
+
+def compiled_sweep(step: ca.Function, name: str = "dc_sweep", adjoint: bool = True,
+                   second_order: bool = False) -> CompiledSweep:
+    """One :class:`CompiledSweep` per step function, name and derivative order in this
+    process (the step is kept alive with it, so its identity stays unique)."""
+    key = (id(step), name, adjoint, second_order)
+    hit = _SWEEPS.get(key)
+    if hit is None or hit[0] is not step:
+        hit = _SWEEPS[key] = (step, CompiledSweep(step, name, adjoint, second_order))
+    return hit[1]
+
+
+class SweepCallback(ca.Callback):
+    """``(p, x0) -> (S, x_N)`` of a fixed input sequence as a CasADi function with exact
+    derivatives evaluated by :class:`CompiledSweep`: reverse (one adjoint sweep per
+    direction), and, when the sweep has its second-order functions, forward (one tangent
+    sweep per direction) and forward over reverse, which is how CasADi builds the exact
+    Hessian of the NLP (one tangent and one second-order adjoint sweep per free parameter,
+    the directions shared between two threads: ``ctypes`` releases the GIL during a sweep).
+
+    The states of the last forward sweep are kept, so the gradient at the point Ipopt just
+    evaluated costs one adjoint sweep."""
+
+    def __init__(self, sweep: CompiledSweep, U, h: float, name: str = "lap_sweep", threads: int = 2,
+                 store: bool = False):
+        ca.Callback.__init__(self)
+        self.sweep, self.U, self.h = sweep, np.asfortranarray(U, dtype=float), float(h)
+        self.store = store  # keep every step's outputs (and their tangents): see :meth:`stored`
+        self._C = None
+        self.threads = max(int(threads), 1)
+        self._key = None
+        self._X = self._S = None
+        self._tangents: dict = {}
+        self._lock = threading.Lock()
+        self.forward_calls = self.adjoint_calls = self.tangent_calls = self.second_order_calls = 0
+        self._derivatives = []  # the derivative callbacks CasADi asked for, kept alive
+        self.construct(name, {"enable_fd": False})
+
+    def get_n_in(self):
+        return 2
+
+    def get_n_out(self):
+        return 2
+
+    def get_sparsity_in(self, i):
+        return ca.Sparsity.dense(self.sweep.np if i == 0 else self.sweep.nx, 1)
+
+    def get_sparsity_out(self, i):
+        return ca.Sparsity.dense(self.sweep.nc if i == 0 else self.sweep.nx, 1)
+
+    @staticmethod
+    def _key_of(*arrays) -> bytes:
+        return b"|".join(np.asarray(a, dtype=float).tobytes() for a in arrays)
+
+    def states(self, p, x0):
+        """(X, S) at ``(p, x0)``, from the last sweep when it was at the same point."""
+        p = np.asarray(p, dtype=float).ravel()
+        x0 = np.asarray(x0, dtype=float).ravel()
+        key = self._key_of(p, x0)
+        with self._lock:
+            if key != self._key:
+                out = self.sweep.forward(x0, self.U, p, self.h, store=self.store)
+                self._X, self._S = out[0], out[1]
+                self._C = out[2] if self.store else None
+                self._key = key
+                self._tangents = {}
+                self.forward_calls += 1
+            return self._X, self._S
+
+    def tangent(self, p, x0, pd, x0d):
+        """(Xd, Sd) along one direction, kept for the forward-over-reverse call that follows."""
+        X, _ = self.states(p, x0)
+        key = self._key_of(pd, x0d)
+        hit = self._tangents.get(key)
+        if hit is None:
+            hit = self.sweep.tangent(X, self.U, p, self.h, x0d, pd, store=self.store)
+            with self._lock:
+                self._tangents[key] = hit
+                self.tangent_calls += 1
+        return hit
+
+    def map_directions(self, fn, n: int) -> list:
+        """``[fn(j) for j in range(n)]``, on :attr:`threads` threads when there are several."""
+        if n <= 1 or self.threads <= 1:
+            return [fn(j) for j in range(n)]
+        from concurrent.futures import ThreadPoolExecutor
+
+        with ThreadPoolExecutor(max_workers=min(self.threads, n)) as ex:
+            return list(ex.map(fn, range(n)))
+
+    def eval(self, arg):
+        X, S = self.states(arg[0], arg[1])
+        return [ca.DM(S), ca.DM(X[:, -1])]
+
+    def has_reverse(self, nadj):
+        return True
+
+    def get_reverse(self, nadj, name, inames, onames, opts):
+        cb = _SweepReverse(self, nadj, name)
+        self._derivatives.append(cb)
+        return cb
+
+    def stored(self, p, x0) -> np.ndarray:
+        """Every step's outputs (nc x N) at ``(p, x0)`` (``store`` sweeps)."""
+        self.states(p, x0)
+        return self._C
+
+    def has_forward(self, nfwd):
+        return self.sweep.second_order
+
+    def get_forward(self, nfwd, name, inames, onames, opts):
+        cb = _SweepForward(self, nfwd, name)
+        self._derivatives.append(cb)
+        return cb
+
+
+def _columns(a, rows: int, cols: int) -> np.ndarray:
+    return np.asarray(a, dtype=float).reshape((rows, cols), order="F")
+
+
+class _Derivative(ca.Callback):
+    """A derivative of :class:`SweepCallback` as a CasADi function: dense inputs and outputs
+    of the shapes :meth:`shapes` gives ((rows, columns) each)."""
+
+    def __init__(self, parent: SweepCallback, name: str, **directions):
+        ca.Callback.__init__(self)
+        self.parent = parent
+        for k, v in directions.items():
+            setattr(self, k, v)
+        self._in, self._out = self.shapes(parent.sweep)
+        self.construct(name, {"enable_fd": False})
+
+    def shapes(self, sw) -> tuple[list, list]:
+        raise NotImplementedError
+
+    def get_n_in(self):
+        return len(self._in)
+
+    def get_n_out(self):
+        return len(self._out)
+
+    def get_sparsity_in(self, i):
+        return ca.Sparsity.dense(*self._in[i])
+
+    def get_sparsity_out(self, i):
+        return ca.Sparsity.dense(*self._out[i])
+
+
+class _SweepForward(_Derivative):
+    """The forward derivative of :class:`SweepCallback`: inputs (p, x0, S, x_N, dp, dx0),
+    outputs (dS, dx_N); ``nfwd`` directions side by side."""
+
+    def __init__(self, parent: SweepCallback, nfwd: int, name: str):
+        super().__init__(parent, name, nfwd=nfwd)
+
+    def shapes(self, sw):
+        f = self.nfwd
+        return ([(sw.np, 1), (sw.nx, 1), (sw.nc, 1), (sw.nx, 1), (sw.np, f), (sw.nx, f)],
+                [(sw.nc, f), (sw.nx, f)])
+
+    def eval(self, arg):
+        par, sw = self.parent, self.parent.sweep
+        p, x0 = np.asarray(arg[0], float).ravel(), np.asarray(arg[1], float).ravel()
+        pd, x0d = _columns(arg[4], sw.np, self.nfwd), _columns(arg[5], sw.nx, self.nfwd)
+        par.states(p, x0)
+        out = par.map_directions(lambda j: par.tangent(p, x0, pd[:, j], x0d[:, j]), self.nfwd)
+        Sd = np.column_stack([o[1] for o in out]) if out else np.zeros((sw.nc, 0))
+        xNd = np.column_stack([o[0][:, -1] for o in out]) if out else np.zeros((sw.nx, 0))
+        return [ca.DM(Sd), ca.DM(xNd)]
+
+
+class _SweepReverse(_Derivative):
+    """The reverse derivative of :class:`SweepCallback`: inputs (p, x0, S, x_N, adj_S, adj_x_N),
+    outputs (adj_p, adj_x0); ``nadj`` directions side by side."""
+
+    def __init__(self, parent: SweepCallback, nadj: int, name: str):
+        super().__init__(parent, name, nadj=nadj)
+
+    def shapes(self, sw):
+        a = self.nadj
+        return ([(sw.np, 1), (sw.nx, 1), (sw.nc, 1), (sw.nx, 1), (sw.nc, a), (sw.nx, a)], [(sw.np, a), (sw.nx, a)])
+
+    def eval(self, arg):
+        par, sw = self.parent, self.parent.sweep
+        X, _ = par.states(arg[0], arg[1])
+        p = np.asarray(arg[0], dtype=float).ravel()
+        wS, lN = _columns(arg[4], sw.nc, self.nadj), _columns(arg[5], sw.nx, self.nadj)
+        gp = np.zeros((sw.np, self.nadj))
+        gx = np.zeros((sw.nx, self.nadj))
+
+        def one(j):
+            if not (wS[:, j].any() or lN[:, j].any()):
+                return None
+            return sw.adjoint(X, par.U, p, par.h, wS[:, j], lN[:, j])
+
+        for j, r in enumerate(par.map_directions(one, self.nadj)):
+            if r is not None:
+                gx[:, j], gp[:, j] = r
+                par.adjoint_calls += 1
+        return [ca.DM(gp), ca.DM(gx)]
+
+    def has_forward(self, nfwd):
+        return self.parent.sweep.second_order
+
+    def get_forward(self, nfwd, name, inames, onames, opts):
+        cb = _SweepReverseForward(self.parent, self.nadj, nfwd, name)
+        self.parent._derivatives.append(cb)
+        return cb
+
+
+class _SweepReverseForward(_Derivative):
+    """Forward over reverse of :class:`SweepCallback` (Hessian-vector products): inputs the
+    reverse function's six inputs, its two outputs and a forward seed of each input; outputs
+    the forward derivatives of (adj_p, adj_x0). ``nadj`` reverse and ``nfwd`` forward
+    directions."""
+
+    def __init__(self, parent: SweepCallback, nadj: int, nfwd: int, name: str):
+        super().__init__(parent, name, nadj=nadj, nfwd=nfwd)
+
+    def shapes(self, sw):
+        a, f = self.nadj, self.nfwd
+        nominal = [(sw.np, 1), (sw.nx, 1), (sw.nc, 1), (sw.nx, 1), (sw.nc, a), (sw.nx, a)]
+        outputs = [(sw.np, a), (sw.nx, a)]
+        seeds = [(sw.np, f), (sw.nx, f), (sw.nc, f), (sw.nx, f), (sw.nc, a * f), (sw.nx, a * f)]
+        return nominal + outputs + seeds, [(sw.np, a * f), (sw.nx, a * f)]
+
+    def eval(self, arg):
+        par, sw, a, f = self.parent, self.parent.sweep, self.nadj, self.nfwd
+        p, x0 = np.asarray(arg[0], float).ravel(), np.asarray(arg[1], float).ravel()
+        X, _ = par.states(p, x0)
+        wS, lN = _columns(arg[4], sw.nc, a), _columns(arg[5], sw.nx, a)
+        pd, x0d = _columns(arg[8], sw.np, f), _columns(arg[9], sw.nx, f)
+        wSd, lNd = _columns(arg[12], sw.nc, a * f), _columns(arg[13], sw.nx, a * f)
+
+        def one(k):
+            j, i = divmod(k, a)  # forward direction j, reverse direction i: column j * a + i
+            Xd = par.tangent(p, x0, pd[:, j], x0d[:, j])[0]
+            return sw.adjoint_tangent(X, Xd, par.U, p, par.h, wS[:, i], lN[:, i], pd[:, j], wSd[:, k], lNd[:, k])
+
+        out = par.map_directions(one, a * f)
+        par.second_order_calls += len(out)
+        gpd = np.column_stack([o[1] for o in out]) if out else np.zeros((sw.np, 0))
+        gxd = np.column_stack([o[0] for o in out]) if out else np.zeros((sw.nx, 0))
+        return [ca.DM(gpd), ca.DM(gxd)]
+
+
+class StoredOutputs(ca.Callback):
+    """``(p, x0) -> Y``: rows ``rows`` of every step's outputs of a ``store`` :class:`SweepCallback`
+    (per-sample constraint outputs such as the springs' deflections), with a forward derivative
+    from the tangent sweeps (one per direction: CasADi takes the Jacobian of ``len(rows) * N``
+    rows in a few free parameters in forward mode)."""
+
+    def __init__(self, parent: SweepCallback, rows, name: str = "lap_outputs"):
+        ca.Callback.__init__(self)
+        if not (parent.store and parent.sweep.has_tangent):
+            raise CodegenError("stored outputs need a sweep that keeps them and has its tangent sweep")
+        self.parent, self.rows = parent, list(rows)
+        self.N = parent.U.shape[1]
+        self._derivatives = []
+        self.construct(name, {"enable_fd": False})
+
+    def get_n_in(self):
+        return 2
+
+    def get_n_out(self):
+        return 1
+
+    def get_sparsity_in(self, i):
+        return ca.Sparsity.dense(self.parent.sweep.np if i == 0 else self.parent.sweep.nx, 1)
+
+    def get_sparsity_out(self, i):
+        return ca.Sparsity.dense(len(self.rows), self.N)
+
+    def eval(self, arg):
+        return [ca.DM(self.parent.stored(arg[0], arg[1])[self.rows, :])]
+
+    def has_forward(self, nfwd):
+        return True
+
+    def get_forward(self, nfwd, name, inames, onames, opts):
+        cb = _StoredForward(self, nfwd, name)
+        self._derivatives.append(cb)
+        return cb
+
+
+class _StoredForward(_Derivative):
+    """The forward derivative of :class:`StoredOutputs`: inputs (p, x0, Y, dp, dx0), output dY
+    (``nfwd`` directions side by side)."""
+
+    def __init__(self, outputs: StoredOutputs, nfwd: int, name: str):
+        self.outputs = outputs
+        super().__init__(outputs.parent, name, nfwd=nfwd)
+
+    def shapes(self, sw):
+        f, r, N = self.nfwd, len(self.outputs.rows), self.outputs.N
+        return [(sw.np, 1), (sw.nx, 1), (r, N), (sw.np, f), (sw.nx, f)], [(r, N * f)]
+
+    def eval(self, arg):
+        par, sw = self.parent, self.parent.sweep
+        p, x0 = np.asarray(arg[0], float).ravel(), np.asarray(arg[1], float).ravel()
+        pd, x0d = _columns(arg[3], sw.np, self.nfwd), _columns(arg[4], sw.nx, self.nfwd)
+        par.states(p, x0)
+        out = par.map_directions(lambda j: par.tangent(p, x0, pd[:, j], x0d[:, j]), self.nfwd)
+        rows = self.outputs.rows
+        Yd = np.hstack([o[2][rows, :] for o in out]) if out else np.zeros((len(rows), 0))
+        return [ca.DM(Yd)]

@@ -1,0 +1,192 @@
+"""The damper dyno table: a fitted damper curve as a shock shop builds and checks it.
+
+From a fit's result file (``solve --out`` / ``run --out`` write ``<problem>.json``): every
+distinct damper law's force at a list of piston velocities, bump (negative) and rebound
+(positive), in SI, US customary (in/s, lbf) or both; a force-velocity plot; and the
+force-displacement loop of a sinusoidal dyno test (stroke and frequency given).
+
+The bundled models are wheel-rate models: their damper acts at the wheel. A damper mounted
+with a motion ratio ``MR`` (damper travel per wheel travel) sees ``v_damper = MR v_wheel``
+and must give ``F_damper = F_wheel / MR``: ``--motion-ratio`` converts the table to the
+damper's own velocities and forces, and the table says which it is.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from damper_casadi.errors import InputDataError
+
+IN = 0.0254
+LBF = 4.4482216152605
+DEFAULT_VELOCITIES = "0.5,1,2,3,5,8,10 in/s"
+
+
+@dataclass(frozen=True)
+class DamperCurve:
+    """One fitted law: ``force(v)`` [N] at extension velocity ``v`` [m/s] (at the wheel)."""
+
+    name: str
+    law: str
+    dampers: tuple
+    expression: str
+    values: dict
+
+    def force(self, v):
+        import sympy as sp
+
+        vs = sp.Symbol("v")
+        expr = sp.sympify(self.expression, locals={"v": vs, **{k: sp.Symbol(k) for k in self.values}})
+        f = sp.lambdify([vs], expr.subs({sp.Symbol(k): float(x) for k, x in self.values.items()}), "numpy")
+        return np.asarray(f(np.asarray(v, dtype=float)), dtype=float) * np.ones_like(np.asarray(v, dtype=float))
+
+
+def load_curves(path: str | Path) -> tuple[dict, list[DamperCurve]]:
+    """The result file's summary and its damper curves (fitted and fixed values)."""
+    from damper_casadi.textfile import read_json
+
+    p = Path(path)
+    d = read_json(p, "result file", InputDataError)
+    if not isinstance(d, dict) or "dampers" not in d or not isinstance(d["dampers"], dict):
+        raise InputDataError(f"result file '{p}' has no 'dampers' section: write it with 'damper-casadi solve "
+                             f"--out' or 'run --out' (this version)")
+    if not d["dampers"]:
+        raise InputDataError(f"result file '{p}': the model has no dampers")
+    vals = {**(d.get("fixed") or {}), **(d.get("params") or {})}
+    curves = []
+    for name, law in d["dampers"].items():
+        missing = [k for k in law.get("parameters", []) if k not in vals]
+        if missing:
+            raise InputDataError(f"result file '{p}': damper '{name}' needs {', '.join(missing)}, which the file "
+                                 f"does not give")
+        curves.append(DamperCurve(name, law.get("law", "?"), tuple(law.get("dampers", [name])), law["force"],
+                                  {k: float(vals[k]) for k in law["parameters"]}))
+    return d, curves
+
+
+def parse_velocities(text: str) -> np.ndarray:
+    """``"0.5,1,2,3 in/s"`` (one unit for the list, default m/s) -> positive speeds [m/s]."""
+    from damper_casadi.params import unit_registry
+
+    s = str(text).strip()
+    nums, _, unit = s.partition(" ")
+    unit = unit.strip() or "m/s"
+    ureg = unit_registry()
+    try:
+        scale = float(ureg.Quantity(1.0, unit.replace("^", "**")).to("m/s").magnitude)
+    except Exception:
+        raise InputDataError(f"--velocities {text!r}: '{unit}' is not a unit of velocity (e.g. in/s, mm/s, m/s)") \
+            from None
+    out = []
+    for part in nums.split(","):
+        try:
+            v = float(part)
+        except ValueError:
+            raise InputDataError(f"--velocities {text!r}: {part!r} is not a number") from None
+        if not (math.isfinite(v) and v > 0):
+            raise InputDataError(f"--velocities {text!r}: {part} must be a positive speed (the table gives bump "
+                                 f"and rebound at each)")
+        out.append(v * scale)
+    if not out:
+        raise InputDataError(f"--velocities {text!r}: no velocities")
+    return np.array(sorted(set(out)))
+
+
+def table(curves: list[DamperCurve], speeds: np.ndarray, units: str = "both", motion_ratio: float = 1.0):
+    """Header and rows: velocity (bump negative, rebound positive) and each damper's force."""
+    if units not in ("si", "us", "both"):
+        raise InputDataError(f"--units {units!r}; allowed: si, us, both")
+    if not (math.isfinite(motion_ratio) and motion_ratio > 0):
+        raise InputDataError(f"--motion-ratio {motion_ratio}: must be positive (damper travel per wheel travel)")
+    v_wheel = np.concatenate([-speeds[::-1], speeds]) / motion_ratio  # the table's speeds are the damper's
+    head = []
+    if units in ("si", "both"):
+        head.append("velocity [m/s]")
+    if units in ("us", "both"):
+        head.append("velocity [in/s]")
+    for c in curves:
+        if units in ("si", "both"):
+            head.append(f"{c.name} [N]")
+        if units in ("us", "both"):
+            head.append(f"{c.name} [lbf]")
+    forces = [c.force(v_wheel) / motion_ratio for c in curves]
+    v_damper = v_wheel * motion_ratio
+    rows = []
+    for i, v in enumerate(v_damper):
+        r = []
+        if units in ("si", "both"):
+            r.append(v)
+        if units in ("us", "both"):
+            r.append(v / IN)
+        for f in forces:
+            if units in ("si", "both"):
+                r.append(f[i])
+            if units in ("us", "both"):
+                r.append(f[i] / LBF)
+        rows.append(r)
+    return head, rows
+
+
+def write_table(curves, speeds, out: Path, units="both", motion_ratio=1.0) -> None:
+    from damper_casadi.inputs.lap import write_atomic
+
+    head, rows = table(curves, speeds, units, motion_ratio)
+    buf = io.StringIO()
+    buf.write(f"# damper dyno table: {'at the damper, motion ratio ' + format(motion_ratio, 'g') if motion_ratio != 1 else 'at the wheel (the model is a wheel-rate model)'}; "
+              "bump negative, rebound positive\n")
+    w = csv.writer(buf)
+    w.writerow(head)
+    w.writerows([[f"{x:.6g}" for x in r] for r in rows])
+    write_atomic(out, buf.getvalue())
+
+
+def plot(curves, speeds, path, stroke: float = 0.025, frequency: float = 2.0, motion_ratio: float = 1.0,
+         title: str = "") -> None:
+    """Force-velocity curves (with the table's points) and the force-displacement loop of a
+    sinusoidal test ``x = (stroke/2) sin(2 pi f t)`` at the damper."""
+    from damper_casadi.plotting import _plt, save_figure
+
+    if not (math.isfinite(stroke) and stroke > 0 and math.isfinite(frequency) and frequency > 0):
+        raise InputDataError(f"dyno test: stroke {stroke} m and frequency {frequency} Hz must be positive")
+    plt = _plt()
+    fig, (a, b) = plt.subplots(1, 2, figsize=(12, 4.8), constrained_layout=True)
+    vmax = max(float(np.max(speeds)), math.pi * frequency * stroke) * 1.1
+    v = np.linspace(-vmax, vmax, 801)
+    t = np.linspace(0.0, 1.0 / frequency, 801)
+    x = 0.5 * stroke * np.sin(2 * math.pi * frequency * t)
+    vx = 0.5 * stroke * 2 * math.pi * frequency * np.cos(2 * math.pi * frequency * t)
+    for i, c in enumerate(curves):
+        a.plot(v / IN, c.force(v / motion_ratio) / motion_ratio / LBF, color=f"C{i}",
+               label=f"{c.name} ({c.law}; {', '.join(c.dampers)})")
+        pts = np.concatenate([-speeds[::-1], speeds])
+        a.plot(pts / IN, c.force(pts / motion_ratio) / motion_ratio / LBF, "o", ms=4, color=f"C{i}")
+        b.plot(x * 1000, c.force(vx / motion_ratio) / motion_ratio, color=f"C{i}", label=c.name)
+    where = "at the damper" if motion_ratio != 1 else "at the wheel"
+    a.set(xlabel=f"piston velocity [in/s] (rebound +, {where})", ylabel="force [lbf]",
+          title=title or "damper curves (points: the dyno table)")
+    a.axhline(0, color="0.5", lw=0.5)
+    a.axvline(0, color="0.5", lw=0.5)
+    a.grid(alpha=0.3)
+    a.legend(fontsize=7)
+    b.set(xlabel="displacement [mm]", ylabel="force [N]",
+          title=f"dyno loop: {stroke * 1000:g} mm stroke at {frequency:g} Hz (peak {math.pi * frequency * stroke:.3g} m/s)")
+    b.grid(alpha=0.3)
+    b.legend(fontsize=7)
+    save_figure(fig, path)
+    plt.close(fig)  # written, not returned: free it
+
+
+def write_result_table(result, path: Path) -> None:
+    """The dyno table of a fit's dampers (a FitResult) at the default piston speeds."""
+    if not result.dampers:
+        return
+    vals = {**result.fixed, **result.params}
+    curves = [DamperCurve(name, law["law"], tuple(law["dampers"]), law["force"],
+                          {k: float(vals[k]) for k in law["parameters"]}) for name, law in result.dampers.items()]
+    write_table(curves, parse_velocities(DEFAULT_VELOCITIES), Path(path))

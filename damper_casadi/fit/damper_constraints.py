@@ -1,0 +1,133 @@
+"""What a real damper can do, as NLP constraints on the damper laws: dissipative, monotone,
+slope and force limits, rebound at least bump.
+
+Each is imposed where the law does not guarantee it, at a grid of piston velocities (both
+directions), on every distinct damper law of the model (two corners with the same law and
+parameters are one), as smooth inequalities in the parameters alone -- cheap next to the lap.
+Problem files: ``[constraints] dissipative = true``, ``monotone = true``,
+``max_slope = "20 kN*s/m"``, ``max_force = "4 kN"``, ``rebound_ge_bump = true``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from damper_casadi.errors import DamperCasadiError
+
+#: piston speeds [m/s] where the constraints hold (and their mirror images): 5 mm/s to 3 m/s
+DEFAULT_VELOCITIES = tuple(float(v) for v in np.geomspace(0.005, 3.0, 24))
+
+
+@dataclass(frozen=True)
+class DamperConstraints:
+    """Limits on every damper law (all off by default).
+
+    Parameters
+    ----------
+    dissipative : bool
+        ``F(v) v >= 0``: the damper never pushes.
+    monotone : bool
+        ``dF/dv >= 0``.
+    max_slope : float, optional
+        ``dF/dv <= max_slope`` [N*s/m].
+    max_force : float, optional
+        ``|F| <= max_force`` [N].
+    rebound_ge_bump : bool
+        ``F(v) >= -F(-v)`` for ``v > 0``: rebound at least as stiff as bump at equal speed.
+    velocities : tuple of float
+        The positive speeds of the grid [m/s].
+    """
+
+    dissipative: bool = False
+    monotone: bool = False
+    max_slope: float | None = None
+    max_force: float | None = None
+    rebound_ge_bump: bool = False
+    velocities: tuple = DEFAULT_VELOCITIES
+
+    def __post_init__(self) -> None:
+        for k in ("dissipative", "monotone", "rebound_ge_bump"):
+            if not isinstance(getattr(self, k), bool):
+                raise DamperCasadiError(f"damper constraint {k} = {getattr(self, k)!r} must be true or false")
+        for k in ("max_slope", "max_force"):
+            v = getattr(self, k)
+            if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v)
+                                  or v <= 0):
+                raise DamperCasadiError(f"damper constraint {k} = {v!r} must be a positive number")
+        if not self.velocities or any(v <= 0 for v in self.velocities):
+            raise DamperCasadiError("damper constraints: velocities must be positive")
+
+    @property
+    def active(self) -> bool:
+        return self.dissipative or self.monotone or self.rebound_ge_bump or self.max_slope is not None \
+            or self.max_force is not None
+
+    def expressions(self, model, p: ca.MX) -> list[tuple[ca.MX, float, float, str]]:
+        """``(g, lower, upper, what)`` for every constraint on every distinct law, with the
+        model's parameter vector ``p`` (MX)."""
+        laws = law_functions(model)
+        out = []
+        v = np.asarray(self.velocities, dtype=float)
+        grid = np.concatenate([-v[::-1], v])
+        n = grid.size
+        for name, fn in laws:
+            F, dF = fn.map(n)(ca.DM(grid).T, ca.repmat(p, 1, n))
+            F, dF = ca.vec(F), ca.vec(dF)
+            if self.dissipative:
+                out.append((F * ca.DM(grid), 0.0, math.inf, f"{name}: F v >= 0"))
+            if self.monotone:
+                out.append((dF, 0.0, math.inf, f"{name}: dF/dv >= 0"))
+            if self.max_slope is not None:
+                out.append((dF, -math.inf, float(self.max_slope), f"{name}: dF/dv <= {self.max_slope:g}"))
+            if self.max_force is not None:
+                out.append((F, -float(self.max_force), float(self.max_force), f"{name}: |F| <= {self.max_force:g}"))
+            if self.rebound_ge_bump:
+                half = n // 2
+                reb, bump = F[half:], F[:half][::-1]  # F(v) and F(-v) for the same speed
+                out.append((reb + bump, 0.0, math.inf, f"{name}: rebound >= bump"))
+        return out
+
+
+def law_functions(model) -> list[tuple[str, ca.Function]]:
+    """One scalar ``(v, p) -> (F, dF/dv)`` function per distinct damper law of ``model``,
+    named by the first damper that has it."""
+    from damper_casadi.emit.convert import to_casadi
+    from damper_casadi.symbolic import Damper, symbol
+
+    dyn = model.dynamics
+    p = ca.SX.sym("p", len(dyn.param_names))
+    mapping = {s: p[i] for i, s in enumerate(model.eom.p)}
+    vs = symbol("damper_velocity")
+    v = ca.SX.sym("v")
+    seen: dict = {}
+    for e in model.topology.elements:
+        if isinstance(e, Damper):
+            key = str(e.law.force(vs))
+            if key not in seen:
+                f = to_casadi(e.law.force(vs), {**mapping, vs: v})
+                seen[key] = (e.name, ca.Function(f"law_{e.name}", [v, p], [f, ca.jacobian(f, v)]))
+    return list(seen.values())
+
+
+def law_descriptions(model) -> dict:
+    """Each distinct damper law: its class, the dampers that share it, its parameters and its
+    force as a SymPy expression of ``v`` (the extension velocity [m/s], positive in rebound)
+    -- enough to draw its curve from a result file without the model."""
+    from damper_casadi.symbolic import Damper, symbol
+
+    v = symbol("v")
+    out: dict = {}
+    for e in model.topology.elements:
+        if not isinstance(e, Damper):
+            continue
+        expr = e.law.force(v)
+        key = str(expr)
+        if key not in out:
+            out[key] = {"law": type(e.law).__name__, "dampers": [], "force": key,
+                        "parameters": sorted(s.name for s in expr.free_symbols if s != v)}
+        out[key]["dampers"].append(e.name)
+    return {d["dampers"][0]: d for d in out.values()}

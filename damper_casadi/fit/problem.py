@@ -1,0 +1,540 @@
+"""FitProblem: the optimal damper/inerter fit (what is asked, checked); its NLP is built by
+:mod:`damper_casadi.fit.transcription`, its objective terms live in
+:mod:`damper_casadi.fit.objectives`, its outcome in :mod:`damper_casadi.fit.result`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from damper_casadi.errors import DamperCasadiError
+from damper_casadi.inputs.lap import Lap
+from damper_casadi.inputs.roads import WheelRoads
+from damper_casadi.fit.result import LBF_S_PER_IN, FitResult, SolveError, display_value  # noqa: F401 (re-exported)
+
+
+#: Ipopt statuses after which an L-BFGS solve is polished with the exact Hessian (``polish``):
+#: stops near an optimum that a Newton step finishes, not failures of the problem itself
+POLISH_STATUSES = ("Solved_To_Acceptable_Level", "Maximum_Iterations_Exceeded", "Search_Direction_Becomes_Too_Small",
+                   "Restoration_Failed", "Error_In_Step_Computation", "Maximum_CpuTime_Exceeded",
+                   "Maximum_WallTime_Exceeded")
+
+
+@dataclass(frozen=True)
+class FreeParameter:
+    """A parameter the fit chooses.
+
+    Parameters
+    ----------
+    name : str
+        Model parameter name (``c1f``, ``bf``, ...).
+    lower, upper : float
+        Bounds [SI].
+    initial : float, optional
+        Starting value [SI]; the parameter set's value when None.
+    """
+
+    name: str
+    lower: float = 0.0
+    upper: float = math.inf
+    initial: float | None = None
+
+
+
+@dataclass(frozen=True)
+class FitProblem:
+    """A damper or inerter fit.
+
+    Parameters
+    ----------
+    name : str
+    model : damper_casadi.catalog.Model
+        The model with its parameter set and build options.
+    free : tuple of FreeParameter
+    lap : Lap
+        Drives the model; its time step is the RK4 step.
+    roads : WheelRoads or None
+    fixed : dict
+        Parameter values [SI] replacing the set's (e.g. a previous stage's optimum).
+    steps_per_interval : int
+        RK4 steps per shooting interval.
+    c2_le_c1 : bool
+        Constrain each knee damper's high-speed slope below its low-speed slope.
+    wheel_travel : float or None
+        Bound on every spring's deflection from static [m] at every sample (FSAE: 1 in).
+    inputs : dict
+        Input name -> source (``"lap.ay"``, ``"road.lf"``, ``"0 m"``) for the inputs that do
+        not follow the naming convention (:mod:`damper_casadi.inputs.inputmap`).
+    objective_terms : Objective, Term, list of Term or str, optional
+        What the fit minimises (:mod:`damper_casadi.fit.objectives`): by default the
+        thesis's ``||dW||``; an output's name minimises that output's sum of squares.
+    objective_output : str, optional
+        Shorthand for ``objective_terms=SumOfSquares(output=...)``.
+    term_bounds : tuple of (Term, lower, upper)
+        Terms held within bounds (in their units) as constraints: the epsilon constraints
+        of a Pareto front.
+    integrator : {"rk4", "radau2", "sdirk2"}
+        The fixed-step integrator of the lap (:mod:`damper_casadi.emit.integrators`): RK4,
+        whose stability bounds the damping, or an L-stable implicit method whose step is
+        checked for accuracy instead.
+    newton_iterations : int
+        Newton iterations per step of an implicit integrator.
+    initial_state : {"equilibrium", "rest"}
+        Start in the equilibrium under the lap's first inputs (its initial cornering,
+        braking and road heights), or at rest with zero inputs as the thesis did, so that
+        the first half second is a step response no car on track sees.
+    settle : float
+        The objective skips the lap's first ``settle`` seconds [s].
+    damper_constraints : DamperConstraints, optional
+        What a real damper can do, imposed on every damper law
+        (:mod:`damper_casadi.fit.damper_constraints`).
+    ipopt_options : tuple of (name, value)
+        Extra Ipopt options (e.g. a small ``mu_init`` and ``bound_push`` for a start that is
+        already near an optimum, as the Pareto chains use).
+    hessian : {"limited-memory", "exact"}
+    transcription : {"multiple_shooting", "single_shooting"}
+        Multiple shooting (interval start states are decision variables) or the reduced
+        problem in the free parameters alone, one RK4 sweep with its exact adjoint gradient.
+    compiled : bool or None
+        Evaluate the lap as generated C, compiled once with the system compiler and kept in
+        the build cache (:mod:`damper_casadi.codegen`). Single shooting without per-sample
+        constraints runs the whole lap, its adjoint gradient (and for ``hessian="exact"`` its
+        tangent and second-order adjoint sweeps) as one C call each
+        (:mod:`damper_casadi.compiled.lap_sweep`); otherwise the step and its derivatives are
+        compiled and composed by CasADi. The first solve of a model pays the compilation
+        (seconds for RK4, a minute or two for radau2's second derivatives), later ones load
+        the cached library. ``None`` (the default) compiles when a C compiler is found and
+        the lap has at least :attr:`COMPILE_FROM_STEPS` steps (see benchmarks/bench_fit.py).
+    max_iter : int
+    tol : float
+        Ipopt's tolerance on the scaled NLP.
+    polish : bool
+        When an L-BFGS solve stops short of ``Solve_Succeeded`` (at Ipopt's acceptable level,
+        out of iterations, a search direction too small), re-solve from its last iterate with
+        the exact Hessian (:data:`POLISH_STATUSES`): L-BFGS's stop on a short lap depends on
+        the last bits of the arithmetic, Newton's from near the optimum does not. The result
+        says so (``options["polish"]``).
+    origin : dict
+        Where the problem came from (set by the problem-file reader: ``problem``,
+        ``problem_file``, ``lap_file``, ``quick``); recorded in results with
+        :meth:`provenance`.
+    threads : int
+        Threads for the directions of a compiled sweep's derivatives (the exact Hessian's one
+        per free parameter, an epsilon constraint's rows); 1 or 2 give the same numbers.
+    """
+
+    name: str
+    model: object
+    free: tuple
+    lap: Lap
+    roads: WheelRoads | None = None
+    fixed: dict = field(default_factory=dict)
+    steps_per_interval: int = 50
+    c2_le_c1: bool = False
+    wheel_travel: float | None = None
+    hessian: str = "limited-memory"
+    transcription: str = "multiple_shooting"
+    compiled: bool | None = None
+    max_iter: int = 200
+    tol: float = 1e-8
+    description: str = ""
+    inputs: dict = field(default_factory=dict)
+    objective_terms: object = None
+    objective_output: str | None = None
+    term_bounds: tuple = ()
+    integrator: str = "rk4"
+    newton_iterations: int = 3
+    initial_state: str = "equilibrium"
+    settle: float = 0.0
+    ipopt_options: tuple = ()
+    damper_constraints: object = None
+    polish: bool = True
+    threads: int = 2
+    origin: dict = field(default_factory=dict)
+    _cache: dict = field(default_factory=dict, init=False, compare=False, repr=False)
+
+    def __post_init__(self) -> None:
+        from damper_casadi.inputs.inputmap import resolve_sources
+        from damper_casadi.fit.objectives import Objective, SumOfSquares, Term
+
+        resolve_sources(self.model.topology.inputs, self.inputs, self.model.name)  # every input has a source
+        if self.objective_output is not None:
+            if self.objective_terms is not None:
+                raise DamperCasadiError(f"problem '{self.name}': give objective_terms or objective_output, not both")
+            object.__setattr__(self, "objective_terms", SumOfSquares(output=self.objective_output))
+        object.__setattr__(self, "objective_terms", Objective.of(self.objective_terms))
+        for tb in self.term_bounds:
+            if not (isinstance(tb, tuple) and len(tb) == 3 and isinstance(tb[0], Term)):
+                raise DamperCasadiError(f"problem '{self.name}': term_bounds entries are (Term, lower, upper)")
+        dyn_params = set(self.model.dynamics.param_names)
+        bad = [f.name for f in self.free if f.name not in dyn_params]
+        bad += [k for k in self.fixed if k not in dyn_params]
+        if bad:
+            raise DamperCasadiError(
+                f"problem '{self.name}': model '{self.model.name}' has no parameter(s) {', '.join(bad)}; "
+                f"parameters: {', '.join(sorted(dyn_params))}"
+            )
+        names = [f.name for f in self.free]
+        if len(set(names)) != len(names):
+            raise DamperCasadiError(f"problem '{self.name}': a free parameter is listed twice ({', '.join(names)})")
+        for f in self.free:
+            x0 = self.start_value(f)
+            if not f.lower <= f.upper:
+                raise DamperCasadiError(
+                    f"problem '{self.name}': bounds of {f.name} are infeasible (lower {f.lower:g} > upper {f.upper:g})"
+                )
+            if not f.lower <= x0 <= f.upper:
+                raise DamperCasadiError(
+                    f"problem '{self.name}': start value of {f.name} = {x0:g} lies outside its bounds "
+                    f"[{f.lower:g}, {f.upper:g}]"
+                )
+        if self.c2_le_c1:
+            for lo, hi in self.ordered_pairs():
+                if lo in names and hi not in names and self.value(hi) < self.free[names.index(lo)].lower:
+                    raise DamperCasadiError(
+                        f"problem '{self.name}': {lo} <= {hi} cannot hold: {hi} = {self.value(hi):g} is fixed below "
+                        f"the lower bound of {lo} ({self.free[names.index(lo)].lower:g})"
+                    )
+        if self.transcription not in ("multiple_shooting", "single_shooting"):
+            raise DamperCasadiError(
+                f"problem '{self.name}': transcription={self.transcription!r}; allowed: multiple_shooting, single_shooting"
+            )
+        from damper_casadi.emit.integrators import check_integrator
+        from damper_casadi.simulate import INITIAL_STATES
+
+        check_integrator(self.integrator, self.newton_iterations, f"problem '{self.name}': integrator")
+        from damper_casadi.fit.damper_constraints import DamperConstraints
+
+        if self.damper_constraints is not None and not isinstance(self.damper_constraints, DamperConstraints):
+            raise DamperCasadiError(f"problem '{self.name}': damper_constraints must be a DamperConstraints")
+        if self.initial_state not in INITIAL_STATES:
+            raise DamperCasadiError(f"problem '{self.name}': initial_state = {self.initial_state!r}; allowed: "
+                                    f"{', '.join(INITIAL_STATES)}")
+        if isinstance(self.settle, bool) or not isinstance(self.settle, (int, float)) or not math.isfinite(self.settle) \
+                or self.settle < 0:
+            raise DamperCasadiError(f"problem '{self.name}': settle = {self.settle!r} s must be a number >= 0")
+        if self.settle >= self.lap.duration:
+            raise DamperCasadiError(f"problem '{self.name}': the settling window of {self.settle:g} s is not shorter "
+                                    f"than the lap ({self.lap.duration:g} s): nothing would be left to optimise")
+        if self.hessian not in ("limited-memory", "exact"):
+            raise DamperCasadiError(f"problem '{self.name}': hessian={self.hessian!r}; allowed: limited-memory, exact")
+        if isinstance(self.threads, bool) or not isinstance(self.threads, int) or self.threads < 1:
+            raise DamperCasadiError(f"problem '{self.name}': threads = {self.threads!r} must be a whole number >= 1")
+        self.check_step()
+        if self.lap.n <= self.steps_per_interval:
+            raise DamperCasadiError(
+                f"problem '{self.name}': the lap has {self.lap.n} samples, fewer than one interval "
+                f"of {self.steps_per_interval} steps"
+            )
+        self.bound_objective()  # every term finds what it needs (outputs, tyres, a static reference) now
+
+    #: laps of at least this many RK4 steps are solved with the compiled step by default
+    COMPILE_FROM_STEPS = 4000
+
+    def ordered_pairs(self) -> list[tuple[str, str]]:
+        """The ``(lo, hi)`` pairs of ``c2_le_c1`` (each knee law's ``(c2, c1)``, read from the
+        topology's damper laws) in which at least one side is free."""
+        names = {f.name for f in self.free}
+        return [(lo, hi) for lo, hi in self.model.topology.ordered_parameter_pairs() if lo in names or hi in names]
+
+    def stiffest_values(self) -> dict:
+        """The start values with every free damping at its upper bound and every free
+        inertance at its lower bound: the stiffest corner of the box."""
+        from damper_casadi.analysis.rootlocus import rate_parameters
+
+        law = rate_parameters(self.model)
+        vals = self.start_values()
+        for f in self.free:
+            kind = self.model.kind(f.name)
+            # a damper law's slopes, and its forces (a free-form curve), at their most
+            if (kind == "damping" or (kind == "force" and f.name in law)) and math.isfinite(f.upper):
+                vals[f.name] = f.upper
+            elif kind == "inertance":
+                vals[f.name] = f.lower
+        return vals
+
+    def check_step(self) -> None:
+        """Refuse bounds under which the step would misrepresent the dynamics: for RK4 its
+        stability at the fastest mode; for an implicit method its accuracy on the oscillatory
+        modes, and a window of the lap integrated at h and h/2 (:func:`check_step_at`)."""
+        # (a lap shorter than one interval is refused after this check, by name)
+        lap, roads = self.fit_inputs() if self.lap.n > self.steps_per_interval else (self.lap, self.roads)
+        check_step_at(self.model, self.stiffest_values(), self.integrator, lap, roads, inputs=self.inputs,
+                      newton=self.newton_iterations, initial_state=self.initial_state,
+                      output=self.objective_output, what=f"problem '{self.name}'", where="at the upper damping bounds",
+                      rk4_fix="use the L-stable integrator (integrator = \"radau2\" in [solver], the default of problem "
+                              "files), lower the damping bounds, or use dt <= {dt}")
+
+    def start_state(self, values: dict | None = None):
+        """The initial state at ``values`` (start values by default): the equilibrium under the
+        lap's first inputs, or at rest (``initial_state``)."""
+        from damper_casadi.simulate import drive_inputs, start_state
+
+        vals = self.start_values()
+        vals.update(values or {})
+        lap, roads = self.fit_inputs()
+        U = drive_inputs(self.model, lap, roads, self.inputs)
+        return start_state(self.model, vals, U[:1], self.initial_state)
+
+    def objective_mask(self) -> np.ndarray:
+        """1 at the samples the objective counts, 0 in the settling window."""
+        lap, _ = self.fit_inputs()
+        return (np.asarray(lap.t) >= lap.t[0] + self.settle - 1e-12).astype(float)
+
+    # --- values ---------------------------------------------------------------------
+
+    def value(self, name: str) -> float:
+        if name in self.fixed:
+            return float(self.fixed[name])
+        return float(self.model.values[name])
+
+    def start_value(self, f: FreeParameter) -> float:
+        return float(f.initial) if f.initial is not None else self.value(f.name)
+
+    def base_values(self) -> dict:
+        vals = dict(self.model.values)
+        vals.update({k: float(v) for k, v in self.fixed.items()})
+        return vals
+
+    def start_values(self) -> dict:
+        vals = self.base_values()
+        for f in self.free:
+            vals[f.name] = self.start_value(f)
+        return vals
+
+    def simulate(self, values: dict | None = None):
+        """Trajectory of the model over the problem's lap at ``values`` (SI; starting values by default)."""
+        from damper_casadi.simulate import simulate
+
+        vals = self.start_values()
+        vals.update(values or {})
+        lap, roads = self.fit_inputs()
+        return simulate(self.model, lap, roads, vals, method=self.integrator, compiled=self.compile_mode(),
+                        inputs=self.inputs, newton=self.newton_iterations, initial=self.initial_state)
+
+    def provenance(self) -> dict:
+        """What rebuilds this fit's car and inputs: the model reference, parameter set and
+        build options, integrator, step, start, lap and the problem file (a result file records
+        it, so ``export-c --fitted RESULT.json`` needs nothing else)."""
+        from pathlib import Path
+
+        m = self.model
+        lap, _ = self.fit_inputs()
+        ref = str(Path(m.source.path).resolve()) if getattr(m.source, "path", None) else m.source.ref
+        return {"model": ref, "params": m.params_ref, "options": dict(m.options),
+                "convention": m.parameters.convention,
+                "integrator": self.integrator, "newton_iterations": self.newton_iterations, "dt_s": lap.dt,
+                "initial_state": self.initial_state,
+                "lap": {"name": lap.name, "source": lap.source, "duration_s": lap.duration, "samples": lap.n},
+                "problem": self.origin.get("problem", self.name), "problem_file": self.origin.get("problem_file"),
+                "lap_file": self.origin.get("lap_file"), "quick": bool(self.origin.get("quick", False))}
+
+    def compile_mode(self) -> bool | None:
+        """``True``: the RK4 step runs as compiled C, failures raise; ``None``: compiled when
+        that can be done (the automatic choice for a long lap); ``False``: CasADi's virtual
+        machine (see ``compiled``)."""
+        if self.compiled is not None:
+            return bool(self.compiled)
+        from damper_casadi.compiled.build import have_compiler
+
+        return None if self.lap.n - 1 >= self.COMPILE_FROM_STEPS and have_compiler() else False
+
+    def use_compiled(self) -> bool:
+        """Whether the RK4 step is to run as compiled C (see ``compiled``)."""
+        return self.compile_mode() is not False
+
+    def fit_inputs(self):
+        """The lap (and roads) cut to a whole number of shooting intervals: what the NLP sees."""
+        M = self.steps_per_interval
+        n = ((self.lap.n - 1) // M) * M + 1
+        if n == self.lap.n:
+            return self.lap, self.roads
+        lap = self.lap.window(0.0, self.lap.t[n - 1])
+        return lap, None if self.roads is None else self.roads.head(n)
+
+    def objective(self, values: dict | None = None) -> float:
+        """The objective by plain simulation (see :meth:`objective_value`)."""
+        return self.objective_value(values)
+
+    @property
+    def n_samples(self) -> int:
+        """Samples the NLP sees (the lap cut to whole shooting intervals)."""
+        return self.fit_inputs()[0].n
+
+    def bound_objective(self):
+        """The objective terms bound to this problem (built once, see
+        :class:`~damper_casadi.fit.objectives.BoundObjective`)."""
+        if "bound" not in self._cache:
+            from damper_casadi.fit.objectives import BoundObjective
+
+            self._cache["bound"] = BoundObjective(self, [t for t, _, _ in self.term_bounds])
+        return self._cache["bound"]
+
+    def term_values(self, values: dict | None = None, trajectory=None) -> dict[str, float]:
+        """Each objective term's value (label -> value in its unit) by plain simulation."""
+        bo = self.bound_objective()
+        vals = self.start_values()
+        vals.update(values or {})
+        tr = trajectory if trajectory is not None else self.simulate(values)
+        return {b.label: v for b, v in zip(bo.all, bo.evaluate(tr, vals))}
+
+    def start_scales(self, start_terms: dict | None = None) -> list[float]:
+        """Each objective term's value at the start: its natural scale in a weighted sum
+        (``start_terms``: those values when the caller has simulated the start already)."""
+        if "scales" not in self._cache:
+            v = list((start_terms if start_terms is not None else self.term_values()).values())
+            self._cache["scales"] = [max(abs(x), 1e-300) for x in v]
+        return self._cache["scales"]
+
+    def objective_value(self, values: dict | None = None) -> float:
+        """The objective by plain simulation: one term's value (``||dW||`` [N] by default),
+        or the weighted sum of several relative to their start values."""
+        bo = self.bound_objective()
+        v = list(self.term_values(values).values())
+        return bo.reported(v[: len(bo.terms)], self.start_scales())
+
+    # --- transcription ----------------------------------------------------------------
+
+    def transcribe(self):
+        from damper_casadi.fit.transcription import Transcription
+
+        return Transcription(self)
+
+    def solve(self, progress: Callable[[str], None] | None = None, raise_on_failure: bool = False) -> FitResult:
+        """Solve with Ipopt. A solve that does not reach Solve_Succeeded gives
+        ``success=False`` with Ipopt's status and the last iterate (or raises
+        :class:`SolveError` with ``raise_on_failure``)."""
+        tr = self.transcribe()
+        res = tr.solve(progress=progress, raise_on_failure=False)
+        if self.polish and self.hessian != "exact" and res.status in POLISH_STATUSES and \
+                all(math.isfinite(v) for v in res.params.values()):
+            res = self._polish(res, progress)
+        if not res.success and raise_on_failure:
+            raise SolveError(f"problem '{self.name}': Ipopt did not converge ({res.status}) after {res.iterations} "
+                             f"iterations; last iterate {res.params}", res)
+        return res
+
+    def _polish(self, first: FitResult, progress) -> FitResult:
+        """The exact-Hessian re-solve from an L-BFGS stop's last iterate (see ``polish``): the
+        same objective (its terms' scales are the original start's), the start moved to the
+        last iterate; the result keeps the original start and counts both solves."""
+        import dataclasses
+
+        if progress is not None:
+            progress(f"L-BFGS stopped with {first.status} after {first.iterations} iterations: "
+                     "polishing from its last iterate with the exact Hessian")
+        free = tuple(dataclasses.replace(f, initial=min(max(first.params[f.name], f.lower), f.upper))
+                     for f in self.free)
+        # a start already near the optimum: a small barrier parameter and bound push keep the
+        # interior point from first walking away from it
+        opts = dict(self.ipopt_options)
+        opts.setdefault("mu_init", 1e-6)
+        opts.setdefault("bound_push", 1e-8)
+        opts.setdefault("bound_frac", 1e-8)
+        second = dataclasses.replace(self, free=free, hessian="exact", polish=False, ipopt_options=tuple(opts.items()))
+        second._cache["scales"] = list(self.start_scales())  # the same weighted objective
+        res = second.transcribe().solve(progress=progress, raise_on_failure=False)
+        res.initial_params = dict(first.initial_params)
+        res.initial_objective_dW_N = first.initial_objective_dW_N
+        res.initial_terms = dict(first.initial_terms)
+        res.initial_trajectory = first.initial_trajectory
+        for label, sig in res.term_signals.items():
+            if label in first.term_signals:
+                sig["initial"] = first.term_signals[label]["initial"]
+        res.options["polish"] = {"first_hessian": self.hessian, "first_status": first.status,
+                                 "first_iterations": first.iterations, "first_objective": first.objective_dW_N,
+                                 "polish_iterations": res.iterations, "polish_status": res.status}
+        res.options["hessian"] = f"{self.hessian}, polished exact"
+        res.iterations += first.iterations
+        res.wall_s += first.wall_s
+        res.timings = {**{f"first_{k}": v for k, v in first.timings.items()}, **res.timings}
+        return res
+
+
+#: RK4 keeps every mode qualitatively right (decaying, |R(h lambda)| < 0.3) for |lambda| h <=
+#: 1.5; near 2.8 it stops damping at all, and an optimiser then exploits the integration error
+#: (a 2DOF roll fit once "found" a 500-fold lower ||dW|| there)
+MAX_LAMBDA_H = 1.5
+#: an implicit step must resolve every oscillatory mode: |lambda| h below this for each pole
+#: whose damping ratio is under 0.9 (over-damped poles the L-stable step damps out, as the
+#: physics does, whatever their speed)
+MAX_OSCILLATORY_LAMBDA_H = 1.0
+#: ... and the norm of the objective's output over a short window at h and h/2 must agree to
+#: this (relative)
+STEP_HALVING_RTOL = 1e-3
+
+
+def check_step_at(model, values: dict, integrator: str, lap, roads, inputs=None, newton: int = 3,
+                  initial_state: str = "rest", output: str | None = None, what: str = "the model",
+                  where: str = "at these values", rk4_fix: str = "use dt <= {dt}") -> None:
+    """Refuse a step that misrepresents the dynamics of ``model`` at ``values``: RK4 past its
+    stability (|lambda| h > :data:`MAX_LAMBDA_H` at the fastest mode; ``rk4_fix`` names the
+    way out, ``{dt}`` the longest stable step); an implicit step that cannot follow an
+    oscillatory mode, or whose first second at h and h/2 disagrees (:data:`STEP_HALVING_RTOL`,
+    on ``output``'s norm). Raises DamperCasadiError naming ``what`` and ``where``."""
+    from damper_casadi.analysis.linear import state_space
+    from damper_casadi.simulate import simulate
+
+    lam = np.linalg.eigvals(state_space(model, values).A)
+    h = lap.dt
+    if integrator == "rk4":
+        fast = float(np.max(np.abs(lam)))
+        if fast * h > MAX_LAMBDA_H:
+            raise DamperCasadiError(
+                f"{what}: {where} the fastest mode has |lambda| = {fast:.4g} 1/s, too fast for the RK4 step of "
+                f"{h * 1000:.3g} ms (|lambda| h = {fast * h:.2f} > {MAX_LAMBDA_H}): it would diverge; "
+                + rk4_fix.format(dt=f"{MAX_LAMBDA_H / fast * 1000:.3g} ms"))
+        return
+    zeta = -lam.real / np.maximum(np.abs(lam), 1e-300)
+    osc = lam[(zeta < 0.9) & (np.abs(lam.imag) > 0)]
+    if osc.size and np.max(np.abs(osc)) * h > MAX_OSCILLATORY_LAMBDA_H:
+        w = float(np.max(np.abs(osc)))
+        raise DamperCasadiError(
+            f"{what}: {where} a mode oscillates at {w / (2 * np.pi):.3g} Hz (|lambda| = {w:.4g} 1/s), too fast for "
+            f"a {h * 1000:.3g} ms step of {integrator} to follow (|lambda| h = {w * h:.2f} > "
+            f"{MAX_OSCILLATORY_LAMBDA_H}); use dt <= {MAX_OSCILLATORY_LAMBDA_H / w * 1000:.3g} ms"
+        )
+    # one window at h and at h/2
+    t_end = min(lap.duration, 1.0)
+    n = int(round(t_end / h)) + 1
+    win = lap.window(0.0, lap.t[n - 1])
+    r_win = None if roads is None else roads.head(n)
+    half, r_half = _halved(win, r_win)
+    out = output or "dW"
+    if out not in model.dynamics.output_names:
+        out = model.dynamics.output_names[0]
+    kw = dict(method=integrator, newton=newton, inputs=inputs or {}, initial=initial_state)
+    try:
+        a = simulate(model, win, r_win, values, **kw).output(out)
+        b = simulate(model, half, r_half, values, **kw).output(out)[::2][: a.size]
+    except DamperCasadiError as e:
+        raise DamperCasadiError(f"{what}: the {integrator} step of {h * 1000:.3g} ms fails {where}: {e}") from None
+    # the objective's measure: the output's norm over the window (the states may differ more
+    # where they matter less, e.g. a wheel's phase in a road bump)
+    rel = float(abs(np.linalg.norm(a) - np.linalg.norm(b)) / max(np.linalg.norm(b), 1e-300))
+    if not rel <= STEP_HALVING_RTOL:
+        raise DamperCasadiError(
+            f"{what}: the {integrator} step of {h * 1000:.3g} ms is not accurate {where}: the first {t_end:g} s at "
+            f"h and h/2 differ by {rel:.2g} (relative, ||{out}||; allowed {STEP_HALVING_RTOL:g}); use a shorter dt"
+        )
+
+
+def _halved(lap, roads):
+    """The lap (and roads) on a grid of half the step, each input held over both half steps:
+    the same zero-order-hold input, so a difference between the two runs is the step's error."""
+    from damper_casadi.inputs.roads import WheelRoads
+
+    n = lap.n
+    t = lap.t[0] + 0.5 * lap.dt * np.arange(2 * n - 1)
+
+    def hold(a):
+        return None if a is None else np.repeat(np.asarray(a, dtype=float), 2)[: 2 * n - 1]
+
+    half = Lap(t, hold(lap.ay), hold(lap.ax), hold(lap.az), hold(lap.speed), hold(lap.distance), hold(lap.curvature),
+               hold(lap.x), hold(lap.y), lap.name, lap.source, lap.lap_time, dict(lap.meta))
+    r = None if roads is None else WheelRoads(t, {k: hold(v) for k, v in roads.heights.items()}, roads.description)
+    return half, r

@@ -1,0 +1,644 @@
+"""Problem files: a fit described in TOML, found by name (bundled) or path.
+
+::
+
+    [problem]
+    name = "full7_knee4"
+    description = "..."
+    model = "full_car_7dof"             # a bundled model, or a model file: "my_car.py"
+    params = "unm_fsae_2007"            # a bundled set or a path
+                                        # (paths are relative to this file)
+    options = { damper = "knee", tyre_liftoff = true, inerters = false }
+
+    [lap]
+    source = "default"                  # default | quick | slalom | a lap CSV path
+    dt = "0.005 s"
+    settle = "0.5 s"                    # optional: the objective skips the first 0.5 s
+
+    [road]
+    kind = "iso8608"                    # iso8608 | uniform | none
+    class = "B"
+    seed = 1
+    wheelbase = "1.524 m"               # optional: the rear wheels' delay and the track
+    track = "1.24 m"                    # width (default: the model's Lf + Lr, tf/tr or L)
+
+    [free]                              # bounds and optional start values, with units
+    c1f = { lower = "0 N*s/m", upper = "50000 N*s/m" }
+    c2f = { lower = "0 N*s/m", upper = "50000 N*s/m", initial = "1000 N*s/m" }
+
+    [fixed]                             # parameter values replacing the set's
+    vtf = "0.05 m/s"
+
+    [constraints]
+    c2_le_c1 = false                    # each law's ordered pairs (a knee's c2 <= c1)
+    wheel_travel = "1 in"               # optional
+    dissipative = true                  # optional, what a real damper does
+    monotone = true                     # (damper_casadi.fit.damper_constraints)
+    max_slope = "20 kN*s/m"
+    max_force = "4 kN"
+    rebound_ge_bump = true
+
+    [inputs]                            # optional: inputs outside the naming convention
+    my_road = "road.lf"                 # lap.ay | lap.ax | lap.az | lap.speed | road.<corner> |
+    lat = "lap.ay"                      # a constant with a unit ("0 m")
+
+    [objective]                         # default: the thesis's ||dW|| (load_transfer)
+    output = "dW"                       # a model output whose sum of squares is minimised, or
+    # kind = "grip"                     # one term (damper_casadi.fit.objectives), or
+    # terms = [{ kind = "grip", weight = 1.0 }, { kind = "comfort", weight = 0.2 }]
+
+    [solver]
+    steps_per_interval = 50
+    hessian = "limited-memory"
+    max_iter = 200
+    tol = 1e-8                          # Ipopt's tolerance on the scaled NLP
+    transcription = "single_shooting"   # (the default) or "multiple_shooting"
+    integrator = "radau2"               # radau2 (default) | rk4 | sdirk2 (damper_casadi.emit.integrators)
+    polish = true                       # an L-BFGS stop short of success re-solved with the exact Hessian
+    threads = 2                         # threads for a compiled sweep's derivative directions
+    newton_iterations = 3               # per step of an implicit integrator
+    initial_state = "equilibrium"       # under the lap's first inputs (default), or "rest" (the thesis)
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+from damper_casadi.errors import ParameterError, UnknownNameError
+from damper_casadi.params import ParamSpec
+
+LAP_SOURCES = ("default", "quick", "slalom")
+#: what a problem file gets without [solver] transcription / integrator: what the bundled
+#: problems use (the whole lap and its adjoint as compiled C calls; an L-stable step, so the
+#: damping bounds are what a damper can do, not RK4's stability limit)
+DEFAULT_TRANSCRIPTION = "single_shooting"
+DEFAULT_INTEGRATOR = "radau2"
+ROAD_KINDS = ("iso8608", "uniform", "none")
+QUICK_DURATION = 1.0
+QUICK_DT = 0.005
+
+
+def problems_dir() -> Path:
+    return Path(str(resources.files("damper_casadi.problems")))
+
+
+def problem_names() -> tuple[str, ...]:
+    return tuple(sorted(p.stem for p in problems_dir().glob("*.toml")))
+
+
+def problem_path(ref: str | Path) -> Path:
+    """Path of a bundled problem (by name) or of a user's file (by path)."""
+    from damper_casadi.catalog import bundled_or_file
+
+    return bundled_or_file(ref, problems_dir(), problem_names(), "problem file", "problem", "bundled problems")
+
+
+@dataclass(frozen=True)
+class ProblemSpec:
+    """A parsed, checked problem file (no model built yet)."""
+
+    path: Path
+    name: str
+    description: str
+    model: str
+    params: str
+    options: dict
+    lap_source: str
+    dt: float
+    road: dict
+    free: dict  # name -> (lower, upper, initial or None) in SI
+    fixed: dict
+    c2_le_c1: bool
+    wheel_travel: float | None
+    steps_per_interval: int
+    hessian: str
+    max_iter: int
+    transcription: str = "multiple_shooting"
+    inputs: dict = field(default_factory=dict)  # input name -> source string
+    objective: object = None  # an objectives.Objective (None: the thesis's ||dW||)
+    integrator: str = "rk4"
+    newton_iterations: int = 3
+    initial_state: str = "equilibrium"
+    settle: float = 0.0
+    damper_constraints: object = None
+    tol: float = 1e-8
+    polish: bool = True
+    threads: int = 2
+
+
+def _si(path: Path, table: str, key: str, raw, spec: ParamSpec) -> float:
+    """One value with its unit, checked and in SI (errors name the file, table and key)."""
+    from damper_casadi.params import parse_value
+
+    return parse_value(path, table, key, raw, spec, "si")[0]
+
+
+def _spec(key: str, kind: str, description: str, bound: str = "any") -> ParamSpec:
+    return ParamSpec(key, kind, description, bound)
+
+
+def _problem_table(path: Path, data: dict):
+    """[problem]: the model (bundled or a file), its options and parameter set."""
+    from damper_casadi import catalog
+
+    pr = data.get("problem")
+    if not isinstance(pr, dict):
+        raise ParameterError(f"problem file '{path}': missing the [problem] table")
+    for key in ("model",):
+        if key not in pr:
+            raise ParameterError(f"problem file '{path}': [problem] needs '{key}'")
+    unknown = sorted(set(pr) - {"name", "description", "model", "params", "options"})
+    if unknown:
+        raise ParameterError(f"problem file '{path}': [problem] has unknown key(s) {', '.join(unknown)}")
+    if not isinstance(pr["model"], str):
+        raise ParameterError(f"problem file '{path}': [problem] model must be a string (a bundled model's "
+                             f"name or a path to a model .py file)")
+    try:
+        src = catalog.resolve_model(pr["model"], relative_to=path.parent)
+    except UnknownNameError as e:
+        raise UnknownNameError(f"problem file '{path}': [problem] model: {e}") from None
+    model = src.ref
+    options = pr.get("options", {})
+    if not isinstance(options, dict):
+        raise ParameterError(f"problem file '{path}': [problem] options must be a table, e.g. "
+                             f"options = {{ damper = \"knee\" }}")
+    options = dict(options)
+    allowed_opts = src.options()
+    bad = sorted(set(options) - set(allowed_opts))
+    if bad:
+        raise ParameterError(
+            f"problem file '{path}': [problem] options has unknown option(s) {', '.join(bad)} for model "
+            f"'{src.name}'; options: {', '.join(allowed_opts) or 'none'}"
+        )
+    specs = src.parameters
+    params = pr.get("params", catalog.DEFAULT_PARAMS)
+    if not isinstance(params, str):
+        raise ParameterError(f"problem file '{path}': [problem] params must be a string (a set name or a path)")
+    if params not in catalog.parameter_set_names() and not Path(params).is_absolute():
+        params = str(path.parent / params)
+    return model, options, specs, params
+
+
+def _lap_table(path: Path, data: dict):
+    """[lap]: the lap's source, step [s] and settling window [s]."""
+    lap = data.get("lap", {})
+    bad = sorted(set(lap) - {"source", "dt", "settle"})
+    if bad:
+        raise ParameterError(f"problem file '{path}': [lap] has unknown key(s) {', '.join(bad)}; allowed: source, dt, settle")
+    source = str(lap.get("source", "default"))
+    if source not in LAP_SOURCES and not source.endswith(".csv"):
+        raise ParameterError(
+            f"problem file '{path}': [lap] source = {source!r}; allowed: {', '.join(LAP_SOURCES)} or a lap .csv path"
+        )
+    if source.endswith(".csv") and not Path(source).is_absolute():
+        source = str(path.parent / source)
+    dt = _si(path, "lap", "dt", lap.get("dt", "0.005 s"), _spec("dt", "time", "integration time step", "positive"))
+    settle = _si(path, "lap", "settle", lap["settle"], _spec("settle", "time", "settling window the objective skips",
+                                                              "nonnegative")) if "settle" in lap else 0.0
+    return source, dt, settle
+
+
+def _road_table(path: Path, data: dict):
+    """[road]: the road profile's kind and its options (lengths in SI)."""
+    road = dict(data.get("road", {"kind": "iso8608"}))
+    kind = road.get("kind", "iso8608")
+    if kind not in ROAD_KINDS:
+        raise ParameterError(f"problem file '{path}': [road] kind = {kind!r}; allowed: {', '.join(ROAD_KINDS)}")
+    bad = sorted(set(road) - {"kind", "class", "seed", "amplitude", "wheelbase", "track"})
+    if bad:
+        raise ParameterError(f"problem file '{path}': [road] has unknown key(s) {', '.join(bad)}; allowed: "
+                             f"kind, class, seed, amplitude, wheelbase, track")
+    for key, what in (("amplitude", "road noise amplitude"), ("wheelbase", "distance from the front to the rear "
+                                                                          "wheels' road"),
+                      ("track", "distance between the left and right wheels' road tracks")):
+        if key in road:
+            road[key] = _si(path, "road", key, road[key], _spec(key, "length", what, "positive"))
+    return road
+
+
+def _free_table(path: Path, data: dict, specs: dict, model: str):
+    """[free]: each fitted parameter's bounds and start, in SI: name -> (lower, upper, initial or None)."""
+    free_t = data.get("free", {})
+    if not free_t:
+        raise ParameterError(f"problem file '{path}': [free] lists no parameter to fit")
+    free = {}
+    for name, spec in free_t.items():
+        if name not in specs:
+            raise ParameterError(
+                f"problem file '{path}': [free] {name}: model '{model}' has no parameter '{name}'; "
+                f"parameters: {', '.join(specs)}"
+            )
+        if not isinstance(spec, dict):
+            raise ParameterError(f"problem file '{path}': [free] {name} must be a table {{ lower = ..., upper = ... }}")
+        bad = sorted(set(spec) - {"lower", "upper", "initial"})
+        if bad:
+            raise ParameterError(f"problem file '{path}': [free] {name} has unknown key(s) {', '.join(bad)}; "
+                                 f"allowed: lower, upper, initial (the start value)")
+        k = specs[name].kind
+        got = {}
+        for key, default, what in (("lower", 0.0, "lower bound"), ("upper", math.inf, "upper bound"),
+                                   ("initial", None, "start value")):
+            got[key] = _si(path, f"free.{name}", key, spec[key], _spec(key, k, f"{what} of {name}")) \
+                if key in spec else default
+        lo, hi, ini = got["lower"], got["upper"], got["initial"]
+        if lo > hi:
+            raise ParameterError(f"problem file '{path}': [free] {name}: lower bound {lo:g} exceeds upper bound {hi:g}")
+        sign = specs[name].bound
+        if (sign == "nonnegative" and lo < 0) or (sign == "positive" and lo <= 0 and "lower" in spec):
+            raise ParameterError(f"problem file '{path}': [free] {name}: lower bound {lo:g} lets {name} "
+                                 f"({specs[name].description}) go {'negative' if sign == 'nonnegative' else 'to zero'}; "
+                                 f"it must be {sign}")
+        if sign == "positive" and "lower" not in spec:
+            raise ParameterError(f"problem file '{path}': [free] {name} must be positive: give it a lower bound "
+                                 f"above 0")
+        if ini is not None and not lo <= ini <= hi:
+            raise ParameterError(f"problem file '{path}': [free] {name}: initial = {ini:g} lies outside its bounds "
+                                 f"[{lo:g}, {hi:g}]")
+        free[name] = (lo, hi, ini)
+    return free
+
+
+def _fixed_table(path: Path, data: dict, specs: dict, model: str):
+    """[fixed]: model parameters replacing the set's, in SI."""
+    fixed = {}
+    for name, raw in data.get("fixed", {}).items():
+        if name not in specs:
+            raise ParameterError(f"problem file '{path}': [fixed] model '{model}' has no parameter '{name}'")
+        fixed[name] = _si(path, "fixed", name, raw, specs[name])
+    return fixed
+
+
+def _constraints_table(path: Path, data: dict):
+    """[constraints]: c2 <= c1, the wheel-travel limit [m] and the damper-curve constraints."""
+    cons = data.get("constraints", {})
+    if not isinstance(cons, dict):
+        raise ParameterError(f"problem file '{path}': 'constraints' must be a table ([constraints])")
+    allowed_cons = ("c2_le_c1", "wheel_travel", "dissipative", "monotone", "max_slope", "max_force",
+                    "rebound_ge_bump")
+    bad = sorted(set(cons) - set(allowed_cons))
+    if bad:
+        raise ParameterError(f"problem file '{path}': [constraints] has unknown key(s) {', '.join(bad)}; allowed: "
+                             f"{', '.join(allowed_cons)}")
+    for key in ("c2_le_c1", "dissipative", "monotone", "rebound_ge_bump"):
+        if key in cons and not isinstance(cons[key], bool):
+            raise ParameterError(f"problem file '{path}': [constraints] {key} = {cons[key]!r} must be true or false "
+                                 f"(a TOML boolean, not a string)")
+    from damper_casadi.fit.damper_constraints import DamperConstraints
+
+    limits = {}
+    for key, kind, what in (("max_slope", "damping", "largest damper slope"), ("max_force", "force",
+                                                                                "largest damper force")):
+        if key in cons:
+            limits[key] = _si(path, "constraints", key, cons[key], _spec(key, kind, what, "positive"))
+    damper_cons = DamperConstraints(dissipative=cons.get("dissipative", False), monotone=cons.get("monotone", False),
+                                    rebound_ge_bump=cons.get("rebound_ge_bump", False), **limits)
+    travel = None
+    if "wheel_travel" in cons:
+        travel = _si(path, "constraints", "wheel_travel", cons["wheel_travel"],
+                     _spec("wheel_travel", "length", "wheel travel limit", "positive"))
+    return bool(cons.get("c2_le_c1", False)), travel, damper_cons
+
+
+def _inputs_table(path: Path, data: dict):
+    """[inputs]: input name -> source (checked against the model later)."""
+    inputs = data.get("inputs", {})
+    if not isinstance(inputs, dict):
+        raise ParameterError(f"problem file '{path}': 'inputs' must be a table ([inputs])")
+    from damper_casadi.inputs.inputmap import parse_source
+
+    for key, raw in inputs.items():
+        parse_source(raw, f"problem file '{path}': [inputs] {key}")  # checked again against the model's inputs
+    return inputs
+
+
+def _solver_table(path: Path, data: dict):
+    """[solver]: transcription, integrator, Hessian and tolerances, each type-checked."""
+    sol = data.get("solver", {})
+    if not isinstance(sol, dict):
+        raise ParameterError(f"problem file '{path}': 'solver' must be a table ([solver])")
+    solver_keys = {"steps_per_interval": int, "hessian": str, "max_iter": int, "transcription": str,
+                   "integrator": str, "newton_iterations": int, "initial_state": str, "tol": float,
+                   "polish": bool, "threads": int}
+    def wrong_type(v, typ) -> bool:  # TOML's true/false are Python bools, which are also ints
+        if typ is bool or isinstance(v, bool):
+            return not (typ is bool and isinstance(v, bool))
+        return not isinstance(v, (int, float) if typ is float else typ)
+
+    expected = {int: "an integer", float: "a number", bool: "true or false", str: "a string"}
+    for key, typ in solver_keys.items():
+        if key in sol and wrong_type(sol[key], typ):
+            raise ParameterError(f"problem file '{path}': [solver] {key} = {sol[key]!r} must be {expected[typ]}")
+    if "tol" in sol and not (math.isfinite(sol["tol"]) and 0 < sol["tol"] < 1):
+        raise ParameterError(f"problem file '{path}': [solver] tol = {sol['tol']!r} must lie between 0 and 1")
+    for key in ("steps_per_interval", "max_iter", "newton_iterations", "threads"):
+        if key in sol and sol[key] < 1:
+            raise ParameterError(f"problem file '{path}': [solver] {key} = {sol[key]} must be at least 1")
+    from damper_casadi.emit.integrators import INTEGRATORS
+    from damper_casadi.simulate import INITIAL_STATES
+
+    for key, allowed_values in (("integrator", INTEGRATORS), ("initial_state", INITIAL_STATES),
+                                ("hessian", ("limited-memory", "exact")),
+                                ("transcription", ("multiple_shooting", "single_shooting"))):
+        if key in sol and sol[key] not in allowed_values:
+            raise ParameterError(f"problem file '{path}': [solver] {key} = {sol[key]!r}; allowed: "
+                                 f"{', '.join(allowed_values)}")
+    bad = sorted(set(sol) - set(solver_keys))
+    if bad:
+        raise ParameterError(f"problem file '{path}': [solver] has unknown key(s) {', '.join(bad)}; allowed: "
+                             f"{', '.join(solver_keys)}")
+    return sol
+
+def load_problem_spec(ref: str | Path) -> ProblemSpec:
+    """Read and check a problem file, table by table.
+
+    Parameters
+    ----------
+    ref : str or Path
+        A bundled problem name or the path of a problem TOML file (the README's "Problem files"
+        section lists every table and key).
+
+    Returns
+    -------
+    ProblemSpec
+
+    Raises
+    ------
+    DamperCasadiError
+        Naming the file, table and key, and what is allowed."""
+    from damper_casadi.textfile import read_toml
+
+    path = problem_path(ref)
+    data = read_toml(path, "problem file", ParameterError)
+    allowed = {"problem", "lap", "road", "free", "fixed", "constraints", "solver", "inputs", "objective"}
+    bad = sorted(set(data) - allowed)
+    if bad:
+        raise ParameterError(f"problem file '{path}': unknown table(s) {', '.join(bad)}; allowed: {', '.join(sorted(allowed))}")
+    model, options, specs, params = _problem_table(path, data)
+    pr = data["problem"]
+    source, dt, settle = _lap_table(path, data)
+    road = _road_table(path, data)
+    free = _free_table(path, data, specs, model)
+    fixed = _fixed_table(path, data, specs, model)
+    c2_le_c1, travel, damper_cons = _constraints_table(path, data)
+    inputs = _inputs_table(path, data)
+    from damper_casadi.fit.objectives import parse_objective
+
+    objective = parse_objective(data.get("objective", {}), f"problem file '{path}'", path.parent)
+    sol = _solver_table(path, data)
+    return ProblemSpec(
+        path=path,
+        name=str(pr.get("name", path.stem)),
+        description=str(pr.get("description", "")),
+        model=model,
+        params=str(params),
+        options=options,
+        lap_source=source,
+        dt=float(dt),
+        road=road,
+        free=free,
+        fixed=fixed,
+        c2_le_c1=c2_le_c1,
+        wheel_travel=travel,
+        steps_per_interval=int(sol.get("steps_per_interval", 50)),
+        hessian=str(sol.get("hessian", "limited-memory")),
+        max_iter=int(sol.get("max_iter", 200)),
+        transcription=str(sol.get("transcription", DEFAULT_TRANSCRIPTION)),
+        integrator=str(sol.get("integrator", DEFAULT_INTEGRATOR)),
+        polish=bool(sol.get("polish", True)),
+        threads=int(sol.get("threads", 2)),
+        newton_iterations=int(sol.get("newton_iterations", 3)),
+        initial_state=str(sol.get("initial_state", "equilibrium")),
+        settle=float(settle),
+        tol=float(sol.get("tol", 1e-8)),
+        damper_constraints=damper_cons if damper_cons.active else None,
+        inputs=dict(inputs),
+        objective=objective,
+    )
+
+
+# --- building -----------------------------------------------------------------------------
+
+
+def make_lap(source: str, dt: float, lap_file: str | Path | None = None, quick: bool = False):
+    """The lap of a problem.
+
+    Parameters
+    ----------
+    source : str
+        ``"default"`` (the bundled 80 s lap of the FSG map), ``"quick"`` (its first second),
+        ``"slalom"``, or the path of a lap CSV.
+    dt : float
+        The step [s]; a lap file of another step is resampled.
+    lap_file : str or Path, optional
+        A lap CSV overriding ``source``.
+    quick : bool
+        Cut the lap to its first second (at a step of at least 5 ms).
+
+    Returns
+    -------
+    Lap
+    """
+    from damper_casadi.inputs import Lap, default_lap
+    from damper_casadi.inputs.roads import slalom_lap
+
+    if quick:
+        dt = max(dt, QUICK_DT)
+
+    def from_file(path):
+        lap = Lap.from_csv(path)
+        if abs(lap.dt - dt) > 1e-9 * dt:  # quick: only the head is resampled
+            lap = lap.resample(dt, QUICK_DURATION if quick else None)
+        return lap
+
+    if lap_file is not None:
+        lap = from_file(lap_file)
+    elif source == "slalom":
+        lap = slalom_lap(duration=QUICK_DURATION * 2 if quick else 20.0, dt=dt)
+    elif source in ("default", "quick"):
+        lap = default_lap(dt=dt)
+        if source == "quick":
+            quick = True
+    else:
+        lap = from_file(source)
+    if quick and lap.duration > QUICK_DURATION:
+        lap = lap.window(0.0, QUICK_DURATION)
+    return lap
+
+
+#: the road geometry of a model that gives neither [road] wheelbase/track nor the bundled
+#: cars' geometry parameters (about the FSAE car's: 1.52 m, 1.24 m)
+DEFAULT_WHEELBASE = 0.78 + 0.74
+DEFAULT_TRACK = 2 * 0.62
+
+
+def road_geometry(road: dict, model, road_keys=frozenset()) -> tuple[float, float]:
+    """(wheelbase, track width) [m] of the wheel roads: the [road] table's ``wheelbase`` and
+    ``track``, else the bundled cars' geometry parameters (``Lf + Lr``; ``(tf + tr)/2`` or
+    ``2 L``). A model that has neither gets the defaults above only where the number cannot
+    matter (its roads on one side, or one axle); where it does, it is an error naming the key
+    to set, not a silent FSAE car's 1.24 m track. ``road_keys``: the corners the model's
+    inputs read (``lf``, ``rr``, ``l``, ...)."""
+    v = model.values
+    keys = set(road_keys)
+    wheelbase = road.get("wheelbase")
+    if wheelbase is None:
+        if "Lf" in v and "Lr" in v:
+            wheelbase = v["Lf"] + v["Lr"]
+        elif {k[1] for k in keys if len(k) == 2} >= {"f", "r"}:
+            raise ParameterError(f"model '{model.name}' has front and rear road inputs but no parameters Lf and Lr: "
+                                 "give the wheelbase in the problem's [road] table (wheelbase = \"1.52 m\")")
+        else:
+            wheelbase = DEFAULT_WHEELBASE
+    width = road.get("track")
+    if width is None:
+        if "tf" in v and "tr" in v:
+            width = (v["tf"] + v["tr"]) / 2
+        elif "L" in v:
+            width = 2 * v["L"]
+        elif {k[0] for k in keys if k} >= {"l", "r"}:
+            raise ParameterError(f"model '{model.name}' has left and right road inputs but no parameters tf and tr "
+                                 "(or L): give the track width in the problem's [road] table (track = \"1.24 m\")")
+        else:
+            width = DEFAULT_TRACK
+    return float(wheelbase), float(width)
+
+
+def make_roads(road: dict, lap, model, inputs: dict | None = None):
+    """The road under each wheel, from a problem's ``[road]`` table.
+
+    Parameters
+    ----------
+    road : dict
+        The ``[road]`` table: ``kind`` (``iso8608``, ``uniform``, ``flat``), ``class``, ``seed``,
+        ``amplitude``, ``wheelbase``, ``track`` (lengths in SI); ``{}`` for the defaults.
+    lap : Lap
+        The lap (its distance and speed place the road under the wheels).
+    model : Model
+        The model, whose road inputs (and geometry parameters) decide the roads.
+    inputs : dict, optional
+        Input name -> source for inputs that do not follow the naming convention.
+
+    Returns
+    -------
+    WheelRoads or None
+        None when no input of the model is a road.
+    """
+    from damper_casadi.inputs.roads import flat, iso8608_profile, uniform_noise, wheel_roads
+
+    from damper_casadi.inputs.inputmap import needs_roads, resolve_sources
+
+    sources = resolve_sources(model.topology.inputs, inputs, model.name)
+    if not needs_roads(sources):
+        return None
+    kind = road.get("kind", "iso8608")
+    seed = int(road.get("seed", 1))
+    if kind == "none":
+        return flat(lap)
+    if kind == "uniform":
+        if "amplitude" in road:
+            return uniform_noise(lap, amplitude=float(road["amplitude"]), seed=seed)
+        return uniform_noise(lap, seed=seed)  # the thesis's +/- 0.005 in
+    wheelbase, width = road_geometry(road, model, {s.key for s in sources.values() if s.kind == "road"})
+    length = lap.meta.get("track_length_m") or float(lap.travelled[-1] + wheelbase + 1.0)
+    # the road's band stops well below the spatial Nyquist of the lap's samples
+    n_max = min(3.0, 1.0 / (4.0 * max(float(np.max(lap.speed)), 1.0) * lap.dt))
+    prof = iso8608_profile(length, str(road.get("class", "B")), seed=seed, band=(0.05, max(n_max, 0.1)),
+                           track_width=width)
+    return wheel_roads(lap, prof, wheelbase)
+
+
+def load_problem(ref: str | Path, lap_file: str | Path | None = None, quick: bool = False,
+                 compiled: bool | None = None):
+    """A fit problem, ready to solve, from a bundled problem name or a problem TOML file.
+
+    Parameters
+    ----------
+    ref : str or Path
+        A bundled problem (``damper-casadi models`` lists them) or the path of a problem file.
+    lap_file : str or Path, optional
+        A lap CSV replacing the problem's own lap.
+    quick : bool
+        The problem's short lap (its first second), as ``run --quick``.
+    compiled : bool, optional
+        The FitProblem's ``compiled`` option (default: compile where a compiler is present).
+
+    Returns
+    -------
+    FitProblem
+    """
+    return build_problem(load_problem_spec(ref), lap_file=lap_file, quick=quick, compiled=compiled)
+
+
+def build_problem(spec: ProblemSpec, lap_file=None, quick: bool = False, warm: dict | None = None,
+                  fixed_extra: dict | None = None, compiled: bool | None = None):
+    """A :class:`FitProblem` from a read problem file.
+
+    Parameters
+    ----------
+    spec : ProblemSpec
+        From :func:`load_problem_spec`.
+    lap_file : str or Path, optional
+        A lap CSV replacing the problem's lap.
+    quick : bool
+        The problem's short lap (its first second).
+    warm : dict, optional
+        Start values [SI] of free parameters (e.g. a previous stage's optimum).
+    fixed_extra : dict, optional
+        More model parameters [SI] to fix (a car variant).
+    compiled : bool, optional
+        The FitProblem's ``compiled`` option.
+
+    Returns
+    -------
+    FitProblem"""
+    from damper_casadi.catalog import Model
+    from damper_casadi.fit.problem import FitProblem, FreeParameter
+
+    model = Model.cached(spec.model, params=spec.params, **spec.options)
+    lap = make_lap(spec.lap_source, spec.dt, lap_file, quick)
+    roads = make_roads(spec.road, lap, model, spec.inputs)
+    fixed = dict(spec.fixed)
+    fixed.update(fixed_extra or {})
+    free = []
+    for name, (lo, hi, ini) in spec.free.items():
+        start = ini
+        if warm and name in warm:  # a previous stage's or a neighbour's optimum: into these bounds
+            start = min(max(float(warm[name]), lo), hi)
+        free.append(FreeParameter(name, lo, hi, start))
+    for k in list(fixed):
+        if k in spec.free:
+            fixed.pop(k)
+    return FitProblem(
+        name=spec.name,
+        model=model,
+        free=tuple(free),
+        lap=lap,
+        roads=roads,
+        fixed=fixed,
+        steps_per_interval=max(1, int(round(spec.steps_per_interval * spec.dt / lap.dt))),
+        c2_le_c1=spec.c2_le_c1,
+        wheel_travel=spec.wheel_travel,
+        hessian=spec.hessian,
+        max_iter=spec.max_iter,
+        transcription=spec.transcription,
+        compiled=compiled,
+        description=spec.description,
+        inputs=dict(spec.inputs),
+        objective_terms=spec.objective,
+        integrator=spec.integrator,
+        newton_iterations=spec.newton_iterations,
+        initial_state=spec.initial_state,
+        settle=spec.settle,
+        damper_constraints=spec.damper_constraints,
+        tol=spec.tol,
+        polish=spec.polish,
+        threads=spec.threads,
+        origin={"problem": spec.name, "problem_file": str(Path(spec.path).resolve()),
+                "lap_file": str(Path(lap_file).resolve()) if lap_file is not None else None, "quick": bool(quick)},
+    )
+

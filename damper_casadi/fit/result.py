@@ -1,0 +1,162 @@
+"""The outcome of a fit: :class:`FitResult` (parameters, objective terms, Ipopt's status,
+trajectories) and :class:`SolveError`."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from damper_casadi.errors import DamperCasadiError
+from damper_casadi.fit.display import LBF_S_PER_IN, UNIT_SYSTEMS, default_units, display_value  # noqa: F401
+
+
+
+class SolveError(DamperCasadiError):
+    """Ipopt did not converge (raised by ``FitProblem.solve(raise_on_failure=True)``).
+
+    Parameters
+    ----------
+    message : str
+        Ipopt's status and what to try.
+    result : FitResult
+        The failed solve: its ``status`` and last iterate (``params``).
+    """
+
+    def __init__(self, message: str, result: "FitResult"):
+        super().__init__(message)
+        self.result = result
+
+
+@dataclass
+class FitResult:
+    """Outcome of a fit: parameters in SI, objective, Ipopt's status, trajectories.
+
+    Attributes
+    ----------
+    problem, model : str
+        The problem's and the model's names.
+    success : bool
+        Ipopt reached ``Solve_Succeeded`` (anything else is a failure, with ``status`` saying
+        which, and ``params`` the last iterate).
+    status : str
+        Ipopt's return status.
+    iterations : int
+        Ipopt iterations (both solves when an L-BFGS stop was polished).
+    wall_s : float
+        Wall time of the solve [s].
+    params, initial_params : dict
+        Free parameters [SI] at the optimum and at the start.
+    objective_dW_N, initial_objective_dW_N : float
+        The objective's value (in ``objective_unit``; the name is the thesis's ``||dW||`` [N]).
+    terms, initial_terms, term_units : dict
+        Each objective term's value at the optimum and the start, and its unit.
+    trajectory, initial_trajectory : Trajectory
+        The lap simulated at the optimum and at the start.
+    provenance : dict
+        What rebuilds the car: model, parameter set, options, integrator, step, lap, problem.
+    bounds : dict
+        Free parameter -> (lower, upper) [SI]; :attr:`on_bounds` names those on a bound.
+    options, timings, calls : dict
+        Solver options, where the time went, how often Ipopt called each NLP function.
+    """
+
+    problem: str
+    model: str
+    success: bool
+    status: str
+    iterations: int
+    wall_s: float
+    params: dict
+    initial_params: dict
+    objective_dW_N: float
+    initial_objective_dW_N: float
+    fixed: dict = field(default_factory=dict)
+    trajectory: object = None
+    initial_trajectory: object = None
+    multiple_shooting_dW_N: float | None = None
+    timings: dict = field(default_factory=dict)
+    calls: dict = field(default_factory=dict)  # how often Ipopt called each NLP function
+    options: dict = field(default_factory=dict)
+    kinds: dict = field(default_factory=dict)  # parameter name -> quantity kind (damping, ...)
+    objective_output: str = "||dW||"  # the objective's label
+    objective_unit: str = "N"
+    objective_sense: int = 1  # +1: lower is better; -1: higher is (one term to maximise)
+    terms: dict = field(default_factory=dict)  # each objective term's value at the optimum
+    initial_terms: dict = field(default_factory=dict)
+    term_units: dict = field(default_factory=dict)
+    term_signals: dict = field(default_factory=dict, repr=False)
+    dampers: dict = field(default_factory=dict)  # damper_constraints.law_descriptions of the model
+    provenance: dict = field(default_factory=dict)  # FitProblem.provenance: what rebuilds the car
+    bounds: dict = field(default_factory=dict)  # free parameter -> (lower, upper) [SI]
+
+    #: a parameter within this fraction of a bound is reported as on it
+    BOUND_RTOL = 1e-3
+
+    @property
+    def on_bounds(self) -> dict:
+        """Free parameters on, or within 0.1 % of, a bound: name -> "lower" or "upper" (an
+        optimum there is the bound's, not the car's: widen it or say why it holds)."""
+        out = {}
+        for k, v in self.params.items():
+            lo, hi = self.bounds.get(k, (None, None))
+            for side, b in (("lower", lo), ("upper", hi)):
+                if b is None or not math.isfinite(b):
+                    continue
+                span = (hi - lo) if lo is not None and hi is not None and math.isfinite(hi - lo) else 0.0
+                tol = self.BOUND_RTOL * (abs(b) if b != 0 else span)
+                if abs(v - b) <= tol:
+                    out[k] = side
+        return out
+
+    @property
+    def objective(self) -> float:
+        """The objective's value at the optimum (``||dW||`` [N] for the thesis's problems)."""
+        return self.objective_dW_N
+
+    @property
+    def params_display(self) -> dict:
+        """Values in the thesis's units: damping in lbf*s/in, knee velocity in in/s, inertance
+        in kg, others in SI (by each parameter's kind, see :func:`display_value`)."""
+        return {k: display_value(self.kinds.get(k, "unspecified"), v) for k, v in self.params.items()}
+
+    def to_dict(self) -> dict:
+        d = {
+            "name": self.problem,
+            "model": self.model,
+            "success": self.success,
+            "status": self.status,
+            # the objective's value in objective_unit (objective_dW_N: its old name, still
+            # written and read for files and scripts from before; it is not always newtons)
+            "objective": self.objective_dW_N,
+            "objective_label": self.objective_output,
+            "objective_unit": self.objective_unit,
+            "initial_objective": self.initial_objective_dW_N,
+            "objective_dW_N": self.objective_dW_N,
+            "initial_objective_dW_N": self.initial_objective_dW_N,
+            "objective_sense": "min" if self.objective_sense > 0 else "max",
+            "terms": {k: {"initial": self.initial_terms.get(k), "optimal": v, "unit": self.term_units.get(k, "")}
+                      for k, v in self.terms.items()},
+            "params": dict(self.params),
+            "kinds": dict(self.kinds),
+            "dampers": dict(self.dampers),
+            "initial_params": dict(self.initial_params),
+            "params_display": {k: {"value": v[0], "unit": v[1]} for k, v in self.params_display.items()},
+            "fixed": dict(self.fixed),
+            "iterations": self.iterations,
+            "wall_s": self.wall_s,
+            "timings_s": dict(self.timings),
+            "function_calls": dict(self.calls),
+            "options": dict(self.options),
+            "provenance": dict(self.provenance),
+            "bounds": {k: list(v) for k, v in self.bounds.items()},
+            "on_bounds": self.on_bounds,
+        }
+        if self.multiple_shooting_dW_N is not None:
+            d["multiple_shooting_dW_N"] = self.multiple_shooting_dW_N
+        return d
+
+    def plot(self, path=None, units: str | None = None):
+        """The fit's figure (:func:`~damper_casadi.fit.plots.plot_fit`), written to ``path``."""
+        from damper_casadi.fit.plots import plot_fit
+
+        return plot_fit(self, path, units=units)

@@ -1,0 +1,427 @@
+"""The NLP of a :class:`~damper_casadi.fit.problem.FitProblem`: multiple or single shooting
+over fixed steps of the problem's integrator (``rk4``, or the implicit ``radau2`` and
+``sdirk2`` of :mod:`damper_casadi.emit.integrators`), the objective terms evaluated at every
+sample, Ipopt.
+
+Multiple shooting: the lap's N steps (step ``dt``, inputs held over each step) are cut
+into K intervals of M steps. The state at the start of each interval (after the first,
+which is the static equilibrium) is a decision variable; the continuity of the
+trajectory between intervals is an equality constraint. Single shooting (the bundled
+problems' default): the whole lap is one compiled forward, adjoint and second-order sweep
+(:mod:`damper_casadi.compiled.lap_sweep`) called by Ipopt through a callback, with only the
+free parameters as decision variables. Either way the free parameters are scaled
+to O(1) by their starting values. The objective terms' per-sample contributions are
+outputs of the step; the objective is divided by its starting value. CasADi gives exact
+first derivatives (and, with ``hessian="exact"``, the exact Hessian of the Lagrangian);
+one SX step is composed with ``mapaccum`` inside an interval and the intervals with
+``map`` (two threads); the lap and road enter as NLP parameters, never as constants, so the
+graph does not grow with their values.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import casadi as ca
+import numpy as np
+
+from damper_casadi.emit.dynamics import SX_OPTIONS
+from damper_casadi.errors import DamperCasadiError
+from damper_casadi.fit.damper_constraints import law_descriptions
+from damper_casadi.fit.result import FitResult, SolveError
+
+def _full_parameters(problem, theta):
+    """The model's parameter vector (MX) with the free parameters ``theta`` [SI] in place."""
+    dyn = problem.model.dynamics
+    names = list(dyn.param_names)
+    pfull = ca.MX(ca.DM(dyn.parameter_vector(problem.base_values())))
+    for k, f in enumerate(problem.free):
+        pfull[names.index(f.name)] = theta[k]
+    return pfull
+
+
+def _step_function(problem, bound, extra_outputs=()):
+    """One SX step ``(x, [u; d], p, h) -> (next state, [contributions; extra outputs])``: the
+    next state, and at the step's start the objective terms' per-sample contributions and
+    any other outputs the NLP needs."""
+    dyn = problem.model.dynamics
+    nx, nu, npar = dyn.nx, len(dyn.input_names), len(dyn.param_names)
+    x, ue, p, h = ca.SX.sym("x", nx), ca.SX.sym("u", nu + bound.nd), ca.SX.sym("p", npar), ca.SX.sym("h")
+    u, d = ue[:nu], ue[nu:]
+    c, _ = bound.sample(x, u, d, p)
+    y = dyn.outputs(x, u, p)
+    extra = [y[dyn.output_index(n)] for n in extra_outputs]
+    from damper_casadi.emit.integrators import step_function
+
+    advance = step_function(dyn, problem.integrator, problem.newton_iterations)
+    return ca.Function("step", [x, ue, p, h], [advance(x, u, p, h), ca.vertcat(c, *extra)], SX_OPTIONS)
+
+
+def objective_sweep(problem, theta, x0, U, u_last):
+    """The objective terms' sums over one sweep of the problem's lap, as CasADi MX
+    expressions of the free parameters ``theta`` [SI], the initial state ``x0``, the inputs
+    of each step ``U`` (nu x N) and the last input; returns ``(bound objective, sums,
+    values)``. (The objective terms' data enter as constants.)"""
+    bound = problem.bound_objective()
+    pfull = _full_parameters(problem, theta)
+    step = _step_function(problem, bound)
+    N = U.shape[1]
+    D = ca.DM(bound.data)
+    Ue = ca.vertcat(U, D[:, :N]) if bound.nd else U
+    X, C = step.mapaccum("sweep", N)(x0, Ue, pfull, problem.lap.dt)
+    c_last, _ = bound.sample(X[:, -1], u_last, D[:, N] if bound.nd else ca.DM(0, 1), pfull)
+    S = ca.sum2(C[: bound.nc, :]) + c_last
+    return bound, S, bound.values([S[i] for i in range(bound.nc)], ca)
+
+
+class Transcription:
+    """The NLP of a FitProblem, multiple or single shooting (built once, solvable many times)."""
+
+    def __init__(self, problem):
+        t0 = time.perf_counter()
+        self.problem = problem
+        model = problem.model
+        dyn = model.dynamics
+        self.dyn = dyn
+        self.free_names = [f.name for f in problem.free]
+        names = list(dyn.param_names)
+        self.free_idx = [names.index(n) for n in self.free_names]
+        self.p_base = dyn.parameter_vector(problem.base_values())
+        start = np.array([problem.start_value(f) for f in problem.free])
+        self.scale = np.where(np.abs(start) > 0, np.abs(start),
+                              np.array([max(abs(f.upper) if math.isfinite(f.upper) else 1.0, 1.0) * 0.1
+                                        for f in problem.free]))
+        self.z0 = start / self.scale
+        self.lbz = np.array([f.lower for f in problem.free]) / self.scale
+        self.ubz = np.array([f.upper for f in problem.free]) / self.scale
+        from damper_casadi.simulate import drive_inputs
+
+        lap = problem.lap
+        self.single = problem.transcription == "single_shooting"
+        M = problem.steps_per_interval
+        K = (lap.n - 1) // M
+        self.M, self.K, self.N = M, K, K * M
+        Uall = drive_inputs(model, lap, problem.roads, problem.inputs)
+        self.U = Uall[: self.N]  # N x nu (inputs of each step)
+        self.u_last = Uall[self.N]
+        self.h = lap.dt
+        nx, nu, npar = dyn.nx, len(dyn.input_names), len(self.p_base)
+        self.bound = bo = problem.bound_objective()
+        nd, nc = bo.nd, bo.nc
+        self.D = bo.data  # nd x (N + 1)
+
+        # one SX step: the next state, the objective terms' contributions and the travel outputs
+        self.travel_names = []
+        if problem.wheel_travel is not None:
+            from damper_casadi.symbolic import Spring
+
+            self.travel_names = [f"{e.name}.deflection" for e in model.topology.elements if isinstance(e, Spring)]
+        step = _step_function(problem, bo, self.travel_names)
+        self.compile_error = None
+        mode = problem.compile_mode()
+        # the whole lap and its derivatives as one C call each (compiled/lap_sweep.py) in single
+        # shooting: tangent sweeps for per-sample constraints, second order for the exact
+        # Hessian (both together keep CasADi's graph over the compiled step)
+        self.sweep = self.travel = None
+        exact = problem.hessian == "exact"
+        if mode is not False and self.single and not (self.travel_names and exact):
+            from damper_casadi.compiled.lap_sweep import CompiledSweep, StoredOutputs, SweepCallback
+            from damper_casadi.errors import CodegenError
+
+            try:
+                travel = bool(self.travel_names)  # per-sample outputs: kept, Jacobian by tangent sweeps
+                name = "dc_sweep2" if exact else "dc_sweep_t" if travel else "dc_sweep"
+                self.sweep = SweepCallback(CompiledSweep(step, name, second_order=exact, tangent=travel),
+                                           self.inputs_with_data()[0], self.h, store=travel,
+                                           threads=problem.threads)
+                if travel:
+                    self.travel = StoredOutputs(self.sweep, range(bo.nc, bo.nc + len(self.travel_names)))
+            except CodegenError as e:
+                if mode is True:
+                    raise
+                self.compile_error = str(e)
+        if mode is not False and self.sweep is None and self.compile_error is None:
+            from damper_casadi.compiled.build import maybe_compiled
+
+            step, self.compile_error = maybe_compiled(step, required=mode is True,
+                                                      derivatives=2 if problem.hessian == "exact" else 1)
+        self.compiled = mode is not False and self.compile_error is None
+
+        z = ca.MX.sym("z", len(self.free_names))
+        Xs = ca.MX.sym("X", nx, 0 if self.single else K)
+        Upar = ca.MX.sym("U", nu + nd, self.N)
+        x0par = ca.MX.sym("x0", nx)
+        Jpar = ca.MX.sym("J0")
+        scales = ca.MX.sym("scales", len(bo.terms))
+        pfull = ca.MX(ca.DM(self.p_base))
+        for k, i in enumerate(self.free_idx):
+            pfull[i] = self.scale[k] * z[k]
+        if self.sweep is not None:
+            S_steps, x_final = self.sweep(pfull, x0par)
+            Y = S_steps  # the sums over the steps (one column)
+            g, lbg, ubg = [], [], []
+        elif self.single:
+            Xall, Y = step.mapaccum("sweep", self.N)(x0par, Upar, pfull, self.h)
+            x_final = Xall[:, self.N - 1]
+            g, lbg, ubg = [], [], []
+        else:
+            # M steps composed inside an interval, the K intervals mapped over two threads
+            xm, um, pm, hm = ca.MX.sym("x", nx), ca.MX.sym("u", nu + nd, M), ca.MX.sym("p", npar), ca.MX.sym("h")
+            Xa, Ya = step.mapaccum("interval_steps", M)(xm, um, pm, hm)
+            interval = ca.Function("interval", [xm, um, pm, hm], [Xa[:, -1], Ya])
+            starts = ca.horzcat(x0par, Xs[:, : K - 1])
+            Xend, Y = interval.map(K, "thread", 2)(starts, Upar, pfull, self.h)
+            x_final = Xs[:, K - 1]
+            g = [ca.vec(Xend - Xs)]
+            lbg = [np.zeros(nx * K)]
+            ubg = [np.zeros(nx * K)]
+        # the last sample, from the final shooting state and the last input
+        ulast = ca.MX.sym("ulast", nu + nd)
+        c_last, _ = bo.sample(x_final, ulast[:nu], ulast[nu:], pfull)
+        S = ca.sum2(Y[:nc, :]) + c_last
+        values = bo.values([S[i] for i in range(nc)], ca)
+        J = bo.nlp_objective(values[: len(bo.terms)], [scales[i] for i in range(len(bo.terms))], ca) / Jpar
+        self.values_fn = ca.Function("term_values", [z, ca.vec(Xs), Upar, ulast, x0par],
+                                     [ca.vertcat(*values)] if values else [ca.MX(0, 1)])
+        for k, (term, lo, hi) in enumerate(problem.term_bounds):  # epsilon constraints
+            if lo is None and hi is None:
+                continue  # evaluated and reported only
+            g.append(values[len(bo.terms) + k])
+            lbg.append([-np.inf if lo is None else float(lo)])
+            ubg.append([np.inf if hi is None else float(hi)])
+        if problem.c2_le_c1:
+            def value(n):  # a free parameter's scaled variable, or a fixed value
+                if n in self.free_names:
+                    k = self.free_names.index(n)
+                    return self.scale[k] * z[k]
+                return self.p_base[names.index(n)]
+
+            for lo, hi in problem.ordered_pairs():
+                g.append(value(lo) - value(hi))
+                lbg.append([-np.inf])
+                ubg.append([0.0])
+        dc = problem.damper_constraints
+        if dc is not None and dc.active:
+            for gexpr, lo, hi, _what in dc.expressions(model, pfull):
+                g.append(gexpr)
+                lbg.append(np.full(gexpr.numel(), lo))
+                ubg.append(np.full(gexpr.numel(), hi))
+        if self.travel_names:
+            from damper_casadi.simulate import initial_state
+
+            xs0 = initial_state(model, problem.start_values())
+            y0 = np.array(dyn.outputs(xs0, np.zeros(nu), self.p_base)).ravel()
+            stat = np.array([y0[dyn.output_index(nm)] for nm in self.travel_names])
+            T = (self.travel(pfull, x0par) if self.travel is not None else Y[nc:, :]) - \
+                ca.repmat(ca.DM(stat), 1, self.N)
+            g.append(ca.vec(T))
+            lim = float(problem.wheel_travel)
+            lbg.append(-lim * np.ones(len(stat) * self.N))
+            ubg.append(lim * np.ones(len(stat) * self.N))
+        self.nlp = {
+            "x": ca.vertcat(z, ca.vec(Xs)),
+            "f": J,
+            "g": ca.vertcat(*g) if g else ca.MX(0, 1),
+            "p": ca.vertcat(ca.vec(Upar), ulast, x0par, Jpar, scales),
+        }
+        self.lbg = np.concatenate([np.asarray(a, dtype=float).ravel() for a in lbg] or [np.zeros(0)])
+        self.ubg = np.concatenate([np.asarray(a, dtype=float).ravel() for a in ubg] or [np.zeros(0)])
+        self.nx, self.nu = nx, nu
+        self.objective_fn = ca.Function("objective", [self.nlp["x"], self.nlp["p"]], [J])
+        self.gradient_fn = ca.Function("gradient", [self.nlp["x"], self.nlp["p"]], [ca.gradient(J, self.nlp["x"])])
+        self.build_s = time.perf_counter() - t0
+
+    # --- helpers --------------------------------------------------------------------------
+
+    def values_of(self, z) -> dict:
+        vals = dict(self.problem.base_values())
+        for k, n in enumerate(self.free_names):
+            vals[n] = float(self.scale[k] * z[k])
+        return vals
+
+    def initial_guess(self, z, x0):
+        """Shooting states from a simulation at ``z``."""
+        from damper_casadi.emit.integrators import step_function
+
+        p = self.p_base.copy()
+        p[self.free_idx] = self.scale * np.asarray(z)
+        step = step_function(self.dyn, self.problem.integrator, self.problem.newton_iterations)
+        sim = np.array(step.mapaccum(self.N)(x0, self.U.T, p, self.h))
+        return sim[:, self.M - 1 :: self.M]
+
+    def inputs_with_data(self) -> tuple[np.ndarray, np.ndarray]:
+        """(nu + nd) x N inputs of the steps with the objective data, and the last sample's."""
+        Ue = np.vstack([self.U.T, self.D[:, : self.N]])
+        return Ue, np.concatenate([self.u_last, self.D[:, self.N]])
+
+    def parameters(self, x0, J0, scales=None) -> np.ndarray:
+        Ue, ul = self.inputs_with_data()
+        scales = self.problem.start_scales()[: len(self.bound.terms)] if scales is None else scales
+        return np.concatenate([Ue.ravel(order="F"), ul, x0, [J0], np.asarray(scales, dtype=float)])
+
+    # --- solve ------------------------------------------------------------------------------
+
+    def solve(self, progress=None, raise_on_failure=False) -> FitResult:
+        prob = self.problem
+        t_start = time.perf_counter()
+        x0 = prob.start_state()
+        init_traj = prob.simulate()
+        bo = self.bound
+        nt = len(bo.terms)
+        init_terms = prob.term_values(trajectory=init_traj)
+        scales = prob.start_scales(init_terms)[:nt]  # the start is simulated once
+        v0 = list(init_terms.values())[:nt]
+        if not all(np.isfinite(v0)):
+            raise DamperCasadiError(f"problem '{prob.name}': the objective is not finite at the start values "
+                                    f"({', '.join(f'{k} = {v}' for k, v in init_terms.items())})")
+        J0 = max(abs(float(bo.nlp_objective(v0, scales, np))), 1e-12)
+        nX = 0 if self.single else self.nx * self.K
+        X0 = np.zeros((self.nx, 0)) if self.single else self.initial_guess(self.z0, x0)
+        w0 = np.concatenate([self.z0, X0.T.ravel()])
+        lbx = np.concatenate([self.lbz, -np.inf * np.ones(nX)])
+        ubx = np.concatenate([self.ubz, np.inf * np.ones(nX)])
+        iters = []
+        opts = {
+            "ipopt": {
+                "print_level": 0,
+                "max_iter": prob.max_iter,
+                "tol": prob.tol,
+                "hessian_approximation": prob.hessian,
+                "honor_original_bounds": "yes",
+                "sb": "yes",
+                **dict(prob.ipopt_options),
+            },
+            "print_time": False,
+        }
+        if progress is not None:
+            opts["iteration_callback"] = _IterationReporter(
+                "progress", self.nlp["x"].numel(), self.nlp["g"].numel(), self.nlp["p"].numel(), progress, iters
+            )
+        t1 = time.perf_counter()
+        import re
+
+        solver = ca.nlpsol("fit_" + re.sub(r"\W", "_", prob.name), "ipopt", self.nlp, opts)
+        pval = self.parameters(x0, J0, scales)
+        res = solver(x0=w0, lbx=lbx, ubx=ubx, lbg=self.lbg, ubg=self.ubg, p=pval)
+        t2 = time.perf_counter()
+        st = solver.stats()
+        status = st.get("return_status", "unknown")
+        w = np.array(res["x"]).ravel()
+        z = w[: len(self.free_names)]
+        vals = self.values_of(z)
+        ms_value = None
+        if nt == 1 and bo.terms[0].least_squares:  # the NLP's own value (multiple shooting: at the shooting states)
+            ms_value = math.sqrt(max(float(res["f"]), 0.0) * J0)
+        finite = np.all(np.isfinite(w))
+        if not finite or status == "Invalid_Number_Detected":
+            status = "Invalid_Number_Detected"
+        traj = None
+        try:
+            traj = prob.simulate(vals) if finite else None
+        except DamperCasadiError:
+            traj = None
+        final_terms = prob.term_values(vals, trajectory=traj) if traj is not None else \
+            {k: float("nan") for k in init_terms}
+        success = status == "Solve_Succeeded"
+        signals = self._signals(bo, traj, init_traj, vals)
+        result = FitResult(
+            problem=prob.name,
+            model=prob.model.name,
+            success=success,
+            status=status,
+            iterations=int(st.get("iter_count", 0)),
+            wall_s=time.perf_counter() - t_start + self.build_s,
+            params={n: vals[n] for n in self.free_names},
+            initial_params={f.name: prob.start_value(f) for f in prob.free},
+            objective_dW_N=bo.reported(list(final_terms.values())[:nt], scales),
+            initial_objective_dW_N=bo.reported(v0, scales),
+            fixed={k: v for k, v in prob.base_values().items() if k not in self.free_names},
+            trajectory=traj,
+            initial_trajectory=init_traj,
+            multiple_shooting_dW_N=ms_value,
+            timings={"build": self.build_s, "setup": t1 - t_start, "ipopt": t2 - t1,
+                     "per_iteration": (t2 - t1) / max(int(st.get("iter_count", 0)), 1),
+                     # inside Ipopt: the time in each of the NLP's functions, the rest is Ipopt's own
+                     **{k[7:]: float(v) for k, v in st.items() if k.startswith("t_wall_nlp_")},
+                     "post": time.perf_counter() - t2},
+            calls={k[7:]: int(v) for k, v in st.items() if k.startswith("n_call_nlp_")},
+            options={"hessian": prob.hessian, "transcription": prob.transcription, "compiled": bool(self.compiled),
+                     **({"compile_error": self.compile_error} if self.compile_error else {}),
+                     "steps_per_interval": self.M, "intervals": self.K,
+                     "dt": self.h, "samples": self.N + 1, "integrator": prob.integrator,
+                     "newton_iterations": prob.newton_iterations, "initial_state": prob.initial_state,
+                     "settle_s": prob.settle},
+            kinds={f.name: prob.model.kind(f.name) for f in prob.free},
+            objective_output=bo.label,
+            objective_unit=bo.unit,
+            objective_sense=bo.sense,
+            terms=final_terms,
+            initial_terms=init_terms,
+            term_units={b.label: b.unit for b in bo.all},
+            term_signals=signals,
+            dampers=law_descriptions(prob.model),
+            provenance=prob.provenance(),
+            bounds={f.name: (f.lower, f.upper) for f in prob.free},
+        )
+        if not success and raise_on_failure:
+            raise SolveError(
+                f"problem '{prob.name}': Ipopt did not converge ({status}) after {result.iterations} iterations; "
+                f"last iterate {result.params}", result)
+        return result
+
+
+    def _signals(self, bo, traj, init_traj, vals) -> dict:
+        """Each term's per-sample signal, initial and optimal (for the plots)."""
+        prob = self.problem
+        out = {}
+        p1 = self.dyn.parameter_vector(vals)
+        p0 = self.dyn.parameter_vector(prob.start_values())
+        s0 = bo.signals(init_traj.x, init_traj.u, p0)
+        s1 = bo.signals(traj.x, traj.u, p1) if traj is not None else None
+        for i, b in enumerate(bo.all):
+            out[b.label] = {"label": b.signal_label, "unit": b.signal_unit, "initial": s0[i],
+                            "optimal": None if s1 is None else s1[i]}
+        return out
+
+
+class _IterationReporter(ca.Callback):
+    """Ipopt iteration callback: reports the objective each iteration."""
+
+    def __init__(self, name, nx, ng, np_, report, store):
+        ca.Callback.__init__(self)
+        self.nx_, self.ng_, self.np_ = nx, ng, np_
+        self.report = report
+        self.store = store
+        self.construct(name, {})
+
+    def get_n_in(self):
+        return ca.nlpsol_n_out()
+
+    def get_n_out(self):
+        return 1
+
+    def get_name_in(self, i):
+        return ca.nlpsol_out(i)
+
+    def get_name_out(self, i):
+        return "ret"
+
+    def get_sparsity_in(self, i):
+        n = ca.nlpsol_out(i)
+        if n in ("f",):
+            return ca.Sparsity.scalar()
+        if n in ("x", "lam_x"):
+            return ca.Sparsity.dense(self.nx_)
+        if n in ("g", "lam_g"):
+            return ca.Sparsity.dense(self.ng_)
+        if n == "lam_p":
+            return ca.Sparsity.dense(self.np_)
+        return ca.Sparsity(0, 0)
+
+    def eval(self, arg):
+        f = float(arg[1]) if len(arg) > 1 else float("nan")
+        self.store.append(f)
+        self.report(f"iteration {len(self.store):3d}: objective {f:.6g} (scaled)")
+        return [0]
+

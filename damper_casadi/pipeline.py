@@ -1,0 +1,223 @@
+"""The main job: the thesis's method end to end (``damper-casadi run``).
+
+Stages, in the thesis's order, each warm-started from the previous:
+
+1. ``tire_objective``: Eq. 4.10 maximised (equal tyre loads give the most grip);
+2. ``roll2_linear``: 2DOF roll model, linear damper, slalom (5.1.1);
+3. ``half4_linear``: 4DOF half car, linear damper, lap and road (5.1.2);
+4. ``full7_linear``: 7DOF car, linear dampers front and rear (5.1.3);
+5. ``full7_knee6``: knee dampers, six parameters, from the linear optimum (c1 = c2 = c) (5.2.1);
+6. ``full7_knee4``: knee dampers, vt fixed, from the six-parameter optimum (5.2.2);
+7. ``full7_inerter``: inerters on the four-parameter knee optimum (5.3);
+8. ``full7_grip_knee4``: the four-parameter knee fit re-solved for lateral grip capacity
+   (:class:`~damper_casadi.fit.objectives.Grip`), from the load-transfer optimum: the
+   objective that the tyre study of stage 1 argues for, where total load transfer is
+   nearly blind to the dampers.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+from typing import Callable
+
+from damper_casadi.errors import DamperCasadiError
+
+STAGES = ("tire_objective", "roll2_linear", "half4_linear", "full7_linear", "full7_knee6", "full7_knee4",
+          "full7_inerter", "full7_grip_knee4")
+
+
+def _warm_start(stage: str, results: dict) -> tuple[dict, dict]:
+    """(start values, extra fixed values) for a stage from the results so far."""
+    warm: dict = {}
+    fixed: dict = {}
+    lin = results.get("full7_linear")
+    if stage == "full7_knee6" and lin is not None and lin.success:
+        warm = {"c1f": lin.params["cf"], "c2f": lin.params["cf"], "c1r": lin.params["cr"], "c2r": lin.params["cr"]}
+    if stage == "full7_knee4":
+        k6 = results.get("full7_knee6")
+        if k6 is not None and k6.success:
+            warm = {k: k6.params[k] for k in ("c1f", "c2f", "c1r", "c2r")}
+        elif lin is not None and lin.success:
+            warm = {"c1f": lin.params["cf"], "c2f": lin.params["cf"], "c1r": lin.params["cr"], "c2r": lin.params["cr"]}
+    if stage == "full7_grip_knee4":
+        k4 = results.get("full7_knee4")
+        if k4 is not None and k4.success:
+            warm = dict(k4.params)
+    if stage == "full7_inerter":
+        k4 = results.get("full7_knee4")
+        if k4 is not None and k4.success:
+            fixed = dict(k4.params)
+            from damper_casadi.catalog import parameter_specs
+
+            specs = parameter_specs(k4.model)
+            fixed.update({k: v for k, v in k4.fixed.items() if k in specs and specs[k].kind == "velocity"})
+    return warm, fixed
+
+
+def stage_table(result, units: str | None = None) -> str:
+    """A results table like the thesis's Tables 5.1-5.5: initial, optimal, the objective, in
+    one unit system (``units``: "si" or "us"; default SI, US for the thesis's raw set), a
+    parameter on or within 0.1 % of a bound marked."""
+    from damper_casadi.fit.display import default_units, display_value
+
+    units = units or default_units(result)
+    names = list(result.params)
+    lines = [f"{'parameter':<10} {'initial':>12} {'optimal':>12}  unit"]
+    marks = getattr(result, "on_bounds", {}) or {}
+    for n in names:
+        kind = result.kinds.get(n, "unspecified")
+        a, unit = display_value(kind, result.initial_params[n], units)
+        b, _ = display_value(kind, result.params[n], units)
+        mark = f"  (at its {marks[n]} bound)" if n in marks else ""
+        lines.append(f"{n:<10} {a:>12.4g} {b:>12.4g}  {unit}{mark}")
+    label = result.objective_output
+    lines.append(f"{label:<10} {result.initial_objective_dW_N:>12.6g} {result.objective_dW_N:>12.6g}  "
+                 f"{result.objective_unit}" + ("  (maximised)" if result.objective_sense < 0 else ""))
+    shown = {label}
+    for k, v in result.terms.items():  # the terms of a weighted objective, and constrained ones
+        if k not in shown:
+            lines.append(f"{k:<10} {result.initial_terms.get(k, float('nan')):>12.6g} {v:>12.6g}  "
+                         f"{result.term_units.get(k, '')}")
+    lines.append(f"status {result.status}, {result.iterations} iterations, {result.wall_s:.1f} s")
+    return "\n".join(lines)
+
+
+def run_pipeline(
+    out_dir: str | Path | None = None,
+    quick: bool = False,
+    lap_file: str | Path | None = None,
+    progress: Callable[[str], None] | None = None,
+    stages: tuple = STAGES,
+    compiled: bool | None = None,
+    units: str | None = None,
+) -> dict:
+    """The thesis's method end to end (what ``damper-casadi run`` does).
+
+    Parameters
+    ----------
+    out_dir : str or Path, optional
+        Where to write the report and each stage's files.
+    quick : bool
+        Every stage on its problem's short lap.
+    lap_file : str or Path, optional
+        A lap CSV replacing every stage's lap.
+    progress : callable, optional
+        Called with one line per step.
+    stages : tuple of str
+        The stages to run, in order (each warm-starts from the one before where it can).
+    compiled : bool, optional
+        The FitProblems' ``compiled`` option.
+    units : {"si", "us"}, optional
+        The unit system of the tables.
+
+    Returns
+    -------
+    dict
+        ``{"stages": [...], "results": {name: FitResult}, "tire": TireOptimum}``.
+
+    With ``out_dir``, writes ``report.json`` and, per stage, its result file ``<stage>.json``
+    (what ``solve --out`` writes), a plot and a damper table there,
+    all at once when the run is done (an interrupted or failed run changes nothing there).
+    """
+    say = progress or (lambda s: None)
+    final = Path(out_dir) if out_dir is not None else None
+    if final is not None and final.exists() and not final.is_dir():
+        raise DamperCasadiError(f"output '{final}' exists and is not a directory")
+    bad = [s for s in stages if s not in STAGES]
+    if bad:
+        raise DamperCasadiError(f"unknown stage(s) {', '.join(bad)}; stages: {', '.join(STAGES)}")
+    if lap_file is not None:  # a bad lap is refused before any stage runs or writes
+        from damper_casadi.inputs import Lap
+
+        Lap.from_csv(lap_file)
+    if final is None:
+        return _run_stages(None, quick, lap_file, say, stages, compiled, units)
+    import shutil
+    import tempfile
+
+    final.mkdir(parents=True, exist_ok=True)
+    # every output is written into a staging folder and moved into place when the run is done:
+    # an interrupted or failed run leaves the folder as it was (no old report beside new plots)
+    stage_dir = Path(tempfile.mkdtemp(prefix=".run_", dir=final))
+    try:
+        result = _run_stages(stage_dir, quick, lap_file, say, stages, compiled, units)
+        from damper_casadi.textfile import place_staged
+
+        place_staged(stage_dir, final, "run", DamperCasadiError)
+    finally:
+        shutil.rmtree(stage_dir, ignore_errors=True)
+    return result
+
+
+def _throttled(say: Callable[[str], None], every_s: float = 2.0) -> Callable[[str], None]:
+    """``say`` at most once per ``every_s`` seconds (Ipopt's iterations during a long stage)."""
+    last = [time.perf_counter()]
+
+    def report(msg: str) -> None:
+        now = time.perf_counter()
+        if now - last[0] >= every_s:
+            last[0] = now
+            say("      " + msg)
+
+    return report
+
+
+def _run_stages(out, quick, lap_file, say, stages, compiled, units=None) -> dict:
+    from damper_casadi.fit.problem_file import build_problem, load_problem_spec
+    from damper_casadi.fit.tire import plot_tire_objective, tire_optimum
+
+    rows = []
+    results: dict = {}
+    tire = None
+    for i, stage in enumerate(stages, 1):
+        t0 = time.perf_counter()
+        say(f"[{i}/{len(stages)}] {stage} ...")
+        if stage == "tire_objective":
+            tire = tire_optimum()
+            wall = time.perf_counter() - t0
+            rows.append({"name": stage, "success": tire.success, "status": tire.status,
+                         "objective_dW_N": 0.0, "lateral_g": tire.lateral_g,
+                         "params": {"alpha_f_deg": tire.alpha_f_deg, "alpha_r_deg": tire.alpha_r_deg,
+                                    "dW_front_N": tire.dW_front_N, "dW_rear_N": tire.dW_rear_N},
+                         "iterations": tire.iterations, "wall_s": wall})
+            say(f"    {tire.lateral_g:.4f} g at alpha_f {tire.alpha_f_deg:.2f} deg, alpha_r {tire.alpha_r_deg:.2f} deg, "
+                f"load transfer {tire.dW_front_N:.3g} / {tire.dW_rear_N:.3g} N")
+            if out is not None:
+                plot_tire_objective(tire, out / "tire_objective.png")
+            continue
+        spec = load_problem_spec(stage)
+        warm, fixed = _warm_start(stage, results)
+        problem = build_problem(spec, lap_file=lap_file, quick=quick, warm=warm, fixed_extra=fixed, compiled=compiled)
+        say(f"    {spec.description}; lap {problem.lap.name}, {problem.lap.duration:.1f} s at "
+            f"{problem.lap.dt * 1000:.3g} ms")
+        res = problem.solve(progress=_throttled(say))
+        results[stage] = res
+        rows.append({"name": stage, "success": res.success, "status": res.status,
+                     "objective": res.objective_dW_N, "objective_label": res.objective_output,
+                     "objective_unit": res.objective_unit, "initial_objective": res.initial_objective_dW_N,
+                     "objective_dW_N": res.objective_dW_N, "initial_objective_dW_N": res.initial_objective_dW_N,
+                     "terms": dict(res.terms), "initial_terms": dict(res.initial_terms),
+                     "params": dict(res.params), "polished": "polish" in res.options, "kinds": dict(res.kinds),
+                     "on_bounds": dict(res.on_bounds), "convention": res.provenance.get("convention"),
+                     "iterations": res.iterations, "wall_s": res.wall_s})
+        for line in stage_table(res, units).splitlines():
+            say("    " + line)
+        if out is not None:
+            from damper_casadi.inputs.lap import write_atomic
+            from damper_casadi.plotting import _plt
+
+            # the stage's result file, as 'solve --out' writes it: what damper-table and
+            # export-c --fitted read
+            write_atomic(out / f"{stage}.json", json.dumps(res.to_dict(), indent=2))
+            _plt().close(res.plot(out / f"{stage}.png", units=units))
+            from damper_casadi.dyno import write_result_table
+
+            write_result_table(res, out / f"{stage}_dampers.csv")
+    report = {"stages": rows, "quick": quick, "lap_file": str(lap_file) if lap_file else None}
+    if out is not None:
+        from damper_casadi.inputs.lap import write_atomic
+
+        write_atomic(out / "report.json", json.dumps(report, indent=2))
+    return {"stages": rows, "results": results, "tire": tire, "report": report}

@@ -1,0 +1,243 @@
+"""Many fits at once: problem recipes (pure data), and serial, local-process and Dask backends.
+
+CasADi objects are never pickled across processes: a :class:`ProblemRecipe` says how to build
+a :class:`~damper_casadi.fit.problem.FitProblem` (problem file, lap, parameter and road
+overrides, start values), and each worker builds it itself (models are derived once per
+worker process; compiled RK4 steps come from the shared build cache).
+
+A task that raises gives a row with ``status = "error"`` and the reason; a worker process that
+dies fails its task (``status = "worker_died"``), and the caller records what finished so a
+re-run can resume.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import time
+import traceback
+from dataclasses import dataclass
+from typing import Callable, Iterable
+
+from damper_casadi.errors import DamperCasadiError
+
+BACKENDS = ("serial", "processes", "dask")
+
+
+@dataclass(frozen=True)
+class ProblemRecipe:
+    """How to build a fit problem; picklable, so a worker can rebuild it.
+
+    Parameters
+    ----------
+    problem : str
+        Bundled problem name or a path to a problem TOML.
+    lap_file : str, optional
+        A lap CSV replacing the problem's lap.
+    quick : bool
+        The short lap (1 s), as ``run --quick``.
+    duration : float, optional
+        Cut the lap to its first ``duration`` seconds.
+    fixed : tuple of (name, value)
+        Model parameters [SI] replacing the set's (a car variant).
+    road : tuple of (key, value)
+        Overrides of the problem's ``[road]`` table (``class``, ``seed``, ...).
+    starts : tuple of (name, value)
+        Start values [SI] of free parameters (clipped into the bounds).
+    compiled : bool or None
+        The FitProblem's ``compiled`` option.
+    objective : tuple of term descriptions
+        Replace the problem's objective: each term as a sorted tuple of ``(key, value)``
+        pairs of a problem file's term table (``kind``, ``weight``, options).
+    term_bounds : tuple of (term description, lower, upper)
+        Terms held within bounds (epsilon constraints).
+    """
+
+    problem: str
+    lap_file: str | None = None
+    quick: bool = False
+    duration: float | None = None
+    fixed: tuple = ()
+    road: tuple = ()
+    starts: tuple = ()
+    compiled: bool | None = None
+    objective: tuple = ()
+    term_bounds: tuple = ()
+    ipopt_options: tuple = ()
+
+    def build(self):
+        from damper_casadi.fit.problem_file import build_problem, load_problem_spec
+
+        spec = load_problem_spec(self.problem)
+        if self.road:
+            spec = dataclasses.replace(spec, road={**spec.road, **dict(self.road)})
+        prob = build_problem(spec, lap_file=self.lap_file, quick=self.quick, warm=dict(self.starts) or None,
+                             fixed_extra=dict(self.fixed), compiled=self.compiled)
+        if self.duration is not None and self.duration < prob.lap.duration:
+            lap = prob.lap.window(0.0, float(self.duration))
+            prob = dataclasses.replace(prob, lap=lap, roads=None if prob.roads is None else prob.roads.head(lap.n))
+        if self.objective or self.term_bounds:
+            from damper_casadi.fit.objectives import Objective, term_from_dict
+
+            objective = Objective(tuple(term_from_dict(dict(t)) for t in self.objective)) if self.objective \
+                else prob.objective_terms
+            bounds = tuple((term_from_dict(dict(t)), lo, hi) for t, lo, hi in self.term_bounds)
+            prob = dataclasses.replace(prob, objective_terms=objective, objective_output=None, term_bounds=bounds)
+        if self.ipopt_options:
+            prob = dataclasses.replace(prob, ipopt_options=tuple(self.ipopt_options))
+        return prob
+
+    def with_starts(self, starts: dict) -> "ProblemRecipe":
+        return dataclasses.replace(self, starts=tuple(sorted(starts.items())))
+
+
+@dataclass(frozen=True)
+class Task:
+    """One fit to run: a key the caller chooses, the recipe, and data echoed into the row."""
+
+    key: str
+    recipe: ProblemRecipe
+    echo: tuple = ()
+
+
+def solve_task(task: Task) -> dict:
+    """Build and solve one task; always returns a row (never raises for a bad point)."""
+    return _row_of(task.key, task.recipe, dict(task.echo))
+
+
+def objective_label(label: str = "||dW||", unit: str = "N") -> str:
+    """``||dW|| [N]``: how a row's objective is shown."""
+    return label + (f" [{unit}]" if unit else "")
+
+
+def row_objective(row: dict, digits: int = 6) -> str:
+    """``||dW|| = 1234.5 N`` of a row (the thesis's objective when the row does not say)."""
+    label = row.get("objective_label") or objective_label()
+    name, _, unit = label.rpartition(" [") if label.endswith("]") else (label, "", "")
+    return f"{name} = {row['objective_dW_N']:.{digits}g}" + (f" {unit[:-1]}" if unit else "")
+
+
+def _failure(status: str, reason: str) -> dict:
+    """The fields of a row that has no result."""
+    return {"success": False, "status": status, "objective_dW_N": float("nan"), "params": {}, "initial_params": {},
+            "iterations": 0, "error": reason}
+
+
+def _timed_row(key: str, echo: dict, work: Callable[[], dict]) -> dict:
+    """``{"key", **echo, **work()}`` with the wall time and worker; an error becomes a failed row."""
+    t0 = time.perf_counter()
+    row = {"key": key, **echo}
+    try:
+        row.update(work())
+    except DamperCasadiError as e:
+        row.update(_failure("error", str(e).replace("\n", " ")))
+    except Exception as e:  # a bug or a solver crash: keep the sweep going, record why
+        row.update(_failure("error", traceback.format_exception_only(type(e), e)[-1].strip()))
+    row["wall_s"] = time.perf_counter() - t0
+    row["worker_pid"] = os.getpid()
+    return row
+
+
+def _row_of(key: str, problem_or_recipe, echo: dict | None = None) -> dict:
+    def work():
+        prob = problem_or_recipe.build() if isinstance(problem_or_recipe, ProblemRecipe) else problem_or_recipe
+        res = prob.solve()
+        return {"success": bool(res.success), "status": res.status, "objective_dW_N": float(res.objective_dW_N),
+                "objective_label": objective_label(res.objective_output, res.objective_unit),
+                "objective_sense": int(res.objective_sense),
+                "terms": {k: float(v) for k, v in res.terms.items()},
+                "params": {k: float(v) for k, v in res.params.items()},
+                "initial_params": {k: float(v) for k, v in res.initial_params.items()},
+                "iterations": int(res.iterations), "error": ""}
+
+    return _timed_row(key, echo or {}, work)
+
+
+def _failed_row(task, status: str, reason: str) -> dict:
+    return {"key": task.key, **dict(task.echo), **_failure(status, reason), "wall_s": float("nan"),
+            "worker_pid": None}
+
+
+def run_tasks(tasks: Iterable, backend: str = "processes", workers: int | None = None,
+              dask_address: str | None = None, on_row: Callable[[dict], None] | None = None,
+              fn: Callable = solve_task) -> list[dict]:
+    """Solve every task with ``fn`` (:func:`solve_task` by default, or
+    :func:`damper_casadi.studies.multistart.solve_multistart_task`); rows in task order. ``on_row`` is called as each row finishes.
+
+    ``backend``: ``serial`` (in this process), ``processes`` (local processes, all cores by
+    default), ``dask`` (a local cluster when ``dask_address`` is ``"local"`` or None, else the
+    scheduler at that address, e.g. ``tcp://host:8786``).
+    """
+    tasks = list(tasks)
+    if backend not in BACKENDS:
+        raise DamperCasadiError(f"backend {backend!r}; allowed: {', '.join(BACKENDS)}")
+    keys = [t.key for t in tasks]
+    if len(set(keys)) != len(keys):
+        raise DamperCasadiError("task keys must be unique")
+    done: dict[str, dict] = {}
+
+    def finish(row):
+        done[row["key"]] = row
+        if on_row is not None:
+            on_row(row)
+
+    if not tasks:
+        return []
+    if backend == "serial":
+        for t in tasks:
+            finish(fn(t))
+    elif backend == "processes":
+        _run_processes(tasks, workers, finish, fn)
+    else:
+        _run_dask(tasks, workers, dask_address, finish, fn)
+    return [done[k] for k in keys]
+
+
+def _run_processes(tasks, workers, finish, fn) -> None:
+    import concurrent.futures as cf
+    import multiprocessing as mp
+
+    n = min(workers or os.cpu_count() or 1, len(tasks))
+    # spawn: a fresh interpreter per worker (CasADi and threads do not survive fork safely)
+    with cf.ProcessPoolExecutor(max_workers=n, mp_context=mp.get_context("spawn")) as ex:
+        futs = {ex.submit(fn, t): t for t in tasks}
+        for f in cf.as_completed(futs):
+            t = futs[f]
+            try:
+                finish(f.result())
+            except cf.process.BrokenProcessPool as e:
+                finish(_failed_row(t, "worker_died", f"a worker process died ({e}); re-run with --resume"))
+            except Exception as e:
+                finish(_failed_row(t, "error", f"{type(e).__name__}: {e}"))
+
+
+def _run_dask(tasks, workers, address, finish, fn) -> None:
+    try:
+        from distributed import Client, LocalCluster, as_completed
+    except ImportError:
+        raise DamperCasadiError("the Dask backend needs dask.distributed: pip install 'damper-casadi[dask]'") from None
+    cluster = None
+    if address in (None, "local"):
+        n = min(workers or os.cpu_count() or 1, len(tasks))
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
+                               silence_logs=40)
+        client = Client(cluster)
+    else:
+        try:
+            client = Client(address, timeout=10)
+        except (OSError, TimeoutError) as e:
+            raise DamperCasadiError(f"cannot reach the Dask scheduler at {address}: {e}") from None
+    try:
+        futs = {client.submit(fn, t, key=f"damper-casadi-{t.key}-{os.getpid()}-{time.time_ns()}", pure=False): t
+                for t in tasks}
+        for f in as_completed(list(futs)):
+            t = futs[f]
+            try:
+                finish(f.result())
+            except Exception as e:  # KilledWorker after Dask's retries, or a lost connection
+                status = "worker_died" if type(e).__name__ == "KilledWorker" else "error"
+                finish(_failed_row(t, status, f"{type(e).__name__}: {e}"))
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()

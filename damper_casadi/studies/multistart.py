@@ -1,0 +1,274 @@
+"""Multi-start: Sobol starting points inside the bounds, each solved, local optima clustered.
+
+The thesis found that "local minima are abundant" and restarted lsqnonlin by hand (Tables
+5.1-5.5). Here the starts are a scrambled Sobol sequence in the box of the free parameters'
+bounds (reproducible for a seed); two converged solves belong to the same local optimum when
+their parameters, normalised by the bounds' widths, agree within :data:`SAME_OPTIMUM` (max
+norm). Each optimum is reported with how many starts reached it (its basin count).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from damper_casadi.errors import DamperCasadiError
+from damper_casadi.studies.batch import ProblemRecipe, _timed_row, row_objective
+
+SAME_OPTIMUM = 2e-3
+#: two optima whose objectives agree this closely (relative) and whose midpoint is no higher
+#: are one optimum along a flat valley: e.g. a knee damper with c1 = c2, whose knee velocity
+#: then has no effect on anything
+SAME_OBJECTIVE = 1e-7
+
+
+def sobol_starts(free, n: int, seed: int = 0) -> list[dict]:
+    """``n`` starting points (SI) inside the bounds of ``free`` (FreeParameter)."""
+    import warnings
+
+    import scipy.stats.qmc as qmc
+
+    if n < 1:
+        raise DamperCasadiError(f"--starts must be at least 1, got {n}")
+    lo = np.array([f.lower for f in free], float)
+    hi = np.array([f.upper for f in free], float)
+    bad = [f.name for f, a, b in zip(free, lo, hi) if not (math.isfinite(a) and math.isfinite(b))]
+    if bad:
+        raise DamperCasadiError(f"multi-start needs finite bounds; {', '.join(bad)} has an infinite bound")
+    eng = qmc.Sobol(d=len(free), scramble=True, seed=seed)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # "balance properties" for n not a power of two
+        u = eng.random(n)
+    x = lo + u * (hi - lo)
+    return [{f.name: float(v) for f, v in zip(free, row)} for row in x]
+
+
+def cluster(rows: list[dict], free, objective=None) -> list[dict]:
+    """Distinct local optima among successful rows, best first, with basin counts.
+
+    ``objective(params) -> ||dW||`` (optional) merges optima joined by a flat valley (equal
+    objectives within :data:`SAME_OBJECTIVE`, the midpoint no higher)."""
+    lo = np.array([f.lower for f in free], float)
+    width = np.array([f.upper - f.lower for f in free], float)
+    width[width <= 0] = 1.0
+    names = [f.name for f in free]
+    ok = sorted((r for r in rows if r.get("success")),
+                key=lambda r: r.get("objective_sense", 1) * r["objective_dW_N"])  # best first, min or max
+    optima: list[dict] = []
+    for r in ok:
+        u = (np.array([r["params"][n] for n in names]) - lo) / width
+        for o in optima:
+            if np.max(np.abs(u - o["_u"])) < SAME_OPTIMUM:
+                o["count"] += 1
+                break
+        else:
+            optima.append({"objective_dW_N": r["objective_dW_N"], "params": dict(r["params"]), "count": 1, "_u": u,
+                           "objective_sense": r.get("objective_sense", 1)})
+    if objective is not None:
+        merged: list[dict] = []
+        for o in optima:
+            for m in merged:
+                if flat_between(m, o, objective):
+                    m["count"] += o["count"]
+                    break
+            else:
+                merged.append(o)
+        optima = merged
+    for o in optima:
+        o.pop("_u")
+    return optima
+
+
+def flat_between(a: dict, b: dict, objective) -> bool:
+    """Equal objectives and a midpoint no higher: the same optimum along a flat valley."""
+    fa, fb = a["objective_dW_N"], b["objective_dW_N"]
+    if abs(fa - fb) > SAME_OBJECTIVE * max(abs(fa), abs(fb)):
+        return False
+    mid = {k: 0.5 * (a["params"][k] + b["params"][k]) for k in a["params"]}
+    try:
+        fm = objective(mid)
+    except DamperCasadiError:
+        return False
+    sense = a.get("objective_sense", 1)  # a term to maximise: the midpoint no lower
+    return sense * fm <= max(sense * fa, sense * fb) + SAME_OBJECTIVE * max(abs(fa), abs(fb))
+
+
+@dataclass
+class MultiStartResult:
+    """Local optima with basin counts, the best, and the solve from the problem's own start."""
+
+    problem: str
+    seed: int
+    free: tuple = field(default=(), repr=False)       # the FreeParameters (bounds)
+    initial_reaches_best: bool = False
+    starts: list = field(default_factory=list)        # one row per start
+    optima: list = field(default_factory=list)
+    from_initial: dict = field(default_factory=dict)
+
+    @property
+    def best(self) -> dict | None:
+        return self.optima[0] if self.optima else None
+
+    @property
+    def failed(self) -> int:
+        return sum(1 for r in self.starts if not r.get("success"))
+
+    def to_dict(self) -> dict:
+        b = self.best
+        return {
+            "problem": self.problem, "seed": self.seed, "n_starts": len(self.starts), "failed": self.failed,
+            "failed_by_status": self.failures(),
+            "best": {"objective_dW_N": b["objective_dW_N"], "params": b["params"]} if b else None,
+            "optima": self.optima,
+            "from_initial": {k: self.from_initial.get(k) for k in ("objective_dW_N", "params", "status")},
+            "from_initial_reaches_best": self.initial_reaches_best,
+            "starts": [{k: r.get(k) for k in ("initial_params", "params", "objective_dW_N", "status", "iterations",
+                                              "wall_s", "error")} for r in self.starts],
+        }
+
+    def failures(self) -> dict:
+        """Ipopt status (or error) -> how many starts ended so; an optimum is only counted from
+        a start that reached Solve_Succeeded (``Solved_To_Acceptable_Level`` is not a converged
+        point)."""
+        out: dict = {}
+        for r in self.starts:
+            if not r.get("success"):
+                out[r.get("status", "unknown")] = out.get(r.get("status", "unknown"), 0) + 1
+        return out
+
+    def format_table(self) -> str:
+        why = ", ".join(f"{v} {k}" for k, v in sorted(self.failures().items()))
+        lines = [f"{self.problem}: {len(self.starts)} Sobol starts (seed {self.seed}), {len(self.optima)} distinct "
+                 f"local optima, {self.failed} failed" + (f" ({why}; only Solve_Succeeded starts count as optima)"
+                                                          if why else "")]
+        for i, o in enumerate(self.optima, 1):
+            params = ", ".join(f"{k}={v:.5g}" for k, v in o["params"].items())
+            lines.append(f"  {i:>2}. ||dW|| = {o['objective_dW_N']:.8g} N   reached by {o['count']:>3}   {params}")
+        fi = self.from_initial
+        if fi:
+            params = ", ".join(f"{k}={v:.5g}" for k, v in (fi.get("params") or {}).items())
+            same = ""
+            if self.best and fi.get("success"):
+                same = "  (the best optimum)" if self.initial_reaches_best else "  (NOT the best optimum)"
+            lines.append(f"  from the problem's own start: ||dW|| = {fi.get('objective_dW_N', float('nan')):.8g} N "
+                         f"[{fi.get('status')}]  {params}{same}")
+        return "\n".join(lines)
+
+
+def _same(a: dict, b: dict, free, objective=None) -> bool:
+    close = all(abs(a["params"][f.name] - b["params"][f.name]) / ((f.upper - f.lower) or 1.0) < SAME_OPTIMUM
+                for f in free)
+    return close or (objective is not None and flat_between(a, b, objective))
+
+
+def reaches_best(result: MultiStartResult, row: dict, objective=None) -> bool:
+    """Whether a solve's optimum is the multi-start's best (the same parameters within
+    :data:`SAME_OPTIMUM`, or joined to it by a flat valley of ``objective``)."""
+    return bool(result.best and row.get("success") and _same(row, result.best, result.free, objective))
+
+
+def multistart(recipe, n: int, seed: int = 0, backend: str | None = None, workers: int | None = None,
+               dask_address: str | None = None, progress=None) -> MultiStartResult:
+    """Solve a problem from ``n`` scrambled-Sobol starts inside its bounds and from its own start;
+    distinct local optima with their basin counts.
+
+    Parameters
+    ----------
+    recipe : ProblemRecipe or FitProblem
+        A recipe (picklable: solved on ``backend``) or an already built problem (solved serially
+        in this process).
+    n, seed : int
+        Number of starts and the Sobol sequence's seed.
+    backend : {"processes", "serial", "dask"}, optional
+        Default "processes" for a recipe; a FitProblem is always solved serially.
+    workers, dask_address
+        Processes to use, or the Dask scheduler's address.
+    progress : callable, optional
+        Called with one line per finished start.
+
+    Returns
+    -------
+    MultiStartResult
+    """
+    from damper_casadi.fit.problem import FitProblem
+    from damper_casadi.studies.batch import Task, run_tasks
+
+    if isinstance(recipe, FitProblem):
+        if backend not in (None, "serial"):
+            raise DamperCasadiError(f"backend = {backend!r}: a built FitProblem is solved serially in this "
+                                  "process; give a ProblemRecipe to solve on processes or Dask")
+        return multistart_problem(recipe, n, seed, progress)
+    backend = backend or "processes"
+    prob = recipe.build()
+    free = prob.free
+    starts = sobol_starts(free, n, seed)
+    if backend != "serial":
+        # the compiled libraries are built here once, into the build cache the workers load from
+        # (otherwise every worker compiles the same library on a cold cache)
+        prob.transcribe()
+    tasks = [Task("initial", recipe)]
+    tasks += [Task(f"start_{i:03d}", recipe.with_starts(s)) for i, s in enumerate(starts)]
+    count = [0]
+
+    def on_row(row):
+        count[0] += 1
+        if progress is not None:
+            progress(f"[{count[0]}/{len(tasks)}] {row['key']}: {row['status']}, {row_objective(row, 8)}")
+
+    rows = run_tasks(tasks, backend=backend, workers=workers, dask_address=dask_address, on_row=on_row)
+    return _result(prob, seed, rows)
+
+
+def _result(prob, seed, rows) -> MultiStartResult:
+    def objective(params):
+        return prob.objective(params)
+
+    res = MultiStartResult(prob.name, seed, free=tuple(prob.free), starts=rows[1:],
+                           optima=cluster(rows[1:], prob.free, objective), from_initial=rows[0])
+    res.initial_reaches_best = reaches_best(res, rows[0], objective)
+    return res
+
+
+def multistart_problem(problem, n: int, seed: int = 0, progress=None) -> MultiStartResult:
+    """:func:`multistart` of an already built FitProblem, serially in this process."""
+    import dataclasses
+
+    from damper_casadi.studies.batch import _row_of
+    from damper_casadi.fit.problem import FreeParameter
+
+    starts = sobol_starts(problem.free, n, seed)
+    rows = []
+    for i, s in enumerate([None] + starts):
+        p = problem if s is None else dataclasses.replace(
+            problem, free=tuple(FreeParameter(f.name, f.lower, f.upper, s[f.name]) for f in problem.free))
+        row = _row_of("initial" if s is None else f"start_{i - 1:03d}", p)
+        rows.append(row)
+        if progress is not None:
+            progress(f"[{i + 1}/{n + 1}] {row['key']}: {row['status']}, {row_objective(row, 8)}")
+    return _result(problem, seed, rows)
+
+
+@dataclass(frozen=True)
+class MultiStartTask:
+    """A task solved from ``starts`` Sobol points (in one worker); its row holds the best optimum."""
+
+    key: str
+    recipe: ProblemRecipe
+    echo: tuple = ()
+    starts: int = 8
+    seed: int = 0
+
+
+def solve_multistart_task(task: MultiStartTask) -> dict:
+    def work():
+        ms = multistart_problem(task.recipe.build(), task.starts, task.seed)
+        best = ms.best
+        return {"success": best is not None, "status": "Solve_Succeeded" if best else "all_starts_failed",
+                "objective_dW_N": best["objective_dW_N"] if best else float("nan"),
+                "params": dict(best["params"]) if best else {}, "initial_params": {},
+                "iterations": sum(int(r.get("iterations", 0)) for r in ms.starts), "optima": len(ms.optima),
+                "error": ""}
+
+    return _timed_row(task.key, dict(task.echo), work)

@@ -1,0 +1,424 @@
+"""Pareto fronts between two objective terms, by epsilon constraints.
+
+Given a problem (its model, free parameters, lap and road) and two terms A and B:
+
+1. the two ends: A alone and B alone;
+2. ``points - 2`` interior points: A optimised with B held at ``epsilon`` (``B <= eps`` for
+   a term to minimise, ``B >= eps`` for one to maximise), the epsilons evenly spaced
+   between B at A's optimum and B's own optimum.
+
+Epsilon constraints rather than weighted sums: a weighted sum only reaches the convex
+hull of the front, so a front with a dent has points no weighting finds; an epsilon
+constraint reaches every point, and it gives points evenly spaced in B, where weights
+crowd them. Each interior point is warm-started from its neighbour: the points are solved
+in two chains, one from each end towards the middle, a chain's next point starting from
+its last optimum; the two chains run side by side on the sweep backends (two workers), or
+one after the other with ``serial``.
+
+Each finished point is appended to ``rows.jsonl`` in the output folder, with a key that
+hashes the whole definition (problem file contents, terms, points, lap options, package
+version); ``resume`` re-solves only what is missing, failed or stale. Points that failed
+or that another point dominates are marked in the table, never dropped.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+from damper_casadi.errors import DamperCasadiError
+
+
+#: passes that re-solve dominated points from the points that dominate them
+MAX_RETRY_ROUNDS = 3
+
+
+def _term_desc(kind: str) -> tuple:
+    return (("kind", kind),)
+
+
+@dataclass(frozen=True)
+class ParetoSpec:
+    """A trade-off front between two objective terms of one problem.
+
+    Parameters
+    ----------
+    problem : str
+        A bundled problem name or a problem file.
+    objectives : tuple of two str
+        Two term kinds (``("grip", "comfort")``).
+    points : int
+        Points on the front, the two ends included (3 to 200).
+    quick : bool
+        The problem's short lap.
+    lap_file : str, optional
+        A lap CSV replacing the problem's lap.
+    """
+
+    problem: str
+    objectives: tuple  # two term kinds
+    points: int = 7
+    quick: bool = False
+    lap_file: str | None = None
+
+    def __post_init__(self) -> None:
+        from damper_casadi.fit.objectives import TERM_KINDS
+
+        if len(self.objectives) != 2:
+            raise DamperCasadiError(f"--objectives: give two terms, e.g. grip,comfort (got {len(self.objectives)}: "
+                                    f"{','.join(self.objectives)})")
+        if self.objectives[0] == self.objectives[1]:
+            raise DamperCasadiError(f"--objectives: the two terms are the same ({self.objectives[0]})")
+        for k in self.objectives:
+            if k not in TERM_KINDS or k in ("sum_of_squares",):
+                allowed = sorted(set(TERM_KINDS) - {"sum_of_squares"})
+                raise DamperCasadiError(f"--objectives: unknown term '{k}'; allowed: {', '.join(allowed)}")
+        if not (isinstance(self.points, int) and 3 <= self.points <= 200):
+            raise DamperCasadiError(f"--points {self.points}: give 3 to 200 points (the two ends and the middle)")
+
+    def definition_hash(self) -> str:
+        from damper_casadi._version import __version__
+        from damper_casadi.fit.problem_file import problem_path
+
+        text = problem_path(self.problem).read_text()
+        lap = Path(self.lap_file).read_bytes() if self.lap_file else b""
+        h = hashlib.sha256()
+        for part in (text.encode(), lap, repr((self.objectives, self.points, self.quick)).encode(),
+                     __version__.encode()):
+            h.update(part)
+            h.update(b"\0")
+        return h.hexdigest()[:16]
+
+
+def _recipe(spec: ParetoSpec, optimise: str, bound: tuple | None, starts: dict | None):
+    from damper_casadi.studies.batch import ProblemRecipe
+
+    rb = ()
+    if bound is not None:
+        rb = ((_term_desc(bound[0]), bound[1], bound[2]),)
+    # a start from a neighbour's optimum is already good: an interior-point method started with
+    # the default barrier and bound push would first walk away from it (and, on these
+    # multi-modal fronts, into another basin)
+    warm = (("mu_strategy", "monotone"), ("mu_init", 1e-6), ("bound_push", 1e-6), ("bound_frac", 1e-6)) \
+        if starts else ()
+    r = ProblemRecipe(problem=spec.problem, lap_file=spec.lap_file, quick=spec.quick,
+                      objective=(_term_desc(optimise),), term_bounds=rb, ipopt_options=warm)
+    return r.with_starts(starts) if starts else r
+
+
+def _solve_row(spec: ParetoSpec, key: str, optimise: str, bound, starts) -> dict:
+    """One point, solved in this process (a row, never raising for a bad point)."""
+    from damper_casadi.studies.batch import Task, solve_task
+
+    return solve_task(Task(key, _recipe(spec, optimise, bound, starts)))
+
+
+@dataclass(frozen=True)
+class ParetoTask:
+    """One point of the front for a worker (picklable)."""
+
+    key: str
+    spec: ParetoSpec
+    optimise: str
+    bound: tuple | None
+    starts: dict | None
+    echo: tuple = ()
+
+
+def solve_point(task: ParetoTask) -> dict:
+    """Worker entry: one point -> its row."""
+    return _solve_row(task.spec, task.key, task.optimise, task.bound, task.starts)
+
+
+def _values(row: dict, spec: ParetoSpec, problem_terms) -> tuple[float, float]:
+    a, b = spec.objectives
+    t = row.get("terms") or {}
+    la, lb = problem_terms
+    return float(t.get(la, math.nan)), float(t.get(lb, math.nan))
+
+
+def run_pareto(spec: ParetoSpec, out_dir, backend: str = "processes", workers: int | None = None,
+               dask_address: str | None = None, resume: bool = False, progress=None) -> dict:
+    """Compute the front by epsilon constraints; write ``pareto.csv``, ``pareto.json`` and ``pareto.png``.
+
+    Parameters
+    ----------
+    spec : ParetoSpec
+    out_dir : str or Path
+        The output folder (with its ``rows.jsonl`` journal).
+    backend : {"processes", "serial", "dask"}
+    workers : int, optional
+    dask_address : str, optional
+    resume : bool
+        Reuse the journal's rows of the same definition.
+    progress : callable, optional
+
+    Returns
+    -------
+    dict
+        The summary written to ``pareto.json`` (each point's terms, parameters, and whether it
+        is dominated or a duplicate of another)."""
+    from damper_casadi.studies import journal
+    from damper_casadi.fit.objectives import TERM_KINDS
+    from damper_casadi.fit.problem_file import build_problem, load_problem_spec
+
+    say = progress or (lambda m: None)
+    out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise DamperCasadiError(f"--out '{out}' exists and is not a directory")
+    pspec = load_problem_spec(spec.problem)  # fails early on a bad problem
+    a_kind, b_kind = spec.objectives
+    ta, tb = TERM_KINDS[a_kind](), TERM_KINDS[b_kind]()
+    # build once here: a term that cannot be measured on this problem fails before any solve
+    import dataclasses
+
+    base = build_problem(pspec, lap_file=spec.lap_file, quick=spec.quick)
+    probe = dataclasses.replace(base, objective_terms=ta, objective_output=None, term_bounds=((tb, None, None),))
+    labels = (ta.label, tb.label)
+    units = (ta.unit, tb.unit)
+    sense = (1 if ta.sense == "min" else -1, 1 if tb.sense == "min" else -1)
+    free = [f.name for f in probe.free]
+    out.mkdir(parents=True, exist_ok=True)
+    jpath = out / "rows.jsonl"
+    digest = spec.definition_hash()
+    if jpath.exists() and not resume:
+        if journal.read_rows(jpath):
+            raise DamperCasadiError(f"'{out}' already holds a Pareto front ({jpath.name}); use --resume or another --out")
+    journal.repair(jpath)
+    have = {k: r for k, r in journal.read_rows(jpath).items() if r.get("definition") == digest} if resume else {}
+    stale = len(journal.read_rows(jpath)) - len(have) if resume else 0
+    if stale:
+        say(f"{stale} journal row(s) belong to another definition (problem, terms, points or lap changed): "
+            f"re-solving those points")
+
+    def record(row):
+        row["definition"] = digest
+        journal.append(jpath, row)
+        have[row["key"]] = row
+        va, vb = _values(row, spec, labels)
+        say(f"  {row['key']}: {row['status']}, {labels[0]} = {va:.6g} {units[0]}, {labels[1]} = {vb:.6g} {units[1]} "
+            f"({row.get('wall_s', float('nan')):.1f} s)")
+
+    def ok(key):
+        return key in have and have[key].get("success")
+
+    def run(jobs):
+        """Solve [(key, optimise, bound, starts)] side by side on the backend."""
+        jobs = [j for j in jobs if not ok(j[0])]
+        if not jobs:
+            return
+        tasks = [ParetoTask(key, spec, opt, bound, starts) for key, opt, bound, starts in jobs]
+        if backend == "serial" or len(tasks) == 1:
+            for t in tasks:
+                record(solve_point(t))
+            return
+        from damper_casadi.studies.batch import run_tasks
+
+        run_tasks(tasks, backend=backend, workers=workers, dask_address=dask_address, on_row=record,
+                  fn=solve_point)
+
+    say(f"pareto front of {spec.problem}: {labels[0]} against {labels[1]}, {spec.points} points; free "
+        f"{', '.join(free)}")
+    run([("end_a", a_kind, (b_kind, None, None), None), ("end_b", b_kind, (a_kind, None, None), None)])
+    ea, eb = have.get("end_a"), have.get("end_b")
+    if not (ea and ea.get("success") and eb and eb.get("success")):
+        bad = [k for k, r in (("end_a", ea), ("end_b", eb)) if not (r and r.get("success"))]
+        raise DamperCasadiError(f"pareto: the end point(s) {', '.join(bad)} did not converge "
+                                f"({'; '.join(str((have.get(k) or {}).get('status')) for k in bad)}); "
+                                f"no front without its ends (see {jpath})")
+    def solve_again(key, optimise_kind, bound, start, current, tol=0.0) -> bool:
+        """Point ``key`` solved again from the parameters ``start``; the new row is kept when it
+        beats ``current`` in the point's own term by more than ``tol``."""
+        i = 0 if optimise_kind == a_kind else 1
+        row = solve_point(ParetoTask(key, spec, optimise_kind, bound, start))
+        if row.get("success") and sense[i] * _values(row, spec, labels)[i] < sense[i] * current - tol:
+            record(row)
+            return True
+        return False
+
+    # the ends are final before the epsilon grid is laid between them: an end that the other
+    # end beats in its own term is a local optimum, solved again from the other end
+    for _round in range(MAX_RETRY_ROUNDS):
+        improved = False
+        for key, i, other in (("end_a", 0, "end_b"), ("end_b", 1, "end_a")):
+            vm, vt = _values(have[key], spec, labels)[i], _values(have[other], spec, labels)[i]
+            if not sense[i] * vt < sense[i] * vm - 1e-9 * max(abs(vm), 1e-300):
+                continue
+            say(f"  {key} is beaten in its own term by {other}: solving it again from there")
+            improved |= solve_again(key, spec.objectives[i], (spec.objectives[1 - i], None, None),
+                                    dict(have[other].get("params") or {}), vm)
+        if not improved:
+            break
+    ea, eb = have["end_a"], have["end_b"]
+    b_at_a = _values(ea, spec, labels)[1]
+    b_best = _values(eb, spec, labels)[1]
+    n_in = spec.points - 2
+    eps = [b_at_a + (b_best - b_at_a) * (k + 1) / (n_in + 1) for k in range(n_in)]
+
+    def bound_of(e):
+        return (b_kind, e, None) if sense[1] < 0 else (b_kind, None, e)
+
+    # two chains towards the middle, each point warm-started from its neighbour
+    left = list(range(0, (n_in + 1) // 2))
+    right = list(range(n_in - 1, (n_in + 1) // 2 - 1, -1))
+    prev_l, prev_r = ea, eb
+    for step in range(max(len(left), len(right))):
+        jobs = []
+        if step < len(left):
+            k = left[step]
+            jobs.append((f"eps_{k:03d}", a_kind, bound_of(eps[k]), prev_l.get("params") if prev_l else None))
+        if step < len(right):
+            k = right[step]
+            jobs.append((f"eps_{k:03d}", a_kind, bound_of(eps[k]), prev_r.get("params") if prev_r else None))
+        run(jobs)
+        if step < len(left):
+            r = have.get(f"eps_{left[step]:03d}")
+            prev_l = r if r and r.get("success") else prev_l
+        if step < len(right):
+            r = have.get(f"eps_{right[step]:03d}")
+            prev_r = r if r and r.get("success") else prev_r
+
+    keys = ["end_a"] + [f"eps_{k:03d}" for k in range(n_in)] + ["end_b"]
+    bounds = {"end_a": (b_kind, None, None), "end_b": (a_kind, None, None),
+              **{f"eps_{k:03d}": bound_of(eps[k]) for k in range(n_in)}}
+    optimise = {k: (b_kind if k == "end_b" else a_kind) for k in keys}
+
+    # a local optimum that another point dominates is re-solved from that point's parameters
+    # (the front's problems are multi-modal); the better of the two is kept, up to
+    # MAX_RETRY_ROUNDS passes
+    for _round in range(MAX_RETRY_ROUNDS):
+        rows = _rows(keys, have, eps, labels, free, spec)
+        mark_dominated(rows, labels, sense)
+        improved = False
+        for r in rows:
+            if not r["dominated"]:
+                continue
+            better = [q for q in rows if q["success"] and q is not r
+                      and sense[0] * q[labels[0]] <= sense[0] * r[labels[0]]
+                      and sense[1] * q[labels[1]] <= sense[1] * r[labels[1]]]
+            if not better:
+                continue
+            key = r["key"]
+            q = min(better, key=lambda q: sense[0] * q[labels[0]])
+            say(f"  {key} is dominated by {q['key']}: solving it again from there")
+            i = 0 if optimise[key] == a_kind else 1
+            improved |= solve_again(key, optimise[key], bounds[key], {n: q[n] for n in free}, r[labels[i]], 1e-12)
+        if not improved:
+            break
+
+    rows = _rows(keys, have, eps, labels, free, spec)
+    mark_dominated(rows, labels, sense)
+    mark_duplicates(rows, free)
+    return _write(out, spec, rows, labels, units, sense, free)
+
+
+def mark_duplicates(rows: list[dict], free, rtol: float = 1e-6) -> None:
+    """Set ``duplicate_of`` on each converged row whose design (every free parameter, to
+    ``rtol``) is an earlier converged row's: the same design is one point of the front, not
+    two (an epsilon constraint inactive at a neighbour's optimum gives it again)."""
+    seen = []
+    for r in rows:
+        r["duplicate_of"] = None
+        if not r["success"]:
+            continue
+        for q in seen:
+            if all(abs(r[n] - q[n]) <= rtol * max(abs(q[n]), abs(r[n]), 1e-300) for n in free):
+                r["duplicate_of"] = q["point"]
+                break
+        else:
+            seen.append(r)
+
+
+def _rows(keys, have, eps, labels, free, spec) -> list[dict]:
+    rows = []
+    for i, key in enumerate(keys):
+        r = have.get(key) or {"status": "missing", "success": False, "params": {}, "terms": {}}
+        va, vb = _values(r, spec, labels)
+        rows.append({"point": i, "key": key, "epsilon": None if key.startswith("end") else eps[i - 1],
+                     labels[0]: va, labels[1]: vb, **{n: r.get("params", {}).get(n, math.nan) for n in free},
+                     "status": r.get("status"), "success": bool(r.get("success")), "error": r.get("error", ""),
+                     "wall_s": r.get("wall_s")})
+    return rows
+
+
+def mark_dominated(rows: list[dict], labels, sense, rtol: float = 1e-6) -> None:
+    """Set ``dominated`` on each row: a converged point another converged point beats in both
+    terms (one strictly, beyond ``rtol``), or a failed one (``None``)."""
+    good = [r for r in rows if r["success"]]
+    for r in rows:
+        if not r["success"]:
+            r["dominated"] = None
+            continue
+        a, b = sense[0] * r[labels[0]], sense[1] * r[labels[1]]
+        r["dominated"] = False
+        for q in good:
+            if q is r:
+                continue
+            qa, qb = sense[0] * q[labels[0]], sense[1] * q[labels[1]]
+            ta, tb = rtol * max(abs(a), 1e-300), rtol * max(abs(b), 1e-300)
+            if qa <= a + ta and qb <= b + tb and (qa < a - ta or qb < b - tb):
+                r["dominated"] = True
+                break
+
+
+def _write(out: Path, spec, rows, labels, units, sense, free) -> dict:
+    import csv
+    import io
+
+    from damper_casadi.inputs.lap import write_atomic
+
+    head = ["point", "key", "epsilon", f"{labels[0]} [{units[0]}]", f"{labels[1]} [{units[1]}]",
+            *free, "status", "dominated", "duplicate_of", "error"]
+    buf = io.StringIO()
+    w = csv.writer(buf)
+    w.writerow(head)
+    for r in rows:
+        w.writerow([r["point"], r["key"], r["epsilon"], r[labels[0]], r[labels[1]], *[r[n] for n in free],
+                    r["status"], r["dominated"], r.get("duplicate_of"), r["error"]])
+    write_atomic(out / "pareto.csv", buf.getvalue())
+    converged = sum(1 for r in rows if r["success"])
+    summary = {"problem": spec.problem, "objectives": list(spec.objectives), "labels": list(labels),
+               "units": list(units), "senses": ["min" if s > 0 else "max" for s in sense],
+               "points": len(rows), "converged": converged,
+               "non_dominated": sum(1 for r in rows if r["success"] and not r["dominated"]
+                                    and r.get("duplicate_of") is None),
+               "distinct_designs": sum(1 for r in rows if r["success"] and r.get("duplicate_of") is None),
+               "quick": spec.quick, "rows": rows, "files": ["pareto.csv", "pareto.json", "pareto.png"],
+               "out": str(out)}
+    write_atomic(out / "pareto.json", json.dumps(summary, indent=2, default=float))
+    plot_front(rows, labels, units, free, out / "pareto.png", spec)
+    return summary
+
+
+def plot_front(rows, labels, units, free, path, spec) -> None:
+    from damper_casadi.plotting import _plt, save_figure
+
+    plt = _plt()
+    fig, (a, b) = plt.subplots(1, 2, figsize=(12, 4.8), constrained_layout=True)
+    ok = [r for r in rows if r["success"] and not r["dominated"] and r.get("duplicate_of") is None]
+    dom = [r for r in rows if r["success"] and r["dominated"]]
+    x = [r[labels[1]] for r in ok]
+    y = [r[labels[0]] for r in ok]
+    a.plot(x, y, "o-", color="C0", label="front")
+    if dom:
+        a.plot([r[labels[1]] for r in dom], [r[labels[0]] for r in dom], "x", color="C3", ms=9, label="dominated")
+    for r in ok:
+        a.annotate(str(r["point"]), (r[labels[1]], r[labels[0]]), textcoords="offset points", xytext=(4, 4),
+                   fontsize=7)
+    failed = [r for r in rows if not r["success"]]
+    title = f"{spec.problem}: {labels[0]} against {labels[1]}"
+    if failed:
+        title += f" ({len(failed)} point(s) failed: {', '.join(r['key'] for r in failed)})"
+    a.set(xlabel=f"{labels[1]} [{units[1]}]", ylabel=f"{labels[0]} [{units[0]}]", title=title)
+    a.grid(alpha=0.3)
+    a.legend(fontsize=8)
+    for n in free:
+        b.plot(x, [r[n] for r in ok], "o-", ms=4, label=n)
+    b.set(xlabel=f"{labels[1]} [{units[1]}]", ylabel="parameter value [SI]", title="the parameters along the front")
+    b.grid(alpha=0.3)
+    b.legend(fontsize=8, ncol=2)
+    save_figure(fig, path)
+    plt.close(fig)  # written, not returned: free it
