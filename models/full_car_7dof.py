@@ -16,8 +16,10 @@ positive roll lifts the left side, positive pitch lowers the nose (as in the the
 
 Inputs: road heights at each tyre, lateral ``ay`` (to the left) and longitudinal ``ax``
 (forward) acceleration, and vertical acceleration ``az``. The roll and pitch moments are
-``-m_total*h*ay`` and ``-m_total*h*ax`` (the thesis's weight times CG height); ``az`` acts
-as an extra ``-Mb*az`` on the body.
+``m_total*h*ay`` and ``-m_total*h*ax`` (the thesis's weight times CG height), the moments of
+the inertial force ``-m_total*a`` at the CG: a left turn (``ay > 0``) rolls the body right side
+down and loads the outside (right) tyres; braking (``ax < 0``) pitches the nose down and loads
+the front. ``az`` acts as an extra ``-Mb*az`` on the body.
 """
 
 from __future__ import annotations
@@ -160,7 +162,7 @@ def build(
         elements.append(Spring("arb_f", roll, (wheels["lf"] - wheels["rf"]) / s["tf"], s["karb_f"], angular=True))
         elements.append(Spring("arb_r", roll, (wheels["lr"] - wheels["rr"]) / s["tr"], s["karb_r"], angular=True))
     m_total = s["Mb"] + 2 * s["mf"] + 2 * s["mr"]
-    elements.append(Moment("roll_moment", roll, -m_total * s["h"] * ay.symbol))
+    elements.append(Moment("roll_moment", roll, m_total * s["h"] * ay.symbol))
     elements.append(Moment("pitch_moment", pitch, -m_total * s["h"] * ax.symbol))
     elements.append(Force("heave_load", Z, -s["Mb"] * az.symbol))
     F_left = tyres["lf"].load() + tyres["lr"].load()

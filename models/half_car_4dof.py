@@ -14,7 +14,7 @@ wheel mass, spring, damper, inerter and tyre are twice a corner's::
         |                                               |
    ///////  road_l                                 ///////  road_r
 
-State order (Eq. 4.7): ``Z, z1, z2, roll``. The roll moment is ``T = -m_total*h*ay``
+State order (Eq. 4.7): ``Z, z1, z2, roll``. The roll moment is ``T = m_total*h*ay``
 (``m_total = Mb + 2 m1 + 2 m2``, the thesis's weight times CG height). Note: the
 thesis's 4DOF code measures roll positive *right* side up (its K(1,4) is
 ``2 kl Ll - 2 kr Lr``), opposite to its 7DOF code; here every model lifts the left side
@@ -118,7 +118,7 @@ def build(
             elements.append(Inerter(f"inerter_{side}", corner, wheel, 2 * b))
         elements.append(Tyre(f"tyre_{side}", wheel, road.symbol, 2 * kt, width))
     m_total = Mb + 2 * m1 + 2 * m2
-    elements.append(Moment("roll_moment", roll, -m_total * h * ay.symbol))
+    elements.append(Moment("roll_moment", roll, m_total * h * ay.symbol))
     tl = [e for e in elements if isinstance(e, Tyre)]
     outputs = (
         Output("F_left", tl[0].load(), "N", "left tyre load"),

@@ -12,8 +12,8 @@ ground at ``y = +L`` (left) and ``y = -L`` (right)::
      ///////                               ///////
 
 ``M = diag(Mb + 4b, Ixx + 4bL^2)``, ``C = diag(4c, 4cL^2)``, ``K = diag(4k, 4kL^2)`` and
-the roll moment is ``T = -Mb*h*ay`` (lateral acceleration ``ay`` to the left rolls the
-body right-side down).
+the roll moment is ``T = Mb*h*ay`` (lateral acceleration ``ay`` to the left, a left turn,
+rolls the body right side down: the outside side carries the load).
 """
 
 from __future__ import annotations
@@ -96,7 +96,7 @@ def build(damper: str = "linear", inerters: bool = True, exact_angles: bool = Fa
             elements.append(Inerter(f"inerter_{side}", corner, 0, 2 * b))
             load = load - 2 * b * accel(corner.z, (Z, roll))
         outputs.append(Output(f"F_{side}", load, "N", f"ground load under the {side} side"))
-    elements.append(Moment("roll_moment", roll, -Mb * h * ay.symbol))
+    elements.append(Moment("roll_moment", roll, Mb * h * ay.symbol))
     outputs.append(
         Output("dW", outputs[1].expr - outputs[0].expr, "N", "lateral load transfer F_right - F_left")
     )

@@ -40,8 +40,8 @@ def test_roll_model_matches_eq_4_4_with_inerters():
     assert _zero(lm.M - sp.Matrix([[Mb + 4 * b, 0], [0, 4 * b * L**2 + Ixx]]))
     assert _zero(lm.C - sp.Matrix([[4 * c, 0], [0, 4 * c * L**2]]))
     assert _zero(lm.K - sp.Matrix([[4 * k, 0], [0, 4 * k * L**2]]))
-    # f = (0, T(t)) with T = -Mb*h*ay
-    assert _zero(lm.B - sp.Matrix([[0], [-Mb * h]]))
+    # f = (0, T(t)) with T = Mb*h*ay: a left turn (ay > 0) rolls the body right side down
+    assert _zero(lm.B - sp.Matrix([[0], [Mb * h]]))
 
 
 def test_half_car_matches_eq_4_6():

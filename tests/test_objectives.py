@@ -217,12 +217,15 @@ def test_grip_capacity_at_the_thesis_static_loads():
 
 # --- thesis problems: the same optima ------------------------------------------------------
 
-#: the quick-lap optima of the bundled problems before objective terms existed (ce04b4a)
+#: the quick-lap optima of the bundled problems before objective terms existed (ce04b4a), re-measured
+#: after the roll moment's sign was corrected (#26: a left turn now loads the outside tyres; the
+#: roads differ left and right, so the lap's ||dW|| is not symmetric in that sign; roll2_linear,
+#: driven by a_y alone, keeps its value)
 BEFORE = {
     "roll2_linear": (21757.354756848414, {"c": 10000.0}),
-    "half4_linear": (12421.172838550056, {"c": 1207.2644475596535}),
-    "full7_linear": (11331.532865473915, {"cf": 3000.0, "cr": 1233.6356119410189}),
-    "full7_knee4": (11272.364020567175, {"c1f": 3000.0, "c2f": 3000.0, "c1r": 3000.0, "c2r": 127.03249452656408}),
+    "half4_linear": (12327.458149442411, {"c": 1315.556288755515}),
+    "full7_linear": (11020.176327731422, {"cf": 3000.0, "cr": 2223.8633503007823}),
+    "full7_knee4": (11011.893195332548, {"c1f": 3000.0, "c2f": 3000.0, "c1r": 1000.9662637776213, "c2r": 3000.0}),
 }
 
 

@@ -34,6 +34,8 @@ from damper_casadi.errors import DamperCasadiError
 
 #: passes that re-solve dominated points from the points that dominate them
 MAX_RETRY_ROUNDS = 3
+#: two points whose terms agree within this relative tolerance are equal in that term (dominance)
+DOMINANCE_RTOL = 1e-6
 
 
 def _term_desc(kind: str) -> tuple:
@@ -196,20 +198,28 @@ def run_pareto(spec: ParetoSpec, out_dir, backend: str = "processes", workers: i
 
     def record(row):
         row["definition"] = digest
+        if row["key"] in bound_of_job and "bound" not in row:
+            row["bound"] = bound_of_job[row["key"]]
         journal.append(jpath, row)
         have[row["key"]] = row
         va, vb = _values(row, spec, labels)
         say(f"  {row['key']}: {row['status']}, {labels[0]} = {va:.6g} {units[0]}, {labels[1]} = {vb:.6g} {units[1]} "
             f"({row.get('wall_s', float('nan')):.1f} s)")
 
-    def ok(key):
-        return key in have and have[key].get("success")
+    def ok(key, bound=None):
+        """A converged row for ``key`` (an interior point: solved under this ``bound``, not under
+        an epsilon of an earlier grid)."""
+        r = have.get(key)
+        return bool(r and r.get("success")) and (bound is None or r.get("bound") == list(bound))
+
+    bound_of_job: dict = {}
 
     def run(jobs):
         """Solve [(key, optimise, bound, starts)] side by side on the backend."""
-        jobs = [j for j in jobs if not ok(j[0])]
+        jobs = [j for j in jobs if not ok(j[0], j[2] if j[0].startswith("eps_") else None)]
         if not jobs:
             return
+        bound_of_job.update({j[0]: list(j[2]) for j in jobs})
         tasks = [ParetoTask(key, spec, opt, bound, starts) for key, opt, bound, starts in jobs]
         if backend == "serial" or len(tasks) == 1:
             for t in tasks:
@@ -239,75 +249,116 @@ def run_pareto(spec: ParetoSpec, out_dir, backend: str = "processes", workers: i
             return True
         return False
 
-    # the ends are final before the epsilon grid is laid between them: an end that the other
-    # end beats in its own term is a local optimum, solved again from the other end
+    # the ends are final before the epsilon grid is laid between them: each end is also solved
+    # from the other end's optimum (the problems are multi-modal: the grip end of the quick
+    # grip/comfort front is 0.27 % better from there), and again while the other end beats it in
+    # its own term (a local optimum)
     for _round in range(MAX_RETRY_ROUNDS):
         improved = False
         for key, i, other in (("end_a", 0, "end_b"), ("end_b", 1, "end_a")):
             vm, vt = _values(have[key], spec, labels)[i], _values(have[other], spec, labels)[i]
-            if not sense[i] * vt < sense[i] * vm - 1e-9 * max(abs(vm), 1e-300):
+            beaten = sense[i] * vt < sense[i] * vm - 1e-9 * max(abs(vm), 1e-300)
+            if not beaten and (_round or have[key].get("tried_from_other")):
                 continue
-            say(f"  {key} is beaten in its own term by {other}: solving it again from there")
+            have[key]["tried_from_other"] = True
+            say(f"  {key} is beaten in its own term by {other}: solving it again from there" if beaten else
+                f"  {key} solved again from {other}'s optimum (another basin?)")
             improved |= solve_again(key, spec.objectives[i], (spec.objectives[1 - i], None, None),
                                     dict(have[other].get("params") or {}), vm)
         if not improved:
             break
-    ea, eb = have["end_a"], have["end_b"]
-    b_at_a = _values(ea, spec, labels)[1]
-    b_best = _values(eb, spec, labels)[1]
-    n_in = spec.points - 2
-    eps = [b_at_a + (b_best - b_at_a) * (k + 1) / (n_in + 1) for k in range(n_in)]
+    def lexicographic(key, i, start) -> bool:
+        """End ``key`` (the optimum of term ``i``) made lexicographic: the other term optimised,
+        from the parameters ``start``, among the designs within half the dominance tolerance of
+        the end's own optimum; kept when the other term improves. A flat optimum (grip with a
+        damper on its bound) leaves the other term free to improve at no cost, and an end that
+        did not take it would be dominated by its own neighbour on the front."""
+        v = _values(have[key], spec, labels)
+        tol = 0.5 * DOMINANCE_RTOL * max(abs(v[i]), 1e-300)
+        lim = v[i] + sense[i] * tol
+        bound = (spec.objectives[i], None, lim) if sense[i] > 0 else (spec.objectives[i], lim, None)
+        row = solve_point(ParetoTask(key, spec, spec.objectives[1 - i], bound, dict(start or {})))
+        if not row.get("success"):
+            return False
+        w = _values(row, spec, labels)
+        # within the dominance tolerance of the end's own optimum (the bound holds to Ipopt's tolerance)
+        if not (sense[1 - i] * w[1 - i] < sense[1 - i] * v[1 - i] and sense[i] * w[i] <= sense[i] * v[i] + 1.9 * tol):
+            return False
+        row["lexicographic"] = True
+        record(row)
+        say(f"  {key}: {labels[1 - i]} improved to {w[1 - i]:.6g} at the same {labels[i]} (a flat optimum)")
+        return True
 
-    def bound_of(e):
-        return (b_kind, e, None) if sense[1] < 0 else (b_kind, None, e)
+    for key, i in (("end_a", 0), ("end_b", 1)):
+        if not have[key].get("lexicographic"):  # else a resumed front: done before
+            lexicographic(key, i, have[key].get("params"))
+    # the epsilon grid is laid between the ends; where solving the front moves an end (a point
+    # between beat it in its own term: the end was a local optimum), the grid is laid again
+    # between the final ends and its points solved again (at most MAX_RETRY_ROUNDS times)
+    for _relay in range(MAX_RETRY_ROUNDS):
+        ea, eb = have["end_a"], have["end_b"]
+        ends_at_grid = [_values(have[k], spec, labels) for k in ("end_a", "end_b")]
+        b_at_a = _values(ea, spec, labels)[1]
+        b_best = _values(eb, spec, labels)[1]
+        n_in = spec.points - 2
+        eps = [b_at_a + (b_best - b_at_a) * (k + 1) / (n_in + 1) for k in range(n_in)]
 
-    # two chains towards the middle, each point warm-started from its neighbour
-    left = list(range(0, (n_in + 1) // 2))
-    right = list(range(n_in - 1, (n_in + 1) // 2 - 1, -1))
-    prev_l, prev_r = ea, eb
-    for step in range(max(len(left), len(right))):
-        jobs = []
-        if step < len(left):
-            k = left[step]
-            jobs.append((f"eps_{k:03d}", a_kind, bound_of(eps[k]), prev_l.get("params") if prev_l else None))
-        if step < len(right):
-            k = right[step]
-            jobs.append((f"eps_{k:03d}", a_kind, bound_of(eps[k]), prev_r.get("params") if prev_r else None))
-        run(jobs)
-        if step < len(left):
-            r = have.get(f"eps_{left[step]:03d}")
-            prev_l = r if r and r.get("success") else prev_l
-        if step < len(right):
-            r = have.get(f"eps_{right[step]:03d}")
-            prev_r = r if r and r.get("success") else prev_r
+        def bound_of(e):
+            return (b_kind, e, None) if sense[1] < 0 else (b_kind, None, e)
 
-    keys = ["end_a"] + [f"eps_{k:03d}" for k in range(n_in)] + ["end_b"]
-    bounds = {"end_a": (b_kind, None, None), "end_b": (a_kind, None, None),
-              **{f"eps_{k:03d}": bound_of(eps[k]) for k in range(n_in)}}
-    optimise = {k: (b_kind if k == "end_b" else a_kind) for k in keys}
+        # two chains towards the middle, each point warm-started from its neighbour
+        left = list(range(0, (n_in + 1) // 2))
+        right = list(range(n_in - 1, (n_in + 1) // 2 - 1, -1))
+        prev_l, prev_r = ea, eb
+        for step in range(max(len(left), len(right))):
+            jobs = []
+            if step < len(left):
+                k = left[step]
+                jobs.append((f"eps_{k:03d}", a_kind, bound_of(eps[k]), prev_l.get("params") if prev_l else None))
+            if step < len(right):
+                k = right[step]
+                jobs.append((f"eps_{k:03d}", a_kind, bound_of(eps[k]), prev_r.get("params") if prev_r else None))
+            run(jobs)
+            if step < len(left):
+                r = have.get(f"eps_{left[step]:03d}")
+                prev_l = r if r and r.get("success") else prev_l
+            if step < len(right):
+                r = have.get(f"eps_{right[step]:03d}")
+                prev_r = r if r and r.get("success") else prev_r
 
-    # a local optimum that another point dominates is re-solved from that point's parameters
-    # (the front's problems are multi-modal); the better of the two is kept, up to
-    # MAX_RETRY_ROUNDS passes
-    for _round in range(MAX_RETRY_ROUNDS):
-        rows = _rows(keys, have, eps, labels, free, spec)
-        mark_dominated(rows, labels, sense)
-        improved = False
-        for r in rows:
-            if not r["dominated"]:
-                continue
-            better = [q for q in rows if q["success"] and q is not r
-                      and sense[0] * q[labels[0]] <= sense[0] * r[labels[0]]
-                      and sense[1] * q[labels[1]] <= sense[1] * r[labels[1]]]
-            if not better:
-                continue
-            key = r["key"]
-            q = min(better, key=lambda q: sense[0] * q[labels[0]])
-            say(f"  {key} is dominated by {q['key']}: solving it again from there")
-            i = 0 if optimise[key] == a_kind else 1
-            improved |= solve_again(key, optimise[key], bounds[key], {n: q[n] for n in free}, r[labels[i]], 1e-12)
-        if not improved:
+        keys = ["end_a"] + [f"eps_{k:03d}" for k in range(n_in)] + ["end_b"]
+        bounds = {"end_a": (b_kind, None, None), "end_b": (a_kind, None, None),
+                  **{f"eps_{k:03d}": bound_of(eps[k]) for k in range(n_in)}}
+        optimise = {k: (b_kind if k == "end_b" else a_kind) for k in keys}
+
+        # a local optimum that another point dominates is re-solved from that point's parameters
+        # (the front's problems are multi-modal); the better of the two is kept, up to
+        # MAX_RETRY_ROUNDS passes
+        for _round in range(MAX_RETRY_ROUNDS):
+            rows = _rows(keys, have, eps, labels, free, spec)
+            mark_dominated(rows, labels, sense)
+            improved = False
+            for r in rows:
+                if not r["dominated"]:
+                    continue
+                better = [q for q in rows if q["success"] and q is not r
+                          and sense[0] * q[labels[0]] <= sense[0] * r[labels[0]]
+                          and sense[1] * q[labels[1]] <= sense[1] * r[labels[1]]]
+                if not better:
+                    continue
+                key = r["key"]
+                q = min(better, key=lambda q: sense[0] * q[labels[0]])
+                say(f"  {key} is dominated by {q['key']}: solving it again from there")
+                i = 0 if optimise[key] == a_kind else 1
+                start = {n: q[n] for n in free}
+                improved |= solve_again(key, optimise[key], bounds[key], start, r[labels[i]], 1e-12)
+                if key in ("end_a", "end_b"):  # an end no better in its own term: in the other
+                    improved |= lexicographic(key, i, start)
+            if not improved:
+                break
+        if [_values(have[k], spec, labels) for k in ("end_a", "end_b")] == ends_at_grid:
             break
+        say("  an end moved while the front was solved: the epsilon grid is laid again between the final ends")
 
     rows = _rows(keys, have, eps, labels, free, spec)
     mark_dominated(rows, labels, sense)
@@ -344,7 +395,7 @@ def _rows(keys, have, eps, labels, free, spec) -> list[dict]:
     return rows
 
 
-def mark_dominated(rows: list[dict], labels, sense, rtol: float = 1e-6) -> None:
+def mark_dominated(rows: list[dict], labels, sense, rtol: float = DOMINANCE_RTOL) -> None:
     """Set ``dominated`` on each row: a converged point another converged point beats in both
     terms (one strictly, beyond ``rtol``), or a failed one (``None``)."""
     good = [r for r in rows if r["success"]]
