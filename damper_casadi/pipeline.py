@@ -81,6 +81,11 @@ def stage_table(result, units: str | None = None) -> str:
             lines.append(f"{k:<10} {result.initial_terms.get(k, float('nan')):>12.6g} {v:>12.6g}  "
                          f"{result.term_units.get(k, '')}")
     lines.append(f"status {result.status}, {result.iterations} iterations, {result.wall_s:.1f} s")
+    c = getattr(result, "step_check", None) or {}
+    if "objective_rel_diff" in c:
+        lines.append(f"step check ({c['newton_iterations']} Newton iterations, {c['newton_jacobian']} Jacobian): "
+                     f"{'pass' if c['pass'] else 'FAIL'}, the objective within {c['objective_rel_diff']:.2g} of the "
+                     f"converged step's (allowed {c['rtol']:g}; stage residual {c['stage_residual']:.2g})")
     return "\n".join(lines)
 
 

@@ -31,6 +31,9 @@ class Trajectory:
     y : array (N, ny)
         Outputs in ``output_names`` order.
     u : array (N, nu)
+    stage_residual : float
+        An implicit step's largest stage residual over the lap [state units] (0 for rk4 and
+        CVODES), and ``stage_residual_t`` the time [s] of the step where it occurs.
     """
 
     t: np.ndarray
@@ -43,6 +46,8 @@ class Trajectory:
     method: str
     coordinate_roles: tuple = ()  # each coordinate's role (heave, roll, pitch, wheel, other)
     coordinate_kinds: tuple = ()  # each coordinate's kind (translation, rotation)
+    stage_residual: float = 0.0
+    stage_residual_t: float = float("nan")
 
     def state(self, name: str) -> np.ndarray:
         return self.x[:, self.state_names.index(name)]
@@ -114,6 +119,8 @@ def simulate(
     inputs: Mapping | None = None,
     newton: int = 3,
     initial: str = "rest",
+    newton_jacobian: str = "full",
+    check: bool = True,
 ) -> Trajectory:
     """Simulate ``model`` over ``lap`` (its time grid is the step) and ``roads``.
 
@@ -131,7 +138,18 @@ def simulate(
         Start at rest in static equilibrium with zero inputs (the thesis), or in the
         equilibrium under the first sample's inputs.
     newton : int
-        Newton iterations per step of an implicit method.
+        Newton iterations per step of an implicit method (with the full Newton of the default
+        ``newton_jacobian``, at least :data:`~damper_casadi.emit.integrators.FULL_NEWTON`).
+    newton_jacobian : {"full", "frozen"}
+        An implicit step's Newton Jacobian: at every iterate (converges where a knee damper
+        crosses its knee inside a step) or at the step's start (the fits' cheaper iteration,
+        to see what a fit's own step does).
+    check : bool
+        Refuse, with an error naming the time and the quantity, a trajectory that is not
+        finite or physically impossible (a tyre load above :data:`MAX_LOAD_RATIO` times its
+        largest static load, a spring deflection of more than :data:`MAX_DEFLECTION` m, a
+        rotation past :data:`MAX_ANGLE` rad), or an implicit step whose stage residual exceeds
+        :data:`~damper_casadi.emit.integrators.STAGE_RESIDUAL_TOL`. ``False`` returns it as it is.
     compiled : bool or None
         Take the RK4 step (and the outputs) as generated C from the build cache
         (:func:`damper_casadi.compiled.build.compiled`); same numbers, several times faster.
@@ -155,20 +173,28 @@ def simulate(
     h = lap.dt
     if x0 is None:
         x0 = start_state(model, vals, U, initial)
-    from damper_casadi.emit.integrators import INTEGRATORS, step_function
+    from damper_casadi.emit.integrators import FULL_NEWTON, IMPLICIT, INTEGRATORS, check_jacobian, step_function
 
     if method not in (*INTEGRATORS, "cvodes"):
         raise AnalysisError(f"simulation method {method!r}: allowed {', '.join((*INTEGRATORS, 'cvodes'))}")
+    check_jacobian(newton_jacobian)
+    if method in IMPLICIT and newton_jacobian == "full":
+        newton = max(int(newton), FULL_NEWTON)
+    jac = newton_jacobian if method in IMPLICIT else "frozen"
     if method in INTEGRATORS and compiled is not False:
-        sweep, _ = _compiled_simulation(dyn, method, newton, required=compiled is True)
+        sweep, _ = _compiled_simulation(dyn, method, newton, jac, required=compiled is True)
         if sweep is None:  # no compiler (or a failing one): the same failure would follow for the step
             compiled = False
         else:
             X, _, Yk = sweep.forward(x0, U[:-1].T, p, h, store=True)
-            _check_finite(X, model, lap, h)
+            _check_finite(X, model, lap, h, method, check)
+            residuals = None
+            if method in IMPLICIT:
+                Yk, residuals = Yk[:-1], np.asarray(Yk[-1]).ravel()
             y_last = np.array(dyn.outputs(X[:, -1], U[-1], p)).ravel()
-            return _trajectory(model, lap, X, np.column_stack([Yk, y_last]), U, method)
-    step = step_function(dyn, method, newton) if method != "cvodes" else dyn.rk4_step
+            Y = np.column_stack([Yk, y_last])
+            return _checked(model, lap, X, Y, U, p, method, newton, jac, check, residuals)
+    step = step_function(dyn, method, newton, jac) if method != "cvodes" else dyn.rk4_step
     outputs = dyn.outputs
     if compiled is not False:
         from damper_casadi.compiled.build import maybe_compiled
@@ -189,48 +215,113 @@ def simulate(
         F = integ.mapaccum("cvodes_sim", n - 1)
         res = F(x0=x0, p=np.vstack([U[:-1].T, np.tile(p[:, None], (1, n - 1))]))
         X = np.column_stack([x0, np.array(res["xf"])])
-    _check_finite(X, model, lap, h)
+    _check_finite(X, model, lap, h, method, check)
     Y = np.array(outputs.map(n)(X, U.T, p))
-    return _trajectory(model, lap, X, Y, U, method)
+    return _checked(model, lap, X, Y, U, p, method, newton, jac, check)
 
 
-def _check_finite(X, model, lap, h) -> None:
+#: a tyre load past this many times the largest static tyre load is a blown-up simulation
+MAX_LOAD_RATIO = 100.0
+#: a spring deflection [m] past this is a blown-up simulation (a car's travel is centimetres)
+MAX_DEFLECTION = 1.0
+#: a rotation [rad] past this (57 degrees of roll or pitch) is a blown-up simulation
+MAX_ANGLE = 1.0
+
+
+def _fix(method: str) -> str:
+    if method == "rk4":
+        return "rk4 is unstable at this damping and step: use method='radau2' (the L-stable step) or a shorter dt"
+    return "use a shorter dt"
+
+
+def _check_finite(X, model, lap, h, method="rk4", check=True) -> None:
     if not np.all(np.isfinite(X)):
         k = int(np.nonzero(~np.all(np.isfinite(X), axis=0))[0][0])
-        raise AnalysisError(f"simulation of '{model.name}' diverged at t = {lap.t[k]:.3f} s (step {h} s too long?)")
+        raise AnalysisError(f"simulation of '{model.name}' diverged at t = {lap.t[k]:.3f} s ({method}, step "
+                            f"{h * 1000:.3g} ms): {_fix(method)}")
 
 
-def _trajectory(model, lap, X, Y, U, method) -> Trajectory:
+def _checked(model, lap, X, Y, U, p, method, newton, jacobian, check, residuals=None) -> Trajectory:
+    """The trajectory, after the checks of :func:`simulate` (``check``)."""
+    from damper_casadi.emit.integrators import IMPLICIT, STAGE_RESIDUAL_TOL, stage_residual_function
+    from damper_casadi.symbolic import Coordinate, Spring, Tyre
+
     dyn = model.dynamics
-    return Trajectory(
+    res, res_t = 0.0, float("nan")
+    if method in IMPLICIT and X.shape[1] > 1:
+        r = residuals if residuals is not None else np.array(
+            stage_residual_function(dyn, method, newton, jacobian).map(X.shape[1] - 1)(
+                X[:, :-1], U[:-1].T, p, lap.dt)).ravel()
+        k = int(np.argmax(r))
+        res, res_t = float(r[k]), float(lap.t[k])
+    tr = Trajectory(
         t=np.asarray(lap.t), x=X.T, y=Y.T, u=U, state_names=dyn.state_names,
         output_names=dyn.output_names, input_names=dyn.input_names, method=method,
         coordinate_roles=tuple(c.role for c in model.topology.coordinates),
         coordinate_kinds=tuple(c.kind for c in model.topology.coordinates),
+        stage_residual=res, stage_residual_t=res_t,
     )
+    if not check:
+        return tr
+    where = f"simulation of '{model.name}' ({method}, step {lap.dt * 1000:.3g} ms)"
+    elements = model.topology.elements
+    tyres = [f"{e.name}.load" for e in elements if isinstance(e, Tyre) and f"{e.name}.load" in dyn.output_names]
+    if tyres:
+        loads = np.abs(np.column_stack([tr.output(t) for t in tyres]))
+        static = max(float(np.max(loads[0])), 1.0)
+        i, j = np.unravel_index(int(np.argmax(loads)), loads.shape)
+        if loads[i, j] > MAX_LOAD_RATIO * static:
+            raise AnalysisError(f"{where} blew up: {tyres[j]} reaches {loads[i, j]:.3g} N at t = {tr.t[i]:.3f} s, "
+                                f"{loads[i, j] / static:.3g} times the largest static tyre load ({static:.4g} N); "
+                                f"{_fix(method)}")
+    springs = [f"{e.name}.deflection" for e in elements
+               if isinstance(e, Spring) and not getattr(e, "angular", False) and f"{e.name}.deflection" in dyn.output_names]
+    if springs:
+        d = np.abs(np.column_stack([tr.output(s) for s in springs]))
+        i, j = np.unravel_index(int(np.argmax(d)), d.shape)
+        if d[i, j] > MAX_DEFLECTION:
+            raise AnalysisError(f"{where} blew up: {springs[j]} deflects {d[i, j]:.3g} m at t = {tr.t[i]:.3f} s "
+                                f"(more than {MAX_DEFLECTION:g} m); {_fix(method)}")
+    coords = model.topology.coordinates
+    for k, c in enumerate(coords):
+        if isinstance(c, Coordinate) and c.kind == "rotation":
+            a = np.abs(X[k])
+            i = int(np.argmax(a))
+            if a[i] > MAX_ANGLE:
+                raise AnalysisError(f"{where} blew up: {c.name} reaches {a[i]:.3g} rad at t = {tr.t[i]:.3f} s "
+                                    f"(more than {MAX_ANGLE:g} rad); {_fix(method)}")
+    if res > STAGE_RESIDUAL_TOL:
+        raise AnalysisError(
+            f"{where}: the implicit step's Newton iterations do not converge at t = {res_t:.3f} s (stage residual "
+            f"{res:.2g} > {STAGE_RESIDUAL_TOL:g}; a knee damper crossing its knee inside a step?): "
+            + ("use newton_jacobian='full' or " if jacobian == "frozen" else "use more Newton iterations or ")
+            + "a shorter dt")
+    return tr
 
 
 _SIM_STEPS: dict = {}
 
 
-def _compiled_simulation(dyn, method: str, newton: int, required: bool):
+def _compiled_simulation(dyn, method: str, newton: int, jacobian: str = "frozen", required: bool = False):
     """The whole simulation as one C loop (:mod:`damper_casadi.compiled.lap_sweep`): each step's
     next state and its outputs at the step's start; ``(sweep, None)``, or ``(None, reason)``
     when it cannot be compiled and is not ``required``."""
     from damper_casadi.compiled.lap_sweep import compiled_sweep
-    from damper_casadi.emit.integrators import step_function
+    from damper_casadi.emit.integrators import IMPLICIT, stage_residual_function, step_function
     from damper_casadi.errors import CodegenError
 
-    key = (id(dyn), method, newton)
+    key = (id(dyn), method, newton, jacobian)
     hit = _SIM_STEPS.get(key)
     if hit is None or hit[0] is not dyn:
         from damper_casadi.emit.dynamics import SX_OPTIONS
 
-        advance = step_function(dyn, method, newton)
+        advance = step_function(dyn, method, newton, jacobian)
         x, u = ca.SX.sym("x", dyn.nx), ca.SX.sym("u", len(dyn.input_names))
         ps, hs = ca.SX.sym("p", len(dyn.param_names)), ca.SX.sym("h")
-        fn = ca.Function(f"sim_{method}", [x, u, ps, hs], [advance(x, u, ps, hs), dyn.outputs(x, u, ps)],
-                         SX_OPTIONS)
+        outs = dyn.outputs(x, u, ps)
+        if method in IMPLICIT:  # the step's stage residual, in the same C loop, as one more row
+            outs = ca.vertcat(outs, stage_residual_function(dyn, method, newton, jacobian)(x, u, ps, hs))
+        fn = ca.Function(f"sim_{method}", [x, u, ps, hs], [advance(x, u, ps, hs), outs], SX_OPTIONS)
         hit = _SIM_STEPS[key] = (dyn, fn)
     try:
         return compiled_sweep(hit[1], "dc_sim", adjoint=False), None

@@ -109,7 +109,11 @@ def test_gradient_through_the_implicit_step():
     th = np.array([6000.0, 9000.0])
     vals = {"cf": th[0], "cr": th[1]}
     v, g = f(th, prob.start_state(vals), U[:-1].T, U[-1])
-    assert float(v) == pytest.approx(prob.objective(vals), rel=1e-12)
+    # the NLP's value is its own step's (the frozen-Jacobian iterations); the reported objective is
+    # the converged step's, within 2e-10 of it here (a linear damper: the iterations converge)
+    own = prob.term_values(vals, trajectory=prob.simulate(vals, own_step=True))
+    assert float(v) == pytest.approx(list(own.values())[0], rel=1e-12)
+    assert float(v) == pytest.approx(prob.objective(vals), rel=1e-8)
     g = np.array(g).ravel()
     for k, n in enumerate(("cf", "cr")):
         hstep = 1e-4 * th[k]

@@ -67,7 +67,10 @@ def test_ad_gradient_matches_central_differences(knee4, transcription):
 def test_multiple_and_single_shooting_reach_the_same_optimum(knee4_ms, knee4_result):
     r = knee4_ms.solve()
     assert r.success
-    assert r.multiple_shooting_dW_N == pytest.approx(r.objective_dW_N, rel=1e-9)  # continuity holds
+    # continuity holds: the NLP's value is its own step's (the reported one, the converged step's,
+    # is within the step check's tolerance of it)
+    assert r.multiple_shooting_dW_N == pytest.approx(r.step_check["own_terms"]["||dW||"], rel=1e-9)
+    assert r.multiple_shooting_dW_N == pytest.approx(r.objective_dW_N, rel=1e-6)
     assert r.objective_dW_N == pytest.approx(knee4_result.objective_dW_N, rel=1e-6)
     for k, v in r.params.items():
         assert v == pytest.approx(knee4_result.params[k], rel=1e-3, abs=1e-3)
@@ -76,7 +79,10 @@ def test_multiple_and_single_shooting_reach_the_same_optimum(knee4_ms, knee4_res
 def test_converges_and_multiple_shooting_equals_simulation(knee4, knee4_result):
     r = knee4_result
     assert r.success and r.status == "Solve_Succeeded"
-    assert r.multiple_shooting_dW_N == pytest.approx(r.objective_dW_N, rel=1e-9)
+    # the NLP's own step, simulated, gives the NLP's value; the converged step's is 2e-7 from it
+    assert r.multiple_shooting_dW_N == pytest.approx(r.step_check["own_terms"]["||dW||"], rel=1e-9)
+    assert r.multiple_shooting_dW_N == pytest.approx(r.objective_dW_N, rel=1e-6)
+    assert r.step_check["pass"] and r.step_check["converged_stage_residual"] < 1e-8
     assert r.objective_dW_N < r.initial_objective_dW_N
     # the fitted parameters in SI, within their bounds
     for f in knee4.free:

@@ -108,8 +108,8 @@ def _cmd_solve(args) -> int:
             print(f"wrote {out / (spec.name + '.json')}, {out / (spec.name + '.png')} and the dyno table "
                   f"{out / (spec.name + '_dampers.csv')}")
     if not res.success:
-        print(f"damper-casadi: error: {spec.name}: Ipopt did not converge ({res.status}); the last iterate is "
-              "shown above, not a result", file=sys.stderr)
+        print(f"damper-casadi: error: {spec.name}: {res.failure_reason}; the last iterate is shown above, not a "
+              "result", file=sys.stderr)
         return 1
     return 0
 

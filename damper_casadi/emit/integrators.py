@@ -45,6 +45,15 @@ INTEGRATORS = ("rk4", "radau2", "sdirk2")
 IMPLICIT = ("radau2", "sdirk2")
 #: simplified Newton iterations per step of an implicit method
 DEFAULT_NEWTON = 3
+#: where an implicit step's Newton iterations take the Jacobian: at the step's start (one per
+#: step, the fits' default: cheap exact derivatives) or at every iterate (full Newton: converges
+#: where a knee damper crosses its knee inside a step, at three times the graph)
+NEWTON_JACOBIANS = ("frozen", "full")
+#: full Newton iterations per step where a simulation asks for a converged implicit step: a knee
+#: crossed at c2/c1 = 1000 inside a 5 ms step leaves a stage residual of 1e-10 after four
+FULL_NEWTON = 4
+#: the largest stage residual [state units] a simulation accepts from an implicit step
+STAGE_RESIDUAL_TOL = 1e-6
 
 
 def check_integrator(method: str, newton: int = DEFAULT_NEWTON, where: str = "integrator") -> None:
@@ -54,16 +63,26 @@ def check_integrator(method: str, newton: int = DEFAULT_NEWTON, where: str = "in
         raise DamperCasadiError(f"newton_iterations = {newton!r} must be an integer of at least 1")
 
 
-def step_function(dyn, method: str = "rk4", newton: int = DEFAULT_NEWTON) -> ca.Function:
-    """The step of ``method`` for a model's :class:`~damper_casadi.emit.dynamics.Dynamics`."""
+def check_jacobian(jacobian: str, where: str = "newton_jacobian") -> None:
+    if jacobian not in NEWTON_JACOBIANS:
+        raise DamperCasadiError(f"{where} = {jacobian!r}; allowed: {', '.join(NEWTON_JACOBIANS)}")
+
+
+def step_function(dyn, method: str = "rk4", newton: int = DEFAULT_NEWTON, jacobian: str = "frozen") -> ca.Function:
+    """The step of ``method`` for a model's :class:`~damper_casadi.emit.dynamics.Dynamics`;
+    an implicit step's Newton iterations use the Jacobian at the step's start (``"frozen"``)
+    or at every iterate (``"full"``)."""
     check_integrator(method, newton)
+    check_jacobian(jacobian)
     if method == "rk4":
         return dyn.rk4_step
-    return _implicit_step(dyn, method, int(newton))
+    return _implicit_graph(dyn, method, int(newton), jacobian)[0]
 
 
-@functools.lru_cache(maxsize=32)
-def _implicit_step(dyn, method: str, newton: int) -> ca.Function:
+@functools.lru_cache(maxsize=64)
+def _implicit_graph(dyn, method: str, newton: int, jacobian: str) -> tuple[ca.Function, ca.Function]:
+    """``(step, residual)``: the implicit step ``(x, u, p, h) -> x_next`` and the infinity norm
+    of its stage equations' residual at the iterate it returns [state units]."""
     from damper_casadi.emit.dynamics import SX_OPTIONS
 
     nx = dyn.nx
@@ -77,63 +96,84 @@ def _implicit_step(dyn, method: str, newton: int) -> ca.Function:
     def f(z):
         return dyn.rhs(z, u, p)
 
+    za = ca.SX.sym("z", nx)
+    jac = ca.Function("jac_a", [za, u, p], [ca.jacobian(dyn.rhs(za, u, p)[n:], za)], SX_OPTIONS)
+
+    def split(J):
+        return J[:, :n], J[:, n:]
+
     # x = [q; v], f = [v; a(q, v)]: Newton systems reduced to the velocity increments
     f0 = f(x)
-    Ja = ca.jacobian(f0[n:], x)
-    Jq, Jv = Ja[:, :n], Ja[:, n:]
+    Jq, Jv = split(ca.jacobian(f0[n:], x))
     eye = ca.SX.eye(n)
+    full = jacobian == "full"
     if method == "radau2":
         A = ((5.0 / 12.0, -1.0 / 12.0), (3.0 / 4.0, 1.0 / 4.0))
+
+        def matrix(Jqs, Jvs):
+            # block (i, k): delta_ik I - h A_ik Jv_k - h^2 sum_j A_ij A_jk Jq_j
+            return ca.vertcat(*[ca.horzcat(*[(eye if i == k else 0) - h * A[i][k] * Jvs[k]
+                                              - h * h * sum(A[i][j] * A[j][k] * Jqs[j] for j in range(2))
+                                              for k in range(2)]) for i in range(2)])
+
+        def residual(Z):
+            F = [f(x + Z[0]), f(x + Z[1])]
+            return [Z[i] - h * (A[i][0] * F[0] + A[i][1] * F[1]) for i in range(2)]
+
         A2 = tuple(tuple(sum(A[i][k] * A[k][j] for k in range(2)) for j in range(2)) for i in range(2))
         W = ca.vertcat(*[ca.horzcat(*[(eye if i == j else 0) - h * A[i][j] * Jv - h * h * A2[i][j] * Jq
                                       for j in range(2)]) for i in range(2)])
         Z = [h * (1.0 / 3.0) * f0, h * f0]  # stage increments, started on the explicit Euler line
         for _ in range(newton):
-            F = [f(x + Z[0]), f(x + Z[1])]
-            r = [Z[i] - h * (A[i][0] * F[0] + A[i][1] * F[1]) for i in range(2)]
+            r = residual(Z)
             rq, rv = [ri[:n] for ri in r], [ri[n:] for ri in r]
-            rhs_v = ca.vertcat(*[-rv[i] - h * Jq @ (A[i][0] * rq[0] + A[i][1] * rq[1]) for i in range(2)])
+            if full:
+                Jqs, Jvs = zip(*[split(jac(x + Z[j], u, p)) for j in range(2)])
+                W = matrix(Jqs, Jvs)
+                rhs_v = ca.vertcat(*[-rv[i] - h * (A[i][0] * Jqs[0] @ rq[0] + A[i][1] * Jqs[1] @ rq[1])
+                                     for i in range(2)])
+            else:  # the simplified iteration, as it always was (the same graph, the same numbers)
+                rhs_v = ca.vertcat(*[-rv[i] - h * Jq @ (A[i][0] * rq[0] + A[i][1] * rq[1]) for i in range(2)])
             dv = ca.solve(W, rhs_v)
             dv = [dv[:n], dv[n:]]
             dq = [h * (A[i][0] * dv[0] + A[i][1] * dv[1]) - rq[i] for i in range(2)]
             Z = [Z[i] + ca.vertcat(dq[i], dv[i]) for i in range(2)]
         x_next = x + Z[1]  # stiffly accurate: b equals the last row of A
+        res = ca.mmax(ca.fabs(ca.vertcat(*residual(Z))))
     else:  # sdirk2
         g = 1.0 - math.sqrt(2.0) / 2.0
-        W = eye - h * g * Jv - (h * g) ** 2 * Jq
 
         def newton_stage(Z, explicit):
+            W = eye - h * g * Jv - (h * g) ** 2 * Jq
             for _ in range(newton):
+                jq = Jq
+                if full:
+                    jq, jv = split(jac(x + Z, u, p))
+                    W = eye - h * g * jv - (h * g) ** 2 * jq
                 r = Z - explicit - h * g * f(x + Z)
                 rq, rv = r[:n], r[n:]
-                dv = ca.solve(W, -rv - h * g * Jq @ rq)
+                dv = ca.solve(W, -rv - h * g * jq @ rq)
                 Z = Z + ca.vertcat(h * g * dv - rq, dv)
-            return Z
+            return Z, ca.mmax(ca.fabs(Z - explicit - h * g * f(x + Z)))
 
-        Z1 = newton_stage(h * g * f0, 0)
+        Z1, r1 = newton_stage(h * g * f0, 0)
         F1 = f(x + Z1)
-        Z2 = newton_stage(h * F1, h * (1.0 - g) * F1)
+        Z2, r2 = newton_stage(h * F1, h * (1.0 - g) * F1)
         x_next = x + Z2
-    return ca.Function(f"{method}_step", [x, u, p, h], [x_next], ["x", "u", "p", "h"], ["x_next"], SX_OPTIONS)
+        res = ca.fmax(r1, r2)
+    tag = "" if jacobian == "frozen" else "_full"
+    step = ca.Function(f"{method}{tag}_step", [x, u, p, h], [x_next], ["x", "u", "p", "h"], ["x_next"], SX_OPTIONS)
+    resf = ca.Function(f"{method}{tag}_residual", [x, u, p, h], [res], ["x", "u", "p", "h"], ["residual"],
+                       SX_OPTIONS)
+    return step, resf
 
 
-@functools.lru_cache(maxsize=32)
-def stage_residual_function(dyn, method: str, newton: int) -> ca.Function:
-    """``(x, u, p, h) -> |residual|`` of the implicit step's own equations at its result: how
-    far the fixed Newton iterations are from the exact implicit solution (for tests)."""
-    nx = dyn.nx
-    x = ca.SX.sym("x", nx)
-    u = ca.SX.sym("u", len(dyn.input_names))
-    p = ca.SX.sym("p", len(dyn.param_names))
-    h = ca.SX.sym("h")
-    xn = _implicit_step(dyn, method, newton)(x, u, p, h)
-    if method == "radau2":
-        # with the end state known, the first stage solves a linear-in-F condition; measure the
-        # collocation residual at the end point: x_next = x + h (3/4 F1 + 1/4 F2), F2 = f(x_next),
-        # Z1 = h (5/12 F1 - 1/12 F2): eliminate F1
-        F2 = dyn.rhs(xn, u, p)
-        F1 = ((xn - x) / h - 0.25 * F2) / 0.75
-        Z1 = h * (5.0 / 12.0 * F1 - 1.0 / 12.0 * F2)
-        res = F1 - dyn.rhs(x + Z1, u, p)
-        return ca.Function("radau2_residual", [x, u, p, h], [ca.norm_inf(res) * h])
-    raise DamperCasadiError("stage_residual_function: radau2 only")
+def stage_residual_function(dyn, method: str, newton: int = DEFAULT_NEWTON, jacobian: str = "frozen") -> ca.Function:
+    """``(x, u, p, h) -> residual``: the infinity norm [state units] of the implicit step's own
+    stage equations at the iterate its Newton iterations return, from the step's start ``x``:
+    how far the fixed iterations are from the exact implicit solution (machine precision when
+    they converge; a knee crossed inside a step with a frozen Jacobian can leave 1e-3 and more)."""
+    if method not in IMPLICIT:
+        raise DamperCasadiError(f"stage_residual_function: {method!r} is not implicit; implicit: {', '.join(IMPLICIT)}")
+    check_jacobian(jacobian)
+    return _implicit_graph(dyn, method, int(newton), jacobian)[1]

@@ -151,6 +151,7 @@ class FitProblem:
     initial_state: str = "equilibrium"
     settle: float = 0.0
     ipopt_options: tuple = ()
+    newton_jacobian: str = "frozen"
     damper_constraints: object = None
     polish: bool = True
     threads: int = 2
@@ -207,6 +208,9 @@ class FitProblem:
         from damper_casadi.simulate import INITIAL_STATES
 
         check_integrator(self.integrator, self.newton_iterations, f"problem '{self.name}': integrator")
+        from damper_casadi.emit.integrators import check_jacobian
+
+        check_jacobian(self.newton_jacobian, f"problem '{self.name}': newton_jacobian")
         from damper_casadi.fit.damper_constraints import DamperConstraints
 
         if self.damper_constraints is not None and not isinstance(self.damper_constraints, DamperConstraints):
@@ -265,6 +269,7 @@ class FitProblem:
         lap, roads = self.fit_inputs() if self.lap.n > self.steps_per_interval else (self.lap, self.roads)
         check_step_at(self.model, self.stiffest_values(), self.integrator, lap, roads, inputs=self.inputs,
                       newton=self.newton_iterations, initial_state=self.initial_state,
+                      newton_jacobian=self.newton_jacobian,
                       output=self.objective_output, what=f"problem '{self.name}'", where="at the upper damping bounds",
                       rk4_fix="use the L-stable integrator (integrator = \"radau2\" in [solver], the default of problem "
                               "files), lower the damping bounds, or use dt <= {dt}")
@@ -306,15 +311,20 @@ class FitProblem:
             vals[f.name] = self.start_value(f)
         return vals
 
-    def simulate(self, values: dict | None = None):
-        """Trajectory of the model over the problem's lap at ``values`` (SI; starting values by default)."""
+    def simulate(self, values: dict | None = None, own_step: bool = False, check: bool = True):
+        """Trajectory of the model over the problem's lap at ``values`` (SI; starting values by
+        default): with an implicit integrator, its converged step (full Newton, as
+        :func:`~damper_casadi.simulate.simulate` does), or with ``own_step`` the step the NLP
+        itself takes (``newton_iterations`` iterations with ``newton_jacobian``)."""
         from damper_casadi.simulate import simulate
 
         vals = self.start_values()
         vals.update(values or {})
         lap, roads = self.fit_inputs()
+        jac = self.newton_jacobian if own_step else "full"
         return simulate(self.model, lap, roads, vals, method=self.integrator, compiled=self.compile_mode(),
-                        inputs=self.inputs, newton=self.newton_iterations, initial=self.initial_state)
+                        inputs=self.inputs, newton=self.newton_iterations, initial=self.initial_state,
+                        newton_jacobian=jac, check=check)
 
     def provenance(self) -> dict:
         """What rebuilds this fit's car and inputs: the model reference, parameter set and
@@ -327,7 +337,8 @@ class FitProblem:
         ref = str(Path(m.source.path).resolve()) if getattr(m.source, "path", None) else m.source.ref
         return {"model": ref, "params": m.params_ref, "options": dict(m.options),
                 "convention": m.parameters.convention,
-                "integrator": self.integrator, "newton_iterations": self.newton_iterations, "dt_s": lap.dt,
+                "integrator": self.integrator, "newton_iterations": self.newton_iterations,
+                "newton_jacobian": self.newton_jacobian, "dt_s": lap.dt,
                 "initial_state": self.initial_state,
                 "lap": {"name": lap.name, "source": lap.source, "duration_s": lap.duration, "samples": lap.n},
                 "problem": self.origin.get("problem", self.name), "problem_file": self.origin.get("problem_file"),
@@ -414,8 +425,7 @@ class FitProblem:
                 all(math.isfinite(v) for v in res.params.values()):
             res = self._polish(res, progress)
         if not res.success and raise_on_failure:
-            raise SolveError(f"problem '{self.name}': Ipopt did not converge ({res.status}) after {res.iterations} "
-                             f"iterations; last iterate {res.params}", res)
+            raise SolveError(f"problem '{self.name}': {res.failure_reason}; last iterate {res.params}", res)
         return res
 
     def _polish(self, first: FitResult, progress) -> FitResult:
@@ -470,7 +480,8 @@ STEP_HALVING_RTOL = 1e-3
 
 def check_step_at(model, values: dict, integrator: str, lap, roads, inputs=None, newton: int = 3,
                   initial_state: str = "rest", output: str | None = None, what: str = "the model",
-                  where: str = "at these values", rk4_fix: str = "use dt <= {dt}") -> None:
+                  where: str = "at these values", rk4_fix: str = "use dt <= {dt}",
+                  newton_jacobian: str = "frozen") -> None:
     """Refuse a step that misrepresents the dynamics of ``model`` at ``values``: RK4 past its
     stability (|lambda| h > :data:`MAX_LAMBDA_H` at the fastest mode; ``rk4_fix`` names the
     way out, ``{dt}`` the longest stable step); an implicit step that cannot follow an
@@ -507,7 +518,8 @@ def check_step_at(model, values: dict, integrator: str, lap, roads, inputs=None,
     out = output or "dW"
     if out not in model.dynamics.output_names:
         out = model.dynamics.output_names[0]
-    kw = dict(method=integrator, newton=newton, inputs=inputs or {}, initial=initial_state)
+    kw = dict(method=integrator, newton=newton, inputs=inputs or {}, initial=initial_state,
+              newton_jacobian=newton_jacobian, check=False)
     try:
         a = simulate(model, win, r_win, values, **kw).output(out)
         b = simulate(model, half, r_half, values, **kw).output(out)[::2][: a.size]

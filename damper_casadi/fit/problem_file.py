@@ -123,6 +123,7 @@ class ProblemSpec:
     objective: object = None  # an objectives.Objective (None: the thesis's ||dW||)
     integrator: str = "rk4"
     newton_iterations: int = 3
+    newton_jacobian: str = "frozen"
     initial_state: str = "equilibrium"
     settle: float = 0.0
     damper_constraints: object = None
@@ -322,7 +323,7 @@ def _solver_table(path: Path, data: dict):
     if not isinstance(sol, dict):
         raise ParameterError(f"problem file '{path}': 'solver' must be a table ([solver])")
     solver_keys = {"steps_per_interval": int, "hessian": str, "max_iter": int, "transcription": str,
-                   "integrator": str, "newton_iterations": int, "initial_state": str, "tol": float,
+                   "integrator": str, "newton_iterations": int, "newton_jacobian": str, "initial_state": str, "tol": float,
                    "polish": bool, "threads": int}
     def wrong_type(v, typ) -> bool:  # TOML's true/false are Python bools, which are also ints
         if typ is bool or isinstance(v, bool):
@@ -338,10 +339,11 @@ def _solver_table(path: Path, data: dict):
     for key in ("steps_per_interval", "max_iter", "newton_iterations", "threads"):
         if key in sol and sol[key] < 1:
             raise ParameterError(f"problem file '{path}': [solver] {key} = {sol[key]} must be at least 1")
-    from damper_casadi.emit.integrators import INTEGRATORS
+    from damper_casadi.emit.integrators import INTEGRATORS, NEWTON_JACOBIANS
     from damper_casadi.simulate import INITIAL_STATES
 
     for key, allowed_values in (("integrator", INTEGRATORS), ("initial_state", INITIAL_STATES),
+                                ("newton_jacobian", NEWTON_JACOBIANS),
                                 ("hessian", ("limited-memory", "exact")),
                                 ("transcription", ("multiple_shooting", "single_shooting"))):
         if key in sol and sol[key] not in allowed_values:
@@ -412,6 +414,7 @@ def load_problem_spec(ref: str | Path) -> ProblemSpec:
         polish=bool(sol.get("polish", True)),
         threads=int(sol.get("threads", 2)),
         newton_iterations=int(sol.get("newton_iterations", 3)),
+        newton_jacobian=str(sol.get("newton_jacobian", "frozen")),
         initial_state=str(sol.get("initial_state", "equilibrium")),
         settle=float(settle),
         tol=float(sol.get("tol", 1e-8)),
@@ -632,6 +635,7 @@ def build_problem(spec: ProblemSpec, lap_file=None, quick: bool = False, warm: d
         objective_terms=spec.objective,
         integrator=spec.integrator,
         newton_iterations=spec.newton_iterations,
+        newton_jacobian=spec.newton_jacobian,
         initial_state=spec.initial_state,
         settle=spec.settle,
         damper_constraints=spec.damper_constraints,

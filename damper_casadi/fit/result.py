@@ -56,6 +56,10 @@ class FitResult:
         What rebuilds the car: model, parameter set, options, integrator, step, lap, problem.
     bounds : dict
         Free parameter -> (lower, upper) [SI]; :attr:`on_bounds` names those on a bound.
+    step_check : dict
+        An implicit step at the optimum: the NLP's own step (its stage residual, and how far its
+        objective terms are from the converged step's, ``objective_rel_diff``) and ``pass``; a
+        failed check makes the fit a failure (status ``Step_Not_Converged``).
     options, timings, calls : dict
         Solver options, where the time went, how often Ipopt called each NLP function.
     """
@@ -88,9 +92,21 @@ class FitResult:
     dampers: dict = field(default_factory=dict)  # damper_constraints.law_descriptions of the model
     provenance: dict = field(default_factory=dict)  # FitProblem.provenance: what rebuilds the car
     bounds: dict = field(default_factory=dict)  # free parameter -> (lower, upper) [SI]
+    step_check: dict = field(default_factory=dict)  # an implicit step's Newton iterations at the optimum
 
     #: a parameter within this fraction of a bound is reported as on it
     BOUND_RTOL = 1e-3
+
+    @property
+    def failure_reason(self) -> str:
+        """Why the fit is not a result ("" when it is): Ipopt's status, or what the check of the
+        optimum's implicit step found."""
+        if self.success:
+            return ""
+        c = self.step_check or {}
+        if c.get("message") or c.get("error"):
+            return f"{self.status}: {c.get('message') or c.get('error')}"
+        return f"Ipopt did not converge ({self.status}) after {self.iterations} iterations"
 
     @property
     def on_bounds(self) -> dict:
@@ -149,6 +165,7 @@ class FitResult:
             "options": dict(self.options),
             "provenance": dict(self.provenance),
             "bounds": {k: list(v) for k, v in self.bounds.items()},
+            "step_check": dict(self.step_check),
             "on_bounds": self.on_bounds,
         }
         if self.multiple_shooting_dW_N is not None:

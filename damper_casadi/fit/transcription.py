@@ -31,6 +31,11 @@ from damper_casadi.errors import DamperCasadiError
 from damper_casadi.fit.damper_constraints import law_descriptions
 from damper_casadi.fit.result import FitResult, SolveError
 
+#: the relative distance allowed between an objective term of the NLP's own implicit step and of
+#: the converged step at the optimum (the fit's step is fine where its Newton iterations converge:
+#: 5e-6 at the quick grip optimum with c1 = 10 and c2 = 12000 N*s/m)
+STEP_CONVERGED_RTOL = 1e-3
+
 def _full_parameters(problem, theta):
     """The model's parameter vector (MX) with the free parameters ``theta`` [SI] in place."""
     dyn = problem.model.dynamics
@@ -54,7 +59,7 @@ def _step_function(problem, bound, extra_outputs=()):
     extra = [y[dyn.output_index(n)] for n in extra_outputs]
     from damper_casadi.emit.integrators import step_function
 
-    advance = step_function(dyn, problem.integrator, problem.newton_iterations)
+    advance = step_function(dyn, problem.integrator, problem.newton_iterations, problem.newton_jacobian)
     return ca.Function("step", [x, ue, p, h], [advance(x, u, p, h), ca.vertcat(c, *extra)], SX_OPTIONS)
 
 
@@ -246,7 +251,8 @@ class Transcription:
 
         p = self.p_base.copy()
         p[self.free_idx] = self.scale * np.asarray(z)
-        step = step_function(self.dyn, self.problem.integrator, self.problem.newton_iterations)
+        step = step_function(self.dyn, self.problem.integrator, self.problem.newton_iterations,
+                             self.problem.newton_jacobian)
         sim = np.array(step.mapaccum(self.N)(x0, self.U.T, p, self.h))
         return sim[:, self.M - 1 :: self.M]
 
@@ -316,14 +322,22 @@ class Transcription:
         finite = np.all(np.isfinite(w))
         if not finite or status == "Invalid_Number_Detected":
             status = "Invalid_Number_Detected"
-        traj = None
+        traj, sim_error = None, None
         try:
             traj = prob.simulate(vals) if finite else None
-        except DamperCasadiError:
-            traj = None
+        except DamperCasadiError as e:
+            traj, sim_error = None, str(e)
         final_terms = prob.term_values(vals, trajectory=traj) if traj is not None else \
             {k: float("nan") for k in init_terms}
         success = status == "Solve_Succeeded"
+        step_check = self._step_check(vals, traj, final_terms) if traj is not None else {}
+        if success and sim_error is not None:
+            # the optimum of the NLP's step, but the converged simulation of it fails (blows up,
+            # or its Newton iterations do not converge): not a result
+            success, status = False, "Simulation_Failed"
+            step_check = {"pass": False, "error": sim_error}
+        elif success and step_check and not step_check["pass"]:
+            success, status = False, "Step_Not_Converged"
         signals = self._signals(bo, traj, init_traj, vals)
         result = FitResult(
             problem=prob.name,
@@ -350,7 +364,8 @@ class Transcription:
                      **({"compile_error": self.compile_error} if self.compile_error else {}),
                      "steps_per_interval": self.M, "intervals": self.K,
                      "dt": self.h, "samples": self.N + 1, "integrator": prob.integrator,
-                     "newton_iterations": prob.newton_iterations, "initial_state": prob.initial_state,
+                     "newton_iterations": prob.newton_iterations, "newton_jacobian": prob.newton_jacobian,
+                     "initial_state": prob.initial_state,
                      "settle_s": prob.settle},
             kinds={f.name: prob.model.kind(f.name) for f in prob.free},
             objective_output=bo.label,
@@ -363,12 +378,49 @@ class Transcription:
             dampers=law_descriptions(prob.model),
             provenance=prob.provenance(),
             bounds={f.name: (f.lower, f.upper) for f in prob.free},
+            step_check=step_check,
         )
         if not success and raise_on_failure:
-            raise SolveError(
-                f"problem '{prob.name}': Ipopt did not converge ({status}) after {result.iterations} iterations; "
-                f"last iterate {result.params}", result)
+            raise SolveError(f"problem '{prob.name}': {result.failure_reason}; last iterate {result.params}", result)
         return result
+
+    def _step_check(self, vals, traj, final_terms) -> dict:
+        """An implicit step's Newton iterations at the optimum: the NLP's own step (its
+        ``newton_iterations`` with ``newton_jacobian``) against the converged step (full Newton,
+        the trajectory and terms reported): their stage residuals and how far the objective terms
+        of the two are apart. Past :data:`STEP_CONVERGED_RTOL` the NLP optimised a step that does
+        not solve its own equations (a knee damper with c2 far from c1 crossing its knee inside a
+        step), and its optimum is not a result."""
+        from damper_casadi.emit.integrators import IMPLICIT
+
+        prob = self.problem
+        if prob.integrator not in IMPLICIT:
+            return {}
+        out = {"newton_jacobian": prob.newton_jacobian, "newton_iterations": prob.newton_iterations,
+               "converged_stage_residual": traj.stage_residual, "rtol": STEP_CONVERGED_RTOL}
+        if prob.newton_jacobian == "full":  # the NLP's step is the converged one (as many or more iterations)
+            return {**out, "stage_residual": traj.stage_residual, "stage_residual_t_s": traj.stage_residual_t,
+                    "objective_rel_diff": 0.0, "term": None, "pass": True}
+        try:
+            own = prob.simulate(vals, own_step=True, check=False)
+            own_terms = prob.term_values(vals, trajectory=own)
+        except DamperCasadiError as e:
+            return {**out, "pass": False, "error": f"the NLP's own step fails at the optimum: {e}"}
+        diffs = {k: abs(own_terms[k] - v) / max(abs(v), 1e-300) for k, v in final_terms.items()}
+        worst = max(diffs, key=diffs.get) if diffs else None
+        rel = float(diffs.get(worst, 0.0)) if worst is not None else 0.0
+        out.update(stage_residual=own.stage_residual, stage_residual_t_s=own.stage_residual_t,
+                   objective_rel_diff=rel, term=worst, own_terms=dict(own_terms),
+                   pass_=bool(rel <= STEP_CONVERGED_RTOL))
+        out["pass"] = out.pop("pass_")
+        if not out["pass"]:
+            out["message"] = (
+                f"the {prob.integrator} step's {prob.newton_iterations} Newton iterations with the Jacobian at the "
+                f"step's start do not converge at the optimum (stage residual {own.stage_residual:.2g} at t = "
+                f"{own.stage_residual_t:.3f} s): the NLP's {worst} is {rel:.2g} away from the converged step's "
+                f"(allowed {STEP_CONVERGED_RTOL:g}); solve with newton_jacobian = \"full\" in [solver] (full Newton; "
+                f"larger lap functions), narrower damping bounds or a shorter dt")
+        return out
 
 
     def _signals(self, bo, traj, init_traj, vals) -> dict:
