@@ -338,7 +338,11 @@ def load_parameters(model, params: str | Path = DEFAULT_PARAMS, **options) -> Pa
 def _load_set(src: ModelSource, params, required: list[str]) -> ParameterSet:
     specs = dict(_bundled_specs())
     specs[src.name] = dict(src.parameters)
-    return load_parameter_file(parameter_set_path(params), src.name, specs, required, parameter_set_path)
+    ps = load_parameter_file(parameter_set_path(params), src.name, specs, required, parameter_set_path)
+    from damper_casadi.plausibility import warn_implausible
+
+    warn_implausible(ps.name, src.name, ps.values, ps.is_si)
+    return ps
 
 
 @functools.lru_cache(maxsize=32)

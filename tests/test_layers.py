@@ -43,7 +43,7 @@ PACKAGE = Path(__file__).resolve().parents[1] / "damper_casadi"
 LAYERS = [
     (0, ("errors", "textfile", "_moved", "_version")),
     (1, ("symbolic",)),
-    (2, ("params", "inputs")),
+    (2, ("params", "inputs", "plausibility")),
     (3, ("emit",)),
     (4, ("compiled",)),
     (5, ("simulate", "analysis", "plotting", "catalog")),

@@ -34,7 +34,31 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _show_warning(original):
+    """Plausibility warnings as one ``damper-casadi: warning:`` line each; others as Python shows them."""
+    from damper_casadi.plausibility import PlausibilityWarning
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        if issubclass(category, PlausibilityWarning):
+            print(f"damper-casadi: warning: {message}", file=sys.stderr)
+        else:
+            original(message, category, filename, lineno, file, line)
+
+    return show
+
+
 def main(argv: list[str] | None = None) -> int:
+    import warnings
+
+    original = warnings.showwarning
+    warnings.showwarning = _show_warning(original)
+    try:
+        return _main(argv)
+    finally:
+        warnings.showwarning = original
+
+
+def _main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     import os

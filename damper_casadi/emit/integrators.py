@@ -8,8 +8,8 @@
     the two-stage Radau IIA collocation method: order 3, A- and L-stable and stiffly accurate
     (the step ends on its last stage, so a very stiff mode is damped out in one step, as the
     physics does, instead of ringing). Its stage equations (2 nx unknowns) are solved by a fixed
-    number of simplified Newton iterations with the Jacobian at the step's start, so the step
-    is one fixed SX graph with exact derivatives through the iterations.
+    number of Newton iterations (the Jacobian at the step's start, or at every iterate), so the
+    step is one fixed SX graph with exact derivatives through the iterations.
 ``sdirk2``
     Alexander's two-stage singly diagonally implicit method: order 2, L-stable, stiffly
     accurate; two nx-sized solves with one matrix per step, cheaper than ``radau2`` and one
@@ -21,11 +21,14 @@ to two orders of magnitude below ``sdirk2``'s (order 3 against 2; 2.8e-7 against
 2.9 times RK4's against 1.5; ``benchmarks/bench_integrators.py``); the trapezoidal rule is A- but not L-stable (a stiff
 over-damped node rings at -1 per step) and BDF2 needs a start-up step and past states, which
 multiple shooting cuts. Both implicit methods see the smooth tyre lift-off and the tanh
-knee as ordinary smooth nonlinearities: the simplified Newton iteration contracts by a
-factor of 20-60 per iteration at 5 ms on the full car (even at 12 kN*s/m per corner), so the
-default three iterations leave a collocation residual near 1e-7 of the state, far below the
-method's own error (the lap's ``||dW||`` does not change in its sixth digit between 2, 3 and 4
-iterations; tested).
+knee as smooth nonlinearities. With a linear damper (even 12 kN*s/m per corner) the simplified
+Newton iteration, its Jacobian frozen at the step's start, contracts by a factor of 20-60 per
+iteration at 5 ms on the full car, so three iterations leave a stage residual near 1e-7 of the
+state. It does not contract where a knee damper with c2 far from c1 crosses its knee inside a
+step: at c2/c1 = 1000 the residual reaches 1e-2 whatever the count. ``jacobian="full"`` takes the
+Jacobian at every iterate (three times the graph): four iterations leave 1e-10 there.
+:func:`damper_casadi.simulate.simulate` uses it and monitors the residual; the fits keep the
+frozen iteration in their NLP and check their optimum against the converged step.
 
 Each Newton system is reduced before it is solved: with ``x = [q; v]`` the Jacobian is
 ``[[0, I], [Jq, Jv]]``, so eliminating the position increments leaves the velocity increments

@@ -1,0 +1,56 @@
+"""Is this a car? Plausibility checks of a parameter set, run when a model's set is loaded.
+
+A set can be unit-correct and still describe no car: the 2007 UNM set's pitch inertia
+``Iyy = 2.46e6 lb*in^2 = 720 kg*m^2`` is a pitch radius of gyration of 1.75 m on a 1.52 m
+wheelbase, a dynamic index ``Iyy / (Mb Lf Lr)`` of 5.3 where rigid cars lie near 0.8-1.2. Such a
+value moves optima (the grip optimum wants dampers no one would build), so it is reported, with
+the value and the typical range, as a :class:`PlausibilityWarning` (on the command line one
+``damper-casadi: warning:`` line). Only SI sets are checked (a raw set's numbers are not SI).
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from typing import Mapping
+
+
+class PlausibilityWarning(UserWarning):
+    """A parameter value outside the range of real cars (the set still loads)."""
+
+
+#: check -> (lowest plausible, highest plausible, typical range as text)
+RANGES = {
+    "pitch dynamic index": (0.5, 1.5, "0.8-1.2 for a rigid car"),
+    "roll radius of gyration / track": (0.2, 0.6, "0.3-0.45"),
+}
+
+
+def implausible(values: Mapping[str, float]) -> list[str]:
+    """What is implausible in a set's SI ``values`` (one sentence each; empty when plausible)."""
+    v = values
+    out = []
+    if all(k in v for k in ("Iyy", "Mb", "Lf", "Lr")) and min(v["Mb"], v["Lf"], v["Lr"]) > 0:
+        di = v["Iyy"] / (v["Mb"] * v["Lf"] * v["Lr"])
+        lo, hi, typical = RANGES["pitch dynamic index"]
+        if not lo <= di <= hi:
+            k = math.sqrt(v["Iyy"] / v["Mb"])
+            out.append(f"Iyy = {v['Iyy']:.4g} kg*m^2 is a pitch radius of gyration of {k:.3g} m on a "
+                       f"{v['Lf'] + v['Lr']:.3g} m wheelbase, a dynamic index Iyy/(Mb*Lf*Lr) of {di:.3g} (typical "
+                       f"{typical}; a value near 1 is Iyy = {v['Mb'] * v['Lf'] * v['Lr']:.4g} kg*m^2)")
+    if all(k in v for k in ("Ixx", "Mb", "tf", "tr")) and min(v["Mb"], v["tf"] + v["tr"]) > 0:
+        r = math.sqrt(v["Ixx"] / v["Mb"]) / ((v["tf"] + v["tr"]) / 2)
+        lo, hi, typical = RANGES["roll radius of gyration / track"]
+        if not lo <= r <= hi:
+            out.append(f"Ixx = {v['Ixx']:.4g} kg*m^2 is a roll radius of gyration of {r:.3g} track widths "
+                       f"(typical {typical})")
+    return out
+
+
+def warn_implausible(set_name: str, model: str, values: Mapping[str, float], is_si: bool = True) -> list[str]:
+    """Warn (:class:`PlausibilityWarning`) once per finding; returns the findings."""
+    found = implausible(values) if is_si else []
+    for f in found:
+        warnings.warn(f"parameter set '{set_name}' for {model}: {f}; check the value, or override it "
+                      f"(a parameter file with [set] base = \"{set_name}\")", PlausibilityWarning, stacklevel=3)
+    return found
