@@ -113,7 +113,7 @@ def test_problem_objective_and_gradient_in_c(tmp_path):
     lib = CLibrary(tmp_path / "p" / s["library"])
     args = [inp[k] for k in ("theta", "U", "u_last", "x0")]
     J = lib.function("damper_full_car_7dof_objective")(*args)[0].item()
-    assert J == pytest.approx(prob.objective(), rel=1e-12)
+    assert J == pytest.approx(prob.objective(own_step=True), rel=1e-12)  # the NLP's step, exported
     J2, g = lib.function("damper_full_car_7dof_objective_gradient")(*args)
     assert J2.item() == pytest.approx(J, rel=1e-15)
     obj = lib.function("damper_full_car_7dof_objective")

@@ -52,14 +52,13 @@ def test_every_bundled_problem_converges_from_perturbed_starts(name):
 
 
 def test_an_lbfgs_stop_short_of_success_is_polished_with_the_exact_hessian():
-    """full7_knee6 on the 1 s lap with L-BFGS held to 30 iterations (it needs 57-86, and from
-    a start moved by 1e-3 it stops at Ipopt's acceptable level instead): the stop is
-    Maximum_Iterations_Exceeded on every machine, the polish from its last iterate finishes in
+    """full7_knee6 on the 1 s lap with L-BFGS held to 10 iterations (it needs about 30): the stop
+    is Maximum_Iterations_Exceeded on every machine, the polish from its last iterate finishes in
     a few Newton iterations at the optimum a full solve reaches, and the result says so."""
     full = build_problem(load_problem_spec("full7_knee6"), quick=True)
-    base = dataclasses.replace(full, max_iter=30)
+    base = dataclasses.replace(full, max_iter=10)
     raw = dataclasses.replace(base, polish=False).solve()
-    assert raw.status == "Maximum_Iterations_Exceeded" and raw.iterations == 30 and not raw.success
+    assert raw.status == "Maximum_Iterations_Exceeded" and raw.iterations == 10 and not raw.success
     res = base.solve()
     assert res.status == "Solve_Succeeded" and res.success
     pol = res.options["polish"]

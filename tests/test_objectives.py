@@ -377,9 +377,13 @@ def test_pareto_quick_front(tmp_path, capsys):
     assert all(a >= b - 1e-9 for a, b in zip(comfort, comfort[1:]))
     assert grip[0] > grip[-1] and comfort[0] > comfort[-1]
     # each interior point sits on its epsilon (the constraint is active), or is the grip optimum
-    # itself when that already satisfies it
+    # itself when that already satisfies it. The epsilon holds on the NLP's own step; the values
+    # reported are the converged step's, within the step check's tolerance of it (measured 4e-4
+    # at one point, where a knee is crossed inside steps)
+    from damper_casadi.fit.transcription import STEP_CONVERGED_RTOL
+
     for r in rows[1:-1]:
-        assert r["comfort"] == pytest.approx(r["epsilon"], rel=1e-6) or \
+        assert r["comfort"] == pytest.approx(r["epsilon"], rel=STEP_CONVERGED_RTOL) or \
             (r["comfort"] < r["epsilon"] and r["grip"] == pytest.approx(grip[0], rel=1e-6))
     assert sorted(p.name for p in out.iterdir()) == ["pareto.csv", "pareto.json", "pareto.png", "rows.jsonl"]
     # resume: nothing to solve again; a torn journal tail is cut, not glued onto

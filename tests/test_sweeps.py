@@ -234,14 +234,14 @@ def test_resume_does_not_trust_rows_of_another_definition(tmp_path, capsys):
     first = run_sweep(spec, tmp_path / "o", backend="serial")
     assert first["succeeded"] == 2
     opt = [r["c [N*s/m]"] for r in first["rows"]]
-    # a tighter upper bound below both optima: the old rows must not come back
-    prob.write_text(prob.read_text().replace('upper = "3000 N*s/m"', 'upper = "900 N*s/m", initial = "600 N*s/m"'))
+    # a tighter upper bound below both optima (measured 1045 and 893 N*s/m): the old rows must not come back
+    prob.write_text(prob.read_text().replace('upper = "3000 N*s/m"', 'upper = "500 N*s/m", initial = "300 N*s/m"'))
     with open(tmp_path / "o" / "rows.jsonl", "a") as f:
         f.write('{"key": "torn')
     msgs = []
     again = run_sweep(load_sweep(sw), tmp_path / "o", backend="serial", resume=True, progress=msgs.append)
     assert any("another definition" in m for m in msgs)
     assert again["succeeded"] == 2
-    assert all(r["c [N*s/m]"] <= 900 * (1 + 1e-9) for r in again["rows"]) and min(opt) > 900
+    assert all(r["c [N*s/m]"] <= 500 * (1 + 1e-9) for r in again["rows"]) and min(opt) > 500
     lines = (tmp_path / "o" / "rows.jsonl").read_text().splitlines()
     assert all(json.loads(x) for x in lines) and len(lines) == 4

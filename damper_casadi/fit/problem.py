@@ -367,9 +367,9 @@ class FitProblem:
         lap = self.lap.window(0.0, self.lap.t[n - 1])
         return lap, None if self.roads is None else self.roads.head(n)
 
-    def objective(self, values: dict | None = None) -> float:
+    def objective(self, values: dict | None = None, own_step: bool = False) -> float:
         """The objective by plain simulation (see :meth:`objective_value`)."""
-        return self.objective_value(values)
+        return self.objective_value(values, own_step)
 
     @property
     def n_samples(self) -> int:
@@ -401,11 +401,13 @@ class FitProblem:
             self._cache["scales"] = [max(abs(x), 1e-300) for x in v]
         return self._cache["scales"]
 
-    def objective_value(self, values: dict | None = None) -> float:
+    def objective_value(self, values: dict | None = None, own_step: bool = False) -> float:
         """The objective by plain simulation: one term's value (``||dW||`` [N] by default),
-        or the weighted sum of several relative to their start values."""
+        or the weighted sum of several relative to their start values (with ``own_step``, on
+        the NLP's own implicit step rather than the converged one: what Ipopt sees)."""
         bo = self.bound_objective()
-        v = list(self.term_values(values).values())
+        tr = self.simulate(values, own_step=True, check=False) if own_step else None
+        v = list(self.term_values(values, trajectory=tr).values())
         return bo.reported(v[: len(bo.terms)], self.start_scales())
 
     # --- transcription ----------------------------------------------------------------
