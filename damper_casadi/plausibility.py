@@ -11,6 +11,7 @@ the value and the typical range, as a :class:`PlausibilityWarning` (on the comma
 from __future__ import annotations
 
 import math
+import os
 import warnings
 from typing import Mapping
 
@@ -48,7 +49,10 @@ def implausible(values: Mapping[str, float]) -> list[str]:
 
 
 def warn_implausible(set_name: str, model: str, values: Mapping[str, float], is_si: bool = True) -> list[str]:
-    """Warn (:class:`PlausibilityWarning`) once per finding; returns the findings."""
+    """Warn (:class:`PlausibilityWarning`) once per finding; returns the findings. The
+    environment variable ``DAMPER_CASADI_PLAUSIBILITY=off`` turns the check off."""
+    if os.environ.get("DAMPER_CASADI_PLAUSIBILITY", "warn").strip().lower() == "off":
+        return []
     found = implausible(values) if is_si else []
     for f in found:
         warnings.warn(f"parameter set '{set_name}' for {model}: {f}; check the value, or override it "

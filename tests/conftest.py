@@ -34,6 +34,24 @@ def load_model(name: str, params: str = "unm_fsae_2007", **options):
     return Model.load(name, params=params, **options)
 
 
+#: the bundled set's implausible pitch inertia warns whenever it is loaded (tests/test_plausibility.py
+#: checks that it does); elsewhere that warning line would be an extra line beside the one-line errors
+#: the tests check, appearing or not depending on which test first loaded the set. Off in the tests
+#: and their subprocesses; test_plausibility.py turns it back on where it looks for it.
+os.environ["DAMPER_CASADI_PLAUSIBILITY"] = "off"
+
+
+@pytest.fixture(autouse=True)
+def _no_plausibility_warnings():
+    import warnings
+
+    from damper_casadi.plausibility import PlausibilityWarning
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", PlausibilityWarning)
+        yield
+
+
 @pytest.fixture(autouse=True)
 def _private_cwd(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)

@@ -5,6 +5,11 @@ import warnings
 
 import pytest
 
+
+@pytest.fixture(autouse=True)
+def _checks_on(monkeypatch):
+    monkeypatch.setenv("DAMPER_CASADI_PLAUSIBILITY", "warn")  # conftest turns them off elsewhere
+
 from damper_casadi import Model
 from damper_casadi.plausibility import PlausibilityWarning, implausible
 
@@ -39,6 +44,11 @@ def test_the_closed_forms():
 
 def test_the_raw_thesis_set_is_not_checked():
     assert _findings(params="thesis") == []
+
+
+def test_the_check_can_be_turned_off(monkeypatch):
+    monkeypatch.setenv("DAMPER_CASADI_PLAUSIBILITY", "off")
+    assert _findings() == []
 
 
 def test_the_command_line_warns_in_one_line(capsys):
