@@ -173,7 +173,8 @@ def simulate(
     h = lap.dt
     if x0 is None:
         x0 = start_state(model, vals, U, initial)
-    from damper_casadi.emit.integrators import FULL_NEWTON, IMPLICIT, INTEGRATORS, check_jacobian, step_function
+    from damper_casadi.emit.integrators import (FULL_NEWTON, IMPLICIT, INTEGRATORS, check_jacobian, step_function,
+                                                step_with_residual)
 
     if method not in (*INTEGRATORS, "cvodes"):
         raise AnalysisError(f"simulation method {method!r}: allowed {', '.join((*INTEGRATORS, 'cvodes'))}")
@@ -187,14 +188,18 @@ def simulate(
             compiled = False
         else:
             X, _, Yk = sweep.forward(x0, U[:-1].T, p, h, store=True)
-            _check_finite(X, model, lap, h, method, check)
+            _check_finite(X, model, lap, h, method)
             residuals = None
             if method in IMPLICIT:
                 Yk, residuals = Yk[:-1], np.asarray(Yk[-1]).ravel()
             y_last = np.array(dyn.outputs(X[:, -1], U[-1], p)).ravel()
             Y = np.column_stack([Yk, y_last])
-            return _checked(model, lap, X, Y, U, p, method, newton, jac, check, residuals)
-    step = step_function(dyn, method, newton, jac) if method != "cvodes" else dyn.rk4_step
+            return _checked(model, lap, X, Y, U, method, check, residuals, jac)
+    implicit = method in IMPLICIT
+    if method == "cvodes":
+        step = dyn.rk4_step
+    else:  # an implicit step also gives its stage residual, from the same Newton solve
+        step = step_with_residual(dyn, method, newton, jac) if implicit else step_function(dyn, method, newton, jac)
     outputs = dyn.outputs
     if compiled is not False:
         from damper_casadi.compiled.build import maybe_compiled
@@ -202,10 +207,13 @@ def simulate(
         step, error = maybe_compiled(step, required=compiled is True, derivatives=0)
         if error is None:
             outputs, _ = maybe_compiled(outputs, required=compiled is True, derivatives=0)
+    residuals = None
     if method in INTEGRATORS:
         F = step.mapaccum(f"{method}_sim", n - 1)
-        X = np.array(F(x0, U[:-1].T, p, h))  # nx x (n-1)
-        X = np.column_stack([x0, X])
+        out = F(x0, U[:-1].T, p, h)
+        if implicit:
+            out, residuals = out[0], np.array(out[1]).ravel()
+        X = np.column_stack([x0, np.array(out)])  # nx x n
     elif method == "cvodes":
         x = ca.SX.sym("x", dyn.nx)
         u = ca.SX.sym("u", len(dyn.input_names))
@@ -215,9 +223,9 @@ def simulate(
         F = integ.mapaccum("cvodes_sim", n - 1)
         res = F(x0=x0, p=np.vstack([U[:-1].T, np.tile(p[:, None], (1, n - 1))]))
         X = np.column_stack([x0, np.array(res["xf"])])
-    _check_finite(X, model, lap, h, method, check)
+    _check_finite(X, model, lap, h, method)
     Y = np.array(outputs.map(n)(X, U.T, p))
-    return _checked(model, lap, X, Y, U, p, method, newton, jac, check)
+    return _checked(model, lap, X, Y, U, method, check, residuals, jac)
 
 
 #: a tyre load past this many times the largest static tyre load is a blown-up simulation
@@ -234,26 +242,25 @@ def _fix(method: str) -> str:
     return "use a shorter dt"
 
 
-def _check_finite(X, model, lap, h, method="rk4", check=True) -> None:
+def _check_finite(X, model, lap, h, method="rk4") -> None:
+    """A non-finite state is always an error (``check=False`` or not)."""
     if not np.all(np.isfinite(X)):
         k = int(np.nonzero(~np.all(np.isfinite(X), axis=0))[0][0])
         raise AnalysisError(f"simulation of '{model.name}' diverged at t = {lap.t[k]:.3f} s ({method}, step "
                             f"{h * 1000:.3g} ms): {_fix(method)}")
 
 
-def _checked(model, lap, X, Y, U, p, method, newton, jacobian, check, residuals=None) -> Trajectory:
-    """The trajectory, after the checks of :func:`simulate` (``check``)."""
-    from damper_casadi.emit.integrators import IMPLICIT, STAGE_RESIDUAL_TOL, stage_residual_function
-    from damper_casadi.symbolic import Coordinate, Spring, Tyre
+def _checked(model, lap, X, Y, U, method, check, residuals=None, jacobian="full") -> Trajectory:
+    """The trajectory, after the checks of :func:`simulate` (``check``); ``residuals``: an
+    implicit step's stage residual at each step."""
+    from damper_casadi.emit.integrators import STAGE_RESIDUAL_TOL
+    from damper_casadi.symbolic import Spring, Tyre
 
     dyn = model.dynamics
     res, res_t = 0.0, float("nan")
-    if method in IMPLICIT and X.shape[1] > 1:
-        r = residuals if residuals is not None else np.array(
-            stage_residual_function(dyn, method, newton, jacobian).map(X.shape[1] - 1)(
-                X[:, :-1], U[:-1].T, p, lap.dt)).ravel()
-        k = int(np.argmax(r))
-        res, res_t = float(r[k]), float(lap.t[k])
+    if residuals is not None and residuals.size:
+        k = int(np.argmax(residuals))
+        res, res_t = float(residuals[k]), float(lap.t[k])
     tr = Trajectory(
         t=np.asarray(lap.t), x=X.T, y=Y.T, u=U, state_names=dyn.state_names,
         output_names=dyn.output_names, input_names=dyn.input_names, method=method,
@@ -284,7 +291,7 @@ def _checked(model, lap, X, Y, U, p, method, newton, jacobian, check, residuals=
                                 f"(more than {MAX_DEFLECTION:g} m); {_fix(method)}")
     coords = model.topology.coordinates
     for k, c in enumerate(coords):
-        if isinstance(c, Coordinate) and c.kind == "rotation":
+        if c.kind == "rotation":
             a = np.abs(X[k])
             i = int(np.argmax(a))
             if a[i] > MAX_ANGLE:
@@ -307,7 +314,7 @@ def _compiled_simulation(dyn, method: str, newton: int, jacobian: str = "frozen"
     next state and its outputs at the step's start; ``(sweep, None)``, or ``(None, reason)``
     when it cannot be compiled and is not ``required``."""
     from damper_casadi.compiled.lap_sweep import compiled_sweep
-    from damper_casadi.emit.integrators import IMPLICIT, stage_residual_function, step_function
+    from damper_casadi.emit.integrators import IMPLICIT, step_function, step_with_residual
     from damper_casadi.errors import CodegenError
 
     key = (id(dyn), method, newton, jacobian)
@@ -315,13 +322,15 @@ def _compiled_simulation(dyn, method: str, newton: int, jacobian: str = "frozen"
     if hit is None or hit[0] is not dyn:
         from damper_casadi.emit.dynamics import SX_OPTIONS
 
-        advance = step_function(dyn, method, newton, jacobian)
         x, u = ca.SX.sym("x", dyn.nx), ca.SX.sym("u", len(dyn.input_names))
         ps, hs = ca.SX.sym("p", len(dyn.param_names)), ca.SX.sym("h")
         outs = dyn.outputs(x, u, ps)
-        if method in IMPLICIT:  # the step's stage residual, in the same C loop, as one more row
-            outs = ca.vertcat(outs, stage_residual_function(dyn, method, newton, jacobian)(x, u, ps, hs))
-        fn = ca.Function(f"sim_{method}", [x, u, ps, hs], [advance(x, u, ps, hs), outs], SX_OPTIONS)
+        if method in IMPLICIT:  # the step's stage residual, from the same Newton solve, as one more row
+            x_next, res = step_with_residual(dyn, method, newton, jacobian)(x, u, ps, hs)
+            outs = ca.vertcat(outs, res)
+        else:
+            x_next = step_function(dyn, method, newton, jacobian)(x, u, ps, hs)
+        fn = ca.Function(f"sim_{method}", [x, u, ps, hs], [x_next, outs], SX_OPTIONS)
         hit = _SIM_STEPS[key] = (dyn, fn)
     try:
         return compiled_sweep(hit[1], "dc_sim", adjoint=False), None

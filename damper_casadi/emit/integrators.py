@@ -83,9 +83,10 @@ def step_function(dyn, method: str = "rk4", newton: int = DEFAULT_NEWTON, jacobi
 
 
 @functools.lru_cache(maxsize=64)
-def _implicit_graph(dyn, method: str, newton: int, jacobian: str) -> tuple[ca.Function, ca.Function]:
-    """``(step, residual)``: the implicit step ``(x, u, p, h) -> x_next`` and the infinity norm
-    of its stage equations' residual at the iterate it returns [state units]."""
+def _implicit_graph(dyn, method: str, newton: int, jacobian: str) -> tuple[ca.Function, ca.Function, ca.Function]:
+    """``(step, residual, both)``: the implicit step ``(x, u, p, h) -> x_next``, the infinity
+    norm of its stage equations' residual at the iterate it returns [state units], and the two
+    as one function of the same expressions (``-> (x_next, residual)``: one Newton solve for both)."""
     from damper_casadi.emit.dynamics import SX_OPTIONS
 
     nx = dyn.nx
@@ -168,7 +169,9 @@ def _implicit_graph(dyn, method: str, newton: int, jacobian: str) -> tuple[ca.Fu
     step = ca.Function(f"{method}{tag}_step", [x, u, p, h], [x_next], ["x", "u", "p", "h"], ["x_next"], SX_OPTIONS)
     resf = ca.Function(f"{method}{tag}_residual", [x, u, p, h], [res], ["x", "u", "p", "h"], ["residual"],
                        SX_OPTIONS)
-    return step, resf
+    both = ca.Function(f"{method}{tag}_step_residual", [x, u, p, h], [x_next, res], ["x", "u", "p", "h"],
+                       ["x_next", "residual"], SX_OPTIONS)
+    return step, resf, both
 
 
 def stage_residual_function(dyn, method: str, newton: int = DEFAULT_NEWTON, jacobian: str = "frozen") -> ca.Function:
@@ -180,3 +183,12 @@ def stage_residual_function(dyn, method: str, newton: int = DEFAULT_NEWTON, jaco
         raise DamperCasadiError(f"stage_residual_function: {method!r} is not implicit; implicit: {', '.join(IMPLICIT)}")
     check_jacobian(jacobian)
     return _implicit_graph(dyn, method, int(newton), jacobian)[1]
+
+
+def step_with_residual(dyn, method: str, newton: int = DEFAULT_NEWTON, jacobian: str = "frozen") -> ca.Function:
+    """``(x, u, p, h) -> (x_next, residual)``: the implicit step and its stage residual
+    (:func:`stage_residual_function`) from one Newton solve, for simulations that monitor it."""
+    if method not in IMPLICIT:
+        raise DamperCasadiError(f"step_with_residual: {method!r} is not implicit; implicit: {', '.join(IMPLICIT)}")
+    check_jacobian(jacobian)
+    return _implicit_graph(dyn, method, int(newton), jacobian)[2]

@@ -410,9 +410,8 @@ class Transcription:
         worst = max(diffs, key=diffs.get) if diffs else None
         rel = float(diffs.get(worst, 0.0)) if worst is not None else 0.0
         out.update(stage_residual=own.stage_residual, stage_residual_t_s=own.stage_residual_t,
-                   objective_rel_diff=rel, term=worst, own_terms=dict(own_terms),
-                   pass_=bool(rel <= STEP_CONVERGED_RTOL))
-        out["pass"] = out.pop("pass_")
+                   objective_rel_diff=rel, term=worst, own_terms=dict(own_terms))
+        out["pass"] = bool(rel <= STEP_CONVERGED_RTOL)
         if not out["pass"]:
             out["message"] = (
                 f"the {prob.integrator} step's {prob.newton_iterations} Newton iterations with the Jacobian at the "
