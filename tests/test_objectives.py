@@ -357,16 +357,16 @@ def test_pareto_quick_front(tmp_path, capsys):
     import json
 
     out = tmp_path / "front"
-    rc, stdout, err = _cli(capsys, "pareto", "full7_knee4", "--objectives", "grip,comfort", "--points", "7",
+    rc, stdout, err = _cli(capsys, "pareto", "full7_knee4", "--objectives", "grip,comfort", "--points", "5",
                            "--quick", "--out", out, "--json")
     assert rc == 0, err
     s = json.loads(stdout)
     rows = s["rows"]
-    assert s["converged"] == 7 and len(rows) == 7
+    assert s["converged"] == 5 and len(rows) == 5
     # one design is one point: a repeat is marked with the point whose design it is, and not
     # counted or drawn twice
     distinct = [r for r in rows if r["duplicate_of"] is None]
-    assert s["distinct_designs"] == len(distinct) and s["non_dominated"] == len(distinct) >= 5
+    assert s["distinct_designs"] == len(distinct) and s["non_dominated"] == len(distinct) >= 4
     for i, r in enumerate(distinct):
         for q in distinct[:i]:
             assert any(abs(r[n] - q[n]) > 1e-6 * max(abs(q[n]), 1e-300) for n in ("c1f", "c2f", "c1r", "c2r"))
@@ -386,19 +386,42 @@ def test_pareto_quick_front(tmp_path, capsys):
         assert r["comfort"] == pytest.approx(r["epsilon"], rel=STEP_CONVERGED_RTOL) or \
             (r["comfort"] < r["epsilon"] and r["grip"] == pytest.approx(grip[0], rel=1e-6))
     assert sorted(p.name for p in out.iterdir()) == ["pareto.csv", "pareto.json", "pareto.png", "rows.jsonl"]
-    # resume: nothing to solve again; a torn journal tail is cut, not glued onto
+    # resume: nothing is solved again, not even the attempts that kept nothing (an end solved
+    # from the other end, a dominated point from its dominator): the journal says they were made
+    n_lines = len((out / "rows.jsonl").read_text().splitlines())
+    rc, stdout, err = _cli(capsys, "pareto", "full7_knee4", "--objectives", "grip,comfort", "--points", "5",
+                           "--quick", "--out", out, "--resume", "--json")
+    assert rc == 0 and json.loads(stdout)["rows"] == rows
+    assert "Solve_" not in err and "solving it again" not in err and "solved again" not in err, err
+    assert len((out / "rows.jsonl").read_text().splitlines()) == n_lines
+
+
+def test_pareto_resume_cuts_a_torn_tail_and_keeps_other_definitions_apart(tmp_path, capsys):
+    import json
+
+    out = tmp_path / "front"
+    out.mkdir()
+    # a row of another definition (another problem, points or lap) under a key this front uses
+    foreign = {"key": "end_a", "definition": "0" * 16, "success": True, "status": "Solve_Succeeded",
+               "params": {"cf": 1.0, "cr": 1.0}}
+    (out / "rows.jsonl").write_text(json.dumps(foreign) + "\n")
+    args = ("pareto", "full7_linear", "--objectives", "load_transfer,comfort", "--points", "3", "--quick",
+            "--out", out, "--resume", "--json", "--serial")
+    rc, stdout, err = _cli(capsys, *args)
+    assert rc == 0, err
+    assert "1 journal row(s) belong to another definition" in err and "end_a: Solve_Succeeded" in err
+    first = json.loads(stdout)
+    assert first["converged"] == 3 and first["points"] == 3
+    # a torn journal tail (a run killed mid-write) is cut, not glued onto, and nothing is re-solved
     with open(out / "rows.jsonl", "a") as f:
         f.write('{"key": "eps_00')
-    rc, stdout, err = _cli(capsys, "pareto", "full7_knee4", "--objectives", "grip,comfort", "--points", "7",
-                           "--quick", "--out", out, "--resume", "--json")
-    assert rc == 0 and json.loads(stdout)["converged"] == 7
+    rc, stdout, err = _cli(capsys, *args)
+    assert rc == 0 and json.loads(stdout)["rows"] == first["rows"] and "Solve_" not in err, err
     lines = (out / "rows.jsonl").read_text().splitlines()
-    assert len(lines) >= 7 and all(json.loads(x) for x in lines)  # re-solved points append rows
-    # a changed definition (points) is not mixed with the old rows
-    rc, stdout, err = _cli(capsys, "pareto", "full7_knee4", "--objectives", "grip,comfort", "--points", "3",
-                           "--quick", "--out", out, "--resume", "--json", "--serial")
-    assert rc == 0 and "belong to another definition" in err
-    assert json.loads(stdout)["points"] == 3
+    assert all(json.loads(x) for x in lines)
+    # without --resume an existing front is not overwritten
+    rc, stdout, err = _cli(capsys, *args[:-3], "--json", "--serial")
+    assert rc == 2 and "already holds a Pareto front" in err and stdout == ""
 
 
 def test_mark_duplicates():

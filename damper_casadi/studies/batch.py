@@ -193,6 +193,19 @@ def run_tasks(tasks: Iterable, backend: str = "processes", workers: int | None =
     return [done[k] for k in keys]
 
 
+def _quietly(fn, task):
+    """``fn(task)`` in a worker, with the plausibility warnings off: the parent process loaded
+    the same parameter set and has said them once (a worker would print each in full, once per
+    worker)."""
+    import warnings
+
+    from damper_casadi.plausibility import PlausibilityWarning
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", PlausibilityWarning)
+        return fn(task)
+
+
 def _run_processes(tasks, workers, finish, fn) -> None:
     import concurrent.futures as cf
     import multiprocessing as mp
@@ -200,7 +213,7 @@ def _run_processes(tasks, workers, finish, fn) -> None:
     n = min(workers or os.cpu_count() or 1, len(tasks))
     # spawn: a fresh interpreter per worker (CasADi and threads do not survive fork safely)
     with cf.ProcessPoolExecutor(max_workers=n, mp_context=mp.get_context("spawn")) as ex:
-        futs = {ex.submit(fn, t): t for t in tasks}
+        futs = {ex.submit(_quietly, fn, t): t for t in tasks}
         for f in cf.as_completed(futs):
             t = futs[f]
             try:
@@ -228,7 +241,7 @@ def _run_dask(tasks, workers, address, finish, fn) -> None:
         except (OSError, TimeoutError) as e:
             raise DamperCasadiError(f"cannot reach the Dask scheduler at {address}: {e}") from None
     try:
-        futs = {client.submit(fn, t, key=f"damper-casadi-{t.key}-{os.getpid()}-{time.time_ns()}", pure=False): t
+        futs = {client.submit(_quietly, fn, t, key=f"damper-casadi-{t.key}-{os.getpid()}-{time.time_ns()}", pure=False): t
                 for t in tasks}
         for f in as_completed(list(futs)):
             t = futs[f]

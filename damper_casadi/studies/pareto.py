@@ -198,6 +198,9 @@ def run_pareto(spec: ParetoSpec, out_dir, backend: str = "processes", workers: i
 
     def record(row):
         row["definition"] = digest
+        for flag in ("tried_from_other", "lexicographic_tried"):  # an end's phases stay done
+            if have.get(row["key"], {}).get(flag):
+                row.setdefault(flag, True)
         if row["key"] in bound_of_job and "bound" not in row:
             row["bound"] = bound_of_job[row["key"]]
         journal.append(jpath, row)
@@ -205,6 +208,13 @@ def run_pareto(spec: ParetoSpec, out_dir, backend: str = "processes", workers: i
         va, vb = _values(row, spec, labels)
         say(f"  {row['key']}: {row['status']}, {labels[0]} = {va:.6g} {units[0]}, {labels[1]} = {vb:.6g} {units[1]} "
             f"({row.get('wall_s', float('nan')):.1f} s)")
+
+    def mark(key, **flags):
+        """Journal that an attempt on ``key`` was made and kept nothing (so a resume does not
+        make it again): the row again, with ``flags``."""
+        row = dict(have[key], **flags)
+        journal.append(jpath, row)
+        have[key] = row
 
     def ok(key, bound=None):
         """A converged row for ``key`` (an interior point: solved under this ``bound``, not under
@@ -260,11 +270,11 @@ def run_pareto(spec: ParetoSpec, out_dir, backend: str = "processes", workers: i
             beaten = sense[i] * vt < sense[i] * vm - 1e-9 * max(abs(vm), 1e-300)
             if not beaten and (_round or have[key].get("tried_from_other")):
                 continue
-            have[key]["tried_from_other"] = True
             say(f"  {key} is beaten in its own term by {other}: solving it again from there" if beaten else
                 f"  {key} solved again from {other}'s optimum (another basin?)")
             improved |= solve_again(key, spec.objectives[i], (spec.objectives[1 - i], None, None),
                                     dict(have[other].get("params") or {}), vm)
+            mark(key, tried_from_other=True)
         if not improved:
             break
     def lexicographic(key, i, start) -> bool:
@@ -278,11 +288,10 @@ def run_pareto(spec: ParetoSpec, out_dir, backend: str = "processes", workers: i
         lim = v[i] + sense[i] * tol
         bound = (spec.objectives[i], None, lim) if sense[i] > 0 else (spec.objectives[i], lim, None)
         row = solve_point(ParetoTask(key, spec, spec.objectives[1 - i], bound, dict(start or {})))
-        if not row.get("success"):
-            return False
-        w = _values(row, spec, labels)
+        w = _values(row, spec, labels) if row.get("success") else None
         # within the dominance tolerance of the end's own optimum (the bound holds to Ipopt's tolerance)
-        if not (sense[1 - i] * w[1 - i] < sense[1 - i] * v[1 - i] and sense[i] * w[i] <= sense[i] * v[i] + 1.9 * tol):
+        if w is None or not (sense[1 - i] * w[1 - i] < sense[1 - i] * v[1 - i]
+                             and sense[i] * w[i] <= sense[i] * v[i] + 1.9 * tol):
             return False
         row["lexicographic"] = True
         record(row)
@@ -290,8 +299,9 @@ def run_pareto(spec: ParetoSpec, out_dir, backend: str = "processes", workers: i
         return True
 
     for key, i in (("end_a", 0), ("end_b", 1)):
-        if not have[key].get("lexicographic"):  # else a resumed front: done before
-            lexicographic(key, i, have[key].get("params"))
+        if not (have[key].get("lexicographic") or have[key].get("lexicographic_tried")):  # else resumed
+            if not lexicographic(key, i, have[key].get("params")):
+                mark(key, lexicographic_tried=True)  # the end stays as it is
     # the epsilon grid is laid between the ends; where solving the front moves an end (a point
     # between beat it in its own term: the end was a local optimum), the grid is laid again
     # between the final ends and its points solved again (at most MAX_RETRY_ROUNDS times)
@@ -348,12 +358,17 @@ def run_pareto(spec: ParetoSpec, out_dir, backend: str = "processes", workers: i
                     continue
                 key = r["key"]
                 q = min(better, key=lambda q: sense[0] * q[labels[0]])
+                start = {n: q[n] for n in free}
+                if have[key].get("retried_from") == start:  # a resumed front: tried before, kept nothing
+                    continue
                 say(f"  {key} is dominated by {q['key']}: solving it again from there")
                 i = 0 if optimise[key] == a_kind else 1
-                start = {n: q[n] for n in free}
-                improved |= solve_again(key, optimise[key], bounds[key], start, r[labels[i]], 1e-12)
+                kept = solve_again(key, optimise[key], bounds[key], start, r[labels[i]], 1e-12)
                 if key in ("end_a", "end_b"):  # an end no better in its own term: in the other
-                    improved |= lexicographic(key, i, start)
+                    kept |= lexicographic(key, i, start)
+                if not kept:
+                    mark(key, retried_from=start)
+                improved |= kept
             if not improved:
                 break
         if [_values(have[k], spec, labels) for k in ("end_a", "end_b")] == ends_at_grid:
