@@ -70,7 +70,8 @@ def stage_table(result, units: str | None = None) -> str:
         kind = result.kinds.get(n, "unspecified")
         a, unit = display_value(kind, result.initial_params[n], units)
         b, _ = display_value(kind, result.params[n], units)
-        mark = f"  (at its {marks[n]} bound)" if n in marks else ""
+        push = (getattr(result, "bound_pressure", {}) or {}).get(n)
+        mark = f"  (at its {marks[n]} bound{', the optimum presses past it' if push else ''})" if n in marks else ""
         lines.append(f"{n:<10} {a:>12.4g} {b:>12.4g}  {unit}{mark}")
     label = result.objective_output
     lines.append(f"{label:<10} {result.initial_objective_dW_N:>12.6g} {result.objective_dW_N:>12.6g}  "
@@ -86,7 +87,28 @@ def stage_table(result, units: str | None = None) -> str:
         lines.append(f"step check ({c['newton_iterations']} Newton iterations, {c['newton_jacobian']} Jacobian): "
                      f"{'pass' if c['pass'] else 'FAIL'}, the objective within {c['objective_rel_diff']:.2g} of the "
                      f"converged step's (allowed {c['rtol']:g}; stage residual {c['stage_residual']:.2g})")
+    lines.extend(mode_lines(getattr(result, "modes", None) or {}))
     return "\n".join(lines)
+
+
+def mode_lines(modes: dict) -> list[str]:
+    """The optimum's modes as table lines: frequency and damping ratio at the dampers' low- and
+    high-speed slopes, then each locked mode (damping ratio past twice critical)."""
+    if not modes:
+        return []
+    if modes.get("error"):
+        return [f"modes: none ({modes['error']})"]
+
+    def z(v):
+        return "-" if v is None else f"{v:.2f}"
+
+    out = ["modes at the optimum (damping ratio at the dampers' low / high-speed slopes"
+           + (", raw units: not physical" if modes.get("raw_units") else "") + "):"]
+    for m in modes["modes"]:
+        out.append(f"  {m['label']:<46} {m['freq_hz']:>7.2f} Hz  zeta {z(m['damping_ratio_low_speed']):>5} / "
+                   f"{z(m['damping_ratio_high_speed']):>5}")
+    out.extend(f"LOCKED: {x}" for x in modes.get("locked", ()))
+    return out
 
 
 def run_pipeline(
@@ -205,7 +227,8 @@ def _run_stages(out, quick, lap_file, say, stages, compiled, units=None) -> dict
                      "objective_dW_N": res.objective_dW_N, "initial_objective_dW_N": res.initial_objective_dW_N,
                      "terms": dict(res.terms), "initial_terms": dict(res.initial_terms),
                      "params": dict(res.params), "polished": "polish" in res.options, "kinds": dict(res.kinds),
-                     "on_bounds": dict(res.on_bounds), "convention": res.provenance.get("convention"),
+                     "on_bounds": dict(res.on_bounds), "bound_pressure": dict(res.bound_pressure),
+                     "locked_modes": list(res.mode_notes()), "convention": res.provenance.get("convention"),
                      "iterations": res.iterations, "wall_s": res.wall_s})
         for line in stage_table(res, units).splitlines():
             say("    " + line)

@@ -28,7 +28,7 @@ def test_solve_writes_report_and_plot(capsys, tmp_path):
     rc, out, err = run(capsys, "solve", "roll2_linear", "--quick", "--out", tmp_path)
     assert rc == 0, err
     # SI by default (the unit-correct set), one unit system per table; the bound is marked
-    assert "||dW||" in out and "N*s/m" in out and "lbf*s/in" not in out and "(at its upper bound)" in out
+    assert "||dW||" in out and "N*s/m" in out and "lbf*s/in" not in out and "(at its upper bound, the optimum presses past it)" in out
     rc, out_us, err = run(capsys, "solve", "roll2_linear", "--quick", "--units", "us")
     assert rc == 0 and "lbf*s/in" in out_us and "N*s/m" not in out_us
     d = json.loads((tmp_path / "roll2_linear.json").read_text())

@@ -212,3 +212,80 @@ def modal_analysis(M, K, coordinates, raw_units: bool = False) -> ModalResult:
             )
         )
     return ModalResult(tuple(modes), tuple(coordinates), raw_units)
+
+
+# --- modal damping of a damped car --------------------------------------------------------
+
+#: a mode damped more than this many times critically is locked: the suspension hardly moves
+#: in it and the car rides on its tyres (a wheel-hop or ride mode at twice critical damping
+#: turns into an over-damped pole and a lightly damped body-on-tyres mode)
+LOCKED_DAMPING_RATIO = 2.0
+
+
+def high_speed_values(model, values: dict) -> tuple[dict | None, str]:
+    """``values`` with each damper law's rest slope set to its high-speed slope (the law's
+    ``high_speed_pairs``: a knee's ``c1`` to its ``c2``), and a note; None when a law has no
+    such pairs (the spline law) or a rest slope is not one parameter."""
+    import sympy as sp
+
+    from damper_casadi.symbolic.elements import Damper
+
+    out = dict(values)
+    for e in model.topology.elements:
+        if not isinstance(e, Damper):
+            continue
+        pairs = getattr(e.law, "high_speed_pairs", None)
+        if pairs is None:
+            return None, f"damper '{e.name}' ({type(e.law).__name__}) has no high-speed slope parameter"
+        for lo, hi in pairs:
+            if not isinstance(lo, sp.Symbol):
+                return None, f"damper '{e.name}': its rest slope {lo} is not one parameter"
+            hi = sp.sympify(hi)
+            out[lo.name] = float(hi.subs({s: values[s.name] for s in hi.free_symbols}))
+    return out, "each damper's rest slope set to its high-speed slope"
+
+
+def _modal_ratios(model, values: dict, modes: ModalResult) -> list[float | None]:
+    """Each undamped mode's damping ratio ``u' C u / (2 omega u' M u)`` (the modal damping of
+    the linearisation's ``C``, its cross-coupling between modes left out)."""
+    lm = model.eom.linearise(values)
+    M, C = np.asarray(lm.M, dtype=float), np.asarray(lm.C, dtype=float)
+    out = []
+    for i, m in enumerate(modes.modes):
+        u = modes.shapes[:, i]
+        if not m.omega > 1e-9:
+            out.append(None)
+            continue
+        out.append(float(u @ C @ u / (2 * m.omega * (u @ M @ u))))
+    return out
+
+
+def modal_damping(model, values: dict | None = None) -> dict:
+    """The car's undamped modes at ``values`` with each mode's damping ratio at the dampers'
+    low-speed slopes (the linearisation about rest) and at their high-speed slopes, and the
+    modes damped past :data:`LOCKED_DAMPING_RATIO` (a locked suspension). JSON-ready.
+
+    Raises
+    ------
+    AnalysisError
+        When the model has no modes to speak of (a massless coordinate).
+    """
+    vals = dict(model.values)
+    vals.update(values or {})
+    lm = model.eom.linearise(vals)
+    modes = modal_analysis(lm.M, lm.K, model.topology.coordinates, raw_units=not model.parameters.is_si)
+    low = _modal_ratios(model, vals, modes)
+    hv, note = high_speed_values(model, vals)
+    high = _modal_ratios(model, hv, modes) if hv is not None else [None] * len(low)
+    rows, locked = [], []
+    for m, zl, zh in zip(modes.modes, low, high):
+        rows.append({"label": m.label, "freq_hz": m.freq_hz, "damping_ratio_low_speed": zl,
+                     "damping_ratio_high_speed": zh})
+        worst = max((z for z in (zl, zh) if z is not None), default=None)
+        if worst is not None and worst > LOCKED_DAMPING_RATIO:
+            at = "low" if zl is not None and zl >= (zh or 0) else "high"
+            locked.append(f"{m.label} ({m.freq_hz:.2f} Hz): damping ratio {worst:.2f} at the {at}-speed slopes "
+                          f"(above {LOCKED_DAMPING_RATIO:g}: the suspension is locked in this mode, the car "
+                          f"rides on its tyres)")
+    return {"modes": rows, "locked": locked, "locked_ratio": LOCKED_DAMPING_RATIO, "high_speed": note,
+            "raw_units": modes.raw_units}

@@ -68,7 +68,12 @@ def _run_table(rows: list, units: str | None = None) -> str:
 
     lines = [fmt(head)] + [fmt(c) for c in cells]
     if any(r.get("on_bounds") for r in rows):
-        lines.append("* on (or within 0.1 % of) a bound: the optimum there is the bound's; see each stage's table")
+        lines.append("* on (or within 0.1 % of) a bound: where the optimum presses past it, the optimum is the "
+                     "bound's; see each stage's table")
+    for r in rows:
+        if r.get("locked_modes"):
+            lines.append(f"{r['name']}: a locked suspension, {len(r['locked_modes'])} mode(s) damped past twice "
+                         f"critical at the optimum (see its table)")
     return "\n".join(lines)
 
 

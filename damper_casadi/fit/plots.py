@@ -161,7 +161,21 @@ def plot_fit(result, path=None, compare: dict | None = None, units: str | None =
         kind = result.kinds.get(k, "unspecified")
         a0, unit = display_value(kind, result.initial_params.get(k, float("nan")), units)
         a1, _ = display_value(kind, v, units)
-        lines.append(f"{k}: {a0:.4g} -> {a1:.4g} {unit}".rstrip())
+        mark = result.on_bounds.get(k) if hasattr(result, "on_bounds") else None
+        push = (getattr(result, "bound_pressure", {}) or {}).get(k)
+        lines.append((f"{k}: {a0:.4g} -> {a1:.4g} {unit}".rstrip()
+                      + (f" [{mark} bound{', presses past' if push else ''}]" if mark else "")))
+    modes = getattr(result, "modes", None) or {}
+    if modes.get("modes"):
+        def z(x):
+            return "-" if x is None else f"{x:.2f}"
+
+        lines.append("modes: f [Hz], zeta low / high speed")
+        for m in modes["modes"]:
+            flag = " LOCKED" if max((x for x in (m["damping_ratio_low_speed"], m["damping_ratio_high_speed"])
+                                     if x is not None), default=0.0) > modes["locked_ratio"] else ""
+            lines.append(f" {m['label'][:26]:<26} {m['freq_hz']:5.2f}  {z(m['damping_ratio_low_speed'])} / "
+                         f"{z(m['damping_ratio_high_speed'])}{flag}")
     if lines:
         head = "free parameters (start -> optimum)" + ("" if units == "si" else ", US customary")
         e.text(0.02, 0.98, head + "\n" + "\n".join(lines), transform=e.transAxes,

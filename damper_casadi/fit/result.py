@@ -60,6 +60,14 @@ class FitResult:
         An implicit step at the optimum: the NLP's own step (its stage residual, and how far its
         objective terms are from the converged step's, ``objective_rel_diff``) and ``pass``; a
         failed check makes the fit a failure (status ``Step_Not_Converged``).
+    modes : dict
+        The optimum's linearised modes (:func:`damper_casadi.analysis.modes.modal_damping`):
+        each mode's frequency and damping ratio at the dampers' low- and high-speed slopes, and
+        ``locked``, the modes damped past twice critical (a locked suspension); ``error`` when
+        the model has no modes to give (a massless coordinate).
+    bound_multipliers : dict
+        Ipopt's multiplier of each free parameter's bounds at the optimum (the NLP's scaled
+        units; positive pushes up, negative down): :attr:`bound_pressure` reads it.
     options, timings, calls : dict
         Solver options, where the time went, how often Ipopt called each NLP function.
     """
@@ -93,9 +101,14 @@ class FitResult:
     provenance: dict = field(default_factory=dict)  # FitProblem.provenance: what rebuilds the car
     bounds: dict = field(default_factory=dict)  # free parameter -> (lower, upper) [SI]
     step_check: dict = field(default_factory=dict)  # an implicit step's Newton iterations at the optimum
+    modes: dict = field(default_factory=dict)  # modal_damping at the optimum
+    bound_multipliers: dict = field(default_factory=dict)  # Ipopt's lam_x of each free parameter
 
     #: a parameter within this fraction of a bound is reported as on it
     BOUND_RTOL = 1e-3
+    #: a bound multiplier past this (the NLP's scaled objective per scaled parameter; an
+    #: inactive bound's is Ipopt's barrier remainder, ~1e-9) is the optimum pressing on it
+    PUSH_TOL = 1e-6
 
     @property
     def failure_reason(self) -> str:
@@ -123,6 +136,37 @@ class FitResult:
                 if abs(v - b) <= tol:
                     out[k] = side
         return out
+
+    @property
+    def bound_pressure(self) -> dict:
+        """Of the parameters :attr:`on_bounds`, those the optimum presses against: name ->
+        True when Ipopt's bound multiplier says the objective would improve past the bound
+        (the optimum is the bound's: widening it moves the optimum), False when the bound is
+        merely touched (the optimum lies on it by itself, a flat direction)."""
+        out = {}
+        for k, side in self.on_bounds.items():
+            lam = self.bound_multipliers.get(k)
+            if lam is None:
+                continue
+            out[k] = bool(lam > self.PUSH_TOL) if side == "upper" else bool(lam < -self.PUSH_TOL)
+        return out
+
+    def bound_notes(self) -> list[str]:
+        """One line per parameter on a bound, saying whether the optimum presses past it."""
+        out = []
+        push = self.bound_pressure
+        for k, side in self.on_bounds.items():
+            if push.get(k):
+                out.append(f"{k} is on its {side} bound and the optimum presses past it (the bound's optimum, not "
+                           f"the car's: widen the bound or say why it holds)")
+            else:
+                out.append(f"{k} is on its {side} bound" + (" (touching it; the objective does not press past it)"
+                                                            if k in push else ""))
+        return out
+
+    def mode_notes(self) -> list[str]:
+        """The locked modes (damping ratio past twice critical), one line each."""
+        return list((self.modes or {}).get("locked", ()))
 
     @property
     def objective(self) -> float:
@@ -167,6 +211,9 @@ class FitResult:
             "bounds": {k: list(v) for k, v in self.bounds.items()},
             "step_check": dict(self.step_check),
             "on_bounds": self.on_bounds,
+            "bound_multipliers": dict(self.bound_multipliers),
+            "bound_pressure": self.bound_pressure,
+            "modes": dict(self.modes),
         }
         if self.multiple_shooting_dW_N is not None:
             d["multiple_shooting_dW_N"] = self.multiple_shooting_dW_N

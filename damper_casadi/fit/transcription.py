@@ -315,6 +315,7 @@ class Transcription:
         status = st.get("return_status", "unknown")
         w = np.array(res["x"]).ravel()
         z = w[: len(self.free_names)]
+        lam_z = np.array(res["lam_x"]).ravel()[: len(self.free_names)]
         vals = self.values_of(z)
         ms_value = None
         if nt == 1 and bo.terms[0].least_squares:  # the NLP's own value (multiple shooting: at the shooting states)
@@ -379,10 +380,22 @@ class Transcription:
             provenance=prob.provenance(),
             bounds={f.name: (f.lower, f.upper) for f in prob.free},
             step_check=step_check,
+            modes=self._modes(vals) if finite else {},
+            bound_multipliers={n: float(lam_z[k]) for k, n in enumerate(self.free_names)},
         )
         if not success and raise_on_failure:
             raise SolveError(f"problem '{prob.name}': {result.failure_reason}; last iterate {result.params}", result)
         return result
+
+    def _modes(self, vals) -> dict:
+        """The optimum's modes with their damping ratios (low- and high-speed slopes), or why
+        there are none."""
+        from damper_casadi.analysis.modes import modal_damping
+
+        try:
+            return modal_damping(self.problem.model, vals)
+        except DamperCasadiError as e:
+            return {"error": str(e)}
 
     def _step_check(self, vals, traj, final_terms) -> dict:
         """An implicit step's Newton iterations at the optimum: the NLP's own step (its

@@ -230,6 +230,10 @@ class LinearDamperLaw:
         """Pairs ``(lo, hi)`` of parameters a physical damper keeps ``lo <= hi`` (none here)."""
         return ()
 
+    #: ``(rest slope, high-speed slope)`` pairs: setting each first to its second gives the
+    #: law's slope at high piston speed about rest (the modal damping at high speed); one slope
+    high_speed_pairs = ()
+
 
 @dataclass(frozen=True)
 class KneeDamperLaw:
@@ -262,6 +266,11 @@ class KneeDamperLaw:
         """``(c2, c1)``: a digressive knee keeps its high-speed slope below its low-speed one
         (the problem files' ``c2_le_c1`` constraint)."""
         return ((self.c2, self.c1),)
+
+    @property
+    def high_speed_pairs(self) -> tuple[tuple[Expr, Expr], ...]:
+        """``(c1, c2)``: above the knee the slope is ``c2``."""
+        return ((self.c1, self.c2),)
 
 
 def _knee(c1, c2, vt, v):
@@ -324,6 +333,11 @@ class AsymmetricKneeLaw:
         """Digressive on both sides: ``c2 <= c1`` in bump and in rebound."""
         return ((self.c2_bump, self.c1_bump), (self.c2_rebound, self.c1_rebound))
 
+    @property
+    def high_speed_pairs(self) -> tuple[tuple[Expr, Expr], ...]:
+        """Each side's ``c1`` to its ``c2``."""
+        return ((self.c1_bump, self.c2_bump), (self.c1_rebound, self.c2_rebound))
+
 
 @dataclass(frozen=True)
 class MultiKneeLaw:
@@ -368,6 +382,12 @@ class MultiKneeLaw:
         """Digressive: each slope at most the one before it; the knees in order."""
         c, k = self.slopes, self.knees
         return tuple((c[i + 1], c[i]) for i in range(len(c) - 1)) + tuple((k[i], k[i + 1]) for i in range(len(k) - 1))
+
+    @property
+    def high_speed_pairs(self) -> tuple[tuple[Expr, Expr], ...]:
+        """Every slope to the last one (above the last knee the slope is ``cN``)."""
+        c = self.slopes
+        return tuple((c[i], c[-1]) for i in range(len(c) - 1))
 
 
 def _smooth_ramp(x, eps):
@@ -445,6 +465,10 @@ class SplineDamperLaw:
     @property
     def ordered_pairs(self) -> tuple[tuple[Expr, Expr], ...]:
         return ()
+
+    #: none: the law's parameters are forces, not slopes (its high-speed modal damping is not
+    #: reported)
+    high_speed_pairs = None
 
 
 DamperLaw = Union[LinearDamperLaw, KneeDamperLaw, AsymmetricKneeLaw, MultiKneeLaw, SplineDamperLaw]
