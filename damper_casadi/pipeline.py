@@ -119,6 +119,8 @@ def run_pipeline(
     stages: tuple = STAGES,
     compiled: bool | None = None,
     units: str | None = None,
+    params: str | Path | None = None,
+    sets: dict | None = None,
 ) -> dict:
     """The thesis's method end to end (what ``damper-casadi run`` does).
 
@@ -138,6 +140,11 @@ def run_pipeline(
         The FitProblems' ``compiled`` option.
     units : {"si", "us"}, optional
         The unit system of the tables.
+    params : str or Path, optional
+        A parameter set (bundled name or TOML file) replacing every stage's.
+    sets : dict, optional
+        ``{name: "value unit"}`` (the command line's ``--set``): fixed parameters of every stage
+        whose model has them (a name no stage has, or one a stage fits, is an error).
 
     Returns
     -------
@@ -159,8 +166,9 @@ def run_pipeline(
         from damper_casadi.inputs import Lap
 
         Lap.from_csv(lap_file)
+    variants = stage_variants(stages, params, sets, say)  # bad --params / --set refused before any stage
     if final is None:
-        return _run_stages(None, quick, lap_file, say, stages, compiled, units)
+        return _run_stages(None, quick, lap_file, say, stages, compiled, units, variants)
     import shutil
     import tempfile
 
@@ -169,7 +177,7 @@ def run_pipeline(
     # an interrupted or failed run leaves the folder as it was (no old report beside new plots)
     stage_dir = Path(tempfile.mkdtemp(prefix=".run_", dir=final))
     try:
-        result = _run_stages(stage_dir, quick, lap_file, say, stages, compiled, units)
+        result = _run_stages(stage_dir, quick, lap_file, say, stages, compiled, units, variants)
         from damper_casadi.textfile import place_staged
 
         place_staged(stage_dir, final, "run", DamperCasadiError)
@@ -191,7 +199,40 @@ def _throttled(say: Callable[[str], None], every_s: float = 2.0) -> Callable[[st
     return report
 
 
-def _run_stages(out, quick, lap_file, say, stages, compiled, units=None) -> dict:
+def stage_variants(stages, params=None, sets=None, say=None) -> dict:
+    """Each fitting stage's problem spec with ``params`` (a parameter set for every stage) and
+    the ``--set`` values its model has: ``{stage: ProblemSpec}``. Raises ParameterError for a
+    set that does not load, a name no stage's model has, or one a stage fits."""
+    import dataclasses
+
+    from damper_casadi.catalog import parameter_specs
+    from damper_casadi.errors import ParameterError
+    from damper_casadi.fit.problem_file import load_problem_spec, parameter_overrides, with_overrides
+
+    out, used = {}, set()
+    for stage in stages:
+        if stage == "tire_objective":
+            continue
+        spec = load_problem_spec(stage)
+        if params is not None:
+            from damper_casadi.catalog import Model
+
+            spec = dataclasses.replace(spec, params=str(params))
+            Model.cached(spec.model, params=spec.params, **spec.options)  # loads, or says why not
+        mine = {k: v for k, v in (sets or {}).items() if k in parameter_specs(spec.model)}
+        out[stage] = with_overrides(spec, parameter_overrides(spec, mine, spec.params))
+        used |= set(mine)
+    unused = sorted(set(sets or {}) - used)
+    if unused:
+        raise ParameterError(f"--set {', '.join(unused)}: no stage's model has such a parameter (stages: "
+                             f"{', '.join(s for s in stages if s != 'tire_objective')})")
+    if sets and say is not None:
+        for k, v in sets.items():
+            say(f"--set {k} = {v} in stage(s) {', '.join(s for s, sp in out.items() if k in sp.overrides)}")
+    return out
+
+
+def _run_stages(out, quick, lap_file, say, stages, compiled, units=None, variants=None) -> dict:
     from damper_casadi.fit.problem_file import build_problem, load_problem_spec
     from damper_casadi.fit.tire import plot_tire_objective, tire_optimum
 
@@ -214,8 +255,9 @@ def _run_stages(out, quick, lap_file, say, stages, compiled, units=None) -> dict
             if out is not None:
                 plot_tire_objective(tire, out / "tire_objective.png")
             continue
-        spec = load_problem_spec(stage)
+        spec = (variants or {}).get(stage) or load_problem_spec(stage)
         warm, fixed = _warm_start(stage, results)
+        fixed = {**fixed, **spec.overrides}  # --set wins over the values a stage carries from another
         problem = build_problem(spec, lap_file=lap_file, quick=quick, warm=warm, fixed_extra=fixed, compiled=compiled)
         say(f"    {spec.description}; lap {problem.lap.name}, {problem.lap.duration:.1f} s at "
             f"{problem.lap.dt * 1000:.3g} ms")
@@ -243,7 +285,9 @@ def _run_stages(out, quick, lap_file, say, stages, compiled, units=None) -> dict
             from damper_casadi.dyno import write_result_table
 
             write_result_table(res, out / f"{stage}_dampers.csv")
-    report = {"stages": rows, "quick": quick, "lap_file": str(lap_file) if lap_file else None}
+    report = {"stages": rows, "quick": quick, "lap_file": str(lap_file) if lap_file else None,
+              "params": next((v.params for v in (variants or {}).values()), None),
+              "sets": {k: v for sp in (variants or {}).values() for k, v in sp.overrides.items()}}
     if out is not None:
         from damper_casadi.inputs.lap import write_atomic
 

@@ -27,6 +27,10 @@ RANGES = {
 }
 
 
+#: the parameters the checks read (a car variant that sets one is checked again)
+PLAUSIBILITY_KEYS = frozenset({"Iyy", "Ixx", "Mb", "Lf", "Lr", "tf", "tr"})
+
+
 def implausible(values: Mapping[str, float]) -> list[str]:
     """What is implausible in a set's SI ``values`` (one sentence each; empty when plausible)."""
     v = values
@@ -48,13 +52,16 @@ def implausible(values: Mapping[str, float]) -> list[str]:
     return out
 
 
-def warn_implausible(set_name: str, model: str, values: Mapping[str, float], is_si: bool = True) -> list[str]:
+def warn_implausible(set_name: str, model: str, values: Mapping[str, float], is_si: bool = True,
+                     stacklevel: int = 1, variant: str = "") -> list[str]:
     """Warn (:class:`PlausibilityWarning`) once per finding; returns the findings. The
     environment variable ``DAMPER_CASADI_PLAUSIBILITY=off`` turns the check off."""
     if os.environ.get("DAMPER_CASADI_PLAUSIBILITY", "warn").strip().lower() == "off":
         return []
     found = implausible(values) if is_si else []
     for f in found:
-        warnings.warn(f"parameter set '{set_name}' for {model}: {f}; check the value, or override it "
-                      f"(a parameter file with [set] base = \"{set_name}\")", PlausibilityWarning, stacklevel=3)
+        warnings.warn(f"parameter set '{set_name}'{variant} for {model}: {f}; check the value, or override it "
+                      f"(--set NAME=VALUE on run, solve, sweep and pareto, [fixed] in a problem file, or a "
+                      f"parameter file with [set] base = \"{set_name}\")", PlausibilityWarning,
+                      stacklevel=2 + stacklevel)
     return found

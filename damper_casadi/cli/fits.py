@@ -20,7 +20,10 @@ def _cmd_run(args) -> int:
     from damper_casadi.pipeline import run_pipeline
 
     say = _say  # progress on stderr, also with --json (its JSON is on stdout)
-    out = run_pipeline(out_dir=args.out, quick=args.quick, lap_file=args.lap, progress=say, units=args.units)
+    from damper_casadi.fit.problem_file import parse_sets
+
+    out = run_pipeline(out_dir=args.out, quick=args.quick, lap_file=args.lap, progress=say, units=args.units,
+                       params=args.params, sets=parse_sets(args.set))
     rows = out["stages"]
     if args.json:
         print(_json_text(out["report"], indent=2))  # what report.json holds: stages, quick, lap_file
@@ -35,6 +38,17 @@ def _cmd_run(args) -> int:
                                                    for r in failed), file=sys.stderr)
         return 1
     return 0
+
+
+def _with_sets(spec, args):
+    """``spec`` with the command line's ``--set NAME=VALUE`` values among its fixed parameters."""
+    from damper_casadi.fit.problem_file import parameter_overrides, parse_sets, with_overrides
+
+    return with_overrides(spec, parameter_overrides(spec, parse_sets(getattr(args, "set", None))))
+
+
+SET_HELP = ('a fixed parameter of the car, with its unit, replacing the parameter set\'s (repeatable), e.g. '
+            '--set Iyy="140 kg*m^2"')
 
 
 def _run_table(rows: list, units: str | None = None) -> str:
@@ -83,7 +97,7 @@ def _cmd_solve(args) -> int:
 
     if args.starts is not None:
         return _cmd_multistart(args)
-    spec = load_problem_spec(args.problem)
+    spec = _with_sets(load_problem_spec(args.problem), args)
     problem = build_problem(spec, lap_file=args.lap, quick=args.quick)
     out = Path(args.out) if args.out else None
     if out is not None:
@@ -124,7 +138,10 @@ def _cmd_multistart(args) -> int:
     from damper_casadi.studies.multistart import multistart
 
     say = _say  # progress on stderr, also with --json (its JSON is on stdout)
-    recipe = ProblemRecipe(str(args.problem), lap_file=args.lap, quick=args.quick)
+    from damper_casadi.fit.problem_file import load_problem_spec
+
+    sets = tuple(_with_sets(load_problem_spec(args.problem), args).overrides.items())
+    recipe = ProblemRecipe(str(args.problem), lap_file=args.lap, quick=args.quick, overrides=sets)
     backend, address = _backend(args)
     say(f"{args.problem}: {args.starts} Sobol starts (seed {args.seed}) and the problem's own start, on {backend}"
         + (f" ({address})" if address else ""))
@@ -151,7 +168,17 @@ def _cmd_sweep(args) -> int:
     from damper_casadi.studies.batch import row_objective
     from damper_casadi.studies.design_sweep import load_sweep, run_sweep
 
+    import dataclasses
+
+    from damper_casadi.fit.problem_file import load_problem_spec
+
     spec = load_sweep(args.sweep)
+    sets = _with_sets(load_problem_spec(spec.problem), args).overrides
+    clash = sorted(set(sets) & set(spec.dimensions))
+    if clash:
+        raise DamperCasadiError(f"--set {', '.join(clash)}: the sweep '{spec.path}' varies it; remove it from --set "
+                                "or from the sweep")
+    spec = dataclasses.replace(spec, overrides=tuple(sorted(sets.items())))
     say = _say  # progress on stderr, also with --json (its JSON is on stdout)
     backend, address = _backend(args)
     out = args.out or f"sweep_{spec.name}"
@@ -177,7 +204,11 @@ def _cmd_pareto(args) -> int:
     from damper_casadi.studies.pareto import ParetoSpec, run_pareto
 
     objectives = tuple(x.strip() for x in args.objectives.split(",") if x.strip())
-    spec = ParetoSpec(str(args.problem), objectives, points=args.points, quick=args.quick, lap_file=args.lap)
+    from damper_casadi.fit.problem_file import load_problem_spec
+
+    sets = _with_sets(load_problem_spec(args.problem), args).overrides
+    spec = ParetoSpec(str(args.problem), objectives, points=args.points, quick=args.quick, lap_file=args.lap,
+                      overrides=tuple(sorted(sets.items())))
     say = _say  # progress on stderr, also with --json (its JSON is on stdout)
     backend, address = _backend(args)
     out = args.out or f"pareto_{Path(str(args.problem)).stem}"
@@ -213,6 +244,10 @@ def add_commands(sub) -> None:
     sp_run.add_argument("--json", action="store_true", help="print JSON")
     sp_run.add_argument("--units", choices=["si", "us"], help="units of the printed parameters (default: SI; "
                                                               "US customary for the thesis's raw parameter set)")
+    sp_run.add_argument("--params", metavar="SET", help="parameter set for every stage: a bundled set's name or a "
+                                                        "TOML file (default: each stage's own, unm_fsae_2007)")
+    sp_run.add_argument("--set", action="append", metavar="NAME=VALUE", help=SET_HELP + "; applies to every stage "
+                                                                                        "whose model has NAME")
     sp_run.set_defaults(func=_cmd_run)
 
     sp_solve = sub.add_parser("solve", help="solve one fit problem (bundled name or a .toml path)")
@@ -223,6 +258,7 @@ def add_commands(sub) -> None:
     sp_solve.add_argument("--starts", type=int, metavar="N", help="multi-start: N Sobol starts inside the bounds "
                                                                   "(plus the problem's own); distinct optima")
     sp_solve.add_argument("--seed", type=int, default=0, help="seed of the Sobol starts (default 0)")
+    sp_solve.add_argument("--set", action="append", metavar="NAME=VALUE", help=SET_HELP)
     _backend_arguments(sp_solve)
     sp_solve.add_argument("--json", action="store_true", help="print JSON")
     sp_solve.add_argument("--units", choices=["si", "us"], help="units of the printed table (default: SI; US "
@@ -234,6 +270,7 @@ def add_commands(sub) -> None:
     sp_sweep.add_argument("sweep", help="sweep file (.toml); see damper_casadi/studies/design_sweep.py")
     sp_sweep.add_argument("--out", metavar="DIR", help="output folder (default sweep_<name>)")
     sp_sweep.add_argument("--resume", action="store_true", help="solve only the points missing or failed in DIR")
+    sp_sweep.add_argument("--set", action="append", metavar="NAME=VALUE", help=SET_HELP)
     _backend_arguments(sp_sweep)
     sp_sweep.add_argument("--json", action="store_true", help="print JSON")
     sp_sweep.set_defaults(func=_cmd_sweep)
@@ -248,6 +285,7 @@ def add_commands(sub) -> None:
     sp_pa.add_argument("--lap", metavar="LAP.csv", help="drive the fits with this lap")
     sp_pa.add_argument("--out", metavar="DIR", help="output folder (default pareto_<problem>)")
     sp_pa.add_argument("--resume", action="store_true", help="solve only the points missing, failed or stale in DIR")
+    sp_pa.add_argument("--set", action="append", metavar="NAME=VALUE", help=SET_HELP)
     _backend_arguments(sp_pa)
     sp_pa.add_argument("--json", action="store_true", help="print JSON")
     sp_pa.set_defaults(func=_cmd_pareto)

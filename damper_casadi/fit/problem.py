@@ -342,7 +342,8 @@ class FitProblem:
                 "initial_state": self.initial_state,
                 "lap": {"name": lap.name, "source": lap.source, "duration_s": lap.duration, "samples": lap.n},
                 "problem": self.origin.get("problem", self.name), "problem_file": self.origin.get("problem_file"),
-                "lap_file": self.origin.get("lap_file"), "quick": bool(self.origin.get("quick", False))}
+                "lap_file": self.origin.get("lap_file"), "quick": bool(self.origin.get("quick", False)),
+                "overrides": dict(self.origin.get("overrides") or {})}
 
     def compile_mode(self) -> bool | None:
         """``True``: the RK4 step runs as compiled C, failures raise; ``None``: compiled when

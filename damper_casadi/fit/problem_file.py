@@ -130,6 +130,7 @@ class ProblemSpec:
     tol: float = 1e-8
     polish: bool = True
     threads: int = 2
+    overrides: dict = field(default_factory=dict)  # --set values [SI], also in ``fixed``
 
 
 def _si(path: Path, table: str, key: str, raw, spec: ParamSpec) -> float:
@@ -354,6 +355,73 @@ def _solver_table(path: Path, data: dict):
         raise ParameterError(f"problem file '{path}': [solver] has unknown key(s) {', '.join(bad)}; allowed: "
                              f"{', '.join(solver_keys)}")
     return sol
+
+def parse_sets(items) -> dict[str, str]:
+    """``["NAME=VALUE", ...]`` (the command line's ``--set``) as ``{NAME: VALUE}``; a malformed
+    or repeated item is an error naming it."""
+    out: dict[str, str] = {}
+    for item in items or ():
+        name, eq, value = str(item).partition("=")
+        name, value = name.strip(), value.strip()
+        if not eq or not name or not value:
+            raise ParameterError(f"--set {item!r}: write NAME=VALUE with a unit, e.g. --set Iyy=\"140 kg*m^2\"")
+        if name in out:
+            raise ParameterError(f"--set {name} is given twice ({out[name]!r} and {value!r})")
+        out[name] = value
+    return out
+
+
+def parameter_overrides(spec: ProblemSpec, sets: dict, params: str | None = None) -> dict[str, float]:
+    """The ``--set NAME=VALUE`` values (strings with units) for ``spec``'s model, in SI.
+
+    Raises
+    ------
+    ParameterError
+        A name that is not a parameter of the model, a free parameter of the problem (its
+        bounds are the problem file's), a value of the wrong kind, or a set in the thesis's raw
+        units (the overrides are SI)."""
+    from damper_casadi.catalog import Model, parameter_specs
+    from damper_casadi.params import parse_value
+
+    if not sets:
+        return {}
+    specs = parameter_specs(spec.model)
+    out = {}
+    for name, raw in sets.items():
+        if name not in specs:
+            raise ParameterError(f"--set {name}: model '{spec.model}' (problem '{spec.name}') has no parameter "
+                                 f"'{name}'; parameters: {', '.join(sorted(specs))}")
+        if name in spec.free:
+            raise ParameterError(f"--set {name}: '{name}' is a free parameter of problem '{spec.name}' (the fit "
+                                 f"chooses it within the problem file's [free] bounds); set only fixed parameters")
+        try:
+            out[name] = parse_value(Path("--set"), "set", name, raw, specs[name], "si")[1]
+        except ParameterError as e:
+            tail = str(e).split(f"{raw!r}: ", 1)[-1]
+            raise ParameterError(f"--set {name}={raw!r}: {tail}") from None
+    import warnings
+
+    from damper_casadi.plausibility import PlausibilityWarning
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", PlausibilityWarning)
+        model = Model.cached(spec.model, params=params or spec.params, **spec.options)
+    if not model.parameters.is_si:
+        raise ParameterError(f"--set: parameter set '{model.parameters.name}' is in the thesis's raw units; --set "
+                             f"values are SI, so they apply to SI sets only (e.g. unm_fsae_2007)")
+    return out
+
+
+def with_overrides(spec: ProblemSpec, overrides: dict[str, float]) -> ProblemSpec:
+    """``spec`` with ``overrides`` [SI] among its fixed parameters (recorded as such, so a
+    result file, a journal key and ``export-c --fitted`` see them)."""
+    import dataclasses
+
+    if not overrides:
+        return spec
+    return dataclasses.replace(spec, fixed={**spec.fixed, **overrides},
+                               overrides={**getattr(spec, "overrides", {}), **overrides})
+
 
 def load_problem_spec(ref: str | Path) -> ProblemSpec:
     """Read and check a problem file, table by table.
@@ -599,14 +667,24 @@ def build_problem(spec: ProblemSpec, lap_file=None, quick: bool = False, warm: d
     Returns
     -------
     FitProblem"""
+    import warnings
+
     from damper_casadi.catalog import Model
     from damper_casadi.fit.problem import FitProblem, FreeParameter
+    from damper_casadi.plausibility import PLAUSIBILITY_KEYS, PlausibilityWarning, warn_implausible
 
-    model = Model.cached(spec.model, params=spec.params, **spec.options)
-    lap = make_lap(spec.lap_source, spec.dt, lap_file, quick)
-    roads = make_roads(spec.road, lap, model, spec.inputs)
     fixed = dict(spec.fixed)
     fixed.update(fixed_extra or {})
+    changed = sorted(k for k in fixed if k in PLAUSIBILITY_KEYS)
+    with warnings.catch_warnings():
+        if changed:  # the set's own findings may not hold for the car fitted: it is checked below
+            warnings.simplefilter("ignore", PlausibilityWarning)
+        model = Model.cached(spec.model, params=spec.params, **spec.options)
+    if changed and model.parameters.is_si:
+        warn_implausible(model.parameters.name, model.name, {**model.values, **fixed}, stacklevel=2,
+                         variant=f" with {', '.join(changed)} set")
+    lap = make_lap(spec.lap_source, spec.dt, lap_file, quick)
+    roads = make_roads(spec.road, lap, model, spec.inputs)
     free = []
     for name, (lo, hi, ini) in spec.free.items():
         start = ini
@@ -643,6 +721,7 @@ def build_problem(spec: ProblemSpec, lap_file=None, quick: bool = False, warm: d
         polish=spec.polish,
         threads=spec.threads,
         origin={"problem": spec.name, "problem_file": str(Path(spec.path).resolve()),
-                "lap_file": str(Path(lap_file).resolve()) if lap_file is not None else None, "quick": bool(quick)},
+                "lap_file": str(Path(lap_file).resolve()) if lap_file is not None else None, "quick": bool(quick),
+                "overrides": dict(spec.overrides)},
     )
 

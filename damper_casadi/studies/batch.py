@@ -51,6 +51,9 @@ class ProblemRecipe:
         pairs of a problem file's term table (``kind``, ``weight``, options).
     term_bounds : tuple of (term description, lower, upper)
         Terms held within bounds (epsilon constraints).
+    overrides : tuple of (name, value)
+        The command line's ``--set`` values [SI] (fixed parameters, recorded in the result's
+        provenance).
     """
 
     problem: str
@@ -64,11 +67,12 @@ class ProblemRecipe:
     objective: tuple = ()
     term_bounds: tuple = ()
     ipopt_options: tuple = ()
+    overrides: tuple = ()
 
     def build(self):
-        from damper_casadi.fit.problem_file import build_problem, load_problem_spec
+        from damper_casadi.fit.problem_file import build_problem, load_problem_spec, with_overrides
 
-        spec = load_problem_spec(self.problem)
+        spec = with_overrides(load_problem_spec(self.problem), dict(self.overrides))
         if self.road:
             spec = dataclasses.replace(spec, road={**spec.road, **dict(self.road)})
         prob = build_problem(spec, lap_file=self.lap_file, quick=self.quick, warm=dict(self.starts) or None,

@@ -64,6 +64,7 @@ class SweepSpec:
     units: dict
     kind: str = "grid"  # or "sample"
     axes: tuple = ()    # the grid's independent axes, each the inputs it sets (linked: several)
+    overrides: tuple = ()  # (name, SI value) of --set: fixed parameters of every point
 
 
 def _is_parameter(key: str) -> bool:
@@ -228,7 +229,7 @@ def recipe_of(spec: SweepSpec, point: dict):
     fixed = tuple(sorted((k, float(v)) for k, v in point.items() if _is_parameter(k)))
     road = tuple(sorted((k.split(".", 1)[1], v) for k, v in point.items() if k in ROAD_KEYS))
     return ProblemRecipe(spec.problem, lap_file=point.get("lap"), quick=spec.quick, duration=spec.duration,
-                         fixed=fixed, road=road)
+                         fixed=fixed, road=road, overrides=tuple(spec.overrides))
 
 
 def read_journal(path: Path) -> dict:
@@ -340,6 +341,7 @@ def definition_hash(spec: SweepSpec) -> str:
 
     add(Path(spec.path).read_bytes())
     add(problem_path(spec.problem).read_bytes())
+    add(repr(tuple(sorted(spec.overrides))).encode())
     pspec = load_problem_spec(spec.problem)
     if is_model_file(pspec.model):
         add(Path(pspec.model).read_bytes())

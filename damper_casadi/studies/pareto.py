@@ -65,6 +65,7 @@ class ParetoSpec:
     points: int = 7
     quick: bool = False
     lap_file: str | None = None
+    overrides: tuple = ()  # (name, SI value) of --set
 
     def __post_init__(self) -> None:
         from damper_casadi.fit.objectives import TERM_KINDS
@@ -88,7 +89,7 @@ class ParetoSpec:
         text = problem_path(self.problem).read_text()
         lap = Path(self.lap_file).read_bytes() if self.lap_file else b""
         h = hashlib.sha256()
-        for part in (text.encode(), lap, repr((self.objectives, self.points, self.quick)).encode(),
+        for part in (text.encode(), lap, repr((self.objectives, self.points, self.quick, tuple(sorted(self.overrides)))).encode(),
                      __version__.encode()):
             h.update(part)
             h.update(b"\0")
@@ -107,7 +108,8 @@ def _recipe(spec: ParetoSpec, optimise: str, bound: tuple | None, starts: dict |
     warm = (("mu_strategy", "monotone"), ("mu_init", 1e-6), ("bound_push", 1e-6), ("bound_frac", 1e-6)) \
         if starts else ()
     r = ProblemRecipe(problem=spec.problem, lap_file=spec.lap_file, quick=spec.quick,
-                      objective=(_term_desc(optimise),), term_bounds=rb, ipopt_options=warm)
+                      objective=(_term_desc(optimise),), term_bounds=rb, ipopt_options=warm,
+                      overrides=tuple(spec.overrides))
     return r.with_starts(starts) if starts else r
 
 
