@@ -59,16 +59,36 @@ def test_spline_law_passes_near_its_points_and_keeps_their_shape():
     bump = (60.0, 100.0, 170.0, 260.0, 380.0)
     law = SplineDamperLaw(SPLINE_VELOCITIES, reb, bump)
     g = f(law)
-    np.testing.assert_allclose(g(np.array(SPLINE_VELOCITIES)), reb, rtol=0.015)
-    np.testing.assert_allclose(-g(-np.array(SPLINE_VELOCITIES)), bump, rtol=0.015)
+    np.testing.assert_allclose(g(np.array(SPLINE_VELOCITIES)), reb, rtol=1e-11)
+    np.testing.assert_allclose(-g(-np.array(SPLINE_VELOCITIES)), bump, rtol=1e-11)
     F = g(GRID)
     assert g(0.0) == pytest.approx(0.0, abs=1e-9)
     assert np.all(np.diff(F) > 0)  # monotone, as its points are
     assert np.all(F * GRID >= 0)
-    # beyond the last point: the last segment's slope
-    assert (g(3.0) - g(2.0)) == pytest.approx((650 - 450) / 0.2, rel=1e-3)
+    # beyond the last point: the last control segment's slope, within 2 % of the points' last
+    # segment (the control forces move the points by the rounding's 1-2 %)
+    assert (g(3.0) - g(2.0)) == pytest.approx((650 - 450) / 0.2, rel=0.02)
     with pytest.raises(ValueError, match="need 5 rebound and bump forces"):
         SplineDamperLaw(SPLINE_VELOCITIES, reb[:3], bump)
+
+
+def test_a_progressive_spline_passes_through_its_points_and_stays_monotone():
+    """Random monotone curves, their segment slopes within a factor of ten: through every point
+    to 1e-11 and monotone; the rounded curve of the points themselves (exact=False) misses a
+    progressive curve's points by several percent."""
+    v = sp.Symbol("v")
+    rng = np.random.default_rng(7)
+    V = np.array(SPLINE_VELOCITIES)
+    grid = np.linspace(-0.6, 0.6, 2001)
+    for _ in range(20):
+        reb, bump = (np.cumsum(np.exp(rng.uniform(0, np.log(10), 5)) * 1000 * np.diff([0, *V])) for _ in range(2))
+        g = sp.lambdify(v, SplineDamperLaw(V, tuple(reb), tuple(bump)).force(v), "numpy")
+        np.testing.assert_allclose(g(V), reb, rtol=1e-11)
+        np.testing.assert_allclose(-g(-V), bump, rtol=1e-11)
+        assert np.all(np.diff(g(grid)) > 0)
+    reb = (25.0, 75.0, 225.0, 675.0, 2025.0)  # the slope triples at every point
+    loose = sp.lambdify(v, SplineDamperLaw(V, reb, reb, exact=False).force(v), "numpy")
+    assert np.max(np.abs(loose(V) / np.array(reb) - 1)) > 0.02
 
 
 def test_roles_of_the_new_laws():

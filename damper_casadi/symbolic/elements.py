@@ -17,9 +17,11 @@ Sign conventions used by every element that joins two points ``a`` and ``b``:
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import Union
 
+import numpy as np
 import sympy as sp
 
 Expr = sp.Expr
@@ -407,10 +409,18 @@ class SplineDamperLaw:
     the piecewise-linear interpolant of ``(0, 0)`` and the points, its corners rounded over
     ``rounding`` times the spacing of the knots around them, extended beyond the last point
     with the last segment's slope; the two sides are blended across zero as in
-    :class:`AsymmetricKneeLaw`. Rounding a corner is a convex combination of the slopes on
-    either side of it, so the curve is monotone wherever the points are (shape-preserving);
-    it passes within ``rounding/2`` of a knot spacing times the change of slope of each point
-    (about 1 % of the force with the default rounding) and every derivative is smooth.
+    :class:`AsymmetricKneeLaw`; every derivative is smooth. Rounding a corner, and the blend,
+    move the curve off its points (by 1-8 % of the force with the default rounding where the
+    slope changes by a factor of three, more where it changes more: the smooth ramps' tails
+    reach every point), so with ``exact`` (the default) the curve is drawn through control
+    forces, a fixed linear map of the force points computed once from the velocities, chosen
+    so that it passes through every point (to rounding error, 1e-11 of the force; the force
+    stays linear in the points; beyond the last point the slope is the last control segment's,
+    within about 2 % of the points' last segment). Between the points a rounded corner is a convex combination
+    of the control slopes on either side of it: the curve is monotone where they are, which
+    held on every random monotone curve whose segment slopes lie within a factor of ten of
+    each other (some fail at a factor of thirty, as 5 % of the curves without ``exact`` do);
+    look at the curve (``damper-table``) of a fit whose points are that uneven.
 
     Parameters
     ----------
@@ -420,6 +430,9 @@ class SplineDamperLaw:
         The force magnitudes [N] at those velocities.
     rounding : float
         Corner rounding as a fraction of the knot spacing.
+    exact : bool
+        Pass through the points exactly (control forces; see above), or draw the rounded
+        curve of the points themselves.
     """
 
     velocities: tuple
@@ -427,6 +440,7 @@ class SplineDamperLaw:
     bump: tuple
     rounding: float = 0.1
     blend: float = BLEND_WIDTH
+    exact: bool = True
 
     def __post_init__(self) -> None:
         v = tuple(float(x) for x in self.velocities)
@@ -449,10 +463,34 @@ class SplineDamperLaw:
             out += (slopes[i] - slopes[i - 1]) * (_smooth_ramp(v - knots[i], eps) - _smooth_ramp(-knots[i], eps))
         return out
 
+    def _curve(self, rebound, bump, v):
+        """The rounded, blended curve of the control forces ``rebound`` and ``bump``."""
+        return _blend(-self._side(bump, -v), self._side(rebound, v), v, self.blend)
+
+    @functools.cached_property
+    def _to_control(self) -> np.ndarray:
+        """The linear map from the force points to the control forces whose rounded curve
+        passes through the points: the curve is linear in its control forces, its values at the
+        2m knots are ``A g``, and ``A^-1`` (close to the identity) is computed once, in floats."""
+        m = len(self.velocities)
+        knots = [*self.velocities, *(-x for x in self.velocities)]
+        A = np.empty((2 * m, 2 * m))
+        for j in range(2 * m):
+            e = [0.0] * (2 * m)
+            e[j] = 1.0
+            for i, x in enumerate(knots):
+                A[i, j] = float(self._curve(e[:m], e[m:], sp.Float(x)))
+        A[m:, :] *= -1.0  # the bump points are magnitudes: the curve at -v is minus the force
+        return np.linalg.inv(A)
+
     def force(self, v: Expr) -> Expr:
-        rebound = self._side(self.rebound, v)
-        bump = -self._side(self.bump, -v)
-        return _blend(bump, rebound, v, self.blend)
+        f = [*self.rebound, *self.bump]
+        m = len(self.velocities)
+        if not self.exact:
+            return self._curve(f[:m], f[m:], v)
+        Ainv = self._to_control
+        g = [sp.Add(*[sp.Float(Ainv[i, k]) * f[k] for k in range(2 * m) if Ainv[i, k] != 0.0]) for i in range(2 * m)]
+        return self._curve(g[:m], g[m:], v)
 
     @property
     def parameters(self) -> tuple[Expr, ...]:
