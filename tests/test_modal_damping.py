@@ -51,9 +51,9 @@ def test_a_law_without_slope_parameters_reports_its_rest_ratio_only():
                                                  "b1": 100.0, "b2": 150.0}))
     (mode,) = md["modes"]
     assert mode["damping_ratio_high_speed"] is None and "no high-speed slope parameter" in md["high_speed"]
-    # the rest slope is the first segment's, 100 N / 0.1 m/s (both sides alike), less what the
-    # rounding of the corner at 0.1 m/s reaches back to zero (0.25 % of the slope change)
-    assert mode["damping_ratio_low_speed"] == pytest.approx(1000.0 / 2000.0, rel=2e-3)
+    # the rest slope is about the first segment's, 100 N / 0.1 m/s (both sides alike): the curve
+    # passes through the points by way of control forces a few percent off them
+    assert mode["damping_ratio_low_speed"] == pytest.approx(1000.0 / 2000.0, rel=0.03)
 
 
 def test_the_thesis_car_at_12_kNs_per_m_is_locked_in_wheel_hop():
