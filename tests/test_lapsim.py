@@ -161,3 +161,48 @@ def test_bad_track_files(tmp_path):
         CarLimits(power_w=-1)
     with pytest.raises(InputDataError, match="is open"):
         simulate_lap(load_track(FSSIM / "acceleration.yaml"), laps=2)
+
+
+def test_the_lap_has_no_impossible_jerks():
+    """The default lap's a_y and its tyres' a_x change by at most DEFAULT_MAX_JERK (25 m/s^3, the
+    largest jerk of a logged run), inside the friction ellipse, and say so; without the limit
+    the quasi-steady lap steps a_x by over 1000 m/s^3."""
+    from damper_casadi.inputs.lapsim import DEFAULT_MAX_JERK, default_lap
+
+    car = CarLimits()
+    lap = default_lap(car=car)
+    tyre = lap.ax + car.drag_per_mass * lap.speed**2
+    for a in (tyre, lap.ay):
+        assert np.max(np.abs(np.diff(a))) / lap.dt <= DEFAULT_MAX_JERK * (1 + 1e-9)
+    lim = np.where(tyre >= 0, car.ax_traction_g, car.ax_brake_g) * G0
+    assert np.max((tyre / lim) ** 2 + (lap.ay / (car.ay_max_g * G0)) ** 2) <= 1 + 1e-9
+    assert "25 m/s^3" in lap.meta["jerk_limit"] and "largest |da/dt| in a logged run" in lap.meta["jerk_limit"]
+    raw = default_lap(car=CarLimits(max_jerk=None))
+    assert np.max(np.abs(np.diff(raw.ax))) / raw.dt > 1000 and raw.meta["jerk_limit"].startswith("none")
+    # the limit moves the lap little: the same peaks (a turn's 1.5 g is held long enough)
+    assert np.max(np.abs(lap.ay)) == pytest.approx(np.max(np.abs(raw.ay)), rel=1e-3)
+
+
+def test_a_rate_limited_step_is_a_ramp():
+    from damper_casadi.inputs.lapsim import limit_jerk
+
+    a = np.concatenate([np.zeros(5), 10 * np.ones(20)])
+    out = limit_jerk(np.vstack([a, 0.5 * a]), 0.01, 100.0)  # 1 m/s^2 per sample on the faster channel
+    assert np.allclose(out[0, 5:15], np.arange(1, 11)) and np.allclose(out[0, 15:], 10)
+    assert np.allclose(out[1], 0.5 * out[0])  # both channels along the straight line between samples
+    assert np.array_equal(limit_jerk(a, 0.01, None)[0], a)
+
+
+def test_the_jerk_limit_is_refused_when_not_a_positive_rate():
+    for bad in (0.0, -1.0, float("inf"), True):
+        with pytest.raises(InputDataError, match="max_jerk"):
+            CarLimits(max_jerk=bad)
+
+
+def test_a_lap_file_keeps_its_jerk_limit(tmp_path):
+    from damper_casadi.inputs import Lap
+    from damper_casadi.inputs.lapsim import default_lap
+
+    lap = default_lap()
+    back = Lap.from_csv(lap.to_csv(tmp_path / "lap.csv"))
+    assert back.meta["jerk_limit"] == lap.meta["jerk_limit"]

@@ -45,10 +45,11 @@ def problem(term):
 # --- independent NumPy evaluations ---------------------------------------------------------
 
 
-def _peak(coeffs, fz):
-    """Peak lateral force by brute force over the slip angle (the thesis's formula)."""
+def _peak(coeffs, fz, sign=1.0):
+    """Peak lateral force by brute force over the slip angle (the thesis's formula), in the
+    direction of positive slip (``sign`` -1: the magnitude of the peak at negative slip)."""
     alpha = np.linspace(0.0, 25.0, 25001)
-    return np.array([pacejka94_fy(coeffs, f / 4.44822162, alpha).max() for f in np.atleast_1d(fz)])
+    return np.array([(sign * pacejka94_fy(coeffs, f / 4.44822162, sign * alpha)).max() for f in np.atleast_1d(fz)])
 
 
 @functools.lru_cache(maxsize=None)
@@ -124,10 +125,11 @@ def numpy_value(prob, term, tr, vals):
 
 
 def _fast_peak(coeffs, fz):
-    """The peak by brute force on a load grid, interpolated by a cubic (the peak is a
-    quadratic in the load: Pacejka '94's D and Sv)."""
+    """The mean of the two directions' peaks (Grip's default ``peak_direction``) by brute force
+    on a load grid, interpolated by a quadratic (the peak is a quadratic in the load: Pacejka
+    '94's D and Sv)."""
     grid = np.linspace(100.0, 3000.0, 7)
-    c = np.polyfit(grid, _peak(coeffs, grid), 2)
+    c = np.polyfit(grid, 0.5 * (_peak(coeffs, grid) + _peak(coeffs, grid, -1.0)), 2)
     return np.polyval(c, fz)
 
 
@@ -185,11 +187,22 @@ def test_term_value_and_gradient(term):
 
 
 def test_peak_lateral_force_closed_form():
-    """The grip term's closed-form peak (-(D + Sv)) is the brute-force maximum over slip."""
+    """The grip term's closed-form peak (-(D +- Sv)) is the brute-force maximum over slip in each
+    direction; the grip term takes their mean (the vertical shift Sv dropped): at 689 N the front
+    tyre gives 1127 N one way, 912 N the other."""
     t = ob.bundled_tyres()
     for name, coeffs in (("goodyear_20x6.5-13", GOODYEAR_20x6_5_13), ("goodyear_20x8.0-13", GOODYEAR_20x8_0_13)):
         loads = np.array([200.0, 700.0, 1200.0, 2500.0])
-        np.testing.assert_allclose(t[name].peak(loads), _peak(coeffs, loads), rtol=1e-9)
+        pos, neg = _peak(coeffs, loads), _peak(coeffs, loads, -1.0)
+        np.testing.assert_allclose(t[name].peak(loads, direction="positive"), pos, rtol=1e-9)
+        np.testing.assert_allclose(t[name].peak(loads, direction="negative"), neg, rtol=1e-9)
+        np.testing.assert_allclose(t[name].peak(loads), 0.5 * (pos + neg), rtol=1e-9)
+    front = t["goodyear_20x6.5-13"]
+    assert front.peak(689.0, direction="positive") == pytest.approx(1126.7, abs=0.1)
+    assert front.peak(689.0, direction="negative") == pytest.approx(911.8, abs=0.1)
+    assert ob.Grip().peak_direction == "mean"
+    with pytest.raises(ob.ObjectiveError, match="peak_direction = 'up'; allowed: mean, positive, negative"):
+        ob.Grip(peak_direction="up")
 
 
 def test_grip_capacity_at_the_thesis_static_loads():
@@ -198,15 +211,15 @@ def test_grip_capacity_at_the_thesis_static_loads():
     hard minimum is the rear axle's limit, 1.6108 g: the thesis's optimum has the front axle
     0.6 % stronger than the rear, which a car in steady cornering cannot use."""
     car = TireCar()
-    g = ob.Grip()
+    g = ob.Grip(peak_direction="positive")  # the thesis's tyre optimum takes the positive-slip peak
     n = 4.44822162
     front = [car.static_front * n] * 2
     rear = [car.static_rear * n] * 2
     W = car.weight_lbf * n
     hard = g.capacity(front, rear, car.front_fraction, W, hard=True)
     ft, rt = ob.bundled_tyres()["goodyear_20x6.5-13"], ob.bundled_tyres()["goodyear_20x8.0-13"]
-    af = 2 * ft.peak(front[0]) / (car.front_fraction * W)
-    ar = 2 * rt.peak(rear[0]) / ((1 - car.front_fraction) * W)
+    af = 2 * ft.peak(front[0], direction="positive") / (car.front_fraction * W)
+    ar = 2 * rt.peak(rear[0], direction="positive") / ((1 - car.front_fraction) * W)
     opt = tire_optimum()
     assert car.front_fraction * af + (1 - car.front_fraction) * ar == pytest.approx(opt.lateral_g, rel=1e-7)
     assert opt.lateral_g == pytest.approx(1.6168, abs=1e-4)
@@ -230,10 +243,11 @@ BEFORE = {
 
 
 @pytest.mark.parametrize("name", list(BEFORE))
-def test_thesis_problems_keep_their_optima(name):
+def test_thesis_problems_keep_their_optima(name, monkeypatch):
     """With the thesis's start at rest, RK4 and the 3000 N*s/m damping cap (the bundled full-car
-    problems now start in equilibrium and use radau2 with 12 kN*s/m), the load-transfer
-    objective term reproduces the optima from before the objective terms existed."""
+    problems now start in equilibrium and use radau2 with 12 kN*s/m), and the default lap as it
+    was then (its accelerations not jerk-limited), the load-transfer objective term reproduces
+    the optima from before the objective terms existed."""
     import dataclasses
 
     from damper_casadi.fit.problem_file import build_problem, load_problem_spec
@@ -241,6 +255,11 @@ def test_thesis_problems_keep_their_optima(name):
     spec = load_problem_spec(name)
     free = {k: (lo, 3000.0 if hi == 12000.0 else hi, ini) for k, (lo, hi, ini) in spec.free.items()}
     spec = dataclasses.replace(spec, integrator="rk4", initial_state="rest", free=free)
+    import damper_casadi.inputs as inputs
+    from damper_casadi.inputs.lapsim import CarLimits
+
+    default_lap = inputs.default_lap
+    monkeypatch.setattr(inputs, "default_lap", lambda dt: default_lap(dt, CarLimits(max_jerk=None)))
     r = build_problem(spec, quick=True).solve()
     obj, params = BEFORE[name]
     assert r.success and r.objective_dW_N == pytest.approx(obj, rel=1e-6)
@@ -323,7 +342,8 @@ def test_tir_file_peak(tmp_path):
     # mu = PDY1 + PDY2 dfz, dfz = (Fz - 1000)/1000; peak = mu Fz + Fz (PVY1 + PVY2 dfz)
     for fz in (500.0, 1000.0, 2000.0):
         dfz = (fz - 1000.0) / 1000.0
-        assert t.peak(fz) == pytest.approx((1.5 - 0.1 * dfz) * fz + 0.01 * fz, rel=1e-12)
+        assert t.peak(fz, direction="positive") == pytest.approx((1.5 - 0.1 * dfz) * fz + 0.01 * fz, rel=1e-12)
+        assert t.peak(fz) == pytest.approx((1.5 - 0.1 * dfz) * fz, rel=1e-12)  # the mean: the shift dropped
 
 
 @pytest.mark.parametrize(

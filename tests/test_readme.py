@@ -75,3 +75,15 @@ def test_your_own_topology_section_runs_as_written(tmp_path, monkeypatch, capsys
     assert ns["result"].success and ns["model"].kind("c") == "damping"
     assert json.loads((tmp_path / "quarter_inerter_c" / "check.json").read_text())["damper_quarter_inerter_simulate"]["pass"]
     assert "Solve_Succeeded" in capsys.readouterr().out  # the snippet prints the status
+
+
+def test_the_lap_commands_default_jerk_is_the_libraries():
+    """The help text of lap from-track names the default jerk limit; it is the library's."""
+    import subprocess
+    import sys
+
+    from damper_casadi.inputs.lapsim import DEFAULT_MAX_JERK
+
+    out = subprocess.run([sys.executable, "-m", "damper_casadi", "lap", "from-track", "--help"], capture_output=True,
+                         text=True, check=True).stdout
+    assert f"(default: {DEFAULT_MAX_JERK:g}, the largest jerk in a logged run" in " ".join(out.split())

@@ -50,12 +50,13 @@ def _lap_outputs(args, lap, car=None, extra=None) -> int:
 
 
 def _cmd_lap_from_track(args) -> int:
-    from damper_casadi.inputs.lapsim import DEFAULT_DURATION, CarLimits, simulate_lap
+    from damper_casadi.inputs.lapsim import DEFAULT_DURATION, DEFAULT_MAX_JERK, CarLimits, simulate_lap
     from damper_casadi.inputs.tracks import load_track
 
     car = CarLimits(
         mass=args.mass, ay_max_g=args.ay_max, ax_traction_g=args.ax_traction, ax_brake_g=args.ax_brake,
         power_w=args.power * 1000.0, cda_m2=args.cda, v_max=args.v_max / 3.6,
+        max_jerk=DEFAULT_MAX_JERK if args.max_jerk is None else (args.max_jerk or None),
     )
     track = load_track(args.track)
     laps = args.laps
@@ -123,6 +124,10 @@ def add_commands(sub) -> None:
     ft.add_argument("--power", type=float, default=50.0, help="power at the wheels [kW] (default 50)")
     ft.add_argument("--cda", type=float, default=1.0, help="drag area [m^2] (default 1.0)")
     ft.add_argument("--v-max", type=float, default=108.0, help="top speed [km/h] (default 108)")
+    ft.add_argument("--max-jerk", type=float, default=None,
+                    help="largest rate of change of a_x and a_y [m/s^3] (default: 25, the largest jerk in a "
+                         "logged run, damper_casadi.inputs.lapsim.DEFAULT_MAX_JERK; 0: none, the quasi-steady "
+                         "steps as they are)")
     _lap_output_arguments(ft)
     ft.set_defaults(func=_cmd_lap_from_track)
 

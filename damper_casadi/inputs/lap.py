@@ -225,6 +225,8 @@ class Lap:
             buf.write(f"# source: {self.source}\n")
         if self.lap_time is not None:
             buf.write(f"# lap_time_s: {self.lap_time!r}\n")
+        if self.meta.get("jerk_limit"):
+            buf.write(f"# jerk_limit: {' '.join(str(self.meta['jerk_limit']).split())}\n")
         w = csv.writer(buf, lineterminator="\n")
         w.writerow([f"{n} [{u}]" for n, u in cols])
         data = np.column_stack([np.asarray(getattr(self, "t" if n == "time" else n)) for n, _ in cols])
@@ -306,7 +308,7 @@ class Lap:
                                      f"(the time of one lap [s], > 0)") from None
         try:
             return cls(t=t, name=meta.get("name", path.stem), source=meta.get("source", str(path)),
-                       lap_time=lap_time, **channels)
+                       lap_time=lap_time, meta={k: meta[k] for k in ("jerk_limit",) if k in meta}, **channels)
         except InputDataError as e:
             raise InputDataError(f"lap file '{path}': {e}") from None
 

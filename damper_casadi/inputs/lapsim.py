@@ -28,6 +28,39 @@ from damper_casadi.inputs.lap import G0, Lap
 from damper_casadi.inputs.tracks import Track
 
 
+#: the default jerk limit [m/s^3] of a simulated lap's accelerations: the largest rate of change
+#: of either acceleration in a real logged run (OpenLAP's Portaria hill climb log, on the time
+#: base its importer finds, 9.7 Hz; 1,108 samples while moving): longitudinal (the smoothed
+#: derivative of speed) at most 25.3, lateral at most 19.1 m/s^3, their 99th percentiles 17.1 and
+#: 15.9. A 10 Hz log averages jerk over 0.1 s and understates its peaks, so the limit is the
+#: largest seen, not a percentile. A quasi-steady lap otherwise steps a_x by up to 5.4 m/s^2
+#: within one 5 ms sample (1,090 m/s^3), a load step no tyre (its relaxation) or driver (the
+#: pedal) makes, and the damper fit then tunes for it
+DEFAULT_MAX_JERK = 25.0
+
+
+def limit_jerk(channels: np.ndarray, dt: float, max_jerk: float | None) -> np.ndarray:
+    """Accelerations [m/s^2] (rows: channels, columns: samples on a grid of step ``dt``) whose
+    rate of change is held within ``max_jerk`` [m/s^3] on every channel: each sample moves from
+    the one before towards its target along the straight line between them, by the largest
+    fraction that changes no channel by more than ``max_jerk dt``. The new sample is a convex
+    combination of two points of the car's friction ellipse, so it stays inside it (the ellipse
+    is convex). None leaves the channels as they are."""
+    a = np.atleast_2d(np.asarray(channels, dtype=float))
+    if max_jerk is None or a.shape[1] < 2:
+        return a.copy()
+    step = max_jerk * dt
+    out = np.empty_like(a)
+    prev = a[:, 0].copy()
+    out[:, 0] = prev
+    for i in range(1, a.shape[1]):
+        d = a[:, i] - prev
+        big = float(np.max(np.abs(d)))
+        prev = prev + (d if big <= step else d * (step / big))
+        out[:, i] = prev
+    return out
+
+
 @dataclass(frozen=True)
 class CarLimits:
     """Performance envelope of the car for the lap simulation (FSAE defaults).
@@ -50,6 +83,11 @@ class CarLimits:
         Air density [kg/m^3].
     v_max : float
         Top speed [m/s] (gearing or rev limit).
+    max_jerk : float or None
+        The lap's a_y and its tyres' a_x (a_x plus the drag) change by at most this rate
+        [m/s^3], inside the friction ellipse (the tyres' relaxation and the driver's hands and
+        feet; :data:`DEFAULT_MAX_JERK`, from a logged run; see :func:`limit_jerk`); None: the
+        quasi-steady accelerations as they are.
     """
 
     mass: float = 295.0
@@ -60,10 +98,13 @@ class CarLimits:
     cda_m2: float = 1.0
     rho: float = 1.2
     v_max: float = 30.0
+    max_jerk: float | None = DEFAULT_MAX_JERK
 
     def __post_init__(self) -> None:
         for k, v in asdict(self).items():
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+            if k == "max_jerk" and v is None:
+                continue
+            if isinstance(v, bool) or not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise InputDataError(f"car limit {k} = {v!r} must be a positive number")
 
     @property
@@ -292,12 +333,17 @@ def simulate_lap(
     def on_grid(a):
         return np.interp(tg, tt, a)
 
+    # the tyres' accelerations (a_x with the drag, and a_y) rate-limited together, inside the
+    # friction ellipse; a_x is the tyres' less the drag at the sample's speed
+    speed_g = on_grid(chan["v"])
+    drag = car.drag_per_mass * speed_g**2
+    tyre_g, ay_g = limit_jerk(np.vstack([on_grid(chan["ax"]) + drag, on_grid(chan["ay"])]), dt, car.max_jerk)
     lap = Lap(
         t=tg,
-        ay=on_grid(chan["ay"]),
-        ax=on_grid(chan["ax"]),
+        ay=ay_g,
+        ax=tyre_g - drag,
         az=np.zeros(n),
-        speed=on_grid(chan["v"]),
+        speed=speed_g,
         distance=on_grid(ss),
         curvature=on_grid(chan["k"]),
         x=on_grid(chan["x"]),
@@ -305,7 +351,12 @@ def simulate_lap(
         name=f"{track.name} x{laps}" if laps > 1 else track.name,
         source=f"quasi-steady-state lap simulation of {track.source or track.name}",
         lap_time=lap_time,
-        meta={"car": asdict(car), "track_length_m": path.length, "laps": laps},
+        meta={"car": asdict(car), "track_length_m": path.length, "laps": laps,
+              "jerk_limit": (f"a_y and the tyres' a_x rate-limited to {car.max_jerk:g} m/s^3, inside the friction "
+                             f"ellipse (the default, "
+                             f"{DEFAULT_MAX_JERK:g} m/s^3, is the largest |da/dt| in a logged run: OpenLAP's "
+                             f"Portaria hill climb, on its importer's 9.7 Hz time base)") if car.max_jerk is not None else
+              "none: the quasi-steady accelerations as computed"},
     )
     return LapSimResult(lap, lap_time, laps, s, v, ax, ay, ax_tyre, kap, car)
 

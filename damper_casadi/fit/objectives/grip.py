@@ -24,6 +24,10 @@ from damper_casadi.fit.objectives.base import (
 # --- grip ----------------------------------------------------------------------------------
 
 
+#: the directions a tyre's peak lateral force is taken in (see :meth:`TyrePeak.peak`)
+PEAK_DIRECTIONS = ("mean", "positive", "negative")
+
+
 @dataclass(frozen=True)
 class TyrePeak:
     """The peak lateral force of a tyre [N] as a smooth function of its vertical load [N]."""
@@ -33,20 +37,30 @@ class TyrePeak:
     coefficients: tuple
     source: str = ""
 
-    def peak(self, fz, m=np):
-        """Peak lateral force [N] at load ``fz`` [N] (in the direction of positive slip)."""
+    def peak(self, fz, m=np, direction: str = "mean"):
+        """Peak lateral force [N] at load ``fz`` [N].
+
+        The curve's vertical shift (``Sv``: conicity and ply steer, 107 N of the bundled front
+        tyre's 1019 N at 689 N) makes the peak differ with the direction of slip (1127 N one way,
+        912 N the other). ``direction``: ``"mean"`` (the default: the mean of the two, the
+        shift dropped; a lap turns both ways, an axle's two tyres are mounted mirrored, and the
+        objectives are left-right symmetric), ``"positive"`` or ``"negative"`` (the peak in that
+        direction of slip, as a magnitude)."""
+        if direction not in PEAK_DIRECTIONS:
+            raise ObjectiveError(f"peak direction {direction!r}; allowed: {', '.join(PEAK_DIRECTIONS)}")
+        sign = {"mean": 0.0, "positive": 1.0, "negative": -1.0}[direction]
         if self.kind == "pacejka94":
             a = self.coefficients
             Z = -fz / 1000.0  # the thesis's code: load in kN, taken negative
             D = (a[1] * Z + a[2]) * Z  # zero camber
             Sv = a[11] * Z + a[12]
-            return -(D + Sv)
+            return -(D + sign * Sv)
         c = dict(self.coefficients)
         fz0 = c["FNOMIN"] * c.get("LFZO", 1.0)
         dfz = (fz - fz0) / fz0
         muy = (c["PDY1"] + c.get("PDY2", 0.0) * dfz) * c.get("LMUY", 1.0)
         svy = fz * (c.get("PVY1", 0.0) + c.get("PVY2", 0.0) * dfz) * c.get("LVY", 1.0) * c.get("LMUY", 1.0)
-        return muy * fz + svy
+        return muy * fz + sign * svy
 
 
 def bundled_tyres() -> dict[str, TyrePeak]:
@@ -108,6 +122,10 @@ class Grip(Term):
         The Tyre elements of each axle (default: read from the wheel coordinates' ``axle``).
     smoothing_g : float
         Width of the smooth minimum [g].
+    peak_direction : {"mean", "positive", "negative"}
+        Which peak of each tyre (see :meth:`TyrePeak.peak`): the mean of the two directions of
+        slip (default; the curve's vertical shift, worth 0.156 g of an axle's capacity between
+        the two directions with the bundled tyres, dropped), or one direction's.
     """
 
     kind: ClassVar[str] = "grip"
@@ -118,12 +136,16 @@ class Grip(Term):
     front: tuple | None = None
     rear: tuple | None = None
     smoothing_g: float = 0.01
+    peak_direction: str = "mean"
     relative_to: str | None = field(default=None, compare=False)
 
     def __post_init__(self) -> None:
         super().__post_init__()
         if not (isinstance(self.smoothing_g, (int, float)) and self.smoothing_g > 0):
             raise ObjectiveError(f"objective term 'grip': smoothing_g = {self.smoothing_g!r} must be positive")
+        if self.peak_direction not in PEAK_DIRECTIONS:
+            raise ObjectiveError(f"objective term 'grip': peak_direction = {self.peak_direction!r}; allowed: "
+                                 f"{', '.join(PEAK_DIRECTIONS)}")
         for ref in (self.front_tyre, self.rear_tyre):
             tyre_model(ref, Path(self.relative_to) if self.relative_to else None)  # check early
 
@@ -158,8 +180,9 @@ class Grip(Term):
         the total static load [N]."""
         rel = Path(self.relative_to) if self.relative_to else None
         ft, rt = tyre_model(self.front_tyre, rel), tyre_model(self.rear_tyre, rel)
-        af = sum(ft.peak(f, m) for f in loads_front) / (share_front * weight_n)
-        ar = sum(rt.peak(f, m) for f in loads_rear) / ((1 - share_front) * weight_n)
+        d = self.peak_direction
+        af = sum(ft.peak(f, m, d) for f in loads_front) / (share_front * weight_n)
+        ar = sum(rt.peak(f, m, d) for f in loads_rear) / ((1 - share_front) * weight_n)
         if hard:
             return m.fmin(af, ar) if m is ca else np.minimum(af, ar)
         return smooth_min(af, ar, self.smoothing_g, m)
