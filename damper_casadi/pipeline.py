@@ -87,6 +87,11 @@ def stage_table(result, units: str | None = None) -> str:
         lines.append(f"step check ({c['newton_iterations']} Newton iterations, {c['newton_jacobian']} Jacobian): "
                      f"{'pass' if c['pass'] else 'FAIL'}, the objective within {c['objective_rel_diff']:.2g} of the "
                      f"converged step's (allowed {c['rtol']:g}; stage residual {c['stage_residual']:.2g})")
+    if "halving_rel_diff" in c:
+        verdict = "FAIL" if not c["halving_pass"] else "WARNING" if c.get("warning") else "pass"
+        lines.append(f"h/2 check: {verdict}, the objective terms within {c['halving_rel_diff']:.2g} of the "
+                     f"optimum simulated at half the step (warned past {c['halving_rtol']:g}, failed past "
+                     f"{c['halving_fail_rtol']:g})" + (f": {c['warning']}" if c.get("warning") else ""))
     lines.extend(mode_lines(getattr(result, "modes", None) or {}))
     return "\n".join(lines)
 
@@ -271,6 +276,7 @@ def _run_stages(out, quick, lap_file, say, stages, compiled, units=None, variant
                      "params": dict(res.params), "polished": "polish" in res.options, "kinds": dict(res.kinds),
                      "on_bounds": dict(res.on_bounds), "bound_pressure": dict(res.bound_pressure),
                      "locked_modes": list(res.mode_notes()), "convention": res.provenance.get("convention"),
+                     "step_warning": res.step_check.get("warning"),
                      "iterations": res.iterations, "wall_s": res.wall_s})
         for line in stage_table(res, units).splitlines():
             say("    " + line)

@@ -64,10 +64,12 @@ def test_a_blown_up_simulation_raises(car):
     assert tr.stage_residual == 0.0 and np.max(np.abs(tr.output("tyre_lf.load"))) < 5000
 
 
-def _grip(upper, jacobian="frozen"):
+def _grip(upper, jacobian="frozen", newton=None):
     spec = load_problem_spec("full7_grip_knee4")
     free = {k: (lo, upper if hi == 12000.0 else hi, ini) for k, (lo, hi, ini) in spec.free.items()}
-    return build_problem(dataclasses.replace(spec, free=free, newton_jacobian=jacobian), quick=True)
+    spec = dataclasses.replace(spec, free=free, newton_jacobian=jacobian,
+                               newton_iterations=newton or spec.newton_iterations)
+    return build_problem(spec, quick=True)
 
 
 def test_the_bundled_grip_fit_passes_its_step_check():
@@ -78,14 +80,19 @@ def test_the_bundled_grip_fit_passes_its_step_check():
     assert r.to_dict()["step_check"]["pass"] is True
 
 
-def test_a_fit_whose_own_step_does_not_converge_is_a_failure():
-    """With the damping bounds lifted to 100 kN*s/m the optimum's frozen-Jacobian step leaves a
-    stage residual of 5 and moves grip by 0.17 %: refused, the fix named."""
-    r = _grip(100000.0).solve()
+def test_a_fit_whose_own_step_does_not_converge_is_a_failure(monkeypatch):
+    """With the damping bounds lifted to 30 kN*s/m and one frozen-Jacobian Newton iteration per
+    step, the optimum's step leaves a stage residual of 0.5 and moves grip by 0.3 %: refused
+    after the solve, the fix named. (The check before the solve would refuse these settings
+    at their mixed corner already; it is skipped here to test the check after the solve.)"""
+    from damper_casadi.fit.problem import FitProblem
+
+    monkeypatch.setattr(FitProblem, "check_step", lambda self: None)
+    r = _grip(30000.0, newton=1).solve()
     assert not r.success and r.status == "Step_Not_Converged"
     assert r.step_check["objective_rel_diff"] > 1e-3 and 'newton_jacobian = "full"' in r.step_check["message"]
     with pytest.raises(DamperCasadiError, match="do not converge at the optimum"):
-        _grip(100000.0).solve(raise_on_failure=True)
+        _grip(30000.0, newton=1).solve(raise_on_failure=True)
 
 
 def test_problem_files_take_newton_jacobian(tmp_path):
@@ -98,3 +105,25 @@ def test_problem_files_take_newton_jacobian(tmp_path):
     p.write_text(src.replace("[solver]", '[solver]\nnewton_jacobian = "exact"'))
     with pytest.raises(DamperCasadiError, match="newton_jacobian = 'exact'; allowed: frozen, full"):
         load_problem_spec(p)
+
+
+def test_the_step_check_tests_the_mixed_corner():
+    """The independent re-implementation's case, bounds lifted to 30 kN*s/m with the frozen
+    Newton Jacobian: at the upper bounds (c1 = c2, each knee a line) the step passes; at the
+    mixed corner (c1 low, c2 high: the sharpest knee) it does not, and the check says where
+    before any solve. With full Newton the same bounds pass."""
+    with pytest.raises(DamperCasadiError, match=r'at the mixed damping corner.*differ by 0\.99.*with Newton '
+                                                 r'converged.*the step passes.*newton_jacobian = "full"'):
+        _grip(30000.0)  # building the problem checks its step; measured 0.995 (a stage residual of 555)
+    prob = _grip(30000.0, "full")
+    mixed = prob.mixed_values()
+    assert mixed["c1f"] == 10.0 and mixed["c2f"] == 30000.0 and prob.stiffest_values()["c1f"] == 30000.0
+    prob.check_step()
+    _grip(12000.0).check_step()  # the bundled bounds: 1.2e-4 at the mixed corner
+
+
+def test_the_optimum_is_checked_again_at_half_the_step():
+    r = _grip(12000.0).solve()
+    c = r.step_check
+    assert r.success and c["halving_pass"] and c["halving_rel_diff"] < 1e-3
+    assert set(c["halved_terms"]) == set(r.terms)

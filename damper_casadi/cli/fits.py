@@ -32,6 +32,9 @@ def _cmd_run(args) -> int:
         if args.out:
             print(f"wrote {args.out}/: report.json and, per stage, its result file <stage>.json (what 'solve "
                   "--out' writes), a plot and a dyno table")
+    for r in rows:
+        if r.get("step_warning"):
+            print(f"damper-casadi: warning: {r['name']}: {r['step_warning']}", file=sys.stderr)
     failed = [r for r in rows if not r["success"]]
     if failed:
         print("damper-casadi: error: " + "; ".join(f"stage {r['name']} did not converge ({r['status']})"
@@ -126,6 +129,8 @@ def _cmd_solve(args) -> int:
         if out is not None:
             print(f"wrote {out / (spec.name + '.json')}, {out / (spec.name + '.png')} and the dyno table "
                   f"{out / (spec.name + '_dampers.csv')}")
+    if res.step_check.get("warning"):
+        print(f"damper-casadi: warning: {spec.name}: {res.step_check['warning']}", file=sys.stderr)
     if not res.success:
         print(f"damper-casadi: error: {spec.name}: {res.failure_reason}; the last iterate is shown above, not a "
               "result", file=sys.stderr)

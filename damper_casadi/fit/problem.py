@@ -17,6 +17,9 @@ from damper_casadi.inputs.roads import WheelRoads
 from damper_casadi.fit.result import LBF_S_PER_IN, FitResult, SolveError, display_value  # noqa: F401 (re-exported)
 
 
+#: the polish's own iteration cap (Newton from a nearby start needed 4-20 where measured; the first solve's
+#: ``max_iter`` caps L-BFGS alone)
+POLISH_MAX_ITER = 50
 #: Ipopt statuses after which an L-BFGS solve is polished with the exact Hessian (``polish``):
 #: stops near an optimum that a Newton step finishes, not failures of the problem itself
 POLISH_STATUSES = ("Solved_To_Acceptable_Level", "Maximum_Iterations_Exceeded", "Search_Direction_Becomes_Too_Small",
@@ -261,18 +264,61 @@ class FitProblem:
                 vals[f.name] = f.lower
         return vals
 
+    def mixed_values(self) -> dict | None:
+        """:meth:`stiffest_values` with each free rest slope of a damper law (a knee's ``c1``)
+        at its lower bound, its high-speed slope staying at its upper: the sharpest knee the
+        bounds allow, where a simplified Newton iteration is hardest (None when no law has a
+        free rest slope)."""
+        import sympy as sp
+
+        from damper_casadi.symbolic.elements import Damper
+
+        free = {f.name: f for f in self.free}
+        vals, moved = self.stiffest_values(), False
+        for e in self.model.topology.elements:
+            for lo, _hi in (getattr(e.law, "high_speed_pairs", None) or ()) if isinstance(e, Damper) else ():
+                if isinstance(lo, sp.Symbol) and lo.name in free and vals[lo.name] != free[lo.name].lower:
+                    vals[lo.name] = free[lo.name].lower
+                    moved = True
+        return vals if moved else None
+
     def check_step(self) -> None:
         """Refuse bounds under which the step would misrepresent the dynamics: for RK4 its
         stability at the fastest mode; for an implicit method its accuracy on the oscillatory
-        modes, and a window of the lap integrated at h and h/2 (:func:`check_step_at`)."""
+        modes, and a window of the lap integrated at h and h/2 (:func:`check_step_at`), at the
+        stiffest corner of the bounds and, for knee-type laws, at the mixed corner too (each
+        low-speed slope low, each high-speed slope high: the sharpest knee crossings, where a
+        frozen Newton Jacobian converges worst). A failure that full Newton would pass says so
+        and names ``newton_jacobian = "full"``."""
+        from damper_casadi.emit.integrators import IMPLICIT
+
         # (a lap shorter than one interval is refused after this check, by name)
         lap, roads = self.fit_inputs() if self.lap.n > self.steps_per_interval else (self.lap, self.roads)
-        check_step_at(self.model, self.stiffest_values(), self.integrator, lap, roads, inputs=self.inputs,
-                      newton=self.newton_iterations, initial_state=self.initial_state,
-                      newton_jacobian=self.newton_jacobian,
-                      output=self.objective_output, what=f"problem '{self.name}'", where="at the upper damping bounds",
-                      rk4_fix="use the L-stable integrator (integrator = \"radau2\" in [solver], the default of problem "
-                              "files), lower the damping bounds, or use dt <= {dt}")
+        corners = [(self.stiffest_values(), "at the upper damping bounds")]
+        mixed = self.mixed_values() if self.integrator in IMPLICIT else None
+        if mixed is not None:
+            corners.append((mixed, "at the mixed damping corner (each low-speed slope at its lower bound, each "
+                                   "high-speed slope at its upper)"))
+        kw = dict(inputs=self.inputs, newton=self.newton_iterations, initial_state=self.initial_state,
+                  output=self.objective_output, what=f"problem '{self.name}'",
+                  rk4_fix="use the L-stable integrator (integrator = \"radau2\" in [solver], the default of "
+                          "problem files), lower the damping bounds, or use dt <= {dt}")
+        for values, where in corners:
+            try:
+                check_step_at(self.model, values, self.integrator, lap, roads, where=where,
+                              newton_jacobian=self.newton_jacobian, **kw)
+            except DamperCasadiError as e:
+                if self.integrator not in IMPLICIT or self.newton_jacobian == "full":
+                    raise
+                try:  # is it the step, or its frozen Newton iterations?
+                    check_step_at(self.model, values, self.integrator, lap, roads, where=where,
+                                  newton_jacobian="full", **kw)
+                except DamperCasadiError:
+                    raise e from None
+                raise DamperCasadiError(
+                    f"{e}; with Newton converged (newton_jacobian = \"full\" in [solver]) the step passes here: "
+                    f"the frozen Jacobian's {self.newton_iterations} iterations do not converge {where}; use "
+                    f"newton_jacobian = \"full\" or narrower damping bounds") from None
 
     def start_state(self, values: dict | None = None):
         """The initial state at ``values`` (start values by default): the equilibrium under the
@@ -326,6 +372,22 @@ class FitProblem:
                         inputs=self.inputs, newton=self.newton_iterations, initial=self.initial_state,
                         newton_jacobian=jac, check=check)
 
+    def simulate_halved(self, values: dict | None = None):
+        """:meth:`simulate` on a step of half the lap's (each input held over both halves), at
+        the lap's own samples: what the step's error does to the objective."""
+        import dataclasses
+
+        from damper_casadi.simulate import simulate
+
+        vals = self.start_values()
+        vals.update(values or {})
+        lap, roads = self.fit_inputs()
+        half, r_half = _halved(lap, roads)
+        tr = simulate(self.model, half, r_half, vals, method=self.integrator, compiled=self.compile_mode(),
+                      inputs=self.inputs, newton=self.newton_iterations, initial=self.initial_state,
+                      newton_jacobian="full", check=True)
+        return dataclasses.replace(tr, t=tr.t[::2], x=tr.x[::2], y=tr.y[::2], u=tr.u[::2])
+
     def provenance(self) -> dict:
         """What rebuilds this fit's car and inputs: the model reference, parameter set and
         build options, integrator, step, start, lap and the problem file (a result file records
@@ -340,7 +402,8 @@ class FitProblem:
                 "integrator": self.integrator, "newton_iterations": self.newton_iterations,
                 "newton_jacobian": self.newton_jacobian, "dt_s": lap.dt,
                 "initial_state": self.initial_state,
-                "lap": {"name": lap.name, "source": lap.source, "duration_s": lap.duration, "samples": lap.n},
+                "lap": {"name": lap.name, "source": lap.source, "duration_s": lap.duration, "samples": lap.n,
+                        "jerk_limit": lap.meta.get("jerk_limit")},
                 "problem": self.origin.get("problem", self.name), "problem_file": self.origin.get("problem_file"),
                 "lap_file": self.origin.get("lap_file"), "quick": bool(self.origin.get("quick", False)),
                 "overrides": dict(self.origin.get("overrides") or {})}
@@ -448,7 +511,8 @@ class FitProblem:
         opts.setdefault("mu_init", 1e-6)
         opts.setdefault("bound_push", 1e-8)
         opts.setdefault("bound_frac", 1e-8)
-        second = dataclasses.replace(self, free=free, hessian="exact", polish=False, ipopt_options=tuple(opts.items()))
+        second = dataclasses.replace(self, free=free, hessian="exact", polish=False, ipopt_options=tuple(opts.items()),
+                                     max_iter=POLISH_MAX_ITER)
         second._cache["scales"] = list(self.start_scales())  # the same weighted objective
         res = second.transcribe().solve(progress=progress, raise_on_failure=False)
         res.initial_params = dict(first.initial_params)
@@ -477,8 +541,8 @@ MAX_LAMBDA_H = 1.5
 #: physics does, whatever their speed)
 MAX_OSCILLATORY_LAMBDA_H = 1.0
 #: ... and the norm of the objective's output over a short window at h and h/2 must agree to
-#: this (relative)
-STEP_HALVING_RTOL = 1e-3
+#: this (relative; the same tolerance checks the optimum at h/2 after a solve)
+from damper_casadi.fit.result import STEP_HALVING_RTOL  # noqa: E402 (defined beside the result it checks)
 
 
 def check_step_at(model, values: dict, integrator: str, lap, roads, inputs=None, newton: int = 3,

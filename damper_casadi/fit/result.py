@@ -27,6 +27,16 @@ class SolveError(DamperCasadiError):
         self.result = result
 
 
+#: the relative distance allowed between a simulation at h and at h/2 (of an objective's output
+#: over a window before a solve, of every objective term at the optimum after it)
+STEP_HALVING_RTOL = 1e-3
+#: after a solve, an optimum whose objective terms move by more than this at h/2 is a failure
+#: (``Step_Not_Accurate``: the value is mostly the step's error); between STEP_HALVING_RTOL and
+#: this it is a result with a warning (radau2 at 5 ms damps the response to a random road's
+#: highest frequencies: a quarter car's RMS body acceleration comes out 2.7 % low)
+STEP_HALVING_FAIL_RTOL = 0.05
+
+
 @dataclass
 class FitResult:
     """Outcome of a fit: parameters in SI, objective, Ipopt's status, trajectories.

@@ -338,7 +338,8 @@ class Transcription:
             success, status = False, "Simulation_Failed"
             step_check = {"pass": False, "error": sim_error}
         elif success and step_check and not step_check["pass"]:
-            success, status = False, "Step_Not_Converged"
+            success, status = False, ("Step_Not_Accurate" if step_check.get("halving_pass") is False and
+                                      step_check.get("own_step_pass", True) else "Step_Not_Converged")
         signals = self._signals(bo, traj, init_traj, vals)
         result = FitResult(
             problem=prob.name,
@@ -398,6 +399,42 @@ class Transcription:
             return {"error": str(e)}
 
     def _step_check(self, vals, traj, final_terms) -> dict:
+        """The step at the optimum: :meth:`_own_step_check` (an implicit step's Newton
+        iterations), then the optimum simulated again at h/2: its objective terms within
+        :data:`~damper_casadi.fit.result.STEP_HALVING_RTOL` of the reported ones
+        (``halving_rel_diff``; past it the fit is a failure, ``Step_Not_Accurate``: the
+        optimum is partly the step's error)."""
+        from damper_casadi.fit.result import STEP_HALVING_FAIL_RTOL, STEP_HALVING_RTOL
+
+        out = self._own_step_check(vals, traj, final_terms)
+        if out and not out.get("pass", True):
+            return {**out, "own_step_pass": False}
+        if out:
+            out["own_step_pass"] = True
+        prob = self.problem
+        try:
+            half = prob.term_values(vals, trajectory=prob.simulate_halved(vals))
+        except DamperCasadiError as e:
+            return {**out, "pass": False, "halving_pass": False, "error": f"the optimum at h/2 fails: {e}"}
+        diffs = {k: abs(half[k] - v) / max(abs(v), 1e-300) for k, v in final_terms.items()}
+        worst = max(diffs, key=diffs.get) if diffs else None
+        rel = float(diffs[worst]) if worst is not None else 0.0
+        ok = bool(rel <= STEP_HALVING_FAIL_RTOL)
+        out.update(halving_rel_diff=rel, halving_term=worst, halving_rtol=STEP_HALVING_RTOL,
+                   halving_fail_rtol=STEP_HALVING_FAIL_RTOL, halving_pass=ok, halved_terms=dict(half))
+        out["pass"] = bool(out.get("pass", True) and ok)
+        dt = f"{prob.lap.dt * 1000:.3g} ms"
+        if not ok:
+            out["message"] = (f"the optimum's {worst} at h = {dt} and at h/2 differ by {rel:.2g} (allowed "
+                              f"{STEP_HALVING_FAIL_RTOL:g}): the optimum is mostly the step's error; fit with a "
+                              f"shorter dt, or narrower damping bounds")
+        elif rel > STEP_HALVING_RTOL:
+            out["warning"] = (f"the optimum's {worst} at h = {dt} and at h/2 differ by {rel:.2g} (above "
+                              f"{STEP_HALVING_RTOL:g}): the value carries the step's error, and the optimum may "
+                              f"too; fit on the full lap with a shorter dt ([lap] dt) to confirm")
+        return out
+
+    def _own_step_check(self, vals, traj, final_terms) -> dict:
         """An implicit step's Newton iterations at the optimum: the NLP's own step (its
         ``newton_iterations`` with ``newton_jacobian``) against the converged step (full Newton,
         the trajectory and terms reported): their stage residuals and how far the objective terms
