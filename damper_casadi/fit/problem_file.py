@@ -50,6 +50,7 @@
     [solver]
     steps_per_interval = 50
     hessian = "limited-memory"
+    quick_hessian = "exact"             # on the --quick lap only (default: as hessian)
     max_iter = 200
     tol = 1e-8                          # Ipopt's tolerance on the scaled NLP
     transcription = "single_shooting"   # (the default) or "multiple_shooting"
@@ -131,6 +132,7 @@ class ProblemSpec:
     polish: bool = True
     threads: int = 2
     overrides: dict = field(default_factory=dict)  # --set values [SI], also in ``fixed``
+    quick_hessian: str | None = None  # the Hessian on the quick lap (None: ``hessian``)
 
 
 def _si(path: Path, table: str, key: str, raw, spec: ParamSpec) -> float:
@@ -323,7 +325,8 @@ def _solver_table(path: Path, data: dict):
     sol = data.get("solver", {})
     if not isinstance(sol, dict):
         raise ParameterError(f"problem file '{path}': 'solver' must be a table ([solver])")
-    solver_keys = {"steps_per_interval": int, "hessian": str, "max_iter": int, "transcription": str,
+    solver_keys = {"steps_per_interval": int, "hessian": str, "quick_hessian": str, "max_iter": int,
+                   "transcription": str,
                    "integrator": str, "newton_iterations": int, "newton_jacobian": str, "initial_state": str, "tol": float,
                    "polish": bool, "threads": int}
     def wrong_type(v, typ) -> bool:  # TOML's true/false are Python bools, which are also ints
@@ -346,6 +349,7 @@ def _solver_table(path: Path, data: dict):
     for key, allowed_values in (("integrator", INTEGRATORS), ("initial_state", INITIAL_STATES),
                                 ("newton_jacobian", NEWTON_JACOBIANS),
                                 ("hessian", ("limited-memory", "exact")),
+                                ("quick_hessian", ("limited-memory", "exact")),
                                 ("transcription", ("multiple_shooting", "single_shooting"))):
         if key in sol and sol[key] not in allowed_values:
             raise ParameterError(f"problem file '{path}': [solver] {key} = {sol[key]!r}; allowed: "
@@ -476,6 +480,7 @@ def load_problem_spec(ref: str | Path) -> ProblemSpec:
         wheel_travel=travel,
         steps_per_interval=int(sol.get("steps_per_interval", 50)),
         hessian=str(sol.get("hessian", "limited-memory")),
+        quick_hessian=str(sol["quick_hessian"]) if "quick_hessian" in sol else None,
         max_iter=int(sol.get("max_iter", 200)),
         transcription=str(sol.get("transcription", DEFAULT_TRANSCRIPTION)),
         integrator=str(sol.get("integrator", DEFAULT_INTEGRATOR)),
@@ -704,7 +709,7 @@ def build_problem(spec: ProblemSpec, lap_file=None, quick: bool = False, warm: d
         steps_per_interval=max(1, int(round(spec.steps_per_interval * spec.dt / lap.dt))),
         c2_le_c1=spec.c2_le_c1,
         wheel_travel=spec.wheel_travel,
-        hessian=spec.hessian,
+        hessian=(spec.quick_hessian or spec.hessian) if quick else spec.hessian,
         max_iter=spec.max_iter,
         transcription=spec.transcription,
         compiled=compiled,
