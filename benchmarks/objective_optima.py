@@ -64,18 +64,29 @@ def main(argv=None) -> int:
         rows.append(("knee4 + inerter", kind, r, wall, at_bound(prob, r.params)))
     out = []
     for law, kind, r, wall, bound in rows:
+        modes = r.modes.get("modes", [])
+        zeta = [(m["damping_ratio_high_speed"] or 0.0, m["damping_ratio_low_speed"] or 0.0, m["label"]) for m in modes]
         out.append({"law": law, "objective": kind, "status": r.status, "params": r.params,
                     "value": r.objective_dW_N, "initial": r.initial_objective_dW_N, "unit": r.objective_unit,
-                    "terms": r.terms, "at_bounds": bound, "wall_s": wall})
+                    "terms": r.terms, "at_bounds": bound, "presses": sorted(k for k, v in r.bound_pressure.items() if v),
+                    "zeta_max_low": max((z[1] for z in zeta), default=None),
+                    "zeta_max_high": max((z[0] for z in zeta), default=None),
+                    "locked": r.mode_notes(), "wall_s": wall})
     if args.json:
         print(json.dumps(out, indent=2, default=float))
         return 0
     print(f"{'dampers':<16} {'objective':<19} {'start':>10} {'optimum':>10} {'unit':<6} {'status':<16} "
-          f"on bounds  parameters")
+          f"{'on bounds':<12} {'presses':<12} {'zeta max lo/hi':<15} parameters")
     for o in out:
         params = ", ".join(f"{k}={v:.0f}" if v > 10 else f"{k}={v:.3g}" for k, v in o["params"].items())
+        z = f"{o['zeta_max_low']:.2f}/{o['zeta_max_high']:.2f}" if o["zeta_max_low"] is not None else "-"
         print(f"{o['law']:<16} {o['objective']:<19} {o['initial']:>10.5g} {o['value']:>10.5g} {o['unit']:<6} "
-              f"{o['status']:<16} {','.join(o['at_bounds']) or '-':<9}  {params}")
+              f"{o['status']:<16} {','.join(o['at_bounds']) or '-':<12} {','.join(o['presses']) or '-':<12} "
+              f"{z:<15} {params}")
+    print("\nlocked modes (damping ratio past twice critical) at each optimum:")
+    for o in out:
+        for line in o["locked"]:
+            print(f"  {o['law']} / {o['objective']}: {line}")
     print("\nevery term at each knee4 optimum (rows: the objective optimised):")
     labels = list(out[0]["terms"])
     print(f"{'optimised':<19} " + " ".join(f"{k:>22}" for k in labels))
