@@ -16,9 +16,9 @@
     order less accurate.
 
 Why ``radau2`` is the implicit default: at 5 ms and 1500 N*s/m its error in the full car's
-``||dW||`` over 10 s is 57 times below ``sdirk2``'s (order 3 against 2; 1.9e-6 against 1.1e-4),
-at 12 kN*s/m the two are alike (1.1e-4, 9.4e-5), for 1.6 times the cost (a compiled step is 2.8
-times RK4's against 1.8; ``benchmarks/bench_integrators.py``); the trapezoidal rule is A- but not L-stable (a stiff
+``||dW||`` over 10 s is 365 times below ``sdirk2``'s (order 3 against 2; 3.5e-7 against 1.3e-4),
+at 12 kN*s/m the two are alike (2.1e-4, 1.9e-4), for 1.7 times the cost (a compiled step is 3.3
+times RK4's against 1.9; ``benchmarks/bench_integrators.py``); the trapezoidal rule is A- but not L-stable (a stiff
 over-damped node rings at -1 per step) and BDF2 needs a start-up step and past states, which
 multiple shooting cuts. Both implicit methods see the smooth tyre lift-off and the tanh
 knee as smooth nonlinearities. With a linear damper (even 12 kN*s/m per corner) the simplified
