@@ -21,7 +21,9 @@ def test_csv_round_trip_is_exact(fsg, tmp_path):
     assert back.name == fsg.name and back.lap_time == fsg.lap_time
     head = p.read_text().splitlines()
     assert head[0] == "# damper_casadi lap v1"
-    assert "time [s],ay [m/s^2],ax [m/s^2],az [m/s^2],speed [m/s]" in "\n".join(head[:6])
+    columns = next(line for line in head if not line.startswith("#"))  # after the metadata lines
+    assert columns.startswith("time [s],ay [m/s^2],ax [m/s^2],az [m/s^2],speed [m/s]")
+    assert back.meta.get("track_length_m") == fsg.meta.get("track_length_m")
 
 
 def test_header_units_are_converted(tmp_path):

@@ -206,3 +206,26 @@ def test_a_lap_file_keeps_its_jerk_limit(tmp_path):
     lap = default_lap()
     back = Lap.from_csv(lap.to_csv(tmp_path / "lap.csv"))
     assert back.meta["jerk_limit"] == lap.meta["jerk_limit"]
+
+
+def test_a_lap_file_gives_the_same_roads_as_the_lap_it_was_written_from(tmp_path):
+    """A simulated lap of a closed circuit carries the circuit's length, so its road repeats
+    every lap; its CSV keeps that length, so the same lap read back gets the same road (it
+    got a different, non-repeating one, and a fit on the file another optimum)."""
+    from damper_casadi.catalog import Model
+    from damper_casadi.fit.problem_file import make_roads
+    from damper_casadi.inputs import Lap
+    from damper_casadi.inputs.lapsim import default_lap
+
+    lap = default_lap()
+    back = Lap.from_csv(lap.to_csv(tmp_path / "lap.csv"))
+    assert back.meta["track_length_m"] == lap.meta["track_length_m"]
+    model = Model.load("half_car_4dof")
+    a, b = (make_roads({"kind": "iso8608", "class": "B", "seed": 1}, x, model) for x in (lap, back))
+    for corner in a.heights:
+        np.testing.assert_array_equal(a.heights[corner], b.heights[corner])
+    bad = (tmp_path / "lap.csv").read_text().replace(f"# track_length_m: {lap.meta['track_length_m']!r}",
+                                                     "# track_length_m: -3")
+    (tmp_path / "bad.csv").write_text(bad)
+    with pytest.raises(InputDataError, match=r"bad.csv': metadata track_length_m = '-3' must be a positive"):
+        Lap.from_csv(tmp_path / "bad.csv")

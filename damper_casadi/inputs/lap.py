@@ -225,6 +225,8 @@ class Lap:
             buf.write(f"# source: {self.source}\n")
         if self.lap_time is not None:
             buf.write(f"# lap_time_s: {self.lap_time!r}\n")
+        if self.meta.get("track_length_m"):
+            buf.write(f"# track_length_m: {float(self.meta['track_length_m'])!r}\n")
         if self.meta.get("jerk_limit"):
             buf.write(f"# jerk_limit: {' '.join(str(self.meta['jerk_limit']).split())}\n")
         w = csv.writer(buf, lineterminator="\n")
@@ -306,9 +308,19 @@ class Lap:
             except ValueError:
                 raise InputDataError(f"lap file '{path}': metadata lap_time_s = {meta['lap_time_s']!r} is not a number "
                                      f"(the time of one lap [s], > 0)") from None
+        kept = {k: meta[k] for k in ("jerk_limit",) if k in meta}
+        if "track_length_m" in meta:  # a closed circuit's length: its road repeats every lap
+            try:
+                kept["track_length_m"] = float(meta["track_length_m"])
+            except ValueError:
+                kept["track_length_m"] = float("nan")
+            if not (math.isfinite(kept["track_length_m"]) and kept["track_length_m"] > 0):
+                raise InputDataError(f"lap file '{path}': metadata track_length_m = {meta['track_length_m']!r} must be "
+                                     f"a positive number (the length of one lap of a closed circuit [m]; its road "
+                                     f"repeats every lap)")
         try:
             return cls(t=t, name=meta.get("name", path.stem), source=meta.get("source", str(path)),
-                       lap_time=lap_time, meta={k: meta[k] for k in ("jerk_limit",) if k in meta}, **channels)
+                       lap_time=lap_time, meta=kept, **channels)
         except InputDataError as e:
             raise InputDataError(f"lap file '{path}': {e}") from None
 
