@@ -138,7 +138,9 @@ def test_a_solve_that_stops_early_is_reported_as_failed(knee4):
 
     from damper_casadi.fit.problem import SolveError
 
-    p = dataclasses.replace(knee4, max_iter=2)
+    # polish = False: L-BFGS's own stop (with the polish on, the stop is re-solved with the
+    # exact Hessian on its own budget, tests/test_convergence.py)
+    p = dataclasses.replace(knee4, max_iter=2, polish=False)
     r = p.solve()
     assert not r.success and r.status == "Maximum_Iterations_Exceeded"
     assert set(r.params) == {f.name for f in knee4.free}  # the last iterate is kept

@@ -64,11 +64,12 @@ def test_a_blown_up_simulation_raises(car):
     assert tr.stage_residual == 0.0 and np.max(np.abs(tr.output("tyre_lf.load"))) < 5000
 
 
-def _grip(upper, jacobian="frozen", newton=None):
+def _grip(upper, jacobian="frozen", newton=None, quick_hessian="problem's"):
     spec = load_problem_spec("full7_grip_knee4")
     free = {k: (lo, upper if hi == 12000.0 else hi, ini) for k, (lo, hi, ini) in spec.free.items()}
     spec = dataclasses.replace(spec, free=free, newton_jacobian=jacobian,
-                               newton_iterations=newton or spec.newton_iterations)
+                               newton_iterations=newton or spec.newton_iterations,
+                               quick_hessian=spec.quick_hessian if quick_hessian == "problem's" else quick_hessian)
     return build_problem(spec, quick=True)
 
 
@@ -88,11 +89,11 @@ def test_a_fit_whose_own_step_does_not_converge_is_a_failure(monkeypatch):
     from damper_casadi.fit.problem import FitProblem
 
     monkeypatch.setattr(FitProblem, "check_step", lambda self: None)
-    r = _grip(30000.0, newton=1).solve()
+    r = _grip(30000.0, newton=1, quick_hessian=None).solve()  # L-BFGS (measured there)
     assert not r.success and r.status == "Step_Not_Converged"
     assert r.step_check["objective_rel_diff"] > 1e-3 and 'newton_jacobian = "full"' in r.step_check["message"]
     with pytest.raises(DamperCasadiError, match="do not converge at the optimum"):
-        _grip(30000.0, newton=1).solve(raise_on_failure=True)
+        _grip(30000.0, newton=1, quick_hessian=None).solve(raise_on_failure=True)
 
 
 def test_problem_files_take_newton_jacobian(tmp_path):
