@@ -30,21 +30,65 @@ DEFAULT_VELOCITIES = "0.5,1,2,3,5,8,10 in/s"
 
 @dataclass(frozen=True)
 class DamperCurve:
-    """One fitted law: ``force(v)`` [N] at extension velocity ``v`` [m/s] (at the wheel)."""
+    """One fitted law: ``force(v)`` [N] at extension velocity ``v`` [m/s] (at the wheel).
+    The law is rebuilt from ``fields`` (its class's fields as parameter names and numbers,
+    :func:`~damper_casadi.symbolic.elements.law_from_record`); ``expression`` is the formula
+    for the reader and is never evaluated."""
 
     name: str
     law: str
     dampers: tuple
     expression: str
     values: dict
+    fields: dict | None = None
 
     def force(self, v):
         import sympy as sp
 
+        from damper_casadi.errors import ParameterError
+        from damper_casadi.symbolic.elements import law_from_record
+
+        try:
+            law = law_from_record({"law": self.law, "fields": self.fields}, f"damper '{self.name}'")
+        except ParameterError as e:
+            raise InputDataError(str(e)) from None
         vs = sp.Symbol("v")
-        expr = sp.sympify(self.expression, locals={"v": vs, **{k: sp.Symbol(k) for k in self.values}})
+        expr = law.force(vs)
+        missing = sorted(s.name for s in expr.free_symbols if s != vs and s.name not in self.values)
+        if missing:
+            raise InputDataError(f"damper '{self.name}': its law needs {', '.join(missing)}, which the file does "
+                                 f"not give")
         f = sp.lambdify([vs], expr.subs({sp.Symbol(k): float(x) for k, x in self.values.items()}), "numpy")
         return np.asarray(f(np.asarray(v, dtype=float)), dtype=float) * np.ones_like(np.asarray(v, dtype=float))
+
+
+def _curve(name, law, vals: dict, where: str) -> DamperCurve:
+    """A result's ``dampers`` entry as a DamperCurve; each value a finite number, the law's
+    fields present (a file from before they were written gives its law only as a formula,
+    which is not evaluated: a data file never runs as code)."""
+    if not isinstance(law, dict):
+        raise InputDataError(f"{where}: damper '{name}' must be a table (law, dampers, parameters, fields), not "
+                             f"{type(law).__name__}")
+    if not isinstance(law.get("fields"), dict):
+        raise InputDataError(f"{where}: damper '{name}' has no law fields (the file is from an older version, "
+                             f"which gave the law only as a formula; formulas in data files are not evaluated): "
+                             f"write it again with 'damper-casadi solve --out' or 'run --out'")
+    params = law.get("parameters", [])
+    if not isinstance(params, list) or not all(isinstance(k, str) for k in params):
+        raise InputDataError(f"{where}: damper '{name}': 'parameters' must be a list of parameter names")
+    missing = [k for k in params if k not in vals]
+    if missing:
+        raise InputDataError(f"{where}: damper '{name}' needs {', '.join(missing)}, which the file does not give")
+    values = {}
+    for k in params:
+        x = vals[k]
+        if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x):
+            raise InputDataError(f"{where}: damper '{name}': parameter {k} = {x!r} must be a finite number [SI]")
+        values[k] = float(x)
+    dampers = law.get("dampers", [name])
+    return DamperCurve(str(name), str(law.get("law", "?")), tuple(map(str, dampers if isinstance(dampers, list)
+                                                                       else [name])),
+                       str(law.get("force", "")), values, law["fields"])
 
 
 def load_curves(path: str | Path) -> tuple[dict, list[DamperCurve]]:
@@ -59,14 +103,9 @@ def load_curves(path: str | Path) -> tuple[dict, list[DamperCurve]]:
     if not d["dampers"]:
         raise InputDataError(f"result file '{p}': the model has no dampers")
     vals = {**(d.get("fixed") or {}), **(d.get("params") or {})}
-    curves = []
-    for name, law in d["dampers"].items():
-        missing = [k for k in law.get("parameters", []) if k not in vals]
-        if missing:
-            raise InputDataError(f"result file '{p}': damper '{name}' needs {', '.join(missing)}, which the file "
-                                 f"does not give")
-        curves.append(DamperCurve(name, law.get("law", "?"), tuple(law.get("dampers", [name])), law["force"],
-                                  {k: float(vals[k]) for k in law["parameters"]}))
+    curves = [_curve(name, law, vals, f"result file '{p}'") for name, law in d["dampers"].items()]
+    for c in curves:  # every law buildable before anything is written
+        c.force(np.zeros(1))
     return d, curves
 
 
@@ -182,11 +221,17 @@ def plot(curves, speeds, path, stroke: float = 0.025, frequency: float = 2.0, mo
     plt.close(fig)  # written, not returned: free it
 
 
-def write_result_table(result, path: Path) -> None:
-    """The dyno table of a fit's dampers (a FitResult) at the default piston speeds."""
+def write_result_table(result, path: Path) -> str | None:
+    """The dyno table of a fit's dampers (a FitResult) at the default piston speeds; None
+    when written, else why not (the model has no dampers, or a law whose fields are
+    expressions of several parameters, which a table is not drawn from)."""
     if not result.dampers:
-        return
+        return "the model has no dampers"
+    odd = [name for name, law in result.dampers.items() if law.get("fields") is None]
+    if odd:
+        return (f"the law of damper {odd[0]} has a field that is an expression of several parameters, not one "
+                f"parameter or a number, so it cannot be rebuilt from the result file")
     vals = {**result.fixed, **result.params}
-    curves = [DamperCurve(name, law["law"], tuple(law["dampers"]), law["force"],
-                          {k: float(vals[k]) for k in law["parameters"]}) for name, law in result.dampers.items()]
+    curves = [_curve(name, law, vals, f"fit '{result.problem}'") for name, law in result.dampers.items()]
     write_table(curves, parse_velocities(DEFAULT_VELOCITIES), Path(path))
+    return None

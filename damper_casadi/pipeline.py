@@ -290,7 +290,9 @@ def _run_stages(out, quick, lap_file, say, stages, compiled, units=None, variant
             _plt().close(res.plot(out / f"{stage}.png", units=units))
             from damper_casadi.dyno import write_result_table
 
-            write_result_table(res, out / f"{stage}_dampers.csv")
+            no_table = write_result_table(res, out / f"{stage}_dampers.csv")
+            if no_table and res.dampers:
+                say(f"    no dyno table for {stage}: {no_table}")
     report = {"stages": rows, "quick": quick, "lap_file": str(lap_file) if lap_file else None,
               "params": next((v.params for v in (variants or {}).values()), None),
               "sets": {k: v for sp in (variants or {}).values() for k, v in sp.overrides.items()}}

@@ -230,3 +230,70 @@ def test_damper_table_of_a_file_without_dampers(tmp_path, capsys):
     p.write_text('{"name": "old"}')
     rc = main(["damper-table", str(p)])
     assert rc == 2 and "has no 'dampers' section" in capsys.readouterr().err
+
+
+def _edited(fitted, tmp_path, edit):
+    d = json.loads(fitted.read_text())
+    edit(d)
+    p = tmp_path / "r.json"
+    p.write_text(json.dumps(d))
+    return p
+
+
+def test_a_result_files_formula_never_runs_as_code(fitted, tmp_path, capsys, monkeypatch):
+    """#25: the law is rebuilt from its recorded class and fields; the 'force' formula is for the
+    reader and is never evaluated, so a result file whose formula is Python runs nothing."""
+    from damper_casadi.cli import main
+
+    monkeypatch.chdir(tmp_path)
+
+    def hostile(d):
+        for law in d["dampers"].values():
+            law["force"] = "__import__('os').system('touch PWNED')"
+
+    rc = main(["damper-table", str(_edited(fitted, tmp_path, hostile)), "--json"])
+    assert rc == 0 and not (tmp_path / "PWNED").exists()
+    assert json.loads(capsys.readouterr().out)["rows"]  # the table, from the recorded fields
+
+    def hostile_field(d):
+        d["dampers"]["damper_lf"]["fields"]["c1"] = "__import__('os').system('touch PWNED')"
+
+    rc = main(["damper-table", str(_edited(fitted, tmp_path, hostile_field))])
+    err = capsys.readouterr().err
+    assert rc == 2 and not (tmp_path / "PWNED").exists()
+    assert "KneeDamperLaw field 'c1'" in err and "allowed are a parameter name" in err and err.count("\n") == 1
+
+
+@pytest.mark.parametrize("edit,fragment", [
+    (lambda d: d["dampers"]["damper_lf"].pop("fields"), "has no law fields (the file is from an older version"),
+    (lambda d: d["dampers"]["damper_lf"].update(law="os.system"), "law 'os.system' is not a bundled damper law"),
+    (lambda d: d["dampers"]["damper_lf"]["fields"].update(k=1.0), "KneeDamperLaw has no field(s) k"),
+    (lambda d: d["dampers"].update(damper_lf=[1, 2]), "damper 'damper_lf' must be a table"),
+    (lambda d: d["params"].update(c1f="fast"), "parameter c1f = 'fast' must be a finite number"),
+    (lambda d: d["dampers"]["damper_lf"]["fields"].update(c1="c9"), "its law needs c9, which the file does not give"),
+])
+def test_a_bad_law_record_is_one_line(fitted, tmp_path, capsys, edit, fragment):
+    from damper_casadi.cli import main
+
+    rc = main(["damper-table", str(_edited(fitted, tmp_path, edit))])
+    err = capsys.readouterr().err
+    assert rc == 2 and fragment in err and err.count("\n") == 1, err
+
+
+def test_every_bundled_law_is_rebuilt_from_its_record():
+    import sympy as sp
+
+    from damper_casadi.catalog import Model
+    from damper_casadi.symbolic import Damper
+    from damper_casadi.symbolic.elements import DAMPER_LAWS, law_from_record, law_record
+
+    v = sp.Symbol("v")
+    for kind in ("linear", "knee", "asymmetric_knee", "multi_knee", "spline"):
+        law = next(e.law for e in Model.load("full_car_7dof", damper=kind).topology.elements
+                   if isinstance(e, Damper))
+        record = law_record(law)
+        assert record["law"] in DAMPER_LAWS and json.loads(json.dumps(record)) == record
+        want = law.force(v)
+        want = want.subs({s: sp.Symbol(s.name) for s in want.free_symbols})
+        assert sp.simplify(law_from_record(record).force(v) - want) == 0, kind
+    assert law_record(KneeDamperLaw(2 * sp.Symbol("c"), sp.Symbol("c"), 0.05)) is None  # an expression field

@@ -121,14 +121,15 @@ def _cmd_solve(args) -> int:
         _plt().close(res.plot(out / f"{spec.name}.png", units=args.units))
         from damper_casadi.dyno import write_result_table
 
-        write_result_table(res, out / f"{spec.name}_dampers.csv")
+        no_table = write_result_table(res, out / f"{spec.name}_dampers.csv")
     if args.json:
         print(_json_text(res.to_dict(), indent=2))
     else:
         print(stage_table(res, args.units))
         if out is not None:
-            print(f"wrote {out / (spec.name + '.json')}, {out / (spec.name + '.png')} and the dyno table "
-                  f"{out / (spec.name + '_dampers.csv')}")
+            print(f"wrote {out / (spec.name + '.json')}, {out / (spec.name + '.png')} and "
+                  + (f"the dyno table {out / (spec.name + '_dampers.csv')}" if not no_table else
+                     f"no dyno table ({no_table})"))
     if res.step_check.get("warning"):
         print(f"damper-casadi: warning: {spec.name}: {res.step_check['warning']}", file=sys.stderr)
     if not res.success:

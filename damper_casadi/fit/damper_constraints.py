@@ -114,10 +114,13 @@ def law_functions(model) -> list[tuple[str, ca.Function]]:
 
 
 def law_descriptions(model) -> dict:
-    """Each distinct damper law: its class, the dampers that share it, its parameters and its
-    force as a SymPy expression of ``v`` (the extension velocity [m/s], positive in rebound)
-    -- enough to draw its curve from a result file without the model."""
+    """Each distinct damper law: its class, the dampers that share it, its parameters, its
+    fields as data (:func:`~damper_casadi.symbolic.elements.law_record`: what rebuilds the law
+    from a result file without the model, and without evaluating any text) and, for the
+    reader only, its force as a formula of ``v`` (the extension velocity [m/s], positive in
+    rebound)."""
     from damper_casadi.symbolic import Damper, symbol
+    from damper_casadi.symbolic.elements import law_record
 
     v = symbol("v")
     out: dict = {}
@@ -127,7 +130,9 @@ def law_descriptions(model) -> dict:
         expr = e.law.force(v)
         key = str(expr)
         if key not in out:
+            record = law_record(e.law)
             out[key] = {"law": type(e.law).__name__, "dampers": [], "force": key,
-                        "parameters": sorted(s.name for s in expr.free_symbols if s != v)}
+                        "parameters": sorted(s.name for s in expr.free_symbols if s != v),
+                        "fields": None if record is None else record["fields"]}
         out[key]["dampers"].append(e.name)
     return {d["dampers"][0]: d for d in out.values()}

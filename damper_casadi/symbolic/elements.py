@@ -24,6 +24,8 @@ from typing import Union
 import numpy as np
 import sympy as sp
 
+from damper_casadi.errors import ParameterError
+
 Expr = sp.Expr
 ExprLike = Union["Coordinate", "Point", sp.Expr, int, float]
 
@@ -273,6 +275,78 @@ class KneeDamperLaw:
     def high_speed_pairs(self) -> tuple[tuple[Expr, Expr], ...]:
         """``(c1, c2)``: above the knee the slope is ``c2``."""
         return ((self.c1, self.c2),)
+
+
+def law_record(law) -> dict | None:
+    """A damper law as data: its class's name and each field as a parameter name (a string),
+    a number, a flag or a list of those, so that a result file can rebuild the law by
+    :func:`law_from_record` without evaluating any text. None when a field is an expression
+    of several symbols (a user's law written in terms of ``2*c``): such a law cannot be
+    rebuilt from data alone."""
+    import dataclasses
+
+    def enc(x):
+        if isinstance(x, (tuple, list)):
+            items = [enc(i) for i in x]
+            return None if any(i is None for i in items) else items
+        if isinstance(x, bool):
+            return x
+        if isinstance(x, (int, float)):
+            return float(x)
+        x = sp.sympify(x)
+        if isinstance(x, sp.Symbol):
+            return x.name
+        if x.is_number:
+            return float(x)
+        return None
+
+    if type(law).__name__ not in DAMPER_LAWS or not dataclasses.is_dataclass(law):
+        return None
+    fields = {f.name: enc(getattr(law, f.name)) for f in dataclasses.fields(law)}
+    if any(v is None for v in fields.values()):
+        return None
+    return {"law": type(law).__name__, "fields": fields}
+
+
+def law_from_record(record: dict, where: str = "law record"):
+    """The damper law a :func:`law_record` describes, its parameters as plain SymPy symbols.
+    Only the bundled laws (:data:`DAMPER_LAWS`) are built, each field only from a parameter
+    name (an identifier), a number, a flag or a list of those: nothing in the record runs as
+    code. Raises ParameterError naming ``where`` and what is wrong."""
+    import dataclasses
+    import math
+
+    if not isinstance(record, dict) or not isinstance(record.get("fields"), dict):
+        raise ParameterError(f"{where}: no law fields (a table of the law's fields)")
+    name = record.get("law")
+    cls = DAMPER_LAWS.get(name) if isinstance(name, str) else None
+    if cls is None:
+        raise ParameterError(f"{where}: law {name!r} is not a bundled damper law; allowed: "
+                            f"{', '.join(DAMPER_LAWS)}")
+    allowed = {f.name for f in dataclasses.fields(cls)}
+    bad = sorted(set(record["fields"]) - allowed)
+    if bad:
+        raise ParameterError(f"{where}: {name} has no field(s) {', '.join(map(str, bad))}; allowed: "
+                            f"{', '.join(sorted(allowed))}")
+
+    def dec(x, key):
+        if isinstance(x, list):
+            return tuple(dec(i, key) for i in x)
+        if isinstance(x, bool):
+            return x
+        if isinstance(x, (int, float)) and math.isfinite(x):
+            return float(x)
+        if isinstance(x, str) and x.isidentifier() and x.isascii():
+            return sp.Symbol(x)
+        raise ParameterError(f"{where}: {name} field {key!r} = {x!r}: allowed are a parameter name, a finite "
+                            f"number, true/false or a list of those")
+
+    try:
+        return cls(**{k: dec(v, k) for k, v in record["fields"].items()})
+    except ParameterError:
+        raise
+    except (TypeError, ValueError) as e:
+        raise ParameterError(f"{where}: {name} cannot be built from its fields: {e}") from None
 
 
 def _knee(c1, c2, vt, v):
@@ -692,6 +766,10 @@ class Output:
     def __post_init__(self) -> None:
         object.__setattr__(self, "expr", as_expr(self.expr))
 
+
+#: the bundled damper laws by class name: what a result file's law record may name
+DAMPER_LAWS = {cls.__name__: cls for cls in (LinearDamperLaw, KneeDamperLaw, AsymmetricKneeLaw, MultiKneeLaw,
+                                             SplineDamperLaw)}
 
 Element = Union[Spring, Damper, Inerter, Tyre, Force, Moment]
 
