@@ -18,12 +18,15 @@ from damper_casadi.fit.problem_file import build_problem, load_problem_spec, pro
 PERTURBATIONS = (0.0, 1e-6, 1e-3)
 
 #: NOT YET ROBUST, measured on the quick lap and left open in issue #20 (not hidden: the README
-#: says so too). full7_asym_knee (exact Hessian, eight slopes on 1 s of lap): from its start and
-#: a 1e-6 move Solve_Succeeded at ||dW|| 10774.89 N in 18-20 iterations, from a 1e-3 move
-#: Maximum_Iterations_Exceeded after 200 iterations (546 s) at a lower 10770.72 N: the 1 s lap
-#: does not pin eight slopes down. full7_asym_knee_grip (L-BFGS): Solve_Succeeded from all three
-#: starts, but at grip 1.24098, 1.24107 and 1.24119 g (1e-4 apart, not 1e-6). Both need a
-#: formulation that identifies them (a longer quick lap, shape constraints), not a solver switch.
+#: says so too). full7_asym_knee (exact Hessian, eight slopes on 1 s of lap): on the lap before
+#: its jerks were limited, Solve_Succeeded from its start and a 1e-6 move at ||dW|| 10774.89 N,
+#: from a 1e-3 move Maximum_Iterations_Exceeded after 200 iterations at a lower 10770.72 N; on
+#: the jerk-limited lap Maximum_Iterations_Exceeded from its own start (200 iterations, 469 s, at
+#: 10876.31 N): the 1 s lap does not pin eight slopes down. full7_asym_knee_grip (L-BFGS):
+#: Solve_Succeeded from all three starts, but at grip 1.24098, 1.24107 and 1.24119 g (1e-4 apart,
+#: not 1e-6; before the jerk limit and the mean tyre peak); its exact Hessian on the quick lap is
+#: costly (eight second-order sweeps per iteration). Both need a formulation that identifies
+#: them (a longer quick lap, shape constraints), not a solver switch.
 NOT_YET_ROBUST = ("full7_asym_knee", "full7_asym_knee_grip")
 
 
