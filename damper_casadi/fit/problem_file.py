@@ -500,6 +500,56 @@ def load_problem_spec(ref: str | Path) -> ProblemSpec:
 # --- building -----------------------------------------------------------------------------
 
 
+def input_files(spec: ProblemSpec, lap_file: str | Path | None = None) -> list[Path]:
+    """Every file whose content reaches a fit's numbers: the problem file, a model file, the
+    parameter file and each file of its ``[set] base`` chain, the lap CSV (``lap_file`` or the
+    problem's) and the ``.tir`` files its objective terms name. A journal keyed on their
+    contents (:func:`content_digest`) never reuses a row solved from other contents."""
+    from damper_casadi import catalog
+    from damper_casadi.textfile import read_toml
+
+    files = [Path(spec.path)]
+    if catalog.is_model_file(spec.model):
+        files.append(Path(spec.model))
+    params = spec.params
+    seen: set = set()
+    while params and params not in catalog.parameter_set_names() and Path(params).exists():
+        pp = Path(params).resolve()
+        if pp in seen:  # a loop: the parameter reader refuses it by name
+            break
+        seen.add(pp)
+        files.append(pp)
+        base = (read_toml(pp, "parameter file", ParameterError).get("set") or {}).get("base")
+        if not (isinstance(base, str) and base.endswith(".toml")):
+            break
+        params = str(pp.parent / base) if not Path(base).is_absolute() else base
+    lap = lap_file if lap_file is not None else (spec.lap_source if str(spec.lap_source).endswith(".csv") else None)
+    if lap is not None and Path(lap).exists():
+        files.append(Path(lap))
+    for term in getattr(spec.objective, "terms", None) or ():
+        for attr in ("front_tyre", "rear_tyre"):
+            ref = getattr(term, attr, None)
+            if isinstance(ref, str) and ref.lower().endswith(".tir"):
+                tp = Path(ref)
+                if not tp.is_absolute() and getattr(term, "relative_to", None):
+                    tp = Path(term.relative_to) / tp
+                if tp.exists():
+                    files.append(tp)
+    return files
+
+
+def content_digest(paths) -> bytes:
+    """A SHA-256 digest of the files' contents, in order (a missing file counts as empty)."""
+    import hashlib
+
+    h = hashlib.sha256()
+    for p in paths:
+        p = Path(p)
+        h.update(p.read_bytes() if p.exists() else b"")
+        h.update(b"\0")
+    return h.digest()
+
+
 def make_lap(source: str, dt: float, lap_file: str | Path | None = None, quick: bool = False):
     """The lap of a problem.
 

@@ -324,14 +324,15 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, backend: str = "processes", 
 
 
 def definition_hash(spec: SweepSpec) -> str:
-    """A hash of everything a sweep's rows depend on: the sweep file, the problem file, a model
-    file and a parameter file it names, the laps it sweeps, and the package version -- so a
-    resumed sweep never reuses a row solved for another definition."""
+    """A hash of everything a sweep's rows depend on: the sweep file, the problem file and the
+    contents of every file it reads (:func:`~damper_casadi.fit.problem_file.input_files`: a model
+    file, the parameter file and its base chain, its lap, its .tir tyres), the laps it sweeps,
+    and the package version -- so a resumed sweep never reuses a row solved for another
+    definition."""
     import hashlib
 
     from damper_casadi._version import __version__
-    from damper_casadi.catalog import is_model_file, parameter_set_names
-    from damper_casadi.fit.problem_file import load_problem_spec, problem_path
+    from damper_casadi.fit.problem_file import content_digest, input_files, load_problem_spec, problem_path
 
     h = hashlib.sha256()
 
@@ -343,10 +344,8 @@ def definition_hash(spec: SweepSpec) -> str:
     add(problem_path(spec.problem).read_bytes())
     add(repr(tuple(sorted(spec.overrides))).encode())
     pspec = load_problem_spec(spec.problem)
-    if is_model_file(pspec.model):
-        add(Path(pspec.model).read_bytes())
-    if pspec.params not in parameter_set_names() and Path(pspec.params).exists():
-        add(Path(pspec.params).read_bytes())
+    # the model file, the parameter file and its base chain, the problem's lap, its .tir tyres
+    add(content_digest(input_files(pspec)))
     for pt in spec.points:
         lap = pt.get("lap")
         if isinstance(lap, str) and Path(lap).exists():

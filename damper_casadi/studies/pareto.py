@@ -84,12 +84,15 @@ class ParetoSpec:
 
     def definition_hash(self) -> str:
         from damper_casadi._version import __version__
-        from damper_casadi.fit.problem_file import problem_path
+        from damper_casadi.fit.problem_file import content_digest, input_files, load_problem_spec, problem_path
 
         text = problem_path(self.problem).read_text()
-        lap = Path(self.lap_file).read_bytes() if self.lap_file else b""
+        # the contents of every file the problem reads (model, parameters and their base
+        # chain, the lap, .tir tyres), not their paths
+        files = content_digest(input_files(load_problem_spec(self.problem), self.lap_file))
         h = hashlib.sha256()
-        for part in (text.encode(), lap, repr((self.objectives, self.points, self.quick, tuple(sorted(self.overrides)))).encode(),
+        for part in (text.encode(), files,
+                     repr((self.objectives, self.points, self.quick, tuple(sorted(self.overrides)))).encode(),
                      __version__.encode()):
             h.update(part)
             h.update(b"\0")
