@@ -472,6 +472,8 @@ def test_mark_dominated():
         ('terms = [{ kind = "grip", weight = nan }]', "weight = nan must be a positive"),
         ('kind = "axle_load_transfer"', "needs output(s) dW_front, dW_rear"),
         ('kind = "grip"\nfront_tyre = "bad.tir"', "bad.tir"),
+        ('terms = [{ kind = "grip" }, { kind = "grip", weight = 2.0 }]',  # was an IndexError (#25)
+         "[objective] terms: objective: 2 terms but the term 'grip' appears 2 times"),
     ],
 )
 def test_bad_objectives_on_the_command_line(tmp_path, capsys, objective, fragment):
@@ -486,3 +488,24 @@ def test_bad_objectives_on_the_command_line(tmp_path, capsys, objective, fragmen
     assert rc == 2 and err.count("\n") == 1, err
     assert fragment in err
     assert not (tmp_path / "res").exists()
+
+
+@pytest.mark.parametrize("name", ["../evil", "a/b", "_x", "caf\u00e9", "a..b", ""])
+def test_a_problem_name_that_cannot_name_files_is_refused(tmp_path, capsys, name):
+    """#25: a problem's name names its output files and generated functions: '../evil' wrote
+    outside --out's folder and crashed CasADi's function naming with a traceback."""
+    import json as _json
+
+    p = tmp_path / "p.toml"
+    p.write_text(f'[problem]\nname = {_json.dumps(name)}\nmodel = "half_car_4dof"\n[free]\n'
+                 'c = { lower = "100 N*s/m", upper = "3000 N*s/m" }\n')
+    rc, out, err = _cli(capsys, "solve", p, "--quick", "--out", tmp_path / "res")
+    assert rc == 2 and err.count("\n") == 1 and "[problem] name =" in err and "starting with a letter" in err, err
+    assert not (tmp_path / "res").exists()
+
+
+def test_a_problem_name_with_a_hyphen_fits(tmp_path, capsys):
+    p = tmp_path / "my-problem.toml"  # the default name is the file's stem
+    p.write_text('[problem]\nmodel = "half_car_4dof"\n[free]\nc = { lower = "100 N*s/m", upper = "3000 N*s/m" }\n')
+    rc, out, err = _cli(capsys, "solve", p, "--quick", "--out", tmp_path / "res")
+    assert rc == 0 and (tmp_path / "res" / "my-problem.json").exists(), err

@@ -188,6 +188,19 @@ def _problem_table(path: Path, data: dict):
     return model, options, specs, params
 
 
+def _problem_name(path: Path, pr: dict) -> str:
+    """[problem] name (default: the file's stem): it names output files (``<name>.json``) and
+    generated functions, so ASCII letters, digits, ``_``, ``-`` and ``.``, starting with a letter
+    (no path separators, no ``..``)."""
+    import re
+
+    name = pr.get("name", path.stem)
+    if not (isinstance(name, str) and re.fullmatch(r"[A-Za-z][A-Za-z0-9_.-]*", name) and ".." not in name):
+        raise ParameterError(f"problem file '{path}': [problem] name = {name!r}: allowed are ASCII letters, digits, "
+                             f"'_', '-' and '.', starting with a letter (it names the output files), no '..'")
+    return name
+
+
 def _lap_table(path: Path, data: dict):
     """[lap]: the lap's source, step [s] and settling window [s]."""
     lap = data.get("lap", {})
@@ -466,7 +479,7 @@ def load_problem_spec(ref: str | Path) -> ProblemSpec:
     sol = _solver_table(path, data)
     return ProblemSpec(
         path=path,
-        name=str(pr.get("name", path.stem)),
+        name=_problem_name(path, pr),
         description=str(pr.get("description", "")),
         model=model,
         params=str(params),

@@ -307,7 +307,9 @@ class Transcription:
         t1 = time.perf_counter()
         import re
 
-        solver = ca.nlpsol("fit_" + re.sub(r"\W", "_", prob.name), "ipopt", self.nlp, opts)
+        # CasADi's names: a letter, then letters, digits and single underscores
+        solver = ca.nlpsol("fit_" + (re.sub(r"[^A-Za-z0-9]+", "_", prob.name).strip("_") or "problem"), "ipopt",
+                           self.nlp, opts)
         pval = self.parameters(x0, J0, scales)
         res = solver(x0=w0, lbx=lbx, ubx=ubx, lbg=self.lbg, ubg=self.ubg, p=pval)
         t2 = time.perf_counter()

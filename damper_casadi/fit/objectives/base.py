@@ -315,6 +315,12 @@ class Objective:
         for t in terms:
             if not isinstance(t, Term):
                 raise ObjectiveError(f"objective term {t!r} is not a Term")
+        labels = [t.label for t in terms]
+        twice = sorted({x for x in labels if labels.count(x) > 1})
+        if twice:  # each term is reported (and bounded, and plotted) by its label
+            raise ObjectiveError(f"objective: {len(terms)} terms but the term '{twice[0]}' appears "
+                                 f"{labels.count(twice[0])} times; give it once (its weight sets its share) or "
+                                 f"with options that make it another measure")
         object.__setattr__(self, "terms", terms)
 
     @classmethod
@@ -359,7 +365,11 @@ def parse_objective(table, where: str, relative_to: Path | None = None) -> Objec
         if not isinstance(terms, list) or not terms or not all(isinstance(t, dict) for t in terms):
             raise ObjectiveError(f"{where}: [objective] terms must be a non-empty list of tables "
                                  f"{{ kind = ..., weight = ... }}")
-        return Objective(tuple(_term(t, f"{where}: [objective] terms[{i}]", relative_to) for i, t in enumerate(terms)))
+        parsed = tuple(_term(t, f"{where}: [objective] terms[{i}]", relative_to) for i, t in enumerate(terms))
+        try:
+            return Objective(parsed)
+        except ObjectiveError as e:
+            raise ObjectiveError(f"{where}: [objective] terms: {e}") from None
     if "kind" in table:
         return Objective((_term(table, f"{where}: [objective]", relative_to),))
     raise ObjectiveError(f"{where}: [objective] needs output = NAME, kind = KIND or terms = [...]; got "
