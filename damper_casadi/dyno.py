@@ -52,7 +52,7 @@ class DamperCurve:
             law = law_from_record({"law": self.law, "fields": self.fields}, f"damper '{self.name}'")
         except ParameterError as e:
             raise InputDataError(str(e)) from None
-        vs = sp.Symbol("v")
+        vs = sp.Dummy("v")  # not Symbol("v"): a law's own parameter may be named v
         expr = law.force(vs)
         missing = sorted(s.name for s in expr.free_symbols if s != vs and s.name not in self.values)
         if missing:

@@ -297,3 +297,13 @@ def test_every_bundled_law_is_rebuilt_from_its_record():
         want = want.subs({s: sp.Symbol(s.name) for s in want.free_symbols})
         assert sp.simplify(law_from_record(record).force(v) - want) == 0, kind
     assert law_record(KneeDamperLaw(2 * sp.Symbol("c"), sp.Symbol("c"), 0.05)) is None  # an expression field
+
+
+def test_a_law_parameter_named_v_is_not_the_dyno_velocity():
+    """#25: a knee whose velocity parameter is named v collided with the table's own velocity."""
+    from damper_casadi.dyno import DamperCurve
+
+    c = DamperCurve("d", "KneeDamperLaw", ("d",), "", {"c1": 2000.0, "c2": 500.0, "v": 0.05},
+                    {"c1": "c1", "c2": "c2", "vt": "v"})
+    speeds = np.array([-0.2, 0.01, 0.3])
+    np.testing.assert_allclose(c.force(speeds), f(KneeDamperLaw(2000.0, 500.0, 0.05))(speeds), rtol=1e-12)

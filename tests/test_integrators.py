@@ -180,6 +180,9 @@ def test_export_c_of_an_implicit_problem(tmp_path):
         ('integrator = "radau2"\nnewton_iterations = 0', "", "[solver] newton_iterations = 0 must be at least 1"),
         ('integrator = "radau2"\nnewton_iterations = "3"', "", "[solver] newton_iterations = '3' must be an integer"),
         ('initial_state = "moving"', "", "[solver] initial_state = 'moving'; allowed: equilibrium, rest"),
+        # #25: a million iterations were unrolled into one graph (it hung); Newton with RK4 was ignored
+        ('integrator = "radau2"\nnewton_iterations = 1000000', "", "newton_iterations = 1000000 is too many (at most 20"),
+        ('integrator = "rk4"\nnewton_iterations = 4', "", 'integrator = "rk4" has no Newton iterations'),
         ("", 'settle = "2 s"', "settling window of 2 s is not shorter than the lap"),
         ("", 'settle = "-1 s"', "must not be negative"),
     ],

@@ -509,3 +509,11 @@ def test_a_problem_name_with_a_hyphen_fits(tmp_path, capsys):
     p.write_text('[problem]\nmodel = "half_car_4dof"\n[free]\nc = { lower = "100 N*s/m", upper = "3000 N*s/m" }\n')
     rc, out, err = _cli(capsys, "solve", p, "--quick", "--out", tmp_path / "res")
     assert rc == 0 and (tmp_path / "res" / "my-problem.json").exists(), err
+
+
+def test_a_parameter_both_free_and_fixed_is_refused(tmp_path, capsys):
+    p = tmp_path / "p.toml"
+    p.write_text('[problem]\nmodel = "half_car_4dof"\n[free]\nc = { lower = "100 N*s/m", upper = "3000 N*s/m" }\n'
+                 '[fixed]\nc = "500 N*s/m"\n')
+    rc, out, err = _cli(capsys, "solve", p, "--quick")
+    assert rc == 2 and err.count("\n") == 1 and "c in both [free] and [fixed]" in err, err

@@ -333,6 +333,10 @@ def _inputs_table(path: Path, data: dict):
     return inputs
 
 
+#: the most Newton iterations a problem file may ask of an implicit step
+MAX_NEWTON_ITERATIONS = 20
+
+
 def _solver_table(path: Path, data: dict):
     """[solver]: transcription, integrator, Hessian and tolerances, each type-checked."""
     sol = data.get("solver", {})
@@ -356,6 +360,15 @@ def _solver_table(path: Path, data: dict):
     for key in ("steps_per_interval", "max_iter", "newton_iterations", "threads"):
         if key in sol and sol[key] < 1:
             raise ParameterError(f"problem file '{path}': [solver] {key} = {sol[key]} must be at least 1")
+    # each Newton iteration is unrolled into the step's graph: a large count builds a graph
+    # that takes minutes to hours to build and compile, for nothing (full Newton converges in 4)
+    if "newton_iterations" in sol and sol["newton_iterations"] > MAX_NEWTON_ITERATIONS:
+        raise ParameterError(f"problem file '{path}': [solver] newton_iterations = {sol['newton_iterations']} is "
+                             f"too many (at most {MAX_NEWTON_ITERATIONS}: each is unrolled into the step's graph; "
+                             f"newton_jacobian = \"full\" converges in about 4)")
+    if "newton_iterations" in sol and sol.get("integrator") == "rk4":
+        raise ParameterError(f"problem file '{path}': [solver] newton_iterations is for the implicit integrators "
+                             f"(radau2, sdirk2); integrator = \"rk4\" has no Newton iterations")
     from damper_casadi.emit.integrators import INTEGRATORS, NEWTON_JACOBIANS
     from damper_casadi.simulate import INITIAL_STATES
 
@@ -471,6 +484,10 @@ def load_problem_spec(ref: str | Path) -> ProblemSpec:
     road = _road_table(path, data)
     free = _free_table(path, data, specs, model)
     fixed = _fixed_table(path, data, specs, model)
+    both = sorted(set(fixed) & set(free))
+    if both:
+        raise ParameterError(f"problem file '{path}': {', '.join(both)} in both [free] and [fixed]; a parameter is "
+                             f"either fitted or fixed")
     c2_le_c1, travel, damper_cons = _constraints_table(path, data)
     inputs = _inputs_table(path, data)
     from damper_casadi.fit.objectives import parse_objective
