@@ -490,7 +490,7 @@ def test_bad_objectives_on_the_command_line(tmp_path, capsys, objective, fragmen
     assert not (tmp_path / "res").exists()
 
 
-@pytest.mark.parametrize("name", ["../evil", "a/b", "_x", "caf\u00e9", "a..b", ""])
+@pytest.mark.parametrize("name", ["../evil", "a/b", "a\\\\b", "_x", ".hidden", "a..b", "", "tab\\there"])
 def test_a_problem_name_that_cannot_name_files_is_refused(tmp_path, capsys, name):
     """#25: a problem's name names its output files and generated functions: '../evil' wrote
     outside --out's folder and crashed CasADi's function naming with a traceback."""

@@ -189,15 +189,15 @@ def _problem_table(path: Path, data: dict):
 
 
 def _problem_name(path: Path, pr: dict) -> str:
-    """[problem] name (default: the file's stem): it names output files (``<name>.json``) and
-    generated functions, so ASCII letters, digits, ``_``, ``-`` and ``.``, starting with a letter
-    (no path separators, no ``..``)."""
-    import re
-
+    """[problem] name (default: the file's stem): it names output files (``<name>.json``), so
+    letters, digits, spaces, ``_``, ``-`` and ``.``, starting with a letter: no path
+    separators, no ``..`` (generated function names are sanitised from it)."""
     name = pr.get("name", path.stem)
-    if not (isinstance(name, str) and re.fullmatch(r"[A-Za-z][A-Za-z0-9_.-]*", name) and ".." not in name):
-        raise ParameterError(f"problem file '{path}': [problem] name = {name!r}: allowed are ASCII letters, digits, "
-                             f"'_', '-' and '.', starting with a letter (it names the output files), no '..'")
+    if not (isinstance(name, str) and name and name[0].isalpha() and ".." not in name
+            and all(c.isalnum() or c in " _.-" for c in name)):
+        raise ParameterError(f"problem file '{path}': [problem] name = {name!r}: allowed are letters, digits, "
+                             f"spaces, '_', '-' and '.', starting with a letter (it names the output files), no "
+                             f"'..'")
     return name
 
 
