@@ -140,3 +140,21 @@ def write_opentrack_log(path: Path, true_rate_hz: float = 10.0, header_rate_hz: 
         )
     path.write_text("\n".join(header + rows) + "\n")
     return OpenTrackLog(path, t.size, true_rate_hz, header_rate_hz, round(dist[-1]), t, speed, ax, ay, noise_g)
+
+
+#: a Magic Formula 5.2 .tir file written for the tests: its lateral peak is
+#: (PDY1 + PDY2 dfz) Fz + Fz (PVY1 + PVY2 dfz), dfz = (Fz - FNOMIN) / FNOMIN
+TIR = """[MDI_HEADER]
+FILE_TYPE = 'tir'
+$ a tyre written for this test
+[VERTICAL]
+FNOMIN = 1000 $ N
+[SCALING_COEFFICIENTS]
+LFZO = 1
+LMUY = 1
+[LATERAL_COEFFICIENTS]
+PDY1 = 1.5
+PDY2 = -0.1
+PVY1 = 0.01
+PVY2 = 0.0
+"""

@@ -319,20 +319,7 @@ def test_terms_refuse_what_they_cannot_measure():
         problem(ob.SumOfSquares(output="nothere"))
 
 
-TIR = """[MDI_HEADER]
-FILE_TYPE = 'tir'
-$ a tyre written for this test
-[VERTICAL]
-FNOMIN = 1000 $ N
-[SCALING_COEFFICIENTS]
-LFZO = 1
-LMUY = 1
-[LATERAL_COEFFICIENTS]
-PDY1 = 1.5
-PDY2 = -0.1
-PVY1 = 0.01
-PVY2 = 0.0
-"""
+from fixtures_data import TIR  # noqa: E402 (beside the tests that use it)
 
 
 def test_tir_file_peak(tmp_path):

@@ -9,20 +9,8 @@ from damper_casadi.fit.problem_file import input_files, load_problem_spec
 from damper_casadi.inputs.lapsim import default_lap
 from damper_casadi.studies.design_sweep import definition_hash, load_sweep
 from damper_casadi.studies.pareto import ParetoSpec
+from fixtures_data import TIR
 
-TIR = """[MDI_HEADER]
-FILE_TYPE = 'tir'
-[VERTICAL]
-FNOMIN = 1000 $ N
-[SCALING_COEFFICIENTS]
-LFZO = 1
-LMUY = 1
-[LATERAL_COEFFICIENTS]
-PDY1 = 1.5
-PDY2 = -0.1
-PVY1 = 0.01
-PVY2 = 0.0
-"""
 
 
 @pytest.fixture
