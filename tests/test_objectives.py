@@ -504,3 +504,10 @@ def test_a_parameter_both_free_and_fixed_is_refused(tmp_path, capsys):
                  '[fixed]\nc = "500 N*s/m"\n')
     rc, out, err = _cli(capsys, "solve", p, "--quick")
     assert rc == 2 and err.count("\n") == 1 and "c in both [free] and [fixed]" in err, err
+
+
+@pytest.mark.parametrize("term", TERMS, ids=[f"{t.kind}-{i}" for i, t in enumerate(TERMS)])
+def test_a_term_is_reported_by_its_own_label(term):
+    """#25: road holding was reported as 'road holding' but labelled 'road_holding', so a
+    Pareto front reading it back by its label got NaN."""
+    assert [b.label for b in problem(term).bound_objective().all] == [term.label]

@@ -55,3 +55,19 @@ def test_an_edited_input_file_changes_both_journal_keys(definition, changed):
         default_lap().window(1.0, 3.0).to_csv(f)
     after = _keys(d)
     assert after[0] != before[0] and after[1] != before[1], changed
+
+
+def test_a_front_keeps_the_problems_own_term_options(definition):
+    """#25: pareto built its terms with the kinds' defaults, so a problem's .tir tyres were
+    silently replaced by the bundled ones; the front's recipes now carry the problem's term,
+    its tyre file as an absolute path (a worker in another folder reads the same file)."""
+    from damper_casadi.fit.objectives import term_from_dict
+    from damper_casadi.studies.pareto import _recipe
+
+    d = definition
+    spec = ParetoSpec(problem=str(d / "p.toml"), objectives=("grip", "comfort"), quick=True)
+    recipe = _recipe(spec, "grip", ("comfort", None, 1.2), None)
+    (grip,) = recipe.objective
+    assert dict(grip)["front_tyre"] == str(d / "front.tir")
+    assert term_from_dict(dict(grip)).front_tyre == str(d / "front.tir")
+    assert dict(recipe.term_bounds[0][0]) == {"kind": "comfort"}  # no comfort term in the problem: defaults

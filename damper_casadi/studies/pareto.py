@@ -23,6 +23,8 @@ or that another point dominates are marked in the table, never dropped.
 
 from __future__ import annotations
 
+import dataclasses
+import functools
 import hashlib
 import json
 import math
@@ -38,8 +40,34 @@ MAX_RETRY_ROUNDS = 3
 DOMINANCE_RTOL = 1e-6
 
 
-def _term_desc(kind: str) -> tuple:
+def _term_desc(kind: str, problem: str | None = None) -> tuple:
+    """A term of ``kind`` as a recipe's sorted ``(key, value)`` tuple: the problem's own term of
+    that kind with its options (its ``.tir`` tyres as absolute paths; its weight dropped, the
+    front weighs nothing), or the kind's defaults where the problem has none."""
+    for t in _problem_terms(problem) if problem is not None else ():
+        if t.kind != kind:
+            continue
+        items = {"kind": kind}
+        for f in dataclasses.fields(t):
+            if not f.init or f.name in ("weight", "relative_to"):
+                continue
+            v = getattr(t, f.name)
+            if f.default is not dataclasses.MISSING and v == f.default:
+                continue
+            if isinstance(v, str) and v.lower().endswith(".tir") and not Path(v).is_absolute() and t.relative_to:
+                v = str(Path(t.relative_to) / v)
+            items[f.name] = v
+        return tuple(sorted(items.items()))
     return (("kind", kind),)
+
+
+@functools.lru_cache(maxsize=32)
+def _problem_terms(problem: str) -> tuple:
+    """The terms of a problem's own objective (its [objective] table)."""
+    from damper_casadi.fit.problem_file import load_problem_spec
+
+    obj = load_problem_spec(problem).objective
+    return tuple(getattr(obj, "terms", None) or ())
 
 
 @dataclass(frozen=True)
@@ -104,14 +132,14 @@ def _recipe(spec: ParetoSpec, optimise: str, bound: tuple | None, starts: dict |
 
     rb = ()
     if bound is not None:
-        rb = ((_term_desc(bound[0]), bound[1], bound[2]),)
+        rb = ((_term_desc(bound[0], spec.problem), bound[1], bound[2]),)
     # a start from a neighbour's optimum is already good: an interior-point method started with
     # the default barrier and bound push would first walk away from it (and, on these
     # multi-modal fronts, into another basin)
     warm = (("mu_strategy", "monotone"), ("mu_init", 1e-6), ("bound_push", 1e-6), ("bound_frac", 1e-6)) \
         if starts else ()
     r = ProblemRecipe(problem=spec.problem, lap_file=spec.lap_file, quick=spec.quick,
-                      objective=(_term_desc(optimise),), term_bounds=rb, ipopt_options=warm,
+                      objective=(_term_desc(optimise, spec.problem),), term_bounds=rb, ipopt_options=warm,
                       overrides=tuple(spec.overrides))
     return r.with_starts(starts) if starts else r
 
@@ -169,7 +197,7 @@ def run_pareto(spec: ParetoSpec, out_dir, backend: str = "processes", workers: i
         The summary written to ``pareto.json`` (each point's terms, parameters, and whether it
         is dominated or a duplicate of another)."""
     from damper_casadi.studies import journal
-    from damper_casadi.fit.objectives import TERM_KINDS
+    from damper_casadi.fit.objectives import term_from_dict
     from damper_casadi.fit.problem_file import build_problem, load_problem_spec
 
     say = progress or (lambda m: None)
@@ -178,9 +206,9 @@ def run_pareto(spec: ParetoSpec, out_dir, backend: str = "processes", workers: i
         raise DamperCasadiError(f"--out '{out}' exists and is not a directory")
     pspec = load_problem_spec(spec.problem)  # fails early on a bad problem
     a_kind, b_kind = spec.objectives
-    ta, tb = TERM_KINDS[a_kind](), TERM_KINDS[b_kind]()
+    # the problem's own terms of these kinds, with their options (a .tir tyre, a comfort point)
+    ta, tb = (term_from_dict(dict(_term_desc(k, spec.problem))) for k in (a_kind, b_kind))
     # build once here: a term that cannot be measured on this problem fails before any solve
-    import dataclasses
 
     base = build_problem(pspec, lap_file=spec.lap_file, quick=spec.quick)
     probe = dataclasses.replace(base, objective_terms=ta, objective_output=None, term_bounds=((tb, None, None),))

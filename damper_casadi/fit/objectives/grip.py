@@ -211,5 +211,5 @@ class Grip(Term):
             cap = self.capacity(lf, lr, share, weight, m=ca)
             return ctx.d[0] * cap, cap
 
-        return BoundTerm(self, "grip", "g", -1, False, w[None, :], contributions, lambda S, n, m: S[0] / wsum,
+        return BoundTerm(self, self.label, "g", -1, False, w[None, :], contributions, lambda S, n, m: S[0] / wsum,
                          "capacity", "g")

@@ -40,6 +40,11 @@ class RoadHolding(Term):
     unit: ClassVar[str] = "N"
     tyres: tuple | None = None
 
+    @property
+    def label(self) -> str:
+        """``road holding``: the name it is reported (and bounded, and read back) by."""
+        return "road holding"
+
     def tyre_names(self, model) -> list[str]:
         from damper_casadi.symbolic import Tyre
 
@@ -99,7 +104,7 @@ class RoadHolding(Term):
             c = sum(x * x for x in r) / nt
             return c, ca.sqrt(c)
 
-        return BoundTerm(self, "road holding", "N", +1, True, qs, contributions, lambda S, n, m: m.sqrt(S[0] / n),
+        return BoundTerm(self, self.label, "N", +1, True, qs, contributions, lambda S, n, m: m.sqrt(S[0] / n),
                          "RMS dynamic tyre load", "N")
 
 
@@ -156,7 +161,7 @@ class Comfort(Term):
             return a * a, a
 
         where = self.coordinate or ("CG" if not (self.x or self.y) else f"x={self.x:g} m, y={self.y:g} m")
-        return BoundTerm(self, "comfort", "m/s^2", +1, True, np.zeros((0, problem.n_samples)), contributions,
+        return BoundTerm(self, self.label, "m/s^2", +1, True, np.zeros((0, problem.n_samples)), contributions,
                          lambda S, n, m: m.sqrt(S[0] / n), f"body acceleration ({where})", "m/s^2")
 
 
