@@ -14,7 +14,9 @@ import numpy as np
 from damper_casadi.errors import DamperCasadiError
 from damper_casadi.inputs.lap import Lap
 from damper_casadi.inputs.roads import WheelRoads
-from damper_casadi.fit.result import LBF_S_PER_IN, FitResult, SolveError, display_value  # noqa: F401 (re-exported)
+from damper_casadi.fit.result import (  # noqa: F401 (re-exported)
+    LBF_S_PER_IN, STEP_HALVING_RTOL, FitResult, SolveError, display_value,
+)
 
 
 #: the polish's own iteration cap (Newton from a nearby start needed 4-20 where measured; the first solve's
@@ -541,8 +543,8 @@ MAX_LAMBDA_H = 1.5
 #: physics does, whatever their speed)
 MAX_OSCILLATORY_LAMBDA_H = 1.0
 #: ... and the norm of the objective's output over a short window at h and h/2 must agree to
-#: this (relative; the same tolerance checks the optimum at h/2 after a solve)
-from damper_casadi.fit.result import STEP_HALVING_RTOL  # noqa: E402 (defined beside the result it checks)
+#: STEP_HALVING_RTOL (relative; defined in fit.result, where the same tolerance checks the
+#: optimum at h/2 after a solve)
 
 
 def check_step_at(model, values: dict, integrator: str, lap, roads, inputs=None, newton: int = 3,

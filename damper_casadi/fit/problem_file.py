@@ -536,6 +536,7 @@ def input_files(spec: ProblemSpec, lap_file: str | Path | None = None) -> list[P
     problem's) and the ``.tir`` files its objective terms name. A journal keyed on their
     contents (:func:`content_digest`) never reuses a row solved from other contents."""
     from damper_casadi import catalog
+    from damper_casadi.fit.objectives.grip import tyre_path
     from damper_casadi.textfile import read_toml
 
     files = [Path(spec.path)]
@@ -560,9 +561,7 @@ def input_files(spec: ProblemSpec, lap_file: str | Path | None = None) -> list[P
         for attr in ("front_tyre", "rear_tyre"):
             ref = getattr(term, attr, None)
             if isinstance(ref, str) and ref.lower().endswith(".tir"):
-                tp = Path(ref)
-                if not tp.is_absolute() and getattr(term, "relative_to", None):
-                    tp = Path(term.relative_to) / tp
+                tp = tyre_path(ref, getattr(term, "relative_to", None))
                 if tp.exists():
                     files.append(tp)
     return files

@@ -24,7 +24,6 @@ or that another point dominates are marked in the table, never dropped.
 from __future__ import annotations
 
 import dataclasses
-import functools
 import hashlib
 import json
 import math
@@ -44,6 +43,8 @@ def _term_desc(kind: str, problem: str | None = None) -> tuple:
     """A term of ``kind`` as a recipe's sorted ``(key, value)`` tuple: the problem's own term of
     that kind with its options (its ``.tir`` tyres as absolute paths; its weight dropped, the
     front weighs nothing), or the kind's defaults where the problem has none."""
+    from damper_casadi.fit.objectives.grip import tyre_path
+
     for t in _problem_terms(problem) if problem is not None else ():
         if t.kind != kind:
             continue
@@ -54,16 +55,16 @@ def _term_desc(kind: str, problem: str | None = None) -> tuple:
             v = getattr(t, f.name)
             if f.default is not dataclasses.MISSING and v == f.default:
                 continue
-            if isinstance(v, str) and v.lower().endswith(".tir") and not Path(v).is_absolute() and t.relative_to:
-                v = str(Path(t.relative_to) / v)
+            if isinstance(v, str) and v.lower().endswith(".tir"):
+                v = str(tyre_path(v, t.relative_to))
             items[f.name] = v
         return tuple(sorted(items.items()))
     return (("kind", kind),)
 
 
-@functools.lru_cache(maxsize=32)
 def _problem_terms(problem: str) -> tuple:
-    """The terms of a problem's own objective (its [objective] table)."""
+    """The terms of a problem's own objective (its [objective] table), read afresh: a cache
+    would keep an edited problem's old terms in a long-lived process."""
     from damper_casadi.fit.problem_file import load_problem_spec
 
     obj = load_problem_spec(problem).objective

@@ -74,14 +74,19 @@ def bundled_tyres() -> dict[str, TyrePeak]:
     }
 
 
+def tyre_path(ref: str, relative_to: Path | str | None = None) -> Path:
+    """A tyre reference as a path, a relative one taken from ``relative_to`` (the file that
+    names it): where a ``.tir`` reference is read from."""
+    p = Path(ref)
+    return Path(relative_to) / p if not p.is_absolute() and relative_to is not None else p
+
+
 def tyre_model(ref: str, relative_to: Path | None = None) -> TyrePeak:
     """A bundled tyre by name, or a Magic Formula 5.2 ``.tir`` file by path."""
     tyres = bundled_tyres()
     if ref in tyres:
         return tyres[ref]
-    p = Path(ref)
-    if not p.is_absolute() and relative_to is not None:
-        p = relative_to / p
+    p = tyre_path(ref, relative_to)
     if p.suffix.lower() != ".tir":
         raise ObjectiveError(f"tyre {ref!r}: neither a bundled tyre ({', '.join(tyres)}) nor a .tir file")
     from damper_casadi.inputs.tir import read_tir
