@@ -6,4 +6,4 @@ live in ``params/*.toml``. This directory is installed as the package
 ``damper_casadi.models``.
 """
 
-MODEL_MODULES = ("quarter_car_2dof", "roll_2dof", "half_car_4dof", "full_car_7dof")
+MODEL_MODULES = ("quarter_car_2dof", "roll_2dof", "half_car_4dof", "full_car_7dof", "quarter_car_strut")

@@ -118,3 +118,28 @@ def accel(expr, coordinates):
         *[sp.diff(v, c.symbol) * rate_symbol(c) for c in coordinates],
         *[sp.diff(expr, c.symbol) * accel_symbol(c) for c in coordinates],
     )
+
+
+def strut(text: str, where: str):
+    """The checked network of a strut option (``""``: none), with the option named in errors."""
+    from damper_casadi.symbolic.networks import NetworkError, parse
+
+    if not text:
+        return None
+    try:
+        return parse(text)
+    except NetworkError as e:
+        raise DamperCasadiError(f"{where}: {e}") from None
+
+
+def strut_specs(parts) -> dict[str, ParamSpec]:
+    """ParamSpecs of the parameters a strut adds (inerters, extra springs, node mass)."""
+    return {k: ParamSpec(k, kind, desc, sign) for k, (kind, desc, sign) in parts.parameters.items()}
+
+
+def strut_parameter_names(net, damper: str, suffix: str) -> list[str]:
+    """Every parameter of a strut network at a corner (its dampers' laws included)."""
+    names = net.parameter_names(suffix, lambda s: damper_names(damper, s))
+    if net.n_nodes:
+        names.append("m_node")
+    return names

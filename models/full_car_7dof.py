@@ -32,6 +32,8 @@ from ._common import (
     damper_law,
     damper_names,
     damper_specs,
+    strut,
+    strut_parameter_names,
 )
 
 from damper_casadi.params import ParamSpec
@@ -84,16 +86,32 @@ PARAMETERS = {
 
 
 def required_parameters(damper: str = "linear", inerters: bool = True, tyre_liftoff: bool = False,
-                        anti_roll_bars: bool = False) -> list[str]:
+                        anti_roll_bars: bool = False, strut_front: str = "", strut_rear: str = "",
+                        heave_front: str = "", heave_rear: str = "") -> list[str]:
     names = ["Mb", "mf", "mr", "Ixx", "Iyy", "kf", "kr", "kt", "tf", "tr", "Lf", "Lr"]
-    names += damper_names(damper, "f") + damper_names(damper, "r") + ["h", "g"]
-    if inerters:
-        names += ["bf", "br"]
+    nets = _networks(strut_front, strut_rear, heave_front, heave_rear)
+    for axle in ("f", "r"):
+        net = nets[f"strut_{axle}"]
+        if net is None:
+            names += damper_names(damper, axle) + ([f"b{axle}"] if inerters else [])
+        else:
+            names += strut_parameter_names(net, damper, axle)
+    for axle in ("f", "r"):
+        if nets[f"heave_{axle}"] is not None:
+            names += strut_parameter_names(nets[f"heave_{axle}"], damper, f"h{axle}")
+    names += ["h", "g"]
     if tyre_liftoff:
         names.append("liftoff_width")
     if anti_roll_bars:
         names += ["karb_f", "karb_r"]
-    return names
+    return list(dict.fromkeys(names))
+
+
+def _networks(strut_front, strut_rear, heave_front, heave_rear) -> dict:
+    return {"strut_f": strut(strut_front, f"model '{NAME}': option strut_front"),
+            "strut_r": strut(strut_rear, f"model '{NAME}': option strut_rear"),
+            "heave_f": strut(heave_front, f"model '{NAME}': option heave_front"),
+            "heave_r": strut(heave_rear, f"model '{NAME}': option heave_rear")}
 
 
 def build(
@@ -102,6 +120,10 @@ def build(
     tyre_liftoff: bool = False,
     exact_angles: bool = False,
     anti_roll_bars: bool = False,
+    strut_front: str = "",
+    strut_rear: str = "",
+    heave_front: str = "",
+    heave_rear: str = "",
 ) -> Topology:
     """Build the full car.
 
@@ -122,8 +144,19 @@ def build(
         between the body's roll and the axle's wheel-pair angle ``(z_left - z_right)/t``, so it
         twists only when the suspension rolls (heave and roll stiffness set apart). Off by
         default: the thesis's car has none.
+    strut_front, strut_rear : str
+        A strut network at each corner of the axle in place of its damper (and inerter), e.g.
+        ``"b|c"`` or ``"(b|c)-k1"`` (see :mod:`damper_casadi.symbolic.networks`); its
+        parameters carry the axle's letter (``c1f``, ``bf``, ``k1f``), its nodes the mass
+        ``m_node``. ``""``: the damper of ``damper`` (and the inerter of ``inerters``).
+        ``inerters`` applies only to an axle without a strut.
+    heave_front, heave_rear : str
+        A heave (third) element on the axle: a strut network between the body's mean height
+        over the axle's two corners and the mean of its two wheels (a J-damper is ``"b|c"``);
+        parameters with ``h`` and the axle (``chf``, ``bhf``, ``k1hf``). ``""``: none.
     """
     check_options(NAME, damper)
+    nets = _networks(strut_front, strut_rear, heave_front, heave_rear)
     wheels = {
         "lf": Coordinate("zlf", role="wheel", side="left", axle="front", description="left-front wheel"),
         "lr": Coordinate("zlr", role="wheel", side="left", axle="rear", description="left-rear wheel"),
@@ -147,16 +180,35 @@ def build(
     }
     elements = []
     tyres = {}
+    nodes, node_bodies = [], []
+    corners = {}
     for c in CORNERS:
         x, y, axle = geometry[c]
-        corner = body_point(f"corner_{c}", Z, roll=roll, pitch=pitch, x=x, y=y, exact=exact_angles)
+        corner = corners[c] = body_point(f"corner_{c}", Z, roll=roll, pitch=pitch, x=x, y=y, exact=exact_angles)
         w = wheels[c]
         elements.append(Spring(f"spring_{c}", corner, w, s[f"k{axle}"]))
-        elements.append(Damper(f"damper_{c}", corner, w, damper_law(damper, axle)))
-        if inerters:
-            elements.append(Inerter(f"inerter_{c}", corner, w, s[f"b{axle}"]))
+        net = nets[f"strut_{axle}"]
+        if net is None:
+            elements.append(Damper(f"damper_{c}", corner, w, damper_law(damper, axle)))
+            if inerters:
+                elements.append(Inerter(f"inerter_{c}", corner, w, s[f"b{axle}"]))
+        else:
+            parts = net.parts(corner, w, law=lambda sfx: damper_law(damper, sfx), suffix=axle, tag=c,
+                              where=f"{c} strut")
+            nodes += parts.coordinates
+            node_bodies += parts.bodies
+            elements += parts.elements
         tyres[c] = Tyre(f"tyre_{c}", w, roads[c].symbol, s["kt"], width)
         elements.append(tyres[c])
+    for axle, (left, right) in (("f", ("lf", "rf")), ("r", ("lr", "rr"))):
+        net = nets[f"heave_{axle}"]
+        if net is not None:
+            parts = net.parts((corners[left].z + corners[right].z) / 2, (wheels[left].symbol + wheels[right].symbol) / 2,
+                              law=lambda sfx: damper_law(damper, sfx), suffix=f"h{axle}", tag=f"heave_{axle}",
+                              where=f"{'front' if axle == 'f' else 'rear'} heave element")
+            nodes += parts.coordinates
+            node_bodies += parts.bodies
+            elements += parts.elements
     if anti_roll_bars:
         # the bar twists by the body's roll less the wheel pair's angle (small angles)
         elements.append(Spring("arb_f", roll, (wheels["lf"] - wheels["rf"]) / s["tf"], s["karb_f"], angular=True))
@@ -177,10 +229,11 @@ def build(
     )
     return Topology(
         name=NAME,
-        coordinates=(wheels["lf"], wheels["lr"], wheels["rr"], wheels["rf"], Z, roll, pitch),
+        coordinates=(wheels["lf"], wheels["lr"], wheels["rr"], wheels["rf"], Z, roll, pitch, *nodes),
         bodies=(
             Body("body", s["Mb"], Z, rotations=((roll, s["Ixx"]), (pitch, s["Iyy"]))),
             *(Body(f"wheel_{c}", s["mf"] if geometry[c][2] == "f" else s["mr"], wheels[c]) for c in CORNERS),
+            *node_bodies,
         ),
         elements=tuple(elements),
         inputs=(*roads.values(), ay, ax, az),

@@ -730,7 +730,7 @@ def load_problem(ref: str | Path, lap_file: str | Path | None = None, quick: boo
 
 
 def build_problem(spec: ProblemSpec, lap_file=None, quick: bool = False, warm: dict | None = None,
-                  fixed_extra: dict | None = None, compiled: bool | None = None):
+                  fixed_extra: dict | None = None, compiled: bool | None = None, model=None):
     """A :class:`FitProblem` from a read problem file.
 
     Parameters
@@ -747,6 +747,9 @@ def build_problem(spec: ProblemSpec, lap_file=None, quick: bool = False, warm: d
         More model parameters [SI] to fix (a car variant).
     compiled : bool, optional
         The FitProblem's ``compiled`` option.
+    model : Model, optional
+        The car to fit in place of the problem's own (e.g. a topology search's candidate; its
+        values are its own, the problem's lap, road, objective and solver are kept).
 
     Returns
     -------
@@ -760,11 +763,13 @@ def build_problem(spec: ProblemSpec, lap_file=None, quick: bool = False, warm: d
     fixed = dict(spec.fixed)
     fixed.update(fixed_extra or {})
     changed = sorted(k for k in fixed if k in PLAUSIBILITY_KEYS)
-    with warnings.catch_warnings():
-        if changed:  # the set's own findings may not hold for the car fitted: it is checked below
-            warnings.simplefilter("ignore", PlausibilityWarning)
-        model = Model.cached(spec.model, params=spec.params, **spec.options)
-    if changed and model.parameters.is_si:
+    own = model is None
+    if own:
+        with warnings.catch_warnings():
+            if changed:  # the set's own findings may not hold for the car fitted: it is checked below
+                warnings.simplefilter("ignore", PlausibilityWarning)
+            model = Model.cached(spec.model, params=spec.params, **spec.options)
+    if own and changed and model.parameters.is_si:
         warn_implausible(model.parameters.name, model.name, {**model.values, **fixed}, stacklevel=2,
                          variant=f" with {', '.join(changed)} set")
     lap = make_lap(spec.lap_source, spec.dt, lap_file, quick)

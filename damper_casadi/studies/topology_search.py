@@ -1,0 +1,790 @@
+"""Topology search: which strut network (and whole-car device) is best for this car and lap.
+
+Two stages (see ``damper-casadi search``):
+
+1. **Linear screen.** Every candidate's free values (its dampers' slopes with the linear law,
+   inertances, extra springs, anti-roll bars) minimise a random-road measure of the linearised
+   car: RMS body acceleration (``comfort``), RMS dynamic tyre load (``road_holding``) or RMS
+   suspension travel (``travel``), averaged as mean squares over the tyres or static springs.
+   The measure is ``tr(C P C')`` with ``A P + P A' + W G G' = 0`` (the road model of
+   :mod:`damper_casadi.analysis.random_road`), its gradient exact by the adjoint Lyapunov
+   equation (``A' Q + Q A + C'C = 0``, ``dJ = 2 tr(Q dA P) + 2 tr(dC P C')``) with ``dA`` from
+   CasADi, minimised by L-BFGS-B from the geometric middle of the bounds and Sobol starts.
+2. **Lap fit.** The best ``K`` and the conventional strut, fitted by the nonlinear lap NLP of
+   a problem file (its lap, road, objective, solver and damper law; the problem's own free
+   parameters keep their bounds, the strut's new ones get the search's), started from the
+   screen's optimum, in parallel (local processes or Dask), resumable through a journal keyed
+   by the definition's hash.
+
+Each candidate is a set of model options (``strut`` of the quarter car; ``strut_front``,
+``strut_rear``, ``heave_front``, ``heave_rear``, ``anti_roll_bars`` of the full car), so every
+candidate is an ordinary model: modes, root loci, fits and export-c take it unchanged.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from damper_casadi.errors import DamperCasadiError
+from damper_casadi.symbolic.networks import NetworkError, enumerate_networks, parse
+
+MEASURES = {"comfort": ("RMS body acceleration", "m/s^2"),
+            "road_holding": ("RMS dynamic tyre load", "N"),
+            "travel": ("RMS suspension travel", "m")}
+#: where a network goes, per base model: option names it sets
+PLACES = {"corner": ("strut",), "front": ("strut_front",), "rear": ("strut_rear",),
+          "both": ("strut_front", "strut_rear"), "heave_front": ("heave_front",),
+          "heave_rear": ("heave_rear",), "heave_both": ("heave_front", "heave_rear")}
+ARB_PLACES = ("arb_front", "arb_rear", "arb_both")
+BOUND_KINDS = ("damping", "inertance", "stiffness", "torsional_stiffness")
+DEFAULT_BOUNDS = {"damping": (100.0, 1e5), "inertance": (0.0, 1000.0), "stiffness": (1e3, 1e7),
+                  "torsional_stiffness": (0.0, 1e5)}
+
+
+class SearchError(DamperCasadiError):
+    """A search file or option that cannot be run."""
+
+
+def searches_dir() -> Path:
+    from damper_casadi.fit.problem_file import problems_dir
+
+    return problems_dir() / "searches"
+
+
+def search_names() -> tuple[str, ...]:
+    return tuple(sorted(p.stem for p in searches_dir().glob("*.toml") if not p.stem.startswith("_")))
+
+
+def search_path(ref) -> Path:
+    from damper_casadi.catalog import bundled_or_file
+
+    return bundled_or_file(ref, searches_dir(), search_names(), "search file", "search", "bundled searches")
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """One candidate car: a label and the model options that make it."""
+
+    label: str
+    options: tuple  # (option, value) pairs set on top of the base options
+    conventional: bool = False
+    arb: tuple = ()  # axles ("f", "r") whose anti-roll bar is free (the other's is 0)
+
+    @property
+    def key(self) -> str:
+        return self.label
+
+
+@dataclass(frozen=True)
+class SearchSpec:
+    path: Path
+    name: str
+    description: str
+    model: str
+    params: str
+    options: dict
+    fixed: dict  # SI values replacing the set's
+    places: tuple
+    networks: tuple  # Network
+    bounds: dict  # kind -> (lo, hi) SI
+    node_mass: float
+    measure: str
+    road_class: str
+    speed: float
+    starts: int
+    problem: str | None  # the lap problem of the short list
+    short_list: int
+    lap_starts: int
+    overrides: dict = field(default_factory=dict)
+
+    @property
+    def screen_only(self) -> bool:
+        return self.problem is None
+
+    def candidates(self) -> list[Candidate]:
+        """The conventional strut first, then every network at every place (and the bars)."""
+        out = [Candidate("conventional", self._conventional_options(), True)]
+        seen = {"conventional"}
+        for place in self.places:
+            if place in ARB_PLACES:
+                axles = {"arb_front": ("f",), "arb_rear": ("r",), "arb_both": ("f", "r")}[place]
+                out.append(Candidate(place.replace("_", " "), (("anti_roll_bars", True),), arb=axles))
+                continue
+            for net in self.networks:
+                if net.is_conventional and not place.startswith("heave"):
+                    continue
+                label = net.text if place == "corner" else f"{place.replace('_', ' ')}: {net.text}"
+                if label in seen:
+                    continue
+                seen.add(label)
+                opts = dict(self._conventional_options())
+                opts.update({o: net.text for o in PLACES[place]})
+                out.append(Candidate(label, tuple(sorted(opts.items()))))
+        return out
+
+    def _conventional_options(self) -> tuple:
+        if "corner" in self.places:
+            return (("strut", "c"),)
+        return ()
+
+    def free_of(self, cand: Candidate, model) -> dict:
+        """name -> (lower, upper) of a screen candidate's free parameters."""
+        out = {}
+        for name, spec in model.specs.items():
+            kind = spec.kind
+            if kind == "damping":
+                out[name] = self.bounds["damping"]
+            elif kind == "inertance" and name not in self.fixed:
+                out[name] = self.bounds["inertance"]
+            elif kind == "stiffness" and _is_strut_spring(name):
+                out[name] = self.bounds["stiffness"]
+            elif kind == "torsional_stiffness" and name in ("karb_f", "karb_r") and name[-1] in cand.arb:
+                out[name] = self.bounds["torsional_stiffness"]
+        return out
+
+    def definition_hash(self) -> str:
+        """What every row depends on: the search file, the lap problem and the files it reads."""
+        h = hashlib.sha256()
+        h.update(Path(self.path).read_bytes())
+        h.update(json.dumps({"fixed": self.fixed, "overrides": self.overrides, "networks": [n.text for n in self.networks],
+                             "measure": self.measure}, sort_keys=True, default=str).encode())
+        if self.problem:
+            from damper_casadi.fit.problem_file import content_digest, input_files, load_problem_spec
+
+            h.update(content_digest(input_files(load_problem_spec(self.problem))))
+        return h.hexdigest()[:16]
+
+
+def _is_strut_spring(name: str) -> bool:
+    import re
+
+    return re.fullmatch(r"k[0-9]+(f|r|hf|hr)?", name) is not None
+
+
+def parse_quantity_si(path: Path, where: str, raw, kind: str) -> float:
+    """One value with its unit in SI (errors name the file, the table and key, and the kind)."""
+    from damper_casadi.params import ParamSpec, parse_value
+
+    table, _, key = where.rpartition(".")
+    return parse_value(path, table, key, raw, ParamSpec(key, kind, key, "nonnegative"), "si")[0]
+
+
+def _bounds(path: Path, table: dict) -> dict:
+    out = dict(DEFAULT_BOUNDS)
+    for kind, raw in table.items():
+        if kind not in BOUND_KINDS:
+            raise SearchError(f"{path}: [bounds] {kind}: unknown kind; allowed: {', '.join(BOUND_KINDS)}")
+        if not (isinstance(raw, list) and len(raw) == 2):
+            raise SearchError(f"{path}: [bounds] {kind} = {raw!r}: give [lower, upper] with units, "
+                              f"e.g. [\"100 N*s/m\", \"1e5 N*s/m\"]")
+        lo, hi = (parse_quantity_si(path, f"bounds.{kind}", v, kind) for v in raw)
+        if not (0 <= lo < hi and math.isfinite(hi)):
+            raise SearchError(f"{path}: [bounds] {kind} = {raw!r}: need 0 <= lower < upper")
+        out[kind] = (lo, hi)
+    return out
+
+
+def load_search(ref, networks: str | None = None, measure: str | None = None, sets: dict | None = None,
+                screen_only: bool = False) -> SearchSpec:
+    """Read and check a search file (a bundled search's name or a path); ``networks``
+    (comma-separated), ``measure`` and ``sets`` (``--set`` NAME=VALUE strings) override it."""
+    from damper_casadi.catalog import resolve_model
+
+    path = search_path(ref)
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as e:
+        raise SearchError(f"{path}: not valid TOML: {e}") from None
+    allowed = {"search", "networks", "bounds", "screen", "lap", "fixed"}
+    bad = sorted(set(data) - allowed)
+    if bad:
+        raise SearchError(f"{path}: unknown table(s) {', '.join(bad)}; allowed: {', '.join(sorted(allowed))}")
+    s = data.get("search")
+    if not isinstance(s, dict):
+        raise SearchError(f"{path}: no [search] table (name, model, params, places)")
+    keys = {"name", "description", "model", "params", "options", "places", "node_mass"}
+    bad = sorted(set(s) - keys)
+    if bad:
+        raise SearchError(f"{path}: [search] has unknown key(s) {', '.join(bad)}; allowed: {', '.join(sorted(keys))}")
+    for k in ("name", "model"):
+        if not isinstance(s.get(k), str) or not s.get(k):
+            raise SearchError(f"{path}: [search] {k} must be a non-empty string")
+    model_ref = s["model"]
+    src = resolve_model(model_ref, relative_to=path.parent)
+    opts = s.get("options", {})
+    if not isinstance(opts, dict):
+        raise SearchError(f"{path}: [search] options must be a table")
+    places = s.get("places", ["corner"])
+    allowed_places = tuple(PLACES) + ARB_PLACES
+    if not (isinstance(places, list) and places and all(isinstance(p, str) for p in places)):
+        raise SearchError(f"{path}: [search] places must be a list such as [\"both\"]; allowed: "
+                          f"{', '.join(allowed_places)}")
+    model_opts = src.options()
+    for p in places:
+        if p not in allowed_places:
+            raise SearchError(f"{path}: [search] places: {p!r}; allowed: {', '.join(allowed_places)}")
+        need = ("anti_roll_bars",) if p in ARB_PLACES else PLACES[p]
+        missing = [o for o in need if o not in model_opts]
+        if missing:
+            raise SearchError(f"{path}: place {p!r} needs model option(s) {', '.join(missing)}, which "
+                              f"{src.where} lacks (its options: {', '.join(model_opts) or 'none'})")
+    node_mass = parse_quantity_si(path, "search.node_mass", s.get("node_mass", "0.5 kg"), "mass")
+    if not node_mass > 0:
+        raise SearchError(f"{path}: [search] node_mass must be positive (a massless node has no dynamics of its own)")
+
+    nt = data.get("networks", {})
+    if not isinstance(nt, dict):
+        raise SearchError(f"{path}: [networks] must be a table (list = [...] or dampers/inerters/springs)")
+    bad = sorted(set(nt) - {"list", "dampers", "inerters", "springs"})
+    if bad:
+        raise SearchError(f"{path}: [networks] has unknown key(s) {', '.join(bad)}; allowed: list, dampers, "
+                          f"inerters, springs")
+    try:
+        if networks is not None:
+            nets = [parse(t.strip()) for t in networks.split(",") if t.strip()]
+            if not nets:
+                raise SearchError("--networks is empty; give e.g. \"c,c|b,(c|b)-k1\"")
+        elif "list" in nt:
+            if not (isinstance(nt["list"], list) and nt["list"]):
+                raise SearchError(f"{path}: [networks] list must be a non-empty list of strut strings")
+            nets = [parse(t) for t in nt["list"]]
+        else:
+            nets = enumerate_networks(nt.get("dampers", 1), nt.get("inerters", 1), nt.get("springs", 1))
+    except NetworkError as e:
+        raise SearchError(f"{path}: {e}") from None
+    uniq = list(dict.fromkeys(nets))
+    if not any(n.is_conventional for n in uniq):
+        uniq.insert(0, parse("c"))
+
+    sc = data.get("screen", {})
+    bad = sorted(set(sc) - {"measure", "class", "speed", "starts"})
+    if bad:
+        raise SearchError(f"{path}: [screen] has unknown key(s) {', '.join(bad)}; allowed: class, measure, "
+                          f"speed, starts")
+    meas = measure or sc.get("measure", "comfort")
+    if meas not in MEASURES:
+        raise SearchError(f"{path}: measure {meas!r}; allowed: {', '.join(MEASURES)}")
+    speed = parse_quantity_si(path, "screen.speed", sc.get("speed", "20 m/s"), "velocity")
+    if not speed > 0:
+        raise SearchError(f"{path}: [screen] speed must be positive")
+    starts = sc.get("starts", 4)
+    if not isinstance(starts, int) or isinstance(starts, bool) or starts < 0:
+        raise SearchError(f"{path}: [screen] starts = {starts!r}: a whole number >= 0 (Sobol starts beside the middle "
+                          f"of the bounds)")
+    road_class = str(sc.get("class", "B"))
+    from damper_casadi.inputs.roads import class_gd_n0
+
+    try:
+        class_gd_n0(road_class)
+    except DamperCasadiError as e:
+        raise SearchError(f"{path}: [screen] class: {e}") from None
+
+    lap = data.get("lap", {})
+    bad = sorted(set(lap) - {"problem", "short_list", "starts"})
+    if bad:
+        raise SearchError(f"{path}: [lap] has unknown key(s) {', '.join(bad)}; allowed: problem, short_list, starts")
+    problem = lap.get("problem")
+    if problem is not None:
+        from damper_casadi.catalog import is_model_file  # noqa: F401  (a path or a bundled name)
+        from damper_casadi.fit.problem_file import problem_names
+
+        if problem not in problem_names():
+            pp = Path(problem)
+            problem = str(pp if pp.is_absolute() else (path.parent / pp).resolve())
+            if not Path(problem).is_file():
+                raise SearchError(f"{path}: [lap] problem {lap['problem']!r} is neither a bundled problem nor a file")
+    if screen_only:
+        problem = None
+    short = lap.get("short_list", 3)
+    lap_starts = lap.get("starts", 0)
+    for k, v in (("short_list", short), ("starts", lap_starts)):
+        if not isinstance(v, int) or isinstance(v, bool) or v < 0:
+            raise SearchError(f"{path}: [lap] {k} = {v!r}: a whole number >= 0")
+
+    fixed = {}
+    ft = data.get("fixed", {})
+    specs = dict(src.parameters)
+    for k, raw in {**ft, **(sets or {})}.items():
+        if k not in specs:
+            raise SearchError(f"{path}: parameter {k!r} is not one of {src.where}'s: {', '.join(specs)}")
+        fixed[k] = parse_quantity_si(path, f"fixed.{k}", raw, specs[k].kind)
+    return SearchSpec(path=path, name=s["name"], description=str(s.get("description", "")), model=src.ref,
+                      params=str(s.get("params", "unm_fsae_2007")), options=dict(opts), fixed=fixed,
+                      places=tuple(places), networks=tuple(uniq), bounds=_bounds(path, data.get("bounds", {})),
+                      node_mass=node_mass, measure=meas, road_class=road_class, speed=speed, starts=starts,
+                      problem=problem, short_list=short, lap_starts=lap_starts, overrides=dict(sets or {}))
+
+
+# --- models of candidates ----------------------------------------------------------------
+
+
+def base_values(spec: SearchSpec, options: dict) -> dict:
+    """The parameter set's values [SI] for the base model with ``options`` (the conventional
+    strut's parameters included), with the search's fixed values."""
+    from damper_casadi.catalog import load_parameters, resolve_model
+
+    src = resolve_model(spec.model)
+    conv = {k: v for k, v in options.items() if k not in ("strut_front", "strut_rear", "heave_front", "heave_rear")}
+    if "strut" in conv:
+        conv["strut"] = "c"
+    conv["anti_roll_bars"] = False if "anti_roll_bars" in src.options() else None
+    conv = {k: v for k, v in conv.items() if v is not None}
+    vals = dict(load_parameters(src, spec.params, **conv).values)
+    vals.update(spec.fixed)
+    return vals
+
+
+def candidate_model(spec: SearchSpec, cand: Candidate, damper: str = "linear", extra_options: dict | None = None,
+                    start: dict | None = None, values: dict | None = None):
+    """The candidate as a :class:`Model`: the base model built with the candidate's options,
+    the set's values, each new parameter at ``start`` (or the middle of its bounds)."""
+    from damper_casadi.catalog import Model, resolve_model
+
+    src = resolve_model(spec.model)
+    opts = dict(spec.options)
+    opts.update(extra_options or {})
+    opts.update(dict(cand.options))
+    if "damper" in src.options():
+        opts["damper"] = damper
+    if "inerters" in src.options():
+        opts["inerters"] = False
+    top = src.make_topology(**opts)
+    base = dict(values) if values is not None else base_values(spec, {**opts, "damper": damper})
+    used = [s.name for s in top.parameter_symbols]
+    roles = top.parameter_roles()
+    vals = {}
+    for k in used:
+        if start and k in start:
+            vals[k] = float(start[k])
+        elif k in ("karb_f", "karb_r") and k[-1] not in cand.arb:
+            vals[k] = 0.0
+        elif k == "m_node":
+            vals[k] = spec.node_mass
+        elif k in base:
+            vals[k] = base[k]
+        else:
+            kind = roles.get(k, "stiffness" if _is_strut_spring(k) else None)
+            lo, hi = spec.bounds.get(kind, (None, None))
+            if lo is None:
+                # a velocity of a second damper's law: that of the first
+                first = k.rsplit("_", 1)[0] if "_" in k else None
+                if first and first in base:
+                    vals[k] = base[first]
+                    continue
+                raise SearchError(f"candidate {cand.label!r}: no value for parameter {k!r} ({kind or 'unknown kind'})")
+            vals[k] = math.sqrt(lo * hi) if lo > 0 else hi / 10
+    name = f"{src.name}_candidate"
+    specs = dict(src.parameters)
+    return Model.from_topology(top, vals, name=name, specs={k: v for k, v in specs.items() if k in used}), opts
+
+
+# --- the linear screen -----------------------------------------------------------------
+
+
+class Screen:
+    """The linear random-road measure of one candidate model and its exact gradient."""
+
+    def __init__(self, model, measure: str, road_class: str, speed: float, free: list[str], filter_hz: float = 1e-4):
+        import casadi as ca
+
+        from damper_casadi.analysis.random_road import default_road_model, road_inputs_of, road_intensity, \
+            road_subsystem
+        from damper_casadi.symbolic import Spring, Tyre
+
+        self.model = model
+        self.measure = measure
+        self.free = list(free)
+        dyn = model.dynamics
+        nx, nu, npar = dyn.nx, len(dyn.input_names), len(dyn.param_names)
+        x = ca.SX.sym("x", nx)
+        u = ca.SX.sym("u", nu)
+        p = ca.SX.sym("p", npar)
+        f = dyn.rhs(x, u, p)
+        y = dyn.outputs(x, u, p)
+        A, B, C, D = ca.jacobian(f, x), ca.jacobian(f, u), ca.jacobian(y, x), ca.jacobian(y, u)
+        idx = [list(dyn.param_names).index(n) for n in self.free]
+        pf = ca.vertcat(*[p[i] for i in idx]) if idx else ca.SX.zeros(0, 1)
+        blocks = [ca.vec(A), ca.vec(B), ca.vec(C), ca.vec(D)]
+        jac = [ca.jacobian(b, pf) for b in blocks]
+        self._f = ca.Function("screen", [x, u, p], blocks + jac)
+        self.nx, self.nu, self.ny = nx, nu, y.shape[0]
+        self.p0 = np.array(dyn.parameter_vector(model.values), dtype=float)
+        self.idx = idx
+        top = model.topology
+        road = road_inputs_of(type("SS", (), {"input_names": dyn.input_names})(), model)
+        self.ridx = [dyn.input_names.index(r) for r in road]
+        rm = default_road_model(road)
+        self.W = road_intensity(road_class, speed)
+        Ar, Gr, Cr, _ = road_subsystem(road, filter_hz, rm, model, speed, road_class)
+        self.Ar, self.Gr, self.Cr = Ar, Gr, Cr
+        n = len(top.coordinates)
+        self.n = n
+        # the measure's rows: (source, index) with source "acc" (a coordinate's acceleration
+        # row of A/B) or "out" (an output row of C/D)
+        names = list(dyn.output_names)
+        if measure == "comfort":
+            roles = [c.role for c in top.coordinates]
+            if roles.count("heave") != 1:
+                raise SearchError(f"measure 'comfort' needs one heave coordinate in model '{model.name}'")
+            self.rows = [("acc", n + roles.index("heave"))]
+        elif measure == "road_holding":
+            self.rows = [("out", names.index(f"{e.name}.load")) for e in top.elements if isinstance(e, Tyre)]
+        else:
+            self.rows = [("out", names.index(f"{e.name}.deflection")) for e in top.elements
+                         if isinstance(e, Spring) and not e.angular and (e.name == "spring" or e.name.startswith("spring_"))]
+        if not self.rows:
+            raise SearchError(f"measure {measure!r}: model '{model.name}' has nothing to measure")
+
+    def _mats(self, pvec):
+        nx, nu, ny = self.nx, self.nu, self.ny
+        out = [np.array(m) for m in self._f(np.zeros(nx), np.zeros(nu), pvec)]
+        A, B, C, D = (out[0].reshape(nx, nx, order="F"), out[1].reshape(nx, nu, order="F"),
+                      out[2].reshape(ny, nx, order="F"), out[3].reshape(ny, nu, order="F"))
+        k = len(self.idx)
+        dA, dB, dC, dD = (out[4].reshape(nx, nx, k, order="F"), out[5].reshape(nx, nu, k, order="F"),
+                          out[6].reshape(ny, nx, k, order="F"), out[7].reshape(ny, nu, k, order="F"))
+        return A, B, C, D, dA, dB, dC, dD
+
+    def _rows(self, A, B, C, D):
+        Cm = np.array([A[i] if src == "acc" else C[i] for src, i in self.rows])
+        Dm = np.array([B[i] if src == "acc" else D[i] for src, i in self.rows])
+        return Cm, Dm[:, self.ridx]
+
+    def evaluate(self, values: dict, gradient: bool = True):
+        """``(J, dJ/dfree)``: the measure's mean square [unit^2] and its gradient."""
+        import scipy.linalg
+
+        pvec = self.p0.copy()
+        for n, i in zip(self.free, self.idx):
+            pvec[i] = values[n]
+        A, B, C, D, dA, dB, dC, dD = self._mats(pvec)
+        if not np.all(np.isfinite(A)):
+            return math.inf, None
+        ev = np.linalg.eigvals(A)
+        if np.max(ev.real) >= -1e-9 * max(1.0, np.max(np.abs(ev))):
+            return math.inf, None
+        nx, nr = self.nx, self.Ar.shape[0]
+        Br = B[:, self.ridx]
+        Aa = np.zeros((nx + nr, nx + nr))
+        Aa[:nx, :nx] = A
+        Aa[:nx, nx:] = Br @ self.Cr
+        Aa[nx:, nx:] = self.Ar
+        G = np.vstack([np.zeros((nx, self.Gr.shape[1])), self.Gr])
+        Cm, Dm = self._rows(A, B, C, D)
+        Ca = np.hstack([Cm, Dm @ self.Cr]) / math.sqrt(len(self.rows))
+        # positions measured from where the road would hold them statically (q - S h): the
+        # same variance (a similarity transform), but the measure no longer takes the
+        # difference of the wandering road heights' huge variances (the high-pass filter's
+        # pole is slow), which cost the Lyapunov solution most of its digits. J does not
+        # depend on the transform, so holding it fixed at this point keeps the gradient exact.
+        n = self.n
+        S = -np.linalg.solve(A[n:, :n], Br[n:])
+        T = np.eye(nx + nr)
+        T[:n, nx:] = -S @ self.Cr
+        Ti = np.eye(nx + nr)
+        Ti[:n, nx:] = S @ self.Cr
+        Aa, G, Ca = T @ Aa @ Ti, T @ G, Ca @ Ti
+        P = scipy.linalg.solve_continuous_lyapunov(Aa, -self.W * (G @ G.T))
+        J = float(np.trace(Ca @ P @ Ca.T))
+        if not gradient:
+            return J, None
+        Q = scipy.linalg.solve_continuous_lyapunov(Aa.T, -(Ca.T @ Ca))
+        g = np.zeros(len(self.idx))
+        for j in range(len(self.idx)):
+            dAa = np.zeros_like(Aa)
+            dAa[:nx, :nx] = dA[:, :, j]
+            dAa[:nx, nx:] = dB[:, self.ridx, j] @ self.Cr
+            dAa = T @ dAa @ Ti
+            dCm, dDm = self._rows(dA[:, :, j], dB[:, :, j], dC[:, :, j], dD[:, :, j])
+            dCa = np.hstack([dCm, dDm @ self.Cr]) @ Ti / math.sqrt(len(self.rows))
+            g[j] = 2 * np.trace(Q @ dAa @ P) + 2 * np.trace(Ca @ P @ dCa.T)
+        return J, g
+
+
+def _transform(lo: float, hi: float):
+    """(to, back, dback) of a bounded parameter: logarithmic above a positive lower bound,
+    linear (scaled by the upper bound) from zero, so that 0 itself can be the optimum."""
+    if lo > 0:
+        return (lambda v: math.log(v)), (lambda t: math.exp(t)), (lambda t: math.exp(t)), (math.log(lo), math.log(hi))
+    return (lambda v: v / hi), (lambda t: t * hi), (lambda t: hi), (0.0, 1.0)
+
+
+def screen_candidate(screen: Screen, bounds: dict, starts: int = 4, seed: int = 0) -> dict:
+    """Minimise the screen's measure over ``bounds`` (name -> (lo, hi)) from the middle of
+    the bounds and ``starts`` Sobol points; the best local optimum with its RMS."""
+    import scipy.optimize
+    import scipy.stats
+
+    names = list(bounds)
+    tr = [_transform(*bounds[n]) for n in names]
+    box = [t[3] for t in tr]
+
+    def values(z):
+        return {n: min(max(t[1](zi), bounds[n][0]), bounds[n][1]) for n, t, zi in zip(names, tr, z)}
+
+    def f(z):
+        J, g = screen.evaluate(values(z))
+        if not math.isfinite(J):
+            return 1e300, np.zeros(len(z))
+        return J, g * np.array([t[2](zi) for t, zi in zip(tr, z)])
+
+    if not names:
+        J, _ = screen.evaluate({}, gradient=False)
+        return {"params": {}, "mean_square": J, "value": math.sqrt(J) if math.isfinite(J) else math.inf,
+                "status": "fixed" if math.isfinite(J) else "unstable", "starts": 0, "at_bound": {}}
+    mids = [np.array([(a + b) / 2 for a, b in box])]
+    if starts:
+        sob = scipy.stats.qmc.Sobol(len(names), seed=seed).random(max(1, 2 ** math.ceil(math.log2(starts))))[:starts]
+        mids += [np.array([a + s * (b - a) for (a, b), s in zip(box, row)]) for row in sob]
+    best = None
+    for z0 in mids:
+        r = scipy.optimize.minimize(f, z0, jac=True, method="L-BFGS-B", bounds=box,
+                                    options={"maxiter": 500, "ftol": 1e-15, "gtol": 1e-12})
+        if best is None or r.fun < best.fun:
+            best = r
+    def projected(z):
+        """Each parameter's elasticity ``v dJ/dv`` (zero where a bound holds it), in units of J."""
+        _, g = f(z)
+        v = values(z)
+        dv = [gi / t[2](zi) for gi, t, zi in zip(g, tr, z)]  # dJ/dv
+        return [0.0 if (zi <= a + 1e-7 * (b - a) and gi > 0) or (zi >= b - 1e-7 * (b - a) and gi < 0)
+                else dvi * v[n] for gi, dvi, zi, (a, b), n in zip(g, dv, z, box, names)]
+
+    # optimality: no parameter's elasticity above 1e-5 of J (a 1 % change of any one changes J by
+    # less than 1e-7 of itself, to first order). L-BFGS-B's line search may stop 'ABNORMAL'
+    # short of it in a narrow valley; a fresh start from its last point (its curvature memory
+    # dropped) then goes on
+    for _ in range(5):
+        pg = projected(best.x)
+        if not (best.fun > 0 and max(abs(x) for x in pg) > 1e-7 * best.fun):
+            break
+        r = scipy.optimize.minimize(f, best.x, jac=True, method="L-BFGS-B", bounds=box,
+                                    options={"maxiter": 500, "ftol": 1e-15, "gtol": 1e-12})
+        if r.fun > best.fun:
+            break
+        best = r
+    pg = projected(best.x)
+    v = values(best.x)
+    J = float(best.fun)
+    stationary = J > 0 and max(abs(x) for x in pg) <= 1e-5 * J
+    at = {}
+    for n, (a, b), zi in zip(names, box, best.x):
+        span = b - a
+        if abs(zi - a) < 1e-5 * span:
+            at[n] = "lower"
+        elif abs(zi - b) < 1e-5 * span:
+            at[n] = "upper"
+    ok = J < 1e299
+    return {"params": {k: float(x) for k, x in v.items()}, "mean_square": J, "value": math.sqrt(J) if ok else math.inf,
+            "status": "optimal" if ok and (best.success or stationary) else
+            ("unstable" if not ok else f"not stationary: {best.message}"),
+            "projected_gradient": float(max(abs(x) for x in pg) / J) if ok else float("nan"),
+            "starts": len(mids), "at_bound": at}
+
+
+def run_screen(spec: SearchSpec, progress=None) -> list[dict]:
+    """Screen every candidate; rows ranked by the measure (best first)."""
+    rows = []
+    values = None
+    for cand in spec.candidates():
+        try:
+            model, opts = candidate_model(spec, cand, damper="linear",
+                                          extra_options={"tyre_liftoff": False} if "tyre_liftoff"
+                                          in _model_options(spec) else None, values=values)
+            bounds = spec.free_of(cand, model)
+            sc = Screen(model, spec.measure, spec.road_class, spec.speed, list(bounds))
+            r = screen_candidate(sc, bounds, spec.starts)
+            row = {"network": cand.label, "options": dict(cand.options), "conventional": cand.conventional,
+                   "measure": spec.measure, **r, "units": {k: model.unit(k) for k in bounds}}
+        except DamperCasadiError as e:
+            row = {"network": cand.label, "options": dict(cand.options), "conventional": cand.conventional,
+                   "measure": spec.measure, "params": {}, "value": math.inf, "status": f"error: {e}",
+                   "at_bound": {}, "units": {}}
+        rows.append(row)
+        if progress:
+            progress(f"screen {cand.label:<28} {MEASURES[spec.measure][0]} = {row['value']:.6g} "
+                     f"{MEASURES[spec.measure][1]} ({row['status']})")
+    base = next(r for r in rows if r["conventional"])
+    for r in rows:
+        r["gain_pct"] = 100 * (1 - r["value"] / base["value"]) if math.isfinite(r["value"]) and \
+            math.isfinite(base["value"]) else float("nan")
+    order = sorted(rows, key=lambda r: (not math.isfinite(r["value"]), r["value"]))
+    for i, r in enumerate(order, 1):
+        r["screen_rank"] = i
+    return order
+
+
+def _model_options(spec: SearchSpec) -> dict:
+    from damper_casadi.catalog import resolve_model
+
+    return resolve_model(spec.model).options()
+
+
+# --- the lap fit of the short list ---------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class LapTask:
+    """One short-list fit (picklable: the worker reads the search and problem files again)."""
+
+    key: str
+    search: str
+    overrides: tuple
+    networks: str
+    label: str
+    screen_params: tuple
+    quick: bool
+    lap_file: str | None
+    starts: int
+
+
+def lap_problem(spec: SearchSpec, cand: Candidate, screen_params: dict, quick: bool, lap_file=None):
+    """The lap problem of ``cand``: the short list's problem file with the candidate's car."""
+    from damper_casadi.fit.problem_file import build_problem, load_problem_spec
+
+    ps = load_problem_spec(spec.problem)
+    damper = ps.options.get("damper", "linear")
+    extra = {k: v for k, v in ps.options.items() if k not in ("damper", "inerters")}
+    model, _ = candidate_model(spec, cand, damper=damper, extra_options=extra)
+    vals = dict(model.values)
+    used = set(vals)
+    free = {}
+    start = {}
+    for name in used:
+        kind = model.kind(name)
+        if name in ps.free:
+            free[name] = ps.free[name]
+        elif kind in ("damping", "inertance") or (kind == "stiffness" and _is_strut_spring(name)) or \
+                (kind == "torsional_stiffness" and name in screen_params):
+            lo, hi = spec.bounds[kind]
+            free[name] = (lo, hi, None)
+    fixed = {k: v for k, v in ps.fixed.items() if k in used and k not in free}
+    for name in used:  # a second damper's knee velocity: the first's
+        if model.kind(name) == "velocity" and name not in fixed and "_" in name and name.rsplit("_", 1)[0] in fixed:
+            fixed[name] = fixed[name.rsplit("_", 1)[0]]
+    for name, (lo, hi, _) in free.items():
+        v = _screen_value(name, screen_params)
+        if v is not None:
+            start[name] = min(max(v, lo), hi)
+    spec2 = dataclasses.replace(ps, free=free, fixed=fixed, name=f"{ps.name}_search")
+    return build_problem(spec2, lap_file=lap_file, quick=quick, warm=start, model=model)
+
+
+def _screen_value(name: str, screen: dict):
+    """The screen's value for a lap parameter: itself, or a knee law's slope from the linear ``c``."""
+    import re
+
+    if name in screen:
+        return screen[name]
+    m = re.fullmatch(r"c[12](.*?)(_bump|_reb)?", name) or re.fullmatch(r"c(.*?)_[0-9]", name)
+    if m:
+        return screen.get(f"c{m.group(1)}")
+    return None
+
+
+def solve_lap_task(task: LapTask) -> dict:
+    from damper_casadi.studies.batch import _timed_row
+
+    def work():
+        spec = load_search(task.search, networks=task.networks, sets=dict(task.overrides))
+        cand = next(c for c in spec.candidates() if c.label == task.label)
+        prob = lap_problem(spec, cand, dict(task.screen_params), task.quick, task.lap_file)
+        res = prob.solve()
+        best = res
+        if task.starts:
+            from damper_casadi.studies.multistart import multistart_problem
+
+            ms = multistart_problem(prob, task.starts)
+            b = ms.best
+            if b is not None and b.get("success") and (not res.success or
+                                                      res.objective_sense * (b["objective_dW_N"] - res.objective_dW_N) < 0):
+                prob2 = dataclasses.replace(prob, free=tuple(dataclasses.replace(f, initial=b["params"][f.name])
+                                                             for f in prob.free))
+                best = prob2.solve()
+        return {"success": bool(best.success), "status": best.status, "objective_dW_N": float(best.objective_dW_N),
+                "objective_label": best.objective_output, "objective_unit": best.objective_unit,
+                "objective_sense": int(best.objective_sense),
+                "params": {k: float(v) for k, v in best.params.items()},
+                "units": {k: prob.model.unit(k) for k in best.params},
+                "bounds": {f.name: [f.lower, f.upper] for f in prob.free},
+                "iterations": int(best.iterations), "error": ""}
+
+    return _timed_row(task.key, {"network": task.label}, work)
+
+
+def run_search(spec: SearchSpec, out_dir=None, backend: str = "processes", workers: int | None = None,
+               dask_address: str | None = None, quick: bool = False, lap_file=None, resume: bool = False,
+               progress=None, search_ref=None) -> dict:
+    """The screen, then the short list's lap fits; the ranked report (see :func:`write_outputs`)."""
+    from damper_casadi.studies import journal
+    from damper_casadi.studies.batch import run_tasks
+
+    say = progress or (lambda s: None)
+    screen = run_screen(spec, say)
+    report = {"search": spec.name, "description": spec.description, "model": spec.model, "params": spec.params,
+              "measure": spec.measure, "measure_label": MEASURES[spec.measure][0],
+              "measure_unit": MEASURES[spec.measure][1], "road_class": spec.road_class, "speed_m_s": spec.speed,
+              "node_mass_kg": spec.node_mass, "screen": screen, "lap": None}
+    if spec.screen_only:
+        return report
+    finite = [r for r in screen if math.isfinite(r["value"]) and not r["conventional"]]
+    short = [next(r for r in screen if r["conventional"])] + finite[: spec.short_list]
+    key_hash = spec.definition_hash() + ("-quick" if quick else "") + (f"-{lap_file}" if lap_file else "")
+    tasks = [LapTask(key=f"{key_hash}:{r['network']}", search=str(search_ref or spec.path),
+                     overrides=tuple(sorted(spec.overrides.items())), networks=",".join(n.text for n in spec.networks),
+                     label=r["network"], screen_params=tuple(sorted(r["params"].items())), quick=quick,
+                     lap_file=str(lap_file) if lap_file else None, starts=spec.lap_starts) for r in short]
+    done = {}
+    jpath = None
+    if out_dir is not None:
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        jpath = out / f"{spec.name}_search.jsonl"
+        if resume:
+            journal.repair(jpath)
+            done = {k: v for k, v in journal.read_rows(jpath).items() if v.get("success")}
+        elif jpath.exists():
+            jpath.unlink()
+    todo = [t for t in tasks if t.key not in done]
+    if done:
+        say(f"resuming: {len(tasks) - len(todo)} of {len(tasks)} lap fits from {jpath}")
+    say(f"lap fits of the short list ({len(todo)}): {', '.join(t.label for t in todo)}")
+
+    def on_row(row):
+        if jpath is not None:
+            journal.append(jpath, row)
+        obj = row.get("objective_dW_N")
+        say(f"lap   {row['network']:<28} {row.get('objective_label') or ''} = {obj:.6g} {row.get('objective_unit') or ''} "
+            f"({row['status']}, {row.get('wall_s', float('nan')):.1f} s)")
+
+    rows = run_tasks(todo, backend=backend, workers=workers, dask_address=dask_address, on_row=on_row,
+                     fn=solve_lap_task) if todo else []
+    by_key = {**done, **{r["key"]: r for r in rows}}
+    lap_rows = [by_key[t.key] for t in tasks]
+    base = lap_rows[0]
+    sense = base.get("objective_sense", 1) or 1
+    for r in lap_rows:
+        ok = r.get("success") and base.get("success")
+        r["gain_pct"] = (100 * sense * (base["objective_dW_N"] - r["objective_dW_N"]) / abs(base["objective_dW_N"])
+                         if ok else float("nan"))
+        r["at_bound"] = {k: ("lower" if abs(v - r["bounds"][k][0]) <= 1e-6 * (r["bounds"][k][1] - r["bounds"][k][0])
+                             else "upper") for k, v in r.get("params", {}).items()
+                         if k in r.get("bounds", {}) and min(abs(v - r["bounds"][k][0]), abs(v - r["bounds"][k][1]))
+                         <= 1e-6 * (r["bounds"][k][1] - r["bounds"][k][0])}
+    ranked = sorted(lap_rows, key=lambda r: (not r.get("success"), -sense * (-r["objective_dW_N"])
+                                             if r.get("success") else 0))
+    ranked = sorted(lap_rows, key=lambda r: (not r.get("success"),
+                                             sense * r["objective_dW_N"] if r.get("success") else 0.0))
+    for i, r in enumerate(ranked, 1):
+        r["rank"] = i
+    report["lap"] = {"problem": spec.problem, "quick": quick, "rows": ranked,
+                     "objective_label": base.get("objective_label"), "objective_unit": base.get("objective_unit")}
+    return report
