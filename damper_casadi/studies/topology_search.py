@@ -163,6 +163,20 @@ class SearchSpec:
         return h.hexdigest()[:16]
 
 
+def _sibling(name: str, have) -> str | None:
+    """The parameter of the axle's own damper that a strut's second damper or a heave
+    element's damper takes a knee velocity from (``vtf_2``, ``vthf`` -> ``vtf``)."""
+    import re
+
+    m = re.fullmatch(r"(vt|vk)(h?)([fr]?)(_bump|_reb)?(_[0-9]+)?", name)
+    if not m:
+        return None
+    for cand in (f"{m.group(1)}{m.group(3)}{m.group(4) or ''}", f"{m.group(1)}{m.group(4) or ''}"):
+        if cand != name and cand in have:
+            return cand
+    return None
+
+
 def _is_strut_spring(name: str) -> bool:
     import re
 
@@ -374,9 +388,9 @@ def candidate_model(spec: SearchSpec, cand: Candidate, damper: str = "linear", e
             kind = roles.get(k, "stiffness" if _is_strut_spring(k) else None)
             lo, hi = spec.bounds.get(kind, (None, None))
             if lo is None:
-                # a velocity of a second damper's law: that of the first
-                first = k.rsplit("_", 1)[0] if "_" in k else None
-                if first and first in base:
+                # a knee velocity of a second damper or a heave element: the axle damper's
+                first = _sibling(k, base)
+                if first:
                     vals[k] = base[first]
                     continue
                 raise SearchError(f"candidate {cand.label!r}: no value for parameter {k!r} ({kind or 'unknown kind'})")
@@ -558,8 +572,8 @@ def screen_candidate(screen: Screen, bounds: dict, starts: int = 4, seed: int = 
         return [0.0 if (zi <= a + 1e-7 * (b - a) and gi > 0) or (zi >= b - 1e-7 * (b - a) and gi < 0)
                 else dvi * v[n] for gi, dvi, zi, (a, b), n in zip(g, dv, z, box, names)]
 
-    # optimality: no parameter's elasticity above 1e-5 of J (a 1 % change of any one changes J by
-    # less than 1e-7 of itself, to first order). L-BFGS-B's line search may stop 'ABNORMAL'
+    # optimality: no parameter's elasticity above 1e-4 of J (a 1 % change of any one changes J by
+    # less than 1e-6 of itself, to first order; the gradient's own noise is about 1e-5 on the full car). L-BFGS-B's line search may stop 'ABNORMAL'
     # short of it in a narrow valley; a fresh start from its last point (its curvature memory
     # dropped) then goes on
     for _ in range(5):
@@ -572,9 +586,16 @@ def screen_candidate(screen: Screen, bounds: dict, starts: int = 4, seed: int = 
             break
         best = r
     pg = projected(best.x)
+    if best.fun > 0 and max(abs(x) for x in pg) > 1e-4 * best.fun:
+        # still short of stationary: a truncated-Newton polish (its own line search)
+        r = scipy.optimize.minimize(f, best.x, jac=True, method="TNC", bounds=box,
+                                    options={"maxfun": 2000, "ftol": 0.0, "xtol": 0.0, "gtol": 1e-12})
+        if r.fun <= best.fun:
+            best = r
+    pg = projected(best.x)
     v = values(best.x)
     J = float(best.fun)
-    stationary = J > 0 and max(abs(x) for x in pg) <= 1e-5 * J
+    stationary = J > 0 and max(abs(x) for x in pg) <= 1e-4 * J
     at = {}
     for n, (a, b), zi in zip(names, box, best.x):
         span = b - a
@@ -595,6 +616,10 @@ def run_screen(spec: SearchSpec, progress=None) -> list[dict]:
     rows = []
     values = None
     for cand in spec.candidates():
+        if values is None:  # the set's values, read once (the candidates' own parameters are free)
+            opts = {**spec.options, **dict(cand.options), **(_linear_options(spec) or {}), "damper": "linear"}
+            values = base_values(spec, opts) if "damper" in _model_options(spec) else \
+                base_values(spec, {k: v for k, v in opts.items() if k != "damper"})
         try:
             model, opts = candidate_model(spec, cand, damper="linear",
                                           extra_options={"tyre_liftoff": False} if "tyre_liftoff"
@@ -667,9 +692,9 @@ def lap_problem(spec: SearchSpec, cand: Candidate, screen_params: dict, quick: b
             lo, hi = spec.bounds[kind]
             free[name] = (lo, hi, None)
     fixed = {k: v for k, v in ps.fixed.items() if k in used and k not in free}
-    for name in used:  # a second damper's knee velocity: the first's
-        if model.kind(name) == "velocity" and name not in fixed and "_" in name and name.rsplit("_", 1)[0] in fixed:
-            fixed[name] = fixed[name.rsplit("_", 1)[0]]
+    for name in used:  # a second damper's or a heave element's knee velocity: the axle damper's
+        if model.kind(name) == "velocity" and name not in fixed and name not in free and _sibling(name, fixed):
+            fixed[name] = fixed[_sibling(name, fixed)]
     for name, (lo, hi, _) in free.items():
         v = _screen_value(name, screen_params)
         if v is not None:
@@ -788,3 +813,256 @@ def run_search(spec: SearchSpec, out_dir=None, backend: str = "processes", worke
     report["lap"] = {"problem": spec.problem, "quick": quick, "rows": ranked,
                      "objective_label": base.get("objective_label"), "objective_unit": base.get("objective_unit")}
     return report
+
+
+# --- ranked and explained ------------------------------------------------------------------
+
+
+def _fmt(v: float) -> str:
+    return f"{v:.4g}"
+
+
+def explain(spec: SearchSpec, report: dict, few: int = 3) -> None:
+    """Add each screened candidate's undamped modes at its optimum (name, Hz) to its row."""
+    cands = {c.label: c for c in spec.candidates()}
+    for r in report["screen"]:
+        if not math.isfinite(r["value"]):
+            continue
+        try:
+            model, _ = candidate_model(spec, cands[r["network"]], start=r["params"],
+                                       extra_options=_linear_options(spec))
+            r["modes"] = [{"label": m.label, "f_hz": float(m.freq_hz)} for m in model.modes().modes]
+        except (DamperCasadiError, AttributeError):
+            r["modes"] = []
+
+
+def _linear_options(spec: SearchSpec) -> dict | None:
+    return {"tyre_liftoff": False} if "tyre_liftoff" in _model_options(spec) else None
+
+
+def format_report(report: dict) -> str:
+    unit = report["measure_unit"]
+    lines = [f"search {report['search']}: {report['measure_label']} [{unit}] on ISO 8608 class "
+             f"{report['road_class']} at {report['speed_m_s']:g} m/s (linear screen; strut nodes "
+             f"{report['node_mass_kg']:g} kg)",
+             f"  {'rank':>4}  {'network':<28} {'value':>11} {'gain %':>8}  {'status':<14} values"]
+    for r in report["screen"]:
+        vals = ", ".join(f"{k}={_fmt(v)} {r['units'].get(k, '')}".strip() + (f" (at {r['at_bound'][k]} bound)"
+                         if k in r.get("at_bound", {}) else "") for k, v in r["params"].items())
+        lines.append(f"  {r['screen_rank']:>4}  {r['network']:<28} {r['value']:>11.5g} {r['gain_pct']:>8.2f}  "
+                     f"{r['status'][:14]:<14} {vals}")
+    lap = report.get("lap")
+    if lap:
+        lines.append(f"lap fits ({'quick lap of ' if lap['quick'] else ''}problem {Path(str(lap['problem'])).stem}): "
+                     f"{lap['objective_label']} [{lap['objective_unit']}]")
+        lines.append(f"  {'rank':>4}  {'network':<28} {'value':>11} {'gain %':>8}  {'status':<26} values")
+        for r in lap["rows"]:
+            vals = ", ".join(f"{k}={_fmt(v)} {r.get('units', {}).get(k, '')}".strip() +
+                             (f" (at {r['at_bound'][k]} bound)" if k in r.get("at_bound", {}) else "")
+                             for k, v in r.get("params", {}).items())
+            lines.append(f"  {r['rank']:>4}  {r['network']:<28} {r['objective_dW_N']:>11.5g} {r['gain_pct']:>8.2f}  "
+                         f"{r['status']:<26} {vals or r.get('error', '')}")
+    if report.get("winner"):
+        w = report["winner"]
+        lines.append(f"winner: {w['network']} ({w['stage']}); its model file {w['model_file']} and values "
+                     f"{w['params_file']}")
+    return "\n".join(lines)
+
+
+def winner_of(report: dict) -> tuple[dict, str] | None:
+    lap = report.get("lap")
+    if lap and any(r.get("success") for r in lap["rows"]):
+        return next(r for r in lap["rows"] if r.get("success")), "lap fit"
+    ok = [r for r in report["screen"] if math.isfinite(r["value"])]
+    return (ok[0], "linear screen") if ok else None
+
+
+def write_winner(spec: SearchSpec, report: dict, folder: Path) -> dict | None:
+    """The winner as a model file and a parameter file (``modes``, ``solve`` and ``export-c``
+    take them as any user model)."""
+    from damper_casadi.catalog import resolve_model
+
+    got = winner_of(report)
+    if got is None:
+        return None
+    row, stage = got
+    cands = {c.label: c for c in spec.candidates()}
+    cand = cands[row["network"]]
+    src = resolve_model(spec.model)
+    damper = "linear"
+    extra = _linear_options(spec) or {}
+    if stage == "lap fit":
+        from damper_casadi.fit.problem_file import load_problem_spec
+
+        ps = load_problem_spec(spec.problem)
+        damper = ps.options.get("damper", "linear")
+        extra = {k: v for k, v in ps.options.items() if k not in ("damper", "inerters")}
+    model, opts = candidate_model(spec, cand, damper=damper, extra_options=extra, start=row["params"])
+    name = f"{spec.name}_winner"
+    base_specs = dict(src.parameters)
+    new_specs = {k: v for k, v in model.specs.items() if k not in base_specs}
+    ref = repr(src.ref) if src.bundled else repr(str(src.path))
+    folder.mkdir(parents=True, exist_ok=True)
+    py = folder / f"{name}.py"
+    toml = folder / f"{name}.toml"
+    spec_lines = "".join(f"    {k!r}: ParamSpec({k!r}, {v.kind!r}, {v.description!r}, {v.bound!r}),\n"
+                         for k, v in new_specs.items())
+    text = f'''"""The winner of topology search '{spec.name}' ({stage}): {row["network"]}.
+
+Written by ``damper-casadi search``: the base model {src.ref} with the options below. Load it
+with its parameter file: ``damper-casadi modes {py.name} --params {toml.name}``.
+"""
+
+import dataclasses
+
+from damper_casadi.catalog import resolve_model
+from damper_casadi.params import ParamSpec
+
+NAME = {name!r}
+DESCRIPTION = {f"{src.name} with {row['network']} (search {spec.name})"!r}
+OPTIONS = {opts!r}
+_BASE = resolve_model({ref})
+PARAMETERS = {{
+    **_BASE.parameters,
+{spec_lines}}}
+
+
+def build():
+    return dataclasses.replace(_BASE.make_topology(**OPTIONS), name=NAME)
+'''
+    values = dict(model.values)
+    lines = [f"# Values of the winner of search '{spec.name}' ({stage}), SI.", "[set]", f"name = {name!r}",
+             'convention = "si"', f"description = {('winner of search ' + spec.name)!r}", "", f"[{name}]"]
+    for k in sorted(values):
+        unit = model.unit(k)
+        lines.append(f"{k} = \"{values[k]!r} {unit}\"" if unit not in ("", "1") else f"{k} = {values[k]!r}")
+    _atomic_write(py, text)
+    _atomic_write(toml, "\n".join(lines) + "\n")
+    return {"network": row["network"], "stage": stage, "model_file": str(py), "params_file": str(toml)}
+
+
+def _atomic_write(path: Path, text: str) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text)
+    tmp.replace(path)
+
+
+def write_outputs(spec: SearchSpec, report: dict, out_dir) -> list[str]:
+    """``<name>_search.json``, ``_screen.csv``, ``_lap.csv``, ``_gains.png``,
+    ``_response.png`` and the winner's files in ``winner/``."""
+    import csv
+    import io
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    files = []
+    w = write_winner(spec, report, out / "winner")
+    report["winner"] = w
+    buf = io.StringIO()
+    names = sorted({k for r in report["screen"] for k in r["params"]})
+    wr = csv.writer(buf)
+    wr.writerow(["rank", "network", f"{spec.measure} [{MEASURES[spec.measure][1]}]", "gain_pct", "status",
+                 *[f"{n} [{next((r['units'][n] for r in report['screen'] if n in r['units']), '')}]" for n in names]])
+    for r in report["screen"]:
+        wr.writerow([r["screen_rank"], r["network"], r["value"], r["gain_pct"], r["status"],
+                     *[r["params"].get(n, "") for n in names]])
+    _atomic_write(out / f"{spec.name}_screen.csv", buf.getvalue())
+    files.append(f"{spec.name}_screen.csv")
+    if report.get("lap"):
+        buf = io.StringIO()
+        rows = report["lap"]["rows"]
+        names = sorted({k for r in rows for k in r.get("params", {})})
+        wr = csv.writer(buf)
+        lab = f"{report['lap']['objective_label']} [{report['lap']['objective_unit']}]"
+        wr.writerow(["rank", "network", lab, "gain_pct", "status",
+                     *[f"{n} [{next((r['units'][n] for r in rows if n in r.get('units', {})), '')}]" for n in names]])
+        for r in rows:
+            wr.writerow([r["rank"], r["network"], r["objective_dW_N"], r["gain_pct"], r["status"],
+                         *[r.get("params", {}).get(n, "") for n in names]])
+        _atomic_write(out / f"{spec.name}_lap.csv", buf.getvalue())
+        files.append(f"{spec.name}_lap.csv")
+    plot_gains(report, out / f"{spec.name}_gains.png")
+    files.append(f"{spec.name}_gains.png")
+    try:
+        plot_responses(spec, report, out / f"{spec.name}_response.png")
+        files.append(f"{spec.name}_response.png")
+    except DamperCasadiError as e:  # a model without the response outputs: say so, keep the rest
+        report["response_plot_error"] = str(e)
+    if w:
+        files += [str(Path("winner") / Path(w["model_file"]).name), str(Path("winner") / Path(w["params_file"]).name)]
+    report["files"] = files
+    _atomic_write(out / f"{spec.name}_search.json", json.dumps(_finite(report), indent=2, default=str))
+    files.insert(0, f"{spec.name}_search.json")
+    return files
+
+
+def _finite(obj):
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: _finite(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_finite(v) for v in obj]
+    return obj
+
+
+def plot_gains(report: dict, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    panels = [("linear screen: " + report["measure_label"], report["screen"], "gain_pct")]
+    if report.get("lap"):
+        panels.append((f"lap fit: {report['lap']['objective_label']}", report["lap"]["rows"], "gain_pct"))
+    fig, axes = plt.subplots(1, len(panels), figsize=(6.5 * len(panels), 0.35 * len(report["screen"]) + 1.8),
+                             squeeze=False)
+    for ax, (title, rows, key) in zip(axes[0], panels):
+        rows = [r for r in rows if r.get(key) is not None and math.isfinite(r.get(key, float("nan")))]
+        labels = [r["network"] for r in rows][::-1]
+        gains = [r[key] for r in rows][::-1]
+        ax.barh(labels, gains, color=["tab:green" if g > 0 else "tab:red" for g in gains])
+        ax.axvline(0, color="k", lw=0.8)
+        ax.set_xlabel("gain over the conventional strut [%]")
+        ax.set_title(title, fontsize=10)
+    fig.suptitle(f"search {report['search']}", fontsize=11)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def plot_responses(spec: SearchSpec, report: dict, path: Path, few: int = 3) -> None:
+    """|H(f)| of the screen's measure (per unit road height at the first road input) for the
+    conventional strut and the best ``few`` candidates at their screen optima."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from damper_casadi.analysis.random_road import frequency_response
+
+    cands = {c.label: c for c in spec.candidates()}
+    rows = [r for r in report["screen"] if r["conventional"]] + \
+        [r for r in report["screen"] if not r["conventional"] and math.isfinite(r["value"])][:few]
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.2))
+    f = np.logspace(-1, 2, 300)
+    for r in rows:
+        model, _ = candidate_model(spec, cands[r["network"]], start=r["params"], extra_options=_linear_options(spec))
+        fr = frequency_response(model, freq_hz=f)
+        acc = [i for i, n in enumerate(fr.output_names) if n.endswith("acceleration")]
+        tyre = [i for i, n in enumerate(fr.output_names) if n.endswith("dynamic_load")]
+        style = dict(lw=2.2, color="k") if r["conventional"] else dict(lw=1.4)
+        for ax, idx in zip(axes, (acc, tyre)):
+            if idx:
+                ax.loglog(f, np.abs(fr.H[:, idx[0], 0]), label=r["network"], **style)
+    axes[0].set_title("body acceleration per road height [(m/s^2)/m]", fontsize=10)
+    axes[1].set_title("dynamic tyre load per road height [N/m]", fontsize=10)
+    for ax in axes:
+        ax.set_xlabel("frequency [Hz]")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.suptitle(f"search {report['search']}: the best networks at their screen optima against the conventional "
+                 "strut", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

@@ -1,0 +1,68 @@
+"""``damper-casadi search``: which strut network is best for this car, lap and objective."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from damper_casadi.cli.common import _backend, _backend_arguments, _json_text, _say
+
+
+def add_commands(sub) -> None:
+    sp = sub.add_parser("search", help="topology search: every strut network (and heave element, anti-roll bar) "
+                                       "screened on the linear car, the best fitted on the lap, ranked")
+    sp.add_argument("search", help="search name (smith_wang_quarter, full7_grip_struts) or a search .toml")
+    sp.add_argument("--networks", metavar="LIST", help='comma-separated struts replacing the file\'s, e.g. '
+                                                       '"c,c|b,(c|b)-k1"')
+    sp.add_argument("--measure", choices=("comfort", "road_holding", "travel"),
+                    help="the screen's random-road measure (default: the file's)")
+    sp.add_argument("--set", action="append", metavar="NAME=VALUE",
+                    help='a parameter of the set, with its unit (repeatable), e.g. --set k="40 kN/m"')
+    sp.add_argument("--screen-only", action="store_true", help="stop after the linear screen")
+    sp.add_argument("--quick", action="store_true", help="the short list's lap fits on the short lap (1 s)")
+    sp.add_argument("--lap", metavar="LAP.csv", help="drive the lap fits with this lap")
+    sp.add_argument("--out", metavar="DIR", help="output folder (default search_<name>)")
+    sp.add_argument("--resume", action="store_true", help="reuse the lap fits already finished in DIR")
+    _backend_arguments(sp)
+    sp.add_argument("--json", action="store_true", help="print JSON")
+    sp.set_defaults(func=_cmd_search)
+
+
+def _cmd_search(args) -> int:
+    from damper_casadi.fit.problem_file import parse_sets
+    from damper_casadi.studies.topology_search import explain, format_report, load_search, run_search, write_outputs
+
+    sets = parse_sets(args.set or [])
+    spec = load_search(args.search, networks=args.networks, measure=args.measure, sets=sets,
+                       screen_only=args.screen_only)
+    backend, address = _backend(args)
+    out = Path(args.out or f"search_{spec.name}")
+    report = run_search(spec, out, backend=backend, workers=args.workers, dask_address=address, quick=args.quick,
+                        lap_file=args.lap, resume=args.resume, progress=_say, search_ref=str(spec.path))
+    explain(spec, report)
+    files = write_outputs(spec, report, out)
+    if args.json:
+        cands = []
+        lap = {r["network"]: r for r in (report["lap"] or {}).get("rows", [])}
+        for r in report["screen"]:
+            c = {"network": r["network"], "measure": r["measure"], "value": r["value"], "params": r["params"],
+                 "status": r["status"], "rank": r["screen_rank"], "gain_pct": r["gain_pct"],
+                 "at_bound": r["at_bound"], "modes": r.get("modes", [])}
+            if r["network"] in lap:
+                lr = lap[r["network"]]
+                c["lap"] = {k: lr.get(k) for k in ("objective_label", "objective_unit", "objective_dW_N", "status",
+                                                   "params", "rank", "gain_pct", "at_bound", "success")}
+            cands.append(c)
+        print(_json_text({"search": spec.name, "candidates": cands, "winner": report.get("winner"),
+                          "files": [str(out / f) for f in files]}, indent=2, default=str))
+    else:
+        print(format_report(report))
+        print(f"wrote {', '.join(str(out / f) for f in files)}")
+    failed = [r for r in (report["lap"] or {}).get("rows", []) if not r.get("success")]
+    bad_screen = [r for r in report["screen"] if r["status"] != "optimal"]
+    if failed or bad_screen:
+        what = [f"{r['network']} (lap: {r['status']})" for r in failed] + \
+            [f"{r['network']} (screen: {r['status']})" for r in bad_screen]
+        print(f"damper-casadi: error: {len(what)} candidate(s) did not converge: {'; '.join(what)}", file=sys.stderr)
+        return 1
+    return 0
