@@ -687,11 +687,13 @@ def lap_problem(spec: SearchSpec, cand: Candidate, screen_params: dict, quick: b
         kind = model.kind(name)
         if name in ps.free:
             free[name] = ps.free[name]
-        elif kind in ("damping", "inertance") or (kind == "stiffness" and _is_strut_spring(name)) or \
-                (kind == "torsional_stiffness" and name in screen_params):
+        elif kind in ("damping", "inertance") or (kind == "stiffness" and _is_strut_spring(name)):
             lo, hi = spec.bounds[kind]
             free[name] = (lo, hi, None)
     fixed = {k: v for k, v in ps.fixed.items() if k in used and k not in free}
+    # anti-roll bars keep the screen's stiffness: a bar moves the static equilibrium, which
+    # terms such as grip take as fixed (they refuse it free)
+    fixed.update({k: float(v) for k, v in screen_params.items() if k in used and model.kind(k) == "torsional_stiffness"})
     for name in used:  # a second damper's or a heave element's knee velocity: the axle damper's
         if model.kind(name) == "velocity" and name not in fixed and name not in free and _sibling(name, fixed):
             fixed[name] = fixed[_sibling(name, fixed)]

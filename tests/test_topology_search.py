@@ -1,0 +1,238 @@
+"""The topology search (#22): the grammar of struts, the linear screen against closed forms
+and its own optimality, the lap fit of the conventional strut against a plain solve, the
+command and its bad inputs."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from damper_casadi.cli import main
+from damper_casadi.symbolic.networks import NetworkError, enumerate_networks, parse
+from damper_casadi.studies.topology_search import (
+    Screen,
+    SearchError,
+    candidate_model,
+    lap_problem,
+    load_search,
+    run_screen,
+    screen_candidate,
+)
+
+# --- grammar ------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("text, canonical", [
+    ("c", "c"), ("c|b", "b|c"), ("b|c", "b|c"), ("(c|b)-k1", "(b|c)-k1"), ("k2-(b|c)", "(b|c)-k1"),
+    ("b|(c-k1)", "(c-k1)|b"), ("c|(b-k1)", "(b-k1)|c"), ("b-(c|k1)", "(c|k1)-b"), ("c-(b|k1)", "(b|k1)-c"),
+    (" ( c | b ) - k7 ", "(b|c)-k1"), ("((c|b))-k1", "(b|c)-k1"), ("c|(b|k1)-k2", None),
+])
+def test_canonical_form_sorts_and_renumbers(text, canonical):
+    if canonical is None:
+        with pytest.raises(NetworkError, match="mixed"):
+            parse(text)
+    else:
+        assert parse(text).text == canonical
+        assert parse(parse(text).text).text == canonical  # a fixed point
+
+
+@pytest.mark.parametrize("text, why", [
+    ("x", "unknown element 'x'"), ("(c|b", "unbalanced parentheses"), ("c|b)", "closes nothing"),
+    ("", "empty"), ("c||b", "where an element"), ("c|b-k1", "mixed"), ("c-b", "held by no spring"),
+    ("c|k1", "adds to the static spring"), ("c|c", "two dampers"), ("b", "no damper"),
+    ("(k1-k2)|c", "floating node"), ("c%b", "unexpected '%'"),
+])
+def test_bad_struts_are_one_line_errors(text, why):
+    with pytest.raises(NetworkError, match=why) as e:
+        parse(text)
+    assert "\n" not in str(e.value)
+
+
+def test_enumeration_counts_and_has_no_duplicates():
+    one = enumerate_networks(1, 1, 1)
+    assert [n.text for n in one] == ["c", "b|c", "c-k1", "(b-k1)|c", "(b|c)-k1", "(b|k1)-c", "(c-k1)|b", "(c|k1)-b"]
+    two = enumerate_networks(1, 1, 2)
+    assert len({n.text for n in two}) == len(two) == 20
+    assert all(not n.problems() for n in two)
+    assert {n.text for n in one} <= {n.text for n in two}
+    with pytest.raises(NetworkError, match="at least one damper"):
+        enumerate_networks(0, 1, 1)
+
+
+def test_a_strut_wires_nodes_and_names_parameters():
+    net = parse("(c|b)-k1")
+    assert net.n_nodes == 1
+    assert net.parameter_names("f") == ["bf", "cf", "k1f"]
+    assert net.parameter_names("f", lambda s: [f"c1{s}", f"c2{s}", f"vt{s}"]) == ["bf", "c1f", "c2f", "vtf", "k1f"]
+
+
+# --- the linear screen --------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def quarter():
+    spec = load_search("smith_wang_quarter")
+    return spec, run_screen(spec)
+
+
+def test_the_conventional_struts_screen_optimum_is_its_closed_form(quarter):
+    """RMS body acceleration of a quarter car on white road velocity of two-sided intensity W
+    with a parallel spring-damper: E[a^2] = W/(2 pi) * integral |H(j w)|^2 dw, and the residue
+    integral is pi ((ms + mu) k^2 / c + kt c) / ms^2 (Smith and Wang 2004's J1), so
+    E[a^2] = W/2 ((ms + mu) k^2 / c + kt c) / ms^2, minimal at c = k sqrt((ms + mu) / kt)."""
+    from damper_casadi.analysis.random_road import road_intensity
+
+    spec, rows = quarter
+    conv = next(r for r in rows if r["conventional"])
+    ms, mu, k, kt = 250.0, 35.0, 40e3, 150e3
+    c_star = k * math.sqrt((ms + mu) / kt)
+    assert conv["params"]["c"] == pytest.approx(c_star, rel=1e-6)
+    W = road_intensity("B", 25.0)
+    closed = math.sqrt(W / 2 * ((ms + mu) * k**2 / c_star + kt * c_star) / ms**2)
+    assert conv["value"] == pytest.approx(closed, rel=1e-6)
+
+
+def test_a_parallel_inerter_is_never_worse_and_every_optimum_is_local(quarter):
+    spec, rows = quarter
+    by = {r["network"]: r for r in rows}
+    assert by["b|c"]["value"] <= by["conventional"]["value"] * (1 + 1e-9)
+    cands = {c.label: c for c in spec.candidates()}
+    for r in rows:
+        assert r["status"] == "optimal", r
+        model, _ = candidate_model(spec, cands[r["network"]])
+        bounds = spec.free_of(cands[r["network"]], model)
+        sc = Screen(model, spec.measure, spec.road_class, spec.speed, list(bounds))
+        J = sc.evaluate(r["params"], gradient=False)[0]
+        assert math.sqrt(J) == pytest.approx(r["value"], rel=1e-9)
+        for name in bounds:
+            for step in (-1e-3, 1e-3):
+                p = dict(r["params"])
+                p[name] = min(max(p[name] * (1 + step) if p[name] else bounds[name][1] * 1e-3, bounds[name][0]),
+                              bounds[name][1])
+                # stationary to an elasticity of 1e-4: a 0.1 % step gains at most 1e-7 of J
+                assert sc.evaluate(p, gradient=False)[0] >= J * (1 - 1e-6), (r["network"], name, step)
+
+
+def test_the_screens_gradient_is_the_central_difference():
+    spec = load_search("smith_wang_quarter")
+    cand = next(c for c in spec.candidates() if c.label == "(b|c)-k1")
+    model, _ = candidate_model(spec, cand)
+    bounds = spec.free_of(cand, model)
+    sc = Screen(model, "road_holding", "B", 25.0, list(bounds))
+    v = {"b": 40.0, "c": 1500.0, "k1": 8e4}
+    J, g = sc.evaluate(v)
+    for i, n in enumerate(bounds):
+        h = v[n] * 1e-5
+        hi, lo = dict(v), dict(v)
+        hi[n] += h
+        lo[n] -= h
+        fd = (sc.evaluate(hi, False)[0] - sc.evaluate(lo, False)[0]) / (2 * h)
+        assert g[i] == pytest.approx(fd, rel=1e-5, abs=1e-9 * J / v[n])
+
+
+def test_screen_of_a_parameter_set_at_zero_inertance_matches_the_conventional_strut():
+    spec = load_search("smith_wang_quarter")
+    cands = {c.label: c for c in spec.candidates()}
+    model, _ = candidate_model(spec, cands["b|c"])
+    sc = Screen(model, "comfort", "B", 25.0, ["b", "c"])
+    base, _ = candidate_model(spec, cands["conventional"])
+    sc0 = Screen(base, "comfort", "B", 25.0, ["c"])
+    assert sc.evaluate({"b": 0.0, "c": 2000.0}, False)[0] == pytest.approx(sc0.evaluate({"c": 2000.0}, False)[0],
+                                                                            rel=1e-10)
+    r = screen_candidate(sc0, {"c": (100.0, 1e5)}, starts=0)
+    assert r["status"] == "optimal"
+
+
+# --- the lap fit ----------------------------------------------------------------------------
+
+
+def test_the_conventional_candidates_lap_fit_is_a_plain_solve():
+    from damper_casadi.fit.problem_file import build_problem, load_problem_spec
+
+    spec = load_search("smith_wang_quarter")
+    conv = next(c for c in spec.candidates() if c.conventional)
+    prob = lap_problem(spec, conv, {"c": 1743.56}, quick=True)
+    res = prob.solve()
+    ps = load_problem_spec(spec.problem)
+    plain = build_problem(ps, quick=True, warm={"c": 1743.56}).solve()
+    assert res.status == plain.status == "Solve_Succeeded"
+    assert res.objective == pytest.approx(plain.objective, rel=1e-9)
+    assert res.params["c"] == pytest.approx(plain.params["c"], rel=1e-6)
+
+
+def test_full_car_candidates_are_ordinary_models():
+    """A strut on both axles, a heave element and the bars: each builds, has its nodes and
+    its parameters, and the conventional strut is the bundled car itself."""
+    from damper_casadi.catalog import resolve_model
+
+    spec = load_search("full7_grip_struts")
+    labels = [c.label for c in spec.candidates()]
+    assert labels[0] == "conventional" and "both: (b|c)-k1" in labels and "heave both: b|c" in labels
+    assert "arb both" in labels
+    cands = {c.label: c for c in spec.candidates()}
+    m, _ = candidate_model(spec, cands["both: (b|c)-k1"], damper="knee")
+    names = [c.name for c in m.topology.coordinates]
+    assert names[-4:] == ["node1_lf", "node1_lr", "node1_rr", "node1_rf"]
+    assert {"bf", "k1f", "c1f", "m_node", "br", "k1r"} <= set(m.values)
+    plain = resolve_model("full_car_7dof").make_topology(damper="knee", inerters=False)
+    conv, _ = candidate_model(spec, cands["conventional"], damper="knee")
+    assert [e.name for e in conv.topology.elements] == [e.name for e in plain.elements]
+
+
+# --- the command ------------------------------------------------------------------------------
+
+
+def test_search_command_screens_fits_ranks_and_writes_the_winner(capsys, tmp_path):
+    code = main(["search", "smith_wang_quarter", "--quick", "--serial", "--out", str(tmp_path), "--json",
+                 "--networks", "c,c|b,(c|k1)-b"])
+    out = json.loads(capsys.readouterr().out)
+    assert code == 0
+    nets = [c["network"] for c in out["candidates"]]
+    assert set(nets) == {"conventional", "b|c", "(c|k1)-b"}
+    best = min(out["candidates"], key=lambda c: c["rank"])
+    assert best["network"] == "(c|k1)-b" and best["gain_pct"] > 5
+    assert all(c["lap"]["status"] == "Solve_Succeeded" for c in out["candidates"])
+    assert out["winner"]["network"] == "(c|k1)-b"
+    for f in out["files"]:
+        assert (tmp_path / f).exists() or __import__("pathlib").Path(f).exists()
+    # the winner's model file is a model like any other
+    winner = out["winner"]
+    assert main(["modes", winner["model_file"], "--params", winner["params_file"], "--json"]) == 0
+    modes = json.loads(capsys.readouterr().out)
+    assert len(modes["modes"]) == 3
+
+
+@pytest.mark.parametrize("body, why", [
+    ('[search]\nname = "x"\nmodel = "quarter_car_strut"\nparams = "smith_wang_2004"\n[networks]\nlist = ["c|z"]\n',
+     "unknown element 'z'"),
+    ('[search]\nname = "x"\nmodel = "quarter_car_strut"\nparams = "smith_wang_2004"\n[networks]\nlist = ["(c|b"]\n',
+     "unbalanced"),
+    ('[search]\nname = "x"\nmodel = "quarter_car_strut"\nparams = "smith_wang_2004"\n[networks]\ndampers = 0\n',
+     "at least one damper"),
+    ('[search]\nname = "x"\nmodel = "quarter_car_strut"\nparams = "smith_wang_2004"\n[networks]\nlist = ["k1-k2|c"]\n',
+     "mixed"),
+    ('[search]\nname = "x"\nmodel = "quarter_car_strut"\nparams = "smith_wang_2004"\n[networks]\n'
+     'list = ["(k1-k2)|c"]\n', "floating node"),
+    ('[search]\nname = "x"\nmodel = "quarter_car_strut"\nplaces = ["both"]\n', "needs model option"),
+    ('[search]\nname = "x"\nmodel = "quarter_car_strut"\n[screen]\nmeasure = "speed"\n', "allowed: comfort"),
+    ('[search]\nname = "x"\nmodel = "quarter_car_strut"\n[bounds]\ndamping = ["1 kg", "2 kg"]\n', "damping"),
+])
+def test_bad_search_files_are_one_line_errors(tmp_path, capsys, body, why):
+    f = tmp_path / "bad.toml"
+    f.write_text(body)
+    with pytest.raises((SearchError, Exception), match=why):
+        load_search(f)
+    assert main(["search", str(f), "--screen-only", "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and why.split()[0] in err[0]
+    assert not (tmp_path / "o").exists()
+
+
+def test_screen_only_with_a_set_value_changes_the_optimum(capsys, tmp_path):
+    assert main(["search", "smith_wang_quarter", "--screen-only", "--networks", "c", "--set", "k=80 kN/m",
+                 "--out", str(tmp_path), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    c = out["candidates"][0]
+    assert c["params"]["c"] == pytest.approx(80e3 * np.sqrt(285 / 150e3), rel=1e-6)
+    assert "lap" not in c
