@@ -23,7 +23,8 @@ def test_models_lists_models_and_sets(capsys):
         assert name in out
     rc, out, _ = run(capsys, "models", "--json")
     data = json.loads(out)
-    assert [m["name"] for m in data["models"]] == ["quarter_car_2dof", "roll_2dof", "half_car_4dof", "full_car_7dof"]
+    assert [m["name"] for m in data["models"]] == ["quarter_car_2dof", "roll_2dof", "half_car_4dof", "full_car_7dof",
+                                                   "quarter_car_strut"]
     assert data["default_parameter_set"] == "unm_fsae_2007"
     assert data["models"][3]["coordinates"] == ["zlf", "zlr", "zrr", "zrf", "Z", "roll", "pitch"]
 

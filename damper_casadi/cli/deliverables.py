@@ -156,7 +156,7 @@ def add_commands(sub) -> None:
     sp_ex.add_argument("--option", action="append", metavar="KEY=VALUE", help="model build option, repeatable")
     sp_ex.add_argument("--lap", metavar="LAP.csv", help="the lap the whole-lap simulation is sized for "
                                                         "(default: the built-in lap, or the problem's)")
-    sp_ex.add_argument("--quick", action="store_true", help="size the functions for the short lap (1 s at 5 ms)")
+    sp_ex.add_argument("--quick", action="store_true", help="size the functions for the short lap (the first 1 s at the problem's step)")
     sp_ex.add_argument("--out", required=True, metavar="DIR", help="write the export here")
     sp_ex.add_argument("--check", action="store_true", help="compile, load through casadi.external and ctypes, "
                                                             "compare every function with CasADi and the simulation "

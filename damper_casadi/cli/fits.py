@@ -245,7 +245,7 @@ def add_commands(sub) -> None:
     """Add this family's subcommands to the ``damper-casadi`` parser."""
     sp_run = sub.add_parser("run", help="the main job: the thesis's method end to end on the built-in default")
     sp_run.add_argument("--out", metavar="DIR", help="write report.json and plots here")
-    sp_run.add_argument("--quick", action="store_true", help="a short lap (1 s at 5 ms): for CI and first impressions")
+    sp_run.add_argument("--quick", action="store_true", help="a short lap (the first 1 s at the problem's step): for CI and first impressions")
     sp_run.add_argument("--lap", metavar="LAP.csv", help="drive every fit with this lap instead of the built-in one")
     sp_run.add_argument("--json", action="store_true", help="print JSON")
     sp_run.add_argument("--units", choices=["si", "us"], help="units of the printed parameters (default: SI; "
@@ -259,7 +259,7 @@ def add_commands(sub) -> None:
     sp_solve = sub.add_parser("solve", help="solve one fit problem (bundled name or a .toml path)")
     sp_solve.add_argument("problem", help="problem name (roll2_linear, full7_knee4, ...) or a problem .toml")
     sp_solve.add_argument("--lap", metavar="LAP.csv", help="drive the fit with this lap")
-    sp_solve.add_argument("--quick", action="store_true", help="a short lap (1 s at 5 ms)")
+    sp_solve.add_argument("--quick", action="store_true", help="a short lap (the first 1 s at the problem's step)")
     sp_solve.add_argument("--out", metavar="DIR", help="write <problem>.json and <problem>.png here")
     sp_solve.add_argument("--starts", type=int, metavar="N", help="multi-start: N Sobol starts inside the bounds "
                                                                   "(plus the problem's own); distinct optima")
@@ -287,7 +287,7 @@ def add_commands(sub) -> None:
                        help="two terms: load_transfer, axle_load_transfer, grip, road_holding, comfort, travel "
                             "(A is optimised, B held at each epsilon)")
     sp_pa.add_argument("--points", type=int, default=7, help="points on the front, the two ends included (default 7)")
-    sp_pa.add_argument("--quick", action="store_true", help="the short lap (1 s at 5 ms)")
+    sp_pa.add_argument("--quick", action="store_true", help="the short lap (the first 1 s at the problem's step)")
     sp_pa.add_argument("--lap", metavar="LAP.csv", help="drive the fits with this lap")
     sp_pa.add_argument("--out", metavar="DIR", help="output folder (default pareto_<problem>)")
     sp_pa.add_argument("--resume", action="store_true", help="solve only the points missing, failed or stale in DIR")

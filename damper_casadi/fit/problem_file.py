@@ -81,7 +81,6 @@ DEFAULT_TRANSCRIPTION = "single_shooting"
 DEFAULT_INTEGRATOR = "radau2"
 ROAD_KINDS = ("iso8608", "uniform", "none")
 QUICK_DURATION = 1.0
-QUICK_DT = 0.005
 
 
 def problems_dir() -> Path:
@@ -601,8 +600,8 @@ def make_lap(source: str, dt: float, lap_file: str | Path | None = None, quick: 
     from damper_casadi.inputs import Lap, default_lap
     from damper_casadi.inputs.roads import slalom_lap
 
-    if quick:
-        dt = max(dt, QUICK_DT)
+    # quick cuts the lap to its first second and keeps the problem's step (raising it would
+    # silently change the integration a step check passed at, #25)
 
     def from_file(path):
         lap = Lap.from_csv(path)

@@ -686,7 +686,12 @@ def lap_problem(spec: SearchSpec, cand: Candidate, screen_params: dict, quick: b
     for name in used:
         kind = model.kind(name)
         if name in ps.free:
-            free[name] = ps.free[name]
+            lo, hi, ini = ps.free[name]
+            if kind in spec.bounds and not cand.conventional:
+                # a strut's damper: within the search's bounds as well (a damper behind a light
+                # node is a fast mode the problem's step resolves only up to some damping)
+                lo, hi = max(lo, spec.bounds[kind][0]), min(hi, spec.bounds[kind][1])
+            free[name] = (lo, hi, ini)
         elif kind in ("damping", "inertance") or (kind == "stiffness" and _is_strut_spring(name)):
             lo, hi = spec.bounds[kind]
             free[name] = (lo, hi, None)
