@@ -679,6 +679,8 @@ def lap_problem(spec: SearchSpec, cand: Candidate, screen_params: dict, quick: b
     damper = ps.options.get("damper", "linear")
     extra = {k: v for k, v in ps.options.items() if k not in ("damper", "inerters")}
     model, _ = candidate_model(spec, cand, damper=damper, extra_options=extra)
+    terms = getattr(ps.objective, "terms", None) or ()
+    static = any(getattr(t, "static_reference", False) for t in terms)
     vals = dict(model.values)
     used = set(vals)
     free = {}
@@ -692,13 +694,16 @@ def lap_problem(spec: SearchSpec, cand: Candidate, screen_params: dict, quick: b
                 # node is a fast mode the problem's step resolves only up to some damping)
                 lo, hi = max(lo, spec.bounds[kind][0]), min(hi, spec.bounds[kind][1])
             free[name] = (lo, hi, ini)
-        elif kind in ("damping", "inertance") or (kind == "stiffness" and _is_strut_spring(name)):
+        elif kind in ("damping", "inertance") or (kind == "stiffness" and _is_strut_spring(name) and not static):
             lo, hi = spec.bounds[kind]
             free[name] = (lo, hi, None)
     fixed = {k: v for k, v in ps.fixed.items() if k in used and k not in free}
-    # anti-roll bars keep the screen's stiffness: a bar moves the static equilibrium, which
-    # terms such as grip take as fixed (they refuse it free)
-    fixed.update({k: float(v) for k, v in screen_params.items() if k in used and model.kind(k) == "torsional_stiffness"})
+    # anti-roll bars keep the screen's stiffness, and so do a strut's springs under a term
+    # measured from the static equilibrium (grip, road holding, travel refuse them free: they
+    # move it)
+    held = {k: float(v) for k, v in screen_params.items() if k in used and k not in free and
+            (model.kind(k) == "torsional_stiffness" or (model.kind(k) == "stiffness" and _is_strut_spring(k)))}
+    fixed.update(held)
     for name in used:  # a second damper's or a heave element's knee velocity: the axle damper's
         if model.kind(name) == "velocity" and name not in fixed and name not in free and _sibling(name, fixed):
             fixed[name] = fixed[_sibling(name, fixed)]
@@ -707,7 +712,9 @@ def lap_problem(spec: SearchSpec, cand: Candidate, screen_params: dict, quick: b
         if v is not None:
             start[name] = min(max(v, lo), hi)
     spec2 = dataclasses.replace(ps, free=free, fixed=fixed, name=f"{ps.name}_search")
-    return build_problem(spec2, lap_file=lap_file, quick=quick, warm=start, model=model)
+    prob = build_problem(spec2, lap_file=lap_file, quick=quick, warm=start, model=model)
+    prob.origin["held_at_screen"] = held
+    return prob
 
 
 def _screen_value(name: str, screen: dict):
@@ -747,6 +754,7 @@ def solve_lap_task(task: LapTask) -> dict:
                 "params": {k: float(v) for k, v in best.params.items()},
                 "units": {k: prob.model.unit(k) for k in best.params},
                 "bounds": {f.name: [f.lower, f.upper] for f in prob.free},
+                "held": dict(prob.origin.get("held_at_screen", {})),
                 "iterations": int(best.iterations), "error": ""}
 
     return _timed_row(task.key, {"network": task.label}, work)
@@ -867,6 +875,9 @@ def format_report(report: dict) -> str:
             vals = ", ".join(f"{k}={_fmt(v)} {r.get('units', {}).get(k, '')}".strip() +
                              (f" (at {r['at_bound'][k]} bound)" if k in r.get("at_bound", {}) else "")
                              for k, v in r.get("params", {}).items())
+            held = ", ".join(f"{k}={_fmt(v)}" for k, v in r.get("held", {}).items())
+            if held:
+                vals += f"; held at the screen's {held}"
             lines.append(f"  {r['rank']:>4}  {r['network']:<28} {r['objective_dW_N']:>11.5g} {r['gain_pct']:>8.2f}  "
                          f"{r['status']:<26} {vals or r.get('error', '')}")
     if report.get("winner"):
@@ -904,7 +915,8 @@ def write_winner(spec: SearchSpec, report: dict, folder: Path) -> dict | None:
         ps = load_problem_spec(spec.problem)
         damper = ps.options.get("damper", "linear")
         extra = {k: v for k, v in ps.options.items() if k not in ("damper", "inerters")}
-    model, opts = candidate_model(spec, cand, damper=damper, extra_options=extra, start=row["params"])
+    model, opts = candidate_model(spec, cand, damper=damper, extra_options=extra,
+                                  start={**row.get("held", {}), **row["params"]})
     name = f"{spec.name}_winner"
     base_specs = dict(src.parameters)
     new_specs = {k: v for k, v in model.specs.items() if k not in base_specs}

@@ -106,6 +106,9 @@ class Term:
     kind: ClassVar[str] = ""
     unit: ClassVar[str] = ""
     sense: ClassVar[str] = "min"
+    #: measured from the static equilibrium at the start values: only damper-law parameters
+    #: and inertances may be free (see ``_rate_only``)
+    static_reference: ClassVar[bool] = False
     weight: float = 1.0
 
     def __post_init__(self) -> None:

@@ -134,6 +134,7 @@ class Grip(Term):
     """
 
     kind: ClassVar[str] = "grip"
+    static_reference: ClassVar[bool] = True
     unit: ClassVar[str] = "g"
     sense: ClassVar[str] = "max"
     front_tyre: str = "goodyear_20x6.5-13"

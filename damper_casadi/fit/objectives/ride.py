@@ -37,6 +37,7 @@ class RoadHolding(Term):
     """
 
     kind: ClassVar[str] = "road_holding"
+    static_reference: ClassVar[bool] = True
     unit: ClassVar[str] = "N"
     tyres: tuple | None = None
 
@@ -173,6 +174,7 @@ class Travel(Term):
     a few percent of the true peak on a lap's worth of samples and is differentiable."""
 
     kind: ClassVar[str] = "travel"
+    static_reference: ClassVar[bool] = True
     unit: ClassVar[str] = "m"
     measure: str = "rms"
     springs: tuple | None = None
