@@ -144,6 +144,14 @@ class ModelSource:
                 f"{self.where}: build({_call(options)}) returned {type(top).__name__}, not a "
                 f"damper_casadi.symbolic.Topology"
             )
+        # a parameter named like a coordinate or an input would be that coordinate (one SymPy
+        # symbol): its value would silently never be used
+        taken = {c.name: "coordinate" for c in top.coordinates}
+        taken.update({i.name: "input" for i in top.inputs})
+        clash = [f"{k} (a {taken[k]})" for k in self.parameters if k in taken]
+        if clash:
+            raise ModelFileError(f"{self.where}: PARAMETERS names {', '.join(clash)} of the topology; a parameter "
+                                 f"needs a name of its own")
         return top
 
     def required(self, topology, **options) -> list[str]:
@@ -152,7 +160,22 @@ class ModelSource:
             return [s.name for s in topology.parameter_symbols]
         fn = self.required_parameters
         sig = inspect.signature(fn).parameters
-        return list(fn(**{k: v for k, v in options.items() if k in sig}))
+        try:
+            names = list(fn(**{k: v for k, v in options.items() if k in sig}))
+        except DamperCasadiError:
+            raise
+        except Exception as e:
+            raise ModelFileError(f"{self.where}: required_parameters() raised {type(e).__name__}: {_one_line(e)}") \
+                from None
+        bad = [n for n in names if not isinstance(n, str)]
+        if bad:
+            raise ModelFileError(f"{self.where}: required_parameters() returned {bad[0]!r}, not a parameter name")
+        used = {s.name for s in topology.parameter_symbols}
+        unknown = [n for n in names if n not in self.parameters and n not in used]
+        if unknown and not self.bundled:
+            raise ModelFileError(f"{self.where}: required_parameters() names {', '.join(unknown)}, which neither "
+                                 f"PARAMETERS nor the topology has; PARAMETERS: {', '.join(self.parameters)}")
+        return names
 
 
 def _call(options: Mapping) -> str:
@@ -375,6 +398,24 @@ class Model:
         self.params_ref = parameters.name  # Model.load: the set's name or file path it was loaded from
         self.source = source or ModelSource(name=name, ref=name, path=None, parameters={},
                                             build=lambda: topology)
+        self._check_knees()
+
+    def _check_knees(self) -> None:
+        """A multi-knee law's knees must rise (``v1 < v2 < ...``): out of order the law is not
+        the curve its parameters name, under exit 0."""
+        from damper_casadi.symbolic import Damper, MultiKneeLaw
+
+        vals = self.parameters.values
+        for e in self.topology.elements:
+            if isinstance(e, Damper) and isinstance(e.law, MultiKneeLaw):
+                try:
+                    v = [float(k.subs({s: vals[s.name] for s in k.free_symbols})) for k in e.law.knees]
+                except (KeyError, TypeError):
+                    continue
+                if any(not b > a for a, b in zip(v, v[1:])):
+                    names = ", ".join(f"{k} = {x:g} m/s" for k, x in zip(e.law.knees, v))
+                    raise ParameterError(f"model '{self.name}': damper '{e.name}' has its knees out of order ({names}); "
+                                         f"a multi-knee law needs v1 < v2 < ...")
 
     @classmethod
     def load(cls, model, params: str | Path = DEFAULT_PARAMS, **options) -> "Model":

@@ -352,7 +352,8 @@ def load_parameter_file(
             unconverted.discard(key)
     missing = [k for k in required if k not in values]
     if missing:
-        detail = "; ".join(f"{k} ({specs[k].description}: {specs[k].expected})" for k in missing)
+        detail = "; ".join(f"{k} ({specs[k].description}: {specs[k].expected})" if k in specs
+                           else f"{k} (not in the model's PARAMETERS, so no file can give it)" for k in missing)
         raise ParameterError(f"{path}: [{model}] is missing {len(missing)} value(s): {detail}")
     name = meta.get("name") or path.stem
     return ParameterSet(

@@ -260,3 +260,39 @@ def test_a_logged_run_imports_or_is_refused_in_one_line(tmp_path_factory, case, 
 
     log = outcome(tmp_path_factory, "log.csv", text, load)
     assert log is None or log.lap.n >= 2
+
+
+# --- struts and search files (the topology search) ------------------------------------------------
+
+strut_text = st.text(alphabet=st.sampled_from(list("cbk0123|-() x")), max_size=16)
+
+
+@BUDGET
+@given(text=st.one_of(strut_text, junk_text))
+def test_a_strut_string_parses_to_its_canonical_fixed_point_or_is_refused_in_one_line(text):
+    from damper_casadi.symbolic.networks import parse
+
+    try:
+        net = parse(text)
+    except DamperCasadiError as e:
+        one_line(e)
+        return
+    again = parse(net.text)
+    assert again.text == net.text and again.counts == net.counts and not net.problems()
+
+
+SEARCH = {"search": {"name": "s", "model": "quarter_car_strut", "params": "smith_wang_2004", "places": ["corner"]},
+          "networks": {"list": ["c", "b|c"]}, "bounds": {"inertance": ["0 kg", "100 kg"]},
+          "screen": {"measure": "comfort", "speed": "20 m/s", "starts": 0}}
+
+
+@BUDGET
+@given(data=mutated(SEARCH))
+def test_a_search_file_loads_or_is_refused_in_one_line(tmp_path_factory, data):
+    from damper_casadi.studies.topology_search import load_search
+
+    spec = outcome(tmp_path_factory, "search.toml", toml_text(data), load_search)
+    if spec is not None:
+        assert spec.candidates()[0].conventional
+        for kind, (lo, hi) in spec.bounds.items():
+            assert 0 <= lo < hi, kind

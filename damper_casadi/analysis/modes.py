@@ -68,6 +68,11 @@ class ModalResult:
     raw_units: bool = False
 
     @property
+    def unstable(self) -> list:
+        """The modes of negative stiffness (``omega_sq < 0``: they diverge, not oscillate)."""
+        return [m for m in self.modes if m.label.startswith("UNSTABLE")]
+
+    @property
     def omegas(self) -> np.ndarray:
         return np.array([m.omega for m in self.modes])
 
@@ -196,11 +201,18 @@ def modal_analysis(M, K, coordinates, raw_units: bool = False) -> ModalResult:
     except np.linalg.LinAlgError as e:
         raise AnalysisError(f"mass matrix is not positive definite: {e}") from None
     modes = []
+    scale = max(float(np.max(np.abs(w2))), 1e-300)
     for i in range(n):
         u = normalise_shape(V[:, i])
         label, energy = label_mode(u, Ms, coordinates)
         om2 = float(w2[i])
-        om = float(np.sqrt(om2)) if om2 > 0 else 0.0
+        if om2 < -1e-9 * scale:
+            # a negative stiffness: no oscillation, a divergence at rate sqrt(-omega^2), which
+            # a frequency of 0 would hide
+            label = f"UNSTABLE (negative stiffness, diverges at {np.sqrt(-om2):.4g} 1/s): {label}"
+            om = float("nan")
+        else:
+            om = float(np.sqrt(om2)) if om2 > 0 else 0.0
         modes.append(
             Mode(
                 omega_sq=om2,

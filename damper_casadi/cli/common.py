@@ -52,6 +52,8 @@ def _parse_options(pairs: list[str] | None) -> dict:
             raise DamperCasadiError(f"--option {pair!r}: expected KEY=VALUE, e.g. damper=knee or inerters=false")
         k, v = pair.split("=", 1)
         low = v.strip().lower()
+        if k.strip() in opts:
+            raise DamperCasadiError(f"--option {k.strip()} is given twice; give each option once")
         opts[k.strip()] = True if low == "true" else False if low == "false" else v.strip()
     return opts
 

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import sys
 
 from damper_casadi.errors import DamperCasadiError
 from damper_casadi.cli.common import (
@@ -123,10 +124,15 @@ def _cmd_modes(args) -> int:
             "modes": result.to_list(),
         }
         print(_json_text(out, indent=2))
-        return 0
-    print(f"Undamped modes of {model.name} with parameter set '{model.parameters.name}' "
-          f"({model.parameters.convention}):")
-    print(result.format_table())
+    else:
+        print(f"Undamped modes of {model.name} with parameter set '{model.parameters.name}' "
+              f"({model.parameters.convention}):")
+        print(result.format_table())
+    if result.unstable:
+        print(f"damper-casadi: error: model '{model.name}' is statically unstable: {len(result.unstable)} mode(s) of "
+              f"negative stiffness ({'; '.join(m.label for m in result.unstable)}); check the stiffnesses",
+              file=sys.stderr)
+        return 1
     return 0
 
 

@@ -572,6 +572,7 @@ def export_c(model, out: str | Path, params=None, problem=None, lap_file=None, o
             rep["reference"] = reference_check(model, lap, roads, vals, x0, X_all, inputs, integrator)
             (tmp / "check.json").write_text(json.dumps(rep, indent=2) + "\n")
             summary["check"] = rep
+        _remove_stale_export(out, {f.name for f in tmp.iterdir()})
         place_staged(tmp, out, "export", CodegenError)
         if tmp.exists():
             tmp.rmdir()
@@ -625,3 +626,23 @@ def _example_final_state(stdout: str) -> np.ndarray | None:
                 return None
     return np.array(vals) if vals else None
 
+
+
+def _remove_stale_export(out: Path, writing: set) -> None:
+    """An earlier export's files in ``out`` that this one does not write (another model's
+    sources, library and check report would otherwise stay beside the new manifest)."""
+    man = out / "manifest.json"
+    if not man.is_file():
+        return
+    try:
+        old = json.loads(man.read_text())
+    except (OSError, ValueError):
+        return
+    if not isinstance(old, dict) or not str(old.get("generator", "")).startswith("damper_casadi"):
+        return  # not ours: leave the folder alone (place_staged still replaces what we write)
+    names = {old.get("library"), old.get("header"), *(old.get("sources") or [])}
+    ex = old.get("example") or {}
+    names |= {ex.get("source"), ex.get("inputs"), ex.get("binary"), "Makefile", "check_report.json", "check.json"}
+    for n in names:
+        if isinstance(n, str) and n and "/" not in n and n not in writing and (out / n).is_file():
+            (out / n).unlink()

@@ -199,6 +199,10 @@ class FitProblem:
                     f"[{f.lower:g}, {f.upper:g}]"
                 )
         if self.c2_le_c1:
+            if not self.ordered_pairs():
+                raise DamperCasadiError(
+                    f"problem '{self.name}': c2_le_c1 = true, but no damper law of model '{self.model.name}' has an "
+                    f"ordered pair of slopes with a free side (a knee law's c2 <= c1); remove it, or free such a slope")
             for lo, hi in self.ordered_pairs():
                 if lo in names and hi not in names and self.value(hi) < self.free[names.index(lo)].lower:
                     raise DamperCasadiError(
@@ -220,6 +224,12 @@ class FitProblem:
 
         if self.damper_constraints is not None and not isinstance(self.damper_constraints, DamperConstraints):
             raise DamperCasadiError(f"problem '{self.name}': damper_constraints must be a DamperConstraints")
+        if self.damper_constraints is not None and self.damper_constraints.active:
+            from damper_casadi.symbolic import Damper
+
+            if not any(isinstance(e, Damper) for e in self.model.topology.elements):
+                raise DamperCasadiError(f"problem '{self.name}': damper constraints are set, but model "
+                                        f"'{self.model.name}' has no damper to constrain; remove them")
         if self.initial_state not in INITIAL_STATES:
             raise DamperCasadiError(f"problem '{self.name}': initial_state = {self.initial_state!r}; allowed: "
                                     f"{', '.join(INITIAL_STATES)}")

@@ -94,9 +94,12 @@ class Transcription:
         self.free_idx = [names.index(n) for n in self.free_names]
         self.p_base = dyn.parameter_vector(problem.base_values())
         start = np.array([problem.start_value(f) for f in problem.free])
-        self.scale = np.where(np.abs(start) > 0, np.abs(start),
-                              np.array([max(abs(f.upper) if math.isfinite(f.upper) else 1.0, 1.0) * 0.1
-                                        for f in problem.free]))
+        fallback = np.array([max(abs(f.upper) if math.isfinite(f.upper) else 1.0, 1.0) * 0.1 for f in problem.free])
+        # a start far below its bounds' size (1e-30) would scale its variable so that no step
+        # Ipopt takes moves it: the scale is at least 1e-6 of the bounds' size
+        floor = np.array([1e-6 * max(abs(f.lower) if math.isfinite(f.lower) else 0.0,
+                                     abs(f.upper) if math.isfinite(f.upper) else 0.0, 1e-300) for f in problem.free])
+        self.scale = np.where(np.abs(start) > 0, np.maximum(np.abs(start), floor), fallback)
         self.z0 = start / self.scale
         self.lbz = np.array([f.lower for f in problem.free]) / self.scale
         self.ubz = np.array([f.upper for f in problem.free]) / self.scale

@@ -231,11 +231,30 @@ def load_search(ref, networks: str | None = None, measure: str | None = None, se
     for k in ("name", "model"):
         if not isinstance(s.get(k), str) or not s.get(k):
             raise SearchError(f"{path}: [search] {k} must be a non-empty string")
+    from damper_casadi.fit.problem_file import _problem_name
+
+    try:
+        _problem_name(path, {"name": s["name"]})  # it names files: the same rule as a problem's
+    except DamperCasadiError:
+        raise SearchError(f"search file '{path}': [search] name = {s['name']!r}: allowed are letters, digits, "
+                          f"spaces, '_', '-' and '.', starting with a letter (it names the output files), no "
+                          f"'..'") from None
     model_ref = s["model"]
     src = resolve_model(model_ref, relative_to=path.parent)
     opts = s.get("options", {})
     if not isinstance(opts, dict):
         raise SearchError(f"{path}: [search] options must be a table")
+    set_by_search = sorted(set(opts) & {"strut", "strut_front", "strut_rear", "heave_front", "heave_rear",
+                                        "anti_roll_bars", "damper", "inerters"})
+    if set_by_search:
+        raise SearchError(f"{path}: [search] options {', '.join(set_by_search)}: the search sets them itself "
+                          f"(the struts from [networks] and places, the damper law from the lap problem)")
+    src.check_options(opts)
+    params = s.get("params", "unm_fsae_2007")
+    if not isinstance(params, str) or not params:
+        raise SearchError(f"{path}: [search] params = {params!r}: a bundled parameter set's name or a file's path")
+    if not isinstance(s.get("description", ""), str):
+        raise SearchError(f"{path}: [search] description must be a string")
     places = s.get("places", ["corner"])
     allowed_places = tuple(PLACES) + ARB_PLACES
     if not (isinstance(places, list) and places and all(isinstance(p, str) for p in places)):
@@ -279,12 +298,17 @@ def load_search(ref, networks: str | None = None, measure: str | None = None, se
         uniq.insert(0, parse("c"))
 
     sc = data.get("screen", {})
+    lap = data.get("lap", {})
+    bt = data.get("bounds", {})
+    for tname, t in (("screen", sc), ("lap", lap), ("bounds", bt)):
+        if not isinstance(t, dict):
+            raise SearchError(f"{path}: [{tname}] must be a table")
     bad = sorted(set(sc) - {"measure", "class", "speed", "starts"})
     if bad:
         raise SearchError(f"{path}: [screen] has unknown key(s) {', '.join(bad)}; allowed: class, measure, "
                           f"speed, starts")
     meas = measure or sc.get("measure", "comfort")
-    if meas not in MEASURES:
+    if not isinstance(meas, str) or meas not in MEASURES:
         raise SearchError(f"{path}: measure {meas!r}; allowed: {', '.join(MEASURES)}")
     speed = parse_quantity_si(path, "screen.speed", sc.get("speed", "20 m/s"), "velocity")
     if not speed > 0:
@@ -293,7 +317,9 @@ def load_search(ref, networks: str | None = None, measure: str | None = None, se
     if not isinstance(starts, int) or isinstance(starts, bool) or starts < 0:
         raise SearchError(f"{path}: [screen] starts = {starts!r}: a whole number >= 0 (Sobol starts beside the middle "
                           f"of the bounds)")
-    road_class = str(sc.get("class", "B"))
+    road_class = sc.get("class", "B")
+    if not isinstance(road_class, str):
+        raise SearchError(f"{path}: [screen] class = {road_class!r}: an ISO 8608 class letter such as \"B\"")
     from damper_casadi.inputs.roads import class_gd_n0
 
     try:
@@ -301,11 +327,12 @@ def load_search(ref, networks: str | None = None, measure: str | None = None, se
     except DamperCasadiError as e:
         raise SearchError(f"{path}: [screen] class: {e}") from None
 
-    lap = data.get("lap", {})
     bad = sorted(set(lap) - {"problem", "short_list", "starts"})
     if bad:
         raise SearchError(f"{path}: [lap] has unknown key(s) {', '.join(bad)}; allowed: problem, short_list, starts")
     problem = lap.get("problem")
+    if problem is not None and (not isinstance(problem, str) or not problem):
+        raise SearchError(f"{path}: [lap] problem = {problem!r}: a bundled problem's name or a problem file's path")
     if problem is not None:
         from damper_casadi.catalog import is_model_file  # noqa: F401  (a path or a bundled name)
         from damper_casadi.fit.problem_file import problem_names
@@ -325,13 +352,15 @@ def load_search(ref, networks: str | None = None, measure: str | None = None, se
 
     fixed = {}
     ft = data.get("fixed", {})
+    if not isinstance(ft, dict):
+        raise SearchError(f"{path}: [fixed] must be a table of NAME = \"value unit\"")
     specs = dict(src.parameters)
     for k, raw in {**ft, **(sets or {})}.items():
         if k not in specs:
             raise SearchError(f"{path}: parameter {k!r} is not one of {src.where}'s: {', '.join(specs)}")
         fixed[k] = parse_quantity_si(path, f"fixed.{k}", raw, specs[k].kind)
     return SearchSpec(path=path, name=s["name"], description=str(s.get("description", "")), model=src.ref,
-                      params=str(s.get("params", "unm_fsae_2007")), options=dict(opts), fixed=fixed,
+                      params=params, options=dict(opts), fixed=fixed,
                       places=tuple(places), networks=tuple(uniq), bounds=_bounds(path, data.get("bounds", {})),
                       node_mass=node_mass, measure=meas, road_class=road_class, speed=speed, starts=starts,
                       problem=problem, short_list=short, lap_starts=lap_starts, overrides=dict(sets or {}))

@@ -1,0 +1,165 @@
+"""#25's remaining reproducers: each gives a one-line error or the right number, never a wrong
+number under exit 0 nor a traceback."""
+
+import json
+import textwrap
+
+import numpy as np
+import pytest
+
+from damper_casadi import DamperCasadiError
+from damper_casadi.catalog import Model
+from damper_casadi.cli import main
+from damper_casadi.symbolic import Body, Coordinate, Damper, Gravity, Input, LinearDamperLaw, Spring, Topology, Tyre, symbols
+
+
+def _quarter(name="q"):
+    ms, mu, k, kt, c, g = symbols("ms mu k kt c g")
+    zs, zu = Coordinate("zs", role="heave"), Coordinate("zu", role="wheel")
+    road = Input("y", "m", "road height under the tyre")
+    return Topology(name, coordinates=(zs, zu), inputs=(road,),
+                    bodies=(Body("sprung", ms, zs), Body("unsprung", mu, zu)),
+                    elements=(Spring("spring", zs, zu, k), Damper("damper", zs, zu, LinearDamperLaw(c)),
+                              Tyre("tyre", zu, road.symbol, kt)), gravity=Gravity(g))
+
+
+VALUES = {"ms": 250.0, "mu": 35.0, "k": 40e3, "kt": 150e3, "c": 2000.0, "g": 9.80665}
+
+
+def test_a_negative_stiffness_is_an_unstable_mode_not_a_zero_frequency():
+    m = Model.from_topology(_quarter(), {**VALUES, "k": -2e5})
+    res = m.modes()
+    assert len(res.unstable) == 1
+    bad = res.unstable[0]
+    assert np.isnan(bad.omega) and bad.omega_sq < 0 and "diverges" in bad.label
+    assert "nan" in res.format_table()
+
+
+def test_modes_of_a_statically_unstable_model_file_exit_1(tmp_path, capsys):
+    f = tmp_path / "neg.py"
+    f.write_text(textwrap.dedent('''
+        from damper_casadi.params import ParamSpec
+        from damper_casadi.symbolic import Body, Coordinate, Gravity, Spring, Topology, symbols
+        NAME = "neg"
+        PARAMETERS = {"m": ParamSpec("m", "mass", "mass"), "k": ParamSpec("k", "stiffness", "spring", "any"),
+                      "g": ParamSpec("g", "acceleration", "g")}
+        def build():
+            m, k, g = symbols("m k g")
+            z = Coordinate("z", role="heave")
+            return Topology(NAME, coordinates=(z,), bodies=(Body("b", m, z),),
+                            elements=(Spring("s", z, 0, k),), gravity=Gravity(g))
+    '''))
+    p = tmp_path / "neg.toml"
+    p.write_text('[set]\nname = "neg"\n[neg]\nm = "10 kg"\nk = "-1 kN/m"\ng = "9.81 m/s^2"\n')
+    code = main(["modes", str(f), "--params", str(p)])
+    err = capsys.readouterr().err
+    assert code == 1 and "statically unstable" in err and "negative stiffness" in err
+
+
+def _model_file(tmp_path, body: str, name="bad.py", extra: str = ""):
+    f = tmp_path / name
+    f.write_text(textwrap.dedent(body) + extra)
+    return f
+
+
+HEADER = '''
+    from damper_casadi.params import ParamSpec
+    from damper_casadi.symbolic import Body, Coordinate, Gravity, Spring, Topology, symbols
+    NAME = "bad"
+    PARAMETERS = {"m": ParamSpec("m", "mass", "mass"), "k": ParamSpec("k", "stiffness", "spring"),
+                  "g": ParamSpec("g", "acceleration", "g")}
+    def build():
+        m, k, g = symbols("m k g")
+        z = Coordinate("z", role="heave")
+        return Topology(NAME, coordinates=(z,), bodies=(Body("b", m, z),),
+                        elements=(Spring("s", z, 0, k),), gravity=Gravity(g))
+'''
+
+
+def test_required_parameters_naming_an_unknown_parameter_is_one_line(tmp_path, capsys):
+    f = _model_file(tmp_path, HEADER, extra="\ndef required_parameters():\n    return ['m', 'k', 'g', 'zeta']\n")
+    p = tmp_path / "p.toml"
+    p.write_text('[set]\nname = "p"\n[bad]\nm = "10 kg"\nk = "1 kN/m"\ng = "9.81 m/s^2"\n')
+    assert main(["modes", str(f), "--params", str(p)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "required_parameters() names zeta" in err and len(err.splitlines()) == 1
+
+
+def test_a_parameter_named_like_a_coordinate_is_refused(tmp_path, capsys):
+    body = HEADER.replace('"g": ParamSpec("g", "acceleration", "g")}',
+                          '"g": ParamSpec("g", "acceleration", "g"), "z": ParamSpec("z", "length", "offset")}')
+    f = _model_file(tmp_path, body)
+    p = tmp_path / "p.toml"
+    p.write_text('[set]\nname = "p"\n[bad]\nm = "10 kg"\nk = "1 kN/m"\ng = "9.81 m/s^2"\nz = "1 m"\n')
+    assert main(["modes", str(f), "--params", str(p)]) == 2
+    err = capsys.readouterr().err
+    assert "PARAMETERS names z (a coordinate)" in err
+
+
+def test_option_given_twice_is_refused(capsys):
+    assert main(["modes", "quarter_car_2dof", "--option", "damper=knee", "--option", "damper=linear"]) == 2
+    assert "--option damper is given twice" in capsys.readouterr().err
+
+
+def test_multi_knee_knees_out_of_order_are_refused(tmp_path):
+    from damper_casadi.errors import ParameterError
+
+    p = tmp_path / "p.toml"
+    p.write_text('[set]\nname = "p"\nbase = "unm_fsae_2007"\n[quarter_car_2dof]\nvk_1 = "0.2 m/s"\nvk_2 = "0.05 m/s"\n')
+    with pytest.raises(ParameterError, match="knees out of order"):
+        Model.load("quarter_car_2dof", params=p, damper="multi_knee")
+
+
+def _fit(tmp_path, extra: str, options='{ damper = "linear", inerters = false }', free='cf = { lower = "100 N*s/m", '
+         'upper = "3000 N*s/m" }'):
+    f = tmp_path / "prob.toml"
+    f.write_text(f'[problem]\nname = "p"\nmodel = "full_car_7dof"\noptions = {options}\n[lap]\nsource = "quick"\n'
+                 f'dt = "0.005 s"\n[road]\nkind = "none"\n[free]\n{free}\n{extra}')
+    return f
+
+
+def test_c2_le_c1_on_a_linear_damper_is_refused(tmp_path):
+    from damper_casadi.fit.problem_file import load_problem
+
+    f = _fit(tmp_path, "[constraints]\nc2_le_c1 = true\n")
+    with pytest.raises(DamperCasadiError, match="c2_le_c1 = true, but no damper law"):
+        load_problem(f)
+
+
+def test_a_start_of_1e_30_moves():
+    """Variables are scaled by their start; a start of 1e-30 would never move (its scale is
+    at least 1e-6 of the bounds' size now)."""
+    import dataclasses
+
+    from damper_casadi.fit.problem_file import build_problem, load_problem_spec
+
+    spec = load_problem_spec("half4_linear")
+    prob = build_problem(spec, quick=True)
+    f0 = prob.free[0]
+    free = (dataclasses.replace(f0, lower=0.0, initial=1e-30),) + tuple(prob.free[1:])
+    prob = dataclasses.replace(prob, free=free)
+    tr = prob.transcribe()
+    assert tr.scale[0] >= 1e-6 * f0.upper
+    res = prob.solve()
+    assert res.params[f0.name] > 1.0, res.params
+
+
+def test_quick_keeps_the_problems_step(tmp_path):
+    from damper_casadi.fit.problem_file import make_lap
+
+    assert make_lap("default", 0.0025, quick=True).dt == pytest.approx(0.0025)
+    assert make_lap("default", 0.005, quick=True).duration <= 1.0 + 1e-9
+
+
+def test_a_re_export_into_another_models_folder_leaves_none_of_its_files(tmp_path):
+    from damper_casadi.codegen.export import export_c
+
+    out = tmp_path / "c"
+    a = Model.from_topology(_quarter("car_a"), VALUES)
+    b = Model.from_topology(_quarter("car_b"), VALUES)
+    export_c(a, out, quick=True)
+    assert (out / "libdamper_car_a.so").exists()
+    export_c(b, out, quick=True)
+    names = {p.name for p in out.iterdir()}
+    assert not any("car_a" in n for n in names), names
+    assert json.loads((out / "manifest.json").read_text())["model"] == "car_b"
