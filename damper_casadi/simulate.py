@@ -49,6 +49,12 @@ class Trajectory:
     stage_residual: float = 0.0
     stage_residual_t: float = float("nan")
 
+    def __repr__(self) -> str:
+        t = np.asarray(self.t)
+        span = f"{t[0]:g}..{t[-1]:g} s" if t.size else "empty"
+        return (f"Trajectory({len(t)} samples, {span}, {self.method}, states={list(self.state_names)}, "
+                f"{len(self.output_names)} outputs)")
+
     def state(self, name: str) -> np.ndarray:
         return self.x[:, self.state_names.index(name)]
 

@@ -163,6 +163,11 @@ class FitProblem:
     origin: dict = field(default_factory=dict)
     _cache: dict = field(default_factory=dict, init=False, compare=False, repr=False)
 
+    def __repr__(self) -> str:
+        free = ", ".join(f"{f.name} in [{f.lower:g}, {f.upper:g}]" for f in self.free)
+        return (f"FitProblem({self.name!r}, model={self.model.name!r}, free=[{free}], lap={self.lap!r}, "
+                f"integrator={self.integrator!r}, transcription={self.transcription!r})")
+
     def __post_init__(self) -> None:
         from damper_casadi.inputs.inputmap import resolve_sources
         from damper_casadi.fit.objectives import Objective, SumOfSquares, Term

@@ -120,6 +120,25 @@ class FitResult:
     #: inactive bound's is Ipopt's barrier remainder, ~1e-9) is the optimum pressing on it
     PUSH_TOL = 1e-6
 
+    def __repr__(self) -> str:
+        """One line: status, objective, values (the trajectories stay out of it)."""
+        vals = ", ".join(f"{k}={v:.6g}" for k, v in self.params.items())
+        return (f"FitResult(problem={self.problem!r}, status={self.status!r}, {self.objective_output}="
+                f"{self.objective_dW_N:.6g} {self.objective_unit}, iterations={self.iterations}, params={{{vals}}})")
+
+    def _repr_html_(self) -> str:
+        """A table in Jupyter: each free parameter with its unit, start, optimum and bounds."""
+        import html
+
+        rows = "".join(
+            f"<tr><td>{html.escape(k)}</td><td>{self.initial_params.get(k, float('nan')):.6g}</td><td>{v:.6g}</td>"
+            f"<td>{html.escape(str(self.bounds.get(k, '')))}</td></tr>" for k, v in self.params.items())
+        head = (f"<p><b>{html.escape(self.problem)}</b>: {html.escape(self.status)}, {html.escape(self.objective_output)}"
+                f" = {self.objective_dW_N:.6g} {html.escape(self.objective_unit)} (start {self.initial_objective_dW_N:.6g}),"
+                f" {self.iterations} iterations, {self.wall_s:.1f} s</p>")
+        return head + ("<table><tr><th>parameter [SI]</th><th>start</th><th>optimum</th><th>bounds</th></tr>"
+                       f"{rows}</table>")
+
     @property
     def failure_reason(self) -> str:
         """Why the fit is not a result ("" when it is): Ipopt's status, or what the check of the

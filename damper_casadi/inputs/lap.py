@@ -97,6 +97,10 @@ class Lap:
     lap_time: float | None = None
     meta: dict = field(default_factory=dict)
 
+    def __repr__(self) -> str:
+        return (f"Lap({self.name!r}, {self.n} samples at {self.dt * 1000:.4g} ms, {self.duration:.4g} s"
+                + (f", source {self.source!r}" if self.source else "") + ")")
+
     def __post_init__(self) -> None:
         for f in ("t", "ay", "ax", "az", "speed", "distance", "curvature", "x", "y"):
             object.__setattr__(self, f, _frozen(getattr(self, f)))
