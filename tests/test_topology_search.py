@@ -196,6 +196,14 @@ def test_search_command_screens_fits_ranks_and_writes_the_winner(capsys, tmp_pat
     assert out["winner"]["network"] == "(c|k1)-b"
     for f in out["files"]:
         assert (tmp_path / f).exists() or __import__("pathlib").Path(f).exists()
+    # a resumed search reuses every lap fit (same definition, same files)
+    assert main(["search", "smith_wang_quarter", "--quick", "--serial", "--out", str(tmp_path), "--json",
+                 "--networks", "c,c|b,(c|k1)-b", "--resume"]) == 0
+    captured = capsys.readouterr()
+    again = json.loads(captured.out)
+    assert "resuming: 3 of 3 lap fits" in captured.err
+    assert [c["lap"]["objective_dW_N"] for c in again["candidates"]] == \
+        [c["lap"]["objective_dW_N"] for c in out["candidates"]]
     # the winner's model file is a model like any other
     winner = out["winner"]
     assert main(["modes", winner["model_file"], "--params", winner["params_file"], "--json"]) == 0
@@ -236,3 +244,12 @@ def test_screen_only_with_a_set_value_changes_the_optimum(capsys, tmp_path):
     c = out["candidates"][0]
     assert c["params"]["c"] == pytest.approx(80e3 * np.sqrt(285 / 150e3), rel=1e-6)
     assert "lap" not in c
+
+
+def test_search_exports_the_winner_as_c_on_request(capsys, tmp_path):
+    assert main(["search", "smith_wang_quarter", "--screen-only", "--networks", "c,(c|k1)-b", "--export-c",
+                 "--out", str(tmp_path)]) == 0
+    man = json.loads((tmp_path / "winner_c" / "manifest.json").read_text())
+    assert man["model"] == "smith_wang_quarter_winner"
+    assert (tmp_path / "winner_c" / "libdamper_smith_wang_quarter_winner.so").exists()
+    assert "winner_c" in capsys.readouterr().out

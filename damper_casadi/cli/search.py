@@ -23,6 +23,8 @@ def add_commands(sub) -> None:
     sp.add_argument("--lap", metavar="LAP.csv", help="drive the lap fits with this lap")
     sp.add_argument("--out", metavar="DIR", help="output folder (default search_<name>)")
     sp.add_argument("--resume", action="store_true", help="reuse the lap fits already finished in DIR")
+    sp.add_argument("--export-c", action="store_true",
+                    help="also export the winner as C (DIR/winner_c, as export-c does for any model file)")
     _backend_arguments(sp)
     sp.add_argument("--json", action="store_true", help="print JSON")
     sp.set_defaults(func=_cmd_search)
@@ -41,6 +43,16 @@ def _cmd_search(args) -> int:
                         lap_file=args.lap, resume=args.resume, progress=_say, search_ref=str(spec.path))
     explain(spec, report)
     files = write_outputs(spec, report, out)
+    if args.export_c and report.get("winner"):
+        from damper_casadi.catalog import Model
+        from damper_casadi.codegen.export import export_c
+
+        w = report["winner"]
+        _say(f"exporting the winner ({w['network']}) as C into {out / 'winner_c'}")
+        summary = export_c(Model.load(w["model_file"], params=w["params_file"]), out / "winner_c",
+                           quick=args.quick, progress=_say)
+        report["winner"]["export"] = summary["out"]
+        files.append("winner_c")
     if args.json:
         cands = []
         lap = {r["network"]: r for r in (report["lap"] or {}).get("rows", [])}

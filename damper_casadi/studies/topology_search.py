@@ -784,6 +784,7 @@ def solve_lap_task(task: LapTask) -> dict:
                 "units": {k: prob.model.unit(k) for k in best.params},
                 "bounds": {f.name: [f.lower, f.upper] for f in prob.free},
                 "held": dict(prob.origin.get("held_at_screen", {})),
+                "at_bound": dict(best.on_bounds),
                 "iterations": int(best.iterations), "error": ""}
 
     return _timed_row(task.key, {"network": task.label}, work)
@@ -844,12 +845,7 @@ def run_search(spec: SearchSpec, out_dir=None, backend: str = "processes", worke
         ok = r.get("success") and base.get("success")
         r["gain_pct"] = (100 * sense * (base["objective_dW_N"] - r["objective_dW_N"]) / abs(base["objective_dW_N"])
                          if ok else float("nan"))
-        r["at_bound"] = {k: ("lower" if abs(v - r["bounds"][k][0]) <= 1e-6 * (r["bounds"][k][1] - r["bounds"][k][0])
-                             else "upper") for k, v in r.get("params", {}).items()
-                         if k in r.get("bounds", {}) and min(abs(v - r["bounds"][k][0]), abs(v - r["bounds"][k][1]))
-                         <= 1e-6 * (r["bounds"][k][1] - r["bounds"][k][0])}
-    ranked = sorted(lap_rows, key=lambda r: (not r.get("success"), -sense * (-r["objective_dW_N"])
-                                             if r.get("success") else 0))
+        r.setdefault("at_bound", {})  # the result's own on_bounds (within 0.1 % of a bound)
     ranked = sorted(lap_rows, key=lambda r: (not r.get("success"),
                                              sense * r["objective_dW_N"] if r.get("success") else 0.0))
     for i, r in enumerate(ranked, 1):
@@ -895,6 +891,9 @@ def format_report(report: dict) -> str:
                          if k in r.get("at_bound", {}) else "") for k, v in r["params"].items())
         lines.append(f"  {r['screen_rank']:>4}  {r['network']:<28} {r['value']:>11.5g} {r['gain_pct']:>8.2f}  "
                      f"{r['status'][:14]:<14} {vals}")
+        if r.get("modes") and (r["screen_rank"] <= 3 or r["conventional"]):
+            lines.append(f"  {'':>4}  {'':<28} modes: " + ", ".join(f"{m['label']} {m['f_hz']:.3g} Hz"
+                                                                   for m in r["modes"]))
     lap = report.get("lap")
     if lap:
         lines.append(f"lap fits ({'quick lap of ' if lap['quick'] else ''}problem {Path(str(lap['problem'])).stem}): "
