@@ -29,6 +29,7 @@ in Python.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import hashlib
 import importlib
@@ -132,7 +133,10 @@ class ModelSource:
             top = self.build(**options)
         else:
             try:
-                top = self.build(**options)
+                with contextlib.redirect_stdout(sys.stderr):  # a print() must not break --json
+                    top = self.build(**options)
+            except SystemExit as e:
+                raise ModelFileError(f"{self.where}: build({_call(options)}) called sys.exit({e.code!r})") from None
             except DamperCasadiError as e:
                 raise ModelFileError(f"{self.where}: build({_call(options)}) failed: {e}") from None
             except Exception as e:  # a user's code: report what it raised, in one line
@@ -248,7 +252,12 @@ def _load_model_file(path: str, mtime_ns: int, size: int) -> ModelSource:
     mod = importlib.util.module_from_spec(spec)
     sys.modules[modname] = mod  # dataclasses and pickling look modules up by name
     try:
-        spec.loader.exec_module(mod)
+        with contextlib.redirect_stdout(sys.stderr):  # a print() in the file must not break --json
+            spec.loader.exec_module(mod)
+    except SystemExit as e:
+        sys.modules.pop(modname, None)
+        raise ModelFileError(f"{where} called sys.exit({e.code!r}) while loading; a model file defines NAME, "
+                             f"PARAMETERS and build()") from None
     except SyntaxError as e:
         sys.modules.pop(modname, None)
         raise ModelFileError(f"{where} has a syntax error at line {e.lineno}: {e.msg}") from None
@@ -262,8 +271,12 @@ def _load_model_file(path: str, mtime_ns: int, size: int) -> ModelSource:
             f"PARAMETERS (a dict of ParamSpec) and build(**options) -> Topology"
         )
     name = mod.NAME
-    if not (isinstance(name, str) and name.isidentifier() and not keyword.iskeyword(name)):
-        raise ModelFileError(f"{where}: NAME = {name!r} must be a Python identifier (letters, digits, _)")
+    if not (isinstance(name, str) and name.isidentifier() and not keyword.iskeyword(name) and name.isascii()
+            and name[0].isalpha()):
+        raise ModelFileError(f"{where}: NAME = {name!r} must be an ASCII identifier starting with a letter (letters, "
+                             f"digits, _): it names the model's table in parameter files and the generated C")
+    if name == "set":
+        raise ModelFileError(f"{where}: NAME = 'set' is the parameter files' own [set] table; choose another")
     if name in model_names():
         raise ModelFileError(f"{where}: NAME = {name!r} is a bundled model's name; choose another")
     params = mod.PARAMETERS

@@ -93,6 +93,31 @@ def test_a_corrupt_library_in_the_build_cache_is_rebuilt(tmp_path, monkeypatch):
 
 
 @needs_cc
+def test_a_truncated_library_or_source_in_the_build_cache_is_never_loaded(tmp_path, monkeypatch):
+    """A library cut short would crash the process that dlopens it (a bus error, no message):
+    its size and SHA-256 are checked against the build's record first, and the source too (an
+    export copies it)."""
+    import casadi as ca
+
+    from damper_casadi.compiled.build import build_library
+
+    monkeypatch.setenv("DAMPER_CASADI_CACHE", str(tmp_path / "cache"))
+    x = ca.SX.sym("x")
+    f = ca.Function("cube", [x], [x * x * x])
+    lib, hit = build_library([f], "dc_cube")
+    assert not hit and lib.with_suffix(".sha256").exists()
+    assert build_library([f], "dc_cube") == (lib, True)
+    data = lib.read_bytes()
+    lib.write_bytes(data[: len(data) // 2])  # truncated in place: dlopen might still map it
+    again, hit = build_library([f], "dc_cube")
+    assert not hit and again.stat().st_size == len(data)
+    src = lib.with_suffix(".c")
+    src.write_text(src.read_text()[:100])
+    assert build_library([f], "dc_cube")[1] is False
+    assert ca.external("cube", str(lib))(2.0) == 8.0
+
+
+@needs_cc
 def test_an_export_into_a_folder_with_an_obstacle_changes_nothing(capsys, tmp_path):
     out = tmp_path / "exp"
     out.mkdir()

@@ -163,3 +163,32 @@ def test_a_re_export_into_another_models_folder_leaves_none_of_its_files(tmp_pat
     names = {p.name for p in out.iterdir()}
     assert not any("car_a" in n for n in names), names
     assert json.loads((out / "manifest.json").read_text())["model"] == "car_b"
+
+
+@pytest.mark.parametrize("name, why", [("_x", "ASCII identifier starting with a letter"),
+                                       ("\u00f1ame", "ASCII identifier"), ("set", "[set] table")])
+def test_model_names_that_would_break_files_or_c_are_refused(tmp_path, capsys, name, why):
+    f = _model_file(tmp_path, HEADER.replace('NAME = "bad"', f'NAME = {name!r}'), name="m.py")
+    assert main(["models", str(f)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert why in err and len(err.splitlines()) == 1
+
+
+def test_an_element_name_with_a_hyphen_is_refused_by_name(tmp_path, capsys):
+    f = _model_file(tmp_path, HEADER.replace('Spring("s", z, 0, k)', 'Spring("my-spring", z, 0, k)'))
+    p = tmp_path / "p.toml"
+    p.write_text('[set]\nname = "p"\n[bad]\nm = "10 kg"\nk = "1 kN/m"\ng = "9.81 m/s^2"\n')
+    assert main(["modes", str(f), "--params", str(p)]) == 2
+    assert "element name 'my-spring' is not allowed" in capsys.readouterr().err
+
+
+def test_a_print_in_a_model_file_does_not_break_json_and_sys_exit_is_an_error(tmp_path, capsys):
+    f = _model_file(tmp_path, HEADER, extra="\nprint('hello from the model file')\n")
+    p = tmp_path / "p.toml"
+    p.write_text('[set]\nname = "p"\n[bad]\nm = "10 kg"\nk = "1 kN/m"\ng = "9.81 m/s^2"\n')
+    assert main(["modes", str(f), "--params", str(p), "--json"]) == 0
+    cap = capsys.readouterr()
+    assert json.loads(cap.out)["model"] == "bad" and "hello" in cap.err
+    g = _model_file(tmp_path, HEADER, name="exits.py", extra="\nimport sys\nsys.exit(3)\n")
+    assert main(["modes", str(g), "--params", str(p)]) == 2
+    assert "called sys.exit(3)" in capsys.readouterr().err

@@ -149,7 +149,7 @@ def build_library(functions: list[ca.Function], name: str, extra: tuple = (),
     key = library_key(functions, name, extra, extra_sources)
     d = cache_dir()
     lib = d / f"{name}_{key}.so"
-    if lib.exists() and lib.with_suffix(".c").exists() and lib.with_suffix(".h").exists():
+    if lib.exists() and lib.with_suffix(".c").exists() and lib.with_suffix(".h").exists() and _intact(lib):
         return lib, True
     with tempfile.TemporaryDirectory(prefix=f".{name}_", dir=d) as tmp:
         c_path, h_path = generate_sources(functions, name, tmp)
@@ -159,10 +159,32 @@ def build_library(functions: list[ca.Function], name: str, extra: tuple = (),
             others[-1].write_text(text)
         out = Path(tmp) / "lib.so"
         compile_files([c_path, *others], out, extra=extra)
+        record = _digests(out, c_path, h_path)
         os.replace(c_path, lib.with_suffix(".c"))
         os.replace(h_path, lib.with_suffix(".h"))
         os.replace(out, lib)
+        tmp_record = Path(tmp) / "record"
+        tmp_record.write_text(record)
+        os.replace(tmp_record, lib.with_suffix(".sha256"))
     return lib, False
+
+
+def _digests(lib: Path, c: Path, h: Path) -> str:
+    import hashlib
+
+    return " ".join(f"{p.stat().st_size}:{hashlib.sha256(p.read_bytes()).hexdigest()}" for p in (lib, c, h))
+
+
+def _intact(lib: Path) -> bool:
+    """A cached library and its sources are what was built: sizes and SHA-256 as recorded
+    (a truncated library would crash the process that loads it -- a bus error, no message --
+    and a corrupt source would be copied into an export). No record: built before the
+    records, rebuilt once."""
+    rec = lib.with_suffix(".sha256")
+    try:
+        return rec.read_text() == _digests(lib, lib.with_suffix(".c"), lib.with_suffix(".h"))
+    except OSError:
+        return False
 
 
 def open_library(functions: list[ca.Function], name: str, opener, extra: tuple = (),
@@ -176,7 +198,7 @@ def open_library(functions: list[ca.Function], name: str, opener, extra: tuple =
     except (OSError, RuntimeError) as e:
         if not cached:
             raise CodegenError(f"the library '{lib}' just built cannot be loaded: {e}") from None
-    for path in (lib, lib.with_suffix(".c"), lib.with_suffix(".h")):
+    for path in (lib, lib.with_suffix(".c"), lib.with_suffix(".h"), lib.with_suffix(".sha256")):
         try:
             path.unlink()
         except OSError:

@@ -267,6 +267,14 @@ class Topology:
         sym_names = [c.name for c in coords] + [i.name for i in self.inputs]
         sym_names += [f"{c.name}_dot" for c in coords] + [f"{c.name}_ddot" for c in coords]
         dups("symbol (coordinate, its _dot/_ddot, or input)", sym_names)
+        # names reach generated C and CasADi's function names: ASCII identifiers only
+        for kind, objs in (("coordinate", coords), ("input", self.inputs), ("body", self.bodies),
+                           ("element", self.elements), ("output", self.outputs)):
+            for o in objs:
+                n = getattr(o, "name", None)
+                if isinstance(n, str) and not _NAME.fullmatch(n):
+                    probs.append(f"{kind} name {n!r} is not allowed: use ASCII letters, digits and '_', starting "
+                                 f"with a letter (it names generated functions and C symbols)")
 
         for b in self.bodies:
             if not isinstance(b, Body):
@@ -391,6 +399,9 @@ class Topology:
             if c.name == name:
                 return c
         raise KeyError(name)
+
+
+_NAME = __import__("re").compile(r"[A-Za-z][A-Za-z0-9_]*")
 
 
 def _scaled_symbol(expr) -> sp.Symbol | None:
