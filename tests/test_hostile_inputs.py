@@ -2,6 +2,7 @@
 number under exit 0 nor a traceback."""
 
 import json
+import re
 import textwrap
 
 import numpy as np
@@ -192,3 +193,34 @@ def test_a_print_in_a_model_file_does_not_break_json_and_sys_exit_is_an_error(tm
     g = _model_file(tmp_path, HEADER, name="exits.py", extra="\nimport sys\nsys.exit(3)\n")
     assert main(["modes", str(g), "--params", str(p)]) == 2
     assert "called sys.exit(3)" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("change, why", [(("PDY1 = 1.5", "PDY1 = -1.5"), "must be positive"),
+                                         (("PDY2 = -0.1", "PDY2 = -0.1\nPDY1 = 1.2"), "PDY1 is given twice"),
+                                         (("LMUY = 1", "LMUY = 0"), "LMUY = 0 must be a positive")])
+def test_a_tir_with_a_negative_friction_or_a_duplicated_key_is_refused(tmp_path, change, why):
+    from fixtures_data import TIR
+
+    from damper_casadi.errors import InputDataError
+    from damper_casadi.inputs.tir import read_tir
+
+    f = tmp_path / "t.tir"
+    f.write_text(TIR.replace(*change))
+    with pytest.raises(InputDataError, match=why):
+        read_tir(f)
+    f.write_text(TIR)
+    assert read_tir(f)["PDY1"] == 1.5
+
+
+@pytest.mark.parametrize("mapping, why", [({"y": "lap.ay"}, "that signal is in m/s^2, the input is in m"),
+                                          ({"y": "lap.speed"}, "that signal is in m/s, the input is in m")])
+def test_an_input_map_refuses_a_signal_of_another_dimension(mapping, why):
+    from damper_casadi.errors import InputDataError
+    from damper_casadi.inputs.inputmap import resolve_sources
+    from damper_casadi.symbolic import Input
+
+    with pytest.raises(InputDataError, match=re.escape(why)):
+        resolve_sources([Input("y", "m", "road height")], mapping)
+    with pytest.raises(InputDataError, match="that signal is in m, the input is in m/s\\^2"):
+        resolve_sources([Input("ay", "m/s^2", "lateral acceleration")], {"ay": "road.lf"})
+    assert resolve_sources([Input("y", "m", "road height")], {"y": "road.rf"})["y"].key == "rf"

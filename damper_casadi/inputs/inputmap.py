@@ -75,12 +75,14 @@ def parse_source(text, where: str, unit: str = "") -> Source:
         if tail not in LAP_CHANNELS:
             raise InputDataError(f"{where} = {text!r}: unknown lap channel '{tail}'; channels: "
                                  f"{', '.join('lap.' + c for c in LAP_CHANNELS)}")
+        _same_dimension(where, text, "m/s" if tail == "speed" else "m/s^2", unit)
         return Source("lap", tail)
     if head == "road" and tail:
         corner = ROAD_ALIASES.get(tail, tail)
         if corner not in ROAD_CORNERS:
             raise InputDataError(f"{where} = {text!r}: unknown road '{tail}'; roads: "
                                  f"{', '.join('road.' + c for c in (*ROAD_CORNERS, *ROAD_ALIASES))}")
+        _same_dimension(where, text, "m", unit)
         return Source("road", corner)
     from damper_casadi.params import unit_registry
 
@@ -103,6 +105,24 @@ def parse_source(text, where: str, unit: str = "") -> Source:
     if not np.isfinite(value):
         raise InputDataError(f"{where} = {text!r}: is not finite")
     return Source("constant", value=value)
+
+
+def _same_dimension(where: str, text: str, source_unit: str, unit: str) -> None:
+    """A lap channel or road feeds an input only of its own dimension (a road height [m] is not
+    an acceleration): refused with both units named. An input of no stated unit takes any."""
+    if not unit:
+        return
+    from damper_casadi.params import unit_registry
+
+    ureg = unit_registry()
+    try:
+        want = ureg.Quantity(1.0, unit.replace("^", "**"))
+    except Exception:
+        return
+    have = ureg.Quantity(1.0, source_unit.replace("^", "**"))
+    if have.dimensionality != want.dimensionality:
+        raise InputDataError(f"{where} = {text!r}: that signal is in {source_unit}, the input is in {unit}; map "
+                             f"the input to a source of its own dimension")
 
 
 def resolve_sources(inputs, mapping: Mapping | None = None, model: str = "the model") -> dict[str, Source]:

@@ -34,6 +34,9 @@ def read_tir(path: str | Path) -> dict[str, float]:
         key, _, value = line.partition("=")
         key = key.strip().upper()
         if key in REQUIRED or key in OPTIONAL:
+            if key in found:
+                raise InputDataError(f"tyre file '{p}': {key} is given twice (lines {found[key][1]} and {n}); "
+                                     f"give it once")
             found[key] = (value.strip().strip("'\""), n)
     out: dict[str, float] = {}
     missing = [k for k in REQUIRED if k not in found]
@@ -48,4 +51,10 @@ def read_tir(path: str | Path) -> dict[str, float]:
         out[key] = finite_number(value, f"tyre file '{p}' line {n}: {key}", InputDataError)
     if out["FNOMIN"] <= 0:
         raise InputDataError(f"tyre file '{p}': FNOMIN = {out['FNOMIN']:g} must be a positive load [N]")
+    for key in ("LFZO", "LMUY"):
+        if out[key] <= 0:
+            raise InputDataError(f"tyre file '{p}': {key} = {out[key]:g} must be a positive scaling factor")
+    if out["PDY1"] * out["LMUY"] <= 0:
+        raise InputDataError(f"tyre file '{p}': PDY1 = {out['PDY1']:g} (times LMUY = {out['LMUY']:g}) is the "
+                             f"lateral friction coefficient at the nominal load and must be positive")
     return out
