@@ -69,6 +69,10 @@ def _curve(name, law, vals: dict, where: str) -> DamperCurve:
     if not isinstance(law, dict):
         raise InputDataError(f"{where}: damper '{name}' must be a table (law, dampers, parameters, fields), not "
                              f"{type(law).__name__}")
+    if "fields" in law and law["fields"] is None:
+        raise InputDataError(f"{where}: the law of damper '{name}' ({law.get('force', '?')}) has a field that is an "
+                             f"expression of parameters (merged corners), not one parameter or a number, so no table "
+                             f"is drawn from it")
     if not isinstance(law.get("fields"), dict):
         raise InputDataError(f"{where}: damper '{name}' has no law fields (the file is from an older version, "
                              f"which gave the law only as a formula; formulas in data files are not evaluated): "
@@ -102,6 +106,9 @@ def load_curves(path: str | Path) -> tuple[dict, list[DamperCurve]]:
                              f"--out' or 'run --out' (this version)")
     if not d["dampers"]:
         raise InputDataError(f"result file '{p}': the model has no dampers")
+    if d.get("success") is False or (isinstance(d.get("status"), str) and d["status"] != "Solve_Succeeded"):
+        raise InputDataError(f"result file '{p}' is of a fit that did not converge (status {d.get('status')!r}); its "
+                             f"values are the last iterate, not an optimum: solve it again before a dyno table")
     vals = {**(d.get("fixed") or {}), **(d.get("params") or {})}
     curves = [_curve(name, law, vals, f"result file '{p}'") for name, law in d["dampers"].items()]
     for c in curves:  # every law buildable before anything is written
@@ -227,6 +234,8 @@ def write_result_table(result, path: Path) -> str | None:
     expressions of several parameters, which a table is not drawn from)."""
     if not result.dampers:
         return "the model has no dampers"
+    if not result.success:
+        return f"the fit did not converge ({result.status}): its values are the last iterate, not an optimum"
     odd = [name for name, law in result.dampers.items() if law.get("fields") is None]
     if odd:
         return (f"the law of damper {odd[0]} has a field that is an expression of several parameters, not one "

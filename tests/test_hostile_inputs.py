@@ -224,3 +224,27 @@ def test_an_input_map_refuses_a_signal_of_another_dimension(mapping, why):
     with pytest.raises(InputDataError, match="that signal is in m, the input is in m/s\\^2"):
         resolve_sources([Input("ay", "m/s^2", "lateral acceleration")], {"ay": "road.lf"})
     assert resolve_sources([Input("y", "m", "road height")], {"y": "road.rf"})["y"].key == "rf"
+
+
+def test_a_dyno_table_of_a_fit_that_did_not_converge_is_refused(tmp_path, capsys):
+    from damper_casadi.studies.topology_search import searches_dir
+
+    prob = searches_dir() / "_quarter_comfort_lap.toml"
+    assert main(["solve", str(prob), "--quick", "--out", str(tmp_path), "--json"]) == 0
+    f = tmp_path / "quarter_strut_comfort.json"
+    d = json.loads(f.read_text())
+    assert main(["damper-table", str(f), "--json"]) == 0
+    capsys.readouterr()
+    d["success"], d["status"] = False, "Maximum_Iterations_Exceeded"
+    g = tmp_path / "failed.json"
+    g.write_text(json.dumps(d))
+    assert main(["damper-table", str(g)]) == 2
+    assert "did not converge" in capsys.readouterr().err
+
+
+def test_a_dyno_table_of_merged_corners_says_why_not_and_does_not_blame_the_version(tmp_path, capsys):
+    assert main(["solve", "half4_linear", "--quick", "--out", str(tmp_path), "--json"]) == 0
+    capsys.readouterr()
+    assert main(["damper-table", str(tmp_path / "half4_linear.json")]) == 2
+    err = capsys.readouterr().err
+    assert "expression of parameters (merged corners)" in err and "older version" not in err
