@@ -111,3 +111,18 @@ def place_staged(staged: Path, out: Path, what: str, error: type[DamperCasadiErr
                     f"{', '.join(f.name for f in files)}); remove {'it' if one else 'them'} or write elsewhere")
     for f in files:
         os.replace(f, out / f.name)
+
+
+def finite_json(obj):
+    """NaN and infinities as null (JSON has no NaN: a script's parser would choke on it)."""
+    import math
+
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: finite_json(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [finite_json(v) for v in obj]
+    if hasattr(obj, "tolist"):  # numpy arrays and scalars
+        return finite_json(obj.tolist())
+    return obj

@@ -37,21 +37,10 @@ def test_a_negative_stiffness_is_an_unstable_mode_not_a_zero_frequency():
 
 
 def test_modes_of_a_statically_unstable_model_file_exit_1(tmp_path, capsys):
-    f = tmp_path / "neg.py"
-    f.write_text(textwrap.dedent('''
-        from damper_casadi.params import ParamSpec
-        from damper_casadi.symbolic import Body, Coordinate, Gravity, Spring, Topology, symbols
-        NAME = "neg"
-        PARAMETERS = {"m": ParamSpec("m", "mass", "mass"), "k": ParamSpec("k", "stiffness", "spring", "any"),
-                      "g": ParamSpec("g", "acceleration", "g")}
-        def build():
-            m, k, g = symbols("m k g")
-            z = Coordinate("z", role="heave")
-            return Topology(NAME, coordinates=(z,), bodies=(Body("b", m, z),),
-                            elements=(Spring("s", z, 0, k),), gravity=Gravity(g))
-    '''))
+    f = _model_file(tmp_path, HEADER.replace('ParamSpec("k", "stiffness", "spring")',
+                                             'ParamSpec("k", "stiffness", "spring", "any")'), name="neg.py")
     p = tmp_path / "neg.toml"
-    p.write_text('[set]\nname = "neg"\n[neg]\nm = "10 kg"\nk = "-1 kN/m"\ng = "9.81 m/s^2"\n')
+    p.write_text('[set]\nname = "neg"\n[bad]\nm = "10 kg"\nk = "-1 kN/m"\ng = "9.81 m/s^2"\n')
     code = main(["modes", str(f), "--params", str(p)])
     err = capsys.readouterr().err
     assert code == 1 and "statically unstable" in err and "negative stiffness" in err

@@ -7,24 +7,13 @@ import argparse
 import json
 import sys
 
+from damper_casadi.textfile import finite_json
 from damper_casadi.errors import DamperCasadiError
 
 EXIT_BAD_INPUT = 2
 
 
-def _finite(obj):
-    """NaN and infinities as null (JSON has no NaN: a script's parser would choke on it)."""
-    import math
-
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {k: _finite(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_finite(v) for v in obj]
-    if hasattr(obj, "tolist"):  # numpy arrays and scalars
-        return _finite(obj.tolist())
-    return obj
+_finite = finite_json  # (the name the commands use)
 
 
 def _json_text(obj, **kw) -> str:

@@ -34,6 +34,8 @@ from pathlib import Path
 import numpy as np
 
 from damper_casadi.errors import DamperCasadiError
+from damper_casadi.inputs.lap import write_atomic
+from damper_casadi.textfile import finite_json
 from damper_casadi.symbolic.networks import NetworkError, enumerate_networks, parse
 
 MEASURES = {"comfort": ("RMS body acceleration", "m/s^2"),
@@ -183,6 +185,13 @@ def _is_strut_spring(name: str) -> bool:
     return re.fullmatch(r"k[0-9]+(f|r|hf|hr)?", name) is not None
 
 
+def _only(path: Path, table: str, got: dict, allowed) -> None:
+    """Refuse keys of ``[table]`` other than ``allowed``, naming them and what is allowed."""
+    bad = sorted(set(got) - set(allowed))
+    if bad:
+        raise SearchError(f"{path}: [{table}] has unknown key(s) {', '.join(bad)}; allowed: {', '.join(sorted(allowed))}")
+
+
 def parse_quantity_si(path: Path, where: str, raw, kind: str) -> float:
     """One value with its unit in SI (errors name the file, the table and key, and the kind)."""
     from damper_casadi.params import ParamSpec, parse_value
@@ -224,10 +233,7 @@ def load_search(ref, networks: str | None = None, measure: str | None = None, se
     s = data.get("search")
     if not isinstance(s, dict):
         raise SearchError(f"{path}: no [search] table (name, model, params, places)")
-    keys = {"name", "description", "model", "params", "options", "places", "node_mass"}
-    bad = sorted(set(s) - keys)
-    if bad:
-        raise SearchError(f"{path}: [search] has unknown key(s) {', '.join(bad)}; allowed: {', '.join(sorted(keys))}")
+    _only(path, "search", s, {"name", "description", "model", "params", "options", "places", "node_mass"})
     for k in ("name", "model"):
         if not isinstance(s.get(k), str) or not s.get(k):
             raise SearchError(f"{path}: [search] {k} must be a non-empty string")
@@ -276,10 +282,7 @@ def load_search(ref, networks: str | None = None, measure: str | None = None, se
     nt = data.get("networks", {})
     if not isinstance(nt, dict):
         raise SearchError(f"{path}: [networks] must be a table (list = [...] or dampers/inerters/springs)")
-    bad = sorted(set(nt) - {"list", "dampers", "inerters", "springs"})
-    if bad:
-        raise SearchError(f"{path}: [networks] has unknown key(s) {', '.join(bad)}; allowed: list, dampers, "
-                          f"inerters, springs")
+    _only(path, "networks", nt, {"list", "dampers", "inerters", "springs"})
     try:
         if networks is not None:
             nets = [parse(t.strip()) for t in networks.split(",") if t.strip()]
@@ -303,10 +306,7 @@ def load_search(ref, networks: str | None = None, measure: str | None = None, se
     for tname, t in (("screen", sc), ("lap", lap), ("bounds", bt)):
         if not isinstance(t, dict):
             raise SearchError(f"{path}: [{tname}] must be a table")
-    bad = sorted(set(sc) - {"measure", "class", "speed", "starts"})
-    if bad:
-        raise SearchError(f"{path}: [screen] has unknown key(s) {', '.join(bad)}; allowed: class, measure, "
-                          f"speed, starts")
+    _only(path, "screen", sc, {"measure", "class", "speed", "starts"})
     meas = measure or sc.get("measure", "comfort")
     if not isinstance(meas, str) or meas not in MEASURES:
         raise SearchError(f"{path}: measure {meas!r}; allowed: {', '.join(MEASURES)}")
@@ -327,9 +327,7 @@ def load_search(ref, networks: str | None = None, measure: str | None = None, se
     except DamperCasadiError as e:
         raise SearchError(f"{path}: [screen] class: {e}") from None
 
-    bad = sorted(set(lap) - {"problem", "short_list", "starts"})
-    if bad:
-        raise SearchError(f"{path}: [lap] has unknown key(s) {', '.join(bad)}; allowed: problem, short_list, starts")
+    _only(path, "lap", lap, {"problem", "short_list", "starts"})
     problem = lap.get("problem")
     if problem is not None and (not isinstance(problem, str) or not problem):
         raise SearchError(f"{path}: [lap] problem = {problem!r}: a bundled problem's name or a problem file's path")
@@ -983,15 +981,9 @@ def build():
     for k in sorted(values):
         unit = model.unit(k)
         lines.append(f"{k} = \"{values[k]!r} {unit}\"" if unit not in ("", "1") else f"{k} = {values[k]!r}")
-    _atomic_write(py, text)
-    _atomic_write(toml, "\n".join(lines) + "\n")
+    write_atomic(py, text)
+    write_atomic(toml, "\n".join(lines) + "\n")
     return {"network": row["network"], "stage": stage, "model_file": str(py), "params_file": str(toml)}
-
-
-def _atomic_write(path: Path, text: str) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    tmp.replace(path)
 
 
 def write_outputs(spec: SearchSpec, report: dict, out_dir) -> list[str]:
@@ -1013,7 +1005,7 @@ def write_outputs(spec: SearchSpec, report: dict, out_dir) -> list[str]:
     for r in report["screen"]:
         wr.writerow([r["screen_rank"], r["network"], r["value"], r["gain_pct"], r["status"],
                      *[r["params"].get(n, "") for n in names]])
-    _atomic_write(out / f"{spec.name}_screen.csv", buf.getvalue())
+    write_atomic(out / f"{spec.name}_screen.csv", buf.getvalue())
     files.append(f"{spec.name}_screen.csv")
     if report.get("lap"):
         buf = io.StringIO()
@@ -1026,7 +1018,7 @@ def write_outputs(spec: SearchSpec, report: dict, out_dir) -> list[str]:
         for r in rows:
             wr.writerow([r["rank"], r["network"], r["objective_dW_N"], r["gain_pct"], r["status"],
                          *[r.get("params", {}).get(n, "") for n in names]])
-        _atomic_write(out / f"{spec.name}_lap.csv", buf.getvalue())
+        write_atomic(out / f"{spec.name}_lap.csv", buf.getvalue())
         files.append(f"{spec.name}_lap.csv")
     plot_gains(report, out / f"{spec.name}_gains.png")
     files.append(f"{spec.name}_gains.png")
@@ -1038,19 +1030,9 @@ def write_outputs(spec: SearchSpec, report: dict, out_dir) -> list[str]:
     if w:
         files += [str(Path("winner") / Path(w["model_file"]).name), str(Path("winner") / Path(w["params_file"]).name)]
     report["files"] = files
-    _atomic_write(out / f"{spec.name}_search.json", json.dumps(_finite(report), indent=2, default=str))
+    write_atomic(out / f"{spec.name}_search.json", json.dumps(finite_json(report), indent=2, default=str))
     files.insert(0, f"{spec.name}_search.json")
     return files
-
-
-def _finite(obj):
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {k: _finite(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_finite(v) for v in obj]
-    return obj
 
 
 def plot_gains(report: dict, path: Path) -> None:
