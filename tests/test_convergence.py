@@ -18,16 +18,13 @@ from damper_casadi.fit.problem_file import build_problem, load_problem_spec, pro
 PERTURBATIONS = (0.0, 1e-6, 1e-3)
 
 #: NOT YET ROBUST, measured on the quick lap and left open in issue #20 (not hidden: the README
-#: says so too). full7_asym_knee (exact Hessian, eight slopes on 1 s of lap): on the lap before
-#: its jerks were limited, Solve_Succeeded from its start and a 1e-6 move at ||dW|| 10774.89 N,
-#: from a 1e-3 move Maximum_Iterations_Exceeded after 200 iterations at a lower 10770.72 N; on
-#: the jerk-limited lap Maximum_Iterations_Exceeded from its own start (200 iterations, 469 s, at
-#: 10876.31 N): the 1 s lap does not pin eight slopes down. full7_asym_knee_grip (L-BFGS):
-#: Solve_Succeeded from all three starts, but at grip 1.24098, 1.24107 and 1.24119 g (1e-4 apart,
-#: not 1e-6; before the jerk limit and the mean tyre peak); its exact Hessian on the quick lap is
-#: costly (eight second-order sweeps per iteration). Both need a formulation that identifies
-#: them (a longer quick lap, shape constraints), not a solver switch.
-NOT_YET_ROBUST = ("full7_asym_knee", "full7_asym_knee_grip")
+#: says so too). full7_asym_knee_grip (L-BFGS, eight slopes on 1 s of lap, the jerk-limited lap
+#: and the mean tyre peak): Solve_Succeeded from all three starts, but at grip 1.07865, 1.07809
+#: and 1.07733 g (93, 254 and 177 iterations): the flat grip optimum of eight slopes is not pinned
+#: down by one second of lap; its exact Hessian there stops at 100 iterations with a NaN
+#: objective. (full7_asym_knee converges on the quick lap with L-BFGS, its quick_hessian, from all
+#: three starts at 10,916.248 N.)
+NOT_YET_ROBUST = ("full7_asym_knee_grip",)
 
 
 def _perturbed(problem, rel: float, seed: int = 7):
