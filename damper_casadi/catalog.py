@@ -156,6 +156,12 @@ class ModelSource:
         if clash:
             raise ModelFileError(f"{self.where}: PARAMETERS names {', '.join(clash)} of the topology; a parameter "
                                  f"needs a name of its own")
+        if not self.bundled:  # a model file declares what it uses (a parameter file is checked against it)
+            undeclared = sorted(s.name for s in top.parameter_symbols if s.name not in self.parameters)
+            if undeclared:
+                raise ModelFileError(f"{self.where}: build({_call(options)}) uses parameter(s) "
+                                     f"{', '.join(undeclared)}, which PARAMETERS does not declare; add a ParamSpec "
+                                     f"for each (its kind and description)")
         return top
 
     def required(self, topology, **options) -> list[str]:

@@ -222,7 +222,7 @@ FRAGMENTS = {
     "no_params.py": "does not define PARAMETERS",
     "raises.py": "build() raised RuntimeError: the factory is broken",
     "not_topology.py": "build() returned int, not a damper_casadi.symbolic.Topology",
-    "bad_name.py": "must be a Python identifier",
+    "bad_name.py": "must be an ASCII identifier starting with a letter",
     "bundled_name.py": "is a bundled model's name",
 }
 
