@@ -27,6 +27,7 @@ def test_models_lists_models_and_sets(capsys):
                                                    "quarter_car_strut"]
     assert data["default_parameter_set"] == "unm_fsae_2007"
     assert data["models"][3]["coordinates"] == ["zlf", "zlr", "zrr", "zrf", "Z", "roll", "pitch"]
+    assert [s["name"] for s in data["searches"]] == ["full7_grip_struts", "smith_wang_quarter"]
 
 
 def test_modes_json_is_sorted_and_complete(capsys):

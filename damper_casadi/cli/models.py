@@ -88,9 +88,17 @@ def _cmd_models(args) -> int:
     for n in problem_names():
         spec = load_problem_spec(n)
         problems.append({"name": n, "model": spec.model, "free": list(spec.free), "description": spec.description})
+    import tomllib
+
+    from damper_casadi.studies.topology_search import search_names, search_path
+
+    searches = []
+    for n in search_names():
+        meta = tomllib.loads(search_path(n).read_text()).get("search", {})
+        searches.append({"name": n, "model": meta.get("model", ""), "description": meta.get("description", "")})
     if args.json:
         print(_json_text({"models": models, "parameter_sets": sets, "default_parameter_set": catalog.DEFAULT_PARAMS,
-                          "problems": problems}, indent=2))
+                          "problems": problems, "searches": searches}, indent=2))
         return 0
     print("Models (or a model file of your own: damper-casadi models my_car.py):")
     for m in models:
@@ -107,6 +115,9 @@ def _cmd_models(args) -> int:
         print(f"  {pr['name']:<22} {pr['model']:<16} free: {', '.join(pr['free'])}")
         if pr["description"]:
             print(f"  {'':<22} {pr['description']}")
+    print("\nTopology searches (damper-casadi search NAME, or a path to your own TOML):")
+    for se in searches:
+        print(f"  {se['name']:<22} {se['model']:<16} {se['description']}")
     return 0
 
 
