@@ -13,7 +13,7 @@ README = (Path(__file__).resolve().parent.parent / "README.md").read_text()
 def test_readme_starts_with_the_two_commands():
     blocks = re.findall(r"```bash\n(.*?)\n```", README, re.S)
     assert "damper-casadi run" in blocks[0] and "pip install" in blocks[0]
-    assert blocks[1].strip() == ".venv/bin/python -m pytest -n 2"  # pytest-xdist, in the test extras
+    assert blocks[1].strip() == ".venv/bin/python -m pytest -n 2 --dist worksteal"  # pytest-xdist, in the test extras
     ci = (Path(__file__).resolve().parent.parent / ".ci" / "run").read_text()
     assert "Run the tests:" in README and "Run the tests:" in ci
 
