@@ -283,11 +283,16 @@ def load_search(ref, networks: str | None = None, measure: str | None = None, se
     if not isinstance(nt, dict):
         raise SearchError(f"{path}: [networks] must be a table (list = [...] or dampers/inerters/springs)")
     _only(path, "networks", nt, {"list", "dampers", "inerters", "springs"})
+    if networks is not None:
+        try:
+            nets = [parse(t.strip()) for t in str(networks).split(",") if t.strip()]
+        except NetworkError as e:
+            raise SearchError(f"--networks: {e}") from None
+        if not nets:
+            raise SearchError("--networks is empty; give e.g. \"c,c|b,(c|b)-k1\"")
     try:
         if networks is not None:
-            nets = [parse(t.strip()) for t in networks.split(",") if t.strip()]
-            if not nets:
-                raise SearchError("--networks is empty; give e.g. \"c,c|b,(c|b)-k1\"")
+            pass
         elif "list" in nt:
             if not (isinstance(nt["list"], list) and nt["list"]):
                 raise SearchError(f"{path}: [networks] list must be a non-empty list of strut strings")
@@ -353,10 +358,17 @@ def load_search(ref, networks: str | None = None, measure: str | None = None, se
     if not isinstance(ft, dict):
         raise SearchError(f"{path}: [fixed] must be a table of NAME = \"value unit\"")
     specs = dict(src.parameters)
-    for k, raw in {**ft, **(sets or {})}.items():
+    for k, raw in ft.items():
         if k not in specs:
-            raise SearchError(f"{path}: parameter {k!r} is not one of {src.where}'s: {', '.join(specs)}")
+            raise SearchError(f"{path}: [fixed] {k}: not a parameter of {src.where}; parameters: {', '.join(specs)}")
         fixed[k] = parse_quantity_si(path, f"fixed.{k}", raw, specs[k].kind)
+    for k, raw in (sets or {}).items():
+        if k not in specs:
+            raise SearchError(f"--set {k}: not a parameter of {src.where}; parameters: {', '.join(specs)}")
+        try:
+            fixed[k] = parse_quantity_si(Path("--set"), f"set.{k}", raw, specs[k].kind)
+        except DamperCasadiError as e:
+            raise SearchError(str(e).replace("--set: [set] ", "--set ")) from None
     return SearchSpec(path=path, name=s["name"], description=str(s.get("description", "")), model=src.ref,
                       params=params, options=dict(opts), fixed=fixed,
                       places=tuple(places), networks=tuple(uniq), bounds=_bounds(path, data.get("bounds", {})),
