@@ -109,6 +109,10 @@ def load_curves(path: str | Path) -> tuple[dict, list[DamperCurve]]:
     if d.get("success") is False or (isinstance(d.get("status"), str) and d["status"] != "Solve_Succeeded"):
         raise InputDataError(f"result file '{p}' is of a fit that did not converge (status {d.get('status')!r}); its "
                              f"values are the last iterate, not an optimum: solve it again before a dyno table")
+    for key in ("fixed", "params"):
+        if d.get(key) is not None and not isinstance(d[key], dict):
+            raise InputDataError(f"result file '{p}': '{key}' must be a table of parameter name -> value [SI], not "
+                                 f"{type(d[key]).__name__}")
     vals = {**(d.get("fixed") or {}), **(d.get("params") or {})}
     curves = [_curve(name, law, vals, f"result file '{p}'") for name, law in d["dampers"].items()]
     for c in curves:  # every law buildable before anything is written

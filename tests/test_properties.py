@@ -296,3 +296,55 @@ def test_a_search_file_loads_or_is_refused_in_one_line(tmp_path_factory, data):
         assert spec.candidates()[0].conventional
         for kind, (lo, hi) in spec.bounds.items():
             assert 0 <= lo < hi, kind
+
+
+# --- objective tables, input maps, damper-table inputs -------------------------------------------
+
+OBJECTIVE_PROBLEM = _bundled("problems/full7_comfort_knee4.toml")
+
+
+@BUDGET
+@given(data=mutated({k: v for k, v in OBJECTIVE_PROBLEM.items() if k in ("problem", "objective", "free", "lap")}))
+def test_a_problem_with_an_objective_table_loads_or_is_refused_in_one_line(tmp_path_factory, data):
+    from damper_casadi.fit.problem_file import load_problem_spec
+
+    outcome(tmp_path_factory, "p.toml", toml_text(data), load_problem_spec)
+
+
+@BUDGET
+@given(source=st.one_of(st.sampled_from(["lap.ay", "lap.ax", "lap.az", "lap.speed", "road.lf", "road.left",
+                                         "road.zz", "lap.", "lap.1", "0 m", "9.81 m/s^2", "1 kg", "nan m"]),
+                        unit_text, junk_text, numbers, st.booleans(), st.lists(st.integers(), max_size=2)),
+       unit=st.sampled_from(["m", "m/s^2", "m/s", "", "rad"]))
+def test_an_input_map_entry_is_a_source_or_a_one_line_refusal(source, unit):
+    from damper_casadi.inputs.inputmap import resolve_sources
+    from damper_casadi.symbolic import Input
+
+    try:
+        out = resolve_sources([Input("u", unit, "an input")], {"u": source})
+    except DamperCasadiError as e:
+        one_line(e)
+        return
+    assert out["u"].kind in ("lap", "road", "constant")
+    if out["u"].kind == "constant":
+        assert math.isfinite(out["u"].value)
+
+
+DYNO_RESULT = {"problem": "p", "success": True, "status": "Solve_Succeeded", "params": {"c1f": 2000.0, "c2f": 800.0},
+               "fixed": {"vtf": 0.05},
+               "dampers": {"damper_lf": {"law": "KneeDamperLaw", "dampers": ["damper_lf", "damper_rf"],
+                                         "force": "c2f*v + (c1f - c2f)*vtf*tanh(v/vtf)",
+                                         "parameters": ["c1f", "c2f", "vtf"],
+                                         "fields": {"c1": "c1f", "c2": "c2f", "vt": "vtf"}}}}
+
+
+@BUDGET
+@given(data=mutated(DYNO_RESULT))
+def test_a_result_file_gives_a_dyno_table_or_a_one_line_refusal(tmp_path_factory, data):
+    from damper_casadi.dyno import load_curves, parse_velocities, table
+
+    def load(path):
+        _, curves = load_curves(path)
+        return table(curves, parse_velocities("1,5 in/s"))
+
+    outcome(tmp_path_factory, "r.json", json.dumps(data, default=str), load)

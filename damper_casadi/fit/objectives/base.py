@@ -388,7 +388,7 @@ def _term(d: dict, where: str, relative_to: Path | None) -> Term:
 
     d = dict(d)
     kind = d.pop("kind", None)
-    if kind not in TERM_KINDS:
+    if not isinstance(kind, str) or kind not in TERM_KINDS:
         raise ObjectiveError(f"{where}: kind = {kind!r}; allowed: {', '.join(sorted(TERM_KINDS))}")
     cls = TERM_KINDS[kind]
     allowed = {f.name for f in dataclasses.fields(cls) if f.init and f.name != "relative_to"}
