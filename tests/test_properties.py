@@ -348,3 +348,48 @@ def test_a_result_file_gives_a_dyno_table_or_a_one_line_refusal(tmp_path_factory
         return table(curves, parse_velocities("1,5 in/s"))
 
     outcome(tmp_path_factory, "r.json", json.dumps(data, default=str), load)
+
+
+MODEL_TEMPLATE = '''
+from damper_casadi.params import ParamSpec
+from damper_casadi.symbolic import Body, Coordinate, Gravity, Spring, Topology, symbols
+NAME = {name!r}
+PARAMETERS = {{"m": ParamSpec("m", "mass", "mass"), {pname!r}: ParamSpec({pname!r}, {kind!r}, "spring"),
+              "g": ParamSpec("g", "acceleration", "g")}}
+def build():
+    m, k, g = symbols(["m", {pname!r}, "g"])
+    z = Coordinate({coord!r}, role="heave")
+    return Topology(NAME, coordinates=(z,), bodies=(Body("b", m, z),),
+                    elements=(Spring({element!r}, z, 0, k),), gravity=Gravity(g))
+'''
+names = st.one_of(st.sampled_from(["car", "_car", "set", "my-car", "car1", "c\u00e4r", "full_car_7dof", "", "1car",
+                                   "class", "z"]), st.text(alphabet="abz_-1 .", min_size=1, max_size=6))
+
+
+@BUDGET
+@given(name=names, pname=names, element=names, coord=names,
+       kind=st.sampled_from(["stiffness", "mass", "velocity", "nonsense"]))
+def test_a_model_file_builds_a_model_or_is_refused_in_one_line(tmp_path_factory, name, pname, element, coord, kind):
+    from damper_casadi.catalog import Model
+
+    d = tmp_path_factory.mktemp("model")
+    f = d / "m.py"
+    f.write_text(MODEL_TEMPLATE.format(name=name, pname=pname, element=element, coord=coord, kind=kind))
+    p = d / "p.toml"
+    p.write_text(f'[set]\nname = "p"\n[{json.dumps(name)}]\nm = "10 kg"\n{json.dumps(pname)} = "1 kN/m"\n'
+                 f'g = "9.81 m/s^2"\n')
+    try:
+        m = Model.load(str(f), params=str(p))
+        m.modes()
+    except DamperCasadiError as e:
+        one_line(e)
+
+
+def test_the_model_file_template_itself_builds(tmp_path):
+    from damper_casadi.catalog import Model
+
+    f = tmp_path / "m.py"
+    f.write_text(MODEL_TEMPLATE.format(name="car", pname="k", element="spring", coord="z", kind="stiffness"))
+    p = tmp_path / "p.toml"
+    p.write_text('[set]\nname = "p"\n[car]\nm = "10 kg"\nk = "1 kN/m"\ng = "9.81 m/s^2"\n')
+    assert Model.load(str(f), params=str(p)).modes().modes[0].freq_hz > 0
