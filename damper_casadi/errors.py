@@ -12,22 +12,22 @@ class DamperCasadiError(Exception):
 
 
 class TopologyError(DamperCasadiError):
-    """A topology is malformed; the message lists every problem found.
+    """A topology is malformed; the message lists every problem found, in one line.
 
     Parameters
     ----------
     topology_name : str
     problems : list of str
-        Every problem found, one line each.
+        Every problem found, one sentence each.
     """
 
     def __init__(self, topology_name: str, problems: list[str]):
         self.topology_name = topology_name
         self.problems = list(problems)
-        lines = "\n".join(f"  - {p}" for p in self.problems)
         n = len(self.problems)
+        # one line, as every error a user can cause (the problems joined by "; ")
         super().__init__(
-            f"topology '{topology_name}' has {n} problem{'s' if n != 1 else ''}:\n{lines}"
+            f"topology '{topology_name}' has {n} problem{'s' if n != 1 else ''}: " + "; ".join(self.problems)
         )
 
 

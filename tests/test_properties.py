@@ -352,12 +352,12 @@ def test_a_result_file_gives_a_dyno_table_or_a_one_line_refusal(tmp_path_factory
 
 MODEL_TEMPLATE = '''
 from damper_casadi.params import ParamSpec
-from damper_casadi.symbolic import Body, Coordinate, Gravity, Spring, Topology, symbols
+from damper_casadi.symbolic import Body, Coordinate, Gravity, Spring, Topology, symbol
 NAME = {name!r}
 PARAMETERS = {{"m": ParamSpec("m", "mass", "mass"), {pname!r}: ParamSpec({pname!r}, {kind!r}, "spring"),
               "g": ParamSpec("g", "acceleration", "g")}}
 def build():
-    m, k, g = symbols(["m", {pname!r}, "g"])
+    m, k, g = symbol("m"), symbol({pname!r}), symbol("g")
     z = Coordinate({coord!r}, role="heave")
     return Topology(NAME, coordinates=(z,), bodies=(Body("b", m, z),),
                     elements=(Spring({element!r}, z, 0, k),), gravity=Gravity(g))
