@@ -87,6 +87,8 @@ class Candidate:
 
 @dataclass(frozen=True)
 class SearchSpec:
+    """A read, checked search file (:func:`load_search`); values in SI."""
+
     path: Path
     name: str
     description: str
