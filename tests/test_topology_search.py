@@ -253,3 +253,16 @@ def test_search_exports_the_winner_as_c_on_request(capsys, tmp_path):
     assert man["model"] == "smith_wang_quarter_winner"
     assert (tmp_path / "winner_c" / "libdamper_smith_wang_quarter_winner.so").exists()
     assert "winner_c" in capsys.readouterr().out
+
+
+def test_lap_fits_multi_start_when_asked(tmp_path, capsys):
+    from damper_casadi.studies.topology_search import searches_dir
+
+    text = (searches_dir() / "smith_wang_quarter.toml").read_text()
+    text = text.replace('problem = "_quarter_comfort_lap.toml"', f'problem = "{searches_dir() / "_quarter_comfort_lap.toml"}"')
+    text = text.replace("short_list = 3", "short_list = 1\nstarts = 2")
+    f = tmp_path / "ms.toml"
+    f.write_text(text)
+    assert main(["search", str(f), "--quick", "--serial", "--networks", "c,(c|k1)-b", "--out", str(tmp_path / "o")]) == 0
+    rows = json.loads((tmp_path / "o" / "smith_wang_quarter_search.json").read_text())["lap"]["rows"]
+    assert all(r["multistart"]["starts"] >= 2 and r["success"] for r in rows)

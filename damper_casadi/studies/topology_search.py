@@ -779,11 +779,13 @@ def solve_lap_task(task: LapTask) -> dict:
         prob = lap_problem(spec, cand, dict(task.screen_params), task.quick, task.lap_file)
         res = prob.solve()
         best = res
+        multi = {}
         if task.starts:
             from damper_casadi.studies.multistart import multistart_problem
 
             ms = multistart_problem(prob, task.starts)
             b = ms.best
+            multi = {"starts": len(ms.starts), "optima": len(ms.optima), "initial_reaches_best": ms.initial_reaches_best}
             if b is not None and b.get("success") and (not res.success or
                                                       res.objective_sense * (b["objective_dW_N"] - res.objective_dW_N) < 0):
                 prob2 = dataclasses.replace(prob, free=tuple(dataclasses.replace(f, initial=b["params"][f.name])
@@ -797,7 +799,7 @@ def solve_lap_task(task: LapTask) -> dict:
                 "bounds": {f.name: [f.lower, f.upper] for f in prob.free},
                 "held": dict(prob.origin.get("held_at_screen", {})),
                 "at_bound": dict(best.on_bounds),
-                "iterations": int(best.iterations), "error": ""}
+                "iterations": int(best.iterations), "multistart": multi, "error": ""}
 
     return _timed_row(task.key, {"network": task.label}, work)
 
