@@ -266,3 +266,26 @@ def test_lap_fits_multi_start_when_asked(tmp_path, capsys):
     assert main(["search", str(f), "--quick", "--serial", "--networks", "c,(c|k1)-b", "--out", str(tmp_path / "o")]) == 0
     rows = json.loads((tmp_path / "o" / "smith_wang_quarter_search.json").read_text())["lap"]["rows"]
     assert all(r["multistart"]["starts"] >= 2 and r["success"] for r in rows)
+
+
+def test_a_resumed_search_refits_after_its_parameter_file_changed(tmp_path, capsys):
+    """The journal's key covers the contents of every file that reaches the numbers: the
+    search file, its lap problem's files and its own parameter file (with its base chain)."""
+    from damper_casadi.studies.topology_search import searches_dir
+
+    (tmp_path / "car.toml").write_text('[set]\nname = "car"\nbase = "smith_wang_2004"\n[quarter_car_strut]\n'
+                                       'ms = "250 kg"\n')
+    text = (searches_dir() / "smith_wang_quarter.toml").read_text()
+    text = text.replace('params = "smith_wang_2004"', 'params = "car.toml"')
+    text = text.replace('problem = "_quarter_comfort_lap.toml"', f'problem = "{searches_dir() / "_quarter_comfort_lap.toml"}"')
+    f = tmp_path / "s.toml"
+    f.write_text(text.replace("short_list = 3", "short_list = 0"))
+    args = ["search", str(f), "--quick", "--serial", "--networks", "c", "--out", str(tmp_path / "o"), "--resume"]
+    assert main(args) == 0
+    capsys.readouterr()
+    assert main(args) == 0
+    assert "resuming: 1 of 1 lap fits" in capsys.readouterr().err
+    (tmp_path / "car.toml").write_text('[set]\nname = "car"\nbase = "smith_wang_2004"\n[quarter_car_strut]\n'
+                                       'ms = "300 kg"\n')
+    assert main(args) == 0
+    assert "resuming" not in capsys.readouterr().err

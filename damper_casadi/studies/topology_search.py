@@ -156,12 +156,18 @@ class SearchSpec:
 
     def definition_hash(self) -> str:
         """What every row depends on: the search file, the lap problem and the files it reads."""
+        from types import SimpleNamespace
+
+        from damper_casadi.fit.problem_file import content_digest, input_files
+
         h = hashlib.sha256()
-        h.update(Path(self.path).read_bytes())
+        # the search file, a model file it names, its parameter file and that file's base chain
+        h.update(content_digest(input_files(SimpleNamespace(path=self.path, model=self.model, params=self.params,
+                                                            lap_source="", objective=None))))
         h.update(json.dumps({"fixed": self.fixed, "overrides": self.overrides, "networks": [n.text for n in self.networks],
                              "measure": self.measure}, sort_keys=True, default=str).encode())
         if self.problem:
-            from damper_casadi.fit.problem_file import content_digest, input_files, load_problem_spec
+            from damper_casadi.fit.problem_file import load_problem_spec
 
             h.update(content_digest(input_files(load_problem_spec(self.problem))))
         return h.hexdigest()[:16]
@@ -261,6 +267,10 @@ def load_search(ref, networks: str | None = None, measure: str | None = None, se
     params = s.get("params", "unm_fsae_2007")
     if not isinstance(params, str) or not params:
         raise SearchError(f"{path}: [search] params = {params!r}: a bundled parameter set's name or a file's path")
+    from damper_casadi.catalog import parameter_set_names
+
+    if params not in parameter_set_names() and not Path(params).is_absolute():
+        params = str((path.parent / params).resolve())  # a file beside the search file, as a problem's
     if not isinstance(s.get("description", ""), str):
         raise SearchError(f"{path}: [search] description must be a string")
     places = s.get("places", ["corner"])
@@ -838,7 +848,7 @@ def run_search(spec: SearchSpec, out_dir=None, backend: str = "processes", worke
         elif jpath.exists():
             jpath.unlink()
     todo = [t for t in tasks if t.key not in done]
-    if done:
+    if len(tasks) > len(todo):
         say(f"resuming: {len(tasks) - len(todo)} of {len(tasks)} lap fits from {jpath}")
     say(f"lap fits of the short list ({len(todo)}): {', '.join(t.label for t in todo)}")
 
