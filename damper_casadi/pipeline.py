@@ -157,7 +157,8 @@ def run_pipeline(
         ``{"stages": [...], "results": {name: FitResult}, "tire": TireOptimum}``.
 
     With ``out_dir``, writes ``report.json`` and, per stage, its result file ``<stage>.json``
-    (what ``solve --out`` writes), a plot and a damper table there,
+    (what ``solve --out`` writes), a plot, a damper table and ``<stage>_trajectory.csv`` (the
+    lap at the optimum) there,
     all at once when the run is done (an interrupted or failed run changes nothing there).
     """
     say = progress or (lambda s: None)
@@ -291,6 +292,8 @@ def _run_stages(out, quick, lap_file, say, stages, compiled, units=None, variant
             from damper_casadi.dyno import write_result_table
 
             no_table = write_result_table(res, out / f"{stage}_dampers.csv")
+            if res.trajectory is not None:
+                res.write_trajectory(out / f"{stage}_trajectory.csv", problem.model)
             if no_table and res.dampers:
                 say(f"    no dyno table for {stage}: {no_table}")
     report = {"stages": rows, "quick": quick, "lap_file": str(lap_file) if lap_file else None,

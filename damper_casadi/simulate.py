@@ -55,6 +55,30 @@ class Trajectory:
         return (f"Trajectory({len(t)} samples, {span}, {self.method}, states={list(self.state_names)}, "
                 f"{len(self.output_names)} outputs)")
 
+    def state_units(self) -> list[str]:
+        """Each state's unit: a coordinate's (m, or rad for a rotation) and its rate's."""
+        kinds = list(self.coordinate_kinds) or ["translation"] * (len(self.state_names) // 2)
+        pos = ["rad" if k == "rotation" else "m" for k in kinds]
+        return pos + [f"{u}/s" for u in pos]
+
+    def to_csv(self, path, output_units=None, input_units=None) -> None:
+        """The trajectory as CSV: ``t [s]``, every state, output and input, each column named
+        with its unit (``zlf [m]``, ``dW [N]``), written atomically."""
+        from damper_casadi.inputs.lap import write_atomic
+
+        ou = list(output_units) if output_units is not None else [""] * len(self.output_names)
+        iu = list(input_units) if input_units is not None else [""] * len(self.input_names)
+
+        def col(n, u):
+            return f"{n} [{u}]" if u else n
+
+        head = (["t [s]"] + [col(n, u) for n, u in zip(self.state_names, self.state_units())]
+                + [col(n, u) for n, u in zip(self.output_names, ou)]
+                + [col(f"input.{n}", u) for n, u in zip(self.input_names, iu)])
+        data = np.column_stack([np.asarray(self.t)[:, None], self.x, self.y, self.u])
+        lines = [",".join(head)] + [",".join(repr(float(v)) for v in row) for row in data]
+        write_atomic(path, "\n".join(lines) + "\n")
+
     def state(self, name: str) -> np.ndarray:
         return self.x[:, self.state_names.index(name)]
 

@@ -34,6 +34,17 @@ def test_solve_writes_report_and_plot(capsys, tmp_path):
     d = json.loads((tmp_path / "roll2_linear.json").read_text())
     assert d["success"] and d["status"] == "Solve_Succeeded"
     assert (tmp_path / "roll2_linear.png").exists()
+    # the lap at the optimum, each column with its unit (#24 item 1)
+    import numpy as np
+
+    lines = (tmp_path / "roll2_linear_trajectory.csv").read_text().splitlines()
+    head = lines[0].split(",")
+    assert head[0] == "t [s]" and "dW [N]" in head and any(h.endswith("[rad]") for h in head)
+    assert any(h.startswith("input.") for h in head)
+    data = np.array([[float(v) for v in line.split(",")] for line in lines[1:]])
+    assert data.shape == (201, len(head)) and np.all(np.isfinite(data))
+    dw = data[:, head.index("dW [N]")]
+    assert float(np.linalg.norm(dw)) == pytest.approx(d["objective_dW_N"], rel=1e-6)
 
 
 def _readme_command(prefix: str) -> list[str]:
@@ -94,6 +105,8 @@ def test_run_quick_json(capsys, tmp_path):
     report = json.loads((tmp_path / "report.json").read_text())
     assert [s["name"] for s in report["stages"]] == STAGES
     assert sorted(p.name for p in tmp_path.glob("*.png")) == sorted(f"{s}.png" for s in STAGES)
+    assert sorted(p.name for p in tmp_path.glob("*_trajectory.csv")) == \
+        sorted(f"{s}_trajectory.csv" for s in STAGES if s != "tire_objective")  # every fit stage
 
 
 def test_run_with_a_lap_file(capsys, tmp_path):

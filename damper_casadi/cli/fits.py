@@ -31,7 +31,8 @@ def _cmd_run(args) -> int:
         print(_run_table(rows, args.units))
         if args.out:
             print(f"wrote {args.out}/: report.json and, per stage, its result file <stage>.json (what 'solve "
-                  "--out' writes), a plot and a dyno table")
+                  "--out' writes), a plot, a dyno table and the lap at the optimum (<stage>_trajectory.csv, units in "
+                  "its header)")
     for r in rows:
         if r.get("step_warning"):
             print(f"damper-casadi: warning: {r['name']}: {r['step_warning']}", file=sys.stderr)
@@ -122,12 +123,15 @@ def _cmd_solve(args) -> int:
         from damper_casadi.dyno import write_result_table
 
         no_table = write_result_table(res, out / f"{spec.name}_dampers.csv")
+        if res.trajectory is not None:
+            res.write_trajectory(out / f"{spec.name}_trajectory.csv", problem.model)
     if args.json:
         print(_json_text(res.to_dict(), indent=2))
     else:
         print(stage_table(res, args.units))
         if out is not None:
-            print(f"wrote {out / (spec.name + '.json')}, {out / (spec.name + '.png')} and "
+            print(f"wrote {out / (spec.name + '.json')}, {out / (spec.name + '.png')}, "
+                  f"{out / (spec.name + '_trajectory.csv')} and "
                   + (f"the dyno table {out / (spec.name + '_dampers.csv')}" if not no_table else
                      f"no dyno table ({no_table})"))
     if res.step_check.get("warning"):

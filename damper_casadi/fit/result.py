@@ -126,6 +126,12 @@ class FitResult:
         return (f"FitResult(problem={self.problem!r}, status={self.status!r}, {self.objective_output}="
                 f"{self.objective_dW_N:.6g} {self.objective_unit}, iterations={self.iterations}, params={{{vals}}})")
 
+    def write_trajectory(self, path, model) -> None:
+        """The optimum's lap as CSV with units in the header (:meth:`Trajectory.to_csv`)."""
+        dyn = model.dynamics
+        self.trajectory.to_csv(path, output_units=dyn.output_units,
+                               input_units=[i.unit for i in model.topology.inputs])
+
     def _repr_html_(self) -> str:
         """A table in Jupyter: each free parameter with its unit, start, optimum and bounds."""
         import html
