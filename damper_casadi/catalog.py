@@ -180,9 +180,9 @@ class ModelSource:
         bad = [n for n in names if not isinstance(n, str)]
         if bad:
             raise ModelFileError(f"{self.where}: required_parameters() returned {bad[0]!r}, not a parameter name")
-        used = {s.name for s in topology.parameter_symbols}
-        unknown = [n for n in names if n not in self.parameters and n not in used]
-        if unknown and not self.bundled:
+        # (a model file's topology uses only declared parameters: make_topology checks it)
+        unknown = [] if self.bundled else [n for n in names if n not in self.parameters]
+        if unknown:
             raise ModelFileError(f"{self.where}: required_parameters() names {', '.join(unknown)}, which neither "
                                  f"PARAMETERS nor the topology has; PARAMETERS: {', '.join(self.parameters)}")
         return names

@@ -32,7 +32,7 @@ def add_commands(sub) -> None:
 
 def _cmd_search(args) -> int:
     from damper_casadi.fit.problem_file import parse_sets
-    from damper_casadi.studies.topology_search import explain, format_report, load_search, run_search, write_outputs
+    from damper_casadi.studies.topology_search import format_report, load_search, run_search, write_outputs
 
     sets = parse_sets(args.set or [])
     spec = load_search(args.search, networks=args.networks, measure=args.measure, sets=sets,
@@ -41,7 +41,6 @@ def _cmd_search(args) -> int:
     out = Path(args.out or f"search_{spec.name}")
     report = run_search(spec, out, backend=backend, workers=args.workers, dask_address=address, quick=args.quick,
                         lap_file=args.lap, resume=args.resume, progress=_say, search_ref=str(spec.path))
-    explain(spec, report)
     files = write_outputs(spec, report, out)
     if args.export_c and report.get("winner"):
         from damper_casadi.catalog import Model

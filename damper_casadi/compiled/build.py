@@ -14,6 +14,7 @@ reuses a stale library (CasADi silently keeps the first library loaded from one 
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import os
 import re
@@ -170,8 +171,6 @@ def build_library(functions: list[ca.Function], name: str, extra: tuple = (),
 
 
 def _digests(lib: Path, c: Path, h: Path) -> str:
-    import hashlib
-
     return " ".join(f"{p.stat().st_size}:{hashlib.sha256(p.read_bytes()).hexdigest()}" for p in (lib, c, h))
 
 
@@ -179,10 +178,21 @@ def _intact(lib: Path) -> bool:
     """A cached library and its sources are what was built: sizes and SHA-256 as recorded
     (a truncated library would crash the process that loads it -- a bus error, no message --
     and a corrupt source would be copied into an export). No record: built before the
-    records, rebuilt once."""
-    rec = lib.with_suffix(".sha256")
+    records, rebuilt once. Hashed once per process and file version (size and mtime), not at
+    every cache hit of a fit's set-up."""
+    paths = (lib, lib.with_suffix(".c"), lib.with_suffix(".h"), lib.with_suffix(".sha256"))
     try:
-        return rec.read_text() == _digests(lib, lib.with_suffix(".c"), lib.with_suffix(".h"))
+        stamp = tuple((str(p), p.stat().st_size, p.stat().st_mtime_ns) for p in paths)
+    except OSError:
+        return False
+    return _intact_version(stamp)
+
+
+@functools.lru_cache(maxsize=256)
+def _intact_version(stamp: tuple) -> bool:
+    lib, c, h, rec = (Path(p) for p, _, _ in stamp)
+    try:
+        return rec.read_text() == _digests(lib, c, h)
     except OSError:
         return False
 

@@ -30,6 +30,7 @@ import math
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 
@@ -79,10 +80,6 @@ class Candidate:
     options: tuple  # (option, value) pairs set on top of the base options
     conventional: bool = False
     arb: tuple = ()  # axles ("f", "r") whose anti-roll bar is free (the other's is 0)
-
-    @property
-    def key(self) -> str:
-        return self.label
 
 
 @dataclass(frozen=True)
@@ -156,8 +153,6 @@ class SearchSpec:
 
     def definition_hash(self) -> str:
         """What every row depends on: the search file, the lap problem and the files it reads."""
-        from types import SimpleNamespace
-
         from damper_casadi.fit.problem_file import content_digest, input_files
 
         h = hashlib.sha256()
@@ -200,12 +195,12 @@ def _only(path: Path, table: str, got: dict, allowed) -> None:
         raise SearchError(f"{path}: [{table}] has unknown key(s) {', '.join(bad)}; allowed: {', '.join(sorted(allowed))}")
 
 
-def parse_quantity_si(path: Path, where: str, raw, kind: str) -> float:
-    """One value with its unit in SI (errors name the file, the table and key, and the kind)."""
-    from damper_casadi.params import ParamSpec, parse_value
+def _quantity(path: Path, table: str, key: str, raw, kind: str) -> float:
+    """One non-negative value with its unit in SI, as a problem file's (errors name the file,
+    the table and key, and the kind)."""
+    from damper_casadi.fit.problem_file import _si, _spec
 
-    table, _, key = where.rpartition(".")
-    return parse_value(path, table, key, raw, ParamSpec(key, kind, key, "nonnegative"), "si")[0]
+    return _si(path, table, key, raw, _spec(key, kind, key, "nonnegative"))
 
 
 def _bounds(path: Path, table: dict) -> dict:
@@ -216,7 +211,7 @@ def _bounds(path: Path, table: dict) -> dict:
         if not (isinstance(raw, list) and len(raw) == 2):
             raise SearchError(f"{path}: [bounds] {kind} = {raw!r}: give [lower, upper] with units, "
                               f"e.g. [\"100 N*s/m\", \"1e5 N*s/m\"]")
-        lo, hi = (parse_quantity_si(path, f"bounds.{kind}", v, kind) for v in raw)
+        lo, hi = (_quantity(path, "bounds", kind, v, kind) for v in raw)
         if not (0 <= lo < hi and math.isfinite(hi)):
             raise SearchError(f"{path}: [bounds] {kind} = {raw!r}: need 0 <= lower < upper")
         out[kind] = (lo, hi)
@@ -287,7 +282,7 @@ def load_search(ref, networks: str | None = None, measure: str | None = None, se
         if missing:
             raise SearchError(f"{path}: place {p!r} needs model option(s) {', '.join(missing)}, which "
                               f"{src.where} lacks (its options: {', '.join(model_opts) or 'none'})")
-    node_mass = parse_quantity_si(path, "search.node_mass", s.get("node_mass", "0.5 kg"), "mass")
+    node_mass = _quantity(path, "search", "node_mass", s.get("node_mass", "0.5 kg"), "mass")
     if not node_mass > 0:
         raise SearchError(f"{path}: [search] node_mass must be positive (a massless node has no dynamics of its own)")
 
@@ -302,17 +297,14 @@ def load_search(ref, networks: str | None = None, measure: str | None = None, se
             raise SearchError(f"--networks: {e}") from None
         if not nets:
             raise SearchError("--networks is empty; give e.g. \"c,c|b,(c|b)-k1\"")
-    try:
-        if networks is not None:
-            pass
-        elif "list" in nt:
-            if not (isinstance(nt["list"], list) and nt["list"]):
-                raise SearchError(f"{path}: [networks] list must be a non-empty list of strut strings")
-            nets = [parse(t) for t in nt["list"]]
-        else:
-            nets = enumerate_networks(nt.get("dampers", 1), nt.get("inerters", 1), nt.get("springs", 1))
-    except NetworkError as e:
-        raise SearchError(f"{path}: {e}") from None
+    else:
+        if "list" in nt and not (isinstance(nt["list"], list) and nt["list"]):
+            raise SearchError(f"{path}: [networks] list must be a non-empty list of strut strings")
+        try:
+            nets = [parse(t) for t in nt["list"]] if "list" in nt else \
+                enumerate_networks(nt.get("dampers", 1), nt.get("inerters", 1), nt.get("springs", 1))
+        except NetworkError as e:
+            raise SearchError(f"{path}: {e}") from None
     uniq = list(dict.fromkeys(nets))
     if not any(n.is_conventional for n in uniq):
         uniq.insert(0, parse("c"))
@@ -327,7 +319,7 @@ def load_search(ref, networks: str | None = None, measure: str | None = None, se
     meas = measure or sc.get("measure", "comfort")
     if not isinstance(meas, str) or meas not in MEASURES:
         raise SearchError(f"{path}: measure {meas!r}; allowed: {', '.join(MEASURES)}")
-    speed = parse_quantity_si(path, "screen.speed", sc.get("speed", "20 m/s"), "velocity")
+    speed = _quantity(path, "screen", "speed", sc.get("speed", "20 m/s"), "velocity")
     if not speed > 0:
         raise SearchError(f"{path}: [screen] speed must be positive")
     starts = sc.get("starts", 4)
@@ -349,7 +341,6 @@ def load_search(ref, networks: str | None = None, measure: str | None = None, se
     if problem is not None and (not isinstance(problem, str) or not problem):
         raise SearchError(f"{path}: [lap] problem = {problem!r}: a bundled problem's name or a problem file's path")
     if problem is not None:
-        from damper_casadi.catalog import is_model_file  # noqa: F401  (a path or a bundled name)
         from damper_casadi.fit.problem_file import problem_names
 
         if problem not in problem_names():
@@ -373,12 +364,12 @@ def load_search(ref, networks: str | None = None, measure: str | None = None, se
     for k, raw in ft.items():
         if k not in specs:
             raise SearchError(f"{path}: [fixed] {k}: not a parameter of {src.where}; parameters: {', '.join(specs)}")
-        fixed[k] = parse_quantity_si(path, f"fixed.{k}", raw, specs[k].kind)
+        fixed[k] = _quantity(path, "fixed", k, raw, specs[k].kind)
     for k, raw in (sets or {}).items():
         if k not in specs:
             raise SearchError(f"--set {k}: not a parameter of {src.where}; parameters: {', '.join(specs)}")
         try:
-            fixed[k] = parse_quantity_si(Path("--set"), f"set.{k}", raw, specs[k].kind)
+            fixed[k] = _quantity(Path("--set"), "set", k, raw, specs[k].kind)
         except DamperCasadiError as e:
             raise SearchError(str(e).replace("--set: [set] ", "--set ")) from None
     return SearchSpec(path=path, name=s["name"], description=str(s.get("description", "")), model=src.ref,
@@ -484,7 +475,7 @@ class Screen:
         self.p0 = np.array(dyn.parameter_vector(model.values), dtype=float)
         self.idx = idx
         top = model.topology
-        road = road_inputs_of(type("SS", (), {"input_names": dyn.input_names})(), model)
+        road = road_inputs_of(SimpleNamespace(input_names=dyn.input_names), model)
         self.ridx = [dyn.input_names.index(r) for r in road]
         rm = default_road_model(road)
         self.W = road_intensity(road_class, speed)
@@ -623,12 +614,12 @@ def screen_candidate(screen: Screen, bounds: dict, starts: int = 4, seed: int = 
         return [0.0 if (zi <= a + 1e-7 * (b - a) and gi > 0) or (zi >= b - 1e-7 * (b - a) and gi < 0)
                 else dvi * v[n] for gi, dvi, zi, (a, b), n in zip(g, dv, z, box, names)]
 
-    # optimality: no parameter's elasticity above 1e-4 of J (a 1 % change of any one changes J by
-    # less than 1e-6 of itself, to first order; the gradient's own noise is about 1e-5 on the full car). L-BFGS-B's line search may stop 'ABNORMAL'
-    # short of it in a narrow valley; a fresh start from its last point (its curvature memory
-    # dropped) then goes on
+    # optimality: no parameter's elasticity above 1e-4 of J (a 1 % change of any one changes J
+    # by less than 1e-6 of itself, to first order; the gradient's own noise is about 1e-5 on the
+    # full car). L-BFGS-B's line search may stop 'ABNORMAL' short of it in a narrow valley; a
+    # fresh start from its last point (its curvature memory dropped) then goes on
+    pg = projected(best.x)
     for _ in range(5):
-        pg = projected(best.x)
         if not (best.fun > 0 and max(abs(x) for x in pg) > 1e-7 * best.fun):
             break
         r = scipy.optimize.minimize(f, best.x, jac=True, method="L-BFGS-B", bounds=box,
@@ -636,14 +627,14 @@ def screen_candidate(screen: Screen, bounds: dict, starts: int = 4, seed: int = 
         if r.fun > best.fun:
             break
         best = r
-    pg = projected(best.x)
+        pg = projected(best.x)
     if best.fun > 0 and max(abs(x) for x in pg) > 1e-4 * best.fun:
         # still short of stationary: a truncated-Newton polish (its own line search)
         r = scipy.optimize.minimize(f, best.x, jac=True, method="TNC", bounds=box,
                                     options={"maxfun": 2000, "ftol": 0.0, "xtol": 0.0, "gtol": 1e-12})
         if r.fun <= best.fun:
             best = r
-    pg = projected(best.x)
+            pg = projected(best.x)
     v = values(best.x)
     J = float(best.fun)
     stationary = J > 0 and max(abs(x) for x in pg) <= 1e-4 * J
@@ -663,23 +654,25 @@ def screen_candidate(screen: Screen, bounds: dict, starts: int = 4, seed: int = 
 
 
 def run_screen(spec: SearchSpec, progress=None) -> list[dict]:
-    """Screen every candidate; rows ranked by the measure (best first)."""
+    """Screen every candidate; rows ranked by the measure (best first), each with the
+    undamped modes of its optimum."""
     rows = []
-    values = None
-    for cand in spec.candidates():
-        if values is None:  # the set's values, read once (the candidates' own parameters are free)
-            opts = {**spec.options, **dict(cand.options), **(_linear_options(spec) or {}), "damper": "linear"}
-            values = base_values(spec, opts) if "damper" in _model_options(spec) else \
-                base_values(spec, {k: v for k, v in opts.items() if k != "damper"})
+    linear = _linear_options(spec)
+    cands = spec.candidates()
+    # the set's values, read once (the candidates' own parameters are free)
+    opts = {**spec.options, **dict(cands[0].options), **(linear or {})}
+    if "damper" in _model_options(spec):
+        opts["damper"] = "linear"
+    values = base_values(spec, opts)
+    for cand in cands:
         try:
-            model, opts = candidate_model(spec, cand, damper="linear",
-                                          extra_options={"tyre_liftoff": False} if "tyre_liftoff"
-                                          in _model_options(spec) else None, values=values)
+            model, _ = candidate_model(spec, cand, damper="linear", extra_options=linear, values=values)
             bounds = spec.free_of(cand, model)
             sc = Screen(model, spec.measure, spec.road_class, spec.speed, list(bounds))
             r = screen_candidate(sc, bounds, spec.starts)
             row = {"network": cand.label, "options": dict(cand.options), "conventional": cand.conventional,
-                   "measure": spec.measure, **r, "units": {k: model.unit(k) for k in bounds}}
+                   "measure": spec.measure, **r, "units": {k: model.unit(k) for k in bounds},
+                   "modes": _modes_at(model, r["params"]) if math.isfinite(r["value"]) else []}
         except DamperCasadiError as e:
             row = {"network": cand.label, "options": dict(cand.options), "conventional": cand.conventional,
                    "measure": spec.measure, "params": {}, "value": math.inf, "status": f"error: {e}",
@@ -696,6 +689,18 @@ def run_screen(spec: SearchSpec, progress=None) -> list[dict]:
     for i, r in enumerate(order, 1):
         r["screen_rank"] = i
     return order
+
+
+def _modes_at(model, params: dict) -> list[dict]:
+    """The undamped modes (name, Hz) of ``model`` with ``params`` (its equations as derived)."""
+    from damper_casadi.analysis.modes import modal_analysis
+
+    try:
+        lm = model.eom.linearise({**model.values, **params})
+        res = modal_analysis(lm.M, lm.K, model.topology.coordinates)
+    except DamperCasadiError:
+        return []
+    return [{"label": m.label, "f_hz": float(m.freq_hz)} for m in res.modes]
 
 
 def _model_options(spec: SearchSpec) -> dict:
@@ -727,8 +732,7 @@ def lap_problem(spec: SearchSpec, cand: Candidate, screen_params: dict, quick: b
     from damper_casadi.fit.problem_file import build_problem, load_problem_spec
 
     ps = load_problem_spec(spec.problem)
-    damper = ps.options.get("damper", "linear")
-    extra = {k: v for k, v in ps.options.items() if k not in ("damper", "inerters")}
+    damper, extra = _lap_options(ps)
     model, _ = candidate_model(spec, cand, damper=damper, extra_options=extra)
     terms = getattr(ps.objective, "terms", None) or ()
     static = any(getattr(t, "static_reference", False) for t in terms)
@@ -766,6 +770,12 @@ def lap_problem(spec: SearchSpec, cand: Candidate, screen_params: dict, quick: b
     prob = build_problem(spec2, lap_file=lap_file, quick=quick, warm=start, model=model)
     prob.origin["held_at_screen"] = held
     return prob
+
+
+def _lap_options(ps) -> tuple[str, dict]:
+    """The lap problem's damper law and its other model options (the search sets the struts,
+    and with them the inerters)."""
+    return ps.options.get("damper", "linear"), {k: v for k, v in ps.options.items() if k not in ("damper", "inerters")}
 
 
 def _screen_value(name: str, screen: dict):
@@ -886,20 +896,6 @@ def _fmt(v: float) -> str:
     return f"{v:.4g}"
 
 
-def explain(spec: SearchSpec, report: dict, few: int = 3) -> None:
-    """Add each screened candidate's undamped modes at its optimum (name, Hz) to its row."""
-    cands = {c.label: c for c in spec.candidates()}
-    for r in report["screen"]:
-        if not math.isfinite(r["value"]):
-            continue
-        try:
-            model, _ = candidate_model(spec, cands[r["network"]], start=r["params"],
-                                       extra_options=_linear_options(spec))
-            r["modes"] = [{"label": m.label, "f_hz": float(m.freq_hz)} for m in model.modes().modes]
-        except (DamperCasadiError, AttributeError):
-            r["modes"] = []
-
-
 def _linear_options(spec: SearchSpec) -> dict | None:
     return {"tyre_liftoff": False} if "tyre_liftoff" in _model_options(spec) else None
 
@@ -959,14 +955,11 @@ def write_winner(spec: SearchSpec, report: dict, folder: Path) -> dict | None:
     cands = {c.label: c for c in spec.candidates()}
     cand = cands[row["network"]]
     src = resolve_model(spec.model)
-    damper = "linear"
-    extra = _linear_options(spec) or {}
+    damper, extra = "linear", _linear_options(spec) or {}
     if stage == "lap fit":
         from damper_casadi.fit.problem_file import load_problem_spec
 
-        ps = load_problem_spec(spec.problem)
-        damper = ps.options.get("damper", "linear")
-        extra = {k: v for k, v in ps.options.items() if k not in ("damper", "inerters")}
+        damper, extra = _lap_options(load_problem_spec(spec.problem))
     model, opts = candidate_model(spec, cand, damper=damper, extra_options=extra,
                                   start={**row.get("held", {}), **row["params"]})
     name = f"{spec.name}_winner"
@@ -1023,29 +1016,26 @@ def write_outputs(spec: SearchSpec, report: dict, out_dir) -> list[str]:
     files = []
     w = write_winner(spec, report, out / "winner")
     report["winner"] = w
-    buf = io.StringIO()
-    names = sorted({k for r in report["screen"] for k in r["params"]})
-    wr = csv.writer(buf)
-    wr.writerow(["rank", "network", f"{spec.measure} [{MEASURES[spec.measure][1]}]", "gain_pct", "status",
-                 *[f"{n} [{next((r['units'][n] for r in report['screen'] if n in r['units']), '')}]" for n in names]])
-    for r in report["screen"]:
-        wr.writerow([r["screen_rank"], r["network"], r["value"], r["gain_pct"], r["status"],
-                     *[r["params"].get(n, "") for n in names]])
-    write_atomic(out / f"{spec.name}_screen.csv", buf.getvalue())
-    files.append(f"{spec.name}_screen.csv")
-    if report.get("lap"):
+
+    def table(name, rows, label, rank, value):
+        """A ranked table as CSV: rank, network, value, gain, status, every value with its unit."""
         buf = io.StringIO()
-        rows = report["lap"]["rows"]
         names = sorted({k for r in rows for k in r.get("params", {})})
         wr = csv.writer(buf)
-        lab = f"{report['lap']['objective_label']} [{report['lap']['objective_unit']}]"
-        wr.writerow(["rank", "network", lab, "gain_pct", "status",
+        wr.writerow(["rank", "network", label, "gain_pct", "status",
                      *[f"{n} [{next((r['units'][n] for r in rows if n in r.get('units', {})), '')}]" for n in names]])
         for r in rows:
-            wr.writerow([r["rank"], r["network"], r["objective_dW_N"], r["gain_pct"], r["status"],
+            wr.writerow([r[rank], r["network"], r[value], r["gain_pct"], r["status"],
                          *[r.get("params", {}).get(n, "") for n in names]])
-        write_atomic(out / f"{spec.name}_lap.csv", buf.getvalue())
-        files.append(f"{spec.name}_lap.csv")
+        write_atomic(out / name, buf.getvalue())
+        files.append(name)
+
+    table(f"{spec.name}_screen.csv", report["screen"], f"{spec.measure} [{MEASURES[spec.measure][1]}]",
+          "screen_rank", "value")
+    if report.get("lap"):
+        lap = report["lap"]
+        table(f"{spec.name}_lap.csv", lap["rows"], f"{lap['objective_label']} [{lap['objective_unit']}]", "rank",
+              "objective_dW_N")
     plot_gains(report, out / f"{spec.name}_gains.png")
     files.append(f"{spec.name}_gains.png")
     try:
@@ -1062,11 +1052,9 @@ def write_outputs(spec: SearchSpec, report: dict, out_dir) -> list[str]:
 
 
 def plot_gains(report: dict, path: Path) -> None:
-    import matplotlib
+    from damper_casadi.plotting import _plt, save_figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = _plt()
     panels = [("linear screen: " + report["measure_label"], report["screen"], "gain_pct")]
     if report.get("lap"):
         panels.append((f"lap fit: {report['lap']['objective_label']}", report["lap"]["rows"], "gain_pct"))
@@ -1082,19 +1070,17 @@ def plot_gains(report: dict, path: Path) -> None:
         ax.set_title(title, fontsize=10)
     fig.suptitle(f"search {report['search']}", fontsize=11)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
 
 
 def plot_responses(spec: SearchSpec, report: dict, path: Path, few: int = 3) -> None:
     """|H(f)| of the screen's measure (per unit road height at the first road input) for the
     conventional strut and the best ``few`` candidates at their screen optima."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     from damper_casadi.analysis.random_road import frequency_response
+    from damper_casadi.plotting import _plt, save_figure
+
+    plt = _plt()
 
     cands = {c.label: c for c in spec.candidates()}
     rows = [r for r in report["screen"] if r["conventional"]] + \
@@ -1119,5 +1105,5 @@ def plot_responses(spec: SearchSpec, report: dict, path: Path, few: int = 3) -> 
     fig.suptitle(f"search {report['search']}: the best networks at their screen optima against the conventional "
                  "strut", fontsize=10)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
