@@ -83,7 +83,13 @@ def stage_table(result, units: str | None = None) -> str:
                          f"{result.term_units.get(k, '')}")
     lines.append(f"status {result.status}, {result.iterations} iterations, {result.wall_s:.1f} s")
     c = getattr(result, "step_check", None) or {}
-    if "objective_rel_diff" in c:
+    if "sweep_stages" in c:
+        sw = c["sweep_stages"]
+        lines.append(f"step check (every step's Newton iterations to a stage residual of {c['stage_tol']:g}, "
+                     f"derivatives by the implicit function theorem): {'pass' if c['pass'] else 'FAIL'}, largest "
+                     f"residual {sw.get('max_residual', float('nan')):.2g}, {sw.get('unconverged_steps')} step(s) "
+                     f"above it, {sw.get('newton_iterations')} full iterations over the lap")
+    elif "objective_rel_diff" in c:
         lines.append(f"step check ({c['newton_iterations']} Newton iterations, {c['newton_jacobian']} Jacobian): "
                      f"{'pass' if c['pass'] else 'FAIL'}, the objective within {c['objective_rel_diff']:.2g} of the "
                      f"converged step's (allowed {c['rtol']:g}; stage residual {c['stage_residual']:.2g})")

@@ -13,16 +13,27 @@ pytestmark = pytest.mark.skipif(not have_compiler(), reason="needs a C compiler"
 
 
 def _pair(integrator: str):
-    """full7_knee4 on a short lap: the compiled whole-lap sweep and CasADi's virtual machine."""
+    """full7_knee4 on a short lap: the compiled whole-lap sweep and CasADi's virtual machine.
+
+    ``radau2``: the compiled sweep iterates every step to convergence and differentiates by the
+    implicit function theorem (``step_derivatives = "implicit"``); the virtual machine's graph
+    cannot iterate to convergence, so its reference is six full Newton iterations per step
+    (converged to rounding on this lap) differentiated through. ``radau2_unrolled``: both take
+    the problem's own three frozen iterations, the compiled sweep differentiating through them."""
     spec = load_problem_spec("full7_knee4")
     if integrator == "rk4":
         spec = dataclasses.replace(spec, integrator="rk4", initial_state="rest",
                                    free={k: (lo, min(hi, 3000.0), ini) for k, (lo, hi, ini) in spec.free.items()})
     prob = build_problem(spec, quick=True)
-    return dataclasses.replace(prob, compiled=True), dataclasses.replace(prob, compiled=False)
+    if integrator == "radau2_unrolled":
+        prob = dataclasses.replace(prob, step_derivatives="unrolled")
+    vm = dataclasses.replace(prob, compiled=False)
+    if integrator == "radau2":
+        vm = dataclasses.replace(vm, newton_jacobian="full", newton_iterations=6)
+    return dataclasses.replace(prob, compiled=True), vm
 
 
-@pytest.fixture(scope="module", params=["rk4", "radau2"])
+@pytest.fixture(scope="module", params=["rk4", "radau2", "radau2_unrolled"])
 def pair(request):
     return _pair(request.param)
 

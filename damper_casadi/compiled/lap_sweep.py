@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import ctypes
 import threading
+from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
@@ -84,15 +85,79 @@ done:
 
 """
 
+DRIVER_IMPLICIT = r"""
+#include <stdlib.h>
+#include <string.h>
+#include "%(header)s"
+
+typedef long long int ll;
+
+static int work_of(int (*work)(ll*, ll*, ll*, ll*), ll* n) {
+  return work(n, n + 1, n + 2, n + 3);
+}
+
+static ll max_work(ll* a, ll* b, ll* c, int i) {
+  ll m = a[i] > b[i] ? a[i] : b[i];
+  return m > c[i] ? m : c[i];
+}
+
+/* As sweep_forward of an explicit step, each step's stages Z[nz*N] solved to the stage
+   residual tol [state units] by sweep_stage0 (the step's own iterations) and at most maxit
+   full Newton iterations (sweep_newton), then x_next and c from them (sweep_out);
+   info[3]: the largest residual left, the full iterations taken, the steps left above tol. */
+int sweep_forward(const double* x0, const double* U, const double* p, double h, ll N,
+                  double* X, double* S, double* C, double* Z, double tol, ll maxit, double* info) {
+  const ll nx = %(nx)d, nue = %(nue)d, nc = %(nc)d, nz = %(nz)d;
+  ll s0[4], s1[4], s2[4], sz[4];
+  if (work_of(sweep_stage0_work, s0) || work_of(sweep_newton_work, s1) || work_of(sweep_out_work, s2)) return 1;
+  for (int i = 0; i < 4; ++i) sz[i] = max_work(s0, s1, s2, i);
+  const double** arg = (const double**)malloc(sizeof(double*) * (sz[0] > 5 ? sz[0] : 5));
+  double** res = (double**)malloc(sizeof(double*) * (sz[1] > 2 ? sz[1] : 2));
+  ll* iw = (ll*)malloc(sizeof(ll) * (sz[2] > 1 ? sz[2] : 1));
+  double* w = (double*)malloc(sizeof(double) * (sz[3] > 1 ? sz[3] : 1));
+  double c[%(nc)d], znew[%(nz)d], r = 0.0;
+  int flag = 0;
+  if (!arg || !res || !iw || !w) { flag = 2; goto done; }
+  memcpy(X, x0, sizeof(double) * nx);
+  for (ll j = 0; j < nc; ++j) S[j] = 0.0;
+  info[0] = 0.0; info[1] = 0.0; info[2] = 0.0;
+  for (ll k = 0; k < N; ++k) {
+    double* zk = Z + k * nz;
+    arg[0] = X + k * nx; arg[1] = U + k * nue; arg[2] = p; arg[3] = &h;
+    res[0] = zk; res[1] = &r;
+    if (sweep_stage0(arg, res, iw, w, 0)) { flag = 3; goto done; }
+    ll it = 0;
+    while (!(r <= tol) && it < maxit && r == r) {  /* (r == r: a NaN residual stops at once) */
+      arg[4] = zk; res[0] = znew; res[1] = &r;
+      if (sweep_newton(arg, res, iw, w, 0)) { flag = 3; goto done; }
+      memcpy(zk, znew, sizeof(double) * nz);
+      ++it;
+    }
+    info[1] += (double)it;
+    if (!(r <= tol)) info[2] += 1.0;
+    if (r != r) info[0] = r;  /* a NaN residual is kept */
+    else if (info[0] == info[0] && r > info[0]) info[0] = r;
+    arg[4] = zk; res[0] = X + (k + 1) * nx; res[1] = c;
+    if (sweep_out(arg, res, iw, w, 0)) { flag = 3; goto done; }
+    for (ll j = 0; j < nc; ++j) S[j] += c[j];
+    if (C) memcpy(C + k * nc, c, sizeof(double) * nc);
+  }
+done:
+  free(arg); free(res); free(iw); free(w);
+  return flag;
+}
+
+"""
+
 DRIVER_ADJOINT = r"""
 /* The adjoint sweep over the states X of sweep_forward: seeds w[nc] on the sums and lamN[nx]
    on x_N; lam0[nx] = dS/dx0' w + dxN/dx0' lamN, gp[np] the same for p. */
 int sweep_adjoint(const double* X, const double* U, const double* p, double h, ll N,
-                  const double* wS, const double* lamN, double* lam0, double* gp) {
+                  const double* wS, const double* lamN, double* lam0, double* gp%(zparam)s) {
   const ll nx = %(nx)d, nue = %(nue)d, np_ = %(np)d;
   ll sz[4];
   if (work_of(sweep_vjp_work, sz)) return 1;
-  const double** arg = (const double**)malloc(sizeof(double*) * (sz[0] > 6 ? sz[0] : 6));
+  const double** arg = (const double**)malloc(sizeof(double*) * (sz[0] > 7 ? sz[0] : 7));
   double** res = (double**)malloc(sizeof(double*) * (sz[1] > 2 ? sz[1] : 2));
   ll* iw = (ll*)malloc(sizeof(ll) * (sz[2] > 1 ? sz[2] : 1));
   double* w = (double*)malloc(sizeof(double) * (sz[3] > 1 ? sz[3] : 1));
@@ -102,7 +167,7 @@ int sweep_adjoint(const double* X, const double* U, const double* p, double h, l
   memcpy(lam, lamN, sizeof(double) * nx);
   for (ll j = 0; j < np_; ++j) gp[j] = 0.0;
   for (ll k = N - 1; k >= 0; --k) {
-    arg[0] = X + k * nx; arg[1] = U + k * nue; arg[2] = p; arg[3] = &h; arg[4] = lam; arg[5] = wS;
+    arg[0] = X + k * nx; arg[1] = U + k * nue; arg[2] = p; arg[3] = &h; arg[4] = lam; arg[5] = wS;%(zarg6)s
     res[0] = prev; res[1] = g;
     if (sweep_vjp(arg, res, iw, w, 0)) { flag = 3; goto done; }
     memcpy(lam, prev, sizeof(double) * nx);
@@ -119,11 +184,11 @@ DRIVER_TANGENT = r"""
 /* The tangent sweep along (x0d, pd) over the states X: Xd[nx*(N+1)], Sd[nc];
    Cd[nc*N] (if not NULL): every step's contributions' tangents. */
 int sweep_tangent(const double* X, const double* U, const double* p, double h, ll N,
-                  const double* x0d, const double* pd, double* Xd, double* Sd, double* Cd) {
+                  const double* x0d, const double* pd, double* Xd, double* Sd, double* Cd%(zparam)s) {
   const ll nx = %(nx)d, nue = %(nue)d, nc = %(nc)d;
   ll sz[4];
   if (work_of(sweep_jvp_work, sz)) return 1;
-  const double** arg = (const double**)malloc(sizeof(double*) * (sz[0] > 6 ? sz[0] : 6));
+  const double** arg = (const double**)malloc(sizeof(double*) * (sz[0] > 7 ? sz[0] : 7));
   double** res = (double**)malloc(sizeof(double*) * (sz[1] > 2 ? sz[1] : 2));
   ll* iw = (ll*)malloc(sizeof(ll) * (sz[2] > 1 ? sz[2] : 1));
   double* w = (double*)malloc(sizeof(double) * (sz[3] > 1 ? sz[3] : 1));
@@ -133,7 +198,7 @@ int sweep_tangent(const double* X, const double* U, const double* p, double h, l
   memcpy(Xd, x0d, sizeof(double) * nx);
   for (ll j = 0; j < nc; ++j) Sd[j] = 0.0;
   for (ll k = 0; k < N; ++k) {
-    arg[0] = X + k * nx; arg[1] = U + k * nue; arg[2] = p; arg[3] = &h; arg[4] = Xd + k * nx; arg[5] = pd;
+    arg[0] = X + k * nx; arg[1] = U + k * nue; arg[2] = p; arg[3] = &h; arg[4] = Xd + k * nx; arg[5] = pd;%(zarg6)s
     res[0] = Xd + (k + 1) * nx; res[1] = cd;
     if (sweep_jvp(arg, res, iw, w, 0)) { flag = 3; goto done; }
     for (ll j = 0; j < nc; ++j) Sd[j] += cd[j];
@@ -151,11 +216,11 @@ DRIVER_ADJOINT_TANGENT = r"""
    (x0d, pd) and the seeds' own tangents (wSd, lamNd): lam0d[nx], gpd[np]. */
 int sweep_adjoint_tangent(const double* X, const double* Xd, const double* U, const double* p, double h,
                           ll N, const double* wS, const double* lamN, const double* pd, const double* wSd,
-                          const double* lamNd, double* lam0d, double* gpd) {
+                          const double* lamNd, double* lam0d, double* gpd%(zparam)s) {
   const ll nx = %(nx)d, nue = %(nue)d, np_ = %(np)d;
   ll sz[4];
   if (work_of(sweep_vjp2_work, sz)) return 1;
-  const double** arg = (const double**)malloc(sizeof(double*) * (sz[0] > 10 ? sz[0] : 10));
+  const double** arg = (const double**)malloc(sizeof(double*) * (sz[0] > 11 ? sz[0] : 11));
   double** res = (double**)malloc(sizeof(double*) * (sz[1] > 3 ? sz[1] : 3));
   ll* iw = (ll*)malloc(sizeof(ll) * (sz[2] > 1 ? sz[2] : 1));
   double* w = (double*)malloc(sizeof(double) * (sz[3] > 1 ? sz[3] : 1));
@@ -167,7 +232,7 @@ int sweep_adjoint_tangent(const double* X, const double* Xd, const double* U, co
   for (ll j = 0; j < np_; ++j) gpd[j] = 0.0;
   for (ll k = N - 1; k >= 0; --k) {
     arg[0] = X + k * nx; arg[1] = U + k * nue; arg[2] = p; arg[3] = &h; arg[4] = lam; arg[5] = wS;
-    arg[6] = Xd + k * nx; arg[7] = pd; arg[8] = lamd; arg[9] = wSd;
+    arg[6] = Xd + k * nx; arg[7] = pd; arg[8] = lamd; arg[9] = wSd;%(zarg10)s
     res[0] = prev; res[1] = prevd; res[2] = gd;
     if (sweep_vjp2(arg, res, iw, w, 0)) { flag = 3; goto done; }
     memcpy(lam, prev, sizeof(double) * nx);
@@ -181,7 +246,109 @@ done:
 }
 """
 
+@dataclass(frozen=True)
+class ImplicitSweepStep:
+    """A sweep step ``(x, ue, p, h) -> (x_next, c)`` whose ``x_next`` is an implicit step
+    (:class:`~damper_casadi.emit.integrators.ImplicitStep`) of the model's inputs ``ue[:nu]``,
+    and whose contributions ``c = terms(x, ue, p, h)`` are explicit: the sweep's derivatives
+    then come from the implicit function theorem at the converged stages, not from the
+    iterations that found them."""
+
+    stage: object
+    nu: int
+    terms: ca.Function
+
+
+def _unrolled_sweep_functions(step, nx, nue, np_, nc, adjoint, tangent, second_order) -> list:
+    """The sweep's functions by reverse and forward mode through the step's own graph."""
+    x, ue = ca.SX.sym("x", nx), ca.SX.sym("ue", nue)
+    p, h = ca.SX.sym("p", np_), ca.SX.sym("h")
+    xn, c = step(x, ue, p, h)
+    fns = [ca.Function("sweep_step", [x, ue, p, h], [xn, c], SX_OPTIONS)]
+    if not adjoint:
+        return fns
+    lam, w = ca.SX.sym("lam", nx), ca.SX.sym("w", nc)
+    vjp = ca.jtimes(ca.vertcat(xn, c), ca.vertcat(x, p), ca.vertcat(lam, w), True)
+    fns.append(ca.Function("sweep_vjp", [x, ue, p, h, lam, w], [vjp[:nx], vjp[nx:]], SX_OPTIONS))
+    xd, pd = ca.SX.sym("xd", nx), ca.SX.sym("pd", np_)
+    if tangent:
+        jvp = ca.jtimes(ca.vertcat(xn, c), ca.vertcat(x, p), ca.vertcat(xd, pd))
+        fns.append(ca.Function("sweep_jvp", [x, ue, p, h, xd, pd], [jvp[:nx], jvp[nx:]], SX_OPTIONS))
+    if second_order:
+        lamd, wd = ca.SX.sym("lamd", nx), ca.SX.sym("wd", nc)
+        vjp_d = ca.jtimes(vjp, ca.vertcat(x, p, lam, w), ca.vertcat(xd, pd, lamd, wd))
+        fns.append(ca.Function("sweep_vjp2", [x, ue, p, h, lam, w, xd, pd, lamd, wd],
+                               [vjp[:nx], vjp_d[:nx], vjp_d[nx:]], SX_OPTIONS))
+    return fns
+
+
+def _implicit_sweep_functions(imp: ImplicitSweepStep, nx, nue, np_, nc, adjoint, tangent, second_order) -> list:
+    """The sweep's functions by the implicit function theorem (see :class:`ImplicitSweepStep`),
+    every one of them at the stages ``Z`` the forward sweep solved and stored (its last input):
+
+    ``sweep_stage0(x, ue, p, h) -> (Z, r)`` the step's own iterations and their stage residual,
+    ``sweep_newton(x, ue, p, h, Z) -> (Z, r)`` one full Newton iteration,
+    ``sweep_out(x, ue, p, h, Z) -> (x_next, c)``, and the derivatives: with ``out = [x + Z_2; c]``
+    and the stage equations ``G(Z; x, p) = 0``, the tangent ``Zd = -G_Z^{-1} G_t td``
+    (``t = (x, p)``), the adjoint ``out_t' s - G_t' mu`` with ``G_Z' mu = out_Z' s``, and the
+    second-order sweep the tangent of that adjoint, ``mu`` moving by ``-G_Z^{-T}`` of its
+    equation's tangent. One factorisation of ``G_Z`` per function, shared by its solves."""
+    st = imp.stage
+    x, ue = ca.SX.sym("x", nx), ca.SX.sym("ue", nue)
+    p, h = ca.SX.sym("p", np_), ca.SX.sym("h")
+    u = ue[: imp.nu]
+    Z = ca.SX.sym("Z", st.nz)
+
+    def residual_norm(Zv):
+        return ca.mmax(ca.fabs(st.residual(x, u, p, h, Zv)))
+
+    Z0 = st.initial(x, u, p, h)
+    G = st.residual(x, u, p, h, Z)
+    fac = st.factor(x, u, p, h, Z)
+    Z1 = Z - fac.solve(G)  # one full Newton iteration (ImplicitStep.newton)
+    out = ca.vertcat(st.next_state(x, Z), imp.terms(x, ue, p, h))
+    fns = [ca.Function("sweep_stage0", [x, ue, p, h], [Z0, residual_norm(Z0)], SX_OPTIONS),
+           ca.Function("sweep_newton", [x, ue, p, h, Z], [Z1, residual_norm(Z1)], SX_OPTIONS),
+           ca.Function("sweep_out", [x, ue, p, h, Z], [out[:nx], out[nx:]], SX_OPTIONS)]
+    if not adjoint:
+        return fns
+    t = ca.vertcat(x, p)
+    lam, w = ca.SX.sym("lam", nx), ca.SX.sym("w", nc)
+    s = ca.vertcat(lam, w)
+    mu_s = ca.SX.sym("mu", st.nz)
+    V = ca.jtimes(out, t, s, True) - ca.jtimes(G, t, mu_s, True)  # the adjoint at a multiplier mu_s
+    mu = fac.solve_t(ca.jtimes(out, Z, s, True))
+    vjp = ca.substitute(V, mu_s, mu)
+    fns.append(ca.Function("sweep_vjp", [x, ue, p, h, lam, w, Z], [vjp[:nx], vjp[nx:]], SX_OPTIONS))
+    xd, pd = ca.SX.sym("xd", nx), ca.SX.sym("pd", np_)
+    td = ca.vertcat(xd, pd)
+    Zd = -fac.solve(ca.jtimes(G, t, td))
+    if tangent:
+        jvp = ca.jtimes(out, t, td) + ca.jtimes(out, Z, Zd)
+        fns.append(ca.Function("sweep_jvp", [x, ue, p, h, xd, pd, Z], [jvp[:nx], jvp[nx:]], SX_OPTIONS))
+    if second_order:
+        lamd, wd = ca.SX.sym("lamd", nx), ca.SX.sym("wd", nc)
+        R = ca.jtimes(G, Z, mu_s, True) - ca.jtimes(out, Z, s, True)  # mu's equation, G_Z' mu = out_Z' s
+        mud = -fac.solve_t(ca.jtimes(R, ca.vertcat(t, s, Z), ca.vertcat(td, lamd, wd, Zd)))
+        Vd = ca.jtimes(V, ca.vertcat(t, s, Z, mu_s), ca.vertcat(td, lamd, wd, Zd, mud))
+        exprs = ca.substitute([vjp[:nx], Vd[:nx], Vd[nx:]], [mu_s], [mu])
+        fns.append(ca.Function("sweep_vjp2", [x, ue, p, h, lam, w, xd, pd, lamd, wd, Z], exprs, SX_OPTIONS))
+    return fns
+
+
 _dp = ctypes.c_void_p  # a double array's address
+#: an implicit sweep's stages are solved to this stage residual [state units] (near rounding:
+#: the implicit function theorem's derivatives are then the step's own to ~1e-12)
+STAGE_TOL = 1e-12
+#: full Newton iterations an implicit sweep's step may add to its own before it gives up (and
+#: counts the step in ``last_stage_info["unconverged_steps"]``)
+STAGE_MAX_ITER = 12
+
+
+class _States(np.ndarray):
+    """The states of an implicit sweep, with every step's stages as ``.stages``."""
+
+    stages = None
 
 
 def _ptr(a: np.ndarray) -> int:
@@ -194,7 +361,7 @@ class CompiledSweep:
     into one cached library. Use :func:`compiled_sweep` to share one per process."""
 
     def __init__(self, step: ca.Function, name: str = "sweep", adjoint: bool = True, second_order: bool = False,
-                 tangent: bool = False):
+                 tangent: bool = False, implicit: ImplicitSweepStep | None = None):
         if step.n_in() != 4 or step.n_out() != 2:
             raise CodegenError("a sweep step takes (x, ue, p, h) and returns (x_next, c)")
         self.nx, self.nue, self.np, self.nc = (step.size1_in(0), step.size1_in(1), step.size1_in(2),
@@ -203,54 +370,56 @@ class CompiledSweep:
         self.second_order = second_order
         self.has_tangent = tangent or second_order
         adjoint = self.has_adjoint
-        x, ue = ca.SX.sym("x", self.nx), ca.SX.sym("ue", self.nue)
-        p, h = ca.SX.sym("p", self.np), ca.SX.sym("h")
-        xn, c = step(x, ue, p, h)
-        fns = [ca.Function("sweep_step", [x, ue, p, h], [xn, c], SX_OPTIONS)]
-        text = DRIVER
+        if implicit is not None:
+            fns = _implicit_sweep_functions(implicit, self.nx, self.nue, self.np, self.nc, adjoint,
+                                            self.has_tangent, second_order)
+        else:
+            fns = _unrolled_sweep_functions(step, self.nx, self.nue, self.np, self.nc, adjoint, self.has_tangent,
+                                            second_order)
+        self.implicit = implicit is not None
+        self.nz = implicit.stage.nz if self.implicit else 0
+        text = DRIVER_IMPLICIT if self.implicit else DRIVER
         if adjoint:
-            lam, w = ca.SX.sym("lam", self.nx), ca.SX.sym("w", self.nc)
-            vjp = ca.jtimes(ca.vertcat(xn, c), ca.vertcat(x, p), ca.vertcat(lam, w), True)
-            fns.append(ca.Function("sweep_vjp", [x, ue, p, h, lam, w], [vjp[: self.nx], vjp[self.nx:]],
-                                   SX_OPTIONS))
             text += DRIVER_ADJOINT
             if self.has_tangent:
-                xd, pd = ca.SX.sym("xd", self.nx), ca.SX.sym("pd", self.np)
-                jvp = ca.jtimes(ca.vertcat(xn, c), ca.vertcat(x, p), ca.vertcat(xd, pd))
-                fns.append(ca.Function("sweep_jvp", [x, ue, p, h, xd, pd], [jvp[: self.nx], jvp[self.nx:]],
-                                       SX_OPTIONS))
                 text += DRIVER_TANGENT
             if second_order:
-                lamd, wd = ca.SX.sym("lamd", self.nx), ca.SX.sym("wd", self.nc)
-                vjp_d = ca.jtimes(vjp, ca.vertcat(x, p, lam, w), ca.vertcat(xd, pd, lamd, wd))
-                fns.append(ca.Function("sweep_vjp2", [x, ue, p, h, lam, w, xd, pd, lamd, wd],
-                                       [vjp[: self.nx], vjp_d[: self.nx], vjp_d[self.nx:]], SX_OPTIONS))
                 text += DRIVER_ADJOINT_TANGENT
+        z = self.implicit
         driver = text % {"header": f"{name}.h", "nx": self.nx, "nue": self.nue, "nc": max(self.nc, 1),
-                         "np": self.np}
+                         "np": self.np, "nz": max(self.nz, 1), "zparam": ", const double* Z" if z else "",
+                         "zarg6": f" arg[6] = Z + k * {self.nz};" if z else "",
+                         "zarg10": f" arg[10] = Z + k * {self.nz};" if z else ""}
         lib, self.library, self.cached = open_library(fns, name, lambda path: ctypes.CDLL(str(path)),
                                                       extra_sources={"sweep_driver.c": driver})
+        zt = [_dp] if z else []
         self._fwd = lib.sweep_forward
-        self._fwd.argtypes = [_dp, _dp, _dp, ctypes.c_double, ctypes.c_longlong, _dp, _dp, _dp]
+        self._fwd.argtypes = [_dp, _dp, _dp, ctypes.c_double, ctypes.c_longlong, _dp, _dp, _dp] + (
+            [_dp, ctypes.c_double, ctypes.c_longlong, _dp] if z else [])
         self._fwd.restype = ctypes.c_int
         if adjoint:
             self._adj = lib.sweep_adjoint
-            self._adj.argtypes = [_dp, _dp, _dp, ctypes.c_double, ctypes.c_longlong, _dp, _dp, _dp, _dp]
+            self._adj.argtypes = [_dp, _dp, _dp, ctypes.c_double, ctypes.c_longlong, _dp, _dp, _dp, _dp] + zt
             self._adj.restype = ctypes.c_int
         if self.has_tangent:
             self._tan = lib.sweep_tangent
-            self._tan.argtypes = [_dp, _dp, _dp, ctypes.c_double, ctypes.c_longlong, _dp, _dp, _dp, _dp, _dp]
+            self._tan.argtypes = [_dp, _dp, _dp, ctypes.c_double, ctypes.c_longlong, _dp, _dp, _dp, _dp, _dp] + zt
             self._tan.restype = ctypes.c_int
         if second_order:
             self._adjt = lib.sweep_adjoint_tangent
             self._adjt.argtypes = [_dp, _dp, _dp, _dp, ctypes.c_double, ctypes.c_longlong, _dp, _dp, _dp, _dp, _dp,
-                                   _dp, _dp]
+                                   _dp, _dp] + zt
             self._adjt.restype = ctypes.c_int
         self._lib = lib
+        #: an implicit sweep's last forward: the largest stage residual left [state units], the
+        #: full Newton iterations taken over the lap, the steps left above STAGE_TOL
+        self.last_stage_info = None
 
     def forward(self, x0, U, p, h: float, store: bool = False):
         """Every state ``X`` (nx x N+1) and the contributions' sums over the N steps of ``U``
-        (nue x N); with ``store`` also every step's contributions (nc x N)."""
+        (nue x N); with ``store`` also every step's contributions (nc x N). An implicit
+        sweep's ``X`` carries every step's stages as ``X.stages`` (nz x N), which its
+        derivative sweeps read."""
         U = np.asfortranarray(U, dtype=float)
         N = U.shape[1]
         x0 = np.ascontiguousarray(x0, dtype=float)
@@ -261,15 +430,34 @@ class CompiledSweep:
         X = np.empty((self.nx, N + 1), order="F")
         S = np.zeros(max(self.nc, 1))
         C = np.empty((self.nc, N), order="F") if store else None
+        extra = ()
+        if self.implicit:
+            Z, info = np.empty((self.nz, N), order="F"), np.zeros(3)
+            extra = (_ptr(Z), STAGE_TOL, STAGE_MAX_ITER, _ptr(info))
         if self._fwd(_ptr(x0), _ptr(U), _ptr(p), float(h), N, _ptr(X), _ptr(S),
-                     _ptr(C) if store else None) != 0:
+                     _ptr(C) if store else None, *extra) != 0:
             raise CodegenError("sweep_forward failed (out of memory or a step's error flag)")
+        if self.implicit:
+            X = X.view(_States)
+            X.stages = Z
+            self.last_stage_info = {"max_residual": float(info[0]), "newton_iterations": int(info[1]),
+                                    "unconverged_steps": int(info[2])}
         return (X, S[: self.nc], C) if store else (X, S[: self.nc])
+
+    def _stages_of(self, X) -> tuple:
+        if not self.implicit:
+            return ()
+        Z = getattr(X, "stages", None)
+        if Z is None:
+            raise CodegenError("an implicit sweep's derivatives need the states of its own forward sweep "
+                               "(X.stages: every step's stage increments)")
+        return (_ptr(Z),)
 
     def adjoint(self, X, U, p, h: float, w, lamN) -> tuple[np.ndarray, np.ndarray]:
         """``(d/dx0, d/dp)`` of ``w' S + lamN' x_N`` over the states ``X`` of :meth:`forward`."""
         if not self.has_adjoint:
             raise CodegenError("this sweep was compiled without its adjoint")
+        zs = self._stages_of(X)
         U = np.asfortranarray(U, dtype=float)
         N = U.shape[1]
         X = np.asfortranarray(X, dtype=float)
@@ -277,7 +465,7 @@ class CompiledSweep:
         w = np.ascontiguousarray(np.resize(np.asarray(w, dtype=float), max(self.nc, 1)))
         lamN = np.ascontiguousarray(lamN, dtype=float)
         lam0, gp = np.empty(self.nx), np.empty(self.np)
-        if self._adj(_ptr(X), _ptr(U), _ptr(p), float(h), N, _ptr(w), _ptr(lamN), _ptr(lam0), _ptr(gp)) != 0:
+        if self._adj(_ptr(X), _ptr(U), _ptr(p), float(h), N, _ptr(w), _ptr(lamN), _ptr(lam0), _ptr(gp), *zs) != 0:
             raise CodegenError("sweep_adjoint failed (out of memory or a step's error flag)")
         return lam0, gp
 
@@ -286,6 +474,7 @@ class CompiledSweep:
         with ``store`` also every step's contributions' tangents (nc x N)."""
         if not self.has_tangent:
             raise CodegenError("this sweep was compiled without its tangent sweep")
+        zs = self._stages_of(X)
         U, X, p = np.asfortranarray(U, dtype=float), np.asfortranarray(X, dtype=float), np.ascontiguousarray(p, float)
         N = U.shape[1]
         x0d, pd = np.ascontiguousarray(x0d, dtype=float), np.ascontiguousarray(pd, dtype=float)
@@ -293,7 +482,7 @@ class CompiledSweep:
         Sd = np.zeros(max(self.nc, 1))
         Cd = np.empty((self.nc, N), order="F") if store else None
         if self._tan(_ptr(X), _ptr(U), _ptr(p), float(h), N, _ptr(x0d), _ptr(pd), _ptr(Xd), _ptr(Sd),
-                     _ptr(Cd) if store else None) != 0:
+                     _ptr(Cd) if store else None, *zs) != 0:
             raise CodegenError("sweep_tangent failed (out of memory or a step's error flag)")
         return (Xd, Sd[: self.nc], Cd) if store else (Xd, Sd[: self.nc])
 
@@ -301,6 +490,7 @@ class CompiledSweep:
         """Forward over adjoint: the tangent of :meth:`adjoint`'s ``(d/dx0, d/dp)`` along the
         states' tangent ``Xd`` (of ``pd``) and the seeds' tangents ``(wd, lamNd)``."""
         self._need_second_order()
+        zs = self._stages_of(X)
         U, X, Xd = (np.asfortranarray(a, dtype=float) for a in (U, X, Xd))
         N = U.shape[1]
         p, pd, lamN, lamNd = (np.ascontiguousarray(a, dtype=float) for a in (p, pd, lamN, lamNd))
@@ -308,7 +498,7 @@ class CompiledSweep:
         wd = np.ascontiguousarray(np.resize(np.asarray(wd, dtype=float), max(self.nc, 1)))
         lam0d, gpd = np.empty(self.nx), np.empty(self.np)
         if self._adjt(_ptr(X), _ptr(Xd), _ptr(U), _ptr(p), float(h), N, _ptr(w), _ptr(lamN), _ptr(pd), _ptr(wd),
-                      _ptr(lamNd), _ptr(lam0d), _ptr(gpd)) != 0:
+                      _ptr(lamNd), _ptr(lam0d), _ptr(gpd), *zs) != 0:
             raise CodegenError("sweep_adjoint_tangent failed (out of memory or a step's error flag)")
         return lam0d, gpd
 

@@ -83,10 +83,11 @@ def step_function(dyn, method: str = "rk4", newton: int = DEFAULT_NEWTON, jacobi
 
 
 @functools.lru_cache(maxsize=64)
-def _implicit_graph(dyn, method: str, newton: int, jacobian: str) -> tuple[ca.Function, ca.Function, ca.Function]:
-    """``(step, residual, both)``: the implicit step ``(x, u, p, h) -> x_next``, the infinity
+def _implicit_graph(dyn, method: str, newton: int, jacobian: str) -> tuple[ca.Function, ...]:
+    """``(step, residual, both, stages)``: the implicit step ``(x, u, p, h) -> x_next``, the infinity
     norm of its stage equations' residual at the iterate it returns [state units], and the two
-    as one function of the same expressions (``-> (x_next, residual)``: one Newton solve for both)."""
+    as one function of the same expressions (``-> (x_next, residual)``: one Newton solve for both),
+    and the stage increments the iterations return (``-> Z = [Z_1; Z_2]``, ``x_next = x + Z_2``)."""
     from damper_casadi.emit.dynamics import SX_OPTIONS
 
     nx = dyn.nx
@@ -144,6 +145,7 @@ def _implicit_graph(dyn, method: str, newton: int, jacobian: str) -> tuple[ca.Fu
             Z = [Z[i] + ca.vertcat(dq[i], dv[i]) for i in range(2)]
         x_next = x + Z[1]  # stiffly accurate: b equals the last row of A
         res = ca.mmax(ca.fabs(ca.vertcat(*residual(Z))))
+        Zall = ca.vertcat(*Z)
     else:  # sdirk2
         g = 1.0 - math.sqrt(2.0) / 2.0
 
@@ -165,13 +167,15 @@ def _implicit_graph(dyn, method: str, newton: int, jacobian: str) -> tuple[ca.Fu
         Z2, r2 = newton_stage(h * F1, h * (1.0 - g) * F1)
         x_next = x + Z2
         res = ca.fmax(r1, r2)
+        Zall = ca.vertcat(Z1, Z2)
     tag = "" if jacobian == "frozen" else "_full"
     step = ca.Function(f"{method}{tag}_step", [x, u, p, h], [x_next], ["x", "u", "p", "h"], ["x_next"], SX_OPTIONS)
     resf = ca.Function(f"{method}{tag}_residual", [x, u, p, h], [res], ["x", "u", "p", "h"], ["residual"],
                        SX_OPTIONS)
     both = ca.Function(f"{method}{tag}_step_residual", [x, u, p, h], [x_next, res], ["x", "u", "p", "h"],
                        ["x_next", "residual"], SX_OPTIONS)
-    return step, resf, both
+    stages = ca.Function(f"{method}{tag}_stages", [x, u, p, h], [Zall], ["x", "u", "p", "h"], ["Z"], SX_OPTIONS)
+    return step, resf, both, stages
 
 
 def stage_residual_function(dyn, method: str, newton: int = DEFAULT_NEWTON, jacobian: str = "frozen") -> ca.Function:
@@ -192,3 +196,143 @@ def step_with_residual(dyn, method: str, newton: int = DEFAULT_NEWTON, jacobian:
         raise DamperCasadiError(f"step_with_residual: {method!r} is not implicit; implicit: {', '.join(IMPLICIT)}")
     check_jacobian(jacobian)
     return _implicit_graph(dyn, method, int(newton), jacobian)[2]
+
+
+#: the Butcher matrices of the two implicit methods: both are two-stage Runge-Kutta methods
+#: with stage equations ``Z_i = h sum_k A_ik f(x + Z_k)``, stiffly accurate (``x_next = x + Z_2``)
+TABLEAUX = {
+    "radau2": ((5.0 / 12.0, -1.0 / 12.0), (3.0 / 4.0, 1.0 / 4.0)),
+    "sdirk2": ((1.0 - math.sqrt(2.0) / 2.0, 0.0), (math.sqrt(2.0) / 2.0, 1.0 - math.sqrt(2.0) / 2.0)),
+}
+
+
+class ImplicitStep:
+    """An implicit step as what it is: stage increments ``Z = [Z_1; Z_2]`` that solve the stage
+    equations ``G(Z; x, u, p, h) = 0``, and ``x_next = x + Z_2``.
+
+    Its derivatives follow from the implicit function theorem at the converged ``Z`` instead of
+    from the Newton iterations that found it: ``dZ = -G_Z^{-1} (G_x dx + G_p dp)``, with one
+    factorisation of ``G_Z`` per step shared by the tangent, the adjoint and the second-order
+    sweeps (:class:`~damper_casadi.compiled.lap_sweep.CompiledSweep` builds them). The graph
+    that is differentiated is one stage residual and one factorisation, not ``newton`` unrolled
+    iterations, so the generated C is a fraction of the size and compiles in seconds.
+
+    :meth:`initial` runs the step's ``newton`` iterations (``jacobian`` as in
+    :func:`step_function`), :meth:`newton` one full Newton iteration (the Jacobians at the
+    iterate): the compiled sweeps repeat it until the stage residual is near rounding (from the
+    1e-7 the frozen iterations leave with a linear damper, one; where a sharp knee is crossed
+    inside a step, up to five), where the implicit function theorem's derivatives are the
+    step's exact ones.
+
+    ``G_Z`` is ``[[I, -h A (x) I], [-h A (x) Jq, I - h A (x) Jv]]`` in the positions' and the
+    velocities' increments, ``Jq, Jv`` the acceleration's Jacobians at each stage; it factors as
+    ``L U`` with ``L = [[I, 0], [-h A (x) Jq, I]]`` and ``U = [[I, -h A (x) I], [0, W]]``, so one
+    QR factorisation of the velocity system ``W`` (half the unknowns) solves it and its transpose.
+    """
+
+    def __init__(self, dyn, method: str, newton: int = DEFAULT_NEWTON, jacobian: str = "frozen"):
+        if method not in IMPLICIT:
+            raise DamperCasadiError(f"ImplicitStep: {method!r} is not implicit; implicit: {', '.join(IMPLICIT)}")
+        check_integrator(method, newton)
+        check_jacobian(jacobian)
+        from damper_casadi.emit.dynamics import SX_OPTIONS
+
+        self.dyn, self.method, self.newton, self.jacobian = dyn, method, int(newton), jacobian
+        self.A = TABLEAUX[method]
+        self.nx = dyn.nx
+        self.n = dyn.nx // 2
+        self.nz = 2 * dyn.nx
+        self._stages = _implicit_graph(dyn, method, int(newton), jacobian)[3]
+        za = ca.SX.sym("z", dyn.nx)
+        u = ca.SX.sym("u", len(dyn.input_names))
+        p = ca.SX.sym("p", len(dyn.param_names))
+        self._jac = ca.Function("stage_jac", [za, u, p], [ca.jacobian(dyn.rhs(za, u, p)[self.n:], za)], SX_OPTIONS)
+
+    def stages(self, Z):
+        return Z[: self.nx], Z[self.nx:]
+
+    def residual(self, x, u, p, h, Z):
+        """The stage equations ``G = [Z_1 - h sum_k A_1k f(x + Z_k); Z_2 - ...]``."""
+        A, Zs = self.A, self.stages(Z)
+        F = [self.dyn.rhs(x + Zs[k], u, p) for k in range(2)]
+        return ca.vertcat(*[Zs[i] - h * (A[i][0] * F[0] + A[i][1] * F[1]) for i in range(2)])
+
+    def next_state(self, x, Z):
+        return x + Z[self.nx:]
+
+    def factor(self, x, u, p, h, Z) -> _StageFactor:
+        """The factorisation of ``G_Z`` at ``Z`` (see the class)."""
+        n, A = self.n, self.A
+        Js = [self._jac(x + Zk, u, p) for Zk in self.stages(Z)]
+        Jq, Jv = [J[:, :n] for J in Js], [J[:, n:] for J in Js]
+        eye = ca.SX.eye(n)
+        W = ca.vertcat(*[ca.horzcat(*[(eye if i == k else 0) - h * A[i][k] * Jv[k]
+                                      - h * h * sum(A[i][j] * A[j][k] * Jq[j] for j in range(2))
+                                      for k in range(2)]) for i in range(2)])
+        return _StageFactor(n, A, h, Jq, W)
+
+    def initial(self, x, u, p, h):
+        """``Z`` after the step's own ``newton`` iterations (:func:`step_function`'s stages)."""
+        return self._stages(x, u, p, h)
+
+    def newton(self, x, u, p, h, Z):
+        """``Z`` after one full Newton iteration from ``Z``."""
+        return Z - self.factor(x, u, p, h, Z).solve(self.residual(x, u, p, h, Z))
+
+
+class _StageFactor:
+    """``G_Z = L U`` at one ``Z`` (:class:`ImplicitStep`), ``W = Q R``: :meth:`solve` and
+    :meth:`solve_t` apply ``G_Z^{-1}`` and ``G_Z^{-T}`` to stacked ``[Z_1; Z_2]``-shaped vectors."""
+
+    def __init__(self, n, A, h, Jq, W):
+        self.n, self.A, self.h, self.Jq = n, A, h, Jq
+        # a diagonally implicit method's W is block lower triangular: a QR of each diagonal
+        # block and block substitution (half the factorisation's work of the whole W)
+        self.blocks = A[0][1] == 0.0
+        if self.blocks:
+            self.W21 = W[n:, :n]
+            self.QR = [ca.qr(W[:n, :n]), ca.qr(W[n:, n:])]
+        else:
+            self.Q, self.R = ca.qr(W)
+
+    def _w_solve(self, b):
+        if not self.blocks:
+            return ca.solve(self.R, self.Q.T @ b)
+        n, ((Q1, R1), (Q2, R2)) = self.n, self.QR
+        y1 = ca.solve(R1, Q1.T @ b[:n])
+        return ca.vertcat(y1, ca.solve(R2, Q2.T @ (b[n:] - self.W21 @ y1)))
+
+    def _w_solve_t(self, b):
+        if not self.blocks:
+            return self.Q @ ca.solve(self.R.T, b)
+        n, ((Q1, R1), (Q2, R2)) = self.n, self.QR
+        y2 = Q2 @ ca.solve(R2.T, b[n:])
+        return ca.vertcat(Q1 @ ca.solve(R1.T, b[:n] - self.W21.T @ y2), y2)
+
+    def _split(self, r):
+        n = self.n
+        return [r[0:n], r[2 * n:3 * n]], [r[n:2 * n], r[3 * n:4 * n]]  # (q parts, v parts) per stage
+
+    def solve(self, r):
+        n, A, h, Jq = self.n, self.A, self.h, self.Jq
+        rq, rv = self._split(r)
+        b = ca.vertcat(*[rv[i] + h * (A[i][0] * (Jq[0] @ rq[0]) + A[i][1] * (Jq[1] @ rq[1])) for i in range(2)])
+        dv = self._w_solve(b)
+        dv = [dv[:n], dv[n:]]
+        dq = [rq[i] + h * (A[i][0] * dv[0] + A[i][1] * dv[1]) for i in range(2)]
+        return ca.vertcat(dq[0], dv[0], dq[1], dv[1])
+
+    def solve_t(self, r):
+        n, A, h, Jq = self.n, self.A, self.h, self.Jq
+        rq, rv = self._split(r)
+        b = ca.vertcat(*[rv[i] + h * (A[0][i] * rq[0] + A[1][i] * rq[1]) for i in range(2)])
+        mv = self._w_solve_t(b)
+        mv = [mv[:n], mv[n:]]
+        mq = [rq[i] + h * Jq[i].T @ (A[0][i] * mv[0] + A[1][i] * mv[1]) for i in range(2)]
+        return ca.vertcat(mq[0], mv[0], mq[1], mv[1])
+
+
+@functools.lru_cache(maxsize=64)
+def implicit_step(dyn, method: str, newton: int = DEFAULT_NEWTON, jacobian: str = "frozen") -> ImplicitStep:
+    """One :class:`ImplicitStep` per model, method and iteration."""
+    return ImplicitStep(dyn, method, int(newton), jacobian)

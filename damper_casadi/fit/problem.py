@@ -22,6 +22,8 @@ from damper_casadi.fit.result import (  # noqa: F401 (re-exported)
 #: the polish's own iteration cap (Newton from a nearby start needed 4-20 where measured; the first solve's
 #: ``max_iter`` caps L-BFGS alone)
 POLISH_MAX_ITER = 50
+#: how an implicit step is differentiated (FitProblem.step_derivatives)
+STEP_DERIVATIVES = ("implicit", "unrolled")
 #: Ipopt statuses after which an L-BFGS solve is polished with the exact Hessian (``polish``):
 #: stops near an optimum that a Newton step finishes, not failures of the problem itself
 POLISH_STATUSES = ("Solved_To_Acceptable_Level", "Maximum_Iterations_Exceeded", "Search_Direction_Becomes_Too_Small",
@@ -88,6 +90,16 @@ class FitProblem:
         checked for accuracy instead.
     newton_iterations : int
         Newton iterations per step of an implicit integrator.
+    step_derivatives : {"implicit", "unrolled"}
+        How the compiled lap sweeps (single shooting on a long lap) take an implicit step and
+        its derivatives: ``"implicit"`` iterates every step's stage equations to a residual of
+        :data:`~damper_casadi.compiled.lap_sweep.STAGE_TOL` (``newton_iterations`` with
+        ``newton_jacobian``, then full Newton as far as needed), stores the stages, and
+        differentiates by the implicit function theorem at them (one factorisation per step for
+        the tangent, adjoint and second-order sweeps: a fraction of the generated C, compiled in
+        seconds); ``"unrolled"`` takes the fixed ``newton_iterations`` and differentiates through
+        them. CasADi's graphs (the virtual machine of a short lap, multiple shooting) cannot
+        iterate to convergence and always take the fixed iterations.
     initial_state : {"equilibrium", "rest"}
         Start in the equilibrium under the lap's first inputs (its initial cornering,
         braking and road heights), or at rest with zero inputs as the thesis did, so that
@@ -157,6 +169,7 @@ class FitProblem:
     settle: float = 0.0
     ipopt_options: tuple = ()
     newton_jacobian: str = "frozen"
+    step_derivatives: str = "implicit"
     damper_constraints: object = None
     polish: bool = True
     threads: int = 2
@@ -225,6 +238,9 @@ class FitProblem:
         from damper_casadi.emit.integrators import check_jacobian
 
         check_jacobian(self.newton_jacobian, f"problem '{self.name}': newton_jacobian")
+        if self.step_derivatives not in STEP_DERIVATIVES:
+            raise DamperCasadiError(f"problem '{self.name}': step_derivatives = {self.step_derivatives!r}; allowed: "
+                                    f"{', '.join(STEP_DERIVATIVES)}")
         from damper_casadi.fit.damper_constraints import DamperConstraints
 
         if self.damper_constraints is not None and not isinstance(self.damper_constraints, DamperConstraints):
@@ -378,7 +394,8 @@ class FitProblem:
         """Trajectory of the model over the problem's lap at ``values`` (SI; starting values by
         default): with an implicit integrator, its converged step (full Newton, as
         :func:`~damper_casadi.simulate.simulate` does), or with ``own_step`` the step the NLP
-        itself takes (``newton_iterations`` iterations with ``newton_jacobian``)."""
+        itself takes in CasADi's graphs (``newton_iterations`` iterations with ``newton_jacobian``;
+        the compiled sweeps of ``step_derivatives = "implicit"`` iterate every step to convergence)."""
         from damper_casadi.simulate import simulate
 
         vals = self.start_values()
@@ -424,6 +441,14 @@ class FitProblem:
                 "problem": self.origin.get("problem", self.name), "problem_file": self.origin.get("problem_file"),
                 "lap_file": self.origin.get("lap_file"), "quick": bool(self.origin.get("quick", False)),
                 "overrides": dict(self.origin.get("overrides") or {})}
+
+    @property
+    def implicit_derivatives(self) -> bool:
+        """Whether the NLP's step is the converged implicit step, differentiated by the
+        implicit function theorem (an implicit integrator with ``step_derivatives = "implicit"``)."""
+        from damper_casadi.emit.integrators import IMPLICIT
+
+        return self.integrator in IMPLICIT and self.step_derivatives == "implicit"
 
     def compile_mode(self) -> bool | None:
         """``True``: the RK4 step runs as compiled C, failures raise; ``None``: compiled when

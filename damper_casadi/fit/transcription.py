@@ -63,6 +63,26 @@ def _step_function(problem, bound, extra_outputs=()):
     return ca.Function("step", [x, ue, p, h], [advance(x, u, p, h), ca.vertcat(c, *extra)], SX_OPTIONS)
 
 
+def _implicit_sweep_step(problem, bound, extra_outputs=()):
+    """The :class:`~damper_casadi.compiled.lap_sweep.ImplicitSweepStep` of :func:`_step_function`
+    where the problem's derivatives come from the implicit function theorem, else ``None``."""
+    if not problem.implicit_derivatives:
+        return None
+    from damper_casadi.compiled.lap_sweep import ImplicitSweepStep
+    from damper_casadi.emit.integrators import implicit_step
+
+    dyn = problem.model.dynamics
+    nx, nu, npar = dyn.nx, len(dyn.input_names), len(dyn.param_names)
+    x, ue, p, h = ca.SX.sym("x", nx), ca.SX.sym("u", nu + bound.nd), ca.SX.sym("p", npar), ca.SX.sym("h")
+    u, d = ue[:nu], ue[nu:]
+    c, _ = bound.sample(x, u, d, p)
+    y = dyn.outputs(x, u, p)
+    terms = ca.Function("terms", [x, ue, p, h], [ca.vertcat(c, *[y[dyn.output_index(n)] for n in extra_outputs])],
+                        SX_OPTIONS)
+    return ImplicitSweepStep(implicit_step(dyn, problem.integrator, problem.newton_iterations,
+                                           problem.newton_jacobian), nu, terms)
+
+
 def objective_sweep(problem, theta, x0, U, u_last):
     """The objective terms' sums over one sweep of the problem's lap, as CasADi MX
     expressions of the free parameters ``theta`` [SI], the initial state ``x0``, the inputs
@@ -140,7 +160,11 @@ class Transcription:
             try:
                 travel = bool(self.travel_names)  # per-sample outputs: kept, Jacobian by tangent sweeps
                 name = "dc_sweep2" if exact else "dc_sweep_t" if travel else "dc_sweep"
-                self.sweep = SweepCallback(CompiledSweep(step, name, second_order=exact, tangent=travel),
+                implicit = _implicit_sweep_step(problem, bo, self.travel_names)
+                if implicit is not None:
+                    name += "_ift"
+                self.sweep = SweepCallback(CompiledSweep(step, name, second_order=exact, tangent=travel,
+                                                         implicit=implicit),
                                            self.inputs_with_data()[0], self.h, store=travel,
                                            threads=problem.threads)
                 if travel:
@@ -452,8 +476,27 @@ class Transcription:
         if prob.integrator not in IMPLICIT:
             return {}
         out = {"newton_jacobian": prob.newton_jacobian, "newton_iterations": prob.newton_iterations,
+               "step_derivatives": prob.step_derivatives,
                "converged_stage_residual": traj.stage_residual, "rtol": STEP_CONVERGED_RTOL}
-        if prob.newton_jacobian == "full":  # the NLP's step is the converged one (as many or more iterations)
+        if self.sweep is not None and self.sweep.sweep.implicit:
+            # the compiled sweep iterates every step to STAGE_TOL: how far it got at the optimum
+            from damper_casadi.compiled.lap_sweep import STAGE_TOL
+
+            pv = self.dyn.parameter_vector({**prob.base_values(), **vals})
+            self.sweep.states(pv, prob.start_state())
+            info = dict(self.sweep.sweep.last_stage_info or {})
+            ok = info.get("unconverged_steps", 1) == 0
+            out.update(stage_residual=info.get("max_residual"), stage_residual_t_s=None, objective_rel_diff=0.0,
+                       term=None, sweep_stages=info, stage_tol=STAGE_TOL, pass_=bool(ok))
+            out["pass"] = out.pop("pass_")
+            if not ok:
+                out["message"] = (
+                    f"the {prob.integrator} step's Newton iterations leave {info.get('unconverged_steps')} step(s) "
+                    f"of the lap above the stage residual {STAGE_TOL:g} at the optimum (largest "
+                    f"{info.get('max_residual', float('nan')):.2g}): the derivatives are not the step's; use a "
+                    f"shorter dt or narrower damping bounds")
+            return out
+        if prob.newton_jacobian == "full" and not prob.implicit_derivatives:  # the NLP's step is the converged one (as many or more iterations)
             return {**out, "stage_residual": traj.stage_residual, "stage_residual_t_s": traj.stage_residual_t,
                     "objective_rel_diff": 0.0, "term": None, "pass": True}
         try:
