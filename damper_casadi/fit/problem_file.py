@@ -58,6 +58,8 @@
     polish = true                       # an L-BFGS stop short of success re-solved with the exact Hessian
     threads = 2                         # threads for a compiled sweep's derivative directions
     newton_iterations = 3               # per step of an implicit integrator
+    step_derivatives = "implicit"       # compiled sweeps: steps converged, implicit function theorem
+                                        # (default), or "unrolled" through newton_iterations
     initial_state = "equilibrium"       # under the lap's first inputs (default), or "rest" (the thesis)
 """
 
@@ -124,6 +126,7 @@ class ProblemSpec:
     integrator: str = "rk4"
     newton_iterations: int = 3
     newton_jacobian: str = "frozen"
+    step_derivatives: str = "implicit"
     initial_state: str = "equilibrium"
     settle: float = 0.0
     damper_constraints: object = None
@@ -343,8 +346,8 @@ def _solver_table(path: Path, data: dict):
         raise ParameterError(f"problem file '{path}': 'solver' must be a table ([solver])")
     solver_keys = {"steps_per_interval": int, "hessian": str, "quick_hessian": str, "max_iter": int,
                    "transcription": str,
-                   "integrator": str, "newton_iterations": int, "newton_jacobian": str, "initial_state": str, "tol": float,
-                   "polish": bool, "threads": int}
+                   "integrator": str, "newton_iterations": int, "newton_jacobian": str, "step_derivatives": str,
+                   "initial_state": str, "tol": float, "polish": bool, "threads": int}
     def wrong_type(v, typ) -> bool:  # TOML's true/false are Python bools, which are also ints
         if typ is bool or isinstance(v, bool):
             return not (typ is bool and isinstance(v, bool))
@@ -365,14 +368,16 @@ def _solver_table(path: Path, data: dict):
         raise ParameterError(f"problem file '{path}': [solver] newton_iterations = {sol['newton_iterations']} is "
                              f"too many (at most {MAX_NEWTON_ITERATIONS}: each is unrolled into the step's graph; "
                              f"newton_jacobian = \"full\" converges in about 4)")
-    if "newton_iterations" in sol and sol.get("integrator") == "rk4":
-        raise ParameterError(f"problem file '{path}': [solver] newton_iterations is for the implicit integrators "
-                             f"(radau2, sdirk2); integrator = \"rk4\" has no Newton iterations")
+    for key in ("newton_iterations", "step_derivatives"):
+        if key in sol and sol.get("integrator") == "rk4":
+            raise ParameterError(f"problem file '{path}': [solver] {key} is for the implicit integrators "
+                                 f"(radau2, sdirk2); integrator = \"rk4\" has no Newton iterations")
     from damper_casadi.emit.integrators import INTEGRATORS, NEWTON_JACOBIANS
+    from damper_casadi.fit.problem import STEP_DERIVATIVES
     from damper_casadi.simulate import INITIAL_STATES
 
     for key, allowed_values in (("integrator", INTEGRATORS), ("initial_state", INITIAL_STATES),
-                                ("newton_jacobian", NEWTON_JACOBIANS),
+                                ("newton_jacobian", NEWTON_JACOBIANS), ("step_derivatives", STEP_DERIVATIVES),
                                 ("hessian", ("limited-memory", "exact")),
                                 ("quick_hessian", ("limited-memory", "exact")),
                                 ("transcription", ("multiple_shooting", "single_shooting"))):
@@ -517,6 +522,7 @@ def load_problem_spec(ref: str | Path) -> ProblemSpec:
         threads=int(sol.get("threads", 2)),
         newton_iterations=int(sol.get("newton_iterations", 3)),
         newton_jacobian=str(sol.get("newton_jacobian", "frozen")),
+        step_derivatives=str(sol.get("step_derivatives", "implicit")),
         initial_state=str(sol.get("initial_state", "equilibrium")),
         settle=float(settle),
         tol=float(sol.get("tol", 1e-8)),
@@ -802,6 +808,7 @@ def build_problem(spec: ProblemSpec, lap_file=None, quick: bool = False, warm: d
         integrator=spec.integrator,
         newton_iterations=spec.newton_iterations,
         newton_jacobian=spec.newton_jacobian,
+        step_derivatives=spec.step_derivatives,
         initial_state=spec.initial_state,
         settle=spec.settle,
         damper_constraints=spec.damper_constraints,

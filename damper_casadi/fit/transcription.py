@@ -396,6 +396,7 @@ class Transcription:
                      "steps_per_interval": self.M, "intervals": self.K,
                      "dt": self.h, "samples": self.N + 1, "integrator": prob.integrator,
                      "newton_iterations": prob.newton_iterations, "newton_jacobian": prob.newton_jacobian,
+                     "step_derivatives": prob.step_derivatives,
                      "initial_state": prob.initial_state,
                      "settle_s": prob.settle},
             kinds={f.name: prob.model.kind(f.name) for f in prob.free},
