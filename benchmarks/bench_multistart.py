@@ -35,6 +35,8 @@ def main(argv=None) -> int:
     ap.add_argument("--workers", type=int, default=None, help="worker processes (default: all cores)")
     ap.add_argument("--quick", action="store_true", help="the 1 s lap")
     ap.add_argument("--serial", action="store_true", help="also run the starts serially and compare the optima")
+    ap.add_argument("--screen", action="store_true", help="screen the starts (multistart(screen=True)); the serial "
+                    "reference with --serial is always every start solved in full")
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args(argv)
 
@@ -54,7 +56,8 @@ def main(argv=None) -> int:
     log(f"one solve: {single_s:.2f} s, {r.status}, {r.iterations} iterations, objective {r.objective_dW_N:.8g}")
     workers = a.workers or os.cpu_count() or 1
     t = time.perf_counter()
-    ms = multistart(recipe, a.starts, seed=a.seed, backend="processes", workers=workers, progress=log)
+    ms = multistart(recipe, a.starts, seed=a.seed, backend="processes", workers=workers, progress=log,
+                    screen=a.screen)
     multistart_s = time.perf_counter() - t
     best = ms.best
     log(f"multi-start: {multistart_s:.2f} s on {workers} workers, {len(ms.optima)} optima, {ms.failed} failed")
@@ -64,7 +67,8 @@ def main(argv=None) -> int:
            "prepare_s": prepare_s, "single_iterations": r.iterations,
            "best_objective": best["objective_dW_N"] if best else None, "best_params": best["params"] if best else None,
            "optima": len(ms.optima), "failed": ms.failed,
-           "start_wall_s": [row.get("wall_s") for row in ms.starts]}
+           "start_wall_s": [row.get("wall_s") for row in ms.starts], "screen": bool(a.screen),
+           "screened_out": sum(1 for row in ms.starts if row.get("screened_into"))}
     if a.serial:
         t = time.perf_counter()
         ser = multistart(recipe, a.starts, seed=a.seed, backend="serial", progress=log)

@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 import pytest
 
 from damper_casadi.analysis.modes import LOCKED_DAMPING_RATIO, modal_damping
@@ -102,3 +104,22 @@ def test_a_fit_reports_its_modes_and_the_bound_it_presses():
     assert k4.success and k4.on_bounds == {"c1r": "lower"} and k4.bound_pressure == {"c1r": True}
     assert all(abs(v) < k4.PUSH_TOL for k, v in k4.bound_multipliers.items() if k != "c1r")
     assert len(k4.modes["modes"]) == 7 and k4.modes["locked"] == []
+
+
+@pytest.mark.parametrize("name, options", [("full_car_7dof", {"damper": "knee", "tyre_liftoff": True}),
+                                           ("full_car_7dof", {"inerters": True, "anti_roll_bars": True}),
+                                           ("half_car_4dof", {})])
+def test_the_numeric_linearisation_is_the_symbolic_one(name, options):
+    """analysis.linear.linearise (CasADi's exact derivatives of the emitted model, what the fits'
+    modes use) against EquationsOfMotion.linearise (SymPy's symbolic Jacobians), at values away
+    from the set's."""
+    from damper_casadi.analysis.linear import linearise
+    from damper_casadi.catalog import Model
+
+    m = Model.cached(name, **options)
+    vals = {k: v * (1.3 if k.startswith(("c", "k")) else 1.0) for k, v in m.values.items()}
+    a, b = linearise(m, vals), m.eom.linearise(vals)
+    np.testing.assert_allclose(a.q0, b.q0, rtol=1e-10, atol=1e-13)
+    for k in "MCKB":
+        A, B = np.asarray(getattr(a, k), float), np.asarray(getattr(b, k), float)
+        np.testing.assert_allclose(A, B, rtol=1e-10, atol=1e-12 * max(np.abs(B).max(), 1.0))

@@ -260,7 +260,9 @@ def high_speed_values(model, values: dict) -> tuple[dict | None, str]:
 def _modal_ratios(model, values: dict, modes: ModalResult) -> list[float | None]:
     """Each undamped mode's damping ratio ``u' C u / (2 omega u' M u)`` (the modal damping of
     the linearisation's ``C``, its cross-coupling between modes left out)."""
-    lm = model.eom.linearise(values)
+    from damper_casadi.analysis.linear import linearise
+
+    lm = linearise(model, values)
     M, C = np.asarray(lm.M, dtype=float), np.asarray(lm.C, dtype=float)
     out = []
     for i, m in enumerate(modes.modes):
@@ -282,9 +284,11 @@ def modal_damping(model, values: dict | None = None) -> dict:
     AnalysisError
         When the model has no modes to speak of (a massless coordinate).
     """
+    from damper_casadi.analysis.linear import linearise
+
     vals = dict(model.values)
     vals.update(values or {})
-    lm = model.eom.linearise(vals)
+    lm = linearise(model, vals)
     modes = modal_analysis(lm.M, lm.K, model.topology.coordinates, raw_units=not model.parameters.is_si)
     low = _modal_ratios(model, vals, modes)
     hv, note = high_speed_values(model, vals)

@@ -270,9 +270,10 @@ def root_locus(model, gain: str = "all", to: float | None = None, start: float =
 def _branch_labels(model, v0, A0, p0) -> tuple:
     """Label each branch by the undamped mode (at the first gain's parameters ``v0``) its
     eigenvector's position part projects on most."""
+    from damper_casadi.analysis.linear import linearise
     from damper_casadi.analysis.modes import modal_analysis
 
-    lm = model.eom.linearise(v0)
+    lm = linearise(model, v0)
     modes = modal_analysis(lm.M, lm.K, model.topology.coordinates, raw_units=not model.parameters.is_si)
     Phi = modes.shapes
     w, V = np.linalg.eig(A0)

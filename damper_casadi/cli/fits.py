@@ -156,7 +156,7 @@ def _cmd_multistart(args) -> int:
     say(f"{args.problem}: {args.starts} Sobol starts (seed {args.seed}) and the problem's own start, on {backend}"
         + (f" ({address})" if address else ""))
     res = multistart(recipe, args.starts, seed=args.seed, backend=backend, workers=args.workers,
-                     dask_address=address, progress=say)
+                     dask_address=address, progress=say, screen=bool(getattr(args, "screen", False)))
     d = res.to_dict()
     if args.out:
         from damper_casadi.inputs.lap import write_atomic
@@ -268,6 +268,9 @@ def add_commands(sub) -> None:
     sp_solve.add_argument("--starts", type=int, metavar="N", help="multi-start: N Sobol starts inside the bounds "
                                                                   "(plus the problem's own); distinct optima")
     sp_solve.add_argument("--seed", type=int, default=0, help="seed of the Sobol starts (default 0)")
+    sp_solve.add_argument("--screen", action="store_true",
+                          help="multi-start: run every start a few iterations first and solve on only one start "
+                               "per group of nearby iterates (cheaper; see the README's multi-start section)")
     sp_solve.add_argument("--set", action="append", metavar="NAME=VALUE", help=SET_HELP)
     _backend_arguments(sp_solve)
     sp_solve.add_argument("--json", action="store_true", help="print JSON")

@@ -104,9 +104,12 @@ static ll max_work(ll* a, ll* b, ll* c, int i) {
 /* As sweep_forward of an explicit step, each step's stages Z[nz*N] solved to the stage
    residual tol [state units] by sweep_stage0 (the step's own iterations) and at most maxit
    full Newton iterations (sweep_newton), then x_next and c from them (sweep_out);
-   info[3]: the largest residual left, the full iterations taken, the steps left above tol. */
+   info[3]: the largest residual left, the full iterations taken, the steps left above tol.
+   Zg (if not NULL): every step's stages from a sweep at a nearby point, where the first full
+   iteration starts instead (kept where it lands within a residual of guess_ok). */
 int sweep_forward(const double* x0, const double* U, const double* p, double h, ll N,
-                  double* X, double* S, double* C, double* Z, double tol, ll maxit, double* info) {
+                  double* X, double* S, double* C, double* Z, double tol, ll maxit, double* info,
+                  const double* Zg) {
   const ll nx = %(nx)d, nue = %(nue)d, nc = %(nc)d, nz = %(nz)d;
   ll s0[4], s1[4], s2[4], sz[4];
   if (work_of(sweep_stage0_work, s0) || work_of(sweep_newton_work, s1) || work_of(sweep_out_work, s2)) return 1;
@@ -124,9 +127,18 @@ int sweep_forward(const double* x0, const double* U, const double* p, double h, 
   for (ll k = 0; k < N; ++k) {
     double* zk = Z + k * nz;
     arg[0] = X + k * nx; arg[1] = U + k * nue; arg[2] = p; arg[3] = &h;
-    res[0] = zk; res[1] = &r;
-    if (sweep_stage0(arg, res, iw, w, 0)) { flag = 3; goto done; }
     ll it = 0;
+    int fresh = 1;
+    if (Zg) {  /* the stages of a sweep at a nearby point: one full iteration from them */
+      arg[4] = Zg + k * nz; res[0] = zk; res[1] = &r;
+      if (sweep_newton(arg, res, iw, w, 0)) { flag = 3; goto done; }
+      it = 1;
+      fresh = !(r <= %(guess_ok)r);  /* too far: the step's own iterations instead */
+    }
+    if (fresh) {
+      res[0] = zk; res[1] = &r;
+      if (sweep_stage0(arg, res, iw, w, 0)) { flag = 3; goto done; }
+    }
     while (!(r <= tol) && it < maxit && r == r) {  /* (r == r: a NaN residual stops at once) */
       arg[4] = zk; res[0] = znew; res[1] = &r;
       if (sweep_newton(arg, res, iw, w, 0)) { flag = 3; goto done; }
@@ -343,6 +355,9 @@ STAGE_TOL = 1e-12
 #: full Newton iterations an implicit sweep's step may add to its own before it gives up (and
 #: counts the step in ``last_stage_info["unconverged_steps"]``)
 STAGE_MAX_ITER = 12
+#: a step whose first full iteration from a nearby sweep's stages leaves more than this
+#: residual [state units] starts again from its own iterations
+GUESS_OK = 1e-6
 
 
 class _States(np.ndarray):
@@ -389,13 +404,13 @@ class CompiledSweep:
         driver = text % {"header": f"{name}.h", "nx": self.nx, "nue": self.nue, "nc": max(self.nc, 1),
                          "np": self.np, "nz": max(self.nz, 1), "zparam": ", const double* Z" if z else "",
                          "zarg6": f" arg[6] = Z + k * {self.nz};" if z else "",
-                         "zarg10": f" arg[10] = Z + k * {self.nz};" if z else ""}
+                         "zarg10": f" arg[10] = Z + k * {self.nz};" if z else "", "guess_ok": GUESS_OK}
         lib, self.library, self.cached = open_library(fns, name, lambda path: ctypes.CDLL(str(path)),
                                                       extra_sources={"sweep_driver.c": driver})
         zt = [_dp] if z else []
         self._fwd = lib.sweep_forward
         self._fwd.argtypes = [_dp, _dp, _dp, ctypes.c_double, ctypes.c_longlong, _dp, _dp, _dp] + (
-            [_dp, ctypes.c_double, ctypes.c_longlong, _dp] if z else [])
+            [_dp, ctypes.c_double, ctypes.c_longlong, _dp, _dp] if z else [])
         self._fwd.restype = ctypes.c_int
         if adjoint:
             self._adj = lib.sweep_adjoint
@@ -415,11 +430,13 @@ class CompiledSweep:
         #: full Newton iterations taken over the lap, the steps left above STAGE_TOL
         self.last_stage_info = None
 
-    def forward(self, x0, U, p, h: float, store: bool = False):
+    def forward(self, x0, U, p, h: float, store: bool = False, near=None):
         """Every state ``X`` (nx x N+1) and the contributions' sums over the N steps of ``U``
         (nue x N); with ``store`` also every step's contributions (nc x N). An implicit
         sweep's ``X`` carries every step's stages as ``X.stages`` (nz x N), which its
-        derivative sweeps read."""
+        derivative sweeps read; ``near``, the ``X`` of a sweep of the same inputs at a nearby
+        point, starts each step's Newton iterations from its stages (an NLP's next
+        evaluation: one full iteration instead of the step's own and one more)."""
         U = np.asfortranarray(U, dtype=float)
         N = U.shape[1]
         x0 = np.ascontiguousarray(x0, dtype=float)
@@ -433,7 +450,11 @@ class CompiledSweep:
         extra = ()
         if self.implicit:
             Z, info = np.empty((self.nz, N), order="F"), np.zeros(3)
-            extra = (_ptr(Z), STAGE_TOL, STAGE_MAX_ITER, _ptr(info))
+            guess = getattr(near, "stages", None)
+            if guess is not None and guess.shape != Z.shape:
+                guess = None
+            extra = (_ptr(Z), STAGE_TOL, STAGE_MAX_ITER, _ptr(info),
+                     None if guess is None else _ptr(np.asfortranarray(guess)))
         if self._fwd(_ptr(x0), _ptr(U), _ptr(p), float(h), N, _ptr(X), _ptr(S),
                      _ptr(C) if store else None, *extra) != 0:
             raise CodegenError("sweep_forward failed (out of memory or a step's error flag)")
@@ -570,7 +591,8 @@ class SweepCallback(ca.Callback):
         key = self._key_of(p, x0)
         with self._lock:
             if key != self._key:
-                out = self.sweep.forward(x0, self.U, p, self.h, store=self.store)
+                # an implicit sweep's steps start from the last sweep's stages (the NLP moves a little)
+                out = self.sweep.forward(x0, self.U, p, self.h, store=self.store, near=self._X)
                 self._X, self._S = out[0], out[1]
                 self._C = out[2] if self.store else None
                 self._key = key

@@ -35,6 +35,8 @@ from damper_casadi.fit.result import FitResult, SolveError
 #: the converged step at the optimum (the fit's step is fine where its Newton iterations converge:
 #: 5e-6 at the quick grip optimum with c1 = 10 and c2 = 12000 N*s/m)
 STEP_CONVERGED_RTOL = 1e-3
+#: the L-BFGS pairs Ipopt keeps (its default is 6)
+LBFGS_HISTORY = 20
 
 def _full_parameters(problem, theta):
     """The model's parameter vector (MX) with the free parameters ``theta`` [SI] in place."""
@@ -321,6 +323,10 @@ class Transcription:
                 "max_iter": prob.max_iter,
                 "tol": prob.tol,
                 "hessian_approximation": prob.hessian,
+                # L-BFGS keeps 20 pairs, not Ipopt's 6: the same iterations with half the line
+                # search's trial points (full7_knee6 on the full lap: 181 objective sweeps in
+                # 36 iterations, 23.8 s, against 10.6 s in 35)
+                **({"limited_memory_max_history": LBFGS_HISTORY} if prob.hessian == "limited-memory" else {}),
                 "honor_original_bounds": "yes",
                 "sb": "yes",
                 **dict(prob.ipopt_options),

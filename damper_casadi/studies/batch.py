@@ -54,6 +54,10 @@ class ProblemRecipe:
     overrides : tuple of (name, value)
         The command line's ``--set`` values [SI] (fixed parameters, recorded in the result's
         provenance).
+    max_iter : int, optional
+        Ipopt's iteration cap in place of the problem's (a multi-start's screen).
+    polish : bool, optional
+        The problem's ``polish`` in place of its own.
     """
 
     problem: str
@@ -68,6 +72,8 @@ class ProblemRecipe:
     term_bounds: tuple = ()
     ipopt_options: tuple = ()
     overrides: tuple = ()
+    max_iter: int | None = None
+    polish: bool | None = None
 
     def build(self):
         from damper_casadi.fit.problem_file import build_problem, load_problem_spec, with_overrides
@@ -89,6 +95,10 @@ class ProblemRecipe:
             prob = dataclasses.replace(prob, objective_terms=objective, objective_output=None, term_bounds=bounds)
         if self.ipopt_options:
             prob = dataclasses.replace(prob, ipopt_options=tuple(self.ipopt_options))
+        if self.max_iter is not None:
+            prob = dataclasses.replace(prob, max_iter=int(self.max_iter))
+        if self.polish is not None:
+            prob = dataclasses.replace(prob, polish=bool(self.polish))
         return prob
 
     def with_starts(self, starts: dict) -> "ProblemRecipe":

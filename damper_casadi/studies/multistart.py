@@ -9,6 +9,7 @@ norm). Each optimum is reported with how many starts reached it (its basin count
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 
@@ -22,6 +23,13 @@ SAME_OPTIMUM = 2e-3
 #: are one optimum along a flat valley: e.g. a knee damper with c1 = c2, whose knee velocity
 #: then has no effect on anything
 SAME_OBJECTIVE = 1e-7
+#: the screen (``screen=True``, from SCREEN_FROM starts): every Sobol start runs this many Ipopt
+#: iterations first; the full solves then continue from the screened iterates, one per basin
+SCREEN_ITERATIONS = 8
+SCREEN_FROM = 4
+#: screened iterates closer than this (max norm of the parameters normalised by the bounds'
+#: widths) are taken to be on their way to one optimum: only the best of them is solved on
+SCREEN_RADIUS = 0.05
 
 
 def sobol_starts(free, n: int, seed: int = 0) -> list[dict]:
@@ -125,7 +133,8 @@ class MultiStartResult:
             "from_initial": {k: self.from_initial.get(k) for k in ("objective_dW_N", "params", "status")},
             "from_initial_reaches_best": self.initial_reaches_best,
             "starts": [{k: r.get(k) for k in ("initial_params", "params", "objective_dW_N", "status", "iterations",
-                                              "wall_s", "error")} for r in self.starts],
+                                              "wall_s", "error", "screened_into") if k in r or k != "screened_into"}
+                       for r in self.starts],
         }
 
     def failures(self) -> dict:
@@ -170,7 +179,7 @@ def reaches_best(result: MultiStartResult, row: dict, objective=None) -> bool:
 
 
 def multistart(recipe, n: int, seed: int = 0, backend: str | None = None, workers: int | None = None,
-               dask_address: str | None = None, progress=None) -> MultiStartResult:
+               dask_address: str | None = None, progress=None, screen: bool = False) -> MultiStartResult:
     """Solve a problem from ``n`` scrambled-Sobol starts inside its bounds and from its own start;
     distinct local optima with their basin counts.
 
@@ -187,6 +196,15 @@ def multistart(recipe, n: int, seed: int = 0, backend: str | None = None, worker
         Processes to use, or the Dask scheduler's address.
     progress : callable, optional
         Called with one line per finished start.
+    screen : bool
+        Screen the starts first (from :data:`SCREEN_FROM` starts): each runs
+        :data:`SCREEN_ITERATIONS` Ipopt iterations, the screened iterates within
+        :data:`SCREEN_RADIUS` of a better one are merged into it, and only one per group is
+        solved on to convergence (from its iterate); a merged start's row is its group's optimum
+        (``screened_into`` names the start solved for it), so basin counts include it. Two
+        starts whose iterates are that close after a few iterations of the same descent lie in
+        one basin unless a ridge runs between them within 5 % of the box; a start whose first
+        iterations fail is solved in full, not dropped.
 
     Returns
     -------
@@ -208,8 +226,13 @@ def multistart(recipe, n: int, seed: int = 0, backend: str | None = None, worker
         # the compiled libraries are built here once, into the build cache the workers load from
         # (otherwise every worker compiles the same library on a cold cache)
         prob.transcribe()
+    keys = [f"start_{i:03d}" for i in range(len(starts))]
+    into: dict = {}  # a screened-out start -> the start solved for it
+    begin = dict(zip(keys, starts))
+    if screen and len(starts) >= SCREEN_FROM:
+        begin, into = _screen(recipe, prob.free, keys, starts, backend, workers, dask_address, progress)
     tasks = [Task("initial", recipe)]
-    tasks += [Task(f"start_{i:03d}", recipe.with_starts(s)) for i, s in enumerate(starts)]
+    tasks += [Task(k, recipe.with_starts(begin[k])) for k in keys if k not in into]
     count = [0]
 
     def on_row(row):
@@ -217,8 +240,60 @@ def multistart(recipe, n: int, seed: int = 0, backend: str | None = None, worker
         if progress is not None:
             progress(f"[{count[0]}/{len(tasks)}] {row['key']}: {row['status']}, {row_objective(row, 8)}")
 
-    rows = run_tasks(tasks, backend=backend, workers=workers, dask_address=dask_address, on_row=on_row)
+    done = {r["key"]: r for r in run_tasks(tasks, backend=backend, workers=workers, dask_address=dask_address,
+                                            on_row=on_row)}
+    rows = [done["initial"]]
+    for k, s in zip(keys, starts):
+        if k in into:
+            rep = done[into[k]]
+            rows.append({**rep, "key": k, "initial_params": dict(s), "screened_into": into[k], "wall_s": 0.0})
+        else:
+            rows.append({**done[k], "initial_params": dict(s)})
     return _result(prob, seed, rows)
+
+
+def _screen(recipe, free, keys, starts, backend, workers, dask_address, progress):
+    """The screen of :func:`multistart`: ``(where each start's full solve begins, which starts
+    are merged into which)``."""
+    from damper_casadi.studies.batch import Task, run_tasks
+
+    short = dataclasses.replace(recipe, max_iter=SCREEN_ITERATIONS, polish=False)
+    tasks = [Task(k, short.with_starts(s)) for k, s in zip(keys, starts)]
+    count = [0]
+
+    def on_row(row):
+        count[0] += 1
+        if progress is not None:
+            progress(f"[screen {count[0]}/{len(tasks)}] {row['key']}: {row_objective(row, 8)} after "
+                     f"{row.get('iterations', 0)} iterations")
+
+    rows = {r["key"]: r for r in run_tasks(tasks, backend=backend, workers=workers, dask_address=dask_address,
+                                            on_row=on_row)}
+    lo = np.array([f.lower for f in free], float)
+    width = np.array([f.upper - f.lower for f in free], float)
+    width[width <= 0] = 1.0
+    begin, into, kept = {}, {}, []
+    usable = []
+    for k, s in zip(keys, starts):
+        r = rows[k]
+        params = r.get("params") or {}
+        if all(math.isfinite(params.get(f.name, float("nan"))) for f in free) and \
+                math.isfinite(r.get("objective_dW_N", float("nan"))):
+            usable.append((r.get("objective_sense", 1) * r["objective_dW_N"], k, params))
+        else:
+            begin[k] = s  # its first iterations failed: solved in full from its own start
+    for _, k, params in sorted(usable):
+        u = (np.array([params[f.name] for f in free]) - lo) / width
+        near = next((kk for kk, uu in kept if np.max(np.abs(u - uu)) < SCREEN_RADIUS), None)
+        if near is None:
+            kept.append((k, u))
+            begin[k] = dict(params)
+        else:
+            into[k] = near
+    if progress is not None:
+        progress(f"screen: {len(starts)} starts after {SCREEN_ITERATIONS} iterations, {len(begin)} solved on, "
+                 f"{len(into)} merged into a better start within {SCREEN_RADIUS:g} of the box")
+    return begin, into
 
 
 def _result(prob, seed, rows) -> MultiStartResult:

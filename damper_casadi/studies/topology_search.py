@@ -693,10 +693,11 @@ def run_screen(spec: SearchSpec, progress=None) -> list[dict]:
 
 def _modes_at(model, params: dict) -> list[dict]:
     """The undamped modes (name, Hz) of ``model`` with ``params`` (its equations as derived)."""
+    from damper_casadi.analysis.linear import linearise
     from damper_casadi.analysis.modes import modal_analysis
 
     try:
-        lm = model.eom.linearise({**model.values, **params})
+        lm = linearise(model, {**model.values, **params})
         res = modal_analysis(lm.M, lm.K, model.topology.coordinates)
     except DamperCasadiError:
         return []
