@@ -145,3 +145,26 @@ def test_the_sweep_converges_every_step_across_sharp_knees():
     assert info["newton_iterations"] > X.shape[1] - 1  # the frozen iterations alone do not converge here
     ref = prob.simulate(vals)  # full Newton, monitored
     np.testing.assert_allclose(np.asarray(X).T if ref.x.shape[0] == X.shape[1] else X, ref.x, atol=1e-9)
+
+
+@pytest.mark.skipif(not have_compiler(), reason="needs a C compiler")  # CI has one (.ci/run checks)
+def test_a_sweep_started_from_a_nearby_sweeps_stages_lands_where_a_fresh_one_does():
+    """The NLP's next evaluation starts each step's Newton iterations from the last sweep's
+    stages: the same states and sums as a sweep from the step's own iterations, to the stage
+    tolerance, with fewer iterations when the point moved a little; a far point falls back."""
+    prob = dataclasses.replace(load_problem("full7_knee4", quick=True), compiled=True)
+    sw = prob.transcribe().sweep
+    U, h, x0 = sw.U, sw.h, prob.start_state()
+    pv = prob.model.dynamics.parameter_vector(prob.start_values())
+    X0, _ = sw.sweep.forward(x0, U, pv, h)
+    fresh_iterations = sw.sweep.last_stage_info["newton_iterations"]
+    for rel in (1e-6, 0.3):
+        p2 = pv * (1 + rel)
+        Xa, Sa = sw.sweep.forward(x0, U, p2, h, near=X0)
+        near = dict(sw.sweep.last_stage_info)
+        Xb, Sb = sw.sweep.forward(x0, U, p2, h)
+        assert near["unconverged_steps"] == 0
+        np.testing.assert_allclose(Xa, Xb, rtol=0, atol=1e-11)
+        np.testing.assert_allclose(Sa, Sb, rtol=1e-11)
+        if rel < 1e-3:
+            assert near["newton_iterations"] <= fresh_iterations

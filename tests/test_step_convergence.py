@@ -89,11 +89,15 @@ def test_a_fit_whose_own_step_does_not_converge_is_a_failure(monkeypatch):
     from damper_casadi.fit.problem import FitProblem
 
     monkeypatch.setattr(FitProblem, "check_step", lambda self: None)
-    r = _grip(30000.0, newton=1, quick_hessian=None).solve()  # L-BFGS (measured there)
+    # L-BFGS with Ipopt's own 6 pairs, where this was measured (with the fits' 20 these settings
+    # end in Error_In_Step_Computation before they reach an optimum to check)
+    lbfgs = (("limited_memory_max_history", 6),)
+    r = dataclasses.replace(_grip(30000.0, newton=1, quick_hessian=None), ipopt_options=lbfgs).solve()
     assert not r.success and r.status == "Step_Not_Converged"
     assert r.step_check["objective_rel_diff"] > 1e-3 and 'newton_jacobian = "full"' in r.step_check["message"]
     with pytest.raises(DamperCasadiError, match="do not converge at the optimum"):
-        _grip(30000.0, newton=1, quick_hessian=None).solve(raise_on_failure=True)
+        dataclasses.replace(_grip(30000.0, newton=1, quick_hessian=None), ipopt_options=lbfgs).solve(
+            raise_on_failure=True)
 
 
 def test_problem_files_take_newton_jacobian(tmp_path):

@@ -71,12 +71,6 @@ def test_multistart_8_finds_the_32_start_optimum_and_so_does_the_thesis_start(tm
     assert reaches_best(m32, {"success": True, **b8}, prob.objective)
     assert m8.initial_reaches_best and m32.initial_reaches_best
     assert m8.from_initial["status"] == "Solve_Succeeded"
-    # screened (a few iterations each, one full solve per group of nearby iterates): the same best
-    s8 = multistart(recipe, 8, seed=0, workers=2, screen=True)
-    merged = [r for r in s8.starts if r.get("screened_into")]
-    assert merged and s8.failed == 0 and sum(o["count"] for o in s8.optima) == 8
-    assert s8.best["objective_dW_N"] == pytest.approx(b32["objective_dW_N"], rel=1e-7)
-    assert all(r["initial_params"] != r["params"] for r in merged)  # a merged row keeps its own Sobol start
 
 
 def test_multistart_of_a_built_problem_runs_serially():
@@ -93,15 +87,23 @@ def test_multistart_of_a_built_problem_runs_serially():
                                                                                           "status"}
 
 
-def test_cli_solve_starts_screened(capsys):
-    """One optimum (one damping coefficient): the screen solves one start on and merges the rest."""
-    rc, out, err = _cli(capsys, "solve", "half4_linear", "--quick", "--starts", "5", "--seed", "4", "--serial",
-                        "--screen", "--json")
-    assert rc == 0, err
-    d = json.loads(out)
-    assert d["optima"][0]["count"] == 5 and len(d["optima"]) == 1
-    into = [r["screened_into"] for r in d["starts"] if r.get("screened_into")]
-    assert len(into) >= 3 and "screen: 5 starts after" in err
+def test_a_screened_multistart_solves_one_start_per_window_optimum():
+    """half4_linear (one damping coefficient, one optimum) on an 8 s lap: every start solved on
+    the lap's first second, one of them on the whole lap for the one optimum found there, the
+    others merged into it; the same best as solving every start."""
+    from damper_casadi.studies.multistart import SCREEN_FRACTION
+
+    recipe = ProblemRecipe("half4_linear", duration=8.0)
+    lines = []
+    full = multistart(recipe, 5, seed=4, backend="serial")
+    screened = multistart(recipe, 5, seed=4, backend="serial", progress=lines.append, screen=True)
+    into = [r for r in screened.starts if r.get("screened_into")]
+    assert len(into) == 4 and screened.failed == 0
+    assert screened.optima[0]["count"] == 5 and len(screened.optima) == 1
+    assert screened.best["objective_dW_N"] == pytest.approx(full.best["objective_dW_N"], rel=1e-9)
+    assert all(r["initial_params"] != r["params"] for r in into)  # a merged row keeps its own Sobol start
+    assert any(f"on the lap's first {SCREEN_FRACTION * 8:.3g} s" in m for m in lines)
+    assert any("1 distinct optima there; 1 solved on the whole lap, 4 merged" in m for m in lines)
 
 
 def test_cli_solve_starts_json(capsys):

@@ -23,13 +23,12 @@ SAME_OPTIMUM = 2e-3
 #: are one optimum along a flat valley: e.g. a knee damper with c1 = c2, whose knee velocity
 #: then has no effect on anything
 SAME_OBJECTIVE = 1e-7
-#: the screen (``screen=True``, from SCREEN_FROM starts): every Sobol start runs this many Ipopt
-#: iterations first; the full solves then continue from the screened iterates, one per basin
-SCREEN_ITERATIONS = 8
+#: the screen (``screen=True``, from SCREEN_FROM starts, on laps of at least SCREEN_MIN_LAP_S):
+#: every Sobol start is solved on the lap's first SCREEN_FRACTION, the distinct optima found
+#: there (clustered as the full solves are) are solved on the whole lap, each from its optimum
 SCREEN_FROM = 4
-#: screened iterates closer than this (max norm of the parameters normalised by the bounds'
-#: widths) are taken to be on their way to one optimum: only the best of them is solved on
-SCREEN_RADIUS = 0.05
+SCREEN_FRACTION = 0.125
+SCREEN_MIN_LAP_S = 8.0
 
 
 def sobol_starts(free, n: int, seed: int = 0) -> list[dict]:
@@ -197,14 +196,15 @@ def multistart(recipe, n: int, seed: int = 0, backend: str | None = None, worker
     progress : callable, optional
         Called with one line per finished start.
     screen : bool
-        Screen the starts first (from :data:`SCREEN_FROM` starts): each runs
-        :data:`SCREEN_ITERATIONS` Ipopt iterations, the screened iterates within
-        :data:`SCREEN_RADIUS` of a better one are merged into it, and only one per group is
-        solved on to convergence (from its iterate); a merged start's row is its group's optimum
-        (``screened_into`` names the start solved for it), so basin counts include it. Two
-        starts whose iterates are that close after a few iterations of the same descent lie in
-        one basin unless a ridge runs between them within 5 % of the box; a start whose first
-        iterations fail is solved in full, not dropped.
+        Screen the starts first (from :data:`SCREEN_FROM` starts, on a lap of at least
+        :data:`SCREEN_MIN_LAP_S`): each is solved on the lap's first :data:`SCREEN_FRACTION`
+        (an eighth of the work per iteration), the optima found there are clustered as the
+        full solves are, and one start per window optimum (its best) is solved on the whole lap
+        from its window optimum; a merged start's row is that solve's (``screened_into`` names
+        it), so basin counts include it. It can lose a basin where two starts that the whole lap
+        would send to different optima meet in one optimum of the window (the window's
+        landscape is not the lap's); a start whose window solve fails is solved in full, not
+        dropped.
 
     Returns
     -------
@@ -229,8 +229,8 @@ def multistart(recipe, n: int, seed: int = 0, backend: str | None = None, worker
     keys = [f"start_{i:03d}" for i in range(len(starts))]
     into: dict = {}  # a screened-out start -> the start solved for it
     begin = dict(zip(keys, starts))
-    if screen and len(starts) >= SCREEN_FROM:
-        begin, into = _screen(recipe, prob.free, keys, starts, backend, workers, dask_address, progress)
+    if screen and len(starts) >= SCREEN_FROM and prob.lap.duration >= SCREEN_MIN_LAP_S:
+        begin, into = _screen(recipe, prob, keys, starts, backend, workers, dask_address, progress)
     tasks = [Task("initial", recipe)]
     tasks += [Task(k, recipe.with_starts(begin[k])) for k in keys if k not in into]
     count = [0]
@@ -252,47 +252,48 @@ def multistart(recipe, n: int, seed: int = 0, backend: str | None = None, worker
     return _result(prob, seed, rows)
 
 
-def _screen(recipe, free, keys, starts, backend, workers, dask_address, progress):
+def _screen(recipe, prob, keys, starts, backend, workers, dask_address, progress):
     """The screen of :func:`multistart`: ``(where each start's full solve begins, which starts
     are merged into which)``."""
     from damper_casadi.studies.batch import Task, run_tasks
 
-    short = dataclasses.replace(recipe, max_iter=SCREEN_ITERATIONS, polish=False)
+    window = SCREEN_FRACTION * prob.lap.duration
+    short = dataclasses.replace(recipe, duration=window if recipe.duration is None else
+                                min(window, float(recipe.duration)))
     tasks = [Task(k, short.with_starts(s)) for k, s in zip(keys, starts)]
     count = [0]
 
     def on_row(row):
         count[0] += 1
         if progress is not None:
-            progress(f"[screen {count[0]}/{len(tasks)}] {row['key']}: {row_objective(row, 8)} after "
-                     f"{row.get('iterations', 0)} iterations")
+            progress(f"[screen {count[0]}/{len(tasks)}] {row['key']}: {row['status']}, {row_objective(row, 8)} on "
+                     f"the lap's first {window:.3g} s")
 
-    rows = {r["key"]: r for r in run_tasks(tasks, backend=backend, workers=workers, dask_address=dask_address,
-                                            on_row=on_row)}
-    lo = np.array([f.lower for f in free], float)
-    width = np.array([f.upper - f.lower for f in free], float)
-    width[width <= 0] = 1.0
-    begin, into, kept = {}, {}, []
-    usable = []
+    rows = run_tasks(tasks, backend=backend, workers=workers, dask_address=dask_address, on_row=on_row)
+    by_key = {r["key"]: r for r in rows}
+    sprob = short.build()
+    optima = cluster(rows, sprob.free, lambda params: sprob.objective(params))
+    begin, into = {}, {}
+    reps = []
+    for o in optima:  # the best-objective start of each window optimum is solved on for it
+        members = [r for r in rows if r.get("success") and _same(r, o, sprob.free)]
+        rep = min(members, key=lambda r: r.get("objective_sense", 1) * r["objective_dW_N"]) if members else None
+        if rep is not None:
+            reps.append((rep["key"], o))
+            begin[rep["key"]] = dict(rep["params"])
     for k, s in zip(keys, starts):
-        r = rows[k]
-        params = r.get("params") or {}
-        if all(math.isfinite(params.get(f.name, float("nan"))) for f in free) and \
-                math.isfinite(r.get("objective_dW_N", float("nan"))):
-            usable.append((r.get("objective_sense", 1) * r["objective_dW_N"], k, params))
+        r = by_key[k]
+        if k in begin:
+            continue
+        home = next((rk for rk, o in reps if r.get("success") and _same(r, o, sprob.free, sprob.objective)), None)
+        if home is None:
+            begin[k] = s  # the window's solve failed (or found no optimum of its own): solved in full
         else:
-            begin[k] = s  # its first iterations failed: solved in full from its own start
-    for _, k, params in sorted(usable):
-        u = (np.array([params[f.name] for f in free]) - lo) / width
-        near = next((kk for kk, uu in kept if np.max(np.abs(u - uu)) < SCREEN_RADIUS), None)
-        if near is None:
-            kept.append((k, u))
-            begin[k] = dict(params)
-        else:
-            into[k] = near
+            into[k] = home
     if progress is not None:
-        progress(f"screen: {len(starts)} starts after {SCREEN_ITERATIONS} iterations, {len(begin)} solved on, "
-                 f"{len(into)} merged into a better start within {SCREEN_RADIUS:g} of the box")
+        progress(f"screen: {len(starts)} starts on the lap's first {window:.3g} s, {len(optima)} distinct optima "
+                 f"there; {len(begin)} solved on the whole lap, {len(into)} merged into a start of their window "
+                 f"optimum")
     return begin, into
 
 
