@@ -258,8 +258,12 @@ def _screen(recipe, prob, keys, starts, backend, workers, dask_address, progress
     from damper_casadi.studies.batch import Task, run_tasks
 
     window = SCREEN_FRACTION * prob.lap.duration
+    # the window takes the whole lap's path (compiled sweeps, converged implicit steps), though
+    # shorter than the laps that are compiled by default
     short = dataclasses.replace(recipe, duration=window if recipe.duration is None else
-                                min(window, float(recipe.duration)))
+                                min(window, float(recipe.duration)),
+                                compiled=recipe.compiled if recipe.compiled is not None else
+                                (True if prob.compile_mode() is not False else False))
     tasks = [Task(k, short.with_starts(s)) for k, s in zip(keys, starts)]
     count = [0]
 
