@@ -48,21 +48,30 @@ def _full_parameters(problem, theta):
     return pfull
 
 
-def _step_function(problem, bound, extra_outputs=()):
-    """One SX step ``(x, [u; d], p, h) -> (next state, [contributions; extra outputs])``: the
-    next state, and at the step's start the objective terms' per-sample contributions and
-    any other outputs the NLP needs."""
+def _terms(problem, bound, extra_outputs=()) -> ca.Function:
+    """``(x, [u; d], p, h) -> [contributions; extra outputs]``: at a step's start the objective
+    terms' per-sample contributions and any other outputs the NLP needs."""
     dyn = problem.model.dynamics
     nx, nu, npar = dyn.nx, len(dyn.input_names), len(dyn.param_names)
     x, ue, p, h = ca.SX.sym("x", nx), ca.SX.sym("u", nu + bound.nd), ca.SX.sym("p", npar), ca.SX.sym("h")
     u, d = ue[:nu], ue[nu:]
     c, _ = bound.sample(x, u, d, p)
     y = dyn.outputs(x, u, p)
-    extra = [y[dyn.output_index(n)] for n in extra_outputs]
+    return ca.Function("terms", [x, ue, p, h], [ca.vertcat(c, *[y[dyn.output_index(n)] for n in extra_outputs])],
+                       SX_OPTIONS)
+
+
+def _step_function(problem, bound, extra_outputs=()):
+    """One SX step ``(x, [u; d], p, h) -> (next state, [contributions; extra outputs])``: the
+    next state, and at the step's start the terms of :func:`_terms`."""
     from damper_casadi.emit.integrators import step_function
 
+    dyn = problem.model.dynamics
+    nu = len(dyn.input_names)
+    terms = _terms(problem, bound, extra_outputs)
+    x, ue, p, h = (ca.SX.sym(terms.name_in(i), terms.sparsity_in(i)) for i in range(4))
     advance = step_function(dyn, problem.integrator, problem.newton_iterations, problem.newton_jacobian)
-    return ca.Function("step", [x, ue, p, h], [advance(x, u, p, h), ca.vertcat(c, *extra)], SX_OPTIONS)
+    return ca.Function("step", [x, ue, p, h], [advance(x, ue[:nu], p, h), terms(x, ue, p, h)], SX_OPTIONS)
 
 
 def _implicit_sweep_step(problem, bound, extra_outputs=()):
@@ -74,15 +83,9 @@ def _implicit_sweep_step(problem, bound, extra_outputs=()):
     from damper_casadi.emit.integrators import implicit_step
 
     dyn = problem.model.dynamics
-    nx, nu, npar = dyn.nx, len(dyn.input_names), len(dyn.param_names)
-    x, ue, p, h = ca.SX.sym("x", nx), ca.SX.sym("u", nu + bound.nd), ca.SX.sym("p", npar), ca.SX.sym("h")
-    u, d = ue[:nu], ue[nu:]
-    c, _ = bound.sample(x, u, d, p)
-    y = dyn.outputs(x, u, p)
-    terms = ca.Function("terms", [x, ue, p, h], [ca.vertcat(c, *[y[dyn.output_index(n)] for n in extra_outputs])],
-                        SX_OPTIONS)
     return ImplicitSweepStep(implicit_step(dyn, problem.integrator, problem.newton_iterations,
-                                           problem.newton_jacobian), nu, terms)
+                                           problem.newton_jacobian), len(dyn.input_names),
+                             _terms(problem, bound, extra_outputs))
 
 
 def objective_sweep(problem, theta, x0, U, u_last):
