@@ -106,6 +106,14 @@ def test_a_screened_multistart_solves_one_start_per_window_optimum():
     assert any("1 distinct optima there; 1 solved on the whole lap, 4 merged" in m for m in lines)
 
 
+def test_cli_screen_needs_starts_and_says_when_it_is_skipped(capsys):
+    rc, out, err = _cli(capsys, "solve", "half4_linear", "--quick", "--screen")
+    assert rc == 2 and "--screen screens the starts of a multi-start: give --starts N too" in err
+    rc, out, err = _cli(capsys, "solve", "half4_linear", "--quick", "--starts", "4", "--serial", "--screen", "--json")
+    assert rc == 0 and "screen skipped: it needs at least 4 starts and a lap of at least 8 s" in err
+    assert json.loads(out)["optima"][0]["count"] == 4
+
+
 def test_cli_solve_starts_json(capsys):
     rc, out, err = _cli(capsys, "solve", "half4_linear", "--quick", "--starts", "3", "--seed", "4", "--serial",
                         "--json")

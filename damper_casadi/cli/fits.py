@@ -101,6 +101,8 @@ def _cmd_solve(args) -> int:
 
     if args.starts is not None:
         return _cmd_multistart(args)
+    if getattr(args, "screen", False):
+        raise DamperCasadiError("--screen screens the starts of a multi-start: give --starts N too")
     spec = _with_sets(load_problem_spec(args.problem), args)
     problem = build_problem(spec, lap_file=args.lap, quick=args.quick)
     out = Path(args.out) if args.out else None
@@ -269,8 +271,9 @@ def add_commands(sub) -> None:
                                                                   "(plus the problem's own); distinct optima")
     sp_solve.add_argument("--seed", type=int, default=0, help="seed of the Sobol starts (default 0)")
     sp_solve.add_argument("--screen", action="store_true",
-                          help="multi-start: run every start a few iterations first and solve on only one start "
-                               "per group of nearby iterates (cheaper; see the README's multi-start section)")
+                          help="multi-start: solve every start on the lap's first eighth first, then only one start "
+                               "per optimum found there on the whole lap (laps of 8 s or more; see the README's "
+                               "multi-start section)")
     sp_solve.add_argument("--set", action="append", metavar="NAME=VALUE", help=SET_HELP)
     _backend_arguments(sp_solve)
     sp_solve.add_argument("--json", action="store_true", help="print JSON")

@@ -231,6 +231,10 @@ def multistart(recipe, n: int, seed: int = 0, backend: str | None = None, worker
     begin = dict(zip(keys, starts))
     if screen and len(starts) >= SCREEN_FROM and prob.lap.duration >= SCREEN_MIN_LAP_S:
         begin, into = _screen(recipe, prob, keys, starts, backend, workers, dask_address, progress)
+    elif screen and progress is not None:
+        progress(f"screen skipped: it needs at least {SCREEN_FROM} starts and a lap of at least "
+                 f"{SCREEN_MIN_LAP_S:g} s ({len(starts)} starts, a {prob.lap.duration:g} s lap); every start is "
+                 f"solved in full")
     tasks = [Task("initial", recipe)]
     tasks += [Task(k, recipe.with_starts(begin[k])) for k in keys if k not in into]
     count = [0]
