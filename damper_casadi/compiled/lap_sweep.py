@@ -13,7 +13,8 @@ loops around two generated functions:
     ``g = (dx_next/dp)' lam + (dc/dp)' w`` (SX reverse mode, so the step's own forward
     evaluation inside it is the only repetition);
 
-and a hand-written driver (:data:`DRIVER`, compiled with them into one library):
+and a hand-written driver (:data:`DRIVER`, or :data:`DRIVER_IMPLICIT` for an implicit step,
+compiled with them into one library):
 
 ``sweep_forward``
     runs the N steps from ``x0`` and stores every state (``nx (N+1)`` doubles, 1.8 MB for the
@@ -43,7 +44,7 @@ from damper_casadi.compiled.build import open_library
 from damper_casadi.emit.dynamics import SX_OPTIONS
 from damper_casadi.errors import CodegenError
 
-DRIVER = r"""
+DRIVER_HEAD = r"""
 #include <stdlib.h>
 #include <string.h>
 #include "%(header)s"
@@ -53,7 +54,9 @@ typedef long long int ll;
 static int work_of(int (*work)(ll*, ll*, ll*, ll*), ll* n) {
   return work(n, n + 1, n + 2, n + 3);
 }
+"""
 
+DRIVER = DRIVER_HEAD + r"""
 /* x0[nx], U[nue*N] (column-major, one column per step), p[np], h;
    X[nx*(N+1)]: every state; S[nc]: the contributions' sums over steps 0..N-1;
    C[nc*N] (if not NULL): every step's contributions. */
@@ -85,17 +88,7 @@ done:
 
 """
 
-DRIVER_IMPLICIT = r"""
-#include <stdlib.h>
-#include <string.h>
-#include "%(header)s"
-
-typedef long long int ll;
-
-static int work_of(int (*work)(ll*, ll*, ll*, ll*), ll* n) {
-  return work(n, n + 1, n + 2, n + 3);
-}
-
+DRIVER_IMPLICIT = DRIVER_HEAD + r"""
 static ll max_work(ll* a, ll* b, ll* c, int i) {
   ll m = a[i] > b[i] ? a[i] : b[i];
   return m > c[i] ? m : c[i];
@@ -315,9 +308,7 @@ def _implicit_sweep_functions(imp: ImplicitSweepStep, nx, nue, np_, nc, adjoint,
         return ca.mmax(ca.fabs(st.residual(x, u, p, h, Zv)))
 
     Z0 = st.initial(x, u, p, h)
-    G = st.residual(x, u, p, h, Z)
-    fac = st.factor(x, u, p, h, Z)
-    Z1 = Z - fac.solve(G)  # one full Newton iteration (ImplicitStep.newton)
+    Z1 = st.newton(x, u, p, h, Z)
     out = ca.vertcat(st.next_state(x, Z), imp.terms(x, ue, p, h))
     fns = [ca.Function("sweep_stage0", [x, ue, p, h], [Z0, residual_norm(Z0)], SX_OPTIONS),
            ca.Function("sweep_newton", [x, ue, p, h, Z], [Z1, residual_norm(Z1)], SX_OPTIONS),
@@ -325,6 +316,8 @@ def _implicit_sweep_functions(imp: ImplicitSweepStep, nx, nue, np_, nc, adjoint,
     if not adjoint:
         return fns
     t = ca.vertcat(x, p)
+    G = st.residual(x, u, p, h, Z)
+    fac = st.factor(x, u, p, h, Z)  # one factorisation for every solve of a derivative function
     lam, w = ca.SX.sym("lam", nx), ca.SX.sym("w", nc)
     s = ca.vertcat(lam, w)
     mu_s = ca.SX.sym("mu", st.nz)

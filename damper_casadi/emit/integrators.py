@@ -59,6 +59,35 @@ FULL_NEWTON = 4
 STAGE_RESIDUAL_TOL = 1e-6
 
 
+#: the Butcher matrices of the two implicit methods: both are two-stage Runge-Kutta methods
+#: with stage equations ``Z_i = h sum_k A_ik f(x + Z_k)``, stiffly accurate (``x_next = x + Z_2``)
+TABLEAUX = {
+    "radau2": ((5.0 / 12.0, -1.0 / 12.0), (3.0 / 4.0, 1.0 / 4.0)),
+    "sdirk2": ((1.0 - math.sqrt(2.0) / 2.0, 0.0), (math.sqrt(2.0) / 2.0, 1.0 - math.sqrt(2.0) / 2.0)),
+}
+
+
+@functools.lru_cache(maxsize=64)
+def _acceleration_jacobian(dyn) -> ca.Function:
+    """``(z, u, p) -> d a / d z``: the Jacobian of the accelerations (the second half of the
+    right-hand side) in the state, the part of a Newton matrix that is not identity."""
+    from damper_casadi.emit.dynamics import SX_OPTIONS
+
+    n = dyn.nx // 2
+    z, u, p = ca.SX.sym("z", dyn.nx), ca.SX.sym("u", len(dyn.input_names)), ca.SX.sym("p", len(dyn.param_names))
+    return ca.Function("jac_a", [z, u, p], [ca.jacobian(dyn.rhs(z, u, p)[n:], z)], SX_OPTIONS)
+
+
+def _velocity_matrix(A, h, Jqs, Jvs):
+    """The reduced Newton matrix of a two-stage method: block ``(i, k)`` is
+    ``delta_ik I - h A_ik Jv_k - h^2 sum_j A_ij A_jk Jq_j``, with each stage's acceleration
+    Jacobians ``Jq_k, Jv_k`` in the positions and the velocities."""
+    eye = ca.SX.eye(Jqs[0].shape[0])
+    return ca.vertcat(*[ca.horzcat(*[(eye if i == k else 0) - h * A[i][k] * Jvs[k]
+                                     - h * h * sum(A[i][j] * A[j][k] * Jqs[j] for j in range(2))
+                                     for k in range(2)]) for i in range(2)])
+
+
 def check_integrator(method: str, newton: int = DEFAULT_NEWTON, where: str = "integrator") -> None:
     if method not in INTEGRATORS:
         raise DamperCasadiError(f"{where} = {method!r}; allowed: {', '.join(INTEGRATORS)}")
@@ -101,8 +130,7 @@ def _implicit_graph(dyn, method: str, newton: int, jacobian: str) -> tuple[ca.Fu
     def f(z):
         return dyn.rhs(z, u, p)
 
-    za = ca.SX.sym("z", nx)
-    jac = ca.Function("jac_a", [za, u, p], [ca.jacobian(dyn.rhs(za, u, p)[n:], za)], SX_OPTIONS)
+    jac = _acceleration_jacobian(dyn)
 
     def split(J):
         return J[:, :n], J[:, n:]
@@ -113,13 +141,7 @@ def _implicit_graph(dyn, method: str, newton: int, jacobian: str) -> tuple[ca.Fu
     eye = ca.SX.eye(n)
     full = jacobian == "full"
     if method == "radau2":
-        A = ((5.0 / 12.0, -1.0 / 12.0), (3.0 / 4.0, 1.0 / 4.0))
-
-        def matrix(Jqs, Jvs):
-            # block (i, k): delta_ik I - h A_ik Jv_k - h^2 sum_j A_ij A_jk Jq_j
-            return ca.vertcat(*[ca.horzcat(*[(eye if i == k else 0) - h * A[i][k] * Jvs[k]
-                                              - h * h * sum(A[i][j] * A[j][k] * Jqs[j] for j in range(2))
-                                              for k in range(2)]) for i in range(2)])
+        A = TABLEAUX["radau2"]
 
         def residual(Z):
             F = [f(x + Z[0]), f(x + Z[1])]
@@ -134,7 +156,7 @@ def _implicit_graph(dyn, method: str, newton: int, jacobian: str) -> tuple[ca.Fu
             rq, rv = [ri[:n] for ri in r], [ri[n:] for ri in r]
             if full:
                 Jqs, Jvs = zip(*[split(jac(x + Z[j], u, p)) for j in range(2)])
-                W = matrix(Jqs, Jvs)
+                W = _velocity_matrix(A, h, Jqs, Jvs)
                 rhs_v = ca.vertcat(*[-rv[i] - h * (A[i][0] * Jqs[0] @ rq[0] + A[i][1] * Jqs[1] @ rq[1])
                                      for i in range(2)])
             else:  # the simplified iteration, as it always was (the same graph, the same numbers)
@@ -198,12 +220,6 @@ def step_with_residual(dyn, method: str, newton: int = DEFAULT_NEWTON, jacobian:
     return _implicit_graph(dyn, method, int(newton), jacobian)[2]
 
 
-#: the Butcher matrices of the two implicit methods: both are two-stage Runge-Kutta methods
-#: with stage equations ``Z_i = h sum_k A_ik f(x + Z_k)``, stiffly accurate (``x_next = x + Z_2``)
-TABLEAUX = {
-    "radau2": ((5.0 / 12.0, -1.0 / 12.0), (3.0 / 4.0, 1.0 / 4.0)),
-    "sdirk2": ((1.0 - math.sqrt(2.0) / 2.0, 0.0), (math.sqrt(2.0) / 2.0, 1.0 - math.sqrt(2.0) / 2.0)),
-}
 
 
 class ImplicitStep:
@@ -235,18 +251,12 @@ class ImplicitStep:
             raise DamperCasadiError(f"ImplicitStep: {method!r} is not implicit; implicit: {', '.join(IMPLICIT)}")
         check_integrator(method, newton)
         check_jacobian(jacobian)
-        from damper_casadi.emit.dynamics import SX_OPTIONS
-
-        self.dyn, self.method, self.newton, self.jacobian = dyn, method, int(newton), jacobian
+        self.dyn, self.method, self.iterations, self.jacobian = dyn, method, int(newton), jacobian
         self.A = TABLEAUX[method]
         self.nx = dyn.nx
         self.n = dyn.nx // 2
         self.nz = 2 * dyn.nx
         self._stages = _implicit_graph(dyn, method, int(newton), jacobian)[3]
-        za = ca.SX.sym("z", dyn.nx)
-        u = ca.SX.sym("u", len(dyn.input_names))
-        p = ca.SX.sym("p", len(dyn.param_names))
-        self._jac = ca.Function("stage_jac", [za, u, p], [ca.jacobian(dyn.rhs(za, u, p)[self.n:], za)], SX_OPTIONS)
 
     def stages(self, Z):
         return Z[: self.nx], Z[self.nx:]
@@ -262,14 +272,10 @@ class ImplicitStep:
 
     def factor(self, x, u, p, h, Z) -> _StageFactor:
         """The factorisation of ``G_Z`` at ``Z`` (see the class)."""
-        n, A = self.n, self.A
-        Js = [self._jac(x + Zk, u, p) for Zk in self.stages(Z)]
+        n, jac = self.n, _acceleration_jacobian(self.dyn)
+        Js = [jac(x + Zk, u, p) for Zk in self.stages(Z)]
         Jq, Jv = [J[:, :n] for J in Js], [J[:, n:] for J in Js]
-        eye = ca.SX.eye(n)
-        W = ca.vertcat(*[ca.horzcat(*[(eye if i == k else 0) - h * A[i][k] * Jv[k]
-                                      - h * h * sum(A[i][j] * A[j][k] * Jq[j] for j in range(2))
-                                      for k in range(2)]) for i in range(2)])
-        return _StageFactor(n, A, h, Jq, W)
+        return _StageFactor(n, self.A, h, Jq, _velocity_matrix(self.A, h, Jq, Jv))
 
     def initial(self, x, u, p, h):
         """``Z`` after the step's own ``newton`` iterations (:func:`step_function`'s stages)."""
