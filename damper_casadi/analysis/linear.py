@@ -78,30 +78,21 @@ def linearise(model, values: dict, tol: float = 1e-10, max_iter: int = 50):
     SymPy's symbolic ones (a few milliseconds against 1-3 s for the full car at a model's first
     linearisation; the same numbers to rounding, tested). Returns a
     :class:`~damper_casadi.symbolic.lagrange.LinearModel` of NumPy arrays."""
-    from damper_casadi.symbolic.lagrange import LinearModel
+    from damper_casadi.symbolic.lagrange import LinearModel, newton_equilibrium
 
     dyn = model.dynamics
     f = _mck_function(dyn)
     n = dyn.nx // 2
     pv = dyn.parameter_vector(values)
     uv, zero = np.zeros(len(dyn.input_names)), np.zeros(n)
-    q = np.zeros(n)
-    scale = 1.0
-    for it in range(max_iter):  # Newton on F(q, 0, 0, p) = 0 from q = 0, as EquationsOfMotion does
-        F, M, C, K, B = (np.array(a, dtype=float) for a in f(q, zero, uv, pv))
-        r = F.ravel()
-        if it == 0:
-            scale = max(1.0, float(np.max(np.abs(r))))
-        if np.max(np.abs(r)) <= tol * scale:
-            return LinearModel(coordinates=model.topology.coordinates, inputs=model.topology.inputs, M=M, C=C, K=K,
-                               B=B.reshape(n, len(uv)), q0=q, u0=uv)
-        try:
-            q = q + np.linalg.solve(K, r)  # dF/dq = -K
-        except np.linalg.LinAlgError:
-            raise AnalysisError(f"model '{model.name}': the stiffness matrix is singular at the static-equilibrium "
-                                "iterate (a coordinate without a spring path to ground?)") from None
-    raise AnalysisError(f"model '{model.name}': static equilibrium did not converge in {max_iter} Newton steps "
-                        f"(residual {np.max(np.abs(r)):.3g})")
+
+    def at(q):
+        return [np.array(a, dtype=float) for a in f(q, zero, uv, pv)]
+
+    q = newton_equilibrium(lambda q: at(q)[0], lambda q: -at(q)[3], n, model.name, tol, max_iter)  # dF/dq = -K
+    _, M, C, K, B = at(q)
+    return LinearModel(coordinates=model.topology.coordinates, inputs=model.topology.inputs, M=M, C=C, K=K,
+                       B=B.reshape(n, len(uv)), q0=q, u0=uv)
 
 
 def jacobian_function(model) -> ca.Function:

@@ -142,27 +142,8 @@ class EquationsOfMotion:
                     raise AnalysisError(f"model '{self.topology.name}' has no input '{k}'")
                 uv[names.index(str(k))] = float(v)
         f, J = self._static_functions
-        x = np.zeros(self.n)
-        scale = 1.0
-        for it in range(max_iter):
-            r = np.asarray(f(x, uv, pv), dtype=float).ravel()
-            if it == 0:
-                scale = max(1.0, float(np.max(np.abs(r))))
-            if np.max(np.abs(r)) <= tol * scale:
-                return x
-            Jx = np.asarray(J(x, uv, pv), dtype=float)
-            try:
-                dx = np.linalg.solve(Jx, -r)
-            except np.linalg.LinAlgError:
-                raise AnalysisError(
-                    f"model '{self.topology.name}': the stiffness matrix is singular at the "
-                    "static-equilibrium iterate (a coordinate without a spring path to ground?)"
-                ) from None
-            x = x + dx
-        raise AnalysisError(
-            f"model '{self.topology.name}': static equilibrium did not converge in {max_iter} "
-            f"Newton steps (residual {np.max(np.abs(r)):.3g})"
-        )
+        return newton_equilibrium(lambda q: f(q, uv, pv), lambda q: J(q, uv, pv), self.n, self.topology.name,
+                                  tol, max_iter)
 
     @functools.cached_property
     def _static_functions(self):
@@ -238,6 +219,38 @@ class EquationsOfMotion:
             q0=q0,
             u0=uv,
         )
+
+
+def newton_equilibrium(f, J, n: int, name: str, tol: float = 1e-10, max_iter: int = 50) -> np.ndarray:
+    """Newton's method on ``f(q) = 0`` (the forcing at rest) from ``q = 0`` with the Jacobian
+    ``J(q)``, to ``tol`` times the first residual's size (at least 1); ``name`` is the model's.
+
+    Raises
+    ------
+    AnalysisError
+        If the Jacobian at an iterate is singular or Newton does not converge.
+    """
+    x = np.zeros(n)
+    scale = 1.0
+    for it in range(max_iter):
+        r = np.asarray(f(x), dtype=float).ravel()
+        if it == 0:
+            scale = max(1.0, float(np.max(np.abs(r))))
+        if np.max(np.abs(r)) <= tol * scale:
+            return x
+        Jx = np.asarray(J(x), dtype=float)
+        try:
+            dx = np.linalg.solve(Jx, -r)
+        except np.linalg.LinAlgError:
+            raise AnalysisError(
+                f"model '{name}': the stiffness matrix is singular at the "
+                "static-equilibrium iterate (a coordinate without a spring path to ground?)"
+            ) from None
+        x = x + dx
+    raise AnalysisError(
+        f"model '{name}': static equilibrium did not converge in {max_iter} "
+        f"Newton steps (residual {np.max(np.abs(r)):.3g})"
+    )
 
 
 def _grad(expr: sp.Expr, q: tuple) -> list[sp.Expr]:
