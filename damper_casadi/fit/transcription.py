@@ -497,8 +497,8 @@ class Transcription:
             info = dict(self.sweep.sweep.last_stage_info or {})
             ok = info.get("unconverged_steps", 1) == 0
             out.update(stage_residual=info.get("max_residual"), stage_residual_t_s=None, objective_rel_diff=0.0,
-                       term=None, sweep_stages=info, stage_tol=STAGE_TOL, pass_=bool(ok))
-            out["pass"] = out.pop("pass_")
+                       term=None, sweep_stages=info, stage_tol=STAGE_TOL)
+            out["pass"] = bool(ok)
             if not ok:
                 out["message"] = (
                     f"the {prob.integrator} step's Newton iterations leave {info.get('unconverged_steps')} step(s) "

@@ -131,8 +131,9 @@ class MultiStartResult:
             "optima": self.optima,
             "from_initial": {k: self.from_initial.get(k) for k in ("objective_dW_N", "params", "status")},
             "from_initial_reaches_best": self.initial_reaches_best,
-            "starts": [{k: r.get(k) for k in ("initial_params", "params", "objective_dW_N", "status", "iterations",
-                                              "wall_s", "error", "screened_into") if k in r or k != "screened_into"}
+            "starts": [{**{k: r.get(k) for k in ("initial_params", "params", "objective_dW_N", "status", "iterations",
+                                                 "wall_s", "error")},
+                        **({"screened_into": r["screened_into"]} if "screened_into" in r else {})}
                        for r in self.starts],
         }
 
@@ -267,7 +268,7 @@ def _screen(recipe, prob, keys, starts, backend, workers, dask_address, progress
     short = dataclasses.replace(recipe, duration=window if recipe.duration is None else
                                 min(window, float(recipe.duration)),
                                 compiled=recipe.compiled if recipe.compiled is not None else
-                                (True if prob.compile_mode() is not False else False))
+                                prob.compile_mode() is not False)
     tasks = [Task(k, short.with_starts(s)) for k, s in zip(keys, starts)]
     count = [0]
 
@@ -280,15 +281,15 @@ def _screen(recipe, prob, keys, starts, backend, workers, dask_address, progress
     rows = run_tasks(tasks, backend=backend, workers=workers, dask_address=dask_address, on_row=on_row)
     by_key = {r["key"]: r for r in rows}
     sprob = short.build()
-    optima = cluster(rows, sprob.free, lambda params: sprob.objective(params))
+    optima = cluster(rows, sprob.free, sprob.objective)
     begin, into = {}, {}
     reps = []
-    for o in optima:  # the best-objective start of each window optimum is solved on for it
+    for o in optima:  # the best-objective start of each window optimum is solved on for it (an
+        # optimum's parameters are its best row's, so that row is among the close ones)
         members = [r for r in rows if r.get("success") and _same(r, o, sprob.free)]
-        rep = min(members, key=lambda r: r.get("objective_sense", 1) * r["objective_dW_N"]) if members else None
-        if rep is not None:
-            reps.append((rep["key"], o))
-            begin[rep["key"]] = dict(rep["params"])
+        rep = min(members, key=lambda r: r.get("objective_sense", 1) * r["objective_dW_N"])
+        reps.append((rep["key"], o))
+        begin[rep["key"]] = dict(rep["params"])
     for k, s in zip(keys, starts):
         r = by_key[k]
         if k in begin:
