@@ -52,6 +52,11 @@ class ModelFileError(UnknownNameError):
     """A model file cannot be loaded or does not define a model."""
 
 
+#: the longest model or problem name: names make file names (``libdamper_<model>.so``,
+#: ``<problem>_trajectory.csv``), which most file systems cap at 255 bytes
+MAX_NAME = 64
+
+
 def _models_package() -> ModuleType:
     return importlib.import_module("damper_casadi.models")
 
@@ -278,9 +283,10 @@ def _load_model_file(path: str, mtime_ns: int, size: int) -> ModelSource:
         )
     name = mod.NAME
     if not (isinstance(name, str) and name.isidentifier() and not keyword.iskeyword(name) and name.isascii()
-            and name[0].isalpha()):
+            and name[0].isalpha() and len(name) <= MAX_NAME):
         raise ModelFileError(f"{where}: NAME = {name!r} must be an ASCII identifier starting with a letter (letters, "
-                             f"digits, _): it names the model's table in parameter files and the generated C")
+                             f"digits, _), at most {MAX_NAME} characters: it names the model's table in parameter "
+                             f"files, the generated C and its files")
     if name == "set":
         raise ModelFileError(f"{where}: NAME = 'set' is the parameter files' own [set] table; choose another")
     if name in model_names():

@@ -237,3 +237,33 @@ def test_a_dyno_table_of_merged_corners_says_why_not_and_does_not_blame_the_vers
     assert main(["damper-table", str(tmp_path / "half4_linear.json")]) == 2
     err = capsys.readouterr().err
     assert "expression of parameters (merged corners)" in err and "older version" not in err
+
+
+def test_workers_and_starts_below_one_are_refused_before_anything_runs(capsys):
+    assert main(["solve", "half4_linear", "--quick", "--starts", "2", "--workers", "0"]) == 2
+    assert capsys.readouterr().err.strip() == "damper-casadi: error: --workers must be at least 1, got 0"
+    assert main(["solve", "half4_linear", "--quick", "--starts", "0"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == "damper-casadi: error: --starts must be at least 1, got 0"  # nothing announced first
+
+
+def test_names_too_long_for_a_file_name_are_refused_up_front(tmp_path, capsys):
+    from damper_casadi.fit.problem_file import load_problem_spec
+
+    p = tmp_path / "long.toml"
+    p.write_text('[problem]\nname = "' + "p" * 300 + '"\nmodel = "half_car_4dof"\nparams = "unm_fsae_2007"\n'
+                 '[free]\nc = { lower = "100 N*s/m", upper = "5000 N*s/m" }\n')
+    with pytest.raises(DamperCasadiError, match="at most 64 characters"):  # it wrote nothing after the solve
+        load_problem_spec(p)
+    f = _model_file(tmp_path, HEADER.replace('NAME = "bad"', f'NAME = {"m" * 65!r}'), name="long.py")
+    assert main(["models", str(f)]) == 2
+    assert "at most 64 characters" in capsys.readouterr().err
+
+
+def test_a_tiny_frequency_is_printed_with_its_digits_not_as_zero(tmp_path, capsys):
+    f = _model_file(tmp_path, HEADER, name="heavy.py")
+    p = tmp_path / "heavy.toml"
+    p.write_text('[set]\nname = "heavy"\n[bad]\nm = "1e30 kg"\nk = "1 kN/m"\ng = "9.81 m/s^2"\n')
+    assert main(["modes", str(f), "--params", str(p)]) == 0
+    out = capsys.readouterr().out
+    assert "3.162e-14" in out and "5.033e-15" in out  # sqrt(1e3 / 1e30) rad/s, / 2 pi Hz

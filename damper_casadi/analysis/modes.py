@@ -18,6 +18,12 @@ import scipy.linalg
 from damper_casadi.errors import AnalysisError
 
 
+def _number(x: float) -> str:
+    """Four decimals, or four significant digits where four decimals would print a nonzero
+    frequency as 0.0000 (a 1e30 kg body on a 1 kN/m spring: 3.162e-14 rad/s)."""
+    return f"{x:.4f}" if not (0 < abs(x) < 5e-5) else f"{x:.4g}"
+
+
 @dataclass(frozen=True)
 class Mode:
     """One undamped mode.
@@ -92,7 +98,7 @@ class ModalResult:
         lines = [head, "-" * len(head)]
         for i, m in enumerate(self.modes, 1):
             shape = ", ".join(f"{m.shape[n]:+.4f}" for n in names)
-            lines.append(f"{i:>2}  {m.omega:>22.4f}  {m.freq_hz:>9.4f}  {m.label:<46}  {{{shape}}}")
+            lines.append(f"{i:>2}  {_number(m.omega):>22}  {_number(m.freq_hz):>9}  {m.label:<46}  {{{shape}}}")
         if self.raw_units:
             lines.append(
                 "note: raw thesis units (slug, lbf/in, lb*in^2 mixed) -- these frequencies are not physical"

@@ -28,6 +28,9 @@ def _say(msg: str) -> None:
 
 
 def _backend(args) -> tuple[str, str | None]:
+    workers = getattr(args, "workers", None)
+    if workers is not None and workers < 1:
+        raise DamperCasadiError(f"--workers must be at least 1, got {workers}")
     if getattr(args, "dask", None):
         return "dask", args.dask
     return ("serial" if getattr(args, "serial", False) else "processes"), None

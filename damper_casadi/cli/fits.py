@@ -152,6 +152,9 @@ def _cmd_multistart(args) -> int:
     say = _say  # progress on stderr, also with --json (its JSON is on stdout)
     from damper_casadi.fit.problem_file import load_problem_spec
 
+    if args.starts < 1:  # before anything is announced or built
+        raise DamperCasadiError(f"--starts must be at least 1, got {args.starts}")
+
     sets = tuple(_with_sets(load_problem_spec(args.problem), args).overrides.items())
     recipe = ProblemRecipe(str(args.problem), lap_file=args.lap, quick=args.quick, overrides=sets)
     backend, address = _backend(args)

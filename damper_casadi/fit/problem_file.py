@@ -194,12 +194,14 @@ def _problem_name(path: Path, pr: dict) -> str:
     """[problem] name (default: the file's stem): it names output files (``<name>.json``), so
     letters, digits, spaces, ``_``, ``-`` and ``.``, starting with a letter: no path
     separators, no ``..`` (generated function names are sanitised from it)."""
+    from damper_casadi.catalog import MAX_NAME
+
     name = pr.get("name", path.stem)
-    if not (isinstance(name, str) and name and name[0].isalpha() and ".." not in name
-            and all(c.isalnum() or c in " _.-" for c in name)):
-        raise ParameterError(f"problem file '{path}': [problem] name = {name!r}: allowed are letters, digits, "
-                             f"spaces, '_', '-' and '.', starting with a letter (it names the output files), no "
-                             f"'..'")
+    if not (isinstance(name, str) and name and name.isascii() and name[0].isalpha() and ".." not in name
+            and len(name) <= MAX_NAME and all(c.isalnum() or c in " _.-" for c in name)):
+        raise ParameterError(f"problem file '{path}': [problem] name = {name!r}: allowed are ASCII letters, digits, "
+                             f"spaces, '_', '-' and '.', starting with a letter, at most {MAX_NAME} characters (it "
+                             f"names the output files), no '..'")
     return name
 
 
