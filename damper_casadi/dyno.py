@@ -26,6 +26,9 @@ from damper_casadi.errors import InputDataError
 IN = 0.0254
 LBF = 4.4482216152605
 DEFAULT_VELOCITIES = "0.5,1,2,3,5,8,10 in/s"
+#: the sinusoidal dyno test's stroke (peak to peak) [m] and frequency [Hz] when not given
+DYNO_STROKE = 0.025
+DYNO_FREQUENCY = 2.0
 
 
 @dataclass(frozen=True)
@@ -121,12 +124,14 @@ def load_curves(path: str | Path) -> tuple[dict, list[DamperCurve]]:
 
 
 def parse_velocities(text: str) -> np.ndarray:
-    """``"0.5,1,2,3 in/s"`` (one unit for the list, default m/s) -> positive speeds [m/s]."""
+    """``"0.5,1,2,3 in/s"`` (one unit for the list, always given) -> positive speeds [m/s]."""
     from damper_casadi.params import unit_registry
 
     s = str(text).strip()
     nums, _, unit = s.partition(" ")
-    unit = unit.strip() or "m/s"
+    unit = unit.strip()
+    if nums and not unit:
+        raise InputDataError(f"--velocities {text!r}: give the list's unit after it, e.g. '{s} in/s' or '{s} m/s'")
     ureg = unit_registry()
     try:
         scale = float(ureg.Quantity(1.0, unit.replace("^", "**")).to("m/s").magnitude)
@@ -196,14 +201,39 @@ def write_table(curves, speeds, out: Path, units="both", motion_ratio=1.0) -> No
     write_atomic(out, buf.getvalue())
 
 
-def plot(curves, speeds, path, stroke: float = 0.025, frequency: float = 2.0, motion_ratio: float = 1.0,
-         title: str = "") -> None:
+def _check_test(stroke: float, frequency: float) -> None:
+    if not (math.isfinite(stroke) and stroke > 0):
+        raise InputDataError(f"--stroke {stroke}: the dyno test's stroke [m] must be a positive number")
+    if not (math.isfinite(frequency) and frequency > 0):
+        raise InputDataError(f"--frequency {frequency}: the dyno test's frequency [Hz] must be a positive number")
+
+
+def loop_summary(curves, stroke: float = DYNO_STROKE, frequency: float = DYNO_FREQUENCY,
+                 motion_ratio: float = 1.0, samples: int = 2001) -> dict:
+    """The sinusoidal dyno test ``x = (stroke/2) sin(2 pi f t)`` at the damper, in numbers:
+    the peak piston speed ``pi f stroke`` [m/s] and, per law, the peak rebound and bump
+    forces [N] and the energy dissipated per cycle ``int F dx = int F v dt`` [J] (the area
+    of the force-displacement loop)."""
+    _check_test(stroke, frequency)
+    t = np.linspace(0.0, 1.0 / frequency, samples)
+    v = 0.5 * stroke * 2 * math.pi * frequency * np.cos(2 * math.pi * frequency * t)
+    out = {}
+    for c in curves:
+        f = c.force(v / motion_ratio) / motion_ratio
+        fv = f * v
+        out[c.name] = {"peak_rebound_N": float(np.max(f)), "peak_bump_N": float(np.min(f)),
+                       "energy_per_cycle_J": float(np.sum(0.5 * (fv[1:] + fv[:-1]) * np.diff(t)))}
+    return {"stroke_m": stroke, "frequency_hz": frequency, "peak_speed_m_s": math.pi * frequency * stroke,
+            "dampers": out}
+
+
+def plot(curves, speeds, path, stroke: float = DYNO_STROKE, frequency: float = DYNO_FREQUENCY,
+         motion_ratio: float = 1.0, title: str = "") -> None:
     """Force-velocity curves (with the table's points) and the force-displacement loop of a
     sinusoidal test ``x = (stroke/2) sin(2 pi f t)`` at the damper."""
     from damper_casadi.plotting import _plt, save_figure
 
-    if not (math.isfinite(stroke) and stroke > 0 and math.isfinite(frequency) and frequency > 0):
-        raise InputDataError(f"dyno test: stroke {stroke} m and frequency {frequency} Hz must be positive")
+    _check_test(stroke, frequency)
     plt = _plt()
     fig, (a, b) = plt.subplots(1, 2, figsize=(12, 4.8), constrained_layout=True)
     vmax = max(float(np.max(speeds)), math.pi * frequency * stroke) * 1.1

@@ -22,8 +22,15 @@ def _plt():
 
 
 def save_figure(fig, path: str | Path, dpi: int = 120) -> Path:
-    """Save through a temporary file in the target folder, so no half-written image is left."""
+    """Save through a temporary file in the target folder, so no half-written image is left;
+    the file's suffix names its format (``.png``, ``.pdf``, ``.svg``, ...)."""
     from damper_casadi.textfile import atomic_output
+
+    formats = fig.canvas.get_supported_filetypes()
+    suffix = Path(path).suffix.lower().lstrip(".")
+    if suffix not in formats:
+        raise DamperCasadiError(f"plot output '{path}': {'.' + suffix if suffix else 'no suffix'} is not an image "
+                                f"format; allowed: {', '.join('.' + f for f in sorted(formats))}")
 
     with atomic_output(path, "plot output", DamperCasadiError) as tmp:
         fig.savefig(tmp, dpi=dpi)

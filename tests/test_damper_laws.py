@@ -204,6 +204,30 @@ def test_damper_table_values_units_and_motion_ratio(fitted, capsys, tmp_path):
     capsys.readouterr()
 
 
+def test_the_dyno_loop_in_numbers_is_the_closed_form_of_a_linear_damper(fitted, capsys):
+    """x = (S/2) sin(w t): a linear damper c peaks at c w S/2 and dissipates pi c w (S/2)^2 per
+    cycle; the knee law, softer above its knee, dissipates less than its low-speed slope would."""
+    from damper_casadi.cli import main
+    from damper_casadi.dyno import DamperCurve, loop_summary
+
+    c, S, f = 1500.0, 0.03, 3.0
+    w = 2 * np.pi * f
+    lin = DamperCurve("d", "LinearDamperLaw", ("d",), "c*v", {"c": c}, {"c": "c"})
+    lp = loop_summary([lin], S, f)
+    assert lp["peak_speed_m_s"] == pytest.approx(w * S / 2, rel=1e-12)
+    assert lp["dampers"]["d"]["peak_rebound_N"] == pytest.approx(c * w * S / 2, rel=1e-9)
+    assert lp["dampers"]["d"]["peak_bump_N"] == pytest.approx(-c * w * S / 2, rel=1e-9)
+    assert lp["dampers"]["d"]["energy_per_cycle_J"] == pytest.approx(np.pi * c * w * (S / 2) ** 2, rel=1e-6)
+    rc = main(["damper-table", str(fitted), "--stroke", "0.025", "--frequency", "2", "--json"])
+    loop = json.loads(capsys.readouterr().out)["dyno_loop"]
+    d = json.loads(fitted.read_text())
+    vals = {**d["fixed"], **d["params"]}
+    front = loop["dampers"]["damper_lf"]
+    assert rc == 0 and 0 < front["energy_per_cycle_J"] <= np.pi * vals["c1f"] * (4 * np.pi) * 0.0125 ** 2
+    rc = main(["damper-table", str(fitted), "--stroke", "0.025", "--frequency", "2"])
+    assert rc == 0 and "dyno loop: 25 mm stroke at 2 Hz (peak piston speed 0.1571 m/s)" in capsys.readouterr().out
+
+
 @pytest.mark.parametrize(
     "argv,fragment",
     [
@@ -211,7 +235,11 @@ def test_damper_table_values_units_and_motion_ratio(fitted, capsys, tmp_path):
         (["--velocities", "1,2 kg"], "'kg' is not a unit of velocity"),
         (["--velocities", "0,2 in/s"], "must be a positive speed"),
         (["--motion-ratio", "-1"], "--motion-ratio -1.0: must be positive"),
-        (["--stroke", "0", "--plot", "x.png"], "stroke 0.0 m and frequency 2.0 Hz must be positive"),
+        (["--stroke", "0", "--plot", "x.png"], "--stroke 0.0: the dyno test's stroke [m] must be a positive"),
+        (["--stroke", "0"], "--stroke 0.0: the dyno test's stroke [m] must be a positive"),  # without --plot too
+        (["--frequency", "nan"], "--frequency nan: the dyno test's frequency [Hz] must be a positive"),
+        (["--velocities", "1,2"], "give the list's unit after it, e.g. '1,2 in/s'"),  # was read as m/s
+        (["--plot", "x.txt"], "plot output 'x.txt': .txt is not an image format; allowed: "),  # was a traceback
     ],
 )
 def test_damper_table_bad_input(fitted, capsys, tmp_path, argv, fragment):

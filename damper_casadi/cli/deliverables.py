@@ -20,17 +20,22 @@ def _cmd_damper_table(args) -> int:
     speeds = dyno.parse_velocities(args.velocities)
     mr = args.motion_ratio
     head, rows = dyno.table(curves, speeds, args.units, mr)
+    asked = args.stroke is not None or args.frequency is not None  # the loop in the text, not only the plot
+    stroke = dyno.DYNO_STROKE if args.stroke is None else args.stroke
+    frequency = dyno.DYNO_FREQUENCY if args.frequency is None else args.frequency
+    loops = dyno.loop_summary(curves, stroke, frequency, mr) if asked or args.plot else None
     if args.out:
         dyno.write_table(curves, speeds, Path(args.out), args.units, mr)
     if args.plot:
-        dyno.plot(curves, speeds, args.plot, stroke=args.stroke, frequency=args.frequency, motion_ratio=mr,
+        dyno.plot(curves, speeds, args.plot, stroke=stroke, frequency=frequency, motion_ratio=mr,
                   title=f"{d.get('name', '')}: {d.get('status', '')}")
     where = f"at the damper (motion ratio {mr:g})" if mr != 1 else "at the wheel (a wheel-rate model)"
     if args.json:
         print(_json_text({"result": str(args.result), "problem": d.get("name"), "status": d.get("status"),
                           "where": where, "columns": head, "rows": rows,
                           "dampers": {c.name: {"law": c.law, "dampers": list(c.dampers), "values": c.values}
-                                      for c in curves}}, indent=2))
+                                      for c in curves},
+                          **({"dyno_loop": loops} if asked else {})}, indent=2))
         return 0
     print(f"damper dyno table of {d.get('name', args.result)} ({d.get('status', '')}), {where}; "
           "bump negative, rebound positive")
@@ -39,6 +44,12 @@ def _cmd_damper_table(args) -> int:
     print("  " + "  ".join(f"{h:>16}" for h in head))
     for r in rows:
         print("  " + "  ".join(f"{x:>16.5g}" for x in r))
+    if asked:
+        print(f"dyno loop: {stroke * 1000:g} mm stroke at {frequency:g} Hz (peak piston speed "
+              f"{loops['peak_speed_m_s']:.4g} m/s), {where}")
+        for name, lp in loops["dampers"].items():
+            print(f"  {name}: peak rebound {lp['peak_rebound_N']:.5g} N, peak bump {lp['peak_bump_N']:.5g} N, "
+                  f"{lp['energy_per_cycle_J']:.4g} J per cycle")
     if args.out or args.plot:
         print("wrote " + ", ".join(str(x) for x in (args.out, args.plot) if x))
     return 0
@@ -131,8 +142,10 @@ def add_commands(sub) -> None:
     sp_dt.add_argument("--motion-ratio", type=float, default=1.0, metavar="MR",
                        help="damper travel per wheel travel: convert the wheel-rate model's curve to the damper's "
                             "(default 1: the table is at the wheel)")
-    sp_dt.add_argument("--stroke", type=float, default=0.025, metavar="M", help="dyno test stroke [m] (default 0.025)")
-    sp_dt.add_argument("--frequency", type=float, default=2.0, metavar="HZ", help="dyno test frequency (default 2)")
+    sp_dt.add_argument("--stroke", type=float, metavar="M",
+                       help="sinusoidal dyno test: stroke (peak to peak) [m]; its peak forces and energy per cycle "
+                            "are printed and drawn with --plot (default 0.025)")
+    sp_dt.add_argument("--frequency", type=float, metavar="HZ", help="dyno test frequency [Hz] (default 2)")
     sp_dt.add_argument("--out", metavar="TABLE.csv", help="write the table as CSV")
     sp_dt.add_argument("--plot", metavar="CURVE.png", help="write the force-velocity plot and the dyno loop")
     sp_dt.add_argument("--json", action="store_true", help="print JSON")
