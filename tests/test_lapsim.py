@@ -128,6 +128,10 @@ def test_builtin_skidpad_time():
     assert r.lap_time == pytest.approx(2 * 2 * np.pi * 9.125 / np.sqrt(1.5 * G0 * 9.125), rel=0.03)
 
 
+def test_bundled_track_names_in_any_case():
+    assert load_track("fsg").name == "FSG" and load_track("Skidpad").name == "skidpad"
+
+
 @pytest.mark.parametrize(
     "ref,fragment",
     [

@@ -237,11 +237,13 @@ def load_track(ref: str | Path) -> Track:
     -------
     Track"""
     s = str(ref)
+    p = Path(s)
+    if not p.exists():  # a bundled name in any case ("fsg", "Skidpad"); a file of that name wins
+        s = next((n for n in (*BUNDLED_TRACKS, *GENERATED_TRACKS) if n.lower() == s.lower()), s)
     if s in BUNDLED_TRACKS:
         return load_fssim_yaml(bundled_track_path(s), name=s)
     if s == "skidpad":
         return skidpad()
-    p = Path(s)
     if not p.exists():
         raise InputDataError(
             f"track '{s}' is neither a bundled map ({', '.join([*BUNDLED_TRACKS, *GENERATED_TRACKS])}) "
