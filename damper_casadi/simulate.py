@@ -48,6 +48,8 @@ class Trajectory:
     coordinate_kinds: tuple = ()  # each coordinate's kind (translation, rotation)
     stage_residual: float = 0.0
     stage_residual_t: float = float("nan")
+    output_units: tuple = ()  # each output's unit (N, m, m/s, ...), in output_names order
+    input_units: tuple = ()  # each input's unit
 
     def __repr__(self) -> str:
         t = np.asarray(self.t)
@@ -61,13 +63,13 @@ class Trajectory:
         pos = ["rad" if k == "rotation" else "m" for k in kinds]
         return pos + [f"{u}/s" for u in pos]
 
-    def to_csv(self, path, output_units=None, input_units=None) -> None:
-        """The trajectory as CSV: ``t [s]``, every state, output and input, each column named
-        with its unit (``zlf [m]``, ``dW [N]``), written atomically."""
-        from damper_casadi.inputs.lap import write_atomic
-
-        ou = list(output_units) if output_units is not None else [""] * len(self.output_names)
-        iu = list(input_units) if input_units is not None else [""] * len(self.input_names)
+    def columns(self, output_units=None, input_units=None) -> tuple[list[str], np.ndarray]:
+        """Column names with their units (``t [s]``, every state, output and input:
+        ``zlf [m]``, ``dW [N]``, ``input.ay [m/s^2]``) and the (samples x columns) data, as
+        :meth:`to_csv` and :meth:`to_dataframe` write them; the units default to the ones the
+        simulation recorded."""
+        ou = list(output_units if output_units is not None else self.output_units or [""] * len(self.output_names))
+        iu = list(input_units if input_units is not None else self.input_units or [""] * len(self.input_names))
 
         def col(n, u):
             return f"{n} [{u}]" if u else n
@@ -76,8 +78,44 @@ class Trajectory:
                 + [col(n, u) for n, u in zip(self.output_names, ou)]
                 + [col(f"input.{n}", u) for n, u in zip(self.input_names, iu)])
         data = np.column_stack([np.asarray(self.t)[:, None], self.x, self.y, self.u])
+        return head, data
+
+    def to_csv(self, path, output_units=None, input_units=None) -> None:
+        """The trajectory as CSV (:meth:`columns`), written atomically."""
+        from damper_casadi.inputs.lap import write_atomic
+
+        head, data = self.columns(output_units, input_units)
         lines = [",".join(head)] + [",".join(repr(float(v)) for v in row) for row in data]
         write_atomic(path, "\n".join(lines) + "\n")
+
+    def to_dataframe(self, output_units=None, input_units=None):
+        """The trajectory as a pandas DataFrame indexed by ``t [s]``, one column per state,
+        output and input with its unit in the name (:meth:`columns`); the integrator in
+        ``attrs``. Needs pandas (``pip install damper-casadi[tables]``)."""
+        from damper_casadi.inputs.lap import _pandas
+
+        pd = _pandas("Trajectory.to_dataframe")
+        head, data = self.columns(output_units, input_units)
+        df = pd.DataFrame(data[:, 1:], columns=head[1:], index=pd.Index(data[:, 0], name=head[0]))
+        df.attrs.update({"method": self.method, "stage_residual": self.stage_residual})
+        return df
+
+    def to_parquet(self, path, output_units=None, input_units=None) -> None:
+        """The trajectory as a Parquet file (the columns of :meth:`columns`), written
+        atomically. Needs pyarrow (``pip install damper-casadi[tables]``)."""
+        from damper_casadi.errors import InputDataError
+        from damper_casadi.textfile import atomic_output
+
+        try:
+            import pyarrow as pa
+            import pyarrow.parquet as pq
+        except ImportError:
+            raise InputDataError("Trajectory.to_parquet needs pyarrow: pip install 'damper-casadi[tables]'") from None
+        head, data = self.columns(output_units, input_units)
+        table = pa.table({h: data[:, j] for j, h in enumerate(head)},
+                         metadata={"method": self.method, "written_by": "damper_casadi"})
+        with atomic_output(path, "trajectory output", InputDataError) as tmp:
+            pq.write_table(table, tmp)
 
     def state(self, name: str) -> np.ndarray:
         return self.x[:, self.state_names.index(name)]
@@ -220,7 +258,10 @@ def simulate(
             X, _, Yk = sweep.forward(x0, U[:-1].T, p, h, store=True)
             _check_finite(X, model, lap, h, method)
             residuals = None
-            if method in IMPLICIT:
+            if sweep.implicit:  # iterated to convergence: each step's residual left
+                residuals = np.asarray(X.residuals)
+                X = np.asarray(X)
+            elif method in IMPLICIT:
                 Yk, residuals = Yk[:-1], np.asarray(Yk[-1]).ravel()
             y_last = np.array(dyn.outputs(X[:, -1], U[-1], p)).ravel()
             Y = np.column_stack([Yk, y_last])
@@ -296,7 +337,8 @@ def _checked(model, lap, X, Y, U, method, check, residuals=None, jacobian="full"
         output_names=dyn.output_names, input_names=dyn.input_names, method=method,
         coordinate_roles=tuple(c.role for c in model.topology.coordinates),
         coordinate_kinds=tuple(c.kind for c in model.topology.coordinates),
-        stage_residual=res, stage_residual_t=res_t,
+        stage_residual=res, stage_residual_t=res_t, output_units=tuple(dyn.output_units),
+        input_units=tuple(i.unit for i in model.topology.inputs),
     )
     if not check:
         return tr
@@ -349,20 +391,37 @@ def _compiled_simulation(dyn, method: str, newton: int, jacobian: str = "frozen"
 
     key = (id(dyn), method, newton, jacobian)
     hit = _SIM_STEPS.get(key)
+    converged = method in IMPLICIT and jacobian == "full"
     if hit is None or hit[0] is not dyn:
         from damper_casadi.emit.dynamics import SX_OPTIONS
 
         x, u = ca.SX.sym("x", dyn.nx), ca.SX.sym("u", len(dyn.input_names))
         ps, hs = ca.SX.sym("p", len(dyn.param_names)), ca.SX.sym("h")
         outs = dyn.outputs(x, u, ps)
-        if method in IMPLICIT:  # the step's stage residual, from the same Newton solve, as one more row
+        implicit = None
+        if converged:  # every step iterated to convergence, as the fits' compiled sweeps do
+            from damper_casadi.compiled.lap_sweep import ImplicitSweepStep
+            from damper_casadi.emit.integrators import implicit_step
+
+            stage = implicit_step(dyn, method, newton, jacobian)
+            x_next = step_function(dyn, method, newton, jacobian)(x, u, ps, hs)
+            implicit = ImplicitSweepStep(stage, len(dyn.input_names),
+                                         ca.Function("sim_outputs", [x, u, ps, hs], [outs], SX_OPTIONS))
+        elif method in IMPLICIT:  # the step's stage residual, from the same Newton solve, as one more row
             x_next, res = step_with_residual(dyn, method, newton, jacobian)(x, u, ps, hs)
             outs = ca.vertcat(outs, res)
         else:
             x_next = step_function(dyn, method, newton, jacobian)(x, u, ps, hs)
         fn = ca.Function(f"sim_{method}", [x, u, ps, hs], [x_next, outs], SX_OPTIONS)
-        hit = _SIM_STEPS[key] = (dyn, fn)
+        hit = _SIM_STEPS[key] = (dyn, fn, implicit)
     try:
+        if converged:
+            from damper_casadi.compiled.lap_sweep import CompiledSweep
+
+            if len(hit) < 4:
+                hit = _SIM_STEPS[key] = (*hit[:3], CompiledSweep(hit[1], "dc_sim_ift", adjoint=False,
+                                                                  implicit=hit[2]))
+            return hit[3], None
         return compiled_sweep(hit[1], "dc_sim", adjoint=False), None
     except CodegenError as e:
         if required:

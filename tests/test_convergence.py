@@ -17,14 +17,14 @@ from damper_casadi.fit.problem_file import build_problem, load_problem_spec, pro
 
 PERTURBATIONS = (0.0, 1e-6, 1e-3)
 
-#: NOT YET ROBUST, measured on the quick lap and left open in issue #20 (not hidden: the README
-#: says so too). full7_asym_knee_grip (L-BFGS, eight slopes on 1 s of lap, the jerk-limited lap
-#: and the mean tyre peak): Solve_Succeeded from all three starts, but at grip 1.07865, 1.07809
-#: and 1.07733 g (93, 254 and 177 iterations): the flat grip optimum of eight slopes is not pinned
-#: down by one second of lap; its exact Hessian there stops at 100 iterations with a NaN
-#: objective. (full7_asym_knee converges on the quick lap with L-BFGS, its quick_hessian, from all
-#: three starts at 10,916.248 N.)
-NOT_YET_ROBUST = ("full7_asym_knee_grip",)
+#: Problems not yet robust on the quick lap (none now). full7_asym_knee_grip was, with
+#: L-BFGS: a different optimum from each start (1.07675, 1.07729, 1.07865 g after 139-550
+#: iterations), its exact Hessian in CasADi's virtual machine took over ten minutes, and the
+#: compiled exact Hessian found a "Solve_Succeeded" at a point whose converged simulation failed
+#: (its sweep's steps had not converged there). Now the problem's quick variant takes the
+#: compiled exact Hessian, every step of a compiled sweep and simulation is iterated to
+#: convergence, and a sweep with a step left unconverged is an evaluation error to Ipopt.
+NOT_YET_ROBUST: tuple = ()
 
 
 def _perturbed(problem, rel: float, seed: int = 7):

@@ -42,6 +42,7 @@ import numpy as np
 
 from damper_casadi.compiled.build import open_library
 from damper_casadi.emit.dynamics import SX_OPTIONS
+from damper_casadi.emit.integrators import STAGE_RESIDUAL_TOL
 from damper_casadi.errors import CodegenError
 
 DRIVER_HEAD = r"""
@@ -99,10 +100,11 @@ static ll max_work(ll* a, ll* b, ll* c, int i) {
    full Newton iterations (sweep_newton), then x_next and c from them (sweep_out);
    info[3]: the largest residual left, the full iterations taken, the steps left above tol.
    Zg (if not NULL): every step's stages from a sweep at a nearby point, where the first full
-   iteration starts instead (kept where it lands within a residual of guess_ok). */
+   iteration starts instead (kept where it lands within a residual of guess_ok).
+   R (if not NULL): every step's stage residual left [N]. */
 int sweep_forward(const double* x0, const double* U, const double* p, double h, ll N,
                   double* X, double* S, double* C, double* Z, double tol, ll maxit, double* info,
-                  const double* Zg) {
+                  const double* Zg, double* R) {
   const ll nx = %(nx)d, nue = %(nue)d, nc = %(nc)d, nz = %(nz)d;
   ll s0[4], s1[4], s2[4], sz[4];
   if (work_of(sweep_stage0_work, s0) || work_of(sweep_newton_work, s1) || work_of(sweep_out_work, s2)) return 1;
@@ -139,6 +141,7 @@ int sweep_forward(const double* x0, const double* U, const double* p, double h, 
       ++it;
     }
     info[1] += (double)it;
+    if (R) R[k] = r;
     if (!(r <= tol)) info[2] += 1.0;
     if (r != r) info[0] = r;  /* a NaN residual is kept */
     else if (info[0] == info[0] && r > info[0]) info[0] = r;
@@ -354,9 +357,11 @@ GUESS_OK = 1e-6
 
 
 class _States(np.ndarray):
-    """The states of an implicit sweep, with every step's stages as ``.stages``."""
+    """The states of an implicit sweep, with every step's stages as ``.stages`` and their
+    stage residuals as ``.residuals``."""
 
     stages = None
+    residuals = None
 
 
 def _ptr(a: np.ndarray) -> int:
@@ -403,7 +408,7 @@ class CompiledSweep:
         zt = [_dp] if z else []
         self._fwd = lib.sweep_forward
         self._fwd.argtypes = [_dp, _dp, _dp, ctypes.c_double, ctypes.c_longlong, _dp, _dp, _dp] + (
-            [_dp, ctypes.c_double, ctypes.c_longlong, _dp, _dp] if z else [])
+            [_dp, ctypes.c_double, ctypes.c_longlong, _dp, _dp, _dp] if z else [])
         self._fwd.restype = ctypes.c_int
         if adjoint:
             self._adj = lib.sweep_adjoint
@@ -427,9 +432,10 @@ class CompiledSweep:
         """Every state ``X`` (nx x N+1) and the contributions' sums over the N steps of ``U``
         (nue x N); with ``store`` also every step's contributions (nc x N). An implicit
         sweep's ``X`` carries every step's stages as ``X.stages`` (nz x N), which its
-        derivative sweeps read; ``near``, the ``X`` of a sweep of the same inputs at a nearby
-        point, starts each step's Newton iterations from its stages (an NLP's next
-        evaluation: one full iteration instead of the step's own and one more)."""
+        derivative sweeps read, and every step's stage residual left as ``X.residuals`` (N);
+        ``near``, the ``X`` of a sweep of the same inputs at a nearby point, starts each
+        step's Newton iterations from its stages (an NLP's next evaluation: one full iteration
+        instead of the step's own and one more)."""
         U = np.asfortranarray(U, dtype=float)
         N = U.shape[1]
         x0 = np.ascontiguousarray(x0, dtype=float)
@@ -442,18 +448,18 @@ class CompiledSweep:
         C = np.empty((self.nc, N), order="F") if store else None
         extra = ()
         if self.implicit:
-            Z, info = np.empty((self.nz, N), order="F"), np.zeros(3)
+            Z, info, R = np.empty((self.nz, N), order="F"), np.zeros(3), np.empty(N)
             guess = getattr(near, "stages", None)
             if guess is not None and guess.shape != Z.shape:
                 guess = None
             extra = (_ptr(Z), STAGE_TOL, STAGE_MAX_ITER, _ptr(info),
-                     None if guess is None else _ptr(np.asfortranarray(guess)))
+                     None if guess is None else _ptr(np.asfortranarray(guess)), _ptr(R))
         if self._fwd(_ptr(x0), _ptr(U), _ptr(p), float(h), N, _ptr(X), _ptr(S),
                      _ptr(C) if store else None, *extra) != 0:
             raise CodegenError("sweep_forward failed (out of memory or a step's error flag)")
         if self.implicit:
             X = X.view(_States)
-            X.stages = Z
+            X.stages, X.residuals = Z, R
             self.last_stage_info = {"max_residual": float(info[0]), "newton_iterations": int(info[1]),
                                     "unconverged_steps": int(info[2])}
         return (X, S[: self.nc], C) if store else (X, S[: self.nc])
@@ -558,6 +564,9 @@ class SweepCallback(ca.Callback):
         self._tangents: dict = {}
         self._lock = threading.Lock()
         self.forward_calls = self.adjoint_calls = self.tangent_calls = self.second_order_calls = 0
+        #: forward sweeps with a step left above STAGE_RESIDUAL_TOL (reported as NaN to Ipopt)
+        self.unconverged_evaluations = 0
+        self._good = None  # the last forward sweep whose every step converged
         self._derivatives = []  # the derivative callbacks CasADi asked for, kept alive
         self.construct(name, {"enable_fd": False})
 
@@ -585,9 +594,18 @@ class SweepCallback(ca.Callback):
         with self._lock:
             if key != self._key:
                 # an implicit sweep's steps start from the last sweep's stages (the NLP moves a little)
-                out = self.sweep.forward(x0, self.U, p, self.h, store=self.store, near=self._X)
+                out = self.sweep.forward(x0, self.U, p, self.h, store=self.store, near=self._good)
                 self._X, self._S = out[0], out[1]
                 self._C = out[2] if self.store else None
+                info = self.sweep.last_stage_info
+                if info is not None and not info["max_residual"] <= STAGE_RESIDUAL_TOL:
+                    # a step whose Newton iterations do not converge is not the model's step: the
+                    # point is an evaluation error (Ipopt cuts its step back), not a value the
+                    # optimiser may exploit, and its stages start no later sweep
+                    self._S = np.full_like(self._S, np.nan)
+                    self.unconverged_evaluations += 1
+                else:
+                    self._good = self._X
                 self._key = key
                 self._tangents = {}
                 self.forward_calls += 1

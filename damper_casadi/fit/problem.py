@@ -126,6 +126,10 @@ class FitProblem:
         (seconds for RK4, a minute or two for radau2's second derivatives), later ones load
         the cached library. ``None`` (the default) compiles when a C compiler is found and
         the lap has at least :attr:`COMPILE_FROM_STEPS` steps (see benchmarks/bench_fit.py).
+    compile_from_steps : int, optional
+        That least number of steps for this problem (0: compiled on every lap, where an exact
+        Hessian on a short lap would take minutes in CasADi's virtual machine); ``None``:
+        :attr:`COMPILE_FROM_STEPS`. A problem file's ``[solver] compile = "always"``.
     max_iter : int
     tol : float
         Ipopt's tolerance on the scaled NLP.
@@ -156,6 +160,7 @@ class FitProblem:
     hessian: str = "limited-memory"
     transcription: str = "multiple_shooting"
     compiled: bool | None = None
+    compile_from_steps: int | None = None  # None: COMPILE_FROM_STEPS
     max_iter: int = 200
     tol: float = 1e-8
     description: str = ""
@@ -458,7 +463,8 @@ class FitProblem:
             return bool(self.compiled)
         from damper_casadi.compiled.build import have_compiler
 
-        return None if self.lap.n - 1 >= self.COMPILE_FROM_STEPS and have_compiler() else False
+        least = self.COMPILE_FROM_STEPS if self.compile_from_steps is None else self.compile_from_steps
+        return None if self.lap.n - 1 >= least and have_compiler() else False
 
     def use_compiled(self) -> bool:
         """Whether the RK4 step is to run as compiled C (see ``compiled``)."""

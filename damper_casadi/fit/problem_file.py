@@ -51,6 +51,7 @@
     steps_per_interval = 50
     hessian = "limited-memory"
     quick_hessian = "exact"             # on the --quick lap only (default: as hessian)
+    compile = "auto"                    # sweeps as generated C: auto (laps of 4000+ steps) | always | never
     max_iter = 200
     tol = 1e-8                          # Ipopt's tolerance on the scaled NLP
     transcription = "single_shooting"   # (the default) or "multiple_shooting"
@@ -135,6 +136,7 @@ class ProblemSpec:
     threads: int = 2
     overrides: dict = field(default_factory=dict)  # --set values [SI], also in ``fixed``
     quick_hessian: str | None = None  # the Hessian on the quick lap (None: ``hessian``)
+    compile: str = "auto"  # the lap's sweeps as generated C: auto (long laps) | always | never
 
 
 def _si(path: Path, table: str, key: str, raw, spec: ParamSpec) -> float:
@@ -337,6 +339,11 @@ def _inputs_table(path: Path, data: dict):
     return inputs
 
 
+#: [solver] compile: the lap's sweeps as generated C on laps of at least
+#: FitProblem.COMPILE_FROM_STEPS steps (auto), on every lap where a C compiler is found (always:
+#: an exact Hessian on a short lap, which CasADi's virtual machine takes minutes over), or never
+COMPILE_MODES = ("auto", "always", "never")
+
 #: the most Newton iterations a problem file may ask of an implicit step
 MAX_NEWTON_ITERATIONS = 20
 
@@ -349,7 +356,7 @@ def _solver_table(path: Path, data: dict):
     solver_keys = {"steps_per_interval": int, "hessian": str, "quick_hessian": str, "max_iter": int,
                    "transcription": str,
                    "integrator": str, "newton_iterations": int, "newton_jacobian": str, "step_derivatives": str,
-                   "initial_state": str, "tol": float, "polish": bool, "threads": int}
+                   "initial_state": str, "tol": float, "polish": bool, "threads": int, "compile": str}
     def wrong_type(v, typ) -> bool:  # TOML's true/false are Python bools, which are also ints
         if typ is bool or isinstance(v, bool):
             return not (typ is bool and isinstance(v, bool))
@@ -382,6 +389,7 @@ def _solver_table(path: Path, data: dict):
                                 ("newton_jacobian", NEWTON_JACOBIANS), ("step_derivatives", STEP_DERIVATIVES),
                                 ("hessian", ("limited-memory", "exact")),
                                 ("quick_hessian", ("limited-memory", "exact")),
+                                ("compile", COMPILE_MODES),
                                 ("transcription", ("multiple_shooting", "single_shooting"))):
         if key in sol and sol[key] not in allowed_values:
             raise ParameterError(f"problem file '{path}': [solver] {key} = {sol[key]!r}; allowed: "
@@ -517,6 +525,7 @@ def load_problem_spec(ref: str | Path) -> ProblemSpec:
         steps_per_interval=int(sol.get("steps_per_interval", 50)),
         hessian=str(sol.get("hessian", "limited-memory")),
         quick_hessian=str(sol["quick_hessian"]) if "quick_hessian" in sol else None,
+        compile=str(sol.get("compile", "auto")),
         max_iter=int(sol.get("max_iter", 200)),
         transcription=str(sol.get("transcription", DEFAULT_TRANSCRIPTION)),
         integrator=str(sol.get("integrator", DEFAULT_INTEGRATOR)),
@@ -803,7 +812,8 @@ def build_problem(spec: ProblemSpec, lap_file=None, quick: bool = False, warm: d
         hessian=(spec.quick_hessian or spec.hessian) if quick else spec.hessian,
         max_iter=spec.max_iter,
         transcription=spec.transcription,
-        compiled=compiled,
+        compiled=compiled if compiled is not None else (False if spec.compile == "never" else None),
+        compile_from_steps=0 if spec.compile == "always" else None,
         description=spec.description,
         inputs=dict(spec.inputs),
         objective_terms=spec.objective,
