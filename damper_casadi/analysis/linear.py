@@ -48,6 +48,38 @@ class StateSpace:
         except ValueError:
             raise AnalysisError(f"no output '{name}'; outputs: {', '.join(self.output_names)}") from None
 
+    def to_control(self, name: str | None = None):
+        """The linear model as a python-control state-space system (``control.StateSpace``)
+        with its states, inputs and outputs named as here (``zlf``, ``zlf_dot``; ``road_lf``,
+        ``ay``; ``dW``), a ``.`` as ``_`` (python-control keeps ``.`` for subsystems:
+        ``tyre_lf.load`` is ``tyre_lf_load``), so ``sys["tyre_lf_load", "road_lf"]`` picks a
+        channel and ``control.bode_plot``, ``control.lqr`` and ``control.interconnect`` take it.
+        Needs python-control (``pip install 'damper-casadi[control]'``).
+
+        Parameters
+        ----------
+        name : str, optional
+            The system's name (python-control's ``name``).
+
+        Returns
+        -------
+        control.StateSpace
+        """
+        try:
+            import control
+        except ImportError:
+            raise AnalysisError("StateSpace.to_control needs python-control: pip install 'damper-casadi[control]' "
+                                "(or control)") from None
+        names = {}
+        for kind, given in (("states", self.state_names), ("inputs", self.input_names),
+                            ("outputs", self.output_names)):
+            mapped = [str(n).replace(".", "_") for n in given]
+            if len(set(mapped)) < len(mapped):
+                twice = sorted({m for m in mapped if mapped.count(m) > 1})
+                raise AnalysisError(f"to_control: {kind} {', '.join(twice)} would be named twice once '.' is '_'")
+            names[kind] = mapped
+        return control.ss(self.A, self.B, self.Cy, self.Dy, **names, **({"name": name} if name else {}))
+
 
 @functools.lru_cache(maxsize=16)
 def _jacobian_function(dyn) -> ca.Function:

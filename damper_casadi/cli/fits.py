@@ -125,15 +125,15 @@ def _cmd_solve(args) -> int:
         from damper_casadi.dyno import write_result_table
 
         no_table = write_result_table(res, out / f"{spec.name}_dampers.csv")
-        if res.trajectory is not None:
-            res.write_trajectory(out / f"{spec.name}_trajectory.csv", problem.model)
+        tables = res.write_trajectory(out / f"{spec.name}_trajectory.csv", problem.model) \
+            if res.trajectory is not None else []
     if args.json:
         print(_json_text(res.to_dict(), indent=2))
     else:
         print(stage_table(res, args.units))
         if out is not None:
             print(f"wrote {out / (spec.name + '.json')}, {out / (spec.name + '.png')}, "
-                  f"{out / (spec.name + '_trajectory.csv')} and "
+                  + "".join(f"{t}, " for t in tables) + "and "
                   + (f"the dyno table {out / (spec.name + '_dampers.csv')}" if not no_table else
                      f"no dyno table ({no_table})"))
     if res.step_check.get("warning"):

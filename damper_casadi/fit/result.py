@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from pathlib import Path
 
 from damper_casadi.errors import DamperCasadiError
 from damper_casadi.fit.display import LBF_S_PER_IN, UNIT_SYSTEMS, default_units, display_value  # noqa: F401
@@ -126,11 +127,24 @@ class FitResult:
         return (f"FitResult(problem={self.problem!r}, status={self.status!r}, {self.objective_output}="
                 f"{self.objective_dW_N:.6g} {self.objective_unit}, iterations={self.iterations}, params={{{vals}}})")
 
-    def write_trajectory(self, path, model) -> None:
-        """The optimum's lap as CSV with units in the header (:meth:`Trajectory.to_csv`)."""
+    def write_trajectory(self, path, model) -> list:
+        """The optimum's lap as CSV with units in the header (:meth:`Trajectory.to_csv`) and,
+        where pyarrow is installed, beside it as Parquet (same name, ``.parquet``); returns
+        the paths written."""
         dyn = model.dynamics
-        self.trajectory.to_csv(path, output_units=dyn.output_units,
-                               input_units=[i.unit for i in model.topology.inputs])
+        units = dict(output_units=dyn.output_units, input_units=[i.unit for i in model.topology.inputs])
+        self.trajectory.to_csv(path, **units)
+        written = [Path(path)]
+        try:
+            import pyarrow  # noqa: F401
+        except ImportError:
+            return written
+        self.trajectory.to_parquet(Path(path).with_suffix(".parquet"), **units)
+        return written + [Path(path).with_suffix(".parquet")]
+
+    def to_dataframe(self):
+        """The optimum's trajectory as a pandas DataFrame (:meth:`Trajectory.to_dataframe`)."""
+        return self.trajectory.to_dataframe()
 
     def _repr_html_(self) -> str:
         """A table in Jupyter: each free parameter with its unit, start, optimum and bounds."""

@@ -218,21 +218,31 @@ class Lap:
 
     # --- CSV ------------------------------------------------------------------------------
 
+    def _columns(self) -> list[tuple[str, str]]:
+        return [(n, u) for n, u, _, req in COLUMNS if req or getattr(self, n) is not None]
+
+    def _metadata(self) -> dict[str, str]:
+        """The CSV's ``# key: value`` lines (a DataFrame's ``attrs``)."""
+        meta = {"name": str(self.name)}
+        if self.source:
+            meta["source"] = str(self.source)
+        if self.lap_time is not None:
+            meta["lap_time_s"] = repr(self.lap_time)
+        if self.meta.get("track_length_m"):
+            meta["track_length_m"] = repr(float(self.meta["track_length_m"]))
+        if self.meta.get("jerk_limit"):
+            meta["jerk_limit"] = " ".join(str(self.meta["jerk_limit"]).split())
+        return meta
+
     def to_csv(self, path: str | Path) -> Path:
         """Write the lap as CSV with a units header; written to a temporary file first, so a
         failure never leaves a half-written file."""
         path = Path(path)
-        cols = [(n, u) for n, u, _, req in COLUMNS if req or getattr(self, n) is not None]
+        cols = self._columns()
         buf = io.StringIO()
-        buf.write(f"{FORMAT_LINE}\n# name: {self.name}\n")
-        if self.source:
-            buf.write(f"# source: {self.source}\n")
-        if self.lap_time is not None:
-            buf.write(f"# lap_time_s: {self.lap_time!r}\n")
-        if self.meta.get("track_length_m"):
-            buf.write(f"# track_length_m: {float(self.meta['track_length_m'])!r}\n")
-        if self.meta.get("jerk_limit"):
-            buf.write(f"# jerk_limit: {' '.join(str(self.meta['jerk_limit']).split())}\n")
+        buf.write(f"{FORMAT_LINE}\n")
+        for k, v in self._metadata().items():
+            buf.write(f"# {k}: {v}\n")
         w = csv.writer(buf, lineterminator="\n")
         w.writerow([f"{n} [{u}]" for n, u in cols])
         data = np.column_stack([np.asarray(getattr(self, "t" if n == "time" else n)) for n, _ in cols])
@@ -240,6 +250,38 @@ class Lap:
             w.writerow([repr(float(v)) for v in row])
         write_atomic(path, buf.getvalue())
         return path
+
+    def to_dataframe(self):
+        """The lap as a pandas DataFrame: indexed by ``time [s]``, one column per channel with
+        its SI unit in the name (``ay [m/s^2]``, ``speed [m/s]``), the metadata (name, source,
+        lap time, track length) in ``attrs``. Needs pandas (``pip install damper-casadi[tables]``)."""
+        pd = _pandas("Lap.to_dataframe")
+        cols = self._columns()
+        df = pd.DataFrame({f"{n} [{u}]": np.asarray(getattr(self, n), dtype=float) for n, u in cols[1:]},
+                          index=pd.Index(np.asarray(self.t, dtype=float), name="time [s]"))
+        df.attrs.update(self._metadata())
+        return df
+
+    @classmethod
+    def from_dataframe(cls, df, name: str | None = None) -> "Lap":
+        """A lap from a DataFrame: columns (or the index) named like a lap CSV's header, each
+        with any unit of its kind (``time [s]``, ``ay [g]``, ``speed [km/h]``; ``time``,
+        ``ay``, ``ax``, ``az``, ``speed`` required), metadata from ``attrs``. Read through the
+        CSV reader, so it is checked exactly as a lap file is."""
+        _pandas("Lap.from_dataframe")
+        where = f"DataFrame '{name or df.attrs.get('name', 'lap')}'"
+        frame = df.reset_index() if df.index.name is not None else df
+        buf = io.StringIO()
+        meta = {k: str(v) for k, v in df.attrs.items() if k in ("name", "source", "lap_time_s", "track_length_m",
+                                                                 "jerk_limit")}
+        if name is not None:
+            meta["name"] = name
+        meta.setdefault("name", "dataframe")
+        meta.setdefault("source", "a pandas DataFrame")
+        for k, v in meta.items():
+            buf.write(f"# {k}: {' '.join(v.split())}\n")
+        frame.to_csv(buf, index=False, lineterminator="\n", float_format=lambda v: repr(float(v)), na_rep="nan")
+        return cls._from_text(buf.getvalue(), where, meta["name"], rows_from=0)  # rows as df.iloc counts them
 
     @classmethod
     def from_csv(cls, path: str | Path) -> "Lap":
@@ -249,6 +291,13 @@ class Lap:
 
         path = Path(path)
         text = read_text(path, "lap file", InputDataError, encoding="utf-8-sig")  # a spreadsheet's BOM
+        return cls._from_text(text, f"lap file '{path}'", path.stem, str(path))
+
+    @classmethod
+    def _from_text(cls, text: str, where: str, stem: str, default_source: str = "",
+                   rows_from: int | None = None) -> "Lap":
+        """A lap from a lap CSV's text; ``where`` names it in errors, which count rows as the
+        file's lines, or from ``rows_from`` at the first data row (a DataFrame's positions)."""
         meta: dict[str, str] = {}
         lines = text.splitlines()
         body_start = 0
@@ -262,7 +311,7 @@ class Lap:
                 break
         rows = list(csv.reader(lines[body_start:]))
         if not rows:
-            raise InputDataError(f"lap file '{path}': no header row")
+            raise InputDataError(f"{where}: no header row")
         header = [h.strip() for h in rows[0]]
         parsed = {}
         for j, h in enumerate(header):
@@ -272,14 +321,14 @@ class Lap:
             else:
                 name, unit = h, ""
             if name in parsed:
-                raise InputDataError(f"lap file '{path}': column '{name}' appears twice (columns {parsed[name][0] + 1} "
+                raise InputDataError(f"{where}: column '{name}' appears twice (columns {parsed[name][0] + 1} "
                                      f"and {j + 1}); which one is meant?")
             parsed[name] = (j, unit)
         kinds = {n: (k, req) for n, _, k, req in COLUMNS}
         missing = [n for n, (k, req) in kinds.items() if req and n not in parsed]
         if missing:
             raise InputDataError(
-                f"lap file '{path}': missing column(s) {', '.join(missing)}; columns found: {', '.join(header)}"
+                f"{where}: missing column(s) {', '.join(missing)}; columns found: {', '.join(header)}"
             )
         data = rows[1:]
         channels = {}
@@ -288,29 +337,30 @@ class Lap:
                 continue
             vals = np.empty(len(data))
             for r, row in enumerate(data):
-                line_no = body_start + 2 + r
+                line_no = body_start + 2 + r if rows_from is None else rows_from + r
                 try:
                     vals[r] = float(row[j])
                 except (ValueError, IndexError):
                     cell = row[j] if j < len(row) else "<missing>"
                     raise InputDataError(
-                        f"lap file '{path}': column '{name}' row {line_no}: {cell!r} is not a number"
+                        f"{where}: column '{name}' row {line_no}: {cell!r} is not a number"
                     ) from None
                 if not math.isfinite(vals[r]):
-                    raise InputDataError(f"lap file '{path}': column '{name}' row {line_no}: {row[j]!r} is not finite")
+                    raise InputDataError(f"{where}: column '{name}' row {line_no}: {row[j]!r} is not finite")
             channels[name] = to_si(vals, unit or dict((n, u) for n, u, _, _ in COLUMNS)[name], kinds[name][0],
-                                   f"lap file '{path}': column '{name}'")
+                                   f"{where}: column '{name}'")
         t = channels.pop("time")
         d = np.diff(t)
         if np.any(d <= 0):
             r = int(np.nonzero(d <= 0)[0][0]) + 1
-            raise InputDataError(f"lap file '{path}': column 'time' row {body_start + 2 + r}: time does not increase")
+            row_no = body_start + 2 + r if rows_from is None else rows_from + r
+            raise InputDataError(f"{where}: column 'time' row {row_no}: time does not increase")
         lap_time = None
         if "lap_time_s" in meta:
             try:
                 lap_time = float(meta["lap_time_s"])
             except ValueError:
-                raise InputDataError(f"lap file '{path}': metadata lap_time_s = {meta['lap_time_s']!r} is not a number "
+                raise InputDataError(f"{where}: metadata lap_time_s = {meta['lap_time_s']!r} is not a number "
                                      f"(the time of one lap [s], > 0)") from None
         kept = {k: meta[k] for k in ("jerk_limit",) if k in meta}
         if "track_length_m" in meta:  # a closed circuit's length: its road repeats every lap
@@ -319,14 +369,22 @@ class Lap:
             except ValueError:
                 kept["track_length_m"] = float("nan")
             if not (math.isfinite(kept["track_length_m"]) and kept["track_length_m"] > 0):
-                raise InputDataError(f"lap file '{path}': metadata track_length_m = {meta['track_length_m']!r} must be "
+                raise InputDataError(f"{where}: metadata track_length_m = {meta['track_length_m']!r} must be "
                                      f"a positive number (the length of one lap of a closed circuit [m]; its road "
                                      f"repeats every lap)")
         try:
-            return cls(t=t, name=meta.get("name", path.stem), source=meta.get("source", str(path)),
+            return cls(t=t, name=meta.get("name", stem), source=meta.get("source", default_source),
                        lap_time=lap_time, meta=kept, **channels)
         except InputDataError as e:
-            raise InputDataError(f"lap file '{path}': {e}") from None
+            raise InputDataError(f"{where}: {e}") from None
+
+
+def _pandas(what: str):
+    try:
+        import pandas
+    except ImportError:
+        raise InputDataError(f"{what} needs pandas: pip install 'damper-casadi[tables]' (or pandas)") from None
+    return pandas
 
 
 def write_atomic(path: Path, text: str) -> None:
