@@ -300,6 +300,7 @@ def _run_stages(out, quick, lap_file, say, stages, compiled, units=None, variant
             no_table = write_result_table(res, out / f"{stage}_dampers.csv")
             if res.trajectory is not None:
                 res.write_trajectory(out / f"{stage}_trajectory.csv", problem.model)
+            res.write_mat(out / f"{stage}.mat", problem.model)
             if no_table and res.dampers:
                 say(f"    no dyno table for {stage}: {no_table}")
     report = {"stages": rows, "quick": quick, "lap_file": str(lap_file) if lap_file else None,

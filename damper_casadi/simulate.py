@@ -66,8 +66,13 @@ class Trajectory:
     def columns(self, output_units=None, input_units=None) -> tuple[list[str], np.ndarray]:
         """Column names with their units (``t [s]``, every state, output and input:
         ``zlf [m]``, ``dW [N]``, ``input.ay [m/s^2]``) and the (samples x columns) data, as
-        :meth:`to_csv` and :meth:`to_dataframe` write them; the units default to the ones the
-        simulation recorded."""
+        :meth:`to_csv` and :meth:`to_dataframe` write them.
+
+        Parameters
+        ----------
+        output_units, input_units : sequence of str, optional
+            Each output's and input's unit (default: the ones the simulation recorded).
+        """
         ou = list(output_units if output_units is not None else self.output_units or [""] * len(self.output_names))
         iu = list(input_units if input_units is not None else self.input_units or [""] * len(self.input_names))
 
@@ -81,7 +86,15 @@ class Trajectory:
         return head, data
 
     def to_csv(self, path, output_units=None, input_units=None) -> None:
-        """The trajectory as CSV (:meth:`columns`), written atomically."""
+        """The trajectory as CSV (:meth:`columns`), written atomically.
+
+        Parameters
+        ----------
+        path : str or Path
+            The CSV file to write.
+        output_units, input_units : sequence of str, optional
+            As :meth:`columns`.
+        """
         from damper_casadi.inputs.lap import write_atomic
 
         head, data = self.columns(output_units, input_units)
@@ -91,7 +104,13 @@ class Trajectory:
     def to_dataframe(self, output_units=None, input_units=None):
         """The trajectory as a pandas DataFrame indexed by ``t [s]``, one column per state,
         output and input with its unit in the name (:meth:`columns`); the integrator in
-        ``attrs``. Needs pandas (``pip install damper-casadi[tables]``)."""
+        ``attrs``. Needs pandas (``pip install damper-casadi[tables]``).
+
+        Parameters
+        ----------
+        output_units, input_units : sequence of str, optional
+            As :meth:`columns`.
+        """
         from damper_casadi.inputs.lap import _pandas
 
         pd = _pandas("Trajectory.to_dataframe")
@@ -102,7 +121,15 @@ class Trajectory:
 
     def to_parquet(self, path, output_units=None, input_units=None) -> None:
         """The trajectory as a Parquet file (the columns of :meth:`columns`), written
-        atomically. Needs pyarrow (``pip install damper-casadi[tables]``)."""
+        atomically. Needs pyarrow (``pip install damper-casadi[tables]``).
+
+        Parameters
+        ----------
+        path : str or Path
+            The Parquet file to write.
+        output_units, input_units : sequence of str, optional
+            As :meth:`columns`.
+        """
         from damper_casadi.errors import InputDataError
         from damper_casadi.textfile import atomic_output
 
@@ -118,9 +145,23 @@ class Trajectory:
             pq.write_table(table, tmp)
 
     def state(self, name: str) -> np.ndarray:
+        """The state ``name`` (a coordinate, or its rate ``<name>_dot``) at every sample.
+
+        Parameters
+        ----------
+        name : str
+            One of :attr:`state_names`.
+        """
         return self.x[:, self.state_names.index(name)]
 
     def output(self, name: str) -> np.ndarray:
+        """The output ``name`` at every sample, in its unit.
+
+        Parameters
+        ----------
+        name : str
+            One of :attr:`output_names` (``dW``, ``tyre_lf.load``, ...).
+        """
         try:
             return self.y[:, self.output_names.index(name)]
         except ValueError:

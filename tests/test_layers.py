@@ -39,7 +39,7 @@ from pathlib import Path  # noqa: E402
 PACKAGE = Path(__file__).resolve().parents[1] / "damper_casadi"
 
 #: (rank, module prefixes): a module may import modules of its own rank or below, never above.
-#: symbolic -> emit -> compiled -> (simulate, analysis, catalog) -> fit -> studies -> codegen -> cli
+#: symbolic -> emit -> compiled -> (simulate, analysis, catalog) -> fit -> studies (tables) -> codegen -> cli
 LAYERS = [
     (0, ("errors", "textfile", "_moved", "_version")),
     (1, ("symbolic",)),
@@ -48,7 +48,7 @@ LAYERS = [
     (4, ("compiled",)),
     (5, ("simulate", "analysis", "plotting", "catalog")),
     (6, ("fit", "dyno")),
-    (7, ("studies", "pipeline")),
+    (7, ("studies", "pipeline", "tables")),
     (8, ("codegen",)),
     (9, ("cli", "__main__", "")),  # "" is the package itself: the front door, above everything
 ]

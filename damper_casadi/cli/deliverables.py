@@ -61,7 +61,7 @@ def _cmd_export_c(args) -> int:
     say = _say  # progress on stderr, also with --json (its JSON is on stdout)
     summary = export_c(args.model, args.out, params=args.params, problem=args.problem, lap_file=args.lap,
                        options=_parse_options(args.option), fitted=args.fitted, check=args.check, quick=args.quick,
-                       progress=say, integrator=args.integrator)
+                       progress=say, integrator=args.integrator, target=args.target)
     check = summary.get("check")
     if args.json:
         print(_json_text({"model": summary["model"], "out": summary["out"], "library": str(Path(summary["out"]) / summary["library"]),
@@ -70,7 +70,8 @@ def _cmd_export_c(args) -> int:
                           "check": check}, indent=2))
     else:
         print(f"wrote {summary['out']}/: {summary['sources'][0]}, {summary['header']}, {summary['library']}, "
-              "example_main.c (+ example), example_inputs.txt, Makefile, manifest.json")
+              "example_main.c (+ example), example_inputs.txt, Makefile, manifest.json"
+              + "".join(f", {f}" for f in (summary.get("matlab") or {}).get("files", [])))
         for f in summary["functions"]:
             ins = ", ".join(f"{p['name']}[{p['shape'][0]}x{p['shape'][1]}]" for p in f["inputs"])
             outs = ", ".join(f"{p['name']}[{p['shape'][0]}x{p['shape'][1]}]" for p in f["outputs"])
@@ -174,6 +175,10 @@ def add_commands(sub) -> None:
     sp_ex.add_argument("--check", action="store_true", help="compile, load through casadi.external and ctypes, "
                                                             "compare every function with CasADi and the simulation "
                                                             "with CVODES; exit 1 on mismatch")
+    sp_ex.add_argument("--target", choices=["library", "mex", "sfunction"], default="library",
+                       help="besides the C library: a MATLAB MEX gateway (mex: build.m, example.m) or Simulink "
+                            "S-functions of the per-step functions (sfunction: build.m); both write "
+                            "example_inputs.mat (default: library only)")
     sp_ex.add_argument("--json", action="store_true", help="print JSON")
     sp_ex.set_defaults(func=_cmd_export_c)
 

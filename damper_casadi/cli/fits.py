@@ -127,6 +127,8 @@ def _cmd_solve(args) -> int:
         no_table = write_result_table(res, out / f"{spec.name}_dampers.csv")
         tables = res.write_trajectory(out / f"{spec.name}_trajectory.csv", problem.model) \
             if res.trajectory is not None else []
+        res.write_mat(out / f"{spec.name}.mat", problem.model)
+        tables.append(out / f"{spec.name}.mat")
     if args.json:
         print(_json_text(res.to_dict(), indent=2))
     else:

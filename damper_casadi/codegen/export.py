@@ -341,22 +341,52 @@ def header_comment(lib: str, exported: list) -> str:
     return "\n".join(lines) + "\n"
 
 
+def shared_library_name(lib: str, platform: str | None = None) -> str:
+    """The shared library's file name on ``platform`` (default: this one): ``lib<lib>.so``
+    on Linux, ``lib<lib>.dylib`` on macOS, ``<lib>.dll`` on Windows."""
+    import sys
+
+    plat = sys.platform if platform is None else platform
+    if plat == "darwin":
+        return f"lib{lib}.dylib"
+    if plat.startswith(("win", "cygwin", "msys")):
+        return f"{lib}.dll"
+    return f"lib{lib}.so"
+
+
 def _makefile(lib: str) -> str:
     flags = " ".join(CFLAGS)
-    return f"""# Rebuild the generated library and the example with the system C compiler.
+    return f"""# Rebuild the generated library and the example with the system C compiler (cc, clang or
+# MinGW gcc; CC=... to choose): lib{lib}.so on Linux, lib{lib}.dylib on macOS, {lib}.dll on Windows.
 CC ?= cc
 CFLAGS ?= {flags}
+ifeq ($(OS),Windows_NT)
+  SHLIB = {lib}.dll
+  SHFLAGS = -shared
+  RPATH =
+  EXE = example.exe
+else ifeq ($(shell uname -s),Darwin)
+  SHLIB = lib{lib}.dylib
+  SHFLAGS = -dynamiclib
+  RPATH = -Wl,-rpath,@loader_path
+  EXE = example
+else
+  SHLIB = lib{lib}.so
+  SHFLAGS = -fPIC -shared
+  RPATH = -Wl,-rpath,'$$ORIGIN'
+  EXE = example
+endif
 
-all: lib{lib}.so example
+all: $(SHLIB) $(EXE)
 
-lib{lib}.so: {lib}.c {lib}.h
-\t$(CC) $(CFLAGS) -fPIC -shared {lib}.c -o $@ -lm
+$(SHLIB): {lib}.c {lib}.h
+\t$(CC) $(CFLAGS) $(SHFLAGS) {lib}.c -o $@ -lm
 
-example: example_main.c lib{lib}.so
-\t$(CC) $(CFLAGS) example_main.c -L. -l{lib} -Wl,-rpath,'$$ORIGIN' -lm -o $@
+$(EXE): example_main.c $(SHLIB)
+\t$(CC) $(CFLAGS) example_main.c -L. -l{lib} $(RPATH) -lm -o $@
 
 clean:
-\trm -f lib{lib}.so example
+\trm -f $(SHLIB) $(EXE)
 """
 
 
@@ -410,7 +440,7 @@ def check_library(lib_path: Path, exported: list, base: dict, seed: int = 0) -> 
 
 def export_c(model, out: str | Path, params=None, problem=None, lap_file=None, options=None,
              fitted=None, check: bool = False, quick: bool = False, progress=None, inputs=None,
-             integrator: str | None = None) -> dict:
+             integrator: str | None = None, target: str = "library") -> dict:
     """Export a model (and a problem's objective) as C into ``out``; see the module docstring.
 
     The step is checked at the exported values first (RK4's stability, an implicit step's
@@ -444,6 +474,10 @@ def export_c(model, out: str | Path, params=None, problem=None, lap_file=None, o
         Maps the model's inputs that do not follow the naming convention (without a problem).
     integrator : str, optional
         The exported simulation's step (default: the fit's or problem's, else RK4).
+    target : {"library", "mex", "sfunction"}
+        Besides the C library: a MATLAB MEX gateway with ``build.m`` and ``example.m``, or
+        Simulink S-functions of the per-step functions with ``build.m``
+        (:mod:`damper_casadi.codegen.matlab`); both with ``example_inputs.mat``.
 
     Returns
     -------
@@ -451,6 +485,10 @@ def export_c(model, out: str | Path, params=None, problem=None, lap_file=None, o
         The export's summary (the manifest, plus the check report with ``check``).
     """
     say = progress or (lambda m: None)
+    from damper_casadi.codegen.matlab import TARGETS
+
+    if target not in TARGETS:
+        raise CodegenError(f"export target {target!r}; allowed: {', '.join(TARGETS)}")
     out = Path(out).absolute()
     if out.exists() and not out.is_dir():
         raise CodegenError(f"--out '{out}' exists and is not a directory")
@@ -508,14 +546,25 @@ def export_c(model, out: str | Path, params=None, problem=None, lap_file=None, o
         os.chmod(tmp, 0o755)
         shutil.copyfile(cached_lib.with_suffix(".c"), tmp / f"{lib}.c")
         (tmp / f"{lib}.h").write_text(header_comment(lib, exported) + cached_lib.with_suffix(".h").read_text())
-        shutil.copyfile(cached_lib, tmp / f"lib{lib}.so")
+        shlib = shared_library_name(lib)
+        shutil.copyfile(cached_lib, tmp / shlib)
         (tmp / "example_main.c").write_text(_example_source(lib, model, steps, fixed is not None, integrator))
         _write_example_inputs(tmp / "example_inputs.txt", model, x0, p, lap.dt, U, fixed is not None,
                               u_last=base["u_last"], theta=base.get("theta"),
                               theta_names=[f.name for f in prob.free] if prob is not None else ())
         (tmp / "Makefile").write_text(_makefile(lib))
         compile_files([tmp / "example_main.c"], tmp / "example", shared=False,
-                      libs=(f"-L{tmp}", f"-l{lib}", "-Wl,-rpath,$ORIGIN"))
+                      libs=(f"-L{tmp}", f"-l{lib}", "-Wl,-rpath,@loader_path" if shlib.endswith(".dylib")
+                            else "-Wl,-rpath,$ORIGIN"))
+        matlab_files = []
+        if target != "library":
+            from damper_casadi.codegen import matlab
+
+            say(f"writing the {'MEX gateway' if target == 'mex' else 'Simulink S-functions'} (CasADi's "
+                f"generator), build.m and example_inputs.mat")
+            matlab_files = (matlab.write_mex if target == "mex" else matlab.write_sfunctions)(tmp, lib, exported,
+                                                                                             model)
+            matlab_files.append("example_inputs.mat")
         dyn = model.dynamics
         manifest = {
             "generator": f"damper_casadi {__version__}",
@@ -539,11 +588,16 @@ def export_c(model, out: str | Path, params=None, problem=None, lap_file=None, o
                 "bundled" if model.source.bundled and model.name in model_names() else "Model.from_topology"),
             "output_order": [{"name": n, "unit": u} for n, u in zip(dyn.output_names, dyn.output_units)],
             "lap": {"name": lap.name, "dt_s": lap.dt, "steps": steps},
-            "library": f"lib{lib}.so",
+            "library": shlib,
+            "target": target,
+            **({"matlab": {"files": matlab_files, "build": "build.m",
+                           **({"example": "example.m", "gateway": f"{lib}_mex"} if target == "mex" else
+                              {"sfunctions": [f[:-2] for f in matlab_files if f.startswith("sfun_")]})}}
+               if target != "library" else {}),
             "header": f"{lib}.h",
             "sources": [f"{lib}.c"],
             "build": {"compiler": cc, "flags": list(CFLAGS + SHARED_FLAGS),
-                      "command": f"cc {' '.join(CFLAGS + SHARED_FLAGS)} {lib}.c -o lib{lib}.so -lm",
+                      "command": f"cc {' '.join(CFLAGS + SHARED_FLAGS)} {lib}.c -o {shlib} -lm",
                       "cache_hit": hit},
             "example": {"source": "example_main.c", "inputs": "example_inputs.txt", "binary": "example",
                         "run": "./example example_inputs.txt"},
@@ -553,10 +607,14 @@ def export_c(model, out: str | Path, params=None, problem=None, lap_file=None, o
             "functions": [e.to_dict() for e in exported],
         }
         (tmp / "manifest.json").write_text(json.dumps(manifest, indent=2) + "\n")
+        if target != "library":
+            from damper_casadi.codegen import matlab
+
+            matlab.write_inputs_mat(tmp / "example_inputs.mat", exported, base, manifest)
         summary = dict(manifest)
         if check:
             say("checking every function through casadi.external and ctypes against CasADi")
-            rep = check_library(tmp / f"lib{lib}.so", exported, base)
+            rep = check_library(tmp / shlib, exported, base)
             run = subprocess.run([str(tmp / "example"), str(tmp / "example_inputs.txt")], capture_output=True,
                                  text=True, cwd=tmp)
             final = _example_final_state(run.stdout)
@@ -643,6 +701,7 @@ def _remove_stale_export(out: Path, writing: set) -> None:
     names = {old.get("library"), old.get("header"), *(old.get("sources") or [])}
     ex = old.get("example") or {}
     names |= {ex.get("source"), ex.get("inputs"), ex.get("binary"), "Makefile", "check_report.json", "check.json"}
+    names |= set((old.get("matlab") or {}).get("files") or [])
     for n in names:
         if isinstance(n, str) and n and "/" not in n and n not in writing and (out / n).is_file():
             (out / n).unlink()

@@ -377,30 +377,58 @@ class FitProblem:
     # --- values ---------------------------------------------------------------------
 
     def value(self, name: str) -> float:
+        """A parameter's value before the fit [SI]: the problem's ``fixed`` value, else the
+        model's parameter set's.
+
+        Parameters
+        ----------
+        name : str
+            A parameter of the model.
+        """
         if name in self.fixed:
             return float(self.fixed[name])
         return float(self.model.values[name])
 
     def start_value(self, f: FreeParameter) -> float:
+        """Where the fit starts a free parameter [SI]: its ``initial``, else :meth:`value`.
+
+        Parameters
+        ----------
+        f : FreeParameter
+            One of :attr:`free`.
+        """
         return float(f.initial) if f.initial is not None else self.value(f.name)
 
     def base_values(self) -> dict:
+        """Every parameter's value before the fit [SI]: the set's, with ``fixed`` over it."""
         vals = dict(self.model.values)
         vals.update({k: float(v) for k, v in self.fixed.items()})
         return vals
 
     def start_values(self) -> dict:
+        """:meth:`base_values` with each free parameter at its start (:meth:`start_value`)."""
         vals = self.base_values()
         for f in self.free:
             vals[f.name] = self.start_value(f)
         return vals
 
     def simulate(self, values: dict | None = None, own_step: bool = False, check: bool = True):
-        """Trajectory of the model over the problem's lap at ``values`` (SI; starting values by
-        default): with an implicit integrator, its converged step (full Newton, as
-        :func:`~damper_casadi.simulate.simulate` does), or with ``own_step`` the step the NLP
-        itself takes in CasADi's graphs (``newton_iterations`` iterations with ``newton_jacobian``;
-        the compiled sweeps of ``step_derivatives = "implicit"`` iterate every step to convergence)."""
+        """Trajectory of the model over the problem's lap at ``values``.
+
+        Parameters
+        ----------
+        values : dict, optional
+            Parameter values [SI] over :meth:`start_values` (default: the start).
+        own_step : bool
+            With an implicit integrator: ``False`` (default) its converged step (full Newton,
+            as :func:`~damper_casadi.simulate.simulate` does); ``True`` the step the NLP itself
+            takes in CasADi's graphs (``newton_iterations`` iterations with
+            ``newton_jacobian``; the compiled sweeps of ``step_derivatives = "implicit"``
+            iterate every step to convergence).
+        check : bool
+            Refuse a non-finite or physically impossible trajectory (see
+            :func:`~damper_casadi.simulate.simulate`).
+        """
         from damper_casadi.simulate import simulate
 
         vals = self.start_values()
@@ -413,7 +441,13 @@ class FitProblem:
 
     def simulate_halved(self, values: dict | None = None):
         """:meth:`simulate` on a step of half the lap's (each input held over both halves), at
-        the lap's own samples: what the step's error does to the objective."""
+        the lap's own samples: what the step's error does to the objective.
+
+        Parameters
+        ----------
+        values : dict, optional
+            As :meth:`simulate`.
+        """
         import dataclasses
 
         from damper_casadi.simulate import simulate
@@ -480,7 +514,15 @@ class FitProblem:
         return lap, None if self.roads is None else self.roads.head(n)
 
     def objective(self, values: dict | None = None, own_step: bool = False) -> float:
-        """The objective by plain simulation (see :meth:`objective_value`)."""
+        """The objective by plain simulation (see :meth:`objective_value`).
+
+        Parameters
+        ----------
+        values : dict, optional
+            Parameter values [SI] over the start.
+        own_step : bool
+            On the NLP's own implicit step (what Ipopt sees) instead of the converged one.
+        """
         return self.objective_value(values, own_step)
 
     @property
@@ -498,7 +540,15 @@ class FitProblem:
         return self._cache["bound"]
 
     def term_values(self, values: dict | None = None, trajectory=None) -> dict[str, float]:
-        """Each objective term's value (label -> value in its unit) by plain simulation."""
+        """Each objective term's value (label -> value in its unit) by plain simulation.
+
+        Parameters
+        ----------
+        values : dict, optional
+            Parameter values [SI] over the start.
+        trajectory : Trajectory, optional
+            The simulation at those values, when the caller has it already.
+        """
         bo = self.bound_objective()
         vals = self.start_values()
         vals.update(values or {})
@@ -525,6 +575,8 @@ class FitProblem:
     # --- transcription ----------------------------------------------------------------
 
     def transcribe(self):
+        """The NLP of this problem (:class:`~damper_casadi.fit.transcription.Transcription`):
+        built once per call; :meth:`solve` builds and solves it."""
         from damper_casadi.fit.transcription import Transcription
 
         return Transcription(self)
@@ -532,7 +584,19 @@ class FitProblem:
     def solve(self, progress: Callable[[str], None] | None = None, raise_on_failure: bool = False) -> FitResult:
         """Solve with Ipopt. A solve that does not reach Solve_Succeeded gives
         ``success=False`` with Ipopt's status and the last iterate (or raises
-        :class:`SolveError` with ``raise_on_failure``)."""
+        :class:`SolveError` with ``raise_on_failure``).
+
+        Parameters
+        ----------
+        progress : callable, optional
+            Called with a line of text at each Ipopt iteration (and at a polish).
+        raise_on_failure : bool
+            Raise :class:`SolveError` instead of returning a failed result.
+
+        Returns
+        -------
+        FitResult
+        """
         tr = self.transcribe()
         res = tr.solve(progress=progress, raise_on_failure=False)
         if self.polish and self.hessian != "exact" and res.status in POLISH_STATUSES and \

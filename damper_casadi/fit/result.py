@@ -130,7 +130,15 @@ class FitResult:
     def write_trajectory(self, path, model) -> list:
         """The optimum's lap as CSV with units in the header (:meth:`Trajectory.to_csv`) and,
         where pyarrow is installed, beside it as Parquet (same name, ``.parquet``); returns
-        the paths written."""
+        the paths written.
+
+        Parameters
+        ----------
+        path : str or Path
+            The CSV file.
+        model : Model
+            The fitted model (its outputs' and inputs' units).
+        """
         dyn = model.dynamics
         units = dict(output_units=dyn.output_units, input_units=[i.unit for i in model.topology.inputs])
         self.trajectory.to_csv(path, **units)
@@ -141,6 +149,21 @@ class FitResult:
             return written
         self.trajectory.to_parquet(Path(path).with_suffix(".parquet"), **units)
         return written + [Path(path).with_suffix(".parquet")]
+
+    def write_mat(self, path, model) -> None:
+        """The fit as a MATLAB ``.mat`` file: status, objective, parameters and the optimum's
+        trajectory (:func:`damper_casadi.fit.matfile.write_result_mat`).
+
+        Parameters
+        ----------
+        path : str or Path
+            The ``.mat`` file.
+        model : Model
+            The fitted model (its outputs' and inputs' units).
+        """
+        from damper_casadi.fit.matfile import write_result_mat
+
+        write_result_mat(self, Path(path), model)
 
     def to_dataframe(self):
         """The optimum's trajectory as a pandas DataFrame (:meth:`Trajectory.to_dataframe`)."""
@@ -229,6 +252,8 @@ class FitResult:
         return {k: display_value(self.kinds.get(k, "unspecified"), v) for k, v in self.params.items()}
 
     def to_dict(self) -> dict:
+        """The result as JSON-ready data: what ``solve --out`` writes as ``<problem>.json``
+        (status, objective, parameters with bounds, terms, provenance, damper laws, ...)."""
         d = {
             "name": self.problem,
             "model": self.model,
@@ -269,7 +294,15 @@ class FitResult:
         return d
 
     def plot(self, path=None, units: str | None = None):
-        """The fit's figure (:func:`~damper_casadi.fit.plots.plot_fit`), written to ``path``."""
+        """The fit's figure (:func:`~damper_casadi.fit.plots.plot_fit`).
+
+        Parameters
+        ----------
+        path : str or Path, optional
+            Write it there (its suffix names the format).
+        units : {"si", "us"}, optional
+            The units of the parameters in the titles (default: the problem's).
+        """
         from damper_casadi.fit.plots import plot_fit
 
         return plot_fit(self, path, units=units)

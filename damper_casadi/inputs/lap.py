@@ -209,7 +209,15 @@ class Lap:
 
     def moments(self, mass: float, cg_height: float) -> dict[str, np.ndarray]:
         """The thesis's inputs: roll moment ``m*ay*h`` and pitch moment ``m*ax*h`` [N*m],
-        and the heave load ``m*az`` [N] (section 4.3.1)."""
+        and the heave load ``m*az`` [N] (section 4.3.1).
+
+        Parameters
+        ----------
+        mass : float
+            The (sprung) mass ``m`` [kg].
+        cg_height : float
+            Its centre of gravity's height ``h`` above the roll and pitch axes [m].
+        """
         return {
             "roll_moment": mass * cg_height * np.asarray(self.ay),
             "pitch_moment": mass * cg_height * np.asarray(self.ax),
@@ -236,7 +244,13 @@ class Lap:
 
     def to_csv(self, path: str | Path) -> Path:
         """Write the lap as CSV with a units header; written to a temporary file first, so a
-        failure never leaves a half-written file."""
+        failure never leaves a half-written file.
+
+        Parameters
+        ----------
+        path : str or Path
+            The CSV file to write (its folder must exist).
+        """
         path = Path(path)
         cols = self._columns()
         buf = io.StringIO()

@@ -76,6 +76,8 @@ class ProblemRecipe:
     polish: bool | None = None
 
     def build(self):
+        """The :class:`~damper_casadi.fit.problem.FitProblem` this recipe describes, built in
+        the calling process (a worker's)."""
         from damper_casadi.fit.problem_file import build_problem, load_problem_spec, with_overrides
 
         spec = with_overrides(load_problem_spec(self.problem), dict(self.overrides))
@@ -102,6 +104,13 @@ class ProblemRecipe:
         return prob
 
     def with_starts(self, starts: dict) -> "ProblemRecipe":
+        """The same recipe with the free parameters started at ``starts``.
+
+        Parameters
+        ----------
+        starts : dict
+            Free parameter name -> start value [SI].
+        """
         return dataclasses.replace(self, starts=tuple(sorted(starts.items())))
 
 

@@ -112,6 +112,8 @@ class ParetoSpec:
             raise DamperCasadiError(f"--points {self.points}: give 3 to 200 points (the two ends and the middle)")
 
     def definition_hash(self) -> str:
+        """The hash a front's journal is keyed on: the definition and the contents of every
+        file the problem reads (so a resumed front re-solves what changed)."""
         from damper_casadi._version import __version__
         from damper_casadi.fit.problem_file import content_digest, input_files, load_problem_spec, problem_path
 

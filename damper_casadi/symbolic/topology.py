@@ -395,6 +395,13 @@ class Topology:
         return self
 
     def coordinate(self, name: str) -> Coordinate:
+        """The coordinate named ``name`` (None when the topology has none of that name).
+
+        Parameters
+        ----------
+        name : str
+            A coordinate's name (``zs``, ``phi``, ...).
+        """
         for c in self.coordinates:
             if c.name == name:
                 return c

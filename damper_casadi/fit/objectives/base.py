@@ -121,6 +121,14 @@ class Term:
         return self.kind
 
     def bind(self, problem) -> BoundTerm:  # pragma: no cover - abstract
+        """The term made concrete for one problem (its outputs, data and per-sample
+        contributions, :class:`BoundTerm`); a term kind implements it.
+
+        Parameters
+        ----------
+        problem : FitProblem
+            The problem whose model and lap the term is evaluated on.
+        """
         raise NotImplementedError
 
 
@@ -283,6 +291,14 @@ class CallableTerm(Term):
         return self.name
 
     def bind(self, problem) -> BoundTerm:
+        """The callable bound to ``problem``: its outputs checked, the function evaluated on
+        them at every sample.
+
+        Parameters
+        ----------
+        problem : FitProblem
+            The problem whose model gives the outputs.
+        """
         _need_outputs(problem, list(self.outputs), self.name)
         rms = self.aggregate == "rms"
 
@@ -344,6 +360,8 @@ class Objective:
         return len(self.terms) == 1
 
     def is_thesis(self) -> bool:
+        """Whether this is the thesis's objective alone: ``||dW||``, the sum of squares of
+        the weight transfer ``dW``."""
         return self.single and isinstance(self.terms[0], SumOfSquares) and self.terms[0].output == "dW"
 
 

@@ -1,0 +1,1 @@
+/* stand-in for Simulink generated-code trailer (tests only): nothing to add */
