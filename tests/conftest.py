@@ -10,6 +10,21 @@ from pathlib import Path
 import pytest
 
 
+def pytest_collection_modifyitems(config, items):
+    """``needs_cc`` tests are skipped, saying so, where no C compiler is found (CI has one and
+    runs them all); the markers themselves are registered in pyproject.toml (strict)."""
+    if not any(item.get_closest_marker("needs_cc") for item in items):
+        return
+    from damper_casadi.compiled.build import have_compiler
+
+    if have_compiler():
+        return
+    skip = pytest.mark.skip(reason="needs a C compiler (none found: set CC or install cc)")
+    for item in items:
+        if item.get_closest_marker("needs_cc"):
+            item.add_marker(skip)
+
+
 @pytest.fixture(scope="session")
 def opentrack_log(tmp_path_factory):
     """A generated OpenTRACK export (see fixtures_data.write_opentrack_log)."""

@@ -10,7 +10,6 @@ from pathlib import Path
 import pytest
 
 from damper_casadi.cli import main
-from damper_casadi.compiled.build import have_compiler
 
 
 def _cli(capsys, *argv):
@@ -65,7 +64,7 @@ def test_lap_time_metadata_is_checked(capsys, tmp_path, value, message):
 
 # --- compilers and the build cache ---------------------------------------------------------------
 
-needs_cc = pytest.mark.skipif(not have_compiler(), reason="needs a C compiler")
+needs_cc = pytest.mark.needs_cc  # skipped where no C compiler is found (conftest.py)
 
 
 def test_a_compiler_that_writes_nothing_is_a_clear_error(capsys, tmp_path, monkeypatch):

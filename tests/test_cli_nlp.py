@@ -59,6 +59,7 @@ def _readme_command(prefix: str) -> list[str]:
     return shlex.split(line.split("  #")[0])[1:]
 
 
+@pytest.mark.slow
 def test_run_quick_json(capsys, tmp_path):
     """The README's first command, then its follow-up commands verbatim, in that order, on
     what the first one wrote (results/<stage>.json)."""

@@ -102,6 +102,7 @@ def test_damper_force_law_in_c_matches_closed_form(exports):
         assert f[i] == pytest.approx(c2 * v[i] + (c1 - c2) * vt * np.tanh(v[i] / vt), rel=1e-14)
 
 
+@pytest.mark.slow
 def test_problem_objective_and_gradient_in_c(tmp_path):
     from damper_casadi.codegen.functions import problem_inputs
     from damper_casadi.fit.problem_file import build_problem, load_problem_spec

@@ -12,7 +12,6 @@ import dataclasses
 import numpy as np
 import pytest
 
-from damper_casadi.compiled.build import have_compiler
 from damper_casadi.fit.problem_file import build_problem, load_problem_spec, problem_names
 
 PERTURBATIONS = (0.0, 1e-6, 1e-3)
@@ -39,6 +38,7 @@ def _perturbed(problem, rel: float, seed: int = 7):
     return dataclasses.replace(problem, free=free)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", [n for n in problem_names() if n not in NOT_YET_ROBUST])
 def test_every_bundled_problem_converges_from_perturbed_starts(name):
     base = build_problem(load_problem_spec(name), quick=True)
@@ -51,6 +51,7 @@ def test_every_bundled_problem_converges_from_perturbed_starts(name):
     np.testing.assert_allclose(objectives, objectives[0], rtol=1e-6, err_msg=name)
 
 
+@pytest.mark.slow
 def test_an_lbfgs_stop_short_of_success_is_polished_with_the_exact_hessian():
     """full7_knee6 on the 1 s lap with L-BFGS held to 10 iterations (it needs about 30): the stop
     is Maximum_Iterations_Exceeded on every machine, the polish from its last iterate finishes in
@@ -74,7 +75,7 @@ def test_an_lbfgs_stop_short_of_success_is_polished_with_the_exact_hessian():
         dataclasses.replace(base, threads=0)
 
 
-@pytest.mark.skipif(not have_compiler(), reason="needs a C compiler")  # CI has one
+@pytest.mark.needs_cc  # CI has one
 def test_a_compiled_exact_hessian_fit_is_the_same_on_one_and_two_threads():
     """The exact Hessian's directions (one per free parameter) run on ``threads`` threads:
     the numbers, the status and the iterations do not depend on it (the RK4 numerics of

@@ -10,7 +10,6 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from damper_casadi.compiled.build import have_compiler
 from damper_casadi.compiled.lap_sweep import STAGE_TOL, _implicit_sweep_functions, _unrolled_sweep_functions
 from damper_casadi.emit.integrators import implicit_step
 from damper_casadi.fit.problem_file import load_problem
@@ -129,7 +128,7 @@ def test_the_implicit_graphs_are_smaller_than_the_unrolled(case):
     assert f["sweep_vjp2"].n_instructions() < 0.4 * old["sweep_vjp2"]
 
 
-@pytest.mark.skipif(not have_compiler(), reason="needs a C compiler")  # CI has one (.ci/run checks)
+@pytest.mark.needs_cc  # CI has one (.ci/run checks)
 def test_the_sweep_converges_every_step_across_sharp_knees():
     """Where the frozen iterations leave a stage residual of 1e-2 (c1 = 9900, c2 = 10 N*s/m),
     the compiled sweep's steps reach the stage tolerance, and its objective is the converged
@@ -147,7 +146,7 @@ def test_the_sweep_converges_every_step_across_sharp_knees():
     np.testing.assert_allclose(np.asarray(X).T if ref.x.shape[0] == X.shape[1] else X, ref.x, atol=1e-9)
 
 
-@pytest.mark.skipif(not have_compiler(), reason="needs a C compiler")  # CI has one (.ci/run checks)
+@pytest.mark.needs_cc  # CI has one (.ci/run checks)
 def test_a_sweep_started_from_a_nearby_sweeps_stages_lands_where_a_fresh_one_does():
     """The NLP's next evaluation starts each step's Newton iterations from the last sweep's
     stages: the same states and sums as a sweep from the step's own iterations, to the stage

@@ -159,6 +159,7 @@ def test_initial_state_is_the_equilibrium_under_the_first_inputs():
     assert np.max(np.abs(rest - x0)) > 1e-3  # not the thesis's start
 
 
+@pytest.mark.slow
 def test_export_c_of_an_implicit_problem(tmp_path):
     from damper_casadi.codegen.export import export_c
 

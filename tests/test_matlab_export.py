@@ -16,11 +16,11 @@ import numpy as np
 import pytest
 from scipy.io import loadmat
 
-from damper_casadi.compiled.build import compiler, have_compiler
+from damper_casadi.compiled.build import compiler
 from damper_casadi.codegen import export_c
 from damper_casadi.codegen.export import shared_library_name
 
-needs_cc = pytest.mark.skipif(not have_compiler(), reason="needs a C compiler")  # CI has one
+needs_cc = pytest.mark.needs_cc  # skipped where no C compiler is found (conftest.py); CI has one
 
 STUBS = Path(__file__).parent / "data" / "matlab"
 LIB = "damper_half_car_4dof"

@@ -13,6 +13,8 @@ def test_there_are_notebooks():
     assert any(p.name == "01_symbolic_models.ipynb" for p in NOTEBOOKS)
 
 
+@pytest.mark.notebooks
+@pytest.mark.slow
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.name for p in NOTEBOOKS])
 def test_notebook_executes(path):
     """Run from notebooks/, as a user would; the notebooks write no files."""

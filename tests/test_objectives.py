@@ -360,6 +360,7 @@ def _cli(capsys, *argv):
     return rc, out, err
 
 
+@pytest.mark.slow
 def test_pareto_quick_front(tmp_path, capsys):
     import json
 

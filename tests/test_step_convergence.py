@@ -67,8 +67,11 @@ def test_a_blown_up_simulation_raises(car):
 def _grip(upper, jacobian="frozen", newton=None, quick_hessian="problem's"):
     spec = load_problem_spec("full7_grip_knee4")
     free = {k: (lo, upper if hi == 12000.0 else hi, ini) for k, (lo, hi, ini) in spec.free.items()}
+    # compile = "auto": CasADi's own graphs on the quick lap, whose implicit step is the fixed
+    # newton_iterations these tests are about (the bundled problem compiles its quick lap, where
+    # the sweeps iterate every step to convergence instead)
     spec = dataclasses.replace(spec, free=free, newton_jacobian=jacobian,
-                               newton_iterations=newton or spec.newton_iterations,
+                               newton_iterations=newton or spec.newton_iterations, compile="auto",
                                quick_hessian=spec.quick_hessian if quick_hessian == "problem's" else quick_hessian)
     return build_problem(spec, quick=True)
 
@@ -127,6 +130,7 @@ def test_the_step_check_tests_the_mixed_corner():
     _grip(12000.0).check_step()  # the bundled bounds: 1.2e-4 at the mixed corner
 
 
+@pytest.mark.slow
 def test_the_optimum_is_checked_again_at_half_the_step():
     r = _grip(12000.0).solve()
     c = r.step_check

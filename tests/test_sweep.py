@@ -6,10 +6,9 @@ import dataclasses
 import numpy as np
 import pytest
 
-from damper_casadi.compiled.build import have_compiler
 from damper_casadi.fit.problem_file import build_problem, load_problem_spec
 
-pytestmark = pytest.mark.skipif(not have_compiler(), reason="needs a C compiler")  # CI has one (.ci/run checks)
+pytestmark = pytest.mark.needs_cc  # CI has one (.ci/run checks)
 
 
 def _pair(integrator: str):
@@ -79,6 +78,7 @@ def test_the_compiled_fit_reaches_the_virtual_machines_optimum(pair):
         assert rf.params[k] == pytest.approx(rv.params[k], rel=1e-4)
 
 
+@pytest.mark.slow
 def test_epsilon_constraints_get_their_jacobian_from_the_adjoint():
     """A term held within bounds is a constraint on the sweep's sums: its Jacobian comes from
     the compiled adjoint and the fit lands where the virtual machine's does."""
@@ -147,6 +147,7 @@ def test_wheel_travel_constraints_take_their_jacobian_from_tangent_sweeps(rk4_pa
     assert rf.objective_dW_N == pytest.approx(rv.objective_dW_N, rel=1e-7)
 
 
+@pytest.mark.slow
 def test_the_tangent_sweep_of_radau2_matches_finite_differences_of_its_forward_sweep():
     """radau2's tangent sweep (what per-sample constraints' Jacobians and the exact Hessian
     use; RK4's is checked against CasADi's graph above) against central differences of its own

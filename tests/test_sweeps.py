@@ -55,6 +55,7 @@ def test_cluster_counts_basins_and_merges_flat_valleys():
     assert [(o["objective_dW_N"], o["count"]) for o in merged] == [(5.0, 3), (7.0, 1)]
 
 
+@pytest.mark.slow
 def test_multistart_8_finds_the_32_start_optimum_and_so_does_the_thesis_start(tmp_path):
     """The 6-parameter knee problem (Table 5.3) with the thesis's numerics on the short lap, in
     local processes."""
@@ -156,6 +157,7 @@ def test_sweep_rows_identical_serial_processes_and_dask(tmp_path):
     assert len({round(r[1], 3) for r in _rows(serial)}) == 4
 
 
+@pytest.mark.slow
 def test_killed_worker_loses_no_finished_rows_and_resume_completes(tmp_path):
     f = tmp_path / "k.toml"
     f.write_text(SWEEP.replace('problem = "half4_linear"', 'problem = "full7_linear"').replace(

@@ -73,6 +73,23 @@ class ModalResult:
     coordinates: tuple
     raw_units: bool = False
 
+    def __repr__(self) -> str:
+        f = ", ".join(f"{m.label} {_number(m.freq_hz)} Hz" for m in self.modes)
+        return f"ModalResult({len(self.modes)} modes: {f}{'; raw units' if self.raw_units else ''})"
+
+    def _repr_html_(self) -> str:
+        """The table of :meth:`format_table` as HTML (Jupyter): frequency, label and shape."""
+        import html
+
+        names = [c.name for c in self.coordinates]
+        head = "".join(f"<th>{html.escape(n)}</th>" for n in names)
+        rows = "".join(
+            f"<tr><td>{i}</td><td>{_number(m.omega)}</td><td>{_number(m.freq_hz)}</td><td>{html.escape(m.label)}</td>"
+            + "".join(f"<td>{m.shape[n]:+.4f}</td>" for n in names) + "</tr>" for i, m in enumerate(self.modes, 1))
+        note = "<p>raw thesis units: these frequencies are not physical</p>" if self.raw_units else ""
+        return (f"<table><tr><th>mode</th><th>omega [rad/s]</th><th>f [Hz]</th><th>label</th>{head}</tr>{rows}"
+                f"</table>{note}")
+
     @property
     def unstable(self) -> list:
         """The modes of negative stiffness (``omega_sq < 0``: they diverge, not oscillate)."""

@@ -100,6 +100,23 @@ class RootLocus:
                 "initial_poles": [p.to_dict() for p in self.table(0)],
                 "final_poles": [p.to_dict() for p in self.table(-1)]}
 
+    def __repr__(self) -> str:
+        return (f"RootLocus({self.model}: {self.gain} from {float(self.gains[0]):.6g} to {float(self.gains[-1]):.6g} "
+                f"{self.gain_unit}, {len(self.gains)} steps, {len(self.labels)} branches)")
+
+    def _repr_html_(self) -> str:
+        """The final poles (:meth:`format_table`) as an HTML table (Jupyter)."""
+        import html
+
+        g = float(self.gains[-1])
+        rows = "".join(f"<tr><td>{p.s.real:.4f} {p.s.imag:+.4f}j</td><td>{p.zeta:.4f}</td><td>{p.overshoot_pct:.2f} %</td>"
+                       f"<td>{p.wn:.4f}</td><td>{p.freq_hz:.4f}</td><td>{html.escape(p.label)}</td></tr>"
+                       for p in self.table(-1))
+        return (f"<p><b>{html.escape(self.model)}</b>: poles at {html.escape(self.gain)} = {g:.6g} "
+                f"{html.escape(self.gain_unit)}{' (raw thesis units: not physical)' if self.raw_units else ''}</p>"
+                f"<table><tr><th>pole [1/s]</th><th>zeta</th><th>overshoot</th><th>wn [rad/s]</th><th>f [Hz]</th>"
+                f"<th>mode</th></tr>{rows}</table>")
+
     def format_table(self, index: int = -1) -> str:
         g = self.gains[index]
         head = (f"poles at {self.gain} = {g:.6g} {self.gain_unit}"
