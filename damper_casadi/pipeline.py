@@ -244,7 +244,67 @@ def stage_variants(stages, params=None, sets=None, say=None) -> dict:
     return out
 
 
+def _prefetch(recipe) -> None:
+    """In a child process: build a stage's problem, simulate its start and build its NLP, so
+    that the libraries they compile are in the build cache when the stage comes (nothing is
+    solved or printed)."""
+    import contextlib
+    import os
+    import warnings
+
+    with open(os.devnull, "w") as null, contextlib.redirect_stdout(null), contextlib.redirect_stderr(null):
+        warnings.simplefilter("ignore")
+        problem = recipe.build()
+        problem.simulate()  # the start's simulation: its compiled library
+        problem.transcribe()  # the NLP's compiled sweeps
+
+
+def _start_prefetches(stages, variants, quick, lap_file, compiled) -> dict:
+    """A background process per later stage whose fit compiles its sweeps on this lap though
+    the lap is short (``[solver] compile = "always"`` on the quick lap: the grip stage's exact
+    Hessian), started now so that its C compiles on the other core while the first stages solve;
+    ``{stage: process}``. None where no compiler is found, ``compiled`` is False or a stage's
+    spec is not its problem file's plus ``--set`` values."""
+    if not quick or compiled is False:
+        return {}
+    from damper_casadi.compiled.build import have_compiler
+    from damper_casadi.fit.problem_file import load_problem_spec
+
+    wanted = []
+    for stage in stages[1:]:  # the first stage would wait for it at once
+        spec = (variants or {}).get(stage)
+        if spec is None or spec.compile != "always" or spec.params != load_problem_spec(stage).params:
+            continue
+        wanted.append((stage, spec))
+    if not wanted or not have_compiler():
+        return {}
+    import multiprocessing
+
+    from damper_casadi.studies.batch import ProblemRecipe
+
+    ctx = multiprocessing.get_context("spawn")
+    procs = {}
+    for stage, spec in wanted:
+        recipe = ProblemRecipe(stage, lap_file=str(lap_file) if lap_file else None, quick=quick,
+                               overrides=tuple(sorted(spec.overrides.items())), compiled=compiled)
+        proc = ctx.Process(target=_prefetch, args=(recipe,), daemon=True, name=f"prefetch-{stage}")
+        proc.start()
+        procs[stage] = proc
+    return procs
+
+
 def _run_stages(out, quick, lap_file, say, stages, compiled, units=None, variants=None) -> dict:
+    prefetch = _start_prefetches(stages, variants, quick, lap_file, compiled)
+    try:
+        return _stages(out, quick, lap_file, say, stages, compiled, units, variants, prefetch)
+    finally:
+        for proc in prefetch.values():
+            if proc.is_alive():
+                proc.terminate()
+            proc.join(5)
+
+
+def _stages(out, quick, lap_file, say, stages, compiled, units, variants, prefetch) -> dict:
     from damper_casadi.fit.problem_file import build_problem, load_problem_spec
     from damper_casadi.fit.tire import plot_tire_objective, tire_optimum
 
@@ -254,6 +314,10 @@ def _run_stages(out, quick, lap_file, say, stages, compiled, units=None, variant
     for i, stage in enumerate(stages, 1):
         t0 = time.perf_counter()
         say(f"[{i}/{len(stages)}] {stage} ...")
+        proc = prefetch.get(stage)
+        if proc is not None and proc.is_alive():
+            say("    waiting for its compiled sweeps (built in the background since the run began)")
+            proc.join()
         if stage == "tire_objective":
             tire = tire_optimum()
             wall = time.perf_counter() - t0

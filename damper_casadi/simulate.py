@@ -282,8 +282,8 @@ def simulate(
     h = lap.dt
     if x0 is None:
         x0 = start_state(model, vals, U, initial)
-    from damper_casadi.emit.integrators import (FULL_NEWTON, IMPLICIT, INTEGRATORS, check_jacobian, step_function,
-                                                step_with_residual)
+    from damper_casadi.emit.integrators import (FULL_NEWTON, IMPLICIT, INTEGRATORS, STAGE_RESIDUAL_TOL,
+                                                check_jacobian, step_function, step_with_residual)
 
     if method not in (*INTEGRATORS, "cvodes"):
         raise AnalysisError(f"simulation method {method!r}: allowed {', '.join((*INTEGRATORS, 'cvodes'))}")
@@ -297,13 +297,19 @@ def simulate(
             compiled = False
         else:
             X, _, Yk = sweep.forward(x0, U[:-1].T, p, h, store=True)
-            _check_finite(X, model, lap, h, method)
             residuals = None
-            if sweep.implicit:  # iterated to convergence: each step's residual left
-                residuals = np.asarray(X.residuals)
-                X = np.asarray(X)
-            elif method in IMPLICIT:
+            if method in IMPLICIT:
                 Yk, residuals = Yk[:-1], np.asarray(Yk[-1]).ravel()
+            if method in IMPLICIT and jac == "full" and not float(np.max(residuals, initial=0.0)) <= \
+                    STAGE_RESIDUAL_TOL:
+                # the fixed full-Newton iterations left a step unconverged (a sharp knee crossed
+                # inside it): the fits' own driver iterates every step to convergence instead
+                conv, _ = _compiled_simulation(dyn, method, newton, jac, required=compiled is True, converged=True)
+                if conv is not None:
+                    X, _, Yk = conv.forward(x0, U[:-1].T, p, h, store=True)
+                    residuals = np.asarray(X.residuals)
+                    X = np.asarray(X)
+            _check_finite(X, model, lap, h, method)
             y_last = np.array(dyn.outputs(X[:, -1], U[-1], p)).ravel()
             Y = np.column_stack([Yk, y_last])
             return _checked(model, lap, X, Y, U, method, check, residuals, jac)
@@ -422,48 +428,47 @@ def _checked(model, lap, X, Y, U, method, check, residuals=None, jacobian="full"
 _SIM_STEPS: dict = {}
 
 
-def _compiled_simulation(dyn, method: str, newton: int, jacobian: str = "frozen", required: bool = False):
+def _compiled_simulation(dyn, method: str, newton: int, jacobian: str = "frozen", required: bool = False,
+                         converged: bool = False):
     """The whole simulation as one C loop (:mod:`damper_casadi.compiled.lap_sweep`): each step's
     next state and its outputs at the step's start; ``(sweep, None)``, or ``(None, reason)``
-    when it cannot be compiled and is not ``required``."""
+    when it cannot be compiled and is not ``required``. ``converged`` (an implicit method with
+    the full Jacobian): every step iterated to convergence by the fits' own driver instead of
+    the fixed ``newton`` iterations (built only where those leave a step unconverged)."""
     from damper_casadi.compiled.lap_sweep import compiled_sweep
     from damper_casadi.emit.integrators import IMPLICIT, step_function, step_with_residual
+    from damper_casadi.emit.dynamics import SX_OPTIONS
     from damper_casadi.errors import CodegenError
 
     key = (id(dyn), method, newton, jacobian)
     hit = _SIM_STEPS.get(key)
-    converged = method in IMPLICIT and jacobian == "full"
-    if hit is None or hit[0] is not dyn:
-        from damper_casadi.emit.dynamics import SX_OPTIONS
+    if hit is None or hit["dyn"] is not dyn:
 
         x, u = ca.SX.sym("x", dyn.nx), ca.SX.sym("u", len(dyn.input_names))
         ps, hs = ca.SX.sym("p", len(dyn.param_names)), ca.SX.sym("h")
         outs = dyn.outputs(x, u, ps)
-        implicit = None
-        if converged:  # every step iterated to convergence, as the fits' compiled sweeps do
-            from damper_casadi.compiled.lap_sweep import ImplicitSweepStep
-            from damper_casadi.emit.integrators import implicit_step
-
-            stage = implicit_step(dyn, method, newton, jacobian)
-            x_next = step_function(dyn, method, newton, jacobian)(x, u, ps, hs)
-            implicit = ImplicitSweepStep(stage, len(dyn.input_names),
-                                         ca.Function("sim_outputs", [x, u, ps, hs], [outs], SX_OPTIONS))
-        elif method in IMPLICIT:  # the step's stage residual, from the same Newton solve, as one more row
+        if method in IMPLICIT:  # the step's stage residual, from the same Newton solve, as one more row
             x_next, res = step_with_residual(dyn, method, newton, jacobian)(x, u, ps, hs)
-            outs = ca.vertcat(outs, res)
+            fn = ca.Function(f"sim_{method}", [x, u, ps, hs], [x_next, ca.vertcat(outs, res)], SX_OPTIONS)
         else:
             x_next = step_function(dyn, method, newton, jacobian)(x, u, ps, hs)
-        fn = ca.Function(f"sim_{method}", [x, u, ps, hs], [x_next, outs], SX_OPTIONS)
-        hit = _SIM_STEPS[key] = (dyn, fn, implicit)
+            fn = ca.Function(f"sim_{method}", [x, u, ps, hs], [x_next, outs], SX_OPTIONS)
+        hit = _SIM_STEPS[key] = {"dyn": dyn, "fn": fn, "outputs": ca.Function("sim_outputs", [x, u, ps, hs], [outs],
+                                                                            SX_OPTIONS)}
     try:
         if converged:
-            from damper_casadi.compiled.lap_sweep import CompiledSweep
+            if "converged" not in hit:
+                from damper_casadi.compiled.lap_sweep import CompiledSweep, ImplicitSweepStep
+                from damper_casadi.emit.integrators import implicit_step
 
-            if len(hit) < 4:
-                hit = _SIM_STEPS[key] = (*hit[:3], CompiledSweep(hit[1], "dc_sim_ift", adjoint=False,
-                                                                  implicit=hit[2]))
-            return hit[3], None
-        return compiled_sweep(hit[1], "dc_sim", adjoint=False), None
+                imp = ImplicitSweepStep(implicit_step(dyn, method, newton, jacobian), len(dyn.input_names),
+                                        hit["outputs"])
+                step = ca.Function(f"sim_{method}_c", [*hit["outputs"].sx_in()],
+                                   [hit["fn"](*hit["outputs"].sx_in())[0], hit["outputs"](*hit["outputs"].sx_in())],
+                                   SX_OPTIONS)
+                hit["converged"] = CompiledSweep(step, "dc_sim_ift", adjoint=False, implicit=imp)
+            return hit["converged"], None
+        return compiled_sweep(hit["fn"], "dc_sim", adjoint=False), None
     except CodegenError as e:
         if required:
             raise

@@ -90,3 +90,22 @@ def test_a_compiled_exact_hessian_fit_is_the_same_on_one_and_two_threads():
         assert runs[0].options["compiled"] and runs[1].options["compiled"]
         assert runs[0].objective == pytest.approx(runs[1].objective, rel=1e-12)
         assert runs[0].iterations == runs[1].iterations
+
+
+@pytest.mark.needs_cc
+def test_run_quick_builds_its_compiled_stage_in_the_background():
+    """The quick run's grip stage compiles its sweeps (compile = "always"): a background process
+    started with the run builds them while the first stages solve; nothing on the full lap (its
+    stages compile anyway) or with compiled=False."""
+    from damper_casadi.pipeline import STAGES, _start_prefetches, stage_variants
+
+    variants = stage_variants(STAGES)
+    procs = _start_prefetches(STAGES, variants, True, None, None)
+    try:
+        assert set(procs) == {"full7_grip_knee4"} and procs["full7_grip_knee4"].is_alive()
+    finally:
+        for p in procs.values():
+            p.terminate()
+            p.join(10)
+    assert _start_prefetches(STAGES, variants, False, None, None) == {}
+    assert _start_prefetches(STAGES, variants, True, None, False) == {}
