@@ -244,6 +244,10 @@ def stage_variants(stages, params=None, sets=None, say=None) -> dict:
     return out
 
 
+#: the longest a stage waits for its background build before building itself [s]
+PREFETCH_WAIT_S = 300.0
+
+
 def _prefetch(recipe) -> None:
     """In a child process: build a stage's problem, simulate its start and build its NLP, so
     that the libraries they compile are in the build cache when the stage comes (nothing is
@@ -317,7 +321,10 @@ def _stages(out, quick, lap_file, say, stages, compiled, units, variants, prefet
         proc = prefetch.get(stage)
         if proc is not None and proc.is_alive():
             say("    waiting for its compiled sweeps (built in the background since the run began)")
-            proc.join()
+            proc.join(PREFETCH_WAIT_S)
+            if proc.is_alive():  # something is wrong there: the stage builds them itself
+                proc.terminate()
+                say(f"    the background build took over {PREFETCH_WAIT_S:g} s: stopped, building here")
         if stage == "tire_objective":
             tire = tire_optimum()
             wall = time.perf_counter() - t0
