@@ -31,8 +31,8 @@ def _cmd_run(args) -> int:
         print(_run_table(rows, args.units))
         if args.out:
             print(f"wrote {args.out}/: report.json and, per stage, its result file <stage>.json (what 'solve "
-                  "--out' writes), a plot, a dyno table and the lap at the optimum (<stage>_trajectory.csv, units in "
-                  "its header)")
+                  "--out' writes), a plot, a dyno table, the lap at the optimum (<stage>_trajectory.csv, units in "
+                  "its header; also .parquet where pyarrow is installed) and <stage>.mat (the fit for MATLAB)")
     for r in rows:
         if r.get("step_warning"):
             print(f"damper-casadi: warning: {r['name']}: {r['step_warning']}", file=sys.stderr)
