@@ -201,11 +201,16 @@ def write_table(curves, speeds, out: Path, units="both", motion_ratio=1.0) -> No
     write_atomic(out, buf.getvalue())
 
 
-def _check_test(stroke: float, frequency: float) -> None:
+def _dyno_test(stroke: float, frequency: float, samples: int):
+    """One cycle of the sinusoidal test ``x = (stroke/2) sin(2 pi f t)`` at ``samples`` times:
+    ``(t [s], x [m], v [m/s])``; the stroke and frequency checked first."""
     if not (math.isfinite(stroke) and stroke > 0):
         raise InputDataError(f"--stroke {stroke}: the dyno test's stroke [m] must be a positive number")
     if not (math.isfinite(frequency) and frequency > 0):
         raise InputDataError(f"--frequency {frequency}: the dyno test's frequency [Hz] must be a positive number")
+    t = np.linspace(0.0, 1.0 / frequency, samples)
+    w = 2 * math.pi * frequency
+    return t, 0.5 * stroke * np.sin(w * t), 0.5 * stroke * w * np.cos(w * t)
 
 
 def loop_summary(curves, stroke: float = DYNO_STROKE, frequency: float = DYNO_FREQUENCY,
@@ -214,9 +219,7 @@ def loop_summary(curves, stroke: float = DYNO_STROKE, frequency: float = DYNO_FR
     the peak piston speed ``pi f stroke`` [m/s] and, per law, the peak rebound and bump
     forces [N] and the energy dissipated per cycle ``int F dx = int F v dt`` [J] (the area
     of the force-displacement loop)."""
-    _check_test(stroke, frequency)
-    t = np.linspace(0.0, 1.0 / frequency, samples)
-    v = 0.5 * stroke * 2 * math.pi * frequency * np.cos(2 * math.pi * frequency * t)
+    t, _, v = _dyno_test(stroke, frequency, samples)
     out = {}
     for c in curves:
         f = c.force(v / motion_ratio) / motion_ratio
@@ -233,14 +236,11 @@ def plot(curves, speeds, path, stroke: float = DYNO_STROKE, frequency: float = D
     sinusoidal test ``x = (stroke/2) sin(2 pi f t)`` at the damper."""
     from damper_casadi.plotting import _plt, save_figure
 
-    _check_test(stroke, frequency)
+    t, x, vx = _dyno_test(stroke, frequency, 801)
     plt = _plt()
     fig, (a, b) = plt.subplots(1, 2, figsize=(12, 4.8), constrained_layout=True)
     vmax = max(float(np.max(speeds)), math.pi * frequency * stroke) * 1.1
     v = np.linspace(-vmax, vmax, 801)
-    t = np.linspace(0.0, 1.0 / frequency, 801)
-    x = 0.5 * stroke * np.sin(2 * math.pi * frequency * t)
-    vx = 0.5 * stroke * 2 * math.pi * frequency * np.cos(2 * math.pi * frequency * t)
     for i, c in enumerate(curves):
         a.plot(v / IN, c.force(v / motion_ratio) / motion_ratio / LBF, color=f"C{i}",
                label=f"{c.name} ({c.law}; {', '.join(c.dampers)})")

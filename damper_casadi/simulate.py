@@ -443,18 +443,21 @@ def _compiled_simulation(dyn, method: str, newton: int, jacobian: str = "frozen"
     key = (id(dyn), method, newton, jacobian)
     hit = _SIM_STEPS.get(key)
     if hit is None or hit["dyn"] is not dyn:
-
         x, u = ca.SX.sym("x", dyn.nx), ca.SX.sym("u", len(dyn.input_names))
         ps, hs = ca.SX.sym("p", len(dyn.param_names)), ca.SX.sym("h")
         outs = dyn.outputs(x, u, ps)
+        rows = outs
         if method in IMPLICIT:  # the step's stage residual, from the same Newton solve, as one more row
             x_next, res = step_with_residual(dyn, method, newton, jacobian)(x, u, ps, hs)
-            fn = ca.Function(f"sim_{method}", [x, u, ps, hs], [x_next, ca.vertcat(outs, res)], SX_OPTIONS)
+            rows = ca.vertcat(outs, res)
         else:
             x_next = step_function(dyn, method, newton, jacobian)(x, u, ps, hs)
-            fn = ca.Function(f"sim_{method}", [x, u, ps, hs], [x_next, outs], SX_OPTIONS)
-        hit = _SIM_STEPS[key] = {"dyn": dyn, "fn": fn, "outputs": ca.Function("sim_outputs", [x, u, ps, hs], [outs],
-                                                                            SX_OPTIONS)}
+        args = [x, u, ps, hs]
+        hit = _SIM_STEPS[key] = {
+            "dyn": dyn, "fn": ca.Function(f"sim_{method}", args, [x_next, rows], SX_OPTIONS),
+            # the converged simulation's step and its outputs (the contributions it stores)
+            "step": ca.Function(f"sim_{method}_c", args, [x_next, outs], SX_OPTIONS),
+            "outputs": ca.Function("sim_outputs", args, [outs], SX_OPTIONS)}
     try:
         if converged:
             if "converged" not in hit:
@@ -463,10 +466,7 @@ def _compiled_simulation(dyn, method: str, newton: int, jacobian: str = "frozen"
 
                 imp = ImplicitSweepStep(implicit_step(dyn, method, newton, jacobian), len(dyn.input_names),
                                         hit["outputs"])
-                step = ca.Function(f"sim_{method}_c", [*hit["outputs"].sx_in()],
-                                   [hit["fn"](*hit["outputs"].sx_in())[0], hit["outputs"](*hit["outputs"].sx_in())],
-                                   SX_OPTIONS)
-                hit["converged"] = CompiledSweep(step, "dc_sim_ift", adjoint=False, implicit=imp)
+                hit["converged"] = CompiledSweep(hit["step"], "dc_sim_ift", adjoint=False, implicit=imp)
             return hit["converged"], None
         return compiled_sweep(hit["fn"], "dc_sim", adjoint=False), None
     except CodegenError as e:

@@ -197,9 +197,11 @@ def test_a_result_file_never_runs_its_strings(guarded, result_file, capsys):
         d = _replaced(result_file, path)
         f = guarded / "r.json"
         f.write_text(json.dumps(d))
-        exits.add(main(["damper-table", str(f), "--out", str(guarded / "tab")]))
+        rc = main(["damper-table", str(f), "--out", str(guarded / "tab")])
+        exits.add(rc)
         err = capsys.readouterr().err
-        assert err.count("\n") <= 1 or "Traceback" not in err, (path, err)
+        if rc == 2:  # a refusal is one line naming the file
+            assert err.count("\n") == 1 and err.startswith("damper-casadi: error: "), (path, err)
         try:
             fitted_provenance(d, f)
             from damper_casadi.catalog import Model

@@ -18,6 +18,7 @@ import casadi as ca
 import numpy as np
 
 from damper_casadi._version import __version__
+from damper_casadi.codegen import matlab
 from damper_casadi.compiled.build import CFLAGS, SHARED_FLAGS, compile_files, compiler, open_library
 from damper_casadi.codegen.functions import (
     export_parameter_vector, input_units, model_functions, parameter_order, parameter_units, problem_functions,
@@ -485,10 +486,8 @@ def export_c(model, out: str | Path, params=None, problem=None, lap_file=None, o
         The export's summary (the manifest, plus the check report with ``check``).
     """
     say = progress or (lambda m: None)
-    from damper_casadi.codegen.matlab import TARGETS
-
-    if target not in TARGETS:
-        raise CodegenError(f"export target {target!r}; allowed: {', '.join(TARGETS)}")
+    if target not in matlab.TARGETS:
+        raise CodegenError(f"export target {target!r}; allowed: {', '.join(matlab.TARGETS)}")
     out = Path(out).absolute()
     if out.exists() and not out.is_dir():
         raise CodegenError(f"--out '{out}' exists and is not a directory")
@@ -558,8 +557,6 @@ def export_c(model, out: str | Path, params=None, problem=None, lap_file=None, o
                             else "-Wl,-rpath,$ORIGIN"))
         matlab_files = []
         if target != "library":
-            from damper_casadi.codegen import matlab
-
             say(f"writing the {'MEX gateway' if target == 'mex' else 'Simulink S-functions'} (CasADi's "
                 f"generator), build.m and example_inputs.mat")
             matlab_files = (matlab.write_mex if target == "mex" else matlab.write_sfunctions)(tmp, lib, exported,
@@ -608,8 +605,6 @@ def export_c(model, out: str | Path, params=None, problem=None, lap_file=None, o
         }
         (tmp / "manifest.json").write_text(json.dumps(manifest, indent=2) + "\n")
         if target != "library":
-            from damper_casadi.codegen import matlab
-
             matlab.write_inputs_mat(tmp / "example_inputs.mat", exported, base, manifest)
         summary = dict(manifest)
         if check:

@@ -324,6 +324,10 @@ class Lap:
             else:
                 break
         rows = list(csv.reader(lines[body_start:]))
+
+        def row_no(r: int) -> int:  # data row r as the file's line, or a DataFrame's position
+            return body_start + 2 + r if rows_from is None else rows_from + r
+
         if not rows:
             raise InputDataError(f"{where}: no header row")
         header = [h.strip() for h in rows[0]]
@@ -351,7 +355,7 @@ class Lap:
                 continue
             vals = np.empty(len(data))
             for r, row in enumerate(data):
-                line_no = body_start + 2 + r if rows_from is None else rows_from + r
+                line_no = row_no(r)
                 try:
                     vals[r] = float(row[j])
                 except (ValueError, IndexError):
@@ -367,8 +371,7 @@ class Lap:
         d = np.diff(t)
         if np.any(d <= 0):
             r = int(np.nonzero(d <= 0)[0][0]) + 1
-            row_no = body_start + 2 + r if rows_from is None else rows_from + r
-            raise InputDataError(f"{where}: column 'time' row {row_no}: time does not increase")
+            raise InputDataError(f"{where}: column 'time' row {row_no(r)}: time does not increase")
         lap_time = None
         if "lap_time_s" in meta:
             try:
