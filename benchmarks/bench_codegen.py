@@ -45,8 +45,8 @@ def main(argv=None) -> int:
     import sympy as sp
 
     from damper_casadi.catalog import Model
-    from damper_casadi.compiled.clib import CLibrary
     from damper_casadi.codegen.export import export_c
+    from damper_casadi.compiled.clib import CLibrary
     from damper_casadi.fit.problem_file import make_lap, make_roads
     from damper_casadi.simulate import drive_inputs, initial_state
 

@@ -32,9 +32,9 @@ import numpy as np
 
 
 def build(duration: float):
-    from damper_casadi.fit.problem_file import build_problem, load_problem_spec
-
     import dataclasses
+
+    from damper_casadi.fit.problem_file import build_problem, load_problem_spec
 
     # the numerics the baselines below implement: RK4, the start at rest and the 3000 N*s/m cap
     # RK4 needs at 5 ms (the bundled problem now uses radau2 with 12 kN*s/m and starts in equilibrium)

@@ -21,7 +21,7 @@ KINDS = ("load_transfer", "axle_load_transfer", "grip", "road_holding", "comfort
 
 
 def solve(name: str, term, quick: bool, warm=None, fixed=None):
-    from damper_casadi.fit.objectives import Objective, TERM_KINDS
+    from damper_casadi.fit.objectives import TERM_KINDS, Objective
     from damper_casadi.fit.problem_file import build_problem, load_problem_spec
 
     spec = load_problem_spec(name)

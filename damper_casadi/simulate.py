@@ -282,8 +282,15 @@ def simulate(
     h = lap.dt
     if x0 is None:
         x0 = start_state(model, vals, U, initial)
-    from damper_casadi.emit.integrators import (FULL_NEWTON, IMPLICIT, INTEGRATORS, STAGE_RESIDUAL_TOL,
-                                                check_jacobian, step_function, step_with_residual)
+    from damper_casadi.emit.integrators import (
+        FULL_NEWTON,
+        IMPLICIT,
+        INTEGRATORS,
+        STAGE_RESIDUAL_TOL,
+        check_jacobian,
+        step_function,
+        step_with_residual,
+    )
 
     if method not in (*INTEGRATORS, "cvodes"):
         raise AnalysisError(f"simulation method {method!r}: allowed {', '.join((*INTEGRATORS, 'cvodes'))}")
@@ -436,8 +443,8 @@ def _compiled_simulation(dyn, method: str, newton: int, jacobian: str = "frozen"
     the full Jacobian): every step iterated to convergence by the fits' own driver instead of
     the fixed ``newton`` iterations (built only where those leave a step unconverged)."""
     from damper_casadi.compiled.lap_sweep import compiled_sweep
-    from damper_casadi.emit.integrators import IMPLICIT, step_function, step_with_residual
     from damper_casadi.emit.dynamics import SX_OPTIONS
+    from damper_casadi.emit.integrators import IMPLICIT, step_function, step_with_residual
     from damper_casadi.errors import CodegenError
 
     key = (id(dyn), method, newton, jacobian)

@@ -4,7 +4,14 @@ from __future__ import annotations
 
 from damper_casadi.errors import DamperCasadiError
 from damper_casadi.params import ParamSpec
-from damper_casadi.symbolic import AsymmetricKneeLaw, KneeDamperLaw, LinearDamperLaw, MultiKneeLaw, SplineDamperLaw, symbol
+from damper_casadi.symbolic import (
+    AsymmetricKneeLaw,
+    KneeDamperLaw,
+    LinearDamperLaw,
+    MultiKneeLaw,
+    SplineDamperLaw,
+    symbol,
+)
 
 DAMPER_LAWS = ("linear", "knee", "asymmetric_knee", "multi_knee", "spline")
 

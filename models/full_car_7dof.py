@@ -24,18 +24,6 @@ the front. ``az`` acts as an extra ``-Mb*az`` on the body.
 
 from __future__ import annotations
 
-from ._common import (
-    CG_HEIGHT,
-    GRAVITY,
-    LIFTOFF,
-    check_options,
-    damper_law,
-    damper_names,
-    damper_specs,
-    strut,
-    strut_parameter_names,
-)
-
 from damper_casadi.params import ParamSpec
 from damper_casadi.symbolic import (
     Body,
@@ -53,6 +41,18 @@ from damper_casadi.symbolic import (
     accel_symbol,
     body_point,
     symbol,
+)
+
+from ._common import (
+    CG_HEIGHT,
+    GRAVITY,
+    LIFTOFF,
+    check_options,
+    damper_law,
+    damper_names,
+    damper_specs,
+    strut,
+    strut_parameter_names,
 )
 
 NAME = "full_car_7dof"

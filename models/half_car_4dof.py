@@ -24,16 +24,6 @@ Table 4.4's.
 
 from __future__ import annotations
 
-from ._common import (
-    CG_HEIGHT,
-    GRAVITY,
-    LIFTOFF,
-    check_options,
-    damper_law,
-    damper_names,
-    damper_specs,
-)
-
 from damper_casadi.params import ParamSpec
 from damper_casadi.symbolic import (
     Body,
@@ -49,6 +39,16 @@ from damper_casadi.symbolic import (
     Tyre,
     body_point,
     symbol,
+)
+
+from ._common import (
+    CG_HEIGHT,
+    GRAVITY,
+    LIFTOFF,
+    check_options,
+    damper_law,
+    damper_names,
+    damper_specs,
 )
 
 NAME = "half_car_4dof"

@@ -19,15 +19,6 @@ masses; ``M = diag(m1, m2)``, ``C = [[c, -c], [-c, c]]``,
 
 from __future__ import annotations
 
-from ._common import (
-    GRAVITY,
-    LIFTOFF,
-    check_options,
-    damper_law,
-    damper_names,
-    damper_specs,
-)
-
 from damper_casadi.params import ParamSpec
 from damper_casadi.symbolic import (
     Body,
@@ -40,6 +31,15 @@ from damper_casadi.symbolic import (
     Topology,
     Tyre,
     symbol,
+)
+
+from ._common import (
+    GRAVITY,
+    LIFTOFF,
+    check_options,
+    damper_law,
+    damper_names,
+    damper_specs,
 )
 
 NAME = "quarter_car_2dof"

@@ -19,6 +19,20 @@ names: ``c`` for the linear law), inerters ``b``, springs ``k1, k2, ...``, ``m_n
 
 from __future__ import annotations
 
+from damper_casadi.params import ParamSpec
+from damper_casadi.symbolic import (
+    Body,
+    Coordinate,
+    Gravity,
+    Input,
+    Output,
+    Spring,
+    Topology,
+    Tyre,
+    accel_symbol,
+    symbol,
+)
+
 from ._common import (
     GRAVITY,
     LIFTOFF,
@@ -28,9 +42,6 @@ from ._common import (
     strut,
     strut_parameter_names,
 )
-
-from damper_casadi.params import ParamSpec
-from damper_casadi.symbolic import Body, Coordinate, Gravity, Input, Output, Spring, Topology, Tyre, accel_symbol, symbol
 
 NAME = "quarter_car_strut"
 DESCRIPTION = "quarter car (Smith & Wang 2004): sprung and unsprung mass, static spring, a strut network, tyre"

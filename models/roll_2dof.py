@@ -18,17 +18,6 @@ rolls the body right side down: the outside side carries the load).
 
 from __future__ import annotations
 
-from ._common import (
-    CG_HEIGHT,
-    GRAVITY,
-    accel,
-    check_options,
-    damper_law,
-    damper_names,
-    damper_specs,
-    rate,
-)
-
 from damper_casadi.params import ParamSpec
 from damper_casadi.symbolic import (
     Body,
@@ -43,6 +32,17 @@ from damper_casadi.symbolic import (
     Topology,
     body_point,
     symbol,
+)
+
+from ._common import (
+    CG_HEIGHT,
+    GRAVITY,
+    accel,
+    check_options,
+    damper_law,
+    damper_names,
+    damper_specs,
+    rate,
 )
 
 NAME = "roll_2dof"

@@ -188,8 +188,8 @@ def test_an_empty_path_is_refused(capsys, argv):
 # --- multi-start says why starts failed -----------------------------------------------------------
 
 def test_multistart_names_the_statuses_of_failed_starts():
-    from damper_casadi.studies.multistart import MultiStartResult
     from damper_casadi.fit.problem import FreeParameter
+    from damper_casadi.studies.multistart import MultiStartResult
 
     rows = [{"success": True, "status": "Solve_Succeeded", "objective_dW_N": 1.0, "params": {"c": 1.0}},
             {"success": False, "status": "Solved_To_Acceptable_Level", "objective_dW_N": 1.0, "params": {"c": 1.0}},

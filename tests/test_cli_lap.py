@@ -1,6 +1,7 @@
 """damper-casadi lap from-track / import / show."""
 
 import json
+
 import pytest
 
 from damper_casadi.cli import main

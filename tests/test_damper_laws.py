@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import sympy as sp
 
-from damper_casadi.symbolic import (AsymmetricKneeLaw, KneeDamperLaw, MultiKneeLaw, SplineDamperLaw)
+from damper_casadi.symbolic import AsymmetricKneeLaw, KneeDamperLaw, MultiKneeLaw, SplineDamperLaw
 from damper_casadi.symbolic.elements import SPLINE_VELOCITIES
 
 V = sp.Symbol("v")

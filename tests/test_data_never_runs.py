@@ -15,11 +15,10 @@ from pathlib import Path
 
 import pytest
 import sympy
+from fixtures_data import TIR
 
 from damper_casadi import DamperCasadiError
 from damper_casadi.fit.problem_file import build_problem, load_problem_spec, problems_dir
-
-from fixtures_data import TIR
 
 MARK = "PWNED"
 PAYLOAD = f"__import__('pathlib').Path('{MARK}').touch()"

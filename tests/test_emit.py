@@ -4,8 +4,8 @@ import casadi as ca
 import numpy as np
 import pytest
 import sympy as sp
-
 from conftest import load_model
+
 from damper_casadi import EmissionError
 from damper_casadi.emit import to_casadi
 from damper_casadi.symbolic import symbols

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 import sympy as sp
-
 from conftest import load_model
+
 from damper_casadi.symbolic import (
     Body,
     Coordinate,

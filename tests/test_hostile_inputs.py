@@ -11,7 +11,18 @@ import pytest
 from damper_casadi import DamperCasadiError
 from damper_casadi.catalog import Model
 from damper_casadi.cli import main
-from damper_casadi.symbolic import Body, Coordinate, Damper, Gravity, Input, LinearDamperLaw, Spring, Topology, Tyre, symbols
+from damper_casadi.symbolic import (
+    Body,
+    Coordinate,
+    Damper,
+    Gravity,
+    Input,
+    LinearDamperLaw,
+    Spring,
+    Topology,
+    Tyre,
+    symbols,
+)
 
 
 def _quarter(name="q"):

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from damper_casadi import InputDataError
-from damper_casadi.inputs import Lap, simulate_lap, load_track
+from damper_casadi.inputs import Lap, load_track, simulate_lap
 from damper_casadi.inputs.lap import G0
 
 

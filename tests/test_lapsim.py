@@ -2,7 +2,6 @@
 
 import numpy as np
 import pytest
-
 from fixtures_data import FSSIM, write_tumftm_csv
 
 from damper_casadi import InputDataError

@@ -12,8 +12,8 @@ import json
 import numpy as np
 import pytest
 import scipy.linalg
-
 from conftest import load_model
+
 from damper_casadi.analysis.linear import state_space
 from damper_casadi.analysis.random_road import frequency_response, optimal_damping, rms_response, road_intensity
 from damper_casadi.analysis.rootlocus import damped_modes, root_locus

@@ -16,9 +16,9 @@ import numpy as np
 import pytest
 from scipy.io import loadmat
 
-from damper_casadi.compiled.build import compiler
 from damper_casadi.codegen import export_c
 from damper_casadi.codegen.export import shared_library_name
+from damper_casadi.compiled.build import compiler
 
 needs_cc = pytest.mark.needs_cc  # skipped where no C compiler is found (conftest.py); CI has one
 

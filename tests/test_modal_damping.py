@@ -7,7 +7,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-
 import pytest
 
 from damper_casadi.analysis.modes import LOCKED_DAMPING_RATIO, modal_damping

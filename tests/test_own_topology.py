@@ -188,9 +188,8 @@ def test_no_role_is_read_from_a_name_prefix():
 
 
 def test_knee_ordering_comes_from_the_law():
-    from damper_casadi.symbolic import KneeDamperLaw, LinearDamperLaw, symbols
+    from damper_casadi.symbolic import Body, Coordinate, Damper, KneeDamperLaw, LinearDamperLaw, Spring, symbols
     from damper_casadi.symbolic.topology import Topology
-    from damper_casadi.symbolic import Body, Coordinate, Damper, Spring
 
     lo, hi, v, c, m, k = symbols("low_slope high_slope knee lin mass stiff")
     z = Coordinate("z")

@@ -3,8 +3,8 @@
 import math
 
 import pytest
-
 from conftest import load_model
+
 from damper_casadi import ParameterError, UnknownNameError
 from damper_casadi.catalog import Model, load_parameters, parameter_set_names
 

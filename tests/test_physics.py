@@ -3,7 +3,6 @@
 import numpy as np
 import pytest
 import scipy.linalg
-
 from conftest import load_model
 
 LB, IN, LBF = 0.45359237, 0.0254, 4.4482216152605

@@ -4,7 +4,6 @@ import re
 from pathlib import Path
 
 import pytest
-
 from conftest import load_model
 
 README = (Path(__file__).resolve().parent.parent / "README.md").read_text()

@@ -4,13 +4,12 @@ problem's lap CSV and the .tir tyres its objective names -- not on their paths, 
 file never brings back rows solved from the old one. (No solve here: the keys alone.)"""
 
 import pytest
+from fixtures_data import TIR
 
 from damper_casadi.fit.problem_file import input_files, load_problem_spec
 from damper_casadi.inputs.lapsim import default_lap
 from damper_casadi.studies.design_sweep import definition_hash, load_sweep
 from damper_casadi.studies.pareto import ParetoSpec
-from fixtures_data import TIR
-
 
 
 @pytest.fixture

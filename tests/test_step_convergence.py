@@ -6,7 +6,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from damper_casadi import Model, load_problem_spec, build_problem, make_lap, make_roads
+from damper_casadi import Model, build_problem, load_problem_spec, make_lap, make_roads
 from damper_casadi.emit.integrators import FULL_NEWTON, stage_residual_function, step_function
 from damper_casadi.errors import DamperCasadiError
 from damper_casadi.simulate import drive_inputs, simulate, start_state

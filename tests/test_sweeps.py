@@ -13,10 +13,10 @@ import numpy as np
 import pytest
 
 from damper_casadi.cli import main
-from damper_casadi.studies.batch import ProblemRecipe
-from damper_casadi.studies.multistart import SAME_OPTIMUM, cluster, multistart, reaches_best, sobol_starts
 from damper_casadi.fit.problem import FreeParameter
+from damper_casadi.studies.batch import ProblemRecipe
 from damper_casadi.studies.design_sweep import load_sweep, run_sweep
+from damper_casadi.studies.multistart import SAME_OPTIMUM, cluster, multistart, reaches_best, sobol_starts
 
 
 def _cli(capsys, *argv):

@@ -8,6 +8,7 @@ from damper_casadi import InputDataError
 from damper_casadi.inputs.lap import G0
 from damper_casadi.inputs.telemetry import import_log, parse_column_map
 
+
 @pytest.fixture(scope="module")
 def portaria(opentrack_log):
     return import_log(opentrack_log.path, preset="openlap")

@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 
 from damper_casadi.cli import main
-from damper_casadi.symbolic.networks import NetworkError, enumerate_networks, parse
 from damper_casadi.studies.topology_search import (
     Screen,
     SearchError,
@@ -19,6 +18,7 @@ from damper_casadi.studies.topology_search import (
     run_screen,
     screen_candidate,
 )
+from damper_casadi.symbolic.networks import NetworkError, enumerate_networks, parse
 
 # --- grammar ------------------------------------------------------------------------------
 

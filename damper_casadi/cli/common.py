@@ -7,8 +7,8 @@ import argparse
 import json
 import sys
 
-from damper_casadi.textfile import finite_json
 from damper_casadi.errors import DamperCasadiError
+from damper_casadi.textfile import finite_json
 
 EXIT_BAD_INPUT = 2
 

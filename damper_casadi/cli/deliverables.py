@@ -8,8 +8,8 @@ from pathlib import Path
 
 from damper_casadi.cli.common import (
     _json_text,
-    _say,
     _parse_options,
+    _say,
 )
 
 

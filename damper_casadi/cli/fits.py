@@ -7,13 +7,13 @@ import json
 import sys
 from pathlib import Path
 
-from damper_casadi.errors import DamperCasadiError
 from damper_casadi.cli.common import (
-    _json_text,
-    _say,
     _backend,
     _backend_arguments,
+    _json_text,
+    _say,
 )
+from damper_casadi.errors import DamperCasadiError
 
 
 def _cmd_run(args) -> int:
@@ -96,8 +96,8 @@ def _run_table(rows: list, units: str | None = None) -> str:
 
 
 def _cmd_solve(args) -> int:
-    from damper_casadi.pipeline import stage_table
     from damper_casadi.fit.problem_file import build_problem, load_problem_spec
+    from damper_casadi.pipeline import stage_table
 
     if args.starts is not None:
         return _cmd_multistart(args)
@@ -182,12 +182,11 @@ def _cmd_multistart(args) -> int:
 
 
 def _cmd_sweep(args) -> int:
-    from damper_casadi.studies.batch import row_objective
-    from damper_casadi.studies.design_sweep import load_sweep, run_sweep
-
     import dataclasses
 
     from damper_casadi.fit.problem_file import load_problem_spec
+    from damper_casadi.studies.batch import row_objective
+    from damper_casadi.studies.design_sweep import load_sweep, run_sweep
 
     spec = load_sweep(args.sweep)
     sets = _with_sets(load_problem_spec(spec.problem), args).overrides

@@ -3,12 +3,11 @@ and ``lap show``."""
 
 from __future__ import annotations
 
-
-from damper_casadi.errors import DamperCasadiError
 from damper_casadi.cli.common import (
     _json_text,
     _lap_output_arguments,
 )
+from damper_casadi.errors import DamperCasadiError
 
 
 def _print_lap_summary(lap, extra: dict | None = None) -> None:

@@ -5,12 +5,12 @@ from __future__ import annotations
 
 import sys
 
-from damper_casadi.errors import DamperCasadiError
 from damper_casadi.cli.common import (
     _json_text,
-    _model_from_args,
     _model_arguments,
+    _model_from_args,
 )
+from damper_casadi.errors import DamperCasadiError
 
 
 def _model_info(src) -> dict:

@@ -6,7 +6,7 @@ fit and the studies. The build cache and compiler driver it uses live beneath th
 ``have_compiler``).
 """
 
-from damper_casadi.compiled.build import build_library, cache_dir, compiled, have_compiler
 from damper_casadi.codegen.export import check_library, export_c
+from damper_casadi.compiled.build import build_library, cache_dir, compiled, have_compiler
 
 __all__ = ["build_library", "cache_dir", "check_library", "compiled", "export_c", "have_compiler"]

@@ -19,11 +19,16 @@ import numpy as np
 
 from damper_casadi._version import __version__
 from damper_casadi.codegen import matlab
-from damper_casadi.compiled.build import CFLAGS, SHARED_FLAGS, compile_files, compiler, open_library
 from damper_casadi.codegen.functions import (
-    export_parameter_vector, input_units, model_functions, parameter_order, parameter_units, problem_functions,
+    export_parameter_vector,
+    input_units,
+    model_functions,
+    parameter_order,
+    parameter_units,
+    problem_functions,
     state_units,
 )
+from damper_casadi.compiled.build import CFLAGS, SHARED_FLAGS, compile_files, compiler, open_library
 from damper_casadi.errors import CodegenError
 from damper_casadi.textfile import place_staged, read_json
 

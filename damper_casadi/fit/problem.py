@@ -12,12 +12,15 @@ from typing import Callable
 import numpy as np
 
 from damper_casadi.errors import DamperCasadiError
+from damper_casadi.fit.result import (  # noqa: F401 (re-exported)
+    LBF_S_PER_IN,
+    STEP_HALVING_RTOL,
+    FitResult,
+    SolveError,
+    display_value,
+)
 from damper_casadi.inputs.lap import Lap
 from damper_casadi.inputs.roads import WheelRoads
-from damper_casadi.fit.result import (  # noqa: F401 (re-exported)
-    LBF_S_PER_IN, STEP_HALVING_RTOL, FitResult, SolveError, display_value,
-)
-
 
 #: the polish's own iteration cap (Newton from a nearby start needed 4-20 where measured; the first solve's
 #: ``max_iter`` caps L-BFGS alone)
@@ -187,8 +190,8 @@ class FitProblem:
                 f"integrator={self.integrator!r}, transcription={self.transcription!r})")
 
     def __post_init__(self) -> None:
-        from damper_casadi.inputs.inputmap import resolve_sources
         from damper_casadi.fit.objectives import Objective, SumOfSquares, Term
+        from damper_casadi.inputs.inputmap import resolve_sources
 
         resolve_sources(self.model.topology.inputs, self.inputs, self.model.name)  # every input has a source
         if self.objective_output is not None:

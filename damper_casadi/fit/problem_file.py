@@ -699,9 +699,8 @@ def make_roads(road: dict, lap, model, inputs: dict | None = None):
     WheelRoads or None
         None when no input of the model is a road.
     """
-    from damper_casadi.inputs.roads import flat, iso8608_profile, uniform_noise, wheel_roads
-
     from damper_casadi.inputs.inputmap import needs_roads, resolve_sources
+    from damper_casadi.inputs.roads import flat, iso8608_profile, uniform_noise, wheel_roads
 
     sources = resolve_sources(model.topology.inputs, inputs, model.name)
     if not needs_roads(sources):

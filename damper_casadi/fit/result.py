@@ -11,7 +11,6 @@ from damper_casadi.errors import DamperCasadiError
 from damper_casadi.fit.display import LBF_S_PER_IN, UNIT_SYSTEMS, default_units, display_value  # noqa: F401
 
 
-
 class SolveError(DamperCasadiError):
     """Ipopt did not converge (raised by ``FitProblem.solve(raise_on_failure=True)``).
 

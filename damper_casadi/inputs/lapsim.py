@@ -27,7 +27,6 @@ from damper_casadi.errors import InputDataError
 from damper_casadi.inputs.lap import G0, Lap
 from damper_casadi.inputs.tracks import Track
 
-
 #: the default jerk limit [m/s^3] of a simulated lap's accelerations: the largest rate of change
 #: of either acceleration in a real logged run (OpenLAP's Portaria hill climb log, on the time
 #: base its importer finds, 9.7 Hz; 1,108 samples while moving): longitudinal (the smoothed

@@ -21,9 +21,9 @@ from pathlib import Path
 import numpy as np
 
 from damper_casadi.errors import InputDataError
-from damper_casadi.textfile import finite_number
 from damper_casadi.inputs.lap import G0, Lap
 from damper_casadi.inputs.units import to_si
+from damper_casadi.textfile import finite_number
 
 CHANNELS = {
     "time": "time",

@@ -119,9 +119,9 @@ def load_sweep(ref: str | Path) -> SweepSpec:
     ------
     DamperCasadiError
         One clear error naming the file and key."""
-    from damper_casadi.studies.multistart import sobol_starts
     from damper_casadi.fit.problem import FreeParameter
     from damper_casadi.fit.problem_file import load_problem_spec
+    from damper_casadi.studies.multistart import sobol_starts
 
     path = Path(ref)
     d = read_toml(path, "sweep file", ParameterError)

@@ -320,8 +320,8 @@ def multistart_problem(problem, n: int, seed: int = 0, progress=None) -> MultiSt
     """:func:`multistart` of an already built FitProblem, serially in this process."""
     import dataclasses
 
-    from damper_casadi.studies.batch import _row_of
     from damper_casadi.fit.problem import FreeParameter
+    from damper_casadi.studies.batch import _row_of
 
     starts = sobol_starts(problem.free, n, seed)
     rows = []

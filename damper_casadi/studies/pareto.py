@@ -32,7 +32,6 @@ from pathlib import Path
 
 from damper_casadi.errors import DamperCasadiError
 
-
 #: passes that re-solve dominated points from the points that dominate them
 MAX_RETRY_ROUNDS = 3
 #: two points whose terms agree within this relative tolerance are equal in that term (dominance)
@@ -199,9 +198,9 @@ def run_pareto(spec: ParetoSpec, out_dir, backend: str = "processes", workers: i
     dict
         The summary written to ``pareto.json`` (each point's terms, parameters, and whether it
         is dominated or a duplicate of another)."""
-    from damper_casadi.studies import journal
     from damper_casadi.fit.objectives import term_from_dict
     from damper_casadi.fit.problem_file import build_problem, load_problem_spec
+    from damper_casadi.studies import journal
 
     say = progress or (lambda m: None)
     out = Path(out_dir)

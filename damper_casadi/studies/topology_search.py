@@ -36,8 +36,8 @@ import numpy as np
 
 from damper_casadi.errors import DamperCasadiError
 from damper_casadi.inputs.lap import write_atomic
-from damper_casadi.textfile import finite_json
 from damper_casadi.symbolic.networks import NetworkError, enumerate_networks, parse
+from damper_casadi.textfile import finite_json
 
 MEASURES = {"comfort": ("RMS body acceleration", "m/s^2"),
             "road_holding": ("RMS dynamic tyre load", "N"),
@@ -451,8 +451,12 @@ class Screen:
     def __init__(self, model, measure: str, road_class: str, speed: float, free: list[str], filter_hz: float = 1e-4):
         import casadi as ca
 
-        from damper_casadi.analysis.random_road import default_road_model, road_inputs_of, road_intensity, \
-            road_subsystem
+        from damper_casadi.analysis.random_road import (
+            default_road_model,
+            road_inputs_of,
+            road_intensity,
+            road_subsystem,
+        )
         from damper_casadi.symbolic import Spring, Tyre
 
         self.model = model

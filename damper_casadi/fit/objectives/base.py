@@ -263,7 +263,9 @@ class CallableTerm(Term):
     aggregate : {"rms", "mean"}
     sense : {"min", "max"}
 
-    Example: the RMS difference of the front tyres' loads::
+    Examples
+    --------
+    The RMS difference of the front tyres' loads::
 
         CallableTerm(lambda y: y["tyre_lf.load"] - y["tyre_rf.load"],
                      outputs=("tyre_lf.load", "tyre_rf.load"), name="front_split", unit="N")

@@ -20,7 +20,6 @@ from damper_casadi.fit.objectives.base import (
     register,
 )
 
-
 # --- grip ----------------------------------------------------------------------------------
 
 

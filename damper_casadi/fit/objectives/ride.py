@@ -19,7 +19,6 @@ from damper_casadi.fit.objectives.base import (
     register,
 )
 
-
 # --- road holding, comfort, travel ---------------------------------------------------------
 
 
