@@ -464,6 +464,62 @@ class Model:
         return _cached_model(str(model), str(params), tuple(sorted(options.items())))
 
     @classmethod
+    def from_mechanics(cls, system, values: Mapping, name: str, *, up=None, coordinates: Mapping | None = None,
+                       laws: Mapping | None = None, names: Mapping[str, str] | None = None, outputs=(),
+                       specs: Mapping[str, ParamSpec] | None = None, description: str = "") -> "Model":
+        """A model of a ``sympy.physics.mechanics.System``: its bodies, ``LinearSpring`` and
+        ``LinearDamper`` actuators on vertical linear pathways, gravity, forces and
+        torques, read into a :class:`~damper_casadi.symbolic.Topology`
+        (:func:`damper_casadi.symbolic.mechanics.topology_from_mechanics` says what is taken
+        and what is refused), then :meth:`from_topology`. A spring down to a point that only
+        the inputs move (the road) is a tyre.
+
+        Parameters
+        ----------
+        system : sympy.physics.mechanics.System
+        values : mapping of str to float or str
+            Every parameter's value by its symbol's name: an SI number or a string with a
+            unit; a spring's equilibrium length has the kind ``length``.
+        name : str
+            The model's name (a Python identifier).
+        up : sympy.physics.vector.Vector, optional
+            The vertical, fixed in ``system.frame`` (default: its ``z``).
+        coordinates : mapping of str to str or Coordinate, optional
+            Each coordinate's role (``"heave"``, ``"wheel"``, ...) or whole ``Coordinate``,
+            by the dynamic symbol's name (labels the mode shapes).
+        laws : mapping of str to damper law, optional
+            A damper law by the name of a ``LinearDamper``'s damping symbol (default: linear).
+        names : mapping of str to str, optional
+            An element's name by its stiffness or damping symbol's name (default
+            ``spring_<k>``, ``tyre_<k>``, ``damper_<c>``): the outputs' names.
+        outputs : tuple of Output
+            Extra outputs.
+        specs : mapping of str to ParamSpec, optional
+            Kinds, descriptions and signs, as for :meth:`from_topology`.
+        description : str
+        """
+        from damper_casadi.params import unit_registry
+        from damper_casadi.symbolic.mechanics import topology_from_mechanics
+
+        if not (isinstance(name, str) and name.isidentifier()):
+            raise DamperCasadiError(f"Model.from_mechanics: name {name!r} must be a Python identifier")
+        static = {}
+        for k, v in dict(values).items():   # SI numbers, only to tell each pathway's upper point
+            if isinstance(v, (int, float)) and not isinstance(v, bool):
+                static[k] = float(v)
+            elif isinstance(v, str):
+                try:
+                    static[k] = float(unit_registry().Quantity(v).to_base_units().magnitude)
+                except Exception:  # a bad value is reported with its kind by from_topology
+                    pass
+        topology, kinds = topology_from_mechanics(system, name, up=up, coordinates=coordinates, laws=laws,
+                                                  names=names, outputs=outputs, values=static, description=description)
+        specs = dict(specs or {})
+        for k, kind in kinds.items():
+            specs.setdefault(k, ParamSpec(k, kind, f"{k} (a spring's equilibrium length)", "any"))
+        return cls.from_topology(topology, values, name=name, specs=specs)
+
+    @classmethod
     def from_topology(cls, topology, values: Mapping, name: str | None = None,
                       specs: Mapping[str, ParamSpec] | None = None) -> "Model":
         """A model of a topology built in Python, ready for ``modes()``, :class:`FitProblem`,

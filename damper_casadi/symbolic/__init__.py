@@ -37,6 +37,7 @@ from damper_casadi.symbolic.elements import (
     symbols,
 )
 from damper_casadi.symbolic.lagrange import EquationsOfMotion, LinearModel, derive
+from damper_casadi.symbolic.mechanics import MechanicsError, topology_from_mechanics
 from damper_casadi.symbolic.topology import Input, Topology, accel_symbol, rate_symbol
 
 __all__ = [
@@ -52,6 +53,7 @@ __all__ = [
     "KneeDamperLaw",
     "LinearDamperLaw",
     "LinearModel",
+    "MechanicsError",
     "Moment",
     "MultiKneeLaw",
     "Output",
@@ -67,4 +69,5 @@ __all__ = [
     "rate_symbol",
     "symbol",
     "symbols",
+    "topology_from_mechanics",
 ]
