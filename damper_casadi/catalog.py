@@ -313,7 +313,7 @@ def _load_model_file(path: str, mtime_ns: int, size: int) -> ModelSource:
 
 
 def params_dir() -> Path:
-    return Path(_models_package().__file__).parent / "params"
+    return Path(str(_models_package().__file__)).parent / "params"
 
 
 def parameter_set_names() -> tuple[str, ...]:

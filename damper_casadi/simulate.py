@@ -307,7 +307,7 @@ def simulate(
             residuals = None
             if method in IMPLICIT:
                 Yk, residuals = Yk[:-1], np.asarray(Yk[-1]).ravel()
-            if method in IMPLICIT and jac == "full" and not float(np.max(residuals, initial=0.0)) <= \
+            if residuals is not None and jac == "full" and not float(np.max(residuals, initial=0.0)) <= \
                     STAGE_RESIDUAL_TOL:
                 # the fixed full-Newton iterations left a step unconverged (a sharp knee crossed
                 # inside it): the fits' own driver iterates every step to convergence instead
@@ -419,9 +419,9 @@ def _checked(model, lap, X, Y, U, method, check, residuals=None, jacobian="full"
     for k, c in enumerate(coords):
         if c.kind == "rotation":
             a = np.abs(X[k])
-            i = int(np.argmax(a))
-            if a[i] > MAX_ANGLE:
-                raise AnalysisError(f"{where} blew up: {c.name} reaches {a[i]:.3g} rad at t = {tr.t[i]:.3f} s "
+            top = int(np.argmax(a))
+            if a[top] > MAX_ANGLE:
+                raise AnalysisError(f"{where} blew up: {c.name} reaches {a[top]:.3g} rad at t = {tr.t[top]:.3f} s "
                                     f"(more than {MAX_ANGLE:g} rad); {_fix(method)}")
     if res > STAGE_RESIDUAL_TOL:
         raise AnalysisError(

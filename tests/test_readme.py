@@ -3,6 +3,7 @@
 import re
 from pathlib import Path
 
+import numpy as np
 import pytest
 from conftest import load_model
 
@@ -68,12 +69,18 @@ def test_your_own_topology_section_runs_as_written(tmp_path, monkeypatch, capsys
     assert (tmp_path / "my_quarter_c" / "check.json").exists()
     assert json.loads((tmp_path / "my_results" / "my_quarter_comfort.json").read_text())["status"] == "Solve_Succeeded"
     python = re.findall(r"```python\n(.*?)\n```", sec, re.S)
-    assert len(python) == 2  # the model file and the Python door
+    assert len(python) == 3  # the model file, the Python door, sympy.physics.mechanics
     ns: dict = {}
     exec(compile(python[1], "README: Your own topology", "exec"), ns)
     assert ns["result"].success and ns["model"].kind("c") == "damping"
     assert json.loads((tmp_path / "quarter_inerter_c" / "check.json").read_text())["damper_quarter_inerter_simulate"]["pass"]
     assert "Solve_Succeeded" in capsys.readouterr().out  # the snippet prints the status
+    ns = {}
+    exec(compile(python[2], "README: From sympy.physics.mechanics", "exec"), ns)
+    promised = re.search(r"# heave ([\d.]+) Hz, wheel hop ([\d.]+) Hz", python[2]).groups()
+    got = [m.omega / (2 * np.pi) for m in ns["model"].modes().modes]
+    assert got == pytest.approx([float(f) for f in promised], abs=0.005)
+    assert ns["model"].kind("c1") == "damping" and ns["model"].kind("L1") == "length"
 
 
 def test_the_lap_commands_default_jerk_is_the_libraries():

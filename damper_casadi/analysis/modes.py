@@ -140,7 +140,7 @@ def label_mode(shape: np.ndarray, M: np.ndarray, coordinates) -> tuple[str, dict
     frac = e / total if total > 0 else e
     energy = {c.name: float(f) for c, f in zip(coordinates, frac)}
     body_roles = ("heave", "roll", "pitch")
-    body = {}
+    body: dict[str, float] = {}
     for c, f in zip(coordinates, frac):
         if c.role in body_roles:
             body[c.role] = body.get(c.role, 0.0) + f
@@ -287,7 +287,7 @@ def _modal_ratios(model, values: dict, modes: ModalResult) -> list[float | None]
 
     lm = linearise(model, values)
     M, C = np.asarray(lm.M, dtype=float), np.asarray(lm.C, dtype=float)
-    out = []
+    out: list[float | None] = []
     for i, m in enumerate(modes.modes):
         u = modes.shapes[:, i]
         if not m.omega > 1e-9:

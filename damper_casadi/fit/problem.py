@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Callable
+from typing import TYPE_CHECKING, Any, Callable
 
 import numpy as np
 
@@ -21,6 +21,9 @@ from damper_casadi.fit.result import (  # noqa: F401 (re-exported)
 )
 from damper_casadi.inputs.lap import Lap
 from damper_casadi.inputs.roads import WheelRoads
+
+if TYPE_CHECKING:
+    from damper_casadi.catalog import Model
 
 #: the polish's own iteration cap (Newton from a nearby start needed 4-20 where measured; the first solve's
 #: ``max_iter`` caps L-BFGS alone)
@@ -152,7 +155,7 @@ class FitProblem:
     """
 
     name: str
-    model: object
+    model: Model
     free: tuple
     lap: Lap
     roads: WheelRoads | None = None
@@ -340,7 +343,7 @@ class FitProblem:
         if mixed is not None:
             corners.append((mixed, "at the mixed damping corner (each low-speed slope at its lower bound, each "
                                    "high-speed slope at its upper)"))
-        kw = dict(inputs=self.inputs, newton=self.newton_iterations, initial_state=self.initial_state,
+        kw: dict[str, Any] = dict(inputs=self.inputs, newton=self.newton_iterations, initial_state=self.initial_state,
                   output=self.objective_output, what=f"problem '{self.name}'",
                   rk4_fix="use the L-stable integrator (integrator = \"radau2\" in [solver], the default of "
                           "problem files), lower the damping bounds, or use dt <= {dt}")
@@ -472,7 +475,7 @@ class FitProblem:
 
         m = self.model
         lap, _ = self.fit_inputs()
-        ref = str(Path(m.source.path).resolve()) if getattr(m.source, "path", None) else m.source.ref
+        ref = str(Path(m.source.path).resolve()) if m.source.path is not None else m.source.ref
         return {"model": ref, "params": m.params_ref, "options": dict(m.options),
                 "convention": m.parameters.convention,
                 "integrator": self.integrator, "newton_iterations": self.newton_iterations,
@@ -700,7 +703,7 @@ def check_step_at(model, values: dict, integrator: str, lap, roads, inputs=None,
     out = output or "dW"
     if out not in model.dynamics.output_names:
         out = model.dynamics.output_names[0]
-    kw = dict(method=integrator, newton=newton, inputs=inputs or {}, initial=initial_state,
+    kw: dict[str, Any] = dict(method=integrator, newton=newton, inputs=inputs or {}, initial=initial_state,
               newton_jacobian=newton_jacobian, check=False)
     try:
         a = simulate(model, win, r_win, values, **kw).output(out)
@@ -709,7 +712,7 @@ def check_step_at(model, values: dict, integrator: str, lap, roads, inputs=None,
         raise DamperCasadiError(f"{what}: the {integrator} step of {h * 1000:.3g} ms fails {where}: {e}") from None
     # the objective's measure: the output's norm over the window (the states may differ more
     # where they matter less, e.g. a wheel's phase in a road bump)
-    rel = float(abs(np.linalg.norm(a) - np.linalg.norm(b)) / max(np.linalg.norm(b), 1e-300))
+    rel = float(abs(np.linalg.norm(a) - np.linalg.norm(b)) / max(float(np.linalg.norm(b)), 1e-300))
     if not rel <= STEP_HALVING_RTOL:
         raise DamperCasadiError(
             f"{what}: the {integrator} step of {h * 1000:.3g} ms is not accurate {where}: the first {t_end:g} s at "

@@ -70,6 +70,7 @@ import math
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -162,7 +163,8 @@ def _problem_table(path: Path, data: dict):
             raise ParameterError(f"problem file '{path}': [problem] needs '{key}'")
     unknown = sorted(set(pr) - {"name", "description", "model", "params", "options"})
     if unknown:
-        raise ParameterError(f"problem file '{path}': [problem] has unknown key(s) {', '.join(unknown)}")
+        raise ParameterError(f"problem file '{path}': [problem] has unknown key(s) {', '.join(unknown)}; allowed: "
+                             "name, description, model, params, options")
     if not isinstance(pr["model"], str):
         raise ParameterError(f"problem file '{path}': [problem] model must be a string (a bundled model's "
                              f"name or a path to a model .py file)")
@@ -263,7 +265,7 @@ def _free_table(path: Path, data: dict, specs: dict, model: str):
             raise ParameterError(f"problem file '{path}': [free] {name} has unknown key(s) {', '.join(bad)}; "
                                  f"allowed: lower, upper, initial (the start value)")
         k = specs[name].kind
-        got = {}
+        got: dict[str, Any] = {}
         for key, default, what in (("lower", 0.0, "lower bound"), ("upper", math.inf, "upper bound"),
                                    ("initial", None, "start value")):
             got[key] = _si(path, f"free.{name}", key, spec[key], _spec(key, k, f"{what} of {name}")) \
@@ -313,7 +315,7 @@ def _constraints_table(path: Path, data: dict):
                                  f"(a TOML boolean, not a string)")
     from damper_casadi.fit.damper_constraints import DamperConstraints
 
-    limits = {}
+    limits: dict[str, Any] = {}
     for key, kind, what in (("max_slope", "damping", "largest damper slope"), ("max_force", "force",
                                                                                 "largest damper force")):
         if key in cons:

@@ -6,9 +6,13 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from damper_casadi.errors import DamperCasadiError
 from damper_casadi.fit.display import LBF_S_PER_IN, UNIT_SYSTEMS, default_units, display_value  # noqa: F401
+
+if TYPE_CHECKING:
+    from damper_casadi.simulate import Trajectory
 
 
 class SolveError(DamperCasadiError):
@@ -93,8 +97,8 @@ class FitResult:
     objective_dW_N: float
     initial_objective_dW_N: float
     fixed: dict = field(default_factory=dict)
-    trajectory: object = None
-    initial_trajectory: object = None
+    trajectory: Trajectory | None = None
+    initial_trajectory: Trajectory | None = None
     multiple_shooting_dW_N: float | None = None
     timings: dict = field(default_factory=dict)
     calls: dict = field(default_factory=dict)  # how often Ipopt called each NLP function
@@ -138,6 +142,9 @@ class FitResult:
         model : Model
             The fitted model (its outputs' and inputs' units).
         """
+        if self.trajectory is None:
+            raise DamperCasadiError(f"result '{self.problem}' holds no trajectory to write (a result read from a "
+                                    "file keeps only its numbers: re-simulate it with FitProblem.simulate(result.params))")
         dyn = model.dynamics
         units = dict(output_units=dyn.output_units, input_units=[i.unit for i in model.topology.inputs])
         self.trajectory.to_csv(path, **units)

@@ -13,6 +13,7 @@ import io
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -331,7 +332,7 @@ class Lap:
         if not rows:
             raise InputDataError(f"{where}: no header row")
         header = [h.strip() for h in rows[0]]
-        parsed = {}
+        parsed: dict[str, Any] = {}
         for j, h in enumerate(header):
             if "[" in h and h.endswith("]"):
                 name, unit = h[:-1].split("[", 1)
@@ -379,7 +380,7 @@ class Lap:
             except ValueError:
                 raise InputDataError(f"{where}: metadata lap_time_s = {meta['lap_time_s']!r} is not a number "
                                      f"(the time of one lap [s], > 0)") from None
-        kept = {k: meta[k] for k in ("jerk_limit",) if k in meta}
+        kept: dict[str, Any] = {k: meta[k] for k in ("jerk_limit",) if k in meta}
         if "track_length_m" in meta:  # a closed circuit's length: its road repeats every lap
             try:
                 kept["track_length_m"] = float(meta["track_length_m"])

@@ -11,6 +11,7 @@ import csv
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -170,7 +171,7 @@ def _read_numeric_csv(path: Path, min_cols: int):
         text = path.read_text(encoding="utf-8")
     except FileNotFoundError:
         raise InputDataError(f"track file '{path}' does not exist") from None
-    rows = []
+    rows: list[Any] = []
     header = None
     for line_no, row in enumerate(csv.reader(text.splitlines()), 1):
         if not row or not "".join(row).strip():

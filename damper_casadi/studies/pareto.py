@@ -132,7 +132,7 @@ class ParetoSpec:
 def _recipe(spec: ParetoSpec, optimise: str, bound: tuple | None, starts: dict | None):
     from damper_casadi.studies.batch import ProblemRecipe
 
-    rb = ()
+    rb: tuple = ()
     if bound is not None:
         rb = ((_term_desc(bound[0], spec.problem), bound[1], bound[2]),)
     # a start from a neighbour's optimum is already good: an interior-point method started with
@@ -420,7 +420,7 @@ def mark_duplicates(rows: list[dict], free, rtol: float = 1e-6) -> None:
     """Set ``duplicate_of`` on each converged row whose design (every free parameter, to
     ``rtol``) is an earlier converged row's: the same design is one point of the front, not
     two (an epsilon constraint inactive at a neighbour's optimum gives it again)."""
-    seen = []
+    seen: list = []
     for r in rows:
         r["duplicate_of"] = None
         if not r["success"]:

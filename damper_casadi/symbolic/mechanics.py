@@ -98,7 +98,7 @@ class _Translator:
     """Expressions of the mechanics system in damper_casadi's symbols (real symbols named
     as the dynamic symbols and parameters; ``name_dot`` for a coordinate's rate)."""
 
-    def __init__(self, system, up):
+    def __init__(self, system, up) -> None:
         self.system = system
         self.t = _time()
         self.q = [q for q in system.q]
@@ -129,7 +129,7 @@ class _Translator:
         self.inputs: dict[str, str] = {}        # input name -> unit
         self.up = up
 
-    def expr(self, e, unit: str = "m"):
+    def expr(self, e, unit: str = "m") -> sp.Expr:
         """A scalar in damper_casadi's symbols; other dynamic symbols become inputs of ``unit``."""
         e = sp.sympify(e)
         if self.u_to_qd:
@@ -283,7 +283,7 @@ def topology_from_mechanics(system, name: str, *, up=None, coordinates: Mapping 
 
     def element_name(kind: str, param) -> str:
         key = param.name if isinstance(param, sp.Symbol) else None
-        base = names.get(key) if key in names else (f"{kind}_{key}" if key else kind)
+        base = names[key] if key is not None and key in names else (f"{kind}_{key}" if key else kind)
         out, i = base, 2
         while out in used:
             out, i = f"{base}_{i}", i + 1
@@ -332,8 +332,8 @@ def topology_from_mechanics(system, name: str, *, up=None, coordinates: Mapping 
                 raise MechanicsError(f"from_mechanics: {act}: a damper to a point the inputs move needs the inputs' "
                                     "rates, which damper_casadi's inputs do not have")
             key = c.name if isinstance(c, sp.Symbol) else None
-            law = laws.get(key) if key in laws else LinearDamperLaw(tr.expr(c))
-            if type(law).__name__ not in DAMPER_LAWS:
+            law = laws[key] if key is not None and key in laws else LinearDamperLaw(tr.expr(c))
+            if law is None or type(law).__name__ not in DAMPER_LAWS:
                 raise MechanicsError(f"from_mechanics: laws[{key!r}] is not a damper law")
             elements.append(Damper(element_name("damper", c), za, zb, law))
     unused = sorted(set(laws) - {a.damping.name for a in system.actuators

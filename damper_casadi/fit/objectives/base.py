@@ -11,12 +11,15 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, ClassVar
+from typing import TYPE_CHECKING, Callable, ClassVar
 
 import casadi as ca
 import numpy as np
 
 from damper_casadi.errors import DamperCasadiError
+
+if TYPE_CHECKING:
+    from damper_casadi.catalog import Model
 
 #: kind -> Term class
 TERM_KINDS: dict[str, type] = {}
@@ -40,7 +43,7 @@ class SampleContext:
     u: ca.SX
     p: ca.SX
     d: ca.SX  # this term's data rows at the sample
-    model: object
+    model: Model
 
     def output(self, name: str) -> ca.SX:
         dyn = self.model.dynamics
