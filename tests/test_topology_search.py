@@ -289,3 +289,104 @@ def test_a_resumed_search_refits_after_its_parameter_file_changed(tmp_path, caps
                                        'ms = "300 kg"\n')
     assert main(args) == 0
     assert "resuming" not in capsys.readouterr().err
+
+
+def test_the_kronecker_lyapunov_solve_is_exact_to_a_40_digit_one(monkeypatch):
+    """The few-state screen's Kronecker LU (refined against its residual) against a 40-digit
+    mpmath solve of the same equations, on the stiffest candidate (k1 = 1e7 N/m: poles 1e7
+    apart), where scipy's Bartels-Stewart is 3e-9 off; the adjoint (the gradient's) too, and
+    the screen's value agrees with Bartels-Stewart's to the latter's error."""
+    import mpmath
+
+    import damper_casadi.studies.topology_search as ts
+
+    spec = load_search("smith_wang_quarter")
+    cand = next(c for c in spec.candidates() if c.label == "(b-k1)|c")
+    model, _ = candidate_model(spec, cand)
+    sc = Screen(model, spec.measure, spec.road_class, spec.speed, list(spec.free_of(cand, model)))
+    v = {"b": 0.3, "c": 1742.0, "k1": 1e7}
+    seen = []
+    real = ts.lyapunov
+    monkeypatch.setattr(ts, "lyapunov", lambda A, Q, method="auto": seen.append((A, Q)) or real(A, Q, method))
+    J, g = sc.evaluate(v)
+    A, Q = seen[0]
+    m = A.shape[0]
+    assert m <= ts.KRONECKER_MAX_STATES
+    mpmath.mp.dps = 40
+    K = mpmath.matrix(m * m, m * m)
+    for i in range(m):
+        for j in range(m):
+            for k in range(m):           # vec in column order: (i, j) -> j*m + i
+                K[j * m + i, j * m + k] += A[i, k]
+                K[j * m + i, k * m + i] += A[j, k]
+    vecQ = mpmath.matrix([Q[i, j] for j in range(m) for i in range(m)])
+
+    def unvec(x):
+        return np.array([[float(x[j * m + i]) for j in range(m)] for i in range(m)])
+
+    exact, exact_adjoint = unvec(mpmath.lu_solve(K, vecQ)), unvec(mpmath.lu_solve(K.T, vecQ))
+
+    def err(P, ref):
+        return np.linalg.norm(P - ref) / np.linalg.norm(ref)
+
+    P, adjoint = real(A, Q)
+    assert err(P, exact) < 1e-12 and err(adjoint(Q), exact_adjoint) < 1e-12
+    P_bs, adjoint_bs = real(A, Q, "schur")
+    assert err(P_bs, exact) > 1e-11       # what the refined Kronecker solve improves on
+    sc.lyapunov = "schur"
+    assert J == pytest.approx(sc.evaluate(v)[0], rel=1e-7)
+
+
+def test_the_screen_at_several_stiffnesses_is_one_search_per_stiffness():
+    """run_screen_at builds each network once and evaluates every point: the same rows as a
+    search per stiffness (--set), and the README's table (Smith & Wang, k = 10 and 80 kN/m)."""
+    from damper_casadi.studies.topology_search import parse_points, run_screen_at
+
+    spec = load_search("smith_wang_quarter")
+    points = parse_points(spec, ["k=10 kN/m", "k=80 kN/m"])
+    assert points == [{"k": 10e3}, {"k": 80e3}]
+    rows_at = run_screen_at(spec, points)
+    readme = {0: {"c": 0.5748, "(c-k1)|b": 0.4500, "(b|k1)-c": 0.4505, "b|c": 0.5549},
+              1: {"c": 1.6258, "(c|k1)-b": 1.4011, "(b|k1)-c": 1.4257, "c-k1": 1.6330}}
+    for i, (rows, k) in enumerate(zip(rows_at, ("10 kN/m", "80 kN/m"))):
+        one = {r["network"]: r for r in run_screen(load_search("smith_wang_quarter", sets={"k": k}))}
+        assert [r["network"] for r in rows] == sorted(one, key=lambda n: one[n]["value"])
+        for r in rows:
+            assert r["status"] == "optimal" and r["at"] == points[i]
+            assert r["value"] == pytest.approx(one[r["network"]]["value"], rel=1e-7)
+            assert r["gain_pct"] == pytest.approx(one[r["network"]]["gain_pct"], abs=1e-5)
+        by = {("c" if r["conventional"] else r["network"]): r["value"] for r in rows}
+        for net, value in readme[i].items():
+            assert by[net] == pytest.approx(value, abs=5e-5), (k, net)
+
+
+def test_search_at_writes_the_table_csv_and_plot(tmp_path, capsys):
+    import csv
+
+    code = main(["search", "smith_wang_quarter", "--at", "k=20 kN/m", "--at", "k=60 kN/m", "--networks", "c,b|c,(c|k1)-b",
+                 "--out", str(tmp_path), "--json"])
+    out = json.loads(capsys.readouterr().out)
+    assert code == 0
+    assert out["points"] == [{"k": 20e3}, {"k": 60e3}] and len(out["networks"]) == 3
+    assert all(len(n["at"]) == 2 and all(c["status"] == "optimal" for c in n["at"]) for n in out["networks"])
+    rows = list(csv.DictReader((tmp_path / "smith_wang_quarter_screen_at.csv").open()))
+    assert len(rows) == 6 and {r["k [N/m]"] for r in rows} == {"20000.0", "60000.0"}
+    assert (tmp_path / "smith_wang_quarter_screen_at.png").stat().st_size > 10_000
+    # the plain table: a column per point, in kilo-units
+    assert main(["search", "smith_wang_quarter", "--at", "k=20 kN/m", "--networks", "c,b|c", "--out",
+                 str(tmp_path / "t")]) == 0
+    assert "k = 20 kN/m" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--at", "k=10 kg"], "is a mass; expected a stiffness"),
+    (["--at", "q=1"], "--at q: not a parameter"),
+    (["--at", "k"], "write NAME=VALUE"),
+    (["--at", "c=1 kN*s/m"], "fits it in the screen"),
+    (["--at", "k=10 kN/m", "--quick"], "--at screens only"),
+])
+def test_search_at_refuses_bad_points(tmp_path, capsys, argv, message):
+    assert main(["search", "smith_wang_quarter", *argv, "--out", str(tmp_path / "x")]) == 2
+    err = capsys.readouterr().err
+    assert message in err and len(err.strip().splitlines()) <= 2
+    assert not (tmp_path / "x" / "smith_wang_quarter_screen_at.csv").exists()

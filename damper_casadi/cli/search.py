@@ -19,6 +19,10 @@ def add_commands(sub) -> None:
     sp.add_argument("--set", action="append", metavar="NAME=VALUE",
                     help='a parameter of the set, with its unit (repeatable), e.g. --set k="40 kN/m"')
     sp.add_argument("--screen-only", action="store_true", help="stop after the linear screen")
+    sp.add_argument("--at", action="append", metavar="NAME=VALUE",
+                    help='screen at each value of a fixed parameter (repeatable, one point each; implies '
+                         '--screen-only): every network\'s value and gain at each, as a table, '
+                         'DIR/<name>_screen_at.csv and a plot, e.g. --at k="10 kN/m" --at k="40 kN/m"')
     sp.add_argument("--quick", action="store_true", help="the short list's lap fits on the short lap (1 s)")
     sp.add_argument("--lap", metavar="LAP.csv", help="drive the lap fits with this lap")
     sp.add_argument("--out", metavar="DIR", help="output folder (default search_<name>)")
@@ -36,9 +40,11 @@ def _cmd_search(args) -> int:
 
     sets = parse_sets(args.set or [])
     spec = load_search(args.search, networks=args.networks, measure=args.measure, sets=sets,
-                       screen_only=args.screen_only)
-    backend, address = _backend(args)
+                       screen_only=args.screen_only or bool(args.at))
     out = Path(args.out or f"search_{spec.name}")
+    if args.at:
+        return _screen_at(args, spec, out)
+    backend, address = _backend(args)
     report = run_search(spec, out, backend=backend, workers=args.workers, dask_address=address, quick=args.quick,
                         lap_file=args.lap, resume=args.resume, progress=_say, search_ref=str(spec.path))
     files = write_outputs(spec, report, out)
@@ -75,5 +81,46 @@ def _cmd_search(args) -> int:
         what = [f"{r['network']} (lap: {r['status']})" for r in failed] + \
             [f"{r['network']} (screen: {r['status']})" for r in bad_screen]
         print(f"damper-casadi: error: {len(what)} candidate(s) did not converge: {'; '.join(what)}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def _screen_at(args, spec, out: Path) -> int:
+    """``search --at``: the linear screen of every network at each point, a table and files."""
+    import time
+
+    from damper_casadi.catalog import resolve_model
+    from damper_casadi.studies.topology_search import (
+        SearchError,
+        format_screen_at,
+        parse_points,
+        run_screen_at,
+        screen_at_report,
+        write_screen_at,
+    )
+
+    if args.export_c or args.resume or args.quick or args.lap:
+        raise SearchError("--at screens only; --export-c, --resume, --quick and --lap belong to the lap fits")
+    points = parse_points(spec, args.at)
+    src = resolve_model(spec.model)
+    units = {k: v.si_unit for k, v in src.parameters.items()}
+    t0 = time.perf_counter()
+    _say(f"screening {len(spec.candidates())} networks at {len(points)} point(s)")
+    rows_at = run_screen_at(spec, points, progress=_say)
+    report = screen_at_report(spec, points, rows_at)
+    report["seconds"] = time.perf_counter() - t0
+    for row in rows_at:
+        for r in row:
+            units.update(r.get("units", {}))
+    files = write_screen_at(spec, report, units, out)
+    if args.json:
+        print(_json_text({**report, "files": [str(out / f) for f in files]}, indent=2, default=str))
+    else:
+        print(format_screen_at(report, units))
+        print(f"screened in {report['seconds']:.1f} s; wrote {', '.join(str(out / f) for f in files)}")
+    bad = [f"{row['network']} at {p}" for row in report["networks"] for p, c in zip(points, row["at"])
+           if c["status"] != "optimal"]
+    if bad:
+        print(f"damper-casadi: error: {len(bad)} screen(s) not optimal: {'; '.join(bad)}", file=sys.stderr)
         return 1
     return 0

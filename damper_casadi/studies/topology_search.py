@@ -445,8 +445,57 @@ def candidate_model(spec: SearchSpec, cand: Candidate, damper: str = "linear", e
 # --- the linear screen -----------------------------------------------------------------
 
 
+#: up to this many states (car and road filter) a screen solves its Lyapunov equations as one
+#: Kronecker-product linear system (one LU for the covariance and the adjoint), above it by
+#: Bartels-Stewart (scipy.linalg.solve_continuous_lyapunov)
+KRONECKER_MAX_STATES = 12
+
+
+def lyapunov(A: np.ndarray, Q: np.ndarray, method: str = "auto"):
+    """``P`` with ``A P + P A^T = Q``, and a function giving ``X`` with ``A^T X + X A = R``
+    (the adjoint equation of the gradient) from the same factorisation.
+
+    ``method``: ``"auto"`` solves a system of at most :data:`KRONECKER_MAX_STATES` states as
+    the linear system ``(I (x) A + A (x) I) vec P = vec Q`` (one LU, used transposed for the
+    adjoint), refined twice against the equation's own residual; larger ones, and
+    ``"schur"``, by Bartels-Stewart (``scipy.linalg.solve_continuous_lyapunov``). On the
+    quarter car with a 1e7 N/m series spring (poles from 6e-4 to 3.6e3 rad/s) the refined
+    Kronecker solution is 2.5e-14 from a 40-digit one, Bartels-Stewart's 3.5e-9
+    (``tests/test_topology_search.py``).
+    """
+    import scipy.linalg
+
+    m = A.shape[0]
+    if method == "schur" or m > KRONECKER_MAX_STATES:
+        return (scipy.linalg.solve_continuous_lyapunov(A, Q),
+                lambda R: scipy.linalg.solve_continuous_lyapunov(A.T, R))
+    eye = np.eye(m)
+    lu = scipy.linalg.lu_factor(np.kron(eye, A) + np.kron(A, eye), check_finite=False)
+    P = np.zeros((m, m))
+    for _ in range(2):
+        res = Q - (A @ P + P @ A.T)
+        P = P + scipy.linalg.lu_solve(lu, res.ravel(order="F"), check_finite=False).reshape(m, m, order="F")
+        P = (P + P.T) / 2
+
+    def adjoint(R: np.ndarray) -> np.ndarray:
+        X = np.zeros((m, m))
+        for _ in range(2):
+            res = R - (A.T @ X + X @ A)
+            X = X + scipy.linalg.lu_solve(lu, res.ravel(order="F"), trans=1, check_finite=False).reshape(m, m,
+                                                                                                          order="F")
+        return X
+
+    return P, adjoint
+
+
 class Screen:
-    """The linear random-road measure of one candidate model and its exact gradient."""
+    """The linear random-road measure of one candidate model and its exact gradient.
+
+    ``lyapunov``: ``"auto"`` (a Kronecker linear system up to :data:`KRONECKER_MAX_STATES`
+    states, else Bartels-Stewart) or ``"schur"`` (always Bartels-Stewart).
+    """
+
+    lyapunov: str = "auto"
 
     def __init__(self, model, measure: str, road_class: str, speed: float, free: list[str], filter_hz: float = 1e-4):
         import casadi as ca
@@ -474,7 +523,8 @@ class Screen:
         pf = ca.vertcat(*[p[i] for i in idx]) if idx else ca.SX.zeros(0, 1)
         blocks = [ca.vec(A), ca.vec(B), ca.vec(C), ca.vec(D)]
         jac = [ca.jacobian(b, pf) for b in blocks]
-        self._f = ca.Function("screen", [x, u, p], blocks + jac)
+        # one dense output (one conversion to NumPy per evaluation, not eight)
+        self._f = ca.Function("screen", [x, u, p], [ca.densify(ca.vertcat(*blocks, *[ca.vec(j) for j in jac]))])
         self.nx, self.nu, self.ny = nx, nu, y.shape[0]
         self.p0 = np.array(dyn.parameter_vector(model.values), dtype=float)
         self.idx = idx
@@ -504,14 +554,23 @@ class Screen:
             raise SearchError(f"measure {measure!r}: model '{model.name}' has nothing to measure")
 
     def _mats(self, pvec):
-        nx, nu, ny = self.nx, self.nu, self.ny
-        out = [np.array(m) for m in self._f(np.zeros(nx), np.zeros(nu), pvec)]
-        A, B, C, D = (out[0].reshape(nx, nx, order="F"), out[1].reshape(nx, nu, order="F"),
-                      out[2].reshape(ny, nx, order="F"), out[3].reshape(ny, nu, order="F"))
-        k = len(self.idx)
-        dA, dB, dC, dD = (out[4].reshape(nx, nx, k, order="F"), out[5].reshape(nx, nu, k, order="F"),
-                          out[6].reshape(ny, nx, k, order="F"), out[7].reshape(ny, nu, k, order="F"))
-        return A, B, C, D, dA, dB, dC, dD
+        nx, nu, ny, k = self.nx, self.nu, self.ny, len(self.idx)
+        flat = np.asarray(self._f(np.zeros(nx), np.zeros(nu), pvec), dtype=float).ravel()
+        shapes = [(nx, nx), (nx, nu), (ny, nx), (ny, nu)]
+        shapes += [(r, c, k) for r, c in shapes]
+        out, at = [], 0
+        for shape in shapes:
+            size = int(np.prod(shape))
+            out.append(flat[at:at + size].reshape(shape, order="F"))
+            at += size
+        return tuple(out)
+
+    def set_values(self, values: dict) -> None:
+        """Replace fixed parameters' values (SI) of the model's set, e.g. the static spring of
+        a screen at several stiffnesses: the candidate's functions are built once."""
+        names = list(self.model.dynamics.param_names)
+        for k, v in values.items():
+            self.p0[names.index(k)] = float(v)
 
     def _rows(self, A, B, C, D):
         Cm = np.array([A[i] if src == "acc" else C[i] for src, i in self.rows])
@@ -520,7 +579,6 @@ class Screen:
 
     def evaluate(self, values: dict, gradient: bool = True):
         """``(J, dJ/dfree)``: the measure's mean square [unit^2] and its gradient."""
-        import scipy.linalg
 
         pvec = self.p0.copy()
         for n, i in zip(self.free, self.idx):
@@ -552,20 +610,21 @@ class Screen:
         Ti = np.eye(nx + nr)
         Ti[:n, nx:] = S @ self.Cr
         Aa, G, Ca = T @ Aa @ Ti, T @ G, Ca @ Ti
-        P = scipy.linalg.solve_continuous_lyapunov(Aa, -self.W * (G @ G.T))
+        P, solve_adjoint = lyapunov(Aa, -self.W * (G @ G.T), self.lyapunov)
         J = float(np.trace(Ca @ P @ Ca.T))
         if not gradient:
             return J, None
-        Q = scipy.linalg.solve_continuous_lyapunov(Aa.T, -(Ca.T @ Ca))
-        g = np.zeros(len(self.idx))
-        for j in range(len(self.idx)):
-            dAa = np.zeros_like(Aa)
-            dAa[:nx, :nx] = dA[:, :, j]
-            dAa[:nx, nx:] = dB[:, self.ridx, j] @ self.Cr
-            dAa = T @ dAa @ Ti
-            dCm, dDm = self._rows(dA[:, :, j], dB[:, :, j], dC[:, :, j], dD[:, :, j])
-            dCa = np.hstack([dCm, dDm @ self.Cr]) @ Ti / math.sqrt(len(self.rows))
-            g[j] = 2 * np.trace(Q @ dAa @ P) + 2 * np.trace(Ca @ P @ dCa.T)
+        Q = solve_adjoint(-(Ca.T @ Ca))
+        # dJ/dp_j = 2 tr(Q dAa_j P) + 2 tr(Ca P dCa_j^T), every j at once: with dAa_j = T X_j Ti
+        # (X_j nonzero in the car's rows only), tr(Q T X_j Ti P) = sum((Ti P Q T)^T * X_j)
+        ridx = self.ridx
+        X = np.concatenate([dA, np.einsum("irj,rs->isj", dB[:, ridx, :], self.Cr)], axis=1)   # (nx, m, k)
+        Mt = (Ti @ P @ Q @ T).T[:nx]
+        sel = [(dA if src == "acc" else dC)[i] for src, i in self.rows]
+        seld = [(dB if src == "acc" else dD)[i][ridx] for src, i in self.rows]
+        dCa = np.concatenate([np.stack(sel), np.einsum("qrj,rs->qsj", np.stack(seld), self.Cr)], axis=1)
+        dCa = np.einsum("qsj,st->qtj", dCa, Ti) / math.sqrt(len(self.rows))
+        g = 2 * np.einsum("ab,abj->j", Mt, X) + 2 * np.einsum("qt,qtj->j", Ca @ P, dCa)
         return J, g
 
 
@@ -660,7 +719,14 @@ def screen_candidate(screen: Screen, bounds: dict, starts: int = 4, seed: int = 
 def run_screen(spec: SearchSpec, progress=None) -> list[dict]:
     """Screen every candidate; rows ranked by the measure (best first), each with the
     undamped modes of its optimum."""
-    rows = []
+    return run_screen_at(spec, [{}], progress)[0]
+
+
+def run_screen_at(spec: SearchSpec, points: list[dict], progress=None) -> list[list[dict]]:
+    """The screen of every candidate at each of ``points`` (each a dict of fixed parameter
+    values [SI] replacing the set's, e.g. the static spring ``{"k": 40e3}``): one ranked row
+    list per point, as :func:`run_screen`'s. Each candidate's model and linear functions are
+    built once and evaluated at every point."""
     linear = _linear_options(spec)
     cands = spec.candidates()
     # the set's values, read once (the candidates' own parameters are free)
@@ -668,40 +734,61 @@ def run_screen(spec: SearchSpec, progress=None) -> list[dict]:
     if "damper" in _model_options(spec):
         opts["damper"] = "linear"
     values = base_values(spec, opts)
+    points = [dict(p) for p in points] or [{}]
+    per_point: list[list[dict]] = [[] for _ in points]
     for cand in cands:
+        base = {"network": cand.label, "options": dict(cand.options), "conventional": cand.conventional,
+                "measure": spec.measure}
         try:
             model, _ = candidate_model(spec, cand, damper="linear", extra_options=linear, values=values)
             bounds = spec.free_of(cand, model)
-            sc = Screen(model, spec.measure, spec.road_class, spec.speed, list(bounds))
-            r = screen_candidate(sc, bounds, spec.starts)
-            row = {"network": cand.label, "options": dict(cand.options), "conventional": cand.conventional,
-                   "measure": spec.measure, **r, "units": {k: model.unit(k) for k in bounds},
-                   "modes": _modes_at(model, r["params"]) if math.isfinite(r["value"]) else []}
+            held = sorted(set(bounds) & {k for p in points for k in p})
+            sc = None if held else Screen(model, spec.measure, spec.road_class, spec.speed, list(bounds))
         except DamperCasadiError as e:
-            row = {"network": cand.label, "options": dict(cand.options), "conventional": cand.conventional,
-                   "measure": spec.measure, "params": {}, "value": math.inf, "status": f"error: {e}",
-                   "at_bound": {}, "units": {}}
-        rows.append(row)
-        if progress:
-            progress(f"screen {cand.label:<28} {MEASURES[spec.measure][0]} = {row['value']:.6g} "
-                     f"{MEASURES[spec.measure][1]} ({row['status']})")
-    base = next(r for r in rows if r["conventional"])
-    for r in rows:
-        r["gain_pct"] = 100 * (1 - r["value"] / base["value"]) if math.isfinite(r["value"]) and \
-            math.isfinite(base["value"]) else float("nan")
-    order = sorted(rows, key=lambda r: (not math.isfinite(r["value"]), r["value"]))
-    for i, r in enumerate(order, 1):
-        r["screen_rank"] = i
-    return order
+            for rows in per_point:
+                rows.append({**base, "params": {}, "value": math.inf, "status": f"error: {e}", "at_bound": {},
+                             "units": {}})
+            continue
+        if held:   # a mistake of the question, not of this candidate: refused before any screening
+            raise SearchError(f"--at {', '.join(held)}: network {cand.label} fits it in the screen; screen at "
+                              "values of the set's fixed parameters (the static spring k, the masses)")
+        for point, rows in zip(points, per_point):
+            try:
+                sc.set_values({k: v for k, v in point.items() if k in sc.model.dynamics.param_names})
+                r = screen_candidate(sc, bounds, spec.starts)
+                at = {**model.values, **point}
+                row = {**base, **r, "units": {k: model.unit(k) for k in bounds},
+                       "modes": _modes_at(model, r["params"], at) if math.isfinite(r["value"]) else []}
+            except DamperCasadiError as e:
+                row = {**base, "params": {}, "value": math.inf, "status": f"error: {e}", "at_bound": {}, "units": {}}
+            if point:
+                row["at"] = dict(point)
+            rows.append(row)
+            if progress:
+                where = ", ".join(f"{k}={_fmt(v)} {model.unit(k)}" for k, v in point.items())
+                progress(f"screen {cand.label:<28} {MEASURES[spec.measure][0]} = {row['value']:.6g} "
+                         f"{MEASURES[spec.measure][1]} ({row['status']}){' at ' + where if where else ''}")
+    out = []
+    for rows in per_point:
+        conv = next(r for r in rows if r["conventional"])
+        for r in rows:
+            r["gain_pct"] = 100 * (1 - r["value"] / conv["value"]) if math.isfinite(r["value"]) and \
+                math.isfinite(conv["value"]) else float("nan")
+        order = sorted(rows, key=lambda r: (not math.isfinite(r["value"]), r["value"]))
+        for i, r in enumerate(order, 1):
+            r["screen_rank"] = i
+        out.append(order)
+    return out
 
 
-def _modes_at(model, params: dict) -> list[dict]:
-    """The undamped modes (name, Hz) of ``model`` with ``params`` (its equations as derived)."""
+def _modes_at(model, params: dict, values: dict | None = None) -> list[dict]:
+    """The undamped modes (name, Hz) of ``model`` with ``params`` (its equations as derived),
+    at ``values`` (default: the model's)."""
     from damper_casadi.analysis.linear import linearise
     from damper_casadi.analysis.modes import modal_analysis
 
     try:
-        lm = linearise(model, {**model.values, **params})
+        lm = linearise(model, {**(model.values if values is None else values), **params})
         res = modal_analysis(lm.M, lm.K, model.topology.coordinates)
     except DamperCasadiError:
         return []
@@ -1112,3 +1199,117 @@ def plot_responses(spec: SearchSpec, report: dict, path: Path, few: int = 3) -> 
     fig.tight_layout()
     save_figure(fig, path, dpi=110)
     plt.close(fig)
+
+
+# --- the screen at several values of a fixed parameter ---------------------------------------
+
+
+def parse_points(spec: SearchSpec, items) -> list[dict]:
+    """``["k=10 kN/m", "k=40 kN/m", ...]`` (the command line's ``--at``) as points
+    ``[{"k": 10000.0}, ...]`` in SI; each item is one point. A name that is not a parameter of
+    the search's model, or a value of the wrong kind, is an error naming it."""
+    from damper_casadi.catalog import resolve_model
+
+    specs = dict(resolve_model(spec.model).parameters)
+    points = []
+    for item in items or ():
+        name, eq, raw = str(item).partition("=")
+        name, raw = name.strip(), raw.strip()
+        if not eq or not name or not raw:
+            raise SearchError(f"--at {item!r}: write NAME=VALUE with a unit, e.g. --at k=\"40 kN/m\"")
+        if name not in specs:
+            raise SearchError(f"--at {name}: not a parameter of {spec.model}; parameters: {', '.join(specs)}")
+        try:
+            points.append({name: _quantity(Path("--at"), "at", name, raw, specs[name].kind)})
+        except DamperCasadiError as e:
+            raise SearchError(str(e).replace("--at: [at] ", "--at ")) from None
+    return points
+
+
+def screen_at_report(spec: SearchSpec, points: list[dict], rows_at: list[list[dict]]) -> dict:
+    """One row per network with its value, gain and status at each point (the order of the
+    first point's ranking), for tables, CSV and the plot."""
+    order = [r["network"] for r in rows_at[0]]
+    table = []
+    for net in order:
+        cells = [next(r for r in rows if r["network"] == net) for rows in rows_at]
+        table.append({"network": net, "conventional": cells[0]["conventional"],
+                      "at": [{"value": c["value"], "gain_pct": c["gain_pct"], "status": c["status"],
+                              "params": c["params"], "rank": c["screen_rank"]} for c in cells]})
+    return {"search": spec.name, "measure": spec.measure, "measure_label": MEASURES[spec.measure][0],
+            "measure_unit": MEASURES[spec.measure][1], "road_class": spec.road_class, "speed_m_s": spec.speed,
+            "points": points, "networks": table}
+
+
+def _point_label(point: dict, units: dict) -> str:
+    """``k = 40 kN/m``: forces, stiffnesses and dampings of a thousand or more in kilo-units."""
+    def one(v: float, unit: str) -> str:
+        if unit.startswith("N") and abs(v) >= 1e3:
+            return f"{v / 1e3:.4g} k{unit}"
+        return f"{v:.4g} {unit}".strip()
+
+    return ", ".join(f"{k} = {one(v, units.get(k, ''))}" for k, v in point.items())
+
+
+def format_screen_at(report: dict, units: dict) -> str:
+    pts = [_point_label(p, units) for p in report["points"]]
+    width = max(16, *(len(p) for p in pts))
+    lines = [f"search {report['search']}: {report['measure_label']} [{report['measure_unit']}] on ISO 8608 class "
+             f"{report['road_class']} at {report['speed_m_s']:g} m/s, linear screen at each point (gain over the "
+             "conventional strut)",
+             f"  {'network':<24} " + " ".join(f"{p:>{width}}" for p in pts)]
+    for row in report["networks"]:
+        cells = []
+        for c in row["at"]:
+            txt = f"{c['value']:.4f} ({c['gain_pct']:+.1f} %)" if math.isfinite(c["value"]) else "unstable"
+            cells.append(f"{txt + ('' if c['status'] == 'optimal' else ' *'):>{width}}")
+        lines.append(f"  {row['network']:<24} " + " ".join(cells))
+    if any(c["status"] != "optimal" for row in report["networks"] for c in row["at"]):
+        lines.append("  (* not optimal: see the JSON's status)")
+    return "\n".join(lines)
+
+
+def write_screen_at(spec: SearchSpec, report: dict, units: dict, out_dir) -> list[str]:
+    """``<name>_screen_at.csv`` (a row per network and point: value, gain, status, the
+    candidate's values) and ``<name>_screen_at.png`` (gain against the point's value)."""
+    import csv
+    import io
+
+    from damper_casadi.plotting import _plt, save_figure
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    names = sorted({k for p in report["points"] for k in p})
+    params = sorted({k for row in report["networks"] for c in row["at"] for k in c["params"]})
+    buf = io.StringIO()
+    wr = csv.writer(buf)
+    wr.writerow(["network", *[f"{n} [{units.get(n, '')}]" for n in names],
+                 f"{spec.measure} [{MEASURES[spec.measure][1]}]", "gain_pct", "rank", "status",
+                 *[f"{n} [{units.get(n, '')}]" for n in params]])
+    for row in report["networks"]:
+        for p, c in zip(report["points"], row["at"]):
+            wr.writerow([row["network"], *[p.get(n, "") for n in names], c["value"], c["gain_pct"], c["rank"],
+                         c["status"], *[c["params"].get(n, "") for n in params]])
+    csv_name = f"{spec.name}_screen_at.csv"
+    write_atomic(out / csv_name, buf.getvalue())
+    files = [csv_name]
+    if len(names) == 1:
+        plt = _plt()
+        fig, ax = plt.subplots(figsize=(7.5, 4.5))
+        xs = [p[names[0]] for p in report["points"]]
+        for row in report["networks"]:
+            if row["conventional"]:
+                continue
+            ys = [c["gain_pct"] if math.isfinite(c["gain_pct"]) else float("nan") for c in row["at"]]
+            ax.plot(xs, ys, "o-", label=row["network"])
+        ax.axhline(0, color="k", lw=0.8)
+        ax.set_xlabel(f"{names[0]} [{units.get(names[0], '')}]")
+        ax.set_ylabel(f"gain over the conventional strut [%]\n({report['measure_label']})")
+        ax.set_title(f"{spec.name}: linear screen at each {names[0]}")
+        ax.legend(fontsize=8, ncol=2)
+        ax.grid(alpha=0.3)
+        png = f"{spec.name}_screen_at.png"
+        save_figure(fig, out / png)
+        plt.close(fig)
+        files.append(png)
+    return files
