@@ -297,20 +297,88 @@ def _start_prefetches(stages, variants, quick, lap_file, compiled) -> dict:
     return procs
 
 
+def _plot_result(res, path, units) -> None:
+    """A stage's figure (in the plotting process)."""
+    from damper_casadi.plotting import _plt
+
+    _plt().close(res.plot(path, units=units))
+
+
+def _plot_tire(tire, path) -> None:
+    """The tyre objective's figure (in the plotting process)."""
+    from damper_casadi.fit.tire import plot_tire_objective
+    from damper_casadi.plotting import _plt
+
+    _plt().close(plot_tire_objective(tire, path))
+
+
+def _warm_matplotlib() -> None:
+    from damper_casadi.plotting import _plt
+
+    _plt()
+
+
+class _Plotter:
+    """The stages' figures drawn in one worker process while the next stages solve (drawing
+    and saving a stage's figure takes about a second, of which the solver needs none); inline
+    where no worker can be started. :meth:`finish` waits for every figure and reports the first
+    that failed."""
+
+    def __init__(self, enabled: bool):
+        self.pool = None
+        self.jobs: list = []
+        if enabled:
+            try:
+                import multiprocessing
+                from concurrent.futures import ProcessPoolExecutor
+
+                self.pool = ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"))
+                self.pool.submit(_warm_matplotlib)   # its imports while the first stage solves
+            except (OSError, ImportError):
+                self.pool = None
+
+    def submit(self, path, fn, *args) -> None:
+        if self.pool is None:
+            fn(*args)
+        else:
+            self.jobs.append((path, self.pool.submit(fn, *args)))
+
+    def finish(self) -> None:
+        try:
+            for path, job in self.jobs:
+                try:
+                    job.result()
+                except DamperCasadiError:
+                    raise
+                except Exception as e:  # the figure's own error, named by its file
+                    raise DamperCasadiError(f"plot {path}: {type(e).__name__}: {e}") from None
+        finally:
+            self.close()
+
+    def close(self) -> None:
+        if self.pool is not None:
+            self.pool.shutdown(wait=True, cancel_futures=True)
+            self.pool = None
+
+
 def _run_stages(out, quick, lap_file, say, stages, compiled, units=None, variants=None) -> dict:
     prefetch = _start_prefetches(stages, variants, quick, lap_file, compiled)
+    plotter = _Plotter(out is not None)
     try:
-        return _stages(out, quick, lap_file, say, stages, compiled, units, variants, prefetch)
+        result = _stages(out, quick, lap_file, say, stages, compiled, units, variants, prefetch, plotter)
+        plotter.finish()
+        return result
     finally:
+        plotter.close()
         for proc in prefetch.values():
             if proc.is_alive():
                 proc.terminate()
             proc.join(5)
 
 
-def _stages(out, quick, lap_file, say, stages, compiled, units, variants, prefetch) -> dict:
+def _stages(out, quick, lap_file, say, stages, compiled, units, variants, prefetch, plotter) -> dict:
     from damper_casadi.fit.problem_file import build_problem, load_problem_spec
-    from damper_casadi.fit.tire import plot_tire_objective, tire_optimum
+    from damper_casadi.fit.tire import tire_optimum
 
     rows = []
     results: dict = {}
@@ -336,7 +404,7 @@ def _stages(out, quick, lap_file, say, stages, compiled, units, variants, prefet
             say(f"    {tire.lateral_g:.4f} g at alpha_f {tire.alpha_f_deg:.2f} deg, alpha_r {tire.alpha_r_deg:.2f} deg, "
                 f"load transfer {tire.dW_front_N:.3g} / {tire.dW_rear_N:.3g} N")
             if out is not None:
-                plot_tire_objective(tire, out / "tire_objective.png")
+                plotter.submit(out / "tire_objective.png", _plot_tire, tire, out / "tire_objective.png")
             continue
         spec = (variants or {}).get(stage) or load_problem_spec(stage)
         warm, fixed = _warm_start(stage, results)
@@ -360,12 +428,11 @@ def _stages(out, quick, lap_file, say, stages, compiled, units, variants, prefet
             say("    " + line)
         if out is not None:
             from damper_casadi.inputs.lap import write_atomic
-            from damper_casadi.plotting import _plt
 
             # the stage's result file, as 'solve --out' writes it: what damper-table and
             # export-c --fitted read
             write_atomic(out / f"{stage}.json", json.dumps(res.to_dict(), indent=2))
-            _plt().close(res.plot(out / f"{stage}.png", units=units))
+            plotter.submit(out / f"{stage}.png", _plot_result, res, out / f"{stage}.png", units)
             from damper_casadi.dyno import write_result_table
 
             no_table = write_result_table(res, out / f"{stage}_dampers.csv")

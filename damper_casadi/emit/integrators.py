@@ -112,12 +112,11 @@ def step_function(dyn, method: str = "rk4", newton: int = DEFAULT_NEWTON, jacobi
 
 
 @functools.lru_cache(maxsize=64)
-def _implicit_graph(dyn, method: str, newton: int, jacobian: str) -> tuple[ca.Function, ...]:
+def _implicit_graph(dyn, method: str, newton: int, jacobian: str) -> "_LazyFunctions":
     """``(step, residual, both, stages)``: the implicit step ``(x, u, p, h) -> x_next``, the infinity
     norm of its stage equations' residual at the iterate it returns [state units], and the two
     as one function of the same expressions (``-> (x_next, residual)``: one Newton solve for both),
     and the stage increments the iterations return (``-> Z = [Z_1; Z_2]``, ``x_next = x + Z_2``)."""
-    from damper_casadi.emit.dynamics import SX_OPTIONS
 
     nx = dyn.nx
     x = ca.SX.sym("x", nx)
@@ -191,13 +190,31 @@ def _implicit_graph(dyn, method: str, newton: int, jacobian: str) -> tuple[ca.Fu
         res = ca.fmax(r1, r2)
         Zall = ca.vertcat(Z1, Z2)
     tag = "" if jacobian == "frozen" else "_full"
-    step = ca.Function(f"{method}{tag}_step", [x, u, p, h], [x_next], ["x", "u", "p", "h"], ["x_next"], SX_OPTIONS)
-    resf = ca.Function(f"{method}{tag}_residual", [x, u, p, h], [res], ["x", "u", "p", "h"], ["residual"],
-                       SX_OPTIONS)
-    both = ca.Function(f"{method}{tag}_step_residual", [x, u, p, h], [x_next, res], ["x", "u", "p", "h"],
-                       ["x_next", "residual"], SX_OPTIONS)
-    stages = ca.Function(f"{method}{tag}_stages", [x, u, p, h], [Zall], ["x", "u", "p", "h"], ["Z"], SX_OPTIONS)
-    return step, resf, both, stages
+    return _LazyFunctions(f"{method}{tag}", [x, u, p, h], x_next, res, Zall)
+
+
+class _LazyFunctions:
+    """The four functions of one implicit step's expressions, each built when first asked for
+    (``[0]`` step, ``[1]`` residual, ``[2]`` step and residual, ``[3]`` stages): building a
+    CasADi Function from a full car's Newton graph takes about 0.3 s, and most callers need
+    one or two of the four."""
+
+    _NAMES = (("_step", ("x_next",)), ("_residual", ("residual",)), ("_step_residual", ("x_next", "residual")),
+              ("_stages", ("Z",)))
+
+    def __init__(self, name: str, inputs: list, x_next, res, stages):
+        self._name, self._inputs = name, inputs
+        self._outputs = {"x_next": x_next, "residual": res, "Z": stages}
+        self._built: dict[int, ca.Function] = {}
+
+    def __getitem__(self, i: int) -> ca.Function:
+        from damper_casadi.emit.dynamics import SX_OPTIONS
+
+        if i not in self._built:
+            suffix, outs = self._NAMES[i]
+            self._built[i] = ca.Function(self._name + suffix, self._inputs, [self._outputs[o] for o in outs],
+                                         ["x", "u", "p", "h"], list(outs), SX_OPTIONS)
+        return self._built[i]
 
 
 def stage_residual_function(dyn, method: str, newton: int = DEFAULT_NEWTON, jacobian: str = "frozen") -> ca.Function:
