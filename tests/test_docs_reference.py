@@ -18,6 +18,17 @@ def _section(title: str) -> str:
     return README[start:end]
 
 
+def _refused_keys(reader, path, template: str, tables, table: str) -> list[str]:
+    """What ``reader`` allows where ``table`` (or, for "(tables)", the file) gets an unknown key:
+    the list its refusal names."""
+    fill = {t: ("zz_unknown = 1" if t == table else "") for t in tables}
+    fill["table"] = "[zz_unknown]\nx = 1" if table == "(tables)" else ""
+    path.write_text(template.format(**fill))
+    with pytest.raises(DamperCasadiError, match="zz_unknown") as e:
+        reader(path)
+    return _allowed(str(e.value))
+
+
 def _allowed(message: str) -> list[str]:
     m = re.search(r"allowed: (.*)$", message)
     assert m, f"the refusal names no allowed keys: {message}"
@@ -51,14 +62,8 @@ TABLES = ("problem", "lap", "road", "constraints", "solver")
 def test_every_problem_file_key_is_in_the_readme(tmp_path, table):
     from damper_casadi.fit.problem_file import load_problem_spec
 
-    fill = {t: ("zz_unknown = 1" if t == table else "") for t in TABLES}
-    fill["table"] = "[zz_unknown]\nx = 1" if table == "(tables)" else ""
-    path = tmp_path / "p.toml"
-    path.write_text(PROBLEM.format(**fill))
-    with pytest.raises(DamperCasadiError, match="zz_unknown") as e:
-        load_problem_spec(path)
     ref = _section("Problem and sweep files")
-    for key in _allowed(str(e.value)):
+    for key in _refused_keys(load_problem_spec, tmp_path / "p.toml", PROBLEM, TABLES, table):
         shown = f"`[{key}]`" if table == "(tables)" else f"`{key}`"
         assert shown in ref, f"[{table}] {key}: accepted by the reader, missing from the README's problem-file table"
 
@@ -100,16 +105,10 @@ measure = "comfort"
 def test_every_search_file_key_is_in_the_readme(tmp_path, table):
     from damper_casadi.studies.topology_search import load_search
 
-    names = ("search", "networks", "screen", "lap")
-    fill = {t: ("zz_unknown = 1" if t == table else "") for t in names}
-    fill["table"] = "[zz_unknown]\nx = 1" if table == "(tables)" else ""
-    path = tmp_path / "s.toml"
-    path.write_text(SEARCH.format(**fill))
-    with pytest.raises(DamperCasadiError, match="zz_unknown") as e:
-        load_search(path)
     block = _section("Which network? (topology search)")
     block = block[block.index("A search file"):]
     block = block[: block.index("```", block.index("```toml") + 7)]
-    for key in _allowed(str(e.value)):
+    for key in _refused_keys(load_search, tmp_path / "s.toml", SEARCH, ("search", "networks", "screen", "lap"),
+                             table):
         shown = re.escape(f"[{key}]") if table == "(tables)" else rf"(^|\s){re.escape(key)} ="
         assert re.search(shown, block, re.M), f"search [{table}] {key}: accepted, missing from the README's example"
