@@ -466,7 +466,8 @@ class Model:
     @classmethod
     def from_mechanics(cls, system, values: Mapping, name: str, *, up=None, coordinates: Mapping | None = None,
                        laws: Mapping | None = None, names: Mapping[str, str] | None = None, outputs=(),
-                       specs: Mapping[str, ParamSpec] | None = None, description: str = "") -> "Model":
+                       elements=(), liftoff_width=None, specs: Mapping[str, ParamSpec] | None = None,
+                       description: str = "") -> "Model":
         """A model of a ``sympy.physics.mechanics.System``: its bodies, ``LinearSpring`` and
         ``LinearDamper`` actuators on vertical linear pathways, gravity, forces and
         torques, read into a :class:`~damper_casadi.symbolic.Topology`
@@ -494,6 +495,12 @@ class Model:
             ``spring_<k>``, ``tyre_<k>``, ``damper_<c>``): the outputs' names.
         outputs : tuple of Output
             Extra outputs.
+        elements : tuple, optional
+            damper_casadi elements added as they are, e.g. an ``Inerter`` (which
+            sympy.physics.mechanics has no actuator for), in damper_casadi's symbols
+            (``symbol("x1")`` for the coordinate ``x1(t)``).
+        liftoff_width : expression, optional
+            Every tyre's lift-off width [N] (a symbol or a number): tyres that cannot pull.
         specs : mapping of str to ParamSpec, optional
             Kinds, descriptions and signs, as for :meth:`from_topology`.
         description : str
@@ -513,7 +520,8 @@ class Model:
                 except Exception:  # a bad value is reported with its kind by from_topology
                     pass
         topology, kinds = topology_from_mechanics(system, name, up=up, coordinates=coordinates, laws=laws,
-                                                  names=names, outputs=outputs, values=static, description=description)
+                                                  names=names, outputs=outputs, values=static, elements=elements,
+                                                  liftoff_width=liftoff_width, description=description)
         specs = dict(specs or {})
         for k, kind in kinds.items():
             specs.setdefault(k, ParamSpec(k, kind, f"{k} (a spring's equilibrium length)", "any"))

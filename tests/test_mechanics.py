@@ -222,3 +222,29 @@ def test_what_cannot_be_taken_is_refused_naming_it(case, match):
         s, kw = _particle_system(up, wheel, [spring]), {"laws": {"d": None}}
     with pytest.raises(TopologyError, match=match):
         Model.from_mechanics(s, {"m1": 1.0, "m2": 1.0, "k1": 1.0, "c": 1.0}, "bad", **kw)
+
+
+def test_an_inerter_and_lifting_tyres_join_the_mechanics_system():
+    """elements= adds what sympy.physics.mechanics has no actuator for (an inerter), and
+    liftoff_width= makes the tyres unable to pull: the bundled quarter car with inerters and
+    tyre lift-off, matrix for matrix."""
+    from damper_casadi.symbolic import Inerter, symbol
+
+    ref = Model.load("quarter_car_2dof", inerters=True, tyre_liftoff=True)
+    _, vals = quarter_values()
+    vals.update(b=ref.values["b"] or 7.5, liftoff_width=ref.values["liftoff_width"])
+    ref_vals = {**ref.values, "b": vals["b"]}
+    m = Model.from_mechanics(quarter_car(), vals, "mech_inerter", names=NAMES, liftoff_width=symbol("liftoff_width"),
+                             elements=(Inerter("inerter", symbol("x1"), symbol("x2"), symbol("b")),))
+    tyre = next(e for e in m.topology.elements if type(e).__name__ == "Tyre")
+    assert tyre.liftoff_width == symbol("liftoff_width") and m.kind("b") == "inertance"
+    a, b = m.linear, ref.eom.linearise(ref_vals)
+    for name in ("M", "C", "K", "B"):
+        np.testing.assert_allclose(np.asarray(getattr(a, name), float), np.asarray(getattr(b, name), float),
+                                   rtol=1e-10, atol=1e-9, err_msg=name)
+    assert np.asarray(a.M, float)[0, 0] == pytest.approx(vals["m1"] + vals["b"])
+    with pytest.raises(TopologyError, match="allowed: Spring"):
+        Model.from_mechanics(quarter_car(), vals, "bad", names=NAMES, elements=("inerter",))
+    with pytest.raises(TopologyError, match="an actuator's already"):
+        Model.from_mechanics(quarter_car(), vals, "bad", names=NAMES, liftoff_width=symbol("liftoff_width"),
+                             elements=(Inerter("spring", symbol("x1"), symbol("x2"), symbol("b")),))

@@ -44,6 +44,7 @@ from damper_casadi.symbolic.elements import (
     Coordinate,
     Damper,
     DamperLaw,
+    Element,
     Force,
     Gravity,
     LinearDamperLaw,
@@ -177,8 +178,8 @@ def _static(expr, values: Mapping[str, float]):
 
 def topology_from_mechanics(system, name: str, *, up=None, coordinates: Mapping | None = None,
                             laws: Mapping[str, DamperLaw] | None = None, names: Mapping[str, str] | None = None,
-                            outputs=(), values: Mapping[str, float] | None = None,
-                            description: str = "") -> tuple[Topology, dict[str, str]]:
+                            outputs=(), values: Mapping[str, float] | None = None, elements=(),
+                            liftoff_width=None, description: str = "") -> tuple[Topology, dict[str, str]]:
     """A :class:`Topology` of a ``sympy.physics.mechanics.System``, and the kind of each
     parameter that only the mechanics side names (a spring's equilibrium length: ``length``).
 
@@ -207,6 +208,13 @@ def topology_from_mechanics(system, name: str, *, up=None, coordinates: Mapping 
         Extra outputs, in damper_casadi's symbols (``accel_symbol(coordinate)``).
     values : mapping of str to float, optional
         SI values of parameters, used only to tell a pathway's upper point.
+    elements : tuple, optional
+        damper_casadi elements added as they are (an :class:`Inerter`, which
+        sympy.physics.mechanics has no actuator for), written in damper_casadi's symbols:
+        ``symbol("x1")`` for the coordinate ``x1(t)``.
+    liftoff_width : expression, optional
+        Every tyre's lift-off width [N] (a symbol such as ``liftoff_width``, or a number): the
+        tyres then cannot pull (:class:`Tyre`); default linear tyres.
     description : str
     """
     me = _mechanics()
@@ -277,7 +285,7 @@ def topology_from_mechanics(system, name: str, *, up=None, coordinates: Mapping 
         coords.append(c)
 
     # --- actuators --------------------------------------------------------------------
-    elements: list = []
+    built: list = []
     kinds: dict[str, str] = {}
     used: set[str] = set()
 
@@ -294,9 +302,8 @@ def topology_from_mechanics(system, name: str, *, up=None, coordinates: Mapping 
         kind = type(act).__name__
         if kind not in ("LinearSpring", "LinearDamper"):
             raise MechanicsError(f"from_mechanics: actuator {act} ({kind}) is not supported; allowed: LinearSpring, "
-                                "LinearDamper (on a LinearPathway); damper_casadi's other elements (inerters, "
-                                "tyres with lift-off) can be added to the Topology of "
-                                "damper_casadi.symbolic.mechanics.topology_from_mechanics, then Model.from_topology")
+                                "LinearDamper (on a LinearPathway); an inerter is added as a damper_casadi element "
+                                "(elements=), tyres that lift off with liftoff_width=")
         path = act.pathway
         if type(path).__name__ != "LinearPathway" or len(path.attachments) != 2:
             raise MechanicsError(f"from_mechanics: {act}: only a LinearPathway between two points is supported")
@@ -320,12 +327,13 @@ def topology_from_mechanics(system, name: str, *, up=None, coordinates: Mapping 
                 kinds.setdefault(act.equilibrium_length.name, "length")
             if road:
                 # down to a point the inputs move (the road): a tyre, deflection road - (point - free length)
-                elements.append(Tyre(element_name("tyre", act.stiffness), za - free, zb, k))
+                lw = None if liftoff_width is None else tr.expr(liftoff_width)
+                built.append(Tyre(element_name("tyre", act.stiffness), za - free, zb, k, liftoff_width=lw))
             elif not tr.coords_in(za):
                 raise MechanicsError(f"from_mechanics: {act}: the upper point {pa.name} is moved by no coordinate "
                                     "(a spring hanging from a moving input is not supported)")
             else:
-                elements.append(Spring(element_name("spring", act.stiffness), za, zb, k, free_extension=free))
+                built.append(Spring(element_name("spring", act.stiffness), za, zb, k, free_extension=free))
         else:
             c = act.damping
             if road:
@@ -335,7 +343,7 @@ def topology_from_mechanics(system, name: str, *, up=None, coordinates: Mapping 
             law = laws[key] if key is not None and key in laws else LinearDamperLaw(tr.expr(c))
             if law is None or type(law).__name__ not in DAMPER_LAWS:
                 raise MechanicsError(f"from_mechanics: laws[{key!r}] is not a damper law")
-            elements.append(Damper(element_name("damper", c), za, zb, law))
+            built.append(Damper(element_name("damper", c), za, zb, law))
     unused = sorted(set(laws) - {a.damping.name for a in system.actuators
                                  if type(a).__name__ == "LinearDamper" and isinstance(a.damping, sp.Symbol)})
     if unused:
@@ -369,7 +377,7 @@ def topology_from_mechanics(system, name: str, *, up=None, coordinates: Mapping 
                 raise MechanicsError(f"from_mechanics: load {load}: a force with a horizontal part; damper_casadi's "
                                     "models take vertical forces only")
             at, _ = _vertical(tr, load.point, origin, frame, f"load {load}")
-            elements.append(Force(f"force_{i}", at, tr.expr(fz, unit="")))
+            built.append(Force(f"force_{i}", at, tr.expr(fz, unit="")))
         elif isinstance(load, me.Torque):
             w = load.frame.ang_vel_in(frame)
             wm = [tr.expr(c) for c in w.to_matrix(frame)]
@@ -379,7 +387,7 @@ def topology_from_mechanics(system, name: str, *, up=None, coordinates: Mapping 
                 axis = [sp.diff(c, rates[n]) for c in wm]
                 gen = sp.simplify(sum(a * t for a, t in zip(axis, tm)))
                 if gen != 0:
-                    elements.append(Moment(f"moment_{i}_{n}", symbol(n), gen))
+                    built.append(Moment(f"moment_{i}_{n}", symbol(n), gen))
                     done = True
             if not done:
                 raise MechanicsError(f"from_mechanics: load {load}: a torque on a frame no coordinate turns")
@@ -389,8 +397,16 @@ def topology_from_mechanics(system, name: str, *, up=None, coordinates: Mapping 
     for o in outputs:
         if not isinstance(o, Output):
             raise MechanicsError(f"from_mechanics: outputs holds {o!r}, not an Output")
+    allowed = Element.__args__
+    for e in elements:
+        if not isinstance(e, allowed):
+            raise MechanicsError(f"from_mechanics: elements holds {e!r}; allowed: "
+                                 f"{', '.join(c.__name__ for c in allowed)}")
+        if e.name in used:
+            raise MechanicsError(f"from_mechanics: elements: the name {e.name!r} is an actuator's already")
+    built += list(elements)
     inputs = tuple(Input(n, unit, "an input of the mechanics system") for n, unit in tr.inputs.items())
-    topology = Topology(name, coordinates=tuple(coords), bodies=tuple(bodies), elements=tuple(elements),
+    topology = Topology(name, coordinates=tuple(coords), bodies=tuple(bodies), elements=tuple(built),
                         inputs=inputs, gravity=gravity, outputs=tuple(outputs),
                         description=description or f"from a sympy.physics.mechanics System ({len(coords)} coordinates)")
     return topology.validate(), kinds
