@@ -32,6 +32,7 @@ coordinates are independent.
 
 from __future__ import annotations
 
+import typing
 from collections.abc import Mapping
 
 import sympy as sp
@@ -397,7 +398,7 @@ def topology_from_mechanics(system, name: str, *, up=None, coordinates: Mapping 
     for o in outputs:
         if not isinstance(o, Output):
             raise MechanicsError(f"from_mechanics: outputs holds {o!r}, not an Output")
-    allowed = Element.__args__
+    allowed = typing.get_args(Element)
     for e in elements:
         if not isinstance(e, allowed):
             raise MechanicsError(f"from_mechanics: elements holds {e!r}; allowed: "
