@@ -544,19 +544,22 @@ class BoundObjective:
 
     def _samples(self, X: np.ndarray, U: np.ndarray, p: np.ndarray):
         """(contributions, signals) at every sample of a trajectory; the mapped function is
-        built once per length and the last trajectory's values are kept (a solve asks for
-        both of the start's and of the optimum's)."""
+        built once per length and the last three trajectories' values are kept (a solve asks
+        for the start's and the optimum's values, then for both of their signals, and for the
+        optimum's at half the step)."""
         key = (id(X), id(U), X.shape, np.asarray(p, dtype=float).tobytes())
-        last = self.__dict__.get("_last_samples")
-        if last is not None and last[0] == key and last[1] is X and last[2] is U:
-            return last[3]
+        kept = self.__dict__.setdefault("_kept_samples", [])
+        for k, kx, ku, out in kept:
+            if k == key and kx is X and ku is U:
+                return out
         maps = self.__dict__.setdefault("_maps", {})
         n = X.shape[0]
         if n not in maps:
             maps[n] = self.sample.map(n)
         C, Sg = maps[n](X.T, U.T, self.data, p)
         out = (np.asarray(C), np.asarray(Sg))
-        self.__dict__["_last_samples"] = (key, X, U, out)
+        kept.append((key, X, U, out))
+        del kept[:-3]
         return out
 
     def sums(self, X: np.ndarray, U: np.ndarray, p: np.ndarray) -> np.ndarray:
