@@ -120,9 +120,11 @@ def test_the_step_check_tests_the_mixed_corner():
     Newton Jacobian: at the upper bounds (c1 = c2, each knee a line) the step passes; at the
     mixed corner (c1 low, c2 high: the sharpest knee) it does not, and the check says where
     before any solve. With full Newton the same bounds pass."""
-    with pytest.raises(DamperCasadiError, match=r'at the mixed damping corner.*differ by 0\.99.*with Newton '
+    with pytest.raises(DamperCasadiError, match=r'at the mixed damping corner.*differ by 0\.9\d.*with Newton '
                                                  r'converged.*the step passes.*newton_jacobian = "full"'):
-        _grip(30000.0)  # building the problem checks its step; measured 0.995 (a stage residual of 555)
+        # building the problem checks its step; measured 0.95-0.995 (a stage residual of hundreds:
+        # the unconverged iterations' number moves with the start's last bits)
+        _grip(30000.0)
     prob = _grip(30000.0, "full")
     mixed = prob.mixed_values()
     assert mixed["c1f"] == 10.0 and mixed["c2f"] == 30000.0 and prob.stiffest_values()["c1f"] == 30000.0
