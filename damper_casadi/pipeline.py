@@ -256,6 +256,11 @@ def _prefetch(recipe) -> None:
     import os
     import warnings
 
+    from damper_casadi.fit.problem import FitProblem
+
+    # the stage checks its step itself when it comes: here only its libraries are wanted (this
+    # child process's own class, the run's is untouched)
+    FitProblem.check_step = lambda self: None  # type: ignore[method-assign]
     with open(os.devnull, "w") as null, contextlib.redirect_stdout(null), contextlib.redirect_stderr(null):
         warnings.simplefilter("ignore")
         problem = recipe.build()
@@ -312,6 +317,15 @@ def _plot_tire(tire, path) -> None:
     _plt().close(plot_tire_objective(tire, path))
 
 
+def _lower_priority() -> None:
+    import os
+
+    try:
+        os.nice(10)
+    except (AttributeError, OSError):  # no nice on this platform: the same priority
+        pass
+
+
 def _warm_matplotlib() -> None:
     from damper_casadi.plotting import _plt
 
@@ -332,7 +346,10 @@ class _Plotter:
                 import multiprocessing
                 from concurrent.futures import ProcessPoolExecutor
 
-                self.pool = ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"))
+                # at a lower priority than the solves and the background builds of later stages'
+                # C (the figures can wait for an idle core; the run waits for them at its end)
+                self.pool = ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"),
+                                                initializer=_lower_priority)
                 self.pool.submit(_warm_matplotlib)   # its imports while the first stage solves
             except (OSError, ImportError):
                 self.pool = None
