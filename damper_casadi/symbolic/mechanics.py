@@ -127,7 +127,8 @@ class _Translator:
                                     "as a function of the coordinates' rates")
             self.u_to_qd = sol[0]
         self.q_sub = {q: symbol(n) for q, n in zip(self.q, names)}
-        self.qd_sub = {q.diff(self.t): symbol(f"{n}_dot") for q, n in zip(self.q, names)}
+        self.rates = {n: symbol(f"{n}_dot") for n in names}      # damper_casadi's rate symbols
+        self.qd_sub = {q.diff(self.t): self.rates[n] for q, n in zip(self.q, names)}
         self.inputs: dict[str, str] = {}        # input name -> unit
         self.up = up
 
@@ -152,6 +153,27 @@ class _Translator:
     def coords_in(self, e) -> set[str]:
         return {s.name for s in sp.sympify(e).free_symbols} & set(self.names)
 
+    def inputs_in(self, e) -> set[str]:
+        """The inputs (translated dynamic symbols) an expression depends on."""
+        return {s.name for s in sp.sympify(e).free_symbols} & set(self.inputs)
+
+    def axes(self, body_frame, frame) -> dict:
+        """Each coordinate's axis in ``body_frame``'s angular velocity in ``frame``:
+        ``{name: d omega / d (name)_dot}`` (3-vectors in ``frame``), the coordinates that turn it."""
+        w = [self.expr(c) for c in body_frame.ang_vel_in(frame).to_matrix(frame)]
+        out = {}
+        for n in self.names:
+            axis = sp.Matrix([sp.diff(c, self.rates[n]) for c in w])
+            if axis != sp.zeros(3, 1):
+                out[n] = axis
+        return out
+
+
+def _vertical_force(force, up):
+    """A force's component along ``up``, or None where it has a horizontal part."""
+    fz = force.dot(up)
+    return fz if sp.simplify((force - fz * up).magnitude()) == 0 else None
+
 
 def _vertical(tr: _Translator, point, origin, frame, what: str):
     """A point's height along ``up`` and a check that it moves only along it."""
@@ -159,7 +181,7 @@ def _vertical(tr: _Translator, point, origin, frame, what: str):
     z = r.dot(tr.up)
     side = (r - z * tr.up).to_matrix(frame)
     side = [tr.expr(c) for c in side]
-    moving = [c for c in side if tr.coords_in(c) or any(s.name in tr.inputs for s in c.free_symbols)]
+    moving = [c for c in side if tr.coords_in(c) or tr.inputs_in(c)]
     if moving:
         raise MechanicsError(f"from_mechanics: {what} moves sideways ({point.name}'s horizontal position "
                             f"{sp.sstr(moving[0])}); damper_casadi's models move along the vertical 'up' only")
@@ -240,7 +262,7 @@ def topology_from_mechanics(system, name: str, *, up=None, coordinates: Mapping 
                             f"system ({', '.join(tr.names)})")
 
     # --- bodies: centre heights and rotations, checked against their kinetic energy --------
-    rates = {n: symbol(f"{n}_dot") for n in tr.names}
+    rates = tr.rates
     rotating: set[str] = set()
     bodies = []
     for b in system.bodies:
@@ -248,15 +270,10 @@ def topology_from_mechanics(system, name: str, *, up=None, coordinates: Mapping 
         mass = tr.expr(b.mass)
         rotations = []
         if isinstance(b, me.RigidBody):
-            w = b.frame.ang_vel_in(frame)
-            wm = [tr.expr(c) for c in w.to_matrix(frame)]
-            inertia = b.central_inertia.to_matrix(frame)
-            inertia = inertia.applyfunc(tr.expr)
-            for n in tr.names:
-                axis = sp.Matrix([sp.diff(c, rates[n]) for c in wm])
-                if axis != sp.zeros(3, 1):
-                    rotating.add(n)
-                    rotations.append((symbol(n), sp.simplify((axis.T * inertia * axis)[0])))
+            inertia = b.central_inertia.to_matrix(frame).applyfunc(tr.expr)
+            for n, axis in tr.axes(b.frame, frame).items():
+                rotating.add(n)
+                rotations.append((symbol(n), sp.simplify((axis.T * inertia * axis)[0])))
         zd = sum(sp.diff(z, symbol(n)) * rates[n] for n in tr.names)
         ours = mass * zd**2 / 2 + sum(i * rates[a.name] ** 2 / 2 for a, i in rotations)
         theirs = tr.expr(b.kinetic_energy(frame))
@@ -320,7 +337,7 @@ def topology_from_mechanics(system, name: str, *, up=None, coordinates: Mapping 
         ground = not tr.coords_in(zb)
         if not tr.coords_in(za) and ground:
             raise MechanicsError(f"from_mechanics: {act} joins two points that no coordinate moves")
-        road = ground and bool(zb.free_symbols & {symbol(n) for n in tr.inputs})
+        road = ground and bool(tr.inputs_in(zb))
         if kind == "LinearSpring":
             k = tr.expr(act.stiffness)
             free = tr.expr(act.equilibrium_length)
@@ -356,11 +373,10 @@ def topology_from_mechanics(system, name: str, *, up=None, coordinates: Mapping 
     for load in system.loads:
         if isinstance(load, me.Force) and load.point in centres:
             b = centres[load.point]
-            f = load.force
-            fz = f.dot(up)
-            if sp.simplify((f - fz * up).magnitude()) == 0 and b.mass != 0:
+            fz = _vertical_force(load.force, up)
+            if fz is not None and b.mass != 0:
                 g = sp.simplify(-fz / b.mass)
-                if not tr.coords_in(tr.expr(g)) and not (tr.expr(g).free_symbols & {symbol(n) for n in tr.inputs}):
+                if not tr.coords_in(tr.expr(g)) and not tr.inputs_in(tr.expr(g)):
                     g_values[b.name] = g
                     continue
         rest.append(load)
@@ -372,21 +388,17 @@ def topology_from_mechanics(system, name: str, *, up=None, coordinates: Mapping 
             rest = list(system.loads)
     for i, load in enumerate(rest, 1):
         if isinstance(load, me.Force):
-            f = load.force
-            fz = f.dot(up)
-            if sp.simplify((f - fz * up).magnitude()) != 0:
+            fz = _vertical_force(load.force, up)
+            if fz is None:
                 raise MechanicsError(f"from_mechanics: load {load}: a force with a horizontal part; damper_casadi's "
                                     "models take vertical forces only")
             at, _ = _vertical(tr, load.point, origin, frame, f"load {load}")
             built.append(Force(f"force_{i}", at, tr.expr(fz, unit="")))
         elif isinstance(load, me.Torque):
-            w = load.frame.ang_vel_in(frame)
-            wm = [tr.expr(c) for c in w.to_matrix(frame)]
-            tm = [tr.expr(c, unit="") for c in load.torque.to_matrix(frame)]
+            tm = sp.Matrix([tr.expr(c, unit="") for c in load.torque.to_matrix(frame)])
             done = False
-            for n in tr.names:
-                axis = [sp.diff(c, rates[n]) for c in wm]
-                gen = sp.simplify(sum(a * t for a, t in zip(axis, tm)))
+            for n, axis in tr.axes(load.frame, frame).items():
+                gen = sp.simplify((axis.T * tm)[0])
                 if gen != 0:
                     built.append(Moment(f"moment_{i}_{n}", symbol(n), gen))
                     done = True
