@@ -471,21 +471,21 @@ def lyapunov(A: np.ndarray, Q: np.ndarray, method: str = "auto"):
                 lambda R: scipy.linalg.solve_continuous_lyapunov(A.T, R))
     eye = np.eye(m)
     lu = scipy.linalg.lu_factor(np.kron(eye, A) + np.kron(A, eye), check_finite=False)
-    P = np.zeros((m, m))
-    for _ in range(2):
-        res = Q - (A @ P + P @ A.T)
-        P = P + scipy.linalg.lu_solve(lu, res.ravel(order="F"), check_finite=False).reshape(m, m, order="F")
-        P = (P + P.T) / 2
 
-    def adjoint(R: np.ndarray) -> np.ndarray:
+    def refined(rhs: np.ndarray, trans: int, symmetric: bool) -> np.ndarray:
+        """Two solves with the one LU, each of the residual left by the last (``trans``: the
+        transposed system, the adjoint ``A^T X + X A``)."""
+        At = A.T if trans else A
         X = np.zeros((m, m))
         for _ in range(2):
-            res = R - (A.T @ X + X @ A)
-            X = X + scipy.linalg.lu_solve(lu, res.ravel(order="F"), trans=1, check_finite=False).reshape(m, m,
-                                                                                                          order="F")
+            res = rhs - (At @ X + X @ At.T)
+            X = X + scipy.linalg.lu_solve(lu, res.ravel(order="F"), trans=trans,
+                                          check_finite=False).reshape(m, m, order="F")
+            if symmetric:
+                X = (X + X.T) / 2
         return X
 
-    return P, adjoint
+    return refined(Q, 0, True), lambda R: refined(R, 1, False)
 
 
 class Screen:
@@ -739,6 +739,10 @@ def run_screen_at(spec: SearchSpec, points: list[dict], progress=None) -> list[l
     for cand in cands:
         base = {"network": cand.label, "options": dict(cand.options), "conventional": cand.conventional,
                 "measure": spec.measure}
+
+        def failed(e: DamperCasadiError) -> dict:
+            return {**base, "params": {}, "value": math.inf, "status": f"error: {e}", "at_bound": {}, "units": {}}
+
         try:
             model, _ = candidate_model(spec, cand, damper="linear", extra_options=linear, values=values)
             bounds = spec.free_of(cand, model)
@@ -746,8 +750,7 @@ def run_screen_at(spec: SearchSpec, points: list[dict], progress=None) -> list[l
             sc = None if held else Screen(model, spec.measure, spec.road_class, spec.speed, list(bounds))
         except DamperCasadiError as e:
             for rows in per_point:
-                rows.append({**base, "params": {}, "value": math.inf, "status": f"error: {e}", "at_bound": {},
-                             "units": {}})
+                rows.append(failed(e))
             continue
         if held:   # a mistake of the question, not of this candidate: refused before any screening
             raise SearchError(f"--at {', '.join(held)}: network {cand.label} fits it in the screen; screen at "
@@ -760,7 +763,7 @@ def run_screen_at(spec: SearchSpec, points: list[dict], progress=None) -> list[l
                 row = {**base, **r, "units": {k: model.unit(k) for k in bounds},
                        "modes": _modes_at(model, r["params"], at) if math.isfinite(r["value"]) else []}
             except DamperCasadiError as e:
-                row = {**base, "params": {}, "value": math.inf, "status": f"error: {e}", "at_bound": {}, "units": {}}
+                row = failed(e)
             if point:
                 row["at"] = dict(point)
             rows.append(row)
