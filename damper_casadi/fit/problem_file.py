@@ -402,15 +402,23 @@ def _solver_table(path: Path, data: dict):
                              f"{', '.join(solver_keys)}")
     return sol
 
+
+def split_assignment(item, option: str, example: str, error=ParameterError) -> tuple[str, str]:
+    """A command line's ``NAME=VALUE`` as ``(NAME, VALUE)``, stripped; ``error`` naming the
+    option and an ``example`` where either side is missing."""
+    name, eq, value = str(item).partition("=")
+    name, value = name.strip(), value.strip()
+    if not eq or not name or not value:
+        raise error(f"{option} {item!r}: write NAME=VALUE with a unit, e.g. {option} {example}")
+    return name, value
+
+
 def parse_sets(items) -> dict[str, str]:
     """``["NAME=VALUE", ...]`` (the command line's ``--set``) as ``{NAME: VALUE}``; a malformed
     or repeated item is an error naming it."""
     out: dict[str, str] = {}
     for item in items or ():
-        name, eq, value = str(item).partition("=")
-        name, value = name.strip(), value.strip()
-        if not eq or not name or not value:
-            raise ParameterError(f"--set {item!r}: write NAME=VALUE with a unit, e.g. --set Iyy=\"140 kg*m^2\"")
+        name, value = split_assignment(item, "--set", 'Iyy="140 kg*m^2"')
         if name in out:
             raise ParameterError(f"--set {name} is given twice ({out[name]!r} and {value!r})")
         out[name] = value

@@ -195,6 +195,18 @@ def _only(path: Path, table: str, got: dict, allowed) -> None:
         raise SearchError(f"{path}: [{table}] has unknown key(s) {', '.join(bad)}; allowed: {', '.join(sorted(allowed))}")
 
 
+def _option_value(option: str, name: str, raw, specs: dict, where: str) -> float:
+    """A command line's value of parameter ``name`` (``--set``, ``--at``) in SI, checked
+    against its kind in ``specs``; errors name the option, the parameter and ``where``."""
+    if name not in specs:
+        raise SearchError(f"{option} {name}: not a parameter of {where}; parameters: {', '.join(specs)}")
+    table = option.lstrip("-")
+    try:
+        return _quantity(Path(option), table, name, raw, specs[name].kind)
+    except DamperCasadiError as e:
+        raise SearchError(str(e).replace(f"{option}: [{table}] ", f"{option} ")) from None
+
+
 def _quantity(path: Path, table: str, key: str, raw, kind: str) -> float:
     """One non-negative value with its unit in SI, as a problem file's (errors name the file,
     the table and key, and the kind)."""
@@ -366,12 +378,7 @@ def load_search(ref, networks: str | None = None, measure: str | None = None, se
             raise SearchError(f"{path}: [fixed] {k}: not a parameter of {src.where}; parameters: {', '.join(specs)}")
         fixed[k] = _quantity(path, "fixed", k, raw, specs[k].kind)
     for k, raw in (sets or {}).items():
-        if k not in specs:
-            raise SearchError(f"--set {k}: not a parameter of {src.where}; parameters: {', '.join(specs)}")
-        try:
-            fixed[k] = _quantity(Path("--set"), "set", k, raw, specs[k].kind)
-        except DamperCasadiError as e:
-            raise SearchError(str(e).replace("--set: [set] ", "--set ")) from None
+        fixed[k] = _option_value("--set", k, raw, specs, src.where)
     return SearchSpec(path=path, name=s["name"], description=str(s.get("description", "")), model=src.ref,
                       params=params, options=dict(opts), fixed=fixed,
                       places=tuple(places), networks=tuple(uniq), bounds=_bounds(path, data.get("bounds", {})),
@@ -1212,20 +1219,13 @@ def parse_points(spec: SearchSpec, items) -> list[dict]:
     ``[{"k": 10000.0}, ...]`` in SI; each item is one point. A name that is not a parameter of
     the search's model, or a value of the wrong kind, is an error naming it."""
     from damper_casadi.catalog import resolve_model
+    from damper_casadi.fit.problem_file import split_assignment
 
     specs = dict(resolve_model(spec.model).parameters)
     points = []
     for item in items or ():
-        name, eq, raw = str(item).partition("=")
-        name, raw = name.strip(), raw.strip()
-        if not eq or not name or not raw:
-            raise SearchError(f"--at {item!r}: write NAME=VALUE with a unit, e.g. --at k=\"40 kN/m\"")
-        if name not in specs:
-            raise SearchError(f"--at {name}: not a parameter of {spec.model}; parameters: {', '.join(specs)}")
-        try:
-            points.append({name: _quantity(Path("--at"), "at", name, raw, specs[name].kind)})
-        except DamperCasadiError as e:
-            raise SearchError(str(e).replace("--at: [at] ", "--at ")) from None
+        name, raw = split_assignment(item, "--at", 'k="40 kN/m"', SearchError)
+        points.append({name: _option_value("--at", name, raw, specs, spec.model)})
     return points
 
 
