@@ -42,6 +42,14 @@ def _write(path: Path, text: str) -> None:
         path.write_text(text, encoding="utf-8")
 
 
+def _prune(folder: Path, keep: set[str]) -> None:
+    """Remove the files of ``folder`` no build wrote this time (a README section or notebook
+    since removed); the rest keep their times, so Sphinx rebuilds only what changed."""
+    for f in folder.iterdir():
+        if f.is_file() and f.name not in keep:
+            f.unlink()
+
+
 def _readme_sections() -> list[tuple[str, str]]:
     """README.md as (title, body) at its level-2 headings (not inside code blocks)."""
     sections: list[tuple[str, list[str]]] = [("Getting started", [])]
@@ -69,23 +77,20 @@ def _guide_page(title: str, body: str) -> str:
 def write_guide() -> list[str]:
     names = []
     guide = DOCS / "guide"
-    if guide.exists():
-        shutil.rmtree(guide)
-    for i, (title, body) in enumerate(_readme_sections()):
+    for title, body in _readme_sections():
         name = _slug(title)
         _write(guide / f"{name}.md", _guide_page(title, body))
         names.append(name)
     toc = "\n".join(names)
     _write(guide / "index.md", "# User guide\n\nThe README, a page per section.\n\n"
            f"```{{toctree}}\n:maxdepth: 2\n\n{toc}\n```\n")
+    _prune(guide, {f"{n}.md" for n in names} | {"index.md"})
     return names
 
 
 def write_notebooks() -> None:
     out = DOCS / "notebooks"
-    if out.exists():
-        shutil.rmtree(out)
-    out.mkdir()
+    out.mkdir(exist_ok=True)
     names = []
     for nb in sorted((ROOT / "notebooks").glob("*.ipynb")):
         shutil.copy2(nb, out / nb.name)
@@ -94,6 +99,7 @@ def write_notebooks() -> None:
     _write(out / "index.md", "# Notebooks\n\nThe notebooks of `notebooks/`, shown with the outputs "
            "stored in them (the test suite runs every one of them).\n\n"
            f"```{{toctree}}\n:maxdepth: 1\n\n{toc}\n```\n")
+    _prune(out, {f"{n}.ipynb" for n in names} | {"index.md"})
 
 
 def _subparsers(parser: argparse.ArgumentParser):
