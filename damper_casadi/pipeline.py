@@ -132,6 +132,8 @@ def run_pipeline(
     units: str | None = None,
     params: str | Path | None = None,
     sets: dict | None = None,
+    dt: str | None = None,
+    resume: bool = False,
 ) -> dict:
     """The thesis's method end to end (what ``damper-casadi run`` does).
 
@@ -156,6 +158,12 @@ def run_pipeline(
     sets : dict, optional
         ``{name: "value unit"}`` (the command line's ``--set``): fixed parameters of every stage
         whose model has them (a name no stage has, or one a stage fits, is an error).
+    dt : str, optional
+        The step of every stage (the command line's ``--dt``: ``"auto"``, the bundled problems'
+        own, or a fixed time with its unit).
+    resume : bool
+        Go on from an interrupted run in ``out_dir``: its finished stages are kept (and warm-start
+        the next ones), the rest solved; its settings must be these.
 
     Returns
     -------
@@ -176,26 +184,103 @@ def run_pipeline(
         raise DamperCasadiError(f"unknown stage(s) {', '.join(bad)}; stages: {', '.join(STAGES)}")
     if lap_file is not None:  # a bad lap is refused before any stage runs or writes
         from damper_casadi.inputs import Lap
+        from damper_casadi.plausibility import warn_implausible_lap
 
-        Lap.from_csv(lap_file)
-    variants = stage_variants(stages, params, sets, say)  # bad --params / --set refused before any stage
+        warn_implausible_lap(Lap.from_csv(lap_file))
+    variants = stage_variants(stages, params, sets, say, dt)  # bad --params / --set / --dt refused before any stage
     if final is None:
-        return _run_stages(None, quick, lap_file, say, stages, compiled, units, variants)
+        if resume:
+            raise DamperCasadiError("--resume goes on from an interrupted run's --out folder: give --out DIR")
+        try:
+            return _run_stages(None, quick, lap_file, say, stages, compiled, units, variants)
+        except KeyboardInterrupt:
+            from damper_casadi import interrupt
+
+            interrupt.request()
+            raise interrupt.Interrupted("interrupted: nothing was written (no --out); give --out DIR to keep the "
+                                        "finished stages, and --resume to go on from them") from None
     import shutil
     import tempfile
 
+    from damper_casadi import interrupt
+    from damper_casadi.textfile import place_staged
+
+    settings = _run_settings(quick, lap_file, variants)
+    done = _resumable(final, settings, stages) if resume else {}
     final.mkdir(parents=True, exist_ok=True)
     # every output is written into a staging folder and moved into place when the run is done:
-    # an interrupted or failed run leaves the folder as it was (no old report beside new plots)
+    # a failed run leaves the folder as it was (no old report beside new plots); an interrupted
+    # one places the stages that finished, with a report that says so (--resume goes on from it)
     stage_dir = Path(tempfile.mkdtemp(prefix=".run_", dir=final))
+    rows: list = []
     try:
-        result = _run_stages(stage_dir, quick, lap_file, say, stages, compiled, units, variants)
-        from damper_casadi.textfile import place_staged
-
+        try:
+            result = _run_stages(stage_dir, quick, lap_file, say, stages, compiled, units, variants, rows, done)
+        except KeyboardInterrupt:
+            interrupt.request()
+            raise _keep_interrupted(stage_dir, final, rows, settings, stages) from None
         place_staged(stage_dir, final, "run", DamperCasadiError)
     finally:
         shutil.rmtree(stage_dir, ignore_errors=True)
     return result
+
+
+def _keep_interrupted(stage_dir: Path, final: Path, rows: list, settings: dict, stages):
+    """After Ctrl-C: the stages that finished moved into ``final`` with a report that says
+    ``interrupted`` (nothing when no fitting stage finished); the Interrupted to raise."""
+    from damper_casadi import interrupt
+    from damper_casadi.inputs.lap import write_atomic
+    from damper_casadi.textfile import place_staged
+
+    finished = [r["name"] for r in rows if r["name"] != "tire_objective"]
+    if not finished:  # nothing to go on from: the folder stays as it was
+        return interrupt.Interrupted(f"interrupted before any fitting stage finished: {final}/ is as it was")
+    write_atomic(stage_dir / "report.json", json.dumps({"stages": rows, **settings, "interrupted": True}, indent=2))
+    place_staged(stage_dir, final, "run", DamperCasadiError)
+    return interrupt.Interrupted(
+        f"interrupted after {len(finished)} of {len([s for s in stages if s != 'tire_objective'])} fitting "
+        f"stage(s): {', '.join(finished)} kept in {final}/ (report.json says 'interrupted'); run the same command "
+        f"with --resume to solve the rest")
+
+
+def _run_settings(quick, lap_file, variants) -> dict:
+    """What a run's results depend on beside the problem files: a resumed run must match them."""
+    vs = list((variants or {}).values())
+    return {"quick": bool(quick), "lap_file": str(lap_file) if lap_file else None,
+            "params": next((v.params for v in vs), None),
+            "sets": {k: v for sp in vs for k, v in sp.overrides.items()},
+            "dt": sorted({"auto" if v.dt_auto else repr(v.dt) for v in vs})}
+
+
+def _resumable(final: Path, settings: dict, stages) -> dict:
+    """``--resume``: the stages an interrupted run in ``final`` finished, ``{stage: (row, result)}``
+    (the result as far as the next stages' warm starts read it). Refused, naming what differs,
+    where the folder holds no interrupted run or one with other settings."""
+    import types
+
+    report_path = final / "report.json"
+    if not report_path.is_file():
+        raise DamperCasadiError(f"--resume: '{final}' holds no report.json of an interrupted run; run without "
+                                f"--resume")
+    try:
+        report = json.loads(report_path.read_text())
+    except (OSError, ValueError) as e:
+        raise DamperCasadiError(f"--resume: '{report_path}' cannot be read ({e}); run without --resume") from None
+    differ = [k for k in settings if report.get(k) != settings[k]]
+    if differ:
+        raise DamperCasadiError(f"--resume: the run in '{final}' was made with other {', '.join(differ)} "
+                                f"({', '.join(f'{k} = {report.get(k)!r}' for k in differ)}); give the same options, "
+                                f"or run without --resume")
+    done = {}
+    for row in report.get("stages", []):
+        name = row.get("name")
+        path = final / f"{name}.json"
+        if name not in stages or name == "tire_objective" or not row.get("success") or not path.is_file():
+            continue
+        d = json.loads(path.read_text())
+        done[name] = (row, types.SimpleNamespace(success=bool(d.get("success")), params=dict(d.get("params", {})),
+                                                 fixed=dict(d.get("fixed", {})), model=d.get("model")))
+    return done
 
 
 def _throttled(say: Callable[[str], None], every_s: float = 2.0) -> Callable[[str], None]:
@@ -211,15 +296,15 @@ def _throttled(say: Callable[[str], None], every_s: float = 2.0) -> Callable[[st
     return report
 
 
-def stage_variants(stages, params=None, sets=None, say=None) -> dict:
-    """Each fitting stage's problem spec with ``params`` (a parameter set for every stage) and
-    the ``--set`` values its model has: ``{stage: ProblemSpec}``. Raises ParameterError for a
+def stage_variants(stages, params=None, sets=None, say=None, dt=None) -> dict:
+    """Each fitting stage's problem spec with ``params`` (a parameter set for every stage),
+    the ``--set`` values its model has and the step ``dt`` (``--dt``): ``{stage: ProblemSpec}``. Raises ParameterError for a
     set that does not load, a name no stage's model has, or one a stage fits."""
     import dataclasses
 
     from damper_casadi.catalog import parameter_specs
     from damper_casadi.errors import ParameterError
-    from damper_casadi.fit.problem_file import load_problem_spec, parameter_overrides, with_overrides
+    from damper_casadi.fit.problem_file import load_problem_spec, parameter_overrides, with_overrides, with_step
 
     out, used = {}, set()
     for stage in stages:
@@ -232,7 +317,7 @@ def stage_variants(stages, params=None, sets=None, say=None) -> dict:
             spec = dataclasses.replace(spec, params=str(params))
             Model.cached(spec.model, params=spec.params, **spec.options)  # loads, or says why not
         mine = {k: v for k, v in (sets or {}).items() if k in parameter_specs(spec.model)}
-        out[stage] = with_overrides(spec, parameter_overrides(spec, mine, spec.params))
+        out[stage] = with_step(with_overrides(spec, parameter_overrides(spec, mine, spec.params)), dt)
         used |= set(mine)
     unused = sorted(set(sets or {}) - used)
     if unused:
@@ -256,8 +341,10 @@ def _prefetch(recipe) -> None:
     import os
     import warnings
 
+    from damper_casadi import interrupt
     from damper_casadi.fit.problem import FitProblem
 
+    interrupt.ignore_in_worker()  # Ctrl-C: the run terminates this process
     # the stage checks its step itself when it comes: here only its libraries are wanted (this
     # child process's own class, the run's is untouched)
     FitProblem.check_step = lambda self: None  # type: ignore[method-assign]
@@ -295,7 +382,8 @@ def _start_prefetches(stages, variants, quick, lap_file, compiled) -> dict:
     procs = {}
     for stage, spec in wanted:
         recipe = ProblemRecipe(stage, lap_file=str(lap_file) if lap_file else None, quick=quick,
-                               overrides=tuple(sorted(spec.overrides.items())), compiled=compiled)
+                               overrides=tuple(sorted(spec.overrides.items())), compiled=compiled,
+                               dt="auto" if spec.dt_auto else f"{spec.dt!r} s")
         proc = ctx.Process(target=_prefetch, args=(recipe,), daemon=True, name=f"prefetch-{stage}")
         proc.start()
         procs[stage] = proc
@@ -319,6 +407,10 @@ def _plot_tire(tire, path) -> None:
 
 def _lower_priority() -> None:
     import os
+
+    from damper_casadi import interrupt
+
+    interrupt.ignore_in_worker()  # Ctrl-C is the run's to act on: it waits for the figures it kept
 
     try:
         os.nice(10)
@@ -378,13 +470,24 @@ class _Plotter:
             self.pool = None
 
 
-def _run_stages(out, quick, lap_file, say, stages, compiled, units=None, variants=None) -> dict:
+def _run_stages(out, quick, lap_file, say, stages, compiled, units=None, variants=None, rows=None,
+                done=None) -> dict:
     prefetch = _start_prefetches(stages, variants, quick, lap_file, compiled)
     plotter = _Plotter(out is not None)
     try:
-        result = _stages(out, quick, lap_file, say, stages, compiled, units, variants, prefetch, plotter)
+        result = _stages(out, quick, lap_file, say, stages, compiled, units, variants, prefetch, plotter,
+                         [] if rows is None else rows, done or {})
         plotter.finish()
         return result
+    except KeyboardInterrupt:
+        from damper_casadi import interrupt
+
+        interrupt.request()
+        try:  # the finished stages' figures (a second each), so that what is kept is whole
+            plotter.finish()
+        except DamperCasadiError:
+            pass
+        raise
     finally:
         plotter.close()
         for proc in prefetch.values():
@@ -393,15 +496,22 @@ def _run_stages(out, quick, lap_file, say, stages, compiled, units=None, variant
             proc.join(5)
 
 
-def _stages(out, quick, lap_file, say, stages, compiled, units, variants, prefetch, plotter) -> dict:
+def _stages(out, quick, lap_file, say, stages, compiled, units, variants, prefetch, plotter, rows, done) -> dict:
+    from damper_casadi import interrupt
     from damper_casadi.fit.problem_file import build_problem, load_problem_spec
     from damper_casadi.fit.tire import tire_optimum
 
-    rows = []
     results: dict = {}
     tire = None
     for i, stage in enumerate(stages, 1):
+        interrupt.check("the run")
         t0 = time.perf_counter()
+        if stage in done:  # --resume: solved by the interrupted run, its files in place
+            row, kept = done[stage]
+            rows.append(row)
+            results[stage] = kept
+            say(f"[{i}/{len(stages)}] {stage}: kept from the interrupted run ({row['status']})")
+            continue
         say(f"[{i}/{len(stages)}] {stage} ...")
         proc = prefetch.get(stage)
         if proc is not None and proc.is_alive():
@@ -458,9 +568,7 @@ def _stages(out, quick, lap_file, say, stages, compiled, units, variants, prefet
             res.write_mat(out / f"{stage}.mat", problem.model)
             if no_table and res.dampers:
                 say(f"    no dyno table for {stage}: {no_table}")
-    report = {"stages": rows, "quick": quick, "lap_file": str(lap_file) if lap_file else None,
-              "params": next((v.params for v in (variants or {}).values()), None),
-              "sets": {k: v for sp in (variants or {}).values() for k, v in sp.overrides.items()}}
+    report = {"stages": rows, **_run_settings(quick, lap_file, variants)}
     if out is not None:
         from damper_casadi.inputs.lap import write_atomic
 

@@ -35,12 +35,19 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _show_warning(original):
-    """Plausibility warnings as one ``damper-casadi: warning:`` line each; others as Python shows them."""
+    """Plausibility warnings as one ``damper-casadi: warning:`` line each, step choices as one
+    ``damper-casadi: note:`` line, each once per command; others as Python shows them."""
+    from damper_casadi.fit.problem import StepNote
     from damper_casadi.plausibility import PlausibilityWarning
 
+    said: set = set()  # each finding once per command (every stage's model would say it again)
+
     def show(message, category, filename, lineno, file=None, line=None):
-        if issubclass(category, PlausibilityWarning):
-            print(f"damper-casadi: warning: {message}", file=sys.stderr)
+        if issubclass(category, (PlausibilityWarning, StepNote)):
+            text = f"damper-casadi: {'warning' if issubclass(category, PlausibilityWarning) else 'note'}: {message}"
+            if text not in said:
+                said.add(text)
+                print(text, file=sys.stderr)
         else:
             original(message, category, filename, lineno, file, line)
 
@@ -48,14 +55,29 @@ def _show_warning(original):
 
 
 def main(argv: list[str] | None = None) -> int:
+    import signal
     import warnings
+
+    from damper_casadi import interrupt
 
     original = warnings.showwarning
     warnings.showwarning = _show_warning(original)
+    previous = signal.getsignal(signal.SIGINT)
+    interrupt.handle_sigint()
+    code = 1
     try:
-        return _main(argv)
+        code = _main(argv)
+        return code
     finally:
         warnings.showwarning = original
+        # as the program (no argv) after Ctrl-C: SIGINT stays ignored while the interpreter exits,
+        # so that an impatient second Ctrl-C cannot kill it with a traceback; a caller's own handler
+        # comes back otherwise
+        if previous is not None and not (argv is None and code == 130):
+            try:
+                signal.signal(signal.SIGINT, previous)
+            except ValueError:  # not the main thread
+                pass
 
 
 def _main(argv: list[str] | None = None) -> int:
@@ -76,8 +98,12 @@ def _main(argv: list[str] | None = None) -> int:
         msg = str(e).replace("\n", " ")
         print(f"damper-casadi: error: {msg}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    except KeyboardInterrupt:
-        print("damper-casadi: interrupted", file=sys.stderr)
+    except KeyboardInterrupt as e:
+        import signal
+
+        signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C while stopping changes nothing
+        msg = str(e) if str(e) else "interrupted"
+        print(f"damper-casadi: {msg}", file=sys.stderr)
         return 130
     except BrokenPipeError:  # output piped into e.g. head, which stopped reading
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())

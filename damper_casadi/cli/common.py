@@ -52,8 +52,10 @@ def _parse_options(pairs: list[str] | None) -> dict:
 
 def _model_from_args(args):
     from damper_casadi.catalog import Model
+    from damper_casadi.fit.problem_file import parse_sets
 
-    return Model.load(args.model, params=args.params, **_parse_options(args.option))
+    return Model.load(args.model, params=args.params, overrides=parse_sets(getattr(args, "set", None)) or None,
+                      **_parse_options(args.option))
 
 
 def _model_arguments(parser: argparse.ArgumentParser) -> None:
@@ -63,6 +65,10 @@ def _model_arguments(parser: argparse.ArgumentParser) -> None:
                         help="parameter set name or TOML path (default: unm_fsae_2007)")
     parser.add_argument("--option", action="append", metavar="KEY=VALUE",
                         help="model build option, repeatable (e.g. damper=knee, inerters=false, exact_angles=true)")
+    parser.add_argument("--set", action="append", metavar="NAME=VALUE",
+                        help='a parameter value with its unit over the set\'s, repeatable (e.g. --set Iyy="140 '
+                             'kg*m^2"); also the values an option adds that the set lacks (heave_rear=c: --set '
+                             'chr="800 N*s/m")')
 
 
 def _backend_arguments(parser: argparse.ArgumentParser) -> None:

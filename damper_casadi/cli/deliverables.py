@@ -55,13 +55,20 @@ def _cmd_damper_table(args) -> int:
     return 0
 
 
+def _sets(args) -> dict | None:
+    from damper_casadi.fit.problem_file import parse_sets
+
+    return parse_sets(args.set) or None
+
+
 def _cmd_export_c(args) -> int:
     from damper_casadi.codegen import export_c
 
     say = _say  # progress on stderr, also with --json (its JSON is on stdout)
     summary = export_c(args.model, args.out, params=args.params, problem=args.problem, lap_file=args.lap,
                        options=_parse_options(args.option), fitted=args.fitted, check=args.check, quick=args.quick,
-                       progress=say, integrator=args.integrator, target=args.target)
+                       progress=say, integrator=args.integrator, target=args.target,
+                       sets=_sets(args))
     check = summary.get("check")
     if args.json:
         print(_json_text({"model": summary["model"], "out": summary["out"], "library": str(Path(summary["out"]) / summary["library"]),
@@ -87,6 +94,10 @@ def _cmd_export_c(args) -> int:
                         if r["finite"] else f"the states are not finite from t = {r['first_non_finite_t_s']:.3f} s"
                     print(f"  {'reference':<20} {'PASS' if r['pass'] else 'FAIL'}  {r['integrator']} simulation "
                           f"against {r['reference']}: {what} (pass <= {r['rtol']:g}, finite over the lap)")
+                    print(f"  {'':<20}       PASS there means: the library's simulation stays finite over the lap and "
+                          f"its states' RMS error is within {r['rtol'] * 100:g} % of their RMS (it catches a diverging "
+                          f"or wrong step, not the last per cent of the step's accuracy; the fit's h/2 check "
+                          f"measures that)")
                 elif name == "example_main":
                     print(f"  {'example_main':<20} {'PASS' if r['pass'] else 'FAIL'}  final state max abs error "
                           f"{r['max_abs_err']}")
@@ -168,6 +179,9 @@ def add_commands(sub) -> None:
                        help="the step of the exported simulation (default: the fit's or problem's, else rk4); "
                             "checked at the exported values, refused where it would diverge")
     sp_ex.add_argument("--option", action="append", metavar="KEY=VALUE", help="model build option, repeatable")
+    sp_ex.add_argument("--set", action="append", metavar="NAME=VALUE",
+                       help='a parameter value with its unit over the set\'s (or the problem\'s), repeatable, e.g. '
+                            '--set chr="800 N*s/m"')
     sp_ex.add_argument("--lap", metavar="LAP.csv", help="the lap the whole-lap simulation is sized for "
                                                         "(default: the built-in lap, or the problem's)")
     sp_ex.add_argument("--quick", action="store_true", help="size the functions for the short lap (the first 1 s at the problem's step)")

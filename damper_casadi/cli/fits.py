@@ -23,7 +23,7 @@ def _cmd_run(args) -> int:
     from damper_casadi.fit.problem_file import parse_sets
 
     out = run_pipeline(out_dir=args.out, quick=args.quick, lap_file=args.lap, progress=say, units=args.units,
-                       params=args.params, sets=parse_sets(args.set))
+                       params=args.params, sets=parse_sets(args.set), dt=args.dt, resume=args.resume)
     rows = out["stages"]
     if args.json:
         print(_json_text(out["report"], indent=2))  # what report.json holds: stages, quick, lap_file
@@ -45,14 +45,18 @@ def _cmd_run(args) -> int:
 
 
 def _with_sets(spec, args):
-    """``spec`` with the command line's ``--set NAME=VALUE`` values among its fixed parameters."""
-    from damper_casadi.fit.problem_file import parameter_overrides, parse_sets, with_overrides
+    """``spec`` with the command line's ``--set NAME=VALUE`` values among its fixed parameters,
+    and its ``--dt``."""
+    from damper_casadi.fit.problem_file import parameter_overrides, parse_sets, with_overrides, with_step
 
-    return with_overrides(spec, parameter_overrides(spec, parse_sets(getattr(args, "set", None))))
+    spec = with_overrides(spec, parameter_overrides(spec, parse_sets(getattr(args, "set", None))))
+    return with_step(spec, getattr(args, "dt", None))
 
 
 SET_HELP = ('a fixed parameter of the car, with its unit, replacing the parameter set\'s (repeatable), e.g. '
             '--set Iyy="140 kg*m^2"')
+DT_HELP = ('the integration step: "auto" (the bundled problems\' default: 5 ms, halved until the step check '
+           'passes, to 0.625 ms) or a fixed time with its unit, e.g. 2.5ms (refused where it fails its check)')
 
 
 def _run_table(rows: list, units: str | None = None) -> str:
@@ -103,7 +107,14 @@ def _cmd_solve(args) -> int:
         return _cmd_multistart(args)
     if getattr(args, "screen", False):
         raise DamperCasadiError("--screen screens the starts of a multi-start: give --starts N too")
+    if getattr(args, "resume", False):
+        raise DamperCasadiError("--resume goes on from an interrupted multi-start: give --starts N (and its --out)")
     spec = _with_sets(load_problem_spec(args.problem), args)
+    if args.lap:
+        from damper_casadi.inputs import Lap
+        from damper_casadi.plausibility import warn_implausible_lap
+
+        warn_implausible_lap(Lap.from_csv(args.lap))
     problem = build_problem(spec, lap_file=args.lap, quick=args.quick)
     out = Path(args.out) if args.out else None
     if out is not None:
@@ -158,12 +169,28 @@ def _cmd_multistart(args) -> int:
         raise DamperCasadiError(f"--starts must be at least 1, got {args.starts}")
 
     sets = tuple(_with_sets(load_problem_spec(args.problem), args).overrides.items())
-    recipe = ProblemRecipe(str(args.problem), lap_file=args.lap, quick=args.quick, overrides=sets)
+    recipe = ProblemRecipe(str(args.problem), lap_file=args.lap, quick=args.quick, overrides=sets, dt=args.dt)
     backend, address = _backend(args)
     say(f"{args.problem}: {args.starts} Sobol starts (seed {args.seed}) and the problem's own start, on {backend}"
         + (f" ({address})" if address else ""))
-    res = multistart(recipe, args.starts, seed=args.seed, backend=backend, workers=args.workers,
-                     dask_address=address, progress=say, screen=bool(getattr(args, "screen", False)))
+    from damper_casadi.interrupt import Interrupted
+
+    journal = None
+    if args.out:
+        Path(args.out).mkdir(parents=True, exist_ok=True)
+        journal = Path(args.out) / f"{load_problem_spec(args.problem).name}_starts.jsonl"
+    elif getattr(args, "resume", False):
+        raise DamperCasadiError("--resume reads the starts an earlier run kept in --out DIR: give --out")
+    try:
+        res = multistart(recipe, args.starts, seed=args.seed, backend=backend, workers=args.workers,
+                         dask_address=address, progress=say, screen=bool(getattr(args, "screen", False)),
+                         journal=journal, resume=bool(getattr(args, "resume", False)))
+    except KeyboardInterrupt as e:  # Interrupted, or Ctrl-C between two solves
+        if journal is not None:
+            raise Interrupted(f"{str(e) or 'interrupted'}; the starts solved are kept in {journal}: run the same command with --resume "
+                              f"to solve the rest") from None
+        raise Interrupted(f"{str(e) or 'interrupted'}; the starts solved so far are listed above, not kept: give --out DIR to keep "
+                          f"them (and --resume to go on)") from None
     d = res.to_dict()
     if args.out:
         from damper_casadi.inputs.lap import write_atomic
@@ -179,6 +206,17 @@ def _cmd_multistart(args) -> int:
         print(f"damper-casadi: error: {res.problem}: no start converged", file=sys.stderr)
         return 1
     return 0
+
+
+def _journalled_study(run, spec, out, **kw) -> dict:
+    """``run(spec, out, **kw)`` (a sweep or a front, journalled in ``out``); Ctrl-C says what it kept."""
+    from damper_casadi.interrupt import Interrupted
+
+    try:
+        return run(spec, out, **kw)
+    except KeyboardInterrupt as e:  # Interrupted, or Ctrl-C between two solves
+        raise Interrupted(f"{str(e) or 'interrupted'}; the points solved are kept in {out}/: re-run with --resume to "
+                          f"solve the rest") from None
 
 
 def _cmd_sweep(args) -> int:
@@ -198,8 +236,8 @@ def _cmd_sweep(args) -> int:
     say = _say  # progress on stderr, also with --json (its JSON is on stdout)
     backend, address = _backend(args)
     out = args.out or f"sweep_{spec.name}"
-    summary = run_sweep(spec, out, backend=backend, workers=args.workers, dask_address=address, resume=args.resume,
-                        progress=say)
+    summary = _journalled_study(run_sweep, spec, out, backend=backend, workers=args.workers, dask_address=address,
+                                resume=args.resume, progress=say)
     if args.json:
         print(_json_text(summary, indent=2, default=str))
     else:
@@ -228,8 +266,8 @@ def _cmd_pareto(args) -> int:
     say = _say  # progress on stderr, also with --json (its JSON is on stdout)
     backend, address = _backend(args)
     out = args.out or f"pareto_{Path(str(args.problem)).stem}"
-    summary = run_pareto(spec, out, backend=backend, workers=args.workers, dask_address=address,
-                         resume=args.resume, progress=say)
+    summary = _journalled_study(run_pareto, spec, out, backend=backend, workers=args.workers, dask_address=address,
+                                resume=args.resume, progress=say)
     if args.json:
         print(_json_text(summary, indent=2, default=float))
     else:
@@ -264,6 +302,10 @@ def add_commands(sub) -> None:
                                                         "TOML file (default: each stage's own, unm_fsae_2007)")
     sp_run.add_argument("--set", action="append", metavar="NAME=VALUE", help=SET_HELP + "; applies to every stage "
                                                                                         "whose model has NAME")
+    sp_run.add_argument("--dt", metavar="auto|TIME", help=DT_HELP)
+    sp_run.add_argument("--resume", action="store_true", help="go on from a run that Ctrl-C interrupted: the "
+                                                              "stages it finished in --out DIR are kept, the rest "
+                                                              "solved (the same options as that run)")
     sp_run.set_defaults(func=_cmd_run)
 
     sp_solve = sub.add_parser("solve", help="solve one fit problem (bundled name or a .toml path)")
@@ -279,6 +321,10 @@ def add_commands(sub) -> None:
                                "per optimum found there on the whole lap (laps of 8 s or more; see the README's "
                                "multi-start section)")
     sp_solve.add_argument("--set", action="append", metavar="NAME=VALUE", help=SET_HELP)
+    sp_solve.add_argument("--dt", metavar="auto|TIME", help=DT_HELP)
+    sp_solve.add_argument("--resume", action="store_true",
+                          help="multi-start with --out: keep the starts an interrupted run journalled in DIR "
+                               "(<problem>_starts.jsonl), solve the rest")
     _backend_arguments(sp_solve)
     sp_solve.add_argument("--json", action="store_true", help="print JSON")
     sp_solve.add_argument("--units", choices=["si", "us"], help="units of the printed table (default: SI; US "

@@ -25,7 +25,11 @@ def _print_lap_summary(lap, extra: dict | None = None) -> None:
 
 
 def _lap_outputs(args, lap, car=None, extra=None) -> int:
+    from damper_casadi.plausibility import warn_implausible_lap
     from damper_casadi.plotting import plot_lap
+
+    warn_implausible_lap(lap, None if car is None else {"ay_max_g": car.ay_max_g, "ax_brake_g": car.ax_brake_g,
+                                                        "ax_traction_g": car.ax_traction_g})
 
     if getattr(args, "out", None):
         lap.to_csv(args.out)
@@ -103,7 +107,8 @@ def _cmd_lap_import(args) -> int:
 def _cmd_lap_show(args) -> int:
     from damper_casadi.inputs.lap import Lap
 
-    return _lap_outputs(args, Lap.from_csv(args.lap))
+    lap = Lap.from_csv(args.lap, assume_si=args.assume_si)
+    return _lap_outputs(args, lap)
 
 
 def add_commands(sub) -> None:
@@ -145,5 +150,8 @@ def add_commands(sub) -> None:
 
     sh = lap_sub.add_parser("show", help="summary (and plot) of a lap CSV")
     sh.add_argument("lap", help="a lap CSV written by 'lap from-track' or 'lap import'")
-    _lap_output_arguments(sh, csv=False)
+    sh.add_argument("--assume-si", action="store_true",
+                    help="read columns whose header has no unit (time, ay, ...) as SI (s, m/s^2, m/s); without it "
+                         "they are refused; with --out the lap is written again with its units")
+    _lap_output_arguments(sh, csv=True)
     sh.set_defaults(func=_cmd_lap_show)

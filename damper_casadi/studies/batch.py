@@ -58,6 +58,8 @@ class ProblemRecipe:
         Ipopt's iteration cap in place of the problem's (a multi-start's screen).
     polish : bool, optional
         The problem's ``polish`` in place of its own.
+    dt : str, optional
+        The step in place of the problem file's (``"auto"`` or a time with its unit, as ``--dt``).
     """
 
     problem: str
@@ -74,17 +76,21 @@ class ProblemRecipe:
     overrides: tuple = ()
     max_iter: int | None = None
     polish: bool | None = None
+    dt: str | None = None
 
     def build(self):
         """The :class:`~damper_casadi.fit.problem.FitProblem` this recipe describes, built in
         the calling process (a worker's)."""
-        from damper_casadi.fit.problem_file import build_problem, load_problem_spec, with_overrides
+        from damper_casadi.fit.problem_file import build_problem, load_problem_spec, with_overrides, with_step
 
-        spec = with_overrides(load_problem_spec(self.problem), dict(self.overrides))
+        spec = with_step(with_overrides(load_problem_spec(self.problem), dict(self.overrides)), self.dt)
         if self.road:
             spec = dataclasses.replace(spec, road={**spec.road, **dict(self.road)})
         prob = build_problem(spec, lap_file=self.lap_file, quick=self.quick, warm=dict(self.starts) or None,
                              fixed_extra=dict(self.fixed), compiled=self.compiled)
+        # the fits of a study are compared with each other: one step for all (no re-solve on a
+        # finer step at one point's optimum)
+        prob = dataclasses.replace(prob, halve_at_optimum=False)
         if self.duration is not None and self.duration < prob.lap.duration:
             lap = prob.lap.window(0.0, float(self.duration))
             prob = dataclasses.replace(prob, lap=lap, roads=None if prob.roads is None else prob.roads.head(lap.n))
@@ -207,10 +213,13 @@ def run_tasks(tasks: Iterable, backend: str = "processes", workers: int | None =
     if not tasks:
         return []
     if backend == "serial":
+        from damper_casadi import interrupt
+
         for t in tasks:
             finish(fn(t))
+            interrupt.check("the batch")
     elif backend == "processes":
-        _run_processes(tasks, workers, finish, fn)
+        _run_processes(tasks, workers, finish, fn, done)
     else:
         _run_dask(tasks, workers, dask_address, finish, fn)
     return [done[k] for k in keys]
@@ -229,13 +238,18 @@ def _quietly(fn, task):
         return fn(task)
 
 
-def _run_processes(tasks, workers, finish, fn) -> None:
+def _run_processes(tasks, workers, finish, fn, done) -> None:
     import concurrent.futures as cf
     import multiprocessing as mp
 
+    from damper_casadi import interrupt
+
     n = min(workers or os.cpu_count() or 1, len(tasks))
-    # spawn: a fresh interpreter per worker (CasADi and threads do not survive fork safely)
-    with cf.ProcessPoolExecutor(max_workers=n, mp_context=mp.get_context("spawn")) as ex:
+    # spawn: a fresh interpreter per worker (CasADi and threads do not survive fork safely); the
+    # workers ignore SIGINT: on Ctrl-C this process cancels what has not started and ends them
+    ex = cf.ProcessPoolExecutor(max_workers=n, mp_context=mp.get_context("spawn"),
+                                initializer=interrupt.ignore_in_worker)
+    try:
         futs = {ex.submit(_quietly, fn, t): t for t in tasks}
         for f in cf.as_completed(futs):
             t = futs[f]
@@ -245,6 +259,26 @@ def _run_processes(tasks, workers, finish, fn) -> None:
                 finish(_failed_row(t, "worker_died", f"a worker process died ({e}); re-run with --resume"))
             except Exception as e:
                 finish(_failed_row(t, "error", f"{type(e).__name__}: {e}"))
+            interrupt.check("the batch")
+    except KeyboardInterrupt:
+        interrupt.request()
+        _end_pool(ex)
+        raise interrupt.Interrupted(f"interrupted after {len(done)} of {len(tasks)} fit(s): the workers were "
+                                    f"stopped") from None
+    ex.shutdown(wait=True)
+
+
+def _end_pool(ex) -> None:
+    """Cancel a process pool's queued work and end its workers now (Ctrl-C)."""
+    procs = list(getattr(ex, "_processes", {}).values())
+    ex.shutdown(wait=False, cancel_futures=True)
+    for p in procs:
+        if p.is_alive():
+            p.terminate()
+    for p in procs:
+        p.join(5)
+        if p.is_alive():
+            p.kill()
 
 
 def _run_dask(tasks, workers, address, finish, fn) -> None:
@@ -266,13 +300,21 @@ def _run_dask(tasks, workers, address, finish, fn) -> None:
     try:
         futs = {client.submit(_quietly, fn, t, key=f"damper-casadi-{t.key}-{os.getpid()}-{time.time_ns()}", pure=False): t
                 for t in tasks}
-        for f in as_completed(list(futs)):
-            t = futs[f]
-            try:
-                finish(f.result())
-            except Exception as e:  # KilledWorker after Dask's retries, or a lost connection
-                status = "worker_died" if type(e).__name__ == "KilledWorker" else "error"
-                finish(_failed_row(t, status, f"{type(e).__name__}: {e}"))
+        from damper_casadi import interrupt
+
+        try:
+            for f in as_completed(list(futs)):
+                t = futs[f]
+                try:
+                    finish(f.result())
+                except Exception as e:  # KilledWorker after Dask's retries, or a lost connection
+                    status = "worker_died" if type(e).__name__ == "KilledWorker" else "error"
+                    finish(_failed_row(t, status, f"{type(e).__name__}: {e}"))
+                interrupt.check("the batch")
+        except KeyboardInterrupt:
+            interrupt.request()
+            client.cancel(list(futs))
+            raise interrupt.Interrupted("interrupted: the Dask tasks were cancelled") from None
     finally:
         client.close()
         if cluster is not None:

@@ -179,7 +179,8 @@ def reaches_best(result: MultiStartResult, row: dict, objective=None) -> bool:
 
 
 def multistart(recipe, n: int, seed: int = 0, backend: str | None = None, workers: int | None = None,
-               dask_address: str | None = None, progress=None, screen: bool = False) -> MultiStartResult:
+               dask_address: str | None = None, progress=None, screen: bool = False,
+               journal=None, resume: bool = False) -> MultiStartResult:
     """Solve a problem from ``n`` scrambled-Sobol starts inside its bounds and from its own start;
     distinct local optima with their basin counts.
 
@@ -206,6 +207,12 @@ def multistart(recipe, n: int, seed: int = 0, backend: str | None = None, worker
         would send to different optima meet in one optimum of the window (the window's
         landscape is not the lap's); a start whose window solve fails is solved in full, not
         dropped.
+    journal : Path, optional
+        A JSON-lines file each finished start is appended to at once (a recipe's solves), keyed
+        on the starts' definition (:func:`start_definition`): what an interrupted multi-start
+        keeps.
+    resume : bool
+        Take the journal's rows of the same definition instead of solving them again.
 
     Returns
     -------
@@ -238,15 +245,21 @@ def multistart(recipe, n: int, seed: int = 0, backend: str | None = None, worker
                  f"solved in full")
     tasks = [Task("initial", recipe)]
     tasks += [Task(k, recipe.with_starts(begin[k])) for k in keys if k not in into]
-    count = [0]
+    done, digest = _journalled(journal, resume, recipe, n, seed, screen, tasks, progress)
+    todo = [t for t in tasks if t.key not in done]
+    count = [len(tasks) - len(todo)]
 
     def on_row(row):
         count[0] += 1
+        if journal is not None:
+            from damper_casadi.studies import journal as jr
+
+            jr.append(journal, {**row, "definition": digest})
         if progress is not None:
             progress(f"[{count[0]}/{len(tasks)}] {row['key']}: {row['status']}, {row_objective(row, 8)}")
 
-    done = {r["key"]: r for r in run_tasks(tasks, backend=backend, workers=workers, dask_address=dask_address,
-                                            on_row=on_row)}
+    done.update({r["key"]: r for r in run_tasks(todo, backend=backend, workers=workers,
+                                                 dask_address=dask_address, on_row=on_row)})
     rows = [done["initial"]]
     for k, s in zip(keys, starts):
         if k in into:
@@ -255,6 +268,40 @@ def multistart(recipe, n: int, seed: int = 0, backend: str | None = None, worker
         else:
             rows.append({**done[k], "initial_params": dict(s)})
     return _result(prob, seed, rows)
+
+
+def start_definition(recipe, n: int, seed: int, screen: bool) -> str:
+    """The digest a multi-start's journal rows are keyed on: the recipe, the number of starts,
+    the seed, the screen, the contents of every file the problem reads and the package version."""
+    import hashlib
+
+    from damper_casadi._version import __version__
+    from damper_casadi.fit.problem_file import content_digest, input_files, load_problem_spec
+
+    h = hashlib.sha256()
+    h.update(content_digest(input_files(load_problem_spec(recipe.problem), recipe.lap_file)))
+    h.update(repr((recipe, n, seed, bool(screen), __version__)).encode())
+    return h.hexdigest()[:16]
+
+
+def _journalled(journal, resume, recipe, n, seed, screen, tasks, progress) -> tuple[dict, str]:
+    """The rows of ``tasks`` a journal already holds (``resume``) and the definition's digest."""
+    if journal is None:
+        return {}, ""
+    from pathlib import Path
+
+    from damper_casadi.studies import journal as jr
+
+    journal = Path(journal)
+    digest = start_definition(recipe, n, seed, screen)
+    if journal.exists() and not resume:
+        journal.unlink()  # a new multi-start: the journal of the last one goes (its result file stays)
+    jr.repair(journal)
+    keys = {t.key for t in tasks}
+    have = {k: r for k, r in jr.read_rows(journal).items() if r.get("definition") == digest and k in keys}
+    if resume and progress is not None:
+        progress(f"resume: {len(have)} of {len(tasks)} starts from {journal}")
+    return {k: {kk: v for kk, v in r.items() if kk != "definition"} for k, r in have.items()}, digest
 
 
 def _screen(recipe, prob, keys, starts, backend, workers, dask_address, progress):

@@ -376,34 +376,19 @@ def run_pareto(spec: ParetoSpec, out_dir, backend: str = "processes", workers: i
                   **{f"eps_{k:03d}": bound_of(eps[k]) for k in range(n_in)}}
         optimise = {k: (b_kind if k == "end_b" else a_kind) for k in keys}
 
-        # a local optimum that another point dominates is re-solved from that point's parameters
-        # (the front's problems are multi-modal); the better of the two is kept, up to
-        # MAX_RETRY_ROUNDS passes
+        # a local optimum that another point dominates is re-solved from the parameters of each
+        # point that dominates it and of each of its neighbours on the front (the front's
+        # problems are multi-modal: a warm start from the other side escapes where the dominator's
+        # basin does not); the best is kept, up to MAX_RETRY_ROUNDS passes
         for _round in range(MAX_RETRY_ROUNDS):
             rows = _rows(keys, have, eps, labels, free, spec)
             mark_dominated(rows, labels, sense)
             improved = False
-            for r in rows:
+            for j, r in enumerate(rows):
                 if not r["dominated"]:
                     continue
-                better = [q for q in rows if q["success"] and q is not r
-                          and sense[0] * q[labels[0]] <= sense[0] * r[labels[0]]
-                          and sense[1] * q[labels[1]] <= sense[1] * r[labels[1]]]
-                if not better:
-                    continue
-                key = r["key"]
-                q = min(better, key=lambda q: sense[0] * q[labels[0]])
-                start = {n: q[n] for n in free}
-                if have[key].get("retried_from") == start:  # a resumed front: tried before, kept nothing
-                    continue
-                say(f"  {key} is dominated by {q['key']}: solving it again from there")
-                i = 0 if optimise[key] == a_kind else 1
-                kept = solve_again(key, optimise[key], bounds[key], start, r[labels[i]], 1e-12)
-                if key in ("end_a", "end_b"):  # an end no better in its own term: in the other
-                    kept |= lexicographic(key, i, start)
-                if not kept:
-                    mark(key, retried_from=start)
-                improved |= kept
+                improved |= _retry_dominated(j, rows, keys, free, labels, sense, have, optimise, bounds, a_kind,
+                                             say, solve_again, lexicographic, mark)
             if not improved:
                 break
         if [_values(have[k], spec, labels) for k in ("end_a", "end_b")] == ends_at_grid:
@@ -414,6 +399,40 @@ def run_pareto(spec: ParetoSpec, out_dir, backend: str = "processes", workers: i
     mark_dominated(rows, labels, sense)
     mark_duplicates(rows, free)
     return _write(out, spec, rows, labels, units, sense, free)
+
+
+def _retry_dominated(j, rows, keys, free, labels, sense, have, optimise, bounds, a_kind, say, solve_again,
+                     lexicographic, mark) -> bool:
+    """Point ``rows[j]`` (dominated) solved again from each point that dominates it (the best in
+    the optimised term first) and from its neighbours on the front; True when a solve was kept.
+    The starts tried are journalled (``retried_from_all``) so that a resumed front does not try
+    them again."""
+    r = rows[j]
+    key = r["key"]
+    better = sorted((q for q in rows if q["success"] and q is not r
+                     and sense[0] * q[labels[0]] <= sense[0] * r[labels[0]]
+                     and sense[1] * q[labels[1]] <= sense[1] * r[labels[1]]), key=lambda q: sense[0] * q[labels[0]])
+    near = [rows[k] for k in (j - 1, j + 1) if 0 <= k < len(rows) and rows[k]["success"]]
+    tried = [dict(x) for x in have[key].get("retried_from_all") or []]
+    if have[key].get("retried_from"):
+        tried.append(dict(have[key]["retried_from"]))
+    i = 0 if optimise[key] == a_kind else 1
+    kept_any = False
+    for q in better + [q for q in near if q not in better]:
+        start = {n: q[n] for n in free}
+        if start in tried:  # a resumed front: tried before
+            continue
+        tried.append(start)
+        how = "dominated by" if q in better else "dominated; its neighbour is"
+        say(f"  {key} is {how} {q['key']}: solving it again from there")
+        current = float((have[key].get("terms") or {}).get(labels[i], r[labels[i]]))
+        kept = solve_again(key, optimise[key], bounds[key], start, current, 1e-12)
+        if key in ("end_a", "end_b"):  # an end no better in its own term: in the other
+            kept |= lexicographic(key, i, start)
+        kept_any |= kept
+    if tried:
+        mark(key, retried_from_all=tried)
+    return kept_any
 
 
 def mark_duplicates(rows: list[dict], free, rtol: float = 1e-6) -> None:
