@@ -53,3 +53,24 @@ class InputDataError(DamperCasadiError):
 
 class CodegenError(DamperCasadiError):
     """Generated C cannot be written, compiled, loaded or does not match CasADi."""
+
+
+class StepError(DamperCasadiError):
+    """A fixed integration step misrepresents the dynamics (unstable, too slow for a mode, or
+    inaccurate against half the step).
+
+    Parameters
+    ----------
+    message : str
+        The one-line error.
+    dt : float
+        The step that failed [s].
+    short : str
+        What failed, as a clause that follows "radau2 at 5 ms" (e.g. "is 0.14 % from half the
+        step on the lap's first 1 s"): the line printed when the step is halved instead.
+    """
+
+    def __init__(self, message: str, dt: float = float("nan"), short: str = ""):
+        super().__init__(message)
+        self.dt = float(dt)
+        self.short = short or "fails its check"

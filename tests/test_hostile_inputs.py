@@ -242,12 +242,16 @@ def test_a_dyno_table_of_a_fit_that_did_not_converge_is_refused(tmp_path, capsys
     assert "did not converge" in capsys.readouterr().err
 
 
-def test_a_dyno_table_of_merged_corners_says_why_not_and_does_not_blame_the_version(tmp_path, capsys):
+def test_a_dyno_table_of_merged_corners_is_drawn(tmp_path, capsys):
+    # the half car's side damper is both corners of its axle (2 c): its record says so and the
+    # table is drawn from it (it was refused as "an expression of parameters")
     assert main(["solve", "half4_linear", "--quick", "--out", str(tmp_path), "--json"]) == 0
-    capsys.readouterr()
-    assert main(["damper-table", str(tmp_path / "half4_linear.json")]) == 2
-    err = capsys.readouterr().err
-    assert "expression of parameters (merged corners)" in err and "older version" not in err
+    c = json.loads(capsys.readouterr().out)["params"]["c"]
+    assert main(["damper-table", str(tmp_path / "half4_linear.json"), "--json"]) == 0
+    table = json.loads(capsys.readouterr().out)
+    assert table["columns"][2] == "damper_l [N]"
+    row = next(r for r in table["rows"] if r[0] == pytest.approx(0.254))
+    assert row[2] == pytest.approx(2 * c * 0.254, rel=1e-9)
 
 
 def test_workers_and_starts_below_one_are_refused_before_anything_runs(capsys):

@@ -82,11 +82,12 @@ def test_implicit_steps_are_l_stable(method):
     assert abs(xn[1]) < 1e-3  # the fast velocity mode is damped out in one step
 
 
-def _problem(integrator="radau2", cap=12000.0, dt=0.005, initial="equilibrium", quick=True):
+def _problem(integrator="radau2", cap=12000.0, dt=0.005, initial="equilibrium", quick=True, auto=False):
     from damper_casadi.fit.problem_file import build_problem, load_problem_spec
 
     spec = load_problem_spec("full7_linear")
-    spec = dataclasses.replace(spec, integrator=integrator, initial_state=initial, dt=dt,
+    # a fixed step unless asked (dt = "auto" would halve a step these tests want refused)
+    spec = dataclasses.replace(spec, integrator=integrator, initial_state=initial, dt=dt, dt_auto=auto,
                                free={k: (lo, cap, None) for k, (lo, hi, ini) in spec.free.items()})
     return build_problem(spec, quick=quick)
 
@@ -137,6 +138,10 @@ def test_a_12_kNs_full_car_fit_solves_and_cvodes_agrees():
     assert r.objective_dW_N == pytest.approx(ref, rel=1e-3)
     with pytest.raises(DamperCasadiError, match="too fast for the RK4 step"):
         _problem(integrator="rk4")
+    # dt = "auto" halves RK4's step until its fastest mode is stable there (|lambda| h <= 1.5)
+    stable = _problem(integrator="rk4", auto=True)
+    assert stable.lap.dt < 0.005 and stable.provenance()["step"]["halved_because"][0].startswith("rk4 at 5 ms is "
+                                                                                                "unstable")
 
 
 def test_the_implicit_step_check_refuses_a_step_too_long():

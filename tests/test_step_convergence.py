@@ -64,13 +64,14 @@ def test_a_blown_up_simulation_raises(car):
     assert tr.stage_residual == 0.0 and np.max(np.abs(tr.output("tyre_lf.load"))) < 5000
 
 
-def _grip(upper, jacobian="frozen", newton=None, quick_hessian="problem's"):
+def _grip(upper, jacobian="frozen", newton=None, quick_hessian="problem's", auto=False):
     spec = load_problem_spec("full7_grip_knee4")
     free = {k: (lo, upper if hi == 12000.0 else hi, ini) for k, (lo, hi, ini) in spec.free.items()}
     # compile = "auto": CasADi's own graphs on the quick lap, whose implicit step is the fixed
     # newton_iterations these tests are about (the bundled problem compiles its quick lap, where
     # the sweeps iterate every step to convergence instead)
-    spec = dataclasses.replace(spec, free=free, newton_jacobian=jacobian,
+    # a fixed 5 ms step (dt = "auto" would halve it where these tests want the refusal)
+    spec = dataclasses.replace(spec, free=free, newton_jacobian=jacobian, dt_auto=auto,
                                newton_iterations=newton or spec.newton_iterations, compile="auto",
                                quick_hessian=spec.quick_hessian if quick_hessian == "problem's" else quick_hessian)
     return build_problem(spec, quick=True)
@@ -120,7 +121,7 @@ def test_the_step_check_tests_the_mixed_corner():
     Newton Jacobian: at the upper bounds (c1 = c2, each knee a line) the step passes; at the
     mixed corner (c1 low, c2 high: the sharpest knee) it does not, and the check says where
     before any solve. With full Newton the same bounds pass."""
-    with pytest.raises(DamperCasadiError, match=r'at the mixed damping corner.*differ by 0\.9\d.*with Newton '
+    with pytest.raises(DamperCasadiError, match=r'at the mixed damping corner.*differ by (9\d|100) %.*with Newton '
                                                  r'converged.*the step passes.*newton_jacobian = "full"'):
         # building the problem checks its step; measured 0.95-0.995 (a stage residual of hundreds:
         # the unconverged iterations' number moves with the start's last bits)

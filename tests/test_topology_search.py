@@ -329,10 +329,12 @@ def test_the_kronecker_lyapunov_solve_is_exact_to_a_40_digit_one(monkeypatch):
     def err(P, ref):
         return np.linalg.norm(P - ref) / np.linalg.norm(ref)
 
+    # the equations' condition number is near 1e14 (poles 1e7 apart): 1e-13 to 1.2e-12 was measured
+    # on different machines and BLAS builds, so the bound keeps a margin of ten over the worst
     P, adjoint = real(A, Q)
-    assert err(P, exact) < 1e-12 and err(adjoint(Q), exact_adjoint) < 1e-12
+    assert err(P, exact) < 1e-11 and err(adjoint(Q), exact_adjoint) < 1e-11
     P_bs, adjoint_bs = real(A, Q, "schur")
-    assert err(P_bs, exact) > 1e-11       # what the refined Kronecker solve improves on
+    assert err(P_bs, exact) > 10 * err(P, exact)   # what the refined Kronecker solve improves on (3e-9 here)
     sc.lyapunov = "schur"
     assert J == pytest.approx(sc.evaluate(v)[0], rel=1e-7)
 

@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING, Any, Callable
 
 import numpy as np
 
-from damper_casadi.errors import DamperCasadiError
+from damper_casadi.errors import DamperCasadiError, StepError
 from damper_casadi.fit.result import (  # noqa: F401 (re-exported)
     LBF_S_PER_IN,
     STEP_HALVING_RTOL,
@@ -152,6 +152,19 @@ class FitProblem:
     threads : int
         Threads for the directions of a compiled sweep's derivatives (the exact Hessian's one
         per free parameter, an epsilon constraint's rows); 1 or 2 give the same numbers.
+    auto_step : bool
+        Choose the step (a problem file's ``dt = "auto"``): where the step fails its check, the
+        lap and roads are resampled onto half of it until it passes (down to ``step_floor``),
+        and where the optimum moves by more than :data:`STEP_HALVING_RTOL` at h/2, :meth:`solve`
+        solves again on half the step from it. One :class:`StepNote` warning says so; the
+        steps and why are in ``origin["step"]`` and the result's provenance.
+    step_floor : float
+        The shortest step ``auto_step`` may take [s] (0: the lap's step over
+        2**:data:`AUTO_STEP_HALVINGS`).
+    halve_at_optimum : bool
+        With ``auto_step``, solve again on half the step where the optimum moves at h/2 (off by
+        default: a solve, the points of a front, a sweep or a multi-start are compared with each
+        other, so they keep one step, the one the check chose, and report the h/2 difference).
     """
 
     name: str
@@ -184,6 +197,9 @@ class FitProblem:
     damper_constraints: object = None
     polish: bool = True
     threads: int = 2
+    auto_step: bool = False
+    step_floor: float = 0.0
+    halve_at_optimum: bool = False
     origin: dict = field(default_factory=dict)
     _cache: dict = field(default_factory=dict, init=False, compare=False, repr=False)
 
@@ -198,9 +214,11 @@ class FitProblem:
 
         resolve_sources(self.model.topology.inputs, self.inputs, self.model.name)  # every input has a source
         if self.objective_output is not None:
-            if self.objective_terms is not None:
+            own = Objective.of(SumOfSquares(output=self.objective_output))
+            # (dataclasses.replace of a problem built from objective_output passes both, the same)
+            if self.objective_terms is not None and Objective.of(self.objective_terms) != own:
                 raise DamperCasadiError(f"problem '{self.name}': give objective_terms or objective_output, not both")
-            object.__setattr__(self, "objective_terms", SumOfSquares(output=self.objective_output))
+            object.__setattr__(self, "objective_terms", own)
         object.__setattr__(self, "objective_terms", Objective.of(self.objective_terms))
         for tb in self.term_bounds:
             if not (isinstance(tb, tuple) and len(tb) == 3 and isinstance(tb[0], Term)):
@@ -275,7 +293,7 @@ class FitProblem:
             raise DamperCasadiError(f"problem '{self.name}': hessian={self.hessian!r}; allowed: limited-memory, exact")
         if isinstance(self.threads, bool) or not isinstance(self.threads, int) or self.threads < 1:
             raise DamperCasadiError(f"problem '{self.name}': threads = {self.threads!r} must be a whole number >= 1")
-        self.check_step()
+        self._choose_step() if self.auto_step else self.check_step()
         if self.lap.n <= self.steps_per_interval:
             raise DamperCasadiError(
                 f"problem '{self.name}': the lap has {self.lap.n} samples, fewer than one interval "
@@ -293,12 +311,13 @@ class FitProblem:
         return [(lo, hi) for lo, hi in self.model.topology.ordered_parameter_pairs() if lo in names or hi in names]
 
     def stiffest_values(self) -> dict:
-        """The start values with every free damping at its upper bound and every free
-        inertance at its lower bound: the stiffest corner of the box."""
+        """The problem's values with every free damping at its upper bound and every free
+        inertance at its lower bound: the stiffest corner of the box (the other free
+        parameters at their values before the fit, whatever the start)."""
         from damper_casadi.analysis.rootlocus import rate_parameters
 
         law = rate_parameters(self.model)
-        vals = self.start_values()
+        vals = self.base_values()  # not the start: the check holds for every start of a multi-start
         for f in self.free:
             kind = self.model.kind(f.name)
             # a damper law's slopes, and its forces (a free-form curve), at their most
@@ -333,7 +352,99 @@ class FitProblem:
         stiffest corner of the bounds and, for knee-type laws, at the mixed corner too (each
         low-speed slope low, each high-speed slope high: the sharpest knee crossings, where a
         frozen Newton Jacobian converges worst). A failure that full Newton would pass says so
-        and names ``newton_jacobian = "full"``."""
+        and names ``newton_jacobian = "full"``. The corners do not depend on the start, so the
+        check is done once per problem and car in a process (:data:`_STEP_CHECKS`): every start
+        of a multi-start, every ``dataclasses.replace`` of the problem finds it there.
+
+        Raises
+        ------
+        StepError
+            Naming the step, the corner and a fix the user can follow."""
+        key = self._step_check_key()
+        if key in _STEP_CHECKS:
+            found = _STEP_CHECKS[key][1]
+            if found is not None:
+                raise found
+            return
+        try:
+            self._check_step_corners()
+        except StepError as e:
+            _STEP_CHECKS[key] = (self.model, e)
+            raise
+        _STEP_CHECKS[key] = (self.model, None)
+
+    def _choose_step(self) -> None:
+        """``auto_step``: :meth:`check_step`, the lap and roads resampled onto half the step
+        until it passes (down to ``step_floor``; by default the first step over
+        2**:data:`AUTO_STEP_HALVINGS`); one :class:`StepNote` says so, ``origin["step"]``
+        records the steps and why.
+
+        Raises
+        ------
+        StepError
+            The floor fails too."""
+        import warnings
+
+        first = self.lap.dt
+        floor = self.step_floor if self.step_floor > 0 else first / 2 ** AUTO_STEP_HALVINGS
+        why: list[str] = []
+        while True:
+            try:
+                self.check_step()
+                break
+            except StepError as e:
+                why.append(f"{self.integrator} at {_ms(e.dt)} {e.short}")
+                dt = self.lap.dt / 2
+                if dt < floor * (1 - 1e-9):
+                    raise StepError(f"{e}; dt = \"auto\" halved the step from {_ms(first)} to {_ms(self.lap.dt)}, the "
+                                    f"floor, and it still fails: narrow the damping bounds, or give a shorter dt by "
+                                    f"hand", self.lap.dt, e.short) from None
+            lap, roads = resampled_inputs(self.lap, self.roads, dt)
+            spi = max(1, int(round(self.steps_per_interval * self.lap.dt / lap.dt)))
+            for k, v in (("lap", lap), ("roads", roads), ("steps_per_interval", spi)):
+                object.__setattr__(self, k, v)
+        step = dict(self.origin.get("step") or {})
+        if why:
+            warnings.warn(f"problem '{self.name}': {why[-1]}: solving at {_ms(self.lap.dt)}", StepNote, stacklevel=4)
+            step["halved_because"] = list(step.get("halved_because") or []) + why
+        step.setdefault("halved_because", [])
+        step.update(auto=True, first_s=step.get("first_s", first), chosen_s=self.lap.dt, floor_s=floor)
+        object.__setattr__(self, "step_floor", floor)
+        object.__setattr__(self, "origin", {**self.origin, "step": step})
+
+    def checked_output(self) -> str | None:
+        """The output whose norm the step check compares at h and h/2: the objective's own where
+        it is one output's sum of squares (``objective_output``, or a problem file's ``[objective]
+        output``), else None (the load transfer ``dW``, or the model's first output)."""
+        if self.objective_output is not None:
+            return self.objective_output
+        terms = getattr(self.objective_terms, "terms", None) or ()
+        outs = [getattr(t, "output", None) for t in terms]
+        return outs[0] if len(outs) == 1 and isinstance(outs[0], str) else None
+
+    def _step_check_key(self) -> bytes:
+        """What :meth:`check_step` depends on: the model, its corner values, the step and its
+        options, the lap's and roads' samples the check reads."""
+        import hashlib
+
+        h = hashlib.sha256()
+        lap, roads = self.fit_inputs() if self.lap.n > self.steps_per_interval else (self.lap, self.roads)
+        mixed = self.mixed_values()
+        h.update(repr((id(self.model), self.model.name, self.integrator, self.newton_iterations,
+                       self.newton_jacobian, self.initial_state, self.checked_output(),
+                       sorted(self.inputs.items()), sorted(self.stiffest_values().items()),
+                       None if mixed is None else sorted(mixed.items()), lap.dt, lap.n)).encode())
+        for a in (lap.t, lap.ay, lap.ax, lap.az, lap.speed):
+            if a is not None:
+                h.update(np.asarray(a, dtype=np.float64).tobytes())
+        heights = roads.heights if roads is not None else {}
+        for k in sorted(heights):
+            h.update(k.encode())
+            h.update(np.asarray(heights[k], dtype=np.float64).tobytes())
+        return h.digest()
+
+    def _check_step_corners(self) -> None:
+        """:meth:`check_step`'s work, at each corner in turn."""
         from damper_casadi.emit.integrators import IMPLICIT
 
         # (a lap shorter than one interval is refused after this check, by name)
@@ -343,26 +454,47 @@ class FitProblem:
         if mixed is not None:
             corners.append((mixed, "at the mixed damping corner (each low-speed slope at its lower bound, each "
                                    "high-speed slope at its upper)"))
+        half = _ms(lap.dt / 2)
+        fix = (f"use a shorter step ([lap] dt = \"{half}\" in the problem file, or --dt {half.replace(' ', '')} on "
+               f"the command line), or let the fit choose it (dt = \"auto\", --dt auto)")
         kw: dict[str, Any] = dict(inputs=self.inputs, newton=self.newton_iterations, initial_state=self.initial_state,
-                  output=self.objective_output, what=f"problem '{self.name}'",
+                  output=self.checked_output(), what=f"problem '{self.name}'", fix=fix,
                   rk4_fix="use the L-stable integrator (integrator = \"radau2\" in [solver], the default of "
-                          "problem files), lower the damping bounds, or use dt <= {dt}")
+                          "problem files), lower the damping bounds, or use dt <= {dt} (or dt = \"auto\")")
         for values, where in corners:
             try:
                 check_step_at(self.model, values, self.integrator, lap, roads, where=where,
                               newton_jacobian=self.newton_jacobian, **kw)
-            except DamperCasadiError as e:
+            except StepError as e:
                 if self.integrator not in IMPLICIT or self.newton_jacobian == "full":
                     raise
                 try:  # is it the step, or its frozen Newton iterations?
                     check_step_at(self.model, values, self.integrator, lap, roads, where=where,
                                   newton_jacobian="full", **kw)
-                except DamperCasadiError:
+                except StepError:
                     raise e from None
-                raise DamperCasadiError(
+                raise StepError(
                     f"{e}; with Newton converged (newton_jacobian = \"full\" in [solver]) the step passes here: "
                     f"the frozen Jacobian's {self.newton_iterations} iterations do not converge {where}; use "
-                    f"newton_jacobian = \"full\" or narrower damping bounds") from None
+                    f"newton_jacobian = \"full\" or narrower damping bounds", e.dt, e.short) from None
+
+    def at_step(self, dt: float) -> "FitProblem":
+        """The same problem on a step of ``dt`` [s]: the lap and roads resampled onto it
+        (linear interpolation, so the inputs stay the same signals), the shooting intervals
+        as long in seconds as before; its step is checked as any problem's.
+
+        Parameters
+        ----------
+        dt : float
+            The new step [s], shorter than the lap's.
+        """
+        import dataclasses
+
+        lap, roads = resampled_inputs(self.lap, self.roads, dt)
+        spi = max(1, int(round(self.steps_per_interval * self.lap.dt / lap.dt)))
+        return dataclasses.replace(self, lap=lap, roads=roads, steps_per_interval=spi,
+                                   origin={**self.origin, "step": {**(self.origin.get("step") or {}),
+                                                                   "chosen_s": lap.dt}})
 
     def start_state(self, values: dict | None = None):
         """The initial state at ``values`` (start values by default): the equilibrium under the
@@ -480,6 +612,7 @@ class FitProblem:
                 "convention": m.parameters.convention,
                 "integrator": self.integrator, "newton_iterations": self.newton_iterations,
                 "newton_jacobian": self.newton_jacobian, "dt_s": lap.dt,
+                "step": dict(self.origin.get("step") or {"auto": self.auto_step, "chosen_s": lap.dt}),
                 "initial_state": self.initial_state,
                 "lap": {"name": lap.name, "source": lap.source, "duration_s": lap.duration, "samples": lap.n,
                         "jerk_limit": lap.meta.get("jerk_limit")},
@@ -603,13 +736,104 @@ class FitProblem:
         -------
         FitResult
         """
-        tr = self.transcribe()
-        res = tr.solve(progress=progress, raise_on_failure=False)
+        from damper_casadi import interrupt
+
+        res = self._solve_polished(progress)
+        res = self._converge_newton(res, progress)
+        res = self._halve_at_optimum(res, progress)
+        # a Ctrl-C that a CasADi call swallowed anywhere in the solve (the handler set the flag)
+        interrupt.check(f"the solve of problem '{self.name}'")
+        if not res.success and raise_on_failure:
+            raise SolveError(f"problem '{self.name}': {res.failure_reason}; last iterate {res.params}", res)
+        return res
+
+    def started_at(self, params: dict) -> tuple:
+        """:attr:`free` with each parameter started at ``params`` [SI] (a previous solve's
+        optimum or last iterate), clipped into its bounds."""
+        import dataclasses
+
+        return tuple(dataclasses.replace(f, initial=min(max(params[f.name], f.lower), f.upper)) for f in self.free)
+
+    def _solve_polished(self, progress) -> FitResult:
+        """One solve at this step, polished where L-BFGS stopped short (see ``polish``)."""
+        res = self.transcribe().solve(progress=progress, raise_on_failure=False)
         if self.polish and self.hessian != "exact" and res.status in POLISH_STATUSES and \
                 all(math.isfinite(v) for v in res.params.values()):
             res = self._polish(res, progress)
-        if not res.success and raise_on_failure:
-            raise SolveError(f"problem '{self.name}': {res.failure_reason}; last iterate {res.params}", res)
+        return res
+
+    def _converge_newton(self, first: FitResult, progress) -> FitResult:
+        """``auto_step`` (the fit chooses how to integrate): an optimum whose implicit step the
+        NLP's frozen-Jacobian Newton iterations do not converge (``Step_Not_Converged``: a knee
+        crossed inside a step) is solved again from
+        itself with full Newton (``newton_jacobian = "full"``), whose step is the converged one;
+        the result says so (``options["newton_retry"]``) and counts both solves."""
+        import dataclasses
+
+        from damper_casadi.emit.integrators import IMPLICIT
+
+        if not self.auto_step or first.status != "Step_Not_Converged" or self.newton_jacobian != "frozen" \
+                or self.integrator not in IMPLICIT or not all(math.isfinite(v) for v in first.params.values()):
+            return first
+        if progress is not None:
+            progress(f"the optimum's {self.newton_iterations} frozen-Jacobian Newton iterations do not converge "
+                     f"its step: solving again from it with full Newton")
+        free = self.started_at(first.params)
+        full = dataclasses.replace(self, free=free, newton_jacobian="full")
+        full._cache["scales"] = list(self.start_scales())  # the same weighted objective
+        res = full._solve_polished(progress)
+        _keep_start(res, first)
+        res.options["newton_retry"] = {"first_status": first.status, "first_iterations": first.iterations,
+                                       "first_objective": first.objective_dW_N}
+        res.iterations += first.iterations
+        res.wall_s += first.wall_s
+        return res
+
+    def _halve_at_optimum(self, first: FitResult, progress) -> FitResult:
+        """``auto_step``: while an optimum's objective terms move by more than
+        :data:`STEP_HALVING_RTOL` at h/2, solve again on half the step from it (down to
+        ``step_floor``); the result keeps the first start and counts every solve."""
+        import dataclasses
+
+        prob, res = self, first
+        while True:
+            rel = (res.step_check or {}).get("halving_rel_diff")
+            dt = prob.lap.dt / 2
+            if not (prob.auto_step and prob.halve_at_optimum) or rel is None or not rel > STEP_HALVING_RTOL \
+                    or dt < prob.step_floor * (1 - 1e-9) \
+                    or res.status not in ("Solve_Succeeded", "Step_Not_Accurate") \
+                    or not all(math.isfinite(v) for v in res.params.values()):
+                break
+            term = res.step_check.get("halving_term")
+            if progress is not None:
+                progress(f"the optimum's {term} at {_ms(prob.lap.dt)} is {pct(rel)} from half the step: solving "
+                         f"again at {_ms(dt)} from it")
+            free = prob.started_at(res.params)
+            step = dict(prob.origin.get("step") or {})
+            step["halved_because"] = list(step.get("halved_because") or []) + [
+                f"{prob.integrator} at {_ms(prob.lap.dt)}: the optimum's {term} is {pct(rel)} from half the step"]
+            finer = dataclasses.replace(prob.at_step(dt), free=free)
+            finer.origin["step"] = {**step, "chosen_s": finer.lap.dt}
+            iterations, wall = res.iterations, res.wall_s
+            prob, res = finer, finer._solve_polished(progress)
+            res.iterations += iterations
+            res.wall_s += wall
+        if res is first:
+            return res
+        res.initial_params = dict(first.initial_params)
+        try:  # the first start's value, trajectory and signals on the final step, like for like
+            start = {**prob.start_values(), **first.initial_params}
+            tr0 = prob.simulate(start)
+            bo = prob.bound_objective()
+            terms = prob.term_values(start, trajectory=tr0)
+            res.initial_terms = terms
+            res.initial_objective_dW_N = bo.reported(list(terms.values())[: len(bo.terms)], prob.start_scales())
+            s0 = bo.signals(tr0.x, tr0.u, prob.model.dynamics.parameter_vector(start))
+            res.initial_trajectory = tr0
+            for i, sig in enumerate(res.term_signals.values()):
+                sig["initial"] = s0[i]
+        except DamperCasadiError:  # the start does not simulate on the final step: the start is the
+            pass  # last step's (the previous optimum), as the result's trajectories say
         return res
 
     def _polish(self, first: FitResult, progress) -> FitResult:
@@ -621,8 +845,7 @@ class FitProblem:
         if progress is not None:
             progress(f"L-BFGS stopped with {first.status} after {first.iterations} iterations: "
                      "polishing from its last iterate with the exact Hessian")
-        free = tuple(dataclasses.replace(f, initial=min(max(first.params[f.name], f.lower), f.upper))
-                     for f in self.free)
+        free = self.started_at(first.params)
         # a start already near the optimum: a small barrier parameter and bound push keep the
         # interior point from first walking away from it
         opts = dict(self.ipopt_options)
@@ -633,13 +856,7 @@ class FitProblem:
                                      max_iter=POLISH_MAX_ITER)
         second._cache["scales"] = list(self.start_scales())  # the same weighted objective
         res = second.transcribe().solve(progress=progress, raise_on_failure=False)
-        res.initial_params = dict(first.initial_params)
-        res.initial_objective_dW_N = first.initial_objective_dW_N
-        res.initial_terms = dict(first.initial_terms)
-        res.initial_trajectory = first.initial_trajectory
-        for label, sig in res.term_signals.items():
-            if label in first.term_signals:
-                sig["initial"] = first.term_signals[label]["initial"]
+        _keep_start(res, first)
         res.options["polish"] = {"first_hessian": self.hessian, "first_status": first.status,
                                  "first_iterations": first.iterations, "first_objective": first.objective_dW_N,
                                  "polish_iterations": res.iterations, "polish_status": res.status}
@@ -648,6 +865,18 @@ class FitProblem:
         res.wall_s += first.wall_s
         res.timings = {**{f"first_{k}": v for k, v in first.timings.items()}, **res.timings}
         return res
+
+
+def _keep_start(res: FitResult, first: FitResult) -> None:
+    """A re-solve's result ``res`` (a polish, a Newton retry) reports the start of the first
+    solve ``first``: its parameters, objective, terms, trajectory and signals."""
+    res.initial_params = dict(first.initial_params)
+    res.initial_objective_dW_N = first.initial_objective_dW_N
+    res.initial_terms = dict(first.initial_terms)
+    res.initial_trajectory = first.initial_trajectory
+    for label, sig in res.term_signals.items():
+        if label in first.term_signals:
+            sig["initial"] = first.term_signals[label]["initial"]
 
 
 #: RK4 keeps every mode qualitatively right (decaying, |R(h lambda)| < 0.3) for |lambda| h <=
@@ -663,15 +892,46 @@ MAX_OSCILLATORY_LAMBDA_H = 1.0
 #: optimum at h/2 after a solve)
 
 
+class StepNote(UserWarning):
+    """One line saying that ``dt = "auto"`` halved a problem's step, and why (the command line
+    prints it as ``damper-casadi: note: ...``)."""
+
+
+#: the passed and failed step checks of this process (FitProblem.check_step): key -> (the model,
+#: kept alive so its id is not reused; None or the StepError)
+_STEP_CHECKS: dict = {}
+#: dt = "auto": the step halves from the problem's dt at most this many times (5 ms -> 0.625 ms)
+AUTO_STEP_HALVINGS = 3
+#: where an output's norm over the check's window is below this fraction of the other corner's, or
+#: zero, the two steps are compared in absolute terms (an objective near zero: a flat road's body
+#: acceleration) against this floor in the output's unit
+ABSOLUTE_FLOOR = 1e-9
+
+
+def _ms(h: float) -> str:
+    """A step in milliseconds with up to four significant digits: ``"2.5 ms"``."""
+    return f"{h * 1000:.4g} ms"
+
+
+def pct(rel: float) -> str:
+    """A relative difference as a percentage with two significant digits: ``"0.14 %"``."""
+    x = rel * 100
+    if not math.isfinite(x) or x >= 10:
+        return f"{x:.0f} %"
+    return f"{x:#.2g} %"
+
+
 def check_step_at(model, values: dict, integrator: str, lap, roads, inputs=None, newton: int = 3,
                   initial_state: str = "rest", output: str | None = None, what: str = "the model",
                   where: str = "at these values", rk4_fix: str = "use dt <= {dt}",
-                  newton_jacobian: str = "frozen") -> None:
+                  newton_jacobian: str = "frozen", fix: str = "use a shorter dt") -> None:
     """Refuse a step that misrepresents the dynamics of ``model`` at ``values``: RK4 past its
     stability (|lambda| h > :data:`MAX_LAMBDA_H` at the fastest mode; ``rk4_fix`` names the
     way out, ``{dt}`` the longest stable step); an implicit step that cannot follow an
     oscillatory mode, or whose first second at h and h/2 disagrees (:data:`STEP_HALVING_RTOL`,
-    on ``output``'s norm). Raises DamperCasadiError naming ``what`` and ``where``."""
+    on ``output``'s norm; an output whose norm is near zero is compared in absolute terms).
+    Raises :class:`~damper_casadi.errors.StepError` naming ``what`` and ``where``, ending with
+    ``fix``."""
     from damper_casadi.analysis.linear import state_space
     from damper_casadi.simulate import simulate
 
@@ -680,20 +940,21 @@ def check_step_at(model, values: dict, integrator: str, lap, roads, inputs=None,
     if integrator == "rk4":
         fast = float(np.max(np.abs(lam)))
         if fast * h > MAX_LAMBDA_H:
-            raise DamperCasadiError(
+            raise StepError(
                 f"{what}: {where} the fastest mode has |lambda| = {fast:.4g} 1/s, too fast for the RK4 step of "
-                f"{h * 1000:.3g} ms (|lambda| h = {fast * h:.2f} > {MAX_LAMBDA_H}): it would diverge; "
-                + rk4_fix.format(dt=f"{MAX_LAMBDA_H / fast * 1000:.3g} ms"))
+                f"{_ms(h)} (|lambda| h = {fast * h:.2f} > {MAX_LAMBDA_H}): it would diverge; "
+                + rk4_fix.format(dt=f"{MAX_LAMBDA_H / fast * 1000:.3g} ms"), h,
+                f"is unstable {where} (|lambda| h = {fast * h:.2f} > {MAX_LAMBDA_H})")
         return
     zeta = -lam.real / np.maximum(np.abs(lam), 1e-300)
     osc = lam[(zeta < 0.9) & (np.abs(lam.imag) > 0)]
     if osc.size and np.max(np.abs(osc)) * h > MAX_OSCILLATORY_LAMBDA_H:
         w = float(np.max(np.abs(osc)))
-        raise DamperCasadiError(
+        raise StepError(
             f"{what}: {where} a mode oscillates at {w / (2 * np.pi):.3g} Hz (|lambda| = {w:.4g} 1/s), too fast for "
-            f"a {h * 1000:.3g} ms step of {integrator} to follow (|lambda| h = {w * h:.2f} > "
-            f"{MAX_OSCILLATORY_LAMBDA_H}); use dt <= {MAX_OSCILLATORY_LAMBDA_H / w * 1000:.3g} ms"
-        )
+            f"a {_ms(h)} step of {integrator} to follow (|lambda| h = {w * h:.2f} > "
+            f"{MAX_OSCILLATORY_LAMBDA_H}); use dt <= {MAX_OSCILLATORY_LAMBDA_H / w * 1000:.3g} ms (or dt = \"auto\")",
+            h, f"cannot follow a {w / (2 * np.pi):.3g} Hz mode {where}")
     # one window at h and at h/2
     t_end = min(lap.duration, 1.0)
     n = int(round(t_end / h)) + 1
@@ -709,15 +970,23 @@ def check_step_at(model, values: dict, integrator: str, lap, roads, inputs=None,
         a = simulate(model, win, r_win, values, **kw).output(out)
         b = simulate(model, half, r_half, values, **kw).output(out)[::2][: a.size]
     except DamperCasadiError as e:
-        raise DamperCasadiError(f"{what}: the {integrator} step of {h * 1000:.3g} ms fails {where}: {e}") from None
+        raise StepError(f"{what}: the {integrator} step of {_ms(h)} fails {where}: {e}; {fix}", h,
+                        f"fails {where}") from None
     # the objective's measure: the output's norm over the window (the states may differ more
     # where they matter less, e.g. a wheel's phase in a road bump)
-    rel = float(abs(np.linalg.norm(a) - np.linalg.norm(b)) / max(float(np.linalg.norm(b)), 1e-300))
+    na, nb = float(np.linalg.norm(a)), float(np.linalg.norm(b))
+    rel = abs(na - nb) / max(nb, ABSOLUTE_FLOOR)
     if not rel <= STEP_HALVING_RTOL:
-        raise DamperCasadiError(
-            f"{what}: the {integrator} step of {h * 1000:.3g} ms is not accurate {where}: the first {t_end:g} s at "
-            f"h and h/2 differ by {rel:.2g} (relative, ||{out}||; allowed {STEP_HALVING_RTOL:g}); use a shorter dt"
-        )
+        raise StepError(
+            f"{what}: the {integrator} step of {_ms(h)} is not accurate {where}: the first {t_end:g} s at "
+            f"h and h/2 differ by {pct(rel)} (||{out}||; allowed {pct(STEP_HALVING_RTOL)}); {fix}", h,
+            f"is {pct(rel)} from half its step on the lap's first {t_end:g} s {where}")
+
+
+def resampled_inputs(lap, roads, dt: float):
+    """The lap and roads resampled onto a step of ``dt`` [s] (see :meth:`FitProblem.at_step`)."""
+    new = lap.resample(dt)
+    return new, None if roads is None else roads.resample(new.t)
 
 
 def _halved(lap, roads):

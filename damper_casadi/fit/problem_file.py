@@ -12,7 +12,8 @@
 
     [lap]
     source = "default"                  # default | quick | slalom | a lap CSV path
-    dt = "0.005 s"
+    dt = "auto"                         # (default) 5 ms, halved until the step check passes
+                                        # (to 0.625 ms); or a fixed step, "2.5 ms", refused if it fails
     settle = "0.5 s"                    # optional: the objective skips the first 0.5 s
 
     [road]
@@ -85,6 +86,8 @@ DEFAULT_TRANSCRIPTION = "single_shooting"
 DEFAULT_INTEGRATOR = "radau2"
 ROAD_KINDS = ("iso8608", "uniform", "none")
 QUICK_DURATION = 1.0
+#: dt = "auto" starts here [s] and halves until the step check passes (fit.problem.choose_step)
+AUTO_DT_START = 0.005
 
 
 def problems_dir() -> Path:
@@ -138,6 +141,7 @@ class ProblemSpec:
     overrides: dict = field(default_factory=dict)  # --set values [SI], also in ``fixed``
     quick_hessian: str | None = None  # the Hessian on the quick lap (None: ``hessian``)
     compile: str = "auto"  # the lap's sweeps as generated C: auto (long laps) | always | never
+    dt_auto: bool = True  # dt = "auto": ``dt`` is the first step tried, halved until the check passes
 
 
 def _si(path: Path, table: str, key: str, raw, spec: ParamSpec) -> float:
@@ -222,10 +226,45 @@ def _lap_table(path: Path, data: dict):
         )
     if source.endswith(".csv") and not Path(source).is_absolute():
         source = str(path.parent / source)
-    dt = _si(path, "lap", "dt", lap.get("dt", "0.005 s"), _spec("dt", "time", "integration time step", "positive"))
+    dt, auto = parse_dt(lap.get("dt", "auto"), f"problem file '{path}': [lap] dt", path)
     settle = _si(path, "lap", "settle", lap["settle"], _spec("settle", "time", "settling window the objective skips",
                                                               "nonnegative")) if "settle" in lap else 0.0
-    return source, dt, settle
+    return source, (dt, auto), settle
+
+
+def parse_dt(raw, where: str, path: Path | None = None) -> tuple[float, bool]:
+    """A step: ``"auto"`` (:data:`AUTO_DT_START`, halved until the step check passes) or a time
+    with its unit (``"2.5 ms"``, fixed). Returns ``(seconds, auto)``.
+
+    Parameters
+    ----------
+    raw : str or float
+        The value as given.
+    where : str
+        What names it in an error (``"--dt"``, a file's table and key).
+    path : Path, optional
+        The problem file it comes from.
+    """
+    if isinstance(raw, str) and raw.strip().lower() == "auto":
+        return AUTO_DT_START, True
+    if path is not None:
+        return _si(path, "lap", "dt", raw, _spec("dt", "time", "integration time step", "positive")), False
+    from damper_casadi.params import unit_registry
+
+    ureg = unit_registry()
+    allowed = "give \"auto\" or a time with its unit, e.g. 2.5ms"
+    try:
+        qty = ureg.Quantity(str(raw))
+    except Exception:  # pint raises assorted errors on malformed expressions
+        raise ParameterError(f"{where} = {raw!r}: cannot be read; {allowed}") from None
+    if not isinstance(qty, ureg.Quantity) or qty.dimensionless:
+        raise ParameterError(f"{where} = {raw!r}: a bare number has no unit; {allowed}")
+    if not qty.check("[time]"):
+        raise ParameterError(f"{where} = {raw!r}: is not a time; {allowed}")
+    value = float(qty.to("s").magnitude)
+    if not (math.isfinite(value) and value > 0):
+        raise ParameterError(f"{where} = {raw!r}: a step must be a positive time, e.g. 2.5ms, or \"auto\"")
+    return value, False
 
 
 def _road_table(path: Path, data: dict):
@@ -477,6 +516,17 @@ def with_overrides(spec: ProblemSpec, overrides: dict[str, float]) -> ProblemSpe
                                overrides={**getattr(spec, "overrides", {}), **overrides})
 
 
+def with_step(spec: ProblemSpec, dt: str | None) -> ProblemSpec:
+    """``spec`` on the step ``dt`` (the command line's ``--dt``: ``"auto"`` or a time with its
+    unit, :func:`parse_dt`); ``None`` keeps the problem file's."""
+    import dataclasses
+
+    if dt is None:
+        return spec
+    value, auto = parse_dt(dt, "--dt")
+    return dataclasses.replace(spec, dt=value, dt_auto=auto)
+
+
 def load_problem_spec(ref: str | Path) -> ProblemSpec:
     """Read and check a problem file, table by table.
 
@@ -504,7 +554,7 @@ def load_problem_spec(ref: str | Path) -> ProblemSpec:
         raise ParameterError(f"problem file '{path}': unknown table(s) {', '.join(bad)}; allowed: {', '.join(sorted(allowed))}")
     model, options, specs, params = _problem_table(path, data)
     pr = data["problem"]
-    source, dt, settle = _lap_table(path, data)
+    source, (dt, dt_auto), settle = _lap_table(path, data)
     road = _road_table(path, data)
     free = _free_table(path, data, specs, model)
     fixed = _fixed_table(path, data, specs, model)
@@ -527,6 +577,7 @@ def load_problem_spec(ref: str | Path) -> ProblemSpec:
         options=options,
         lap_source=source,
         dt=float(dt),
+        dt_auto=bool(dt_auto),
         road=road,
         free=free,
         fixed=fixed,
@@ -808,14 +859,11 @@ def build_problem(spec: ProblemSpec, lap_file=None, quick: bool = False, warm: d
     for k in list(fixed):
         if k in spec.free:
             fixed.pop(k)
-    return FitProblem(
+    kw = dict(
         name=spec.name,
         model=model,
         free=tuple(free),
-        lap=lap,
-        roads=roads,
         fixed=fixed,
-        steps_per_interval=max(1, int(round(spec.steps_per_interval * spec.dt / lap.dt))),
         c2_le_c1=spec.c2_le_c1,
         wheel_travel=spec.wheel_travel,
         hessian=(spec.quick_hessian or spec.hessian) if quick else spec.hessian,
@@ -840,4 +888,7 @@ def build_problem(spec: ProblemSpec, lap_file=None, quick: bool = False, warm: d
                 "lap_file": str(Path(lap_file).resolve()) if lap_file is not None else None, "quick": bool(quick),
                 "overrides": dict(spec.overrides)},
     )
+    return FitProblem(lap=lap, roads=roads, auto_step=spec.dt_auto,
+                      steps_per_interval=max(1, int(round(spec.steps_per_interval * spec.dt / lap.dt))),
+                      **kw)  # type: ignore[arg-type]
 

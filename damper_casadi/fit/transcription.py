@@ -347,7 +347,14 @@ class Transcription:
         solver = ca.nlpsol("fit_" + (re.sub(r"[^A-Za-z0-9]+", "_", prob.name).strip("_") or "problem"), "ipopt",
                            self.nlp, opts)
         pval = self.parameters(x0, J0, scales)
-        res = solver(x0=w0, lbx=lbx, ubx=ubx, lbg=self.lbg, ubg=self.ubg, p=pval)
+        from damper_casadi import interrupt
+
+        try:
+            res = solver(x0=w0, lbx=lbx, ubx=ubx, lbg=self.lbg, ubg=self.ubg, p=pval)
+        except KeyboardInterrupt:
+            interrupt.request()
+        # Ctrl-C: CasADi turns it into a failed solve (NonIpopt_Exception_Thrown); the command stops
+        interrupt.check(f"the solve of problem '{prob.name}'")
         t2 = time.perf_counter()
         st = solver.stats()
         status = st.get("return_status", "unknown")
@@ -369,7 +376,7 @@ class Transcription:
         final_terms = prob.term_values(vals, trajectory=traj) if traj is not None else \
             {k: float("nan") for k in init_terms}
         success = status == "Solve_Succeeded"
-        step_check = self._step_check(vals, traj, final_terms) if traj is not None else {}
+        step_check = self._step_check(vals, traj, final_terms, init_terms) if traj is not None else {}
         if success and sim_error is not None:
             # the optimum of the NLP's step, but the converged simulation of it fails (blows up,
             # or its Newton iterations do not converge): not a result
@@ -437,7 +444,7 @@ class Transcription:
         except DamperCasadiError as e:
             return {"error": str(e)}
 
-    def _step_check(self, vals, traj, final_terms) -> dict:
+    def _step_check(self, vals, traj, final_terms, init_terms=None) -> dict:
         """The step at the optimum: :meth:`_own_step_check` (an implicit step's Newton
         iterations), then the optimum simulated again at h/2: its objective terms within
         :data:`~damper_casadi.fit.result.STEP_HALVING_RTOL` of the reported ones
@@ -445,7 +452,7 @@ class Transcription:
         optimum is partly the step's error)."""
         from damper_casadi.fit.result import STEP_HALVING_FAIL_RTOL, STEP_HALVING_RTOL
 
-        out = self._own_step_check(vals, traj, final_terms)
+        out = self._own_step_check(vals, traj, final_terms, init_terms)
         if out and not out.get("pass", True):
             return {**out, "own_step_pass": False}
         if out:
@@ -455,7 +462,7 @@ class Transcription:
             half = prob.term_values(vals, trajectory=prob.simulate_halved(vals))
         except DamperCasadiError as e:
             return {**out, "pass": False, "halving_pass": False, "error": f"the optimum at h/2 fails: {e}"}
-        diffs = {k: abs(half[k] - v) / max(abs(v), 1e-300) for k, v in final_terms.items()}
+        diffs = term_differences(half, final_terms, init_terms)
         worst = max(diffs, key=diffs.get) if diffs else None
         rel = float(diffs[worst]) if worst is not None else 0.0
         ok = bool(rel <= STEP_HALVING_FAIL_RTOL)
@@ -473,7 +480,7 @@ class Transcription:
                               f"too; fit on the full lap with a shorter dt ([lap] dt) to confirm")
         return out
 
-    def _own_step_check(self, vals, traj, final_terms) -> dict:
+    def _own_step_check(self, vals, traj, final_terms, init_terms=None) -> dict:
         """An implicit step's Newton iterations at the optimum: the NLP's own step (its
         ``newton_iterations`` with ``newton_jacobian``) against the converged step (full Newton,
         the trajectory and terms reported): their stage residuals and how far the objective terms
@@ -514,12 +521,16 @@ class Transcription:
             own_terms = prob.term_values(vals, trajectory=own)
         except DamperCasadiError as e:
             return {**out, "pass": False, "error": f"the NLP's own step fails at the optimum: {e}"}
-        diffs = {k: abs(own_terms[k] - v) / max(abs(v), 1e-300) for k, v in final_terms.items()}
+        from damper_casadi.compiled.lap_sweep import STAGE_TOL
+
+        diffs = term_differences(own_terms, final_terms, init_terms)
         worst = max(diffs, key=diffs.get) if diffs else None
         rel = float(diffs.get(worst, 0.0)) if worst is not None else 0.0
         out.update(stage_residual=own.stage_residual, stage_residual_t_s=own.stage_residual_t,
                    objective_rel_diff=rel, term=worst, own_terms=dict(own_terms))
-        out["pass"] = bool(rel <= STEP_CONVERGED_RTOL)
+        # a step whose own iterations converged is the converged step, whatever an objective near
+        # zero makes of the last bits (a flat road's body acceleration)
+        out["pass"] = bool(rel <= STEP_CONVERGED_RTOL or own.stage_residual <= STAGE_TOL)
         if not out["pass"]:
             out["message"] = (
                 f"the {prob.integrator} step's {prob.newton_iterations} Newton iterations with the Jacobian at the "
@@ -542,6 +553,24 @@ class Transcription:
             out[b.label] = {"label": b.signal_label, "unit": b.signal_unit, "initial": s0[i],
                             "optimal": None if s1 is None else s1[i]}
         return out
+
+
+#: a term whose value at the optimum is below this fraction of its start's is compared in absolute
+#: terms, against this fraction of its start (an objective driven near zero: its relative
+#: difference between two steps is the last bits of the arithmetic)
+NEAR_ZERO_FRACTION = 1e-2
+
+
+def term_differences(other: dict, reported: dict, start: dict | None = None) -> dict:
+    """Each term's distance between ``other`` and ``reported`` values, relative to the reported
+    value, or to :data:`NEAR_ZERO_FRACTION` of its ``start`` value where that is larger."""
+    start = start or {}
+    out = {}
+    for k, v in reported.items():
+        ref = max(abs(v), NEAR_ZERO_FRACTION * abs(start.get(k, 0.0)) if math.isfinite(start.get(k, 0.0)) else 0.0,
+                  1e-300)
+        out[k] = abs(other[k] - v) / ref
+    return out
 
 
 class _IterationReporter(ca.Callback):
@@ -579,6 +608,10 @@ class _IterationReporter(ca.Callback):
         return ca.Sparsity(0, 0)
 
     def eval(self, arg):
+        from damper_casadi import interrupt
+
+        if interrupt.requested():
+            return [1]  # Ipopt stops at this iteration (User_Requested_Stop); the caller raises
         f = float(arg[1]) if len(arg) > 1 else float("nan")
         self.store.append(f)
         self.report(f"iteration {len(self.store):3d}: objective {f:.6g} (scaled)")
