@@ -380,13 +380,23 @@ def load_parameters(model, params: str | Path = DEFAULT_PARAMS, **options) -> Pa
         Values in SI, checked against each parameter's quantity kind."""
     src = resolve_model(model)
     top = src.make_topology(**options)
-    return _load_set(src, params, src.required(top, **options))
+    return _load_set(src, params, src.required(top, **options), top)
 
 
-def _load_set(src: ModelSource, params, required: list[str]) -> ParameterSet:
+def _load_set(src: ModelSource, params, required: list[str], topology=None, overrides=None) -> ParameterSet:
+    """The set ``params`` for ``src``; a parameter an option adds that the model's PARAMETERS do not
+    declare (a heave element's ``chr``, a strut's ``k1f``) gets its kind from the ``topology``, so
+    a file, or ``overrides`` (``--set``: strings with units, or SI numbers), can give it."""
     specs = dict(_bundled_specs())
-    specs[src.name] = dict(src.parameters)
-    ps = load_parameter_file(parameter_set_path(params), src.name, specs, required, parameter_set_path)
+    own = dict(src.parameters)
+    if topology is not None:
+        roles = topology.parameter_roles()
+        for k in required:
+            if k not in own:
+                own[k] = ParamSpec(k, roles.get(k, "unspecified"), f"{k} (kind read from the topology)", "any")
+    specs[src.name] = own
+    ps = load_parameter_file(parameter_set_path(params), src.name, specs, required, parameter_set_path,
+                             extra=overrides)
     from damper_casadi.plausibility import warn_implausible
 
     warn_implausible(ps.name, src.name, ps.values, ps.is_si)
@@ -394,8 +404,8 @@ def _load_set(src: ModelSource, params, required: list[str]) -> ParameterSet:
 
 
 @functools.lru_cache(maxsize=32)
-def _cached_model(ref: str, params: str, options: tuple) -> "Model":
-    return Model.load(ref, params=params, **dict(options))
+def _cached_model(ref: str, params: str, options: tuple, overrides: tuple = ()) -> "Model":
+    return Model.load(ref, params=params, overrides=dict(overrides) or None, **dict(options))
 
 
 class Model:
@@ -443,12 +453,15 @@ class Model:
                                          f"a multi-knee law needs v1 < v2 < ...")
 
     @classmethod
-    def load(cls, model, params: str | Path = DEFAULT_PARAMS, **options) -> "Model":
+    def load(cls, model, params: str | Path = DEFAULT_PARAMS, overrides: Mapping | None = None,
+             **options) -> "Model":
         """Build ``model`` (a bundled name or a model file's path) with ``options`` and the
-        parameter set ``params`` (a bundled set's name or a TOML file's path)."""
+        parameter set ``params`` (a bundled set's name or a TOML file's path); ``overrides``
+        (``--set``: name -> a string with its unit, or an SI number) replace or complete the
+        set's values (the values an option adds that the set lacks)."""
         src = resolve_model(model)
         topology = src.make_topology(**options)
-        pset = _load_set(src, params, src.required(topology, **options))
+        pset = _load_set(src, params, src.required(topology, **options), topology, overrides)
         m = cls(src.name, topology, pset, options, src)
         ref = Path(str(params))
         # how to load this set again: a bundled set's name, or a file's absolute path
@@ -459,9 +472,11 @@ class Model:
     def cached(cls, model, params: str | Path = DEFAULT_PARAMS, **options) -> "Model":
         """:meth:`load`, kept per process for a bundled model and set (files are re-read,
         they may change)."""
+        overrides = options.pop("overrides", None) or {}
         if str(params) not in parameter_set_names() or is_model_file(model):
-            return cls.load(model, params=params, **options)
-        return _cached_model(str(model), str(params), tuple(sorted(options.items())))
+            return cls.load(model, params=params, overrides=overrides or None, **options)
+        return _cached_model(str(model), str(params), tuple(sorted(options.items())),
+                             tuple(sorted(overrides.items())))
 
     @classmethod
     def from_mechanics(cls, system, values: Mapping, name: str, *, up=None, coordinates: Mapping | None = None,

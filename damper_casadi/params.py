@@ -240,6 +240,7 @@ def load_parameter_file(
     required: list[str],
     resolve_name,
     _seen: tuple = (),
+    extra: Mapping | None = None,
 ) -> ParameterSet:
     """Load the values of ``model`` from a parameter file (following ``base``).
 
@@ -254,6 +255,9 @@ def load_parameter_file(
         The parameters the model needs with its chosen options.
     resolve_name : callable
         Maps a bundled set name to its path (for ``base``).
+    extra : mapping, optional
+        Values over the file's (the command line's ``--set``): a string with its unit, or an SI
+        number; each checked against the model's spec as a file's value is.
     """
     path = Path(path)
     if path.resolve() in _seen:
@@ -350,11 +354,26 @@ def load_parameter_file(
             unconverted.add(key)
         else:
             unconverted.discard(key)
+    for key, raw in (extra or {}).items():
+        if key not in specs:
+            raise ParameterError(f"--set {key}: model '{model}' has no parameter '{key}' with these options; "
+                                 f"parameters: {', '.join(sorted(specs))}")
+        if isinstance(raw, (int, float)) and not isinstance(raw, bool):  # SI already
+            values[key] = float(raw)
+        else:
+            try:
+                values[key] = parse_value(Path("--set"), "set", key, raw, specs[key], "si")[1]
+            except ParameterError as e:
+                raise ParameterError(f"--set {key}={raw!r}: {str(e).split(f'{raw!r}: ', 1)[-1]}") from None
+        written[key] = str(raw)
+        origin[key] = "--set"
+        unconverted.discard(key)
     missing = [k for k in required if k not in values]
     if missing:
         detail = "; ".join(f"{k} ({specs[k].description}: {specs[k].expected})" if k in specs
                            else f"{k} (not in the model's PARAMETERS, so no file can give it)" for k in missing)
-        raise ParameterError(f"{path}: [{model}] is missing {len(missing)} value(s): {detail}")
+        raise ParameterError(f"{path}: [{model}] is missing {len(missing)} value(s): {detail}; give "
+                             f"{'it' if len(missing) == 1 else 'them'} in the file, or with --set NAME=VALUE")
     name = meta.get("name") or path.stem
     return ParameterSet(
         name=str(name),

@@ -324,7 +324,10 @@ def test_every_bundled_law_is_rebuilt_from_its_record():
         want = law.force(v)
         want = want.subs({s: sp.Symbol(s.name) for s in want.free_symbols})
         assert sp.simplify(law_from_record(record).force(v) - want) == 0, kind
-    assert law_record(KneeDamperLaw(2 * sp.Symbol("c"), sp.Symbol("c"), 0.05)) is None  # an expression field
+    # a parameter times a number (merged corners) is a field too; an expression of several is not
+    assert law_record(KneeDamperLaw(2 * sp.Symbol("c"), sp.Symbol("c"), 0.05))["fields"]["c1"] == \
+        {"parameter": "c", "times": 2.0}
+    assert law_record(KneeDamperLaw(sp.Symbol("c") + sp.Symbol("d"), sp.Symbol("c"), 0.05)) is None
 
 
 def test_a_law_parameter_named_v_is_not_the_dyno_velocity():

@@ -136,19 +136,35 @@ class RootLocus:
 # --- gains ------------------------------------------------------------------------------
 
 
-def damping_parameters(model) -> list[tuple[str, str]]:
-    """``(damper name, parameter name)`` of each damper's linear (low-speed) slope."""
-    from damper_casadi.symbolic.elements import Damper, KneeDamperLaw
+def damper_slopes(model) -> list[tuple[str, object, tuple[str, ...]]]:
+    """``(damper name, its small-signal slope, the parameters that scale it)`` of each damper,
+    whatever its law (:func:`~damper_casadi.symbolic.elements.small_signal_slope`): a law whose
+    slope at rest is one parameter (a linear ``c``, a knee's ``c1``) moves that parameter, any
+    other (an asymmetric or multi-knee law, a spline's forces, a slope shared by an expression of
+    several parameters) moves every parameter that scales its force."""
+    from damper_casadi.symbolic.elements import Damper, scaling_parameters, small_signal_slope
 
     out = []
     for e in model.topology.elements:
         if isinstance(e, Damper):
-            expr = e.law.c1 if isinstance(e.law, KneeDamperLaw) else e.law.c
-            syms = sorted(s.name for s in expr.free_symbols)
-            if len(syms) != 1:
-                raise AnalysisError(f"damper '{e.name}': its slope {expr} is not one parameter times a constant")
-            out.append((e.name, syms[0]))
+            slope = small_signal_slope(e.law)
+            syms = sorted(x.name for x in slope.free_symbols)
+            moved = tuple(syms) if len(syms) == 1 else scaling_parameters(e.law)
+            if not moved:
+                raise AnalysisError(f"damper '{e.name}': its slope at rest, {slope}, has no parameter to sweep")
+            out.append((e.name, slope, moved))
     return out
+
+
+def damping_parameters(model) -> list[tuple[str, str]]:
+    """``(damper name, parameter name)`` of each damper whose slope at rest is one parameter
+    (the others: :func:`damper_slopes`)."""
+    return [(d, moved[0]) for d, _, moved in damper_slopes(model) if len(moved) == 1]
+
+
+def _slope_value(expr, vals: dict) -> float:
+    """A slope expression's value at parameter values [SI]."""
+    return float(expr.subs({x: vals[x.name] for x in expr.free_symbols}))
 
 
 def rate_parameters(model) -> set[str]:
@@ -171,25 +187,26 @@ def _axle_of(damper: str) -> str | None:
     return {"lf": "front", "rf": "front", "lr": "rear", "rr": "rear"}.get(tail)
 
 
-def gain_parameters(model, gain: str) -> tuple[list[str], list[str], str]:
-    """The parameters a gain moves, the per-damper parameter list its value averages, and its unit."""
+def gain_parameters(model, gain: str) -> tuple[list[str], list, str]:
+    """The parameters a gain moves, the slopes (expressions) whose mean is its value, and its unit."""
+    import sympy as sp
+
     names = model.dynamics.param_names
     if gain in ("all", "front", "rear"):
-        dp = damping_parameters(model)
+        dp = damper_slopes(model)
         if not dp:
             raise AnalysisError(f"model '{model.name}' has no dampers to sweep")
         if gain != "all":
-            dp = [(d, p) for d, p in dp if _axle_of(d) == gain]
+            dp = [d for d in dp if _axle_of(d[0]) == gain]
             if not dp:
                 raise AnalysisError(f"model '{model.name}' has no {gain} dampers (dampers: "
-                                    f"{', '.join(d for d, _ in damping_parameters(model))}); use --gain all")
-        per_damper = [p for _, p in dp]
-        return sorted(set(per_damper)), per_damper, "N*s/m"
+                                    f"{', '.join(d for d, _, _ in damper_slopes(model))}); use --gain all")
+        return sorted({p for _, _, moved in dp for p in moved}), [slope for _, slope, _ in dp], "N*s/m"
     if gain not in names:
         raise AnalysisError(f"unknown gain '{gain}' for model '{model.name}'; use all, front, rear or a parameter: "
                             f"{', '.join(names)}")
     spec = model.specs.get(gain)
-    return [gain], [gain], spec.si_unit if spec and spec.kind != "unspecified" else ""
+    return [gain], [sp.Symbol(gain)], spec.si_unit if spec and spec.kind != "unspecified" else ""
 
 
 # --- sweep ------------------------------------------------------------------------------
@@ -226,9 +243,9 @@ def root_locus(model, gain: str = "all", to: float | None = None, start: float =
     dyn = model.dynamics
     vals = dict(model.values)
     vals.update(values or {})
-    moved, per_damper, unit = gain_parameters(model, gain)
+    moved, slopes, unit = gain_parameters(model, gain)
     base = {k: float(vals[k]) for k in moved}
-    g_base = float(np.mean([vals[k] for k in per_damper]))
+    g_base = float(np.mean([_slope_value(x, vals) for x in slopes]))
     if to is None:
         to = g_base
     to = float(to)
@@ -245,6 +262,14 @@ def root_locus(model, gain: str = "all", to: float | None = None, start: float =
         for k in moved:
             v[k] = base[k] * g / g_base if g_base != 0 else g
         return v
+
+    if g_base != 0:  # the moved parameters scale every slope: the gain is their mean, as promised
+        probe = values_at(0.5 * g_base)
+        got = float(np.mean([_slope_value(x, probe) for x in slopes]))
+        if not abs(got - 0.5 * g_base) <= 1e-9 * abs(g_base):
+            raise AnalysisError(f"root locus of {gain}: scaling {', '.join(moved)} does not scale the dampers' "
+                                f"slopes at rest ({got:g} at half of {g_base:g}); sweep one parameter instead "
+                                f"(--gain NAME)")
 
     def A_at(g: float) -> np.ndarray:
         v = values_at(g)

@@ -127,7 +127,7 @@ def _from_provenance(model_ref, params, problem, lap_file, options, quick, d, fi
         lap_file if lap_file is not None else prov.get("lap_file"), opts, quick or bool(prov.get("quick")), fit_problem
 
 
-def _setup(model_ref, params, problem, lap_file, options, fitted, quick, inputs=None):
+def _setup(model_ref, params, problem, lap_file, options, fitted, quick, inputs=None, sets=None):
     """The model, the problem (or None), the lap and roads of the simulation, fixed values,
     and the problem whose car and inputs the export rebuilds (a fitted result's own)."""
     from damper_casadi.catalog import DEFAULT_PARAMS, Model, resolve_model
@@ -162,6 +162,10 @@ def _setup(model_ref, params, problem, lap_file, options, fitted, quick, inputs=
                                f"'{spec.params}' (leave --params out)")
         if options:
             raise CodegenError("model options come from the problem file when --problem is given")
+        if sets:
+            from damper_casadi.fit.problem_file import parameter_overrides, with_overrides
+
+            spec = with_overrides(spec, parameter_overrides(spec, sets))
         prob = build_problem(spec, lap_file=lap_file, quick=quick)
         model = prob.model
         lap, roads = prob.fit_inputs()
@@ -170,11 +174,12 @@ def _setup(model_ref, params, problem, lap_file, options, fitted, quick, inputs=
         lap, roads = car_problem.fit_inputs()
     else:
         if isinstance(model_ref, Model):
-            if params is not None or options:
-                raise CodegenError("params and options come with the Model object; give them to Model.load instead")
+            if params is not None or options or sets:
+                raise CodegenError("params, options and --set values come with the Model object; give them to "
+                                   "Model.load instead")
             model = model_ref
         else:
-            model = Model.load(model_ref, params=params or DEFAULT_PARAMS, **(options or {}))
+            model = Model.load(model_ref, params=params or DEFAULT_PARAMS, overrides=sets or None, **(options or {}))
         lap = make_lap("default", 0.005, lap_file, quick=quick)
         roads = make_roads({}, lap, model, inputs)
     fixed = None
@@ -446,7 +451,7 @@ def check_library(lib_path: Path, exported: list, base: dict, seed: int = 0) -> 
 
 def export_c(model, out: str | Path, params=None, problem=None, lap_file=None, options=None,
              fitted=None, check: bool = False, quick: bool = False, progress=None, inputs=None,
-             integrator: str | None = None, target: str = "library") -> dict:
+             integrator: str | None = None, target: str = "library", sets: dict | None = None) -> dict:
     """Export a model (and a problem's objective) as C into ``out``; see the module docstring.
 
     The step is checked at the exported values first (RK4's stability, an implicit step's
@@ -484,6 +489,9 @@ def export_c(model, out: str | Path, params=None, problem=None, lap_file=None, o
         Besides the C library: a MATLAB MEX gateway with ``build.m`` and ``example.m``, or
         Simulink S-functions of the per-step functions with ``build.m``
         (:mod:`damper_casadi.codegen.matlab`); both with ``example_inputs.mat``.
+    sets : dict, optional
+        Parameter values over the set's (the command line's ``--set``: name -> a string with its
+        unit), for a model or a problem of it.
 
     Returns
     -------
@@ -500,7 +508,8 @@ def export_c(model, out: str | Path, params=None, problem=None, lap_file=None, o
         raise CodegenError(f"the folder of --out '{out}' ('{out.parent}') does not exist")
     cc = compiler()
     t0 = time.perf_counter()
-    model, prob, lap, roads, fixed, car = _setup(model, params, problem, lap_file, options, fitted, quick, inputs)
+    model, prob, lap, roads, fixed, car = _setup(model, params, problem, lap_file, options, fitted, quick, inputs,
+                                                 sets)
     inputs = car.inputs if car is not None else inputs
     from damper_casadi.catalog import model_names
     from damper_casadi.simulate import drive_inputs, initial_state

@@ -279,9 +279,10 @@ class KneeDamperLaw:
 
 def law_record(law) -> dict | None:
     """A damper law as data: its class's name and each field as a parameter name (a string),
-    a number, a flag or a list of those, so that a result file can rebuild the law by
+    a number, a flag, a parameter times a number (``{"parameter": "c", "times": 2.0}``: the
+    half car's merged corners) or a list of those, so that a result file can rebuild the law by
     :func:`law_from_record` without evaluating any text. None when a field is an expression
-    of several symbols (a user's law written in terms of ``2*c``): such a law cannot be
+    of several symbols (a user's law written in terms of ``c + d``): such a law cannot be
     rebuilt from data alone."""
     import dataclasses
 
@@ -298,6 +299,9 @@ def law_record(law) -> dict | None:
             return x.name
         if x.is_number:
             return float(x)
+        coeff, rest = x.as_coeff_Mul()
+        if isinstance(rest, sp.Symbol) and coeff.is_number:  # a merged pair of corners: 2*c
+            return {"parameter": rest.name, "times": float(coeff)}
         return None
 
     if type(law).__name__ not in DAMPER_LAWS or not dataclasses.is_dataclass(law):
@@ -338,8 +342,13 @@ def law_from_record(record: dict, where: str = "law record"):
             return float(x)
         if isinstance(x, str) and x.isidentifier() and x.isascii():
             return sp.Symbol(x)
+        if isinstance(x, dict) and set(x) == {"parameter", "times"} and isinstance(x["parameter"], str) and \
+                x["parameter"].isidentifier() and x["parameter"].isascii() and \
+                isinstance(x["times"], (int, float)) and not isinstance(x["times"], bool) and math.isfinite(x["times"]):
+            return sp.Float(x["times"]) * sp.Symbol(x["parameter"])
         raise ParameterError(f"{where}: {name} field {key!r} = {x!r}: allowed are a parameter name, a finite "
-                            f"number, true/false or a list of those")
+                            f"number, a parameter times a number ({{parameter, times}}), true/false or a list of "
+                            f"those")
 
     try:
         return cls(**{k: dec(v, k) for k, v in record["fields"].items()})
@@ -584,6 +593,25 @@ class SplineDamperLaw:
 
 
 DamperLaw = Union[LinearDamperLaw, KneeDamperLaw, AsymmetricKneeLaw, MultiKneeLaw, SplineDamperLaw]
+
+
+def small_signal_slope(law) -> Expr:
+    """``dF/dv`` at ``v = 0`` [N*s/m] of any damper law (an expression of its parameters): what
+    the linearisation about rest, a root locus, a random-road RMS and the modal damping see.
+    A law's parameters of kind ``damping`` or ``force`` scale its force, so they scale this
+    slope too (:func:`scaling_parameters`)."""
+    v = sp.Symbol("v_small_signal", real=True)
+    return sp.expand(sp.diff(law.force(v), v).subs(v, 0))
+
+
+def scaling_parameters(law) -> tuple[str, ...]:
+    """The names of the parameters that scale a law's force (and so its slope at rest): the
+    symbols of its entries of kind ``damping`` or ``force``, its knee velocities left alone."""
+    names: set[str] = set()
+    for expr, kind in zip(law.parameters, law.parameter_kinds):
+        if kind in ("damping", "force"):
+            names |= {x.name for x in sp.sympify(expr).free_symbols}
+    return tuple(sorted(names))
 
 
 # --- two-point elements ----------------------------------------------------------------
