@@ -65,3 +65,53 @@ def warn_implausible(set_name: str, model: str, values: Mapping[str, float], is_
                       f"parameter file with [set] base = \"{set_name}\")", PlausibilityWarning,
                       stacklevel=2 + stacklevel)
     return found
+
+
+#: a lap's accelerations past this [g] are no car's (the tyres' grip, downforce included, at
+#: Formula Student and club speeds); a limit past LIMIT_G outruns the bundled tyre model
+MAX_LAP_G = 3.0
+#: the bundled Pacejka '94 tyres' peak at zero load transfer (thesis Figure 4.11) [g], and the
+#: car limit past which a lap maker is warned that the tyre model gives far less
+TYRE_PEAK_G = 1.6168
+LIMIT_G = 2.5
+#: a speed past this [m/s] (360 km/h) is no Formula Student or club car's lap
+MAX_LAP_SPEED = 100.0
+
+
+def implausible_lap(lap, limits: Mapping[str, float] | None = None) -> list[str]:
+    """What is implausible in a lap for a car (one sentence each; empty when plausible):
+    accelerations past :data:`MAX_LAP_G`, speeds past :data:`MAX_LAP_SPEED` or past what the
+    lap's own curvature allows at that grip, and car ``limits`` (``ay_max_g``, ``ax_brake_g``,
+    ``ax_traction_g`` [g]) past what the bundled tyre model gives."""
+    import numpy as np
+
+    g0 = 9.80665
+    out = []
+    for name, a in (("a_y", lap.ay), ("a_x", lap.ax), ("a_z", lap.az)):
+        peak = float(np.max(np.abs(a))) / g0 if a is not None and len(a) else 0.0
+        if peak > MAX_LAP_G:
+            out.append(f"lap '{lap.name}': |{name}| reaches {peak:.3g} g, above the {MAX_LAP_G:g} g no car's tyres "
+                       f"give (a column in g written as m/s^2, or a limit typed 14 for 1.4?)")
+    vmax = float(np.max(lap.speed)) if lap.speed is not None and len(lap.speed) else 0.0
+    if vmax > MAX_LAP_SPEED:
+        out.append(f"lap '{lap.name}': the speed reaches {vmax * 3.6:.4g} km/h, above {MAX_LAP_SPEED * 3.6:.0f} km/h "
+                   f"(a column in km/h written as m/s?)")
+    if lap.curvature is not None and lap.speed is not None:
+        need = float(np.max(lap.speed ** 2 * np.abs(lap.curvature))) / g0
+        if need > MAX_LAP_G:
+            out.append(f"lap '{lap.name}': its speed on its own curvature needs {need:.3g} g of lateral grip, above "
+                       f"{MAX_LAP_G:g} g: the speed is more than the track allows")
+    for key, label in (("ay_max_g", "lateral grip"), ("ax_brake_g", "braking limit"),
+                       ("ax_traction_g", "traction limit")):
+        v = (limits or {}).get(key)
+        if v is not None and v > LIMIT_G:
+            out.append(f"the {label} of {v:g} g is far outside the bundled tyre model's grip ({TYRE_PEAK_G} g, "
+                       f"Pacejka '94 at zero load transfer): a lap the tyres of the fits cannot drive (1.4 typed "
+                       f"as 14?)")
+    return out
+
+
+def warn_implausible_lap(lap, limits: Mapping[str, float] | None = None, stacklevel: int = 2) -> None:
+    """Each finding of :func:`implausible_lap` as a :class:`PlausibilityWarning`."""
+    for msg in implausible_lap(lap, limits):
+        warnings.warn(msg, PlausibilityWarning, stacklevel=stacklevel + 1)

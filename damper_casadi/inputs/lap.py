@@ -35,6 +35,8 @@ COLUMNS = (
     ("y", "m", "length", False),
 )
 FORMAT_LINE = "# damper_casadi lap v1"
+#: what a refusal of a column without a unit shows as examples (a logger's usual units)
+EXAMPLE_UNITS = {"ay": "g", "ax": "g", "az": "g", "speed": "km/h"}
 
 
 def _frozen(a) -> np.ndarray | None:
@@ -299,20 +301,32 @@ class Lap:
         return cls._from_text(buf.getvalue(), where, meta["name"], rows_from=0)  # rows as df.iloc counts them
 
     @classmethod
-    def from_csv(cls, path: str | Path) -> "Lap":
+    def from_csv(cls, path: str | Path, assume_si: bool = False) -> "Lap":
         """Read a lap CSV (the format of :meth:`to_csv`; header units may be any unit of
-        the right kind, e.g. ``ay [g]`` or ``speed [km/h]``)."""
+        the right kind, e.g. ``ay [g]`` or ``speed [km/h]``).
+
+        Parameters
+        ----------
+        path : str or Path
+            The lap CSV.
+        assume_si : bool
+            Read a column whose header has no unit (``ay`` rather than ``ay [g]``) as SI;
+            without it such a column is refused, never guessed (a log in g and km/h read as
+            SI is a lap 9.8 times too gentle and 3.6 times too fast)."""
         from damper_casadi.textfile import read_text
 
         path = Path(path)
         text = read_text(path, "lap file", InputDataError, encoding="utf-8-sig")  # a spreadsheet's BOM
-        return cls._from_text(text, f"lap file '{path}'", path.stem, str(path))
+        return cls._from_text(text, f"lap file '{path}'", path.stem, str(path), assume_si=assume_si,
+                              fix=f"damper-casadi lap show {path} --assume-si --out LAP.csv")
 
     @classmethod
     def _from_text(cls, text: str, where: str, stem: str, default_source: str = "",
-                   rows_from: int | None = None) -> "Lap":
+                   rows_from: int | None = None, assume_si: bool = False, fix: str = "") -> "Lap":
         """A lap from a lap CSV's text; ``where`` names it in errors, which count rows as the
-        file's lines, or from ``rows_from`` at the first data row (a DataFrame's positions)."""
+        file's lines, or from ``rows_from`` at the first data row (a DataFrame's positions).
+        A column without a unit is refused unless ``assume_si`` (``fix`` names the command that
+        rewrites the file with SI units)."""
         meta: dict[str, str] = {}
         lines = text.splitlines()
         body_start = 0
@@ -349,6 +363,15 @@ class Lap:
             raise InputDataError(
                 f"{where}: missing column(s) {', '.join(missing)}; columns found: {', '.join(header)}"
             )
+        bare = [n for n, (j, unit) in parsed.items() if n in kinds and not unit]
+        if bare and not assume_si:
+            si = dict((n, u) for n, u, _, _ in COLUMNS)
+            raise InputDataError(
+                f"{where}: column(s) {', '.join(bare)} have no unit in the header, and a unit is never guessed (a "
+                f"log in g and km/h is not SI): write each with its unit, e.g. "
+                f"{', '.join(f'{n} [{EXAMPLE_UNITS.get(n, si[n])}]' for n in bare)}"
+                + (f"; or, if they are SI ({', '.join(f'{n} [{si[n]}]' for n in bare)}), rewrite the file with "
+                   f"its units: {fix}" if fix else ""))
         data = rows[1:]
         channels = {}
         for name, (j, unit) in parsed.items():

@@ -164,6 +164,13 @@ class WheelRoads:
         """The first ``n`` samples (to go with ``Lap.window`` from the start)."""
         return WheelRoads(self.t[:n], {k: np.asarray(v)[:n] for k, v in self.heights.items()}, self.description)
 
+    def resample(self, t) -> "WheelRoads":
+        """The same roads on the time grid ``t`` [s] (linear interpolation): the road of a lap
+        resampled to a shorter step (:meth:`Lap.resample`)."""
+        t = np.asarray(t, dtype=float)
+        return WheelRoads(t, {k: np.interp(t, self.t, np.asarray(v)) for k, v in self.heights.items()},
+                          self.description)
+
 
 def wheel_roads(lap: Lap, profile: RoadProfile, wheelbase: float) -> WheelRoads:
     """Road heights under the four wheels: the front wheels at the distance travelled,

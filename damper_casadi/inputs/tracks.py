@@ -123,11 +123,11 @@ def load_fssim_yaml(path: str | Path, name: str | None = None) -> Track:
     """Formula Student cone map (AMZ fssim ``tracks_yaml``: ``cones_left``, ``cones_right``)."""
     import yaml
 
+    from damper_casadi.textfile import read_text
+
     path = Path(path)
     try:
-        data = yaml.safe_load(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise InputDataError(f"track file '{path}' does not exist") from None
+        data = yaml.safe_load(read_text(path, "track file", InputDataError))
     except yaml.YAMLError as e:
         raise InputDataError(f"track file '{path}' is not valid YAML: {e}") from None
     if not isinstance(data, dict) or "cones_left" not in data or "cones_right" not in data:
@@ -167,10 +167,9 @@ def _min_turn_radius(track: Track) -> float:
 
 
 def _read_numeric_csv(path: Path, min_cols: int):
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise InputDataError(f"track file '{path}' does not exist") from None
+    from damper_casadi.textfile import read_text
+
+    text = read_text(path, "track file", InputDataError)
     rows: list[Any] = []
     header = None
     for line_no, row in enumerate(csv.reader(text.splitlines()), 1):
