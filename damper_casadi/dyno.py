@@ -44,12 +44,16 @@ class DamperCurve:
     expression: str
     values: dict
     fields: dict | None = None
+    samples: dict | None = None  # the fit's curve sampled (law_descriptions): any law, also one not rebuilt
 
     def force(self, v):
         import sympy as sp
 
         from damper_casadi.errors import ParameterError
-        from damper_casadi.symbolic.elements import law_from_record
+        from damper_casadi.symbolic.elements import DAMPER_LAWS, law_from_record
+
+        if self.samples is not None and (self.fields is None or self.law not in DAMPER_LAWS):
+            return self._interpolated(v)
 
         try:
             law = law_from_record({"law": self.law, "fields": self.fields}, f"damper '{self.name}'")
@@ -64,6 +68,17 @@ class DamperCurve:
         f = sp.lambdify([vs], expr.subs({sp.Symbol(k): float(x) for k, x in self.values.items()}), "numpy")
         return np.asarray(f(np.asarray(v, dtype=float)), dtype=float) * np.ones_like(np.asarray(v, dtype=float))
 
+    def _interpolated(self, v):
+        """The force between the fit's samples of its curve (a law whose fields cannot be
+        rebuilt: a user's own, or one of expressions); refused outside them."""
+        vel = np.asarray(self.samples["velocity_m_s"], dtype=float)
+        force = np.asarray(self.samples["force_N"], dtype=float)
+        v = np.asarray(v, dtype=float)
+        if v.size and (v.min() < vel[0] * (1 + 1e-12) - 1e-15 or v.max() > vel[-1] * (1 + 1e-12) + 1e-15):
+            raise InputDataError(f"damper '{self.name}': its {self.law} curve is known from the fit's samples "
+                                 f"between {vel[0]:g} and {vel[-1]:g} m/s only; ask for speeds within them")
+        return np.interp(v, vel, force)
+
 
 def _curve(name, law, vals: dict, where: str) -> DamperCurve:
     """A result's ``dampers`` entry as a DamperCurve; each value a finite number, the law's
@@ -72,11 +87,12 @@ def _curve(name, law, vals: dict, where: str) -> DamperCurve:
     if not isinstance(law, dict):
         raise InputDataError(f"{where}: damper '{name}' must be a table (law, dampers, parameters, fields), not "
                              f"{type(law).__name__}")
-    if "fields" in law and law["fields"] is None:
+    samples = _samples(law.get("curve"), name, where)
+    if "fields" in law and law["fields"] is None and samples is None:
         raise InputDataError(f"{where}: the law of damper '{name}' ({law.get('force', '?')}) has a field that is an "
                              f"expression of parameters (merged corners), not one parameter or a number, so no table "
                              f"is drawn from it")
-    if not isinstance(law.get("fields"), dict):
+    if not isinstance(law.get("fields"), dict) and samples is None:
         raise InputDataError(f"{where}: damper '{name}' has no law fields (the file is from an older version, "
                              f"which gave the law only as a formula; formulas in data files are not evaluated): "
                              f"write it again with 'damper-casadi solve --out' or 'run --out'")
@@ -95,7 +111,26 @@ def _curve(name, law, vals: dict, where: str) -> DamperCurve:
     dampers = law.get("dampers", [name])
     return DamperCurve(str(name), str(law.get("law", "?")), tuple(map(str, dampers if isinstance(dampers, list)
                                                                        else [name])),
-                       str(law.get("force", "")), values, law["fields"])
+                       str(law.get("force", "")), values, law.get("fields"), samples)
+
+
+def _samples(curve, name, where) -> dict | None:
+    """A result's sampled curve of a law (``velocity_m_s``, ``force_N``: finite numbers, the
+    velocities increasing), or None where it has none."""
+    if curve is None:
+        return None
+    ok = isinstance(curve, dict) and all(isinstance(curve.get(k), list) for k in ("velocity_m_s", "force_N"))
+    if ok:
+        vel = np.asarray(curve["velocity_m_s"], dtype=float) if all(
+            isinstance(x, (int, float)) and not isinstance(x, bool) for x in curve["velocity_m_s"]) else None
+        force = np.asarray(curve["force_N"], dtype=float) if all(
+            isinstance(x, (int, float)) and not isinstance(x, bool) for x in curve["force_N"]) else None
+        ok = vel is not None and force is not None and vel.size == force.size >= 2 and \
+            bool(np.all(np.isfinite(vel)) and np.all(np.isfinite(force)) and np.all(np.diff(vel) > 0))
+    if not ok:
+        raise InputDataError(f"{where}: damper '{name}': 'curve' must hold the lists velocity_m_s (increasing) and "
+                             f"force_N, finite numbers of equal length")
+    return {"velocity_m_s": list(map(float, curve["velocity_m_s"])), "force_N": list(map(float, curve["force_N"]))}
 
 
 def load_curves(path: str | Path) -> tuple[dict, list[DamperCurve]]:
@@ -270,7 +305,7 @@ def write_result_table(result, path: Path) -> str | None:
         return "the model has no dampers"
     if not result.success:
         return f"the fit did not converge ({result.status}): its values are the last iterate, not an optimum"
-    odd = [name for name, law in result.dampers.items() if law.get("fields") is None]
+    odd = [name for name, law in result.dampers.items() if law.get("fields") is None and not law.get("curve")]
     if odd:
         return (f"the law of damper {odd[0]} has a field that is an expression of several parameters, not one "
                 f"parameter or a number, so it cannot be rebuilt from the result file")

@@ -113,12 +113,35 @@ def law_functions(model) -> list[tuple[str, ca.Function]]:
     return list(seen.values())
 
 
-def law_descriptions(model) -> dict:
+#: the extension velocities [m/s] at which a result file keeps each law's curve (either side
+#: of zero, 200 log-spaced speeds from 0.1 mm/s to 2 m/s: a dyno table between them is
+#: interpolated to about 1e-4 of the force)
+CURVE_SPEEDS = (0.0001, 2.0, 200)
+
+
+def curve_velocities() -> np.ndarray:
+    """:data:`CURVE_SPEEDS` as one sorted array, bump (negative) to rebound, with zero."""
+    lo, hi, n = CURVE_SPEEDS
+    pos = np.geomspace(lo, hi, n)
+    return np.concatenate([-pos[::-1], [0.0], pos])
+
+
+def law_descriptions(model, values: dict | None = None) -> dict:
     """Each distinct damper law: its class, the dampers that share it, its parameters, its
     fields as data (:func:`~damper_casadi.symbolic.elements.law_record`: what rebuilds the law
     from a result file without the model, and without evaluating any text) and, for the
     reader only, its force as a formula of ``v`` (the extension velocity [m/s], positive in
-    rebound)."""
+    rebound).
+
+    Parameters
+    ----------
+    model : Model
+        The car.
+    values : dict, optional
+        Parameter values [SI] (a fit's optimum): each law's curve is sampled there too
+        (``curve``: :func:`curve_velocities` and the forces [N]) where its fields do not rebuild
+        it in any process (a user's own law, or fields that are expressions), so that a dyno
+        table can be drawn from the result of any law."""
     from damper_casadi.symbolic import Damper, symbol
     from damper_casadi.symbolic.elements import law_record
 
@@ -134,5 +157,25 @@ def law_descriptions(model) -> dict:
             out[key] = {"law": type(e.law).__name__, "dampers": [], "force": key,
                         "parameters": sorted(s.name for s in expr.free_symbols if s != v),
                         "fields": None if record is None else record["fields"]}
+            if values is not None and (record is None or not type(e.law).__module__.startswith("damper_casadi.")):
+                out[key]["curve"] = _sampled(e.law, values)  # (a bundled law is rebuilt from its fields)
         out[key]["dampers"].append(e.name)
     return {d["dampers"][0]: d for d in out.values()}
+
+
+def _sampled(law, values: dict) -> dict | None:
+    """A law's force [N] at :func:`curve_velocities` under ``values`` (None where a value is
+    missing or the force is not finite)."""
+    import sympy as sp
+
+    vs = sp.Dummy("v")
+    expr = law.force(vs)
+    params = expr.free_symbols - {vs}
+    if any(s.name not in values for s in params):
+        return None
+    vel = curve_velocities()
+    fn = sp.lambdify([vs], expr.subs({s: float(values[s.name]) for s in params}), "numpy")
+    f = np.asarray(fn(vel), dtype=float) * np.ones_like(vel)
+    if not np.all(np.isfinite(f)):
+        return None
+    return {"velocity_m_s": [float(x) for x in vel], "force_N": [float(x) for x in f]}

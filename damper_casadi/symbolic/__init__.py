@@ -19,6 +19,7 @@ from damper_casadi.symbolic.elements import (
     Body,
     Coordinate,
     Damper,
+    DamperLaw,
     Force,
     Gravity,
     Inerter,
@@ -33,6 +34,8 @@ from damper_casadi.symbolic.elements import (
     Tyre,
     as_expr,
     body_point,
+    check_damper_law,
+    register_damper_law,
     symbol,
     symbols,
 )
@@ -45,6 +48,7 @@ __all__ = [
     "Body",
     "Coordinate",
     "Damper",
+    "DamperLaw",
     "EquationsOfMotion",
     "Force",
     "Gravity",
@@ -70,4 +74,6 @@ __all__ = [
     "symbol",
     "symbols",
     "topology_from_mechanics",
+    "check_damper_law",
+    "register_damper_law",
 ]

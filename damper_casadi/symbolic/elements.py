@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import functools
 from dataclasses import dataclass
-from typing import Union
+from typing import Protocol, Union, runtime_checkable
 
 import numpy as np
 import sympy as sp
@@ -592,7 +592,88 @@ class SplineDamperLaw:
     high_speed_pairs = None
 
 
-DamperLaw = Union[LinearDamperLaw, KneeDamperLaw, AsymmetricKneeLaw, MultiKneeLaw, SplineDamperLaw]
+@runtime_checkable
+class DamperLaw(Protocol):
+    """What every damper law gives, the bundled ones and a user's own (a frozen dataclass in a
+    model file, see the README's "A damper law of your own"); nothing else is ever asked of a
+    law, so a new one works in every command.
+
+    Attributes
+    ----------
+    parameters : tuple of Expr
+        The law's entries (symbols of the model's parameters, or numbers), in a fixed order.
+    parameter_kinds : tuple of str
+        Each entry's quantity kind (``damping`` [N*s/m], ``force`` [N], ``velocity`` [m/s],
+        ... as in ``damper_casadi.params.KINDS``): entries of kind ``damping`` or ``force``
+        scale the force (:func:`scaling_parameters`).
+    ordered_pairs : tuple of (Expr, Expr)
+        Pairs ``(lo, hi)`` a physical damper keeps ``lo <= hi`` (``c2_le_c1``); may be empty.
+    high_speed_pairs : tuple of (Expr, Expr) or None
+        ``(rest slope, high-speed slope)`` pairs for the modal damping at high piston speed;
+        empty where one slope serves both, None where the parameters are not slopes.
+
+    Methods
+    -------
+    force(v)
+        The force [N] resisting an extension velocity ``v`` [m/s] (positive in rebound), as a
+        smooth SymPy expression (the optimiser differentiates it).
+
+    Derived from these, the same for every law: the small-signal slope :func:`small_signal_slope`
+    (linearisation, root locus, random-road RMS, modal damping), the record a result file keeps
+    (:func:`law_record`, for laws :func:`register_damper_law` registers; any law's curve is
+    also kept sampled, ``damper_constraints.law_descriptions``) and the dyno table
+    (:mod:`damper_casadi.dyno`).
+    """
+
+    parameter_kinds: tuple
+
+    def force(self, v: Expr) -> Expr: ...
+
+    @property
+    def parameters(self) -> tuple: ...
+
+    @property
+    def ordered_pairs(self) -> tuple: ...
+
+
+def check_damper_law(law, where: str = "damper") -> None:
+    """Refuse an object that is not a :class:`DamperLaw`, naming what it lacks.
+
+    Raises
+    ------
+    ParameterError
+        A missing ``force``, ``parameters``, ``parameter_kinds`` or ``ordered_pairs``, or
+        kinds that do not match the parameters one for one."""
+    missing = [a for a in ("force", "parameters", "parameter_kinds", "ordered_pairs") if not hasattr(law, a)]
+    if missing or not callable(getattr(law, "force", None)):
+        raise ParameterError(f"{where}: {type(law).__name__} is not a damper law: it lacks "
+                             f"{', '.join(missing) or 'a callable force(v)'} (see damper_casadi.symbolic.DamperLaw)")
+    params, kinds = tuple(law.parameters), tuple(law.parameter_kinds)
+    if len(params) != len(kinds) or not all(isinstance(k, str) for k in kinds):
+        raise ParameterError(f"{where}: {type(law).__name__}.parameter_kinds must give one kind (a string) for each "
+                             f"of its {len(params)} parameters; got {kinds!r}")
+
+
+def register_damper_law(cls):
+    """Class decorator: a damper law of a user's own that result files may record by its
+    fields (:func:`law_record`) and rebuild (:func:`law_from_record`) in a process that has
+    imported it, as the bundled laws. A frozen dataclass whose fields are parameters (symbols),
+    numbers, flags or tuples of those.
+
+    Raises
+    ------
+    ParameterError
+        ``cls`` is not a dataclass, or another law has its name."""
+    import dataclasses
+
+    if not dataclasses.is_dataclass(cls):
+        raise ParameterError(f"register_damper_law: {cls.__name__} must be a (frozen) dataclass")
+    other = DAMPER_LAWS.get(cls.__name__)
+    if other is not None and other is not cls and other.__module__ != cls.__module__:
+        raise ParameterError(f"register_damper_law: a damper law named {cls.__name__} is registered already "
+                             f"(from {other.__module__}); give yours another name")
+    DAMPER_LAWS[cls.__name__] = cls
+    return cls
 
 
 def small_signal_slope(law) -> Expr:
@@ -680,6 +761,7 @@ class Damper:
     law: DamperLaw
 
     def __post_init__(self) -> None:
+        check_damper_law(self.law, f"damper '{self.name}'")
         object.__setattr__(self, "a", as_expr(self.a))
         object.__setattr__(self, "b", as_expr(self.b))
 
@@ -795,8 +877,9 @@ class Output:
         object.__setattr__(self, "expr", as_expr(self.expr))
 
 
-#: the bundled damper laws by class name: what a result file's law record may name
-DAMPER_LAWS = {cls.__name__: cls for cls in (LinearDamperLaw, KneeDamperLaw, AsymmetricKneeLaw, MultiKneeLaw,
+#: the damper laws by class name (the bundled ones, and those register_damper_law adds):
+#: what a result file's law record may name
+DAMPER_LAWS: dict = {cls.__name__: cls for cls in (LinearDamperLaw, KneeDamperLaw, AsymmetricKneeLaw, MultiKneeLaw,
                                              SplineDamperLaw)}
 
 Element = Union[Spring, Damper, Inerter, Tyre, Force, Moment]
@@ -810,6 +893,8 @@ __all__ = [
     "Damper",
     "DamperLaw",
     "Element",
+    "check_damper_law",
+    "register_damper_law",
     "Force",
     "Gravity",
     "Inerter",

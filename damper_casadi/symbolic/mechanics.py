@@ -40,7 +40,6 @@ import sympy as sp
 from damper_casadi.errors import DamperCasadiError, TopologyError
 from damper_casadi.symbolic.elements import (
     COORDINATE_ROLES,
-    DAMPER_LAWS,
     Body,
     Coordinate,
     Damper,
@@ -359,8 +358,9 @@ def topology_from_mechanics(system, name: str, *, up=None, coordinates: Mapping 
                                     "rates, which damper_casadi's inputs do not have")
             key = c.name if isinstance(c, sp.Symbol) else None
             law = laws[key] if key is not None and key in laws else LinearDamperLaw(tr.expr(c))
-            if law is None or type(law).__name__ not in DAMPER_LAWS:
-                raise MechanicsError(f"from_mechanics: laws[{key!r}] is not a damper law")
+            if law is None or not isinstance(law, DamperLaw):
+                raise MechanicsError(f"from_mechanics: laws[{key!r}] is not a damper law (see "
+                                     f"damper_casadi.symbolic.DamperLaw)")
             built.append(Damper(element_name("damper", c), za, zb, law))
     unused = sorted(set(laws) - {a.damping.name for a in system.actuators
                                  if type(a).__name__ == "LinearDamper" and isinstance(a.damping, sp.Symbol)})
