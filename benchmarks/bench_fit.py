@@ -62,7 +62,7 @@ def ours(prob, transcription=None, compiled=None, result=None, **changes):
     r = prob.solve()
     if result is not None:
         result.append(r)
-    return time.perf_counter() - t, r.objective_dW_N, r.params, r.status, r.iterations
+    return time.perf_counter() - t, r.objective, r.params, r.status, r.iterations
 
 
 def cold_compile_s(prob) -> float:

@@ -81,9 +81,9 @@ def measure(prob, mode: str, fit: bool, log) -> dict:
     out["gradient"] = [float(v) for v in grad[1][tr.free_idx]]
     if fit:
         r = prob.solve()
-        out["fit"] = {"status": r.status, "iterations": r.iterations, "objective": r.objective_dW_N,
+        out["fit"] = {"status": r.status, "iterations": r.iterations, "objective": r.objective,
                       "params": r.params, "ipopt_s": r.timings["ipopt"], "wall_s": r.wall_s}
-        log(f"{mode}: fit {r.status}, {r.iterations} iterations, {r.objective_dW_N:.9g}, "
+        log(f"{mode}: fit {r.status}, {r.iterations} iterations, {r.objective:.9g}, "
             f"Ipopt {r.timings['ipopt']:.1f} s")
     return out
 

@@ -53,7 +53,7 @@ def main(argv=None) -> int:
     t = time.perf_counter()
     r = prob.solve()
     single_s = time.perf_counter() - t
-    log(f"one solve: {single_s:.2f} s, {r.status}, {r.iterations} iterations, objective {r.objective_dW_N:.8g}")
+    log(f"one solve: {single_s:.2f} s, {r.status}, {r.iterations} iterations, objective {r.objective:.8g}")
     workers = a.workers or os.cpu_count() or 1
     t = time.perf_counter()
     ms = multistart(recipe, a.starts, seed=a.seed, backend="processes", workers=workers, progress=log,
@@ -65,7 +65,7 @@ def main(argv=None) -> int:
            "multistart_s": multistart_s, "starts": a.starts, "workers": workers,
            "ratio": multistart_s / single_s, "perfect_ratio": (a.starts + 1) / workers,
            "prepare_s": prepare_s, "single_iterations": r.iterations,
-           "best_objective": best["objective_dW_N"] if best else None, "best_params": best["params"] if best else None,
+           "best_objective": best["objective"] if best else None, "best_params": best["params"] if best else None,
            "optima": len(ms.optima), "failed": ms.failed,
            "start_wall_s": [row.get("wall_s") for row in ms.starts], "screen": bool(a.screen),
            "screened_out": sum(1 for row in ms.starts if row.get("screened_into"))}
@@ -74,9 +74,9 @@ def main(argv=None) -> int:
         ser = multistart(recipe, a.starts, seed=a.seed, backend="serial", progress=log)
         out["serial_s"] = time.perf_counter() - t
         sb = ser.best
-        out["serial_best_objective"] = sb["objective_dW_N"] if sb else None
-        out["same_best"] = bool(best and sb and abs(best["objective_dW_N"] - sb["objective_dW_N"])
-                                <= 1e-9 * abs(sb["objective_dW_N"]))
+        out["serial_best_objective"] = sb["objective"] if sb else None
+        out["same_best"] = bool(best and sb and abs(best["objective"] - sb["objective"])
+                                <= 1e-9 * abs(sb["objective"]))
         out["ratio_serial_over_parallel"] = out["serial_s"] / multistart_s
     print(json.dumps(out, indent=2) if a.json else "\n".join(f"{k}: {v}" for k, v in out.items()))
     return 0

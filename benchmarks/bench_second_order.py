@@ -41,7 +41,7 @@ def run(name: str, quick: bool, max_iter: int) -> dict:
         row[f"{hess}_s"] = time.perf_counter() - t
         row[f"{hess}_iterations"] = r.iterations
         row[f"{hess}_status"] = r.status
-        row[f"{hess}_objective"] = r.objective_dW_N
+        row[f"{hess}_objective"] = r.objective
     ok = [h for h in ("limited-memory", "exact") if row[f"{h}_status"] == "Solve_Succeeded"]
     row["fastest"] = min(ok, key=lambda h: row[f"{h}_s"]) if ok else None
     return row

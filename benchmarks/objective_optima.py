@@ -67,7 +67,7 @@ def main(argv=None) -> int:
         modes = r.modes.get("modes", [])
         zeta = [(m["damping_ratio_high_speed"] or 0.0, m["damping_ratio_low_speed"] or 0.0, m["label"]) for m in modes]
         out.append({"law": law, "objective": kind, "status": r.status, "params": r.params,
-                    "value": r.objective_dW_N, "initial": r.initial_objective_dW_N, "unit": r.objective_unit,
+                    "value": r.objective, "initial": r.initial_objective, "unit": r.objective_unit,
                     "terms": r.terms, "at_bounds": bound, "presses": sorted(k for k, v in r.bound_pressure.items() if v),
                     "zeta_max_low": max((z[1] for z in zeta), default=None),
                     "zeta_max_high": max((z[0] for z in zeta), default=None),

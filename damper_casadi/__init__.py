@@ -41,6 +41,7 @@ _EXPORTS = {
     "resolve_model": "damper_casadi.catalog",
     "load_parameters": "damper_casadi.catalog",
     "Topology": "damper_casadi.symbolic.topology",
+    "DamperLaw": "damper_casadi.symbolic.elements",
     "derive": "damper_casadi.symbolic.lagrange",
     # inputs
     "Lap": "damper_casadi.inputs.lap",
@@ -55,6 +56,8 @@ _EXPORTS = {
     "FreeParameter": "damper_casadi.fit.problem",
     "FitResult": "damper_casadi.fit.result",
     "SolveError": "damper_casadi.fit.result",
+    "FitSpec": "damper_casadi.fit.spec",
+    "problem_from_result": "damper_casadi.fit.rebuild",
     "load_problem": "damper_casadi.fit.problem_file",
     "load_problem_spec": "damper_casadi.fit.problem_file",
     "build_problem": "damper_casadi.fit.problem_file",

@@ -74,7 +74,7 @@ def stage_table(result, units: str | None = None) -> str:
         mark = f"  (at its {marks[n]} bound{', the optimum presses past it' if push else ''})" if n in marks else ""
         lines.append(f"{n:<10} {a:>12.4g} {b:>12.4g}  {unit}{mark}")
     label = result.objective_output
-    lines.append(f"{label:<10} {result.initial_objective_dW_N:>12.6g} {result.objective_dW_N:>12.6g}  "
+    lines.append(f"{label:<10} {result.initial_objective:>12.6g} {result.objective:>12.6g}  "
                  f"{result.objective_unit}" + ("  (maximised)" if result.objective_sense < 0 else ""))
     shown = {label}
     for k, v in result.terms.items():  # the terms of a weighted objective, and constrained ones
@@ -342,17 +342,14 @@ def _prefetch(recipe) -> None:
     import warnings
 
     from damper_casadi import interrupt
-    from damper_casadi.fit.problem import FitProblem
+    from damper_casadi.fit.transcription import Transcription
 
     interrupt.ignore_in_worker()  # Ctrl-C: the run terminates this process
-    # the stage checks its step itself when it comes: here only its libraries are wanted (this
-    # child process's own class, the run's is untouched)
-    FitProblem.check_step = lambda self: None  # type: ignore[method-assign]
     with open(os.devnull, "w") as null, contextlib.redirect_stdout(null), contextlib.redirect_stderr(null):
         warnings.simplefilter("ignore")
         problem = recipe.build()
         problem.simulate()  # the start's simulation: its compiled library
-        problem.transcribe()  # the NLP's compiled sweeps
+        Transcription(problem)  # the NLP's compiled sweeps (the stage checks its step itself when it comes)
 
 
 def _start_prefetches(stages, variants, quick, lap_file, compiled) -> dict:
@@ -524,7 +521,7 @@ def _stages(out, quick, lap_file, say, stages, compiled, units, variants, prefet
             tire = tire_optimum()
             wall = time.perf_counter() - t0
             rows.append({"name": stage, "success": tire.success, "status": tire.status,
-                         "objective_dW_N": 0.0, "lateral_g": tire.lateral_g,
+                         "objective": 0.0, "lateral_g": tire.lateral_g,
                          "params": {"alpha_f_deg": tire.alpha_f_deg, "alpha_r_deg": tire.alpha_r_deg,
                                     "dW_front_N": tire.dW_front_N, "dW_rear_N": tire.dW_rear_N},
                          "iterations": tire.iterations, "wall_s": wall})
@@ -536,15 +533,15 @@ def _stages(out, quick, lap_file, say, stages, compiled, units, variants, prefet
         spec = (variants or {}).get(stage) or load_problem_spec(stage)
         warm, fixed = _warm_start(stage, results)
         fixed = {**fixed, **spec.overrides}  # --set wins over the values a stage carries from another
-        problem = build_problem(spec, lap_file=lap_file, quick=quick, warm=warm, fixed_extra=fixed, compiled=compiled)
+        problem = build_problem(spec, lap_file=lap_file, quick=quick, warm=warm, fixed_extra=fixed,
+                                compiled=compiled).checked()
         say(f"    {spec.description}; lap {problem.lap.name}, {problem.lap.duration:.1f} s at "
             f"{problem.lap.dt * 1000:.3g} ms")
         res = problem.solve(progress=_throttled(say))
         results[stage] = res
         rows.append({"name": stage, "success": res.success, "status": res.status,
-                     "objective": res.objective_dW_N, "objective_label": res.objective_output,
-                     "objective_unit": res.objective_unit, "initial_objective": res.initial_objective_dW_N,
-                     "objective_dW_N": res.objective_dW_N, "initial_objective_dW_N": res.initial_objective_dW_N,
+                     "objective": res.objective, "objective_label": res.objective_output,
+                     "objective_unit": res.objective_unit, "initial_objective": res.initial_objective,
                      "terms": dict(res.terms), "initial_terms": dict(res.initial_terms),
                      "params": dict(res.params), "polished": "polish" in res.options, "kinds": dict(res.kinds),
                      "on_bounds": dict(res.on_bounds), "bound_pressure": dict(res.bound_pressure),
@@ -554,18 +551,9 @@ def _stages(out, quick, lap_file, say, stages, compiled, units, variants, prefet
         for line in stage_table(res, units).splitlines():
             say("    " + line)
         if out is not None:
-            from damper_casadi.inputs.lap import write_atomic
-
-            # the stage's result file, as 'solve --out' writes it: what damper-table and
-            # export-c --fitted read
-            write_atomic(out / f"{stage}.json", json.dumps(res.to_dict(), indent=2))
-            plotter.submit(out / f"{stage}.png", _plot_result, res, out / f"{stage}.png", units)
-            from damper_casadi.dyno import write_result_table
-
-            no_table = write_result_table(res, out / f"{stage}_dampers.csv")
-            if res.trajectory is not None:
-                res.write_trajectory(out / f"{stage}_trajectory.csv", problem.model)
-            res.write_mat(out / f"{stage}.mat", problem.model)
+            # the stage's files, as 'solve --out' writes them (the figure drawn in the background)
+            no_table = res.write_files(out, stage, problem.model, units, plot=lambda path, r=res: plotter.submit(
+                path, _plot_result, r, path, units))["no_table"]
             if no_table and res.dampers:
                 say(f"    no dyno table for {stage}: {no_table}")
     report = {"stages": rows, **_run_settings(quick, lap_file, variants)}

@@ -54,7 +54,7 @@ def to_dataframe(obj):
         for i, r in enumerate(obj.starts):
             row = {"start": i, **{f"start.{k}": v for k, v in (r.get("initial_params") or {}).items()},
                    **{f"params.{k}": v for k, v in (r.get("params") or {}).items()}}
-            row.update({k: r.get(k) for k in ("objective_dW_N", "status", "iterations", "wall_s", "error")})
+            row.update({k: r.get(k) for k in ("objective", "status", "iterations", "wall_s", "error")})
             if "screened_into" in r:
                 row["screened_into"] = r["screened_into"]
             rows.append(row)

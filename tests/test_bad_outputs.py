@@ -191,11 +191,11 @@ def test_multistart_names_the_statuses_of_failed_starts():
     from damper_casadi.fit.problem import FreeParameter
     from damper_casadi.studies.multistart import MultiStartResult
 
-    rows = [{"success": True, "status": "Solve_Succeeded", "objective_dW_N": 1.0, "params": {"c": 1.0}},
-            {"success": False, "status": "Solved_To_Acceptable_Level", "objective_dW_N": 1.0, "params": {"c": 1.0}},
-            {"success": False, "status": "Maximum_Iterations_Exceeded", "objective_dW_N": 2.0, "params": {"c": 2.0}}]
+    rows = [{"success": True, "status": "Solve_Succeeded", "objective": 1.0, "params": {"c": 1.0}},
+            {"success": False, "status": "Solved_To_Acceptable_Level", "objective": 1.0, "params": {"c": 1.0}},
+            {"success": False, "status": "Maximum_Iterations_Exceeded", "objective": 2.0, "params": {"c": 2.0}}]
     res = MultiStartResult("p", 0, free=(FreeParameter("c", 0.0, 10.0),), starts=rows,
-                           optima=[{"objective_dW_N": 1.0, "params": {"c": 1.0}, "count": 1}])
+                           optima=[{"objective": 1.0, "params": {"c": 1.0}, "count": 1}])
     assert res.failures() == {"Solved_To_Acceptable_Level": 1, "Maximum_Iterations_Exceeded": 1}
     table = res.format_table()
     assert "1 Solved_To_Acceptable_Level" in table and "only Solve_Succeeded starts count" in table

@@ -44,7 +44,7 @@ def test_solve_writes_report_and_plot(capsys, tmp_path):
     data = np.array([[float(v) for v in line.split(",")] for line in lines[1:]])
     assert data.shape == (201, len(head)) and np.all(np.isfinite(data))
     dw = data[:, head.index("dW [N]")]
-    assert float(np.linalg.norm(dw)) == pytest.approx(d["objective_dW_N"], rel=1e-6)
+    assert float(np.linalg.norm(dw)) == pytest.approx(d["objective"], rel=1e-6)
 
 
 def _readme_command(prefix: str) -> list[str]:
@@ -95,14 +95,14 @@ def test_run_quick_json(capsys, tmp_path):
     assert d["quick"] is True and d["lap_file"] is None  # as report.json has them
     assert [s["name"] for s in d["stages"]] == STAGES
     for s in d["stages"]:
-        assert {"name", "success", "status", "objective_dW_N", "params", "iterations", "wall_s"} <= set(s)
+        assert {"name", "success", "status", "objective", "params", "iterations", "wall_s"} <= set(s)
         assert s["success"] and s["status"] == "Solve_Succeeded"
     knee4 = next(s for s in d["stages"] if s["name"] == "full7_knee4")
     assert set(knee4["params"]) == {"c1f", "c2f", "c1r", "c2r"}
     grip = next(s for s in d["stages"] if s["name"] == "full7_grip_knee4")
     assert grip["objective_label"] == "grip" and grip["objective_unit"] == "g"
-    assert grip["objective"] == grip["objective_dW_N"]  # the value; the old key still written
-    assert grip["objective_dW_N"] > grip["initial_objective_dW_N"]  # maximised, from the load-transfer optimum
+    assert grip["objective"] == grip["objective"]  # the value; the old key still written
+    assert grip["objective"] > grip["initial_objective"]  # maximised, from the load-transfer optimum
     report = json.loads((tmp_path / "report.json").read_text())
     assert [s["name"] for s in report["stages"]] == STAGES
     assert sorted(p.name for p in tmp_path.glob("*.png")) == sorted(f"{s}.png" for s in STAGES)

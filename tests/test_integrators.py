@@ -135,7 +135,7 @@ def test_a_12_kNs_full_car_fit_solves_and_cvodes_agrees():
     lap, roads = prob.fit_inputs()
     ref = simulate(prob.model, lap, roads, {**prob.base_values(), **r.params}, method="cvodes",
                    initial="equilibrium").norm("dW")
-    assert r.objective_dW_N == pytest.approx(ref, rel=1e-3)
+    assert r.objective == pytest.approx(ref, rel=1e-3)
     with pytest.raises(DamperCasadiError, match="too fast for the RK4 step"):
         _problem(integrator="rk4")
     # dt = "auto" halves RK4's step until its fastest mode is stable there (|lambda| h <= 1.5)

@@ -157,9 +157,9 @@ def test_solve_out_writes_the_fit_as_a_mat_file(tmp_path, capsys):
     d = json.loads((tmp_path / "half4_linear.json").read_text())
     assert mat["status"] == d["status"] == "Solve_Succeeded" and mat["success"] == 1
     assert mat["params"]["c"] == pytest.approx(d["params"]["c"], rel=1e-15)
-    assert mat["objective"] == pytest.approx(d["objective_dW_N"], rel=1e-15)
+    assert mat["objective"] == pytest.approx(d["objective"], rel=1e-15)
     tr = mat["trajectory"]
     cols = list(tr["columns"])
     assert cols[0] == "t" and "tyre_l.load" in cols and list(tr["units"])[cols.index("tyre_l.load")] == "N"
-    assert float(np.linalg.norm(tr["dW"])) == pytest.approx(d["objective_dW_N"], rel=1e-6)
+    assert float(np.linalg.norm(tr["dW"])) == pytest.approx(d["objective"], rel=1e-6)
     assert tr["t"].shape == tr["tyre_l_load"].shape and tr["t"][1] - tr["t"][0] == pytest.approx(0.005)

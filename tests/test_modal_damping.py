@@ -75,8 +75,8 @@ def test_bound_pressure_reads_the_multiplier_sign():
     from damper_casadi.fit.result import FitResult
 
     r = FitResult(problem="p", model="m", success=True, status="Solve_Succeeded", iterations=1, wall_s=0.0,
-                  params={"a": 10.0, "b": 5.0, "c": 1.0, "d": 3.0}, initial_params={}, objective_dW_N=1.0,
-                  initial_objective_dW_N=1.0,
+                  params={"a": 10.0, "b": 5.0, "c": 1.0, "d": 3.0}, initial_params={}, objective=1.0,
+                  initial_objective=1.0,
                   bounds={"a": (10.0, 100.0), "b": (0.0, 5.0), "c": (0.0, 1.0), "d": (0.0, 10.0)},
                   bound_multipliers={"a": -0.2, "b": 0.3, "c": 1e-10, "d": 0.0})
     assert r.on_bounds == {"a": "lower", "b": "upper", "c": "upper"}

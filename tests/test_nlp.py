@@ -69,9 +69,9 @@ def test_multiple_and_single_shooting_reach_the_same_optimum(knee4_ms, knee4_res
     assert r.success
     # continuity holds: the NLP's value is its own step's (the reported one, the converged step's,
     # is within the step check's tolerance of it)
-    assert r.multiple_shooting_dW_N == pytest.approx(r.step_check["own_terms"]["||dW||"], rel=1e-9)
-    assert r.multiple_shooting_dW_N == pytest.approx(r.objective_dW_N, rel=1e-6)
-    assert r.objective_dW_N == pytest.approx(knee4_result.objective_dW_N, rel=1e-6)
+    assert r.multiple_shooting_objective == pytest.approx(r.step_check["own_terms"]["||dW||"], rel=1e-9)
+    assert r.multiple_shooting_objective == pytest.approx(r.objective, rel=1e-6)
+    assert r.objective == pytest.approx(knee4_result.objective, rel=1e-6)
     for k, v in r.params.items():
         assert v == pytest.approx(knee4_result.params[k], rel=1e-3, abs=1e-3)
 
@@ -80,10 +80,10 @@ def test_converges_and_multiple_shooting_equals_simulation(knee4, knee4_result):
     r = knee4_result
     assert r.success and r.status == "Solve_Succeeded"
     # the NLP's own step, simulated, gives the NLP's value; the converged step's is 2e-7 from it
-    assert r.multiple_shooting_dW_N == pytest.approx(r.step_check["own_terms"]["||dW||"], rel=1e-9)
-    assert r.multiple_shooting_dW_N == pytest.approx(r.objective_dW_N, rel=1e-6)
+    assert r.multiple_shooting_objective == pytest.approx(r.step_check["own_terms"]["||dW||"], rel=1e-9)
+    assert r.multiple_shooting_objective == pytest.approx(r.objective, rel=1e-6)
     assert r.step_check["pass"] and r.step_check["converged_stage_residual"] < 1e-8
-    assert r.objective_dW_N < r.initial_objective_dW_N
+    assert r.objective < r.initial_objective
     # the fitted parameters in SI, within their bounds
     for f in knee4.free:
         assert f.lower - 1e-9 <= r.params[f.name] <= f.upper + 1e-9
@@ -117,7 +117,7 @@ def test_bundled_stages_converge_from_their_starting_values(name):
     p = build_problem(load_problem_spec(name), quick=True)
     r = p.solve()
     assert r.status == "Solve_Succeeded", r.status
-    assert r.objective_dW_N <= r.initial_objective_dW_N * (1 + 1e-9)
+    assert r.objective <= r.initial_objective * (1 + 1e-9)
 
 
 def test_infeasible_bounds_are_refused_before_solving(knee4):
@@ -130,7 +130,7 @@ def test_infeasible_bounds_are_refused_before_solving(knee4):
     with pytest.raises(DamperCasadiError, match="has no parameter\\(s\\) cx"):
         FitProblem("bad", knee4.model, (FreeParameter("cx", 0, 1),), knee4.lap, knee4.roads)
     with pytest.raises(DamperCasadiError, match="too fast for the RK4 step"):
-        FitProblem("bad", knee4.model, (FreeParameter("c1f", 10.0, 20000.0),), knee4.lap, knee4.roads)
+        FitProblem("bad", knee4.model, (FreeParameter("c1f", 10.0, 20000.0),), knee4.lap, knee4.roads).checked()
 
 
 def test_a_solve_that_stops_early_is_reported_as_failed(knee4):

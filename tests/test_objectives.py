@@ -262,7 +262,7 @@ def test_thesis_problems_keep_their_optima(name, monkeypatch):
     monkeypatch.setattr(inputs, "default_lap", lambda dt: default_lap(dt, CarLimits(max_jerk=None)))
     r = build_problem(spec, quick=True).solve()
     obj, params = BEFORE[name]
-    assert r.success and r.objective_dW_N == pytest.approx(obj, rel=1e-6)
+    assert r.success and r.objective == pytest.approx(obj, rel=1e-6)
     assert r.objective_output == "||dW||" and r.objective_unit == "N"
 
 

@@ -79,11 +79,11 @@ def test_solve_export_and_sweep_through_the_cli(files, capsys, tmp_path):
     assert res["params_display"]["d"]["unit"] == "lbf*s/in"
     d_opt = res["params"]["d"]
     assert 100 < d_opt < 5000  # interior
-    assert res["objective_dW_N"] < res["initial_objective_dW_N"]
+    assert res["objective"] < res["initial_objective"]
     # a local minimum: small perturbations do not lower the objective
     prob = build_problem(load_problem_spec(prob_file), quick=True)
     best = prob.objective({"d": d_opt})
-    assert best == pytest.approx(res["objective_dW_N"], rel=1e-12)
+    assert best == pytest.approx(res["objective"], rel=1e-12)
     for f in (0.99, 1.01):
         assert prob.objective({"d": d_opt * f}) >= best * (1 - 1e-12)
 
@@ -175,7 +175,7 @@ def test_a_damping_not_named_c_is_bounded_by_the_step_check(files):
     FitProblem("ok", m, (FreeParameter("d", 100, 5000),), **kw)
     # 200 kN*s/m on a 20 kg node: |lambda| ~ d/b = 1e4 1/s, far past RK4 at 5 ms
     with pytest.raises(DamperCasadiError, match=r"at the upper damping bounds the fastest mode"):
-        FitProblem("stiff", m, (FreeParameter("d", 100, 200e3),), **kw)
+        FitProblem("stiff", m, (FreeParameter("d", 100, 200e3),), **kw).checked()
 
 
 def test_no_role_is_read_from_a_name_prefix():

@@ -24,7 +24,7 @@ def _grip(upper, auto):
     converge there) and passes at 2.5 ms."""
     spec = load_problem_spec("full7_grip_knee4")
     free = {k: (lo, upper if hi == 12000.0 else hi, ini) for k, (lo, hi, ini) in spec.free.items()}
-    return build_problem(dataclasses.replace(spec, free=free, compile="auto", dt_auto=auto), quick=True)
+    return build_problem(dataclasses.replace(spec, free=free, compile="auto", dt_auto=auto), quick=True).checked()
 
 
 def test_auto_halves_the_step_until_the_check_passes_says_so_once_and_records_it():
@@ -144,8 +144,8 @@ def test_the_readme_quarter_car_chooses_its_step_on_its_own_objective(tmp_path):
     spec = load_problem_spec(_readme_files(tmp_path))
     assert spec.dt_auto
     with pytest.raises(StepError, match=r"\|\|body_acc\|\|"):
-        build_problem(with_step(spec, "5 ms"), quick=True)
-    fit = build_problem(spec, quick=True)
+        build_problem(with_step(spec, "5 ms"), quick=True).checked()
+    fit = build_problem(spec, quick=True).checked()
     assert fit.lap.dt < 0.005 and fit.checked_output() == "body_acc"
     res = fit.solve()
     assert res.success and res.step_check["halving_rel_diff"] <= 1e-3 and not res.step_check.get("warning")
@@ -170,8 +170,8 @@ def test_auto_solves_again_on_half_the_step_where_the_optimum_moves_at_h_over_2(
     assert res.provenance["step"]["halved_because"][0].startswith("radau2 at 5 ms: the optimum's ||body_acc|| is ")
     # the start's value is on the final step (like for like with the optimum), and the plots' signals fit its grid
     finer = fit.at_step(chosen)
-    assert res.initial_objective_dW_N == pytest.approx(finer.objective(res.initial_params), rel=1e-9)
+    assert res.initial_objective == pytest.approx(finer.objective(res.initial_params), rel=1e-9)
     assert len(next(iter(res.term_signals.values()))["initial"]) == res.trajectory.t.size
-    assert res.iterations > first.iterations and math.isfinite(res.objective_dW_N)
+    assert res.iterations > first.iterations and math.isfinite(res.objective)
 
 

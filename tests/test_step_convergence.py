@@ -123,9 +123,9 @@ def test_the_step_check_tests_the_mixed_corner():
     before any solve. With full Newton the same bounds pass."""
     with pytest.raises(DamperCasadiError, match=r'at the mixed damping corner.*differ by (9\d|100) %.*with Newton '
                                                  r'converged.*the step passes.*newton_jacobian = "full"'):
-        # building the problem checks its step; measured 0.95-0.995 (a stage residual of hundreds:
-        # the unconverged iterations' number moves with the start's last bits)
-        _grip(30000.0)
+        # the stage before a solve checks its step; measured 0.95-0.995 (a stage residual of
+        # hundreds: the unconverged iterations' number moves with the start's last bits)
+        _grip(30000.0).checked()
     prob = _grip(30000.0, "full")
     mixed = prob.mixed_values()
     assert mixed["c1f"] == 10.0 and mixed["c2f"] == 30000.0 and prob.stiffest_values()["c1f"] == 30000.0

@@ -73,7 +73,7 @@ def test_the_compiled_fit_reaches_the_virtual_machines_optimum(pair):
     rf, rv = fast.solve(), vm.solve()
     assert rf.success and rv.success
     assert rf.options["compiled"] is True
-    assert rf.objective_dW_N == pytest.approx(rv.objective_dW_N, rel=1e-8)
+    assert rf.objective == pytest.approx(rv.objective, rel=1e-8)
     for k in rv.params:
         assert rf.params[k] == pytest.approx(rv.params[k], rel=1e-4)
 
@@ -95,7 +95,7 @@ def test_epsilon_constraints_get_their_jacobian_from_the_adjoint():
     rf, rv = fast.solve(), vm.solve()
     assert rf.success and rv.success
     assert rf.terms[label] <= cmax * (1 + 1e-6)
-    assert rf.objective_dW_N == pytest.approx(rv.objective_dW_N, rel=1e-6)
+    assert rf.objective == pytest.approx(rv.objective, rel=1e-6)
     for k in rv.params:
         assert rf.params[k] == pytest.approx(rv.params[k], rel=1e-3)
 
@@ -144,7 +144,7 @@ def test_wheel_travel_constraints_take_their_jacobian_from_tangent_sweeps(rk4_pa
     rf = dataclasses.replace(fast, wheel_travel=limit).solve()
     rv = dataclasses.replace(vm, wheel_travel=limit).solve()
     assert rf.success and rv.success
-    assert rf.objective_dW_N == pytest.approx(rv.objective_dW_N, rel=1e-7)
+    assert rf.objective == pytest.approx(rv.objective, rel=1e-7)
 
 
 @pytest.mark.slow

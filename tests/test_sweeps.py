@@ -39,11 +39,11 @@ def test_sobol_starts_inside_bounds_and_reproducible():
 def test_cluster_counts_basins_and_merges_flat_valleys():
     free = (FreeParameter("c1", 0.0, 100.0), FreeParameter("vt", 0.0, 1.0))
     rows = [
-        {"success": True, "objective_dW_N": 5.0, "params": {"c1": 50.0, "vt": 0.2}},
-        {"success": True, "objective_dW_N": 5.0, "params": {"c1": 50.0, "vt": 0.2 + SAME_OPTIMUM / 4}},
-        {"success": True, "objective_dW_N": 5.0, "params": {"c1": 50.0, "vt": 0.8}},  # flat along vt
-        {"success": True, "objective_dW_N": 7.0, "params": {"c1": 10.0, "vt": 0.5}},  # another optimum
-        {"success": False, "objective_dW_N": float("nan"), "params": {}},
+        {"success": True, "objective": 5.0, "params": {"c1": 50.0, "vt": 0.2}},
+        {"success": True, "objective": 5.0, "params": {"c1": 50.0, "vt": 0.2 + SAME_OPTIMUM / 4}},
+        {"success": True, "objective": 5.0, "params": {"c1": 50.0, "vt": 0.8}},  # flat along vt
+        {"success": True, "objective": 7.0, "params": {"c1": 10.0, "vt": 0.5}},  # another optimum
+        {"success": False, "objective": float("nan"), "params": {}},
     ]
     plain = cluster(rows, free)
     assert [o["count"] for o in plain] == [2, 1, 1]
@@ -52,7 +52,7 @@ def test_cluster_counts_basins_and_merges_flat_valleys():
         return 5.0 if p["c1"] == 50.0 else 9.0
 
     merged = cluster(rows, free, objective)
-    assert [(o["objective_dW_N"], o["count"]) for o in merged] == [(5.0, 3), (7.0, 1)]
+    assert [(o["objective"], o["count"]) for o in merged] == [(5.0, 3), (7.0, 1)]
 
 
 @pytest.mark.slow
@@ -67,7 +67,7 @@ def test_multistart_8_finds_the_32_start_optimum_and_so_does_the_thesis_start(tm
     assert m8.failed == 0 and m32.failed == 0
     assert sum(o["count"] for o in m32.optima) == 32
     b8, b32 = m8.best, m32.best
-    assert b8["objective_dW_N"] == pytest.approx(b32["objective_dW_N"], rel=1e-7)
+    assert b8["objective"] == pytest.approx(b32["objective"], rel=1e-7)
     prob = recipe.build()
     assert reaches_best(m32, {"success": True, **b8}, prob.objective)
     assert m8.initial_reaches_best and m32.initial_reaches_best
@@ -84,7 +84,7 @@ def test_multistart_of_a_built_problem_runs_serially():
     assert len(res.starts) == 3 and len(res.optima) == 1 and res.optima[0]["count"] == 3
     assert res.initial_reaches_best
     d = res.to_dict()
-    assert set(d["best"]) == {"objective_dW_N", "params"} and set(d["from_initial"]) == {"objective_dW_N", "params",
+    assert set(d["best"]) == {"objective", "params"} and set(d["from_initial"]) == {"objective", "params",
                                                                                           "status"}
 
 
@@ -101,7 +101,7 @@ def test_a_screened_multistart_solves_one_start_per_window_optimum():
     into = [r for r in screened.starts if r.get("screened_into")]
     assert len(into) == 4 and screened.failed == 0
     assert screened.optima[0]["count"] == 5 and len(screened.optima) == 1
-    assert screened.best["objective_dW_N"] == pytest.approx(full.best["objective_dW_N"], rel=1e-9)
+    assert screened.best["objective"] == pytest.approx(full.best["objective"], rel=1e-9)
     assert all(r["initial_params"] != r["params"] for r in into)  # a merged row keeps its own Sobol start
     assert any(f"on the lap's first {SCREEN_FRACTION * 8:.3g} s" in m for m in lines)
     assert any("1 distinct optima there; 1 solved on the whole lap, 4 merged" in m for m in lines)
@@ -136,7 +136,7 @@ k = ["20 kN/m", "30 kN/m", "40 kN/m", "50 kN/m"]
 
 
 def _rows(summary):
-    return [(r["point"], r["c [N*s/m]"], r["objective_dW_N"], r["status"]) for r in summary["rows"]]
+    return [(r["point"], r["c [N*s/m]"], r["objective"], r["status"]) for r in summary["rows"]]
 
 
 def test_sweep_rows_identical_serial_processes_and_dask(tmp_path):
@@ -196,7 +196,7 @@ def test_killed_worker_loses_no_finished_rows_and_resume_completes(tmp_path):
         assert x["success"] is True
     by_point = {x["point"]: x for x in d["rows"]}
     for r in finished.values():
-        assert by_point[r["point"]]["objective_dW_N"] == r["objective_dW_N"]
+        assert by_point[r["point"]]["objective"] == r["objective"]
 
 
 @pytest.mark.parametrize("text, message", [
@@ -243,7 +243,7 @@ def test_linked_grid_dimension_sets_inputs_together(tmp_path, capsys):
     rows = summary["rows"]
     assert [r["kr [N/m]"] for r in rows] == [22000.0, 22000.0, 33000.0, 33000.0]
     # a rougher road loads the tyres more
-    assert rows[1]["objective_dW_N"] > rows[0]["objective_dW_N"]
+    assert rows[1]["objective"] > rows[0]["objective"]
     bad = tmp_path / "b.toml"
     bad.write_text('[sweep]\nproblem = "full7_linear"\n[grid]\nkf = ["1 N/m"]\n'
                    's = [{ kf = "2 N/m", kr = "3 N/m" }]\n')

@@ -43,7 +43,7 @@ def test_solve_out_writes_the_trajectory_as_csv_and_parquet(tmp_path, capsys):
     assert table.column_names == list(csv.columns)
     np.testing.assert_array_equal(table.column("dW [N]").to_numpy(), csv["dW [N]"].to_numpy())
     d = json.loads((tmp_path / "half4_linear.json").read_text())
-    assert np.linalg.norm(csv["dW [N]"]) == pytest.approx(d["objective_dW_N"], rel=1e-6)
+    assert np.linalg.norm(csv["dW [N]"]) == pytest.approx(d["objective"], rel=1e-6)
 
 
 def test_a_lap_goes_through_a_dataframe_and_back_unchanged(tmp_path):
@@ -75,7 +75,7 @@ def test_multistart_and_sweep_tables():
 
     ms = multistart_problem(load_problem("half4_linear", quick=True), 2, seed=3)
     df = to_dataframe(ms)
-    assert len(df) == len(ms.starts) and {"start.c", "params.c", "objective_dW_N", "status"} <= set(df.columns)
+    assert len(df) == len(ms.starts) and {"start.c", "params.c", "objective", "status"} <= set(df.columns)
     assert set(df["status"]) == {"Solve_Succeeded"} and df.attrs["problem"] == "half4_linear"
     summary = {"name": "k", "rows": [{"point": 0, "params": {"c": 1.0}, "status": "Solve_Succeeded"},
                                      {"point": 1, "params": {"c": 2.0}, "status": "Solve_Succeeded"}]}

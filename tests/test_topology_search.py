@@ -202,8 +202,8 @@ def test_search_command_screens_fits_ranks_and_writes_the_winner(capsys, tmp_pat
     captured = capsys.readouterr()
     again = json.loads(captured.out)
     assert "resuming: 3 of 3 lap fits" in captured.err
-    assert [c["lap"]["objective_dW_N"] for c in again["candidates"]] == \
-        [c["lap"]["objective_dW_N"] for c in out["candidates"]]
+    assert [c["lap"]["objective"] for c in again["candidates"]] == \
+        [c["lap"]["objective"] for c in out["candidates"]]
     # the winner's model file is a model like any other
     winner = out["winner"]
     assert main(["modes", winner["model_file"], "--params", winner["params_file"], "--json"]) == 0

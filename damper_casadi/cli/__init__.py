@@ -35,15 +35,17 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _show_warning(original):
-    """Plausibility warnings as one ``damper-casadi: warning:`` line each, step choices as one
-    ``damper-casadi: note:`` line, each once per command; others as Python shows them."""
+    """Plausibility warnings as one ``damper-casadi: warning:`` line each, step choices and
+    rebuilds from a result file as one ``damper-casadi: note:`` line, each once per command;
+    others as Python shows them."""
     from damper_casadi.fit.problem import StepNote
+    from damper_casadi.fit.rebuild import RebuildNote
     from damper_casadi.plausibility import PlausibilityWarning
 
     said: set = set()  # each finding once per command (every stage's model would say it again)
 
     def show(message, category, filename, lineno, file=None, line=None):
-        if issubclass(category, (PlausibilityWarning, StepNote)):
+        if issubclass(category, (PlausibilityWarning, StepNote, RebuildNote)):
             text = f"damper-casadi: {'warning' if issubclass(category, PlausibilityWarning) else 'note'}: {message}"
             if text not in said:
                 said.add(text)

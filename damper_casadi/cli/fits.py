@@ -109,13 +109,17 @@ def _cmd_solve(args) -> int:
         raise DamperCasadiError("--screen screens the starts of a multi-start: give --starts N too")
     if getattr(args, "resume", False):
         raise DamperCasadiError("--resume goes on from an interrupted multi-start: give --starts N (and its --out)")
-    spec = _with_sets(load_problem_spec(args.problem), args)
     if args.lap:
         from damper_casadi.inputs import Lap
         from damper_casadi.plausibility import warn_implausible_lap
 
         warn_implausible_lap(Lap.from_csv(args.lap))
-    problem = build_problem(spec, lap_file=args.lap, quick=args.quick)
+    if str(args.problem).lower().endswith(".json"):
+        spec, problem = _problem_of_result(args)
+    else:
+        spec = _with_sets(load_problem_spec(args.problem), args)
+        problem = build_problem(spec, lap_file=args.lap, quick=args.quick, warm=_warm_from(args, spec))
+    problem = problem.checked()
     out = Path(args.out) if args.out else None
     if out is not None:
         if out.exists() and not out.is_dir():
@@ -126,29 +130,14 @@ def _cmd_solve(args) -> int:
         f"free {', '.join(f.name for f in problem.free)}")
     res = problem.solve(progress=lambda m: _say("  " + m))  # on stderr, also with --json
     if out is not None:
-        from damper_casadi.inputs.lap import write_atomic
-
-        out.mkdir(parents=True, exist_ok=True)
-        write_atomic(out / f"{spec.name}.json", json.dumps(res.to_dict(), indent=2))
-        from damper_casadi.plotting import _plt
-
-        _plt().close(res.plot(out / f"{spec.name}.png", units=args.units))
-        from damper_casadi.dyno import write_result_table
-
-        no_table = write_result_table(res, out / f"{spec.name}_dampers.csv")
-        tables = res.write_trajectory(out / f"{spec.name}_trajectory.csv", problem.model) \
-            if res.trajectory is not None else []
-        res.write_mat(out / f"{spec.name}.mat", problem.model)
-        tables.append(out / f"{spec.name}.mat")
+        files = res.write_files(out, spec.name, problem.model, args.units)
     if args.json:
         print(_json_text(res.to_dict(), indent=2))
     else:
         print(stage_table(res, args.units))
         if out is not None:
-            print(f"wrote {out / (spec.name + '.json')}, {out / (spec.name + '.png')}, "
-                  + "".join(f"{t}, " for t in tables) + "and "
-                  + (f"the dyno table {out / (spec.name + '_dampers.csv')}" if not no_table else
-                     f"no dyno table ({no_table})"))
+            print("wrote " + ", ".join(str(f) for f in files["written"])
+                  + (f"; no dyno table ({files['no_table']})" if files["no_table"] else ""))
     if res.step_check.get("warning"):
         print(f"damper-casadi: warning: {spec.name}: {res.step_check['warning']}", file=sys.stderr)
     if not res.success:
@@ -156,6 +145,45 @@ def _cmd_solve(args) -> int:
               "result", file=sys.stderr)
         return 1
     return 0
+
+
+def _problem_of_result(args):
+    """``solve R.json``: the fit a result file embeds, solved again as it was (its spec, its
+    start; ``--lap`` may replace its lap)."""
+    from damper_casadi.fit.rebuild import problem_from_result
+    from damper_casadi.textfile import read_json
+
+    given = [f for f, v in (("--set", args.set), ("--dt", args.dt), ("--quick", args.quick),
+                            ("--from", getattr(args, "from_result", None))) if v]
+    if given:
+        raise DamperCasadiError(f"solve {args.problem}: {', '.join(given)} cannot change a result's fit, which is "
+                                "solved again as it was; to change it, solve its problem file with --from "
+                                f"{args.problem} (a warm start from this result)")
+    d = read_json(Path(args.problem), "result file", DamperCasadiError)
+    problem = problem_from_result(d, args.problem, at_fit_step=False, lap_file=args.lap)
+    return problem.spec, problem
+
+
+def _warm_from(args, spec) -> dict | None:
+    """``--from R.json``: the free parameters of ``spec`` that the result fitted, started at its
+    optimum (said on standard error); None without ``--from``."""
+    src = getattr(args, "from_result", None)
+    if not src:
+        return None
+    from damper_casadi.textfile import read_json
+
+    d = read_json(Path(src), "result file", DamperCasadiError)
+    params = d.get("params") if isinstance(d, dict) else None
+    if not isinstance(params, dict):
+        raise DamperCasadiError(f"--from '{src}': not a result file (it has no 'params' table of fitted values)")
+    warm = {k: float(v) for k, v in params.items() if k in spec.free and isinstance(v, (int, float))}
+    if not warm:
+        raise DamperCasadiError(f"--from '{src}': none of its fitted parameters ({', '.join(params) or 'none'}) is "
+                                f"free in problem '{spec.name}' (free: {', '.join(spec.free)})")
+    _say(f"starting {', '.join(warm)} at the optimum of {src}"
+         + (f"; {', '.join(k for k in spec.free if k not in warm)} at the problem's own start"
+            if len(warm) < len(spec.free) else ""))
+    return warm
 
 
 def _cmd_multistart(args) -> int:
@@ -309,7 +337,10 @@ def add_commands(sub) -> None:
     sp_run.set_defaults(func=_cmd_run)
 
     sp_solve = sub.add_parser("solve", help="solve one fit problem (bundled name or a .toml path)")
-    sp_solve.add_argument("problem", help="problem name (roll2_linear, full7_knee4, ...) or a problem .toml")
+    sp_solve.add_argument("problem", help="problem name (roll2_linear, full7_knee4, ...), a problem .toml, or a "
+                                          "result .json (the same fit again, from the spec the result holds)")
+    sp_solve.add_argument("--from", dest="from_result", metavar="RESULT.json",
+                          help="start the free parameters at this result's optimum (a warm start)")
     sp_solve.add_argument("--lap", metavar="LAP.csv", help="drive the fit with this lap")
     sp_solve.add_argument("--quick", action="store_true", help="a short lap (the first 1 s at the problem's step)")
     sp_solve.add_argument("--out", metavar="DIR", help="write <problem>.json and <problem>.png here")

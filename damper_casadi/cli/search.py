@@ -67,7 +67,7 @@ def _cmd_search(args) -> int:
                  "at_bound": r["at_bound"], "modes": r.get("modes", [])}
             if r["network"] in lap:
                 lr = lap[r["network"]]
-                c["lap"] = {k: lr.get(k) for k in ("objective_label", "objective_unit", "objective_dW_N", "status",
+                c["lap"] = {k: lr.get(k) for k in ("objective_label", "objective_unit", "objective", "status",
                                                    "params", "rank", "gain_pct", "at_bound", "success")}
             cands.append(c)
         print(_json_text({"search": spec.name, "candidates": cands, "winner": report.get("winner"),

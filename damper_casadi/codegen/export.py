@@ -138,10 +138,24 @@ def _setup(model_ref, params, problem, lap_file, options, fitted, quick, inputs=
     car_problem = None
     fit = read_json(Path(fitted), "fitted-result file", CodegenError) if fitted is not None else None
     if fitted is not None:
+        own_lap = lap_file
         model_ref, params, problem, lap_file, options, quick, own = _from_provenance(
             model_ref, params, problem, lap_file, options, quick, fit, Path(fitted))
-        if own is not None:  # the fit's own problem gives the integrator, lap and roads (not exported)
-            car_problem = build_problem(load_problem_spec(own), lap_file=lap_file, quick=quick)
+        if problem is None and isinstance(fit, dict) and fit.get("spec"):
+            # the fit's own spec, embedded in the result, gives the car, integrator, step, lap and
+            # roads: never the problem file as it reads now
+            from damper_casadi.fit.rebuild import problem_from_result
+
+            car_problem = problem_from_result(fit, Path(fitted), at_fit_step=True, lap_file=own_lap)
+        elif own is not None:  # an older result: its problem file as it is now
+            import warnings
+
+            from damper_casadi.fit.rebuild import RebuildNote
+
+            warnings.warn(f"fitted-result file '{fitted}' holds no fit spec (an older result): its problem file "
+                          f"'{own}' is read as it is now; solve it again to record the fit whole", RebuildNote,
+                          stacklevel=2)
+            car_problem = build_problem(load_problem_spec(own), lap_file=lap_file, quick=quick).checked()
     if model_ref is None and problem is None:
         raise CodegenError("name a model (or give --problem, or --fitted with a result file that records its model)")
     if isinstance(problem, FitProblem):
@@ -166,7 +180,7 @@ def _setup(model_ref, params, problem, lap_file, options, fitted, quick, inputs=
             from damper_casadi.fit.problem_file import parameter_overrides, with_overrides
 
             spec = with_overrides(spec, parameter_overrides(spec, sets))
-        prob = build_problem(spec, lap_file=lap_file, quick=quick)
+        prob = build_problem(spec, lap_file=lap_file, quick=quick).checked()  # on the step a fit would take
         model = prob.model
         lap, roads = prob.fit_inputs()
     elif car_problem is not None:

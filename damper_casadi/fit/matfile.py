@@ -39,7 +39,7 @@ def write_result_mat(result, path: Path, model) -> None:
     from damper_casadi.textfile import atomic_output
 
     data = {"problem": result.problem, "model": model.name, "status": result.status,
-            "success": bool(result.success), "objective": float(result.objective_dW_N),
+            "success": bool(result.success), "objective": float(result.objective),
             "objective_unit": str(result.objective_unit), "iterations": int(result.iterations),
             "params": {mat_field(k): float(v) for k, v in result.params.items()},
             "fixed": {mat_field(k): float(v) for k, v in result.fixed.items()}}

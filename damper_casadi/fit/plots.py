@@ -116,10 +116,10 @@ def plot_fit(result, path=None, compare: dict | None = None, units: str | None =
         first_label, first = next(iter(sig.items()))
         su = f" [{first['unit']}]" if first["unit"] else ""
         d.plot(t, first["initial"], lw=0.6, color="0.6",
-               label=f"initial, {name} = {result.initial_objective_dW_N:.6g}{unit}")
+               label=f"initial, {name} = {result.initial_objective:.6g}{unit}")
         if first["optimal"] is not None:
             d.plot(t, first["optimal"], lw=0.6, color="C3",
-                   label=f"optimal, {name} = {result.objective_dW_N:.6g}{unit}")
+                   label=f"optimal, {name} = {result.objective:.6g}{unit}")
         d.set_ylabel(f"{first['label']}{su}")
         title = first_label if len(sig) == 1 else "; ".join(
             f"{k}: {result.initial_terms.get(k, float('nan')):.4g} -> {result.terms.get(k, float('nan')):.4g}"

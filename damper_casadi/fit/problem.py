@@ -24,6 +24,7 @@ from damper_casadi.inputs.roads import WheelRoads
 
 if TYPE_CHECKING:
     from damper_casadi.catalog import Model
+    from damper_casadi.fit.spec import FitSpec
 
 #: the polish's own iteration cap (Newton from a nearby start needed 4-20 where measured; the first solve's
 #: ``max_iter`` caps L-BFGS alone)
@@ -201,6 +202,7 @@ class FitProblem:
     step_floor: float = 0.0
     halve_at_optimum: bool = False
     origin: dict = field(default_factory=dict)
+    spec: FitSpec | None = field(default=None, compare=False, repr=False)  # the FitSpec it was built from
     _cache: dict = field(default_factory=dict, init=False, compare=False, repr=False)
 
     def __repr__(self) -> str:
@@ -293,7 +295,6 @@ class FitProblem:
             raise DamperCasadiError(f"problem '{self.name}': hessian={self.hessian!r}; allowed: limited-memory, exact")
         if isinstance(self.threads, bool) or not isinstance(self.threads, int) or self.threads < 1:
             raise DamperCasadiError(f"problem '{self.name}': threads = {self.threads!r} must be a whole number >= 1")
-        self._choose_step() if self.auto_step else self.check_step()
         if self.lap.n <= self.steps_per_interval:
             raise DamperCasadiError(
                 f"problem '{self.name}': the lap has {self.lap.n} samples, fewer than one interval "
@@ -344,6 +345,41 @@ class FitProblem:
                     vals[lo.name] = free[lo.name].lower
                     moved = True
         return vals if moved else None
+
+    def checked(self) -> "FitProblem":
+        """This problem on a step that passes its check: the explicit, cached stage that
+        :meth:`solve` and :meth:`transcribe` begin with (building a problem simulates nothing).
+        With ``auto_step`` the lap and roads are resampled onto half the step until the check
+        passes (a :class:`StepNote` says so); otherwise the step is checked as it is.
+
+        Returns
+        -------
+        FitProblem
+            ``self`` where the step passes as it is, else a copy on the chosen step (its
+            ``origin["step"]`` records the steps tried and why).
+
+        Raises
+        ------
+        StepError
+            The step (or, with ``auto_step``, the shortest step allowed) fails its check."""
+        import dataclasses
+
+        if "checked" in self._cache:
+            return self._cache["checked"]
+        out = self
+        if self.auto_step:
+            try:
+                self.check_step()
+            except StepError:  # halved on a copy: this problem's lap stays what it is
+                out = dataclasses.replace(self)
+                if "scales" in self._cache:  # a re-solve's weighted objective: its first start's
+                    out._cache["scales"] = self._cache["scales"]
+            out._choose_step()  # (the checks it repeats are memoised)
+            out._cache["checked"] = out
+        else:
+            self.check_step()
+        self._cache["checked"] = out
+        return out
 
     def check_step(self) -> None:
         """Refuse bounds under which the step would misrepresent the dynamics: for RK4 its
@@ -405,7 +441,7 @@ class FitProblem:
                 object.__setattr__(self, k, v)
         step = dict(self.origin.get("step") or {})
         if why:
-            warnings.warn(f"problem '{self.name}': {why[-1]}: solving at {_ms(self.lap.dt)}", StepNote, stacklevel=4)
+            warnings.warn(f"problem '{self.name}': {why[-1]}: solving at {_ms(self.lap.dt)}", StepNote, stacklevel=2)
             step["halved_because"] = list(step.get("halved_because") or []) + why
         step.setdefault("halved_because", [])
         step.update(auto=True, first_s=step.get("first_s", first), chosen_s=self.lap.dt, floor_s=floor)
@@ -620,6 +656,28 @@ class FitProblem:
                 "lap_file": self.origin.get("lap_file"), "quick": bool(self.origin.get("quick", False)),
                 "overrides": dict(self.origin.get("overrides") or {})}
 
+    def spec_record(self) -> dict:
+        """The :class:`~damper_casadi.fit.spec.FitSpec` this problem was built from, as a result
+        file embeds it (``{}`` for a problem built in Python, or one whose car, integrator,
+        bounds or objective were changed after it was built: no spec describes it then)."""
+        spec = self.spec
+        if spec is None:
+            return {}
+        from damper_casadi.fit.objectives import Objective
+
+        same = (spec.integrator == self.integrator and spec.transcription == self.transcription
+                and spec.initial_state == self.initial_state and spec.settle == self.settle
+                and {n: (lo, hi) for n, (lo, hi, _) in spec.free.items()} == {f.name: (f.lower, f.upper)
+                                                                             for f in self.free}
+                and all(self.fixed.get(k) == v for k, v in spec.fixed.items() if k not in spec.free)
+                and Objective.of(spec.objective) == self.objective_terms and not self.term_bounds)
+        if not same:
+            return {}
+        try:
+            return spec.to_dict()
+        except DamperCasadiError:  # a CallableTerm: no file can describe it
+            return {}
+
     @property
     def implicit_derivatives(self) -> bool:
         """Whether the NLP's step is the converged implicit step, differentiated by the
@@ -718,7 +776,7 @@ class FitProblem:
         built once per call; :meth:`solve` builds and solves it."""
         from damper_casadi.fit.transcription import Transcription
 
-        return Transcription(self)
+        return Transcription(self.checked())
 
     def solve(self, progress: Callable[[str], None] | None = None, raise_on_failure: bool = False) -> FitResult:
         """Solve with Ipopt. A solve that does not reach Solve_Succeeded gives
@@ -738,6 +796,8 @@ class FitProblem:
         """
         from damper_casadi import interrupt
 
+        if self.checked() is not self:
+            return self.checked().solve(progress, raise_on_failure)
         res = self._solve_polished(progress)
         res = self._converge_newton(res, progress)
         res = self._halve_at_optimum(res, progress)
@@ -784,7 +844,7 @@ class FitProblem:
         res = full._solve_polished(progress)
         _keep_start(res, first)
         res.options["newton_retry"] = {"first_status": first.status, "first_iterations": first.iterations,
-                                       "first_objective": first.objective_dW_N}
+                                       "first_objective": first.objective}
         res.iterations += first.iterations
         res.wall_s += first.wall_s
         return res
@@ -827,7 +887,7 @@ class FitProblem:
             bo = prob.bound_objective()
             terms = prob.term_values(start, trajectory=tr0)
             res.initial_terms = terms
-            res.initial_objective_dW_N = bo.reported(list(terms.values())[: len(bo.terms)], prob.start_scales())
+            res.initial_objective = bo.reported(list(terms.values())[: len(bo.terms)], prob.start_scales())
             s0 = bo.signals(tr0.x, tr0.u, prob.model.dynamics.parameter_vector(start))
             res.initial_trajectory = tr0
             for i, sig in enumerate(res.term_signals.values()):
@@ -858,7 +918,7 @@ class FitProblem:
         res = second.transcribe().solve(progress=progress, raise_on_failure=False)
         _keep_start(res, first)
         res.options["polish"] = {"first_hessian": self.hessian, "first_status": first.status,
-                                 "first_iterations": first.iterations, "first_objective": first.objective_dW_N,
+                                 "first_iterations": first.iterations, "first_objective": first.objective,
                                  "polish_iterations": res.iterations, "polish_status": res.status}
         res.options["hessian"] = f"{self.hessian}, polished exact"
         res.iterations += first.iterations
@@ -871,7 +931,7 @@ def _keep_start(res: FitResult, first: FitResult) -> None:
     """A re-solve's result ``res`` (a polish, a Newton retry) reports the start of the first
     solve ``first``: its parameters, objective, terms, trajectory and signals."""
     res.initial_params = dict(first.initial_params)
-    res.initial_objective_dW_N = first.initial_objective_dW_N
+    res.initial_objective = first.initial_objective
     res.initial_terms = dict(first.initial_terms)
     res.initial_trajectory = first.initial_trajectory
     for label, sig in res.term_signals.items():

@@ -68,7 +68,6 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -76,18 +75,19 @@ from typing import Any
 import numpy as np
 
 from damper_casadi.errors import ParameterError, UnknownNameError
+from damper_casadi.fit.spec import (  # noqa: F401  (the names this module has always had)
+    AUTO_DT_START,
+    CHOICES,
+    DEFAULT_INTEGRATOR,
+    DEFAULT_TRANSCRIPTION,
+    FitSpec,
+    with_digests,
+)
 from damper_casadi.params import ParamSpec
 
 LAP_SOURCES = ("default", "quick", "slalom")
-#: what a problem file gets without [solver] transcription / integrator: what the bundled
-#: problems use (the whole lap and its adjoint as compiled C calls; an L-stable step, so the
-#: damping bounds are what a damper can do, not RK4's stability limit)
-DEFAULT_TRANSCRIPTION = "single_shooting"
-DEFAULT_INTEGRATOR = "radau2"
 ROAD_KINDS = ("iso8608", "uniform", "none")
 QUICK_DURATION = 1.0
-#: dt = "auto" starts here [s] and halves until the step check passes (fit.problem.choose_step)
-AUTO_DT_START = 0.005
 
 
 def problems_dir() -> Path:
@@ -105,43 +105,8 @@ def problem_path(ref: str | Path) -> Path:
     return bundled_or_file(ref, problems_dir(), problem_names(), "problem file", "problem", "bundled problems")
 
 
-@dataclass(frozen=True)
-class ProblemSpec:
-    """A parsed, checked problem file (no model built yet)."""
-
-    path: Path
-    name: str
-    description: str
-    model: str
-    params: str
-    options: dict
-    lap_source: str
-    dt: float
-    road: dict
-    free: dict  # name -> (lower, upper, initial or None) in SI
-    fixed: dict
-    c2_le_c1: bool
-    wheel_travel: float | None
-    steps_per_interval: int
-    hessian: str
-    max_iter: int
-    transcription: str = "multiple_shooting"
-    inputs: dict = field(default_factory=dict)  # input name -> source string
-    objective: object = None  # an objectives.Objective (None: the thesis's ||dW||)
-    integrator: str = "rk4"
-    newton_iterations: int = 3
-    newton_jacobian: str = "frozen"
-    step_derivatives: str = "implicit"
-    initial_state: str = "equilibrium"
-    settle: float = 0.0
-    damper_constraints: object = None
-    tol: float = 1e-8
-    polish: bool = True
-    threads: int = 2
-    overrides: dict = field(default_factory=dict)  # --set values [SI], also in ``fixed``
-    quick_hessian: str | None = None  # the Hessian on the quick lap (None: ``hessian``)
-    compile: str = "auto"  # the lap's sweeps as generated C: auto (long laps) | always | never
-    dt_auto: bool = True  # dt = "auto": ``dt`` is the first step tried, halved until the check passes
+#: a parsed problem file is a fit spec (the name of older code)
+ProblemSpec = FitSpec
 
 
 def _si(path: Path, table: str, key: str, raw, spec: ParamSpec) -> float:
@@ -383,7 +348,7 @@ def _inputs_table(path: Path, data: dict):
 #: [solver] compile: the lap's sweeps as generated C on laps of at least
 #: FitProblem.COMPILE_FROM_STEPS steps (auto), on every lap where a C compiler is found (always:
 #: an exact Hessian on a short lap, which CasADi's virtual machine takes minutes over), or never
-COMPILE_MODES = ("auto", "always", "never")
+COMPILE_MODES = CHOICES["compile"]
 
 #: the most Newton iterations a problem file may ask of an implicit step
 MAX_NEWTON_ITERATIONS = 20
@@ -428,10 +393,7 @@ def _solver_table(path: Path, data: dict):
 
     for key, allowed_values in (("integrator", INTEGRATORS), ("initial_state", INITIAL_STATES),
                                 ("newton_jacobian", NEWTON_JACOBIANS), ("step_derivatives", STEP_DERIVATIVES),
-                                ("hessian", ("limited-memory", "exact")),
-                                ("quick_hessian", ("limited-memory", "exact")),
-                                ("compile", COMPILE_MODES),
-                                ("transcription", ("multiple_shooting", "single_shooting"))):
+                                *CHOICES.items()):
         if key in sol and sol[key] not in allowed_values:
             raise ParameterError(f"problem file '{path}': [solver] {key} = {sol[key]!r}; allowed: "
                                  f"{', '.join(allowed_values)}")
@@ -568,7 +530,10 @@ def load_problem_spec(ref: str | Path) -> ProblemSpec:
 
     objective = parse_objective(data.get("objective", {}), f"problem file '{path}'", path.parent)
     sol = _solver_table(path, data)
-    return ProblemSpec(
+    solver = {k: v for k, v in sol.items() if k != "quick_hessian"}
+    if "tol" in solver:
+        solver["tol"] = float(solver["tol"])
+    return FitSpec(
         path=path,
         name=_problem_name(path, pr),
         description=str(pr.get("description", "")),
@@ -583,24 +548,12 @@ def load_problem_spec(ref: str | Path) -> ProblemSpec:
         fixed=fixed,
         c2_le_c1=c2_le_c1,
         wheel_travel=travel,
-        steps_per_interval=int(sol.get("steps_per_interval", 50)),
-        hessian=str(sol.get("hessian", "limited-memory")),
         quick_hessian=str(sol["quick_hessian"]) if "quick_hessian" in sol else None,
-        compile=str(sol.get("compile", "auto")),
-        max_iter=int(sol.get("max_iter", 200)),
-        transcription=str(sol.get("transcription", DEFAULT_TRANSCRIPTION)),
-        integrator=str(sol.get("integrator", DEFAULT_INTEGRATOR)),
-        polish=bool(sol.get("polish", True)),
-        threads=int(sol.get("threads", 2)),
-        newton_iterations=int(sol.get("newton_iterations", 3)),
-        newton_jacobian=str(sol.get("newton_jacobian", "frozen")),
-        step_derivatives=str(sol.get("step_derivatives", "implicit")),
-        initial_state=str(sol.get("initial_state", "equilibrium")),
         settle=float(settle),
-        tol=float(sol.get("tol", 1e-8)),
         damper_constraints=damper_cons if damper_cons.active else None,
         inputs=dict(inputs),
         objective=objective,
+        **solver,  # the [solver] keys are the spec's fields: its defaults are the file's
     )
 
 
@@ -805,18 +758,19 @@ def load_problem(ref: str | Path, lap_file: str | Path | None = None, quick: boo
     return build_problem(load_problem_spec(ref), lap_file=lap_file, quick=quick, compiled=compiled)
 
 
-def build_problem(spec: ProblemSpec, lap_file=None, quick: bool = False, warm: dict | None = None,
-                  fixed_extra: dict | None = None, compiled: bool | None = None, model=None):
-    """A :class:`FitProblem` from a read problem file.
+def build_problem(spec: FitSpec, lap_file=None, quick: bool = False, warm: dict | None = None,
+                  fixed_extra: dict | None = None, compiled: bool | None = None, model=None, lap=None):
+    """A :class:`FitProblem` from a fit spec (nothing is simulated: the step is checked, and
+    chosen where ``dt = "auto"``, when the problem is solved, :meth:`FitProblem.checked`).
 
     Parameters
     ----------
-    spec : ProblemSpec
-        From :func:`load_problem_spec`.
+    spec : FitSpec
+        From :func:`load_problem_spec` (or a result file's, :mod:`damper_casadi.fit.rebuild`).
     lap_file : str or Path, optional
-        A lap CSV replacing the problem's lap.
+        A lap CSV replacing the spec's lap.
     quick : bool
-        The problem's short lap (its first second).
+        The spec's short lap (its first second), also where the spec does not say so.
     warm : dict, optional
         Start values [SI] of free parameters (e.g. a previous stage's optimum).
     fixed_extra : dict, optional
@@ -824,22 +778,32 @@ def build_problem(spec: ProblemSpec, lap_file=None, quick: bool = False, warm: d
     compiled : bool, optional
         The FitProblem's ``compiled`` option.
     model : Model, optional
-        The car to fit in place of the problem's own (e.g. a topology search's candidate; its
-        values are its own, the problem's lap, road, objective and solver are kept).
+        The car to fit in place of the spec's own (e.g. a topology search's candidate; its
+        values are its own, the spec's lap, road, objective and solver are kept).
+    lap : Lap, optional
+        The lap's samples in place of the spec's source (a result file's own, where its lap
+        file has changed or is gone).
 
     Returns
     -------
-    FitProblem"""
+    FitProblem
+        Its ``spec`` is ``spec`` with the arguments above folded in and the digests of its
+        input files: what a result of it embeds."""
+    import dataclasses
     import warnings
 
     from damper_casadi.catalog import Model
     from damper_casadi.fit.problem import FitProblem, FreeParameter
     from damper_casadi.plausibility import PLAUSIBILITY_KEYS, PlausibilityWarning, warn_implausible
 
-    fixed = dict(spec.fixed)
-    fixed.update(fixed_extra or {})
-    changed = sorted(k for k in fixed if k in PLAUSIBILITY_KEYS)
     own = model is None
+    spec = spec.with_lap(lap_file).with_starts(warm or {}).with_fixed(fixed_extra or {})
+    if quick and not spec.quick:
+        spec = dataclasses.replace(spec, quick=True)
+    if own:
+        spec = with_digests(spec)
+    fixed = {k: v for k, v in spec.fixed.items() if k not in spec.free}
+    changed = sorted(k for k in (fixed_extra or {}) if k in PLAUSIBILITY_KEYS)
     if own:
         with warnings.catch_warnings():
             if changed:  # the set's own findings may not hold for the car fitted: it is checked below
@@ -848,25 +812,20 @@ def build_problem(spec: ProblemSpec, lap_file=None, quick: bool = False, warm: d
     if own and changed and model.parameters.is_si:
         warn_implausible(model.parameters.name, model.name, {**model.values, **fixed}, stacklevel=2,
                          variant=f" with {', '.join(changed)} set")
-    lap = make_lap(spec.lap_source, spec.dt, lap_file, quick)
+    if lap is None:
+        lap = make_lap(spec.lap_source, spec.dt, None, spec.quick)
+    if spec.duration is not None and spec.duration < lap.duration:
+        lap = lap.window(0.0, float(spec.duration))
     roads = make_roads(spec.road, lap, model, spec.inputs)
-    free = []
-    for name, (lo, hi, ini) in spec.free.items():
-        start = ini
-        if warm and name in warm:  # a previous stage's or a neighbour's optimum: into these bounds
-            start = min(max(float(warm[name]), lo), hi)
-        free.append(FreeParameter(name, lo, hi, start))
-    for k in list(fixed):
-        if k in spec.free:
-            fixed.pop(k)
+    free = tuple(FreeParameter(name, lo, hi, ini) for name, (lo, hi, ini) in spec.free.items())
     kw = dict(
         name=spec.name,
         model=model,
-        free=tuple(free),
+        free=free,
         fixed=fixed,
         c2_le_c1=spec.c2_le_c1,
         wheel_travel=spec.wheel_travel,
-        hessian=(spec.quick_hessian or spec.hessian) if quick else spec.hessian,
+        hessian=(spec.quick_hessian or spec.hessian) if spec.quick else spec.hessian,
         max_iter=spec.max_iter,
         transcription=spec.transcription,
         compiled=compiled if compiled is not None else (False if spec.compile == "never" else None),
@@ -884,11 +843,12 @@ def build_problem(spec: ProblemSpec, lap_file=None, quick: bool = False, warm: d
         tol=spec.tol,
         polish=spec.polish,
         threads=spec.threads,
+        ipopt_options=tuple(spec.ipopt_options),
         origin={"problem": spec.name, "problem_file": str(Path(spec.path).resolve()),
-                "lap_file": str(Path(lap_file).resolve()) if lap_file is not None else None, "quick": bool(quick),
+                "lap_file": str(Path(lap_file).resolve()) if lap_file is not None else None, "quick": spec.quick,
                 "overrides": dict(spec.overrides)},
+        spec=spec if own else None,
     )
     return FitProblem(lap=lap, roads=roads, auto_step=spec.dt_auto,
                       steps_per_interval=max(1, int(round(spec.steps_per_interval * spec.dt / lap.dt))),
                       **kw)  # type: ignore[arg-type]
-

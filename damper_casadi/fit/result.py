@@ -60,14 +60,21 @@ class FitResult:
         Wall time of the solve [s].
     params, initial_params : dict
         Free parameters [SI] at the optimum and at the start.
-    objective_dW_N, initial_objective_dW_N : float
-        The objective's value (in ``objective_unit``; the name is the thesis's ``||dW||`` [N]).
+    objective, initial_objective : float
+        The objective's value at the optimum and the start, in ``objective_unit``
+        (``objective_output`` is its label: ``||dW||`` [N] for the thesis's).
     terms, initial_terms, term_units : dict
         Each objective term's value at the optimum and the start, and its unit.
     trajectory, initial_trajectory : Trajectory
         The lap simulated at the optimum and at the start.
     provenance : dict
         What rebuilds the car: model, parameter set, options, integrator, step, lap, problem.
+    spec : dict
+        The :class:`~damper_casadi.fit.spec.FitSpec` of the fit (``{}`` for a problem built in
+        Python): with ``lap_csv``, the copy of a lap CSV, what rebuilds the fit from this result
+        alone (:func:`damper_casadi.fit.rebuild.problem_from_result`).
+    environment : dict
+        The versions of the package, CasADi, Python and NumPy that solved it.
     bounds : dict
         Free parameter -> (lower, upper) [SI]; :attr:`on_bounds` names those on a bound.
     step_check : dict
@@ -94,12 +101,12 @@ class FitResult:
     wall_s: float
     params: dict
     initial_params: dict
-    objective_dW_N: float
-    initial_objective_dW_N: float
+    objective: float
+    initial_objective: float
     fixed: dict = field(default_factory=dict)
     trajectory: Trajectory | None = None
     initial_trajectory: Trajectory | None = None
-    multiple_shooting_dW_N: float | None = None
+    multiple_shooting_objective: float | None = None
     timings: dict = field(default_factory=dict)
     calls: dict = field(default_factory=dict)  # how often Ipopt called each NLP function
     options: dict = field(default_factory=dict)
@@ -117,6 +124,9 @@ class FitResult:
     step_check: dict = field(default_factory=dict)  # an implicit step's Newton iterations at the optimum
     modes: dict = field(default_factory=dict)  # modal_damping at the optimum
     bound_multipliers: dict = field(default_factory=dict)  # Ipopt's lam_x of each free parameter
+    spec: dict = field(default_factory=dict, repr=False)  # the FitSpec's to_dict: what rebuilds the fit
+    environment: dict = field(default_factory=dict)  # package, CasADi, Python and NumPy versions
+    lap_csv: dict | None = field(default=None, repr=False)  # the lap CSV fitted on (rebuild.embedded_lap)
 
     #: a parameter within this fraction of a bound is reported as on it
     BOUND_RTOL = 1e-3
@@ -128,7 +138,7 @@ class FitResult:
         """One line: status, objective, values (the trajectories stay out of it)."""
         vals = ", ".join(f"{k}={v:.6g}" for k, v in self.params.items())
         return (f"FitResult(problem={self.problem!r}, status={self.status!r}, {self.objective_output}="
-                f"{self.objective_dW_N:.6g} {self.objective_unit}, iterations={self.iterations}, params={{{vals}}})")
+                f"{self.objective:.6g} {self.objective_unit}, iterations={self.iterations}, params={{{vals}}})")
 
     def write_trajectory(self, path, model) -> list:
         """The optimum's lap as CSV with units in the header (:meth:`Trajectory.to_csv`) and,
@@ -183,7 +193,7 @@ class FitResult:
             f"<tr><td>{html.escape(k)}</td><td>{self.initial_params.get(k, float('nan')):.6g}</td><td>{v:.6g}</td>"
             f"<td>{html.escape(str(self.bounds.get(k, '')))}</td></tr>" for k, v in self.params.items())
         head = (f"<p><b>{html.escape(self.problem)}</b>: {html.escape(self.status)}, {html.escape(self.objective_output)}"
-                f" = {self.objective_dW_N:.6g} {html.escape(self.objective_unit)} (start {self.initial_objective_dW_N:.6g}),"
+                f" = {self.objective:.6g} {html.escape(self.objective_unit)} (start {self.initial_objective:.6g}),"
                 f" {self.iterations} iterations, {self.wall_s:.1f} s</p>")
         return head + ("<table><tr><th>parameter [SI]</th><th>start</th><th>optimum</th><th>bounds</th></tr>"
                        f"{rows}</table>")
@@ -247,11 +257,6 @@ class FitResult:
         return list((self.modes or {}).get("locked", ()))
 
     @property
-    def objective(self) -> float:
-        """The objective's value at the optimum (``||dW||`` [N] for the thesis's problems)."""
-        return self.objective_dW_N
-
-    @property
     def params_display(self) -> dict:
         """Values in the thesis's units: damping in lbf*s/in, knee velocity in in/s, inertance
         in kg, others in SI (by each parameter's kind, see :func:`display_value`)."""
@@ -265,14 +270,12 @@ class FitResult:
             "model": self.model,
             "success": self.success,
             "status": self.status,
-            # the objective's value in objective_unit (objective_dW_N: its old name, still
-            # written and read for files and scripts from before; it is not always newtons)
-            "objective": self.objective_dW_N,
+            # the objective's value in objective_unit (files of 0.2 and before also wrote it as
+            # objective_dW_N: old_result_keys reads them)
+            "objective": self.objective,
             "objective_label": self.objective_output,
             "objective_unit": self.objective_unit,
-            "initial_objective": self.initial_objective_dW_N,
-            "objective_dW_N": self.objective_dW_N,
-            "initial_objective_dW_N": self.initial_objective_dW_N,
+            "initial_objective": self.initial_objective,
             "objective_sense": "min" if self.objective_sense > 0 else "max",
             "terms": {k: {"initial": self.initial_terms.get(k), "optimal": v, "unit": self.term_units.get(k, "")}
                       for k, v in self.terms.items()},
@@ -295,9 +298,64 @@ class FitResult:
             "bound_pressure": self.bound_pressure,
             "modes": dict(self.modes),
         }
-        if self.multiple_shooting_dW_N is not None:
-            d["multiple_shooting_dW_N"] = self.multiple_shooting_dW_N
+        if self.multiple_shooting_objective is not None:
+            d["multiple_shooting_objective"] = self.multiple_shooting_objective
+        d["environment"] = dict(self.environment)
+        if self.spec:
+            d["spec"] = dict(self.spec)
+        if self.lap_csv:
+            d["lap_csv"] = dict(self.lap_csv)
         return d
+
+    def write_files(self, out, name: str, model, units: str | None = None, plot=None) -> dict:
+        """A stage's files, as ``solve --out`` and ``run --out`` both write them into ``out``:
+        ``<name>.json`` (:meth:`to_dict`: what ``damper-table``, ``export-c --fitted`` and
+        ``solve R.json`` read), ``<name>.png``, ``<name>_dampers.csv`` (the dyno table, where
+        one can be drawn), ``<name>_trajectory.csv`` (and ``.parquet``) and ``<name>.mat``.
+
+        Parameters
+        ----------
+        out : Path
+            The folder (made where missing).
+        name : str
+            The stage's (problem's) name.
+        model : Model
+            The fitted car (the trajectory's units, the MAT file's names).
+        units : {"si", "us"}, optional
+            The plot's parameter units.
+        plot : callable, optional
+            ``plot(path)`` in place of drawing :meth:`plot` here (``run`` draws in the
+            background).
+
+        Returns
+        -------
+        dict
+            ``written``: the paths; ``no_table``: why no dyno table was written, or None."""
+        import json
+        from pathlib import Path
+
+        from damper_casadi.dyno import write_result_table
+        from damper_casadi.inputs.lap import write_atomic
+
+        out = Path(out)
+        out.mkdir(parents=True, exist_ok=True)
+        written = [out / f"{name}.json"]
+        write_atomic(written[0], json.dumps(self.to_dict(), indent=2))
+        if plot is not None:
+            plot(out / f"{name}.png")
+        else:
+            from damper_casadi.plotting import _plt
+
+            _plt().close(self.plot(out / f"{name}.png", units=units))
+        written.append(out / f"{name}.png")
+        no_table = write_result_table(self, out / f"{name}_dampers.csv")
+        if not no_table:
+            written.append(out / f"{name}_dampers.csv")
+        if self.trajectory is not None:
+            written += self.write_trajectory(out / f"{name}_trajectory.csv", model)
+        self.write_mat(out / f"{name}.mat", model)
+        written.append(out / f"{name}.mat")
+        return {"written": written, "no_table": no_table}
 
     def plot(self, path=None, units: str | None = None):
         """The fit's figure (:func:`~damper_casadi.fit.plots.plot_fit`).
@@ -312,3 +370,33 @@ class FitResult:
         from damper_casadi.fit.plots import plot_fit
 
         return plot_fit(self, path, units=units)
+
+
+def environment() -> dict:
+    """The versions a result records: damper_casadi, CasADi, Python, NumPy and SymPy."""
+    import platform
+
+    import casadi
+    import numpy
+    import sympy
+
+    from damper_casadi._version import __version__
+
+    return {"damper_casadi": __version__, "casadi": str(getattr(casadi, "__version__", "?")), "python": platform.python_version(),
+            "numpy": numpy.__version__, "sympy": sympy.__version__, "platform": platform.platform(terse=True)}
+
+
+#: a row's or result file's keys in 0.2 and before -> today's (the objective was "objective_dW_N"
+#: whatever its unit)
+OLD_KEYS = {"objective_dW_N": "objective", "initial_objective_dW_N": "initial_objective",
+            "multiple_shooting_dW_N": "multiple_shooting_objective"}
+
+
+def old_result_keys(d: dict) -> dict:
+    """``d`` (a result file's data or a journal's row) with the keys of files written before 0.3
+    renamed to today's (:data:`OLD_KEYS`); today's keys win where both are there."""
+    if not isinstance(d, dict) or not any(k in d for k in OLD_KEYS):
+        return d
+    out = {OLD_KEYS.get(k, k): v for k, v in d.items() if k in OLD_KEYS}
+    out.update({k: v for k, v in d.items() if k not in OLD_KEYS})
+    return out

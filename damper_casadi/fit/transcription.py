@@ -29,7 +29,8 @@ import numpy as np
 from damper_casadi.emit.dynamics import SX_OPTIONS
 from damper_casadi.errors import DamperCasadiError
 from damper_casadi.fit.damper_constraints import law_descriptions
-from damper_casadi.fit.result import FitResult, SolveError
+from damper_casadi.fit.rebuild import embedded_lap
+from damper_casadi.fit.result import FitResult, SolveError, environment
 
 #: the relative distance allowed between an objective term of the NLP's own implicit step and of
 #: the converged step at the optimum (the fit's step is fine where its Newton iterations converge:
@@ -395,12 +396,12 @@ class Transcription:
             wall_s=time.perf_counter() - t_start + self.build_s,
             params={n: vals[n] for n in self.free_names},
             initial_params={f.name: prob.start_value(f) for f in prob.free},
-            objective_dW_N=bo.reported(list(final_terms.values())[:nt], scales),
-            initial_objective_dW_N=bo.reported(v0, scales),
+            objective=bo.reported(list(final_terms.values())[:nt], scales),
+            initial_objective=bo.reported(v0, scales),
             fixed={k: v for k, v in prob.base_values().items() if k not in self.free_names},
             trajectory=traj,
             initial_trajectory=init_traj,
-            multiple_shooting_dW_N=ms_value,
+            multiple_shooting_objective=ms_value,
             timings={"build": self.build_s, "setup": t1 - t_start, "ipopt": t2 - t1,
                      "per_iteration": (t2 - t1) / max(int(st.get("iter_count", 0)), 1),
                      # inside Ipopt: the time in each of the NLP's functions, the rest is Ipopt's own
@@ -423,12 +424,15 @@ class Transcription:
             initial_terms=init_terms,
             term_units={b.label: b.unit for b in bo.all},
             term_signals=signals,
-            dampers=law_descriptions(prob.model),
+            dampers=law_descriptions(prob.model, {**prob.base_values(), **vals}) if finite else law_descriptions(prob.model),
             provenance=prob.provenance(),
             bounds={f.name: (f.lower, f.upper) for f in prob.free},
             step_check=step_check,
             modes=self._modes(vals) if finite else {},
             bound_multipliers={n: float(lam_z[k]) for k, n in enumerate(self.free_names)},
+            spec=prob.spec_record(),
+            environment=environment(),
+            lap_csv=embedded_lap(prob.spec),
         )
         if not success and raise_on_failure:
             raise SolveError(f"problem '{prob.name}': {result.failure_reason}; last iterate {result.params}", result)

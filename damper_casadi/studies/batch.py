@@ -17,7 +17,7 @@ import os
 import time
 import traceback
 from dataclasses import dataclass
-from typing import Callable, Iterable
+from typing import Any, Callable, Iterable
 
 from damper_casadi.errors import DamperCasadiError
 
@@ -78,35 +78,44 @@ class ProblemRecipe:
     polish: bool | None = None
     dt: str | None = None
 
-    def build(self):
-        """The :class:`~damper_casadi.fit.problem.FitProblem` this recipe describes, built in
-        the calling process (a worker's)."""
-        from damper_casadi.fit.problem_file import build_problem, load_problem_spec, with_overrides, with_step
+    def spec(self) -> Any:
+        """The :class:`~damper_casadi.fit.spec.FitSpec` this recipe describes: the problem
+        file's, with the recipe's step, values, road, lap, objective and solver settings."""
+        from damper_casadi.fit.objectives import Objective, term_from_dict
+        from damper_casadi.fit.problem_file import load_problem_spec, with_overrides, with_step
 
         spec = with_step(with_overrides(load_problem_spec(self.problem), dict(self.overrides)), self.dt)
+        change: dict = {}
         if self.road:
-            spec = dataclasses.replace(spec, road={**spec.road, **dict(self.road)})
-        prob = build_problem(spec, lap_file=self.lap_file, quick=self.quick, warm=dict(self.starts) or None,
-                             fixed_extra=dict(self.fixed), compiled=self.compiled)
-        # the fits of a study are compared with each other: one step for all (no re-solve on a
-        # finer step at one point's optimum)
-        prob = dataclasses.replace(prob, halve_at_optimum=False)
-        if self.duration is not None and self.duration < prob.lap.duration:
-            lap = prob.lap.window(0.0, float(self.duration))
-            prob = dataclasses.replace(prob, lap=lap, roads=None if prob.roads is None else prob.roads.head(lap.n))
-        if self.objective or self.term_bounds:
-            from damper_casadi.fit.objectives import Objective, term_from_dict
-
-            objective = Objective(tuple(term_from_dict(dict(t)) for t in self.objective)) if self.objective \
-                else prob.objective_terms
-            bounds = tuple((term_from_dict(dict(t)), lo, hi) for t, lo, hi in self.term_bounds)
-            prob = dataclasses.replace(prob, objective_terms=objective, objective_output=None, term_bounds=bounds)
+            change["road"] = {**spec.road, **dict(self.road)}
+        if self.duration is not None:
+            change["duration"] = float(self.duration) if spec.duration is None else min(spec.duration,
+                                                                                         float(self.duration))
+        if self.objective:
+            change["objective"] = Objective(tuple(term_from_dict(dict(t)) for t in self.objective))
         if self.ipopt_options:
-            prob = dataclasses.replace(prob, ipopt_options=tuple(self.ipopt_options))
+            change["ipopt_options"] = tuple(self.ipopt_options)
         if self.max_iter is not None:
-            prob = dataclasses.replace(prob, max_iter=int(self.max_iter))
+            change["max_iter"] = int(self.max_iter)
         if self.polish is not None:
-            prob = dataclasses.replace(prob, polish=bool(self.polish))
+            change["polish"] = bool(self.polish)
+        if self.quick:
+            change["quick"] = True
+        spec = dataclasses.replace(spec, **change) if change else spec
+        return spec.with_lap(self.lap_file).with_starts(dict(self.starts)).with_fixed(dict(self.fixed))
+
+    def build(self):
+        """The :class:`~damper_casadi.fit.problem.FitProblem` this recipe describes, built in
+        the calling process (a worker's); nothing is simulated until it is solved."""
+        from damper_casadi.fit.problem_file import build_problem
+
+        prob = build_problem(self.spec(), lap_file=self.lap_file, compiled=self.compiled, fixed_extra=dict(self.fixed))
+        if self.term_bounds:
+            from damper_casadi.fit.objectives import term_from_dict
+
+            bounds = tuple((term_from_dict(dict(t)), lo, hi) for t, lo, hi in self.term_bounds)
+            prob = dataclasses.replace(prob, objective_terms=prob.objective_terms, objective_output=None,
+                                       term_bounds=bounds)
         return prob
 
     def with_starts(self, starts: dict) -> "ProblemRecipe":
@@ -143,12 +152,12 @@ def row_objective(row: dict, digits: int = 6) -> str:
     """``||dW|| = 1234.5 N`` of a row (the thesis's objective when the row does not say)."""
     label = row.get("objective_label") or objective_label()
     name, _, unit = label.rpartition(" [") if label.endswith("]") else (label, "", "")
-    return f"{name} = {row['objective_dW_N']:.{digits}g}" + (f" {unit[:-1]}" if unit else "")
+    return f"{name} = {row['objective']:.{digits}g}" + (f" {unit[:-1]}" if unit else "")
 
 
 def _failure(status: str, reason: str) -> dict:
     """The fields of a row that has no result."""
-    return {"success": False, "status": status, "objective_dW_N": float("nan"), "params": {}, "initial_params": {},
+    return {"success": False, "status": status, "objective": float("nan"), "params": {}, "initial_params": {},
             "iterations": 0, "error": reason}
 
 
@@ -171,7 +180,7 @@ def _row_of(key: str, problem_or_recipe, echo: dict | None = None) -> dict:
     def work():
         prob = problem_or_recipe.build() if isinstance(problem_or_recipe, ProblemRecipe) else problem_or_recipe
         res = prob.solve()
-        return {"success": bool(res.success), "status": res.status, "objective_dW_N": float(res.objective_dW_N),
+        return {"success": bool(res.success), "status": res.status, "objective": float(res.objective),
                 "objective_label": objective_label(res.objective_output, res.objective_unit),
                 "objective_sense": int(res.objective_sense),
                 "terms": {k: float(v) for k, v in res.terms.items()},

@@ -368,13 +368,13 @@ def table_rows(spec: SweepSpec, rows: list) -> tuple[list[str], list[list]]:
     dims = list(spec.dimensions)
     head = ["point"] + [f"{d} [{spec.units[d]}]" if d in spec.units else d for d in dims] + \
         [f"{k} [{pspecs[k].si_unit if k in pspecs else 'SI'}]" for k in free] + \
-        ["objective_dW_N", "success", "status", "iterations", "wall_s", "error"]
+        ["objective", "success", "status", "iterations", "wall_s", "error"]
     out = []
     for i, (pt, r) in enumerate(zip(spec.points, rows)):
-        r = r or {"status": "missing", "success": False, "params": {}, "objective_dW_N": float("nan"),
+        r = r or {"status": "missing", "success": False, "params": {}, "objective": float("nan"),
                   "iterations": 0, "wall_s": float("nan"), "error": "not solved (run again with --resume)"}
         out.append([i] + [pt[d] for d in dims] + [r["params"].get(k, float("nan")) for k in free] +
-                   [r["objective_dW_N"], r["success"], r["status"], r.get("iterations", 0), r.get("wall_s"),
+                   [r["objective"], r["success"], r["status"], r.get("iterations", 0), r.get("wall_s"),
                     r.get("error", "")])
     return head, out
 
@@ -420,9 +420,9 @@ def plot_sweep(spec: SweepSpec, head: list, table: list, path: Path, label: str 
 
     plt = _plt()
     dims = list(spec.dimensions)
-    i_obj = head.index("objective_dW_N")
+    i_obj = head.index("objective")
     first_free = 1 + len(dims)
-    free_cols = list(range(first_free, head.index("objective_dW_N")))
+    free_cols = list(range(first_free, head.index("objective")))
     numeric = [d for d in dims if all(isinstance(pt[d], (int, float)) for pt in spec.points)]
     ok = [r for r in table if r[head.index("success")] is True]
     heat = spec.kind == "grid" and len(spec.axes) == 2 and all(len(a) == 1 for a in spec.axes)

@@ -13,7 +13,10 @@ from pathlib import Path
 
 
 def read_rows(path: Path) -> dict:
-    """Finished rows by key (the last row of a key wins); a torn or invalid line is skipped."""
+    """Finished rows by key (the last row of a key wins); a torn or invalid line is skipped; a
+    row of a journal written by 0.2 and before has its keys renamed (``objective_dW_N`` -> ``objective``)."""
+    from damper_casadi.fit.result import old_result_keys
+
     rows = {}
     if not path.exists():
         return rows
@@ -23,7 +26,7 @@ def read_rows(path: Path) -> dict:
         except json.JSONDecodeError:
             continue
         if isinstance(r, dict) and "key" in r:
-            rows[r["key"]] = r
+            rows[r["key"]] = old_result_keys(r)
     return rows
 
 

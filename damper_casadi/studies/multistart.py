@@ -62,7 +62,7 @@ def cluster(rows: list[dict], free, objective=None) -> list[dict]:
     width[width <= 0] = 1.0
     names = [f.name for f in free]
     ok = sorted((r for r in rows if r.get("success")),
-                key=lambda r: r.get("objective_sense", 1) * r["objective_dW_N"])  # best first, min or max
+                key=lambda r: r.get("objective_sense", 1) * r["objective"])  # best first, min or max
     optima: list[dict] = []
     for r in ok:
         u = (np.array([r["params"][n] for n in names]) - lo) / width
@@ -71,7 +71,7 @@ def cluster(rows: list[dict], free, objective=None) -> list[dict]:
                 o["count"] += 1
                 break
         else:
-            optima.append({"objective_dW_N": r["objective_dW_N"], "params": dict(r["params"]), "count": 1, "_u": u,
+            optima.append({"objective": r["objective"], "params": dict(r["params"]), "count": 1, "_u": u,
                            "objective_sense": r.get("objective_sense", 1)})
     if objective is not None:
         merged: list[dict] = []
@@ -90,7 +90,7 @@ def cluster(rows: list[dict], free, objective=None) -> list[dict]:
 
 def flat_between(a: dict, b: dict, objective) -> bool:
     """Equal objectives and a midpoint no higher: the same optimum along a flat valley."""
-    fa, fb = a["objective_dW_N"], b["objective_dW_N"]
+    fa, fb = a["objective"], b["objective"]
     if abs(fa - fb) > SAME_OBJECTIVE * max(abs(fa), abs(fb)):
         return False
     mid = {k: 0.5 * (a["params"][k] + b["params"][k]) for k in a["params"]}
@@ -127,11 +127,11 @@ class MultiStartResult:
         return {
             "problem": self.problem, "seed": self.seed, "n_starts": len(self.starts), "failed": self.failed,
             "failed_by_status": self.failures(),
-            "best": {"objective_dW_N": b["objective_dW_N"], "params": b["params"]} if b else None,
+            "best": {"objective": b["objective"], "params": b["params"]} if b else None,
             "optima": self.optima,
-            "from_initial": {k: self.from_initial.get(k) for k in ("objective_dW_N", "params", "status")},
+            "from_initial": {k: self.from_initial.get(k) for k in ("objective", "params", "status")},
             "from_initial_reaches_best": self.initial_reaches_best,
-            "starts": [{**{k: r.get(k) for k in ("initial_params", "params", "objective_dW_N", "status", "iterations",
+            "starts": [{**{k: r.get(k) for k in ("initial_params", "params", "objective", "status", "iterations",
                                                  "wall_s", "error")},
                         **({"screened_into": r["screened_into"]} if "screened_into" in r else {})}
                        for r in self.starts],
@@ -154,14 +154,14 @@ class MultiStartResult:
                                                           if why else "")]
         for i, o in enumerate(self.optima, 1):
             params = ", ".join(f"{k}={v:.5g}" for k, v in o["params"].items())
-            lines.append(f"  {i:>2}. ||dW|| = {o['objective_dW_N']:.8g} N   reached by {o['count']:>3}   {params}")
+            lines.append(f"  {i:>2}. ||dW|| = {o['objective']:.8g} N   reached by {o['count']:>3}   {params}")
         fi = self.from_initial
         if fi:
             params = ", ".join(f"{k}={v:.5g}" for k, v in (fi.get("params") or {}).items())
             same = ""
             if self.best and fi.get("success"):
                 same = "  (the best optimum)" if self.initial_reaches_best else "  (NOT the best optimum)"
-            lines.append(f"  from the problem's own start: ||dW|| = {fi.get('objective_dW_N', float('nan')):.8g} N "
+            lines.append(f"  from the problem's own start: ||dW|| = {fi.get('objective', float('nan')):.8g} N "
                          f"[{fi.get('status')}]  {params}{same}")
         return "\n".join(lines)
 
@@ -334,7 +334,7 @@ def _screen(recipe, prob, keys, starts, backend, workers, dask_address, progress
     for o in optima:  # the best-objective start of each window optimum is solved on for it (an
         # optimum's parameters are its best row's, so that row is among the close ones)
         members = [r for r in rows if r.get("success") and _same(r, o, sprob.free)]
-        rep = min(members, key=lambda r: r.get("objective_sense", 1) * r["objective_dW_N"])
+        rep = min(members, key=lambda r: r.get("objective_sense", 1) * r["objective"])
         reps.append((rep["key"], o))
         begin[rep["key"]] = dict(rep["params"])
     for k, s in zip(keys, starts):
@@ -354,6 +354,8 @@ def _screen(recipe, prob, keys, starts, backend, workers, dask_address, progress
 
 
 def _result(prob, seed, rows) -> MultiStartResult:
+    prob = prob.checked()  # the optima are compared on the step they were solved at
+
     def objective(params):
         return prob.objective(params)
 
@@ -370,6 +372,7 @@ def multistart_problem(problem, n: int, seed: int = 0, progress=None) -> MultiSt
     from damper_casadi.fit.problem import FreeParameter
     from damper_casadi.studies.batch import _row_of
 
+    problem = problem.checked()  # once: every start below is a copy on the chosen step
     starts = sobol_starts(problem.free, n, seed)
     rows = []
     for i, s in enumerate([None] + starts):
@@ -398,7 +401,7 @@ def solve_multistart_task(task: MultiStartTask) -> dict:
         ms = multistart_problem(task.recipe.build(), task.starts, task.seed)
         best = ms.best
         return {"success": best is not None, "status": "Solve_Succeeded" if best else "all_starts_failed",
-                "objective_dW_N": best["objective_dW_N"] if best else float("nan"),
+                "objective": best["objective"] if best else float("nan"),
                 "params": dict(best["params"]) if best else {}, "initial_params": {},
                 "iterations": sum(int(r.get("iterations", 0)) for r in ms.starts), "optima": len(ms.optima),
                 "error": ""}

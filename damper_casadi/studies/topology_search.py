@@ -909,11 +909,11 @@ def solve_lap_task(task: LapTask) -> dict:
             b = ms.best
             multi = {"starts": len(ms.starts), "optima": len(ms.optima), "initial_reaches_best": ms.initial_reaches_best}
             if b is not None and b.get("success") and (not res.success or
-                                                      res.objective_sense * (b["objective_dW_N"] - res.objective_dW_N) < 0):
-                prob2 = dataclasses.replace(prob, free=tuple(dataclasses.replace(f, initial=b["params"][f.name])
+                                                      res.objective_sense * (b["objective"] - res.objective) < 0):
+                prob2 = dataclasses.replace(prob.checked(), free=tuple(dataclasses.replace(f, initial=b["params"][f.name])
                                                              for f in prob.free))
                 best = prob2.solve()
-        return {"success": bool(best.success), "status": best.status, "objective_dW_N": float(best.objective_dW_N),
+        return {"success": bool(best.success), "status": best.status, "objective": float(best.objective),
                 "objective_label": best.objective_output, "objective_unit": best.objective_unit,
                 "objective_sense": int(best.objective_sense),
                 "params": {k: float(v) for k, v in best.params.items()},
@@ -967,7 +967,7 @@ def run_search(spec: SearchSpec, out_dir=None, backend: str = "processes", worke
     def on_row(row):
         if jpath is not None:
             journal.append(jpath, row)
-        obj = row.get("objective_dW_N")
+        obj = row.get("objective")
         say(f"lap   {row['network']:<28} {row.get('objective_label') or ''} = {obj:.6g} {row.get('objective_unit') or ''} "
             f"({row['status']}, {row.get('wall_s', float('nan')):.1f} s)")
 
@@ -979,11 +979,11 @@ def run_search(spec: SearchSpec, out_dir=None, backend: str = "processes", worke
     sense = base.get("objective_sense", 1) or 1
     for r in lap_rows:
         ok = r.get("success") and base.get("success")
-        r["gain_pct"] = (100 * sense * (base["objective_dW_N"] - r["objective_dW_N"]) / abs(base["objective_dW_N"])
+        r["gain_pct"] = (100 * sense * (base["objective"] - r["objective"]) / abs(base["objective"])
                          if ok else float("nan"))
         r.setdefault("at_bound", {})  # the result's own on_bounds (within 0.1 % of a bound)
     ranked = sorted(lap_rows, key=lambda r: (not r.get("success"),
-                                             sense * r["objective_dW_N"] if r.get("success") else 0.0))
+                                             sense * r["objective"] if r.get("success") else 0.0))
     for i, r in enumerate(ranked, 1):
         r["rank"] = i
     report["lap"] = {"problem": spec.problem, "quick": quick, "rows": ranked,
@@ -1028,7 +1028,7 @@ def format_report(report: dict) -> str:
             held = ", ".join(f"{k}={_fmt(v)}" for k, v in r.get("held", {}).items())
             if held:
                 vals += f"; held at the screen's {held}"
-            lines.append(f"  {r['rank']:>4}  {r['network']:<28} {r['objective_dW_N']:>11.5g} {r['gain_pct']:>8.2f}  "
+            lines.append(f"  {r['rank']:>4}  {r['network']:<28} {r['objective']:>11.5g} {r['gain_pct']:>8.2f}  "
                          f"{r['status']:<26} {vals or r.get('error', '')}")
     if report.get("winner"):
         w = report["winner"]
@@ -1137,7 +1137,7 @@ def write_outputs(spec: SearchSpec, report: dict, out_dir) -> list[str]:
     if report.get("lap"):
         lap = report["lap"]
         table(f"{spec.name}_lap.csv", lap["rows"], f"{lap['objective_label']} [{lap['objective_unit']}]", "rank",
-              "objective_dW_N")
+              "objective")
     plot_gains(report, out / f"{spec.name}_gains.png")
     files.append(f"{spec.name}_gains.png")
     try:
