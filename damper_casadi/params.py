@@ -266,41 +266,96 @@ def load_parameter_file(
     meta = data.get("set", {})
     if not isinstance(meta, dict):
         raise ParameterError(f"{path}: 'set' must be a table ([set])")
-    allowed_meta = {"name", "description", "convention", "base", "base_model", "source"}
-    bad = sorted(set(meta) - allowed_meta)
-    if bad:
-        raise ParameterError(f"{path}: [set] has unknown key(s) {', '.join(bad)}; allowed: "
-                             f"{', '.join(sorted(allowed_meta))}")
-    convention = meta.get("convention")
-    base_set: ParameterSet | None = None
-    if "base" in meta:
-        base_ref = meta["base"]
-        if not isinstance(base_ref, str):
-            raise ParameterError(f"{path}: [set] base must be a string (a set name or a path)")
-        if base_ref.endswith(".toml"):
-            bp = Path(base_ref)
-            if not bp.is_absolute():
-                bp = path.parent / bp
-        else:
-            bp = resolve_name(base_ref)
-        base_model = meta.get("base_model", model)
-        if not isinstance(base_model, str) or base_model not in specs_by_model:
-            raise ParameterError(
-                f"{path}: [set] base_model = {base_model!r}: the model whose table of the base set to start "
-                f"from; allowed: {', '.join(specs_by_model)}"
-            )
-        base_set = load_parameter_file(
-            bp, base_model, specs_by_model, [], resolve_name, _seen + (path.resolve(),)
+    from damper_casadi.textfile import check_keys
+
+    check_keys(meta, sorted({"name", "description", "convention", "base", "base_model", "source"}), f"{path}: [set]",
+               ParameterError)
+    base_set = _base_set(path, meta, model, specs_by_model, resolve_name, _seen)
+    convention = _convention(path, meta, base_set)
+    _check_tables(path, data, specs_by_model)
+    if model not in data and base_set is None and required:
+        tables = [t for t in data if t != "set"]
+        raise ParameterError(
+            f"{path}: no [{model}] table (the parameters of model '{model}'); the file has "
+            + (", ".join(f"[{t}]" for t in tables) if tables else "no model table")
+            + f". Add [{model}] with its values, or [set] base = ... to start from another set"
         )
-        if base_model != model:  # a user model borrowing a bundled model's values by name
-            mine = specs_by_model[model]
-            keep = [k for k in base_set.values if k in mine]
-            base_set = ParameterSet(
-                base_set.name, model, base_set.convention, {k: base_set.values[k] for k in keep},
-                {k: base_set.written[k] for k in keep if k in base_set.written},
-                {k: f"{base_set.origin.get(k, bp)} [{base_model}]" for k in keep}, base_set.description,
-                tuple(k for k in base_set.unconverted if k in keep),
-            )
+    values: dict[str, float] = dict(base_set.values) if base_set else {}
+    written: dict[str, str] = dict(base_set.written) if base_set else {}
+    origin: dict[str, str] = dict(base_set.origin) if base_set else {}
+    specs = specs_by_model[model]
+    unconverted = set(base_set.unconverted) if base_set else set()
+    for key, raw in data.get(model, {}).items():
+        values[key], si = parse_value(path, model, key, raw, specs[key], convention)
+        written[key] = str(raw)
+        origin[key] = str(path)
+        if not math.isclose(values[key], si, rel_tol=1e-12, abs_tol=0.0):
+            unconverted.add(key)
+        else:
+            unconverted.discard(key)
+    for key, raw in (extra or {}).items():
+        values[key] = _set_value(key, raw, specs, model)
+        written[key] = str(raw)
+        origin[key] = "--set"
+        unconverted.discard(key)
+    missing = [k for k in required if k not in values]
+    if missing:
+        detail = "; ".join(f"{k} ({specs[k].description}: {specs[k].expected})" if k in specs
+                           else f"{k} (not in the model's PARAMETERS, so no file can give it)" for k in missing)
+        raise ParameterError(f"{path}: [{model}] is missing {len(missing)} value(s): {detail}; give "
+                             f"{'it' if len(missing) == 1 else 'them'} in the file, or with --set NAME=VALUE")
+    return ParameterSet(
+        name=str(meta.get("name") or path.stem),
+        model=model,
+        convention=convention,
+        values=values,
+        written=written,
+        origin=origin,
+        description=str(meta.get("description", base_set.description if base_set else "")),
+        unconverted=tuple(sorted(k for k in unconverted if k in required or not required)),
+    )
+
+
+def _base_set(path: Path, meta: dict, model: str, specs_by_model, resolve_name, seen: tuple):
+    """The set ``[set] base`` names (its ``base_model``'s table, narrowed to ``model``'s
+    parameters), or None."""
+    if "base_model" in meta and "base" not in meta:
+        raise ParameterError(f"{path}: [set] base_model needs a base (the set whose [{meta['base_model']}] table "
+                             f"to start from)")
+    if "base" not in meta:
+        return None
+    base_ref = meta["base"]
+    if not isinstance(base_ref, str):
+        raise ParameterError(f"{path}: [set] base must be a string (a set name or a path)")
+    if base_ref.endswith(".toml"):
+        bp = Path(base_ref)
+        if not bp.is_absolute():
+            bp = path.parent / bp
+    else:
+        bp = resolve_name(base_ref)
+    base_model = meta.get("base_model", model)
+    if not isinstance(base_model, str) or base_model not in specs_by_model:
+        raise ParameterError(
+            f"{path}: [set] base_model = {base_model!r}: the model whose table of the base set to start "
+            f"from; allowed: {', '.join(specs_by_model)}"
+        )
+    base_set = load_parameter_file(bp, base_model, specs_by_model, [], resolve_name, seen + (path.resolve(),))
+    if base_model != model:  # a user model borrowing a bundled model's values by name
+        mine = specs_by_model[model]
+        keep = [k for k in base_set.values if k in mine]
+        base_set = ParameterSet(
+            base_set.name, model, base_set.convention, {k: base_set.values[k] for k in keep},
+            {k: base_set.written[k] for k in keep if k in base_set.written},
+            {k: f"{base_set.origin.get(k, bp)} [{base_model}]" for k in keep}, base_set.description,
+            tuple(k for k in base_set.unconverted if k in keep),
+        )
+    return base_set
+
+
+def _convention(path: Path, meta: dict, base_set) -> str:
+    """``[set] convention`` (``si`` or ``raw``), the base's where not given; a set and its base share one."""
+    convention = meta.get("convention")
+    if base_set is not None:
         if convention is None:
             convention = base_set.convention
         elif convention != base_set.convention:
@@ -308,13 +363,14 @@ def load_parameter_file(
                 f"{path}: [set] convention = {convention!r} differs from its base's "
                 f"{base_set.convention!r}; a set and its base must share one convention"
             )
-    if "base_model" in meta and "base" not in meta:
-        raise ParameterError(f"{path}: [set] base_model needs a base (the set whose [{meta['base_model']}] table "
-                             f"to start from)")
     convention = convention or "si"
     if convention not in ("si", "raw"):
         raise ParameterError(f"{path}: [set] convention = {convention!r}; allowed: 'si', 'raw'")
+    return convention
 
+
+def _check_tables(path: Path, data: dict, specs_by_model) -> None:
+    """Every table of the file a known model's, with only that model's parameters."""
     for section, table in data.items():
         if section == "set":
             continue
@@ -333,55 +389,15 @@ def load_parameter_file(
                 f"known: {', '.join(specs)}"
             )
 
-    if model not in data and base_set is None and required:
-        tables = [t for t in data if t != "set"]
-        raise ParameterError(
-            f"{path}: no [{model}] table (the parameters of model '{model}'); the file has "
-            + (", ".join(f"[{t}]" for t in tables) if tables else "no model table")
-            + f". Add [{model}] with its values, or [set] base = ... to start from another set"
-        )
-    values: dict[str, float] = dict(base_set.values) if base_set else {}
-    written: dict[str, str] = dict(base_set.written) if base_set else {}
-    origin: dict[str, str] = dict(base_set.origin) if base_set else {}
-    table = data.get(model, {})
-    specs = specs_by_model[model]
-    unconverted = set(base_set.unconverted) if base_set else set()
-    for key, raw in table.items():
-        values[key], si = parse_value(path, model, key, raw, specs[key], convention)
-        written[key] = str(raw)
-        origin[key] = str(path)
-        if not math.isclose(values[key], si, rel_tol=1e-12, abs_tol=0.0):
-            unconverted.add(key)
-        else:
-            unconverted.discard(key)
-    for key, raw in (extra or {}).items():
-        if key not in specs:
-            raise ParameterError(f"--set {key}: model '{model}' has no parameter '{key}' with these options; "
-                                 f"parameters: {', '.join(sorted(specs))}")
-        if isinstance(raw, (int, float)) and not isinstance(raw, bool):  # SI already
-            values[key] = float(raw)
-        else:
-            try:
-                values[key] = parse_value(Path("--set"), "set", key, raw, specs[key], "si")[1]
-            except ParameterError as e:
-                raise ParameterError(f"--set {key}={raw!r}: {str(e).split(f'{raw!r}: ', 1)[-1]}") from None
-        written[key] = str(raw)
-        origin[key] = "--set"
-        unconverted.discard(key)
-    missing = [k for k in required if k not in values]
-    if missing:
-        detail = "; ".join(f"{k} ({specs[k].description}: {specs[k].expected})" if k in specs
-                           else f"{k} (not in the model's PARAMETERS, so no file can give it)" for k in missing)
-        raise ParameterError(f"{path}: [{model}] is missing {len(missing)} value(s): {detail}; give "
-                             f"{'it' if len(missing) == 1 else 'them'} in the file, or with --set NAME=VALUE")
-    name = meta.get("name") or path.stem
-    return ParameterSet(
-        name=str(name),
-        model=model,
-        convention=convention,
-        values=values,
-        written=written,
-        origin=origin,
-        description=str(meta.get("description", base_set.description if base_set else "")),
-        unconverted=tuple(sorted(k for k in unconverted if k in required or not required)),
-    )
+
+def _set_value(key: str, raw, specs, model: str) -> float:
+    """A ``--set`` value [SI]: a string with its unit, checked against the model's spec, or an SI number."""
+    if key not in specs:
+        raise ParameterError(f"--set {key}: model '{model}' has no parameter '{key}' with these options; "
+                             f"parameters: {', '.join(sorted(specs))}")
+    if isinstance(raw, (int, float)) and not isinstance(raw, bool):  # SI already
+        return float(raw)
+    try:
+        return parse_value(Path("--set"), "set", key, raw, specs[key], "si")[1]
+    except ParameterError as e:
+        raise ParameterError(f"--set {key}={raw!r}: {str(e).split(f'{raw!r}: ', 1)[-1]}") from None

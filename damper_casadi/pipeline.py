@@ -177,17 +177,7 @@ def run_pipeline(
     """
     say = progress or (lambda s: None)
     final = Path(out_dir) if out_dir is not None else None
-    if final is not None and final.exists() and not final.is_dir():
-        raise DamperCasadiError(f"output '{final}' exists and is not a directory")
-    bad = [s for s in stages if s not in STAGES]
-    if bad:
-        raise DamperCasadiError(f"unknown stage(s) {', '.join(bad)}; stages: {', '.join(STAGES)}")
-    if lap_file is not None:  # a bad lap is refused before any stage runs or writes
-        from damper_casadi.inputs import Lap
-        from damper_casadi.plausibility import warn_implausible_lap
-
-        warn_implausible_lap(Lap.from_csv(lap_file))
-    variants = stage_variants(stages, params, sets, say, dt)  # bad --params / --set / --dt refused before any stage
+    variants = _checked_run(final, stages, lap_file, params, sets, say, dt)
     if final is None:
         if resume:
             raise DamperCasadiError("--resume goes on from an interrupted run's --out folder: give --out DIR")
@@ -223,6 +213,22 @@ def run_pipeline(
     finally:
         shutil.rmtree(stage_dir, ignore_errors=True)
     return result
+
+
+def _checked_run(final, stages, lap_file, params, sets, say, dt) -> dict:
+    """Everything a run reads, checked before any stage runs or writes (the output folder, the
+    stages, the lap, ``--params``/``--set``/``--dt``): each stage's problem spec."""
+    if final is not None and final.exists() and not final.is_dir():
+        raise DamperCasadiError(f"output '{final}' exists and is not a directory")
+    bad = [s for s in stages if s not in STAGES]
+    if bad:
+        raise DamperCasadiError(f"unknown stage(s) {', '.join(bad)}; stages: {', '.join(STAGES)}")
+    if lap_file is not None:
+        from damper_casadi.inputs import Lap
+        from damper_casadi.plausibility import warn_implausible_lap
+
+        warn_implausible_lap(Lap.from_csv(lap_file))
+    return stage_variants(stages, params, sets, say, dt)
 
 
 def _keep_interrupted(stage_dir: Path, final: Path, rows: list, settings: dict, stages):

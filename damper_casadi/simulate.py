@@ -278,19 +278,9 @@ def simulate(
         vals.update({k: float(v) for k, v in values.items()})
     p = dyn.parameter_vector(vals)
     U = drive_inputs(model, lap, roads, inputs)
-    n = lap.n
-    h = lap.dt
     if x0 is None:
         x0 = start_state(model, vals, U, initial)
-    from damper_casadi.emit.integrators import (
-        FULL_NEWTON,
-        IMPLICIT,
-        INTEGRATORS,
-        STAGE_RESIDUAL_TOL,
-        check_jacobian,
-        step_function,
-        step_with_residual,
-    )
+    from damper_casadi.emit.integrators import FULL_NEWTON, IMPLICIT, INTEGRATORS, check_jacobian
 
     if method not in (*INTEGRATORS, "cvodes"):
         raise AnalysisError(f"simulation method {method!r}: allowed {', '.join((*INTEGRATORS, 'cvodes'))}")
@@ -299,27 +289,46 @@ def simulate(
         newton = max(int(newton), FULL_NEWTON)
     jac = newton_jacobian if method in IMPLICIT else "frozen"
     if method in INTEGRATORS and compiled is not False:
-        sweep, _ = _compiled_simulation(dyn, method, newton, jac, required=compiled is True)
-        if sweep is None:  # no compiler (or a failing one): the same failure would follow for the step
-            compiled = False
-        else:
-            X, _, Yk = sweep.forward(x0, U[:-1].T, p, h, store=True)
-            residuals = None
-            if method in IMPLICIT:
-                Yk, residuals = Yk[:-1], np.asarray(Yk[-1]).ravel()
-            if residuals is not None and jac == "full" and not float(np.max(residuals, initial=0.0)) <= \
-                    STAGE_RESIDUAL_TOL:
-                # the fixed full-Newton iterations left a step unconverged (a sharp knee crossed
-                # inside it): the fits' own driver iterates every step to convergence instead
-                conv, _ = _compiled_simulation(dyn, method, newton, jac, required=compiled is True, converged=True)
-                if conv is not None:
-                    X, _, Yk = conv.forward(x0, U[:-1].T, p, h, store=True)
-                    residuals = np.asarray(X.residuals)
-                    X = np.asarray(X)
-            _check_finite(X, model, lap, h, method)
-            y_last = np.array(dyn.outputs(X[:, -1], U[-1], p)).ravel()
-            Y = np.column_stack([Yk, y_last])
+        done = _simulate_compiled(model, lap, x0, U, p, method, newton, jac, compiled)
+        if done is not None:
+            X, Y, residuals = done
             return _checked(model, lap, X, Y, U, method, check, residuals, jac)
+        compiled = False  # no compiler (or a failing one): the same failure would follow for the step
+    X, Y, residuals = _simulate_graph(model, lap, x0, U, p, method, newton, jac, compiled)
+    return _checked(model, lap, X, Y, U, method, check, residuals, jac)
+
+
+def _simulate_compiled(model, lap, x0, U, p, method, newton, jac, compiled):
+    """The whole lap as one compiled sweep: ``(X, Y, stage residuals or None)``, or None where
+    no compiled sweep can be had. A full-Newton step its fixed iterations left unconverged (a
+    sharp knee crossed inside it) is done again with every step iterated to convergence."""
+    from damper_casadi.emit.integrators import IMPLICIT, STAGE_RESIDUAL_TOL
+
+    dyn, h = model.dynamics, lap.dt
+    sweep, _ = _compiled_simulation(dyn, method, newton, jac, required=compiled is True)
+    if sweep is None:
+        return None
+    X, _, Yk = sweep.forward(x0, U[:-1].T, p, h, store=True)
+    residuals = None
+    if method in IMPLICIT:
+        Yk, residuals = Yk[:-1], np.asarray(Yk[-1]).ravel()
+    if residuals is not None and jac == "full" and not float(np.max(residuals, initial=0.0)) <= STAGE_RESIDUAL_TOL:
+        conv, _ = _compiled_simulation(dyn, method, newton, jac, required=compiled is True, converged=True)
+        if conv is not None:
+            X, _, Yk = conv.forward(x0, U[:-1].T, p, h, store=True)
+            residuals = np.asarray(X.residuals)
+            X = np.asarray(X)
+    _check_finite(X, model, lap, h, method)
+    y_last = np.array(dyn.outputs(X[:, -1], U[-1], p)).ravel()
+    return X, np.column_stack([Yk, y_last]), residuals
+
+
+def _simulate_graph(model, lap, x0, U, p, method, newton, jac, compiled):
+    """The lap through CasADi's graphs (the step compiled where asked), or CVODES:
+    ``(X, Y, stage residuals or None)``."""
+    from damper_casadi.emit.integrators import IMPLICIT, INTEGRATORS, step_function, step_with_residual
+
+    dyn, n, h = model.dynamics, lap.n, lap.dt
     implicit = method in IMPLICIT
     if method == "cvodes":
         step = dyn.rk4_step
@@ -339,7 +348,7 @@ def simulate(
         if implicit:
             out, residuals = out[0], np.array(out[1]).ravel()
         X = np.column_stack([x0, np.array(out)])  # nx x n
-    elif method == "cvodes":
+    else:
         x = ca.SX.sym("x", dyn.nx)
         u = ca.SX.sym("u", len(dyn.input_names))
         ps = ca.SX.sym("p", len(p))
@@ -349,8 +358,7 @@ def simulate(
         res = F(x0=x0, p=np.vstack([U[:-1].T, np.tile(p[:, None], (1, n - 1))]))
         X = np.column_stack([x0, np.array(res["xf"])])
     _check_finite(X, model, lap, h, method)
-    Y = np.array(outputs.map(n)(X, U.T, p))
-    return _checked(model, lap, X, Y, U, method, check, residuals, jac)
+    return X, np.array(outputs.map(n)(X, U.T, p)), residuals
 
 
 #: a tyre load past this many times the largest static tyre load is a blown-up simulation

@@ -29,8 +29,9 @@ def to_dataframe(obj):
     Parameters
     ----------
     obj : FitResult, Trajectory, Lap, MultiStartResult or dict
-        The result; a dict is the summary a sweep, Pareto front or search returns (its
-        ``rows`` or ``candidates``).
+        The result; a dict is the summary a sweep or Pareto front returns (its ``rows``), the
+        search command's JSON (``candidates``) or ``run_search``'s report (a row per screened
+        network, its lap fit beside it).
 
     Returns
     -------
@@ -61,6 +62,8 @@ def to_dataframe(obj):
         df = pd.DataFrame(rows).set_index("start") if rows else pd.DataFrame()
         df.attrs.update({"problem": obj.problem, "seed": obj.seed})
         return df
+    if isinstance(obj, dict) and isinstance(obj.get("screen"), list):
+        return _search_frame(pd, obj)
     if isinstance(obj, dict):
         for key in ("rows", "candidates"):
             if isinstance(obj.get(key), list):
@@ -71,3 +74,20 @@ def to_dataframe(obj):
                                 f"'candidates' (a search's) is tabulated; this one has {', '.join(map(str, obj)) or 'no keys'}")
     raise DamperCasadiError(f"to_dataframe: {type(obj).__name__} is not a result the library tabulates (FitResult, "
                             f"Trajectory, Lap, MultiStartResult, or a sweep's, Pareto front's or search's summary)")
+
+
+def _search_frame(pd, report: dict):
+    """A topology search's report (``run_search``): a row per screened network, its lap fit's
+    columns (``lap.objective``, ``lap.rank``, ``lap.gain_pct``, ``lap.params.<name>``, ...)
+    beside it where the network was fitted on the lap."""
+    lap = {r.get("network"): r for r in ((report.get("lap") or {}).get("rows") or [])}
+    rows = []
+    for r in report["screen"]:
+        row = dict(r)
+        fit = lap.get(r.get("network"))
+        if fit is not None:
+            row["lap"] = {k: v for k, v in fit.items() if k not in ("network", "key")}
+        rows.append(row)
+    df = pd.json_normalize(rows)
+    df.attrs.update({k: v for k, v in report.items() if isinstance(v, (str, int, float, bool))})
+    return df

@@ -126,3 +126,29 @@ def finite_json(obj):
     if hasattr(obj, "tolist"):  # numpy arrays and scalars
         return finite_json(obj.tolist())
     return obj
+
+
+def check_keys(got, allowed, where: str, error: type[DamperCasadiError], what: str = "key(s)",
+               note: str = "") -> None:
+    """Refuse the keys of a file's table that are not ``allowed``: one schema check for every
+    reader, its message ``"<where> has unknown <what> a, b; allowed: <allowed><note>"`` (the
+    allowed names in the order given).
+
+    Parameters
+    ----------
+    got : iterable of str
+        The table's keys.
+    allowed : iterable of str
+        The keys it may have.
+    where : str
+        The file and table (``"problem file 'p.toml': [lap]"``).
+    error : type
+        The DamperCasadiError subclass to raise.
+    what : str
+        What a key is called in the message (``"key(s)"``, ``"table(s)"``).
+    note : str
+        Appended to the allowed list (``" (the start value)"``)."""
+    allowed = list(allowed)
+    bad = sorted(set(got) - set(allowed))
+    if bad:
+        raise error(f"{where} has unknown {what} {', '.join(map(str, bad))}; allowed: {', '.join(allowed)}{note}")

@@ -137,16 +137,16 @@ def test_a_12_kNs_full_car_fit_solves_and_cvodes_agrees():
                    initial="equilibrium").norm("dW")
     assert r.objective == pytest.approx(ref, rel=1e-3)
     with pytest.raises(DamperCasadiError, match="too fast for the RK4 step"):
-        _problem(integrator="rk4")
+        _problem(integrator="rk4").checked()  # (the step is checked when it is solved, or asked)
     # dt = "auto" halves RK4's step until its fastest mode is stable there (|lambda| h <= 1.5)
-    stable = _problem(integrator="rk4", auto=True)
+    stable = _problem(integrator="rk4", auto=True).checked()
     assert stable.lap.dt < 0.005 and stable.provenance()["step"]["halved_because"][0].startswith("rk4 at 5 ms is "
                                                                                                 "unstable")
 
 
 def test_the_implicit_step_check_refuses_a_step_too_long():
     with pytest.raises(DamperCasadiError, match=r"oscillates at .* Hz .* too fast for a 25 ms step of radau2"):
-        _problem(dt=0.025)
+        _problem(dt=0.025, quick=False).checked()  # (the quick lap is shorter than one 50-step interval)
 
 
 def test_initial_state_is_the_equilibrium_under_the_first_inputs():

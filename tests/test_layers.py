@@ -41,7 +41,7 @@ PACKAGE = Path(__file__).resolve().parents[1] / "damper_casadi"
 #: (rank, module prefixes): a module may import modules of its own rank or below, never above.
 #: symbolic -> emit -> compiled -> (simulate, analysis, catalog) -> fit -> studies (tables) -> codegen -> cli
 LAYERS = [
-    (0, ("errors", "textfile", "_moved", "_version", "interrupt")),
+    (0, ("errors", "textfile", "_version", "interrupt")),
     (1, ("symbolic",)),
     (2, ("params", "inputs", "plausibility")),
     (3, ("emit",)),
@@ -52,7 +52,7 @@ LAYERS = [
     (8, ("codegen",)),
     (9, ("cli", "__main__", "")),  # "" is the package itself: the front door, above everything
 ]
-#: old paths kept for one version (DeprecationWarning aliases): nothing in the package imports them
+#: the paths of 0.1, removed after 0.2: nothing may import them
 DEPRECATED = ("nlp", "codegen.build", "codegen.clib", "codegen.sweep")
 
 
@@ -175,18 +175,14 @@ def test_cycle_finder_finds_a_circle():
     assert _cycles({"a": {"b"}, "b": set()}) == []
 
 
-def test_old_paths_warn_and_alias_the_new_module():
-    code = ("import warnings; warnings.simplefilter('error', DeprecationWarning)\n"
-            "try:\n    import damper_casadi.nlp.problem\nexcept DeprecationWarning as e:\n    print(e)\n")
+def test_the_old_paths_are_gone():
+    """The paths of 0.1 that 0.2 kept with a DeprecationWarning are removed after it."""
+    code = ("import importlib\nfor m in ('damper_casadi.nlp.problem', 'damper_casadi.codegen.sweep', "
+            "'damper_casadi.codegen.build', 'damper_casadi.codegen.clib'):\n"
+            "    try:\n        importlib.import_module(m)\n        print('imported', m)\n"
+            "    except ModuleNotFoundError:\n        print('gone')\n")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
-    assert "damper_casadi.nlp.problem moved to damper_casadi.fit.problem" in out
-    code = ("import warnings; warnings.simplefilter('ignore')\n"
-            "from damper_casadi.nlp.problems import load_problem_spec as a\n"
-            "from damper_casadi.fit.problem_file import load_problem_spec as b\n"
-            "import damper_casadi.codegen.sweep as s, damper_casadi.compiled.lap_sweep as t\n"
-            "print(a is b, s is t)")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
-    assert out.split() == ["True", "True"]
+    assert out.split() == ["gone"] * 4, out
 
 
 def test_tests_benchmarks_and_notebooks_use_the_new_paths():

@@ -93,3 +93,21 @@ def test_without_pandas_the_error_says_what_to_install(fit, monkeypatch):
         fit.trajectory.to_dataframe()
     with pytest.raises(DamperCasadiError, match="needs pandas"):
         to_dataframe(fit)
+
+
+def test_a_search_report_is_a_table_of_its_networks():
+    """``to_dataframe(run_search(...))`` (#36): a row per screened network, the lap fit's
+    columns beside the ones fitted on the lap."""
+
+    from damper_casadi.studies.topology_search import load_search, run_search
+
+    spec = load_search("smith_wang_quarter", networks="c,c|b", screen_only=True)
+    report = run_search(spec)
+    df = to_dataframe(report)
+    assert list(df["network"]) == [r["network"] for r in report["screen"]] and len(df) == 2
+    assert "value" in df.columns and df.attrs["search"] == "smith_wang_quarter"
+    fake = {**report, "lap": {"rows": [{"network": report["screen"][0]["network"], "objective": 1.5, "rank": 1,
+                                        "params": {"c": 2.0}}]}}
+    df = to_dataframe(fake)
+    assert df["lap.objective"].iloc[0] == 1.5 and df["lap.params.c"].iloc[0] == 2.0
+    assert np.isnan(df["lap.objective"].iloc[1])

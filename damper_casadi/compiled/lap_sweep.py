@@ -45,214 +45,24 @@ from damper_casadi.emit.dynamics import SX_OPTIONS
 from damper_casadi.emit.integrators import STAGE_RESIDUAL_TOL
 from damper_casadi.errors import CodegenError
 
-DRIVER_HEAD = r"""
-#include <stdlib.h>
-#include <string.h>
-#include "%(header)s"
 
-typedef long long int ll;
+def _driver(name: str) -> str:
+    """A C driver template of drivers/ (%-formatted by the build: ``%(nx)d``, ``%(header)s``, ...)."""
+    from importlib import resources
 
-static int work_of(int (*work)(ll*, ll*, ll*, ll*), ll* n) {
-  return work(n, n + 1, n + 2, n + 3);
-}
-"""
+    return resources.files("damper_casadi.compiled").joinpath("drivers", name).read_text()
 
-DRIVER = DRIVER_HEAD + r"""
-/* x0[nx], U[nue*N] (column-major, one column per step), p[np], h;
-   X[nx*(N+1)]: every state; S[nc]: the contributions' sums over steps 0..N-1;
-   C[nc*N] (if not NULL): every step's contributions. */
-int sweep_forward(const double* x0, const double* U, const double* p, double h, ll N,
-                  double* X, double* S, double* C) {
-  const ll nx = %(nx)d, nue = %(nue)d, nc = %(nc)d;
-  ll sz[4];
-  if (work_of(sweep_step_work, sz)) return 1;
-  const double** arg = (const double**)malloc(sizeof(double*) * (sz[0] > 4 ? sz[0] : 4));
-  double** res = (double**)malloc(sizeof(double*) * (sz[1] > 2 ? sz[1] : 2));
-  ll* iw = (ll*)malloc(sizeof(ll) * (sz[2] > 1 ? sz[2] : 1));
-  double* w = (double*)malloc(sizeof(double) * (sz[3] > 1 ? sz[3] : 1));
-  double c[%(nc)d];
-  int flag = 0;
-  if (!arg || !res || !iw || !w) { flag = 2; goto done; }
-  memcpy(X, x0, sizeof(double) * nx);
-  for (ll j = 0; j < nc; ++j) S[j] = 0.0;
-  for (ll k = 0; k < N; ++k) {
-    arg[0] = X + k * nx; arg[1] = U + k * nue; arg[2] = p; arg[3] = &h;
-    res[0] = X + (k + 1) * nx; res[1] = c;
-    if (sweep_step(arg, res, iw, w, 0)) { flag = 3; goto done; }
-    for (ll j = 0; j < nc; ++j) S[j] += c[j];
-    if (C) memcpy(C + k * nc, c, sizeof(double) * nc);
-  }
-done:
-  free(arg); free(res); free(iw); free(w);
-  return flag;
-}
 
-"""
+#: the C drivers around the generated step functions (templates in drivers/*.c): the shared
+#: head, the forward sweep (explicit and implicit steps), the adjoint, the tangent and the
+#: adjoint's tangent
+DRIVER_HEAD = _driver("head.c")
+DRIVER = DRIVER_HEAD + _driver("forward.c")
+DRIVER_IMPLICIT = DRIVER_HEAD + _driver("forward_implicit.c")
+DRIVER_ADJOINT = _driver("adjoint.c")
+DRIVER_TANGENT = _driver("tangent.c")
+DRIVER_ADJOINT_TANGENT = _driver("adjoint_tangent.c")
 
-DRIVER_IMPLICIT = DRIVER_HEAD + r"""
-static ll max_work(ll* a, ll* b, ll* c, int i) {
-  ll m = a[i] > b[i] ? a[i] : b[i];
-  return m > c[i] ? m : c[i];
-}
-
-/* As sweep_forward of an explicit step, each step's stages Z[nz*N] solved to the stage
-   residual tol [state units] by sweep_stage0 (the step's own iterations) and at most maxit
-   full Newton iterations (sweep_newton), then x_next and c from them (sweep_out);
-   info[3]: the largest residual left, the full iterations taken, the steps left above tol.
-   Zg (if not NULL): every step's stages from a sweep at a nearby point, where the first full
-   iteration starts instead (kept where it lands within a residual of guess_ok).
-   R (if not NULL): every step's stage residual left [N]. */
-int sweep_forward(const double* x0, const double* U, const double* p, double h, ll N,
-                  double* X, double* S, double* C, double* Z, double tol, ll maxit, double* info,
-                  const double* Zg, double* R) {
-  const ll nx = %(nx)d, nue = %(nue)d, nc = %(nc)d, nz = %(nz)d;
-  ll s0[4], s1[4], s2[4], sz[4];
-  if (work_of(sweep_stage0_work, s0) || work_of(sweep_newton_work, s1) || work_of(sweep_out_work, s2)) return 1;
-  for (int i = 0; i < 4; ++i) sz[i] = max_work(s0, s1, s2, i);
-  const double** arg = (const double**)malloc(sizeof(double*) * (sz[0] > 5 ? sz[0] : 5));
-  double** res = (double**)malloc(sizeof(double*) * (sz[1] > 2 ? sz[1] : 2));
-  ll* iw = (ll*)malloc(sizeof(ll) * (sz[2] > 1 ? sz[2] : 1));
-  double* w = (double*)malloc(sizeof(double) * (sz[3] > 1 ? sz[3] : 1));
-  double c[%(nc)d], znew[%(nz)d], r = 0.0;
-  int flag = 0;
-  if (!arg || !res || !iw || !w) { flag = 2; goto done; }
-  memcpy(X, x0, sizeof(double) * nx);
-  for (ll j = 0; j < nc; ++j) S[j] = 0.0;
-  info[0] = 0.0; info[1] = 0.0; info[2] = 0.0;
-  for (ll k = 0; k < N; ++k) {
-    double* zk = Z + k * nz;
-    arg[0] = X + k * nx; arg[1] = U + k * nue; arg[2] = p; arg[3] = &h;
-    ll it = 0;
-    int fresh = 1;
-    if (Zg) {  /* the stages of a sweep at a nearby point: one full iteration from them */
-      arg[4] = Zg + k * nz; res[0] = zk; res[1] = &r;
-      if (sweep_newton(arg, res, iw, w, 0)) { flag = 3; goto done; }
-      it = 1;
-      fresh = !(r <= %(guess_ok)r);  /* too far: the step's own iterations instead */
-    }
-    if (fresh) {
-      res[0] = zk; res[1] = &r;
-      if (sweep_stage0(arg, res, iw, w, 0)) { flag = 3; goto done; }
-    }
-    while (!(r <= tol) && it < maxit && r == r) {  /* (r == r: a NaN residual stops at once) */
-      arg[4] = zk; res[0] = znew; res[1] = &r;
-      if (sweep_newton(arg, res, iw, w, 0)) { flag = 3; goto done; }
-      memcpy(zk, znew, sizeof(double) * nz);
-      ++it;
-    }
-    info[1] += (double)it;
-    if (R) R[k] = r;
-    if (!(r <= tol)) info[2] += 1.0;
-    if (r != r) info[0] = r;  /* a NaN residual is kept */
-    else if (info[0] == info[0] && r > info[0]) info[0] = r;
-    arg[4] = zk; res[0] = X + (k + 1) * nx; res[1] = c;
-    if (sweep_out(arg, res, iw, w, 0)) { flag = 3; goto done; }
-    for (ll j = 0; j < nc; ++j) S[j] += c[j];
-    if (C) memcpy(C + k * nc, c, sizeof(double) * nc);
-  }
-done:
-  free(arg); free(res); free(iw); free(w);
-  return flag;
-}
-
-"""
-
-DRIVER_ADJOINT = r"""
-/* The adjoint sweep over the states X of sweep_forward: seeds w[nc] on the sums and lamN[nx]
-   on x_N; lam0[nx] = dS/dx0' w + dxN/dx0' lamN, gp[np] the same for p. */
-int sweep_adjoint(const double* X, const double* U, const double* p, double h, ll N,
-                  const double* wS, const double* lamN, double* lam0, double* gp%(zparam)s) {
-  const ll nx = %(nx)d, nue = %(nue)d, np_ = %(np)d;
-  ll sz[4];
-  if (work_of(sweep_vjp_work, sz)) return 1;
-  const double** arg = (const double**)malloc(sizeof(double*) * (sz[0] > 7 ? sz[0] : 7));
-  double** res = (double**)malloc(sizeof(double*) * (sz[1] > 2 ? sz[1] : 2));
-  ll* iw = (ll*)malloc(sizeof(ll) * (sz[2] > 1 ? sz[2] : 1));
-  double* w = (double*)malloc(sizeof(double) * (sz[3] > 1 ? sz[3] : 1));
-  double lam[%(nx)d], prev[%(nx)d], g[%(np)d];
-  int flag = 0;
-  if (!arg || !res || !iw || !w) { flag = 2; goto done; }
-  memcpy(lam, lamN, sizeof(double) * nx);
-  for (ll j = 0; j < np_; ++j) gp[j] = 0.0;
-  for (ll k = N - 1; k >= 0; --k) {
-    arg[0] = X + k * nx; arg[1] = U + k * nue; arg[2] = p; arg[3] = &h; arg[4] = lam; arg[5] = wS;%(zarg6)s
-    res[0] = prev; res[1] = g;
-    if (sweep_vjp(arg, res, iw, w, 0)) { flag = 3; goto done; }
-    memcpy(lam, prev, sizeof(double) * nx);
-    for (ll j = 0; j < np_; ++j) gp[j] += g[j];
-  }
-  memcpy(lam0, lam, sizeof(double) * nx);
-done:
-  free(arg); free(res); free(iw); free(w);
-  return flag;
-}
-"""
-
-DRIVER_TANGENT = r"""
-/* The tangent sweep along (x0d, pd) over the states X: Xd[nx*(N+1)], Sd[nc];
-   Cd[nc*N] (if not NULL): every step's contributions' tangents. */
-int sweep_tangent(const double* X, const double* U, const double* p, double h, ll N,
-                  const double* x0d, const double* pd, double* Xd, double* Sd, double* Cd%(zparam)s) {
-  const ll nx = %(nx)d, nue = %(nue)d, nc = %(nc)d;
-  ll sz[4];
-  if (work_of(sweep_jvp_work, sz)) return 1;
-  const double** arg = (const double**)malloc(sizeof(double*) * (sz[0] > 7 ? sz[0] : 7));
-  double** res = (double**)malloc(sizeof(double*) * (sz[1] > 2 ? sz[1] : 2));
-  ll* iw = (ll*)malloc(sizeof(ll) * (sz[2] > 1 ? sz[2] : 1));
-  double* w = (double*)malloc(sizeof(double) * (sz[3] > 1 ? sz[3] : 1));
-  double cd[%(nc)d];
-  int flag = 0;
-  if (!arg || !res || !iw || !w) { flag = 2; goto done; }
-  memcpy(Xd, x0d, sizeof(double) * nx);
-  for (ll j = 0; j < nc; ++j) Sd[j] = 0.0;
-  for (ll k = 0; k < N; ++k) {
-    arg[0] = X + k * nx; arg[1] = U + k * nue; arg[2] = p; arg[3] = &h; arg[4] = Xd + k * nx; arg[5] = pd;%(zarg6)s
-    res[0] = Xd + (k + 1) * nx; res[1] = cd;
-    if (sweep_jvp(arg, res, iw, w, 0)) { flag = 3; goto done; }
-    for (ll j = 0; j < nc; ++j) Sd[j] += cd[j];
-    if (Cd) memcpy(Cd + k * nc, cd, sizeof(double) * nc);
-  }
-done:
-  free(arg); free(res); free(iw); free(w);
-  return flag;
-}
-
-"""
-
-DRIVER_ADJOINT_TANGENT = r"""
-/* Forward over adjoint: the derivative of sweep_adjoint's (lam0, gp) along the tangent Xd of
-   (x0d, pd) and the seeds' own tangents (wSd, lamNd): lam0d[nx], gpd[np]. */
-int sweep_adjoint_tangent(const double* X, const double* Xd, const double* U, const double* p, double h,
-                          ll N, const double* wS, const double* lamN, const double* pd, const double* wSd,
-                          const double* lamNd, double* lam0d, double* gpd%(zparam)s) {
-  const ll nx = %(nx)d, nue = %(nue)d, np_ = %(np)d;
-  ll sz[4];
-  if (work_of(sweep_vjp2_work, sz)) return 1;
-  const double** arg = (const double**)malloc(sizeof(double*) * (sz[0] > 11 ? sz[0] : 11));
-  double** res = (double**)malloc(sizeof(double*) * (sz[1] > 3 ? sz[1] : 3));
-  ll* iw = (ll*)malloc(sizeof(ll) * (sz[2] > 1 ? sz[2] : 1));
-  double* w = (double*)malloc(sizeof(double) * (sz[3] > 1 ? sz[3] : 1));
-  double lam[%(nx)d], lamd[%(nx)d], prev[%(nx)d], prevd[%(nx)d], gd[%(np)d];
-  int flag = 0;
-  if (!arg || !res || !iw || !w) { flag = 2; goto done; }
-  memcpy(lam, lamN, sizeof(double) * nx);
-  memcpy(lamd, lamNd, sizeof(double) * nx);
-  for (ll j = 0; j < np_; ++j) gpd[j] = 0.0;
-  for (ll k = N - 1; k >= 0; --k) {
-    arg[0] = X + k * nx; arg[1] = U + k * nue; arg[2] = p; arg[3] = &h; arg[4] = lam; arg[5] = wS;
-    arg[6] = Xd + k * nx; arg[7] = pd; arg[8] = lamd; arg[9] = wSd;%(zarg10)s
-    res[0] = prev; res[1] = prevd; res[2] = gd;
-    if (sweep_vjp2(arg, res, iw, w, 0)) { flag = 3; goto done; }
-    memcpy(lam, prev, sizeof(double) * nx);
-    memcpy(lamd, prevd, sizeof(double) * nx);
-    for (ll j = 0; j < np_; ++j) gpd[j] += gd[j];
-  }
-  memcpy(lam0d, lamd, sizeof(double) * nx);
-done:
-  free(arg); free(res); free(iw); free(w);
-  return flag;
-}
-"""
 
 @dataclass(frozen=True)
 class ImplicitSweepStep:

@@ -88,100 +88,88 @@ def to_casadi(expr, mapping: Mapping[sp.Symbol, object]):
     cache: dict = {}
 
     def conv(e):
-        key = e
-        if key in cache:
-            return cache[key]
-        r = _conv(e)
-        cache[key] = r
-        return r
-
-    def _conv(e):
-        if isinstance(e, sp.Symbol):
-            try:
-                return mapping[e]
-            except KeyError:
-                raise EmissionError(
-                    f"symbol '{e}' has no CasADi counterpart (it is not a state, input or parameter)"
-                ) from None
-        if isinstance(e, (sp.Integer, sp.Rational, sp.Float)):
-            return float(e)
-        if e is sp.pi:
-            return float(sp.pi)
-        if e is sp.E:
-            return float(sp.E)
-        if e is sp.true:
-            return 1.0
-        if e is sp.false:
-            return 0.0
-        if isinstance(e, sp.Add):
-            args = [conv(a) for a in e.args]
-            out = args[0]
-            for a in args[1:]:
-                out = out + a
-            return out
-        if isinstance(e, sp.Mul):
-            args = [conv(a) for a in e.args]
-            out = args[0]
-            for a in args[1:]:
-                out = out * a
-            return out
-        if isinstance(e, sp.Pow):
-            base, ex = e.args
-            b = conv(base)
-            if ex == sp.Rational(1, 2):
-                return ca.sqrt(b)
-            if ex == -1:
-                return 1.0 / b
-            if ex.is_Integer and abs(int(ex)) <= 4:
-                k = int(ex)
-                out = b
-                for _ in range(abs(k) - 1):
-                    out = out * b
-                return out if k > 0 else 1.0 / out
-            return b ** conv(ex)
-        f = type(e)
-        if f in _UNARY:
-            (a,) = e.args
-            return _UNARY[f](conv(a))
-        if f is sp.atan2:
-            return ca.atan2(conv(e.args[0]), conv(e.args[1]))
-        if f is sp.Max:
-            args = [conv(a) for a in e.args]
-            out = args[0]
-            for a in args[1:]:
-                out = ca.fmax(out, a)
-            return out
-        if f is sp.Min:
-            args = [conv(a) for a in e.args]
-            out = args[0]
-            for a in args[1:]:
-                out = ca.fmin(out, a)
-            return out
-        if f is sp.Piecewise:
-            return _piecewise(e.args, conv)
-        if f in _RELATIONAL:
-            return _RELATIONAL[f](conv(e.args[0]), conv(e.args[1]))
-        if f is sp.And:
-            args = [conv(a) for a in e.args]
-            out = args[0]
-            for a in args[1:]:
-                out = ca.logic_and(out, a)
-            return out
-        if f is sp.Or:
-            args = [conv(a) for a in e.args]
-            out = args[0]
-            for a in args[1:]:
-                out = ca.logic_or(out, a)
-            return out
-        if f is sp.Not:
-            return ca.logic_not(conv(e.args[0]))
-        name = getattr(f, "__name__", str(f))
-        raise EmissionError(
-            f"unsupported function '{name}' in expression {sp.sstr(e)[:80]}; "
-            f"supported: {', '.join(SUPPORTED)}"
-        )
+        if e not in cache:
+            cache[e] = _convert(e, conv, mapping)
+        return cache[e]
 
     return conv(sp.sympify(expr))
+
+
+#: n-ary SymPy heads and the CasADi operation that folds their converted arguments left to right
+_FOLDS: dict = {
+    sp.Add: lambda a, b: a + b,
+    sp.Mul: lambda a, b: a * b,
+    sp.Max: ca.fmax,
+    sp.Min: ca.fmin,
+    sp.And: ca.logic_and,
+    sp.Or: ca.logic_or,
+}
+
+
+def _constant(e):
+    """A number or named constant as a float (None for anything else)."""
+    if isinstance(e, (sp.Integer, sp.Rational, sp.Float)):
+        return float(e)
+    for const, value in ((sp.pi, float(sp.pi)), (sp.E, float(sp.E)), (sp.true, 1.0), (sp.false, 0.0)):
+        if e is const:
+            return value
+    return None
+
+
+def _power(base, ex, conv):
+    """``base ** ex``: a square root, a reciprocal or a few products where the exponent allows."""
+    b = conv(base)
+    if ex == sp.Rational(1, 2):
+        return ca.sqrt(b)
+    if ex == -1:
+        return 1.0 / b
+    if ex.is_Integer and abs(int(ex)) <= 4:
+        k = int(ex)
+        out = b
+        for _ in range(abs(k) - 1):
+            out = out * b
+        return out if k > 0 else 1.0 / out
+    return b ** conv(ex)
+
+
+def _convert(e, conv, mapping):
+    """One node of :func:`to_casadi`'s tree (its arguments through ``conv``)."""
+    if isinstance(e, sp.Symbol):
+        try:
+            return mapping[e]
+        except KeyError:
+            raise EmissionError(
+                f"symbol '{e}' has no CasADi counterpart (it is not a state, input or parameter)"
+            ) from None
+    c = _constant(e)
+    if c is not None:
+        return c
+    f = type(e)
+    for head, op in _FOLDS.items():
+        if isinstance(e, head):
+            args = [conv(a) for a in e.args]
+            out = args[0]
+            for a in args[1:]:
+                out = op(out, a)
+            return out
+    if isinstance(e, sp.Pow):
+        return _power(*e.args, conv)
+    if f in _UNARY:
+        (a,) = e.args
+        return _UNARY[f](conv(a))
+    if f is sp.atan2:
+        return ca.atan2(conv(e.args[0]), conv(e.args[1]))
+    if f is sp.Piecewise:
+        return _piecewise(e.args, conv)
+    if f in _RELATIONAL:
+        return _RELATIONAL[f](conv(e.args[0]), conv(e.args[1]))
+    if f is sp.Not:
+        return ca.logic_not(conv(e.args[0]))
+    name = getattr(f, "__name__", str(f))
+    raise EmissionError(
+        f"unsupported function '{name}' in expression {sp.sstr(e)[:80]}; "
+        f"supported: {', '.join(SUPPORTED)}"
+    )
 
 
 def matrix_to_casadi(mat, mapping: Mapping[sp.Symbol, object], sym=ca.SX):

@@ -51,14 +51,27 @@ def plot_fit(result, path=None, compare: dict | None = None, units: str | None =
     axes are SI; the free-parameter box follows ``units`` ("si" or "us"; default SI, US for
     the thesis's raw set), and says so when it is not SI."""
     plt = _plt()
-    tr, tr0 = result.trajectory, result.initial_trajectory
+    tr = result.trajectory
     fig = plt.figure(figsize=(13, 9), constrained_layout=True)
     gs = fig.add_gridspec(3, 2)
-    t = tr.t
-    # chassis (Figure 5.13)
-    a = fig.add_subplot(gs[0, 0])
     n = len(tr.coordinate_roles)
     coords = list(zip(tr.state_names[:n], tr.coordinate_roles, tr.coordinate_kinds))
+    a = _chassis_panel(fig.add_subplot(gs[0, 0]), tr, coords)
+    _wheel_panel(fig.add_subplot(gs[0, 1], sharex=a), tr, coords)
+    _loads_panel(fig.add_subplot(gs[1, :], sharex=a), tr)
+    _objective_panel(fig.add_subplot(gs[2, 0], sharex=a), result)
+    e = fig.add_subplot(gs[2, 1])
+    _damper_panel(e, result, compare)
+    _parameter_box(e, result, units)
+    fig.suptitle(f"{result.problem}: {result.status}, {result.iterations} iterations, {result.wall_s:.1f} s")
+    if path is not None:
+        save_figure(fig, path)
+    return fig
+
+
+def _chassis_panel(a, tr, coords):
+    """The body's heave (mm) and roll/pitch (deg, dashed) at the optimum (Figure 5.13)."""
+    t = tr.t
     body = [(s, k) for s, r, k in coords if r in ("heave", "roll", "pitch")]
     lin = [s for s, k in body if k == "translation"]
     rot = [s for s, k in body if k == "rotation"]
@@ -76,8 +89,12 @@ def plot_fit(result, path=None, compare: dict | None = None, units: str | None =
     if lin:
         a.legend(fontsize=8, loc="upper right")
     a.grid(alpha=0.3)
-    # wheels (Figure 5.14)
-    b = fig.add_subplot(gs[0, 1], sharex=a)
+    return a
+
+
+def _wheel_panel(b, tr, coords) -> None:
+    """The wheels' (and other coordinates') motion (Figure 5.14), or the inputs of a model without wheels."""
+    t = tr.t
     wheel = [s for s, r, k in coords if r == "wheel" or (r == "other" and k == "translation")]
     for s in wheel:
         b.plot(t, tr.state(s) * 1000, lw=0.6, label=s)
@@ -94,8 +111,11 @@ def plot_fit(result, path=None, compare: dict | None = None, units: str | None =
         b.legend(fontsize=8)
     b.set_xlabel("time [s]")
     b.grid(alpha=0.3)
-    # tyre loads and transfer (Figure 5.15)
-    c = fig.add_subplot(gs[1, :], sharex=a)
+
+
+def _loads_panel(c, tr) -> None:
+    """The left and right tyre loads (Figure 5.15), or each tyre's."""
+    t = tr.t
     if "F_left" in tr.output_names and "F_right" in tr.output_names:
         c.plot(t, tr.output("F_left"), lw=0.6, label="left")
         c.plot(t, tr.output("F_right"), lw=0.6, label="right")
@@ -108,11 +128,16 @@ def plot_fit(result, path=None, compare: dict | None = None, units: str | None =
     c.set_ylabel("vertical load [N]")
     c.legend(fontsize=8)
     c.grid(alpha=0.3)
-    d = fig.add_subplot(gs[2, 0], sharex=a)
+
+
+def _objective_panel(d, result) -> None:
+    """The objective's own signal (dW, capacity, dynamic tyre load, acceleration, ...) at the
+    start and the optimum, with each term's values in the title."""
+    t = result.trajectory.t
     unit = f" {result.objective_unit}" if result.objective_unit else ""
     name = result.objective_output
     sig = result.term_signals or {}
-    if sig:  # the objective's own signal: dW, capacity, dynamic tyre load, acceleration, ...
+    if sig:
         first_label, first = next(iter(sig.items()))
         su = f" [{first['unit']}]" if first["unit"] else ""
         d.plot(t, first["initial"], lw=0.6, color="0.6",
@@ -128,16 +153,19 @@ def plot_fit(result, path=None, compare: dict | None = None, units: str | None =
     d.set_xlabel("time [s]")
     d.legend(fontsize=8)
     d.grid(alpha=0.3)
-    # force-velocity: each damper's law over the velocities the lap produced
-    e = fig.add_subplot(gs[2, 1])
+
+
+def _damper_panel(e, result, compare) -> None:
+    """Each damper's law over the velocities the lap produced, at the start and the optimum
+    (``compare``: other curves, dashed)."""
     drawn = False
-    ini = damper_curves(tr0)
-    for i, (dname, (v, f)) in enumerate(damper_curves(tr).items()):
+    ini = damper_curves(result.initial_trajectory)
+    for i, (dname, (v, f)) in enumerate(damper_curves(result.trajectory).items()):
         if dname in ini:
             e.plot(*ini[dname], ls=":", lw=1, color=f"C{i}", label=f"initial {dname}")
         e.plot(v, f, lw=1.2, color=f"C{i}", label=f"optimal {dname}")
         drawn = True
-    for j, (label, vals) in enumerate((compare or {}).items()):
+    for label, vals in (compare or {}).items():
         for ax_name in ("front", "rear", ""):
             try:
                 vv = np.linspace(-0.3, 0.3, 301)
@@ -152,7 +180,11 @@ def plot_fit(result, path=None, compare: dict | None = None, units: str | None =
         e.grid(alpha=0.3)
     else:
         e.axis("off")
-    # the free parameters, start and optimum, in display units (an inerter stage's inertances too)
+
+
+def _parameter_box(e, result, units) -> None:
+    """The free parameters, start and optimum, in display units (a bound marked), and the
+    optimum's modes with their damping ratios."""
     from damper_casadi.fit.display import default_units, display_value
 
     units = units or default_units(result)
@@ -181,7 +213,3 @@ def plot_fit(result, path=None, compare: dict | None = None, units: str | None =
         e.text(0.02, 0.98, head + "\n" + "\n".join(lines), transform=e.transAxes,
                va="top", ha="left", fontsize=7, family="monospace",
                bbox={"boxstyle": "round", "facecolor": "white", "alpha": 0.85, "edgecolor": "0.7"})
-    fig.suptitle(f"{result.problem}: {result.status}, {result.iterations} iterations, {result.wall_s:.1f} s")
-    if path is not None:
-        save_figure(fig, path)
-    return fig

@@ -381,6 +381,10 @@ class FitProblem:
         self._cache["checked"] = out
         return out
 
+    def _on_chosen_step(self) -> "FitProblem":
+        """With ``auto_step``, :meth:`checked` (the problem on the step its fits take); else itself."""
+        return self.checked() if self.auto_step else self
+
     def check_step(self) -> None:
         """Refuse bounds under which the step would misrepresent the dynamics: for RK4 its
         stability at the fastest mode; for an implicit method its accuracy on the oscillatory
@@ -439,6 +443,7 @@ class FitProblem:
             spi = max(1, int(round(self.steps_per_interval * self.lap.dt / lap.dt)))
             for k, v in (("lap", lap), ("roads", roads), ("steps_per_interval", spi)):
                 object.__setattr__(self, k, v)
+            self._cache.pop("bound", None)  # its data were sampled on the longer step
         step = dict(self.origin.get("step") or {})
         if why:
             warnings.warn(f"problem '{self.name}': {why[-1]}: solving at {_ms(self.lap.dt)}", StepNote, stacklevel=2)
@@ -535,6 +540,9 @@ class FitProblem:
     def start_state(self, values: dict | None = None):
         """The initial state at ``values`` (start values by default): the equilibrium under the
         lap's first inputs, or at rest (``initial_state``)."""
+        chosen = self._on_chosen_step()
+        if chosen is not self:  # dt = "auto": on the step the fit takes
+            return chosen.start_state(values)
         from damper_casadi.simulate import drive_inputs, start_state
 
         vals = self.start_values()
@@ -603,6 +611,9 @@ class FitProblem:
             Refuse a non-finite or physically impossible trajectory (see
             :func:`~damper_casadi.simulate.simulate`).
         """
+        chosen = self._on_chosen_step()
+        if chosen is not self:  # dt = "auto": on the step the fit takes
+            return chosen.simulate(values, own_step, check)
         from damper_casadi.simulate import simulate
 
         vals = self.start_values()
@@ -622,6 +633,9 @@ class FitProblem:
         values : dict, optional
             As :meth:`simulate`.
         """
+        chosen = self._on_chosen_step()
+        if chosen is not self:  # dt = "auto": on the step the fit takes
+            return chosen.simulate_halved(values)
         import dataclasses
 
         from damper_casadi.simulate import simulate
@@ -720,6 +734,9 @@ class FitProblem:
         own_step : bool
             On the NLP's own implicit step (what Ipopt sees) instead of the converged one.
         """
+        chosen = self._on_chosen_step()
+        if chosen is not self:  # dt = "auto": on the step the fit takes
+            return chosen.objective(values, own_step)
         return self.objective_value(values, own_step)
 
     @property
@@ -746,6 +763,9 @@ class FitProblem:
         trajectory : Trajectory, optional
             The simulation at those values, when the caller has it already.
         """
+        chosen = self._on_chosen_step()
+        if chosen is not self:  # dt = "auto": on the step the fit takes
+            return chosen.term_values(values, trajectory)
         bo = self.bound_objective()
         vals = self.start_values()
         vals.update(values or {})
@@ -764,6 +784,9 @@ class FitProblem:
         """The objective by plain simulation: one term's value (``||dW||`` [N] by default),
         or the weighted sum of several relative to their start values (with ``own_step``, on
         the NLP's own implicit step rather than the converged one: what Ipopt sees)."""
+        chosen = self._on_chosen_step()
+        if chosen is not self:  # dt = "auto": on the step the fit takes
+            return chosen.objective_value(values, own_step)
         bo = self.bound_objective()
         tr = self.simulate(values, own_step=True, check=False) if own_step else None
         v = list(self.term_values(values, trajectory=tr).values())

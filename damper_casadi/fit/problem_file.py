@@ -81,9 +81,12 @@ from damper_casadi.fit.spec import (  # noqa: F401  (the names this module has a
     DEFAULT_INTEGRATOR,
     DEFAULT_TRANSCRIPTION,
     FitSpec,
+    content_digest,
+    input_files,
     with_digests,
 )
 from damper_casadi.params import ParamSpec
+from damper_casadi.textfile import check_keys
 
 LAP_SOURCES = ("default", "quick", "slalom")
 ROAD_KINDS = ("iso8608", "uniform", "none")
@@ -130,10 +133,8 @@ def _problem_table(path: Path, data: dict):
     for key in ("model",):
         if key not in pr:
             raise ParameterError(f"problem file '{path}': [problem] needs '{key}'")
-    unknown = sorted(set(pr) - {"name", "description", "model", "params", "options"})
-    if unknown:
-        raise ParameterError(f"problem file '{path}': [problem] has unknown key(s) {', '.join(unknown)}; allowed: "
-                             "name, description, model, params, options")
+    check_keys(pr, ("name", "description", "model", "params", "options"), f"problem file '{path}': [problem]",
+               ParameterError)
     if not isinstance(pr["model"], str):
         raise ParameterError(f"problem file '{path}': [problem] model must be a string (a bundled model's "
                              f"name or a path to a model .py file)")
@@ -181,9 +182,7 @@ def _problem_name(path: Path, pr: dict) -> str:
 def _lap_table(path: Path, data: dict):
     """[lap]: the lap's source, step [s] and settling window [s]."""
     lap = data.get("lap", {})
-    bad = sorted(set(lap) - {"source", "dt", "settle"})
-    if bad:
-        raise ParameterError(f"problem file '{path}': [lap] has unknown key(s) {', '.join(bad)}; allowed: source, dt, settle")
+    check_keys(lap, ("source", "dt", "settle"), f"problem file '{path}': [lap]", ParameterError)
     source = str(lap.get("source", "default"))
     if source not in LAP_SOURCES and not source.endswith(".csv"):
         raise ParameterError(
@@ -238,10 +237,8 @@ def _road_table(path: Path, data: dict):
     kind = road.get("kind", "iso8608")
     if kind not in ROAD_KINDS:
         raise ParameterError(f"problem file '{path}': [road] kind = {kind!r}; allowed: {', '.join(ROAD_KINDS)}")
-    bad = sorted(set(road) - {"kind", "class", "seed", "amplitude", "wheelbase", "track"})
-    if bad:
-        raise ParameterError(f"problem file '{path}': [road] has unknown key(s) {', '.join(bad)}; allowed: "
-                             f"kind, class, seed, amplitude, wheelbase, track")
+    check_keys(road, ("kind", "class", "seed", "amplitude", "wheelbase", "track"), f"problem file '{path}': [road]",
+               ParameterError)
     for key, what in (("amplitude", "road noise amplitude"), ("wheelbase", "distance from the front to the rear "
                                                                           "wheels' road"),
                       ("track", "distance between the left and right wheels' road tracks")):
@@ -264,10 +261,8 @@ def _free_table(path: Path, data: dict, specs: dict, model: str):
             )
         if not isinstance(spec, dict):
             raise ParameterError(f"problem file '{path}': [free] {name} must be a table {{ lower = ..., upper = ... }}")
-        bad = sorted(set(spec) - {"lower", "upper", "initial"})
-        if bad:
-            raise ParameterError(f"problem file '{path}': [free] {name} has unknown key(s) {', '.join(bad)}; "
-                                 f"allowed: lower, upper, initial (the start value)")
+        check_keys(spec, ("lower", "upper", "initial"), f"problem file '{path}': [free] {name}", ParameterError,
+                   note=" (the start value)")
         k = specs[name].kind
         got: dict[str, Any] = {}
         for key, default, what in (("lower", 0.0, "lower bound"), ("upper", math.inf, "upper bound"),
@@ -309,10 +304,7 @@ def _constraints_table(path: Path, data: dict):
         raise ParameterError(f"problem file '{path}': 'constraints' must be a table ([constraints])")
     allowed_cons = ("c2_le_c1", "wheel_travel", "dissipative", "monotone", "max_slope", "max_force",
                     "rebound_ge_bump")
-    bad = sorted(set(cons) - set(allowed_cons))
-    if bad:
-        raise ParameterError(f"problem file '{path}': [constraints] has unknown key(s) {', '.join(bad)}; allowed: "
-                             f"{', '.join(allowed_cons)}")
+    check_keys(cons, allowed_cons, f"problem file '{path}': [constraints]", ParameterError)
     for key in ("c2_le_c1", "dissipative", "monotone", "rebound_ge_bump"):
         if key in cons and not isinstance(cons[key], bool):
             raise ParameterError(f"problem file '{path}': [constraints] {key} = {cons[key]!r} must be true or false "
@@ -397,10 +389,7 @@ def _solver_table(path: Path, data: dict):
         if key in sol and sol[key] not in allowed_values:
             raise ParameterError(f"problem file '{path}': [solver] {key} = {sol[key]!r}; allowed: "
                                  f"{', '.join(allowed_values)}")
-    bad = sorted(set(sol) - set(solver_keys))
-    if bad:
-        raise ParameterError(f"problem file '{path}': [solver] has unknown key(s) {', '.join(bad)}; allowed: "
-                             f"{', '.join(solver_keys)}")
+    check_keys(sol, solver_keys, f"problem file '{path}': [solver]", ParameterError)
     return sol
 
 
@@ -511,9 +500,7 @@ def load_problem_spec(ref: str | Path) -> ProblemSpec:
     path = problem_path(ref)
     data = read_toml(path, "problem file", ParameterError)
     allowed = {"problem", "lap", "road", "free", "fixed", "constraints", "solver", "inputs", "objective"}
-    bad = sorted(set(data) - allowed)
-    if bad:
-        raise ParameterError(f"problem file '{path}': unknown table(s) {', '.join(bad)}; allowed: {', '.join(sorted(allowed))}")
+    check_keys(data, sorted(allowed), f"problem file '{path}'", ParameterError, "table(s)")
     model, options, specs, params = _problem_table(path, data)
     pr = data["problem"]
     source, (dt, dt_auto), settle = _lap_table(path, data)
@@ -558,55 +545,6 @@ def load_problem_spec(ref: str | Path) -> ProblemSpec:
 
 
 # --- building -----------------------------------------------------------------------------
-
-
-def input_files(spec: ProblemSpec, lap_file: str | Path | None = None) -> list[Path]:
-    """Every file whose content reaches a fit's numbers: the problem file, a model file, the
-    parameter file and each file of its ``[set] base`` chain, the lap CSV (``lap_file`` or the
-    problem's) and the ``.tir`` files its objective terms name. A journal keyed on their
-    contents (:func:`content_digest`) never reuses a row solved from other contents."""
-    from damper_casadi import catalog
-    from damper_casadi.fit.objectives.grip import tyre_path
-    from damper_casadi.textfile import read_toml
-
-    files = [Path(spec.path)]
-    if catalog.is_model_file(spec.model):
-        files.append(Path(spec.model))
-    params = spec.params
-    seen: set = set()
-    while params and params not in catalog.parameter_set_names() and Path(params).exists():
-        pp = Path(params).resolve()
-        if pp in seen:  # a loop: the parameter reader refuses it by name
-            break
-        seen.add(pp)
-        files.append(pp)
-        base = (read_toml(pp, "parameter file", ParameterError).get("set") or {}).get("base")
-        if not (isinstance(base, str) and base.endswith(".toml")):
-            break
-        params = str(pp.parent / base) if not Path(base).is_absolute() else base
-    lap = lap_file if lap_file is not None else (spec.lap_source if str(spec.lap_source).endswith(".csv") else None)
-    if lap is not None and Path(lap).exists():
-        files.append(Path(lap))
-    for term in getattr(spec.objective, "terms", None) or ():
-        for attr in ("front_tyre", "rear_tyre"):
-            ref = getattr(term, attr, None)
-            if isinstance(ref, str) and ref.lower().endswith(".tir"):
-                tp = tyre_path(ref, getattr(term, "relative_to", None))
-                if tp.exists():
-                    files.append(tp)
-    return files
-
-
-def content_digest(paths) -> bytes:
-    """A SHA-256 digest of the files' contents, in order (a missing file counts as empty)."""
-    import hashlib
-
-    h = hashlib.sha256()
-    for p in paths:
-        p = Path(p)
-        h.update(p.read_bytes() if p.exists() else b"")
-        h.update(b"\0")
-    return h.digest()
 
 
 def make_lap(source: str, dt: float, lap_file: str | Path | None = None, quick: bool = False):
@@ -803,7 +741,7 @@ def build_problem(spec: FitSpec, lap_file=None, quick: bool = False, warm: dict 
     if own:
         spec = with_digests(spec)
     fixed = {k: v for k, v in spec.fixed.items() if k not in spec.free}
-    changed = sorted(k for k in (fixed_extra or {}) if k in PLAUSIBILITY_KEYS)
+    changed = sorted(k for k in fixed if k in PLAUSIBILITY_KEYS)
     if own:
         with warnings.catch_warnings():
             if changed:  # the set's own findings may not hold for the car fitted: it is checked below

@@ -19,28 +19,11 @@ import warnings
 from pathlib import Path
 
 from damper_casadi.errors import ParameterError
-from damper_casadi.fit.spec import FitSpec, file_digest
-
-#: result files hold the lap CSV they were fitted on up to this size [bytes] (gzip-compressed
-#: in the file; a 127 s log at 20 Hz is about 100 kB)
-MAX_EMBEDDED_LAP = 8_000_000
+from damper_casadi.fit.spec import MAX_EMBEDDED_LAP, FitSpec, embedded_lap, file_digest  # noqa: F401
 
 
 class RebuildNote(UserWarning):
     """One line saying what a rebuild from a result file did about an input file that changed."""
-
-
-def embedded_lap(spec: FitSpec | None) -> dict | None:
-    """The lap CSV a fit of ``spec`` read, for its result file to embed (``None`` for the
-    bundled laps, which the package makes, and for a CSV over :data:`MAX_EMBEDDED_LAP`)."""
-    if spec is None or not str(spec.lap_source).lower().endswith(".csv"):
-        return None
-    path = Path(spec.lap_source)
-    if not path.is_file() or path.stat().st_size > MAX_EMBEDDED_LAP:
-        return None
-    raw = path.read_bytes()
-    return {"name": path.name, "sha256": file_digest(path),
-            "csv_gzip_base64": base64.b64encode(gzip.compress(raw, mtime=0)).decode("ascii")}
 
 
 def result_spec(d: dict, path: Path) -> FitSpec | None:

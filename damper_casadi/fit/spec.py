@@ -245,9 +245,7 @@ def objective_from_record(rec, where: str):
 
 def with_digests(spec: FitSpec) -> FitSpec:
     """The spec with the SHA-256 of each of its input files
-    (:func:`~damper_casadi.fit.problem_file.input_files`; a missing file is not listed)."""
-    from damper_casadi.fit.problem_file import input_files
-
+    (:func:`input_files`; a missing file is not listed)."""
     out = []
     for p in input_files(spec):
         p = Path(p)
@@ -259,3 +257,73 @@ def with_digests(spec: FitSpec) -> FitSpec:
 def file_digest(path: str | Path) -> str:
     """SHA-256 (hex) of a file's bytes."""
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def input_files(spec: FitSpec, lap_file: str | Path | None = None) -> list[Path]:
+    """Every file whose content reaches a fit's numbers: the problem file, a model file, the
+    parameter file and each file of its ``[set] base`` chain, the lap CSV (``lap_file`` or the
+    problem's) and the ``.tir`` files its objective terms name. A journal keyed on their
+    contents (:func:`content_digest`) never reuses a row solved from other contents."""
+    from damper_casadi import catalog
+    from damper_casadi.fit.objectives.grip import tyre_path
+    from damper_casadi.textfile import read_toml
+
+    files = [Path(spec.path)]
+    if catalog.is_model_file(spec.model):
+        files.append(Path(spec.model))
+    params = spec.params
+    seen: set = set()
+    while params and params not in catalog.parameter_set_names() and Path(params).exists():
+        pp = Path(params).resolve()
+        if pp in seen:  # a loop: the parameter reader refuses it by name
+            break
+        seen.add(pp)
+        files.append(pp)
+        base = (read_toml(pp, "parameter file", ParameterError).get("set") or {}).get("base")
+        if not (isinstance(base, str) and base.endswith(".toml")):
+            break
+        params = str(pp.parent / base) if not Path(base).is_absolute() else base
+    lap = lap_file if lap_file is not None else (spec.lap_source if str(spec.lap_source).endswith(".csv") else None)
+    if lap is not None and Path(lap).exists():
+        files.append(Path(lap))
+    for term in getattr(spec.objective, "terms", None) or ():
+        for attr in ("front_tyre", "rear_tyre"):
+            ref = getattr(term, attr, None)
+            if isinstance(ref, str) and ref.lower().endswith(".tir"):
+                tp = tyre_path(ref, getattr(term, "relative_to", None))
+                if tp.exists():
+                    files.append(tp)
+    return files
+
+
+def content_digest(paths) -> bytes:
+    """A SHA-256 digest of the files' contents, in order (a missing file counts as empty)."""
+    import hashlib
+
+    h = hashlib.sha256()
+    for p in paths:
+        p = Path(p)
+        h.update(p.read_bytes() if p.exists() else b"")
+        h.update(b"\0")
+    return h.digest()
+
+
+#: result files hold the lap CSV they were fitted on up to this size [bytes] (gzip-compressed
+#: in the file; a 127 s log at 20 Hz is about 100 kB)
+MAX_EMBEDDED_LAP = 8_000_000
+
+
+def embedded_lap(spec: FitSpec | None) -> dict | None:
+    """The lap CSV a fit of ``spec`` read, for its result file to embed (``None`` for the
+    bundled laps, which the package makes, and for a CSV over :data:`MAX_EMBEDDED_LAP`)."""
+    if spec is None or not str(spec.lap_source).lower().endswith(".csv"):
+        return None
+    path = Path(spec.lap_source)
+    if not path.is_file() or path.stat().st_size > MAX_EMBEDDED_LAP:
+        return None
+    import base64
+    import gzip
+
+    raw = path.read_bytes()
+    return {"name": path.name, "sha256": file_digest(path),
+            "csv_gzip_base64": base64.b64encode(gzip.compress(raw, mtime=0)).decode("ascii")}

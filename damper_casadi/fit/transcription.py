@@ -29,8 +29,8 @@ import numpy as np
 from damper_casadi.emit.dynamics import SX_OPTIONS
 from damper_casadi.errors import DamperCasadiError
 from damper_casadi.fit.damper_constraints import law_descriptions
-from damper_casadi.fit.rebuild import embedded_lap
 from damper_casadi.fit.result import FitResult, SolveError, environment
+from damper_casadi.fit.spec import embedded_lap
 
 #: the relative distance allowed between an objective term of the NLP's own implicit step and of
 #: the converged step at the optimum (the fit's step is fine where its Newton iterations converge:
@@ -112,45 +112,85 @@ class Transcription:
     def __init__(self, problem):
         t0 = time.perf_counter()
         self.problem = problem
-        model = problem.model
-        dyn = model.dynamics
-        self.dyn = dyn
+        self.dyn = dyn = problem.model.dynamics
         self.free_names = [f.name for f in problem.free]
-        names = list(dyn.param_names)
-        self.free_idx = [names.index(n) for n in self.free_names]
+        self.free_idx = [list(dyn.param_names).index(n) for n in self.free_names]
         self.p_base = dyn.parameter_vector(problem.base_values())
-        start = np.array([problem.start_value(f) for f in problem.free])
-        fallback = np.array([max(abs(f.upper) if math.isfinite(f.upper) else 1.0, 1.0) * 0.1 for f in problem.free])
+        self._scaling()
+        self._lap_inputs()
+        self.bound = bo = problem.bound_objective()
+        self.D = bo.data  # nd x (N + 1)
+        step = self._step()
+        z = ca.MX.sym("z", len(self.free_names))
+        Xs = ca.MX.sym("X", dyn.nx, 0 if self.single else self.K)
+        Upar = ca.MX.sym("U", self.nu + bo.nd, self.N)
+        x0par = ca.MX.sym("x0", dyn.nx)
+        Jpar = ca.MX.sym("J0")
+        scales = ca.MX.sym("scales", len(bo.terms))
+        pfull = ca.MX(ca.DM(self.p_base))
+        for k, i in enumerate(self.free_idx):
+            pfull[i] = self.scale[k] * z[k]
+        x_final, Y, g, lbg, ubg = self._shooting(step, Xs, Upar, x0par, pfull)
+        # the last sample, from the final shooting state and the last input
+        ulast = ca.MX.sym("ulast", self.nu + bo.nd)
+        c_last, _ = bo.sample(x_final, ulast[: self.nu], ulast[self.nu:], pfull)
+        S = ca.sum2(Y[: bo.nc, :]) + c_last
+        values = bo.values([S[i] for i in range(bo.nc)], ca)
+        J = bo.nlp_objective(values[: len(bo.terms)], [scales[i] for i in range(len(bo.terms))], ca) / Jpar
+        self.values_fn = ca.Function("term_values", [z, ca.vec(Xs), Upar, ulast, x0par],
+                                     [ca.vertcat(*values)] if values else [ca.MX(0, 1)])
+        self._constraints(g, lbg, ubg, values, z, pfull, Y, x0par)
+        self.nlp = {
+            "x": ca.vertcat(z, ca.vec(Xs)),
+            "f": J,
+            "g": ca.vertcat(*g) if g else ca.MX(0, 1),
+            "p": ca.vertcat(ca.vec(Upar), ulast, x0par, Jpar, scales),
+        }
+        self.lbg = np.concatenate([np.asarray(a, dtype=float).ravel() for a in lbg] or [np.zeros(0)])
+        self.ubg = np.concatenate([np.asarray(a, dtype=float).ravel() for a in ubg] or [np.zeros(0)])
+        self.objective_fn = ca.Function("objective", [self.nlp["x"], self.nlp["p"]], [J])
+        self.gradient_fn = ca.Function("gradient", [self.nlp["x"], self.nlp["p"]], [ca.gradient(J, self.nlp["x"])])
+        self.build_s = time.perf_counter() - t0
+
+    def _scaling(self) -> None:
+        """Each free parameter's scale (its start's size), and the scaled start and bounds."""
+        free = self.problem.free
+        start = np.array([self.problem.start_value(f) for f in free])
+        fallback = np.array([max(abs(f.upper) if math.isfinite(f.upper) else 1.0, 1.0) * 0.1 for f in free])
         # a start far below its bounds' size (1e-30) would scale its variable so that no step
         # Ipopt takes moves it: the scale is at least 1e-6 of the bounds' size
         floor = np.array([1e-6 * max(abs(f.lower) if math.isfinite(f.lower) else 0.0,
-                                     abs(f.upper) if math.isfinite(f.upper) else 0.0, 1e-300) for f in problem.free])
+                                     abs(f.upper) if math.isfinite(f.upper) else 0.0, 1e-300) for f in free])
         self.scale = np.where(np.abs(start) > 0, np.maximum(np.abs(start), floor), fallback)
         self.z0 = start / self.scale
-        self.lbz = np.array([f.lower for f in problem.free]) / self.scale
-        self.ubz = np.array([f.upper for f in problem.free]) / self.scale
+        self.lbz = np.array([f.lower for f in free]) / self.scale
+        self.ubz = np.array([f.upper for f in free]) / self.scale
+
+    def _lap_inputs(self) -> None:
+        """The lap cut into K shooting intervals of M steps, and each step's inputs."""
         from damper_casadi.simulate import drive_inputs
 
-        lap = problem.lap
+        problem, lap = self.problem, self.problem.lap
         self.single = problem.transcription == "single_shooting"
         M = problem.steps_per_interval
         K = (lap.n - 1) // M
         self.M, self.K, self.N = M, K, K * M
-        Uall = drive_inputs(model, lap, problem.roads, problem.inputs)
+        Uall = drive_inputs(problem.model, lap, problem.roads, problem.inputs)
         self.U = Uall[: self.N]  # N x nu (inputs of each step)
         self.u_last = Uall[self.N]
         self.h = lap.dt
-        nx, nu, npar = dyn.nx, len(dyn.input_names), len(self.p_base)
-        self.bound = bo = problem.bound_objective()
-        nd, nc = bo.nd, bo.nc
-        self.D = bo.data  # nd x (N + 1)
+        self.nx, self.nu = self.dyn.nx, len(self.dyn.input_names)
 
-        # one SX step: the next state, the objective terms' contributions and the travel outputs
+    def _step(self):
+        """One SX step (the next state, the objective terms' contributions and the travel
+        outputs), and the whole lap as one compiled C call where that can be done."""
+        problem, bo = self.problem, self.bound
         self.travel_names = []
         if problem.wheel_travel is not None:
             from damper_casadi.symbolic import Spring
 
-            self.travel_names = [f"{e.name}.deflection" for e in model.topology.elements if isinstance(e, Spring)]
+            self.travel_names = [f"{e.name}.deflection" for e in problem.model.topology.elements
+                                 if isinstance(e, Spring)]
         step = _step_function(problem, bo, self.travel_names)
         self.compile_error = None
         mode = problem.compile_mode()
@@ -160,68 +200,59 @@ class Transcription:
         self.sweep = self.travel = None
         exact = problem.hessian == "exact"
         if mode is not False and self.single and not (self.travel_names and exact):
-            from damper_casadi.compiled.lap_sweep import CompiledSweep, StoredOutputs, SweepCallback
-            from damper_casadi.errors import CodegenError
-
-            try:
-                travel = bool(self.travel_names)  # per-sample outputs: kept, Jacobian by tangent sweeps
-                name = "dc_sweep2" if exact else "dc_sweep_t" if travel else "dc_sweep"
-                implicit = _implicit_sweep_step(problem, bo, self.travel_names)
-                if implicit is not None:
-                    name += "_ift"
-                self.sweep = SweepCallback(CompiledSweep(step, name, second_order=exact, tangent=travel,
-                                                         implicit=implicit),
-                                           self.inputs_with_data()[0], self.h, store=travel,
-                                           threads=problem.threads)
-                if travel:
-                    self.travel = StoredOutputs(self.sweep, range(bo.nc, bo.nc + len(self.travel_names)))
-            except CodegenError as e:
-                if mode is True:
-                    raise
-                self.compile_error = str(e)
+            self._compiled_sweep(step, exact, mode)
         if mode is not False and self.sweep is None and self.compile_error is None:
             from damper_casadi.compiled.build import maybe_compiled
 
-            step, self.compile_error = maybe_compiled(step, required=mode is True,
-                                                      derivatives=2 if problem.hessian == "exact" else 1)
+            step, self.compile_error = maybe_compiled(step, required=mode is True, derivatives=2 if exact else 1)
         self.compiled = mode is not False and self.compile_error is None
+        return step
 
-        z = ca.MX.sym("z", len(self.free_names))
-        Xs = ca.MX.sym("X", nx, 0 if self.single else K)
-        Upar = ca.MX.sym("U", nu + nd, self.N)
-        x0par = ca.MX.sym("x0", nx)
-        Jpar = ca.MX.sym("J0")
-        scales = ca.MX.sym("scales", len(bo.terms))
-        pfull = ca.MX(ca.DM(self.p_base))
-        for k, i in enumerate(self.free_idx):
-            pfull[i] = self.scale[k] * z[k]
+    def _compiled_sweep(self, step, exact: bool, mode) -> None:
+        """The lap's sweep as compiled C (``self.sweep``; with wheel travel, ``self.travel``);
+        a compile that fails is kept as ``compile_error`` unless compiling was required."""
+        from damper_casadi.compiled.lap_sweep import CompiledSweep, StoredOutputs, SweepCallback
+        from damper_casadi.errors import CodegenError
+
+        problem, bo = self.problem, self.bound
+        try:
+            travel = bool(self.travel_names)  # per-sample outputs: kept, Jacobian by tangent sweeps
+            name = "dc_sweep2" if exact else "dc_sweep_t" if travel else "dc_sweep"
+            implicit = _implicit_sweep_step(problem, bo, self.travel_names)
+            if implicit is not None:
+                name += "_ift"
+            self.sweep = SweepCallback(CompiledSweep(step, name, second_order=exact, tangent=travel, implicit=implicit),
+                                       self.inputs_with_data()[0], self.h, store=travel, threads=problem.threads)
+            if travel:
+                self.travel = StoredOutputs(self.sweep, range(bo.nc, bo.nc + len(self.travel_names)))
+        except CodegenError as e:
+            if mode is True:
+                raise
+            self.compile_error = str(e)
+
+    def _shooting(self, step, Xs, Upar, x0par, pfull):
+        """The lap's states and contributions: ``(x_final, Y, g, lbg, ubg)``, with the
+        continuity constraints of multiple shooting."""
+        nx, M, K = self.dyn.nx, self.M, self.K
         if self.sweep is not None:
             S_steps, x_final = self.sweep(pfull, x0par)
-            Y = S_steps  # the sums over the steps (one column)
-            g, lbg, ubg = [], [], []
-        elif self.single:
+            return x_final, S_steps, [], [], []  # the sums over the steps (one column)
+        if self.single:
             Xall, Y = step.mapaccum("sweep", self.N)(x0par, Upar, pfull, self.h)
-            x_final = Xall[:, self.N - 1]
-            g, lbg, ubg = [], [], []
-        else:
-            # M steps composed inside an interval, the K intervals mapped over two threads
-            xm, um, pm, hm = ca.MX.sym("x", nx), ca.MX.sym("u", nu + nd, M), ca.MX.sym("p", npar), ca.MX.sym("h")
-            Xa, Ya = step.mapaccum("interval_steps", M)(xm, um, pm, hm)
-            interval = ca.Function("interval", [xm, um, pm, hm], [Xa[:, -1], Ya])
-            starts = ca.horzcat(x0par, Xs[:, : K - 1])
-            Xend, Y = interval.map(K, "thread", 2)(starts, Upar, pfull, self.h)
-            x_final = Xs[:, K - 1]
-            g = [ca.vec(Xend - Xs)]
-            lbg = [np.zeros(nx * K)]
-            ubg = [np.zeros(nx * K)]
-        # the last sample, from the final shooting state and the last input
-        ulast = ca.MX.sym("ulast", nu + nd)
-        c_last, _ = bo.sample(x_final, ulast[:nu], ulast[nu:], pfull)
-        S = ca.sum2(Y[:nc, :]) + c_last
-        values = bo.values([S[i] for i in range(nc)], ca)
-        J = bo.nlp_objective(values[: len(bo.terms)], [scales[i] for i in range(len(bo.terms))], ca) / Jpar
-        self.values_fn = ca.Function("term_values", [z, ca.vec(Xs), Upar, ulast, x0par],
-                                     [ca.vertcat(*values)] if values else [ca.MX(0, 1)])
+            return Xall[:, self.N - 1], Y, [], [], []
+        # M steps composed inside an interval, the K intervals mapped over two threads
+        xm, um = ca.MX.sym("x", nx), ca.MX.sym("u", self.nu + self.bound.nd, M)
+        pm, hm = ca.MX.sym("p", len(self.p_base)), ca.MX.sym("h")
+        Xa, Ya = step.mapaccum("interval_steps", M)(xm, um, pm, hm)
+        interval = ca.Function("interval", [xm, um, pm, hm], [Xa[:, -1], Ya])
+        starts = ca.horzcat(x0par, Xs[:, : K - 1])
+        Xend, Y = interval.map(K, "thread", 2)(starts, Upar, pfull, self.h)
+        return Xs[:, K - 1], Y, [ca.vec(Xend - Xs)], [np.zeros(nx * K)], [np.zeros(nx * K)]
+
+    def _constraints(self, g, lbg, ubg, values, z, pfull, Y, x0par) -> None:
+        """Append the epsilon constraints on terms, ``c2 <= c1``, the damper-curve constraints
+        and the wheel-travel limit to ``g`` (with their bounds)."""
+        problem, bo = self.problem, self.bound
         for k, (term, lo, hi) in enumerate(problem.term_bounds):  # epsilon constraints
             if lo is None and hi is None:
                 continue  # evaluated and reported only
@@ -229,6 +260,8 @@ class Transcription:
             lbg.append([-np.inf if lo is None else float(lo)])
             ubg.append([np.inf if hi is None else float(hi)])
         if problem.c2_le_c1:
+            names = list(self.dyn.param_names)
+
             def value(n):  # a free parameter's scaled variable, or a fixed value
                 if n in self.free_names:
                     k = self.free_names.index(n)
@@ -241,34 +274,27 @@ class Transcription:
                 ubg.append([0.0])
         dc = problem.damper_constraints
         if dc is not None and dc.active:
-            for gexpr, lo, hi, _what in dc.expressions(model, pfull):
+            for gexpr, lo, hi, _what in dc.expressions(problem.model, pfull):
                 g.append(gexpr)
                 lbg.append(np.full(gexpr.numel(), lo))
                 ubg.append(np.full(gexpr.numel(), hi))
         if self.travel_names:
-            from damper_casadi.simulate import initial_state
+            self._travel_constraint(g, lbg, ubg, pfull, Y, x0par)
 
-            xs0 = initial_state(model, problem.start_values())
-            y0 = np.array(dyn.outputs(xs0, np.zeros(nu), self.p_base)).ravel()
-            stat = np.array([y0[dyn.output_index(nm)] for nm in self.travel_names])
-            T = (self.travel(pfull, x0par) if self.travel is not None else Y[nc:, :]) - \
-                ca.repmat(ca.DM(stat), 1, self.N)
-            g.append(ca.vec(T))
-            lim = float(problem.wheel_travel)
-            lbg.append(-lim * np.ones(len(stat) * self.N))
-            ubg.append(lim * np.ones(len(stat) * self.N))
-        self.nlp = {
-            "x": ca.vertcat(z, ca.vec(Xs)),
-            "f": J,
-            "g": ca.vertcat(*g) if g else ca.MX(0, 1),
-            "p": ca.vertcat(ca.vec(Upar), ulast, x0par, Jpar, scales),
-        }
-        self.lbg = np.concatenate([np.asarray(a, dtype=float).ravel() for a in lbg] or [np.zeros(0)])
-        self.ubg = np.concatenate([np.asarray(a, dtype=float).ravel() for a in ubg] or [np.zeros(0)])
-        self.nx, self.nu = nx, nu
-        self.objective_fn = ca.Function("objective", [self.nlp["x"], self.nlp["p"]], [J])
-        self.gradient_fn = ca.Function("gradient", [self.nlp["x"], self.nlp["p"]], [ca.gradient(J, self.nlp["x"])])
-        self.build_s = time.perf_counter() - t0
+    def _travel_constraint(self, g, lbg, ubg, pfull, Y, x0par) -> None:
+        """Every spring's deflection from its static value within the wheel-travel limit, at
+        every step."""
+        from damper_casadi.simulate import initial_state
+
+        problem, dyn, nc = self.problem, self.dyn, self.bound.nc
+        xs0 = initial_state(problem.model, problem.start_values())
+        y0 = np.array(dyn.outputs(xs0, np.zeros(self.nu), self.p_base)).ravel()
+        stat = np.array([y0[dyn.output_index(nm)] for nm in self.travel_names])
+        T = (self.travel(pfull, x0par) if self.travel is not None else Y[nc:, :]) - ca.repmat(ca.DM(stat), 1, self.N)
+        g.append(ca.vec(T))
+        lim = float(problem.wheel_travel)
+        lbg.append(-lim * np.ones(len(stat) * self.N))
+        ubg.append(lim * np.ones(len(stat) * self.N))
 
     # --- helpers --------------------------------------------------------------------------
 
@@ -302,26 +328,103 @@ class Transcription:
     # --- solve ------------------------------------------------------------------------------
 
     def solve(self, progress=None, raise_on_failure=False) -> FitResult:
+        """Solve the NLP with Ipopt from the problem's start: a :class:`FitResult` (a failure
+        is one, with Ipopt's status and the last iterate; ``raise_on_failure`` raises it)."""
         prob = self.problem
         t_start = time.perf_counter()
-        x0 = prob.start_state()
-        init_traj = prob.simulate()
-        bo = self.bound
+        start = self._start()
+        opts = self._ipopt_options(progress)
+        t1 = time.perf_counter()
+        res, st = self._ipopt(opts, start)
+        t2 = time.perf_counter()
+        status = st.get("return_status", "unknown")
+        w = np.array(res["x"]).ravel()
+        vals = self.values_of(w[: len(self.free_names)])
+        finite = bool(np.all(np.isfinite(w)))
+        if not finite or status == "Invalid_Number_Detected":
+            status = "Invalid_Number_Detected"
+        traj, final_terms, success, status, step_check = self._judged(vals, finite, status, start.terms)
+        nt = len(self.bound.terms)
+        ms_value = None
+        if nt == 1 and self.bound.terms[0].least_squares:  # the NLP's own value (multiple shooting: at its states)
+            ms_value = math.sqrt(max(float(res["f"]), 0.0) * start.J0)
+        lam_z = np.array(res["lam_x"]).ravel()[: len(self.free_names)]
+        result = FitResult(
+            problem=prob.name,
+            model=prob.model.name,
+            success=success,
+            status=status,
+            iterations=int(st.get("iter_count", 0)),
+            wall_s=time.perf_counter() - t_start + self.build_s,
+            params={n: vals[n] for n in self.free_names},
+            initial_params={f.name: prob.start_value(f) for f in prob.free},
+            objective=self.bound.reported(list(final_terms.values())[:nt], start.scales),
+            initial_objective=self.bound.reported(start.v0, start.scales),
+            fixed={k: v for k, v in prob.base_values().items() if k not in self.free_names},
+            trajectory=traj,
+            initial_trajectory=start.trajectory,
+            multiple_shooting_objective=ms_value,
+            timings={"build": self.build_s, "setup": t1 - t_start, "ipopt": t2 - t1,
+                     "per_iteration": (t2 - t1) / max(int(st.get("iter_count", 0)), 1),
+                     # inside Ipopt: the time in each of the NLP's functions, the rest is Ipopt's own
+                     **{k[7:]: float(v) for k, v in st.items() if k.startswith("t_wall_nlp_")},
+                     "post": time.perf_counter() - t2},
+            calls={k[7:]: int(v) for k, v in st.items() if k.startswith("n_call_nlp_")},
+            options=self._options(),
+            kinds={f.name: prob.model.kind(f.name) for f in prob.free},
+            objective_output=self.bound.label,
+            objective_unit=self.bound.unit,
+            objective_sense=self.bound.sense,
+            terms=final_terms,
+            initial_terms=start.terms,
+            term_units={b.label: b.unit for b in self.bound.all},
+            term_signals=self._signals(self.bound, traj, start.trajectory, vals),
+            dampers=law_descriptions(prob.model, {**prob.base_values(), **vals} if finite else None),
+            provenance=prob.provenance(),
+            bounds={f.name: (f.lower, f.upper) for f in prob.free},
+            step_check=step_check,
+            modes=self._modes(vals) if finite else {},
+            bound_multipliers={n: float(lam_z[k]) for k, n in enumerate(self.free_names)},
+            spec=prob.spec_record(),
+            environment=environment(),
+            lap_csv=embedded_lap(prob.spec),
+        )
+        if not success and raise_on_failure:
+            raise SolveError(f"problem '{prob.name}': {result.failure_reason}; last iterate {result.params}", result)
+        return result
+
+    def _start(self):
+        """The start, simulated once: its state, trajectory, term values, their scales, the
+        objective's normalisation ``J0`` and the NLP's starting point and bounds.
+
+        Raises
+        ------
+        DamperCasadiError
+            The objective is not finite at the start."""
+        from types import SimpleNamespace
+
+        prob, bo = self.problem, self.bound
         nt = len(bo.terms)
-        init_terms = prob.term_values(trajectory=init_traj)
-        scales = prob.start_scales(init_terms)[:nt]  # the start is simulated once
-        v0 = list(init_terms.values())[:nt]
+        x0 = prob.start_state()
+        traj = prob.simulate()
+        terms = prob.term_values(trajectory=traj)
+        scales = prob.start_scales(terms)[:nt]
+        v0 = list(terms.values())[:nt]
         if not all(np.isfinite(v0)):
             raise DamperCasadiError(f"problem '{prob.name}': the objective is not finite at the start values "
-                                    f"({', '.join(f'{k} = {v}' for k, v in init_terms.items())})")
+                                    f"({', '.join(f'{k} = {v}' for k, v in terms.items())})")
         J0 = max(abs(float(bo.nlp_objective(v0, scales, np))), 1e-12)
         nX = 0 if self.single else self.nx * self.K
         X0 = np.zeros((self.nx, 0)) if self.single else self.initial_guess(self.z0, x0)
-        w0 = np.concatenate([self.z0, X0.T.ravel()])
-        lbx = np.concatenate([self.lbz, -np.inf * np.ones(nX)])
-        ubx = np.concatenate([self.ubz, np.inf * np.ones(nX)])
-        iters = []
-        opts = {
+        return SimpleNamespace(x0=x0, trajectory=traj, terms=terms, scales=scales, v0=v0, J0=J0,
+                               w0=np.concatenate([self.z0, X0.T.ravel()]),
+                               lbx=np.concatenate([self.lbz, -np.inf * np.ones(nX)]),
+                               ubx=np.concatenate([self.ubz, np.inf * np.ones(nX)]))
+
+    def _ipopt_options(self, progress) -> dict:
+        """Ipopt's options for this problem (and the progress reporter)."""
+        prob = self.problem
+        opts: dict = {
             "ipopt": {
                 "print_level": 0,
                 "max_iter": prob.max_iter,
@@ -339,36 +442,34 @@ class Transcription:
         }
         if progress is not None:
             opts["iteration_callback"] = _IterationReporter(
-                "progress", self.nlp["x"].numel(), self.nlp["g"].numel(), self.nlp["p"].numel(), progress, iters
+                "progress", self.nlp["x"].numel(), self.nlp["g"].numel(), self.nlp["p"].numel(), progress, []
             )
-        t1 = time.perf_counter()
+        return opts
+
+    def _ipopt(self, opts: dict, start):
+        """One Ipopt solve: its result and statistics (a Ctrl-C stops the command here)."""
         import re
 
+        from damper_casadi import interrupt
+
+        prob = self.problem
         # CasADi's names: a letter, then letters, digits and single underscores
         solver = ca.nlpsol("fit_" + (re.sub(r"[^A-Za-z0-9]+", "_", prob.name).strip("_") or "problem"), "ipopt",
                            self.nlp, opts)
-        pval = self.parameters(x0, J0, scales)
-        from damper_casadi import interrupt
-
+        pval = self.parameters(start.x0, start.J0, start.scales)
+        res = None
         try:
-            res = solver(x0=w0, lbx=lbx, ubx=ubx, lbg=self.lbg, ubg=self.ubg, p=pval)
+            res = solver(x0=start.w0, lbx=start.lbx, ubx=start.ubx, lbg=self.lbg, ubg=self.ubg, p=pval)
         except KeyboardInterrupt:
             interrupt.request()
         # Ctrl-C: CasADi turns it into a failed solve (NonIpopt_Exception_Thrown); the command stops
         interrupt.check(f"the solve of problem '{prob.name}'")
-        t2 = time.perf_counter()
-        st = solver.stats()
-        status = st.get("return_status", "unknown")
-        w = np.array(res["x"]).ravel()
-        z = w[: len(self.free_names)]
-        lam_z = np.array(res["lam_x"]).ravel()[: len(self.free_names)]
-        vals = self.values_of(z)
-        ms_value = None
-        if nt == 1 and bo.terms[0].least_squares:  # the NLP's own value (multiple shooting: at the shooting states)
-            ms_value = math.sqrt(max(float(res["f"]), 0.0) * J0)
-        finite = np.all(np.isfinite(w))
-        if not finite or status == "Invalid_Number_Detected":
-            status = "Invalid_Number_Detected"
+        return res, solver.stats()
+
+    def _judged(self, vals: dict, finite: bool, status: str, init_terms: dict):
+        """The optimum simulated on the converged step and its step checked:
+        ``(trajectory, terms, success, status, step_check)``."""
+        prob = self.problem
         traj, sim_error = None, None
         try:
             traj = prob.simulate(vals) if finite else None
@@ -386,57 +487,19 @@ class Transcription:
         elif success and step_check and not step_check["pass"]:
             success, status = False, ("Step_Not_Accurate" if step_check.get("halving_pass") is False and
                                       step_check.get("own_step_pass", True) else "Step_Not_Converged")
-        signals = self._signals(bo, traj, init_traj, vals)
-        result = FitResult(
-            problem=prob.name,
-            model=prob.model.name,
-            success=success,
-            status=status,
-            iterations=int(st.get("iter_count", 0)),
-            wall_s=time.perf_counter() - t_start + self.build_s,
-            params={n: vals[n] for n in self.free_names},
-            initial_params={f.name: prob.start_value(f) for f in prob.free},
-            objective=bo.reported(list(final_terms.values())[:nt], scales),
-            initial_objective=bo.reported(v0, scales),
-            fixed={k: v for k, v in prob.base_values().items() if k not in self.free_names},
-            trajectory=traj,
-            initial_trajectory=init_traj,
-            multiple_shooting_objective=ms_value,
-            timings={"build": self.build_s, "setup": t1 - t_start, "ipopt": t2 - t1,
-                     "per_iteration": (t2 - t1) / max(int(st.get("iter_count", 0)), 1),
-                     # inside Ipopt: the time in each of the NLP's functions, the rest is Ipopt's own
-                     **{k[7:]: float(v) for k, v in st.items() if k.startswith("t_wall_nlp_")},
-                     "post": time.perf_counter() - t2},
-            calls={k[7:]: int(v) for k, v in st.items() if k.startswith("n_call_nlp_")},
-            options={"hessian": prob.hessian, "transcription": prob.transcription, "compiled": bool(self.compiled),
-                     **({"compile_error": self.compile_error} if self.compile_error else {}),
-                     "steps_per_interval": self.M, "intervals": self.K,
-                     "dt": self.h, "samples": self.N + 1, "integrator": prob.integrator,
-                     "newton_iterations": prob.newton_iterations, "newton_jacobian": prob.newton_jacobian,
-                     "step_derivatives": prob.step_derivatives,
-                     "initial_state": prob.initial_state,
-                     "settle_s": prob.settle},
-            kinds={f.name: prob.model.kind(f.name) for f in prob.free},
-            objective_output=bo.label,
-            objective_unit=bo.unit,
-            objective_sense=bo.sense,
-            terms=final_terms,
-            initial_terms=init_terms,
-            term_units={b.label: b.unit for b in bo.all},
-            term_signals=signals,
-            dampers=law_descriptions(prob.model, {**prob.base_values(), **vals}) if finite else law_descriptions(prob.model),
-            provenance=prob.provenance(),
-            bounds={f.name: (f.lower, f.upper) for f in prob.free},
-            step_check=step_check,
-            modes=self._modes(vals) if finite else {},
-            bound_multipliers={n: float(lam_z[k]) for k, n in enumerate(self.free_names)},
-            spec=prob.spec_record(),
-            environment=environment(),
-            lap_csv=embedded_lap(prob.spec),
-        )
-        if not success and raise_on_failure:
-            raise SolveError(f"problem '{prob.name}': {result.failure_reason}; last iterate {result.params}", result)
-        return result
+        return traj, final_terms, success, status, step_check
+
+    def _options(self) -> dict:
+        """What the result records of how it was solved."""
+        prob = self.problem
+        return {"hessian": prob.hessian, "transcription": prob.transcription, "compiled": bool(self.compiled),
+                **({"compile_error": self.compile_error} if self.compile_error else {}),
+                "steps_per_interval": self.M, "intervals": self.K,
+                "dt": self.h, "samples": self.N + 1, "integrator": prob.integrator,
+                "newton_iterations": prob.newton_iterations, "newton_jacobian": prob.newton_jacobian,
+                "step_derivatives": prob.step_derivatives,
+                "initial_state": prob.initial_state,
+                "settle_s": prob.settle}
 
     def _modes(self, vals) -> dict:
         """The optimum's modes with their damping ratios (low- and high-speed slopes), or why

@@ -273,6 +273,20 @@ def simulate_lap(
         Centreline smoothing [m], see :func:`smooth_path`.
     """
     car = car or CarLimits()
+    _check_lapsim_args(track, laps, dt, ds, smoothing)
+    path = smooth_path(track, ds=ds, smoothing=smoothing)
+    s, v, ax, ay, kap, xs, ys = _one_lap(track, path, car)
+    ax_tyre = ax + car.drag_per_mass * v * v
+    t_seg = 2 * (path.length / (path.s.size if path.closed else path.s.size - 1)) / np.maximum(v[1:] + v[:-1], 1e-12)
+    t = np.concatenate([[0.0], np.cumsum(t_seg)])
+    lap_time = float(t[-1])
+    lap = _lap_on_grid(track, path, car, laps, dt, t, s, {"v": v, "ax": ax, "ay": ay, "k": kap, "x": xs, "y": ys},
+                       lap_time)
+    return LapSimResult(lap, lap_time, laps, s, v, ax, ay, ax_tyre, kap, car)
+
+
+def _check_lapsim_args(track: Track, laps: int, dt: float, ds: float, smoothing: float) -> None:
+    """Refuse a step, path step, smoothing or lap count that is not one (an open track runs once)."""
     for name, v in (("dt", dt), ("ds", ds)):
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
             raise InputDataError(f"lap simulation: {name} = {v!r} must be a positive number of "
@@ -283,7 +297,11 @@ def simulate_lap(
         raise InputDataError(f"laps = {laps!r} must be a positive integer")
     if not track.closed and laps != 1:
         raise InputDataError(f"track '{track.name}' is open (not a circuit): only laps = 1 is possible")
-    path = smooth_path(track, ds=ds, smoothing=smoothing)
+
+
+def _one_lap(track: Track, path, car: CarLimits):
+    """One lap's speed profile on the path's nodes (a closed track's middle lap of three, so
+    that it starts at its own flying speed): ``(s, v, ax, ay, curvature, x, y)``."""
     dss = path.length / (path.s.size if path.closed else path.s.size - 1)
     if path.closed:
         m = path.s.size
@@ -305,27 +323,21 @@ def simulate_lap(
         ax[0] = ax[-1] = 0.5 * (ax_seg[0] + ax_seg[-1])
     else:
         ax[0], ax[-1] = ax_seg[0], ax_seg[-1]
-    ay = u * kap
-    ax_tyre = ax + car.drag_per_mass * u
-    t_seg = 2 * dss / np.maximum(v[1:] + v[:-1], 1e-12)
-    t = np.concatenate([[0.0], np.cumsum(t_seg)])
-    lap_time = float(t[-1])
+    return s, v, ax, u * kap, kap, xs, ys
 
-    # laps back to back, then onto the uniform grid (its size checked before anything is built)
+
+def _lap_on_grid(track: Track, path, car: CarLimits, laps: int, dt: float, t, s, chan: dict, lap_time: float) -> Lap:
+    """The laps back to back on a uniform grid of ``dt`` (its size checked before anything is
+    built), the tyres' accelerations rate-limited inside the friction ellipse."""
     from damper_casadi.inputs.lap import grid_samples
 
     grid_samples(laps * lap_time, dt, f"track '{track.name}', {laps} laps")
     if laps > 1:
         tt = np.concatenate([t[:-1] + i * lap_time for i in range(laps)] + [[laps * lap_time]])
-
-        def rep(a):
-            return np.concatenate([a[:-1]] * laps + [a[-1:]])
-
         ss = np.concatenate([s[:-1] + i * path.length for i in range(laps)] + [[laps * path.length]])
-        chan = {k: rep(a) for k, a in (("v", v), ("ax", ax), ("ay", ay), ("k", kap), ("x", xs), ("y", ys))}
+        chan = {k: np.concatenate([a[:-1]] * laps + [a[-1:]]) for k, a in chan.items()}
     else:
         tt, ss = t, s
-        chan = {"v": v, "ax": ax, "ay": ay, "k": kap, "x": xs, "y": ys}
     n = int(math.floor(tt[-1] / dt + 1e-9)) + 1
     tg = dt * np.arange(n)
 
@@ -337,7 +349,7 @@ def simulate_lap(
     speed_g = on_grid(chan["v"])
     drag = car.drag_per_mass * speed_g**2
     tyre_g, ay_g = limit_jerk(np.vstack([on_grid(chan["ax"]) + drag, on_grid(chan["ay"])]), dt, car.max_jerk)
-    lap = Lap(
+    return Lap(
         t=tg,
         ay=ay_g,
         ax=tyre_g - drag,
@@ -357,7 +369,6 @@ def simulate_lap(
                              f"Portaria hill climb, on its importer's 9.7 Hz time base)") if car.max_jerk is not None else
               "none: the quasi-steady accelerations as computed"},
     )
-    return LapSimResult(lap, lap_time, laps, s, v, ax, ay, ax_tyre, kap, car)
 
 
 #: the default lap length of the method: the thesis's Mid-Ohio lap ran 79.785 s

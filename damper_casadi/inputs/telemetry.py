@@ -122,6 +122,35 @@ def import_log(
     for name, v in (("dt", dt), ("rate_hz", rate_hz), ("lowpass_hz", lowpass_hz), ("scale_to_g", scale_to_g)):
         if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0):
             raise InputDataError(f"log import: {name} = {v!r} must be a positive number")
+    spec, units_row, rate_key = _column_spec(path, columns, preset)
+    header, meta, file_units, data = _log_table(path, _read_rows(path), spec, units_row)
+    derived: list = []
+    raw = _channels(path, spec, columns, header, file_units, data, derived)
+    lines = [ln for ln, _ in data]
+    speed = raw["speed"]
+    if np.any(speed < 0):
+        k = int(np.nonzero(speed < 0)[0][0])
+        raise InputDataError(f"log file '{path}': column '{spec['speed'][0]}' row {lines[k]}: speed is negative")
+    t, rate_hz = _time_base(path, spec, raw, lines, meta, rate_key, rate_hz, derived)
+    step = dt if dt is not None else (1.0 / rate_hz if rate_hz else float(np.median(np.diff(t))))
+    ch, tg = _on_grid(path, raw, t, step, lowpass_hz, ax_smoothing_s, scale_to_g, derived)
+    lap = Lap(
+        t=tg - tg[0],
+        ay=ch["ay"],
+        ax=ch["ax"],
+        az=ch["az"],
+        speed=ch["speed"],
+        distance=ch.get("distance"),
+        name=meta.get("Name", [path.stem])[0] or path.stem,
+        source=str(path),
+        meta={"derived": derived, "preset": preset},
+    )
+    return ImportedLog(lap, ch.get("yaw_rate"), tuple(derived), rate_hz)
+
+
+def _column_spec(path: Path, columns: dict | None, preset: str | None):
+    """The column map (the preset's, the given map over it): ``(channel -> (column, unit),
+    whether a units row follows the header, the header key of the sample rate)``."""
     spec: dict = {}
     units_row = False
     rate_key = None
@@ -141,8 +170,12 @@ def import_log(
     for ch in ("ay", "speed"):
         if ch not in spec:
             raise InputDataError(f"log file '{path}': the column map has no '{ch}' channel (required)")
+    return spec, units_row, rate_key
 
-    rows = _read_rows(path)
+
+def _log_table(path: Path, rows: list, spec: dict, units_row: bool):
+    """The header row (the first with every mapped column), the header block above it, the
+    units row below it (where there is one) and the data rows with their line numbers."""
     wanted = [c for c, _ in spec.values()]
     header_idx = None
     for i, row in enumerate(rows):
@@ -168,20 +201,16 @@ def import_log(
         ur = [c.strip() for c in rows[first_data]] if first_data < len(rows) else []
         file_units = {h: (ur[j] if j < len(ur) else "") for j, h in enumerate(header)}
         first_data += 1
-
     # data rows: skip blank ones, keep file line numbers for messages
-    data = []
-    for i in range(first_data, len(rows)):
-        r = rows[i]
-        if not r or not "".join(r).strip():
-            continue
-        data.append((i + 1, r))
+    data = [(i + 1, rows[i]) for i in range(first_data, len(rows)) if rows[i] and "".join(rows[i]).strip()]
     if len(data) < 2:
         raise InputDataError(f"log file '{path}': fewer than 2 data rows")
+    return header, meta, file_units, data
 
-    derived = []
-    # whose unit: the file's own units row wins over a preset's assumption; a unit given
-    # explicitly in the column map must agree with the file's row, or it is an error
+
+def _channels(path: Path, spec: dict, columns, header, file_units: dict, data, derived: list) -> dict:
+    """Each mapped channel's values in SI. The file's own units row wins over a preset's
+    assumption; a unit given explicitly in the column map must agree with the file's row."""
     explicit = {ch: (v[1] if isinstance(v, tuple) else None) for ch, v in (columns or {}).items()}
     raw = {}
     for ch, (col, unit) in spec.items():
@@ -202,89 +231,85 @@ def import_log(
                                f"'{unit}')")
             unit = fu
         u = unit if unit is not None else fu
-        if u is None or u == "":
-            if CHANNELS[ch] not in ("angular_rate",) and not file_units:
-                raise InputDataError(f"log file '{path}': column '{col}' ({ch}) has no unit; give one as {ch}={col}:UNIT")
+        if (u is None or u == "") and CHANNELS[ch] not in ("angular_rate",) and not file_units:
+            raise InputDataError(f"log file '{path}': column '{col}' ({ch}) has no unit; give one as {ch}={col}:UNIT")
         vals = np.empty(len(data))
         for k, (line_no, r) in enumerate(data):
             cell = r[j].strip() if j < len(r) else ""
             vals[k] = finite_number(cell, f"log file '{path}': column '{col}' row {line_no}", InputDataError)
         raw[ch] = to_si(vals, u or "", CHANNELS[ch], f"log file '{path}': column '{col}' ({ch})")
+    return raw
 
-    lines = [ln for ln, _ in data]
-    speed = raw["speed"]
-    if np.any(speed < 0):
-        k = int(np.nonzero(speed < 0)[0][0])
-        raise InputDataError(f"log file '{path}': column '{spec['speed'][0]}' row {lines[k]}: speed is negative")
 
-    # the time base: an explicit rate, else a time column, else distance and speed
+def _time_base(path: Path, spec: dict, raw: dict, lines, meta: dict, rate_key, rate_hz, derived: list):
+    """The samples' times: an explicit rate, else a time column, else distance and speed, else
+    the header's rate: ``(t [s], rate [Hz] or None)``."""
     header_rate = None
     if rate_key is not None and rate_key in meta:
         try:
             header_rate = float(meta[rate_key][0])
         except (ValueError, IndexError):
             raise InputDataError(f"log file '{path}': header '{rate_key}' is not a number") from None
+    n = len(lines)
     if rate_hz is not None:
         if not rate_hz > 0:
             raise InputDataError(f"log file '{path}': sample rate {rate_hz} Hz must be positive")
-        t = np.arange(len(data)) / rate_hz
         derived.append(f"time from the given sample rate ({rate_hz:g} Hz)")
         if "distance" in spec:
             _check_increasing(raw["distance"], path, spec["distance"][0], lines, strict=False)
-    elif "time" in spec:
-        t = raw["time"]
-        _check_increasing(t, path, spec["time"][0], lines, strict=True)
-    elif "distance" in spec:
-        s = raw["distance"]
-        col = spec["distance"][0]
-        _check_increasing(s, path, col, lines, strict=False)
-        ds = np.diff(s)
-        vm = 0.5 * (speed[1:] + speed[:-1])
-        moving = ds > 0
-        if moving.sum() < 2:
-            raise InputDataError(f"log file '{path}': column '{col}' never increases; no time base")
-        spread = np.std(ds[moving]) / np.mean(ds[moving])
-        if spread < 0.05 and np.all(ds > 0):
-            # sampled at uniform distance: dt = ds / v sample by sample
-            if np.any(vm <= 0):
-                k = int(np.nonzero(vm <= 0)[0][0]) + 1
-                raise InputDataError(
-                    f"log file '{path}': column '{spec['speed'][0]}' row {lines[k]}: zero speed, so distance "
-                    "cannot be turned into time; give the sample rate (--rate)"
-                )
-            t = np.concatenate([[0.0], np.cumsum(ds / vm)])
-            derived.append("time from distance and speed (distance-sampled log)")
-        else:
-            # sampled at uniform time, distance quantised: the period that makes the
-            # distance travelled equal the integral of speed
-            total = float(s[-1] - s[0])
-            period = total / float(np.sum(vm))
-            t = period * np.arange(len(data))
-            note = f"time from distance and speed: a uniform {1 / period:.4g} Hz makes the {total:.0f} m travelled " \
-                   "equal the integral of speed"
-            if header_rate and abs(header_rate * period - 1) > 0.05:
-                note += f" (the header's {rate_key} of {header_rate:g} Hz does not: it would give a mean speed " \
-                        f"of {total * header_rate / len(data):.1f} m/s against a logged maximum of {speed.max():.1f} m/s)"
-            derived.append(note)
-            rate_hz = 1.0 / period
-    elif header_rate is not None:
-        rate_hz = header_rate
-        t = np.arange(len(data)) / rate_hz
-        derived.append(f"time from the header's {rate_key} ({rate_hz:g} Hz)")
-    else:
-        raise InputDataError(f"log file '{path}': no time base: map a 'time' or 'distance' column, or give --rate")
+        return np.arange(n) / rate_hz, rate_hz
+    if "time" in spec:
+        _check_increasing(raw["time"], path, spec["time"][0], lines, strict=True)
+        return raw["time"], rate_hz
+    if "distance" in spec:
+        return _time_from_distance(path, spec, raw, lines, header_rate, rate_key, derived)
+    if header_rate is not None:
+        derived.append(f"time from the header's {rate_key} ({header_rate:g} Hz)")
+        return np.arange(n) / header_rate, header_rate
+    raise InputDataError(f"log file '{path}': no time base: map a 'time' or 'distance' column, or give --rate")
 
-    # onto a uniform grid
-    step = dt if dt is not None else (1.0 / rate_hz if rate_hz else float(np.median(np.diff(t))))
+
+def _time_from_distance(path: Path, spec: dict, raw: dict, lines, header_rate, rate_key, derived: list):
+    """Times from distance and speed: ``dt = ds / v`` where the log is sampled at uniform
+    distance, else the uniform period that makes the distance travelled equal the integral of
+    speed (a time-sampled log whose distance is quantised)."""
+    s, speed = raw["distance"], raw["speed"]
+    col = spec["distance"][0]
+    _check_increasing(s, path, col, lines, strict=False)
+    ds = np.diff(s)
+    vm = 0.5 * (speed[1:] + speed[:-1])
+    moving = ds > 0
+    if moving.sum() < 2:
+        raise InputDataError(f"log file '{path}': column '{col}' never increases; no time base")
+    spread = np.std(ds[moving]) / np.mean(ds[moving])
+    if spread < 0.05 and np.all(ds > 0):
+        if np.any(vm <= 0):
+            k = int(np.nonzero(vm <= 0)[0][0]) + 1
+            raise InputDataError(
+                f"log file '{path}': column '{spec['speed'][0]}' row {lines[k]}: zero speed, so distance "
+                "cannot be turned into time; give the sample rate (--rate)"
+            )
+        derived.append("time from distance and speed (distance-sampled log)")
+        return np.concatenate([[0.0], np.cumsum(ds / vm)]), None
+    total = float(s[-1] - s[0])
+    period = total / float(np.sum(vm))
+    note = f"time from distance and speed: a uniform {1 / period:.4g} Hz makes the {total:.0f} m travelled " \
+           "equal the integral of speed"
+    if header_rate and abs(header_rate * period - 1) > 0.05:
+        note += f" (the header's {rate_key} of {header_rate:g} Hz does not: it would give a mean speed " \
+                f"of {total * header_rate / len(lines):.1f} m/s against a logged maximum of {speed.max():.1f} m/s)"
+    derived.append(note)
+    return period * np.arange(len(lines)), 1.0 / period
+
+
+def _on_grid(path: Path, raw: dict, t, step: float, lowpass_hz, ax_smoothing_s: float, scale_to_g, derived: list):
+    """The channels on a uniform grid of ``step``, low-passed, with ``ax`` from the speed and
+    ``az = 0`` where the log has neither, scaled to a peak grip where asked: ``(channels, t)``."""
     from damper_casadi.inputs.lap import grid_samples
 
     n = grid_samples(float(t[-1] - t[0]), step, f"log file '{path}'")
     tg = t[0] + step * np.arange(n)
-
-    def grid(a):
-        return np.interp(tg, t, a)
-
-    ch = {k: grid(v) for k, v in raw.items() if k not in ("time",)}
+    ch = {k: np.interp(tg, t, v) for k, v in raw.items() if k not in ("time",)}
     if lowpass_hz is not None:
         ch = {k: _lowpass(v, lowpass_hz, step, path) for k, v in ch.items()}
         derived.append(f"zero-phase low-pass at {lowpass_hz:g} Hz")
@@ -303,18 +328,7 @@ def import_log(
         ch["ay"] = ch["ay"] * f
         ch["ax"] = ch["ax"] * f
         derived.append(f"ay and ax scaled by {f:.4g} to a peak of {scale_to_g:g} g")
-    lap = Lap(
-        t=tg - tg[0],
-        ay=ch["ay"],
-        ax=ch["ax"],
-        az=ch["az"],
-        speed=ch["speed"],
-        distance=ch.get("distance"),
-        name=meta.get("Name", [path.stem])[0] or path.stem,
-        source=str(path),
-        meta={"derived": derived, "preset": preset},
-    )
-    return ImportedLog(lap, ch.get("yaw_rate"), tuple(derived), rate_hz)
+    return ch, tg
 
 
 def _is_number(s: str) -> bool:

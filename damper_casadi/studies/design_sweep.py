@@ -45,7 +45,7 @@ import numpy as np
 
 from damper_casadi.errors import DamperCasadiError, ParameterError
 from damper_casadi.studies.batch import objective_label, row_objective
-from damper_casadi.textfile import read_toml
+from damper_casadi.textfile import check_keys, read_toml
 
 ROAD_KEYS = ("road.class", "road.seed", "road.kind", "road.amplitude")
 
@@ -119,33 +119,42 @@ def load_sweep(ref: str | Path) -> SweepSpec:
     ------
     DamperCasadiError
         One clear error naming the file and key."""
-    from damper_casadi.fit.problem import FreeParameter
-    from damper_casadi.fit.problem_file import load_problem_spec
-    from damper_casadi.studies.multistart import sobol_starts
-
     path = Path(ref)
     d = read_toml(path, "sweep file", ParameterError)
-    unknown = sorted(set(d) - {"sweep", "grid", "sample"})
-    if unknown:
-        raise ParameterError(f"sweep file '{path}': unknown table(s) {', '.join(unknown)}; allowed: sweep, grid, sample")
+    check_keys(d, ("sweep", "grid", "sample"), f"sweep file '{path}'", ParameterError, "table(s)")
+    name, problem, quick, duration, starts, seed = _sweep_table(path, d)
+    if ("grid" in d) == ("sample" in d):
+        raise ParameterError(f"sweep file '{path}': give exactly one of [grid] or [sample]")
+    for t in ("grid", "sample"):
+        if t in d and not isinstance(d[t], dict):
+            raise ParameterError(f"sweep file '{path}': '{t}' must be a table ([{t}])")
+    units: dict = {}
+    dims, axes, points = (_grid_table if "grid" in d else _sample_table)(path, d, problem, units)
+    return SweepSpec(path, name, problem, quick, duration, starts, seed, points, tuple(dims), units,
+                     "grid" if "grid" in d else "sample", tuple(axes))
+
+
+def _sweep_table(path: Path, d: dict):
+    """[sweep]: ``(name, problem, quick, duration [s] or None, starts, seed)``; the problem file
+    is read once here, so that its errors come first."""
+    from damper_casadi.fit.problem_file import load_problem_spec
+
     sw = d.get("sweep")
     if not isinstance(sw, dict) or "problem" not in sw:
         raise ParameterError(f"sweep file '{path}': needs a [sweep] table with problem = \"...\"")
-    bad = sorted(set(sw) - {"name", "problem", "quick", "duration", "starts", "seed"})
-    if bad:
-        raise ParameterError(f"sweep file '{path}': [sweep] has unknown key(s) {', '.join(bad)}; allowed: name, "
-                             "problem, quick, duration, starts, seed")
-    def typed(table: dict, key: str, kind: type, default, what: str, tname: str = "sweep"):
-        v = table.get(key, default)
-        ok = isinstance(v, kind) and not (kind is int and isinstance(v, bool))
-        if not ok:
-            raise ParameterError(f"sweep file '{path}': [{tname}] {key} = {v!r} must be {what}")
+    check_keys(sw, ("name", "problem", "quick", "duration", "starts", "seed"), f"sweep file '{path}': [sweep]",
+               ParameterError)
+
+    def typed(key: str, kind: type, default, what: str):
+        v = sw.get(key, default)
+        if not (isinstance(v, kind) and not (kind is int and isinstance(v, bool))):
+            raise ParameterError(f"sweep file '{path}': [sweep] {key} = {v!r} must be {what}")
         return v
 
-    problem = typed(sw, "problem", str, None, "a problem name or file (a string)")
-    name = typed(sw, "name", str, path.stem, "a string")
-    quick = typed(sw, "quick", bool, False, "true or false")
-    seed = typed(sw, "seed", int, 0, "an integer")
+    problem = typed("problem", str, None, "a problem name or file (a string)")
+    name = typed("name", str, path.stem, "a string")
+    quick = typed("quick", bool, False, "true or false")
+    seed = typed("seed", int, 0, "an integer")
     if problem.endswith(".toml") and not Path(problem).is_absolute():
         problem = str(path.parent / problem)
     load_problem_spec(problem)  # fails early with the problem file's own message
@@ -158,65 +167,68 @@ def load_sweep(ref: str | Path) -> SweepSpec:
     starts = sw.get("starts", 1)
     if isinstance(starts, bool) or not isinstance(starts, int) or starts < 1:
         raise ParameterError(f"sweep file '{path}': [sweep] starts = {starts!r} must be a positive integer")
-    if ("grid" in d) == ("sample" in d):
-        raise ParameterError(f"sweep file '{path}': give exactly one of [grid] or [sample]")
-    for t in ("grid", "sample"):
-        if t in d and not isinstance(d[t], dict):
-            raise ParameterError(f"sweep file '{path}': '{t}' must be a table ([{t}])")
-    units = {}
-    if "grid" in d:
-        grid = d["grid"]
-        if not grid:
-            raise ParameterError(f"sweep file '{path}': [grid] is empty")
-        dims, values, axes = [], [], []
-        for k, vs in grid.items():
-            if not isinstance(vs, list) or not vs:
-                raise ParameterError(f"sweep file '{path}': [grid] {k} must be a non-empty list")
-            linked = [isinstance(v, dict) for v in vs]
-            if any(linked) and not all(linked):
-                raise ParameterError(f"sweep file '{path}': [grid] {k} mixes tables and values")
-            # a linked axis (tables) sets several inputs together; a plain one sets input k
-            tables = vs if all(linked) else [{k: v} for v in vs]
-            keys = list(tables[0])
-            if not keys or any(list(t) != keys for t in tables):
-                raise ParameterError(f"sweep file '{path}': [grid] {k}: every table must set the same keys "
-                                     f"({', '.join(keys) or 'none'}) in the same order")
-            for key in keys:
-                if key in dims:
-                    raise ParameterError(f"sweep file '{path}': [grid] {key} is swept twice")
-                dims.append(key)
-                if _is_parameter(key):
-                    units[key] = _parameter_spec(problem, key, path).si_unit
-            values.append([{key: _value(path, problem, "grid", key, t[key]) for key in keys} for t in tables])
-            axes.append(tuple(keys))
-        points = tuple({key: val for part in combo for key, val in part.items()}
-                       for combo in itertools.product(*values))
-    else:
-        sm = dict(d["sample"])
-        n = sm.pop("n", None)
-        sseed = sm.pop("seed", 0)
-        if isinstance(sseed, bool) or not isinstance(sseed, int):
-            raise ParameterError(f"sweep file '{path}': [sample] seed = {sseed!r} must be an integer")
-        if isinstance(n, bool) or not isinstance(n, int) or n < 1:
-            raise ParameterError(f"sweep file '{path}': [sample] n must be a positive integer")
-        if not sm:
-            raise ParameterError(f"sweep file '{path}': [sample] names no ranges (e.g. h = {{ lower = \"0.25 m\", "
-                                 "upper = \"0.35 m\" }})")
-        free = []
-        for k, rng in sm.items():
-            if not isinstance(rng, dict) or set(rng) != {"lower", "upper"}:
-                raise ParameterError(f"sweep file '{path}': [sample] {k} must be {{ lower = ..., upper = ... }}")
-            lo = _value(path, problem, "sample", k, rng["lower"])
-            hi = _value(path, problem, "sample", k, rng["upper"])
-            if not lo < hi:
-                raise ParameterError(f"sweep file '{path}': [sample] {k}: lower {lo:g} must be below upper {hi:g}")
-            free.append(FreeParameter(k, lo, hi))
-            units[k] = _parameter_spec(problem, k, path).si_unit
-        dims = [f.name for f in free]
-        axes = [tuple(dims)]
-        points = tuple(sobol_starts(free, n, sseed))
-    return SweepSpec(path, name, problem, quick, duration, starts, seed, points, tuple(dims), units,
-                     "grid" if "grid" in d else "sample", tuple(axes))
+    return name, problem, quick, duration, starts, seed
+
+
+def _grid_table(path: Path, d: dict, problem: str, units: dict):
+    """[grid]: every combination of its axes (a plain axis sets one input, a linked one, a
+    list of tables, several together): ``(dims, axes, points)``; ``units`` gets each
+    parameter's SI unit."""
+    grid = d["grid"]
+    if not grid:
+        raise ParameterError(f"sweep file '{path}': [grid] is empty")
+    dims: list = []
+    values, axes = [], []
+    for k, vs in grid.items():
+        if not isinstance(vs, list) or not vs:
+            raise ParameterError(f"sweep file '{path}': [grid] {k} must be a non-empty list")
+        linked = [isinstance(v, dict) for v in vs]
+        if any(linked) and not all(linked):
+            raise ParameterError(f"sweep file '{path}': [grid] {k} mixes tables and values")
+        tables = vs if all(linked) else [{k: v} for v in vs]
+        keys = list(tables[0])
+        if not keys or any(list(t) != keys for t in tables):
+            raise ParameterError(f"sweep file '{path}': [grid] {k}: every table must set the same keys "
+                                 f"({', '.join(keys) or 'none'}) in the same order")
+        for key in keys:
+            if key in dims:
+                raise ParameterError(f"sweep file '{path}': [grid] {key} is swept twice")
+            dims.append(key)
+            if _is_parameter(key):
+                units[key] = _parameter_spec(problem, key, path).si_unit
+        values.append([{key: _value(path, problem, "grid", key, t[key]) for key in keys} for t in tables])
+        axes.append(tuple(keys))
+    points = tuple({key: val for part in combo for key, val in part.items()} for combo in itertools.product(*values))
+    return dims, axes, points
+
+
+def _sample_table(path: Path, d: dict, problem: str, units: dict):
+    """[sample]: ``n`` scrambled-Sobol points in the ranges given: ``(dims, axes, points)``."""
+    from damper_casadi.fit.problem import FreeParameter
+    from damper_casadi.studies.multistart import sobol_starts
+
+    sm = dict(d["sample"])
+    n = sm.pop("n", None)
+    sseed = sm.pop("seed", 0)
+    if isinstance(sseed, bool) or not isinstance(sseed, int):
+        raise ParameterError(f"sweep file '{path}': [sample] seed = {sseed!r} must be an integer")
+    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+        raise ParameterError(f"sweep file '{path}': [sample] n must be a positive integer")
+    if not sm:
+        raise ParameterError(f"sweep file '{path}': [sample] names no ranges (e.g. h = {{ lower = \"0.25 m\", "
+                             "upper = \"0.35 m\" }})")
+    free = []
+    for k, rng in sm.items():
+        if not isinstance(rng, dict) or set(rng) != {"lower", "upper"}:
+            raise ParameterError(f"sweep file '{path}': [sample] {k} must be {{ lower = ..., upper = ... }}")
+        lo = _value(path, problem, "sample", k, rng["lower"])
+        hi = _value(path, problem, "sample", k, rng["upper"])
+        if not lo < hi:
+            raise ParameterError(f"sweep file '{path}': [sample] {k}: lower {lo:g} must be below upper {hi:g}")
+        free.append(FreeParameter(k, lo, hi))
+        units[k] = _parameter_spec(problem, k, path).si_unit
+    dims = [f.name for f in free]
+    return dims, [tuple(dims)], tuple(sobol_starts(free, n, sseed))
 
 
 def point_key(point: dict) -> str:

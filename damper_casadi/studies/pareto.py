@@ -198,207 +198,252 @@ def run_pareto(spec: ParetoSpec, out_dir, backend: str = "processes", workers: i
     dict
         The summary written to ``pareto.json`` (each point's terms, parameters, and whether it
         is dominated or a duplicate of another)."""
-    from damper_casadi.fit.objectives import term_from_dict
-    from damper_casadi.fit.problem_file import build_problem, load_problem_spec
-    from damper_casadi.studies import journal
+    front = _Front(spec, Path(out_dir), backend, workers, dask_address, resume, progress)
+    front.say(f"pareto front of {spec.problem}: {front.labels[0]} against {front.labels[1]}, {spec.points} points; "
+              f"free {', '.join(front.free)}")
+    front.solve_ends()
+    front.settle_ends()
+    front.make_ends_lexicographic()
+    rows = front.solve_grid()
+    mark_duplicates(rows, front.free)
+    return _write(front.out, spec, rows, front.labels, front.units, front.sense, front.free)
 
-    say = progress or (lambda m: None)
-    out = Path(out_dir)
-    if out.exists() and not out.is_dir():
-        raise DamperCasadiError(f"--out '{out}' exists and is not a directory")
-    pspec = load_problem_spec(spec.problem)  # fails early on a bad problem
-    a_kind, b_kind = spec.objectives
-    # the problem's own terms of these kinds, with their options (a .tir tyre, a comfort point)
-    ta, tb = (term_from_dict(dict(_term_desc(k, spec.problem))) for k in (a_kind, b_kind))
-    # build once here: a term that cannot be measured on this problem fails before any solve
 
-    base = build_problem(pspec, lap_file=spec.lap_file, quick=spec.quick)
-    probe = dataclasses.replace(base, objective_terms=ta, objective_output=None, term_bounds=((tb, None, None),))
-    labels = (ta.label, tb.label)
-    units = (ta.unit, tb.unit)
-    sense = (1 if ta.sense == "min" else -1, 1 if tb.sense == "min" else -1)
-    free = [f.name for f in probe.free]
-    out.mkdir(parents=True, exist_ok=True)
-    jpath = out / "rows.jsonl"
-    digest = spec.definition_hash()
-    if jpath.exists() and not resume:
-        if journal.read_rows(jpath):
-            raise DamperCasadiError(f"'{out}' already holds a Pareto front ({jpath.name}); use --resume or another --out")
-    journal.repair(jpath)
-    have = {k: r for k, r in journal.read_rows(jpath).items() if r.get("definition") == digest} if resume else {}
-    stale = len(journal.read_rows(jpath)) - len(have) if resume else 0
-    if stale:
-        say(f"{stale} journal row(s) belong to another definition (problem, terms, points or lap changed): "
-            f"re-solving those points")
+class _Front:
+    """The state of one front's computation: its terms, its journal (``have``: key -> the
+    row kept) and the steps :func:`run_pareto` takes in turn."""
 
-    def record(row):
-        row["definition"] = digest
+    def __init__(self, spec: ParetoSpec, out: Path, backend, workers, dask_address, resume: bool, progress):
+        from damper_casadi.fit.objectives import term_from_dict
+        from damper_casadi.fit.problem_file import build_problem, load_problem_spec
+        from damper_casadi.studies import journal
+
+        self.spec, self.out, self.backend, self.workers, self.dask_address = spec, out, backend, workers, dask_address
+        self.say = progress or (lambda m: None)
+        if out.exists() and not out.is_dir():
+            raise DamperCasadiError(f"--out '{out}' exists and is not a directory")
+        pspec = load_problem_spec(spec.problem)  # fails early on a bad problem
+        self.a_kind, self.b_kind = spec.objectives
+        # the problem's own terms of these kinds, with their options (a .tir tyre, a comfort point)
+        ta, tb = (term_from_dict(dict(_term_desc(k, spec.problem))) for k in (self.a_kind, self.b_kind))
+        # build once here: a term that cannot be measured on this problem fails before any solve
+        base = build_problem(pspec, lap_file=spec.lap_file, quick=spec.quick)
+        probe = dataclasses.replace(base, objective_terms=ta, objective_output=None, term_bounds=((tb, None, None),))
+        self.labels = (ta.label, tb.label)
+        self.units = (ta.unit, tb.unit)
+        self.sense = (1 if ta.sense == "min" else -1, 1 if tb.sense == "min" else -1)
+        self.free = [f.name for f in probe.free]
+        out.mkdir(parents=True, exist_ok=True)
+        self.jpath = out / "rows.jsonl"
+        self.digest = spec.definition_hash()
+        if self.jpath.exists() and not resume and journal.read_rows(self.jpath):
+            raise DamperCasadiError(f"'{out}' already holds a Pareto front ({self.jpath.name}); use --resume or "
+                                    "another --out")
+        journal.repair(self.jpath)
+        rows = journal.read_rows(self.jpath)
+        self.have: dict = {k: r for k, r in rows.items() if r.get("definition") == self.digest} if resume else {}
+        stale = len(rows) - len(self.have) if resume else 0
+        if stale:
+            self.say(f"{stale} journal row(s) belong to another definition (problem, terms, points or lap changed): "
+                     f"re-solving those points")
+        self.bound_of_job: dict = {}
+
+    def values(self, row) -> tuple[float, float]:
+        return _values(row, self.spec, self.labels)
+
+    # --- the journal ---------------------------------------------------------------------
+
+    def record(self, row) -> None:
+        """Journal a solved point and keep it."""
+        from damper_casadi.studies import journal
+
+        row["definition"] = self.digest
         for flag in ("tried_from_other", "lexicographic_tried"):  # an end's phases stay done
-            if have.get(row["key"], {}).get(flag):
+            if self.have.get(row["key"], {}).get(flag):
                 row.setdefault(flag, True)
-        if row["key"] in bound_of_job and "bound" not in row:
-            row["bound"] = bound_of_job[row["key"]]
-        journal.append(jpath, row)
-        have[row["key"]] = row
-        va, vb = _values(row, spec, labels)
-        say(f"  {row['key']}: {row['status']}, {labels[0]} = {va:.6g} {units[0]}, {labels[1]} = {vb:.6g} {units[1]} "
-            f"({row.get('wall_s', float('nan')):.1f} s)")
+        if row["key"] in self.bound_of_job and "bound" not in row:
+            row["bound"] = self.bound_of_job[row["key"]]
+        journal.append(self.jpath, row)
+        self.have[row["key"]] = row
+        va, vb = self.values(row)
+        self.say(f"  {row['key']}: {row['status']}, {self.labels[0]} = {va:.6g} {self.units[0]}, {self.labels[1]} = "
+                 f"{vb:.6g} {self.units[1]} ({row.get('wall_s', float('nan')):.1f} s)")
 
-    def mark(key, **flags):
+    def mark(self, key, **flags) -> None:
         """Journal that an attempt on ``key`` was made and kept nothing (so a resume does not
         make it again): the row again, with ``flags``."""
-        row = dict(have[key], **flags)
-        journal.append(jpath, row)
-        have[key] = row
+        from damper_casadi.studies import journal
 
-    def ok(key, bound=None):
+        row = dict(self.have[key], **flags)
+        journal.append(self.jpath, row)
+        self.have[key] = row
+
+    def ok(self, key, bound=None) -> bool:
         """A converged row for ``key`` (an interior point: solved under this ``bound``, not under
         an epsilon of an earlier grid)."""
-        r = have.get(key)
-        return bool(r and r.get("success")) and (bound is None or r.get("bound") == list(bound))
+        r = self.have.get(key) or {}
+        return bool(r.get("success")) and (bound is None or r.get("bound") == list(bound))
 
-    bound_of_job: dict = {}
+    # --- solving -------------------------------------------------------------------------
 
-    def run(jobs):
+    def run(self, jobs) -> None:
         """Solve [(key, optimise, bound, starts)] side by side on the backend."""
-        jobs = [j for j in jobs if not ok(j[0], j[2] if j[0].startswith("eps_") else None)]
+        jobs = [j for j in jobs if not self.ok(j[0], j[2] if j[0].startswith("eps_") else None)]
         if not jobs:
             return
-        bound_of_job.update({j[0]: list(j[2]) for j in jobs})
-        tasks = [ParetoTask(key, spec, opt, bound, starts) for key, opt, bound, starts in jobs]
-        if backend == "serial" or len(tasks) == 1:
+        self.bound_of_job.update({j[0]: list(j[2]) for j in jobs})
+        tasks = [ParetoTask(key, self.spec, opt, bound, starts) for key, opt, bound, starts in jobs]
+        if self.backend == "serial" or len(tasks) == 1:
             for t in tasks:
-                record(solve_point(t))
+                self.record(solve_point(t))
             return
         from damper_casadi.studies.batch import run_tasks
 
-        run_tasks(tasks, backend=backend, workers=workers, dask_address=dask_address, on_row=record,
-                  fn=solve_point)
+        run_tasks(tasks, backend=self.backend, workers=self.workers, dask_address=self.dask_address,
+                  on_row=self.record, fn=solve_point)
 
-    say(f"pareto front of {spec.problem}: {labels[0]} against {labels[1]}, {spec.points} points; free "
-        f"{', '.join(free)}")
-    run([("end_a", a_kind, (b_kind, None, None), None), ("end_b", b_kind, (a_kind, None, None), None)])
-    ea, eb = have.get("end_a"), have.get("end_b")
-    if not (ea and ea.get("success") and eb and eb.get("success")):
-        bad = [k for k, r in (("end_a", ea), ("end_b", eb)) if not (r and r.get("success"))]
-        raise DamperCasadiError(f"pareto: the end point(s) {', '.join(bad)} did not converge "
-                                f"({'; '.join(str((have.get(k) or {}).get('status')) for k in bad)}); "
-                                f"no front without its ends (see {jpath})")
-    def solve_again(key, optimise_kind, bound, start, current, tol=0.0) -> bool:
+    def solve_again(self, key, optimise_kind, bound, start, current, tol=0.0) -> bool:
         """Point ``key`` solved again from the parameters ``start``; the new row is kept when it
         beats ``current`` in the point's own term by more than ``tol``."""
-        i = 0 if optimise_kind == a_kind else 1
-        row = solve_point(ParetoTask(key, spec, optimise_kind, bound, start))
-        if row.get("success") and sense[i] * _values(row, spec, labels)[i] < sense[i] * current - tol:
-            record(row)
+        i = 0 if optimise_kind == self.a_kind else 1
+        row = solve_point(ParetoTask(key, self.spec, optimise_kind, bound, start))
+        if row.get("success") and self.sense[i] * self.values(row)[i] < self.sense[i] * current - tol:
+            self.record(row)
             return True
         return False
 
-    # the ends are final before the epsilon grid is laid between them: each end is also solved
-    # from the other end's optimum (the problems are multi-modal: the grip end of the quick
-    # grip/comfort front is 0.27 % better from there), and again while the other end beats it in
-    # its own term (a local optimum)
-    for _round in range(MAX_RETRY_ROUNDS):
-        improved = False
-        for key, i, other in (("end_a", 0, "end_b"), ("end_b", 1, "end_a")):
-            vm, vt = _values(have[key], spec, labels)[i], _values(have[other], spec, labels)[i]
-            beaten = sense[i] * vt < sense[i] * vm - 1e-9 * max(abs(vm), 1e-300)
-            if not beaten and (_round or have[key].get("tried_from_other")):
-                continue
-            say(f"  {key} is beaten in its own term by {other}: solving it again from there" if beaten else
-                f"  {key} solved again from {other}'s optimum (another basin?)")
-            improved |= solve_again(key, spec.objectives[i], (spec.objectives[1 - i], None, None),
-                                    dict(have[other].get("params") or {}), vm)
-            mark(key, tried_from_other=True)
-        if not improved:
-            break
-    def lexicographic(key, i, start) -> bool:
+    def solve_ends(self) -> None:
+        """Each end: one term optimised alone (the other evaluated).
+
+        Raises
+        ------
+        DamperCasadiError
+            An end did not converge: there is no front without its ends."""
+        a, b = self.a_kind, self.b_kind
+        self.run([("end_a", a, (b, None, None), None), ("end_b", b, (a, None, None), None)])
+        bad = [k for k in ("end_a", "end_b") if not (self.have.get(k) or {}).get("success")]
+        if bad:
+            raise DamperCasadiError(f"pareto: the end point(s) {', '.join(bad)} did not converge "
+                                    f"({'; '.join(str((self.have.get(k) or {}).get('status')) for k in bad)}); "
+                                    f"no front without its ends (see {self.jpath})")
+
+    def settle_ends(self) -> None:
+        """The ends are final before the epsilon grid is laid between them: each end is also
+        solved from the other end's optimum (the problems are multi-modal: the grip end of the
+        quick grip/comfort front is 0.27 % better from there), and again while the other end
+        beats it in its own term (a local optimum)."""
+        have, sense = self.have, self.sense
+        for _round in range(MAX_RETRY_ROUNDS):
+            improved = False
+            for key, i, other in (("end_a", 0, "end_b"), ("end_b", 1, "end_a")):
+                vm, vt = self.values(have[key])[i], self.values(have[other])[i]
+                beaten = sense[i] * vt < sense[i] * vm - 1e-9 * max(abs(vm), 1e-300)
+                if not beaten and (_round or have[key].get("tried_from_other")):
+                    continue
+                self.say(f"  {key} is beaten in its own term by {other}: solving it again from there" if beaten else
+                         f"  {key} solved again from {other}'s optimum (another basin?)")
+                improved |= self.solve_again(key, self.spec.objectives[i], (self.spec.objectives[1 - i], None, None),
+                                             dict(have[other].get("params") or {}), vm)
+                self.mark(key, tried_from_other=True)
+            if not improved:
+                break
+
+    def lexicographic(self, key, i, start) -> bool:
         """End ``key`` (the optimum of term ``i``) made lexicographic: the other term optimised,
         from the parameters ``start``, among the designs within half the dominance tolerance of
         the end's own optimum; kept when the other term improves. A flat optimum (grip with a
         damper on its bound) leaves the other term free to improve at no cost, and an end that
         did not take it would be dominated by its own neighbour on the front."""
-        v = _values(have[key], spec, labels)
+        sense, objectives = self.sense, self.spec.objectives
+        v = self.values(self.have[key])
         tol = 0.5 * DOMINANCE_RTOL * max(abs(v[i]), 1e-300)
         lim = v[i] + sense[i] * tol
-        bound = (spec.objectives[i], None, lim) if sense[i] > 0 else (spec.objectives[i], lim, None)
-        row = solve_point(ParetoTask(key, spec, spec.objectives[1 - i], bound, dict(start or {})))
-        w = _values(row, spec, labels) if row.get("success") else None
+        bound = (objectives[i], None, lim) if sense[i] > 0 else (objectives[i], lim, None)
+        row = solve_point(ParetoTask(key, self.spec, objectives[1 - i], bound, dict(start or {})))
+        w = self.values(row) if row.get("success") else None
         # within the dominance tolerance of the end's own optimum (the bound holds to Ipopt's tolerance)
         if w is None or not (sense[1 - i] * w[1 - i] < sense[1 - i] * v[1 - i]
                              and sense[i] * w[i] <= sense[i] * v[i] + 1.9 * tol):
             return False
         row["lexicographic"] = True
-        record(row)
-        say(f"  {key}: {labels[1 - i]} improved to {w[1 - i]:.6g} at the same {labels[i]} (a flat optimum)")
+        self.record(row)
+        self.say(f"  {key}: {self.labels[1 - i]} improved to {w[1 - i]:.6g} at the same {self.labels[i]} (a flat "
+                 f"optimum)")
         return True
 
-    for key, i in (("end_a", 0), ("end_b", 1)):
-        if not (have[key].get("lexicographic") or have[key].get("lexicographic_tried")):  # else resumed
-            if not lexicographic(key, i, have[key].get("params")):
-                mark(key, lexicographic_tried=True)  # the end stays as it is
-    # the epsilon grid is laid between the ends; where solving the front moves an end (a point
-    # between beat it in its own term: the end was a local optimum), the grid is laid again
-    # between the final ends and its points solved again (at most MAX_RETRY_ROUNDS times)
-    for _relay in range(MAX_RETRY_ROUNDS):
-        ea, eb = have["end_a"], have["end_b"]
-        ends_at_grid = [_values(have[k], spec, labels) for k in ("end_a", "end_b")]
-        b_at_a = _values(ea, spec, labels)[1]
-        b_best = _values(eb, spec, labels)[1]
-        n_in = spec.points - 2
-        eps = [b_at_a + (b_best - b_at_a) * (k + 1) / (n_in + 1) for k in range(n_in)]
+    def make_ends_lexicographic(self) -> None:
+        """Each end made lexicographic once (journalled, so a resumed front does not again)."""
+        for key, i in (("end_a", 0), ("end_b", 1)):
+            if not (self.have[key].get("lexicographic") or self.have[key].get("lexicographic_tried")):
+                if not self.lexicographic(key, i, self.have[key].get("params")):
+                    self.mark(key, lexicographic_tried=True)  # the end stays as it is
 
-        def bound_of(e):
-            return (b_kind, e, None) if sense[1] < 0 else (b_kind, None, e)
+    def bound_of(self, e):
+        """The epsilon constraint on the second term at ``e``."""
+        return (self.b_kind, e, None) if self.sense[1] < 0 else (self.b_kind, None, e)
 
-        # two chains towards the middle, each point warm-started from its neighbour
+    def solve_grid(self) -> list[dict]:
+        """The epsilon grid laid between the ends and solved; where solving the front moves an
+        end (a point between beat it in its own term: the end was a local optimum), the grid is
+        laid again between the final ends and its points solved again (at most
+        :data:`MAX_RETRY_ROUNDS` times). Returns the front's rows, dominance marked."""
+        for _relay in range(MAX_RETRY_ROUNDS):
+            ends_at_grid = [self.values(self.have[k]) for k in ("end_a", "end_b")]
+            b_at_a, b_best = ends_at_grid[0][1], ends_at_grid[1][1]
+            n_in = self.spec.points - 2
+            eps = [b_at_a + (b_best - b_at_a) * (k + 1) / (n_in + 1) for k in range(n_in)]
+            self._solve_chains(eps)
+            keys = ["end_a"] + [f"eps_{k:03d}" for k in range(n_in)] + ["end_b"]
+            self._retry_dominated_points(keys, eps)
+            if [self.values(self.have[k]) for k in ("end_a", "end_b")] == ends_at_grid:
+                break
+            self.say("  an end moved while the front was solved: the epsilon grid is laid again between the final "
+                     "ends")
+        rows = _rows(keys, self.have, eps, self.labels, self.free, self.spec)
+        mark_dominated(rows, self.labels, self.sense)
+        return rows
+
+    def _solve_chains(self, eps) -> None:
+        """The grid's points in two chains towards the middle, each warm-started from its neighbour."""
+        n_in = len(eps)
         left = list(range(0, (n_in + 1) // 2))
         right = list(range(n_in - 1, (n_in + 1) // 2 - 1, -1))
-        prev_l, prev_r = ea, eb
+        prev_l, prev_r = self.have["end_a"], self.have["end_b"]
         for step in range(max(len(left), len(right))):
             jobs = []
             if step < len(left):
                 k = left[step]
-                jobs.append((f"eps_{k:03d}", a_kind, bound_of(eps[k]), prev_l.get("params") if prev_l else None))
+                jobs.append((f"eps_{k:03d}", self.a_kind, self.bound_of(eps[k]), prev_l.get("params")))
             if step < len(right):
                 k = right[step]
-                jobs.append((f"eps_{k:03d}", a_kind, bound_of(eps[k]), prev_r.get("params") if prev_r else None))
-            run(jobs)
+                jobs.append((f"eps_{k:03d}", self.a_kind, self.bound_of(eps[k]), prev_r.get("params")))
+            self.run(jobs)
             if step < len(left):
-                r = have.get(f"eps_{left[step]:03d}")
+                r = self.have.get(f"eps_{left[step]:03d}")
                 prev_l = r if r and r.get("success") else prev_l
             if step < len(right):
-                r = have.get(f"eps_{right[step]:03d}")
+                r = self.have.get(f"eps_{right[step]:03d}")
                 prev_r = r if r and r.get("success") else prev_r
 
-        keys = ["end_a"] + [f"eps_{k:03d}" for k in range(n_in)] + ["end_b"]
-        bounds = {"end_a": (b_kind, None, None), "end_b": (a_kind, None, None),
-                  **{f"eps_{k:03d}": bound_of(eps[k]) for k in range(n_in)}}
-        optimise = {k: (b_kind if k == "end_b" else a_kind) for k in keys}
-
-        # a local optimum that another point dominates is re-solved from the parameters of each
-        # point that dominates it and of each of its neighbours on the front (the front's
-        # problems are multi-modal: a warm start from the other side escapes where the dominator's
-        # basin does not); the best is kept, up to MAX_RETRY_ROUNDS passes
+    def _retry_dominated_points(self, keys, eps) -> None:
+        """A local optimum that another point dominates is re-solved from the parameters of
+        each point that dominates it and of each of its neighbours on the front (the front's
+        problems are multi-modal: a warm start from the other side escapes where the
+        dominator's basin does not); the best is kept, up to :data:`MAX_RETRY_ROUNDS` passes."""
+        bounds = {"end_a": (self.b_kind, None, None), "end_b": (self.a_kind, None, None),
+                  **{f"eps_{k:03d}": self.bound_of(e) for k, e in enumerate(eps)}}
+        optimise = {k: (self.b_kind if k == "end_b" else self.a_kind) for k in keys}
         for _round in range(MAX_RETRY_ROUNDS):
-            rows = _rows(keys, have, eps, labels, free, spec)
-            mark_dominated(rows, labels, sense)
+            rows = _rows(keys, self.have, eps, self.labels, self.free, self.spec)
+            mark_dominated(rows, self.labels, self.sense)
             improved = False
             for j, r in enumerate(rows):
-                if not r["dominated"]:
-                    continue
-                improved |= _retry_dominated(j, rows, keys, free, labels, sense, have, optimise, bounds, a_kind,
-                                             say, solve_again, lexicographic, mark)
+                if r["dominated"]:
+                    improved |= _retry_dominated(j, rows, keys, self.free, self.labels, self.sense, self.have,
+                                                 optimise, bounds, self.a_kind, self.say, self.solve_again,
+                                                 self.lexicographic, self.mark)
             if not improved:
                 break
-        if [_values(have[k], spec, labels) for k in ("end_a", "end_b")] == ends_at_grid:
-            break
-        say("  an end moved while the front was solved: the epsilon grid is laid again between the final ends")
-
-    rows = _rows(keys, have, eps, labels, free, spec)
-    mark_dominated(rows, labels, sense)
-    mark_duplicates(rows, free)
-    return _write(out, spec, rows, labels, units, sense, free)
 
 
 def _retry_dominated(j, rows, keys, free, labels, sense, have, optimise, bounds, a_kind, say, solve_again,

@@ -37,7 +37,7 @@ import numpy as np
 from damper_casadi.errors import DamperCasadiError
 from damper_casadi.inputs.lap import write_atomic
 from damper_casadi.symbolic.networks import NetworkError, enumerate_networks, parse
-from damper_casadi.textfile import finite_json
+from damper_casadi.textfile import check_keys, finite_json
 
 MEASURES = {"comfort": ("RMS body acceleration", "m/s^2"),
             "road_holding": ("RMS dynamic tyre load", "N"),
@@ -190,9 +190,7 @@ def _is_strut_spring(name: str) -> bool:
 
 def _only(path: Path, table: str, got: dict, allowed) -> None:
     """Refuse keys of ``[table]`` other than ``allowed``, naming them and what is allowed."""
-    bad = sorted(set(got) - set(allowed))
-    if bad:
-        raise SearchError(f"{path}: [{table}] has unknown key(s) {', '.join(bad)}; allowed: {', '.join(sorted(allowed))}")
+    check_keys(got, sorted(allowed), f"{path}: [{table}]", SearchError)
 
 
 def _option_value(option: str, name: str, raw, specs: dict, where: str) -> float:
@@ -234,17 +232,36 @@ def load_search(ref, networks: str | None = None, measure: str | None = None, se
                 screen_only: bool = False) -> SearchSpec:
     """Read and check a search file (a bundled search's name or a path); ``networks``
     (comma-separated), ``measure`` and ``sets`` (``--set`` NAME=VALUE strings) override it."""
-    from damper_casadi.catalog import resolve_model
-
     path = search_path(ref)
     try:
         data = tomllib.loads(path.read_text())
     except tomllib.TOMLDecodeError as e:
         raise SearchError(f"{path}: not valid TOML: {e}") from None
-    allowed = {"search", "networks", "bounds", "screen", "lap", "fixed"}
-    bad = sorted(set(data) - allowed)
-    if bad:
-        raise SearchError(f"{path}: unknown table(s) {', '.join(bad)}; allowed: {', '.join(sorted(allowed))}")
+    check_keys(data, sorted({"search", "networks", "bounds", "screen", "lap", "fixed"}), f"{path}", SearchError,
+               "table(s)")
+    s, src, opts, params = _search_table(path, data)
+    places, node_mass = _places(path, s, src)
+    uniq = _networks_table(path, data, networks)
+    sc, lap = data.get("screen", {}), data.get("lap", {})
+    for tname, t in (("screen", sc), ("lap", lap), ("bounds", data.get("bounds", {}))):
+        if not isinstance(t, dict):
+            raise SearchError(f"{path}: [{tname}] must be a table")
+    meas, speed, starts, road_class = _screen_table(path, sc, measure)
+    problem, short, lap_starts = _lap_table(path, lap, screen_only)
+    fixed = _fixed_table(path, data, src, sets)
+    return SearchSpec(path=path, name=s["name"], description=str(s.get("description", "")), model=src.ref,
+                      params=params, options=dict(opts), fixed=fixed,
+                      places=tuple(places), networks=tuple(uniq), bounds=_bounds(path, data.get("bounds", {})),
+                      node_mass=node_mass, measure=meas, road_class=road_class, speed=speed, starts=starts,
+                      problem=problem, short_list=short, lap_starts=lap_starts, overrides=dict(sets or {}))
+
+
+def _search_table(path: Path, data: dict):
+    """[search]: its name, the model (and its options, the ones the search does not set) and
+    the parameter set: ``(table, model source, options, params)``."""
+    from damper_casadi.catalog import parameter_set_names, resolve_model
+    from damper_casadi.fit.problem_file import _problem_name
+
     s = data.get("search")
     if not isinstance(s, dict):
         raise SearchError(f"{path}: no [search] table (name, model, params, places)")
@@ -252,16 +269,13 @@ def load_search(ref, networks: str | None = None, measure: str | None = None, se
     for k in ("name", "model"):
         if not isinstance(s.get(k), str) or not s.get(k):
             raise SearchError(f"{path}: [search] {k} must be a non-empty string")
-    from damper_casadi.fit.problem_file import _problem_name
-
     try:
         _problem_name(path, {"name": s["name"]})  # it names files: the same rule as a problem's
     except DamperCasadiError:
         raise SearchError(f"search file '{path}': [search] name = {s['name']!r}: allowed are letters, digits, "
                           f"spaces, '_', '-' and '.', starting with a letter (it names the output files), no "
                           f"'..'") from None
-    model_ref = s["model"]
-    src = resolve_model(model_ref, relative_to=path.parent)
+    src = resolve_model(s["model"], relative_to=path.parent)
     opts = s.get("options", {})
     if not isinstance(opts, dict):
         raise SearchError(f"{path}: [search] options must be a table")
@@ -274,12 +288,15 @@ def load_search(ref, networks: str | None = None, measure: str | None = None, se
     params = s.get("params", "unm_fsae_2007")
     if not isinstance(params, str) or not params:
         raise SearchError(f"{path}: [search] params = {params!r}: a bundled parameter set's name or a file's path")
-    from damper_casadi.catalog import parameter_set_names
-
     if params not in parameter_set_names() and not Path(params).is_absolute():
         params = str((path.parent / params).resolve())  # a file beside the search file, as a problem's
     if not isinstance(s.get("description", ""), str):
         raise SearchError(f"{path}: [search] description must be a string")
+    return s, src, opts, params
+
+
+def _places(path: Path, s: dict, src) -> tuple[list, float]:
+    """[search] places (each needing its model options) and node_mass [kg]."""
     places = s.get("places", ["corner"])
     allowed_places = tuple(PLACES) + ARB_PLACES
     if not (isinstance(places, list) and places and all(isinstance(p, str) for p in places)):
@@ -297,7 +314,12 @@ def load_search(ref, networks: str | None = None, measure: str | None = None, se
     node_mass = _quantity(path, "search", "node_mass", s.get("node_mass", "0.5 kg"), "mass")
     if not node_mass > 0:
         raise SearchError(f"{path}: [search] node_mass must be positive (a massless node has no dynamics of its own)")
+    return places, node_mass
 
+
+def _networks_table(path: Path, data: dict, networks: str | None) -> list:
+    """[networks] (or ``--networks``): the strut networks, each once, the conventional damper
+    first where the list lacks it."""
     nt = data.get("networks", {})
     if not isinstance(nt, dict):
         raise SearchError(f"{path}: [networks] must be a table (list = [...] or dampers/inerters/springs)")
@@ -320,13 +342,13 @@ def load_search(ref, networks: str | None = None, measure: str | None = None, se
     uniq = list(dict.fromkeys(nets))
     if not any(n.is_conventional for n in uniq):
         uniq.insert(0, parse("c"))
+    return uniq
 
-    sc = data.get("screen", {})
-    lap = data.get("lap", {})
-    bt = data.get("bounds", {})
-    for tname, t in (("screen", sc), ("lap", lap), ("bounds", bt)):
-        if not isinstance(t, dict):
-            raise SearchError(f"{path}: [{tname}] must be a table")
+
+def _screen_table(path: Path, sc: dict, measure: str | None):
+    """[screen]: ``(measure, speed [m/s], starts, road class)``."""
+    from damper_casadi.inputs.roads import class_gd_n0
+
     _only(path, "screen", sc, {"measure", "class", "speed", "starts"})
     meas = measure or sc.get("measure", "comfort")
     if not isinstance(meas, str) or meas not in MEASURES:
@@ -341,25 +363,26 @@ def load_search(ref, networks: str | None = None, measure: str | None = None, se
     road_class = sc.get("class", "B")
     if not isinstance(road_class, str):
         raise SearchError(f"{path}: [screen] class = {road_class!r}: an ISO 8608 class letter such as \"B\"")
-    from damper_casadi.inputs.roads import class_gd_n0
-
     try:
         class_gd_n0(road_class)
     except DamperCasadiError as e:
         raise SearchError(f"{path}: [screen] class: {e}") from None
+    return meas, speed, starts, road_class
+
+
+def _lap_table(path: Path, lap: dict, screen_only: bool):
+    """[lap]: ``(problem or None, short_list, starts)``: the lap problem the short list is fitted on."""
+    from damper_casadi.fit.problem_file import problem_names
 
     _only(path, "lap", lap, {"problem", "short_list", "starts"})
     problem = lap.get("problem")
     if problem is not None and (not isinstance(problem, str) or not problem):
         raise SearchError(f"{path}: [lap] problem = {problem!r}: a bundled problem's name or a problem file's path")
-    if problem is not None:
-        from damper_casadi.fit.problem_file import problem_names
-
-        if problem not in problem_names():
-            pp = Path(problem)
-            problem = str(pp if pp.is_absolute() else (path.parent / pp).resolve())
-            if not Path(problem).is_file():
-                raise SearchError(f"{path}: [lap] problem {lap['problem']!r} is neither a bundled problem nor a file")
+    if problem is not None and problem not in problem_names():
+        pp = Path(problem)
+        problem = str(pp if pp.is_absolute() else (path.parent / pp).resolve())
+        if not Path(problem).is_file():
+            raise SearchError(f"{path}: [lap] problem {lap['problem']!r} is neither a bundled problem nor a file")
     if screen_only:
         problem = None
     short = lap.get("short_list", 3)
@@ -367,7 +390,11 @@ def load_search(ref, networks: str | None = None, measure: str | None = None, se
     for k, v in (("short_list", short), ("starts", lap_starts)):
         if not isinstance(v, int) or isinstance(v, bool) or v < 0:
             raise SearchError(f"{path}: [lap] {k} = {v!r}: a whole number >= 0")
+    return problem, short, lap_starts
 
+
+def _fixed_table(path: Path, data: dict, src, sets: dict | None) -> dict:
+    """[fixed] and ``--set``: parameter values [SI] of the car."""
     fixed = {}
     ft = data.get("fixed", {})
     if not isinstance(ft, dict):
@@ -379,11 +406,7 @@ def load_search(ref, networks: str | None = None, measure: str | None = None, se
         fixed[k] = _quantity(path, "fixed", k, raw, specs[k].kind)
     for k, raw in (sets or {}).items():
         fixed[k] = _option_value("--set", k, raw, specs, src.where)
-    return SearchSpec(path=path, name=s["name"], description=str(s.get("description", "")), model=src.ref,
-                      params=params, options=dict(opts), fixed=fixed,
-                      places=tuple(places), networks=tuple(uniq), bounds=_bounds(path, data.get("bounds", {})),
-                      node_mass=node_mass, measure=meas, road_class=road_class, speed=speed, starts=starts,
-                      problem=problem, short_list=short, lap_starts=lap_starts, overrides=dict(sets or {}))
+    return fixed
 
 
 # --- models of candidates ----------------------------------------------------------------

@@ -627,13 +627,19 @@ class DamperLaw(Protocol):
 
     parameter_kinds: tuple
 
-    def force(self, v: Expr) -> Expr: ...
+    def force(self, v: Expr) -> Expr:
+        """The force [N] resisting the extension velocity ``v`` [m/s] (positive in rebound)."""
+        ...
 
     @property
-    def parameters(self) -> tuple: ...
+    def parameters(self) -> tuple:
+        """The law's entries: parameter symbols (or numbers), one kind each in ``parameter_kinds``."""
+        ...
 
     @property
-    def ordered_pairs(self) -> tuple: ...
+    def ordered_pairs(self) -> tuple:
+        """Pairs ``(lo, hi)`` of entries a physical damper keeps ``lo <= hi`` (may be empty)."""
+        ...
 
 
 def check_damper_law(law, where: str = "damper") -> None:

@@ -281,44 +281,9 @@ def derive(topology: Topology, simplify: bool = True) -> EquationsOfMotion:
     p = topology.parameter_symbols
     n = len(q)
 
-    # kinetic energy: bodies and inerters
-    T = sp.Integer(0)
-    for b in topology.bodies:
-        T += b.mass * _rate(b.z, q, qd) ** 2 / 2
-        for a, inertia in b.rotations:
-            T += inertia * _rate(a, q, qd) ** 2 / 2
-    for e in topology.elements:
-        if isinstance(e, Inerter):
-            T += e.inertance * _rate(e.extension, q, qd) ** 2 / 2
-
-    # potential energy: springs and gravity
-    V = sp.Integer(0)
-    for e in topology.elements:
-        if isinstance(e, Spring):
-            V += e.potential()
-    if topology.gravity is not None:
-        for b in topology.bodies:
-            V += b.mass * topology.gravity.g * b.z
-
-    # generalised forces
-    Q = [sp.Integer(0)] * n
-    for e in topology.elements:
-        if isinstance(e, Damper):
-            v = _rate(e.extension, q, qd)
-            f = e.law.force(v)
-            for i, d in enumerate(_grad(e.extension, q)):
-                Q[i] -= f * d
-        elif isinstance(e, Tyre):
-            f = e.load()
-            for i, d in enumerate(_grad(e.point, q)):
-                Q[i] += f * d
-        elif isinstance(e, Force):
-            for i, d in enumerate(_grad(e.at, q)):
-                Q[i] += e.value * d
-        elif isinstance(e, Moment):
-            for i, d in enumerate(_grad(e.angle, q)):
-                Q[i] += e.value * d
-
+    T = _kinetic_energy(topology, q, qd)
+    V = _potential_energy(topology)
+    Q = _generalised_forces(topology, q, qd)
     M = sp.Matrix(n, n, lambda i, j: sp.diff(T, qd[i], qd[j]))
     Mqd = M * sp.Matrix(qd)
     gyro = sp.zeros(n, 1)
@@ -362,6 +327,53 @@ def derive(topology: Topology, simplify: bool = True) -> EquationsOfMotion:
         V=V,
         outputs=tuple(outputs),
     )
+
+
+def _kinetic_energy(topology: Topology, q, qd):
+    """``T``: the bodies' translation and rotation, and each inerter's ``b/2 (d extension/dt)^2``."""
+    T = sp.Integer(0)
+    for b in topology.bodies:
+        T += b.mass * _rate(b.z, q, qd) ** 2 / 2
+        for a, inertia in b.rotations:
+            T += inertia * _rate(a, q, qd) ** 2 / 2
+    for e in topology.elements:
+        if isinstance(e, Inerter):
+            T += e.inertance * _rate(e.extension, q, qd) ** 2 / 2
+    return T
+
+
+def _potential_energy(topology: Topology):
+    """``V``: the springs' and gravity's."""
+    V = sp.Integer(0)
+    for e in topology.elements:
+        if isinstance(e, Spring):
+            V += e.potential()
+    if topology.gravity is not None:
+        for b in topology.bodies:
+            V += b.mass * topology.gravity.g * b.z
+    return V
+
+
+def _generalised_forces(topology: Topology, q, qd) -> list:
+    """``Q``: the dampers' (their laws at the extension rate), tyres', forces' and moments'
+    generalised forces, by virtual work."""
+    Q = [sp.Integer(0)] * len(q)
+    for e in topology.elements:
+        if isinstance(e, Damper):
+            f = e.law.force(_rate(e.extension, q, qd))
+            for i, d in enumerate(_grad(e.extension, q)):
+                Q[i] -= f * d
+        elif isinstance(e, Tyre):
+            f = e.load()
+            for i, d in enumerate(_grad(e.point, q)):
+                Q[i] += f * d
+        elif isinstance(e, Force):
+            for i, d in enumerate(_grad(e.at, q)):
+                Q[i] += e.value * d
+        elif isinstance(e, Moment):
+            for i, d in enumerate(_grad(e.angle, q)):
+                Q[i] += e.value * d
+    return Q
 
 
 def _automatic_outputs(topology: Topology):

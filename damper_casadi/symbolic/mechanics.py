@@ -240,6 +240,46 @@ def topology_from_mechanics(system, name: str, *, up=None, coordinates: Mapping 
     description : str
     """
     me = _mechanics()
+    frame, origin, up = _checked_system(me, system, up)
+    values = {k: float(v) for k, v in (values or {}).items() if isinstance(v, (int, float))}
+    tr = _Translator(system, up)
+    laws, names, coordinates = dict(laws or {}), dict(names or {}), dict(coordinates or {})
+    unknown = sorted(set(coordinates) - set(tr.names))
+    if unknown:
+        raise MechanicsError(f"from_mechanics: coordinates= names {', '.join(unknown)}, not a coordinate of the "
+                            f"system ({', '.join(tr.names)})")
+    bodies, rotating = _bodies(me, tr, system, origin, frame)
+    coords = _coordinates(tr, rotating, coordinates)
+    namer = _Namer(names)
+    kinds: dict[str, str] = {}
+    built = [_actuator(tr, act, origin, frame, values, laws, namer, kinds, liftoff_width) for act in system.actuators]
+    unused = sorted(set(laws) - {a.damping.name for a in system.actuators
+                                 if type(a).__name__ == "LinearDamper" and isinstance(a.damping, sp.Symbol)})
+    if unused:
+        raise MechanicsError(f"from_mechanics: laws= names {', '.join(unused)}, the damping symbol of no LinearDamper")
+    gravity, loads = _loads(me, tr, system, origin, frame, up)
+    built += loads
+    for o in outputs:
+        if not isinstance(o, Output):
+            raise MechanicsError(f"from_mechanics: outputs holds {o!r}, not an Output")
+    allowed = typing.get_args(Element)
+    for e in elements:
+        if not isinstance(e, allowed):
+            raise MechanicsError(f"from_mechanics: elements holds {e!r}; allowed: "
+                                 f"{', '.join(c.__name__ for c in allowed)}")
+        if e.name in namer.used:
+            raise MechanicsError(f"from_mechanics: elements: the name {e.name!r} is an actuator's already")
+    built += list(elements)
+    inputs = tuple(Input(n, unit, "an input of the mechanics system") for n, unit in tr.inputs.items())
+    topology = Topology(name, coordinates=tuple(coords), bodies=tuple(bodies), elements=tuple(built),
+                        inputs=inputs, gravity=gravity, outputs=tuple(outputs),
+                        description=description or f"from a sympy.physics.mechanics System ({len(coords)} coordinates)")
+    return topology.validate(), kinds
+
+
+def _checked_system(me, system, up):
+    """The system's frame, fixed point and vertical, refused where damper_casadi cannot take it
+    (constraints, no coordinates, a vertical that is not a fixed unit vector)."""
     if not isinstance(system, me.System):
         raise MechanicsError(f"from_mechanics: expected a sympy.physics.mechanics.System, got {type(system).__name__}")
     for what in ("holonomic_constraints", "nonholonomic_constraints"):
@@ -252,15 +292,12 @@ def topology_from_mechanics(system, name: str, *, up=None, coordinates: Mapping 
     up = frame.z if up is None else up
     if not isinstance(up, me.Vector) or sp.simplify(up.magnitude() - 1) != 0 or up.dt(frame) != 0:
         raise MechanicsError(f"from_mechanics: up = {up!r} must be a unit vector fixed in the system's frame")
-    values = {k: float(v) for k, v in (values or {}).items() if isinstance(v, (int, float))}
-    tr = _Translator(system, up)
-    laws, names, coordinates = dict(laws or {}), dict(names or {}), dict(coordinates or {})
-    unknown = sorted(set(coordinates) - set(tr.names))
-    if unknown:
-        raise MechanicsError(f"from_mechanics: coordinates= names {', '.join(unknown)}, not a coordinate of the "
-                            f"system ({', '.join(tr.names)})")
+    return frame, origin, up
 
-    # --- bodies: centre heights and rotations, checked against their kinetic energy --------
+
+def _bodies(me, tr, system, origin, frame):
+    """Each body's centre height and rotations, checked against its kinetic energy:
+    ``(bodies, the coordinates that turn a body)``."""
     rates = tr.rates
     rotating: set[str] = set()
     bodies = []
@@ -283,7 +320,12 @@ def topology_from_mechanics(system, name: str, *, up=None, coordinates: Mapping 
                 f"({sp.sstr(sp.simplify(ours))}); damper_casadi's bodies move vertically and rotate about "
                 "coordinate axes one at a time")
         bodies.append(Body(b.name, mass, z, tuple(rotations)))
+    return bodies, rotating
 
+
+def _coordinates(tr, rotating: set, coordinates: dict) -> list:
+    """The system's coordinates as :class:`Coordinate`: a rotation where it turns a body, its
+    role (or whole Coordinate) from ``coordinates``."""
     coords = []
     for n in tr.names:
         kind = "rotation" if n in rotating else "translation"
@@ -300,74 +342,79 @@ def topology_from_mechanics(system, name: str, *, up=None, coordinates: Mapping 
             raise MechanicsError(f"from_mechanics: coordinates[{n!r}] = {c!r}; give a role "
                                 f"({', '.join(COORDINATE_ROLES)}) or a Coordinate")
         coords.append(c)
+    return coords
 
-    # --- actuators --------------------------------------------------------------------
-    built: list = []
-    kinds: dict[str, str] = {}
-    used: set[str] = set()
 
-    def element_name(kind: str, param) -> str:
+class _Namer:
+    """Element names: ``names[symbol]`` or ``<kind>_<symbol>``, each once (``_2``, ``_3`` after)."""
+
+    def __init__(self, names: dict):
+        self.names = names
+        self.used: set[str] = set()
+
+    def __call__(self, kind: str, param) -> str:
         key = param.name if isinstance(param, sp.Symbol) else None
-        base = names[key] if key is not None and key in names else (f"{kind}_{key}" if key else kind)
+        base = self.names[key] if key is not None and key in self.names else (f"{kind}_{key}" if key else kind)
         out, i = base, 2
-        while out in used:
+        while out in self.used:
             out, i = f"{base}_{i}", i + 1
-        used.add(out)
+        self.used.add(out)
         return out
 
-    for act in system.actuators:
-        kind = type(act).__name__
-        if kind not in ("LinearSpring", "LinearDamper"):
-            raise MechanicsError(f"from_mechanics: actuator {act} ({kind}) is not supported; allowed: LinearSpring, "
-                                "LinearDamper (on a LinearPathway); an inerter is added as a damper_casadi element "
-                                "(elements=), tyres that lift off with liftoff_width=")
-        path = act.pathway
-        if type(path).__name__ != "LinearPathway" or len(path.attachments) != 2:
-            raise MechanicsError(f"from_mechanics: {act}: only a LinearPathway between two points is supported")
-        pa, pb = path.attachments
-        za, side_a = _vertical(tr, pa, origin, frame, f"{kind} {act}")
-        zb, side_b = _vertical(tr, pb, origin, frame, f"{kind} {act}")
-        if any(sp.simplify(x - y) != 0 for x, y in zip(side_a, side_b)):
-            raise MechanicsError(f"from_mechanics: {act}: {pa.name} and {pb.name} are not one above the other; "
-                                "damper_casadi's elements act along the vertical")
-        d = _static(za - zb, values)
-        if d is not None and d < 0:
-            (pa, za), (pb, zb) = (pb, zb), (pa, za)
-        ground = not tr.coords_in(zb)
-        if not tr.coords_in(za) and ground:
-            raise MechanicsError(f"from_mechanics: {act} joins two points that no coordinate moves")
-        road = ground and bool(tr.inputs_in(zb))
-        if kind == "LinearSpring":
-            k = tr.expr(act.stiffness)
-            free = tr.expr(act.equilibrium_length)
-            if isinstance(act.equilibrium_length, sp.Symbol):
-                kinds.setdefault(act.equilibrium_length.name, "length")
-            if road:
-                # down to a point the inputs move (the road): a tyre, deflection road - (point - free length)
-                lw = None if liftoff_width is None else tr.expr(liftoff_width)
-                built.append(Tyre(element_name("tyre", act.stiffness), za - free, zb, k, liftoff_width=lw))
-            elif not tr.coords_in(za):
-                raise MechanicsError(f"from_mechanics: {act}: the upper point {pa.name} is moved by no coordinate "
-                                    "(a spring hanging from a moving input is not supported)")
-            else:
-                built.append(Spring(element_name("spring", act.stiffness), za, zb, k, free_extension=free))
-        else:
-            c = act.damping
-            if road:
-                raise MechanicsError(f"from_mechanics: {act}: a damper to a point the inputs move needs the inputs' "
-                                    "rates, which damper_casadi's inputs do not have")
-            key = c.name if isinstance(c, sp.Symbol) else None
-            law = laws[key] if key is not None and key in laws else LinearDamperLaw(tr.expr(c))
-            if law is None or not isinstance(law, DamperLaw):
-                raise MechanicsError(f"from_mechanics: laws[{key!r}] is not a damper law (see "
-                                     f"damper_casadi.symbolic.DamperLaw)")
-            built.append(Damper(element_name("damper", c), za, zb, law))
-    unused = sorted(set(laws) - {a.damping.name for a in system.actuators
-                                 if type(a).__name__ == "LinearDamper" and isinstance(a.damping, sp.Symbol)})
-    if unused:
-        raise MechanicsError(f"from_mechanics: laws= names {', '.join(unused)}, the damping symbol of no LinearDamper")
 
-    # --- loads: uniform gravity, point forces, torques -------------------------------------
+def _actuator(tr, act, origin, frame, values, laws, namer, kinds, liftoff_width):
+    """One ``LinearSpring`` (a spring, or a tyre where its lower point is the road) or
+    ``LinearDamper`` on a vertical ``LinearPathway``, as a damper_casadi element."""
+    kind = type(act).__name__
+    if kind not in ("LinearSpring", "LinearDamper"):
+        raise MechanicsError(f"from_mechanics: actuator {act} ({kind}) is not supported; allowed: LinearSpring, "
+                            "LinearDamper (on a LinearPathway); an inerter is added as a damper_casadi element "
+                            "(elements=), tyres that lift off with liftoff_width=")
+    path = act.pathway
+    if type(path).__name__ != "LinearPathway" or len(path.attachments) != 2:
+        raise MechanicsError(f"from_mechanics: {act}: only a LinearPathway between two points is supported")
+    pa, pb = path.attachments
+    za, side_a = _vertical(tr, pa, origin, frame, f"{kind} {act}")
+    zb, side_b = _vertical(tr, pb, origin, frame, f"{kind} {act}")
+    if any(sp.simplify(x - y) != 0 for x, y in zip(side_a, side_b)):
+        raise MechanicsError(f"from_mechanics: {act}: {pa.name} and {pb.name} are not one above the other; "
+                            "damper_casadi's elements act along the vertical")
+    d = _static(za - zb, values)
+    if d is not None and d < 0:
+        (pa, za), (pb, zb) = (pb, zb), (pa, za)
+    ground = not tr.coords_in(zb)
+    if not tr.coords_in(za) and ground:
+        raise MechanicsError(f"from_mechanics: {act} joins two points that no coordinate moves")
+    road = ground and bool(tr.inputs_in(zb))
+    if kind == "LinearSpring":
+        k = tr.expr(act.stiffness)
+        free = tr.expr(act.equilibrium_length)
+        if isinstance(act.equilibrium_length, sp.Symbol):
+            kinds.setdefault(act.equilibrium_length.name, "length")
+        if road:
+            # down to a point the inputs move (the road): a tyre, deflection road - (point - free length)
+            lw = None if liftoff_width is None else tr.expr(liftoff_width)
+            return Tyre(namer("tyre", act.stiffness), za - free, zb, k, liftoff_width=lw)
+        if not tr.coords_in(za):
+            raise MechanicsError(f"from_mechanics: {act}: the upper point {pa.name} is moved by no coordinate "
+                                "(a spring hanging from a moving input is not supported)")
+        return Spring(namer("spring", act.stiffness), za, zb, k, free_extension=free)
+    c = act.damping
+    if road:
+        raise MechanicsError(f"from_mechanics: {act}: a damper to a point the inputs move needs the inputs' "
+                            "rates, which damper_casadi's inputs do not have")
+    key = c.name if isinstance(c, sp.Symbol) else None
+    law = laws[key] if key is not None and key in laws else LinearDamperLaw(tr.expr(c))
+    if law is None or not isinstance(law, DamperLaw):
+        raise MechanicsError(f"from_mechanics: laws[{key!r}] is not a damper law (see "
+                             f"damper_casadi.symbolic.DamperLaw)")
+    return Damper(namer("damper", c), za, zb, law)
+
+
+def _loads(me, tr, system, origin, frame, up):
+    """Uniform gravity (the same vertical acceleration on every body's centre), and every other
+    load as a vertical :class:`Force` or a :class:`Moment` about each coordinate's axis:
+    ``(gravity or None, elements)``."""
     gravity, g_values, rest = None, {}, []
     centres = {b.masscenter: b for b in system.bodies}
     for load in system.loads:
@@ -386,6 +433,7 @@ def topology_from_mechanics(system, name: str, *, up=None, coordinates: Mapping 
             gravity = Gravity(tr.expr(gs.pop()))
         else:   # not uniform: each as the force it is
             rest = list(system.loads)
+    built: list = []
     for i, load in enumerate(rest, 1):
         if isinstance(load, me.Force):
             fz = _vertical_force(load.force, up)
@@ -406,20 +454,4 @@ def topology_from_mechanics(system, name: str, *, up=None, coordinates: Mapping 
                 raise MechanicsError(f"from_mechanics: load {load}: a torque on a frame no coordinate turns")
         else:  # pragma: no cover - System.loads holds Force and Torque only
             raise MechanicsError(f"from_mechanics: load {load!r} is not a Force or a Torque")
-
-    for o in outputs:
-        if not isinstance(o, Output):
-            raise MechanicsError(f"from_mechanics: outputs holds {o!r}, not an Output")
-    allowed = typing.get_args(Element)
-    for e in elements:
-        if not isinstance(e, allowed):
-            raise MechanicsError(f"from_mechanics: elements holds {e!r}; allowed: "
-                                 f"{', '.join(c.__name__ for c in allowed)}")
-        if e.name in used:
-            raise MechanicsError(f"from_mechanics: elements: the name {e.name!r} is an actuator's already")
-    built += list(elements)
-    inputs = tuple(Input(n, unit, "an input of the mechanics system") for n, unit in tr.inputs.items())
-    topology = Topology(name, coordinates=tuple(coords), bodies=tuple(bodies), elements=tuple(built),
-                        inputs=inputs, gravity=gravity, outputs=tuple(outputs),
-                        description=description or f"from a sympy.physics.mechanics System ({len(coords)} coordinates)")
-    return topology.validate(), kinds
+    return gravity, built

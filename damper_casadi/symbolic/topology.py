@@ -235,25 +235,37 @@ class Topology:
         probs: list[str] = []
         if not self.coordinates:
             probs.append("it has no coordinates")
-        for c in self.coordinates:
-            if not isinstance(c, Coordinate):
-                probs.append(f"coordinate {c!r} is not a Coordinate")
         coords = [c for c in self.coordinates if isinstance(c, Coordinate)]
+        probs += self._coordinate_problems(coords)
+        probs += self._name_problems(coords)
+        type_probs = self._type_problems()
+        probs += type_probs
+        if type_probs or len(coords) < len(self.coordinates):
+            return probs  # objects of the wrong type make the checks below meaningless
+        probs += self._symbol_problems()
+        probs += self._placement_problems()
+        probs += self._massless_problems(coords)
+        return probs
+
+    def _coordinate_problems(self, coords) -> list[str]:
+        """Each coordinate's type, kind, role, side and axle."""
+        probs = [f"coordinate {c!r} is not a Coordinate" for c in self.coordinates if not isinstance(c, Coordinate)]
         for c in coords:
             if c.kind not in ("translation", "rotation"):
-                probs.append(
-                    f"coordinate '{c.name}' has kind {c.kind!r}; allowed: 'translation', 'rotation'"
-                )
+                probs.append(f"coordinate '{c.name}' has kind {c.kind!r}; allowed: 'translation', 'rotation'")
             if c.role not in COORDINATE_ROLES:
-                probs.append(
-                    f"coordinate '{c.name}' has role {c.role!r}; allowed: {', '.join(COORDINATE_ROLES)}"
-                )
+                probs.append(f"coordinate '{c.name}' has role {c.role!r}; allowed: {', '.join(COORDINATE_ROLES)}")
             if c.side not in SIDES:
                 probs.append(f"coordinate '{c.name}' has side {c.side!r}; allowed: 'left', 'right', None")
             if c.axle not in AXLES:
                 probs.append(f"coordinate '{c.name}' has axle {c.axle!r}; allowed: 'front', 'rear', None")
+        return probs
 
-        # duplicate names
+    def _name_problems(self, coords) -> list[str]:
+        """Names used twice, and names that are not ASCII identifiers (they reach generated C
+        and CasADi's function names)."""
+        probs: list[str] = []
+
         def dups(kind: str, names: list[str]) -> None:
             for n, k in Counter(names).items():
                 if k > 1:
@@ -267,7 +279,6 @@ class Topology:
         sym_names = [c.name for c in coords] + [i.name for i in self.inputs]
         sym_names += [f"{c.name}_dot" for c in coords] + [f"{c.name}_ddot" for c in coords]
         dups("symbol (coordinate, its _dot/_ddot, or input)", sym_names)
-        # names reach generated C and CasADi's function names: ASCII identifiers only
         for kind, objs in (("coordinate", coords), ("input", self.inputs), ("body", self.bodies),
                            ("element", self.elements), ("output", self.outputs)):
             for o in objs:
@@ -275,116 +286,60 @@ class Topology:
                 if isinstance(n, str) and not _NAME.fullmatch(n):
                     probs.append(f"{kind} name {n!r} is not allowed: use ASCII letters, digits and '_', starting "
                                  f"with a letter (it names generated functions and C symbols)")
+        return probs
 
-        for b in self.bodies:
-            if not isinstance(b, Body):
-                probs.append(f"{b!r} in bodies is not a Body")
-        for e in self.elements:
-            if not isinstance(e, (Spring, Damper, Inerter, Tyre, Force, Moment)):
-                probs.append(
-                    f"{e!r} in elements is not a Spring, Damper, Inerter, Tyre, Force or Moment"
-                )
-        for o in self.outputs:
-            if not isinstance(o, Output):
-                probs.append(f"{o!r} in outputs is not an Output")
-        wrong_type = (
-            any(not isinstance(c, Coordinate) for c in self.coordinates)
-            or any(not isinstance(b, Body) for b in self.bodies)
-            or any(not isinstance(e, (Spring, Damper, Inerter, Tyre, Force, Moment)) for e in self.elements)
-            or any(not isinstance(o, Output) for o in self.outputs)
-        )
-        if wrong_type:
-            return probs  # objects of the wrong type make the checks below meaningless
+    def _type_problems(self) -> list[str]:
+        """Bodies, elements and outputs of the wrong type (a coordinate's is said with the coordinates)."""
+        probs = [f"{b!r} in bodies is not a Body" for b in self.bodies if not isinstance(b, Body)]
+        probs += [f"{e!r} in elements is not a Spring, Damper, Inerter, Tyre, Force or Moment"
+                  for e in self.elements if not isinstance(e, (Spring, Damper, Inerter, Tyre, Force, Moment))]
+        probs += [f"{o!r} in outputs is not an Output" for o in self.outputs if not isinstance(o, Output)]
+        return probs
 
-        q = set(self.q)
-        u = set(self.u)
-        rates = set(self.qd) | set(self.qdd)
-        params = set(self.parameter_symbols)
-
-        # symbols: positions and parameters must not use velocities; undeclared symbols
+    def _symbol_problems(self) -> list[str]:
+        """Positions and parameters that use velocities, and symbols nobody declared."""
+        probs = []
+        q, u, rates, params = set(self.q), set(self.u), set(self.qd) | set(self.qdd), set(self.parameter_symbols)
         for owner, expr in self._model_expressions():
             fs = _free(expr)
             bad = fs & rates
             if bad:
-                probs.append(
-                    f"{owner} uses velocity/acceleration symbol(s) {_names(bad)}; "
-                    "positions and parameters depend on coordinates, inputs and parameters only"
-                )
+                probs.append(f"{owner} uses velocity/acceleration symbol(s) {_names(bad)}; "
+                             "positions and parameters depend on coordinates, inputs and parameters only")
             unknown = fs - q - u - rates - params
             if unknown:
-                probs.append(
-                    f"{owner} uses {_names(unknown)}, which is not a coordinate, input or "
-                    "declared parameter of this topology"
-                )
+                probs.append(f"{owner} uses {_names(unknown)}, which is not a coordinate, input or "
+                             "declared parameter of this topology")
         for o in self.outputs:
             unknown = _free(o.expr) - q - u - rates - params
             if unknown:
-                probs.append(
-                    f"output '{o.name}' uses {_names(unknown)}, which is not a coordinate, "
-                    "velocity, acceleration, input or declared parameter"
-                )
+                probs.append(f"output '{o.name}' uses {_names(unknown)}, which is not a coordinate, "
+                             "velocity, acceleration, input or declared parameter")
+        return probs
 
-        # positions that should move with the coordinates
+    def _placement_problems(self) -> list[str]:
+        """Bodies and elements whose positions do not move with the coordinates as they must."""
+        probs = []
+        q, u, params = set(self.q), set(self.u), set(self.parameter_symbols)
         for b in self.bodies:
             if not (_free(b.z) & q) and not any(_free(a) & q for a, _ in b.rotations):
                 probs.append(f"body '{b.name}' does not move with any coordinate")
             if (_free(b.z) | set().union(*[_free(a) for a, _ in b.rotations])) & u:
-                probs.append(
-                    f"body '{b.name}' position depends on an input; a body moves with coordinates only"
-                )
+                probs.append(f"body '{b.name}' position depends on an input; a body moves with coordinates only")
         for e in self.elements:
-            if isinstance(e, (Spring, Damper, Inerter)):
-                moving = (_free(e.a) | _free(e.b)) & q
-                if not moving:
-                    probs.append(
-                        f"{type(e).__name__.lower()} '{e.name}' is dangling: neither end moves "
-                        "with a coordinate"
-                    )
-                elif sp.expand(sp.sympify(e.a) - sp.sympify(e.b)) == 0:
-                    probs.append(
-                        f"{type(e).__name__.lower()} '{e.name}' joins a point to itself: its two ends are the "
-                        f"same ({e.a}), so it never stretches"
-                    )
-            if isinstance(e, (Damper, Inerter)):
-                if (_free(e.a) | _free(e.b)) & u:
-                    probs.append(
-                        f"{type(e).__name__.lower()} '{e.name}' has an end that moves with an "
-                        "input; its velocity would need the input's rate, which is not an input: "
-                        "connect dampers and inerters between bodies, or to fixed ground"
-                    )
-            if isinstance(e, Tyre):
-                if not (_free(e.point) & q):
-                    probs.append(f"tyre '{e.name}' is dangling: its point does not move with a coordinate")
-                road_syms = _free(e.road) - params
-                if isinstance(e.road, sp.Symbol) and e.road not in u:
-                    probs.append(
-                        f"tyre '{e.name}' road '{e.road}' is not a declared input "
-                        f"(inputs: {', '.join(i.name for i in self.inputs) or 'none'})"
-                    )
-                elif road_syms - u:
-                    probs.append(
-                        f"tyre '{e.name}' road depends on {_names(road_syms - u)}, which is not an input"
-                    )
-            if isinstance(e, Force) and not (_free(e.at) & q):
-                probs.append(f"force '{e.name}' acts at a point that does not move with a coordinate")
-            if isinstance(e, Moment) and not (_free(e.angle) & q):
-                probs.append(f"moment '{e.name}' acts about an angle that is not a coordinate expression")
+            probs += _element_problems(e, q, u, params, self.inputs)
+        return probs
 
-        # every coordinate needs mass or inertance
+    def _massless_problems(self, coords) -> list[str]:
+        """Coordinates with neither mass nor inertance (the mass matrix would be singular)."""
+        probs = []
         for c in coords:
             s = c.symbol
-            has = any(
-                sp.diff(b.z, s) != 0 or any(sp.diff(a, s) != 0 for a, _ in b.rotations)
-                for b in self.bodies
-            )
-            has = has or any(
-                isinstance(e, Inerter) and sp.diff(e.extension, s) != 0 for e in self.elements
-            )
+            has = any(sp.diff(b.z, s) != 0 or any(sp.diff(a, s) != 0 for a, _ in b.rotations) for b in self.bodies)
+            has = has or any(isinstance(e, Inerter) and sp.diff(e.extension, s) != 0 for e in self.elements)
             if not has:
-                probs.append(
-                    f"coordinate '{c.name}' has neither mass nor inertance (a massless node): "
-                    "attach a Body to it or an Inerter across it; the mass matrix would be singular"
-                )
+                probs.append(f"coordinate '{c.name}' has neither mass nor inertance (a massless node): "
+                             "attach a Body to it or an Inerter across it; the mass matrix would be singular")
         return probs
 
     def validate(self) -> "Topology":
@@ -424,3 +379,33 @@ def _scaled_symbol(expr) -> sp.Symbol | None:
 
 def _names(syms) -> str:
     return ", ".join(f"'{s}'" for s in sorted(syms, key=str))
+
+
+def _element_problems(e, q: set, u: set, params: set, inputs) -> list[str]:
+    """An element whose ends do not move with the coordinates, join a point to itself, move
+    with an input where a velocity element cannot, or (a tyre) stand on something not an input."""
+    probs = []
+    kind = type(e).__name__.lower()
+    if isinstance(e, (Spring, Damper, Inerter)):
+        if not (_free(e.a) | _free(e.b)) & q:
+            probs.append(f"{kind} '{e.name}' is dangling: neither end moves with a coordinate")
+        elif sp.expand(sp.sympify(e.a) - sp.sympify(e.b)) == 0:
+            probs.append(f"{kind} '{e.name}' joins a point to itself: its two ends are the same ({e.a}), so it "
+                         f"never stretches")
+    if isinstance(e, (Damper, Inerter)) and (_free(e.a) | _free(e.b)) & u:
+        probs.append(f"{kind} '{e.name}' has an end that moves with an input; its velocity would need the input's "
+                     "rate, which is not an input: connect dampers and inerters between bodies, or to fixed ground")
+    if isinstance(e, Tyre):
+        if not (_free(e.point) & q):
+            probs.append(f"tyre '{e.name}' is dangling: its point does not move with a coordinate")
+        road_syms = _free(e.road) - params
+        if isinstance(e.road, sp.Symbol) and e.road not in u:
+            probs.append(f"tyre '{e.name}' road '{e.road}' is not a declared input "
+                         f"(inputs: {', '.join(i.name for i in inputs) or 'none'})")
+        elif road_syms - u:
+            probs.append(f"tyre '{e.name}' road depends on {_names(road_syms - u)}, which is not an input")
+    if isinstance(e, Force) and not (_free(e.at) & q):
+        probs.append(f"force '{e.name}' acts at a point that does not move with a coordinate")
+    if isinstance(e, Moment) and not (_free(e.angle) & q):
+        probs.append(f"moment '{e.name}' acts about an angle that is not a coordinate expression")
+    return probs

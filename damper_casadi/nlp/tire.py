@@ -1,5 +1,0 @@
-"""Moved to ``damper_casadi.fit.tire`` (this path works, with a DeprecationWarning, until after 0.2)."""
-
-from damper_casadi._moved import moved
-
-moved(__name__, "damper_casadi.fit.tire")
