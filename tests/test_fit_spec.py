@@ -166,3 +166,26 @@ def test_an_old_result_without_a_spec_says_so(tmp_path):
 
     with pytest.raises(DamperCasadiError, match="holds no fit spec .* solve its problem again"):
         problem_from_result({"params": {"c": 1.0}}, tmp_path / "old.json")
+
+
+def test_a_frozen_recipe_carries_its_spec_to_the_workers(tmp_path):
+    """A study's recipe reads its problem file once (``frozen``): what a worker builds from it
+    (after a pickle, as a process pool sends it) is that spec, whatever the file says later."""
+    import pickle
+
+    from damper_casadi.studies.batch import ProblemRecipe
+    from damper_casadi.studies.multistart import start_definition
+
+    src = Path(load_problem_spec("roll2_linear").path).read_text()
+    p = tmp_path / "roll.toml"
+    p.write_text(src)
+    recipe = ProblemRecipe(str(p), quick=True).frozen()
+    key = start_definition(recipe, 4, 0, False)
+    p.write_text(src.replace('upper = "10000 N*s/m"', 'upper = "8000 N*s/m"'))
+    worker = pickle.loads(pickle.dumps(recipe.with_starts({"c": 500.0})))
+    prob = worker.build()
+    assert prob.free[0].upper == 10000.0 and prob.free[0].initial == 500.0
+    assert prob.spec.digests == recipe.base.digests  # the digests of the file it was read from
+    fresh = ProblemRecipe(str(p), quick=True)
+    assert fresh.build().free[0].upper == 8000.0
+    assert start_definition(fresh, 4, 0, False) != key  # a journal keyed on the spec sees the edit

@@ -738,7 +738,7 @@ def build_problem(spec: FitSpec, lap_file=None, quick: bool = False, warm: dict 
     spec = spec.with_lap(lap_file).with_starts(warm or {}).with_fixed(fixed_extra or {})
     if quick and not spec.quick:
         spec = dataclasses.replace(spec, quick=True)
-    if own:
+    if own and (lap_file is not None or not spec.digests):  # (a frozen recipe's or result's spec keeps its own)
         spec = with_digests(spec)
     fixed = {k: v for k, v in spec.fixed.items() if k not in spec.free}
     changed = sorted(k for k in fixed if k in PLAUSIBILITY_KEYS)

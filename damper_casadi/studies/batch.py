@@ -16,7 +16,7 @@ import dataclasses
 import os
 import time
 import traceback
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Callable, Iterable
 
 from damper_casadi.errors import DamperCasadiError
@@ -77,14 +77,30 @@ class ProblemRecipe:
     max_iter: int | None = None
     polish: bool | None = None
     dt: str | None = None
+    base: Any = field(default=None, compare=False, repr=False)  # frozen(): the problem file's FitSpec, read once
+
+    def frozen(self) -> "ProblemRecipe":
+        """The recipe with the problem file read once, here (its spec, with the overrides, step,
+        lap and the digests of every input file): the workers it goes to build from that spec and
+        never read the file again, so an edit during a study changes none of its fits."""
+        if self.base is not None:
+            return self
+        from damper_casadi.fit.spec import with_digests
+
+        return dataclasses.replace(self, base=with_digests(self._file_spec().with_lap(self.lap_file)))
+
+    def _file_spec(self):
+        from damper_casadi.fit.problem_file import load_problem_spec, with_overrides, with_step
+
+        return with_step(with_overrides(load_problem_spec(self.problem), dict(self.overrides)), self.dt)
 
     def spec(self) -> Any:
         """The :class:`~damper_casadi.fit.spec.FitSpec` this recipe describes: the problem
-        file's, with the recipe's step, values, road, lap, objective and solver settings."""
+        file's (as :meth:`frozen` read it, else as it reads now), with the recipe's step, values,
+        road, lap, objective and solver settings."""
         from damper_casadi.fit.objectives import Objective, term_from_dict
-        from damper_casadi.fit.problem_file import load_problem_spec, with_overrides, with_step
 
-        spec = with_step(with_overrides(load_problem_spec(self.problem), dict(self.overrides)), self.dt)
+        spec = self.base if self.base is not None else self._file_spec()
         change: dict = {}
         if self.road:
             change["road"] = {**spec.road, **dict(self.road)}

@@ -240,8 +240,9 @@ def recipe_of(spec: SweepSpec, point: dict):
 
     fixed = tuple(sorted((k, float(v)) for k, v in point.items() if _is_parameter(k)))
     road = tuple(sorted((k.split(".", 1)[1], v) for k, v in point.items() if k in ROAD_KEYS))
+    # frozen: the problem file is read here, once, and the workers build from that spec
     return ProblemRecipe(spec.problem, lap_file=point.get("lap"), quick=spec.quick, duration=spec.duration,
-                         fixed=fixed, road=road, overrides=tuple(spec.overrides))
+                         fixed=fixed, road=road, overrides=tuple(spec.overrides)).frozen()
 
 
 def read_journal(path: Path) -> dict:

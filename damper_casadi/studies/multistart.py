@@ -227,6 +227,7 @@ def multistart(recipe, n: int, seed: int = 0, backend: str | None = None, worker
                                   "process; give a ProblemRecipe to solve on processes or Dask")
         return multistart_problem(recipe, n, seed, progress)
     backend = backend or "processes"
+    recipe = recipe.frozen()  # the workers build from the spec read here, not from the file
     prob = recipe.build()
     free = prob.free
     starts = sobol_starts(free, n, seed)
@@ -271,15 +272,15 @@ def multistart(recipe, n: int, seed: int = 0, backend: str | None = None, worker
 
 
 def start_definition(recipe, n: int, seed: int, screen: bool) -> str:
-    """The digest a multi-start's journal rows are keyed on: the recipe, the number of starts,
-    the seed, the screen, the contents of every file the problem reads and the package version."""
+    """The digest a multi-start's journal rows are keyed on: the fit's spec (with the digest of
+    every file it reads), the recipe, the number of starts, the seed, the screen and the package
+    version."""
     import hashlib
 
     from damper_casadi._version import __version__
-    from damper_casadi.fit.problem_file import content_digest, input_files, load_problem_spec
 
     h = hashlib.sha256()
-    h.update(content_digest(input_files(load_problem_spec(recipe.problem), recipe.lap_file)))
+    h.update(recipe.frozen().spec().digest().encode())  # the fit whole, with its input files' digests
     h.update(repr((recipe, n, seed, bool(screen), __version__)).encode())
     return h.hexdigest()[:16]
 

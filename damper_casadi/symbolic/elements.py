@@ -598,25 +598,13 @@ class DamperLaw(Protocol):
     model file, see the README's "A damper law of your own"); nothing else is ever asked of a
     law, so a new one works in every command.
 
-    Attributes
-    ----------
-    parameters : tuple of Expr
-        The law's entries (symbols of the model's parameters, or numbers), in a fixed order.
-    parameter_kinds : tuple of str
-        Each entry's quantity kind (``damping`` [N*s/m], ``force`` [N], ``velocity`` [m/s],
-        ... as in ``damper_casadi.params.KINDS``): entries of kind ``damping`` or ``force``
-        scale the force (:func:`scaling_parameters`).
-    ordered_pairs : tuple of (Expr, Expr)
-        Pairs ``(lo, hi)`` a physical damper keeps ``lo <= hi`` (``c2_le_c1``); may be empty.
-    high_speed_pairs : tuple of (Expr, Expr) or None
-        ``(rest slope, high-speed slope)`` pairs for the modal damping at high piston speed;
-        empty where one slope serves both, None where the parameters are not slopes.
-
-    Methods
-    -------
-    force(v)
-        The force [N] resisting an extension velocity ``v`` [m/s] (positive in rebound), as a
-        smooth SymPy expression (the optimiser differentiates it).
+    A law has :meth:`force`, :attr:`parameters` and :attr:`ordered_pairs` (below), and two
+    attributes: ``parameter_kinds``, each entry's quantity kind (``damping`` [N*s/m], ``force``
+    [N], ``velocity`` [m/s], ... as in ``damper_casadi.params.KINDS``; entries of kind
+    ``damping`` or ``force`` scale the force, :func:`scaling_parameters`), and
+    ``high_speed_pairs``, the ``(rest slope, high-speed slope)`` pairs for the modal damping at
+    high piston speed (empty where one slope serves both, None where the parameters are not
+    slopes).
 
     Derived from these, the same for every law: the small-signal slope :func:`small_signal_slope`
     (linearisation, root locus, random-road RMS, modal damping), the record a result file keeps
