@@ -260,9 +260,9 @@ def _run_settings(quick, lap_file, variants) -> dict:
 
 def _resumable(final: Path, settings: dict, stages) -> dict:
     """``--resume``: the stages an interrupted run in ``final`` finished, ``{stage: (row, result)}``
-    (the result as far as the next stages' warm starts read it). Refused, naming what differs,
-    where the folder holds no interrupted run or one with other settings."""
-    import types
+    (the result as its file holds it: no trajectories). Refused, naming what differs, where the
+    folder holds no interrupted run or one with other settings."""
+    from damper_casadi.fit.result import FitResult
 
     report_path = final / "report.json"
     if not report_path.is_file():
@@ -283,9 +283,7 @@ def _resumable(final: Path, settings: dict, stages) -> dict:
         path = final / f"{name}.json"
         if name not in stages or name == "tire_objective" or not row.get("success") or not path.is_file():
             continue
-        d = json.loads(path.read_text())
-        done[name] = (row, types.SimpleNamespace(success=bool(d.get("success")), params=dict(d.get("params", {})),
-                                                 fixed=dict(d.get("fixed", {})), model=d.get("model")))
+        done[name] = (row, FitResult.from_dict(json.loads(path.read_text()), f"--resume: '{path}'"))
     return done
 
 

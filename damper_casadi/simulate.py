@@ -64,7 +64,9 @@ class Trajectory:
         return pos + [f"{u}/s" for u in pos]
 
     def columns(self, output_units=None, input_units=None) -> tuple[list[str], np.ndarray]:
-        """Column names with their units (``t [s]``, every state, output and input:
+        """Column names with units, and the data, of the trajectory.
+
+        Column names with their units (``t [s]``, every state, output and input:
         ``zlf [m]``, ``dW [N]``, ``input.ay [m/s^2]``) and the (samples x columns) data, as
         :meth:`to_csv` and :meth:`to_dataframe` write them.
 
@@ -102,7 +104,9 @@ class Trajectory:
         write_atomic(path, "\n".join(lines) + "\n")
 
     def to_dataframe(self, output_units=None, input_units=None):
-        """The trajectory as a pandas DataFrame indexed by ``t [s]``, one column per state,
+        """The trajectory as a pandas DataFrame.
+
+        The trajectory as a pandas DataFrame indexed by ``t [s]``, one column per state,
         output and input with its unit in the name (:meth:`columns`); the integrator in
         ``attrs``. Needs pandas (``pip install damper-casadi[tables]``).
 
@@ -120,7 +124,9 @@ class Trajectory:
         return df
 
     def to_parquet(self, path, output_units=None, input_units=None) -> None:
-        """The trajectory as a Parquet file (the columns of :meth:`columns`), written
+        """Write the trajectory as a Parquet file.
+
+        The trajectory as a Parquet file (the columns of :meth:`columns`), written
         atomically. Needs pyarrow (``pip install damper-casadi[tables]``).
 
         Parameters

@@ -16,6 +16,8 @@ def _own_methods(cls):
 def _problems():
     out = []
     for name in dc.__all__:
+        if name == "__version__":  # a string: its "docstring" is str's
+            continue
         obj = getattr(dc, name)
         targets = [(name, obj)]
         if inspect.isclass(obj):
@@ -25,6 +27,10 @@ def _problems():
             if not doc.strip():
                 out.append(f"{label}: no docstring")
                 continue
+            lines = doc.splitlines()
+            if not inspect.isclass(t) or t.__doc__:  # numpydoc: one summary line, then a blank line
+                if not lines[0].rstrip().endswith((".", ":")) or (len(lines) > 1 and lines[1].strip()):
+                    out.append(f"{label}: no one-line summary (a sentence, then a blank line)")
             if not (inspect.isfunction(t) or inspect.ismethod(t)):
                 continue
             sig = inspect.signature(t)
@@ -58,6 +64,8 @@ def test_the_check_finds_what_it_must():
         C.__doc__ = "A class."
         probs = _problems()
         assert "_T_f: its docstring does not name b" in probs and "_T_C.m: no docstring" in probs
+        f.__doc__ = "Only ``a``, and its docstring runs\n    on without a summary line."
+        assert "_T_f: no one-line summary (a sentence, then a blank line)" in _problems()
     finally:
         damper_casadi.__all__[:] = saved
         del damper_casadi._T_f, damper_casadi._T_C

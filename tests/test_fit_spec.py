@@ -126,6 +126,9 @@ def test_a_result_rebuilds_its_fit_after_the_problem_file_is_edited_and_deleted(
     rc = main(["export-c", "--fitted", str(path), "--out", str(tmp_path / "exp2")])
     out, err = capsys.readouterr()
     assert rc == 0, err
+    rc = main(["damper-table", str(path), "--units", "si"])  # the README's other follow-up
+    out, err = capsys.readouterr()
+    assert rc == 0 and "velocity [m/s]" in out, err
     rc = main(["solve", str(path), "--json"])
     out, err = capsys.readouterr()
     assert rc == 0, err
@@ -189,3 +192,18 @@ def test_a_frozen_recipe_carries_its_spec_to_the_workers(tmp_path):
     fresh = ProblemRecipe(str(p), quick=True)
     assert fresh.build().free[0].upper == 8000.0
     assert start_definition(fresh, 4, 0, False) != key  # a journal keyed on the spec sees the edit
+
+
+def test_a_result_file_loads_as_a_typed_result_and_writes_the_same(tmp_path, capsys, monkeypatch):
+    from damper_casadi.fit.result import FitResult
+
+    monkeypatch.chdir(tmp_path)
+    path, res = _fit(tmp_path, capsys)
+    back = FitResult.from_dict(json.loads(path.read_text()), str(path))
+    assert json.loads(json.dumps(back.to_dict())) == json.loads(path.read_text())
+    assert back.objective == res["objective"] and back.spec["integrator"] == "rk4"
+    old = {k: v for k, v in res.items() if k not in ("objective", "initial_objective")}
+    old.update(objective_dW_N=res["objective"], initial_objective_dW_N=res["initial_objective"])
+    assert FitResult.from_dict(old).objective == res["objective"]  # a file of 0.2
+    with pytest.raises(Exception, match=r"old\.json: not a fit's result \(name, status"):
+        FitResult.from_dict({"model": "m", "success": True, "params": {}, "objective": 1.0}, "old.json")

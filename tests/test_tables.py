@@ -111,3 +111,33 @@ def test_a_search_report_is_a_table_of_its_networks():
     df = to_dataframe(fake)
     assert df["lap.objective"].iloc[0] == 1.5 and df["lap.params.c"].iloc[0] == 2.0
     assert np.isnan(df["lap.objective"].iloc[1])
+
+
+def test_the_studies_results_are_typed_and_read_back(tmp_path):
+    """run_sweep / run_pareto / run_search return SweepResult / ParetoResult / SearchResult (#36
+    item 3): from_dict of what they wrote gives them back (old keys renamed), format_table is
+    what the command line prints, to_dataframe tabulates them."""
+    from damper_casadi.studies.results import ParetoResult, SearchResult, SweepResult
+    from damper_casadi.studies.topology_search import load_search, run_search
+
+    report = run_search(load_search("smith_wang_quarter", networks="c,c|b", screen_only=True))
+    assert isinstance(report, SearchResult) and "b|c" in report.format_table()
+    back = SearchResult.from_dict(json.loads(json.dumps(report)))
+    assert back == report and len(back.to_dataframe()) == 2
+    sweep = {"name": "k", "problem": "roll2_linear", "points": 2, "succeeded": 2, "failed": 0, "dimensions": ["k"],
+             "files": ["sweep.csv"], "out": str(tmp_path),
+             "rows": [{"point": 0, "k": 1.0, "status": "Solve_Succeeded", "objective_dW_N": 5.0,
+                       "objective_label": "||dW||"},
+                      {"point": 1, "k": 2.0, "status": "Solve_Succeeded", "objective": 4.0,
+                       "objective_label": "||dW||"}]}
+    s = SweepResult.from_dict(sweep)
+    assert s["rows"][0]["objective"] == 5.0  # a row of 0.2, read with today's key
+    text = s.format_table()
+    assert text.splitlines()[0].startswith("sweep k: 2/2 points solved") and "k=2" in text
+    assert list(s.to_dataframe()["objective"]) == [5.0, 4.0]
+    front = {"problem": "p", "labels": ["a", "b"], "units": ["N", "g"], "points": 1, "converged": 1,
+             "non_dominated": 1, "files": [], "rows": [{"point": 0, "a": 1.0, "b": 2.0, "status": "Solve_Succeeded",
+                                                        "dominated": False}]}
+    assert "a [N]" in ParetoResult.from_dict(front).format_table()
+    with pytest.raises(DamperCasadiError, match="not a Pareto front summary \\(it has no labels"):
+        ParetoResult.from_dict({"problem": "p"}, "f.json")

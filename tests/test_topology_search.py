@@ -298,7 +298,7 @@ def test_the_kronecker_lyapunov_solve_is_exact_to_a_40_digit_one(monkeypatch):
     the screen's value agrees with Bartels-Stewart's to the latter's error."""
     import mpmath
 
-    import damper_casadi.studies.topology_search as ts
+    import damper_casadi.studies.search_screen as ts  # (the screen, where lyapunov is looked up)
 
     spec = load_search("smith_wang_quarter")
     cand = next(c for c in spec.candidates() if c.label == "(b-k1)|c")

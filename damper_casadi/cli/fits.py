@@ -251,8 +251,8 @@ def _cmd_sweep(args) -> int:
     import dataclasses
 
     from damper_casadi.fit.problem_file import load_problem_spec
-    from damper_casadi.studies.batch import row_objective
     from damper_casadi.studies.design_sweep import load_sweep, run_sweep
+    from damper_casadi.studies.results import SweepResult
 
     spec = load_sweep(args.sweep)
     sets = _with_sets(load_problem_spec(spec.problem), args).overrides
@@ -269,12 +269,7 @@ def _cmd_sweep(args) -> int:
     if args.json:
         print(_json_text(summary, indent=2, default=str))
     else:
-        print(f"sweep {spec.name}: {summary['succeeded']}/{summary['points']} points solved; wrote "
-              f"{', '.join(str(Path(out) / f) for f in summary['files'])}")
-        for r in summary["rows"]:
-            inputs = ", ".join(f"{k}={r[k]:.5g}" if isinstance(r[k], float) else f"{k}={r[k]}"
-                               for k in list(r)[1:1 + len(spec.dimensions)])
-            print(f"  {r['point']:>3}  {inputs:<40} {r['status']:<18} {row_objective(r)}")
+        print(SweepResult.from_dict(summary).format_table(len(spec.dimensions)))
     if summary["failed"]:
         print(f"damper-casadi: error: {summary['failed']} of {summary['points']} points failed or are missing; "
               "see the status column, then re-run with --resume", file=sys.stderr)
@@ -299,16 +294,9 @@ def _cmd_pareto(args) -> int:
     if args.json:
         print(_json_text(summary, indent=2, default=float))
     else:
-        la, lb = summary["labels"]
-        ua, ub = summary["units"]
-        print(f"pareto front: {summary['converged']}/{summary['points']} points converged, "
-              f"{summary['non_dominated']} non-dominated; wrote "
-              f"{', '.join(str(Path(out) / f) for f in summary['files'])}")
-        print(f"  {'point':>5}  {la + ' [' + ua + ']':>22}  {lb + ' [' + ub + ']':>24}  status")
-        for r in summary["rows"]:
-            mark = f"  (the design of point {r['duplicate_of']})" if r.get("duplicate_of") is not None else \
-                "  (dominated)" if r["dominated"] else ""
-            print(f"  {r['point']:>5}  {r[la]:>22.6g}  {r[lb]:>24.6g}  {r['status']}{mark}")
+        from damper_casadi.studies.results import ParetoResult
+
+        print(ParetoResult.from_dict(summary).format_table())
     bad = summary["points"] - summary["converged"]
     if bad:
         print(f"damper-casadi: error: {bad} of {summary['points']} points failed; see the status column, then "

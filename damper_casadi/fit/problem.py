@@ -61,7 +61,13 @@ class FreeParameter:
 
 @dataclass(frozen=True)
 class FitProblem:
-    """A damper or inerter fit.
+    """A damper or inerter fit, built and ready to solve.
+
+    Built from a :class:`~damper_casadi.fit.spec.FitSpec` (``build_problem``, ``load_problem``:
+    the problem file's defaults, radau2 and single shooting on an automatic step) or directly
+    in Python, where its own defaults are 0.2's (RK4, multiple shooting, the lap's step) so
+    that scripts written against it keep their numbers. Building simulates nothing: the step
+    is checked by :meth:`checked`, the first stage of :meth:`solve`.
 
     Parameters
     ----------
@@ -306,13 +312,17 @@ class FitProblem:
     COMPILE_FROM_STEPS = 4000
 
     def ordered_pairs(self) -> list[tuple[str, str]]:
-        """The ``(lo, hi)`` pairs of ``c2_le_c1`` (each knee law's ``(c2, c1)``, read from the
+        """The ``c2_le_c1`` pairs with a free side.
+
+        The ``(lo, hi)`` pairs of ``c2_le_c1`` (each knee law's ``(c2, c1)``, read from the
         topology's damper laws) in which at least one side is free."""
         names = {f.name for f in self.free}
         return [(lo, hi) for lo, hi in self.model.topology.ordered_parameter_pairs() if lo in names or hi in names]
 
     def stiffest_values(self) -> dict:
-        """The problem's values with every free damping at its upper bound and every free
+        """The values at the stiffest corner of the bounds.
+
+        The problem's values with every free damping at its upper bound and every free
         inertance at its lower bound: the stiffest corner of the box (the other free
         parameters at their values before the fit, whatever the start)."""
         from damper_casadi.analysis.rootlocus import rate_parameters
@@ -329,7 +339,9 @@ class FitProblem:
         return vals
 
     def mixed_values(self) -> dict | None:
-        """:meth:`stiffest_values` with each free rest slope of a damper law (a knee's ``c1``)
+        """The values at the sharpest knee the bounds allow.
+
+        :meth:`stiffest_values` with each free rest slope of a damper law (a knee's ``c1``)
         at its lower bound, its high-speed slope staying at its upper: the sharpest knee the
         bounds allow, where a simplified Newton iteration is hardest (None when no law has a
         free rest slope)."""
@@ -347,7 +359,9 @@ class FitProblem:
         return vals if moved else None
 
     def checked(self) -> "FitProblem":
-        """This problem on a step that passes its check: the explicit, cached stage that
+        """This problem on a step that passes its check.
+
+        This problem on a step that passes its check: the explicit, cached stage that
         :meth:`solve` and :meth:`transcribe` begin with (building a problem simulates nothing).
         With ``auto_step`` the lap and roads are resampled onto half the step until the check
         passes (a :class:`StepNote` says so); otherwise the step is checked as it is.
@@ -386,7 +400,9 @@ class FitProblem:
         return self.checked() if self.auto_step else self
 
     def check_step(self) -> None:
-        """Refuse bounds under which the step would misrepresent the dynamics: for RK4 its
+        """Refuse a step that would misrepresent the dynamics under these bounds.
+
+        Refuse bounds under which the step would misrepresent the dynamics: for RK4 its
         stability at the fastest mode; for an implicit method its accuracy on the oscillatory
         modes, and a window of the lap integrated at h and h/2 (:func:`check_step_at`), at the
         stiffest corner of the bounds and, for knee-type laws, at the mixed corner too (each
@@ -454,7 +470,9 @@ class FitProblem:
         object.__setattr__(self, "origin", {**self.origin, "step": step})
 
     def checked_output(self) -> str | None:
-        """The output whose norm the step check compares at h and h/2: the objective's own where
+        """The output the step check compares at h and h/2.
+
+        The output whose norm the step check compares at h and h/2: the objective's own where
         it is one output's sum of squares (``objective_output``, or a problem file's ``[objective]
         output``), else None (the load transfer ``dW``, or the model's first output)."""
         if self.objective_output is not None:
@@ -520,7 +538,9 @@ class FitProblem:
                     f"newton_jacobian = \"full\" or narrower damping bounds", e.dt, e.short) from None
 
     def at_step(self, dt: float) -> "FitProblem":
-        """The same problem on a step of ``dt`` [s]: the lap and roads resampled onto it
+        """The same problem on another step.
+
+        The same problem on a step of ``dt`` [s]: the lap and roads resampled onto it
         (linear interpolation, so the inputs stay the same signals), the shooting intervals
         as long in seconds as before; its step is checked as any problem's.
 
@@ -538,7 +558,9 @@ class FitProblem:
                                                                    "chosen_s": lap.dt}})
 
     def start_state(self, values: dict | None = None):
-        """The initial state at ``values`` (start values by default): the equilibrium under the
+        """The initial state at some parameter values.
+
+        The initial state at ``values`` (start values by default): the equilibrium under the
         lap's first inputs, or at rest (``initial_state``)."""
         chosen = self._on_chosen_step()
         if chosen is not self:  # dt = "auto": on the step the fit takes
@@ -559,7 +581,9 @@ class FitProblem:
     # --- values ---------------------------------------------------------------------
 
     def value(self, name: str) -> float:
-        """A parameter's value before the fit [SI]: the problem's ``fixed`` value, else the
+        """A parameter's value before the fit.
+
+        A parameter's value before the fit [SI]: the problem's ``fixed`` value, else the
         model's parameter set's.
 
         Parameters
@@ -625,7 +649,9 @@ class FitProblem:
                         newton_jacobian=jac, check=check)
 
     def simulate_halved(self, values: dict | None = None):
-        """:meth:`simulate` on a step of half the lap's (each input held over both halves), at
+        """The simulation on half the step, at the lap's own samples.
+
+        :meth:`simulate` on a step of half the lap's (each input held over both halves), at
         the lap's own samples: what the step's error does to the objective.
 
         Parameters
@@ -650,7 +676,9 @@ class FitProblem:
         return dataclasses.replace(tr, t=tr.t[::2], x=tr.x[::2], y=tr.y[::2], u=tr.u[::2])
 
     def provenance(self) -> dict:
-        """What rebuilds this fit's car and inputs: the model reference, parameter set and
+        """What rebuilds this fit's car and inputs.
+
+        What rebuilds this fit's car and inputs: the model reference, parameter set and
         build options, integrator, step, start, lap and the problem file (a result file records
         it, so ``export-c --fitted RESULT.json`` needs nothing else)."""
         from pathlib import Path
@@ -671,7 +699,9 @@ class FitProblem:
                 "overrides": dict(self.origin.get("overrides") or {})}
 
     def spec_record(self) -> dict:
-        """The :class:`~damper_casadi.fit.spec.FitSpec` this problem was built from, as a result
+        """The fit spec a result of this problem embeds.
+
+        The :class:`~damper_casadi.fit.spec.FitSpec` this problem was built from, as a result
         file embeds it (``{}`` for a problem built in Python, or one whose car, integrator,
         bounds or objective were changed after it was built: no spec describes it then)."""
         spec = self.spec
@@ -701,7 +731,9 @@ class FitProblem:
         return self.integrator in IMPLICIT and self.step_derivatives == "implicit"
 
     def compile_mode(self) -> bool | None:
-        """``True``: the RK4 step runs as compiled C, failures raise; ``None``: compiled when
+        """Whether the lap's step runs as compiled C.
+
+        ``True``: the RK4 step runs as compiled C, failures raise; ``None``: compiled when
         that can be done (the automatic choice for a long lap); ``False``: CasADi's virtual
         machine (see ``compiled``)."""
         if self.compiled is not None:
@@ -745,7 +777,9 @@ class FitProblem:
         return self.fit_inputs()[0].n
 
     def bound_objective(self):
-        """The objective terms bound to this problem (built once, see
+        """The objective terms bound to this problem.
+
+        The objective terms bound to this problem (built once, see
         :class:`~damper_casadi.fit.objectives.BoundObjective`)."""
         if "bound" not in self._cache:
             from damper_casadi.fit.objectives import BoundObjective
@@ -773,7 +807,9 @@ class FitProblem:
         return {b.label: v for b, v in zip(bo.all, bo.evaluate(tr, vals))}
 
     def start_scales(self, start_terms: dict | None = None) -> list[float]:
-        """Each objective term's value at the start: its natural scale in a weighted sum
+        """Each objective term's value at the start.
+
+        Each objective term's value at the start: its natural scale in a weighted sum
         (``start_terms``: those values when the caller has simulated the start already)."""
         if "scales" not in self._cache:
             v = list((start_terms if start_terms is not None else self.term_values()).values())
@@ -781,7 +817,9 @@ class FitProblem:
         return self._cache["scales"]
 
     def objective_value(self, values: dict | None = None, own_step: bool = False) -> float:
-        """The objective by plain simulation: one term's value (``||dW||`` [N] by default),
+        """The objective by plain simulation.
+
+        The objective by plain simulation: one term's value (``||dW||`` [N] by default),
         or the weighted sum of several relative to their start values (with ``own_step``, on
         the NLP's own implicit step rather than the converged one: what Ipopt sees)."""
         chosen = self._on_chosen_step()
@@ -795,14 +833,18 @@ class FitProblem:
     # --- transcription ----------------------------------------------------------------
 
     def transcribe(self):
-        """The NLP of this problem (:class:`~damper_casadi.fit.transcription.Transcription`):
+        """The NLP of this problem.
+
+        The NLP of this problem (:class:`~damper_casadi.fit.transcription.Transcription`):
         built once per call; :meth:`solve` builds and solves it."""
         from damper_casadi.fit.transcription import Transcription
 
         return Transcription(self.checked())
 
     def solve(self, progress: Callable[[str], None] | None = None, raise_on_failure: bool = False) -> FitResult:
-        """Solve with Ipopt. A solve that does not reach Solve_Succeeded gives
+        """Solve the fit with Ipopt.
+
+        Solve with Ipopt. A solve that does not reach Solve_Succeeded gives
         ``success=False`` with Ipopt's status and the last iterate (or raises
         :class:`SolveError` with ``raise_on_failure``).
 
@@ -831,7 +873,9 @@ class FitProblem:
         return res
 
     def started_at(self, params: dict) -> tuple:
-        """:attr:`free` with each parameter started at ``params`` [SI] (a previous solve's
+        """The free parameters started at other values.
+
+        :attr:`free` with each parameter started at ``params`` [SI] (a previous solve's
         optimum or last iterate), clipped into its bounds."""
         import dataclasses
 

@@ -698,7 +698,9 @@ def load_problem(ref: str | Path, lap_file: str | Path | None = None, quick: boo
 
 def build_problem(spec: FitSpec, lap_file=None, quick: bool = False, warm: dict | None = None,
                   fixed_extra: dict | None = None, compiled: bool | None = None, model=None, lap=None):
-    """A :class:`FitProblem` from a fit spec (nothing is simulated: the step is checked, and
+    """A FitProblem from a fit spec.
+
+    A :class:`FitProblem` from a fit spec (nothing is simulated: the step is checked, and
     chosen where ``dt = "auto"``, when the problem is solved, :meth:`FitProblem.checked`).
 
     Parameters

@@ -6,7 +6,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from damper_casadi.errors import DamperCasadiError
 from damper_casadi.fit.display import LBF_S_PER_IN, UNIT_SYSTEMS, default_units, display_value  # noqa: F401
@@ -141,7 +141,9 @@ class FitResult:
                 f"{self.objective:.6g} {self.objective_unit}, iterations={self.iterations}, params={{{vals}}})")
 
     def write_trajectory(self, path, model) -> list:
-        """The optimum's lap as CSV with units in the header (:meth:`Trajectory.to_csv`) and,
+        """Write the optimum's lap as CSV (and Parquet).
+
+        The optimum's lap as CSV with units in the header (:meth:`Trajectory.to_csv`) and,
         where pyarrow is installed, beside it as Parquet (same name, ``.parquet``); returns
         the paths written.
 
@@ -167,7 +169,9 @@ class FitResult:
         return written + [Path(path).with_suffix(".parquet")]
 
     def write_mat(self, path, model) -> None:
-        """The fit as a MATLAB ``.mat`` file: status, objective, parameters and the optimum's
+        """Write the fit as a MATLAB file.
+
+        The fit as a MATLAB ``.mat`` file: status, objective, parameters and the optimum's
         trajectory (:func:`damper_casadi.fit.matfile.write_result_mat`).
 
         Parameters
@@ -263,7 +267,9 @@ class FitResult:
         return {k: display_value(self.kinds.get(k, "unspecified"), v) for k, v in self.params.items()}
 
     def to_dict(self) -> dict:
-        """The result as JSON-ready data: what ``solve --out`` writes as ``<problem>.json``
+        """The result as JSON-ready data.
+
+        The result as JSON-ready data: what ``solve --out`` writes as ``<problem>.json``
         (status, objective, parameters with bounds, terms, provenance, damper laws, ...)."""
         d = {
             "name": self.problem,
@@ -308,7 +314,9 @@ class FitResult:
         return d
 
     def write_files(self, out, name: str, model, units: str | None = None, plot=None) -> dict:
-        """A stage's files, as ``solve --out`` and ``run --out`` both write them into ``out``:
+        """Write a stage's files.
+
+        A stage's files, as ``solve --out`` and ``run --out`` both write them into ``out``:
         ``<name>.json`` (:meth:`to_dict`: what ``damper-table``, ``export-c --fitted`` and
         ``solve R.json`` read), ``<name>.png``, ``<name>_dampers.csv`` (the dyno table, where
         one can be drawn), ``<name>_trajectory.csv`` (and ``.parquet``) and ``<name>.mat``.
@@ -356,6 +364,51 @@ class FitResult:
         self.write_mat(out / f"{name}.mat", model)
         written.append(out / f"{name}.mat")
         return {"written": written, "no_table": no_table}
+
+    @classmethod
+    def from_dict(cls, d: dict, where: str = "result file") -> "FitResult":
+        """A result from :meth:`to_dict`'s data (a result file), without its trajectories (the
+        file keeps only its numbers: re-simulate with ``problem_from_result(d).simulate(params)``).
+        Files written by 0.2 and before (``objective_dW_N``) load too.
+
+        Parameters
+        ----------
+        d : dict
+            The data.
+        where : str
+            What names it in an error.
+
+        Raises
+        ------
+        DamperCasadiError
+            A field a result must have is missing or of the wrong type."""
+        d = old_result_keys(d)
+        need: dict[str, Any] = {"name": str, "model": str, "success": bool, "status": str, "params": dict,
+                                "objective": (int, float)}
+        bad = [k for k, t in need.items() if not isinstance(d.get(k) if isinstance(d, dict) else None, t)]
+        if bad:
+            raise DamperCasadiError(f"{where}: not a fit's result ({', '.join(bad)} missing or of the wrong type); "
+                                    "write it with 'damper-casadi solve --out'")
+        terms = d.get("terms") or {}
+        return cls(
+            problem=d["name"], model=d["model"], success=d["success"], status=d["status"],
+            iterations=int(d.get("iterations", 0)), wall_s=float(d.get("wall_s", float("nan"))),
+            params=dict(d["params"]), initial_params=dict(d.get("initial_params") or {}),
+            objective=float(d["objective"]), initial_objective=float(d.get("initial_objective", float("nan"))),
+            fixed=dict(d.get("fixed") or {}), multiple_shooting_objective=d.get("multiple_shooting_objective"),
+            timings=dict(d.get("timings_s") or {}), calls=dict(d.get("function_calls") or {}),
+            options=dict(d.get("options") or {}), kinds=dict(d.get("kinds") or {}),
+            objective_output=str(d.get("objective_label", "||dW||")), objective_unit=str(d.get("objective_unit", "N")),
+            objective_sense=-1 if d.get("objective_sense") == "max" else 1,
+            terms={k: v.get("optimal") for k, v in terms.items()},
+            initial_terms={k: v.get("initial") for k, v in terms.items()},
+            term_units={k: v.get("unit", "") for k, v in terms.items()},
+            dampers=dict(d.get("dampers") or {}), provenance=dict(d.get("provenance") or {}),
+            bounds={k: tuple(v) for k, v in (d.get("bounds") or {}).items()},
+            step_check=dict(d.get("step_check") or {}), modes=dict(d.get("modes") or {}),
+            bound_multipliers=dict(d.get("bound_multipliers") or {}), spec=dict(d.get("spec") or {}),
+            environment=dict(d.get("environment") or {}), lap_csv=d.get("lap_csv"),
+        )
 
     def plot(self, path=None, units: str | None = None):
         """The fit's figure (:func:`~damper_casadi.fit.plots.plot_fit`).

@@ -111,7 +111,9 @@ class TireOptimum:
 
 
 def tire_optimum(car: TireCar | None = None, start=(2.0, 2.0, 109.0, 156.0)) -> TireOptimum:
-    """The thesis's objective identification (section 3): maximise the lateral acceleration of
+    """The thesis's objective identification (section 3).
+
+    The thesis's objective identification (section 3): maximise the lateral acceleration of
     Eq. 4.10 over the front and rear slip angles and load transfers, with Ipopt.
 
     Load transfers are bounded to ``[-W_static, W_static]`` per axle.

@@ -178,7 +178,9 @@ class Lap:
     # --- transformations ----------------------------------------------------------------
 
     def resample(self, dt: float, duration: float | None = None) -> "Lap":
-        """The same lap on a new uniform grid of step ``dt`` [s] (linear interpolation), over
+        """The lap resampled onto a uniform step.
+
+        The same lap on a new uniform grid of step ``dt`` [s] (linear interpolation), over
         its first ``duration`` seconds when given."""
         if not dt > 0:
             raise InputDataError(f"lap '{self.name}': dt must be positive, got {dt}")
@@ -211,7 +213,9 @@ class Lap:
                    c(self.y), f"{self.name} [{t0:g}-{t1:g} s]", self.source, None, dict(self.meta))
 
     def moments(self, mass: float, cg_height: float) -> dict[str, np.ndarray]:
-        """The thesis's inputs: roll moment ``m*ay*h`` and pitch moment ``m*ax*h`` [N*m],
+        """The thesis's roll and pitch moments and heave load of the lap.
+
+        The thesis's inputs: roll moment ``m*ay*h`` and pitch moment ``m*ax*h`` [N*m],
         and the heave load ``m*az`` [N] (section 4.3.1).
 
         Parameters
@@ -246,7 +250,9 @@ class Lap:
         return meta
 
     def to_csv(self, path: str | Path) -> Path:
-        """Write the lap as CSV with a units header; written to a temporary file first, so a
+        """Write the lap as CSV with its units.
+
+        Write the lap as CSV with a units header; written to a temporary file first, so a
         failure never leaves a half-written file.
 
         Parameters
@@ -269,7 +275,9 @@ class Lap:
         return path
 
     def to_dataframe(self):
-        """The lap as a pandas DataFrame: indexed by ``time [s]``, one column per channel with
+        """The lap as a pandas DataFrame.
+
+        The lap as a pandas DataFrame: indexed by ``time [s]``, one column per channel with
         its SI unit in the name (``ay [m/s^2]``, ``speed [m/s]``), the metadata (name, source,
         lap time, track length) in ``attrs``. Needs pandas (``pip install damper-casadi[tables]``)."""
         pd = _pandas("Lap.to_dataframe")

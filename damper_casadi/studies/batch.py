@@ -80,7 +80,9 @@ class ProblemRecipe:
     base: Any = field(default=None, compare=False, repr=False)  # frozen(): the problem file's FitSpec, read once
 
     def frozen(self) -> "ProblemRecipe":
-        """The recipe with the problem file read once, here (its spec, with the overrides, step,
+        """The recipe with its problem file read once.
+
+        The recipe with the problem file read once, here (its spec, with the overrides, step,
         lap and the digests of every input file): the workers it goes to build from that spec and
         never read the file again, so an edit during a study changes none of its fits."""
         if self.base is not None:
@@ -95,7 +97,9 @@ class ProblemRecipe:
         return with_step(with_overrides(load_problem_spec(self.problem), dict(self.overrides)), self.dt)
 
     def spec(self) -> Any:
-        """The :class:`~damper_casadi.fit.spec.FitSpec` this recipe describes: the problem
+        """The fit spec this recipe describes.
+
+        The :class:`~damper_casadi.fit.spec.FitSpec` this recipe describes: the problem
         file's (as :meth:`frozen` read it, else as it reads now), with the recipe's step, values,
         road, lap, objective and solver settings."""
         from damper_casadi.fit.objectives import Objective, term_from_dict
@@ -121,7 +125,9 @@ class ProblemRecipe:
         return spec.with_lap(self.lap_file).with_starts(dict(self.starts)).with_fixed(dict(self.fixed))
 
     def build(self):
-        """The :class:`~damper_casadi.fit.problem.FitProblem` this recipe describes, built in
+        """The FitProblem this recipe describes.
+
+        The :class:`~damper_casadi.fit.problem.FitProblem` this recipe describes, built in
         the calling process (a worker's); nothing is simulated until it is solved."""
         from damper_casadi.fit.problem_file import build_problem
 

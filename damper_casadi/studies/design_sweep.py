@@ -423,7 +423,9 @@ def write_outputs(spec: SweepSpec, out: Path, rows: list) -> dict:
                "files": files, "objective_label": label,
                "rows": [{**dict(zip(head, r)), "objective_label": label} for r in table]}
     write_atomic(out / "sweep.json", json.dumps(summary, indent=2, default=str))
-    return summary
+    from damper_casadi.studies.results import SweepResult
+
+    return SweepResult(summary)
 
 
 def plot_sweep(spec: SweepSpec, head: list, table: list, path: Path, label: str = "||dW|| [N]") -> None:

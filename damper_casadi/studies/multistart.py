@@ -181,7 +181,9 @@ def reaches_best(result: MultiStartResult, row: dict, objective=None) -> bool:
 def multistart(recipe, n: int, seed: int = 0, backend: str | None = None, workers: int | None = None,
                dask_address: str | None = None, progress=None, screen: bool = False,
                journal=None, resume: bool = False) -> MultiStartResult:
-    """Solve a problem from ``n`` scrambled-Sobol starts inside its bounds and from its own start;
+    """Solve a problem from many starts; its distinct local optima.
+
+    Solve a problem from ``n`` scrambled-Sobol starts inside its bounds and from its own start;
     distinct local optima with their basin counts.
 
     Parameters

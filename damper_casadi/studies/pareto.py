@@ -111,7 +111,9 @@ class ParetoSpec:
             raise DamperCasadiError(f"--points {self.points}: give 3 to 200 points (the two ends and the middle)")
 
     def definition_hash(self) -> str:
-        """The hash a front's journal is keyed on: the definition and the contents of every
+        """The hash a front's journal is keyed on.
+
+        The hash a front's journal is keyed on: the definition and the contents of every
         file the problem reads (so a resumed front re-solves what changed)."""
         from damper_casadi._version import __version__
         from damper_casadi.fit.problem_file import content_digest, input_files, load_problem_spec, problem_path
@@ -555,7 +557,9 @@ def _write(out: Path, spec, rows, labels, units, sense, free) -> dict:
                "out": str(out)}
     write_atomic(out / "pareto.json", json.dumps(summary, indent=2, default=float))
     plot_front(rows, labels, units, free, out / "pareto.png", spec)
-    return summary
+    from damper_casadi.studies.results import ParetoResult
+
+    return ParetoResult(summary)
 
 
 def plot_front(rows, labels, units, free, path, spec) -> None:

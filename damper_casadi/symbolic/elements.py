@@ -594,7 +594,9 @@ class SplineDamperLaw:
 
 @runtime_checkable
 class DamperLaw(Protocol):
-    """What every damper law gives, the bundled ones and a user's own (a frozen dataclass in a
+    """The protocol every damper law follows.
+
+    What every damper law gives, the bundled ones and a user's own (a frozen dataclass in a
     model file, see the README's "A damper law of your own"); nothing else is ever asked of a
     law, so a new one works in every command.
 

@@ -295,7 +295,7 @@ def _checked_system(me, system, up):
     return frame, origin, up
 
 
-def _bodies(me, tr, system, origin, frame):
+def _bodies(me, tr, system, origin, frame) -> tuple:
     """Each body's centre height and rotations, checked against its kinetic energy:
     ``(bodies, the coordinates that turn a body)``."""
     rates = tr.rates
@@ -348,7 +348,7 @@ def _coordinates(tr, rotating: set, coordinates: dict) -> list:
 class _Namer:
     """Element names: ``names[symbol]`` or ``<kind>_<symbol>``, each once (``_2``, ``_3`` after)."""
 
-    def __init__(self, names: dict):
+    def __init__(self, names: dict) -> None:
         self.names = names
         self.used: set[str] = set()
 
@@ -411,7 +411,7 @@ def _actuator(tr, act, origin, frame, values, laws, namer, kinds, liftoff_width)
     return Damper(namer("damper", c), za, zb, law)
 
 
-def _loads(me, tr, system, origin, frame, up):
+def _loads(me, tr, system, origin, frame, up) -> tuple:
     """Uniform gravity (the same vertical acceleration on every body's centre), and every other
     load as a vertical :class:`Force` or a :class:`Moment` about each coordinate's axis:
     ``(gravity or None, elements)``."""

@@ -182,7 +182,9 @@ class Topology:
         return tuple(sorted(found, key=lambda s: s.name))
 
     def parameter_roles(self) -> dict[str, str]:
-        """The quantity kind each parameter plays, read from where it appears (not from its
+        """Each parameter's quantity kind, read from where it appears.
+
+        The quantity kind each parameter plays, read from where it appears (not from its
         name): ``damping`` and ``velocity`` from damper laws' own parameter lists,
         ``inertance`` from inerters, ``stiffness`` from springs and tyres, ``mass`` and
         ``inertia`` from bodies, ``force`` from tyre lift-off widths, ``acceleration`` from
@@ -217,7 +219,9 @@ class Topology:
         return roles
 
     def ordered_parameter_pairs(self) -> tuple[tuple[str, str], ...]:
-        """``(lo, hi)`` parameter-name pairs that the damper laws keep ``lo <= hi``
+        """Parameter-name pairs ``(lo, hi)`` the damper laws keep ordered.
+
+        ``(lo, hi)`` parameter-name pairs that the damper laws keep ``lo <= hi``
         (a knee's ``c2 <= c1``), each pair once."""
         pairs: list[tuple[str, str]] = []
         for e in self.elements:

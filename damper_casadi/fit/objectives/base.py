@@ -248,7 +248,9 @@ class AxleLoadTransfer(Term):
 
 @dataclass(frozen=True)
 class CallableTerm(Term):
-    """Your own term: ``fn(outputs)`` gives a per-sample scalar from a dict of the named
+    """An objective term of your own, from a Python function of the outputs.
+
+    Your own term: ``fn(outputs)`` gives a per-sample scalar from a dict of the named
     model outputs (CasADi expressions: use arithmetic and ``casadi`` functions such as
     ``ca.sqrt``, ``ca.tanh``); ``aggregate = "rms"`` takes the RMS over the samples (least
     squares), ``"mean"`` the mean. ``sense = "max"`` maximises it.
@@ -296,7 +298,9 @@ class CallableTerm(Term):
         return self.name
 
     def bind(self, problem) -> BoundTerm:
-        """The callable bound to ``problem``: its outputs checked, the function evaluated on
+        """The callable bound to a problem.
+
+        The callable bound to ``problem``: its outputs checked, the function evaluated on
         them at every sample.
 
         Parameters
@@ -365,7 +369,9 @@ class Objective:
         return len(self.terms) == 1
 
     def is_thesis(self) -> bool:
-        """Whether this is the thesis's objective alone: ``||dW||``, the sum of squares of
+        """Whether this is the thesis's objective alone.
+
+        Whether this is the thesis's objective alone: ``||dW||``, the sum of squares of
         the weight transfer ``dW``."""
         return self.single and isinstance(self.terms[0], SumOfSquares) and self.terms[0].output == "dW"
 

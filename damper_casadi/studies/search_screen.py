@@ -1,0 +1,445 @@
+"""Topology search, the linear screen: each candidate's model, and its free values minimising a
+random-road measure of the linearised car (Lyapunov equations, exact gradients); see
+:mod:`damper_casadi.studies.topology_search`."""
+
+from __future__ import annotations
+
+import math
+from types import SimpleNamespace
+
+import numpy as np
+
+from damper_casadi.errors import DamperCasadiError
+from damper_casadi.studies.search_file import MEASURES, Candidate, SearchError, SearchSpec, _is_strut_spring, _sibling
+
+# --- models of candidates ----------------------------------------------------------------
+
+
+def base_values(spec: SearchSpec, options: dict) -> dict:
+    """The parameter set's values [SI] for the base model with ``options`` (the conventional
+    strut's parameters included), with the search's fixed values."""
+    from damper_casadi.catalog import load_parameters, resolve_model
+
+    src = resolve_model(spec.model)
+    conv = {k: v for k, v in options.items() if k not in ("strut_front", "strut_rear", "heave_front", "heave_rear")}
+    if "strut" in conv:
+        conv["strut"] = "c"
+    conv["anti_roll_bars"] = False if "anti_roll_bars" in src.options() else None
+    conv = {k: v for k, v in conv.items() if v is not None}
+    vals = dict(load_parameters(src, spec.params, **conv).values)
+    vals.update(spec.fixed)
+    return vals
+
+
+def candidate_model(spec: SearchSpec, cand: Candidate, damper: str = "linear", extra_options: dict | None = None,
+                    start: dict | None = None, values: dict | None = None):
+    """The candidate as a :class:`Model`: the base model built with the candidate's options,
+    the set's values, each new parameter at ``start`` (or the middle of its bounds)."""
+    from damper_casadi.catalog import Model, resolve_model
+
+    src = resolve_model(spec.model)
+    opts = dict(spec.options)
+    opts.update(extra_options or {})
+    opts.update(dict(cand.options))
+    if "damper" in src.options():
+        opts["damper"] = damper
+    if "inerters" in src.options():
+        opts["inerters"] = False
+    top = src.make_topology(**opts)
+    base = dict(values) if values is not None else base_values(spec, {**opts, "damper": damper})
+    used = [s.name for s in top.parameter_symbols]
+    roles = top.parameter_roles()
+    vals = {}
+    for k in used:
+        if start and k in start:
+            vals[k] = float(start[k])
+        elif k in ("karb_f", "karb_r") and k[-1] not in cand.arb:
+            vals[k] = 0.0
+        elif k == "m_node":
+            vals[k] = spec.node_mass
+        elif k in base:
+            vals[k] = base[k]
+        else:
+            kind = roles.get(k, "stiffness" if _is_strut_spring(k) else None)
+            lo, hi = spec.bounds.get(kind, (None, None))
+            if lo is None:
+                # a knee velocity of a second damper or a heave element: the axle damper's
+                first = _sibling(k, base)
+                if first:
+                    vals[k] = base[first]
+                    continue
+                raise SearchError(f"candidate {cand.label!r}: no value for parameter {k!r} ({kind or 'unknown kind'})")
+            vals[k] = math.sqrt(lo * hi) if lo > 0 else hi / 10
+    name = f"{src.name}_candidate"
+    specs = dict(src.parameters)
+    return Model.from_topology(top, vals, name=name, specs={k: v for k, v in specs.items() if k in used}), opts
+
+
+# --- the linear screen -----------------------------------------------------------------
+
+
+#: up to this many states (car and road filter) a screen solves its Lyapunov equations as one
+#: Kronecker-product linear system (one LU for the covariance and the adjoint), above it by
+#: Bartels-Stewart (scipy.linalg.solve_continuous_lyapunov)
+KRONECKER_MAX_STATES = 12
+
+
+def lyapunov(A: np.ndarray, Q: np.ndarray, method: str = "auto"):
+    """``P`` with ``A P + P A^T = Q``, and a function giving ``X`` with ``A^T X + X A = R``
+    (the adjoint equation of the gradient) from the same factorisation.
+
+    ``method``: ``"auto"`` solves a system of at most :data:`KRONECKER_MAX_STATES` states as
+    the linear system ``(I (x) A + A (x) I) vec P = vec Q`` (one LU, used transposed for the
+    adjoint), refined twice against the equation's own residual; larger ones, and
+    ``"schur"``, by Bartels-Stewart (``scipy.linalg.solve_continuous_lyapunov``). On the
+    quarter car with a 1e7 N/m series spring (poles from 6e-4 to 3.6e3 rad/s) the refined
+    Kronecker solution is 2.5e-14 from a 40-digit one, Bartels-Stewart's 3.5e-9
+    (``tests/test_topology_search.py``).
+    """
+    import scipy.linalg
+
+    m = A.shape[0]
+    if method == "schur" or m > KRONECKER_MAX_STATES:
+        return (scipy.linalg.solve_continuous_lyapunov(A, Q),
+                lambda R: scipy.linalg.solve_continuous_lyapunov(A.T, R))
+    eye = np.eye(m)
+    lu = scipy.linalg.lu_factor(np.kron(eye, A) + np.kron(A, eye), check_finite=False)
+
+    def refined(rhs: np.ndarray, trans: int, symmetric: bool) -> np.ndarray:
+        """Two solves with the one LU, each of the residual left by the last (``trans``: the
+        transposed system, the adjoint ``A^T X + X A``)."""
+        At = A.T if trans else A
+        X = np.zeros((m, m))
+        for _ in range(2):
+            res = rhs - (At @ X + X @ At.T)
+            X = X + scipy.linalg.lu_solve(lu, res.ravel(order="F"), trans=trans,
+                                          check_finite=False).reshape(m, m, order="F")
+            if symmetric:
+                X = (X + X.T) / 2
+        return X
+
+    return refined(Q, 0, True), lambda R: refined(R, 1, False)
+
+
+class Screen:
+    """The linear random-road measure of one candidate model and its exact gradient.
+
+    ``lyapunov``: ``"auto"`` (a Kronecker linear system up to :data:`KRONECKER_MAX_STATES`
+    states, else Bartels-Stewart) or ``"schur"`` (always Bartels-Stewart).
+    """
+
+    lyapunov: str = "auto"
+
+    def __init__(self, model, measure: str, road_class: str, speed: float, free: list[str], filter_hz: float = 1e-4):
+        import casadi as ca
+
+        from damper_casadi.analysis.random_road import (
+            default_road_model,
+            road_inputs_of,
+            road_intensity,
+            road_subsystem,
+        )
+        from damper_casadi.symbolic import Spring, Tyre
+
+        self.model = model
+        self.measure = measure
+        self.free = list(free)
+        dyn = model.dynamics
+        nx, nu, npar = dyn.nx, len(dyn.input_names), len(dyn.param_names)
+        x = ca.SX.sym("x", nx)
+        u = ca.SX.sym("u", nu)
+        p = ca.SX.sym("p", npar)
+        f = dyn.rhs(x, u, p)
+        y = dyn.outputs(x, u, p)
+        A, B, C, D = ca.jacobian(f, x), ca.jacobian(f, u), ca.jacobian(y, x), ca.jacobian(y, u)
+        idx = [list(dyn.param_names).index(n) for n in self.free]
+        pf = ca.vertcat(*[p[i] for i in idx]) if idx else ca.SX.zeros(0, 1)
+        blocks = [ca.vec(A), ca.vec(B), ca.vec(C), ca.vec(D)]
+        jac = [ca.jacobian(b, pf) for b in blocks]
+        # one dense output (one conversion to NumPy per evaluation, not eight)
+        self._f = ca.Function("screen", [x, u, p], [ca.densify(ca.vertcat(*blocks, *[ca.vec(j) for j in jac]))])
+        self.nx, self.nu, self.ny = nx, nu, y.shape[0]
+        self.p0 = np.array(dyn.parameter_vector(model.values), dtype=float)
+        self.idx = idx
+        top = model.topology
+        road = road_inputs_of(SimpleNamespace(input_names=dyn.input_names), model)
+        self.ridx = [dyn.input_names.index(r) for r in road]
+        rm = default_road_model(road)
+        self.W = road_intensity(road_class, speed)
+        Ar, Gr, Cr, _ = road_subsystem(road, filter_hz, rm, model, speed, road_class)
+        self.Ar, self.Gr, self.Cr = Ar, Gr, Cr
+        n = len(top.coordinates)
+        self.n = n
+        # the measure's rows: (source, index) with source "acc" (a coordinate's acceleration
+        # row of A/B) or "out" (an output row of C/D)
+        names = list(dyn.output_names)
+        if measure == "comfort":
+            roles = [c.role for c in top.coordinates]
+            if roles.count("heave") != 1:
+                raise SearchError(f"measure 'comfort' needs one heave coordinate in model '{model.name}'")
+            self.rows = [("acc", n + roles.index("heave"))]
+        elif measure == "road_holding":
+            self.rows = [("out", names.index(f"{e.name}.load")) for e in top.elements if isinstance(e, Tyre)]
+        else:
+            self.rows = [("out", names.index(f"{e.name}.deflection")) for e in top.elements
+                         if isinstance(e, Spring) and not e.angular and (e.name == "spring" or e.name.startswith("spring_"))]
+        if not self.rows:
+            raise SearchError(f"measure {measure!r}: model '{model.name}' has nothing to measure")
+
+    def _mats(self, pvec):
+        nx, nu, ny, k = self.nx, self.nu, self.ny, len(self.idx)
+        flat = np.asarray(self._f(np.zeros(nx), np.zeros(nu), pvec), dtype=float).ravel()
+        shapes = [(nx, nx), (nx, nu), (ny, nx), (ny, nu)]
+        shapes += [(r, c, k) for r, c in shapes]
+        out, at = [], 0
+        for shape in shapes:
+            size = int(np.prod(shape))
+            out.append(flat[at:at + size].reshape(shape, order="F"))
+            at += size
+        return tuple(out)
+
+    def set_values(self, values: dict) -> None:
+        """Replace fixed parameters' values (SI) of the model's set, e.g. the static spring of
+        a screen at several stiffnesses: the candidate's functions are built once."""
+        names = list(self.model.dynamics.param_names)
+        for k, v in values.items():
+            self.p0[names.index(k)] = float(v)
+
+    def _rows(self, A, B, C, D):
+        Cm = np.array([A[i] if src == "acc" else C[i] for src, i in self.rows])
+        Dm = np.array([B[i] if src == "acc" else D[i] for src, i in self.rows])
+        return Cm, Dm[:, self.ridx]
+
+    def evaluate(self, values: dict, gradient: bool = True):
+        """``(J, dJ/dfree)``: the measure's mean square [unit^2] and its gradient."""
+
+        pvec = self.p0.copy()
+        for n, i in zip(self.free, self.idx):
+            pvec[i] = values[n]
+        A, B, C, D, dA, dB, dC, dD = self._mats(pvec)
+        if not np.all(np.isfinite(A)):
+            return math.inf, None
+        ev = np.linalg.eigvals(A)
+        if np.max(ev.real) >= -1e-9 * max(1.0, np.max(np.abs(ev))):
+            return math.inf, None
+        nx, nr = self.nx, self.Ar.shape[0]
+        Br = B[:, self.ridx]
+        Aa = np.zeros((nx + nr, nx + nr))
+        Aa[:nx, :nx] = A
+        Aa[:nx, nx:] = Br @ self.Cr
+        Aa[nx:, nx:] = self.Ar
+        G = np.vstack([np.zeros((nx, self.Gr.shape[1])), self.Gr])
+        Cm, Dm = self._rows(A, B, C, D)
+        Ca = np.hstack([Cm, Dm @ self.Cr]) / math.sqrt(len(self.rows))
+        # positions measured from where the road would hold them statically (q - S h): the
+        # same variance (a similarity transform), but the measure no longer takes the
+        # difference of the wandering road heights' huge variances (the high-pass filter's
+        # pole is slow), which cost the Lyapunov solution most of its digits. J does not
+        # depend on the transform, so holding it fixed at this point keeps the gradient exact.
+        n = self.n
+        S = -np.linalg.solve(A[n:, :n], Br[n:])
+        T = np.eye(nx + nr)
+        T[:n, nx:] = -S @ self.Cr
+        Ti = np.eye(nx + nr)
+        Ti[:n, nx:] = S @ self.Cr
+        Aa, G, Ca = T @ Aa @ Ti, T @ G, Ca @ Ti
+        P, solve_adjoint = lyapunov(Aa, -self.W * (G @ G.T), self.lyapunov)
+        J = float(np.trace(Ca @ P @ Ca.T))
+        if not gradient:
+            return J, None
+        Q = solve_adjoint(-(Ca.T @ Ca))
+        # dJ/dp_j = 2 tr(Q dAa_j P) + 2 tr(Ca P dCa_j^T), every j at once: with dAa_j = T X_j Ti
+        # (X_j nonzero in the car's rows only), tr(Q T X_j Ti P) = sum((Ti P Q T)^T * X_j)
+        ridx = self.ridx
+        X = np.concatenate([dA, np.einsum("irj,rs->isj", dB[:, ridx, :], self.Cr)], axis=1)   # (nx, m, k)
+        Mt = (Ti @ P @ Q @ T).T[:nx]
+        sel = [(dA if src == "acc" else dC)[i] for src, i in self.rows]
+        seld = [(dB if src == "acc" else dD)[i][ridx] for src, i in self.rows]
+        dCa = np.concatenate([np.stack(sel), np.einsum("qrj,rs->qsj", np.stack(seld), self.Cr)], axis=1)
+        dCa = np.einsum("qsj,st->qtj", dCa, Ti) / math.sqrt(len(self.rows))
+        g = 2 * np.einsum("ab,abj->j", Mt, X) + 2 * np.einsum("qt,qtj->j", Ca @ P, dCa)
+        return J, g
+
+
+def _transform(lo: float, hi: float):
+    """(to, back, dback) of a bounded parameter: logarithmic above a positive lower bound,
+    linear (scaled by the upper bound) from zero, so that 0 itself can be the optimum."""
+    if lo > 0:
+        return (lambda v: math.log(v)), (lambda t: math.exp(t)), (lambda t: math.exp(t)), (math.log(lo), math.log(hi))
+    return (lambda v: v / hi), (lambda t: t * hi), (lambda t: hi), (0.0, 1.0)
+
+
+def screen_candidate(screen: Screen, bounds: dict, starts: int = 4, seed: int = 0) -> dict:
+    """Minimise the screen's measure over ``bounds`` (name -> (lo, hi)) from the middle of
+    the bounds and ``starts`` Sobol points; the best local optimum with its RMS."""
+    import scipy.optimize
+    import scipy.stats
+
+    names = list(bounds)
+    tr = [_transform(*bounds[n]) for n in names]
+    box = [t[3] for t in tr]
+
+    def values(z):
+        return {n: min(max(t[1](zi), bounds[n][0]), bounds[n][1]) for n, t, zi in zip(names, tr, z)}
+
+    def f(z):
+        J, g = screen.evaluate(values(z))
+        if not math.isfinite(J):
+            return 1e300, np.zeros(len(z))
+        return J, g * np.array([t[2](zi) for t, zi in zip(tr, z)])
+
+    if not names:
+        J, _ = screen.evaluate({}, gradient=False)
+        return {"params": {}, "mean_square": J, "value": math.sqrt(J) if math.isfinite(J) else math.inf,
+                "status": "fixed" if math.isfinite(J) else "unstable", "starts": 0, "at_bound": {}}
+    mids = [np.array([(a + b) / 2 for a, b in box])]
+    if starts:
+        sob = scipy.stats.qmc.Sobol(len(names), seed=seed).random(max(1, 2 ** math.ceil(math.log2(starts))))[:starts]
+        mids += [np.array([a + s * (b - a) for (a, b), s in zip(box, row)]) for row in sob]
+    best = None
+    for z0 in mids:
+        r = scipy.optimize.minimize(f, z0, jac=True, method="L-BFGS-B", bounds=box,
+                                    options={"maxiter": 500, "ftol": 1e-15, "gtol": 1e-12})
+        if best is None or r.fun < best.fun:
+            best = r
+    def projected(z):
+        """Each parameter's elasticity ``v dJ/dv`` (zero where a bound holds it), in units of J."""
+        _, g = f(z)
+        v = values(z)
+        dv = [gi / t[2](zi) for gi, t, zi in zip(g, tr, z)]  # dJ/dv
+        return [0.0 if (zi <= a + 1e-7 * (b - a) and gi > 0) or (zi >= b - 1e-7 * (b - a) and gi < 0)
+                else dvi * v[n] for gi, dvi, zi, (a, b), n in zip(g, dv, z, box, names)]
+
+    # optimality: no parameter's elasticity above 1e-4 of J (a 1 % change of any one changes J
+    # by less than 1e-6 of itself, to first order; the gradient's own noise is about 1e-5 on the
+    # full car). L-BFGS-B's line search may stop 'ABNORMAL' short of it in a narrow valley; a
+    # fresh start from its last point (its curvature memory dropped) then goes on
+    pg = projected(best.x)
+    for _ in range(5):
+        if not (best.fun > 0 and max(abs(x) for x in pg) > 1e-7 * best.fun):
+            break
+        r = scipy.optimize.minimize(f, best.x, jac=True, method="L-BFGS-B", bounds=box,
+                                    options={"maxiter": 500, "ftol": 1e-15, "gtol": 1e-12})
+        if r.fun > best.fun:
+            break
+        best = r
+        pg = projected(best.x)
+    if best.fun > 0 and max(abs(x) for x in pg) > 1e-4 * best.fun:
+        # still short of stationary: a truncated-Newton polish (its own line search)
+        r = scipy.optimize.minimize(f, best.x, jac=True, method="TNC", bounds=box,
+                                    options={"maxfun": 2000, "ftol": 0.0, "xtol": 0.0, "gtol": 1e-12})
+        if r.fun <= best.fun:
+            best = r
+            pg = projected(best.x)
+    v = values(best.x)
+    J = float(best.fun)
+    stationary = J > 0 and max(abs(x) for x in pg) <= 1e-4 * J
+    at = {}
+    for n, (a, b), zi in zip(names, box, best.x):
+        span = b - a
+        if abs(zi - a) < 1e-5 * span:
+            at[n] = "lower"
+        elif abs(zi - b) < 1e-5 * span:
+            at[n] = "upper"
+    ok = J < 1e299
+    return {"params": {k: float(x) for k, x in v.items()}, "mean_square": J, "value": math.sqrt(J) if ok else math.inf,
+            "status": "optimal" if ok and (best.success or stationary) else
+            ("unstable" if not ok else f"not stationary: {best.message}"),
+            "projected_gradient": float(max(abs(x) for x in pg) / J) if ok else float("nan"),
+            "starts": len(mids), "at_bound": at}
+
+
+def run_screen(spec: SearchSpec, progress=None) -> list[dict]:
+    """Screen every candidate; rows ranked by the measure (best first), each with the
+    undamped modes of its optimum."""
+    return run_screen_at(spec, [{}], progress)[0]
+
+
+def run_screen_at(spec: SearchSpec, points: list[dict], progress=None) -> list[list[dict]]:
+    """The screen of every candidate at each of ``points`` (each a dict of fixed parameter
+    values [SI] replacing the set's, e.g. the static spring ``{"k": 40e3}``): one ranked row
+    list per point, as :func:`run_screen`'s. Each candidate's model and linear functions are
+    built once and evaluated at every point."""
+    linear = _linear_options(spec)
+    cands = spec.candidates()
+    # the set's values, read once (the candidates' own parameters are free)
+    opts = {**spec.options, **dict(cands[0].options), **(linear or {})}
+    if "damper" in _model_options(spec):
+        opts["damper"] = "linear"
+    values = base_values(spec, opts)
+    points = [dict(p) for p in points] or [{}]
+    per_point: list[list[dict]] = [[] for _ in points]
+    for cand in cands:
+        base = {"network": cand.label, "options": dict(cand.options), "conventional": cand.conventional,
+                "measure": spec.measure}
+
+        def failed(e: DamperCasadiError) -> dict:
+            return {**base, "params": {}, "value": math.inf, "status": f"error: {e}", "at_bound": {}, "units": {}}
+
+        try:
+            model, _ = candidate_model(spec, cand, damper="linear", extra_options=linear, values=values)
+            bounds = spec.free_of(cand, model)
+            held = sorted(set(bounds) & {k for p in points for k in p})
+            sc = None if held else Screen(model, spec.measure, spec.road_class, spec.speed, list(bounds))
+        except DamperCasadiError as e:
+            for rows in per_point:
+                rows.append(failed(e))
+            continue
+        if held:   # a mistake of the question, not of this candidate: refused before any screening
+            raise SearchError(f"--at {', '.join(held)}: network {cand.label} fits it in the screen; screen at "
+                              "values of the set's fixed parameters (the static spring k, the masses)")
+        for point, rows in zip(points, per_point):
+            try:
+                sc.set_values({k: v for k, v in point.items() if k in sc.model.dynamics.param_names})
+                r = screen_candidate(sc, bounds, spec.starts)
+                at = {**model.values, **point}
+                row = {**base, **r, "units": {k: model.unit(k) for k in bounds},
+                       "modes": _modes_at(model, r["params"], at) if math.isfinite(r["value"]) else []}
+            except DamperCasadiError as e:
+                row = failed(e)
+            if point:
+                row["at"] = dict(point)
+            rows.append(row)
+            if progress:
+                where = ", ".join(f"{k}={_fmt(v)} {model.unit(k)}" for k, v in point.items())
+                progress(f"screen {cand.label:<28} {MEASURES[spec.measure][0]} = {row['value']:.6g} "
+                         f"{MEASURES[spec.measure][1]} ({row['status']}){' at ' + where if where else ''}")
+    out = []
+    for rows in per_point:
+        conv = next(r for r in rows if r["conventional"])
+        for r in rows:
+            r["gain_pct"] = 100 * (1 - r["value"] / conv["value"]) if math.isfinite(r["value"]) and \
+                math.isfinite(conv["value"]) else float("nan")
+        order = sorted(rows, key=lambda r: (not math.isfinite(r["value"]), r["value"]))
+        for i, r in enumerate(order, 1):
+            r["screen_rank"] = i
+        out.append(order)
+    return out
+
+
+def _modes_at(model, params: dict, values: dict | None = None) -> list[dict]:
+    """The undamped modes (name, Hz) of ``model`` with ``params`` (its equations as derived),
+    at ``values`` (default: the model's)."""
+    from damper_casadi.analysis.linear import linearise
+    from damper_casadi.analysis.modes import modal_analysis
+
+    try:
+        lm = linearise(model, {**(model.values if values is None else values), **params})
+        res = modal_analysis(lm.M, lm.K, model.topology.coordinates)
+    except DamperCasadiError:
+        return []
+    return [{"label": m.label, "f_hz": float(m.freq_hz)} for m in res.modes]
+
+
+def _model_options(spec: SearchSpec) -> dict:
+    from damper_casadi.catalog import resolve_model
+
+    return resolve_model(spec.model).options()
+
+
+def _fmt(v: float) -> str:
+    return f"{v:.4g}"
+
+
+def _linear_options(spec: SearchSpec) -> dict | None:
+    return {"tyre_liftoff": False} if "tyre_liftoff" in _model_options(spec) else None
