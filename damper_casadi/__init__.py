@@ -95,7 +95,11 @@ __all__ = [
 def __getattr__(name: str):
     if name in _EXPORTS:
         value = getattr(importlib.import_module(_EXPORTS[name]), name)
-        globals()[name] = value
+        if f"{__name__}.{name}" not in _EXPORTS.values():
+            # (``simulate`` is also a module's name: the import system makes the package's name
+            # that module, which is callable as the function, so the function is not cached here
+            # over it, where ``import damper_casadi.simulate as sim`` would find the function)
+            globals()[name] = value
         return value
     raise AttributeError(f"module 'damper_casadi' has no attribute {name!r}")
 

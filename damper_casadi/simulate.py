@@ -1,6 +1,7 @@
-"""Simulation of a model over a lap and road, from static equilibrium: the fixed steps the fits
-use (``rk4``, and the implicit ``radau2`` and ``sdirk2``; compiled where a compiler is present)
-and CVODES (the accuracy reference).
+"""Simulation of a model over a lap and road, from static equilibrium.
+
+The fixed steps the fits use (``rk4``, and the implicit ``radau2`` and ``sdirk2``; compiled where
+a compiler is present) and CVODES (the accuracy reference).
 
 The input is held constant over each step (zero-order hold of the lap's samples).
 """
@@ -494,3 +495,16 @@ def _compiled_simulation(dyn, method: str, newton: int, jacobian: str = "frozen"
         if required:
             raise
         return None, str(e)
+
+
+class _CallableModule(__import__("types").ModuleType):
+    """This module, callable as :func:`simulate`: importing ``damper_casadi.simulate`` makes the
+    package's name ``simulate`` this module (Python's import system sets it), so that
+    ``from damper_casadi import simulate`` gives the module once anything imported it; called,
+    it is the function all the same."""
+
+    def __call__(self, *args, **kwargs):
+        return simulate(*args, **kwargs)
+
+
+__import__("sys").modules[__name__].__class__ = _CallableModule

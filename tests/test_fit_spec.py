@@ -64,9 +64,11 @@ def test_building_and_replacing_a_problem_simulates_nothing(monkeypatch):
     """The step check is a stage of solve (cached), not of building: a multi-start's set-up
     builds its problem and one copy per start without a simulation; the check runs once."""
     import dataclasses
+    import sys
 
     import damper_casadi.fit.problem as fp
-    import damper_casadi.simulate as sim
+
+    sim = sys.modules["damper_casadi.simulate"]  # (the module, whatever the package's name holds)
 
     calls = []
     real = sim.simulate
@@ -207,3 +209,23 @@ def test_a_result_file_loads_as_a_typed_result_and_writes_the_same(tmp_path, cap
     assert FitResult.from_dict(old).objective == res["objective"]  # a file of 0.2
     with pytest.raises(Exception, match=r"old\.json: not a fit's result \(name, status"):
         FitResult.from_dict({"model": "m", "success": True, "params": {}, "objective": 1.0}, "old.json")
+
+
+def test_simulate_from_the_front_door_is_callable_whatever_was_imported_first():
+    """``damper_casadi.simulate`` names a module and the function: both ways of importing it
+    give something that simulates."""
+    import importlib
+
+    import damper_casadi
+
+    importlib.import_module("damper_casadi.simulate")
+    from damper_casadi import Model, simulate
+    from damper_casadi.fit.problem_file import make_lap, make_roads
+
+    m = Model.load("quarter_car_2dof")
+    lap = make_lap("quick", 0.005)
+    tr = simulate(m, lap, make_roads({}, lap, m))
+    assert tr.x.shape == (lap.n, m.dynamics.nx)
+    import damper_casadi.simulate as sim
+
+    assert hasattr(sim, "Trajectory") and callable(damper_casadi.simulate)

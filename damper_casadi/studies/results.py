@@ -26,7 +26,7 @@ class StudyResult(dict):
     @classmethod
     def from_dict(cls, d: dict, where: str = "summary"):
         """The result from its JSON data (a study's ``.json`` file); rows of files written by 0.2
-        and before (``objective_dW_N``) are read with today's keys.
+        and before are read with today's keys (:func:`~damper_casadi.fit.result.old_result_keys`).
 
         Parameters
         ----------

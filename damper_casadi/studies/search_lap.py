@@ -10,7 +10,7 @@ from pathlib import Path
 
 from damper_casadi.studies.results import SearchResult
 from damper_casadi.studies.search_file import MEASURES, Candidate, SearchSpec, _is_strut_spring, _sibling, load_search
-from damper_casadi.studies.search_screen import candidate_model, run_screen
+from damper_casadi.studies.search_screen import _lap_options, candidate_model, run_screen
 
 # --- the lap fit of the short list ---------------------------------------------------------
 
@@ -73,12 +73,6 @@ def lap_problem(spec: SearchSpec, cand: Candidate, screen_params: dict, quick: b
     prob = build_problem(spec2, lap_file=lap_file, quick=quick, warm=start, model=model)
     prob.origin["held_at_screen"] = held
     return prob
-
-
-def _lap_options(ps) -> tuple[str, dict]:
-    """The lap problem's damper law and its other model options (the search sets the struts,
-    and with them the inerters)."""
-    return ps.options.get("damper", "linear"), {k: v for k, v in ps.options.items() if k not in ("damper", "inerters")}
 
 
 def _screen_value(name: str, screen: dict):

@@ -13,8 +13,7 @@ import numpy as np
 from damper_casadi.errors import DamperCasadiError
 from damper_casadi.inputs.lap import write_atomic
 from damper_casadi.studies.search_file import MEASURES, SearchError, SearchSpec, _option_value
-from damper_casadi.studies.search_lap import _lap_options
-from damper_casadi.studies.search_screen import _fmt, _linear_options, candidate_model
+from damper_casadi.studies.search_screen import _fmt, _lap_options, _linear_options, candidate_model
 from damper_casadi.textfile import finite_json
 
 # --- ranked and explained ------------------------------------------------------------------

@@ -443,3 +443,9 @@ def _fmt(v: float) -> str:
 
 def _linear_options(spec: SearchSpec) -> dict | None:
     return {"tyre_liftoff": False} if "tyre_liftoff" in _model_options(spec) else None
+
+
+def _lap_options(ps) -> tuple[str, dict]:
+    """The lap problem's damper law and its other model options (the search sets the struts,
+    and with them the inerters)."""
+    return ps.options.get("damper", "linear"), {k: v for k, v in ps.options.items() if k not in ("damper", "inerters")}

@@ -58,7 +58,6 @@ from damper_casadi.studies.search_file import (
 )
 from damper_casadi.studies.search_lap import (
     LapTask,
-    _lap_options,
     _screen_value,
     lap_problem,
     run_search,
@@ -81,6 +80,7 @@ from damper_casadi.studies.search_screen import (
     KRONECKER_MAX_STATES,
     Screen,
     _fmt,
+    _lap_options,
     _linear_options,
     _model_options,
     _modes_at,
