@@ -8,6 +8,8 @@ The input is held constant over each step (zero-order hold of the lap's samples)
 
 from __future__ import annotations
 
+import sys
+import types
 from dataclasses import dataclass
 from typing import Mapping
 
@@ -497,7 +499,7 @@ def _compiled_simulation(dyn, method: str, newton: int, jacobian: str = "frozen"
         return None, str(e)
 
 
-class _CallableModule(__import__("types").ModuleType):
+class _CallableModule(types.ModuleType):
     """This module, callable as :func:`simulate`: importing ``damper_casadi.simulate`` makes the
     package's name ``simulate`` this module (Python's import system sets it), so that
     ``from damper_casadi import simulate`` gives the module once anything imported it; called,
@@ -507,4 +509,4 @@ class _CallableModule(__import__("types").ModuleType):
         return simulate(*args, **kwargs)
 
 
-__import__("sys").modules[__name__].__class__ = _CallableModule
+sys.modules[__name__].__class__ = _CallableModule
