@@ -1,5 +1,6 @@
 """Commands that turn results into deliverables: ``damper-table`` (a dyno table and plots), ``export-c``
-(generated C, checked) and ``tire-optimum`` (the thesis's objective identification)."""
+(generated C, checked), ``tire-optimum`` (the thesis's objective identification), ``show`` (a
+result file again) and ``compare`` (results side by side)."""
 
 from __future__ import annotations
 
@@ -11,6 +12,7 @@ from damper_casadi.cli.common import (
     _parse_options,
     _say,
 )
+from damper_casadi.errors import DamperCasadiError
 
 
 def _cmd_damper_table(args) -> int:
@@ -141,8 +143,67 @@ def _cmd_tire_optimum(args) -> int:
     return 0
 
 
+def _cmd_show(args) -> int:
+    """``show R.json``: a result file's stage table, modes and the spec it was fitted with."""
+    from damper_casadi.fit.result import FitResult
+    from damper_casadi.pipeline import stage_table
+    from damper_casadi.textfile import read_json
+
+    d = read_json(Path(args.result), "result file", DamperCasadiError)
+    res = FitResult.from_dict(d, f"result file '{args.result}'")
+    if args.json:
+        print(_json_text(res.to_dict(), indent=2))
+        return 0
+    print(f"{res.problem} ({res.model}): {res.status}")
+    print(stage_table(res, args.units))
+    spec, env = res.spec, res.environment
+    if spec:
+        step = (res.provenance.get("step") or {})
+        print(f"fitted with: model {spec['model']}, parameters {spec['params']}, options {spec['options'] or 'none'}; "
+              f"lap {spec['lap_source']}{' (quick)' if spec.get('quick') else ''} at "
+              f"{1000 * (step.get('chosen_s') or spec['dt']):.4g} ms{' (chosen)' if spec.get('dt_auto') else ''}, "
+              f"{spec['integrator']}, {spec['transcription']}, Hessian {spec['hessian']}; objective "
+              f"{res.objective_output} [{res.objective_unit}]; fixed {len(spec['fixed'])} value(s)"
+              + (f", --set {', '.join(spec['overrides'])}" if spec.get("overrides") else ""))
+    else:
+        print("fitted with: (no spec recorded: a result of 0.2 or before, or of a problem built in Python)")
+    if env:
+        print("solved by: " + ", ".join(f"{k} {v}" for k, v in env.items()))
+    return 0
+
+
+def _cmd_compare(args) -> int:
+    """``compare A.json B.json [...]``: parameters, objective terms, modes and spec differences
+    side by side; ``--plot``: the damper curves in one figure."""
+    from damper_casadi.fit.compare import comparison, format_comparison, load_results, plot_comparison
+
+    results = load_results(args.results)
+    c = comparison(results, [str(p) for p in args.results])
+    if args.plot:
+        plot_comparison(results, [str(p) for p in args.results], Path(args.plot))
+    if args.json:
+        print(_json_text(c, indent=2))
+    else:
+        print(format_comparison(c))
+        if args.plot:
+            print(f"wrote {args.plot}")
+    return 0
+
+
 def add_commands(sub) -> None:
     """Add this family's subcommands to the ``damper-casadi`` parser."""
+    sp_show = sub.add_parser("show", help="a fit's result file again: its table, modes, and the spec it was fitted "
+                                          "with")
+    sp_show.add_argument("result", help="a result file (<problem>.json from solve --out or run --out)")
+    sp_show.add_argument("--units", choices=["si", "us"], help="units of the table (default SI)")
+    sp_show.add_argument("--json", action="store_true", help="print the result as JSON")
+    sp_show.set_defaults(func=_cmd_show)
+    sp_cmp = sub.add_parser("compare", help="results side by side: parameters, objective terms, modes, what differs "
+                                            "in their specs, and their damper curves in one figure")
+    sp_cmp.add_argument("results", nargs="+", metavar="RESULT.json", help="two or more result files")
+    sp_cmp.add_argument("--plot", metavar="FIG.png", help="write the damper curves of every result in one figure")
+    sp_cmp.add_argument("--json", action="store_true", help="print JSON")
+    sp_cmp.set_defaults(func=_cmd_compare)
     sp_dt = sub.add_parser("damper-table", help="a fit's damper curves as a dyno table: force at piston velocities, "
                                                "bump and rebound, a force-velocity plot and a dyno loop")
     sp_dt.add_argument("result", help="a fit's result file (<problem>.json from solve --out or run --out)")
