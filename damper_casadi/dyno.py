@@ -119,18 +119,19 @@ def _samples(curve, name, where) -> dict | None:
     velocities increasing), or None where it has none."""
     if curve is None:
         return None
-    ok = isinstance(curve, dict) and all(isinstance(curve.get(k), list) for k in ("velocity_m_s", "force_N"))
-    if ok:
-        vel = np.asarray(curve["velocity_m_s"], dtype=float) if all(
-            isinstance(x, (int, float)) and not isinstance(x, bool) for x in curve["velocity_m_s"]) else None
-        force = np.asarray(curve["force_N"], dtype=float) if all(
-            isinstance(x, (int, float)) and not isinstance(x, bool) for x in curve["force_N"]) else None
-        ok = vel is not None and force is not None and vel.size == force.size >= 2 and \
-            bool(np.all(np.isfinite(vel)) and np.all(np.isfinite(force)) and np.all(np.diff(vel) > 0))
-    if not ok:
+
+    def numbers(key):
+        xs = curve.get(key) if isinstance(curve, dict) else None
+        ok = isinstance(xs, list) and all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+                                          for x in xs)
+        return [float(x) for x in xs] if ok else None
+
+    vel, force = numbers("velocity_m_s"), numbers("force_N")
+    if vel is None or force is None or len(vel) != len(force) or len(vel) < 2 or \
+            any(b <= a for a, b in zip(vel, vel[1:])):
         raise InputDataError(f"{where}: damper '{name}': 'curve' must hold the lists velocity_m_s (increasing) and "
                              f"force_N, finite numbers of equal length")
-    return {"velocity_m_s": list(map(float, curve["velocity_m_s"])), "force_N": list(map(float, curve["force_N"]))}
+    return {"velocity_m_s": vel, "force_N": force}
 
 
 def load_curves(path: str | Path) -> tuple[dict, list[DamperCurve]]:

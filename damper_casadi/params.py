@@ -397,7 +397,13 @@ def _set_value(key: str, raw, specs, model: str) -> float:
                              f"parameters: {', '.join(sorted(specs))}")
     if isinstance(raw, (int, float)) and not isinstance(raw, bool):  # SI already
         return float(raw)
+    return parse_set_value(key, raw, specs[key])
+
+
+def parse_set_value(key: str, raw, spec: ParamSpec) -> float:
+    """The command line's ``--set KEY=RAW`` value [SI], checked against ``spec``; the error
+    names the option as the user wrote it (``--set Iyy='140 kg': is a mass; ...``)."""
     try:
-        return parse_value(Path("--set"), "set", key, raw, specs[key], "si")[1]
+        return parse_value(Path("--set"), "set", key, raw, spec, "si")[1]
     except ParameterError as e:
         raise ParameterError(f"--set {key}={raw!r}: {str(e).split(f'{raw!r}: ', 1)[-1]}") from None

@@ -147,6 +147,12 @@ def test_a_fit_of_the_users_law_and_its_dyno_table_from_the_result(files, capsys
     for r in rows:
         v, f = float(r[0]), float(r[1])
         assert f == pytest.approx(c * v0 * np.arcsinh(v / v0), rel=2e-4, abs=1e-6)
+    # a curve that is not one (velocities not increasing) is refused by name, not interpolated
+    bad = json.loads((files / "fit" / "asinh_fit.json").read_text())
+    bad["dampers"]["damper"]["curve"]["velocity_m_s"][5] = 1.0
+    (files / "bad.json").write_text(json.dumps(bad))
+    rc, out, err = _cli(capsys, "damper-table", files / "bad.json")
+    assert rc == 2 and "damper 'damper': 'curve' must hold the lists velocity_m_s (increasing)" in err
 
 
 def test_a_registered_law_is_recorded_by_its_fields():

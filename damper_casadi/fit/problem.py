@@ -38,6 +38,19 @@ POLISH_STATUSES = ("Solved_To_Acceptable_Level", "Maximum_Iterations_Exceeded", 
                    "Maximum_WallTime_Exceeded")
 
 
+def _on_chosen_step(method):
+    """A FitProblem method that, with ``auto_step``, runs on :meth:`FitProblem.checked` (the
+    problem on the step its fits take), the step chosen first where it was not yet."""
+    import functools
+
+    @functools.wraps(method)
+    def on_step(self, *args, **kwargs):
+        chosen = self.checked() if self.auto_step else self
+        return method(chosen, *args, **kwargs)
+
+    return on_step
+
+
 @dataclass(frozen=True)
 class FreeParameter:
     """A parameter the fit chooses.
@@ -395,10 +408,6 @@ class FitProblem:
         self._cache["checked"] = out
         return out
 
-    def _on_chosen_step(self) -> "FitProblem":
-        """With ``auto_step``, :meth:`checked` (the problem on the step its fits take); else itself."""
-        return self.checked() if self.auto_step else self
-
     def check_step(self) -> None:
         """Refuse a step that would misrepresent the dynamics under these bounds.
 
@@ -557,14 +566,12 @@ class FitProblem:
                                    origin={**self.origin, "step": {**(self.origin.get("step") or {}),
                                                                    "chosen_s": lap.dt}})
 
+    @_on_chosen_step
     def start_state(self, values: dict | None = None):
         """The initial state at some parameter values.
 
         The initial state at ``values`` (start values by default): the equilibrium under the
         lap's first inputs, or at rest (``initial_state``)."""
-        chosen = self._on_chosen_step()
-        if chosen is not self:  # dt = "auto": on the step the fit takes
-            return chosen.start_state(values)
         from damper_casadi.simulate import drive_inputs, start_state
 
         vals = self.start_values()
@@ -618,6 +625,7 @@ class FitProblem:
             vals[f.name] = self.start_value(f)
         return vals
 
+    @_on_chosen_step
     def simulate(self, values: dict | None = None, own_step: bool = False, check: bool = True):
         """Trajectory of the model over the problem's lap at ``values``.
 
@@ -635,9 +643,6 @@ class FitProblem:
             Refuse a non-finite or physically impossible trajectory (see
             :func:`~damper_casadi.simulate.simulate`).
         """
-        chosen = self._on_chosen_step()
-        if chosen is not self:  # dt = "auto": on the step the fit takes
-            return chosen.simulate(values, own_step, check)
         from damper_casadi.simulate import simulate
 
         vals = self.start_values()
@@ -648,6 +653,7 @@ class FitProblem:
                         inputs=self.inputs, newton=self.newton_iterations, initial=self.initial_state,
                         newton_jacobian=jac, check=check)
 
+    @_on_chosen_step
     def simulate_halved(self, values: dict | None = None):
         """The simulation on half the step, at the lap's own samples.
 
@@ -659,9 +665,6 @@ class FitProblem:
         values : dict, optional
             As :meth:`simulate`.
         """
-        chosen = self._on_chosen_step()
-        if chosen is not self:  # dt = "auto": on the step the fit takes
-            return chosen.simulate_halved(values)
         import dataclasses
 
         from damper_casadi.simulate import simulate
@@ -756,6 +759,7 @@ class FitProblem:
         lap = self.lap.window(0.0, self.lap.t[n - 1])
         return lap, None if self.roads is None else self.roads.head(n)
 
+    @_on_chosen_step
     def objective(self, values: dict | None = None, own_step: bool = False) -> float:
         """The objective by plain simulation (see :meth:`objective_value`).
 
@@ -766,9 +770,6 @@ class FitProblem:
         own_step : bool
             On the NLP's own implicit step (what Ipopt sees) instead of the converged one.
         """
-        chosen = self._on_chosen_step()
-        if chosen is not self:  # dt = "auto": on the step the fit takes
-            return chosen.objective(values, own_step)
         return self.objective_value(values, own_step)
 
     @property
@@ -787,6 +788,7 @@ class FitProblem:
             self._cache["bound"] = BoundObjective(self, [t for t, _, _ in self.term_bounds])
         return self._cache["bound"]
 
+    @_on_chosen_step
     def term_values(self, values: dict | None = None, trajectory=None) -> dict[str, float]:
         """Each objective term's value (label -> value in its unit) by plain simulation.
 
@@ -797,9 +799,6 @@ class FitProblem:
         trajectory : Trajectory, optional
             The simulation at those values, when the caller has it already.
         """
-        chosen = self._on_chosen_step()
-        if chosen is not self:  # dt = "auto": on the step the fit takes
-            return chosen.term_values(values, trajectory)
         bo = self.bound_objective()
         vals = self.start_values()
         vals.update(values or {})
@@ -816,15 +815,13 @@ class FitProblem:
             self._cache["scales"] = [max(abs(x), 1e-300) for x in v]
         return self._cache["scales"]
 
+    @_on_chosen_step
     def objective_value(self, values: dict | None = None, own_step: bool = False) -> float:
         """The objective by plain simulation.
 
         The objective by plain simulation: one term's value (``||dW||`` [N] by default),
         or the weighted sum of several relative to their start values (with ``own_step``, on
         the NLP's own implicit step rather than the converged one: what Ipopt sees)."""
-        chosen = self._on_chosen_step()
-        if chosen is not self:  # dt = "auto": on the step the fit takes
-            return chosen.objective_value(values, own_step)
         bo = self.bound_objective()
         tr = self.simulate(values, own_step=True, check=False) if own_step else None
         v = list(self.term_values(values, trajectory=tr).values())

@@ -425,7 +425,7 @@ def parameter_overrides(spec: ProblemSpec, sets: dict, params: str | None = None
         bounds are the problem file's), a value of the wrong kind, or a set in the thesis's raw
         units (the overrides are SI)."""
     from damper_casadi.catalog import Model, parameter_specs
-    from damper_casadi.params import parse_value
+    from damper_casadi.params import parse_set_value
 
     if not sets:
         return {}
@@ -438,11 +438,7 @@ def parameter_overrides(spec: ProblemSpec, sets: dict, params: str | None = None
         if name in spec.free:
             raise ParameterError(f"--set {name}: '{name}' is a free parameter of problem '{spec.name}' (the fit "
                                  f"chooses it within the problem file's [free] bounds); set only fixed parameters")
-        try:
-            out[name] = parse_value(Path("--set"), "set", name, raw, specs[name], "si")[1]
-        except ParameterError as e:
-            tail = str(e).split(f"{raw!r}: ", 1)[-1]
-            raise ParameterError(f"--set {name}={raw!r}: {tail}") from None
+        out[name] = parse_set_value(name, raw, specs[name])
     import warnings
 
     from damper_casadi.plausibility import PlausibilityWarning
@@ -737,10 +733,13 @@ def build_problem(spec: FitSpec, lap_file=None, quick: bool = False, warm: dict 
     from damper_casadi.plausibility import PLAUSIBILITY_KEYS, PlausibilityWarning, warn_implausible
 
     own = model is None
+    own_lap = spec.lap_source
     spec = spec.with_lap(lap_file).with_starts(warm or {}).with_fixed(fixed_extra or {})
     if quick and not spec.quick:
         spec = dataclasses.replace(spec, quick=True)
-    if own and (lap_file is not None or not spec.digests):  # (a frozen recipe's or result's spec keeps its own)
+    # a frozen recipe's or a result's spec keeps the digests it was read with (a worker does not
+    # read and hash its files again); a spec without them, or on another lap, gets the files' own
+    if own and (not spec.digests or spec.lap_source != own_lap):
         spec = with_digests(spec)
     fixed = {k: v for k, v in spec.fixed.items() if k not in spec.free}
     changed = sorted(k for k in fixed if k in PLAUSIBILITY_KEYS)

@@ -148,18 +148,15 @@ def problem_from_result(d: dict, path: str | Path, at_fit_step: bool = True, lap
     spec, lap_csv = checked_spec(d, path)
     try:
         lap = None
-        if lap_file is not None:
-            spec = spec.with_lap(lap_file)
-        elif lap_csv is not None:
+        if lap_file is None and lap_csv is not None:
             lap = make_lap(str(lap_csv), spec.dt, None, spec.quick)
-        try:
-            prob = build_problem(dataclasses.replace(spec, dt_auto=spec.dt_auto and not at_fit_step), lap=lap)
+        try:  # (the spec keeps the digests the fit recorded; another lap file gets its own)
+            prob = build_problem(spec, lap_file=lap_file, lap=lap)
         except DamperCasadiError as e:
             raise type(e)(f"result file '{path}': its fit cannot be rebuilt: {e}") from None
     finally:
         if lap_csv is not None:
             shutil.rmtree(lap_csv.parent, ignore_errors=True)
-    object.__setattr__(prob, "spec", spec)  # the fit's digests, not the files' as they are now
     if at_fit_step:
         step = ((d.get("provenance") or {}).get("step") or {}).get("chosen_s") \
             or (d.get("options") or {}).get("dt")
