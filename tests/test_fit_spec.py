@@ -169,8 +169,12 @@ def test_solve_a_result_refuses_changes_and_warm_starts_another(tmp_path, capsys
 def test_an_old_result_without_a_spec_says_so(tmp_path):
     from damper_casadi.errors import DamperCasadiError
 
+    old = {"name": "roll2_linear", "model": "roll_2dof", "success": True, "status": "Solve_Succeeded",
+           "params": {"c": 1.0}, "objective_dW_N": 2.0}  # the fields of a result file of 0.2
     with pytest.raises(DamperCasadiError, match="holds no fit spec .* solve its problem again"):
-        problem_from_result({"params": {"c": 1.0}}, tmp_path / "old.json")
+        problem_from_result(old, tmp_path / "old.json")
+    with pytest.raises(DamperCasadiError, match=r"x\.json': not a fit's result \(name, model, success, status"):
+        problem_from_result({"format": 9}, tmp_path / "x.json")
 
 
 def test_a_frozen_recipe_carries_its_spec_to_the_workers(tmp_path):

@@ -99,18 +99,26 @@ def _spec_differences(results) -> dict:
     return {k: [f.get(k) for f in flat] for k in keys if len({repr(f.get(k)) for f in flat}) > 1}
 
 
-def _cell(v, width: int = 14) -> str:
+def _cell(v, width: int = 15) -> str:
+    """One value in a column of ``width`` characters (a space first)."""
     if v is None:
         return f"{'-':>{width}}"
     if isinstance(v, float):
         return f"{v:>{width}.6g}" if math.isfinite(v) else f"{'nan':>{width}}"
-    return f"{str(v)[:width]:>{width}}"
+    if isinstance(v, list):  # a free parameter's [lower, upper, start]: "lo..hi" (and "@start")
+        text = ", ".join("-" if x is None else format(x, ".4g") if isinstance(x, float) else str(x) for x in v)
+        if len(v) == 3 and all(x is None or isinstance(x, (int, float)) for x in v):
+            lo, hi, ini = v
+            text = f"{lo:g}..{'inf' if hi is None else format(hi, 'g')}" + ("" if ini is None else f"@{ini:g}")
+        v = text
+    text, room = str(v), width - 1  # (a space between columns, also where a value is cut)
+    return " " + f"{text if len(text) <= room else text[: room - 1] + '~':>{room}}"
 
 
 def format_comparison(c: dict) -> str:
     """The comparison as a table, one column per result."""
     n = len(c["results"])
-    head = f"{'':<24}" + "".join(f"{'[' + str(i + 1) + ']':>14}" for i in range(n))
+    head = f"{'':<24}" + "".join(f"{'[' + str(i + 1) + ']':>15}" for i in range(n))
     lines = [f"[{i + 1}] {r['file']}: {r['problem']} ({r['model']}), {r['status']}"
              for i, r in enumerate(c["results"])]
     if c["models_differ"]:

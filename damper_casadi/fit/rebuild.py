@@ -62,6 +62,9 @@ def checked_spec(d: dict, path: Path) -> tuple[FitSpec, Path | None]:
         The result holds no spec; a model or tyre file has changed or is gone; the lap file has
         and the result embeds no copy; a parameter file is gone and the result's values do not
         rebuild the car."""
+    from damper_casadi.fit.result import FitResult
+
+    FitResult.from_dict(d, f"result file '{path}'")  # a fit's result at all (else it says what is missing)
     spec = result_spec(d, path)
     if spec is None:
         raise ParameterError(f"result file '{path}' holds no fit spec (written by damper_casadi 0.2.0 or before): solve "
