@@ -5,7 +5,8 @@ standard output. Bad input gives one line on standard error and exit status 2.
 
 One module per family of commands: ``models.py`` (models, modes, root-locus, rms), ``fits.py``
 (run, solve, sweep, pareto), ``deliverables.py`` (damper-table, export-c, tire-optimum),
-``laps.py`` (lap from-track, import, show), ``search.py`` (the topology search); ``common.py`` holds what they share. A new command
+``laps.py`` (lap from-track, import, show), ``search.py`` (the topology search), ``dampers.py`` (dyno
+import, clicks); ``common.py`` holds what they share. A new command
 goes into its family's ``add_commands``.
 """
 
@@ -15,7 +16,7 @@ import argparse
 import sys
 
 from damper_casadi._version import __version__
-from damper_casadi.cli import deliverables, fits, laps, models, search
+from damper_casadi.cli import dampers, deliverables, fits, laps, models, search
 from damper_casadi.cli.common import EXIT_BAD_INPUT, _json_text  # noqa: F401 (used by scripts and tests)
 from damper_casadi.errors import DamperCasadiError
 
@@ -29,7 +30,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
 
-    for family in (models, fits, deliverables, laps, search):
+    for family in (models, fits, deliverables, laps, search, dampers):
         family.add_commands(sub)
     return p
 

@@ -20,6 +20,7 @@ CHANNEL_KINDS = {
     "curvature": ("1/[length]", "1/m"),
     "angular_rate": ("1/[time]", "rad/s"),
     "length": ("[length]", "m"),
+    "force": ("[force]", "N"),
 }
 
 _ALIASES = {
@@ -78,6 +79,7 @@ def _example(kind: str) -> str:
         "speed": "'m/s', 'km/h' or 'mph'",
         "distance": "'m', 'km' or 'mi'",
         "curvature": "'1/m'",
+        "force": "'N', 'kN' or 'lbf'",
         "angular_rate": "'rad/s' or 'deg/s'",
         "length": "'m' or 'in'",
     }[kind]

@@ -1,0 +1,207 @@
+"""A damper law fitted to each setting's dyno points by least squares.
+
+Any bundled law (``linear``, ``knee``, ``asymmetric_knee``, ``multi_knee``, ``spline``: the
+model options' names) is fitted to one setting's points with SciPy's bounded trust-region
+least squares on the law's exact Jacobian (SymPy), from several starts where the law has a
+knee (its knee velocity is the one parameter a bad start misplaces). The result of a setting
+is its parameters [SI], the residual RMS [N] and the worst point.
+"""
+
+from __future__ import annotations
+
+import functools
+import importlib
+from dataclasses import dataclass
+
+import numpy as np
+
+from damper_casadi.errors import DamperCasadiError, InputDataError
+
+#: the knee velocities [m/s] a knee law's fit starts from (the best fit is kept)
+KNEE_STARTS = (0.02, 0.05, 0.1, 0.2)
+#: the unit of each parameter kind
+KIND_UNITS = {"damping": "N*s/m", "velocity": "m/s", "force": "N"}
+
+
+class LawFitError(DamperCasadiError):
+    """A law's least squares did not converge on a setting's points."""
+
+
+def law_names() -> tuple[str, ...]:
+    """The laws a dyno fit takes (the models' ``damper`` option values)."""
+    return tuple(_common().DAMPER_LAWS)
+
+
+def _common():
+    return importlib.import_module("damper_casadi.models._common")
+
+
+@functools.lru_cache(maxsize=None)
+def law_functions(law: str):
+    """``(names, kinds, force(v, p), jacobian(v, p))`` of a law, numeric (NumPy).
+
+    Raises
+    ------
+    InputDataError
+        When ``law`` is not one of :func:`law_names`.
+    """
+    import sympy as sp
+
+    if law not in law_names():
+        raise InputDataError(f"damper law {law!r}: allowed are {', '.join(law_names())}")
+    obj = _common().damper_law(law)
+    syms = list(obj.parameters)
+    names = tuple(s.name for s in syms)
+    kinds = tuple(obj.parameter_kinds)
+    v = sp.Dummy("v")
+    expr = obj.force(v)
+    f = sp.lambdify([v, syms], expr, "numpy")
+    jac = sp.lambdify([v, syms], [sp.diff(expr, s) for s in syms], "numpy")
+    return names, kinds, f, jac
+
+
+@dataclass(frozen=True)
+class LawFit:
+    """One setting's fitted law.
+
+    Parameters
+    ----------
+    law : str
+    values : dict
+        Parameter name -> value [SI].
+    rms_N : float
+        Residual RMS [N].
+    worst : dict
+        The point furthest from the curve: ``velocity_m_s``, ``force_N``, ``residual_N``, ``line``.
+    points : int
+    """
+
+    law: str
+    values: dict
+    rms_N: float
+    worst: dict
+    points: int
+
+    def force(self, v) -> np.ndarray:
+        """The fitted curve [N] at extension velocities ``v`` [m/s]."""
+        names, _, f, _ = law_functions(self.law)
+        v = np.asarray(v, dtype=float)
+        return np.asarray(f(v, [self.values[n] for n in names]), dtype=float) * np.ones_like(v)
+
+
+def _starts(law: str, names, kinds, v, F) -> list[np.ndarray]:
+    """Starting points from the data: secant slopes for damping, the data's forces at a
+    spline's velocities, and :data:`KNEE_STARTS` for knee velocities."""
+    a = np.abs(v)
+    med = float(np.median(a))
+    slope = float(np.sum(F * v) / max(np.sum(v * v), 1e-300))
+    low = a <= med
+    c_low = float(np.sum(F[low] * v[low]) / max(np.sum(v[low] ** 2), 1e-300)) if low.any() else slope
+    high = ~low
+    c_high = float(np.sum(F[high] * v[high]) / max(np.sum(v[high] ** 2), 1e-300)) if high.any() else slope
+    c_low, c_high, slope = (max(c, 1.0) for c in (c_low, c_high, slope))
+    knees = [k for k in KNEE_STARTS if k < a.max()] or [a.max() / 2]
+    out = []
+    for k in knees:
+        x = []
+        for n, kind in zip(names, kinds):
+            if kind == "velocity":
+                i = int(n.rsplit("_", 1)[-1]) if n.startswith("vk") else 1
+                x.append(k * 3 ** (i - 1))
+            elif kind == "force":
+                from damper_casadi.symbolic.elements import SPLINE_VELOCITIES
+
+                i = int(n.rsplit("_", 1)[-1]) - 1
+                side = v > 0 if "_reb_" in n else v < 0
+                sv, sf = (a[side], np.abs(F[side])) if side.any() else (a, np.abs(F))
+                o = np.argsort(sv)
+                x.append(max(float(np.interp(SPLINE_VELOCITIES[i], sv[o], sf[o])), 1.0))
+            else:
+                first = n.startswith("c1") or n.endswith("_0") or n == "c"
+                x.append(slope if n == "c" else c_low * 1.5 if first else c_high)
+        out.append(np.asarray(x))
+        if not any(k == "velocity" for k in kinds):
+            break
+    return out
+
+
+def fit_law(law: str, velocity, force, lines=None, where: str = "dyno data") -> LawFit:
+    """Fit ``law`` to points ``(velocity [m/s], force [N])``, extension positive.
+
+    Parameters
+    ----------
+    law : str
+        One of :func:`law_names`.
+    velocity, force : array_like
+    lines : sequence of int, optional
+        The file line of each point (reported with the worst one).
+    where : str
+        What the points are, for messages.
+
+    Returns
+    -------
+    LawFit
+
+    Raises
+    ------
+    InputDataError
+        Fewer points than the law has parameters, or none on a side an asymmetric law needs.
+    LawFitError
+        When the least squares does not converge from any start.
+    """
+    from scipy.optimize import least_squares
+
+    names, kinds, f, jac = law_functions(law)
+    v, F = np.asarray(velocity, dtype=float), np.asarray(force, dtype=float)
+    if v.size < len(names):
+        raise InputDataError(f"{where}: {v.size} point(s), and the {law} law has {len(names)} parameters "
+                             f"({', '.join(names)}): measure more velocities")
+    sided = [n for n in names if "_bump" in n or "_reb" in n]
+    for side, mask in (("bump", v < 0), ("rebound", v > 0)):
+        if sided and not mask.any():
+            raise InputDataError(f"{where}: no {side} point, and the {law} law has {side} parameters: measure both "
+                                 f"directions")
+    scale0 = _starts(law, names, kinds, v, F)[0]
+    lower = np.array([1e-4 if k == "velocity" else 0.0 for k in kinds]) / scale0
+    upper = np.array([10.0 if k == "velocity" else np.inf for k in kinds]) / scale0
+
+    def resid(x):
+        return np.asarray(f(v, list(x * scale0)), dtype=float) * np.ones_like(v) - F
+
+    def jacobian(x):
+        cols = jac(v, list(x * scale0))
+        return np.column_stack([np.asarray(c, dtype=float) * np.ones_like(v) for c in cols]) * scale0
+
+    best = None
+    for x0 in _starts(law, names, kinds, v, F):
+        z0 = np.clip(x0 / scale0, lower + 1e-9, np.where(np.isfinite(upper), upper - 1e-9, np.inf))
+        r = least_squares(resid, z0, jac=jacobian, bounds=(lower, upper), method="trf", x_scale="jac",
+                          xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=2000)
+        if r.status > 0 and (best is None or r.cost < best.cost):
+            best = r
+    if best is None:
+        raise LawFitError(f"{where}: the least squares of the {law} law did not converge from any start "
+                          f"({len(KNEE_STARTS)} knee velocities tried)")
+    res = resid(best.x)
+    k = int(np.argmax(np.abs(res)))
+    worst = {"velocity_m_s": float(v[k]), "force_N": float(F[k]), "residual_N": float(res[k]),
+             "line": int(lines[k]) if lines is not None else None}
+    return LawFit(law, {n: float(x) for n, x in zip(names, best.x * scale0)},
+                  float(np.sqrt(np.mean(res ** 2))), worst, int(v.size))
+
+
+def fit_settings(data, law: str, progress=None) -> list[LawFit]:
+    """:func:`fit_law` on every setting of a :class:`~damper_casadi.dyno.data.DynoData`, in
+    its order (``progress`` is called with a line every few seconds)."""
+    import time
+
+    from damper_casadi import interrupt
+
+    out, last = [], time.perf_counter()
+    for i, s in enumerate(data.settings, 1):
+        interrupt.check("the dyno fit")
+        out.append(fit_law(law, s.velocity, s.force, s.rows, f"dyno file '{data.path}', setting {data.label(s.setting)}"))
+        if progress is not None and (time.perf_counter() - last > 3.0 or i == len(data.settings)):
+            progress(f"  {law}: {i}/{len(data.settings)} settings fitted")
+            last = time.perf_counter()
+    return out
