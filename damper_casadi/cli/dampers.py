@@ -1,6 +1,6 @@
 """Commands for real dampers: ``dyno import`` (shock-dyno data -> a law per setting -> a damper
-map), ``dyno example`` (the bundled synthetic data written out) and ``clicks`` (the settings of
-real dampers best for a problem's lap)."""
+map), ``dyno example`` (the bundled synthetic data written out), ``clicks`` (the settings of
+real dampers best for a problem's lap) and ``histogram`` (damper-velocity histograms)."""
 
 from __future__ import annotations
 
@@ -162,6 +162,65 @@ def _optimum(args, problem) -> dict | None:
     return {"objective": r.objective, "params": {**r.fixed, **r.params}, "source": "solved"}
 
 
+def _speed(text: str, where: str) -> float:
+    """A speed with its unit (``50 mm/s``, ``2 in/s``) in m/s; one clear error otherwise."""
+    import re
+
+    from damper_casadi.errors import InputDataError
+    from damper_casadi.inputs.units import to_si
+
+    m = re.fullmatch(r"\s*([-+0-9.eE]+)\s*(.*?)\s*", text)
+    if not m or not m.group(2):
+        raise InputDataError(f"{where} {text!r}: give a speed with its unit, e.g. '50 mm/s' or '2 in/s'")
+    try:
+        x = float(m.group(1))
+    except ValueError:
+        raise InputDataError(f"{where} {text!r}: {m.group(1)!r} is not a number") from None
+    v = float(to_si([x], m.group(2), "speed", where)[0])
+    if not v > 0:
+        raise InputDataError(f"{where} {text!r}: the knee must be a speed above zero")
+    return v
+
+
+def _cmd_histogram(args) -> int:
+    from damper_casadi.analysis import damper_velocity as dv
+
+    knee = dv.DEFAULT_KNEE if args.knee is None else _speed(args.knee, "--knee")
+    src = str(args.source)
+    if src.lower().endswith(".csv"):
+        h = dv.from_log(src, knee)
+    elif src.lower().endswith(".json"):
+        from damper_casadi.errors import InputDataError
+        from damper_casadi.fit.rebuild import problem_from_result
+        from damper_casadi.textfile import read_json
+
+        d = read_json(src, "result file", InputDataError)
+        problem = problem_from_result(d, src)
+        vals = {**d.get("fixed", {}), **d.get("params", {})}
+        _say(f"{src}: simulating the optimum of {d.get('problem', '?')} on its lap")
+        h = dv.from_trajectory(problem.model, problem.simulate(vals), vals, f"fit {d.get('problem', src)}")
+    else:
+        from damper_casadi.cli.fits import _with_sets
+        from damper_casadi.fit.problem_file import build_problem, load_problem_spec
+
+        problem = build_problem(_with_sets(load_problem_spec(src), args), lap_file=args.lap, quick=args.quick)
+        _say(f"{problem.name}: simulating the start values on its lap")
+        h = dv.from_trajectory(problem.model, problem.simulate(), problem.start_values(), f"{problem.name} (start)")
+    if args.csv:
+        h.write_csv(args.csv)
+    if args.plot:
+        h.plot(args.plot)
+    if args.json:
+        print(_json_text(h.to_dict(), indent=2))
+        return 0
+    print(f"damper velocity, {h.source} (percent of time; HS/LS split at the knees, rebound positive):")
+    print(h.format_table())
+    for k in ("csv", "plot"):
+        if getattr(args, k):
+            print(f"wrote {getattr(args, k)}")
+    return 0
+
+
 def add_commands(sub) -> None:
     """Add this family's subcommands to the ``damper-casadi`` parser."""
     from damper_casadi.cli.fits import DT_HELP, SET_HELP
@@ -202,3 +261,18 @@ def add_commands(sub) -> None:
     cl.add_argument("--out", metavar="OUT.json", help="write the ranked table as JSON")
     cl.add_argument("--json", action="store_true", help="print JSON")
     cl.set_defaults(func=_cmd_clicks)
+
+    hi = sub.add_parser("histogram", help="damper-velocity histograms (bump/rebound, low/high speed split at the "
+                                          "knee) of a fit, a problem's simulation or a logged run")
+    hi.add_argument("source", help="a result .json (its optimum simulated), a problem name or .toml (its start "
+                                   "simulated), or a log .csv with 'time [UNIT]' and 'damper_<name> [UNIT]' "
+                                   "positions (compression positive)")
+    hi.add_argument("--knee", metavar="SPEED", help="a log's low/high speed split, with its unit (default 50 mm/s)")
+    hi.add_argument("--lap", metavar="LAP.csv", help="a problem's lap")
+    hi.add_argument("--quick", action="store_true", help="a problem's short lap (the first 1 s)")
+    hi.add_argument("--set", action="append", metavar="NAME=VALUE", help=SET_HELP)
+    hi.add_argument("--dt", metavar="auto|TIME", help=DT_HELP)
+    hi.add_argument("--csv", metavar="OUT.csv", help="write the histogram (percent of time per 5 mm/s bin)")
+    hi.add_argument("--plot", metavar="OUT.png", help="the histogram of every damper, the knees marked")
+    hi.add_argument("--json", action="store_true", help="print JSON")
+    hi.set_defaults(func=_cmd_histogram)

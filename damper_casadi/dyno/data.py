@@ -19,16 +19,16 @@ forces are SI in the model's convention, extension (rebound) positive.
 
 from __future__ import annotations
 
-import csv
 import hashlib
-import io
-import math
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from damper_casadi.errors import InputDataError
+from damper_casadi.inputs.csvtable import column as _column
+from damper_casadi.inputs.csvtable import header as _header
+from damper_casadi.inputs.csvtable import rows as _rows
 from damper_casadi.inputs.units import to_si
 
 #: the least points a setting must have (a law is fitted to each setting)
@@ -116,53 +116,6 @@ def _num(v: float) -> str:
     return str(int(v)) if float(v).is_integer() else f"{v:g}"
 
 
-def _header(fields: list[str], where: str) -> dict:
-    """Column name (lower case) -> (index, unit as written)."""
-    out = {}
-    for j, h in enumerate(fields):
-        h = h.strip()
-        if h.endswith("]") and "[" in h:
-            name, unit = h[:-1].split("[", 1)
-            name, unit = name.strip(), unit.strip()
-        else:
-            name, unit = h, ""
-        if not name:
-            raise InputDataError(f"{where}: column {j + 1} has no name in the header")
-        if name.lower() in out:
-            raise InputDataError(f"{where}: column '{name}' appears twice in the header")
-        out[name.lower()] = (j, unit)
-    return out
-
-
-def _rows(path: Path) -> tuple[list[str], list[tuple[int, list[str]]]]:
-    """The header's fields and every data row with its line number (``#`` lines skipped)."""
-    try:
-        text = path.read_text(encoding="utf-8-sig")
-    except (OSError, UnicodeDecodeError) as e:
-        raise InputDataError(f"dyno file '{path}': cannot be read ({e})") from None
-    lines = [(i + 1, ln) for i, ln in enumerate(text.splitlines()) if ln.strip() and not ln.lstrip().startswith("#")]
-    if not lines:
-        raise InputDataError(f"dyno file '{path}': no header and no data (only comments or empty)")
-    reader = csv.reader(io.StringIO("\n".join(ln for _, ln in lines)))
-    parsed = list(reader)
-    return parsed[0], [(lines[k][0], r) for k, r in enumerate(parsed[1:], 1)]
-
-
-def _column(rows, j: int, name: str, where: str) -> np.ndarray:
-    out = np.empty(len(rows))
-    for k, (line, r) in enumerate(rows):
-        text = r[j].strip() if j < len(r) else ""
-        try:
-            x = float(text)
-        except ValueError:
-            x = math.nan
-        if not math.isfinite(x):
-            raise InputDataError(f"{where}: line {line}: {name} = {text!r} is not a finite number; every point needs "
-                                 f"a finite {name}")
-        out[k] = x
-    return out
-
-
 def _signs(rows, j: int, where: str) -> np.ndarray:
     """+1 for a bump row, -1 for a rebound row (the ``direction`` column)."""
     out = np.empty(len(rows))
@@ -198,7 +151,7 @@ def read_dyno(path: str | Path) -> DynoData:
     """
     path = Path(path)
     where = f"dyno file '{path}'"
-    fields, rows = _rows(path)
+    fields, rows = _rows(path, "dyno file")
     cols = _header(fields, where)
     units = _units(cols, where)
     layout = "loops" if "time" in cols else "peaks"

@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from damper_casadi.errors import DamperCasadiError
+from damper_casadi.errors import DamperCasadiError, InputDataError
 from damper_casadi.fit.display import LBF_S_PER_IN, UNIT_SYSTEMS, default_units, display_value  # noqa: F401
 
 if TYPE_CHECKING:
@@ -319,7 +319,8 @@ class FitResult:
         A stage's files, as ``solve --out`` and ``run --out`` both write them into ``out``:
         ``<name>.json`` (:meth:`to_dict`: what ``damper-table``, ``export-c --fitted`` and
         ``solve R.json`` read), ``<name>.png``, ``<name>_dampers.csv`` (the dyno table, where
-        one can be drawn), ``<name>_trajectory.csv`` (and ``.parquet``) and ``<name>.mat``.
+        one can be drawn), ``<name>_trajectory.csv`` (and ``.parquet``), ``<name>.mat`` and
+        the damper-velocity histogram ``<name>_damper_velocity.csv`` and ``.png``.
 
         Parameters
         ----------
@@ -361,9 +362,33 @@ class FitResult:
             written.append(out / f"{name}_dampers.csv")
         if self.trajectory is not None:
             written += self.write_trajectory(out / f"{name}_trajectory.csv", model)
+            written += self.write_velocity_histogram(out, name, model)
         self.write_mat(out / f"{name}.mat", model)
         written.append(out / f"{name}.mat")
         return {"written": written, "no_table": no_table}
+
+    def velocity_histogram(self, model):
+        """The damper-velocity histogram of the optimum's lap
+        (:mod:`~damper_casadi.analysis.damper_velocity`), split at each law's knee."""
+        from damper_casadi.analysis.damper_velocity import from_trajectory
+
+        if self.trajectory is None:
+            raise InputDataError(f"fit '{self.problem}' keeps no trajectory (a result read from a file): simulate "
+                                 f"its optimum first")
+        return from_trajectory(model, self.trajectory, {**self.fixed, **self.params}, f"fit {self.problem}")
+
+    def write_velocity_histogram(self, out, name: str, model) -> list:
+        """``<name>_damper_velocity.csv`` and ``.png`` in ``out`` (none for a model without
+        dampers)."""
+        from pathlib import Path
+
+        if not self.dampers:
+            return []
+        h = self.velocity_histogram(model)
+        out = Path(out)
+        paths = [h.write_csv(out / f"{name}_damper_velocity.csv"), out / f"{name}_damper_velocity.png"]
+        h.plot(paths[1], title=f"{name}: damper velocity at the optimum (dashed: the knees)")
+        return paths
 
     @classmethod
     def from_dict(cls, d: dict, where: str = "result file") -> "FitResult":
