@@ -557,7 +557,7 @@ def _stages(out, quick, lap_file, say, stages, compiled, units, variants, prefet
         if out is not None:
             # the stage's files, as 'solve --out' writes them (the figure drawn in the background)
             no_table = res.write_files(out, stage, problem.model, units, plot=lambda path, r=res: plotter.submit(
-                path, _plot_result, r, path, units))["no_table"]
+                path, _plot_result, r, path, units), draw=plotter.submit)["no_table"]
             if no_table and res.dampers:
                 say(f"    no dyno table for {stage}: {no_table}")
     report = {"stages": rows, **_run_settings(quick, lap_file, variants)}

@@ -105,9 +105,18 @@ def test_run_quick_json(capsys, tmp_path):
     assert grip["objective"] > grip["initial_objective"]  # maximised, from the load-transfer optimum
     report = json.loads((tmp_path / "report.json").read_text())
     assert [s["name"] for s in report["stages"]] == STAGES
-    assert sorted(p.name for p in tmp_path.glob("*.png")) == sorted(f"{s}.png" for s in STAGES)
+    assert sorted(p.name for p in tmp_path.glob("*.png") if not p.name.endswith("_damper_velocity.png")) == \
+        sorted(f"{s}.png" for s in STAGES)
     assert sorted(p.name for p in tmp_path.glob("*_trajectory.csv")) == \
         sorted(f"{s}_trajectory.csv" for s in STAGES if s != "tire_objective")  # every fit stage
+    # every fit stage's damper-velocity histogram (#37 item 4), its figure drawn in the background too
+    fits = [s for s in STAGES if s != "tire_objective"]
+    assert sorted(p.name for p in tmp_path.glob("*_damper_velocity.png")) == \
+        sorted(f"{s}_damper_velocity.png" for s in fits)
+    hist = (tmp_path / "full7_knee4_damper_velocity.csv").read_text().splitlines()
+    assert hist[1].startswith("v_low [m/s],v_high [m/s],damper_lf [%]")
+    total = sum(float(x) for line in hist[2:] for x in line.split(",")[2:3])
+    assert abs(total - 100.0) < 1e-6  # each damper's shares of the lap add up to all of it
 
 
 def test_run_with_a_lap_file(capsys, tmp_path):

@@ -266,8 +266,8 @@ def _half_cycles(v: np.ndarray) -> list[tuple[int, int]]:
     noise about zero does not split a stroke); shorter than :data:`MIN_HALF_CYCLE` dropped."""
     w = min(5, v.size)
     vs = np.convolve(v, np.ones(w) / w, mode="same")
-    sign = np.sign(vs)
-    cuts = np.flatnonzero(sign[1:] * sign[:-1] < 0) + 1
+    sign = vs >= 0  # (a turning point logged as exactly zero velocity for a few samples splits once)
+    cuts = np.flatnonzero(sign[1:] != sign[:-1]) + 1
     bounds = [0, *cuts.tolist(), v.size]
     return [(a, b) for a, b in zip(bounds, bounds[1:]) if b - a >= MIN_HALF_CYCLE]
 
@@ -279,6 +279,8 @@ def _branch_gap(v, f, k: int) -> float | None:
     half = s[k] / 2
     up, down = s[: k + 1], s[k:]
     if up.size < 3 or down.size < 3 or up.min() > half or down.min() > half:
+        return None
+    if np.max(np.abs(np.diff(s))) > 0.1 * s[k]:  # two strokes joined (a jump in velocity): no one loop
         return None
     i = int(np.flatnonzero(up <= half)[-1])
     j = k + int(np.flatnonzero(down <= half)[0])

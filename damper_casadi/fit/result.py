@@ -313,7 +313,7 @@ class FitResult:
             d["lap_csv"] = dict(self.lap_csv)
         return d
 
-    def write_files(self, out, name: str, model, units: str | None = None, plot=None) -> dict:
+    def write_files(self, out, name: str, model, units: str | None = None, plot=None, draw=None) -> dict:
         """Write a stage's files.
 
         A stage's files, as ``solve --out`` and ``run --out`` both write them into ``out``:
@@ -335,6 +335,9 @@ class FitResult:
         plot : callable, optional
             ``plot(path)`` in place of drawing :meth:`plot` here (``run`` draws in the
             background).
+        draw : callable, optional
+            ``draw(path, fn, *args)`` runs ``fn(*args)``, which draws the figure ``path``, in
+            place of calling it here (``run``'s background worker draws the histogram too).
 
         Returns
         -------
@@ -362,7 +365,7 @@ class FitResult:
             written.append(out / f"{name}_dampers.csv")
         if self.trajectory is not None:
             written += self.write_trajectory(out / f"{name}_trajectory.csv", model)
-            written += self.write_velocity_histogram(out, name, model)
+            written += self.write_velocity_histogram(out, name, model, draw)
         self.write_mat(out / f"{name}.mat", model)
         written.append(out / f"{name}.mat")
         return {"written": written, "no_table": no_table}
@@ -377,17 +380,19 @@ class FitResult:
                                  f"its optimum first")
         return from_trajectory(model, self.trajectory, {**self.fixed, **self.params}, f"fit {self.problem}")
 
-    def write_velocity_histogram(self, out, name: str, model) -> list:
+    def write_velocity_histogram(self, out, name: str, model, draw=None) -> list:
         """``<name>_damper_velocity.csv`` and ``.png`` in ``out`` (none for a model without
-        dampers)."""
-        from pathlib import Path
-
+        dampers); ``draw(path, fn, *args)`` draws the figure elsewhere (see :meth:`write_files`)."""
         if not self.dampers:
             return []
         h = self.velocity_histogram(model)
         out = Path(out)
         paths = [h.write_csv(out / f"{name}_damper_velocity.csv"), out / f"{name}_damper_velocity.png"]
-        h.plot(paths[1], title=f"{name}: damper velocity at the optimum (dashed: the knees)")
+        title = f"{name}: damper velocity at the optimum (dashed: the knees)"
+        if draw is None:
+            h.plot(paths[1], title)
+        else:
+            draw(paths[1], h.plot, paths[1], title)
         return paths
 
     @classmethod
