@@ -165,7 +165,10 @@ class DamperMap:
                  f"settings = {arr(self.setting_names)}", f"continuous = {arr(self.continuous)}",
                  f'convention = "{CONVENTION}"', f"data = {_toml_value(self.data)}",
                  f'data_sha256 = "{self.data_sha256}"']
-        for rec in self.records:
+        for i, setting in enumerate(self.grid):  # the table's values; a fit's residuals beside them
+            idx = np.unravel_index(i, self.rms_N.shape) if self.axes else ()
+            rec = {**(self.records[i] if i < len(self.records) else {}), "setting": [_plain(x) for x in setting],
+                   "values": [float(x) for x in self.table[idx]]}
             lines += ["", "[[point]]"] + [f"{k} = {arr(v) if isinstance(v, (list, tuple)) else _toml_value(v)}"
                                           for k, v in rec.items() if v is not None]
         return "\n".join(lines) + "\n"
