@@ -371,8 +371,17 @@ class FitResult:
         return {"written": written, "no_table": no_table}
 
     def velocity_histogram(self, model):
-        """The damper-velocity histogram of the optimum's lap
-        (:mod:`~damper_casadi.analysis.damper_velocity`), split at each law's knee."""
+        """The damper-velocity histogram of the optimum's lap, split at each law's knee.
+
+        Parameters
+        ----------
+        model : Model
+            The fitted car (its dampers' laws give the knees).
+
+        Returns
+        -------
+        DamperHistogram
+            See :mod:`~damper_casadi.analysis.damper_velocity`."""
         from damper_casadi.analysis.damper_velocity import from_trajectory
 
         if self.trajectory is None:
@@ -381,8 +390,21 @@ class FitResult:
         return from_trajectory(model, self.trajectory, {**self.fixed, **self.params}, f"fit {self.problem}")
 
     def write_velocity_histogram(self, out, name: str, model, draw=None) -> list:
-        """``<name>_damper_velocity.csv`` and ``.png`` in ``out`` (none for a model without
-        dampers); ``draw(path, fn, *args)`` draws the figure elsewhere (see :meth:`write_files`)."""
+        """Write the damper-velocity histogram's CSV and figure.
+
+        ``<name>_damper_velocity.csv`` and ``.png`` in ``out`` (none for a model without
+        dampers); ``draw(path, fn, *args)`` draws the figure elsewhere (see :meth:`write_files`).
+
+        Parameters
+        ----------
+        out : Path
+        name : str
+        model : Model
+        draw : callable, optional
+
+        Returns
+        -------
+        list of Path"""
         if not self.dampers:
             return []
         h = self.velocity_histogram(model)
