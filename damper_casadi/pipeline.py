@@ -99,7 +99,20 @@ def stage_table(result, units: str | None = None) -> str:
                      f"optimum simulated at half the step (warned past {c['halving_rtol']:g}, failed past "
                      f"{c['halving_fail_rtol']:g})" + (f": {c['warning']}" if c.get("warning") else ""))
     lines.extend(mode_lines(getattr(result, "modes", None) or {}))
+    lines.extend(stop_lines(getattr(result, "stops", None) or {}))
     return "\n".join(lines)
+
+
+def stop_lines(stops: dict) -> list[str]:
+    """The time the optimum spends on each bump and droop stop (a line per stop that it
+    touches; one line saying none does)."""
+    if not stops:
+        return []
+    on = {k: v for k, v in stops.items() if v.get("bump_pct", 0) > 0 or v.get("rebound_pct", 0) > 0}
+    if not on:
+        return [f"stops: the optimum never touches its {len(stops)} bump/droop stops"]
+    return [f"ON THE STOPS {k}: bump {v.get('bump_pct', 0):.2f} %, droop {v.get('rebound_pct', 0):.2f} % of the "
+            f"lap, up to {v['max_force_N']:.0f} N: the optimum leans on them" for k, v in on.items()]
 
 
 def mode_lines(modes: dict) -> list[str]:

@@ -27,6 +27,7 @@ from __future__ import annotations
 from damper_casadi.params import ParamSpec
 from damper_casadi.symbolic import (
     Body,
+    BumpStop,
     Coordinate,
     Damper,
     Force,
@@ -82,12 +83,18 @@ PARAMETERS = {
     "h": CG_HEIGHT,
     "g": GRAVITY,
     "liftoff_width": LIFTOFF,
+    "kbs_f": ParamSpec("kbs_f", "stiffness", "front bump and droop stops' rate once engaged (at the wheel)", "positive"),
+    "kbs_r": ParamSpec("kbs_r", "stiffness", "rear bump and droop stops' rate once engaged (at the wheel)", "positive"),
+    "gap_bump_f": ParamSpec("gap_bump_f", "length", "front wheel travel in bump before the bump stop", "positive"),
+    "gap_bump_r": ParamSpec("gap_bump_r", "length", "rear wheel travel in bump before the bump stop", "positive"),
+    "gap_reb_f": ParamSpec("gap_reb_f", "length", "front wheel travel in droop before the droop stop", "positive"),
+    "gap_reb_r": ParamSpec("gap_reb_r", "length", "rear wheel travel in droop before the droop stop", "positive"),
 }
 
 
 def required_parameters(damper: str = "linear", inerters: bool = True, tyre_liftoff: bool = False,
                         anti_roll_bars: bool = False, strut_front: str = "", strut_rear: str = "",
-                        heave_front: str = "", heave_rear: str = "") -> list[str]:
+                        heave_front: str = "", heave_rear: str = "", bump_stops: bool = False) -> list[str]:
     names = ["Mb", "mf", "mr", "Ixx", "Iyy", "kf", "kr", "kt", "tf", "tr", "Lf", "Lr"]
     nets = _networks(strut_front, strut_rear, heave_front, heave_rear)
     for axle in ("f", "r"):
@@ -104,6 +111,8 @@ def required_parameters(damper: str = "linear", inerters: bool = True, tyre_lift
         names.append("liftoff_width")
     if anti_roll_bars:
         names += ["karb_f", "karb_r"]
+    if bump_stops:
+        names += ["kbs_f", "kbs_r", "gap_bump_f", "gap_bump_r", "gap_reb_f", "gap_reb_r"]
     return list(dict.fromkeys(names))
 
 
@@ -124,6 +133,7 @@ def build(
     strut_rear: str = "",
     heave_front: str = "",
     heave_rear: str = "",
+    bump_stops: bool = False,
 ) -> Topology:
     """Build the full car.
 
@@ -154,6 +164,11 @@ def build(
         A heave (third) element on the axle: a strut network between the body's mean height
         over the axle's two corners and the mean of its two wheels (a J-damper is ``"b|c"``);
         parameters with ``h`` and the axle (``chf``, ``bhf``, ``k1hf``). ``""``: none.
+    bump_stops : bool
+        A bump and a droop stop at each corner (:class:`~damper_casadi.symbolic.elements.BumpStop`):
+        ``kbs_f``, ``kbs_r`` [N/m] once engaged, after ``gap_bump_f``/``gap_bump_r`` of bump and
+        ``gap_reb_f``/``gap_reb_r`` of droop [m] from the static ride height, at the wheel. A
+        fit reports the time on them (``stops`` in its result).
     """
     check_options(NAME, damper)
     nets = _networks(strut_front, strut_rear, heave_front, heave_rear)
@@ -198,6 +213,11 @@ def build(
             nodes += parts.coordinates
             node_bodies += parts.bodies
             elements += parts.elements
+        if bump_stops:  # the gaps from the static ride height: the spring carries its corner's share
+            share = s["Lr"] if axle == "f" else s["Lf"]
+            static = -s["Mb"] * s["g"] * share / (2 * (s["Lf"] + s["Lr"])) / s[f"k{axle}"]
+            elements.append(BumpStop(f"stop_{c}", corner, w, s[f"kbs_{axle}"], s[f"gap_bump_{axle}"],
+                                     s[f"gap_reb_{axle}"], static_extension=static))
         tyres[c] = Tyre(f"tyre_{c}", w, roads[c].symbol, s["kt"], width)
         elements.append(tyres[c])
     for axle, (left, right) in (("f", ("lf", "rf")), ("r", ("lr", "rr"))):

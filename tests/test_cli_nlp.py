@@ -116,7 +116,8 @@ def test_run_quick_json(capsys, tmp_path):
     hist = (tmp_path / "full7_knee4_damper_velocity.csv").read_text().splitlines()
     assert hist[1].startswith("v_low [m/s],v_high [m/s],damper_lf [%]")
     total = sum(float(x) for line in hist[2:] for x in line.split(",")[2:3])
-    assert abs(total - 100.0) < 1e-6  # each damper's shares of the lap add up to all of it
+    # each damper's shares of the lap add up to all of it (to the CSV's 4 decimals per bin)
+    assert abs(total - 100.0) <= 0.5e-4 * (len(hist) - 2) + 1e-9
 
 
 def test_run_with_a_lap_file(capsys, tmp_path):

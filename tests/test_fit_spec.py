@@ -39,8 +39,11 @@ integrator = "{integrator}"
 
 @pytest.mark.parametrize("name", problem_names())
 def test_every_bundled_spec_round_trips_through_json(name):
+    from damper_casadi.fit.scenarios import ScenarioSpec
+
     spec = load_problem_spec(name)
-    back = FitSpec.from_dict(json.loads(json.dumps(spec.to_dict())), "test")
+    cls = ScenarioSpec if isinstance(spec, ScenarioSpec) else FitSpec  # several events: a spec per scenario
+    back = cls.from_dict(json.loads(json.dumps(spec.to_dict())), "test")
     assert back == spec
     assert back.digest() == spec.digest()
 

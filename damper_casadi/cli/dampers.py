@@ -23,7 +23,7 @@ def _cmd_dyno_import(args) -> int:
     if args.law:
         _say(f"{data.path}: {len(data.settings)} settings ({data.layout}); fitting the {args.law} law to each")
         fits = fit_settings(data, args.law, progress=_say)
-        dmap = map_from_fits(data, fits)
+        dmap = map_from_fits(data, fits, _travel(args.travel))
         out["law"] = args.law
         out["fits"] = [{**dict(zip(data.setting_names, s.setting)), "values": f.values, "rms_N": f.rms_N,
                         "worst": f.worst, "points": f.points} for s, f in zip(data.settings, fits)]
@@ -42,6 +42,29 @@ def _cmd_dyno_import(args) -> int:
         return 0
     print(_import_text(data, fits, out))
     return 0
+
+
+def _travel(text):
+    """``--travel BUMP,REBOUND`` (lengths with units) in metres, or None."""
+    if text is None:
+        return None
+    from damper_casadi.errors import InputDataError
+    from damper_casadi.params import unit_registry
+
+    parts = [t.strip() for t in text.split(",")]
+    if len(parts) != 2:
+        raise InputDataError(f"--travel {text!r}: give the bump and the rebound travel, e.g. '25 mm,30 mm'")
+    out = []
+    for t in parts:
+        try:
+            q = unit_registry().Quantity(t)
+            v = float(q.to("m").magnitude)
+        except Exception:
+            raise InputDataError(f"--travel {text!r}: {t!r} is not a length with its unit, e.g. '25 mm'") from None
+        if not v > 0:
+            raise InputDataError(f"--travel {text!r}: {t!r} must be above zero")
+        out.append(v)
+    return tuple(out)
 
 
 def _import_text(data, fits, out) -> str:
@@ -110,7 +133,10 @@ def _cmd_clicks(args) -> int:
     maps = _maps(args.map)
     if not args.motion_ratio > 0:
         raise DamperCasadiError(f"--motion-ratio {args.motion_ratio}: a damper travel per wheel travel above zero")
+    from damper_casadi.fit.scenarios import refuse_study
+
     spec = _with_sets(load_problem_spec(args.problem), args)
+    refuse_study(spec, "clicks")
     problem = build_problem(spec, lap_file=args.lap, quick=args.quick).checked()
     optimum = _optimum(args, problem)
     res = click_search(problem, maps, args.motion_ratio, optimum, exhaustive_limit=args.exhaustive_limit,
@@ -202,8 +228,11 @@ def _cmd_histogram(args) -> int:
     else:
         from damper_casadi.cli.fits import _with_sets
         from damper_casadi.fit.problem_file import build_problem, load_problem_spec
+        from damper_casadi.fit.scenarios import refuse_study
 
-        problem = build_problem(_with_sets(load_problem_spec(src), args), lap_file=args.lap, quick=args.quick)
+        spec = _with_sets(load_problem_spec(src), args)
+        refuse_study(spec, "a histogram")
+        problem = build_problem(spec, lap_file=args.lap, quick=args.quick)
         _say(f"{problem.name}: simulating the start values on its lap")
         h = dv.from_trajectory(problem.model, problem.simulate(), problem.start_values(), f"{problem.name} (start)")
     if args.csv:
@@ -235,6 +264,9 @@ def add_commands(sub) -> None:
     im.add_argument("--law", help="fit this law to every setting: linear, knee, asymmetric_knee, multi_knee, spline")
     im.add_argument("--map", metavar="OUT.toml", help="write the damper map (settings -> law parameters)")
     im.add_argument("--plot", metavar="OUT.png", help="the points against the fitted curves of every setting")
+    im.add_argument("--travel", metavar="BUMP,REBOUND", help="the damper's travel from static to its bump stop and "
+                                                             "to full extension, e.g. '25 mm,30 mm': written into "
+                                                             "the map, where clicks puts the car's stops")
     im.add_argument("--json", action="store_true", help="print JSON")
     im.set_defaults(func=_cmd_dyno_import)
     ex = dsub.add_parser("example", help="write the bundled synthetic dyno data (5 bump x 5 rebound clicks)")

@@ -119,6 +119,8 @@ def _cmd_solve(args) -> int:
     else:
         spec = _with_sets(load_problem_spec(args.problem), args)
         problem = build_problem(spec, lap_file=args.lap, quick=args.quick, warm=_warm_from(args, spec))
+    if hasattr(problem, "scenarios"):
+        return _solve_scenarios(args, spec, problem)
     problem = problem.checked()
     out = Path(args.out) if args.out else None
     if out is not None:
@@ -143,6 +145,35 @@ def _cmd_solve(args) -> int:
     if not res.success:
         print(f"damper-casadi: error: {spec.name}: {res.failure_reason}; the last iterate is shown above, not a "
               "result", file=sys.stderr)
+        return 1
+    return 0
+
+
+def _solve_scenarios(args, spec, problem) -> int:
+    """``solve`` of a multi-scenario problem: the joint optimum and the regret table."""
+    out = Path(args.out) if args.out else None
+    if out is not None and out.exists() and not out.is_dir():
+        raise DamperCasadiError(f"--out '{out}' exists and is not a directory")
+    _say(f"{spec.name}: {spec.description}" if spec.description else spec.name)
+    for name, weight, p in problem.scenarios:
+        _say(f"  scenario {name} (weight {weight:g}): lap {p.lap.name}, {p.lap.duration:.1f} s; "
+             f"{p.bound_objective().terms[0].label if len(p.bound_objective().terms) == 1 else 'weighted terms'}")
+    _say(f"  free {', '.join(f.name for f in problem.free)}; {problem.aggregate} aggregate")
+    res = problem.solve(progress=_say)
+    if out is not None:
+        from damper_casadi.inputs.lap import write_atomic
+
+        out.mkdir(parents=True, exist_ok=True)
+        write_atomic(out / f"{spec.name}.json", _json_text(res.to_dict(), indent=2))
+    if args.json:
+        print(_json_text(res.to_dict(), indent=2))
+    else:
+        print(res.format_table())
+        if out is not None:
+            print(f"wrote {out / (spec.name + '.json')}")
+    if not res.success:
+        print(f"damper-casadi: error: {spec.name}: the joint fit ended {res.status}; the last iterate is shown "
+              f"above, not a result", file=sys.stderr)
         return 1
     return 0
 
@@ -196,6 +227,9 @@ def _cmd_multistart(args) -> int:
     if args.starts < 1:  # before anything is announced or built
         raise DamperCasadiError(f"--starts must be at least 1, got {args.starts}")
 
+    from damper_casadi.fit.scenarios import refuse_study
+
+    refuse_study(load_problem_spec(args.problem), "a multi-start")
     sets = tuple(_with_sets(load_problem_spec(args.problem), args).overrides.items())
     recipe = ProblemRecipe(str(args.problem), lap_file=args.lap, quick=args.quick, overrides=sets, dt=args.dt)
     backend, address = _backend(args)
@@ -251,10 +285,12 @@ def _cmd_sweep(args) -> int:
     import dataclasses
 
     from damper_casadi.fit.problem_file import load_problem_spec
+    from damper_casadi.fit.scenarios import refuse_study
     from damper_casadi.studies.design_sweep import load_sweep, run_sweep
     from damper_casadi.studies.results import SweepResult
 
     spec = load_sweep(args.sweep)
+    refuse_study(load_problem_spec(spec.problem), "a design sweep")
     sets = _with_sets(load_problem_spec(spec.problem), args).overrides
     clash = sorted(set(sets) & set(spec.dimensions))
     if clash:
@@ -282,7 +318,9 @@ def _cmd_pareto(args) -> int:
 
     objectives = tuple(x.strip() for x in args.objectives.split(",") if x.strip())
     from damper_casadi.fit.problem_file import load_problem_spec
+    from damper_casadi.fit.scenarios import refuse_study
 
+    refuse_study(load_problem_spec(args.problem), "a Pareto front")
     sets = _with_sets(load_problem_spec(args.problem), args).overrides
     spec = ParetoSpec(str(args.problem), objectives, points=args.points, quick=args.quick, lap_file=args.lap,
                       overrides=tuple(sorted(sets.items())))

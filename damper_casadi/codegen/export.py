@@ -136,6 +136,7 @@ def _setup(model_ref, params, problem, lap_file, options, fitted, quick, inputs=
 
     prob = None
     car_problem = None
+    scenarios: list = []
     fit = read_json(Path(fitted), "fitted-result file", CodegenError) if fitted is not None else None
     if fitted is not None:
         own_lap = lap_file
@@ -180,7 +181,12 @@ def _setup(model_ref, params, problem, lap_file, options, fitted, quick, inputs=
             from damper_casadi.fit.problem_file import parameter_overrides, with_overrides
 
             spec = with_overrides(spec, parameter_overrides(spec, sets))
-        prob = build_problem(spec, lap_file=lap_file, quick=quick).checked()  # on the step a fit would take
+        built = build_problem(spec, lap_file=lap_file, quick=quick)
+        if hasattr(built, "scenarios"):  # several events: each scenario's objective, the first's lap for the example
+            scenarios = [(name, p.checked()) for name, _, p in built.scenarios]
+            prob = scenarios[0][1]
+        else:
+            prob = built.checked()  # on the step a fit would take
         model = prob.model
         lap, roads = prob.fit_inputs()
     elif car_problem is not None:
@@ -203,7 +209,7 @@ def _setup(model_ref, params, problem, lap_file, options, fitted, quick, inputs=
             if p is not None:
                 fixed.update(p.base_values())
         fixed.update(_fitted_values(fit, Path(fitted), model))
-    return model, prob, lap, roads, fixed, (prob or car_problem)
+    return model, prob, lap, roads, fixed, (prob or car_problem), scenarios
 
 
 def _example_source(lib: str, model, steps: int, fixed: bool, integrator: str = "rk4") -> str:
@@ -447,15 +453,18 @@ def export_c(model, out: str | Path, params=None, problem=None, lap_file=None, o
     out = _out_folder(out)
     cc = compiler()
     t0 = time.perf_counter()
-    model, prob, lap, roads, fixed, car = _setup(model, params, problem, lap_file, options, fitted, quick, inputs,
-                                                 sets)
+    model, prob, lap, roads, fixed, car, scenarios = _setup(model, params, problem, lap_file, options, fitted, quick,
+                                                            inputs, sets)
     inputs = car.inputs if car is not None else inputs
     steps = lap.n - 1
     integrator, newton, vals = _checked_step(model, car, fixed, integrator, lap, roads, inputs, say)
     say(f"{model.name}: functions for {steps} steps of {lap.dt * 1000:.3g} ms ({lap.name}), {integrator}")
     lib = f"damper_{_c_name(model.name)}"
     exported = model_functions(model, steps, fixed, integrator, newton, prefix=f"{lib}_")
-    if prob is not None:
+    if scenarios:  # each scenario's objective and gradient, named by the scenario
+        for name, sp in scenarios:
+            exported += problem_functions(sp, prefix=f"{lib}_{name}_")
+    elif prob is not None:
         exported += problem_functions(prob, prefix=f"{lib}_")
     cached_lib, hit = _compiled_library(exported, lib, cc, say)
 

@@ -11,6 +11,8 @@ The file::
 
     [map]
     law = "knee"                         # the models' damper option names
+    travel_bump_m = 0.025                # optional: the damper's travel to its stops (clicks puts the
+    travel_rebound_m = 0.025             # car's bump and droop stops there)
     parameters = ["c1", "c2", "vt"]
     units = ["N*s/m", "N*s/m", "m/s"]    # SI, extension (rebound) positive, at the damper
     settings = ["bump_click", "rebound_click"]
@@ -37,7 +39,8 @@ import numpy as np
 
 from damper_casadi.errors import InputDataError
 
-MAP_KEYS = ("law", "parameters", "units", "settings", "continuous", "data", "data_sha256", "convention")
+MAP_KEYS = ("law", "parameters", "units", "settings", "continuous", "data", "data_sha256", "convention",
+            "travel_bump_m", "travel_rebound_m")
 POINT_KEYS = ("setting", "values", "rms_N", "worst_N", "worst_velocity_m_s", "points", "hysteresis_N")
 CONVENTION = "SI, extension (rebound) velocity and force positive, at the damper"
 
@@ -68,6 +71,9 @@ class DamperMap:
         The dyno file fitted and its SHA-256.
     path : str
         Where the map was read from ("" when built in memory).
+    travel_bump, travel_rebound : float or None
+        The damper's travel from its static length to its bump stop and to full extension [m,
+        at the damper]: ``clicks`` puts the car's stops there (where the model has them).
     """
 
     law: str
@@ -82,6 +88,8 @@ class DamperMap:
     data: str = ""
     data_sha256: str = ""
     path: str = ""
+    travel_bump: float | None = None
+    travel_rebound: float | None = None
 
     @property
     def where(self) -> str:
@@ -165,6 +173,8 @@ class DamperMap:
                  f"settings = {arr(self.setting_names)}", f"continuous = {arr(self.continuous)}",
                  f'convention = "{CONVENTION}"', f"data = {_toml_value(self.data)}",
                  f'data_sha256 = "{self.data_sha256}"']
+        lines += [f"{k} = {_toml_value(v)}" for k, v in (("travel_bump_m", self.travel_bump),
+                                                          ("travel_rebound_m", self.travel_rebound)) if v is not None]
         for i, setting in enumerate(self.grid):  # the table's values; a fit's residuals beside them
             idx = np.unravel_index(i, self.rms_N.shape) if self.axes else ()
             rec = {**(self.records[i] if i < len(self.records) else {}), "setting": [_plain(x) for x in setting],
@@ -198,9 +208,10 @@ def _toml_value(x) -> str:
     return f'"{s}"'
 
 
-def map_from_fits(data, fits: list) -> DamperMap:
+def map_from_fits(data, fits: list, travel: tuple | None = None) -> DamperMap:
     """The map of a dyno file's settings fitted (:class:`~damper_casadi.dyno.data.DynoData` and
-    one :class:`~damper_casadi.dyno.lawfit.LawFit` per setting, in its order)."""
+    one :class:`~damper_casadi.dyno.lawfit.LawFit` per setting, in its order), with the
+    damper's ``travel`` (bump, rebound) [m] where given."""
     from damper_casadi.dyno.lawfit import KIND_UNITS, law_functions
 
     law = fits[0].law
@@ -213,7 +224,7 @@ def map_from_fits(data, fits: list) -> DamperMap:
                      "points": f.points, "hysteresis_N": s.hysteresis_N}
                     for s, f in zip(data.settings, fits))
     return DamperMap(law, names, tuple(KIND_UNITS[k] for k in kinds), data.setting_names, data.axes, data.continuous,
-                     table, rms, records, Path(data.path).name, data.digest)
+                     table, rms, records, Path(data.path).name, data.digest, "", *(travel or (None, None)))
 
 
 def _plain(x: float):
@@ -263,8 +274,15 @@ def read_map(path: str | Path) -> DamperMap:
                              f"({len(gaps)} combination(s) missing, e.g. {list(gaps[0]) if gaps else 'a duplicate'})")
     table = np.array([by[g]["values"] for g in grid], dtype=float).reshape(*(len(a) for a in axes), len(names))
     rms = np.array([by[g].get("rms_N", math.nan) for g in grid], dtype=float).reshape(tuple(len(a) for a in axes))
+    travel = []
+    for k in ("travel_bump_m", "travel_rebound_m"):
+        x = m.get(k)
+        if x is not None and (isinstance(x, bool) or not isinstance(x, (int, float)) or not x > 0):
+            raise InputDataError(f"{where}: [map] {k} = {x!r}; a travel in metres above zero")
+        travel.append(None if x is None else float(x))
     return DamperMap(law, names, tuple(m.get("units", ())), settings, axes, continuous, table, rms,
-                     tuple(by[g] for g in grid), str(m.get("data", "")), str(m.get("data_sha256", "")), str(path))
+                     tuple(by[g] for g in grid), str(m.get("data", "")), str(m.get("data_sha256", "")), str(path),
+                     *travel)
 
 
 def _point(p, i: int, where: str, ns: int, nv: int) -> dict:

@@ -89,38 +89,68 @@ class LawFit:
         return np.asarray(f(v, [self.values[n] for n in names]), dtype=float) * np.ones_like(v)
 
 
+def _roles(law: str) -> list[tuple[str, object]]:
+    """Each parameter's part in the law, read from the law object (never from a name): a
+    damping ``("low", None)``/``("high", None)``/``("slope", None)``, a knee ``("knee", i)``
+    (its order), a spline force ``("force", (side, velocity))``."""
+    obj = _common().damper_law(law)
+    params = list(obj.parameters)
+    high = {b for _, b in (getattr(obj, "high_speed_pairs", None) or ())}
+    low = {a for a, _ in (getattr(obj, "high_speed_pairs", None) or ())}
+    knees = [p for p, k in zip(params, obj.parameter_kinds) if k == "velocity"]
+    sides = {}
+    for side in ("rebound", "bump"):
+        for i, f in enumerate(getattr(obj, side, ()) or ()):
+            sides[f] = (side, obj.velocities[i])
+    out = []
+    for p, kind in zip(params, obj.parameter_kinds):
+        if kind == "velocity":
+            out.append(("knee", knees.index(p) if isinstance(obj, _multi_knee()) else 0))
+        elif kind == "force":
+            out.append(("force", sides[p]))
+        else:
+            out.append(("high" if p in high and p not in low else "low" if p in low else "slope", None))
+    return out
+
+
+def _multi_knee():
+    from damper_casadi.symbolic.elements import MultiKneeLaw
+
+    return MultiKneeLaw
+
+
 def _starts(law: str, names, kinds, v, F) -> list[np.ndarray]:
     """Starting points from the data: secant slopes for damping, the data's forces at a
-    spline's velocities, and :data:`KNEE_STARTS` for knee velocities."""
+    spline's velocities, and :data:`KNEE_STARTS` for knee velocities (a multi-knee law's
+    later knees three times apart)."""
     a = np.abs(v)
     med = float(np.median(a))
-    slope = float(np.sum(F * v) / max(np.sum(v * v), 1e-300))
-    low = a <= med
-    c_low = float(np.sum(F[low] * v[low]) / max(np.sum(v[low] ** 2), 1e-300)) if low.any() else slope
-    high = ~low
-    c_high = float(np.sum(F[high] * v[high]) / max(np.sum(v[high] ** 2), 1e-300)) if high.any() else slope
+
+    def secant(mask):
+        return float(np.sum(F[mask] * v[mask]) / max(np.sum(v[mask] ** 2), 1e-300)) if mask.any() else None
+
+    slope = secant(np.ones_like(v, dtype=bool))
+    c_low = secant(a <= med) or slope
+    c_high = secant(a > med) or slope
     c_low, c_high, slope = (max(c, 1.0) for c in (c_low, c_high, slope))
     knees = [k for k in KNEE_STARTS if k < a.max()] or [a.max() / 2]
+    roles = _roles(law)
     out = []
     for k in knees:
         x = []
-        for n, kind in zip(names, kinds):
-            if kind == "velocity":
-                i = int(n.rsplit("_", 1)[-1]) if n.startswith("vk") else 1
-                x.append(k * 3 ** (i - 1))
-            elif kind == "force":
-                from damper_casadi.symbolic.elements import SPLINE_VELOCITIES
-
-                i = int(n.rsplit("_", 1)[-1]) - 1
-                side = v > 0 if "_reb_" in n else v < 0
-                sv, sf = (a[side], np.abs(F[side])) if side.any() else (a, np.abs(F))
+        for role, arg in roles:
+            if role == "knee":
+                x.append(k * 3 ** arg)
+            elif role == "force":
+                side, vel = arg
+                mask = v > 0 if side == "rebound" else v < 0
+                sv, sf = (a[mask], np.abs(F[mask])) if mask.any() else (a, np.abs(F))
                 o = np.argsort(sv)
-                x.append(max(float(np.interp(SPLINE_VELOCITIES[i], sv[o], sf[o])), 1.0))
+                x.append(max(float(np.interp(vel, sv[o], sf[o])), 1.0))
             else:
-                first = n.startswith("c1") or n.endswith("_0") or n == "c"
-                x.append(slope if n == "c" else c_low * 1.5 if first else c_high)
+                x.append({"low": c_low * 1.5, "high": c_high, "slope": slope}[role])
         out.append(np.asarray(x))
-        if not any(k == "velocity" for k in kinds):
+        if not any(r == "knee" for r, _ in roles):
             break
     return out
 
@@ -156,7 +186,8 @@ def fit_law(law: str, velocity, force, lines=None, where: str = "dyno data") -> 
     if v.size < len(names):
         raise InputDataError(f"{where}: {v.size} point(s), and the {law} law has {len(names)} parameters "
                              f"({', '.join(names)}): measure more velocities")
-    sided = [n for n in names if "_bump" in n or "_reb" in n]
+    obj = _common().damper_law(law)
+    sided = hasattr(obj, "c1_bump") or hasattr(obj, "bump")  # a law with a side of its own each way
     for side, mask in (("bump", v < 0), ("rebound", v > 0)):
         if sided and not mask.any():
             raise InputDataError(f"{where}: no {side} point, and the {law} law has {side} parameters: measure both "

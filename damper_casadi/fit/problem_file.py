@@ -88,7 +88,10 @@ from damper_casadi.fit.spec import (  # noqa: F401  (the names this module has a
 from damper_casadi.params import ParamSpec
 from damper_casadi.textfile import check_keys
 
-LAP_SOURCES = ("default", "quick", "slalom")
+LAP_SOURCES = ("default", "quick", "slalom", "straight", "skidpad")
+#: a straight lap's speed [m/s] and length [s] when not given (a road test at constant speed)
+STRAIGHT_SPEED = 15.0
+STRAIGHT_DURATION = 20.0
 ROAD_KINDS = ("iso8608", "uniform", "none")
 QUICK_DURATION = 1.0
 
@@ -182,7 +185,7 @@ def _problem_name(path: Path, pr: dict) -> str:
 def _lap_table(path: Path, data: dict):
     """[lap]: the lap's source, step [s] and settling window [s]."""
     lap = data.get("lap", {})
-    check_keys(lap, ("source", "dt", "settle"), f"problem file '{path}': [lap]", ParameterError)
+    check_keys(lap, ("source", "dt", "settle", "speed"), f"problem file '{path}': [lap]", ParameterError)
     source = str(lap.get("source", "default"))
     if source not in LAP_SOURCES and not source.endswith(".csv"):
         raise ParameterError(
@@ -193,7 +196,12 @@ def _lap_table(path: Path, data: dict):
     dt, auto = parse_dt(lap.get("dt", "auto"), f"problem file '{path}': [lap] dt", path)
     settle = _si(path, "lap", "settle", lap["settle"], _spec("settle", "time", "settling window the objective skips",
                                                               "nonnegative")) if "settle" in lap else 0.0
-    return source, (dt, auto), settle
+    if "speed" in lap and source != "straight":
+        raise ParameterError(f"problem file '{path}': [lap] speed is a straight lap's (source = \"straight\"), not "
+                             f"the {source!r} lap's")
+    speed = _si(path, "lap", "speed", lap["speed"], _spec("speed", "velocity", "the straight lap's speed", "positive")) \
+        if "speed" in lap else None
+    return source, (dt, auto), settle, speed
 
 
 def parse_dt(raw, where: str, path: Path | None = None) -> tuple[float, bool]:
@@ -459,6 +467,8 @@ def with_overrides(spec: ProblemSpec, overrides: dict[str, float]) -> ProblemSpe
 
     if not overrides:
         return spec
+    if hasattr(spec, "map_specs"):  # a multi-scenario spec: every scenario's
+        return spec.map_specs(lambda s: with_overrides(s, overrides))
     return dataclasses.replace(spec, fixed={**spec.fixed, **overrides},
                                overrides={**getattr(spec, "overrides", {}), **overrides})
 
@@ -471,6 +481,8 @@ def with_step(spec: ProblemSpec, dt: str | None) -> ProblemSpec:
     if dt is None:
         return spec
     value, auto = parse_dt(dt, "--dt")
+    if hasattr(spec, "map_specs"):  # a multi-scenario spec: every scenario's
+        return spec.map_specs(lambda s: dataclasses.replace(s, dt=value, dt_auto=auto))
     return dataclasses.replace(spec, dt=value, dt_auto=auto)
 
 
@@ -495,11 +507,29 @@ def load_problem_spec(ref: str | Path) -> ProblemSpec:
 
     path = problem_path(ref)
     data = read_toml(path, "problem file", ParameterError)
+    if "scenario" in data:  # one setup for several events: a ScenarioSpec (fit/scenarios.py)
+        from damper_casadi.fit.scenarios import scenario_spec
+
+        return scenario_spec(path, data, spec_of_tables)  # type: ignore[return-value]
+    return spec_of_tables(path, data)
+
+
+def spec_of_tables(path: Path, data: dict) -> FitSpec:
+    """The FitSpec of a problem file's tables (``data``, read from ``path``).
+
+    Parameters
+    ----------
+    path : Path
+    data : dict
+
+    Returns
+    -------
+    FitSpec"""
     allowed = {"problem", "lap", "road", "free", "fixed", "constraints", "solver", "inputs", "objective"}
     check_keys(data, sorted(allowed), f"problem file '{path}'", ParameterError, "table(s)")
     model, options, specs, params = _problem_table(path, data)
     pr = data["problem"]
-    source, (dt, dt_auto), settle = _lap_table(path, data)
+    source, (dt, dt_auto), settle, speed = _lap_table(path, data)
     road = _road_table(path, data)
     free = _free_table(path, data, specs, model)
     fixed = _fixed_table(path, data, specs, model)
@@ -536,6 +566,7 @@ def load_problem_spec(ref: str | Path) -> ProblemSpec:
         damper_constraints=damper_cons if damper_cons.active else None,
         inputs=dict(inputs),
         objective=objective,
+        lap_speed=speed,
         **solver,  # the [solver] keys are the spec's fields: its defaults are the file's
     )
 
@@ -543,20 +574,24 @@ def load_problem_spec(ref: str | Path) -> ProblemSpec:
 # --- building -----------------------------------------------------------------------------
 
 
-def make_lap(source: str, dt: float, lap_file: str | Path | None = None, quick: bool = False):
+def make_lap(source: str, dt: float, lap_file: str | Path | None = None, quick: bool = False,
+             speed: float | None = None):
     """The lap of a problem.
 
     Parameters
     ----------
     source : str
         ``"default"`` (the bundled 80 s lap of the FSG map), ``"quick"`` (its first second),
-        ``"slalom"``, or the path of a lap CSV.
+        ``"slalom"``, ``"straight"`` (:data:`STRAIGHT_DURATION` at a constant ``speed``: a road
+        test), ``"skidpad"`` (two laps of the Formula Student skidpad), or a lap CSV's path.
     dt : float
         The step [s]; a lap file of another step is resampled.
     lap_file : str or Path, optional
         A lap CSV overriding ``source``.
     quick : bool
         Cut the lap to its first second (at a step of at least 5 ms).
+    speed : float, optional
+        A straight lap's speed [m/s] (default :data:`STRAIGHT_SPEED`).
 
     Returns
     -------
@@ -578,6 +613,13 @@ def make_lap(source: str, dt: float, lap_file: str | Path | None = None, quick: 
         lap = from_file(lap_file)
     elif source == "slalom":
         lap = slalom_lap(duration=QUICK_DURATION * 2 if quick else 20.0, dt=dt)
+    elif source == "straight":
+        lap = straight_lap(STRAIGHT_SPEED if speed is None else speed, STRAIGHT_DURATION, dt)
+    elif source == "skidpad":
+        from damper_casadi.inputs.lapsim import simulate_lap
+        from damper_casadi.inputs.tracks import skidpad
+
+        lap = simulate_lap(skidpad(), laps=2, dt=dt).lap
     elif source in ("default", "quick"):
         lap = default_lap(dt=dt)
         if source == "quick":
@@ -587,6 +629,20 @@ def make_lap(source: str, dt: float, lap_file: str | Path | None = None, quick: 
     if quick and lap.duration > QUICK_DURATION:
         lap = lap.window(0.0, QUICK_DURATION)
     return lap
+
+
+def straight_lap(speed: float, duration: float, dt: float):
+    """A straight at constant ``speed`` [m/s] for ``duration`` [s]: no cornering, braking or
+    heave, only the road (an ISO 8608 road test)."""
+    import numpy as np
+
+    from damper_casadi.inputs import Lap
+    from damper_casadi.inputs.lap import grid_samples
+
+    n = grid_samples(duration, dt, "straight")
+    z = np.zeros(n)
+    return Lap(t=dt * np.arange(n), ay=z, ax=z, az=z, speed=np.full(n, float(speed)), name="straight",
+               source=f"a straight at {speed:g} m/s")
 
 
 #: the road geometry of a model that gives neither [road] wheelbase/track nor the bundled
@@ -730,8 +786,15 @@ def build_problem(spec: FitSpec, lap_file=None, quick: bool = False, warm: dict 
 
     from damper_casadi.catalog import Model
     from damper_casadi.fit.problem import FitProblem, FreeParameter
+    from damper_casadi.fit.scenarios import ScenarioSpec, build_scenarios
     from damper_casadi.plausibility import PLAUSIBILITY_KEYS, PlausibilityWarning, warn_implausible
 
+    if isinstance(spec, ScenarioSpec):
+        if lap_file is not None or model is not None or lap is not None or fixed_extra:
+            raise ParameterError(f"problem '{spec.name}' has {len(spec.scenarios)} scenarios, each with its own lap: "
+                                 f"--lap (and a car variant) replaces one fit's lap; edit the scenarios instead")
+        return build_scenarios(spec, build_problem, quick=quick, warm=warm,  # type: ignore[return-value]
+                               compiled=compiled)
     own = model is None
     own_lap = spec.lap_source
     spec = spec.with_lap(lap_file).with_starts(warm or {}).with_fixed(fixed_extra or {})
@@ -752,12 +815,20 @@ def build_problem(spec: FitSpec, lap_file=None, quick: bool = False, warm: dict 
         warn_implausible(model.parameters.name, model.name, {**model.values, **fixed}, stacklevel=2,
                          variant=f" with {', '.join(changed)} set")
     if lap is None:
-        lap = make_lap(spec.lap_source, spec.dt, None, spec.quick)
+        lap = make_lap(spec.lap_source, spec.dt, None, spec.quick, spec.lap_speed)
     if spec.duration is not None and spec.duration < lap.duration:
         lap = lap.window(0.0, float(spec.duration))
     roads = make_roads(spec.road, lap, model, spec.inputs)
     free = tuple(FreeParameter(name, lo, hi, ini) for name, (lo, hi, ini) in spec.free.items())
-    kw = dict(
+    kw = _problem_fields(spec, model, fixed, free, compiled, lap_file, own)
+    return FitProblem(lap=lap, roads=roads, auto_step=spec.dt_auto,
+                      steps_per_interval=max(1, int(round(spec.steps_per_interval * spec.dt / lap.dt))),
+                      **kw)  # type: ignore[arg-type]
+
+
+def _problem_fields(spec: FitSpec, model, fixed: dict, free: tuple, compiled, lap_file, own: bool) -> dict:
+    """The FitProblem's fields from the spec (but its lap, roads and step)."""
+    return dict(
         name=spec.name,
         model=model,
         free=free,
@@ -788,6 +859,3 @@ def build_problem(spec: FitSpec, lap_file=None, quick: bool = False, warm: dict 
                 "overrides": dict(spec.overrides)},
         spec=spec if own else None,
     )
-    return FitProblem(lap=lap, roads=roads, auto_step=spec.dt_auto,
-                      steps_per_interval=max(1, int(round(spec.steps_per_interval * spec.dt / lap.dt))),
-                      **kw)  # type: ignore[arg-type]

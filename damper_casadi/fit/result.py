@@ -41,6 +41,28 @@ STEP_HALVING_RTOL = 1e-3
 STEP_HALVING_FAIL_RTOL = 0.05
 
 
+def stop_times(trajectory) -> dict:
+    """Each bump and droop stop's share of the lap spent on it [%] and its largest force [N]
+    (a trajectory's ``<stop>.bump_engagement`` / ``.rebound_engagement`` outputs; {} without
+    stops): an optimum that rides on its stops unseen is no optimum of the damper."""
+    if trajectory is None:
+        return {}
+    import numpy as np
+
+    out: dict = {}
+    for name in trajectory.output_names:
+        for side in ("bump", "rebound"):
+            if name.endswith(f".{side}_engagement"):
+                stop = name.rsplit(".", 1)[0]
+                e = np.asarray(trajectory.output(name), dtype=float)
+                f = np.abs(np.asarray(trajectory.output(f"{stop}.force"), dtype=float))
+                rec = out.setdefault(stop, {})
+                rec[f"{side}_pct"] = float(100.0 * np.mean(e > 0))
+                rec[f"{side}_max_m"] = float(e.max())
+                rec["max_force_N"] = float(f.max())
+    return out
+
+
 @dataclass
 class FitResult:
     """Outcome of a fit: parameters in SI, objective, Ipopt's status, trajectories.
@@ -127,6 +149,7 @@ class FitResult:
     spec: dict = field(default_factory=dict, repr=False)  # the FitSpec's to_dict: what rebuilds the fit
     environment: dict = field(default_factory=dict)  # package, CasADi, Python and NumPy versions
     lap_csv: dict | None = field(default=None, repr=False)  # the lap CSV fitted on (rebuild.embedded_lap)
+    stops: dict = field(default_factory=dict)  # bump and droop stops: time on them at the optimum (stop_times)
 
     #: a parameter within this fraction of a bound is reported as on it
     BOUND_RTOL = 1e-3
@@ -304,6 +327,8 @@ class FitResult:
             "bound_pressure": self.bound_pressure,
             "modes": dict(self.modes),
         }
+        if self.stops:
+            d["stops"] = dict(self.stops)
         if self.multiple_shooting_objective is not None:
             d["multiple_shooting_objective"] = self.multiple_shooting_objective
         d["environment"] = dict(self.environment)
@@ -459,7 +484,7 @@ class FitResult:
             bounds={k: tuple(v) for k, v in (d.get("bounds") or {}).items()},
             step_check=dict(d.get("step_check") or {}), modes=dict(d.get("modes") or {}),
             bound_multipliers=dict(d.get("bound_multipliers") or {}), spec=dict(d.get("spec") or {}),
-            environment=dict(d.get("environment") or {}), lap_csv=d.get("lap_csv"),
+            environment=dict(d.get("environment") or {}), lap_csv=d.get("lap_csv"), stops=dict(d.get("stops") or {}),
         )
 
     def plot(self, path=None, units: str | None = None):

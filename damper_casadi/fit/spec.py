@@ -58,7 +58,9 @@ class FitSpec:
     options : dict
         The model's build options (``damper = "knee"``, ...).
     lap_source : str
-        ``default``, ``quick``, ``slalom`` or the path of a lap CSV.
+        ``default``, ``quick``, ``slalom``, ``straight``, ``skidpad`` or the path of a lap CSV.
+    lap_speed : float, optional
+        A ``straight`` lap's speed [m/s] (None: :data:`~damper_casadi.fit.problem_file.STRAIGHT_SPEED`).
     dt : float
         The step [s]; with ``dt_auto`` the first one tried.
     road : dict
@@ -115,6 +117,7 @@ class FitSpec:
     duration: float | None = None
     ipopt_options: tuple = ()
     digests: tuple = ()
+    lap_speed: float | None = None
 
     # --- variants -------------------------------------------------------------------------
 

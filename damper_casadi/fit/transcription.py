@@ -29,7 +29,7 @@ import numpy as np
 from damper_casadi.emit.dynamics import SX_OPTIONS
 from damper_casadi.errors import DamperCasadiError
 from damper_casadi.fit.damper_constraints import law_descriptions
-from damper_casadi.fit.result import FitResult, SolveError, environment
+from damper_casadi.fit.result import FitResult, SolveError, environment, stop_times
 from damper_casadi.fit.spec import embedded_lap
 
 #: the relative distance allowed between an objective term of the NLP's own implicit step and of
@@ -388,6 +388,7 @@ class Transcription:
             spec=prob.spec_record(),
             environment=environment(),
             lap_csv=embedded_lap(prob.spec),
+            stops=stop_times(traj),
         )
         if not success and raise_on_failure:
             raise SolveError(f"problem '{prob.name}': {result.failure_reason}; last iterate {result.params}", result)

@@ -42,11 +42,14 @@ class Axle:
     dampers: tuple
     motion_ratio: float = 1.0
 
+    gaps: dict = field(default_factory=dict)  # model parameter -> the map's travel limit at the wheel [m]
+
     def values(self, setting, relaxed: bool = False) -> dict:
-        """The model's parameters [SI, at the wheel] at this axle's ``setting``."""
+        """The model's parameters [SI, at the wheel] at this axle's ``setting`` (and its stops'
+        gaps where the map gives the damper's travel and the car has stops)."""
         raw = self.dmap.values(setting, relaxed=relaxed)
         mr = self.motion_ratio
-        out = {}
+        out = dict(self.gaps)
         for p, unit in zip(self.dmap.parameters, self.dmap.units):
             scale = mr * mr if unit == "N*s/m" else 1.0 / mr if unit == "m/s" else mr
             out[self.names[p]] = raw[p] * scale
@@ -88,7 +91,19 @@ def axles(model, maps: dict, motion_ratio: float = 1.0) -> list[Axle]:
             raise InputDataError(f"{dmap.where}: a spline law's force points sit at fixed velocities, so it is not "
                                  f"moved to the wheel by a motion ratio; give the map at the wheel (--motion-ratio 1)")
         names = _field_names(law_record(base)["fields"], g["fields"])
-        out.append(Axle(key, dmap, names, tuple(g["dampers"]), motion_ratio))
+        out.append(Axle(key, dmap, names, tuple(g["dampers"]), motion_ratio, _gaps(model, key, dmap, motion_ratio)))
+    return out
+
+
+def _gaps(model, key: str, dmap, motion_ratio: float) -> dict:
+    """The car's stop gaps [m at the wheel] from a map's travel limits [m at the damper]: the
+    bump stop where the damper's bump travel ends, the droop stop where its rebound travel
+    does (``gap_bump_f``, ``gap_reb_f`` on the front of the bundled full car)."""
+    suffix = {"front": "f", "rear": "r"}.get(key)
+    out = {}
+    for travel, name in ((dmap.travel_bump, "gap_bump"), (dmap.travel_rebound, "gap_reb")):
+        if travel is not None and suffix and f"{name}_{suffix}" in model.values:
+            out[f"{name}_{suffix}"] = float(travel) / motion_ratio
     return out
 
 
@@ -133,6 +148,7 @@ class ClickSearch:
     others: dict = field(default_factory=dict)  # values of the parameters no map sets
     progress: object = None
     cache: dict = field(default_factory=dict)
+    stops: dict = field(default_factory=dict)
 
     @property
     def axes(self) -> list[tuple]:
@@ -155,13 +171,20 @@ class ClickSearch:
         return vals
 
     def objective(self, x) -> float:
-        """The problem's objective (reported value) at a combination of clicks."""
+        """The problem's objective (reported value) at a combination of clicks (the time on
+        the stops, where the car has them, kept in :attr:`stops`)."""
         key = tuple(float(v) for v in x)
         if key not in self.cache:
             from damper_casadi import interrupt
+            from damper_casadi.fit.result import stop_times
 
             interrupt.check("the clicks search")
-            self.cache[key] = float(self.problem.objective_value(self.values(key)))
+            p, vals = self.problem, self.values(key)
+            tr = p.simulate(vals)
+            bo = p.bound_objective()
+            terms = list(p.term_values(vals, trajectory=tr).values())
+            self.cache[key] = float(bo.reported(terms[: len(bo.terms)], p.start_scales()))
+            self.stops[key] = stop_times(tr)
             if self.progress is not None:
                 self.progress(f"  {len(self.cache)} combinations evaluated; {self.label(key)}: "
                               f"{self.cache[key]:.6g}")
@@ -315,7 +338,8 @@ class ClickResult:
 
     def format_table(self, top: int = 10) -> str:
         """The ranked table (settings, objective, loss, the largest damping ratio, LOCKED)."""
-        head = [*self.maps, f"{self.objective['label']} [{self.objective['unit']}]", "loss", "zeta max lo/hi", ""]
+        head = [*self.maps, f"{self.objective['label']} [{self.objective['unit']}]", "loss", "zeta max lo/hi",
+                "on stops", ""]
         rows = []
         for r in self.ranked[:top]:
             z = [m for m in r["damping_ratios"] if m["freq_hz"]] if r.get("damping_ratios") else []
@@ -323,7 +347,8 @@ class ClickResult:
             hi = max((m["damping_ratio_high_speed"] or 0.0 for m in z), default=float("nan"))
             rows.append([*(" ".join(f"{k}={_num(v)}" for k, v in r[a].items()) for a in self.maps),
                          f"{r['objective']:.6g}", "--" if r["loss_pct"] is None else f"{r['loss_pct']:+.3f} %",
-                         f"{lo:.2f} / {hi:.2f}", "LOCKED" if r.get("locked") else ""])
+                         f"{lo:.2f} / {hi:.2f}", _on_stops(r.get("stops") or {}),
+                         "LOCKED" if r.get("locked") else ""])
         widths = [max(len(str(x)) for x in col) for col in zip(head, *rows)]
         lines = ["  ".join(str(x).ljust(w) for x, w in zip(line, widths)).rstrip() for line in [head, *rows]]
         return "\n".join(lines)
@@ -337,6 +362,13 @@ class ClickResult:
 
 def _num(v) -> str:
     return str(int(v)) if float(v).is_integer() else f"{float(v):g}"
+
+
+def _on_stops(stops: dict) -> str:
+    """The most any stop is engaged [% of the lap] ("--" for a car without stops)."""
+    if not stops:
+        return "--"
+    return f"{max(v.get('bump_pct', 0.0) + v.get('rebound_pct', 0.0) for v in stops.values()):.1f} %"
 
 
 def click_search(problem, maps: dict, motion_ratio: float = 1.0, optimum: dict | None = None,
@@ -404,6 +436,7 @@ def _ranked(search: ClickSearch, optimum: dict | None) -> list[dict]:
         row["objective"] = j
         row["loss_pct"] = None if ref is None else 100.0 * sense * (j - ref) / max(abs(ref), 1e-300)
         row["params"] = search.values(x)
+        row["stops"] = search.stops.get(x, {})
         try:
             m = modal_damping(search.problem.model, {**search.problem.base_values(), **row["params"]})
             row["damping_ratios"], row["locked"] = m["modes"], m["locked"]

@@ -17,6 +17,7 @@ Example: a quarter car in a few lines::
 from damper_casadi.symbolic.elements import (
     AsymmetricKneeLaw,
     Body,
+    BumpStop,
     Coordinate,
     Damper,
     DamperLaw,
@@ -44,6 +45,7 @@ from damper_casadi.symbolic.mechanics import MechanicsError, topology_from_mecha
 from damper_casadi.symbolic.topology import Input, Topology, accel_symbol, rate_symbol
 
 __all__ = [
+    "BumpStop",
     "AsymmetricKneeLaw",
     "Body",
     "Coordinate",

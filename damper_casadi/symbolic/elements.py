@@ -824,6 +824,80 @@ class Tyre:
 
 
 @dataclass(frozen=True)
+class BumpStop:
+    """A bump stop and a rebound (droop) stop between ``a`` (upper) and ``b`` (lower): a
+    stiffening spring that acts only past a gap, as smooth as the damper knee.
+
+    The compression is ``static_extension - (a - b)``: zero at the static ride height, where the
+    extension is ``static_extension`` (a spring carrying its corner's weight is shorter than at
+    the coordinates' origin). Past ``bump_gap`` of compression the stop pushes ``a`` and ``b`` apart
+    with ``k (c - gap)``; past ``rebound_gap`` of extension the droop stop pulls them together
+    likewise. Each ramp is a softplus over ``width`` [m], ``w log(1 + exp(x/w))`` (written
+    ``x/2 + w log(2 cosh(x/2w))``): as smooth as the damper's tanh knee, and its tail dies
+    exponentially, so a stop 25 widths from the ride height adds 1e-11 of its rate there (a
+    square-root ramp's tail would add w^2/4x^2, 0.04 % at 25 widths, and shift the car's modes).
+    A packer is a bump stop with a small gap.
+
+    Parameters
+    ----------
+    name : str
+    a, b : Expr
+        The ends (the body's corner and the wheel).
+    k : Expr
+        The stop's rate [N/m] once engaged.
+    bump_gap : Expr
+        Compression travel before the bump stop engages [m].
+    rebound_gap : Expr or None
+        Extension travel before the droop stop engages [m] (None: no droop stop).
+    width : Expr
+        The smoothing width [m].
+    static_extension : Expr
+        ``a - b`` at the static ride height [m], from which the gaps are measured.
+    """
+
+    name: str
+    a: Expr
+    b: Expr
+    k: Expr
+    bump_gap: Expr
+    rebound_gap: Expr | None = None
+    width: Expr = sp.Float(0.001)
+    static_extension: Expr = sp.Integer(0)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "a", as_expr(self.a))
+        object.__setattr__(self, "b", as_expr(self.b))
+        for f in ("k", "bump_gap", "width", "static_extension"):
+            object.__setattr__(self, f, sp.sympify(getattr(self, f)))
+        if self.rebound_gap is not None:
+            object.__setattr__(self, "rebound_gap", sp.sympify(self.rebound_gap))
+
+    @property
+    def extension(self) -> Expr:
+        """``a - b`` less its static value: zero at the static ride height, positive in droop."""
+        return self.a - self.b - self.static_extension
+
+    def _ramp(self, x):
+        w = self.width
+        return x / 2 + w * sp.log(2 * sp.cosh(x / (2 * w)))
+
+    def bump_force(self) -> Expr:
+        """The bump stop's push [N] (positive pushes ``a`` and ``b`` apart)."""
+        return self.k * (self._ramp(-self.extension - self.bump_gap) - self._ramp(-self.bump_gap))
+
+    def rebound_force(self) -> Expr:
+        """The droop stop's pull [N] (positive pulls ``a`` and ``b`` together)."""
+        if self.rebound_gap is None:
+            return sp.Integer(0)
+        return self.k * (self._ramp(self.extension - self.rebound_gap) - self._ramp(-self.rebound_gap))
+
+    def force(self) -> Expr:
+        """Tension [N] (as a spring's: positive pulls the ends together). Zero at the static
+        ride height: the smoothing's tail there is taken off, so the ride height is unchanged."""
+        return self.rebound_force() - self.bump_force()
+
+
+@dataclass(frozen=True)
 class Force:
     """External vertical force ``value`` [N] (up positive) acting at ``at``."""
 

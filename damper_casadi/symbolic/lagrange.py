@@ -22,6 +22,7 @@ import sympy as sp
 
 from damper_casadi.errors import AnalysisError, TopologyError
 from damper_casadi.symbolic.elements import (
+    BumpStop,
     Damper,
     Force,
     Inerter,
@@ -367,6 +368,10 @@ def _generalised_forces(topology: Topology, q, qd) -> list:
             f = e.load()
             for i, d in enumerate(_grad(e.point, q)):
                 Q[i] += f * d
+        elif isinstance(e, BumpStop):  # a tension, as a spring's: it pulls the ends together
+            f = e.force()
+            for i, d in enumerate(_grad(e.extension, q)):
+                Q[i] -= f * d
         elif isinstance(e, Force):
             for i, d in enumerate(_grad(e.at, q)):
                 Q[i] += e.value * d
@@ -393,6 +398,14 @@ def _automatic_outputs(topology: Topology):
             else:
                 yield Output(f"{e.name}.deflection", e.extension, "m", "spring extension from free length")
                 yield Output(f"{e.name}.force", e.force(), "N", "spring tension")
+        elif isinstance(e, BumpStop):
+            yield Output(f"{e.name}.bump_engagement", -sp.sympify(e.extension) - e.bump_gap, "m",
+                         "compression past the bump stop's gap (positive: on the stop)")
+            if e.rebound_gap is not None:
+                yield Output(f"{e.name}.rebound_engagement", e.extension - e.rebound_gap, "m",
+                             "extension past the droop stop's gap (positive: on the stop)")
+            yield Output(f"{e.name}.force", e.force(), "N", "stop force as a tension (negative: the bump stop "
+                                                            "pushes)")
         elif isinstance(e, Inerter):
             acc = _rate(e.extension, q, qd)
             acc2 = sum(sp.diff(acc, s) * v for s, v in zip(q, qd)) + sum(

@@ -18,6 +18,7 @@ from damper_casadi.symbolic.elements import (
     COORDINATE_ROLES,
     SIDES,
     Body,
+    BumpStop,
     Coordinate,
     Damper,
     Force,
@@ -156,6 +157,10 @@ class Topology:
                 out += [(d, e.a), (d, e.b)] + [(d, p) for p in e.law.parameters]
             elif isinstance(e, Inerter):
                 out += [(d, e.a), (d, e.b), (d, e.inertance)]
+            elif isinstance(e, BumpStop):
+                out += [(d, e.a), (d, e.b), (d, e.k), (d, e.bump_gap), (d, e.width), (d, e.static_extension)]
+                if e.rebound_gap is not None:
+                    out.append((d, e.rebound_gap))
             elif isinstance(e, Tyre):
                 out += [(d, e.point), (d, e.road), (d, e.k_t)]
                 if e.liftoff_width is not None:
@@ -205,6 +210,9 @@ class Topology:
         found += [(e.k, "torsional_stiffness" if e.angular else "stiffness") for e in self.elements
                   if isinstance(e, Spring)]
         found += [(e.k_t, "stiffness") for e in self.elements if isinstance(e, Tyre)]
+        found += [(e.k, "stiffness") for e in self.elements if isinstance(e, BumpStop)]
+        found += [(x, "length") for e in self.elements if isinstance(e, BumpStop)
+                  for x in (e.bump_gap, e.rebound_gap, e.width) if x is not None]
         for b in self.bodies:
             found.append((b.mass, "mass"))
             found += [(i, "inertia") for _, i in b.rotations]
@@ -295,8 +303,8 @@ class Topology:
     def _type_problems(self) -> list[str]:
         """Bodies, elements and outputs of the wrong type (a coordinate's is said with the coordinates)."""
         probs = [f"{b!r} in bodies is not a Body" for b in self.bodies if not isinstance(b, Body)]
-        probs += [f"{e!r} in elements is not a Spring, Damper, Inerter, Tyre, Force or Moment"
-                  for e in self.elements if not isinstance(e, (Spring, Damper, Inerter, Tyre, Force, Moment))]
+        probs += [f"{e!r} in elements is not a Spring, Damper, Inerter, BumpStop, Tyre, Force or Moment"
+                  for e in self.elements if not isinstance(e, (Spring, Damper, Inerter, BumpStop, Tyre, Force, Moment))]
         probs += [f"{o!r} in outputs is not an Output" for o in self.outputs if not isinstance(o, Output)]
         return probs
 
@@ -390,7 +398,7 @@ def _element_problems(e, q: set, u: set, params: set, inputs) -> list[str]:
     with an input where a velocity element cannot, or (a tyre) stand on something not an input."""
     probs = []
     kind = type(e).__name__.lower()
-    if isinstance(e, (Spring, Damper, Inerter)):
+    if isinstance(e, (Spring, Damper, Inerter, BumpStop)):
         if not (_free(e.a) | _free(e.b)) & q:
             probs.append(f"{kind} '{e.name}' is dangling: neither end moves with a coordinate")
         elif sp.expand(sp.sympify(e.a) - sp.sympify(e.b)) == 0:
