@@ -42,12 +42,9 @@ def _perturbed(problem, rel: float, seed: int = 7):
 @pytest.mark.parametrize("name", [n for n in problem_names() if n not in NOT_YET_ROBUST])
 def test_every_bundled_problem_converges_from_perturbed_starts(name):
     base = build_problem(load_problem_spec(name), quick=True)
-    # a multi-scenario problem's joint fit (its scenarios' own fits, the regret table, are the
-    # bundled single problems' and are checked as those)
-    kw = {"regret": False} if hasattr(base, "scenarios") else {}
     objectives = []
     for rel in PERTURBATIONS:
-        res = _perturbed(base, rel).solve(**kw)
+        res = _perturbed(base, rel).solve()
         assert res.status == "Solve_Succeeded", (name, rel, res.status, res.iterations, res.options.get("polish"))
         assert np.isfinite(res.objective)
         objectives.append(res.objective)

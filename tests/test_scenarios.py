@@ -53,13 +53,12 @@ def _file(tmp_path, aggregate="weighted", w1=1.0, w2=1.0, extra=""):
     return p
 
 
-def _relative(problem, c):
-    """Each scenario's objective relative to its start at damping ``c`` (what the aggregate takes)."""
+def _relative(problem, c, res):
+    """Each scenario's relative regret at damping ``c``: against its own optimum in ``res``."""
     out = []
-    for _, _, p in problem.scenarios:
+    for (_, _, p), row in zip(problem.scenarios, res.scenarios):
         p = p.checked()
-        start = p.objective_value()
-        out.append(p.bound_objective().sense * (p.objective_value({"c": c}) - start) / abs(start))
+        out.append(p.bound_objective().sense * (p.objective_value({"c": c}) - row["own"]) / abs(row["own"]))
     return np.array(out)
 
 
@@ -85,7 +84,7 @@ def test_the_weighted_optimum_is_the_minimum_of_the_weighted_relative_objectives
     own = {r["name"]: r["own_params"]["c"] for r in res.scenarios}
     assert min(own.values()) < c < max(own.values())  # a trade-off between the two optima
     w = np.array([1.0, 2.0])
-    f = lambda x: float(w @ _relative(problem, x) / w.sum())  # noqa: E731
+    f = lambda x: float(w @ _relative(problem, x, res) / w.sum())  # noqa: E731
     for step in (0.98, 1.02):
         assert f(c) <= f(c * step) + 1e-12
     for r in res.scenarios:  # the joint optimum is no better for any scenario than its own
@@ -95,14 +94,17 @@ def test_the_weighted_optimum_is_the_minimum_of_the_weighted_relative_objectives
 
 def test_the_worst_case_optimum_balances_the_scenarios(tmp_path):
     problem = build_problem(load_problem_spec(_file(tmp_path, aggregate="worst")))
-    res = problem.solve(regret=False)
+    res = problem.solve()
     assert res.success, res.status
-    worst = max(_relative(problem, res.params["c"]))
-    # the minimax: no damping over the bounds has a better worst scenario (a scan of 25)
-    scan = [max(_relative(problem, c)) for c in np.geomspace(50.0, 6000.0, 25)]
+    worst = max(_relative(problem, res.params["c"], res))
+    # the minimax: no damping over the bounds has a better worst scenario (a scan of 25), and
+    # between two opposing optima it balances them: their regrets are equal
+    scan = [max(_relative(problem, c, res)) for c in np.geomspace(50.0, 6000.0, 25)]
     assert worst <= min(scan) + 1e-9
+    r = _relative(problem, res.params["c"], res)
+    assert abs(r[0] - r[1]) < 1e-6 and worst > 0
     for step in (0.99, 1.01):
-        assert worst <= max(_relative(problem, res.params["c"] * step)) + 1e-12
+        assert worst <= max(_relative(problem, res.params["c"] * step, res)) + 1e-12
     assert res.objective == pytest.approx(worst, rel=1e-9)
 
 

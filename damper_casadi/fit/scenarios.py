@@ -15,14 +15,16 @@ that leaves one out takes the file's top-level table) and a ``weight``::
     lap = { source = "default" }
     objective = { kind = "grip" }
 
-Each scenario's objective enters relative to its start value (its own natural scale, as the
-terms of a weighted objective do): ``r_i = J_i(z) - J_i(z0)`` with ``J_i`` the scenario's
-normalised NLP objective. ``aggregate = "weighted"`` minimises ``sum w_i r_i / sum w_i``;
-``"worst"`` minimises the worst scenario, ``max_i r_i``, through an epigraph variable ``t``
-(minimise ``t`` subject to ``r_i <= t``), so that the NLP stays smooth. One Ipopt solve over the
+Each scenario enters by its relative regret ``r_i = s (v_i - v_i*)/|v_i*|``: its reported
+value ``v_i`` against its own optimum ``v_i*`` (``s`` = +1 to minimise, -1 to maximise), zero at
+that optimum and positive where the shared setup costs it, whatever its unit. So every
+scenario is first solved alone (from the same start), which the regret table reports too; then
+``aggregate = "weighted"`` minimises ``sum w_i r_i / sum w_i``, and ``"worst"`` the worst
+scenario's, ``max_i r_i``, through an epigraph variable ``t`` (minimise ``t`` subject to
+``r_i <= t``), so that the NLP stays smooth. The aggregate does not depend on the start (a
+start-relative one would: its optimum moves with the start's values). One Ipopt solve over the
 shared parameters (and each scenario's shooting states), every scenario's lap its own compiled
-sweep; then each scenario alone from the same start, for the regret table: every scenario's
-value at the joint optimum and at its own.
+sweep with its exact gradient.
 """
 
 from __future__ import annotations
@@ -184,29 +186,53 @@ class ScenarioProblem:
     def start_value(self, f) -> float:
         return self.scenarios[0][2].start_value(f)
 
-    def solve(self, progress=None, regret: bool = True) -> "ScenarioResult":
-        """Solve the joint fit, then (``regret``) each scenario alone for the regret table."""
+    def solve(self, progress=None) -> "ScenarioResult":
+        """Solve each scenario alone (its own optimum ``v*``), then the joint fit over the
+        scenarios' relative regrets ``s (v - v*)/|v*|``: weighted, or the worst of them.
+
+        Parameters
+        ----------
+        progress : callable, optional
+            Called with a line of text per stage and Ipopt iteration.
+
+        Returns
+        -------
+        ScenarioResult
+            Failed (``success`` False) where a scenario alone does not converge: its optimum is
+            the aggregate's reference."""
         from damper_casadi.fit.scenario_nlp import solve_joint
 
         t0 = time.perf_counter()
         probs = self.problems()
-        joint = solve_joint(self, probs, progress)
-        rows = []
+        rows, own = [], []
         for (name, weight, _), p in zip(self.scenarios, probs):
             bo = p.bound_objective()
-            row = {"name": name, "weight": weight, "lap": p.lap.name, "label": _label(bo), "unit": _unit(bo),
-                   "sense": bo.sense, "start": float(p.objective_value()),
-                   "joint": float(p.objective_value(joint["params"]))}
-            if regret:
-                if progress is not None:
-                    progress(f"scenario {name} alone (its own optimum, for the regret table)")
-                own = p.solve()
-                row.update(own=float(own.objective), own_status=own.status, own_params=dict(own.params),
-                           regret_pct=100.0 * bo.sense * (row["joint"] - own.objective) / max(abs(own.objective), 1e-300))
-            rows.append(row)
+            if progress is not None:
+                progress(f"scenario {name} alone (its own optimum: the aggregate's reference and the regret table)")
+            res = p.solve()
+            own.append(res)
+            rows.append({"name": name, "weight": weight, "lap": p.lap.name, "label": _label(bo), "unit": _unit(bo),
+                         "sense": bo.sense, "start": float(res.initial_objective), "own": float(res.objective),
+                         "own_status": res.status, "own_params": dict(res.params)})
+        failed = [r["name"] for r, o in zip(rows, own) if not o.success]
+        if failed:
+            return ScenarioResult(self.name, self.aggregate, False, f"Scenario_Failed: {', '.join(failed)}", 0,
+                                  time.perf_counter() - t0, {}, self._starts(), rows, None, self._spec_dict())
+        if progress is not None:
+            progress(f"the joint fit ({self.aggregate} aggregate of the relative regrets)")
+        joint = solve_joint(self, probs, [o.objective for o in own], progress)
+        for row, p in zip(rows, probs):
+            row["joint"] = float(p.objective_value(joint["params"]))
+            row["regret_pct"] = 100.0 * row["sense"] * (row["joint"] - row["own"]) / max(abs(row["own"]), 1e-300)
         return ScenarioResult(self.name, self.aggregate, joint["success"], joint["status"], joint["iterations"],
-                              time.perf_counter() - t0, joint["params"], {f.name: self.start_value(f) for f in self.free},
-                              rows, joint.get("polish"), self.spec.to_dict() if self.spec is not None else {})
+                              time.perf_counter() - t0, joint["params"], self._starts(), rows, joint.get("polish"),
+                              self._spec_dict())
+
+    def _starts(self) -> dict:
+        return {f.name: self.start_value(f) for f in self.free}
+
+    def _spec_dict(self) -> dict:
+        return self.spec.to_dict() if self.spec is not None else {}
 
 
 def _label(bo) -> str:
@@ -252,8 +278,11 @@ class ScenarioResult:
     @property
     def objective(self) -> float:
         """The aggregate at the optimum: the weighted mean or the worst of the scenarios'
-        relative changes from the start (``r_i``, negative where the scenario improved)."""
-        r = [row["sense"] * (row["joint"] - row["start"]) / max(abs(row["start"]), 1e-300) for row in self.scenarios]
+        relative regrets ``s (v - v*)/|v*|`` (zero at a scenario's own optimum; nan without a
+        joint optimum)."""
+        if not all("joint" in row for row in self.scenarios):
+            return float("nan")
+        r = [row["regret_pct"] / 100.0 for row in self.scenarios]
         if self.aggregate == "worst":
             return float(max(r))
         w = [row["weight"] for row in self.scenarios]
@@ -266,7 +295,7 @@ class ScenarioResult:
         """The regret table: each scenario's value at the start, the joint optimum and its own."""
         head = ["scenario", "weight", "objective", "start", "joint optimum", "own optimum", "regret"]
         rows = [[r["name"], f"{r['weight']:g}", f"{r['label']} [{r['unit']}] ({'max' if r['sense'] < 0 else 'min'})",
-                 f"{r['start']:.6g}", f"{r['joint']:.6g}", f"{r['own']:.6g}" if "own" in r else "--",
+                 f"{r['start']:.6g}", f"{r['joint']:.6g}" if "joint" in r else "--", f"{r['own']:.6g}",
                  f"{r['regret_pct']:.3f} %" if "regret_pct" in r else "--"] for r in self.scenarios]
         widths = [max(len(str(x)) for x in col) for col in zip(head, *rows)]
         lines = ["  ".join(str(x).ljust(w) for x, w in zip(r, widths)).rstrip() for r in [head, *rows]]
