@@ -66,8 +66,17 @@ _EXPORTS = {
     "Objective": "damper_casadi.fit.objectives",
     "CallableTerm": "damper_casadi.fit.objectives",
     "tire_optimum": "damper_casadi.fit.tire",
+    "BumpStop": "damper_casadi.symbolic.elements",
+    # real dampers: dyno data, a law per setting, the damper map, clicks for the car
+    "read_dyno": "damper_casadi.dyno.data",
+    "fit_law": "damper_casadi.dyno.lawfit",
+    "fit_settings": "damper_casadi.dyno.lawfit",
+    "DamperMap": "damper_casadi.dyno.damper_map",
+    "read_map": "damper_casadi.dyno.damper_map",
+    "map_from_fits": "damper_casadi.dyno.damper_map",
     # studies: many fits
     "multistart": "damper_casadi.studies.multistart",
+    "click_search": "damper_casadi.studies.clicks",
     "ProblemRecipe": "damper_casadi.studies.batch",
     "load_sweep": "damper_casadi.studies.design_sweep",
     "run_sweep": "damper_casadi.studies.design_sweep",

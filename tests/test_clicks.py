@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from damper_casadi.cli import main
-from damper_casadi.dyno.damper_map import DamperMap
+from damper_casadi.dyno.damper_map import DamperMap, read_map
 from damper_casadi.errors import InputDataError
 from damper_casadi.fit.problem_file import load_problem
 from damper_casadi.studies.clicks import click_search
@@ -85,3 +85,60 @@ def test_clicks_cli_ranks_and_refuses_a_mismatched_map(capsys, tmp_path):
     rc = main(["clicks", "full7_knee4", "--quick", "--no-optimum", "--map", "rear"])
     out, err = capsys.readouterr()
     assert rc == 2 and "give AXLE=MAP.toml" in err
+
+
+CLICK_PROBLEM = """
+[problem]
+name = "knee4_clicks"
+model = "full_car_7dof"
+options = {{ damper = "knee", inerters = false, tyre_liftoff = true }}
+
+[lap]
+source = "quick"
+
+[road]
+kind = "iso8608"
+class = "B"
+seed = 1
+
+[free]
+front = {{ kind = "click", map = "f.toml" }}
+rear = {{ kind = "click", map = "r.toml", motion_ratio = {mr} }}
+{extra}
+[solver]
+transcription = "single_shooting"
+integrator = "radau2"
+"""
+
+
+def test_a_problem_file_poses_the_fit_over_the_clicks(tmp_path, capsys):
+    import json
+
+    from damper_casadi.fit.problem_file import build_problem, load_problem_spec
+
+    _knee_map([600.0, 1500.0], [300.0, 900.0]).write(tmp_path / "f.toml")
+    _knee_map([500.0, 1200.0], [400.0, 1100.0]).write(tmp_path / "r.toml")
+    (tmp_path / "p.toml").write_text(CLICK_PROBLEM.format(mr=0.9, extra=""))
+    spec = load_problem_spec(tmp_path / "p.toml")
+    assert [c[0] for c in spec.clicks] == ["front", "rear"] and spec.free == {}
+    problem = build_problem(spec, quick=True)
+    assert any(p.endswith("r.toml") for p, _ in problem.spec.digests)  # an edited map is a changed input
+    # its free parameters are the mapped laws', bounded by the maps (the rear moved to the wheel)
+    bounds = {f.name: (f.lower, f.upper) for f in problem.free}
+    assert bounds["c1f"] == (600.0, 1500.0) and bounds["c1r"] == pytest.approx((500.0 * 0.81, 1200.0 * 0.81))
+    with pytest.raises(Exception, match="fits the clicks of damper maps"):
+        problem.solve()
+    res = click_search(problem)
+    direct = click_search(problem, {"front": read_map(tmp_path / "f.toml"), "rear": read_map(tmp_path / "r.toml")},
+                          motion_ratio={"rear": 0.9})
+    assert res.ranked[0]["front"] == direct.ranked[0]["front"] and res.ranked[0]["rear"] == direct.ranked[0]["rear"]
+    assert res.ranked[0]["objective"] == pytest.approx(direct.ranked[0]["objective"], rel=1e-12)
+    rc = main(["solve", str(tmp_path / "p.toml"), "--json"])
+    out, err = capsys.readouterr()
+    assert rc == 0, err
+    assert json.loads(out)["ranked"][0]["front"] == res.ranked[0]["front"]
+    # clicks and continuous parameters together are refused in one line
+    (tmp_path / "mixed.toml").write_text(CLICK_PROBLEM.format(mr=1.0, extra='bf = { lower = "0 kg", upper = "5 kg" }'))
+    rc = main(["solve", str(tmp_path / "mixed.toml")])
+    out, err = capsys.readouterr()
+    assert rc == 2 and "mixes clicks (front, rear) with continuous parameters (bf)" in err

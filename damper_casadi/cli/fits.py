@@ -121,6 +121,8 @@ def _cmd_solve(args) -> int:
         problem = build_problem(spec, lap_file=args.lap, quick=args.quick, warm=_warm_from(args, spec))
     if hasattr(problem, "scenarios"):
         return _solve_scenarios(args, spec, problem)
+    if getattr(spec, "clicks", ()):
+        return _solve_clicks(args, spec, problem)
     problem = problem.checked()
     out = Path(args.out) if args.out else None
     if out is not None:
@@ -146,6 +148,27 @@ def _cmd_solve(args) -> int:
         print(f"damper-casadi: error: {spec.name}: {res.failure_reason}; the last iterate is shown above, not a "
               "result", file=sys.stderr)
         return 1
+    return 0
+
+
+def _solve_clicks(args, spec, problem) -> int:
+    """``solve`` of a problem whose free parameters are clicks: the clicks search over its maps."""
+    from damper_casadi.studies.clicks import click_search
+
+    _say(f"{spec.name}: the clicks of {', '.join(f'{a} ({Path(m).name})' for a, m, _ in spec.clicks)}")
+    res = click_search(problem, progress=_say)
+    if args.out:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        from damper_casadi.inputs.lap import write_atomic
+
+        write_atomic(out / f"{spec.name}.json", _json_text(res.to_dict(), indent=2))
+    if args.json:
+        print(_json_text(res.to_dict(), indent=2))
+    else:
+        print(f"{res.problem}: {res.combinations} combinations, {res.method} ({len(res.ranked)} evaluated, "
+              f"{res.seconds:.1f} s)")
+        print(res.format_table())
     return 0
 
 

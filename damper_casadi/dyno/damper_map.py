@@ -101,15 +101,16 @@ class DamperMap:
         return list(itertools.product(*self.axes))
 
     def label(self, setting) -> str:
+        """``bump_click=2, rebound_click=3`` for a setting (a tuple in :attr:`setting_names` order)."""
         return ", ".join(f"{n}={_num(v)}" for n, v in zip(self.setting_names, setting)) or "the damper"
 
     def values(self, setting, relaxed: bool = False) -> dict:
-        """The law's parameters [SI] at ``setting`` (a tuple in :attr:`setting_names` order, or
-        a dict).
+        """The law's parameters [SI] at a setting.
 
         Parameters
         ----------
         setting : tuple or dict
+            The setting: a tuple in :attr:`setting_names` order, or a dict of them.
         relaxed : bool
             Interpolate between the clicks of a detent adjuster too (the clicks search's
             continuous relaxation).
@@ -184,7 +185,15 @@ class DamperMap:
         return "\n".join(lines) + "\n"
 
     def write(self, path: str | Path) -> Path:
-        """Write the map (atomically: never half-written)."""
+        """Write the map to ``path`` (atomically: never half-written).
+
+        Parameters
+        ----------
+        path : str or Path
+
+        Returns
+        -------
+        Path"""
         from damper_casadi.textfile import atomic_output
 
         path = Path(path)
@@ -209,9 +218,19 @@ def _toml_value(x) -> str:
 
 
 def map_from_fits(data, fits: list, travel: tuple | None = None) -> DamperMap:
-    """The map of a dyno file's settings fitted (:class:`~damper_casadi.dyno.data.DynoData` and
-    one :class:`~damper_casadi.dyno.lawfit.LawFit` per setting, in its order), with the
-    damper's ``travel`` (bump, rebound) [m] where given."""
+    """The damper map of a dyno file's fitted settings.
+
+    Parameters
+    ----------
+    data : DynoData
+    fits : list of LawFit
+        One per setting, in ``data.settings`` order (:func:`~damper_casadi.dyno.lawfit.fit_settings`).
+    travel : tuple of float, optional
+        The damper's travel (bump, rebound) [m] to its stops.
+
+    Returns
+    -------
+    DamperMap"""
     from damper_casadi.dyno.lawfit import KIND_UNITS, law_functions
 
     law = fits[0].law
@@ -233,6 +252,11 @@ def _plain(x: float):
 
 def read_map(path: str | Path) -> DamperMap:
     """Read a damper map file.
+
+    Parameters
+    ----------
+    path : str or Path
+        A map written by ``dyno import --map`` or :meth:`DamperMap.write`.
 
     Raises
     ------

@@ -222,8 +222,21 @@ def fit_law(law: str, velocity, force, lines=None, where: str = "dyno data") -> 
 
 
 def fit_settings(data, law: str, progress=None) -> list[LawFit]:
-    """:func:`fit_law` on every setting of a :class:`~damper_casadi.dyno.data.DynoData`, in
-    its order (``progress`` is called with a line every few seconds)."""
+    """Fit ``law`` to every setting of a dyno file's data.
+
+    Parameters
+    ----------
+    data : DynoData
+        From :func:`~damper_casadi.dyno.data.read_dyno`.
+    law : str
+        One of :func:`law_names`.
+    progress : callable, optional
+        Called with a line of text every few seconds.
+
+    Returns
+    -------
+    list of LawFit
+        One per setting, in ``data.settings`` order (:func:`fit_law`)."""
     import time
 
     from damper_casadi import interrupt

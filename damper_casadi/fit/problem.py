@@ -858,6 +858,10 @@ class FitProblem:
         """
         from damper_casadi import interrupt
 
+        if self.spec is not None and self.spec.clicks:
+            raise DamperCasadiError(f"problem '{self.name}' fits the clicks of damper maps ([free] kind = \"click\"): "
+                                    f"solve it with damper_casadi.click_search(problem) or 'damper-casadi solve "
+                                    f"{self.name}'")
         if self.checked() is not self:
             return self.checked().solve(progress, raise_on_failure)
         res = self._solve_polished(progress)

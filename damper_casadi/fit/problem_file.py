@@ -262,6 +262,8 @@ def _free_table(path: Path, data: dict, specs: dict, model: str):
         raise ParameterError(f"problem file '{path}': [free] lists no parameter to fit")
     free = {}
     for name, spec in free_t.items():
+        if isinstance(spec, dict) and spec.get("kind") == "click":  # an adjustable damper's clicks: _click_table
+            continue
         if name not in specs:
             raise ParameterError(
                 f"problem file '{path}': [free] {name}: model '{model}' has no parameter '{name}'; "
@@ -293,6 +295,27 @@ def _free_table(path: Path, data: dict, specs: dict, model: str):
                                  f"[{lo:g}, {hi:g}]")
         free[name] = (lo, hi, ini)
     return free
+
+
+def _click_table(path: Path, data: dict) -> tuple:
+    """[free] entries of ``kind = "click"``: an axle's dampers set by the clicks of a damper map
+    (``front = { kind = "click", map = "front.toml", motion_ratio = 1.0 }``): ``(axle, map path,
+    motion ratio)`` each."""
+    out = []
+    for name, spec in (data.get("free") or {}).items():
+        if not (isinstance(spec, dict) and spec.get("kind") == "click"):
+            continue
+        where = f"problem file '{path}': [free] {name}"
+        check_keys(spec, ("kind", "map", "motion_ratio"), where, ParameterError)
+        if not isinstance(spec.get("map"), str):
+            raise ParameterError(f"{where}: a click parameter needs map = \"MAP.toml\" (a damper map: dyno import "
+                                 f"--law LAW --map MAP.toml)")
+        mr = spec.get("motion_ratio", 1.0)
+        if isinstance(mr, bool) or not isinstance(mr, (int, float)) or not (math.isfinite(mr) and mr > 0):
+            raise ParameterError(f"{where}: motion_ratio = {mr!r}; a damper travel per wheel travel above zero")
+        m = Path(spec["map"])
+        out.append((str(name), str(m if m.is_absolute() else path.parent / m), float(mr)))
+    return tuple(out)
 
 
 def _fixed_table(path: Path, data: dict, specs: dict, model: str):
@@ -532,6 +555,11 @@ def spec_of_tables(path: Path, data: dict) -> FitSpec:
     source, (dt, dt_auto), settle, speed = _lap_table(path, data)
     road = _road_table(path, data)
     free = _free_table(path, data, specs, model)
+    clicks = _click_table(path, data)
+    if clicks and free:
+        raise ParameterError(f"problem file '{path}': [free] mixes clicks ({', '.join(c[0] for c in clicks)}) with "
+                             f"continuous parameters ({', '.join(free)}): a click fit chooses the clicks alone; fix "
+                             f"the others, or rank clicks at a continuous fit's optimum with 'damper-casadi clicks'")
     fixed = _fixed_table(path, data, specs, model)
     both = sorted(set(fixed) & set(free))
     if both:
@@ -567,6 +595,7 @@ def spec_of_tables(path: Path, data: dict) -> FitSpec:
         inputs=dict(inputs),
         objective=objective,
         lap_speed=speed,
+        clicks=clicks,
         **solver,  # the [solver] keys are the spec's fields: its defaults are the file's
     )
 
@@ -819,7 +848,12 @@ def build_problem(spec: FitSpec, lap_file=None, quick: bool = False, warm: dict 
     if spec.duration is not None and spec.duration < lap.duration:
         lap = lap.window(0.0, float(spec.duration))
     roads = make_roads(spec.road, lap, model, spec.inputs)
-    free = tuple(FreeParameter(name, lo, hi, ini) for name, (lo, hi, ini) in spec.free.items())
+    if spec.clicks:  # the axles' law parameters, bounded by their maps (click_search solves it)
+        from damper_casadi.dyno.placement import click_free
+
+        free = click_free(model, spec.clicks)[0]
+    else:
+        free = tuple(FreeParameter(name, lo, hi, ini) for name, (lo, hi, ini) in spec.free.items())
     kw = _problem_fields(spec, model, fixed, free, compiled, lap_file, own)
     return FitProblem(lap=lap, roads=roads, auto_step=spec.dt_auto,
                       steps_per_interval=max(1, int(round(spec.steps_per_interval * spec.dt / lap.dt))),

@@ -118,6 +118,7 @@ class FitSpec:
     ipopt_options: tuple = ()
     digests: tuple = ()
     lap_speed: float | None = None
+    clicks: tuple = ()  # (axle, damper map path, motion ratio): [free] kind = "click"
 
     # --- variants -------------------------------------------------------------------------
 
@@ -163,7 +164,7 @@ class FitSpec:
             elif f.name == "damper_constraints":
                 v = None if v is None else {k: (list(x) if isinstance(x, tuple) else x)
                                             for k, x in dataclasses.asdict(v).items()}
-            elif f.name in ("ipopt_options", "digests"):
+            elif f.name in ("ipopt_options", "digests", "clicks"):
                 v = [list(x) for x in v]
             d[f.name] = v
         return d
@@ -201,6 +202,7 @@ class FitSpec:
                 kw["damper_constraints"] = DamperConstraints(**dc)
             kw["ipopt_options"] = tuple(tuple(x) for x in kw.get("ipopt_options", ()))
             kw["digests"] = tuple(tuple(x) for x in kw.get("digests", ()))
+            kw["clicks"] = tuple(tuple(x) for x in kw.get("clicks", ()))
             return cls(**kw)
         except (KeyError, TypeError, ValueError) as e:
             raise ParameterError(f"{where}: a field is missing or malformed ({type(e).__name__}: {e})") from None
@@ -286,6 +288,7 @@ def input_files(spec: FitSpec, lap_file: str | Path | None = None) -> list[Path]
         if not (isinstance(base, str) and base.endswith(".toml")):
             break
         params = str(pp.parent / base) if not Path(base).is_absolute() else base
+    files += [Path(m) for _, m, _ in getattr(spec, "clicks", ())]  # the damper maps a click fit reads
     lap = lap_file if lap_file is not None else (spec.lap_source if str(spec.lap_source).endswith(".csv") else None)
     if lap is not None and Path(lap).exists():
         files.append(Path(lap))

@@ -26,117 +26,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from damper_casadi.dyno.placement import Axle, axles  # noqa: F401 (the placement of the maps)
 from damper_casadi.errors import InputDataError
 
 #: at most this many combinations are all evaluated; more go through the relaxation
 EXHAUSTIVE_LIMIT = 64
-
-
-@dataclass(frozen=True)
-class Axle:
-    """One map on the car: which of the model's parameters each of its law's parameters sets."""
-
-    key: str
-    dmap: object
-    names: dict  # map parameter -> model parameter
-    dampers: tuple
-    motion_ratio: float = 1.0
-
-    gaps: dict = field(default_factory=dict)  # model parameter -> the map's travel limit at the wheel [m]
-
-    def values(self, setting, relaxed: bool = False) -> dict:
-        """The model's parameters [SI, at the wheel] at this axle's ``setting`` (and its stops'
-        gaps where the map gives the damper's travel and the car has stops)."""
-        raw = self.dmap.values(setting, relaxed=relaxed)
-        mr = self.motion_ratio
-        out = dict(self.gaps)
-        for p, unit in zip(self.dmap.parameters, self.dmap.units):
-            scale = mr * mr if unit == "N*s/m" else 1.0 / mr if unit == "m/s" else mr
-            out[self.names[p]] = raw[p] * scale
-        return out
-
-
-def axles(model, maps: dict, motion_ratio: float = 1.0) -> list[Axle]:
-    """Place each map on the model's dampers (``front``/``rear``/``all`` or a damper's name).
-
-    Raises
-    ------
-    InputDataError
-        A key that names no damper group, a map whose law is not the group's law, a spline map
-        with a motion ratio other than 1.
-    """
-    from damper_casadi.dyno.lawfit import law_names
-    from damper_casadi.fit.damper_constraints import law_descriptions
-    from damper_casadi.symbolic.elements import law_record
-
-    groups = law_descriptions(model)
-    if not groups:
-        raise InputDataError(f"model '{model.name}' has no dampers to set clicks of")
-    keys = _group_keys(groups)
-    common = __import__("importlib").import_module("damper_casadi.models._common")
-    out = []
-    for key, dmap in maps.items():
-        if key not in keys:
-            raise InputDataError(f"--map {key}=...: model '{model.name}' has no damper group {key!r}; its groups: "
-                                 f"{', '.join(sorted(keys))}")
-        g = groups[keys[key]]
-        base = common.damper_law(dmap.law)
-        if type(base).__name__ != g["law"] or g["fields"] is None:
-            own = [n for n in law_names() if type(common.damper_law(n)).__name__ == g["law"]]
-            raise InputDataError(f"{dmap.where}: its law is {dmap.law}, but the {key} dampers of model '{model.name}' "
-                                 f"are {own[0] if own else g['law']} (problem option damper = "
-                                 f"{own[0] if own else '?'}): fit the dyno data with that law (dyno import --law "
-                                 f"{own[0] if own else '...'})")
-        if dmap.law == "spline" and motion_ratio != 1.0:
-            raise InputDataError(f"{dmap.where}: a spline law's force points sit at fixed velocities, so it is not "
-                                 f"moved to the wheel by a motion ratio; give the map at the wheel (--motion-ratio 1)")
-        names = _field_names(law_record(base)["fields"], g["fields"])
-        out.append(Axle(key, dmap, names, tuple(g["dampers"]), motion_ratio, _gaps(model, key, dmap, motion_ratio)))
-    return out
-
-
-def _gaps(model, key: str, dmap, motion_ratio: float) -> dict:
-    """The car's stop gaps [m at the wheel] from a map's travel limits [m at the damper]: the
-    bump stop where the damper's bump travel ends, the droop stop where its rebound travel
-    does (``gap_bump_f``, ``gap_reb_f`` on the front of the bundled full car)."""
-    suffix = {"front": "f", "rear": "r"}.get(key)
-    out = {}
-    for travel, name in ((dmap.travel_bump, "gap_bump"), (dmap.travel_rebound, "gap_reb")):
-        if travel is not None and suffix and f"{name}_{suffix}" in model.values:
-            out[f"{name}_{suffix}"] = float(travel) / motion_ratio
-    return out
-
-
-def _group_keys(groups: dict) -> dict:
-    """The keys that name each damper group: its first damper, ``front``/``rear`` where every
-    damper of it is at a front/rear corner, ``all`` where there is one group."""
-    keys = {k: k for k in groups}
-    for k, g in groups.items():
-        corners = [d.rsplit("_", 1)[-1] for d in g["dampers"] if "_" in d]
-        if corners and len(corners) == len(g["dampers"]):
-            if all(len(c) == 2 and c.endswith("f") for c in corners):
-                keys["front"] = k
-            if all(len(c) == 2 and c.endswith("r") for c in corners):
-                keys["rear"] = k
-    if len(groups) == 1:
-        keys["all"] = next(iter(groups))
-    return keys
-
-
-def _field_names(base: dict, model: dict) -> dict:
-    """Map parameter -> model parameter, matching the two laws' fields."""
-    out = {}
-
-    def pair(b, m):
-        if isinstance(b, list):
-            for x, y in zip(b, m):
-                pair(x, y)
-        elif isinstance(b, str):
-            out[b] = m["parameter"] if isinstance(m, dict) else m
-
-    for k in base:
-        pair(base[k], model[k])
-    return out
 
 
 @dataclass
@@ -371,17 +265,21 @@ def _on_stops(stops: dict) -> str:
     return f"{max(v.get('bump_pct', 0.0) + v.get('rebound_pct', 0.0) for v in stops.values()):.1f} %"
 
 
-def click_search(problem, maps: dict, motion_ratio: float = 1.0, optimum: dict | None = None,
+def click_search(problem, maps: dict | None = None, motion_ratio=1.0, optimum: dict | None = None,
                  exhaustive_limit: int = EXHAUSTIVE_LIMIT, progress=None) -> ClickResult:
     """The click combination of ``maps`` best for ``problem``'s objective.
 
     Parameters
     ----------
     problem : FitProblem
-    maps : dict
-        Axle key (``front``, ``rear``, ``all`` or a damper's name) -> DamperMap.
-    motion_ratio : float
-        Damper travel per wheel travel of the maps' dampers (1: the maps are at the wheel).
+        The car, lap and objective (a problem file whose ``[free]`` are ``kind = "click"``
+        entries names its own maps and motion ratios).
+    maps : dict, optional
+        Axle key (``front``, ``rear``, ``all`` or a damper's name) -> DamperMap (None: the
+        problem's own click maps).
+    motion_ratio : float or dict
+        Damper travel per wheel travel of the maps' dampers (1: the maps are at the wheel), or
+        one per axle key.
     optimum : dict, optional
         The continuous optimum: ``{"objective": value, "params": {name: SI}}`` (a fit's result):
         the losses are against it and the relaxation starts from the grid point nearest it.
@@ -395,6 +293,13 @@ def click_search(problem, maps: dict, motion_ratio: float = 1.0, optimum: dict |
     ClickResult
     """
     t0 = time.perf_counter()
+    own = getattr(problem.spec, "clicks", ()) if problem.spec is not None else ()
+    if maps is None:
+        if not own:
+            raise InputDataError(f"problem '{problem.name}' has no [free] click entries: give the damper maps")
+        from damper_casadi.dyno.placement import click_free
+
+        _, maps, motion_ratio = click_free(problem.model, own)
     problem = problem.checked()
     placed = axles(problem.model, maps, motion_ratio)
     set_names = {n for a in placed for n in a.names.values()}
@@ -418,7 +323,7 @@ def click_search(problem, maps: dict, motion_ratio: float = 1.0, optimum: dict |
            "unit": bo.terms[0].unit if len(bo.terms) == 1 else "1", "sense": bo.sense}
     return ClickResult(problem.name, obj, ranked, method, len(grid), optimum, relaxation,
                        {a.key: {"path": a.dmap.path, "law": a.dmap.law, "data_sha256": a.dmap.data_sha256,
-                                "motion_ratio": motion_ratio, "parameters": a.names} for a in placed},
+                                "motion_ratio": a.motion_ratio, "parameters": a.names} for a in placed},
                        time.perf_counter() - t0)
 
 

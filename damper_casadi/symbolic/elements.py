@@ -825,8 +825,9 @@ class Tyre:
 
 @dataclass(frozen=True)
 class BumpStop:
-    """A bump stop and a rebound (droop) stop between ``a`` (upper) and ``b`` (lower): a
-    stiffening spring that acts only past a gap, as smooth as the damper knee.
+    """A bump stop and a rebound (droop) stop between ``a`` (upper) and ``b`` (lower).
+
+    A stiffening spring that acts only past a gap, as smooth as the damper knee.
 
     The compression is ``static_extension - (a - b)``: zero at the static ride height, where the
     extension is ``static_extension`` (a spring carrying its corner's weight is shorter than at
@@ -892,8 +893,10 @@ class BumpStop:
         return self.k * (self._ramp(self.extension - self.rebound_gap) - self._ramp(-self.rebound_gap))
 
     def force(self) -> Expr:
-        """Tension [N] (as a spring's: positive pulls the ends together). Zero at the static
-        ride height: the smoothing's tail there is taken off, so the ride height is unchanged."""
+        """Tension [N], as a spring's: positive pulls the ends together.
+
+        Zero at the static ride height: the smoothing's tail there is taken off, so the ride
+        height is unchanged."""
         return self.rebound_force() - self.bump_force()
 
 
