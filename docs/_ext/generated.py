@@ -25,6 +25,7 @@ _GROUPS = [
     ("Laps and roads", ("damper_casadi.inputs",)),
     ("Simulation and linear analysis", ("damper_casadi.simulate", "damper_casadi.analysis")),
     ("One fit", ("damper_casadi.fit",)),
+    ("Real dampers: dyno data, damper maps", ("damper_casadi.dyno",)),
     ("Many fits: multi-start, sweeps, Pareto fronts", ("damper_casadi.studies",)),
     ("The main job and generated C", ("damper_casadi.pipeline", "damper_casadi.codegen")),
     ("Errors", ("damper_casadi.errors",)),
