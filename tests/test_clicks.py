@@ -26,22 +26,22 @@ def quick_knee4():
 
 def test_the_relaxation_and_local_search_find_the_exhaustive_best(quick_knee4):
     front = _knee_map([600.0, 1500.0, 3000.0], [300.0, 900.0, 2000.0])
-    rear = _knee_map([500.0, 1200.0, 2600.0], [400.0, 1100.0, 2500.0])
+    rear = _knee_map([500.0, 2600.0], [400.0, 2500.0])
     maps = {"front": front, "rear": rear}
     every = click_search(quick_knee4, maps, exhaustive_limit=10**6)
-    assert every.method == "exhaustive" and len(every.ranked) == every.combinations == 81
+    assert every.method == "exhaustive" and len(every.ranked) == every.combinations == 36
     sense = every.objective["sense"]
     objs = [r["objective"] for r in every.ranked]
     assert objs == sorted(objs, key=lambda j: sense * j)  # best first
     found = click_search(quick_knee4, maps, exhaustive_limit=0)
-    assert found.method == "relaxation" and len(found.ranked) < 81  # it did not evaluate them all
+    assert found.method == "relaxation" and len(found.ranked) < 36  # it did not evaluate them all
     best, got = every.ranked[0], found.ranked[0]
     assert (got["front"], got["rear"]) == (best["front"], best["rear"])
     assert got["objective"] == pytest.approx(best["objective"], rel=1e-9)
     # the relaxed optimum lies inside the maps and is no worse than the best grid combination
     relaxed = found.relaxation["clicks"]
-    for axle in ("front", "rear"):
-        assert all(0.0 <= x <= 2.0 for x in relaxed[axle].values())
+    assert all(0.0 <= x <= 2.0 for x in relaxed["front"].values())
+    assert all(0.0 <= x <= 1.0 for x in relaxed["rear"].values())
     assert sense * found.relaxation["objective"] <= sense * best["objective"] * (1 + 1e-6)
     # every row has the car's damping ratios at its settings
     assert best["damping_ratios"] and all("damping_ratio_low_speed" in m for m in best["damping_ratios"])
@@ -117,7 +117,7 @@ def test_a_problem_file_poses_the_fit_over_the_clicks(tmp_path, capsys):
     from damper_casadi.fit.problem_file import build_problem, load_problem_spec
 
     _knee_map([600.0, 1500.0], [300.0, 900.0]).write(tmp_path / "f.toml")
-    _knee_map([500.0, 1200.0], [400.0, 1100.0]).write(tmp_path / "r.toml")
+    _knee_map([500.0, 1200.0], [400.0]).write(tmp_path / "r.toml")
     (tmp_path / "p.toml").write_text(CLICK_PROBLEM.format(mr=0.9, extra=""))
     spec = load_problem_spec(tmp_path / "p.toml")
     assert [c[0] for c in spec.clicks] == ["front", "rear"] and spec.free == {}
@@ -126,6 +126,7 @@ def test_a_problem_file_poses_the_fit_over_the_clicks(tmp_path, capsys):
     # its free parameters are the mapped laws', bounded by the maps (the rear moved to the wheel)
     bounds = {f.name: (f.lower, f.upper) for f in problem.free}
     assert bounds["c1f"] == (600.0, 1500.0) and bounds["c1r"] == pytest.approx((500.0 * 0.81, 1200.0 * 0.81))
+    assert bounds["c2r"] == pytest.approx((400.0 * 0.81, 400.0 * 0.81))  # one rebound click: fixed there
     with pytest.raises(Exception, match="fits the clicks of damper maps"):
         problem.solve()
     res = click_search(problem)

@@ -96,10 +96,13 @@ class DamperHistogram:
         fig, axs = plt.subplots(rows, cols, figsize=(6.2 * cols, 3.8 * rows), constrained_layout=True, squeeze=False)
         for ax in axs.ravel()[len(names):]:
             ax.set_visible(False)
-        mid = (self.edges[:-1] + self.edges[1:]) / 2 * 1000
-        width = float(np.diff(self.edges).mean()) * 1000
+        e = self.edges * 1000
+        neg = int(np.searchsorted(self.edges, 0.0))  # the bins below zero: bump
         for ax, d in zip(axs.ravel(), names):
-            ax.bar(mid, self.percent[d], width=width * 0.95, color=np.where(mid < 0, "C0", "C3"))
+            pct = np.asarray(self.percent[d])
+            # two filled step outlines (a bar per bin costs seconds a figure)
+            ax.stairs(pct[:neg], e[: neg + 1], fill=True, color="C0", label="bump")
+            ax.stairs(pct[neg:], e[neg:], fill=True, color="C3", label="rebound")
             k = self.knees[d]
             for x in (-k["bump"] * 1000, k["rebound"] * 1000):
                 ax.axvline(x, color="k", ls="--", lw=1)
