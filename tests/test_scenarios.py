@@ -137,3 +137,22 @@ def test_bad_scenario_files_get_one_line(tmp_path, capsys, edit, message):
     assert rc == 2 and err.count("\n") == 1 and re.search(message, err), err
     with pytest.raises(ParameterError):
         load_problem_spec(p)
+
+
+def test_the_c_export_carries_each_scenarios_objective():
+    """``export-c --problem`` of a multi-scenario file: every scenario's objective and gradient
+    under its own name, each equal to that scenario's objective (its CasADi graph, the one the C
+    is generated from; the C round trip of a problem's objective is tests/test_codegen.py's)."""
+    from damper_casadi.codegen.export import _setup
+    from damper_casadi.codegen.functions import problem_functions, problem_inputs
+
+    *_, scenarios = _setup(None, None, "full7_events_knee4", None, None, None, True)
+    assert [n for n, _ in scenarios] == ["lap_grip", "comfort", "skidpad"]
+    for name, p in scenarios:
+        obj, grad = problem_functions(p, prefix=f"lib_{name}_")
+        assert obj.name == f"lib_{name}_objective" and grad.name == f"lib_{name}_objective_gradient"
+        ins = problem_inputs(p)
+        value = float(obj.function(*(ins[k] for k in ("theta", "U", "u_last", "x0"))))
+        # (the graph takes the NLP's own implicit step, the value the converged one: the step
+        # check holds them within 1e-3; they agree to about 1e-7 here)
+        assert value == pytest.approx(p.objective_value(), rel=1e-4), name
