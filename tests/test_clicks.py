@@ -85,6 +85,12 @@ def test_clicks_cli_ranks_and_refuses_a_mismatched_map(capsys, tmp_path):
     rc = main(["clicks", "full7_knee4", "--quick", "--no-optimum", "--map", "rear"])
     out, err = capsys.readouterr()
     assert rc == 2 and "give AXLE=MAP.toml" in err
+    # a map of another law than the problem's: one line, exit 2
+    DamperMap("linear", ("c",), ("N*s/m",), ("click",), ((0.0, 1.0),), (False,), np.array([[800.0], [1600.0]]),
+              np.zeros(2)).write(tmp_path / "lin.toml")
+    rc = main(["clicks", "full7_knee4", "--quick", "--no-optimum", "--map", f"front={tmp_path / 'lin.toml'}"])
+    out, err = capsys.readouterr()
+    assert rc == 2 and err.count("\n") == 1 and "its law is linear, but the front dampers" in err and out == ""
 
 
 CLICK_PROBLEM = """
