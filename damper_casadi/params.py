@@ -403,7 +403,13 @@ def _set_value(key: str, raw, specs, model: str) -> float:
 def parse_set_value(key: str, raw, spec: ParamSpec) -> float:
     """The command line's ``--set KEY=RAW`` value [SI], checked against ``spec``; the error
     names the option as the user wrote it (``--set Iyy='140 kg': is a mass; ...``)."""
+    return parse_option_value(f"--set {key}=", raw, spec)
+
+
+def parse_option_value(option: str, raw, spec: ParamSpec) -> float:
+    """A command-line value with its unit (``--knee "50 mm/s"``) [SI], checked against ``spec``
+    (its kind and bound); the error begins with ``option`` and the value as written."""
     try:
-        return parse_value(Path("--set"), "set", key, raw, spec, "si")[1]
+        return parse_value(Path("--set"), "set", spec.name, raw, spec, "si")[1]
     except ParameterError as e:
-        raise ParameterError(f"--set {key}={raw!r}: {str(e).split(f'{raw!r}: ', 1)[-1]}") from None
+        raise ParameterError(f"{option}{raw!r}: {str(e).split(f'{raw!r}: ', 1)[-1]}") from None

@@ -64,8 +64,9 @@ class DamperHistogram:
                  f"{self.knees[d]['bump'] * 1000:.0f} / {self.knees[d]['rebound'] * 1000:.0f}",
                  f"{self.stats[d]['rms_m_s'] * 1000:.1f}", f"{self.stats[d]['p99_m_s'] * 1000:.1f}"]
                 for d, r in self.regions.items()]
-        widths = [max(len(str(x)) for x in col) for col in zip(head, *rows)]
-        return "\n".join("  ".join(str(x).ljust(w) for x, w in zip(r, widths)).rstrip() for r in [head, *rows])
+        from damper_casadi.texttable import aligned
+
+        return "\n".join(aligned(head, rows))
 
     def write_csv(self, path) -> Path:
         """One row per bin: its edges [m/s] and each damper's percentage (written atomically)."""

@@ -9,6 +9,7 @@ from pathlib import Path
 
 from damper_casadi.cli.common import _json_text, _say
 from damper_casadi.errors import DamperCasadiError
+from damper_casadi.texttable import aligned
 
 
 def _cmd_dyno_import(args) -> int:
@@ -49,22 +50,13 @@ def _travel(text):
     if text is None:
         return None
     from damper_casadi.errors import InputDataError
-    from damper_casadi.params import unit_registry
+    from damper_casadi.params import ParamSpec, parse_option_value
 
     parts = [t.strip() for t in text.split(",")]
     if len(parts) != 2:
         raise InputDataError(f"--travel {text!r}: give the bump and the rebound travel, e.g. '25 mm,30 mm'")
-    out = []
-    for t in parts:
-        try:
-            q = unit_registry().Quantity(t)
-            v = float(q.to("m").magnitude)
-        except Exception:
-            raise InputDataError(f"--travel {text!r}: {t!r} is not a length with its unit, e.g. '25 mm'") from None
-        if not v > 0:
-            raise InputDataError(f"--travel {text!r}: {t!r} must be above zero")
-        out.append(v)
-    return tuple(out)
+    spec = ParamSpec("travel", "length", "the damper's travel to its stop", "positive")
+    return tuple(parse_option_value(f"--travel {text!r}: ", t, spec) for t in parts)
 
 
 def _import_text(data, fits, out) -> str:
@@ -84,8 +76,7 @@ def _import_text(data, fits, out) -> str:
     head = [*data.setting_names, *names, "rms [N]", "worst [N] at v [m/s]"]
     rows = [[*(f"{x:g}" for x in s.setting), *(f"{f.values[n]:.4g}" for n in names), f"{f.rms_N:.3g}",
              f"{f.worst['residual_N']:+.3g} at {f.worst['velocity_m_s']:+.3f}"] for s, f in zip(data.settings, fits)]
-    widths = [max(len(str(x)) for x in col) for col in zip(head, *rows)]
-    lines += ["  ".join(str(x).ljust(w) for x, w in zip(r, widths)).rstrip() for r in [head, *rows]]
+    lines += aligned(head, rows)
     worst = max(fits, key=lambda f: f.rms_N)
     lines.append(f"{fits[0].law} law (units: damping N*s/m, velocity m/s, force N): residual RMS "
                  f"{min(f.rms_N for f in fits):.3g}..{worst.rms_N:.3g} N over the settings")
@@ -188,30 +179,13 @@ def _optimum(args, problem) -> dict | None:
     return {"objective": r.objective, "params": {**r.fixed, **r.params}, "source": "solved"}
 
 
-def _speed(text: str, where: str) -> float:
-    """A speed with its unit (``50 mm/s``, ``2 in/s``) in m/s; one clear error otherwise."""
-    import re
-
-    from damper_casadi.errors import InputDataError
-    from damper_casadi.inputs.units import to_si
-
-    m = re.fullmatch(r"\s*([-+0-9.eE]+)\s*(.*?)\s*", text)
-    if not m or not m.group(2):
-        raise InputDataError(f"{where} {text!r}: give a speed with its unit, e.g. '50 mm/s' or '2 in/s'")
-    try:
-        x = float(m.group(1))
-    except ValueError:
-        raise InputDataError(f"{where} {text!r}: {m.group(1)!r} is not a number") from None
-    v = float(to_si([x], m.group(2), "speed", where)[0])
-    if not v > 0:
-        raise InputDataError(f"{where} {text!r}: the knee must be a speed above zero")
-    return v
-
-
 def _cmd_histogram(args) -> int:
     from damper_casadi.analysis import damper_velocity as dv
+    from damper_casadi.params import ParamSpec, parse_option_value
 
-    knee = dv.DEFAULT_KNEE if args.knee is None else _speed(args.knee, "--knee")
+    knee = dv.DEFAULT_KNEE if args.knee is None else \
+        parse_option_value("--knee ", args.knee, ParamSpec("knee", "velocity", "a log's low/high speed split",
+                                                           "positive"))
     src = str(args.source)
     if src.lower().endswith(".csv"):
         h = dv.from_log(src, knee)

@@ -38,6 +38,7 @@ from pathlib import Path
 import numpy as np
 
 from damper_casadi.errors import InputDataError
+from damper_casadi.texttable import plain_number, setting_text
 
 MAP_KEYS = ("law", "parameters", "units", "settings", "continuous", "data", "data_sha256", "convention",
             "travel_bump_m", "travel_rebound_m")
@@ -102,7 +103,7 @@ class DamperMap:
 
     def label(self, setting) -> str:
         """``bump_click=2, rebound_click=3`` for a setting (a tuple in :attr:`setting_names` order)."""
-        return ", ".join(f"{n}={_num(v)}" for n, v in zip(self.setting_names, setting)) or "the damper"
+        return ", ".join(f"{n}={setting_text(v)}" for n, v in zip(self.setting_names, setting)) or "the damper"
 
     def values(self, setting, relaxed: bool = False) -> dict:
         """The law's parameters [SI] at a setting.
@@ -125,14 +126,14 @@ class DamperMap:
         idx = []
         for name, a, cont, x in zip(self.setting_names, self.axes, self.continuous, s):
             if not a[0] - 1e-9 <= x <= a[-1] + 1e-9:
-                raise InputDataError(f"{self.where}: {name} = {_num(x)} is outside the measured "
-                                     f"{_num(a[0])}..{_num(a[-1])}")
+                raise InputDataError(f"{self.where}: {name} = {setting_text(x)} is outside the measured "
+                                     f"{setting_text(a[0])}..{setting_text(a[-1])}")
             hit = [i for i, y in enumerate(a) if abs(x - y) <= 1e-9 * max(1.0, abs(y))]
             if hit:
                 idx.append(hit[0])
             elif not (cont or relaxed):
-                raise InputDataError(f"{self.where}: {name} = {_num(x)} lies between clicks; {name} is a detent "
-                                     f"adjuster ({', '.join(_num(y) for y in a)}), so nothing lies between its "
+                raise InputDataError(f"{self.where}: {name} = {setting_text(x)} lies between clicks; {name} is a detent "
+                                     f"adjuster ({', '.join(setting_text(y) for y in a)}), so nothing lies between its "
                                      f"values")
             else:
                 idx.append(None)
@@ -178,7 +179,7 @@ class DamperMap:
                                                           ("travel_rebound_m", self.travel_rebound)) if v is not None]
         for i, setting in enumerate(self.grid):  # the table's values; a fit's residuals beside them
             idx = np.unravel_index(i, self.rms_N.shape) if self.axes else ()
-            rec = {**(self.records[i] if i < len(self.records) else {}), "setting": [_plain(x) for x in setting],
+            rec = {**(self.records[i] if i < len(self.records) else {}), "setting": [plain_number(x) for x in setting],
                    "values": [float(x) for x in self.table[idx]]}
             lines += ["", "[[point]]"] + [f"{k} = {arr(v) if isinstance(v, (list, tuple)) else _toml_value(v)}"
                                           for k, v in rec.items() if v is not None]
@@ -201,9 +202,6 @@ class DamperMap:
             Path(tmp).write_text(self.to_toml(), encoding="utf-8")
         return path
 
-
-def _num(v) -> str:
-    return str(int(v)) if float(v).is_integer() else f"{float(v):g}"
 
 
 def _toml_value(x) -> str:
@@ -238,16 +236,13 @@ def map_from_fits(data, fits: list, travel: tuple | None = None) -> DamperMap:
     shape = tuple(len(a) for a in data.axes)
     table = np.array([[f.values[n] for n in names] for f in fits]).reshape(*shape, len(names))
     rms = np.array([f.rms_N for f in fits]).reshape(shape)
-    records = tuple({"setting": [_plain(x) for x in s.setting], "values": [f.values[n] for n in names],
+    records = tuple({"setting": [plain_number(x) for x in s.setting], "values": [f.values[n] for n in names],
                      "rms_N": f.rms_N, "worst_N": f.worst["residual_N"], "worst_velocity_m_s": f.worst["velocity_m_s"],
                      "points": f.points, "hysteresis_N": s.hysteresis_N}
                     for s, f in zip(data.settings, fits))
     return DamperMap(law, names, tuple(KIND_UNITS[k] for k in kinds), data.setting_names, data.axes, data.continuous,
                      table, rms, records, Path(data.path).name, data.digest, "", *(travel or (None, None)))
 
-
-def _plain(x: float):
-    return int(x) if float(x).is_integer() else float(x)
 
 
 def read_map(path: str | Path) -> DamperMap:

@@ -30,6 +30,7 @@ from damper_casadi.inputs.csvtable import column as _column
 from damper_casadi.inputs.csvtable import header as _header
 from damper_casadi.inputs.csvtable import rows as _rows
 from damper_casadi.inputs.units import to_si
+from damper_casadi.texttable import setting_text
 
 #: the least points a setting must have (a law is fitted to each setting)
 MIN_POINTS = 3
@@ -99,7 +100,7 @@ class DynoData:
 
     def label(self, setting: tuple) -> str:
         """``bump_click=2, rebound_click=3`` (``the damper`` without settings)."""
-        return ", ".join(f"{n}={_num(v)}" for n, v in zip(self.setting_names, setting)) or "the damper"
+        return ", ".join(f"{n}={setting_text(v)}" for n, v in zip(self.setting_names, setting)) or "the damper"
 
     def summary(self) -> list[dict]:
         """Per setting: points, velocity and force ranges, hysteresis (JSON-ready)."""
@@ -111,9 +112,6 @@ class DynoData:
                         "hysteresis_N": s.hysteresis_N})
         return out
 
-
-def _num(v: float) -> str:
-    return str(int(v)) if float(v).is_integer() else f"{v:g}"
 
 
 def _signs(rows, j: int, where: str) -> np.ndarray:
@@ -201,8 +199,8 @@ def _check_grid(names, axes, values, where: str) -> None:
     combos = list(itertools.product(*axes))
     gaps = [c for c in combos if c not in have]
     if gaps:
-        takes = "; ".join(f"{n} takes {', '.join(_num(v) for v in a)}" for n, a in zip(names, axes))
-        shown = "; ".join(", ".join(f"{n}={_num(v)}" for n, v in zip(names, c)) for c in gaps[:3])
+        takes = "; ".join(f"{n} takes {', '.join(setting_text(v) for v in a)}" for n, a in zip(names, axes))
+        shown = "; ".join(", ".join(f"{n}={setting_text(v)}" for n, v in zip(names, c)) for c in gaps[:3])
         raise InputDataError(f"{where}: the settings do not form a grid ({takes}), but {len(gaps)} of the "
                              f"{len(combos)} combinations have no points ({shown}{'; ...' if len(gaps) > 3 else ''}): "
                              f"a damper map interpolates on a grid, so measure every combination or leave a value out")

@@ -18,12 +18,13 @@ from pathlib import Path
 
 import numpy as np
 
+from damper_casadi.dyno.table import IN, LBF
+
 CLICKS = tuple(range(5))
 #: the dyno's peak velocities [in/s], each way
 VELOCITIES_IN_S = (0.5, 1.0, 2.0, 3.0, 5.0, 8.0, 10.0, 15.0)
 NOISE_LBF = 1.5
 SEED = 2009
-IN, LBF = 0.0254, 4.4482216152605
 BUNDLED = Path(__file__).resolve().parents[1] / "data" / "dyno" / "example_2way_5x5.csv"
 
 

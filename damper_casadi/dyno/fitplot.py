@@ -6,7 +6,8 @@ import math
 
 import numpy as np
 
-IN, LBF = 0.0254, 4.4482216152605
+from damper_casadi.dyno.table import IN, LBF
+from damper_casadi.texttable import setting_text
 
 
 def plot_fits(data, fits, path, units: str = "us") -> None:
@@ -39,11 +40,11 @@ def plot_fits(data, fits, path, units: str = "us") -> None:
         k = first.index(s.setting[0]) if data.axes else 0
         ax = axs.ravel()[k]
         j = len(ax.lines) // 2
-        label = ", ".join(f"{nm}={_num(x)}" for nm, x in zip(data.setting_names[1:], s.setting[1:])) or "fit"
+        label = ", ".join(f"{nm}={setting_text(x)}" for nm, x in zip(data.setting_names[1:], s.setting[1:])) or "fit"
         ax.plot(-s.velocity * vs, -s.force * fs, "o", ms=3, color=f"C{j % 10}")
         ax.plot(-v * vs, -f.force(v) * fs, "-", lw=1, color=f"C{j % 10}", label=f"{label} (rms {f.rms_N:.3g} N)")
     for k, ax in enumerate(axs.ravel()[:n]):
-        title = f"{data.setting_names[0]} = {_num(first[k])}" if data.axes else "the damper"
+        title = f"{data.setting_names[0]} = {setting_text(first[k])}" if data.axes else "the damper"
         ax.set(xlabel=f"velocity [{vu}] (bump +)", ylabel=f"force [{fu}] (bump +)", title=f"{title}: {fits[0].law} fit")
         ax.axhline(0, color="0.5", lw=0.5)
         ax.axvline(0, color="0.5", lw=0.5)
@@ -52,6 +53,3 @@ def plot_fits(data, fits, path, units: str = "us") -> None:
     save_figure(fig, path)
     plt.close(fig)
 
-
-def _num(v) -> str:
-    return str(int(v)) if float(v).is_integer() else f"{float(v):g}"

@@ -816,14 +816,16 @@ class FitProblem:
         return self._cache["scales"]
 
     @_on_chosen_step
-    def objective_value(self, values: dict | None = None, own_step: bool = False) -> float:
+    def objective_value(self, values: dict | None = None, own_step: bool = False, trajectory=None) -> float:
         """The objective by plain simulation.
 
         The objective by plain simulation: one term's value (``||dW||`` [N] by default),
         or the weighted sum of several relative to their start values (with ``own_step``, on
-        the NLP's own implicit step rather than the converged one: what Ipopt sees)."""
+        the NLP's own implicit step rather than the converged one: what Ipopt sees; with
+        ``trajectory``, of that simulation at ``values``, which the caller has already)."""
         bo = self.bound_objective()
-        tr = self.simulate(values, own_step=True, check=False) if own_step else None
+        tr = trajectory if trajectory is not None else \
+            self.simulate(values, own_step=True, check=False) if own_step else None
         v = list(self.term_values(values, trajectory=tr).values())
         return bo.reported(v[: len(bo.terms)], self.start_scales())
 

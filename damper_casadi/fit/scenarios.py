@@ -297,8 +297,9 @@ class ScenarioResult:
         rows = [[r["name"], f"{r['weight']:g}", f"{r['label']} [{r['unit']}] ({'max' if r['sense'] < 0 else 'min'})",
                  f"{r['start']:.6g}", f"{r['joint']:.6g}" if "joint" in r else "--", f"{r['own']:.6g}",
                  f"{r['regret_pct']:.3f} %" if "regret_pct" in r else "--"] for r in self.scenarios]
-        widths = [max(len(str(x)) for x in col) for col in zip(head, *rows)]
-        lines = ["  ".join(str(x).ljust(w) for x, w in zip(r, widths)).rstrip() for r in [head, *rows]]
+        from damper_casadi.texttable import aligned
+
+        lines = aligned(head, rows)
         lines.append(f"{self.name}: {self.aggregate} aggregate, {self.status} in {self.iterations} iterations "
                      f"({self.wall_s:.1f} s); " + ", ".join(f"{k} = {v:.6g}" for k, v in self.params.items()) + " [SI]")
         return "\n".join(lines)

@@ -13,16 +13,20 @@ import numpy as np
 from damper_casadi.errors import InputDataError
 
 
+def name_and_unit(field: str) -> tuple[str, str]:
+    """A header field ``velocity [in/s]`` as ``("velocity", "in/s")`` (no brackets: no unit, "")."""
+    h = field.strip()
+    if h.endswith("]") and "[" in h:
+        name, unit = h[:-1].split("[", 1)
+        return name.strip(), unit.strip()
+    return h, ""
+
+
 def header(fields: list[str], where: str) -> dict:
     """Column name (lower case) -> (index, unit as written)."""
     out = {}
     for j, h in enumerate(fields):
-        h = h.strip()
-        if h.endswith("]") and "[" in h:
-            name, unit = h[:-1].split("[", 1)
-            name, unit = name.strip(), unit.strip()
-        else:
-            name, unit = h, ""
+        name, unit = name_and_unit(h)
         if not name:
             raise InputDataError(f"{where}: column {j + 1} has no name in the header")
         if name.lower() in out:

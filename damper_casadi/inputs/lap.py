@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from damper_casadi.errors import InputDataError
+from damper_casadi.inputs.csvtable import name_and_unit
 from damper_casadi.inputs.units import to_si
 
 G0 = 9.80665  # standard gravity [m/s^2]
@@ -356,11 +357,7 @@ class Lap:
         header = [h.strip() for h in rows[0]]
         parsed: dict[str, Any] = {}
         for j, h in enumerate(header):
-            if "[" in h and h.endswith("]"):
-                name, unit = h[:-1].split("[", 1)
-                name, unit = name.strip(), unit.strip()
-            else:
-                name, unit = h, ""
+            name, unit = name_and_unit(h)
             if name in parsed:
                 raise InputDataError(f"{where}: column '{name}' appears twice (columns {parsed[name][0] + 1} "
                                      f"and {j + 1}); which one is meant?")

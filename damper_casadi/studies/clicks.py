@@ -28,6 +28,7 @@ import numpy as np
 
 from damper_casadi.dyno.placement import Axle, axles  # noqa: F401 (the placement of the maps)
 from damper_casadi.errors import InputDataError
+from damper_casadi.texttable import aligned, plain_number, setting_text
 
 #: at most this many combinations are all evaluated; more go through the relaxation
 EXHAUSTIVE_LIMIT = 64
@@ -75,9 +76,7 @@ class ClickSearch:
             interrupt.check("the clicks search")
             p, vals = self.problem, self.values(key)
             tr = p.simulate(vals)
-            bo = p.bound_objective()
-            terms = list(p.term_values(vals, trajectory=tr).values())
-            self.cache[key] = float(bo.reported(terms[: len(bo.terms)], p.start_scales()))
+            self.cache[key] = float(p.objective_value(vals, trajectory=tr))
             self.stops[key] = stop_times(tr)
             if self.progress is not None:
                 self.progress(f"  {len(self.cache)} combinations evaluated; {self.label(key)}: "
@@ -239,23 +238,17 @@ class ClickResult:
             z = [m for m in r["damping_ratios"] if m["freq_hz"]] if r.get("damping_ratios") else []
             lo = max((m["damping_ratio_low_speed"] or 0.0 for m in z), default=float("nan"))
             hi = max((m["damping_ratio_high_speed"] or 0.0 for m in z), default=float("nan"))
-            rows.append([*(" ".join(f"{k}={_num(v)}" for k, v in r[a].items()) for a in self.maps),
+            rows.append([*(" ".join(f"{k}={setting_text(v)}" for k, v in r[a].items()) for a in self.maps),
                          f"{r['objective']:.6g}", "--" if r["loss_pct"] is None else f"{r['loss_pct']:+.3f} %",
                          f"{lo:.2f} / {hi:.2f}", _on_stops(r.get("stops") or {}),
                          "LOCKED" if r.get("locked") else ""])
-        widths = [max(len(str(x)) for x in col) for col in zip(head, *rows)]
-        lines = ["  ".join(str(x).ljust(w) for x, w in zip(line, widths)).rstrip() for line in [head, *rows]]
-        return "\n".join(lines)
+        return "\n".join(aligned(head, rows))
 
     def plot(self, path, top: int = 3) -> None:
         """The continuous optimum's damper curves against the best ``top`` combinations'."""
         from damper_casadi.studies.clicks_plot import plot_clicks
 
         plot_clicks(self, path, top)
-
-
-def _num(v) -> str:
-    return str(int(v)) if float(v).is_integer() else f"{float(v):g}"
 
 
 def _on_stops(stops: dict) -> str:
@@ -336,7 +329,7 @@ def _ranked(search: ClickSearch, optimum: dict | None) -> list[dict]:
     ref = None if not optimum or optimum.get("objective") is None else float(optimum["objective"])
     out = []
     for x, j in sorted(search.cache.items(), key=lambda kv: sense * kv[1]):
-        row = {a.key: dict(zip(a.dmap.setting_names, (_plain(v) for v in s))) for a, s in zip(search.axles,
+        row = {a.key: dict(zip(a.dmap.setting_names, (plain_number(v) for v in s))) for a, s in zip(search.axles,
                                                                                             search.split(x))}
         row["objective"] = j
         row["loss_pct"] = None if ref is None else 100.0 * sense * (j - ref) / max(abs(ref), 1e-300)
@@ -349,7 +342,3 @@ def _ranked(search: ClickSearch, optimum: dict | None) -> list[dict]:
             row["damping_ratios"], row["locked"] = [], [f"no modes: {e}"]
         out.append(row)
     return out
-
-
-def _plain(x: float):
-    return int(x) if float(x).is_integer() else float(x)
