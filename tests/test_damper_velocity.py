@@ -68,3 +68,17 @@ def test_each_laws_knees_split_the_speeds():
     assert law_knees(KneeDamperLaw(c1, c2, vr), vals)["bump"] == 0.09
     assert law_knees(MultiKneeLaw((c1, c2, c1), (vb, vr)), vals)["rebound"] == 0.04
     assert law_knees(LinearDamperLaw(c1), vals, default=0.03)["bump"] == 0.03
+
+
+def test_a_result_files_histogram_is_the_one_its_solve_wrote(tmp_path, capsys):
+    """``histogram R.json`` simulates the fit's optimum again: the same shares as the
+    ``<name>_damper_velocity.csv`` that ``solve --out`` wrote beside it, and it names the fit."""
+    assert main(["solve", "roll2_linear", "--quick", "--out", str(tmp_path)]) == 0
+    capsys.readouterr()
+    rc = main(["histogram", str(tmp_path / "roll2_linear.json"), "--csv", str(tmp_path / "again.csv")])
+    out, err = capsys.readouterr()
+    assert rc == 0, err
+    assert "fit roll2_linear" in out and "simulating the optimum of roll2_linear" in err
+    written = (tmp_path / "roll2_linear_damper_velocity.csv").read_text().splitlines()[1:]
+    again = (tmp_path / "again.csv").read_text().splitlines()[1:]
+    assert again == written

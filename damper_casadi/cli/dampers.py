@@ -197,8 +197,8 @@ def _cmd_histogram(args) -> int:
         d = read_json(src, "result file", InputDataError)
         problem = problem_from_result(d, src)
         vals = {**d.get("fixed", {}), **d.get("params", {})}
-        _say(f"{src}: simulating the optimum of {d.get('problem', '?')} on its lap")
-        h = dv.from_trajectory(problem.model, problem.simulate(vals), vals, f"fit {d.get('problem', src)}")
+        _say(f"{src}: simulating the optimum of {d.get('name', '?')} on its lap")
+        h = dv.from_trajectory(problem.model, problem.simulate(vals), vals, f"fit {d.get('name', src)}")
     else:
         from damper_casadi.cli.fits import _with_sets
         from damper_casadi.fit.problem_file import build_problem, load_problem_spec
