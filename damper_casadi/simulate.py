@@ -61,10 +61,14 @@ class Trajectory:
                 f"{len(self.output_names)} outputs)")
 
     def state_units(self) -> list[str]:
-        """Each state's unit: a coordinate's (m, or rad for a rotation) and its rate's."""
-        kinds = list(self.coordinate_kinds) or ["translation"] * (len(self.state_names) // 2)
-        pos = ["rad" if k == "rotation" else "m" for k in kinds]
-        return pos + [f"{u}/s" for u in pos]
+        """Each state's unit: a coordinate's (m, or rad for a rotation) and its rate's.
+
+        A signal filter's coordinates (after the model's: :mod:`damper_casadi.emit.filtered`)
+        are in m/s and their rates in m/s^2."""
+        half = len(self.state_names) // 2
+        kinds = list(self.coordinate_kinds) or ["translation"] * half
+        pos = ["rad" if k == "rotation" else "m" for k in kinds] + ["m/s"] * (half - len(kinds))
+        return pos + ["m/s^2" if u == "m/s" else f"{u}/s" for u in pos]
 
     def columns(self, output_units=None, input_units=None) -> tuple[list[str], np.ndarray]:
         """Column names with units, and the data, of the trajectory.
@@ -239,6 +243,7 @@ def simulate(
     initial: str = "rest",
     newton_jacobian: str = "full",
     check: bool = True,
+    dynamics=None,
 ) -> Trajectory:
     """Simulate ``model`` over ``lap`` (its time grid is the step) and ``roads``.
 
@@ -275,8 +280,13 @@ def simulate(
     inputs : mapping, optional
         Input name -> source (``"lap.ay"``, ``"road.lf"``, ``"0 m"``) for inputs that do
         not follow the naming convention (:mod:`damper_casadi.inputs.inputmap`).
+    dynamics : FilteredDynamics, optional
+        The model's dynamics with signal filters appended
+        (:mod:`damper_casadi.emit.filtered`: a fit's frequency weighting), integrated with the
+        car by the same step; the trajectory then holds the filters' states and outputs too
+        (an ``x0`` of the car alone starts every filter at rest).
     """
-    dyn = model.dynamics
+    dyn = dynamics if dynamics is not None else model.dynamics
     vals = dict(model.values)
     if values:
         unknown = [k for k in values if k not in dyn.param_names]
@@ -289,6 +299,8 @@ def simulate(
     U = drive_inputs(model, lap, roads, inputs)
     if x0 is None:
         x0 = start_state(model, vals, U, initial)
+    if dynamics is not None and np.size(x0) == model.dynamics.nx:  # the car's state: every filter at rest
+        x0 = dynamics.augment(x0)
     from damper_casadi.emit.integrators import FULL_NEWTON, IMPLICIT, INTEGRATORS, check_jacobian
 
     if method not in (*INTEGRATORS, "cvodes"):
@@ -298,22 +310,22 @@ def simulate(
         newton = max(int(newton), FULL_NEWTON)
     jac = newton_jacobian if method in IMPLICIT else "frozen"
     if method in INTEGRATORS and compiled is not False:
-        done = _simulate_compiled(model, lap, x0, U, p, method, newton, jac, compiled)
+        done = _simulate_compiled(model, lap, x0, U, p, method, newton, jac, compiled, dyn)
         if done is not None:
             X, Y, residuals = done
-            return _checked(model, lap, X, Y, U, method, check, residuals, jac)
+            return _checked(model, lap, X, Y, U, method, check, residuals, jac, dyn)
         compiled = False  # no compiler (or a failing one): the same failure would follow for the step
-    X, Y, residuals = _simulate_graph(model, lap, x0, U, p, method, newton, jac, compiled)
-    return _checked(model, lap, X, Y, U, method, check, residuals, jac)
+    X, Y, residuals = _simulate_graph(model, lap, x0, U, p, method, newton, jac, compiled, dyn)
+    return _checked(model, lap, X, Y, U, method, check, residuals, jac, dyn)
 
 
-def _simulate_compiled(model, lap, x0, U, p, method, newton, jac, compiled):
+def _simulate_compiled(model, lap, x0, U, p, method, newton, jac, compiled, dyn):
     """The whole lap as one compiled sweep: ``(X, Y, stage residuals or None)``, or None where
     no compiled sweep can be had. A full-Newton step its fixed iterations left unconverged (a
     sharp knee crossed inside it) is done again with every step iterated to convergence."""
     from damper_casadi.emit.integrators import IMPLICIT, STAGE_RESIDUAL_TOL
 
-    dyn, h = model.dynamics, lap.dt
+    h = lap.dt
     sweep, _ = _compiled_simulation(dyn, method, newton, jac, required=compiled is True)
     if sweep is None:
         return None
@@ -332,12 +344,12 @@ def _simulate_compiled(model, lap, x0, U, p, method, newton, jac, compiled):
     return X, np.column_stack([Yk, y_last]), residuals
 
 
-def _simulate_graph(model, lap, x0, U, p, method, newton, jac, compiled):
+def _simulate_graph(model, lap, x0, U, p, method, newton, jac, compiled, dyn):
     """The lap through CasADi's graphs (the step compiled where asked), or CVODES:
     ``(X, Y, stage residuals or None)``."""
     from damper_casadi.emit.integrators import IMPLICIT, INTEGRATORS, step_function, step_with_residual
 
-    dyn, n, h = model.dynamics, lap.n, lap.dt
+    n, h = lap.n, lap.dt
     implicit = method in IMPLICIT
     if method == "cvodes":
         step = dyn.rk4_step
@@ -392,13 +404,13 @@ def _check_finite(X, model, lap, h, method="rk4") -> None:
                             f"{h * 1000:.3g} ms): {_fix(method)}")
 
 
-def _checked(model, lap, X, Y, U, method, check, residuals=None, jacobian="full") -> Trajectory:
+def _checked(model, lap, X, Y, U, method, check, residuals=None, jacobian="full", dyn=None) -> Trajectory:
     """The trajectory, after the checks of :func:`simulate` (``check``); ``residuals``: an
     implicit step's stage residual at each step."""
     from damper_casadi.emit.integrators import STAGE_RESIDUAL_TOL
     from damper_casadi.symbolic import Spring, Tyre
 
-    dyn = model.dynamics
+    dyn = dyn if dyn is not None else model.dynamics
     res, res_t = 0.0, float("nan")
     if residuals is not None and residuals.size:
         k = int(np.argmax(residuals))

@@ -130,14 +130,24 @@ def vdv(t: np.ndarray, a_w: np.ndarray) -> float:
 def ride_summary(trajectory, output: str = "body_acc", weighting: str = "wk") -> dict:
     """ISO 2631-1's measures of a trajectory's ``output`` (the body's vertical acceleration at
     the CG, m/s^2): its RMS, the weighted RMS ``a_w`` and the vibration dose value, with the
-    weighting named; empty when the trajectory has no such output. JSON-ready."""
+    weighting named; empty when the trajectory has no such output. JSON-ready.
+
+    Where the trajectory carries the weighting filter integrated with the car (a fit whose
+    objective weights the CG's acceleration: output ``a_w.<weighting>.cg``), ``a_w`` and the
+    VDV are of that signal, the one the fit minimised (``"filter": "integrated"``); else the
+    filter runs over the samples afterwards (``"sampled"``, exact for a signal linear between
+    samples)."""
     if trajectory is None or output not in getattr(trajectory, "output_names", ()):
         return {}
     t = np.asarray(trajectory.t, dtype=float)
     a = np.asarray(trajectory.output(output), dtype=float)
     if t.size < 2 or not np.all(np.isfinite(a)):
         return {}
-    aw = weighted_signal(weighting, t, a)
+    own = f"a_w.{weighting}.cg"
+    if output == "body_acc" and own in trajectory.output_names:
+        aw, how = np.asarray(trajectory.output(own), dtype=float), "integrated"
+    else:
+        aw, how = weighted_signal(weighting, t, a), "sampled"
     return {"output": output, "weighting": weighting, "what": WEIGHTINGS[weighting]["what"],
             "rms": float(np.sqrt(np.mean(a**2))), "a_w": float(np.sqrt(np.mean(aw**2))), "vdv": vdv(t, aw),
-            "duration_s": float(t[-1] - t[0])}
+            "duration_s": float(t[-1] - t[0]), "filter": how}

@@ -218,7 +218,12 @@ def problem_functions(problem, prefix: str = "") -> list[Exported]:
     U = ca.MX.sym("U", nu, N)
     ulast = ca.MX.sym("u_last", nu)
     x0 = ca.MX.sym("x0", nx)
-    bound, _, values = objective_sweep(problem, theta, x0, U, ulast)
+    fit_dyn = problem.dynamics  # with a frequency weighting's filter states where a term has one
+    x0_fit = x0
+    if fit_dyn is not dyn:  # the car's start, every filter at rest
+        n, m = nx // 2, fit_dyn.n_filter
+        x0_fit = ca.vertcat(x0[:n], ca.MX.zeros(m), x0[n:], ca.MX.zeros(m))
+    bound, _, values = objective_sweep(problem, theta, x0_fit, U, ulast)
     nt = len(bound.terms)
     if nt == 1:
         value = values[0]
@@ -233,7 +238,8 @@ def problem_functions(problem, prefix: str = "") -> list[Exported]:
            Port("U", nu, N, "inputs of each step (the problem's lap and road)", dyn.input_names,
                 input_units(problem.model)),
            Port("u_last", nu, 1, "inputs at the last sample", dyn.input_names, input_units(problem.model)),
-           Port("x0", nx, 1, "initial state (static equilibrium)", dyn.state_names, state_units(problem.model)))
+           Port("x0", nx, 1, "initial state (static equilibrium" + ("; the frequency weighting's filter starts at "
+                "rest)" if fit_dyn is not dyn else ")"), dyn.state_names, state_units(problem.model)))
     in_names = ["theta", "U", "u_last", "x0"]
     obj = ca.Function(prefix + "objective", [theta, U, ulast, x0], [value], in_names, [out_name])
     grad = ca.Function(prefix + "objective_gradient", [theta, U, ulast, x0], [value, ca.densify(ca.gradient(value, theta))],
@@ -261,4 +267,7 @@ def problem_inputs(problem, values: dict | None = None) -> dict:
     vals.update(values or {})
     Uall = drive_inputs(problem.model, lap, roads, problem.inputs)
     theta = np.array([vals[f.name] for f in problem.free])
-    return {"theta": theta, "U": Uall[:-1].T, "u_last": Uall[-1], "x0": problem.start_state(vals)}
+    x0 = problem.start_state(vals)
+    fit_dyn = problem.dynamics
+    return {"theta": theta, "U": Uall[:-1].T, "u_last": Uall[-1],
+            "x0": fit_dyn.car_state(x0) if fit_dyn is not problem.model.dynamics else x0}

@@ -501,7 +501,8 @@ class FitProblem:
         h.update(repr((id(self.model), self.model.name, self.integrator, self.newton_iterations,
                        self.newton_jacobian, self.initial_state, self.checked_output(),
                        sorted(self.inputs.items()), sorted(self.stiffest_values().items()),
-                       None if mixed is None else sorted(mixed.items()), lap.dt, lap.n)).encode())
+                       None if mixed is None else sorted(mixed.items()), lap.dt, lap.n,
+                       [f.name for f in self.signal_filters()])).encode())
         for a in (lap.t, lap.ay, lap.ax, lap.az, lap.speed):
             if a is not None:
                 h.update(np.asarray(a, dtype=np.float64).tobytes())
@@ -529,6 +530,18 @@ class FitProblem:
                   output=self.checked_output(), what=f"problem '{self.name}'", fix=fix,
                   rk4_fix="use the L-stable integrator (integrator = \"radau2\" in [solver], the default of "
                           "problem files), lower the damping bounds, or use dt <= {dt} (or dt = \"auto\")")
+        filters = self.signal_filters()
+        if filters and self.integrator == "rk4":
+            from damper_casadi.emit.filtered import fastest_pole
+
+            fast = fastest_pole(filters)
+            if fast * lap.dt > MAX_LAMBDA_H:
+                raise StepError(
+                    f"problem '{self.name}': the frequency weighting's filter has a pole of |lambda| = {fast:.4g} 1/s "
+                    f"(ISO 2631-1's band limit at 100 Hz), too fast for the RK4 step of {_ms(lap.dt)} (|lambda| h = "
+                    f"{fast * lap.dt:.2f} > {MAX_LAMBDA_H}); use the L-stable integrator (integrator = \"radau2\" in "
+                    f"[solver]) or dt <= {MAX_LAMBDA_H / fast * 1000:.3g} ms (or dt = \"auto\")", lap.dt,
+                    f"is unstable on the weighting filter (|lambda| h = {fast * lap.dt:.2f} > {MAX_LAMBDA_H})")
         for values, where in corners:
             try:
                 check_step_at(self.model, values, self.integrator, lap, roads, where=where,
@@ -566,19 +579,49 @@ class FitProblem:
                                    origin={**self.origin, "step": {**(self.origin.get("step") or {}),
                                                                    "chosen_s": lap.dt}})
 
+    def signal_filters(self) -> tuple:
+        """The signal filters the objective's and the constraints' terms need, each once.
+
+        What :meth:`Term.filters <damper_casadi.fit.objectives.Term.filters>` of every term
+        asks for (a frequency weighting's states), appended to :attr:`dynamics`."""
+        if "filters" not in self._cache:
+            seen: dict = {}
+            terms = list(getattr(self.objective_terms, "terms", ()) or ()) + [t for t, _, _ in self.term_bounds]
+            for t in terms:
+                for f in t.filters(self.model):
+                    seen.setdefault(f.name, f)
+            self._cache["filters"] = tuple(seen.values())
+        return self._cache["filters"]
+
+    @property
+    def dynamics(self):
+        """What the fit integrates: the model's dynamics, with the terms' signal filters.
+
+        The filters (:func:`damper_casadi.emit.filtered.filtered`) are appended where a term
+        weights a signal in frequency; the state is then the model's ``[q; qd]`` with the
+        filters' states beside."""
+        filters = self.signal_filters()
+        if not filters:
+            return self.model.dynamics
+        from damper_casadi.emit.filtered import filtered
+
+        return filtered(self.model.dynamics, filters)
+
     @_on_chosen_step
     def start_state(self, values: dict | None = None):
         """The initial state at some parameter values.
 
         The initial state at ``values`` (start values by default): the equilibrium under the
-        lap's first inputs, or at rest (``initial_state``)."""
+        lap's first inputs, or at rest (``initial_state``); every signal filter at rest."""
         from damper_casadi.simulate import drive_inputs, start_state
 
         vals = self.start_values()
         vals.update(values or {})
         lap, roads = self.fit_inputs()
         U = drive_inputs(self.model, lap, roads, self.inputs)
-        return start_state(self.model, vals, U[:1], self.initial_state)
+        x0 = start_state(self.model, vals, U[:1], self.initial_state)
+        dyn = self.dynamics
+        return dyn.augment(x0) if dyn is not self.model.dynamics else x0
 
     def objective_mask(self) -> np.ndarray:
         """1 at the samples the objective counts, 0 in the settling window."""
@@ -651,7 +694,7 @@ class FitProblem:
         jac = self.newton_jacobian if own_step else "full"
         return simulate(self.model, lap, roads, vals, method=self.integrator, compiled=self.compile_mode(),
                         inputs=self.inputs, newton=self.newton_iterations, initial=self.initial_state,
-                        newton_jacobian=jac, check=check)
+                        newton_jacobian=jac, check=check, dynamics=self._filtered_dynamics())
 
     @_on_chosen_step
     def simulate_halved(self, values: dict | None = None):
@@ -675,8 +718,13 @@ class FitProblem:
         half, r_half = _halved(lap, roads)
         tr = simulate(self.model, half, r_half, vals, method=self.integrator, compiled=self.compile_mode(),
                       inputs=self.inputs, newton=self.newton_iterations, initial=self.initial_state,
-                      newton_jacobian="full", check=True)
+                      newton_jacobian="full", check=True, dynamics=self._filtered_dynamics())
         return dataclasses.replace(tr, t=tr.t[::2], x=tr.x[::2], y=tr.y[::2], u=tr.u[::2])
+
+    def _filtered_dynamics(self):
+        """:attr:`dynamics` where it has filters, else None (the model's own)."""
+        dyn = self.dynamics
+        return dyn if dyn is not self.model.dynamics else None
 
     def provenance(self) -> dict:
         """What rebuilds this fit's car and inputs.
@@ -979,7 +1027,7 @@ class FitProblem:
             terms = prob.term_values(start, trajectory=tr0)
             res.initial_terms = terms
             res.initial_objective = bo.reported(list(terms.values())[: len(bo.terms)], prob.start_scales())
-            s0 = bo.signals(tr0.x, tr0.u, prob.model.dynamics.parameter_vector(start))
+            s0 = bo.signals(tr0.x, tr0.u, prob.dynamics.parameter_vector(start))
             res.initial_trajectory = tr0
             for i, sig in enumerate(res.term_signals.values()):
                 sig["initial"] = s0[i]

@@ -41,7 +41,7 @@ LBFGS_HISTORY = 20
 
 def _full_parameters(problem, theta):
     """The model's parameter vector (MX) with the free parameters ``theta`` [SI] in place."""
-    dyn = problem.model.dynamics
+    dyn = problem.dynamics
     names = list(dyn.param_names)
     pfull = ca.MX(ca.DM(dyn.parameter_vector(problem.base_values())))
     for k, f in enumerate(problem.free):
@@ -52,7 +52,7 @@ def _full_parameters(problem, theta):
 def _terms(problem, bound, extra_outputs=()) -> ca.Function:
     """``(x, [u; d], p, h) -> [contributions; extra outputs]``: at a step's start the objective
     terms' per-sample contributions and any other outputs the NLP needs."""
-    dyn = problem.model.dynamics
+    dyn = problem.dynamics
     nx, nu, npar = dyn.nx, len(dyn.input_names), len(dyn.param_names)
     x, ue, p, h = ca.SX.sym("x", nx), ca.SX.sym("u", nu + bound.nd), ca.SX.sym("p", npar), ca.SX.sym("h")
     u, d = ue[:nu], ue[nu:]
@@ -67,7 +67,7 @@ def _step_function(problem, bound, extra_outputs=()):
     next state, and at the step's start the terms of :func:`_terms`."""
     from damper_casadi.emit.integrators import step_function
 
-    dyn = problem.model.dynamics
+    dyn = problem.dynamics
     nu = len(dyn.input_names)
     terms = _terms(problem, bound, extra_outputs)
     x, ue, p, h = (ca.SX.sym(terms.name_in(i), terms.sparsity_in(i)) for i in range(4))
@@ -83,7 +83,7 @@ def _implicit_sweep_step(problem, bound, extra_outputs=()):
     from damper_casadi.compiled.lap_sweep import ImplicitSweepStep
     from damper_casadi.emit.integrators import implicit_step
 
-    dyn = problem.model.dynamics
+    dyn = problem.dynamics
     return ImplicitSweepStep(implicit_step(dyn, problem.integrator, problem.newton_iterations,
                                            problem.newton_jacobian), len(dyn.input_names),
                              _terms(problem, bound, extra_outputs))
@@ -119,7 +119,7 @@ class Transcription:
     def __init__(self, problem):
         t0 = time.perf_counter()
         self.problem = problem
-        self.dyn = dyn = problem.model.dynamics
+        self.dyn = dyn = problem.dynamics
         self.free_names = [f.name for f in problem.free]
         self.free_idx = [list(dyn.param_names).index(n) for n in self.free_names]
         self.p_base = dyn.parameter_vector(problem.base_values())
@@ -295,6 +295,8 @@ class Transcription:
 
         problem, dyn, nc = self.problem, self.dyn, self.bound.nc
         xs0 = initial_state(problem.model, problem.start_values())
+        if dyn is not problem.model.dynamics:
+            xs0 = dyn.augment(xs0)
         y0 = np.array(dyn.outputs(xs0, np.zeros(self.nu), self.p_base)).ravel()
         stat = np.array([y0[dyn.output_index(nm)] for nm in self.travel_names])
         T = (self.travel(pfull, x0par) if self.travel is not None else Y[nc:, :]) - ca.repmat(ca.DM(stat), 1, self.N)

@@ -23,7 +23,11 @@ Kinds (problem files: ``[objective] kind = "grip"``, or
     accelerations alone would give, least squares.
 ``comfort``
     RMS vertical acceleration of the body at a point (``point = "cg"``, or ``x``/``y`` from
-    the CG) [m/s^2], least squares.
+    the CG) [m/s^2], least squares; ``weighting = "wk" | "wd"`` makes it ISO 2631-1's
+    frequency-weighted ``a_w`` (the weighting filter's states integrated with the car).
+``vdv``
+    ISO 2631-1's vibration dose value ``(sum a_w^4 dt)^(1/4)`` [m/s^1.75] at a point
+    (``weighting`` default ``"wk"``), the measure for shocks.
 ``travel`` (``measure = "rms" | "peak"``)
     RMS (least squares) or smooth peak (a 16-norm) of every spring's deflection from
     static [m].
@@ -63,11 +67,11 @@ from damper_casadi.fit.objectives.base import (
     term_from_dict,
 )
 from damper_casadi.fit.objectives.grip import Grip, TyrePeak, bundled_tyres, smooth_min, tyre_model
-from damper_casadi.fit.objectives.ride import Comfort, RoadHolding, Travel
+from damper_casadi.fit.objectives.ride import Comfort, RoadHolding, Travel, VibrationDose
 
 __all__ = [
     "TERM_KINDS", "AxleLoadTransfer", "BoundObjective", "BoundTerm", "CallableTerm", "Comfort", "Grip",
     "LoadTransfer", "Objective", "ObjectiveError", "RoadHolding", "SampleContext", "SumOfSquares", "Term",
-    "Travel", "TyrePeak", "bundled_tyres", "parse_objective", "register", "smooth_min", "term_from_dict",
+    "Travel", "TyrePeak", "VibrationDose", "bundled_tyres", "parse_objective", "register", "smooth_min", "term_from_dict",
     "tyre_model",
 ]

@@ -44,17 +44,28 @@ class SampleContext:
     p: ca.SX
     d: ca.SX  # this term's data rows at the sample
     model: Model
+    #: the dynamics ``x`` is a state of: the model's, or with the problem's signal filters
+    #: appended (:attr:`FitProblem.dynamics <damper_casadi.fit.problem.FitProblem.dynamics>`)
+    dynamics: object = None
+
+    @property
+    def dyn(self):
+        return self.dynamics if self.dynamics is not None else self.model.dynamics
 
     def output(self, name: str) -> ca.SX:
-        dyn = self.model.dynamics
+        """A model output (or a signal filter's output) at the sample."""
+        dyn = self.dyn
         return dyn.outputs(self.x, self.u, self.p)[dyn.output_index(name)]
 
     def accelerations(self) -> ca.SX:
-        n = self.model.dynamics.nx // 2
-        return self.model.dynamics.rhs(self.x, self.u, self.p)[n:]
+        """The model's coordinates' accelerations at the sample (its own coordinates only)."""
+        n = len(self.model.topology.coordinates)
+        dyn = self.dyn
+        m = dyn.nx // 2
+        return dyn.rhs(self.x, self.u, self.p)[m:m + n]
 
     def input(self, name: str) -> ca.SX:
-        return self.u[list(self.model.dynamics.input_names).index(name)]
+        return self.u[list(self.dyn.input_names).index(name)]
 
 
 @dataclass
@@ -123,6 +134,12 @@ class Term:
     def label(self) -> str:
         return self.kind
 
+    def filters(self, model) -> tuple:
+        """The signal filters this term's samples need integrated with the car
+        (:class:`~damper_casadi.emit.filtered.SignalFilter`: a frequency weighting's states);
+        none by default. A problem appends every term's to its dynamics."""
+        return ()
+
     def bind(self, problem) -> BoundTerm:  # pragma: no cover - abstract
         """The term made concrete for one problem (its outputs, data and per-sample
         contributions, :class:`BoundTerm`); a term kind implements it.
@@ -136,7 +153,7 @@ class Term:
 
 
 def _need_outputs(problem, names, term: str) -> None:
-    have = problem.model.dynamics.output_names
+    have = problem.dynamics.output_names
     missing = [n for n in names if n not in have]
     if missing:
         raise ObjectiveError(
@@ -491,7 +508,7 @@ class BoundObjective:
             if b.data.shape[1] != self.n_samples:
                 raise ObjectiveError(f"objective term '{b.label}': data for {b.data.shape[1]} samples, the lap "
                                      f"has {self.n_samples}")
-        dyn = problem.model.dynamics
+        dyn = problem.dynamics
         self.nd = self.data.shape[0]
         x = ca.SX.sym("x", dyn.nx)
         u = ca.SX.sym("u", len(dyn.input_names))
@@ -500,7 +517,7 @@ class BoundObjective:
         cs, sig = [], []
         k = 0
         for b in self.all:
-            ctx = SampleContext(x, u, p, d[k:k + b.data.shape[0]], problem.model)
+            ctx = SampleContext(x, u, p, d[k:k + b.data.shape[0]], problem.model, dyn)
             c, s = b.contributions(ctx)
             cs.append(c * d[self.nd - 1] if self.masked else c)
             sig.append(s)
@@ -579,6 +596,6 @@ class BoundObjective:
 
     def evaluate(self, trajectory, values: dict) -> list[float]:
         """Every bound term's value on a simulated trajectory at parameter ``values``."""
-        dyn = self.problem.model.dynamics
+        dyn = self.problem.dynamics
         p = dyn.parameter_vector(values)
         return [float(v) for v in self.values(self.sums(trajectory.x, trajectory.u, p))]

@@ -111,13 +111,19 @@ class RoadHolding(Term):
 @register
 @dataclass(frozen=True)
 class Comfort(Term):
-    """RMS vertical acceleration [m/s^2] of the body at a point, least squares.
+    """RMS vertical acceleration [m/s^2] of the body at a point, least squares; with
+    ``weighting = "wk"`` (or ``"wd"``) ISO 2631-1's frequency-weighted RMS ``a_w``.
 
     ``point = "cg"`` (the heave coordinate's acceleration), or ``x`` forward and ``y`` to
     the left of the CG [m], with the bundled cars' convention (a body point is at
     ``Z + y*roll - x*pitch``: the driver's seat of the FSAE car is about ``x = 0.1 m``).
-    ``coordinate = NAME`` takes one coordinate's acceleration. (The ISO 2631-1 ``Wk``
-    frequency weighting is not applied: the value is the unweighted acceleration.)
+    ``coordinate = NAME`` takes one coordinate's acceleration.
+
+    ``weighting``: ``"none"`` (default, the unweighted acceleration), ``"wk"`` (vertical,
+    seated) or ``"wd"`` (horizontal). A weighting is a filter with memory: its states
+    (:mod:`damper_casadi.emit.filtered`) are integrated with the car by the fit's own step, so
+    the lap fit, its compiled sweeps and an exported objective all carry it; the label says it
+    (``comfort [Wk]``).
     """
 
     kind: ClassVar[str] = "comfort"
@@ -126,6 +132,37 @@ class Comfort(Term):
     x: float = 0.0
     y: float = 0.0
     coordinate: str | None = None
+    weighting: str = "none"
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        from damper_casadi.analysis.iso2631 import check_weighting
+        from damper_casadi.errors import AnalysisError
+
+        try:
+            key = check_weighting(self.weighting, f"objective term '{self.kind}': weighting")
+        except AnalysisError as e:
+            raise ObjectiveError(str(e)) from None
+        object.__setattr__(self, "weighting", key or "none")
+
+    @property
+    def weighted(self) -> str | None:
+        """The weighting's key (``"wk"``, ``"wd"``), None when unweighted."""
+        return None if self.weighting == "none" else self.weighting
+
+    @property
+    def tag(self) -> str:
+        """`` [Wk]`` for a weighted term, else empty."""
+        w = self.weighted
+        return f" [{w[0].upper()}{w[1:]}]" if w else ""
+
+    @property
+    def label(self) -> str:
+        return f"{self.kind}{self.tag}"
+
+    @property
+    def where(self) -> str:
+        return self.coordinate or ("CG" if not (self.x or self.y) else f"x={self.x:g} m, y={self.y:g} m")
 
     def coefficients(self, model) -> np.ndarray:
         coords = model.topology.coordinates
@@ -133,36 +170,86 @@ class Comfort(Term):
         if self.coordinate is not None:
             names = [q.name for q in coords]
             if self.coordinate not in names:
-                raise ObjectiveError(f"objective term 'comfort': no coordinate '{self.coordinate}'; coordinates: "
+                raise ObjectiveError(f"objective term '{self.kind}': no coordinate '{self.coordinate}'; coordinates: "
                                      f"{', '.join(names)}")
             c[names.index(self.coordinate)] = 1.0
             return c
         if self.point != "cg":
-            raise ObjectiveError(f"objective term 'comfort': point = {self.point!r}; allowed: 'cg' (with x, y "
+            raise ObjectiveError(f"objective term '{self.kind}': point = {self.point!r}; allowed: 'cg' (with x, y "
                                  f"offsets), or give coordinate = NAME")
         roles = [q.role for q in coords]
         if roles.count("heave") != 1:
-            raise ObjectiveError(f"objective term 'comfort' needs one heave coordinate in model '{model.name}' "
+            raise ObjectiveError(f"objective term '{self.kind}' needs one heave coordinate in model '{model.name}' "
                                  f"(has {roles.count('heave')}); give coordinate = NAME")
         c[roles.index("heave")] = 1.0
         for role, arm in (("roll", self.y), ("pitch", -self.x)):
             if arm:
                 if role not in roles:
-                    raise ObjectiveError(f"objective term 'comfort': an offset needs a {role} coordinate, which "
+                    raise ObjectiveError(f"objective term '{self.kind}': an offset needs a {role} coordinate, which "
                                          f"model '{model.name}' lacks")
                 c[roles.index(role)] = arm
         return c
+
+    def filter_name(self) -> str:
+        """The weighted signal's output name: ``a_w.wk.cg``, ``a_w.wk.x0.1_y0``, ``a_w.wk.<coordinate>``."""
+        where = self.coordinate or ("cg" if not (self.x or self.y) else f"x{self.x:g}_y{self.y:g}")
+        return f"a_w.{self.weighting}.{where}"
+
+    def filters(self, model) -> tuple:
+        if not self.weighted:
+            return ()
+        from damper_casadi.analysis.iso2631 import weighting_sections
+        from damper_casadi.emit.filtered import SignalFilter
+
+        sections = tuple((tuple(float(v) for v in n), tuple(float(v) for v in d))
+                         for n, d in weighting_sections(self.weighting))
+        return (SignalFilter(self.filter_name(), tuple(float(v) for v in self.coefficients(model)), sections),)
+
+    def signal(self, ctx, coef):
+        """The (weighted) acceleration at one sample."""
+        if self.weighted:
+            return ctx.output(self.filter_name())
+        return ca.dot(ca.DM(coef), ctx.accelerations())
 
     def bind(self, problem) -> BoundTerm:
         coef = self.coefficients(problem.model)
 
         def contributions(ctx):
-            a = ca.dot(ca.DM(coef), ctx.accelerations())
+            a = self.signal(ctx, coef)
             return a * a, a
 
-        where = self.coordinate or ("CG" if not (self.x or self.y) else f"x={self.x:g} m, y={self.y:g} m")
+        what = f"{'ISO 2631-1 ' + self.tag.strip(' []') + '-weighted ' if self.weighted else ''}body acceleration"
         return BoundTerm(self, self.label, "m/s^2", +1, True, np.zeros((0, problem.n_samples)), contributions,
-                         lambda S, n, m: m.sqrt(S[0] / n), f"body acceleration ({where})", "m/s^2")
+                         lambda S, n, m: m.sqrt(S[0] / n), f"{what} ({self.where})", "m/s^2")
+
+
+@register
+@dataclass(frozen=True)
+class VibrationDose(Comfort):
+    """ISO 2631-1's vibration dose value ``VDV = (sum a_w^4 dt)^(1/4)`` [m/s^1.75] of the body's
+    weighted acceleration at a point over the lap's counted samples: the measure for shocks
+    (a kerb, a bump), where the fourth power lets the peaks count more than an RMS does.
+
+    The point and the weighting as :class:`Comfort`; the weighting defaults to ``"wk"``
+    (``"none"`` takes the unweighted acceleration). Minimised as it is (not a sum of squares).
+    """
+
+    kind: ClassVar[str] = "vdv"
+    unit: ClassVar[str] = "m/s^1.75"
+    weighting: str = "wk"
+
+    def bind(self, problem) -> BoundTerm:
+        coef = self.coefficients(problem.model)
+        dt = problem.fit_inputs()[0].dt
+
+        def contributions(ctx):
+            a = self.signal(ctx, coef)
+            a2 = a * a
+            return a2 * a2, a
+
+        what = f"{'ISO 2631-1 ' + self.tag.strip(' []') + '-weighted ' if self.weighted else ''}body acceleration"
+        return BoundTerm(self, self.label, self.unit, +1, False, np.zeros((0, problem.n_samples)), contributions,
+                         lambda S, n, m: (S[0] * dt) ** 0.25, f"{what} ({self.where})", "m/s^2")
 
 
 @register
