@@ -82,8 +82,13 @@ class Trajectory:
         output_units, input_units : sequence of str, optional
             Each output's and input's unit (default: the ones the simulation recorded).
         """
-        ou = list(output_units if output_units is not None else self.output_units or [""] * len(self.output_names))
-        iu = list(input_units if input_units is not None else self.input_units or [""] * len(self.input_names))
+        def filled(given, own, n):  # given units first; a signal filter's outputs past the model's keep their own
+            out = list(given) if given is not None else list(own or [])
+            rest = list(own or [])[len(out):]
+            return (out + rest + [""] * n)[:n]
+
+        ou = filled(output_units, self.output_units, len(self.output_names))
+        iu = filled(input_units, self.input_units, len(self.input_names))
 
         def col(n, u):
             return f"{n} [{u}]" if u else n

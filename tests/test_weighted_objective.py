@@ -81,6 +81,10 @@ def test_weighted_comfort_and_vdv_on_a_sine_road_equal_the_closed_form(quarter):
     tr = prob.simulate()
     head, data = tr.columns()
     assert len(head) == data.shape[1] and "a_w.wk.cg.xi1 [m/s]" in head and "a_w.wk.cg [m/s^2]" in head
+    # given the model's own output units (as the result's CSV and MAT writers give them), the
+    # filter's output keeps its unit and every column its name
+    head2, data2 = tr.columns(quarter.dynamics.output_units)
+    assert head2 == head and data2.shape == data.shape
 
 
 def test_the_weighted_fit_converges_with_exact_derivatives_through_the_filter(quarter):
