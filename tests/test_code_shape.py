@@ -26,7 +26,7 @@ def test_no_function_is_over_100_lines():
 
 
 def test_the_c_templates_are_files_and_fill_whole():
-    from damper_casadi.codegen.export import fill_template
+    from damper_casadi.codegen.template import fill_template
     from damper_casadi.compiled import lap_sweep
     from damper_casadi.errors import CodegenError
 

@@ -80,7 +80,9 @@ def _cmd_export_c(args) -> int:
     else:
         print(f"wrote {summary['out']}/: {summary['sources'][0]}, {summary['header']}, {summary['library']}, "
               "example_main.c (+ example), example_inputs.txt, Makefile, manifest.json"
-              + "".join(f", {f}" for f in (summary.get("matlab") or {}).get("files", [])))
+              + "".join(f", {f}" for f in (summary.get("matlab") or {}).get("files", []))
+              + (f", {summary['fmu']['file']} (FMI 2.0, Model Exchange and Co-Simulation)" if summary.get("fmu")
+                 else ""))
         for f in summary["functions"]:
             ins = ", ".join(f"{p['name']}[{p['shape'][0]}x{p['shape'][1]}]" for p in f["inputs"])
             outs = ", ".join(f"{p['name']}[{p['shape'][0]}x{p['shape'][1]}]" for p in f["outputs"])
@@ -263,10 +265,11 @@ def add_commands(sub) -> None:
     sp_ex.add_argument("--check", action="store_true", help="compile, load through casadi.external and ctypes, "
                                                             "compare every function with CasADi and the simulation "
                                                             "with CVODES; exit 1 on mismatch")
-    sp_ex.add_argument("--target", choices=["library", "mex", "sfunction"], default="library",
-                       help="besides the C library: a MATLAB MEX gateway (mex: build.m, example.m) or Simulink "
-                            "S-functions of the per-step functions (sfunction: build.m); both write "
-                            "example_inputs.mat (default: library only)")
+    sp_ex.add_argument("--target", choices=["library", "mex", "sfunction", "fmu"], default="library",
+                       help="besides the C library: a MATLAB MEX gateway (mex: build.m, example.m), Simulink "
+                            "S-functions of the per-step functions (sfunction: build.m; both write "
+                            "example_inputs.mat), or an FMI 2.0 FMU of the car for Model Exchange and "
+                            "Co-Simulation (fmu: <lib>.fmu) (default: library only)")
     sp_ex.add_argument("--json", action="store_true", help="print JSON")
     sp_ex.set_defaults(func=_cmd_export_c)
 

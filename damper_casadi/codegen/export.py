@@ -28,10 +28,14 @@ from damper_casadi.codegen.functions import (
     problem_functions,
     state_units,
 )
+from damper_casadi.codegen.template import fill_template
 from damper_casadi.compiled.build import CFLAGS, SHARED_FLAGS, compile_files, compiler, open_library
 from damper_casadi.errors import CodegenError
 from damper_casadi.textfile import place_staged, read_json
 
+#: what ``export-c --target`` makes besides the C library: MATLAB's MEX gateway, Simulink
+#: S-functions (:mod:`damper_casadi.codegen.matlab`), an FMI 2.0 FMU (:mod:`damper_casadi.codegen.fmu`)
+EXPORT_TARGETS = (*matlab.TARGETS, "fmu")
 CHECK_RTOL = 1e-12
 #: the exported simulation against CVODES (rtol 1e-10) over the lap's first seconds: each
 #: state's RMS difference relative to that state's RMS. A step that diverges or follows the
@@ -225,23 +229,6 @@ def _example_source(lib: str, model, steps: int, fixed: bool, integrator: str = 
                          p_decl="" if fixed else f"  double p[{npar}];\n",
                          p_read="" if fixed else "  if (read_values(f, p, NP) != 0) return fail(path, \"p\");\n",
                          args="x0, U, p, &h" if not fixed else "x0, U, &h")
-
-
-def fill_template(name: str, **values) -> str:
-    """The C template ``templates/<name>`` with each ``@key@`` replaced by ``values[key]``.
-
-    Raises
-    ------
-    CodegenError
-        A placeholder without a value, or a value without a placeholder."""
-    import re
-    from importlib import resources
-
-    text = resources.files("damper_casadi.codegen").joinpath("templates", name).read_text()
-    keys = set(re.findall(r"@([a-z_]+)@", text))
-    if keys != set(values):
-        raise CodegenError(f"template {name}: placeholders {sorted(keys)} but values for {sorted(values)}")
-    return re.sub(r"@([a-z_]+)@", lambda m: str(values[m.group(1)]), text)
 
 
 def _write_example_inputs(path: Path, model, x0, p, h, U, fixed: bool, u_last=None, theta=None,
@@ -448,8 +435,8 @@ def export_c(model, out: str | Path, params=None, problem=None, lap_file=None, o
         The export's summary (the manifest, plus the check report with ``check``).
     """
     say = progress or (lambda m: None)
-    if target not in matlab.TARGETS:
-        raise CodegenError(f"export target {target!r}; allowed: {', '.join(matlab.TARGETS)}")
+    if target not in EXPORT_TARGETS:
+        raise CodegenError(f"export target {target!r}; allowed: {', '.join(EXPORT_TARGETS)}")
     out = _out_folder(out)
     cc = compiler()
     t0 = time.perf_counter()
@@ -475,13 +462,11 @@ def export_c(model, out: str | Path, params=None, problem=None, lap_file=None, o
     try:
         shlib = _write_library_and_example(tmp, cached_lib, lib, exported, model, steps, fixed, integrator, base,
                                            lap.dt, prob)
-        matlab_files = _write_matlab(tmp, target, lib, exported, model, say)
-        manifest = _manifest(model, fitted=fitted, fixed=fixed, prob=prob, integrator=integrator, newton=newton,
-                             lib=lib, p=p, lap=lap, steps=steps, shlib=shlib, target=target,
-                             matlab_files=matlab_files, cc=cc, hit=hit, exported=exported)
-        (tmp / "manifest.json").write_text(json.dumps(manifest, indent=2) + "\n")
-        if target != "library":
-            matlab.write_inputs_mat(tmp / "example_inputs.mat", exported, base, manifest)
+        manifest = _write_target(tmp, target, lib, exported, model, base, say, vals=vals, integrator=integrator,
+                                 newton=newton, lap=lap, manifest_of=lambda files: _manifest(
+                                     model, fitted=fitted, fixed=fixed, prob=prob, integrator=integrator,
+                                     newton=newton, lib=lib, p=p, lap=lap, steps=steps, shlib=shlib, target=target,
+                                     matlab_files=files, cc=cc, hit=hit, exported=exported))
         summary = dict(manifest)
         if check:
             summary["check"] = _check_export(tmp, shlib, lib, exported, base, model, lap, roads, vals, x0, inputs,
@@ -508,6 +493,23 @@ def _compiled_library(exported, lib: str, cc: str, say):
     _, cached_lib, hit = open_library([e.function for e in exported], lib, lambda path: ctypes.CDLL(str(path)))
     say(f"library {'from the build cache' if hit else 'compiled'} in {time.perf_counter() - t1:.1f} s")
     return cached_lib, hit
+
+
+def _write_target(tmp: Path, target: str, lib: str, exported, model, base, say, *, vals, integrator, newton, lap,
+                  manifest_of) -> dict:
+    """``--target``'s files beside the library (MATLAB's, or the FMU) and ``manifest.json``
+    (``manifest_of(matlab files)``); returns the manifest."""
+    matlab_files = _write_matlab(tmp, target, lib, exported, model, say) if target != "fmu" else []
+    manifest = manifest_of(matlab_files)
+    if target == "fmu":
+        from damper_casadi.codegen.fmu import write_fmu
+        from damper_casadi.simulate import initial_state
+
+        manifest["fmu"] = write_fmu(tmp, lib, model, vals, integrator, newton, initial_state(model, vals), lap, say)
+    (tmp / "manifest.json").write_text(json.dumps(manifest, indent=2) + "\n")
+    if target in ("mex", "sfunction"):
+        matlab.write_inputs_mat(tmp / "example_inputs.mat", exported, base, manifest)
+    return manifest
 
 
 def _write_matlab(tmp: Path, target: str, lib: str, exported, model, say) -> list:
@@ -625,7 +627,7 @@ def _manifest(model, *, fitted, fixed, prob, integrator, newton, lib, p, lap, st
         **({"matlab": {"files": matlab_files, "build": "build.m",
                        **({"example": "example.m", "gateway": f"{lib}_mex"} if target == "mex" else
                           {"sfunctions": [f[:-2] for f in matlab_files if f.startswith("sfun_")]})}}
-           if target != "library" else {}),
+           if target in ("mex", "sfunction") else {}),
         "header": f"{lib}.h",
         "sources": [f"{lib}.c"],
         "build": {"compiler": cc, "flags": list(CFLAGS + SHARED_FLAGS),
