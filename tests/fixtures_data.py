@@ -158,3 +158,39 @@ PDY2 = -0.1
 PVY1 = 0.01
 PVY2 = 0.0
 """
+
+
+# --- a quarter car on a sine road: closed forms to check fits against --------------------------
+
+AMPLITUDE = 0.005  # m, the sine road's
+FREQ = 4.0  # Hz, inside Wk's most sensitive band
+
+
+def body_acceleration_per_road(model, f):
+    """The quarter car's body acceleration per unit road height at ``f`` [Hz], by hand:
+    ``s^2 kt (c s + k) / ((m1 s^2 + c s + k)(m2 s^2 + c s + k + kt) - (c s + k)^2)``."""
+    import math
+
+    v = model.values
+    s = 2j * math.pi * f
+    ks = v["c"] * s + v["k1"]
+    den = (v["m1"] * s**2 + ks) * (v["m2"] * s**2 + ks + v["k2"]) - ks**2
+    return s**2 * v["k2"] * ks / den
+
+
+def sine_problem(model, terms, integrator="radau2", dt=0.002, duration=8.0, settle=5.0, **kw):
+    """The quarter car's damper ``c`` free on a straight over a sine road (``AMPLITUDE`` m at
+    ``FREQ`` Hz under its one wheel), ``terms`` its objective, single shooting."""
+    import math
+
+    from damper_casadi.fit.objectives import Objective
+    from damper_casadi.fit.problem import FitProblem, FreeParameter
+    from damper_casadi.fit.problem_file import straight_lap
+    from damper_casadi.inputs.roads import WheelRoads
+
+    lap = straight_lap(10.0, duration, dt)
+    t = np.asarray(lap.t)
+    roads = WheelRoads(t, {"lf": AMPLITUDE * np.sin(2 * math.pi * FREQ * t)}, "a sine road")
+    return FitProblem("sine", model, (FreeParameter("c", 200.0, 5000.0),), lap, roads, inputs={"y": "road.lf"},
+                      objective_terms=Objective(tuple(terms)), integrator=integrator, settle=settle,
+                      transcription="single_shooting", **kw)

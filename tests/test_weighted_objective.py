@@ -8,40 +8,16 @@ import math
 import casadi as ca
 import numpy as np
 import pytest
+from fixtures_data import AMPLITUDE, FREQ, body_acceleration_per_road, sine_problem
 
 from damper_casadi.analysis.iso2631 import weighting_factor
 from damper_casadi.catalog import Model
 from damper_casadi.fit.objectives import Comfort, Objective, ObjectiveError, VibrationDose
-from damper_casadi.fit.problem import FitProblem, FreeParameter
-from damper_casadi.fit.problem_file import straight_lap
-from damper_casadi.inputs.roads import WheelRoads
-
-AMPLITUDE = 0.005  # m, the sine road's
-FREQ = 4.0  # Hz, inside Wk's most sensitive band
 
 
 @pytest.fixture(scope="module")
 def quarter():
     return Model.load("quarter_car_2dof")
-
-
-def body_acceleration_per_road(model, f):
-    """The quarter car's body acceleration per unit road height at ``f`` [Hz], by hand:
-    ``s^2 kt (c s + k) / ((m1 s^2 + c s + k)(m2 s^2 + c s + k + kt) - (c s + k)^2)``."""
-    v = model.values
-    s = 2j * math.pi * f
-    ks = v["c"] * s + v["k1"]
-    den = (v["m1"] * s**2 + ks) * (v["m2"] * s**2 + ks + v["k2"]) - ks**2
-    return s**2 * v["k2"] * ks / den
-
-
-def sine_problem(model, terms, integrator="radau2", dt=0.002, duration=8.0, settle=5.0, **kw):
-    lap = straight_lap(10.0, duration, dt)
-    t = np.asarray(lap.t)
-    roads = WheelRoads(t, {"lf": AMPLITUDE * np.sin(2 * math.pi * FREQ * t)}, "a sine road")
-    return FitProblem("sine", model, (FreeParameter("c", 200.0, 5000.0),), lap, roads, inputs={"y": "road.lf"},
-                      objective_terms=Objective(tuple(terms)), integrator=integrator, settle=settle,
-                      transcription="single_shooting", **kw)
 
 
 def test_the_filtered_dynamics_respond_as_the_car_times_the_weighting(quarter):

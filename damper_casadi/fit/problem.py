@@ -110,6 +110,9 @@ class FitProblem:
     term_bounds : tuple of (Term, lower, upper)
         Terms held within bounds (in their units) as constraints: the epsilon constraints
         of a Pareto front.
+    own_constraints : tuple of (name, function)
+        Your own constraints in Python (:meth:`subject_to`,
+        :mod:`damper_casadi.fit.own_constraints`).
     integrator : {"rk4", "radau2", "sdirk2"}
         The fixed-step integrator of the lap (:mod:`damper_casadi.emit.integrators`): RK4,
         whose stability bounds the damping, or an L-stable implicit method whose step is
@@ -207,6 +210,7 @@ class FitProblem:
     objective_terms: object = None
     objective_output: str | None = None
     term_bounds: tuple = ()
+    own_constraints: tuple = ()
     integrator: str = "rk4"
     newton_iterations: int = 3
     initial_state: str = "equilibrium"
@@ -244,6 +248,9 @@ class FitProblem:
         for tb in self.term_bounds:
             if not (isinstance(tb, tuple) and len(tb) == 3 and isinstance(tb[0], Term)):
                 raise DamperCasadiError(f"problem '{self.name}': term_bounds entries are (Term, lower, upper)")
+        from damper_casadi.fit.own_constraints import check_own
+
+        object.__setattr__(self, "own_constraints", check_own(self.own_constraints))
         dyn_params = set(self.model.dynamics.param_names)
         bad = [f.name for f in self.free if f.name not in dyn_params]
         bad += [k for k in self.fixed if k not in dyn_params]
@@ -579,6 +586,30 @@ class FitProblem:
                                    origin={**self.origin, "step": {**(self.origin.get("step") or {}),
                                                                    "chosen_s": lap.dt}})
 
+    def subject_to(self, constraint, name: str | None = None) -> "FitProblem":
+        """This problem with a constraint of your own, written in Python.
+
+        ``constraint(nlp)`` gets a :class:`~damper_casadi.fit.own_constraints.LapNLP` (the
+        NLP's CasADi symbols: ``nlp.output(NAME)`` at every step, ``nlp.theta(NAME)``) and
+        returns ``(expression, lower, upper)`` or a list of them (``None`` for an open side);
+        every solve of the returned problem holds it, and the result's ``constraints`` says
+        where it is active and with which multiplier.
+
+        Parameters
+        ----------
+        constraint : callable
+            ``LapNLP -> (expr, lower, upper)`` or a list of such triples.
+        name : str, optional
+            How the result names it (default: the function's name).
+        """
+        import dataclasses
+
+        from damper_casadi.fit.own_constraints import check_own
+
+        label = name if name is not None else getattr(constraint, "__name__", "constraint")
+        own = check_own((*self.own_constraints, (label, constraint)))
+        return dataclasses.replace(self, own_constraints=own)
+
     def signal_filters(self) -> tuple:
         """The signal filters the objective's and the constraints' terms need, each once.
 
@@ -765,7 +796,8 @@ class FitProblem:
                 and {n: (lo, hi) for n, (lo, hi, _) in spec.free.items()} == {f.name: (f.lower, f.upper)
                                                                              for f in self.free}
                 and all(self.fixed.get(k) == v for k, v in spec.fixed.items() if k not in spec.free)
-                and Objective.of(spec.objective) == self.objective_terms and not self.term_bounds)
+                and Objective.of(spec.objective) == self.objective_terms and not self.term_bounds
+                and not self.own_constraints)
         if not same:
             return {}
         try:

@@ -154,6 +154,8 @@ class FitResult:
     stops: dict = field(default_factory=dict)  # bump and droop stops: time on them at the optimum (stop_times)
     confidence: dict = field(default_factory=dict)  # each free parameter's band within 0.1 % / 1 % (fit.confidence)
     ride: dict = field(default_factory=dict)  # ISO 2631-1 at the optimum: a_w (Wk) and VDV of the body's acceleration
+    #: own constraints (FitProblem.subject_to) at the optimum: name -> rows, range, active rows, multipliers
+    constraints: dict = field(default_factory=dict)
 
     #: a parameter within this fraction of a bound is reported as on it
     BOUND_RTOL = 1e-3
@@ -340,6 +342,8 @@ class FitResult:
             d["confidence"] = dict(self.confidence)
         if self.ride:
             d["ride"] = dict(self.ride)
+        if self.constraints:
+            d["constraints"] = {k: dict(v) for k, v in self.constraints.items()}
         if self.multiple_shooting_objective is not None:
             d["multiple_shooting_objective"] = self.multiple_shooting_objective
         d["environment"] = dict(self.environment)
@@ -497,6 +501,7 @@ class FitResult:
             bound_multipliers=dict(d.get("bound_multipliers") or {}), spec=dict(d.get("spec") or {}),
             environment=dict(d.get("environment") or {}), lap_csv=d.get("lap_csv"), stops=dict(d.get("stops") or {}),
             confidence=dict(d.get("confidence") or {}), ride=dict(d.get("ride") or {}),
+            constraints=dict(d.get("constraints") or {}),
         )
 
     def plot(self, path=None, units: str | None = None):

@@ -51,15 +51,16 @@ def _full_parameters(problem, theta):
 
 def _terms(problem, bound, extra_outputs=()) -> ca.Function:
     """``(x, [u; d], p, h) -> [contributions; extra outputs]``: at a step's start the objective
-    terms' per-sample contributions and any other outputs the NLP needs."""
+    terms' per-sample contributions and any other outputs (or states, by name) the NLP needs."""
     dyn = problem.dynamics
     nx, nu, npar = dyn.nx, len(dyn.input_names), len(dyn.param_names)
     x, ue, p, h = ca.SX.sym("x", nx), ca.SX.sym("u", nu + bound.nd), ca.SX.sym("p", npar), ca.SX.sym("h")
     u, d = ue[:nu], ue[nu:]
     c, _ = bound.sample(x, u, d, p)
     y = dyn.outputs(x, u, p)
-    return ca.Function("terms", [x, ue, p, h], [ca.vertcat(c, *[y[dyn.output_index(n)] for n in extra_outputs])],
-                       SX_OPTIONS)
+    states = list(dyn.state_names)
+    rows = [y[dyn.output_index(n)] if n in dyn.output_names else x[states.index(n)] for n in extra_outputs]
+    return ca.Function("terms", [x, ue, p, h], [ca.vertcat(c, *rows)], SX_OPTIONS)
 
 
 def _step_function(problem, bound, extra_outputs=()):
@@ -127,6 +128,9 @@ class Transcription:
         self._lap_inputs()
         self.bound = bo = problem.bound_objective()
         self.D = bo.data  # nd x (N + 1)
+        from damper_casadi.fit import own_constraints
+
+        self.own_names = own_constraints.probe(self, problem.own_constraints)  # rows they read
         step = self._step()
         z = ca.MX.sym("z", len(self.free_names))
         Xs = ca.MX.sym("X", dyn.nx, 0 if self.single else self.K)
@@ -198,7 +202,9 @@ class Transcription:
 
             self.travel_names = [f"{e.name}.deflection" for e in problem.model.topology.elements
                                  if isinstance(e, Spring)]
-        step = _step_function(problem, bo, self.travel_names)
+        #: every per-sample row the NLP reads beside the objective: travel's, then own constraints'
+        self.row_names = list(dict.fromkeys(self.travel_names + list(getattr(self, "own_names", ()))))
+        step = _step_function(problem, bo, self.row_names)
         self.compile_error = None
         mode = problem.compile_mode()
         # the whole lap and its derivatives as one C call each (compiled/lap_sweep.py) in single
@@ -206,7 +212,7 @@ class Transcription:
         # Hessian (both together keep CasADi's graph over the compiled step)
         self.sweep = self.travel = None
         exact = problem.hessian == "exact"
-        if mode is not False and self.single and not (self.travel_names and exact):
+        if mode is not False and self.single and not (self.row_names and exact):
             self._compiled_sweep(step, exact, mode)
         if mode is not False and self.sweep is None and self.compile_error is None:
             from damper_casadi.compiled.build import maybe_compiled
@@ -223,15 +229,15 @@ class Transcription:
 
         problem, bo = self.problem, self.bound
         try:
-            travel = bool(self.travel_names)  # per-sample outputs: kept, Jacobian by tangent sweeps
+            travel = bool(self.row_names)  # per-sample outputs: kept, Jacobian by tangent sweeps
             name = "dc_sweep2" if exact else "dc_sweep_t" if travel else "dc_sweep"
-            implicit = _implicit_sweep_step(problem, bo, self.travel_names)
+            implicit = _implicit_sweep_step(problem, bo, self.row_names)
             if implicit is not None:
                 name += "_ift"
             self.sweep = SweepCallback(CompiledSweep(step, name, second_order=exact, tangent=travel, implicit=implicit),
                                        self.inputs_with_data()[0], self.h, store=travel, threads=problem.threads)
             if travel:
-                self.travel = StoredOutputs(self.sweep, range(bo.nc, bo.nc + len(self.travel_names)))
+                self.travel = StoredOutputs(self.sweep, range(bo.nc, bo.nc + len(self.row_names)))
         except CodegenError as e:
             if mode is True:
                 raise
@@ -285,21 +291,28 @@ class Transcription:
                 g.append(gexpr)
                 lbg.append(np.full(gexpr.numel(), lo))
                 ubg.append(np.full(gexpr.numel(), hi))
+        rows = None
+        if self.row_names:
+            R = self.travel(pfull, x0par) if self.travel is not None else Y[bo.nc:, :]
+            rows = {n: R[k, :] for k, n in enumerate(self.row_names)}
         if self.travel_names:
-            self._travel_constraint(g, lbg, ubg, pfull, Y, x0par)
+            self._travel_constraint(g, lbg, ubg, rows)
+        from damper_casadi.fit import own_constraints
 
-    def _travel_constraint(self, g, lbg, ubg, pfull, Y, x0par) -> None:
+        self.own_rows = own_constraints.append(self, problem.own_constraints, pfull, rows or {}, g, lbg, ubg)
+
+    def _travel_constraint(self, g, lbg, ubg, rows) -> None:
         """Every spring's deflection from its static value within the wheel-travel limit, at
         every step."""
         from damper_casadi.simulate import initial_state
 
-        problem, dyn, nc = self.problem, self.dyn, self.bound.nc
+        problem, dyn = self.problem, self.dyn
         xs0 = initial_state(problem.model, problem.start_values())
         if dyn is not problem.model.dynamics:
             xs0 = dyn.augment(xs0)
         y0 = np.array(dyn.outputs(xs0, np.zeros(self.nu), self.p_base)).ravel()
         stat = np.array([y0[dyn.output_index(nm)] for nm in self.travel_names])
-        T = (self.travel(pfull, x0par) if self.travel is not None else Y[nc:, :]) - ca.repmat(ca.DM(stat), 1, self.N)
+        T = ca.vertcat(*[rows[n] for n in self.travel_names]) - ca.repmat(ca.DM(stat), 1, self.N)
         g.append(ca.vec(T))
         lim = float(problem.wheel_travel)
         lbg.append(-lim * np.ones(len(stat) * self.N))
@@ -399,6 +412,7 @@ class Transcription:
             lap_csv=embedded_lap(prob.spec),
             stops=stop_times(traj),
             ride=_ride(traj) if finite else {},
+            constraints=self._own_summary(res),
         )
         if not success and raise_on_failure:
             raise SolveError(f"problem '{prob.name}': {result.failure_reason}; last iterate {result.params}", result)
@@ -456,6 +470,14 @@ class Transcription:
                 "progress", self.nlp["x"].numel(), self.nlp["g"].numel(), self.nlp["p"].numel(), progress, []
             )
         return opts
+
+    def _own_summary(self, res) -> dict:
+        """The own constraints at Ipopt's last iterate (:func:`own_constraints.summary`)."""
+        if not self.own_rows:
+            return {}
+        from damper_casadi.fit import own_constraints
+
+        return own_constraints.summary(self.own_rows, res["g"], res["lam_g"], self.lbg, self.ubg)
 
     def _ipopt(self, opts: dict, start):
         """One Ipopt solve: its result and statistics (a Ctrl-C stops the command here)."""
