@@ -134,6 +134,41 @@ def test_the_s_functions_compute_what_the_library_does(tmp_path):
 
 
 @needs_cc
+def test_the_car_block_holds_the_whole_car_with_continuous_states(tmp_path):
+    """sfun_<lib>_car: the car's states inside the block, its derivatives and outputs the
+    library's at a state and input (through the dialog parameters p and x0), a parameter
+    vector of the wrong length refused, and car_example.m building a model around it."""
+    out = tmp_path / "sf"
+    summary = export_c("half_car_4dof", out, quick=True, target="sfunction")
+    assert {f"sfun_{LIB}_car.c", f"{LIB}_car_model.c", "car_example.m"} <= set(summary["matlab"]["files"])
+    mat = loadmat(str(out / "example_inputs.mat"))
+    p, x0, u = (np.asarray(mat[k], dtype=float).ravel() for k in ("p", "x0", "u"))
+    x = x0 + 0.01 * np.sin(np.arange(x0.size) + 1.0)  # off the equilibrium: every term of the rhs counts
+    (out / "in.txt").write_text(" ".join(repr(float(v)) for v in np.concatenate([p, x0, u, x])) + "\n")
+    _cc([f"-I{STUBS}", f"-I{out}", f'-DSFUN_SOURCE="sfun_{LIB}_car.c"', str(STUBS / "car_harness.c"),
+         f"{LIB}_car_model.c", "-o", "car_run"], out)
+    r = subprocess.run(["./car_run", "in.txt"], capture_output=True, text=True, cwd=out)
+    assert r.returncode == 0, r.stderr
+    lines = r.stdout.splitlines()
+    head = lines[0].split()
+    ny = len(json.loads((out / "manifest.json").read_text())["output_order"])
+    assert head == ["cont", str(x0.size), "in", str(u.size), "1", "out", str(ny), "0"]  # continuous, feedthrough
+    vals = np.array([float(v) for v in lines[1:]])
+    np.testing.assert_array_equal(vals[: x0.size], x0)  # mdlInitializeConditions: the x0 parameter
+    lib = str(out / shared_library_name(LIB))
+    y = np.array(ca.external(f"{LIB}_outputs", lib)(x, u, p)).ravel()
+    dx = np.array(ca.external(f"{LIB}_rhs", lib)(x, u, p)).ravel()
+    got_y, got_dx = vals[x0.size:x0.size + ny], vals[x0.size + ny:]
+    np.testing.assert_allclose(got_y, y, rtol=1e-12, atol=1e-12 * max(float(np.max(np.abs(y))), 1.0))
+    np.testing.assert_allclose(got_dx, dx, rtol=1e-12, atol=1e-12 * max(float(np.max(np.abs(dx))), 1.0))
+    bad = subprocess.run(["./car_run", "in.txt", "short"], capture_output=True, text=True, cwd=out)
+    assert bad.returncode == 4 and f"sfun_{LIB}_car: parameter 1 (p) must be a real vector of the {p.size}" in bad.stdout
+    example = (out / "car_example.m").read_text()
+    assert f"'FunctionName', 'sfun_{LIB}_car'" in example and "'Parameters', 'car_p, car_x0'" in example
+    assert f"fullfile(here, 'sfun_{LIB}_car.c'), fullfile(here, '{LIB}_car_model.c')" in (out / "build.m").read_text()
+
+
+@needs_cc
 def test_a_bad_target_is_refused(tmp_path):
     from damper_casadi.errors import CodegenError
 

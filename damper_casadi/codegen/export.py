@@ -626,7 +626,10 @@ def _manifest(model, *, fitted, fixed, prob, integrator, newton, lib, p, lap, st
         "target": target,
         **({"matlab": {"files": matlab_files, "build": "build.m",
                        **({"example": "example.m", "gateway": f"{lib}_mex"} if target == "mex" else
-                          {"sfunctions": [f[:-2] for f in matlab_files if f.startswith("sfun_")]})}}
+                          {"sfunctions": [f[:-2] for f in matlab_files if f.startswith("sfun_")
+                                          and f != f"sfun_{lib}_car.c"],
+                           "car_block": {"sfunction": f"sfun_{lib}_car", "example": "car_example.m",
+                                         "dialog_parameters": ["p", "x0"], "states": "continuous"}})}}
            if target in ("mex", "sfunction") else {}),
         "header": f"{lib}.h",
         "sources": [f"{lib}.c"],

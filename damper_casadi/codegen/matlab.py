@@ -11,7 +11,9 @@ same CasADi functions as the C library, into the export folder:
 - ``sfunction``: ``<lib>_sfun.c`` / ``.h`` and a level-2 C S-function ``sfun_<function>.c``
   for each per-step function (right-hand side, steps, outputs, damper forces; the whole-lap
   simulation is a batch function, not a block), ``build.m`` for them, and the same
-  ``example_inputs.mat``.
+  ``example_inputs.mat``; and the whole car as one block with continuous states,
+  ``sfun_<lib>_car.c`` (the template ``templates/sfun_car.c`` around ``<lib>_car_model.c``),
+  with ``car_example.m`` building a Simulink model around it.
 
 Without MATLAB the gateway and the S-functions are compiled here against small stand-ins for
 ``mex.h`` and ``simstruc.h`` and run on the example's inputs (``tests/test_matlab_export.py``):
@@ -138,8 +140,11 @@ def write_sfunctions(tmp: Path, lib: str, exported: list, model) -> list[str]:
     missing = [n for n in names if not (tmp / n).is_file()]
     if missing:
         raise CodegenError(f"sfunction target: CasADi's generator did not write {', '.join(missing)}")
+    names += write_car_block(tmp, lib, model)
     lines = "\n".join(f"mex('-O', '-output', fullfile(here, 'sfun_{e.name}'), fullfile(here, 'sfun_{e.name}.c'), "
                       f"fullfile(here, '{lib}_sfun.c'));" for e in blocks)
+    lines += (f"\nmex('-O', '-output', fullfile(here, 'sfun_{lib}_car'), fullfile(here, 'sfun_{lib}_car.c'), "
+              f"fullfile(here, '{lib}_car_model.c'));")
     ports = "\n".join(f"%   sfun_{e.name}: inputs {', '.join(f'{p.name}[{p.rows}x{p.cols}]' for p in e.inputs)}; "
                       f"outputs {', '.join(f'{p.name}[{p.rows}x{p.cols}]' for p in e.outputs)}" for e in blocks)
     (tmp / "build.m").write_text(f"""% Build the Simulink S-functions of the damper_casadi export of model '{model.name}'
@@ -147,7 +152,71 @@ def write_sfunctions(tmp: Path, lib: str, exported: list, model) -> list[str]:
 % S-Function block (its 'S-function name' the file's name), direct feedthrough, inherited
 % sample time; ports in this order (element names and units in example_inputs.mat):
 {ports}
+% and the whole car as one block with continuous states (sfun_{lib}_car: input port u, output
+% port y, dialog parameters p and x0; car_example.m builds a model around it)
 here = fileparts(mfilename('fullpath'));
 {lines}
 """)
     return names + ["build.m"]
+
+
+def write_car_block(tmp: Path, lib: str, model) -> list[str]:
+    """``sfun_<lib>_car.c``: the whole car as one level-2 C S-function with continuous states
+    (Simulink's solver integrates them), its generated right-hand side and outputs
+    ``<lib>_car_model.c`` / ``.h`` (the parameters an input, in the manifest's order) and
+    ``car_example.m``, which builds a Simulink model around the block; the names written."""
+    from damper_casadi import __version__
+    from damper_casadi.codegen.functions import parameter_order
+    from damper_casadi.codegen.template import fill_template
+    from damper_casadi.compiled.build import generate_sources
+    from damper_casadi.emit.dynamics import SX_OPTIONS
+
+    dyn = model.dynamics
+    nx, nu, npar, ny = dyn.nx, len(dyn.input_names), len(dyn.param_names), len(dyn.output_names)
+    if ny == 0:
+        raise CodegenError(f"sfunction target: model '{model.name}' has no outputs for the car block's output port")
+    x, u, p = ca.SX.sym("x", nx), ca.SX.sym("u", nu), ca.SX.sym("p", npar)
+    order = parameter_order(model)
+    p_eq = ca.vertcat(*[p[order.index(n)] for n in dyn.param_names])
+    fns = [ca.Function(f"{lib}_car_rhs", [x, u, p], [ca.densify(dyn.rhs(x, u, p_eq))], SX_OPTIONS),
+           ca.Function(f"{lib}_car_outputs", [x, u, p], [ca.densify(dyn.outputs(x, u, p_eq))], SX_OPTIONS)]
+    gen = f"{lib}_car_model"
+    generate_sources(fns, gen, tmp)
+    sizes = {k: max(int(getattr(f, f"sz_{k}")()) for f in fns) for k in ("arg", "res", "iw", "w")}
+    (tmp / f"sfun_{lib}_car.c").write_text(fill_template(
+        "sfun_car.c", lib=lib, model=model.name, version=__version__, gen=gen, nx=nx, nu=nu, ny=ny, np=npar,
+        sz_arg=sizes["arg"], sz_res=sizes["res"], sz_iw=sizes["iw"], sz_w=sizes["w"]))
+    (tmp / "car_example.m").write_text(_car_example(lib, model))
+    return [f"sfun_{lib}_car.c", f"{gen}.c", f"{gen}.h", "car_example.m"]
+
+
+def _car_example(lib: str, model) -> str:
+    """``car_example.m``: a Simulink model of the car block driven by the example's lap."""
+    dyn = model.dynamics
+    outs = ", ".join(dyn.output_names[:3])
+    return f"""% A Simulink model around the whole {model.name} car as one block (sfun_{lib}_car),
+% driven by the example's lap: From Workspace (the inputs, held over each step) -> the car ->
+% To Workspace. Run build.m first. The car is stiff with stiff dampers: an implicit solver.
+here = fileparts(mfilename('fullpath'));
+addpath(here);
+in = load(fullfile(here, 'example_inputs.mat'));
+t = (0:size(in.U, 2) - 1)' * in.h;
+car_inputs = timeseries(in.U', t);           % one column per input, in the manifest's input_order
+car_p = in.p;                                % the model parameters, in the manifest's parameter_order
+car_x0 = in.x0;                              % the initial states, in the manifest's state_order
+mdl = '{lib}_car_example';
+if bdIsLoaded(mdl), close_system(mdl, 0); end
+new_system(mdl);
+add_block('simulink/Sources/From Workspace', [mdl '/lap'], 'VariableName', 'car_inputs', ...
+          'Interpolate', 'off', 'Position', [40 40 120 80]);
+add_block('simulink/User-Defined Functions/S-Function', [mdl '/car'], 'FunctionName', 'sfun_{lib}_car', ...
+          'Parameters', 'car_p, car_x0', 'Position', [180 40 300 80]);
+add_block('simulink/Sinks/To Workspace', [mdl '/outputs'], 'VariableName', 'car_outputs', ...
+          'SaveFormat', 'Timeseries', 'Position', [360 40 440 80]);
+add_line(mdl, 'lap/1', 'car/1');
+add_line(mdl, 'car/1', 'outputs/1');
+set_param(mdl, 'Solver', 'ode15s', 'RelTol', '1e-8', 'AbsTol', '1e-10', 'StopTime', num2str(t(end)));
+out = sim(mdl);
+y = out.car_outputs.Data;                    % one column per output ({outs}, ...)
+plot(out.car_outputs.Time, y(:, 1)); xlabel('t [s]'); ylabel('{dyn.output_names[0]}');
+"""

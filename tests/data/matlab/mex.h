@@ -53,6 +53,7 @@ static int mxIsDouble(const mxArray* a) { return !a->is_char; }
 static int mxIsSparse(const mxArray* a) { return a->is_sparse; }
 static mwSize mxGetNumberOfDimensions(const mxArray* a) { (void)a; return 2; }
 static size_t mxGetM(const mxArray* a) { return a->m; }
+static size_t mxGetNumberOfElements(const mxArray* a) { return a->m * a->n; }
 static size_t mxGetN(const mxArray* a) { return a->n; }
 static void* mxGetData(const mxArray* a) { return a->pr; }
 static double* mxGetPr(const mxArray* a) { return a->pr; }

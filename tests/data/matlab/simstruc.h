@@ -5,6 +5,7 @@
 #ifndef __SIMSTRUC__
 #define __SIMSTRUC__
 #include <stdlib.h>
+#include "mex.h" /* the stand-in: mxArray for the dialog parameters */
 
 typedef int int_T;
 typedef double real_T;
@@ -18,9 +19,17 @@ typedef struct {
   const real_T** in_ptrs[DC_MAX_PORTS];  /* per port: a pointer to each element, as Simulink gives */
   real_T* out[DC_MAX_PORTS];
   double sample_time, offset_time;
+  /* a block with continuous states (the whole car): states, their derivatives, pointer work,
+     dialog parameters, the error status */
+  int_T n_cont, n_pwork;
+  real_T *x, *dx;
+  void* pwork[8];
+  const mxArray* params[4];
+  const char* error;
 } SimStruct;
 
 #define INHERITED_SAMPLE_TIME (-1.0)
+#define CONTINUOUS_SAMPLE_TIME (0.0)
 #define FIXED_IN_MINOR_STEP_OFFSET (1.0)
 #define MDL_START_AND_MDL_PROCESS_PARAMS_OK 1
 #define USE_DEFAULT_SIM_STATE 0
@@ -46,4 +55,16 @@ typedef struct {
 #define ssGetInputPortRealSignalPtrs(S, i) ((InputRealPtrsType)(S)->in_ptrs[i])
 #define ssGetOutputPortRealSignal(S, i) ((S)->out[i])
 #define ssGetOutputPortSignal(S, i) ((void*)(S)->out[i])
+#define ssSetNumContStates(S, n) ((S)->n_cont = (n))
+#define ssSetNumDiscStates(S, n) ((void)(n))
+#define ssSetNumRWork(S, n) ((void)(n))
+#define ssSetNumIWork(S, n) ((void)(n))
+#define ssSetNumModes(S, n) ((void)(n))
+#define ssSetNumPWork(S, n) ((S)->n_pwork = (n))
+#define ssGetPWork(S) ((S)->pwork)
+#define ssGetContStates(S) ((S)->x)
+#define ssGetdX(S) ((S)->dx)
+#define ssGetSFcnParam(S, i) ((S)->params[i])
+#define ssSetErrorStatus(S, m) ((S)->error = (m))
+#define ssGetErrorStatus(S) ((S)->error)
 #endif
