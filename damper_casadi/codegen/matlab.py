@@ -165,7 +165,7 @@ def write_car_block(tmp: Path, lib: str, model) -> list[str]:
     (Simulink's solver integrates them), its generated right-hand side and outputs
     ``<lib>_car_model.c`` / ``.h`` (the parameters an input, in the manifest's order) and
     ``car_example.m``, which builds a Simulink model around the block; the names written."""
-    from damper_casadi import __version__
+    from damper_casadi._version import __version__
     from damper_casadi.codegen.functions import parameter_order
     from damper_casadi.codegen.template import fill_template
     from damper_casadi.compiled.build import generate_sources
