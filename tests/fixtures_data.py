@@ -194,3 +194,23 @@ def sine_problem(model, terms, integrator="radau2", dt=0.002, duration=8.0, sett
     return FitProblem("sine", model, (FreeParameter("c", 200.0, 5000.0),), lap, roads, inputs={"y": "road.lf"},
                       objective_terms=Objective(tuple(terms)), integrator=integrator, settle=settle,
                       transcription="single_shooting", **kw)
+
+
+# --- a batch task that takes its time (the worker processes' progress lines) ---------------------
+
+
+@dataclass(frozen=True)
+class SlowTask:
+    """A task of :func:`slow_row`: its key, label and how long it takes [s]."""
+
+    key: str
+    label: str
+    seconds: float
+
+
+def slow_row(task: SlowTask) -> dict:
+    """A worker's row after ``task.seconds`` (picklable: the spawned workers import this module)."""
+    import time
+
+    time.sleep(task.seconds)
+    return {"key": task.key, "status": "done"}

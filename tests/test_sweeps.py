@@ -277,3 +277,23 @@ def test_resume_does_not_trust_rows_of_another_definition(tmp_path, capsys):
     assert all(r["c [N*s/m]"] <= 500 * (1 + 1e-9) for r in again["rows"]) and min(opt) > 500
     lines = (tmp_path / "o" / "rows.jsonl").read_text().splitlines()
     assert all(json.loads(x) for x in lines) and len(lines) == 4
+
+
+def test_a_batch_on_worker_processes_says_how_far_it_is_between_rows(monkeypatch):
+    """The heartbeat (search's lap fits): a line at least every HEARTBEAT_S while tasks run,
+    with what is done, what is running and an estimate once one row is in."""
+    from fixtures_data import SlowTask, slow_row
+
+    from damper_casadi.studies import batch
+
+    monkeypatch.setattr(batch, "HEARTBEAT_S", 0.3)
+    lines: list[str] = []
+    tasks = [SlowTask("a", "first", 1.2), SlowTask("b", "second", 1.2)]
+    rows = batch.run_tasks(tasks, backend="processes", workers=1, fn=slow_row, heartbeat=lines.append)
+    assert [r["key"] for r in rows] == ["a", "b"]
+    assert any(line.startswith("0 of 2 done after") and "running: first" in line and "no estimate" in line
+               for line in lines)
+    assert any(line.startswith("1 of 2 done after") and "running: second" in line and "left at the rate so far"
+               in line for line in lines)
+    assert batch.progress_line(3, 8, ["a", "b"], 65.0) == \
+        "3 of 8 done after 1 min 5 s; running: a, b; about 1 min 48 s left at the rate so far"

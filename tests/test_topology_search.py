@@ -157,6 +157,29 @@ def test_the_conventional_candidates_lap_fit_is_a_plain_solve():
     assert res.params["c"] == pytest.approx(plain.params["c"], rel=1e-6)
 
 
+def test_every_candidate_takes_its_bounds_from_one_box():
+    """Like for like: the conventional strut's damper and a strut's dampers in the search's own
+    [bounds] (where it gives a kind), else in the lap problem's, and the report says which."""
+    import dataclasses
+
+    from damper_casadi.fit.problem_file import load_problem_spec
+    from damper_casadi.studies.search_lap import lap_box
+
+    grip = load_search("full7_grip_struts")
+    box = lap_box(grip, load_problem_spec(grip.problem))
+    assert box["damping"] == (10.0, 8000.0, "the search's [bounds]")  # not the lap problem's 12 kN*s/m
+    spec = load_search("smith_wang_quarter")
+    spec = dataclasses.replace(spec, bounds={**spec.bounds, "damping": (200.0, 5e4)}, bounds_given=("damping",))
+    cands = {c.label: c for c in spec.candidates()}
+    conv = lap_problem(spec, cands["conventional"], {"c": 1743.56}, quick=True)
+    strut = lap_problem(spec, cands["b|c"], {"c": 1743.56, "b": 5.0}, quick=True)
+    for prob in (conv, strut):
+        f = next(f for f in prob.free if f.name == "c")
+        assert (f.lower, f.upper) == (200.0, 5e4)
+    plain = dataclasses.replace(spec, bounds_given=())  # no [bounds] of the kind: the lap problem's
+    assert lap_box(plain, load_problem_spec(spec.problem))["damping"] == (100.0, 1e5, "the lap problem's")
+
+
 def test_full_car_candidates_are_ordinary_models():
     """A strut on both axles, a heave element and the bars: each builds, has its nodes and
     its parameters, and the conventional strut is the bundled car itself."""
@@ -370,10 +393,18 @@ def test_search_at_writes_the_table_csv_and_plot(tmp_path, capsys):
     rows = list(csv.DictReader((tmp_path / "smith_wang_quarter_screen_at.csv").open()))
     assert len(rows) == 6 and {r["k [N/m]"] for r in rows} == {"20000.0", "60000.0"}
     assert (tmp_path / "smith_wang_quarter_screen_at.png").stat().st_size > 10_000
-    # the plain table: a column per point, in kilo-units
-    assert main(["search", "smith_wang_quarter", "--at", "k=20 kN/m", "--networks", "c,b|c", "--out",
-                 str(tmp_path / "t")]) == 0
-    assert "k = 20 kN/m" in capsys.readouterr().out
+    # the plain table: a column per point, in kilo-units; without --out nothing is written
+    import os
+
+    here = os.getcwd()
+    os.chdir(tmp_path / "t" if (tmp_path / "t").mkdir() is None else tmp_path)
+    try:
+        assert main(["search", "smith_wang_quarter", "--at", "k=20 kN/m", "--networks", "c,b|c"]) == 0
+    finally:
+        os.chdir(here)
+    said = capsys.readouterr().out
+    assert "k = 20 kN/m" in said and "no files written (--out DIR writes the CSV and the plot)" in said
+    assert list((tmp_path / "t").iterdir()) == []
 
 
 @pytest.mark.parametrize("argv, message", [

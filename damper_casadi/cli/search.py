@@ -21,8 +21,8 @@ def add_commands(sub) -> None:
     sp.add_argument("--screen-only", action="store_true", help="stop after the linear screen")
     sp.add_argument("--at", action="append", metavar="NAME=VALUE",
                     help='screen at each value of a fixed parameter (repeatable, one point each; implies '
-                         '--screen-only): every network\'s value and gain at each, as a table, '
-                         'DIR/<name>_screen_at.csv and a plot, e.g. --at k="10 kN/m" --at k="40 kN/m"')
+                         '--screen-only): every network\'s value and gain at each, as a table (with --out, '
+                         'also DIR/<name>_screen_at.csv and a plot), e.g. --at k="10 kN/m" --at k="40 kN/m"')
     sp.add_argument("--quick", action="store_true", help="the short list's lap fits on the short lap (1 s)")
     sp.add_argument("--lap", metavar="LAP.csv", help="drive the lap fits with this lap")
     sp.add_argument("--out", metavar="DIR", help="output folder (default search_<name>)")
@@ -112,12 +112,15 @@ def _screen_at(args, spec, out: Path) -> int:
     for row in rows_at:
         for r in row:
             units.update(r.get("units", {}))
-    files = write_screen_at(spec, report, units, out)
+    # the table is the answer; files only where --out asks for them
+    files = write_screen_at(spec, report, units, out) if args.out else []
     if args.json:
         print(_json_text({**report, "files": [str(out / f) for f in files]}, indent=2, default=str))
     else:
         print(format_screen_at(report, units))
-        print(f"screened in {report['seconds']:.1f} s; wrote {', '.join(str(out / f) for f in files)}")
+        print(f"screened in {report['seconds']:.1f} s; " + (f"wrote {', '.join(str(out / f) for f in files)}" if files
+                                                             else "no files written (--out DIR writes the CSV and "
+                                                                  "the plot)"))
     bad = [f"{row['network']} at {p}" for row in report["networks"] for p, c in zip(points, row["at"])
            if c["status"] != "optimal"]
     if bad:

@@ -218,15 +218,21 @@ def _failed_row(task, status: str, reason: str) -> dict:
             "worker_pid": None}
 
 
+#: a batch on worker processes says how far it is at least this often [s] (``heartbeat``)
+HEARTBEAT_S = 10.0
+
+
 def run_tasks(tasks: Iterable, backend: str = "processes", workers: int | None = None,
               dask_address: str | None = None, on_row: Callable[[dict], None] | None = None,
-              fn: Callable = solve_task) -> list[dict]:
+              fn: Callable = solve_task, heartbeat: Callable[[str], None] | None = None) -> list[dict]:
     """Solve every task with ``fn`` (:func:`solve_task` by default, or
     :func:`damper_casadi.studies.multistart.solve_multistart_task`); rows in task order. ``on_row`` is called as each row finishes.
 
     ``backend``: ``serial`` (in this process), ``processes`` (local processes, all cores by
     default), ``dask`` (a local cluster when ``dask_address`` is ``"local"`` or None, else the
-    scheduler at that address, e.g. ``tcp://host:8786``).
+    scheduler at that address, e.g. ``tcp://host:8786``). ``heartbeat`` (processes): a line
+    every :data:`HEARTBEAT_S` seconds while tasks run (done, running, the time so far and an
+    estimate of what is left at the rate so far).
     """
     tasks = list(tasks)
     if backend not in BACKENDS:
@@ -250,7 +256,7 @@ def run_tasks(tasks: Iterable, backend: str = "processes", workers: int | None =
             finish(fn(t))
             interrupt.check("the batch")
     elif backend == "processes":
-        _run_processes(tasks, workers, finish, fn, done)
+        _run_processes(tasks, workers, finish, fn, done, heartbeat)
     else:
         _run_dask(tasks, workers, dask_address, finish, fn)
     return [done[k] for k in keys]
@@ -269,9 +275,23 @@ def _quietly(fn, task):
         return fn(task)
 
 
-def _run_processes(tasks, workers, finish, fn, done) -> None:
+def progress_line(n_done: int, total: int, running: list[str], elapsed: float) -> str:
+    """``3 of 8 done after 1 min 5 s; running: a, b; about 2 min 10 s left at the rate so far``."""
+    left = total - n_done
+    eta = f"about {_duration(elapsed / n_done * left)} left at the rate so far" if n_done else "no estimate before the first"
+    run = f"; running: {', '.join(running)}" if running else ""
+    return f"{n_done} of {total} done after {_duration(elapsed)}{run}; {eta}"
+
+
+def _duration(s: float) -> str:
+    s = max(float(s), 0.0)
+    return f"{s:.0f} s" if s < 60 else f"{int(s // 60)} min {s % 60:.0f} s"
+
+
+def _run_processes(tasks, workers, finish, fn, done, heartbeat=None) -> None:
     import concurrent.futures as cf
     import multiprocessing as mp
+    import time
 
     from damper_casadi import interrupt
 
@@ -282,21 +302,36 @@ def _run_processes(tasks, workers, finish, fn, done) -> None:
                                 initializer=interrupt.ignore_in_worker)
     try:
         futs = {ex.submit(_quietly, fn, t): t for t in tasks}
-        for f in cf.as_completed(futs):
-            t = futs[f]
-            try:
-                finish(f.result())
-            except cf.process.BrokenProcessPool as e:
-                finish(_failed_row(t, "worker_died", f"a worker process died ({e}); re-run with --resume"))
-            except Exception as e:
-                finish(_failed_row(t, "error", f"{type(e).__name__}: {e}"))
+        pending, t0 = set(futs), time.monotonic()
+        last = t0
+        while pending:
+            ready, pending = cf.wait(pending, timeout=HEARTBEAT_S / 2, return_when=cf.FIRST_COMPLETED)
+            for f in ready:
+                t = futs[f]
+                try:
+                    finish(f.result())
+                except cf.process.BrokenProcessPool as e:
+                    finish(_failed_row(t, "worker_died", f"a worker process died ({e}); re-run with --resume"))
+                except Exception as e:
+                    finish(_failed_row(t, "error", f"{type(e).__name__}: {e}"))
+                last = time.monotonic()  # a row's own line just said how far it is
             interrupt.check("the batch")
+            now = time.monotonic()
+            if heartbeat is not None and pending and now - last >= HEARTBEAT_S:
+                running = [_label(futs[f]) for f in pending if f.running()]
+                heartbeat(progress_line(len(tasks) - len(pending), len(tasks), running, now - t0))
+                last = now
     except KeyboardInterrupt:
         interrupt.request()
         _end_pool(ex)
         raise interrupt.Interrupted(f"interrupted after {len(done)} of {len(tasks)} fit(s): the workers were "
                                     f"stopped") from None
     ex.shutdown(wait=True)
+
+
+def _label(task) -> str:
+    """How a progress line names a task: its label, else its key."""
+    return str(getattr(task, "label", None) or getattr(task, "key", "?"))
 
 
 def _end_pool(ex) -> None:

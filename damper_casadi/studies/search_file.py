@@ -27,6 +27,8 @@ ARB_PLACES = ("arb_front", "arb_rear", "arb_both")
 BOUND_KINDS = ("damping", "inertance", "stiffness", "torsional_stiffness")
 DEFAULT_BOUNDS = {"damping": (100.0, 1e5), "inertance": (0.0, 1000.0), "stiffness": (1e3, 1e7),
                   "torsional_stiffness": (0.0, 1e5)}
+#: each bound kind's SI unit, as the report states the search's box
+BOUND_UNITS = {"damping": "N*s/m", "inertance": "kg", "stiffness": "N/m", "torsional_stiffness": "N*m/rad"}
 
 
 class SearchError(DamperCasadiError):
@@ -83,6 +85,7 @@ class SearchSpec:
     lap_starts: int
     overrides: dict = field(default_factory=dict)
     weighting: str | None = None  # the comfort measure's ISO 2631-1 weighting ("wk", "wd")
+    bounds_given: tuple = ()  # the kinds the file's [bounds] gives (the others: DEFAULT_BOUNDS)
 
     @property
     def measure_label(self) -> str:
@@ -238,7 +241,7 @@ def load_search(ref, networks: str | None = None, measure: str | None = None, se
                       places=tuple(places), networks=tuple(uniq), bounds=_bounds(path, data.get("bounds", {})),
                       node_mass=node_mass, measure=meas, road_class=road_class, speed=speed, starts=starts,
                       problem=problem, short_list=short, lap_starts=lap_starts, overrides=dict(sets or {}),
-                      weighting=weighting)
+                      weighting=weighting, bounds_given=tuple(data.get("bounds", {})))
 
 
 def _search_table(path: Path, data: dict):

@@ -30,11 +30,34 @@ class LapTask:
     starts: int
 
 
+def lap_box(spec: SearchSpec, ps) -> dict:
+    """The one box every lap fit of a search takes its bounds from, the conventional strut's
+    included: kind -> ``(lower, upper, where)``, the search's ``[bounds]`` where it gives the
+    kind, else the lap problem's (the span of its free parameters of that kind), else the
+    search's default."""
+    from damper_casadi.catalog import resolve_model
+    from damper_casadi.studies.search_file import BOUND_KINDS
+
+    kinds = {n: s.kind for n, s in resolve_model(spec.model).parameters.items()}
+    box = {}
+    for kind in BOUND_KINDS:
+        own = [(lo, hi) for n, (lo, hi, _) in ps.free.items() if kinds.get(n) == kind]
+        if kind in spec.bounds_given:
+            box[kind] = (*spec.bounds[kind], "the search's [bounds]")
+        elif own:
+            box[kind] = (min(lo for lo, _ in own), max(hi for _, hi in own), "the lap problem's")
+        else:
+            box[kind] = (*spec.bounds[kind], "the search's default")
+    return box
+
+
 def lap_problem(spec: SearchSpec, cand: Candidate, screen_params: dict, quick: bool, lap_file=None):
-    """The lap problem of ``cand``: the short list's problem file with the candidate's car."""
+    """The lap problem of ``cand``: the short list's problem file with the candidate's car, its
+    free parameters in the search's one box (:func:`lap_box`)."""
     from damper_casadi.fit.problem_file import build_problem, load_problem_spec
 
     ps = load_problem_spec(spec.problem)
+    box = lap_box(spec, ps)
     damper, extra = _lap_options(ps)
     model, _ = candidate_model(spec, cand, damper=damper, extra_options=extra)
     terms = getattr(ps.objective, "terms", None) or ()
@@ -47,13 +70,12 @@ def lap_problem(spec: SearchSpec, cand: Candidate, screen_params: dict, quick: b
         kind = model.kind(name)
         if name in ps.free:
             lo, hi, ini = ps.free[name]
-            if kind in spec.bounds and not cand.conventional:
-                # a strut's damper: within the search's bounds as well (a damper behind a light
-                # node is a fast mode the problem's step resolves only up to some damping)
-                lo, hi = max(lo, spec.bounds[kind][0]), min(hi, spec.bounds[kind][1])
+            if kind in box:  # every candidate in one box, the conventional one too
+                lo, hi = box[kind][:2]
+                ini = None if ini is None else min(max(ini, lo), hi)
             free[name] = (lo, hi, ini)
         elif kind in ("damping", "inertance") or (kind == "stiffness" and _is_strut_spring(name) and not static):
-            lo, hi = spec.bounds[kind]
+            lo, hi = box[kind][:2]
             free[name] = (lo, hi, None)
     fixed = {k: v for k, v in ps.fixed.items() if k in used and k not in free}
     # anti-roll bars keep the screen's stiffness, and so do a strut's springs under a term
@@ -167,7 +189,7 @@ def run_search(spec: SearchSpec, out_dir=None, backend: str = "processes", worke
             f"({row['status']}, {row.get('wall_s', float('nan')):.1f} s)")
 
     rows = run_tasks(todo, backend=backend, workers=workers, dask_address=dask_address, on_row=on_row,
-                     fn=solve_lap_task) if todo else []
+                     fn=solve_lap_task, heartbeat=lambda line: say(f"lap fits: {line}")) if todo else []
     by_key = {**done, **{r["key"]: r for r in rows}}
     lap_rows = [by_key[t.key] for t in tasks]
     base = lap_rows[0]
@@ -181,6 +203,12 @@ def run_search(spec: SearchSpec, out_dir=None, backend: str = "processes", worke
                                              sense * r["objective"] if r.get("success") else 0.0))
     for i, r in enumerate(ranked, 1):
         r["rank"] = i
+    from damper_casadi.fit.problem_file import load_problem_spec
+    from damper_casadi.studies.search_file import BOUND_UNITS
+
+    box = lap_box(spec, load_problem_spec(spec.problem))
     report["lap"] = {"problem": spec.problem, "quick": quick, "rows": ranked,
-                     "objective_label": base.get("objective_label"), "objective_unit": base.get("objective_unit")}
+                     "objective_label": base.get("objective_label"), "objective_unit": base.get("objective_unit"),
+                     "box": {k: {"lower": lo, "upper": hi, "unit": BOUND_UNITS[k], "from": where}
+                             for k, (lo, hi, where) in box.items()}}
     return SearchResult(report)

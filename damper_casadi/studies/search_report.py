@@ -37,6 +37,10 @@ def format_report(report: dict) -> str:
     if lap:
         lines.append(f"lap fits ({'quick lap of ' if lap['quick'] else ''}problem {Path(str(lap['problem'])).stem}): "
                      f"{lap['objective_label']} [{lap['objective_unit']}]")
+        if lap.get("box"):
+            lines.append("  every candidate in one box: " + "; ".join(
+                f"{k.replace('_', ' ')} {_fmt(b['lower'])} to {_fmt(b['upper'])} {b['unit']} ({b['from']})"
+                for k, b in lap["box"].items()))
         lines.append(f"  {'rank':>4}  {'network':<28} {'value':>11} {'gain %':>8}  {'status':<26} values")
         for r in lap["rows"]:
             vals = ", ".join(f"{k}={_fmt(v)} {r.get('units', {}).get(k, '')}".strip() +
