@@ -8,6 +8,8 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
 from damper_casadi.studies.results import SearchResult
 from damper_casadi.studies.search_file import MEASURES, Candidate, SearchSpec, _is_strut_spring, _sibling, load_search
 from damper_casadi.studies.search_screen import _lap_options, candidate_model, run_screen
@@ -143,6 +145,19 @@ def solve_lap_task(task: LapTask) -> dict:
     return _timed_row(task.key, {"network": task.label}, work)
 
 
+def screen_bounds(spec: SearchSpec, screen: list[dict], say) -> dict:
+    """The bound no passive strut can beat, beside the screen's rows
+    (:mod:`damper_casadi.studies.search_bounds`); a bound that cannot be had says why."""
+    from damper_casadi.errors import DamperCasadiError
+    from damper_casadi.studies.search_bounds import active_bound
+
+    try:
+        return {"active": active_bound(spec, screen, say)}
+    except (DamperCasadiError, np.linalg.LinAlgError) as e:
+        say(f"bound active: not computed ({e})")
+        return {"active": {"error": str(e)}}
+
+
 def run_search(spec: SearchSpec, out_dir=None, backend: str = "processes", workers: int | None = None,
                dask_address: str | None = None, quick: bool = False, lap_file=None, resume: bool = False,
                progress=None, search_ref=None) -> dict:
@@ -155,7 +170,8 @@ def run_search(spec: SearchSpec, out_dir=None, backend: str = "processes", worke
     report = {"search": spec.name, "description": spec.description, "model": spec.model, "params": spec.params,
               "measure": spec.measure, "measure_label": spec.measure_label, "weighting": spec.weighting,
               "measure_unit": MEASURES[spec.measure][1], "road_class": spec.road_class, "speed_m_s": spec.speed,
-              "node_mass_kg": spec.node_mass, "screen": screen, "lap": None}
+              "node_mass_kg": spec.node_mass, "screen": screen, "bounds": screen_bounds(spec, screen, say),
+              "lap": None}
     if spec.screen_only:
         return SearchResult(report)
     finite = [r for r in screen if math.isfinite(r["value"]) and not r["conventional"]]

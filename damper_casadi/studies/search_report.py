@@ -33,6 +33,15 @@ def format_report(report: dict) -> str:
         if r.get("modes") and (r["screen_rank"] <= 3 or r["conventional"]):
             lines.append(f"  {'':>4}  {'':<28} modes: " + ", ".join(f"{m['label']} {m['f_hz']:.3g} Hz"
                                                                    for m in r["modes"]))
+    act = (report.get("bounds") or {}).get("active") or {}
+    if act.get("error"):
+        lines.append(f"  bound  active: not computed ({act['error']})")
+    elif act:
+        forces = ", ".join(f"{k} {v:.4g} N" for k, v in act["force_rms_N"].items())
+        lines.append(f"  bound  {'active (H2 full-state feedback)':<28} {act['value']:>11.5g} {act['gain_pct']:>8.2f}  "
+                     f"RMS force {forces} (the conventional damper's), rho {act['rho']:.3g} {act['rho_unit']}")
+        lines.append(f"  {'':>4}  the best passive strut ({act['best_passive']}) reaches "
+                     f"{act['best_passive_share_pct']:.0f} % of the active gain")
     lap = report.get("lap")
     if lap:
         lines.append(f"lap fits ({'quick lap of ' if lap['quick'] else ''}problem {Path(str(lap['problem'])).stem}): "
@@ -183,12 +192,17 @@ def plot_gains(report: dict, path: Path) -> None:
         panels.append((f"lap fit: {report['lap']['objective_label']}", report["lap"]["rows"], "gain_pct"))
     fig, axes = plt.subplots(1, len(panels), figsize=(6.5 * len(panels), 0.35 * len(report["screen"]) + 1.8),
                              squeeze=False)
-    for ax, (title, rows, key) in zip(axes[0], panels):
+    for i, (ax, (title, rows, key)) in enumerate(zip(axes[0], panels)):
         rows = [r for r in rows if r.get(key) is not None and math.isfinite(r.get(key, float("nan")))]
         labels = [r["network"] for r in rows][::-1]
         gains = [r[key] for r in rows][::-1]
         ax.barh(labels, gains, color=["tab:green" if g > 0 else "tab:red" for g in gains])
         ax.axvline(0, color="k", lw=0.8)
+        act = (report.get("bounds") or {}).get("active") or {}
+        if i == 0 and "gain_pct" in act:  # the screen's panel: the bound it is measured against
+            ax.axvline(act["gain_pct"], color="tab:blue", ls="--", lw=1.2,
+                       label=f"active bound (H2 full-state feedback, same RMS force): {act['gain_pct']:+.1f} %")
+            ax.legend(fontsize=8, loc="lower right")
         ax.set_xlabel("gain over the conventional strut [%]")
         ax.set_title(title, fontsize=10)
     fig.suptitle(f"search {report['search']}", fontsize=11)

@@ -232,6 +232,38 @@ class Screen:
         ev = np.linalg.eigvals(A)
         if np.max(ev.real) >= -1e-9 * max(1.0, np.max(np.abs(ev))):
             return math.inf, None
+        Aa, G, Ca, T, Ti = self.augmented(A, B, C, D)
+        if self.weighting is not None:
+            return self._weighted(Aa, G, Ca, T, Ti, gradient, dA, dB, dC, dD)
+        P, solve_adjoint = lyapunov(Aa, -self.W * (G @ G.T), self.lyapunov)
+        J = float(np.trace(Ca @ P @ Ca.T))
+        if not gradient:
+            return J, None
+        Q = solve_adjoint(-(Ca.T @ Ca))
+        # dJ/dp_j = 2 tr(Q dAa_j P) + 2 tr(Ca P dCa_j^T), every j at once: with dAa_j = T X_j Ti
+        # (X_j nonzero in the car's rows only), tr(Q T X_j Ti P) = sum((Ti P Q T)^T * X_j)
+        ridx, nx = self.ridx, self.nx
+        X = np.concatenate([dA, np.einsum("irj,rs->isj", dB[:, ridx, :], self.Cr)], axis=1)   # (nx, m, k)
+        Mt = (Ti @ P @ Q @ T).T[:nx]
+        sel = [(dA if src == "acc" else dC)[i] for src, i in self.rows]
+        seld = [(dB if src == "acc" else dD)[i][ridx] for src, i in self.rows]
+        dCa = np.concatenate([np.stack(sel), np.einsum("qrj,rs->qsj", np.stack(seld), self.Cr)], axis=1)
+        dCa = np.einsum("qsj,st->qtj", dCa, Ti) / math.sqrt(len(self.rows))
+        g = 2 * np.einsum("ab,abj->j", Mt, X) + 2 * np.einsum("qt,qtj->j", Ca @ P, dCa)
+        return J, g
+
+    def matrices(self, values: dict | None = None):
+        """``(A, B, C, D)`` of the linearised car at the model's values with ``values`` over them."""
+        pvec = self.p0.copy()
+        names = list(self.model.dynamics.param_names)
+        for k, v in (values or {}).items():
+            pvec[names.index(k)] = float(v)
+        return self._mats(pvec)[:4]
+
+    def augmented(self, A, B, C, D):
+        """``(Aa, G, Ca, T, Ti)``: the car with the road's shaping filter (white noise of
+        intensity ``W`` through ``G``), the measure's rows ``Ca`` (over ``sqrt`` of their count),
+        in the coordinates of the similarity ``T`` (``Ti`` its inverse)."""
         nx, nr = self.nx, self.Ar.shape[0]
         Br = B[:, self.ridx]
         Aa = np.zeros((nx + nr, nx + nr))
@@ -252,25 +284,7 @@ class Screen:
         T[:n, nx:] = -S @ self.Cr
         Ti = np.eye(nx + nr)
         Ti[:n, nx:] = S @ self.Cr
-        Aa, G, Ca = T @ Aa @ Ti, T @ G, Ca @ Ti
-        if self.weighting is not None:
-            return self._weighted(Aa, G, Ca, T, Ti, gradient, dA, dB, dC, dD)
-        P, solve_adjoint = lyapunov(Aa, -self.W * (G @ G.T), self.lyapunov)
-        J = float(np.trace(Ca @ P @ Ca.T))
-        if not gradient:
-            return J, None
-        Q = solve_adjoint(-(Ca.T @ Ca))
-        # dJ/dp_j = 2 tr(Q dAa_j P) + 2 tr(Ca P dCa_j^T), every j at once: with dAa_j = T X_j Ti
-        # (X_j nonzero in the car's rows only), tr(Q T X_j Ti P) = sum((Ti P Q T)^T * X_j)
-        ridx = self.ridx
-        X = np.concatenate([dA, np.einsum("irj,rs->isj", dB[:, ridx, :], self.Cr)], axis=1)   # (nx, m, k)
-        Mt = (Ti @ P @ Q @ T).T[:nx]
-        sel = [(dA if src == "acc" else dC)[i] for src, i in self.rows]
-        seld = [(dB if src == "acc" else dD)[i][ridx] for src, i in self.rows]
-        dCa = np.concatenate([np.stack(sel), np.einsum("qrj,rs->qsj", np.stack(seld), self.Cr)], axis=1)
-        dCa = np.einsum("qsj,st->qtj", dCa, Ti) / math.sqrt(len(self.rows))
-        g = 2 * np.einsum("ab,abj->j", Mt, X) + 2 * np.einsum("qt,qtj->j", Ca @ P, dCa)
-        return J, g
+        return T @ Aa @ Ti, T @ G, Ca @ Ti, T, Ti
 
     def _derivatives(self, T, Ti, dA, dB, dC, dD):
         """``(dAa, dCa)``: the transformed augmented system's and the measure row's derivatives

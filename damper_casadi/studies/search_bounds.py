@@ -1,0 +1,184 @@
+"""Topology search, the bound: what no passive strut can beat on the screen's linear car, road
+and measure.
+
+A ranking says which network is best, not how much is left. The **active** bound is the
+H2-optimal active suspension of the same car: the conventional strut's damper replaced by a
+force actuator at each strut (its spring kept), driven by full-state feedback of the car and the
+road's shaping filter, ``u = -K x``, the gain minimising ``E[z^2] + rho E[u^2]`` (``z`` the
+screen's measure; for a weighted comfort measure the weighting filter's output): one algebraic
+Riccati equation (``scipy.linalg.solve_continuous_are``, with the measure's direct feedthrough of
+the force as the cross term), then the closed loop's Lyapunov equation for ``E[z^2]`` and each
+actuator's mean-square force. With full state information static feedback is optimal among all
+causal controllers, and a passive strut is one of them, so at equal force a passive network's
+measure is no better than the bound. ``rho`` is chosen so that the actuators' mean-square force
+(summed over the struts) equals the conventional damper's at its screen optimum: the bound at
+the conventional strut's force budget (by bisection in ``log rho``); it and the RMS forces are
+reported.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from damper_casadi.studies.search_file import SearchError, SearchSpec
+from damper_casadi.studies.search_screen import Screen, base_values, candidate_model, lyapunov
+
+
+def actuator_matrix(model, C: np.ndarray, values: dict) -> tuple[np.ndarray, list[str]]:
+    """``(B_u, dampers)``: the state derivative per unit force extending each damper's strut,
+    ``[0; M^-1 J^T]`` with ``J`` the strut's extension rate per coordinate rate (the damper's
+    velocity output's row of ``C``)."""
+    from damper_casadi.symbolic import Damper
+
+    dyn = model.dynamics
+    n = dyn.nx // 2
+    dampers = [e.name for e in model.topology.elements if isinstance(e, Damper)]
+    if not dampers:
+        raise SearchError(f"the active bound needs a strut to put an actuator at; model '{model.name}' has no damper")
+    J = np.array([C[dyn.output_index(f"{d}.velocity"), n:] for d in dampers])
+    M = np.array(dyn.mass_matrix(np.zeros(n), dyn.parameter_vector(values)), dtype=float)
+    return np.vstack([np.zeros((n, len(dampers))), np.linalg.solve(M, J.T)]), dampers
+
+
+def lqr_h2(A, Bu, G, W: float, Cz, Dz, rho: float, exo=()) -> dict:
+    """The H2-optimal state feedback of ``x' = A x + Bu u + G w`` (``w`` white of intensity
+    ``W``) for ``z = Cz x + Dz u``: ``K`` minimising ``E[z'z] + rho E[u'u]``, and at it
+    ``E[z'z]``, each force's mean square and the closed loop's covariance.
+
+    ``exo``: the states no force reaches and nothing feeds (the road's shaping filter, slow
+    and stable): the Riccati equation is solved for the others alone and the feedforward of
+    the exogenous ones from a Sylvester equation (their Hamiltonian eigenvalues, near the
+    imaginary axis at the filter's slow pole, would defeat a Riccati solver of the whole)."""
+    import scipy.linalg
+
+    N = A.shape[0]
+    r = np.asarray(sorted(exo), dtype=int)
+    c = np.setdiff1d(np.arange(N), r)
+    m = Bu.shape[1]
+    R = Dz.T @ Dz + rho * np.eye(m)
+    Q, S = Cz.T @ Cz, Cz.T @ Dz
+    Ac, Bc, Qc, Sc = A[np.ix_(c, c)], Bu[c], Q[np.ix_(c, c)], S[c]
+    # a mode the measure does not see and the force does not damp would put the Hamiltonian's
+    # eigenvalues on the axis: a weight 1e-12 of the largest on every state keeps it off
+    Qc = Qc + 1e-12 * max(float(np.max(np.abs(np.diag(Qc)))), 1e-300) * np.eye(c.size)
+    Pcc = scipy.linalg.solve_continuous_are(Ac, Bc, Qc, R, s=Sc)
+    Kc = np.linalg.solve(R, Bc.T @ Pcc + Sc.T)
+    K = np.zeros((m, N))
+    K[:, c] = Kc
+    if r.size:
+        Acr, Ar, Qcr, Sr = A[np.ix_(c, r)], A[np.ix_(r, r)], Q[np.ix_(c, r)], S[r]
+        rhs = -(Pcc @ Acr + Qcr - (Pcc @ Bc + Sc) @ np.linalg.solve(R, Sr.T))
+        Pcr = scipy.linalg.solve_sylvester((Ac - Bc @ Kc).T, Ar, rhs)
+        K[:, r] = np.linalg.solve(R, Bc.T @ Pcr + Sr.T)
+    return {"K": K, **closed_loop(A, Bu, G, W, Cz, Dz, K)}
+
+
+def closed_loop(A, Bu, G, W: float, Cz, Dz, K) -> dict:
+    """``E[z'z]``, each force's mean square and the covariance under ``u = -K x``."""
+    Acl, Cl = A - Bu @ K, Cz - Dz @ K
+    if np.max(np.linalg.eigvals(Acl).real) >= 0:
+        return {"J": math.inf, "force_ms": np.full(K.shape[0], math.inf), "P": None}
+    Pc, _ = lyapunov(Acl, -W * (G @ G.T), "schur")
+    return {"J": float(np.trace(Cl @ Pc @ Cl.T)), "force_ms": np.diag(K @ Pc @ K.T).copy(), "P": Pc}
+
+
+def _with_weighting(sc: Screen, A, Bu, G, Ca, Da):
+    """The weighting filter's states appended (after the road's): ``(A, Bu, G, Cz, Dz)`` of
+    its output."""
+    if sc.weighting is None:
+        return A, Bu, G, Ca, Da
+    Aw, Bw, Cw, _ = sc.filter
+    n, m = A.shape[0], Aw.shape[0]
+    big = np.zeros((n + m, n + m))
+    big[:n, :n], big[n:, :n], big[n:, n:] = A, Bw @ Ca, Aw
+    return (big, np.vstack([Bu, Bw @ Da]), np.vstack([G, np.zeros((m, G.shape[1]))]),
+            np.hstack([np.zeros((1, n)), Cw]), np.zeros((1, Bu.shape[1])))
+
+
+def active_bound(spec: SearchSpec, screen_rows: list[dict], progress=None) -> dict:
+    """The active bound (see the module docstring) beside the screen's rows: its value, gain
+    over the conventional strut, the weight ``rho``, each actuator's RMS force and what share
+    of the active gain the best passive network reaches."""
+    import scipy.optimize
+
+    from damper_casadi.studies.search_screen import _linear_options, _model_options
+
+    say = progress or (lambda s: None)
+    conv_row = next(r for r in screen_rows if r["conventional"])
+    if not math.isfinite(conv_row["value"]):
+        raise SearchError("the active bound needs the conventional strut's screen optimum (it failed)")
+    cand = next(c for c in spec.candidates() if c.conventional)
+    linear = _linear_options(spec)
+    opts = {**spec.options, **dict(cand.options), **(linear or {})}
+    if "damper" in _model_options(spec):
+        opts["damper"] = "linear"
+    model, _ = candidate_model(spec, cand, damper="linear", extra_options=linear, values=base_values(spec, opts))
+    sc = Screen(model, spec.measure, spec.road_class, spec.speed, [], weighting=spec.weighting)
+    at = {**model.values, **conv_row["params"]}
+    # the conventional damper's force budget at its optimum
+    A, B, C, D = sc.matrices(conv_row["params"])
+    Aa, G, Ca, T, Ti = sc.augmented(A, B, C, D)
+    P, _ = lyapunov(Aa, -sc.W * (G @ G.T), "schur")
+    Bu_car, dampers = actuator_matrix(model, C, at)
+    nr = Aa.shape[0] - A.shape[0]
+    rows_f = np.array([C[model.dynamics.output_index(f"{d}.force")] for d in dampers])
+    Cf = np.hstack([rows_f, np.zeros((len(dampers), nr))]) @ Ti
+    budget = float(np.sum(np.diag(Cf @ P @ Cf.T)))
+    # the car without its dampers, an actuator at each strut
+    zero = {k: 0.0 for k in conv_row["params"] if model.kind(k) == "damping"}
+    A0, B0, C0, D0 = sc.matrices({**conv_row["params"], **zero})
+    Aa0, G0, Ca0, T0, _ = sc.augmented(A0, B0, C0, D0)
+    Bu = T0 @ np.vstack([Bu_car, np.zeros((nr, len(dampers)))])
+    Da = np.array([Bu_car[i] if src == "acc" else np.zeros(len(dampers)) for src, i in sc.rows]) \
+        / math.sqrt(len(sc.rows))
+    Ab, Bb, Gb, Cz, Dz = _with_weighting(sc, Aa0, Bu, G0, Ca0, Da)
+
+    road = range(A.shape[0], A.shape[0] + nr)  # the road's filter states: exogenous
+
+    def excess(log_rho: float) -> float:
+        """log of the actuators' mean-square force over the budget at ``rho = 10^log_rho``;
+        +inf where the weight is too small for the Riccati solver, -inf too large (the
+        closed loop then nearly the undamped car, its Hamiltonian's eigenvalues on the axis)."""
+        import numpy.linalg
+
+        try:
+            out = lqr_h2(Ab, Bb, Gb, sc.W, Cz, Dz, 10.0 ** log_rho, road)
+        except numpy.linalg.LinAlgError:
+            return -math.inf if log_rho > scale else math.inf
+        f = float(np.sum(out["force_ms"]))
+        return math.log(f) - math.log(budget) if f > 0 and math.isfinite(f) else math.inf
+
+    # the weight's natural scale: the conventional's measure per unit of its force, squared
+    scale = math.log10(conv_row["value"] ** 2 / budget)
+    lo, hi = scale - 2.0, scale + 2.0  # the force falls as rho grows: bracket the budget
+    while not excess(lo) >= 0 and lo > scale - 12:
+        lo -= 2.0
+    while not excess(hi) <= 0 and hi < scale + 12:
+        hi += 2.0
+    e_lo, e_hi = excess(lo), excess(hi)
+    if not (e_lo >= 0 >= e_hi and math.isfinite(e_lo) and math.isfinite(e_hi)):
+        raise SearchError(f"the active bound: no weight rho in 1e{lo:.3g}..1e{hi:.3g} gives the conventional "
+                          f"damper's force budget ({math.sqrt(budget):.4g} N RMS)")
+    log_rho = scipy.optimize.brentq(excess, lo, hi, xtol=1e-10)
+    out = lqr_h2(Ab, Bb, Gb, sc.W, Cz, Dz, 10.0 ** log_rho, road)
+    value = math.sqrt(out["J"])
+    gain = 100 * (1 - value / conv_row["value"])
+    passive = [r for r in screen_rows if math.isfinite(r["value"])]
+    best = min(passive, key=lambda r: r["value"])
+    share = 100 * best["gain_pct"] / gain if gain > 0 else float("nan")
+    say(f"bound active (H2 full-state feedback at the conventional damper's RMS force {math.sqrt(budget):.4g} N): "
+        f"{value:.6g} ({gain:+.2f} % over the conventional)")
+    return {"value": value, "gain_pct": gain, "rho": 10.0 ** log_rho, "rho_unit": "1" if _unit(spec) == "N" else f"({_unit(spec)})^2/N^2",
+            "force_rms_N": {d: float(math.sqrt(f)) for d, f in zip(dampers, out["force_ms"])},
+            "force_budget_rms_N": math.sqrt(budget), "best_passive": best["network"],
+            "best_passive_share_pct": share,
+            "what": "H2-optimal active suspension: a force at each strut by full-state feedback (car and road "
+                    "filter), its mean-square force the conventional damper's at its screen optimum"}
+
+
+def _unit(spec: SearchSpec) -> str:
+    from damper_casadi.studies.search_file import MEASURES
+
+    return MEASURES[spec.measure][1]
