@@ -108,3 +108,36 @@ def test_the_search_reports_the_bound_beside_the_networks(tmp_path, capsys):
     report = json.loads((tmp_path / "smith_wang_quarter_search.json").read_text())
     act = report["bounds"]["active"]
     assert act["gain_pct"] > 0 and act["rho"] > 0 and act["what"].startswith("H2-optimal")
+
+
+def test_the_semi_active_simulation_of_the_passive_damper_is_its_stationary_covariance(quarter):
+    """With c_sky = c_ground = c the semi-active damper is the passive one, a linear loop: its
+    simulated mean square is the discretised closed loop's stationary value (within the
+    realisation's sampling error), and that is the screen's continuous value (within what the
+    force held over 1 ms changes)."""
+    from damper_casadi.studies.search_bounds import semi_active_simulation
+
+    spec, rows, sc, model = quarter
+    conv = next(r for r in rows if r["conventional"])
+    c = conv["params"]["c"]
+    sim = semi_active_simulation(spec, conv, seconds=60.0)
+    z2, _ = sim["loop"](sim["x0"], sim["E"], [c, c])
+    simulated = math.sqrt(float(z2) / sim["steps"])
+    Jv = sim["Jb"] + sim["Jw"]
+    Phi_cl = sim["Phi"] - c * sim["Gam"] @ Jv
+    P = scipy.linalg.solve_discrete_lyapunov(Phi_cl, sim["L"] @ sim["L"].T)
+    Cl = sim["Cz"] - c * sim["Dz"] @ Jv
+    stationary = math.sqrt(float(np.trace(Cl @ P @ Cl.T)))
+    assert simulated == pytest.approx(stationary, rel=0.06)   # 60 s of one realisation
+    assert stationary == pytest.approx(conv["value"], rel=0.02)  # the held force over 1 ms
+
+
+def test_the_semi_active_bound_lies_between_the_passive_and_the_active(quarter):
+    from damper_casadi.studies.search_bounds import semi_active_bound
+
+    spec, rows, sc, model = quarter
+    semi = semi_active_bound(spec, rows, seconds=60.0)
+    act = active_bound(spec, rows)
+    best_passive = max(r["gain_pct"] for r in rows)
+    assert best_passive < semi["gain_pct"] < act["gain_pct"]  # measured: 10.5 < 32.7 < 52.9 %
+    assert semi["value"] < semi["conventional_simulated"] and all(f > 0 for f in semi["force_rms_N"].values())

@@ -14,6 +14,19 @@ measure is no better than the bound. ``rho`` is chosen so that the actuators' me
 (summed over the struts) equals the conventional damper's at its screen optimum: the bound at
 the conventional strut's force budget (by bisection in ``log rho``); it and the RMS forces are
 reported.
+
+The **semi-active** bound is the best skyhook-groundhook damper: at each strut the force
+``-(c_sky v_body + c_ground v_wheel)`` (``v_body``, ``v_wheel`` the strut's ends' contributions to
+its extension rate) where a damper can give it, else the nearest a damper can: the force
+``-c v_rel`` with ``c`` held within the search's damping bounds (dissipative always; ``c_sky =
+c_ground = c`` is the passive damper). The law is nonlinear, so it is measured by simulation:
+the linear car and road filter discretised exactly over a step of :data:`SEMI_ACTIVE_DT` (the
+road's white noise by Van Loan's integral), driven by one seeded realisation of
+:data:`SEMI_ACTIVE_SECONDS`, the force held over each step; the loop is generated C (CasADi,
+compiled where a compiler is found). The two gains are chosen by Nelder-Mead in their
+logarithms from the conventional damper, and the bound is reported against the conventional
+damper simulated on the same realisation (common random numbers: the comparison carries no
+sampling error of its own; the value itself carries about 1 %).
 """
 
 from __future__ import annotations
@@ -97,18 +110,14 @@ def _with_weighting(sc: Screen, A, Bu, G, Ca, Da):
             np.hstack([np.zeros((1, n)), Cw]), np.zeros((1, Bu.shape[1])))
 
 
-def active_bound(spec: SearchSpec, screen_rows: list[dict], progress=None) -> dict:
-    """The active bound (see the module docstring) beside the screen's rows: its value, gain
-    over the conventional strut, the weight ``rho``, each actuator's RMS force and what share
-    of the active gain the best passive network reaches."""
-    import scipy.optimize
-
+def _conventional_system(spec: SearchSpec, conv_row: dict) -> dict:
+    """The conventional candidate's car, its damper's force budget at the screen optimum, and
+    the car without its dampers with a force at each strut (and the weighting filter where the
+    measure has one): what both bounds are computed on."""
     from damper_casadi.studies.search_screen import _linear_options, _model_options
 
-    say = progress or (lambda s: None)
-    conv_row = next(r for r in screen_rows if r["conventional"])
     if not math.isfinite(conv_row["value"]):
-        raise SearchError("the active bound needs the conventional strut's screen optimum (it failed)")
+        raise SearchError("the bounds need the conventional strut's screen optimum (it failed)")
     cand = next(c for c in spec.candidates() if c.conventional)
     linear = _linear_options(spec)
     opts = {**spec.options, **dict(cand.options), **(linear or {})}
@@ -129,14 +138,27 @@ def active_bound(spec: SearchSpec, screen_rows: list[dict], progress=None) -> di
     # the car without its dampers, an actuator at each strut
     zero = {k: 0.0 for k in conv_row["params"] if model.kind(k) == "damping"}
     A0, B0, C0, D0 = sc.matrices({**conv_row["params"], **zero})
-    Aa0, G0, Ca0, T0, _ = sc.augmented(A0, B0, C0, D0)
+    Aa0, G0, Ca0, T0, Ti0 = sc.augmented(A0, B0, C0, D0)
     Bu = T0 @ np.vstack([Bu_car, np.zeros((nr, len(dampers)))])
     Da = np.array([Bu_car[i] if src == "acc" else np.zeros(len(dampers)) for src, i in sc.rows]) \
         / math.sqrt(len(sc.rows))
-    Ab, Bb, Gb, Cz, Dz = _with_weighting(sc, Aa0, Bu, G0, Ca0, Da)
+    n = model.dynamics.nx // 2
+    J = np.array([C0[model.dynamics.output_index(f"{d}.velocity"), n:] for d in dampers])
+    return {"sc": sc, "model": model, "Bu_car": Bu_car, "dampers": dampers, "budget": budget, "J": J, "Ti": Ti0,
+            "road": range(A.shape[0], A.shape[0] + nr), "weighted": _with_weighting(sc, Aa0, Bu, G0, Ca0, Da)}
 
-    road = range(A.shape[0], A.shape[0] + nr)  # the road's filter states: exogenous
 
+def active_bound(spec: SearchSpec, screen_rows: list[dict], progress=None) -> dict:
+    """The active bound (see the module docstring) beside the screen's rows: its value, gain
+    over the conventional strut, the weight ``rho``, each actuator's RMS force and what share
+    of the active gain the best passive network reaches."""
+    import scipy.optimize
+
+    say = progress or (lambda s: None)
+    conv_row = next(r for r in screen_rows if r["conventional"])
+    sys_ = _conventional_system(spec, conv_row)
+    sc, dampers, budget, road = sys_["sc"], sys_["dampers"], sys_["budget"], sys_["road"]
+    Ab, Bb, Gb, Cz, Dz = sys_["weighted"]
     def excess(log_rho: float) -> float:
         """log of the actuators' mean-square force over the budget at ``rho = 10^log_rho``;
         +inf where the weight is too small for the Riccati solver, -inf too large (the
@@ -176,6 +198,124 @@ def active_bound(spec: SearchSpec, screen_rows: list[dict], progress=None) -> di
             "best_passive_share_pct": share,
             "what": "H2-optimal active suspension: a force at each strut by full-state feedback (car and road "
                     "filter), its mean-square force the conventional damper's at its screen optimum"}
+
+
+#: the semi-active simulation's step [s] and length [s], and its random road's seed
+SEMI_ACTIVE_DT = 1e-3
+SEMI_ACTIVE_SECONDS = 120.0
+SEMI_ACTIVE_SEED = 2631
+
+
+def discretised(A, G, W: float, dt: float):
+    """``(Phi, L)``: ``x_{k+1} = Phi x_k + L e_k`` with ``e_k`` standard normal is ``x' = A x + G w``
+    (``w`` white of intensity ``W``) sampled exactly every ``dt`` (Van Loan's integral for the
+    noise's covariance, ``L`` its Cholesky factor)."""
+    import scipy.linalg
+
+    n = A.shape[0]
+    M = np.zeros((2 * n, 2 * n))
+    M[:n, :n], M[:n, n:], M[n:, n:] = -A, W * (G @ G.T), A.T
+    E = scipy.linalg.expm(M * dt)
+    Phi = E[n:, n:].T
+    Q = Phi @ E[:n, n:]
+    Q = (Q + Q.T) / 2
+    w, V = np.linalg.eigh(Q)
+    return Phi, V * np.sqrt(np.clip(w, 0.0, None))
+
+
+def semi_active_loop(Phi, Gam, Cz, Dz, Jb, Jw, c_lo: float, c_hi: float, steps: int):
+    """The simulation as one CasADi function ``(x0, E, gains) -> (sum z^2, sum u^2 per strut)``
+    over ``steps`` steps (``E``: each step's standard normal draws), generated as C where it can
+    be; ``gains = [c_sky, c_ground]``."""
+    import casadi as ca
+
+    from damper_casadi.compiled.build import maybe_compiled
+
+    n = Phi.shape[0]
+    x, e, g = ca.SX.sym("x", n), ca.SX.sym("e", n), ca.SX.sym("g", 2)
+    vb, vw = ca.mtimes(ca.DM(Jb), x), ca.mtimes(ca.DM(Jw), x)
+    vrel = vb + vw
+    want = -(g[0] * vb + g[1] * vw)
+    # the damping a damper would need, held within [c_lo, c_hi]; at rest no force
+    small = 1e-9
+    cd = ca.if_else(ca.fabs(vrel) > small, -want / ca.if_else(ca.fabs(vrel) > small, vrel, 1.0), c_lo)
+    u = -ca.fmin(ca.fmax(cd, c_lo), c_hi) * vrel
+    z = ca.mtimes(ca.DM(Cz), x) + ca.mtimes(ca.DM(Dz), u)
+    step = ca.Function("semi_active_step", [x, e, g], [ca.mtimes(ca.DM(Phi), x) + ca.mtimes(ca.DM(Gam), u) + e,
+                                                       ca.sumsqr(z), u * u])
+    acc = step.mapaccum("semi_active", steps)
+    x0, E, gg = ca.MX.sym("x0", n), ca.MX.sym("E", n, steps), ca.MX.sym("g", 2)
+    _, Z, U = acc(x0, E, gg)
+    fn = ca.Function("semi_active_sum", [x0, E, gg], [ca.sum2(Z), ca.sum2(U)])
+    fast, _ = maybe_compiled(fn, required=False, derivatives=0)
+    return fast
+
+
+def semi_active_simulation(spec: SearchSpec, conv_row: dict, seconds: float = SEMI_ACTIVE_SECONDS) -> dict:
+    """The semi-active bound's simulation: the exactly discretised car (``Phi``, ``Gam`` for the
+    held force, ``L`` for the road's noise), the measure (``Cz``, ``Dz``), the struts' ends'
+    parts of their extension rates (``Jb`` body, ``Jw`` wheel), the seeded draws ``E`` and the
+    compiled ``loop``."""
+    import scipy.linalg
+
+    sys_ = _conventional_system(spec, conv_row)
+    sc, model, dampers = sys_["sc"], sys_["model"], sys_["dampers"]
+    Ab, Bb, Gb, Cz, Dz = sys_["weighted"]
+    n, nx = model.dynamics.nx // 2, model.dynamics.nx
+    roles = [c.role for c in model.topology.coordinates]
+    body = np.array([r in ("heave", "roll", "pitch") for r in roles])
+    J, Ti = sys_["J"], sys_["Ti"]  # each strut's extension rate per coordinate rate; the similarity's inverse
+    N0 = Ti.shape[0]
+    Jb = np.zeros((len(dampers), Ab.shape[0]))
+    Jw = np.zeros((len(dampers), Ab.shape[0]))
+    Jb[:, n:nx], Jw[:, n:nx] = J * body, J * ~body
+    Jb[:, :N0], Jw[:, :N0] = Jb[:, :N0] @ Ti, Jw[:, :N0] @ Ti  # on the (transformed) state
+    dt, steps = SEMI_ACTIVE_DT, int(round(seconds / SEMI_ACTIVE_DT))
+    Phi, L = discretised(Ab, Gb, sc.W, dt)
+    N, m = Ab.shape[0], Bb.shape[1]
+    Mx = np.zeros((N + m, N + m))  # the force held over the step: its response by the augmented exponential
+    Mx[:N, :N], Mx[:N, N:] = Ab, Bb
+    Gam = scipy.linalg.expm(Mx * dt)[:N, N:]
+    E = L @ np.random.default_rng(SEMI_ACTIVE_SEED).standard_normal((N, steps))
+    c_lo, c_hi = spec.bounds["damping"]
+    return {"loop": semi_active_loop(Phi, Gam, Cz, Dz, Jb, Jw, c_lo, c_hi, steps), "x0": np.zeros(N), "E": E,
+            "steps": steps, "dt": dt, "Phi": Phi, "Gam": Gam, "L": L, "Cz": Cz, "Dz": Dz, "Jb": Jb, "Jw": Jw,
+            "c_lo": c_lo, "c_hi": c_hi, "dampers": dampers, "model": model}
+
+
+def semi_active_bound(spec: SearchSpec, screen_rows: list[dict], progress=None,
+                      seconds: float = SEMI_ACTIVE_SECONDS) -> dict:
+    """The semi-active bound (see the module docstring) beside the screen's rows, simulated
+    over ``seconds`` of random road."""
+    import scipy.optimize
+
+    say = progress or (lambda s: None)
+    conv_row = next(r for r in screen_rows if r["conventional"])
+    sim = semi_active_simulation(spec, conv_row, seconds)
+    loop, x0, E, steps, dampers, model = sim["loop"], sim["x0"], sim["E"], sim["steps"], sim["dampers"], sim["model"]
+    c_lo, c_hi, dt = sim["c_lo"], sim["c_hi"], sim["dt"]
+
+    def measure(gains) -> tuple[float, np.ndarray]:
+        z2, u2 = loop(x0, E, np.asarray(gains, dtype=float))
+        return math.sqrt(float(z2) / steps), np.sqrt(np.asarray(u2, dtype=float).ravel() / steps)
+
+    c = float(np.mean([conv_row["params"][k] for k in conv_row["params"] if model.kind(k) == "damping"]))
+    passive, passive_f = measure([c, c])
+    say(f"bound semi-active: the conventional damper simulated on the same road, {passive:.6g}")
+    res = scipy.optimize.minimize(lambda lg: measure(np.exp(lg))[0], np.log([c, c]), method="Nelder-Mead",
+                                  options={"xatol": 1e-3, "fatol": 1e-5 * passive, "maxfev": 80})
+    gains = np.exp(res.x)
+    value, force = measure(gains)
+    gain = 100 * (1 - value / passive)
+    say(f"bound semi-active (skyhook {gains[0]:.4g}, groundhook {gains[1]:.4g} N*s/m): {value:.6g} ({gain:+.2f} % "
+        f"over the conventional on the same road)")
+    return {"value": value, "gain_pct": gain, "c_sky": float(gains[0]), "c_ground": float(gains[1]),
+            "conventional_simulated": passive, "force_rms_N": {d: float(f) for d, f in zip(dampers, force)},
+            "damping_bounds": [float(c_lo), float(c_hi)], "seconds": float(seconds), "dt_s": dt,
+            "seed": SEMI_ACTIVE_SEED, "evaluations": int(res.nfev),
+            "what": "skyhook-groundhook semi-active damper at each strut (dissipative, damping within the "
+                    "search's bounds), by simulation on one seeded random road against the conventional damper "
+                    "on the same road"}
 
 
 def _unit(spec: SearchSpec) -> str:

@@ -149,13 +149,16 @@ def screen_bounds(spec: SearchSpec, screen: list[dict], say) -> dict:
     """The bound no passive strut can beat, beside the screen's rows
     (:mod:`damper_casadi.studies.search_bounds`); a bound that cannot be had says why."""
     from damper_casadi.errors import DamperCasadiError
-    from damper_casadi.studies.search_bounds import active_bound
+    from damper_casadi.studies.search_bounds import active_bound, semi_active_bound
 
-    try:
-        return {"active": active_bound(spec, screen, say)}
-    except (DamperCasadiError, np.linalg.LinAlgError) as e:
-        say(f"bound active: not computed ({e})")
-        return {"active": {"error": str(e)}}
+    out = {}
+    for key, fn in (("active", active_bound), ("semi_active", semi_active_bound)):
+        try:
+            out[key] = fn(spec, screen, say)
+        except (DamperCasadiError, np.linalg.LinAlgError) as e:
+            say(f"bound {key.replace('_', '-')}: not computed ({e})")
+            out[key] = {"error": str(e)}
+    return out
 
 
 def run_search(spec: SearchSpec, out_dir=None, backend: str = "processes", workers: int | None = None,

@@ -42,6 +42,14 @@ def format_report(report: dict) -> str:
                      f"RMS force {forces} (the conventional damper's), rho {act['rho']:.3g} {act['rho_unit']}")
         lines.append(f"  {'':>4}  the best passive strut ({act['best_passive']}) reaches "
                      f"{act['best_passive_share_pct']:.0f} % of the active gain")
+    semi = (report.get("bounds") or {}).get("semi_active") or {}
+    if semi.get("error"):
+        lines.append(f"  bound  semi-active: not computed ({semi['error']})")
+    elif semi:
+        lines.append(f"  bound  {'semi-active (skyhook)':<28} {semi['value']:>11.5g} {semi['gain_pct']:>8.2f}  "
+                     f"c_sky {_fmt(semi['c_sky'])}, c_ground {_fmt(semi['c_ground'])} N*s/m, dissipative within "
+                     f"{_fmt(semi['damping_bounds'][0])}-{_fmt(semi['damping_bounds'][1])} N*s/m (simulated "
+                     f"{semi['seconds']:g} s of road; the conventional there {semi['conventional_simulated']:.5g})")
     lap = report.get("lap")
     if lap:
         lines.append(f"lap fits ({'quick lap of ' if lap['quick'] else ''}problem {Path(str(lap['problem'])).stem}): "
@@ -202,6 +210,10 @@ def plot_gains(report: dict, path: Path) -> None:
         if i == 0 and "gain_pct" in act:  # the screen's panel: the bound it is measured against
             ax.axvline(act["gain_pct"], color="tab:blue", ls="--", lw=1.2,
                        label=f"active bound (H2 full-state feedback, same RMS force): {act['gain_pct']:+.1f} %")
+            semi = (report.get("bounds") or {}).get("semi_active") or {}
+            if "gain_pct" in semi:
+                ax.axvline(semi["gain_pct"], color="tab:purple", ls=":", lw=1.4,
+                           label=f"semi-active bound (skyhook-groundhook): {semi['gain_pct']:+.1f} %")
             ax.legend(fontsize=8, loc="lower right")
         ax.set_xlabel("gain over the conventional strut [%]")
         ax.set_title(title, fontsize=10)
