@@ -114,7 +114,7 @@ def test_the_semi_active_simulation_of_the_passive_damper_is_its_stationary_cova
     """With c_sky = c_ground = c the semi-active damper is the passive one, a linear loop: its
     simulated mean square is the discretised closed loop's stationary value (within the
     realisation's sampling error), and that is the screen's continuous value (within what the
-    force held over 1 ms changes)."""
+    force held over 2 ms changes)."""
     from damper_casadi.studies.search_bounds import semi_active_simulation
 
     spec, rows, sc, model = quarter
@@ -129,7 +129,7 @@ def test_the_semi_active_simulation_of_the_passive_damper_is_its_stationary_cova
     Cl = sim["Cz"] - c * sim["Dz"] @ Jv
     stationary = math.sqrt(float(np.trace(Cl @ P @ Cl.T)))
     assert simulated == pytest.approx(stationary, rel=0.06)   # 60 s of one realisation
-    assert stationary == pytest.approx(conv["value"], rel=0.02)  # the held force over 1 ms
+    assert stationary == pytest.approx(conv["value"], rel=0.02)  # the held force over 2 ms
 
 
 def test_the_semi_active_bound_lies_between_the_passive_and_the_active(quarter):
@@ -139,5 +139,5 @@ def test_the_semi_active_bound_lies_between_the_passive_and_the_active(quarter):
     semi = semi_active_bound(spec, rows, seconds=60.0)
     act = active_bound(spec, rows)
     best_passive = max(r["gain_pct"] for r in rows)
-    assert best_passive < semi["gain_pct"] < act["gain_pct"]  # measured: 10.5 < 32.7 < 52.9 %
+    assert best_passive < semi["gain_pct"] < act["gain_pct"]  # measured: 10.5 < 32.3 < 52.9 %
     assert semi["value"] < semi["conventional_simulated"] and all(f > 0 for f in semi["force_rms_N"].values())

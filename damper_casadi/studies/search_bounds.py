@@ -201,7 +201,7 @@ def active_bound(spec: SearchSpec, screen_rows: list[dict], progress=None) -> di
 
 
 #: the semi-active simulation's step [s] and length [s], and its random road's seed
-SEMI_ACTIVE_DT = 1e-3
+SEMI_ACTIVE_DT = 2e-3
 SEMI_ACTIVE_SECONDS = 120.0
 SEMI_ACTIVE_SEED = 2631
 
