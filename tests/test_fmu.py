@@ -3,6 +3,7 @@ validated by FMPy, its Co-Simulation equal to the project's own simulation and i
 Exchange under FMPy's CVODE equal to the project's CVODES reference, on the bundled lap's
 inputs; its parameters tunable."""
 
+import dataclasses
 import json
 import zipfile
 
@@ -22,11 +23,13 @@ pytestmark = pytest.mark.needs_cc
 
 @pytest.fixture(scope="module")
 def exported(tmp_path_factory):
-    """full7_knee4's car and quick lap (the bundled default lap's first second, its road),
-    exported as an FMU with the problem's radau2 step."""
+    """full7_knee4's car (the knee law at its set's values) exported as an FMU with the fits'
+    radau2 step; driven below by the problem's quick lap and road (the bundled default lap's
+    first second)."""
     prob = build_problem(load_problem_spec("full7_knee4"), quick=True)
     out = tmp_path_factory.mktemp("fmu") / "export"
-    summary = export_c(None, out, problem=prob, quick=True, target="fmu")
+    summary = export_c(prob.model, out, quick=True, target="fmu", integrator="radau2")
+    prob = dataclasses.replace(prob, fixed={})  # the FMU's start values: the model's own set
     return prob, out / summary["fmu"]["file"], summary
 
 
