@@ -318,7 +318,8 @@ def _run_processes(tasks, workers, finish, fn, done, heartbeat=None) -> None:
             interrupt.check("the batch")
             now = time.monotonic()
             if heartbeat is not None and pending and now - last >= HEARTBEAT_S:
-                running = [_label(futs[f]) for f in pending if f.running()]
+                # the pool queues one call past its workers (marked running too): the first n are
+                running = [_label(futs[f]) for f in futs if f in pending and f.running()][:n]
                 heartbeat(progress_line(len(tasks) - len(pending), len(tasks), running, now - t0))
                 last = now
     except KeyboardInterrupt:

@@ -295,9 +295,19 @@ def semi_active_bound(spec: SearchSpec, screen_rows: list[dict], progress=None,
     loop, x0, E, steps, dampers, model = sim["loop"], sim["x0"], sim["E"], sim["steps"], sim["dampers"], sim["model"]
     c_lo, c_hi, dt = sim["c_lo"], sim["c_hi"], sim["dt"]
 
+    import time
+
+    said = {"t": time.monotonic(), "n": 0, "best": math.inf}
+
     def measure(gains) -> tuple[float, np.ndarray]:
         z2, u2 = loop(x0, E, np.asarray(gains, dtype=float))
-        return math.sqrt(float(z2) / steps), np.sqrt(np.asarray(u2, dtype=float).ravel() / steps)
+        v = math.sqrt(float(z2) / steps)
+        said["n"] += 1
+        said["best"] = min(said["best"], v)
+        if time.monotonic() - said["t"] >= 8.0:  # a line at least every 10 s
+            say(f"bound semi-active: {said['n']} simulations, the best so far {said['best']:.6g}")
+            said["t"] = time.monotonic()
+        return v, np.sqrt(np.asarray(u2, dtype=float).ravel() / steps)
 
     c = float(np.mean([conv_row["params"][k] for k in conv_row["params"] if model.kind(k) == "damping"]))
     passive, passive_f = measure([c, c])
