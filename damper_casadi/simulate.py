@@ -285,7 +285,7 @@ def simulate(
     inputs : mapping, optional
         Input name -> source (``"lap.ay"``, ``"road.lf"``, ``"0 m"``) for inputs that do
         not follow the naming convention (:mod:`damper_casadi.inputs.inputmap`).
-    dynamics : FilteredDynamics, optional
+    dynamics : Dynamics or FilteredDynamics, optional
         The model's dynamics with signal filters appended
         (:mod:`damper_casadi.emit.filtered`: a fit's frequency weighting), integrated with the
         car by the same step; the trajectory then holds the filters' states and outputs too
@@ -304,8 +304,8 @@ def simulate(
     U = drive_inputs(model, lap, roads, inputs)
     if x0 is None:
         x0 = start_state(model, vals, U, initial)
-    if dynamics is not None and np.size(x0) == model.dynamics.nx:  # the car's state: every filter at rest
-        x0 = dynamics.augment(x0)
+    if np.size(x0) == model.dynamics.nx:  # the car's state: every filter at rest
+        x0 = dyn.augment(x0)
     from damper_casadi.emit.integrators import FULL_NEWTON, IMPLICIT, INTEGRATORS, check_jacobian
 
     if method not in (*INTEGRATORS, "cvodes"):

@@ -28,7 +28,7 @@ def quarter():
 def _undamped(sc, model, c_opt):
     A0, B0, C0, D0 = sc.matrices({"c": 0.0})
     Aa, G, Ca, T, _ = sc.augmented(A0, B0, C0, D0)
-    Bu_car, _ = actuator_matrix(model, C0, {**model.values, "c": c_opt})
+    Bu_car, _, _ = actuator_matrix(model, C0, {**model.values, "c": c_opt})
     nr = Aa.shape[0] - A0.shape[0]
     Bu = T @ np.vstack([Bu_car, np.zeros((nr, 1))])
     Da = np.array([Bu_car[i] for _, i in sc.rows]) / math.sqrt(len(sc.rows))

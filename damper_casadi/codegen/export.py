@@ -581,9 +581,8 @@ def _call_values(model, car, prob, fixed, vals, lap, roads, inputs) -> dict:
     problem, ``theta`` (its free parameters at its start, or the fitted values)."""
     from damper_casadi.simulate import drive_inputs, initial_state
 
-    x0 = car.start_state(vals) if car is not None else initial_state(model, vals)
-    if x0.size != model.dynamics.nx:  # a problem whose objective weights a signal: the car's own start
-        x0 = car.dynamics.car_state(x0)
+    # (a problem whose objective weights a signal starts its filters inside: the car's own start)
+    x0 = car.dynamics.car_state(car.start_state(vals)) if car is not None else initial_state(model, vals)
     Uall = drive_inputs(model, lap, roads, inputs)
     base = {"x": x0, "x0": x0, "p": export_parameter_vector(model, vals), "h": np.array([lap.dt]),
             "U": Uall[:-1].T, "u": Uall[0], "u_last": Uall[-1]}

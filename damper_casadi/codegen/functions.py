@@ -219,11 +219,8 @@ def problem_functions(problem, prefix: str = "") -> list[Exported]:
     ulast = ca.MX.sym("u_last", nu)
     x0 = ca.MX.sym("x0", nx)
     fit_dyn = problem.dynamics  # with a frequency weighting's filter states where a term has one
-    x0_fit = x0
-    if fit_dyn is not dyn:  # the car's start, every filter at rest
-        n, m = nx // 2, fit_dyn.n_filter
-        x0_fit = ca.vertcat(x0[:n], ca.MX.zeros(m), x0[n:], ca.MX.zeros(m))
-    bound, _, values = objective_sweep(problem, theta, x0_fit, U, ulast)
+    # the car's start, every filter at rest
+    bound, _, values = objective_sweep(problem, theta, fit_dyn.augment(x0), U, ulast)
     nt = len(bound.terms)
     if nt == 1:
         value = values[0]
@@ -267,7 +264,5 @@ def problem_inputs(problem, values: dict | None = None) -> dict:
     vals.update(values or {})
     Uall = drive_inputs(problem.model, lap, roads, problem.inputs)
     theta = np.array([vals[f.name] for f in problem.free])
-    x0 = problem.start_state(vals)
-    fit_dyn = problem.dynamics
     return {"theta": theta, "U": Uall[:-1].T, "u_last": Uall[-1],
-            "x0": fit_dyn.car_state(x0) if fit_dyn is not problem.model.dynamics else x0}
+            "x0": problem.dynamics.car_state(problem.start_state(vals))}

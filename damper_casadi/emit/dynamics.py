@@ -80,6 +80,15 @@ class Dynamics:
     def nx(self) -> int:
         return 2 * self.eom.n
 
+    def augment(self, x):
+        """The state a fit integrates for the car's state ``x``: ``x`` itself (a
+        :class:`~damper_casadi.emit.filtered.FilteredDynamics` appends its filters at rest)."""
+        return x
+
+    def car_state(self, x):
+        """The car's ``[q; qd]`` of a state: the state itself here."""
+        return x
+
     def parameter_vector(self, values: Mapping) -> np.ndarray:
         """Parameter vector in :attr:`param_names` order from values keyed by name or symbol."""
         return self.eom.parameter_vector(values)

@@ -17,12 +17,13 @@ few orders of the car's own: the compiled sweeps solve each step's stages to an 
 residual near rounding (1e-12), which a 100 Hz section scaled to its input (``xi'`` ~ w0 in,
 ``h xi''`` ~ h w0^2 in) would put below the doubles' resolution.
 
-so the augmented state keeps the car's form ``x = [q; xi; qd; xi']`` (positions, then their
-rates): the implicit integrators' reduction of their Newton systems to the velocities, their
-implicit-function-theorem derivatives and the generated sweeps apply unchanged. The filters
-do not act back on the car; at the car's static equilibrium every ``xi`` is zero. The first
-``2 n`` entries of the car's own ``[q; qd]`` are split around the filter's positions, so the
-car's states are :meth:`FilteredDynamics.car_state` of the augmented ones.
+A section being a second-order equation, the augmented state keeps the car's form
+``x = [q; xi; qd; xi']`` (positions, then their rates): the implicit integrators' reduction of
+their Newton systems to the velocities, their implicit-function-theorem derivatives and the
+generated sweeps apply unchanged. The filters do not act back on the car; at the car's static
+equilibrium every ``xi`` is zero. The car's own ``[q; qd]`` is split around the filters'
+positions: :meth:`FilteredDynamics.car_state` takes it out of an augmented state and
+:meth:`FilteredDynamics.augment` puts it in (``Dynamics`` has both as identities).
 """
 
 from __future__ import annotations
@@ -134,10 +135,14 @@ class FilteredDynamics:
         x = np.asarray(x, dtype=float)
         return x[..., self.car_indices()]
 
-    def augment(self, x_car) -> np.ndarray:
-        """The augmented state of a car state with every filter at rest."""
-        x_car = np.asarray(x_car, dtype=float).ravel()
+    def augment(self, x_car):
+        """The augmented state of a car state with every filter at rest (NumPy, or a CasADi
+        column of the car's states)."""
         n, m = self.n_car, self.n_filter
+        if isinstance(x_car, (ca.MX, ca.SX)):
+            zeros = type(x_car).zeros(m)
+            return ca.vertcat(x_car[:n], zeros, x_car[n:], zeros)
+        x_car = np.asarray(x_car, dtype=float).ravel()
         return np.concatenate([x_car[:n], np.zeros(m), x_car[n:], np.zeros(m)])
 
 

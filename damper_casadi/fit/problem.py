@@ -650,9 +650,7 @@ class FitProblem:
         vals.update(values or {})
         lap, roads = self.fit_inputs()
         U = drive_inputs(self.model, lap, roads, self.inputs)
-        x0 = start_state(self.model, vals, U[:1], self.initial_state)
-        dyn = self.dynamics
-        return dyn.augment(x0) if dyn is not self.model.dynamics else x0
+        return self.dynamics.augment(start_state(self.model, vals, U[:1], self.initial_state))
 
     def objective_mask(self) -> np.ndarray:
         """1 at the samples the objective counts, 0 in the settling window."""
@@ -725,7 +723,7 @@ class FitProblem:
         jac = self.newton_jacobian if own_step else "full"
         return simulate(self.model, lap, roads, vals, method=self.integrator, compiled=self.compile_mode(),
                         inputs=self.inputs, newton=self.newton_iterations, initial=self.initial_state,
-                        newton_jacobian=jac, check=check, dynamics=self._filtered_dynamics())
+                        newton_jacobian=jac, check=check, dynamics=self.dynamics)
 
     @_on_chosen_step
     def simulate_halved(self, values: dict | None = None):
@@ -749,13 +747,8 @@ class FitProblem:
         half, r_half = _halved(lap, roads)
         tr = simulate(self.model, half, r_half, vals, method=self.integrator, compiled=self.compile_mode(),
                       inputs=self.inputs, newton=self.newton_iterations, initial=self.initial_state,
-                      newton_jacobian="full", check=True, dynamics=self._filtered_dynamics())
+                      newton_jacobian="full", check=True, dynamics=self.dynamics)
         return dataclasses.replace(tr, t=tr.t[::2], x=tr.x[::2], y=tr.y[::2], u=tr.u[::2])
-
-    def _filtered_dynamics(self):
-        """:attr:`dynamics` where it has filters, else None (the model's own)."""
-        dyn = self.dynamics
-        return dyn if dyn is not self.model.dynamics else None
 
     def provenance(self) -> dict:
         """What rebuilds this fit's car and inputs.

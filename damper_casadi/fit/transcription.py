@@ -203,7 +203,7 @@ class Transcription:
             self.travel_names = [f"{e.name}.deflection" for e in problem.model.topology.elements
                                  if isinstance(e, Spring)]
         #: every per-sample row the NLP reads beside the objective: travel's, then own constraints'
-        self.row_names = list(dict.fromkeys(self.travel_names + list(getattr(self, "own_names", ()))))
+        self.row_names = list(dict.fromkeys(self.travel_names + self.own_names))
         step = _step_function(problem, bo, self.row_names)
         self.compile_error = None
         mode = problem.compile_mode()
@@ -307,9 +307,7 @@ class Transcription:
         from damper_casadi.simulate import initial_state
 
         problem, dyn = self.problem, self.dyn
-        xs0 = initial_state(problem.model, problem.start_values())
-        if dyn is not problem.model.dynamics:
-            xs0 = dyn.augment(xs0)
+        xs0 = dyn.augment(initial_state(problem.model, problem.start_values()))
         y0 = np.array(dyn.outputs(xs0, np.zeros(self.nu), self.p_base)).ravel()
         stat = np.array([y0[dyn.output_index(nm)] for nm in self.travel_names])
         T = ca.vertcat(*[rows[n] for n in self.travel_names]) - ca.repmat(ca.DM(stat), 1, self.N)

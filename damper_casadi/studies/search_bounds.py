@@ -36,11 +36,11 @@ import math
 import numpy as np
 
 from damper_casadi.studies.search_file import SearchError, SearchSpec
-from damper_casadi.studies.search_screen import Screen, base_values, candidate_model, lyapunov
+from damper_casadi.studies.search_screen import Screen, candidate_model, lyapunov, screen_values
 
 
-def actuator_matrix(model, C: np.ndarray, values: dict) -> tuple[np.ndarray, list[str]]:
-    """``(B_u, dampers)``: the state derivative per unit force extending each damper's strut,
+def actuator_matrix(model, C: np.ndarray, values: dict) -> tuple[np.ndarray, list[str], np.ndarray]:
+    """``(B_u, dampers, J)``: the state derivative per unit force extending each damper's strut,
     ``[0; M^-1 J^T]`` with ``J`` the strut's extension rate per coordinate rate (the damper's
     velocity output's row of ``C``)."""
     from damper_casadi.symbolic import Damper
@@ -52,7 +52,7 @@ def actuator_matrix(model, C: np.ndarray, values: dict) -> tuple[np.ndarray, lis
         raise SearchError(f"the active bound needs a strut to put an actuator at; model '{model.name}' has no damper")
     J = np.array([C[dyn.output_index(f"{d}.velocity"), n:] for d in dampers])
     M = np.array(dyn.mass_matrix(np.zeros(n), dyn.parameter_vector(values)), dtype=float)
-    return np.vstack([np.zeros((n, len(dampers))), np.linalg.solve(M, J.T)]), dampers
+    return np.vstack([np.zeros((n, len(dampers))), np.linalg.solve(M, J.T)]), dampers, J
 
 
 def lqr_h2(A, Bu, G, W: float, Cz, Dz, rho: float, exo=()) -> dict:
@@ -114,23 +114,18 @@ def _conventional_system(spec: SearchSpec, conv_row: dict) -> dict:
     """The conventional candidate's car, its damper's force budget at the screen optimum, and
     the car without its dampers with a force at each strut (and the weighting filter where the
     measure has one): what both bounds are computed on."""
-    from damper_casadi.studies.search_screen import _linear_options, _model_options
-
     if not math.isfinite(conv_row["value"]):
         raise SearchError("the bounds need the conventional strut's screen optimum (it failed)")
     cand = next(c for c in spec.candidates() if c.conventional)
-    linear = _linear_options(spec)
-    opts = {**spec.options, **dict(cand.options), **(linear or {})}
-    if "damper" in _model_options(spec):
-        opts["damper"] = "linear"
-    model, _ = candidate_model(spec, cand, damper="linear", extra_options=linear, values=base_values(spec, opts))
+    linear, values = screen_values(spec)
+    model, _ = candidate_model(spec, cand, damper="linear", extra_options=linear, values=values)
     sc = Screen(model, spec.measure, spec.road_class, spec.speed, [], weighting=spec.weighting)
     at = {**model.values, **conv_row["params"]}
     # the conventional damper's force budget at its optimum
     A, B, C, D = sc.matrices(conv_row["params"])
     Aa, G, Ca, T, Ti = sc.augmented(A, B, C, D)
     P, _ = lyapunov(Aa, -sc.W * (G @ G.T), "schur")
-    Bu_car, dampers = actuator_matrix(model, C, at)
+    Bu_car, dampers, J = actuator_matrix(model, C, at)
     nr = Aa.shape[0] - A.shape[0]
     rows_f = np.array([C[model.dynamics.output_index(f"{d}.force")] for d in dampers])
     Cf = np.hstack([rows_f, np.zeros((len(dampers), nr))]) @ Ti
@@ -142,8 +137,6 @@ def _conventional_system(spec: SearchSpec, conv_row: dict) -> dict:
     Bu = T0 @ np.vstack([Bu_car, np.zeros((nr, len(dampers)))])
     Da = np.array([Bu_car[i] if src == "acc" else np.zeros(len(dampers)) for src, i in sc.rows]) \
         / math.sqrt(len(sc.rows))
-    n = model.dynamics.nx // 2
-    J = np.array([C0[model.dynamics.output_index(f"{d}.velocity"), n:] for d in dampers])
     return {"sc": sc, "model": model, "Bu_car": Bu_car, "dampers": dampers, "budget": budget, "J": J, "Ti": Ti0,
             "road": range(A.shape[0], A.shape[0] + nr), "weighted": _with_weighting(sc, Aa0, Bu, G0, Ca0, Da)}
 
@@ -310,7 +303,7 @@ def semi_active_bound(spec: SearchSpec, screen_rows: list[dict], progress=None,
         return v, np.sqrt(np.asarray(u2, dtype=float).ravel() / steps)
 
     c = float(np.mean([conv_row["params"][k] for k in conv_row["params"] if model.kind(k) == "damping"]))
-    passive, passive_f = measure([c, c])
+    passive, _ = measure([c, c])
     say(f"bound semi-active: the conventional damper simulated on the same road, {passive:.6g}")
     res = scipy.optimize.minimize(lambda lg: measure(np.exp(lg))[0], np.log([c, c]), method="Nelder-Mead",
                                   options={"xatol": 1e-3, "fatol": 1e-5 * passive, "maxfev": 80})

@@ -409,6 +409,17 @@ def screen_candidate(screen: Screen, bounds: dict, starts: int = 4, seed: int = 
             "starts": len(mids), "at_bound": at}
 
 
+def screen_values(spec: SearchSpec) -> tuple[dict | None, dict]:
+    """``(linear options, values)``: the model options that make the screen's car linear, and
+    the set's values for it (read once: the candidates' own parameters are free)."""
+    linear = _linear_options(spec)
+    conv = next(c for c in spec.candidates() if c.conventional)
+    opts = {**spec.options, **dict(conv.options), **(linear or {})}
+    if "damper" in _model_options(spec):
+        opts["damper"] = "linear"
+    return linear, base_values(spec, opts)
+
+
 def run_screen(spec: SearchSpec, progress=None) -> list[dict]:
     """Screen every candidate; rows ranked by the measure (best first), each with the
     undamped modes of its optimum."""
@@ -420,13 +431,8 @@ def run_screen_at(spec: SearchSpec, points: list[dict], progress=None) -> list[l
     values [SI] replacing the set's, e.g. the static spring ``{"k": 40e3}``): one ranked row
     list per point, as :func:`run_screen`'s. Each candidate's model and linear functions are
     built once and evaluated at every point."""
-    linear = _linear_options(spec)
     cands = spec.candidates()
-    # the set's values, read once (the candidates' own parameters are free)
-    opts = {**spec.options, **dict(cands[0].options), **(linear or {})}
-    if "damper" in _model_options(spec):
-        opts["damper"] = "linear"
-    values = base_values(spec, opts)
+    linear, values = screen_values(spec)
     points = [dict(p) for p in points] or [{}]
     per_point: list[list[dict]] = [[] for _ in points]
     for cand in cands:

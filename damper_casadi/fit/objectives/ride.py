@@ -205,6 +205,12 @@ class Comfort(Term):
                          for n, d in weighting_sections(self.weighting))
         return (SignalFilter(self.filter_name(), tuple(float(v) for v in self.coefficients(model)), sections),)
 
+    @property
+    def signal_label(self) -> str:
+        """What the term's per-sample signal is, as its plot names it."""
+        weighted = f"ISO 2631-1 {self.tag.strip(' []')}-weighted " if self.weighted else ""
+        return f"{weighted}body acceleration ({self.where})"
+
     def signal(self, ctx, coef):
         """The (weighted) acceleration at one sample."""
         if self.weighted:
@@ -218,9 +224,8 @@ class Comfort(Term):
             a = self.signal(ctx, coef)
             return a * a, a
 
-        what = f"{'ISO 2631-1 ' + self.tag.strip(' []') + '-weighted ' if self.weighted else ''}body acceleration"
         return BoundTerm(self, self.label, "m/s^2", +1, True, np.zeros((0, problem.n_samples)), contributions,
-                         lambda S, n, m: m.sqrt(S[0] / n), f"{what} ({self.where})", "m/s^2")
+                         lambda S, n, m: m.sqrt(S[0] / n), self.signal_label, "m/s^2")
 
 
 @register
@@ -247,9 +252,8 @@ class VibrationDose(Comfort):
             a2 = a * a
             return a2 * a2, a
 
-        what = f"{'ISO 2631-1 ' + self.tag.strip(' []') + '-weighted ' if self.weighted else ''}body acceleration"
         return BoundTerm(self, self.label, self.unit, +1, False, np.zeros((0, problem.n_samples)), contributions,
-                         lambda S, n, m: (S[0] * dt) ** 0.25, f"{what} ({self.where})", "m/s^2")
+                         lambda S, n, m: (S[0] * dt) ** 0.25, self.signal_label, "m/s^2")
 
 
 @register
