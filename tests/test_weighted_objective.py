@@ -80,8 +80,6 @@ def test_the_weighted_fit_converges_with_exact_derivatives_through_the_filter(qu
     for c in (res.params["c"] * 0.9, min(res.params["c"] * 1.1, 5000.0)):
         if abs(c - res.params["c"]) > 1e-6:
             assert prob.term_values({"c": c})["comfort [Wk]"] >= best * (1 - 1e-9)
-    # the fit's ride summary is of the signal it minimised
-    assert res.ride.get("filter") in (None, "integrated")
 
 
 def test_rk4_is_refused_on_the_weighting_filter_in_one_line(quarter):
@@ -126,3 +124,21 @@ def test_a_weighting_changes_nothing_of_an_unweighted_problem(quarter):
     assert prob.dynamics is quarter.dynamics and prob.signal_filters() == ()
     both = dataclasses.replace(prob, objective_terms=Objective((Comfort(), Comfort(weighting="wk", weight=2.0))))
     assert [f.name for f in both.signal_filters()] == ["a_w.wk.cg"]
+
+
+def test_a_fits_ride_summary_is_the_weighted_signal_it_integrated():
+    """Where the trajectory carries the CG's Wk filter (a fit that minimised it), the ride
+    summary's a_w and VDV are of that signal; elsewhere the filter runs over the samples."""
+    from types import SimpleNamespace
+
+    from damper_casadi.analysis.iso2631 import ride_summary, vdv
+
+    t = np.linspace(0.0, 2.0, 401)
+    signals = {"body_acc": np.sin(2 * math.pi * 4.0 * t), "a_w.wk.cg": 0.5 * np.sin(2 * math.pi * 4.0 * t)}
+    tr = SimpleNamespace(t=t, output_names=tuple(signals), output=signals.__getitem__)
+    own = ride_summary(tr)
+    assert own["filter"] == "integrated"
+    assert own["a_w"] == pytest.approx(float(np.sqrt(np.mean(signals["a_w.wk.cg"] ** 2))), rel=1e-12)
+    assert own["vdv"] == pytest.approx(vdv(t, signals["a_w.wk.cg"]), rel=1e-12)
+    plain = ride_summary(SimpleNamespace(t=t, output_names=("body_acc",), output=signals.__getitem__))
+    assert plain["filter"] == "sampled" and plain["a_w"] != pytest.approx(own["a_w"], rel=1e-3)
