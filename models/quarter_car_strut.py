@@ -57,7 +57,8 @@ PARAMETERS = {
     "k1": ParamSpec("k1", "stiffness", "strut spring 1"),
     "k2": ParamSpec("k2", "stiffness", "strut spring 2"),
     "k3": ParamSpec("k3", "stiffness", "strut spring 3"),
-    "m_node": ParamSpec("m_node", "mass", "mass of each strut node (the moving parts between two elements)"),
+    "m_node": ParamSpec("m_node", "mass", "mass of each strut node (the moving parts between two elements; 0: ideal)",
+                        "nonnegative"),
     "g": GRAVITY,
     "liftoff_width": LIFTOFF,
 }

@@ -39,7 +39,7 @@ def test_canonical_form_sorts_and_renumbers(text, canonical):
 
 @pytest.mark.parametrize("text, why", [
     ("x", "unknown element 'x'"), ("(c|b", "unbalanced parentheses"), ("c|b)", "closes nothing"),
-    ("", "empty"), ("c||b", "where an element"), ("c|b-k1", "mixed"), ("c-b", "held by no spring"),
+    ("", "empty"), ("c||b", "where an element"), ("c|b-k1", "mixed"),
     ("c|k1", "adds to the static spring"), ("c|c", "two dampers"), ("b", "no damper"),
     ("(k1-k2)|c", "floating node"), ("c%b", "unexpected '%'"),
 ])
@@ -51,9 +51,10 @@ def test_bad_struts_are_one_line_errors(text, why):
 
 def test_enumeration_counts_and_has_no_duplicates():
     one = enumerate_networks(1, 1, 1)
-    assert [n.text for n in one] == ["c", "b|c", "c-k1", "(b-k1)|c", "(b|c)-k1", "(b|k1)-c", "(c-k1)|b", "(c|k1)-b"]
+    assert [n.text for n in one] == ["c", "b-c", "b|c", "c-k1", "(b-k1)|c", "(b|c)-k1", "(b|k1)-c", "(c-k1)|b",
+                                     "(c|k1)-b", "b-c-k1"]
     two = enumerate_networks(1, 1, 2)
-    assert len({n.text for n in two}) == len(two) == 20
+    assert len({n.text for n in two}) == len(two) == 23
     assert all(not n.problems() for n in two)
     assert {n.text for n in one} <= {n.text for n in two}
     with pytest.raises(NetworkError, match="at least one damper"):

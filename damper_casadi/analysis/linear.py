@@ -121,7 +121,8 @@ def linearise(model, values: dict, tol: float = 1e-10, max_iter: int = 50):
     def at(q):
         return [np.array(a, dtype=float) for a in f(q, zero, uv, pv)]
 
-    q = newton_equilibrium(lambda q: at(q)[0], lambda q: -at(q)[3], n, model.name, tol, max_iter)  # dF/dq = -K
+    q = newton_equilibrium(lambda q: at(q)[0], lambda q: -at(q)[3], n, model.name, tol, max_iter,  # dF/dq = -K
+                           free=model.topology.free_coordinates)
     _, M, C, K, B = at(q)
     return LinearModel(coordinates=model.topology.coordinates, inputs=model.topology.inputs, M=M, C=C, K=K,
                        B=B.reshape(n, len(uv)), q0=q, u0=uv)

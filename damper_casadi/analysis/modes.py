@@ -189,7 +189,7 @@ def label_mode(shape: np.ndarray, M: np.ndarray, coordinates) -> tuple[str, dict
     return "wheel hop, diagonal (warp)", energy
 
 
-def modal_analysis(M, K, coordinates, raw_units: bool = False) -> ModalResult:
+def modal_analysis(M, K, coordinates, raw_units: bool = False, ideal: bool = False) -> ModalResult:
     """Natural frequencies and mode shapes of ``M qdd + K q = 0``.
 
     Parameters
@@ -200,6 +200,10 @@ def modal_analysis(M, K, coordinates, raw_units: bool = False) -> ModalResult:
         For names and roles, in matrix order.
     raw_units : bool
         Flag results from the thesis's raw, unit-inconsistent parameter set.
+    ideal : bool
+        Allow a singular ``M`` and ``K`` (ideal strut networks: massless nodes, nodes no spring
+        holds): the modes are the finite, nonzero eigenvalues of the pencil; the infinite ones
+        (massless motions) and the zero ones (unheld positions) are not modes.
 
     Raises
     ------
@@ -212,6 +216,8 @@ def modal_analysis(M, K, coordinates, raw_units: bool = False) -> ModalResult:
     n = len(coordinates)
     if M.shape != (n, n) or K.shape != (n, n):
         raise AnalysisError(f"M {M.shape} and K {K.shape} must both be {n} x {n}")
+    if ideal and (np.linalg.matrix_rank(M) < n or np.linalg.matrix_rank(K) < n):
+        return _ideal_modes(M, K, coordinates, raw_units)
     massless = [c.name for c, d in zip(coordinates, np.diag(M)) if not d > 0]
     if massless:
         raise AnalysisError(
@@ -246,6 +252,23 @@ def modal_analysis(M, K, coordinates, raw_units: bool = False) -> ModalResult:
                 energy=energy,
             )
         )
+    return ModalResult(tuple(modes), tuple(coordinates), raw_units)
+
+
+def _ideal_modes(M, K, coordinates, raw_units: bool) -> ModalResult:
+    """:func:`modal_analysis` of a pencil with massless and unheld directions (``ideal``)."""
+    Ms, Ks = (M + M.T) / 2, (K + K.T) / 2
+    w2, V = scipy.linalg.eig(Ks, Ms)
+    finite = np.isfinite(w2) & (np.abs(np.imag(w2)) <= 1e-9 * np.maximum(1.0, np.abs(w2)))
+    top = max(float(np.max(np.abs(w2[finite].real))), 1e-300) if finite.any() else 1.0
+    modes = []
+    for i in sorted(np.flatnonzero(finite & (np.abs(w2) > 1e-9 * top)), key=lambda j: w2[j].real):
+        om2 = float(w2[i].real)
+        u = normalise_shape(np.real(V[:, i]))
+        label, energy = label_mode(u, Ms, coordinates)
+        om = float(np.sqrt(om2)) if om2 > 0 else float("nan")
+        modes.append(Mode(omega_sq=om2, omega=om, freq_hz=om / (2 * np.pi),
+                          shape={c.name: float(x) for c, x in zip(coordinates, u)}, label=label, energy=energy))
     return ModalResult(tuple(modes), tuple(coordinates), raw_units)
 
 

@@ -86,6 +86,12 @@ class SearchSpec:
     overrides: dict = field(default_factory=dict)
     weighting: str | None = None  # the comfort measure's ISO 2631-1 weighting ("wk", "wd")
     bounds_given: tuple = ()  # the kinds the file's [bounds] gives (the others: DEFAULT_BOUNDS)
+    lap_node_mass: float | None = None  # [lap] node_mass [kg]: the lap fits' (default: node_mass)
+
+    @property
+    def lap_node(self) -> float:
+        """The strut nodes' mass [kg] in the lap fits (which integrate the nodes in time)."""
+        return self.node_mass if self.lap_node_mass is None else self.lap_node_mass
 
     @property
     def measure_label(self) -> str:
@@ -216,9 +222,10 @@ def _bounds(path: Path, table: dict) -> dict:
 
 
 def load_search(ref, networks: str | None = None, measure: str | None = None, sets: dict | None = None,
-                screen_only: bool = False) -> SearchSpec:
+                screen_only: bool = False, node_mass: str | None = None) -> SearchSpec:
     """Read and check a search file (a bundled search's name or a path); ``networks``
-    (comma-separated), ``measure`` and ``sets`` (``--set`` NAME=VALUE strings) override it."""
+    (comma-separated), ``measure``, ``sets`` (``--set`` NAME=VALUE strings) and ``node_mass``
+    (a mass with its unit, ``"0 kg"``: ideal nodes) override it."""
     path = search_path(ref)
     try:
         data = tomllib.loads(path.read_text())
@@ -227,6 +234,8 @@ def load_search(ref, networks: str | None = None, measure: str | None = None, se
     check_keys(data, sorted({"search", "networks", "bounds", "screen", "lap", "fixed"}), f"{path}", SearchError,
                "table(s)")
     s, src, opts, params = _search_table(path, data)
+    if node_mass is not None:
+        s = {**s, "node_mass": node_mass}
     places, node_mass = _places(path, s, src)
     uniq = _networks_table(path, data, networks)
     sc, lap = data.get("screen", {}), data.get("lap", {})
@@ -234,14 +243,19 @@ def load_search(ref, networks: str | None = None, measure: str | None = None, se
         if not isinstance(t, dict):
             raise SearchError(f"{path}: [{tname}] must be a table")
     meas, speed, starts, road_class, weighting = _screen_table(path, sc, measure)
-    problem, short, lap_starts = _lap_table(path, lap, screen_only)
+    problem, short, lap_starts, lap_node_mass = _lap_table(path, lap, screen_only)
+    if problem is not None and (node_mass if lap_node_mass is None else lap_node_mass) == 0 and \
+            any(n.n_nodes for n in uniq):
+        raise SearchError(f"{path}: [search] node_mass = 0 kg makes the strut nodes ideal, which the screen reduces "
+                          "exactly, but a lap fit integrates the nodes in time and needs them to have a mass: give "
+                          "[lap] node_mass (e.g. \"0.5 kg\"), or screen only (--screen-only)")
     fixed = _fixed_table(path, data, src, sets)
     return SearchSpec(path=path, name=s["name"], description=str(s.get("description", "")), model=src.ref,
                       params=params, options=dict(opts), fixed=fixed,
                       places=tuple(places), networks=tuple(uniq), bounds=_bounds(path, data.get("bounds", {})),
                       node_mass=node_mass, measure=meas, road_class=road_class, speed=speed, starts=starts,
                       problem=problem, short_list=short, lap_starts=lap_starts, overrides=dict(sets or {}),
-                      weighting=weighting, bounds_given=tuple(data.get("bounds", {})))
+                      weighting=weighting, bounds_given=tuple(data.get("bounds", {})), lap_node_mass=lap_node_mass)
 
 
 def _search_table(path: Path, data: dict):
@@ -300,8 +314,8 @@ def _places(path: Path, s: dict, src) -> tuple[list, float]:
             raise SearchError(f"{path}: place {p!r} needs model option(s) {', '.join(missing)}, which "
                               f"{src.where} lacks (its options: {', '.join(model_opts) or 'none'})")
     node_mass = _quantity(path, "search", "node_mass", s.get("node_mass", "0.5 kg"), "mass")
-    if not node_mass > 0:
-        raise SearchError(f"{path}: [search] node_mass must be positive (a massless node has no dynamics of its own)")
+    if not node_mass >= 0:
+        raise SearchError(f"{path}: [search] node_mass = {s.get('node_mass')!r}: a mass >= 0 kg (0: ideal nodes)")
     return places, node_mass
 
 
@@ -369,10 +383,16 @@ def _screen_table(path: Path, sc: dict, measure: str | None):
 
 
 def _lap_table(path: Path, lap: dict, screen_only: bool):
-    """[lap]: ``(problem or None, short_list, starts)``: the lap problem the short list is fitted on."""
+    """[lap]: ``(problem or None, short_list, starts, node_mass or None)``: the lap problem the
+    short list is fitted on, and the strut nodes' mass [kg] in its fits."""
     from damper_casadi.fit.problem_file import problem_names
 
-    _only(path, "lap", lap, {"problem", "short_list", "starts"})
+    _only(path, "lap", lap, {"problem", "short_list", "starts", "node_mass"})
+    lap_node_mass = None
+    if "node_mass" in lap:
+        lap_node_mass = _quantity(path, "lap", "node_mass", lap["node_mass"], "mass")
+        if not lap_node_mass > 0:
+            raise SearchError(f"{path}: [lap] node_mass = {lap['node_mass']!r}: a lap fit's nodes need a mass > 0 kg")
     problem = lap.get("problem")
     if problem is not None and (not isinstance(problem, str) or not problem):
         raise SearchError(f"{path}: [lap] problem = {problem!r}: a bundled problem's name or a problem file's path")
@@ -388,7 +408,7 @@ def _lap_table(path: Path, lap: dict, screen_only: bool):
     for k, v in (("short_list", short), ("starts", lap_starts)):
         if not isinstance(v, int) or isinstance(v, bool) or v < 0:
             raise SearchError(f"{path}: [lap] {k} = {v!r}: a whole number >= 0")
-    return problem, short, lap_starts
+    return problem, short, lap_starts, lap_node_mass
 
 
 def _fixed_table(path: Path, data: dict, src, sets: dict | None) -> dict:

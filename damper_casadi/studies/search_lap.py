@@ -61,7 +61,8 @@ def lap_problem(spec: SearchSpec, cand: Candidate, screen_params: dict, quick: b
     ps = load_problem_spec(spec.problem)
     box = lap_box(spec, ps)
     damper, extra = _lap_options(ps)
-    model, _ = candidate_model(spec, cand, damper=damper, extra_options=extra)
+    model, _ = candidate_model(dataclasses.replace(spec, node_mass=spec.lap_node), cand, damper=damper,
+                               extra_options=extra)
     terms = getattr(ps.objective, "terms", None) or ()
     static = any(getattr(t, "static_reference", False) for t in terms)
     vals = dict(model.values)
@@ -177,6 +178,7 @@ def run_search(spec: SearchSpec, out_dir=None, backend: str = "processes", worke
               "lap": None}
     if spec.screen_only:
         return SearchResult(report)
+    report["lap_node_mass_kg"] = spec.lap_node
     finite = [r for r in screen if math.isfinite(r["value"]) and not r["conventional"]]
     short = [next(r for r in screen if r["conventional"])] + finite[: spec.short_list]
     key_hash = spec.definition_hash() + ("-quick" if quick else "") + (f"-{lap_file}" if lap_file else "")

@@ -146,46 +146,44 @@ class Screen:
         self.measure = measure
         self.free = list(free)
         dyn = model.dynamics
-        nx, nu, npar = dyn.nx, len(dyn.input_names), len(dyn.param_names)
-        x = ca.SX.sym("x", nx)
-        u = ca.SX.sym("u", nu)
-        p = ca.SX.sym("p", npar)
-        f = dyn.rhs(x, u, p)
-        y = dyn.outputs(x, u, p)
-        A, B, C, D = ca.jacobian(f, x), ca.jacobian(f, u), ca.jacobian(y, x), ca.jacobian(y, u)
+        top = model.topology
+        n = len(top.coordinates)
+        self.n = n
+        # the measure's rows: (source, index) with source "acc" (a coordinate's acceleration,
+        # a row of A/B once the states are known) or "out" (an output row of C/D)
+        names = list(dyn.output_names)
+        if measure == "comfort":
+            roles = [c.role for c in top.coordinates]
+            if roles.count("heave") != 1:
+                raise SearchError(f"measure 'comfort' needs one heave coordinate in model '{model.name}'")
+            rows = [("acc", roles.index("heave"))]
+        elif measure == "road_holding":
+            rows = [("out", names.index(f"{e.name}.load")) for e in top.elements if isinstance(e, Tyre)]
+        else:
+            rows = [("out", names.index(f"{e.name}.deflection")) for e in top.elements
+                    if isinstance(e, Spring) and not e.angular and (e.name == "spring" or e.name.startswith("spring_"))]
+        if not rows:
+            raise SearchError(f"measure {measure!r}: model '{model.name}' has nothing to measure")
+        self.p0 = np.array(dyn.parameter_vector(model.values), dtype=float)
         idx = [list(dyn.param_names).index(n) for n in self.free]
+        self.idx = idx
+        A, B, C, D, x, u, p, red = self._linear(dyn, [i for src, i in rows if src == "out"])
+        self.reduction = red
+        self.rows = [(src, i if src == "out" else (red.velocity_state(i) if red else n + i)) for src, i in rows]
+        nx = A.shape[0]
         pf = ca.vertcat(*[p[i] for i in idx]) if idx else ca.SX.zeros(0, 1)
         blocks = [ca.vec(A), ca.vec(B), ca.vec(C), ca.vec(D)]
         jac = [ca.jacobian(b, pf) for b in blocks]
         # one dense output (one conversion to NumPy per evaluation, not eight)
         self._f = ca.Function("screen", [x, u, p], [ca.densify(ca.vertcat(*blocks, *[ca.vec(j) for j in jac]))])
-        self.nx, self.nu, self.ny = nx, nu, y.shape[0]
-        self.p0 = np.array(dyn.parameter_vector(model.values), dtype=float)
-        self.idx = idx
-        top = model.topology
+        self.nx, self.nu, self.ny = nx, B.shape[1], C.shape[0]
+        self._x_dim = x.shape[0]
         road = road_inputs_of(SimpleNamespace(input_names=dyn.input_names), model)
         self.ridx = [dyn.input_names.index(r) for r in road]
         rm = default_road_model(road)
         self.W = road_intensity(road_class, speed)
         Ar, Gr, Cr, _ = road_subsystem(road, filter_hz, rm, model, speed, road_class)
         self.Ar, self.Gr, self.Cr = Ar, Gr, Cr
-        n = len(top.coordinates)
-        self.n = n
-        # the measure's rows: (source, index) with source "acc" (a coordinate's acceleration
-        # row of A/B) or "out" (an output row of C/D)
-        names = list(dyn.output_names)
-        if measure == "comfort":
-            roles = [c.role for c in top.coordinates]
-            if roles.count("heave") != 1:
-                raise SearchError(f"measure 'comfort' needs one heave coordinate in model '{model.name}'")
-            self.rows = [("acc", n + roles.index("heave"))]
-        elif measure == "road_holding":
-            self.rows = [("out", names.index(f"{e.name}.load")) for e in top.elements if isinstance(e, Tyre)]
-        else:
-            self.rows = [("out", names.index(f"{e.name}.deflection")) for e in top.elements
-                         if isinstance(e, Spring) and not e.angular and (e.name == "spring" or e.name.startswith("spring_"))]
-        if not self.rows:
-            raise SearchError(f"measure {measure!r}: model '{model.name}' has nothing to measure")
         # the comfort measure's ISO 2631-1 weighting: its filter's states appended (one row)
         self.weighting = weighting
         if weighting is not None:
@@ -196,9 +194,40 @@ class Screen:
                                   f"{len(self.rows)}")
             self.filter = weighting_state_space(weighting)
 
+    def _linear(self, dyn, out_rows: list):
+        """``(A, B, C, D, x, u, p, reduction)``: the linearised car as CasADi expressions of the
+        state ``x`` (evaluated at 0), inputs and parameters. A model whose mass matrix is
+        regular and whose every coordinate a spring holds is linearised as it is (``reduction``
+        None); one with massless or velocity-only strut nodes is reduced exactly
+        (:mod:`damper_casadi.analysis.descriptor`), its state ``[z; w]``."""
+        import casadi as ca
+
+        from damper_casadi.analysis.descriptor import reduction
+
+        nx, nu, npar = dyn.nx, len(dyn.input_names), len(dyn.param_names)
+        x, u, p = ca.SX.sym("x", nx), ca.SX.sym("u", nu), ca.SX.sym("p", npar)
+        n = nx // 2
+        q, v = x[:n], x[n:]
+        F, M = dyn.forcing(q, v, u, p), dyn.mass_matrix(q, p)
+        K, C, Bu = -ca.jacobian(F, q), -ca.jacobian(F, v), ca.jacobian(F, u)
+        y = dyn.outputs(x, u, p)
+        Cq, Cv, Du = ca.jacobian(y, q), ca.jacobian(y, v), ca.jacobian(y, u)
+        num = ca.Function("mck", [x, u, p], [M, K, C, Cq])(np.zeros(nx), np.zeros(nu), self.p0)
+        Mn, Kn, Cn, Cqn = (np.array(a, dtype=float) for a in num)
+        if np.linalg.matrix_rank(Mn) == n and np.linalg.matrix_rank(Kn) == n:
+            f = dyn.rhs(x, u, p)
+            return ca.jacobian(f, x), ca.jacobian(f, u), ca.jacobian(y, x), ca.jacobian(y, u), x, u, p, None
+        coords = tuple(c.name for c in self.model.topology.coordinates)
+        try:
+            red = reduction(Mn, Kn, Cn, Cqn[out_rows] if out_rows else None, coords)
+        except DamperCasadiError as e:
+            raise SearchError(f"model '{self.model.name}': {e}") from None
+        A, B, Cm, D = red.matrices(M, C, K, Bu, Cq, Cv, Du)
+        return A, B, Cm, D, x, u, p, red
+
     def _mats(self, pvec):
         nx, nu, ny, k = self.nx, self.nu, self.ny, len(self.idx)
-        flat = np.asarray(self._f(np.zeros(nx), np.zeros(nu), pvec), dtype=float).ravel()
+        flat = np.asarray(self._f(np.zeros(self._x_dim), np.zeros(nu), pvec), dtype=float).ravel()
         shapes = [(nx, nx), (nx, nu), (ny, nx), (ny, nu)]
         shapes += [(r, c, k) for r, c in shapes]
         out, at = [], 0
@@ -278,8 +307,8 @@ class Screen:
         # difference of the wandering road heights' huge variances (the high-pass filter's
         # pole is slow), which cost the Lyapunov solution most of its digits. J does not
         # depend on the transform, so holding it fixed at this point keeps the gradient exact.
-        n = self.n
-        S = -np.linalg.solve(A[n:, :n], Br[n:])
+        n = self.n if self.reduction is None else self.reduction.n_positions
+        S = -np.linalg.solve(A[n:, :n], Br[n:]) if self.reduction is None else -np.linalg.solve(A, Br)[:n]
         T = np.eye(nx + nr)
         T[:n, nx:] = -S @ self.Cr
         Ti = np.eye(nx + nr)
@@ -492,7 +521,7 @@ def _modes_at(model, params: dict, values: dict | None = None) -> list[dict]:
 
     try:
         lm = linearise(model, {**(model.values if values is None else values), **params})
-        res = modal_analysis(lm.M, lm.K, model.topology.coordinates)
+        res = modal_analysis(lm.M, lm.K, model.topology.coordinates, ideal=True)
     except DamperCasadiError:
         return []
     return [{"label": m.label, "f_hz": float(m.freq_hz)} for m in res.modes]

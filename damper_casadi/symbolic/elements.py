@@ -62,6 +62,10 @@ class Coordinate:
         For wheel coordinates: ``"left"``/``"right"`` and ``"front"``/``"rear"``.
     description : str
         Free text for tables and reports.
+    held : bool
+        False for a coordinate no spring holds (a strut node between a damper and an
+        inerter): only its velocity enters the equations, its static position is left at 0
+        and the linear analyses drop it.
     """
 
     name: str
@@ -70,6 +74,7 @@ class Coordinate:
     side: str | None = None
     axle: str | None = None
     description: str = ""
+    held: bool = True
 
     @property
     def symbol(self) -> sp.Symbol:
@@ -190,12 +195,16 @@ class Body:
         Vertical position of the centre of gravity [m].
     rotations : tuple of (coordinate or expression, inertia) pairs
         Each rotation angle [rad] with its moment of inertia [kg*m^2].
+    weight : bool
+        Whether gravity acts on it (False for a strut node no spring holds: its weight would
+        make it creep through its damper, with no static state to start from).
     """
 
     name: str
     mass: Expr
     z: Expr
     rotations: tuple = ()
+    weight: bool = True
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "mass", sp.sympify(self.mass))

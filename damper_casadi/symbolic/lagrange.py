@@ -144,7 +144,7 @@ class EquationsOfMotion:
                 uv[names.index(str(k))] = float(v)
         f, J = self._static_functions
         return newton_equilibrium(lambda q: f(q, uv, pv), lambda q: J(q, uv, pv), self.n, self.topology.name,
-                                  tol, max_iter)
+                                  tol, max_iter, free=self.topology.free_coordinates)
 
     @functools.cached_property
     def _static_functions(self):
@@ -222,9 +222,12 @@ class EquationsOfMotion:
         )
 
 
-def newton_equilibrium(f, J, n: int, name: str, tol: float = 1e-10, max_iter: int = 50) -> np.ndarray:
+def newton_equilibrium(f, J, n: int, name: str, tol: float = 1e-10, max_iter: int = 50,
+                       free: tuple = ()) -> np.ndarray:
     """Newton's method on ``f(q) = 0`` (the forcing at rest) from ``q = 0`` with the Jacobian
     ``J(q)``, to ``tol`` times the first residual's size (at least 1); ``name`` is the model's.
+    The coordinates ``free`` (indices of coordinates no spring holds) stay at 0: the Newton
+    steps solve for the others.
 
     Raises
     ------
@@ -233,6 +236,7 @@ def newton_equilibrium(f, J, n: int, name: str, tol: float = 1e-10, max_iter: in
     """
     x = np.zeros(n)
     scale = 1.0
+    solved = np.array([i for i in range(n) if i not in set(free)], dtype=int)
     for it in range(max_iter):
         r = np.asarray(f(x), dtype=float).ravel()
         if it == 0:
@@ -241,13 +245,12 @@ def newton_equilibrium(f, J, n: int, name: str, tol: float = 1e-10, max_iter: in
             return x
         Jx = np.asarray(J(x), dtype=float)
         try:
-            dx = np.linalg.solve(Jx, -r)
+            x[solved] += np.linalg.solve(Jx[np.ix_(solved, solved)], -r[solved])
         except np.linalg.LinAlgError:
             raise AnalysisError(
                 f"model '{name}': the stiffness matrix is singular at the "
                 "static-equilibrium iterate (a coordinate without a spring path to ground?)"
             ) from None
-        x = x + dx
     raise AnalysisError(
         f"model '{name}': static equilibrium did not converge in {max_iter} "
         f"Newton steps (residual {np.max(np.abs(r)):.3g})"
@@ -351,7 +354,8 @@ def _potential_energy(topology: Topology):
             V += e.potential()
     if topology.gravity is not None:
         for b in topology.bodies:
-            V += b.mass * topology.gravity.g * b.z
+            if b.weight:
+                V += b.mass * topology.gravity.g * b.z
     return V
 
 

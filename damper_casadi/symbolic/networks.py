@@ -18,15 +18,20 @@ elements afresh in the order they then appear: ``k1-(b|c)`` and ``(c|b)-k2`` are
 
 :meth:`Network.problems` is the structural filter: a strut whose parts merge into fewer
 elements (two springs, dampers or inerters directly in series or parallel, a spring in
-parallel with the whole strut, which is only a stiffer static spring), a node held by springs
-alone (it carries no damper or inerter: a floating node, the springs merge), and a node no
-spring holds (``c-b``: its static position is undefined) are refused with the reason.
+parallel with the whole strut, which is only a stiffer static spring) and a node held by springs
+alone (it carries no damper or inerter: a floating node, the springs merge) are refused with
+the reason. A node no spring holds (``c-b``, ``c-b-k1``) is a velocity-only node: no force
+depends on its position, so its coordinate is marked ``held=False`` (its static position stays
+at 0, the linear analyses drop it) and its mass carries no weight (which would make it creep
+through the damper).
 
 :meth:`Network.parts` wires a network between two points of a topology: its internal nodes
-become coordinates, each with a small node mass (the moving parts between two elements of a
-real strut; it also keeps the mass matrix regular where an ideal network has a massless
-node), and its elements get parameter names from the corner's suffix (``c`` -> the damper
-law's ``c1f, c2f, vtf``; ``b`` -> ``bf``; ``k1`` -> ``k1f``).
+become coordinates, each with a node mass (the moving parts between two elements of a real
+strut; ``0`` makes the network ideal, which the linear screen reduces exactly, see
+:mod:`damper_casadi.analysis.descriptor`), and its elements get parameter names from the
+corner's suffix (``c`` -> the damper law's ``c1f, c2f, vtf``; ``b`` -> ``bf``; ``k1`` -> ``k1f``).
+:meth:`Network.admittance` is the network's admittance ``Y(s)`` (force over extension rate) of
+linear elements, the frequency-domain formulation of the literature.
 """
 
 from __future__ import annotations
@@ -268,24 +273,49 @@ class Network:
             out.append("a spring in parallel with the whole strut only adds to the static spring")
         if self.counts["c"] == 0:
             out.append("no damper: nothing dissipates energy (an undamped strut has no stationary response)")
-        springs = [w for w in self.wires if w.kind == "k"]
-        held = {0, 1}
-        grew = True
-        while grew:
-            grew = False
-            for w in springs:
-                if (w.a in held) != (w.b in held):
-                    held |= {w.a, w.b}
-                    grew = True
         for node in range(2, 2 + self.n_nodes):
             kinds = {w.kind for w in self.node_elements(node)}
             joined = ", ".join(w.label for w in self.node_elements(node))
             if kinds == {"k"}:
                 out.append(f"a floating node: the node between {joined} has only springs on it (no damper or "
                            f"inerter; the springs merge into one)")
-            elif node not in held:
-                out.append(f"the node between {joined} is held by no spring: its static position is undefined")
         return out
+
+    @property
+    def held_nodes(self) -> frozenset:
+        """The nodes (0, 1 the terminals, 2... internal) a chain of springs ties to a terminal;
+        the internal nodes outside it are velocity-only."""
+        held = {0, 1}
+        grew = True
+        while grew:
+            grew = False
+            for w in self.wires:
+                if w.kind == "k" and (w.a in held) != (w.b in held):
+                    held |= {w.a, w.b}
+                    grew = True
+        return frozenset(held)
+
+    def admittance(self, values: dict, s=None):
+        """The admittance ``Y(s)`` [N*s/m] (force over extension rate) of the network of linear
+        elements with ``values`` (``{"c": ..., "b": ..., "k1": ...}`` by element label: damping
+        [N*s/m], inertance [kg], stiffness [N/m]), as a SymPy rational function of ``s`` (or its
+        value at a complex ``s``): a damper is ``c``, an inerter ``b s``, a spring ``k / s``;
+        parallel admittances add, series ones add reciprocally."""
+        x = sp.Symbol("s") if s is None else s
+        it = iter(self.wires)
+
+        def go(node):
+            if isinstance(node, Leaf):
+                w = next(it)
+                v = values[w.label]
+                return {"c": v, "b": v * x, "k": v / x}[w.kind]
+            parts = [go(c) for c in node.children]
+            if node.op == "|":
+                return sum(parts[1:], parts[0])
+            return 1 / sum((1 / p for p in parts[1:]), 1 / parts[0])
+
+        y = go(self.root)
+        return sp.cancel(sp.together(y)) if s is None else y
 
     def check(self) -> "Network":
         """``self``, or :class:`NetworkError` naming every structural problem."""
@@ -332,11 +362,14 @@ class Network:
         t = f"_{tag}" if tag else ""
         w_ = f" ({where})" if where else ""
         m = sp.Symbol(node_mass) if isinstance(node_mass, str) else node_mass
-        coords = tuple(Coordinate(f"node{i}{t}", role="other", description=f"strut node {i}{w_} ({self.text})")
+        held = self.held_nodes
+        coords = tuple(Coordinate(f"node{i}{t}", role="other", held=i + 1 in held,
+                                  description=f"strut node {i}{w_} ({self.text})"
+                                  + ("" if i + 1 in held else "; held by no spring: only its velocity matters"))
                        for i in range(1, self.n_nodes + 1))
         ends = {0: as_expr(top), 1: as_expr(bottom)}
         ends.update({i + 2: c for i, c in enumerate(coords)})
-        bodies = tuple(Body(f"node{i}{t}", m, coords[i - 1]) for i in range(1, self.n_nodes + 1))
+        bodies = tuple(Body(f"node{i}{t}", m, coords[i - 1], weight=i + 1 in held) for i in range(1, self.n_nodes + 1))
         elements = []
         described = {}
         for w in self.wires:
@@ -353,8 +386,8 @@ class Network:
                 elements.append(Spring(f"strut_spring{w.index}{t}", a, b, sp.Symbol(name)))
                 described[name] = ("stiffness", f"strut spring {w.label}{w_}", "positive")
         if self.n_nodes:
-            described[str(m)] = ("mass", "mass of each strut node (the moving parts between two elements)",
-                                 "positive")
+            described[str(m)] = ("mass", "mass of each strut node (the moving parts between two elements; 0: ideal)",
+                                 "nonnegative")
         return StrutParts(self, coords, bodies, tuple(elements), described)
 
 

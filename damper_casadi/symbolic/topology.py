@@ -140,6 +140,11 @@ class Topology:
     def u(self) -> tuple[sp.Symbol, ...]:
         return tuple(i.symbol for i in self.inputs)
 
+    @property
+    def free_coordinates(self) -> tuple[int, ...]:
+        """Indices of the coordinates no spring holds (``Coordinate.held`` False)."""
+        return tuple(i for i, c in enumerate(self.coordinates) if not c.held)
+
     def _model_expressions(self) -> list[tuple[str, sp.Expr]]:
         """(owner description, expression) for every expression of the model proper."""
         out: list[tuple[str, sp.Expr]] = []

@@ -1,0 +1,206 @@
+"""Ideal strut networks: velocity-only nodes (``c-b``), node mass 0, and the count of every
+strut within a budget.
+
+The screen of an ideal network (every strut node massless) is checked against the networks'
+own frequency-domain formulation, the admittance ``Y(s)`` of the literature: the quarter car's
+transfer function from road height to body acceleration (or dynamic tyre load) written with
+``Y(s)``, realised as a state space of its own and driven by the same road filter.
+"""
+
+from __future__ import annotations
+
+import itertools
+from collections import Counter, defaultdict
+from math import comb
+
+import numpy as np
+import pytest
+import scipy.linalg
+import scipy.signal
+import sympy as sp
+
+from damper_casadi.errors import DamperCasadiError
+from damper_casadi.studies.search_file import SearchError
+from damper_casadi.studies.search_screen import Screen, candidate_model, screen_values
+from damper_casadi.studies.topology_search import load_search
+from damper_casadi.symbolic.networks import enumerate_networks, parse
+
+LAYOUTS = ["c", "b-c", "b|c", "c-k1", "(b-k1)|c", "(b|c)-k1", "(b|k1)-c", "(c-k1)|b", "(c|k1)-b", "b-c-k1"]
+
+
+def admittance_reference(net, elements: dict, car: dict, screen: Screen, measure: str) -> float:
+    """The measure's mean square from ``Y(s)``: ``ms s^2 Zs = s Yt (Zu - Zs)``,
+    ``mu s^2 Zu = -s Yt (Zu - Zs) + kt (Zr - Zu)`` with ``Yt = k / s + Y``."""
+    s = sp.Symbol("s")
+    ms, mu, k, kt = (car[n] for n in ("ms", "mu", "k", "kt"))
+    a = s * (k / s + net.admittance(elements))
+    zu = kt / (mu * s**2 + a * ms * s**2 / (ms * s**2 + a) + kt)
+    zs = a * zu / (ms * s**2 + a)
+    H = s**2 * zs if measure == "comfort" else kt * (zu - 1)
+    num, den = sp.fraction(sp.cancel(sp.together(H)))
+    nc = np.array([float(c) for c in sp.Poly(num, s).all_coeffs()])
+    dc = np.array([float(c) for c in sp.Poly(den, s).all_coeffs()])
+    A, B, C, D = scipy.signal.tf2ss(nc / dc[0], dc / dc[0])
+    _, T = scipy.linalg.matrix_balance(A, permute=False, separate=False)
+    A, B, C = np.linalg.solve(T, A @ T), np.linalg.solve(T, B), C @ T
+    n, nr = A.shape[0], screen.Ar.shape[0]
+    big = np.zeros((n + nr, n + nr))
+    big[:n, :n], big[:n, n:], big[n:, n:] = A, B @ screen.Cr, screen.Ar
+    G = np.vstack([np.zeros((n, screen.Gr.shape[1])), screen.Gr])
+    Cb = np.hstack([C, D @ screen.Cr])
+    P = scipy.linalg.solve_continuous_lyapunov(big, -screen.W * G @ G.T)
+    return float((Cb @ P @ Cb.T).item())
+
+
+@pytest.fixture(scope="module")
+def ideal():
+    spec = load_search("smith_wang_quarter", networks=",".join(LAYOUTS), screen_only=True, node_mass="0 kg")
+    linear, values = screen_values(spec)
+    return spec, linear, values
+
+
+@pytest.mark.parametrize("measure", ["comfort", "road_holding"])
+def test_the_ideal_screen_is_the_admittance_formulation(ideal, measure):
+    """Every layout of at most one damper, inerter and extra spring (c-b and c-b-k1 among
+    them), at node mass 0 and values drawn across the search's box: the screen's mean square
+    equals the admittance formulation's to 1e-6 (about 1e-11 here)."""
+    spec, linear, values = ideal
+    rng = np.random.default_rng(7)
+    reduced = []
+    for cand in spec.candidates():
+        model, _ = candidate_model(spec, cand, damper="linear", extra_options=linear, values=values)
+        bounds = spec.free_of(cand, model)
+        sc = Screen(model, measure, spec.road_class, spec.speed, list(bounds))
+        for _ in range(2):
+            vals = {n: float(np.exp(rng.uniform(np.log(max(lo, 1.0)), np.log(hi)))) if lo > 0 else
+                    float(hi * rng.uniform(0.01, 0.3)) for n, (lo, hi) in bounds.items()}
+            J, _ = sc.evaluate(vals, gradient=False)
+            net = parse(dict(cand.options).get("strut", "c"))
+            elements = {w.label: vals[w.label] for w in net.wires}
+            assert J == pytest.approx(admittance_reference(net, elements, values, sc, measure), rel=1e-6), cand.label
+        reduced.append(sc.reduction is not None)
+    assert sum(reduced) >= 4   # b-c, c-k1, (c-k1)|b, b-c-k1 go through the reduction
+
+
+def test_ideal_gradient_is_the_central_difference(ideal):
+    """The reduced screen keeps exact derivatives: b-c-k1 at node mass 0."""
+    spec, linear, values = ideal
+    cand = next(c for c in spec.candidates() if c.label == "b-c-k1")
+    model, _ = candidate_model(spec, cand, damper="linear", extra_options=linear, values=values)
+    bounds = spec.free_of(cand, model)
+    sc = Screen(model, "comfort", spec.road_class, spec.speed, list(bounds))
+    v = {"b": 120.0, "c": 1800.0, "k1": 6e4}
+    J, g = sc.evaluate(v)
+    for i, n in enumerate(sc.free):
+        h = 1e-5 * v[n]
+        up, dn = sc.evaluate({**v, n: v[n] + h}, False)[0], sc.evaluate({**v, n: v[n] - h}, False)[0]
+        assert g[i] == pytest.approx((up - dn) / (2 * h), rel=1e-5)
+
+
+def test_a_velocity_only_node_with_mass_is_weightless_and_stays_put():
+    """c-b with 0.5 kg nodes: the node between damper and inerter is held by no spring; it
+    carries no weight (else it would creep through the damper at m g / c), its static position
+    stays 0 and the linearised car has no zero eigenvalue once it is dropped."""
+    from damper_casadi.catalog import Model
+
+    model = Model.load("quarter_car_strut", "smith_wang_2004", overrides={"b": "100 kg", "m_node": "0.5 kg"}, strut="c-b")
+    top = model.topology
+    node = next(c for c in top.coordinates if c.name == "node1")
+    assert not node.held and top.free_coordinates == (top.coordinates.index(node),)
+    assert not next(b for b in top.bodies if b.name == "node1").weight
+    vals = {**model.values, "m_node": 0.5, "b": 100.0, "c": 1500.0}
+    q0 = model.eom.static_equilibrium(vals)
+    assert q0[top.coordinates.index(node)] == 0.0
+    ms, mu, k, kt, g = (vals[n] for n in ("ms", "mu", "k", "kt", "g"))
+    zs, zu = q0[top.coordinates.index(top.coordinates[0])], q0[-1]
+    assert zu == pytest.approx(-(ms + mu) * g / kt, rel=1e-9)     # the node's 0.5 kg is not on the tyre
+    assert zs - zu == pytest.approx(-ms * g / k, rel=1e-9)
+
+
+def test_ideal_nodes_are_refused_for_lap_fits_unless_the_lap_gives_a_mass(tmp_path):
+    with pytest.raises(SearchError, match=r"node_mass = 0 kg .* \[lap\] node_mass"):
+        load_search("smith_wang_quarter", node_mass="0 kg")
+    text = (load_search("smith_wang_quarter").path.read_text().replace('node_mass = "0.5 kg"', 'node_mass = "0 kg"')
+            .replace('short_list = 3', 'short_list = 3\nnode_mass = "0.5 kg"')
+            .replace('"_quarter_comfort_lap.toml"', repr(str(load_search("smith_wang_quarter").problem))))
+    f = tmp_path / "ideal.toml"
+    f.write_text(text)
+    spec = load_search(str(f))
+    assert spec.node_mass == 0.0 and spec.lap_node == 0.5
+    with pytest.raises(DamperCasadiError, match="node_mass = '-1 kg'.*must not be negative"):
+        load_search("smith_wang_quarter", node_mass="-1 kg", screen_only=True)
+
+
+def test_ideal_modes_leave_out_massless_and_unheld_motions(ideal):
+    from damper_casadi.studies.search_screen import _modes_at
+
+    spec, linear, values = ideal
+    cand = next(c for c in spec.candidates() if c.label == "b-c")
+    model, _ = candidate_model(spec, cand, damper="linear", extra_options=linear, values=values)
+    modes = _modes_at(model, {"b": 100.0, "c": 1500.0})
+    assert [m["label"] for m in modes] == ["heave", "wheel hop"]
+    # the node follows the wheel through the inerter and carries nothing: the plain quarter car's
+    ms, mu, k, kt = (values[n] for n in ("ms", "mu", "k", "kt"))
+    w2 = scipy.linalg.eigh(np.array([[k, -k], [-k, k + kt]]), np.diag([ms, mu]), eigvals_only=True)
+    assert [m["f_hz"] for m in modes] == pytest.approx(np.sqrt(w2) / (2 * np.pi), rel=1e-9)
+
+
+# --- every strut within a budget, counted independently ---------------------------------------
+
+
+def _generating_function_counts(cap=(2, 2, 2)) -> dict:
+    """The number of distinct struts with each count of dampers, inerters and springs, from
+    the generating functions of series-parallel networks (not from the enumerator): a network
+    is a leaf, a series or a parallel network; a series one is a multiset of at least two
+    children that are leaves or parallel networks (Euler's transform), no leaf kind twice
+    among them (two equal elements directly in series or parallel are one), and so on
+    alternately. At the root: at least one damper, and no spring directly in parallel with the
+    whole strut. (A floating node needs three springs, beyond this budget.)"""
+    def mul(a, b):
+        out = defaultdict(int)
+        for ea, va in a.items():
+            for eb, vb in b.items():
+                e = tuple(x + y for x, y in zip(ea, eb))
+                if all(x <= c for x, c in zip(e, cap)):
+                    out[e] += va * vb
+        return dict(out)
+
+    def euler(a):
+        out = {(0, 0, 0): 1}
+        for e, n in a.items():
+            f, j = {}, 0
+            while all(j * x <= c for x, c in zip(e, cap)):
+                f[tuple(j * x for x in e)] = comb(n + j - 1, j)
+                j += 1
+            out = mul(out, f)
+        return out
+
+    def add(*terms):
+        out = defaultdict(int)
+        for sign, p in terms:
+            for e, v in p.items():
+                out[e] += sign * v
+        return {e: v for e, v in out.items() if v}
+
+    one = {(0, 0, 0): 1}
+    unit = [{(0, 0, 0): 1, e: 1} for e in ((1, 0, 0), (0, 1, 0), (0, 0, 1))]
+    leaves = {(1, 0, 0): 1, (0, 1, 0): 1, (0, 0, 1): 1}
+    each_once = mul(mul(unit[0], unit[1]), unit[2])
+    S: dict = {}
+    P: dict = {}
+    for _ in range(sum(cap) + 1):
+        S = add((1, mul(euler(P), each_once)), (-1, one), (-1, P), (-1, leaves))
+        P = add((1, mul(euler(S), each_once)), (-1, one), (-1, S), (-1, leaves))
+    with_spring = add((1, mul(mul(euler(S), mul(unit[0], unit[1])), {(0, 0, 1): 1})), (-1, {(0, 0, 1): 1}))
+    root = add((1, leaves), (1, S), (1, P), (-1, with_spring))
+    return {e: v for e, v in root.items() if e[0] >= 1}
+
+
+def test_the_two_two_two_budget_counts_as_the_generating_function_does():
+    nets = enumerate_networks(2, 2, 2)
+    found = Counter((n.counts["c"], n.counts["b"], n.counts["k"]) for n in nets)
+    assert dict(found) == _generating_function_counts()
+    assert len(nets) == len({n.text for n in nets}) == 609
+    assert all(not n.problems() for n in nets)
+    for n in itertools.islice(nets, 0, None, 37):   # the canonical text is a fixed point
+        assert parse(n.text).text == n.text
