@@ -350,12 +350,22 @@ class Screen:
         return J, 2 * np.einsum("ab,abj->j", (P @ Q).T, dbig)
 
 
+#: a parameter whose box starts at 0 (an inerter, an anti-roll bar) is evaluated no lower than
+#: this fraction of its upper bound: its element's branch may degenerate as it vanishes (an ideal
+#: ``b-k1`` branch resonates ever faster and less damped as ``b -> 0``, and at 0 its node is
+#: undefined), so the optimum is then the smaller network's limit, approached from one start
+#: near 0 (:func:`screen_candidate`)
+ZERO_FLOOR = 1e-6
+
+
 def _transform(lo: float, hi: float):
-    """(to, back, dback) of a bounded parameter: logarithmic above a positive lower bound,
-    linear (scaled by the upper bound) from zero, so that 0 itself can be the optimum."""
+    """(to, back, dback, box) of a bounded parameter: logarithmic above a positive lower bound,
+    linear (scaled by the upper bound) from zero, so that 0 itself can be the optimum (evaluated
+    at :data:`ZERO_FLOOR` of the upper bound, the derivative below it the one above: a flat
+    stretch would stop the search at 0 where the measure still falls away from it)."""
     if lo > 0:
         return (lambda v: math.log(v)), (lambda t: math.exp(t)), (lambda t: math.exp(t)), (math.log(lo), math.log(hi))
-    return (lambda v: v / hi), (lambda t: t * hi), (lambda t: hi), (0.0, 1.0)
+    return (lambda v: v / hi), (lambda t: max(t, ZERO_FLOOR) * hi), (lambda t: hi), (0.0, 1.0)
 
 
 def screen_candidate(screen: Screen, bounds: dict, starts: int = 4, seed: int = 0) -> dict:
@@ -382,6 +392,11 @@ def screen_candidate(screen: Screen, bounds: dict, starts: int = 4, seed: int = 
         return {"params": {}, "mean_square": J, "value": math.sqrt(J) if math.isfinite(J) else math.inf,
                 "status": "fixed" if math.isfinite(J) else "unstable", "starts": 0, "at_bound": {}}
     mids = [np.array([(a + b) / 2 for a, b in box])]
+    for i, (lo, _) in enumerate(bounds[n] for n in names):
+        if lo == 0 and starts:   # the limit where the element vanishes (see ZERO_FLOOR)
+            z = mids[0].copy()
+            z[i] = 1e-3
+            mids.append(z)
     if starts:
         sob = scipy.stats.qmc.Sobol(len(names), seed=seed).random(max(1, 2 ** math.ceil(math.log2(starts))))[:starts]
         mids += [np.array([a + s * (b - a) for (a, b), s in zip(box, row)]) for row in sob]
@@ -395,7 +410,7 @@ def screen_candidate(screen: Screen, bounds: dict, starts: int = 4, seed: int = 
         """Each parameter's elasticity ``v dJ/dv`` (zero where a bound holds it), in units of J."""
         _, g = f(z)
         v = values(z)
-        dv = [gi / t[2](zi) for gi, t, zi in zip(g, tr, z)]  # dJ/dv
+        dv = [gi / t[2](zi) if t[2](zi) else 0.0 for gi, t, zi in zip(g, tr, z)]  # dJ/dv
         return [0.0 if (zi <= a + 1e-7 * (b - a) and gi > 0) or (zi >= b - 1e-7 * (b - a) and gi < 0)
                 else dvi * v[n] for gi, dvi, zi, (a, b), n in zip(g, dv, z, box, names)]
 
