@@ -204,3 +204,50 @@ def test_the_two_two_two_budget_counts_as_the_generating_function_does():
     assert all(not n.problems() for n in nets)
     for n in itertools.islice(nets, 0, None, 37):   # the canonical text is a fixed point
         assert parse(n.text).text == n.text
+
+
+def test_the_winning_bands_integrate_to_the_screen_and_name_where_the_inerter_helps():
+    """``(c|k1)-b`` against the conventional strut at 40 kN/m: the spectra the bands come from
+    integrate to the screen's own mean squares (within the 600-point grid's 1 %), and the gain
+    is won above the body's resonance, where the inerter's branch works, and partly lost below."""
+    from damper_casadi.studies.search_screen import run_screen
+
+    spec = load_search("smith_wang_quarter", networks="c,(c|k1)-b", screen_only=True, sets={"k": "40 kN/m"})
+    rows = run_screen(spec)
+    best = next(r for r in rows if r["network"] == "(c|k1)-b")
+    conv = next(r for r in rows if r["conventional"])
+    b = best["bands"]
+    assert b["mean_square"] == pytest.approx(best["mean_square"], rel=0.01)
+    assert b["mean_square_conventional"] == pytest.approx(conv["mean_square"], rel=0.01)
+    won = sum(s for _, _, s in b["wins"]) - sum(s for _, _, s in b["loses"])
+    assert won > 0.5                                    # the net change is a reduction
+    lo, hi, share = max(b["wins"], key=lambda w: w[2])
+    assert lo < 2.2 < hi and share > 0.5                # around and above the 1.8 Hz body mode
+    assert "bands" not in conv
+
+
+def test_a_screen_in_worker_processes_is_the_serial_screen(monkeypatch):
+    """A budget's many candidates are screened in worker processes (each with one BLAS
+    thread): the same rows, in the same ranking, as screened here."""
+    from damper_casadi.studies import search_screen
+
+    spec = load_search("smith_wang_quarter", networks="c,b|c,(c|k1)-b,b-c-k1", screen_only=True,
+                       node_mass="0 kg")
+    serial = search_screen.run_screen_at(spec, [{}], workers=1)[0]
+    monkeypatch.setattr(search_screen, "PARALLEL_SCREEN", 1)
+    lines: list[str] = []
+    parallel = search_screen.run_screen_at(spec, [{}], lines.append, workers=2)[0]
+    assert [r["network"] for r in parallel] == [r["network"] for r in serial]
+    for a, b in zip(parallel, serial):
+        assert a["value"] == pytest.approx(b["value"], rel=1e-12) and a["params"] == pytest.approx(b["params"])
+    assert lines[0] == "screening 4 candidates in worker processes"
+    assert sum(line.startswith("screen ") for line in lines) == 4
+
+
+def test_a_budget_on_the_command_line_replaces_the_networks():
+    spec = load_search("smith_wang_quarter", budget="1,1,2", screen_only=True)
+    assert len(spec.networks) == 23
+    with pytest.raises(SearchError, match="three whole numbers"):
+        load_search("smith_wang_quarter", budget="2,2", screen_only=True)
+    with pytest.raises(SearchError, match="give one"):
+        load_search("smith_wang_quarter", budget="1,1,1", networks="c", screen_only=True)

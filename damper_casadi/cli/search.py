@@ -16,6 +16,9 @@ def add_commands(sub) -> None:
                                                        '"c,c|b,(c|b)-k1"')
     sp.add_argument("--measure", choices=("comfort", "road_holding", "travel"),
                     help="the screen's random-road measure (default: the file's)")
+    sp.add_argument("--budget", metavar="C,B,K",
+                    help="every strut of at most C dampers, B inerters and K extra springs, replacing the file's "
+                         "[networks], e.g. 2,2,2 (609 struts; more than 24 are screened on every core)")
     sp.add_argument("--node-mass", metavar="MASS",
                     help='the strut nodes\' mass replacing the file\'s [search] node_mass, e.g. "0 kg" (ideal '
                          'nodes: the screen reduces them exactly; lap fits need [lap] node_mass)')
@@ -43,7 +46,8 @@ def _cmd_search(args) -> int:
 
     sets = parse_sets(args.set or [])
     spec = load_search(args.search, networks=args.networks, measure=args.measure, sets=sets,
-                       screen_only=args.screen_only or bool(args.at), node_mass=args.node_mass)
+                       screen_only=args.screen_only or bool(args.at), node_mass=args.node_mass,
+                       budget=args.budget)
     out = Path(args.out or f"search_{spec.name}")
     if args.at:
         return _screen_at(args, spec, out)

@@ -12,6 +12,7 @@ re-run can resume.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import os
 import time
@@ -301,7 +302,8 @@ def _run_processes(tasks, workers, finish, fn, done, heartbeat=None) -> None:
     ex = cf.ProcessPoolExecutor(max_workers=n, mp_context=mp.get_context("spawn"),
                                 initializer=interrupt.ignore_in_worker)
     try:
-        futs = {ex.submit(_quietly, fn, t): t for t in tasks}
+        with _one_blas_thread():   # the workers start at the first submission, reading these
+            futs = {ex.submit(_quietly, fn, t): t for t in tasks}
         pending, t0 = set(futs), time.monotonic()
         last = t0
         while pending:
@@ -328,6 +330,28 @@ def _run_processes(tasks, workers, finish, fn, done, heartbeat=None) -> None:
         raise interrupt.Interrupted(f"interrupted after {len(done)} of {len(tasks)} fit(s): the workers were "
                                     f"stopped") from None
     ex.shutdown(wait=True)
+
+
+#: the thread-count variables of the BLAS libraries NumPy and SciPy may be built with
+BLAS_THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+@contextlib.contextmanager
+def _one_blas_thread():
+    """One BLAS thread in the worker processes started inside (where the user has not chosen):
+    a worker per core each with a BLAS pool of a thread per core oversubscribes the cores, and
+    the small matrices of a screen or a fit then spend their time in the pools' spinning (a
+    2-2-2 strut screen on two workers ran 2.5 times slower)."""
+    saved = {k: os.environ.get(k) for k in BLAS_THREAD_VARIABLES}
+    for k, v in saved.items():
+        if v is None:
+            os.environ[k] = "1"
+    try:
+        yield
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
 
 
 def _label(task) -> str:

@@ -222,10 +222,11 @@ def _bounds(path: Path, table: dict) -> dict:
 
 
 def load_search(ref, networks: str | None = None, measure: str | None = None, sets: dict | None = None,
-                screen_only: bool = False, node_mass: str | None = None) -> SearchSpec:
+                screen_only: bool = False, node_mass: str | None = None, budget: str | None = None) -> SearchSpec:
     """Read and check a search file (a bundled search's name or a path); ``networks``
     (comma-separated), ``measure``, ``sets`` (``--set`` NAME=VALUE strings) and ``node_mass``
-    (a mass with its unit, ``"0 kg"``: ideal nodes) override it."""
+    (a mass with its unit, ``"0 kg"``: ideal nodes) override it; ``budget`` (``"2,2,2"``: at
+    most that many dampers, inerters and extra springs) replaces the file's [networks]."""
     path = search_path(ref)
     try:
         data = tomllib.loads(path.read_text())
@@ -237,6 +238,16 @@ def load_search(ref, networks: str | None = None, measure: str | None = None, se
     if node_mass is not None:
         s = {**s, "node_mass": node_mass}
     places, node_mass = _places(path, s, src)
+    if budget is not None:
+        if networks is not None:
+            raise SearchError("--budget and --networks both give the networks; give one")
+        try:
+            nb = [int(x) for x in str(budget).split(",")]
+            if len(nb) != 3:
+                raise ValueError
+        except ValueError:
+            raise SearchError(f"--budget {budget!r}: three whole numbers DAMPERS,INERTERS,SPRINGS, e.g. 2,2,2") from None
+        data = {**data, "networks": dict(zip(("dampers", "inerters", "springs"), nb))}
     uniq = _networks_table(path, data, networks)
     sc, lap = data.get("screen", {}), data.get("lap", {})
     for tname, t in (("screen", sc), ("lap", lap), ("bounds", data.get("bounds", {}))):

@@ -33,6 +33,12 @@ def format_report(report: dict) -> str:
         if r.get("modes") and (r["screen_rank"] <= 3 or r["conventional"]):
             lines.append(f"  {'':>4}  {'':<28} modes: " + ", ".join(f"{m['label']} {m['f_hz']:.3g} Hz"
                                                                    for m in r["modes"]))
+        b = r.get("bands")
+        if b and not b.get("error"):
+            def bands(key):
+                return ", ".join(f"{lo:.3g}-{hi:.3g} Hz ({100 * sh:.0f} %)" for lo, hi, sh in b[key]) or "nowhere"
+            lines.append(f"  {'':>4}  {'':<28} wins {bands('wins')}; loses {bands('loses')} (share of the "
+                         "spectrum's change)")
     act = (report.get("bounds") or {}).get("active") or {}
     if act.get("error"):
         lines.append(f"  bound  active: not computed ({act['error']})")

@@ -5,6 +5,7 @@ random-road measure of the linearised car (Lyapunov equations, exact gradients);
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from types import SimpleNamespace
 
 import numpy as np
@@ -172,11 +173,18 @@ class Screen:
         self.rows = [(src, i if src == "out" else (red.velocity_state(i) if red else n + i)) for src, i in rows]
         nx = A.shape[0]
         pf = ca.vertcat(*[p[i] for i in idx]) if idx else ca.SX.zeros(0, 1)
-        blocks = [ca.vec(A), ca.vec(B), ca.vec(C), ca.vec(D)]
+        # an evaluation needs the measured outputs only (a large strut has many outputs: their
+        # rows and derivatives cost a 2-2-2 screen a third of its time); matrices() has them all
+        out_idx = [i for src, i in rows if src == "out"]
+        Ce = C[out_idx, :] if out_idx else ca.SX.zeros(0, nx)
+        De = D[out_idx, :] if out_idx else ca.SX.zeros(0, B.shape[1])
+        self._erows = [(src, out_idx.index(i) if src == "out" else i) for src, i in self.rows]
+        blocks = [ca.vec(A), ca.vec(B), ca.vec(Ce), ca.vec(De)]
         jac = [ca.jacobian(b, pf) for b in blocks]
         # one dense output (one conversion to NumPy per evaluation, not eight)
         self._f = ca.Function("screen", [x, u, p], [ca.densify(ca.vertcat(*blocks, *[ca.vec(j) for j in jac]))])
-        self.nx, self.nu, self.ny = nx, B.shape[1], C.shape[0]
+        self._full = ca.Function("screen_full", [x, u, p], [ca.densify(m) for m in (A, B, C, D)])
+        self.nx, self.nu, self.ny = nx, B.shape[1], Ce.shape[0]
         self._x_dim = x.shape[0]
         road = road_inputs_of(SimpleNamespace(input_names=dyn.input_names), model)
         self.ridx = [dyn.input_names.index(r) for r in road]
@@ -244,9 +252,9 @@ class Screen:
         for k, v in values.items():
             self.p0[names.index(k)] = float(v)
 
-    def _rows(self, A, B, C, D):
-        Cm = np.array([A[i] if src == "acc" else C[i] for src, i in self.rows])
-        Dm = np.array([B[i] if src == "acc" else D[i] for src, i in self.rows])
+    def _rows(self, A, B, C, D, rows):
+        Cm = np.array([A[i] if src == "acc" else C[i] for src, i in rows])
+        Dm = np.array([B[i] if src == "acc" else D[i] for src, i in rows])
         return Cm, Dm[:, self.ridx]
 
     def evaluate(self, values: dict, gradient: bool = True):
@@ -261,7 +269,7 @@ class Screen:
         ev = np.linalg.eigvals(A)
         if np.max(ev.real) >= -1e-9 * max(1.0, np.max(np.abs(ev))):
             return math.inf, None
-        Aa, G, Ca, T, Ti = self.augmented(A, B, C, D)
+        Aa, G, Ca, T, Ti = self.augmented(A, B, C, D, self._erows)
         if self.weighting is not None:
             return self._weighted(Aa, G, Ca, T, Ti, gradient, dA, dB, dC, dD)
         P, solve_adjoint = lyapunov(Aa, -self.W * (G @ G.T), self.lyapunov)
@@ -274,8 +282,8 @@ class Screen:
         ridx, nx = self.ridx, self.nx
         X = np.concatenate([dA, np.einsum("irj,rs->isj", dB[:, ridx, :], self.Cr)], axis=1)   # (nx, m, k)
         Mt = (Ti @ P @ Q @ T).T[:nx]
-        sel = [(dA if src == "acc" else dC)[i] for src, i in self.rows]
-        seld = [(dB if src == "acc" else dD)[i][ridx] for src, i in self.rows]
+        sel = [(dA if src == "acc" else dC)[i] for src, i in self._erows]
+        seld = [(dB if src == "acc" else dD)[i][ridx] for src, i in self._erows]
         dCa = np.concatenate([np.stack(sel), np.einsum("qrj,rs->qsj", np.stack(seld), self.Cr)], axis=1)
         dCa = np.einsum("qsj,st->qtj", dCa, Ti) / math.sqrt(len(self.rows))
         g = 2 * np.einsum("ab,abj->j", Mt, X) + 2 * np.einsum("qt,qtj->j", Ca @ P, dCa)
@@ -287,12 +295,13 @@ class Screen:
         names = list(self.model.dynamics.param_names)
         for k, v in (values or {}).items():
             pvec[names.index(k)] = float(v)
-        return self._mats(pvec)[:4]
+        return tuple(np.array(m, dtype=float) for m in self._full(np.zeros(self._x_dim), np.zeros(self.nu), pvec))
 
-    def augmented(self, A, B, C, D):
+    def augmented(self, A, B, C, D, rows=None):
         """``(Aa, G, Ca, T, Ti)``: the car with the road's shaping filter (white noise of
         intensity ``W`` through ``G``), the measure's rows ``Ca`` (over ``sqrt`` of their count),
-        in the coordinates of the similarity ``T`` (``Ti`` its inverse)."""
+        in the coordinates of the similarity ``T`` (``Ti`` its inverse). ``C``, ``D``: every
+        output's rows (:meth:`matrices`), or with ``rows`` the measured ones only."""
         nx, nr = self.nx, self.Ar.shape[0]
         Br = B[:, self.ridx]
         Aa = np.zeros((nx + nr, nx + nr))
@@ -300,7 +309,7 @@ class Screen:
         Aa[:nx, nx:] = Br @ self.Cr
         Aa[nx:, nx:] = self.Ar
         G = np.vstack([np.zeros((nx, self.Gr.shape[1])), self.Gr])
-        Cm, Dm = self._rows(A, B, C, D)
+        Cm, Dm = self._rows(A, B, C, D, self.rows if rows is None else rows)
         Ca = np.hstack([Cm, Dm @ self.Cr]) / math.sqrt(len(self.rows))
         # positions measured from where the road would hold them statically (q - S h): the
         # same variance (a similarity transform), but the measure no longer takes the
@@ -323,8 +332,8 @@ class Screen:
         full = np.zeros((nx + nr, nx + nr, X.shape[2]))
         full[:nx] = X
         dAa = np.einsum("ab,bcj,cd->adj", T, full, Ti)
-        sel = [(dA if src == "acc" else dC)[i] for src, i in self.rows]
-        seld = [(dB if src == "acc" else dD)[i][ridx] for src, i in self.rows]
+        sel = [(dA if src == "acc" else dC)[i] for src, i in self._erows]
+        seld = [(dB if src == "acc" else dD)[i][ridx] for src, i in self._erows]
         dCa = np.concatenate([np.stack(sel), np.einsum("qrj,rs->qsj", np.stack(seld), self.Cr)], axis=1)
         return dAa, np.einsum("qsj,st->qtj", dCa, Ti) / math.sqrt(len(self.rows))
 
@@ -464,57 +473,122 @@ def screen_values(spec: SearchSpec) -> tuple[dict | None, dict]:
     return linear, base_values(spec, opts)
 
 
-def run_screen(spec: SearchSpec, progress=None) -> list[dict]:
+def run_screen(spec: SearchSpec, progress=None, explain: int = 3) -> list[dict]:
     """Screen every candidate; rows ranked by the measure (best first), each with the
-    undamped modes of its optimum."""
-    return run_screen_at(spec, [{}], progress)[0]
+    undamped modes of its optimum, the best ``explain`` with the frequency bands where they
+    beat the conventional strut (:func:`winning_bands`)."""
+    rows = run_screen_at(spec, [{}], progress)[0]
+    conv = next(r for r in rows if r["conventional"])
+    if not math.isfinite(conv["value"]):
+        return rows
+    linear, values = screen_values(spec)
+    cands = {c.label: c for c in spec.candidates()}
+    ref = _spectrum(spec, cands[conv["network"]], conv["params"], linear, values)
+    for r in [r for r in rows if not r["conventional"] and math.isfinite(r["value"])][:explain]:
+        try:
+            r["bands"] = winning_bands(ref, _spectrum(spec, cands[r["network"]], r["params"], linear, values))
+        except DamperCasadiError as e:
+            r["bands"] = {"error": str(e)}
+    return rows
 
 
-def run_screen_at(spec: SearchSpec, points: list[dict], progress=None) -> list[list[dict]]:
+#: the frequencies [Hz] of the spectra that explain a candidate's gain
+BAND_FREQUENCIES = np.logspace(-1, 2, 600)
+
+
+def _spectrum(spec: SearchSpec, cand, params: dict, linear, values) -> np.ndarray:
+    """The measure's one-sided power spectral density [unit^2/Hz] at :data:`BAND_FREQUENCIES`
+    of ``cand`` at ``params`` (its screen's linear car and road filter)."""
+    model, _ = candidate_model(spec, cand, damper="linear", extra_options=linear, values=values)
+    sc = Screen(model, spec.measure, spec.road_class, spec.speed, list(params), weighting=spec.weighting)
+    pvec = sc.p0.copy()
+    for n, i in zip(sc.free, sc.idx):
+        pvec[i] = params[n]
+    A, B, C, D = sc._mats(pvec)[:4]
+    Aa, G, Ca, _, _ = sc.augmented(A, B, C, D, sc._erows)
+    if sc.weighting is not None:
+        Aw, Bw, Cw, _ = sc.filter
+        n, m = Aa.shape[0], Aw.shape[0]
+        big = np.zeros((n + m, n + m))
+        big[:n, :n], big[n:, :n], big[n:, n:] = Aa, Bw @ Ca, Aw
+        Aa, G, Ca = big, np.vstack([G, np.zeros((m, G.shape[1]))]), np.concatenate([np.zeros(n), Cw.ravel()])[None]
+    eye = np.eye(Aa.shape[0])
+    H = np.array([Ca @ np.linalg.solve(2j * np.pi * f * eye - Aa, G) for f in BAND_FREQUENCIES])
+    # two-sided white noise of intensity W: E[y^2] = int W |H|^2 d omega / (2 pi) = int 2 W |H|^2 df over f > 0
+    return 2 * sc.W * np.sum(np.abs(H) ** 2, axis=(1, 2))
+
+
+def winning_bands(ref: np.ndarray, cand: np.ndarray, least: float = 0.05) -> dict:
+    """Where a candidate's measure spectrum ``cand`` lies below the conventional ``ref``: the
+    bands ``[f_lo, f_hi, share]`` [Hz] it wins and those it loses, ``share`` each band's part of
+    the net mean-square change (bands under ``least`` of it left out), and the mean squares
+    the spectra integrate to (the screen's own values, to the grid's accuracy)."""
+    f = BAND_FREQUENCIES
+    d = ref - cand
+    seg = np.concatenate([(d[1:] + d[:-1]) / 2 * np.diff(f)])
+    total = float(np.sum(np.abs(seg)))
+    out: dict = {"wins": [], "loses": [], "mean_square_conventional": float(np.trapezoid(ref, f)),
+                 "mean_square": float(np.trapezoid(cand, f))}
+    sign = np.sign(seg)
+    i = 0
+    while i < len(seg):
+        j = i
+        while j + 1 < len(seg) and sign[j + 1] == sign[i]:
+            j += 1
+        share = float(np.sum(seg[i:j + 1])) / total if total > 0 else 0.0
+        if abs(share) >= least:
+            out["wins" if share > 0 else "loses"].append([float(f[i]), float(f[j + 1]), abs(share)])
+        i = j + 1
+    return out
+
+
+#: a screen of more candidates than this runs them in worker processes (one per core)
+PARALLEL_SCREEN = 24
+
+
+@dataclass(frozen=True)
+class ScreenTask:
+    """One candidate's screen at every point, for a worker process (:func:`screen_task`)."""
+
+    key: str
+    spec: SearchSpec
+    points: tuple
+
+
+def screen_task(task: ScreenTask) -> dict:
+    """``{"key", "rows"}``: the candidate ``task.key``'s screen rows, one per point."""
+    cand = next(c for c in task.spec.candidates() if c.label == task.key)
+    linear, values = screen_values(task.spec)
+    return {"key": task.key, "rows": _screen_one(task.spec, cand, linear, values, [dict(p) for p in task.points])}
+
+
+def run_screen_at(spec: SearchSpec, points: list[dict], progress=None, workers: int | None = None) -> list[list[dict]]:
     """The screen of every candidate at each of ``points`` (each a dict of fixed parameter
     values [SI] replacing the set's, e.g. the static spring ``{"k": 40e3}``): one ranked row
     list per point, as :func:`run_screen`'s. Each candidate's model and linear functions are
-    built once and evaluated at every point."""
+    built once and evaluated at every point. More than :data:`PARALLEL_SCREEN` candidates are
+    screened in ``workers`` processes (all cores by default), with a progress line every 10 s."""
     cands = spec.candidates()
-    linear, values = screen_values(spec)
     points = [dict(p) for p in points] or [{}]
     per_point: list[list[dict]] = [[] for _ in points]
-    for cand in cands:
-        base = {"network": cand.label, "options": dict(cand.options), "conventional": cand.conventional,
-                "measure": spec.measure}
+    if len(cands) > PARALLEL_SCREEN and (workers is None or workers > 1):
+        from damper_casadi.studies.batch import run_tasks
 
-        def failed(e: DamperCasadiError) -> dict:
-            return {**base, "params": {}, "value": math.inf, "status": f"error: {e}", "at_bound": {}, "units": {}}
-
-        try:
-            model, _ = candidate_model(spec, cand, damper="linear", extra_options=linear, values=values)
-            bounds = spec.free_of(cand, model)
-            held = sorted(set(bounds) & {k for p in points for k in p})
-            sc = None if held else Screen(model, spec.measure, spec.road_class, spec.speed, list(bounds),
-                                          weighting=spec.weighting)
-        except DamperCasadiError as e:
-            for rows in per_point:
-                rows.append(failed(e))
-            continue
-        if held:   # a mistake of the question, not of this candidate: refused before any screening
-            raise SearchError(f"--at {', '.join(held)}: network {cand.label} fits it in the screen; screen at "
-                              "values of the set's fixed parameters (the static spring k, the masses)")
-        for point, rows in zip(points, per_point):
-            try:
-                sc.set_values({k: v for k, v in point.items() if k in sc.model.dynamics.param_names})
-                r = screen_candidate(sc, bounds, spec.starts)
-                at = {**model.values, **point}
-                row = {**base, **r, "units": {k: model.unit(k) for k in bounds},
-                       "modes": _modes_at(model, r["params"], at) if math.isfinite(r["value"]) else []}
-            except DamperCasadiError as e:
-                row = failed(e)
-            if point:
-                row["at"] = dict(point)
-            rows.append(row)
-            if progress:
-                where = ", ".join(f"{k}={_fmt(v)} {model.unit(k)}" for k, v in point.items())
-                progress(f"screen {cand.label:<28} {spec.measure_label} = {row['value']:.6g} "
-                         f"{MEASURES[spec.measure][1]} ({row['status']}){' at ' + where if where else ''}")
+        tasks = [ScreenTask(c.label, spec, tuple(points)) for c in cands]
+        say = progress or (lambda s: None)
+        say(f"screening {len(cands)} candidates in worker processes")
+        done = run_tasks(tasks, workers=workers, fn=screen_task, heartbeat=say,
+                         on_row=lambda r: [say(_progress_line(spec, x)) for x in r["rows"]])
+        for res in done:
+            for rows, row in zip(per_point, res["rows"]):
+                rows.append(row)
+    else:
+        linear, values = screen_values(spec)
+        for cand in cands:
+            for rows, row in zip(per_point, _screen_one(spec, cand, linear, values, points)):
+                rows.append(row)
+                if progress:
+                    progress(_progress_line(spec, row))
     out = []
     for rows in per_point:
         conv = next(r for r in rows if r["conventional"])
@@ -525,6 +599,47 @@ def run_screen_at(spec: SearchSpec, points: list[dict], progress=None) -> list[l
         for i, r in enumerate(order, 1):
             r["screen_rank"] = i
         out.append(order)
+    return out
+
+
+def _progress_line(spec: SearchSpec, row: dict) -> str:
+    where = ", ".join(f"{k}={_fmt(v)} (SI)" for k, v in row.get("at", {}).items())
+    return (f"screen {row['network']:<28} {spec.measure_label} = {row['value']:.6g} {MEASURES[spec.measure][1]} "
+            f"({row['status']}){' at ' + where if where else ''}")
+
+
+def _screen_one(spec: SearchSpec, cand, linear, values, points: list[dict]) -> list[dict]:
+    """One candidate's screen rows, one per point (its model and functions built once)."""
+    base = {"network": cand.label, "options": dict(cand.options), "conventional": cand.conventional,
+            "measure": spec.measure}
+
+    def failed(e: DamperCasadiError) -> dict:
+        return {**base, "params": {}, "value": math.inf, "status": f"error: {e}", "at_bound": {}, "units": {}}
+
+    try:
+        model, _ = candidate_model(spec, cand, damper="linear", extra_options=linear, values=values)
+        bounds = spec.free_of(cand, model)
+        held = sorted(set(bounds) & {k for p in points for k in p})
+        sc = None if held else Screen(model, spec.measure, spec.road_class, spec.speed, list(bounds),
+                                      weighting=spec.weighting)
+    except DamperCasadiError as e:
+        return [failed(e) for _ in points]
+    if held:   # a mistake of the question, not of this candidate: refused before any screening
+        raise SearchError(f"--at {', '.join(held)}: network {cand.label} fits it in the screen; screen at "
+                          "values of the set's fixed parameters (the static spring k, the masses)")
+    out = []
+    for point in points:
+        try:
+            sc.set_values({k: v for k, v in point.items() if k in sc.model.dynamics.param_names})
+            r = screen_candidate(sc, bounds, spec.starts)
+            at = {**model.values, **point}
+            row = {**base, **r, "units": {k: model.unit(k) for k in bounds},
+                   "modes": _modes_at(model, r["params"], at) if math.isfinite(r["value"]) else []}
+        except DamperCasadiError as e:
+            row = failed(e)
+        if point:
+            row["at"] = dict(point)
+        out.append(row)
     return out
 
 
