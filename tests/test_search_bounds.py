@@ -141,3 +141,16 @@ def test_the_semi_active_bound_lies_between_the_passive_and_the_active(quarter):
     best_passive = max(r["gain_pct"] for r in rows)
     assert best_passive < semi["gain_pct"] < act["gain_pct"]  # measured: 10.5 < 32.3 < 52.9 %
     assert semi["value"] < semi["conventional_simulated"] and all(f > 0 for f in semi["force_rms_N"].values())
+
+
+def test_the_active_bounds_spectrum_integrates_to_its_value():
+    """The closed loop's spectrum that the spectra plot draws has the active bound's mean
+    square for its area (to the 600-point grid's 1 %)."""
+    from damper_casadi.studies.search_bounds import active_spectrum
+    from damper_casadi.studies.search_screen import BAND_FREQUENCIES, run_screen_at
+
+    spec = load_search("smith_wang_quarter", networks="c", screen_only=True, sets={"k": "40 kN/m"})
+    rows = run_screen_at(spec, [{}])[0]
+    act = active_bound(spec, rows)
+    S = active_spectrum(spec, rows, act["rho"])
+    assert np.trapezoid(S, BAND_FREQUENCIES) == pytest.approx(act["value"] ** 2, rel=0.01)

@@ -193,6 +193,22 @@ def active_bound(spec: SearchSpec, screen_rows: list[dict], progress=None) -> di
                     "filter), its mean-square force the conventional damper's at its screen optimum"}
 
 
+def active_spectrum(spec: SearchSpec, screen_rows: list[dict], rho: float) -> np.ndarray:
+    """The measure's one-sided power spectral density [unit^2/Hz] under the active bound's
+    feedback at weight ``rho``, at :data:`~damper_casadi.studies.search_screen.BAND_FREQUENCIES`
+    (the closed loop of car and road filter driven by the road's white noise)."""
+    from damper_casadi.studies.search_screen import BAND_FREQUENCIES
+
+    conv_row = next(r for r in screen_rows if r["conventional"])
+    sys_ = _conventional_system(spec, conv_row)
+    Ab, Bb, Gb, Cz, Dz = sys_["weighted"]
+    K = lqr_h2(Ab, Bb, Gb, sys_["sc"].W, Cz, Dz, rho, sys_["road"])["K"]
+    Acl, Cl = Ab - Bb @ K, Cz - Dz @ K
+    eye = np.eye(Acl.shape[0])
+    H = np.array([Cl @ np.linalg.solve(2j * np.pi * f * eye - Acl, Gb) for f in BAND_FREQUENCIES])
+    return 2 * sys_["sc"].W * np.sum(np.abs(H) ** 2, axis=(1, 2))
+
+
 #: the semi-active simulation's step [s] and length [s], and its random road's seed
 SEMI_ACTIVE_DT = 2e-3
 SEMI_ACTIVE_SECONDS = 120.0

@@ -153,7 +153,7 @@ def build():
 
 def write_outputs(spec: SearchSpec, report: dict, out_dir) -> list[str]:
     """``<name>_search.json``, ``_screen.csv``, ``_lap.csv``, ``_gains.png``,
-    ``_response.png`` and the winner's files in ``winner/``."""
+    ``_response.png``, ``_spectra.png`` and the winner's files in ``winner/``."""
     import csv
     import io
 
@@ -189,6 +189,11 @@ def write_outputs(spec: SearchSpec, report: dict, out_dir) -> list[str]:
         files.append(f"{spec.name}_response.png")
     except DamperCasadiError as e:  # a model without the response outputs: say so, keep the rest
         report["response_plot_error"] = str(e)
+    try:
+        plot_spectra(spec, report, out / f"{spec.name}_spectra.png")
+        files.append(f"{spec.name}_spectra.png")
+    except DamperCasadiError as e:
+        report["spectra_plot_error"] = str(e)
     if w:
         files += [str(Path("winner") / Path(w["model_file"]).name), str(Path("winner") / Path(w["params_file"]).name)]
     report["files"] = files
@@ -259,6 +264,42 @@ def plot_responses(spec: SearchSpec, report: dict, path: Path, few: int = 3) -> 
         ax.legend(fontsize=8)
     fig.suptitle(f"search {report['search']}: the best networks at their screen optima against the conventional "
                  "strut", fontsize=10)
+    fig.tight_layout()
+    save_figure(fig, path, dpi=110)
+    plt.close(fig)
+
+
+def plot_spectra(spec: SearchSpec, report: dict, path: Path, few: int = 3) -> None:
+    """The screen's measure as a power spectral density on the random road: the conventional
+    strut, the best ``few`` candidates at their screen optima and the active bound (the
+    closed loop of the H2 feedback; the semi-active bound is a simulated nonlinear loop and
+    has no spectrum of this kind). The area under each curve is its mean square."""
+    from damper_casadi.plotting import _plt, save_figure
+    from damper_casadi.studies.search_bounds import active_spectrum
+    from damper_casadi.studies.search_screen import BAND_FREQUENCIES, _spectrum, screen_values
+
+    plt = _plt()
+    linear, values = screen_values(spec)
+    cands = {c.label: c for c in spec.candidates()}
+    rows = [r for r in report["screen"] if r["conventional"]] + \
+        [r for r in report["screen"] if not r["conventional"] and math.isfinite(r["value"])][:few]
+    fig, ax = plt.subplots(figsize=(8, 4.4))
+    f = BAND_FREQUENCIES
+    unit = report["measure_unit"]
+    for r in rows:
+        S = _spectrum(spec, cands[r["network"]], r["params"], linear, values)
+        style = dict(lw=2.2, color="k") if r["conventional"] else dict(lw=1.4)
+        ax.loglog(f, S, label=f"{r['network']} (RMS {r['value']:.4g} {unit})", **style)
+    act = (report.get("bounds") or {}).get("active") or {}
+    if act.get("rho"):
+        ax.loglog(f, active_spectrum(spec, report["screen"], act["rho"]), "--", color="tab:red", lw=1.6,
+                  label=f"bound: active, H2 feedback (RMS {act['value']:.4g} {unit})")
+    ax.set_xlabel("frequency [Hz]")
+    ax.set_ylabel(f"{report['measure_label']}: PSD [({unit})^2/Hz]", fontsize=9)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title(f"search {report['search']}: where each strut wins (ISO 8608 class {report['road_class']}, "
+                 f"{report['speed_m_s']:g} m/s)", fontsize=10)
     fig.tight_layout()
     save_figure(fig, path, dpi=110)
     plt.close(fig)
