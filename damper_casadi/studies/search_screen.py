@@ -390,11 +390,16 @@ def screen_candidate(screen: Screen, bounds: dict, starts: int = 4, seed: int = 
     def values(z):
         return {n: min(max(t[1](zi), bounds[n][0]), bounds[n][1]) for n, t, zi in zip(names, tr, z)}
 
+    last: dict = {}
+
     def f(z):
         J, g = screen.evaluate(values(z))
         if not math.isfinite(J):
-            return 1e300, np.zeros(len(z))
-        return J, g * np.array([t[2](zi) for t, zi in zip(tr, z)])
+            J, g = 1e300, np.zeros(len(z))
+        else:
+            g = g * np.array([t[2](zi) for t, zi in zip(tr, z)])
+        last.update(z=np.array(z, dtype=float), J=J, g=g)
+        return J, g
 
     if not names:
         J, _ = screen.evaluate({}, gradient=False)
@@ -409,19 +414,29 @@ def screen_candidate(screen: Screen, bounds: dict, starts: int = 4, seed: int = 
     if starts:
         sob = scipy.stats.qmc.Sobol(len(names), seed=seed).random(max(1, 2 ** math.ceil(math.log2(starts))))[:starts]
         mids += [np.array([a + s * (b - a) for (a, b), s in zip(box, row)]) for row in sob]
-    best = None
-    for z0 in mids:
-        r = scipy.optimize.minimize(f, z0, jac=True, method="L-BFGS-B", bounds=box,
-                                    options={"maxiter": 500, "ftol": 1e-15, "gtol": 1e-12})
-        if best is None or r.fun < best.fun:
-            best = r
-    def projected(z):
+    def projected(z, g=None):
         """Each parameter's elasticity ``v dJ/dv`` (zero where a bound holds it), in units of J."""
-        _, g = f(z)
+        if g is None:
+            _, g = f(z)
         v = values(z)
         dv = [gi / t[2](zi) if t[2](zi) else 0.0 for gi, t, zi in zip(g, tr, z)]  # dJ/dv
         return [0.0 if (zi <= a + 1e-7 * (b - a) and gi > 0) or (zi >= b - 1e-7 * (b - a) and gi < 0)
                 else dvi * v[n] for gi, dvi, zi, (a, b), n in zip(g, dv, z, box, names)]
+
+    def stop_when_stationary(intermediate_result):
+        """Stop a descent once no elasticity exceeds 1e-7 of J (what the polish below asks;
+        the descent's own 1e-15 tolerance took a 2-2-2 strut's starts twice as many steps)."""
+        z = intermediate_result.x
+        if "z" in last and np.array_equal(last["z"], z) and 0 < last["J"] < 1e299 and \
+                max(abs(x) for x in projected(z, last["g"])) <= 1e-7 * last["J"]:
+            raise StopIteration
+
+    best = None
+    for z0 in mids:
+        r = scipy.optimize.minimize(f, z0, jac=True, method="L-BFGS-B", bounds=box, callback=stop_when_stationary,
+                                    options={"maxiter": 500, "ftol": 1e-15, "gtol": 1e-12})
+        if best is None or r.fun < best.fun:
+            best = r
 
     # optimality: no parameter's elasticity above 1e-4 of J (a 1 % change of any one changes J
     # by less than 1e-6 of itself, to first order; the gradient's own noise is about 1e-5 on the
@@ -433,7 +448,7 @@ def screen_candidate(screen: Screen, bounds: dict, starts: int = 4, seed: int = 
             break
         r = scipy.optimize.minimize(f, best.x, jac=True, method="L-BFGS-B", bounds=box,
                                     options={"maxiter": 500, "ftol": 1e-15, "gtol": 1e-12})
-        if r.fun > best.fun:
+        if r.fun >= best.fun:   # no progress: a further restart from the same point would not make any
             break
         best = r
         pg = projected(best.x)
