@@ -82,6 +82,9 @@ def _cmd_search(args) -> int:
     else:
         print(format_report(report))
         print(f"wrote {', '.join(str(out / f) for f in files)}")
+        for key, what in (("response_plot_error", "_response.png"), ("spectra_plot_error", "_spectra.png")):
+            if report.get(key):
+                print(f"not written: {spec.name}{what}: {report[key]}")
     failed = [r for r in (report["lap"] or {}).get("rows", []) if not r.get("success")]
     bad_screen = [r for r in report["screen"] if r["status"] != "optimal"]
     if failed or bad_screen:
