@@ -251,3 +251,23 @@ def test_a_budget_on_the_command_line_replaces_the_networks():
         load_search("smith_wang_quarter", budget="2,2", screen_only=True)
     with pytest.raises(SearchError, match="give one"):
         load_search("smith_wang_quarter", budget="1,1,1", networks="c", screen_only=True)
+
+
+def test_the_screens_road_response_is_the_analysis_frequency_response():
+    """The search's response plot comes from each candidate's screen (so ideal nodes can be
+    drawn): for a strut with a node mass it equals analysis.frequency_response of the model."""
+    from damper_casadi.analysis.random_road import frequency_response
+    from damper_casadi.studies.search_screen import response_to_road
+
+    spec = load_search("smith_wang_quarter", networks="c,(c|k1)-b", screen_only=True)
+    linear, values = screen_values(spec)
+    cand = next(c for c in spec.candidates() if c.label == "(c|k1)-b")
+    params = {"b": 150.0, "c": 1400.0, "k1": 1.4e4}
+    f = np.array([0.3, 1.5, 4.0, 12.0, 40.0])
+    model, _ = candidate_model(spec, cand, damper="linear", extra_options=linear, values=values, start=params)
+    fr = frequency_response(model, freq_hz=f)
+    acc = next(i for i, n in enumerate(fr.output_names) if n.endswith("acceleration"))
+    load = next(i for i, n in enumerate(fr.output_names) if n.endswith("dynamic_load"))
+    for measure, i in (("comfort", acc), ("road_holding", load)):
+        H = response_to_road(spec, cand, params, measure, f)
+        assert np.abs(H) == pytest.approx(np.abs(fr.H[:, i, 0]), rel=1e-9)

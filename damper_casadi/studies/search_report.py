@@ -235,27 +235,33 @@ def plot_gains(report: dict, path: Path) -> None:
 
 
 def plot_responses(spec: SearchSpec, report: dict, path: Path, few: int = 3) -> None:
-    """|H(f)| of the screen's measure (per unit road height at the first road input) for the
-    conventional strut and the best ``few`` candidates at their screen optima."""
-    from damper_casadi.analysis.random_road import frequency_response
+    """|H(f)| of body acceleration and dynamic tyre load (the first tyre) per unit road height
+    at the first road input, for the conventional strut and the best ``few`` candidates at their
+    screen optima: from each candidate's screen (its linear car, reduced where the strut has
+    ideal or velocity-only nodes)."""
     from damper_casadi.plotting import _plt, save_figure
+    from damper_casadi.studies.search_screen import response_to_road, screen_values
 
     plt = _plt()
-
+    linear, values = screen_values(spec)
     cands = {c.label: c for c in spec.candidates()}
     rows = [r for r in report["screen"] if r["conventional"]] + \
         [r for r in report["screen"] if not r["conventional"] and math.isfinite(r["value"])][:few]
     fig, axes = plt.subplots(1, 2, figsize=(12, 4.2))
     f = np.logspace(-1, 2, 300)
+    drawn = 0
     for r in rows:
-        model, _ = candidate_model(spec, cands[r["network"]], start=r["params"], extra_options=_linear_options(spec))
-        fr = frequency_response(model, freq_hz=f)
-        acc = [i for i, n in enumerate(fr.output_names) if n.endswith("acceleration")]
-        tyre = [i for i, n in enumerate(fr.output_names) if n.endswith("dynamic_load")]
         style = dict(lw=2.2, color="k") if r["conventional"] else dict(lw=1.4)
-        for ax, idx in zip(axes, (acc, tyre)):
-            if idx:
-                ax.loglog(f, np.abs(fr.H[:, idx[0], 0]), label=r["network"], **style)
+        for ax, measure in zip(axes, ("comfort", "road_holding")):
+            try:
+                H = response_to_road(spec, cands[r["network"]], r["params"], measure, f, linear, values)
+            except SearchError:   # a car without a heave coordinate, or without tyres
+                continue
+            ax.loglog(f, np.abs(H), label=r["network"], **style)
+            drawn += 1
+    if not drawn:
+        plt.close(fig)
+        raise SearchError(f"search {report['search']}: the car has neither a heave coordinate nor tyres to draw")
     axes[0].set_title("body acceleration per road height [(m/s^2)/m]", fontsize=10)
     axes[1].set_title("dynamic tyre load per road height [N/m]", fontsize=10)
     for ax in axes:

@@ -533,6 +533,25 @@ def _spectrum(spec: SearchSpec, cand, params: dict, linear, values) -> np.ndarra
     return 2 * sc.W * np.sum(np.abs(H) ** 2, axis=(1, 2))
 
 
+def response_to_road(spec: SearchSpec, cand, params: dict, measure: str, freq_hz: np.ndarray, linear=None,
+                     values=None) -> np.ndarray:
+    """The complex response of ``measure``'s first row (``comfort``: body acceleration,
+    ``road_holding``: the first tyre's dynamic load) to a unit road height at the first road
+    input, at ``freq_hz``, of ``cand`` at ``params`` (its screen's linear car)."""
+    if values is None:
+        linear, values = screen_values(spec)
+    model, _ = candidate_model(spec, cand, damper="linear", extra_options=linear, values=values)
+    sc = Screen(model, measure, spec.road_class, spec.speed, list(params))
+    pvec = sc.p0.copy()
+    for n, i in zip(sc.free, sc.idx):
+        pvec[i] = params[n]
+    A, B, C, D = sc._mats(pvec)[:4]
+    Cm, Dm = sc._rows(A, B, C, D, sc._erows)
+    b = B[:, sc.ridx[0]]
+    eye = np.eye(A.shape[0])
+    return np.array([Cm[0] @ np.linalg.solve(2j * np.pi * f * eye - A, b) + Dm[0, 0] for f in freq_hz])
+
+
 def winning_bands(ref: np.ndarray, cand: np.ndarray, least: float = 0.05) -> dict:
     """Where a candidate's measure spectrum ``cand`` lies below the conventional ``ref``: the
     bands ``[f_lo, f_hi, share]`` [Hz] it wins and those it loses, ``share`` each band's part of
