@@ -271,3 +271,28 @@ def test_the_screens_road_response_is_the_analysis_frequency_response():
     for measure, i in (("comfort", acc), ("road_holding", load)):
         H = response_to_road(spec, cand, params, measure, f)
         assert np.abs(H) == pytest.approx(np.abs(fr.H[:, i, 0]), rel=1e-9)
+
+
+@pytest.mark.parametrize("text, rigid, removed, becomes", [
+    ("((c1|k1)-b1-c2-k2)|b2", {"c2"}, set(), "((c|k1)-b1-k2)|b2"),
+    ("(b|c)-k1", {"k1"}, set(), "b|c"),
+    ("(b-k1)|c", set(), {"b"}, "c"),
+    ("(c-k1)|b", set(), {"b"}, "c-k1"),
+    ("b|c", {"c"}, set(), None),           # a rigid path across the strut
+    ("(b|k1)-c", set(), {"b"}, "c-k1"),
+    ("b-c-k1", set(), {"b"}, None),        # the series path opened: no force through the damper
+])
+def test_a_strut_with_elements_on_their_bounds_is_the_smaller_one(text, rigid, removed, becomes):
+    small = parse(text).reduced(rigid, removed)
+    assert (small.text if small is not None else None) == becomes
+
+
+def test_a_screen_row_says_what_strut_it_is_in_effect():
+    from damper_casadi.studies.search_screen import in_effect
+
+    row = {"options": {"strut": "((c1|k1)-b1-c2-k2)|b2"}, "at_bound": {"c_2": "upper", "k1": "lower"}}
+    assert in_effect(row) == {"strut": "((c|k1)-b1-k2)|b2"}
+    two = {"options": {"strut_front": "(b|c)-k1", "strut_rear": "(b|c)-k1"},
+           "at_bound": {"k1f": "upper", "br": "lower"}}
+    assert in_effect(two) == {"strut_front": "b|c", "strut_rear": "c-k1"}
+    assert in_effect({"options": {"strut": "b|c"}, "at_bound": {}}) == {}

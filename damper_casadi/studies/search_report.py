@@ -33,6 +33,10 @@ def format_report(report: dict) -> str:
         if r.get("modes") and (r["screen_rank"] <= 3 or r["conventional"]):
             lines.append(f"  {'':>4}  {'':<28} modes: " + ", ".join(f"{m['label']} {m['f_hz']:.3g} Hz"
                                                                    for m in r["modes"]))
+        if r.get("in_effect") and r["screen_rank"] <= 3:
+            lines.append(f"  {'':>4}  {'':<28} in effect " + ", ".join(
+                (f"{k}: " if k != "strut" else "") + v for k, v in r["in_effect"].items())
+                + " (its elements on a bound: a damper or spring on the upper one rigid, an inerter at 0 absent)")
         b = r.get("bands")
         if b and not b.get("error"):
             def bands(key):

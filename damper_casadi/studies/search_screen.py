@@ -669,11 +669,39 @@ def _screen_one(spec: SearchSpec, cand, linear, values, points: list[dict]) -> l
             at = {**model.values, **point}
             row = {**base, **r, "units": {k: model.unit(k) for k in bounds},
                    "modes": _modes_at(model, r["params"], at) if math.isfinite(r["value"]) else []}
+            row["in_effect"] = in_effect(row)
         except DamperCasadiError as e:
             row = failed(e)
         if point:
             row["at"] = dict(point)
         out.append(row)
+    return out
+
+
+#: the parameter suffix of each strut option of the bundled models
+STRUT_SUFFIXES = {"strut": "", "strut_front": "f", "strut_rear": "r", "heave_front": "hf", "heave_rear": "hr"}
+
+
+def in_effect(row: dict) -> dict:
+    """``{option: strut}`` for each strut of a screen row that its values on bounds make a
+    smaller one: a damper or spring on its upper bound acts as a rigid link, an inerter on its
+    lower bound (0) is not there (``"nothing"`` where no damper is left in the path)."""
+    from damper_casadi.symbolic.networks import parse
+
+    out = {}
+    at = row.get("at_bound", {})
+    for opt, text in row.get("options", {}).items():
+        if opt not in STRUT_SUFFIXES or not isinstance(text, str) or not text:
+            continue
+        net = parse(text)
+        names = net.parameter_names(STRUT_SUFFIXES[opt])
+        if len(names) != len(net.wires):
+            continue
+        rigid = {w.label for w, n in zip(net.wires, names) if w.kind in "ck" and at.get(n) == "upper"}
+        removed = {w.label for w, n in zip(net.wires, names) if w.kind == "b" and at.get(n) == "lower"}
+        if rigid or removed:
+            small = net.reduced(rigid, removed)
+            out[opt] = small.text if small is not None else "nothing"
     return out
 
 

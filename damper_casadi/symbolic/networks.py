@@ -295,6 +295,35 @@ class Network:
                     grew = True
         return frozenset(held)
 
+    def reduced(self, rigid=(), removed=()) -> "Network | None":
+        """The strut this one becomes with the elements labelled in ``rigid`` made rigid (a
+        damper or spring at an upper bound that stiff) and those in ``removed`` taken out (an
+        inerter at 0), in canonical form; None where nothing is left that transmits a force
+        through a damper (a rigid path across the whole strut, or no damper left)."""
+        it = iter(self.wires)
+        RIGID, OPEN = "rigid", "open"
+
+        def go(node):
+            if isinstance(node, Leaf):
+                w = next(it)
+                return RIGID if w.label in rigid else OPEN if w.label in removed else node
+            kids = [go(c) for c in node.children]
+            if node.op == "|":
+                if RIGID in kids:
+                    return RIGID
+                kids = [k for k in kids if k != OPEN]
+                return OPEN if not kids else kids[0] if len(kids) == 1 else Combo("|", tuple(kids))
+            if OPEN in kids:
+                return OPEN
+            kids = [k for k in kids if k != RIGID]
+            return RIGID if not kids else kids[0] if len(kids) == 1 else Combo("-", tuple(kids))
+
+        root = go(self.root)
+        if root in (RIGID, OPEN):
+            return None
+        net = Network(root)
+        return net if net.counts["c"] else None
+
     def admittance(self, values: dict, s=None):
         """The admittance ``Y(s)`` [N*s/m] (force over extension rate) of the network of linear
         elements with ``values`` (``{"c": ..., "b": ..., "k1": ...}`` by element label: damping
