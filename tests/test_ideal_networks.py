@@ -296,3 +296,18 @@ def test_a_screen_row_says_what_strut_it_is_in_effect():
            "at_bound": {"k1f": "upper", "br": "lower"}}
     assert in_effect(two) == {"strut_front": "b|c", "strut_rear": "c-k1"}
     assert in_effect({"options": {"strut": "b|c"}, "at_bound": {}}) == {}
+
+
+def test_the_modes_of_a_car_with_a_velocity_only_node_leave_its_free_motion_out():
+    """c-b with 0.5 kg nodes: the node's position is free (a zero eigenvalue, once reported as
+    a 1e-8 Hz 'mode'); heave and wheel hop remain."""
+    from damper_casadi.analysis.linear import linearise
+    from damper_casadi.analysis.modes import modal_analysis
+    from damper_casadi.catalog import Model
+
+    model = Model.load("quarter_car_strut", "smith_wang_2004", overrides={"b": "100 kg", "m_node": "0.5 kg"},
+                       strut="c-b")
+    lm = linearise(model, model.values)
+    res = modal_analysis(lm.M, lm.K, model.topology.coordinates)
+    assert [m.label for m in res.modes] == ["heave", "wheel hop"]
+    assert all(m.freq_hz > 1.0 for m in res.modes)

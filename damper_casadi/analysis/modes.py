@@ -203,7 +203,8 @@ def modal_analysis(M, K, coordinates, raw_units: bool = False, ideal: bool = Fal
     ideal : bool
         Allow a singular ``M`` and ``K`` (ideal strut networks: massless nodes, nodes no spring
         holds): the modes are the finite, nonzero eigenvalues of the pencil; the infinite ones
-        (massless motions) and the zero ones (unheld positions) are not modes.
+        (massless motions) and the zero ones (unheld positions) are not modes. Implied where a
+        coordinate is not ``held`` (a strut node no spring holds).
 
     Raises
     ------
@@ -216,6 +217,7 @@ def modal_analysis(M, K, coordinates, raw_units: bool = False, ideal: bool = Fal
     n = len(coordinates)
     if M.shape != (n, n) or K.shape != (n, n):
         raise AnalysisError(f"M {M.shape} and K {K.shape} must both be {n} x {n}")
+    ideal = ideal or any(not getattr(c, "held", True) for c in coordinates)  # a node no spring holds
     if ideal and (np.linalg.matrix_rank(M) < n or np.linalg.matrix_rank(K) < n):
         return _ideal_modes(M, K, coordinates, raw_units)
     massless = [c.name for c, d in zip(coordinates, np.diag(M)) if not d > 0]
