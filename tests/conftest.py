@@ -9,6 +9,13 @@ from pathlib import Path
 
 import pytest
 
+# one BLAS thread in each test process (where the caller has not chosen): the suite runs in two
+# xdist workers on two cores, and two BLAS pools of a thread per core spin against each other on
+# the small matrices of the screens and fits (a numpy-heavy fifth of the suite ran 13 % faster);
+# set before the tests import NumPy, inherited by the processes they start
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
 
 def pytest_collection_modifyitems(config, items):
     """``needs_cc`` tests are skipped, saying so, where no C compiler is found (CI has one and
