@@ -10,6 +10,7 @@ transfer function from road height to body acceleration (or dynamic tyre load) w
 from __future__ import annotations
 
 import itertools
+import os
 from collections import Counter, defaultdict
 from math import comb
 
@@ -311,3 +312,30 @@ def test_the_modes_of_a_car_with_a_velocity_only_node_leave_its_free_motion_out(
     res = modal_analysis(lm.M, lm.K, model.topology.coordinates)
     assert [m.label for m in res.modes] == ["heave", "wheel hop"]
     assert all(m.freq_hz > 1.0 for m in res.modes)
+
+
+def test_ctrl_c_in_a_budget_screen_stops_its_workers_and_writes_nothing(tmp_path):
+    """Ctrl-C while the 609 struts of a 2-2-2 budget are screened in worker processes: exit
+    130, the message counts candidates screened (not fits), no folder, no worker left."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    p = subprocess.Popen([sys.executable, "-m", "damper_casadi", "search", "smith_wang_quarter", "--budget", "2,2,2",
+                          "--screen-only", "--out", "out"], cwd=tmp_path, stdout=subprocess.DEVNULL,
+                         stderr=subprocess.PIPE, text=True, start_new_session=True,
+                         env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    t0 = time.monotonic()
+    assert p.stderr is not None
+    seen = []
+    for line in p.stderr:          # the progress lines: until the workers have screened a candidate
+        seen.append(line)
+        if line.startswith("screen ") or time.monotonic() - t0 > 120:
+            break
+    os.killpg(p.pid, signal.SIGINT)
+    _, rest = p.communicate(timeout=60)
+    err = "".join(seen) + rest
+    assert p.returncode == 130, err
+    assert "candidate screen(s): the workers were stopped" in err
+    assert not (tmp_path / "out").exists()

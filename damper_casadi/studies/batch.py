@@ -225,7 +225,8 @@ HEARTBEAT_S = 10.0
 
 def run_tasks(tasks: Iterable, backend: str = "processes", workers: int | None = None,
               dask_address: str | None = None, on_row: Callable[[dict], None] | None = None,
-              fn: Callable = solve_task, heartbeat: Callable[[str], None] | None = None) -> list[dict]:
+              fn: Callable = solve_task, heartbeat: Callable[[str], None] | None = None,
+              what: str = "fit") -> list[dict]:
     """Solve every task with ``fn`` (:func:`solve_task` by default, or
     :func:`damper_casadi.studies.multistart.solve_multistart_task`); rows in task order. ``on_row`` is called as each row finishes.
 
@@ -233,7 +234,8 @@ def run_tasks(tasks: Iterable, backend: str = "processes", workers: int | None =
     default), ``dask`` (a local cluster when ``dask_address`` is ``"local"`` or None, else the
     scheduler at that address, e.g. ``tcp://host:8786``). ``heartbeat`` (processes): a line
     every :data:`HEARTBEAT_S` seconds while tasks run (done, running, the time so far and an
-    estimate of what is left at the rate so far).
+    estimate of what is left at the rate so far). ``what`` names a task in the messages
+    (``"fit"``, ``"candidate screen"``).
     """
     tasks = list(tasks)
     if backend not in BACKENDS:
@@ -257,7 +259,7 @@ def run_tasks(tasks: Iterable, backend: str = "processes", workers: int | None =
             finish(fn(t))
             interrupt.check("the batch")
     elif backend == "processes":
-        _run_processes(tasks, workers, finish, fn, done, heartbeat)
+        _run_processes(tasks, workers, finish, fn, done, heartbeat, what)
     else:
         _run_dask(tasks, workers, dask_address, finish, fn)
     return [done[k] for k in keys]
@@ -289,7 +291,7 @@ def _duration(s: float) -> str:
     return f"{s:.0f} s" if s < 60 else f"{int(s // 60)} min {s % 60:.0f} s"
 
 
-def _run_processes(tasks, workers, finish, fn, done, heartbeat=None) -> None:
+def _run_processes(tasks, workers, finish, fn, done, heartbeat=None, what: str = "fit") -> None:
     import concurrent.futures as cf
     import multiprocessing as mp
     import time
@@ -327,7 +329,7 @@ def _run_processes(tasks, workers, finish, fn, done, heartbeat=None) -> None:
     except KeyboardInterrupt:
         interrupt.request()
         _end_pool(ex)
-        raise interrupt.Interrupted(f"interrupted after {len(done)} of {len(tasks)} fit(s): the workers were "
+        raise interrupt.Interrupted(f"interrupted after {len(done)} of {len(tasks)} {what}(s): the workers were "
                                     f"stopped") from None
     ex.shutdown(wait=True)
 

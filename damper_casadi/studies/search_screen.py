@@ -611,7 +611,7 @@ def run_screen_at(spec: SearchSpec, points: list[dict], progress=None, workers: 
         tasks = [ScreenTask(c.label, spec, tuple(points)) for c in cands]
         say = progress or (lambda s: None)
         say(f"screening {len(cands)} candidates in worker processes")
-        done = run_tasks(tasks, workers=workers, fn=screen_task, heartbeat=say,
+        done = run_tasks(tasks, workers=workers, fn=screen_task, heartbeat=say, what="candidate screen",
                          on_row=lambda r: [say(_progress_line(spec, x)) for x in r["rows"]])
         for res in done:
             for rows, row in zip(per_point, res["rows"]):
