@@ -102,12 +102,8 @@ def _with_weighting(sc: Screen, A, Bu, G, Ca, Da):
     its output."""
     if sc.weighting is None:
         return A, Bu, G, Ca, Da
-    Aw, Bw, Cw, _ = sc.filter
-    n, m = A.shape[0], Aw.shape[0]
-    big = np.zeros((n + m, n + m))
-    big[:n, :n], big[n:, :n], big[n:, n:] = A, Bw @ Ca, Aw
-    return (big, np.vstack([Bu, Bw @ Da]), np.vstack([G, np.zeros((m, G.shape[1]))]),
-            np.hstack([np.zeros((1, n)), Cw]), np.zeros((1, Bu.shape[1])))
+    big, Gb, cw = sc.with_filter(A, G, Ca)
+    return big, np.vstack([Bu, sc.filter[1] @ Da]), Gb, cw, np.zeros((1, Bu.shape[1]))
 
 
 def _conventional_system(spec: SearchSpec, conv_row: dict) -> dict:
@@ -197,16 +193,13 @@ def active_spectrum(spec: SearchSpec, screen_rows: list[dict], rho: float) -> np
     """The measure's one-sided power spectral density [unit^2/Hz] under the active bound's
     feedback at weight ``rho``, at :data:`~damper_casadi.studies.search_screen.BAND_FREQUENCIES`
     (the closed loop of car and road filter driven by the road's white noise)."""
-    from damper_casadi.studies.search_screen import BAND_FREQUENCIES
+    from damper_casadi.studies.search_screen import BAND_FREQUENCIES, psd
 
     conv_row = next(r for r in screen_rows if r["conventional"])
     sys_ = _conventional_system(spec, conv_row)
     Ab, Bb, Gb, Cz, Dz = sys_["weighted"]
     K = lqr_h2(Ab, Bb, Gb, sys_["sc"].W, Cz, Dz, rho, sys_["road"])["K"]
-    Acl, Cl = Ab - Bb @ K, Cz - Dz @ K
-    eye = np.eye(Acl.shape[0])
-    H = np.array([Cl @ np.linalg.solve(2j * np.pi * f * eye - Acl, Gb) for f in BAND_FREQUENCIES])
-    return 2 * sys_["sc"].W * np.sum(np.abs(H) ** 2, axis=(1, 2))
+    return psd(Ab - Bb @ K, Gb, Cz - Dz @ K, sys_["sc"].W, BAND_FREQUENCIES)
 
 
 #: the semi-active simulation's step [s] and length [s], and its random road's seed

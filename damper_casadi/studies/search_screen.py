@@ -168,14 +168,14 @@ class Screen:
         self.p0 = np.array(dyn.parameter_vector(model.values), dtype=float)
         idx = [list(dyn.param_names).index(n) for n in self.free]
         self.idx = idx
-        A, B, C, D, x, u, p, red = self._linear(dyn, [i for src, i in rows if src == "out"])
+        out_idx = [i for src, i in rows if src == "out"]
+        A, B, C, D, x, u, p, red = self._linear(dyn, out_idx)
         self.reduction = red
         self.rows = [(src, i if src == "out" else (red.velocity_state(i) if red else n + i)) for src, i in rows]
         nx = A.shape[0]
         pf = ca.vertcat(*[p[i] for i in idx]) if idx else ca.SX.zeros(0, 1)
         # an evaluation needs the measured outputs only (a large strut has many outputs: their
         # rows and derivatives cost a 2-2-2 screen a third of its time); matrices() has them all
-        out_idx = [i for src, i in rows if src == "out"]
         Ce = C[out_idx, :] if out_idx else ca.SX.zeros(0, nx)
         De = D[out_idx, :] if out_idx else ca.SX.zeros(0, B.shape[1])
         self._erows = [(src, out_idx.index(i) if src == "out" else i) for src, i in self.rows]
@@ -252,6 +252,27 @@ class Screen:
         for k, v in values.items():
             self.p0[names.index(k)] = float(v)
 
+    def _pvec(self, values: dict) -> np.ndarray:
+        """The parameter vector: the model's values with the free ones from ``values``."""
+        pvec = self.p0.copy()
+        for n, i in zip(self.free, self.idx):
+            pvec[i] = values[n]
+        return pvec
+
+    def at(self, values: dict):
+        """``(A, B, C, D)`` with the free parameters at ``values``, ``C`` and ``D`` the measured
+        outputs' rows only (the rows :attr:`_erows` index)."""
+        return self._mats(self._pvec(values))[:4]
+
+    def with_filter(self, Aa, G, Ca):
+        """``(A, G, c)``: the augmented system with the weighting filter
+        ``x_w' = A_w x_w + B_w (Ca x)`` appended, its output ``c`` the weighted signal."""
+        Aw, Bw, Cw, _ = self.filter
+        n, m = Aa.shape[0], Aw.shape[0]
+        big = np.zeros((n + m, n + m))
+        big[:n, :n], big[n:, :n], big[n:, n:] = Aa, Bw @ Ca, Aw
+        return big, np.vstack([G, np.zeros((m, G.shape[1]))]), np.concatenate([np.zeros(n), Cw.ravel()]).reshape(1, -1)
+
     def _rows(self, A, B, C, D, rows):
         Cm = np.array([A[i] if src == "acc" else C[i] for src, i in rows])
         Dm = np.array([B[i] if src == "acc" else D[i] for src, i in rows])
@@ -260,10 +281,7 @@ class Screen:
     def evaluate(self, values: dict, gradient: bool = True):
         """``(J, dJ/dfree)``: the measure's mean square [unit^2] and its gradient."""
 
-        pvec = self.p0.copy()
-        for n, i in zip(self.free, self.idx):
-            pvec[i] = values[n]
-        A, B, C, D, dA, dB, dC, dD = self._mats(pvec)
+        A, B, C, D, dA, dB, dC, dD = self._mats(self._pvec(values))
         if not np.all(np.isfinite(A)):
             return math.inf, None
         ev = np.linalg.eigvals(A)
@@ -340,12 +358,9 @@ class Screen:
     def _weighted(self, Aa, G, Ca, T, Ti, gradient, dA, dB, dC, dD):
         """The weighted measure: the filter ``x_w' = A_w x_w + B_w (Ca x)`` appended, ``J`` the
         variance of ``C_w x_w``, its gradient ``2 tr(Q dA_big P)`` from the adjoint ``Q``."""
-        Aw, Bw, Cw, _ = self.filter
+        Aw, Bw = self.filter[:2]
         n, m = Aa.shape[0], Aw.shape[0]
-        big = np.zeros((n + m, n + m))
-        big[:n, :n], big[n:, :n], big[n:, n:] = Aa, Bw @ Ca, Aw
-        Gb = np.vstack([G, np.zeros((m, G.shape[1]))])
-        cw = np.concatenate([np.zeros(n), Cw.ravel()]).reshape(1, -1)
+        big, Gb, cw = self.with_filter(Aa, G, Ca)
         P, solve_adjoint = lyapunov(big, -self.W * (Gb @ Gb.T), self.lyapunov)
         J = float((cw @ P @ cw.T).item())
         if not gradient:
@@ -511,26 +526,32 @@ def run_screen(spec: SearchSpec, progress=None, explain: int = 3) -> list[dict]:
 BAND_FREQUENCIES = np.logspace(-1, 2, 600)
 
 
+def psd(A: np.ndarray, G: np.ndarray, C: np.ndarray, W: float, freq_hz: np.ndarray) -> np.ndarray:
+    """The one-sided power spectral density, summed over ``C``'s rows, of ``y = C x`` with
+    ``x' = A x + G w`` and ``w`` white of two-sided intensity ``W`` (``E[y^2]`` is its
+    integral over ``f > 0``: ``int W |H|^2 d omega / (2 pi) = int 2 W |H|^2 df``)."""
+    eye = np.eye(A.shape[0])
+    H = np.array([C @ np.linalg.solve(2j * np.pi * f * eye - A, G) for f in freq_hz])
+    return 2 * W * np.sum(np.abs(H) ** 2, axis=(1, 2))
+
+
+def _candidate_screen(spec: SearchSpec, cand, params: dict, measure: str, linear, values, weighting=None):
+    """``(screen, (A, B, C, D))``: ``cand``'s screen for ``measure`` and its linear car at ``params``."""
+    if values is None:
+        linear, values = screen_values(spec)
+    model, _ = candidate_model(spec, cand, damper="linear", extra_options=linear, values=values)
+    sc = Screen(model, measure, spec.road_class, spec.speed, list(params), weighting=weighting)
+    return sc, sc.at(params)
+
+
 def _spectrum(spec: SearchSpec, cand, params: dict, linear, values) -> np.ndarray:
     """The measure's one-sided power spectral density [unit^2/Hz] at :data:`BAND_FREQUENCIES`
     of ``cand`` at ``params`` (its screen's linear car and road filter)."""
-    model, _ = candidate_model(spec, cand, damper="linear", extra_options=linear, values=values)
-    sc = Screen(model, spec.measure, spec.road_class, spec.speed, list(params), weighting=spec.weighting)
-    pvec = sc.p0.copy()
-    for n, i in zip(sc.free, sc.idx):
-        pvec[i] = params[n]
-    A, B, C, D = sc._mats(pvec)[:4]
+    sc, (A, B, C, D) = _candidate_screen(spec, cand, params, spec.measure, linear, values, spec.weighting)
     Aa, G, Ca, _, _ = sc.augmented(A, B, C, D, sc._erows)
     if sc.weighting is not None:
-        Aw, Bw, Cw, _ = sc.filter
-        n, m = Aa.shape[0], Aw.shape[0]
-        big = np.zeros((n + m, n + m))
-        big[:n, :n], big[n:, :n], big[n:, n:] = Aa, Bw @ Ca, Aw
-        Aa, G, Ca = big, np.vstack([G, np.zeros((m, G.shape[1]))]), np.concatenate([np.zeros(n), Cw.ravel()])[None]
-    eye = np.eye(Aa.shape[0])
-    H = np.array([Ca @ np.linalg.solve(2j * np.pi * f * eye - Aa, G) for f in BAND_FREQUENCIES])
-    # two-sided white noise of intensity W: E[y^2] = int W |H|^2 d omega / (2 pi) = int 2 W |H|^2 df over f > 0
-    return 2 * sc.W * np.sum(np.abs(H) ** 2, axis=(1, 2))
+        Aa, G, Ca = sc.with_filter(Aa, G, Ca)
+    return psd(Aa, G, Ca, sc.W, BAND_FREQUENCIES)
 
 
 def response_to_road(spec: SearchSpec, cand, params: dict, measure: str, freq_hz: np.ndarray, linear=None,
@@ -538,14 +559,7 @@ def response_to_road(spec: SearchSpec, cand, params: dict, measure: str, freq_hz
     """The complex response of ``measure``'s first row (``comfort``: body acceleration,
     ``road_holding``: the first tyre's dynamic load) to a unit road height at the first road
     input, at ``freq_hz``, of ``cand`` at ``params`` (its screen's linear car)."""
-    if values is None:
-        linear, values = screen_values(spec)
-    model, _ = candidate_model(spec, cand, damper="linear", extra_options=linear, values=values)
-    sc = Screen(model, measure, spec.road_class, spec.speed, list(params))
-    pvec = sc.p0.copy()
-    for n, i in zip(sc.free, sc.idx):
-        pvec[i] = params[n]
-    A, B, C, D = sc._mats(pvec)[:4]
+    sc, (A, B, C, D) = _candidate_screen(spec, cand, params, measure, linear, values)
     Cm, Dm = sc._rows(A, B, C, D, sc._erows)
     b = B[:, sc.ridx[0]]
     eye = np.eye(A.shape[0])
