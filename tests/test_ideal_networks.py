@@ -312,6 +312,12 @@ def test_the_modes_of_a_car_with_a_velocity_only_node_leave_its_free_motion_out(
     res = modal_analysis(lm.M, lm.K, model.topology.coordinates)
     assert [m.label for m in res.modes] == ["heave", "wheel hop"]
     assert all(m.freq_hz > 1.0 for m in res.modes)
+    # the damped modes a lap fit reports at its optimum label each damped mode by the undamped
+    # shapes, now fewer than the coordinates (a lap fit of b-c-k1 on a lap of one's own failed there)
+    from damper_casadi.analysis.modes import damped_modes_table
+
+    rows = damped_modes_table(model, {**model.values, "c": 1500.0})
+    assert {"heave", "wheel hop"} <= {r["label"] for r in rows}
 
 
 def test_ctrl_c_in_a_budget_screen_stops_its_workers_and_writes_nothing(tmp_path):

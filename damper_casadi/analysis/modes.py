@@ -460,7 +460,10 @@ def damped_modes_table(model, values: dict) -> list[dict]:
         q = q / q[np.argmax(np.abs(q))]
         kinetic = np.real(np.conj(q) * (M @ q))
         es, et = float(np.real(np.conj(q) @ Ks @ q)), float(np.real(np.conj(q) @ Kt @ q))
-        proj = np.abs(np.linalg.solve(undamped.shapes, q))
+        # (fewer undamped modes than coordinates where a node's free motion is no mode: the
+        # shapes' least-squares coordinates of q)
+        S = undamped.shapes
+        proj = np.abs(np.linalg.solve(S, q) if S.shape[0] == S.shape[1] else np.linalg.lstsq(S, q, rcond=None)[0])
         mag = abs(s)
         rows.append({
             "label": undamped.modes[int(np.argmax(proj))].label,
