@@ -311,8 +311,9 @@ def test_a_resumed_search_refits_after_its_parameter_file_changed(tmp_path, caps
     assert "resuming" not in capsys.readouterr().err
 
 
-def test_the_kronecker_lyapunov_solve_is_exact_to_a_40_digit_one(monkeypatch):
-    """The few-state screen's Kronecker LU (refined against its residual) against a 40-digit
+def test_the_kronecker_and_diagonalised_lyapunov_solves_are_exact_to_a_40_digit_one(monkeypatch):
+    """The few-state screen's Kronecker LU and its diagonalised solve (each refined against its
+    residual) against a 40-digit
     mpmath solve of the same equations, on the stiffest candidate (k1 = 1e7 N/m: poles 1e7
     apart), where scipy's Bartels-Stewart is 3e-9 off; the adjoint (the gradient's) too, and
     the screen's value agrees with Bartels-Stewart's to the latter's error."""
@@ -351,10 +352,11 @@ def test_the_kronecker_lyapunov_solve_is_exact_to_a_40_digit_one(monkeypatch):
 
     # the equations' condition number is near 1e14 (poles 1e7 apart): 1e-13 to 1.2e-12 was measured
     # on different machines and BLAS builds, so the bound keeps a margin of ten over the worst
-    P, adjoint = real(A, Q)
-    assert err(P, exact) < 1e-11 and err(adjoint(Q), exact_adjoint) < 1e-11
-    P_bs, adjoint_bs = real(A, Q, "schur")
-    assert err(P_bs, exact) > 10 * err(P, exact)   # what the refined Kronecker solve improves on (3e-9 here)
+    for method in ("auto", "kronecker", "eig"):   # auto: the diagonalised solve (its basis's condition 9e3)
+        P, adjoint = real(A, Q, method)
+        assert err(P, exact) < 1e-11 and err(adjoint(Q), exact_adjoint) < 1e-11, method
+        P_bs, adjoint_bs = real(A, Q, "schur")
+        assert err(P_bs, exact) > 10 * err(P, exact)   # what the refined solves improve on (3e-9 here)
     sc.lyapunov = "schur"
     assert J == pytest.approx(sc.evaluate(v)[0], rel=1e-7)
 
@@ -420,3 +422,59 @@ def test_search_at_refuses_bad_points(tmp_path, capsys, argv, message):
     err = capsys.readouterr().err
     assert message in err and len(err.strip().splitlines()) <= 2
     assert not (tmp_path / "x" / "smith_wang_quarter_screen_at.csv").exists()
+
+
+def test_newton_steps_polish_a_narrow_valley_to_stationary():
+    """The screen's last polish (projected Newton on the exact gradient, a difference Hessian):
+    Rosenbrock's valley in a box from its classic start, and the box's bound held where the
+    gradient presses against it."""
+    from damper_casadi.studies.search_screen import _newton_polish
+
+    def f(z):
+        x, y = z
+        return (1 - x) ** 2 + 100 * (y - x * x) ** 2 + 1.0, np.array([-2 * (1 - x) - 400 * x * (y - x * x),
+                                                                       200 * (y - x * x)])
+
+    def free_gradient(box):
+        return lambda z, g: [0.0 if (zi <= a and gi > 0) or (zi >= b and gi < 0) else gi
+                             for zi, gi, (a, b) in zip(z, g, box)]
+
+    box = [(-2.0, 2.0), (-1.0, 3.0)]
+    z, J = _newton_polish(f, np.array([-1.2, 1.0]), box, free_gradient(box), f([-1.2, 1.0])[0], iterations=100)
+    assert z == pytest.approx([1.0, 1.0], abs=1e-6) and J == pytest.approx(1.0, abs=1e-12)
+    box = [(-2.0, 0.5), (-1.0, 3.0)]            # the valley's floor cut off at x = 0.5: y = 0.25 there
+    z, J = _newton_polish(f, np.array([0.0, 2.0]), box, free_gradient(box), f([0.0, 2.0])[0], iterations=100)
+    assert z == pytest.approx([0.5, 0.25], abs=1e-6)
+
+
+def test_a_2_2_2_strut_in_a_flat_valley_is_screened_to_stationary():
+    """((b1|k1)-b2)|(c1-k2)|c2 at 40 kN/m: both line searches stopped 1e-3 (elasticity over J)
+    short of stationary, a few 1e-6 of J above it, and the search reported it not converged;
+    the Newton polish takes it there."""
+    from damper_casadi.studies.search_screen import screen_candidate
+
+    spec = load_search("smith_wang_quarter", budget="2,2,2", screen_only=True, sets={"k": "40 kN/m"})
+    cand = next(c for c in spec.candidates() if c.label == "((b1|k1)-b2)|(c1-k2)|c2")
+    model, _ = candidate_model(spec, cand)
+    bounds = spec.free_of(cand, model)
+    r = screen_candidate(Screen(model, spec.measure, spec.road_class, spec.speed, list(bounds)), bounds, spec.starts)
+    assert r["status"] == "optimal" and r["projected_gradient"] <= 1e-4
+    assert r["value"] == pytest.approx(1.07597, abs=2e-5)
+
+
+def test_a_mode_at_the_stability_margin_is_named():
+    """A strut whose inerter-spring branch (b2-k2: 947 kg on 1 kN/m, no damper) is a 0.165 Hz
+    resonator the damped branch hardly touches: its measure falls as the resonator's damping
+    vanishes, so a descent ends on the stability margin; stability_limit says what is there, and
+    nothing on a well-damped strut."""
+    from damper_casadi.studies.search_screen import stability_limit
+
+    spec = load_search("smith_wang_quarter", budget="2,2,2", screen_only=True, sets={"k": "40 kN/m"})
+    cand = next(c for c in spec.candidates() if c.label == "((c|k1)-b1)|(b2-k2)")
+    model, _ = candidate_model(spec, cand)
+    sc = Screen(model, spec.measure, spec.road_class, spec.speed, list(spec.free_of(cand, model)))
+    v = {"b": 154.7, "b_2": 947.2, "c": 1471.0, "k1": 1.406e4, "k2": 1043.0}
+    said = stability_limit(sc, v)
+    assert said is not None and said.startswith("a 0.165 Hz mode of damping ratio")
+    assert float(said.rsplit(" ", 1)[1]) < 1e-6
+    assert stability_limit(sc, {**v, "k2": 1e4}) is None and math.isfinite(sc.evaluate({**v, "k2": 1e4})[0])

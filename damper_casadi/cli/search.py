@@ -42,7 +42,7 @@ def add_commands(sub) -> None:
 
 def _cmd_search(args) -> int:
     from damper_casadi.fit.problem_file import parse_sets
-    from damper_casadi.studies.topology_search import format_report, load_search, run_search, write_outputs
+    from damper_casadi.studies.topology_search import CONVERGED, format_report, load_search, run_search, write_outputs
 
     sets = parse_sets(args.set or [])
     spec = load_search(args.search, networks=args.networks, measure=args.measure, sets=sets,
@@ -86,7 +86,7 @@ def _cmd_search(args) -> int:
             if report.get(key):
                 print(f"not written: {spec.name}{what}: {report[key]}")
     failed = [r for r in (report["lap"] or {}).get("rows", []) if not r.get("success")]
-    bad_screen = [r for r in report["screen"] if r["status"] != "optimal"]
+    bad_screen = [r for r in report["screen"] if r["status"] not in CONVERGED]
     if failed or bad_screen:
         what = [f"{r['network']} (lap: {r['status']})" for r in failed] + \
             [f"{r['network']} (screen: {r['status']})" for r in bad_screen]
@@ -101,6 +101,7 @@ def _screen_at(args, spec, out: Path) -> int:
 
     from damper_casadi.catalog import resolve_model
     from damper_casadi.studies.topology_search import (
+        CONVERGED,
         SearchError,
         format_screen_at,
         parse_points,
@@ -132,7 +133,7 @@ def _screen_at(args, spec, out: Path) -> int:
                                                              else "no files written (--out DIR writes the CSV and "
                                                                   "the plot)"))
     bad = [f"{row['network']} at {p}" for row in report["networks"] for p, c in zip(points, row["at"])
-           if c["status"] != "optimal"]
+           if c["status"] not in CONVERGED]
     if bad:
         print(f"damper-casadi: error: {len(bad)} screen(s) not optimal: {'; '.join(bad)}", file=sys.stderr)
         return 1

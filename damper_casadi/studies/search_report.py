@@ -13,7 +13,7 @@ import numpy as np
 from damper_casadi.errors import DamperCasadiError
 from damper_casadi.inputs.lap import write_atomic
 from damper_casadi.studies.search_file import MEASURES, SearchError, SearchSpec, _option_value
-from damper_casadi.studies.search_screen import _fmt, _lap_options, _linear_options, candidate_model
+from damper_casadi.studies.search_screen import CONVERGED, _fmt, _lap_options, _linear_options, candidate_model
 from damper_casadi.textfile import finite_json
 
 # --- ranked and explained ------------------------------------------------------------------
@@ -30,6 +30,9 @@ def format_report(report: dict) -> str:
                          if k in r.get("at_bound", {}) else "") for k, v in r["params"].items())
         lines.append(f"  {r['screen_rank']:>4}  {r['network']:<28} {r['value']:>11.5g} {r['gain_pct']:>8.2f}  "
                      f"{r['status'][:14]:<14} {vals}")
+        if r.get("stability_limit"):
+            lines.append(f"  {'':>4}  {'':<28} at the stability limit: {r['stability_limit']} (beyond it the "
+                         "measure is undefined)")
         if r.get("modes") and (r["screen_rank"] <= 3 or r["conventional"]):
             lines.append(f"  {'':>4}  {'':<28} modes: " + ", ".join(f"{m['label']} {m['f_hz']:.3g} Hz"
                                                                    for m in r["modes"]))
@@ -369,9 +372,9 @@ def format_screen_at(report: dict, units: dict) -> str:
         cells = []
         for c in row["at"]:
             txt = f"{c['value']:.4f} ({c['gain_pct']:+.1f} %)" if math.isfinite(c["value"]) else "unstable"
-            cells.append(f"{txt + ('' if c['status'] == 'optimal' else ' *'):>{width}}")
+            cells.append(f"{txt + ('' if c['status'] in CONVERGED else ' *'):>{width}}")
         lines.append(f"  {row['network']:<24} " + " ".join(cells))
-    if any(c["status"] != "optimal" for row in report["networks"] for c in row["at"]):
+    if any(c["status"] not in CONVERGED for row in report["networks"] for c in row["at"]):
         lines.append("  (* not optimal: see the JSON's status)")
     return "\n".join(lines)
 

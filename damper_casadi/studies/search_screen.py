@@ -4,6 +4,7 @@ random-road measure of the linearised car (Lyapunov equations, exact gradients);
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from types import SimpleNamespace
@@ -81,26 +82,43 @@ def candidate_model(spec: SearchSpec, cand: Candidate, damper: str = "linear", e
 
 #: up to this many states (car and road filter) a screen solves its Lyapunov equations as one
 #: Kronecker-product linear system (one LU for the covariance and the adjoint), above it by
-#: Bartels-Stewart (scipy.linalg.solve_continuous_lyapunov)
+#: Bartels-Stewart (scipy.linalg.solve_continuous_lyapunov), where the eigenvector basis is too
+#: ill-conditioned for the diagonalised solve (:data:`EIG_MAX_CONDITION`)
 KRONECKER_MAX_STATES = 12
+
+#: the diagonalised Lyapunov solve is used while ``||V||_F ||V^-1||_F`` of the state matrix's
+#: eigenvectors stays below this (its error grows with the square of it; refined against the
+#: equation's residual, 2e-12 from a 40-digit solve at 9e3 on the stiffest quarter car)
+EIG_MAX_CONDITION = 1e6
 
 
 def lyapunov(A: np.ndarray, Q: np.ndarray, method: str = "auto"):
     """``P`` with ``A P + P A^T = Q``, and a function giving ``X`` with ``A^T X + X A = R``
     (the adjoint equation of the gradient) from the same factorisation.
 
-    ``method``: ``"auto"`` solves a system of at most :data:`KRONECKER_MAX_STATES` states as
-    the linear system ``(I (x) A + A (x) I) vec P = vec Q`` (one LU, used transposed for the
-    adjoint), refined twice against the equation's own residual; larger ones, and
-    ``"schur"``, by Bartels-Stewart (``scipy.linalg.solve_continuous_lyapunov``). On the
-    quarter car with a 1e7 N/m series spring (poles from 6e-4 to 3.6e3 rad/s) the refined
-    Kronecker solution is 2.5e-14 from a 40-digit one, Bartels-Stewart's 3.5e-9
+    ``method``: ``"auto"`` diagonalises ``A = V L V^-1`` (``P = V (V^-1 Q V^-T / (l_i + l_j))
+    V^T``, refined twice against the equation's own residual) where the eigenvectors are well
+    conditioned (:data:`EIG_MAX_CONDITION`), else solves a system of at most
+    :data:`KRONECKER_MAX_STATES` states as the linear system ``(I (x) A + A (x) I) vec P =
+    vec Q`` (one LU, used transposed for the adjoint, refined twice), larger ones by
+    Bartels-Stewart; ``"eig"``, ``"kronecker"`` and ``"schur"`` choose one. On the quarter car
+    with a 1e7 N/m series spring (poles from 6e-4 to 3.6e3 rad/s) the refined Kronecker and
+    diagonalised solutions are about 1e-12 from a 40-digit one, Bartels-Stewart's 3.5e-9
     (``tests/test_topology_search.py``).
     """
     import scipy.linalg
 
     m = A.shape[0]
-    if method == "schur" or m > KRONECKER_MAX_STATES:
+    if method in ("auto", "eig"):
+        lam, V = np.linalg.eig(A)
+        try:
+            Vi = np.linalg.inv(V)
+        except np.linalg.LinAlgError:
+            Vi = None
+        if Vi is not None and (method == "eig" or np.linalg.norm(V) * np.linalg.norm(Vi) <= EIG_MAX_CONDITION):
+            return _eig_lyapunov(A, Q, lam, V, Vi)
+        method = "auto"
+    if method == "schur" or (method == "auto" and m > KRONECKER_MAX_STATES):
         return (scipy.linalg.solve_continuous_lyapunov(A, Q),
                 lambda R: scipy.linalg.solve_continuous_lyapunov(A.T, R))
     eye = np.eye(m)
@@ -120,6 +138,44 @@ def lyapunov(A: np.ndarray, Q: np.ndarray, method: str = "auto"):
         return X
 
     return refined(Q, 0, True), lambda R: refined(R, 1, False)
+
+
+def _eig_lyapunov(A, Q, lam, V, Vi):
+    """:func:`lyapunov` by the eigendecomposition ``A = V diag(lam) Vi``: ``A^T = Vi^T diag(lam)
+    V^T`` serves the adjoint; each solve refined twice against its residual."""
+    D = lam[:, None] + lam[None, :]
+
+    def solve(R, At, L, Li, symmetric):
+        X = np.zeros_like(R)
+        for _ in range(2):
+            res = R - (At @ X + X @ At.T)
+            X = X + (L @ ((Li @ res @ Li.T) / D) @ L.T).real
+            if symmetric:
+                X = (X + X.T) / 2
+        return X
+
+    return solve(Q, A, V, Vi, True), (lambda R: solve(R, A.T, Vi.T, V.T, False))
+
+
+class _Buffered:
+    """A CasADi function of dense vectors evaluated through its buffer (``Function.buffer``): no
+    conversion to and from ``DM`` per call (about 2 us against 30-110 us for the screen's
+    small functions). Each call returns a fresh copy of the one output."""
+
+    def __init__(self, fn):
+        self.fn = fn
+        self._args = [np.zeros(fn.nnz_in(i)) for i in range(fn.n_in())]
+        self._out = np.zeros(fn.nnz_out(0))
+        self._buf, self._trigger = fn.buffer()
+        for i, a in enumerate(self._args):
+            self._buf.set_arg(i, memoryview(a))
+        self._buf.set_res(0, memoryview(self._out))
+
+    def __call__(self, *args) -> np.ndarray:
+        for a, v in zip(self._args, args):
+            a[:] = v
+        self._trigger()
+        return self._out.copy()
 
 
 class Screen:
@@ -179,10 +235,16 @@ class Screen:
         Ce = C[out_idx, :] if out_idx else ca.SX.zeros(0, nx)
         De = D[out_idx, :] if out_idx else ca.SX.zeros(0, B.shape[1])
         self._erows = [(src, out_idx.index(i) if src == "out" else i) for src, i in self.rows]
-        blocks = [ca.vec(A), ca.vec(B), ca.vec(Ce), ca.vec(De)]
-        jac = [ca.jacobian(b, pf) for b in blocks]
-        # one dense output (one conversion to NumPy per evaluation, not eight)
-        self._f = ca.Function("screen", [x, u, p], [ca.densify(ca.vertcat(*blocks, *[ca.vec(j) for j in jac]))])
+        blocks = ca.densify(ca.vertcat(ca.vec(A), ca.vec(B), ca.vec(Ce), ca.vec(De)))
+        # one dense output of the parameters alone (the state and inputs are 0 at the point
+        # linearised), evaluated through its buffer; the gradient as one vector-Jacobian product
+        # of the blocks with the measure's weights on them (reverse mode: no Jacobian tensor of
+        # every block in every parameter is formed, nor contracted in NumPy)
+        at0 = ca.vertcat(x, u)
+        w = ca.SX.sym("w", blocks.shape[0])
+        self._f = _Buffered(ca.Function("screen", [p], [ca.substitute(blocks, at0, ca.DM.zeros(at0.shape[0]))]))
+        self._vjp = _Buffered(ca.Function("screen_vjp", [p, w], [ca.substitute(ca.jtimes(blocks, pf, w, True), at0,
+                                                                               ca.DM.zeros(at0.shape[0]))]))
         self._full = ca.Function("screen_full", [x, u, p], [ca.densify(m) for m in (A, B, C, D)])
         self.nx, self.nu, self.ny = nx, B.shape[1], Ce.shape[0]
         self._x_dim = x.shape[0]
@@ -234,16 +296,34 @@ class Screen:
         return A, B, Cm, D, x, u, p, red
 
     def _mats(self, pvec):
-        nx, nu, ny, k = self.nx, self.nu, self.ny, len(self.idx)
-        flat = np.asarray(self._f(np.zeros(self._x_dim), np.zeros(nu), pvec), dtype=float).ravel()
-        shapes = [(nx, nx), (nx, nu), (ny, nx), (ny, nu)]
-        shapes += [(r, c, k) for r, c in shapes]
+        nx, nu, ny = self.nx, self.nu, self.ny
+        flat = self._f(pvec)
         out, at = [], 0
-        for shape in shapes:
-            size = int(np.prod(shape))
+        for shape in ((nx, nx), (nx, nu), (ny, nx), (ny, nu)):
+            size = shape[0] * shape[1]
             out.append(flat[at:at + size].reshape(shape, order="F"))
             at += size
         return tuple(out)
+
+    def _gradient(self, pvec, Mx: np.ndarray, Y: np.ndarray) -> np.ndarray:
+        """``dJ/dfree`` from the weights of ``dJ = sum(Mx * [dA, dB_r Cr]) + sum(Y * dCa_rows)``
+        (``Mx``: the car's rows of the augmented state matrix, ``Y``: the measured rows over the
+        car's and the road's states), mapped onto the blocks ``A, B, C, D`` and pulled back
+        through the parameters in one reverse sweep."""
+        nx, nu, ny, ridx, Cr = self.nx, self.nu, self.ny, self.ridx, self.Cr
+        wA, wB = Mx[:, :nx].copy(), np.zeros((nx, nu))
+        wB[:, ridx] = Mx[:, nx:] @ Cr.T
+        wC, wD = np.zeros((ny, nx)), np.zeros((ny, nu))
+        Yr = Y[:, nx:] @ Cr.T
+        for q, (src, i) in enumerate(self._erows):
+            if src == "acc":
+                wA[i] += Y[q, :nx]
+                wB[i, ridx] += Yr[q]
+            else:
+                wC[i] += Y[q, :nx]
+                wD[i, ridx] += Yr[q]
+        w = np.concatenate([wA.ravel(order="F"), wB.ravel(order="F"), wC.ravel(order="F"), wD.ravel(order="F")])
+        return self._vjp(pvec, w)
 
     def set_values(self, values: dict) -> None:
         """Replace fixed parameters' values (SI) of the model's set, e.g. the static spring of
@@ -281,31 +361,34 @@ class Screen:
     def evaluate(self, values: dict, gradient: bool = True):
         """``(J, dJ/dfree)``: the measure's mean square [unit^2] and its gradient."""
 
-        A, B, C, D, dA, dB, dC, dD = self._mats(self._pvec(values))
+        pvec = self._pvec(values)
+        A, B, C, D = self._mats(pvec)
         if not np.all(np.isfinite(A)):
             return math.inf, None
         ev = np.linalg.eigvals(A)
-        if np.max(ev.real) >= -1e-9 * max(1.0, np.max(np.abs(ev))):
+        if np.max(ev.real) >= -STABILITY_MARGIN * max(1.0, np.max(np.abs(ev))):
             return math.inf, None
         Aa, G, Ca, T, Ti = self.augmented(A, B, C, D, self._erows)
+        n = Aa.shape[0]
         if self.weighting is not None:
-            return self._weighted(Aa, G, Ca, T, Ti, gradient, dA, dB, dC, dD)
+            Aa, G, Ca = self.with_filter(Aa, G, Ca)
         P, solve_adjoint = lyapunov(Aa, -self.W * (G @ G.T), self.lyapunov)
         J = float(np.trace(Ca @ P @ Ca.T))
         if not gradient:
             return J, None
         Q = solve_adjoint(-(Ca.T @ Ca))
-        # dJ/dp_j = 2 tr(Q dAa_j P) + 2 tr(Ca P dCa_j^T), every j at once: with dAa_j = T X_j Ti
-        # (X_j nonzero in the car's rows only), tr(Q T X_j Ti P) = sum((Ti P Q T)^T * X_j)
-        ridx, nx = self.ridx, self.nx
-        X = np.concatenate([dA, np.einsum("irj,rs->isj", dB[:, ridx, :], self.Cr)], axis=1)   # (nx, m, k)
-        Mt = (Ti @ P @ Q @ T).T[:nx]
-        sel = [(dA if src == "acc" else dC)[i] for src, i in self._erows]
-        seld = [(dB if src == "acc" else dD)[i][ridx] for src, i in self._erows]
-        dCa = np.concatenate([np.stack(sel), np.einsum("qrj,rs->qsj", np.stack(seld), self.Cr)], axis=1)
-        dCa = np.einsum("qsj,st->qtj", dCa, Ti) / math.sqrt(len(self.rows))
-        g = 2 * np.einsum("ab,abj->j", Mt, X) + 2 * np.einsum("qt,qtj->j", Ca @ P, dCa)
-        return J, g
+        # dJ = 2 tr(Q dAa P) + 2 tr(Ca P dCa^T) (the second only without a weighting filter, whose
+        # output row is constant; with it, the measured rows enter through the filter's input
+        # block Bw dCa of the big matrix). With dAa = T X Ti (X: the car's rows of [dA, dB_r Cr])
+        # and dCa = [dC, dD_r Cr] Ti, the weights on X and on the measured rows are
+        W2 = 2 * (P @ Q).T
+        if self.weighting is None:
+            Ymeas = 2 * (Ca @ P) @ Ti.T
+        else:
+            Ymeas = (self.filter[1].T @ W2[n:, :n]) @ Ti.T
+            W2 = W2[:n, :n]
+        Mx = (T.T @ W2 @ Ti.T)[:self.nx]
+        return J, self._gradient(pvec, Mx, Ymeas / math.sqrt(len(self.rows)))
 
     def matrices(self, values: dict | None = None):
         """``(A, B, C, D)`` of the linearised car at the model's values with ``values`` over them."""
@@ -342,36 +425,27 @@ class Screen:
         Ti[:n, nx:] = S @ self.Cr
         return T @ Aa @ Ti, T @ G, Ca @ Ti, T, Ti
 
-    def _derivatives(self, T, Ti, dA, dB, dC, dD):
-        """``(dAa, dCa)``: the transformed augmented system's and the measure row's derivatives
-        in each free parameter, ``(N, N, k)`` and ``(rows, N, k)``."""
-        nx, nr, ridx = self.nx, self.Ar.shape[0], self.ridx
-        X = np.concatenate([dA, np.einsum("irj,rs->isj", dB[:, ridx, :], self.Cr)], axis=1)
-        full = np.zeros((nx + nr, nx + nr, X.shape[2]))
-        full[:nx] = X
-        dAa = np.einsum("ab,bcj,cd->adj", T, full, Ti)
-        sel = [(dA if src == "acc" else dC)[i] for src, i in self._erows]
-        seld = [(dB if src == "acc" else dD)[i][ridx] for src, i in self._erows]
-        dCa = np.concatenate([np.stack(sel), np.einsum("qrj,rs->qsj", np.stack(seld), self.Cr)], axis=1)
-        return dAa, np.einsum("qsj,st->qtj", dCa, Ti) / math.sqrt(len(self.rows))
 
-    def _weighted(self, Aa, G, Ca, T, Ti, gradient, dA, dB, dC, dD):
-        """The weighted measure: the filter ``x_w' = A_w x_w + B_w (Ca x)`` appended, ``J`` the
-        variance of ``C_w x_w``, its gradient ``2 tr(Q dA_big P)`` from the adjoint ``Q``."""
-        Aw, Bw = self.filter[:2]
-        n, m = Aa.shape[0], Aw.shape[0]
-        big, Gb, cw = self.with_filter(Aa, G, Ca)
-        P, solve_adjoint = lyapunov(big, -self.W * (Gb @ Gb.T), self.lyapunov)
-        J = float((cw @ P @ cw.T).item())
-        if not gradient:
-            return J, None
-        Q = solve_adjoint(-(cw.T @ cw))
-        dAa, dCa = self._derivatives(T, Ti, dA, dB, dC, dD)
-        k = dAa.shape[2]
-        dbig = np.zeros((n + m, n + m, k))
-        dbig[:n, :n] = dAa
-        dbig[n:, :n] = np.einsum("wq,qtj->wtj", Bw, dCa)
-        return J, 2 * np.einsum("ab,abj->j", (P @ Q).T, dbig)
+#: the statuses of a screen that converged: stationary inside the box (or on its bounds), or
+#: pressed against the stability margin (:func:`stability_limit`)
+CONVERGED = ("optimal", "stability limit")
+
+#: a linear car is taken as stable while no eigenvalue's real part exceeds this fraction of
+#: the largest eigenvalue's modulus, below zero (a mode less damped than that is undamped to
+#: the arithmetic, its variance unbounded)
+STABILITY_MARGIN = 1e-9
+
+
+def stability_limit(screen: Screen, values: dict) -> str | None:
+    """Where ``screen`` at ``values`` has a mode within twice :data:`STABILITY_MARGIN` of
+    undamped, what it is (``"a 0.165 Hz mode of damping ratio 7e-08"``): the measure is not
+    defined beyond, so a descent pressed against it ends there; else None."""
+    A = screen.at(values)[0]
+    ev = np.linalg.eigvals(A)
+    worst = ev[int(np.argmax(ev.real))]
+    if worst.real < -2 * STABILITY_MARGIN * max(1.0, float(np.max(np.abs(ev)))):
+        return None
+    return f"a {abs(worst) / (2 * math.pi):.3g} Hz mode of damping ratio {-worst.real / abs(worst):.1g}"
 
 
 #: a parameter whose box starts at 0 (an inerter, an anti-roll bar) is evaluated no lower than
@@ -390,6 +464,50 @@ def _transform(lo: float, hi: float):
     if lo > 0:
         return (lambda v: math.log(v)), (lambda t: math.exp(t)), (lambda t: math.exp(t)), (math.log(lo), math.log(hi))
     return (lambda v: v / hi), (lambda t: max(t, ZERO_FLOOR) * hi), (lambda t: hi), (0.0, 1.0)
+
+
+def _newton_polish(f, z, box, elasticities, J0: float, iterations: int = 40):
+    """``(z, J)``: projected Newton steps from ``z`` on ``f(z) -> (J, g)`` in the box, the Hessian
+    by forward differences of the exact gradient over the parameters no bound holds, damped
+    (Levenberg) where it is not positive definite or a step does not descend; stops where no
+    elasticity exceeds 1e-7 of J (what the descents ask)."""
+    lo, hi = np.array([b[0] for b in box]), np.array([b[1] for b in box])
+    z = np.array(z, dtype=float)
+    J, g = f(z)
+    J, g = float(J), np.array(g, dtype=float)
+    for _ in range(iterations):
+        el = elasticities(z, g)
+        if not (J < 1e299 and max(abs(x) for x in el) > 1e-7 * J):
+            break
+        free = [i for i, x in enumerate(el) if x != 0.0]
+        h = 1e-6 * (hi - lo)
+        H = np.zeros((len(free), len(free)))
+        for col, i in enumerate(free):
+            zh = z.copy()
+            step = h[i] if z[i] + h[i] <= hi[i] else -h[i]
+            zh[i] += step
+            H[:, col] = (np.array(f(zh)[1])[free] - g[free]) / step
+        H = (H + H.T) / 2
+        gf = g[free]
+        lam = 0.0
+        scale = max(1e-300, float(np.max(np.abs(np.diag(H)))))
+        moved = False
+        for _ in range(12):
+            try:
+                d = np.linalg.solve(H + lam * np.eye(len(free)), -gf)
+            except np.linalg.LinAlgError:
+                d = None
+            if d is not None and float(gf @ d) < 0:
+                zt = z.copy()
+                zt[free] = np.clip(z[free] + d, lo[free], hi[free])
+                Jt, gt = f(zt)
+                if Jt < J:
+                    z, J, g, moved = zt, float(Jt), np.array(gt, dtype=float), True
+                    break
+            lam = max(10 * lam, 1e-6 * scale)
+        if not moved:
+            break
+    return z, J
 
 
 def screen_candidate(screen: Screen, bounds: dict, starts: int = 4, seed: int = 0) -> dict:
@@ -474,6 +592,13 @@ def screen_candidate(screen: Screen, bounds: dict, starts: int = 4, seed: int = 
         if r.fun <= best.fun:
             best = r
             pg = projected(best.x)
+    if best.fun > 0 and max(abs(x) for x in pg) > 1e-4 * best.fun:
+        # a narrow flat valley both line searches give up in (an inerter-spring branch near its
+        # bounds, a few 1e-6 of J left to gain): Newton steps on the exact gradient
+        z, J_newton = _newton_polish(f, best.x, box, lambda z, g: projected(z, g), best.fun)
+        if J_newton <= best.fun:
+            best = scipy.optimize.OptimizeResult(x=z, fun=J_newton, success=False, message="Newton polish")
+            pg = projected(best.x)
     v = values(best.x)
     J = float(best.fun)
     stationary = J > 0 and max(abs(x) for x in pg) <= 1e-4 * J
@@ -485,11 +610,18 @@ def screen_candidate(screen: Screen, bounds: dict, starts: int = 4, seed: int = 
         elif abs(zi - b) < 1e-5 * span:
             at[n] = "upper"
     ok = J < 1e299
-    return {"params": {k: float(x) for k, x in v.items()}, "mean_square": J, "value": math.sqrt(J) if ok else math.inf,
-            "status": "optimal" if ok and (best.success or stationary) else
-            ("unstable" if not ok else f"not stationary: {best.message}"),
-            "projected_gradient": float(max(abs(x) for x in pg) / J) if ok else float("nan"),
-            "starts": len(mids), "at_bound": at}
+    status = "optimal" if ok and (best.success or stationary) else \
+        ("unstable" if not ok else f"not stationary: {best.message}")
+    limit = stability_limit(screen, v) if status.startswith("not stationary") else None
+    out = {"params": {k: float(x) for k, x in v.items()}, "mean_square": J, "value": math.sqrt(J) if ok else math.inf,
+           "status": "stability limit" if limit else status,
+           "projected_gradient": float(max(abs(x) for x in pg) / J) if ok else float("nan"),
+           "starts": len(mids), "at_bound": at}
+    if limit:
+        # the descent pressed against the stability margin (its measure still falling towards
+        # an undamped mode the road hardly excites): the optimum on the measure's domain, said so
+        out["stability_limit"] = limit
+    return out
 
 
 def screen_values(spec: SearchSpec) -> tuple[dict | None, dict]:
@@ -596,18 +728,19 @@ PARALLEL_SCREEN = 24
 
 @dataclass(frozen=True)
 class ScreenTask:
-    """One candidate's screen at every point, for a worker process (:func:`screen_task`)."""
+    """One candidate's screen at every point, for a worker process (:func:`screen_task`);
+    ``spec`` without its list of networks (a 2-2-2 budget's 609 made each task 0.2 MB to send)."""
 
     key: str
+    cand: Candidate
     spec: SearchSpec
     points: tuple
 
 
 def screen_task(task: ScreenTask) -> dict:
     """``{"key", "rows"}``: the candidate ``task.key``'s screen rows, one per point."""
-    cand = next(c for c in task.spec.candidates() if c.label == task.key)
     linear, values = screen_values(task.spec)
-    return {"key": task.key, "rows": _screen_one(task.spec, cand, linear, values, [dict(p) for p in task.points])}
+    return {"key": task.key, "rows": _screen_one(task.spec, task.cand, linear, values, [dict(p) for p in task.points])}
 
 
 def run_screen_at(spec: SearchSpec, points: list[dict], progress=None, workers: int | None = None) -> list[list[dict]]:
@@ -622,7 +755,8 @@ def run_screen_at(spec: SearchSpec, points: list[dict], progress=None, workers: 
     if len(cands) > PARALLEL_SCREEN and (workers is None or workers > 1):
         from damper_casadi.studies.batch import run_tasks
 
-        tasks = [ScreenTask(c.label, spec, tuple(points)) for c in cands]
+        light = dataclasses.replace(spec, networks=())
+        tasks = [ScreenTask(c.label, c, light, tuple(points)) for c in cands]
         say = progress or (lambda s: None)
         say(f"screening {len(cands)} candidates in worker processes")
         done = run_tasks(tasks, workers=workers, fn=screen_task, heartbeat=say, what="candidate screen",

@@ -77,6 +77,7 @@ from damper_casadi.studies.search_report import (
     write_winner,
 )
 from damper_casadi.studies.search_screen import (
+    CONVERGED,
     KRONECKER_MAX_STATES,
     Screen,
     _fmt,
