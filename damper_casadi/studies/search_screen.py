@@ -181,14 +181,16 @@ class _Buffered:
 class Screen:
     """The linear random-road measure of one candidate model and its exact gradient.
 
-    ``lyapunov``: ``"auto"`` (a Kronecker linear system up to :data:`KRONECKER_MAX_STATES`
-    states, else Bartels-Stewart) or ``"schur"`` (always Bartels-Stewart).
+    ``lyapunov``: a :func:`lyapunov` method (``"auto"``: diagonalised, else a Kronecker linear
+    system up to :data:`KRONECKER_MAX_STATES` states, else Bartels-Stewart). ``car``: the
+    linear car (:class:`~damper_casadi.studies.search_assembly.LinearCar`) where it was
+    assembled; by default derived from ``model``'s equations of motion.
     """
 
     lyapunov: str = "auto"
 
     def __init__(self, model, measure: str, road_class: str, speed: float, free: list[str], filter_hz: float = 1e-4,
-                 weighting: str | None = None):
+                 weighting: str | None = None, car=None):
         import casadi as ca
 
         from damper_casadi.analysis.random_road import (
@@ -202,13 +204,19 @@ class Screen:
         self.model = model
         self.measure = measure
         self.free = list(free)
-        dyn = model.dynamics
+        if car is None:
+            from damper_casadi.studies.search_assembly import derived_car
+
+            car = derived_car(model)
+        self.assembled = car.A is None   # (derived cars come with their state space)
+        self.param_names = tuple(car.param_names)
+        self.coordinates = tuple(car.coordinates)
         top = model.topology
-        n = len(top.coordinates)
+        n = len(car.coordinates)
         self.n = n
         # the measure's rows: (source, index) with source "acc" (a coordinate's acceleration,
         # a row of A/B once the states are known) or "out" (an output row of C/D)
-        names = list(dyn.output_names)
+        names = list(car.output_names)
         if measure == "comfort":
             roles = [c.role for c in top.coordinates]
             if roles.count("heave") != 1:
@@ -221,11 +229,11 @@ class Screen:
                     if isinstance(e, Spring) and not e.angular and (e.name == "spring" or e.name.startswith("spring_"))]
         if not rows:
             raise SearchError(f"measure {measure!r}: model '{model.name}' has nothing to measure")
-        self.p0 = np.array(dyn.parameter_vector(model.values), dtype=float)
-        idx = [list(dyn.param_names).index(n) for n in self.free]
+        self.p0 = np.array(car.p0, dtype=float)
+        idx = [self.param_names.index(n) for n in self.free]
         self.idx = idx
         out_idx = [i for src, i in rows if src == "out"]
-        A, B, C, D, x, u, p, red = self._linear(dyn, out_idx)
+        A, B, C, D, p, red = self._linear(car, out_idx)
         self.reduction = red
         self.rows = [(src, i if src == "out" else (red.velocity_state(i) if red else n + i)) for src, i in rows]
         nx = A.shape[0]
@@ -236,20 +244,18 @@ class Screen:
         De = D[out_idx, :] if out_idx else ca.SX.zeros(0, B.shape[1])
         self._erows = [(src, out_idx.index(i) if src == "out" else i) for src, i in self.rows]
         blocks = ca.densify(ca.vertcat(ca.vec(A), ca.vec(B), ca.vec(Ce), ca.vec(De)))
-        # one dense output of the parameters alone (the state and inputs are 0 at the point
+        # one dense output of the parameters (the state and inputs are 0 at the point
         # linearised), evaluated through its buffer; the gradient as one vector-Jacobian product
         # of the blocks with the measure's weights on them (reverse mode: no Jacobian tensor of
         # every block in every parameter is formed, nor contracted in NumPy)
-        at0 = ca.vertcat(x, u)
         w = ca.SX.sym("w", blocks.shape[0])
-        self._f = _Buffered(ca.Function("screen", [p], [ca.substitute(blocks, at0, ca.DM.zeros(at0.shape[0]))]))
-        self._vjp = _Buffered(ca.Function("screen_vjp", [p, w], [ca.substitute(ca.jtimes(blocks, pf, w, True), at0,
-                                                                               ca.DM.zeros(at0.shape[0]))]))
-        self._full = ca.Function("screen_full", [x, u, p], [ca.densify(m) for m in (A, B, C, D)])
+        self._f = _Buffered(ca.Function("screen", [p], [blocks]))
+        self._vjp = _Buffered(ca.Function("screen_vjp", [p, w], [ca.jtimes(blocks, pf, w, True)]))
+        self._full = ca.Function("screen_full", [p], [ca.densify(m) for m in (A, B, C, D)])
+        self._mk = ca.Function("screen_mk", [p], [ca.densify(car.M), ca.densify(car.K)])
         self.nx, self.nu, self.ny = nx, B.shape[1], Ce.shape[0]
-        self._x_dim = x.shape[0]
-        road = road_inputs_of(SimpleNamespace(input_names=dyn.input_names), model)
-        self.ridx = [dyn.input_names.index(r) for r in road]
+        road = road_inputs_of(SimpleNamespace(input_names=car.input_names), model)
+        self.ridx = [list(car.input_names).index(r) for r in road]
         rm = default_road_model(road)
         self.W = road_intensity(road_class, speed)
         Ar, Gr, Cr, _ = road_subsystem(road, filter_hz, rm, model, speed, road_class)
@@ -264,36 +270,38 @@ class Screen:
                                   f"{len(self.rows)}")
             self.filter = weighting_state_space(weighting)
 
-    def _linear(self, dyn, out_rows: list):
-        """``(A, B, C, D, x, u, p, reduction)``: the linearised car as CasADi expressions of the
-        state ``x`` (evaluated at 0), inputs and parameters. A model whose mass matrix is
-        regular and whose every coordinate a spring holds is linearised as it is (``reduction``
-        None); one with massless or velocity-only strut nodes is reduced exactly
-        (:mod:`damper_casadi.analysis.descriptor`), its state ``[z; w]``."""
+    def _linear(self, car, out_rows: list):
+        """``(A, B, C, D, p, reduction)``: the linear car's state space as CasADi expressions of
+        the parameters ``p``. A car whose mass matrix is regular and whose every coordinate a
+        spring holds is taken as it is (``reduction`` None; an assembled car's ``M v' = ...``
+        solved for the accelerations); one with massless or velocity-only strut nodes is
+        reduced exactly (:mod:`damper_casadi.analysis.descriptor`), its state ``[z; w]``."""
         import casadi as ca
 
         from damper_casadi.analysis.descriptor import reduction
 
-        nx, nu, npar = dyn.nx, len(dyn.input_names), len(dyn.param_names)
-        x, u, p = ca.SX.sym("x", nx), ca.SX.sym("u", nu), ca.SX.sym("p", npar)
-        n = nx // 2
-        q, v = x[:n], x[n:]
-        F, M = dyn.forcing(q, v, u, p), dyn.mass_matrix(q, p)
-        K, C, Bu = -ca.jacobian(F, q), -ca.jacobian(F, v), ca.jacobian(F, u)
-        y = dyn.outputs(x, u, p)
-        Cq, Cv, Du = ca.jacobian(y, q), ca.jacobian(y, v), ca.jacobian(y, u)
-        num = ca.Function("mck", [x, u, p], [M, K, C, Cq])(np.zeros(nx), np.zeros(nu), self.p0)
+        p, M, K, C, Bu, Cq, Cv, Du = car.p, car.M, car.K, car.C, car.Bu, car.Cq, car.Cv, car.Du
+        n = M.shape[0]
+        num = ca.Function("mck", [p], [M, K, C, Cq])(self.p0)
         Mn, Kn, Cn, Cqn = (np.array(a, dtype=float) for a in num)
         if np.linalg.matrix_rank(Mn) == n and np.linalg.matrix_rank(Kn) == n:
-            f = dyn.rhs(x, u, p)
-            return ca.jacobian(f, x), ca.jacobian(f, u), ca.jacobian(y, x), ca.jacobian(y, u), x, u, p, None
-        coords = tuple(c.name for c in self.model.topology.coordinates)
+            if car.A is not None:
+                return car.A, car.B, car.Cy, car.Dy, p, None
+            X = ca.solve(M, ca.horzcat(-K, -C, Bu))
+            A = ca.vertcat(ca.horzcat(ca.SX.zeros(n, n), ca.SX.eye(n)), X[:, :2 * n])
+            return A, ca.vertcat(ca.SX.zeros(n, Bu.shape[1]), X[:, 2 * n:]), ca.horzcat(Cq, Cv), Du, p, None
+        coords = tuple(c.name for c in car.coordinates)
         try:
             red = reduction(Mn, Kn, Cn, Cqn[out_rows] if out_rows else None, coords)
         except DamperCasadiError as e:
             raise SearchError(f"model '{self.model.name}': {e}") from None
         A, B, Cm, D = red.matrices(M, C, K, Bu, Cq, Cv, Du)
-        return A, B, Cm, D, x, u, p, red
+        return A, B, Cm, D, p, red
+
+    def mass_stiffness(self, values: dict) -> tuple[np.ndarray, np.ndarray]:
+        """``(M, K)`` of the linear car with the free parameters at ``values`` (the modes')."""
+        M, K = self._mk(self._pvec(values))
+        return np.array(M, dtype=float), np.array(K, dtype=float)
 
     def _mats(self, pvec):
         nx, nu, ny = self.nx, self.nu, self.ny
@@ -328,9 +336,8 @@ class Screen:
     def set_values(self, values: dict) -> None:
         """Replace fixed parameters' values (SI) of the model's set, e.g. the static spring of
         a screen at several stiffnesses: the candidate's functions are built once."""
-        names = list(self.model.dynamics.param_names)
         for k, v in values.items():
-            self.p0[names.index(k)] = float(v)
+            self.p0[self.param_names.index(k)] = float(v)
 
     def _pvec(self, values: dict) -> np.ndarray:
         """The parameter vector: the model's values with the free ones from ``values``."""
@@ -393,10 +400,9 @@ class Screen:
     def matrices(self, values: dict | None = None):
         """``(A, B, C, D)`` of the linearised car at the model's values with ``values`` over them."""
         pvec = self.p0.copy()
-        names = list(self.model.dynamics.param_names)
         for k, v in (values or {}).items():
-            pvec[names.index(k)] = float(v)
-        return tuple(np.array(m, dtype=float) for m in self._full(np.zeros(self._x_dim), np.zeros(self.nu), pvec))
+            pvec[self.param_names.index(k)] = float(v)
+        return tuple(np.array(m, dtype=float) for m in self._full(pvec))
 
     def augmented(self, A, B, C, D, rows=None):
         """``(Aa, G, Ca, T, Ti)``: the car with the road's shaping filter (white noise of
@@ -672,7 +678,7 @@ def _candidate_screen(spec: SearchSpec, cand, params: dict, measure: str, linear
     if values is None:
         linear, values = screen_values(spec)
     model, _ = candidate_model(spec, cand, damper="linear", extra_options=linear, values=values)
-    sc = Screen(model, measure, spec.road_class, spec.speed, list(params), weighting=weighting)
+    sc = candidate_screen(spec, cand, model, list(params), measure, linear, values, weighting)
     return sc, sc.at(params)
 
 
@@ -802,8 +808,8 @@ def _screen_one(spec: SearchSpec, cand, linear, values, points: list[dict]) -> l
         model, _ = candidate_model(spec, cand, damper="linear", extra_options=linear, values=values)
         bounds = spec.free_of(cand, model)
         held = sorted(set(bounds) & {k for p in points for k in p})
-        sc = None if held else Screen(model, spec.measure, spec.road_class, spec.speed, list(bounds),
-                                      weighting=spec.weighting)
+        sc = None if held else candidate_screen(spec, cand, model, list(bounds), spec.measure, linear, values,
+                                                spec.weighting)
     except DamperCasadiError as e:
         return [failed(e) for _ in points]
     if held:   # a mistake of the question, not of this candidate: refused before any screening
@@ -812,11 +818,10 @@ def _screen_one(spec: SearchSpec, cand, linear, values, points: list[dict]) -> l
     out = []
     for point in points:
         try:
-            sc.set_values({k: v for k, v in point.items() if k in sc.model.dynamics.param_names})
+            sc.set_values({k: v for k, v in point.items() if k in sc.param_names})
             r = screen_candidate(sc, bounds, spec.starts)
-            at = {**model.values, **point}
             row = {**base, **r, "units": {k: model.unit(k) for k in bounds},
-                   "modes": _modes_at(model, r["params"], at) if math.isfinite(r["value"]) else []}
+                   "modes": _screen_modes(sc, r["params"]) if math.isfinite(r["value"]) else []}
             row["in_effect"] = in_effect(row)
         except DamperCasadiError as e:
             row = failed(e)
@@ -851,6 +856,36 @@ def in_effect(row: dict) -> dict:
             small = net.reduced(rigid, removed)
             out[opt] = small.text if small is not None else "nothing"
     return out
+
+
+def candidate_screen(spec: SearchSpec, cand, model, free: list, measure: str, linear, values, weighting=None) -> Screen:
+    """``cand``'s screen: its linear car assembled from the conventional candidate's and its
+    networks' elements where that is exact (:mod:`damper_casadi.studies.search_assembly`: no
+    equations derived per candidate), else derived from ``model``."""
+    from damper_casadi.studies.search_assembly import assembled_car
+
+    car = None
+    if not cand.conventional and not cand.arb:
+        conv = next(c for c in spec.candidates() if c.conventional)
+        replaced = {f"c{STRUT_SUFFIXES[o]}" for o, v in cand.options
+                    if o in ("strut", "strut_front", "strut_rear") and isinstance(v, str) and v}
+        key = (spec.name, spec.model, spec.params, spec.node_mass, repr(linear), repr(sorted(values.items())),
+               repr(sorted(spec.options.items())), repr(sorted(spec.fixed.items())))
+        car = assembled_car(key, lambda: candidate_model(spec, conv, damper="linear", extra_options=linear,
+                                                         values=values)[0], model, replaced)
+    return Screen(model, measure, spec.road_class, spec.speed, free, weighting=weighting, car=car)
+
+
+def _screen_modes(sc: Screen, params: dict) -> list[dict]:
+    """The undamped modes (name, Hz) of the screen's linear car with ``params``."""
+    from damper_casadi.analysis.modes import modal_analysis
+
+    try:
+        M, K = sc.mass_stiffness(params)
+        res = modal_analysis(M, K, sc.coordinates, ideal=True)
+    except DamperCasadiError:
+        return []
+    return [{"label": m.label, "f_hz": float(m.freq_hz)} for m in res.modes]
 
 
 def _modes_at(model, params: dict, values: dict | None = None) -> list[dict]:
