@@ -80,10 +80,10 @@ def candidate_model(spec: SearchSpec, cand: Candidate, damper: str = "linear", e
 # --- the linear screen -----------------------------------------------------------------
 
 
-#: up to this many states (car and road filter) a screen solves its Lyapunov equations as one
-#: Kronecker-product linear system (one LU for the covariance and the adjoint), above it by
-#: Bartels-Stewart (scipy.linalg.solve_continuous_lyapunov), where the eigenvector basis is too
-#: ill-conditioned for the diagonalised solve (:data:`EIG_MAX_CONDITION`)
+#: up to this many states (car and road filter) a screen solves its Lyapunov equations by
+#: diagonalising the state matrix, or where its eigenvectors are too ill-conditioned for that
+#: (:data:`EIG_MAX_CONDITION`) as one Kronecker-product linear system (one LU for the covariance
+#: and the adjoint); above it by Bartels-Stewart (scipy.linalg.solve_continuous_lyapunov)
 KRONECKER_MAX_STATES = 12
 
 #: the diagonalised Lyapunov solve is used while ``||V||_F ||V^-1||_F`` of the state matrix's
@@ -96,12 +96,14 @@ def lyapunov(A: np.ndarray, Q: np.ndarray, method: str = "auto"):
     """``P`` with ``A P + P A^T = Q``, and a function giving ``X`` with ``A^T X + X A = R``
     (the adjoint equation of the gradient) from the same factorisation.
 
-    ``method``: ``"auto"`` diagonalises ``A = V L V^-1`` (``P = V (V^-1 Q V^-T / (l_i + l_j))
-    V^T``, refined twice against the equation's own residual) where the eigenvectors are well
-    conditioned (:data:`EIG_MAX_CONDITION`), else solves a system of at most
-    :data:`KRONECKER_MAX_STATES` states as the linear system ``(I (x) A + A (x) I) vec P =
-    vec Q`` (one LU, used transposed for the adjoint, refined twice), larger ones by
-    Bartels-Stewart; ``"eig"``, ``"kronecker"`` and ``"schur"`` choose one. On the quarter car
+    ``method``: ``"auto"`` solves a system of at most :data:`KRONECKER_MAX_STATES` states by
+    diagonalising ``A = V L V^-1`` (``P = V (V^-1 Q V^-T / (l_i + l_j)) V^T``, refined twice
+    against the equation's own residual) where the eigenvectors are well conditioned
+    (:data:`EIG_MAX_CONDITION`), else as the linear system ``(I (x) A + A (x) I) vec P = vec Q``
+    (one LU, used transposed for the adjoint, refined twice); larger ones by Bartels-Stewart
+    (the full car's eigenvectors are too ill-conditioned for the diagonalised solve, 1e6-2e7,
+    and its matrices large enough that NumPy's overhead, which the diagonalised solve saves on
+    small ones, does not count). ``"eig"``, ``"kronecker"`` and ``"schur"`` choose one. On the quarter car
     with a 1e7 N/m series spring (poles from 6e-4 to 3.6e3 rad/s) the refined Kronecker and
     diagonalised solutions are about 1e-12 from a 40-digit one, Bartels-Stewart's 3.5e-9
     (``tests/test_topology_search.py``).
@@ -109,7 +111,7 @@ def lyapunov(A: np.ndarray, Q: np.ndarray, method: str = "auto"):
     import scipy.linalg
 
     m = A.shape[0]
-    if method in ("auto", "eig"):
+    if method == "eig" or (method == "auto" and m <= KRONECKER_MAX_STATES):
         lam, V = np.linalg.eig(A)
         try:
             Vi = np.linalg.inv(V)
@@ -210,6 +212,7 @@ class Screen:
             car = derived_car(model)
         self.assembled = car.A is None   # (derived cars come with their state space)
         self.param_names = tuple(car.param_names)
+        self.output_names = tuple(car.output_names)
         self.coordinates = tuple(car.coordinates)
         top = model.topology
         n = len(car.coordinates)
@@ -516,6 +519,42 @@ def _newton_polish(f, z, box, elasticities, J0: float, iterations: int = 40):
     return z, J
 
 
+def _polish(f, best, box, projected):
+    """``(best, elasticities)``: a descent's best result taken to stationary where its line search
+    stopped short: L-BFGS-B restarts, a truncated-Newton polish, then Newton steps."""
+    import scipy.optimize
+
+    # optimality: no parameter's elasticity above 1e-4 of J (a 1 % change of any one changes J
+    # by less than 1e-6 of itself, to first order; the gradient's own noise is about 1e-5 on the
+    # full car). L-BFGS-B's line search may stop 'ABNORMAL' short of it in a narrow valley; a
+    # fresh start from its last point (its curvature memory dropped) then goes on
+    pg = projected(best.x)
+    for _ in range(5):
+        if not (best.fun > 0 and max(abs(x) for x in pg) > 1e-7 * best.fun):
+            break
+        r = scipy.optimize.minimize(f, best.x, jac=True, method="L-BFGS-B", bounds=box,
+                                    options={"maxiter": 500, "ftol": 1e-15, "gtol": 1e-12})
+        if r.fun >= best.fun:   # no progress: a further restart from the same point would not make any
+            break
+        best = r
+        pg = projected(best.x)
+    if best.fun > 0 and max(abs(x) for x in pg) > 1e-4 * best.fun:
+        # still short of stationary: a truncated-Newton polish (its own line search)
+        r = scipy.optimize.minimize(f, best.x, jac=True, method="TNC", bounds=box,
+                                    options={"maxfun": 2000, "ftol": 0.0, "xtol": 0.0, "gtol": 1e-12})
+        if r.fun <= best.fun:
+            best = r
+            pg = projected(best.x)
+    if best.fun > 0 and max(abs(x) for x in pg) > 1e-4 * best.fun:
+        # a narrow flat valley both line searches give up in (an inerter-spring branch near its
+        # bounds, a few 1e-6 of J left to gain): Newton steps on the exact gradient
+        z, J_newton = _newton_polish(f, best.x, box, lambda z, g: projected(z, g), best.fun)
+        if J_newton <= best.fun:
+            best = scipy.optimize.OptimizeResult(x=z, fun=J_newton, success=False, message="Newton polish")
+            pg = projected(best.x)
+    return best, pg
+
+
 def screen_candidate(screen: Screen, bounds: dict, starts: int = 4, seed: int = 0) -> dict:
     """Minimise the screen's measure over ``bounds`` (name -> (lo, hi)) from the middle of
     the bounds and ``starts`` Sobol points; the best local optimum with its RMS."""
@@ -577,34 +616,7 @@ def screen_candidate(screen: Screen, bounds: dict, starts: int = 4, seed: int = 
         if best is None or r.fun < best.fun:
             best = r
 
-    # optimality: no parameter's elasticity above 1e-4 of J (a 1 % change of any one changes J
-    # by less than 1e-6 of itself, to first order; the gradient's own noise is about 1e-5 on the
-    # full car). L-BFGS-B's line search may stop 'ABNORMAL' short of it in a narrow valley; a
-    # fresh start from its last point (its curvature memory dropped) then goes on
-    pg = projected(best.x)
-    for _ in range(5):
-        if not (best.fun > 0 and max(abs(x) for x in pg) > 1e-7 * best.fun):
-            break
-        r = scipy.optimize.minimize(f, best.x, jac=True, method="L-BFGS-B", bounds=box,
-                                    options={"maxiter": 500, "ftol": 1e-15, "gtol": 1e-12})
-        if r.fun >= best.fun:   # no progress: a further restart from the same point would not make any
-            break
-        best = r
-        pg = projected(best.x)
-    if best.fun > 0 and max(abs(x) for x in pg) > 1e-4 * best.fun:
-        # still short of stationary: a truncated-Newton polish (its own line search)
-        r = scipy.optimize.minimize(f, best.x, jac=True, method="TNC", bounds=box,
-                                    options={"maxfun": 2000, "ftol": 0.0, "xtol": 0.0, "gtol": 1e-12})
-        if r.fun <= best.fun:
-            best = r
-            pg = projected(best.x)
-    if best.fun > 0 and max(abs(x) for x in pg) > 1e-4 * best.fun:
-        # a narrow flat valley both line searches give up in (an inerter-spring branch near its
-        # bounds, a few 1e-6 of J left to gain): Newton steps on the exact gradient
-        z, J_newton = _newton_polish(f, best.x, box, lambda z, g: projected(z, g), best.fun)
-        if J_newton <= best.fun:
-            best = scipy.optimize.OptimizeResult(x=z, fun=J_newton, success=False, message="Newton polish")
-            pg = projected(best.x)
+    best, pg = _polish(f, best, box, projected)
     v = values(best.x)
     J = float(best.fun)
     stationary = J > 0 and max(abs(x) for x in pg) <= 1e-4 * J
