@@ -121,8 +121,7 @@ def lyapunov(A: np.ndarray, Q: np.ndarray, method: str = "auto"):
             return _eig_lyapunov(A, Q, lam, V, Vi)
         method = "auto"
     if method == "schur" or (method == "auto" and m > KRONECKER_MAX_STATES):
-        return (scipy.linalg.solve_continuous_lyapunov(A, Q),
-                lambda R: scipy.linalg.solve_continuous_lyapunov(A.T, R))
+        return _schur_lyapunov(A, Q)
     eye = np.eye(m)
     lu = scipy.linalg.lu_factor(np.kron(eye, A) + np.kron(A, eye), check_finite=False)
 
@@ -140,6 +139,26 @@ def lyapunov(A: np.ndarray, Q: np.ndarray, method: str = "auto"):
         return X
 
     return refined(Q, 0, True), lambda R: refined(R, 1, False)
+
+
+def _schur_lyapunov(A, Q):
+    """:func:`lyapunov` by Bartels-Stewart from one real Schur form ``A = U T U^T``: the
+    covariance ``T Y + Y T^T = U^T Q U`` and the adjoint ``T^T Y + Y T = U^T R U`` are both
+    quasi-triangular Sylvester equations of that one ``T`` (LAPACK ``dtrsyl``; SciPy's
+    ``solve_continuous_lyapunov`` computes the Schur forms of ``A`` and ``A^T`` for each)."""
+    import scipy.linalg
+    from scipy.linalg import lapack
+
+    T, U = scipy.linalg.schur(A, output="real")
+
+    def solve(R, trans: bool):
+        Y, scale, info = lapack.dtrsyl(T, T, U.T @ R @ U, trana="T" if trans else "N", tranb="N" if trans else "T")
+        if info < 0:
+            raise DamperCasadiError(f"Lyapunov equation: LAPACK dtrsyl argument {-info} was illegal")
+        X = U @ (Y / scale if scale != 1.0 else Y) @ U.T   # (info 1: perturbed eigenvalues, the nearest solution)
+        return X if trans else (X + X.T) / 2
+
+    return solve(Q, False), lambda R: solve(R, True)
 
 
 def _eig_lyapunov(A, Q, lam, V, Vi):
