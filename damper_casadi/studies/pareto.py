@@ -131,7 +131,15 @@ class ParetoSpec:
         return h.hexdigest()[:16]
 
 
-def _recipe(spec: ParetoSpec, optimise: str, bound: tuple | None, starts: dict | None):
+#: a lexicographic attempt (:meth:`_Front.lexicographic`) starts at the end's own optimum, where
+#: its bound is all but active: it gains what a flat optimum leaves within a few dozen iterations
+#: (7 on the quick grip/comfort front) or not at all (the comfort end's, optimising grip with
+#: comfort held at its own minimum, spent 239 iterations and 96 s before Ipopt called the bound
+#: infeasible), so it stops here, unpolished, and the end stays as it was
+LEXICOGRAPHIC_MAX_ITER = 40
+
+
+def _recipe(spec: ParetoSpec, optimise: str, bound: tuple | None, starts: dict | None, max_iter: int | None = None):
     from damper_casadi.studies.batch import ProblemRecipe
 
     rb: tuple = ()
@@ -144,15 +152,16 @@ def _recipe(spec: ParetoSpec, optimise: str, bound: tuple | None, starts: dict |
         if starts else ()
     r = ProblemRecipe(problem=spec.problem, lap_file=spec.lap_file, quick=spec.quick,
                       objective=(_term_desc(optimise, spec.problem),), term_bounds=rb, ipopt_options=warm,
-                      overrides=tuple(spec.overrides))
+                      overrides=tuple(spec.overrides), max_iter=max_iter,
+                      polish=False if max_iter is not None else None)
     return r.with_starts(starts) if starts else r
 
 
-def _solve_row(spec: ParetoSpec, key: str, optimise: str, bound, starts) -> dict:
+def _solve_row(spec: ParetoSpec, key: str, optimise: str, bound, starts, max_iter: int | None = None) -> dict:
     """One point, solved in this process (a row, never raising for a bad point)."""
     from damper_casadi.studies.batch import Task, solve_task
 
-    return solve_task(Task(key, _recipe(spec, optimise, bound, starts)))
+    return solve_task(Task(key, _recipe(spec, optimise, bound, starts, max_iter)))
 
 
 @dataclass(frozen=True)
@@ -165,11 +174,12 @@ class ParetoTask:
     bound: tuple | None
     starts: dict | None
     echo: tuple = ()
+    max_iter: int | None = None
 
 
 def solve_point(task: ParetoTask) -> dict:
     """Worker entry: one point -> its row."""
-    return _solve_row(task.spec, task.key, task.optimise, task.bound, task.starts)
+    return _solve_row(task.spec, task.key, task.optimise, task.bound, task.starts, task.max_iter)
 
 
 def _values(row: dict, spec: ParetoSpec, problem_terms) -> tuple[float, float]:
@@ -361,7 +371,8 @@ class _Front:
         tol = 0.5 * DOMINANCE_RTOL * max(abs(v[i]), 1e-300)
         lim = v[i] + sense[i] * tol
         bound = (objectives[i], None, lim) if sense[i] > 0 else (objectives[i], lim, None)
-        row = solve_point(ParetoTask(key, self.spec, objectives[1 - i], bound, dict(start or {})))
+        row = solve_point(ParetoTask(key, self.spec, objectives[1 - i], bound, dict(start or {}),
+                                     max_iter=LEXICOGRAPHIC_MAX_ITER))
         w = self.values(row) if row.get("success") else None
         # within the dominance tolerance of the end's own optimum (the bound holds to Ipopt's tolerance)
         if w is None or not (sense[1 - i] * w[1 - i] < sense[1 - i] * v[1 - i]
