@@ -84,3 +84,19 @@ def test_a_body_of_exact_angles_is_derived_not_assembled():
     spec = dataclasses.replace(spec, options={**spec.options, "exact_angles": True}, places=("both",))
     built, _, _ = _pair(spec, "both: b|c")
     assert not built.assembled
+
+
+def test_a_left_and_right_strut_node_moving_together_is_named_as_a_pair():
+    """The full car's strut nodes at both corners of an axle move together (in phase or against
+    each other): each such mode is named for the pair, as the wheel pairs are, not twice for one
+    corner's node (it was "node1_lf 9.88 Hz, node1_lf 9.88 Hz")."""
+    from damper_casadi.studies.search_screen import _screen_modes
+
+    spec = load_search("full7_grip_struts", screen_only=True, networks="c,(b|c)-k1")
+    spec = dataclasses.replace(spec, places=("both",))
+    built, _, bounds = _pair(spec, "both: (b|c)-k1")
+    v = {n: math.sqrt(lo * hi) if lo > 0 else hi / 10 for n, (lo, hi) in bounds.items()}
+    labels = [m["label"] for m in _screen_modes(built, v)]
+    assert len(labels) == len(set(labels)) == 11
+    for axle in ("front", "rear"):
+        assert f"node1 {axle}, in phase" in labels and f"node1 {axle}, out of phase (left vs right)" in labels

@@ -133,6 +133,20 @@ def normalise_shape(u: np.ndarray, rtol: float = 1e-6) -> np.ndarray:
     return u / u[j]
 
 
+def _mirror_pair(coordinates, j: int, frac) -> tuple[str, str, int] | None:
+    """``(base, axle, k)`` where coordinate ``j`` is named for a left or right corner
+    (``node1_lf``) and its mirror ``k`` (``node1_rf``) carries at least a quarter of its energy:
+    the pair's base name (``node1``), its axle (``front``) and the mirror's index; else None."""
+    name = coordinates[j].name
+    if not (len(name) > 3 and name[-3] == "_" and name[-2] in "lr" and name[-1] in "fr"):
+        return None
+    mirror = name[:-2] + ("r" if name[-2] == "l" else "l") + name[-1]
+    names = [c.name for c in coordinates]
+    if mirror not in names or frac[names.index(mirror)] < 0.25 * frac[j]:
+        return None
+    return name[:-3], "front" if name[-1] == "f" else "rear", names.index(mirror)
+
+
 def label_mode(shape: np.ndarray, M: np.ndarray, coordinates) -> tuple[str, dict]:
     """Label a mode by its primary motion; returns (label, kinetic-energy fractions)."""
     e = np.diag(M) * shape**2
@@ -153,6 +167,11 @@ def label_mode(shape: np.ndarray, M: np.ndarray, coordinates) -> tuple[str, dict
         return " + ".join(parts), energy
     if not wheel_idx or other_e > wheel_e:
         j = int(np.argmax(frac))
+        pair = _mirror_pair(coordinates, j, frac)
+        if pair is not None:   # a left and right strut node moving together: named as a wheel pair is
+            base, axle, k = pair
+            same = np.sign(shape[j]) == np.sign(shape[k])
+            return f"{base} {axle}, " + ("in phase" if same else "out of phase (left vs right)"), energy
         return f"{coordinates[j].name}", energy
     amps = np.array([shape[j] for j in wheel_idx])
     top = np.abs(amps).max()
