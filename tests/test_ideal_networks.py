@@ -133,12 +133,13 @@ def test_ideal_nodes_are_refused_for_lap_fits_unless_the_lap_gives_a_mass(tmp_pa
 
 
 def test_ideal_modes_leave_out_massless_and_unheld_motions(ideal):
-    from damper_casadi.studies.search_screen import _modes_at
+    from damper_casadi.studies.search_screen import _screen_modes, candidate_screen
 
     spec, linear, values = ideal
     cand = next(c for c in spec.candidates() if c.label == "b-c")
     model, _ = candidate_model(spec, cand, damper="linear", extra_options=linear, values=values)
-    modes = _modes_at(model, {"b": 100.0, "c": 1500.0})
+    sc = candidate_screen(spec, cand, model, ["b", "c"], spec.measure, linear, values)
+    modes = _screen_modes(sc, {"b": 100.0, "c": 1500.0})   # (what each screen row reports)
     assert [m["label"] for m in modes] == ["heave", "wheel hop"]
     # the node follows the wheel through the inerter and carries nothing: the plain quarter car's
     ms, mu, k, kt = (values[n] for n in ("ms", "mu", "k", "kt"))

@@ -20,8 +20,8 @@ lift off). Where any of that does not hold (an exact-angle body, a motion-ratio 
 anti-roll bar candidate, a nonlinear base) :func:`assembled_car` returns None and the screen
 derives the candidate as before. ``e`` and the base matrices are CasADi expressions of the
 parameters (the geometry ``Lf``, ``tf`` and the static spring stay settable), so the screen's
-gradient stays exact; a test compares the assembled and the derived screens on every kind of
-place to 1e-9.
+gradient stays exact; ``tests/test_search_assembly.py`` compares the assembled and the derived
+screens at every kind of place (1e-10 on the quarter car, 1e-7 on the full car).
 """
 
 from __future__ import annotations
@@ -88,9 +88,10 @@ def derived_car(model) -> LinearCar:
 @dataclass(frozen=True)
 class _Base:
     """The conventional car linearised once: its matrices as a CasADi function of its own
-    parameter vector, its topology, and the elements a candidate's strut may replace."""
+    parameter vector, the output rows a measure may use, and what it is made of."""
 
     fn: object            # casadi.Function p -> (M, K, C, Bu, Cq, Cv, Du)
+    kept: list            # the rows of its outputs that are tyre loads and spring deflections
     param_names: tuple
     values: dict
     coordinates: tuple
@@ -107,22 +108,21 @@ def _base(key, build) -> _Base | None:
     the search's definition, in this process)."""
     import casadi as ca
 
-    from damper_casadi.symbolic.elements import Body, Damper, LinearDamperLaw, Spring, Tyre
+    from damper_casadi.symbolic.elements import Damper, LinearDamperLaw, Spring, Tyre
 
     if key in _BASES:
         return _BASES[key]
     base_model = build()
     top = base_model.topology
     base = None
-    if all(isinstance(b, Body) for b in top.bodies) and all(
-            not isinstance(e, Damper) or (isinstance(e.law, LinearDamperLaw) and e.motion_ratio is None)
-            for e in top.elements):
+    if all(not isinstance(e, Damper) or (isinstance(e.law, LinearDamperLaw) and e.motion_ratio is None)
+           for e in top.elements):
         car = derived_car(base_model)
         fn = ca.Function("base", [car.p], [car.M, car.K, car.C, car.Bu, car.Cq, car.Cv, car.Du])
         kept = [i for i, nm in enumerate(car.output_names)
                 if any(nm == f"{e.name}.load" for e in top.elements if isinstance(e, Tyre))
                 or any(nm == f"{e.name}.deflection" for e in top.elements if isinstance(e, Spring))]
-        base = _Base(fn=(fn, kept), param_names=car.param_names, values=dict(base_model.values),
+        base = _Base(fn=fn, kept=kept, param_names=car.param_names, values=dict(base_model.values),
                      coordinates=car.coordinates, input_names=car.input_names,
                      output_names=tuple(car.output_names[i] for i in kept),
                      element_names=frozenset(e.name for e in top.elements))
@@ -160,8 +160,8 @@ def assembled_car(key, build_base, model, replaced: set) -> LinearCar | None:
     idx = {nm: i for i, nm in enumerate(names)}
     pb = ca.vertcat(*[0 if nm in replaced else (p[idx[nm]] if nm in idx else base.values[nm])
                       for nm in base.param_names])
-    fn, kept = base.fn
-    Mb, Kb, Cb, Bub, Cqb, Cvb, Dub = fn(pb)
+    kept = base.kept
+    Mb, Kb, Cb, Bub, Cqb, Cvb, Dub = base.fn(pb)
     # the base's coordinates among the candidate's (strut nodes may come between them)
     S = np.zeros((n, nb))
     for i, c in enumerate(base.coordinates):
@@ -183,20 +183,19 @@ def assembled_car(key, build_base, model, replaced: set) -> LinearCar | None:
     seen_network = False
     for e in top.elements:
         if isinstance(e, Damper):
-            coef, target = (e.law.c if isinstance(e.law, LinearDamperLaw) else None), "C"
+            if not isinstance(e.law, LinearDamperLaw) or e.motion_ratio is not None:
+                return None                     # a damper whose force is not c times its velocity
+            coef, target = e.law.c, "C"
         elif isinstance(e, Inerter):
             coef, target = e.inertance, "M"
         elif isinstance(e, Spring) and not e.angular:
             coef, target = e.k, "K"
         else:
             continue
-        syms = sp.sympify(coef).free_symbols if coef is not None else set()
-        if not (syms & network):
+        if not (sp.sympify(coef).free_symbols & network):
             if e.name not in base.element_names:
                 return None                     # an element the base does not linearise
             continue
-        if coef is None or (isinstance(e, Damper) and e.motion_ratio is not None):
-            return None
         g = incidence(e.a, e.b)
         if g is None:
             return None

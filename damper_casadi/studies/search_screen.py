@@ -125,20 +125,24 @@ def lyapunov(A: np.ndarray, Q: np.ndarray, method: str = "auto"):
     eye = np.eye(m)
     lu = scipy.linalg.lu_factor(np.kron(eye, A) + np.kron(A, eye), check_finite=False)
 
-    def refined(rhs: np.ndarray, trans: int, symmetric: bool) -> np.ndarray:
-        """Two solves with the one LU, each of the residual left by the last (``trans``: the
-        transposed system, the adjoint ``A^T X + X A``)."""
-        At = A.T if trans else A
-        X = np.zeros((m, m))
-        for _ in range(2):
-            res = rhs - (At @ X + X @ At.T)
-            X = X + scipy.linalg.lu_solve(lu, res.ravel(order="F"), trans=trans,
-                                          check_finite=False).reshape(m, m, order="F")
-            if symmetric:
-                X = (X + X.T) / 2
-        return X
+    def kron_solve(trans: int):
+        """One solve with the one LU (``trans``: the transposed system, the adjoint ``A^T X + X A``)."""
+        return lambda res: scipy.linalg.lu_solve(lu, res.ravel(order="F"), trans=trans,
+                                                 check_finite=False).reshape(m, m, order="F")
 
-    return refined(Q, 0, True), lambda R: refined(R, 1, False)
+    return _refined(Q, A, kron_solve(0), True), lambda R: _refined(R, A.T, kron_solve(1), False)
+
+
+def _refined(R, At, solve, symmetric: bool) -> np.ndarray:
+    """``X`` with ``At X + X At^T = R``: two solves by ``solve``, each of the residual left by the
+    last (symmetrised where the solution is symmetric)."""
+    X = np.zeros_like(R)
+    for _ in range(2):
+        res = R - (At @ X + X @ At.T)
+        X = X + solve(res)
+        if symmetric:
+            X = (X + X.T) / 2
+    return X
 
 
 def _schur_lyapunov(A, Q):
@@ -166,16 +170,10 @@ def _eig_lyapunov(A, Q, lam, V, Vi):
     V^T`` serves the adjoint; each solve refined twice against its residual."""
     D = lam[:, None] + lam[None, :]
 
-    def solve(R, At, L, Li, symmetric):
-        X = np.zeros_like(R)
-        for _ in range(2):
-            res = R - (At @ X + X @ At.T)
-            X = X + (L @ ((Li @ res @ Li.T) / D) @ L.T).real
-            if symmetric:
-                X = (X + X.T) / 2
-        return X
+    def diagonal(L, Li):
+        return lambda res: (L @ ((Li @ res @ Li.T) / D) @ L.T).real
 
-    return solve(Q, A, V, Vi, True), (lambda R: solve(R, A.T, Vi.T, V.T, False))
+    return _refined(Q, A, diagonal(V, Vi), True), (lambda R: _refined(R, A.T, diagonal(Vi.T, V.T), False))
 
 
 class _Buffered:
@@ -240,7 +238,7 @@ class Screen:
         # a row of A/B once the states are known) or "out" (an output row of C/D)
         names = list(car.output_names)
         if measure == "comfort":
-            roles = [c.role for c in top.coordinates]
+            roles = [c.role for c in self.coordinates]
             if roles.count("heave") != 1:
                 raise SearchError(f"measure 'comfort' needs one heave coordinate in model '{model.name}'")
             rows = [("acc", roles.index("heave"))]
@@ -914,20 +912,6 @@ def _screen_modes(sc: Screen, params: dict) -> list[dict]:
     try:
         M, K = sc.mass_stiffness(params)
         res = modal_analysis(M, K, sc.coordinates, ideal=True)
-    except DamperCasadiError:
-        return []
-    return [{"label": m.label, "f_hz": float(m.freq_hz)} for m in res.modes]
-
-
-def _modes_at(model, params: dict, values: dict | None = None) -> list[dict]:
-    """The undamped modes (name, Hz) of ``model`` with ``params`` (its equations as derived),
-    at ``values`` (default: the model's)."""
-    from damper_casadi.analysis.linear import linearise
-    from damper_casadi.analysis.modes import modal_analysis
-
-    try:
-        lm = linearise(model, {**(model.values if values is None else values), **params})
-        res = modal_analysis(lm.M, lm.K, model.topology.coordinates, ideal=True)
     except DamperCasadiError:
         return []
     return [{"label": m.label, "f_hz": float(m.freq_hz)} for m in res.modes]

@@ -84,7 +84,6 @@ from damper_casadi.studies.search_screen import (
     _lap_options,
     _linear_options,
     _model_options,
-    _modes_at,
     _transform,
     base_values,
     candidate_model,
