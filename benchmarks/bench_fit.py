@@ -19,6 +19,13 @@ simulator at each method's optimum, so they compare like with like.
 
     python benchmarks/bench_fit.py --json                 # the 80 s lap (slow)
     python benchmarks/bench_fit.py --duration 10 --json   # a 10 s window of it
+    python benchmarks/bench_fit.py --problem full7_knee4 --json   # a bundled problem on its own numerics
+
+``--problem NAME`` times instead, in one run, the bundled problem as it is (its integrator, lap
+and bounds): ours with its own Hessian, ours with the Gauss-Newton Hessian (``hessian =
+"gauss-newton"``: the residuals' exact Jacobian by one fused tangent sweep per iterate), and
+least squares with finite differences on our own compiled forward sweep of the same step (the
+strongest baseline), with iterations, calls and objectives.
 """
 
 from __future__ import annotations
@@ -290,9 +297,93 @@ def numpy_estimate(prob, window: float, sims: int):
     return one * (lap.duration / w) * sims, one
 
 
+def problem_residuals(prob):
+    """``res(v)`` of a bundled problem with one least-squares term, on its own numerics: the
+    per-sample residuals from our own compiled forward sweep of the problem's step (its
+    integrator; an implicit step's Newton iterations started from the last simulation's stages,
+    as our own fit's are: the strongest finite-difference baseline), and the free parameters' names."""
+    import dataclasses
+
+    from damper_casadi.compiled.lap_sweep import CompiledSweep
+    from damper_casadi.fit.transcription import _implicit_sweep_step, _step_function
+
+    prob = dataclasses.replace(prob, compiled=True)
+    tr = prob.transcribe()
+    bo = tr.bound
+    if not bo.gauss_newton or len(bo.all) != 1:
+        raise SystemExit(f"bench_fit: problem '{prob.name}' is not one least-squares term; the finite-difference "
+                         f"baseline (scipy's least_squares) needs one")
+    sweep = CompiledSweep(_step_function(prob, bo, residuals=True), "bench_residual_sweep", adjoint=False,
+                          implicit=_implicit_sweep_step(prob, bo, residuals=True))
+    U = tr.inputs_with_data()[0]
+    x0 = prob.start_state()
+    rows = list(range(bo.nc, bo.nc + bo.residual_sizes[0]))
+    near = [None]
+
+    def res(v):
+        p = tr.p_base.copy()
+        p[tr.free_idx] = v
+        X, _, C = sweep.forward(x0, U, p, tr.h, store=True, near=near[0])
+        if sweep.last_stage_info is None or sweep.last_stage_info["max_residual"] <= 1e-10:
+            near[0] = X  # the next simulation (a difference, or the next iterate) starts from these stages
+        return C[rows].ravel(order="F")
+
+    return res, [f.name for f in prob.free]
+
+
+def problem_benchmark(name: str, duration: float | None, log) -> dict:
+    """``--problem NAME``: the bundled problem on its own numerics, in one process: ours (its
+    own Hessian, compiled single shooting), ours with the Gauss-Newton Hessian, and least squares
+    with finite differences on our own compiled forward sweep; each optimum's objective by the
+    same plain simulation."""
+    import dataclasses
+
+    from damper_casadi.fit.problem_file import build_problem, load_problem_spec
+
+    prob = build_problem(load_problem_spec(name))
+    if duration is not None and duration < prob.lap.duration:
+        lap = prob.lap.window(0.0, duration)
+        prob = dataclasses.replace(prob, lap=lap, roads=prob.roads.head(lap.n))
+    prob = dataclasses.replace(prob, compiled=True, transcription="single_shooting")
+    lap = prob.fit_inputs()[0]
+    log(f"{name} on {lap.duration:.1f} s ({lap.n} samples at {lap.dt * 1000:.3g} ms), {prob.integrator}, "
+        f"{len(prob.free)} free parameters")
+    out = {"problem": name, "integrator": prob.integrator, "duration_s": lap.duration, "samples": lap.n,
+           "free": len(prob.free)}
+    for key, hess in (("ours", prob.hessian), ("ours_gn", "gauss-newton")):
+        p = dataclasses.replace(prob, hessian=hess)
+        p.transcribe()  # its libraries compiled (once per machine) before the clock starts
+        t = time.perf_counter()
+        r = p.solve()
+        wall = time.perf_counter() - t
+        out.update({f"{key}_s": wall, f"{key}_ipopt_s": r.timings["ipopt"], f"{key}_hessian": hess,
+                    f"objective_{key}": r.objective, f"iterations_{key}": r.iterations, f"status_{key}": r.status,
+                    f"calls_{key}": dict(r.calls), f"params_{key}": r.params})
+        log(f"{key:8s}: {wall:7.2f} s (Ipopt {r.timings['ipopt']:.2f} s)  {r.objective:.7g}  {r.status}, "
+            f"{r.iterations} iterations, hessian {hess}, calls {dict(r.calls)}")
+    import scipy.optimize
+
+    res, free = problem_residuals(prob)
+    v0 = np.array([prob.start_value(f) for f in prob.free])
+    bounds = (np.array([f.lower for f in prob.free]), np.array([f.upper for f in prob.free]))
+    t = time.perf_counter()
+    ls = scipy.optimize.least_squares(res, v0, bounds=bounds, x_scale=v0, method="trf", jac="2-point")
+    wall = time.perf_counter() - t
+    params = dict(zip(free, ls.x))
+    sims = ls.nfev + len(v0) * (ls.njev or 0)
+    terms = prob.term_values(params)
+    out.update({"fd_sweep_s": wall, "objective_fd_sweep": float(next(iter(terms.values()))),
+                "simulations_fd_sweep": int(sims), "jacobians_fd_sweep": int(ls.njev or 0), "params_fd_sweep": params,
+                "ratio_fd_sweep": wall / out["ours_s"], "ratio_fd_sweep_gn": wall / out["ours_gn_s"],
+                "ratio_fd_sweep_ipopt": wall / out["ours_ipopt_s"], "ratio_fd_sweep_gn_ipopt": wall / out["ours_gn_ipopt_s"]})
+    log(f"fd sweep: {wall:7.2f} s  {out['objective_fd_sweep']:.7g}  status {ls.status}, {sims} simulations, "
+        f"{ls.njev} Jacobians")
+    return out
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--duration", type=float, default=80.0, help="lap length [s] (default 80)")
+    ap.add_argument("--duration", type=float, help="lap length [s] (default 80; with --problem, the problem's lap)")
     ap.add_argument("--numpy-window", type=float, default=1.0,
                     help="time one NumPy simulation of this many seconds and scale it to the whole fit (default 1)")
     ap.add_argument("--numpy-fit", type=int, metavar="MAX_SIMS",
@@ -305,10 +396,19 @@ def main(argv=None) -> int:
     ap.add_argument("--two-intervals", action="store_true",
                     help="also time the lap as two multiple-shooting intervals on two threads (both cores)")
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--problem", metavar="NAME",
+                    help="instead: the bundled problem NAME on its own numerics (its integrator and lap): ours, ours "
+                         "with the Gauss-Newton Hessian, and least squares with finite differences on our compiled "
+                         "forward sweep (needs one least-squares term; --duration cuts its lap)")
     a = ap.parse_args(argv)
-    prob = build(a.duration)
-    lap = prob.fit_inputs()[0]
     log = (lambda m: print(m, file=sys.stderr, flush=True))
+    if a.problem:
+        out = problem_benchmark(a.problem, a.duration, log)
+        out = {k: (None if isinstance(v, float) and v != v else v) for k, v in out.items()}
+        print(json.dumps(out, indent=2) if a.json else "\n".join(f"{k}: {v}" for k, v in out.items()))
+        return 0
+    prob = build(80.0 if a.duration is None else a.duration)
+    lap = prob.fit_inputs()[0]
     log(f"full7_knee4 on {lap.duration:.1f} s ({lap.n} samples at {lap.dt * 1000:.3g} ms)")
     compile_s = cold_compile_s(prob) if a.profile else float("nan")
     if a.profile:

@@ -54,14 +54,15 @@ def _driver(name: str) -> str:
 
 
 #: the C drivers around the generated step functions (templates in drivers/*.c): the shared
-#: head, the forward sweep (explicit and implicit steps), the adjoint, the tangent and the
-#: adjoint's tangent
+#: head, the forward sweep (explicit and implicit steps), the adjoint, the tangent, the
+#: adjoint's tangent and the fused tangent of several directions
 DRIVER_HEAD = _driver("head.c")
 DRIVER = DRIVER_HEAD + _driver("forward.c")
 DRIVER_IMPLICIT = DRIVER_HEAD + _driver("forward_implicit.c")
 DRIVER_ADJOINT = _driver("adjoint.c")
 DRIVER_TANGENT = _driver("tangent.c")
 DRIVER_ADJOINT_TANGENT = _driver("adjoint_tangent.c")
+DRIVER_TANGENTS = _driver("tangents.c")
 
 
 @dataclass(frozen=True)
@@ -77,12 +78,16 @@ class ImplicitSweepStep:
     terms: ca.Function
 
 
-def _unrolled_sweep_functions(step, nx, nue, np_, nc, adjoint, tangent, second_order) -> list:
+def _unrolled_sweep_functions(step, nx, nue, np_, nc, adjoint, tangent, second_order, directions=0) -> list:
     """The sweep's functions by reverse and forward mode through the step's own graph."""
     x, ue = ca.SX.sym("x", nx), ca.SX.sym("ue", nue)
     p, h = ca.SX.sym("p", np_), ca.SX.sym("h")
     xn, c = step(x, ue, p, h)
     fns = [ca.Function("sweep_step", [x, ue, p, h], [xn, c], SX_OPTIONS)]
+    if directions:
+        XD, PD = ca.SX.sym("XD", nx, directions), ca.SX.sym("PD", np_, directions)
+        jvp = ca.jtimes(ca.vertcat(xn, c), ca.vertcat(x, p), ca.vertcat(XD, PD))
+        fns.append(ca.Function("sweep_jvpn", [x, ue, p, h, XD, PD], [jvp[:nx, :], jvp[nx:, :]], SX_OPTIONS))
     if not adjoint:
         return fns
     lam, w = ca.SX.sym("lam", nx), ca.SX.sym("w", nc)
@@ -100,7 +105,8 @@ def _unrolled_sweep_functions(step, nx, nue, np_, nc, adjoint, tangent, second_o
     return fns
 
 
-def _implicit_sweep_functions(imp: ImplicitSweepStep, nx, nue, np_, nc, adjoint, tangent, second_order) -> list:
+def _implicit_sweep_functions(imp: ImplicitSweepStep, nx, nue, np_, nc, adjoint, tangent, second_order,
+                              directions=0) -> list:
     """The sweep's functions by the implicit function theorem (see :class:`ImplicitSweepStep`),
     every one of them at the stages ``Z`` the forward sweep solved and stored (its last input):
 
@@ -126,11 +132,16 @@ def _implicit_sweep_functions(imp: ImplicitSweepStep, nx, nue, np_, nc, adjoint,
     fns = [ca.Function("sweep_stage0", [x, ue, p, h], [Z0, residual_norm(Z0)], SX_OPTIONS),
            ca.Function("sweep_newton", [x, ue, p, h, Z], [Z1, residual_norm(Z1)], SX_OPTIONS),
            ca.Function("sweep_out", [x, ue, p, h, Z], [out[:nx], out[nx:]], SX_OPTIONS)]
-    if not adjoint:
-        return fns
     t = ca.vertcat(x, p)
     G = st.residual(x, u, p, h, Z)
     fac = st.factor(x, u, p, h, Z)  # one factorisation for every solve of a derivative function
+    if directions:  # every direction's stage tangent from the one factorisation
+        XD, PD = ca.SX.sym("XD", nx, directions), ca.SX.sym("PD", np_, directions)
+        TD = ca.vertcat(XD, PD)
+        jvp = ca.jtimes(out, t, TD) + ca.jtimes(out, Z, -fac.solve(ca.jtimes(G, t, TD)))
+        fns.append(ca.Function("sweep_jvpn", [x, ue, p, h, XD, PD, Z], [jvp[:nx, :], jvp[nx:, :]], SX_OPTIONS))
+    if not adjoint:
+        return fns
     lam, w = ca.SX.sym("lam", nx), ca.SX.sym("w", nc)
     s = ca.vertcat(lam, w)
     mu_s = ca.SX.sym("mu", st.nz)
@@ -184,7 +195,7 @@ class CompiledSweep:
     into one cached library. Use :func:`compiled_sweep` to share one per process."""
 
     def __init__(self, step: ca.Function, name: str = "sweep", adjoint: bool = True, second_order: bool = False,
-                 tangent: bool = False, implicit: ImplicitSweepStep | None = None):
+                 tangent: bool = False, implicit: ImplicitSweepStep | None = None, directions: int = 0):
         if step.n_in() != 4 or step.n_out() != 2:
             raise CodegenError("a sweep step takes (x, ue, p, h) and returns (x_next, c)")
         self.nx, self.nue, self.np, self.nc = (step.size1_in(0), step.size1_in(1), step.size1_in(2),
@@ -192,13 +203,15 @@ class CompiledSweep:
         self.has_adjoint = adjoint or second_order
         self.second_order = second_order
         self.has_tangent = tangent or second_order
+        #: the fused tangent sweep's number of directions (:meth:`tangents`; 0: none)
+        self.directions = int(directions)
         adjoint = self.has_adjoint
         if implicit is not None:
             fns = _implicit_sweep_functions(implicit, self.nx, self.nue, self.np, self.nc, adjoint,
-                                            self.has_tangent, second_order)
+                                            self.has_tangent, second_order, self.directions)
         else:
             fns = _unrolled_sweep_functions(step, self.nx, self.nue, self.np, self.nc, adjoint, self.has_tangent,
-                                            second_order)
+                                            second_order, self.directions)
         self.implicit = implicit is not None
         self.nz = implicit.stage.nz if self.implicit else 0
         text = DRIVER_IMPLICIT if self.implicit else DRIVER
@@ -208,11 +221,14 @@ class CompiledSweep:
                 text += DRIVER_TANGENT
             if second_order:
                 text += DRIVER_ADJOINT_TANGENT
+        if self.directions:
+            text += DRIVER_TANGENTS
         z = self.implicit
         driver = text % {"header": f"{name}.h", "nx": self.nx, "nue": self.nue, "nc": max(self.nc, 1),
                          "np": self.np, "nz": max(self.nz, 1), "zparam": ", const double* Z" if z else "",
                          "zarg6": f" arg[6] = Z + k * {self.nz};" if z else "",
-                         "zarg10": f" arg[10] = Z + k * {self.nz};" if z else "", "guess_ok": GUESS_OK}
+                         "zarg10": f" arg[10] = Z + k * {self.nz};" if z else "", "guess_ok": GUESS_OK,
+                         "ndir": max(self.directions, 1)}
         lib, self.library, self.cached = open_library(fns, name, lambda path: ctypes.CDLL(str(path)),
                                                       extra_sources={"sweep_driver.c": driver})
         zt = [_dp] if z else []
@@ -228,6 +244,10 @@ class CompiledSweep:
             self._tan = lib.sweep_tangent
             self._tan.argtypes = [_dp, _dp, _dp, ctypes.c_double, ctypes.c_longlong, _dp, _dp, _dp, _dp, _dp] + zt
             self._tan.restype = ctypes.c_int
+        if self.directions:
+            self._tans = lib.sweep_tangents
+            self._tans.argtypes = [_dp, _dp, _dp, ctypes.c_double, ctypes.c_longlong, _dp, _dp, _dp, _dp, _dp] + zt
+            self._tans.restype = ctypes.c_int
         if second_order:
             self._adjt = lib.sweep_adjoint_tangent
             self._adjt.argtypes = [_dp, _dp, _dp, _dp, ctypes.c_double, ctypes.c_longlong, _dp, _dp, _dp, _dp, _dp,
@@ -315,6 +335,29 @@ class CompiledSweep:
                      _ptr(Cd) if store else None, *zs) != 0:
             raise CodegenError("sweep_tangent failed (out of memory or a step's error flag)")
         return (Xd, Sd[: self.nc], Cd) if store else (Xd, Sd[: self.nc])
+
+    def tangents(self, X, U, p, h: float, X0D, PD, store: bool = False):
+        """The fused tangent sweep: :meth:`tangent` along the :attr:`directions` columns of
+        ``(X0D, PD)`` (nx x n, np x n) in one pass, each step's derivative function called once
+        for all of them. Returns the last state's tangents (nx x n) and the sums' (nc x n); with
+        ``store`` also every step's contributions' tangents (nc x n x N)."""
+        if not self.directions:
+            raise CodegenError("this sweep was compiled without its fused tangent sweep (directions=0)")
+        zs = self._stages_of(X)
+        U, X, p = np.asfortranarray(U, dtype=float), np.asfortranarray(X, dtype=float), np.ascontiguousarray(p, float)
+        N, n = U.shape[1], self.directions
+        X0D, PD = np.asfortranarray(X0D, dtype=float), np.asfortranarray(PD, dtype=float)
+        if X0D.shape != (self.nx, n) or PD.shape != (self.np, n):
+            raise CodegenError(f"sweep tangents: seeds {X0D.shape} and {PD.shape}; expected ({self.nx}, {n}) and "
+                               f"({self.np}, {n})")
+        XdN = np.empty((self.nx, n), order="F")
+        Sd = np.zeros((max(self.nc, 1), n), order="F")
+        Cd = np.empty((self.nc, n, N), order="F") if store else None
+        if self._tans(_ptr(X), _ptr(U), _ptr(p), float(h), N, _ptr(X0D), _ptr(PD), _ptr(XdN), _ptr(Sd),
+                      _ptr(Cd) if store else None, *zs) != 0:
+            raise CodegenError("sweep_tangents failed (out of memory or a step's error flag)")
+        Sd = Sd.ravel(order="F")[: self.nc * n].reshape((self.nc, n), order="F")
+        return (XdN, Sd, Cd) if store else (XdN, Sd)
 
     def adjoint_tangent(self, X, Xd, U, p, h: float, w, lamN, pd, wd, lamNd) -> tuple[np.ndarray, np.ndarray]:
         """Forward over adjoint: the tangent of :meth:`adjoint`'s ``(d/dx0, d/dp)`` along the
@@ -596,6 +639,216 @@ class _SweepReverseForward(_Derivative):
         gpd = np.column_stack([o[1] for o in out]) if out else np.zeros((sw.np, 0))
         gxd = np.column_stack([o[0] for o in out]) if out else np.zeros((sw.nx, 0))
         return [ca.DM(gpd), ca.DM(gxd)]
+
+
+class GaussNewtonSweep(SweepCallback):
+    """``(p, x0) -> (S, x_N)`` as :class:`SweepCallback`, for sums ``S_t`` that are sums of
+    squares of per-sample residuals ``r_t`` (stored rows of the step's outputs): every
+    derivative comes from one fused tangent sweep per point (:meth:`CompiledSweep.tangents`,
+    a direction per free parameter), the first ones exact (``dS_t``, ``dx_N``: the gradient
+    without an adjoint sweep) and the second the Gauss-Newton ones,
+    ``d2 S_t = 2 sum_i dr_ti' dr_ti`` (the residuals' own curvature and ``x_N``'s dropped).
+
+    Only the free parameters ``free_idx`` of ``p`` move (the NLP's ``p`` is the model's
+    parameter vector with the free ones in place), and ``x0`` is a constant of the NLP: a seed
+    on anything else is refused, and the derivatives with respect to the fixed parameters and
+    to ``x0`` are NaN (nothing reads them; a use would be loud, not silently wrong).
+
+    Parameters
+    ----------
+    sweep : CompiledSweep
+        Compiled with ``directions = len(free_idx)``; its outputs' first ``len(residuals)`` rows
+        are the sums' contributions.
+    residuals : list of list of int
+        For each sum ``t``, the rows of the step's outputs holding its residuals.
+    """
+
+    def __init__(self, sweep: CompiledSweep, U, h: float, free_idx, residuals, name: str = "lap_sweep_gn",
+                 structured: bool = True):
+        if sweep.directions != len(free_idx):
+            raise CodegenError(f"a Gauss-Newton sweep needs a fused tangent sweep of {len(free_idx)} directions, "
+                               f"not {sweep.directions}")
+        self.free_idx = np.asarray(free_idx, dtype=int)
+        self.residual_rows = [np.asarray(r, dtype=int) for r in residuals]
+        self.nout = len(self.residual_rows)
+        self._jac_key = self._jac = None
+        self.jacobian_calls = 0
+        #: add NL2SOL's structured secant approximation of the residuals' curvature to J'J
+        self.structured = structured
+        self._history = None
+        super().__init__(sweep, U, h, name=name, threads=1, store=True)
+
+    def get_sparsity_out(self, i):
+        return ca.Sparsity.dense(self.nout if i == 0 else self.sweep.nx, 1)
+
+    def eval(self, arg):
+        X, S = self.states(arg[0], arg[1])
+        return [ca.DM(S[: self.nout]), ca.DM(X[:, -1])]
+
+    def has_forward(self, nfwd):
+        return True
+
+    def get_forward(self, nfwd, name, inames, onames, opts):
+        cb = _GaussNewtonForward(self, nfwd, name)
+        self._derivatives.append(cb)
+        return cb
+
+    def get_reverse(self, nadj, name, inames, onames, opts):
+        cb = _GaussNewtonReverse(self, nadj, name)
+        self._derivatives.append(cb)
+        return cb
+
+    def jacobian(self, p, x0):
+        """``(dS, dx_N, G)`` at ``(p, x0)`` along the free parameters: the sums' derivatives
+        (nout x n), the last state's (nx x n) and each sum's Gauss-Newton matrix
+        ``2 J_t' J_t`` (nout x n x n), from one fused tangent sweep (kept for the point)."""
+        X, _ = self.states(p, x0)
+        with self._lock:
+            if self._jac_key != self._key:
+                sw, n = self.sweep, len(self.free_idx)
+                PD = np.zeros((sw.np, n), order="F")
+                PD[self.free_idx, np.arange(n)] = 1.0
+                pv = np.asarray(p, dtype=float).ravel()
+                XdN, Sd, Cd = sw.tangents(X, self.U, pv, self.h, np.zeros((sw.nx, n), order="F"), PD, store=True)
+                Js = [Cd[rows] for rows in self.residual_rows]
+                G = np.stack([2.0 * np.einsum("ijk,ilk->jl", J, J) for J in Js])
+                if self.structured:
+                    G = G + 2.0 * self._secant(pv[self.free_idx], Js, Sd[: self.nout])
+                self._jac, self._jac_key = (Sd[: self.nout], XdN, G), self._key
+                self.jacobian_calls += 1
+            return self._jac
+
+    def reset(self) -> None:
+        """Forget the structured secant's history (a new solve starts from Gauss-Newton)."""
+        self._history = None
+
+    def _secant(self, a, Js, Sd) -> np.ndarray:
+        """Each sum's approximation ``B_t`` of the residuals' own curvature ``sum_i r_ti H(r_ti)``
+        (the term Gauss-Newton drops), updated from the last point's Jacobian as NL2SOL does
+        (Dennis, Gay & Welsch 1981): ``B s = (J_new - J_old)' r_new`` with ``s`` the step, sized
+        and symmetric rank two, skipped where the step's curvature ``y's`` is not positive."""
+        C = self._C
+        rs = [C[rows] for rows in self.residual_rows]
+        g = 0.5 * Sd  # J_t' r_t per sum (n each)
+        hist = self._history
+        B = np.zeros((self.nout, len(a), len(a))) if hist is None else hist[3].copy()
+        if hist is not None:
+            a0, J0s, g0, _ = hist
+            s = a - a0
+            for t in range(self.nout):
+                ysharp = g[t] - np.einsum("ijk,ik->j", J0s[t], rs[t])  # (J_new - J_old)' r_new
+                B[t] = secant_update(B[t], s, g[t] - g0[t], ysharp)
+        self._history = (a.copy(), [J.copy() for J in Js], g.copy(), B)
+        return B
+
+
+    def free_seeds(self, pd, x0d) -> np.ndarray:
+        """The free parameters' components of the parameter seeds ``pd`` (np x k); a seed on
+        a fixed parameter or on ``x0`` is refused (see the class)."""
+        fixed = np.ones(self.sweep.np, dtype=bool)
+        fixed[self.free_idx] = False
+        if np.any(pd[fixed]) or np.any(x0d):
+            raise CodegenError("a Gauss-Newton sweep is differentiated along its free parameters only (a seed on "
+                               "a fixed parameter or the initial state)")
+        return pd[self.free_idx]
+
+    def scatter(self, g) -> np.ndarray:
+        """A gradient along the free parameters (n x k) as one along ``p`` (np x k), NaN on the
+        fixed parameters."""
+        out = np.full((self.sweep.np, g.shape[1]), np.nan)
+        out[self.free_idx] = g
+        return out
+
+
+def secant_update(B: np.ndarray, s: np.ndarray, y: np.ndarray, ysharp: np.ndarray) -> np.ndarray:
+    """NL2SOL's update of the residuals' curvature ``B`` (Dennis, Gay & Welsch 1981, Eq. 3.4
+    with its sizing): ``B`` scaled by ``min(1, |s' y#| / s' B s)``, then the symmetric rank-two
+    correction that makes ``B_new s = y#``, where ``s`` is the step, ``y`` the change of the
+    gradient ``J' r`` and ``y# = (J_new - J_old)' r_new``. Unchanged where ``s' y`` is not
+    positive (no curvature along the step to learn from)."""
+    sy = float(s @ y)
+    if not np.isfinite(sy) or not sy > 1e-12 * float(np.linalg.norm(s) * np.linalg.norm(y)):
+        return B
+    sBs = float(s @ B @ s)
+    if sBs > 0:
+        B = B * min(1.0, abs(float(s @ ysharp)) / sBs)
+    v = ysharp - B @ s
+    return B + (np.outer(v, y) + np.outer(y, v)) / sy - float(v @ s) * np.outer(y, y) / sy ** 2
+
+
+class _GaussNewtonForward(_Derivative):
+    """The forward derivative of :class:`GaussNewtonSweep` (inputs and outputs as
+    :class:`_SweepForward`): exact, from its Jacobian."""
+
+    def __init__(self, parent: GaussNewtonSweep, nfwd: int, name: str):
+        super().__init__(parent, name, nfwd=nfwd)
+
+    def shapes(self, sw):
+        f, no = self.nfwd, self.parent.nout
+        return ([(sw.np, 1), (sw.nx, 1), (no, 1), (sw.nx, 1), (sw.np, f), (sw.nx, f)], [(no, f), (sw.nx, f)])
+
+    def eval(self, arg):
+        par, sw = self.parent, self.parent.sweep
+        a = par.free_seeds(_columns(arg[4], sw.np, self.nfwd), _columns(arg[5], sw.nx, self.nfwd))
+        Sd, XdN, _ = par.jacobian(arg[0], arg[1])
+        return [ca.DM(Sd @ a), ca.DM(XdN @ a)]
+
+
+class _GaussNewtonReverse(_Derivative):
+    """The reverse derivative of :class:`GaussNewtonSweep` (inputs and outputs as
+    :class:`_SweepReverse`): exact along the free parameters, from its Jacobian (no adjoint
+    sweep)."""
+
+    def __init__(self, parent: GaussNewtonSweep, nadj: int, name: str):
+        super().__init__(parent, name, nadj=nadj)
+
+    def shapes(self, sw):
+        a, no = self.nadj, self.parent.nout
+        return ([(sw.np, 1), (sw.nx, 1), (no, 1), (sw.nx, 1), (no, a), (sw.nx, a)], [(sw.np, a), (sw.nx, a)])
+
+    def eval(self, arg):
+        par, sw = self.parent, self.parent.sweep
+        wS, lN = _columns(arg[4], par.nout, self.nadj), _columns(arg[5], sw.nx, self.nadj)
+        Sd, XdN, _ = par.jacobian(arg[0], arg[1])
+        par.adjoint_calls += self.nadj
+        return [ca.DM(par.scatter(Sd.T @ wS + XdN.T @ lN)), ca.DM(np.full((sw.nx, self.nadj), np.nan))]
+
+    def has_forward(self, nfwd):
+        return True
+
+    def get_forward(self, nfwd, name, inames, onames, opts):
+        cb = _GaussNewtonReverseForward(self.parent, self.nadj, nfwd, name)
+        self.parent._derivatives.append(cb)
+        return cb
+
+
+class _GaussNewtonReverseForward(_Derivative):
+    """Forward over reverse of :class:`GaussNewtonSweep` (inputs and outputs as
+    :class:`_SweepReverseForward`): the Gauss-Newton Hessian-vector products
+    ``sum_t wS_t G_t a + dS' wSd + dx_N' lNd``."""
+
+    def __init__(self, parent: GaussNewtonSweep, nadj: int, nfwd: int, name: str):
+        super().__init__(parent, name, nadj=nadj, nfwd=nfwd)
+
+    def shapes(self, sw):
+        a, f, no = self.nadj, self.nfwd, self.parent.nout
+        nominal = [(sw.np, 1), (sw.nx, 1), (no, 1), (sw.nx, 1), (no, a), (sw.nx, a)]
+        outputs = [(sw.np, a), (sw.nx, a)]
+        seeds = [(sw.np, f), (sw.nx, f), (no, f), (sw.nx, f), (no, a * f), (sw.nx, a * f)]
+        return nominal + outputs + seeds, [(sw.np, a * f), (sw.nx, a * f)]
+
+    def eval(self, arg):
+        par, sw, a, f, no = self.parent, self.parent.sweep, self.nadj, self.nfwd, self.parent.nout
+        wS = _columns(arg[4], no, a)
+        d = par.free_seeds(_columns(arg[8], sw.np, f), _columns(arg[9], sw.nx, f))
+        wSd, lNd = _columns(arg[12], no, a * f), _columns(arg[13], sw.nx, a * f)
+        Sd, XdN, G = par.jacobian(arg[0], arg[1])
+        out = np.empty((len(par.free_idx), a * f))
+        for k in range(a * f):
+            j, i = divmod(k, a)  # forward direction j, reverse direction i: column j * a + i
+            out[:, k] = np.einsum("t,tmn,n->m", wS[:, i], G, d[:, j]) + Sd.T @ wSd[:, k] + XdN.T @ lNd[:, k]
+        par.second_order_calls += a * f
+        return [ca.DM(par.scatter(out)), ca.DM(np.full((sw.nx, a * f), np.nan))]
 
 
 class StoredOutputs(ca.Callback):

@@ -322,26 +322,26 @@ class _StageFactor:
         if not self.blocks:
             return ca.solve(self.R, self.Q.T @ b)
         n, ((Q1, R1), (Q2, R2)) = self.n, self.QR
-        y1 = ca.solve(R1, Q1.T @ b[:n])
-        return ca.vertcat(y1, ca.solve(R2, Q2.T @ (b[n:] - self.W21 @ y1)))
+        y1 = ca.solve(R1, Q1.T @ b[:n, :])
+        return ca.vertcat(y1, ca.solve(R2, Q2.T @ (b[n:, :] - self.W21 @ y1)))
 
     def _w_solve_t(self, b):
         if not self.blocks:
             return self.Q @ ca.solve(self.R.T, b)
         n, ((Q1, R1), (Q2, R2)) = self.n, self.QR
-        y2 = Q2 @ ca.solve(R2.T, b[n:])
-        return ca.vertcat(Q1 @ ca.solve(R1.T, b[:n] - self.W21.T @ y2), y2)
+        y2 = Q2 @ ca.solve(R2.T, b[n:, :])
+        return ca.vertcat(Q1 @ ca.solve(R1.T, b[:n, :] - self.W21.T @ y2), y2)
 
     def _split(self, r):
         n = self.n
-        return [r[0:n], r[2 * n:3 * n]], [r[n:2 * n], r[3 * n:4 * n]]  # (q parts, v parts) per stage
+        return [r[0:n, :], r[2 * n:3 * n, :]], [r[n:2 * n, :], r[3 * n:4 * n, :]]  # (q parts, v parts) per stage
 
     def solve(self, r):
         n, A, h, Jq = self.n, self.A, self.h, self.Jq
         rq, rv = self._split(r)
         b = ca.vertcat(*[rv[i] + h * (A[i][0] * (Jq[0] @ rq[0]) + A[i][1] * (Jq[1] @ rq[1])) for i in range(2)])
         dv = self._w_solve(b)
-        dv = [dv[:n], dv[n:]]
+        dv = [dv[:n, :], dv[n:, :]]
         dq = [rq[i] + h * (A[i][0] * dv[0] + A[i][1] * dv[1]) for i in range(2)]
         return ca.vertcat(dq[0], dv[0], dq[1], dv[1])
 
@@ -350,7 +350,7 @@ class _StageFactor:
         rq, rv = self._split(r)
         b = ca.vertcat(*[rv[i] + h * (A[0][i] * rq[0] + A[1][i] * rq[1]) for i in range(2)])
         mv = self._w_solve_t(b)
-        mv = [mv[:n], mv[n:]]
+        mv = [mv[:n, :], mv[n:, :]]
         mq = [rq[i] + h * Jq[i].T @ (A[0][i] * mv[0] + A[1][i] * mv[1]) for i in range(2)]
         return ca.vertcat(mq[0], mv[0], mq[1], mv[1])
 

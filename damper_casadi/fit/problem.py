@@ -31,6 +31,9 @@ if TYPE_CHECKING:
 POLISH_MAX_ITER = 50
 #: how an implicit step is differentiated (FitProblem.step_derivatives)
 STEP_DERIVATIVES = ("implicit", "unrolled")
+#: the NLP's Hessian: Ipopt's L-BFGS, the exact one (second-order sweeps), or for sums of squares
+#: Gauss-Newton's J'J from the exact Jacobian of the residuals (one fused tangent sweep per point)
+HESSIANS = ("limited-memory", "exact", "gauss-newton")
 #: Ipopt statuses after which an L-BFGS solve is polished with the exact Hessian (``polish``):
 #: stops near an optimum that a Newton step finishes, not failures of the problem itself
 POLISH_STATUSES = ("Solved_To_Acceptable_Level", "Maximum_Iterations_Exceeded", "Search_Direction_Becomes_Too_Small",
@@ -141,7 +144,11 @@ class FitProblem:
     ipopt_options : tuple of (name, value)
         Extra Ipopt options (e.g. a small ``mu_init`` and ``bound_push`` for a start that is
         already near an optimum, as the Pareto chains use).
-    hessian : {"limited-memory", "exact"}
+    hessian : {"limited-memory", "exact", "gauss-newton"}
+        Ipopt's limited-memory (L-BFGS) Hessian, the exact one, or, for an objective of sums of
+        squares in single shooting, the Gauss-Newton Hessian ``2 J'J`` of the residuals' exact
+        Jacobian (:class:`~damper_casadi.compiled.lap_sweep.GaussNewtonSweep`: the lap runs
+        compiled, a fused tangent sweep per point gives the gradient and the Hessian).
     transcription : {"multiple_shooting", "single_shooting"}
         Multiple shooting (interval start states are decision variables) or the reduced
         problem in the free parameters alone, one RK4 sweep with its exact adjoint gradient.
@@ -317,8 +324,8 @@ class FitProblem:
         if self.settle >= self.lap.duration:
             raise DamperCasadiError(f"problem '{self.name}': the settling window of {self.settle:g} s is not shorter "
                                     f"than the lap ({self.lap.duration:g} s): nothing would be left to optimise")
-        if self.hessian not in ("limited-memory", "exact"):
-            raise DamperCasadiError(f"problem '{self.name}': hessian={self.hessian!r}; allowed: limited-memory, exact")
+        if self.hessian not in HESSIANS:
+            raise DamperCasadiError(f"problem '{self.name}': hessian={self.hessian!r}; allowed: {', '.join(HESSIANS)}")
         if isinstance(self.threads, bool) or not isinstance(self.threads, int) or self.threads < 1:
             raise DamperCasadiError(f"problem '{self.name}': threads = {self.threads!r} must be a whole number >= 1")
         if self.lap.n <= self.steps_per_interval:

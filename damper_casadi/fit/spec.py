@@ -35,8 +35,8 @@ AUTO_DT_START = 0.005
 #: the allowed values of the spec's string fields (the problem file's [solver] keys)
 CHOICES = {
     "transcription": ("single_shooting", "multiple_shooting"),
-    "hessian": ("limited-memory", "exact"),
-    "quick_hessian": ("limited-memory", "exact"),
+    "hessian": ("limited-memory", "exact", "gauss-newton"),
+    "quick_hessian": ("limited-memory", "exact", "gauss-newton"),
     "compile": ("auto", "always", "never"),
 }
 

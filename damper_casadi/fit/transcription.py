@@ -38,6 +38,11 @@ from damper_casadi.fit.spec import embedded_lap
 STEP_CONVERGED_RTOL = 1e-3
 #: the L-BFGS pairs Ipopt keeps (its default is 6)
 LBFGS_HISTORY = 20
+#: the most step cuts of a Gauss-Newton fit's line search before Ipopt takes the trial point
+GN_LINE_SEARCH_STEPS = 10
+#: what a result says of ``hessian = "gauss-newton"`` (options["hessian_method"])
+GAUSS_NEWTON_METHOD = ("Ipopt with the Gauss-Newton Hessian 2 J'J of the residuals' exact Jacobian (one fused "
+                       "tangent sweep per iterate) plus NL2SOL's structured secant for their own curvature")
 
 def _full_parameters(problem, theta):
     """The model's parameter vector (MX) with the free parameters ``theta`` [SI] in place."""
@@ -49,9 +54,10 @@ def _full_parameters(problem, theta):
     return pfull
 
 
-def _terms(problem, bound, extra_outputs=()) -> ca.Function:
+def _terms(problem, bound, extra_outputs=(), residuals: bool = False) -> ca.Function:
     """``(x, [u; d], p, h) -> [contributions; extra outputs]``: at a step's start the objective
-    terms' per-sample contributions and any other outputs (or states, by name) the NLP needs."""
+    terms' per-sample contributions and any other outputs (or states, by name) the NLP needs;
+    with ``residuals``, then the least-squares terms' residuals (the Gauss-Newton Hessian's)."""
     dyn = problem.dynamics
     nx, nu, npar = dyn.nx, len(dyn.input_names), len(dyn.param_names)
     x, ue, p, h = ca.SX.sym("x", nx), ca.SX.sym("u", nu + bound.nd), ca.SX.sym("p", npar), ca.SX.sym("h")
@@ -60,23 +66,25 @@ def _terms(problem, bound, extra_outputs=()) -> ca.Function:
     y = dyn.outputs(x, u, p)
     states = list(dyn.state_names)
     rows = [y[dyn.output_index(n)] if n in dyn.output_names else x[states.index(n)] for n in extra_outputs]
+    if residuals:
+        rows.append(bound.residual(x, u, d, p))
     return ca.Function("terms", [x, ue, p, h], [ca.vertcat(c, *rows)], SX_OPTIONS)
 
 
-def _step_function(problem, bound, extra_outputs=()):
+def _step_function(problem, bound, extra_outputs=(), residuals: bool = False):
     """One SX step ``(x, [u; d], p, h) -> (next state, [contributions; extra outputs])``: the
     next state, and at the step's start the terms of :func:`_terms`."""
     from damper_casadi.emit.integrators import step_function
 
     dyn = problem.dynamics
     nu = len(dyn.input_names)
-    terms = _terms(problem, bound, extra_outputs)
+    terms = _terms(problem, bound, extra_outputs, residuals)
     x, ue, p, h = (ca.SX.sym(terms.name_in(i), terms.sparsity_in(i)) for i in range(4))
     advance = step_function(dyn, problem.integrator, problem.newton_iterations, problem.newton_jacobian)
     return ca.Function("step", [x, ue, p, h], [advance(x, ue[:nu], p, h), terms(x, ue, p, h)], SX_OPTIONS)
 
 
-def _implicit_sweep_step(problem, bound, extra_outputs=()):
+def _implicit_sweep_step(problem, bound, extra_outputs=(), residuals: bool = False):
     """The :class:`~damper_casadi.compiled.lap_sweep.ImplicitSweepStep` of :func:`_step_function`
     where the problem's derivatives come from the implicit function theorem, else ``None``."""
     if not problem.implicit_derivatives:
@@ -87,7 +95,7 @@ def _implicit_sweep_step(problem, bound, extra_outputs=()):
     dyn = problem.dynamics
     return ImplicitSweepStep(implicit_step(dyn, problem.integrator, problem.newton_iterations,
                                            problem.newton_jacobian), len(dyn.input_names),
-                             _terms(problem, bound, extra_outputs))
+                             _terms(problem, bound, extra_outputs, residuals))
 
 
 def objective_sweep(problem, theta, x0, U, u_last):
@@ -204,13 +212,17 @@ class Transcription:
                                  if isinstance(e, Spring)]
         #: every per-sample row the NLP reads beside the objective: travel's, then own constraints'
         self.row_names = list(dict.fromkeys(self.travel_names + self.own_names))
-        step = _step_function(problem, bo, self.row_names)
         self.compile_error = None
+        self.sweep = self.travel = None
         mode = problem.compile_mode()
+        if problem.hessian == "gauss-newton":
+            self._gauss_newton_sweep(mode)
+            self.compiled = True
+            return None  # the whole lap is the compiled sweep
+        step = _step_function(problem, bo, self.row_names)
         # the whole lap and its derivatives as one C call each (compiled/lap_sweep.py) in single
         # shooting: tangent sweeps for per-sample constraints, second order for the exact
         # Hessian (both together keep CasADi's graph over the compiled step)
-        self.sweep = self.travel = None
         exact = problem.hessian == "exact"
         if mode is not False and self.single and not (self.row_names and exact):
             self._compiled_sweep(step, exact, mode)
@@ -242,6 +254,43 @@ class Transcription:
             if mode is True:
                 raise
             self.compile_error = str(e)
+
+    def _gauss_newton_sweep(self, mode) -> None:
+        """The lap as a :class:`~damper_casadi.compiled.lap_sweep.GaussNewtonSweep`
+        (``hessian = "gauss-newton"``): the steps' outputs are the terms' contributions and
+        then their residuals, the derivatives one fused tangent sweep per point.
+
+        Raises
+        ------
+        DamperCasadiError
+            The problem is not one the Gauss-Newton Hessian serves (it says why and what to use)."""
+        from damper_casadi.compiled.build import have_compiler
+        from damper_casadi.compiled.lap_sweep import CompiledSweep, GaussNewtonSweep
+
+        problem, bo = self.problem, self.bound
+        why = None
+        if not bo.gauss_newton:
+            why = ("every objective term (and every term a constraint bounds) must be a sum of squares to minimise "
+                   f"({', '.join(b.label for b in bo.all if not (b.least_squares and b.residuals is not None))} "
+                   f"is not)")
+        elif not self.single:
+            why = "it needs transcription = \"single_shooting\""
+        elif self.row_names:
+            why = "per-sample constraints (wheel travel, own constraints on outputs) need hessian = \"exact\" or " \
+                  "\"limited-memory\""
+        elif mode is False and (problem.compiled is False or not have_compiler()):
+            why = "it runs the lap as a compiled sweep (compiled = false, or no C compiler was found)"
+        if why:
+            raise DamperCasadiError(f"problem '{problem.name}': hessian = \"gauss-newton\" cannot be used: {why}; "
+                                    f"use hessian = \"limited-memory\"")
+        n = len(self.free_idx)
+        step = _step_function(problem, bo, residuals=True)
+        implicit = _implicit_sweep_step(problem, bo, residuals=True)
+        name = f"dc_sweep_gn{n}" + ("_ift" if implicit is not None else "")
+        sweep = CompiledSweep(step, name, adjoint=False, implicit=implicit, directions=n)
+        offsets = np.cumsum([bo.nc] + bo.residual_sizes)
+        rows = [list(range(offsets[t], offsets[t + 1])) for t in range(bo.nc)]
+        self.sweep = GaussNewtonSweep(sweep, self.inputs_with_data()[0], self.h, self.free_idx, rows)
 
     def _shooting(self, step, Xs, Upar, x0par, pfull):
         """The lap's states and contributions: ``(x_final, Y, g, lbg, ubg)``, with the
@@ -352,6 +401,8 @@ class Transcription:
         is one, with Ipopt's status and the last iterate; ``raise_on_failure`` raises it)."""
         prob = self.problem
         t_start = time.perf_counter()
+        if hasattr(self.sweep, "reset"):
+            self.sweep.reset()  # a Gauss-Newton sweep's secant history is this solve's own
         start = self._start()
         opts = self._ipopt_options(progress)
         t1 = time.perf_counter()
@@ -452,16 +503,27 @@ class Transcription:
                 "print_level": 0,
                 "max_iter": prob.max_iter,
                 "tol": prob.tol,
-                "hessian_approximation": prob.hessian,
+                # Gauss-Newton: Ipopt's "exact" Hessian, which the sweep's callback makes J'J
+                "hessian_approximation": "exact" if prob.hessian == "gauss-newton" else prob.hessian,
                 # L-BFGS keeps 20 pairs, not Ipopt's 6: the same iterations with half the line
                 # search's trial points (full7_knee6 on the full lap: 181 objective sweeps in
                 # 36 iterations, 23.8 s, against 10.6 s in 35)
                 **({"limited_memory_max_history": LBFGS_HISTORY} if prob.hessian == "limited-memory" else {}),
                 "honor_original_bounds": "yes",
                 "sb": "yes",
+                # Gauss-Newton: the barrier parameter chosen adaptively (12 iterations on
+                # full7_knee4's lap against 18 with the monotone default; L-BFGS takes 15),
+                # and a line search of at most GN_LINE_SEARCH_STEPS cuts: the exact gradient asks
+                # for decreases below the objective's noise (the implicit steps' stage tolerance)
+                # near the optimum, where Ipopt's filter otherwise halved the step 978 times
+                **({"mu_strategy": "adaptive", "accept_after_max_steps": GN_LINE_SEARCH_STEPS}
+                   if prob.hessian == "gauss-newton" else {}),
                 **dict(prob.ipopt_options),
             },
             "print_time": False,
+            # the sweep's Gauss-Newton derivatives are along the free parameters only: no
+            # multipliers of the NLP's parameters (nothing reads them)
+            **({"calc_lam_p": False} if prob.hessian == "gauss-newton" else {}),
         }
         if progress is not None:
             opts["iteration_callback"] = _IterationReporter(
@@ -523,7 +585,8 @@ class Transcription:
     def _options(self) -> dict:
         """What the result records of how it was solved."""
         prob = self.problem
-        return {"hessian": prob.hessian, "transcription": prob.transcription, "compiled": bool(self.compiled),
+        gn = {"hessian_method": GAUSS_NEWTON_METHOD} if prob.hessian == "gauss-newton" else {}
+        return {"hessian": prob.hessian, **gn, "transcription": prob.transcription, "compiled": bool(self.compiled),
                 **({"compile_error": self.compile_error} if self.compile_error else {}),
                 "steps_per_interval": self.M, "intervals": self.K,
                 "dt": self.h, "samples": self.N + 1, "integrator": prob.integrator,

@@ -87,6 +87,9 @@ class BoundTerm:
     value : callable(S, n_samples, m) -> value
         ``m`` is ``numpy`` or ``casadi``.
     signal_label, signal_unit : str
+    residuals : callable(SampleContext) -> list of SX, optional
+        A least-squares term's per-sample residuals, whose squares sum to its contribution
+        ``c`` (what the Gauss-Newton Hessian is made of: ``hessian = "gauss-newton"``).
     """
 
     term: "Term"
@@ -99,6 +102,7 @@ class BoundTerm:
     value: Callable
     signal_label: str = ""
     signal_unit: str = ""
+    residuals: Callable | None = None
 
     def nlp_form(self, v):
         """The quantity minimised when this term is the only one."""
@@ -213,7 +217,8 @@ class SumOfSquares(Term):
             return y * y, y
 
         return BoundTerm(self, self.label, unit, +1, True, np.zeros((0, problem.n_samples)), contributions,
-                         lambda S, n, m: m.sqrt(S[0]), self.output, unit)
+                         lambda S, n, m: m.sqrt(S[0]), self.output, unit,
+                         residuals=lambda ctx: [ctx.output(self.output)])
 
 
 @register
@@ -260,7 +265,8 @@ class AxleLoadTransfer(Term):
             return sum(y * y for y in ys), ca.sqrt(sum(y * y for y in ys))
 
         return BoundTerm(self, self.label, "N", +1, True, np.zeros((0, problem.n_samples)), contributions,
-                         lambda S, n, m: m.sqrt(S[0]), "|dW_axle|", "N")
+                         lambda S, n, m: m.sqrt(S[0]), "|dW_axle|", "N",
+                         residuals=lambda ctx: [ctx.output(n) for n in names])
 
 
 @dataclass(frozen=True)
@@ -289,7 +295,7 @@ class CallableTerm(Term):
     --------
     The RMS difference of the front tyres' loads::
 
-        CallableTerm(lambda y: y["tyre_lf.load"] - y["tyre_rf.load"],
+        CallableTerm(fn=lambda y: y["tyre_lf.load"] - y["tyre_rf.load"],
                      outputs=("tyre_lf.load", "tyre_rf.load"), name="front_split", unit="N")
     """
 
@@ -334,7 +340,8 @@ class CallableTerm(Term):
 
         value = (lambda S, n, m: m.sqrt(S[0] / n)) if rms else (lambda S, n, m: S[0] / n)
         return BoundTerm(self, self.name, self.unit_, +1 if self.sense_ == "min" else -1, rms,
-                         np.zeros((0, problem.n_samples)), contributions, value, self.name, self.unit_)
+                         np.zeros((0, problem.n_samples)), contributions, value, self.name, self.unit_,
+                         residuals=(lambda ctx: [self.fn({n: ctx.output(n) for n in self.outputs})]) if rms else None)
 
 
 # --- the objective --------------------------------------------------------------------------
@@ -514,17 +521,26 @@ class BoundObjective:
         u = ca.SX.sym("u", len(dyn.input_names))
         d = ca.SX.sym("d", self.nd)
         p = ca.SX.sym("p", len(dyn.param_names))
-        cs, sig = [], []
+        cs, sig, rs = [], [], []
         k = 0
         for b in self.all:
             ctx = SampleContext(x, u, p, d[k:k + b.data.shape[0]], problem.model, dyn)
             c, s = b.contributions(ctx)
             cs.append(c * d[self.nd - 1] if self.masked else c)
             sig.append(s)
+            if b.least_squares and b.sense > 0 and b.residuals is not None:
+                r = ca.vertcat(*b.residuals(ctx))
+                rs.append(r * d[self.nd - 1] if self.masked else r)  # the mask is 0 or 1: (r m)^2 = r^2 m
             k += b.data.shape[0]
         self.sample = ca.Function("objective_sample", [x, u, d, p], [ca.vertcat(*cs), ca.vertcat(*sig)],
                                   ["x", "u", "d", "p"], ["c", "signal"], SX_OPTIONS)
         self.nc = len(self.all)
+        #: every bound term is a sum of squares to minimise with its residuals: the fit may take
+        #: the Gauss-Newton Hessian (the residuals' sizes, a row block per term, in ``residual_sizes``)
+        self.gauss_newton = len(rs) == self.nc and self.nc > 0
+        self.residual_sizes = [int(r.numel()) for r in rs] if self.gauss_newton else []
+        self.residual = ca.Function("objective_residuals", [x, u, d, p], [ca.vertcat(*rs) if rs else ca.SX(0, 1)],
+                                    ["x", "u", "d", "p"], ["r"], SX_OPTIONS)
 
     # --- values -----------------------------------------------------------------------------
 

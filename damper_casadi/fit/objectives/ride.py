@@ -3,6 +3,7 @@ and suspension travel (RMS or smooth peak of each spring's deflection from stati
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import ClassVar
 
@@ -105,7 +106,9 @@ class RoadHolding(Term):
             return c, ca.sqrt(c)
 
         return BoundTerm(self, self.label, "N", +1, True, qs, contributions, lambda S, n, m: m.sqrt(S[0] / n),
-                         "RMS dynamic tyre load", "N")
+                         "RMS dynamic tyre load", "N",
+                         residuals=lambda ctx: [(ctx.output(f"{t}.load") - ctx.d[j]) / math.sqrt(nt)
+                                                for j, t in enumerate(tyres)])
 
 
 @register
@@ -225,7 +228,8 @@ class Comfort(Term):
             return a * a, a
 
         return BoundTerm(self, self.label, "m/s^2", +1, True, np.zeros((0, problem.n_samples)), contributions,
-                         lambda S, n, m: m.sqrt(S[0] / n), self.signal_label, "m/s^2")
+                         lambda S, n, m: m.sqrt(S[0] / n), self.signal_label, "m/s^2",
+                         residuals=lambda ctx: [self.signal(ctx, coef)])
 
 
 @register
@@ -313,5 +317,9 @@ class Travel(Term):
             value = lambda S, n, m: m.sqrt(S[0] / n)  # noqa: E731
         else:
             value = lambda S, n, m: (S[0] / n) ** (1.0 / P)  # noqa: E731
+        residuals = None
+        if self.measure == "rms":
+            def residuals(ctx):
+                return [(ctx.output(o) - ctx.d[j]) / math.sqrt(ns) for j, o in enumerate(outs)]
         return BoundTerm(self, self.label, "m", +1, self.measure == "rms", data, contributions, value,
-                         "travel from static", "m")
+                         "travel from static", "m", residuals=residuals)
