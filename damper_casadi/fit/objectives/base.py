@@ -334,14 +334,16 @@ class CallableTerm(Term):
         _need_outputs(problem, list(self.outputs), self.name)
         rms = self.aggregate == "rms"
 
+        fn: Callable = self.fn  # (checked callable in __post_init__)
+
         def contributions(ctx):
-            r = self.fn({n: ctx.output(n) for n in self.outputs})
+            r = fn({n: ctx.output(n) for n in self.outputs})
             return (r * r if rms else r), r
 
         value = (lambda S, n, m: m.sqrt(S[0] / n)) if rms else (lambda S, n, m: S[0] / n)
         return BoundTerm(self, self.name, self.unit_, +1 if self.sense_ == "min" else -1, rms,
                          np.zeros((0, problem.n_samples)), contributions, value, self.name, self.unit_,
-                         residuals=(lambda ctx: [self.fn({n: ctx.output(n) for n in self.outputs})]) if rms else None)
+                         residuals=(lambda ctx: [fn({n: ctx.output(n) for n in self.outputs})]) if rms else None)
 
 
 # --- the objective --------------------------------------------------------------------------
