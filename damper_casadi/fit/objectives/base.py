@@ -334,7 +334,8 @@ class CallableTerm(Term):
         _need_outputs(problem, list(self.outputs), self.name)
         rms = self.aggregate == "rms"
 
-        fn: Callable = self.fn  # (checked callable in __post_init__)
+        fn = self.fn
+        assert fn is not None  # (checked callable in __post_init__)
 
         def contributions(ctx):
             r = fn({n: ctx.output(n) for n in self.outputs})
