@@ -44,6 +44,27 @@ def test_the_filter_realises_the_weighting(name):
     assert np.max(np.abs(y[t > 15])) == pytest.approx(weighting_factor(name, 5.0), rel=2e-3)
 
 
+@pytest.mark.parametrize("name", ["wk", "wd"])
+def test_the_filter_is_scipys_realisation_and_first_order_hold(name):
+    """The hand-written controllable canonical form and first-order hold (a fit no longer
+    imports scipy.signal, a second of every process) are scipy.signal's tf2ss and
+    lsim(interp=True), on a random signal over a lap's length."""
+    import scipy.signal
+
+    from damper_casadi.analysis.iso2631 import _tf2ss, weighting_sections
+
+    for num, den in weighting_sections(name):
+        for own, ref in zip(_tf2ss(num, den), scipy.signal.tf2ss(num, den)):
+            np.testing.assert_allclose(own, np.atleast_2d(ref), rtol=1e-14, atol=1e-14 * np.abs(ref).max())
+    t = np.arange(14200) * 0.005
+    a = np.random.default_rng(1).normal(size=t.size)
+    _, ref, _ = scipy.signal.lsim(weighting_state_space(name), a, t, interp=True)
+    got = weighted_signal(name, t, a)
+    np.testing.assert_allclose(got, ref, rtol=0, atol=1e-11 * np.abs(ref).max())
+    with pytest.raises(ValueError, match="evenly"):
+        weighted_signal(name, np.array([0.0, 0.1, 0.3]), np.zeros(3))
+
+
 def test_the_weighted_rms_of_a_quarter_car_is_the_integral_of_its_weighted_response():
     """a_w^2 = (1/pi) int_0^inf |H(jw) W(jw)|^2 S dw for white road velocity of intensity S: the
     Lyapunov equation with the filter's states appended against a direct integration."""

@@ -91,14 +91,12 @@ def weighting_state_space(name: str) -> tuple[np.ndarray, np.ndarray, np.ndarray
     controllable canonical form: well conditioned where one canonical form of the whole would
     not be); strictly proper (``D = 0``, the low pass first), so a Lyapunov analysis can append
     its states to a car's."""
-    import scipy.signal
-
     A = np.zeros((0, 0))
     B = np.zeros((0, 1))
     C = np.zeros((1, 0))
     D = np.array([[1.0]])
     for num, den in weighting_sections(name):
-        a2, b2, c2, d2 = (np.atleast_2d(x) for x in scipy.signal.tf2ss(num, den))
+        a2, b2, c2, d2 = _tf2ss(num, den)
         n1 = A.shape[0]
         A = np.block([[A, np.zeros((n1, a2.shape[0]))], [b2 @ C, a2]])
         B = np.vstack([B, b2 @ D])
@@ -107,15 +105,50 @@ def weighting_state_space(name: str) -> tuple[np.ndarray, np.ndarray, np.ndarray
     return A, B, C, D
 
 
+def _tf2ss(num, den) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """A proper transfer function ``num/den`` (polynomial coefficients, highest power first) in
+    controllable canonical form, as ``scipy.signal.tf2ss`` gives it (importing scipy.signal
+    costs a fit about a second)."""
+    den = np.asarray(den, dtype=float)
+    num = np.asarray(num, dtype=float)
+    num, den = num / den[0], den / den[0]
+    n = den.size - 1
+    num = np.concatenate([np.zeros(n + 1 - num.size), num])
+    A = np.zeros((n, n))
+    A[0, :] = -den[1:]
+    A[1:, :-1] = np.eye(n - 1)
+    B = np.zeros((n, 1))
+    B[0, 0] = 1.0
+    C = (num[1:] - num[0] * den[1:])[None, :]
+    return A, B, C, np.array([[num[0]]])
+
+
 def weighted_signal(name: str, t: np.ndarray, a: np.ndarray) -> np.ndarray:
-    """The weighted acceleration of a signal ``a`` [m/s^2] sampled at ``t`` [s], from rest
-    (the filter integrated exactly for a signal linear between its samples)."""
-    import scipy.signal
+    """The weighted acceleration of a signal ``a`` [m/s^2] sampled at ``t`` [s] (evenly), from
+    rest: the filter integrated exactly for a signal linear between its samples (the
+    first-order hold of ``scipy.signal.lsim(..., interp=True)``, by one matrix exponential)."""
+    import scipy.linalg
 
     A, B, C, D = weighting_state_space(name)
     t = np.asarray(t, dtype=float)
-    _, y, _ = scipy.signal.lsim((A, B, C, D), np.asarray(a, dtype=float), t, interp=True)
-    return np.asarray(y, dtype=float).ravel()
+    u = np.asarray(a, dtype=float).ravel()
+    if t.size < 2:
+        return (D @ u[None, :]).ravel()
+    dt = t[1] - t[0]
+    if not np.allclose(np.diff(t), dt, rtol=1e-6, atol=0.0):
+        raise ValueError("weighted_signal: the samples are not evenly spaced")
+    n = A.shape[0]
+    M = np.zeros((n + 2, n + 2))
+    M[:n, :n], M[:n, n:n + 1], M[n, n + 1] = A * dt, B * dt, 1.0
+    E = scipy.linalg.expm(M)
+    Ad, B0, B1 = E[:n, :n], E[:n, n], E[:n, n + 1]
+    X = np.zeros((u.size, n))
+    x = np.zeros(n)
+    for k in range(u.size - 1):  # x_{k+1} = Ad x_k + (B0 - B1) u_k + B1 u_{k+1}
+        X[k] = x
+        x = Ad @ x + (B0 - B1) * u[k] + B1 * u[k + 1]
+    X[-1] = x
+    return (X @ C.T).ravel() + D[0, 0] * u
 
 
 def vdv(t: np.ndarray, a_w: np.ndarray) -> float:
