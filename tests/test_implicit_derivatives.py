@@ -165,5 +165,6 @@ def test_a_sweep_started_from_a_nearby_sweeps_stages_lands_where_a_fresh_one_doe
         assert near["unconverged_steps"] == 0
         np.testing.assert_allclose(Xa, Xb, rtol=0, atol=1e-11)
         np.testing.assert_allclose(Sa, Sb, rtol=1e-11)
-        if rel < 1e-3:
-            assert near["newton_iterations"] <= fresh_iterations
+        if rel < 1e-3:  # one full iteration (and its chord step) a step, where a fresh sweep runs each
+            # step's own frozen iterations first and then as many
+            assert near["newton_iterations"] <= min(fresh_iterations + 1, U.shape[1])

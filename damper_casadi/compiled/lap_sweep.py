@@ -111,7 +111,8 @@ def _implicit_sweep_functions(imp: ImplicitSweepStep, nx, nue, np_, nc, adjoint,
     every one of them at the stages ``Z`` the forward sweep solved and stored (its last input):
 
     ``sweep_stage0(x, ue, p, h) -> (Z, r)`` the step's own iterations and their stage residual,
-    ``sweep_newton(x, ue, p, h, Z) -> (Z, r)`` one full Newton iteration,
+    ``sweep_newton(x, ue, p, h, Z) -> (Z, r)`` one full Newton iteration and a chord step with its
+    factorisation (:meth:`~damper_casadi.emit.integrators.ImplicitStep.newton_chord`),
     ``sweep_out(x, ue, p, h, Z) -> (x_next, c)``, and the derivatives: with ``out = [x + Z_2; c]``
     and the stage equations ``G(Z; x, p) = 0``, the tangent ``Zd = -G_Z^{-1} G_t td``
     (``t = (x, p)``), the adjoint ``out_t' s - G_t' mu`` with ``G_Z' mu = out_Z' s``, and the
@@ -127,7 +128,7 @@ def _implicit_sweep_functions(imp: ImplicitSweepStep, nx, nue, np_, nc, adjoint,
         return ca.mmax(ca.fabs(st.residual(x, u, p, h, Zv)))
 
     Z0 = st.initial(x, u, p, h)
-    Z1 = st.newton(x, u, p, h, Z)
+    Z1 = st.newton_chord(x, u, p, h, Z)
     out = ca.vertcat(st.next_state(x, Z), imp.terms(x, ue, p, h))
     fns = [ca.Function("sweep_stage0", [x, ue, p, h], [Z0, residual_norm(Z0)], SX_OPTIONS),
            ca.Function("sweep_newton", [x, ue, p, h, Z], [Z1, residual_norm(Z1)], SX_OPTIONS),

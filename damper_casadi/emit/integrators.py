@@ -55,6 +55,8 @@ NEWTON_JACOBIANS = ("frozen", "full")
 #: full Newton iterations per step where a simulation asks for a converged implicit step: a knee
 #: crossed at c2/c1 = 1000 inside a 5 ms step leaves a stage residual of 1e-10 after four
 FULL_NEWTON = 4
+#: chord steps after each full Newton iteration of a compiled sweep (ImplicitStep.newton_chord)
+CHORD_STEPS = 1
 #: the largest stage residual [state units] a simulation accepts from an implicit step
 STAGE_RESIDUAL_TOL = 1e-6
 
@@ -301,6 +303,16 @@ class ImplicitStep:
     def newton(self, x, u, p, h, Z):
         """``Z`` after one full Newton iteration from ``Z``."""
         return Z - self.factor(x, u, p, h, Z).solve(self.residual(x, u, p, h, Z))
+
+    def newton_chord(self, x, u, p, h, Z):
+        """``Z`` after one full Newton iteration from ``Z`` and one more with the same
+        factorisation (a chord step: a residual and a back-substitution, no Jacobians): from
+        the 1e-7 a nearby start leaves after the full iteration, the chord step reaches the
+        sweeps' 1e-12 where a second full iteration would cost as much as the first."""
+        fac = self.factor(x, u, p, h, Z)
+        for _ in range(1 + CHORD_STEPS):
+            Z = Z - fac.solve(self.residual(x, u, p, h, Z))
+        return Z
 
 
 class _StageFactor:
