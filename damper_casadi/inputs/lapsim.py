@@ -24,6 +24,7 @@ jerk limit with all the others (:mod:`damper_casadi.inputs.lapjerk`), so the lap
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import asdict, dataclass
 
@@ -511,8 +512,10 @@ def _lap_on_grid(track: Track, path, car: CarLimits, laps: int, dt: float, t, s,
 DEFAULT_DURATION = 80.0
 
 
+@functools.lru_cache(maxsize=8)
 def default_lap(dt: float = 0.005, car: CarLimits | None = None) -> Lap:
-    """The built-in lap: back-to-back flying laps of the bundled FSG map, about 80 s."""
+    """The built-in lap: back-to-back flying laps of the bundled FSG map, about 80 s (one per
+    step and car in a process: a Lap is immutable, and ``run`` asks for it once per stage)."""
     from damper_casadi.inputs.tracks import load_track
 
     track = load_track("FSG")
