@@ -419,21 +419,48 @@ def _prefetch(recipe) -> None:
         Transcription(problem)  # the NLP's compiled sweeps (the stage checks its step itself when it comes)
 
 
+def _prefetch_in_order(recipes) -> None:
+    """In a child process: :func:`_prefetch` each stage in turn (the full run's later stages), at
+    the lowest priority: on a warm cache it only repeats the stages' symbolic work and step
+    checks, which must not slow the run (at normal priority a warm run took 85 s against 76 s)."""
+    import os
+
+    if hasattr(os, "nice"):
+        try:
+            os.nice(19)
+        except OSError:
+            pass
+    for recipe in recipes:
+        _prefetch(recipe)
+
+
+#: the key of the full run's one background build in :func:`_start_prefetches`' result (no
+#: stage waits for it: the build cache's lock makes a stage that reaches a library being built
+#: wait for that library alone, then load it)
+IN_ORDER = "(later stages, in order)"
+
+
 def _start_prefetches(stages, variants, quick, lap_file, compiled) -> dict:
-    """A background process per later stage whose fit compiles its sweeps on this lap though
-    the lap is short (``[solver] compile = "always"`` on the quick lap: the grip stage's exact
-    Hessian), started now so that its C compiles on the other core while the first stages solve;
-    ``{stage: process}``. None where no compiler is found, ``compiled`` is False or a stage's
-    spec is not its problem file's plus ``--set`` values."""
-    if not quick or compiled is False:
+    """Background builds of later stages' compiled libraries, started now so that their C
+    compiles on the other core while the first stages solve. On the quick lap a process per
+    later stage whose fit compiles its sweeps though the lap is short (``[solver] compile =
+    "always"``: the grip stage's exact Hessian), ``{stage: process}``, which that stage waits
+    for; on the full lap (every full-car stage compiles) one process that builds the stages
+    after the first two fits in order, under :data:`IN_ORDER`, at the lowest priority (cold ``run``:
+    114 s -> 92 s, warm 76 s either way).
+    None where no compiler is found, ``compiled`` is False or a stage's spec is not its problem
+    file's plus ``--set`` values."""
+    if compiled is False:
         return {}
     from damper_casadi.compiled.build import have_compiler
     from damper_casadi.fit.problem_file import load_problem_spec
 
     wanted = []
-    for stage in stages[1:]:  # the first stage would wait for it at once
+    fits = [s for s in stages if s != "tire_objective"]
+    for stage in (stages[1:] if quick else fits[2:]):  # the first stages would wait for it at once
         spec = (variants or {}).get(stage)
-        if spec is None or spec.compile != "always" or spec.params != load_problem_spec(stage).params:
+        if spec is None or spec.compile != ("always" if quick else spec.compile) or spec.compile == "never" or \
+                spec.params != load_problem_spec(stage).params:
             continue
         wanted.append((stage, spec))
     if not wanted or not have_compiler():
@@ -443,11 +470,17 @@ def _start_prefetches(stages, variants, quick, lap_file, compiled) -> dict:
     from damper_casadi.studies.batch import ProblemRecipe
 
     ctx = multiprocessing.get_context("spawn")
+    recipes = {stage: ProblemRecipe(stage, lap_file=str(lap_file) if lap_file else None, quick=quick,
+                                    overrides=tuple(sorted(spec.overrides.items())), compiled=compiled,
+                                    dt="auto" if spec.dt_auto else f"{spec.dt!r} s")
+               for stage, spec in wanted}
+    if not quick:
+        proc = ctx.Process(target=_prefetch_in_order, args=(list(recipes.values()),), daemon=True,
+                           name="prefetch-later-stages")
+        proc.start()
+        return {IN_ORDER: proc}
     procs = {}
-    for stage, spec in wanted:
-        recipe = ProblemRecipe(stage, lap_file=str(lap_file) if lap_file else None, quick=quick,
-                               overrides=tuple(sorted(spec.overrides.items())), compiled=compiled,
-                               dt="auto" if spec.dt_auto else f"{spec.dt!r} s")
+    for stage, recipe in recipes.items():
         proc = ctx.Process(target=_prefetch, args=(recipe,), daemon=True, name=f"prefetch-{stage}")
         proc.start()
         procs[stage] = proc

@@ -8,6 +8,7 @@ Solved_To_Acceptable_Level after 90 iterations where it succeeded on the develop
 from a start moved by 1e-3 it does so here too."""
 
 import dataclasses
+import time
 
 import numpy as np
 import pytest
@@ -95,17 +96,28 @@ def test_a_compiled_exact_hessian_fit_is_the_same_on_one_and_two_threads():
 @pytest.mark.needs_cc
 def test_run_quick_builds_its_compiled_stage_in_the_background():
     """The quick run's grip stage compiles its sweeps (compile = "always"): a background process
-    started with the run builds them while the first stages solve; nothing on the full lap (its
-    stages compile anyway) or with compiled=False."""
-    from damper_casadi.pipeline import STAGES, _start_prefetches, stage_variants
+    started with the run builds them while the first stages solve, and that stage waits for it.
+    On the full lap (every full-car stage compiles) one process builds the stages after the
+    first two fits in order, at the lowest priority, and no stage waits for it (the build
+    cache's lock does); nothing with compiled=False."""
+    import os
+
+    from damper_casadi.pipeline import IN_ORDER, STAGES, _start_prefetches, stage_variants
 
     variants = stage_variants(STAGES)
     procs = _start_prefetches(STAGES, variants, True, None, None)
+    full = _start_prefetches(STAGES, variants, False, None, None)
     try:
         assert set(procs) == {"full7_grip_knee4"} and procs["full7_grip_knee4"].is_alive()
+        assert set(full) == {IN_ORDER} and full[IN_ORDER].is_alive()
+        assert not set(full) & set(STAGES)
+        deadline = time.monotonic() + 30
+        while os.getpriority(os.PRIO_PROCESS, full[IN_ORDER].pid) != 19 and time.monotonic() < deadline:
+            time.sleep(0.1)  # (the child lowers its own priority as it starts)
+        assert os.getpriority(os.PRIO_PROCESS, full[IN_ORDER].pid) == 19
     finally:
-        for p in procs.values():
+        for p in [*procs.values(), *full.values()]:
             p.terminate()
             p.join(10)
-    assert _start_prefetches(STAGES, variants, False, None, None) == {}
     assert _start_prefetches(STAGES, variants, True, None, False) == {}
+    assert _start_prefetches(STAGES, variants, False, None, False) == {}
