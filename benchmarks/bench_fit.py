@@ -331,7 +331,7 @@ def problem_residuals(prob):
     return res, [f.name for f in prob.free]
 
 
-def problem_benchmark(name: str, duration: float | None, log) -> dict:
+def problem_benchmark(name: str, duration: float | None, log, gauss_newton: bool = True) -> dict:
     """``--problem NAME``: the bundled problem on its own numerics, in one process: ours (its
     own Hessian, compiled single shooting), ours with the Gauss-Newton Hessian, and least squares
     with finite differences on our own compiled forward sweep; each optimum's objective by the
@@ -350,7 +350,8 @@ def problem_benchmark(name: str, duration: float | None, log) -> dict:
         f"{len(prob.free)} free parameters")
     out = {"problem": name, "integrator": prob.integrator, "duration_s": lap.duration, "samples": lap.n,
            "free": len(prob.free)}
-    for key, hess in (("ours", prob.hessian), ("ours_gn", "gauss-newton")):
+    methods = [("ours", prob.hessian)] + ([("ours_gn", "gauss-newton")] if gauss_newton else [])
+    for key, hess in methods:
         p = dataclasses.replace(prob, hessian=hess)
         p.transcribe()  # its libraries compiled (once per machine) before the clock starts
         t = time.perf_counter()
@@ -374,8 +375,9 @@ def problem_benchmark(name: str, duration: float | None, log) -> dict:
     terms = prob.term_values(params)
     out.update({"fd_sweep_s": wall, "objective_fd_sweep": float(next(iter(terms.values()))),
                 "simulations_fd_sweep": int(sims), "jacobians_fd_sweep": int(ls.njev or 0), "params_fd_sweep": params,
-                "ratio_fd_sweep": wall / out["ours_s"], "ratio_fd_sweep_gn": wall / out["ours_gn_s"],
-                "ratio_fd_sweep_ipopt": wall / out["ours_ipopt_s"], "ratio_fd_sweep_gn_ipopt": wall / out["ours_gn_ipopt_s"]})
+                "ratio_fd_sweep": wall / out["ours_s"], "ratio_fd_sweep_ipopt": wall / out["ours_ipopt_s"]})
+    if gauss_newton:
+        out.update({"ratio_fd_sweep_gn": wall / out["ours_gn_s"], "ratio_fd_sweep_gn_ipopt": wall / out["ours_gn_ipopt_s"]})
     log(f"fd sweep: {wall:7.2f} s  {out['objective_fd_sweep']:.7g}  status {ls.status}, {sims} simulations, "
         f"{ls.njev} Jacobians")
     return out
@@ -400,10 +402,13 @@ def main(argv=None) -> int:
                     help="instead: the bundled problem NAME on its own numerics (its integrator and lap): ours, ours "
                          "with the Gauss-Newton Hessian, and least squares with finite differences on our compiled "
                          "forward sweep (needs one least-squares term; --duration cuts its lap)")
+    ap.add_argument("--skip-gauss-newton", action="store_true",
+                    help="with --problem: leave out the Gauss-Newton fit (its fused tangent library grows with the "
+                         "free parameters: benchmarks/problems/full7_spline.toml's 20 did not compile in 5 minutes)")
     a = ap.parse_args(argv)
     log = (lambda m: print(m, file=sys.stderr, flush=True))
     if a.problem:
-        out = problem_benchmark(a.problem, a.duration, log)
+        out = problem_benchmark(a.problem, a.duration, log, gauss_newton=not a.skip_gauss_newton)
         out = {k: (None if isinstance(v, float) and v != v else v) for k, v in out.items()}
         print(json.dumps(out, indent=2) if a.json else "\n".join(f"{k}: {v}" for k, v in out.items()))
         return 0
