@@ -459,8 +459,9 @@ def _start_prefetches(stages, variants, quick, lap_file, compiled) -> dict:
     fits = [s for s in stages if s != "tire_objective"]
     for stage in (stages[1:] if quick else fits[2:]):  # the first stages would wait for it at once
         spec = (variants or {}).get(stage)
-        if spec is None or spec.compile != ("always" if quick else spec.compile) or spec.compile == "never" or \
-                spec.params != load_problem_spec(stage).params:
+        if spec is None or spec.params != load_problem_spec(stage).params:
+            continue
+        if (quick and spec.compile != "always") or spec.compile == "never":  # (the full lap compiles on "auto")
             continue
         wanted.append((stage, spec))
     if not wanted or not have_compiler():
