@@ -445,13 +445,13 @@ def _start_prefetches(stages, variants, quick, lap_file, compiled) -> dict:
     compiles on the other core while the first stages solve. On the quick lap a process per
     later stage whose fit compiles its sweeps though the lap is short (``[solver] compile =
     "always"``: the grip stage's exact Hessian), ``{stage: process}``, which that stage waits
-    for; on the full lap (every full-car stage compiles) one process that builds the stages
+    for; on the built-in full lap (every full-car stage compiles) one process that builds the stages
     after the first two fits in order, under :data:`IN_ORDER`, at the lowest priority (cold ``run``:
     114 s -> 92 s, warm 76 s either way).
     None where no compiler is found, ``compiled`` is False or a stage's spec is not its problem
     file's plus ``--set`` values."""
-    if compiled is False:
-        return {}
+    if compiled is False or (not quick and lap_file is not None):
+        return {}  # (a lap of the user's own may be too short for the stages to compile at all)
     from damper_casadi.compiled.build import have_compiler
     from damper_casadi.fit.problem_file import load_problem_spec
 

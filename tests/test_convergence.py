@@ -121,3 +121,4 @@ def test_run_quick_builds_its_compiled_stage_in_the_background():
             p.join(10)
     assert _start_prefetches(STAGES, variants, True, None, False) == {}
     assert _start_prefetches(STAGES, variants, False, None, False) == {}
+    assert _start_prefetches(STAGES, variants, False, "my_lap.csv", None) == {}  # a lap of the user's: as it comes
