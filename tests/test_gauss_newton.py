@@ -39,27 +39,32 @@ def _point(tr):
 @needs_cc
 @pytest.mark.parametrize("integrator", ["rk4", "radau2"])
 def test_the_fused_tangent_sweep_is_every_directions_own_tangent_sweep(integrator):
-    """One fused pass along the four free parameters gives what four tangent sweeps give (the
-    same generated arithmetic: to rounding), explicit RK4 and radau2 by the implicit function
-    theorem alike, and agrees with central differences of the forward sweep."""
-    from damper_casadi.compiled.lap_sweep import CompiledSweep
+    """One fused pass along the four free parameters and two initial states gives what six
+    tangent sweeps give (the same generated arithmetic: to rounding), explicit RK4 and radau2
+    by the implicit function theorem alike (six directions: two calls of four per step, the
+    second padded, an implicit step's factorisation computed once for both), and agrees with
+    central differences of the forward sweep."""
+    from damper_casadi.compiled.lap_sweep import DIRECTION_BLOCK, CompiledSweep
     from damper_casadi.fit.transcription import _implicit_sweep_step, _step_function
 
     prob = _knee4(integrator)
     tr = prob.transcribe()
     bo = prob.bound_objective()
-    n = len(tr.free_idx)
+    nf = len(tr.free_idx)
+    n = nf + 2
+    assert nf <= DIRECTION_BLOCK < n < 2 * DIRECTION_BLOCK
     sw = CompiledSweep(_step_function(prob, bo), f"dc_fused_test_{integrator}", tangent=True,
                        implicit=_implicit_sweep_step(prob, bo), directions=n)
     U = tr.inputs_with_data()[0]
     p, x0 = _point(tr)
     X, S = sw.forward(x0, U, p, tr.h)
-    PD = np.zeros((len(p), n))
-    PD[tr.free_idx, np.arange(n)] = 1.0
-    XdN, Sd, Cd = sw.tangents(X, U, p, tr.h, np.zeros((sw.nx, n)), PD, store=True)
+    PD, X0D = np.zeros((len(p), n)), np.zeros((sw.nx, n))
+    PD[tr.free_idx, np.arange(nf)] = 1.0
+    X0D[[1, sw.nx // 2 + 1], [nf, nf + 1]] = 1.0  # a position and a velocity at the start
+    XdN, Sd, Cd = sw.tangents(X, U, p, tr.h, X0D, PD, store=True)
     assert XdN.shape == (sw.nx, n) and Sd.shape == (sw.nc, n) and Cd.shape == (sw.nc, n, U.shape[1])
     for j in range(n):
-        Xd, sd, cd = sw.tangent(X, U, p, tr.h, np.zeros(sw.nx), PD[:, j], store=True)
+        Xd, sd, cd = sw.tangent(X, U, p, tr.h, X0D[:, j], PD[:, j], store=True)
         np.testing.assert_allclose(XdN[:, j], Xd[:, -1], rtol=1e-12, atol=1e-12 * np.abs(Xd).max())
         np.testing.assert_allclose(Sd[:, j], sd, rtol=1e-12)
         np.testing.assert_allclose(Cd[:, j, :], cd, rtol=1e-12, atol=1e-12 * np.abs(cd).max())
@@ -106,6 +111,12 @@ def test_terms_that_are_no_sum_of_squares_have_no_gauss_newton():
         assert not problem(term).bound_objective().gauss_newton, term
     with pytest.raises(DamperCasadiError, match="gauss-newton.*cannot be used.*grip.*limited-memory"):
         dataclasses.replace(problem(ob.Grip()), hessian="gauss-newton", compiled=True).transcribe()
+    # an RMS maximised: its squares have residuals, but a maximum is no least-squares problem
+    spread = ob.CallableTerm(fn=lambda y: y["tyre_lf.load"] - y["tyre_rf.load"], name="spread",
+                             outputs=("tyre_lf.load", "tyre_rf.load"), sense_="max")
+    assert not problem(spread).bound_objective().gauss_newton
+    with pytest.raises(DamperCasadiError, match=r"sum of squares to minimise \(spread is not\)"):
+        dataclasses.replace(problem(spread), hessian="gauss-newton", compiled=True).transcribe()
 
 
 @needs_cc

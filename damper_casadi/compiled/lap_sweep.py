@@ -78,6 +78,19 @@ class ImplicitSweepStep:
     terms: ca.Function
 
 
+#: the fused tangent sweep carries at most this many directions per call of its generated
+#: derivative function (SX forward mode writes every direction out: one function of twenty
+#: directions of the spline full car was a C file gcc did not compile in five minutes); more
+#: directions are blocks of this many, an implicit step's factorisation computed once per step
+#: for all of them (``sweep_fac``)
+DIRECTION_BLOCK = 4
+
+
+def direction_block(directions: int) -> int:
+    """The directions per call of a fused tangent sweep of ``directions`` directions."""
+    return max(1, min(int(directions), DIRECTION_BLOCK))
+
+
 def _unrolled_sweep_functions(step, nx, nue, np_, nc, adjoint, tangent, second_order, directions=0) -> list:
     """The sweep's functions by reverse and forward mode through the step's own graph."""
     x, ue = ca.SX.sym("x", nx), ca.SX.sym("ue", nue)
@@ -85,7 +98,8 @@ def _unrolled_sweep_functions(step, nx, nue, np_, nc, adjoint, tangent, second_o
     xn, c = step(x, ue, p, h)
     fns = [ca.Function("sweep_step", [x, ue, p, h], [xn, c], SX_OPTIONS)]
     if directions:
-        XD, PD = ca.SX.sym("XD", nx, directions), ca.SX.sym("PD", np_, directions)
+        k = direction_block(directions)
+        XD, PD = ca.SX.sym("XD", nx, k), ca.SX.sym("PD", np_, k)
         jvp = ca.jtimes(ca.vertcat(xn, c), ca.vertcat(x, p), ca.vertcat(XD, PD))
         fns.append(ca.Function("sweep_jvpn", [x, ue, p, h, XD, PD], [jvp[:nx, :], jvp[nx:, :]], SX_OPTIONS))
     if not adjoint:
@@ -136,11 +150,17 @@ def _implicit_sweep_functions(imp: ImplicitSweepStep, nx, nue, np_, nc, adjoint,
     t = ca.vertcat(x, p)
     G = st.residual(x, u, p, h, Z)
     fac = st.factor(x, u, p, h, Z)  # one factorisation for every solve of a derivative function
-    if directions:  # every direction's stage tangent from the one factorisation
-        XD, PD = ca.SX.sym("XD", nx, directions), ca.SX.sym("PD", np_, directions)
+    if directions:  # the factorisation once per step (sweep_fac), then a block of directions per call
+        F = fac.numbers()
+        fns.append(ca.Function("sweep_fac", [x, ue, p, h, Z], [F], SX_OPTIONS))
+        Fs = ca.SX.sym("F", F.sparsity())  # the same structural zeros: the C functions pass nonzeros
+        fac_in = type(fac).of_numbers(fac.n, fac.A, h, Fs)
+        k = direction_block(directions)
+        XD, PD = ca.SX.sym("XD", nx, k), ca.SX.sym("PD", np_, k)
         TD = ca.vertcat(XD, PD)
-        jvp = ca.jtimes(out, t, TD) + ca.jtimes(out, Z, -fac.solve(ca.jtimes(G, t, TD)))
-        fns.append(ca.Function("sweep_jvpn", [x, ue, p, h, XD, PD, Z], [jvp[:nx, :], jvp[nx:, :]], SX_OPTIONS))
+        jvp = ca.jtimes(out, t, TD) + ca.jtimes(out, Z, -fac_in.solve(ca.jtimes(G, t, TD)))
+        fns.append(ca.Function("sweep_jvpn", [x, ue, p, h, XD, PD, Z, Fs], [jvp[:nx, :], jvp[nx:, :]],
+                               SX_OPTIONS))
     if not adjoint:
         return fns
     lam, w = ca.SX.sym("lam", nx), ca.SX.sym("w", nc)
@@ -225,11 +245,22 @@ class CompiledSweep:
         if self.directions:
             text += DRIVER_TANGENTS
         z = self.implicit
+        nf, fac_work, fac_alloc, fac_call = 0, "", "(double*)malloc(sizeof(double))", ""
+        if self.directions and z:
+            nf = next(f for f in fns if f.name() == "sweep_fac").nnz_out(0)
+            fac_work = ("if (work_of(sweep_fac_work, fz)) return 1;\n"
+                        "  for (int i = 0; i < 4; ++i) if (fz[i] > sz[i]) sz[i] = fz[i];")
+            fac_alloc = f"(double*)malloc(sizeof(double) * {nf})"
+            fac_call = (f"arg[0] = X + k * nx; arg[1] = U + k * nue; arg[2] = p; arg[3] = &h; "
+                        f"arg[4] = Z + k * {self.nz}; res[0] = F;\n"
+                        "    if (sweep_fac(arg, res, iw, w, 0)) { flag = 3; goto done; }")
         driver = text % {"header": f"{name}.h", "nx": self.nx, "nue": self.nue, "nc": max(self.nc, 1),
                          "np": self.np, "nz": max(self.nz, 1), "zparam": ", const double* Z" if z else "",
                          "zarg6": f" arg[6] = Z + k * {self.nz};" if z else "",
                          "zarg10": f" arg[10] = Z + k * {self.nz};" if z else "", "guess_ok": GUESS_OK,
-                         "ndir": max(self.directions, 1)}
+                         "ndir": max(self.directions, 1), "nblock": direction_block(self.directions),
+                         "nf": nf, "fac_work": fac_work, "fac_alloc": fac_alloc, "fac_call": fac_call,
+                         "farg7": " arg[7] = F;" if z else ""}
         lib, self.library, self.cached = open_library(fns, name, lambda path: ctypes.CDLL(str(path)),
                                                       extra_sources={"sweep_driver.c": driver})
         zt = [_dp] if z else []

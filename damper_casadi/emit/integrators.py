@@ -330,6 +330,54 @@ class _StageFactor:
         else:
             self.Q, self.R = ca.qr(W)
 
+    def numbers(self):
+        """The factorisation as one column (``Jq`` of each stage, then ``W``'s: its ``Q`` and its
+        ``R``'s upper triangle, or each diagonal block's and ``W21``): a derivative function of
+        another CasADi function can take it as an input (:meth:`of_numbers`) instead of
+        factorising again."""
+        parts = [ca.vec(self.Jq[0]), ca.vec(self.Jq[1])]
+        pairs = self.QR if self.blocks else [(self.Q, self.R)]
+        if self.blocks:
+            parts.append(ca.vec(self.W21))
+        for Q, R in pairs:
+            m = R.size1()
+            parts += [ca.vec(Q), ca.vertcat(*[R[i, j] for j in range(m) for i in range(j + 1)])]
+        return ca.vertcat(*parts)
+
+    @classmethod
+    def of_numbers(cls, n, A, h, F) -> _StageFactor:
+        """The factorisation :meth:`numbers` wrote into ``F`` (an SX column of its sparsity: its
+        solves are then back-substitutions of ``R`` and products with ``Q``, in ``F``'s entries)."""
+        self = cls.__new__(cls)
+        self.n, self.A, self.h = n, A, h
+        self.blocks = A[0][1] == 0.0
+        at = [0]
+
+        def take(rows, cols):
+            k = at[0]
+            at[0] += rows * cols
+            return ca.reshape(F[k:k + rows * cols], rows, cols)
+
+        def upper(m):
+            R, k = ca.SX(m, m), at[0]
+            at[0] += m * (m + 1) // 2
+            for j in range(m):
+                for i in range(j + 1):
+                    R[i, j] = F[k]
+                    k += 1
+            return R
+
+        self.Jq = [take(n, n), take(n, n)]
+        if self.blocks:
+            self.W21 = take(n, n)
+            self.QR = [(take(n, n), upper(n)) for _ in range(2)]
+        else:
+            self.Q = take(2 * n, 2 * n)
+            self.R = upper(2 * n)
+        if at[0] != F.size1():
+            raise ValueError(f"a stage factorisation of {n} positions has {at[0]} numbers, not {F.size1()}")
+        return self
+
     def _w_solve(self, b):
         if not self.blocks:
             return ca.solve(self.R, self.Q.T @ b)

@@ -271,7 +271,7 @@ class Transcription:
         why = None
         if not bo.gauss_newton:
             why = ("every objective term (and every term a constraint bounds) must be a sum of squares to minimise "
-                   f"({', '.join(b.label for b in bo.all if not (b.least_squares and b.residuals is not None))} "
+                   f"({', '.join(b.label for b in bo.all if not b.sum_of_squares)} "
                    f"is not)")
         elif not self.single:
             why = "it needs transcription = \"single_shooting\""

@@ -1,35 +1,47 @@
 
 /* The tangent sweep along nd = %(ndir)d directions at once over the states X (the fused
-   tangent sweep: one call of sweep_jvpn per step carries every direction, so an implicit
-   step's factorisation serves them all): seeds x0d[nx*nd], pd[np*nd] (a column per
-   direction); XdN[nx*nd] the last state's tangents, Sd[nc*nd] the sums' tangents; Cd (if not
-   NULL) every step's contributions' tangents, step k's nc x nd block at Cd + k*nc*nd. */
+   tangent sweep): seeds x0d[nx*nd], pd[np*nd] (a column per direction); XdN[nx*nd] the last
+   state's tangents, Sd[nc*nd] the sums' tangents; Cd (if not NULL) every step's contributions'
+   tangents, step k's nc x nd block at Cd + k*nc*nd. Each step's derivative function sweep_jvpn
+   takes kb = %(nblock)d directions per call (the last block padded with zero seeds, whose
+   tangents stay zero); an implicit step's factorisation (sweep_fac) is computed once per step
+   and serves every block. */
 int sweep_tangents(const double* X, const double* U, const double* p, double h, ll N,
                    const double* x0d, const double* pd, double* XdN, double* Sd, double* Cd%(zparam)s) {
-  const ll nx = %(nx)d, nue = %(nue)d, nc = %(nc)d, nd = %(ndir)d;
-  ll sz[4];
+  const ll nx = %(nx)d, nue = %(nue)d, np_ = %(np)d, nc = %(nc)d, nd = %(ndir)d, kb = %(nblock)d;
+  const ll nb = (nd + kb - 1) / kb, ndp = nb * kb;
+  ll sz[4], fz[4];
+  (void)fz;
   if (work_of(sweep_jvpn_work, sz)) return 1;
-  const double** arg = (const double**)malloc(sizeof(double*) * (sz[0] > 7 ? sz[0] : 7));
+  %(fac_work)s
+  const double** arg = (const double**)malloc(sizeof(double*) * (sz[0] > 8 ? sz[0] : 8));
   double** res = (double**)malloc(sizeof(double*) * (sz[1] > 2 ? sz[1] : 2));
   ll* iw = (ll*)malloc(sizeof(ll) * (sz[2] > 1 ? sz[2] : 1));
   double* w = (double*)malloc(sizeof(double) * (sz[3] > 1 ? sz[3] : 1));
-  double* a = (double*)malloc(sizeof(double) * nx * nd);
-  double* b = (double*)malloc(sizeof(double) * nx * nd);
-  double* cd = (double*)calloc((size_t)(nc * nd), sizeof(double));
+  double* a = (double*)calloc((size_t)(nx * ndp), sizeof(double));
+  double* b = (double*)calloc((size_t)(nx * ndp), sizeof(double));
+  double* P = (double*)calloc((size_t)(np_ * ndp), sizeof(double));
+  double* cd = (double*)calloc((size_t)(nc * ndp), sizeof(double));
+  double* F = %(fac_alloc)s;
   int flag = 0;
-  if (!arg || !res || !iw || !w || !a || !b || !cd) { flag = 2; goto done; }
+  if (!arg || !res || !iw || !w || !a || !b || !P || !cd || !F) { flag = 2; goto done; }
   memcpy(a, x0d, sizeof(double) * nx * nd);
+  memcpy(P, pd, sizeof(double) * np_ * nd);
   for (ll j = 0; j < nc * nd; ++j) Sd[j] = 0.0;
   for (ll k = 0; k < N; ++k) {
-    arg[0] = X + k * nx; arg[1] = U + k * nue; arg[2] = p; arg[3] = &h; arg[4] = a; arg[5] = pd;%(zarg6)s
-    res[0] = b; res[1] = cd;
-    if (sweep_jvpn(arg, res, iw, w, 0)) { flag = 3; goto done; }
+    %(fac_call)s
+    for (ll c = 0; c < nb; ++c) {
+      arg[0] = X + k * nx; arg[1] = U + k * nue; arg[2] = p; arg[3] = &h; arg[4] = a + c * kb * nx;
+      arg[5] = P + c * kb * np_;%(zarg6)s%(farg7)s
+      res[0] = b + c * kb * nx; res[1] = cd + c * kb * nc;
+      if (sweep_jvpn(arg, res, iw, w, 0)) { flag = 3; goto done; }
+    }
     for (ll j = 0; j < nc * nd; ++j) Sd[j] += cd[j];
     if (Cd) memcpy(Cd + k * nc * nd, cd, sizeof(double) * nc * nd);
     double* t = a; a = b; b = t;
   }
   memcpy(XdN, a, sizeof(double) * nx * nd);
 done:
-  free(arg); free(res); free(iw); free(w); free(a); free(b); free(cd);
+  free(arg); free(res); free(iw); free(w); free(a); free(b); free(P); free(cd); free(F);
   return flag;
 }

@@ -104,6 +104,11 @@ class BoundTerm:
     signal_unit: str = ""
     residuals: Callable | None = None
 
+    @property
+    def sum_of_squares(self) -> bool:
+        """A sum of squares to minimise, with its residuals: what the Gauss-Newton Hessian serves."""
+        return self.least_squares and self.sense > 0 and self.residuals is not None
+
     def nlp_form(self, v):
         """The quantity minimised when this term is the only one."""
         if self.least_squares:
@@ -531,7 +536,7 @@ class BoundObjective:
             c, s = b.contributions(ctx)
             cs.append(c * d[self.nd - 1] if self.masked else c)
             sig.append(s)
-            if b.least_squares and b.sense > 0 and b.residuals is not None:
+            if b.sum_of_squares:
                 r = ca.vertcat(*b.residuals(ctx))
                 rs.append(r * d[self.nd - 1] if self.masked else r)  # the mask is 0 or 1: (r m)^2 = r^2 m
             k += b.data.shape[0]
