@@ -353,7 +353,11 @@ def problem_benchmark(name: str, duration: float | None, log, gauss_newton: bool
     methods = [("ours", prob.hessian)] + ([("ours_gn", "gauss-newton")] if gauss_newton else [])
     for key, hess in methods:
         p = dataclasses.replace(prob, hessian=hess)
-        p.transcribe()  # its libraries compiled (once per machine) before the clock starts
+        # its libraries compiled (once per machine) before the clock starts: the NLP's, and the
+        # result's (the optimum's simulation, its check at half the step, the modes) by a fit of
+        # one iteration
+        p.transcribe()
+        dataclasses.replace(p, max_iter=1, polish=False).solve()
         t = time.perf_counter()
         r = p.solve()
         wall = time.perf_counter() - t

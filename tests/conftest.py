@@ -62,6 +62,12 @@ def load_model(name: str, params: str = "unm_fsae_2007", **options):
 #: and their subprocesses; test_plausibility.py turns it back on where it looks for it.
 os.environ["DAMPER_CASADI_PLAUSIBILITY"] = "off"
 
+#: The suite's libraries compile at -O0 (damper_casadi.compiled.build.OPTIMIZE_ENV): its quick laps
+#: spend more in the compiler than in the libraries (full7_asym_knee's perturbed starts from an empty
+#: cache: 39 s at -O2, 11 s at -O0, the same iterations); the same generated code, so the same
+#: arithmetic. CI's wheel smoke test runs the main job at the default -O2. Set it to 2 to test that.
+os.environ.setdefault("DAMPER_CASADI_OPTIMIZE", "0")
+
 
 @pytest.fixture(autouse=True)
 def _no_plausibility_warnings():
@@ -124,3 +130,34 @@ def assert_screen_gradient(sc, v: dict, J: float, g) -> None:
         lo[n] -= h
         fd = (sc.evaluate(hi, False)[0] - sc.evaluate(lo, False)[0]) / (2 * h)
         assert g[i] == pytest.approx(fd, rel=1e-5, abs=1e-9 * J / v[n])
+
+
+@pytest.fixture(scope="session")
+def quick_run(tmp_path_factory):
+    """The README's first command, ``damper-casadi run --quick --json --out results``, run once in a
+    process of its own for the whole test run: the first xdist worker to ask runs it under a lock,
+    the other reads what it left (the README test checks its outputs, the Ctrl-C test compares a
+    resumed run with it). Returns (exit code, stdout, stderr, the folder holding ``results/``)."""
+    import json
+    import subprocess
+    import sys
+
+    base = tmp_path_factory.getbasetemp()
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        base = base.parent
+    folder = base / "quick_run"
+    done = base / "quick_run.json"
+    with open(base / "quick_run.lock", "a+") as fh:
+        try:
+            import fcntl
+
+            fcntl.flock(fh, fcntl.LOCK_EX)
+        except ImportError:  # pragma: no cover - not POSIX: each worker runs its own (in its own folder)
+            folder, done = tmp_path_factory.mktemp("quick_run"), tmp_path_factory.getbasetemp() / "quick_run.json"
+        if not done.exists():
+            folder.mkdir(exist_ok=True)
+            r = subprocess.run([sys.executable, "-m", "damper_casadi", "run", "--quick", "--json", "--out", "results"],
+                               cwd=folder, capture_output=True, text=True, timeout=1800)
+            done.write_text(json.dumps({"rc": r.returncode, "stdout": r.stdout, "stderr": r.stderr}))
+        out = json.loads(done.read_text())
+    return out["rc"], out["stdout"], out["stderr"], folder

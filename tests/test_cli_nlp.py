@@ -60,11 +60,15 @@ def _readme_command(prefix: str) -> list[str]:
 
 
 @pytest.mark.slow
-def test_run_quick_json(capsys, tmp_path):
-    """The README's first command, then its follow-up commands verbatim, in that order, on
-    what the first one wrote (results/<stage>.json)."""
-    rc, run_out, err = run(capsys, "run", "--quick", "--json", "--out", "results")
-    assert rc == 0, err
+def test_run_quick_json(capsys, tmp_path, quick_run):
+    """The README's first command (run once for the suite, in a process of its own: the
+    ``quick_run`` fixture), then its follow-up commands verbatim, in that order, on what the
+    first one wrote (results/<stage>.json, copied here)."""
+    import shutil
+
+    rc, run_out, err, folder = quick_run
+    assert rc == 0, err[-3000:]
+    shutil.copytree(folder / "results", tmp_path / "results")
     tmp_path = tmp_path / "results"
     for stage in STAGES[1:]:  # each stage's result file, as solve --out writes it
         d = json.loads((tmp_path / f"{stage}.json").read_text())

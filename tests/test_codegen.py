@@ -225,6 +225,27 @@ def test_build_cache_reuses_and_rekeys(tmp_path, monkeypatch):
     assert not list((tmp_path / "cache" / "build").glob(".t_*")), "temporary build folders are cleaned up"
 
 
+def test_the_optimisation_level_is_part_of_the_key_and_checked(tmp_path, monkeypatch):
+    """DAMPER_CASADI_OPTIMIZE (the suite's 0, a user's default 2): each level its own library, the
+    same numbers; a level that is none says which are."""
+    from damper_casadi.errors import CodegenError
+
+    monkeypatch.setenv("DAMPER_CASADI_CACHE", str(tmp_path / "cache"))
+    x = ca.SX.sym("x", 2)
+    f = ca.Function("cube", [x], [ca.sin(x) * x * x])
+    libs = {}
+    for level in ("0", "2"):
+        monkeypatch.setenv("DAMPER_CASADI_OPTIMIZE", level)
+        libs[level], hit = build_library([f], "t")
+        assert not hit
+    assert libs["0"] != libs["2"]
+    values = [float(ca.external("cube", str(lib))(0.7)[0]) for lib in libs.values()]
+    assert values[0] == values[1] == pytest.approx(np.sin(0.7) * 0.49, rel=1e-15)
+    monkeypatch.setenv("DAMPER_CASADI_OPTIMIZE", "3")
+    with pytest.raises(CodegenError, match="DAMPER_CASADI_OPTIMIZE = '3': allowed 0, 1 or 2"):
+        build_library([f], "t")
+
+
 def test_processes_wanting_one_library_at_once_build_it_once(tmp_path):
     """Two processes (xdist workers, run's background builds) asking for the same library at
     the same moment: one compiles it, the other waits on its lock and loads that build."""

@@ -65,7 +65,7 @@ def _check_stop(p, lines, reader):
 
 
 @pytest.mark.slow
-def test_ctrl_c_stops_run_keeps_the_finished_stages_and_resume_finishes_them(tmp_path):
+def test_ctrl_c_stops_run_keeps_the_finished_stages_and_resume_finishes_them(tmp_path, quick_run):
     # (--no-confidence: the bands are not what this is about, and cost a third of each run)
     p, lines, reader = _start(["run", "--quick", "--no-confidence", "--out", "out"], tmp_path)
     _, before = _interrupt_when(p, lines, "[5/8] full7_knee6")
@@ -87,10 +87,9 @@ def test_ctrl_c_stops_run_keeps_the_finished_stages_and_resume_finishes_them(tmp
     assert r.returncode == 0, r.stderr[-3000:]
     assert "roll2_linear: kept from the interrupted run" in r.stderr
     resumed = {s["name"]: s for s in json.loads(r.stdout)["stages"]}
-    r = subprocess.run([sys.executable, "-m", "damper_casadi", "run", "--quick", "--no-confidence", "--json"],
-                       cwd=tmp_path, capture_output=True, text=True, timeout=900)
-    assert r.returncode == 0, r.stderr[-3000:]
-    whole = {s["name"]: s for s in json.loads(r.stdout)["stages"]}
+    rc, out, err, _ = quick_run  # the uninterrupted run (its confidence bands do not move the optima)
+    assert rc == 0, err[-3000:]
+    whole = {s["name"]: s for s in json.loads(out)["stages"]}
     assert list(resumed) == list(whole)
     for name, s in whole.items():
         assert resumed[name]["status"] == s["status"] == "Solve_Succeeded"

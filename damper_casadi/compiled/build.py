@@ -154,7 +154,26 @@ def compile_parallel(sources: list[Path], output: Path, extra: tuple = ()) -> No
     compile_files([objects[s] for s in sources], output, extra=extra)
 
 
+#: the environment variable that sets the optimisation of the build cache's libraries: "2" (the
+#: default: -O2, -O1 above O1_ABOVE_BYTES), "1" or "0". -O0 compiles the full car's sweeps about
+#: seven times faster and runs them slower: the test suite's choice, whose quick laps spend more
+#: in the compiler than in the libraries (a library's level is part of its cache key)
+OPTIMIZE_ENV = "DAMPER_CASADI_OPTIMIZE"
+
+
+def optimize_level() -> int:
+    """The build cache's optimisation level (:data:`OPTIMIZE_ENV`)."""
+    raw = os.environ.get(OPTIMIZE_ENV, "2").strip()
+    if raw not in ("0", "1", "2"):
+        raise CodegenError(f"{OPTIMIZE_ENV} = {raw!r}: allowed 0, 1 or 2 (the C compiler's -O level of the "
+                           "build cache's libraries; unset: 2)")
+    return int(raw)
+
+
 def _size_flags(src: Path) -> tuple:
+    level = optimize_level()
+    if level != 2:
+        return (f"-O{level}",)
     return ("-O1",) if src.stat().st_size > O1_ABOVE_BYTES else ()
 
 
@@ -162,7 +181,7 @@ def library_key(functions: list[ca.Function], name: str, extra: tuple = (),
                 extra_sources: dict | None = None) -> str:
     h = hashlib.sha256()
     for part in (ca.__version__, compiler(), " ".join(CFLAGS + SHARED_FLAGS + tuple(extra)), name, BUILD_SCHEME,
-                 str(O1_ABOVE_BYTES)):
+                 str(O1_ABOVE_BYTES), *([] if optimize_level() == 2 else [f"-O{optimize_level()}"])):
         h.update(part.encode())
         h.update(b"\0")
     for fname, text in sorted((extra_sources or {}).items()):
