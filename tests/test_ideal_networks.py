@@ -246,6 +246,26 @@ def test_a_screen_in_worker_processes_is_the_serial_screen(monkeypatch):
     assert sum(line.startswith("screen ") for line in lines) == 4
 
 
+def test_serial_screens_a_budget_in_this_process_and_a_dead_workers_row_says_so(monkeypatch, capsys, tmp_path):
+    """``search --serial`` screens past PARALLEL_SCREEN candidates in its own process (it
+    started worker processes regardless); a screen task whose worker died is a failed row
+    naming it (building that row raised AttributeError: screen tasks carry no echo)."""
+    from damper_casadi.cli import main
+    from damper_casadi.studies import search_screen
+    from damper_casadi.studies.batch import _failed_row
+
+    monkeypatch.setattr(search_screen, "PARALLEL_SCREEN", 1)
+    rc = main(["search", "smith_wang_quarter", "--networks", "c,b|c,(c|k1)-b", "--node-mass", "0 kg",
+               "--screen-only", "--serial", "--out", str(tmp_path / "s")])
+    err = capsys.readouterr().err
+    assert rc == 0, err
+    assert "in worker processes" not in err and err.count("screen ") >= 3
+    spec = load_search("smith_wang_quarter", networks="c", screen_only=True)
+    task = search_screen.ScreenTask("c", spec.candidates()[0], spec, ({},))
+    row = _failed_row(task, "worker_died", "a worker process died")
+    assert row["key"] == "c" and row["status"] == "worker_died" and "died" in str(row)
+
+
 def test_a_budget_on_the_command_line_replaces_the_networks():
     spec = load_search("smith_wang_quarter", budget="1,1,2", screen_only=True)
     assert len(spec.networks) == 23

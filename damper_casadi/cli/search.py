@@ -117,7 +117,8 @@ def _screen_at(args, spec, out: Path) -> int:
     units = {k: v.si_unit for k, v in src.parameters.items()}
     t0 = time.perf_counter()
     _say(f"screening {len(spec.candidates())} networks at {len(points)} point(s)")
-    rows_at = run_screen_at(spec, points, progress=_say)
+    backend, _ = _backend(args)
+    rows_at = run_screen_at(spec, points, progress=_say, workers=1 if backend == "serial" else args.workers)
     report = screen_at_report(spec, points, rows_at)
     report["seconds"] = time.perf_counter() - t0
     for row in rows_at:

@@ -215,7 +215,7 @@ def _row_of(key: str, problem_or_recipe, echo: dict | None = None) -> dict:
 
 
 def _failed_row(task, status: str, reason: str) -> dict:
-    return {"key": task.key, **dict(task.echo), **_failure(status, reason), "wall_s": float("nan"),
+    return {"key": task.key, **dict(getattr(task, "echo", ())), **_failure(status, reason), "wall_s": float("nan"),
             "worker_pid": None}
 
 

@@ -170,7 +170,7 @@ def run_search(spec: SearchSpec, out_dir=None, backend: str = "processes", worke
     from damper_casadi.studies.batch import run_tasks
 
     say = progress or (lambda s: None)
-    screen = run_screen(spec, say)
+    screen = run_screen(spec, say, workers=1 if backend == "serial" else workers)  # (--serial: this process)
     report = {"search": spec.name, "description": spec.description, "model": spec.model, "params": spec.params,
               "measure": spec.measure, "measure_label": spec.measure_label, "weighting": spec.weighting,
               "measure_unit": MEASURES[spec.measure][1], "road_class": spec.road_class, "speed_m_s": spec.speed,

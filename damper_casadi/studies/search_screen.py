@@ -586,8 +586,10 @@ def screen_candidate(screen: Screen, bounds: dict, starts: int = 4, seed: int = 
         return {n: min(max(t[1](zi), bounds[n][0]), bounds[n][1]) for n, t, zi in zip(names, tr, z)}
 
     last: dict = {}
+    calls = [0]
 
     def f(z):
+        calls[0] += 1
         J, g = screen.evaluate(values(z))
         if not math.isfinite(J):
             J, g = 1e300, np.zeros(len(z))
@@ -651,7 +653,7 @@ def screen_candidate(screen: Screen, bounds: dict, starts: int = 4, seed: int = 
     out = {"params": {k: float(x) for k, x in v.items()}, "mean_square": J, "value": math.sqrt(J) if ok else math.inf,
            "status": "stability limit" if limit else status,
            "projected_gradient": float(max(abs(x) for x in pg) / J) if ok else float("nan"),
-           "starts": len(mids), "at_bound": at}
+           "starts": len(mids), "at_bound": at, "evaluations": calls[0]}
     if limit:
         # the descent pressed against the stability margin (its measure still falling towards
         # an undamped mode the road hardly excites): the optimum on the measure's domain, said so
@@ -670,11 +672,12 @@ def screen_values(spec: SearchSpec) -> tuple[dict | None, dict]:
     return linear, base_values(spec, opts)
 
 
-def run_screen(spec: SearchSpec, progress=None, explain: int = 3) -> list[dict]:
+def run_screen(spec: SearchSpec, progress=None, explain: int = 3, workers: int | None = None) -> list[dict]:
     """Screen every candidate; rows ranked by the measure (best first), each with the
     undamped modes of its optimum, the best ``explain`` with the frequency bands where they
-    beat the conventional strut (:func:`winning_bands`)."""
-    rows = run_screen_at(spec, [{}], progress)[0]
+    beat the conventional strut (:func:`winning_bands`); ``workers`` as :func:`run_screen_at`'s
+    (1: in this process)."""
+    rows = run_screen_at(spec, [{}], progress, workers)[0]
     conv = next(r for r in rows if r["conventional"])
     if not math.isfinite(conv["value"]):
         return rows
