@@ -158,7 +158,11 @@ def _implicit_sweep_functions(imp: ImplicitSweepStep, nx, nue, np_, nc, adjoint,
         k = direction_block(directions)
         XD, PD = ca.SX.sym("XD", nx, k), ca.SX.sym("PD", np_, k)
         TD = ca.vertcat(XD, PD)
-        jvp = ca.jtimes(out, t, TD) + ca.jtimes(out, Z, -fac_in.solve(ca.jtimes(G, t, TD)))
+        # G's tangent: in the states from the stages' Jacobians in F, in the parameters by forward
+        # mode (the state part through the model was half the function: 189k against 88k
+        # instructions a block on the spline full car)
+        Gd = fac_in.state_tangent(XD) + ca.jtimes(G, p, PD)
+        jvp = ca.jtimes(out, t, TD) + ca.jtimes(out, Z, -fac_in.solve(Gd))
         fns.append(ca.Function("sweep_jvpn", [x, ue, p, h, XD, PD, Z, Fs], [jvp[:nx, :], jvp[nx:, :]],
                                SX_OPTIONS))
     if not adjoint:

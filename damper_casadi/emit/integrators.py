@@ -294,7 +294,7 @@ class ImplicitStep:
         n, jac = self.n, _acceleration_jacobian(self.dyn)
         Js = [jac(x + Zk, u, p) for Zk in self.stages(Z)]
         Jq, Jv = [J[:, :n] for J in Js], [J[:, n:] for J in Js]
-        return _StageFactor(n, self.A, h, Jq, _velocity_matrix(self.A, h, Jq, Jv))
+        return _StageFactor(n, self.A, h, Jq, _velocity_matrix(self.A, h, Jq, Jv), Jv)
 
     def initial(self, x, u, p, h):
         """``Z`` after the step's own ``newton`` iterations (:func:`step_function`'s stages)."""
@@ -319,8 +319,8 @@ class _StageFactor:
     """``G_Z = L U`` at one ``Z`` (:class:`ImplicitStep`), ``W = Q R``: :meth:`solve` and
     :meth:`solve_t` apply ``G_Z^{-1}`` and ``G_Z^{-T}`` to stacked ``[Z_1; Z_2]``-shaped vectors."""
 
-    def __init__(self, n, A, h, Jq, W):
-        self.n, self.A, self.h, self.Jq = n, A, h, Jq
+    def __init__(self, n, A, h, Jq, W, Jv=None):
+        self.n, self.A, self.h, self.Jq, self.Jv = n, A, h, Jq, Jv
         # a diagonally implicit method's W is block lower triangular: a QR of each diagonal
         # block and block substitution (half the factorisation's work of the whole W)
         self.blocks = A[0][1] == 0.0
@@ -331,11 +331,11 @@ class _StageFactor:
             self.Q, self.R = ca.qr(W)
 
     def numbers(self):
-        """The factorisation as one column (``Jq`` of each stage, then ``W``'s: its ``Q`` and its
-        ``R``'s upper triangle, or each diagonal block's and ``W21``): a derivative function of
-        another CasADi function can take it as an input (:meth:`of_numbers`) instead of
-        factorising again."""
-        parts = [ca.vec(self.Jq[0]), ca.vec(self.Jq[1])]
+        """The factorisation as one column (``Jq`` and ``Jv`` of each stage, then ``W``'s: its
+        ``Q`` and its ``R``'s upper triangle, or each diagonal block's and ``W21``): a derivative
+        function of another CasADi function can take it as an input (:meth:`of_numbers`)
+        instead of factorising again."""
+        parts = [ca.vec(self.Jq[0]), ca.vec(self.Jq[1]), ca.vec(self.Jv[0]), ca.vec(self.Jv[1])]
         pairs = self.QR if self.blocks else [(self.Q, self.R)]
         if self.blocks:
             parts.append(ca.vec(self.W21))
@@ -368,6 +368,7 @@ class _StageFactor:
             return R
 
         self.Jq = [take(n, n), take(n, n)]
+        self.Jv = [take(n, n), take(n, n)]
         if self.blocks:
             self.W21 = take(n, n)
             self.QR = [(take(n, n), upper(n)) for _ in range(2)]
@@ -377,6 +378,15 @@ class _StageFactor:
         if at[0] != F.size1():
             raise ValueError(f"a stage factorisation of {n} positions has {at[0]} numbers, not {F.size1()}")
         return self
+
+    def state_tangent(self, XD):
+        """``G_x XD``: the stage equations' tangent along state seeds ``XD`` (nx x k), from the
+        stages' acceleration Jacobians (``G_i = Z_i - h sum_k A_ik f(x + Z_k)`` with
+        ``f = [v; a]``): no derivative of the model beyond those the factorisation took."""
+        n, A, h = self.n, self.A, self.h
+        q, v = XD[:n, :], XD[n:, :]
+        FD = [ca.vertcat(v, self.Jq[k] @ q + self.Jv[k] @ v) for k in range(2)]
+        return ca.vertcat(*[-h * (A[i][0] * FD[0] + A[i][1] * FD[1]) for i in range(2)])
 
     def _w_solve(self, b):
         if not self.blocks:
