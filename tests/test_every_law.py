@@ -93,3 +93,29 @@ def test_a_law_of_merged_corners_is_a_record_and_has_its_dyno_table(tmp_path, ca
     row = next(r for r in table if r.startswith("0.254,"))
     # the side's damper is both corners of the axle: 2 c v
     assert float(row.split(",")[2]) == pytest.approx(2 * res["params"]["c"] * 0.254, rel=1e-4)
+
+
+@pytest.mark.parametrize("law", [x for x in LAWS if x != "linear"])
+def test_a_laws_force_is_held_as_a_symbol_and_the_linearisation_is_the_full_forcings(law):
+    """A damper law that is not linear enters the derivation as a symbol of its force
+    (``F_held``), so expanding and differentiating the forcing does not grow with the law (the
+    spline full car: 11 s of SymPy to derive, 7.6 s to linearise, before); ``F`` is ``F_held``
+    with each law put back, and the chain-rule linearisation equals SymPy's Jacobian of the
+    whole ``F`` (the old way, taken here on a copy without the held forces)."""
+    import dataclasses
+
+    m = Model.load("half_car_4dof", damper=law)
+    eom = m.eom
+    assert len(eom.held) == 2 and all(s in eom.F_held.free_symbols for s, *_ in eom.held)
+    assert not any(s in eom.F.free_symbols for s, *_ in eom.held)
+    back = eom.F_held.xreplace({s: f for s, f, *_ in eom.held})
+    values = m.values
+    x = np.linspace(0.011, 0.017, 2 * eom.n)
+    subs = {**{s: values[s.name] for s in eom.p}, **dict(zip(eom.q + eom.qd, x)), **{u: 0.3 for u in eom.u}}
+    for a, b in zip(back, eom.F):
+        assert float(a.evalf(subs=subs)) == pytest.approx(float(b.evalf(subs=subs)), rel=1e-12, abs=1e-9)
+    whole = dataclasses.replace(eom, F_held=None, held=())
+    lm, ref = eom.linearise(values), whole.linearise(values)
+    for name in ("M", "C", "K", "B", "q0"):
+        np.testing.assert_allclose(getattr(lm, name), getattr(ref, name), rtol=1e-12, atol=1e-9, err_msg=name)
+    assert np.abs(lm.C).max() > 0

@@ -26,6 +26,7 @@ from damper_casadi.symbolic.elements import (
     Damper,
     Force,
     Inerter,
+    LinearDamperLaw,
     Moment,
     Output,
     Spring,
@@ -70,6 +71,10 @@ class EquationsOfMotion:
     outputs : tuple of Output
         Named outputs; they may use ``qdd`` (inerter forces), which callers obtain from
         ``M qdd = F``.
+    F_held : sympy.ImmutableMatrix, optional
+        ``F`` with the force of each damper whose law is not linear as a symbol (``held``:
+        ``(symbol, force, rate, law)`` per damper, its law's force at its extension rate): the
+        linearisation differentiates it by the chain rule, so its cost does not grow with the law.
     """
 
     topology: Topology
@@ -83,6 +88,8 @@ class EquationsOfMotion:
     T: sp.Expr
     V: sp.Expr
     outputs: tuple
+    F_held: sp.ImmutableMatrix | None = None
+    held: tuple = ()
 
     # --- access -----------------------------------------------------------------------
 
@@ -150,7 +157,10 @@ class EquationsOfMotion:
     def _static_functions(self):
         """Lambdified ``F(q, 0, u, p)`` and its Jacobian in q (built once: lambdify is slow)."""
         zero_qd = {s: 0 for s in self.qd}
-        F0 = self.F.subs(zero_qd)
+        if self.held:  # each held force at rest, its law at zero rate
+            F0 = self.F_held.subs(zero_qd).xreplace({s: f.subs(zero_qd) for s, f, _, _ in self.held})
+        else:
+            F0 = self.F.subs(zero_qd)
         args = [self.q, self.u, self.p]
         return sp.lambdify(args, F0, "numpy"), sp.lambdify(args, F0.jacobian(self.q), "numpy")
 
@@ -165,9 +175,20 @@ class EquationsOfMotion:
     @functools.cached_property
     def _jacobians(self):
         zero_qd = {s: 0 for s in self.qd}
-        Fq = self.F.jacobian(self.q)
-        Fqd = self.F.jacobian(self.qd)
-        Fu = self.F.jacobian(self.u) if self.u else sp.zeros(self.n, 0)
+        F = self.F if not self.held else self.F_held
+        Fq = F.jacobian(self.q)
+        Fqd = F.jacobian(self.qd)
+        Fu = F.jacobian(self.u) if self.u else sp.zeros(self.n, 0)
+        if self.held:
+            # chain rule through each held force f = law(v), v = (d extension/dq) qd: at rest
+            # (qd = 0) df/dq = law'(0) dv/dq = 0 and df/dqd = law'(0) d extension/dq
+            from damper_casadi.symbolic.elements import small_signal_slope
+
+            for sym, _, rate, law in self.held:
+                dF = F.diff(sym)
+                Fqd += dF * (small_signal_slope(law) * sp.Matrix([[sp.diff(rate, v) for v in self.qd]]))
+            at_rest = {s: f.subs(zero_qd) for s, f, _, _ in self.held}
+            Fq, Fqd, Fu = (m.xreplace(at_rest) for m in (Fq, Fqd, Fu))
         return (
             (-Fq).subs(zero_qd),
             (-Fqd).subs(zero_qd),
@@ -287,7 +308,8 @@ def derive(topology: Topology, simplify: bool = True) -> EquationsOfMotion:
 
     T = _kinetic_energy(topology, q, qd)
     V = _potential_energy(topology)
-    Q = _generalised_forces(topology, q, qd)
+    held: dict = {}
+    Q = _generalised_forces(topology, q, qd, held)
     M = sp.Matrix(n, n, lambda i, j: sp.diff(T, qd[i], qd[j]))
     Mqd = M * sp.Matrix(qd)
     gyro = sp.zeros(n, 1)
@@ -300,6 +322,9 @@ def derive(topology: Topology, simplify: bool = True) -> EquationsOfMotion:
     if simplify:
         M = M.applyfunc(lambda x: sp.collect(sp.expand(x), list(p)))
         F = F.applyfunc(sp.expand)
+    F_held = F
+    if held:  # each non-linear law's force, as it is (expanded, a spline's is hundreds of terms)
+        F = F.xreplace({s: f for s, (f, _, _) in held.items()})
 
     # massless nodes cannot slip through (validate checks structure; this checks algebra)
     for i, c in enumerate(topology.coordinates):
@@ -330,6 +355,8 @@ def derive(topology: Topology, simplify: bool = True) -> EquationsOfMotion:
         T=T,
         V=V,
         outputs=tuple(outputs),
+        F_held=sp.ImmutableMatrix(F_held) if held else None,
+        held=tuple((s, f, rate, law) for s, (f, rate, law) in held.items()),
     )
 
 
@@ -359,13 +386,21 @@ def _potential_energy(topology: Topology):
     return V
 
 
-def _generalised_forces(topology: Topology, q, qd) -> list:
+def _generalised_forces(topology: Topology, q, qd, held: dict | None = None) -> list:
     """``Q``: the dampers' (their laws at the extension rate), tyres', forces' and moments'
-    generalised forces, by virtual work."""
+    generalised forces, by virtual work. With ``held`` (a dict), a damper whose law is not
+    linear enters as a symbol of its force, ``held`` mapping it to the law's expression: the
+    expansion of the forcing then does not grow with the law (a spline law's expression took
+    14 of the full car's 18 s in ``sp.expand``), and :func:`derive` puts it back after."""
     Q = [sp.Integer(0)] * len(q)
     for e in topology.elements:
         if isinstance(e, Damper):
-            f = e.law.force(_rate(e.extension, q, qd))
+            rate = _rate(e.extension, q, qd)
+            f = e.law.force(rate)
+            if held is not None and not isinstance(e.law, LinearDamperLaw):
+                sym = sp.Symbol(f"_force_of_{e.name}")
+                held[sym] = (f, rate, e.law)
+                f = sym
             for i, d in enumerate(_grad(e.extension, q)):
                 Q[i] -= f * d
         elif isinstance(e, Tyre):
