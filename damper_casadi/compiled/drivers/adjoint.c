@@ -6,13 +6,15 @@ int sweep_adjoint(const double* X, const double* U, const double* p, double h, l
   const ll nx = %(nx)d, nue = %(nue)d, np_ = %(np)d;
   ll sz[4];
   if (work_of(sweep_vjp_work, sz)) return 1;
-  const double** arg = (const double**)malloc(sizeof(double*) * (sz[0] > 7 ? sz[0] : 7));
-  double** res = (double**)malloc(sizeof(double*) * (sz[1] > 2 ? sz[1] : 2));
-  ll* iw = (ll*)malloc(sizeof(ll) * (sz[2] > 1 ? sz[2] : 1));
-  double* w = (double*)malloc(sizeof(double) * (sz[3] > 1 ? sz[3] : 1));
+  work_t wk;
+  const int walloc = work_alloc(&wk, sz, 7, 2);
+  const double** arg = wk.arg;
+  double** res = wk.res;
+  ll* iw = wk.iw;
+  double* w = wk.w;
   double lam[%(nx)d], prev[%(nx)d], g[%(np)d];
   int flag = 0;
-  if (!arg || !res || !iw || !w) { flag = 2; goto done; }
+  if (walloc) { flag = 2; goto done; }
   memcpy(lam, lamN, sizeof(double) * nx);
   for (ll j = 0; j < np_; ++j) gp[j] = 0.0;
   for (ll k = N - 1; k >= 0; --k) {
@@ -24,6 +26,6 @@ int sweep_adjoint(const double* X, const double* U, const double* p, double h, l
   }
   memcpy(lam0, lam, sizeof(double) * nx);
 done:
-  free(arg); free(res); free(iw); free(w);
+  work_free(&wk);
   return flag;
 }

@@ -7,13 +7,15 @@ int sweep_adjoint_tangent(const double* X, const double* Xd, const double* U, co
   const ll nx = %(nx)d, nue = %(nue)d, np_ = %(np)d;
   ll sz[4];
   if (work_of(sweep_vjp2_work, sz)) return 1;
-  const double** arg = (const double**)malloc(sizeof(double*) * (sz[0] > 11 ? sz[0] : 11));
-  double** res = (double**)malloc(sizeof(double*) * (sz[1] > 3 ? sz[1] : 3));
-  ll* iw = (ll*)malloc(sizeof(ll) * (sz[2] > 1 ? sz[2] : 1));
-  double* w = (double*)malloc(sizeof(double) * (sz[3] > 1 ? sz[3] : 1));
+  work_t wk;
+  const int walloc = work_alloc(&wk, sz, 11, 3);
+  const double** arg = wk.arg;
+  double** res = wk.res;
+  ll* iw = wk.iw;
+  double* w = wk.w;
   double lam[%(nx)d], lamd[%(nx)d], prev[%(nx)d], prevd[%(nx)d], gd[%(np)d];
   int flag = 0;
-  if (!arg || !res || !iw || !w) { flag = 2; goto done; }
+  if (walloc) { flag = 2; goto done; }
   memcpy(lam, lamN, sizeof(double) * nx);
   memcpy(lamd, lamNd, sizeof(double) * nx);
   for (ll j = 0; j < np_; ++j) gpd[j] = 0.0;
@@ -28,6 +30,6 @@ int sweep_adjoint_tangent(const double* X, const double* Xd, const double* U, co
   }
   memcpy(lam0d, lamd, sizeof(double) * nx);
 done:
-  free(arg); free(res); free(iw); free(w);
+  work_free(&wk);
   return flag;
 }

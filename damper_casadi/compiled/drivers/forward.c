@@ -7,13 +7,15 @@ int sweep_forward(const double* x0, const double* U, const double* p, double h, 
   const ll nx = %(nx)d, nue = %(nue)d, nc = %(nc)d;
   ll sz[4];
   if (work_of(sweep_step_work, sz)) return 1;
-  const double** arg = (const double**)malloc(sizeof(double*) * (sz[0] > 4 ? sz[0] : 4));
-  double** res = (double**)malloc(sizeof(double*) * (sz[1] > 2 ? sz[1] : 2));
-  ll* iw = (ll*)malloc(sizeof(ll) * (sz[2] > 1 ? sz[2] : 1));
-  double* w = (double*)malloc(sizeof(double) * (sz[3] > 1 ? sz[3] : 1));
+  work_t wk;
+  const int walloc = work_alloc(&wk, sz, 4, 2);
+  const double** arg = wk.arg;
+  double** res = wk.res;
+  ll* iw = wk.iw;
+  double* w = wk.w;
   double c[%(nc)d];
   int flag = 0;
-  if (!arg || !res || !iw || !w) { flag = 2; goto done; }
+  if (walloc) { flag = 2; goto done; }
   memcpy(X, x0, sizeof(double) * nx);
   for (ll j = 0; j < nc; ++j) S[j] = 0.0;
   for (ll k = 0; k < N; ++k) {
@@ -24,7 +26,7 @@ int sweep_forward(const double* x0, const double* U, const double* p, double h, 
     if (C) memcpy(C + k * nc, c, sizeof(double) * nc);
   }
 done:
-  free(arg); free(res); free(iw); free(w);
+  work_free(&wk);
   return flag;
 }
 

@@ -18,13 +18,15 @@ int sweep_forward(const double* x0, const double* U, const double* p, double h, 
   ll s0[4], s1[4], s2[4], sz[4];
   if (work_of(sweep_stage0_work, s0) || work_of(sweep_newton_work, s1) || work_of(sweep_out_work, s2)) return 1;
   for (int i = 0; i < 4; ++i) sz[i] = max_work(s0, s1, s2, i);
-  const double** arg = (const double**)malloc(sizeof(double*) * (sz[0] > 5 ? sz[0] : 5));
-  double** res = (double**)malloc(sizeof(double*) * (sz[1] > 2 ? sz[1] : 2));
-  ll* iw = (ll*)malloc(sizeof(ll) * (sz[2] > 1 ? sz[2] : 1));
-  double* w = (double*)malloc(sizeof(double) * (sz[3] > 1 ? sz[3] : 1));
+  work_t wk;
+  const int walloc = work_alloc(&wk, sz, 5, 2);
+  const double** arg = wk.arg;
+  double** res = wk.res;
+  ll* iw = wk.iw;
+  double* w = wk.w;
   double c[%(nc)d], znew[%(nz)d], r = 0.0;
   int flag = 0;
-  if (!arg || !res || !iw || !w) { flag = 2; goto done; }
+  if (walloc) { flag = 2; goto done; }
   memcpy(X, x0, sizeof(double) * nx);
   for (ll j = 0; j < nc; ++j) S[j] = 0.0;
   info[0] = 0.0; info[1] = 0.0; info[2] = 0.0;
@@ -60,7 +62,7 @@ int sweep_forward(const double* x0, const double* U, const double* p, double h, 
     if (C) memcpy(C + k * nc, c, sizeof(double) * nc);
   }
 done:
-  free(arg); free(res); free(iw); free(w);
+  work_free(&wk);
   return flag;
 }
 

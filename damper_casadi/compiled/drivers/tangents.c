@@ -14,17 +14,19 @@ int sweep_tangents(const double* X, const double* U, const double* p, double h, 
   (void)fz;
   if (work_of(sweep_jvpn_work, sz)) return 1;
   %(fac_work)s
-  const double** arg = (const double**)malloc(sizeof(double*) * (sz[0] > 8 ? sz[0] : 8));
-  double** res = (double**)malloc(sizeof(double*) * (sz[1] > 2 ? sz[1] : 2));
-  ll* iw = (ll*)malloc(sizeof(ll) * (sz[2] > 1 ? sz[2] : 1));
-  double* w = (double*)malloc(sizeof(double) * (sz[3] > 1 ? sz[3] : 1));
+  work_t wk;
+  const int walloc = work_alloc(&wk, sz, 8, 2);
+  const double** arg = wk.arg;
+  double** res = wk.res;
+  ll* iw = wk.iw;
+  double* w = wk.w;
   double* a = (double*)calloc((size_t)(nx * ndp), sizeof(double));
   double* b = (double*)calloc((size_t)(nx * ndp), sizeof(double));
   double* P = (double*)calloc((size_t)(np_ * ndp), sizeof(double));
   double* cd = (double*)calloc((size_t)(nc * ndp), sizeof(double));
   double* F = %(fac_alloc)s;
   int flag = 0;
-  if (!arg || !res || !iw || !w || !a || !b || !P || !cd || !F) { flag = 2; goto done; }
+  if (walloc || !a || !b || !P || !cd || !F) { flag = 2; goto done; }
   memcpy(a, x0d, sizeof(double) * nx * nd);
   memcpy(P, pd, sizeof(double) * np_ * nd);
   for (ll j = 0; j < nc * nd; ++j) Sd[j] = 0.0;
@@ -42,6 +44,6 @@ int sweep_tangents(const double* X, const double* U, const double* p, double h, 
   }
   memcpy(XdN, a, sizeof(double) * nx * nd);
 done:
-  free(arg); free(res); free(iw); free(w); free(a); free(b); free(P); free(cd); free(F);
+  work_free(&wk); free(a); free(b); free(P); free(cd); free(F);
   return flag;
 }
