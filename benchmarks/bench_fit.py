@@ -407,8 +407,8 @@ def main(argv=None) -> int:
                          "with the Gauss-Newton Hessian, and least squares with finite differences on our compiled "
                          "forward sweep (needs one least-squares term; --duration cuts its lap)")
     ap.add_argument("--skip-gauss-newton", action="store_true",
-                    help="with --problem: leave out the Gauss-Newton fit (its fused tangent library grows with the "
-                         "free parameters: benchmarks/problems/full7_spline.toml's 20 did not compile in 5 minutes)")
+                    help="with --problem: leave out the Gauss-Newton fit (its fused tangent library is one more "
+                         "compile: about a minute for benchmarks/problems/full7_spline.toml's 20 parameters)")
     a = ap.parse_args(argv)
     log = (lambda m: print(m, file=sys.stderr, flush=True))
     if a.problem:
