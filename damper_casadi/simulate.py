@@ -469,6 +469,12 @@ def _checked(model, lap, X, Y, U, method, check, residuals=None, jacobian="full"
 _SIM_STEPS: dict = {}
 
 
+#: a compiled simulation's optimisation: it runs a few laps per fit (the start, the optimum, its
+#: check at half the step), so its compile is most of its cost: the full car's 0.6-0.9 MB loops
+#: compiled in 7-14 s each at -O1/-O2, a third of a cold ``run``'s compiling
+SIMULATION_CFLAGS = ("-O0",)
+
+
 def _compiled_simulation(dyn, method: str, newton: int, jacobian: str = "frozen", required: bool = False,
                          converged: bool = False):
     """The whole simulation as one C loop (:mod:`damper_casadi.compiled.lap_sweep`): each step's
@@ -507,9 +513,10 @@ def _compiled_simulation(dyn, method: str, newton: int, jacobian: str = "frozen"
 
                 imp = ImplicitSweepStep(implicit_step(dyn, method, newton, jacobian), len(dyn.input_names),
                                         hit["outputs"])
-                hit["converged"] = CompiledSweep(hit["step"], "dc_sim_ift", adjoint=False, implicit=imp)
+                hit["converged"] = CompiledSweep(hit["step"], "dc_sim_ift", adjoint=False, implicit=imp,
+                                                 cflags=SIMULATION_CFLAGS)
             return hit["converged"], None
-        return compiled_sweep(hit["fn"], "dc_sim", adjoint=False), None
+        return compiled_sweep(hit["fn"], "dc_sim", adjoint=False, cflags=SIMULATION_CFLAGS), None
     except CodegenError as e:
         if required:
             raise

@@ -140,13 +140,14 @@ def compile_parallel(sources: list[Path], output: Path, extra: tuple = ()) -> No
     from concurrent.futures import ThreadPoolExecutor
 
     if len(sources) == 1:
-        compile_files(sources, output, extra=(*extra, *_size_flags(sources[0])))
+        compile_files(sources, output, extra=(*extra, *_size_flags(sources[0], extra)))
         return
     order = sorted(sources, key=lambda p: -p.stat().st_size)
     objects = {src: src.with_suffix(".o") for src in sources}
 
     def one(src):
-        compile_files([src], objects[src], shared=False, extra=("-fPIC", "-c", *extra, *_size_flags(src)), libs=None)
+        compile_files([src], objects[src], shared=False, extra=("-fPIC", "-c", *extra, *_size_flags(src, extra)),
+                      libs=None)
 
     with ThreadPoolExecutor(max_workers=max(1, min(len(order), os.cpu_count() or 1))) as ex:
         for fut in [ex.submit(one, src) for src in order]:
@@ -170,7 +171,9 @@ def optimize_level() -> int:
     return int(raw)
 
 
-def _size_flags(src: Path) -> tuple:
+def _size_flags(src: Path, extra: tuple = ()) -> tuple:
+    if any(f.startswith("-O") for f in extra):  # the library's own level (a simulation's -O0)
+        return ()
     level = optimize_level()
     if level != 2:
         return (f"-O{level}",)

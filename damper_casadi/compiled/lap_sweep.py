@@ -220,7 +220,8 @@ class CompiledSweep:
     into one cached library. Use :func:`compiled_sweep` to share one per process."""
 
     def __init__(self, step: ca.Function, name: str = "sweep", adjoint: bool = True, second_order: bool = False,
-                 tangent: bool = False, implicit: ImplicitSweepStep | None = None, directions: int = 0):
+                 tangent: bool = False, implicit: ImplicitSweepStep | None = None, directions: int = 0,
+                 cflags: tuple = ()):
         if step.n_in() != 4 or step.n_out() != 2:
             raise CodegenError("a sweep step takes (x, ue, p, h) and returns (x_next, c)")
         self.nx, self.nue, self.np, self.nc = (step.size1_in(0), step.size1_in(1), step.size1_in(2),
@@ -265,7 +266,7 @@ class CompiledSweep:
                          "ndir": max(self.directions, 1), "nblock": direction_block(self.directions),
                          "nf": nf, "fac_work": fac_work, "fac_alloc": fac_alloc, "fac_call": fac_call,
                          "farg7": " arg[7] = F;" if z else ""}
-        lib, self.library, self.cached = open_library(fns, name, lambda path: ctypes.CDLL(str(path)),
+        lib, self.library, self.cached = open_library(fns, name, lambda path: ctypes.CDLL(str(path)), tuple(cflags),
                                                       extra_sources={"sweep_driver.c": driver})
         zt = [_dp] if z else []
         self._fwd = lib.sweep_forward
@@ -420,13 +421,13 @@ _SWEEPS: dict = {}
 
 
 def compiled_sweep(step: ca.Function, name: str = "dc_sweep", adjoint: bool = True,
-                   second_order: bool = False) -> CompiledSweep:
-    """One :class:`CompiledSweep` per step function, name and derivative order in this
-    process (the step is kept alive with it, so its identity stays unique)."""
-    key = (id(step), name, adjoint, second_order)
+                   second_order: bool = False, cflags: tuple = ()) -> CompiledSweep:
+    """One :class:`CompiledSweep` per step function, name, derivative order and compiler flags
+    in this process (the step is kept alive with it, so its identity stays unique)."""
+    key = (id(step), name, adjoint, second_order, tuple(cflags))
     hit = _SWEEPS.get(key)
     if hit is None or hit[0] is not step:
-        hit = _SWEEPS[key] = (step, CompiledSweep(step, name, adjoint, second_order))
+        hit = _SWEEPS[key] = (step, CompiledSweep(step, name, adjoint, second_order, cflags=tuple(cflags)))
     return hit[1]
 
 
