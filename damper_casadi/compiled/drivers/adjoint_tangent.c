@@ -7,12 +7,7 @@ int sweep_adjoint_tangent(const double* X, const double* Xd, const double* U, co
   const ll nx = %(nx)d, nue = %(nue)d, np_ = %(np)d;
   ll sz[4];
   if (work_of(sweep_vjp2_work, sz)) return 1;
-  work_t wk;
-  const int walloc = work_alloc(&wk, sz, 11, 3);
-  const double** arg = wk.arg;
-  double** res = wk.res;
-  ll* iw = wk.iw;
-  double* w = wk.w;
+  DRIVER_WORK(11, 3);
   double lam[%(nx)d], lamd[%(nx)d], prev[%(nx)d], prevd[%(nx)d], gd[%(np)d];
   int flag = 0;
   if (walloc) { flag = 2; goto done; }

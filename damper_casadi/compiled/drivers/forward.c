@@ -7,12 +7,7 @@ int sweep_forward(const double* x0, const double* U, const double* p, double h, 
   const ll nx = %(nx)d, nue = %(nue)d, nc = %(nc)d;
   ll sz[4];
   if (work_of(sweep_step_work, sz)) return 1;
-  work_t wk;
-  const int walloc = work_alloc(&wk, sz, 4, 2);
-  const double** arg = wk.arg;
-  double** res = wk.res;
-  ll* iw = wk.iw;
-  double* w = wk.w;
+  DRIVER_WORK(4, 2);
   double c[%(nc)d];
   int flag = 0;
   if (walloc) { flag = 2; goto done; }

@@ -18,12 +18,7 @@ int sweep_forward(const double* x0, const double* U, const double* p, double h, 
   ll s0[4], s1[4], s2[4], sz[4];
   if (work_of(sweep_stage0_work, s0) || work_of(sweep_newton_work, s1) || work_of(sweep_out_work, s2)) return 1;
   for (int i = 0; i < 4; ++i) sz[i] = max_work(s0, s1, s2, i);
-  work_t wk;
-  const int walloc = work_alloc(&wk, sz, 5, 2);
-  const double** arg = wk.arg;
-  double** res = wk.res;
-  ll* iw = wk.iw;
-  double* w = wk.w;
+  DRIVER_WORK(5, 2);
   double c[%(nc)d], znew[%(nz)d], r = 0.0;
   int flag = 0;
   if (walloc) { flag = 2; goto done; }

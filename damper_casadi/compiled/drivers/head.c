@@ -24,3 +24,13 @@ static int work_alloc(work_t* k, const ll* sz, ll nargs, ll nres) {
 static void work_free(work_t* k) {
   free(k->arg); free(k->res); free(k->iw); free(k->w);
 }
+
+/* In a driver: the work arrays of its generated function's calls, as arg, res, iw, w (walloc
+   non-zero when one could not be allocated), from the sizes sz, room for nargs and nres. */
+#define DRIVER_WORK(nargs, nres)                                        \
+  work_t wk;                                                            \
+  const int walloc = work_alloc(&wk, sz, nargs, nres);                  \
+  const double** arg = wk.arg;                                          \
+  double** res = wk.res;                                                \
+  ll* iw = wk.iw;                                                       \
+  double* w = wk.w

@@ -6,12 +6,7 @@ int sweep_tangent(const double* X, const double* U, const double* p, double h, l
   const ll nx = %(nx)d, nue = %(nue)d, nc = %(nc)d;
   ll sz[4];
   if (work_of(sweep_jvp_work, sz)) return 1;
-  work_t wk;
-  const int walloc = work_alloc(&wk, sz, 7, 2);
-  const double** arg = wk.arg;
-  double** res = wk.res;
-  ll* iw = wk.iw;
-  double* w = wk.w;
+  DRIVER_WORK(7, 2);
   double cd[%(nc)d];
   int flag = 0;
   if (walloc) { flag = 2; goto done; }

@@ -14,12 +14,7 @@ int sweep_tangents(const double* X, const double* U, const double* p, double h, 
   (void)fz;
   if (work_of(sweep_jvpn_work, sz)) return 1;
   %(fac_work)s
-  work_t wk;
-  const int walloc = work_alloc(&wk, sz, 8, 2);
-  const double** arg = wk.arg;
-  double** res = wk.res;
-  ll* iw = wk.iw;
-  double* w = wk.w;
+  DRIVER_WORK(8, 2);
   double* a = (double*)calloc((size_t)(nx * ndp), sizeof(double));
   double* b = (double*)calloc((size_t)(nx * ndp), sizeof(double));
   double* P = (double*)calloc((size_t)(np_ * ndp), sizeof(double));
