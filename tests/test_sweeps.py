@@ -55,6 +55,30 @@ def test_cluster_counts_basins_and_merges_flat_valleys():
     assert [(o["objective"], o["count"]) for o in merged] == [(5.0, 3), (7.0, 1)]
 
 
+def test_the_best_is_the_problems_own_start_where_that_ends_lower():
+    """The solve from the problem's own start is no Sobol start (the basins leave it out), but
+    where it ends below every start's optimum it is the best found, said so (a screened
+    multi-start lost the knee6 optimum its own start reaches: the window did not separate it)."""
+    from damper_casadi.studies.multistart import MultiStartResult, reaches_best
+
+    free = (FreeParameter("c1", 0.0, 100.0),)
+    optima = [{"objective": 5.0, "params": {"c1": 50.0}, "count": 3, "objective_sense": 1}]
+    lower = {"success": True, "objective": 4.5, "params": {"c1": 20.0}, "status": "Solve_Succeeded"}
+    res = MultiStartResult("p", 0, free=free, optima=optima, from_initial=lower)
+    assert res.best["objective"] == 4.5 and res.best["params"] == {"c1": 20.0} and res.best["from_initial"]
+    assert res.best["count"] == 0 and reaches_best(res, lower)
+    assert res.to_dict()["best"] == {"objective": 4.5, "params": {"c1": 20.0}}
+    higher = {**lower, "objective": 5.5}
+    assert MultiStartResult("p", 0, free=free, optima=optima, from_initial=higher).best is optima[0]
+    failed = {**lower, "success": False}
+    assert MultiStartResult("p", 0, free=free, optima=optima, from_initial=failed).best is optima[0]
+    assert MultiStartResult("p", 0, free=free, optima=[], from_initial=lower).best["objective"] == 4.5
+    grip = [{"objective": 1.10, "params": {"c1": 50.0}, "count": 2, "objective_sense": -1}]  # maximised
+    more = {**lower, "objective": 1.12, "objective_sense": -1}
+    assert MultiStartResult("p", 0, free=free, optima=grip, from_initial=more).best["objective"] == 1.12
+    assert MultiStartResult("p", 0, free=free, optima=grip, from_initial={**more, "objective": 1.0}).best is grip[0]
+
+
 @pytest.mark.slow
 def test_multistart_16_finds_the_32_start_optimum_that_the_thesis_start_misses(tmp_path):
     """The 6-parameter knee problem (Table 5.3) with the thesis's numerics on the short lap, in

@@ -116,7 +116,19 @@ class MultiStartResult:
 
     @property
     def best(self) -> dict | None:
-        return self.optima[0] if self.optima else None
+        """The best optimum found: the starts' best, or the solve from the problem's own start
+        where that ends lower (a term to maximise: higher). That solve is no Sobol start, so the
+        basin counts (``optima``) leave it out; a screened multi-start solves it in full too, and
+        it can find a basin the screen's window does not separate."""
+        b = self.optima[0] if self.optima else None
+        fi = self.from_initial
+        if fi.get("success") and fi.get("params"):
+            sense = fi.get("objective_sense", 1)
+            if b is None or sense * fi["objective"] < sense * b["objective"]:
+                count = b["count"] if b is not None and _same(fi, b, self.free) else 0
+                return {"objective": fi["objective"], "params": dict(fi["params"]), "count": count,
+                        "objective_sense": sense, "from_initial": True}
+        return b
 
     @property
     def failed(self) -> int:
