@@ -9,6 +9,7 @@ reaches :func:`check` through Python's default handler just the same.
 
 from __future__ import annotations
 
+import contextlib
 import signal
 import threading
 
@@ -59,6 +60,23 @@ def handle_sigint() -> None:
     reset()
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGINT, _handler)
+
+
+@contextlib.contextmanager
+def children_ignore_sigint():
+    """Processes started inside ignore SIGINT from their first instruction: a spawned child
+    inherits an ignored signal through exec (and Python then installs no handler of its own),
+    where :func:`ignore_in_worker` in its target comes after its imports, so that a Ctrl-C in
+    them printed a child's traceback (a full ``run``'s background build at the lowest priority
+    was still importing 25 s in). This process ignores SIGINT only while they start."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 def ignore_in_worker() -> None:

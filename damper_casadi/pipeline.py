@@ -468,6 +468,7 @@ def _start_prefetches(stages, variants, quick, lap_file, compiled) -> dict:
         return {}
     import multiprocessing
 
+    from damper_casadi import interrupt
     from damper_casadi.studies.batch import ProblemRecipe
 
     ctx = multiprocessing.get_context("spawn")
@@ -478,12 +479,14 @@ def _start_prefetches(stages, variants, quick, lap_file, compiled) -> dict:
     if not quick:
         proc = ctx.Process(target=_prefetch_in_order, args=(list(recipes.values()),), daemon=True,
                            name="prefetch-later-stages")
-        proc.start()
+        with interrupt.children_ignore_sigint():  # Ctrl-C: the run terminates it
+            proc.start()
         return {IN_ORDER: proc}
     procs = {}
     for stage, recipe in recipes.items():
         proc = ctx.Process(target=_prefetch, args=(recipe,), daemon=True, name=f"prefetch-{stage}")
-        proc.start()
+        with interrupt.children_ignore_sigint():
+            proc.start()
         procs[stage] = proc
     return procs
 
@@ -536,11 +539,14 @@ class _Plotter:
                 import multiprocessing
                 from concurrent.futures import ProcessPoolExecutor
 
+                from damper_casadi import interrupt
+
                 # at a lower priority than the solves and the background builds of later stages'
                 # C (the figures can wait for an idle core; the run waits for them at its end)
                 self.pool = ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"),
                                                 initializer=_lower_priority)
-                self.pool.submit(_warm_matplotlib)   # its imports while the first stage solves
+                with interrupt.children_ignore_sigint():  # its worker starts at the first submission
+                    self.pool.submit(_warm_matplotlib)   # its imports while the first stage solves
             except (OSError, ImportError):
                 self.pool = None
 

@@ -136,3 +136,32 @@ def test_ctrl_c_twice_is_one_stop(tmp_path):
     assert interrupt.requested()
     interrupt._handler(signal.SIGINT, None)  # no exception: the stop goes on
     interrupt.reset()
+
+
+def _report_sigint(q):
+    q.put(signal.getsignal(signal.SIGINT) == signal.SIG_IGN)
+
+
+def test_a_child_started_in_children_ignore_sigint_ignores_it_from_its_start():
+    """A spawned child inherits an ignored SIGINT (so a Ctrl-C during its imports prints no
+    traceback: a full run's background build showed one); the parent's handler comes back."""
+    import multiprocessing
+
+    from damper_casadi import interrupt
+
+    ctx = multiprocessing.get_context("spawn")
+    before = signal.getsignal(signal.SIGINT)
+    results = []
+    for inside in (True, False):
+        q = ctx.Queue()
+        p = ctx.Process(target=_report_sigint, args=(q,))
+        if inside:
+            with interrupt.children_ignore_sigint():
+                assert signal.getsignal(signal.SIGINT) == signal.SIG_IGN
+                p.start()
+        else:
+            p.start()
+        results.append(q.get(timeout=60))
+        p.join(60)
+    assert results == [True, False]
+    assert signal.getsignal(signal.SIGINT) == before

@@ -304,7 +304,8 @@ def _run_processes(tasks, workers, finish, fn, done, heartbeat=None, what: str =
     ex = cf.ProcessPoolExecutor(max_workers=n, mp_context=mp.get_context("spawn"),
                                 initializer=interrupt.ignore_in_worker)
     try:
-        with _one_blas_thread():   # the workers start at the first submission, reading these
+        # the workers start at the first submission, reading these, and ignoring SIGINT from their start
+        with _one_blas_thread(), interrupt.children_ignore_sigint():
             futs = {ex.submit(_quietly, fn, t): t for t in tasks}
         pending, t0 = set(futs), time.monotonic()
         last = t0
