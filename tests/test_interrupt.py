@@ -150,18 +150,22 @@ def test_a_child_started_in_children_ignore_sigint_ignores_it_from_its_start():
     from damper_casadi import interrupt
 
     ctx = multiprocessing.get_context("spawn")
-    before = signal.getsignal(signal.SIGINT)
-    results = []
-    for inside in (True, False):
-        q = ctx.Queue()
-        p = ctx.Process(target=_report_sigint, args=(q,))
-        if inside:
-            with interrupt.children_ignore_sigint():
-                assert signal.getsignal(signal.SIGINT) == signal.SIG_IGN
+    # as a command has it (an xdist worker ignores SIGINT, and its children inherit that anyway)
+    outer = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        results = []
+        for inside in (True, False):
+            q = ctx.Queue()
+            p = ctx.Process(target=_report_sigint, args=(q,))
+            if inside:
+                with interrupt.children_ignore_sigint():
+                    assert signal.getsignal(signal.SIGINT) == signal.SIG_IGN
+                    p.start()
+            else:
                 p.start()
-        else:
-            p.start()
-        results.append(q.get(timeout=60))
-        p.join(60)
-    assert results == [True, False]
-    assert signal.getsignal(signal.SIGINT) == before
+            results.append(q.get(timeout=60))
+            p.join(60)
+        assert results == [True, False]
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    finally:
+        signal.signal(signal.SIGINT, outer)
