@@ -79,6 +79,22 @@ def children_ignore_sigint():
         signal.signal(signal.SIGINT, previous)
 
 
+@contextlib.contextmanager
+def deferred():
+    """Inside, Ctrl-C only sets the flag (:func:`requested`; the caller acts on it at a safe
+    point): a KeyboardInterrupt raised inside ``concurrent.futures.wait`` can leave a future's
+    lock held, and the pool's manager thread then waits for it forever when the command exits
+    (1 in 6 interrupted budget screens hung so). Outside the main thread, as before."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, lambda signum, frame: request())
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
 def ignore_in_worker() -> None:
     """A pool worker's initializer: SIGINT (sent to the whole process group by a terminal's Ctrl-C)
     is the parent's to act on; it ends its workers."""

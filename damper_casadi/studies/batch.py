@@ -221,6 +221,8 @@ def _failed_row(task, status: str, reason: str) -> dict:
 
 #: a batch on worker processes says how far it is at least this often [s] (``heartbeat``)
 HEARTBEAT_S = 10.0
+#: ... and looks for Ctrl-C at least this often [s]
+WAIT_S = 0.5
 
 
 def run_tasks(tasks: Iterable, backend: str = "processes", workers: int | None = None,
@@ -309,30 +311,42 @@ def _run_processes(tasks, workers, finish, fn, done, heartbeat=None, what: str =
             futs = {ex.submit(_quietly, fn, t): t for t in tasks}
         pending, t0 = set(futs), time.monotonic()
         last = t0
-        while pending:
-            ready, pending = cf.wait(pending, timeout=HEARTBEAT_S / 2, return_when=cf.FIRST_COMPLETED)
-            for f in ready:
-                t = futs[f]
-                try:
-                    finish(f.result())
-                except cf.process.BrokenProcessPool as e:
-                    finish(_failed_row(t, "worker_died", f"a worker process died ({e}); re-run with --resume"))
-                except Exception as e:
-                    finish(_failed_row(t, "error", f"{type(e).__name__}: {e}"))
-                last = time.monotonic()  # a row's own line just said how far it is
-            interrupt.check("the batch")
-            now = time.monotonic()
-            if heartbeat is not None and pending and now - last >= HEARTBEAT_S:
-                # the pool queues one call past its workers (marked running too): the first n are
-                running = [_label(futs[f]) for f in futs if f in pending and f.running()][:n]
-                heartbeat(progress_line(len(tasks) - len(pending), len(tasks), running, now - t0))
-                last = now
+        with interrupt.deferred():  # Ctrl-C acts after a wait, never inside one (see deferred)
+            _wait_all(futs, pending, n, finish, heartbeat, tasks, t0, last)
     except KeyboardInterrupt:
         interrupt.request()
         _end_pool(ex)
         raise interrupt.Interrupted(f"interrupted after {len(done)} of {len(tasks)} {what}(s): the workers were "
                                     f"stopped") from None
     ex.shutdown(wait=True)
+
+
+def _wait_all(futs, pending, n, finish, heartbeat, tasks, t0, last) -> None:
+    """:func:`_run_processes`'s loop: each result to ``finish`` as it comes, a heartbeat line
+    every HEARTBEAT_S, Ctrl-C (the flag) checked after every wait of at most WAIT_S."""
+    import concurrent.futures as cf
+    import time
+
+    from damper_casadi import interrupt
+
+    while pending:
+        ready, pending = cf.wait(pending, timeout=WAIT_S, return_when=cf.FIRST_COMPLETED)
+        for f in ready:
+            t = futs[f]
+            try:
+                finish(f.result())
+            except cf.process.BrokenProcessPool as e:
+                finish(_failed_row(t, "worker_died", f"a worker process died ({e}); re-run with --resume"))
+            except Exception as e:
+                finish(_failed_row(t, "error", f"{type(e).__name__}: {e}"))
+            last = time.monotonic()  # a row's own line just said how far it is
+        interrupt.check("the batch")
+        now = time.monotonic()
+        if heartbeat is not None and pending and now - last >= HEARTBEAT_S:
+            # the pool queues one call past its workers (marked running too): the first n are
+            running = [_label(futs[f]) for f in futs if f in pending and f.running()][:n]
+            heartbeat(progress_line(len(tasks) - len(pending), len(tasks), running, now - t0))
+            last = now
 
 
 #: the thread-count variables of the BLAS libraries NumPy and SciPy may be built with
