@@ -63,36 +63,33 @@ def handle_sigint() -> None:
 
 
 @contextlib.contextmanager
+def _sigint_as(handler):
+    """SIGINT handled by ``handler`` inside (the main thread only: elsewhere as it was)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
 def children_ignore_sigint():
     """Processes started inside ignore SIGINT from their first instruction: a spawned child
     inherits an ignored signal through exec (and Python then installs no handler of its own),
     where :func:`ignore_in_worker` in its target comes after its imports, so that a Ctrl-C in
     them printed a child's traceback (a full ``run``'s background build at the lowest priority
     was still importing 25 s in). This process ignores SIGINT only while they start."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGINT, previous)
+    return _sigint_as(signal.SIG_IGN)
 
 
-@contextlib.contextmanager
 def deferred():
     """Inside, Ctrl-C only sets the flag (:func:`requested`; the caller acts on it at a safe
     point): a KeyboardInterrupt raised inside ``concurrent.futures.wait`` can leave a future's
     lock held, and the pool's manager thread then waits for it forever when the command exits
     (1 in 6 interrupted budget screens hung so). Outside the main thread, as before."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    previous = signal.signal(signal.SIGINT, lambda signum, frame: request())
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGINT, previous)
+    return _sigint_as(lambda signum, frame: request())
 
 
 def ignore_in_worker() -> None:

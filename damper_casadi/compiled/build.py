@@ -183,8 +183,9 @@ def _size_flags(src: Path, extra: tuple = ()) -> tuple:
 def library_key(functions: list[ca.Function], name: str, extra: tuple = (),
                 extra_sources: dict | None = None) -> str:
     h = hashlib.sha256()
+    level = optimize_level()
     for part in (ca.__version__, compiler(), " ".join(CFLAGS + SHARED_FLAGS + tuple(extra)), name, BUILD_SCHEME,
-                 str(O1_ABOVE_BYTES), *([] if optimize_level() == 2 else [f"-O{optimize_level()}"])):
+                 str(O1_ABOVE_BYTES), *([] if level == 2 else [f"-O{level}"])):
         h.update(part.encode())
         h.update(b"\0")
     for fname, text in sorted((extra_sources or {}).items()):

@@ -250,21 +250,19 @@ class CompiledSweep:
         if self.directions:
             text += DRIVER_TANGENTS
         z = self.implicit
-        nf, fac_work, fac_alloc, fac_call = 0, "", "(double*)malloc(sizeof(double))", ""
+        nf, fac_work, fac_call = 0, "", ""  # an implicit step's factorisation, once per step
         if self.directions and z:
             nf = next(f for f in fns if f.name() == "sweep_fac").nnz_out(0)
-            fac_work = ("if (work_of(sweep_fac_work, fz)) return 1;\n"
+            fac_work = ("ll fz[4];\n  if (work_of(sweep_fac_work, fz)) return 1;\n"
                         "  for (int i = 0; i < 4; ++i) if (fz[i] > sz[i]) sz[i] = fz[i];")
-            fac_alloc = f"(double*)malloc(sizeof(double) * {nf})"
-            fac_call = (f"arg[0] = X + k * nx; arg[1] = U + k * nue; arg[2] = p; arg[3] = &h; "
-                        f"arg[4] = Z + k * {self.nz}; res[0] = F;\n"
+            fac_call = (f"arg[4] = Z + k * {self.nz}; res[0] = F;\n"
                         "    if (sweep_fac(arg, res, iw, w, 0)) { flag = 3; goto done; }")
         driver = text % {"header": f"{name}.h", "nx": self.nx, "nue": self.nue, "nc": max(self.nc, 1),
                          "np": self.np, "nz": max(self.nz, 1), "zparam": ", const double* Z" if z else "",
                          "zarg6": f" arg[6] = Z + k * {self.nz};" if z else "",
                          "zarg10": f" arg[10] = Z + k * {self.nz};" if z else "", "guess_ok": GUESS_OK,
                          "ndir": max(self.directions, 1), "nblock": direction_block(self.directions),
-                         "nf": nf, "fac_work": fac_work, "fac_alloc": fac_alloc, "fac_call": fac_call,
+                         "nf": nf, "fac_work": fac_work, "fac_call": fac_call,
                          "farg7": " arg[7] = F;" if z else ""}
         lib, self.library, self.cached = open_library(fns, name, lambda path: ctypes.CDLL(str(path)), tuple(cflags),
                                                       extra_sources={"sweep_driver.c": driver})

@@ -319,7 +319,7 @@ class _StageFactor:
     """``G_Z = L U`` at one ``Z`` (:class:`ImplicitStep`), ``W = Q R``: :meth:`solve` and
     :meth:`solve_t` apply ``G_Z^{-1}`` and ``G_Z^{-T}`` to stacked ``[Z_1; Z_2]``-shaped vectors."""
 
-    def __init__(self, n, A, h, Jq, W, Jv=None):
+    def __init__(self, n, A, h, Jq, W, Jv):
         self.n, self.A, self.h, self.Jq, self.Jv = n, A, h, Jq, Jv
         # a diagonally implicit method's W is block lower triangular: a QR of each diagonal
         # block and block substitution (half the factorisation's work of the whole W)

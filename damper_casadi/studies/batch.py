@@ -311,42 +311,31 @@ def _run_processes(tasks, workers, finish, fn, done, heartbeat=None, what: str =
             futs = {ex.submit(_quietly, fn, t): t for t in tasks}
         pending, t0 = set(futs), time.monotonic()
         last = t0
-        with interrupt.deferred():  # Ctrl-C acts after a wait, never inside one (see deferred)
-            _wait_all(futs, pending, n, finish, heartbeat, tasks, t0, last)
+        with interrupt.deferred():  # Ctrl-C acts after a wait of at most WAIT_S, never inside one
+            while pending:
+                ready, pending = cf.wait(pending, timeout=WAIT_S, return_when=cf.FIRST_COMPLETED)
+                for f in ready:
+                    t = futs[f]
+                    try:
+                        finish(f.result())
+                    except cf.process.BrokenProcessPool as e:
+                        finish(_failed_row(t, "worker_died", f"a worker process died ({e}); re-run with --resume"))
+                    except Exception as e:
+                        finish(_failed_row(t, "error", f"{type(e).__name__}: {e}"))
+                    last = time.monotonic()  # a row's own line just said how far it is
+                interrupt.check("the batch")
+                now = time.monotonic()
+                if heartbeat is not None and pending and now - last >= HEARTBEAT_S:
+                    # the pool queues one call past its workers (marked running too): the first n are
+                    running = [_label(futs[f]) for f in futs if f in pending and f.running()][:n]
+                    heartbeat(progress_line(len(tasks) - len(pending), len(tasks), running, now - t0))
+                    last = now
     except KeyboardInterrupt:
         interrupt.request()
         _end_pool(ex)
         raise interrupt.Interrupted(f"interrupted after {len(done)} of {len(tasks)} {what}(s): the workers were "
                                     f"stopped") from None
     ex.shutdown(wait=True)
-
-
-def _wait_all(futs, pending, n, finish, heartbeat, tasks, t0, last) -> None:
-    """:func:`_run_processes`'s loop: each result to ``finish`` as it comes, a heartbeat line
-    every HEARTBEAT_S, Ctrl-C (the flag) checked after every wait of at most WAIT_S."""
-    import concurrent.futures as cf
-    import time
-
-    from damper_casadi import interrupt
-
-    while pending:
-        ready, pending = cf.wait(pending, timeout=WAIT_S, return_when=cf.FIRST_COMPLETED)
-        for f in ready:
-            t = futs[f]
-            try:
-                finish(f.result())
-            except cf.process.BrokenProcessPool as e:
-                finish(_failed_row(t, "worker_died", f"a worker process died ({e}); re-run with --resume"))
-            except Exception as e:
-                finish(_failed_row(t, "error", f"{type(e).__name__}: {e}"))
-            last = time.monotonic()  # a row's own line just said how far it is
-        interrupt.check("the batch")
-        now = time.monotonic()
-        if heartbeat is not None and pending and now - last >= HEARTBEAT_S:
-            # the pool queues one call past its workers (marked running too): the first n are
-            running = [_label(futs[f]) for f in futs if f in pending and f.running()][:n]
-            heartbeat(progress_line(len(tasks) - len(pending), len(tasks), running, now - t0))
-            last = now
 
 
 #: the thread-count variables of the BLAS libraries NumPy and SciPy may be built with

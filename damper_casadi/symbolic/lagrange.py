@@ -157,10 +157,7 @@ class EquationsOfMotion:
     def _static_functions(self):
         """Lambdified ``F(q, 0, u, p)`` and its Jacobian in q (built once: lambdify is slow)."""
         zero_qd = {s: 0 for s in self.qd}
-        if self.held:  # each held force at rest, its law at zero rate
-            F0 = self.F_held.subs(zero_qd).xreplace({s: f.subs(zero_qd) for s, f, _, _ in self.held})
-        else:
-            F0 = self.F.subs(zero_qd)
+        F0 = self._forcing.subs(zero_qd).xreplace(self._held_at_rest)
         args = [self.q, self.u, self.p]
         return sp.lambdify(args, F0, "numpy"), sp.lambdify(args, F0.jacobian(self.q), "numpy")
 
@@ -172,10 +169,21 @@ class EquationsOfMotion:
         Kx, Cx, Bx = self._jacobians
         return sp.lambdify([self.q, self.u, self.p], [self.M, Cx, Kx, Bx], "numpy")
 
+    @property
+    def _forcing(self):
+        """``F``, its non-linear laws' forces held as symbols where there are any (``F_held``)."""
+        return self.F_held if self.held else self.F
+
+    @functools.cached_property
+    def _held_at_rest(self) -> dict:
+        """Each held force's symbol -> its law at zero rate (empty without held forces)."""
+        zero_qd = {s: 0 for s in self.qd}
+        return {s: f.subs(zero_qd) for s, f, _, _ in self.held}
+
     @functools.cached_property
     def _jacobians(self):
         zero_qd = {s: 0 for s in self.qd}
-        F = self.F if not self.held else self.F_held
+        F = self._forcing
         Fq = F.jacobian(self.q)
         Fqd = F.jacobian(self.qd)
         Fu = F.jacobian(self.u) if self.u else sp.zeros(self.n, 0)
@@ -187,8 +195,7 @@ class EquationsOfMotion:
             for sym, _, rate, law in self.held:
                 dF = F.diff(sym)
                 Fqd += dF * (small_signal_slope(law) * sp.Matrix([[sp.diff(rate, v) for v in self.qd]]))
-            at_rest = {s: f.subs(zero_qd) for s, f, _, _ in self.held}
-            Fq, Fqd, Fu = (m.xreplace(at_rest) for m in (Fq, Fqd, Fu))
+            Fq, Fqd, Fu = (m.xreplace(self._held_at_rest) for m in (Fq, Fqd, Fu))
         return (
             (-Fq).subs(zero_qd),
             (-Fqd).subs(zero_qd),
@@ -386,10 +393,10 @@ def _potential_energy(topology: Topology):
     return V
 
 
-def _generalised_forces(topology: Topology, q, qd, held: dict | None = None) -> list:
+def _generalised_forces(topology: Topology, q, qd, held: dict) -> list:
     """``Q``: the dampers' (their laws at the extension rate), tyres', forces' and moments'
-    generalised forces, by virtual work. With ``held`` (a dict), a damper whose law is not
-    linear enters as a symbol of its force, ``held`` mapping it to the law's expression: the
+    generalised forces, by virtual work. A damper whose law is not linear enters as a symbol
+    of its force, ``held`` (filled here) mapping it to ``(force, rate, law)``: the
     expansion of the forcing then does not grow with the law (a spline law's expression took
     14 of the full car's 18 s in ``sp.expand``), and :func:`derive` puts it back after."""
     Q = [sp.Integer(0)] * len(q)
@@ -397,7 +404,7 @@ def _generalised_forces(topology: Topology, q, qd, held: dict | None = None) -> 
         if isinstance(e, Damper):
             rate = _rate(e.extension, q, qd)
             f = e.law.force(rate)
-            if held is not None and not isinstance(e.law, LinearDamperLaw):
+            if not isinstance(e.law, LinearDamperLaw):
                 sym = sp.Symbol(f"_force_of_{e.name}")
                 held[sym] = (f, rate, e.law)
                 f = sym

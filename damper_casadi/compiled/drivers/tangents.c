@@ -10,8 +10,7 @@ int sweep_tangents(const double* X, const double* U, const double* p, double h, 
                    const double* x0d, const double* pd, double* XdN, double* Sd, double* Cd%(zparam)s) {
   const ll nx = %(nx)d, nue = %(nue)d, np_ = %(np)d, nc = %(nc)d, nd = %(ndir)d, kb = %(nblock)d;
   const ll nb = (nd + kb - 1) / kb, ndp = nb * kb;
-  ll sz[4], fz[4];
-  (void)fz;
+  ll sz[4];
   if (work_of(sweep_jvpn_work, sz)) return 1;
   %(fac_work)s
   DRIVER_WORK(8, 2);
@@ -19,17 +18,17 @@ int sweep_tangents(const double* X, const double* U, const double* p, double h, 
   double* b = (double*)calloc((size_t)(nx * ndp), sizeof(double));
   double* P = (double*)calloc((size_t)(np_ * ndp), sizeof(double));
   double* cd = (double*)calloc((size_t)(nc * ndp), sizeof(double));
-  double* F = %(fac_alloc)s;
+  double* F = %(nf)d ? (double*)malloc(sizeof(double) * %(nf)d) : NULL;  /* sweep_fac's numbers */
   int flag = 0;
-  if (walloc || !a || !b || !P || !cd || !F) { flag = 2; goto done; }
+  if (walloc || !a || !b || !P || !cd || (%(nf)d && !F)) { flag = 2; goto done; }
   memcpy(a, x0d, sizeof(double) * nx * nd);
   memcpy(P, pd, sizeof(double) * np_ * nd);
   for (ll j = 0; j < nc * nd; ++j) Sd[j] = 0.0;
   for (ll k = 0; k < N; ++k) {
+    arg[0] = X + k * nx; arg[1] = U + k * nue; arg[2] = p; arg[3] = &h;
     %(fac_call)s
     for (ll c = 0; c < nb; ++c) {
-      arg[0] = X + k * nx; arg[1] = U + k * nue; arg[2] = p; arg[3] = &h; arg[4] = a + c * kb * nx;
-      arg[5] = P + c * kb * np_;%(zarg6)s%(farg7)s
+      arg[4] = a + c * kb * nx; arg[5] = P + c * kb * np_;%(zarg6)s%(farg7)s
       res[0] = b + c * kb * nx; res[1] = cd + c * kb * nc;
       if (sweep_jvpn(arg, res, iw, w, 0)) { flag = 3; goto done; }
     }
