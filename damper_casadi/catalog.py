@@ -561,7 +561,7 @@ class Model:
             where it appears (:meth:`Topology.parameter_roles`); a string value then
             needs that kind, a number is taken as SI.
         """
-        from damper_casadi.params import parse_value
+        from damper_casadi.params import checked_bound, parse_value
         from damper_casadi.symbolic import Topology
 
         if not isinstance(topology, Topology):
@@ -595,8 +595,10 @@ class Model:
             if isinstance(raw, str) or spec.kind in ("dimensionless", "unspecified"):
                 vals[k] = parse_value(where, name, k, raw, spec, "si")[0]
             elif isinstance(raw, (int, float)) and not isinstance(raw, bool):
-                # a number is SI: checked like a file's value, in its kind's SI unit
-                vals[k] = parse_value(where, name, k, f"{float(raw)!r} {spec.si_unit}", spec, "si")[0]
+                # a number is SI: checked like a file's value (a search's candidates pass hundreds:
+                # no unit to parse)
+                vals[k] = checked_bound(f"{where}: [{name}] {k} = {f'{float(raw)!r} {spec.si_unit}'!r}",
+                                        float(raw), spec)
             else:
                 raise ParameterError(f"{where}: {k} = {raw!r}: expected an SI number or a string with a unit")
             written[k] = str(raw)

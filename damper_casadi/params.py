@@ -221,6 +221,11 @@ def parse_value(path: Path, section: str, key: str, raw, spec: ParamSpec, conven
                 raise ParameterError(f"{where}: is {_describe_dimension(qty)}; expected {spec.expected}")
             si = float(qty.to(spec.si_unit).magnitude)
             value = float(qty.magnitude) if convention == "raw" else si
+    return checked_bound(where, value, spec), si
+
+
+def checked_bound(where: str, value: float, spec: ParamSpec) -> float:
+    """``value``, checked finite and within ``spec``'s bound (``where`` begins the error)."""
     if not math.isfinite(value):
         raise ParameterError(f"{where}: is not a finite number")
     if spec.bound == "positive" and not value > 0:
@@ -229,7 +234,7 @@ def parse_value(path: Path, section: str, key: str, raw, spec: ParamSpec, conven
         raise ParameterError(f"{where}: {spec.name} ({spec.description}) must not be negative")
     if spec.bound == "fraction" and not 0.0 <= value <= 1.0:
         raise ParameterError(f"{where}: {spec.name} ({spec.description}) must be a fraction from 0 to 1")
-    return value, si
+    return value
 
 
 def _describe_dimension(qty) -> str:

@@ -350,6 +350,27 @@ def road_subsystem(road_inputs, filter_hz: float, road_model: str, model=None, s
     return Ar, Gr, Cr, info
 
 
+def road_mirror(road_inputs, road_model: str, n_states: int):
+    """``(perm, sign)``: the road states of :func:`road_subsystem` under the left-right mirror
+    (state ``i`` of the mirror image is ``sign[i]`` times state ``perm[i]``), or None where the
+    inputs do not come in left-right pairs. ``tracks``: the common heights and their filter
+    stay, the left-right difference changes sign, the tracks' delays trade places;
+    ``independent``: each corner's filter trades places with its mirror's."""
+    corners = [_corner(r) for r in road_inputs]
+    if not all(corners):
+        return None
+    if road_model == "tracks":
+        npd = (n_states - 4) // 2
+        perm = [0, 1, 2, 3] + [4 + npd + k for k in range(npd)] + [4 + k for k in range(npd)]
+        return np.array(perm), np.array([1.0, 1.0, 1.0, -1.0] + [1.0] * (2 * npd))
+    where = {c: i for i, c in enumerate(corners)}
+    try:
+        perm = [where[("r" if side == "l" else "l", axle)] for side, axle in corners]
+    except KeyError:
+        return None
+    return np.array(perm), np.ones(len(perm))
+
+
 def augmented(ss, road_inputs, filter_hz: float, road_model: str = "independent", model=None,
               speed: float | None = None, road_class: str | None = None):
     """``(A_aug, G, Cr, info)``: the state plus the road states driven by white velocity."""

@@ -131,6 +131,32 @@ def _base(key, build) -> _Base | None:
     return base
 
 
+_DERIVATIVES: dict = {}
+
+
+def _gradient(d, q: tuple):
+    """``d(d)/dq`` as a SymPy column, or None where ``d`` is not linear in ``q``. Each nonzero
+    derivative is kept per expression and coordinate (the candidates of a search share their
+    corners' and nodes' ends: SymPy's differentiation was a third of a full car candidate's
+    assembly)."""
+    import sympy as sp
+
+    if len(_DERIVATIVES) > 20000:
+        _DERIVATIVES.clear()
+    fs = d.free_symbols
+    grad = []
+    for qi in q:
+        if qi not in fs:
+            grad.append(sp.S.Zero)
+            continue
+        key = (d, qi)
+        if key not in _DERIVATIVES:
+            _DERIVATIVES[key] = sp.diff(d, qi)
+        grad.append(_DERIVATIVES[key])
+    qs = set(q)
+    return None if any(g.free_symbols & qs for g in grad) else sp.Matrix(grad)
+
+
 def assembled_car(key, build_base, model, replaced: set) -> LinearCar | None:
     """The candidate ``model``'s linear car from the conventional candidate's (``build_base()``
     builds it the same way; cached per ``key``) and its networks' elements, or None where the
@@ -174,11 +200,8 @@ def assembled_car(key, build_base, model, replaced: set) -> LinearCar | None:
     network = {s for s in top.parameter_symbols if s.name not in base_params}
 
     def incidence(a, b):
-        d = sp.sympify(a) - sp.sympify(b)
-        grad = [sp.diff(d, qi) for qi in q]
-        if any(g.free_symbols & set(q) for g in grad):
-            return None                         # ends not linear in the coordinates
-        return matrix_to_casadi(sp.Matrix(grad), psym)
+        grad = _gradient(sp.sympify(a) - sp.sympify(b), tuple(q))
+        return None if grad is None else matrix_to_casadi(grad, psym)
 
     seen_network = False
     for e in top.elements:

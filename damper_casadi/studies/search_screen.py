@@ -12,6 +12,8 @@ from types import SimpleNamespace
 import numpy as np
 
 from damper_casadi.errors import DamperCasadiError
+from damper_casadi.studies.screen_blocks import STABILITY_MARGIN, is_stable
+from damper_casadi.studies.screen_blocks import refined as _refined
 from damper_casadi.studies.search_file import MEASURES, Candidate, SearchError, SearchSpec, _is_strut_spring, _sibling
 
 # --- models of candidates ----------------------------------------------------------------
@@ -131,18 +133,6 @@ def lyapunov(A: np.ndarray, Q: np.ndarray, method: str = "auto"):
                                                  check_finite=False).reshape(m, m, order="F")
 
     return _refined(Q, A, kron_solve(0), True), lambda R: _refined(R, A.T, kron_solve(1), False)
-
-
-def _refined(R, At, solve, symmetric: bool) -> np.ndarray:
-    """``X`` with ``At X + X At^T = R``: two solves by ``solve``, each of the residual left by the
-    last (symmetrised where the solution is symmetric)."""
-    X = np.zeros_like(R)
-    for _ in range(2):
-        res = R - (At @ X + X @ At.T)
-        X = X + solve(res)
-        if symmetric:
-            X = (X + X.T) / 2
-    return X
 
 
 def _schur_lyapunov(A, Q):
@@ -277,6 +267,7 @@ class Screen:
         road = road_inputs_of(SimpleNamespace(input_names=car.input_names), model)
         self.ridx = [list(car.input_names).index(r) for r in road]
         rm = default_road_model(road)
+        self.road_inputs, self.road_model, self._blocks = tuple(road), rm, None
         self.W = road_intensity(road_class, speed)
         Ar, Gr, Cr, _ = road_subsystem(road, filter_hz, rm, model, speed, road_class)
         self.Ar, self.Gr, self.Cr = Ar, Gr, Cr
@@ -392,8 +383,10 @@ class Screen:
         A, B, C, D = self._mats(pvec)
         if not np.all(np.isfinite(A)):
             return math.inf, None
+        if self.weighting is None and self.lyapunov == "auto" and self.nx > KRONECKER_MAX_STATES:
+            return self._evaluate_blocks(pvec, A, B, C, D, gradient)
         ev = np.linalg.eigvals(A)
-        if np.max(ev.real) >= -STABILITY_MARGIN * max(1.0, np.max(np.abs(ev))):
+        if not is_stable(ev):
             return math.inf, None
         Aa, G, Ca, T, Ti = self.augmented(A, B, C, D, self._erows)
         n = Aa.shape[0]
@@ -416,6 +409,56 @@ class Screen:
             W2 = W2[:n, :n]
         Mx = (T.T @ W2 @ Ti.T)[:self.nx]
         return J, self._gradient(pvec, Mx, Ymeas / math.sqrt(len(self.rows)))
+
+    def _evaluate_blocks(self, pvec, A, B, C, D, gradient: bool):
+        """:meth:`evaluate` of a large car by its structure (:mod:`~damper_casadi.studies.
+        screen_blocks`): the road block's covariance once, each mirror half's covariance and
+        adjoint from one Schur form of its own states. The similarity ``T = [[I, X], [0, I]]`` of
+        :meth:`augmented` is applied by blocks: ``E = Br Cr - A X + X Ar``, ``G1 = X Gr``, ``C2 =
+        Cm_road - C1 X`` (the augmented matrices are formed only once, for the mirror's check)."""
+        nx = self.nx
+        Br = B[:, self.ridx]
+        Cm, Dm = self._rows(A, B, C, D, self._erows)
+        m = math.sqrt(len(self.rows))
+        C1 = Cm / m
+        n = self.n if self.reduction is None else self.reduction.n_positions
+        S = -np.linalg.solve(A[n:, :n], Br[n:]) if self.reduction is None else -np.linalg.solve(A, Br)[:n]
+        X = np.zeros((nx, self.Ar.shape[0]))
+        X[:n] = -S @ self.Cr
+        E = Br @ self.Cr - A @ X + X @ self.Ar
+        G1 = X @ self.Gr
+        C2 = (Dm @ self.Cr) / m - C1 @ X
+        if self._blocks is None:
+            self._blocks = self._block_covariance(pvec, A, B, C, D)
+        J, blocks = self._blocks.solve(A, E, G1, C1, C2, gradient)
+        if blocks is None:
+            return J, None
+        P11, P12, P22, Q11, Q12 = blocks
+        # the weights 2 (P Q)^T on the augmented matrix's car rows and 2 Ca P on the measured
+        # rows (as evaluate() forms them from the whole P and Q; Q22 is not needed: no parameter
+        # enters the road's rows), each times Ti^T = [[I, 0], [-X^T, I]]
+        W1, W2 = 2 * (Q11 @ P11 + Q12 @ P12.T), 2 * (Q11 @ P12 + Q12 @ P22)
+        Y1, Y2 = 2 * (C1 @ P11 + C2 @ P12.T), 2 * (C1 @ P12 + C2 @ P22)
+        Mx = np.hstack([W1 - W2 @ X.T, W2])
+        Ymeas = np.hstack([Y1 - Y2 @ X.T, Y2])
+        return J, self._gradient(pvec, Mx, Ymeas / m)
+
+    def _block_covariance(self, pvec, A, B, C, D):
+        """The :class:`~damper_casadi.studies.screen_blocks.BlockCovariance` of this car and
+        road, with the left-right mirror where the coordinates, the reduction and the road have
+        one and the augmented system at this first point is its own mirror image."""
+        from damper_casadi.analysis.random_road import road_mirror
+        from damper_casadi.studies.screen_blocks import BlockCovariance, coordinate_mirror, state_mirror
+
+        nx = self.nx
+        Aa, G, Ca, _, _ = self.augmented(A, B, C, D, self._erows)
+        mirror = None
+        coords = coordinate_mirror([c.name for c in self.coordinates], self._mk(pvec)[1].full())
+        car = None if coords is None else state_mirror(*coords, self.reduction)
+        road = road_mirror(self.road_inputs, self.road_model, self.Ar.shape[0])
+        if car is not None and road is not None:
+            mirror = (np.concatenate([car[0], nx + road[0]]), np.concatenate([car[1], road[1]]))
+        return BlockCovariance(self.Ar, self.Gr, self.W, nx, mirror, Aa, G @ G.T, Ca.T @ Ca)
 
     def matrices(self, values: dict | None = None):
         """``(A, B, C, D)`` of the linearised car at the model's values with ``values`` over them."""
@@ -455,11 +498,6 @@ class Screen:
 #: the statuses of a screen that converged: stationary inside the box (or on its bounds), or
 #: pressed against the stability margin (:func:`stability_limit`)
 CONVERGED = ("optimal", "stability limit")
-
-#: a linear car is taken as stable while no eigenvalue's real part exceeds this fraction of
-#: the largest eigenvalue's modulus, below zero (a mode less damped than that is undamped to
-#: the arithmetic, its variance unbounded)
-STABILITY_MARGIN = 1e-9
 
 
 def stability_limit(screen: Screen, values: dict) -> str | None:
@@ -572,6 +610,15 @@ def _polish(f, best, box, projected):
     return best, pg
 
 
+#: a screen's descent from one start stops once its last this many iterations ...
+STALL_ITERATIONS = 5
+#: ... lowered the measure by less than this fraction of it together
+STALL_TOL = 1e-10
+#: evaluations a descent's line search may take (L-BFGS-B's own 20 went, near an optimum, into
+#: line searches the gradient's noise fails)
+MAX_LINE_SEARCH = 6
+
+
 def screen_candidate(screen: Screen, bounds: dict, starts: int = 4, seed: int = 0) -> dict:
     """Minimise the screen's measure over ``bounds`` (name -> (lo, hi)) from the middle of
     the bounds and ``starts`` Sobol points; the best local optimum with its RMS."""
@@ -620,18 +667,30 @@ def screen_candidate(screen: Screen, bounds: dict, starts: int = 4, seed: int = 
         return [0.0 if (zi <= a + 1e-7 * (b - a) and gi > 0) or (zi >= b - 1e-7 * (b - a) and gi < 0)
                 else dvi * v[n] for gi, dvi, zi, (a, b), n in zip(g, dv, z, box, names)]
 
+    history: list = []
+
     def stop_when_stationary(intermediate_result):
         """Stop a descent once no elasticity exceeds 1e-7 of J (what the polish below asks;
-        the descent's own 1e-15 tolerance took a 2-2-2 strut's starts twice as many steps)."""
+        the descent's own 1e-15 tolerance took a 2-2-2 strut's starts twice as many steps), or
+        once its last :data:`STALL_ITERATIONS` iterations together lowered J by less than
+        :data:`STALL_TOL` of it: the gradient's own noise (about 1e-8 of J on the full car) then
+        holds the descent in line searches that fail (a full car's start spent half its
+        evaluations there); the best start is polished below."""
         z = intermediate_result.x
+        J = float(intermediate_result.fun)
+        history.append(J)
         if "z" in last and np.array_equal(last["z"], z) and 0 < last["J"] < 1e299 and \
                 max(abs(x) for x in projected(z, last["g"])) <= 1e-7 * last["J"]:
+            raise StopIteration
+        if len(history) > STALL_ITERATIONS and 0 < J < 1e299 and \
+                history[-1 - STALL_ITERATIONS] - J <= STALL_TOL * J:
             raise StopIteration
 
     best = None
     for z0 in mids:
+        history.clear()
         r = scipy.optimize.minimize(f, z0, jac=True, method="L-BFGS-B", bounds=box, callback=stop_when_stationary,
-                                    options={"maxiter": 500, "ftol": 1e-15, "gtol": 1e-12})
+                                    options={"maxiter": 500, "ftol": 1e-15, "gtol": 1e-12, "maxls": MAX_LINE_SEARCH})
         if best is None or r.fun < best.fun:
             best = r
 

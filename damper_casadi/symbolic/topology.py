@@ -290,9 +290,11 @@ class Topology:
 
         dups("coordinate", [c.name for c in coords])
         dups("input", [i.name for i in self.inputs])
-        dups("body/element", [getattr(b, "name", repr(b)) for b in self.bodies]
-             + [getattr(e, "name", repr(e)) for e in self.elements])
-        dups("output", [getattr(o, "name", repr(o)) for o in self.outputs])
+        def name(o) -> str:
+            return o.name if hasattr(o, "name") else repr(o)   # (a repr of SymPy expressions is slow)
+
+        dups("body/element", [name(b) for b in self.bodies] + [name(e) for e in self.elements])
+        dups("output", [name(o) for o in self.outputs])
         sym_names = [c.name for c in coords] + [i.name for i in self.inputs]
         sym_names += [f"{c.name}_dot" for c in coords] + [f"{c.name}_ddot" for c in coords]
         dups("symbol (coordinate, its _dot/_ddot, or input)", sym_names)

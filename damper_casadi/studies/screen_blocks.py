@@ -1,0 +1,258 @@
+"""Topology search, the screen's covariance of a large car by its structure: the road drives the
+car and not back (the augmented state matrix is block triangular), and a car whose left and
+right are mirror images, on a road whose two tracks are alike, splits into a symmetric and an
+antisymmetric half (heave and pitch; roll and warp) that no covariance couples.
+
+:class:`BlockCovariance` solves, for ``Aa = [[A, E], [0, Ar]]`` driven by white noise of intensity
+``W`` through ``G = [G1; G2]``, the covariance ``Aa P + P Aa^T = -W G G^T`` and the adjoint
+``Aa^T Q + Q Aa = -Ca^T Ca`` blocks the gradient needs, from one real Schur form of each half's
+``A``: the road's own covariance ``P22`` and Schur form are the same at every candidate value,
+so they are computed once. On the full car with three nodes a strut (34 car and 16 road states)
+that is two Schur forms of 17 states where Bartels-Stewart on the whole took one of 50.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from damper_casadi.errors import DamperCasadiError
+
+#: a mirror symmetry is used while every matrix it should leave alike differs from its mirror
+#: image by at most this fraction of its largest entry (else that evaluation is solved whole)
+MIRROR_TOL = 1e-12
+
+
+def sylvester(T1, U1, T2, U2, adjoint: bool = False):
+    """A solver of ``A1 X + X A2^T = R`` (``adjoint``: ``A1^T X + X A2 = R``) from the real Schur
+    forms ``A1 = U1 T1 U1^T`` and ``A2 = U2 T2 U2^T`` (LAPACK ``dtrsyl``)."""
+    return lambda R: U1 @ _trsyl(T1, T2, U1.T @ R @ U2, adjoint) @ U2.T
+
+
+def refined(R, At, solve, symmetric: bool) -> np.ndarray:
+    """``X`` with ``At X + X At^T = R``: two solves by ``solve``, each of the residual left by the
+    last (symmetrised where the solution is symmetric)."""
+    X = np.zeros_like(R)
+    for _ in range(2):
+        res = R - (At @ X + X @ At.T)
+        X = X + solve(res)
+        if symmetric:
+            X = (X + X.T) / 2
+    return X
+
+
+# --- mirror symmetry -----------------------------------------------------------------------
+
+_CORNERS = {"lf": "rf", "rf": "lf", "lr": "rr", "rr": "lr"}
+
+
+def mirror_name(name: str) -> str:
+    """``name`` with its corner suffix mirrored (``zlf`` -> ``zrf``, ``node2_lr`` -> ``node2_rr``,
+    ``road_rf`` -> ``road_lf``); a name without one is its own mirror (``Z``, ``roll``)."""
+    tail = name[-2:]
+    return name[:-2] + _CORNERS[tail] if tail in _CORNERS and len(name) > 2 else name
+
+
+def coordinate_mirror(names: list[str], K: np.ndarray):
+    """``(perm, sign)`` of the coordinates ``names`` under the left-right mirror (coordinate ``i``
+    of the image is ``sign[i]`` times coordinate ``perm[i]``), or None where a name's mirror is
+    missing or nothing is mirrored. A coordinate that is its own mirror keeps or changes sign as
+    its stiffness coupling ``K`` to a mirrored pair says (the roll angle changes sign, heave and
+    pitch do not)."""
+    n = len(names)
+    where = {nm: i for i, nm in enumerate(names)}
+    try:
+        perm = [where[mirror_name(nm)] for nm in names]
+    except KeyError:
+        return None
+    if perm == list(range(n)):
+        return None
+    sign = np.ones(n)
+    for i in (i for i in range(n) if perm[i] == i):
+        for j in (j for j in range(n) if perm[j] != j):
+            a, b = K[i, j], K[i, perm[j]]
+            if a != 0 and b != 0:
+                sign[i] = 1.0 if a * b > 0 else -1.0
+                break
+    return np.array(perm), sign
+
+
+def state_mirror(perm, sign, reduction=None):
+    """The coordinates' mirror ``(perm, sign)`` on the states: ``[q; v]``, or a reduced car's
+    ``[z; w]`` (:class:`~damper_casadi.analysis.descriptor.Reduction`) where each reduced state
+    is one coordinate's position or velocity and the mirror keeps that set; else None."""
+    n = len(perm)
+    if reduction is None:
+        return np.concatenate([perm, n + perm]), np.concatenate([sign, sign])
+    groups = []
+    for R in (reduction.Rq, reduction.Rv):
+        cols = []
+        for k in range(R.shape[1]):
+            hits = np.flatnonzero(np.abs(R[:, k]) > 1e-12)
+            if len(hits) != 1 or abs(R[hits[0], k] - 1.0) > 1e-12:
+                return None                    # a reduced state that mixes coordinates
+            cols.append(int(hits[0]))
+        groups.append(cols)
+    out_perm, out_sign, offset = [], [], 0
+    for cols in groups:
+        at = {c: k for k, c in enumerate(cols)}
+        for c in cols:
+            if int(perm[c]) not in at:
+                return None
+            out_perm.append(offset + at[int(perm[c])])
+            out_sign.append(sign[c])
+        offset += len(cols)
+    return np.array(out_perm), np.array(out_sign)
+
+
+def _mirrored(X: np.ndarray, perm, sign) -> np.ndarray:
+    """``R X R^T`` for the signed permutation ``(perm, sign)``."""
+    return X[np.ix_(perm, perm)] * np.outer(sign, sign)
+
+
+def is_mirror_invariant(perm, sign, *mats) -> bool:
+    """Whether every square matrix of ``mats`` equals its mirror image to :data:`MIRROR_TOL`."""
+    for X in mats:
+        scale = float(np.max(np.abs(X))) if X.size else 0.0
+        if scale > 0 and float(np.max(np.abs(_mirrored(X, perm, sign) - X))) > MIRROR_TOL * scale:
+            return False
+    return True
+
+
+def mirror_halves(perm, sign) -> list[np.ndarray]:
+    """``[Vs, Va]``: orthonormal bases of the states the mirror keeps (``R v = v``) and of those it
+    reverses (``R v = -v``); empty halves left out."""
+    n = len(perm)
+    sym, anti, seen = [], [], set()
+    for i in range(n):
+        if i in seen:
+            continue
+        j = int(perm[i])
+        if j == i:
+            v = np.zeros(n)
+            v[i] = 1.0
+            (sym if sign[i] > 0 else anti).append(v)
+        else:
+            seen.add(j)
+            for half, s in ((sym, 1.0), (anti, -1.0)):
+                v = np.zeros(n)
+                v[i], v[j] = 1.0, s * sign[i]
+                half.append(v / np.sqrt(2.0))
+        seen.add(i)
+    return [np.array(h).T for h in (sym, anti) if h]
+
+
+# --- the covariance by blocks ----------------------------------------------------------------
+
+
+class BlockCovariance:
+    """The covariance and adjoint of a car driven by a fixed road subsystem (see the module).
+
+    ``Ar``, ``Gr``: the road's state matrix and noise input (in the coordinates the screen
+    solves in); ``W`` the noise intensity; ``mirror``: ``(perm, sign)`` of the car's and the
+    road's states together (:func:`state_mirror` and the road's own), or None; used where the
+    whole augmented ``Aa``, ``GG = G G^T`` and ``CC = Ca^T Ca`` at the first point are their own
+    mirror images (the measured rows may trade places: left and right tyres).
+    """
+
+    def __init__(self, Ar: np.ndarray, Gr: np.ndarray, W: float, nx: int, mirror=None, Aa=None, GG=None, CC=None):
+        import scipy.linalg
+
+        self.nx, self.W = nx, W
+        nr = Ar.shape[0]
+        S, V = scipy.linalg.schur(Ar, output="real")
+        self.P22 = refined(-W * (Gr @ Gr.T), Ar, sylvester(S, V, S, V), True)
+        self.mirror = None
+        halves = [(np.eye(nx), np.eye(nr))]
+        if mirror is not None and is_mirror_invariant(*mirror, Aa, GG, CC):
+            perm, sign = mirror
+            cars, roads = mirror_halves(perm[:nx], sign[:nx]), mirror_halves(perm[nx:] - nx, sign[nx:])
+            if len(cars) == len(roads) == 2:
+                self.mirror = (perm, sign)
+                halves = list(zip(cars, roads))
+                # each evaluation checks its state matrix A alone (the parameters that could
+                # break the symmetry, one side's, act through it): flat indices of R A R^T
+                self._flat = (perm[:nx, None] * nx + perm[None, :nx]).ravel()
+                self._signs = np.outer(sign[:nx], sign[:nx]).ravel()
+        self._halves = [self._half(Vc, Vr, Ar, Gr) for Vc, Vr in halves]
+        self._whole = [self._half(np.eye(nx), np.eye(nr), Ar, Gr)] if self.mirror is not None else self._halves
+
+    def _half(self, Vc, Vr, Ar, Gr):
+        """What one half keeps from evaluation to evaluation: its car basis ``Vc``, its road
+        basis in the road's Schur vectors ``Rr = Vr V`` with that Schur form ``S``, and the road's
+        covariance and noise input in them."""
+        import scipy.linalg
+
+        S, V = scipy.linalg.schur(Vr.T @ Ar @ Vr, output="real")
+        Rr = Vr @ V
+        return Vc, Rr, S, Rr.T @ self.P22 @ Rr, Rr.T @ Gr
+
+    def solve(self, A, E, G1, C1, C2, gradient: bool = True):
+        """``(J, blocks)``: the measure ``tr(Ca P Ca^T)`` of ``Aa = [[A, E], [0, Ar]]``, ``G = [G1;
+        Gr]``, ``Ca = [C1, C2]``, and with ``gradient`` the blocks ``(P11, P12, P22, Q11, Q12)``;
+        ``(inf, None)`` where the car is not stable. Each half is solved in its own Schur
+        vectors (``A_h = U T U^T``, the road's ``S``): four triangular Sylvester equations and
+        no transform back until its blocks are added up. An evaluation whose ``A`` is not its
+        own mirror image (a free parameter of one side) is solved whole."""
+        from scipy.linalg import lapack
+
+        halves = self._halves
+        if self.mirror is not None:
+            flat = A.ravel()
+            scale = float(np.max(np.abs(flat)))
+            if float(np.max(np.abs(flat[self._flat] * self._signs - flat))) > MIRROR_TOL * scale:
+                halves = self._whole
+        schurs, ev = [], []
+        for Vc, *_ in halves:
+            out = lapack.dgees(_no_sort, Vc.T @ A @ Vc, compute_v=1, sort_t=0)
+            T, wr, wi, U, info = out[0], out[2], out[3], out[4], out[-1]
+            if info != 0:
+                return float("inf"), None
+            schurs.append((T, Vc @ U))
+            ev.append(wr + 1j * wi)
+        if not is_stable(np.concatenate(ev)):
+            return float("inf"), None
+        nx, nr, W = self.nx, self.P22.shape[0], self.W
+        J = 0.0
+        P11, P12 = np.zeros((nx, nx)), np.zeros((nx, nr))
+        Q11, Q12 = np.zeros((nx, nx)), np.zeros((nx, nr))
+        for (_, Rr, S, P22t, G2t), (T, L) in zip(halves, schurs):
+            Et, G1t, C1t, C2t = L.T @ E @ Rr, L.T @ G1, C1 @ L, C2 @ Rr
+            Y12 = _trsyl(T, S, -W * (G1t @ G2t.T) - Et @ P22t, False)
+            Y11 = _trsyl(T, T, -W * (G1t @ G1t.T) - Et @ Y12.T - Y12 @ Et.T, False)
+            Y11 = (Y11 + Y11.T) / 2
+            J += float(np.sum((C1t @ Y11 + C2t @ Y12.T) * C1t) + np.sum((C1t @ Y12 + C2t @ P22t) * C2t))
+            if gradient:
+                Z11 = _trsyl(T, T, -(C1t.T @ C1t), True)
+                Z11 = (Z11 + Z11.T) / 2
+                Z12 = _trsyl(T, S, -(C1t.T @ C2t) - Z11 @ Et, True)
+                P11 += L @ Y11 @ L.T
+                P12 += L @ Y12 @ Rr.T
+                Q11 += L @ Z11 @ L.T
+                Q12 += L @ Z12 @ Rr.T
+        return J, ((P11, P12, self.P22, Q11, Q12) if gradient else None)
+
+
+def _no_sort(*_):
+    return None
+
+
+def _trsyl(T1, T2, R, adjoint: bool):
+    """``X`` with ``T1 X + X T2^T = R`` (``adjoint``: ``T1^T X + X T2 = R``), ``T1``, ``T2`` real
+    Schur forms (LAPACK ``dtrsyl``)."""
+    from scipy.linalg import lapack
+
+    Y, scale, info = lapack.dtrsyl(T1, T2, R, trana="T" if adjoint else "N", tranb="N" if adjoint else "T")
+    if info < 0:
+        raise DamperCasadiError(f"Sylvester equation: LAPACK dtrsyl argument {-info} was illegal")
+    return Y / scale if scale != 1.0 else Y
+
+
+#: a linear car is taken as stable while no eigenvalue's real part exceeds this fraction of
+#: the largest eigenvalue's modulus, below zero (a mode less damped than that is undamped to
+#: the arithmetic, its variance unbounded)
+STABILITY_MARGIN = 1e-9
+
+
+def is_stable(ev: np.ndarray) -> bool:
+    """Whether every eigenvalue lies left of :data:`STABILITY_MARGIN` times the largest modulus."""
+    return bool(np.max(ev.real) < -STABILITY_MARGIN * max(1.0, float(np.max(np.abs(ev)))))
