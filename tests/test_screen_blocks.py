@@ -43,36 +43,47 @@ def _whole(Aa, G, Ca, W):
     return float(np.trace(Ca @ P @ Ca.T)), P, Q
 
 
+ROAD = ["road_lf", "road_rf"]
+
+
+def _on_the_road(A, Bu):
+    """``(Aa, G, E, Ar, Gr, Cr)``: the car driven by two independent tracks through ``Bu``."""
+    nx = A.shape[0]
+    Ar, Gr, Cr, _ = road_subsystem(ROAD, 0.5, "independent")
+    E = Bu @ Cr
+    Aa = np.block([[A, E], [np.zeros((Ar.shape[0], nx)), Ar]])
+    return Aa, np.vstack([np.zeros((nx, Gr.shape[1])), Gr]), E, Ar, Gr, Cr
+
+
+def _mirror(names, K, nx, nr):
+    car = state_mirror(*coordinate_mirror(names, K))
+    road = road_mirror(ROAD, "independent", nr)
+    return np.concatenate([car[0], nx + road[0]]), np.concatenate([car[1], road[1]])
+
+
 @pytest.mark.parametrize("asymmetry", [0.0, 0.3])
 def test_the_covariance_by_blocks_and_mirror_halves_is_the_whole_systems(asymmetry):
-    """A two-sided car on two independent tracks: the measure and the blocks P11, P12, P22, Q11,
-    Q12 equal Bartels-Stewart's on the whole augmented system to 1e-9; a symmetric car is
+    """A two-sided car on two independent tracks: the measure and the gradient's weights (the car's
+    rows of 2 Q P, and 2 Ca P) equal Bartels-Stewart's on the whole augmented system to 1e-9; a symmetric car is
     split in two halves (heave and roll), an asymmetric one is solved whole (the mirror's
     check refuses it), both right."""
     names, M, K, A, Bu, k = _symmetric_car(asymmetry)
     nx = A.shape[0]
-    Ar, Gr, Cr, _ = road_subsystem(["road_lf", "road_rf"], 0.5, "independent")
+    Aa, G, E, Ar, Gr, Cr = _on_the_road(A, Bu)
     nr = Ar.shape[0]
-    E = Bu @ Cr
-    Aa = np.block([[A, E], [np.zeros((nr, nx)), Ar]])
-    G = np.vstack([np.zeros((nx, Gr.shape[1])), Gr])
     # the measure: the two tyres' dynamic loads k (z - road)
     Ca = np.zeros((2, nx + nr))
     Ca[0, 0], Ca[1, 1] = k[0], k[1]
     Ca[:, nx:] = -np.diag(k[:2]) @ Cr
     W = 3e-4
     J, P, Q = _whole(Aa, G, Ca, W)
-    coords = coordinate_mirror(names, K)
-    assert coords is not None and list(coords[1]) == [1, 1, -1, 1]   # roll changes sign, heave does not
-    car = state_mirror(*coords)
-    road = road_mirror(["road_lf", "road_rf"], "independent", nr)
-    mirror = (np.concatenate([car[0], nx + road[0]]), np.concatenate([car[1], road[1]]))
-    bc = BlockCovariance(Ar, Gr, W, nx, mirror, Aa, G @ G.T, Ca.T @ Ca)
+    assert list(coordinate_mirror(names, K)[1]) == [1, 1, -1, 1]   # roll changes sign, heave does not
+    bc = BlockCovariance(Ar, Gr, W, nx, _mirror(names, K, nx, nr), Aa, G @ G.T, Ca.T @ Ca)
     assert (bc.mirror is not None) == (asymmetry == 0.0)
-    Jb, (P11, P12, P22, Q11, Q12) = bc.solve(A, E, G[:nx], Ca[:, :nx], Ca[:, nx:])
+    Jb, (W1, W2, Y1, Y2) = bc.solve(A, E, G[:nx], Ca[:, :nx], Ca[:, nx:])
     assert Jb == pytest.approx(J, rel=1e-9)
-    for got, ref in ((P11, P[:nx, :nx]), (P12, P[:nx, nx:]), (P22, P[nx:, nx:]), (Q11, Q[:nx, :nx]),
-                     (Q12, Q[:nx, nx:])):
+    QP, CP = 2 * (Q @ P)[:nx], 2 * Ca @ P     # the gradient's weights, from the whole solve
+    for got, ref in ((W1, QP[:, :nx]), (W2, QP[:, nx:]), (Y1, CP[:, :nx]), (Y2, CP[:, nx:])):
         assert np.max(np.abs(got - ref)) <= 1e-9 * np.max(np.abs(ref))
 
 
@@ -81,20 +92,12 @@ def test_a_split_car_whose_evaluation_breaks_the_mirror_is_solved_whole():
     image (one side's spring changed) is solved whole, and is right."""
     names, M, K, A, Bu, k = _symmetric_car()
     nx = A.shape[0]
-    Ar, Gr, Cr, _ = road_subsystem(["road_lf", "road_rf"], 0.5, "independent")
-    nr = Ar.shape[0]
-    E = Bu @ Cr
-    Aa = np.block([[A, E], [np.zeros((nr, nx)), Ar]])
-    G = np.vstack([np.zeros((nx, Gr.shape[1])), Gr])
+    Aa, G, E, Ar, Gr, Cr = _on_the_road(A, Bu)
     Ca = np.hstack([np.eye(nx)[:2], -Cr])
-    car = state_mirror(*coordinate_mirror(names, K))
-    road = road_mirror(["road_lf", "road_rf"], "independent", nr)
-    mirror = (np.concatenate([car[0], nx + road[0]]), np.concatenate([car[1], road[1]]))
-    bc = BlockCovariance(Ar, Gr, 1.0, nx, mirror, Aa, G @ G.T, Ca.T @ Ca)
+    bc = BlockCovariance(Ar, Gr, 1.0, nx, _mirror(names, K, nx, Ar.shape[0]), Aa, G @ G.T, Ca.T @ Ca)
     assert bc.mirror is not None
     _, _, _, A2, Bu2, _ = _symmetric_car(asymmetry=0.5)
-    E2 = Bu2 @ Cr
-    Aa2 = np.block([[A2, E2], [np.zeros((nr, nx)), Ar]])
+    Aa2, _, E2, _, _, _ = _on_the_road(A2, Bu2)
     J, _, _ = _whole(Aa2, G, Ca, 1.0)
     assert bc.solve(A2, E2, G[:nx], Ca[:, :nx], Ca[:, nx:], gradient=False)[0] == pytest.approx(J, rel=1e-9)
 

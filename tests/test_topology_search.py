@@ -264,6 +264,11 @@ def test_screen_only_with_a_set_value_changes_the_optimum(capsys, tmp_path):
     c = out["candidates"][0]
     assert c["params"]["c"] == pytest.approx(80e3 * np.sqrt(285 / 150e3), rel=1e-6)
     assert "lap" not in c
+    # the bounds beside the candidates (#40 item 4): no passive strut beats the active one, and
+    # the semi-active law is measured on the same road as the conventional damper it improves on
+    act, semi = out["bounds"]["active"], out["bounds"]["semi_active"]
+    assert act["value"] < c["value"] and semi["value"] <= semi["conventional_simulated"]
+    assert c["evaluations"] > 0
 
 
 def test_search_exports_the_winner_as_c_on_request(capsys, tmp_path):

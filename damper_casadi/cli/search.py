@@ -72,13 +72,15 @@ def _cmd_search(args) -> int:
             c = {"network": r["network"], "measure": r["measure"], "value": r["value"], "params": r["params"],
                  "status": r["status"], "rank": r["screen_rank"], "gain_pct": r["gain_pct"],
                  "at_bound": r["at_bound"], "modes": r.get("modes", [])}
+            c.update({k: r[k] for k in ("in_effect", "bands", "evaluations") if r.get(k)})
             if r["network"] in lap:
                 lr = lap[r["network"]]
                 c["lap"] = {k: lr.get(k) for k in ("objective_label", "objective_unit", "objective", "status",
                                                    "params", "rank", "gain_pct", "at_bound", "success")}
             cands.append(c)
-        print(_json_text({"search": spec.name, "candidates": cands, "winner": report.get("winner"),
-                          "files": [str(out / f) for f in files]}, indent=2, default=str))
+        print(_json_text({"search": spec.name, "candidates": cands, "bounds": report.get("bounds"),
+                          "winner": report.get("winner"), "files": [str(out / f) for f in files]},
+                         indent=2, default=str))
     else:
         print(format_report(report))
         print(f"wrote {', '.join(str(out / f) for f in files)}")

@@ -173,63 +173,82 @@ class BlockCovariance:
                 # break the symmetry, one side's, act through it): flat indices of R A R^T
                 self._flat = (perm[:nx, None] * nx + perm[None, :nx]).ravel()
                 self._signs = np.outer(sign[:nx], sign[:nx]).ravel()
-        self._halves = [self._half(Vc, Vr, Ar, Gr) for Vc, Vr in halves]
-        self._whole = [self._half(np.eye(nx), np.eye(nr), Ar, Gr)] if self.mirror is not None else self._halves
+        self._halves = self._layout(halves, Ar, Gr)
+        self._whole = self._layout([(np.eye(nx), np.eye(nr))], Ar, Gr) if self.mirror is not None else self._halves
 
-    def _half(self, Vc, Vr, Ar, Gr):
-        """What one half keeps from evaluation to evaluation: its car basis ``Vc``, its road
-        basis in the road's Schur vectors ``Rr = Vr V`` with that Schur form ``S``, and the road's
-        covariance and noise input in them."""
+    def _layout(self, halves, Ar, Gr) -> dict:
+        """What a split keeps from evaluation to evaluation: the car's basis ``Zc`` (the halves'
+        bases side by side) and each half's slice of it; the road's basis in each half's Schur
+        vectors ``Rf = [Vr_h V_h]``, those Schur forms, and the road's covariance and noise input
+        in them."""
         import scipy.linalg
 
-        S, V = scipy.linalg.schur(Vr.T @ Ar @ Vr, output="real")
-        Rr = Vr @ V
-        return Vc, Rr, S, Rr.T @ self.P22 @ Rr, Rr.T @ Gr
+        nr = Ar.shape[0]
+        Zc = np.hstack([Vc for Vc, _ in halves])
+        Rf = np.zeros((nr, nr))
+        slices, at_c, at_r = [], 0, 0
+        for Vc, Vr in halves:
+            S, V = scipy.linalg.schur(Vr.T @ Ar @ Vr, output="real")
+            Rf[:, at_r:at_r + Vr.shape[1]] = Vr @ V
+            slices.append((slice(at_c, at_c + Vc.shape[1]), slice(at_r, at_r + Vr.shape[1]), S))
+            at_c, at_r = at_c + Vc.shape[1], at_r + Vr.shape[1]
+        P22t, G2t = Rf.T @ self.P22 @ Rf, Rf.T @ Gr
+        return {"Zc": Zc, "Rf": Rf, "parts": [(c, r, S, P22t[r, r], G2t[r]) for c, r, S in slices]}
 
     def solve(self, A, E, G1, C1, C2, gradient: bool = True):
-        """``(J, blocks)``: the measure ``tr(Ca P Ca^T)`` of ``Aa = [[A, E], [0, Ar]]``, ``G = [G1;
-        Gr]``, ``Ca = [C1, C2]``, and with ``gradient`` the blocks ``(P11, P12, P22, Q11, Q12)``;
-        ``(inf, None)`` where the car is not stable. Each half is solved in its own Schur
-        vectors (``A_h = U T U^T``, the road's ``S``): four triangular Sylvester equations and
-        no transform back until its blocks are added up. An evaluation whose ``A`` is not its
-        own mirror image (a free parameter of one side) is solved whole."""
+        """``(J, weights)``: the measure ``tr(Ca P Ca^T)`` of ``Aa = [[A, E], [0, Ar]]``, ``G = [G1;
+        Gr]``, ``Ca = [C1, C2]``, and with ``gradient`` the gradient's weights ``(W1, W2, Y1,
+        Y2)``: ``[W1, W2] = 2 [Q11 P11 + Q12 P12^T, Q11 P12 + Q12 P22]`` (the car's rows of ``2 (P
+        Q)^T``) and ``[Y1, Y2] = 2 Ca P``; ``(inf, None)`` where the car is not stable. Each half
+        is solved in its own Schur vectors (``A_h = U T U^T``, the road's ``S``): four triangular
+        Sylvester equations; the halves' products are block diagonal in the orthogonal bases
+        ``Lf = Zc diag(U_h)`` and ``Rf`` and are taken back once. An evaluation whose ``A`` is not
+        its own mirror image (a free parameter of one side) is solved whole."""
         from scipy.linalg import lapack
 
-        halves = self._halves
+        lay = self._halves
         if self.mirror is not None:
             flat = A.ravel()
             scale = float(np.max(np.abs(flat)))
             if float(np.max(np.abs(flat[self._flat] * self._signs - flat))) > MIRROR_TOL * scale:
-                halves = self._whole
+                lay = self._whole
+        Zc, Rf, parts = lay["Zc"], lay["Rf"], lay["parts"]
+        At = Zc.T @ A @ Zc
+        nx, nr, W = self.nx, Rf.shape[0], self.W
+        Ub = np.zeros((nx, nx))
         schurs, ev = [], []
-        for Vc, *_ in halves:
-            out = lapack.dgees(_no_sort, Vc.T @ A @ Vc, compute_v=1, sort_t=0)
+        for c, *_ in parts:
+            out = lapack.dgees(_no_sort, At[c, c], compute_v=1, sort_t=0)
             T, wr, wi, U, info = out[0], out[2], out[3], out[4], out[-1]
             if info != 0:
                 return float("inf"), None
-            schurs.append((T, Vc @ U))
+            Ub[c, c] = U
+            schurs.append(T)
             ev.append(wr + 1j * wi)
         if not is_stable(np.concatenate(ev)):
             return float("inf"), None
-        nx, nr, W = self.nx, self.P22.shape[0], self.W
+        Lf = Zc @ Ub
+        Et, G1t, C1t, C2t = Lf.T @ E @ Rf, Lf.T @ G1, C1 @ Lf, C2 @ Rf
         J = 0.0
-        P11, P12 = np.zeros((nx, nx)), np.zeros((nx, nr))
-        Q11, Q12 = np.zeros((nx, nx)), np.zeros((nx, nr))
-        for (_, Rr, S, P22t, G2t), (T, L) in zip(halves, schurs):
-            Et, G1t, C1t, C2t = L.T @ E @ Rr, L.T @ G1, C1 @ L, C2 @ Rr
-            Y12 = _trsyl(T, S, -W * (G1t @ G2t.T) - Et @ P22t, False)
-            Y11 = _trsyl(T, T, -W * (G1t @ G1t.T) - Et @ Y12.T - Y12 @ Et.T, False)
+        K1, K2 = np.zeros((nx, nx)), np.zeros((nx, nr))
+        H1, H2 = np.zeros((C1.shape[0], nx)), np.zeros((C1.shape[0], nr))
+        for (c, r, S, P22t, G2t), T in zip(parts, schurs):
+            Eh, G1h, C1h, C2h = Et[c, r], G1t[c], C1t[:, c], C2t[:, r]
+            Y12 = _trsyl(T, S, -W * (G1h @ G2t.T) - Eh @ P22t, False)
+            Y11 = _trsyl(T, T, -W * (G1h @ G1h.T) - Eh @ Y12.T - Y12 @ Eh.T, False)
             Y11 = (Y11 + Y11.T) / 2
-            J += float(np.sum((C1t @ Y11 + C2t @ Y12.T) * C1t) + np.sum((C1t @ Y12 + C2t @ P22t) * C2t))
+            H1[:, c] = C1h @ Y11 + C2h @ Y12.T
+            H2[:, r] = C1h @ Y12 + C2h @ P22t
+            J += float(np.sum(H1[:, c] * C1h) + np.sum(H2[:, r] * C2h))
             if gradient:
-                Z11 = _trsyl(T, T, -(C1t.T @ C1t), True)
+                Z11 = _trsyl(T, T, -(C1h.T @ C1h), True)
                 Z11 = (Z11 + Z11.T) / 2
-                Z12 = _trsyl(T, S, -(C1t.T @ C2t) - Z11 @ Et, True)
-                P11 += L @ Y11 @ L.T
-                P12 += L @ Y12 @ Rr.T
-                Q11 += L @ Z11 @ L.T
-                Q12 += L @ Z12 @ Rr.T
-        return J, ((P11, P12, self.P22, Q11, Q12) if gradient else None)
+                Z12 = _trsyl(T, S, -(C1h.T @ C2h) - Z11 @ Eh, True)
+                K1[c, c] = Z11 @ Y11 + Z12 @ Y12.T
+                K2[c, r] = Z11 @ Y12 + Z12 @ P22t
+        if not gradient:
+            return J, None
+        return J, (2 * (Lf @ K1 @ Lf.T), 2 * (Lf @ K2 @ Rf.T), 2 * (H1 @ Lf.T), 2 * (H2 @ Rf.T))
 
 
 def _no_sort(*_):

@@ -430,15 +430,13 @@ class Screen:
         C2 = (Dm @ self.Cr) / m - C1 @ X
         if self._blocks is None:
             self._blocks = self._block_covariance(pvec, A, B, C, D)
-        J, blocks = self._blocks.solve(A, E, G1, C1, C2, gradient)
-        if blocks is None:
+        J, weights = self._blocks.solve(A, E, G1, C1, C2, gradient)
+        if weights is None:
             return J, None
-        P11, P12, P22, Q11, Q12 = blocks
         # the weights 2 (P Q)^T on the augmented matrix's car rows and 2 Ca P on the measured
         # rows (as evaluate() forms them from the whole P and Q; Q22 is not needed: no parameter
         # enters the road's rows), each times Ti^T = [[I, 0], [-X^T, I]]
-        W1, W2 = 2 * (Q11 @ P11 + Q12 @ P12.T), 2 * (Q11 @ P12 + Q12 @ P22)
-        Y1, Y2 = 2 * (C1 @ P11 + C2 @ P12.T), 2 * (C1 @ P12 + C2 @ P22)
+        W1, W2, Y1, Y2 = weights
         Mx = np.hstack([W1 - W2 @ X.T, W2])
         Ymeas = np.hstack([Y1 - Y2 @ X.T, Y2])
         return J, self._gradient(pvec, Mx, Ymeas / m)
@@ -610,15 +608,6 @@ def _polish(f, best, box, projected):
     return best, pg
 
 
-#: a screen's descent from one start stops once its last this many iterations ...
-STALL_ITERATIONS = 5
-#: ... lowered the measure by less than this fraction of it together
-STALL_TOL = 1e-10
-#: evaluations a descent's line search may take (L-BFGS-B's own 20 went, near an optimum, into
-#: line searches the gradient's noise fails)
-MAX_LINE_SEARCH = 6
-
-
 def screen_candidate(screen: Screen, bounds: dict, starts: int = 4, seed: int = 0) -> dict:
     """Minimise the screen's measure over ``bounds`` (name -> (lo, hi)) from the middle of
     the bounds and ``starts`` Sobol points; the best local optimum with its RMS."""
@@ -667,30 +656,18 @@ def screen_candidate(screen: Screen, bounds: dict, starts: int = 4, seed: int = 
         return [0.0 if (zi <= a + 1e-7 * (b - a) and gi > 0) or (zi >= b - 1e-7 * (b - a) and gi < 0)
                 else dvi * v[n] for gi, dvi, zi, (a, b), n in zip(g, dv, z, box, names)]
 
-    history: list = []
-
     def stop_when_stationary(intermediate_result):
         """Stop a descent once no elasticity exceeds 1e-7 of J (what the polish below asks;
-        the descent's own 1e-15 tolerance took a 2-2-2 strut's starts twice as many steps), or
-        once its last :data:`STALL_ITERATIONS` iterations together lowered J by less than
-        :data:`STALL_TOL` of it: the gradient's own noise (about 1e-8 of J on the full car) then
-        holds the descent in line searches that fail (a full car's start spent half its
-        evaluations there); the best start is polished below."""
+        the descent's own 1e-15 tolerance took a 2-2-2 strut's starts twice as many steps)."""
         z = intermediate_result.x
-        J = float(intermediate_result.fun)
-        history.append(J)
         if "z" in last and np.array_equal(last["z"], z) and 0 < last["J"] < 1e299 and \
                 max(abs(x) for x in projected(z, last["g"])) <= 1e-7 * last["J"]:
-            raise StopIteration
-        if len(history) > STALL_ITERATIONS and 0 < J < 1e299 and \
-                history[-1 - STALL_ITERATIONS] - J <= STALL_TOL * J:
             raise StopIteration
 
     best = None
     for z0 in mids:
-        history.clear()
         r = scipy.optimize.minimize(f, z0, jac=True, method="L-BFGS-B", bounds=box, callback=stop_when_stationary,
-                                    options={"maxiter": 500, "ftol": 1e-15, "gtol": 1e-12, "maxls": MAX_LINE_SEARCH})
+                                    options={"maxiter": 500, "ftol": 1e-15, "gtol": 1e-12})
         if best is None or r.fun < best.fun:
             best = r
 
