@@ -23,7 +23,6 @@ networks alike. Both are timed after one untimed screen (imports, SymPy's caches
 from __future__ import annotations
 
 import argparse
-import json
 import time
 
 STIFFNESSES = ("10 kN/m", "20 kN/m", "40 kN/m", "60 kN/m", "80 kN/m", "120 kN/m")
@@ -63,12 +62,9 @@ def main(argv=None) -> int:
     out = {"search": args.search, "networks": len(new[0]), "points": len(points), "starts": spec.starts,
            "screen_at_s": round(screen_at_s, 3), "baseline_s": round(baseline_s, 3),
            "ratio": round(baseline_s / screen_at_s, 2), "max_rel_diff": diff, "same_ranking": bool(same)}
-    if args.json:
-        print(json.dumps(out, indent=2))
-    else:
-        for k, v in out.items():
-            print(f"{k:>14}: {v}")
-    return 0
+    from _report import print_report
+
+    return print_report(out, args.json)
 
 
 if __name__ == "__main__":

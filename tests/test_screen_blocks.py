@@ -13,6 +13,7 @@ from damper_casadi.studies.screen_blocks import (
     coordinate_mirror,
     is_mirror_invariant,
     mirror_halves,
+    signed_permutation,
     state_mirror,
 )
 
@@ -57,8 +58,7 @@ def _on_the_road(A, Bu):
 
 def _mirror(names, K, nx, nr):
     car = state_mirror(*coordinate_mirror(names, K))
-    road = road_mirror(ROAD, "independent", nr)
-    return np.concatenate([car[0], nx + road[0]]), np.concatenate([car[1], road[1]])
+    return scipy.linalg.block_diag(car, signed_permutation(*road_mirror(ROAD, "independent", nr)))
 
 
 @pytest.mark.parametrize("asymmetry", [0.0, 0.3])
@@ -110,17 +110,15 @@ def test_the_tracks_road_is_its_own_mirror_image():
     inputs = ["road_lf", "road_lr", "road_rr", "road_rf"]
     model = SimpleNamespace(values={"Lf": 0.8, "Lr": 0.73, "tf": 1.27, "tr": 1.22}, name="car")
     Ar, Gr, Cr, _ = road_subsystem(inputs, 1e-4, "tracks", model, 15.0, "B")
-    perm, sign = road_mirror(inputs, "tracks", Ar.shape[0])
-    assert is_mirror_invariant(perm, sign, Ar, Gr @ Gr.T)
+    R = signed_permutation(*road_mirror(inputs, "tracks", Ar.shape[0]))
+    assert is_mirror_invariant(R, Ar, Gr @ Gr.T)
     # the heights trade places left for right: Pi Cr = Cr R
-    R = np.zeros((len(perm), len(perm)))
-    R[np.arange(len(perm)), perm] = sign
     Pi = np.zeros((4, 4))
     for i, j in ((0, 3), (1, 2), (2, 1), (3, 0)):
         Pi[i, j] = 1.0
     assert np.allclose(Pi @ Cr, Cr @ R, atol=1e-14)
-    halves = mirror_halves(perm, sign)
-    assert sum(h.shape[1] for h in halves) == Ar.shape[0]
+    halves = mirror_halves(R)
+    assert [h.shape[1] for h in halves] == [3 + (Ar.shape[0] - 4) // 2, 1 + (Ar.shape[0] - 4) // 2]
 
 
 def test_the_full_cars_screen_by_halves_equals_the_whole_solve():
@@ -167,3 +165,27 @@ def test_the_full_cars_screen_by_halves_equals_the_whole_solve():
             seen += 1
         assert sc._blocks is not None and sc._blocks.mirror is not None, cand.label
     assert seen >= 6
+
+
+def test_a_reduced_car_whose_positions_mix_coordinates_is_split_too():
+    """A strut whose velocity-only node leaves the reduced positions as mixtures of coordinates
+    (``((b-k1)|c1)-c2``: ``Rq``'s columns are not coordinates): the mirror is carried into the
+    reduced states (``Rq^T Rm Rq``) and the screen by halves equals the whole solve."""
+    from damper_casadi.studies import search_screen as ss
+    from damper_casadi.studies.search_file import load_search, searches_dir
+
+    spec = load_search(searches_dir() / "full7_grip_struts.toml", networks="c,((b-k1)|c1)-c2", screen_only=True)
+    linear, values = ss.screen_values(spec)
+    cand = next(c for c in spec.candidates() if c.label == "both: ((b-k1)|c1)-c2")
+    model, _ = ss.candidate_model(spec, cand, damper="linear", extra_options=linear, values=values)
+    bounds = spec.free_of(cand, model)
+    sc = ss.candidate_screen(spec, cand, model, list(bounds), spec.measure, linear, values, spec.weighting)
+    red = sc.reduction
+    assert red is not None and any(np.count_nonzero(np.abs(red.Rq[:, k]) > 1e-12) > 1 for k in range(red.Rq.shape[1]))
+    v = {n: float(np.sqrt(max(lo, hi * 1e-2) * hi)) for n, (lo, hi) in bounds.items()}
+    J, g = sc.evaluate(v)
+    assert sc._blocks.mirror is not None
+    sc.lyapunov = "schur"
+    Jw, gw = sc.evaluate(v)
+    assert J == pytest.approx(Jw, rel=1e-7)
+    assert np.max(np.abs(g - gw)) <= 1e-5 * np.max(np.abs(gw))

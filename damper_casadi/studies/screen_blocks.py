@@ -76,69 +76,53 @@ def coordinate_mirror(names: list[str], K: np.ndarray):
     return np.array(perm), sign
 
 
-def state_mirror(perm, sign, reduction=None):
-    """The coordinates' mirror ``(perm, sign)`` on the states: ``[q; v]``, or a reduced car's
-    ``[z; w]`` (:class:`~damper_casadi.analysis.descriptor.Reduction`) where each reduced state
-    is one coordinate's position or velocity and the mirror keeps that set; else None."""
-    n = len(perm)
+def signed_permutation(perm, sign) -> np.ndarray:
+    """The matrix ``R`` of ``(R x)_i = sign[i] x[perm[i]]``."""
+    R = np.zeros((len(perm), len(perm)))
+    R[np.arange(len(perm)), np.asarray(perm)] = sign
+    return R
+
+
+def state_mirror(perm, sign, reduction=None) -> np.ndarray | None:
+    """The coordinates' mirror ``(perm, sign)`` on the states, as an orthogonal matrix: on
+    ``[q; v]``, or on a reduced car's ``[z; w]`` (:class:`~damper_casadi.analysis.descriptor.
+    Reduction`, ``q = Rq z``, ``v = Rv w + ...``) ``diag(Rq^T Rm Rq, Rv^T Rm Rv)`` where ``Rq``
+    and ``Rv`` have orthonormal columns whose span the mirror ``Rm`` keeps; else None."""
+    Rm = signed_permutation(perm, sign)
     if reduction is None:
-        return np.concatenate([perm, n + perm]), np.concatenate([sign, sign])
-    groups = []
-    for R in (reduction.Rq, reduction.Rv):
-        cols = []
-        for k in range(R.shape[1]):
-            hits = np.flatnonzero(np.abs(R[:, k]) > 1e-12)
-            if len(hits) != 1 or abs(R[hits[0], k] - 1.0) > 1e-12:
-                return None                    # a reduced state that mixes coordinates
-            cols.append(int(hits[0]))
-        groups.append(cols)
-    out_perm, out_sign, offset = [], [], 0
-    for cols in groups:
-        at = {c: k for k, c in enumerate(cols)}
-        for c in cols:
-            if int(perm[c]) not in at:
-                return None
-            out_perm.append(offset + at[int(perm[c])])
-            out_sign.append(sign[c])
-        offset += len(cols)
-    return np.array(out_perm), np.array(out_sign)
+        return np.kron(np.eye(2), Rm)
+    blocks = []
+    for B in (reduction.Rq, reduction.Rv):
+        if not np.allclose(B.T @ B, np.eye(B.shape[1]), atol=1e-12):
+            return None
+        Rb = B.T @ Rm @ B
+        if np.max(np.abs(Rm @ B - B @ Rb), initial=0.0) > 1e-12:
+            return None                         # the mirror leaves the reduced states' span
+        blocks.append(Rb)
+    n1, n2 = blocks[0].shape[0], blocks[1].shape[0]
+    R = np.zeros((n1 + n2, n1 + n2))
+    R[:n1, :n1], R[n1:, n1:] = blocks
+    return R
 
 
-def _mirrored(X: np.ndarray, perm, sign) -> np.ndarray:
-    """``R X R^T`` for the signed permutation ``(perm, sign)``."""
-    return X[np.ix_(perm, perm)] * np.outer(sign, sign)
-
-
-def is_mirror_invariant(perm, sign, *mats) -> bool:
-    """Whether every square matrix of ``mats`` equals its mirror image to :data:`MIRROR_TOL`."""
+def is_mirror_invariant(R: np.ndarray, *mats) -> bool:
+    """Whether every square matrix of ``mats`` equals its mirror image ``R X R^T`` to
+    :data:`MIRROR_TOL` of its largest entry."""
     for X in mats:
         scale = float(np.max(np.abs(X))) if X.size else 0.0
-        if scale > 0 and float(np.max(np.abs(_mirrored(X, perm, sign) - X))) > MIRROR_TOL * scale:
+        if scale > 0 and float(np.max(np.abs(R @ X @ R.T - X))) > MIRROR_TOL * scale:
             return False
     return True
 
 
-def mirror_halves(perm, sign) -> list[np.ndarray]:
-    """``[Vs, Va]``: orthonormal bases of the states the mirror keeps (``R v = v``) and of those it
-    reverses (``R v = -v``); empty halves left out."""
-    n = len(perm)
-    sym, anti, seen = [], [], set()
-    for i in range(n):
-        if i in seen:
-            continue
-        j = int(perm[i])
-        if j == i:
-            v = np.zeros(n)
-            v[i] = 1.0
-            (sym if sign[i] > 0 else anti).append(v)
-        else:
-            seen.add(j)
-            for half, s in ((sym, 1.0), (anti, -1.0)):
-                v = np.zeros(n)
-                v[i], v[j] = 1.0, s * sign[i]
-                half.append(v / np.sqrt(2.0))
-        seen.add(i)
-    return [np.array(h).T for h in (sym, anti) if h]
+def mirror_halves(R: np.ndarray) -> list[np.ndarray]:
+    """``[Vs, Va]``: orthonormal bases of the states the mirror ``R`` (a symmetric orthogonal
+    involution) keeps (``R v = v``) and of those it reverses (``R v = -v``); empty halves left
+    out, and None where ``R`` is no such mirror."""
+    if not (np.allclose(R, R.T, atol=1e-12) and np.allclose(R @ R, np.eye(R.shape[0]), atol=1e-12)):
+        return None
+    lam, V = np.linalg.eigh(R)
+    return [V[:, m] for m in (lam > 0, lam < 0) if np.any(m)]
 
 
 # --- the covariance by blocks ----------------------------------------------------------------
@@ -148,8 +132,8 @@ class BlockCovariance:
     """The covariance and adjoint of a car driven by a fixed road subsystem (see the module).
 
     ``Ar``, ``Gr``: the road's state matrix and noise input (in the coordinates the screen
-    solves in); ``W`` the noise intensity; ``mirror``: ``(perm, sign)`` of the car's and the
-    road's states together (:func:`state_mirror` and the road's own), or None; used where the
+    solves in); ``W`` the noise intensity; ``mirror``: the mirror's orthogonal matrix on the
+    car's and the road's states together (:func:`state_mirror` and the road's own), or None; used where the
     whole augmented ``Aa``, ``GG = G G^T`` and ``CC = Ca^T Ca`` at the first point are their own
     mirror images (the measured rows may trade places: left and right tyres).
     """
@@ -163,16 +147,13 @@ class BlockCovariance:
         self.P22 = refined(-W * (Gr @ Gr.T), Ar, sylvester(S, V, S, V), True)
         self.mirror = None
         halves = [(np.eye(nx), np.eye(nr))]
-        if mirror is not None and is_mirror_invariant(*mirror, Aa, GG, CC):
-            perm, sign = mirror
-            cars, roads = mirror_halves(perm[:nx], sign[:nx]), mirror_halves(perm[nx:] - nx, sign[nx:])
-            if len(cars) == len(roads) == 2:
-                self.mirror = (perm, sign)
+        if mirror is not None and is_mirror_invariant(mirror, Aa, GG, CC):
+            cars, roads = mirror_halves(mirror[:nx, :nx]), mirror_halves(mirror[nx:, nx:])
+            if cars is not None and roads is not None and len(cars) == len(roads) == 2:
+                self.mirror = mirror
+                self._Rc = mirror[:nx, :nx]   # each evaluation checks its state matrix A alone (the
+                # parameters that could break the symmetry, one side's, act through it)
                 halves = list(zip(cars, roads))
-                # each evaluation checks its state matrix A alone (the parameters that could
-                # break the symmetry, one side's, act through it): flat indices of R A R^T
-                self._flat = (perm[:nx, None] * nx + perm[None, :nx]).ravel()
-                self._signs = np.outer(sign[:nx], sign[:nx]).ravel()
         self._halves = self._layout(halves, Ar, Gr)
         self._whole = self._layout([(np.eye(nx), np.eye(nr))], Ar, Gr) if self.mirror is not None else self._halves
 
@@ -207,11 +188,8 @@ class BlockCovariance:
         from scipy.linalg import lapack
 
         lay = self._halves
-        if self.mirror is not None:
-            flat = A.ravel()
-            scale = float(np.max(np.abs(flat)))
-            if float(np.max(np.abs(flat[self._flat] * self._signs - flat))) > MIRROR_TOL * scale:
-                lay = self._whole
+        if self.mirror is not None and not is_mirror_invariant(self._Rc, A):
+            lay = self._whole
         Zc, Rf, parts = lay["Zc"], lay["Rf"], lay["parts"]
         At = Zc.T @ A @ Zc
         nx, nr, W = self.nx, Rf.shape[0], self.W

@@ -445,8 +445,15 @@ class Screen:
         """The :class:`~damper_casadi.studies.screen_blocks.BlockCovariance` of this car and
         road, with the left-right mirror where the coordinates, the reduction and the road have
         one and the augmented system at this first point is its own mirror image."""
+        import scipy.linalg
+
         from damper_casadi.analysis.random_road import road_mirror
-        from damper_casadi.studies.screen_blocks import BlockCovariance, coordinate_mirror, state_mirror
+        from damper_casadi.studies.screen_blocks import (
+            BlockCovariance,
+            coordinate_mirror,
+            signed_permutation,
+            state_mirror,
+        )
 
         nx = self.nx
         Aa, G, Ca, _, _ = self.augmented(A, B, C, D, self._erows)
@@ -455,7 +462,7 @@ class Screen:
         car = None if coords is None else state_mirror(*coords, self.reduction)
         road = road_mirror(self.road_inputs, self.road_model, self.Ar.shape[0])
         if car is not None and road is not None:
-            mirror = (np.concatenate([car[0], nx + road[0]]), np.concatenate([car[1], road[1]]))
+            mirror = scipy.linalg.block_diag(car, signed_permutation(*road))
         return BlockCovariance(self.Ar, self.Gr, self.W, nx, mirror, Aa, G @ G.T, Ca.T @ Ca)
 
     def matrices(self, values: dict | None = None):
