@@ -115,7 +115,7 @@ def is_mirror_invariant(R: np.ndarray, *mats) -> bool:
     return True
 
 
-def mirror_halves(R: np.ndarray) -> list[np.ndarray]:
+def mirror_halves(R: np.ndarray) -> list[np.ndarray] | None:
     """``[Vs, Va]``: orthonormal bases of the states the mirror ``R`` (a symmetric orthogonal
     involution) keeps (``R v = v``) and of those it reverses (``R v = -v``); empty halves left
     out, and None where ``R`` is no such mirror."""

@@ -12,7 +12,7 @@ from types import SimpleNamespace
 import numpy as np
 
 from damper_casadi.errors import DamperCasadiError
-from damper_casadi.studies.screen_blocks import STABILITY_MARGIN, is_stable
+from damper_casadi.studies.screen_blocks import STABILITY_MARGIN, is_stable, sylvester
 from damper_casadi.studies.screen_blocks import refined as _refined
 from damper_casadi.studies.search_file import MEASURES, Candidate, SearchError, SearchSpec, _is_strut_spring, _sibling
 
@@ -141,18 +141,10 @@ def _schur_lyapunov(A, Q):
     quasi-triangular Sylvester equations of that one ``T`` (LAPACK ``dtrsyl``; SciPy's
     ``solve_continuous_lyapunov`` computes the Schur forms of ``A`` and ``A^T`` for each)."""
     import scipy.linalg
-    from scipy.linalg import lapack
 
     T, U = scipy.linalg.schur(A, output="real")
-
-    def solve(R, trans: bool):
-        Y, scale, info = lapack.dtrsyl(T, T, U.T @ R @ U, trana="T" if trans else "N", tranb="N" if trans else "T")
-        if info < 0:
-            raise DamperCasadiError(f"Lyapunov equation: LAPACK dtrsyl argument {-info} was illegal")
-        X = U @ (Y / scale if scale != 1.0 else Y) @ U.T   # (info 1: perturbed eigenvalues, the nearest solution)
-        return X if trans else (X + X.T) / 2
-
-    return solve(Q, False), lambda R: solve(R, True)
+    P = sylvester(T, U, T, U)(Q)
+    return (P + P.T) / 2, sylvester(T, U, T, U, adjoint=True)
 
 
 def _eig_lyapunov(A, Q, lam, V, Vi):
@@ -416,15 +408,11 @@ class Screen:
         adjoint from one Schur form of its own states. The similarity ``T = [[I, X], [0, I]]`` of
         :meth:`augmented` is applied by blocks: ``E = Br Cr - A X + X Ar``, ``G1 = X Gr``, ``C2 =
         Cm_road - C1 X`` (the augmented matrices are formed only once, for the mirror's check)."""
-        nx = self.nx
         Br = B[:, self.ridx]
         Cm, Dm = self._rows(A, B, C, D, self._erows)
         m = math.sqrt(len(self.rows))
         C1 = Cm / m
-        n = self.n if self.reduction is None else self.reduction.n_positions
-        S = -np.linalg.solve(A[n:, :n], Br[n:]) if self.reduction is None else -np.linalg.solve(A, Br)[:n]
-        X = np.zeros((nx, self.Ar.shape[0]))
-        X[:n] = -S @ self.Cr
+        X = self._road_offset(A, Br)
         E = Br @ self.Cr - A @ X + X @ self.Ar
         G1 = X @ self.Gr
         C2 = (Dm @ self.Cr) / m - C1 @ X
@@ -486,18 +474,25 @@ class Screen:
         G = np.vstack([np.zeros((nx, self.Gr.shape[1])), self.Gr])
         Cm, Dm = self._rows(A, B, C, D, self.rows if rows is None else rows)
         Ca = np.hstack([Cm, Dm @ self.Cr]) / math.sqrt(len(self.rows))
-        # positions measured from where the road would hold them statically (q - S h): the
-        # same variance (a similarity transform), but the measure no longer takes the
-        # difference of the wandering road heights' huge variances (the high-pass filter's
-        # pole is slow), which cost the Lyapunov solution most of its digits. J does not
-        # depend on the transform, so holding it fixed at this point keeps the gradient exact.
+        X = self._road_offset(A, Br)
+        T = np.eye(nx + nr)
+        T[:nx, nx:] = X
+        Ti = np.eye(nx + nr)
+        Ti[:nx, nx:] = -X
+        return T @ Aa @ Ti, T @ G, Ca @ Ti, T, Ti
+
+    def _road_offset(self, A, Br) -> np.ndarray:
+        """``X`` (car states x road states) of the similarity ``T = [[I, X], [0, I]]`` that
+        measures positions from where the road would hold them statically (``q - S h``, ``X``'s
+        position rows ``-S Cr``): the same variance, but the measure no longer takes the
+        difference of the wandering road heights' huge variances (the high-pass filter's pole is
+        slow), which cost the Lyapunov solution most of its digits. J does not depend on the
+        transform, so holding it fixed at this point keeps the gradient exact."""
         n = self.n if self.reduction is None else self.reduction.n_positions
         S = -np.linalg.solve(A[n:, :n], Br[n:]) if self.reduction is None else -np.linalg.solve(A, Br)[:n]
-        T = np.eye(nx + nr)
-        T[:n, nx:] = -S @ self.Cr
-        Ti = np.eye(nx + nr)
-        Ti[:n, nx:] = S @ self.Cr
-        return T @ Aa @ Ti, T @ G, Ca @ Ti, T, Ti
+        X = np.zeros((self.nx, self.Ar.shape[0]))
+        X[:n] = -S @ self.Cr
+        return X
 
 
 #: the statuses of a screen that converged: stationary inside the box (or on its bounds), or
