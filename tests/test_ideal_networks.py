@@ -365,4 +365,5 @@ def test_ctrl_c_in_a_budget_screen_stops_its_workers_and_writes_nothing(tmp_path
     err = "".join(seen) + rest
     assert p.returncode == 130, err
     assert "candidate screen(s): the workers were stopped" in err
+    assert "Traceback" not in err, err   # (nothing printed after the interrupted line)
     assert not (tmp_path / "out").exists()

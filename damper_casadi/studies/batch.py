@@ -376,6 +376,12 @@ def _end_pool(ex) -> None:
         p.join(5)
         if p.is_alive():
             p.kill()
+    # the pool's manager thread closes its wake-up pipe as it ends; at exit concurrent.futures
+    # wakes it through that pipe, and a close between its check and its write printed
+    # "OSError: Bad file descriptor" after the interrupted line (1 Ctrl-C in 10): ended here first
+    manager = getattr(ex, "_executor_manager_thread", None)
+    if manager is not None:
+        manager.join(5)
 
 
 def _run_dask(tasks, workers, address, finish, fn) -> None:
