@@ -137,14 +137,13 @@ def _conventional_system(spec: SearchSpec, conv_row: dict) -> dict:
             "road": range(A.shape[0], A.shape[0] + nr), "weighted": _with_weighting(sc, Aa0, Bu, G0, Ca0, Da)}
 
 
-def active_bound(spec: SearchSpec, screen_rows: list[dict], progress=None) -> dict:
-    """The active bound (see the module docstring) beside the screen's rows: its value, gain
-    over the conventional strut, the weight ``rho``, each actuator's RMS force and what share
-    of the active gain the best passive network reaches."""
+def active_bound_of(spec: SearchSpec, conv_row: dict, progress=None) -> dict:
+    """The active bound (see the module docstring) of the conventional strut's screen row
+    ``conv_row``: its value, gain over the conventional strut, the weight ``rho`` and each
+    actuator's RMS force (:func:`passive_share` adds the best passive network's share)."""
     import scipy.optimize
 
     say = progress or (lambda s: None)
-    conv_row = next(r for r in screen_rows if r["conventional"])
     sys_ = _conventional_system(spec, conv_row)
     sc, dampers, budget, road = sys_["sc"], sys_["dampers"], sys_["budget"], sys_["road"]
     Ab, Bb, Gb, Cz, Dz = sys_["weighted"]
@@ -176,17 +175,30 @@ def active_bound(spec: SearchSpec, screen_rows: list[dict], progress=None) -> di
     out = lqr_h2(Ab, Bb, Gb, sc.W, Cz, Dz, 10.0 ** log_rho, road)
     value = math.sqrt(out["J"])
     gain = 100 * (1 - value / conv_row["value"])
-    passive = [r for r in screen_rows if math.isfinite(r["value"])]
-    best = min(passive, key=lambda r: r["value"])
-    share = 100 * best["gain_pct"] / gain if gain > 0 else float("nan")
     say(f"bound active (H2 full-state feedback at the conventional damper's RMS force {math.sqrt(budget):.4g} N): "
         f"{value:.6g} ({gain:+.2f} % over the conventional)")
     return {"value": value, "gain_pct": gain, "rho": 10.0 ** log_rho, "rho_unit": "1" if _unit(spec) == "N" else f"({_unit(spec)})^2/N^2",
             "force_rms_N": {d: float(math.sqrt(f)) for d, f in zip(dampers, out["force_ms"])},
-            "force_budget_rms_N": math.sqrt(budget), "best_passive": best["network"],
-            "best_passive_share_pct": share,
+            "force_budget_rms_N": math.sqrt(budget),
             "what": "H2-optimal active suspension: a force at each strut by full-state feedback (car and road "
                     "filter), its mean-square force the conventional damper's at its screen optimum"}
+
+
+def active_bound(spec: SearchSpec, screen_rows: list[dict], progress=None) -> dict:
+    """The active bound (see the module docstring) beside the screen's rows: its value, gain
+    over the conventional strut, the weight ``rho``, each actuator's RMS force and what share
+    of the active gain the best passive network reaches."""
+    conv_row = next(r for r in screen_rows if r["conventional"])
+    return passive_share(active_bound_of(spec, conv_row, progress), screen_rows)
+
+
+def passive_share(bound: dict, screen_rows: list[dict]) -> dict:
+    """``bound`` (:func:`active_bound_of`'s) with the best passive network of ``screen_rows``
+    (ranked, with their gains) and the share of the active gain it reaches."""
+    best = min((r for r in screen_rows if math.isfinite(r["value"])), key=lambda r: r["value"])
+    gain = bound["gain_pct"]
+    return {**bound, "best_passive": best["network"],
+            "best_passive_share_pct": 100 * best["gain_pct"] / gain if gain > 0 else float("nan")}
 
 
 def active_spectrum(spec: SearchSpec, screen_rows: list[dict], rho: float) -> np.ndarray:

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import threading
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -149,17 +150,66 @@ def solve_lap_task(task: LapTask) -> dict:
 def screen_bounds(spec: SearchSpec, screen: list[dict], say) -> dict:
     """The bound no passive strut can beat, beside the screen's rows
     (:mod:`damper_casadi.studies.search_bounds`); a bound that cannot be had says why."""
+    conv = next(r for r in screen if r["conventional"])
+    return _with_passive_share(_bounds_of(spec, conv, say), screen)
+
+
+def _bounds_of(spec: SearchSpec, conv_row: dict, say) -> dict:
+    """The active and semi-active bounds from the conventional strut's screen row alone."""
     from damper_casadi.errors import DamperCasadiError
-    from damper_casadi.studies.search_bounds import active_bound, semi_active_bound
+    from damper_casadi.studies.search_bounds import active_bound_of, semi_active_bound
 
     out = {}
-    for key, fn in (("active", active_bound), ("semi_active", semi_active_bound)):
+    for key, fn in (("active", lambda: active_bound_of(spec, conv_row, say)),
+                    ("semi_active", lambda: semi_active_bound(spec, [conv_row], say))):
         try:
-            out[key] = fn(spec, screen, say)
+            out[key] = fn()
         except (DamperCasadiError, np.linalg.LinAlgError) as e:
             say(f"bound {key.replace('_', '-')}: not computed ({e})")
             out[key] = {"error": str(e)}
     return out
+
+
+def _with_passive_share(bounds: dict, screen: list[dict]) -> dict:
+    from damper_casadi.studies.search_bounds import passive_share
+
+    if "error" not in bounds["active"]:
+        bounds["active"] = passive_share(bounds["active"], screen)
+    return bounds
+
+
+class _BackgroundBounds:
+    """The bounds computed in a thread of this process while worker processes screen the
+    candidates: they need only the conventional strut's screen optimum, the first task's (on
+    the full car's 2-2-2 screen they took 9 s after it). :meth:`start` is given that row;
+    :meth:`result` waits for them (or computes them here if the screen ran in this process)."""
+
+    def __init__(self, spec: SearchSpec, say):
+        self.spec, self.say = spec, say
+        self.thread: threading.Thread | None = None
+        self.out: dict | None = None
+        self.error: BaseException | None = None
+
+    def start(self, conv_row: dict) -> None:
+        if self.thread is None:
+            self.thread = threading.Thread(target=self._run, args=(dict(conv_row),), daemon=True,
+                                           name="search bounds")
+            self.thread.start()
+
+    def _run(self, conv_row: dict) -> None:
+        try:
+            self.out = _bounds_of(self.spec, conv_row, self.say)
+        except BaseException as e:   # (re-raised in the caller's thread by result())
+            self.error = e
+
+    def result(self, screen: list[dict]) -> dict:
+        if self.thread is None:
+            return screen_bounds(self.spec, screen, self.say)
+        self.thread.join()
+        if self.error is not None:
+            raise self.error
+        assert self.out is not None
+        return _with_passive_share(self.out, screen)
 
 
 def run_search(spec: SearchSpec, out_dir=None, backend: str = "processes", workers: int | None = None,
@@ -170,11 +220,13 @@ def run_search(spec: SearchSpec, out_dir=None, backend: str = "processes", worke
     from damper_casadi.studies.batch import run_tasks
 
     say = progress or (lambda s: None)
-    screen = run_screen(spec, say, workers=1 if backend == "serial" else workers)  # (--serial: this process)
+    bounds = _BackgroundBounds(spec, say)
+    screen = run_screen(spec, say, workers=1 if backend == "serial" else workers,  # (--serial: this process)
+                        on_conventional=bounds.start)
     report = {"search": spec.name, "description": spec.description, "model": spec.model, "params": spec.params,
               "measure": spec.measure, "measure_label": spec.measure_label, "weighting": spec.weighting,
               "measure_unit": MEASURES[spec.measure][1], "road_class": spec.road_class, "speed_m_s": spec.speed,
-              "node_mass_kg": spec.node_mass, "screen": screen, "bounds": screen_bounds(spec, screen, say),
+              "node_mass_kg": spec.node_mass, "screen": screen, "bounds": bounds.result(screen),
               "lap": None}
     if spec.screen_only:
         return SearchResult(report)
