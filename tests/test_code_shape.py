@@ -31,11 +31,12 @@ def test_the_c_templates_are_files_and_fill_whole():
     from damper_casadi.errors import CodegenError
 
     drivers = sorted(p.name for p in (PACKAGE / "compiled" / "drivers").glob("*.c"))
-    assert drivers == ["adjoint.c", "adjoint_tangent.c", "forward.c", "forward_implicit.c", "head.c", "tangent.c",
-                       "tangents.c"]
+    assert drivers == ["adjoint.c", "adjoint_tangent.c", "forward.c", "forward_implicit.c", "head.c",
+                       "screen_kernel.c", "tangent.c", "tangents.c"]
     assert lap_sweep.DRIVER.startswith(lap_sweep.DRIVER_HEAD) and "%(nx)d" in lap_sweep.DRIVER
     text = (PACKAGE / "compiled" / "lap_sweep.py").read_text(encoding="utf-8")
     assert "#include" not in text  # no C source left in the module
+    assert "#include" not in (PACKAGE / "compiled" / "screen_kernel.py").read_text(encoding="utf-8")
     import pytest
 
     with pytest.raises(CodegenError, match="placeholders"):

@@ -189,3 +189,41 @@ def test_a_reduced_car_whose_positions_mix_coordinates_is_split_too():
     Jw, gw = sc.evaluate(v)
     assert J == pytest.approx(Jw, rel=1e-7)
     assert np.max(np.abs(g - gw)) <= 1e-5 * np.max(np.abs(gw))
+
+
+@pytest.mark.parametrize("asymmetry", [0.0, 0.3])
+def test_the_compiled_kernel_is_the_numpy_arithmetic(asymmetry):
+    """The screen's evaluation in C (damper_casadi/compiled/drivers/screen_kernel.c: dgees and
+    dgemm through SciPy's pointers, its own quasi-triangular Sylvester solver) equals the NumPy
+    arithmetic to 1e-12 on the two-sided car, split (symmetric) and whole (asymmetric), and an
+    evaluation that breaks the mirror is solved whole by it too; it is built wherever a C
+    compiler is (as the suite's other compiled code)."""
+    from damper_casadi.compiled.build import have_compiler
+    from damper_casadi.compiled.screen_kernel import kernel
+
+    assert kernel() is not None or not have_compiler()
+    names, M, K, A, Bu, k = _symmetric_car(asymmetry)
+    nx = A.shape[0]
+    Aa, G, E, Ar, Gr, Cr = _on_the_road(A, Bu)
+    nr = Ar.shape[0]
+    Ca = np.zeros((2, nx + nr))
+    Ca[0, 0], Ca[1, 1] = k[0], k[1]
+    Ca[:, nx:] = -np.diag(k[:2]) @ Cr
+    bc = BlockCovariance(Ar, Gr, 3e-4, nx, _mirror(names, K, nx, nr), Aa, G @ G.T, Ca.T @ Ca)
+    if bc._kernel is None:
+        pytest.skip("no C compiler: the NumPy arithmetic is the only one")
+    _, _, _, A2, Bu2, _ = _symmetric_car(asymmetry=0.5)
+    E2 = Bu2 @ Cr
+    for a, e in ((A, E), (A2, E2)):
+        args = (a, e, G[:nx], Ca[:, :nx], Ca[:, nx:])
+        Jc, wc = bc.solve(*args)
+        kern, bc._kernel = bc._kernel, None
+        try:
+            Jn, wn = bc.solve(*args)
+        finally:
+            bc._kernel = kern
+        assert Jc == pytest.approx(Jn, rel=1e-12)
+        for got, ref in zip(wc, wn):
+            assert np.max(np.abs(got - ref)) <= 1e-12 * np.max(np.abs(ref))
+        assert bc.solve(*args, gradient=False)[0] == pytest.approx(Jn, rel=1e-12)
+    assert bc.solve(-A, E, G[:nx], Ca[:, :nx], Ca[:, nx:]) == (float("inf"), None)   # not stable

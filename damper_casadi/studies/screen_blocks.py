@@ -150,83 +150,157 @@ class BlockCovariance:
         if mirror is not None and is_mirror_invariant(mirror, Aa, GG, CC):
             cars, roads = mirror_halves(mirror[:nx, :nx]), mirror_halves(mirror[nx:, nx:])
             if cars is not None and roads is not None and len(cars) == len(roads) == 2:
-                self.mirror = mirror
-                self._Rc = mirror[:nx, :nx]   # each evaluation checks its state matrix A alone (the
+                self.mirror = mirror   # each evaluation checks its state matrix A alone (the
                 # parameters that could break the symmetry, one side's, act through it)
                 halves = list(zip(cars, roads))
         self._halves = self._layout(halves, Ar, Gr)
         self._whole = self._layout([(np.eye(nx), np.eye(nr))], Ar, Gr) if self.mirror is not None else self._halves
+        from damper_casadi.compiled.screen_kernel import kernel
+
+        self._kernel = kernel()   # (None: the NumPy arithmetic below)
 
     def _layout(self, halves, Ar, Gr) -> dict:
         """What a split keeps from evaluation to evaluation: the car's basis ``Zc`` (the halves'
-        bases side by side) and each half's slice of it; the road's basis in each half's Schur
-        vectors ``Rf = [Vr_h V_h]``, those Schur forms, and the road's covariance and noise input
-        in them."""
+        bases side by side) and each half's slice of it, the road's basis ``Rf = [Vr_h V_h]`` in
+        each half's Schur vectors with each half's slice and Schur form ``S_h``, and the road's
+        covariance and noise input in that basis (each half's road covariance alone: the
+        others' blocks are zero)."""
         import scipy.linalg
 
         nr = Ar.shape[0]
         Zc = np.hstack([Vc for Vc, _ in halves])
         Rf = np.zeros((nr, nr))
-        slices, at_c, at_r = [], 0, 0
+        parts, at_c, at_r = [], 0, 0
         for Vc, Vr in halves:
             S, V = scipy.linalg.schur(Vr.T @ Ar @ Vr, output="real")
-            Rf[:, at_r:at_r + Vr.shape[1]] = Vr @ V
-            slices.append((slice(at_c, at_c + Vc.shape[1]), slice(at_r, at_r + Vr.shape[1]), S))
-            at_c, at_r = at_c + Vc.shape[1], at_r + Vr.shape[1]
-        P22t, G2t = Rf.T @ self.P22 @ Rf, Rf.T @ Gr
-        return {"Zc": Zc, "Rf": Rf, "parts": [(c, r, S, P22t[r, r], G2t[r]) for c, r, S in slices]}
+            r = slice(at_r, at_r + Vr.shape[1])
+            Rf[:, r] = Vr @ V
+            parts.append((slice(at_c, at_c + Vc.shape[1]), r, S))
+            at_c, at_r = at_c + Vc.shape[1], r.stop
+        P22t = Rf.T @ self.P22 @ Rf
+        for _, r, _ in parts:
+            P22t[r, :r.start] = P22t[r, r.stop:] = 0.0
+        return {"Zc": Zc, "Rf": Rf, "parts": parts, "P22t": P22t, "G2t": Rf.T @ Gr}
 
     def solve(self, A, E, G1, C1, C2, gradient: bool = True):
         """``(J, weights)``: the measure ``tr(Ca P Ca^T)`` of ``Aa = [[A, E], [0, Ar]]``, ``G = [G1;
         Gr]``, ``Ca = [C1, C2]``, and with ``gradient`` the gradient's weights ``(W1, W2, Y1,
         Y2)``: ``[W1, W2] = 2 [Q11 P11 + Q12 P12^T, Q11 P12 + Q12 P22]`` (the car's rows of ``2 (P
         Q)^T``) and ``[Y1, Y2] = 2 Ca P``; ``(inf, None)`` where the car is not stable. Each half
-        is solved in its own Schur vectors (``A_h = U T U^T``, the road's ``S``): four triangular
-        Sylvester equations; the halves' products are block diagonal in the orthogonal bases
-        ``Lf = Zc diag(U_h)`` and ``Rf`` and are taken back once. An evaluation whose ``A`` is not
-        its own mirror image (a free parameter of one side) is solved whole."""
+        is solved in its own Schur vectors (``A_h = U_h T_h U_h^T``, the road's ``S_h``): four
+        triangular Sylvester equations a half. In the bases ``Lf = Zc diag(U_h)`` and ``Rf`` every
+        matrix of the split system is block diagonal, so each product is formed whole (one call
+        instead of one a half) and its diagonal blocks solved for; the weights are taken back
+        once. An evaluation whose ``A`` is not its own mirror image (a free parameter of one
+        side) is solved whole."""
+        if self._kernel is not None:
+            return self._solve_in_c(A, E, G1, C1, C2, gradient)
         from scipy.linalg import lapack
 
         lay = self._halves
-        if self.mirror is not None and not is_mirror_invariant(self._Rc, A):
+        At = lay["Zc"].T @ A @ lay["Zc"]
+        if self.mirror is not None and not _block_diagonal(At, lay["parts"]):
             lay = self._whole
-        Zc, Rf, parts = lay["Zc"], lay["Rf"], lay["parts"]
-        At = Zc.T @ A @ Zc
+            At = A
+        Zc, Rf, parts, P22t = lay["Zc"], lay["Rf"], lay["parts"], lay["P22t"]
         nx, nr, W = self.nx, Rf.shape[0], self.W
         Ub = np.zeros((nx, nx))
         schurs, ev = [], []
-        for c, *_ in parts:
+        for c, _, _ in parts:
             out = lapack.dgees(_no_sort, At[c, c], compute_v=1, sort_t=0)
-            T, wr, wi, U, info = out[0], out[2], out[3], out[4], out[-1]
-            if info != 0:
+            if out[-1] != 0:
                 return float("inf"), None
-            Ub[c, c] = U
-            schurs.append(T)
-            ev.append(wr + 1j * wi)
-        if not is_stable(np.concatenate(ev)):
+            Ub[c, c] = out[4]
+            schurs.append(out[0])
+            ev.append(out[2] + 1j * out[3])
+        if not is_stable(np.concatenate(ev) if len(ev) > 1 else ev[0]):
             return float("inf"), None
         Lf = Zc @ Ub
         Et, G1t, C1t, C2t = Lf.T @ E @ Rf, Lf.T @ G1, C1 @ Lf, C2 @ Rf
-        J = 0.0
-        K1, K2 = np.zeros((nx, nx)), np.zeros((nx, nr))
-        H1, H2 = np.zeros((C1.shape[0], nx)), np.zeros((C1.shape[0], nr))
-        for (c, r, S, P22t, G2t), T in zip(parts, schurs):
-            Eh, G1h, C1h, C2h = Et[c, r], G1t[c], C1t[:, c], C2t[:, r]
-            Y12 = _trsyl(T, S, -W * (G1h @ G2t.T) - Eh @ P22t, False)
-            Y11 = _trsyl(T, T, -W * (G1h @ G1h.T) - Eh @ Y12.T - Y12 @ Eh.T, False)
-            Y11 = (Y11 + Y11.T) / 2
-            H1[:, c] = C1h @ Y11 + C2h @ Y12.T
-            H2[:, r] = C1h @ Y12 + C2h @ P22t
-            J += float(np.sum(H1[:, c] * C1h) + np.sum(H2[:, r] * C2h))
-            if gradient:
-                Z11 = _trsyl(T, T, -(C1h.T @ C1h), True)
-                Z11 = (Z11 + Z11.T) / 2
-                Z12 = _trsyl(T, S, -(C1h.T @ C2h) - Z11 @ Eh, True)
-                K1[c, c] = Z11 @ Y11 + Z12 @ Y12.T
-                K2[c, r] = Z11 @ Y12 + Z12 @ P22t
+        Y12, Y11 = np.zeros((nx, nr)), np.zeros((nx, nx))
+        R = -W * (G1t @ lay["G2t"].T) - Et @ P22t
+        for (c, r, S), T in zip(parts, schurs):
+            Y12[c, r] = _trsyl(T, S, R[c, r], False)
+        EY = Et @ Y12.T
+        R = -W * (G1t @ G1t.T) - EY - EY.T
+        for (c, _, _), T in zip(parts, schurs):
+            Y11[c, c] = _trsyl(T, T, R[c, c], False)
+        Y11 = (Y11 + Y11.T) / 2
+        H1 = C1t @ Y11 + C2t @ Y12.T
+        H2 = C1t @ Y12 + C2t @ P22t
+        J = float(np.sum(H1 * C1t) + np.sum(H2 * C2t))
         if not gradient:
             return J, None
+        Z12, Z11 = np.zeros((nx, nr)), np.zeros((nx, nx))
+        R = -(C1t.T @ C1t)
+        for (c, _, _), T in zip(parts, schurs):
+            Z11[c, c] = _trsyl(T, T, R[c, c], True)
+        Z11 = (Z11 + Z11.T) / 2
+        R = -(C1t.T @ C2t) - Z11 @ Et
+        for (c, r, S), T in zip(parts, schurs):
+            Z12[c, r] = _trsyl(T, S, R[c, r], True)
+        K1 = Z11 @ Y11 + Z12 @ Y12.T
+        K2 = Z11 @ Y12 + Z12 @ P22t
         return J, (2 * (Lf @ K1 @ Lf.T), 2 * (Lf @ K2 @ Rf.T), 2 * (H1 @ Lf.T), 2 * (H2 @ Rf.T))
+
+
+    def _solve_in_c(self, A, E, G1, C1, C2, gradient: bool):
+        """:meth:`solve` by the compiled kernel (:mod:`damper_casadi.compiled.screen_kernel`):
+        the same arithmetic, without NumPy's overhead of each small product."""
+        nx, nm = self.nx, C1.shape[0]
+        args = [np.asfortranarray(M, dtype=float) for M in (A, E, G1, C1, C2)]
+        for lay in (self._halves, self._whole):
+            tables = lay.get("c")
+            if tables is None or tables["nm"] != nm:
+                tables = lay["c"] = _kernel_tables(self._kernel, lay, nx, nm, self.W,
+                                                   lay is self._halves and self.mirror is not None)
+            ints, out = tables["ints"], tables["out"]
+            code = self._kernel.solve(ints.ctypes.data, tables["dbl"].ctypes.data, *(a.ctypes.data for a in args),
+                                      1 if gradient else 0, out.ctypes.data, tables["work"].ctypes.data,
+                                      tables["iwork"].ctypes.data)
+            if code == 2:
+                continue   # the halves are coupled at this point: solved whole
+            if code == 1:
+                return float("inf"), None
+            if code != 0:
+                raise DamperCasadiError(f"the screen kernel returned {code}")
+            if not gradient:
+                return float(out[0]), None
+            nr, at, mats = tables["nr"], 1, []
+            for rows, cols in ((nx, nx), (nx, nr), (nm, nx), (nm, nr)):
+                mats.append(out[at:at + rows * cols].reshape((rows, cols), order="F").copy())
+                at += rows * cols
+            return float(out[0]), tuple(mats)
+        raise DamperCasadiError("the screen kernel: the whole system was reported coupled")
+
+
+def _kernel_tables(k, lay: dict, nx: int, nm: int, W: float, check: bool) -> dict:
+    """The compiled kernel's description of the layout ``lay`` for ``nm`` measured rows: the
+    table of sizes and pointers (into the arrays kept beside it), the constants, the
+    workspaces and the output buffer (see ``drivers/screen_kernel.c``)."""
+    keep = [np.asfortranarray(lay[key], dtype=float) for key in ("Zc", "Rf", "P22t", "G2t")]
+    Ss = [np.asfortranarray(S, dtype=float) for _, _, S in lay["parts"]]
+    nr, ng = keep[1].shape[0], keep[3].shape[1]
+    identity = len(lay["parts"]) == 1 and np.array_equal(keep[0], np.eye(nx))
+    ints = [nx, nr, nm, ng, len(lay["parts"]), 1 if check else 0,
+            0 if identity else keep[0].ctypes.data, keep[1].ctypes.data, keep[2].ctypes.data, keep[3].ctypes.data]
+    for (c, r, _), S in zip(lay["parts"], Ss):
+        ints += [c.start, c.stop - c.start, r.start, r.stop - r.start, S.ctypes.data]
+    return {"nm": nm, "nr": nr, "keep": keep + Ss, "ints": np.array(ints, dtype=np.int64),
+            "dbl": np.array([W, MIRROR_TOL, STABILITY_MARGIN]),
+            "work": np.zeros(k.work_size(nx, nr, nm, ng)), "iwork": np.zeros(3 * nx + 2 * max(nx, nr) + 8, dtype=np.intc),
+            "out": np.zeros(1 + nx * nx + nx * nr + nm * (nx + nr))}
+
+
+def _block_diagonal(At: np.ndarray, parts) -> bool:
+    """Whether ``At`` (a state matrix in the halves' basis) couples no half to another beyond
+    :data:`MIRROR_TOL` of its largest entry: the car is its own mirror image (each evaluation
+    checks this, since a free parameter of one side would break it)."""
+    if len(parts) < 2:
+        return True
+    c0, c1 = parts[0][0], parts[1][0]
+    scale = float(np.max(np.abs(At)))
+    return max(float(np.max(np.abs(At[c0, c1]))), float(np.max(np.abs(At[c1, c0])))) <= MIRROR_TOL * scale
 
 
 def _no_sort(*_):

@@ -258,6 +258,12 @@ class Screen:
         self.nx, self.nu, self.ny = nx, B.shape[1], Ce.shape[0]
         road = road_inputs_of(SimpleNamespace(input_names=car.input_names), model)
         self.ridx = [list(car.input_names).index(r) for r in road]
+        # the measured rows as index arrays (the gradient's scatter): "acc" rows of A and B,
+        # "out" rows of the measured C and D
+        self._acc = np.array([q for q, (src, _) in enumerate(self._erows) if src == "acc"], dtype=int)
+        self._acc_rows = np.array([i for src, i in self._erows if src == "acc"], dtype=int)
+        self._out = np.array([q for q, (src, _) in enumerate(self._erows) if src == "out"], dtype=int)
+        self._out_rows = np.array([i for src, i in self._erows if src == "out"], dtype=int)
         rm = default_road_model(road)
         self.road_inputs, self.road_model, self._blocks = tuple(road), rm, None
         self.W = road_intensity(road_class, speed)
@@ -326,13 +332,13 @@ class Screen:
         wB[:, ridx] = Mx[:, nx:] @ Cr.T
         wC, wD = np.zeros((ny, nx)), np.zeros((ny, nu))
         Yr = Y[:, nx:] @ Cr.T
-        for q, (src, i) in enumerate(self._erows):
-            if src == "acc":
-                wA[i] += Y[q, :nx]
-                wB[i, ridx] += Yr[q]
-            else:
-                wC[i] += Y[q, :nx]
-                wD[i, ridx] += Yr[q]
+        # (each measured row is a distinct row of A or C: no index repeats)
+        if self._acc.size:
+            wA[self._acc_rows] += Y[self._acc, :nx]
+            wB[np.ix_(self._acc_rows, ridx)] += Yr[self._acc]
+        if self._out.size:
+            wC[self._out_rows] = Y[self._out, :nx]
+            wD[np.ix_(self._out_rows, ridx)] = Yr[self._out]
         w = np.concatenate([wA.ravel(order="F"), wB.ravel(order="F"), wC.ravel(order="F"), wD.ravel(order="F")])
         return self._vjp(pvec, w)
 
@@ -342,9 +348,13 @@ class Screen:
         for k, v in values.items():
             self.p0[self.param_names.index(k)] = float(v)
 
-    def _pvec(self, values: dict) -> np.ndarray:
-        """The parameter vector: the model's values with the free ones from ``values``."""
+    def _pvec(self, values) -> np.ndarray:
+        """The parameter vector: the model's values with the free ones from ``values`` (a dict
+        by name, or an array in :attr:`free`'s order)."""
         pvec = self.p0.copy()
+        if isinstance(values, np.ndarray):
+            pvec[self.idx] = values
+            return pvec
         for n, i in zip(self.free, self.idx):
             pvec[i] = values[n]
         return pvec
@@ -409,8 +419,11 @@ class Screen:
         :meth:`augmented` is applied by blocks: ``E = Br Cr - A X + X Ar``, ``G1 = X Gr``, ``C2 =
         Cm_road - C1 X`` (the augmented matrices are formed only once, for the mirror's check)."""
         Br = B[:, self.ridx]
-        Cm, Dm = self._rows(A, B, C, D, self._erows)
         m = math.sqrt(len(self.rows))
+        if self._acc.size:
+            Cm, Dm = self._rows(A, B, C, D, self._erows)
+        else:   # (the measured outputs' rows, in order)
+            Cm, Dm = C[self._out_rows], D[np.ix_(self._out_rows, self.ridx)]
         C1 = Cm / m
         X = self._road_offset(A, Br)
         E = Br @ self.Cr - A @ X + X @ self.Ar
@@ -488,10 +501,15 @@ class Screen:
         difference of the wandering road heights' huge variances (the high-pass filter's pole is
         slow), which cost the Lyapunov solution most of its digits. J does not depend on the
         transform, so holding it fixed at this point keeps the gradient exact."""
+        from scipy.linalg import lapack
+
         n = self.n if self.reduction is None else self.reduction.n_positions
-        S = -np.linalg.solve(A[n:, :n], Br[n:]) if self.reduction is None else -np.linalg.solve(A, Br)[:n]
+        # (LAPACK's dgesv directly: numpy.linalg.solve's checks cost as much as the solve here)
+        out = lapack.dgesv(A[n:, :n], Br[n:]) if self.reduction is None else lapack.dgesv(A, Br)
+        if out[-1] != 0:
+            raise np.linalg.LinAlgError("the static offset of the road: a singular stiffness")
         X = np.zeros((self.nx, self.Ar.shape[0]))
-        X[:n] = -S @ self.Cr
+        X[:n] = out[2][:n] @ self.Cr
         return X
 
 
@@ -610,75 +628,168 @@ def _polish(f, best, box, projected):
     return best, pg
 
 
-def screen_candidate(screen: Screen, bounds: dict, starts: int = 4, seed: int = 0) -> dict:
-    """Minimise the screen's measure over ``bounds`` (name -> (lo, hi)) from the middle of
-    the bounds and ``starts`` Sobol points; the best local optimum with its RMS."""
-    import scipy.optimize
-    import scipy.stats
+#: a multi-start's descent that comes within this fraction of the box (in every transformed
+#: parameter) of where an earlier descent ended, with its measure within :data:`SAME_END_J` of
+#: that one's, is ended there: it has found the same local optimum, which the earlier descent
+#: already took to stationary (the last part of a descent, its measure within 1e-6 of its end,
+#: is about a third of its evaluations on the full car's 2-2-2 struts)
+SAME_END_X = 1e-2
+SAME_END_J = 1e-6
 
-    names = list(bounds)
-    tr = [_transform(*bounds[n]) for n in names]
-    box = [t[3] for t in tr]
 
-    def values(z):
-        return {n: min(max(t[1](zi), bounds[n][0]), bounds[n][1]) for n, t, zi in zip(names, tr, z)}
+#: a descent's line search that tries a point nearer its last iterate than this fraction of
+#: the box (in every transformed parameter), where the measure's change departs from what the
+#: iterate's gradient predicts by more than :data:`NOISE_FLOOR` of the measure, ends it: it is
+#: in the measure's own rounding (about 1e-9 of it on the full car's struts, where the road's
+#: delay states make the covariance sensitive to the last bits of A), so the search would only
+#: shrink its step further, fail, and restart L-BFGS-B to fail again (a sixth of the full car's
+#: 2-2-2 screen's evaluations). A smooth measure (the quarter car's, to about 1e-15) is left to
+#: L-BFGS-B's own restart, which there finds further descent
+NOISE_STEP = 1e-9
+NOISE_FLOOR = 1e-12
 
-    last: dict = {}
-    calls = [0]
 
-    def f(z):
-        calls[0] += 1
-        J, g = screen.evaluate(values(z))
+class _NoiseFloor(Exception):
+    """A descent's line search has come below the measure's rounding (:data:`NOISE_STEP`)."""
+
+
+def _same_end(z: np.ndarray, J: float, found: list, span: np.ndarray) -> bool:
+    """Whether the point ``z`` with measure ``J`` is an earlier descent's end of ``found``
+    (``(z, J)`` pairs) to :data:`SAME_END_X` and :data:`SAME_END_J`."""
+    return any(abs(J - Jk) <= SAME_END_J * Jk and float(np.max(np.abs(z - zk) / span)) <= SAME_END_X
+               for zk, Jk in found)
+
+
+class _Measure:
+    """The screen's measure of one candidate in the descents' coordinates ``z`` (each
+    parameter's :func:`_transform`): ``f(z) -> (J, dJ/dz)``, the elasticities, and what the
+    multi-start's descents keep (the running one's last iterate, the finished ones' ends)."""
+
+    def __init__(self, screen: Screen, bounds: dict):
+        self.screen, self.bounds = screen, bounds
+        self.names = list(bounds)
+        self.tr = [_transform(*bounds[n]) for n in self.names]
+        self.box = [t[3] for t in self.tr]
+        # values() and the chain rule's factor as arrays, for the descents' evaluations
+        self.lo = np.array([bounds[n][0] for n in self.names])
+        self.hi = np.array([bounds[n][1] for n in self.names])
+        self.logs = self.lo > 0
+        self.ordered = list(screen.free) == self.names
+        self.span = np.array([max(b - a, 1e-300) for a, b in self.box])
+        self.calls = 0
+        self.last: dict = {}
+        self.iterate: dict = {}   # the running descent's last iterate, ``{"z", "J", "g"}``
+        self.found: list[tuple[np.ndarray, float]] = []   # the finished descents' ends
+        self.again = False
+
+    def values(self, z) -> dict:
+        return {n: min(max(t[1](zi), self.bounds[n][0]), self.bounds[n][1]) for n, t, zi in zip(self.names, self.tr, z)}
+
+    def _vector(self, z):
+        v = np.where(self.logs, np.exp(np.where(self.logs, z, 0.0)), np.maximum(z, ZERO_FLOOR) * self.hi)
+        v = np.minimum(np.maximum(v, self.lo), self.hi)
+        return v if self.ordered else dict(zip(self.names, v))
+
+    def f(self, z):
+        self.calls += 1
+        z = np.array(z, dtype=float)
+        J, g = self.screen.evaluate(self._vector(z))
         if not math.isfinite(J):
             J, g = 1e300, np.zeros(len(z))
         else:
-            g = g * np.array([t[2](zi) for t, zi in zip(tr, z)])
-        last.update(z=np.array(z, dtype=float), J=J, g=g)
+            g = g * np.where(self.logs, np.exp(np.where(self.logs, z, 0.0)), self.hi)
+        it = self.iterate
+        if "g" in it and J < 1e299:
+            dz = z - it["z"]
+            if 0 < float(np.max(np.abs(dz) / self.span)) < NOISE_STEP and \
+                    abs(J - it["J"] - float(it["g"] @ dz)) > NOISE_FLOOR * J:
+                raise _NoiseFloor
+        self.last.update(z=z, J=J, g=g)
         return J, g
 
-    if not names:
-        J, _ = screen.evaluate({}, gradient=False)
-        return {"params": {}, "mean_square": J, "value": math.sqrt(J) if math.isfinite(J) else math.inf,
-                "status": "fixed" if math.isfinite(J) else "unstable", "starts": 0, "at_bound": {}}
+    def projected(self, z, g=None):
+        """Each parameter's elasticity ``v dJ/dv`` (zero where a bound holds it), in units of J."""
+        if g is None:
+            _, g = self.f(z)
+        v = self.values(z)
+        dv = [gi / t[2](zi) if t[2](zi) else 0.0 for gi, t, zi in zip(g, self.tr, z)]  # dJ/dv
+        return [0.0 if (zi <= a + 1e-7 * (b - a) and gi > 0) or (zi >= b - 1e-7 * (b - a) and gi < 0)
+                else dvi * v[n] for gi, dvi, zi, (a, b), n in zip(g, dv, z, self.box, self.names)]
+
+    def _stop_when_stationary(self, intermediate_result):
+        """Stop a descent once no elasticity exceeds 1e-7 of J (what the polish asks; the
+        descent's own 1e-15 tolerance took a 2-2-2 strut's starts twice as many steps), or once
+        it has come to an earlier descent's end (:func:`_same_end`)."""
+        z, last = intermediate_result.x, self.last
+        self.iterate.clear()
+        if "z" in last and np.array_equal(last["z"], z) and 0 < last["J"] < 1e299:
+            self.iterate.update(z=last["z"], J=last["J"], g=last["g"])
+            if max(abs(x) for x in self.projected(z, last["g"])) <= 1e-7 * last["J"]:
+                raise StopIteration
+            if _same_end(z, last["J"], self.found, self.span):
+                self.again = True
+                raise StopIteration
+
+    def descend(self, z0):
+        """One descent (L-BFGS-B) from ``z0``: its result, or None where it came to an earlier
+        descent's end (which went on to stationary from there)."""
+        import scipy.optimize
+
+        self.again = False
+        self.iterate.clear()
+        try:
+            r = scipy.optimize.minimize(self.f, z0, jac=True, method="L-BFGS-B", bounds=self.box,
+                                        callback=self._stop_when_stationary,
+                                        options={"maxiter": 500, "ftol": 1e-15, "gtol": 1e-12})
+        except _NoiseFloor:
+            r = scipy.optimize.OptimizeResult(x=self.iterate["z"], fun=self.iterate["J"], success=False,
+                                              message="line search below the measure's rounding")
+        self.iterate.clear()
+        if self.again:
+            return None
+        self.found.append((np.array(r.x, dtype=float), float(r.fun)))
+        return r
+
+
+def _starts(m: _Measure, starts: int, seed: int) -> list[np.ndarray]:
+    """The descents' starts: the middle of the box, for each parameter whose box starts at 0
+    the middle with it near 0 (the limit where the element vanishes, see :data:`ZERO_FLOOR`),
+    and ``starts`` Sobol points."""
+    import scipy.stats
+
+    box = m.box
     mids = [np.array([(a + b) / 2 for a, b in box])]
-    for i, (lo, _) in enumerate(bounds[n] for n in names):
-        if lo == 0 and starts:   # the limit where the element vanishes (see ZERO_FLOOR)
+    for i, (lo, _) in enumerate(m.bounds[n] for n in m.names):
+        if lo == 0 and starts:
             z = mids[0].copy()
             z[i] = 1e-3
             mids.append(z)
     if starts:
-        sob = scipy.stats.qmc.Sobol(len(names), seed=seed).random(max(1, 2 ** math.ceil(math.log2(starts))))[:starts]
+        sob = scipy.stats.qmc.Sobol(len(box), seed=seed).random(max(1, 2 ** math.ceil(math.log2(starts))))[:starts]
         mids += [np.array([a + s * (b - a) for (a, b), s in zip(box, row)]) for row in sob]
-    def projected(z, g=None):
-        """Each parameter's elasticity ``v dJ/dv`` (zero where a bound holds it), in units of J."""
-        if g is None:
-            _, g = f(z)
-        v = values(z)
-        dv = [gi / t[2](zi) if t[2](zi) else 0.0 for gi, t, zi in zip(g, tr, z)]  # dJ/dv
-        return [0.0 if (zi <= a + 1e-7 * (b - a) and gi > 0) or (zi >= b - 1e-7 * (b - a) and gi < 0)
-                else dvi * v[n] for gi, dvi, zi, (a, b), n in zip(g, dv, z, box, names)]
+    return mids
 
-    def stop_when_stationary(intermediate_result):
-        """Stop a descent once no elasticity exceeds 1e-7 of J (what the polish below asks;
-        the descent's own 1e-15 tolerance took a 2-2-2 strut's starts twice as many steps)."""
-        z = intermediate_result.x
-        if "z" in last and np.array_equal(last["z"], z) and 0 < last["J"] < 1e299 and \
-                max(abs(x) for x in projected(z, last["g"])) <= 1e-7 * last["J"]:
-            raise StopIteration
 
+def screen_candidate(screen: Screen, bounds: dict, starts: int = 4, seed: int = 0) -> dict:
+    """Minimise the screen's measure over ``bounds`` (name -> (lo, hi)) from the middle of
+    the bounds and ``starts`` Sobol points; the best local optimum with its RMS."""
+    if not bounds:
+        J, _ = screen.evaluate({}, gradient=False)
+        return {"params": {}, "mean_square": J, "value": math.sqrt(J) if math.isfinite(J) else math.inf,
+                "status": "fixed" if math.isfinite(J) else "unstable", "starts": 0, "at_bound": {}}
+    m = _Measure(screen, bounds)
+    mids = _starts(m, starts, seed)
     best = None
     for z0 in mids:
-        r = scipy.optimize.minimize(f, z0, jac=True, method="L-BFGS-B", bounds=box, callback=stop_when_stationary,
-                                    options={"maxiter": 500, "ftol": 1e-15, "gtol": 1e-12})
-        if best is None or r.fun < best.fun:
+        r = m.descend(z0)
+        if r is not None and (best is None or r.fun < best.fun):
             best = r
-
-    best, pg = _polish(f, best, box, projected)
-    v = values(best.x)
+    best, pg = _polish(m.f, best, m.box, m.projected)
+    v = m.values(best.x)
     J = float(best.fun)
     stationary = J > 0 and max(abs(x) for x in pg) <= 1e-4 * J
     at = {}
-    for n, (a, b), zi in zip(names, box, best.x):
+    for n, (a, b), zi in zip(m.names, m.box, best.x):
         span = b - a
         if abs(zi - a) < 1e-5 * span:
             at[n] = "lower"
@@ -691,7 +802,7 @@ def screen_candidate(screen: Screen, bounds: dict, starts: int = 4, seed: int = 
     out = {"params": {k: float(x) for k, x in v.items()}, "mean_square": J, "value": math.sqrt(J) if ok else math.inf,
            "status": "stability limit" if limit else status,
            "projected_gradient": float(max(abs(x) for x in pg) / J) if ok else float("nan"),
-           "starts": len(mids), "at_bound": at, "evaluations": calls[0]}
+           "starts": len(mids), "at_bound": at, "evaluations": m.calls}
     if limit:
         # the descent pressed against the stability margin (its measure still falling towards
         # an undamped mode the road hardly excites): the optimum on the measure's domain, said so
@@ -710,12 +821,13 @@ def screen_values(spec: SearchSpec) -> tuple[dict | None, dict]:
     return linear, base_values(spec, opts)
 
 
-def run_screen(spec: SearchSpec, progress=None, explain: int = 3, workers: int | None = None) -> list[dict]:
+def run_screen(spec: SearchSpec, progress=None, explain: int = 3, workers: int | None = None,
+               on_conventional=None) -> list[dict]:
     """Screen every candidate; rows ranked by the measure (best first), each with the
     undamped modes of its optimum, the best ``explain`` with the frequency bands where they
-    beat the conventional strut (:func:`winning_bands`); ``workers`` as :func:`run_screen_at`'s
-    (1: in this process)."""
-    rows = run_screen_at(spec, [{}], progress, workers)[0]
+    beat the conventional strut (:func:`winning_bands`); ``workers`` and ``on_conventional``
+    as :func:`run_screen_at`'s (1: in this process)."""
+    rows = run_screen_at(spec, [{}], progress, workers, on_conventional)[0]
     conv = next(r for r in rows if r["conventional"])
     if not math.isfinite(conv["value"]):
         return rows
@@ -819,12 +931,15 @@ def screen_task(task: ScreenTask) -> dict:
     return {"key": task.key, "rows": _screen_one(task.spec, task.cand, linear, values, [dict(p) for p in task.points])}
 
 
-def run_screen_at(spec: SearchSpec, points: list[dict], progress=None, workers: int | None = None) -> list[list[dict]]:
+def run_screen_at(spec: SearchSpec, points: list[dict], progress=None, workers: int | None = None,
+                  on_conventional=None) -> list[list[dict]]:
     """The screen of every candidate at each of ``points`` (each a dict of fixed parameter
     values [SI] replacing the set's, e.g. the static spring ``{"k": 40e3}``): one ranked row
     list per point, as :func:`run_screen`'s. Each candidate's model and linear functions are
     built once and evaluated at every point. More than :data:`PARALLEL_SCREEN` candidates are
-    screened in ``workers`` processes (all cores by default), with a progress line every 10 s."""
+    screened in ``workers`` processes (all cores by default), with a progress line every 10 s;
+    there ``on_conventional`` is called in this process with the conventional strut's row at
+    the first point as soon as it is screened (the work that needs only it can go on beside)."""
     cands = spec.candidates()
     points = [dict(p) for p in points] or [{}]
     per_point: list[list[dict]] = [[] for _ in points]
@@ -835,8 +950,14 @@ def run_screen_at(spec: SearchSpec, points: list[dict], progress=None, workers: 
         tasks = [ScreenTask(c.label, c, light, tuple(points)) for c in cands]
         say = progress or (lambda s: None)
         say(f"screening {len(cands)} candidates in worker processes")
+        def on_row(r):
+            for x in r["rows"]:
+                say(_progress_line(spec, x))
+            if on_conventional is not None and r["rows"][0]["conventional"]:
+                on_conventional(r["rows"][0])
+
         done = run_tasks(tasks, workers=workers, fn=screen_task, heartbeat=say, what="candidate screen",
-                         on_row=lambda r: [say(_progress_line(spec, x)) for x in r["rows"]])
+                         on_row=on_row)
         for res in done:
             for rows, row in zip(per_point, res["rows"]):
                 rows.append(row)
