@@ -227,3 +227,19 @@ def test_the_compiled_kernel_is_the_numpy_arithmetic(asymmetry):
             assert np.max(np.abs(got - ref)) <= 1e-12 * np.max(np.abs(ref))
         assert bc.solve(*args, gradient=False)[0] == pytest.approx(Jn, rel=1e-12)
     assert bc.solve(-A, E, G[:nx], Ca[:, :nx], Ca[:, nx:]) == (float("inf"), None)   # not stable
+    # the whole evaluation (the blocks formed from the road offset X, the weights taken back
+    # through it) against the same formulas in NumPy
+    rng = np.random.default_rng(1)
+    X = 1e-2 * rng.standard_normal((nx, nr))
+    Dm = rng.standard_normal((2, Bu.shape[1]))
+    m = 1.5
+    J, Mx, Ym = bc.evaluate(A, Bu, X, Ca[:, :nx], Dm, Cr, Ar, Gr, m)
+    C1 = Ca[:, :nx] / m
+    kern, bc._kernel = bc._kernel, None
+    try:
+        Jn, (W1, W2, Y1, Y2) = bc.solve(A, Bu @ Cr - A @ X + X @ Ar, X @ Gr, C1, (Dm @ Cr) / m - C1 @ X)
+    finally:
+        bc._kernel = kern
+    assert J == pytest.approx(Jn, rel=1e-12)
+    for got, ref in ((Mx, np.hstack([W1 - W2 @ X.T, W2])), (Ym, np.hstack([Y1 - Y2 @ X.T, Y2]) / m)):
+        assert np.max(np.abs(got - ref)) <= 1e-12 * np.max(np.abs(ref))

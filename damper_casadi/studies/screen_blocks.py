@@ -274,6 +274,44 @@ class BlockCovariance:
         raise DamperCasadiError("the screen kernel: the whole system was reported coupled")
 
 
+    def evaluate(self, A, Br, X, Cm, Dm, Cr, Ar, Gr, m: float, gradient: bool = True):
+        """``(J, Mx, Ym)`` of one screen evaluation by the compiled kernel (``dc_screen_evaluate``:
+        the blocks ``E = Br Cr - A X + X Ar``, ``G1 = X Gr``, ``C1 = Cm / m``, ``C2 = Dm Cr / m - C1
+        X`` formed there, :meth:`solve`, and its weights taken back through the road offset
+        ``X``: ``Mx = [W1 - W2 X^T, W2]``, ``Ym = [Y1 - Y2 X^T, Y2] / m``); ``(inf, None, None)``
+        where the car is not stable. Only where :attr:`_kernel` is set."""
+        nx, nm = self.nx, Cm.shape[0]
+        ni = Br.shape[1]
+        if getattr(self, "_road_f", None) is None:
+            self._road_f = tuple(np.asfortranarray(M, dtype=float) for M in (Cr, Ar, Gr))
+        args = [np.asfortranarray(M, dtype=float) for M in (A, Br, X, Cm, Dm)] + list(self._road_f)
+        for lay in (self._halves, self._whole):
+            tables = lay.get("c")
+            if tables is None or tables["nm"] != nm:
+                tables = lay["c"] = _kernel_tables(self._kernel, lay, nx, nm, self.W,
+                                                   lay is self._halves and self.mirror is not None)
+            nr = tables["nr"]
+            out = tables.get("eval_out")
+            if out is None:
+                out = tables["eval_out"] = np.zeros(1 + (nx + nm) * (nx + nr))
+            code = self._kernel.evaluate(tables["ints"].ctypes.data, tables["dbl"].ctypes.data,
+                                         *(a.ctypes.data for a in args), ni, float(m), 1 if gradient else 0,
+                                         out.ctypes.data, tables["work"].ctypes.data, tables["iwork"].ctypes.data)
+            if code == 2:
+                continue   # the halves are coupled at this point: solved whole
+            if code == 1:
+                return float("inf"), None, None
+            if code != 0:
+                raise DamperCasadiError(f"the screen kernel returned {code}")
+            if not gradient:
+                return float(out[0]), None, None
+            cols = nx + nr
+            Mx = out[1:1 + nx * cols].reshape((nx, cols), order="F").copy()
+            Ym = out[1 + nx * cols:].reshape((nm, cols), order="F").copy()
+            return float(out[0]), Mx, Ym
+        raise DamperCasadiError("the screen kernel: the whole system was reported coupled")
+
+
 def _kernel_tables(k, lay: dict, nx: int, nm: int, W: float, check: bool) -> dict:
     """The compiled kernel's description of the layout ``lay`` for ``nm`` measured rows: the
     table of sizes and pointers (into the arrays kept beside it), the constants, the

@@ -157,6 +157,40 @@ def _gradient(d, q: tuple):
     return None if any(g.free_symbols & qs for g in grad) else sp.Matrix(grad)
 
 
+_INCIDENCES: dict = {}
+
+
+def _incidence(d, q: tuple, psym: dict):
+    """The element's incidence ``d(d)/dq`` (a CasADi column of the candidate's parameters
+    ``psym``), or None where ``d`` is not linear in ``q``: a constant column, or a CasADi function
+    of the parameters it holds (a track, a motion ratio), kept per expression and coordinates
+    (SymPy's matrix and its conversion were half of a full-car candidate's assembly)."""
+    import casadi as ca
+
+    from damper_casadi.emit.convert import matrix_to_casadi
+
+    key = (d, q)
+    if key not in _INCIDENCES:
+        if len(_INCIDENCES) > 5000:
+            _INCIDENCES.clear()
+        grad = _gradient(d, q)
+        if grad is None:
+            _INCIDENCES[key] = None
+        else:
+            used = tuple(sorted(grad.free_symbols, key=lambda s: s.name))
+            if not used:
+                _INCIDENCES[key] = np.array([float(x) for x in grad], dtype=float).reshape(-1, 1)
+            else:
+                args = ca.SX.sym("a", len(used))
+                fn = ca.Function("incidence", [args], [matrix_to_casadi(grad, {s: args[i] for i, s in enumerate(used)})])
+                _INCIDENCES[key] = (used, fn)
+    got = _INCIDENCES[key]
+    if got is None or isinstance(got, np.ndarray):
+        return None if got is None else ca.SX(ca.DM(got))
+    used, fn = got
+    return fn(ca.vertcat(*[psym[s] for s in used]))
+
+
 def assembled_car(key, build_base, model, replaced: set) -> LinearCar | None:
     """The candidate ``model``'s linear car from the conventional candidate's (``build_base()``
     builds it the same way; cached per ``key``) and its networks' elements, or None where the
@@ -200,8 +234,7 @@ def assembled_car(key, build_base, model, replaced: set) -> LinearCar | None:
     network = {s for s in top.parameter_symbols if s.name not in base_params}
 
     def incidence(a, b):
-        grad = _gradient(sp.sympify(a) - sp.sympify(b), tuple(q))
-        return None if grad is None else matrix_to_casadi(grad, psym)
+        return _incidence(sp.sympify(a) - sp.sympify(b), tuple(q), psym)
 
     seen_network = False
     for e in top.elements:

@@ -264,6 +264,8 @@ class Screen:
         self._acc_rows = np.array([i for src, i in self._erows if src == "acc"], dtype=int)
         self._out = np.array([q for q, (src, _) in enumerate(self._erows) if src == "out"], dtype=int)
         self._out_rows = np.array([i for src, i in self._erows if src == "out"], dtype=int)
+        self._acc_ix = np.ix_(self._acc_rows, self.ridx)   # (their road-input columns, formed once)
+        self._out_ix = np.ix_(self._out_rows, self.ridx)
         rm = default_road_model(road)
         self.road_inputs, self.road_model, self._blocks = tuple(road), rm, None
         self.W = road_intensity(road_class, speed)
@@ -335,10 +337,10 @@ class Screen:
         # (each measured row is a distinct row of A or C: no index repeats)
         if self._acc.size:
             wA[self._acc_rows] += Y[self._acc, :nx]
-            wB[np.ix_(self._acc_rows, ridx)] += Yr[self._acc]
+            wB[self._acc_ix] += Yr[self._acc]
         if self._out.size:
             wC[self._out_rows] = Y[self._out, :nx]
-            wD[np.ix_(self._out_rows, ridx)] = Yr[self._out]
+            wD[self._out_ix] = Yr[self._out]
         w = np.concatenate([wA.ravel(order="F"), wB.ravel(order="F"), wC.ravel(order="F"), wD.ravel(order="F")])
         return self._vjp(pvec, w)
 
@@ -423,14 +425,17 @@ class Screen:
         if self._acc.size:
             Cm, Dm = self._rows(A, B, C, D, self._erows)
         else:   # (the measured outputs' rows, in order)
-            Cm, Dm = C[self._out_rows], D[np.ix_(self._out_rows, self.ridx)]
-        C1 = Cm / m
+            Cm, Dm = C[self._out_rows], D[self._out_ix]
         X = self._road_offset(A, Br)
+        if self._blocks is None:
+            self._blocks = self._block_covariance(pvec, A, B, C, D)
+        if self._blocks._kernel is not None:   # the same arithmetic in C
+            J, Mx, Ym = self._blocks.evaluate(A, Br, X, Cm, Dm, self.Cr, self.Ar, self.Gr, m, gradient)
+            return J, (None if Mx is None else self._gradient(pvec, Mx, Ym))
+        C1 = Cm / m
         E = Br @ self.Cr - A @ X + X @ self.Ar
         G1 = X @ self.Gr
         C2 = (Dm @ self.Cr) / m - C1 @ X
-        if self._blocks is None:
-            self._blocks = self._block_covariance(pvec, A, B, C, D)
         J, weights = self._blocks.solve(A, E, G1, C1, C2, gradient)
         if weights is None:
             return J, None
@@ -925,9 +930,19 @@ class ScreenTask:
     points: tuple
 
 
+#: a worker process's :func:`screen_values`, per search (the pool lives for one screen; 13 ms a
+#: task on the full car, where the 2-2-2 candidates' own screens take 0.2 s)
+_WORKER_VALUES: dict = {}
+
+
 def screen_task(task: ScreenTask) -> dict:
     """``{"key", "rows"}``: the candidate ``task.key``'s screen rows, one per point."""
-    linear, values = screen_values(task.spec)
+    sp = task.spec
+    key = (str(sp.path), sp.name, sp.model, str(sp.params), sp.node_mass, repr(sorted(sp.options.items())),
+           repr(sorted(sp.fixed.items())))
+    if key not in _WORKER_VALUES:
+        _WORKER_VALUES[key] = screen_values(sp)
+    linear, values = _WORKER_VALUES[key]
     return {"key": task.key, "rows": _screen_one(task.spec, task.cand, linear, values, [dict(p) for p in task.points])}
 
 

@@ -165,8 +165,8 @@ static void trsyl_block(const double *T1, int m, const double *T2, int n, const 
   put_block(Xfull, ld, r0, c0, m, n, buf);
 }
 
-int dc_screen_solve(const long long *L, const double *D, const double *A, const double *E, const double *G1,
-                    const double *C1, const double *C2, int gradient, double *out, double *work, int *iwork) {
+static int solve_blocks(const long long *L, const double *D, const double *A, const double *E, const double *G1,
+                        const double *C1, const double *C2, int gradient, double *out, double *work, int *iwork) {
   const int nx = (int)L[0], nr = (int)L[1], nm = (int)L[2], ng = (int)L[3], parts = (int)L[4];
   const int check = (int)L[5];
   const double *Zc = (const double *)(size_t)L[6], *Rf = (const double *)(size_t)L[7];
@@ -306,9 +306,59 @@ int dc_screen_solve(const long long *L, const double *D, const double *A, const 
   return 0;
 }
 
-/* the workspace dc_screen_solve needs, in doubles */
-long long dc_screen_work(long long nx, long long nr, long long nm, long long ng) {
+int dc_screen_solve(const long long *L, const double *D, const double *A, const double *E, const double *G1,
+                    const double *C1, const double *C2, int gradient, double *out, double *work, int *iwork) {
+  return solve_blocks(L, D, A, E, G1, C1, C2, gradient, out, work, iwork);
+}
+
+/* the workspace of dc_screen_solve, in doubles */
+static long long solve_work(long long nx, long long nr, long long nm, long long ng) {
   long long xx = nx * nx, xr = nx * nr, big = nx > nr ? nx : nr;
   return 2 * xx + nx * big + 2 * xx + 10 * nx + 8 * nx + xx + 3 * xr + nx * ng + nm * nx + nm * nr + 3 * xx +
          nm * nx + nm * nr + (xr > xx ? xr : xx) + 2 * xx + 2 * xr + 64;
+}
+
+/* the workspace of dc_screen_evaluate (which also serves dc_screen_solve), in doubles */
+long long dc_screen_work(long long nx, long long nr, long long nm, long long ng) {
+  return solve_work(nx, nr, nm, ng) + nx * nr + nx * ng + nm * nx + nm * nr + 1 + nx * nx + nx * nr +
+         nm * (nx + nr) + 8;
+}
+
+/* One evaluation of the screen (Screen._evaluate_blocks): from the car's A (nx x nx), its road
+ * inputs' columns Br (nx x ni), the road offset X (nx x nr) and the measured rows Cm (nm x nx),
+ * Dm (nm x ni) over sqrt(nm)... given as ``m``, with the road's Cr (ni x nr), Ar (nr x nr) and Gr
+ * (nr x ng): E = Br Cr - A X + X Ar, G1 = X Gr, C1 = Cm / m, C2 = Dm Cr / m - C1 X, the block solve,
+ * and the gradient's weights on the car's rows of the augmented matrix and on the measured rows,
+ * taken back through the offset: out = J, Mx = [W1 - W2 X^T, W2] (nx x (nx + nr)), Ym = [Y1 - Y2
+ * X^T, Y2] / m (nm x (nx + nr)). Returns as dc_screen_solve. */
+int dc_screen_evaluate(const long long *L, const double *D, const double *A, const double *Br, const double *X,
+                       const double *Cm, const double *Dm, const double *Cr, const double *Ar, const double *Gr,
+                       int ni, double m, int gradient, double *out, double *work, int *iwork) {
+  const int nx = (int)L[0], nr = (int)L[1], nm = (int)L[2], ng = (int)L[3];
+  const size_t xx = (size_t)nx * nx, xr = (size_t)nx * nr;
+  double *w = work + solve_work(nx, nr, nm, ng);
+  double *E = w; w += xr;
+  double *G1 = w; w += (size_t)nx * ng;
+  double *C1 = w; w += (size_t)nm * nx;
+  double *C2 = w; w += (size_t)nm * nr;
+  double *res = w;
+  mm('N', 'N', nx, nr, ni, 1.0, Br, nx, Cr, ni, 0.0, E, nx);
+  mm('N', 'N', nx, nr, nx, -1.0, A, nx, X, nx, 1.0, E, nx);
+  mm('N', 'N', nx, nr, nr, 1.0, X, nx, Ar, nr, 1.0, E, nx);
+  mm('N', 'N', nx, ng, nr, 1.0, X, nx, Gr, nr, 0.0, G1, nx);
+  for (size_t i = 0; i < (size_t)nm * nx; ++i) C1[i] = Cm[i] / m;
+  mm('N', 'N', nm, nr, ni, 1.0 / m, Dm, nm, Cr, ni, 0.0, C2, nm);
+  mm('N', 'N', nm, nr, nx, -1.0, C1, nm, X, nx, 1.0, C2, nm);
+  const int code = solve_blocks(L, D, A, E, G1, C1, C2, gradient, res, work, iwork);
+  out[0] = res[0];
+  if (code != 0 || !gradient) return code;
+  const double *W1 = res + 1, *W2 = W1 + xx, *Y1 = W2 + xr, *Y2 = Y1 + (size_t)nm * nx;
+  double *Mx = out + 1, *Ym = Mx + (size_t)nx * (nx + nr);
+  memcpy(Mx, W1, xx * sizeof(double));
+  mm('N', 'T', nx, nx, nr, -1.0, W2, nx, X, nx, 1.0, Mx, nx);
+  memcpy(Mx + xx, W2, xr * sizeof(double));
+  for (size_t i = 0; i < (size_t)nm * nx; ++i) Ym[i] = Y1[i] / m;
+  mm('N', 'T', nm, nx, nr, -1.0 / m, Y2, nm, X, nx, 1.0, Ym, nm);
+  for (size_t i = 0; i < (size_t)nm * nr; ++i) Ym[(size_t)nm * nx + i] = Y2[i] / m;
+  return 0;
 }
