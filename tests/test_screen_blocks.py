@@ -56,6 +56,18 @@ def _on_the_road(A, Bu):
     return Aa, np.vstack([np.zeros((nx, Gr.shape[1])), Gr]), E, Ar, Gr, Cr
 
 
+def _tyre_loads(asymmetry):
+    """The two-sided car on its two tracks with the measure of the two tyres' dynamic loads
+    ``k (z - road)``: ``(names, K, A, Bu, Aa, G, E, Ar, Gr, Cr, Ca)``."""
+    names, M, K, A, Bu, k = _symmetric_car(asymmetry)
+    nx = A.shape[0]
+    Aa, G, E, Ar, Gr, Cr = _on_the_road(A, Bu)
+    Ca = np.zeros((2, nx + Ar.shape[0]))
+    Ca[0, 0], Ca[1, 1] = k[0], k[1]
+    Ca[:, nx:] = -np.diag(k[:2]) @ Cr
+    return names, K, A, Bu, Aa, G, E, Ar, Gr, Cr, Ca
+
+
 def _mirror(names, K, nx, nr):
     car = state_mirror(*coordinate_mirror(names, K))
     return scipy.linalg.block_diag(car, signed_permutation(*road_mirror(ROAD, "independent", nr)))
@@ -67,14 +79,8 @@ def test_the_covariance_by_blocks_and_mirror_halves_is_the_whole_systems(asymmet
     rows of 2 Q P, and 2 Ca P) equal Bartels-Stewart's on the whole augmented system to 1e-9; a symmetric car is
     split in two halves (heave and roll), an asymmetric one is solved whole (the mirror's
     check refuses it), both right."""
-    names, M, K, A, Bu, k = _symmetric_car(asymmetry)
-    nx = A.shape[0]
-    Aa, G, E, Ar, Gr, Cr = _on_the_road(A, Bu)
-    nr = Ar.shape[0]
-    # the measure: the two tyres' dynamic loads k (z - road)
-    Ca = np.zeros((2, nx + nr))
-    Ca[0, 0], Ca[1, 1] = k[0], k[1]
-    Ca[:, nx:] = -np.diag(k[:2]) @ Cr
+    names, K, A, Bu, Aa, G, E, Ar, Gr, Cr, Ca = _tyre_loads(asymmetry)
+    nx, nr = A.shape[0], Ar.shape[0]
     W = 3e-4
     J, P, Q = _whole(Aa, G, Ca, W)
     assert list(coordinate_mirror(names, K)[1]) == [1, 1, -1, 1]   # roll changes sign, heave does not
@@ -202,13 +208,8 @@ def test_the_compiled_kernel_is_the_numpy_arithmetic(asymmetry):
     from damper_casadi.compiled.screen_kernel import kernel
 
     assert kernel() is not None or not have_compiler()
-    names, M, K, A, Bu, k = _symmetric_car(asymmetry)
-    nx = A.shape[0]
-    Aa, G, E, Ar, Gr, Cr = _on_the_road(A, Bu)
-    nr = Ar.shape[0]
-    Ca = np.zeros((2, nx + nr))
-    Ca[0, 0], Ca[1, 1] = k[0], k[1]
-    Ca[:, nx:] = -np.diag(k[:2]) @ Cr
+    names, K, A, Bu, Aa, G, E, Ar, Gr, Cr, Ca = _tyre_loads(asymmetry)
+    nx, nr = A.shape[0], Ar.shape[0]
     bc = BlockCovariance(Ar, Gr, 3e-4, nx, _mirror(names, K, nx, nr), Aa, G @ G.T, Ca.T @ Ca)
     if bc._kernel is None:
         pytest.skip("no C compiler: the NumPy arithmetic is the only one")
