@@ -197,22 +197,21 @@ def test_a_reduced_car_whose_positions_mix_coordinates_is_split_too():
     assert np.max(np.abs(g - gw)) <= 1e-5 * np.max(np.abs(gw))
 
 
+@pytest.mark.needs_cc
 @pytest.mark.parametrize("asymmetry", [0.0, 0.3])
 def test_the_compiled_kernel_is_the_numpy_arithmetic(asymmetry):
     """The screen's evaluation in C (damper_casadi/compiled/drivers/screen_kernel.c: dgees and
     dgemm through SciPy's pointers, its own quasi-triangular Sylvester solver) equals the NumPy
     arithmetic to 1e-12 on the two-sided car, split (symmetric) and whole (asymmetric), and an
     evaluation that breaks the mirror is solved whole by it too; it is built wherever a C
-    compiler is (as the suite's other compiled code)."""
-    from damper_casadi.compiled.build import have_compiler
+    compiler is (without one the screen keeps the NumPy arithmetic, and this test is skipped)."""
     from damper_casadi.compiled.screen_kernel import kernel
 
-    assert kernel() is not None or not have_compiler()
+    assert kernel() is not None   # (a C compiler is here: the kernel must build and load)
     names, K, A, Bu, Aa, G, E, Ar, Gr, Cr, Ca = _tyre_loads(asymmetry)
     nx, nr = A.shape[0], Ar.shape[0]
     bc = BlockCovariance(Ar, Gr, 3e-4, nx, _mirror(names, K, nx, nr), Aa, G @ G.T, Ca.T @ Ca)
-    if bc._kernel is None:
-        pytest.skip("no C compiler: the NumPy arithmetic is the only one")
+    assert bc._kernel is not None
     _, _, _, A2, Bu2, _ = _symmetric_car(asymmetry=0.5)
     E2 = Bu2 @ Cr
     for a, e in ((A, E), (A2, E2)):
