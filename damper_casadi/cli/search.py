@@ -109,6 +109,7 @@ def _screen_at(args, spec, out: Path) -> int:
         parse_points,
         run_screen_at,
         screen_at_report,
+        screen_workers,
         write_screen_at,
     )
 
@@ -120,7 +121,7 @@ def _screen_at(args, spec, out: Path) -> int:
     t0 = time.perf_counter()
     _say(f"screening {len(spec.candidates())} networks at {len(points)} point(s)")
     backend, _ = _backend(args)
-    rows_at = run_screen_at(spec, points, progress=_say, workers=1 if backend == "serial" else args.workers)
+    rows_at = run_screen_at(spec, points, progress=_say, workers=screen_workers(backend, args.workers))
     report = screen_at_report(spec, points, rows_at)
     report["seconds"] = time.perf_counter() - t0
     for row in rows_at:

@@ -13,7 +13,7 @@ import numpy as np
 
 from damper_casadi.studies.results import SearchResult
 from damper_casadi.studies.search_file import MEASURES, Candidate, SearchSpec, _is_strut_spring, _sibling, load_search
-from damper_casadi.studies.search_screen import _lap_options, candidate_model, run_screen
+from damper_casadi.studies.search_screen import _lap_options, candidate_model, run_screen, screen_workers
 
 # --- the lap fit of the short list ---------------------------------------------------------
 
@@ -221,8 +221,7 @@ def run_search(spec: SearchSpec, out_dir=None, backend: str = "processes", worke
 
     say = progress or (lambda s: None)
     bounds = _BackgroundBounds(spec, say)
-    screen = run_screen(spec, say, workers=1 if backend == "serial" else workers,  # (--serial: this process)
-                        on_conventional=bounds.start)
+    screen = run_screen(spec, say, workers=screen_workers(backend, workers), on_conventional=bounds.start)
     report = {"search": spec.name, "description": spec.description, "model": spec.model, "params": spec.params,
               "measure": spec.measure, "measure_label": spec.measure_label, "weighting": spec.weighting,
               "measure_unit": MEASURES[spec.measure][1], "road_class": spec.road_class, "speed_m_s": spec.speed,

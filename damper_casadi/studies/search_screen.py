@@ -826,6 +826,12 @@ def screen_values(spec: SearchSpec) -> tuple[dict | None, dict]:
     return linear, base_values(spec, opts)
 
 
+def screen_workers(backend: str, workers: int | None) -> int | None:
+    """The screen's ``workers`` for a batch ``backend``: ``serial`` screens in this process (1),
+    any other in worker processes (``workers``, all cores by default)."""
+    return 1 if backend == "serial" else workers
+
+
 def run_screen(spec: SearchSpec, progress=None, explain: int = 3, workers: int | None = None,
                on_conventional=None) -> list[dict]:
     """Screen every candidate; rows ranked by the measure (best first), each with the

@@ -91,4 +91,5 @@ from damper_casadi.studies.search_screen import (
     run_screen,
     run_screen_at,
     screen_candidate,
+    screen_workers,
 )
