@@ -368,6 +368,7 @@ def _label(task) -> str:
 def _end_pool(ex) -> None:
     """Cancel a process pool's queued work and end its workers now (Ctrl-C)."""
     procs = list(getattr(ex, "_processes", {}).values())
+    manager = getattr(ex, "_executor_manager_thread", None)   # (shutdown() drops the reference)
     ex.shutdown(wait=False, cancel_futures=True)
     for p in procs:
         if p.is_alive():
@@ -378,8 +379,9 @@ def _end_pool(ex) -> None:
             p.kill()
     # the pool's manager thread closes its wake-up pipe as it ends; at exit concurrent.futures
     # wakes it through that pipe, and a close between its check and its write printed
-    # "OSError: Bad file descriptor" after the interrupted line (1 Ctrl-C in 10): ended here first
-    manager = getattr(ex, "_executor_manager_thread", None)
+    # "OSError: Bad file descriptor" after the interrupted line (1 Ctrl-C in 10): ended here first.
+    # The thread is taken before shutdown(), which sets the pool's reference to it to None (so an
+    # earlier version of this join never ran, and the race stayed)
     if manager is not None:
         manager.join(5)
 
