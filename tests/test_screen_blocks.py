@@ -212,34 +212,21 @@ def test_the_compiled_kernel_is_the_numpy_arithmetic(asymmetry):
     nx, nr = A.shape[0], Ar.shape[0]
     bc = BlockCovariance(Ar, Gr, 3e-4, nx, _mirror(names, K, nx, nr), Aa, G @ G.T, Ca.T @ Ca)
     assert bc._kernel is not None
-    _, _, _, A2, Bu2, _ = _symmetric_car(asymmetry=0.5)
-    E2 = Bu2 @ Cr
-    for a, e in ((A, E), (A2, E2)):
-        args = (a, e, G[:nx], Ca[:, :nx], Ca[:, nx:])
-        Jc, wc = bc.solve(*args)
-        kern, bc._kernel = bc._kernel, None
-        try:
-            Jn, wn = bc.solve(*args)
-        finally:
-            bc._kernel = kern
-        assert Jc == pytest.approx(Jn, rel=1e-12)
-        for got, ref in zip(wc, wn):
-            assert np.max(np.abs(got - ref)) <= 1e-12 * np.max(np.abs(ref))
-        assert bc.solve(*args, gradient=False)[0] == pytest.approx(Jn, rel=1e-12)
-    assert bc.solve(-A, E, G[:nx], Ca[:, :nx], Ca[:, nx:]) == (float("inf"), None)   # not stable
     # the whole evaluation (the blocks formed from the road offset X, the weights taken back
-    # through it) against the same formulas in NumPy
+    # through it) against the same formulas in NumPy, at the first point and at one whose A
+    # breaks the mirror (solved whole by the kernel too)
     rng = np.random.default_rng(1)
     X = 1e-2 * rng.standard_normal((nx, nr))
     Dm = rng.standard_normal((2, Bu.shape[1]))
     m = 1.5
-    J, Mx, Ym = bc.evaluate(A, Bu, X, Ca[:, :nx], Dm, Cr, Ar, Gr, m)
     C1 = Ca[:, :nx] / m
-    kern, bc._kernel = bc._kernel, None
-    try:
-        Jn, (W1, W2, Y1, Y2) = bc.solve(A, Bu @ Cr - A @ X + X @ Ar, X @ Gr, C1, (Dm @ Cr) / m - C1 @ X)
-    finally:
-        bc._kernel = kern
-    assert J == pytest.approx(Jn, rel=1e-12)
-    for got, ref in ((Mx, np.hstack([W1 - W2 @ X.T, W2])), (Ym, np.hstack([Y1 - Y2 @ X.T, Y2]) / m)):
-        assert np.max(np.abs(got - ref)) <= 1e-12 * np.max(np.abs(ref))
+    _, _, _, A2, Bu2, _ = _symmetric_car(asymmetry=0.5)
+    for a, b in ((A, Bu), (A2, Bu2)):
+        J, Mx, Ym = bc.evaluate(a, b, X, Ca[:, :nx], Dm, Cr, Ar, Gr, m)
+        blocks = (a, b @ Cr - a @ X + X @ Ar, X @ Gr, C1, (Dm @ Cr) / m - C1 @ X)
+        Jn, (W1, W2, Y1, Y2) = bc.solve(*blocks)   # (solve() is the NumPy arithmetic)
+        assert J == pytest.approx(Jn, rel=1e-12)
+        for got, ref in ((Mx, np.hstack([W1 - W2 @ X.T, W2])), (Ym, np.hstack([Y1 - Y2 @ X.T, Y2]) / m)):
+            assert np.max(np.abs(got - ref)) <= 1e-12 * np.max(np.abs(ref))
+        assert bc.evaluate(a, b, X, Ca[:, :nx], Dm, Cr, Ar, Gr, m, gradient=False)[0] == pytest.approx(Jn, rel=1e-12)
+    assert bc.evaluate(-A, Bu, X, Ca[:, :nx], Dm, Cr, Ar, Gr, m) == (float("inf"), None, None)   # not stable

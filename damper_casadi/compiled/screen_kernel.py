@@ -37,9 +37,8 @@ def _capsule_pointer(module, name: str) -> int:
 
 
 class ScreenKernel:
-    """The loaded library: :meth:`solve` is ``dc_screen_solve`` and :meth:`evaluate`
-    ``dc_screen_evaluate`` (see the C source for their arguments), :meth:`work_size` the
-    workspace they need."""
+    """The loaded library: :meth:`evaluate` is ``dc_screen_evaluate`` (see the C source for its
+    arguments), :meth:`work_size` the workspace it needs."""
 
     def __init__(self, path: Path):
         import scipy.linalg.cython_blas as blas
@@ -48,15 +47,12 @@ class ScreenKernel:
         lib = ctypes.CDLL(str(path))
         vp, i64 = ctypes.c_void_p, ctypes.c_longlong
         lib.dc_screen_init.restype, lib.dc_screen_init.argtypes = ctypes.c_int, [vp, vp]
-        lib.dc_screen_solve.restype = ctypes.c_int
-        lib.dc_screen_solve.argtypes = [vp] * 7 + [ctypes.c_int, vp, vp, vp]
         lib.dc_screen_work.restype, lib.dc_screen_work.argtypes = i64, [i64] * 4
         lib.dc_screen_evaluate.restype = ctypes.c_int
         lib.dc_screen_evaluate.argtypes = [vp] * 10 + [ctypes.c_int, ctypes.c_double, ctypes.c_int, vp, vp, vp]
         if lib.dc_screen_init(_capsule_pointer(lapack, "dgees"), _capsule_pointer(blas, "dgemm")) != 0:
             raise CodegenError("the screen kernel: SciPy's LAPACK and BLAS pointers are missing")
         self.lib = lib
-        self.solve = lib.dc_screen_solve
         self.evaluate = lib.dc_screen_evaluate
 
     def work_size(self, nx: int, nr: int, nm: int, ng: int) -> int:

@@ -157,7 +157,8 @@ class BlockCovariance:
         self._whole = self._layout([(np.eye(nx), np.eye(nr))], Ar, Gr) if self.mirror is not None else self._halves
         from damper_casadi.compiled.screen_kernel import kernel
 
-        self._kernel = kernel()   # (None: the NumPy arithmetic below)
+        self._kernel = kernel()   # (None: the NumPy arithmetic of solve())
+        self._road_f = None       # the road's Cr, Ar, Gr for the kernel (Fortran order), on first use
 
     def _layout(self, halves, Ar, Gr) -> dict:
         """What a split keeps from evaluation to evaluation: the car's basis ``Zc`` (the halves'
@@ -193,8 +194,6 @@ class BlockCovariance:
         instead of one a half) and its diagonal blocks solved for; the weights are taken back
         once. An evaluation whose ``A`` is not its own mirror image (a free parameter of one
         side) is solved whole."""
-        if self._kernel is not None:
-            return self._solve_in_c(A, E, G1, C1, C2, gradient)
         from scipy.linalg import lapack
 
         lay = self._halves
@@ -213,7 +212,7 @@ class BlockCovariance:
             Ub[c, c] = out[4]
             schurs.append(out[0])
             ev.append(out[2] + 1j * out[3])
-        if not is_stable(np.concatenate(ev) if len(ev) > 1 else ev[0]):
+        if not is_stable(np.concatenate(ev)):
             return float("inf"), None
         Lf = Zc @ Ub
         Et, G1t, C1t, C2t = Lf.T @ E @ Rf, Lf.T @ G1, C1 @ Lf, C2 @ Rf
@@ -243,46 +242,14 @@ class BlockCovariance:
         K2 = Z11 @ Y12 + Z12 @ P22t
         return J, (2 * (Lf @ K1 @ Lf.T), 2 * (Lf @ K2 @ Rf.T), 2 * (H1 @ Lf.T), 2 * (H2 @ Rf.T))
 
-
-    def _solve_in_c(self, A, E, G1, C1, C2, gradient: bool):
-        """:meth:`solve` by the compiled kernel (:mod:`damper_casadi.compiled.screen_kernel`):
-        the same arithmetic, without NumPy's overhead of each small product."""
-        nx, nm = self.nx, C1.shape[0]
-        args = [np.asfortranarray(M, dtype=float) for M in (A, E, G1, C1, C2)]
-        for lay in (self._halves, self._whole):
-            tables = lay.get("c")
-            if tables is None or tables["nm"] != nm:
-                tables = lay["c"] = _kernel_tables(self._kernel, lay, nx, nm, self.W,
-                                                   lay is self._halves and self.mirror is not None)
-            ints, out = tables["ints"], tables["out"]
-            code = self._kernel.solve(ints.ctypes.data, tables["dbl"].ctypes.data, *(a.ctypes.data for a in args),
-                                      1 if gradient else 0, out.ctypes.data, tables["work"].ctypes.data,
-                                      tables["iwork"].ctypes.data)
-            if code == 2:
-                continue   # the halves are coupled at this point: solved whole
-            if code == 1:
-                return float("inf"), None
-            if code != 0:
-                raise DamperCasadiError(f"the screen kernel returned {code}")
-            if not gradient:
-                return float(out[0]), None
-            nr, at, mats = tables["nr"], 1, []
-            for rows, cols in ((nx, nx), (nx, nr), (nm, nx), (nm, nr)):
-                mats.append(out[at:at + rows * cols].reshape((rows, cols), order="F").copy())
-                at += rows * cols
-            return float(out[0]), tuple(mats)
-        raise DamperCasadiError("the screen kernel: the whole system was reported coupled")
-
-
     def evaluate(self, A, Br, X, Cm, Dm, Cr, Ar, Gr, m: float, gradient: bool = True):
         """``(J, Mx, Ym)`` of one screen evaluation by the compiled kernel (``dc_screen_evaluate``:
         the blocks ``E = Br Cr - A X + X Ar``, ``G1 = X Gr``, ``C1 = Cm / m``, ``C2 = Dm Cr / m - C1
-        X`` formed there, :meth:`solve`, and its weights taken back through the road offset
-        ``X``: ``Mx = [W1 - W2 X^T, W2]``, ``Ym = [Y1 - Y2 X^T, Y2] / m``); ``(inf, None, None)``
-        where the car is not stable. Only where :attr:`_kernel` is set."""
+        X`` formed there, :meth:`solve`'s arithmetic, and its weights taken back through the road
+        offset ``X``: ``Mx = [W1 - W2 X^T, W2]``, ``Ym = [Y1 - Y2 X^T, Y2] / m``); ``(inf, None,
+        None)`` where the car is not stable. Only where :attr:`_kernel` is set."""
         nx, nm = self.nx, Cm.shape[0]
-        ni = Br.shape[1]
-        if getattr(self, "_road_f", None) is None:
+        if self._road_f is None:
             self._road_f = tuple(np.asfortranarray(M, dtype=float) for M in (Cr, Ar, Gr))
         args = [np.asfortranarray(M, dtype=float) for M in (A, Br, X, Cm, Dm)] + list(self._road_f)
         for lay in (self._halves, self._whole):
@@ -290,13 +257,11 @@ class BlockCovariance:
             if tables is None or tables["nm"] != nm:
                 tables = lay["c"] = _kernel_tables(self._kernel, lay, nx, nm, self.W,
                                                    lay is self._halves and self.mirror is not None)
-            nr = tables["nr"]
-            out = tables.get("eval_out")
-            if out is None:
-                out = tables["eval_out"] = np.zeros(1 + (nx + nm) * (nx + nr))
+            out = tables["out"]
             code = self._kernel.evaluate(tables["ints"].ctypes.data, tables["dbl"].ctypes.data,
-                                         *(a.ctypes.data for a in args), ni, float(m), 1 if gradient else 0,
-                                         out.ctypes.data, tables["work"].ctypes.data, tables["iwork"].ctypes.data)
+                                         *(a.ctypes.data for a in args), Br.shape[1], float(m),
+                                         1 if gradient else 0, out.ctypes.data, tables["work"].ctypes.data,
+                                         tables["iwork"].ctypes.data)
             if code == 2:
                 continue   # the halves are coupled at this point: solved whole
             if code == 1:
@@ -305,7 +270,7 @@ class BlockCovariance:
                 raise DamperCasadiError(f"the screen kernel returned {code}")
             if not gradient:
                 return float(out[0]), None, None
-            cols = nx + nr
+            cols = nx + tables["nr"]
             Mx = out[1:1 + nx * cols].reshape((nx, cols), order="F").copy()
             Ym = out[1 + nx * cols:].reshape((nm, cols), order="F").copy()
             return float(out[0]), Mx, Ym
@@ -327,7 +292,7 @@ def _kernel_tables(k, lay: dict, nx: int, nm: int, W: float, check: bool) -> dic
     return {"nm": nm, "nr": nr, "keep": keep + Ss, "ints": np.array(ints, dtype=np.int64),
             "dbl": np.array([W, MIRROR_TOL, STABILITY_MARGIN]),
             "work": np.zeros(k.work_size(nx, nr, nm, ng)), "iwork": np.zeros(3 * nx + 2 * max(nx, nr) + 8, dtype=np.intc),
-            "out": np.zeros(1 + nx * nx + nx * nr + nm * (nx + nr))}
+            "out": np.zeros(1 + (nx + nm) * (nx + nr))}
 
 
 def _block_diagonal(At: np.ndarray, parts) -> bool:

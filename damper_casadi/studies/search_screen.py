@@ -375,6 +375,15 @@ class Screen:
         big[:n, :n], big[n:, :n], big[n:, n:] = Aa, Bw @ Ca, Aw
         return big, np.vstack([G, np.zeros((m, G.shape[1]))]), np.concatenate([np.zeros(n), Cw.ravel()]).reshape(1, -1)
 
+    def _measured(self, A, B, C, D):
+        """``(Cm, Dm)``: :meth:`_rows` of the measured rows :attr:`_erows` (``C``, ``D`` those
+        outputs' rows), by the index arrays the gradient's scatter uses."""
+        Cm = np.empty((len(self._erows), self.nx))
+        Dm = np.empty((len(self._erows), len(self.ridx)))
+        Cm[self._acc], Dm[self._acc] = A[self._acc_rows], B[self._acc_ix]
+        Cm[self._out], Dm[self._out] = C[self._out_rows], D[self._out_ix]
+        return Cm, Dm
+
     def _rows(self, A, B, C, D, rows):
         Cm = np.array([A[i] if src == "acc" else C[i] for src, i in rows])
         Dm = np.array([B[i] if src == "acc" else D[i] for src, i in rows])
@@ -422,10 +431,7 @@ class Screen:
         Cm_road - C1 X`` (the augmented matrices are formed only once, for the mirror's check)."""
         Br = B[:, self.ridx]
         m = math.sqrt(len(self.rows))
-        if self._acc.size:
-            Cm, Dm = self._rows(A, B, C, D, self._erows)
-        else:   # (the measured outputs' rows, in order)
-            Cm, Dm = C[self._out_rows], D[self._out_ix]
+        Cm, Dm = self._measured(A, B, C, D)
         X = self._road_offset(A, Br)
         if self._blocks is None:
             self._blocks = self._block_covariance(pvec, A, B, C, D)
@@ -675,7 +681,6 @@ class _Measure:
         self.names = list(bounds)
         self.tr = [_transform(*bounds[n]) for n in self.names]
         self.box = [t[3] for t in self.tr]
-        # values() and the chain rule's factor as arrays, for the descents' evaluations
         self.lo = np.array([bounds[n][0] for n in self.names])
         self.hi = np.array([bounds[n][1] for n in self.names])
         self.logs = self.lo > 0
@@ -690,19 +695,18 @@ class _Measure:
     def values(self, z) -> dict:
         return {n: min(max(t[1](zi), self.bounds[n][0]), self.bounds[n][1]) for n, t, zi in zip(self.names, self.tr, z)}
 
-    def _vector(self, z):
-        v = np.where(self.logs, np.exp(np.where(self.logs, z, 0.0)), np.maximum(z, ZERO_FLOOR) * self.hi)
-        v = np.minimum(np.maximum(v, self.lo), self.hi)
-        return v if self.ordered else dict(zip(self.names, v))
-
     def f(self, z):
         self.calls += 1
         z = np.array(z, dtype=float)
-        J, g = self.screen.evaluate(self._vector(z))
+        # values() and the chain rule's factor dv/dz, as arrays: exp(z) for the logarithmic
+        # parameters, the upper bound for the linear ones
+        dv = np.where(self.logs, np.exp(np.where(self.logs, z, 0.0)), self.hi)
+        v = np.minimum(np.maximum(np.where(self.logs, dv, np.maximum(z, ZERO_FLOOR) * self.hi), self.lo), self.hi)
+        J, g = self.screen.evaluate(v if self.ordered else dict(zip(self.names, v)))
         if not math.isfinite(J):
             J, g = 1e300, np.zeros(len(z))
         else:
-            g = g * np.where(self.logs, np.exp(np.where(self.logs, z, 0.0)), self.hi)
+            g = g * dv
         it = self.iterate
         if "g" in it and J < 1e299:
             dz = z - it["z"]

@@ -12,7 +12,8 @@
  *   L[9] G2t (nr x ng), then for each part p, at 10 + 5 p: c0, cn (its car states), r0, rn (its
  *   road states) and S_p (rn x rn, the road's Schur form of that half).
  * D: W (the noise intensity), the mirror's tolerance, the stability margin.
- * out: J, then W1 (nx x nx), W2 (nx x nr), Y1 (nm x nx), Y2 (nm x nr).
+ * solve_blocks' out: J, then W1 (nx x nx), W2 (nx x nr), Y1 (nm x nx), Y2 (nm x nr) (what
+ * dc_screen_evaluate takes back through the road offset).
  * work: dc_screen_work(...) doubles; iwork: 3 nx + 2 max(nx, nr) ints.
  * Returns 0, 1 (not stable: J is infinite) or 2 (the halves are coupled: solve the whole). */
 #include <math.h>
@@ -306,19 +307,14 @@ static int solve_blocks(const long long *L, const double *D, const double *A, co
   return 0;
 }
 
-int dc_screen_solve(const long long *L, const double *D, const double *A, const double *E, const double *G1,
-                    const double *C1, const double *C2, int gradient, double *out, double *work, int *iwork) {
-  return solve_blocks(L, D, A, E, G1, C1, C2, gradient, out, work, iwork);
-}
-
-/* the workspace of dc_screen_solve, in doubles */
+/* the workspace of solve_blocks, in doubles */
 static long long solve_work(long long nx, long long nr, long long nm, long long ng) {
   long long xx = nx * nx, xr = nx * nr, big = nx > nr ? nx : nr;
   return 2 * xx + nx * big + 2 * xx + 10 * nx + 8 * nx + xx + 3 * xr + nx * ng + nm * nx + nm * nr + 3 * xx +
          nm * nx + nm * nr + (xr > xx ? xr : xx) + 2 * xx + 2 * xr + 64;
 }
 
-/* the workspace of dc_screen_evaluate (which also serves dc_screen_solve), in doubles */
+/* the workspace of dc_screen_evaluate, in doubles */
 long long dc_screen_work(long long nx, long long nr, long long nm, long long ng) {
   return solve_work(nx, nr, nm, ng) + nx * nr + nx * ng + nm * nx + nm * nr + 1 + nx * nx + nx * nr +
          nm * (nx + nr) + 8;
@@ -330,7 +326,7 @@ long long dc_screen_work(long long nx, long long nr, long long nm, long long ng)
  * (nr x ng): E = Br Cr - A X + X Ar, G1 = X Gr, C1 = Cm / m, C2 = Dm Cr / m - C1 X, the block solve,
  * and the gradient's weights on the car's rows of the augmented matrix and on the measured rows,
  * taken back through the offset: out = J, Mx = [W1 - W2 X^T, W2] (nx x (nx + nr)), Ym = [Y1 - Y2
- * X^T, Y2] / m (nm x (nx + nr)). Returns as dc_screen_solve. */
+ * X^T, Y2] / m (nm x (nx + nr)). Returns as solve_blocks. */
 int dc_screen_evaluate(const long long *L, const double *D, const double *A, const double *Br, const double *X,
                        const double *Cm, const double *Dm, const double *Cr, const double *Ar, const double *Gr,
                        int ni, double m, int gradient, double *out, double *work, int *iwork) {
