@@ -25,7 +25,13 @@ simulator at each method's optimum, so they compare like with like.
 and bounds): ours with its own Hessian, ours with the Gauss-Newton Hessian (``hessian =
 "gauss-newton"``: the residuals' exact Jacobian by one fused tangent sweep per iterate), and
 least squares with finite differences on our own compiled forward sweep of the same step (the
-strongest baseline), with iterations, calls and objectives.
+strongest baseline), with iterations, calls and objectives. ``ratio_fd_sweep`` compares like
+with like: the baseline's ``least_squares`` from the start to its optimum against our fit from
+the start to its optimum (``ours_fit_s``: the start's simulation, which scales the objective,
+and Ipopt). The rest of our solve (``ours_result_s``: the NLP's functions made from the build
+cache, whose counterparts the baseline makes before its clock starts, and the result the
+baseline does not compute: the optimum re-simulated with every output, its check at half the
+step, its modes) is timed apart, and ``ratio_fd_sweep_whole`` divides by the whole solve.
 """
 
 from __future__ import annotations
@@ -361,10 +367,16 @@ def problem_benchmark(name: str, duration: float | None, log, gauss_newton: bool
         t = time.perf_counter()
         r = p.solve()
         wall = time.perf_counter() - t
-        out.update({f"{key}_s": wall, f"{key}_ipopt_s": r.timings["ipopt"], f"{key}_hessian": hess,
+        # the fit itself, as the baseline's clock times it: the start's simulation (its scale) and
+        # Ipopt; the rest of the solve (the NLP's functions built from the build cache, which the
+        # baseline's are before its clock, and the result: the optimum re-simulated, its check at
+        # h/2, its modes) is recorded apart
+        fit = r.timings["setup"] + r.timings["ipopt"]
+        out.update({f"{key}_s": wall, f"{key}_fit_s": fit, f"{key}_result_s": wall - fit,
+                    f"{key}_ipopt_s": r.timings["ipopt"], f"{key}_hessian": hess,
                     f"objective_{key}": r.objective, f"iterations_{key}": r.iterations, f"status_{key}": r.status,
                     f"calls_{key}": dict(r.calls), f"params_{key}": r.params})
-        log(f"{key:8s}: {wall:7.2f} s (Ipopt {r.timings['ipopt']:.2f} s)  {r.objective:.7g}  {r.status}, "
+        log(f"{key:8s}: {wall:7.2f} s (the fit {fit:.2f} s, Ipopt {r.timings['ipopt']:.2f} s)  {r.objective:.7g}  {r.status}, "
             f"{r.iterations} iterations, hessian {hess}, calls {dict(r.calls)}")
     import scipy.optimize
 
@@ -379,9 +391,11 @@ def problem_benchmark(name: str, duration: float | None, log, gauss_newton: bool
     terms = prob.term_values(params)
     out.update({"fd_sweep_s": wall, "objective_fd_sweep": float(next(iter(terms.values()))),
                 "simulations_fd_sweep": int(sims), "jacobians_fd_sweep": int(ls.njev or 0), "params_fd_sweep": params,
-                "ratio_fd_sweep": wall / out["ours_s"], "ratio_fd_sweep_ipopt": wall / out["ours_ipopt_s"]})
+                "ratio_fd_sweep": wall / out["ours_fit_s"], "ratio_fd_sweep_ipopt": wall / out["ours_ipopt_s"],
+                "ratio_fd_sweep_whole": wall / out["ours_s"]})
     if gauss_newton:
-        out.update({"ratio_fd_sweep_gn": wall / out["ours_gn_s"], "ratio_fd_sweep_gn_ipopt": wall / out["ours_gn_ipopt_s"]})
+        out.update({"ratio_fd_sweep_gn": wall / out["ours_gn_fit_s"], "ratio_fd_sweep_gn_ipopt": wall / out["ours_gn_ipopt_s"],
+                    "ratio_fd_sweep_gn_whole": wall / out["ours_gn_s"]})
     log(f"fd sweep: {wall:7.2f} s  {out['objective_fd_sweep']:.7g}  status {ls.status}, {sims} simulations, "
         f"{ls.njev} Jacobians")
     return out

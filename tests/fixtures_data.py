@@ -212,5 +212,7 @@ def slow_row(task: SlowTask) -> dict:
     """A worker's row after ``task.seconds`` (picklable: the spawned workers import this module)."""
     import time
 
+    import os
+
     time.sleep(task.seconds)
-    return {"key": task.key, "status": "done"}
+    return {"key": task.key, "status": "done", "pid": os.getpid()}

@@ -132,6 +132,32 @@ def test_a_screened_multistart_solves_one_start_per_window_optimum():
     assert all(r["initial_params"] != r["params"] for r in into)  # a merged row keeps its own Sobol start
     assert any(f"on the lap's first {SCREEN_FRACTION * 8:.3g} s" in m for m in lines)
     assert any("1 distinct optima there; 1 solved on the whole lap, 4 merged" in m for m in lines)
+    # the problem's own start is solved on the whole lap in the screen's batch, before the screen's rows
+    own = [k for k, m in enumerate(lines) if m.startswith("[initial] the problem's own start on the whole lap")]
+    screen_end = next(k for k, m in enumerate(lines) if m.startswith("screen: "))
+    assert len(own) == 1 and own[0] < screen_end
+    assert screened.from_initial["objective"] == pytest.approx(full.from_initial["objective"], rel=1e-9)
+
+
+def test_window_optima_the_window_cannot_resolve_are_one():
+    """The screen's clustering (SCREEN_SAME_OBJECTIVE): two window optima 2e-5 apart with no
+    barrier above 1e-4 between them are one there, and two for the whole lap's clustering
+    (SAME_OBJECTIVE); a barrier higher than the screen's tolerance keeps them apart."""
+    from damper_casadi.fit.problem import FreeParameter
+    from damper_casadi.studies.multistart import SAME_OBJECTIVE, SCREEN_SAME_OBJECTIVE, cluster
+
+    free = (FreeParameter("c", 0.0, 10.0, 5.0),)
+    rows = [{"success": True, "objective": 1.0, "params": {"c": 2.0}},
+            {"success": True, "objective": 1.00002, "params": {"c": 8.0}}]
+
+    def valley(bump):
+        return lambda p: 1.00002 + bump * (1 - abs(p["c"] - 5.0) / 3.0)
+
+    assert len(cluster(rows, free, valley(5e-5), SCREEN_SAME_OBJECTIVE)) == 1
+    assert len(cluster(rows, free, valley(5e-5), SAME_OBJECTIVE)) == 2
+    assert len(cluster(rows, free, valley(5e-4), SCREEN_SAME_OBJECTIVE)) == 2
+    merged = cluster(rows, free, valley(0.0), SCREEN_SAME_OBJECTIVE)
+    assert merged[0]["count"] == 2 and merged[0]["params"] == {"c": 2.0}  # the better one's
 
 
 def test_cli_screen_needs_starts_and_says_when_it_is_skipped(capsys):
@@ -301,6 +327,23 @@ def test_resume_does_not_trust_rows_of_another_definition(tmp_path, capsys):
     assert all(r["c [N*s/m]"] <= 500 * (1 + 1e-9) for r in again["rows"]) and min(opt) > 500
     lines = (tmp_path / "o" / "rows.jsonl").read_text().splitlines()
     assert all(json.loads(x) for x in lines) and len(lines) == 4
+
+
+def test_batches_in_a_shared_pool_run_on_the_same_workers():
+    """shared_pool (a multi-start's screen, then its whole-lap solves): the second batch runs
+    on the workers the first started; outside one, every batch starts its own."""
+    from fixtures_data import SlowTask, slow_row
+
+    from damper_casadi.studies import batch
+
+    def pids():
+        return {r["pid"] for r in batch.run_tasks([SlowTask("a", "a", 0.2), SlowTask("b", "b", 0.2)],
+                                                   backend="processes", workers=2, fn=slow_row)}
+
+    with batch.shared_pool():
+        first, second = pids(), pids()
+    assert len(first) == 2 and second == first
+    assert not pids() & first  # those workers ended with the context
 
 
 def test_a_batch_on_worker_processes_says_how_far_it_is_between_rows(monkeypatch):

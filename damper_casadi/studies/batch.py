@@ -293,18 +293,59 @@ def _duration(s: float) -> str:
     return f"{s:.0f} s" if s < 60 else f"{int(s // 60)} min {s % 60:.0f} s"
 
 
-def _run_processes(tasks, workers, finish, fn, done, heartbeat=None, what: str = "fit") -> None:
+#: the pools of the open :func:`shared_pool` contexts (innermost last): ``{"ex", "n"}``
+_SHARED: list = []
+
+
+@contextlib.contextmanager
+def shared_pool():
+    """Inside, the ``processes`` batches of :func:`run_tasks` share one pool of workers.
+
+    It is started by the first batch and ended at the exit, so a study of several batches in
+    turn (a multi-start's screen, then its whole-lap solves) starts its workers, their imports
+    and their model builds once: each costs a few seconds a worker."""
+    holder: dict = {"ex": None, "n": 0}
+    _SHARED.append(holder)
+    try:
+        yield
+    finally:
+        _SHARED.remove(holder)
+        if holder["ex"] is not None:
+            holder["ex"].shutdown(wait=True)
+
+
+def _pool(n: int, shared):
+    """A spawn pool of ``n`` workers, or the open shared pool (started, or restarted at another
+    size, here)."""
     import concurrent.futures as cf
     import multiprocessing as mp
-    import time
 
     from damper_casadi import interrupt
 
-    n = min(workers or os.cpu_count() or 1, len(tasks))
+    if shared is not None and shared["ex"] is not None and shared["n"] == n:
+        return shared["ex"]
+    if shared is not None and shared["ex"] is not None:
+        shared["ex"].shutdown(wait=True)
     # spawn: a fresh interpreter per worker (CasADi and threads do not survive fork safely); the
     # workers ignore SIGINT: on Ctrl-C this process cancels what has not started and ends them
     ex = cf.ProcessPoolExecutor(max_workers=n, mp_context=mp.get_context("spawn"),
                                 initializer=interrupt.ignore_in_worker)
+    if shared is not None:
+        shared.update(ex=ex, n=n)
+    return ex
+
+
+def _run_processes(tasks, workers, finish, fn, done, heartbeat=None, what: str = "fit") -> None:
+    import concurrent.futures as cf
+    import time
+
+    from damper_casadi import interrupt
+
+    shared = _SHARED[-1] if _SHARED else None
+    n = workers or os.cpu_count() or 1
+    if shared is None:
+        n = min(n, len(tasks))
+    ex = _pool(n, shared)
     try:
         # the workers start at the first submission, reading these, and ignoring SIGINT from their start
         with _one_blas_thread(), interrupt.children_ignore_sigint():
@@ -319,6 +360,8 @@ def _run_processes(tasks, workers, finish, fn, done, heartbeat=None, what: str =
                     try:
                         finish(f.result())
                     except cf.process.BrokenProcessPool as e:
+                        if shared is not None:
+                            shared["ex"] = None  # broken for good: the next batch starts its own
                         finish(_failed_row(t, "worker_died", f"a worker process died ({e}); re-run with --resume"))
                     except Exception as e:
                         finish(_failed_row(t, "error", f"{type(e).__name__}: {e}"))
@@ -333,9 +376,12 @@ def _run_processes(tasks, workers, finish, fn, done, heartbeat=None, what: str =
     except KeyboardInterrupt:
         interrupt.request()
         _end_pool(ex)
+        if shared is not None:
+            shared["ex"] = None
         raise interrupt.Interrupted(f"interrupted after {len(done)} of {len(tasks)} {what}(s): the workers were "
                                     f"stopped") from None
-    ex.shutdown(wait=True)
+    if shared is None:
+        ex.shutdown(wait=True)
 
 
 #: the thread-count variables of the BLAS libraries NumPy and SciPy may be built with

@@ -9,6 +9,7 @@ norm). Each optimum is reported with how many starts reached it (its basin count
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
 from dataclasses import dataclass, field
@@ -29,6 +30,14 @@ SAME_OBJECTIVE = 1e-7
 SCREEN_FROM = 4
 SCREEN_FRACTION = 0.125
 SCREEN_MIN_LAP_S = 8.0
+#: the screen's window optima whose objectives agree this closely (relative), with no barrier
+#: higher than this between them (at their midpoint), are one: an eighth of the lap does not
+#: resolve them. full7_knee6's 16 starts find four window optima within 2.4e-5 of each other
+#: (60,334.85 to 60,336.31 N), and the whole lap does not keep their order: solved on from
+#: them they end at 156,914.88, 156,915.93 and 156,915.93 N, the best window optimum among the
+#: 156,915.93 ones, and the start that found it ends at the best, 156,914.71 N, when solved
+#: from its own start. One whole-lap solve serves them.
+SCREEN_SAME_OBJECTIVE = 1e-4
 
 
 def sobol_starts(free, n: int, seed: int = 0) -> list[dict]:
@@ -52,11 +61,11 @@ def sobol_starts(free, n: int, seed: int = 0) -> list[dict]:
     return [{f.name: float(v) for f, v in zip(free, row)} for row in x]
 
 
-def cluster(rows: list[dict], free, objective=None) -> list[dict]:
+def cluster(rows: list[dict], free, objective=None, rel: float = SAME_OBJECTIVE) -> list[dict]:
     """Distinct local optima among successful rows, best first, with basin counts.
 
     ``objective(params) -> ||dW||`` (optional) merges optima joined by a flat valley (equal
-    objectives within :data:`SAME_OBJECTIVE`, the midpoint no higher)."""
+    objectives within ``rel``, the midpoint no higher)."""
     lo = np.array([f.lower for f in free], float)
     width = np.array([f.upper - f.lower for f in free], float)
     width[width <= 0] = 1.0
@@ -77,7 +86,7 @@ def cluster(rows: list[dict], free, objective=None) -> list[dict]:
         merged: list[dict] = []
         for o in optima:
             for m in merged:
-                if flat_between(m, o, objective):
+                if flat_between(m, o, objective, rel):
                     m["count"] += o["count"]
                     break
             else:
@@ -88,10 +97,11 @@ def cluster(rows: list[dict], free, objective=None) -> list[dict]:
     return optima
 
 
-def flat_between(a: dict, b: dict, objective) -> bool:
-    """Equal objectives and a midpoint no higher: the same optimum along a flat valley."""
+def flat_between(a: dict, b: dict, objective, rel: float = SAME_OBJECTIVE) -> bool:
+    """Objectives equal within ``rel`` (relative) and a midpoint no higher (to ``rel``): the
+    same optimum along a flat valley."""
     fa, fb = a["objective"], b["objective"]
-    if abs(fa - fb) > SAME_OBJECTIVE * max(abs(fa), abs(fb)):
+    if abs(fa - fb) > rel * max(abs(fa), abs(fb)):
         return False
     mid = {k: 0.5 * (a["params"][k] + b["params"][k]) for k in a["params"]}
     try:
@@ -99,7 +109,7 @@ def flat_between(a: dict, b: dict, objective) -> bool:
     except DamperCasadiError:
         return False
     sense = a.get("objective_sense", 1)  # a term to maximise: the midpoint no lower
-    return sense * fm <= max(sense * fa, sense * fb) + SAME_OBJECTIVE * max(abs(fa), abs(fb))
+    return sense * fm <= max(sense * fa, sense * fb) + rel * max(abs(fa), abs(fb))
 
 
 @dataclass
@@ -178,10 +188,10 @@ class MultiStartResult:
         return "\n".join(lines)
 
 
-def _same(a: dict, b: dict, free, objective=None) -> bool:
+def _same(a: dict, b: dict, free, objective=None, rel: float = SAME_OBJECTIVE) -> bool:
     close = all(abs(a["params"][f.name] - b["params"][f.name]) / ((f.upper - f.lower) or 1.0) < SAME_OPTIMUM
                 for f in free)
-    return close or (objective is not None and flat_between(a, b, objective))
+    return close or (objective is not None and flat_between(a, b, objective, rel))
 
 
 def reaches_best(result: MultiStartResult, row: dict, objective=None) -> bool:
@@ -233,7 +243,7 @@ def multistart(recipe, n: int, seed: int = 0, backend: str | None = None, worker
     MultiStartResult
     """
     from damper_casadi.fit.problem import FitProblem
-    from damper_casadi.studies.batch import Task, run_tasks
+    from damper_casadi.studies.batch import shared_pool
 
     if isinstance(recipe, FitProblem):
         if backend not in (None, "serial"):
@@ -250,26 +260,54 @@ def multistart(recipe, n: int, seed: int = 0, backend: str | None = None, worker
         # (otherwise every worker compiles the same library on a cold cache)
         prob.transcribe()
     keys = [f"start_{i:03d}" for i in range(len(starts))]
+    done, digest = _journalled(journal, resume, recipe, n, seed, screen, ["initial"] + keys, progress)
+    with shared_pool() if backend == "processes" else contextlib.nullcontext():
+        # one pool of workers for the screen and the whole-lap solves after it
+        return _screened_and_solved(recipe, prob, seed, keys, starts, backend, workers, dask_address, progress,
+                                    screen, journal, done, digest)
+
+
+def _screened_and_solved(recipe, prob, seed, keys, starts, backend, workers, dask_address, progress, screen,
+                         journal, done, digest) -> MultiStartResult:
+    """:func:`multistart` from its starts and its journal's rows: the screen (if asked), then
+    the whole-lap solves."""
+    from damper_casadi.studies.batch import Task, run_tasks
+
     into: dict = {}  # a screened-out start -> the start solved for it
     begin = dict(zip(keys, starts))
+    initial = Task("initial", recipe)
+
+    def kept(row):
+        if journal is not None:
+            from damper_casadi.studies import journal as jr
+
+            jr.append(journal, {**row, "definition": digest})
+
     if screen and len(starts) >= SCREEN_FROM and prob.lap.duration >= SCREEN_MIN_LAP_S:
-        begin, into = _screen(recipe, prob, keys, starts, backend, workers, dask_address, progress)
+        # the problem's own start is solved in full whatever the screen finds: beside the screen
+        first = None if "initial" in done else initial
+
+        def on_initial(row):
+            kept(row)
+            if progress is not None:
+                progress(f"[initial] the problem's own start on the whole lap: {row['status']}, "
+                         f"{row_objective(row, 8)}")
+
+        begin, into, own = _screen(recipe, prob, keys, starts, backend, workers, dask_address, progress,
+                                   first, on_initial)
+        done.update(own)
     elif screen and progress is not None:
         progress(f"screen skipped: it needs at least {SCREEN_FROM} starts and a lap of at least "
                  f"{SCREEN_MIN_LAP_S:g} s ({len(starts)} starts, a {prob.lap.duration:g} s lap); every start is "
                  f"solved in full")
-    tasks = [Task("initial", recipe)]
-    tasks += [Task(k, recipe.with_starts(begin[k])) for k in keys if k not in into]
-    done, digest = _journalled(journal, resume, recipe, n, seed, screen, tasks, progress)
+    tasks = [initial] + [Task(k, recipe.with_starts(begin[k])) for k in keys if k not in into]
+    done = {k: r for k, r in done.items() if k in {t.key for t in tasks}}
     todo = [t for t in tasks if t.key not in done]
     count = [len(tasks) - len(todo)]
 
     def on_row(row):
         count[0] += 1
-        if journal is not None:
-            from damper_casadi.studies import journal as jr
-
-            jr.append(journal, {**row, "definition": digest})
+        kept(row)
         if progress is not None:
             progress(f"[{count[0]}/{len(tasks)}] {row['key']}: {row['status']}, {row_objective(row, 8)}")
 
@@ -299,8 +337,8 @@ def start_definition(recipe, n: int, seed: int, screen: bool) -> str:
     return h.hexdigest()[:16]
 
 
-def _journalled(journal, resume, recipe, n, seed, screen, tasks, progress) -> tuple[dict, str]:
-    """The rows of ``tasks`` a journal already holds (``resume``) and the definition's digest."""
+def _journalled(journal, resume, recipe, n, seed, screen, keys, progress) -> tuple[dict, str]:
+    """The rows of the solves ``keys`` a journal already holds (``resume``) and the definition's digest."""
     if journal is None:
         return {}, ""
     from pathlib import Path
@@ -312,16 +350,19 @@ def _journalled(journal, resume, recipe, n, seed, screen, tasks, progress) -> tu
     if journal.exists() and not resume:
         journal.unlink()  # a new multi-start: the journal of the last one goes (its result file stays)
     jr.repair(journal)
-    keys = {t.key for t in tasks}
-    have = {k: r for k, r in jr.read_rows(journal).items() if r.get("definition") == digest and k in keys}
+    have = {k: r for k, r in jr.read_rows(journal).items() if r.get("definition") == digest and k in set(keys)}
     if resume and progress is not None:
-        progress(f"resume: {len(have)} of {len(tasks)} starts from {journal}")
+        progress(f"resume: {len(have)} of {len(keys)} starts from {journal}")
     return {k: {kk: v for kk, v in r.items() if kk != "definition"} for k, r in have.items()}, digest
 
 
-def _screen(recipe, prob, keys, starts, backend, workers, dask_address, progress):
+def _screen(recipe, prob, keys, starts, backend, workers, dask_address, progress, initial=None,
+            on_initial=None):
     """The screen of :func:`multistart`: ``(where each start's full solve begins, which starts
-    are merged into which)``."""
+    are merged into which, {"initial": its row})``. ``initial`` (a task, optional): the
+    problem's own start, solved on the whole lap in the same batch as the window's solves
+    (submitted first: one worker solves it while the others screen), ``on_initial`` called
+    with its row."""
     from damper_casadi.studies.batch import Task, run_tasks
 
     window = SCREEN_FRACTION * prob.lap.duration
@@ -335,15 +376,22 @@ def _screen(recipe, prob, keys, starts, backend, workers, dask_address, progress
     count = [0]
 
     def on_row(row):
+        if row["key"] == "initial":
+            if on_initial is not None:
+                on_initial(row)
+            return
         count[0] += 1
         if progress is not None:
             progress(f"[screen {count[0]}/{len(tasks)}] {row['key']}: {row['status']}, {row_objective(row, 8)} on "
                      f"the lap's first {window:.3g} s")
 
-    rows = run_tasks(tasks, backend=backend, workers=workers, dask_address=dask_address, on_row=on_row)
+    rows = run_tasks(([initial] if initial is not None else []) + tasks, backend=backend, workers=workers,
+                     dask_address=dask_address, on_row=on_row)
+    own = {r["key"]: r for r in rows if r["key"] == "initial"}
+    rows = [r for r in rows if r["key"] != "initial"]
     by_key = {r["key"]: r for r in rows}
     sprob = short.build()
-    optima = cluster(rows, sprob.free, sprob.objective)
+    optima = cluster(rows, sprob.free, sprob.objective, SCREEN_SAME_OBJECTIVE)
     begin, into = {}, {}
     reps = []
     for o in optima:  # the best-objective start of each window optimum is solved on for it (an
@@ -356,7 +404,8 @@ def _screen(recipe, prob, keys, starts, backend, workers, dask_address, progress
         r = by_key[k]
         if k in begin:
             continue
-        home = next((rk for rk, o in reps if r.get("success") and _same(r, o, sprob.free, sprob.objective)), None)
+        home = next((rk for rk, o in reps if r.get("success") and
+                     _same(r, o, sprob.free, sprob.objective, SCREEN_SAME_OBJECTIVE)), None)
         if home is None:
             begin[k] = s  # the window's solve failed (or found no optimum of its own): solved in full
         else:
@@ -365,7 +414,7 @@ def _screen(recipe, prob, keys, starts, backend, workers, dask_address, progress
         progress(f"screen: {len(starts)} starts on the lap's first {window:.3g} s, {len(optima)} distinct optima "
                  f"there; {len(begin)} solved on the whole lap, {len(into)} merged into a start of their window "
                  f"optimum")
-    return begin, into
+    return begin, into, own
 
 
 def _result(prob, seed, rows) -> MultiStartResult:
