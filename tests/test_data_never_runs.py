@@ -186,9 +186,11 @@ def _replaced(d, path):
 
 def test_a_result_file_never_runs_its_strings(guarded, result_file, capsys):
     """damper-table and export-c --fitted (its provenance and values, up to the build)."""
+    from damper_casadi.catalog import Model
     from damper_casadi.cli import main
     from damper_casadi.codegen.export import _fitted_values, fitted_provenance
 
+    model = Model.load("half_car_4dof")  # the model the values are read into: derived once
     paths = list(_json_variants(result_file))
     assert len(paths) > 100
     exits = set()
@@ -203,9 +205,7 @@ def test_a_result_file_never_runs_its_strings(guarded, result_file, capsys):
             assert err.count("\n") == 1 and err.startswith("damper-casadi: error: "), (path, err)
         try:
             fitted_provenance(d, f)
-            from damper_casadi.catalog import Model
-
-            _fitted_values(d, f, Model.load("half_car_4dof"))
+            _fitted_values(d, f, model)
         except DamperCasadiError as e:
             assert "\n" not in str(e).strip(), (path, str(e))
         assert not (guarded / MARK).exists(), path

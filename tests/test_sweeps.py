@@ -87,9 +87,12 @@ def test_multistart_16_finds_the_32_start_optimum_that_the_thesis_start_misses(t
     lands in the commonest, 0.02 % above the best, which 16 starts find."""
     from conftest import thesis_settings_problem
 
+    from damper_casadi.studies.batch import shared_pool
+
     recipe = ProblemRecipe(str(thesis_settings_problem("full7_knee6", tmp_path)), quick=True)
-    m16 = multistart(recipe, 16, seed=0, workers=2)
-    m32 = multistart(recipe, 32, seed=1, workers=2)
+    with shared_pool():  # both on the same two workers
+        m16 = multistart(recipe, 16, seed=0, workers=2)
+        m32 = multistart(recipe, 32, seed=1, workers=2)
     assert m16.failed == 0 and m32.failed == 0
     assert sum(o["count"] for o in m32.optima) == 32 and len(m32.optima) >= 2
     b16, b32 = m16.best, m32.best
