@@ -28,10 +28,11 @@ least squares with finite differences on our own compiled forward sweep of the s
 strongest baseline), with iterations, calls and objectives. ``ratio_fd_sweep`` compares like
 with like: the baseline's ``least_squares`` from the start to its optimum against our fit from
 the start to its optimum (``ours_fit_s``: the start's simulation, which scales the objective,
-and Ipopt). The rest of our solve (``ours_result_s``: the NLP's functions made from the build
-cache, whose counterparts the baseline makes before its clock starts, and the result the
-baseline does not compute: the optimum re-simulated with every output, its check at half the
-step, its modes) is timed apart, and ``ratio_fd_sweep_whole`` divides by the whole solve.
+Ipopt, and a polish of an L-BFGS stop). The rest of our solve (``ours_result_s``: the NLP's
+functions made from the build cache, whose counterparts the baseline makes before its clock
+starts, and the result the baseline does not compute: the optimum re-simulated with every
+output, its check at half the step, its modes) is timed apart, and ``ratio_fd_sweep_whole``
+divides by the whole solve.
 """
 
 from __future__ import annotations
@@ -367,11 +368,13 @@ def problem_benchmark(name: str, duration: float | None, log, gauss_newton: bool
         t = time.perf_counter()
         r = p.solve()
         wall = time.perf_counter() - t
-        # the fit itself, as the baseline's clock times it: the start's simulation (its scale) and
-        # Ipopt; the rest of the solve (the NLP's functions built from the build cache, which the
-        # baseline's are before its clock, and the result: the optimum re-simulated, its check at
-        # h/2, its modes) is recorded apart
-        fit = r.timings["setup"] + r.timings["ipopt"]
+        # the fit itself, as the baseline's clock times it: the start's simulation (its scale),
+        # Ipopt, and an L-BFGS stop's polish whole (its exact-Hessian NLP built, solved); the rest
+        # of the solve (the first NLP's functions built from the build cache, as the baseline's are
+        # before its clock, and each solve's result: the optimum re-simulated, its check at h/2,
+        # its modes) is recorded apart
+        tm = r.timings
+        fit = wall - tm["post"] - tm.get("first_post", 0.0) - tm.get("first_build", tm["build"])
         out.update({f"{key}_s": wall, f"{key}_fit_s": fit, f"{key}_result_s": wall - fit,
                     f"{key}_ipopt_s": r.timings["ipopt"], f"{key}_hessian": hess,
                     f"objective_{key}": r.objective, f"iterations_{key}": r.iterations, f"status_{key}": r.status,
