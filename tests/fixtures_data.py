@@ -210,9 +210,8 @@ class SlowTask:
 
 def slow_row(task: SlowTask) -> dict:
     """A worker's row after ``task.seconds`` (picklable: the spawned workers import this module)."""
-    import time
-
     import os
+    import time
 
     time.sleep(task.seconds)
     return {"key": task.key, "status": "done", "pid": os.getpid()}

@@ -169,3 +169,66 @@ def test_a_child_started_in_children_ignore_sigint_ignores_it_from_its_start():
         assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
     finally:
         signal.signal(signal.SIGINT, outer)
+
+
+def test_a_ctrl_c_that_surfaces_as_another_error_inside_a_solve_is_the_interrupt(monkeypatch):
+    """A KeyboardInterrupt raised while C code runs can come out as another exception (NumPy's
+    conversion of a CasADi DM: "SystemError: ... returned a result with an exception set"):
+    with the interrupt flag set, the solve's stop is the interrupt, with its message; without
+    it, the error is the error."""
+    from damper_casadi import interrupt, load_problem
+    from damper_casadi.fit.problem import FitProblem
+
+    prob = load_problem("half4_linear", quick=True)
+
+    def ctrl_c_inside(self, progress):
+        interrupt.request()
+        raise SystemError("<function DM.__array__> returned a result with an exception set")
+
+    monkeypatch.setattr(FitProblem, "_solve_polished", ctrl_c_inside)
+    interrupt.reset()
+    try:
+        with pytest.raises(interrupt.Interrupted, match="interrupted during the solve of problem 'half4_linear'"):
+            prob.solve()
+    finally:
+        interrupt.reset()
+
+    def plain_error(self, progress):
+        raise SystemError("a real one")
+
+    monkeypatch.setattr(FitProblem, "_solve_polished", plain_error)
+    with pytest.raises(SystemError, match="a real one"):
+        prob.solve()
+
+
+def test_the_command_line_takes_any_error_after_a_ctrl_c_for_the_interrupt(monkeypatch, capsys):
+    """Outside a solve (a multi-start's clustering, a sweep's table) an error raised after Ctrl-C
+    is its consequence: one line, exit 130, no traceback; without Ctrl-C it is raised."""
+    import argparse
+    import signal
+
+    from damper_casadi import cli, interrupt
+
+    def after_ctrl_c(args):
+        interrupt.request()
+        raise SystemError("returned a result with an exception set")
+
+    def plain(args):
+        raise SystemError("a real one")
+
+    class Parser:
+        func = after_ctrl_c
+
+        def parse_args(self, argv):
+            return argparse.Namespace(func=type(self).func)
+
+    monkeypatch.setattr(cli, "build_parser", Parser)
+    try:
+        assert cli._main([]) == 130
+        assert capsys.readouterr().err == "damper-casadi: interrupted\n"
+    finally:
+        interrupt.reset()
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+    Parser.func = plain
+    with pytest.raises(SystemError, match="a real one"):
+        cli._main([])

@@ -120,6 +120,18 @@ def _main(argv: list[str] | None = None) -> int:
         except OSError:
             pass
         return EXIT_BAD_INPUT
+    except Exception:
+        from damper_casadi import interrupt
+
+        if not interrupt.requested():
+            raise
+        # a Ctrl-C whose KeyboardInterrupt came out of a C call as another error, where no
+        # solve was running to say what it stopped: the interrupt all the same, not a traceback
+        import signal
+
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        print("damper-casadi: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

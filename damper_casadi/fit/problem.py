@@ -967,9 +967,16 @@ class FitProblem:
                                     f"{self.name}'")
         if self.checked() is not self:
             return self.checked().solve(progress, raise_on_failure)
-        res = self._solve_polished(progress)
-        res = self._converge_newton(res, progress)
-        res = self._halve_at_optimum(res, progress)
+        try:
+            res = self._solve_polished(progress)
+            res = self._converge_newton(res, progress)
+            res = self._halve_at_optimum(res, progress)
+        except Exception:
+            # a Ctrl-C whose KeyboardInterrupt surfaced inside a C call as another error (NumPy's
+            # conversion of a CasADi DM: "SystemError: ... returned a result with an exception
+            # set", once in about six interrupted solves under load) is the interrupt
+            interrupt.check(f"the solve of problem '{self.name}'")
+            raise
         # a Ctrl-C that a CasADi call swallowed anywhere in the solve (the handler set the flag)
         interrupt.check(f"the solve of problem '{self.name}'")
         if not res.success and raise_on_failure:

@@ -3,6 +3,7 @@ parallel and journalled, ranked; see :mod:`damper_casadi.studies.topology_search
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
 import threading
@@ -216,6 +217,17 @@ def run_search(spec: SearchSpec, out_dir=None, backend: str = "processes", worke
                dask_address: str | None = None, quick: bool = False, lap_file=None, resume: bool = False,
                progress=None, search_ref=None) -> dict:
     """The screen, then the short list's lap fits; the ranked report (see :func:`write_outputs`)."""
+    from damper_casadi.studies.batch import shared_pool
+
+    with shared_pool() if backend == "processes" else contextlib.nullcontext():
+        # one pool of workers for the screen and the lap fits after it
+        return _screened_and_fitted(spec, out_dir, backend, workers, dask_address, quick, lap_file, resume,
+                                    progress, search_ref)
+
+
+def _screened_and_fitted(spec, out_dir, backend, workers, dask_address, quick, lap_file, resume, progress,
+                         search_ref) -> dict:
+    """:func:`run_search`'s screen and lap fits."""
     from damper_casadi.studies import journal
     from damper_casadi.studies.batch import run_tasks
 
