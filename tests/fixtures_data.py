@@ -209,9 +209,12 @@ class SlowTask:
 
 
 def slow_row(task: SlowTask) -> dict:
-    """A worker's row after ``task.seconds`` (picklable: the spawned workers import this module)."""
+    """A worker's row after ``task.seconds`` (picklable: the spawned workers import this module);
+    a task labelled "die" ends its worker process instead."""
     import os
     import time
 
+    if task.label == "die":  # the worker process dies with its task
+        os._exit(3)
     time.sleep(task.seconds)
     return {"key": task.key, "status": "done", "pid": os.getpid()}

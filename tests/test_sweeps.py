@@ -340,13 +340,18 @@ def test_batches_in_a_shared_pool_run_on_the_same_workers():
     from damper_casadi.studies import batch
 
     def pids():
-        return {r["pid"] for r in batch.run_tasks([SlowTask("a", "a", 0.2), SlowTask("b", "b", 0.2)],
+        # (a second each: longer than one worker's start can lag the other's, so both take one)
+        return {r["pid"] for r in batch.run_tasks([SlowTask("a", "a", 1.0), SlowTask("b", "b", 1.0)],
                                                    backend="processes", workers=2, fn=slow_row)}
 
     with batch.shared_pool():
         first, second = pids(), pids()
+        # a worker that dies breaks the pool for good: its row says so, the next batch starts anew
+        died = batch.run_tasks([SlowTask("d", "die", 0.0)], backend="processes", workers=2, fn=slow_row)
+        after = pids()
     assert len(first) == 2 and second == first
-    assert not pids() & first  # those workers ended with the context
+    assert died[0]["status"] == "worker_died" and len(after) == 2 and not after & first
+    assert not pids() & (first | after)  # those workers ended with the context
 
 
 def test_a_batch_on_worker_processes_says_how_far_it_is_between_rows(monkeypatch):

@@ -380,7 +380,7 @@ def _run_processes(tasks, workers, finish, fn, done, heartbeat=None, what: str =
             shared["ex"] = None
         raise interrupt.Interrupted(f"interrupted after {len(done)} of {len(tasks)} {what}(s): the workers were "
                                     f"stopped") from None
-    if shared is None:
+    if shared is None or ex is not shared["ex"]:  # its own, or a shared pool a dead worker broke
         ex.shutdown(wait=True)
 
 
