@@ -163,6 +163,27 @@ def test_window_optima_the_window_cannot_resolve_are_one():
     assert merged[0]["count"] == 2 and merged[0]["params"] == {"c": 2.0}  # the better one's
 
 
+def test_ctrl_c_in_a_screen_says_that_its_window_solves_are_not_kept(capsys, tmp_path, monkeypatch):
+    """A Ctrl-C while the screen runs: the line says where it stopped, that the window solves
+    are not kept, and that nothing is (no whole-lap solve had finished); exit 130."""
+    from damper_casadi import interrupt
+    from damper_casadi.studies import batch
+
+    def stopped(tasks, **kw):
+        raise interrupt.Interrupted("interrupted after 0 of 5 fit(s): the workers were stopped")
+
+    monkeypatch.setattr(batch, "run_tasks", stopped)
+    try:
+        rc, out, err = _cli(capsys, "solve", "half4_linear", "--starts", "4", "--screen", "--out", tmp_path / "ms")
+    finally:
+        interrupt.reset()
+    assert rc == 130
+    assert err.splitlines()[-1] == (
+        "damper-casadi: interrupted during the screen after 0 of 4 window solves (a screen's window solves are not "
+        "kept): the workers were stopped; no whole-lap solve had finished, so nothing is kept (--resume starts again)")
+    assert list((tmp_path / "ms").iterdir()) == []
+
+
 def test_cli_screen_needs_starts_and_says_when_it_is_skipped(capsys):
     rc, out, err = _cli(capsys, "solve", "half4_linear", "--quick", "--screen")
     assert rc == 2 and "--screen screens the starts of a multi-start: give --starts N too" in err

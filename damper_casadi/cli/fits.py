@@ -245,8 +245,12 @@ def _cmd_multistart(args) -> int:
                          journal=journal, resume=bool(getattr(args, "resume", False)))
     except KeyboardInterrupt as e:  # Interrupted, or Ctrl-C between two solves
         if journal is not None:
-            raise Interrupted(f"{str(e) or 'interrupted'}; the starts solved are kept in {journal}: run the same command with --resume "
-                              f"to solve the rest") from None
+            kept = len(journal.read_text().splitlines()) if journal.is_file() else 0
+            if not kept:
+                raise Interrupted(f"{str(e) or 'interrupted'}; no whole-lap solve had finished, so nothing is kept "
+                                  f"(--resume starts again)") from None
+            raise Interrupted(f"{str(e) or 'interrupted'}; {kept} whole-lap solve(s) are kept in {journal}: run the same "
+                              f"command with --resume to solve the rest") from None
         raise Interrupted(f"{str(e) or 'interrupted'}; the starts solved so far are listed above, not kept: give --out DIR to keep "
                           f"them (and --resume to go on)") from None
     d = res.to_dict()

@@ -385,8 +385,14 @@ def _screen(recipe, prob, keys, starts, backend, workers, dask_address, progress
             progress(f"[screen {count[0]}/{len(tasks)}] {row['key']}: {row['status']}, {row_objective(row, 8)} on "
                      f"the lap's first {window:.3g} s")
 
-    rows = run_tasks(([initial] if initial is not None else []) + tasks, backend=backend, workers=workers,
-                     dask_address=dask_address, on_row=on_row)
+    from damper_casadi.interrupt import Interrupted
+
+    try:
+        rows = run_tasks(([initial] if initial is not None else []) + tasks, backend=backend, workers=workers,
+                         dask_address=dask_address, on_row=on_row)
+    except Interrupted:
+        raise Interrupted(f"interrupted during the screen after {count[0]} of {len(tasks)} window solves (a screen's "
+                          f"window solves are not kept): the workers were stopped") from None
     own = {r["key"]: r for r in rows if r["key"] == "initial"}
     rows = [r for r in rows if r["key"] != "initial"]
     by_key = {r["key"]: r for r in rows}
