@@ -174,3 +174,22 @@ def test_the_tangent_sweep_of_radau2_matches_finite_differences_of_its_forward_s
     np.testing.assert_allclose(Sd, (Sp - Sm) / (2 * eps), rtol=1e-6)
     fd = (Xp - Xm) / (2 * eps)
     assert np.max(np.abs(Xd - fd)) <= 1e-6 * np.max(np.abs(fd))
+
+
+@pytest.mark.needs_cc
+def test_fits_of_one_step_graph_share_its_compiled_sweep(monkeypatch):
+    """shared_sweep: a second fit of the same model, integrator and objective in the process
+    (another start) takes the first one's compiled sweep; another
+    integrator is another graph and another sweep; the oldest is dropped past SHARED_SWEEPS."""
+    from damper_casadi.compiled import lap_sweep
+
+    base = dataclasses.replace(build_problem(load_problem_spec("half4_linear"), quick=True), compiled=True)
+    first = base.transcribe().sweep.sweep
+    moved = dataclasses.replace(base, free=base.started_at({f.name: 1.5 * base.start_value(f) for f in base.free}))
+    assert moved.transcribe().sweep.sweep is first
+    other = dataclasses.replace(base, integrator="rk4" if base.integrator != "rk4" else "radau2")
+    second = other.transcribe().sweep.sweep
+    assert second is not first
+    monkeypatch.setattr(lap_sweep, "SHARED_SWEEPS", 1)
+    assert base.transcribe().sweep.sweep is first  # the newest is kept
+    assert other.transcribe().sweep.sweep is not second  # the other was dropped: made again

@@ -429,6 +429,33 @@ def compiled_sweep(step: ca.Function, name: str = "dc_sweep", adjoint: bool = Tr
     return hit[1]
 
 
+#: the sweeps :func:`shared_sweep` keeps in this process (at most this many, the oldest dropped)
+SHARED_SWEEPS = 32
+_BY_GRAPH: dict = {}
+
+
+def shared_sweep(step: ca.Function, name: str, implicit_of=None, **options) -> CompiledSweep:
+    """One :class:`CompiledSweep` per step graph in this process.
+
+    The sweep of ``step`` (``CompiledSweep(step, name, implicit=implicit_of(), **options)``),
+    kept per the step's whole graph (its serialisation), name, options and whether its
+    derivatives are implicit: the next fit of the same model, integrator and objective in this
+    process (a multi-start's next start, a sweep's next point: the parameters are the step's
+    inputs, not part of its graph) reuses it instead of forming its derivative functions again
+    (0.3-1 s on the full car). ``implicit_of`` makes the step's
+    :class:`ImplicitSweepStep` (called on a miss only; ``None``: the unrolled step's
+    derivatives); it must follow from the same model, integrator and Newton settings as
+    ``step``, so that the graph names it."""
+    key = (name, step.serialize(), implicit_of is not None, tuple(sorted(options.items())))
+    hit = _BY_GRAPH.pop(key, None)
+    if hit is None:
+        hit = CompiledSweep(step, name, implicit=implicit_of() if implicit_of is not None else None, **options)
+    _BY_GRAPH[key] = hit  # the newest last
+    while len(_BY_GRAPH) > SHARED_SWEEPS:
+        _BY_GRAPH.pop(next(iter(_BY_GRAPH)))
+    return hit
+
+
 class SweepCallback(ca.Callback):
     """``(p, x0) -> (S, x_N)`` of a fixed input sequence as a CasADi function with exact
     derivatives evaluated by :class:`CompiledSweep`: reverse (one adjoint sweep per
@@ -455,6 +482,9 @@ class SweepCallback(ca.Callback):
         #: forward sweeps with a step left above STAGE_RESIDUAL_TOL (reported as NaN to Ipopt)
         self.unconverged_evaluations = 0
         self._good = None  # the last forward sweep whose every step converged
+        #: the stage information of this callback's last forward sweep (its compiled sweep's
+        #: ``last_stage_info`` then: a sweep is shared by the fits of one step graph)
+        self.last_stage_info = None
         self._derivatives = []  # the derivative callbacks CasADi asked for, kept alive
         self.construct(name, {"enable_fd": False})
 
@@ -485,7 +515,7 @@ class SweepCallback(ca.Callback):
                 out = self.sweep.forward(x0, self.U, p, self.h, store=self.store, near=self._good)
                 self._X, self._S = out[0], out[1]
                 self._C = out[2] if self.store else None
-                info = self.sweep.last_stage_info
+                info = self.last_stage_info = self.sweep.last_stage_info
                 if info is not None and not info["max_residual"] <= STAGE_RESIDUAL_TOL:
                     # a step whose Newton iterations do not converge is not the model's step: the
                     # point is an evaluation error (Ipopt cuts its step back), not a value the

@@ -974,7 +974,7 @@ class FitProblem:
         except Exception:
             # a Ctrl-C whose KeyboardInterrupt surfaced inside a C call as another error (NumPy's
             # conversion of a CasADi DM: "SystemError: ... returned a result with an exception
-            # set", once in about six interrupted solves under load) is the interrupt
+            # set", once in five runs of the interrupt tests under load) is the interrupt
             interrupt.check(f"the solve of problem '{self.name}'")
             raise
         # a Ctrl-C that a CasADi call swallowed anywhere in the solve (the handler set the flag)

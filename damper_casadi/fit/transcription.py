@@ -236,18 +236,19 @@ class Transcription:
     def _compiled_sweep(self, step, exact: bool, mode) -> None:
         """The lap's sweep as compiled C (``self.sweep``; with wheel travel, ``self.travel``);
         a compile that fails is kept as ``compile_error`` unless compiling was required."""
-        from damper_casadi.compiled.lap_sweep import CompiledSweep, StoredOutputs, SweepCallback
+        from damper_casadi.compiled.lap_sweep import StoredOutputs, SweepCallback, shared_sweep
         from damper_casadi.errors import CodegenError
 
         problem, bo = self.problem, self.bound
         try:
             travel = bool(self.row_names)  # per-sample outputs: kept, Jacobian by tangent sweeps
             name = "dc_sweep2" if exact else "dc_sweep_t" if travel else "dc_sweep"
-            implicit = _implicit_sweep_step(problem, bo, self.row_names)
+            implicit = (lambda: _implicit_sweep_step(problem, bo, self.row_names)) if problem.implicit_derivatives \
+                else None
             if implicit is not None:
                 name += "_ift"
-            self.sweep = SweepCallback(CompiledSweep(step, name, second_order=exact, tangent=travel, implicit=implicit),
-                                       self.inputs_with_data()[0], self.h, store=travel, threads=problem.threads)
+            sweep = shared_sweep(step, name, implicit, second_order=exact, tangent=travel)
+            self.sweep = SweepCallback(sweep, self.inputs_with_data()[0], self.h, store=travel, threads=problem.threads)
             if travel:
                 self.travel = StoredOutputs(self.sweep, range(bo.nc, bo.nc + len(self.row_names)))
         except CodegenError as e:
@@ -265,7 +266,7 @@ class Transcription:
         DamperCasadiError
             The problem is not one the Gauss-Newton Hessian serves (it says why and what to use)."""
         from damper_casadi.compiled.build import have_compiler
-        from damper_casadi.compiled.lap_sweep import CompiledSweep, GaussNewtonSweep
+        from damper_casadi.compiled.lap_sweep import GaussNewtonSweep, shared_sweep
 
         problem, bo = self.problem, self.bound
         why = None
@@ -285,9 +286,9 @@ class Transcription:
                                     f"use hessian = \"limited-memory\"")
         n = len(self.free_idx)
         step = _step_function(problem, bo, residuals=True)
-        implicit = _implicit_sweep_step(problem, bo, residuals=True)
+        implicit = (lambda: _implicit_sweep_step(problem, bo, residuals=True)) if problem.implicit_derivatives else None
         name = f"dc_sweep_gn{n}" + ("_ift" if implicit is not None else "")
-        sweep = CompiledSweep(step, name, adjoint=False, implicit=implicit, directions=n)
+        sweep = shared_sweep(step, name, implicit, adjoint=False, directions=n)
         offsets = np.cumsum([bo.nc] + bo.residual_sizes)
         rows = [list(range(offsets[t], offsets[t + 1])) for t in range(bo.nc)]
         self.sweep = GaussNewtonSweep(sweep, self.inputs_with_data()[0], self.h, self.free_idx, rows)
@@ -662,7 +663,7 @@ class Transcription:
 
             pv = self.dyn.parameter_vector({**prob.base_values(), **vals})
             self.sweep.states(pv, prob.start_state())
-            info = dict(self.sweep.sweep.last_stage_info or {})
+            info = dict(self.sweep.last_stage_info or {})
             ok = info.get("unconverged_steps", 1) == 0
             out.update(stage_residual=info.get("max_residual"), stage_residual_t_s=None, objective_rel_diff=0.0,
                        term=None, sweep_stages=info, stage_tol=STAGE_TOL)
