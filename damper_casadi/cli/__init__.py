@@ -102,12 +102,7 @@ def _main(argv: list[str] | None = None) -> int:
         print(f"damper-casadi: error: {msg}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except KeyboardInterrupt as e:
-        import signal
-
-        signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C while stopping changes nothing
-        msg = str(e) if str(e) else "interrupted"
-        print(f"damper-casadi: {msg}", file=sys.stderr)
-        return 130
+        return _interrupted(str(e))
     except BrokenPipeError:  # output piped into e.g. head, which stopped reading
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
@@ -127,11 +122,16 @@ def _main(argv: list[str] | None = None) -> int:
             raise
         # a Ctrl-C whose KeyboardInterrupt came out of a C call as another error, where no
         # solve was running to say what it stopped: the interrupt all the same, not a traceback
-        import signal
+        return _interrupted("")
 
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
-        print("damper-casadi: interrupted", file=sys.stderr)
-        return 130
+
+def _interrupted(message: str) -> int:
+    """The command's stop on Ctrl-C: its one line (``message``, or "interrupted") and exit 130."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C while stopping changes nothing
+    print(f"damper-casadi: {message or 'interrupted'}", file=sys.stderr)
+    return 130
 
 
 if __name__ == "__main__":

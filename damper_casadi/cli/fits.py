@@ -245,7 +245,9 @@ def _cmd_multistart(args) -> int:
                          journal=journal, resume=bool(getattr(args, "resume", False)))
     except KeyboardInterrupt as e:  # Interrupted, or Ctrl-C between two solves
         if journal is not None:
-            kept = len(journal.read_text().splitlines()) if journal.is_file() else 0
+            from damper_casadi.studies import journal as jr
+
+            kept = len(jr.read_rows(journal))
             if not kept:
                 raise Interrupted(f"{str(e) or 'interrupted'}; no whole-lap solve had finished, so nothing is kept "
                                   f"(--resume starts again)") from None

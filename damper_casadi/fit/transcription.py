@@ -98,6 +98,15 @@ def _implicit_sweep_step(problem, bound, extra_outputs=(), residuals: bool = Fal
                              _terms(problem, bound, extra_outputs, residuals))
 
 
+def _implicit_of(problem, bound, extra_outputs=(), residuals: bool = False):
+    """What makes :func:`_implicit_sweep_step` (for :func:`~damper_casadi.compiled.lap_sweep.shared_sweep`,
+    which calls it only for a sweep it has not made yet), or ``None`` where the problem's
+    derivatives are the unrolled step's."""
+    if not problem.implicit_derivatives:
+        return None
+    return lambda: _implicit_sweep_step(problem, bound, extra_outputs, residuals)
+
+
 def objective_sweep(problem, theta, x0, U, u_last):
     """The objective terms' sums over one sweep of the problem's lap, as CasADi MX
     expressions of the free parameters ``theta`` [SI], the initial state ``x0``, the inputs
@@ -243,8 +252,7 @@ class Transcription:
         try:
             travel = bool(self.row_names)  # per-sample outputs: kept, Jacobian by tangent sweeps
             name = "dc_sweep2" if exact else "dc_sweep_t" if travel else "dc_sweep"
-            implicit = (lambda: _implicit_sweep_step(problem, bo, self.row_names)) if problem.implicit_derivatives \
-                else None
+            implicit = _implicit_of(problem, bo, self.row_names)
             if implicit is not None:
                 name += "_ift"
             sweep = shared_sweep(step, name, implicit, second_order=exact, tangent=travel)
@@ -286,7 +294,7 @@ class Transcription:
                                     f"use hessian = \"limited-memory\"")
         n = len(self.free_idx)
         step = _step_function(problem, bo, residuals=True)
-        implicit = (lambda: _implicit_sweep_step(problem, bo, residuals=True)) if problem.implicit_derivatives else None
+        implicit = _implicit_of(problem, bo, residuals=True)
         name = f"dc_sweep_gn{n}" + ("_ift" if implicit is not None else "")
         sweep = shared_sweep(step, name, implicit, adjoint=False, directions=n)
         offsets = np.cumsum([bo.nc] + bo.residual_sizes)

@@ -301,7 +301,7 @@ _SHARED: list = []
 def shared_pool():
     """Inside, the ``processes`` batches of :func:`run_tasks` share one pool of workers.
 
-    It is started by the first batch and ended at the exit, so a study of several batches in
+    It is started by the first such batch (other backends never start one) and ended at the exit, so a study of several batches in
     turn (a multi-start's screen, then its whole-lap solves) starts its workers, their imports
     and their model builds once: each costs a few seconds a worker."""
     holder: dict = {"ex": None, "n": 0}

@@ -9,7 +9,6 @@ norm). Each optimum is reported with how many starts reached it (its basin count
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import math
 from dataclasses import dataclass, field
@@ -261,8 +260,7 @@ def multistart(recipe, n: int, seed: int = 0, backend: str | None = None, worker
         prob.transcribe()
     keys = [f"start_{i:03d}" for i in range(len(starts))]
     done, digest = _journalled(journal, resume, recipe, n, seed, screen, ["initial"] + keys, progress)
-    with shared_pool() if backend == "processes" else contextlib.nullcontext():
-        # one pool of workers for the screen and the whole-lap solves after it
+    with shared_pool():  # one pool of workers (processes) for the screen and the whole-lap solves after it
         return _screened_and_solved(recipe, prob, seed, keys, starts, backend, workers, dask_address, progress,
                                     screen, journal, done, digest)
 
@@ -301,7 +299,8 @@ def _screened_and_solved(recipe, prob, seed, keys, starts, backend, workers, das
                  f"{SCREEN_MIN_LAP_S:g} s ({len(starts)} starts, a {prob.lap.duration:g} s lap); every start is "
                  f"solved in full")
     tasks = [initial] + [Task(k, recipe.with_starts(begin[k])) for k in keys if k not in into]
-    done = {k: r for k, r in done.items() if k in {t.key for t in tasks}}
+    solving = {t.key for t in tasks}
+    done = {k: r for k, r in done.items() if k in solving}
     todo = [t for t in tasks if t.key not in done]
     count = [len(tasks) - len(todo)]
 
@@ -350,7 +349,8 @@ def _journalled(journal, resume, recipe, n, seed, screen, keys, progress) -> tup
     if journal.exists() and not resume:
         journal.unlink()  # a new multi-start: the journal of the last one goes (its result file stays)
     jr.repair(journal)
-    have = {k: r for k, r in jr.read_rows(journal).items() if r.get("definition") == digest and k in set(keys)}
+    wanted = set(keys)
+    have = {k: r for k, r in jr.read_rows(journal).items() if r.get("definition") == digest and k in wanted}
     if resume and progress is not None:
         progress(f"resume: {len(have)} of {len(keys)} starts from {journal}")
     return {k: {kk: v for kk, v in r.items() if kk != "definition"} for k, r in have.items()}, digest

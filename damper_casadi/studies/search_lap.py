@@ -3,7 +3,6 @@ parallel and journalled, ranked; see :mod:`damper_casadi.studies.topology_search
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import math
 import threading
@@ -219,8 +218,7 @@ def run_search(spec: SearchSpec, out_dir=None, backend: str = "processes", worke
     """The screen, then the short list's lap fits; the ranked report (see :func:`write_outputs`)."""
     from damper_casadi.studies.batch import shared_pool
 
-    with shared_pool() if backend == "processes" else contextlib.nullcontext():
-        # one pool of workers for the screen and the lap fits after it
+    with shared_pool():  # one pool of workers (processes) for the screen and the lap fits after it
         return _screened_and_fitted(spec, out_dir, backend, workers, dask_address, quick, lap_file, resume,
                                     progress, search_ref)
 
