@@ -338,12 +338,17 @@ def problem_residuals(prob):
     return res, [f.name for f in prob.free]
 
 
-def problem_benchmark(name: str, duration: float | None, log, gauss_newton: bool = True) -> dict:
+def problem_benchmark(name: str, duration: float | None, log, gauss_newton: bool = True, repeat: int = 1) -> dict:
     """``--problem NAME``: the bundled problem on its own numerics, in one process: ours (its
     own Hessian, compiled single shooting), ours with the Gauss-Newton Hessian, and least squares
     with finite differences on our own compiled forward sweep; each optimum's objective by the
-    same plain simulation."""
+    same plain simulation. With ``repeat`` > 1 the three run in turn that many times and every
+    time is the median of its runs (this machine's speed drifts by tens of per cent over
+    minutes: interleaved, each ratio's two sides see the same drift)."""
     import dataclasses
+    import statistics
+
+    import scipy.optimize
 
     from damper_casadi.fit.problem_file import build_problem, load_problem_spec
 
@@ -356,51 +361,61 @@ def problem_benchmark(name: str, duration: float | None, log, gauss_newton: bool
     log(f"{name} on {lap.duration:.1f} s ({lap.n} samples at {lap.dt * 1000:.3g} ms), {prob.integrator}, "
         f"{len(prob.free)} free parameters")
     out = {"problem": name, "integrator": prob.integrator, "duration_s": lap.duration, "samples": lap.n,
-           "free": len(prob.free)}
-    methods = [("ours", prob.hessian)] + ([("ours_gn", "gauss-newton")] if gauss_newton else [])
+           "free": len(prob.free), "repeat": repeat}
+    methods = [("ours", prob.hessian)] + ([("ours_gn", "gauss-newton")] if gauss_newton and
+                                          prob.hessian != "gauss-newton" else [])
+    problems = {}
     for key, hess in methods:
-        p = dataclasses.replace(prob, hessian=hess)
+        p = problems[key] = dataclasses.replace(prob, hessian=hess)
         # its libraries compiled (once per machine) before the clock starts: the NLP's, and the
         # result's (the optimum's simulation, its check at half the step, the modes) by a fit of
         # one iteration
         p.transcribe()
         dataclasses.replace(p, max_iter=1, polish=False).solve()
-        t = time.perf_counter()
-        r = p.solve()
-        wall = time.perf_counter() - t
-        # the fit itself, as the baseline's clock times it: the start's simulation (its scale),
-        # Ipopt, and an L-BFGS stop's polish whole (its exact-Hessian NLP built, solved); the rest
-        # of the solve (the first NLP's functions built from the build cache, as the baseline's are
-        # before its clock, and each solve's result: the optimum re-simulated, its check at h/2,
-        # its modes) is recorded apart
-        tm = r.timings
-        fit = wall - tm["post"] - tm.get("first_post", 0.0) - tm.get("first_build", tm["build"])
-        out.update({f"{key}_s": wall, f"{key}_fit_s": fit, f"{key}_result_s": wall - fit,
-                    f"{key}_ipopt_s": r.timings["ipopt"], f"{key}_hessian": hess,
-                    f"objective_{key}": r.objective, f"iterations_{key}": r.iterations, f"status_{key}": r.status,
-                    f"calls_{key}": dict(r.calls), f"params_{key}": r.params})
-        log(f"{key:8s}: {wall:7.2f} s (the fit {fit:.2f} s, Ipopt {r.timings['ipopt']:.2f} s)  {r.objective:.7g}  {r.status}, "
-            f"{r.iterations} iterations, hessian {hess}, calls {dict(r.calls)}")
-    import scipy.optimize
-
     res, free = problem_residuals(prob)
     v0 = np.array([prob.start_value(f) for f in prob.free])
     bounds = (np.array([f.lower for f in prob.free]), np.array([f.upper for f in prob.free]))
-    t = time.perf_counter()
-    ls = scipy.optimize.least_squares(res, v0, bounds=bounds, x_scale=v0, method="trf", jac="2-point")
-    wall = time.perf_counter() - t
+    runs: dict = {}
+    for k in range(repeat):
+        for key, hess in methods:
+            t = time.perf_counter()
+            r = problems[key].solve()
+            wall = time.perf_counter() - t
+            # the fit itself, as the baseline's clock times it: the start's forward sweep (its
+            # scale), Ipopt, and an L-BFGS stop's polish whole (its exact-Hessian NLP built,
+            # solved); the rest of the solve (the first NLP's functions built from the build
+            # cache, as the baseline's are before its clock, and each solve's result: the start and
+            # the optimum simulated with every output, the optimum's check at h/2, its modes) is
+            # recorded apart
+            tm = r.timings
+            fit = wall - tm["post"] - tm.get("first_post", 0.0) - tm.get("first_build", tm["build"])
+            runs.setdefault(key, []).append((wall, fit, r))
+            log(f"{key:8s}: {wall:7.2f} s (the fit {fit:.2f} s, Ipopt {tm['ipopt']:.2f} s)  {r.objective:.7g}  "
+                f"{r.status}, {r.iterations} iterations, hessian {hess}, calls {dict(r.calls)}")
+        t = time.perf_counter()
+        ls = scipy.optimize.least_squares(res, v0, bounds=bounds, x_scale=v0, method="trf", jac="2-point")
+        runs.setdefault("fd", []).append((time.perf_counter() - t, ls))
+        log(f"fd sweep: {runs['fd'][-1][0]:7.2f} s  status {ls.status}, {ls.nfev + len(v0) * (ls.njev or 0)} "
+            f"simulations, {ls.njev} Jacobians")
+    med = statistics.median
+    for key, hess in methods:
+        r = runs[key][-1][2]
+        out.update({f"{key}_s": med(w for w, _, _ in runs[key]), f"{key}_fit_s": med(f for _, f, _ in runs[key]),
+                    f"{key}_ipopt_s": med(x.timings["ipopt"] for _, _, x in runs[key]), f"{key}_hessian": hess,
+                    f"objective_{key}": r.objective, f"iterations_{key}": r.iterations, f"status_{key}": r.status,
+                    f"calls_{key}": dict(r.calls), f"params_{key}": r.params})
+        out[f"{key}_result_s"] = out[f"{key}_s"] - out[f"{key}_fit_s"]
+    ls = runs["fd"][-1][1]
+    wall = med(w for w, _ in runs["fd"])
     params = dict(zip(free, ls.x))
-    sims = ls.nfev + len(v0) * (ls.njev or 0)
     terms = prob.term_values(params)
     out.update({"fd_sweep_s": wall, "objective_fd_sweep": float(next(iter(terms.values()))),
-                "simulations_fd_sweep": int(sims), "jacobians_fd_sweep": int(ls.njev or 0), "params_fd_sweep": params,
-                "ratio_fd_sweep": wall / out["ours_fit_s"], "ratio_fd_sweep_ipopt": wall / out["ours_ipopt_s"],
-                "ratio_fd_sweep_whole": wall / out["ours_s"]})
-    if gauss_newton:
-        out.update({"ratio_fd_sweep_gn": wall / out["ours_gn_fit_s"], "ratio_fd_sweep_gn_ipopt": wall / out["ours_gn_ipopt_s"],
-                    "ratio_fd_sweep_gn_whole": wall / out["ours_gn_s"]})
-    log(f"fd sweep: {wall:7.2f} s  {out['objective_fd_sweep']:.7g}  status {ls.status}, {sims} simulations, "
-        f"{ls.njev} Jacobians")
+                "simulations_fd_sweep": int(ls.nfev + len(v0) * (ls.njev or 0)), "jacobians_fd_sweep": int(ls.njev or 0),
+                "params_fd_sweep": params})
+    for key, suffix in [("ours", "")] + ([("ours_gn", "_gn")] if "ours_gn" in problems else []):
+        out.update({f"ratio_fd_sweep{suffix}": wall / out[f"{key}_fit_s"],
+                    f"ratio_fd_sweep{suffix}_ipopt": wall / out[f"{key}_ipopt_s"],
+                    f"ratio_fd_sweep{suffix}_whole": wall / out[f"{key}_s"]})
     return out
 
 
@@ -423,13 +438,17 @@ def main(argv=None) -> int:
                     help="instead: the bundled problem NAME on its own numerics (its integrator and lap): ours, ours "
                          "with the Gauss-Newton Hessian, and least squares with finite differences on our compiled "
                          "forward sweep (needs one least-squares term; --duration cuts its lap)")
+    ap.add_argument("--repeat", type=int, default=1, metavar="N",
+                    help="with --problem: run the fits N times in turn and give each time's median (default 1)")
     ap.add_argument("--skip-gauss-newton", action="store_true",
                     help="with --problem: leave out the Gauss-Newton fit (its fused tangent library is one more "
                          "compile: about a minute for benchmarks/problems/full7_spline.toml's 20 parameters)")
     a = ap.parse_args(argv)
     log = (lambda m: print(m, file=sys.stderr, flush=True))
     if a.problem:
-        out = problem_benchmark(a.problem, a.duration, log, gauss_newton=not a.skip_gauss_newton)
+        if a.repeat < 1:
+            ap.error(f"--repeat {a.repeat}: at least 1")
+        out = problem_benchmark(a.problem, a.duration, log, gauss_newton=not a.skip_gauss_newton, repeat=a.repeat)
         out = {k: (None if isinstance(v, float) and v != v else v) for k, v in out.items()}
         print(json.dumps(out, indent=2) if a.json else "\n".join(f"{k}: {v}" for k, v in out.items()))
         return 0

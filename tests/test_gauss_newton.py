@@ -77,6 +77,59 @@ def test_the_fused_tangent_sweep_is_every_directions_own_tangent_sweep(integrato
         sw.tangents(X, U, p, tr.h, np.zeros((sw.nx, n + 1)), np.zeros((len(p), n + 1)))
 
 
+@needs_cc
+def test_the_one_block_sweep_on_the_free_parameters_and_its_stage_tangents():
+    """The fused sweep the Gauss-Newton fit compiles: one block of the four free parameters
+    (its function factorises the step itself) seeded on those parameters only. It gives the
+    general sweep's tangents, refuses a seed on another parameter, and its stages' tangents
+    are central differences of the forward sweep's stages. The stages predicted from them
+    (``Z + ZD d``) start the next forward sweep nearer than the last sweep's stages do: from a
+    step of 3 % each step takes one full Newton iteration, where the last stages take two."""
+    from damper_casadi.compiled import lap_sweep as L
+    from damper_casadi.fit.transcription import _implicit_sweep_step, _step_function
+
+    prob = _knee4("radau2")
+    tr = prob.transcribe()
+    bo = prob.bound_objective()
+    n = len(tr.free_idx)
+    assert L._fused_factorisation(n) and not L._fused_factorisation(n + 2)
+    one = L.CompiledSweep(_step_function(prob, bo), "dc_one_block_test", adjoint=False,
+                          implicit=_implicit_sweep_step(prob, bo), directions=n, seed_rows=tr.free_idx)
+    general = L.CompiledSweep(_step_function(prob, bo), "dc_fused_test_radau2", tangent=True,
+                              implicit=_implicit_sweep_step(prob, bo), directions=n + 2)
+    U = tr.inputs_with_data()[0]
+    p, x0 = _point(tr)
+    X, _ = one.forward(x0, U, p, tr.h)
+    PD = np.zeros((len(p), n))
+    PD[tr.free_idx, np.arange(n)] = 1.0
+    XdN, Sd, ZD = one.tangents(X, U, p, tr.h, np.zeros((one.nx, n)), PD, stages=True)
+    Xg, _ = general.forward(x0, U, p, tr.h)
+    XdNg, Sdg = general.tangents(Xg, U, p, tr.h, np.zeros((one.nx, n + 2)), np.hstack([PD, np.zeros((len(p), 2))]))
+    np.testing.assert_allclose(Sd, Sdg[:, :n], rtol=1e-11)
+    np.testing.assert_allclose(XdN, XdNg[:, :n], rtol=1e-10, atol=1e-11 * np.abs(XdN).max())
+    assert ZD.shape == (one.nz, n, U.shape[1])
+    j = 2
+    eps = 1e-5 * abs(p[tr.free_idx[j]])
+    Zp = one.forward(x0, U, p + eps * PD[:, j], tr.h)[0].stages
+    Zm = one.forward(x0, U, p - eps * PD[:, j], tr.h)[0].stages
+    np.testing.assert_allclose(ZD[:, j, :], (Zp - Zm) / (2 * eps), rtol=1e-5, atol=1e-6 * np.abs(ZD[:, j, :]).max())
+    fixed = next(i for i in range(len(p)) if i not in tr.free_idx)
+    PD[fixed, 0] = 1.0
+    with pytest.raises(Exception, match=r"seed on parameter.*\[" + str(fixed) + r"\]"):
+        one.tangents(X, U, p, tr.h, np.zeros((one.nx, n)), PD)
+    d = 0.03 * p[tr.free_idx] * np.array([1.0, -1.0, 1.0, -1.0])[:n]
+    q = p.copy()
+    q[tr.free_idx] += d
+    _, S_near = one.forward(x0, U, q, tr.h, near=X)
+    from_last = one.last_stage_info["newton_iterations"]
+    _, S_pred = one.forward(x0, U, q, tr.h, near=L.predicted_stages(X, ZD, d))
+    predicted = one.last_stage_info
+    N = U.shape[1]
+    assert predicted["unconverged_steps"] == 0 and predicted["max_residual"] <= L.STAGE_TOL
+    assert predicted["newton_iterations"] <= 1.2 * N < 1.5 * N <= from_last, (predicted, from_last, N)
+    np.testing.assert_allclose(S_pred, S_near, rtol=1e-10)
+
+
 @pytest.mark.parametrize("term", [ob.LoadTransfer(), ob.AxleLoadTransfer(), ob.AxleLoadTransfer(axle="rear"),
                                   ob.RoadHolding(), ob.Comfort(), ob.Comfort(weighting="wk"), ob.Travel(),
                                   ob.CallableTerm(fn=lambda y: y["tyre_lf.load"] - y["tyre_rf.load"],

@@ -91,7 +91,29 @@ def direction_block(directions: int) -> int:
     return max(1, min(int(directions), DIRECTION_BLOCK))
 
 
-def _unrolled_sweep_functions(step, nx, nue, np_, nc, adjoint, tangent, second_order, directions=0) -> list:
+def _fused_factorisation(directions: int) -> bool:
+    """Whether an implicit fused tangent sweep factorises inside its one block's function
+    (``directions`` fit one block) rather than once per step for several (``sweep_fac``)."""
+    return FUSED_FACTORISATION and 0 < int(directions) <= DIRECTION_BLOCK
+
+
+FUSED_FACTORISATION = True
+
+
+def _seeded(p, rows, k: int):
+    """The fused tangent's parameter seeds: ``PD`` (len(rows) x k, a symbol) on the parameters
+    ``rows`` of ``p`` (None: all of them), and ``PD`` placed in ``p``'s rows (the others
+    structural zeros, so the derivative through a fixed parameter is not generated)."""
+    if rows is None:
+        PD = ca.SX.sym("PD", p.numel(), k)
+        return PD, PD
+    PD = ca.SX.sym("PD", len(rows), k)
+    E = ca.DM(ca.Sparsity.triplet(p.numel(), len(rows), list(rows), list(range(len(rows)))), 1.0)
+    return PD, ca.mtimes(ca.SX(E), PD)
+
+
+def _unrolled_sweep_functions(step, nx, nue, np_, nc, adjoint, tangent, second_order, directions=0,
+                              seed_rows=None) -> list:
     """The sweep's functions by reverse and forward mode through the step's own graph."""
     x, ue = ca.SX.sym("x", nx), ca.SX.sym("ue", nue)
     p, h = ca.SX.sym("p", np_), ca.SX.sym("h")
@@ -99,8 +121,9 @@ def _unrolled_sweep_functions(step, nx, nue, np_, nc, adjoint, tangent, second_o
     fns = [ca.Function("sweep_step", [x, ue, p, h], [xn, c], SX_OPTIONS)]
     if directions:
         k = direction_block(directions)
-        XD, PD = ca.SX.sym("XD", nx, k), ca.SX.sym("PD", np_, k)
-        jvp = ca.jtimes(ca.vertcat(xn, c), ca.vertcat(x, p), ca.vertcat(XD, PD))
+        XD = ca.SX.sym("XD", nx, k)
+        PD, PDp = _seeded(p, seed_rows, k)
+        jvp = ca.jtimes(ca.vertcat(xn, c), ca.vertcat(x, p), ca.vertcat(XD, PDp))
         fns.append(ca.Function("sweep_jvpn", [x, ue, p, h, XD, PD], [jvp[:nx, :], jvp[nx:, :]], SX_OPTIONS))
     if not adjoint:
         return fns
@@ -120,7 +143,7 @@ def _unrolled_sweep_functions(step, nx, nue, np_, nc, adjoint, tangent, second_o
 
 
 def _implicit_sweep_functions(imp: ImplicitSweepStep, nx, nue, np_, nc, adjoint, tangent, second_order,
-                              directions=0) -> list:
+                              directions=0, seed_rows=None) -> list:
     """The sweep's functions by the implicit function theorem (see :class:`ImplicitSweepStep`),
     every one of them at the stages ``Z`` the forward sweep solved and stored (its last input):
 
@@ -151,19 +174,24 @@ def _implicit_sweep_functions(imp: ImplicitSweepStep, nx, nue, np_, nc, adjoint,
     G = st.residual(x, u, p, h, Z)
     fac = st.factor(x, u, p, h, Z)  # one factorisation for every solve of a derivative function
     if directions:  # the factorisation once per step (sweep_fac), then a block of directions per call
-        F = fac.numbers()
-        fns.append(ca.Function("sweep_fac", [x, ue, p, h, Z], [F], SX_OPTIONS))
-        Fs = ca.SX.sym("F", F.sparsity())  # the same structural zeros: the C functions pass nonzeros
-        fac_in = type(fac).of_numbers(fac.n, fac.A, h, Fs)
         k = direction_block(directions)
-        XD, PD = ca.SX.sym("XD", nx, k), ca.SX.sym("PD", np_, k)
-        TD = ca.vertcat(XD, PD)
+        if _fused_factorisation(directions):  # one block: its function factorises (shared work)
+            fac_in, Fs = fac, []
+        else:
+            F = fac.numbers()
+            fns.append(ca.Function("sweep_fac", [x, ue, p, h, Z], [F], SX_OPTIONS))
+            Fs = [ca.SX.sym("F", F.sparsity())]  # the same structural zeros: the C functions pass nonzeros
+            fac_in = type(fac).of_numbers(fac.n, fac.A, h, Fs[0])
+        XD = ca.SX.sym("XD", nx, k)
+        PD, PDp = _seeded(p, seed_rows, k)
+        TD = ca.vertcat(XD, PDp)
         # G's tangent: in the states from the stages' Jacobians in F, in the parameters by forward
         # mode (the state part through the model was half the function: 189k against 88k
         # instructions a block on the spline full car)
-        Gd = fac_in.state_tangent(XD) + ca.jtimes(G, p, PD)
-        jvp = ca.jtimes(out, t, TD) + ca.jtimes(out, Z, -fac_in.solve(Gd))
-        fns.append(ca.Function("sweep_jvpn", [x, ue, p, h, XD, PD, Z, Fs], [jvp[:nx, :], jvp[nx:, :]],
+        Gd = fac_in.state_tangent(XD) + ca.jtimes(G, p, PDp)
+        ZD = -fac_in.solve(Gd)  # the stages' tangents: the next sweep's first-order predictor
+        jvp = ca.jtimes(out, t, TD) + ca.jtimes(out, Z, ZD)
+        fns.append(ca.Function("sweep_jvpn", [x, ue, p, h, XD, PD, Z, *Fs], [jvp[:nx, :], jvp[nx:, :], ZD],
                                SX_OPTIONS))
     if not adjoint:
         return fns
@@ -221,7 +249,7 @@ class CompiledSweep:
 
     def __init__(self, step: ca.Function, name: str = "sweep", adjoint: bool = True, second_order: bool = False,
                  tangent: bool = False, implicit: ImplicitSweepStep | None = None, directions: int = 0,
-                 cflags: tuple = ()):
+                 cflags: tuple = (), seed_rows=None):
         if step.n_in() != 4 or step.n_out() != 2:
             raise CodegenError("a sweep step takes (x, ue, p, h) and returns (x_next, c)")
         self.nx, self.nue, self.np, self.nc = (step.size1_in(0), step.size1_in(1), step.size1_in(2),
@@ -231,13 +259,17 @@ class CompiledSweep:
         self.has_tangent = tangent or second_order
         #: the fused tangent sweep's number of directions (:meth:`tangents`; 0: none)
         self.directions = int(directions)
+        #: the parameters the fused tangent sweep's directions may seed (None: every one); the
+        #: derivatives through the others are not generated (full7_knee4's four free of its
+        #: parameters: 5.9k instructions a step against 9.5k)
+        self.seed_rows = None if seed_rows is None else [int(i) for i in seed_rows]
         adjoint = self.has_adjoint
         if implicit is not None:
             fns = _implicit_sweep_functions(implicit, self.nx, self.nue, self.np, self.nc, adjoint,
-                                            self.has_tangent, second_order, self.directions)
+                                            self.has_tangent, second_order, self.directions, self.seed_rows)
         else:
             fns = _unrolled_sweep_functions(step, self.nx, self.nue, self.np, self.nc, adjoint, self.has_tangent,
-                                            second_order, self.directions)
+                                            second_order, self.directions, self.seed_rows)
         self.implicit = implicit is not None
         self.nz = implicit.stage.nz if self.implicit else 0
         text = DRIVER_IMPLICIT if self.implicit else DRIVER
@@ -251,19 +283,24 @@ class CompiledSweep:
             text += DRIVER_TANGENTS
         z = self.implicit
         nf, fac_work, fac_call = 0, "", ""  # an implicit step's factorisation, once per step
-        if self.directions and z:
+        if self.directions and z and not _fused_factorisation(self.directions):
             nf = next(f for f in fns if f.name() == "sweep_fac").nnz_out(0)
             fac_work = ("ll fz[4];\n  if (work_of(sweep_fac_work, fz)) return 1;\n"
                         "  for (int i = 0; i < 4; ++i) if (fz[i] > sz[i]) sz[i] = fz[i];")
             fac_call = (f"arg[4] = Z + k * {self.nz}; res[0] = F;\n"
                         "    if (sweep_fac(arg, res, iw, w, 0)) { flag = 3; goto done; }")
         driver = text % {"header": f"{name}.h", "nx": self.nx, "nue": self.nue, "nc": max(self.nc, 1),
-                         "np": self.np, "nz": max(self.nz, 1), "zparam": ", const double* Z" if z else "",
+                         "np": self.np, "npd": self.np if self.seed_rows is None else len(self.seed_rows),
+                         "nz": max(self.nz, 1), "zparam": ", const double* Z" if z else "",
                          "zarg6": f" arg[6] = Z + k * {self.nz};" if z else "",
                          "zarg10": f" arg[10] = Z + k * {self.nz};" if z else "", "guess_ok": GUESS_OK,
                          "ndir": max(self.directions, 1), "nblock": direction_block(self.directions),
                          "nf": nf, "fac_work": fac_work, "fac_call": fac_call,
-                         "farg7": " arg[7] = F;" if z else ""}
+                         "farg7": " arg[7] = F;" if nf else "",
+                         "zdparam": ", double* ZD" if z else "",
+                         "zdres": f" res[2] = zd + c * kb * {self.nz};" if z else "",
+                         "zdstore": (f"    if (ZD) memcpy(ZD + k * {self.nz} * nd, zd, sizeof(double) * {self.nz} * nd);\n"
+                                     if z else "")}
         lib, self.library, self.cached = open_library(fns, name, lambda path: ctypes.CDLL(str(path)), tuple(cflags),
                                                       extra_sources={"sweep_driver.c": driver})
         zt = [_dp] if z else []
@@ -281,7 +318,7 @@ class CompiledSweep:
             self._tan.restype = ctypes.c_int
         if self.directions:
             self._tans = lib.sweep_tangents
-            self._tans.argtypes = [_dp, _dp, _dp, ctypes.c_double, ctypes.c_longlong, _dp, _dp, _dp, _dp, _dp] + zt
+            self._tans.argtypes = [_dp, _dp, _dp, ctypes.c_double, ctypes.c_longlong, _dp, _dp, _dp, _dp, _dp] + zt * 2
             self._tans.restype = ctypes.c_int
         if second_order:
             self._adjt = lib.sweep_adjoint_tangent
@@ -371,11 +408,13 @@ class CompiledSweep:
             raise CodegenError("sweep_tangent failed (out of memory or a step's error flag)")
         return (Xd, Sd[: self.nc], Cd) if store else (Xd, Sd[: self.nc])
 
-    def tangents(self, X, U, p, h: float, X0D, PD, store: bool = False):
+    def tangents(self, X, U, p, h: float, X0D, PD, store: bool = False, stages: bool = False):
         """The fused tangent sweep: :meth:`tangent` along the :attr:`directions` columns of
         ``(X0D, PD)`` (nx x n, np x n) in one pass, each step's derivative function called once
         for all of them. Returns the last state's tangents (nx x n) and the sums' (nc x n); with
-        ``store`` also every step's contributions' tangents (nc x n x N)."""
+        ``store`` also every step's contributions' tangents (nc x n x N); with ``stages`` (an
+        implicit sweep) last every step's stages' tangents (nz x n x N), from which
+        :func:`predicted_stages` starts the next forward sweep."""
         if not self.directions:
             raise CodegenError("this sweep was compiled without its fused tangent sweep (directions=0)")
         zs = self._stages_of(X)
@@ -385,14 +424,23 @@ class CompiledSweep:
         if X0D.shape != (self.nx, n) or PD.shape != (self.np, n):
             raise CodegenError(f"sweep tangents: seeds {X0D.shape} and {PD.shape}; expected ({self.nx}, {n}) and "
                                f"({self.np}, {n})")
+        if self.seed_rows is not None:
+            unseeded = np.setdiff1d(np.arange(self.np), self.seed_rows)
+            if np.any(PD[unseeded]):
+                raise CodegenError(f"sweep tangents: a seed on parameter(s) {unseeded[np.any(PD[unseeded], axis=1)]}, "
+                                   f"which this sweep was compiled not to seed (seed_rows {self.seed_rows})")
+            PD = np.asfortranarray(PD[self.seed_rows])
         XdN = np.empty((self.nx, n), order="F")
         Sd = np.zeros((max(self.nc, 1), n), order="F")
         Cd = np.empty((self.nc, n, N), order="F") if store else None
+        if stages and not self.implicit:
+            raise CodegenError("an explicit sweep has no stages to take the tangents of")
+        ZD = np.empty((self.nz, n, N), order="F") if stages else None
         if self._tans(_ptr(X), _ptr(U), _ptr(p), float(h), N, _ptr(X0D), _ptr(PD), _ptr(XdN), _ptr(Sd),
-                      _ptr(Cd) if store else None, *zs) != 0:
+                      _ptr(Cd) if store else None, *zs, *((_ptr(ZD) if stages else None,) if zs else ())) != 0:
             raise CodegenError("sweep_tangents failed (out of memory or a step's error flag)")
         Sd = Sd.ravel(order="F")[: self.nc * n].reshape((self.nc, n), order="F")
-        return (XdN, Sd, Cd) if store else (XdN, Sd)
+        return (XdN, Sd) + ((Cd,) if store else ()) + ((ZD,) if stages else ())
 
     def adjoint_tangent(self, X, Xd, U, p, h: float, w, lamN, pd, wd, lamNd) -> tuple[np.ndarray, np.ndarray]:
         """Forward over adjoint: the tangent of :meth:`adjoint`'s ``(d/dx0, d/dp)`` along the
@@ -512,7 +560,7 @@ class SweepCallback(ca.Callback):
         with self._lock:
             if key != self._key:
                 # an implicit sweep's steps start from the last sweep's stages (the NLP moves a little)
-                out = self.sweep.forward(x0, self.U, p, self.h, store=self.store, near=self._good)
+                out = self.sweep.forward(x0, self.U, p, self.h, store=self.store, near=self._near(p))
                 self._X, self._S = out[0], out[1]
                 self._C = out[2] if self.store else None
                 info = self.last_stage_info = self.sweep.last_stage_info
@@ -528,6 +576,11 @@ class SweepCallback(ca.Callback):
                 self._tangents = {}
                 self.forward_calls += 1
             return self._X, self._S
+
+    def _near(self, p):
+        """The states whose stages start the next forward sweep's steps at ``p``: the last
+        sweep's whose every step converged."""
+        return self._good
 
     def tangent(self, p, x0, pd, x0d):
         """(Xd, Sd) along one direction, kept for the forward-over-reverse call that follows."""
@@ -741,6 +794,7 @@ class GaussNewtonSweep(SweepCallback):
         #: add NL2SOL's structured secant approximation of the residuals' curvature to J'J
         self.structured = structured
         self._history = None
+        self._predictor = None  # (X, its stages' tangents, the free parameters) at the last Jacobian
         super().__init__(sweep, U, h, name=name, threads=1, store=True)
 
     def get_sparsity_out(self, i):
@@ -774,7 +828,11 @@ class GaussNewtonSweep(SweepCallback):
                 PD = np.zeros((sw.np, n), order="F")
                 PD[self.free_idx, np.arange(n)] = 1.0
                 pv = np.asarray(p, dtype=float).ravel()
-                XdN, Sd, Cd = sw.tangents(X, self.U, pv, self.h, np.zeros((sw.nx, n), order="F"), PD, store=True)
+                out = sw.tangents(X, self.U, pv, self.h, np.zeros((sw.nx, n), order="F"), PD, store=True,
+                                  stages=sw.implicit)
+                XdN, Sd, Cd = out[:3]
+                if sw.implicit and np.isfinite(self._S).all():
+                    self._predictor = (X, out[3], pv[self.free_idx].copy())
                 Js = [Cd[rows] for rows in self.residual_rows]
                 G = np.stack([2.0 * np.einsum("ijk,ilk->jl", J, J) for J in Js])
                 if self.structured:
@@ -784,8 +842,20 @@ class GaussNewtonSweep(SweepCallback):
             return self._jac
 
     def reset(self) -> None:
-        """Forget the structured secant's history (a new solve starts from Gauss-Newton)."""
+        """Forget the structured secant's history (a new solve starts from Gauss-Newton) and
+        the stages' predictor (a new solve starts elsewhere)."""
         self._history = None
+        self._predictor = None
+
+    def _near(self, p):
+        """The stages predicted to first order from the last Jacobian's point (its stages and
+        their tangents, :func:`predicted_stages`), where there is one; else the last converged
+        sweep's. From an Ipopt step of 1-5 % the predicted stages take one full Newton
+        iteration a step where the last sweep's take two, and a forward sweep half the time."""
+        if self._predictor is None:
+            return self._good
+        X, ZD, a = self._predictor
+        return predicted_stages(X, ZD, np.asarray(p, dtype=float)[self.free_idx] - a)
 
     def _secant(self, a, Js, Sd) -> np.ndarray:
         """Each sum's approximation ``B_t`` of the residuals' own curvature ``sum_i r_ti H(r_ti)``
@@ -823,6 +893,16 @@ class GaussNewtonSweep(SweepCallback):
         out = np.full((self.sweep.np, g.shape[1]), np.nan)
         out[self.free_idx] = g
         return out
+
+
+def predicted_stages(X, ZD, d):
+    """Every step's stages at a point ``d`` away (along the fused sweep's directions) from the
+    forward sweep ``X`` whose stages' tangents :meth:`CompiledSweep.tangents` gave as ``ZD``
+    (nz x n x N): ``Z + ZD d``, to first order, as the ``near`` of the next forward sweep
+    (an object with the ``stages`` it reads)."""
+    from types import SimpleNamespace
+
+    return SimpleNamespace(stages=np.asfortranarray(X.stages + np.einsum("znk,n->zk", ZD, np.asarray(d, float))))
 
 
 def secant_update(B: np.ndarray, s: np.ndarray, y: np.ndarray, ysharp: np.ndarray) -> np.ndarray:

@@ -40,6 +40,13 @@ STEP_CONVERGED_RTOL = 1e-3
 LBFGS_HISTORY = 20
 #: the most step cuts of a Gauss-Newton fit's line search before Ipopt takes the trial point
 GN_LINE_SEARCH_STEPS = 10
+#: a Gauss-Newton fit's bounds' first multipliers are the objective's largest gradient component
+#: at the start, within these limits (Ipopt's default is 1). The objective is 1 at the start and
+#: its gradient a few 1e-3 (most of the load transfer is the corner's, whatever the damping), so
+#: multipliers of 1 made the first step the bounds' (4.8e-3 long on full7_knee4's lap, where the
+#: second was 0.11). Measured on the full lap: knee4 12 -> 11 iterations, knee6 43 -> 34,
+#: asym_knee 17 -> 14, the same optima (L-BFGS: knee4 15 -> 15, knee6 37 -> 32; not switched)
+GN_BOUND_MULTIPLIERS = (1e-8, 1.0)
 #: what a result says of ``hessian = "gauss-newton"`` (options["hessian_method"])
 GAUSS_NEWTON_METHOD = ("Ipopt with the Gauss-Newton Hessian 2 J'J of the residuals' exact Jacobian (one fused "
                        "tangent sweep per iterate) plus NL2SOL's structured secant for their own curvature")
@@ -296,7 +303,7 @@ class Transcription:
         step = _step_function(problem, bo, residuals=True)
         implicit = _implicit_of(problem, bo, residuals=True)
         name = f"dc_sweep_gn{n}" + ("_ift" if implicit is not None else "")
-        sweep = shared_sweep(step, name, implicit, adjoint=False, directions=n)
+        sweep = shared_sweep(step, name, implicit, adjoint=False, directions=n, seed_rows=tuple(self.free_idx))
         offsets = np.cumsum([bo.nc] + bo.residual_sizes)
         rows = [list(range(offsets[t], offsets[t + 1])) for t in range(bo.nc)]
         self.sweep = GaussNewtonSweep(sweep, self.inputs_with_data()[0], self.h, self.free_idx, rows)
@@ -413,10 +420,11 @@ class Transcription:
         if hasattr(self.sweep, "reset"):
             self.sweep.reset()  # a Gauss-Newton sweep's secant history is this solve's own
         start = self._start()
-        opts = self._ipopt_options(progress)
+        opts = self._ipopt_options(progress, start)
         t1 = time.perf_counter()
         res, st = self._ipopt(opts, start)
         t2 = time.perf_counter()
+        self._start_simulated(start)
         status = st.get("return_status", "unknown")
         w = np.array(res["x"]).ravel()
         vals = self.values_of(w[: len(self.free_names)])
@@ -489,8 +497,18 @@ class Transcription:
         prob, bo = self.problem, self.bound
         nt = len(bo.terms)
         x0 = prob.start_state()
-        traj = prob.simulate()
-        terms = prob.term_values(trajectory=traj)
+        if self.single and self.sweep is not None:
+            # the compiled sweep's forward at the start, which Ipopt's first evaluation then
+            # reuses: its sums scale the NLP; the start's trajectory with every output, and the
+            # terms a result reports from it (as it reports the optimum's), come after the solve
+            # (_start_simulated)
+            traj = None
+            Ue, ul = self.inputs_with_data()
+            v = np.array(self.values_fn(self.z0, np.zeros(0), Ue, ul, x0)).ravel()
+            terms = {b.label: float(x) for b, x in zip(bo.all, v)}
+        else:
+            traj = prob.simulate()
+            terms = prob.term_values(trajectory=traj)
         scales = prob.start_scales(terms)[:nt]
         v0 = list(terms.values())[:nt]
         if not all(np.isfinite(v0)):
@@ -504,7 +522,25 @@ class Transcription:
                                lbx=np.concatenate([self.lbz, -np.inf * np.ones(nX)]),
                                ubx=np.concatenate([self.ubz, np.inf * np.ones(nX)]))
 
-    def _ipopt_options(self, progress) -> dict:
+    def _start_simulated(self, start) -> None:
+        """The start's trajectory with every output and its terms by plain simulation, where
+        :meth:`_start` took them from the NLP's own sweep (the result reports these)."""
+        if start.trajectory is None:
+            prob = self.problem
+            start.trajectory = prob.simulate()
+            start.terms = prob.term_values(trajectory=start.trajectory)
+            start.v0 = list(start.terms.values())[: len(self.bound.terms)]
+
+    def _gradient_scale(self, start) -> float:
+        """The objective's largest gradient component at the start, within
+        :data:`GN_BOUND_MULTIPLIERS` (the NLP's own gradient: a Gauss-Newton sweep's tangent at
+        the start, which Ipopt's first gradient then reuses)."""
+        g = np.array(self.gradient_fn(start.w0, self.parameters(start.x0, start.J0, start.scales))).ravel()
+        lo, hi = GN_BOUND_MULTIPLIERS
+        top = float(np.max(np.abs(g))) if g.size else hi
+        return float(min(max(top, lo), hi)) if math.isfinite(top) else hi
+
+    def _ipopt_options(self, progress, start) -> dict:
         """Ipopt's options for this problem (and the progress reporter)."""
         prob = self.problem
         opts: dict = {
@@ -527,6 +563,7 @@ class Transcription:
                 # near the optimum, where Ipopt's filter otherwise halved the step 978 times
                 **({"mu_strategy": "adaptive", "accept_after_max_steps": GN_LINE_SEARCH_STEPS}
                    if prob.hessian == "gauss-newton" else {}),
+                **({"bound_mult_init_val": self._gradient_scale(start)} if prob.hessian == "gauss-newton" else {}),
                 **dict(prob.ipopt_options),
             },
             "print_time": False,
