@@ -118,6 +118,30 @@ def test_multistart_of_a_built_problem_runs_serially():
                                                                                           "status"}
 
 
+@pytest.mark.parametrize("problem", ["full7_knee4", "full7_asym_knee"])
+def test_a_window_solve_reports_its_optimum_only_and_the_same_optimum(problem):
+    """A screen's window solve (``report = False``: ProblemRecipe and FitProblem) is the fit of
+    a full solve: the same status, iterations and parameters, with no trajectory, step check or
+    modes, and the result says it is the optimum only. Its objective terms are the NLP's own
+    step's, the full result's the converged re-simulation's: 1.5e-7 apart on knee4's quick lap
+    (CasADi's virtual machine: the step's fixed frozen-Jacobian Newton iterations), to rounding
+    on asym_knee's (compiled with the Gauss-Newton Hessian: every step iterated to 1e-12)."""
+    full = ProblemRecipe(problem, quick=True).build().solve()
+    light_recipe = ProblemRecipe(problem, quick=True, report=False)
+    light = light_recipe.build().solve()
+    assert light_recipe.build().report is False and full.success and light.success
+    assert (light.status, light.iterations) == (full.status, full.iterations)
+    for k, v in full.params.items():
+        assert light.params[k] == pytest.approx(v, rel=1e-9), k
+    rel = 1e-9 if light.options["compiled"] else 1e-5
+    for k, v in full.terms.items():
+        assert light.terms[k] == pytest.approx(v, rel=rel), k
+    assert light.objective == pytest.approx(full.objective, rel=rel)
+    assert light.trajectory is None and light.step_check == {} and light.modes == {}
+    assert light.options["report"] == "the optimum only" and "report" not in full.options
+    assert full.trajectory is not None and full.step_check and full.modes
+
+
 def test_a_screened_multistart_solves_one_start_per_window_optimum():
     """half4_linear (one damping coefficient, one optimum) on an 8 s lap: every start solved on
     the lap's first second, one of them on the whole lap for the one optimum found there, the

@@ -175,6 +175,11 @@ class FitProblem:
         the exact Hessian (:data:`POLISH_STATUSES`): L-BFGS's stop on a short lap depends on
         the last bits of the arithmetic, Newton's from near the optimum does not. The result
         says so (``options["polish"]``).
+    report : bool
+        ``False``: the solve's result is the optimum only (Ipopt's status, the parameters and
+        the objective terms of the NLP's own sweep there), without the trajectories, the step
+        checks and the modes a result reports: a multi-start's window solve, whose optimum only
+        seeds a checked solve of the whole lap (the result says so: ``options["report"]``).
     origin : dict
         Where the problem came from (set by the problem-file reader: ``problem``,
         ``problem_file``, ``lap_file``, ``quick``); recorded in results with
@@ -228,6 +233,7 @@ class FitProblem:
     damper_constraints: object = None
     polish: bool = True
     threads: int = 2
+    report: bool = True
     auto_step: bool = False
     step_floor: float = 0.0
     halve_at_optimum: bool = False

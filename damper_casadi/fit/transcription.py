@@ -424,14 +424,18 @@ class Transcription:
         t1 = time.perf_counter()
         res, st = self._ipopt(opts, start)
         t2 = time.perf_counter()
-        self._start_simulated(start)
         status = st.get("return_status", "unknown")
         w = np.array(res["x"]).ravel()
         vals = self.values_of(w[: len(self.free_names)])
         finite = bool(np.all(np.isfinite(w)))
         if not finite or status == "Invalid_Number_Detected":
             status = "Invalid_Number_Detected"
-        traj, final_terms, success, status, step_check = self._judged(vals, finite, status, start.terms)
+        if prob.report:
+            self._start_simulated(start)
+            traj, final_terms, success, status, step_check = self._judged(vals, finite, status, start.terms)
+        else:  # the optimum only: its terms from the NLP's own sweep
+            traj, step_check, success = None, {}, status == "Solve_Succeeded"
+            final_terms = self._own_terms(w, start) if finite else {k: float("nan") for k in start.terms}
         nt = len(self.bound.terms)
         ms_value = None
         if nt == 1 and self.bound.terms[0].least_squares:  # the NLP's own value (multiple shooting: at its states)
@@ -466,18 +470,18 @@ class Transcription:
             terms=final_terms,
             initial_terms=start.terms,
             term_units={b.label: b.unit for b in self.bound.all},
-            term_signals=self._signals(self.bound, traj, start.trajectory, vals),
+            term_signals=self._signals(self.bound, traj, start.trajectory, vals) if prob.report else {},
             dampers=law_descriptions(prob.model, {**prob.base_values(), **vals} if finite else None),
             provenance=prob.provenance(),
             bounds={f.name: (f.lower, f.upper) for f in prob.free},
             step_check=step_check,
-            modes=self._modes(vals) if finite else {},
+            modes=self._modes(vals) if finite and prob.report else {},
             bound_multipliers={n: float(lam_z[k]) for k, n in enumerate(self.free_names)},
             spec=prob.spec_record(),
             environment=environment(),
             lap_csv=embedded_lap(prob.spec),
             stops=stop_times(traj),
-            ride=_ride(traj) if finite else {},
+            ride=_ride(traj) if finite and traj is not None else {},
             constraints=self._own_summary(res),
         )
         if not success and raise_on_failure:
@@ -521,6 +525,14 @@ class Transcription:
                                w0=np.concatenate([self.z0, X0.T.ravel()]),
                                lbx=np.concatenate([self.lbz, -np.inf * np.ones(nX)]),
                                ubx=np.concatenate([self.ubz, np.inf * np.ones(nX)]))
+
+    def _own_terms(self, w, start) -> dict:
+        """Every term's value at the NLP's point ``w`` by its own sweep (or shooting), as
+        :meth:`_start` takes the start's (a result of ``report = False``)."""
+        Ue, ul = self.inputs_with_data()
+        nz = len(self.free_names)
+        v = np.array(self.values_fn(w[:nz], w[nz:], Ue, ul, start.x0)).ravel()
+        return {b.label: float(x) for b, x in zip(self.bound.all, v)}
 
     def _start_simulated(self, start) -> None:
         """The start's trajectory with every output and its terms by plain simulation, where
@@ -632,7 +644,8 @@ class Transcription:
         """What the result records of how it was solved."""
         prob = self.problem
         gn = {"hessian_method": GAUSS_NEWTON_METHOD} if prob.hessian == "gauss-newton" else {}
-        return {"hessian": prob.hessian, **gn, "transcription": prob.transcription, "compiled": bool(self.compiled),
+        return {"hessian": prob.hessian, **gn, **({} if prob.report else {"report": "the optimum only"}),
+                "transcription": prob.transcription, "compiled": bool(self.compiled),
                 **({"compile_error": self.compile_error} if self.compile_error else {}),
                 "steps_per_interval": self.M, "intervals": self.K,
                 "dt": self.h, "samples": self.N + 1, "integrator": prob.integrator,

@@ -56,7 +56,10 @@ class ProblemRecipe:
         The command line's ``--set`` values [SI] (fixed parameters, recorded in the result's
         provenance).
     max_iter : int, optional
-        Ipopt's iteration cap in place of the problem's (a multi-start's screen).
+        Ipopt's iteration cap in place of the problem's.
+    report : bool
+        ``False``: the fit's result is its optimum only (``FitProblem.report``: a multi-start's
+        window solves).
     polish : bool, optional
         The problem's ``polish`` in place of its own.
     dt : str, optional
@@ -78,6 +81,7 @@ class ProblemRecipe:
     max_iter: int | None = None
     polish: bool | None = None
     dt: str | None = None
+    report: bool = True
     base: Any = field(default=None, compare=False, repr=False)  # frozen(): the problem file's FitSpec, read once
 
     def frozen(self) -> "ProblemRecipe":
@@ -139,6 +143,8 @@ class ProblemRecipe:
             bounds = tuple((term_from_dict(dict(t)), lo, hi) for t, lo, hi in self.term_bounds)
             prob = dataclasses.replace(prob, objective_terms=prob.objective_terms, objective_output=None,
                                        term_bounds=bounds)
+        if not self.report:
+            prob = dataclasses.replace(prob, report=False)
         return prob
 
     def with_starts(self, starts: dict) -> "ProblemRecipe":

@@ -371,7 +371,8 @@ def _screen(recipe, prob, keys, starts, backend, workers, dask_address, progress
     short = dataclasses.replace(recipe, duration=window if recipe.duration is None else
                                 min(window, float(recipe.duration)),
                                 compiled=recipe.compiled if recipe.compiled is not None else
-                                prob.compile_mode() is not False)
+                                prob.compile_mode() is not False,
+                                report=False)  # the window's optimum only: the whole-lap solve is checked
     tasks = [Task(k, short.with_starts(s)) for k, s in zip(keys, starts)]
     count = [0]
 
