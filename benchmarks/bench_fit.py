@@ -19,7 +19,7 @@ simulator at each method's optimum, so they compare like with like.
 
     python benchmarks/bench_fit.py --json                 # the 80 s lap (slow)
     python benchmarks/bench_fit.py --duration 10 --json   # a 10 s window of it
-    python benchmarks/bench_fit.py --problem full7_knee4 --json   # a bundled problem on its own numerics
+    python benchmarks/bench_fit.py --problem full7_knee4 --repeat 3 --json   # a bundled problem on its own numerics
 
 ``--problem NAME`` times instead, in one run, the bundled problem as it is (its integrator, lap
 and bounds): ours with its own Hessian, ours with the Gauss-Newton Hessian (``hessian =
@@ -32,7 +32,10 @@ Ipopt, and a polish of an L-BFGS stop). The rest of our solve (``ours_result_s``
 functions made from the build cache, whose counterparts the baseline makes before its clock
 starts, and the result the baseline does not compute: the optimum re-simulated with every
 output, its check at half the step, its modes) is timed apart, and ``ratio_fd_sweep_whole``
-divides by the whole solve.
+divides by the whole solve. A Gauss-Newton fit runs each point's fused tangent sweep beside its
+forward sweep on a second thread (the problem's ``threads``); ``*_one_thread`` is the same fit on
+one thread, as the baseline runs (``ratio_fd_sweep_one_thread``). ``--repeat N`` runs every fit N
+times in turn and gives each time's median.
 """
 
 from __future__ import annotations
@@ -364,9 +367,16 @@ def problem_benchmark(name: str, duration: float | None, log, gauss_newton: bool
            "free": len(prob.free), "repeat": repeat}
     methods = [("ours", prob.hessian)] + ([("ours_gn", "gauss-newton")] if gauss_newton and
                                           prob.hessian != "gauss-newton" else [])
+    # a Gauss-Newton fit runs each point's fused tangent sweep beside its forward sweep on a
+    # second thread (the problem's threads); the baseline's least_squares runs on one: ours on
+    # one thread too, for the method alone
+    one_thread = "ours_gn" if "ours_gn" in dict(methods) else "ours" if prob.hessian == "gauss-newton" else None
+    if one_thread is not None and prob.threads > 1:
+        methods.append((f"{one_thread}_one_thread", "gauss-newton"))
     problems = {}
     for key, hess in methods:
-        p = problems[key] = dataclasses.replace(prob, hessian=hess)
+        p = problems[key] = dataclasses.replace(prob, hessian=hess, **({"threads": 1} if key.endswith("_one_thread")
+                                                                       else {}))
         # its libraries compiled (once per machine) before the clock starts: the NLP's, and the
         # result's (the optimum's simulation, its check at half the step, the modes) by a fit of
         # one iteration
@@ -412,7 +422,8 @@ def problem_benchmark(name: str, duration: float | None, log, gauss_newton: bool
     out.update({"fd_sweep_s": wall, "objective_fd_sweep": float(next(iter(terms.values()))),
                 "simulations_fd_sweep": int(ls.nfev + len(v0) * (ls.njev or 0)), "jacobians_fd_sweep": int(ls.njev or 0),
                 "params_fd_sweep": params})
-    for key, suffix in [("ours", "")] + ([("ours_gn", "_gn")] if "ours_gn" in problems else []):
+    for key, suffix in [("ours", "")] + ([("ours_gn", "_gn")] if "ours_gn" in problems else []) + \
+            [(k, k[4:]) for k in problems if k.endswith("_one_thread")]:
         out.update({f"ratio_fd_sweep{suffix}": wall / out[f"{key}_fit_s"],
                     f"ratio_fd_sweep{suffix}_ipopt": wall / out[f"{key}_ipopt_s"],
                     f"ratio_fd_sweep{suffix}_whole": wall / out[f"{key}_s"]})

@@ -84,7 +84,8 @@ def test_the_one_block_sweep_on_the_free_parameters_and_its_stage_tangents():
     general sweep's tangents, refuses a seed on another parameter, and its stages' tangents
     are central differences of the forward sweep's stages. The stages predicted from them
     (``Z + ZD d``) start the next forward sweep nearer than the last sweep's stages do: from a
-    step of 3 % each step takes one full Newton iteration, where the last stages take two."""
+    step of 3 % each step takes one full Newton iteration, where the last stages take two. Run
+    beside the forward sweep on a second thread, the fused sweep gives the same numbers."""
     from damper_casadi.compiled import lap_sweep as L
     from damper_casadi.fit.transcription import _implicit_sweep_step, _step_function
 
@@ -128,6 +129,18 @@ def test_the_one_block_sweep_on_the_free_parameters_and_its_stage_tangents():
     assert predicted["unconverged_steps"] == 0 and predicted["max_residual"] <= L.STAGE_TOL
     assert predicted["newton_iterations"] <= 1.2 * N < 1.5 * N <= from_last, (predicted, from_last, N)
     np.testing.assert_allclose(S_pred, S_near, rtol=1e-10)
+    # the fused tangent sweep beside the forward sweep on a second thread, each step as soon as
+    # the forward has written it: the same numbers as the two one after the other
+    PD[fixed, 0] = 0.0
+    (Xb, Sb, Cb), both = one.forward_and_tangents(x0, U, q, tr.h, np.zeros((one.nx, n)), PD, store=True, near=X)
+    Xs, Ss, Cs = one.forward(x0, U, q, tr.h, store=True, near=X)
+    apart = one.tangents(Xs, U, q, tr.h, np.zeros((one.nx, n)), PD, store=True, stages=True)
+    np.testing.assert_array_equal(Xb, Xs)
+    np.testing.assert_array_equal(Sb, Ss)
+    for a, b in zip(both, apart):
+        np.testing.assert_array_equal(a, b)
+    with pytest.raises(Exception, match="inputs"):  # refused before the second thread starts: no wait
+        one.forward_and_tangents(x0, U[:, :-1].T, q, tr.h, np.zeros((one.nx, n)), PD)
 
 
 @pytest.mark.parametrize("term", [ob.LoadTransfer(), ob.AxleLoadTransfer(), ob.AxleLoadTransfer(axle="rear"),

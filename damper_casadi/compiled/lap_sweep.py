@@ -298,6 +298,11 @@ class CompiledSweep:
                          "nf": nf, "fac_work": fac_work, "fac_call": fac_call,
                          "farg7": " arg[7] = F;" if nf else "",
                          "zdparam": ", double* ZD" if z else "",
+                         "readyparam": ", const ll* ready" if z else "",
+                         "readywait": ("    if (ready) {\n      ll r;\n"
+                                       "      while ((r = __atomic_load_n(ready, __ATOMIC_ACQUIRE)) <= k) {\n"
+                                       "        if (r < 0) { flag = 4; goto done; }\n        sched_yield();\n      }\n"
+                                       "    }\n") if z else "",
                          "zdres": f" res[2] = zd + c * kb * {self.nz};" if z else "",
                          "zdstore": (f"    if (ZD) memcpy(ZD + k * {self.nz} * nd, zd, sizeof(double) * {self.nz} * nd);\n"
                                      if z else "")}
@@ -306,7 +311,7 @@ class CompiledSweep:
         zt = [_dp] if z else []
         self._fwd = lib.sweep_forward
         self._fwd.argtypes = [_dp, _dp, _dp, ctypes.c_double, ctypes.c_longlong, _dp, _dp, _dp] + (
-            [_dp, ctypes.c_double, ctypes.c_longlong, _dp, _dp, _dp] if z else [])
+            [_dp, ctypes.c_double, ctypes.c_longlong, _dp, _dp, _dp, _dp] if z else [])
         self._fwd.restype = ctypes.c_int
         if adjoint:
             self._adj = lib.sweep_adjoint
@@ -318,7 +323,7 @@ class CompiledSweep:
             self._tan.restype = ctypes.c_int
         if self.directions:
             self._tans = lib.sweep_tangents
-            self._tans.argtypes = [_dp, _dp, _dp, ctypes.c_double, ctypes.c_longlong, _dp, _dp, _dp, _dp, _dp] + zt * 2
+            self._tans.argtypes = [_dp, _dp, _dp, ctypes.c_double, ctypes.c_longlong, _dp, _dp, _dp, _dp, _dp] + zt * 3
             self._tans.restype = ctypes.c_int
         if second_order:
             self._adjt = lib.sweep_adjoint_tangent
@@ -330,14 +335,22 @@ class CompiledSweep:
         #: full Newton iterations taken over the lap, the steps left above STAGE_TOL
         self.last_stage_info = None
 
-    def forward(self, x0, U, p, h: float, store: bool = False, near=None):
+    def forward(self, x0, U, p, h: float, store: bool = False, near=None, progress: int | None = None):
         """Every state ``X`` (nx x N+1) and the contributions' sums over the N steps of ``U``
         (nue x N); with ``store`` also every step's contributions (nc x N). An implicit
         sweep's ``X`` carries every step's stages as ``X.stages`` (nz x N), which its
         derivative sweeps read, and every step's stage residual left as ``X.residuals`` (N);
         ``near``, the ``X`` of a sweep of the same inputs at a nearby point, starts each
         step's Newton iterations from its stages (an NLP's next evaluation: one full iteration
-        instead of the step's own and one more)."""
+        instead of the step's own and one more). ``progress`` (an implicit sweep: the address
+        of a C ``long long``) is set to the steps done as they are written (see
+        :meth:`forward_and_tangents`)."""
+        return self._run_forward(self._forward_arrays(x0, U, p, h, store, near), progress)
+
+    def _forward_arrays(self, x0, U, p, h: float, store: bool, near):
+        """The inputs of a forward sweep, checked, and its outputs allocated."""
+        from types import SimpleNamespace
+
         U = np.asfortranarray(U, dtype=float)
         N = U.shape[1]
         x0 = np.ascontiguousarray(x0, dtype=float)
@@ -345,26 +358,69 @@ class CompiledSweep:
         if U.shape[0] != self.nue or x0.size != self.nx or p.size != self.np:
             raise CodegenError(f"sweep: inputs {U.shape[0]}x{N}, x0 {x0.size}, p {p.size}; expected {self.nue} "
                                f"rows, {self.nx} states, {self.np} parameters")
-        X = np.empty((self.nx, N + 1), order="F")
-        S = np.zeros(max(self.nc, 1))
-        C = np.empty((self.nc, N), order="F") if store else None
+        a = SimpleNamespace(x0=x0, U=U, p=p, h=float(h), N=N, store=store, X=np.empty((self.nx, N + 1), order="F"),
+                            S=np.zeros(max(self.nc, 1)), C=np.empty((self.nc, N), order="F") if store else None,
+                            guess=None)
+        if self.implicit:
+            a.Z, a.info, a.R = np.empty((self.nz, N), order="F"), np.zeros(3), np.empty(N)
+            guess = getattr(near, "stages", None)
+            if guess is not None and guess.shape == a.Z.shape:
+                a.guess = np.asfortranarray(guess, dtype=float)  # kept alive for the call
+            a.X = a.X.view(_States)
+            a.X.stages, a.X.residuals = a.Z, a.R
+        return a
+
+    def _run_forward(self, a, progress: int | None = None):
         extra = ()
         if self.implicit:
-            Z, info, R = np.empty((self.nz, N), order="F"), np.zeros(3), np.empty(N)
-            guess = getattr(near, "stages", None)
-            if guess is not None and guess.shape != Z.shape:
-                guess = None
-            extra = (_ptr(Z), STAGE_TOL, STAGE_MAX_ITER, _ptr(info),
-                     None if guess is None else _ptr(np.asfortranarray(guess)), _ptr(R))
-        if self._fwd(_ptr(x0), _ptr(U), _ptr(p), float(h), N, _ptr(X), _ptr(S),
-                     _ptr(C) if store else None, *extra) != 0:
+            extra = (_ptr(a.Z), STAGE_TOL, STAGE_MAX_ITER, _ptr(a.info), None if a.guess is None else _ptr(a.guess),
+                     _ptr(a.R), progress)
+        elif progress is not None:
+            raise CodegenError("an explicit sweep's forward has no progress to follow")
+        if self._fwd(_ptr(a.x0), _ptr(a.U), _ptr(a.p), a.h, a.N, _ptr(a.X), _ptr(a.S),
+                     _ptr(a.C) if a.store else None, *extra) != 0:
             raise CodegenError("sweep_forward failed (out of memory or a step's error flag)")
         if self.implicit:
-            X = X.view(_States)
-            X.stages, X.residuals = Z, R
-            self.last_stage_info = {"max_residual": float(info[0]), "newton_iterations": int(info[1]),
-                                    "unconverged_steps": int(info[2])}
-        return (X, S[: self.nc], C) if store else (X, S[: self.nc])
+            self.last_stage_info = {"max_residual": float(a.info[0]), "newton_iterations": int(a.info[1]),
+                                    "unconverged_steps": int(a.info[2])}
+        return (a.X, a.S[: self.nc], a.C) if a.store else (a.X, a.S[: self.nc])
+
+    def forward_and_tangents(self, x0, U, p, h: float, X0D, PD, store: bool = False, near=None):
+        """:meth:`forward` and, on a second thread at the same time, the fused tangent sweep of
+        the same point (:meth:`tangents` with ``store`` and ``stages``), each of its steps as soon
+        as the forward sweep has written that step's state and stages (an implicit sweep; ctypes
+        releases the GIL in both): a point's value and exact Jacobian in about the time of the
+        longer of the two. Returns ``(forward's outputs, tangents' outputs)``; the second is
+        ``None`` when the forward sweep failed (its error is raised)."""
+        import ctypes
+        import threading
+
+        if not (self.implicit and self.directions):
+            raise CodegenError("forward_and_tangents needs an implicit sweep with its fused tangent sweep")
+        a = self._forward_arrays(x0, U, p, h, store, near)
+        done = ctypes.c_longlong(0)
+        out: dict = {}
+
+        def tangents():
+            try:
+                out["t"] = self.tangents(a.X, a.U, a.p, a.h, X0D, PD, store=True, stages=True,
+                                         ready=ctypes.addressof(done))
+            except CodegenError as e:
+                out["e"] = e
+
+        th = threading.Thread(target=tangents, name="sweep_tangents", daemon=True)
+        th.start()
+        try:
+            fwd = self._run_forward(a, ctypes.addressof(done))
+        except BaseException:
+            if done.value >= 0:
+                done.value = -1  # (the C sweep stores -1 itself on its own failure)
+            raise
+        finally:
+            th.join()
+        if "e" in out:
+            raise out["e"]
+        return fwd, out["t"]
 
     def _stages_of(self, X) -> tuple:
         if not self.implicit:
@@ -408,13 +464,16 @@ class CompiledSweep:
             raise CodegenError("sweep_tangent failed (out of memory or a step's error flag)")
         return (Xd, Sd[: self.nc], Cd) if store else (Xd, Sd[: self.nc])
 
-    def tangents(self, X, U, p, h: float, X0D, PD, store: bool = False, stages: bool = False):
+    def tangents(self, X, U, p, h: float, X0D, PD, store: bool = False, stages: bool = False,
+                 ready: int | None = None):
         """The fused tangent sweep: :meth:`tangent` along the :attr:`directions` columns of
         ``(X0D, PD)`` (nx x n, np x n) in one pass, each step's derivative function called once
         for all of them. Returns the last state's tangents (nx x n) and the sums' (nc x n); with
         ``store`` also every step's contributions' tangents (nc x n x N); with ``stages`` (an
         implicit sweep) last every step's stages' tangents (nz x n x N), from which
-        :func:`predicted_stages` starts the next forward sweep."""
+        :func:`predicted_stages` starts the next forward sweep. ``ready``: the address of the
+        progress of the forward sweep writing ``X`` on another thread
+        (:meth:`forward_and_tangents`)."""
         if not self.directions:
             raise CodegenError("this sweep was compiled without its fused tangent sweep (directions=0)")
         zs = self._stages_of(X)
@@ -437,8 +496,9 @@ class CompiledSweep:
             raise CodegenError("an explicit sweep has no stages to take the tangents of")
         ZD = np.empty((self.nz, n, N), order="F") if stages else None
         if self._tans(_ptr(X), _ptr(U), _ptr(p), float(h), N, _ptr(X0D), _ptr(PD), _ptr(XdN), _ptr(Sd),
-                      _ptr(Cd) if store else None, *zs, *((_ptr(ZD) if stages else None,) if zs else ())) != 0:
-            raise CodegenError("sweep_tangents failed (out of memory or a step's error flag)")
+                      _ptr(Cd) if store else None, *zs, *((_ptr(ZD) if stages else None, ready) if zs else ())) != 0:
+            raise CodegenError("sweep_tangents failed (out of memory, a step's error flag, or its forward sweep's "
+                               "failure)")
         Sd = Sd.ravel(order="F")[: self.nc * n].reshape((self.nc, n), order="F")
         return (XdN, Sd) + ((Cd,) if store else ()) + ((ZD,) if stages else ())
 
@@ -560,7 +620,7 @@ class SweepCallback(ca.Callback):
         with self._lock:
             if key != self._key:
                 # an implicit sweep's steps start from the last sweep's stages (the NLP moves a little)
-                out = self.sweep.forward(x0, self.U, p, self.h, store=self.store, near=self._near(p))
+                out = self._forward_at(p, x0)
                 self._X, self._S = out[0], out[1]
                 self._C = out[2] if self.store else None
                 info = self.last_stage_info = self.sweep.last_stage_info
@@ -581,6 +641,10 @@ class SweepCallback(ca.Callback):
         """The states whose stages start the next forward sweep's steps at ``p``: the last
         sweep's whose every step converged."""
         return self._good
+
+    def _forward_at(self, p, x0):
+        """The forward sweep at ``(p, x0)`` (:meth:`states` holds the lock)."""
+        return self.sweep.forward(x0, self.U, p, self.h, store=self.store, near=self._near(p))
 
     def tangent(self, p, x0, pd, x0d):
         """(Xd, Sd) along one direction, kept for the forward-over-reverse call that follows."""
@@ -782,7 +846,7 @@ class GaussNewtonSweep(SweepCallback):
     """
 
     def __init__(self, sweep: CompiledSweep, U, h: float, free_idx, residuals, name: str = "lap_sweep_gn",
-                 structured: bool = True):
+                 structured: bool = True, threads: int = 1):
         if sweep.directions != len(free_idx):
             raise CodegenError(f"a Gauss-Newton sweep needs a fused tangent sweep of {len(free_idx)} directions, "
                                f"not {sweep.directions}")
@@ -795,7 +859,11 @@ class GaussNewtonSweep(SweepCallback):
         self.structured = structured
         self._history = None
         self._predictor = None  # (X, its stages' tangents, the free parameters) at the last Jacobian
-        super().__init__(sweep, U, h, name=name, threads=1, store=True)
+        self._raw = None  # (point, the fused tangent sweep's outputs) of the last pipelined forward sweep
+        super().__init__(sweep, U, h, name=name, threads=threads, store=True)
+        #: every forward sweep of an implicit step runs its point's fused tangent sweep beside it
+        #: on a second thread (:meth:`CompiledSweep.forward_and_tangents`), with two threads
+        self.pipelined = bool(sweep.implicit and self.threads >= 2)
 
     def get_sparsity_out(self, i):
         return ca.Sparsity.dense(self.nout if i == 0 else self.sweep.nx, 1)
@@ -817,19 +885,35 @@ class GaussNewtonSweep(SweepCallback):
         self._derivatives.append(cb)
         return cb
 
+    def _seeds(self):
+        """The fused tangent sweep's seeds: a unit direction per free parameter."""
+        sw, n = self.sweep, len(self.free_idx)
+        PD = np.zeros((sw.np, n), order="F")
+        PD[self.free_idx, np.arange(n)] = 1.0
+        return np.zeros((sw.nx, n), order="F"), PD
+
+    def _forward_at(self, p, x0):
+        if not self.pipelined:
+            return super()._forward_at(p, x0)
+        fwd, tan = self.sweep.forward_and_tangents(x0, self.U, p, self.h, *self._seeds(), store=True,
+                                                   near=self._near(p))
+        self._raw = (self._key_of(p, x0), tan)
+        return fwd
+
     def jacobian(self, p, x0):
         """``(dS, dx_N, G)`` at ``(p, x0)`` along the free parameters: the sums' derivatives
         (nout x n), the last state's (nx x n) and each sum's Gauss-Newton matrix
-        ``2 J_t' J_t`` (nout x n x n), from one fused tangent sweep (kept for the point)."""
+        ``2 J_t' J_t`` (nout x n x n), from one fused tangent sweep (kept for the point; a
+        pipelined callback's ran beside the point's forward sweep)."""
         X, _ = self.states(p, x0)
         with self._lock:
             if self._jac_key != self._key:
-                sw, n = self.sweep, len(self.free_idx)
-                PD = np.zeros((sw.np, n), order="F")
-                PD[self.free_idx, np.arange(n)] = 1.0
+                sw = self.sweep
                 pv = np.asarray(p, dtype=float).ravel()
-                out = sw.tangents(X, self.U, pv, self.h, np.zeros((sw.nx, n), order="F"), PD, store=True,
-                                  stages=sw.implicit)
+                if self._raw is not None and self._raw[0] == self._key:
+                    out = self._raw[1]
+                else:
+                    out = sw.tangents(X, self.U, pv, self.h, *self._seeds(), store=True, stages=sw.implicit)
                 XdN, Sd, Cd = out[:3]
                 if sw.implicit and np.isfinite(self._S).all():
                     self._predictor = (X, out[3], pv[self.free_idx].copy())

@@ -306,7 +306,8 @@ class Transcription:
         sweep = shared_sweep(step, name, implicit, adjoint=False, directions=n, seed_rows=tuple(self.free_idx))
         offsets = np.cumsum([bo.nc] + bo.residual_sizes)
         rows = [list(range(offsets[t], offsets[t + 1])) for t in range(bo.nc)]
-        self.sweep = GaussNewtonSweep(sweep, self.inputs_with_data()[0], self.h, self.free_idx, rows)
+        self.sweep = GaussNewtonSweep(sweep, self.inputs_with_data()[0], self.h, self.free_idx, rows,
+                                      threads=problem.threads)
 
     def _shooting(self, step, Xs, Upar, x0par, pfull):
         """The lap's states and contributions: ``(x_final, Y, g, lbg, ubg)``, with the

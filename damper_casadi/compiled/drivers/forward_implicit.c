@@ -10,10 +10,12 @@ static ll max_work(ll* a, ll* b, ll* c, int i) {
    info[3]: the largest residual left, the full iterations taken, the steps left above tol.
    Zg (if not NULL): every step's stages from a sweep at a nearby point, where the first full
    iteration starts instead (kept where it lands within a residual of guess_ok).
-   R (if not NULL): every step's stage residual left [N]. */
+   R (if not NULL): every step's stage residual left [N].
+   progress (if not NULL): the steps done, stored (release) as each step's X and Z are written,
+   -1 on a failure: a fused tangent sweep of the same point follows it on another thread. */
 int sweep_forward(const double* x0, const double* U, const double* p, double h, ll N,
                   double* X, double* S, double* C, double* Z, double tol, ll maxit, double* info,
-                  const double* Zg, double* R) {
+                  const double* Zg, double* R, ll* progress) {
   const ll nx = %(nx)d, nue = %(nue)d, nc = %(nc)d, nz = %(nz)d;
   ll s0[4], s1[4], s2[4], sz[4];
   if (work_of(sweep_stage0_work, s0) || work_of(sweep_newton_work, s1) || work_of(sweep_out_work, s2)) return 1;
@@ -55,8 +57,10 @@ int sweep_forward(const double* x0, const double* U, const double* p, double h, 
     if (sweep_out(arg, res, iw, w, 0)) { flag = 3; goto done; }
     for (ll j = 0; j < nc; ++j) S[j] += c[j];
     if (C) memcpy(C + k * nc, c, sizeof(double) * nc);
+    if (progress) __atomic_store_n(progress, k + 1, __ATOMIC_RELEASE);
   }
 done:
+  if (progress && flag) __atomic_store_n(progress, -1, __ATOMIC_RELEASE);
   work_free(&wk);
   return flag;
 }

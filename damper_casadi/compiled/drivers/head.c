@@ -1,4 +1,5 @@
 
+#include <sched.h>
 #include <stdlib.h>
 #include <string.h>
 #include "%(header)s"

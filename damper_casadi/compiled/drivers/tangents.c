@@ -6,9 +6,11 @@
    takes kb = %(nblock)d directions per call (the last block padded with zero seeds, whose
    tangents stay zero); an implicit step's factorisation (sweep_fac) is computed once per step
    and serves every block, and ZD (if not NULL) gets every step's stages' tangents, step k's
-   nz x nd block at ZD + k*nz*nd (the next sweep's first-order predictor of its stages). */
+   nz x nd block at ZD + k*nz*nd (the next sweep's first-order predictor of its stages); ready
+   (if not NULL) is the progress of the forward sweep writing X and Z on another thread: step k
+   waits until it is past k (a negative one, its failure, ends this sweep with 4). */
 int sweep_tangents(const double* X, const double* U, const double* p, double h, ll N,
-                   const double* x0d, const double* pd, double* XdN, double* Sd, double* Cd%(zparam)s%(zdparam)s) {
+                   const double* x0d, const double* pd, double* XdN, double* Sd, double* Cd%(zparam)s%(zdparam)s%(readyparam)s) {
   const ll nx = %(nx)d, nue = %(nue)d, np_ = %(npd)d, nc = %(nc)d, nd = %(ndir)d, kb = %(nblock)d;
   const ll nb = (nd + kb - 1) / kb, ndp = nb * kb;
   ll sz[4];
@@ -27,7 +29,7 @@ int sweep_tangents(const double* X, const double* U, const double* p, double h, 
   memcpy(P, pd, sizeof(double) * np_ * nd);
   for (ll j = 0; j < nc * nd; ++j) Sd[j] = 0.0;
   for (ll k = 0; k < N; ++k) {
-    arg[0] = X + k * nx; arg[1] = U + k * nue; arg[2] = p; arg[3] = &h;
+%(readywait)s    arg[0] = X + k * nx; arg[1] = U + k * nue; arg[2] = p; arg[3] = &h;
     %(fac_call)s
     for (ll c = 0; c < nb; ++c) {
       arg[4] = a + c * kb * nx; arg[5] = P + c * kb * np_;%(zarg6)s%(farg7)s
