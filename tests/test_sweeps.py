@@ -118,6 +118,28 @@ def test_multistart_of_a_built_problem_runs_serially():
                                                                                           "status"}
 
 
+def test_worker_processes_get_one_blas_and_one_sweep_thread(monkeypatch):
+    """The processes a batch starts take a core each: inside ``_one_blas_thread`` one BLAS thread
+    and one compiled-sweep thread (a Gauss-Newton fit's tangent sweep then runs after its forward
+    sweep, not beside it), where the user has not chosen; outside, the problem's own threads."""
+    import dataclasses
+
+    from damper_casadi.fit.transcription import SWEEP_THREADS_ENV, sweep_threads
+    from damper_casadi.studies.batch import _one_blas_thread
+
+    monkeypatch.delenv(SWEEP_THREADS_ENV, raising=False)
+    monkeypatch.delenv("OPENBLAS_NUM_THREADS", raising=False)
+    prob = ProblemRecipe("full7_knee4", quick=True).build()
+    assert prob.threads == 2 and sweep_threads(prob) == 2
+    with _one_blas_thread():
+        assert os.environ[SWEEP_THREADS_ENV] == "1" and os.environ["OPENBLAS_NUM_THREADS"] == "1"
+        assert sweep_threads(prob) == 1
+    assert SWEEP_THREADS_ENV not in os.environ and sweep_threads(prob) == 2
+    monkeypatch.setenv(SWEEP_THREADS_ENV, "4")  # a cap, not a count: the problem's 2 stay 2
+    with _one_blas_thread():
+        assert sweep_threads(prob) == 2 and sweep_threads(dataclasses.replace(prob, threads=8)) == 4
+
+
 @pytest.mark.parametrize("problem", ["full7_knee4", "full7_asym_knee"])
 def test_a_window_solve_reports_its_optimum_only_and_the_same_optimum(problem):
     """A screen's window solve (``report = False``: ProblemRecipe and FitProblem) is the fit of

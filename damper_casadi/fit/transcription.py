@@ -21,6 +21,7 @@ graph does not grow with their values.
 from __future__ import annotations
 
 import math
+import os
 import time
 
 import casadi as ca
@@ -50,6 +51,18 @@ GN_BOUND_MULTIPLIERS = (1e-8, 1.0)
 #: what a result says of ``hessian = "gauss-newton"`` (options["hessian_method"])
 GAUSS_NEWTON_METHOD = ("Ipopt with the Gauss-Newton Hessian 2 J'J of the residuals' exact Jacobian (one fused "
                        "tangent sweep per iterate) plus NL2SOL's structured secant for their own curvature")
+
+#: the environment variable that caps a compiled sweep's threads (its derivative directions, a
+#: Gauss-Newton fit's tangent beside its forward sweep): set to 1 in a batch's worker processes,
+#: which already take a core each
+SWEEP_THREADS_ENV = "DAMPER_CASADI_SWEEP_THREADS"
+
+
+def sweep_threads(problem) -> int:
+    """The problem's ``threads``, at most :data:`SWEEP_THREADS_ENV`'s value where it is set."""
+    cap = os.environ.get(SWEEP_THREADS_ENV, "").strip()
+    return max(1, min(int(problem.threads), int(cap))) if cap.isdigit() else max(1, int(problem.threads))
+
 
 def _full_parameters(problem, theta):
     """The model's parameter vector (MX) with the free parameters ``theta`` [SI] in place."""
@@ -263,7 +276,7 @@ class Transcription:
             if implicit is not None:
                 name += "_ift"
             sweep = shared_sweep(step, name, implicit, second_order=exact, tangent=travel)
-            self.sweep = SweepCallback(sweep, self.inputs_with_data()[0], self.h, store=travel, threads=problem.threads)
+            self.sweep = SweepCallback(sweep, self.inputs_with_data()[0], self.h, store=travel, threads=sweep_threads(problem))
             if travel:
                 self.travel = StoredOutputs(self.sweep, range(bo.nc, bo.nc + len(self.row_names)))
         except CodegenError as e:
@@ -307,7 +320,7 @@ class Transcription:
         offsets = np.cumsum([bo.nc] + bo.residual_sizes)
         rows = [list(range(offsets[t], offsets[t + 1])) for t in range(bo.nc)]
         self.sweep = GaussNewtonSweep(sweep, self.inputs_with_data()[0], self.h, self.free_idx, rows,
-                                      threads=problem.threads)
+                                      threads=sweep_threads(problem))
 
     def _shooting(self, step, Xs, Upar, x0par, pfull):
         """The lap's states and contributions: ``(x_final, Y, g, lbg, ubg)``, with the

@@ -399,8 +399,12 @@ def _one_blas_thread():
     """One BLAS thread in the worker processes started inside (where the user has not chosen):
     a worker per core each with a BLAS pool of a thread per core oversubscribes the cores, and
     the small matrices of a screen or a fit then spend their time in the pools' spinning (a
-    2-2-2 strut screen on two workers ran 2.5 times slower)."""
-    saved = {k: os.environ.get(k) for k in BLAS_THREAD_VARIABLES}
+    2-2-2 strut screen on two workers ran 2.5 times slower), and one thread of a compiled sweep
+    (``transcription.SWEEP_THREADS_ENV``: a Gauss-Newton fit's tangent sweep beside its forward
+    sweep, an exact Hessian's directions)."""
+    from damper_casadi.fit.transcription import SWEEP_THREADS_ENV
+
+    saved = {k: os.environ.get(k) for k in (*BLAS_THREAD_VARIABLES, SWEEP_THREADS_ENV)}
     for k, v in saved.items():
         if v is None:
             os.environ[k] = "1"
