@@ -90,12 +90,12 @@ def test_the_one_block_sweep_on_the_free_parameters_and_its_stage_tangents():
     from damper_casadi.fit.transcription import _implicit_sweep_step, _step_function
 
     prob = _knee4("radau2")
-    tr = prob.transcribe()
+    tr = dataclasses.replace(prob, hessian="gauss-newton").transcribe()
     bo = prob.bound_objective()
     n = len(tr.free_idx)
     assert L._fused_factorisation(n) and not L._fused_factorisation(n + 2)
-    one = L.CompiledSweep(_step_function(prob, bo), "dc_one_block_test", adjoint=False,
-                          implicit=_implicit_sweep_step(prob, bo), directions=n, seed_rows=tr.free_idx)
+    one = tr.sweep.sweep  # the Gauss-Newton fit's own (its outputs: the contributions, then the residuals)
+    assert (one.directions, one.seed_rows) == (n, list(tr.free_idx))
     general = L.CompiledSweep(_step_function(prob, bo), "dc_fused_test_radau2", tangent=True,
                               implicit=_implicit_sweep_step(prob, bo), directions=n + 2)
     U = tr.inputs_with_data()[0]
@@ -106,7 +106,7 @@ def test_the_one_block_sweep_on_the_free_parameters_and_its_stage_tangents():
     XdN, Sd, ZD = one.tangents(X, U, p, tr.h, np.zeros((one.nx, n)), PD, stages=True)
     Xg, _ = general.forward(x0, U, p, tr.h)
     XdNg, Sdg = general.tangents(Xg, U, p, tr.h, np.zeros((one.nx, n + 2)), np.hstack([PD, np.zeros((len(p), 2))]))
-    np.testing.assert_allclose(Sd, Sdg[:, :n], rtol=1e-11)
+    np.testing.assert_allclose(Sd[: general.nc], Sdg[:, :n], rtol=1e-11)
     np.testing.assert_allclose(XdN, XdNg[:, :n], rtol=1e-10, atol=1e-11 * np.abs(XdN).max())
     assert ZD.shape == (one.nz, n, U.shape[1])
     j = 2
