@@ -93,11 +93,10 @@ def direction_block(directions: int) -> int:
 
 def _fused_factorisation(directions: int) -> bool:
     """Whether an implicit fused tangent sweep factorises inside its one block's function
-    (``directions`` fit one block) rather than once per step for several (``sweep_fac``)."""
-    return FUSED_FACTORISATION and 0 < int(directions) <= DIRECTION_BLOCK
-
-
-FUSED_FACTORISATION = True
+    (``directions`` fit one block: the factorisation and the block share their work, a tangent
+    of full7_knee4's four directions 60 -> 55 ms) rather than once per step for several blocks
+    (``sweep_fac``)."""
+    return 0 < int(directions) <= DIRECTION_BLOCK
 
 
 def _seeded(p, rows, k: int):
