@@ -444,7 +444,7 @@ def _start_prefetches(stages, variants, quick, lap_file, compiled) -> dict:
     """Background builds of later stages' compiled libraries, started now so that their C
     compiles on the other core while the first stages solve. On the quick lap a process per
     later stage whose fit compiles its sweeps though the lap is short (``[solver] compile =
-    "always"``: the grip stage's exact Hessian), ``{stage: process}``, which that stage waits
+    "always"``: the knee6 stage's L-BFGS, the grip stage's exact Hessian), ``{stage: process}``, which that stage waits
     for; on the built-in full lap (every full-car stage compiles) one process that builds the stages
     after the first two fits in order, under :data:`IN_ORDER`, at the lowest priority (cold ``run``:
     114 s -> 92 s, warm 76 s either way).

@@ -8,11 +8,11 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import re
 
 import numpy as np
 import pytest
 
-from damper_casadi import DamperCasadiError
 from damper_casadi.fit import objectives as ob
 from damper_casadi.fit.problem_file import build_problem, load_problem_spec
 
@@ -175,21 +175,41 @@ def test_terms_that_are_no_sum_of_squares_have_no_gauss_newton():
 
     for term in (ob.Grip(), ob.VibrationDose(), ob.Travel(measure="peak")):
         assert not problem(term).bound_objective().gauss_newton, term
-    with pytest.raises(DamperCasadiError, match="gauss-newton.*cannot be used.*grip.*limited-memory"):
-        dataclasses.replace(problem(ob.Grip()), hessian="gauss-newton", compiled=True).transcribe()
+    nlp = dataclasses.replace(problem(ob.Grip()), hessian="gauss-newton", compiled=True).transcribe()
+    assert nlp.problem.hessian == "limited-memory" and nlp.sweep is not None  # L-BFGS on the compiled sweep
+    assert re.fullmatch(r'hessian = "gauss-newton" cannot be used: every objective term .* sum of squares to '
+                        r'minimise \(grip is not\); solved with "limited-memory"', nlp.hessian_fallback)
+    assert nlp._options()["hessian_fallback"] == nlp.hessian_fallback
     # an RMS maximised: its squares have residuals, but a maximum is no least-squares problem
     spread = ob.CallableTerm(fn=lambda y: y["tyre_lf.load"] - y["tyre_rf.load"], name="spread",
                              outputs=("tyre_lf.load", "tyre_rf.load"), sense_="max")
     assert not problem(spread).bound_objective().gauss_newton
-    with pytest.raises(DamperCasadiError, match=r"sum of squares to minimise \(spread is not\)"):
-        dataclasses.replace(problem(spread), hessian="gauss-newton", compiled=True).transcribe()
+    assert "sum of squares to minimise (spread is not)" in \
+        dataclasses.replace(problem(spread), hessian="gauss-newton", compiled=True).transcribe().hessian_fallback
 
 
 @needs_cc
-def test_gauss_newton_asks_for_single_shooting():
-    prob = dataclasses.replace(_knee4("rk4"), hessian="gauss-newton", transcription="multiple_shooting")
-    with pytest.raises(DamperCasadiError, match="single_shooting"):
-        prob.transcribe()
+def test_a_fit_the_gauss_newton_hessian_cannot_serve_is_solved_with_lbfgs_and_says_why():
+    """A fit made from a Gauss-Newton problem (the bundled knee4's full-lap Hessian) with
+    multiple shooting, the virtual machine or a per-sample constraint of its own (``pareto``'s
+    epsilon constraints, ``subject_to``): L-BFGS, and the result says why."""
+    gn = dataclasses.replace(_knee4("rk4"), hessian="gauss-newton")
+    for change, why in (({"transcription": "multiple_shooting"}, 'it needs transcription = "single_shooting"'),
+                        ({"compiled": False}, "it runs the lap as a compiled sweep")):
+        nlp = dataclasses.replace(gn, **change).transcribe()
+        assert nlp.problem.hessian == "limited-memory" and why in nlp.hessian_fallback, change
+
+    def peak_force(nlp):
+        return nlp.output("damper_lf.force"), -300.0, 300.0
+
+    said = []
+    res = gn.subject_to(peak_force, "peak front-left damper force").solve(progress=said.append)
+    assert res.success, res.status
+    assert res.options["hessian"] == "limited-memory" and "hessian_method" not in res.options
+    assert "per-sample constraints" in res.options["hessian_fallback"]
+    assert said[0] == f"problem 'full7_knee4': {res.options['hessian_fallback']}"
+    F = res.trajectory.output("damper_lf.force")[:-1]
+    assert np.max(np.abs(F)) <= 300.0 * (1 + 1e-6)
 
 
 @needs_cc

@@ -20,6 +20,7 @@ graph does not grow with their values.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import time
@@ -56,6 +57,22 @@ GAUSS_NEWTON_METHOD = ("Ipopt with the Gauss-Newton Hessian 2 J'J of the residua
 #: Gauss-Newton fit's tangent beside its forward sweep): set to 1 in a batch's worker processes,
 #: which already take a core each
 SWEEP_THREADS_ENV = "DAMPER_CASADI_SWEEP_THREADS"
+
+
+#: the C compiler's level of a fit's compiled sweeps on a lap shorter than the problem's
+#: ``COMPILE_FROM_STEPS`` (the quick lap's): their solve is shorter than the compile. Measured on
+#: the 1 s quick lap from an empty cache (the full car, radau2): the Gauss-Newton sweep of the
+#: six-parameter knee fit compiles in 2.9 s at -O0 against 6.1 s at -O2 and solves in 0.59 s
+#: against 0.32 s; the grip fit's exact-Hessian sweeps 3.2 s against 10.7 s, solving in 0.96 s
+#: against 0.49 s. A full lap's sweeps keep the build cache's level (-O2).
+SHORT_LAP_CFLAGS = ("-O0",)
+
+
+def sweep_cflags(problem) -> tuple:
+    """The compiler flags of ``problem``'s compiled lap sweeps: :data:`SHORT_LAP_CFLAGS` on a
+    lap of fewer than ``COMPILE_FROM_STEPS`` steps (compiled because its Hessian asks for it or
+    its file says ``compile = "always"``), else none (the build cache's level)."""
+    return SHORT_LAP_CFLAGS if problem.lap.n - 1 < problem.COMPILE_FROM_STEPS else ()
 
 
 def sweep_threads(problem) -> int:
@@ -244,10 +261,18 @@ class Transcription:
         self.compile_error = None
         self.sweep = self.travel = None
         mode = problem.compile_mode()
+        self.hessian_fallback = None
         if problem.hessian == "gauss-newton":
-            self._gauss_newton_sweep(mode)
-            self.compiled = True
-            return None  # the whole lap is the compiled sweep
+            why = self._gauss_newton_refusal(mode)
+            if why is None:
+                self._gauss_newton_sweep()
+                self.compiled = True
+                return None  # the whole lap is the compiled sweep
+            # a fit made from a Gauss-Newton problem (another objective, its own constraints,
+            # multiple shooting, the virtual machine) that the Gauss-Newton Hessian cannot serve
+            # is solved with L-BFGS, and its result says so and why
+            self.hessian_fallback = f"hessian = \"gauss-newton\" cannot be used: {why}; solved with \"limited-memory\""
+            self.problem = problem = dataclasses.replace(problem, hessian="limited-memory")
         step = _step_function(problem, bo, self.row_names)
         # the whole lap and its derivatives as one C call each (compiled/lap_sweep.py) in single
         # shooting: tangent sweeps for per-sample constraints, second order for the exact
@@ -275,7 +300,8 @@ class Transcription:
             implicit = _implicit_of(problem, bo, self.row_names)
             if implicit is not None:
                 name += "_ift"
-            sweep = shared_sweep(step, name, implicit, second_order=exact, tangent=travel)
+            sweep = shared_sweep(step, name, implicit, second_order=exact, tangent=travel,
+                                 cflags=sweep_cflags(problem))
             self.sweep = SweepCallback(sweep, self.inputs_with_data()[0], self.h, store=travel, threads=sweep_threads(problem))
             if travel:
                 self.travel = StoredOutputs(self.sweep, range(bo.nc, bo.nc + len(self.row_names)))
@@ -284,39 +310,36 @@ class Transcription:
                 raise
             self.compile_error = str(e)
 
-    def _gauss_newton_sweep(self, mode) -> None:
+    def _gauss_newton_refusal(self, mode) -> str | None:
+        """Why the Gauss-Newton Hessian cannot serve this problem (``None``: it can)."""
+        from damper_casadi.compiled.build import have_compiler
+
+        problem, bo = self.problem, self.bound
+        if not bo.gauss_newton:
+            return ("every objective term (and every term a constraint bounds) must be a sum of squares to minimise "
+                    f"({', '.join(b.label for b in bo.all if not b.sum_of_squares)} is not)")
+        if not self.single:
+            return "it needs transcription = \"single_shooting\""
+        if self.row_names:
+            return "per-sample constraints (wheel travel, own constraints on outputs) need hessian = \"exact\" or " \
+                "\"limited-memory\""
+        if mode is False and (problem.compiled is False or not have_compiler()):
+            return "it runs the lap as a compiled sweep (compiled = false, or no C compiler was found)"
+        return None
+
+    def _gauss_newton_sweep(self) -> None:
         """The lap as a :class:`~damper_casadi.compiled.lap_sweep.GaussNewtonSweep`
         (``hessian = "gauss-newton"``): the steps' outputs are the terms' contributions and
-        then their residuals, the derivatives one fused tangent sweep per point.
-
-        Raises
-        ------
-        DamperCasadiError
-            The problem is not one the Gauss-Newton Hessian serves (it says why and what to use)."""
-        from damper_casadi.compiled.build import have_compiler
+        then their residuals, the derivatives one fused tangent sweep per point."""
         from damper_casadi.compiled.lap_sweep import GaussNewtonSweep, shared_sweep
 
         problem, bo = self.problem, self.bound
-        why = None
-        if not bo.gauss_newton:
-            why = ("every objective term (and every term a constraint bounds) must be a sum of squares to minimise "
-                   f"({', '.join(b.label for b in bo.all if not b.sum_of_squares)} "
-                   f"is not)")
-        elif not self.single:
-            why = "it needs transcription = \"single_shooting\""
-        elif self.row_names:
-            why = "per-sample constraints (wheel travel, own constraints on outputs) need hessian = \"exact\" or " \
-                  "\"limited-memory\""
-        elif mode is False and (problem.compiled is False or not have_compiler()):
-            why = "it runs the lap as a compiled sweep (compiled = false, or no C compiler was found)"
-        if why:
-            raise DamperCasadiError(f"problem '{problem.name}': hessian = \"gauss-newton\" cannot be used: {why}; "
-                                    f"use hessian = \"limited-memory\"")
         n = len(self.free_idx)
         step = _step_function(problem, bo, residuals=True)
         implicit = _implicit_of(problem, bo, residuals=True)
         name = f"dc_sweep_gn{n}" + ("_ift" if implicit is not None else "")
-        sweep = shared_sweep(step, name, implicit, adjoint=False, directions=n, seed_rows=tuple(self.free_idx))
+        sweep = shared_sweep(step, name, implicit, adjoint=False, directions=n, seed_rows=tuple(self.free_idx),
+                             cflags=sweep_cflags(problem))
         offsets = np.cumsum([bo.nc] + bo.residual_sizes)
         rows = [list(range(offsets[t], offsets[t + 1])) for t in range(bo.nc)]
         self.sweep = GaussNewtonSweep(sweep, self.inputs_with_data()[0], self.h, self.free_idx, rows,
@@ -433,6 +456,8 @@ class Transcription:
         t_start = time.perf_counter()
         if hasattr(self.sweep, "reset"):
             self.sweep.reset()  # a Gauss-Newton sweep's secant history is this solve's own
+        if self.hessian_fallback and progress is not None:
+            progress(f"problem '{prob.name}': {self.hessian_fallback}")
         start = self._start()
         opts = self._ipopt_options(progress, start)
         t1 = time.perf_counter()
@@ -659,6 +684,7 @@ class Transcription:
         prob = self.problem
         gn = {"hessian_method": GAUSS_NEWTON_METHOD} if prob.hessian == "gauss-newton" else {}
         return {"hessian": prob.hessian, **gn, **({} if prob.report else {"report": "the optimum only"}),
+                **({"hessian_fallback": self.hessian_fallback} if self.hessian_fallback else {}),
                 "transcription": prob.transcription, "compiled": bool(self.compiled),
                 **({"compile_error": self.compile_error} if self.compile_error else {}),
                 "steps_per_interval": self.M, "intervals": self.K,
