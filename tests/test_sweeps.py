@@ -140,6 +140,21 @@ def test_worker_processes_get_one_blas_and_one_sweep_thread(monkeypatch):
         assert sweep_threads(prob) == 2 and sweep_threads(dataclasses.replace(prob, threads=8)) == 4
 
 
+def test_a_short_laps_sweeps_compile_at_O0_but_a_screens_windows_load_the_whole_laps():
+    """The quick lap's sweeps (compiled by the problem's own choice) build at -O0; a multi-start's
+    window (compiled = True, an eighth of the lap) takes the whole lap's -O2 libraries, which are in
+    the cache before its screen (at -O0 a window ran slower and compiled its own: 34 -> 62 s)."""
+    import dataclasses
+
+    from damper_casadi.fit.transcription import SHORT_LAP_CFLAGS, sweep_cflags
+
+    quick = ProblemRecipe("full7_knee6", quick=True).build()
+    assert quick.lap.n - 1 < quick.COMPILE_FROM_STEPS and sweep_cflags(quick) == SHORT_LAP_CFLAGS == ("-O0",)
+    assert sweep_cflags(dataclasses.replace(quick, compiled=True)) == ()
+    window = ProblemRecipe("full7_knee6", duration=8.0, compiled=True).build()
+    assert window.lap.n - 1 < window.COMPILE_FROM_STEPS and sweep_cflags(window) == ()
+
+
 @pytest.mark.parametrize("problem", ["full7_knee4", "full7_asym_knee"])
 def test_a_window_solve_reports_its_optimum_only_and_the_same_optimum(problem):
     """A screen's window solve (``report = False``: ProblemRecipe and FitProblem) is the fit of

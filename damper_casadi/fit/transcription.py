@@ -70,9 +70,12 @@ SHORT_LAP_CFLAGS = ("-O0",)
 
 def sweep_cflags(problem) -> tuple:
     """The compiler flags of ``problem``'s compiled lap sweeps: :data:`SHORT_LAP_CFLAGS` on a
-    lap of fewer than ``COMPILE_FROM_STEPS`` steps (compiled because its Hessian asks for it or
-    its file says ``compile = "always"``), else none (the build cache's level)."""
-    return SHORT_LAP_CFLAGS if problem.lap.n - 1 < problem.COMPILE_FROM_STEPS else ()
+    lap of fewer than ``COMPILE_FROM_STEPS`` steps that compiles by its own choice (its Hessian,
+    or its file's ``compile = "always"``), else none (the build cache's level). ``compiled =
+    True`` keeps the cache's level: the caller asks for the long lap's path, as a multi-start's
+    window solves do (they load the whole lap's libraries, compiled before the screen)."""
+    short = problem.lap.n - 1 < problem.COMPILE_FROM_STEPS
+    return SHORT_LAP_CFLAGS if short and problem.compiled is not True else ()
 
 
 def sweep_threads(problem) -> int:
