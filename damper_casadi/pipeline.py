@@ -440,12 +440,20 @@ def _prefetch_in_order(recipes) -> None:
 IN_ORDER = "(later stages, in order)"
 
 
+def _costly_on_the_quick_lap(spec) -> bool:
+    """Whether a stage's fit compiles sweeps on the quick lap worth building ahead: an exact
+    Hessian's second-order sweeps (``compile = "always"``); an L-BFGS or Gauss-Newton sweep
+    builds at ``-O0`` in 2-3 s within its stage (a process for each of them as well slowed a
+    warm quick run from 23 to 30 s on two cores)."""
+    return spec.compile == "always" and (spec.quick_hessian or spec.hessian) == "exact"
+
+
 def _start_prefetches(stages, variants, quick, lap_file, compiled) -> dict:
     """Background builds of later stages' compiled libraries, started now so that their C
     compiles on the other core while the first stages solve. On the quick lap a process per
-    later stage whose fit compiles its sweeps though the lap is short (``[solver] compile =
-    "always"``: the knee6 stage's L-BFGS, the grip stage's exact Hessian), ``{stage: process}``, which that stage waits
-    for; on the built-in full lap (every full-car stage compiles) one process that builds the stages
+    later stage whose fit compiles costly sweeps though the lap is short (``[solver] compile =
+    "always"`` with the exact Hessian: the grip stage; :func:`_costly_on_the_quick_lap`),
+    ``{stage: process}``, which that stage waits for; on the built-in full lap (every full-car stage compiles) one process that builds the stages
     after the first two fits in order, under :data:`IN_ORDER`, at the lowest priority (cold ``run``:
     114 s -> 92 s, warm 76 s either way).
     None where no compiler is found, ``compiled`` is False or a stage's spec is not its problem
@@ -461,8 +469,8 @@ def _start_prefetches(stages, variants, quick, lap_file, compiled) -> dict:
         spec = (variants or {}).get(stage)
         if spec is None or spec.params != load_problem_spec(stage).params:
             continue
-        if (quick and spec.compile != "always") or spec.compile == "never":  # (the full lap compiles on "auto")
-            continue
+        if spec.compile == "never" or (quick and not _costly_on_the_quick_lap(spec)):
+            continue  # (the full lap compiles on "auto")
         wanted.append((stage, spec))
     if not wanted or not have_compiler():
         return {}

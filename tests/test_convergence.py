@@ -95,10 +95,10 @@ def test_a_compiled_exact_hessian_fit_is_the_same_on_one_and_two_threads():
 
 @pytest.mark.needs_cc
 def test_run_quick_builds_its_compiled_stage_in_the_background():
-    """The quick run's knee6 and grip stages compile their sweeps (compile = "always"): a
-    background process each, started with the run, builds them while the first stages solve, and
-    that stage waits for it (the inerter's Gauss-Newton sweep compiles in its own stage: a
-    process more on the two cores slowed a warm quick run from 23 to 27 s).
+    """The quick run's grip stage compiles its exact Hessian's sweeps (compile = "always"): a
+    background process started with the run builds them while the first stages solve, and that
+    stage waits for it (the L-BFGS and Gauss-Newton stages' sweeps build at -O0 in their own
+    stage: a process each as well slowed a warm quick run from 23 to 30 s on two cores).
     On the full lap (every full-car stage compiles) one process builds the stages after the
     first two fits in order, at the lowest priority, and no stage waits for it (the build
     cache's lock does); nothing with compiled=False."""
@@ -110,7 +110,7 @@ def test_run_quick_builds_its_compiled_stage_in_the_background():
     procs = _start_prefetches(STAGES, variants, True, None, None)
     full = _start_prefetches(STAGES, variants, False, None, None)
     try:
-        assert set(procs) == {"full7_knee6", "full7_grip_knee4"} and all(p.is_alive() for p in procs.values())
+        assert set(procs) == {"full7_grip_knee4"} and procs["full7_grip_knee4"].is_alive()
         assert set(full) == {IN_ORDER} and full[IN_ORDER].is_alive()
         assert not set(full) & set(STAGES)
         deadline = time.monotonic() + 30

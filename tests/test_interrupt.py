@@ -115,16 +115,16 @@ def test_ctrl_c_stops_a_multistart_ends_its_workers_and_resume_keeps_its_starts(
     assert len(d["starts"]) == 6 and d["best"] is not None
 
 
-#: a solve still running well after its third iteration: the quick knee4 fit's 15 L-BFGS iterations
-#: in CasADi's virtual machine (about 0.1 s each; the quick knee6 fit runs compiled, 0.5 s in all)
-SLOW_SOLVE = ["solve", "full7_knee4", "--quick"]
+#: a solve still running well after its third iteration: the quick comfort fit's L-BFGS iterations
+#: in CasADi's virtual machine (the quick knee4 and knee6 fits run compiled, under a second in all)
+SLOW_SOLVE = ["solve", "full7_comfort_wk_knee4", "--quick"]
 
 
 def test_ctrl_c_during_one_solve_is_the_stop_of_the_command(tmp_path):
     p, lines, reader = _start(SLOW_SOLVE, tmp_path)
     _interrupt_when(p, lines, "iteration   3")
     _check_stop(p, lines, reader)
-    assert lines[-1] == "damper-casadi: interrupted during the solve of problem 'full7_knee4'"
+    assert lines[-1] == "damper-casadi: interrupted during the solve of problem 'full7_comfort_wk_knee4'"
 
 
 def test_ctrl_c_twice_is_one_stop(tmp_path):

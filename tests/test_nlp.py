@@ -11,7 +11,11 @@ from damper_casadi.fit.tire import tire_optimum
 
 @pytest.fixture(scope="module")
 def knee4():
-    return build_problem(load_problem_spec("full7_knee4"), quick=True)
+    # in CasADi's virtual machine (the quick knee4 fit otherwise runs its compiled sweep): these
+    # tests hold the NLP's own step (fixed Newton iterations) against the converged one
+    import dataclasses
+
+    return dataclasses.replace(build_problem(load_problem_spec("full7_knee4"), quick=True), compiled=False)
 
 
 @pytest.fixture(scope="module")
