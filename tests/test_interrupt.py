@@ -30,13 +30,13 @@ def _start(args, cwd):
     return p, lines, t
 
 
-def _interrupt_when(p, lines, marker, limit=600.0, twice=False):
+def _interrupt_when(p, lines, marker, limit=600.0, twice=False, settle=1.0):
     t0 = time.time()
     while not any(marker in x for x in lines):
         assert p.poll() is None, "\n".join(lines[-20:])
         assert time.time() - t0 < limit, f"'{marker}' never came:\n" + "\n".join(lines[-20:])
-        time.sleep(0.2)
-    time.sleep(1.0)  # into the solve
+        time.sleep(0.05)
+    time.sleep(settle)  # into the solve
     before = list(lines)
     sent = time.time()
     os.killpg(p.pid, signal.SIGINT)
@@ -99,14 +99,22 @@ def test_ctrl_c_stops_run_keeps_the_finished_stages_and_resume_finishes_them(tmp
 
 @pytest.mark.slow
 def test_ctrl_c_stops_a_multistart_ends_its_workers_and_resume_keeps_its_starts(tmp_path):
-    p, lines, reader = _start(["solve", "full7_linear", "--quick", "--starts", "6", "--out", "ms"], tmp_path)
-    _interrupt_when(p, lines, "[2/7]")
+    # full7_linear in CasADi's virtual machine (about a second a start on two workers): compiled, its
+    # quick starts take 0.3 s each and all seven can end before a Ctrl-C sent at the second one lands
+    from damper_casadi.fit.problem_file import problem_path
+
+    text = problem_path("full7_linear").read_text()
+    assert 'compile = "always"' in text
+    (tmp_path / "full7_linear.toml").write_text(text.replace('compile = "always"', 'compile = "never"'))
+    problem = str(tmp_path / "full7_linear.toml")
+    p, lines, reader = _start(["solve", problem, "--quick", "--starts", "6", "--out", "ms"], tmp_path)
+    _interrupt_when(p, lines, "[2/7]", settle=0.2)
     _check_stop(p, lines, reader)
     assert "the workers were stopped" in lines[-1] and "--resume" in lines[-1]
     journal = tmp_path / "ms" / "full7_linear_starts.jsonl"
     kept = [json.loads(x)["key"] for x in journal.read_text().splitlines()]
     assert 2 <= len(kept) < 7
-    r = subprocess.run([sys.executable, "-m", "damper_casadi", "solve", "full7_linear", "--quick", "--starts", "6",
+    r = subprocess.run([sys.executable, "-m", "damper_casadi", "solve", problem, "--quick", "--starts", "6",
                         "--out", "ms", "--resume", "--json"], cwd=tmp_path, capture_output=True, text=True, timeout=900)
     assert r.returncode == 0, r.stderr[-3000:]
     assert f"resume: {len(kept)} of 7 starts from" in r.stderr
