@@ -77,6 +77,7 @@ def test_building_and_replacing_a_problem_simulates_nothing(monkeypatch):
     real = sim.simulate
     monkeypatch.setattr(sim, "simulate", lambda *a, **k: calls.append(1) or real(*a, **k))
     fp._STEP_CHECKS.clear()
+    monkeypatch.setattr(fp, "_TRUSTED_PASSES", set())
     spec = dataclasses.replace(load_problem_spec("roll2_linear"), integrator="radau2")  # (RK4's check is modal)
     prob = build_problem(spec, quick=True)
     copies = [dataclasses.replace(prob, free=prob.started_at({"c": c})) for c in (500.0, 2000.0, 8000.0)]

@@ -63,6 +63,7 @@ def test_the_floor_is_named_when_every_step_fails(monkeypatch):
 
     monkeypatch.setattr(problem_module, "check_step_at", failing)
     monkeypatch.setattr(problem_module, "_STEP_CHECKS", {})
+    monkeypatch.setattr(problem_module, "_TRUSTED_PASSES", set())
     with pytest.raises(StepError, match=r'halved the step from 5 ms to 0\.625 ms, the floor, and it still fails'):
         _grip(12000.0, auto=True)
     assert sorted(set(steps), reverse=True) == pytest.approx([0.005, 0.0025, 0.00125, 0.000625])
@@ -78,6 +79,7 @@ def test_the_step_check_runs_once_per_problem_and_car(monkeypatch):
 
     monkeypatch.setattr(problem_module, "check_step_at", counting)
     monkeypatch.setattr(problem_module, "_STEP_CHECKS", {})
+    monkeypatch.setattr(problem_module, "_TRUSTED_PASSES", set())
     prob = _grip(12000.0, auto=True)
     first = len(counted)
     assert first >= 1
@@ -87,6 +89,38 @@ def test_the_step_check_runs_once_per_problem_and_car(monkeypatch):
     dataclasses.replace(prob, max_iter=7)
     _grip(12000.0, auto=True)
     assert len(counted) == first
+
+
+def test_a_worker_takes_the_step_checks_its_parent_passed_and_checks_any_other_car(monkeypatch):
+    from damper_casadi.studies.batch import ProblemRecipe
+
+    monkeypatch.setattr(problem_module, "_STEP_CHECKS", {})
+    monkeypatch.setattr(problem_module, "_TRUSTED_PASSES", set())
+    recipe = ProblemRecipe("full7_knee4").frozen()
+    recipe.build().checked()  # the parent: the check passes at 5 ms
+    passed = problem_module.passed_step_checks()
+    assert len(passed) == 1
+    # a worker process: none of the parent's verdicts but those the recipe carries
+    monkeypatch.setattr(problem_module, "_STEP_CHECKS", {})
+    ran = []
+
+    def counting(*a, **k):
+        ran.append(1)
+        return real(*a, **k)
+
+    real = problem_module.check_step_at
+    monkeypatch.setattr(problem_module, "check_step_at", counting)
+    handed = dataclasses.replace(recipe, step_checks=passed)
+    handed.build().checked()
+    # a multi-start's window (the lap's first eighth) reads the same first second: the same check
+    dataclasses.replace(handed, duration=9.0, report=False).build().checked()
+    assert ran == []
+    # another road under the same car is checked again, and so is another car
+    dataclasses.replace(handed, road=(("seed", 2),)).build().checked()
+    assert len(ran) >= 1
+    ran.clear()
+    dataclasses.replace(handed, fixed=(("Mb", 300.0),)).build().checked()
+    assert len(ran) >= 1
 
 
 @pytest.mark.parametrize("raw, match", [

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import signal
@@ -179,6 +180,36 @@ def test_a_window_solve_reports_its_optimum_only_and_the_same_optimum(problem):
     assert full.trajectory is not None and full.step_check and full.modes
 
 
+def test_a_batch_row_checks_its_optimum_without_simulating_its_start(monkeypatch):
+    """A batch's row (a multi-start's whole-lap solve, a sweep's point) keeps the optimum's
+    values only: its fit (``report = "checked"``) simulates the optimum and checks its step as a
+    full result does (a failed check fails the row), and does not simulate the start; the row is
+    the full solve's to rounding. A bad ``report`` is refused by name."""
+    from damper_casadi.errors import DamperCasadiError
+    from damper_casadi.fit.transcription import REPORT_CHECKED, Transcription
+    from damper_casadi.studies.batch import Task, solve_task
+
+    calls = []
+    real = Transcription._start_simulated
+    monkeypatch.setattr(Transcription, "_start_simulated", lambda self, start: calls.append(1) or real(self, start))
+    recipe = ProblemRecipe("full7_knee4", quick=True)
+    row = solve_task(Task("a", recipe))
+    assert calls == [] and row["success"] and row["status"] == "Solve_Succeeded"
+    prob = recipe.build()
+    checked = dataclasses.replace(prob, report=REPORT_CHECKED).solve()
+    assert calls == [] and checked.step_check["pass"] and checked.trajectory is not None
+    assert checked.initial_trajectory is None and checked.modes == {}
+    assert checked.options["report"] == "the optimum and its step check (the start not simulated)"
+    full = prob.solve()
+    assert calls == [1] and "report" not in full.options
+    assert row["objective"] == pytest.approx(full.objective, rel=1e-9)
+    assert checked.objective == pytest.approx(full.objective, rel=1e-9)
+    for k, v in full.terms.items():
+        assert row["terms"][k] == pytest.approx(v, rel=1e-9), k
+    with pytest.raises(DamperCasadiError, match=r"report = 'all'; allowed: True, False, \"checked\""):
+        dataclasses.replace(prob, report="all")
+
+
 def test_a_screened_multistart_solves_one_start_per_window_optimum():
     """half4_linear (one damping coefficient, one optimum) on an 8 s lap: every start solved on
     the lap's first second, one of them on the whole lap for the one optimum found there, the
@@ -222,6 +253,19 @@ def test_window_optima_the_window_cannot_resolve_are_one():
     assert len(cluster(rows, free, valley(5e-4), SCREEN_SAME_OBJECTIVE)) == 2
     merged = cluster(rows, free, valley(0.0), SCREEN_SAME_OBJECTIVE)
     assert merged[0]["count"] == 2 and merged[0]["params"] == {"c": 2.0}  # the better one's
+    # the screen takes each window optimum's rows from the clustering itself, best first (the
+    # first is solved on the whole lap, the others merged into it): no midpoint simulated again
+    keyed = [{**rows[1], "key": "b"}, {**rows[0], "key": "a"}, {**rows[0], "params": {"c": 2.001}, "key": "c"},
+             {"success": False, "objective": float("nan"), "params": {}, "key": "d"}]
+    calls = []
+
+    def counted(p):
+        calls.append(p)
+        return valley(0.0)(p)
+
+    merged = cluster(keyed, free, counted, SCREEN_SAME_OBJECTIVE, members=True)
+    assert [o["members"] for o in merged] == [["a", "c", "b"]] and merged[0]["count"] == 3 and len(calls) == 1
+    assert "members" not in cluster(keyed, free, counted, SCREEN_SAME_OBJECTIVE)[0]
 
 
 def test_ctrl_c_in_a_screen_says_that_its_window_solves_are_not_kept(capsys, tmp_path, monkeypatch):

@@ -175,11 +175,15 @@ class FitProblem:
         the exact Hessian (:data:`POLISH_STATUSES`): L-BFGS's stop on a short lap depends on
         the last bits of the arithmetic, Newton's from near the optimum does not. The result
         says so (``options["polish"]``).
-    report : bool
+    report : bool or "checked"
         ``False``: the solve's result is the optimum only (Ipopt's status, the parameters and
         the objective terms of the NLP's own sweep there), without the trajectories, the step
         checks and the modes a result reports: a multi-start's window solve, whose optimum only
         seeds a checked solve of the whole lap (the result says so: ``options["report"]``).
+        ``"checked"`` (:data:`~damper_casadi.fit.transcription.REPORT_CHECKED`): the optimum
+        simulated and its step checked as in a full result (a failed check fails the fit), the
+        start not simulated (its terms from the NLP's own sweep) and no modes: a batch's row,
+        which keeps the optimum's values only (about a fifth of a full-car solve on the whole lap).
     origin : dict
         Where the problem came from (set by the problem-file reader: ``problem``,
         ``problem_file``, ``lap_file``, ``quick``); recorded in results with
@@ -233,7 +237,7 @@ class FitProblem:
     damper_constraints: object = None
     polish: bool = True
     threads: int = 2
-    report: bool = True
+    report: bool | str = True
     auto_step: bool = False
     step_floor: float = 0.0
     halve_at_optimum: bool = False
@@ -332,6 +336,9 @@ class FitProblem:
                                     f"than the lap ({self.lap.duration:g} s): nothing would be left to optimise")
         if self.hessian not in HESSIANS:
             raise DamperCasadiError(f"problem '{self.name}': hessian={self.hessian!r}; allowed: {', '.join(HESSIANS)}")
+        if self.report not in (True, False, "checked") or isinstance(self.report, int) and \
+                not isinstance(self.report, bool):
+            raise DamperCasadiError(f"problem '{self.name}': report = {self.report!r}; allowed: True, False, \"checked\"")
         if isinstance(self.threads, bool) or not isinstance(self.threads, int) or self.threads < 1:
             raise DamperCasadiError(f"problem '{self.name}': threads = {self.threads!r} must be a whole number >= 1")
         if self.lap.n <= self.steps_per_interval:
@@ -445,11 +452,15 @@ class FitProblem:
         ------
         StepError
             Naming the step, the corner and a fix the user can follow."""
-        key = self._step_check_key()
+        digest = self._step_check_key()
+        key = (id(self.model), digest)
         if key in _STEP_CHECKS:
             found = _STEP_CHECKS[key][1]
             if found is not None:
                 raise found
+            return
+        if digest in _TRUSTED_PASSES:  # passed in the process that handed this problem to this one
+            _STEP_CHECKS[key] = (self.model, None)
             return
         try:
             self._check_step_corners()
@@ -511,25 +522,32 @@ class FitProblem:
         return outs[0] if len(outs) == 1 and isinstance(outs[0], str) else None
 
     def _step_check_key(self) -> bytes:
-        """What :meth:`check_step` depends on: the model, its corner values, the step and its
-        options, the lap's and roads' samples the check reads."""
+        """What :meth:`check_step` depends on: the model (its name, options, parameter values and
+        elements), its corner values, the step and its options, the lap's and roads' samples the
+        check reads (the first second: a multi-start's window shares its lap's check). The same in every process (:func:`passed_step_checks`); this process's
+        verdicts are keyed on it with the model's identity too."""
         import hashlib
 
         h = hashlib.sha256()
         lap, roads = self.fit_inputs() if self.lap.n > self.steps_per_interval else (self.lap, self.roads)
         mixed = self.mixed_values()
-        h.update(repr((id(self.model), self.model.name, self.integrator, self.newton_iterations,
+        m = self.model  # (the car by content: a worker process builds its own from the same spec)
+        h.update(repr((m.name, sorted(m.options.items()), sorted(m.parameters.values.items()), m.params_ref,
+                       [(type(e).__name__, getattr(e, "name", ""), type(getattr(e, "law", None)).__name__)
+                        for e in m.topology.elements], self.integrator, self.newton_iterations,
                        self.newton_jacobian, self.initial_state, self.checked_output(),
                        sorted(self.inputs.items()), sorted(self.stiffest_values().items()),
-                       None if mixed is None else sorted(mixed.items()), lap.dt, lap.n,
+                       None if mixed is None else sorted(mixed.items()), lap.dt,
                        [f.name for f in self.signal_filters()])).encode())
+        n = int(round(min(lap.duration, 1.0) / lap.dt)) + 1  # check_step_at reads the first second only
+        h.update(repr(n).encode())
         for a in (lap.t, lap.ay, lap.ax, lap.az, lap.speed):
             if a is not None:
-                h.update(np.asarray(a, dtype=np.float64).tobytes())
+                h.update(np.asarray(a, dtype=np.float64)[:n].tobytes())
         heights = roads.heights if roads is not None else {}
         for k in sorted(heights):
             h.update(k.encode())
-            h.update(np.asarray(heights[k], dtype=np.float64).tobytes())
+            h.update(np.asarray(heights[k], dtype=np.float64)[:n].tobytes())
         return h.digest()
 
     def _check_step_corners(self) -> None:
@@ -1141,9 +1159,27 @@ class StepNote(UserWarning):
     prints it as ``damper-casadi: note: ...``)."""
 
 
-#: the passed and failed step checks of this process (FitProblem.check_step): key -> (the model,
-#: kept alive so its id is not reused; None or the StepError)
+#: the passed and failed step checks of this process (FitProblem.check_step): (id of the model,
+#: the check's digest) -> (the model, kept alive so its id is not reused; None or the StepError)
 _STEP_CHECKS: dict = {}
+#: the digests of checks passed in the process that handed its problems to this one
+#: (:func:`trust_step_checks`: a multi-start's worker processes)
+_TRUSTED_PASSES: set = set()
+
+
+def passed_step_checks() -> frozenset:
+    """The digests of the step checks passed in this process.
+
+    What a study hands to its worker processes with its problems (``ProblemRecipe.step_checks``),
+    so that a worker does not repeat a check its parent passed on the same car, step, bounds and
+    lap (about 0.7 s of a full-car worker's start)."""
+    return frozenset(k[1] for k, v in _STEP_CHECKS.items() if v[1] is None)
+
+
+def trust_step_checks(digests) -> None:
+    """Take the step checks ``digests`` (:func:`passed_step_checks` of the parent process) as
+    passed here."""
+    _TRUSTED_PASSES.update(digests)
 #: dt = "auto": the step halves from the problem's dt at most this many times (5 ms -> 0.625 ms)
 AUTO_STEP_HALVINGS = 3
 #: where an output's norm over the check's window is below this fraction of the other corner's, or

@@ -66,6 +66,9 @@ SWEEP_THREADS_ENV = "DAMPER_CASADI_SWEEP_THREADS"
 #: against 0.32 s; the grip fit's exact-Hessian sweeps 3.2 s against 10.7 s, solving in 0.96 s
 #: against 0.49 s. A full lap's sweeps keep the build cache's level (-O2).
 SHORT_LAP_CFLAGS = ("-O0",)
+#: ``FitProblem.report`` of a batch's row: the optimum simulated and its step checked (a failed
+#: check fails the fit), the start not simulated and no modes (a row keeps the optimum's values)
+REPORT_CHECKED = "checked"
 
 
 def sweep_cflags(problem) -> tuple:
@@ -472,8 +475,10 @@ class Transcription:
         finite = bool(np.all(np.isfinite(w)))
         if not finite or status == "Invalid_Number_Detected":
             status = "Invalid_Number_Detected"
+        whole = prob.report is True  # (REPORT_CHECKED: the optimum checked, the start not simulated)
         if prob.report:
-            self._start_simulated(start)
+            if whole:
+                self._start_simulated(start)
             traj, final_terms, success, status, step_check = self._judged(vals, finite, status, start.terms)
         else:  # the optimum only: its terms from the NLP's own sweep
             traj, step_check, success = None, {}, status == "Solve_Succeeded"
@@ -512,12 +517,12 @@ class Transcription:
             terms=final_terms,
             initial_terms=start.terms,
             term_units={b.label: b.unit for b in self.bound.all},
-            term_signals=self._signals(self.bound, traj, start.trajectory, vals) if prob.report else {},
+            term_signals=self._signals(self.bound, traj, start.trajectory, vals) if whole else {},
             dampers=law_descriptions(prob.model, {**prob.base_values(), **vals} if finite else None),
             provenance=prob.provenance(),
             bounds={f.name: (f.lower, f.upper) for f in prob.free},
             step_check=step_check,
-            modes=self._modes(vals) if finite and prob.report else {},
+            modes=self._modes(vals) if finite and whole else {},
             bound_multipliers={n: float(lam_z[k]) for k, n in enumerate(self.free_names)},
             spec=prob.spec_record(),
             environment=environment(),
@@ -686,7 +691,9 @@ class Transcription:
         """What the result records of how it was solved."""
         prob = self.problem
         gn = {"hessian_method": GAUSS_NEWTON_METHOD} if prob.hessian == "gauss-newton" else {}
-        return {"hessian": prob.hessian, **gn, **({} if prob.report else {"report": "the optimum only"}),
+        level = {True: {}, False: {"report": "the optimum only"},
+                 REPORT_CHECKED: {"report": "the optimum and its step check (the start not simulated)"}}
+        return {"hessian": prob.hessian, **gn, **level[prob.report],
                 **({"hessian_fallback": self.hessian_fallback} if self.hessian_fallback else {}),
                 "transcription": prob.transcription, "compiled": bool(self.compiled),
                 **({"compile_error": self.compile_error} if self.compile_error else {}),

@@ -29,7 +29,6 @@ import math
 from dataclasses import asdict, dataclass
 
 import numpy as np
-import scipy.interpolate
 
 from damper_casadi.errors import InputDataError
 from damper_casadi.inputs.lap import G0, Lap
@@ -142,6 +141,8 @@ def smooth_path(track: Track, ds: float = 0.25, smoothing: float = 0.1) -> Path:
     """
     if not ds > 0:
         raise InputDataError(f"path step ds = {ds} must be positive")
+    import scipy.interpolate  # (here: half a second of every process's start where no track is splined)
+
     x, y = track.x, track.y
     n = x.size
     k = 3 if n > 3 else n - 1

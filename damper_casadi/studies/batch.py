@@ -83,6 +83,9 @@ class ProblemRecipe:
     dt: str | None = None
     report: bool = True
     base: Any = field(default=None, compare=False, repr=False)  # frozen(): the problem file's FitSpec, read once
+    #: the step checks the process that made this recipe passed (``fit.problem.passed_step_checks``):
+    #: a worker that builds it does not repeat them
+    step_checks: frozenset = field(default=frozenset(), compare=False, repr=False)
 
     def frozen(self) -> "ProblemRecipe":
         """The recipe with its problem file read once.
@@ -134,8 +137,10 @@ class ProblemRecipe:
 
         The :class:`~damper_casadi.fit.problem.FitProblem` this recipe describes, built in
         the calling process (a worker's); nothing is simulated until it is solved."""
+        from damper_casadi.fit.problem import trust_step_checks
         from damper_casadi.fit.problem_file import build_problem
 
+        trust_step_checks(self.step_checks)
         prob = build_problem(self.spec(), lap_file=self.lap_file, compiled=self.compiled, fixed_extra=dict(self.fixed))
         if self.term_bounds:
             from damper_casadi.fit.objectives import term_from_dict
@@ -207,7 +212,14 @@ def _timed_row(key: str, echo: dict, work: Callable[[], dict]) -> dict:
 
 def _row_of(key: str, problem_or_recipe, echo: dict | None = None) -> dict:
     def work():
-        prob = problem_or_recipe.build() if isinstance(problem_or_recipe, ProblemRecipe) else problem_or_recipe
+        if isinstance(problem_or_recipe, ProblemRecipe):
+            prob = problem_or_recipe.build()
+            if prob.report is True:  # the row keeps the optimum's values: its start is not simulated
+                from damper_casadi.fit.transcription import REPORT_CHECKED
+
+                prob = dataclasses.replace(prob, report=REPORT_CHECKED)
+        else:
+            prob = problem_or_recipe
         res = prob.solve()
         return {"success": bool(res.success), "status": res.status, "objective": float(res.objective),
                 "objective_label": objective_label(res.objective_output, res.objective_unit),

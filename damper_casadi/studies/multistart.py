@@ -60,11 +60,13 @@ def sobol_starts(free, n: int, seed: int = 0) -> list[dict]:
     return [{f.name: float(v) for f, v in zip(free, row)} for row in x]
 
 
-def cluster(rows: list[dict], free, objective=None, rel: float = SAME_OBJECTIVE) -> list[dict]:
+def cluster(rows: list[dict], free, objective=None, rel: float = SAME_OBJECTIVE,
+            members: bool = False) -> list[dict]:
     """Distinct local optima among successful rows, best first, with basin counts.
 
     ``objective(params) -> ||dW||`` (optional) merges optima joined by a flat valley (equal
-    objectives within ``rel``, the midpoint no higher)."""
+    objectives within ``rel``, the midpoint no higher). ``members``: each optimum also lists
+    the keys of its rows (``"members"``, best first)."""
     lo = np.array([f.lower for f in free], float)
     width = np.array([f.upper - f.lower for f in free], float)
     width[width <= 0] = 1.0
@@ -77,22 +79,27 @@ def cluster(rows: list[dict], free, objective=None, rel: float = SAME_OBJECTIVE)
         for o in optima:
             if np.max(np.abs(u - o["_u"])) < SAME_OPTIMUM:
                 o["count"] += 1
+                o["_keys"].append(r.get("key"))
                 break
         else:
             optima.append({"objective": r["objective"], "params": dict(r["params"]), "count": 1, "_u": u,
-                           "objective_sense": r.get("objective_sense", 1)})
+                           "objective_sense": r.get("objective_sense", 1), "_keys": [r.get("key")]})
     if objective is not None:
         merged: list[dict] = []
         for o in optima:
             for m in merged:
                 if flat_between(m, o, objective, rel):
                     m["count"] += o["count"]
+                    m["_keys"] += o["_keys"]
                     break
             else:
                 merged.append(o)
         optima = merged
     for o in optima:
         o.pop("_u")
+        keys = o.pop("_keys")
+        if members:
+            o["members"] = keys
     return optima
 
 
@@ -241,7 +248,7 @@ def multistart(recipe, n: int, seed: int = 0, backend: str | None = None, worker
     -------
     MultiStartResult
     """
-    from damper_casadi.fit.problem import FitProblem
+    from damper_casadi.fit.problem import FitProblem, passed_step_checks
     from damper_casadi.studies.batch import shared_pool
 
     if isinstance(recipe, FitProblem):
@@ -256,8 +263,10 @@ def multistart(recipe, n: int, seed: int = 0, backend: str | None = None, worker
     starts = sobol_starts(free, n, seed)
     if backend != "serial":
         # the compiled libraries are built here once, into the build cache the workers load from
-        # (otherwise every worker compiles the same library on a cold cache)
+        # (otherwise every worker compiles the same library on a cold cache), and the step is
+        # checked here once: the workers take this process's verdict with the recipe
         prob.transcribe()
+        recipe = dataclasses.replace(recipe, step_checks=passed_step_checks())
     keys = [f"start_{i:03d}" for i in range(len(starts))]
     done, digest = _journalled(journal, resume, recipe, n, seed, screen, ["initial"] + keys, progress)
     with shared_pool():  # one pool of workers (processes) for the screen and the whole-lap solves after it
@@ -388,40 +397,52 @@ def _screen(recipe, prob, keys, starts, backend, workers, dask_address, progress
 
     from damper_casadi.interrupt import Interrupted
 
+    sprob = short.build()
+    # the window's simulation (its functions, about a second to build) is made here while the
+    # workers screen, not after them: the clustering below simulates the window at midpoints
+    warm = _beside(lambda: sprob.objective()) if backend != "serial" else None
     try:
         rows = run_tasks(([initial] if initial is not None else []) + tasks, backend=backend, workers=workers,
                          dask_address=dask_address, on_row=on_row)
     except Interrupted:
         raise Interrupted(f"interrupted during the screen after {count[0]} of {len(tasks)} window solves (a screen's "
                           f"window solves are not kept): the workers were stopped") from None
+    if warm is not None:
+        warm.join()
     own = {r["key"]: r for r in rows if r["key"] == "initial"}
     rows = [r for r in rows if r["key"] != "initial"]
     by_key = {r["key"]: r for r in rows}
-    sprob = short.build()
-    optima = cluster(rows, sprob.free, sprob.objective, SCREEN_SAME_OBJECTIVE)
+    optima = cluster(rows, sprob.free, sprob.objective, SCREEN_SAME_OBJECTIVE, members=True)
     begin, into = {}, {}
-    reps = []
-    for o in optima:  # the best-objective start of each window optimum is solved on for it (an
-        # optimum's parameters are its best row's, so that row is among the close ones)
-        members = [r for r in rows if r.get("success") and _same(r, o, sprob.free)]
-        rep = min(members, key=lambda r: r.get("objective_sense", 1) * r["objective"])
-        reps.append((rep["key"], o))
+    for o in optima:  # the best-objective start of each window optimum is solved on for it (its
+        # first member: an optimum's parameters are its best row's), the others merged into it
+        rep = by_key[o["members"][0]]
         begin[rep["key"]] = dict(rep["params"])
+        into.update({k: rep["key"] for k in o["members"][1:]})
     for k, s in zip(keys, starts):
-        r = by_key[k]
-        if k in begin:
-            continue
-        home = next((rk for rk, o in reps if r.get("success") and
-                     _same(r, o, sprob.free, sprob.objective, SCREEN_SAME_OBJECTIVE)), None)
-        if home is None:
-            begin[k] = s  # the window's solve failed (or found no optimum of its own): solved in full
-        else:
-            into[k] = home
+        if k not in begin and k not in into:
+            begin[k] = s  # the window's solve failed: solved in full
     if progress is not None:
         progress(f"screen: {len(starts)} starts on the lap's first {window:.3g} s, {len(optima)} distinct optima "
                  f"there; {len(begin)} solved on the whole lap, {len(into)} merged into a start of their window "
                  f"optimum")
     return begin, into, own
+
+
+def _beside(work):
+    """``work()`` on a daemon thread, started now (its errors dropped: what it prepares is made
+    again, raising, where it is used)."""
+    import threading
+
+    def run():
+        try:
+            work()
+        except Exception:  # noqa: BLE001 -- the caller's own use reports it
+            pass
+
+    t = threading.Thread(target=run, daemon=True, name="damper_casadi-warm")
+    t.start()
+    return t
 
 
 def _result(prob, seed, rows) -> MultiStartResult:
