@@ -191,3 +191,15 @@ def test_an_object_that_is_not_a_law_is_refused_by_name():
     with pytest.raises(ParameterError, match=r"damper 'd': NotALaw is not a damper law: it lacks parameters, "
                                              r"parameter_kinds, ordered_pairs"):
         Damper("d", sp.Symbol("a"), sp.Symbol("b"), NotALaw())
+
+
+def test_a_step_check_handed_to_a_worker_is_keyed_on_the_model_files_bytes(files):
+    """A worker takes its parent's step checks by their digest (a multi-start's): the digest
+    reads a model file's bytes, so a file edited after the parent checked it is checked again."""
+    from damper_casadi.studies.batch import ProblemRecipe
+
+    recipe = ProblemRecipe(str(files / "asinh_fit.toml"), quick=True)
+    before = recipe.build()._step_check_key()
+    assert recipe.build()._step_check_key() == before
+    (files / "asinh_quarter.py").write_text(MODEL + "\n# edited after the parent's check\n")
+    assert recipe.build()._step_check_key() != before

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import TYPE_CHECKING, Any, Callable
 
 import numpy as np
@@ -532,6 +533,9 @@ class FitProblem:
         lap, roads = self.fit_inputs() if self.lap.n > self.steps_per_interval else (self.lap, self.roads)
         mixed = self.mixed_values()
         m = self.model  # (the car by content: a worker process builds its own from the same spec)
+        src = getattr(getattr(m, "source", None), "path", None)  # a model file: its bytes, as it reads them
+        if src is not None and Path(src).is_file():
+            h.update(Path(src).read_bytes())
         h.update(repr((m.name, sorted(m.options.items()), sorted(m.parameters.values.items()), m.params_ref,
                        [(type(e).__name__, getattr(e, "name", ""), type(getattr(e, "law", None)).__name__)
                         for e in m.topology.elements], self.integrator, self.newton_iterations,
@@ -787,8 +791,6 @@ class FitProblem:
         What rebuilds this fit's car and inputs: the model reference, parameter set and
         build options, integrator, step, start, lap and the problem file (a result file records
         it, so ``export-c --fitted RESULT.json`` needs nothing else)."""
-        from pathlib import Path
-
         m = self.model
         lap, _ = self.fit_inputs()
         ref = str(Path(m.source.path).resolve()) if m.source.path is not None else m.source.ref
