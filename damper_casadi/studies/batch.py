@@ -64,6 +64,10 @@ class ProblemRecipe:
         The problem's ``polish`` in place of its own.
     dt : str, optional
         The step in place of the problem file's (``"auto"`` or a time with its unit, as ``--dt``).
+    step_checks : frozenset
+        The digests of the step checks the process that made the recipe passed
+        (``fit.problem.passed_step_checks``, set by a multi-start): a worker that builds it takes
+        them as passed instead of checking again. Not part of the recipe's identity.
     """
 
     problem: str
@@ -83,8 +87,6 @@ class ProblemRecipe:
     dt: str | None = None
     report: bool = True
     base: Any = field(default=None, compare=False, repr=False)  # frozen(): the problem file's FitSpec, read once
-    #: the step checks the process that made this recipe passed (``fit.problem.passed_step_checks``):
-    #: a worker that builds it does not repeat them
     step_checks: frozenset = field(default=frozenset(), compare=False, repr=False)
 
     def frozen(self) -> "ProblemRecipe":
