@@ -203,3 +203,30 @@ def test_a_step_check_handed_to_a_worker_is_keyed_on_the_model_files_bytes(files
     assert recipe.build()._step_check_key() == before
     (files / "asinh_quarter.py").write_text(MODEL + "\n# edited after the parent's check\n")
     assert recipe.build()._step_check_key() != before
+
+
+def test_a_study_refuses_an_input_file_edited_after_it_read_it(files):
+    """A study's recipe is frozen at its start with the digest of every input file; a worker
+    reads the model and parameter files again by path, so one edited (or removed) during the
+    study is refused by name, never fitted as another car; the row says why."""
+    from damper_casadi.errors import ParameterError
+    from damper_casadi.studies.batch import ProblemRecipe, Task, solve_task
+
+    recipe = ProblemRecipe(str(files / "asinh_fit.toml"), quick=True).frozen()
+    recipe.build()  # as it was read
+    params = files / "asinh_quarter.toml"
+    params.write_text(PARAMS.replace('ms = "56 kg"', 'ms = "60 kg"'))
+    with pytest.raises(ParameterError, match=r"its input file '.*asinh_quarter\.toml' has changed since this study "
+                                             r"read it at its start .*restore it, or start the study again"):
+        recipe.build()
+    row = solve_task(Task("a", recipe))
+    assert not row["success"] and "asinh_quarter.toml' has changed since this study" in row["error"]
+    params.write_text(PARAMS)
+    recipe.build()  # restored: the same car again
+    (files / "asinh_quarter.py").unlink()
+    with pytest.raises(ParameterError, match=r"asinh_quarter\.py' is gone since this study read it"):
+        recipe.build()
+    # the problem file itself is held by the frozen spec: editing it changes nothing the study fits
+    (files / "asinh_quarter.py").write_text(MODEL)
+    (files / "asinh_fit.toml").write_text(PROBLEM.replace("5000 N*s/m", "4000 N*s/m"))
+    assert recipe.build().free[0].upper == 5000.0

@@ -142,6 +142,7 @@ class ProblemRecipe:
         from damper_casadi.fit.problem import trust_step_checks
         from damper_casadi.fit.problem_file import build_problem
 
+        self._check_inputs_unchanged()
         trust_step_checks(self.step_checks)
         prob = build_problem(self.spec(), lap_file=self.lap_file, compiled=self.compiled, fixed_extra=dict(self.fixed))
         if self.term_bounds:
@@ -153,6 +154,33 @@ class ProblemRecipe:
         if not self.report:
             prob = dataclasses.replace(prob, report=False)
         return prob
+
+    def _check_inputs_unchanged(self) -> None:
+        """A frozen recipe's input files (the model file, the parameter files, the lap CSV, the
+        tyre files) as :meth:`frozen` read them: a worker reads them again by path, so a file
+        edited or removed during a study would give its later fits another car or lap.
+
+        Raises
+        ------
+        ParameterError
+            Naming the file, and that the study read it at its start."""
+        if self.base is None or not self.base.digests:
+            return
+        from pathlib import Path
+
+        from damper_casadi.errors import ParameterError
+        from damper_casadi.fit.spec import file_digest
+
+        own = Path(self.base.path).resolve() if self.base.path else None
+        for file, digest in self.base.digests:
+            f = Path(file)
+            if own is not None and f == own:
+                continue  # the problem file itself: the frozen spec holds what it said
+            state = "is gone" if not f.is_file() else ("has changed" if file_digest(f) != digest else "")
+            if state:
+                raise ParameterError(f"problem '{self.problem}': its input file '{file}' {state} since this study "
+                                     f"read it at its start (its fits so far used the file as it was then): restore it, "
+                                     f"or start the study again to use the file as it is now")
 
     def with_starts(self, starts: dict) -> "ProblemRecipe":
         """The same recipe with the free parameters started at ``starts``.
