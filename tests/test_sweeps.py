@@ -186,7 +186,8 @@ def test_a_batch_row_checks_its_optimum_without_simulating_its_start(monkeypatch
     full result does (a failed check fails the row), and does not simulate the start; the row is
     the full solve's to rounding. A bad ``report`` is refused by name."""
     from damper_casadi.errors import DamperCasadiError
-    from damper_casadi.fit.transcription import REPORT_CHECKED, Transcription
+    from damper_casadi.fit.problem import REPORT_CHECKED
+    from damper_casadi.fit.transcription import Transcription
     from damper_casadi.studies.batch import Task, solve_task
 
     calls = []

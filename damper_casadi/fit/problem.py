@@ -15,6 +15,7 @@ import numpy as np
 from damper_casadi.errors import DamperCasadiError, StepError
 from damper_casadi.fit.result import (  # noqa: F401 (re-exported)
     LBF_S_PER_IN,
+    REPORT_CHECKED,
     STEP_HALVING_RTOL,
     FitResult,
     SolveError,
@@ -181,7 +182,7 @@ class FitProblem:
         the objective terms of the NLP's own sweep there), without the trajectories, the step
         checks and the modes a result reports: a multi-start's window solve, whose optimum only
         seeds a checked solve of the whole lap (the result says so: ``options["report"]``).
-        ``"checked"`` (:data:`~damper_casadi.fit.transcription.REPORT_CHECKED`): the optimum
+        ``"checked"`` (:data:`~damper_casadi.fit.result.REPORT_CHECKED`): the optimum
         simulated and its step checked as in a full result (a failed check fails the fit), the
         start not simulated (its terms from the NLP's own sweep) and no modes: a batch's row,
         which keeps the optimum's values only (about a fifth of a full-car solve on the whole lap).
@@ -337,8 +338,7 @@ class FitProblem:
                                     f"than the lap ({self.lap.duration:g} s): nothing would be left to optimise")
         if self.hessian not in HESSIANS:
             raise DamperCasadiError(f"problem '{self.name}': hessian={self.hessian!r}; allowed: {', '.join(HESSIANS)}")
-        if self.report not in (True, False, "checked") or isinstance(self.report, int) and \
-                not isinstance(self.report, bool):
+        if not (self.report is True or self.report is False or self.report == REPORT_CHECKED):
             raise DamperCasadiError(f"problem '{self.name}': report = {self.report!r}; allowed: True, False, \"checked\"")
         if isinstance(self.threads, bool) or not isinstance(self.threads, int) or self.threads < 1:
             raise DamperCasadiError(f"problem '{self.name}': threads = {self.threads!r} must be a whole number >= 1")
@@ -523,9 +523,10 @@ class FitProblem:
         return outs[0] if len(outs) == 1 and isinstance(outs[0], str) else None
 
     def _step_check_key(self) -> bytes:
-        """What :meth:`check_step` depends on: the model (its name, options, parameter values and
-        elements), its corner values, the step and its options, the lap's and roads' samples the
-        check reads (the first second: a multi-start's window shares its lap's check). The same in every process (:func:`passed_step_checks`); this process's
+        """What :meth:`check_step` depends on: the model (its name, options, parameter values,
+        elements and a model file's bytes), its corner values, the step and its options, and the
+        lap's and roads' samples the check reads (the first second: a multi-start's window shares
+        its lap's check). The same in every process (:func:`passed_step_checks`); this process's
         verdicts are keyed on it with the model's identity too."""
         import hashlib
 
@@ -543,7 +544,7 @@ class FitProblem:
                        sorted(self.inputs.items()), sorted(self.stiffest_values().items()),
                        None if mixed is None else sorted(mixed.items()), lap.dt,
                        [f.name for f in self.signal_filters()])).encode())
-        n = int(round(min(lap.duration, 1.0) / lap.dt)) + 1  # check_step_at reads the first second only
+        n = _check_window(lap)[1]  # check_step_at reads the first second only
         h.update(repr(n).encode())
         for a in (lap.t, lap.ay, lap.ax, lap.az, lap.speed):
             if a is not None:
@@ -1203,6 +1204,13 @@ def pct(rel: float) -> str:
     return f"{x:#.2g} %"
 
 
+def _check_window(lap) -> tuple[float, int]:
+    """The window of ``lap`` that :func:`check_step_at` integrates at h and h/2: its length
+    [s] (the first second, or the whole of a shorter lap) and its number of samples."""
+    t_end = min(lap.duration, 1.0)
+    return t_end, int(round(t_end / lap.dt)) + 1
+
+
 def check_step_at(model, values: dict, integrator: str, lap, roads, inputs=None, newton: int = 3,
                   initial_state: str = "rest", output: str | None = None, what: str = "the model",
                   where: str = "at these values", rk4_fix: str = "use dt <= {dt}",
@@ -1238,8 +1246,7 @@ def check_step_at(model, values: dict, integrator: str, lap, roads, inputs=None,
             f"{MAX_OSCILLATORY_LAMBDA_H}); use dt <= {MAX_OSCILLATORY_LAMBDA_H / w * 1000:.3g} ms (or dt = \"auto\")",
             h, f"cannot follow a {w / (2 * np.pi):.3g} Hz mode {where}")
     # one window at h and at h/2
-    t_end = min(lap.duration, 1.0)
-    n = int(round(t_end / h)) + 1
+    t_end, n = _check_window(lap)
     win = lap.window(0.0, lap.t[n - 1])
     r_win = None if roads is None else roads.head(n)
     half, r_half = _halved(win, r_win)

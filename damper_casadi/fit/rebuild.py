@@ -19,7 +19,7 @@ import warnings
 from pathlib import Path
 
 from damper_casadi.errors import ParameterError
-from damper_casadi.fit.spec import MAX_EMBEDDED_LAP, FitSpec, embedded_lap, file_digest  # noqa: F401
+from damper_casadi.fit.spec import MAX_EMBEDDED_LAP, FitSpec, embedded_lap, file_digest, input_state  # noqa: F401
 
 
 class RebuildNote(UserWarning):
@@ -71,7 +71,7 @@ def checked_spec(d: dict, path: Path) -> tuple[FitSpec, Path | None]:
                              f"its problem again with 'damper-casadi solve PROBLEM --out DIR' to get one that does")
     lap_csv = None
     for file, digest in spec.digests:
-        state = "gone" if not Path(file).is_file() else ("changed" if file_digest(file) != digest else "same")
+        state = input_state(file, digest)
         if state == "same":
             continue
         kind = _kind_of(file, spec)

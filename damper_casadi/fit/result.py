@@ -31,6 +31,9 @@ class SolveError(DamperCasadiError):
         self.result = result
 
 
+#: ``FitProblem.report`` of a batch's row: the optimum simulated and its step checked (a failed
+#: check fails the fit), the start not simulated and no modes (a row keeps the optimum's values)
+REPORT_CHECKED = "checked"
 #: the relative distance allowed between a simulation at h and at h/2 (of an objective's output
 #: over a window before a solve, of every objective term at the optimum after it)
 STEP_HALVING_RTOL = 1e-3

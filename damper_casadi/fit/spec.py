@@ -264,6 +264,13 @@ def file_digest(path: str | Path) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
+def input_state(file: str | Path, digest: str) -> str:
+    """An input file against the digest it was read with: ``"same"``, ``"changed"`` or ``"gone"``."""
+    if not Path(file).is_file():
+        return "gone"
+    return "changed" if file_digest(file) != digest else "same"
+
+
 def input_files(spec: FitSpec, lap_file: str | Path | None = None) -> list[Path]:
     """Every file whose content reaches a fit's numbers: the problem file, a model file, the
     parameter file and each file of its ``[set] base`` chain, the lap CSV (``lap_file`` or the

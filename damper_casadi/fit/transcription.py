@@ -31,7 +31,7 @@ import numpy as np
 from damper_casadi.emit.dynamics import SX_OPTIONS
 from damper_casadi.errors import DamperCasadiError
 from damper_casadi.fit.damper_constraints import law_descriptions
-from damper_casadi.fit.result import FitResult, SolveError, environment, stop_times
+from damper_casadi.fit.result import REPORT_CHECKED, FitResult, SolveError, environment, stop_times
 from damper_casadi.fit.spec import embedded_lap
 
 #: the relative distance allowed between an objective term of the NLP's own implicit step and of
@@ -66,9 +66,6 @@ SWEEP_THREADS_ENV = "DAMPER_CASADI_SWEEP_THREADS"
 #: against 0.32 s; the grip fit's exact-Hessian sweeps 3.2 s against 10.7 s, solving in 0.96 s
 #: against 0.49 s. A full lap's sweeps keep the build cache's level (-O2).
 SHORT_LAP_CFLAGS = ("-O0",)
-#: ``FitProblem.report`` of a batch's row: the optimum simulated and its step checked (a failed
-#: check fails the fit), the start not simulated and no modes (a row keeps the optimum's values)
-REPORT_CHECKED = "checked"
 
 
 def sweep_cflags(problem) -> tuple:

@@ -169,16 +169,16 @@ class ProblemRecipe:
         from pathlib import Path
 
         from damper_casadi.errors import ParameterError
-        from damper_casadi.fit.spec import file_digest
+        from damper_casadi.fit.spec import input_state
 
         own = Path(self.base.path).resolve() if self.base.path else None
         for file, digest in self.base.digests:
-            f = Path(file)
-            if own is not None and f == own:
+            if own is not None and Path(file) == own:
                 continue  # the problem file itself: the frozen spec holds what it said
-            state = "is gone" if not f.is_file() else ("has changed" if file_digest(f) != digest else "")
-            if state:
-                raise ParameterError(f"problem '{self.problem}': its input file '{file}' {state} since this study "
+            state = input_state(file, digest)
+            if state != "same":
+                raise ParameterError(f"problem '{self.problem}': its input file '{file}' "
+                                     f"{'is gone' if state == 'gone' else 'has changed'} since this study "
                                      f"read it at its start (its fits so far used the file as it was then): restore it, "
                                      f"or start the study again to use the file as it is now")
 
@@ -245,7 +245,7 @@ def _row_of(key: str, problem_or_recipe, echo: dict | None = None) -> dict:
         if isinstance(problem_or_recipe, ProblemRecipe):
             prob = problem_or_recipe.build()
             if prob.report is True:  # the row keeps the optimum's values: its start is not simulated
-                from damper_casadi.fit.transcription import REPORT_CHECKED
+                from damper_casadi.fit.problem import REPORT_CHECKED
 
                 prob = dataclasses.replace(prob, report=REPORT_CHECKED)
         else:

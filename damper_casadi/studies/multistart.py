@@ -78,18 +78,16 @@ def cluster(rows: list[dict], free, objective=None, rel: float = SAME_OBJECTIVE,
         u = (np.array([r["params"][n] for n in names]) - lo) / width
         for o in optima:
             if np.max(np.abs(u - o["_u"])) < SAME_OPTIMUM:
-                o["count"] += 1
                 o["_keys"].append(r.get("key"))
                 break
         else:
-            optima.append({"objective": r["objective"], "params": dict(r["params"]), "count": 1, "_u": u,
+            optima.append({"objective": r["objective"], "params": dict(r["params"]), "count": 0, "_u": u,
                            "objective_sense": r.get("objective_sense", 1), "_keys": [r.get("key")]})
     if objective is not None:
         merged: list[dict] = []
         for o in optima:
             for m in merged:
                 if flat_between(m, o, objective, rel):
-                    m["count"] += o["count"]
                     m["_keys"] += o["_keys"]
                     break
             else:
@@ -98,6 +96,7 @@ def cluster(rows: list[dict], free, objective=None, rel: float = SAME_OBJECTIVE,
     for o in optima:
         o.pop("_u")
         keys = o.pop("_keys")
+        o["count"] = len(keys)  # (its basin: the rows it holds)
         if members:
             o["members"] = keys
     return optima
