@@ -221,6 +221,10 @@ def test_a_study_refuses_an_input_file_edited_after_it_read_it(files):
         recipe.build()
     row = solve_task(Task("a", recipe))
     assert not row["success"] and "asinh_quarter.toml' has changed since this study" in row["error"]
+    # a progress line says why the row has no value
+    from damper_casadi.studies.batch import row_objective
+
+    assert row_objective(row).startswith("no ") and row_objective(row).endswith(row["error"])
     params.write_text(PARAMS)
     recipe.build()  # restored: the same car again
     (files / "asinh_quarter.py").unlink()

@@ -180,6 +180,16 @@ def test_a_window_solve_reports_its_optimum_only_and_the_same_optimum(problem):
     assert full.trajectory is not None and full.step_check and full.modes
 
 
+def test_a_rows_progress_text_is_its_value_or_why_it_has_none():
+    from damper_casadi.studies.batch import row_objective
+
+    assert row_objective({"objective": 1234.56789, "objective_label": "||dW|| [N]"}) == "||dW|| = 1234.57 N"
+    assert row_objective({"objective": 1.05964, "objective_label": "grip [g]"}, 3) == "grip = 1.06 g"
+    failed = {"objective": float("nan"), "objective_label": "||dW|| [N]", "error": "its input file 'a.toml' is gone"}
+    assert row_objective(failed) == "no ||dW||: its input file 'a.toml' is gone"
+    assert row_objective({"objective": float("nan"), "error": ""}) == "||dW|| = nan N"  # no reason to give
+
+
 def test_a_batch_row_checks_its_optimum_without_simulating_its_start(monkeypatch):
     """A batch's row (a multi-start's whole-lap solve, a sweep's point) keeps the optimum's
     values only: its fit (``report = "checked"``) simulates the optimum and checks its step as a

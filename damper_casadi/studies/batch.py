@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import math
 import os
 import time
 import traceback
@@ -213,9 +214,13 @@ def objective_label(label: str = "||dW||", unit: str = "N") -> str:
 
 
 def row_objective(row: dict, digits: int = 6) -> str:
-    """``||dW|| = 1234.5 N`` of a row (the thesis's objective when the row does not say)."""
+    """``||dW|| = 1234.5 N`` of a row (the thesis's objective when the row does not say); a row
+    that ended in an error says it instead (``no ||dW||: <the error>``), so that a progress line
+    tells why."""
     label = row.get("objective_label") or objective_label()
     name, _, unit = label.rpartition(" [") if label.endswith("]") else (label, "", "")
+    if row.get("error") and not math.isfinite(row.get("objective", math.nan)):
+        return f"no {name}: {row['error']}"
     return f"{name} = {row['objective']:.{digits}g}" + (f" {unit[:-1]}" if unit else "")
 
 
